@@ -1,0 +1,145 @@
+"""The controller contract: what every controller plug-in provides.
+
+A controller is two things:
+
+* a Python class (:class:`Controller`) that validates its gain table and packs it into flat
+  arrays, and
+* a numba kernel ``step`` compiled with :data:`STEP_SIGNATURE`, which the closed loop calls once
+  per control period through a first-class function pointer, so one compiled loop serves every
+  controller and stays in numba's on-disk cache.
+
+A controller sees only what a real one would: time, the measured joint positions and
+velocities, the reference, and its own gains and state. ``controllers/`` never imports
+``arm.py``.
+
+The kernel signature::
+
+    step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state,
+         out_desired, out_commanded, out_adaptation) -> int64
+
+``t`` [s] and ``dt`` (the control period) [s]; ``q``, ``qd`` measured joint positions [rad] and
+velocities [rad/s]; ``q_ref``, ``qd_ref``, ``qdd_ref`` the reference (n,). ``gains`` (float64)
+and ``layout`` (int64) are the controller's packed constants; ``state`` (float64) its mutable
+state, updated in place. It writes the desired torque tau_d and the commanded torque u (after
+any dead-zone compensation, before the actuator) [N m] and ``len(adaptation_names)`` values
+worth logging, and returns 0 (any other value aborts the run as a controller fault).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+from numba import types
+
+_VECTOR = types.float64[::1]
+STEP_SIGNATURE = types.int64(
+    types.float64,  # t
+    types.float64,  # dt
+    _VECTOR,  # q
+    _VECTOR,  # qd
+    _VECTOR,  # q_ref
+    _VECTOR,  # qd_ref
+    _VECTOR,  # qdd_ref
+    _VECTOR,  # gains
+    types.int64[::1],  # layout
+    _VECTOR,  # state
+    _VECTOR,  # out_desired
+    _VECTOR,  # out_commanded
+    _VECTOR,  # out_adaptation
+)
+STEP_FUNCTION_TYPE = types.FunctionType(STEP_SIGNATURE)
+
+
+@dataclass(frozen=True)
+class ControllerKernel:
+    """A controller packed for the compiled loop.
+
+    ``step`` is a numba dispatcher compiled with :data:`STEP_SIGNATURE`; ``gains`` (float64)
+    and ``layout`` (int64) are read-only constants; ``initial_state`` is copied for every run;
+    ``adaptation_names`` names the values the kernel writes to ``out_adaptation``.
+    """
+
+    step: Any
+    gains: np.ndarray
+    layout: np.ndarray
+    initial_state: np.ndarray
+    adaptation_names: tuple[str, ...]
+
+
+class Controller(ABC):
+    """Base class of controller plug-ins.
+
+    Subclasses set ``name`` (what ``--controller`` takes), ``label`` (for tables and legends)
+    and ``summary``, build themselves from a validated gain table, and pack into a kernel.
+    """
+
+    name: ClassVar[str]
+    label: ClassVar[str]
+    summary: ClassVar[str]
+
+    @classmethod
+    @abstractmethod
+    def from_gains(cls, table: Mapping[str, Any], source: str) -> Controller:
+        """Validate ``table`` (the gain file's contents) and build the controller.
+
+        Raise :class:`rafnn_cli.errors.InputError` naming ``source``, the key and the reason.
+        """
+
+    @abstractmethod
+    def gains_table(self) -> dict[str, Any]:
+        """The gains as a plain table (what a gain file holds), for logs and exports."""
+
+    @abstractmethod
+    def kernel(self, n_joints: int, control_period: float, seed: int) -> ControllerKernel:
+        """Pack for the loop; ``seed`` fixes anything random in the initial state."""
+
+
+class ControllerSession:
+    """Step a controller kernel from Python: for tests and interactive use, not the loop."""
+
+    def __init__(self, kernel: ControllerKernel, n_joints: int, control_period: float) -> None:
+        self.kernel = kernel
+        self.n_joints = n_joints
+        self.control_period = control_period
+        self.state = kernel.initial_state.copy()
+        self.desired = np.zeros(n_joints)
+        self.commanded = np.zeros(n_joints)
+        self.adaptation = np.zeros(len(kernel.adaptation_names))
+
+    def reset(self) -> None:
+        """Restore the initial state."""
+        self.state[:] = self.kernel.initial_state
+
+    def step(
+        self,
+        t: float,
+        q: np.ndarray,
+        qd: np.ndarray,
+        q_ref: np.ndarray,
+        qd_ref: np.ndarray,
+        qdd_ref: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One control period; returns copies of (tau_d, u, adaptation values)."""
+        as_vector = np.ascontiguousarray
+        status = self.kernel.step(
+            float(t),
+            float(self.control_period),
+            as_vector(q, dtype=np.float64),
+            as_vector(qd, dtype=np.float64),
+            as_vector(q_ref, dtype=np.float64),
+            as_vector(qd_ref, dtype=np.float64),
+            as_vector(qdd_ref, dtype=np.float64),
+            self.kernel.gains,
+            self.kernel.layout,
+            self.state,
+            self.desired,
+            self.commanded,
+            self.adaptation,
+        )
+        if status != 0:
+            raise RuntimeError(f"controller step returned fault code {status}")
+        return self.desired.copy(), self.commanded.copy(), self.adaptation.copy()

@@ -1,0 +1,94 @@
+"""PID per joint with anti-windup (the paper's third comparator; it gives no gains).
+
+    e = q_d - q,  tau = K_p e + K_i int(e) dt + K_d (qd_d - qd)
+
+The derivative acts on the measured velocity error, so no differentiation of noisy positions.
+Anti-windup by conditional integration: the integrator holds while the output is at the
+controller's ``output_limit`` and the error would push it further. The integral is also
+clamped to ``integral_limit`` [rad s]. There is no dead-zone compensation: u = tau_d.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from rafnn_cli.controllers.base import STEP_SIGNATURE, Controller, ControllerKernel
+from rafnn_cli.tables import TableReader
+
+N = 3  # joints: gains are per joint for the paper's 3-link arm
+
+
+@njit(STEP_SIGNATURE, cache=True, error_model="numpy")
+def pid_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation):
+    n = q.shape[0]
+    for j in range(n):
+        kp = gains[j]
+        ki = gains[n + j]
+        kd = gains[2 * n + j]
+        limit = gains[3 * n + j]
+        integral_limit = gains[4 * n + j]
+        error = q_ref[j] - q[j]
+        error_rate = qd_ref[j] - qd[j]
+        unclipped = kp * error + ki * state[j] + kd * error_rate
+        saturated_up = unclipped >= limit and error > 0.0
+        saturated_down = unclipped <= -limit and error < 0.0
+        if not (saturated_up or saturated_down):
+            state[j] = min(max(state[j] + error * dt, -integral_limit), integral_limit)
+        tau = kp * error + ki * state[j] + kd * error_rate
+        tau = min(max(tau, -limit), limit)
+        out_desired[j] = tau
+        out_commanded[j] = tau
+        out_adaptation[j] = state[j]
+    return 0
+
+
+@dataclass(frozen=True)
+class PidGains:
+    proportional: tuple[float, ...]  # K_p [N m/rad]
+    integral: tuple[float, ...]  # K_i [N m/(rad s)]
+    derivative: tuple[float, ...]  # K_d [N m s/rad]
+    output_limit: tuple[float, ...]  # [N m]
+    integral_limit: tuple[float, ...]  # [rad s]
+
+
+class PidController(Controller):
+    name = "pid"
+    label = "PID"
+    summary = "PID per joint with conditional-integration anti-windup (gains chosen by rafnn)"
+
+    def __init__(self, gains: PidGains) -> None:
+        self.gains = gains
+
+    @classmethod
+    def from_gains(cls, table: Mapping[str, Any], source: str) -> PidController:
+        reader = TableReader(table, source)
+        reader.text("controller", choices=[cls.name])
+        reader.text("description", "")
+        gains = PidGains(
+            proportional=reader.vector("proportional", N, minimum=0.0),
+            integral=reader.vector("integral", N, minimum=0.0),
+            derivative=reader.vector("derivative", N, minimum=0.0),
+            output_limit=reader.vector("output_limit", N, positive=True),
+            integral_limit=reader.vector("integral_limit", N, positive=True),
+        )
+        reader.finish()
+        return cls(gains)
+
+    def gains_table(self) -> dict[str, Any]:
+        return {"controller": self.name, **{k: list(v) for k, v in asdict(self.gains).items()}}
+
+    def kernel(self, n_joints: int, control_period: float, seed: int) -> ControllerKernel:
+        g = self.gains
+        packed = np.concatenate([g.proportional, g.integral, g.derivative, g.output_limit, g.integral_limit])
+        return ControllerKernel(
+            step=pid_step,
+            gains=packed.astype(np.float64),
+            layout=np.zeros(1, dtype=np.int64),
+            initial_state=np.zeros(n_joints),
+            adaptation_names=tuple(f"integral_{j + 1}" for j in range(n_joints)),
+        )

@@ -1,0 +1,413 @@
+"""The closed loop: a sampled controller with zero-order hold driving the RK4-integrated arm.
+
+One compiled kernel, :func:`closed_loop`, runs a whole simulation. The controller's ``step`` is
+passed in as a first-class function (see ``controllers/base.py``), so the same cached machine
+code serves every controller. Per control period ``k`` (``t_k = k / rate``):
+
+1. the true state (q, qd) at ``t_k`` is recorded;
+2. the sensor model measures it (additive Gaussian noise drawn in advance from the seed,
+   then encoder quantisation of the position);
+3. the controller computes tau_d and u from the measurement and the reference at ``t_k``;
+4. u is clipped to the actuator's torque limit and passed through the dead zone (7)-(8):
+   tau = D(sat(u)), held constant over the period (zero-order hold);
+5. the plant (1) is integrated over the period with ``substeps`` classic RK4 steps, the
+   external torques (tau0, d_e) evaluated at each RK4 stage time.
+
+The run stops early, and says why, when a value stops being finite, the tracking error or
+the controller's demand exceeds the case's bounds, or the controller reports a fault.
+
+This module is pure numerics: arrays and dataclasses in, a :class:`Run` out.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit, types
+
+from rafnn_cli import arm
+from rafnn_cli.controllers.base import STEP_FUNCTION_TYPE, ControllerKernel
+
+STATUS_COMPLETED = 0
+STATUS_NON_FINITE = 1
+STATUS_TRACKING_LOST = 2
+STATUS_TORQUE_BOUND = 3
+STATUS_CONTROLLER_FAULT = 4
+
+STATUS_TEXT = {
+    STATUS_COMPLETED: "completed",
+    STATUS_NON_FINITE: "a state or torque became non-finite (NaN or inf)",
+    STATUS_TRACKING_LOST: "the tracking error exceeded the case's max_position_error",
+    STATUS_TORQUE_BOUND: "the controller's desired torque exceeded the case's max_desired_torque",
+    STATUS_CONTROLLER_FAULT: "the controller reported a fault",
+}
+
+
+@dataclass(frozen=True)
+class SineReference:
+    """q_d,j(t) = offset_j + amplitude_j sin(2 pi frequency_j t + phase_j), per joint."""
+
+    amplitude: tuple[float, ...]
+    frequency: tuple[float, ...]  # [Hz]
+    phase: tuple[float, ...] = (0.0, 0.0, 0.0)  # [rad]
+    offset: tuple[float, ...] = (0.0, 0.0, 0.0)  # [rad]
+
+    def sample(self, time: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity and acceleration at ``time`` (n,), each (n, joints)."""
+        omega = 2.0 * np.pi * np.asarray(self.frequency)
+        amplitude = np.asarray(self.amplitude)
+        angle = np.outer(time, omega) + np.asarray(self.phase)
+        position = np.asarray(self.offset) + amplitude * np.sin(angle)
+        velocity = amplitude * omega * np.cos(angle)
+        acceleration = -amplitude * omega**2 * np.sin(angle)
+        return position, velocity, acceleration
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """An external joint torque amplitude_j sin(angular_frequency t + phase), from ``onset`` [s]."""
+
+    name: str
+    amplitude: tuple[float, ...]  # [N m] per joint
+    angular_frequency: float  # [rad/s]
+    phase: float = 0.0  # [rad]
+    onset: float = 0.0  # [s]
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """Additive Gaussian noise (std, 0 = off) and encoder quantisation (rad/count, 0 = off)."""
+
+    position_noise: float = 0.0  # [rad]
+    velocity_noise: float = 0.0  # [rad/s]
+    encoder_resolution: float = 0.0  # [rad per count]
+
+
+@dataclass(frozen=True)
+class SimulationSpec:
+    """Everything the loop needs besides the controller. SI units, joint order 1..n."""
+
+    arm: arm.ArmParameters
+    reference: SineReference
+    duration: float  # [s]
+    control_rate: float  # [Hz]
+    plant_substeps: int = 1
+    torque_limit: tuple[float, ...] = (math.inf, math.inf, math.inf)  # [N m]
+    initial_position: tuple[float, ...] = (0.0, 0.0, 0.0)
+    initial_velocity: tuple[float, ...] = (0.0, 0.0, 0.0)
+    disturbances: tuple[Disturbance, ...] = ()
+    sensor: SensorModel = field(default_factory=SensorModel)
+    max_position_error: float = math.inf  # [rad]
+    max_desired_torque: float = math.inf  # [N m]
+    joint_names: tuple[str, ...] = ("joint1", "joint2", "joint3")
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.duration * self.control_rate))
+
+    @property
+    def control_period(self) -> float:
+        return 1.0 / self.control_rate
+
+
+@dataclass(frozen=True)
+class Run:
+    """One closed-loop run, sampled at the control instants; arrays are (samples, joints).
+
+    ``position``/``velocity`` are the true joint state [rad, rad/s]; ``desired`` is tau_d,
+    ``commanded`` u (before the actuator limit and dead zone), ``applied`` tau (at the joint,
+    after the dead zone), ``disturbance`` the external torque (tau0 + d_e) [N m];
+    ``adaptation`` (samples, len(adaptation_names)) the controller's logged internals.
+    ``status`` is ``"completed"`` or ``"diverged"``; a diverged run holds the samples up to
+    the failure, with ``failure`` saying why and ``failure_time`` when [s].
+    """
+
+    time: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    ref_position: np.ndarray
+    ref_velocity: np.ndarray
+    ref_acceleration: np.ndarray
+    desired: np.ndarray
+    commanded: np.ndarray
+    applied: np.ndarray
+    disturbance: np.ndarray
+    adaptation: np.ndarray
+    adaptation_names: tuple[str, ...]
+    joint_names: tuple[str, ...]
+    status: str = "completed"
+    failure: str | None = None
+    failure_time: float | None = None
+
+    @property
+    def tracking_error(self) -> np.ndarray:
+        """q_d - q [rad], (samples, joints)."""
+        return self.ref_position - self.position
+
+    @property
+    def tracking_error_velocity(self) -> np.ndarray:
+        """qd_d - qd [rad/s], (samples, joints)."""
+        return self.ref_velocity - self.velocity
+
+    @property
+    def completed(self) -> bool:
+        return self.status == "completed"
+
+
+_V = types.float64[::1]
+_M = types.float64[:, ::1]
+_LOOP_SIGNATURE = types.UniTuple(types.int64, 2)(
+    STEP_FUNCTION_TYPE,  # controller step
+    _V,  # controller gains
+    types.int64[::1],  # controller layout
+    _V,  # controller state (mutated)
+    _V,  # plant parameters
+    _V,  # initial position
+    _V,  # initial velocity
+    _M,  # reference position (steps, n)
+    _M,  # reference velocity
+    _M,  # reference acceleration
+    _M,  # disturbance table (terms, n + 3): amplitude..., omega, phase, onset
+    _M,  # measurement noise (steps, 2n): position noise..., velocity noise...
+    types.float64,  # encoder resolution
+    _V,  # torque limit (n,)
+    types.float64,  # control period
+    types.int64,  # plant substeps
+    types.float64,  # max position error
+    types.float64,  # max desired torque
+    _M,  # out position
+    _M,  # out velocity
+    _M,  # out desired
+    _M,  # out commanded
+    _M,  # out applied
+    _M,  # out disturbance
+    _M,  # out adaptation
+)
+
+
+@njit(cache=True, error_model="numpy")
+def external_torque(t: float, table: np.ndarray, out: np.ndarray) -> None:
+    """Sum of the disturbance terms active at ``t`` into ``out`` (n,)."""
+    n = out.shape[0]
+    out[:] = 0.0
+    for row in range(table.shape[0]):
+        if t >= table[row, n + 2]:
+            wave = math.sin(table[row, n] * t + table[row, n + 1])
+            for j in range(n):
+                out[j] += table[row, j] * wave
+
+
+@njit(cache=True, error_model="numpy")
+def rk4_period(
+    q: np.ndarray,
+    qd: np.ndarray,
+    applied: np.ndarray,
+    t0: float,
+    period: float,
+    substeps: int,
+    plant: np.ndarray,
+    table: np.ndarray,
+    work: np.ndarray,
+) -> None:
+    """Advance (q, qd) in place over ``period`` with ``substeps`` RK4 steps at constant torque.
+
+    ``work`` is (13, n) scratch: stage slopes, stage state and temporaries.
+    """
+    n = q.shape[0]
+    h = period / substeps
+    kq = work[0:4]
+    kv = work[4:8]
+    stage_q = work[8]
+    stage_qd = work[9]
+    ext = work[10]
+    acc = work[11]
+    for sub in range(substeps):
+        t = t0 + sub * h
+        for stage in range(4):
+            if stage == 0:
+                offset = 0.0
+                for j in range(n):
+                    stage_q[j] = q[j]
+                    stage_qd[j] = qd[j]
+            else:
+                offset = h if stage == 3 else 0.5 * h
+                for j in range(n):
+                    stage_q[j] = q[j] + offset * kq[stage - 1, j]
+                    stage_qd[j] = qd[j] + offset * kv[stage - 1, j]
+            external_torque(t + offset, table, ext)
+            arm.forward_dynamics(stage_q, stage_qd, applied, ext, plant, acc)
+            for j in range(n):
+                kq[stage, j] = stage_qd[j]
+                kv[stage, j] = acc[j]
+        for j in range(n):
+            q[j] += h / 6.0 * (kq[0, j] + 2.0 * kq[1, j] + 2.0 * kq[2, j] + kq[3, j])
+            qd[j] += h / 6.0 * (kv[0, j] + 2.0 * kv[1, j] + 2.0 * kv[2, j] + kv[3, j])
+
+
+@njit(_LOOP_SIGNATURE, cache=True, error_model="numpy")
+def closed_loop(
+    step,
+    gains,
+    layout,
+    state,
+    plant,
+    initial_position,
+    initial_velocity,
+    ref_position,
+    ref_velocity,
+    ref_acceleration,
+    disturbance_table,
+    noise,
+    encoder_resolution,
+    torque_limit,
+    period,
+    substeps,
+    max_position_error,
+    max_desired_torque,
+    out_position,
+    out_velocity,
+    out_desired,
+    out_commanded,
+    out_applied,
+    out_disturbance,
+    out_adaptation,
+):  # pragma: no cover - compiled; exercised through run_closed_loop
+    """The whole run; returns (status, samples recorded). See the module docstring."""
+    n_steps, n = ref_position.shape
+    q = initial_position.copy()
+    qd = initial_velocity.copy()
+    q_meas = np.empty(n)
+    qd_meas = np.empty(n)
+    desired = np.empty(n)
+    commanded = np.empty(n)
+    applied = np.empty(n)
+    adaptation = np.empty(out_adaptation.shape[1])
+    work = np.empty((13, n))
+    for k in range(n_steps):
+        t = k * period
+        for j in range(n):
+            out_position[k, j] = q[j]
+            out_velocity[k, j] = qd[j]
+            q_meas[j] = q[j] + noise[k, j]
+            qd_meas[j] = qd[j] + noise[k, n + j]
+            if encoder_resolution > 0.0:
+                q_meas[j] = encoder_resolution * math.floor(q_meas[j] / encoder_resolution + 0.5)
+        fault = step(
+            t,
+            period,
+            q_meas,
+            qd_meas,
+            ref_position[k],
+            ref_velocity[k],
+            ref_acceleration[k],
+            gains,
+            layout,
+            state,
+            desired,
+            commanded,
+            adaptation,
+        )
+        external_torque(t, disturbance_table, work[10])
+        status = 0
+        for j in range(n):
+            u = min(max(commanded[j], -torque_limit[j]), torque_limit[j])
+            applied[j] = arm.dead_zone(u, plant[arm.P_DEADZONE_RIGHT + j], plant[arm.P_DEADZONE_LEFT + j])
+            out_desired[k, j] = desired[j]
+            out_commanded[k, j] = commanded[j]
+            out_applied[k, j] = applied[j]
+            out_disturbance[k, j] = work[10, j]
+            if not (math.isfinite(desired[j]) and math.isfinite(commanded[j])):
+                status = 1
+            elif abs(desired[j]) > max_desired_torque and status == 0:
+                status = 3
+            if abs(ref_position[k, j] - q[j]) > max_position_error and status == 0:
+                status = 2
+        for i in range(adaptation.shape[0]):
+            out_adaptation[k, i] = adaptation[i]
+        if fault != 0:
+            return 4, k + 1
+        if status != 0:
+            return status, k + 1
+        rk4_period(q, qd, applied, t, period, substeps, plant, disturbance_table, work)
+        for j in range(n):
+            if not (math.isfinite(q[j]) and math.isfinite(qd[j])):
+                return 1, k + 1
+    return 0, n_steps
+
+
+def disturbance_table(disturbances: tuple[Disturbance, ...], n_joints: int) -> np.ndarray:
+    """Pack disturbance terms into the kernel's (terms, n + 3) table."""
+    table = np.zeros((len(disturbances), n_joints + 3))
+    for row, term in enumerate(disturbances):
+        table[row, :n_joints] = term.amplitude
+        table[row, n_joints] = term.angular_frequency
+        table[row, n_joints + 1] = term.phase
+        table[row, n_joints + 2] = term.onset
+    return table
+
+
+def measurement_noise(sensor: SensorModel, n_steps: int, n_joints: int, seed: int) -> np.ndarray:
+    """The run's sensor noise, drawn in advance from ``seed``: (steps, 2 n), zeros when off."""
+    noise = np.zeros((n_steps, 2 * n_joints))
+    if sensor.position_noise > 0.0 or sensor.velocity_noise > 0.0:
+        rng = np.random.default_rng(seed)
+        noise[:, :n_joints] = rng.normal(0.0, sensor.position_noise, (n_steps, n_joints))
+        noise[:, n_joints:] = rng.normal(0.0, sensor.velocity_noise, (n_steps, n_joints))
+    return noise
+
+
+def run_closed_loop(spec: SimulationSpec, controller: ControllerKernel, seed: int = 0) -> Run:
+    """Simulate ``spec`` under ``controller``; deterministic for a given ``seed``."""
+    n_joints = len(spec.joint_names)
+    n_steps = spec.n_steps
+    time = np.arange(n_steps) * spec.control_period
+    ref_position, ref_velocity, ref_acceleration = (
+        np.ascontiguousarray(a) for a in spec.reference.sample(time)
+    )
+    outputs = [np.zeros((n_steps, n_joints)) for _ in range(6)]
+    adaptation = np.zeros((n_steps, len(controller.adaptation_names)))
+    status, recorded = closed_loop(
+        controller.step,
+        controller.gains,
+        controller.layout,
+        controller.initial_state.copy(),
+        arm.plant_vector(spec.arm),
+        np.asarray(spec.initial_position, dtype=np.float64),
+        np.asarray(spec.initial_velocity, dtype=np.float64),
+        ref_position,
+        ref_velocity,
+        ref_acceleration,
+        disturbance_table(spec.disturbances, n_joints),
+        measurement_noise(spec.sensor, n_steps, n_joints, seed),
+        float(spec.sensor.encoder_resolution),
+        np.asarray(spec.torque_limit, dtype=np.float64),
+        float(spec.control_period),
+        int(spec.plant_substeps),
+        float(spec.max_position_error),
+        float(spec.max_desired_torque),
+        *outputs,
+        adaptation,
+    )
+    keep = slice(0, recorded)
+    position, velocity, desired, commanded, applied, disturbance = (a[keep] for a in outputs)
+    failed = status != STATUS_COMPLETED
+    return Run(
+        time=time[keep],
+        position=position,
+        velocity=velocity,
+        ref_position=ref_position[keep],
+        ref_velocity=ref_velocity[keep],
+        ref_acceleration=ref_acceleration[keep],
+        desired=desired,
+        commanded=commanded,
+        applied=applied,
+        disturbance=disturbance,
+        adaptation=adaptation[keep],
+        adaptation_names=controller.adaptation_names,
+        joint_names=spec.joint_names,
+        status="diverged" if failed else "completed",
+        failure=STATUS_TEXT[status] if failed else None,
+        failure_time=float(time[recorded - 1]) if failed else None,
+    )
