@@ -1,0 +1,40 @@
+"""Controller plug-ins, found by name.
+
+Built-in controllers are listed in :data:`BUILTIN`; third-party packages add their own under
+the ``rafnn.controllers`` entry-point group (``name = "package.module:Class"``). Classes are
+imported only when asked for, so ``rafnn --help`` stays light.
+"""
+
+from __future__ import annotations
+
+import importlib
+from importlib.metadata import entry_points
+
+from rafnn_cli.controllers.base import Controller
+from rafnn_cli.errors import InputError
+
+BUILTIN: dict[str, str] = {
+    "rafnn": "rafnn_cli.controllers.rafnn:RafnnController",
+    "nn": "rafnn_cli.controllers.nn:NnController",
+    "pid": "rafnn_cli.controllers.pid:PidController",
+}
+
+
+def available() -> dict[str, str]:
+    """Every controller name with the ``module:Class`` that implements it."""
+    found = dict(BUILTIN)
+    for entry in entry_points(group="rafnn.controllers"):
+        found.setdefault(entry.name, entry.value)
+    return found
+
+
+def controller_class(name: str) -> type[Controller]:
+    """The class registered as ``name``; an unknown name is an :class:`InputError`."""
+    registry = available()
+    if name not in registry:
+        raise InputError("--controller", f"unknown controller {name!r} (choose from {', '.join(registry)})")
+    module_name, _, class_name = registry[name].partition(":")
+    cls = getattr(importlib.import_module(module_name), class_name)
+    if not (isinstance(cls, type) and issubclass(cls, Controller)):
+        raise InputError("--controller", f"{registry[name]} is not a rafnn Controller")
+    return cls
