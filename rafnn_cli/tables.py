@@ -98,6 +98,15 @@ class TableReader:
         self._check_range(key, value, minimum, maximum, positive)
         return value
 
+    def optional_number(
+        self, key: str, *, minimum: float | None = None, maximum: float | None = None, positive: bool = False
+    ) -> float | None:
+        """A finite float, or None when the key is absent."""
+        if key not in self.data:
+            self._read.add(key)
+            return None
+        return self.number(key, minimum=minimum, maximum=maximum, positive=positive)
+
     def integer(
         self, key: str, default: Any = _MISSING, *, minimum: int | None = None, maximum: int | None = None
     ) -> int:
@@ -136,6 +145,13 @@ class TableReader:
             self._check_range(f"{key}[{index}]", item, minimum, maximum, positive)
             out.append(item)
         return tuple(out)
+
+    def names(self, key: str, length: int, default: Any = _MISSING) -> tuple[str, ...]:
+        """``length`` strings."""
+        value = self._get(key, default)
+        if not (isinstance(value, list) and len(value) == length and all(isinstance(v, str) for v in value)):
+            raise self.error(key, f"must be a list of {length} strings (got {value!r})")
+        return tuple(value)
 
     def flag(self, key: str, default: Any = _MISSING) -> bool:
         value = self._get(key, default)

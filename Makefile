@@ -1,0 +1,46 @@
+# rafnn — the two commands of the README are `make report` and `make test`.
+# Everything is installed into .venv from requirements.lock (pinned), with Python 3.11+.
+
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.rafnn-installed
+
+.PHONY: setup report simulate compare tune test lint bench wheel clean
+
+setup: $(STAMP)
+
+$(STAMP): requirements.lock pyproject.toml
+	$(PYTHON) -c 'import sys; sys.exit(sys.version_info < (3, 11))' || { echo "rafnn needs Python >= 3.11"; exit 2; }
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.lock
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	touch $(STAMP)
+
+report: setup          ## the main job: the default pipeline → report/index.html
+	$(BIN)/rafnn report
+
+simulate: setup
+	$(BIN)/rafnn simulate
+
+compare: setup
+	$(BIN)/rafnn compare
+
+tune: setup
+	$(BIN)/rafnn tune --controller rafnn --case payload --trials 200
+
+test: setup            ## the test suite (skips, with a reason, what needs a server or browser)
+	$(BIN)/python -m pytest
+
+lint: setup
+	$(BIN)/ruff check rafnn_cli tests
+	$(BIN)/ruff format --check rafnn_cli tests
+
+bench: setup           ## numbers, not a timed test
+	$(BIN)/rafnn bench
+
+wheel: setup
+	$(BIN)/python -m pip wheel --no-deps --no-build-isolation -w dist .
+
+clean:
+	rm -rf runs report tune dist build .pytest_cache

@@ -1,0 +1,102 @@
+"""`rafnn bench`: how fast the compiled loop and the logs are, as numbers (not a timed test)."""
+
+from __future__ import annotations
+
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+_COLD_SCRIPT = """
+import json, sys, time
+started = time.perf_counter()
+from rafnn_cli import runner
+from rafnn_cli.config import load_case
+imported = time.perf_counter()
+case = load_case("simulation", duration={duration!r}, control_rate={rate!r})
+names = {names!r}
+gain_sets = runner.resolve_gain_sets(names, ())
+for name in names:
+    runner.execute(runner.RunRequest(case, gain_sets[name], 0))
+done = time.perf_counter()
+print(json.dumps({{"import_s": imported - started, "first_run_s": done - imported}}))
+"""
+
+
+def _median_ms(action: Callable[[], Any], repeat: int) -> float:
+    timings = []
+    for _ in range(repeat):
+        started = time.perf_counter()
+        action()
+        timings.append(time.perf_counter() - started)
+    return 1e3 * statistics.median(timings)
+
+
+def benchmark(
+    controller: str,
+    *,
+    repeat: int,
+    duration: float,
+    rate: float,
+    cold: bool,
+    progress: Callable[[str], None],
+) -> dict[str, Any]:
+    """Per controller: ms per run (median of ``repeat`` warm runs) and steps/s; log I/O; cold start."""
+    from rafnn_cli import runner
+    from rafnn_cli.config import load_case
+
+    case = load_case("simulation", duration=duration, control_rate=rate)
+    names = runner.resolve_controllers(controller)
+    gain_sets = runner.resolve_gain_sets(names, ())
+    steps = case.spec.n_steps
+    result: dict[str, Any] = {
+        "case": case.name,
+        "duration_s": duration,
+        "rate_hz": rate,
+        "steps": steps,
+        "repeat": repeat,
+        "python": sys.version.split()[0],
+        "controllers": {},
+    }
+    runs = {}
+    for name in names:
+        request = runner.RunRequest(case, gain_sets[name], 0)
+        controller_object = runner.build_controller(gain_sets[name])
+        progress(f"bench: compiling / warming {name}")
+        runs[name] = runner.execute(request, controller_object)  # warm-up (compiles or loads the cache)
+        ms = _median_ms(lambda r=request, c=controller_object: runner.execute(r, c), repeat)
+        result["controllers"][name] = {
+            "ms_per_run": round(ms, 3),
+            "steps_per_second": round(steps / (ms / 1e3)),
+            "status": runs[name].status,
+        }
+    result["logs"] = _log_timings(runs, repeat=max(3, repeat // 3))
+    if cold:
+        progress("bench: timing a fresh process (kernels from the on-disk cache)")
+        script = _COLD_SCRIPT.format(duration=duration, rate=rate, names=names)
+        completed = subprocess.run(
+            [sys.executable, "-c", script], capture_output=True, text=True, check=False, timeout=600
+        )
+        if completed.returncode == 0:
+            result["cold_start"] = {k: round(v, 3) for k, v in json.loads(completed.stdout).items()}
+        else:
+            result["cold_start_error"] = completed.stderr.strip().splitlines()[-1:] or ["failed"]
+    return result
+
+
+def _log_timings(runs: dict[str, Any], repeat: int) -> dict[str, dict[str, float]]:
+    from rafnn_cli.runlog import read_run_log, write_run_log
+
+    timings = {}
+    with tempfile.TemporaryDirectory() as folder:
+        for name, run in runs.items():
+            path = Path(folder) / f"{name}.mcap"
+            write_ms = _median_ms(lambda p=path, r=run: write_run_log(p, r, {"case": "bench", "controller": name}), repeat)
+            read_ms = _median_ms(lambda p=path: read_run_log(p), repeat)
+            timings[name] = {"write_ms": round(write_ms, 2), "read_ms": round(read_ms, 2), "bytes": path.stat().st_size}
+    return timings

@@ -1,0 +1,196 @@
+"""From configuration to runs and logs: what ``simulate``, ``compare`` and ``report`` share.
+
+A :class:`RunRequest` is one case × controller × gain set × seed. :func:`execute` runs it in
+memory (what tuning uses); :func:`run_to_log` also writes its MCAP log, or reuses an existing
+log whose configuration hash matches. A diverged run's log is kept under a name that says it
+is partial (``<controller>.partial.mcap``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rafnn_cli import controllers
+from rafnn_cli.config import Case, GainSet, gain_file_controller, load_gain_set
+from rafnn_cli.controllers.base import Controller
+from rafnn_cli.errors import InputError
+from rafnn_cli.simulate import Run, run_closed_loop
+
+CONTROLLER_ORDER = ("rafnn", "nn", "pid")
+
+
+def resolve_controllers(value: str) -> list[str]:
+    """``rafnn|nn|pid|all`` or a comma-separated list → controller names (validated)."""
+    names = list(CONTROLLER_ORDER) if value == "all" else [v.strip() for v in value.split(",") if v.strip()]
+    if not names:
+        raise InputError("--controller", "no controller named")
+    for name in names:
+        controllers.controller_class(name)
+    return names
+
+
+def resolve_gain_sets(controller_names: Sequence[str], gains: Sequence[str]) -> dict[str, GainSet]:
+    """The gain set of each controller.
+
+    ``gains`` holds names or files: a file applies to the controller it names; a name applies
+    to every controller (each must have a gain set of that name); unlisted controllers get
+    ``default``.
+    """
+    chosen: dict[str, str] = {}
+    for value in gains:
+        named = gain_file_controller(value)
+        if named is None:
+            for controller in controller_names:
+                chosen[controller] = value
+        elif named not in controller_names:
+            raise InputError("--gains", f"{value} is a gain file for {named!r}, which is not being run")
+        else:
+            chosen[named] = value
+    return {c: load_gain_set(c, chosen.get(c, "default")) for c in controller_names}
+
+
+def build_controller(gain_set: GainSet) -> Controller:
+    """Validate the gain table and build the controller it is for."""
+    cls = controllers.controller_class(gain_set.controller)
+    return cls.from_gains(gain_set.table, gain_set.source)
+
+
+@dataclass(frozen=True)
+class RunRequest:
+    """One closed-loop run to make: a case, a controller with its gains, a seed."""
+
+    case: Case
+    gain_set: GainSet
+    seed: int = 0
+
+    @property
+    def controller_name(self) -> str:
+        return self.gain_set.controller
+
+    def configuration(self, controller: Controller) -> dict[str, Any]:
+        """Everything that determines the run's numbers (hashed to decide reuse)."""
+        from rafnn_cli import __version__
+
+        return {
+            "rafnn": __version__,
+            "case": self.case.name,
+            "spec": dataclasses.asdict(self.case.spec),
+            "controller": self.controller_name,
+            "gains": controller.gains_table(),
+            "seed": self.seed,
+        }
+
+
+def execute(request: RunRequest, controller: Controller | None = None) -> Run:
+    """Run ``request`` in memory (no files)."""
+    controller = controller or build_controller(request.gain_set)
+    spec = request.case.spec
+    kernel = controller.kernel(len(spec.joint_names), spec.control_period, request.seed)
+    return run_closed_loop(spec, kernel, seed=request.seed)
+
+
+def log_path(out: Path, case: str, controller: str, *, partial: bool = False) -> Path:
+    """``out/<case>/<controller>.mcap`` (``.partial.mcap`` for a diverged run)."""
+    return out / case / f"{controller}{'.partial' if partial else ''}.mcap"
+
+
+def check_writable(out: Path) -> None:
+    """Fail early, as bad input, when ``out`` cannot hold files; creates nothing that stays."""
+    probe_dir = out
+    while not probe_dir.exists():
+        probe_dir = probe_dir.parent
+    if not probe_dir.is_dir():
+        raise InputError("--out", f"{out} is not a directory ({probe_dir} is a file)")
+    try:
+        with tempfile.TemporaryFile(dir=probe_dir):
+            pass
+    except OSError as error:
+        raise InputError("--out", f"{out} is not writable ({error.strerror})") from None
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """What became of a request: its log, whether it was reused, and the run if made now."""
+
+    request: RunRequest
+    path: Path
+    config_hash: str
+    reused: bool
+    run: Run | None
+    status: str
+    failure: str | None
+    failure_time: float | None
+    seconds: float
+
+
+def _metadata(request: RunRequest, controller: Controller, config_hash: str, run: Run) -> dict[str, Any]:
+    from rafnn_cli.provenance import git_commit, package_versions
+
+    return {
+        "case": request.case.name,
+        "case_source": request.case.source,
+        "controller": request.controller_name,
+        "gain_set": request.gain_set.name,
+        "gains": controller.gains_table(),
+        "seed": request.seed,
+        "config_hash": config_hash,
+        "versions": package_versions(),
+        "git_commit": git_commit(),
+        "status": run.status,
+        "failure": run.failure,
+        "failure_time": run.failure_time,
+    }
+
+
+def run_to_log(
+    request: RunRequest,
+    out: Path,
+    *,
+    reuse: bool = True,
+    on_done: Callable[[RunOutcome], None] | None = None,
+) -> RunOutcome:
+    """Make (or reuse) the log of ``request`` under ``out``."""
+    from rafnn_cli.provenance import config_hash as hash_of
+    from rafnn_cli.runlog import read_log_metadata, write_run_log
+
+    controller = build_controller(request.gain_set)
+    digest = hash_of(request.configuration(controller))
+    path = log_path(out, request.case.name, request.controller_name)
+    started = time.perf_counter()
+    if reuse and path.is_file():
+        try:
+            existing = read_log_metadata(path)
+        except InputError:
+            existing = {}
+        if existing.get("config_hash") == digest:
+            outcome = RunOutcome(request, path, digest, True, None, "completed", None, None, 0.0)
+            if on_done:
+                on_done(outcome)
+            return outcome
+    run = execute(request, controller)
+    partial = log_path(out, request.case.name, request.controller_name, partial=True)
+    target = path if run.completed else partial
+    write_run_log(target, run, _metadata(request, controller, digest, run))
+    stale = partial if run.completed else path
+    if stale.exists():
+        os.remove(stale)
+    outcome = RunOutcome(
+        request, target, digest, False, run, run.status, run.failure, run.failure_time, time.perf_counter() - started
+    )
+    if on_done:
+        on_done(outcome)
+    return outcome
+
+
+def requests_for(
+    cases: Sequence[Case], gain_sets: Mapping[str, GainSet], seed: int
+) -> list[RunRequest]:
+    """Every case × controller, in case order then controller order."""
+    return [RunRequest(case, gain_sets[name], seed) for case in cases for name in gain_sets]
