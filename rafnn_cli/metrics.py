@@ -1,0 +1,539 @@
+"""A run's frame → tracking, effort and smoothness metrics (pure functions on polars frames).
+
+Input: a polars DataFrame with one row per sample, sorted by ``time`` [s], with columns
+``error_position_j`` (q_d − q, rad) and ``effort_j`` (applied joint torque, N m) for the joints
+j = 1..n. Other columns are ignored, so a foreign robot log works as long as it has these.
+
+Every metric has a stable name ``[scope.]base[_joints]`` (see :data:`METRICS` and
+docs/metrics.md): the scope says over which samples it is computed (none: the whole run;
+``window.``: t ≥ window_start; ``before.`` / ``after.``: either side of the disturbance onset;
+``ratio.``: after / before), the suffix ``_joints`` gives the per-joint list (joint order 1..n)
+instead of the value of the joint vector (Euclidean norm per sample, ‖e(t)‖, ‖τ(t)‖).
+
+Aggregations are polars expressions; the spectrum (Welch) is scipy's.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+import polars as pl
+from scipy.signal import welch
+
+from rafnn_cli.errors import InputError
+
+TIME = "time"
+ERROR_PREFIX = "error_position_"
+EFFORT_PREFIX = "effort_"
+JOINTS_SUFFIX = "_joints"
+EDGE_TOLERANCE = 1e-9
+"""[s] window edges are compared to sample times with this slack (log times are integer ns)."""
+
+# ---------------------------------------------------------------------------------------------
+# Settings
+
+
+def _check_positive(name: str, value: float) -> None:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+        raise InputError(f"MetricsSettings.{name}", f"must be a finite number > 0, got {value!r}")
+
+
+def _check_finite(name: str, value: float) -> None:
+    if not (isinstance(value, int | float) and math.isfinite(value)):
+        raise InputError(f"MetricsSettings.{name}", f"must be a finite number, got {value!r}")
+
+
+@dataclass(frozen=True)
+class MetricsSettings:
+    """How the metrics are computed; every field is validated on construction.
+
+    window_start:          [s] the "steady" window is t ≥ window_start.
+    convergence_threshold: [rad] |e| (or ‖e‖) must stay below this to count as converged.
+    cutoff_frequency:      [Hz] torque power above this counts as high-frequency (chattering).
+    disturbance_onset:     [s] when an injected disturbance starts; None: no before/after metrics.
+    comparison_window:     [s] length L of the before window [onset − L, onset) and of the after
+                           window [onset, onset + L); None: L = onset − (first sample time), i.e.
+                           everything before the onset and as long after it.
+    welch_segment:         [s] Welch segment length (frequency resolution 1 / welch_segment).
+    """
+
+    window_start: float = 1.0
+    convergence_threshold: float = 0.01
+    cutoff_frequency: float = 20.0
+    disturbance_onset: float | None = None
+    comparison_window: float | None = None
+    welch_segment: float = 0.5
+
+    def __post_init__(self) -> None:
+        _check_finite("window_start", self.window_start)
+        _check_positive("convergence_threshold", self.convergence_threshold)
+        _check_positive("cutoff_frequency", self.cutoff_frequency)
+        _check_positive("welch_segment", self.welch_segment)
+        if self.disturbance_onset is not None:
+            _check_finite("disturbance_onset", self.disturbance_onset)
+        if self.comparison_window is not None:
+            _check_positive("comparison_window", self.comparison_window)
+
+
+# ---------------------------------------------------------------------------------------------
+# The registry
+
+
+@dataclass(frozen=True)
+class MetricSpec:
+    """What one named metric is: unit, window, formula and which direction is better."""
+
+    name: str
+    base: str
+    scope: str
+    per_joint: bool
+    unit: str
+    window: str
+    formula: str
+    lower_is_better: bool = True
+
+
+@dataclass(frozen=True)
+class _Base:
+    family: str  # "tracking" or "torque"
+    unit: str
+    formula: str
+
+
+_BASES: dict[str, _Base] = {
+    "rms_error": _Base("tracking", "rad", "sqrt(mean(e²)) over the samples"),
+    "max_error": _Base("tracking", "rad", "max |e|"),
+    "iae": _Base("tracking", "rad s", "∫ |e| dt (trapezoid)"),
+    "itae": _Base("tracking", "rad s²", "∫ (t − t_start) |e| dt (trapezoid; t_start = the window's first sample)"),
+    "convergence_time": _Base(
+        "tracking",
+        "s",
+        "T − t_start, T the first time after which |e| < threshold to the window's end (linear "
+        "interpolation between the last sample with |e| ≥ threshold and the next); 0 if |e| is "
+        "always below; NaN if |e| ≥ threshold at the last sample (never converges)",
+    ),
+    "rms_torque": _Base("torque", "N m", "sqrt(mean(τ²))"),
+    "peak_torque": _Base("torque", "N m", "max |τ|"),
+    "torque_total_variation": _Base("torque", "N m/s", "Σ |τ_{k+1} − τ_k| / (t_last − t_first)"),
+    "rms_torque_rate": _Base("torque", "N m/s", "sqrt(mean(((τ_{k+1} − τ_k) / (t_{k+1} − t_k))²))"),
+    "torque_high_frequency_fraction": _Base(
+        "torque",
+        "1",
+        "Σ_{f > cutoff} P(f) / Σ_f P(f), P the Welch PSD (Hann window, segments of welch_segment, "
+        "50 % overlap, no per-segment detrend) of the mean-removed τ at fs = 1 / median(Δt); 0 for "
+        "a constant τ",
+    ),
+}
+
+TRACKING_BASES: tuple[str, ...] = tuple(name for name, base in _BASES.items() if base.family == "tracking")
+TORQUE_BASES: tuple[str, ...] = tuple(name for name, base in _BASES.items() if base.family == "torque")
+
+_VECTOR_TEXT = {
+    "tracking": "; the vector value uses ‖e(t)‖ = sqrt(Σ_j e_j(t)²) for |e|",
+    "torque": "; the vector value uses ‖τ(t)‖ (and ‖Δτ‖, Σ_j of the powers for the spectrum)",
+}
+
+SCOPE_RUN = ""
+SCOPE_WINDOW = "window"
+SCOPE_BEFORE = "before"
+SCOPE_AFTER = "after"
+SCOPE_RATIO = "ratio"
+
+_SCOPES: dict[str, tuple[str, tuple[str, ...]]] = {
+    SCOPE_RUN: ("whole run", tuple(_BASES)),
+    SCOPE_WINDOW: ("t ≥ window_start", tuple(_BASES)),
+    SCOPE_BEFORE: ("onset − L ≤ t < onset", TRACKING_BASES),
+    SCOPE_AFTER: ("onset ≤ t < onset + L", TRACKING_BASES),
+    SCOPE_RATIO: ("after / before", TRACKING_BASES),
+}
+DISTURBANCE_SCOPES = (SCOPE_BEFORE, SCOPE_AFTER, SCOPE_RATIO)
+
+
+def _metric_name(scope: str, base: str, per_joint: bool) -> str:
+    return f"{scope + '.' if scope else ''}{base}{JOINTS_SUFFIX if per_joint else ''}"
+
+
+def _build_registry() -> dict[str, MetricSpec]:
+    registry: dict[str, MetricSpec] = {}
+    for scope, (window, bases) in _SCOPES.items():
+        for base in bases:
+            info = _BASES[base]
+            for per_joint in (False, True):
+                name = _metric_name(scope, base, per_joint)
+                if scope == SCOPE_RATIO:
+                    unit = "1"
+                    formula = (
+                        f"after.{base} / before.{base} (1 if both are 0, inf if only before is 0)"
+                    )
+                else:
+                    unit = info.unit
+                    formula = info.formula
+                if not per_joint:
+                    formula += _VECTOR_TEXT[info.family]
+                registry[name] = MetricSpec(name, base, scope, per_joint, unit, window, formula)
+    return registry
+
+
+METRICS: Mapping[str, MetricSpec] = _build_registry()
+"""Every metric name → its :class:`MetricSpec`. The names are stable (baselines store them)."""
+
+HEADLINE_METRICS: tuple[str, ...] = (
+    "window.rms_error",
+    "window.max_error",
+    "convergence_time",
+    "window.rms_torque",
+    "window.peak_torque",
+    "window.torque_total_variation",
+    "window.torque_high_frequency_fraction",
+)
+"""The numbers a table shows; ``ratio.rms_error`` is added when there is a disturbance onset."""
+HEADLINE_DISTURBANCE_METRIC = "ratio.rms_error"
+
+
+def metric_spec(name: str) -> MetricSpec:
+    """The spec of ``name``; an unknown name is an :class:`InputError`."""
+    spec = METRICS.get(name)
+    if spec is None:
+        raise InputError(
+            "metric",
+            f"unknown metric {name!r} (names are [scope.]base[_joints] with scope in "
+            f"window/before/after/ratio and base in {', '.join(_BASES)}; see docs/metrics.md)",
+        )
+    return spec
+
+
+def headline_names(settings: MetricsSettings) -> tuple[str, ...]:
+    """The headline metric names for these settings (the ratio only with an onset)."""
+    if settings.disturbance_onset is None:
+        return HEADLINE_METRICS
+    return (*HEADLINE_METRICS, HEADLINE_DISTURBANCE_METRIC)
+
+
+# ---------------------------------------------------------------------------------------------
+# Results
+
+
+@dataclass(frozen=True)
+class MetricValue:
+    """One base metric over one scope: the joint vector's value and the per-joint values."""
+
+    vector: float
+    joints: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class RunMetrics:
+    """Metrics of one run: ``values[scope][base]`` (scope "" is the whole run)."""
+
+    joint_count: int
+    settings: MetricsSettings
+    values: Mapping[str, Mapping[str, MetricValue]] = field(default_factory=dict)
+
+    def get(self, name: str) -> float | list[float]:
+        """The value of the metric ``name`` (a list in joint order for ``*_joints``)."""
+        spec = metric_spec(name)
+        value = self.values.get(spec.scope, {}).get(spec.base)
+        if value is None:
+            raise InputError("metric", f"{name!r} was not computed for this run")
+        return list(value.joints) if spec.per_joint else value.vector
+
+    def as_dict(self) -> dict[str, float | list[float]]:
+        """The flat view: every computed metric by its stable name."""
+        flat: dict[str, float | list[float]] = {}
+        for spec in METRICS.values():  # registry order: stable output
+            value = self.values.get(spec.scope, {}).get(spec.base)
+            if value is not None:
+                flat[spec.name] = list(value.joints) if spec.per_joint else value.vector
+        return flat
+
+
+# ---------------------------------------------------------------------------------------------
+# Frame checks and windows
+
+
+def joint_count(frame: pl.DataFrame, need_effort: bool = True) -> int:
+    """Number of joints n in ``frame`` (columns error_position_1..n); checks the needed columns."""
+    if TIME not in frame.columns:
+        raise InputError("frame", f"no {TIME!r} column")
+    indices = sorted(
+        int(name.removeprefix(ERROR_PREFIX))
+        for name in frame.columns
+        if name.startswith(ERROR_PREFIX) and name.removeprefix(ERROR_PREFIX).isdigit()
+    )
+    if not indices:
+        raise InputError("frame", f"no {ERROR_PREFIX}j columns")
+    if indices != list(range(1, len(indices) + 1)):
+        raise InputError("frame", f"{ERROR_PREFIX}j columns must be numbered 1..n, found {indices}")
+    count = len(indices)
+    needed = [TIME, *(f"{ERROR_PREFIX}{j}" for j in range(1, count + 1))]
+    if need_effort:
+        needed += [f"{EFFORT_PREFIX}{j}" for j in range(1, count + 1)]
+    missing = [name for name in needed if name not in frame.columns]
+    if missing:
+        raise InputError("frame", f"missing column(s) {', '.join(missing)}")
+    if frame.height < 2:
+        raise InputError("frame", f"needs at least 2 samples, has {frame.height}")
+    nulls = frame.select(pl.col(needed).null_count()).row(0)
+    with_nulls = [name for name, null_count in zip(needed, nulls, strict=True) if null_count]
+    if with_nulls:
+        raise InputError("frame", f"null values in {', '.join(with_nulls)}")
+    return count
+
+
+def _sample_times(frame: pl.DataFrame) -> np.ndarray:
+    times = frame.get_column(TIME).cast(pl.Float64).to_numpy()
+    if not np.all(np.diff(times) > 0):
+        raise InputError("frame", "time must be strictly increasing")
+    return times
+
+
+def _slice(frame: pl.DataFrame, times: np.ndarray, start: float, stop: float | None, label: str) -> pl.DataFrame:
+    """Rows with start ≤ time < stop (stop None: to the end); at least 2 samples."""
+    first = int(np.searchsorted(times, start - EDGE_TOLERANCE, side="left"))
+    last = len(times) if stop is None else int(np.searchsorted(times, stop - EDGE_TOLERANCE, side="left"))
+    if last - first < 2:
+        raise InputError(
+            f"metrics: {label}",
+            f"window [{start:g}, {'end' if stop is None else f'{stop:g}'}) holds {max(last - first, 0)} "
+            f"sample(s) of a run spanning [{times[0]:g}, {times[-1]:g}] s; it needs at least 2",
+        )
+    return frame.slice(first, last - first)
+
+
+def _disturbance_windows(
+    frame: pl.DataFrame, times: np.ndarray, settings: MetricsSettings
+) -> tuple[pl.DataFrame, pl.DataFrame]:
+    onset = settings.disturbance_onset
+    if onset is None:
+        raise InputError(
+            "metric", "before./after./ratio. metrics need a disturbance onset (MetricsSettings.disturbance_onset)"
+        )
+    length = settings.comparison_window if settings.comparison_window is not None else onset - times[0]
+    if length <= 0:
+        raise InputError("metrics: disturbance_onset", f"onset {onset:g} s is not after the run's start {times[0]:g} s")
+    if onset - length < times[0] - EDGE_TOLERANCE:
+        raise InputError(
+            "metrics: comparison_window",
+            f"before window [{onset - length:g}, {onset:g}) starts before the run ({times[0]:g} s)",
+        )
+    period = float(np.median(np.diff(times)))
+    if onset + length - period > times[-1] + EDGE_TOLERANCE:
+        raise InputError(
+            "metrics: comparison_window",
+            f"after window [{onset:g}, {onset + length:g}) ends after the run ({times[-1]:g} s)",
+        )
+    before = _slice(frame, times, onset - length, onset, "before window")
+    after = _slice(frame, times, onset, onset + length, "after window")
+    return before, after
+
+
+# ---------------------------------------------------------------------------------------------
+# Aggregations over one scope
+
+
+def _trapezoid(values: pl.Expr) -> pl.Expr:
+    return (0.5 * (values + values.shift(1)) * pl.col(TIME).diff()).sum()
+
+
+def _tracking_exprs(signals: dict[str, pl.Expr], bases: set[str], threshold: float) -> list[pl.Expr]:
+    """``signals``: key → |e| expression. Output columns are named ``base|key[|part]``."""
+    time = pl.col(TIME)
+    since_start = time - time.first()
+    exprs: list[pl.Expr] = []
+    for key, magnitude in signals.items():
+        if "rms_error" in bases:
+            exprs.append(magnitude.pow(2).mean().sqrt().alias(f"rms_error|{key}"))
+        if "max_error" in bases:
+            exprs.append(magnitude.max().alias(f"max_error|{key}"))
+        if "iae" in bases:
+            exprs.append(_trapezoid(magnitude).alias(f"iae|{key}"))
+        if "itae" in bases:
+            exprs.append(_trapezoid(since_start * magnitude).alias(f"itae|{key}"))
+        if "convergence_time" in bases:
+            above = magnitude >= threshold
+            crossing = time + (magnitude - threshold) / (magnitude - magnitude.shift(-1)) * (time.shift(-1) - time)
+            exprs.append(pl.int_range(pl.len()).filter(above).max().alias(f"convergence_time|{key}|last_above"))
+            exprs.append((crossing.filter(above).last() - time.first()).alias(f"convergence_time|{key}|crossing"))
+    return exprs
+
+
+def _torque_exprs(torques: list[pl.Expr], bases: set[str]) -> list[pl.Expr]:
+    time = pl.col(TIME)
+    duration = time.last() - time.first()
+    exprs: list[pl.Expr] = []
+    norm = pl.sum_horizontal([torque.pow(2) for torque in torques]).sqrt()
+    keyed = {"vector": norm, **{str(j): torque.abs() for j, torque in enumerate(torques, start=1)}}
+    for key, magnitude in keyed.items():
+        if "rms_torque" in bases:
+            exprs.append(magnitude.pow(2).mean().sqrt().alias(f"rms_torque|{key}"))
+        if "peak_torque" in bases:
+            exprs.append(magnitude.max().alias(f"peak_torque|{key}"))
+    if "torque_total_variation" in bases:
+        steps = [torque.diff().fill_null(0.0) for torque in torques]
+        exprs.append(
+            (pl.sum_horizontal([step.pow(2) for step in steps]).sqrt().sum() / duration).alias(
+                "torque_total_variation|vector"
+            )
+        )
+        exprs += [
+            (step.abs().sum() / duration).alias(f"torque_total_variation|{j}") for j, step in enumerate(steps, start=1)
+        ]
+    if "rms_torque_rate" in bases:
+        # mean square rate per joint; the vector's RMS rate is sqrt of their sum (same samples)
+        exprs += [
+            (torque.diff() / time.diff()).pow(2).mean().alias(f"rms_torque_rate|{j}|mean_square")
+            for j, torque in enumerate(torques, start=1)
+        ]
+    return exprs
+
+
+def _fraction(high: float, total: float) -> float:
+    return high / total if total > 0 else 0.0
+
+
+def _high_frequency_fraction(part: pl.DataFrame, count: int, settings: MetricsSettings) -> MetricValue:
+    """Welch PSD of each mean-removed joint torque; fraction of the summed bins above the cut-off."""
+    times = part.get_column(TIME).to_numpy()
+    rate = 1.0 / float(np.median(np.diff(times)))
+    if settings.cutoff_frequency >= rate / 2:
+        raise InputError(
+            "metrics: cutoff_frequency",
+            f"{settings.cutoff_frequency:g} Hz is not below the Nyquist frequency {rate / 2:g} Hz of the log",
+        )
+    torques = part.select(pl.col(f"{EFFORT_PREFIX}{j}").cast(pl.Float64) for j in range(1, count + 1)).to_numpy()
+    segment = max(8, min(len(torques), round(settings.welch_segment * rate)))
+    frequencies, density = welch(
+        torques - torques.mean(axis=0), fs=rate, window="hann", nperseg=segment, detrend=False, axis=0
+    )
+    high = density[frequencies > settings.cutoff_frequency].sum(axis=0)
+    total = density.sum(axis=0)
+    return MetricValue(
+        _fraction(float(high.sum()), float(total.sum())),
+        tuple(_fraction(float(h), float(p)) for h, p in zip(high, total, strict=True)),
+    )
+
+
+def _convergence(row: dict[str, float | int | None], key: str) -> float:
+    if row[f"convergence_time|{key}|last_above"] is None:
+        return 0.0
+    crossing = row[f"convergence_time|{key}|crossing"]
+    return math.nan if crossing is None else float(crossing)
+
+
+def _scope_values(
+    part: pl.DataFrame, count: int, bases: set[str], settings: MetricsSettings
+) -> dict[str, MetricValue]:
+    """Compute ``bases`` over the rows of ``part`` (one scope)."""
+    joints = [str(j) for j in range(1, count + 1)]
+    errors = [pl.col(f"{ERROR_PREFIX}{j}") for j in joints]
+    torques = [pl.col(f"{EFFORT_PREFIX}{j}") for j in joints]
+    signals = {"vector": pl.sum_horizontal([error.pow(2) for error in errors]).sqrt()}
+    signals.update({j: error.abs() for j, error in zip(joints, errors, strict=True)})
+    exprs = _tracking_exprs(signals, bases, settings.convergence_threshold) + _torque_exprs(torques, bases)
+    row = part.select(exprs).row(0, named=True) if exprs else {}
+
+    def number(value: float | int | None) -> float:
+        return math.nan if value is None else float(value)
+
+    values: dict[str, MetricValue] = {}
+    for base in bases:
+        if base == "convergence_time":
+            values[base] = MetricValue(_convergence(row, "vector"), tuple(_convergence(row, j) for j in joints))
+        elif base == "rms_torque_rate":
+            squares = [number(row[f"{base}|{j}|mean_square"]) for j in joints]
+            values[base] = MetricValue(math.sqrt(sum(squares)), tuple(math.sqrt(square) for square in squares))
+        elif base == "torque_high_frequency_fraction":
+            values[base] = _high_frequency_fraction(part, count, settings)
+        else:
+            values[base] = MetricValue(number(row[f"{base}|vector"]), tuple(number(row[f"{base}|{j}"]) for j in joints))
+    return values
+
+
+def _ratio(after: float, before: float) -> float:
+    if math.isnan(after) or math.isnan(before):
+        return math.nan
+    if before == 0:
+        return 1.0 if after == 0 else math.inf
+    return after / before
+
+
+def _ratio_value(after: MetricValue, before: MetricValue) -> MetricValue:
+    return MetricValue(
+        _ratio(after.vector, before.vector),
+        tuple(_ratio(a, b) for a, b in zip(after.joints, before.joints, strict=True)),
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Public API
+
+
+def compute_metrics(
+    frame: pl.DataFrame, settings: MetricsSettings | None = None, names: Iterable[str] | None = None
+) -> RunMetrics:
+    """Metrics of the run in ``frame``.
+
+    ``names`` None: every metric that applies (before/after/ratio only with an onset);
+    otherwise the named metrics (and their vector/per-joint twins) only. Unknown names,
+    before/after/ratio names without an onset, and frames or windows that cannot hold the
+    metric raise :class:`InputError`.
+    """
+    settings = settings if settings is not None else MetricsSettings()
+    if names is None:
+        scopes = [SCOPE_RUN, SCOPE_WINDOW]
+        if settings.disturbance_onset is not None:
+            scopes += DISTURBANCE_SCOPES
+        wanted = {scope: set(_SCOPES[scope][1]) for scope in scopes}
+    else:
+        wanted = {}
+        for name in names:
+            spec = metric_spec(name)
+            wanted.setdefault(spec.scope, set()).add(spec.base)
+    if SCOPE_RATIO in wanted:
+        for scope in (SCOPE_BEFORE, SCOPE_AFTER):
+            wanted.setdefault(scope, set()).update(wanted[SCOPE_RATIO])
+    need_effort = any(base in TORQUE_BASES for bases in wanted.values() for base in bases)
+    count = joint_count(frame, need_effort=need_effort)
+    times = _sample_times(frame)
+
+    parts: dict[str, pl.DataFrame] = {}
+    if SCOPE_RUN in wanted:
+        parts[SCOPE_RUN] = frame
+    if SCOPE_WINDOW in wanted:
+        parts[SCOPE_WINDOW] = _slice(frame, times, settings.window_start, None, "window_start")
+    if SCOPE_BEFORE in wanted or SCOPE_AFTER in wanted:
+        parts[SCOPE_BEFORE], parts[SCOPE_AFTER] = _disturbance_windows(frame, times, settings)
+
+    values: dict[str, dict[str, MetricValue]] = {
+        scope: _scope_values(parts[scope], count, wanted[scope], settings) for scope in wanted if scope != SCOPE_RATIO
+    }
+    if SCOPE_RATIO in wanted:
+        values[SCOPE_RATIO] = {
+            base: _ratio_value(values[SCOPE_AFTER][base], values[SCOPE_BEFORE][base]) for base in wanted[SCOPE_RATIO]
+        }
+    return RunMetrics(count, settings, values)
+
+
+def headline(frame: pl.DataFrame, settings: MetricsSettings | None = None) -> dict[str, float]:
+    """The few numbers a table shows, by metric name (see :data:`HEADLINE_METRICS`)."""
+    settings = settings if settings is not None else MetricsSettings()
+    names = headline_names(settings)
+    result = compute_metrics(frame, settings, names)
+    return {name: _scalar(result.get(name)) for name in names}
+
+
+def metric_value(frame: pl.DataFrame, name: str, settings: MetricsSettings | None = None) -> float:
+    """One scalar metric of the run (e.g. for a tuning objective); ``*_joints`` names are refused."""
+    spec = metric_spec(name)
+    if spec.per_joint:
+        raise InputError("metric", f"{name!r} is a per-joint list; metric_value returns one number")
+    return _scalar(compute_metrics(frame, settings, [name]).get(name))
+
+
+def _scalar(value: float | list[float]) -> float:
+    if isinstance(value, list):
+        raise TypeError("a per-joint metric where a scalar was expected")
+    return value
