@@ -165,9 +165,7 @@ def _build_registry() -> dict[str, MetricSpec]:
                 name = _metric_name(scope, base, per_joint)
                 if scope == SCOPE_RATIO:
                     unit = "1"
-                    formula = (
-                        f"after.{base} / before.{base} (1 if both are 0, inf if only before is 0)"
-                    )
+                    formula = f"after.{base} / before.{base} (1 if both are 0, inf if only before is 0)"
                 else:
                     unit = info.unit
                     formula = info.formula
@@ -423,9 +421,7 @@ def _convergence(row: dict[str, float | int | None], key: str) -> float:
     return math.nan if crossing is None else float(crossing)
 
 
-def _scope_values(
-    part: pl.DataFrame, count: int, bases: set[str], settings: MetricsSettings
-) -> dict[str, MetricValue]:
+def _scope_values(part: pl.DataFrame, count: int, bases: set[str], settings: MetricsSettings) -> dict[str, MetricValue]:
     """Compute ``bases`` over the rows of ``part`` (one scope)."""
     joints = [str(j) for j in range(1, count + 1)]
     errors = [pl.col(f"{ERROR_PREFIX}{j}") for j in joints]
