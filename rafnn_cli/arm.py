@@ -199,9 +199,7 @@ def coriolis_vector(q: np.ndarray, qd: np.ndarray, p: np.ndarray, out: np.ndarra
 @njit(cache=True, error_model="numpy")
 def gravity_vector(q: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
     """G(q) [N m] as printed (angles from the downward vertical, hence +sin)."""
-    out[0], out[1], out[2] = _gravity_entries(
-        math.sin(q[0]), math.sin(q[0] + q[1]), math.sin(q[0] + q[1] + q[2]), p
-    )
+    out[0], out[1], out[2] = _gravity_entries(math.sin(q[0]), math.sin(q[0] + q[1]), math.sin(q[0] + q[1] + q[2]), p)
 
 
 @njit(cache=True, error_model="numpy")

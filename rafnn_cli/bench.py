@@ -96,7 +96,8 @@ def _log_timings(runs: dict[str, Any], repeat: int) -> dict[str, dict[str, float
     with tempfile.TemporaryDirectory() as folder:
         for name, run in runs.items():
             path = Path(folder) / f"{name}.mcap"
-            write_ms = _median_ms(lambda p=path, r=run: write_run_log(p, r, {"case": "bench", "controller": name}), repeat)
+            metadata = {"case": "bench", "controller": name}
+            write_ms = _median_ms(lambda p=path, r=run, m=metadata: write_run_log(p, r, m), repeat)
             read_ms = _median_ms(lambda p=path: read_run_log(p), repeat)
             timings[name] = {"write_ms": round(write_ms, 2), "read_ms": round(read_ms, 2), "bytes": path.stat().st_size}
     return timings

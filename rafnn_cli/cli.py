@@ -12,7 +12,7 @@ import functools
 import json
 import sys
 from collections.abc import Callable
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
@@ -31,7 +31,7 @@ app = typer.Typer(
 F = TypeVar("F", bound=Callable[..., Any])
 
 
-class TextOrJson(str, Enum):
+class TextOrJson(StrEnum):
     text = "text"
     json = "json"
 
@@ -67,9 +67,7 @@ def print_json(value: Any) -> None:
 
 
 CaseOption = Annotated[str, typer.Option("--case", help="Case name (pipelines/<name>.toml) or a case file.")]
-ControllerOption = Annotated[
-    str, typer.Option("--controller", help="rafnn, nn, pid, all, or a comma-separated list.")
-]
+ControllerOption = Annotated[str, typer.Option("--controller", help="rafnn, nn, pid, all, or a comma-separated list.")]
 GainsOption = Annotated[
     list[str] | None,
     typer.Option(
@@ -182,17 +180,13 @@ def bench(
     """Time the compiled closed loop: ms per run (warm median), steps/s, cold-start cost."""
     from rafnn_cli.bench import benchmark
 
-    result = benchmark(
-        controller, repeat=repeat, duration=duration, rate=rate, cold=cold, progress=progress
-    )
+    result = benchmark(controller, repeat=repeat, duration=duration, rate=rate, cold=cold, progress=progress)
     if output_format is TextOrJson.json:
         print_json(result)
         return
     typer.echo(f"closed loop, {duration:g} s at {rate:g} Hz ({result['steps']} steps), median of {repeat} warm runs")
     for name, row in result["controllers"].items():
-        typer.echo(
-            f"  {name:<6} {row['ms_per_run']:8.2f} ms/run  {row['steps_per_second']:12,.0f} steps/s"
-        )
+        typer.echo(f"  {name:<6} {row['ms_per_run']:8.2f} ms/run  {row['steps_per_second']:12,.0f} steps/s")
     for name, row in result.get("logs", {}).items():
         typer.echo(f"  log {name:<6} write {row['write_ms']:7.1f} ms  read {row['read_ms']:7.1f} ms")
     if "cold_start" in result:

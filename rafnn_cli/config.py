@@ -216,7 +216,9 @@ def parse_case(document: Mapping[str, Any], source: str, default_name: str = "ca
     duration = head.number("duration", 10.0, positive=True)
     control_rate = head.number("control_rate", 1000.0, positive=True)
     substeps = head.integer("plant_substeps", 1, minimum=1, maximum=1000)
-    torque_limit = head.vector("torque_limit", N_JOINTS, math.inf, positive=True)
+    torque_limit = (
+        head.vector("torque_limit", N_JOINTS, positive=True) if head.has("torque_limit") else (math.inf,) * N_JOINTS
+    )
     max_error = head.optional_number("max_position_error", positive=True)
     max_torque = head.optional_number("max_desired_torque", positive=True)
     head.finish()

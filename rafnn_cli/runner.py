@@ -189,8 +189,6 @@ def run_to_log(
     return outcome
 
 
-def requests_for(
-    cases: Sequence[Case], gain_sets: Mapping[str, GainSet], seed: int
-) -> list[RunRequest]:
+def requests_for(cases: Sequence[Case], gain_sets: Mapping[str, GainSet], seed: int) -> list[RunRequest]:
     """Every case × controller, in case order then controller order."""
     return [RunRequest(case, gain_sets[name], seed) for case in cases for name in gain_sets]

@@ -22,6 +22,7 @@ This module is pure numerics: arrays and dataclasses in, a :class:`Run` out.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -105,7 +106,7 @@ class SimulationSpec:
 
     @property
     def n_steps(self) -> int:
-        return int(round(self.duration * self.control_rate))
+        return round(self.duration * self.control_rate)
 
     @property
     def control_period(self) -> float:
@@ -164,8 +165,9 @@ _LOOP_SIGNATURE = types.UniTuple(types.int64, 2)(
     types.int64[::1],  # controller layout
     _V,  # controller state (mutated)
     _V,  # plant parameters
-    _V,  # initial position
-    _V,  # initial velocity
+    _V,  # joint position, in: initial, out: final (mutated)
+    _V,  # joint velocity, in: initial, out: final (mutated)
+    types.int64,  # index of the first sample (t = index * period)
     _M,  # reference position (steps, n)
     _M,  # reference velocity
     _M,  # reference acceleration
@@ -253,8 +255,9 @@ def closed_loop(
     layout,
     state,
     plant,
-    initial_position,
-    initial_velocity,
+    q,
+    qd,
+    start_index,
     ref_position,
     ref_velocity,
     ref_acceleration,
@@ -274,10 +277,11 @@ def closed_loop(
     out_disturbance,
     out_adaptation,
 ):  # pragma: no cover - compiled; exercised through run_closed_loop
-    """The whole run; returns (status, samples recorded). See the module docstring."""
+    """Run ``len(ref_position)`` periods from (q, qd) at sample ``start_index``; (q, qd) end as the final state.
+
+    Returns (status, samples recorded). See the module docstring.
+    """
     n_steps, n = ref_position.shape
-    q = initial_position.copy()
-    qd = initial_velocity.copy()
     q_meas = np.empty(n)
     qd_meas = np.empty(n)
     desired = np.empty(n)
@@ -286,7 +290,7 @@ def closed_loop(
     adaptation = np.empty(out_adaptation.shape[1])
     work = np.empty((13, n))
     for k in range(n_steps):
-        t = k * period
+        t = (start_index + k) * period
         for j in range(n):
             out_position[k, j] = q[j]
             out_velocity[k, j] = qd[j]
@@ -358,56 +362,102 @@ def measurement_noise(sensor: SensorModel, n_steps: int, n_joints: int, seed: in
     return noise
 
 
+class _LoopBuffers:
+    """The arrays of one run: inputs drawn from the spec and seed, outputs filled by the kernel."""
+
+    def __init__(self, spec: SimulationSpec, controller: ControllerKernel, seed: int) -> None:
+        n_joints = len(spec.joint_names)
+        n_steps = spec.n_steps
+        self.spec = spec
+        self.controller = controller
+        self.time = np.arange(n_steps) * spec.control_period  # the kernel's own t = k * period
+        self.reference = [np.ascontiguousarray(a) for a in spec.reference.sample(self.time)]
+        self.outputs = [np.zeros((n_steps, n_joints)) for _ in range(6)]
+        self.adaptation = np.zeros((n_steps, len(controller.adaptation_names)))
+        self.state = controller.initial_state.copy()
+        self.q = np.asarray(spec.initial_position, dtype=np.float64).copy()
+        self.qd = np.asarray(spec.initial_velocity, dtype=np.float64).copy()
+        self.plant = arm.plant_vector(spec.arm)
+        self.table = disturbance_table(spec.disturbances, n_joints)
+        self.noise = measurement_noise(spec.sensor, n_steps, n_joints, seed)
+        self.recorded = 0
+        self.status = STATUS_COMPLETED
+
+    def advance(self, stop: int) -> None:
+        """Run the kernel from the last recorded sample up to sample ``stop`` (exclusive)."""
+        begin = self.recorded
+        if self.status != STATUS_COMPLETED or begin >= stop:
+            return
+        window = slice(begin, stop)
+        spec = self.spec
+        status, recorded = closed_loop(
+            self.controller.step,
+            self.controller.gains,
+            self.controller.layout,
+            self.state,
+            self.plant,
+            self.q,
+            self.qd,
+            begin,
+            *(a[window] for a in self.reference),
+            self.table,
+            self.noise[window],
+            float(spec.sensor.encoder_resolution),
+            np.asarray(spec.torque_limit, dtype=np.float64),
+            float(spec.control_period),
+            int(spec.plant_substeps),
+            float(spec.max_position_error),
+            float(spec.max_desired_torque),
+            *(a[window] for a in self.outputs),
+            self.adaptation[window],
+        )
+        self.recorded = begin + recorded
+        self.status = status
+
+    def result(self) -> Run:
+        keep = slice(0, self.recorded)
+        position, velocity, desired, commanded, applied, disturbance = (a[keep] for a in self.outputs)
+        failed = self.status != STATUS_COMPLETED
+        return Run(
+            time=self.time[keep],
+            position=position,
+            velocity=velocity,
+            ref_position=self.reference[0][keep],
+            ref_velocity=self.reference[1][keep],
+            ref_acceleration=self.reference[2][keep],
+            desired=desired,
+            commanded=commanded,
+            applied=applied,
+            disturbance=disturbance,
+            adaptation=self.adaptation[keep],
+            adaptation_names=self.controller.adaptation_names,
+            joint_names=self.spec.joint_names,
+            status="diverged" if failed else "completed",
+            failure=STATUS_TEXT[self.status] if failed else None,
+            failure_time=float(self.time[self.recorded - 1]) if failed else None,
+        )
+
+
 def run_closed_loop(spec: SimulationSpec, controller: ControllerKernel, seed: int = 0) -> Run:
     """Simulate ``spec`` under ``controller``; deterministic for a given ``seed``."""
-    n_joints = len(spec.joint_names)
-    n_steps = spec.n_steps
-    time = np.arange(n_steps) * spec.control_period
-    ref_position, ref_velocity, ref_acceleration = (
-        np.ascontiguousarray(a) for a in spec.reference.sample(time)
-    )
-    outputs = [np.zeros((n_steps, n_joints)) for _ in range(6)]
-    adaptation = np.zeros((n_steps, len(controller.adaptation_names)))
-    status, recorded = closed_loop(
-        controller.step,
-        controller.gains,
-        controller.layout,
-        controller.initial_state.copy(),
-        arm.plant_vector(spec.arm),
-        np.asarray(spec.initial_position, dtype=np.float64),
-        np.asarray(spec.initial_velocity, dtype=np.float64),
-        ref_position,
-        ref_velocity,
-        ref_acceleration,
-        disturbance_table(spec.disturbances, n_joints),
-        measurement_noise(spec.sensor, n_steps, n_joints, seed),
-        float(spec.sensor.encoder_resolution),
-        np.asarray(spec.torque_limit, dtype=np.float64),
-        float(spec.control_period),
-        int(spec.plant_substeps),
-        float(spec.max_position_error),
-        float(spec.max_desired_torque),
-        *outputs,
-        adaptation,
-    )
-    keep = slice(0, recorded)
-    position, velocity, desired, commanded, applied, disturbance = (a[keep] for a in outputs)
-    failed = status != STATUS_COMPLETED
-    return Run(
-        time=time[keep],
-        position=position,
-        velocity=velocity,
-        ref_position=ref_position[keep],
-        ref_velocity=ref_velocity[keep],
-        ref_acceleration=ref_acceleration[keep],
-        desired=desired,
-        commanded=commanded,
-        applied=applied,
-        disturbance=disturbance,
-        adaptation=adaptation[keep],
-        adaptation_names=controller.adaptation_names,
-        joint_names=spec.joint_names,
-        status="diverged" if failed else "completed",
-        failure=STATUS_TEXT[status] if failed else None,
-        failure_time=float(time[recorded - 1]) if failed else None,
-    )
+    buffers = _LoopBuffers(spec, controller, seed)
+    buffers.advance(spec.n_steps)
+    return buffers.result()
+
+
+def run_in_segments(
+    spec: SimulationSpec, controller: ControllerKernel, seed: int = 0, segment: float = 1.0
+) -> Iterator[Run]:
+    """The same run as :func:`run_closed_loop`, yielded after every ``segment`` seconds.
+
+    Each yielded :class:`Run` holds everything so far (its arrays are views, valid until the
+    next segment). The last one is the complete run; stop iterating to abandon the rest (e.g.
+    a pruned tuning trial). The numbers equal :func:`run_closed_loop`'s exactly.
+    """
+    buffers = _LoopBuffers(spec, controller, seed)
+    per_segment = max(1, round(segment * spec.control_rate))
+    for stop in range(per_segment, spec.n_steps + per_segment, per_segment):
+        buffers.advance(min(stop, spec.n_steps))
+        yield buffers.result()
+        if buffers.status != STATUS_COMPLETED:
+            return
