@@ -1,0 +1,607 @@
+"""RAFNN: the paper's robust adaptive fuzzy-neural-network backstepping controller (section 3.1).
+
+Backstepping errors (9)-(12)::
+
+    z1 = q_d - q,   alpha1 = qd_d + lambda1 z1,   z2 = alpha1 - qd
+    alpha1_dot = qdd_d + lambda1 (qd_d - qd)
+
+Four-layer FNN (24)-(27) with p inputs s and N membership functions per input. Rule k uses
+the k-th membership function of every input, so there are N rules, and the rule-layer weights
+omega of (25) are 1::
+
+    mu_ik   = exp(-(s_i - m_ik)^2 / b_ik^2)                      (24)
+    delta_k = prod_i mu_ik = exp(-sum_i (s_i - m_ik)^2 / b_ik^2)   (25), one exp per rule
+    y_hat   = W^T delta,   W in R^{N x n}                          (26)-(27), (33)
+
+Control law (37) without the unknown analysis terms in D~, sliding term (47), adaptive term
+(48) and the dead-zone compensator (34)::
+
+    tau_d = y_hat + lambda2 z2 + z1 + tau_smc + tau_alpha
+    tau_smc   = z2 (beta^T Omega0)^2 / (|z2| beta^T Omega0 + S),  Omega0 = [1, |m|, |b|, |W|]
+    tau_alpha = z2 alpha / (|z2| + zeta),  zeta(t) = zeta0 exp(-k_zeta t)
+    u_j = tau_d,j + eta_j d_r,j + (1 - eta_j) d_l,j,   eta_j = 1 if tau_d,j >= 0 else 0
+
+Update laws (51), integrated by forward Euler at the control period (a sampled controller;
+every rate is evaluated at the current estimates before any of them is changed)::
+
+    W_dot     = k_W (delta - Upsilon^T m - Gamma^T b) z2^T
+    m_dot     = k_m Upsilon W z2,    b_dot = k_b Gamma W z2
+    beta_dot  = k_beta |z2| Omega0,  S_dot = -k_S S,  alpha_dot = k_alpha |z2|^2 / (|z2| + zeta)
+    d_r,j_dot = k_D (eta_j z2_j - alpha_D d_r,j |z2|),  d_l,j_dot = k_D ((1 - eta_j) z2_j - alpha_D d_l,j |z2|)
+
+Upsilon = d delta / d m and Gamma = d delta / d b are sparse: only rule k depends on m_ik, b_ik::
+
+    d delta_k / d m_ik = delta_k 2 (s_i - m_ik) / b_ik^2
+    d delta_k / d b_ik = delta_k 2 (s_i - m_ik)^2 / b_ik^3
+
+Robust-adaptive modifications (``[robust]`` in the gain file, each 0 = off; docs/controllers.md
+says what each does and why): a projection of beta that bounds the sliding gain beta^T Omega0,
+a floor on the widths, a bound on the centres, sigma-leakage of W, and a floor on the boundary
+layers S and zeta. They are applied after each Euler step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from rafnn_cli.controllers.base import STEP_SIGNATURE, Controller, ControllerKernel
+from rafnn_cli.tables import TableReader
+
+N_JOINTS = 3  # gains are per joint for the paper's 3-link arm
+
+INPUTS_ERRORS = 0  # s = [z1, z2] / scale: 2 n inputs
+INPUTS_MODEL = 1  # s = [q, qd, alpha1, alpha1_dot] / scale: 4 n inputs, the arguments of y
+INPUT_MODES = {"errors": INPUTS_ERRORS, "model": INPUTS_MODEL}
+INPUTS_PER_JOINT = {"errors": 2, "model": 4}
+
+# layout (int64): sizes, then offsets into gains and state
+L_JOINTS, L_INPUTS, L_RULES, L_MODE = 0, 1, 2, 3
+# gains offsets
+(
+    L_G_LAMBDA1,
+    L_G_LAMBDA2,
+    L_G_SCALE,
+    L_G_WEIGHT_RATE,
+    L_G_CENTRE_RATE,
+    L_G_WIDTH_RATE,
+    L_G_BETA_RATE,
+    L_G_SCALARS,
+) = range(4, 12)
+# state offsets
+(
+    L_S_WEIGHTS,
+    L_S_CENTRES,
+    L_S_WIDTHS,
+    L_S_BETA,
+    L_S_SCALARS,
+    L_S_DEADZONE_RIGHT,
+    L_S_DEADZONE_LEFT,
+    L_S_INPUT,
+    L_S_RULES,
+    L_S_D_CENTRES,
+    L_S_D_WIDTHS,
+    L_S_WEIGHTED_Z2,
+    L_S_ERRORS,
+) = range(12, 25)
+LAYOUT_SIZE = 25
+
+# scalar gains, in order after L_G_SCALARS
+(
+    G_SLIDING_DECAY,  # k_S
+    G_ALPHA_RATE,  # k_alpha
+    G_ZETA_INITIAL,  # zeta(0)
+    G_ZETA_DECAY,  # k_zeta
+    G_DEADZONE_RATE,  # k_D
+    G_DEADZONE_LEAKAGE,  # alpha_D
+    G_SLIDING_GAIN_MAX,  # robust: bound on beta^T Omega0 (0 = off)
+    G_WIDTH_MIN,  # robust: floor on b (0 = off)
+    G_CENTRE_BOUND,  # robust: |m| <= bound (0 = off)
+    G_WEIGHT_LEAKAGE,  # robust: sigma of W leakage (0 = off)
+    G_BOUNDARY_MIN,  # robust: floor on S and zeta (0 = off)
+) = range(11)
+N_SCALAR_GAINS = 11
+
+# scalar state, in order after L_S_SCALARS
+STATE_S, STATE_ALPHA = 0, 1
+N_SCALAR_STATE = 2
+
+
+@njit(cache=True, error_model="numpy")
+def fnn_layer_at(
+    values: np.ndarray,
+    p: int,
+    n_rules: int,
+    s_at: int,
+    centres_at: int,
+    widths_at: int,
+    rules_at: int,
+    d_centres_at: int,
+    d_widths_at: int,
+) -> None:
+    """Rule strengths (24)-(25) and the non-zero entries of Upsilon and Gamma, in one pass.
+
+    Works in place on ``values`` (the controller state) at the given offsets, so the step
+    creates no array views: inputs s (p,) at ``s_at``; centres m and widths b, (p, N)
+    matrices stored flat row-major (entry (i, k) at ``i * N + k``). Writes the N rule
+    strengths delta_k = exp(-sum_i (s_i - m_ik)^2 / b_ik^2) (one exp per rule) at ``rules_at``
+    and, in the (p, N) layout, d delta_k / d m_ik = delta_k 2 (s_i - m_ik) / b_ik^2 at
+    ``d_centres_at`` and d delta_k / d b_ik = delta_k 2 (s_i - m_ik)^2 / b_ik^3 at
+    ``d_widths_at``. d delta_k / d m_il = 0 for l != k: rule k uses only the k-th membership
+    function of each input, so Upsilon and Gamma (pN x N) are block-sparse and stored as (p, N).
+    """
+    for k in range(n_rules):
+        exponent = 0.0
+        for i in range(p):
+            entry = i * n_rules + k
+            inv_width = 1.0 / values[widths_at + entry]
+            scaled = (values[s_at + i] - values[centres_at + entry]) * inv_width
+            exponent += scaled * scaled
+            values[d_centres_at + entry] = 2.0 * scaled * inv_width
+            values[d_widths_at + entry] = 2.0 * scaled * scaled * inv_width
+        rule = math.exp(-exponent)
+        values[rules_at + k] = rule
+        for i in range(p):
+            values[d_centres_at + i * n_rules + k] *= rule
+            values[d_widths_at + i * n_rules + k] *= rule
+
+
+@njit(cache=True, error_model="numpy")
+def fnn_layer(
+    s: np.ndarray,
+    centres: np.ndarray,
+    widths: np.ndarray,
+    out_rules: np.ndarray,
+    out_d_centres: np.ndarray,
+    out_d_widths: np.ndarray,
+) -> None:
+    """:func:`fnn_layer_at` on separate arrays (for tests and inspection).
+
+    ``s`` (p,), ``centres`` and ``widths`` (p, N); writes ``out_rules`` (N,) = delta and
+    ``out_d_centres``, ``out_d_widths`` (p, N) = the non-zero entries of Upsilon and Gamma.
+    """
+    p, n_rules = centres.shape
+    size = p * n_rules
+    values = np.empty(p + 4 * size + n_rules)
+    values[:p] = s
+    values[p : p + size] = centres.ravel()
+    values[p + size : p + 2 * size] = widths.ravel()
+    fnn_layer_at(values, p, n_rules, 0, p, p + size, p + 4 * size, p + 2 * size, p + 3 * size)
+    out_rules[:] = values[p + 4 * size :]
+    out_d_centres[:, :] = values[p + 2 * size : p + 3 * size].reshape((p, n_rules))
+    out_d_widths[:, :] = values[p + 3 * size : p + 4 * size].reshape((p, n_rules))
+
+
+@njit(cache=True, error_model="numpy")
+def deadzone_compensation(tau_d: float, right: float, left: float) -> tuple[float, float]:
+    """Eq. (34) for one joint: (u, eta) with u = tau_d + eta d_r + (1 - eta) d_l, eta = [tau_d >= 0]."""
+    eta = 1.0 if tau_d >= 0.0 else 0.0
+    return tau_d + eta * right + (1.0 - eta) * left, eta
+
+
+@njit(STEP_SIGNATURE, cache=True, error_model="numpy")
+def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation):
+    # Offsets, not array views: a view per block costs more than the arithmetic of the step.
+    n = layout[L_JOINTS]
+    p = layout[L_INPUTS]
+    n_rules = layout[L_RULES]
+    g_lambda1 = layout[L_G_LAMBDA1]
+    g_lambda2 = layout[L_G_LAMBDA2]
+    g_scale = layout[L_G_SCALE]
+    g_weight_rate = layout[L_G_WEIGHT_RATE]
+    g_centre_rate = layout[L_G_CENTRE_RATE]
+    g_width_rate = layout[L_G_WIDTH_RATE]
+    g_beta_rate = layout[L_G_BETA_RATE]
+    g_scalars = layout[L_G_SCALARS]
+    x_weights = layout[L_S_WEIGHTS]  # W (N, n) row-major
+    x_centres = layout[L_S_CENTRES]  # m (p, N)
+    x_widths = layout[L_S_WIDTHS]  # b (p, N)
+    x_beta = layout[L_S_BETA]
+    x_scalars = layout[L_S_SCALARS]
+    x_right = layout[L_S_DEADZONE_RIGHT]
+    x_left = layout[L_S_DEADZONE_LEFT]
+    x_s = layout[L_S_INPUT]  # scratch: s (p,)
+    x_rules = layout[L_S_RULES]  # scratch: delta (N,)
+    x_d_centres = layout[L_S_D_CENTRES]  # scratch: Upsilon entries (p, N)
+    x_d_widths = layout[L_S_D_WIDTHS]  # scratch: Gamma entries (p, N)
+    x_wz2 = layout[L_S_WEIGHTED_Z2]  # scratch: W z2 (N,)
+    x_z1 = layout[L_S_ERRORS]  # scratch: z1, z2, alpha1, alpha1_dot (n each)
+    x_z2 = x_z1 + n
+
+    # (9)-(12): z1 = q_d - q, alpha1 = qd_d + lambda1 z1, z2 = alpha1 - qd, alpha1_dot
+    model_inputs = layout[L_MODE] == INPUTS_MODEL
+    z2_norm2 = 0.0
+    for j in range(n):
+        lambda1 = gains[g_lambda1 + j]
+        z1 = q_ref[j] - q[j]
+        alpha1 = qd_ref[j] + lambda1 * z1
+        z2 = alpha1 - qd[j]
+        alpha1_dot = qdd_ref[j] + lambda1 * (qd_ref[j] - qd[j])
+        state[x_z1 + j] = z1
+        state[x_z2 + j] = z2
+        z2_norm2 += z2 * z2
+        if model_inputs:  # s = [q, qd, alpha1, alpha1_dot] / scale
+            state[x_s + j] = q[j] / gains[g_scale + j]
+            state[x_s + n + j] = qd[j] / gains[g_scale + n + j]
+            state[x_s + 2 * n + j] = alpha1 / gains[g_scale + 2 * n + j]
+            state[x_s + 3 * n + j] = alpha1_dot / gains[g_scale + 3 * n + j]
+        else:  # s = [z1, z2] / scale
+            state[x_s + j] = z1 / gains[g_scale + j]
+            state[x_s + n + j] = z2 / gains[g_scale + n + j]
+    z2_norm = math.sqrt(z2_norm2)
+
+    # (24)-(25) and Upsilon, Gamma of (41)-(42)
+    fnn_layer_at(state, p, n_rules, x_s, x_centres, x_widths, x_rules, x_d_centres, x_d_widths)
+
+    weight_norm2 = 0.0
+    for k in range(n_rules):
+        acc = 0.0
+        for j in range(n):
+            w = state[x_weights + k * n + j]
+            acc += w * state[x_z2 + j]
+            weight_norm2 += w * w
+        state[x_wz2 + k] = acc  # (W z2)_k
+    centre_norm2 = 0.0
+    width_norm2 = 0.0
+    width_min = math.inf
+    for entry in range(p * n_rules):
+        centre = state[x_centres + entry]
+        width = state[x_widths + entry]
+        centre_norm2 += centre * centre
+        width_norm2 += width * width
+        width_min = min(width_min, width)
+    # Omega0 = [1, |m|, |b|, |W|] (44), Frobenius norms; sliding gain beta^T Omega0
+    centre_norm = math.sqrt(centre_norm2)
+    width_norm = math.sqrt(width_norm2)
+    weight_norm = math.sqrt(weight_norm2)
+    beta0 = state[x_beta]
+    beta1 = state[x_beta + 1]
+    beta2 = state[x_beta + 2]
+    beta3 = state[x_beta + 3]
+    sliding_gain = beta0 + beta1 * centre_norm + beta2 * width_norm + beta3 * weight_norm
+
+    boundary_min = gains[g_scalars + G_BOUNDARY_MIN]
+    sliding_s = max(state[x_scalars + STATE_S], boundary_min)
+    zeta = max(gains[g_scalars + G_ZETA_INITIAL] * math.exp(-gains[g_scalars + G_ZETA_DECAY] * t), boundary_min)
+    alpha = state[x_scalars + STATE_ALPHA]
+    smc_factor = sliding_gain * sliding_gain / (z2_norm * sliding_gain + sliding_s)  # (47)
+    alpha_factor = alpha / (z2_norm + zeta)  # (48)
+
+    rate_d = gains[g_scalars + G_DEADZONE_RATE]
+    leak_d = gains[g_scalars + G_DEADZONE_LEAKAGE] * z2_norm
+    y_hat_norm2 = 0.0
+    for j in range(n):
+        z2 = state[x_z2 + j]
+        y_hat = 0.0
+        for k in range(n_rules):
+            y_hat += state[x_weights + k * n + j] * state[x_rules + k]  # (27)
+        y_hat_norm2 += y_hat * y_hat
+        tau_d = y_hat + gains[g_lambda2 + j] * z2 + state[x_z1 + j] + z2 * (smc_factor + alpha_factor)  # (37)
+        right = state[x_right + j]
+        left = state[x_left + j]
+        u, eta = deadzone_compensation(tau_d, right, left)  # (34)
+        out_desired[j] = tau_d
+        out_commanded[j] = u
+        out_adaptation[9 + j] = right  # the estimates used in this step
+        out_adaptation[9 + n + j] = left
+        state[x_right + j] = right + dt * rate_d * (eta * z2 - leak_d * right)  # (51), D_hat
+        state[x_left + j] = left + dt * rate_d * ((1.0 - eta) * z2 - leak_d * left)
+
+    # (51) FNN parameters; every rate from the pre-update values
+    sigma = gains[g_scalars + G_WEIGHT_LEAKAGE]
+    for k in range(n_rules):
+        regressor = state[x_rules + k]  # delta_k - (Upsilon^T m)_k - (Gamma^T b)_k
+        for i in range(p):
+            entry = i * n_rules + k
+            regressor -= (
+                state[x_d_centres + entry] * state[x_centres + entry]
+                + state[x_d_widths + entry] * state[x_widths + entry]
+            )
+        rate = dt * gains[g_weight_rate + k]
+        for j in range(n):
+            at = x_weights + k * n + j
+            state[at] += rate * (regressor * state[x_z2 + j] - sigma * state[at])
+    centre_bound = gains[g_scalars + G_CENTRE_BOUND]
+    width_floor = gains[g_scalars + G_WIDTH_MIN]
+    for i in range(p):
+        centre_rate = dt * gains[g_centre_rate + i]
+        width_rate = dt * gains[g_width_rate + i]
+        for k in range(n_rules):
+            entry = i * n_rules + k
+            centre = state[x_centres + entry] + centre_rate * state[x_d_centres + entry] * state[x_wz2 + k]
+            width = state[x_widths + entry] + width_rate * state[x_d_widths + entry] * state[x_wz2 + k]
+            if centre_bound > 0.0:  # robust: centre bound
+                centre = min(max(centre, -centre_bound), centre_bound)
+            if width_floor > 0.0:  # robust: width floor
+                width = max(width, width_floor)
+            state[x_centres + entry] = centre
+            state[x_widths + entry] = width
+    beta0 += dt * gains[g_beta_rate] * z2_norm
+    beta1 += dt * gains[g_beta_rate + 1] * z2_norm * centre_norm
+    beta2 += dt * gains[g_beta_rate + 2] * z2_norm * width_norm
+    beta3 += dt * gains[g_beta_rate + 3] * z2_norm * weight_norm
+    gain_max = gains[g_scalars + G_SLIDING_GAIN_MAX]
+    if gain_max > 0.0:  # robust: projection of beta onto {beta^T Omega0 <= gain_max}, by scaling
+        updated_gain = beta0 + beta1 * centre_norm + beta2 * width_norm + beta3 * weight_norm
+        if updated_gain > gain_max:
+            shrink = gain_max / updated_gain
+            beta0 *= shrink
+            beta1 *= shrink
+            beta2 *= shrink
+            beta3 *= shrink
+    state[x_beta] = beta0
+    state[x_beta + 1] = beta1
+    state[x_beta + 2] = beta2
+    state[x_beta + 3] = beta3
+    state[x_scalars + STATE_S] -= dt * gains[g_scalars + G_SLIDING_DECAY] * state[x_scalars + STATE_S]  # (46)
+    state[x_scalars + STATE_ALPHA] += dt * gains[g_scalars + G_ALPHA_RATE] * z2_norm2 / (z2_norm + zeta)  # (49)
+
+    out_adaptation[0] = weight_norm
+    out_adaptation[1] = centre_norm
+    out_adaptation[2] = width_norm
+    out_adaptation[3] = width_min
+    out_adaptation[4] = sliding_gain
+    out_adaptation[5] = sliding_s
+    out_adaptation[6] = alpha
+    out_adaptation[7] = zeta
+    out_adaptation[8] = math.sqrt(y_hat_norm2)
+    return 0
+
+
+@dataclass(frozen=True)
+class RafnnGains:
+    """A validated RAFNN gain set; see ``data/gains/rafnn/default.toml`` for each key's source."""
+
+    lambda1: tuple[float, ...]  # lambda1 of (10), per joint [1/s]
+    lambda2: tuple[float, ...]  # lambda2 = K of (37), per joint [N m s/rad]
+    inputs: str  # "errors" (s = [z1, z2]) or "model" (s = [q, qd, alpha1, alpha1_dot])
+    input_scale: tuple[float, ...]  # s_i = raw_i / input_scale_i, (p,)
+    centres: tuple[float, ...]  # initial m_ik = centres[k] for every input i (scaled units), (N,)
+    widths: tuple[float, ...]  # initial b_ik = widths[k] (scaled units), (N,)
+    initial_weight: float  # W(0) entries [N m]
+    weight_rate: tuple[float, ...]  # k_W per rule, (N,)
+    centre_rate: tuple[float, ...]  # k_m per joint, applied to that joint's inputs
+    width_rate: tuple[float, ...]  # k_b per joint, applied to that joint's inputs
+    beta_rate: tuple[float, ...]  # k_beta, (4,)
+    beta_initial: tuple[float, ...]  # beta(0), (4,)
+    sliding_initial: float  # S(0)
+    sliding_decay: float  # k_S [1/s]
+    alpha_initial: float  # alpha(0)
+    alpha_rate: float  # k_alpha
+    zeta_initial: float  # zeta(0)
+    zeta_decay: float  # k_zeta [1/s]: zeta(t) = zeta(0) exp(-k_zeta t)
+    deadzone_rate: float  # k_D
+    deadzone_leakage: float  # alpha_D
+    deadzone_right_initial: tuple[float, ...]  # d_r(0) per joint [N m]
+    deadzone_left_initial: tuple[float, ...]  # d_l(0) per joint [N m]
+    sliding_gain_max: float  # robust: bound on beta^T Omega0 (0 = off)
+    width_min: float  # robust: floor on every b_ik (0 = off)
+    centre_bound: float  # robust: |m_ik| <= centre_bound (0 = off)
+    weight_leakage: float  # robust: sigma in W_dot = k_W (... - sigma W) (0 = off)
+    boundary_min: float  # robust: floor on S and zeta in (47)-(48) (0 = off)
+
+    @property
+    def n_inputs(self) -> int:
+        return len(self.input_scale)
+
+    @property
+    def n_rules(self) -> int:
+        return len(self.centres)
+
+
+ADAPTATION_NAMES_FIXED = (
+    "weight_norm",  # |W| (Frobenius)
+    "centre_norm",  # |m|
+    "width_norm",  # |b|
+    "width_min",  # min b_ik
+    "sliding_gain",  # beta^T Omega0
+    "S",  # S (after any boundary floor)
+    "alpha",  # alpha
+    "zeta",  # zeta(t) (after any boundary floor)
+    "fnn_output_norm",  # |y_hat|
+)
+
+
+def _read_gains(table: Mapping[str, Any], source: str) -> RafnnGains:
+    reader = TableReader(table, source)
+    reader.text("controller", choices=[RafnnController.name])
+    reader.text("description", "")
+    n = N_JOINTS
+
+    back = reader.table("backstepping", required=True)
+    lambda1 = back.vector("lambda1", n, positive=True)
+    lambda2 = back.vector("lambda2", n, positive=True)
+    back.finish()
+
+    fnn = reader.table("fnn", required=True)
+    inputs = fnn.text("inputs", choices=list(INPUT_MODES))
+    n_rules = fnn.integer("rules", minimum=1, maximum=64)
+    input_scale = fnn.vector("input_scale", INPUTS_PER_JOINT[inputs] * n, positive=True)
+    centres = fnn.vector("centres", n_rules)
+    widths = fnn.vector("widths", n_rules, positive=True)
+    initial_weight = fnn.number("initial_weight", 0.0)
+    fnn.finish()
+
+    rates = reader.table("adaptation", required=True)
+    weight_rate = rates.vector("weight_rate", n_rules, minimum=0.0)
+    centre_rate = rates.vector("centre_rate", n, minimum=0.0)
+    width_rate = rates.vector("width_rate", n, minimum=0.0)
+    beta_rate = rates.vector("beta_rate", 4, minimum=0.0)
+    beta_initial = rates.vector("beta_initial", 4, minimum=0.0)
+    sliding_initial = rates.number("sliding_initial", positive=True)
+    sliding_decay = rates.number("sliding_decay", minimum=0.0)
+    alpha_initial = rates.number("alpha_initial", 0.0, minimum=0.0)
+    alpha_rate = rates.number("alpha_rate", minimum=0.0)
+    zeta_initial = rates.number("zeta_initial", positive=True)
+    zeta_decay = rates.number("zeta_decay", minimum=0.0)
+    rates.finish()
+
+    deadzone = reader.table("deadzone", required=True)
+    deadzone_rate = deadzone.number("rate", minimum=0.0)
+    deadzone_leakage = deadzone.number("leakage", minimum=0.0)
+    deadzone_right_initial = deadzone.vector("right_initial", n, 0.0)
+    deadzone_left_initial = deadzone.vector("left_initial", n, 0.0)
+    deadzone.finish()
+
+    robust = reader.table("robust", required=True)
+    sliding_gain_max = robust.number("sliding_gain_max", minimum=0.0)
+    width_min = robust.number("width_min", minimum=0.0)
+    centre_bound = robust.number("centre_bound", minimum=0.0)
+    weight_leakage = robust.number("weight_leakage", minimum=0.0)
+    boundary_min = robust.number("boundary_min", minimum=0.0)
+    robust.finish()
+    reader.finish()
+    return RafnnGains(
+        lambda1=lambda1,
+        lambda2=lambda2,
+        inputs=inputs,
+        input_scale=input_scale,
+        centres=centres,
+        widths=widths,
+        initial_weight=initial_weight,
+        weight_rate=weight_rate,
+        centre_rate=centre_rate,
+        width_rate=width_rate,
+        beta_rate=beta_rate,
+        beta_initial=beta_initial,
+        sliding_initial=sliding_initial,
+        sliding_decay=sliding_decay,
+        alpha_initial=alpha_initial,
+        alpha_rate=alpha_rate,
+        zeta_initial=zeta_initial,
+        zeta_decay=zeta_decay,
+        deadzone_rate=deadzone_rate,
+        deadzone_leakage=deadzone_leakage,
+        deadzone_right_initial=deadzone_right_initial,
+        deadzone_left_initial=deadzone_left_initial,
+        sliding_gain_max=sliding_gain_max,
+        width_min=width_min,
+        centre_bound=centre_bound,
+        weight_leakage=weight_leakage,
+        boundary_min=boundary_min,
+    )
+
+
+_SECTIONS = {
+    "backstepping": ("lambda1", "lambda2"),
+    "fnn": ("inputs", "rules", "input_scale", "centres", "widths", "initial_weight"),
+    "adaptation": (
+        "weight_rate",
+        "centre_rate",
+        "width_rate",
+        "beta_rate",
+        "beta_initial",
+        "sliding_initial",
+        "sliding_decay",
+        "alpha_initial",
+        "alpha_rate",
+        "zeta_initial",
+        "zeta_decay",
+    ),
+    "deadzone": ("deadzone_rate", "deadzone_leakage", "deadzone_right_initial", "deadzone_left_initial"),
+    "robust": ("sliding_gain_max", "width_min", "centre_bound", "weight_leakage", "boundary_min"),
+}
+
+
+def _pack(blocks: list[np.ndarray]) -> tuple[np.ndarray, list[int]]:
+    """Concatenate 1-D blocks; return the vector and each block's offset."""
+    offsets = []
+    position = 0
+    for block in blocks:
+        offsets.append(position)
+        position += block.size
+    return np.concatenate([b.ravel() for b in blocks]).astype(np.float64), offsets
+
+
+class RafnnController(Controller):
+    name = "rafnn"
+    label = "RAFNN"
+    summary = "the paper's robust adaptive FNN backstepping controller with dead-zone compensation (eqs. 9-51)"
+
+    def __init__(self, gains: RafnnGains) -> None:
+        self.gains = gains
+
+    @classmethod
+    def from_gains(cls, table: Mapping[str, Any], source: str) -> RafnnController:
+        return cls(_read_gains(table, source))
+
+    def gains_table(self) -> dict[str, Any]:
+        values = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self.gains).items()}
+        out: dict[str, Any] = {"controller": self.name}
+        for section, keys in _SECTIONS.items():
+            prefix = "deadzone_" if section == "deadzone" else ""
+            out[section] = {key.removeprefix(prefix): values[key] for key in keys}
+        return out
+
+    def adaptation_names(self, n_joints: int) -> tuple[str, ...]:
+        return (
+            *ADAPTATION_NAMES_FIXED,
+            *(f"deadzone_right_{j + 1}" for j in range(n_joints)),
+            *(f"deadzone_left_{j + 1}" for j in range(n_joints)),
+        )
+
+    def kernel(self, n_joints: int, control_period: float, seed: int) -> ControllerKernel:
+        """Pack for the loop; RAFNN's initial state is deterministic (``seed`` is unused)."""
+        g = self.gains
+        if n_joints != N_JOINTS:
+            raise ValueError(f"RAFNN gains are for {N_JOINTS} joints, not {n_joints}")
+        n, p, n_rules = n_joints, g.n_inputs, g.n_rules
+        input_joint = np.arange(p) % n  # input i = (group, joint i mod n)
+        scalars = np.zeros(N_SCALAR_GAINS)
+        scalars[G_SLIDING_DECAY] = g.sliding_decay
+        scalars[G_ALPHA_RATE] = g.alpha_rate
+        scalars[G_ZETA_INITIAL] = g.zeta_initial
+        scalars[G_ZETA_DECAY] = g.zeta_decay
+        scalars[G_DEADZONE_RATE] = g.deadzone_rate
+        scalars[G_DEADZONE_LEAKAGE] = g.deadzone_leakage
+        scalars[G_SLIDING_GAIN_MAX] = g.sliding_gain_max
+        scalars[G_WIDTH_MIN] = g.width_min
+        scalars[G_CENTRE_BOUND] = g.centre_bound
+        scalars[G_WEIGHT_LEAKAGE] = g.weight_leakage
+        scalars[G_BOUNDARY_MIN] = g.boundary_min
+        gains, gain_offsets = _pack(
+            [
+                np.asarray(g.lambda1),
+                np.asarray(g.lambda2),
+                np.asarray(g.input_scale),
+                np.asarray(g.weight_rate),
+                np.asarray(g.centre_rate)[input_joint],
+                np.asarray(g.width_rate)[input_joint],
+                np.asarray(g.beta_rate),
+                scalars,
+            ]
+        )
+        scalar_state = np.zeros(N_SCALAR_STATE)
+        scalar_state[STATE_S] = g.sliding_initial
+        scalar_state[STATE_ALPHA] = g.alpha_initial
+        state, state_offsets = _pack(
+            [
+                np.full((n_rules, n), g.initial_weight),
+                np.tile(np.asarray(g.centres), (p, 1)),
+                np.tile(np.asarray(g.widths), (p, 1)),
+                np.asarray(g.beta_initial),
+                scalar_state,
+                np.asarray(g.deadzone_right_initial),
+                np.asarray(g.deadzone_left_initial),
+                np.zeros(p),  # scratch: s
+                np.zeros(n_rules),  # scratch: delta
+                np.zeros((p, n_rules)),  # scratch: Upsilon entries
+                np.zeros((p, n_rules)),  # scratch: Gamma entries
+                np.zeros(n_rules),  # scratch: W z2
+                np.zeros(4 * n),  # scratch: z1, z2, alpha1, alpha1_dot
+            ]
+        )
+        layout = np.array([n, p, n_rules, INPUT_MODES[g.inputs], *gain_offsets, *state_offsets], dtype=np.int64)
+        assert layout.size == LAYOUT_SIZE
+        return ControllerKernel(
+            step=rafnn_step,
+            gains=gains,
+            layout=layout,
+            initial_state=state,
+            adaptation_names=self.adaptation_names(n),
+        )
