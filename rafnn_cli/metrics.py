@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 
 import numpy as np
 import polars as pl
@@ -175,7 +176,7 @@ def _build_registry() -> dict[str, MetricSpec]:
     return registry
 
 
-METRICS: Mapping[str, MetricSpec] = _build_registry()
+METRICS: Mapping[str, MetricSpec] = MappingProxyType(_build_registry())
 """Every metric name → its :class:`MetricSpec`. The names are stable (baselines store them)."""
 
 HEADLINE_METRICS: tuple[str, ...] = (
