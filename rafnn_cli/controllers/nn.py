@@ -1,0 +1,204 @@
+"""NN: RBF neural-network adaptive backstepping controller, a documented *reconstruction*.
+
+It stands in for the paper's comparator, ref. [26] (Wu, Huang, Li, Liu, Neurocomputing 323,
+2019), whose full text is not at hand. It follows that work's lineage with the standard
+RBF-NN adaptive law of Ge, Lee & Harris (1998): backstepping with an RBF network that learns
+the lumped unknown dynamics, and a sigma-modified weight update::
+
+    z1 = q_d - q,  alpha1 = qd_d + lambda1 z1,  z2 = alpha1 - qd      (same as RAFNN, (9)-(12))
+    Z = [q, qd, alpha1, alpha1_dot] / scale                          (4 n inputs)
+    S_l(Z) = exp(-|Z - c_l|^2 / width^2),   l = 1..L                 (Gaussian RBF nodes)
+    tau_d = W^T S(Z) + K z2 + z1,   u = tau_d                        (no dead-zone compensation)
+    W_dot = Gamma (S(Z) z2^T - sigma W)                              (forward Euler at dt)
+
+The node centres c_l are drawn uniformly from [-spread, spread]^(4n) with the ``seed`` given
+to :meth:`NnController.kernel`; node count, spread, width, Gamma and sigma are gain-file values
+(``data/gains/nn/default.toml``). lambda1 and K are RAFNN's, for a fair comparison.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from rafnn_cli.controllers.base import STEP_SIGNATURE, Controller, ControllerKernel
+from rafnn_cli.tables import TableReader
+
+N_JOINTS = 3
+
+# layout (int64)
+L_JOINTS, L_NODES, L_G_LAMBDA1, L_G_LAMBDA2, L_G_SCALE, L_G_SCALARS, L_S_WEIGHTS, L_S_CENTRES, L_S_INPUT = range(9)
+L_S_ACTIVATION = 9
+LAYOUT_SIZE = 10
+# scalar gains after L_G_SCALARS
+G_INV_WIDTH2, G_RATE, G_LEAKAGE = range(3)
+
+ADAPTATION_NAMES = ("weight_norm", "network_output_norm", "activation_sum")
+
+
+@njit(cache=True, error_model="numpy")
+def rbf_activations_at(
+    values: np.ndarray, m: int, n_nodes: int, z_at: int, centres_at: int, out_at: int, inv_width2: float
+) -> float:
+    """S_l(Z) = exp(-|Z - c_l|^2 / width^2) for every node into ``values[out_at:]``; returns sum S.
+
+    Z (m,) at ``z_at``; centres (L, m) row-major at ``centres_at``.
+    """
+    total = 0.0
+    for node in range(n_nodes):
+        distance2 = 0.0
+        row = centres_at + node * m
+        for i in range(m):
+            offset = values[z_at + i] - values[row + i]
+            distance2 += offset * offset
+        activation = math.exp(-distance2 * inv_width2)
+        values[out_at + node] = activation
+        total += activation
+    return total
+
+
+@njit(STEP_SIGNATURE, cache=True, error_model="numpy")
+def nn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation):
+    n = layout[L_JOINTS]
+    n_nodes = layout[L_NODES]
+    m = 4 * n
+    g_lambda1 = layout[L_G_LAMBDA1]
+    g_lambda2 = layout[L_G_LAMBDA2]
+    g_scale = layout[L_G_SCALE]
+    g_scalars = layout[L_G_SCALARS]
+    x_weights = layout[L_S_WEIGHTS]  # W (L, n) row-major
+    x_centres = layout[L_S_CENTRES]  # c (L, m) row-major (fixed)
+    x_z = layout[L_S_INPUT]  # scratch: Z (m,), then z2 (n,) after it
+    x_act = layout[L_S_ACTIVATION]  # scratch: S(Z) (L,)
+    x_z2 = x_z + m
+    for j in range(n):
+        lambda1 = gains[g_lambda1 + j]
+        z1 = q_ref[j] - q[j]
+        alpha1 = qd_ref[j] + lambda1 * z1
+        alpha1_dot = qdd_ref[j] + lambda1 * (qd_ref[j] - qd[j])
+        state[x_z2 + j] = alpha1 - qd[j]
+        state[x_z + j] = q[j] / gains[g_scale + j]
+        state[x_z + n + j] = qd[j] / gains[g_scale + n + j]
+        state[x_z + 2 * n + j] = alpha1 / gains[g_scale + 2 * n + j]
+        state[x_z + 3 * n + j] = alpha1_dot / gains[g_scale + 3 * n + j]
+        out_desired[j] = gains[g_lambda2 + j] * state[x_z2 + j] + z1  # K z2 + z1; W^T S added below
+    activation_sum = rbf_activations_at(state, m, n_nodes, x_z, x_centres, x_act, gains[g_scalars + G_INV_WIDTH2])
+    rate = dt * gains[g_scalars + G_RATE]
+    sigma = gains[g_scalars + G_LEAKAGE]
+    output_norm2 = 0.0
+    weight_norm2 = 0.0
+    for j in range(n):
+        output = 0.0
+        for node in range(n_nodes):
+            output += state[x_weights + node * n + j] * state[x_act + node]
+        output_norm2 += output * output
+        out_desired[j] += output
+        out_commanded[j] = out_desired[j]
+        z2 = state[x_z2 + j]
+        for node in range(n_nodes):
+            at = x_weights + node * n + j
+            weight = state[at]
+            weight_norm2 += weight * weight
+            state[at] = weight + rate * (state[x_act + node] * z2 - sigma * weight)
+    out_adaptation[0] = math.sqrt(weight_norm2)
+    out_adaptation[1] = math.sqrt(output_norm2)
+    out_adaptation[2] = activation_sum
+    return 0
+
+
+@dataclass(frozen=True)
+class NnGains:
+    """A validated NN gain set; ``data/gains/nn/default.toml`` documents each key."""
+
+    lambda1: tuple[float, ...]  # lambda1 of (10), per joint [1/s] (RAFNN's)
+    lambda2: tuple[float, ...]  # K, per joint [N m s/rad] (RAFNN's)
+    nodes: int  # L, number of RBF nodes
+    input_scale: tuple[float, ...]  # Z_i = raw_i / input_scale_i, (4 n,)
+    centre_spread: float  # centres uniform in [-spread, spread]^(4 n) (scaled units), from the seed
+    width: float  # RBF width (scaled units)
+    rate: float  # Gamma
+    leakage: float  # sigma
+    initial_weight: float  # W(0) entries [N m]
+
+
+class NnController(Controller):
+    name = "nn"
+    label = "NN"
+    summary = "RBF-NN adaptive backstepping with sigma-modification (reconstruction standing in for ref. [26])"
+
+    def __init__(self, gains: NnGains) -> None:
+        self.gains = gains
+
+    @classmethod
+    def from_gains(cls, table: Mapping[str, Any], source: str) -> NnController:
+        reader = TableReader(table, source)
+        reader.text("controller", choices=[cls.name])
+        reader.text("description", "")
+        back = reader.table("backstepping", required=True)
+        lambda1 = back.vector("lambda1", N_JOINTS, positive=True)
+        lambda2 = back.vector("lambda2", N_JOINTS, positive=True)
+        back.finish()
+        network = reader.table("network", required=True)
+        nodes = network.integer("nodes", minimum=1, maximum=4096)
+        input_scale = network.vector("input_scale", 4 * N_JOINTS, positive=True)
+        centre_spread = network.number("centre_spread", minimum=0.0)
+        width = network.number("width", positive=True)
+        initial_weight = network.number("initial_weight", 0.0)
+        network.finish()
+        adaptation = reader.table("adaptation", required=True)
+        rate = adaptation.number("rate", minimum=0.0)
+        leakage = adaptation.number("leakage", minimum=0.0)
+        adaptation.finish()
+        reader.finish()
+        return cls(NnGains(lambda1, lambda2, nodes, input_scale, centre_spread, width, rate, leakage, initial_weight))
+
+    def gains_table(self) -> dict[str, Any]:
+        g = asdict(self.gains)
+        return {
+            "controller": self.name,
+            "backstepping": {"lambda1": list(g["lambda1"]), "lambda2": list(g["lambda2"])},
+            "network": {
+                "nodes": g["nodes"],
+                "input_scale": list(g["input_scale"]),
+                "centre_spread": g["centre_spread"],
+                "width": g["width"],
+                "initial_weight": g["initial_weight"],
+            },
+            "adaptation": {"rate": g["rate"], "leakage": g["leakage"]},
+        }
+
+    def centres(self, n_joints: int, seed: int) -> np.ndarray:
+        """The node centres (L, 4 n) drawn from ``seed`` (scaled units)."""
+        g = self.gains
+        rng = np.random.default_rng(seed)
+        return rng.uniform(-g.centre_spread, g.centre_spread, (g.nodes, 4 * n_joints))
+
+    def kernel(self, n_joints: int, control_period: float, seed: int) -> ControllerKernel:
+        g = self.gains
+        if n_joints != N_JOINTS:
+            raise ValueError(f"NN gains are for {N_JOINTS} joints, not {n_joints}")
+        n, n_nodes, m = n_joints, g.nodes, 4 * n_joints
+        gains = np.concatenate([g.lambda1, g.lambda2, g.input_scale, [1.0 / g.width**2, g.rate, g.leakage]]).astype(
+            np.float64
+        )
+        blocks = [
+            np.full(n_nodes * n, g.initial_weight),
+            self.centres(n, seed).ravel(),
+            np.zeros(m + n),
+            np.zeros(n_nodes),
+        ]
+        state_offsets = np.cumsum([0, *(b.size for b in blocks[:-1])])
+        layout = np.array([n, n_nodes, 0, n, 2 * n, 2 * n + m, *state_offsets], dtype=np.int64)
+        assert layout.size == LAYOUT_SIZE
+        return ControllerKernel(
+            step=nn_step,
+            gains=gains,
+            layout=layout,
+            initial_state=np.concatenate(blocks).astype(np.float64),
+            adaptation_names=ADAPTATION_NAMES,
+        )
