@@ -773,7 +773,7 @@ def _read_columnar_frame(
     frame = pl.read_ipc(io.BytesIO(attachment.data))
     joint_state_ids = [cid for cid, channel in channels.items() if channel.topic == JOINT_STATES_TOPIC]
     expected_rows = sum(summary.statistics.channel_message_counts.get(cid, 0) for cid in joint_state_ids)
-    if frame.height != expected_rows or "time" not in frame.columns:
+    if expected_rows == 0 or frame.height != expected_rows or "time" not in frame.columns:
         return None
     return frame
 
@@ -796,13 +796,13 @@ def _read_message_frame(
                 f"channel {channel.topic!r} has message encoding {channel.message_encoding!r}; only JSON is read",
             )
     raw = _collect_messages(reader, wanted)
-    if not raw.get(joint_states_topic):
+    if not raw[joint_states_topic][0]:
         raise InputError(str(path), f"channel {joint_states_topic!r} has no messages")
     base, names = _decode_joint_states(path, joint_states_topic, raw[joint_states_topic])
     n_joints = sum(1 for column in base.columns if column.startswith("position_"))
     others: list[ChannelColumns] = []
     for topic in wanted:
-        if topic == joint_states_topic or not raw.get(topic):
+        if topic == joint_states_topic or not raw[topic][0]:
             continue
         if topic == ADAPTATION_TOPIC:
             others.append(_decode_adaptation(path, topic, raw[topic]))
@@ -939,9 +939,10 @@ def assemble_frame(base: ChannelColumns, others: Sequence[ChannelColumns]) -> pl
             right = pl.DataFrame({_TIME_KEY: channel.log_time, **channel.columns})
             frame = frame.join_asof(right, on=_TIME_KEY, strategy="backward")
     frame = _with_tracking_error(frame)
-    start = int(base.log_time[0]) if len(base.log_time) else 0
-    time = ((pl.col(_TIME_KEY) - start).cast(pl.Float64) / NANOSECONDS).alias("time")
-    return frame.select(time, *_ordered_columns(frame.columns))
+    # numpy's division is correctly rounded (1_000_000 ns -> 0.001 exactly as a literal would be)
+    start = base.log_time[0] if len(base.log_time) else 0
+    time = pl.Series("time", (base.log_time - start) / NANOSECONDS, dtype=pl.Float64)
+    return frame.select(*_ordered_columns(frame.columns)).insert_column(0, time)
 
 
 def _sorted_by_time(channel: ChannelColumns) -> ChannelColumns:
