@@ -37,7 +37,7 @@ Upsilon = d delta / d m and Gamma = d delta / d b are sparse: only rule k depend
 Robust-adaptive modifications (``[robust]`` in the gain file, each 0 = off; docs/controllers.md
 says what each does and why): a projection of beta that bounds the sliding gain beta^T Omega0,
 a floor on the widths, a bound on the centres, sigma-leakage of W, and a floor on the boundary
-layers S and zeta. They are applied after each Euler step.
+layers S and zeta. The beta projection acts before beta is used; the bounds after each Euler step.
 """
 
 from __future__ import annotations
@@ -264,6 +264,15 @@ def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_d
     beta2 = state[x_beta + 2]
     beta3 = state[x_beta + 3]
     sliding_gain = beta0 + beta1 * centre_norm + beta2 * width_norm + beta3 * weight_norm
+    gain_max = gains[g_scalars + G_SLIDING_GAIN_MAX]
+    if gain_max > 0.0 and sliding_gain > gain_max:
+        # robust: projection of beta onto {beta^T Omega0 <= gain_max} (by scaling), before use
+        shrink = gain_max / sliding_gain
+        beta0 *= shrink
+        beta1 *= shrink
+        beta2 *= shrink
+        beta3 *= shrink
+        sliding_gain = gain_max
 
     boundary_min = gains[g_scalars + G_BOUNDARY_MIN]
     sliding_s = max(state[x_scalars + STATE_S], boundary_min)
@@ -325,15 +334,6 @@ def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_d
     beta1 += dt * gains[g_beta_rate + 1] * z2_norm * centre_norm
     beta2 += dt * gains[g_beta_rate + 2] * z2_norm * width_norm
     beta3 += dt * gains[g_beta_rate + 3] * z2_norm * weight_norm
-    gain_max = gains[g_scalars + G_SLIDING_GAIN_MAX]
-    if gain_max > 0.0:  # robust: projection of beta onto {beta^T Omega0 <= gain_max}, by scaling
-        updated_gain = beta0 + beta1 * centre_norm + beta2 * width_norm + beta3 * weight_norm
-        if updated_gain > gain_max:
-            shrink = gain_max / updated_gain
-            beta0 *= shrink
-            beta1 *= shrink
-            beta2 *= shrink
-            beta3 *= shrink
     state[x_beta] = beta0
     state[x_beta + 1] = beta1
     state[x_beta + 2] = beta2
@@ -532,6 +532,7 @@ class RafnnController(Controller):
 
     def gains_table(self) -> dict[str, Any]:
         values = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self.gains).items()}
+        values["rules"] = self.gains.n_rules
         out: dict[str, Any] = {"controller": self.name}
         for section, keys in _SECTIONS.items():
             prefix = "deadzone_" if section == "deadzone" else ""

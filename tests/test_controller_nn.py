@@ -1,0 +1,126 @@
+"""NN comparator (RBF-NN reconstruction): one step by hand, seeding, closed loop, validation."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rafnn_cli import arm
+from rafnn_cli.controllers import nn
+from rafnn_cli.controllers.base import ControllerSession
+from rafnn_cli.controllers.nn import NnController
+from rafnn_cli.errors import InputError
+from rafnn_cli.simulate import Disturbance, SimulationSpec, SineReference, run_closed_loop
+
+GAINS = Path(__file__).resolve().parents[1] / "data" / "gains" / "nn"
+ARM = arm.ArmParameters(
+    (5.4, 4.4, 2.0), (0.52, 0.42, 0.26), 9.8, (5, 5, 5), (0.3, 0.3, 0.3), (10, 10, 10), (-10, -10, -10)
+)
+TAU0 = Disturbance("tau0", (3.0, 3.0, 3.0), math.pi)
+INJECTED = Disturbance("d_e", (100.0, 100.0, 100.0), 100.0, onset=0.5)
+
+# Measured (docs/controllers.md): default gains, seed 0, 10-s simulation case at 1 kHz, RMS of
+# q_d - q over the last 5 s = 45.8 / 19.9 / 7.4 mrad. Bounds with margin:
+RMS_BOUND = np.array([0.070, 0.035, 0.015])  # [rad]
+
+
+def case_spec(case: str = "simulation", duration: float = 10.0) -> SimulationSpec:
+    return SimulationSpec(
+        arm=ARM.with_payload((0.5, 0.5, 0.5)) if case == "payload" else ARM,
+        reference=SineReference((0.5,) * 3, (1.0,) * 3),
+        duration=duration,
+        control_rate=1000.0,
+        torque_limit=(300.0,) * 3,
+        disturbances=(TAU0, INJECTED) if case == "disturbance" else (TAU0,),
+        max_position_error=1.5,
+        max_desired_torque=1e4,
+    )
+
+
+def load_table() -> dict:
+    with (GAINS / "default.toml").open("rb") as handle:
+        return tomllib.load(handle)
+
+
+def controller() -> NnController:
+    return NnController.from_gains(load_table(), "default.toml")
+
+
+def test_one_step_equals_the_law() -> None:
+    table = load_table()
+    table["network"].update(nodes=4, initial_weight=0.5)
+    ctrl = NnController.from_gains(table, "tiny")
+    g = ctrl.gains
+    dt = 1e-3
+    kernel = ctrl.kernel(3, dt, seed=7)
+    session = ControllerSession(kernel, 3, dt)
+    q, qd = np.array([0.1, -0.2, 0.05]), np.array([0.3, 0.1, -0.4])
+    q_ref, qd_ref, qdd_ref = np.array([0.12, -0.1, 0.0]), np.array([0.5, 0.0, -0.2]), np.array([1.0, -2.0, 0.5])
+    tau_d, u, _ = session.step(0.0, q, qd, q_ref, qd_ref, qdd_ref)
+
+    lam1 = np.array(g.lambda1)
+    z1 = q_ref - q
+    alpha1 = qd_ref + lam1 * z1
+    z2 = alpha1 - qd
+    alpha1_dot = qdd_ref + lam1 * (qd_ref - qd)
+    z = np.concatenate([q, qd, alpha1, alpha1_dot]) / np.array(g.input_scale)
+    centres = ctrl.centres(3, 7)
+    activation = np.exp(-((z - centres) ** 2).sum(axis=1) / g.width**2)
+    w = np.full((4, 3), 0.5)
+    expected = w.T @ activation + np.array(g.lambda2) * z2 + z1
+    np.testing.assert_allclose(tau_d, expected, rtol=1e-12)
+    np.testing.assert_array_equal(u, tau_d)  # no dead-zone compensation
+    w_next = w + dt * g.rate * (np.outer(activation, z2) - g.leakage * w)
+    at = kernel.layout[nn.L_S_WEIGHTS]
+    np.testing.assert_allclose(session.state[at : at + 12].reshape(4, 3), w_next, rtol=1e-12)
+
+
+def test_centres_come_from_the_seed() -> None:
+    ctrl = controller()
+    a, b, c = (ctrl.kernel(3, 1e-3, seed).initial_state for seed in (1, 1, 2))
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    centres = ctrl.centres(3, 1)
+    assert centres.shape == (ctrl.gains.nodes, 12)
+    assert np.abs(centres).max() <= ctrl.gains.centre_spread
+
+
+def test_default_tracks_the_simulation_case() -> None:
+    run = run_closed_loop(case_spec(), controller().kernel(3, 1e-3, 0))
+    assert run.completed
+    rms = np.sqrt(np.mean(run.tracking_error[run.time >= 5.0] ** 2, axis=0))
+    assert np.all(rms < RMS_BOUND), rms
+
+
+@pytest.mark.parametrize("case", ["simulation", "payload", "disturbance"])
+def test_default_runs_60_s_without_nan(case: str) -> None:
+    run = run_closed_loop(case_spec(case, duration=60.0), controller().kernel(3, 1e-3, 0))
+    assert run.completed, run.failure
+    assert np.all(np.isfinite(run.commanded)) and np.all(np.isfinite(run.adaptation))
+
+
+@pytest.mark.parametrize(
+    ("section", "key", "value", "named"),
+    [
+        (None, "gamma", 1.0, "gamma"),
+        ("adaptation", "leakage", float("nan"), "adaptation.leakage"),
+        ("adaptation", "rate", -1.0, "adaptation.rate"),
+        ("network", "width", 0.0, "network.width"),
+        ("network", "nodes", 0, "network.nodes"),
+    ],
+)
+def test_bad_gains_name_the_key(section: str | None, key: str, value: object, named: str) -> None:
+    table = load_table()
+    (table if section is None else table[section])[key] = value
+    with pytest.raises(InputError) as error:
+        NnController.from_gains(table, "bad.toml")
+    assert f"bad.toml: {named}" in str(error.value)
+
+
+def test_gains_table_round_trips() -> None:
+    ctrl = controller()
+    assert NnController.from_gains(ctrl.gains_table(), "again").gains == ctrl.gains

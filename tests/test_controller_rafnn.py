@@ -1,0 +1,261 @@
+"""RAFNN controller: FNN derivatives, one update step by hand, dead-zone compensator, closed loop."""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rafnn_cli import arm
+from rafnn_cli.controllers import rafnn
+from rafnn_cli.controllers.base import ControllerSession
+from rafnn_cli.controllers.rafnn import RafnnController
+from rafnn_cli.errors import InputError
+from rafnn_cli.simulate import Disturbance, SimulationSpec, SineReference, run_closed_loop
+
+GAINS = Path(__file__).resolve().parents[1] / "data" / "gains" / "rafnn"
+ARM = arm.ArmParameters(
+    (5.4, 4.4, 2.0), (0.52, 0.42, 0.26), 9.8, (5, 5, 5), (0.3, 0.3, 0.3), (10, 10, 10), (-10, -10, -10)
+)
+TAU0 = Disturbance("tau0", (3.0, 3.0, 3.0), math.pi)
+INJECTED = Disturbance("d_e", (100.0, 100.0, 100.0), 100.0, onset=0.5)
+
+# Measured (docs/controllers.md): default gains, 10-s simulation case at 1 kHz, RMS of q_d - q
+# over the last 5 s = 8.8 / 6.4 / 11.9 mrad. Bound with margin:
+RMS_BOUND = 0.020  # [rad] per joint
+
+
+def case_spec(case: str = "simulation", duration: float = 10.0, rate: float = 1000.0) -> SimulationSpec:
+    return SimulationSpec(
+        arm=ARM.with_payload((0.5, 0.5, 0.5)) if case == "payload" else ARM,
+        reference=SineReference((0.5,) * 3, (1.0,) * 3),
+        duration=duration,
+        control_rate=rate,
+        plant_substeps=1,
+        torque_limit=(300.0,) * 3,
+        disturbances=(TAU0, INJECTED) if case == "disturbance" else (TAU0,),
+        max_position_error=1.5,
+        max_desired_torque=1e4,
+    )
+
+
+def load_table(name: str) -> dict:
+    with (GAINS / f"{name}.toml").open("rb") as handle:
+        return tomllib.load(handle)
+
+
+def controller(name: str = "default") -> RafnnController:
+    return RafnnController.from_gains(load_table(name), f"{name}.toml")
+
+
+def rms_last(run, seconds: float = 5.0) -> np.ndarray:
+    keep = run.time >= run.time[-1] - seconds
+    return np.sqrt(np.mean(run.tracking_error[keep] ** 2, axis=0))
+
+
+# ---------------------------------------------------------------- FNN layer
+
+
+def test_upsilon_and_gamma_match_finite_differences() -> None:
+    rng = np.random.default_rng(3)
+    p, n_rules = 4, 3
+    s = rng.uniform(-1, 1, p)
+    centres = rng.uniform(-1, 1, (p, n_rules))
+    widths = rng.uniform(0.5, 1.5, (p, n_rules))
+    rules, d_centres, d_widths = np.empty(n_rules), np.empty((p, n_rules)), np.empty((p, n_rules))
+    rafnn.fnn_layer(s, centres, widths, rules, d_centres, d_widths)
+    expected_rules = np.exp(-(((s[:, None] - centres) / widths) ** 2).sum(axis=0))
+    np.testing.assert_allclose(rules, expected_rules, rtol=1e-14)
+
+    h = 1e-6
+    scratch = (np.empty(n_rules), np.empty((p, n_rules)), np.empty((p, n_rules)))
+    for i in range(p):
+        for k in range(n_rules):
+            for which, analytic in ((centres, d_centres), (widths, d_widths)):
+                plus, minus = which.copy(), which.copy()
+                plus[i, k] += h
+                minus[i, k] -= h
+                args = (plus, widths) if which is centres else (centres, plus)
+                rafnn.fnn_layer(s, *args, *scratch)
+                up = scratch[0].copy()
+                args = (minus, widths) if which is centres else (centres, minus)
+                rafnn.fnn_layer(s, *args, *scratch)
+                numeric = (up - scratch[0]) / (2 * h)
+                # only rule k depends on the (i, k) parameter: Upsilon, Gamma are block-sparse
+                expected = np.zeros(n_rules)
+                expected[k] = analytic[i, k]
+                np.testing.assert_allclose(numeric, expected, atol=1e-8)
+
+
+# ---------------------------------------------------------------- dead zone (34)
+
+
+@pytest.mark.parametrize(
+    ("tau_d", "expected_u", "expected_eta"),
+    [(5.0, 5.0 + 2.5, 1.0), (0.0, 2.5, 1.0), (-5.0, -5.0 - 4.0, 0.0), (-1e-12, -1e-12 - 4.0, 0.0)],
+)
+def test_deadzone_compensator(tau_d: float, expected_u: float, expected_eta: float) -> None:
+    u, eta = rafnn.deadzone_compensation(tau_d, 2.5, -4.0)
+    assert eta == expected_eta
+    assert u == pytest.approx(expected_u, abs=1e-15)
+
+
+# ---------------------------------------------------------------- one update step by hand
+
+
+def tiny_table() -> dict:
+    table = copy.deepcopy(load_table("default"))
+    table["fnn"].update(
+        inputs="errors",
+        rules=2,
+        input_scale=[0.1] * 3 + [1.0] * 3,
+        centres=[-0.5, 0.5],
+        widths=[1.0, 1.5],
+        initial_weight=0.3,
+    )
+    table["adaptation"].update(weight_rate=[60.0, 30.0], alpha_initial=0.2)
+    table["deadzone"].update(right_initial=[1.0, 2.0, 3.0], left_initial=[-1.0, -2.0, -3.0])
+    for key in table["robust"]:
+        table["robust"][key] = 0.0
+    return table
+
+
+def test_one_step_equals_the_euler_formulas() -> None:
+    ctrl = RafnnController.from_gains(tiny_table(), "tiny")
+    g = ctrl.gains
+    dt, t = 1e-3, 0.25
+    kernel = ctrl.kernel(3, dt, 0)
+    session = ControllerSession(kernel, 3, dt)
+    q, qd = np.array([0.1, -0.2, 0.05]), np.array([0.3, 0.1, -0.4])
+    q_ref, qd_ref, qdd_ref = np.array([0.12, -0.1, 0.0]), np.array([0.5, 0.0, -0.2]), np.array([1.0, -2.0, 0.5])
+    tau_d, u, adaptation = session.step(t, q, qd, q_ref, qd_ref, qdd_ref)
+
+    # independent numpy evaluation of (9)-(12), (24)-(27), (34), (37), (47)-(49), (51)
+    lam1, lam2 = np.array(g.lambda1), np.array(g.lambda2)
+    z1 = q_ref - q
+    z2 = qd_ref + lam1 * z1 - qd
+    s = np.concatenate([z1, z2]) / np.array(g.input_scale)
+    p, n_rules = 6, 2
+    m = np.tile(g.centres, (p, 1))
+    b = np.tile(g.widths, (p, 1))
+    w = np.full((n_rules, 3), 0.3)
+    delta = np.exp(-(((s[:, None] - m) / b) ** 2).sum(axis=0))
+    upsilon = delta * 2 * (s[:, None] - m) / b**2
+    gamma = delta * 2 * (s[:, None] - m) ** 2 / b**3
+    omega0 = np.array([1.0, np.linalg.norm(m), np.linalg.norm(b), np.linalg.norm(w)])
+    beta = np.array(g.beta_initial)
+    gain = beta @ omega0
+    nz2 = np.linalg.norm(z2)
+    zeta = g.zeta_initial * math.exp(-g.zeta_decay * t)
+    tau_expected = (
+        w.T @ delta + lam2 * z2 + z1 + z2 * gain**2 / (nz2 * gain + g.sliding_initial) + z2 * 0.2 / (nz2 + zeta)
+    )
+    np.testing.assert_allclose(tau_d, tau_expected, rtol=1e-12)
+    d_r, d_l = np.array(g.deadzone_right_initial), np.array(g.deadzone_left_initial)
+    eta = (tau_expected >= 0).astype(float)
+    np.testing.assert_allclose(u, tau_expected + eta * d_r + (1 - eta) * d_l, rtol=1e-12)
+
+    joint_of_input = np.arange(p) % 3
+    k_m = np.array(g.centre_rate)[joint_of_input][:, None]
+    k_b = np.array(g.width_rate)[joint_of_input][:, None]
+    regressor = delta - (upsilon * m).sum(axis=0) - (gamma * b).sum(axis=0)
+    w_next = w + dt * np.array(g.weight_rate)[:, None] * np.outer(regressor, z2)
+    m_next = m + dt * k_m * upsilon * (w @ z2)
+    b_next = b + dt * k_b * gamma * (w @ z2)
+    beta_next = beta + dt * np.array(g.beta_rate) * nz2 * omega0
+    d_r_next = d_r + dt * g.deadzone_rate * (eta * z2 - g.deadzone_leakage * d_r * nz2)
+    d_l_next = d_l + dt * g.deadzone_rate * ((1 - eta) * z2 - g.deadzone_leakage * d_l * nz2)
+
+    lay, st = kernel.layout, session.state
+
+    def block(at: int, size: int) -> np.ndarray:
+        return st[lay[at] : lay[at] + size]
+
+    np.testing.assert_allclose(block(rafnn.L_S_WEIGHTS, 6).reshape(2, 3), w_next, rtol=1e-12)
+    np.testing.assert_allclose(block(rafnn.L_S_CENTRES, 12).reshape(6, 2), m_next, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(block(rafnn.L_S_WIDTHS, 12).reshape(6, 2), b_next, rtol=1e-12)
+    np.testing.assert_allclose(block(rafnn.L_S_BETA, 4), beta_next, rtol=1e-12)
+    s_next, alpha_next = block(rafnn.L_S_SCALARS, 2)
+    assert s_next == pytest.approx(g.sliding_initial * (1 - dt * g.sliding_decay), rel=1e-14)
+    assert alpha_next == pytest.approx(0.2 + dt * g.alpha_rate * nz2**2 / (nz2 + zeta), rel=1e-14)
+    np.testing.assert_allclose(block(rafnn.L_S_DEADZONE_RIGHT, 3), d_r_next, rtol=1e-12)
+    np.testing.assert_allclose(block(rafnn.L_S_DEADZONE_LEFT, 3), d_l_next, rtol=1e-12)
+    names = kernel.adaptation_names
+    assert adaptation[names.index("sliding_gain")] == pytest.approx(gain, rel=1e-14)
+    assert adaptation[names.index("deadzone_right_3")] == 3.0  # the estimate used in this step
+
+
+def test_robust_projection_bounds_sliding_gain_and_widths() -> None:
+    table = tiny_table()
+    table["robust"].update(sliding_gain_max=2.0, width_min=0.9)
+    kernel = RafnnController.from_gains(table, "tiny").kernel(3, 1e-3, 0)
+    session = ControllerSession(kernel, 3, 1e-3)
+    for k in range(200):
+        session.step(k * 1e-3, np.full(3, 0.3), np.full(3, -1.0), np.zeros(3), np.zeros(3), np.zeros(3))
+    names = kernel.adaptation_names
+    _, _, adaptation = session.step(0.2, np.full(3, 0.3), np.full(3, -1.0), np.zeros(3), np.zeros(3), np.zeros(3))
+    assert adaptation[names.index("sliding_gain")] <= 2.0 + 1e-12
+    assert adaptation[names.index("width_min")] >= 0.9
+
+
+# ---------------------------------------------------------------- closed loop
+
+
+def test_default_tracks_the_simulation_case() -> None:
+    run = run_closed_loop(case_spec(), controller().kernel(3, 1e-3, 0))
+    assert run.completed
+    assert np.all(rms_last(run) < RMS_BOUND), rms_last(run)
+    assert np.all(np.isfinite(run.adaptation))
+
+
+@pytest.mark.parametrize("case", ["payload", "disturbance"])
+def test_default_runs_60_s_on_every_case(case: str) -> None:
+    run = run_closed_loop(case_spec(case, duration=60.0), controller().kernel(3, 1e-3, 0))
+    assert run.completed, run.failure
+    assert np.all(np.isfinite(run.commanded))
+    assert np.abs(run.desired).max() < 1000.0  # bounded torque (transient peak is ~420 N m)
+    names = run.adaptation_names
+    assert run.adaptation[:, names.index("sliding_gain")].max() <= 10.0 + 1e-9
+
+
+def test_paper_literal_runs_and_its_divergence_is_detected() -> None:
+    # Measured: at 1 kHz the literal law drives the widths negative and beta^T Omega0 to ~1e4;
+    # the loop stops it with the torque bound (max_desired_torque = 1e4) after ~25 s.
+    run = run_closed_loop(case_spec(duration=60.0), controller("paper-literal").kernel(3, 1e-3, 0))
+    assert run.status == "diverged"
+    assert run.failure_time is not None and run.failure_time > 5.0
+    names = run.adaptation_names
+    assert run.adaptation[-1, names.index("sliding_gain")] > 1000.0
+
+
+def test_gains_table_round_trips() -> None:
+    ctrl = controller()
+    again = RafnnController.from_gains(ctrl.gains_table(), "round-trip")
+    assert again.gains == ctrl.gains
+
+
+# ---------------------------------------------------------------- gain validation
+
+
+@pytest.mark.parametrize(
+    ("section", "key", "value", "named"),
+    [
+        (None, "typo_key", 1.0, "typo_key"),
+        ("robust", "beta_projection", 1.0, "robust.beta_projection"),
+        ("adaptation", "sliding_decay", float("nan"), "adaptation.sliding_decay"),
+        ("adaptation", "alpha_rate", -0.1, "adaptation.alpha_rate"),
+        ("adaptation", "centre_rate", [50.0, -1.0, 50.0], "adaptation.centre_rate[1]"),
+        ("fnn", "input_scale", [1.0] * 6, "fnn.input_scale"),
+        ("fnn", "inputs", "both", "fnn.inputs"),
+    ],
+)
+def test_bad_gains_name_the_key(section: str | None, key: str, value: object, named: str) -> None:
+    table = load_table("default")
+    (table if section is None else table[section])[key] = value
+    with pytest.raises(InputError) as error:
+        RafnnController.from_gains(table, "bad.toml")
+    assert f"bad.toml: {named}" in str(error.value)
