@@ -167,6 +167,245 @@ def _simulate_line(record: dict[str, Any], window: float) -> str:
     )
 
 
+class TableFormat(StrEnum):
+    table = "table"
+    json = "json"
+    csv = "csv"
+    markdown = "markdown"
+
+
+def parse_tolerance(text: str) -> float:
+    """``5%`` or ``0.05`` → 0.05."""
+    raw = text.strip()
+    try:
+        value = float(raw[:-1]) / 100 if raw.endswith("%") else float(raw)
+    except ValueError:
+        raise InputError("--tolerance", f"expected a fraction or a percentage like 5%, got {text!r}") from None
+    if not (value >= 0 and value < float("inf")):
+        raise InputError("--tolerance", f"must be >= 0, got {text!r}")
+    return value
+
+
+def write_text_atomically(path: Path, text: str, option: str) -> None:
+    """Write ``text`` to ``path`` via a temporary file and a rename; errors name ``option``."""
+    import os
+    import tempfile
+
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as error:
+        raise InputError(option, f"cannot write {path} ({error.strerror})") from None
+    try:
+        with os.fdopen(handle, "w", encoding="utf-8") as stream:
+            stream.write(text)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+DEFAULT_CASES = ["simulation", "payload", "disturbance"]
+
+
+@app.command()
+@handles_input_errors
+def compare(
+    cases: Annotated[
+        list[str] | None, typer.Option("--case", help="Case name or file; repeatable. Default: the three paper cases.")
+    ] = None,
+    controller: ControllerOption = "all",
+    gains: GainsOption = None,
+    seed: SeedOption = 0,
+    overrides: SetOption = None,
+    runs: Annotated[Path, typer.Option("--runs", help="Folder of the run logs (made or reused).")] = Path("runs"),
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Also write metrics.json and metrics.csv into this folder.")
+    ] = None,
+    output_format: Annotated[
+        TableFormat, typer.Option("--format", help="table, json, csv or markdown.")
+    ] = TableFormat.table,
+    require_claims: Annotated[
+        bool, typer.Option("--require-claims", help="Exit 1 unless every claim of the paper holds.")
+    ] = False,
+    baseline: Annotated[
+        Path | None, typer.Option("--baseline", help="Gate: exit 1 when a metric is worse than this baseline.")
+    ] = None,
+    tolerance: Annotated[str, typer.Option("--tolerance", help="Allowed worsening, e.g. 5% or 0.05.")] = "5%",
+    gate_metrics: Annotated[
+        list[str] | None, typer.Option("--metric", help="Gate only these metrics (repeatable). Default: all.")
+    ] = None,
+    save_baseline: Annotated[
+        Path | None, typer.Option("--save-baseline", help="Write the current metrics as a baseline file.")
+    ] = None,
+    samples: Annotated[
+        int, typer.Option("--samples", min=0, help="Monte-Carlo samples per case x controller (0: off).")
+    ] = 0,
+    jobs: Annotated[int | None, typer.Option("--jobs", min=1, help="Processes for --samples (default: cores).")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Re-run even when a matching log exists.")] = False,
+) -> None:
+    """Metrics of every case x controller, the paper's claims, and a regression gate."""
+    from rafnn_cli import baseline as gate
+    from rafnn_cli import runner, tabulate
+    from rafnn_cli.comparison import comparison_json, run_comparison, run_robustness
+    from rafnn_cli.config import load_case
+    from rafnn_cli.metrics import metric_spec
+
+    tolerance_value = parse_tolerance(tolerance)
+    for name in gate_metrics or ():
+        try:
+            metric_spec(name)
+        except InputError as error:
+            raise InputError("--metric", error.reason) from None
+    loaded = [load_case(name, overrides or ()) for name in (cases or DEFAULT_CASES)]
+    names = runner.resolve_controllers(controller)
+    gain_sets = runner.resolve_gain_sets(names, gains or ())
+    for gain_set in gain_sets.values():
+        runner.build_controller(gain_set)
+    reference = gate.parse_baseline(baseline) if baseline is not None else None
+    runner.check_writable(runs)
+    if out is not None:
+        runner.check_writable(out)
+
+    comparison = run_comparison(loaded, gain_sets, seed=seed, out=runs, reuse=not force, progress=progress)
+    document = comparison_json(comparison)
+    gate_result = None
+    if reference is not None:
+        gate_result = gate.compare_to_baseline(
+            comparison.baseline_records(), reference, tolerance_value, list(gate_metrics) if gate_metrics else None
+        )
+        document["gate"] = {
+            "passed": gate_result.passed,
+            "tolerance": gate_result.tolerance,
+            "compared": gate_result.compared,
+            "regressions": [vars(r) for r in gate_result.regressions],
+            "missing": [vars(m) for m in gate_result.missing],
+        }
+    robustness = []
+    if samples > 0:
+        robustness = run_robustness(loaded, gain_sets, samples=samples, seed=seed, jobs=jobs, progress=progress)
+        document["robustness"] = [
+            {
+                "case": r.case,
+                "controller": r.controller,
+                "samples": r.samples,
+                "diverged": r.diverged,
+                "metrics": {k: vars(v) for k, v in r.metrics.items()},
+            }
+            for r in robustness
+        ]
+
+    if out is not None:
+        write_text_atomically(out / "metrics.json", json.dumps(document, indent=2, allow_nan=False) + "\n", "--out")
+        write_text_atomically(out / "metrics.csv", tabulate.comparison_csv(comparison), "--out")
+    if save_baseline is not None:
+        write_text_atomically(
+            save_baseline,
+            json.dumps(gate.save_baseline(comparison.baseline_records()), indent=2, allow_nan=False) + "\n",
+            "--save-baseline",
+        )
+
+    if output_format is TableFormat.json:
+        print_json(document)
+    elif output_format is TableFormat.csv:
+        typer.echo(tabulate.comparison_csv(comparison), nl=False)
+    else:
+        header, rows = tabulate.table_rows(comparison)
+        as_markdown = output_format is TableFormat.markdown
+        typer.echo(tabulate.markdown(header, rows) if as_markdown else tabulate.aligned(header, rows))
+        typer.echo(f"\n{tabulate.BEST_MARK} best in its case. Claims of the paper:")
+        typer.echo(tabulate.claims_text(comparison.claims, markdown_style=as_markdown))
+        if robustness:
+            header, rows = tabulate.robustness_rows(robustness)
+            typer.echo(f"\nRobustness over {samples} perturbed plants per row (mean [2.5 %, 97.5 %]):")
+            typer.echo(tabulate.markdown(header, rows) if as_markdown else tabulate.aligned(header, rows))
+        if gate_result is not None:
+            typer.echo("\n" + tabulate.gate_text(gate_result))
+
+    failed = False
+    if gate_result is not None and not gate_result.passed:
+        if output_format in (TableFormat.json, TableFormat.csv):
+            progress(tabulate.gate_text(gate_result))
+        failed = True
+    if require_claims and not all(claim.holds is True for claim in comparison.claims):
+        progress("claims: not every claim of the paper holds (--require-claims)")
+        failed = True
+    if failed:
+        raise typer.Exit(1)
+
+
+@app.command()
+@handles_input_errors
+def metrics(
+    logs: Annotated[list[Path], typer.Argument(help="MCAP logs (this tool's or any with a JointState channel).")],
+    joint_states_topic: Annotated[str, typer.Option("--joint-states-topic")] = "/joint_states",
+    reference_topic: Annotated[str, typer.Option("--reference-topic")] = "/reference",
+    window_start: Annotated[float, typer.Option("--window-start", help="[s] start of the steady window.")] = 1.0,
+    threshold: Annotated[float, typer.Option("--threshold", help="[rad] convergence threshold.")] = 0.01,
+    cutoff: Annotated[float, typer.Option("--cutoff", help="[Hz] chattering cut-off frequency.")] = 20.0,
+    onset: Annotated[float | None, typer.Option("--onset", help="[s] disturbance onset (before/after).")] = None,
+    names: Annotated[list[str] | None, typer.Option("--metric", help="Only these metrics (repeatable).")] = None,
+    output_format: Annotated[TableFormat, typer.Option("--format", help="table, json or csv.")] = TableFormat.table,
+) -> None:
+    """Metrics of any run log, including one this tool did not write."""
+    from rafnn_cli import tabulate
+    from rafnn_cli.metrics import MetricsSettings, compute_metrics, metric_spec
+    from rafnn_cli.runlog import read_run_log
+
+    settings = MetricsSettings(
+        window_start=window_start, convergence_threshold=threshold, cutoff_frequency=cutoff, disturbance_onset=onset
+    )
+    for name in names or ():
+        try:
+            metric_spec(name)
+        except InputError as error:
+            raise InputError("--metric", error.reason) from None
+    results = []
+    for path in logs:
+        log = read_run_log(path, joint_states_topic=joint_states_topic, reference_topic=reference_topic)
+        try:
+            computed = compute_metrics(log.frame, settings, names or None).as_dict()
+        except InputError as error:
+            raise InputError(str(path), error.reason) from None
+        results.append(
+            {
+                "log": str(path),
+                "metadata": {k: log.metadata.get(k) for k in ("case", "controller")},
+                "metrics": computed,
+            }
+        )
+    if output_format is TableFormat.json:
+        print_json([{**r, "metrics": {k: _plain(v) for k, v in r["metrics"].items()}} for r in results])
+        return
+    scalar_names = [n for n in results[0]["metrics"] if not n.endswith("_joints")]
+    if output_format is TableFormat.csv:
+        import csv
+        import io
+
+        buffer = io.StringIO()
+        writer = csv.writer(buffer, lineterminator="\n")
+        writer.writerow(["log", *scalar_names])
+        for r in results:
+            writer.writerow([r["log"], *(repr(float(r["metrics"].get(n, float("nan")))) for n in scalar_names)])
+        typer.echo(buffer.getvalue(), nl=False)
+        return
+    header = ["metric", "unit", *(Path(r["log"]).name for r in results)]
+    rows = [
+        [name, metric_spec(name).unit, *(tabulate.format_number(r["metrics"].get(name, float("nan"))) for r in results)]
+        for name in scalar_names
+    ]
+    typer.echo(tabulate.aligned(header, rows))
+
+
+def _plain(value: Any) -> Any:
+    """JSON-safe: NaN and infinities as strings."""
+    if isinstance(value, list):
+        return [_plain(v) for v in value]
+    if isinstance(value, float) and (value != value or value in (float("inf"), float("-inf"))):
+        return str(value)
+    return value
+
+
 @app.command()
 @handles_input_errors
 def bench(

@@ -146,7 +146,7 @@ class Case:
     spec: SimulationSpec
     payload: tuple[float, ...]
     metrics: Mapping[str, float | None]
-    claims: Mapping[str, float]
+    claims: Mapping[str, Any]
     perturbation: Perturbation
     document: Mapping[str, Any] = field(repr=False)
 
@@ -276,9 +276,10 @@ def parse_case(document: Mapping[str, Any], source: str, default_name: str = "ca
     metrics_table.finish()
 
     claims_table = top.table("claims")
-    claims = {
+    claims: dict[str, Any] = {
         "slightly_affected_max_ratio": claims_table.number("slightly_affected_max_ratio", 1.5, positive=True),
         "seriously_affected_min_ratio": claims_table.number("seriously_affected_min_ratio", 3.0, positive=True),
+        "reference_case": claims_table.text("reference_case", "") or None,
     }
     claims_table.finish()
 

@@ -1,0 +1,315 @@
+"""The engine behind ``rafnn compare``: case × controller runs → metrics, claims, robustness.
+
+:func:`run_comparison` makes (or reuses) one MCAP log per case × controller, reads each log
+back into its frame and computes its metrics there — so the numbers are those of the log, the
+same as for a log this tool did not write. :func:`run_robustness` repeats each case with the
+plant perturbed within the case's ``[perturbation]`` ranges (in memory, over the machine's
+cores) and summarises each headline metric by its mean and a 95 % interval.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rafnn_cli import runner
+from rafnn_cli.baseline import SCHEMA, BaselineRecord, save_baseline
+from rafnn_cli.claims import ClaimResult, ClaimSettings, check_claims
+from rafnn_cli.config import Case, GainSet, Perturbation, with_spec
+from rafnn_cli.metrics import MetricsSettings, compute_metrics, headline_names
+from rafnn_cli.simulate import SensorModel
+
+Progress = Callable[[str], None]
+
+
+def metrics_settings(case: Case) -> MetricsSettings:
+    """How the runs of ``case`` are measured (its ``[metrics]`` table and disturbance onset)."""
+    return MetricsSettings(
+        window_start=float(case.metrics["window_start"] or 0.0),
+        convergence_threshold=float(case.metrics["convergence_threshold"] or 0.01),
+        cutoff_frequency=float(case.metrics["cutoff_frequency"] or 20.0),
+        disturbance_onset=case.disturbance_onset,
+    )
+
+
+def claim_settings(cases: Sequence[Case]) -> ClaimSettings:
+    """The claims over ``cases``; the ratios come from the case with an injected disturbance."""
+    disturbed = [case for case in cases if case.disturbance_onset is not None]
+    source = disturbed[0] if disturbed else (cases[0] if cases else None)
+    ratios = dict(source.claims) if source else {}
+    return ClaimSettings(
+        slightly_affected_max_ratio=float(ratios.get("slightly_affected_max_ratio", 1.5)),
+        seriously_affected_min_ratio=float(ratios.get("seriously_affected_min_ratio", 3.0)),
+        cases=tuple(case.name for case in cases),
+        disturbance_case=disturbed[0].name if disturbed else "disturbance",
+        disturbance_reference_case=ratios.get("reference_case") if disturbed else None,
+    )
+
+
+@dataclass(frozen=True)
+class ComparisonRecord:
+    """One case × controller: its log, status and metrics (headline: the table's columns)."""
+
+    case: str
+    controller: str
+    gain_set: str
+    log: Path
+    status: str
+    failure: str | None
+    failure_time: float | None
+    reused: bool
+    config_hash: str
+    metrics: dict[str, float | list[float]]
+    headline: dict[str, float]
+
+
+@dataclass(frozen=True)
+class Comparison:
+    records: list[ComparisonRecord]
+    claims: list[ClaimResult]
+    cases: dict[str, Case]
+    headline_columns: tuple[str, ...]
+
+    def baseline_records(self) -> list[BaselineRecord]:
+        return [BaselineRecord(r.case, r.controller, str(r.log), r.metrics) for r in self.records]
+
+
+def _record(outcome: runner.RunOutcome) -> ComparisonRecord:
+    from rafnn_cli.runlog import read_run_log
+
+    log = read_run_log(outcome.path)
+    settings = metrics_settings(outcome.request.case)
+    if not outcome.request.case.spec.n_steps or log.frame.height < 2:
+        computed: dict[str, float | list[float]] = {}
+    else:
+        computed = _metrics_of_frame(log.frame, settings)
+    names = headline_names(settings)
+    return ComparisonRecord(
+        case=outcome.request.case.name,
+        controller=outcome.request.controller_name,
+        gain_set=outcome.request.gain_set.name,
+        log=outcome.path,
+        status=log.metadata.get("status", outcome.status),
+        failure=log.metadata.get("failure", outcome.failure),
+        failure_time=log.metadata.get("failure_time", outcome.failure_time),
+        reused=outcome.reused,
+        config_hash=outcome.config_hash,
+        metrics=computed,
+        headline={name: float(computed.get(name, math.nan)) for name in names},  # type: ignore[arg-type]
+    )
+
+
+def _metrics_of_frame(frame: Any, settings: MetricsSettings) -> dict[str, float | list[float]]:
+    """Every metric that the frame's time span allows (a short or partial run drops the windows)."""
+    from rafnn_cli.errors import InputError
+
+    try:
+        return compute_metrics(frame, settings).as_dict()
+    except InputError:
+        reduced = dataclasses.replace(settings, disturbance_onset=None)
+        try:
+            return compute_metrics(frame, reduced).as_dict()
+        except InputError:
+            return compute_metrics(frame, dataclasses.replace(reduced, window_start=0.0)).as_dict()
+
+
+def run_comparison(
+    cases: Sequence[Case],
+    gain_sets: Mapping[str, GainSet],
+    *,
+    seed: int,
+    out: Path,
+    reuse: bool = True,
+    progress: Progress | None = None,
+) -> Comparison:
+    """Every case × controller: make or reuse its log under ``out``, measure it, check the claims."""
+    records = []
+    requests = runner.requests_for(cases, gain_sets, seed)
+    for index, request in enumerate(requests, 1):
+        outcome = runner.run_to_log(request, out, reuse=reuse)
+        if progress:
+            state = "reused" if outcome.reused else f"{outcome.status} in {outcome.seconds:.2f} s"
+            progress(f"[{index}/{len(requests)}] {request.case.name}/{request.controller_name}: {state}")
+        records.append(_record(outcome))
+    results = {(r.case, r.controller): {**r.metrics} for r in records}
+    claims = check_claims(results, claim_settings(cases))  # type: ignore[arg-type]
+    columns: list[str] = []
+    for case in cases:
+        for name in headline_names(metrics_settings(case)):
+            if name not in columns:
+                columns.append(name)
+    return Comparison(records, claims, {case.name: case for case in cases}, tuple(columns))
+
+
+def comparison_json(comparison: Comparison) -> dict[str, Any]:
+    """The documented ``metrics.json`` shape (schema ``rafnn.metrics/1``, plus claims and runs)."""
+    document = save_baseline(comparison.baseline_records())
+    for entry, record in zip(document["records"], comparison.records, strict=True):
+        entry["gain_set"] = record.gain_set
+        entry["status"] = record.status
+        entry["failure"] = record.failure
+        entry["failure_time"] = record.failure_time
+        entry["config_hash"] = record.config_hash
+        entry["headline"] = {name: _json_number(value) for name, value in record.headline.items()}
+    document["claims"] = [claim_json(claim) for claim in comparison.claims]
+    document["headline_columns"] = list(comparison.headline_columns)
+    assert document["schema"] == SCHEMA
+    return document
+
+
+def claim_json(claim: ClaimResult) -> dict[str, Any]:
+    return {
+        "name": claim.name,
+        "statement": claim.statement,
+        "status": claim.status,
+        "holds": claim.holds,
+        "detail": claim.detail,
+        "evidence": [
+            {"case": e.case, "metric": e.metric, "values": {k: _json_number(v) for k, v in e.values.items()}}
+            for e in claim.evidence
+        ],
+    }
+
+
+def _json_number(value: float) -> float | str | None:
+    if value is None:
+        return None
+    value = float(value)
+    if math.isnan(value):
+        return "nan"
+    if math.isinf(value):
+        return "inf" if value > 0 else "-inf"
+    return value
+
+
+# --------------------------------------------------------------------------- robustness
+
+
+@dataclass(frozen=True)
+class SampleSpread:
+    """One metric over the Monte-Carlo samples: mean and the 2.5–97.5 % percentile interval."""
+
+    mean: float
+    low: float
+    high: float
+    count: int
+
+
+@dataclass(frozen=True)
+class RobustnessRecord:
+    case: str
+    controller: str
+    samples: int
+    diverged: int
+    metrics: dict[str, SampleSpread]
+
+
+def perturbed_case(case: Case, perturbation: Perturbation, rng: np.random.Generator) -> Case:
+    """``case`` with the plant drawn from ``perturbation`` (uniform within each range)."""
+
+    def draw(bounds: tuple[float, float]) -> float:
+        return float(rng.uniform(bounds[0], bounds[1]))
+
+    arm = case.spec.arm
+    base_masses = np.asarray(arm.masses) - np.asarray(case.payload)
+    payload = draw(perturbation.payload) if perturbation.payload is not None else None
+    masses = base_masses * draw(perturbation.mass_scale) + (
+        payload if payload is not None else np.asarray(case.payload)
+    )
+    viscous, coulomb, dead = (
+        draw(perturbation.viscous_scale),
+        draw(perturbation.coulomb_scale),
+        draw(perturbation.deadzone_scale),
+    )
+    new_arm = dataclasses.replace(
+        arm,
+        masses=tuple(float(m) for m in masses),
+        viscous_friction=tuple(v * viscous for v in arm.viscous_friction),
+        coulomb_friction=tuple(c * coulomb for c in arm.coulomb_friction),
+        deadzone_right=tuple(d * dead for d in arm.deadzone_right),
+        deadzone_left=tuple(d * dead for d in arm.deadzone_left),
+    )
+    sensor = case.spec.sensor
+    if perturbation.position_noise is not None:
+        sensor = SensorModel(draw(perturbation.position_noise), sensor.velocity_noise, sensor.encoder_resolution)
+    return with_spec(case, arm=new_arm, sensor=sensor)
+
+
+def _robustness_sample(job: tuple[Case, GainSet, int, int]) -> tuple[str, str, dict[str, float], bool]:
+    """One perturbed run in a worker process: (case, controller, headline, diverged)."""
+    from rafnn_cli.frames import run_frame
+
+    case, gain_set, sample_seed, run_seed = job
+    rng = np.random.default_rng(sample_seed)
+    sample = perturbed_case(case, case.perturbation, rng)
+    run = runner.execute(runner.RunRequest(sample, gain_set, run_seed))
+    settings = metrics_settings(case)
+    names = headline_names(settings)
+    if not run.completed:
+        return case.name, gain_set.controller, {name: math.nan for name in names}, True
+    values = _metrics_of_frame(run_frame(run), settings)
+    return case.name, gain_set.controller, {n: float(values.get(n, math.nan)) for n in names}, False  # type: ignore[arg-type]
+
+
+def _spread(values: Sequence[float]) -> SampleSpread:
+    finite = np.asarray([v for v in values if math.isfinite(v)])
+    if finite.size == 0:
+        return SampleSpread(math.nan, math.nan, math.nan, 0)
+    low, high = np.percentile(finite, [2.5, 97.5])
+    return SampleSpread(float(finite.mean()), float(low), float(high), int(finite.size))
+
+
+def run_robustness(
+    cases: Sequence[Case],
+    gain_sets: Mapping[str, GainSet],
+    *,
+    samples: int,
+    seed: int,
+    jobs: int | None = None,
+    progress: Progress | None = None,
+) -> list[RobustnessRecord]:
+    """``samples`` perturbed runs per case × controller, in parallel over ``jobs`` processes.
+
+    Sample i of a case draws its plant from ``SeedSequence(seed).spawn`` child i (the same
+    plants for every controller: a paired comparison), so the result is deterministic for a
+    seed whatever the number of jobs.
+    """
+    children = np.random.SeedSequence(seed).spawn(samples)
+    plant_seeds = [int(child.generate_state(1)[0]) for child in children]
+    work = [
+        (case, gain_sets[name], plant_seeds[i], seed + i)
+        for case in cases
+        for name in gain_sets
+        for i in range(samples)
+    ]
+    workers = max(1, min(jobs or os.cpu_count() or 1, len(work)))
+    collected: dict[tuple[str, str], list[tuple[dict[str, float], bool]]] = {}
+    if workers == 1:
+        results = map(_robustness_sample, work)
+        for done, result in enumerate(results, 1):
+            collected.setdefault(result[:2], []).append(result[2:])
+            if progress and done % max(1, len(work) // 10) == 0:
+                progress(f"robustness: {done}/{len(work)} runs")
+    else:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+            for done, result in enumerate(pool.map(_robustness_sample, work, chunksize=max(1, samples // 4)), 1):
+                collected.setdefault(result[:2], []).append(result[2:])
+                if progress and done % max(1, len(work) // 10) == 0:
+                    progress(f"robustness: {done}/{len(work)} runs")
+    records = []
+    for case in cases:
+        for name in gain_sets:
+            entries = collected[(case.name, name)]
+            names = headline_names(metrics_settings(case))
+            spreads = {metric: _spread([values[metric] for values, _ in entries]) for metric in names}
+            records.append(RobustnessRecord(case.name, name, len(entries), sum(d for _, d in entries), spreads))
+    return records
