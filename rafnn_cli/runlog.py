@@ -59,10 +59,11 @@ from mcap.writer import LIBRARY_IDENTIFIER
 
 from rafnn_cli import provenance
 from rafnn_cli.errors import InputError
-from rafnn_cli.simulate import Run
 
 if TYPE_CHECKING:
     import polars as pl
+
+    from rafnn_cli.simulate import Run
 
 LOG_FORMAT = "rafnn.runlog/1"
 METADATA_NAME = "rafnn.run"
