@@ -247,7 +247,7 @@ def compare(
     """Metrics of every case x controller, the paper's claims, and a regression gate."""
     from rafnn_cli import baseline as gate
     from rafnn_cli import runner, tabulate
-    from rafnn_cli.comparison import comparison_json, run_comparison, run_robustness
+    from rafnn_cli.comparison import comparison_json, gate_json, robustness_json, run_comparison, run_robustness
     from rafnn_cli.config import load_case
     from rafnn_cli.metrics import metric_spec
 
@@ -274,26 +274,11 @@ def compare(
         gate_result = gate.compare_to_baseline(
             comparison.baseline_records(), reference, tolerance_value, list(gate_metrics) if gate_metrics else None
         )
-        document["gate"] = {
-            "passed": gate_result.passed,
-            "tolerance": gate_result.tolerance,
-            "compared": gate_result.compared,
-            "regressions": [vars(r) for r in gate_result.regressions],
-            "missing": [vars(m) for m in gate_result.missing],
-        }
+        document["gate"] = gate_json(gate_result)
     robustness = []
     if samples > 0:
         robustness = run_robustness(loaded, gain_sets, samples=samples, seed=seed, jobs=jobs, progress=progress)
-        document["robustness"] = [
-            {
-                "case": r.case,
-                "controller": r.controller,
-                "samples": r.samples,
-                "diverged": r.diverged,
-                "metrics": {k: vars(v) for k, v in r.metrics.items()},
-            }
-            for r in robustness
-        ]
+        document["robustness"] = robustness_json(robustness)
 
     if out is not None:
         write_text_atomically(out / "metrics.json", json.dumps(document, indent=2, allow_nan=False) + "\n", "--out")

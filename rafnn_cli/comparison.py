@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from rafnn_cli import runner
-from rafnn_cli.baseline import SCHEMA, BaselineRecord, save_baseline
+from rafnn_cli.baseline import SCHEMA, BaselineRecord, GateResult, save_baseline
 from rafnn_cli.claims import ClaimResult, ClaimSettings, check_claims
 from rafnn_cli.config import Case, GainSet, Perturbation, with_spec
 from rafnn_cli.metrics import MetricsSettings, compute_metrics, headline_names
@@ -178,6 +178,50 @@ def claim_json(claim: ClaimResult) -> dict[str, Any]:
             for e in claim.evidence
         ],
     }
+
+
+def gate_json(result: GateResult) -> dict[str, Any]:
+    """The regression gate's outcome as JSON (non-finite numbers as strings)."""
+    return {
+        "passed": result.passed,
+        "tolerance": result.tolerance,
+        "compared": result.compared,
+        "regressions": [
+            {
+                "case": r.case,
+                "controller": r.controller,
+                "metric": r.metric,
+                "baseline": _json_number(r.baseline),
+                "current": _json_number(r.current),
+                "relative_change": _json_number(r.relative_change),
+            }
+            for r in result.regressions
+        ],
+        "missing": [vars(m) for m in result.missing],
+        "new_records": [list(key) for key in result.new_records],
+    }
+
+
+def robustness_json(records: Sequence[RobustnessRecord]) -> list[dict[str, Any]]:
+    """The Monte-Carlo summary as JSON-ready records (non-finite numbers as strings)."""
+    return [
+        {
+            "case": r.case,
+            "controller": r.controller,
+            "samples": r.samples,
+            "diverged": r.diverged,
+            "metrics": {
+                name: {
+                    "mean": _json_number(s.mean),
+                    "low": _json_number(s.low),
+                    "high": _json_number(s.high),
+                    "count": s.count,
+                }
+                for name, s in r.metrics.items()
+            },
+        }
+        for r in records
+    ]
 
 
 def _json_number(value: float) -> float | str | None:
