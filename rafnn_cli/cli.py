@@ -421,6 +421,101 @@ def bench(
         )
 
 
+@app.command()
+@handles_input_errors
+def tune(
+    controller: ControllerOption = "rafnn",
+    cases: Annotated[
+        list[str] | None,
+        typer.Option("--case", help="Case name or file; repeatable (the objective averages the cases)."),
+    ] = None,
+    space: Annotated[
+        list[str] | None,
+        typer.Option("--space", help="Search space name or file (data/search-spaces/<controller>.toml); repeatable."),
+    ] = None,
+    trials: Annotated[int, typer.Option("--trials", help="Complete trials the study should hold.")] = 200,
+    timeout: Annotated[
+        float | None, typer.Option("--timeout", help="Stop asking for trials after this [s].")
+    ] = None,
+    seed: Annotated[
+        int, typer.Option("--seed", help="Sampler seed (job j of --jobs gets a seed derived from it).")
+    ] = 0,
+    jobs: Annotated[int, typer.Option("--jobs", help="Worker processes on this machine, sharing the storage.")] = 1,
+    storage: Annotated[
+        str | None,
+        typer.Option(
+            "--storage",
+            help="postgresql://..., sqlite:///FILE or a journal FILE.log. Default: OUT/optuna-journal.log.",
+        ),
+    ] = None,
+    study: Annotated[
+        str | None,
+        typer.Option("--study", help="Study name (default <controller>-<cases>; with all: NAME-<controller>)."),
+    ] = None,
+    objective: Annotated[
+        str, typer.Option("--objective", help="Metric to optimise (a name of the metrics registry).")
+    ] = "window.rms_error",
+    multi_objective: Annotated[
+        bool, typer.Option("--multi-objective", help="Pareto front of the objective and torque total variation.")
+    ] = False,
+    overrides: SetOption = None,
+    out: Annotated[Path, typer.Option("--out", help="Folder of the outputs: OUT/<controller>/...")] = Path("tune"),
+    output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
+) -> None:
+    """Search a controller's gains with Optuna (resumable; many workers may share one study)."""
+    from rafnn_cli import runner, tuning
+    from rafnn_cli.search_space import space_controller
+
+    tuning.check_budget(trials, jobs, timeout)
+    names = runner.resolve_controllers(controller)
+    chosen_spaces = {space_controller(value): value for value in space or ()}
+    requests = [
+        tuning.TuneRequest(
+            controller=name,
+            space=chosen_spaces.get(name, name),
+            cases=tuple(cases or ["payload"]),
+            overrides=tuple(overrides or ()),
+            objective=objective,
+            multi_objective=multi_objective,
+            trials=trials,
+            timeout=timeout,
+            seed=seed,
+            jobs=jobs,
+            storage=storage,
+            study=(f"{study}-{name}" if study and len(names) > 1 else study),
+            out=out,
+        )
+        for name in names
+    ]
+    objectives = [tuning.validate(request) for request in requests]  # every input checked before any write
+    runner.check_writable(out)
+    summaries = []
+    for request, scorer in zip(requests, objectives, strict=True):
+        printer = tuning.ProgressPrinter(request.controller, trials, sys.stderr.write, sys.stderr.isatty())
+        result = tuning.tune(request, scorer, printer)
+        summaries.append(result.summary)
+        if output_format is TextOrJson.text:
+            typer.echo(_tune_text(result.summary))
+    if output_format is TextOrJson.json:
+        print_json(summaries[0] if len(summaries) == 1 else {"studies": summaries})
+
+
+def _tune_text(summary: dict[str, Any]) -> str:
+    counts, default, best = summary["counts"], summary["default"], summary["best"]
+    change = "" if best["improvement"] is None else f" ({100 * best['improvement']:+.1f} %)"
+    return "\n".join(
+        [
+            f"{summary['controller']}: study {summary['study']!r} on {summary['storage']}, "
+            f"{summary['wall_time_s']:.1f} s",
+            f"  trials: {counts['complete']} complete, {counts['pruned']} pruned, {counts['failed']} failed "
+            f"({counts['diverged']} diverged); {counts['run_now']} run now",
+            f"  {summary['objective']}: default {default['objective']:.6g}, best {best['objective']:.6g}{change}"
+            f" (trial {best['trial']})",
+            f"  best gains -> {summary['files']['best_gains']}",
+        ]
+    )
+
+
 def main() -> None:
     """Console-script entry point."""
     app(prog_name="rafnn")
