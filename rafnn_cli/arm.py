@@ -133,14 +133,13 @@ def _gravity_entries(s1: float, s12: float, s123: float, p: np.ndarray) -> tuple
 
 @njit(cache=True, error_model="numpy")
 def _coriolis_entries(
-    partials: tuple[float, float, float, float, float, float, float, float], qd: np.ndarray
+    partials: tuple[float, float, float, float, float, float, float, float], w1: float, w2: float, w3: float
 ) -> tuple[float, float, float]:
     """C(q, qd) qd from the Christoffel form, using that only dM/dq2 and dM/dq3 are non-zero.
 
     (C qd)_k = sum_i qd_i (dM/dq_i qd)_k - 1/2 qd^T (dM/dq_k) qd.
     """
     a11, a12, a13, b11, b12, b13, b22, b23 = partials
-    w1, w2, w3 = qd[0], qd[1], qd[2]
     # v2 = dM/dq2 qd, v3 = dM/dq3 qd
     v2_0 = a11 * w1 + a12 * w2 + a13 * w3
     v2_1 = a12 * w1
@@ -193,7 +192,7 @@ def coriolis_matrix(q: np.ndarray, qd: np.ndarray, p: np.ndarray, dm: np.ndarray
 def coriolis_vector(q: np.ndarray, qd: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
     """C(q, qd) qd [N m]."""
     partials = _mass_partial_entries(math.sin(q[1]), math.sin(q[2]), math.sin(q[1] + q[2]), p)
-    out[0], out[1], out[2] = _coriolis_entries(partials, qd)
+    out[0], out[1], out[2] = _coriolis_entries(partials, qd[0], qd[1], qd[2])
 
 
 @njit(cache=True, error_model="numpy")
@@ -203,16 +202,16 @@ def gravity_vector(q: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True, error_model="numpy")
-def _friction(qd: np.ndarray, p: np.ndarray, j: int) -> float:
+def _friction(velocity: float, p: np.ndarray, j: int) -> float:
     """F_j(qd) = viscous_j qd_j + coulomb_j sign(qd_j) [N m] (paper: 5 qd + 0.3 sign(qd))."""
-    return p[P_VISCOUS + j] * qd[j] + p[P_COULOMB + j] * np.sign(qd[j])
+    return p[P_VISCOUS + j] * velocity + p[P_COULOMB + j] * np.sign(velocity)
 
 
 @njit(cache=True, error_model="numpy")
 def friction_vector(qd: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
     """F(qd) per joint [N m]."""
     for j in range(3):
-        out[j] = _friction(qd, p, j)
+        out[j] = _friction(qd[j], p, j)
 
 
 @njit(cache=True, error_model="numpy")
@@ -246,23 +245,63 @@ def potential_energy(q: np.ndarray, p: np.ndarray) -> float:
 
 
 @njit(cache=True, error_model="numpy")
-def _solve_spd3(
-    m11: float, m12: float, m13: float, m22: float, m23: float, m33: float, r0: float, r1: float, r2: float
+def _solve_symmetric3(
+    m11: float, m12: float, m13: float, m22: float, m23: float, m33: float, r1: float, r2: float, r3: float
 ) -> tuple[float, float, float]:
-    """Solve M x = r for a symmetric positive definite 3x3 M by Cholesky, in scalars."""
-    l00 = math.sqrt(m11)
-    l10 = m12 / l00
-    l20 = m13 / l00
-    l11 = math.sqrt(m22 - l10 * l10)
-    l21 = (m23 - l20 * l10) / l11
-    l22 = math.sqrt(m33 - l20 * l20 - l21 * l21)
-    y0 = r0 / l00
-    y1 = (r1 - l10 * y0) / l11
-    y2 = (r2 - l20 * y0 - l21 * y1) / l22
-    x2 = y2 / l22
-    x1 = (y1 - l21 * x2) / l11
-    x0 = (y0 - l10 * x1 - l20 * x2) / l00
-    return x0, x1, x2
+    """Solve M x = r for a symmetric 3x3 M by its adjugate: one division, a short dependency chain.
+
+    M is the arm's inertia matrix, symmetric positive definite and well conditioned over all
+    poses, so the cofactor form is as accurate here as a factorisation (tested against
+    numpy.linalg.solve) and several times faster.
+    """
+    a11 = m22 * m33 - m23 * m23
+    a12 = m13 * m23 - m12 * m33
+    a13 = m12 * m23 - m13 * m22
+    a22 = m11 * m33 - m13 * m13
+    a23 = m12 * m13 - m11 * m23
+    a33 = m11 * m22 - m12 * m12
+    inverse_det = 1.0 / (m11 * a11 + m12 * a12 + m13 * a13)
+    return (
+        (a11 * r1 + a12 * r2 + a13 * r3) * inverse_det,
+        (a12 * r1 + a22 * r2 + a23 * r3) * inverse_det,
+        (a13 * r1 + a23 * r2 + a33 * r3) * inverse_det,
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def acceleration(
+    q1: float,
+    q2: float,
+    q3: float,
+    w1: float,
+    w2: float,
+    w3: float,
+    torque1: float,
+    torque2: float,
+    torque3: float,
+    p: np.ndarray,
+) -> tuple[float, float, float]:
+    """Eq. (1) solved for qdd in scalars: M qdd = torque - C qd - G - F.
+
+    ``torque`` is the net input torque (applied minus external). Trigonometry is evaluated
+    once and shared by M, dM/dq and G. Scalars in, scalars out: the RK4 stages keep
+    everything in registers.
+    """
+    s1, c1 = math.sin(q1), math.cos(q1)
+    s2, c2 = math.sin(q2), math.cos(q2)
+    s3, c3 = math.sin(q3), math.cos(q3)
+    s12 = s1 * c2 + c1 * s2
+    c12 = c1 * c2 - s1 * s2
+    s23 = s2 * c3 + c2 * s3
+    c23 = c2 * c3 - s2 * s3
+    s123 = s12 * c3 + c12 * s3
+    m11, m12, m13, m22, m23, m33 = _mass_entries(c2, c3, c23, p)
+    h1, h2, h3 = _coriolis_entries(_mass_partial_entries(s2, s3, s23, p), w1, w2, w3)
+    g1, g2, g3 = _gravity_entries(s1, s12, s123, p)
+    r1 = torque1 - h1 - g1 - _friction(w1, p, 0)
+    r2 = torque2 - h2 - g2 - _friction(w2, p, 1)
+    r3 = torque3 - h3 - g3 - _friction(w3, p, 2)
+    return _solve_symmetric3(m11, m12, m13, m22, m23, m33, r1, r2, r3)
 
 
 @njit(cache=True, error_model="numpy")
@@ -274,23 +313,20 @@ def forward_dynamics(
     p: np.ndarray,
     out_qdd: np.ndarray,
 ) -> None:
-    """Eq. (1) solved for qdd: M qdd = tau - tau_ext - C qd - G - F.
+    """Eq. (1) solved for qdd: M qdd = tau - tau_ext - C qd - G - F (arrays of 3).
 
     ``external_torque`` is everything external (tau0 and injected d_e), entering with a minus
-    sign as tau0 does in (1). Trigonometry is evaluated once and shared by M, dM/dq and G.
+    sign as tau0 does in (1).
     """
-    s1, c1 = math.sin(q[0]), math.cos(q[0])
-    s2, c2 = math.sin(q[1]), math.cos(q[1])
-    s3, c3 = math.sin(q[2]), math.cos(q[2])
-    s12 = s1 * c2 + c1 * s2
-    c12 = c1 * c2 - s1 * s2
-    s23 = s2 * c3 + c2 * s3
-    c23 = c2 * c3 - s2 * s3
-    s123 = s12 * c3 + c12 * s3
-    m11, m12, m13, m22, m23, m33 = _mass_entries(c2, c3, c23, p)
-    h0, h1, h2 = _coriolis_entries(_mass_partial_entries(s2, s3, s23, p), qd)
-    g0, g1, g2 = _gravity_entries(s1, s12, s123, p)
-    r0 = applied_torque[0] - external_torque[0] - h0 - g0 - _friction(qd, p, 0)
-    r1 = applied_torque[1] - external_torque[1] - h1 - g1 - _friction(qd, p, 1)
-    r2 = applied_torque[2] - external_torque[2] - h2 - g2 - _friction(qd, p, 2)
-    out_qdd[0], out_qdd[1], out_qdd[2] = _solve_spd3(m11, m12, m13, m22, m23, m33, r0, r1, r2)
+    out_qdd[0], out_qdd[1], out_qdd[2] = acceleration(
+        q[0],
+        q[1],
+        q[2],
+        qd[0],
+        qd[1],
+        qd[2],
+        applied_torque[0] - external_torque[0],
+        applied_torque[1] - external_torque[1],
+        applied_torque[2] - external_torque[2],
+        p,
+    )

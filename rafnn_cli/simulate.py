@@ -46,6 +46,18 @@ STATUS_TEXT = {
 }
 
 
+@njit(cache=True, error_model="numpy")
+def _sample_sines(time, amplitude, omega, phase, offset, position, velocity, acceleration):  # pragma: no cover
+    """offset + A sin(omega t + phase) and its two derivatives, per sample and joint."""
+    for k in range(time.shape[0]):
+        for j in range(amplitude.shape[0]):
+            angle = omega[j] * time[k] + phase[j]
+            sine = amplitude[j] * math.sin(angle)
+            position[k, j] = offset[j] + sine
+            velocity[k, j] = amplitude[j] * omega[j] * math.cos(angle)
+            acceleration[k, j] = -omega[j] * omega[j] * sine
+
+
 @dataclass(frozen=True)
 class SineReference:
     """q_d,j(t) = offset_j + amplitude_j sin(2 pi frequency_j t + phase_j), per joint."""
@@ -57,12 +69,18 @@ class SineReference:
 
     def sample(self, time: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position, velocity and acceleration at ``time`` (n,), each (n, joints)."""
-        omega = 2.0 * np.pi * np.asarray(self.frequency)
-        amplitude = np.asarray(self.amplitude)
-        angle = np.outer(time, omega) + np.asarray(self.phase)
-        position = np.asarray(self.offset) + amplitude * np.sin(angle)
-        velocity = amplitude * omega * np.cos(angle)
-        acceleration = -amplitude * omega**2 * np.sin(angle)
+        n_samples, n_joints = len(time), len(self.amplitude)
+        position, velocity, acceleration = (np.empty((n_samples, n_joints)) for _ in range(3))
+        _sample_sines(
+            np.ascontiguousarray(time, dtype=np.float64),
+            np.asarray(self.amplitude, dtype=np.float64),
+            2.0 * np.pi * np.asarray(self.frequency, dtype=np.float64),
+            np.asarray(self.phase, dtype=np.float64),
+            np.asarray(self.offset, dtype=np.float64),
+            position,
+            velocity,
+            acceleration,
+        )
         return position, velocity, acceleration
 
 
@@ -202,6 +220,19 @@ def external_torque(t: float, table: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True, error_model="numpy")
+def _external3(t: float, table: np.ndarray) -> tuple[float, float, float]:
+    """:func:`external_torque` for the 3-joint arm, as scalars (no stores in the RK4 stages)."""
+    e1 = e2 = e3 = 0.0
+    for row in range(table.shape[0]):
+        if t >= table[row, 5]:
+            wave = math.sin(table[row, 3] * t + table[row, 4])
+            e1 += table[row, 0] * wave
+            e2 += table[row, 1] * wave
+            e3 += table[row, 2] * wave
+    return e1, e2, e3
+
+
+@njit(cache=True, error_model="numpy")
 def rk4_period(
     q: np.ndarray,
     qd: np.ndarray,
@@ -211,41 +242,48 @@ def rk4_period(
     substeps: int,
     plant: np.ndarray,
     table: np.ndarray,
-    work: np.ndarray,
 ) -> None:
-    """Advance (q, qd) in place over ``period`` with ``substeps`` RK4 steps at constant torque.
+    """Advance (q, qd) of the 3-joint arm in place over ``period`` at constant applied torque.
 
-    ``work`` is (13, n) scratch: stage slopes, stage state and temporaries.
+    ``substeps`` classic RK4 steps; the external torque is evaluated at each step's start,
+    middle and end (the RK4 stage times). The stages run in scalars so that the state stays
+    in registers.
     """
-    n = q.shape[0]
     h = period / substeps
-    kq = work[0:4]
-    kv = work[4:8]
-    stage_q = work[8]
-    stage_qd = work[9]
-    ext = work[10]
-    acc = work[11]
+    half = 0.5 * h
+    q1, q2, q3 = q[0], q[1], q[2]
+    w1, w2, w3 = qd[0], qd[1], qd[2]
+    u1, u2, u3 = applied[0], applied[1], applied[2]
     for sub in range(substeps):
         t = t0 + sub * h
-        for stage in range(4):
-            if stage == 0:
-                offset = 0.0
-                for j in range(n):
-                    stage_q[j] = q[j]
-                    stage_qd[j] = qd[j]
-            else:
-                offset = h if stage == 3 else 0.5 * h
-                for j in range(n):
-                    stage_q[j] = q[j] + offset * kq[stage - 1, j]
-                    stage_qd[j] = qd[j] + offset * kv[stage - 1, j]
-            external_torque(t + offset, table, ext)
-            arm.forward_dynamics(stage_q, stage_qd, applied, ext, plant, acc)
-            for j in range(n):
-                kq[stage, j] = stage_qd[j]
-                kv[stage, j] = acc[j]
-        for j in range(n):
-            q[j] += h / 6.0 * (kq[0, j] + 2.0 * kq[1, j] + 2.0 * kq[2, j] + kq[3, j])
-            qd[j] += h / 6.0 * (kv[0, j] + 2.0 * kv[1, j] + 2.0 * kv[2, j] + kv[3, j])
+        e1, e2, e3 = _external3(t, table)
+        f1, f2, f3 = u1 - e1, u2 - e2, u3 - e3
+        a1, a2, a3 = arm.acceleration(q1, q2, q3, w1, w2, w3, f1, f2, f3, plant)
+        e1, e2, e3 = _external3(t + half, table)
+        f1, f2, f3 = u1 - e1, u2 - e2, u3 - e3
+        b1, b2, b3 = arm.acceleration(
+            q1 + half * w1, q2 + half * w2, q3 + half * w3, w1 + half * a1, w2 + half * a2, w3 + half * a3,
+            f1, f2, f3, plant,
+        )  # fmt: skip
+        v1, v2, v3 = w1 + half * a1, w2 + half * a2, w3 + half * a3  # stage-2 velocity = dq/dt slope
+        c1, c2, c3 = arm.acceleration(
+            q1 + half * v1, q2 + half * v2, q3 + half * v3, w1 + half * b1, w2 + half * b2, w3 + half * b3,
+            f1, f2, f3, plant,
+        )  # fmt: skip
+        x1, x2, x3 = w1 + half * b1, w2 + half * b2, w3 + half * b3  # stage-3 velocity
+        e1, e2, e3 = _external3(t + h, table)
+        f1, f2, f3 = u1 - e1, u2 - e2, u3 - e3
+        y1, y2, y3 = w1 + h * c1, w2 + h * c2, w3 + h * c3  # stage-4 velocity
+        d1, d2, d3 = arm.acceleration(q1 + h * x1, q2 + h * x2, q3 + h * x3, y1, y2, y3, f1, f2, f3, plant)
+        sixth = h / 6.0
+        q1 += sixth * (w1 + 2.0 * v1 + 2.0 * x1 + y1)
+        q2 += sixth * (w2 + 2.0 * v2 + 2.0 * x2 + y2)
+        q3 += sixth * (w3 + 2.0 * v3 + 2.0 * x3 + y3)
+        w1 += sixth * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        w2 += sixth * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        w3 += sixth * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+    q[0], q[1], q[2] = q1, q2, q3
+    qd[0], qd[1], qd[2] = w1, w2, w3
 
 
 @njit(_LOOP_SIGNATURE, cache=True, error_model="numpy")
@@ -288,7 +326,7 @@ def closed_loop(
     commanded = np.empty(n)
     applied = np.empty(n)
     adaptation = np.empty(out_adaptation.shape[1])
-    work = np.empty((13, n))
+    ext = np.empty(n)
     for k in range(n_steps):
         t = (start_index + k) * period
         for j in range(n):
@@ -313,7 +351,7 @@ def closed_loop(
             commanded,
             adaptation,
         )
-        external_torque(t, disturbance_table, work[10])
+        external_torque(t, disturbance_table, ext)
         status = 0
         for j in range(n):
             u = min(max(commanded[j], -torque_limit[j]), torque_limit[j])
@@ -321,7 +359,7 @@ def closed_loop(
             out_desired[k, j] = desired[j]
             out_commanded[k, j] = commanded[j]
             out_applied[k, j] = applied[j]
-            out_disturbance[k, j] = work[10, j]
+            out_disturbance[k, j] = ext[j]
             if not (math.isfinite(desired[j]) and math.isfinite(commanded[j])):
                 status = 1
             elif abs(desired[j]) > max_desired_torque and status == 0:
@@ -334,7 +372,7 @@ def closed_loop(
             return 4, k + 1
         if status != 0:
             return status, k + 1
-        rk4_period(q, qd, applied, t, period, substeps, plant, disturbance_table, work)
+        rk4_period(q, qd, applied, t, period, substeps, plant, disturbance_table)
         for j in range(n):
             if not (math.isfinite(q[j]) and math.isfinite(qd[j])):
                 return 1, k + 1
@@ -372,8 +410,9 @@ class _LoopBuffers:
         self.controller = controller
         self.time = np.arange(n_steps) * spec.control_period  # the kernel's own t = k * period
         self.reference = [np.ascontiguousarray(a) for a in spec.reference.sample(self.time)]
-        self.outputs = [np.zeros((n_steps, n_joints)) for _ in range(6)]
-        self.adaptation = np.zeros((n_steps, len(controller.adaptation_names)))
+        # the kernel writes every sample it records; what it does not reach is cut off
+        self.outputs = [np.empty((n_steps, n_joints)) for _ in range(6)]
+        self.adaptation = np.empty((n_steps, len(controller.adaptation_names)))
         self.state = controller.initial_state.copy()
         self.q = np.asarray(spec.initial_position, dtype=np.float64).copy()
         self.qd = np.asarray(spec.initial_velocity, dtype=np.float64).copy()

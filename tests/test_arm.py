@@ -153,10 +153,9 @@ def test_closed_loop_plant_conserves_total_energy_without_torque(paper_arm: arm.
     plant = arm.plant_vector(frictionless)
     q, qd = np.array([0.3, 0.2, -0.1]), np.zeros(3)
     total0 = arm.kinetic_energy(q, qd, plant) + arm.potential_energy(q, plant)
-    work = np.empty((13, 3))
     table = np.zeros((0, 6))
     for k in range(2000):
-        simulate.rk4_period(q, qd, np.zeros(3), k * 1e-3, 1e-3, 1, plant, table, work)
+        simulate.rk4_period(q, qd, np.zeros(3), k * 1e-3, 1e-3, 1, plant, table)
     total = arm.kinetic_energy(q, qd, plant) + arm.potential_energy(q, plant)
     assert abs(total - total0) / total0 < 1e-8
 
@@ -179,3 +178,18 @@ def test_payload_adds_mass_per_link(paper_arm: arm.ArmParameters) -> None:
     loaded = paper_arm.with_payload((0.5, 0.5, 0.5))
     assert loaded.masses == pytest.approx((5.9, 4.9, 2.5))
     assert loaded.lengths == paper_arm.lengths
+
+
+def test_acceleration_matches_a_dense_solve(plant: np.ndarray, rng: np.random.Generator) -> None:
+    """qdd from the fast scalar path equals numpy.linalg.solve of M qdd = tau - C qd - G - F."""
+    mass, coriolis, gravity, friction, qdd = np.empty((3, 3)), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    for q in random_poses(rng, 100):
+        qd = rng.normal(0, 3, 3)
+        tau = rng.normal(0, 50, 3)
+        arm.mass_matrix(q, plant, mass)
+        arm.coriolis_vector(q, qd, plant, coriolis)
+        arm.gravity_vector(q, plant, gravity)
+        arm.friction_vector(qd, plant, friction)
+        expected = np.linalg.solve(mass, tau - coriolis - gravity - friction)
+        arm.forward_dynamics(q, qd, tau, np.zeros(3), plant, qdd)
+        np.testing.assert_allclose(qdd, expected, rtol=1e-10, atol=1e-9)

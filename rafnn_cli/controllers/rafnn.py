@@ -112,7 +112,7 @@ STATE_S, STATE_ALPHA = 0, 1
 N_SCALAR_STATE = 2
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath={"nsz", "arcp", "contract", "reassoc"})
 def fnn_layer_at(
     values: np.ndarray,
     p: int,
@@ -184,7 +184,7 @@ def deadzone_compensation(tau_d: float, right: float, left: float) -> tuple[floa
     return tau_d + eta * right + (1.0 - eta) * left, eta
 
 
-@njit(STEP_SIGNATURE, cache=True, error_model="numpy")
+@njit(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath={"nsz", "arcp", "contract", "reassoc"})
 def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation):
     # Offsets, not array views: a view per block costs more than the arithmetic of the step.
     n = layout[L_JOINTS]
