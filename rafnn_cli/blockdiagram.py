@@ -1,0 +1,111 @@
+"""Fig. 7 as a block diagram of the loop a case simulates, labelled with the case's own values.
+
+The paper's Fig. 7 is a photograph of its test rig. What this project can show instead is the
+loop it actually runs (``simulate.py``): reference → controller sampled at the case's rate →
+zero-order hold → actuator limit → dead zone (d_r, d_l) → the arm with its payload, friction and
+external torques (τ0, the injected d_e from its onset) → sensors (noise, quantisation) → back to
+the controller. :func:`block_labels` reads every number from the :class:`~rafnn_cli.config.Case`;
+the drawing itself is ``templates/blockdiagram.svg.j2``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from rafnn_cli.config import Case
+
+DISPLAY_NAMES = {"tau0": "τ0", "d_e": "d_e"}
+
+
+def _numbers(values: Sequence[float], unit: str = "") -> str:
+    """``5.4 / 4.4 / 2`` — or one number when every joint has the same value."""
+    texts = [f"{value:g}" for value in values]
+    text = texts[0] if len(set(texts)) == 1 else " / ".join(texts)
+    return f"{text} {unit}".rstrip()
+
+
+def _period(rate: float) -> str:
+    period = 1.0 / rate
+    return f"{period * 1e3:g} ms" if period >= 1e-3 else f"{period * 1e6:g} µs"
+
+
+@dataclass(frozen=True)
+class BlockLabels:
+    """The text of every block of the diagram, for one case."""
+
+    diagram_id: str
+    case_title: str
+    reference: str
+    controllers: str
+    sample_rate: str
+    hold: str
+    limit: str
+    dead_zone: str
+    arm: str
+    masses: str
+    friction: str
+    integration: str
+    base_disturbance: str
+    injected_disturbance: str
+    sensor_noise: str
+    quantisation: str
+
+
+def _disturbance_text(case: Case, injected: bool) -> str:
+    texts = []
+    for item in case.spec.disturbances:
+        if (item.onset > 0.0) != injected:
+            continue
+        phase = f" + {item.phase:g}" if item.phase else ""
+        omega = "π" if math.isclose(item.angular_frequency, math.pi) else f"{item.angular_frequency:g}"
+        when = f", t ≥ {item.onset:g} s" if item.onset > 0 else ""
+        name = DISPLAY_NAMES.get(item.name, item.name)
+        texts.append(f"{name} = {_numbers(item.amplitude)} sin({omega} t{phase}) N m{when}")
+    return "; ".join(texts) if texts else ("d_e: none" if injected else "τ0: none")
+
+
+def block_labels(case: Case, controllers: Sequence[str], diagram_id: str) -> BlockLabels:
+    """The labels of ``case``'s loop; ``controllers`` are the names shown in the controller block."""
+    spec = case.spec
+    arm = spec.arm
+    reference = spec.reference
+    amplitude = _numbers(reference.amplitude)
+    frequency = _numbers(reference.frequency)
+    offset = "" if not any(reference.offset) else f"{_numbers(reference.offset)} + "
+    payload = _numbers(case.payload, "kg") if any(case.payload) else "none"
+    limit = _numbers(spec.torque_limit, "N m") if all(map(math.isfinite, spec.torque_limit)) else "none"
+    sensor = spec.sensor
+    noise = (
+        f"σ_q = {sensor.position_noise:g} rad, σ_q̇ = {sensor.velocity_noise:g} rad/s"
+        if sensor.position_noise or sensor.velocity_noise
+        else "noise: off"
+    )
+    quantisation = (
+        f"encoder {sensor.encoder_resolution:g} rad/count" if sensor.encoder_resolution else "quantisation: off"
+    )
+    step = 1.0 / (spec.control_rate * spec.plant_substeps)
+    return BlockLabels(
+        diagram_id=diagram_id,
+        case_title=case.title,
+        reference=f"q_d = {offset}{amplitude} sin(2π·{frequency} t) rad",
+        controllers=" / ".join(controllers),
+        sample_rate=f"{spec.control_rate:g} Hz (T = {_period(spec.control_rate)})",
+        hold=f"u held for T = {_period(spec.control_rate)}",
+        limit=f"|u| ≤ {limit}",
+        dead_zone=f"d_r = {_numbers(arm.deadzone_right)}, d_l = {_numbers(arm.deadzone_left)} N m",
+        arm=f"l = {_numbers(arm.lengths, 'm')}",
+        masses=f"m = {_numbers(arm.masses, 'kg')} (payload {payload})",
+        friction=f"F = {_numbers(arm.viscous_friction)} q̇ + {_numbers(arm.coulomb_friction)} sgn(q̇)",
+        integration=f"RK4, h = {_period(1.0 / step)}",
+        base_disturbance=_disturbance_text(case, injected=False),
+        injected_disturbance=_disturbance_text(case, injected=True),
+        sensor_noise=noise,
+        quantisation=quantisation,
+    )
+
+
+def render_block_diagram(environment, labels: BlockLabels) -> str:  # environment: jinja2.Environment
+    """The ``<svg>`` of the diagram (``templates/blockdiagram.svg.j2``)."""
+    return environment.get_template("blockdiagram.svg.j2").render(d=labels)

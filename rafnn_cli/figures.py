@@ -1,0 +1,488 @@
+"""The report's figures: numpy arrays → deterministic inline SVG strings (matplotlib object API, no pyplot).
+
+Every function takes plain arrays (what :mod:`rafnn_cli.report` extracts from run frames) and
+returns the text of one ``<svg>`` element, ready to be placed in HTML: no XML prologue, no
+fixed pixel size (``width="100%"`` and a ``viewBox``), ids unique to the figure, coordinates
+rounded to 0.1 pt. The same arrays give the same bytes: the SVG hash salt is fixed per figure,
+the date metadata is off, text stays text (``svg.fonttype = none``), and nothing reads a clock.
+
+Long signals are reduced by :func:`minmax_decimate` before they are drawn, so that a spike of
+one sample is still in the picture. Colours come from :data:`CONTROLLER_COLOURS` everywhere.
+No printing, no files: callers decide what to do with the strings.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import re
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import numpy as np
+
+CONTROLLER_COLOURS: Mapping[str, str] = {
+    "rafnn": "#0072B2",  # blue (Okabe–Ito palette: distinguishable with colour-blindness)
+    "nn": "#E69F00",  # orange
+    "pid": "#009E73",  # green
+}
+CONTROLLER_LABELS: Mapping[str, str] = {"rafnn": "RAFNN", "nn": "NN", "pid": "PID"}
+REFERENCE_COLOUR = "#222222"
+EXTRA_COLOURS = ("#CC79A7", "#D55E00", "#56B4E9", "#8C564B", "#7F7F7F")
+"""For lines that are not one of the built-in controllers (gain-set variants, tuned gains)."""
+GAIN_SET_COLOURS: Mapping[str, str] = {"default": CONTROLLER_COLOURS["rafnn"], "paper-literal": "#CC79A7"}
+CASE_LINESTYLES = ("-", "--", ":", "-.")
+DEFAULT_BUCKETS = 400
+"""Min–max buckets per drawn line: about one per screen pixel of a third of the page width."""
+FIGURE_WIDTH = 12.8  # [in] 921.6 pt of viewBox, shown at the page width (~1250 px)
+
+STYLE: Mapping[str, object] = {
+    "svg.fonttype": "none",
+    "font.family": "DejaVu Sans",
+    "font.size": 9.0,
+    "axes.titlesize": 10.0,
+    "axes.labelsize": 9.0,
+    "axes.grid": True,
+    "grid.color": "#cccccc",
+    "grid.linewidth": 0.5,
+    "axes.spines.top": False,
+    "axes.spines.right": False,
+    "axes.linewidth": 0.6,
+    "lines.linewidth": 1.1,
+    "legend.frameon": False,
+    "legend.fontsize": 9.0,
+    "path.simplify": True,
+    "path.simplify_threshold": 0.1,
+    "xtick.labelsize": 8.0,
+    "ytick.labelsize": 8.0,
+}
+
+
+def controller_colour(name: str, index: int = 0) -> str:
+    """The colour of controller ``name`` (a fixed extra colour for an unknown one)."""
+    return CONTROLLER_COLOURS.get(name, EXTRA_COLOURS[index % len(EXTRA_COLOURS)])
+
+
+def controller_label(name: str) -> str:
+    return CONTROLLER_LABELS.get(name, name)
+
+
+def gain_set_colour(name: str, index: int = 0) -> str:
+    return GAIN_SET_COLOURS.get(name, EXTRA_COLOURS[index % len(EXTRA_COLOURS)])
+
+
+# --------------------------------------------------------------------------------------------- data
+
+
+def minmax_decimate(time: np.ndarray, values: np.ndarray, buckets: int) -> tuple[np.ndarray, np.ndarray]:
+    """At most ``2 * buckets`` points of (time, values) that keep every bucket's extremes.
+
+    The samples are cut into ``buckets`` consecutive runs of equal length (the last may be
+    shorter); each run keeps its minimum and its maximum sample, in time order (one sample when
+    they coincide). Inputs with at most ``2 * buckets`` samples are returned as copies. NaN
+    values are ignored when looking for the extremes.
+    """
+    time = np.asarray(time, dtype=float)
+    values = np.asarray(values, dtype=float)
+    if time.shape != values.shape or time.ndim != 1:
+        raise ValueError(f"time and values must be 1-D of the same length, got {time.shape} and {values.shape}")
+    if buckets < 1:
+        raise ValueError(f"buckets must be >= 1, got {buckets}")
+    count = len(values)
+    if count <= 2 * buckets:
+        return time.copy(), values.copy()
+    size = math.ceil(count / buckets)
+    rows = math.ceil(count / size)
+    padded_low = np.full(rows * size, np.inf)
+    padded_high = np.full(rows * size, -np.inf)
+    finite = np.where(np.isnan(values), np.inf, values)
+    padded_low[:count] = finite
+    padded_high[:count] = np.where(np.isnan(values), -np.inf, values)
+    offsets = np.arange(rows) * size
+    lows = offsets + np.argmin(padded_low.reshape(rows, size), axis=1)
+    highs = offsets + np.argmax(padded_high.reshape(rows, size), axis=1)
+    keep = np.unique(np.minimum(np.concatenate([lows, highs]), count - 1))  # sorted: time order
+    return time[keep], values[keep]
+
+
+def crop(time: np.ndarray, window: tuple[float, float] | None) -> slice:
+    """The index range of ``time`` inside ``window`` = (start, stop) (all of it for None)."""
+    if window is None:
+        return slice(0, len(time))
+    start = int(np.searchsorted(time, window[0] - 1e-12, side="left"))
+    stop = int(np.searchsorted(time, window[1] + 1e-12, side="right"))
+    return slice(start, stop)
+
+
+@dataclass(frozen=True)
+class ControllerTrace:
+    """One controller's run as the tracking figures draw it; arrays are (samples, joints)."""
+
+    controller: str
+    label: str
+    time: np.ndarray  # [s]
+    reference: np.ndarray  # q_d [rad]
+    position: np.ndarray  # q [rad]
+    error: np.ndarray  # q_d − q [rad]
+    torque: np.ndarray  # applied τ [N m]
+    failure_time: float | None = None  # [s] when the run was stopped, None if it completed
+
+
+@dataclass(frozen=True)
+class DeadZoneTrace:
+    """The dead-zone estimates of one case's RAFNN run against the true dead zone."""
+
+    title: str
+    time: np.ndarray  # [s]
+    right: np.ndarray  # d̂_r (samples, joints) [N m]
+    left: np.ndarray  # d̂_l (samples, joints) [N m]
+    true_right: tuple[float, ...]  # d_r per joint [N m]
+    true_left: tuple[float, ...]  # d_l per joint [N m]
+
+
+@dataclass(frozen=True)
+class SignalTrace:
+    """Named internal signals of one run (``signals`` name → (samples,))."""
+
+    title: str
+    time: np.ndarray
+    signals: Mapping[str, np.ndarray]
+
+
+@dataclass(frozen=True)
+class RatePoint:
+    """One run of the sample-rate study."""
+
+    gain_set: str
+    rate: float  # [Hz]
+    rms_error: float  # [rad]
+    peak_torque: float  # [N m]
+    failure_time: float | None  # [s], None if the run completed
+
+
+# --------------------------------------------------------------------------------------------- SVG
+
+
+@contextmanager
+def _style(figure_id: str) -> Iterator[None]:
+    import matplotlib
+
+    with matplotlib.rc_context({**STYLE, "svg.hashsalt": f"rafnn-{figure_id}"}):
+        yield
+
+
+def _new_figure(height: float, width: float = FIGURE_WIDTH):  # -> matplotlib.figure.Figure
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width, height), layout="constrained")
+
+
+_NUMBER = re.compile(r"-?\d+\.\d+")
+_PATH_DATA = re.compile(r'(\sd=")([^"]*)(")')
+
+
+def _round_path(match: re.Match[str]) -> str:
+    data = _NUMBER.sub(lambda number: f"{float(number.group()):.1f}".removesuffix(".0"), match.group(2))
+    return match.group(1) + data + match.group(3)
+
+
+_ID = re.compile(r'\sid="([^"]*)"')
+_REFERENCE = re.compile(r'(?:url\(#|href="#)([^")]+)')
+
+
+def _drop_unreferenced_ids(text: str) -> str:
+    """Remove the ids nothing points at (matplotlib's ``figure_1``, ``axes_1`` … would repeat
+    across the figures of one page); the referenced ones are salted per figure, so unique."""
+    referenced = set(_REFERENCE.findall(text))
+    return _ID.sub(lambda match: match.group(0) if match.group(1) in referenced else "", text)
+
+
+def svg_text(figure, figure_id: str) -> str:  # figure: matplotlib.figure.Figure
+    """The figure as an inline ``<svg>`` element (deterministic; see the module docstring)."""
+    from matplotlib.backends.backend_svg import FigureCanvasSVG
+
+    buffer = io.StringIO()
+    with _style(figure_id):
+        FigureCanvasSVG(figure).print_svg(buffer, metadata={"Date": None, "Creator": None})
+    text = buffer.getvalue()
+    text = text[text.index("<svg") :]
+    text = re.sub(r"<metadata>.*?</metadata>\s*", "", text, count=1, flags=re.S)
+    share = min(100.0, 100.0 * figure.get_figwidth() / FIGURE_WIDTH)
+    text = re.sub(r'\swidth="[^"]*pt"\sheight="[^"]*pt"', f' width="{share:.0f}%"', text, count=1)
+    text = _drop_unreferenced_ids(text)
+    text = text.replace("<svg ", f'<svg class="plot" data-figure="{figure_id}" role="img" ', 1)
+    text = _PATH_DATA.sub(_round_path, text)
+    return text.strip() + "\n"
+
+
+def render(figure_id: str, draw, *args, **kwargs) -> str:
+    """Build a figure with ``draw(figure, *args, **kwargs)`` under the report style → SVG text."""
+    with _style(figure_id):
+        figure = draw(*args, **kwargs)
+        return svg_text(figure, figure_id)
+
+
+# --------------------------------------------------------------------------------------------- plots
+
+_ROWS = {
+    "position": ("q_j [rad]", "position q and desired q_d"),
+    "error": ("e_j = q_d − q [rad]", "tracking error"),
+    "torque": ("τ_j [N m]", "applied torque τ (after the dead zone)"),
+}
+
+
+def _draw_tracking(
+    traces: Sequence[ControllerTrace],
+    rows: Sequence[str],
+    window: tuple[float, float] | None,
+    markers: Sequence[tuple[float, str]],
+    buckets: int,
+    height_per_row: float,
+):
+    joints = traces[0].error.shape[1]
+    figure = _new_figure(height_per_row * len(rows) + 0.5)
+    axes = figure.subplots(len(rows), joints, sharex=True, squeeze=False)
+    handles: dict[str, object] = {}
+    for column in range(joints):
+        for row_index, row in enumerate(rows):
+            ax = axes[row_index][column]
+            if row == "position":
+                first = traces[0]
+                part = crop(first.time, window)
+                t, y = minmax_decimate(first.time[part], first.reference[part, column], buckets)
+                (line,) = ax.plot(t, y, color=REFERENCE_COLOUR, linestyle=(0, (4, 2)), linewidth=1.3, zorder=5)
+                handles.setdefault("desired q_d", line)
+            for index, trace in enumerate(traces):
+                values = {"position": trace.position, "error": trace.error, "torque": trace.torque}[row]
+                part = crop(trace.time, window)
+                if part.stop - part.start < 1:
+                    continue
+                t, y = minmax_decimate(trace.time[part], values[part, column], buckets)
+                (line,) = ax.plot(
+                    t, y, color=controller_colour(trace.controller, index), label=trace.label, zorder=4 - 0.1 * index
+                )
+                handles.setdefault(trace.label, line)
+                if trace.failure_time is not None and (window is None or window[0] <= trace.failure_time <= window[1]):
+                    ax.plot([trace.failure_time], [y[-1]], marker="x", color=line.get_color(), markersize=7)
+            for when, text in markers:
+                if window is None or window[0] <= when <= window[1]:
+                    ax.axvline(when, color="#888888", linewidth=0.8, linestyle=":")
+                    if row_index == 0:
+                        ax.annotate(text, (when, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -10),
+                                    textcoords="offset points", fontsize=8, color="#555555")
+            if row == "error":
+                ax.axhline(0.0, color="#999999", linewidth=0.5)
+            if column == 0:
+                ax.set_ylabel(_ROWS[row][0].replace("_j", ""))
+            if row_index == 0:
+                ax.set_title(f"joint {column + 1}")
+            if row_index == len(rows) - 1:
+                ax.set_xlabel("time t [s]")
+            if window is not None:
+                ax.set_xlim(*window)
+            else:
+                ax.set_xlim(traces[0].time[0], max(trace.time[-1] for trace in traces))
+    figure.legend(list(handles.values()), list(handles), loc="outside upper center", ncol=len(handles))
+    return figure
+
+
+def tracking_figure(
+    figure_id: str,
+    traces: Sequence[ControllerTrace],
+    *,
+    rows: Sequence[str] = ("position", "error", "torque"),
+    window: tuple[float, float] | None = None,
+    markers: Sequence[tuple[float, str]] = (),
+    buckets: int = DEFAULT_BUCKETS,
+    height_per_row: float = 2.3,
+) -> str:
+    """Rows = quantity (q with q_d, e, τ), columns = joints, every controller on shared axes.
+
+    ``window`` (start, stop) [s] zooms in; ``markers`` are (time, label) vertical lines (e.g.
+    the disturbance onset). A diverged run ends with an ×.
+    """
+    if not traces:
+        raise ValueError("tracking_figure needs at least one trace")
+    return render(figure_id, _draw_tracking, traces, rows, window, markers, buckets, height_per_row)
+
+
+def _draw_deadzone(traces: Sequence[DeadZoneTrace], buckets: int):
+    joints = traces[0].right.shape[1]
+    figure = _new_figure(1.9 * len(traces) + 0.5)
+    axes = figure.subplots(len(traces), joints, sharex=True, squeeze=False)
+    colour = CONTROLLER_COLOURS["rafnn"]
+    handles: dict[str, object] = {}
+    for row, trace in enumerate(traces):
+        for column in range(joints):
+            ax = axes[row][column]
+            for values, truth, style, name in (
+                (trace.right[:, column], trace.true_right[column], "-", "right"),
+                (trace.left[:, column], trace.true_left[column], "--", "left"),
+            ):
+                t, y = minmax_decimate(trace.time, values, buckets)
+                (estimate,) = ax.plot(t, y, color=colour, linestyle=style)
+                (true,) = ax.plot(
+                    [trace.time[0], trace.time[-1]], [truth, truth], color=REFERENCE_COLOUR, linestyle=style,
+                    linewidth=1.0,
+                )
+                handles.setdefault(f"RAFNN estimate d̂_{name[0]} ({name})", estimate)
+                handles.setdefault(f"true d_{name[0]} ({name})", true)
+            if column == 0:
+                ax.set_ylabel(f"{trace.title}\nd [N m]")
+            if row == 0:
+                ax.set_title(f"joint {column + 1}")
+            if row == len(traces) - 1:
+                ax.set_xlabel("time t [s]")
+            ax.set_xlim(trace.time[0], trace.time[-1])
+            low = min(trace.true_left[column], float(np.nanmin(trace.left[:, column])))
+            high = max(trace.true_right[column], float(np.nanmax(trace.right[:, column])))
+            pad = 0.12 * (high - low or 1.0)
+            ax.set_ylim(low - pad, high + pad)
+    figure.legend(list(handles.values()), list(handles), loc="outside upper center", ncol=len(handles))
+    return figure
+
+
+def deadzone_figure(figure_id: str, traces: Sequence[DeadZoneTrace], *, buckets: int = DEFAULT_BUCKETS) -> str:
+    """Rows = cases, columns = joints: d̂_r, d̂_l over time against the true d_r, d_l."""
+    if not traces:
+        raise ValueError("deadzone_figure needs at least one trace")
+    return render(figure_id, _draw_deadzone, traces, buckets)
+
+
+def _draw_signals(traces: Sequence[SignalTrace], panels: Sequence[tuple[str, str]], buckets: int, log_scale: set[str]):
+    figure = _new_figure(2.6)
+    axes = figure.subplots(1, len(panels), squeeze=False)[0]
+    colour = CONTROLLER_COLOURS["rafnn"]
+    for ax, (name, label) in zip(axes, panels, strict=True):
+        for index, trace in enumerate(traces):
+            if name not in trace.signals:
+                continue
+            t, y = minmax_decimate(trace.time, trace.signals[name], buckets)
+            ax.plot(t, y, color=colour, linestyle=CASE_LINESTYLES[index % len(CASE_LINESTYLES)], label=trace.title)
+        if name in log_scale:
+            ax.set_yscale("log")
+        ax.set_title(label)
+        ax.set_xlabel("time t [s]")
+        ax.set_xlim(traces[0].time[0], traces[0].time[-1])
+    handles, labels = axes[0].get_legend_handles_labels()
+    figure.legend(handles, labels, loc="outside upper center", ncol=max(1, len(labels)))
+    return figure
+
+
+def signals_figure(
+    figure_id: str,
+    traces: Sequence[SignalTrace],
+    panels: Sequence[tuple[str, str]],
+    *,
+    log_scale: Sequence[str] = (),
+    buckets: int = DEFAULT_BUCKETS,
+) -> str:
+    """One panel per signal (``panels``: (name, title with unit)), one line style per trace."""
+    if not traces or not panels:
+        raise ValueError("signals_figure needs traces and panels")
+    return render(figure_id, _draw_signals, traces, panels, buckets, set(log_scale))
+
+
+def _draw_rates(points: Sequence[RatePoint], duration: float):
+    figure = _new_figure(3.2, width=FIGURE_WIDTH * 0.8)
+    axes = figure.subplots(1, 2, squeeze=False)[0]
+    gain_sets = list(dict.fromkeys(point.gain_set for point in points))
+    for index, gain_set in enumerate(gain_sets):
+        mine = sorted((p for p in points if p.gain_set == gain_set), key=lambda p: p.rate)
+        colour = gain_set_colour(gain_set, index)
+        for ax, attribute in zip(axes, ("rms_error", "peak_torque"), strict=True):
+            rates = np.array([p.rate / 1000 for p in mine])
+            values = np.array([getattr(p, attribute) for p in mine])
+            ax.plot(rates, values, color=colour, marker="o", label=f"RAFNN {gain_set}")
+            for point, value in zip(mine, values, strict=True):
+                if point.failure_time is not None and math.isfinite(value):
+                    ax.plot([point.rate / 1000], [value], marker="X", markersize=10, color="#CC3311", zorder=6)
+                    ax.annotate(f"diverged at {point.failure_time:.3g} s", (point.rate / 1000, value),
+                                xytext=(6, 4), textcoords="offset points", fontsize=8, color="#CC3311")
+    titles = (
+        f"RMS tracking error ‖e‖, t ≥ window start, runs of {duration:g} s [rad]",
+        "peak desired torque |τ_d|, t ≥ window start [N m]",
+    )
+    for ax, title in zip(axes, titles, strict=True):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xticks([1, 2, 5, 10], labels=["1", "2", "5", "10"])
+        ax.minorticks_off()
+        ax.set_xlabel("controller sample rate [kHz]")
+        ax.set_title(title)
+    axes[0].legend(loc="best")
+    return figure
+
+
+def rate_study_figure(figure_id: str, points: Sequence[RatePoint], duration: float) -> str:
+    """RMS error and peak torque against the sample rate, one line per gain set; × = diverged."""
+    if not points:
+        raise ValueError("rate_study_figure needs points")
+    return render(figure_id, _draw_rates, points, duration)
+
+
+def _draw_history(numbers: np.ndarray, values: np.ndarray, minimise: bool, objective: str):
+    figure = _new_figure(3.2, width=FIGURE_WIDTH * 0.5)
+    ax = figure.subplots()
+    ax.plot(numbers, values, linestyle="none", marker="o", markersize=3, color="#7F7F7F", label="trial")
+    best = np.minimum.accumulate(values) if minimise else np.maximum.accumulate(values)
+    ax.plot(numbers, best, color=CONTROLLER_COLOURS["rafnn"], drawstyle="steps-post", label="best so far")
+    ax.set_xlabel("trial")
+    ax.set_ylabel(objective)
+    ax.set_title("optimisation history")
+    ax.legend(loc="best")
+    return figure
+
+
+def history_figure(figure_id: str, numbers: np.ndarray, values: np.ndarray, *, minimise: bool, objective: str) -> str:
+    """Objective value per trial and the best so far."""
+    return render(figure_id, _draw_history, numbers, values, minimise, objective)
+
+
+def pareto_mask(values: np.ndarray, minimise: Sequence[bool]) -> np.ndarray:
+    """Rows of ``values`` (trials × objectives) that no other row dominates."""
+    signed = np.where(np.asarray(minimise), values, -values)
+    count = len(signed)
+    mask = np.ones(count, dtype=bool)
+    for i in range(count):
+        dominated = np.all(signed <= signed[i], axis=1) & np.any(signed < signed[i], axis=1)
+        mask[i] = not dominated.any()
+    return mask
+
+
+def _draw_pareto(values: np.ndarray, names: Sequence[str], minimise: Sequence[bool]):
+    figure = _new_figure(3.2, width=FIGURE_WIDTH * 0.5)
+    ax = figure.subplots()
+    front = pareto_mask(values, minimise)
+    ax.plot(values[~front, 0], values[~front, 1], linestyle="none", marker="o", markersize=3, color="#AAAAAA",
+            label="trial")
+    order = np.argsort(values[front, 0])
+    ax.plot(values[front, 0][order], values[front, 1][order], marker="o", markersize=4,
+            color=CONTROLLER_COLOURS["rafnn"], label="Pareto front")
+    ax.set_xlabel(names[0])
+    ax.set_ylabel(names[1])
+    ax.set_title("objectives of every trial")
+    ax.legend(loc="best")
+    return figure
+
+
+def pareto_figure(figure_id: str, values: np.ndarray, names: Sequence[str], minimise: Sequence[bool]) -> str:
+    """The first two objectives of every trial, the non-dominated ones joined."""
+    return render(figure_id, _draw_pareto, values, names, minimise)
+
+
+def _draw_importance(names: Sequence[str], scores: Sequence[float]):
+    figure = _new_figure(0.35 * len(names) + 0.9, width=FIGURE_WIDTH * 0.5)
+    ax = figure.subplots()
+    order = np.argsort(scores)
+    ax.barh([names[i] for i in order], [scores[i] for i in order], color=CONTROLLER_COLOURS["rafnn"])
+    ax.set_xlabel("|Spearman rank correlation| with the objective")
+    ax.set_xlim(0, 1)
+    ax.set_title("parameter influence (cheap proxy)")
+    return figure
+
+
+def importance_figure(figure_id: str, names: Sequence[str], scores: Sequence[float]) -> str:
+    """Horizontal bars of one score per parameter."""
+    return render(figure_id, _draw_importance, names, scores)
