@@ -1,0 +1,137 @@
+"""The sample-rate study: one controller's gain sets on one case at several control rates.
+
+It answers "how does the literal paper law behave at 1, 2, 5, 10 kHz, and the default law?"
+with a few numbers per run: steady RMS error, peak applied and desired torque, and whether
+(and when) the run diverged. The runs are made in memory, like tuning's (a 30 s run at 10 kHz
+would be a ~270 MB log); each result is cached as a small JSON file keyed by the hash of the
+run's full configuration, so a warm report does not repeat them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rafnn_cli import runner
+from rafnn_cli.config import GainSet, with_spec
+from rafnn_cli.report_pipeline import RateStudy
+
+CACHE_FORMAT = "rafnn.rate-study/1"
+
+
+@dataclass(frozen=True)
+class RateResult:
+    """One run of the study. Torques and errors over t ≥ the case's window start [rad, N m]."""
+
+    gain_set: str
+    rate: float  # [Hz]
+    duration: float  # [s]
+    status: str
+    failure: str | None
+    failure_time: float | None  # [s]
+    rms_error: float  # ‖e‖ RMS [rad]
+    peak_torque: float  # max ‖τ‖ applied [N m]
+    peak_desired_torque: float  # max |τ_d| over the joints [N m]
+    config_hash: str
+
+
+def _summary(run, window_start: float) -> tuple[float, float, float]:  # run: simulate.Run
+    steady = run.time >= window_start - 1e-9
+    if steady.sum() < 2:
+        steady = np.ones_like(run.time, dtype=bool)
+    error = np.linalg.norm(run.tracking_error[steady], axis=1)
+    torque = np.linalg.norm(run.applied[steady], axis=1)
+    desired = np.abs(run.desired[steady])
+
+    def finite_max(values: np.ndarray) -> float:
+        finite = values[np.isfinite(values)]
+        return float(finite.max()) if finite.size else math.nan
+
+    rms = float(np.sqrt(np.mean(error[np.isfinite(error)] ** 2))) if np.isfinite(error).any() else math.nan
+    return rms, finite_max(torque), finite_max(desired)
+
+
+def _cache_file(cache: Path, gain_set: GainSet, rate: float) -> Path:
+    return cache / f"{gain_set.name}-{rate:g}hz.json"
+
+
+def _read_cache(path: Path, digest: str) -> RateResult | None:
+    try:
+        document = json.loads(path.read_text(encoding="utf-8"))
+        if document.get("format") != CACHE_FORMAT or document.get("config_hash") != digest:
+            return None
+        values = {key: (math.nan if value is None else value) for key, value in document["result"].items()}
+        values["failure"] = document["result"]["failure"]
+        values["failure_time"] = document["result"]["failure_time"]
+        return RateResult(**values)
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _write_cache(path: Path, result: RateResult) -> None:
+    values = {key: (None if isinstance(value, float) and not math.isfinite(value) else value)
+              for key, value in asdict(result).items()}
+    text = json.dumps({"format": CACHE_FORMAT, "config_hash": result.config_hash, "result": values}, indent=1)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(handle, "w", encoding="utf-8") as stream:
+            stream.write(text + "\n")
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def run_rate_study(
+    study: RateStudy,
+    *,
+    seed: int,
+    cache: Path | None,
+    reuse: bool = True,
+    progress: Callable[[str], None] | None = None,
+) -> list[RateResult]:
+    """Every gain set × rate of ``study``, in that order (cached under ``cache`` when given)."""
+    from rafnn_cli.provenance import config_hash
+
+    window_start = float(study.case.metrics["window_start"] or 0.0)
+    results = []
+    for gain_set in study.gain_sets:
+        controller = runner.build_controller(gain_set)
+        for rate in study.rates:
+            case = with_spec(study.case, control_rate=rate, duration=study.duration)
+            request = runner.RunRequest(case, gain_set, seed)
+            digest = config_hash(request.configuration(controller))
+            path = _cache_file(cache, gain_set, rate) if cache is not None else None
+            cached = _read_cache(path, digest) if (path is not None and reuse) else None
+            if cached is not None:
+                results.append(cached)
+                continue
+            run = runner.execute(request, controller)
+            rms, peak, peak_desired = _summary(run, window_start)
+            result = RateResult(
+                gain_set=gain_set.name,
+                rate=rate,
+                duration=study.duration,
+                status=run.status,
+                failure=run.failure,
+                failure_time=run.failure_time,
+                rms_error=rms,
+                peak_torque=peak,
+                peak_desired_torque=peak_desired,
+                config_hash=digest,
+            )
+            if path is not None:
+                _write_cache(path, result)
+            if progress:
+                state = run.status if run.completed else f"diverged at {run.failure_time:.3g} s"
+                progress(f"rate study: {study.controller} {gain_set.name} at {rate:g} Hz: {state}")
+            results.append(result)
+    return results
