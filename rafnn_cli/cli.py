@@ -516,6 +516,60 @@ def _tune_text(summary: dict[str, Any]) -> str:
     )
 
 
+@app.command()
+@handles_input_errors
+def report(
+    pipeline: Annotated[
+        str, typer.Option("--pipeline", help="Report pipeline name (pipelines/<name>.toml) or file.")
+    ] = "paper",
+    out: Annotated[Path, typer.Option("--out", help="Folder of the report: OUT/index.html, OUT/metrics.json.")] = Path(
+        "report"
+    ),
+    study: Annotated[
+        str | None, typer.Option("--study", help="A `rafnn tune` output folder (or its summary.json): tuning section.")
+    ] = None,
+    runs: Annotated[
+        Path | None, typer.Option("--runs", help="Folder of the run logs (default: the pipeline's, runs/).")
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Re-run even when matching logs exist.")] = False,
+    output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
+) -> None:
+    """Run what is missing and write a self-contained HTML report reproducing Figs. 6–9."""
+    from rafnn_cli.report import ReportOptions, build_report
+
+    parts = ["rafnn report"]
+    if pipeline != "paper":
+        parts.append(f"--pipeline {pipeline}")
+    if out != Path("report"):
+        parts.append(f"--out {out}")
+    if study:
+        parts.append(f"--study {study}")
+    if runs is not None:
+        parts.append(f"--runs {runs}")
+    options = ReportOptions(pipeline=pipeline, out=out, study=study, force=force, runs=runs, command=" ".join(parts))
+    result = build_report(options, progress=progress)
+    if output_format is TextOrJson.json:
+        print_json(
+            {
+                "index": str(result.index),
+                "metrics": str(result.metrics),
+                "bytes": result.size,
+                "seconds": round(result.seconds, 3),
+                "runs": result.runs,
+                "claims": result.claims,
+                "rate_study": result.rate_study,
+            }
+        )
+        return
+    reused = sum(1 for run in result.runs if run["reused"])
+    typer.echo(
+        f"report: {result.index} ({result.size / 1e6:.2f} MB), {len(result.runs)} runs ({reused} reused), "
+        f"{result.seconds:.1f} s"
+    )
+    for claim in result.claims:
+        typer.echo(f"  {claim['status']:<13} {claim['name']}")
+
+
 def main() -> None:
     """Console-script entry point."""
     app(prog_name="rafnn")

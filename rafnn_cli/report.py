@@ -1,0 +1,580 @@
+"""``rafnn report``: the pipeline's runs → one self-contained HTML page and its metrics.json.
+
+:func:`build_report` loads the pipeline (``pipelines/paper.toml`` by default), makes or reuses
+every case × controller log through :func:`rafnn_cli.comparison.run_comparison`, runs (or
+reads from its cache) the sample-rate study, optionally reads a tuning study, renders every
+figure (:mod:`rafnn_cli.figures`, :mod:`rafnn_cli.blockdiagram`) and the page
+(``templates/report.html.j2``) in memory, and only then writes ``metrics.json`` and
+``index.html`` under ``--out``, each to a temporary name renamed into place: a failure at any
+point leaves an existing report as it was.
+
+The page is deterministic: the same inputs give the same bytes except for the one line that
+says when it was generated (``SOURCE_DATE_EPOCH`` fixes that too).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import tempfile
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from rafnn_cli import figures
+from rafnn_cli.errors import InputError
+from rafnn_cli.resources import resource_dir
+
+if TYPE_CHECKING:
+    import jinja2
+    import polars as pl
+
+    from rafnn_cli.comparison import Comparison
+    from rafnn_cli.config import Case
+    from rafnn_cli.rate_study import RateResult
+    from rafnn_cli.report_pipeline import ReportPipeline
+    from rafnn_cli.study_reader import TuningStudy
+
+Progress = Callable[[str], None]
+INDEX_FILE = "index.html"
+METRICS_FILE = "metrics.json"
+SIZE_LIMIT = 5_000_000  # [bytes] the page must stay below this
+TIMESTAMP_CLASS = "timestamp"
+"""The class of the page's only varying line (``<p class="timestamp">``)."""
+READING_FILE = "reading-of-the-paper.toml"
+ADAPTATION_PANELS = (
+    ("adaptation.weight_norm", "FNN weights ‖W‖"),
+    ("adaptation.sliding_gain", "sliding gain β̂ᵀΩ0 [N m]"),
+    ("adaptation.width_min", "smallest width min b_ik [scaled]"),
+    ("adaptation.fnn_output_norm", "FNN output ‖ŷ‖ [N m]"),
+)
+ZOOM_ROWS = ("error", "torque")
+
+
+@dataclass(frozen=True)
+class ReportOptions:
+    """What ``rafnn report`` was asked for; ``command`` is shown in the footer."""
+
+    pipeline: str = "paper"
+    out: Path = Path("report")
+    study: str | None = None
+    force: bool = False
+    runs: Path | None = None  # None: the pipeline's
+    command: str = "rafnn report"
+
+
+@dataclass(frozen=True)
+class ReportResult:
+    """What was written, and what it took (for the CLI's output; none of it is in the page)."""
+
+    out: Path
+    index: Path
+    metrics: Path
+    size: int
+    seconds: float
+    runs: list[dict[str, Any]]
+    claims: list[dict[str, Any]]
+    rate_study: list[dict[str, Any]] = field(default_factory=list)
+
+
+# --------------------------------------------------------------------------------------------- files
+
+
+def write_files_atomically(out: Path, files: Mapping[str, bytes]) -> None:
+    """Write every file to a temporary name in ``out``, then rename each into place, in order.
+
+    Nothing is renamed before every temporary file is complete; on any error the temporary
+    files are removed and existing files are untouched.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    temporaries: list[tuple[Path, Path]] = []
+    try:
+        for name, content in files.items():
+            handle, temporary = tempfile.mkstemp(dir=out, prefix=f".{name}.", suffix=".tmp")
+            temporaries.append((Path(temporary), out / name))
+            with os.fdopen(handle, "wb") as stream:
+                stream.write(content)
+                stream.flush()
+                os.fsync(stream.fileno())
+        for temporary, target in temporaries:
+            os.replace(temporary, target)
+    except OSError as error:
+        raise InputError("--out", f"cannot write the report to {out} ({error.strerror or error})") from None
+    finally:
+        for temporary, _ in temporaries:
+            temporary.unlink(missing_ok=True)
+
+
+def generated_at(now: datetime | None = None) -> str:
+    """The timestamp line's text: ``SOURCE_DATE_EPOCH`` if set, else the current UTC time."""
+    if now is None:
+        epoch = os.environ.get("SOURCE_DATE_EPOCH")
+        now = datetime.fromtimestamp(int(epoch), UTC) if epoch and epoch.isdigit() else datetime.now(UTC)
+    return now.strftime("%Y-%m-%d %H:%M:%S UTC")
+
+
+# --------------------------------------------------------------------------------------------- numbers
+
+
+def format_number(value: float | None) -> str:
+    """Four significant digits; scientific outside [1e-3, 1e5); an en dash for missing/NaN."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "–"
+    if math.isinf(value):
+        return "∞" if value > 0 else "−∞"
+    magnitude = abs(value)
+    if magnitude != 0 and (magnitude < 1e-3 or magnitude >= 1e5):
+        return f"{value:.3e}"
+    return f"{value:.4g}"
+
+
+def _json_number(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    return value
+
+
+def column_heading(name: str) -> dict[str, str]:
+    """A metric column: its name, unit and formula (for the tooltip)."""
+    from rafnn_cli.metrics import metric_spec
+
+    spec = metric_spec(name)
+    unit = "" if spec.unit == "1" else f" [{spec.unit}]"
+    return {"name": name, "label": f"{name}{unit}", "title": f"{spec.window}: {spec.formula}"}
+
+
+def metrics_table(rows: Sequence[tuple[str, Mapping[str, float]]], columns: Sequence[str]) -> dict[str, Any]:
+    """A table of ``rows`` (label, metric → value) with the best (lowest) value per column marked."""
+    from rafnn_cli.metrics import metric_spec
+
+    best: dict[str, float] = {}
+    for name in columns:
+        finite = [float(values[name]) for _, values in rows if name in values and math.isfinite(values[name])]
+        if len(finite) >= 2:
+            best[name] = min(finite) if metric_spec(name).lower_is_better else max(finite)
+    body = []
+    for label, values in rows:
+        cells = []
+        for name in columns:
+            value = values.get(name, math.nan)
+            cells.append({"text": format_number(value), "best": name in best and value == best[name]})
+        body.append({"label": label, "cells": cells})
+    return {"columns": [column_heading(name) for name in columns], "rows": body}
+
+
+# --------------------------------------------------------------------------------------------- traces
+
+
+def _joint_count(frame: pl.DataFrame) -> int:
+    return sum(1 for name in frame.columns if name.startswith("error_position_"))
+
+
+def _stack(frame: pl.DataFrame, prefix: str, joints: int) -> np.ndarray:
+    return np.column_stack([frame.get_column(f"{prefix}{j + 1}").to_numpy() for j in range(joints)])
+
+
+def controller_trace(controller: str, frame: pl.DataFrame, failure_time: float | None) -> figures.ControllerTrace:
+    joints = _joint_count(frame)
+    torque_prefix = "control_applied_" if "control_applied_1" in frame.columns else "effort_"
+    return figures.ControllerTrace(
+        controller=controller,
+        label=figures.controller_label(controller),
+        time=frame.get_column("time").to_numpy(),
+        reference=_stack(frame, "ref_position_", joints),
+        position=_stack(frame, "position_", joints),
+        error=_stack(frame, "error_position_", joints),
+        torque=_stack(frame, torque_prefix, joints),
+        failure_time=failure_time,
+    )
+
+
+# --------------------------------------------------------------------------------------------- sections
+
+
+def _case_settings(case: Case):  # -> MetricsSettings
+    from rafnn_cli.comparison import metrics_settings
+
+    return metrics_settings(case)
+
+
+def tracking_section(
+    pipeline: ReportPipeline, comparison: Comparison, frames: Mapping[tuple[str, str], pl.DataFrame], index: int
+) -> dict[str, Any]:
+    """One tracking figure (6, 8 or 9): the full run, its zooms and the case's metrics table."""
+    from rafnn_cli.metrics import headline_names
+
+    spec = pipeline.figures[index]
+    case = pipeline.cases[spec.case]
+    records = [r for r in comparison.records if r.case == spec.case]
+    traces = [controller_trace(r.controller, frames[(r.case, r.controller)], r.failure_time) for r in records]
+    onset = case.disturbance_onset
+    markers = [(onset, f"d_e starts ({onset:g} s)")] if onset is not None else []
+    figure_id = f"fig{spec.number}"
+    main = figures.tracking_figure(figure_id, traces, markers=markers)
+    zooms = [
+        {
+            "window": zoom,
+            "svg": figures.tracking_figure(
+                f"{figure_id}-zoom{i + 1}", traces, rows=ZOOM_ROWS, window=zoom, markers=markers, height_per_row=2.1
+            ),
+        }
+        for i, zoom in enumerate(spec.zooms)
+    ]
+    columns = list(headline_names(_case_settings(case)))
+    rows = [(figures.controller_label(r.controller), r.headline) for r in records]
+    statuses = [
+        {"controller": figures.controller_label(r.controller), "gain_set": r.gain_set, "status": r.status,
+         "failure": r.failure, "failure_time": r.failure_time}
+        for r in records
+        if r.status != "completed"
+    ]
+    return {
+        "id": figure_id,
+        "number": spec.number,
+        "case": case,
+        "title": re.sub(r"\s*\(Fig\. ?\d+\)\s*$", "", case.title),
+        "svg": main,
+        "zooms": zooms,
+        "onset": onset,
+        "table": metrics_table(rows, columns),
+        "diverged": statuses,
+    }
+
+
+def adaptation_section(
+    pipeline: ReportPipeline, frames: Mapping[tuple[str, str], pl.DataFrame]
+) -> dict[str, Any] | None:
+    """The dead-zone estimates against the true dead zone, and the adaptation signals."""
+    controller = pipeline.adaptation_controller
+    if controller is None:
+        return None
+    case_names = list(dict.fromkeys(f.case for f in pipeline.figures))
+    dead_traces, signal_traces = [], []
+    for name in case_names:
+        frame = frames.get((name, controller))
+        if frame is None:
+            continue
+        case = pipeline.cases[name]
+        time_values = frame.get_column("time").to_numpy()
+        joints = _joint_count(frame)
+        if "adaptation.deadzone_right_1" in frame.columns:
+            dead_traces.append(
+                figures.DeadZoneTrace(
+                    title=name,
+                    time=time_values,
+                    right=_stack(frame, "adaptation.deadzone_right_", joints),
+                    left=_stack(frame, "adaptation.deadzone_left_", joints),
+                    true_right=case.spec.arm.deadzone_right,
+                    true_left=case.spec.arm.deadzone_left,
+                )
+            )
+        signals = {key: frame.get_column(key).to_numpy() for key, _ in ADAPTATION_PANELS if key in frame.columns}
+        if signals:
+            signal_traces.append(figures.SignalTrace(name, time_values, signals))
+    if not dead_traces and not signal_traces:
+        return None
+    panels = [(key, label) for key, label in ADAPTATION_PANELS if signal_traces and key in signal_traces[0].signals]
+    final = []
+    for trace in dead_traces:
+        final.append(
+            {
+                "case": trace.title,
+                "right": [format_number(v) for v in trace.right[-1]],
+                "left": [format_number(v) for v in trace.left[-1]],
+                "true_right": [format_number(v) for v in trace.true_right],
+                "true_left": [format_number(v) for v in trace.true_left],
+            }
+        )
+    return {
+        "controller": figures.controller_label(controller),
+        "deadzone_svg": figures.deadzone_figure("deadzone", dead_traces) if dead_traces else None,
+        "signals_svg": figures.signals_figure("adaptation", signal_traces, panels) if panels else None,
+        "final": final,
+    }
+
+
+def rate_section(pipeline: ReportPipeline, results: Sequence[RateResult]) -> dict[str, Any] | None:
+    study = pipeline.rate_study
+    if study is None or not results:
+        return None
+    points = [
+        figures.RatePoint(r.gain_set, r.rate, r.rms_error, r.peak_desired_torque, r.failure_time) for r in results
+    ]
+    rows = [
+        {
+            "gain_set": r.gain_set,
+            "rate": f"{r.rate / 1000:g} kHz",
+            "status": "completed" if r.status == "completed" else f"diverged at t = {r.failure_time:.4g} s",
+            "failure": r.failure or "",
+            "rms_error": format_number(r.rms_error),
+            "peak_torque": format_number(r.peak_torque),
+            "peak_desired_torque": format_number(r.peak_desired_torque),
+            "diverged": r.status != "completed",
+        }
+        for r in results
+    ]
+    return {
+        "svg": figures.rate_study_figure("rates", points, study.duration),
+        "rows": rows,
+        "case": study.case,
+        "controller": figures.controller_label(study.controller),
+        "duration": study.duration,
+        "window_start": float(study.case.metrics["window_start"] or 0.0),
+    }
+
+
+def _spearman(x: Sequence[float], y: Sequence[float]) -> float:
+    from scipy.stats import spearmanr
+
+    x_values, y_values = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    keep = np.isfinite(x_values) & np.isfinite(y_values)
+    if keep.sum() < 3 or np.ptp(x_values[keep]) == 0 or np.ptp(y_values[keep]) == 0:
+        return 0.0
+    return float(abs(spearmanr(x_values[keep], y_values[keep]).statistic))
+
+
+def tuning_section(
+    study: TuningStudy, pipeline: ReportPipeline, comparison: Comparison, tuned: Comparison | None
+) -> dict[str, Any]:
+    values = np.asarray(study.values, dtype=float)
+    history = pareto = importance = None
+    if values.size:
+        history = figures.history_figure(
+            "tuning-history", np.asarray(study.numbers), values[:, 0], minimise=study.minimise[0],
+            objective=study.objectives[0],
+        )
+        if values.shape[1] >= 2:
+            pareto = figures.pareto_figure("tuning-pareto", values[:, :2], study.objectives[:2], study.minimise[:2])
+        if study.parameters and len(values) >= 5:
+            names = sorted(study.parameters)
+            scores = [_spearman(study.parameters[name], values[:, 0]) for name in names]
+            importance = figures.importance_figure("tuning-importance", names, scores)
+    comparisons = []
+    if tuned is not None:
+        from rafnn_cli.metrics import headline_names
+
+        for case_name, case in tuned.cases.items():
+            columns = list(headline_names(_case_settings(case)))
+            rows = []
+            for record in comparison.records:
+                if record.case == case_name and record.controller in {r.controller for r in tuned.records}:
+                    rows.append((f"{figures.controller_label(record.controller)} {record.gain_set}", record.headline))
+            rows += [
+                (f"{figures.controller_label(r.controller)} tuned ({r.gain_set})", r.headline)
+                for r in tuned.records
+                if r.case == case_name
+            ]
+            comparisons.append({"case": case, "table": metrics_table(rows, columns)})
+    return {
+        "folder": study.folder.name,
+        "scalars": study.scalars,
+        "trials": len(study.values),
+        "objectives": study.objectives,
+        "history_svg": history,
+        "pareto_svg": pareto,
+        "importance_svg": importance,
+        "best_gains": study.best_gains.source if study.best_gains else None,
+        "comparisons": comparisons,
+    }
+
+
+def claims_section(comparison: Comparison) -> list[dict[str, Any]]:
+    claims = []
+    for claim in comparison.claims:
+        evidence = [
+            {
+                "case": item.case,
+                "metric": item.metric,
+                "numbers": [(figures.controller_label(k), format_number(v)) for k, v in item.values.items()],
+            }
+            for item in claim.evidence
+        ]
+        claims.append(
+            {"name": claim.name, "statement": claim.statement, "status": claim.status, "holds": claim.holds,
+             "detail": claim.detail, "evidence": evidence}
+        )
+    return claims
+
+
+def reading_of_the_paper() -> list[dict[str, str]]:
+    """``data/reading-of-the-paper.toml``: every interpretation and modification, with reasons."""
+    from rafnn_cli.tables import TableReader, load_toml
+
+    path = resource_dir("data") / READING_FILE
+    top = TableReader(load_toml(path), f"data/{READING_FILE}")
+    items = []
+    for entry in top.tables("reading"):
+        item = {key: entry.text(key) for key in ("topic", "kind", "paper", "reading", "reason", "where")}
+        entry.finish()
+        items.append(item)
+    top.finish()
+    return items
+
+
+# --------------------------------------------------------------------------------------------- page
+
+
+def template_environment() -> jinja2.Environment:
+    """Jinja over ``resource_dir("templates")``: autoescaped, strict about undefined names."""
+    import jinja2
+
+    environment = jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(resource_dir("templates"))),
+        autoescape=True,
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        keep_trailing_newline=True,
+    )
+    environment.filters["number"] = format_number
+    return environment
+
+
+def _markup(value: str | None):  # -> markupsafe.Markup | None
+    from markupsafe import Markup
+
+    return None if value is None else Markup(value)
+
+
+def _svg_fields(value: Any) -> Any:
+    """Mark every ``*svg`` string of a nested context as safe HTML."""
+    if isinstance(value, dict):
+        return {k: (_markup(v) if k.endswith("svg") and isinstance(v, str | None) else _svg_fields(v))
+                for k, v in value.items()}
+    if isinstance(value, list):
+        return [_svg_fields(v) for v in value]
+    return value
+
+
+def _runs_table(comparisons: Sequence[Comparison]) -> list[dict[str, Any]]:
+    return [
+        {"case": r.case, "controller": r.controller, "gain_set": r.gain_set, "status": r.status,
+         "config_hash": r.config_hash, "log": str(r.log)}
+        for comparison in comparisons
+        for r in comparison.records
+    ]
+
+
+def render_page(context: Mapping[str, Any]) -> str:
+    return template_environment().get_template("report.html.j2").render(**_svg_fields(dict(context)))
+
+
+def metrics_document(
+    pipeline: ReportPipeline, comparison: Comparison, rates: Sequence[RateResult], tuned: Comparison | None
+) -> dict[str, Any]:
+    """``metrics.json``: the comparison's documented shape, plus the report's own parts."""
+    from dataclasses import asdict
+
+    from rafnn_cli.comparison import comparison_json
+
+    document = comparison_json(comparison)
+    document["report"] = {"pipeline": pipeline.source, "seed": pipeline.seed}
+    document["rate_study"] = [{k: _json_number(v) for k, v in asdict(r).items()} for r in rates]
+    if tuned is not None:
+        document["tuned"] = comparison_json(tuned)
+    return document
+
+
+def build_report(options: ReportOptions, progress: Progress | None = None) -> ReportResult:
+    """Run what is missing, render the page in memory, then write it (see the module docstring)."""
+    from rafnn_cli import runner
+    from rafnn_cli.blockdiagram import block_labels, render_block_diagram
+    from rafnn_cli.comparison import run_comparison
+    from rafnn_cli.provenance import git_commit, package_versions
+    from rafnn_cli.rate_study import run_rate_study
+    from rafnn_cli.report_pipeline import load_pipeline
+    from rafnn_cli.runlog import read_run_log
+    from rafnn_cli.study_reader import load_study
+
+    started = time.perf_counter()
+    pipeline = load_pipeline(options.pipeline)
+    study = load_study(options.study) if options.study else None
+    runs = options.runs if options.runs is not None else pipeline.runs
+    runner.check_writable(options.out)
+    runner.check_writable(runs)
+    for gain_set in pipeline.gain_sets.values():
+        runner.build_controller(gain_set)  # every gain table valid before anything runs
+
+    cases = list(pipeline.cases.values())
+    comparison = run_comparison(
+        cases, pipeline.gain_sets, seed=pipeline.seed, out=runs, reuse=not options.force, progress=progress
+    )
+    frames = {(r.case, r.controller): read_run_log(r.log).frame for r in comparison.records}
+    rates = (
+        run_rate_study(pipeline.rate_study, seed=pipeline.seed, cache=runs / "rate-study", reuse=not options.force,
+                       progress=progress)
+        if pipeline.rate_study is not None
+        else []
+    )
+    tuned = None
+    if study is not None and study.best_gains is not None:
+        if study.best_gains.controller not in pipeline.gain_sets:
+            tuned_name = study.best_gains.controller
+            raise InputError("--study", f"the study tuned {tuned_name!r}, which the report does not run")
+        figure_cases = [pipeline.cases[name] for name in dict.fromkeys(f.case for f in pipeline.figures)]
+        tuned = run_comparison(
+            figure_cases, {study.best_gains.controller: study.best_gains}, seed=pipeline.seed,
+            out=runs / "tuned" / study.folder.name, reuse=not options.force, progress=progress,
+        )
+
+    if progress:
+        progress("rendering the report")
+    environment = template_environment()
+    controller_names = [figures.controller_label(name) for name in pipeline.gain_sets]
+    diagrams = [
+        {"case": pipeline.cases[name],
+         "svg": render_block_diagram(environment, block_labels(pipeline.cases[name], controller_names, f"fig7-{name}"))}
+        for name in pipeline.diagram_cases
+    ]
+    sections = [tracking_section(pipeline, comparison, frames, i) for i in range(len(pipeline.figures))]
+    context = {
+        "title": pipeline.title,
+        "pipeline": pipeline,
+        "controllers": [
+            {"name": name, "label": figures.controller_label(name), "gain_set": gain_set.name,
+             "description": str(gain_set.table.get("description", "")), "colour": figures.controller_colour(name)}
+            for name, gain_set in pipeline.gain_sets.items()
+        ],
+        "claims": claims_section(comparison),
+        "before_diagram": [s for s in sections if s["number"] < pipeline.diagram_number],
+        "after_diagram": [s for s in sections if s["number"] >= pipeline.diagram_number],
+        "diagram_number": pipeline.diagram_number,
+        "diagrams": diagrams,
+        "adaptation": adaptation_section(pipeline, frames),
+        "rates": rate_section(pipeline, rates),
+        "tuning": tuning_section(study, pipeline, comparison, tuned) if study is not None else None,
+        "reading": reading_of_the_paper(),
+        "versions": package_versions(),
+        "git_commit": git_commit() or "not a git checkout",
+        "runs_table": _runs_table([comparison] + ([tuned] if tuned is not None else [])),
+        "rate_hashes": [(r.gain_set, f"{r.rate:g} Hz", r.config_hash) for r in rates],
+        "command": options.command,
+        "generated": generated_at(),
+        "timestamp_class": TIMESTAMP_CLASS,
+    }
+    page = render_page(context).encode("utf-8")
+    metrics_text = json.dumps(metrics_document(pipeline, comparison, rates, tuned), indent=2, allow_nan=False) + "\n"
+    write_files_atomically(options.out, {METRICS_FILE: metrics_text.encode("utf-8"), INDEX_FILE: page})
+    return ReportResult(
+        out=options.out,
+        index=options.out / INDEX_FILE,
+        metrics=options.out / METRICS_FILE,
+        size=len(page),
+        seconds=time.perf_counter() - started,
+        runs=[
+            {"case": r.case, "controller": r.controller, "gain_set": r.gain_set, "status": r.status,
+             "reused": r.reused, "log": str(r.log)}
+            for comparison_ in [comparison] + ([tuned] if tuned is not None else [])
+            for r in comparison_.records
+        ],
+        claims=[{"name": c.name, "status": c.status, "detail": c.detail} for c in comparison.claims],
+        rate_study=[{"gain_set": r.gain_set, "rate": r.rate, "status": r.status, "failure_time": r.failure_time}
+                    for r in rates],
+    )
