@@ -66,6 +66,7 @@ PRUNER_WARMUP_STEPS = 2
 HEARTBEAT_INTERVAL = 5  # [s] PostgreSQL / SQLite: a RUNNING trial's worker proves it is alive
 HEARTBEAT_GRACE = 30  # [s] ... and is failed as abandoned after this long without
 WAIT_SECONDS = 0.05  # poll period while in-flight trials of other workers may still complete
+STORAGE_ATTEMPTS = 5  # opening a fresh database races with other workers creating its tables
 ANONYMOUS_RUNNING_GRACE = 60.0  # [s] a RUNNING trial nobody claimed is abandoned after this
 
 
@@ -301,8 +302,8 @@ class StorageSpec:
         if value is None:
             path = out / "optuna-journal.log"
             return cls("journal", str(path), str(path), path.with_name(path.name + ".lock"))
-        if value.startswith(("postgresql://", "postgresql+psycopg2://", "postgres://")):
-            url = "postgresql://" + value.split("://", 1)[1] if value.startswith("postgres://") else value
+        if value.startswith(("postgresql://", "postgresql+", "postgres://")):
+            url = _postgres_driver_url(value)
             return cls("postgresql", url, _hide_password(url), None)
         if value.startswith("sqlite:///"):
             path = Path(value.removeprefix("sqlite:///"))
@@ -315,6 +316,17 @@ class StorageSpec:
             f"unsupported storage {_hide_password(value)!r} "
             "(use postgresql://..., sqlite:///FILE or a journal file *.log)",
         )
+
+
+def _postgres_driver_url(url: str) -> str:
+    """A plain postgresql:// URL with the installed driver named (SQLAlchemy 2.1 assumes psycopg 3)."""
+    import importlib.util
+
+    scheme, rest = url.split("://", 1)
+    if scheme not in ("postgresql", "postgres"):
+        return url
+    driver = "psycopg" if importlib.util.find_spec("psycopg") else "psycopg2"
+    return f"postgresql+{driver}://{rest}"
 
 
 def _hide_password(url: str) -> str:
@@ -359,18 +371,25 @@ def open_storage(spec: StorageSpec) -> optuna.storages.BaseStorage:
         engine_kwargs = {"connect_args": {"connect_timeout": 5}, "pool_pre_ping": True}
     else:
         Path(spec.url.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
-    try:
-        return optuna.storages.RDBStorage(
-            spec.url,
-            engine_kwargs=engine_kwargs,
-            heartbeat_interval=HEARTBEAT_INTERVAL,
-            grace_period=HEARTBEAT_GRACE,
-        )
-    except Exception as error:  # sqlalchemy / driver errors: connection refused, bad auth, no database
-        reason = str(getattr(error, "orig", None) or error).strip().splitlines()
-        raise InputError(
-            "--storage", f"cannot open {spec.shown}: {reason[0] if reason else type(error).__name__}"
-        ) from None
+    from sqlalchemy.exc import IntegrityError, ProgrammingError
+
+    for attempt in range(STORAGE_ATTEMPTS):
+        try:
+            return optuna.storages.RDBStorage(
+                spec.url,
+                engine_kwargs=engine_kwargs,
+                heartbeat_interval=HEARTBEAT_INTERVAL,
+                grace_period=HEARTBEAT_GRACE,
+            )
+        except (IntegrityError, ProgrammingError):  # another worker is creating the tables right now
+            if attempt + 1 == STORAGE_ATTEMPTS:
+                raise
+            time.sleep(0.5 * (attempt + 1))
+        except Exception as error:  # connection refused, bad auth, no database, no driver: at once
+            reason = str(getattr(error, "orig", None) or error).strip().splitlines()
+            first = reason[0] if reason else type(error).__name__
+            raise InputError("--storage", f"cannot open {spec.shown}: {first}") from None
+    raise AssertionError("unreachable")
 
 
 class ReservationLock:
