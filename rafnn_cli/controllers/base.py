@@ -53,6 +53,13 @@ STEP_SIGNATURE = types.int64(
 )
 STEP_FUNCTION_TYPE = types.FunctionType(STEP_SIGNATURE)
 
+FAST = {"nsz", "arcp", "contract", "reassoc"}
+"""Value-safe fastmath flags for step kernels: reassociation, reciprocals and FMA contraction.
+
+Never ``nnan``/``ninf``: the loop's NaN and bound checks must stay valid. Results stay
+deterministic for a given machine and build.
+"""
+
 
 @dataclass(frozen=True)
 class ControllerKernel:

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from rafnn_cli.controllers.base import STEP_SIGNATURE, Controller, ControllerKernel
+from rafnn_cli.controllers.base import FAST, STEP_SIGNATURE, Controller, ControllerKernel
 from rafnn_cli.tables import TableReader
 
 N_JOINTS = 3
@@ -41,7 +41,7 @@ G_INV_WIDTH2, G_RATE, G_LEAKAGE = range(3)
 ADAPTATION_NAMES = ("weight_norm", "network_output_norm", "activation_sum")
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FAST)
 def rbf_activations_at(
     values: np.ndarray, m: int, n_nodes: int, z_at: int, centres_at: int, out_at: int, inv_width2: float
 ) -> float:
@@ -62,7 +62,7 @@ def rbf_activations_at(
     return total
 
 
-@njit(STEP_SIGNATURE, cache=True, error_model="numpy")
+@njit(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
 def nn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation):
     n = layout[L_JOINTS]
     n_nodes = layout[L_NODES]

@@ -50,7 +50,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from rafnn_cli.controllers.base import STEP_SIGNATURE, Controller, ControllerKernel
+from rafnn_cli.controllers.base import FAST, STEP_SIGNATURE, Controller, ControllerKernel
 from rafnn_cli.tables import TableReader
 
 N_JOINTS = 3  # gains are per joint for the paper's 3-link arm
@@ -84,12 +84,13 @@ L_JOINTS, L_INPUTS, L_RULES, L_MODE = 0, 1, 2, 3
     L_S_DEADZONE_LEFT,
     L_S_INPUT,
     L_S_RULES,
-    L_S_D_CENTRES,
-    L_S_D_WIDTHS,
+    L_S_OFFSETS,
+    L_S_INVERSE_WIDTHS,
+    L_S_REGRESSORS,
     L_S_WEIGHTED_Z2,
     L_S_ERRORS,
-) = range(12, 25)
-LAYOUT_SIZE = 25
+) = range(12, 26)
+LAYOUT_SIZE = 26
 
 # scalar gains, in order after L_G_SCALARS
 (
@@ -112,8 +113,8 @@ STATE_S, STATE_ALPHA = 0, 1
 N_SCALAR_STATE = 2
 
 
-@njit(cache=True, error_model="numpy", fastmath={"nsz", "arcp", "contract", "reassoc"})
-def fnn_layer_at(
+@njit(cache=True, error_model="numpy", fastmath=FAST)
+def fnn_forward_at(
     values: np.ndarray,
     p: int,
     n_rules: int,
@@ -121,34 +122,62 @@ def fnn_layer_at(
     centres_at: int,
     widths_at: int,
     rules_at: int,
-    d_centres_at: int,
-    d_widths_at: int,
-) -> None:
-    """Rule strengths (24)-(25) and the non-zero entries of Upsilon and Gamma, in one pass.
+    offsets_at: int,
+    inverse_widths_at: int,
+    regressors_at: int,
+) -> tuple[float, float, float]:
+    """Rule strengths (24)-(25) and the regressor of the W law (51), in one pass over m and b.
 
     Works in place on ``values`` (the controller state) at the given offsets, so the step
-    creates no array views: inputs s (p,) at ``s_at``; centres m and widths b, (p, N)
-    matrices stored flat row-major (entry (i, k) at ``i * N + k``). Writes the N rule
-    strengths delta_k = exp(-sum_i (s_i - m_ik)^2 / b_ik^2) (one exp per rule) at ``rules_at``
-    and, in the (p, N) layout, d delta_k / d m_ik = delta_k 2 (s_i - m_ik) / b_ik^2 at
-    ``d_centres_at`` and d delta_k / d b_ik = delta_k 2 (s_i - m_ik)^2 / b_ik^3 at
-    ``d_widths_at``. d delta_k / d m_il = 0 for l != k: rule k uses only the k-th membership
-    function of each input, so Upsilon and Gamma (pN x N) are block-sparse and stored as (p, N).
+    creates no array views: inputs s (p,) at ``s_at``; centres m and widths b, (p, N) stored
+    flat row-major (entry (i, k) at ``i * N + k``). Writes, per entry, the scaled offset
+    d_ik = (s_i - m_ik) / b_ik and 1 / b_ik, and per rule::
+
+        delta_k     = exp(-sum_i d_ik^2)                                   (one exp per rule)
+        regressor_k = delta_k - (Upsilon^T m)_k - (Gamma^T b)_k = delta_k (1 - 2 sum_i d_ik (m_ik / b_ik + d_ik))
+
+    using the sparse derivatives (rule k depends only on m_ik, b_ik)::
+
+        d delta_k / d m_ik = 2 delta_k d_ik / b_ik          (:func:`upsilon_entry`)
+        d delta_k / d b_ik = 2 delta_k d_ik^2 / b_ik         (:func:`gamma_entry`)
+
+    Returns (|m|^2, |b|^2, min b) for Omega0.
     """
+    centre_norm2 = 0.0
+    width_norm2 = 0.0
+    width_min = math.inf
     for k in range(n_rules):
         exponent = 0.0
+        correction = 0.0
         for i in range(p):
             entry = i * n_rules + k
-            inv_width = 1.0 / values[widths_at + entry]
-            scaled = (values[s_at + i] - values[centres_at + entry]) * inv_width
-            exponent += scaled * scaled
-            values[d_centres_at + entry] = 2.0 * scaled * inv_width
-            values[d_widths_at + entry] = 2.0 * scaled * scaled * inv_width
+            centre = values[centres_at + entry]
+            width = values[widths_at + entry]
+            inverse_width = 1.0 / width
+            offset = (values[s_at + i] - centre) * inverse_width
+            exponent += offset * offset
+            correction += offset * (centre * inverse_width + offset)
+            values[offsets_at + entry] = offset
+            values[inverse_widths_at + entry] = inverse_width
+            centre_norm2 += centre * centre
+            width_norm2 += width * width
+            width_min = min(width_min, width)
         rule = math.exp(-exponent)
         values[rules_at + k] = rule
-        for i in range(p):
-            values[d_centres_at + i * n_rules + k] *= rule
-            values[d_widths_at + i * n_rules + k] *= rule
+        values[regressors_at + k] = rule * (1.0 - 2.0 * correction)
+    return centre_norm2, width_norm2, width_min
+
+
+@njit(cache=True, error_model="numpy", fastmath=FAST)
+def upsilon_entry(rule: float, offset: float, inverse_width: float) -> float:
+    """d delta_k / d m_ik = 2 delta_k (s_i - m_ik) / b_ik^2 from d_ik and 1 / b_ik (Upsilon of (42))."""
+    return 2.0 * rule * offset * inverse_width
+
+
+@njit(cache=True, error_model="numpy", fastmath=FAST)
+def gamma_entry(rule: float, offset: float, inverse_width: float) -> float:
+    """d delta_k / d b_ik = 2 delta_k (s_i - m_ik)^2 / b_ik^3 (Gamma of (42))."""
+    return 2.0 * rule * offset * offset * inverse_width
 
 
 @njit(cache=True, error_model="numpy")
@@ -160,21 +189,28 @@ def fnn_layer(
     out_d_centres: np.ndarray,
     out_d_widths: np.ndarray,
 ) -> None:
-    """:func:`fnn_layer_at` on separate arrays (for tests and inspection).
+    """The step's FNN pass on separate arrays (for tests and inspection).
 
     ``s`` (p,), ``centres`` and ``widths`` (p, N); writes ``out_rules`` (N,) = delta and
-    ``out_d_centres``, ``out_d_widths`` (p, N) = the non-zero entries of Upsilon and Gamma.
+    ``out_d_centres``, ``out_d_widths`` (p, N) = the non-zero entries of Upsilon and Gamma,
+    through the same :func:`fnn_forward_at`, :func:`upsilon_entry` and :func:`gamma_entry`
+    as the step.
     """
     p, n_rules = centres.shape
     size = p * n_rules
-    values = np.empty(p + 4 * size + n_rules)
+    values = np.empty(p + 4 * size + 2 * n_rules)
     values[:p] = s
     values[p : p + size] = centres.ravel()
     values[p + size : p + 2 * size] = widths.ravel()
-    fnn_layer_at(values, p, n_rules, 0, p, p + size, p + 4 * size, p + 2 * size, p + 3 * size)
-    out_rules[:] = values[p + 4 * size :]
-    out_d_centres[:, :] = values[p + 2 * size : p + 3 * size].reshape((p, n_rules))
-    out_d_widths[:, :] = values[p + 3 * size : p + 4 * size].reshape((p, n_rules))
+    offsets_at, inverse_at, rules_at = p + 2 * size, p + 3 * size, p + 4 * size
+    fnn_forward_at(values, p, n_rules, 0, p, p + size, rules_at, offsets_at, inverse_at, rules_at + n_rules)
+    for i in range(p):
+        for k in range(n_rules):
+            entry = i * n_rules + k
+            rule, offset, inverse = values[rules_at + k], values[offsets_at + entry], values[inverse_at + entry]
+            out_d_centres[i, k] = upsilon_entry(rule, offset, inverse)
+            out_d_widths[i, k] = gamma_entry(rule, offset, inverse)
+    out_rules[:] = values[rules_at : rules_at + n_rules]
 
 
 @njit(cache=True, error_model="numpy")
@@ -184,7 +220,7 @@ def deadzone_compensation(tau_d: float, right: float, left: float) -> tuple[floa
     return tau_d + eta * right + (1.0 - eta) * left, eta
 
 
-@njit(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath={"nsz", "arcp", "contract", "reassoc"})
+@njit(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
 def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation):
     # Offsets, not array views: a view per block costs more than the arithmetic of the step.
     n = layout[L_JOINTS]
@@ -207,8 +243,9 @@ def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_d
     x_left = layout[L_S_DEADZONE_LEFT]
     x_s = layout[L_S_INPUT]  # scratch: s (p,)
     x_rules = layout[L_S_RULES]  # scratch: delta (N,)
-    x_d_centres = layout[L_S_D_CENTRES]  # scratch: Upsilon entries (p, N)
-    x_d_widths = layout[L_S_D_WIDTHS]  # scratch: Gamma entries (p, N)
+    x_offsets = layout[L_S_OFFSETS]  # scratch: d_ik = (s_i - m_ik) / b_ik (p, N)
+    x_inverse_widths = layout[L_S_INVERSE_WIDTHS]  # scratch: 1 / b_ik (p, N)
+    x_regressors = layout[L_S_REGRESSORS]  # scratch: delta - Upsilon^T m - Gamma^T b (N,)
     x_wz2 = layout[L_S_WEIGHTED_Z2]  # scratch: W z2 (N,)
     x_z1 = layout[L_S_ERRORS]  # scratch: z1, z2, alpha1, alpha1_dot (n each)
     x_z2 = x_z1 + n
@@ -235,8 +272,10 @@ def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_d
             state[x_s + n + j] = z2 / gains[g_scale + n + j]
     z2_norm = math.sqrt(z2_norm2)
 
-    # (24)-(25) and Upsilon, Gamma of (41)-(42)
-    fnn_layer_at(state, p, n_rules, x_s, x_centres, x_widths, x_rules, x_d_centres, x_d_widths)
+    # (24)-(25), with the regressor of the W law that Upsilon, Gamma of (41)-(42) give
+    centre_norm2, width_norm2, width_min = fnn_forward_at(
+        state, p, n_rules, x_s, x_centres, x_widths, x_rules, x_offsets, x_inverse_widths, x_regressors
+    )
 
     weight_norm2 = 0.0
     for k in range(n_rules):
@@ -246,15 +285,6 @@ def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_d
             acc += w * state[x_z2 + j]
             weight_norm2 += w * w
         state[x_wz2 + k] = acc  # (W z2)_k
-    centre_norm2 = 0.0
-    width_norm2 = 0.0
-    width_min = math.inf
-    for entry in range(p * n_rules):
-        centre = state[x_centres + entry]
-        width = state[x_widths + entry]
-        centre_norm2 += centre * centre
-        width_norm2 += width * width
-        width_min = min(width_min, width)
     # Omega0 = [1, |m|, |b|, |W|] (44), Frobenius norms; sliding gain beta^T Omega0
     centre_norm = math.sqrt(centre_norm2)
     width_norm = math.sqrt(width_norm2)
@@ -304,13 +334,7 @@ def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_d
     # (51) FNN parameters; every rate from the pre-update values
     sigma = gains[g_scalars + G_WEIGHT_LEAKAGE]
     for k in range(n_rules):
-        regressor = state[x_rules + k]  # delta_k - (Upsilon^T m)_k - (Gamma^T b)_k
-        for i in range(p):
-            entry = i * n_rules + k
-            regressor -= (
-                state[x_d_centres + entry] * state[x_centres + entry]
-                + state[x_d_widths + entry] * state[x_widths + entry]
-            )
+        regressor = state[x_regressors + k]  # delta_k - (Upsilon^T m)_k - (Gamma^T b)_k
         rate = dt * gains[g_weight_rate + k]
         for j in range(n):
             at = x_weights + k * n + j
@@ -322,8 +346,9 @@ def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_d
         width_rate = dt * gains[g_width_rate + i]
         for k in range(n_rules):
             entry = i * n_rules + k
-            centre = state[x_centres + entry] + centre_rate * state[x_d_centres + entry] * state[x_wz2 + k]
-            width = state[x_widths + entry] + width_rate * state[x_d_widths + entry] * state[x_wz2 + k]
+            rule, offset, inverse = state[x_rules + k], state[x_offsets + entry], state[x_inverse_widths + entry]
+            centre = state[x_centres + entry] + centre_rate * upsilon_entry(rule, offset, inverse) * state[x_wz2 + k]
+            width = state[x_widths + entry] + width_rate * gamma_entry(rule, offset, inverse) * state[x_wz2 + k]
             if centre_bound > 0.0:  # robust: centre bound
                 centre = min(max(centre, -centre_bound), centre_bound)
             if width_floor > 0.0:  # robust: width floor
@@ -591,8 +616,9 @@ class RafnnController(Controller):
                 np.asarray(g.deadzone_left_initial),
                 np.zeros(p),  # scratch: s
                 np.zeros(n_rules),  # scratch: delta
-                np.zeros((p, n_rules)),  # scratch: Upsilon entries
-                np.zeros((p, n_rules)),  # scratch: Gamma entries
+                np.zeros((p, n_rules)),  # scratch: scaled offsets d_ik
+                np.zeros((p, n_rules)),  # scratch: inverse widths 1 / b_ik
+                np.zeros(n_rules),  # scratch: regressors of the W law
                 np.zeros(n_rules),  # scratch: W z2
                 np.zeros(4 * n),  # scratch: z1, z2, alpha1, alpha1_dot
             ]
