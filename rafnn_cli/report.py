@@ -94,6 +94,8 @@ def write_files_atomically(out: Path, files: Mapping[str, bytes]) -> None:
     files are removed and existing files are untouched.
     """
     out.mkdir(parents=True, exist_ok=True)
+    umask = os.umask(0)
+    os.umask(umask)
     temporaries: list[tuple[Path, Path]] = []
     try:
         for name, content in files.items():
@@ -103,6 +105,7 @@ def write_files_atomically(out: Path, files: Mapping[str, bytes]) -> None:
                 stream.write(content)
                 stream.flush()
                 os.fsync(stream.fileno())
+            os.chmod(temporary, 0o666 & ~umask)  # mkstemp makes 0600; a report is for reading
         for temporary, target in temporaries:
             os.replace(temporary, target)
     except OSError as error:
@@ -144,10 +147,10 @@ def _json_number(value: Any) -> Any:
 def column_heading(name: str) -> dict[str, str]:
     """A metric column: its name, unit and formula (for the tooltip)."""
     from rafnn_cli.metrics import metric_spec
+    from rafnn_cli.tabulate import column_title
 
     spec = metric_spec(name)
-    unit = "" if spec.unit == "1" else f" [{spec.unit}]"
-    return {"name": name, "label": f"{name}{unit}", "title": f"{spec.window}: {spec.formula}"}
+    return {"name": name, "label": column_title(name), "title": f"{name} ({spec.window}): {spec.formula}"}
 
 
 def metrics_table(rows: Sequence[tuple[str, Mapping[str, float]]], columns: Sequence[str]) -> dict[str, Any]:
