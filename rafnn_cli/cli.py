@@ -141,7 +141,7 @@ def _simulate_record(outcome: Any, window: float) -> dict[str, Any]:
     else:
         time, errors = run.time, run.tracking_error
     steady = errors[time >= window]
-    rms = np.sqrt(np.mean(steady**2, axis=0)).tolist() if len(steady) else [float("nan")] * errors.shape[1]
+    rms = np.sqrt(np.mean(steady**2, axis=0)).tolist() if len(steady) else [None] * errors.shape[1]
     return {
         "case": outcome.request.case.name,
         "controller": outcome.request.controller_name,
@@ -159,7 +159,7 @@ def _simulate_record(outcome: Any, window: float) -> dict[str, Any]:
 
 
 def _simulate_line(record: dict[str, Any], window: float) -> str:
-    rms = "  ".join(f"{value:.5f}" for value in record["rms_error"])
+    rms = "  ".join("–" if value is None else f"{value:.5f}" for value in record["rms_error"])
     state = "reused" if record["reused"] else record["status"]
     return (
         f"{record['case']:<12} {record['controller']:<6} {state:<9} "
@@ -434,9 +434,7 @@ def tune(
         typer.Option("--space", help="Search space name or file (data/search-spaces/<controller>.toml); repeatable."),
     ] = None,
     trials: Annotated[int, typer.Option("--trials", help="Complete trials the study should hold.")] = 200,
-    timeout: Annotated[
-        float | None, typer.Option("--timeout", help="Stop asking for trials after this [s].")
-    ] = None,
+    timeout: Annotated[float | None, typer.Option("--timeout", help="Stop asking for trials after this [s].")] = None,
     seed: Annotated[
         int, typer.Option("--seed", help="Sampler seed (job j of --jobs gets a seed derived from it).")
     ] = 0,

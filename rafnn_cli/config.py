@@ -44,9 +44,16 @@ def _named_file(value: str, folder: Path, what: str, option: str) -> Path:
 
 
 def _display(path: Path) -> str:
-    """A short name for messages: relative to the working directory when possible."""
+    """A short, machine-independent name: ``pipelines/x.toml`` for a shipped file, else the
+    path relative to the working directory when possible (for messages, logs and reports)."""
+    resolved = path.resolve()
+    for kind in ("pipelines", "data"):
+        try:
+            return f"{kind}/{resolved.relative_to(resource_dir(kind).resolve()).as_posix()}"
+        except ValueError:
+            continue
     try:
-        return str(path.resolve().relative_to(Path.cwd().resolve()))
+        return str(resolved.relative_to(Path.cwd().resolve()))
     except ValueError:
         return str(path)
 

@@ -12,7 +12,7 @@ import dataclasses
 import os
 import tempfile
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -154,7 +154,6 @@ def run_to_log(
     out: Path,
     *,
     reuse: bool = True,
-    on_done: Callable[[RunOutcome], None] | None = None,
 ) -> RunOutcome:
     """Make (or reuse) the log of ``request`` under ``out``."""
     from rafnn_cli.provenance import config_hash as hash_of
@@ -164,29 +163,36 @@ def run_to_log(
     digest = hash_of(request.configuration(controller))
     path = log_path(out, request.case.name, request.controller_name)
     started = time.perf_counter()
-    if reuse and path.is_file():
-        try:
-            existing = read_log_metadata(path)
-        except InputError:
-            existing = {}
-        if existing.get("config_hash") == digest:
-            outcome = RunOutcome(request, path, digest, True, None, "completed", None, None, 0.0)
-            if on_done:
-                on_done(outcome)
-            return outcome
-    run = execute(request, controller)
     partial = log_path(out, request.case.name, request.controller_name, partial=True)
+    if reuse:
+        for candidate in (path, partial):  # a diverged run's partial log is reused too
+            if not candidate.is_file():
+                continue
+            try:
+                existing = read_log_metadata(candidate)
+            except InputError:
+                continue
+            if existing.get("config_hash") == digest:
+                return RunOutcome(
+                    request,
+                    candidate,
+                    digest,
+                    True,
+                    None,
+                    str(existing.get("status", "completed")),
+                    existing.get("failure"),
+                    existing.get("failure_time"),
+                    0.0,
+                )
+    run = execute(request, controller)
     target = path if run.completed else partial
     write_run_log(target, run, _metadata(request, controller, digest, run))
     stale = partial if run.completed else path
     if stale.exists():
         os.remove(stale)
-    outcome = RunOutcome(
+    return RunOutcome(
         request, target, digest, False, run, run.status, run.failure, run.failure_time, time.perf_counter() - started
     )
-    if on_done:
-        on_done(outcome)
-    return outcome
 
 
 def requests_for(cases: Sequence[Case], gain_sets: Mapping[str, GainSet], seed: int) -> list[RunRequest]:

@@ -64,6 +64,13 @@ def test_diverged_run_keeps_a_partial_log(tmp_path: Path) -> None:
     log = read_run_log(partial)
     assert log.metadata["status"] == "diverged"
     assert 0 < log.frame["time"].max() < 3.0
+    again = invoke(
+        "simulate", "--controller", "pid", "--gains", gains, "--duration", "3", "--out", out,
+        "--set", "case.max_position_error=0.3", "--format", "json",
+    )  # fmt: skip
+    assert again.exit_code == 1
+    (record,) = json.loads(again.stdout)["runs"]
+    assert record["reused"] is True and record["status"] == "diverged" and record["log"] == str(partial)
 
 
 @pytest.mark.parametrize(
