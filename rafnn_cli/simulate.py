@@ -208,20 +208,12 @@ _LOOP_SIGNATURE = types.UniTuple(types.int64, 2)(
 
 
 @njit(cache=True, error_model="numpy")
-def external_torque(t: float, table: np.ndarray, out: np.ndarray) -> None:
-    """Sum of the disturbance terms active at ``t`` into ``out`` (n,)."""
-    n = out.shape[0]
-    out[:] = 0.0
-    for row in range(table.shape[0]):
-        if t >= table[row, n + 2]:
-            wave = math.sin(table[row, n] * t + table[row, n + 1])
-            for j in range(n):
-                out[j] += table[row, j] * wave
+def external_torque(t: float, table: np.ndarray) -> tuple[float, float, float]:
+    """The sum of the disturbance terms active at ``t`` on the 3 joints [N m], as scalars.
 
-
-@njit(cache=True, error_model="numpy")
-def _external3(t: float, table: np.ndarray) -> tuple[float, float, float]:
-    """:func:`external_torque` for the 3-joint arm, as scalars (no stores in the RK4 stages)."""
+    ``table`` rows: amplitude per joint (3), angular frequency, phase, onset (see
+    :func:`disturbance_table`).
+    """
     e1 = e2 = e3 = 0.0
     for row in range(table.shape[0]):
         if t >= table[row, 5]:
@@ -256,10 +248,10 @@ def rk4_period(
     u1, u2, u3 = applied[0], applied[1], applied[2]
     for sub in range(substeps):
         t = t0 + sub * h
-        e1, e2, e3 = _external3(t, table)
+        e1, e2, e3 = external_torque(t, table)
         f1, f2, f3 = u1 - e1, u2 - e2, u3 - e3
         a1, a2, a3 = arm.acceleration(q1, q2, q3, w1, w2, w3, f1, f2, f3, plant)
-        e1, e2, e3 = _external3(t + half, table)
+        e1, e2, e3 = external_torque(t + half, table)
         f1, f2, f3 = u1 - e1, u2 - e2, u3 - e3
         b1, b2, b3 = arm.acceleration(
             q1 + half * w1, q2 + half * w2, q3 + half * w3, w1 + half * a1, w2 + half * a2, w3 + half * a3,
@@ -271,7 +263,7 @@ def rk4_period(
             f1, f2, f3, plant,
         )  # fmt: skip
         x1, x2, x3 = w1 + half * b1, w2 + half * b2, w3 + half * b3  # stage-3 velocity
-        e1, e2, e3 = _external3(t + h, table)
+        e1, e2, e3 = external_torque(t + h, table)
         f1, f2, f3 = u1 - e1, u2 - e2, u3 - e3
         y1, y2, y3 = w1 + h * c1, w2 + h * c2, w3 + h * c3  # stage-4 velocity
         d1, d2, d3 = arm.acceleration(q1 + h * x1, q2 + h * x2, q3 + h * x3, y1, y2, y3, f1, f2, f3, plant)
@@ -326,10 +318,16 @@ def closed_loop(
     commanded = np.empty(n)
     applied = np.empty(n)
     adaptation = np.empty(out_adaptation.shape[1])
-    ext = np.empty(n)
+    # this period's reference, copied: passing row views costs more than copying 3 numbers
+    q_ref = np.empty(n)
+    qd_ref = np.empty(n)
+    qdd_ref = np.empty(n)
     for k in range(n_steps):
         t = (start_index + k) * period
         for j in range(n):
+            q_ref[j] = ref_position[k, j]
+            qd_ref[j] = ref_velocity[k, j]
+            qdd_ref[j] = ref_acceleration[k, j]
             out_position[k, j] = q[j]
             out_velocity[k, j] = qd[j]
             q_meas[j] = q[j] + noise[k, j]
@@ -341,9 +339,9 @@ def closed_loop(
             period,
             q_meas,
             qd_meas,
-            ref_position[k],
-            ref_velocity[k],
-            ref_acceleration[k],
+            q_ref,
+            qd_ref,
+            qdd_ref,
             gains,
             layout,
             state,
@@ -351,7 +349,7 @@ def closed_loop(
             commanded,
             adaptation,
         )
-        external_torque(t, disturbance_table, ext)
+        external = external_torque(t, disturbance_table)
         status = 0
         for j in range(n):
             u = min(max(commanded[j], -torque_limit[j]), torque_limit[j])
@@ -359,12 +357,12 @@ def closed_loop(
             out_desired[k, j] = desired[j]
             out_commanded[k, j] = commanded[j]
             out_applied[k, j] = applied[j]
-            out_disturbance[k, j] = ext[j]
+            out_disturbance[k, j] = external[j]
             if not (math.isfinite(desired[j]) and math.isfinite(commanded[j])):
                 status = 1
             elif abs(desired[j]) > max_desired_torque and status == 0:
                 status = 3
-            if abs(ref_position[k, j] - q[j]) > max_position_error and status == 0:
+            if abs(q_ref[j] - q[j]) > max_position_error and status == 0:
                 status = 2
         for i in range(adaptation.shape[0]):
             out_adaptation[k, i] = adaptation[i]
