@@ -970,9 +970,10 @@ def write_outputs(
     write_atomically(files["trials_csv"], lambda path: frame.write_csv(path))
     write_atomically(files["trials_parquet"], lambda path: frame.write_parquet(path))
     header = _gain_file_header(request, study, best)
-    write_atomically(
-        files["best_gains"], lambda path: path.write_text(gain_toml(space.gain_table(best_params), header))
-    )
+    best_table = dict(space.gain_table(best_params))
+    if best is not None:
+        best_table["description"] = f"tuned by rafnn tune (study {request.study_name!r}, trial {best.number})"
+    write_atomically(files["best_gains"], lambda path: path.write_text(gain_toml(best_table, header)))
     states = [t.state for t in study.get_trials(deepcopy=False)]
     diverged = sum(1 for t in study.get_trials(deepcopy=False) if t.user_attrs.get("outcome") == "diverged")
     default = objective.default
