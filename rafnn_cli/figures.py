@@ -430,6 +430,9 @@ def _draw_history(numbers: np.ndarray, values: np.ndarray, minimise: bool, objec
     ax.plot(numbers, best, color=CONTROLLER_COLOURS["rafnn"], drawstyle="steps-post", label="best so far")
     ax.set_xlabel("trial")
     ax.set_ylabel(objective)
+    finite = values[np.isfinite(values)]
+    if finite.size and finite.min() > 0 and finite.max() > 10 * finite.min():
+        ax.set_yscale("log")  # objectives spanning decades: the best-so-far line stays readable
     ax.set_title("optimisation history")
     ax.legend(loc="best")
     return figure

@@ -150,6 +150,14 @@ def load_study(value: str | Path) -> TuningStudy:
     path = Path(value)
     if not path.exists():
         raise InputError("--study", f"{value} not found (a `rafnn tune` output folder, or its summary.json)")
+    if path.is_dir() and not (path / SUMMARY_FILE).is_file() and not (path / TRIALS_FILE).is_file():
+        # `rafnn tune --out DIR` writes DIR/<controller>/: take the one controller folder
+        studies = sorted(child for child in path.iterdir() if (child / SUMMARY_FILE).is_file())
+        if len(studies) > 1:
+            names = ", ".join(str(child) for child in studies)
+            raise InputError("--study", f"{value} holds several studies ({names}): name one")
+        if studies:
+            path = studies[0]
     folder = path if path.is_dir() else path.parent
     summary_path = folder / SUMMARY_FILE if path.is_dir() or path.suffix == ".csv" else path
     trials_path = path if path.suffix == ".csv" else folder / TRIALS_FILE
