@@ -105,7 +105,7 @@ def claims_text(claims: Sequence[ClaimResult], *, markdown_style: bool = False) 
     for claim in claims:
         verdict = claim.status.upper()
         if markdown_style:
-            lines.append(f"- **{verdict}** — {claim.statement}: {claim.detail}")
+            lines.append(f"- **{verdict}** — {claim.statement.rstrip('.')}: {claim.detail}")
         else:
             lines.append(f"[{verdict}] {claim.statement}")
             if claim.detail:
