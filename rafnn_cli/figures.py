@@ -269,8 +269,15 @@ def _draw_tracking(
                 if window is None or window[0] <= when <= window[1]:
                     ax.axvline(when, color="#888888", linewidth=0.8, linestyle=":")
                     if row_index == 0:
-                        ax.annotate(text, (when, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -10),
-                                    textcoords="offset points", fontsize=8, color="#555555")
+                        ax.annotate(
+                            text,
+                            (when, 1.0),
+                            xycoords=("data", "axes fraction"),
+                            xytext=(3, -10),
+                            textcoords="offset points",
+                            fontsize=8,
+                            color="#555555",
+                        )
             if row == "error":
                 ax.axhline(0.0, color="#999999", linewidth=0.5)
             if column == 0:
@@ -323,7 +330,10 @@ def _draw_deadzone(traces: Sequence[DeadZoneTrace], buckets: int):
                 t, y = minmax_decimate(trace.time, values, buckets)
                 (estimate,) = ax.plot(t, y, color=colour, linestyle=style)
                 (true,) = ax.plot(
-                    [trace.time[0], trace.time[-1]], [truth, truth], color=REFERENCE_COLOUR, linestyle=style,
+                    [trace.time[0], trace.time[-1]],
+                    [truth, truth],
+                    color=REFERENCE_COLOUR,
+                    linestyle=style,
                     linewidth=1.0,
                 )
                 handles.setdefault(f"RAFNN estimate d̂_{name[0]} ({name})", estimate)
@@ -398,8 +408,14 @@ def _draw_rates(points: Sequence[RatePoint], duration: float):
             for point, value in zip(mine, values, strict=True):
                 if point.failure_time is not None and math.isfinite(value):
                     ax.plot([point.rate / 1000], [value], marker="X", markersize=10, color="#CC3311", zorder=6)
-                    ax.annotate(f"diverged at {point.failure_time:.3g} s", (point.rate / 1000, value),
-                                xytext=(6, 4), textcoords="offset points", fontsize=8, color="#CC3311")
+                    ax.annotate(
+                        f"diverged at {point.failure_time:.3g} s",
+                        (point.rate / 1000, value),
+                        xytext=(6, 4),
+                        textcoords="offset points",
+                        fontsize=8,
+                        color="#CC3311",
+                    )
     titles = (
         f"RMS tracking error ‖e‖, t ≥ window start, runs of {duration:g} s [rad]",
         "peak desired torque |τ_d|, t ≥ window start [N m]",
@@ -458,11 +474,18 @@ def _draw_pareto(values: np.ndarray, names: Sequence[str], minimise: Sequence[bo
     figure = _new_figure(3.2, width=FIGURE_WIDTH * 0.5)
     ax = figure.subplots()
     front = pareto_mask(values, minimise)
-    ax.plot(values[~front, 0], values[~front, 1], linestyle="none", marker="o", markersize=3, color="#AAAAAA",
-            label="trial")
+    ax.plot(
+        values[~front, 0], values[~front, 1], linestyle="none", marker="o", markersize=3, color="#AAAAAA", label="trial"
+    )
     order = np.argsort(values[front, 0])
-    ax.plot(values[front, 0][order], values[front, 1][order], marker="o", markersize=4,
-            color=CONTROLLER_COLOURS["rafnn"], label="Pareto front")
+    ax.plot(
+        values[front, 0][order],
+        values[front, 1][order],
+        marker="o",
+        markersize=4,
+        color=CONTROLLER_COLOURS["rafnn"],
+        label="Pareto front",
+    )
     ax.set_xlabel(names[0])
     ax.set_ylabel(names[1])
     ax.set_title("objectives of every trial")

@@ -76,8 +76,10 @@ def _read_cache(path: Path, digest: str) -> RateResult | None:
 
 
 def _write_cache(path: Path, result: RateResult) -> None:
-    values = {key: (None if isinstance(value, float) and not math.isfinite(value) else value)
-              for key, value in asdict(result).items()}
+    values = {
+        key: (None if isinstance(value, float) and not math.isfinite(value) else value)
+        for key, value in asdict(result).items()
+    }
     text = json.dumps({"format": CACHE_FORMAT, "config_hash": result.config_hash, "result": values}, indent=1)
     path.parent.mkdir(parents=True, exist_ok=True)
     handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")

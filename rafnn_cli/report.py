@@ -233,8 +233,13 @@ def tracking_section(
     columns = list(headline_names(_case_settings(case)))
     rows = [(figures.controller_label(r.controller), r.headline) for r in records]
     statuses = [
-        {"controller": figures.controller_label(r.controller), "gain_set": r.gain_set, "status": r.status,
-         "failure": r.failure, "failure_time": r.failure_time}
+        {
+            "controller": figures.controller_label(r.controller),
+            "gain_set": r.gain_set,
+            "status": r.status,
+            "failure": r.failure,
+            "failure_time": r.failure_time,
+        }
         for r in records
         if r.status != "completed"
     ]
@@ -350,7 +355,10 @@ def tuning_section(
     history = pareto = importance = None
     if values.size:
         history = figures.history_figure(
-            "tuning-history", np.asarray(study.numbers), values[:, 0], minimise=study.minimise[0],
+            "tuning-history",
+            np.asarray(study.numbers),
+            values[:, 0],
+            minimise=study.minimise[0],
             objective=study.objectives[0],
         )
         if values.shape[1] >= 2:
@@ -400,8 +408,14 @@ def claims_section(comparison: Comparison) -> list[dict[str, Any]]:
             for item in claim.evidence
         ]
         claims.append(
-            {"name": claim.name, "statement": claim.statement, "status": claim.status, "holds": claim.holds,
-             "detail": claim.detail, "evidence": evidence}
+            {
+                "name": claim.name,
+                "statement": claim.statement,
+                "status": claim.status,
+                "holds": claim.holds,
+                "detail": claim.detail,
+                "evidence": evidence,
+            }
         )
     return claims
 
@@ -449,8 +463,10 @@ def _markup(value: str | None):  # -> markupsafe.Markup | None
 def _svg_fields(value: Any) -> Any:
     """Mark every ``*svg`` string of a nested context as safe HTML."""
     if isinstance(value, dict):
-        return {k: (_markup(v) if k.endswith("svg") and isinstance(v, str | None) else _svg_fields(v))
-                for k, v in value.items()}
+        return {
+            k: (_markup(v) if k.endswith("svg") and isinstance(v, str | None) else _svg_fields(v))
+            for k, v in value.items()
+        }
     if isinstance(value, list):
         return [_svg_fields(v) for v in value]
     return value
@@ -458,8 +474,14 @@ def _svg_fields(value: Any) -> Any:
 
 def _runs_table(comparisons: Sequence[Comparison]) -> list[dict[str, Any]]:
     return [
-        {"case": r.case, "controller": r.controller, "gain_set": r.gain_set, "status": r.status,
-         "config_hash": r.config_hash, "log": str(r.log)}
+        {
+            "case": r.case,
+            "controller": r.controller,
+            "gain_set": r.gain_set,
+            "status": r.status,
+            "config_hash": r.config_hash,
+            "log": str(r.log),
+        }
         for comparison in comparisons
         for r in comparison.records
     ]
@@ -511,8 +533,13 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
     )
     frames = {(r.case, r.controller): read_run_log(r.log).frame for r in comparison.records}
     rates = (
-        run_rate_study(pipeline.rate_study, seed=pipeline.seed, cache=runs / "rate-study", reuse=not options.force,
-                       progress=progress)
+        run_rate_study(
+            pipeline.rate_study,
+            seed=pipeline.seed,
+            cache=runs / "rate-study",
+            reuse=not options.force,
+            progress=progress,
+        )
         if pipeline.rate_study is not None
         else []
     )
@@ -523,8 +550,12 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
             raise InputError("--study", f"the study tuned {tuned_name!r}, which the report does not run")
         figure_cases = [pipeline.cases[name] for name in dict.fromkeys(f.case for f in pipeline.figures)]
         tuned = run_comparison(
-            figure_cases, {study.best_gains.controller: study.best_gains}, seed=pipeline.seed,
-            out=runs / "tuned" / study.folder.name, reuse=not options.force, progress=progress,
+            figure_cases,
+            {study.best_gains.controller: study.best_gains},
+            seed=pipeline.seed,
+            out=runs / "tuned" / study.folder.name,
+            reuse=not options.force,
+            progress=progress,
         )
 
     if progress:
@@ -532,8 +563,12 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
     environment = template_environment()
     controller_names = [figures.controller_label(name) for name in pipeline.gain_sets]
     diagrams = [
-        {"case": pipeline.cases[name],
-         "svg": render_block_diagram(environment, block_labels(pipeline.cases[name], controller_names, f"fig7-{name}"))}
+        {
+            "case": pipeline.cases[name],
+            "svg": render_block_diagram(
+                environment, block_labels(pipeline.cases[name], controller_names, f"fig7-{name}")
+            ),
+        }
         for name in pipeline.diagram_cases
     ]
     sections = [tracking_section(pipeline, comparison, frames, i) for i in range(len(pipeline.figures))]
@@ -541,8 +576,13 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
         "title": pipeline.title,
         "pipeline": pipeline,
         "controllers": [
-            {"name": name, "label": figures.controller_label(name), "gain_set": gain_set.name,
-             "description": str(gain_set.table.get("description", "")), "colour": figures.controller_colour(name)}
+            {
+                "name": name,
+                "label": figures.controller_label(name),
+                "gain_set": gain_set.name,
+                "description": str(gain_set.table.get("description", "")),
+                "colour": figures.controller_colour(name),
+            }
             for name, gain_set in pipeline.gain_sets.items()
         ],
         "claims": claims_section(comparison),
@@ -572,12 +612,19 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
         size=len(page),
         seconds=time.perf_counter() - started,
         runs=[
-            {"case": r.case, "controller": r.controller, "gain_set": r.gain_set, "status": r.status,
-             "reused": r.reused, "log": str(r.log)}
+            {
+                "case": r.case,
+                "controller": r.controller,
+                "gain_set": r.gain_set,
+                "status": r.status,
+                "reused": r.reused,
+                "log": str(r.log),
+            }
             for comparison_ in [comparison] + ([tuned] if tuned is not None else [])
             for r in comparison_.records
         ],
         claims=[{"name": c.name, "status": c.status, "detail": c.detail} for c in comparison.claims],
-        rate_study=[{"gain_set": r.gain_set, "rate": r.rate, "status": r.status, "failure_time": r.failure_time}
-                    for r in rates],
+        rate_study=[
+            {"gain_set": r.gain_set, "rate": r.rate, "status": r.status, "failure_time": r.failure_time} for r in rates
+        ],
     )

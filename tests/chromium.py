@@ -308,8 +308,12 @@ def main(arguments: list[str]) -> int:
     with Browser(executable) as browser:
         visit = browser.visit(Path(arguments[0]).resolve().as_uri(), FIGURE_CHECK)
     Path(arguments[1]).write_bytes(visit.screenshot)
-    print(json.dumps({"figures": len(visit.result["figures"]), "errors": visit.console_errors,
-                      "requested": visit.requested}, indent=1))
+    print(
+        json.dumps(
+            {"figures": len(visit.result["figures"]), "errors": visit.console_errors, "requested": visit.requested},
+            indent=1,
+        )
+    )
     return 0
 
 

@@ -58,7 +58,12 @@ def _trace(controller: str, offset: float) -> figures.ControllerTrace:
     reference = np.column_stack([0.5 * np.sin(2 * np.pi * time)] * 3)
     position = reference - offset * np.exp(-time)[:, None]
     return figures.ControllerTrace(
-        controller, figures.controller_label(controller), time, reference, position, reference - position,
+        controller,
+        figures.controller_label(controller),
+        time,
+        reference,
+        position,
+        reference - position,
         100 * np.cos(2 * np.pi * time)[:, None] * np.ones((1, 3)),
     )
 
@@ -123,8 +128,17 @@ def test_report_writes_a_small_self_contained_page_and_metrics(built: dict) -> N
     page = (built["out"] / "index.html").read_text(encoding="utf-8")
     assert len(page.encode()) < report.SIZE_LIMIT
     assert sorted(p.name for p in built["out"].iterdir()) == ["index.html", "metrics.json"]
-    for figure_id in ("fig6", "fig6-zoom1", "fig9", "fig9-zoom1", "fig9-zoom2", "fig7-simulation", "deadzone",
-                      "adaptation", "rates"):
+    for figure_id in (
+        "fig6",
+        "fig6-zoom1",
+        "fig9",
+        "fig9-zoom1",
+        "fig9-zoom2",
+        "fig7-simulation",
+        "deadzone",
+        "adaptation",
+        "rates",
+    ):
         assert f'data-figure="{figure_id}"' in page, figure_id
     assert not re.search(r'(?:src|href)="(?:https?:)?//', page), "the page must not fetch anything"
     assert "<script" not in page
@@ -142,8 +156,13 @@ def test_the_block_diagram_carries_the_case_values(built: dict) -> None:
     page = (built["out"] / "index.html").read_text(encoding="utf-8")
     diagram = page[page.index('data-figure="fig7-disturbance"') :]
     diagram = diagram[: diagram.index("</svg>")]
-    for text in ("1000 Hz", "d_r = 10, d_l = -10 N m", "|u| ≤ 300 N m", "d_e = 100 sin(100 t) N m, t ≥ 0.5 s",
-                 "m = 5.4 / 4.4 / 2 kg"):
+    for text in (
+        "1000 Hz",
+        "d_r = 10, d_l = -10 N m",
+        "|u| ≤ 300 N m",
+        "d_e = 100 sin(100 t) N m, t ≥ 0.5 s",
+        "m = 5.4 / 4.4 / 2 kg",
+    ):
         assert text in diagram, text
 
 
@@ -213,9 +232,7 @@ def test_unknown_gain_set_in_the_pipeline_is_one_line(tmp_path: Path) -> None:
 def test_unknown_pipeline_missing_study_and_unwritable_out(tmp_path: Path) -> None:
     assert_one_line_error(invoke("report", "--pipeline", "nosuch"), "--pipeline", "nosuch")
     path = write_quick_pipeline(tmp_path)
-    assert_one_line_error(
-        invoke("report", "--pipeline", path, "--study", tmp_path / "missing"), "--study", "missing"
-    )
+    assert_one_line_error(invoke("report", "--pipeline", path, "--study", tmp_path / "missing"), "--study", "missing")
     blocker = tmp_path / "file"
     blocker.write_text("")
     assert_one_line_error(invoke("report", "--pipeline", path, "--out", blocker / "report"), "--out")
@@ -226,10 +243,18 @@ def test_unknown_pipeline_missing_study_and_unwritable_out(tmp_path: Path) -> No
 
 def _fake_study(folder: Path) -> Path:
     folder.mkdir()
-    (folder / "summary.json").write_text(json.dumps({
-        "controller": "pid", "study": "t", "objective": "window.rms_error", "direction": ["minimize"],
-        "best": {"trial": 3, "objective": 0.01}, "files": {"best_gains": "elsewhere/best.toml"},
-    }))
+    (folder / "summary.json").write_text(
+        json.dumps(
+            {
+                "controller": "pid",
+                "study": "t",
+                "objective": "window.rms_error",
+                "direction": ["minimize"],
+                "best": {"trial": 3, "objective": 0.01},
+                "files": {"best_gains": "elsewhere/best.toml"},
+            }
+        )
+    )
     lines = ["number,state,objective,param.proportional_1,param.integral_1"]
     rng = np.random.default_rng(0)
     for number in range(12):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -28,6 +29,6 @@ def test_report_reads_a_real_tune_output(tmp_path: Path) -> None:
 def test_several_studies_must_be_named(tmp_path: Path) -> None:
     for name in ("pid", "nn"):
         (tmp_path / name).mkdir()
-        (tmp_path / name / "summary.json").write_text('{"controller": "%s"}' % name)
+        (tmp_path / name / "summary.json").write_text(json.dumps({"controller": name}))
     with pytest.raises(InputError, match="several studies"):
         load_study(tmp_path)

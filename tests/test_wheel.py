@@ -30,18 +30,40 @@ def _run(command: list[str], cwd: Path, env: dict[str, str], timeout: float = 30
 def test_installed_wheel_renders_the_report_from_its_own_templates(tmp_path: Path) -> None:
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "RAFNN_TEST_CHROMIUM")}
     wheels = tmp_path / "wheels"
-    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--quiet", "-w", str(wheels),
-          str(CHECKOUT)], tmp_path, env)
+    _run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "--quiet",
+            "-w",
+            str(wheels),
+            str(CHECKOUT),
+        ],
+        tmp_path,
+        env,
+    )
     (wheel,) = wheels.glob("rafnn-*.whl")
     site = tmp_path / "site"
-    _run([sys.executable, "-m", "pip", "install", "--no-deps", "--quiet", "--target", str(site), str(wheel)],
-         tmp_path, env)
+    _run(
+        [sys.executable, "-m", "pip", "install", "--no-deps", "--quiet", "--target", str(site), str(wheel)],
+        tmp_path,
+        env,
+    )
 
     env["PYTHONPATH"] = str(site)
     where = _run(
-        [sys.executable, "-c", "import rafnn_cli; from rafnn_cli.resources import resource_dir; "
-         "print(rafnn_cli.__file__); print(resource_dir('templates'))"],
-        tmp_path, env,
+        [
+            sys.executable,
+            "-c",
+            "import rafnn_cli; from rafnn_cli.resources import resource_dir; "
+            "print(rafnn_cli.__file__); print(resource_dir('templates'))",
+        ],
+        tmp_path,
+        env,
     ).stdout.split()
     assert all(Path(p).resolve().is_relative_to(site.resolve()) for p in where), where
     assert not any(Path(p).resolve().is_relative_to(CHECKOUT) for p in where), where
