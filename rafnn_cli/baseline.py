@@ -16,13 +16,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from rafnn_cli.atomic import write_text
 from rafnn_cli.errors import InputError
 from rafnn_cli.metrics import metric_spec
 
@@ -85,16 +84,7 @@ def save_baseline(records: Iterable[BaselineRecord]) -> dict[str, Any]:
 
 def write_baseline(path: Path, records: Iterable[BaselineRecord]) -> None:
     """Write the baseline document to ``path`` atomically (temporary file, then rename)."""
-    text = json.dumps(save_baseline(records), indent=2, allow_nan=False) + "\n"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "w", encoding="utf-8") as stream:
-            stream.write(text)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    write_text(path, json.dumps(save_baseline(records), indent=2, allow_nan=False) + "\n")
 
 
 def _decode_number(value: Any, where: str, source: str) -> float:

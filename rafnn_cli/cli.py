@@ -186,25 +186,6 @@ def parse_tolerance(text: str) -> float:
     return value
 
 
-def write_text_atomically(path: Path, text: str, option: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file and a rename; errors name ``option``."""
-    import os
-    import tempfile
-
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as error:
-        raise InputError(option, f"cannot write {path} ({error.strerror})") from None
-    try:
-        with os.fdopen(handle, "w", encoding="utf-8") as stream:
-            stream.write(text)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
-
-
 DEFAULT_CASES = ["simulation", "payload", "disturbance"]
 
 
@@ -247,6 +228,7 @@ def compare(
     """Metrics of every case x controller, the paper's claims, and a regression gate."""
     from rafnn_cli import baseline as gate
     from rafnn_cli import runner, tabulate
+    from rafnn_cli.atomic import write_files, write_text
     from rafnn_cli.comparison import comparison_json, gate_json, robustness_json, run_comparison, run_robustness
     from rafnn_cli.config import load_case
     from rafnn_cli.metrics import metric_spec
@@ -281,13 +263,14 @@ def compare(
         document["robustness"] = robustness_json(robustness)
 
     if out is not None:
-        write_text_atomically(out / "metrics.json", json.dumps(document, indent=2, allow_nan=False) + "\n", "--out")
-        write_text_atomically(out / "metrics.csv", tabulate.comparison_csv(comparison), "--out")
+        metrics_json = json.dumps(document, indent=2, allow_nan=False) + "\n"
+        metrics_csv = tabulate.comparison_csv(comparison)
+        write_files(out, {"metrics.json": metrics_json.encode(), "metrics.csv": metrics_csv.encode()}, where="--out")
     if save_baseline is not None:
-        write_text_atomically(
+        write_text(
             save_baseline,
             json.dumps(gate.save_baseline(comparison.baseline_records()), indent=2, allow_nan=False) + "\n",
-            "--save-baseline",
+            where="--save-baseline",
         )
 
     if output_format is TableFormat.json:

@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -20,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from rafnn_cli import runner
+from rafnn_cli.atomic import write_text
 from rafnn_cli.config import GainSet, with_spec
 from rafnn_cli.report_pipeline import RateStudy
 
@@ -81,15 +80,7 @@ def _write_cache(path: Path, result: RateResult) -> None:
         for key, value in asdict(result).items()
     }
     text = json.dumps({"format": CACHE_FORMAT, "config_hash": result.config_hash, "result": values}, indent=1)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "w", encoding="utf-8") as stream:
-            stream.write(text + "\n")
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    write_text(path, text + "\n", where="--runs")
 
 
 def run_rate_study(

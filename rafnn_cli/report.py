@@ -18,7 +18,6 @@ import json
 import math
 import os
 import re
-import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -29,8 +28,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from rafnn_cli import figures
+from rafnn_cli.atomic import write_files
 from rafnn_cli.errors import InputError
 from rafnn_cli.resources import resource_dir
+from rafnn_cli.tabulate import column_title, format_number
 
 if TYPE_CHECKING:
     import jinja2
@@ -87,34 +88,6 @@ class ReportResult:
 # --------------------------------------------------------------------------------------------- files
 
 
-def write_files_atomically(out: Path, files: Mapping[str, bytes]) -> None:
-    """Write every file to a temporary name in ``out``, then rename each into place, in order.
-
-    Nothing is renamed before every temporary file is complete; on any error the temporary
-    files are removed and existing files are untouched.
-    """
-    out.mkdir(parents=True, exist_ok=True)
-    umask = os.umask(0)
-    os.umask(umask)
-    temporaries: list[tuple[Path, Path]] = []
-    try:
-        for name, content in files.items():
-            handle, temporary = tempfile.mkstemp(dir=out, prefix=f".{name}.", suffix=".tmp")
-            temporaries.append((Path(temporary), out / name))
-            with os.fdopen(handle, "wb") as stream:
-                stream.write(content)
-                stream.flush()
-                os.fsync(stream.fileno())
-            os.chmod(temporary, 0o666 & ~umask)  # mkstemp makes 0600; a report is for reading
-        for temporary, target in temporaries:
-            os.replace(temporary, target)
-    except OSError as error:
-        raise InputError("--out", f"cannot write the report to {out} ({error.strerror or error})") from None
-    finally:
-        for temporary, _ in temporaries:
-            temporary.unlink(missing_ok=True)
-
-
 def generated_at(now: datetime | None = None) -> str:
     """The timestamp line's text: ``SOURCE_DATE_EPOCH`` if set, else the current UTC time."""
     if now is None:
@@ -126,18 +99,6 @@ def generated_at(now: datetime | None = None) -> str:
 # --------------------------------------------------------------------------------------------- numbers
 
 
-def format_number(value: float | None) -> str:
-    """Four significant digits; scientific outside [1e-3, 1e5); an en dash for missing/NaN."""
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return "–"
-    if math.isinf(value):
-        return "∞" if value > 0 else "−∞"
-    magnitude = abs(value)
-    if magnitude != 0 and (magnitude < 1e-3 or magnitude >= 1e5):
-        return f"{value:.3e}"
-    return f"{value:.4g}"
-
-
 def _json_number(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
@@ -147,7 +108,6 @@ def _json_number(value: Any) -> Any:
 def column_heading(name: str) -> dict[str, str]:
     """A metric column: its name, unit and formula (for the tooltip)."""
     from rafnn_cli.metrics import metric_spec
-    from rafnn_cli.tabulate import column_title
 
     spec = metric_spec(name)
     return {"name": name, "label": column_title(name), "title": f"{name} ({spec.window}): {spec.formula}"}
@@ -604,7 +564,7 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
     }
     page = render_page(context).encode("utf-8")
     metrics_text = json.dumps(metrics_document(pipeline, comparison, rates, tuned), indent=2, allow_nan=False) + "\n"
-    write_files_atomically(options.out, {METRICS_FILE: metrics_text.encode("utf-8"), INDEX_FILE: page})
+    write_files(options.out, {METRICS_FILE: metrics_text.encode("utf-8"), INDEX_FILE: page}, where="--out")
     return ReportResult(
         out=options.out,
         index=options.out / INDEX_FILE,

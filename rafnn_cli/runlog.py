@@ -21,12 +21,10 @@ from __future__ import annotations
 
 import gc
 import io
-import os
-import secrets
 import struct
 import zlib
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager, suppress
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
@@ -58,6 +56,7 @@ from mcap.summary import Summary
 from mcap.writer import LIBRARY_IDENTIFIER
 
 from rafnn_cli import provenance
+from rafnn_cli.atomic import write_atomically
 from rafnn_cli.errors import InputError
 
 if TYPE_CHECKING:
@@ -218,7 +217,7 @@ def write_run_log(path: Path, run: Run, metadata: Mapping[str, Any]) -> Path:
     path = Path(path)
     with _garbage_collection_paused():
         contents = run_log_contents(run, metadata)
-        _write_atomically(path, lambda stream: encode_mcap(stream, contents))
+        write_atomically(path, lambda stream: encode_mcap(stream, contents), where=str(path))
     return path
 
 
@@ -430,41 +429,6 @@ def _frame_to_ipc(frame: pl.DataFrame) -> bytes:
     buffer = io.BytesIO()
     frame.write_ipc(buffer, compression="uncompressed")
     return buffer.getvalue()
-
-
-def _write_atomically(path: Path, write: Callable[[IO[bytes]], None]) -> None:
-    """Write through ``write`` into a temporary file next to ``path``, fsync, then rename.
-
-    On any exception the temporary file is removed (an existing ``path`` is left untouched).
-    """
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        temporary = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-        descriptor = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    except OSError as error:
-        raise InputError(str(path), f"cannot write the log: {error.strerror or error}") from error
-    try:
-        with os.fdopen(descriptor, "wb") as stream:
-            write(stream)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temporary, path)
-    except BaseException as error:
-        with suppress(FileNotFoundError):
-            os.unlink(temporary)
-        if isinstance(error, OSError):
-            raise InputError(str(path), f"cannot write the log: {error.strerror or error}") from error
-        raise
-    _fsync_directory(path.parent)
-
-
-def _fsync_directory(directory: Path) -> None:
-    with suppress(OSError):
-        descriptor = os.open(directory, os.O_RDONLY)
-        try:
-            os.fsync(descriptor)
-        finally:
-            os.close(descriptor)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -29,7 +29,8 @@ def column_title(name: str) -> str:
     return SHORT_NAMES.get(name, name)
 
 
-def format_number(value: float) -> str:
+def format_number(value: float | None) -> str:
+    """Four significant digits; scientific outside [1e-3, 1e5); an en dash for missing/NaN."""
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "–"
     if math.isinf(value):

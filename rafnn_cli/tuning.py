@@ -34,7 +34,6 @@ import json
 import math
 import os
 import socket
-import tempfile
 import threading
 import time
 import warnings
@@ -43,6 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from rafnn_cli.atomic import write_atomically, write_text
 from rafnn_cli.config import Case, load_case
 from rafnn_cli.errors import InputError
 from rafnn_cli.search_space import SearchSpace, load_search_space
@@ -967,13 +967,13 @@ def write_outputs(
         "summary": out / "summary.json",
     }
     frame = trials_frame(study, space, request.multi_objective)
-    write_atomically(files["trials_csv"], lambda path: frame.write_csv(path))
-    write_atomically(files["trials_parquet"], lambda path: frame.write_parquet(path))
+    write_atomically(files["trials_csv"], frame.write_csv, where="--out")
+    write_atomically(files["trials_parquet"], frame.write_parquet, where="--out")
     header = _gain_file_header(request, study, best)
     best_table = dict(space.gain_table(best_params))
     if best is not None:
         best_table["description"] = f"tuned by rafnn tune (study {request.study_name!r}, trial {best.number})"
-    write_atomically(files["best_gains"], lambda path: path.write_text(gain_toml(best_table, header)))
+    write_text(files["best_gains"], gain_toml(best_table, header), where="--out")
     states = [t.state for t in study.get_trials(deepcopy=False)]
     diverged = sum(1 for t in study.get_trials(deepcopy=False) if t.user_attrs.get("outcome") == "diverged")
     default = objective.default
@@ -1022,7 +1022,7 @@ def write_outputs(
             key=lambda row: row["trial"],
         )
     text = json.dumps(summary, indent=2, allow_nan=False, default=str) + "\n"
-    write_atomically(files["summary"], lambda path: path.write_text(text))
+    write_text(files["summary"], text, where="--out")
     return TuneResult(summary, files)
 
 
@@ -1040,27 +1040,6 @@ def _gain_file_header(request: TuneRequest, study: optuna.Study, best: optuna.tr
         f"Objective {request.objective} on {', '.join(request.cases)}; search space {request.space}.",
         f"Use: rafnn simulate --controller {request.controller} --gains <this file>",
     ]
-
-
-def write_atomically(path: Path, write: Callable[[Path], Any]) -> None:
-    """``write(temporary)`` then rename onto ``path``: nothing half written is ever seen."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(handle)
-    temporary = Path(name)
-    try:
-        write(temporary)
-        os.chmod(temporary, 0o666 & ~_umask())
-        os.replace(temporary, path)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def gain_toml(table: Mapping[str, Any], header: Sequence[str] = ()) -> str:

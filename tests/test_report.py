@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rafnn_cli import figures, report
+from rafnn_cli import atomic, figures, report
 from rafnn_cli.errors import InputError
 from rafnn_cli.report_pipeline import load_pipeline
 from tests.cli_helpers import assert_one_line_error, invoke
@@ -205,9 +205,9 @@ def test_writing_is_all_or_nothing(tmp_path: Path, monkeypatch) -> None:
         done.append(target)
         return real_replace(source, target)
 
-    monkeypatch.setattr(report.os, "replace", replace_then_fail)
+    monkeypatch.setattr(atomic.os, "replace", replace_then_fail)
     with pytest.raises(InputError, match="cannot write"):
-        report.write_files_atomically(tmp_path, {"metrics.json": b"{}", "index.html": b"new"})
+        atomic.write_files(tmp_path, {"metrics.json": b"{}", "index.html": b"new"}, where="--out")
     assert (tmp_path / "index.html").read_text() == "old"
     assert not list(tmp_path.glob(".*.tmp"))
 

@@ -406,7 +406,7 @@ def test_unwritable_location_is_an_input_error(tmp_path: Path, run: simulate.Run
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
 
-    with pytest.raises(InputError, match=r"file/run\.mcap: cannot write the log"):
+    with pytest.raises(InputError, match=r"file/run\.mcap: cannot write"):
         runlog.write_run_log(blocker / "run.mcap", run, METADATA)
 
 
