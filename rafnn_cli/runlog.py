@@ -58,6 +58,18 @@ from mcap.writer import LIBRARY_IDENTIFIER
 from rafnn_cli import provenance
 from rafnn_cli.atomic import write_atomically
 from rafnn_cli.errors import InputError
+from rafnn_cli.frames import (  # the channel model is the frame's: one definition of both
+    ADAPTATION_PREFIX,
+    ADAPTATION_TOPIC,
+    ARRAY_CHANNELS,
+    JOINT_STATES,
+    JOINT_STATES_TOPIC,
+    REFERENCE,
+    REFERENCE_TOPIC,
+    ChannelSpec,
+    channel_arrays,
+    joint_columns,
+)
 
 if TYPE_CHECKING:
     import polars as pl
@@ -71,84 +83,11 @@ FRAME_ATTACHMENT = "rafnn.frame.arrow"
 FRAME_MEDIA_TYPE = "application/vnd.apache.arrow.file"
 MESSAGE_ENCODING = "json"
 SCHEMA_ENCODING = "jsonschema"
-JOINT_STATES_TOPIC = "/joint_states"
-REFERENCE_TOPIC = "/reference"
-TRACKING_ERROR_TOPIC = "/tracking_error"
-CONTROL_TOPIC = "/control"
-DISTURBANCE_TOPIC = "/disturbance"
-ADAPTATION_TOPIC = "/adaptation"
-ADAPTATION_PREFIX = "adaptation."
 NANOSECONDS = 1_000_000_000
 CHUNK_SIZE = 4 * 1024 * 1024  # [bytes] uncompressed, before a chunk is closed
 _TIME_KEY = "_log_time"  # the frame's int64 join key before it becomes `time` [s]
 
 
-@dataclass(frozen=True)
-class FieldSpec:
-    """One per-joint array field of a channel: JSON name, frame column prefix, unit, meaning."""
-
-    name: str
-    column: str
-    unit: str
-    description: str
-
-
-@dataclass(frozen=True)
-class ChannelSpec:
-    """A channel of per-joint arrays: topic, schema name, meaning, fields."""
-
-    topic: str
-    schema_name: str
-    description: str
-    fields: tuple[FieldSpec, ...]
-
-
-JOINT_STATES = ChannelSpec(
-    JOINT_STATES_TOPIC,
-    "sensor_msgs/msg/JointState",
-    "true joint state (ROS sensor_msgs/JointState shape)",
-    (
-        FieldSpec("position", "position", "rad", "joint position q"),
-        FieldSpec("velocity", "velocity", "rad/s", "joint velocity qd"),
-        FieldSpec("effort", "effort", "N m", "torque acting at the joint, after the dead zone (tau)"),
-    ),
-)
-REFERENCE = ChannelSpec(
-    REFERENCE_TOPIC,
-    "rafnn/Reference",
-    "desired trajectory",
-    (
-        FieldSpec("position", "ref_position", "rad", "desired position q_d"),
-        FieldSpec("velocity", "ref_velocity", "rad/s", "desired velocity qd_d"),
-        FieldSpec("acceleration", "ref_acceleration", "rad/s^2", "desired acceleration qdd_d"),
-    ),
-)
-TRACKING_ERROR = ChannelSpec(
-    TRACKING_ERROR_TOPIC,
-    "rafnn/TrackingError",
-    "tracking error, reference minus state",
-    (
-        FieldSpec("position", "error_position", "rad", "q_d - q"),
-        FieldSpec("velocity", "error_velocity", "rad/s", "qd_d - qd"),
-    ),
-)
-CONTROL = ChannelSpec(
-    CONTROL_TOPIC,
-    "rafnn/Control",
-    "the controller's torques",
-    (
-        FieldSpec("desired", "control_desired", "N m", "desired torque tau_d"),
-        FieldSpec("commanded", "control_commanded", "N m", "commanded torque u, before limit and dead zone"),
-        FieldSpec("applied", "control_applied", "N m", "torque at the joint tau, after the dead zone"),
-    ),
-)
-DISTURBANCE = ChannelSpec(
-    DISTURBANCE_TOPIC,
-    "rafnn/Disturbance",
-    "external joint torque (tau0 and the injected d_e)",
-    (FieldSpec("torque", "disturbance", "N m", "external torque"),),
-)
-ARRAY_CHANNELS = (JOINT_STATES, REFERENCE, TRACKING_ERROR, CONTROL, DISTURBANCE)
 ADAPTATION_SCHEMA_NAME = "rafnn/Adaptation"
 
 
@@ -299,24 +238,13 @@ def decode_metadata(record: Mapping[str, str]) -> dict[str, Any]:
     }
 
 
-def _run_arrays(run: Run) -> dict[str, tuple[np.ndarray, ...]]:
-    """Topic → the run's arrays for the channel's fields, in field order."""
-    return {
-        JOINT_STATES_TOPIC: (run.position, run.velocity, run.applied),
-        REFERENCE_TOPIC: (run.ref_position, run.ref_velocity, run.ref_acceleration),
-        TRACKING_ERROR_TOPIC: (run.tracking_error, run.tracking_error_velocity),
-        CONTROL_TOPIC: (run.desired, run.commanded, run.applied),
-        DISTURBANCE_TOPIC: (run.disturbance,),
-    }
-
-
 def run_channel_columns(run: Run) -> dict[str, ChannelColumns]:
     """The run as the reader will decode it from the messages: topic → times and columns.
 
     Non-finite values become NaN (JSON has no NaN: they are written as null, read as NaN).
     """
     log_time = nanoseconds(run.time)
-    arrays = _run_arrays(run)
+    arrays = channel_arrays(run)
     channels: dict[str, ChannelColumns] = {}
     for spec in ARRAY_CHANNELS:
         columns: dict[str, np.ndarray] = {}
@@ -335,11 +263,6 @@ def nanoseconds(time: np.ndarray) -> np.ndarray:
     return np.rint(np.asarray(time, dtype=np.float64) * NANOSECONDS).astype(np.int64)
 
 
-def joint_columns(prefix: str, values: np.ndarray) -> dict[str, np.ndarray]:
-    """(samples, joints) → ``{prefix_1: ..., prefix_n: ...}`` (1-based joint numbers)."""
-    return {f"{prefix}_{j + 1}": np.ascontiguousarray(values[:, j]) for j in range(values.shape[1])}
-
-
 def _as_json_values(values: np.ndarray) -> np.ndarray:
     array = np.asarray(values, dtype=np.float64)
     return np.where(np.isfinite(array), array, np.nan)
@@ -348,7 +271,7 @@ def _as_json_values(values: np.ndarray) -> np.ndarray:
 def _run_payloads(run: Run, log_time: np.ndarray) -> dict[str, list[bytes]]:
     """Topic → the JSON payload of each sample's message (topics in channel order)."""
     payloads = {JOINT_STATES_TOPIC: _joint_state_payloads(run, log_time)}
-    arrays = _run_arrays(run)
+    arrays = channel_arrays(run)
     for spec in ARRAY_CHANNELS[1:]:
         names = [field.name for field in spec.fields]
         rows = zip(*(np.asarray(a, dtype=np.float64).tolist() for a in arrays[spec.topic]), strict=True)
