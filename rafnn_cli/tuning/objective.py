@@ -1,0 +1,193 @@
+"""A trial's gains → closed-loop runs of every case, in memory → the objective (and pruning)."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from rafnn_cli.config import Case, load_case
+from rafnn_cli.errors import InputError
+from rafnn_cli.search_space import SearchSpace, load_search_space
+from rafnn_cli.tuning.request import TuneRequest
+
+if TYPE_CHECKING:
+    import optuna
+    import polars as pl
+
+    from rafnn_cli.metrics import MetricsSettings
+    from rafnn_cli.simulate import Run
+
+CONSTRAINT_NAME = "torque_smoothness"  # ≤ 0: torque total variation no worse than the defaults
+STEPS_PER_CASE = 100_000  # intermediate step of case i, segment k: i * STEPS_PER_CASE + k
+SEGMENT_SECONDS = 1.0
+SIMULATION_SEED = 0  # every trial runs with the seed `rafnn simulate` uses by default
+SMOOTHNESS_METRIC = "window.torque_total_variation"
+
+
+@dataclass(frozen=True)
+class Score:
+    """What one gain set scores on the cases: the objective (mean over cases) and smoothness."""
+
+    objective: float
+    torque_total_variation: float
+    per_case: Mapping[str, float]
+    tv_per_case: Mapping[str, float]
+
+
+class Diverged(Exception):
+    """A run of the trial diverged: ``case``, ``reason``, ``time`` [s]."""
+
+    def __init__(self, case: str, reason: str, at: float | None) -> None:
+        super().__init__(f"{case}: {reason} at t = {at} s")
+        self.case = case
+        self.reason = reason
+        self.at = at
+
+
+def _metrics_settings(case: Case) -> MetricsSettings:
+    from rafnn_cli.comparison import metrics_settings
+
+    return metrics_settings(case)
+
+
+SCORED_PREFIXES = ("error_position_", "effort_")  # the columns the tracking and torque metrics read
+
+
+def scoring_frame(run: Run) -> pl.DataFrame:
+    """The run's frame (:func:`rafnn_cli.frames.run_columns`) with only the columns metrics read."""
+    import numpy as np
+    import polars as pl
+
+    from rafnn_cli.frames import run_columns
+
+    columns = {
+        name: np.ascontiguousarray(values)
+        for name, values in run_columns(run).items()
+        if name == "time" or name.startswith(SCORED_PREFIXES)
+    }
+    return pl.DataFrame(columns)
+
+
+class Objective:
+    """A trial's gains → the mean of the objective metric over the cases (in memory, no files)."""
+
+    def __init__(self, request: TuneRequest, space: SearchSpace | None = None, cases: Sequence[Case] = ()) -> None:
+        from rafnn_cli.metrics import metric_spec
+
+        self.request = request
+        self.space = space or load_search_space(request.space)
+        self.cases = tuple(cases) or tuple(load_case(name, request.overrides) for name in request.cases)
+        self.settings = tuple(_metrics_settings(case) for case in self.cases)
+        spec = metric_spec(request.objective)
+        if spec.per_joint:
+            raise InputError("--objective", f"{request.objective!r} is a per-joint list; name its vector metric")
+        if request.multi_objective and request.objective == SMOOTHNESS_METRIC:
+            raise InputError(
+                "--objective", f"with --multi-objective the second objective is already {SMOOTHNESS_METRIC}"
+            )
+        self.direction = "minimize" if spec.lower_is_better else "maximize"
+        self.default = self.score_gains(self.space.default_params, trial=None)
+
+    @property
+    def directions(self) -> list[str]:
+        return [self.direction, "minimize"] if self.request.multi_objective else [self.direction]
+
+    @property
+    def prunes(self) -> bool:
+        return not self.request.multi_objective  # Optuna reports intermediate values for one objective only
+
+    def fingerprint(self) -> str:
+        """A hash of what defines the objective: metric, cases (their whole specs), seed, segments."""
+        document = {
+            "objective": self.request.objective,
+            "multi_objective": self.request.multi_objective,
+            "constraint": None if self.request.multi_objective else SMOOTHNESS_METRIC,
+            "cases": [[case.name, dataclasses.asdict(case.spec), dict(case.metrics)] for case in self.cases],
+            "simulation_seed": SIMULATION_SEED,
+            "segment": SEGMENT_SECONDS,
+        }
+        return hashlib.sha256(json.dumps(document, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+    def score_gains(self, params: Mapping[str, float], trial: optuna.Trial | None) -> Score:
+        """Run every case with these gains; report intermediate values to ``trial`` (may prune)."""
+        from rafnn_cli.runner import build_controller
+
+        controller = build_controller(self.space.gain_set(params))
+        values: dict[str, float] = {}
+        variations: dict[str, float] = {}
+        for index, (case, settings) in enumerate(zip(self.cases, self.settings, strict=True)):
+            spec = case.spec
+            kernel = controller.kernel(len(spec.joint_names), spec.control_period, SIMULATION_SEED)
+            run = self._run_case(case, kernel, settings, trial, step_offset=index * STEPS_PER_CASE)
+            values[case.name], variations[case.name] = self._score_run(run, settings)
+        return Score(
+            objective=sum(values.values()) / len(values),
+            torque_total_variation=sum(variations.values()) / len(variations),
+            per_case=values,
+            tv_per_case=variations,
+        )
+
+    def _run_case(
+        self, case: Case, kernel: Any, settings: MetricsSettings, trial: optuna.Trial | None, step_offset: int
+    ) -> Run:
+        import optuna
+
+        from rafnn_cli.simulate import run_in_segments
+
+        run = None
+        for step, partial in enumerate(run_in_segments(case.spec, kernel, SIMULATION_SEED, SEGMENT_SECONDS)):
+            run = partial
+            if not partial.completed:
+                raise Diverged(case.name, partial.failure or "diverged", partial.failure_time)
+            if trial is not None and self.prunes:
+                value = self._running_value(partial, settings)
+                if value is not None:
+                    trial.report(value, step_offset + step)
+                    if trial.should_prune():
+                        raise optuna.TrialPruned(
+                            f"{case.name}: running objective {value:.6g} at t = {partial.time[-1]:.3f} s"
+                        )
+        assert run is not None
+        return run
+
+    def _running_value(self, run: Run, settings: MetricsSettings) -> float | None:
+        from rafnn_cli.metrics import metric_value
+
+        try:
+            value = metric_value(scoring_frame(run), self.request.objective, settings)
+        except InputError:  # the window (or the after-disturbance window) is not reached yet
+            return None
+        return value if math.isfinite(value) else None
+
+    def _score_run(self, run: Run, settings: MetricsSettings) -> tuple[float, float]:
+        from rafnn_cli.metrics import compute_metrics
+
+        names = list(dict.fromkeys([self.request.objective, SMOOTHNESS_METRIC]))
+        metrics = compute_metrics(scoring_frame(run), settings, names)
+        return float(metrics.get(self.request.objective)), float(metrics.get(SMOOTHNESS_METRIC))  # type: ignore[arg-type]
+
+    def constraint(self, score: Score) -> float:
+        """≤ 0 when no case's torque total variation is worse than the default gains' on it."""
+        return max(
+            score.tv_per_case[name] / self.default.tv_per_case[name] - 1.0
+            if self.default.tv_per_case[name] > 0
+            else 0.0
+            for name in score.tv_per_case
+        )
+
+    def suggest(self, trial: optuna.Trial) -> dict[str, float]:
+        return {p.name: trial.suggest_float(p.name, p.low, p.high, log=p.log) for p in self.space.parameters}
+
+
+def check_default_score(objective: Objective) -> None:
+    """The defaults must give finite numbers, else there is nothing to compare against."""
+    score = objective.default
+    if not (math.isfinite(score.objective) and math.isfinite(score.torque_total_variation)):
+        raise InputError(
+            "--objective", f"the default gains give a non-finite {objective.request.objective} ({score.objective})"
+        )

@@ -1,0 +1,240 @@
+"""What a tuning run writes: the best gain file, the trials (CSV, Parquet) and a JSON summary."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from rafnn_cli.atomic import write_atomically, write_text
+from rafnn_cli.search_space import SearchSpace
+from rafnn_cli.tuning.objective import SMOOTHNESS_METRIC, Objective
+from rafnn_cli.tuning.request import TuneRequest
+from rafnn_cli.tuning.storage import StorageSpec
+from rafnn_cli.tuning.worker import WorkerReport
+
+if TYPE_CHECKING:
+    import optuna
+    import polars as pl
+
+
+@dataclass
+class TuneResult:
+    """The outcome of tuning one controller: the summary document and the files written."""
+
+    summary: dict[str, Any]
+    files: dict[str, Path] = field(default_factory=dict)
+
+
+def trials_frame(study: optuna.Study, space: SearchSpace, multi_objective: bool) -> pl.DataFrame:
+    """One row per trial (by number): state, values, parameters, outcome and its reason."""
+    import polars as pl
+
+    value_names = ["objective", "torque_total_variation_objective"][: 2 if multi_objective else 1]
+    rows = []
+    for trial in sorted(study.get_trials(deepcopy=False), key=lambda t: t.number):
+        attrs = trial.user_attrs
+        values = list(trial.values) if trial.values else [None] * len(value_names)
+        row: dict[str, Any] = {"number": trial.number, "state": trial.state.name}
+        row.update({name: _finite(v) for name, v in zip(value_names, values, strict=True)})
+        row.update({f"param.{p.name}": _finite(trial.params.get(p.name)) for p in space.parameters})
+        row.update(
+            {
+                "torque_total_variation": _finite(attrs.get("torque_total_variation")),
+                "constraint": _finite(attrs.get("constraint")),
+                "defaults": bool(attrs.get("defaults", False)),
+                "outcome": attrs.get("outcome"),
+                "failure": attrs.get("failure"),
+                "failure_time": _finite(attrs.get("failure_time")),
+                "worker": attrs.get("worker"),
+                "job": attrs.get("job"),
+                "seconds": _finite(attrs.get("seconds")),
+                "datetime_start": trial.datetime_start.isoformat() if trial.datetime_start else None,
+                "datetime_complete": trial.datetime_complete.isoformat() if trial.datetime_complete else None,
+            }
+        )
+        rows.append(row)
+    schema: dict[str, Any] = {"number": pl.Int64, "state": pl.String}
+    schema.update({name: pl.Float64 for name in value_names})
+    schema.update({f"param.{p.name}": pl.Float64 for p in space.parameters})
+    schema.update(
+        {
+            "torque_total_variation": pl.Float64,
+            "constraint": pl.Float64,
+            "defaults": pl.Boolean,
+            "outcome": pl.String,
+            "failure": pl.String,
+            "failure_time": pl.Float64,
+            "worker": pl.String,
+            "job": pl.Int64,
+            "seconds": pl.Float64,
+            "datetime_start": pl.String,
+            "datetime_complete": pl.String,
+        }
+    )
+    return pl.DataFrame(rows, schema=schema, orient="row")
+
+
+def _finite(value: Any) -> float | None:
+    if value is None:
+        return None
+    number = float(value)
+    return number if math.isfinite(number) else None
+
+
+def best_trial(study: optuna.Study, objective: Objective) -> optuna.trial.FrozenTrial | None:
+    """The best feasible COMPLETE trial (ties: the lowest number); multi-objective: the Pareto
+    trial with the best first objective among those no rougher than the defaults."""
+    from optuna.trial import TrialState
+
+    complete = [t for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)) if t.values]
+    if objective.request.multi_objective:
+        front = {t.number for t in study.best_trials}
+        limit = objective.default.torque_total_variation
+        candidates = [t for t in complete if t.number in front and t.values[1] <= limit]
+    else:
+        candidates = [t for t in complete if float(t.user_attrs.get("constraint", 0.0)) <= 0.0]
+    if not candidates:
+        return None
+    sign = 1.0 if objective.direction == "minimize" else -1.0
+    return min(candidates, key=lambda t: (sign * t.values[0], t.number))
+
+
+def write_outputs(
+    request: TuneRequest,
+    objective: Objective,
+    study: optuna.Study,
+    spec: StorageSpec,
+    reports: Sequence[WorkerReport],
+    seconds: float,
+    complete_before: int,
+) -> TuneResult:
+    from optuna.trial import TrialState
+
+    out = request.out_dir
+    space = objective.space
+    best = best_trial(study, objective)
+    best_params = dict(best.params) if best is not None else space.default_params
+    files = {
+        "best_gains": out / "best.toml",
+        "trials_csv": out / "trials.csv",
+        "trials_parquet": out / "trials.parquet",
+        "summary": out / "summary.json",
+    }
+    frame = trials_frame(study, space, request.multi_objective)
+    write_atomically(files["trials_csv"], frame.write_csv, where="--out")
+    write_atomically(files["trials_parquet"], frame.write_parquet, where="--out")
+    header = _gain_file_header(request, study, best)
+    best_table = dict(space.gain_table(best_params))
+    if best is not None:
+        best_table["description"] = f"tuned by rafnn tune (study {request.study_name!r}, trial {best.number})"
+    write_text(files["best_gains"], gain_toml(best_table, header), where="--out")
+    states = [t.state for t in study.get_trials(deepcopy=False)]
+    diverged = sum(1 for t in study.get_trials(deepcopy=False) if t.user_attrs.get("outcome") == "diverged")
+    default = objective.default
+    summary: dict[str, Any] = {
+        "controller": request.controller,
+        "study": request.study_name,
+        "storage": spec.shown,
+        "space": space.source,
+        "cases": [case.name for case in objective.cases],
+        "objective": request.objective,
+        "direction": objective.directions,
+        "constraint": None if request.multi_objective else f"{SMOOTHNESS_METRIC} <= the default's, on every case",
+        "trials_requested": request.trials,
+        "counts": {
+            "complete": states.count(TrialState.COMPLETE),
+            "pruned": states.count(TrialState.PRUNED),
+            "failed": states.count(TrialState.FAIL),
+            "running": states.count(TrialState.RUNNING),
+            "waiting": states.count(TrialState.WAITING),
+            "diverged": diverged,
+            "complete_before_this_run": complete_before,
+            "run_now": sum(r.trials for r in reports),
+        },
+        "wall_time_s": round(seconds, 3),
+        "seed": request.seed,
+        "jobs": request.jobs,
+        "workers": [r.worker for r in reports],
+        "default": {
+            "objective": _finite(default.objective),
+            "torque_total_variation": _finite(default.torque_total_variation),
+            "per_case": {k: _finite(v) for k, v in default.per_case.items()},
+            "params": space.default_params,
+        },
+        "best": {
+            "trial": best.number if best is not None else None,
+            "objective": _finite(best.values[0]) if best is not None else _finite(default.objective),
+            "torque_total_variation": _finite(best.user_attrs.get("torque_total_variation")) if best else None,
+            "params": best_params,
+            "improvement": _improvement(default.objective, best.values[0] if best else default.objective),
+        },
+        "files": {name: str(path) for name, path in files.items()},
+    }
+    if request.multi_objective:
+        summary["pareto_front"] = sorted(
+            ({"trial": t.number, "values": [_finite(v) for v in t.values]} for t in study.best_trials),
+            key=lambda row: row["trial"],
+        )
+    text = json.dumps(summary, indent=2, allow_nan=False, default=str) + "\n"
+    write_text(files["summary"], text, where="--out")
+    return TuneResult(summary, files)
+
+
+def _improvement(default: float, best: float) -> float | None:
+    """Relative change of the objective from the defaults to the best (negative = lower)."""
+    if not (math.isfinite(default) and math.isfinite(best)) or default == 0:
+        return None
+    return (best - default) / abs(default)
+
+
+def _gain_file_header(request: TuneRequest, study: optuna.Study, best: optuna.trial.FrozenTrial | None) -> list[str]:
+    which = f"trial {best.number}" if best is not None else "no trial beat the defaults: these are the defaults"
+    return [
+        f"{request.controller} gains found by `rafnn tune` ({which}) in study {request.study_name!r}.",
+        f"Objective {request.objective} on {', '.join(request.cases)}; search space {request.space}.",
+        f"Use: rafnn simulate --controller {request.controller} --gains <this file>",
+    ]
+
+
+def gain_toml(table: Mapping[str, Any], header: Sequence[str] = ()) -> str:
+    """A gain table as TOML; ``controller`` is the first key (gain files start with it)."""
+    lines = [f"controller = {_toml_value(table['controller'])}"]
+    lines[:0] = [f"# {line}" for line in header]
+    scalars = {k: v for k, v in table.items() if k != "controller" and not isinstance(v, Mapping)}
+    lines += [f"{key} = {_toml_value(value)}" for key, value in scalars.items()]
+    lines += _toml_tables(table, ())
+    return "\n".join(lines) + "\n"
+
+
+def _toml_tables(table: Mapping[str, Any], prefix: tuple[str, ...]) -> list[str]:
+    lines: list[str] = []
+    for key, value in table.items():
+        if not isinstance(value, Mapping):
+            continue
+        path = (*prefix, key)
+        lines += ["", f"[{'.'.join(path)}]"]
+        lines += [f"{k} = {_toml_value(v)}" for k, v in value.items() if not isinstance(v, Mapping)]
+        lines += _toml_tables(value, path)
+    return lines
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} as TOML")

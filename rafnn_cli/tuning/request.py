@@ -1,0 +1,60 @@
+"""What a tuning run was asked to do, checked before anything is written."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from rafnn_cli.errors import InputError
+
+if TYPE_CHECKING:
+    pass
+
+DEFAULT_OBJECTIVE = "window.rms_error"
+
+
+@dataclass(frozen=True)
+class TuneRequest:
+    """One controller's tuning run, as the command line asked for it (picklable for workers)."""
+
+    controller: str
+    space: str  # name in data/search-spaces or a file
+    cases: tuple[str, ...]
+    overrides: tuple[str, ...] = ()
+    objective: str = DEFAULT_OBJECTIVE
+    multi_objective: bool = False
+    trials: int = 200
+    timeout: float | None = None
+    seed: int = 0
+    jobs: int = 1
+    storage: str | None = None
+    study: str | None = None
+    out: Path = Path("tune")
+
+    @property
+    def study_name(self) -> str:
+        return self.study or f"{self.controller}-{'+'.join(self.cases)}"
+
+    @property
+    def out_dir(self) -> Path:
+        return self.out / self.controller
+
+
+def check_budget(trials: int, jobs: int, timeout: float | None) -> None:
+    if trials < 1:
+        raise InputError("--trials", f"must be >= 1 (got {trials})")
+    if jobs < 1:
+        raise InputError("--jobs", f"must be >= 1 (got {jobs})")
+    if timeout is not None and not (math.isfinite(timeout) and timeout > 0):
+        raise InputError("--timeout", f"must be > 0 seconds (got {timeout:g})")
+
+
+def job_seed(seed: int, job: int) -> int:
+    """The sampler seed of job ``job`` of ``--jobs N``: job 0 uses ``seed`` itself."""
+    if job == 0:
+        return seed
+    import numpy as np
+
+    return int(np.random.SeedSequence([seed, job]).generate_state(1)[0])

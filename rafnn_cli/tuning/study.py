@@ -1,0 +1,112 @@
+"""Creating or loading a study: fingerprints, sampler, pruner, the defaults as the first trial."""
+
+from __future__ import annotations
+
+import warnings
+from typing import TYPE_CHECKING, Any
+
+from rafnn_cli.errors import InputError
+from rafnn_cli.search_space import SearchSpace
+from rafnn_cli.tuning.objective import Objective
+from rafnn_cli.tuning.request import TuneRequest
+from rafnn_cli.tuning.storage import StorageSpec
+
+if TYPE_CHECKING:
+    import optuna
+
+
+PRUNER_WARMUP_STEPS = 2
+PRUNER_STARTUP_TRIALS = 10
+TPE_STARTUP_TRIALS = 20
+ATTR_SPACE = "rafnn.space_fingerprint"
+ATTR_OBJECTIVE = "rafnn.objective_fingerprint"
+
+
+def _quiet_optuna() -> None:
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+
+
+def check_existing_study(
+    storage: optuna.storages.BaseStorage, spec: StorageSpec, name: str, space: SearchSpace, objective: Objective
+) -> bool:
+    """True if the study exists and was made with this space and objective; refuse a mismatch."""
+    try:
+        study_id = storage.get_study_id_from_name(name)
+    except KeyError:
+        return False
+    attrs = storage.get_study_user_attrs(study_id)
+    where = f"--study {name!r} in {spec.shown}"
+    if ATTR_SPACE not in attrs:
+        if storage.get_all_trials(study_id, deepcopy=False):
+            raise InputError("--study", f"{where} exists and is not a rafnn tuning study")
+        return True  # created by a run killed before it wrote its attributes: finished by prepare_study
+    if attrs[ATTR_SPACE] != space.fingerprint():
+        raise InputError(
+            "--study",
+            f"{where} was made with a different search space (fingerprint {attrs[ATTR_SPACE]}, "
+            f"this space {space.fingerprint()} from {space.source}); use another --study",
+        )
+    if attrs.get(ATTR_OBJECTIVE) != objective.fingerprint():
+        raise InputError(
+            "--study",
+            f"{where} was made with a different objective or case (fingerprint {attrs.get(ATTR_OBJECTIVE)}, "
+            f"this one {objective.fingerprint()}); use another --study",
+        )
+    directions = [d.name.lower() for d in storage.get_study_directions(study_id)]
+    if directions != objective.directions:
+        raise InputError("--study", f"{where} optimises {directions}, this run {objective.directions}")
+    return True
+
+
+def make_sampler(objective: Objective, seed: int) -> optuna.samplers.BaseSampler:
+    import optuna
+
+    if objective.request.multi_objective:
+        return optuna.samplers.NSGAIISampler(seed=seed, population_size=20)
+    return optuna.samplers.TPESampler(
+        seed=seed,
+        n_startup_trials=TPE_STARTUP_TRIALS,
+        multivariate=True,
+        constant_liar=True,
+    )
+
+
+def make_pruner() -> optuna.pruners.BasePruner:
+    import optuna
+
+    return optuna.pruners.MedianPruner(n_startup_trials=PRUNER_STARTUP_TRIALS, n_warmup_steps=PRUNER_WARMUP_STEPS)
+
+
+def load_study(storage: Any, request: TuneRequest, objective: Objective, seed: int) -> optuna.Study:
+    import optuna
+
+    return optuna.create_study(
+        storage=storage,
+        study_name=request.study_name,
+        sampler=make_sampler(objective, seed),
+        pruner=make_pruner(),
+        directions=objective.directions,
+        load_if_exists=True,
+    )
+
+
+def prepare_study(study: optuna.Study, space: SearchSpace, objective: Objective) -> None:
+    """Mark a new study with the space and objective and enqueue the defaults (under the lock)."""
+    if ATTR_SPACE in study.user_attrs:
+        return
+    study.set_user_attr("rafnn.controller", space.controller)
+    study.set_user_attr("rafnn.space", space.source)
+    study.set_user_attr("rafnn.objective", objective.request.objective)
+    study.set_user_attr("rafnn.cases", [case.name for case in objective.cases])
+    study.set_user_attr("rafnn.default_objective", objective.default.objective)
+    study.set_user_attr("rafnn.default_torque_total_variation", objective.default.torque_total_variation)
+    study.set_user_attr(ATTR_OBJECTIVE, objective.fingerprint())
+    enqueue_defaults(study, space)
+    study.set_user_attr(ATTR_SPACE, space.fingerprint())
+
+
+def enqueue_defaults(study: optuna.Study, space: SearchSpace) -> None:
+    study.enqueue_trial(space.default_params, user_attrs={"defaults": True})
