@@ -16,7 +16,7 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 from polars.testing import assert_frame_equal
 
-from rafnn_cli import arm, runlog, simulate
+from rafnn_cli import arm, mcap_bulk, runlog, simulate
 from rafnn_cli.controllers.pid import PidController
 from rafnn_cli.errors import InputError
 
@@ -223,8 +223,8 @@ def test_bulk_layout_equals_the_mcap_writer(run: simulate.Run) -> None:
         for channel_id, topic in zip(ids, contents.topics, strict=True):
             writer.add_message(channel_id, time, topic.payloads[sample], time, sample)
     writer.flush()
-    writer.add_metadata(runlog.METADATA_NAME, contents.metadata)
-    writer.add_attachment(0, 0, runlog.FRAME_ATTACHMENT, runlog.FRAME_MEDIA_TYPE, contents.frame_ipc)
+    writer.add_metadata(contents.metadata_name, contents.metadata)
+    writer.add_attachment(0, 0, contents.attachment_name, contents.attachment_media_type, contents.attachment)
     writer.finish()
 
     assert ours.getvalue() == reference.getvalue()
@@ -382,7 +382,7 @@ def test_a_write_that_fails_midway_leaves_nothing(
     def fail(*_args: Any, **_kwargs: Any) -> None:
         raise RuntimeError("disk on fire")
 
-    monkeypatch.setattr(runlog._McapLayout, "metadata", fail)  # after the chunks were written
+    monkeypatch.setattr(mcap_bulk._McapLayout, "metadata", fail)  # after the chunks were written
     target = tmp_path / "out" / "run.mcap"
 
     with pytest.raises(RuntimeError, match="disk on fire"):
