@@ -410,7 +410,7 @@ def tune(
     controller: ControllerOption = "rafnn",
     cases: Annotated[
         list[str] | None,
-        typer.Option("--case", help="Case name or file; repeatable (the objective averages the cases)."),
+        typer.Option("--case", help="Case name or file; repeatable (the objective averages them). Default: payload."),
     ] = None,
     space: Annotated[
         list[str] | None,
