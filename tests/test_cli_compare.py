@@ -188,3 +188,11 @@ def test_robustness_samples_are_deterministic(tmp_path: Path) -> None:
     assert first[0]["samples"] == 4 and spread["count"] == 4
     assert spread["low"] <= spread["mean"] <= spread["high"] and spread["low"] < spread["high"]
     assert other[0]["metrics"]["window.rms_error"]["mean"] != spread["mean"]
+
+
+def test_robustness_in_parallel_gives_the_same_numbers(tmp_path: Path) -> None:
+    args = ("compare", "--case", "payload", "--set", "case.duration=1.5", "--controller", "pid",
+            "--runs", tmp_path / "runs", "--samples", "4", "--seed", "5", "--format", "json")  # fmt: skip
+    serial = json.loads(invoke(*args, "--jobs", "1").stdout)["robustness"]
+    parallel = json.loads(invoke(*args, "--jobs", "2").stdout)["robustness"]
+    assert parallel == serial
