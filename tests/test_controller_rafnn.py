@@ -176,8 +176,9 @@ def test_one_step_equals_the_euler_formulas() -> None:
         return st[lay[at] : lay[at] + size]
 
     np.testing.assert_allclose(block(rafnn.L_S_WEIGHTS, 6).reshape(2, 3), w_next, rtol=1e-12)
-    np.testing.assert_allclose(block(rafnn.L_S_CENTRES, 12).reshape(6, 2), m_next, rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(block(rafnn.L_S_WIDTHS, 12).reshape(6, 2), b_next, rtol=1e-12)
+    # m and b are stored rule-major (rule k's p entries together): (N, p) → (p, N)
+    np.testing.assert_allclose(block(rafnn.L_S_CENTRES, 12).reshape(2, 6).T, m_next, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(block(rafnn.L_S_WIDTHS, 12).reshape(2, 6).T, b_next, rtol=1e-12)
     np.testing.assert_allclose(block(rafnn.L_S_BETA, 4), beta_next, rtol=1e-12)
     s_next, alpha_next = block(rafnn.L_S_SCALARS, 2)
     assert s_next == pytest.approx(g.sliding_initial * (1 - dt * g.sliding_decay), rel=1e-14)

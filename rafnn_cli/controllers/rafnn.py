@@ -129,8 +129,8 @@ def fnn_forward_at(
     """Rule strengths (24)-(25) and the regressor of the W law (51), in one pass over m and b.
 
     Works in place on ``values`` (the controller state) at the given offsets, so the step
-    creates no array views: inputs s (p,) at ``s_at``; centres m and widths b, (p, N) stored
-    flat row-major (entry (i, k) at ``i * N + k``). Writes, per entry, the scaled offset
+    creates no array views: inputs s (p,) at ``s_at``; centres m and widths b stored rule by
+    rule (entry (i, k) at ``k * p + i``: a rule's p entries are contiguous). Writes, per entry, the scaled offset
     d_ik = (s_i - m_ik) / b_ik and 1 / b_ik, and per rule::
 
         delta_k     = exp(-sum_i d_ik^2)                                   (one exp per rule)
@@ -150,7 +150,7 @@ def fnn_forward_at(
         exponent = 0.0
         correction = 0.0
         for i in range(p):
-            entry = i * n_rules + k
+            entry = k * p + i
             centre = values[centres_at + entry]
             width = values[widths_at + entry]
             inverse_width = 1.0 / width
@@ -200,13 +200,13 @@ def fnn_layer(
     size = p * n_rules
     values = np.empty(p + 4 * size + 2 * n_rules)
     values[:p] = s
-    values[p : p + size] = centres.ravel()
-    values[p + size : p + 2 * size] = widths.ravel()
+    values[p : p + size] = centres.T.ravel()  # rule-major, as in the state
+    values[p + size : p + 2 * size] = widths.T.ravel()
     offsets_at, inverse_at, rules_at = p + 2 * size, p + 3 * size, p + 4 * size
     fnn_forward_at(values, p, n_rules, 0, p, p + size, rules_at, offsets_at, inverse_at, rules_at + n_rules)
     for i in range(p):
         for k in range(n_rules):
-            entry = i * n_rules + k
+            entry = k * p + i
             rule, offset, inverse = values[rules_at + k], values[offsets_at + entry], values[inverse_at + entry]
             out_d_centres[i, k] = upsilon_entry(rule, offset, inverse)
             out_d_widths[i, k] = gamma_entry(rule, offset, inverse)
@@ -235,16 +235,16 @@ def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_d
     g_beta_rate = layout[L_G_BETA_RATE]
     g_scalars = layout[L_G_SCALARS]
     x_weights = layout[L_S_WEIGHTS]  # W (N, n) row-major
-    x_centres = layout[L_S_CENTRES]  # m (p, N)
-    x_widths = layout[L_S_WIDTHS]  # b (p, N)
+    x_centres = layout[L_S_CENTRES]  # m, rule-major (entry k * p + i)
+    x_widths = layout[L_S_WIDTHS]  # b, rule-major
     x_beta = layout[L_S_BETA]
     x_scalars = layout[L_S_SCALARS]
     x_right = layout[L_S_DEADZONE_RIGHT]
     x_left = layout[L_S_DEADZONE_LEFT]
     x_s = layout[L_S_INPUT]  # scratch: s (p,)
     x_rules = layout[L_S_RULES]  # scratch: delta (N,)
-    x_offsets = layout[L_S_OFFSETS]  # scratch: d_ik = (s_i - m_ik) / b_ik (p, N)
-    x_inverse_widths = layout[L_S_INVERSE_WIDTHS]  # scratch: 1 / b_ik (p, N)
+    x_offsets = layout[L_S_OFFSETS]  # scratch: d_ik = (s_i - m_ik) / b_ik, rule-major
+    x_inverse_widths = layout[L_S_INVERSE_WIDTHS]  # scratch: 1 / b_ik, rule-major
     x_regressors = layout[L_S_REGRESSORS]  # scratch: delta - Upsilon^T m - Gamma^T b (N,)
     x_wz2 = layout[L_S_WEIGHTED_Z2]  # scratch: W z2 (N,)
     x_z1 = layout[L_S_ERRORS]  # scratch: z1, z2, alpha1, alpha1_dot (n each)
@@ -341,14 +341,16 @@ def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_d
             state[at] += rate * (regressor * state[x_z2 + j] - sigma * state[at])
     centre_bound = gains[g_scalars + G_CENTRE_BOUND]
     width_floor = gains[g_scalars + G_WIDTH_MIN]
-    for i in range(p):
-        centre_rate = dt * gains[g_centre_rate + i]
-        width_rate = dt * gains[g_width_rate + i]
-        for k in range(n_rules):
-            entry = i * n_rules + k
-            rule, offset, inverse = state[x_rules + k], state[x_offsets + entry], state[x_inverse_widths + entry]
-            centre = state[x_centres + entry] + centre_rate * upsilon_entry(rule, offset, inverse) * state[x_wz2 + k]
-            width = state[x_widths + entry] + width_rate * gamma_entry(rule, offset, inverse) * state[x_wz2 + k]
+    for k in range(n_rules):
+        rule = state[x_rules + k]
+        weighted = state[x_wz2 + k]
+        for i in range(p):
+            entry = k * p + i
+            offset, inverse = state[x_offsets + entry], state[x_inverse_widths + entry]
+            centre_step = dt * gains[g_centre_rate + i] * upsilon_entry(rule, offset, inverse) * weighted
+            width_step = dt * gains[g_width_rate + i] * gamma_entry(rule, offset, inverse) * weighted
+            centre = state[x_centres + entry] + centre_step
+            width = state[x_widths + entry] + width_step
             if centre_bound > 0.0:  # robust: centre bound
                 centre = min(max(centre, -centre_bound), centre_bound)
             if width_floor > 0.0:  # robust: width floor
@@ -608,16 +610,16 @@ class RafnnController(Controller):
         state, state_offsets = _pack(
             [
                 np.full((n_rules, n), g.initial_weight),
-                np.tile(np.asarray(g.centres), (p, 1)),
-                np.tile(np.asarray(g.widths), (p, 1)),
+                np.repeat(np.asarray(g.centres), p),  # m, rule-major: rule k's p entries together
+                np.repeat(np.asarray(g.widths), p),
                 np.asarray(g.beta_initial),
                 scalar_state,
                 np.asarray(g.deadzone_right_initial),
                 np.asarray(g.deadzone_left_initial),
                 np.zeros(p),  # scratch: s
                 np.zeros(n_rules),  # scratch: delta
-                np.zeros((p, n_rules)),  # scratch: scaled offsets d_ik
-                np.zeros((p, n_rules)),  # scratch: inverse widths 1 / b_ik
+                np.zeros(n_rules * p),  # scratch: scaled offsets d_ik, rule-major
+                np.zeros(n_rules * p),  # scratch: inverse widths 1 / b_ik, rule-major
                 np.zeros(n_rules),  # scratch: regressors of the W law
                 np.zeros(n_rules),  # scratch: W z2
                 np.zeros(4 * n),  # scratch: z1, z2, alpha1, alpha1_dot
