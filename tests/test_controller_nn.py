@@ -2,43 +2,18 @@
 
 from __future__ import annotations
 
-import math
 import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from rafnn_cli import arm
 from rafnn_cli.controllers import nn
 from rafnn_cli.controllers.base import ControllerSession
 from rafnn_cli.controllers.nn import NnController
 from rafnn_cli.errors import InputError
-from rafnn_cli.simulate import Disturbance, SimulationSpec, SineReference, run_closed_loop
 
 GAINS = Path(__file__).resolve().parents[1] / "data" / "gains" / "nn"
-ARM = arm.ArmParameters(
-    (5.4, 4.4, 2.0), (0.52, 0.42, 0.26), 9.8, (5, 5, 5), (0.3, 0.3, 0.3), (10, 10, 10), (-10, -10, -10)
-)
-TAU0 = Disturbance("tau0", (3.0, 3.0, 3.0), math.pi)
-INJECTED = Disturbance("d_e", (100.0, 100.0, 100.0), 100.0, onset=0.5)
-
-# Measured (docs/controllers.md): default gains, seed 0, 10-s simulation case at 1 kHz, RMS of
-# q_d - q over the last 5 s = 45.8 / 19.9 / 7.4 mrad. Bounds with margin:
-RMS_BOUND = np.array([0.070, 0.035, 0.015])  # [rad]
-
-
-def case_spec(case: str = "simulation", duration: float = 10.0) -> SimulationSpec:
-    return SimulationSpec(
-        arm=ARM.with_payload((0.5, 0.5, 0.5)) if case == "payload" else ARM,
-        reference=SineReference((0.5,) * 3, (1.0,) * 3),
-        duration=duration,
-        control_rate=1000.0,
-        torque_limit=(300.0,) * 3,
-        disturbances=(TAU0, INJECTED) if case == "disturbance" else (TAU0,),
-        max_position_error=1.5,
-        max_desired_torque=1e4,
-    )
 
 
 def load_table() -> dict:
@@ -89,18 +64,7 @@ def test_centres_come_from_the_seed() -> None:
     assert np.abs(centres).max() <= ctrl.gains.centre_spread
 
 
-def test_default_tracks_the_simulation_case() -> None:
-    run = run_closed_loop(case_spec(), controller().kernel(3, 1e-3, 0))
-    assert run.completed
-    rms = np.sqrt(np.mean(run.tracking_error[run.time >= 5.0] ** 2, axis=0))
-    assert np.all(rms < RMS_BOUND), rms
-
-
-@pytest.mark.parametrize("case", ["simulation", "payload", "disturbance"])
-def test_default_runs_60_s_without_nan(case: str) -> None:
-    run = run_closed_loop(case_spec(case, duration=60.0), controller().kernel(3, 1e-3, 0))
-    assert run.completed, run.failure
-    assert np.all(np.isfinite(run.commanded)) and np.all(np.isfinite(run.adaptation))
+# Tracking bounds and 60-s runs of every default controller: tests/test_closed_loop.py.
 
 
 @pytest.mark.parametrize(

@@ -10,37 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rafnn_cli import arm
+from rafnn_cli.config import load_case
 from rafnn_cli.controllers import rafnn
 from rafnn_cli.controllers.base import ControllerSession
 from rafnn_cli.controllers.rafnn import RafnnController
 from rafnn_cli.errors import InputError
-from rafnn_cli.simulate import Disturbance, SimulationSpec, SineReference, run_closed_loop
+from rafnn_cli.simulate import run_closed_loop
 
 GAINS = Path(__file__).resolve().parents[1] / "data" / "gains" / "rafnn"
-ARM = arm.ArmParameters(
-    (5.4, 4.4, 2.0), (0.52, 0.42, 0.26), 9.8, (5, 5, 5), (0.3, 0.3, 0.3), (10, 10, 10), (-10, -10, -10)
-)
-TAU0 = Disturbance("tau0", (3.0, 3.0, 3.0), math.pi)
-INJECTED = Disturbance("d_e", (100.0, 100.0, 100.0), 100.0, onset=0.5)
-
-# Measured (docs/controllers.md): default gains, 10-s simulation case at 1 kHz, RMS of q_d - q
-# over the last 5 s = 8.8 / 6.4 / 11.9 mrad. Bound with margin:
-RMS_BOUND = 0.020  # [rad] per joint
-
-
-def case_spec(case: str = "simulation", duration: float = 10.0, rate: float = 1000.0) -> SimulationSpec:
-    return SimulationSpec(
-        arm=ARM.with_payload((0.5, 0.5, 0.5)) if case == "payload" else ARM,
-        reference=SineReference((0.5,) * 3, (1.0,) * 3),
-        duration=duration,
-        control_rate=rate,
-        plant_substeps=1,
-        torque_limit=(300.0,) * 3,
-        disturbances=(TAU0, INJECTED) if case == "disturbance" else (TAU0,),
-        max_position_error=1.5,
-        max_desired_torque=1e4,
-    )
 
 
 def load_table(name: str) -> dict:
@@ -50,11 +27,6 @@ def load_table(name: str) -> dict:
 
 def controller(name: str = "default") -> RafnnController:
     return RafnnController.from_gains(load_table(name), f"{name}.toml")
-
-
-def rms_last(run, seconds: float = 5.0) -> np.ndarray:
-    keep = run.time >= run.time[-1] - seconds
-    return np.sqrt(np.mean(run.tracking_error[keep] ** 2, axis=0))
 
 
 # ---------------------------------------------------------------- FNN layer
@@ -206,16 +178,12 @@ def test_robust_projection_bounds_sliding_gain_and_widths() -> None:
 # ---------------------------------------------------------------- closed loop
 
 
-def test_default_tracks_the_simulation_case() -> None:
-    run = run_closed_loop(case_spec(), controller().kernel(3, 1e-3, 0))
-    assert run.completed
-    assert np.all(rms_last(run) < RMS_BOUND), rms_last(run)
-    assert np.all(np.isfinite(run.adaptation))
+# Tracking bounds and 60-s runs of every default controller: tests/test_closed_loop.py.
 
 
 @pytest.mark.parametrize("case", ["payload", "disturbance"])
-def test_default_runs_60_s_on_every_case(case: str) -> None:
-    run = run_closed_loop(case_spec(case, duration=60.0), controller().kernel(3, 1e-3, 0))
+def test_sliding_gain_stays_projected_over_60_s(case: str) -> None:
+    run = run_closed_loop(load_case(case, duration=60.0).spec, controller().kernel(3, 1e-3, 0))
     assert run.completed, run.failure
     assert np.all(np.isfinite(run.commanded))
     assert np.abs(run.desired).max() < 1000.0  # bounded torque (transient peak is ~420 N m)
@@ -226,7 +194,7 @@ def test_default_runs_60_s_on_every_case(case: str) -> None:
 def test_paper_literal_runs_and_its_divergence_is_detected() -> None:
     # Measured: at 1 kHz the literal law drives the widths negative and beta^T Omega0 to ~1e4;
     # the loop stops it with the torque bound (max_desired_torque = 1e4) after ~25 s.
-    run = run_closed_loop(case_spec(duration=60.0), controller("paper-literal").kernel(3, 1e-3, 0))
+    run = run_closed_loop(load_case("simulation", duration=60.0).spec, controller("paper-literal").kernel(3, 1e-3, 0))
     assert run.status == "diverged"
     assert run.failure_time is not None and run.failure_time > 5.0
     names = run.adaptation_names
