@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from rafnn_cli import controllers
-from rafnn_cli.config import Case, GainSet, gain_file_controller, load_gain_set
+from rafnn_cli.config import Case, GainSet, gain_file_controller, known_gain_sets, load_gain_set
 from rafnn_cli.controllers.base import Controller
 from rafnn_cli.errors import InputError
 from rafnn_cli.simulate import Run, run_closed_loop
@@ -40,14 +40,19 @@ def resolve_gain_sets(controller_names: Sequence[str], gains: Sequence[str]) -> 
     """The gain set of each controller.
 
     ``gains`` holds names or files: a file applies to the controller it names; a name applies
-    to every controller (each must have a gain set of that name); unlisted controllers get
-    ``default``.
+    to every controller that has a gain set of that name (``--controller all --gains
+    paper-literal`` changes RAFNN only) and must exist for at least one of them; the others,
+    and unlisted controllers, get ``default``.
     """
     chosen: dict[str, str] = {}
     for value in gains:
         named = gain_file_controller(value)
         if named is None:
-            for controller in controller_names:
+            having = [c for c in controller_names if value in known_gain_sets(c)]
+            if not having:
+                # the error of the first controller names the known sets
+                load_gain_set(controller_names[0], value)
+            for controller in having:
                 chosen[controller] = value
         elif named not in controller_names:
             raise InputError("--gains", f"{value} is a gain file for {named!r}, which is not being run")

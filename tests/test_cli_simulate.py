@@ -133,3 +133,12 @@ def test_help_does_not_import_heavy_libraries() -> None:
     )
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert loaded == ""
+
+
+def test_a_gain_set_name_applies_to_the_controllers_that_have_it(tmp_path: Path) -> None:
+    result = invoke(
+        "simulate", "--gains", "paper-literal", "--duration", "0.5", "--out", tmp_path / "runs", "--format", "json"
+    )
+    assert result.exit_code == 0, result.stderr
+    gain_sets = {run["controller"]: run["gain_set"] for run in json.loads(result.stdout)["runs"]}
+    assert gain_sets == {"rafnn": "paper-literal", "nn": "default", "pid": "default"}
