@@ -129,19 +129,13 @@ def simulate(
 
 
 def _simulate_record(outcome: Any, window: float) -> dict[str, Any]:
-    import numpy as np
+    from rafnn_cli.frames import run_frame
+    from rafnn_cli.metrics import MetricsSettings, metric_value_or_none
+    from rafnn_cli.runlog import read_run_log
 
-    run = outcome.run
-    if run is None:  # reused: read the numbers back from the log
-        from rafnn_cli.runlog import read_run_log
-
-        frame = read_run_log(outcome.path).frame
-        time = frame["time"].to_numpy()
-        errors = np.column_stack([frame[f"error_position_{j + 1}"].to_numpy() for j in range(3)])
-    else:
-        time, errors = run.time, run.tracking_error
-    steady = errors[time >= window]
-    rms = np.sqrt(np.mean(steady**2, axis=0)).tolist() if len(steady) else [None] * errors.shape[1]
+    # reused: the numbers come from the log, as for compare
+    frame = run_frame(outcome.run) if outcome.run is not None else read_run_log(outcome.path).frame
+    rms = metric_value_or_none(frame, "window.rms_error_joints", MetricsSettings(window_start=window))
     return {
         "case": outcome.request.case.name,
         "controller": outcome.request.controller_name,

@@ -530,6 +530,19 @@ def metric_value(frame: pl.DataFrame, name: str, settings: MetricsSettings | Non
     return _scalar(compute_metrics(frame, settings, [name]).get(name))
 
 
+def metric_value_or_none(
+    frame: pl.DataFrame, name: str, settings: MetricsSettings | None = None
+) -> float | list[float] | list[None] | None:
+    """The metric ``name`` (a list for ``*_joints``), or None (a list of None) when the run does
+    not reach the metric's window, e.g. a run that diverged before ``window_start``."""
+    try:
+        return compute_metrics(frame, settings, [name]).get(name)
+    except InputError:
+        if metric_spec(name).per_joint:
+            return [None] * joint_count(frame, need_effort=False)
+        return None
+
+
 def _scalar(value: float | list[float]) -> float:
     if isinstance(value, list):
         raise TypeError("a per-joint metric where a scalar was expected")

@@ -258,3 +258,15 @@ def test_headline_is_fast_on_a_ten_second_kilohertz_run() -> None:
     for _ in range(10):
         headline(frame, settings)
     assert (clock.perf_counter() - start) / 10 < 0.05  # typically ~5 ms; loose for slow CI
+
+
+def test_metric_value_or_none_when_the_window_is_not_reached() -> None:
+    from rafnn_cli.metrics import metric_value_or_none
+
+    time = sample_times(0.5)
+    frame = make_frame(time, np.column_stack([0.1 * np.ones_like(time), 0.2 * np.ones_like(time)]))
+    late = MetricsSettings(window_start=1.0)
+    assert metric_value_or_none(frame, "window.rms_error_joints", late) == [None, None]
+    assert metric_value_or_none(frame, "window.rms_error", late) is None
+    early = MetricsSettings(window_start=0.0)
+    assert metric_value_or_none(frame, "window.rms_error_joints", early) == pytest.approx([0.1, 0.2])
