@@ -14,7 +14,7 @@ import math
 import os
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -70,6 +70,7 @@ class ComparisonRecord:
     config_hash: str
     metrics: dict[str, float | list[float]]
     headline: dict[str, float]
+    frame: Any = field(default=None, repr=False, compare=False)  # the log's polars frame, for figures
 
 
 @dataclass(frozen=True)
@@ -105,6 +106,7 @@ def _record(outcome: runner.RunOutcome) -> ComparisonRecord:
         config_hash=outcome.config_hash,
         metrics=computed,
         headline={name: float(computed.get(name, math.nan)) for name in names},  # type: ignore[arg-type]
+        frame=log.frame,
     )
 
 

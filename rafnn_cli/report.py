@@ -475,7 +475,6 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
     from rafnn_cli.provenance import git_commit, package_versions
     from rafnn_cli.rate_study import run_rate_study
     from rafnn_cli.report_pipeline import load_pipeline
-    from rafnn_cli.runlog import read_run_log
     from rafnn_cli.study_reader import load_study
 
     started = time.perf_counter()
@@ -491,7 +490,7 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
     comparison = run_comparison(
         cases, pipeline.gain_sets, seed=pipeline.seed, out=runs, reuse=not options.force, progress=progress
     )
-    frames = {(r.case, r.controller): read_run_log(r.log).frame for r in comparison.records}
+    frames = {(r.case, r.controller): r.frame for r in comparison.records}  # read once, by run_comparison
     rates = (
         run_rate_study(
             pipeline.rate_study,
