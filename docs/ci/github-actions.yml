@@ -34,7 +34,11 @@ jobs:
         id: gate
         run: |
           set -o pipefail
-          .venv/bin/rafnn compare --runs runs --baseline "$BASELINE" --format markdown | tee compare.md
+          # metrics robust to floating-point rounding (docs/metrics.md, "The CI gate")
+          .venv/bin/rafnn compare --runs runs --baseline "$BASELINE" --tolerance 5% --format markdown \
+            --metric window.rms_error --metric window.rms_error_joints --metric window.max_error \
+            --metric convergence_time --metric window.rms_torque --metric window.peak_torque \
+            --metric window.torque_total_variation | tee compare.md
 
       - name: Metrics table into the job summary
         if: always()
