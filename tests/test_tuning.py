@@ -210,6 +210,24 @@ def test_same_seed_gives_the_same_trials(tmp_path: Path) -> None:
     assert best[0] == best[1]
 
 
+def test_same_seed_and_jobs_give_the_same_trials_in_parallel(tmp_path: Path) -> None:
+    """--jobs 2: this process samples, two processes evaluate, results are told in trial order."""
+
+    def trials(out: Path) -> list[tuple[int, str, dict[str, float], tuple[float, ...] | None]]:
+        result = tune("--controller", "pid", "--trials", "12", "--seed", "4", "--jobs", "2", "--out", str(out))
+        assert result.exit_code == 0, stderr_of(result)
+        study = journal_study(out, "pid-payload")
+        return [
+            (t.number, t.state.name, t.params, tuple(t.values) if t.values else None)
+            for t in sorted(study.trials, key=lambda t: t.number)
+        ]
+
+    first, second = trials(tmp_path / "a"), trials(tmp_path / "b")
+    assert sum(1 for _, state, _, _ in first if state == "COMPLETE") == 12
+    assert first == second
+    assert (tmp_path / "a" / "pid" / "best.toml").read_text() == (tmp_path / "b" / "pid" / "best.toml").read_text()
+
+
 def test_divergent_gains_are_recorded_with_reasons_and_the_study_completes(tmp_path: Path) -> None:
     space = write_space(
         tmp_path / "wide.toml",

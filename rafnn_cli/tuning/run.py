@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from rafnn_cli.config import load_case
 from rafnn_cli.errors import InputError
@@ -13,7 +14,17 @@ from rafnn_cli.tuning.outputs import TuneResult, write_outputs
 from rafnn_cli.tuning.request import TuneRequest, check_budget
 from rafnn_cli.tuning.storage import ReservationLock, StorageSpec, open_storage
 from rafnn_cli.tuning.study import _quiet_optuna, check_existing_study, load_study, prepare_study
-from rafnn_cli.tuning.worker import ProgressHook, WorkerReport, _worker_process, run_worker
+from rafnn_cli.tuning.worker import (
+    STOP,
+    WAIT,
+    WAIT_SECONDS,
+    ProgressHook,
+    Worker,
+    WorkerReport,
+    reserve_batch,
+    run_trial,
+    run_worker,
+)
 
 if TYPE_CHECKING:
     import optuna
@@ -54,7 +65,7 @@ def tune(request: TuneRequest, objective: Objective, on_progress: ProgressHook |
     if request.jobs == 1:
         reports = [run_worker(request, 0, on_progress, objective, deadline)]
     else:
-        reports = _run_jobs(request, deadline, study, on_progress)
+        reports = _run_jobs(request, objective, deadline, study, on_progress)
     errors = [r.error for r in reports if r.error]
     if errors:
         raise InputError("tune", errors[0].removeprefix("error: "))
@@ -63,20 +74,80 @@ def tune(request: TuneRequest, objective: Objective, on_progress: ProgressHook |
 
 
 def _run_jobs(
-    request: TuneRequest, deadline: float | None, study: optuna.Study, on_progress: ProgressHook | None
+    request: TuneRequest,
+    objective: Objective,
+    deadline: float | None,
+    study: optuna.Study,
+    on_progress: ProgressHook | None,
 ) -> list[WorkerReport]:
+    """``--jobs N`` on this machine, reproducibly: this process owns the sampler and reserves up to
+    N trials at a time with their parameters fixed; N processes evaluate them; the results are
+    told in trial order once the whole batch is done. No trial's sampling or pruning depends on
+    which process finishes first, so a fixed ``--seed`` and ``--jobs N`` give the same trials."""
     from concurrent.futures import ProcessPoolExecutor
-    from concurrent.futures import wait as wait_for
     from multiprocessing import get_context
 
-    with ProcessPoolExecutor(max_workers=request.jobs, mp_context=get_context("spawn")) as pool:
-        futures = [pool.submit(_worker_process, request, job, deadline) for job in range(request.jobs)]
-        pending = set(futures)
-        while pending:
-            _, pending = wait_for(pending, timeout=0.5)
-            if on_progress is not None:
-                on_progress(study)
-        return [future.result() for future in futures]
+    from optuna.trial import TrialState
+
+    me = Worker.here(0, request.seed)
+    spec = StorageSpec.parse(request.storage, request.out)
+    lock = ReservationLock(spec, request.study_name)
+    report = WorkerReport(me.ident)
+    context = get_context("spawn")
+    try:
+        pool = ProcessPoolExecutor(request.jobs, mp_context=context, initializer=_start_evaluator, initargs=(request,))
+        with pool:
+            while deadline is None or time.time() < deadline:
+                with lock.held():
+                    batch = reserve_batch(study, request.trials, objective, me, request.jobs)
+                if batch == STOP:
+                    break
+                if batch == WAIT:  # trials of other machines are in flight
+                    time.sleep(WAIT_SECONDS)
+                    continue
+                assert not isinstance(batch, str)
+                try:
+                    results = list(pool.map(_evaluate_reserved, [trial._trial_id for trial in batch]))
+                except BaseException:
+                    for trial in batch:
+                        with contextlib.suppress(Exception):
+                            study.tell(trial, state=TrialState.FAIL)
+                    raise
+                for trial, (state, values) in zip(batch, results, strict=True):
+                    study.tell(trial, values, state=state)
+                    report.count(state.name.lower())
+                if on_progress is not None:
+                    on_progress(study)
+    finally:
+        lock.close()
+    return [report]
+
+
+_EVALUATOR: dict[str, Any] = {}
+
+
+def _start_evaluator(request: TuneRequest) -> None:
+    """Each ``--jobs`` process: the objective and a study handle, once."""
+    import optuna
+
+    from rafnn_cli.tuning.study import make_pruner
+
+    _quiet_optuna()
+    spec = StorageSpec.parse(request.storage, request.out)
+    _EVALUATOR["objective"] = Objective(request)
+    _EVALUATOR["study"] = optuna.load_study(
+        study_name=request.study_name,
+        storage=open_storage(spec),
+        sampler=optuna.samplers.RandomSampler(seed=0),  # never used: the parameters are fixed already
+        pruner=make_pruner(),
+    )
+
+
+def _evaluate_reserved(trial_id: int) -> tuple[Any, list[float] | None]:
+    import optuna
+
+    study = _EVALUATOR["study"]
+    return run_trial(optuna.trial.Trial(study, trial_id), _EVALUATOR["objective"])
 
 
 def _complete_count(study: optuna.Study) -> int:

@@ -150,6 +150,21 @@ def reserve_trial(study: optuna.Study, target: int, space: SearchSpace, me: Work
     return trial
 
 
+def reserve_batch(
+    study: optuna.Study, target: int, objective: Objective, me: Worker, size: int
+) -> list[optuna.Trial] | str:
+    """Under the reservation lock: up to ``size`` new trials with their parameters fixed now, in
+    trial order (so the sampler, in this process, decides them deterministically), or STOP / WAIT."""
+    batch: list[optuna.Trial] = []
+    while len(batch) < size:
+        reserved = reserve_trial(study, target, objective.space, me)
+        if isinstance(reserved, str):
+            return batch or reserved
+        objective.suggest(reserved)  # sampled here and stored; the evaluating process reads them back
+        batch.append(reserved)
+    return batch
+
+
 class _Heartbeat:
     """Records a RUNNING trial's heartbeat in an RDB storage every few seconds (no-op otherwise)."""
 
@@ -179,8 +194,12 @@ class _Heartbeat:
             self._thread.join()
 
 
-def evaluate_trial(study: optuna.Study, trial: optuna.Trial, objective: Objective) -> str:
-    """Run one trial and tell the study; returns the state's name (complete / pruned / fail)."""
+def run_trial(trial: optuna.Trial, objective: Objective) -> tuple[Any, list[float] | None]:
+    """Run one trial (its parameters suggested, or already fixed in the storage) without telling it.
+
+    Returns (state, values) for ``study.tell``; the outcome and any failure reason are recorded
+    as the trial's user attributes.
+    """
     import optuna
     from optuna.trial import TrialState
 
@@ -188,7 +207,7 @@ def evaluate_trial(study: optuna.Study, trial: optuna.Trial, objective: Objectiv
     state = TrialState.FAIL
     values: list[float] | None = None
     try:
-        with _Heartbeat(study._storage, trial._trial_id):
+        with _Heartbeat(trial.study._storage, trial._trial_id):
             params = objective.suggest(trial)
             score = objective.score_gains(params, trial)
         _record_score(trial, score, objective)
@@ -212,13 +231,22 @@ def evaluate_trial(study: optuna.Study, trial: optuna.Trial, objective: Objectiv
     except (InputError, ValueError, ArithmeticError) as error:
         trial.set_user_attr("outcome", "failed")
         trial.set_user_attr("failure", f"{type(error).__name__}: {error}")
+    trial.set_user_attr("seconds", round(time.perf_counter() - started, 4))
+    return state, values if state == TrialState.COMPLETE else None
+
+
+def evaluate_trial(study: optuna.Study, trial: optuna.Trial, objective: Objective) -> str:
+    """Run one trial and tell the study; returns the state's name (complete / pruned / fail)."""
+    from optuna.trial import TrialState
+
+    try:
+        state, values = run_trial(trial, objective)
     except BaseException:
         trial.set_user_attr("outcome", "interrupted")
         trial.set_user_attr("failure", "interrupted")
         study.tell(trial, state=TrialState.FAIL)
         raise
-    trial.set_user_attr("seconds", round(time.perf_counter() - started, 4))
-    study.tell(trial, values if state == TrialState.COMPLETE else None, state=state)
+    study.tell(trial, values, state=state)
     return state.name.lower()
 
 
@@ -267,11 +295,3 @@ def run_worker(
     finally:
         lock.close()
     return report
-
-
-def _worker_process(request: TuneRequest, job: int, deadline: float | None) -> WorkerReport:
-    """A ``--jobs`` process: an InputError comes back as text (it does not pickle)."""
-    try:
-        return run_worker(request, job, deadline=deadline)
-    except InputError as error:
-        return WorkerReport(f"job {job}", error=str(error))
