@@ -413,9 +413,11 @@ def tune(
     trials: Annotated[int, typer.Option("--trials", help="Complete trials the study should hold.")] = 200,
     timeout: Annotated[float | None, typer.Option("--timeout", help="Stop asking for trials after this [s].")] = None,
     seed: Annotated[
-        int, typer.Option("--seed", help="Sampler seed (job j of --jobs gets a seed derived from it).")
+        int, typer.Option("--seed", help="Sampler seed: the same seed and --jobs give the same trials.")
     ] = 0,
-    jobs: Annotated[int, typer.Option("--jobs", help="Worker processes on this machine, sharing the storage.")] = 1,
+    jobs: Annotated[
+        int, typer.Option("--jobs", help="Trials evaluated in parallel, one process each, on this machine.")
+    ] = 1,
     storage: Annotated[
         str | None,
         typer.Option(
