@@ -508,6 +508,7 @@ def report(
     runs: Annotated[
         Path | None, typer.Option("--runs", help="Folder of the run logs (default: the pipeline's, runs/).")
     ] = None,
+    gains: GainsOption = None,
     force: Annotated[bool, typer.Option("--force", help="Re-run even when matching logs exist.")] = False,
     output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
 ) -> None:
@@ -523,7 +524,16 @@ def report(
         parts.append(f"--study {study}")
     if runs is not None:
         parts.append(f"--runs {runs}")
-    options = ReportOptions(pipeline=pipeline, out=out, study=study, force=force, runs=runs, command=" ".join(parts))
+    parts += [f"--gains {value}" for value in gains or ()]
+    options = ReportOptions(
+        pipeline=pipeline,
+        out=out,
+        study=study,
+        force=force,
+        runs=runs,
+        gains=tuple(gains or ()),
+        command=" ".join(parts),
+    )
     result = build_report(options, progress=progress)
     if output_format is TextOrJson.json:
         print_json(

@@ -20,7 +20,7 @@ import os
 import re
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -68,6 +68,7 @@ class ReportOptions:
     study: str | None = None
     force: bool = False
     runs: Path | None = None  # None: the pipeline's
+    gains: tuple[str, ...] = ()  # --gains: gain-set names or files replacing the pipeline's
     command: str = "rafnn report"
 
 
@@ -479,6 +480,8 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
 
     started = time.perf_counter()
     pipeline = load_pipeline(options.pipeline)
+    if options.gains:
+        pipeline = replace(pipeline, gain_sets=runner.override_gain_sets(pipeline.gain_sets, options.gains))
     study = load_study(options.study) if options.study else None
     runs = options.runs if options.runs is not None else pipeline.runs
     runner.check_writable(options.out)

@@ -37,28 +37,32 @@ def resolve_controllers(value: str) -> list[str]:
 
 
 def resolve_gain_sets(controller_names: Sequence[str], gains: Sequence[str]) -> dict[str, GainSet]:
-    """The gain set of each controller.
+    """The gain set of each controller: ``default``, changed by ``gains`` (see :func:`override_gain_sets`)."""
+    return override_gain_sets({c: load_gain_set(c, "default") for c in controller_names}, gains)
 
-    ``gains`` holds names or files: a file applies to the controller it names; a name applies
-    to every controller that has a gain set of that name (``--controller all --gains
-    paper-literal`` changes RAFNN only) and must exist for at least one of them; the others,
-    and unlisted controllers, get ``default``.
+
+def override_gain_sets(current: Mapping[str, GainSet], gains: Sequence[str]) -> dict[str, GainSet]:
+    """``current`` (controller → gain set) with ``--gains`` values applied, in order.
+
+    A gain *file* applies to the controller it names (which must be one of ``current``); a gain-set
+    *name* applies to every controller that has a gain set of that name (``--controller all --gains
+    paper-literal`` changes RAFNN only) and must exist for at least one of them.
     """
-    chosen: dict[str, str] = {}
+    chosen = dict(current)
+    names = list(current)
     for value in gains:
         named = gain_file_controller(value)
         if named is None:
-            having = [c for c in controller_names if value in known_gain_sets(c)]
+            having = [c for c in names if value in known_gain_sets(c)]
             if not having:
-                # the error of the first controller names the known sets
-                load_gain_set(controller_names[0], value)
+                load_gain_set(names[0], value)  # the error names the known sets
             for controller in having:
-                chosen[controller] = value
-        elif named not in controller_names:
+                chosen[controller] = load_gain_set(controller, value)
+        elif named not in chosen:
             raise InputError("--gains", f"{value} is a gain file for {named!r}, which is not being run")
         else:
-            chosen[named] = value
-    return {c: load_gain_set(c, chosen.get(c, "default")) for c in controller_names}
+            chosen[named] = load_gain_set(named, value)
+    return chosen
 
 
 def build_controller(gain_set: GainSet) -> Controller:

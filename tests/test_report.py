@@ -277,3 +277,23 @@ def test_a_tuning_study_adds_its_section(built: dict, tmp_path: Path) -> None:
     assert 'data-figure="tuning-history"' in page and 'data-figure="tuning-importance"' in page
     assert "Default against tuned" in page and "PID tuned (best)" in page
     assert "complete trials read</th><td>12<" in page
+
+
+def test_gains_replace_the_pipelines_gain_sets(built: dict, tmp_path: Path) -> None:
+    """What `rafnn tune` writes is accepted by `report --gains`, as by simulate and compare."""
+    from rafnn_cli.config import load_gain_set
+
+    table = dict(load_gain_set("pid").table)
+    table["proportional"] = [7000.0, 5000.0, 2000.0]
+    lines = [f"{key} = {json.dumps(value)}" for key, value in table.items()]
+    gains = tmp_path / "my-pid.toml"
+    gains.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "out"
+    result = invoke("report", "--pipeline", built["pipeline"], "--out", out, "--gains", gains, "--format", "json")
+    assert result.exit_code == 0, result.stderr
+    runs = {(r["case"], r["controller"]): r for r in json.loads(result.stdout)["runs"]}
+    assert {r["gain_set"] for (_, controller), r in runs.items() if controller == "pid"} == {"my-pid"}
+    assert {r["gain_set"] for (_, controller), r in runs.items() if controller == "rafnn"} == {"default"}
+    assert "--gains" in (out / "index.html").read_text()
+    unknown = invoke("report", "--pipeline", built["pipeline"], "--out", tmp_path / "x", "--gains", "nope")
+    assert_one_line_error(unknown, "--gains", "unknown gain set 'nope'")
