@@ -31,6 +31,24 @@ app = typer.Typer(
 F = TypeVar("F", bound=Callable[..., Any])
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from rafnn_cli import __version__
+
+        typer.echo(f"rafnn {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: Annotated[
+        bool,
+        typer.Option("--version", callback=_print_version, is_eager=True, help="Print the version and exit."),
+    ] = False,
+) -> None:
+    """Reproduce, check and extend the RAFNN robot-control result (Vu et al.): simulate, compare, tune, report."""
+
+
 class TextOrJson(StrEnum):
     text = "text"
     json = "json"

@@ -142,3 +142,10 @@ def test_a_gain_set_name_applies_to_the_controllers_that_have_it(tmp_path: Path)
     assert result.exit_code == 0, result.stderr
     gain_sets = {run["controller"]: run["gain_set"] for run in json.loads(result.stdout)["runs"]}
     assert gain_sets == {"rafnn": "paper-literal", "nn": "default", "pid": "default"}
+
+
+def test_version() -> None:
+    from rafnn_cli import __version__
+
+    result = invoke("--version")
+    assert result.exit_code == 0 and result.stdout.strip() == f"rafnn {__version__}"
