@@ -42,19 +42,23 @@ class RateResult:
 
 
 def _summary(run, window_start: float) -> tuple[float, float, float]:  # run: simulate.Run
+    """(RMS ‖e‖, peak ‖τ‖, peak |τ_d|) over t ≥ ``window_start``, or the whole run when it ended
+    (diverged) before the window; the first two by the metrics code, like every other number."""
+    from rafnn_cli.frames import run_frame
+    from rafnn_cli.metrics import MetricsSettings, metric_value_or_none
+
+    frame = run_frame(run)
+    settings = MetricsSettings(window_start=window_start)
+    rms = metric_value_or_none(frame, "window.rms_error", settings)
+    peak = metric_value_or_none(frame, "window.peak_torque", settings)
+    if rms is None or peak is None:  # the run stopped before the window
+        rms = metric_value_or_none(frame, "rms_error", settings)
+        peak = metric_value_or_none(frame, "peak_torque", settings)
     steady = run.time >= window_start - 1e-9
-    if steady.sum() < 2:
-        steady = np.ones_like(run.time, dtype=bool)
-    error = np.linalg.norm(run.tracking_error[steady], axis=1)
-    torque = np.linalg.norm(run.applied[steady], axis=1)
-    desired = np.abs(run.desired[steady])
-
-    def finite_max(values: np.ndarray) -> float:
-        finite = values[np.isfinite(values)]
-        return float(finite.max()) if finite.size else math.nan
-
-    rms = float(np.sqrt(np.mean(error[np.isfinite(error)] ** 2))) if np.isfinite(error).any() else math.nan
-    return rms, finite_max(torque), finite_max(desired)
+    desired = np.abs(run.desired[steady] if steady.sum() >= 2 else run.desired)
+    finite = desired[np.isfinite(desired)]
+    peak_desired = float(finite.max()) if finite.size else math.nan
+    return float(rms), float(peak), peak_desired  # type: ignore[arg-type]
 
 
 def _cache_file(cache: Path, gain_set: GainSet, rate: float) -> Path:
