@@ -35,6 +35,8 @@ from typing import Any, ClassVar
 import numpy as np
 from numba import types
 
+from rafnn_cli.tables import TableReader
+
 _VECTOR = types.float64[::1]
 STEP_SIGNATURE = types.int64(
     types.float64,  # t
@@ -87,6 +89,15 @@ class Controller(ABC):
     name: ClassVar[str]
     label: ClassVar[str]
     summary: ClassVar[str]
+
+    @classmethod
+    def gain_reader(cls, table: Mapping[str, Any], source: str) -> TableReader:
+        """A reader of a gain table that has already checked the keys every gain file has:
+        ``controller`` (must be this controller's name) and an optional ``description``."""
+        reader = TableReader(table, source)
+        reader.text("controller", choices=[cls.name])
+        reader.text("description", "")
+        return reader
 
     @classmethod
     @abstractmethod

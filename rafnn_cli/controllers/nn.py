@@ -27,7 +27,6 @@ import numpy as np
 from numba import njit
 
 from rafnn_cli.controllers.base import FAST, STEP_SIGNATURE, Controller, ControllerKernel
-from rafnn_cli.tables import TableReader
 
 N_JOINTS = 3
 
@@ -136,9 +135,7 @@ class NnController(Controller):
 
     @classmethod
     def from_gains(cls, table: Mapping[str, Any], source: str) -> NnController:
-        reader = TableReader(table, source)
-        reader.text("controller", choices=[cls.name])
-        reader.text("description", "")
+        reader = cls.gain_reader(table, source)
         back = reader.table("backstepping", required=True)
         lambda1 = back.vector("lambda1", N_JOINTS, positive=True)
         lambda2 = back.vector("lambda2", N_JOINTS, positive=True)

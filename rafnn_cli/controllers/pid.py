@@ -18,7 +18,6 @@ import numpy as np
 from numba import njit
 
 from rafnn_cli.controllers.base import STEP_SIGNATURE, Controller, ControllerKernel
-from rafnn_cli.tables import TableReader
 
 N = 3  # joints: gains are per joint for the paper's 3-link arm
 
@@ -66,9 +65,7 @@ class PidController(Controller):
 
     @classmethod
     def from_gains(cls, table: Mapping[str, Any], source: str) -> PidController:
-        reader = TableReader(table, source)
-        reader.text("controller", choices=[cls.name])
-        reader.text("description", "")
+        reader = cls.gain_reader(table, source)
         gains = PidGains(
             proportional=reader.vector("proportional", N, minimum=0.0),
             integral=reader.vector("integral", N, minimum=0.0),

@@ -51,7 +51,6 @@ import numpy as np
 from numba import njit
 
 from rafnn_cli.controllers.base import FAST, STEP_SIGNATURE, Controller, ControllerKernel
-from rafnn_cli.tables import TableReader
 
 N_JOINTS = 3  # gains are per joint for the paper's 3-link arm
 
@@ -435,9 +434,7 @@ ADAPTATION_NAMES_FIXED = (
 
 
 def _read_gains(table: Mapping[str, Any], source: str) -> RafnnGains:
-    reader = TableReader(table, source)
-    reader.text("controller", choices=[RafnnController.name])
-    reader.text("description", "")
+    reader = RafnnController.gain_reader(table, source)
     n = N_JOINTS
 
     back = reader.table("backstepping", required=True)
