@@ -90,7 +90,7 @@ def benchmark(
 
 
 def _log_timings(runs: dict[str, Any], repeat: int) -> dict[str, dict[str, float]]:
-    from rafnn_cli.runlog import read_run_log, write_run_log
+    from rafnn_cli.logs.runlog import read_run_log, write_run_log
 
     timings = {}
     with tempfile.TemporaryDirectory() as folder:

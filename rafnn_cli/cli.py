@@ -147,9 +147,9 @@ def simulate(
 
 
 def _simulate_record(outcome: Any, window: float) -> dict[str, Any]:
-    from rafnn_cli.frames import run_frame
-    from rafnn_cli.metrics import MetricsSettings, metric_value_or_none
-    from rafnn_cli.runlog import read_run_log
+    from rafnn_cli.analysis.metrics import MetricsSettings, metric_value_or_none
+    from rafnn_cli.logs.channels import run_frame
+    from rafnn_cli.logs.runlog import read_run_log
 
     # reused: the numbers come from the log, as for compare
     frame = run_frame(outcome.run) if outcome.run is not None else read_run_log(outcome.path).frame
@@ -238,12 +238,19 @@ def compare(
     force: Annotated[bool, typer.Option("--force", help="Re-run even when a matching log exists.")] = False,
 ) -> None:
     """Metrics of every case x controller, the paper's claims, and a regression gate."""
-    from rafnn_cli import baseline as gate
-    from rafnn_cli import runner, tabulate
-    from rafnn_cli.atomic import write_files, write_text
-    from rafnn_cli.comparison import comparison_json, gate_json, robustness_json, run_comparison, run_robustness
+    from rafnn_cli import runner
+    from rafnn_cli._atomic import write_files, write_text
+    from rafnn_cli.analysis import baseline as gate
+    from rafnn_cli.analysis import text as tabulate
+    from rafnn_cli.analysis.comparison import (
+        comparison_json,
+        gate_json,
+        robustness_json,
+        run_comparison,
+        run_robustness,
+    )
+    from rafnn_cli.analysis.metrics import metric_spec
     from rafnn_cli.config import load_case
-    from rafnn_cli.metrics import metric_spec
 
     tolerance_value = parse_tolerance(tolerance)
     for name in gate_metrics or ():
@@ -328,9 +335,9 @@ def metrics(
     output_format: Annotated[TableFormat, typer.Option("--format", help="table, json or csv.")] = TableFormat.table,
 ) -> None:
     """Metrics of any run log, including one this tool did not write."""
-    from rafnn_cli import tabulate
-    from rafnn_cli.metrics import MetricsSettings, compute_metrics, metric_spec
-    from rafnn_cli.runlog import read_run_log
+    from rafnn_cli.analysis import text as tabulate
+    from rafnn_cli.analysis.metrics import MetricsSettings, compute_metrics, metric_spec
+    from rafnn_cli.logs.runlog import read_run_log
 
     settings = MetricsSettings(
         window_start=window_start, convergence_threshold=threshold, cutoff_frequency=cutoff, disturbance_onset=onset
@@ -459,7 +466,7 @@ def tune(
 ) -> None:
     """Search a controller's gains with Optuna (resumable; many workers may share one study)."""
     from rafnn_cli import runner, tuning
-    from rafnn_cli.search_space import space_controller
+    from rafnn_cli.tuning.space import space_controller
 
     tuning.check_budget(trials, jobs, timeout)
     names = runner.resolve_controllers(controller)
@@ -531,7 +538,7 @@ def report(
     output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
 ) -> None:
     """Run what is missing and write a self-contained HTML report reproducing Figs. 6–9."""
-    from rafnn_cli.report import ReportOptions, build_report
+    from rafnn_cli.report.build import ReportOptions, build_report
 
     parts = ["rafnn report"]
     if pipeline != "paper":

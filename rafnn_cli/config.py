@@ -16,11 +16,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from rafnn_cli.arm import ArmParameters
+from rafnn_cli._resources import resource_dir
+from rafnn_cli._toml import TableReader, load_toml
 from rafnn_cli.errors import InputError
-from rafnn_cli.resources import resource_dir
-from rafnn_cli.simulate import Disturbance, SensorModel, SimulationSpec, SineReference
-from rafnn_cli.tables import TableReader, load_toml
+from rafnn_cli.sim.specs import ArmParameters, Disturbance, SensorModel, SimulationSpec, SineReference
 
 N_JOINTS = 3
 

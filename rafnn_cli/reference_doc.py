@@ -12,8 +12,8 @@ from __future__ import annotations
 import sys
 from typing import Any
 
-from rafnn_cli.resources import resource_dir
-from rafnn_cli.tables import load_toml
+from rafnn_cli._resources import resource_dir
+from rafnn_cli._toml import load_toml
 
 HEADER = """# rafnn reference
 
@@ -55,7 +55,7 @@ def reading_section() -> list[str]:
 
 
 def metrics_section() -> list[str]:
-    from rafnn_cli.metrics import METRICS
+    from rafnn_cli.analysis.metrics import METRICS
 
     lines = [
         "## Metrics",
@@ -73,7 +73,7 @@ def metrics_section() -> list[str]:
 
 
 def log_section() -> list[str]:
-    from rafnn_cli import runlog
+    from rafnn_cli.logs import runlog
 
     lines = [
         "## Run log schema (MCAP)",

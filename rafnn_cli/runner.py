@@ -21,7 +21,8 @@ from rafnn_cli import controllers
 from rafnn_cli.config import Case, GainSet, gain_file_controller, known_gain_sets, load_gain_set
 from rafnn_cli.controllers.base import Controller
 from rafnn_cli.errors import InputError
-from rafnn_cli.simulate import Run, run_closed_loop
+from rafnn_cli.sim.loop import run_closed_loop
+from rafnn_cli.sim.specs import Run
 
 CONTROLLER_ORDER = ("rafnn", "nn", "pid")
 
@@ -165,8 +166,8 @@ def run_to_log(
     reuse: bool = True,
 ) -> RunOutcome:
     """Make (or reuse) the log of ``request`` under ``out``."""
+    from rafnn_cli.logs.runlog import read_log_metadata, write_run_log
     from rafnn_cli.provenance import config_hash as hash_of
-    from rafnn_cli.runlog import read_log_metadata, write_run_log
 
     controller = build_controller(request.gain_set)
     digest = hash_of(request.configuration(controller))

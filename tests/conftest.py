@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rafnn_cli import arm
 from rafnn_cli.config import load_robot
+from rafnn_cli.sim import arm
 
 
 @pytest.fixture(scope="session")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from numba import njit
 
-from rafnn_cli import arm
+from rafnn_cli.sim import arm
 
 
 def random_poses(rng: np.random.Generator, count: int = 200) -> np.ndarray:
@@ -146,8 +146,8 @@ def test_rk4_conserves_energy_with_gravity_compensation(paper_arm: arm.ArmParame
 
 
 def test_closed_loop_plant_conserves_total_energy_without_torque(paper_arm: arm.ArmParameters) -> None:
-    """The loop's own RK4 (simulate.rk4_period): zero torque, no friction → KE + PE constant."""
-    from rafnn_cli import simulate
+    """The loop's own RK4 (loop.rk4_period): zero torque, no friction → KE + PE constant."""
+    from rafnn_cli.sim import loop
 
     frictionless = dataclasses.replace(paper_arm, viscous_friction=(0.0,) * 3, coulomb_friction=(0.0,) * 3)
     plant = arm.plant_vector(frictionless)
@@ -155,7 +155,7 @@ def test_closed_loop_plant_conserves_total_energy_without_torque(paper_arm: arm.
     total0 = arm.kinetic_energy(q, qd, plant) + arm.potential_energy(q, plant)
     table = np.zeros((0, 6))
     for k in range(2000):
-        simulate.rk4_period(q, qd, np.zeros(3), k * 1e-3, 1e-3, 1, plant, table)
+        loop.rk4_period(q, qd, np.zeros(3), k * 1e-3, 1e-3, 1, plant, table)
     total = arm.kinetic_energy(q, qd, plant) + arm.potential_energy(q, plant)
     assert abs(total - total0) / total0 < 1e-8
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from rafnn_cli.baseline import (
+from rafnn_cli.analysis.baseline import (
     SCHEMA,
     BaselineRecord,
     compare_to_baseline,

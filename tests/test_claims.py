@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from rafnn_cli.claims import ClaimSettings, check_claims, claims_hold, disturbance_claim
+from rafnn_cli.analysis.claims import ClaimSettings, check_claims, claims_hold, disturbance_claim
 from rafnn_cli.errors import InputError
 
 CASES = ("simulation", "payload", "disturbance")

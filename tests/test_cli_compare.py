@@ -44,7 +44,7 @@ def test_compare_json_shape(compared: tuple[Path, dict]) -> None:
 
 
 def test_compare_rms_matches_numpy_on_the_log(compared: tuple[Path, dict]) -> None:
-    from rafnn_cli.runlog import read_run_log
+    from rafnn_cli.logs.runlog import read_run_log
 
     _, document = compared
     record = document["records"][1]

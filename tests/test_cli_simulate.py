@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from rafnn_cli.runlog import read_run_log
+from rafnn_cli.logs.runlog import read_run_log
 from tests.cli_helpers import assert_one_line_error, files_under, invoke
 
 

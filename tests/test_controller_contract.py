@@ -107,5 +107,5 @@ def test_controllers_never_import_the_arm() -> None:
                 imported = [a.name for a in node.names]
             else:
                 continue
-            assert not any(name.startswith("rafnn_cli.arm") or name == "rafnn_cli.arm" for name in imported), source
-            assert not any(name.startswith(("rafnn_cli.simulate", "rafnn_cli.config")) for name in imported), source
+            assert not any(name.startswith("rafnn_cli.sim.arm") for name in imported), source
+            assert not any(name.startswith(("rafnn_cli.sim.loop", "rafnn_cli.config")) for name in imported), source

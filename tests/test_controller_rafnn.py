@@ -15,7 +15,7 @@ from rafnn_cli.controllers import rafnn
 from rafnn_cli.controllers.base import ControllerSession
 from rafnn_cli.controllers.rafnn import RafnnController
 from rafnn_cli.errors import InputError
-from rafnn_cli.simulate import run_closed_loop
+from rafnn_cli.sim.loop import run_closed_loop
 
 GAINS = Path(__file__).resolve().parents[1] / "data" / "gains" / "rafnn"
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from rafnn_cli.config import load_case, load_gain_set
-from rafnn_cli.frames import run_frame
-from rafnn_cli.runlog import read_run_log, write_run_log
+from rafnn_cli.logs.channels import run_frame
+from rafnn_cli.logs.runlog import read_run_log, write_run_log
 from rafnn_cli.runner import RunRequest, execute
 
 

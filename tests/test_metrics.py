@@ -9,8 +9,7 @@ import numpy as np
 import polars as pl
 import pytest
 
-from rafnn_cli.errors import InputError
-from rafnn_cli.metrics import (
+from rafnn_cli.analysis.metrics import (
     HEADLINE_METRICS,
     METRICS,
     MetricsSettings,
@@ -19,6 +18,7 @@ from rafnn_cli.metrics import (
     metric_spec,
     metric_value,
 )
+from rafnn_cli.errors import InputError
 
 
 def make_frame(time: np.ndarray, errors: np.ndarray, efforts: np.ndarray | None = None) -> pl.DataFrame:
@@ -261,7 +261,7 @@ def test_headline_is_fast_on_a_ten_second_kilohertz_run() -> None:
 
 
 def test_metric_value_or_none_when_the_window_is_not_reached() -> None:
-    from rafnn_cli.metrics import metric_value_or_none
+    from rafnn_cli.analysis.metrics import metric_value_or_none
 
     time = sample_times(0.5)
     frame = make_frame(time, np.column_stack([0.1 * np.ones_like(time), 0.2 * np.ones_like(time)]))

@@ -10,9 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rafnn_cli import atomic, figures, report
+from rafnn_cli import _atomic as atomic
 from rafnn_cli.errors import InputError
-from rafnn_cli.report_pipeline import load_pipeline
+from rafnn_cli.report import build as report
+from rafnn_cli.report import figures
+from rafnn_cli.report.pipeline import load_pipeline
 from tests.cli_helpers import assert_one_line_error, invoke
 from tests.report_helpers import QUICK_PIPELINE, write_quick_pipeline
 

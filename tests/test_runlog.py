@@ -16,9 +16,11 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 from polars.testing import assert_frame_equal
 
-from rafnn_cli import arm, mcap_bulk, runlog, simulate
 from rafnn_cli.controllers.pid import PidController
 from rafnn_cli.errors import InputError
+from rafnn_cli.logs import _mcap_bulk as mcap_bulk
+from rafnn_cli.logs import runlog
+from rafnn_cli.sim import arm, loop
 
 PID_GAINS = {
     "controller": "pid",
@@ -39,34 +41,34 @@ METADATA = {
 }
 
 
-def _spec(duration: float = 0.5) -> simulate.SimulationSpec:
+def _spec(duration: float = 0.5) -> loop.SimulationSpec:
     plant = arm.ArmParameters(
         (5.4, 4.4, 2.0), (0.52, 0.42, 0.26), 9.8, (5, 5, 5), (0.3, 0.3, 0.3), (10, 10, 10), (-10, -10, -10)
     )
-    return simulate.SimulationSpec(
+    return loop.SimulationSpec(
         arm=plant,
-        reference=simulate.SineReference((0.5,) * 3, (1.0,) * 3),
+        reference=loop.SineReference((0.5,) * 3, (1.0,) * 3),
         duration=duration,
         control_rate=1000.0,
         torque_limit=(300.0,) * 3,
-        disturbances=(simulate.Disturbance("tau0", (3.0, 3.0, 3.0), np.pi),),
+        disturbances=(loop.Disturbance("tau0", (3.0, 3.0, 3.0), np.pi),),
         max_position_error=3.0,
         max_desired_torque=1e4,
     )
 
 
 @pytest.fixture(scope="module")
-def run() -> simulate.Run:
+def run() -> loop.Run:
     kernel = PidController.from_gains(PID_GAINS, "test").kernel(3, 1e-3, 0)
-    return simulate.run_closed_loop(_spec(), kernel)
+    return loop.run_closed_loop(_spec(), kernel)
 
 
 @pytest.fixture
-def log_path(tmp_path: Path, run: simulate.Run) -> Path:
+def log_path(tmp_path: Path, run: loop.Run) -> Path:
     return runlog.write_run_log(tmp_path / "logs" / "run.mcap", run, METADATA)
 
 
-def _expected_columns(run: simulate.Run) -> dict[str, np.ndarray]:
+def _expected_columns(run: loop.Run) -> dict[str, np.ndarray]:
     arrays = {
         "position": run.position,
         "velocity": run.velocity,
@@ -90,7 +92,7 @@ def _expected_columns(run: simulate.Run) -> dict[str, np.ndarray]:
 
 
 @pytest.mark.parametrize("use_columnar", [True, False])
-def test_round_trip_gives_the_arrays_written(log_path: Path, run: simulate.Run, use_columnar: bool) -> None:
+def test_round_trip_gives_the_arrays_written(log_path: Path, run: loop.Run, use_columnar: bool) -> None:
     log = runlog.read_run_log(log_path, use_columnar=use_columnar)
 
     expected = _expected_columns(run)
@@ -105,7 +107,7 @@ def test_round_trip_gives_the_arrays_written(log_path: Path, run: simulate.Run, 
     assert log.topics == ("/adaptation", "/control", "/disturbance", "/joint_states", "/reference", "/tracking_error")
 
 
-def test_metadata_round_trips_with_types(log_path: Path, run: simulate.Run) -> None:
+def test_metadata_round_trips_with_types(log_path: Path, run: loop.Run) -> None:
     metadata = runlog.read_run_log(log_path).metadata
 
     for key, value in METADATA.items():
@@ -119,7 +121,7 @@ def test_metadata_round_trips_with_types(log_path: Path, run: simulate.Run) -> N
     assert runlog.read_log_metadata(log_path) == metadata
 
 
-def test_provenance_is_added_when_the_caller_gives_none(tmp_path: Path, run: simulate.Run) -> None:
+def test_provenance_is_added_when_the_caller_gives_none(tmp_path: Path, run: loop.Run) -> None:
     path = runlog.write_run_log(tmp_path / "run.mcap", run, {"case": "unit"})
 
     metadata = runlog.read_log_metadata(path)
@@ -129,7 +131,7 @@ def test_provenance_is_added_when_the_caller_gives_none(tmp_path: Path, run: sim
     assert "git_commit" in metadata  # a commit string, or None outside a checkout
 
 
-def test_string_values_that_look_like_json_stay_strings(tmp_path: Path, run: simulate.Run) -> None:
+def test_string_values_that_look_like_json_stay_strings(tmp_path: Path, run: loop.Run) -> None:
     path = runlog.write_run_log(tmp_path / "run.mcap", run, {"config_hash": "123e4", "note": "null", "n": 3})
 
     metadata = runlog.read_log_metadata(path)
@@ -137,7 +139,7 @@ def test_string_values_that_look_like_json_stay_strings(tmp_path: Path, run: sim
     assert metadata["config_hash"] == "123e4" and metadata["note"] == "null" and metadata["n"] == 3
 
 
-def test_diverged_run_keeps_status_and_writes_non_finite_as_nan(tmp_path: Path, run: simulate.Run) -> None:
+def test_diverged_run_keeps_status_and_writes_non_finite_as_nan(tmp_path: Path, run: loop.Run) -> None:
     commanded = run.commanded.copy()
     commanded[-1, 0] = np.nan
     commanded[-1, 1] = np.inf
@@ -161,7 +163,7 @@ def test_columnar_copy_and_messages_give_the_identical_frame(log_path: Path) -> 
     )
 
 
-def test_same_run_and_metadata_give_byte_identical_logs(tmp_path: Path, run: simulate.Run) -> None:
+def test_same_run_and_metadata_give_byte_identical_logs(tmp_path: Path, run: loop.Run) -> None:
     first = runlog.write_run_log(tmp_path / "a.mcap", run, METADATA)
     second = runlog.write_run_log(tmp_path / "b.mcap", run, METADATA)
 
@@ -171,7 +173,7 @@ def test_same_run_and_metadata_give_byte_identical_logs(tmp_path: Path, run: sim
 # ---------------------------------------------------------------------------------------------- the file
 
 
-def test_file_has_summary_schemas_and_message_counts(log_path: Path, run: simulate.Run) -> None:
+def test_file_has_summary_schemas_and_message_counts(log_path: Path, run: loop.Run) -> None:
     with log_path.open("rb") as stream:
         reader = make_reader(stream, validate_crcs=True)
         summary = reader.get_summary()
@@ -206,7 +208,7 @@ def test_file_has_summary_schemas_and_message_counts(log_path: Path, run: simula
     assert joint_state["effort"] == run.applied[1].tolist()
 
 
-def test_bulk_layout_equals_the_mcap_writer(run: simulate.Run) -> None:
+def test_bulk_layout_equals_the_mcap_writer(run: loop.Run) -> None:
     contents = runlog.run_log_contents(run, METADATA)
     chunk_size = 20_000  # several chunks
     ours = io.BytesIO()
@@ -377,7 +379,7 @@ def test_log_without_joint_states_names_its_topics(tmp_path: Path) -> None:
 
 
 def test_a_write_that_fails_midway_leaves_nothing(
-    tmp_path: Path, run: simulate.Run, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, run: loop.Run, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     def fail(*_args: Any, **_kwargs: Any) -> None:
         raise RuntimeError("disk on fire")
@@ -390,9 +392,7 @@ def test_a_write_that_fails_midway_leaves_nothing(
     assert os.listdir(tmp_path / "out") == []
 
 
-def test_a_failed_write_keeps_the_previous_log(
-    log_path: Path, run: simulate.Run, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_a_failed_write_keeps_the_previous_log(log_path: Path, run: loop.Run, monkeypatch: pytest.MonkeyPatch) -> None:
     before = log_path.read_bytes()
     monkeypatch.setattr(runlog, "encode_mcap", lambda *_: (_ for _ in ()).throw(RuntimeError("boom")))
 
@@ -402,7 +402,7 @@ def test_a_failed_write_keeps_the_previous_log(
     assert sorted(os.listdir(log_path.parent)) == ["run.mcap"]
 
 
-def test_unwritable_location_is_an_input_error(tmp_path: Path, run: simulate.Run) -> None:
+def test_unwritable_location_is_an_input_error(tmp_path: Path, run: loop.Run) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
 
@@ -410,7 +410,7 @@ def test_unwritable_location_is_an_input_error(tmp_path: Path, run: simulate.Run
         runlog.write_run_log(blocker / "run.mcap", run, METADATA)
 
 
-def test_reserved_metadata_key_is_refused(tmp_path: Path, run: simulate.Run) -> None:
+def test_reserved_metadata_key_is_refused(tmp_path: Path, run: loop.Run) -> None:
     with pytest.raises(ValueError, match="reserved"):
         runlog.write_run_log(tmp_path / "run.mcap", run, {runlog.JSON_KEYS: "x"})
     assert not list(tmp_path.iterdir())
@@ -422,7 +422,7 @@ def test_frame_dtypes_are_float64(log_path: Path) -> None:
     assert set(frame.schema.values()) == {pl.Float64}
 
 
-def test_a_log_without_samples_is_an_input_error_on_both_paths(tmp_path: Path, run: simulate.Run) -> None:
+def test_a_log_without_samples_is_an_input_error_on_both_paths(tmp_path: Path, run: loop.Run) -> None:
     empty = dataclasses.replace(run, **{f.name: getattr(run, f.name)[:0] for f in _ARRAY_FIELDS})
     path = runlog.write_run_log(tmp_path / "empty.mcap", empty, METADATA)
 
@@ -432,4 +432,4 @@ def test_a_log_without_samples_is_an_input_error_on_both_paths(tmp_path: Path, r
             runlog.read_run_log(path, use_columnar=use_columnar)
 
 
-_ARRAY_FIELDS = [f for f in dataclasses.fields(simulate.Run) if f.type == "np.ndarray"]
+_ARRAY_FIELDS = [f for f in dataclasses.fields(loop.Run) if f.type == "np.ndarray"]

@@ -7,9 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from rafnn_cli import simulate
 from rafnn_cli.config import load_case, load_gain_set, with_spec
 from rafnn_cli.runner import build_controller
+from rafnn_cli.sim import loop
 
 
 def pid_kernel():
@@ -18,7 +18,7 @@ def pid_kernel():
 
 def test_run_shapes_and_time_base() -> None:
     case = load_case("simulation", duration=0.5)
-    run = simulate.run_closed_loop(case.spec, pid_kernel())
+    run = loop.run_closed_loop(case.spec, pid_kernel())
     assert run.completed and run.failure is None
     assert run.time.shape == (500,) and run.position.shape == (500, 3)
     np.testing.assert_allclose(np.diff(run.time), 1e-3)
@@ -29,7 +29,7 @@ def test_run_shapes_and_time_base() -> None:
 
 def test_applied_torque_is_dead_zone_of_saturated_command() -> None:
     case = load_case("simulation", duration=1.0)
-    run = simulate.run_closed_loop(case.spec, pid_kernel())
+    run = loop.run_closed_loop(case.spec, pid_kernel())
     limit = np.asarray(case.spec.torque_limit)
     u = np.clip(run.commanded, -limit, limit)
     expected = np.where(u > 10, u - 10, np.where(u < -10, u + 10, 0.0))
@@ -38,7 +38,7 @@ def test_applied_torque_is_dead_zone_of_saturated_command() -> None:
 
 def test_disturbance_record_matches_formula() -> None:
     case = load_case("disturbance", duration=1.0)
-    run = simulate.run_closed_loop(case.spec, pid_kernel())
+    run = loop.run_closed_loop(case.spec, pid_kernel())
     t = run.time
     expected = 3 * np.sin(np.pi * t) + np.where(t >= 0.5, 100 * np.sin(100 * t), 0.0)
     np.testing.assert_allclose(run.disturbance[:, 0], expected, atol=1e-12)
@@ -46,8 +46,8 @@ def test_disturbance_record_matches_formula() -> None:
 
 def test_segments_equal_one_run() -> None:
     case = load_case("disturbance", duration=2.0)
-    whole = simulate.run_closed_loop(case.spec, pid_kernel())
-    pieces = list(simulate.run_in_segments(case.spec, pid_kernel(), segment=0.3))
+    whole = loop.run_closed_loop(case.spec, pid_kernel())
+    pieces = list(loop.run_in_segments(case.spec, pid_kernel(), segment=0.3))
     assert len(pieces) == 7
     last = pieces[-1]
     for field in ("position", "velocity", "desired", "applied", "adaptation"):
@@ -68,7 +68,7 @@ def test_divergence_is_detected_with_time_and_reason() -> None:
         )
     )
     tight = with_spec(case, max_position_error=0.2)
-    run = simulate.run_closed_loop(tight.spec, unstable.kernel(3, 1e-3, 0))
+    run = loop.run_closed_loop(tight.spec, unstable.kernel(3, 1e-3, 0))
     assert run.status == "diverged"
     assert "tracking error" in (run.failure or "")
     assert run.failure_time is not None and 0 < run.failure_time < 2.0
@@ -78,9 +78,9 @@ def test_divergence_is_detected_with_time_and_reason() -> None:
 
 def test_sensor_noise_is_seeded_and_changes_the_run() -> None:
     case = load_case("simulation", ["sensor.position_noise=1e-3", "sensor.encoder_resolution=1e-4"], duration=0.5)
-    first = simulate.run_closed_loop(case.spec, pid_kernel(), seed=1)
-    again = simulate.run_closed_loop(case.spec, pid_kernel(), seed=1)
-    other = simulate.run_closed_loop(case.spec, pid_kernel(), seed=2)
+    first = loop.run_closed_loop(case.spec, pid_kernel(), seed=1)
+    again = loop.run_closed_loop(case.spec, pid_kernel(), seed=1)
+    other = loop.run_closed_loop(case.spec, pid_kernel(), seed=2)
     np.testing.assert_array_equal(first.applied, again.applied)
     assert not np.array_equal(first.applied, other.applied)
 
@@ -89,13 +89,13 @@ def test_substeps_converge() -> None:
     """RK4 at 1 ms is already accurate to microradians (friction's sign() limits the order)."""
     coarse = load_case("simulation", duration=1.0)
     fine = load_case("simulation", ["case.plant_substeps=8"], duration=1.0)
-    a = simulate.run_closed_loop(coarse.spec, pid_kernel())
-    b = simulate.run_closed_loop(fine.spec, pid_kernel())
+    a = loop.run_closed_loop(coarse.spec, pid_kernel())
+    b = loop.run_closed_loop(fine.spec, pid_kernel())
     assert 0 < np.max(np.abs(a.position - b.position)) < 1e-5
 
 
 @pytest.mark.parametrize("rate", [500.0, 2000.0])
 def test_control_rate_sets_the_period(rate: float) -> None:
     case = load_case("simulation", duration=0.2, control_rate=rate)
-    run = simulate.run_closed_loop(case.spec, pid_kernel())
+    run = loop.run_closed_loop(case.spec, pid_kernel())
     assert len(run.time) == int(0.2 * rate)

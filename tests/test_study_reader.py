@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from rafnn_cli.errors import InputError
-from rafnn_cli.study_reader import load_study
+from rafnn_cli.report.tuning_folder import load_study
 from tests.cli_helpers import invoke
 
 

@@ -20,8 +20,8 @@ from rafnn_cli.cli import app
 from rafnn_cli.config import load_gain_set
 from rafnn_cli.errors import InputError
 from rafnn_cli.runner import build_controller
-from rafnn_cli.search_space import load_search_space
 from rafnn_cli.tuning import StorageSpec, open_storage
+from rafnn_cli.tuning.space import load_search_space
 
 REPO = Path(__file__).resolve().parents[1]
 QUICK = ["--set", "case.duration=2"]  # 2-s runs: the metrics window is [1, 2) s

@@ -59,7 +59,7 @@ def test_installed_wheel_renders_the_report_from_its_own_templates(tmp_path: Pat
         [
             sys.executable,
             "-c",
-            "import rafnn_cli; from rafnn_cli.resources import resource_dir; "
+            "import rafnn_cli; from rafnn_cli._resources import resource_dir; "
             "print(rafnn_cli.__file__); print(resource_dir('templates'))",
         ],
         tmp_path,

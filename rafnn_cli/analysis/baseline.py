@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rafnn_cli.atomic import write_text
+from rafnn_cli._atomic import write_text
+from rafnn_cli.analysis.metrics import metric_spec
 from rafnn_cli.errors import InputError
-from rafnn_cli.metrics import metric_spec
 
 SCHEMA = "rafnn.metrics/1"
 ABSOLUTE_FLOOR = 1e-12

@@ -13,8 +13,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+from rafnn_cli.analysis.metrics import metric_spec
 from rafnn_cli.errors import InputError
-from rafnn_cli.metrics import metric_spec
 
 Results = Mapping[tuple[str, str], Mapping[str, float]]
 """(case, controller) → metric name → value."""

@@ -22,11 +22,11 @@ from typing import Any
 import numpy as np
 
 from rafnn_cli import runner
-from rafnn_cli.baseline import SCHEMA, BaselineRecord, GateResult, save_baseline
-from rafnn_cli.claims import ClaimResult, ClaimSettings, check_claims
+from rafnn_cli.analysis.baseline import SCHEMA, BaselineRecord, GateResult, save_baseline
+from rafnn_cli.analysis.claims import ClaimResult, ClaimSettings, check_claims
+from rafnn_cli.analysis.metrics import MetricsSettings, compute_metrics, headline_names
 from rafnn_cli.config import Case, GainSet, Perturbation, with_spec
-from rafnn_cli.metrics import MetricsSettings, compute_metrics, headline_names
-from rafnn_cli.simulate import SensorModel
+from rafnn_cli.sim.specs import SensorModel
 
 Progress = Callable[[str], None]
 
@@ -85,7 +85,7 @@ class Comparison:
 
 
 def _record(outcome: runner.RunOutcome) -> ComparisonRecord:
-    from rafnn_cli.runlog import read_run_log
+    from rafnn_cli.logs.runlog import read_run_log
 
     log = read_run_log(outcome.path)
     settings = metrics_settings(outcome.request.case)
@@ -292,7 +292,7 @@ def perturbed_case(case: Case, perturbation: Perturbation, rng: np.random.Genera
 
 def _robustness_sample(job: tuple[Case, GainSet, int, int]) -> tuple[str, str, dict[str, float], bool]:
     """One perturbed run in a worker process: (case, controller, headline, diverged)."""
-    from rafnn_cli.frames import run_frame
+    from rafnn_cli.logs.channels import run_frame
 
     case, gain_set, sample_seed, run_seed = job
     rng = np.random.default_rng(sample_seed)

@@ -7,10 +7,10 @@ import io
 import math
 from collections.abc import Sequence
 
-from rafnn_cli.baseline import GateResult
-from rafnn_cli.claims import ClaimResult
-from rafnn_cli.comparison import Comparison, RobustnessRecord
-from rafnn_cli.metrics import metric_spec
+from rafnn_cli.analysis.baseline import GateResult
+from rafnn_cli.analysis.claims import ClaimResult
+from rafnn_cli.analysis.comparison import Comparison, RobustnessRecord
+from rafnn_cli.analysis.metrics import metric_spec
 
 SHORT_NAMES = {
     "window.rms_error": "RMS e [rad]",

@@ -35,7 +35,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numba import types
 
-from rafnn_cli.tables import TableReader
+from rafnn_cli._toml import TableReader
 
 _VECTOR = types.float64[::1]
 STEP_SIGNATURE = types.int64(

@@ -20,7 +20,7 @@ import numpy as np
 if TYPE_CHECKING:
     import polars as pl
 
-    from rafnn_cli.simulate import Run
+    from rafnn_cli.sim.specs import Run
 
 JOINT_STATES_TOPIC = "/joint_states"
 REFERENCE_TOPIC = "/reference"

@@ -39,9 +39,10 @@ from mcap.summary import Summary
 from mcap.writer import LIBRARY_IDENTIFIER
 
 from rafnn_cli import provenance
-from rafnn_cli.atomic import write_atomically
+from rafnn_cli._atomic import write_atomically
 from rafnn_cli.errors import InputError
-from rafnn_cli.frames import (  # the channel model is the frame's: one definition of both
+from rafnn_cli.logs._mcap_bulk import MESSAGE_ENCODING, LogContents, TopicContents, encode_mcap
+from rafnn_cli.logs.channels import (  # the channel model is the frame's: one definition of both
     ADAPTATION_PREFIX,
     ADAPTATION_TOPIC,
     ARRAY_CHANNELS,
@@ -53,12 +54,11 @@ from rafnn_cli.frames import (  # the channel model is the frame's: one definiti
     channel_arrays,
     joint_columns,
 )
-from rafnn_cli.mcap_bulk import MESSAGE_ENCODING, LogContents, TopicContents, encode_mcap
 
 if TYPE_CHECKING:
     import polars as pl
 
-    from rafnn_cli.simulate import Run
+    from rafnn_cli.sim.specs import Run
 
 LOG_FORMAT = "rafnn.runlog/1"
 METADATA_NAME = "rafnn.run"

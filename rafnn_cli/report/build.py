@@ -3,7 +3,7 @@
 :func:`build_report` loads the pipeline (``pipelines/paper.toml`` by default), makes or reuses
 every case × controller log through :func:`rafnn_cli.comparison.run_comparison`, runs (or
 reads from its cache) the sample-rate study, optionally reads a tuning study, renders every
-figure (:mod:`rafnn_cli.figures`, :mod:`rafnn_cli.blockdiagram`) and the page
+figure (:mod:`rafnn_cli.report.figures`, :mod:`rafnn_cli.report.blockdiagram`) and the page
 (``templates/report.html.j2``) in memory, and only then writes ``metrics.json`` and
 ``index.html`` under ``--out``, each to a temporary name renamed into place: a failure at any
 point leaves an existing report as it was.
@@ -27,21 +27,21 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from rafnn_cli import figures
-from rafnn_cli.atomic import write_files
+from rafnn_cli._atomic import write_files
+from rafnn_cli._resources import resource_dir
+from rafnn_cli.analysis.text import column_title, format_number
 from rafnn_cli.errors import InputError
-from rafnn_cli.resources import resource_dir
-from rafnn_cli.tabulate import column_title, format_number
+from rafnn_cli.report import figures
 
 if TYPE_CHECKING:
     import jinja2
     import polars as pl
 
-    from rafnn_cli.comparison import Comparison
+    from rafnn_cli.analysis.comparison import Comparison
     from rafnn_cli.config import Case
-    from rafnn_cli.rate_study import RateResult
-    from rafnn_cli.report_pipeline import ReportPipeline
-    from rafnn_cli.study_reader import TuningStudy
+    from rafnn_cli.report.pipeline import ReportPipeline
+    from rafnn_cli.report.rate_study import RateResult
+    from rafnn_cli.report.tuning_folder import TuningStudy
 
 Progress = Callable[[str], None]
 INDEX_FILE = "index.html"
@@ -108,7 +108,7 @@ def _json_number(value: Any) -> Any:
 
 def column_heading(name: str) -> dict[str, str]:
     """A metric column: its name, unit and formula (for the tooltip)."""
-    from rafnn_cli.metrics import metric_spec
+    from rafnn_cli.analysis.metrics import metric_spec
 
     spec = metric_spec(name)
     return {"name": name, "label": column_title(name), "title": f"{name} ({spec.window}): {spec.formula}"}
@@ -116,7 +116,7 @@ def column_heading(name: str) -> dict[str, str]:
 
 def metrics_table(rows: Sequence[tuple[str, Mapping[str, float]]], columns: Sequence[str]) -> dict[str, Any]:
     """A table of ``rows`` (label, metric → value) with the best (lowest) value per column marked."""
-    from rafnn_cli.metrics import metric_spec
+    from rafnn_cli.analysis.metrics import metric_spec
 
     best: dict[str, float] = {}
     for name in columns:
@@ -163,7 +163,7 @@ def controller_trace(controller: str, frame: pl.DataFrame, failure_time: float |
 
 
 def _case_settings(case: Case):  # -> MetricsSettings
-    from rafnn_cli.comparison import metrics_settings
+    from rafnn_cli.analysis.comparison import metrics_settings
 
     return metrics_settings(case)
 
@@ -172,7 +172,7 @@ def tracking_section(
     pipeline: ReportPipeline, comparison: Comparison, frames: Mapping[tuple[str, str], pl.DataFrame], index: int
 ) -> dict[str, Any]:
     """One tracking figure (6, 8 or 9): the full run, its zooms and the case's metrics table."""
-    from rafnn_cli.metrics import headline_names
+    from rafnn_cli.analysis.metrics import headline_names
 
     spec = pipeline.figures[index]
     case = pipeline.cases[spec.case]
@@ -330,7 +330,7 @@ def tuning_section(
             importance = figures.importance_figure("tuning-importance", names, scores)
     comparisons = []
     if tuned is not None:
-        from rafnn_cli.metrics import headline_names
+        from rafnn_cli.analysis.metrics import headline_names
 
         for case_name, case in tuned.cases.items():
             columns = list(headline_names(_case_settings(case)))
@@ -383,7 +383,7 @@ def claims_section(comparison: Comparison) -> list[dict[str, Any]]:
 
 def reading_of_the_paper() -> list[dict[str, str]]:
     """``data/reading-of-the-paper.toml``: every interpretation and modification, with reasons."""
-    from rafnn_cli.tables import TableReader, load_toml
+    from rafnn_cli._toml import TableReader, load_toml
 
     path = resource_dir("data") / READING_FILE
     top = TableReader(load_toml(path), f"data/{READING_FILE}")
@@ -458,7 +458,7 @@ def metrics_document(
     """``metrics.json``: the comparison's documented shape, plus the report's own parts."""
     from dataclasses import asdict
 
-    from rafnn_cli.comparison import comparison_json
+    from rafnn_cli.analysis.comparison import comparison_json
 
     document = comparison_json(comparison)
     document["report"] = {"pipeline": pipeline.source, "seed": pipeline.seed}
@@ -471,12 +471,12 @@ def metrics_document(
 def build_report(options: ReportOptions, progress: Progress | None = None) -> ReportResult:
     """Run what is missing, render the page in memory, then write it (see the module docstring)."""
     from rafnn_cli import runner
-    from rafnn_cli.blockdiagram import block_labels, render_block_diagram
-    from rafnn_cli.comparison import run_comparison
+    from rafnn_cli.analysis.comparison import run_comparison
     from rafnn_cli.provenance import git_commit, package_versions
-    from rafnn_cli.rate_study import run_rate_study
-    from rafnn_cli.report_pipeline import load_pipeline
-    from rafnn_cli.study_reader import load_study
+    from rafnn_cli.report.blockdiagram import block_labels, render_block_diagram
+    from rafnn_cli.report.pipeline import load_pipeline
+    from rafnn_cli.report.rate_study import run_rate_study
+    from rafnn_cli.report.tuning_folder import load_study
 
     started = time.perf_counter()
     pipeline = load_pipeline(options.pipeline)

@@ -1,6 +1,6 @@
 """The report's figures: numpy arrays → deterministic inline SVG strings (matplotlib object API, no pyplot).
 
-Every function takes plain arrays (what :mod:`rafnn_cli.report` extracts from run frames) and
+Every function takes plain arrays (what :mod:`rafnn_cli.report.build` extracts from run frames) and
 returns the text of one ``<svg>`` element, ready to be placed in HTML: no XML prologue, no
 fixed pixel size (``width="100%"`` and a ``viewBox``), ids unique to the figure, coordinates
 rounded to 0.1 pt. The same arrays give the same bytes: the SVG hash salt is fixed per figure,

@@ -12,10 +12,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from rafnn_cli._resources import resource_dir
+from rafnn_cli._toml import TableReader, load_toml
 from rafnn_cli.config import Case, GainSet, load_case, load_gain_set
 from rafnn_cli.errors import InputError
-from rafnn_cli.resources import resource_dir
-from rafnn_cli.tables import TableReader, load_toml
 
 DEFAULT_PIPELINE = "paper"
 

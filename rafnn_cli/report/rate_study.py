@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from rafnn_cli import runner
-from rafnn_cli.atomic import write_text
+from rafnn_cli._atomic import write_text
 from rafnn_cli.config import GainSet, with_spec
-from rafnn_cli.report_pipeline import RateStudy
+from rafnn_cli.report.pipeline import RateStudy
 
 CACHE_FORMAT = "rafnn.rate-study/1"
 
@@ -44,8 +44,8 @@ class RateResult:
 def _summary(run, window_start: float) -> tuple[float, float, float]:  # run: simulate.Run
     """(RMS ‖e‖, peak ‖τ‖, peak |τ_d|) over t ≥ ``window_start``, or the whole run when it ended
     (diverged) before the window; the first two by the metrics code, like every other number."""
-    from rafnn_cli.frames import run_frame
-    from rafnn_cli.metrics import MetricsSettings, metric_value_or_none
+    from rafnn_cli.analysis.metrics import MetricsSettings, metric_value_or_none
+    from rafnn_cli.logs.channels import run_frame
 
     frame = run_frame(run)
     settings = MetricsSettings(window_start=window_start)

@@ -23,9 +23,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from rafnn_cli._toml import load_toml
 from rafnn_cli.config import GainSet, load_gain_set
 from rafnn_cli.errors import InputError
-from rafnn_cli.tables import load_toml
 
 SUMMARY_FILE = "summary.json"
 TRIALS_FILE = "trials.csv"

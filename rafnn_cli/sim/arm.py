@@ -15,10 +15,11 @@ layout is given by the ``P_*`` indices below (built by :func:`plant_vector`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+
+from rafnn_cli.sim.specs import ArmParameters
 
 N_JOINTS = 3
 
@@ -31,32 +32,6 @@ P_COULOMB = 10  # Coulomb friction per joint [N m]
 P_DEADZONE_RIGHT = 13  # d_r per joint [N m]
 P_DEADZONE_LEFT = 16  # d_l per joint [N m]
 P_SIZE = 19
-
-
-@dataclass(frozen=True)
-class ArmParameters:
-    """Physical parameters of the planar 3-link arm (SI units, joint order 1..3)."""
-
-    masses: tuple[float, float, float]
-    lengths: tuple[float, float, float]
-    gravity: float
-    viscous_friction: tuple[float, float, float]
-    coulomb_friction: tuple[float, float, float]
-    deadzone_right: tuple[float, float, float]
-    deadzone_left: tuple[float, float, float]
-
-    def with_payload(self, payload: tuple[float, float, float]) -> ArmParameters:
-        """The same arm with ``payload[i]`` kg added to the point mass of link i."""
-        masses = tuple(m + p for m, p in zip(self.masses, payload, strict=True))
-        return ArmParameters(
-            masses=masses,  # type: ignore[arg-type]
-            lengths=self.lengths,
-            gravity=self.gravity,
-            viscous_friction=self.viscous_friction,
-            coulomb_friction=self.coulomb_friction,
-            deadzone_right=self.deadzone_right,
-            deadzone_left=self.deadzone_left,
-        )
 
 
 def plant_vector(arm: ArmParameters) -> np.ndarray:

@@ -12,15 +12,15 @@ from typing import TYPE_CHECKING, Any
 
 from rafnn_cli.config import Case, load_case
 from rafnn_cli.errors import InputError
-from rafnn_cli.search_space import SearchSpace, load_search_space
 from rafnn_cli.tuning.request import TuneRequest
+from rafnn_cli.tuning.space import SearchSpace, load_search_space
 
 if TYPE_CHECKING:
     import optuna
     import polars as pl
 
-    from rafnn_cli.metrics import MetricsSettings
-    from rafnn_cli.simulate import Run
+    from rafnn_cli.analysis.metrics import MetricsSettings
+    from rafnn_cli.sim.specs import Run
 
 CONSTRAINT_NAME = "torque_smoothness"  # ≤ 0: torque total variation no worse than the defaults
 STEPS_PER_CASE = 100_000  # intermediate step of case i, segment k: i * STEPS_PER_CASE + k
@@ -50,7 +50,7 @@ class Diverged(Exception):
 
 
 def _metrics_settings(case: Case) -> MetricsSettings:
-    from rafnn_cli.comparison import metrics_settings
+    from rafnn_cli.analysis.comparison import metrics_settings
 
     return metrics_settings(case)
 
@@ -63,7 +63,7 @@ def scoring_frame(run: Run) -> pl.DataFrame:
     import numpy as np
     import polars as pl
 
-    from rafnn_cli.frames import run_columns
+    from rafnn_cli.logs.channels import run_columns
 
     columns = {
         name: np.ascontiguousarray(values)
@@ -77,7 +77,7 @@ class Objective:
     """A trial's gains → the mean of the objective metric over the cases (in memory, no files)."""
 
     def __init__(self, request: TuneRequest, space: SearchSpace | None = None, cases: Sequence[Case] = ()) -> None:
-        from rafnn_cli.metrics import metric_spec
+        from rafnn_cli.analysis.metrics import metric_spec
 
         self.request = request
         self.space = space or load_search_space(request.space)
@@ -137,7 +137,7 @@ class Objective:
     ) -> Run:
         import optuna
 
-        from rafnn_cli.simulate import run_in_segments
+        from rafnn_cli.sim.loop import run_in_segments
 
         run = None
         for step, partial in enumerate(run_in_segments(case.spec, kernel, SIMULATION_SEED, SEGMENT_SECONDS)):
@@ -156,7 +156,7 @@ class Objective:
         return run
 
     def _running_value(self, run: Run, settings: MetricsSettings) -> float | None:
-        from rafnn_cli.metrics import metric_value
+        from rafnn_cli.analysis.metrics import metric_value
 
         try:
             value = metric_value(scoring_frame(run), self.request.objective, settings)
@@ -165,7 +165,7 @@ class Objective:
         return value if math.isfinite(value) else None
 
     def _score_run(self, run: Run, settings: MetricsSettings) -> tuple[float, float]:
-        from rafnn_cli.metrics import compute_metrics
+        from rafnn_cli.analysis.metrics import compute_metrics
 
         names = list(dict.fromkeys([self.request.objective, SMOOTHNESS_METRIC]))
         metrics = compute_metrics(scoring_frame(run), settings, names)

@@ -9,10 +9,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rafnn_cli.atomic import write_atomically, write_text
-from rafnn_cli.search_space import SearchSpace
+from rafnn_cli._atomic import write_atomically, write_text
 from rafnn_cli.tuning.objective import SMOOTHNESS_METRIC, Objective
 from rafnn_cli.tuning.request import TuneRequest
+from rafnn_cli.tuning.space import SearchSpace
 from rafnn_cli.tuning.storage import StorageSpec
 from rafnn_cli.tuning.worker import WorkerReport
 

@@ -8,10 +8,10 @@ from typing import TYPE_CHECKING, Any
 
 from rafnn_cli.config import load_case
 from rafnn_cli.errors import InputError
-from rafnn_cli.search_space import load_search_space
 from rafnn_cli.tuning.objective import Objective, check_default_score
 from rafnn_cli.tuning.outputs import TuneResult, write_outputs
 from rafnn_cli.tuning.request import TuneRequest, check_budget
+from rafnn_cli.tuning.space import load_search_space
 from rafnn_cli.tuning.storage import ReservationLock, StorageSpec, open_storage
 from rafnn_cli.tuning.study import _quiet_optuna, check_existing_study, load_study, prepare_study
 from rafnn_cli.tuning.worker import (

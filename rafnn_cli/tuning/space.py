@@ -39,10 +39,10 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from rafnn_cli._resources import resource_dir
+from rafnn_cli._toml import TableReader, load_toml
 from rafnn_cli.config import GainSet, _display, _looks_like_path, load_gain_set
 from rafnn_cli.errors import InputError
-from rafnn_cli.resources import resource_dir
-from rafnn_cli.tables import TableReader, load_toml
 
 _KEY_PATTERN = re.compile(r"^(?P<path>[A-Za-z_][\w.]*?)(?:\[(?P<index>\d+)\])?$")
 

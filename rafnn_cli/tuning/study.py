@@ -6,9 +6,9 @@ import warnings
 from typing import TYPE_CHECKING, Any
 
 from rafnn_cli.errors import InputError
-from rafnn_cli.search_space import SearchSpace
 from rafnn_cli.tuning.objective import Objective
 from rafnn_cli.tuning.request import TuneRequest
+from rafnn_cli.tuning.space import SearchSpace
 from rafnn_cli.tuning.storage import StorageSpec
 
 if TYPE_CHECKING:

@@ -13,9 +13,9 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from rafnn_cli.errors import InputError
-from rafnn_cli.search_space import SearchSpace
 from rafnn_cli.tuning.objective import CONSTRAINT_NAME, Diverged, Objective, Score
 from rafnn_cli.tuning.request import TuneRequest, job_seed
+from rafnn_cli.tuning.space import SearchSpace
 from rafnn_cli.tuning.storage import HEARTBEAT_INTERVAL, ReservationLock, StorageSpec, open_storage
 from rafnn_cli.tuning.study import _quiet_optuna, enqueue_defaults, load_study
 

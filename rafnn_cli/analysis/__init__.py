@@ -1,0 +1,2 @@
+"""The analysis stage: metrics, the paper's claims, the baseline gate, the comparison of runs
+and its text renderings (``text``)."""

@@ -1,0 +1,159 @@
+"""What a simulation is made of, as plain frozen dataclasses: the arm, the reference, the
+external torques, the sensor, the whole spec, and the :class:`Run` the loop returns.
+
+No numba here: loading a case file imports this module, not the compiled kernels.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+STATUS_COMPLETED = 0
+STATUS_NON_FINITE = 1
+STATUS_TRACKING_LOST = 2
+STATUS_TORQUE_BOUND = 3
+STATUS_CONTROLLER_FAULT = 4
+
+STATUS_TEXT = {
+    STATUS_COMPLETED: "completed",
+    STATUS_NON_FINITE: "a state or torque became non-finite (NaN or inf)",
+    STATUS_TRACKING_LOST: "the tracking error exceeded the case's max_position_error",
+    STATUS_TORQUE_BOUND: "the controller's desired torque exceeded the case's max_desired_torque",
+    STATUS_CONTROLLER_FAULT: "the controller reported a fault",
+}
+
+
+@dataclass(frozen=True)
+class ArmParameters:
+    """Physical parameters of the planar 3-link arm (SI units, joint order 1..3)."""
+
+    masses: tuple[float, float, float]
+    lengths: tuple[float, float, float]
+    gravity: float
+    viscous_friction: tuple[float, float, float]
+    coulomb_friction: tuple[float, float, float]
+    deadzone_right: tuple[float, float, float]
+    deadzone_left: tuple[float, float, float]
+
+    def with_payload(self, payload: tuple[float, float, float]) -> ArmParameters:
+        """The same arm with ``payload[i]`` kg added to the point mass of link i."""
+        masses = tuple(m + p for m, p in zip(self.masses, payload, strict=True))
+        return ArmParameters(
+            masses=masses,  # type: ignore[arg-type]
+            lengths=self.lengths,
+            gravity=self.gravity,
+            viscous_friction=self.viscous_friction,
+            coulomb_friction=self.coulomb_friction,
+            deadzone_right=self.deadzone_right,
+            deadzone_left=self.deadzone_left,
+        )
+
+
+@dataclass(frozen=True)
+class SineReference:
+    """q_d,j(t) = offset_j + amplitude_j sin(2 pi frequency_j t + phase_j), per joint."""
+
+    amplitude: tuple[float, ...]
+    frequency: tuple[float, ...]  # [Hz]
+    phase: tuple[float, ...] = (0.0, 0.0, 0.0)  # [rad]
+    offset: tuple[float, ...] = (0.0, 0.0, 0.0)  # [rad]
+
+    def sample(self, time: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity and acceleration at ``time`` (n,), each (n, joints) (compiled: see ``loop``)."""
+        from rafnn_cli.sim.loop import sample_sine_reference
+
+        return sample_sine_reference(self, time)
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """An external joint torque amplitude_j sin(angular_frequency t + phase), from ``onset`` [s]."""
+
+    name: str
+    amplitude: tuple[float, ...]  # [N m] per joint
+    angular_frequency: float  # [rad/s]
+    phase: float = 0.0  # [rad]
+    onset: float = 0.0  # [s]
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """Additive Gaussian noise (std, 0 = off) and encoder quantisation (rad/count, 0 = off)."""
+
+    position_noise: float = 0.0  # [rad]
+    velocity_noise: float = 0.0  # [rad/s]
+    encoder_resolution: float = 0.0  # [rad per count]
+
+
+@dataclass(frozen=True)
+class SimulationSpec:
+    """Everything the loop needs besides the controller. SI units, joint order 1..n."""
+
+    arm: ArmParameters
+    reference: SineReference
+    duration: float  # [s]
+    control_rate: float  # [Hz]
+    plant_substeps: int = 1
+    torque_limit: tuple[float, ...] = (math.inf, math.inf, math.inf)  # [N m]
+    initial_position: tuple[float, ...] = (0.0, 0.0, 0.0)
+    initial_velocity: tuple[float, ...] = (0.0, 0.0, 0.0)
+    disturbances: tuple[Disturbance, ...] = ()
+    sensor: SensorModel = field(default_factory=SensorModel)
+    max_position_error: float = math.inf  # [rad]
+    max_desired_torque: float = math.inf  # [N m]
+    joint_names: tuple[str, ...] = ("joint1", "joint2", "joint3")
+
+    @property
+    def n_steps(self) -> int:
+        return round(self.duration * self.control_rate)
+
+    @property
+    def control_period(self) -> float:
+        return 1.0 / self.control_rate
+
+
+@dataclass(frozen=True)
+class Run:
+    """One closed-loop run, sampled at the control instants; arrays are (samples, joints).
+
+    ``position``/``velocity`` are the true joint state [rad, rad/s]; ``desired`` is tau_d,
+    ``commanded`` u (before the actuator limit and dead zone), ``applied`` tau (at the joint,
+    after the dead zone), ``disturbance`` the external torque (tau0 + d_e) [N m];
+    ``adaptation`` (samples, len(adaptation_names)) the controller's logged internals.
+    ``status`` is ``"completed"`` or ``"diverged"``; a diverged run holds the samples up to
+    the failure, with ``failure`` saying why and ``failure_time`` when [s].
+    """
+
+    time: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    ref_position: np.ndarray
+    ref_velocity: np.ndarray
+    ref_acceleration: np.ndarray
+    desired: np.ndarray
+    commanded: np.ndarray
+    applied: np.ndarray
+    disturbance: np.ndarray
+    adaptation: np.ndarray
+    adaptation_names: tuple[str, ...]
+    joint_names: tuple[str, ...]
+    status: str = "completed"
+    failure: str | None = None
+    failure_time: float | None = None
+
+    @property
+    def tracking_error(self) -> np.ndarray:
+        """q_d - q [rad], (samples, joints)."""
+        return self.ref_position - self.position
+
+    @property
+    def tracking_error_velocity(self) -> np.ndarray:
+        """qd_d - qd [rad/s], (samples, joints)."""
+        return self.ref_velocity - self.velocity
+
+    @property
+    def completed(self) -> bool:
+        return self.status == "completed"
