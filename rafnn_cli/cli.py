@@ -582,6 +582,56 @@ def report(
         typer.echo(f"  {claim['status']:<13} {claim['name']}")
 
 
+@app.command("sampled-limit")
+@handles_input_errors
+def sampled_limit(
+    robot: Annotated[str, typer.Option("--robot", help="Robot name (data/robots) or file: the nominal model.")] = (
+        "paper-3link"
+    ),
+    rate: Annotated[float, typer.Option("--rate", help="Controller sample rate [Hz] (zero-order hold).")] = 1000.0,
+    shape: Annotated[
+        str | None, typer.Option("--shape", help="Per-joint gain shape, e.g. 100,110,100 (default: uniform).")
+    ] = None,
+    output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
+) -> None:
+    """The largest total z2 gain a sampled loop tolerates (a designer's number for a gain file)."""
+    from rafnn_cli.analysis.sampled_limit import scaled_limit
+    from rafnn_cli.config import load_robot
+
+    if not rate > 0:
+        raise InputError("--rate", f"must be > 0 (got {rate:g})")
+    try:
+        values = [1.0, 1.0, 1.0] if shape is None else [float(v) for v in shape.split(",")]
+    except ValueError:
+        raise InputError("--shape", f"must be 3 comma-separated numbers (got {shape!r})") from None
+    if len(values) != 3 or not all(v > 0 for v in values):
+        raise InputError("--shape", f"must be 3 numbers > 0 (got {shape!r})")
+    arm, _, _ = load_robot(robot)
+    limit = scaled_limit(arm, 1.0 / rate, values)
+    result = {
+        "robot": robot,
+        "rate": rate,
+        "control_period": limit.control_period,
+        "shape": list(limit.shape),
+        "eigenvalue_max": limit.eigenvalue_max,
+        "worst_q": [0.0, limit.worst_q2, limit.worst_q3],
+        "scale": limit.scale,
+        "limit": list(limit.limit),
+    }
+    if output_format is TextOrJson.json:
+        print_json(result)
+        return
+    typer.echo(
+        f"{robot} at {rate:g} Hz (T = {limit.control_period:g} s), gain shape {', '.join(f'{v:g}' for v in values)}:"
+    )
+    typer.echo(
+        f"  max over q of lambda_max(G^1/2 M(q)^-1 G^1/2) = {limit.eigenvalue_max:.6g} "
+        f"at q2 = {limit.worst_q2:.4g}, q3 = {limit.worst_q3:.4g} rad"
+    )
+    typer.echo(f"  stable while T lambda_max < 2: largest scale s = {limit.scale:.6g}")
+    typer.echo("  total z2 gain limit per joint [N m s/rad]: " + ", ".join(f"{v:.6g}" for v in limit.limit))
+
+
 def main() -> None:
     """Console-script entry point."""
     app(prog_name="rafnn")

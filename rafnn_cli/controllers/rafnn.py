@@ -36,8 +36,10 @@ Upsilon = d delta / d m and Gamma = d delta / d b are sparse: only rule k depend
 
 Robust-adaptive modifications (``[robust]`` in the gain file, each 0 = off; docs/controllers.md
 says what each does and why): a projection of beta that bounds the sliding gain beta^T Omega0,
-a floor on the widths, a bound on the centres, sigma-leakage of W, and a floor on the boundary
-layers S and zeta. The beta projection acts before beta is used; the bounds after each Euler step.
+a floor on the widths, a bound on the centres, sigma-leakage of W, a floor on the boundary
+layers S and zeta, and a per-joint cap on the total z2 gain K_j + (47)-(48)'s gain (the sampled
+loop's stability limit, ``rafnn sampled-limit``). The beta projection acts before beta is used;
+the bounds after each Euler step.
 """
 
 from __future__ import annotations
@@ -104,8 +106,9 @@ LAYOUT_SIZE = 26
     G_CENTRE_BOUND,  # robust: |m| <= bound (0 = off)
     G_WEIGHT_LEAKAGE,  # robust: sigma of W leakage (0 = off)
     G_BOUNDARY_MIN,  # robust: floor on S and zeta (0 = off)
-) = range(11)
-N_SCALAR_GAINS = 11
+    G_Z2_GAIN_MAX,  # robust: per-joint cap on the total z2 gain (3 entries from here; 0 = off)
+) = range(12)
+N_SCALAR_GAINS = 11 + N_JOINTS
 
 # scalar state, in order after L_S_SCALARS
 STATE_S, STATE_ALPHA = 0, 1
@@ -319,7 +322,12 @@ def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_d
         for k in range(n_rules):
             y_hat += state[x_weights + k * n + j] * state[x_rules + k]  # (27)
         y_hat_norm2 += y_hat * y_hat
-        tau_d = y_hat + gains[g_lambda2 + j] * z2 + state[x_z1 + j] + z2 * (smc_factor + alpha_factor)  # (37)
+        lambda2 = gains[g_lambda2 + j]
+        switching = smc_factor + alpha_factor  # the gain (47)-(48) put on z2
+        z2_gain_max = gains[g_scalars + G_Z2_GAIN_MAX + j]
+        if z2_gain_max > 0.0:  # robust: K + switching gain <= the sampled loop's cap
+            switching = min(switching, max(z2_gain_max - lambda2, 0.0))
+        tau_d = y_hat + lambda2 * z2 + state[x_z1 + j] + z2 * switching  # (37)
         right = state[x_right + j]
         left = state[x_left + j]
         u, eta = deadzone_compensation(tau_d, right, left)  # (34)
@@ -410,6 +418,7 @@ class RafnnGains:
     centre_bound: float  # robust: |m_ik| <= centre_bound (0 = off)
     weight_leakage: float  # robust: sigma in W_dot = k_W (... - sigma W) (0 = off)
     boundary_min: float  # robust: floor on S and zeta in (47)-(48) (0 = off)
+    z2_gain_max: tuple[float, ...] = (0.0, 0.0, 0.0)  # robust: per-joint cap on K + the (47)-(48) gain (0 = off)
 
     @property
     def n_inputs(self) -> int:
@@ -478,6 +487,7 @@ def _read_gains(table: Mapping[str, Any], source: str) -> RafnnGains:
     centre_bound = robust.number("centre_bound", minimum=0.0)
     weight_leakage = robust.number("weight_leakage", minimum=0.0)
     boundary_min = robust.number("boundary_min", minimum=0.0)
+    z2_gain_max = robust.vector("z2_gain_max", n, 0.0, minimum=0.0)
     robust.finish()
     reader.finish()
     return RafnnGains(
@@ -508,6 +518,7 @@ def _read_gains(table: Mapping[str, Any], source: str) -> RafnnGains:
         centre_bound=centre_bound,
         weight_leakage=weight_leakage,
         boundary_min=boundary_min,
+        z2_gain_max=z2_gain_max,
     )
 
 
@@ -528,7 +539,7 @@ _SECTIONS = {
         "zeta_decay",
     ),
     "deadzone": ("deadzone_rate", "deadzone_leakage", "deadzone_right_initial", "deadzone_left_initial"),
-    "robust": ("sliding_gain_max", "width_min", "centre_bound", "weight_leakage", "boundary_min"),
+    "robust": ("sliding_gain_max", "width_min", "centre_bound", "weight_leakage", "boundary_min", "z2_gain_max"),
 }
 
 
@@ -589,6 +600,7 @@ class RafnnController(Controller):
         scalars[G_CENTRE_BOUND] = g.centre_bound
         scalars[G_WEIGHT_LEAKAGE] = g.weight_leakage
         scalars[G_BOUNDARY_MIN] = g.boundary_min
+        scalars[G_Z2_GAIN_MAX : G_Z2_GAIN_MAX + N_JOINTS] = g.z2_gain_max
         gains, gain_offsets = _pack(
             [
                 np.asarray(g.lambda1),
