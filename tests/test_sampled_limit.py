@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from cli_helpers import assert_one_line_error, invoke
+
 from rafnn_cli.analysis.sampled_limit import limit_share, scaled_limit, uniform_limit
 from rafnn_cli.config import load_robot
 from rafnn_cli.controllers.base import ControllerSession
