@@ -236,8 +236,15 @@ def compare(
     ] = 0,
     jobs: Annotated[int | None, typer.Option("--jobs", min=1, help="Processes for --samples (default: cores).")] = None,
     force: Annotated[bool, typer.Option("--force", help="Re-run even when a matching log exists.")] = False,
+    worlds: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--world",
+            help="World name (data/worlds) or file, repeatable; 'all' (default): every shipped world; 'none'.",
+        ),
+    ] = None,
 ) -> None:
-    """Metrics of every case x controller, the paper's claims, and a regression gate."""
+    """Metrics of every case x controller, the paper's claims (in each world), and a regression gate."""
     from rafnn_cli import runner
     from rafnn_cli._atomic import write_files, write_text
     from rafnn_cli.analysis import baseline as gate
@@ -250,6 +257,7 @@ def compare(
         run_robustness,
     )
     from rafnn_cli.analysis.metrics import metric_spec
+    from rafnn_cli.analysis.worlds import load_worlds, run_world, world_json
     from rafnn_cli.config import load_case
 
     tolerance_value = parse_tolerance(tolerance)
@@ -258,7 +266,9 @@ def compare(
             metric_spec(name)
         except InputError as error:
             raise InputError("--metric", error.reason) from None
-    loaded = [load_case(name, overrides or ()) for name in (cases or DEFAULT_CASES)]
+    case_names = cases or DEFAULT_CASES
+    loaded = [load_case(name, overrides or ()) for name in case_names]
+    chosen_worlds = load_worlds(worlds or ["all"])
     names = runner.resolve_controllers(controller)
     gain_sets = runner.resolve_gain_sets(names, gains or ())
     for gain_set in gain_sets.values():
@@ -276,6 +286,20 @@ def compare(
             comparison.baseline_records(), reference, tolerance_value, list(gate_metrics) if gate_metrics else None
         )
         document["gate"] = gate_json(gate_result)
+    world_results = [
+        run_world(
+            world,
+            case_names,
+            seed=seed,
+            out=runs / "worlds",
+            overrides=overrides or (),
+            reuse=not force,
+            progress=progress,
+        )
+        for world in chosen_worlds
+    ]
+    if world_results:
+        document["worlds"] = [world_json(result) for result in world_results]
     robustness = []
     if samples > 0:
         robustness = run_robustness(loaded, gain_sets, samples=samples, seed=seed, jobs=jobs, progress=progress)
@@ -302,6 +326,8 @@ def compare(
         typer.echo(tabulate.markdown(header, rows) if as_markdown else tabulate.aligned(header, rows))
         typer.echo(f"\n{tabulate.BEST_MARK} best in its case. Claims of the paper:")
         typer.echo(tabulate.claims_text(comparison.claims, markdown_style=as_markdown))
+        for result in world_results:
+            typer.echo("\n" + tabulate.world_text(result, markdown_style=as_markdown))
         if robustness:
             header, rows = tabulate.robustness_rows(robustness)
             typer.echo(f"\nRobustness over {samples} perturbed plants per row (mean [2.5 %, 97.5 %]):")

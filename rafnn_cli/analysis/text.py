@@ -11,6 +11,7 @@ from rafnn_cli.analysis.baseline import GateResult
 from rafnn_cli.analysis.claims import ClaimResult
 from rafnn_cli.analysis.comparison import Comparison, RobustnessRecord
 from rafnn_cli.analysis.metrics import metric_spec
+from rafnn_cli.analysis.worlds import WorldComparison
 
 SHORT_NAMES = {
     "window.rms_error": "RMS e [rad]",
@@ -146,3 +147,35 @@ def robustness_rows(records: Sequence[RobustnessRecord]) -> tuple[list[str], lis
                 )
         rows.append(cells)
     return header, rows
+
+
+def world_text(result: WorldComparison, *, markdown_style: bool = False) -> str:
+    """A world: its definition, the runs' headline table, then each comparator set's claims with
+    the comparators' gains relative to RAFNN's."""
+    from rafnn_cli.analysis.worlds import relative_gains_text
+
+    world = result.world
+    header = ["case", "controller", "gain set", "status", *(column_title(n) for n in result.headline_columns)]
+    rows = []
+    for record in result.records:
+        status = record.status
+        if status != "completed":
+            status = f"diverged@{record.failure_time:.3f}s" if record.failure_time is not None else "diverged"
+        cells = [record.case, record.controller, record.gain_set, status]
+        cells += [format_number(record.headline.get(name, math.nan)) for name in result.headline_columns]
+        rows.append(cells)
+    title = f"World {world.name}: {world.title} (time: {world.time_model}; RAFNN gain set {world.subject.name})"
+    lines = [("## " if markdown_style else "") + title, ""]
+    lines.append(markdown(header, rows) if markdown_style else aligned(header, rows))
+    for verdict in result.verdicts:
+        held = sum(1 for claim in verdict.claims if claim.holds is True)
+        chosen = ", ".join(f"{c} {g}" for c, g in verdict.gain_sets.items())
+        lines += [
+            "",
+            f"{world.name} world against the {verdict.comparator_set} comparators ({chosen}): "
+            f"{held} of {len(verdict.claims)} claims hold",
+        ]
+        for rival, ratios in verdict.relative_gains.items():
+            lines.append(f"  {rival} gains relative to RAFNN's: {relative_gains_text(ratios)}")
+        lines.append(claims_text(verdict.claims, markdown_style=markdown_style))
+    return "\n".join(lines)

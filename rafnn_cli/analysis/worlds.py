@@ -1,0 +1,333 @@
+"""Worlds: a time model plus gain sets, and the paper's claims judged in each.
+
+A world (``data/worlds/<name>.toml``) sets keys of every case's ``[case]`` table (its time model:
+``control_rate = 1000.0`` or ``"continuous"``), names RAFNN's gain set (the subject) and one or
+more comparator sets (NN and PID gain sets: ``matched`` from RAFNN's own gains, ``tuned``). The
+definitions were fixed before any numbers were looked at (docs/metrics.md, "Worlds and
+comparator sets"). :func:`run_world` makes or reuses every log of a world and returns its
+verdict: :func:`~rafnn_cli.analysis.claims.check_claims` once per comparator set, with each
+comparator's gains relative to RAFNN's beside it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rafnn_cli._resources import resource_dir
+from rafnn_cli._toml import TableReader, load_toml
+from rafnn_cli.analysis.claims import ClaimResult, check_claims
+from rafnn_cli.config import Case, GainSet, load_case, load_gain_set
+from rafnn_cli.errors import InputError
+
+Progress = Callable[[str], None]
+SUBJECT = "rafnn"
+RIVALS = ("nn", "pid")
+
+
+@dataclass(frozen=True)
+class World:
+    """A validated world: its time model (``[case]`` keys), RAFNN's gain set, the comparator sets."""
+
+    name: str
+    title: str
+    description: str
+    source: str
+    time: Mapping[str, Any]
+    subject: GainSet
+    comparators: Mapping[str, Mapping[str, GainSet]]  # set name → controller → gain set
+
+    @property
+    def time_model(self) -> str:
+        rate = self.time.get("control_rate")
+        if isinstance(rate, str):
+            return rate
+        return f"{rate:g} Hz zero-order hold" if isinstance(rate, int | float) else "the cases' own"
+
+
+def worlds_folder() -> Path:
+    return resource_dir("data") / "worlds"
+
+
+def known_worlds() -> list[str]:
+    folder = worlds_folder()
+    return sorted(p.stem for p in folder.glob("*.toml")) if folder.is_dir() else []
+
+
+def world_path(value: str) -> Path:
+    if value.endswith(".toml") or "/" in value or "\\" in value:
+        path = Path(value)
+        if not path.is_file():
+            raise InputError("--world", f"world file {value!r} not found")
+        return path
+    path = worlds_folder() / f"{value}.toml"
+    if not path.is_file():
+        raise InputError("--world", f"unknown world {value!r} (known: {', '.join(known_worlds()) or 'none'})")
+    return path
+
+
+def _gain_set(reader: TableReader, key: str, controller: str, name: str) -> GainSet:
+    from rafnn_cli import controllers, runner
+
+    try:
+        controllers.controller_class(controller)
+        gain_set = load_gain_set(controller, name)
+        runner.build_controller(gain_set)
+    except InputError as error:
+        raise reader.error(key, error.reason) from None
+    return gain_set
+
+
+def load_world(value: str) -> World:
+    """A world by name (``data/worlds/<name>.toml``) or path; every gain set it names is validated."""
+    path = world_path(value)
+    source = f"data/worlds/{path.name}" if path.parent == worlds_folder() else str(path)
+    top = TableReader(load_toml(path), source)
+    head = top.table("world", required=True)
+    name = head.text("name", path.stem)
+    title = head.text("title", name)
+    description = head.text("description", "")
+    time_table = head.table("time")
+    time = dict(time_table.data)
+    for key in time:
+        time_table._get(key, None)  # any [case] key; parse_case validates them
+    time_table.finish()
+    subject_table = head.table("subject", required=True)
+    subject = _gain_set(subject_table, SUBJECT, SUBJECT, subject_table.text(SUBJECT))
+    subject_table.finish()
+    comparators_table = head.table("comparators", required=True)
+    comparators: dict[str, dict[str, GainSet]] = {}
+    for set_name in list(comparators_table.data):
+        item = comparators_table.table(set_name, required=True)
+        comparators[set_name] = {rival: _gain_set(item, rival, rival, item.text(rival)) for rival in RIVALS}
+        item.finish()
+    comparators_table.finish()
+    if not comparators:
+        raise head.error("comparators", "names no comparator set")
+    head.finish()
+    top.finish()
+    return World(name, title, description, source, time, subject, comparators)
+
+
+def load_worlds(values: Sequence[str]) -> list[World]:
+    """``--world`` values: names or files; ``all`` (every shipped world), ``none`` (no world)."""
+    names: list[str] = []
+    for value in values:
+        if value == "none":
+            continue
+        names += known_worlds() if value == "all" else [value]
+    return [load_world(name) for name in dict.fromkeys(names)]
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float | str):
+        return json.dumps(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise InputError("world.time", f"unsupported value {value!r}")
+
+
+def world_cases(world: World, names: Sequence[str], overrides: Sequence[str] = ()) -> list[Case]:
+    """The cases ``names`` in ``world``'s time model (then the user's ``--set`` overrides)."""
+    time = [f"case.{key}={_toml_value(value)}" for key, value in world.time.items()]
+    cases = []
+    for name in names:
+        try:
+            cases.append(load_case(name, [*time, *overrides]))
+        except InputError as error:
+            raise InputError(f"{world.source}: world.time", f"{error.where}: {error.reason}") from None
+    return cases
+
+
+# --------------------------------------------------------------------------- gains relative to RAFNN
+
+
+def _ratios(numerator: Sequence[float], denominator: Sequence[float]) -> list[float]:
+    return [n / d if d else math.inf for n, d in zip(numerator, denominator, strict=True)]
+
+
+def relative_gains(subject: GainSet, comparator: GainSet) -> dict[str, float | list[float]]:
+    """A comparator's gains relative to RAFNN's linear part (λ, K) and learning rate (k_W).
+
+    PID: K_p / (λK + 1), K_d / K (per joint) and K_i [N m/(rad s)] (RAFNN's linear part has none);
+    NN: Γ / k_W (k_W averaged over the rules), K_NN / K and λ_NN / λ (per joint).
+    """
+    from rafnn_cli import runner
+
+    rafnn = runner.build_controller(subject).gains  # type: ignore[attr-defined]
+    rival = runner.build_controller(comparator).gains  # type: ignore[attr-defined]
+    linear_position = [lam * k + 1.0 for lam, k in zip(rafnn.lambda1, rafnn.lambda2, strict=True)]
+    if comparator.controller == "pid":
+        return {
+            "K_p / (lambda K + 1)": _ratios(rival.proportional, linear_position),
+            "K_d / K": _ratios(rival.derivative, rafnn.lambda2),
+            "K_i": list(rival.integral),
+        }
+    if comparator.controller == "nn":
+        k_w = sum(rafnn.weight_rate) / len(rafnn.weight_rate)
+        return {
+            "Gamma / k_W": rival.rate / k_w if k_w else math.inf,
+            "K / K": _ratios(rival.lambda2, rafnn.lambda2),
+            "lambda / lambda": _ratios(rival.lambda1, rafnn.lambda1),
+        }
+    raise InputError("world.comparators", f"no gain comparison for controller {comparator.controller!r}")
+
+
+def relative_gains_text(values: Mapping[str, float | list[float]]) -> str:
+    def number(value: float) -> str:
+        return f"{value:.3g}"
+
+    parts = []
+    for name, value in values.items():
+        shown = " / ".join(number(v) for v in value) if isinstance(value, list) else number(value)
+        parts.append(f"{name} = {shown}")
+    return ", ".join(parts)
+
+
+# --------------------------------------------------------------------------- running a world
+
+
+@dataclass(frozen=True)
+class WorldVerdict:
+    """The claims against one comparator set, with the comparators' gains relative to RAFNN's."""
+
+    comparator_set: str
+    gain_sets: dict[str, str]  # controller → gain-set name (rafnn: the subject's)
+    relative_gains: dict[str, dict[str, float | list[float]]]  # rival → ratio name → value(s)
+    claims: list[ClaimResult]
+
+
+@dataclass(frozen=True)
+class WorldComparison:
+    world: World
+    cases: list[Case]
+    records: list[Any]  # comparison.ComparisonRecord: the subject's, then each comparator set's
+    verdicts: list[WorldVerdict]
+    headline_columns: tuple[str, ...]
+
+
+def verdicts_from_results(
+    world: World, results: Mapping[tuple[str, str, str], Mapping[str, float]], cases: Sequence[Case]
+) -> list[WorldVerdict]:
+    """One verdict per comparator set from ``results[(case, controller, gain set)]`` → metrics."""
+    from rafnn_cli.analysis.comparison import claim_settings
+
+    settings = claim_settings(cases)
+    verdicts = []
+    for set_name, rivals in world.comparators.items():
+        chosen = {SUBJECT: world.subject.name, **{rival: gain_set.name for rival, gain_set in rivals.items()}}
+        per_controller = {
+            (case.name, controller): results[(case.name, controller, gain_name)]
+            for case in cases
+            for controller, gain_name in chosen.items()
+            if (case.name, controller, gain_name) in results
+        }
+        verdicts.append(
+            WorldVerdict(
+                comparator_set=set_name,
+                gain_sets=chosen,
+                relative_gains={rival: relative_gains(world.subject, gs) for rival, gs in rivals.items()},
+                claims=check_claims(per_controller, settings),
+            )
+        )
+    return verdicts
+
+
+def run_world(
+    world: World,
+    case_names: Sequence[str],
+    *,
+    seed: int,
+    out: Path,
+    overrides: Sequence[str] = (),
+    reuse: bool = True,
+    progress: Progress | None = None,
+) -> WorldComparison:
+    """Every case × (RAFNN's set, each comparator set's NN and PID) of ``world``, logs under
+    ``out/<world>/<gain set>/<case>/<controller>.mcap``; then the verdict per comparator set."""
+    from rafnn_cli import runner
+    from rafnn_cli.analysis.comparison import _record, metrics_settings
+    from rafnn_cli.analysis.metrics import headline_names
+
+    cases = world_cases(world, case_names, overrides)
+    runs: list[GainSet] = [world.subject]
+    for rivals in world.comparators.values():
+        for gain_set in rivals.values():
+            if all((g.controller, g.name) != (gain_set.controller, gain_set.name) for g in runs):
+                runs.append(gain_set)
+    records = []
+    total = len(cases) * len(runs)
+    for gain_set in runs:
+        for case in cases:
+            request = runner.RunRequest(case, gain_set, seed)
+            outcome = runner.run_to_log(request, out / world.name / gain_set.name, reuse=reuse)
+            if progress:
+                state = "reused" if outcome.reused else f"{outcome.status} in {outcome.seconds:.2f} s"
+                progress(
+                    f"[{world.name} {len(records) + 1}/{total}] {case.name}/{gain_set.controller} {gain_set.name}: "
+                    f"{state}"
+                )
+            records.append(_record(outcome))
+    results = {(r.case, r.controller, r.gain_set): {**r.metrics} for r in records}
+    verdicts = verdicts_from_results(world, results, cases)  # type: ignore[arg-type]
+    columns: list[str] = []
+    for case in cases:
+        for name in headline_names(metrics_settings(case)):
+            if name not in columns:
+                columns.append(name)
+    return WorldComparison(world, cases, records, verdicts, tuple(columns))
+
+
+def world_json(result: WorldComparison) -> dict[str, Any]:
+    """One world in ``compare --format json``: its definition, runs and its verdict (one entry per
+    comparator set: the claims and the comparators' gains relative to RAFNN's)."""
+    from rafnn_cli.analysis.comparison import _json_number, claim_json
+
+    world = result.world
+    return {
+        "name": world.name,
+        "title": world.title,
+        "description": world.description,
+        "source": world.source,
+        "time": dict(world.time),
+        "subject": {"controller": SUBJECT, "gain_set": world.subject.name},
+        "comparators": {
+            name: {rival: gain_set.name for rival, gain_set in rivals.items()}
+            for name, rivals in world.comparators.items()
+        },
+        "records": [
+            {
+                "case": r.case,
+                "controller": r.controller,
+                "gain_set": r.gain_set,
+                "status": r.status,
+                "failure": r.failure,
+                "failure_time": r.failure_time,
+                "log": str(r.log),
+                "config_hash": r.config_hash,
+                "headline": {name: _json_number(value) for name, value in r.headline.items()},
+            }
+            for r in result.records
+        ],
+        "verdict": {
+            verdict.comparator_set: {
+                "gain_sets": verdict.gain_sets,
+                "relative_gains": {
+                    rival: {
+                        name: ([_json_number(v) for v in value] if isinstance(value, list) else _json_number(value))
+                        for name, value in ratios.items()
+                    }
+                    for rival, ratios in verdict.relative_gains.items()
+                },
+                "holds": sum(1 for claim in verdict.claims if claim.holds is True),
+                "claims": [claim_json(claim) for claim in verdict.claims],
+            }
+            for verdict in result.verdicts
+        },
+    }
