@@ -76,7 +76,7 @@ def _results(subject: dict[str, float], rival: dict[str, float], pid_ratio: floa
     the disturbance case's RMS error is the simulation's times each controller's ratio."""
     world = _rig()
     results = {}
-    for set_name, rivals in world.comparators.items():
+    for rivals in world.comparators.values():
         for controller, gain_set in [("rafnn", world.subject), *rivals.items()]:
             values = subject if controller == "rafnn" else rival
             for case in CASES:
