@@ -38,6 +38,7 @@ if TYPE_CHECKING:
     import polars as pl
 
     from rafnn_cli.analysis.comparison import Comparison
+    from rafnn_cli.analysis.worlds import WorldComparison
     from rafnn_cli.config import Case
     from rafnn_cli.report.pipeline import ReportPipeline
     from rafnn_cli.report.rate_study import RateResult
@@ -217,6 +218,105 @@ def tracking_section(
     }
 
 
+WORLD_LINESTYLES = ("-", (0, (5, 2)), (0, (1, 1.5)))
+"""Per comparator set in a world's figures: the first set dashed, the second solid, … (RAFNN solid)."""
+
+
+def _world_trace(record: Any, label: str, linestyle: Any) -> figures.ControllerTrace:
+    return replace(
+        controller_trace(record.controller, record.frame, record.failure_time), label=label, linestyle=linestyle
+    )
+
+
+def world_section(pipeline: ReportPipeline, result: WorldComparison) -> dict[str, Any]:
+    """One world: its definition, Figs. 6, 8, 9 with RAFNN's runs and every comparator set's,
+    each figure's metrics table, and the verdict per comparator set (with relative gains)."""
+    from rafnn_cli.analysis.metrics import headline_names
+    from rafnn_cli.analysis.worlds import relative_gains_text
+
+    world = result.world
+    styles: dict[tuple[str, str], tuple[str, Any]] = {
+        ("rafnn", world.subject.name): (f"RAFNN {world.subject.name}", "-")
+    }
+    for index, (set_name, rivals) in enumerate(world.comparators.items()):
+        for rival, gain_set in rivals.items():
+            styles.setdefault(
+                (rival, gain_set.name),
+                (
+                    f"{figures.controller_label(rival)} {set_name}",
+                    WORLD_LINESTYLES[(index + 1) % len(WORLD_LINESTYLES)],
+                ),
+            )
+    cases = {case.name: case for case in result.cases}
+    sections = []
+    for spec in pipeline.figures:
+        case = cases.get(spec.case)
+        if case is None:
+            continue
+        records = [r for r in result.records if r.case == spec.case]
+        traces = [_world_trace(r, *styles[(r.controller, r.gain_set)]) for r in records]
+        onset = case.disturbance_onset
+        markers = [(onset, f"d_e starts ({onset:g} s)")] if onset is not None else []
+        figure_id = f"{world.name}-fig{spec.number}"
+        zooms = [
+            {
+                "window": zoom,
+                "svg": figures.tracking_figure(
+                    f"{figure_id}-zoom{i + 1}", traces, rows=ZOOM_ROWS, window=zoom, markers=markers, height_per_row=2.1
+                ),
+            }
+            for i, zoom in enumerate(spec.zooms)
+        ]
+        rows = [(styles[(r.controller, r.gain_set)][0], r.headline) for r in records]
+        sections.append(
+            {
+                "id": figure_id,
+                "number": spec.number,
+                "case": case,
+                "title": re.sub(r"\s*\(Fig\. ?\d+\)\s*$", "", case.title),
+                "svg": figures.tracking_figure(figure_id, traces, markers=markers),
+                "zooms": zooms,
+                "onset": onset,
+                "table": metrics_table(rows, list(headline_names(_case_settings(case)))),
+                "diverged": [
+                    {
+                        "controller": styles[(r.controller, r.gain_set)][0],
+                        "gain_set": r.gain_set,
+                        "status": r.status,
+                        "failure": r.failure,
+                        "failure_time": r.failure_time,
+                    }
+                    for r in records
+                    if r.status != "completed"
+                ],
+            }
+        )
+    verdicts = [
+        {
+            "comparator_set": verdict.comparator_set,
+            "gain_sets": verdict.gain_sets,
+            "relative_gains": [
+                (figures.controller_label(rival), relative_gains_text(ratios))
+                for rival, ratios in verdict.relative_gains.items()
+            ],
+            "held": sum(1 for claim in verdict.claims if claim.holds is True),
+            "claims": _claims_view(verdict.claims),
+        }
+        for verdict in result.verdicts
+    ]
+    return {
+        "name": world.name,
+        "id": f"world-{world.name}",
+        "title": world.title,
+        "description": world.description,
+        "source": world.source,
+        "time_model": world.time_model,
+        "subject": world.subject.name,
+        "figures": sections,
+        "verdicts": verdicts,
+    }
+
+
 def adaptation_section(
     pipeline: ReportPipeline, frames: Mapping[tuple[str, str], pl.DataFrame]
 ) -> dict[str, Any] | None:
@@ -285,6 +385,8 @@ def rate_section(pipeline: ReportPipeline, results: Sequence[RateResult]) -> dic
             "rms_error": format_number(r.rms_error),
             "peak_torque": format_number(r.peak_torque),
             "peak_desired_torque": format_number(r.peak_desired_torque),
+            "torque_total_variation": format_number(r.torque_total_variation),
+            "convergence_time": format_number(r.convergence_time),
             "diverged": r.status != "completed",
         }
         for r in results
@@ -358,8 +460,12 @@ def tuning_section(
 
 
 def claims_section(comparison: Comparison) -> list[dict[str, Any]]:
+    return _claims_view(comparison.claims)
+
+
+def _claims_view(claim_results: Sequence[Any]) -> list[dict[str, Any]]:
     claims = []
-    for claim in comparison.claims:
+    for claim in claim_results:
         evidence = [
             {
                 "case": item.case,
@@ -453,14 +559,21 @@ def render_page(context: Mapping[str, Any]) -> str:
 
 
 def metrics_document(
-    pipeline: ReportPipeline, comparison: Comparison, rates: Sequence[RateResult], tuned: Comparison | None
+    pipeline: ReportPipeline,
+    comparison: Comparison,
+    rates: Sequence[RateResult],
+    tuned: Comparison | None,
+    worlds: Sequence[WorldComparison] = (),
 ) -> dict[str, Any]:
     """``metrics.json``: the comparison's documented shape, plus the report's own parts."""
     from dataclasses import asdict
 
     from rafnn_cli.analysis.comparison import comparison_json
+    from rafnn_cli.analysis.worlds import world_json
 
     document = comparison_json(comparison)
+    if worlds:
+        document["worlds"] = [world_json(result) for result in worlds]
     document["report"] = {"pipeline": pipeline.source, "seed": pipeline.seed}
     document["rate_study"] = [{k: _json_number(v) for k, v in asdict(r).items()} for r in rates]
     if tuned is not None:
@@ -472,6 +585,7 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
     """Run what is missing, render the page in memory, then write it (see the module docstring)."""
     from rafnn_cli import runner
     from rafnn_cli.analysis.comparison import run_comparison
+    from rafnn_cli.analysis.worlds import run_world
     from rafnn_cli.provenance import git_commit, package_versions
     from rafnn_cli.report.blockdiagram import block_labels, render_block_diagram
     from rafnn_cli.report.pipeline import load_pipeline
@@ -494,6 +608,20 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
         cases, pipeline.gain_sets, seed=pipeline.seed, out=runs, reuse=not options.force, progress=progress
     )
     frames = {(r.case, r.controller): r.frame for r in comparison.records}  # read once, by run_comparison
+    figure_cases = list(dict.fromkeys(f.case for f in pipeline.figures))
+    world_overrides = [f"case.duration={pipeline.duration!r}"] if pipeline.duration is not None else []
+    world_results = [
+        run_world(
+            world,
+            figure_cases,
+            seed=pipeline.seed,
+            out=runs / "worlds",
+            overrides=world_overrides,
+            reuse=not options.force,
+            progress=progress,
+        )
+        for world in pipeline.worlds
+    ]
     rates = (
         run_rate_study(
             pipeline.rate_study,
@@ -533,7 +661,13 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
         }
         for name in pipeline.diagram_cases
     ]
-    sections = [tracking_section(pipeline, comparison, frames, i) for i in range(len(pipeline.figures))]
+    # with worlds, each world's figures replace the single set drawn from report.controllers
+    sections = (
+        []
+        if world_results
+        else [tracking_section(pipeline, comparison, frames, i) for i in range(len(pipeline.figures))]
+    )
+    worlds_view = [world_section(pipeline, result) for result in world_results]
     context = {
         "title": pipeline.title,
         "pipeline": pipeline,
@@ -548,6 +682,7 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
             for name, gain_set in pipeline.gain_sets.items()
         ],
         "claims": claims_section(comparison),
+        "worlds": worlds_view,
         "before_diagram": [s for s in sections if s["number"] < pipeline.diagram_number],
         "after_diagram": [s for s in sections if s["number"] >= pipeline.diagram_number],
         "diagram_number": pipeline.diagram_number,
@@ -558,14 +693,29 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
         "reading": reading_of_the_paper(),
         "versions": package_versions(),
         "git_commit": git_commit() or "not a git checkout",
-        "runs_table": _runs_table([comparison] + ([tuned] if tuned is not None else [])),
+        "runs_table": _runs_table([comparison] + ([tuned] if tuned is not None else []))
+        + [
+            {
+                "case": f"{result.world.name}: {r.case}",
+                "controller": r.controller,
+                "gain_set": r.gain_set,
+                "status": r.status,
+                "config_hash": r.config_hash,
+                "log": str(r.log),
+            }
+            for result in world_results
+            for r in result.records
+        ],
         "rate_hashes": [(r.gain_set, f"{r.rate:g} Hz", r.config_hash) for r in rates],
         "command": options.command,
         "generated": generated_at(),
         "timestamp_class": TIMESTAMP_CLASS,
     }
     page = render_page(context).encode("utf-8")
-    metrics_text = json.dumps(metrics_document(pipeline, comparison, rates, tuned), indent=2, allow_nan=False) + "\n"
+    metrics_text = (
+        json.dumps(metrics_document(pipeline, comparison, rates, tuned, world_results), indent=2, allow_nan=False)
+        + "\n"
+    )
     write_files(options.out, {METRICS_FILE: metrics_text.encode("utf-8"), INDEX_FILE: page}, where="--out")
     return ReportResult(
         out=options.out,

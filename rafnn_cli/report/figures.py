@@ -127,6 +127,7 @@ class ControllerTrace:
     error: np.ndarray  # q_d − q [rad]
     torque: np.ndarray  # applied τ [N m]
     failure_time: float | None = None  # [s] when the run was stopped, None if it completed
+    linestyle: str = "-"  # e.g. dashed for a second gain set of the same controller
 
 
 @dataclass(frozen=True)
@@ -260,7 +261,12 @@ def _draw_tracking(
                     continue
                 t, y = minmax_decimate(trace.time[part], values[part, column], buckets)
                 (line,) = ax.plot(
-                    t, y, color=controller_colour(trace.controller, index), label=trace.label, zorder=4 - 0.1 * index
+                    t,
+                    y,
+                    color=controller_colour(trace.controller, index),
+                    linestyle=trace.linestyle,
+                    label=trace.label,
+                    zorder=4 - 0.1 * index,
                 )
                 handles.setdefault(trace.label, line)
                 if trace.failure_time is not None and (window is None or window[0] <= trace.failure_time <= window[1]):

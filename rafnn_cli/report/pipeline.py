@@ -14,6 +14,7 @@ from pathlib import Path
 
 from rafnn_cli._resources import resource_dir
 from rafnn_cli._toml import TableReader, load_toml
+from rafnn_cli.analysis.worlds import World, load_world
 from rafnn_cli.config import Case, GainSet, load_case, load_gain_set
 from rafnn_cli.errors import InputError
 
@@ -56,6 +57,8 @@ class ReportPipeline:
     diagram_cases: tuple[str, ...]
     adaptation_controller: str | None
     rate_study: RateStudy | None
+    worlds: tuple[World, ...] = ()  # each drawn with its own Figs. 6-9 and claims verdicts
+    duration: float | None = None  # [s] the [report] duration override, if any
 
 
 def pipeline_path(value: str) -> Path:
@@ -161,6 +164,15 @@ def load_pipeline(value: str = DEFAULT_PIPELINE) -> ReportPipeline:
     adaptation.finish()
 
     rate_study = _rate_study(head, duration, cases)
+    world_names = _raw(head, "worlds", [])
+    if not (isinstance(world_names, list) and all(isinstance(n, str) for n in world_names)):
+        raise head.error("worlds", f"must be a list of world names (got {world_names!r})")
+    worlds = []
+    for name in world_names:
+        try:
+            worlds.append(load_world(name))
+        except InputError as error:
+            raise head.error("worlds", f"{error.where}: {error.reason}") from None
     head.finish()
     top.finish()
     return ReportPipeline(
@@ -176,6 +188,8 @@ def load_pipeline(value: str = DEFAULT_PIPELINE) -> ReportPipeline:
         diagram_cases=tuple(diagram_cases_raw),
         adaptation_controller=adaptation_controller,
         rate_study=rate_study,
+        worlds=tuple(worlds),
+        duration=duration,
     )
 
 

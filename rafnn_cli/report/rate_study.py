@@ -9,6 +9,7 @@ run's full configuration, so a warm report does not repeat them.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Callable
@@ -22,7 +23,7 @@ from rafnn_cli._atomic import write_text
 from rafnn_cli.config import GainSet, with_spec
 from rafnn_cli.report.pipeline import RateStudy
 
-CACHE_FORMAT = "rafnn.rate-study/1"
+CACHE_FORMAT = "rafnn.rate-study/2"
 
 
 @dataclass(frozen=True)
@@ -38,17 +39,22 @@ class RateResult:
     rms_error: float  # ‖e‖ RMS [rad]
     peak_torque: float  # max ‖τ‖ applied [N m]
     peak_desired_torque: float  # max |τ_d| over the joints [N m]
+    torque_total_variation: float  # window.torque_total_variation [N m/s] (NaN: the run stopped before the window)
+    convergence_time: float  # [s] ‖e‖ below the case's band from then on (NaN: never, or the run diverged)
     config_hash: str
 
 
-def _summary(run, window_start: float) -> tuple[float, float, float]:  # run: simulate.Run
-    """(RMS ‖e‖, peak ‖τ‖, peak |τ_d|) over t ≥ ``window_start``, or the whole run when it ended
-    (diverged) before the window; the first two by the metrics code, like every other number."""
-    from rafnn_cli.analysis.metrics import MetricsSettings, metric_value_or_none
+def _summary(run, settings) -> tuple[float, float, float, float, float]:  # run: Run, settings: MetricsSettings
+    """(RMS ‖e‖, peak ‖τ‖, peak |τ_d|, TV(τ), t_conv) over t ≥ the window start, or the whole run
+    when it ended (diverged) before the window; all but |τ_d| by the metrics code, like every
+    other number. TV is NaN for a run that did not reach the window, t_conv for one that diverged."""
+    from rafnn_cli.analysis.metrics import metric_value_or_none
     from rafnn_cli.logs.channels import run_frame
 
     frame = run_frame(run)
-    settings = MetricsSettings(window_start=window_start)
+    window_start = settings.window_start
+    variation = metric_value_or_none(frame, "window.torque_total_variation", settings)
+    converged = metric_value_or_none(frame, "convergence_time", settings) if run.completed else None
     rms = metric_value_or_none(frame, "window.rms_error", settings)
     peak = metric_value_or_none(frame, "window.peak_torque", settings)
     if rms is None or peak is None:  # the run stopped before the window
@@ -58,7 +64,11 @@ def _summary(run, window_start: float) -> tuple[float, float, float]:  # run: si
     desired = np.abs(run.desired[steady] if steady.sum() >= 2 else run.desired)
     finite = desired[np.isfinite(desired)]
     peak_desired = float(finite.max()) if finite.size else math.nan
-    return float(rms), float(peak), peak_desired  # type: ignore[arg-type]
+    return float(rms), float(peak), peak_desired, _or_nan(variation), _or_nan(converged)  # type: ignore[arg-type]
+
+
+def _or_nan(value: object) -> float:
+    return math.nan if value is None else float(value)  # type: ignore[arg-type]
 
 
 def _cache_file(cache: Path, gain_set: GainSet, rate: float) -> Path:
@@ -96,9 +106,10 @@ def run_rate_study(
     progress: Callable[[str], None] | None = None,
 ) -> list[RateResult]:
     """Every gain set × rate of ``study``, in that order (cached under ``cache`` when given)."""
+    from rafnn_cli.analysis.comparison import metrics_settings
     from rafnn_cli.provenance import config_hash
 
-    window_start = float(study.case.metrics["window_start"] or 0.0)
+    settings = dataclasses.replace(metrics_settings(study.case), disturbance_onset=None)
     results = []
     for gain_set in study.gain_sets:
         controller = runner.build_controller(gain_set)
@@ -112,7 +123,7 @@ def run_rate_study(
                 results.append(cached)
                 continue
             run = runner.execute(request, controller)
-            rms, peak, peak_desired = _summary(run, window_start)
+            rms, peak, peak_desired, variation, converged = _summary(run, settings)
             result = RateResult(
                 gain_set=gain_set.name,
                 rate=rate,
@@ -123,6 +134,8 @@ def run_rate_study(
                 rms_error=rms,
                 peak_torque=peak,
                 peak_desired_torque=peak_desired,
+                torque_total_variation=variation,
+                convergence_time=converged,
                 config_hash=digest,
             )
             if path is not None:
