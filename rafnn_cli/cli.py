@@ -595,6 +595,7 @@ def report(
                 "seconds": round(result.seconds, 3),
                 "runs": result.runs,
                 "claims": result.claims,
+                "worlds": result.worlds,
                 "rate_study": result.rate_study,
             }
         )
@@ -606,6 +607,10 @@ def report(
     )
     for claim in result.claims:
         typer.echo(f"  {claim['status']:<13} {claim['name']}")
+    for verdict in result.worlds:
+        typer.echo(f"  world {verdict['world']} against the {verdict['comparators']} comparators:")
+        for claim in verdict["claims"]:
+            typer.echo(f"    {claim['status']:<13} {claim['name']}")
 
 
 @app.command("sampled-limit")

@@ -85,6 +85,7 @@ class ReportResult:
     runs: list[dict[str, Any]]
     claims: list[dict[str, Any]]
     rate_study: list[dict[str, Any]] = field(default_factory=list)
+    worlds: list[dict[str, Any]] = field(default_factory=list)  # world, comparator set, claim statuses
 
 
 # --------------------------------------------------------------------------------------------- files
@@ -734,8 +735,30 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
             }
             for comparison_ in [comparison] + ([tuned] if tuned is not None else [])
             for r in comparison_.records
+        ]
+        + [
+            {
+                "world": result.world.name,
+                "case": r.case,
+                "controller": r.controller,
+                "gain_set": r.gain_set,
+                "status": r.status,
+                "reused": r.reused,
+                "log": str(r.log),
+            }
+            for result in world_results
+            for r in result.records
         ],
         claims=[{"name": c.name, "status": c.status, "detail": c.detail} for c in comparison.claims],
+        worlds=[
+            {
+                "world": result.world.name,
+                "comparators": verdict.comparator_set,
+                "claims": [{"name": c.name, "status": c.status, "detail": c.detail} for c in verdict.claims],
+            }
+            for result in world_results
+            for verdict in result.verdicts
+        ],
         rate_study=[
             {"gain_set": r.gain_set, "rate": r.rate, "status": r.status, "failure_time": r.failure_time} for r in rates
         ],

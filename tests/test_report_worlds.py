@@ -1,0 +1,60 @@
+"""The report in both worlds: each world's Figs. 6 and 9 and its verdicts per comparator set,
+worlds in metrics.json, and a re-render that reuses every run and changes only the timestamp."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from tests.cli_helpers import invoke
+from tests.report_helpers import QUICK_PIPELINE, write_quick_pipeline
+
+WORLDS = ("paper", "rig")
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    folder = tmp_path_factory.mktemp("report-worlds")
+    listed = ", ".join(f'"{name}"' for name in WORLDS)
+    text = QUICK_PIPELINE.replace("duration = 1.5\n", f"duration = 1.5\nworlds = [{listed}]\n", 1)
+    pipeline = write_quick_pipeline(folder, text)
+    out = folder / "out"
+    result = invoke("report", "--pipeline", pipeline, "--out", out, "--format", "json")
+    assert result.exit_code == 0, result.stderr
+    return {"pipeline": pipeline, "out": out, "first": (out / "index.html").read_bytes(), "summary": json.loads(result.stdout)}
+
+
+def test_each_world_has_its_figures_and_its_verdicts(built: dict) -> None:
+    page = built["first"].decode("utf-8")
+    for world in WORLDS:
+        for figure in ("fig6", "fig6-zoom1", "fig9", "fig9-zoom2"):
+            assert f'data-figure="{world}-{figure}"' in page, (world, figure)
+        for comparators in ("matched", "tuned"):
+            assert f"{world} against the {comparators} comparators" in page
+    # with worlds, the single set of figures from report.controllers is not drawn
+    assert 'data-figure="fig6"' not in page
+    assert "K_p / (lambda K + 1) = 1 / 1 / 1" in page  # the matched PID's gains relative to RAFNN's
+    assert len(re.findall(r"<tr><th><a href=\"#world-", page)) == 2 * len(WORLDS)  # summary: world × set
+    assert page.count('class="timestamp"') == 1
+    metrics = json.loads((built["out"] / "metrics.json").read_text())
+    assert [w["name"] for w in metrics["worlds"]] == list(WORLDS)
+    for world in metrics["worlds"]:
+        assert set(world["verdict"]) == {"matched", "tuned"}
+        assert all(len(v["claims"]) == 3 for v in world["verdict"].values())
+    summary = built["summary"]
+    assert {(w["world"], w["comparators"]) for w in summary["worlds"]} == {
+        (w, c) for w in WORLDS for c in ("matched", "tuned")
+    }
+
+
+def test_a_second_render_reuses_every_world_run_and_is_byte_identical(built: dict) -> None:
+    result = invoke("report", "--pipeline", built["pipeline"], "--out", built["out"], "--format", "json")
+    assert result.exit_code == 0, result.stderr
+    runs = json.loads(result.stdout)["runs"]
+    assert any("world" in run for run in runs) and all(run["reused"] for run in runs)
+    second = (built["out"] / "index.html").read_bytes()
+    strip = lambda page: [line for line in page.splitlines() if b'class="timestamp"' not in line]  # noqa: E731
+    assert strip(second) == strip(built["first"])
