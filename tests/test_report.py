@@ -100,7 +100,8 @@ def test_the_paper_pipeline_names_figures_and_the_rate_study() -> None:
     assert list(pipeline.gain_sets) == ["rafnn", "nn", "pid"]
     study = pipeline.rate_study
     assert study is not None and study.rates == (1000.0, 2000.0, 5000.0, 10000.0)
-    assert [g.name for g in study.gain_sets] == ["default", "paper-literal"] and study.case.name == "simulation"
+    assert [g.name for g in study.gain_sets] == ["default", "rig-1khz", "paper-literal"]
+    assert study.case.name == "simulation"
 
 
 def test_a_case_file_is_not_a_pipeline() -> None:
