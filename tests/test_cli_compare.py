@@ -12,7 +12,7 @@ from mcap.writer import Writer
 
 from tests.cli_helpers import assert_one_line_error, invoke
 
-SHORT = ("--set", "case.duration=2.0", "--controller", "pid")
+SHORT = ("--set", "case.duration=2.0", "--controller", "pid", "--world", "none")  # worlds: tests/test_worlds.py
 
 
 @pytest.fixture(scope="module")
@@ -171,6 +171,8 @@ def test_robustness_samples_are_deterministic(tmp_path: Path) -> None:
         "case.duration=1.5",
         "--controller",
         "pid",
+        "--world",
+        "none",
         "--runs",
         tmp_path / "runs",
         "--samples",
@@ -191,7 +193,7 @@ def test_robustness_samples_are_deterministic(tmp_path: Path) -> None:
 
 
 def test_robustness_in_parallel_gives_the_same_numbers(tmp_path: Path) -> None:
-    args = ("compare", "--case", "payload", "--set", "case.duration=1.5", "--controller", "pid",
+    args = ("compare", "--case", "payload", "--set", "case.duration=1.5", "--controller", "pid", "--world", "none",
             "--runs", tmp_path / "runs", "--samples", "4", "--seed", "5", "--format", "json")  # fmt: skip
     serial = json.loads(invoke(*args, "--jobs", "1").stdout)["robustness"]
     parallel = json.loads(invoke(*args, "--jobs", "2").stdout)["robustness"]

@@ -24,7 +24,12 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> dict:
     out = folder / "out"
     result = invoke("report", "--pipeline", pipeline, "--out", out, "--format", "json")
     assert result.exit_code == 0, result.stderr
-    return {"pipeline": pipeline, "out": out, "first": (out / "index.html").read_bytes(), "summary": json.loads(result.stdout)}
+    return {
+        "pipeline": pipeline,
+        "out": out,
+        "first": (out / "index.html").read_bytes(),
+        "summary": json.loads(result.stdout),
+    }
 
 
 def test_each_world_has_its_figures_and_its_verdicts(built: dict) -> None:
