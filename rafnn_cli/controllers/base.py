@@ -23,6 +23,21 @@ and ``layout`` (int64) are the controller's packed constants; ``state`` (float64
 state, updated in place. It writes the desired torque tau_d and the commanded torque u (after
 any dead-zone compensation, before the actuator) [N m] and ``len(adaptation_names)`` values
 worth logging, and returns 0 (any other value aborts the run as a controller fault).
+
+The *continuous form* (optional; ``rafnn simulate --rate continuous`` needs it) is the same law
+as a state derivative, for a loop that integrates the plant and the controller as one ODE::
+
+    rate(t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state,
+         out_rate, out_desired, out_commanded, out_adaptation) -> int64
+    project(gains, layout, state) -> int64
+
+``state[:n_integrated]`` is the integrated part (the rest is scratch); ``rate`` writes
+d(state[:n_integrated])/dt into ``out_rate`` and tau_d, u and the adaptation values as ``step``
+does, without changing ``state[:n_integrated]``. ``project`` applies the law's constraints
+(projections, floors, bounds: what the sampled step applies after its Euler update) to the
+state after every accepted integration step, and returns 1 when it changed a value (0 when not).
+Both forms call one function that holds the law (``<name>_law`` with a ``scale``: dt gives the
+Euler increment of ``step``, 1 the derivative), so the two cannot drift apart.
 """
 
 from __future__ import annotations
@@ -33,7 +48,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
-from numba import types
+from numba import njit, types
 
 from rafnn_cli._toml import TableReader
 
@@ -55,6 +70,33 @@ STEP_SIGNATURE = types.int64(
 )
 STEP_FUNCTION_TYPE = types.FunctionType(STEP_SIGNATURE)
 
+RATE_SIGNATURE = types.int64(
+    types.float64,  # t
+    _VECTOR,  # q
+    _VECTOR,  # qd
+    _VECTOR,  # q_ref
+    _VECTOR,  # qd_ref
+    _VECTOR,  # qdd_ref
+    _VECTOR,  # gains
+    types.int64[::1],  # layout
+    _VECTOR,  # state (read only in its integrated part; scratch may be written)
+    _VECTOR,  # out_rate (n_integrated,)
+    _VECTOR,  # out_desired
+    _VECTOR,  # out_commanded
+    _VECTOR,  # out_adaptation
+)
+RATE_FUNCTION_TYPE = types.FunctionType(RATE_SIGNATURE)
+PROJECT_SIGNATURE = types.int64(_VECTOR, types.int64[::1], _VECTOR)  # gains, layout, state
+PROJECT_FUNCTION_TYPE = types.FunctionType(PROJECT_SIGNATURE)
+
+
+
+@njit(PROJECT_SIGNATURE, cache=True)
+def no_projection(gains, layout, state):  # pragma: no cover - compiled
+    """The ``project`` of a law without constraints."""
+    return 0
+
+
 FAST = {"nsz", "arcp", "contract", "reassoc"}
 """Value-safe fastmath flags for step kernels: reassociation, reciprocals and FMA contraction.
 
@@ -70,6 +112,9 @@ class ControllerKernel:
     ``step`` is a numba dispatcher compiled with :data:`STEP_SIGNATURE`; ``gains`` (float64)
     and ``layout`` (int64) are read-only constants; ``initial_state`` is copied for every run;
     ``adaptation_names`` names the values the kernel writes to ``out_adaptation``.
+    The continuous form: ``rate`` (:data:`RATE_SIGNATURE`) and ``project``
+    (:data:`PROJECT_SIGNATURE`) dispatchers and ``n_integrated``, the length of the state's
+    integrated part; ``rate is None`` for a controller that has only the sampled form.
     """
 
     step: Any
@@ -77,6 +122,14 @@ class ControllerKernel:
     layout: np.ndarray
     initial_state: np.ndarray
     adaptation_names: tuple[str, ...]
+    rate: Any = None
+    project: Any = None
+    n_integrated: int = 0
+
+    @property
+    def continuous(self) -> bool:
+        """Whether the controller has a continuous form."""
+        return self.rate is not None
 
 
 class Controller(ABC):
@@ -161,3 +214,36 @@ class ControllerSession:
         if status != 0:
             raise RuntimeError(f"controller step returned fault code {status}")
         return self.desired.copy(), self.commanded.copy(), self.adaptation.copy()
+
+    def rate(
+        self,
+        t: float,
+        q: np.ndarray,
+        qd: np.ndarray,
+        q_ref: np.ndarray,
+        qd_ref: np.ndarray,
+        qdd_ref: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The continuous form at the current state: copies of (d state/dt, tau_d, u, adaptation)."""
+        if not self.kernel.continuous:
+            raise RuntimeError("this controller has no continuous form")
+        as_vector = np.ascontiguousarray
+        out_rate = np.zeros(self.kernel.n_integrated)
+        status = self.kernel.rate(
+            float(t),
+            as_vector(q, dtype=np.float64),
+            as_vector(qd, dtype=np.float64),
+            as_vector(q_ref, dtype=np.float64),
+            as_vector(qd_ref, dtype=np.float64),
+            as_vector(qdd_ref, dtype=np.float64),
+            self.kernel.gains,
+            self.kernel.layout,
+            self.state,
+            out_rate,
+            self.desired,
+            self.commanded,
+            self.adaptation,
+        )
+        if status != 0:
+            raise RuntimeError(f"controller rate returned fault code {status}")
+        return out_rate, self.desired.copy(), self.commanded.copy(), self.adaptation.copy()

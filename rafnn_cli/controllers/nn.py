@@ -9,7 +9,7 @@ the lumped unknown dynamics, and a sigma-modified weight update::
     Z = [q, qd, alpha1, alpha1_dot] / scale                          (4 n inputs)
     S_l(Z) = exp(-|Z - c_l|^2 / width^2),   l = 1..L                 (Gaussian RBF nodes)
     tau_d = W^T S(Z) + K z2 + z1,   u = tau_d                        (no dead-zone compensation)
-    W_dot = Gamma (S(Z) z2^T - sigma W)                              (forward Euler at dt)
+    W_dot = Gamma (S(Z) z2^T - sigma W)                              (sampled: forward Euler at dt)
 
 The node centres c_l are drawn uniformly from [-spread, spread]^(4n) with the ``seed`` given
 to :meth:`NnController.kernel`; node count, spread, width, Gamma and sigma are gain-file values
@@ -26,14 +26,21 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from rafnn_cli.controllers.base import FAST, STEP_SIGNATURE, Controller, ControllerKernel
+from rafnn_cli.controllers.base import (
+    FAST,
+    RATE_SIGNATURE,
+    STEP_SIGNATURE,
+    Controller,
+    ControllerKernel,
+    no_projection,
+)
 
 N_JOINTS = 3
 
 # layout (int64)
 L_JOINTS, L_NODES, L_G_LAMBDA1, L_G_LAMBDA2, L_G_SCALE, L_G_SCALARS, L_S_WEIGHTS, L_S_CENTRES, L_S_INPUT = range(9)
-L_S_ACTIVATION = 9
-LAYOUT_SIZE = 10
+L_S_ACTIVATION, L_S_INCREMENTS = 9, 10
+LAYOUT_SIZE = 11
 # scalar gains after L_G_SCALARS
 G_INV_WIDTH2, G_RATE, G_LEAKAGE = range(3)
 
@@ -61,8 +68,13 @@ def rbf_activations_at(
     return total
 
 
-@njit(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
-def nn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation):
+@njit(cache=True, error_model="numpy", fastmath=FAST)
+def nn_law(
+    scale, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, rate_at, out_desired, out_commanded, out_adaptation
+):  # pragma: no cover - compiled
+    """The NN law at the current state: tau_d, u, the adaptation values, and the W law's
+    ``scale`` * W_dot into ``out_rate[rate_at:]`` (entry (l, j) at ``l * n + j``). ``scale`` = dt
+    gives the sampled step's Euler increment, 1 the derivative of the continuous form."""
     n = layout[L_JOINTS]
     n_nodes = layout[L_NODES]
     m = 4 * n
@@ -87,7 +99,7 @@ def nn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desi
         state[x_z + 3 * n + j] = alpha1_dot / gains[g_scale + 3 * n + j]
         out_desired[j] = gains[g_lambda2 + j] * state[x_z2 + j] + z1  # K z2 + z1; W^T S added below
     activation_sum = rbf_activations_at(state, m, n_nodes, x_z, x_centres, x_act, gains[g_scalars + G_INV_WIDTH2])
-    rate = dt * gains[g_scalars + G_RATE]
+    rate = scale * gains[g_scalars + G_RATE]
     sigma = gains[g_scalars + G_LEAKAGE]
     output_norm2 = 0.0
     weight_norm2 = 0.0
@@ -100,13 +112,30 @@ def nn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desi
         out_commanded[j] = out_desired[j]
         z2 = state[x_z2 + j]
         for node in range(n_nodes):
-            at = x_weights + node * n + j
-            weight = state[at]
+            weight = state[x_weights + node * n + j]
             weight_norm2 += weight * weight
-            state[at] = weight + rate * (state[x_act + node] * z2 - sigma * weight)
+            out_rate[rate_at + node * n + j] = rate * (state[x_act + node] * z2 - sigma * weight)
     out_adaptation[0] = math.sqrt(weight_norm2)
     out_adaptation[1] = math.sqrt(output_norm2)
     out_adaptation[2] = activation_sum
+
+
+@njit(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
+def nn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation):
+    """Sampled form: the law with scale dt, then W += its increments (forward Euler)."""
+    x_weights = layout[L_S_WEIGHTS]
+    x_increments = layout[L_S_INCREMENTS]
+    size = layout[L_NODES] * layout[L_JOINTS]
+    nn_law(dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, state, x_increments, out_desired, out_commanded, out_adaptation)
+    for i in range(size):
+        state[x_weights + i] = state[x_weights + i] + state[x_increments + i]
+    return 0
+
+
+@njit(RATE_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
+def nn_rate(t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation):
+    """Continuous form: W_dot (the integrated state is W) and the outputs."""
+    nn_law(1.0, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, 0, out_desired, out_commanded, out_adaptation)
     return 0
 
 
@@ -188,6 +217,7 @@ class NnController(Controller):
             self.centres(n, seed).ravel(),
             np.zeros(m + n),
             np.zeros(n_nodes),
+            np.zeros(n_nodes * n),  # scratch: the sampled step's increments of W
         ]
         state_offsets = np.cumsum([0, *(b.size for b in blocks[:-1])])
         layout = np.array([n, n_nodes, 0, n, 2 * n, 2 * n + m, *state_offsets], dtype=np.int64)
@@ -198,4 +228,7 @@ class NnController(Controller):
             layout=layout,
             initial_state=np.concatenate(blocks).astype(np.float64),
             adaptation_names=ADAPTATION_NAMES,
+            rate=nn_rate,
+            project=no_projection,
+            n_integrated=n_nodes * n,  # W, the first block of the state
         )

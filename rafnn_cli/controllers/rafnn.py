@@ -21,8 +21,9 @@ Control law (37) without the unknown analysis terms in D~, sliding term (47), ad
     tau_alpha = z2 alpha / (|z2| + zeta),  zeta(t) = zeta0 exp(-k_zeta t)
     u_j = tau_d,j + eta_j d_r,j + (1 - eta_j) d_l,j,   eta_j = 1 if tau_d,j >= 0 else 0
 
-Update laws (51), integrated by forward Euler at the control period (a sampled controller;
-every rate is evaluated at the current estimates before any of them is changed)::
+Update laws (51); :func:`rafnn_law` evaluates them (every rate at the current estimates), the
+sampled step integrates them by forward Euler at the control period, the continuous form hands
+them to the loop's ODE solver::
 
     W_dot     = k_W (delta - Upsilon^T m - Gamma^T b) z2^T
     m_dot     = k_m Upsilon W z2,    b_dot = k_b Gamma W z2
@@ -37,7 +38,9 @@ Upsilon = d delta / d m and Gamma = d delta / d b are sparse: only rule k depend
 Robust-adaptive modifications (``[robust]`` in the gain file, each 0 = off; docs/controllers.md
 says what each does and why): a projection of beta that bounds the sliding gain beta^T Omega0,
 a floor on the widths, a bound on the centres, sigma-leakage of W, and a floor on the boundary
-layers S and zeta. The beta projection acts before beta is used; the bounds after each Euler step.
+layers S and zeta. The beta projection acts before beta is used; the bounds after each Euler step
+(sampled) or after each accepted integration step (continuous, :func:`rafnn_project`, which
+also projects beta there).
 """
 
 from __future__ import annotations
@@ -50,7 +53,14 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from rafnn_cli.controllers.base import FAST, STEP_SIGNATURE, Controller, ControllerKernel
+from rafnn_cli.controllers.base import (
+    FAST,
+    PROJECT_SIGNATURE,
+    RATE_SIGNATURE,
+    STEP_SIGNATURE,
+    Controller,
+    ControllerKernel,
+)
 
 N_JOINTS = 3  # gains are per joint for the paper's 3-link arm
 
@@ -219,8 +229,39 @@ def deadzone_compensation(tau_d: float, right: float, left: float) -> tuple[floa
     return tau_d + eta * right + (1.0 - eta) * left, eta
 
 
-@njit(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
-def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation):
+@njit(cache=True, error_model="numpy")
+def bounded_centre(centre: float, bound: float) -> float:
+    """robust: |m_ik| <= bound (bound 0 = off)."""
+    return min(max(centre, -bound), bound) if bound > 0.0 else centre
+
+
+@njit(cache=True, error_model="numpy")
+def floored_width(width: float, floor: float) -> float:
+    """robust: b_ik >= floor (floor 0 = off)."""
+    return max(width, floor) if floor > 0.0 else width
+
+
+@njit(cache=True, error_model="numpy")
+def beta_shrink(sliding_gain: float, gain_max: float) -> float:
+    """robust: the factor that projects beta onto {beta^T Omega0 <= gain_max} (1 when inside or off)."""
+    return gain_max / sliding_gain if gain_max > 0.0 and sliding_gain > gain_max else 1.0
+
+
+@njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
+def rafnn_law(
+    euler, scale, t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, rate_at, out_desired, out_commanded, out_adaptation
+):  # pragma: no cover - compiled
+    """The law at the current state: tau_d (37), u (34), the logged values, and the rates of
+    (51) for every integrated state entry i (W, m, b, beta, S, alpha, d_r, d_l: the state's
+    first blocks), each evaluated at the current estimates.
+
+    Continuous form (``euler`` False, ``scale`` 1): ``out_rate[rate_at + i]`` = d state_i / dt;
+    the state is not changed. Sampled form (``euler`` True, ``scale`` dt, ``out_rate`` the state
+    itself, ``rate_at`` 0): state_i + dt * rate_i, written in place after the last read of
+    state_i, beta from its projected value; the step then applies the bounds. ``euler`` is a
+    constant at both call sites (the law is inlined), so the sampled step compiles to the same
+    arithmetic, FMA contractions included, as when it held the law itself.
+    """
     # Offsets, not array views: a view per block costs more than the arithmetic of the step.
     n = layout[L_JOINTS]
     p = layout[L_INPUTS]
@@ -248,6 +289,7 @@ def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_d
     x_wz2 = layout[L_S_WEIGHTED_Z2]  # scratch: W z2 (N,)
     x_z1 = layout[L_S_ERRORS]  # scratch: z1, z2, alpha1, alpha1_dot (n each)
     x_z2 = x_z1 + n
+    r = rate_at - x_weights  # out_rate index of state entry i: r + i
 
     # (9)-(12): z1 = q_d - q, alpha1 = qd_d + lambda1 z1, z2 = alpha1 - qd, alpha1_dot
     model_inputs = layout[L_MODE] == INPUTS_MODEL
@@ -294,9 +336,9 @@ def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_d
     beta3 = state[x_beta + 3]
     sliding_gain = beta0 + beta1 * centre_norm + beta2 * width_norm + beta3 * weight_norm
     gain_max = gains[g_scalars + G_SLIDING_GAIN_MAX]
-    if gain_max > 0.0 and sliding_gain > gain_max:
+    shrink = beta_shrink(sliding_gain, gain_max)
+    if shrink != 1.0:
         # robust: projection of beta onto {beta^T Omega0 <= gain_max} (by scaling), before use
-        shrink = gain_max / sliding_gain
         beta0 *= shrink
         beta1 *= shrink
         beta2 *= shrink
@@ -327,45 +369,45 @@ def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_d
         out_commanded[j] = u
         out_adaptation[9 + j] = right  # the estimates used in this step
         out_adaptation[9 + n + j] = left
-        state[x_right + j] = right + dt * rate_d * (eta * z2 - leak_d * right)  # (51), D_hat
-        state[x_left + j] = left + dt * rate_d * ((1.0 - eta) * z2 - leak_d * left)
+        step_right = scale * rate_d * (eta * z2 - leak_d * right)  # (51), D_hat
+        step_left = scale * rate_d * ((1.0 - eta) * z2 - leak_d * left)
+        out_rate[r + x_right + j] = right + step_right if euler else step_right
+        out_rate[r + x_left + j] = left + step_left if euler else step_left
 
-    # (51) FNN parameters; every rate from the pre-update values
+    # (51) FNN parameters
     sigma = gains[g_scalars + G_WEIGHT_LEAKAGE]
     for k in range(n_rules):
         regressor = state[x_regressors + k]  # delta_k - (Upsilon^T m)_k - (Gamma^T b)_k
-        rate = dt * gains[g_weight_rate + k]
+        rate = scale * gains[g_weight_rate + k]
         for j in range(n):
             at = x_weights + k * n + j
-            state[at] += rate * (regressor * state[x_z2 + j] - sigma * state[at])
-    centre_bound = gains[g_scalars + G_CENTRE_BOUND]
-    width_floor = gains[g_scalars + G_WIDTH_MIN]
+            step_weight = rate * (regressor * state[x_z2 + j] - sigma * state[at])
+            out_rate[r + at] = state[at] + step_weight if euler else step_weight
     for k in range(n_rules):
         rule = state[x_rules + k]
         weighted = state[x_wz2 + k]
         for i in range(p):
             entry = k * p + i
             offset, inverse = state[x_offsets + entry], state[x_inverse_widths + entry]
-            centre_step = dt * gains[g_centre_rate + i] * upsilon_entry(rule, offset, inverse) * weighted
-            width_step = dt * gains[g_width_rate + i] * gamma_entry(rule, offset, inverse) * weighted
-            centre = state[x_centres + entry] + centre_step
-            width = state[x_widths + entry] + width_step
-            if centre_bound > 0.0:  # robust: centre bound
-                centre = min(max(centre, -centre_bound), centre_bound)
-            if width_floor > 0.0:  # robust: width floor
-                width = max(width, width_floor)
-            state[x_centres + entry] = centre
-            state[x_widths + entry] = width
-    beta0 += dt * gains[g_beta_rate] * z2_norm
-    beta1 += dt * gains[g_beta_rate + 1] * z2_norm * centre_norm
-    beta2 += dt * gains[g_beta_rate + 2] * z2_norm * width_norm
-    beta3 += dt * gains[g_beta_rate + 3] * z2_norm * weight_norm
-    state[x_beta] = beta0
-    state[x_beta + 1] = beta1
-    state[x_beta + 2] = beta2
-    state[x_beta + 3] = beta3
-    state[x_scalars + STATE_S] -= dt * gains[g_scalars + G_SLIDING_DECAY] * state[x_scalars + STATE_S]  # (46)
-    state[x_scalars + STATE_ALPHA] += dt * gains[g_scalars + G_ALPHA_RATE] * z2_norm2 / (z2_norm + zeta)  # (49)
+            centre_step = scale * gains[g_centre_rate + i] * upsilon_entry(rule, offset, inverse) * weighted
+            width_step = scale * gains[g_width_rate + i] * gamma_entry(rule, offset, inverse) * weighted
+            centre_at, width_at = x_centres + entry, x_widths + entry
+            out_rate[r + centre_at] = state[centre_at] + centre_step if euler else centre_step
+            out_rate[r + width_at] = state[width_at] + width_step if euler else width_step
+    beta_steps = (
+        scale * gains[g_beta_rate] * z2_norm,
+        scale * gains[g_beta_rate + 1] * z2_norm * centre_norm,
+        scale * gains[g_beta_rate + 2] * z2_norm * width_norm,
+        scale * gains[g_beta_rate + 3] * z2_norm * weight_norm,
+    )
+    beta_used = (beta0, beta1, beta2, beta3)
+    for i in range(4):
+        out_rate[r + x_beta + i] = beta_used[i] + beta_steps[i] if euler else beta_steps[i]
+    sliding = state[x_scalars + STATE_S]
+    sliding_step = scale * gains[g_scalars + G_SLIDING_DECAY] * sliding  # (46): S_dot = -k_S S
+    alpha_step = scale * gains[g_scalars + G_ALPHA_RATE] * z2_norm2 / (z2_norm + zeta)  # (49)
+    out_rate[r + x_scalars + STATE_S] = sliding - sliding_step if euler else -sliding_step
+    out_rate[r + x_scalars + STATE_ALPHA] = alpha + alpha_step if euler else alpha_step
 
     out_adaptation[0] = weight_norm
     out_adaptation[1] = centre_norm
@@ -376,7 +418,80 @@ def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_d
     out_adaptation[6] = alpha
     out_adaptation[7] = zeta
     out_adaptation[8] = math.sqrt(y_hat_norm2)
+
+
+@njit(cache=True, error_model="numpy")
+def bound_fnn_parameters(gains, layout, state) -> int:  # pragma: no cover - compiled
+    """robust: the centre bound and the width floor on every m_ik, b_ik; 1 when a value changed."""
+    g_scalars = layout[L_G_SCALARS]
+    centre_bound = gains[g_scalars + G_CENTRE_BOUND]
+    width_floor = gains[g_scalars + G_WIDTH_MIN]
+    changed = 0
+    if centre_bound > 0.0 or width_floor > 0.0:
+        size = layout[L_INPUTS] * layout[L_RULES]
+        x_centres = layout[L_S_CENTRES]
+        x_widths = layout[L_S_WIDTHS]
+        for entry in range(size):
+            centre = bounded_centre(state[x_centres + entry], centre_bound)
+            width = floored_width(state[x_widths + entry], width_floor)
+            if centre != state[x_centres + entry] or width != state[x_widths + entry]:
+                changed = 1
+            state[x_centres + entry] = centre
+            state[x_widths + entry] = width
+    return changed
+
+
+@njit(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
+def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation):
+    """Sampled form: the law with scale dt, one forward-Euler step of (51) from the projected
+    beta, then the centre bound and width floor."""
+    rafnn_law(
+        True, dt, t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, state, 0,
+        out_desired, out_commanded, out_adaptation,
+    )  # fmt: skip
+    bound_fnn_parameters(gains, layout, state)
     return 0
+
+
+@njit(RATE_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
+def rafnn_rate(t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation):
+    """Continuous form: the rates of (51) and the outputs at the current state."""
+    rafnn_law(
+        False, 1.0, t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, 0,
+        out_desired, out_commanded, out_adaptation,
+    )  # fmt: skip
+    return 0
+
+
+@njit(PROJECT_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
+def rafnn_project(gains, layout, state):  # pragma: no cover - compiled
+    """Continuous form's constraints after an accepted step: centre bound, width floor, then
+    the projection of beta onto {beta^T Omega0 <= sliding_gain_max} from the new norms."""
+    changed = bound_fnn_parameters(gains, layout, state)
+    gain_max = gains[layout[L_G_SCALARS] + G_SLIDING_GAIN_MAX]
+    if gain_max > 0.0:
+        size = layout[L_INPUTS] * layout[L_RULES]
+        centre_norm2 = 0.0
+        width_norm2 = 0.0
+        for entry in range(size):
+            centre_norm2 += state[layout[L_S_CENTRES] + entry] ** 2
+            width_norm2 += state[layout[L_S_WIDTHS] + entry] ** 2
+        weight_norm2 = 0.0
+        for i in range(layout[L_RULES] * layout[L_JOINTS]):
+            weight_norm2 += state[layout[L_S_WEIGHTS] + i] ** 2
+        x_beta = layout[L_S_BETA]
+        sliding_gain = (
+            state[x_beta]
+            + state[x_beta + 1] * math.sqrt(centre_norm2)
+            + state[x_beta + 2] * math.sqrt(width_norm2)
+            + state[x_beta + 3] * math.sqrt(weight_norm2)
+        )
+        shrink = beta_shrink(sliding_gain, gain_max)
+        if shrink != 1.0:
+            for i in range(4):
+                state[x_beta + i] *= shrink
+            changed = 1
+    return changed
 
 
 @dataclass(frozen=True)
@@ -601,6 +716,7 @@ class RafnnController(Controller):
                 scalars,
             ]
         )
+        n_integrated = n_rules * n + 2 * n_rules * p + 4 + N_SCALAR_STATE + 2 * n  # W, m, b, beta, S, alpha, D_hat
         scalar_state = np.zeros(N_SCALAR_STATE)
         scalar_state[STATE_S] = g.sliding_initial
         scalar_state[STATE_ALPHA] = g.alpha_initial
@@ -623,11 +739,14 @@ class RafnnController(Controller):
             ]
         )
         layout = np.array([n, p, n_rules, INPUT_MODES[g.inputs], *gain_offsets, *state_offsets], dtype=np.int64)
-        assert layout.size == LAYOUT_SIZE
+        assert layout.size == LAYOUT_SIZE and state_offsets[7] == n_integrated  # scratch after the integrated part
         return ControllerKernel(
             step=rafnn_step,
             gains=gains,
             layout=layout,
             initial_state=state,
             adaptation_names=self.adaptation_names(n),
+            rate=rafnn_rate,
+            project=rafnn_project,
+            n_integrated=n_integrated,
         )
