@@ -98,6 +98,14 @@ SetOption = Annotated[
     typer.Option("--set", help="Override a case value: section.key=value (TOML value), repeatable."),
 ]
 SeedOption = Annotated[int, typer.Option("--seed", help="Seed of everything random (sensor noise, NN centres).")]
+RateOption = Annotated[
+    str | None,
+    typer.Option(
+        "--rate",
+        help="Controller sample rate [Hz], or 'continuous' (controller and plant integrated as one ODE). "
+        "Default: the case's.",
+    ),
+]
 
 
 @app.command()
@@ -107,7 +115,7 @@ def simulate(
     controller: ControllerOption = "all",
     gains: GainsOption = None,
     duration: Annotated[float | None, typer.Option("--duration", help="Simulated time [s].")] = None,
-    rate: Annotated[float | None, typer.Option("--rate", help="Controller sample rate [Hz].")] = None,
+    rate: RateOption = None,
     seed: SeedOption = 0,
     overrides: SetOption = None,
     out: Annotated[Path, typer.Option("--out", help="Folder of the logs: OUT/<case>/<controller>.mcap.")] = Path(
@@ -125,6 +133,7 @@ def simulate(
     gain_sets = runner.resolve_gain_sets(names, gains or ())
     for gain_set in gain_sets.values():
         runner.build_controller(gain_set)  # validate every gain set before any file is written
+    runner.check_time_model([loaded], gain_sets)
     runner.check_writable(out)
     window = float(loaded.metrics["window_start"] or 0.0)
     records = []
@@ -209,6 +218,7 @@ def compare(
     ] = None,
     controller: ControllerOption = "all",
     gains: GainsOption = None,
+    rate: RateOption = None,
     seed: SeedOption = 0,
     overrides: SetOption = None,
     runs: Annotated[Path, typer.Option("--runs", help="Folder of the run logs (made or reused).")] = Path("runs"),
@@ -258,11 +268,12 @@ def compare(
             metric_spec(name)
         except InputError as error:
             raise InputError("--metric", error.reason) from None
-    loaded = [load_case(name, overrides or ()) for name in (cases or DEFAULT_CASES)]
+    loaded = [load_case(name, overrides or (), control_rate=rate) for name in (cases or DEFAULT_CASES)]
     names = runner.resolve_controllers(controller)
     gain_sets = runner.resolve_gain_sets(names, gains or ())
     for gain_set in gain_sets.values():
         runner.build_controller(gain_set)
+    runner.check_time_model(loaded, gain_sets)
     reference = gate.parse_baseline(baseline) if baseline is not None else None
     runner.check_writable(runs)
     if out is not None:
@@ -460,15 +471,19 @@ def tune(
     multi_objective: Annotated[
         bool, typer.Option("--multi-objective", help="Pareto front of the objective and torque total variation.")
     ] = False,
+    rate: RateOption = None,
     overrides: SetOption = None,
     out: Annotated[Path, typer.Option("--out", help="Folder of the outputs: OUT/<controller>/...")] = Path("tune"),
     output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
 ) -> None:
     """Search a controller's gains with Optuna (resumable; many workers may share one study)."""
     from rafnn_cli import runner, tuning
+    from rafnn_cli.config import parse_rate_option
     from rafnn_cli.tuning.space import space_controller
 
     tuning.check_budget(trials, jobs, timeout)
+    if rate is not None:  # --rate is the case key case.control_rate, applied as the last override
+        overrides = [*(overrides or ()), f"case.control_rate={parse_rate_option(rate)}"]
     names = runner.resolve_controllers(controller)
     chosen_spaces = {space_controller(value): value for value in space or ()}
     requests = [
@@ -534,6 +549,7 @@ def report(
         Path | None, typer.Option("--runs", help="Folder of the run logs (default: the pipeline's, runs/).")
     ] = None,
     gains: GainsOption = None,
+    rate: RateOption = None,
     force: Annotated[bool, typer.Option("--force", help="Re-run even when matching logs exist.")] = False,
     output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
 ) -> None:
@@ -550,7 +566,10 @@ def report(
     if runs is not None:
         parts.append(f"--runs {runs}")
     parts += [f"--gains {value}" for value in gains or ()]
+    if rate is not None:
+        parts.append(f"--rate {rate}")
     options = ReportOptions(
+        rate=rate,
         pipeline=pipeline,
         out=out,
         study=study,

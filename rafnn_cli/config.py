@@ -19,7 +19,15 @@ from typing import Any
 from rafnn_cli._resources import resource_dir
 from rafnn_cli._toml import TableReader, load_toml
 from rafnn_cli.errors import InputError
-from rafnn_cli.sim.specs import ArmParameters, Disturbance, SensorModel, SimulationSpec, SineReference
+from rafnn_cli.sim.specs import (
+    CONTINUOUS,
+    ArmParameters,
+    Disturbance,
+    SensorModel,
+    SimulationSpec,
+    SineReference,
+    Tolerances,
+)
 
 N_JOINTS = 3
 
@@ -194,7 +202,7 @@ def load_case(
     overrides: Sequence[str] = (),
     *,
     duration: float | None = None,
-    control_rate: float | None = None,
+    control_rate: float | str | None = None,
 ) -> Case:
     """Load a case by name or path, apply ``--set`` overrides and the common options."""
     path = case_path(value)
@@ -205,9 +213,7 @@ def load_case(
             raise InputError("--duration", f"must be > 0 (got {duration:g})")
         document.setdefault("case", {})["duration"] = duration
     if control_rate is not None:
-        if not (math.isfinite(control_rate) and control_rate > 0):
-            raise InputError("--rate", f"must be > 0 (got {control_rate:g})")
-        document.setdefault("case", {})["control_rate"] = control_rate
+        document.setdefault("case", {})["control_rate"] = parse_rate_option(control_rate)
     return parse_case(document, source, default_name=path.stem)
 
 
@@ -220,18 +226,15 @@ def parse_case(document: Mapping[str, Any], source: str, default_name: str = "ca
     description = head.text("description", "")
     robot_name = head.text("robot", "paper-3link")
     duration = head.number("duration", 10.0, positive=True)
-    control_rate = head.number("control_rate", 1000.0, positive=True)
     substeps = head.integer("plant_substeps", 1, minimum=1, maximum=1000)
     torque_limit = (
         head.vector("torque_limit", N_JOINTS, positive=True) if head.has("torque_limit") else (math.inf,) * N_JOINTS
     )
     max_error = head.optional_number("max_position_error", positive=True)
     max_torque = head.optional_number("max_desired_torque", positive=True)
+    control_rate, log_rate = _time_model_rates(head, duration)
     head.finish()
-    if duration * control_rate < 2:
-        raise head.error("duration", f"{duration:g} s at {control_rate:g} Hz is fewer than 2 control periods")
-    if duration * control_rate > 5e7:
-        raise head.error("duration", f"{duration:g} s at {control_rate:g} Hz is more than 5e7 samples")
+    tolerances = _tolerances(top)
 
     reference = top.table("reference", required=True)
     reference.text("kind", "sine", choices=["sine"])
@@ -321,6 +324,8 @@ def parse_case(document: Mapping[str, Any], source: str, default_name: str = "ca
         max_position_error=math.inf if max_error is None else max_error,
         max_desired_torque=math.inf if max_torque is None else max_torque,
         joint_names=joint_names,
+        log_rate=log_rate,
+        tolerances=tolerances,
     )
     return Case(
         name=name,
@@ -339,6 +344,65 @@ def parse_case(document: Mapping[str, Any], source: str, default_name: str = "ca
 def with_spec(case: Case, **changes: Any) -> Case:
     """The same case with some :class:`SimulationSpec` fields replaced (for sweeps, Monte Carlo)."""
     return replace(case, spec=replace(case.spec, **changes))
+
+
+# --------------------------------------------------------------------------- time model
+# The case keys of the time model, in one place: case.control_rate (a rate [Hz] or
+# "continuous"), case.log_rate [Hz], and the continuous integrator's [integrator] table.
+
+
+def parse_rate_option(value: float | str) -> float | str:
+    """``--rate``: a rate [Hz] > 0 or ``continuous`` (as the case key takes it)."""
+    if isinstance(value, str):
+        text = value.strip().lower()
+        if text == "continuous":
+            return "continuous"
+        try:
+            value = float(text)
+        except ValueError:
+            raise InputError("--rate", f"expected a rate in Hz or 'continuous', got {value!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise InputError("--rate", f"must be > 0 (got {value:g})")
+    return value
+
+
+def _time_model_rates(head: TableReader, duration: float) -> tuple[float, float]:
+    """(control rate or CONTINUOUS, log rate) from the [case] table, checked against ``duration``."""
+    log_rate = head.number("log_rate", 1000.0, positive=True)
+    if head.has("control_rate") and isinstance(head.data["control_rate"], str):
+        head.text("control_rate", choices=["continuous"])
+        control_rate = CONTINUOUS
+        samples = duration * log_rate
+    else:
+        control_rate = head.number("control_rate", 1000.0, positive=True)
+        samples = duration * control_rate
+        if control_rate > log_rate:
+            ratio = control_rate / log_rate
+            if abs(ratio - round(ratio)) > 1e-9 * ratio:
+                raise head.error(
+                    "log_rate", f"control_rate / log_rate must be a whole number (got {control_rate:g} / {log_rate:g})"
+                )
+            if round(samples) % round(ratio):
+                raise head.error("duration", f"{duration:g} s is not a whole number of log periods ({log_rate:g} Hz)")
+    rate = "continuous" if control_rate == CONTINUOUS else f"{control_rate:g} Hz"
+    if samples < 2:
+        raise head.error("duration", f"{duration:g} s at {rate} is fewer than 2 control or log periods")
+    if samples > 5e7:
+        raise head.error("duration", f"{duration:g} s at {rate} is more than 5e7 control or log periods")
+    return control_rate, log_rate
+
+
+def _tolerances(top: TableReader) -> Tolerances:
+    """The continuous integrator's [integrator] table (defaults: :class:`Tolerances`)."""
+    table = top.table("integrator")
+    default = Tolerances()
+    tolerances = Tolerances(
+        rtol=table.number("rtol", default.rtol, positive=True, maximum=0.1),
+        atol=table.number("atol", default.atol, positive=True),
+        max_step=table.number("max_step", default.max_step, positive=True),
+    )
+    table.finish()
+    return tolerances
 
 
 # --------------------------------------------------------------------------- gain sets

@@ -19,7 +19,7 @@ from typing import Any
 
 from rafnn_cli import controllers
 from rafnn_cli.config import Case, GainSet, gain_file_controller, known_gain_sets, load_gain_set
-from rafnn_cli.controllers.base import Controller
+from rafnn_cli.controllers.base import Controller, ControllerKernel
 from rafnn_cli.errors import InputError
 from rafnn_cli.sim.loop import run_closed_loop
 from rafnn_cli.sim.specs import Run
@@ -98,12 +98,29 @@ class RunRequest:
         }
 
 
+def controller_kernel(request: RunRequest, controller: Controller) -> ControllerKernel:
+    """The controller packed for ``request``'s case; a continuous case needs its continuous form."""
+    spec = request.case.spec
+    kernel = controller.kernel(len(spec.joint_names), spec.control_period, request.seed)
+    if spec.continuous and not kernel.continuous:
+        raise InputError(
+            "--rate", f"continuous: controller {request.controller_name!r} has no continuous form (give a rate in Hz)"
+        )
+    return kernel
+
+
+def check_time_model(cases: Sequence[Case], gain_sets: Mapping[str, GainSet]) -> None:
+    """Fail as bad input, before any run, when a continuous case meets a controller without that form."""
+    for case in cases:
+        if case.spec.continuous:
+            for gain_set in gain_sets.values():
+                controller_kernel(RunRequest(case, gain_set), build_controller(gain_set))
+
+
 def execute(request: RunRequest, controller: Controller | None = None) -> Run:
     """Run ``request`` in memory (no files)."""
     controller = controller or build_controller(request.gain_set)
-    spec = request.case.spec
-    kernel = controller.kernel(len(spec.joint_names), spec.control_period, request.seed)
-    return run_closed_loop(spec, kernel, seed=request.seed)
+    return run_closed_loop(request.case.spec, controller_kernel(request, controller), seed=request.seed)
 
 
 def log_path(out: Path, case: str, controller: str, *, partial: bool = False) -> Path:
@@ -156,6 +173,7 @@ def _metadata(request: RunRequest, controller: Controller, config_hash: str, run
         "status": run.status,
         "failure": run.failure,
         "failure_time": run.failure_time,
+        "integration": run.integration,
     }
 
 

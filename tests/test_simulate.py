@@ -36,12 +36,17 @@ def test_applied_torque_is_dead_zone_of_saturated_command() -> None:
     np.testing.assert_allclose(run.applied, expected)
 
 
-def test_disturbance_record_matches_formula() -> None:
+def _disturbance(t: np.ndarray) -> np.ndarray:
+    return 3 * np.sin(np.pi * t) + np.where(t >= 0.5, 100 * np.sin(100 * t), 0.0)
+
+
+def test_disturbance_record_is_the_mean_over_each_log_period() -> None:
+    """tau0 + d_e averaged over [t_k, t_k + 1 ms), by a fine midpoint rule (independent of the kernel)."""
     case = load_case("disturbance", duration=1.0)
     run = loop.run_closed_loop(case.spec, pid_kernel())
-    t = run.time
-    expected = 3 * np.sin(np.pi * t) + np.where(t >= 0.5, 100 * np.sin(100 * t), 0.0)
-    np.testing.assert_allclose(run.disturbance[:, 0], expected, atol=1e-12)
+    fine = (np.arange(1000 * 400) + 0.5) * (1e-3 / 400)
+    expected = _disturbance(fine).reshape(1000, 400).mean(axis=1)
+    np.testing.assert_allclose(run.disturbance[:, 0], expected, atol=2e-6)
 
 
 def test_segments_equal_one_run() -> None:
@@ -98,4 +103,5 @@ def test_substeps_converge() -> None:
 def test_control_rate_sets_the_period(rate: float) -> None:
     case = load_case("simulation", duration=0.2, control_rate=rate)
     run = loop.run_closed_loop(case.spec, pid_kernel())
-    assert len(run.time) == int(0.2 * rate)
+    assert run.integration["control_periods"] == int(0.2 * rate)
+    assert len(run.time) == int(0.2 * min(rate, 1000.0))  # the log rate (1 kHz) at most

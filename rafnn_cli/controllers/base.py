@@ -90,7 +90,6 @@ PROJECT_SIGNATURE = types.int64(_VECTOR, types.int64[::1], _VECTOR)  # gains, la
 PROJECT_FUNCTION_TYPE = types.FunctionType(PROJECT_SIGNATURE)
 
 
-
 @njit(PROJECT_SIGNATURE, cache=True)
 def no_projection(gains, layout, state):  # pragma: no cover - compiled
     """The ``project`` of a law without constraints."""

@@ -70,7 +70,20 @@ def rbf_activations_at(
 
 @njit(cache=True, error_model="numpy", fastmath=FAST)
 def nn_law(
-    scale, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, rate_at, out_desired, out_commanded, out_adaptation
+    scale,
+    q,
+    qd,
+    q_ref,
+    qd_ref,
+    qdd_ref,
+    gains,
+    layout,
+    state,
+    out_rate,
+    rate_at,
+    out_desired,
+    out_commanded,
+    out_adaptation,
 ):  # pragma: no cover - compiled
     """The NN law at the current state: tau_d, u, the adaptation values, and the W law's
     ``scale`` * W_dot into ``out_rate[rate_at:]`` (entry (l, j) at ``l * n + j``). ``scale`` = dt
@@ -126,16 +139,48 @@ def nn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desi
     x_weights = layout[L_S_WEIGHTS]
     x_increments = layout[L_S_INCREMENTS]
     size = layout[L_NODES] * layout[L_JOINTS]
-    nn_law(dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, state, x_increments, out_desired, out_commanded, out_adaptation)
+    nn_law(
+        dt,
+        q,
+        qd,
+        q_ref,
+        qd_ref,
+        qdd_ref,
+        gains,
+        layout,
+        state,
+        state,
+        x_increments,
+        out_desired,
+        out_commanded,
+        out_adaptation,
+    )
     for i in range(size):
         state[x_weights + i] = state[x_weights + i] + state[x_increments + i]
     return 0
 
 
 @njit(RATE_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
-def nn_rate(t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation):
+def nn_rate(
+    t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation
+):
     """Continuous form: W_dot (the integrated state is W) and the outputs."""
-    nn_law(1.0, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, 0, out_desired, out_commanded, out_adaptation)
+    nn_law(
+        1.0,
+        q,
+        qd,
+        q_ref,
+        qd_ref,
+        qdd_ref,
+        gains,
+        layout,
+        state,
+        out_rate,
+        0,
+        out_desired,
+        out_commanded,
+        out_adaptation,
+    )
     return 0
 
 

@@ -90,7 +90,9 @@ def pid_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_des
 
 
 @njit(RATE_SIGNATURE, cache=True, error_model="numpy")
-def pid_rate(t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation):
+def pid_rate(
+    t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation
+):
     """Continuous form: d(int e)/dt and the output from the current integral."""
     pid_law(1.0, q, qd, q_ref, qd_ref, gains, state, out_rate, 0)
     pid_output(q, qd, q_ref, qd_ref, gains, state, out_desired, out_commanded, out_adaptation)

@@ -249,7 +249,22 @@ def beta_shrink(sliding_gain: float, gain_max: float) -> float:
 
 @njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
 def rafnn_law(
-    euler, scale, t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, rate_at, out_desired, out_commanded, out_adaptation
+    euler,
+    scale,
+    t,
+    q,
+    qd,
+    q_ref,
+    qd_ref,
+    qdd_ref,
+    gains,
+    layout,
+    state,
+    out_rate,
+    rate_at,
+    out_desired,
+    out_commanded,
+    out_adaptation,
 ):  # pragma: no cover - compiled
     """The law at the current state: tau_d (37), u (34), the logged values, and the rates of
     (51) for every integrated state entry i (W, m, b, beta, S, alpha, d_r, d_l: the state's
@@ -454,7 +469,9 @@ def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_d
 
 
 @njit(RATE_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
-def rafnn_rate(t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation):
+def rafnn_rate(
+    t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation
+):
     """Continuous form: the rates of (51) and the outputs at the current state."""
     rafnn_law(
         False, 1.0, t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, 0,

@@ -85,20 +85,28 @@ def block_labels(case: Case, controllers: Sequence[str], diagram_id: str) -> Blo
     quantisation = (
         f"encoder {sensor.encoder_resolution:g} rad/count" if sensor.encoder_resolution else "quantisation: off"
     )
-    step = 1.0 / (spec.control_rate * spec.plant_substeps)
+    if spec.continuous:  # one ODE: no sample-and-hold, an error-controlled step
+        tolerances = spec.tolerances
+        sample_rate, hold = "continuous (no sampling)", "u not held: one ODE"
+        integration = f"DOPRI5, rtol {tolerances.rtol:g}, atol {tolerances.atol:g}"
+    else:
+        step = 1.0 / (spec.control_rate * spec.plant_substeps)
+        sample_rate = f"{spec.control_rate:g} Hz (T = {_period(spec.control_rate)})"
+        hold = f"u held for T = {_period(spec.control_rate)}"
+        integration = f"RK4, h = {_period(1.0 / step)}"
     return BlockLabels(
         diagram_id=diagram_id,
         case_title=case.title,
         reference=f"q_d = {offset}{amplitude} sin(2π·{frequency} t) rad",
         controllers=" / ".join(controllers),
-        sample_rate=f"{spec.control_rate:g} Hz (T = {_period(spec.control_rate)})",
-        hold=f"u held for T = {_period(spec.control_rate)}",
+        sample_rate=sample_rate,
+        hold=hold,
         limit=f"|u| ≤ {limit}",
         dead_zone=f"d_r = {_numbers(arm.deadzone_right)}, d_l = {_numbers(arm.deadzone_left)} N m",
         arm=f"l = {_numbers(arm.lengths, 'm')}",
         masses=f"m = {_numbers(arm.masses, 'kg')} (payload {payload})",
         friction=f"F = {_numbers(arm.viscous_friction)} q̇ + {_numbers(arm.coulomb_friction)} sgn(q̇)",
-        integration=f"RK4, h = {_period(1.0 / step)}",
+        integration=integration,
         base_disturbance=_disturbance_text(case, injected=False),
         injected_disturbance=_disturbance_text(case, injected=True),
         sensor_noise=noise,

@@ -69,6 +69,7 @@ class ReportOptions:
     force: bool = False
     runs: Path | None = None  # None: the pipeline's
     gains: tuple[str, ...] = ()  # --gains: gain-set names or files replacing the pipeline's
+    rate: float | str | None = None  # --rate: the cases' control rate [Hz] or "continuous"
     command: str = "rafnn report"
 
 
@@ -479,9 +480,10 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
     from rafnn_cli.report.tuning_folder import load_study
 
     started = time.perf_counter()
-    pipeline = load_pipeline(options.pipeline)
+    pipeline = load_pipeline(options.pipeline, control_rate=options.rate)
     if options.gains:
         pipeline = replace(pipeline, gain_sets=runner.override_gain_sets(pipeline.gain_sets, options.gains))
+    runner.check_time_model(list(pipeline.cases.values()), pipeline.gain_sets)
     study = load_study(options.study) if options.study else None
     runs = options.runs if options.runs is not None else pipeline.runs
     runner.check_writable(options.out)

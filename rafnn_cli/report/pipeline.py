@@ -88,11 +88,18 @@ def _raw(reader: TableReader, key: str, default: object) -> object:
     return reader._get(key, default)
 
 
-def _case(reader: TableReader, key: str, name: str, duration: float | None, loaded: dict[str, Case]) -> None:
+def _case(
+    reader: TableReader,
+    key: str,
+    name: str,
+    duration: float | None,
+    loaded: dict[str, Case],
+    control_rate: float | str | None = None,
+) -> None:
     if name in loaded:
         return
     try:
-        loaded[name] = load_case(name, duration=duration)
+        loaded[name] = load_case(name, duration=duration, control_rate=control_rate)
     except InputError as error:
         raise reader.error(key, error.reason) from None
 
@@ -107,8 +114,9 @@ def _gain_set(reader: TableReader, key: str, controller: str, name: str) -> Gain
         raise reader.error(key, error.reason) from None
 
 
-def load_pipeline(value: str = DEFAULT_PIPELINE) -> ReportPipeline:
-    """Read and validate the pipeline ``value`` (name or path); loads every case and gain set."""
+def load_pipeline(value: str = DEFAULT_PIPELINE, control_rate: float | str | None = None) -> ReportPipeline:
+    """Read and validate the pipeline ``value`` (name or path); loads every case and gain set
+    (the figures' cases at ``control_rate``, a rate [Hz] or ``continuous``, when given)."""
     path = pipeline_path(value)
     source = str(path) if "/" in value or value.endswith(".toml") else f"pipelines/{path.name}"
     document = load_toml(path)
@@ -135,7 +143,7 @@ def load_pipeline(value: str = DEFAULT_PIPELINE) -> ReportPipeline:
     for item in head.tables("figure"):
         number = item.integer("number", minimum=1)
         case_name = item.text("case")
-        _case(item, "case", case_name, duration, cases)
+        _case(item, "case", case_name, duration, cases, control_rate)
         raw_zooms = _raw(item, "zooms", [])
         if not isinstance(raw_zooms, list):
             raise item.error("zooms", "must be a list of [start, stop] windows")
@@ -151,7 +159,7 @@ def load_pipeline(value: str = DEFAULT_PIPELINE) -> ReportPipeline:
     if not (isinstance(diagram_cases_raw, list) and all(isinstance(c, str) for c in diagram_cases_raw)):
         raise diagram.error("cases", f"must be a list of case names (got {diagram_cases_raw!r})")
     for name in diagram_cases_raw:
-        _case(diagram, "cases", name, duration, cases)
+        _case(diagram, "cases", name, duration, cases, control_rate)
     diagram.finish()
 
     adaptation = head.table("adaptation")

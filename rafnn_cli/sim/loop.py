@@ -1,33 +1,58 @@
-"""The closed loop: a sampled controller with zero-order hold driving the RK4-integrated arm.
+"""The closed loop in two time models, logged at a rate of its own.
 
-One compiled kernel, :func:`closed_loop`, runs a whole simulation. The controller's ``step`` is
-passed in as a first-class function (see ``controllers/base.py``), so the same cached machine
-code serves every controller. Per control period ``k`` (``t_k = k / rate``):
+*Sampled* (a rig): :func:`sampled_chunk` runs the controller's ``step`` every control period
+with a zero-order hold on its output. Per control period ``k`` (``t_k = k / rate``):
 
-1. the true state (q, qd) at ``t_k`` is recorded;
-2. the sensor model measures it (additive Gaussian noise drawn in advance from the seed,
-   then encoder quantisation of the position);
-3. the controller computes tau_d and u from the measurement and the reference at ``t_k``;
-4. u is clipped to the actuator's torque limit and passed through the dead zone (7)-(8):
-   tau = D(sat(u)), held constant over the period (zero-order hold);
-5. the plant (1) is integrated over the period with ``substeps`` classic RK4 steps, the
+1. the sensor model measures the true state (q, qd) at ``t_k`` (additive Gaussian noise drawn
+   from the seed, then encoder quantisation of the position);
+2. the controller computes tau_d and u from the measurement and the reference at ``t_k``;
+3. u is clipped to the actuator's torque limit and passed through the dead zone (7)-(8):
+   tau = D(sat(u)), held constant over the period;
+4. the plant (1) is integrated over the period with ``substeps`` classic RK4 steps, the
    external torques (tau0, d_e) evaluated at each RK4 stage time.
 
-The run stops early, and says why, when a value stops being finite, the tracking error or
-the controller's demand exceeds the case's bounds, or the controller reports a fault.
+*Continuous* (the paper's simulation): :func:`continuous_chunk` integrates the plant and the
+controller's state as one ODE, no hold: the controller's ``rate`` gives d(state)/dt and the
+torques at every stage of a Dormand-Prince 5(4) pair with a PI step-size controller (Hairer,
+Norsett & Wanner, *Solving ODEs I*, II.4 and IV.2: the DOPRI5 coefficients and step control).
+The controller's ``project`` applies the law's constraints after every accepted step. The
+torque limit, the dead zone, friction and the external torques stay in the plant, as sampled.
+Sensor noise, when on, is one draw per log period, held over it (steps end on log instants).
 
-This module is pure numerics: arrays and dataclasses in, a :class:`Run` out.
+*Logging* (both models) at the case's log rate: the state and the reference are sampled at each
+log instant ``t_L = L / log_rate``; the torques (desired, commanded, applied, disturbance) are
+their mean over the log period [t_L, t_L+1) -- the average of the held values (sampled), the
+integral of the torque carried as extra ODE states (continuous), the exact integral of the
+disturbance sines (sampled); the adaptation values are the controller's at t_L. A sampled loop
+logs at most once per control period; its log period is a whole number of control periods.
+
+The run stops early, and says why, when a value stops being finite, the tracking error or
+the controller's demand exceeds the case's bounds, the controller reports a fault, or the
+integrator's step falls below its minimum. The last log sample then holds the means over the
+part of its period that was run.
+
+Memory does not grow with the control rate, and :func:`iter_run_chunks` makes it bounded in
+the duration too: it yields the run a chunk of log samples at a time, the reference and the
+noise drawn per chunk. The numbers do not depend on the chunk size (the noise streams are
+drawn in order, the integrator's state carries over). This module is pure numerics.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 from numba import njit, types
 
-from rafnn_cli.controllers.base import STEP_FUNCTION_TYPE, ControllerKernel
+from rafnn_cli.controllers.base import (
+    PROJECT_FUNCTION_TYPE,
+    RATE_FUNCTION_TYPE,
+    STEP_FUNCTION_TYPE,
+    ControllerKernel,
+)
+from rafnn_cli.errors import InputError
 from rafnn_cli.sim import arm
 from rafnn_cli.sim.specs import (
     STATUS_COMPLETED,
@@ -39,66 +64,51 @@ from rafnn_cli.sim.specs import (
     SineReference,
 )
 
+# --------------------------------------------------------------------------- reference
+
 
 @njit(cache=True, error_model="numpy")
-def _sample_sines(time, amplitude, omega, phase, offset, position, velocity, acceleration):  # pragma: no cover
-    """offset + A sin(omega t + phase) and its two derivatives, per sample and joint."""
+def sine_at(t: float, table: np.ndarray, j: int) -> tuple[float, float, float]:
+    """Joint j of the sine reference at ``t``: offset + A sin(omega t + phase) and its two derivatives.
+
+    ``table`` rows per joint: amplitude, angular frequency, phase, offset (:func:`sine_table`).
+    """
+    amplitude, omega = table[j, 0], table[j, 1]
+    angle = omega * t + table[j, 2]
+    sine = amplitude * math.sin(angle)
+    return table[j, 3] + sine, amplitude * omega * math.cos(angle), -omega * omega * sine
+
+
+@njit(cache=True, error_model="numpy")
+def _sample_sines(time, table, position, velocity, acceleration):  # pragma: no cover
     for k in range(time.shape[0]):
-        for j in range(amplitude.shape[0]):
-            angle = omega[j] * time[k] + phase[j]
-            sine = amplitude[j] * math.sin(angle)
-            position[k, j] = offset[j] + sine
-            velocity[k, j] = amplitude[j] * omega[j] * math.cos(angle)
-            acceleration[k, j] = -omega[j] * omega[j] * sine
+        for j in range(table.shape[0]):
+            position[k, j], velocity[k, j], acceleration[k, j] = sine_at(time[k], table, j)
+
+
+def sine_table(reference: SineReference) -> np.ndarray:
+    """Pack a sine reference into the kernels' (joints, 4) table."""
+    return np.ascontiguousarray(
+        np.column_stack(
+            [
+                np.asarray(reference.amplitude, dtype=np.float64),
+                2.0 * np.pi * np.asarray(reference.frequency, dtype=np.float64),
+                np.asarray(reference.phase, dtype=np.float64),
+                np.asarray(reference.offset, dtype=np.float64),
+            ]
+        )
+    )
 
 
 def sample_sine_reference(reference: SineReference, time: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Position, velocity and acceleration at ``time`` (n,), each (n, joints)."""
     n_samples, n_joints = len(time), len(reference.amplitude)
     position, velocity, acceleration = (np.empty((n_samples, n_joints)) for _ in range(3))
-    _sample_sines(
-        np.ascontiguousarray(time, dtype=np.float64),
-        np.asarray(reference.amplitude, dtype=np.float64),
-        2.0 * np.pi * np.asarray(reference.frequency, dtype=np.float64),
-        np.asarray(reference.phase, dtype=np.float64),
-        np.asarray(reference.offset, dtype=np.float64),
-        position,
-        velocity,
-        acceleration,
-    )
+    _sample_sines(np.ascontiguousarray(time, dtype=np.float64), sine_table(reference), position, velocity, acceleration)
     return position, velocity, acceleration
 
 
-_V = types.float64[::1]
-_M = types.float64[:, ::1]
-_LOOP_SIGNATURE = types.UniTuple(types.int64, 2)(
-    STEP_FUNCTION_TYPE,  # controller step
-    _V,  # controller gains
-    types.int64[::1],  # controller layout
-    _V,  # controller state (mutated)
-    _V,  # plant parameters
-    _V,  # joint position, in: initial, out: final (mutated)
-    _V,  # joint velocity, in: initial, out: final (mutated)
-    types.int64,  # index of the first sample (t = index * period)
-    _M,  # reference position (steps, n)
-    _M,  # reference velocity
-    _M,  # reference acceleration
-    _M,  # disturbance table (terms, n + 3): amplitude..., omega, phase, onset
-    _M,  # measurement noise (steps, 2n): position noise..., velocity noise...
-    types.float64,  # encoder resolution
-    _V,  # torque limit (n,)
-    types.float64,  # control period
-    types.int64,  # plant substeps
-    types.float64,  # max position error
-    types.float64,  # max desired torque
-    _M,  # out position
-    _M,  # out velocity
-    _M,  # out desired
-    _M,  # out commanded
-    _M,  # out applied
-    _M,  # out disturbance
-    _M,  # out adaptation
-)
+# --------------------------------------------------------------------------- external torques
 
 
 @njit(cache=True, error_model="numpy")
@@ -116,6 +126,42 @@ def external_torque(t: float, table: np.ndarray) -> tuple[float, float, float]:
             e2 += table[row, 1] * wave
             e3 += table[row, 2] * wave
     return e1, e2, e3
+
+
+@njit(cache=True, error_model="numpy")
+def external_torque_mean(a: float, b: float, table: np.ndarray) -> tuple[float, float, float]:
+    """The exact mean of :func:`external_torque` over [a, b] (its value at ``a`` when b <= a)."""
+    if b <= a:
+        return external_torque(a, table)
+    e1 = e2 = e3 = 0.0
+    for row in range(table.shape[0]):
+        start = max(a, table[row, 5])
+        if start >= b:
+            continue
+        omega, phase = table[row, 3], table[row, 4]
+        if omega == 0.0:
+            integral = math.sin(phase) * (b - start)
+        else:
+            integral = (math.cos(omega * start + phase) - math.cos(omega * b + phase)) / omega
+        e1 += table[row, 0] * integral
+        e2 += table[row, 1] * integral
+        e3 += table[row, 2] * integral
+    span = b - a
+    return e1 / span, e2 / span, e3 / span
+
+
+def disturbance_table(disturbances: tuple[Disturbance, ...], n_joints: int) -> np.ndarray:
+    """Pack disturbance terms into the kernel's (terms, n + 3) table."""
+    table = np.zeros((len(disturbances), n_joints + 3))
+    for row, term in enumerate(disturbances):
+        table[row, :n_joints] = term.amplitude
+        table[row, n_joints] = term.angular_frequency
+        table[row, n_joints + 1] = term.phase
+        table[row, n_joints + 2] = term.onset
+    return table
+
+
+# --------------------------------------------------------------------------- sampled
 
 
 @njit(cache=True, error_model="numpy")
@@ -172,8 +218,42 @@ def rk4_period(
     qd[0], qd[1], qd[2] = w1, w2, w3
 
 
-@njit(_LOOP_SIGNATURE, cache=True, error_model="numpy")
-def closed_loop(
+_V = types.float64[::1]
+_M = types.float64[:, ::1]
+_I = types.int64
+_F = types.float64
+_SAMPLED_SIGNATURE = types.UniTuple(types.int64, 3)(
+    STEP_FUNCTION_TYPE,  # controller step
+    _V,  # controller gains
+    types.int64[::1],  # controller layout
+    _V,  # controller state (mutated)
+    _V,  # plant parameters
+    _V,  # joint position, in: initial, out: final (mutated)
+    _V,  # joint velocity, in: initial, out: final (mutated)
+    _I,  # index of the first control period (t = index * period)
+    _I,  # log samples to run
+    _I,  # control periods per log sample
+    _M,  # sine reference table (n, 4)
+    _M,  # disturbance table (terms, n + 3): amplitude..., omega, phase, onset
+    _M,  # measurement noise (periods, 2n), or (0, 2n) when off
+    _F,  # encoder resolution
+    _V,  # torque limit (n,)
+    _F,  # control period
+    _I,  # plant substeps
+    _F,  # max position error
+    _F,  # max desired torque
+    _M,  # out position (log samples, n)
+    _M,  # out velocity
+    _M,  # out desired (period mean)
+    _M,  # out commanded (period mean)
+    _M,  # out applied (period mean)
+    _M,  # out disturbance (period mean)
+    _M,  # out adaptation (at the log instant)
+)
+
+
+@njit(_SAMPLED_SIGNATURE, cache=True, error_model="numpy")
+def sampled_chunk(
     step,
     gains,
     layout,
@@ -182,9 +262,9 @@ def closed_loop(
     q,
     qd,
     start_index,
-    ref_position,
-    ref_velocity,
-    ref_acceleration,
+    n_log,
+    decimation,
+    reference,
     disturbance_table,
     noise,
     encoder_resolution,
@@ -201,179 +281,686 @@ def closed_loop(
     out_disturbance,
     out_adaptation,
 ):  # pragma: no cover - compiled; exercised through run_closed_loop
-    """Run ``len(ref_position)`` periods from (q, qd) at sample ``start_index``; (q, qd) end as the final state.
+    """``n_log`` log samples of ``decimation`` control periods each, from period ``start_index``.
 
-    Returns (status, samples recorded). See the module docstring.
+    (q, qd) and the controller state end as the final state. Returns (status, log samples
+    recorded, index of the last control period run).
     """
-    n_steps, n = ref_position.shape
+    n = q.shape[0]
+    with_noise = noise.shape[0] > 0
     q_meas = np.empty(n)
     qd_meas = np.empty(n)
     desired = np.empty(n)
     commanded = np.empty(n)
     applied = np.empty(n)
     adaptation = np.empty(out_adaptation.shape[1])
-    # this period's reference, copied: passing row views costs more than copying 3 numbers
     q_ref = np.empty(n)
     qd_ref = np.empty(n)
     qdd_ref = np.empty(n)
-    for k in range(n_steps):
-        t = (start_index + k) * period
+    index = start_index
+    for sample in range(n_log):
         for j in range(n):
-            q_ref[j] = ref_position[k, j]
-            qd_ref[j] = ref_velocity[k, j]
-            qdd_ref[j] = ref_acceleration[k, j]
-            out_position[k, j] = q[j]
-            out_velocity[k, j] = qd[j]
-            q_meas[j] = q[j] + noise[k, j]
-            qd_meas[j] = qd[j] + noise[k, n + j]
-            if encoder_resolution > 0.0:
-                q_meas[j] = encoder_resolution * math.floor(q_meas[j] / encoder_resolution + 0.5)
-        fault = step(
-            t,
-            period,
-            q_meas,
-            qd_meas,
-            q_ref,
-            qd_ref,
-            qdd_ref,
-            gains,
-            layout,
-            state,
-            desired,
-            commanded,
-            adaptation,
-        )
-        external = external_torque(t, disturbance_table)
-        status = 0
+            out_position[sample, j] = q[j]
+            out_velocity[sample, j] = qd[j]
+        for sub in range(decimation):
+            local = sample * decimation + sub
+            index = start_index + local
+            t = index * period
+            for j in range(n):
+                q_ref[j], qd_ref[j], qdd_ref[j] = sine_at(t, reference, j)
+                q_meas[j] = q[j]
+                qd_meas[j] = qd[j]
+                if with_noise:
+                    q_meas[j] += noise[local, j]
+                    qd_meas[j] += noise[local, n + j]
+                if encoder_resolution > 0.0:
+                    q_meas[j] = encoder_resolution * math.floor(q_meas[j] / encoder_resolution + 0.5)
+            fault = step(
+                t, period, q_meas, qd_meas, q_ref, qd_ref, qdd_ref, gains, layout, state, desired, commanded, adaptation
+            )
+            status = 0
+            for j in range(n):
+                u = min(max(commanded[j], -torque_limit[j]), torque_limit[j])
+                applied[j] = arm.dead_zone(u, plant[arm.P_DEADZONE_RIGHT + j], plant[arm.P_DEADZONE_LEFT + j])
+                if sub == 0:  # sums of the held values over the log period
+                    out_desired[sample, j] = desired[j]
+                    out_commanded[sample, j] = commanded[j]
+                    out_applied[sample, j] = applied[j]
+                else:
+                    out_desired[sample, j] += desired[j]
+                    out_commanded[sample, j] += commanded[j]
+                    out_applied[sample, j] += applied[j]
+                if not (math.isfinite(desired[j]) and math.isfinite(commanded[j])):
+                    status = 1
+                elif abs(desired[j]) > max_desired_torque and status == 0:
+                    status = 3
+                if abs(q_ref[j] - q[j]) > max_position_error and status == 0:
+                    status = 2
+            if sub == 0:
+                for i in range(adaptation.shape[0]):
+                    out_adaptation[sample, i] = adaptation[i]
+            if fault != 0:
+                status = 4
+            if status == 0:
+                rk4_period(q, qd, applied, t, period, substeps, plant, disturbance_table)
+                for j in range(n):
+                    if not (math.isfinite(q[j]) and math.isfinite(qd[j])):
+                        status = 1
+            if status != 0 or sub == decimation - 1:
+                periods = sub + 1
+                begin = (start_index + sample * decimation) * period
+                e1, e2, e3 = external_torque_mean(begin, (index + 1) * period, disturbance_table)
+                out_disturbance[sample, 0], out_disturbance[sample, 1], out_disturbance[sample, 2] = e1, e2, e3
+                if periods > 1:
+                    for j in range(n):
+                        out_desired[sample, j] /= periods
+                        out_commanded[sample, j] /= periods
+                        out_applied[sample, j] /= periods
+            if status != 0:
+                return status, sample + 1, index
+    return 0, n_log, index
+
+
+# --------------------------------------------------------------------------- continuous
+
+# Dormand-Prince 5(4) (Hairer, Norsett & Wanner, Table II.5.2); the 5th-order solution advances.
+_C2, _C3, _C4, _C5 = 1.0 / 5.0, 3.0 / 10.0, 4.0 / 5.0, 8.0 / 9.0
+_A21 = 1.0 / 5.0
+_A31, _A32 = 3.0 / 40.0, 9.0 / 40.0
+_A41, _A42, _A43 = 44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0
+_A51, _A52, _A53, _A54 = 19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0
+_A61, _A62, _A63, _A64, _A65 = 9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0
+_A71, _A73, _A74, _A75, _A76 = 35.0 / 384.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0
+_E1, _E3, _E4, _E5, _E6, _E7 = (
+    71.0 / 57600.0,
+    -71.0 / 16695.0,
+    71.0 / 1920.0,
+    -17253.0 / 339200.0,
+    22.0 / 525.0,
+    -1.0 / 40.0,
+)
+# PI step-size control (Hairer's DOPRI5): safety, bounds on the step ratio, beta of the PI term.
+_SAFETY, _FAC_MIN, _FAC_MAX, _PI_BETA = 0.9, 0.2, 10.0, 0.04
+_EXPONENT = 0.2 - 0.75 * _PI_BETA
+
+# integrator carry (float64): current time, proposed step, previous error, last step rejected,
+# accepted steps, rejected steps, right-hand-side evaluations, smallest accepted step
+K_TIME, K_STEP, K_ERROR_OLD, K_REJECTED_LAST, K_ACCEPTED, K_REJECTED, K_EVALUATIONS, K_MIN_STEP = range(8)
+CARRY_SIZE = 8
+STATUS_STEP_TOO_SMALL = 5
+
+N_TORQUE_INTEGRALS = 4  # desired, commanded, applied, disturbance: each n entries at the end of y
+
+
+@njit(cache=True, error_model="numpy")
+def _rhs(
+    rate, gains, layout, cstate, n_int, plant, t, y, dy, reference, disturbance_table,
+    noise, noise_row, encoder_resolution, torque_limit, scratch, adaptation,
+):  # fmt: skip  # pragma: no cover - compiled
+    """dy/dt of the joined ODE: y = [q (n), qd (n), controller state (n_int), torque integrals (4 n)].
+
+    ``scratch`` (9 n + n_int): measured q, qd, reference (3 n), tau_d, u, tau, rate buffer.
+    Returns the controller's status.
+    """
+    n = 3
+    q_meas = scratch[0:n]
+    qd_meas = scratch[n : 2 * n]
+    q_ref = scratch[2 * n : 3 * n]
+    qd_ref = scratch[3 * n : 4 * n]
+    qdd_ref = scratch[4 * n : 5 * n]
+    desired = scratch[5 * n : 6 * n]
+    commanded = scratch[6 * n : 7 * n]
+    applied = scratch[7 * n : 8 * n]
+    rates = scratch[9 * n : 9 * n + n_int]
+    for j in range(n):
+        q_ref[j], qd_ref[j], qdd_ref[j] = sine_at(t, reference, j)
+        q_meas[j] = y[j]
+        qd_meas[j] = y[n + j]
+        if noise_row >= 0:
+            q_meas[j] += noise[noise_row, j]
+            qd_meas[j] += noise[noise_row, n + j]
+        if encoder_resolution > 0.0:
+            q_meas[j] = encoder_resolution * math.floor(q_meas[j] / encoder_resolution + 0.5)
+    for i in range(n_int):
+        cstate[i] = y[2 * n + i]
+    fault = rate(
+        t, q_meas, qd_meas, q_ref, qd_ref, qdd_ref, gains, layout, cstate, rates, desired, commanded, adaptation
+    )
+    for i in range(n_int):
+        dy[2 * n + i] = rates[i]
+    for j in range(n):
+        u = min(max(commanded[j], -torque_limit[j]), torque_limit[j])
+        applied[j] = arm.dead_zone(u, plant[arm.P_DEADZONE_RIGHT + j], plant[arm.P_DEADZONE_LEFT + j])
+    e1, e2, e3 = external_torque(t, disturbance_table)
+    a1, a2, a3 = arm.acceleration(
+        y[0], y[1], y[2], y[3], y[4], y[5], applied[0] - e1, applied[1] - e2, applied[2] - e3, plant
+    )
+    dy[0], dy[1], dy[2] = y[3], y[4], y[5]
+    dy[3], dy[4], dy[5] = a1, a2, a3
+    base = 2 * n + n_int
+    for j in range(n):
+        dy[base + j] = desired[j]
+        dy[base + n + j] = commanded[j]
+        dy[base + 2 * n + j] = applied[j]
+    dy[base + 3 * n], dy[base + 3 * n + 1], dy[base + 3 * n + 2] = e1, e2, e3
+    return fault
+
+
+@njit(cache=True, error_model="numpy")
+def _bounds_status(t, y, dy, base, reference, max_position_error, max_desired_torque):  # pragma: no cover
+    """The run's status at (t, y) with dy = f(t, y): 1 non-finite, 3 demand too high, 2 error too large, else 0."""
+    n = 3
+    for j in range(n):
+        finite = math.isfinite(y[j]) and math.isfinite(y[n + j])
+        if not (finite and math.isfinite(dy[base + j]) and math.isfinite(dy[base + n + j])):
+            return 1
+    for j in range(n):
+        if abs(dy[base + j]) > max_desired_torque:
+            return 3
+    for j in range(n):
+        if abs(sine_at(t, reference, j)[0] - y[j]) > max_position_error:
+            return 2
+    return 0
+
+
+_CONTINUOUS_SIGNATURE = types.UniTuple(types.int64, 2)(
+    RATE_FUNCTION_TYPE,  # controller rate
+    PROJECT_FUNCTION_TYPE,  # controller project
+    _V,  # controller gains
+    types.int64[::1],  # controller layout
+    _V,  # controller state with scratch (its integrated part mirrors y)
+    _I,  # length of the integrated part
+    _V,  # plant parameters
+    _V,  # y (mutated): q, qd, controller state, torque integrals
+    _V,  # integrator carry (mutated, see K_*)
+    _I,  # index of the first log sample
+    _I,  # log samples to run
+    _F,  # log period
+    _M,  # sine reference table
+    _M,  # disturbance table
+    _M,  # measurement noise, one row per log sample of this chunk, or (0, 2n)
+    _F,  # encoder resolution
+    _V,  # torque limit
+    _F,  # rtol
+    _F,  # atol
+    _F,  # max step
+    _F,  # max position error
+    _F,  # max desired torque
+    _M,  # out position
+    _M,  # out velocity
+    _M,  # out desired (period mean)
+    _M,  # out commanded
+    _M,  # out applied
+    _M,  # out disturbance
+    _M,  # out adaptation (at the log instant)
+)
+
+
+@njit(_CONTINUOUS_SIGNATURE, cache=True, error_model="numpy")
+def continuous_chunk(
+    rate,
+    project,
+    gains,
+    layout,
+    cstate,
+    n_int,
+    plant,
+    y,
+    carry,
+    start_sample,
+    n_log,
+    log_period,
+    reference,
+    disturbance_table,
+    noise,
+    encoder_resolution,
+    torque_limit,
+    rtol,
+    atol,
+    max_step,
+    max_position_error,
+    max_desired_torque,
+    out_position,
+    out_velocity,
+    out_desired,
+    out_commanded,
+    out_applied,
+    out_disturbance,
+    out_adaptation,
+):  # pragma: no cover - compiled; exercised through run_closed_loop
+    """``n_log`` log periods of the joined ODE from log sample ``start_sample``.
+
+    Steps end exactly on log instants. Returns (status, log samples recorded); the time of a
+    failure is ``carry[K_TIME]``.
+    """
+    n = 3
+    size = y.shape[0]
+    n_err = 2 * n + n_int  # the torque integrals do not feed back: not in the error norm
+    base = n_err
+    with_noise = noise.shape[0] > 0
+    stages = np.empty((7, size))
+    k1, k2, k3, k4, k5, k6, k7 = stages[0], stages[1], stages[2], stages[3], stages[4], stages[5], stages[6]
+    stage = np.empty(size)
+    y_new = np.empty(size)
+    scratch = np.empty(9 * n + n_int)
+    adaptation = np.empty(out_adaptation.shape[1])
+    t = carry[K_TIME]
+    h = carry[K_STEP]
+    error_old = carry[K_ERROR_OLD]
+    rejected_last = carry[K_REJECTED_LAST] != 0.0
+    accepted = carry[K_ACCEPTED]
+    rejected = carry[K_REJECTED]
+    evaluations = carry[K_EVALUATIONS]
+    min_step = carry[K_MIN_STEP]
+    status = 0
+    recorded = 0
+    for sample in range(n_log):
+        index = start_sample + sample
+        t = index * log_period
+        t_end = (index + 1) * log_period
+        row = sample if with_noise else -1
         for j in range(n):
-            u = min(max(commanded[j], -torque_limit[j]), torque_limit[j])
-            applied[j] = arm.dead_zone(u, plant[arm.P_DEADZONE_RIGHT + j], plant[arm.P_DEADZONE_LEFT + j])
-            out_desired[k, j] = desired[j]
-            out_commanded[k, j] = commanded[j]
-            out_applied[k, j] = applied[j]
-            out_disturbance[k, j] = external[j]
-            if not (math.isfinite(desired[j]) and math.isfinite(commanded[j])):
-                status = 1
-            elif abs(desired[j]) > max_desired_torque and status == 0:
-                status = 3
-            if abs(q_ref[j] - q[j]) > max_position_error and status == 0:
-                status = 2
+            out_position[sample, j] = y[j]
+            out_velocity[sample, j] = y[n + j]
+        for i in range(base, size):
+            y[i] = 0.0
+        for i in range(n_int):
+            cstate[i] = y[2 * n + i]
+        # the log instant's evaluation: the adaptation values at t_L, and the first stage
+        fault = _rhs(rate, gains, layout, cstate, n_int, plant, t, y, k1, reference, disturbance_table,
+                     noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+        evaluations += 1
         for i in range(adaptation.shape[0]):
-            out_adaptation[k, i] = adaptation[i]
-        if fault != 0:
-            return 4, k + 1
-        if status != 0:
-            return status, k + 1
-        rk4_period(q, qd, applied, t, period, substeps, plant, disturbance_table)
+            out_adaptation[sample, i] = adaptation[i]
+        recorded = sample + 1
+        status = 4 if fault != 0 else _bounds_status(t, y, k1, base, reference, max_position_error, max_desired_torque)
+        while status == 0 and t < t_end:
+            last = False
+            step = min(h, max_step)
+            if t + step >= t_end - 1e-12 * log_period:
+                step = t_end - t
+                last = True
+            if step < 1e-14 * max(1.0, abs(t)) * 1e2:
+                status = STATUS_STEP_TOO_SMALL
+                break
+            for i in range(size):
+                stage[i] = y[i] + step * _A21 * k1[i]
+            f2 = _rhs(rate, gains, layout, cstate, n_int, plant, t + _C2 * step, stage, k2, reference,
+                      disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+            for i in range(size):
+                stage[i] = y[i] + step * (_A31 * k1[i] + _A32 * k2[i])
+            f3 = _rhs(rate, gains, layout, cstate, n_int, plant, t + _C3 * step, stage, k3, reference,
+                      disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+            for i in range(size):
+                stage[i] = y[i] + step * (_A41 * k1[i] + _A42 * k2[i] + _A43 * k3[i])
+            f4 = _rhs(rate, gains, layout, cstate, n_int, plant, t + _C4 * step, stage, k4, reference,
+                      disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+            for i in range(size):
+                stage[i] = y[i] + step * (_A51 * k1[i] + _A52 * k2[i] + _A53 * k3[i] + _A54 * k4[i])
+            f5 = _rhs(rate, gains, layout, cstate, n_int, plant, t + _C5 * step, stage, k5, reference,
+                      disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+            for i in range(size):
+                stage[i] = y[i] + step * (_A61 * k1[i] + _A62 * k2[i] + _A63 * k3[i] + _A64 * k4[i] + _A65 * k5[i])
+            t_next = t_end if last else t + step
+            f6 = _rhs(rate, gains, layout, cstate, n_int, plant, t_next, stage, k6, reference,
+                      disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+            for i in range(size):
+                y_new[i] = y[i] + step * (_A71 * k1[i] + _A73 * k3[i] + _A74 * k4[i] + _A75 * k5[i] + _A76 * k6[i])
+            f7 = _rhs(rate, gains, layout, cstate, n_int, plant, t_next, y_new, k7, reference,
+                      disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+            evaluations += 6
+            if f2 != 0 or f3 != 0 or f4 != 0 or f5 != 0 or f6 != 0 or f7 != 0:
+                status = 4
+                break
+            total = 0.0
+            for i in range(n_err):
+                estimate = step * (_E1 * k1[i] + _E3 * k3[i] + _E4 * k4[i] + _E5 * k5[i] + _E6 * k6[i] + _E7 * k7[i])
+                scale = atol + rtol * max(abs(y[i]), abs(y_new[i]))
+                total += (estimate / scale) ** 2
+            error = math.sqrt(total / n_err)
+            if not math.isfinite(error):
+                rejected += 1
+                rejected_last = True
+                h = step * _FAC_MIN
+                continue
+            factor_11 = error**_EXPONENT
+            if error <= 1.0:
+                factor = factor_11 / error_old**_PI_BETA
+                factor = max(1.0 / _FAC_MAX, min(1.0 / _FAC_MIN, factor / _SAFETY))
+                h_new = step / factor
+                if rejected_last:
+                    h_new = min(h_new, step)
+                error_old = max(error, 1.0e-4)
+                rejected_last = False
+                accepted += 1
+                min_step = min(min_step, step)
+                t = t_next
+                for i in range(size):
+                    y[i] = y_new[i]
+                    k1[i] = k7[i]  # first same as last
+                for i in range(n_int):
+                    cstate[i] = y[2 * n + i]
+                if project(gains, layout, cstate) != 0:
+                    for i in range(n_int):
+                        y[2 * n + i] = cstate[i]
+                    fault = _rhs(rate, gains, layout, cstate, n_int, plant, t, y, k1, reference,
+                                 disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
+                                 adaptation)  # fmt: skip
+                    evaluations += 1
+                    if fault != 0:
+                        status = 4
+                h = h_new if not last else max(h_new, h)
+                if status == 0:
+                    status = _bounds_status(t, y, k1, base, reference, max_position_error, max_desired_torque)
+            else:
+                h = step / min(1.0 / _FAC_MIN, factor_11 / _SAFETY)
+                rejected += 1
+                rejected_last = True
+        span = t - index * log_period
         for j in range(n):
-            if not (math.isfinite(q[j]) and math.isfinite(qd[j])):
-                return 1, k + 1
-    return 0, n_steps
+            if span > 0.0:
+                out_desired[sample, j] = y[base + j] / span
+                out_commanded[sample, j] = y[base + n + j] / span
+                out_applied[sample, j] = y[base + 2 * n + j] / span
+                out_disturbance[sample, j] = y[base + 3 * n + j] / span
+            else:  # failed at the log instant: the values there
+                out_desired[sample, j] = k1[base + j]
+                out_commanded[sample, j] = k1[base + n + j]
+                out_applied[sample, j] = k1[base + 2 * n + j]
+                out_disturbance[sample, j] = k1[base + 3 * n + j]
+        if status != 0:
+            break
+    carry[K_TIME] = t
+    carry[K_STEP] = h
+    carry[K_ERROR_OLD] = error_old
+    carry[K_REJECTED_LAST] = 1.0 if rejected_last else 0.0
+    carry[K_ACCEPTED] = accepted
+    carry[K_REJECTED] = rejected
+    carry[K_EVALUATIONS] = evaluations
+    carry[K_MIN_STEP] = min_step
+    return status, recorded
 
 
-def disturbance_table(disturbances: tuple[Disturbance, ...], n_joints: int) -> np.ndarray:
-    """Pack disturbance terms into the kernel's (terms, n + 3) table."""
-    table = np.zeros((len(disturbances), n_joints + 3))
-    for row, term in enumerate(disturbances):
-        table[row, :n_joints] = term.amplitude
-        table[row, n_joints] = term.angular_frequency
-        table[row, n_joints + 1] = term.phase
-        table[row, n_joints + 2] = term.onset
-    return table
+# --------------------------------------------------------------------------- runs
 
 
-def measurement_noise(sensor: SensorModel, n_steps: int, n_joints: int, seed: int) -> np.ndarray:
-    """The run's sensor noise, drawn in advance from ``seed``: (steps, 2 n), zeros when off."""
-    noise = np.zeros((n_steps, 2 * n_joints))
-    if sensor.position_noise > 0.0 or sensor.velocity_noise > 0.0:
-        rng = np.random.default_rng(seed)
-        noise[:, :n_joints] = rng.normal(0.0, sensor.position_noise, (n_steps, n_joints))
-        noise[:, n_joints:] = rng.normal(0.0, sensor.velocity_noise, (n_steps, n_joints))
-    return noise
+def _normal_rows(generator: np.random.Generator | None, std: float, rows: int, n_joints: int) -> np.ndarray:
+    if generator is None:
+        return np.zeros((rows, n_joints))
+    return generator.normal(0.0, std, (rows, n_joints))
 
 
-class _LoopBuffers:
-    """The arrays of one run: inputs drawn from the spec and seed, outputs filled by the kernel."""
+class _NoiseStreams:
+    """The sensor noise, drawn in order from two streams of ``seed`` (position, velocity).
+
+    Drawn a chunk at a time; the values do not depend on the chunk size. The position stream
+    is ``default_rng(seed)`` (as before logs had a rate of their own), the velocity stream
+    ``default_rng([seed, 1])``.
+    """
+
+    def __init__(self, sensor: SensorModel, n_joints: int, seed: int) -> None:
+        self.n_joints = n_joints
+        self.on = sensor.position_noise > 0.0 or sensor.velocity_noise > 0.0
+        self.sensor = sensor
+        self.position = np.random.default_rng(seed) if self.on else None
+        self.velocity = np.random.default_rng([seed, 1]) if self.on else None
+
+    def draw(self, rows: int) -> np.ndarray:
+        """The next ``rows`` rows (rows, 2 n), or an empty (0, 2 n) array when the sensor is noiseless."""
+        if not self.on:
+            return np.zeros((0, 2 * self.n_joints))
+        noise = np.empty((rows, 2 * self.n_joints))
+        noise[:, : self.n_joints] = _normal_rows(self.position, self.sensor.position_noise, rows, self.n_joints)
+        noise[:, self.n_joints :] = _normal_rows(self.velocity, self.sensor.velocity_noise, rows, self.n_joints)
+        return noise
+
+
+CONTROL_PERIODS_PER_CALL = 1 << 16  # bounds the noise drawn at once in a sampled run
+
+
+class _Engine:
+    """One run's state between chunks: the plant, the controller, the noise streams, the status."""
 
     def __init__(self, spec: SimulationSpec, controller: ControllerKernel, seed: int) -> None:
         n_joints = len(spec.joint_names)
-        n_steps = spec.n_steps
+        if spec.continuous and not controller.continuous:
+            raise InputError("--rate", "continuous: this controller has no continuous form")
         self.spec = spec
         self.controller = controller
-        self.time = np.arange(n_steps) * spec.control_period  # the kernel's own t = k * period
-        self.reference = [np.ascontiguousarray(a) for a in spec.reference.sample(self.time)]
-        # the kernel writes every sample it records; what it does not reach is cut off
-        self.outputs = [np.empty((n_steps, n_joints)) for _ in range(6)]
-        self.adaptation = np.empty((n_steps, len(controller.adaptation_names)))
-        self.state = controller.initial_state.copy()
-        self.q = np.asarray(spec.initial_position, dtype=np.float64).copy()
-        self.qd = np.asarray(spec.initial_velocity, dtype=np.float64).copy()
-        self.plant = arm.plant_vector(spec.arm)
-        self.table = disturbance_table(spec.disturbances, n_joints)
-        self.noise = measurement_noise(spec.sensor, n_steps, n_joints, seed)
-        self.recorded = 0
+        self.n_joints = n_joints
+        self.n_samples = spec.n_samples
+        self.done = 0
         self.status = STATUS_COMPLETED
+        self.failure_time: float | None = None
+        self.state = controller.initial_state.copy()
+        self.plant = arm.plant_vector(spec.arm)
+        self.reference = sine_table(spec.reference)
+        self.table = disturbance_table(spec.disturbances, n_joints)
+        self.noise = _NoiseStreams(spec.sensor, n_joints, seed)
+        self.torque_limit = np.asarray(spec.torque_limit, dtype=np.float64)
+        q0 = np.asarray(spec.initial_position, dtype=np.float64)
+        qd0 = np.asarray(spec.initial_velocity, dtype=np.float64)
+        if spec.continuous:
+            n_int = controller.n_integrated
+            self.y = np.zeros(2 * n_joints + n_int + N_TORQUE_INTEGRALS * n_joints)
+            self.y[:n_joints], self.y[n_joints : 2 * n_joints] = q0, qd0
+            self.y[2 * n_joints : 2 * n_joints + n_int] = self.state[:n_int]
+            self.carry = np.zeros(CARRY_SIZE)
+            self.carry[K_STEP] = min(spec.tolerances.max_step, spec.tolerances.initial_step)
+            self.carry[K_ERROR_OLD] = 1.0e-4
+            self.carry[K_MIN_STEP] = math.inf
+        else:
+            self.q, self.qd = q0.copy(), qd0.copy()
+            self.decimation = spec.log_decimation
+            self.last_index = -1
 
-    def advance(self, stop: int) -> None:
-        """Run the kernel from the last recorded sample up to sample ``stop`` (exclusive)."""
-        begin = self.recorded
-        if self.status != STATUS_COMPLETED or begin >= stop:
-            return
-        window = slice(begin, stop)
-        spec = self.spec
-        status, recorded = closed_loop(
-            self.controller.step,
-            self.controller.gains,
-            self.controller.layout,
-            self.state,
-            self.plant,
-            self.q,
-            self.qd,
-            begin,
-            *(a[window] for a in self.reference),
-            self.table,
-            self.noise[window],
-            float(spec.sensor.encoder_resolution),
-            np.asarray(spec.torque_limit, dtype=np.float64),
-            float(spec.control_period),
-            int(spec.plant_substeps),
-            float(spec.max_position_error),
-            float(spec.max_desired_torque),
-            *(a[window] for a in self.outputs),
-            self.adaptation[window],
-        )
-        self.recorded = begin + recorded
-        self.status = status
+    @property
+    def finished(self) -> bool:
+        return self.status != STATUS_COMPLETED or self.done >= self.n_samples
 
-    def result(self) -> Run:
-        keep = slice(0, self.recorded)
-        position, velocity, desired, commanded, applied, disturbance = (a[keep] for a in self.outputs)
+    def advance(self, samples: int) -> Run:
+        """The next ``samples`` log samples (fewer at the end or on failure) as a Run of their own."""
+        begin = self.done
+        count = max(0, min(samples, self.n_samples - begin))
+        n, width = self.n_joints, len(self.controller.adaptation_names)
+        outputs = [np.empty((count, n)) for _ in range(6)]
+        adaptation = np.empty((count, width))
+        recorded = 0
+        if count and self.status == STATUS_COMPLETED:
+            per_call = count if self.spec.continuous else max(1, CONTROL_PERIODS_PER_CALL // self.decimation)
+            while recorded < count and self.status == STATUS_COMPLETED:
+                size = min(per_call, count - recorded)
+                window = slice(recorded, recorded + size)
+                status, got = self._call(begin + recorded, size, [a[window] for a in outputs], adaptation[window])
+                recorded += got
+                self.status = status
+        self.done = begin + recorded
+        keep = slice(0, recorded)
+        time = self.spec.sample_times(begin, recorded)
+        reference = sample_sine_reference(self.spec.reference, time)
         failed = self.status != STATUS_COMPLETED
+        position, velocity, desired, commanded, applied, disturbance = (a[keep] for a in outputs)
         return Run(
-            time=self.time[keep],
+            time=time,
             position=position,
             velocity=velocity,
-            ref_position=self.reference[0][keep],
-            ref_velocity=self.reference[1][keep],
-            ref_acceleration=self.reference[2][keep],
+            ref_position=reference[0],
+            ref_velocity=reference[1],
+            ref_acceleration=reference[2],
             desired=desired,
             commanded=commanded,
             applied=applied,
             disturbance=disturbance,
-            adaptation=self.adaptation[keep],
+            adaptation=adaptation[keep],
             adaptation_names=self.controller.adaptation_names,
             joint_names=self.spec.joint_names,
             status="diverged" if failed else "completed",
             failure=STATUS_TEXT[self.status] if failed else None,
-            failure_time=float(self.time[self.recorded - 1]) if failed else None,
+            failure_time=self.failure_time if failed else None,
+            integration=self.integration(),
+        )
+
+    def _call(self, first: int, size: int, outputs: list[np.ndarray], adaptation: np.ndarray) -> tuple[int, int]:
+        spec = self.spec
+        kernel = self.controller
+        if spec.continuous:
+            tolerances = spec.tolerances
+            status, got = continuous_chunk(
+                kernel.rate,
+                kernel.project,
+                kernel.gains,
+                kernel.layout,
+                self.state,
+                int(kernel.n_integrated),
+                self.plant,
+                self.y,
+                self.carry,
+                first,
+                size,
+                float(spec.log_period),
+                self.reference,
+                self.table,
+                self.noise.draw(size),
+                float(spec.sensor.encoder_resolution),
+                self.torque_limit,
+                float(tolerances.rtol),
+                float(tolerances.atol),
+                float(tolerances.max_step),
+                float(spec.max_position_error),
+                float(spec.max_desired_torque),
+                *outputs,
+                adaptation,
+            )
+            if status != STATUS_COMPLETED:
+                self.failure_time = float(self.carry[K_TIME])
+            return status, got
+        decimation = self.decimation
+        status, got, last_index = sampled_chunk(
+            kernel.step,
+            kernel.gains,
+            kernel.layout,
+            self.state,
+            self.plant,
+            self.q,
+            self.qd,
+            first * decimation,
+            size,
+            decimation,
+            self.reference,
+            self.table,
+            self.noise.draw(size * decimation),
+            float(spec.sensor.encoder_resolution),
+            self.torque_limit,
+            float(spec.control_period),
+            int(spec.plant_substeps),
+            float(spec.max_position_error),
+            float(spec.max_desired_torque),
+            *outputs,
+            adaptation,
+        )
+        self.last_index = last_index
+        if status != STATUS_COMPLETED:
+            self.failure_time = float(last_index * spec.control_period)
+        return status, got
+
+    def integration(self) -> dict[str, Any]:
+        """How the run was integrated, with its step counts so far (for the run's metadata)."""
+        spec = self.spec
+        if spec.continuous:
+            carry = self.carry
+            return {
+                "time_model": "continuous",
+                "method": "Dormand-Prince 5(4), PI step-size control",
+                "rtol": spec.tolerances.rtol,
+                "atol": spec.tolerances.atol,
+                "max_step": spec.tolerances.max_step,
+                "steps_accepted": int(carry[K_ACCEPTED]),
+                "steps_rejected": int(carry[K_REJECTED]),
+                "rhs_evaluations": int(carry[K_EVALUATIONS]),
+                "smallest_step": float(carry[K_MIN_STEP]) if math.isfinite(carry[K_MIN_STEP]) else None,
+                "log_rate": spec.log_rate,
+            }
+        return {
+            "time_model": "sampled",
+            "method": "zero-order hold, classic RK4 plant",
+            "control_rate": spec.control_rate,
+            "plant_substeps": spec.plant_substeps,
+            "control_periods": int(self.last_index + 1),
+            "log_rate": spec.effective_log_rate,
+        }
+
+
+def iter_run_chunks(
+    spec: SimulationSpec, controller: ControllerKernel, seed: int = 0, chunk_samples: int = 1000
+) -> Iterator[Run]:
+    """The run of ``spec`` as consecutive, non-cumulative chunks of at most ``chunk_samples`` log samples.
+
+    Each chunk holds only its own samples (its own arrays); the last one carries the final
+    status (a failure ends the iteration) and the integration counts of the whole run. Memory
+    is bounded by the chunk size, not the duration or the control rate. The numbers do not
+    depend on ``chunk_samples``.
+    """
+    if chunk_samples < 1:
+        raise ValueError("chunk_samples must be >= 1")
+    engine = _Engine(spec, controller, seed)
+    while True:
+        yield engine.advance(chunk_samples)
+        if engine.finished:
+            return
+
+
+class _Accumulator:
+    """A whole run's arrays, filled chunk by chunk (log-rate sized)."""
+
+    FIELDS = (
+        "position",
+        "velocity",
+        "ref_position",
+        "ref_velocity",
+        "ref_acceleration",
+        "desired",
+        "commanded",
+        "applied",
+        "disturbance",
+    )
+
+    def __init__(self, spec: SimulationSpec, controller: ControllerKernel) -> None:
+        total, n = spec.n_samples, len(spec.joint_names)
+        self.time = np.empty(total)
+        self.arrays = {name: np.empty((total, n)) for name in self.FIELDS}
+        self.adaptation = np.empty((total, len(controller.adaptation_names)))
+        self.filled = 0
+
+    def add(self, chunk: Run) -> Run:
+        """Append ``chunk``; return the run so far (views, valid until the next ``add``)."""
+        window = slice(self.filled, self.filled + len(chunk.time))
+        self.time[window] = chunk.time
+        for name in self.FIELDS:
+            self.arrays[name][window] = getattr(chunk, name)
+        self.adaptation[window] = chunk.adaptation
+        self.filled = window.stop
+        keep = slice(0, self.filled)
+        return Run(
+            time=self.time[keep],
+            **{name: array[keep] for name, array in self.arrays.items()},
+            adaptation=self.adaptation[keep],
+            adaptation_names=chunk.adaptation_names,
+            joint_names=chunk.joint_names,
+            status=chunk.status,
+            failure=chunk.failure,
+            failure_time=chunk.failure_time,
+            integration=chunk.integration,
         )
 
 
 def run_closed_loop(spec: SimulationSpec, controller: ControllerKernel, seed: int = 0) -> Run:
     """Simulate ``spec`` under ``controller``; deterministic for a given ``seed``."""
-    buffers = _LoopBuffers(spec, controller, seed)
-    buffers.advance(spec.n_steps)
-    return buffers.result()
+    accumulator = _Accumulator(spec, controller)
+    run = None
+    for chunk in iter_run_chunks(spec, controller, seed, chunk_samples=max(1, spec.n_samples)):
+        run = accumulator.add(chunk)
+    assert run is not None
+    return run
 
 
 def run_in_segments(
@@ -385,10 +972,7 @@ def run_in_segments(
     next segment). The last one is the complete run; stop iterating to abandon the rest (e.g.
     a pruned tuning trial). The numbers equal :func:`run_closed_loop`'s exactly.
     """
-    buffers = _LoopBuffers(spec, controller, seed)
-    per_segment = max(1, round(segment * spec.control_rate))
-    for stop in range(per_segment, spec.n_steps + per_segment, per_segment):
-        buffers.advance(min(stop, spec.n_steps))
-        yield buffers.result()
-        if buffers.status != STATUS_COMPLETED:
-            return
+    accumulator = _Accumulator(spec, controller)
+    per_segment = max(1, round(segment * spec.effective_log_rate))
+    for chunk in iter_run_chunks(spec, controller, seed, chunk_samples=per_segment):
+        yield accumulator.add(chunk)

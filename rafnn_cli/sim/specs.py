@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -16,6 +17,7 @@ STATUS_NON_FINITE = 1
 STATUS_TRACKING_LOST = 2
 STATUS_TORQUE_BOUND = 3
 STATUS_CONTROLLER_FAULT = 4
+STATUS_STEP_TOO_SMALL = 5
 
 STATUS_TEXT = {
     STATUS_COMPLETED: "completed",
@@ -23,7 +25,22 @@ STATUS_TEXT = {
     STATUS_TRACKING_LOST: "the tracking error exceeded the case's max_position_error",
     STATUS_TORQUE_BOUND: "the controller's desired torque exceeded the case's max_desired_torque",
     STATUS_CONTROLLER_FAULT: "the controller reported a fault",
+    STATUS_STEP_TOO_SMALL: "the continuous integrator's step fell below its minimum",
 }
+
+CONTINUOUS = math.inf
+"""``SimulationSpec.control_rate`` of the continuous time model (no sample-and-hold)."""
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """The continuous integrator's error control: per-component |error| <= atol + rtol |y|,
+    no step longer than ``max_step`` [s]; ``initial_step`` [s] is its first try."""
+
+    rtol: float = 1.0e-6
+    atol: float = 1.0e-8
+    max_step: float = 1.0e-3
+    initial_step: float = 1.0e-5
 
 
 @dataclass(frozen=True)
@@ -90,12 +107,17 @@ class SensorModel:
 
 @dataclass(frozen=True)
 class SimulationSpec:
-    """Everything the loop needs besides the controller. SI units, joint order 1..n."""
+    """Everything the loop needs besides the controller. SI units, joint order 1..n.
+
+    ``control_rate`` is the sampled loop's rate [Hz], or :data:`CONTINUOUS` (inf) for the
+    continuous time model; ``log_rate`` [Hz] is the rate of the recorded samples (a sampled
+    loop records at most once per control period); ``tolerances`` serve the continuous model.
+    """
 
     arm: ArmParameters
     reference: SineReference
     duration: float  # [s]
-    control_rate: float  # [Hz]
+    control_rate: float  # [Hz], or CONTINUOUS
     plant_substeps: int = 1
     torque_limit: tuple[float, ...] = (math.inf, math.inf, math.inf)  # [N m]
     initial_position: tuple[float, ...] = (0.0, 0.0, 0.0)
@@ -105,26 +127,72 @@ class SimulationSpec:
     max_position_error: float = math.inf  # [rad]
     max_desired_torque: float = math.inf  # [N m]
     joint_names: tuple[str, ...] = ("joint1", "joint2", "joint3")
+    log_rate: float = 1000.0  # [Hz]
+    tolerances: Tolerances = field(default_factory=Tolerances)
+
+    @property
+    def continuous(self) -> bool:
+        """Whether the controller is integrated with the plant (no sample-and-hold)."""
+        return math.isinf(self.control_rate)
 
     @property
     def n_steps(self) -> int:
-        return round(self.duration * self.control_rate)
+        """Control periods of a sampled run; log samples of a continuous one."""
+        return self.n_samples if self.continuous else round(self.duration * self.control_rate)
 
     @property
     def control_period(self) -> float:
+        """[s]; 0 in the continuous model."""
         return 1.0 / self.control_rate
+
+    @property
+    def log_decimation(self) -> int:
+        """Control periods per log sample (sampled); 1 in the continuous model."""
+        if self.continuous or self.control_rate <= self.log_rate:
+            return 1
+        return round(self.control_rate / self.log_rate)
+
+    @property
+    def effective_log_rate(self) -> float:
+        """The rate of the recorded samples [Hz]."""
+        return self.log_rate if self.continuous else self.control_rate / self.log_decimation
+
+    @property
+    def log_period(self) -> float:
+        return 1.0 / self.effective_log_rate
+
+    @property
+    def n_samples(self) -> int:
+        """Recorded (log) samples of the whole run."""
+        if self.continuous:
+            return round(self.duration * self.log_rate)
+        return round(self.duration * self.control_rate) // self.log_decimation
+
+    @property
+    def rate_label(self) -> str:
+        """``continuous`` or the control rate, e.g. ``1000 Hz``."""
+        return "continuous" if self.continuous else f"{self.control_rate:g} Hz"
+
+    def sample_times(self, first: int, count: int) -> np.ndarray:
+        """The times [s] of log samples ``first`` .. ``first + count - 1`` (the loops' own t)."""
+        index = np.arange(first, first + count, dtype=np.int64)
+        if self.continuous:
+            return index * self.log_period
+        return (index * self.log_decimation) * self.control_period
 
 
 @dataclass(frozen=True)
 class Run:
-    """One closed-loop run, sampled at the control instants; arrays are (samples, joints).
+    """One closed-loop run (or a chunk of one), sampled at the log instants; arrays are (samples, joints).
 
-    ``position``/``velocity`` are the true joint state [rad, rad/s]; ``desired`` is tau_d,
-    ``commanded`` u (before the actuator limit and dead zone), ``applied`` tau (at the joint,
-    after the dead zone), ``disturbance`` the external torque (tau0 + d_e) [N m];
-    ``adaptation`` (samples, len(adaptation_names)) the controller's logged internals.
-    ``status`` is ``"completed"`` or ``"diverged"``; a diverged run holds the samples up to
-    the failure, with ``failure`` saying why and ``failure_time`` when [s].
+    ``position``/``velocity`` are the true joint state [rad, rad/s] at the log instants;
+    ``desired`` is tau_d, ``commanded`` u (before the actuator limit and dead zone), ``applied``
+    tau (at the joint, after the dead zone), ``disturbance`` the external torque (tau0 + d_e)
+    [N m], each the mean over the log period that starts at the sample's time;
+    ``adaptation`` (samples, len(adaptation_names)) the controller's logged internals at the
+    log instants. ``status`` is ``"completed"`` or ``"diverged"``; a diverged run holds the
+    samples up to the failure, with ``failure`` saying why and ``failure_time`` when [s].
+    ``integration`` says how the run was integrated (time model, method, step counts).
     """
 
     time: np.ndarray
@@ -143,6 +211,7 @@ class Run:
     status: str = "completed"
     failure: str | None = None
     failure_time: float | None = None
+    integration: dict[str, Any] = field(default_factory=dict)
 
     @property
     def tracking_error(self) -> np.ndarray:
