@@ -34,7 +34,7 @@ cases = ["simulation", "disturbance"]
 case = "simulation"
 controller = "rafnn"
 gain_sets = ["default", "paper-literal"]
-rates = [1000.0, 2000.0]
+rates = [1000.0, 2000.0, "continuous"]
 duration = 1.5
 """
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import re
 import shutil
 from pathlib import Path
@@ -99,8 +100,8 @@ def test_the_paper_pipeline_names_figures_and_the_rate_study() -> None:
     assert (0.4, 0.8) in pipeline.figures[2].zooms
     assert list(pipeline.gain_sets) == ["rafnn", "nn", "pid"]
     study = pipeline.rate_study
-    assert study is not None and study.rates == (1000.0, 2000.0, 5000.0, 10000.0)
-    assert [g.name for g in study.gain_sets] == ["default", "rig-1khz", "paper-literal"]
+    assert study is not None and study.rates == (1000.0, 2000.0, 5000.0, 10000.0, math.inf)
+    assert [g.name for g in study.gain_sets] == ["default", "rig-1khz", "paper-literal", "paper"]
     assert study.case.name == "simulation"
 
 
@@ -152,7 +153,9 @@ def test_report_writes_a_small_self_contained_page_and_metrics(built: dict) -> N
     assert {(r["case"], r["controller"]) for r in metrics["records"]} == {
         (c, k) for c in ("simulation", "disturbance") for k in ("rafnn", "nn", "pid")
     }
-    assert len(metrics["rate_study"]) == 4 and len(metrics["claims"]) == 3
+    assert len(metrics["rate_study"]) == 6 and len(metrics["claims"]) == 3
+    assert [r["rate"] for r in metrics["rate_study"][:3]] == [1000.0, 2000.0, "inf"]  # the continuous row
+    assert all("torque_total_variation" in r and "convergence_time" in r for r in metrics["rate_study"])
 
 
 def test_the_block_diagram_carries_the_case_values(built: dict) -> None:

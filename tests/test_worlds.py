@@ -33,7 +33,7 @@ def _table(controller: str, name: str) -> dict:
         return tomllib.load(handle)
 
 
-@pytest.mark.parametrize("rafnn_set", ["rig-1khz", "default", "paper-literal"])
+@pytest.mark.parametrize("rafnn_set", ["paper", "rig-1khz", "default", "paper-literal"])
 def test_matched_comparators_are_derived_from_rafnns_own_gains(rafnn_set: str) -> None:
     """pid/matched: K_p = λK + 1, K_d = K, K_i = 0; nn/matched: Γ = k_W, λ and K RAFNN's — for every
     RAFNN set the worlds use (they share λ, K and k_W); fails if a file drifts from RAFNN's gains."""

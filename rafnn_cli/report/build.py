@@ -381,7 +381,8 @@ def rate_section(pipeline: ReportPipeline, results: Sequence[RateResult]) -> dic
     rows = [
         {
             "gain_set": r.gain_set,
-            "rate": f"{r.rate / 1000:g} kHz",
+            "rate": "continuous" if math.isinf(r.rate) else f"{r.rate / 1000:g} kHz",
+            "duration": f"{r.duration:g} s",
             "status": "completed" if r.status == "completed" else f"diverged at t = {r.failure_time:.4g} s",
             "failure": r.failure or "",
             "rms_error": format_number(r.rms_error),
@@ -709,7 +710,9 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
             for result in world_results
             for r in result.records
         ],
-        "rate_hashes": [(r.gain_set, f"{r.rate:g} Hz", r.config_hash) for r in rates],
+        "rate_hashes": [
+            (r.gain_set, "continuous" if math.isinf(r.rate) else f"{r.rate:g} Hz", r.config_hash) for r in rates
+        ],
         "command": options.command,
         "generated": generated_at(),
         "timestamp_class": TIMESTAMP_CLASS,
@@ -762,6 +765,7 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
             for verdict in result.verdicts
         ],
         rate_study=[
-            {"gain_set": r.gain_set, "rate": r.rate, "status": r.status, "failure_time": r.failure_time} for r in rates
+            {"gain_set": r.gain_set, "rate": _json_number(r.rate), "status": r.status, "failure_time": r.failure_time}
+            for r in rates
         ],
     )

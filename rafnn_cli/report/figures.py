@@ -404,19 +404,25 @@ def _draw_rates(points: Sequence[RatePoint], duration: float):
     figure = _new_figure(3.2, width=FIGURE_WIDTH * 0.8)
     axes = figure.subplots(1, 2, squeeze=False)[0]
     gain_sets = list(dict.fromkeys(point.gain_set for point in points))
+    finite = sorted({p.rate / 1000 for p in points if math.isfinite(p.rate)}) or [1.0]
+    continuous_at = 2.0 * finite[-1]  # the continuous time model, drawn right of the fastest rate
+
+    def position(rate: float) -> float:
+        return continuous_at if math.isinf(rate) else rate / 1000
+
     for index, gain_set in enumerate(gain_sets):
         mine = sorted((p for p in points if p.gain_set == gain_set), key=lambda p: p.rate)
         colour = gain_set_colour(gain_set, index)
         for ax, attribute in zip(axes, ("rms_error", "peak_torque"), strict=True):
-            rates = np.array([p.rate / 1000 for p in mine])
+            rates = np.array([position(p.rate) for p in mine])
             values = np.array([getattr(p, attribute) for p in mine])
             ax.plot(rates, values, color=colour, marker="o", label=f"RAFNN {gain_set}")
             for point, value in zip(mine, values, strict=True):
                 if point.failure_time is not None and math.isfinite(value):
-                    ax.plot([point.rate / 1000], [value], marker="X", markersize=10, color="#CC3311", zorder=6)
+                    ax.plot([position(point.rate)], [value], marker="X", markersize=10, color="#CC3311", zorder=6)
                     ax.annotate(
                         f"diverged at {point.failure_time:.3g} s",
-                        (point.rate / 1000, value),
+                        (position(point.rate), value),
                         xytext=(6, 4),
                         textcoords="offset points",
                         fontsize=8,
@@ -429,7 +435,8 @@ def _draw_rates(points: Sequence[RatePoint], duration: float):
     for ax, title in zip(axes, titles, strict=True):
         ax.set_xscale("log")
         ax.set_yscale("log")
-        ax.set_xticks([1, 2, 5, 10], labels=["1", "2", "5", "10"])
+        ticks = finite + ([continuous_at] if any(math.isinf(p.rate) for p in points) else [])
+        ax.set_xticks(ticks, labels=[f"{t:g}" for t in finite] + (["cont."] if len(ticks) > len(finite) else []))
         ax.minorticks_off()
         ax.set_xlabel("controller sample rate [kHz]")
         ax.set_title(title)

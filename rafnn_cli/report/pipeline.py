@@ -8,6 +8,7 @@ so a typo fails before anything runs, as an :class:`InputError` naming file, key
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,6 +18,7 @@ from rafnn_cli._toml import TableReader, load_toml
 from rafnn_cli.analysis.worlds import World, load_world
 from rafnn_cli.config import Case, GainSet, load_case, load_gain_set
 from rafnn_cli.errors import InputError
+from rafnn_cli.sim.specs import CONTINUOUS
 
 DEFAULT_PIPELINE = "paper"
 
@@ -37,8 +39,15 @@ class RateStudy:
     case: Case  # at its own rate; the study replaces the rate (and the duration)
     controller: str
     gain_sets: tuple[GainSet, ...]
-    rates: tuple[float, ...]  # [Hz]
+    rates: tuple[float, ...]  # [Hz]; CONTINUOUS (inf) for the continuous time model
     duration: float  # [s]
+    continuous_duration: float | None = None  # [s] of the continuous row (None: ``duration``)
+
+    def duration_at(self, rate: float) -> float:
+        """[s] the study's duration at ``rate`` (the continuous row may be shorter: it costs more)."""
+        if math.isinf(rate) and self.continuous_duration is not None:
+            return self.continuous_duration
+        return self.duration
 
 
 @dataclass(frozen=True)
@@ -215,14 +224,22 @@ def _rate_study(head: TableReader, duration: float | None, cases: Mapping[str, C
         raise study.error("gain_sets", f"must be a non-empty list of gain-set names (got {names!r})")
     gain_sets = tuple(_gain_set(study, "gain_sets", controller, name) for name in names)
     raw_rates = _raw(study, "rates", [1000.0, 2000.0, 5000.0, 10000.0])
-    if not (isinstance(raw_rates, list) and raw_rates and all(isinstance(r, int | float) and r > 0 for r in raw_rates)):
-        raise study.error("rates", f"must be a non-empty list of rates > 0 in Hz (got {raw_rates!r})")
+
+    def valid(rate: object) -> bool:
+        return rate == "continuous" or (isinstance(rate, int | float) and not isinstance(rate, bool) and rate > 0)
+
+    if not (isinstance(raw_rates, list) and raw_rates and all(valid(r) for r in raw_rates)):
+        raise study.error("rates", f'must be a non-empty list of rates > 0 in Hz or "continuous" (got {raw_rates!r})')
     study_duration = study.number("duration", duration if duration is not None else 10.0, positive=True)
+    continuous_duration = study.optional_number("continuous_duration", positive=True)
+    if duration is not None and continuous_duration is not None:
+        continuous_duration = min(continuous_duration, duration)
     study.finish()
     return RateStudy(
         case=loaded[case_name],
         controller=controller,
         gain_sets=gain_sets,
-        rates=tuple(float(r) for r in raw_rates),
+        rates=tuple(CONTINUOUS if r == "continuous" else float(r) for r in raw_rates),  # type: ignore[arg-type]
         duration=study_duration,
+        continuous_duration=continuous_duration,
     )

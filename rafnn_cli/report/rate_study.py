@@ -71,8 +71,13 @@ def _or_nan(value: object) -> float:
     return math.nan if value is None else float(value)  # type: ignore[arg-type]
 
 
+def rate_label(rate: float) -> str:
+    """``continuous`` or the rate in Hz (as a file-name part and in tables)."""
+    return "continuous" if math.isinf(rate) else f"{rate:g}hz"
+
+
 def _cache_file(cache: Path, gain_set: GainSet, rate: float) -> Path:
-    return cache / f"{gain_set.name}-{rate:g}hz.json"
+    return cache / f"{gain_set.name}-{rate_label(rate)}.json"
 
 
 def _read_cache(path: Path, digest: str) -> RateResult | None:
@@ -83,6 +88,7 @@ def _read_cache(path: Path, digest: str) -> RateResult | None:
         values = {key: (math.nan if value is None else value) for key, value in document["result"].items()}
         values["failure"] = document["result"]["failure"]
         values["failure_time"] = document["result"]["failure_time"]
+        values["rate"] = math.inf if values["rate"] == "continuous" else float(values["rate"])
         return RateResult(**values)
     except (OSError, ValueError, KeyError, TypeError):
         return None
@@ -93,6 +99,7 @@ def _write_cache(path: Path, result: RateResult) -> None:
         key: (None if isinstance(value, float) and not math.isfinite(value) else value)
         for key, value in asdict(result).items()
     }
+    values["rate"] = "continuous" if math.isinf(result.rate) else result.rate
     text = json.dumps({"format": CACHE_FORMAT, "config_hash": result.config_hash, "result": values}, indent=1)
     write_text(path, text + "\n", where="--runs")
 
@@ -114,7 +121,8 @@ def run_rate_study(
     for gain_set in study.gain_sets:
         controller = runner.build_controller(gain_set)
         for rate in study.rates:
-            case = with_spec(study.case, control_rate=rate, duration=study.duration)
+            duration = study.duration_at(rate)
+            case = with_spec(study.case, control_rate=rate, duration=duration)
             request = runner.RunRequest(case, gain_set, seed)
             digest = config_hash(request.configuration(controller))
             path = _cache_file(cache, gain_set, rate) if cache is not None else None
@@ -127,7 +135,7 @@ def run_rate_study(
             result = RateResult(
                 gain_set=gain_set.name,
                 rate=rate,
-                duration=study.duration,
+                duration=duration,
                 status=run.status,
                 failure=run.failure,
                 failure_time=run.failure_time,
@@ -142,6 +150,6 @@ def run_rate_study(
                 _write_cache(path, result)
             if progress:
                 state = run.status if run.completed else f"diverged at {run.failure_time:.3g} s"
-                progress(f"rate study: {study.controller} {gain_set.name} at {rate:g} Hz: {state}")
+                progress(f"rate study: {study.controller} {gain_set.name} at {rate_label(rate)}: {state}")
             results.append(result)
     return results
