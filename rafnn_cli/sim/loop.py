@@ -535,8 +535,7 @@ def continuous_chunk(
     """
     n = 3
     size = y.shape[0]
-    n_err = 2 * n + n_int  # the torque integrals do not feed back: not in the error norm
-    base = n_err
+    base = 2 * n + n_int  # the torque integrals: in the error norm too, so their means meet the tolerance
     with_noise = noise.shape[0] > 0
     stages = np.empty((7, size))
     k1, k2, k3, k4, k5, k6, k7 = stages[0], stages[1], stages[2], stages[3], stages[4], stages[5], stages[6]
@@ -613,11 +612,11 @@ def continuous_chunk(
                 status = 4
                 break
             total = 0.0
-            for i in range(n_err):
+            for i in range(size):
                 estimate = step * (_E1 * k1[i] + _E3 * k3[i] + _E4 * k4[i] + _E5 * k5[i] + _E6 * k6[i] + _E7 * k7[i])
                 scale = atol + rtol * max(abs(y[i]), abs(y_new[i]))
                 total += (estimate / scale) ** 2
-            error = math.sqrt(total / n_err)
+            error = math.sqrt(total / size)
             if not math.isfinite(error):
                 rejected += 1
                 rejected_last = True

@@ -1,0 +1,69 @@
+"""Test-only controller plug-ins (registered by the tests that need them, never shipped).
+
+* :class:`SampledOnlyController`: a PD law with only the sampled form (no continuous one), to
+  check that ``--rate continuous`` refuses it.
+* :func:`ramp_kernel`: a kernel whose torque is a known function of time, for hand-checking
+  the log's period means.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from rafnn_cli.controllers.base import STEP_SIGNATURE, Controller, ControllerKernel
+from rafnn_cli.controllers.pid import pid_step
+
+
+class SampledOnlyController(Controller):
+    name = "sampled-only"
+    label = "sampled only"
+    summary = "test plug-in: a PD law with a sampled form only"
+
+    def __init__(self, gain: float) -> None:
+        self.gain = gain
+
+    @classmethod
+    def from_gains(cls, table: Mapping[str, Any], source: str) -> SampledOnlyController:
+        reader = cls.gain_reader(table, source)
+        gain = reader.number("gain", positive=True)
+        reader.finish()
+        return cls(gain)
+
+    def gains_table(self) -> dict[str, Any]:
+        return {"controller": self.name, "gain": self.gain}
+
+    def kernel(self, n_joints: int, control_period: float, seed: int) -> ControllerKernel:
+        ones = np.ones(n_joints)
+        packed = np.concatenate([self.gain * ones, 0.0 * ones, 0.1 * self.gain * ones, 300.0 * ones, ones])
+        return ControllerKernel(
+            step=pid_step,
+            gains=packed,
+            layout=np.zeros(1, dtype=np.int64),
+            initial_state=np.zeros(2 * n_joints),
+            adaptation_names=tuple(f"integral_{j + 1}" for j in range(n_joints)),
+        )
+
+
+@njit(STEP_SIGNATURE, cache=True)
+def _ramp_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation):
+    """tau_d = gains[0] t, u = tau_d + gains[1] (per joint j: times j + 1); logs t."""
+    for j in range(q.shape[0]):
+        out_desired[j] = (j + 1) * gains[0] * t
+        out_commanded[j] = out_desired[j] + gains[1]
+    out_adaptation[0] = t
+    return 0
+
+
+def ramp_kernel(slope: float, offset: float) -> ControllerKernel:
+    """tau_d,j = (j + 1) slope t, u_j = tau_d,j + offset, held over each control period."""
+    return ControllerKernel(
+        step=_ramp_step,
+        gains=np.array([slope, offset]),
+        layout=np.zeros(1, dtype=np.int64),
+        initial_state=np.zeros(1),
+        adaptation_names=("time",),
+    )
