@@ -71,7 +71,6 @@ def test_energy_is_conserved_in_continuous_mode(paper_arm: arm.ArmParameters) ->
         disturbances=(),
         initial_position=(0.3, 0.2, -0.1),
         max_position_error=math.inf,
-        tolerances=Tolerances(rtol=1e-10, atol=1e-12),
     )
     zero = dataclasses.replace(
         load_gain_set("pid"),
@@ -88,7 +87,7 @@ def test_energy_is_conserved_in_continuous_mode(paper_arm: arm.ArmParameters) ->
         ]
     )
     assert np.ptp(run.position[:, 0]) > 0.3  # it swings
-    assert np.max(np.abs(energy - energy[0])) / energy[0] < 1e-8
+    assert np.max(np.abs(energy - energy[0])) / energy[0] < 1e-10  # measured 2e-14 at the default tolerances
 
 
 def test_continuous_chattering_costs_steps_not_accuracy() -> None:
