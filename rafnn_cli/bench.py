@@ -45,8 +45,10 @@ def benchmark(
     rate: float,
     cold: bool,
     progress: Callable[[str], None],
+    continuous: bool = True,
 ) -> dict[str, Any]:
-    """Per controller: ms per run (median of ``repeat`` warm runs) and steps/s; log I/O; cold start."""
+    """Per controller: ms per run (median of ``repeat`` warm runs) and steps/s; log I/O; cold start;
+    with ``continuous``, the same runs in the continuous time model (and RAFNN's ``paper`` set)."""
     from rafnn_cli import runner
     from rafnn_cli.config import load_case
 
@@ -76,6 +78,8 @@ def benchmark(
             "status": runs[name].status,
         }
     result["logs"] = _log_timings(runs, repeat=max(3, repeat // 3))
+    if continuous:
+        result["continuous"] = _continuous_timings(names, duration, max(1, min(repeat, 3)), progress)
     if cold:
         progress("bench: timing a fresh process (kernels from the on-disk cache)")
         script = _COLD_SCRIPT.format(duration=duration, rate=rate, names=names)
@@ -87,6 +91,39 @@ def benchmark(
         else:
             result["cold_start_error"] = completed.stderr.strip().splitlines()[-1:] or ["failed"]
     return result
+
+
+def _continuous_timings(
+    names: list[str], duration: float, repeat: int, progress: Callable[[str], None]
+) -> dict[str, dict[str, Any]]:
+    """ms per continuous run (median of ``repeat`` warm runs) with the integrator's step counts."""
+    from rafnn_cli import runner
+    from rafnn_cli.config import known_gain_sets, load_case, load_gain_set
+
+    case = load_case("simulation", duration=duration, control_rate="continuous")
+    chosen = [(name, "default") for name in names]
+    if "rafnn" in names and "paper" in known_gain_sets("rafnn"):
+        chosen.insert(0, ("rafnn", "paper"))
+    timings = {}
+    for name, gain_name in chosen:
+        gain_set = load_gain_set(name, gain_name)
+        request = runner.RunRequest(case, gain_set, 0)
+        controller_object = runner.build_controller(gain_set)
+        progress(f"bench: continuous {name}/{gain_name}")
+        run = runner.execute(request, controller_object)  # warm-up
+        ms = _median_ms(lambda r=request, c=controller_object: runner.execute(r, c), repeat)
+        info = run.integration
+        timings[f"{name}/{gain_name}"] = {
+            "ms_per_run": round(ms, 3),
+            "steps_accepted": info["steps_accepted"],
+            "steps_rejected": info["steps_rejected"],
+            "rhs_evaluations": info["rhs_evaluations"],
+            "rtol": info["rtol"],
+            "atol": info["atol"],
+            "repeat": repeat,
+            "status": run.status,
+        }
+    return timings
 
 
 def _log_timings(runs: dict[str, Any], repeat: int) -> dict[str, dict[str, float]]:

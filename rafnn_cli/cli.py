@@ -412,12 +412,17 @@ def bench(
     duration: Annotated[float, typer.Option("--duration", help="Simulated time per run [s].")] = 10.0,
     rate: Annotated[float, typer.Option("--rate", help="Controller sample rate [Hz].")] = 1000.0,
     cold: Annotated[bool, typer.Option("--cold/--no-cold", help="Also time a fresh process.")] = True,
+    continuous: Annotated[
+        bool, typer.Option("--continuous/--no-continuous", help="Also time the continuous time model.")
+    ] = True,
     output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
 ) -> None:
     """Time the compiled closed loop: ms per run (warm median), steps/s, cold-start cost."""
     from rafnn_cli.bench import benchmark
 
-    result = benchmark(controller, repeat=repeat, duration=duration, rate=rate, cold=cold, progress=progress)
+    result = benchmark(
+        controller, repeat=repeat, duration=duration, rate=rate, cold=cold, progress=progress, continuous=continuous
+    )
     if output_format is TextOrJson.json:
         print_json(result)
         return
@@ -426,6 +431,12 @@ def bench(
         typer.echo(f"  {name:<6} {row['ms_per_run']:8.2f} ms/run  {row['steps_per_second']:12,.0f} steps/s")
     for name, row in result.get("logs", {}).items():
         typer.echo(f"  log {name:<6} write {row['write_ms']:7.1f} ms  read {row['read_ms']:7.1f} ms")
+    for name, row in result.get("continuous", {}).items():
+        typer.echo(
+            f"  continuous {name:<14} {row['ms_per_run']:9.1f} ms/run  steps {row['steps_accepted']:,} accepted, "
+            f"{row['steps_rejected']:,} rejected, {row['rhs_evaluations']:,} evaluations "
+            f"(DOPRI5, rtol {row['rtol']:g}, median of {row['repeat']})"
+        )
     if "cold_start" in result:
         cold_row = result["cold_start"]
         typer.echo(
