@@ -10,15 +10,72 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 import sys
 from collections.abc import Callable
-from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
 import typer
+from typer._click import exceptions as click_exceptions
+from typer.core import TyperGroup
 
+from rafnn_cli._output import OutputFormat, emit, format_option, plain, table
 from rafnn_cli.errors import InputError
+
+
+class OneLineUsageError(click_exceptions.UsageError):
+    """A usage error shown as rafnn shows every bad input: one line ``error: <option>: <what>``."""
+
+    def __init__(self, error: click_exceptions.UsageError, command: str = "rafnn") -> None:
+        super().__init__(usage_error_line(error, command), error.ctx)
+
+    def show(self, file: Any = None) -> None:
+        typer.echo(f"error: {self.message}", err=True)
+
+
+def usage_error_line(error: click_exceptions.UsageError, command: str) -> str:
+    """``<option or argument>: <what is wrong>`` from Click's error, pointing at ``--help``."""
+    command = error.ctx.command_path if error.ctx is not None else command
+    see = f" (see '{command} --help')"
+    if isinstance(error, click_exceptions.BadParameter) and error.param is not None:
+        where = error.param.get_error_hint().replace("'", "")
+        if isinstance(error, click_exceptions.MissingParameter):
+            return f"{where}: missing {getattr(error.param, 'param_type_name', 'value')}{see}"
+        return f"{where}: {error.message}"
+    if isinstance(error, click_exceptions.NoSuchOption):
+        maybe = f"; did you mean {', '.join(sorted(error.possibilities))}?" if error.possibilities else ""
+        return f"{error.option_name}: no such option{maybe}{see}"
+    if isinstance(error, click_exceptions.BadOptionUsage):
+        reason = error.message.removeprefix(f"Option '{error.option_name}' ").rstrip(".")
+        return f"{error.option_name}: {reason}{see}"
+    return f"{command}: {error.format_message().rstrip('.')}{see}"
+
+
+class OneLineErrorsGroup(TyperGroup):
+    """Click's usage errors (unknown option, bad value, missing argument) as one line, exit 2."""
+
+    def make_context(self, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return super().make_context(*args, **kwargs)
+        except click_exceptions.NoArgsIsHelpError:
+            raise
+        except click_exceptions.UsageError as error:
+            raise OneLineUsageError(error) from None
+
+    def resolve_command(self, ctx: Any, args: list[str]) -> Any:
+        name, command, rest = super().resolve_command(ctx, args)
+        ctx.meta["rafnn.command"] = f"{ctx.command_path} {name}"  # for errors that carry no context
+        return name, command, rest
+
+    def invoke(self, ctx: Any) -> Any:
+        try:
+            return super().invoke(ctx)
+        except OneLineUsageError:
+            raise
+        except click_exceptions.UsageError as error:
+            raise OneLineUsageError(error, ctx.meta.get("rafnn.command", ctx.command_path)) from None
+
 
 app = typer.Typer(
     name="rafnn",
@@ -26,6 +83,8 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # help as plain text: units like [s] and [rad] are not Rich markup
+    cls=OneLineErrorsGroup,
 )
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -47,11 +106,6 @@ def _main(
     ] = False,
 ) -> None:
     """Reproduce, check and extend the RAFNN robot-control result (Vu et al.): simulate, compare, tune, report."""
-
-
-class TextOrJson(StrEnum):
-    text = "text"
-    json = "json"
 
 
 def fail(message: str, code: int = 2) -> typer.Exit:
@@ -80,10 +134,6 @@ def progress(message: str) -> None:
     typer.echo(message, err=True)
 
 
-def print_json(value: Any) -> None:
-    typer.echo(json.dumps(value, indent=2, allow_nan=False, default=str))
-
-
 CaseOption = Annotated[str, typer.Option("--case", help="Case name (pipelines/<name>.toml) or a case file.")]
 ControllerOption = Annotated[str, typer.Option("--controller", help="rafnn, nn, pid, all, or a comma-separated list.")]
 GainsOption = Annotated[
@@ -98,6 +148,8 @@ SetOption = Annotated[
     typer.Option("--set", help="Override a case value: section.key=value (TOML value), repeatable."),
 ]
 SeedOption = Annotated[int, typer.Option("--seed", help="Seed of everything random (sensor noise, NN centres).")]
+RunsOption = Annotated[Path, typer.Option("--runs", help="Folder of the run logs: RUNS/<case>/<controller>.mcap.")]
+TextOrJson = Annotated[OutputFormat, format_option(OutputFormat.text, OutputFormat.json)]
 
 
 @app.command()
@@ -110,11 +162,9 @@ def simulate(
     rate: Annotated[float | None, typer.Option("--rate", help="Controller sample rate [Hz].")] = None,
     seed: SeedOption = 0,
     overrides: SetOption = None,
-    out: Annotated[Path, typer.Option("--out", help="Folder of the logs: OUT/<case>/<controller>.mcap.")] = Path(
-        "runs"
-    ),
+    runs: RunsOption = Path("runs"),
     force: Annotated[bool, typer.Option("--force", help="Re-run even when a matching log exists.")] = False,
-    output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
+    output_format: TextOrJson = OutputFormat.text,
 ) -> None:
     """Run the closed loops of one case and write one MCAP log per controller."""
     from rafnn_cli import runner
@@ -125,17 +175,17 @@ def simulate(
     gain_sets = runner.resolve_gain_sets(names, gains or ())
     for gain_set in gain_sets.values():
         runner.build_controller(gain_set)  # validate every gain set before any file is written
-    runner.check_writable(out)
+    runner.check_writable(runs, where="--runs")
     window = float(loaded.metrics["window_start"] or 0.0)
     records = []
     for request in runner.requests_for([loaded], gain_sets, seed):
-        outcome = runner.run_to_log(request, out, reuse=not force)
+        outcome = runner.run_to_log(request, runs, reuse=not force)
         record = _simulate_record(outcome, window)
         records.append(record)
-        if output_format is TextOrJson.text:
+        if output_format is OutputFormat.text:
             typer.echo(_simulate_line(record, window))
-    if output_format is TextOrJson.json:
-        print_json({"case": loaded.name, "runs": records})
+    if output_format is OutputFormat.json:
+        emit(output_format, json=lambda: records)
     diverged = [r for r in records if r["status"] != "completed"]
     if diverged:
         for record in diverged:
@@ -179,11 +229,9 @@ def _simulate_line(record: dict[str, Any], window: float) -> str:
     )
 
 
-class TableFormat(StrEnum):
-    table = "table"
-    json = "json"
-    csv = "csv"
-    markdown = "markdown"
+TableFormat = Annotated[
+    OutputFormat, format_option(OutputFormat.text, OutputFormat.json, OutputFormat.csv, OutputFormat.markdown)
+]
 
 
 def parse_tolerance(text: str) -> float:
@@ -211,13 +259,11 @@ def compare(
     gains: GainsOption = None,
     seed: SeedOption = 0,
     overrides: SetOption = None,
-    runs: Annotated[Path, typer.Option("--runs", help="Folder of the run logs (made or reused).")] = Path("runs"),
+    runs: RunsOption = Path("runs"),
     out: Annotated[
         Path | None, typer.Option("--out", help="Also write metrics.json and metrics.csv into this folder.")
     ] = None,
-    output_format: Annotated[
-        TableFormat, typer.Option("--format", help="table, json, csv or markdown.")
-    ] = TableFormat.table,
+    output_format: TableFormat = OutputFormat.text,
     require_claims: Annotated[
         bool, typer.Option("--require-claims", help="Exit 1 unless every claim of the paper holds.")
     ] = False,
@@ -264,7 +310,7 @@ def compare(
     for gain_set in gain_sets.values():
         runner.build_controller(gain_set)
     reference = gate.parse_baseline(baseline) if baseline is not None else None
-    runner.check_writable(runs)
+    runner.check_writable(runs, where="--runs")
     if out is not None:
         runner.check_writable(out)
 
@@ -292,26 +338,32 @@ def compare(
             where="--save-baseline",
         )
 
-    if output_format is TableFormat.json:
-        print_json(document)
-    elif output_format is TableFormat.csv:
-        typer.echo(tabulate.comparison_csv(comparison), nl=False)
-    else:
+    def readable(table_format: OutputFormat) -> str:
         header, rows = tabulate.table_rows(comparison)
-        as_markdown = output_format is TableFormat.markdown
-        typer.echo(tabulate.markdown(header, rows) if as_markdown else tabulate.aligned(header, rows))
-        typer.echo(f"\n{tabulate.BEST_MARK} best in its case. Claims of the paper:")
-        typer.echo(tabulate.claims_text(comparison.claims, markdown_style=as_markdown))
+        parts = [
+            table(table_format, header, rows),
+            f"\n{tabulate.BEST_MARK} best in its case. Claims of the paper:",
+            tabulate.claims_text(comparison.claims, markdown_style=table_format is OutputFormat.markdown),
+        ]
         if robustness:
             header, rows = tabulate.robustness_rows(robustness)
-            typer.echo(f"\nRobustness over {samples} perturbed plants per row (mean [2.5 %, 97.5 %]):")
-            typer.echo(tabulate.markdown(header, rows) if as_markdown else tabulate.aligned(header, rows))
+            parts.append(f"\nRobustness over {samples} perturbed plants per row (mean [2.5 %, 97.5 %]):")
+            parts.append(table(table_format, header, rows))
         if gate_result is not None:
-            typer.echo("\n" + tabulate.gate_text(gate_result))
+            parts.append("\n" + tabulate.gate_text(gate_result))
+        return "\n".join(parts)
+
+    emit(
+        output_format,
+        json=lambda: document,
+        csv=lambda: tabulate.comparison_csv(comparison),
+        text=lambda: readable(OutputFormat.text),
+        markdown=lambda: readable(OutputFormat.markdown),
+    )
 
     failed = False
     if gate_result is not None and not gate_result.passed:
-        if output_format in (TableFormat.json, TableFormat.csv):
+        if output_format in (OutputFormat.json, OutputFormat.csv):
             progress(tabulate.gate_text(gate_result))
         failed = True
     if require_claims and not all(claim.holds is True for claim in comparison.claims):
@@ -332,7 +384,7 @@ def metrics(
     cutoff: Annotated[float, typer.Option("--cutoff", help="[Hz] chattering cut-off frequency.")] = 20.0,
     onset: Annotated[float | None, typer.Option("--onset", help="[s] disturbance onset (before/after).")] = None,
     names: Annotated[list[str] | None, typer.Option("--metric", help="Only these metrics (repeatable).")] = None,
-    output_format: Annotated[TableFormat, typer.Option("--format", help="table, json or csv.")] = TableFormat.table,
+    output_format: TableFormat = OutputFormat.text,
 ) -> None:
     """Metrics of any run log, including one this tool did not write."""
     from rafnn_cli.analysis import text as tabulate
@@ -361,36 +413,27 @@ def metrics(
                 "metrics": computed,
             }
         )
-    if output_format is TableFormat.json:
-        print_json([{**r, "metrics": {k: _plain(v) for k, v in r["metrics"].items()}} for r in results])
-        return
     scalar_names = [n for n in results[0]["metrics"] if not n.endswith("_joints")]
-    if output_format is TableFormat.csv:
-        import csv
-        import io
 
-        buffer = io.StringIO()
-        writer = csv.writer(buffer, lineterminator="\n")
-        writer.writerow(["log", *scalar_names])
-        for r in results:
-            writer.writerow([r["log"], *(repr(float(r["metrics"].get(n, float("nan")))) for n in scalar_names)])
-        typer.echo(buffer.getvalue(), nl=False)
-        return
-    header = ["metric", "unit", *(Path(r["log"]).name for r in results)]
-    rows = [
-        [name, metric_spec(name).unit, *(tabulate.format_number(r["metrics"].get(name, float("nan"))) for r in results)]
-        for name in scalar_names
-    ]
-    typer.echo(tabulate.aligned(header, rows))
+    def per_log_rows() -> str:  # one row per log, full precision
+        rows = [[r["log"], *(repr(float(r["metrics"].get(n, float("nan")))) for n in scalar_names)] for r in results]
+        return table(OutputFormat.csv, ["log", *scalar_names], rows)
 
+    def per_metric_rows(table_format: OutputFormat) -> str:  # one row per metric, one column per log
+        header = ["metric", "unit", *(Path(r["log"]).name for r in results)]
+        rows = [
+            [name, metric_spec(name).unit, *(tabulate.format_number(r["metrics"].get(name, math.nan)) for r in results)]
+            for name in scalar_names
+        ]
+        return table(table_format, header, rows)
 
-def _plain(value: Any) -> Any:
-    """JSON-safe: NaN and infinities as strings."""
-    if isinstance(value, list):
-        return [_plain(v) for v in value]
-    if isinstance(value, float) and (value != value or value in (float("inf"), float("-inf"))):
-        return str(value)
-    return value
+    emit(
+        output_format,
+        json=lambda: [{**r, "metrics": plain(r["metrics"])} for r in results],
+        csv=per_log_rows,
+        text=lambda: per_metric_rows(OutputFormat.text),
+        markdown=lambda: per_metric_rows(OutputFormat.markdown),
+    )
 
 
 @app.command()
@@ -401,26 +444,28 @@ def bench(
     duration: Annotated[float, typer.Option("--duration", help="Simulated time per run [s].")] = 10.0,
     rate: Annotated[float, typer.Option("--rate", help="Controller sample rate [Hz].")] = 1000.0,
     cold: Annotated[bool, typer.Option("--cold/--no-cold", help="Also time a fresh process.")] = True,
-    output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
+    output_format: TextOrJson = OutputFormat.text,
 ) -> None:
     """Time the compiled closed loop: ms per run (warm median), steps/s, cold-start cost."""
     from rafnn_cli.bench import benchmark
 
     result = benchmark(controller, repeat=repeat, duration=duration, rate=rate, cold=cold, progress=progress)
-    if output_format is TextOrJson.json:
-        print_json(result)
-        return
-    typer.echo(f"closed loop, {duration:g} s at {rate:g} Hz ({result['steps']} steps), median of {repeat} warm runs")
+    emit(output_format, json=lambda: result, text=lambda: _bench_text(result, duration, rate, repeat))
+
+
+def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: int) -> str:
+    lines = [f"closed loop, {duration:g} s at {rate:g} Hz ({result['steps']} steps), median of {repeat} warm runs"]
     for name, row in result["controllers"].items():
-        typer.echo(f"  {name:<6} {row['ms_per_run']:8.2f} ms/run  {row['steps_per_second']:12,.0f} steps/s")
+        lines.append(f"  {name:<6} {row['ms_per_run']:8.2f} ms/run  {row['steps_per_second']:12,.0f} steps/s")
     for name, row in result.get("logs", {}).items():
-        typer.echo(f"  log {name:<6} write {row['write_ms']:7.1f} ms  read {row['read_ms']:7.1f} ms")
+        lines.append(f"  log {name:<6} write {row['write_ms']:7.1f} ms  read {row['read_ms']:7.1f} ms")
     if "cold_start" in result:
         cold_row = result["cold_start"]
-        typer.echo(
+        lines.append(
             f"  cold start (new process, cached kernels): import {cold_row['import_s']:.2f} s, "
             f"first run {cold_row['first_run_s']:.2f} s"
         )
+    return "\n".join(lines)
 
 
 @app.command()
@@ -462,7 +507,7 @@ def tune(
     ] = False,
     overrides: SetOption = None,
     out: Annotated[Path, typer.Option("--out", help="Folder of the outputs: OUT/<controller>/...")] = Path("tune"),
-    output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
+    output_format: TextOrJson = OutputFormat.text,
 ) -> None:
     """Search a controller's gains with Optuna (resumable; many workers may share one study)."""
     from rafnn_cli import runner, tuning
@@ -496,10 +541,10 @@ def tune(
         printer = tuning.ProgressPrinter(request.controller, trials, sys.stderr.write, sys.stderr.isatty())
         result = tuning.tune(request, scorer, printer)
         summaries.append(result.summary)
-        if output_format is TextOrJson.text:
+        if output_format is OutputFormat.text:
             typer.echo(_tune_text(result.summary))
-    if output_format is TextOrJson.json:
-        print_json(summaries[0] if len(summaries) == 1 else {"studies": summaries})
+    if output_format is OutputFormat.json:
+        emit(output_format, json=lambda: summaries)  # always a list, one summary per controller
 
 
 def _tune_text(summary: dict[str, Any]) -> str:
@@ -527,15 +572,15 @@ def report(
     out: Annotated[Path, typer.Option("--out", help="Folder of the report: OUT/index.html, OUT/metrics.json.")] = Path(
         "report"
     ),
-    study: Annotated[
-        str | None, typer.Option("--study", help="A `rafnn tune` output folder (or its summary.json): tuning section.")
+    tuned: Annotated[
+        str | None, typer.Option("--tuned", help="A `rafnn tune` output folder (or its summary.json): tuning section.")
     ] = None,
     runs: Annotated[
         Path | None, typer.Option("--runs", help="Folder of the run logs (default: the pipeline's, runs/).")
     ] = None,
     gains: GainsOption = None,
     force: Annotated[bool, typer.Option("--force", help="Re-run even when matching logs exist.")] = False,
-    output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
+    output_format: TextOrJson = OutputFormat.text,
 ) -> None:
     """Run what is missing and write a self-contained HTML report reproducing Figs. 6–9."""
     from rafnn_cli.report.build import ReportOptions, build_report
@@ -545,41 +590,41 @@ def report(
         parts.append(f"--pipeline {pipeline}")
     if out != Path("report"):
         parts.append(f"--out {out}")
-    if study:
-        parts.append(f"--study {study}")
+    if tuned:
+        parts.append(f"--tuned {tuned}")
     if runs is not None:
         parts.append(f"--runs {runs}")
     parts += [f"--gains {value}" for value in gains or ()]
     options = ReportOptions(
         pipeline=pipeline,
         out=out,
-        study=study,
+        tuned=tuned,
         force=force,
         runs=runs,
         gains=tuple(gains or ()),
         command=" ".join(parts),
     )
     result = build_report(options, progress=progress)
-    if output_format is TextOrJson.json:
-        print_json(
-            {
-                "index": str(result.index),
-                "metrics": str(result.metrics),
-                "bytes": result.size,
-                "seconds": round(result.seconds, 3),
-                "runs": result.runs,
-                "claims": result.claims,
-                "rate_study": result.rate_study,
-            }
-        )
-        return
+    summary = {
+        "index": str(result.index),
+        "metrics": str(result.metrics),
+        "bytes": result.size,
+        "seconds": round(result.seconds, 3),
+        "runs": result.runs,
+        "claims": result.claims,
+        "rate_study": result.rate_study,
+    }
+    emit(output_format, json=lambda: summary, text=lambda: _report_text(result))
+
+
+def _report_text(result: Any) -> str:
     reused = sum(1 for run in result.runs if run["reused"])
-    typer.echo(
+    lines = [
         f"report: {result.index} ({result.size / 1e6:.2f} MB), {len(result.runs)} runs ({reused} reused), "
         f"{result.seconds:.1f} s"
-    )
-    for claim in result.claims:
-        typer.echo(f"  {claim['status']:<13} {claim['name']}")
+    ]
+    lines += [f"  {claim['status']:<13} {claim['name']}" for claim in result.claims]
+    return "\n".join(lines)
 
 
 def main() -> None:

@@ -111,18 +111,18 @@ def log_path(out: Path, case: str, controller: str, *, partial: bool = False) ->
     return out / case / f"{controller}{'.partial' if partial else ''}.mcap"
 
 
-def check_writable(out: Path) -> None:
-    """Fail early, as bad input, when ``out`` cannot hold files; creates nothing that stays."""
+def check_writable(out: Path, where: str = "--out") -> None:
+    """Fail early, as bad input naming option ``where``, when ``out`` cannot hold files; creates nothing."""
     probe_dir = out
     while not probe_dir.exists():
         probe_dir = probe_dir.parent
     if not probe_dir.is_dir():
-        raise InputError("--out", f"{out} is not a directory ({probe_dir} is a file)")
+        raise InputError(where, f"{out} is not a directory ({probe_dir} is a file)")
     try:
         with tempfile.TemporaryFile(dir=probe_dir):
             pass
     except OSError as error:
-        raise InputError("--out", f"{out} is not writable ({error.strerror})") from None
+        raise InputError(where, f"{out} is not writable ({error.strerror})") from None
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from tests.cli_helpers import assert_one_line_error, files_under, invoke
 
 def test_simulate_writes_one_log_per_controller(tmp_path: Path) -> None:
     out = tmp_path / "runs"
-    result = invoke("simulate", "--controller", "pid", "--duration", "1.5", "--out", out)
+    result = invoke("simulate", "--controller", "pid", "--duration", "1.5", "--runs", out)
     assert result.exit_code == 0, result.stderr
     log = out / "simulation" / "pid.mcap"
     assert log.is_file()
@@ -25,16 +25,16 @@ def test_simulate_writes_one_log_per_controller(tmp_path: Path) -> None:
 
 def test_simulate_json_and_reuse(tmp_path: Path) -> None:
     out = tmp_path / "runs"
-    args = ("simulate", "--controller", "pid", "--duration", "1.5", "--out", out, "--format", "json")
+    args = ("simulate", "--controller", "pid", "--duration", "1.5", "--runs", out, "--format", "json")
     first = json.loads(invoke(*args).stdout)
     second = json.loads(invoke(*args).stdout)
-    (run,) = first["runs"]
+    (run,) = first
     assert run["status"] == "completed" and not run["reused"]
     assert len(run["rms_error"]) == 3 and all(0 < v < 0.5 for v in run["rms_error"])
-    assert second["runs"][0]["reused"] is True
-    assert second["runs"][0]["rms_error"] == pytest.approx(run["rms_error"], rel=1e-12)
+    assert second[0]["reused"] is True
+    assert second[0]["rms_error"] == pytest.approx(run["rms_error"], rel=1e-12)
     changed = json.loads(invoke(*args, "--seed", "3", "--set", "sensor.position_noise=1e-4").stdout)
-    assert changed["runs"][0]["reused"] is False
+    assert changed[0]["reused"] is False
 
 
 def test_diverged_run_keeps_a_partial_log(tmp_path: Path) -> None:
@@ -52,7 +52,7 @@ def test_diverged_run_keeps_a_partial_log(tmp_path: Path) -> None:
         gains,
         "--duration",
         "3",
-        "--out",
+        "--runs",
         out,
         "--set",
         "case.max_position_error=0.3",
@@ -65,11 +65,11 @@ def test_diverged_run_keeps_a_partial_log(tmp_path: Path) -> None:
     assert log.metadata["status"] == "diverged"
     assert 0 < log.frame["time"].max() < 3.0
     again = invoke(
-        "simulate", "--controller", "pid", "--gains", gains, "--duration", "3", "--out", out,
+        "simulate", "--controller", "pid", "--gains", gains, "--duration", "3", "--runs", out,
         "--set", "case.max_position_error=0.3", "--format", "json",
     )  # fmt: skip
     assert again.exit_code == 1
-    (record,) = json.loads(again.stdout)["runs"]
+    (record,) = json.loads(again.stdout)
     assert record["reused"] is True and record["status"] == "diverged" and record["log"] == str(partial)
 
 
@@ -89,7 +89,7 @@ def test_bad_input_exits_2_and_writes_nothing(
     tmp_path: Path, args: tuple[str, ...], fragments: tuple[str, ...]
 ) -> None:
     out = tmp_path / "runs"
-    result = invoke("simulate", "--controller", "pid", "--out", out, *args)
+    result = invoke("simulate", "--controller", "pid", "--runs", out, *args)
     assert_one_line_error(result, *fragments)
     assert files_under(out) == []
 
@@ -97,7 +97,7 @@ def test_bad_input_exits_2_and_writes_nothing(
 def test_malformed_case_file(tmp_path: Path) -> None:
     case = tmp_path / "broken.toml"
     case.write_text("[case\nduration = 3\n")
-    result = invoke("simulate", "--case", case, "--out", tmp_path / "runs")
+    result = invoke("simulate", "--case", case, "--runs", tmp_path / "runs")
     assert_one_line_error(result, "broken.toml", "malformed TOML")
     assert files_under(tmp_path / "runs") == []
 
@@ -108,16 +108,16 @@ def test_nan_gain(tmp_path: Path) -> None:
         'controller = "pid"\nproportional = nan\nintegral = 0.0\nderivative = 0.0\n'
         "output_limit = 300.0\nintegral_limit = 1.0\n"
     )
-    result = invoke("simulate", "--controller", "pid", "--gains", gains, "--out", tmp_path / "runs")
+    result = invoke("simulate", "--controller", "pid", "--gains", gains, "--runs", tmp_path / "runs")
     assert_one_line_error(result, "nan.toml", "proportional[0]", "finite")
     assert files_under(tmp_path / "runs") == []
 
 
-def test_unwritable_out(tmp_path: Path) -> None:
+def test_unwritable_runs(tmp_path: Path) -> None:
     blocker = tmp_path / "a-file"
     blocker.write_text("not a folder")
-    result = invoke("simulate", "--controller", "pid", "--duration", "0.5", "--out", blocker / "runs")
-    assert_one_line_error(result, "--out", "not a directory")
+    result = invoke("simulate", "--controller", "pid", "--duration", "0.5", "--runs", blocker / "runs")
+    assert_one_line_error(result, "--runs", "not a directory")
     assert blocker.read_text() == "not a folder"
     assert files_under(tmp_path) == [blocker]
 
@@ -137,10 +137,10 @@ def test_help_does_not_import_heavy_libraries() -> None:
 
 def test_a_gain_set_name_applies_to_the_controllers_that_have_it(tmp_path: Path) -> None:
     result = invoke(
-        "simulate", "--gains", "paper-literal", "--duration", "0.5", "--out", tmp_path / "runs", "--format", "json"
+        "simulate", "--gains", "paper-literal", "--duration", "0.5", "--runs", tmp_path / "runs", "--format", "json"
     )
     assert result.exit_code == 0, result.stderr
-    gain_sets = {run["controller"]: run["gain_set"] for run in json.loads(result.stdout)["runs"]}
+    gain_sets = {run["controller"]: run["gain_set"] for run in json.loads(result.stdout)}
     assert gain_sets == {"rafnn": "paper-literal", "nn": "default", "pid": "default"}
 
 

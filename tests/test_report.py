@@ -234,7 +234,7 @@ def test_unknown_gain_set_in_the_pipeline_is_one_line(tmp_path: Path) -> None:
 def test_unknown_pipeline_missing_study_and_unwritable_out(tmp_path: Path) -> None:
     assert_one_line_error(invoke("report", "--pipeline", "nosuch"), "--pipeline", "nosuch")
     path = write_quick_pipeline(tmp_path)
-    assert_one_line_error(invoke("report", "--pipeline", path, "--study", tmp_path / "missing"), "--study", "missing")
+    assert_one_line_error(invoke("report", "--pipeline", path, "--tuned", tmp_path / "missing"), "--tuned", "missing")
     blocker = tmp_path / "file"
     blocker.write_text("")
     assert_one_line_error(invoke("report", "--pipeline", path, "--out", blocker / "report"), "--out")
@@ -272,7 +272,7 @@ def _fake_study(folder: Path) -> Path:
 def test_a_tuning_study_adds_its_section(built: dict, tmp_path: Path) -> None:
     study = _fake_study(tmp_path / "tune")
     out = tmp_path / "out"
-    result = invoke("report", "--pipeline", built["pipeline"], "--out", out, "--study", study)
+    result = invoke("report", "--pipeline", built["pipeline"], "--out", out, "--tuned", study)
     assert result.exit_code == 0, result.stderr
     page = (out / "index.html").read_text(encoding="utf-8")
     assert 'id="tuning"' in page

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from rafnn_cli.errors import InputError
-from rafnn_cli.report.tuning_folder import load_study
+from rafnn_cli.report.tuning_folder import read_tuning_folder
 from tests.cli_helpers import invoke
 
 
@@ -20,7 +20,7 @@ def test_report_reads_a_real_tune_output(tmp_path: Path) -> None:
     )  # fmt: skip
     assert result.exit_code == 0, result.stderr
     for where in (out, out / "pid", out / "pid" / "summary.json"):
-        study = load_study(where)
+        study = read_tuning_folder(where)
         assert study.summary["controller"] == "pid"
         assert len(study.numbers) == 4
         assert study.best_gains is not None and study.best_gains.controller == "pid"
@@ -31,4 +31,4 @@ def test_several_studies_must_be_named(tmp_path: Path) -> None:
         (tmp_path / name).mkdir()
         (tmp_path / name / "summary.json").write_text(json.dumps({"controller": name}))
     with pytest.raises(InputError, match="several studies"):
-        load_study(tmp_path)
+        read_tuning_folder(tmp_path)

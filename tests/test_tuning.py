@@ -159,7 +159,7 @@ def test_best_gains_file_is_accepted_by_simulate(pid_run: Path) -> None:
     assert first_key == 'controller = "pid"'
     build_controller(load_gain_set("pid", str(path)))
     result = runner.invoke(
-        app, ["simulate", "--controller", "pid", "--gains", str(path), *QUICK, "--out", str(pid_run / "runs")]
+        app, ["simulate", "--controller", "pid", "--gains", str(path), *QUICK, "--runs", str(pid_run / "runs")]
     )
     assert result.exit_code == 0, result.output
 
@@ -178,7 +178,8 @@ def test_rerun_resumes_and_runs_only_the_missing_trials(pid_run: Path) -> None:
     study_before = {t.number: t.params for t in complete_trials(journal_study(pid_run, "pid-payload"))}
     again = tune("--controller", "pid", "--trials", "12", "--out", str(pid_run), "--format", "json")
     assert again.exit_code == 0
-    assert json.loads(again.stdout)["counts"]["run_now"] == 0
+    (summary,) = json.loads(again.stdout)  # a list, one summary per controller
+    assert summary["counts"]["run_now"] == 0
     more = tune("--controller", "pid", "--trials", "15", "--out", str(pid_run), "--format", "json")
     assert more.exit_code == 0
     after = {t.number: t.params for t in complete_trials(journal_study(pid_run, "pid-payload"))}
@@ -252,7 +253,7 @@ def test_multi_objective_writes_a_front(tmp_path: Path) -> None:
         "--controller", "pid", "--multi-objective", "--trials", "8", "--out", str(tmp_path), "--format", "json"
     )
     assert result.exit_code == 0, stderr_of(result)
-    summary = json.loads(result.stdout)
+    (summary,) = json.loads(result.stdout)
     assert summary["direction"] == ["minimize", "minimize"] and summary["pareto_front"]
 
 

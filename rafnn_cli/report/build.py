@@ -65,7 +65,7 @@ class ReportOptions:
 
     pipeline: str = "paper"
     out: Path = Path("report")
-    study: str | None = None
+    tuned: str | None = None  # --tuned: a `rafnn tune` output folder
     force: bool = False
     runs: Path | None = None  # None: the pipeline's
     gains: tuple[str, ...] = ()  # --gains: gain-set names or files replacing the pipeline's
@@ -476,16 +476,16 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
     from rafnn_cli.report.blockdiagram import block_labels, render_block_diagram
     from rafnn_cli.report.pipeline import load_pipeline
     from rafnn_cli.report.rate_study import run_rate_study
-    from rafnn_cli.report.tuning_folder import load_study
+    from rafnn_cli.report.tuning_folder import read_tuning_folder
 
     started = time.perf_counter()
     pipeline = load_pipeline(options.pipeline)
     if options.gains:
         pipeline = replace(pipeline, gain_sets=runner.override_gain_sets(pipeline.gain_sets, options.gains))
-    study = load_study(options.study) if options.study else None
+    study = read_tuning_folder(options.tuned) if options.tuned else None
     runs = options.runs if options.runs is not None else pipeline.runs
     runner.check_writable(options.out)
-    runner.check_writable(runs)
+    runner.check_writable(runs, where="--runs")
     for gain_set in pipeline.gain_sets.values():
         runner.build_controller(gain_set)  # every gain table valid before anything runs
 
@@ -509,7 +509,7 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
     if study is not None and study.best_gains is not None:
         if study.best_gains.controller not in pipeline.gain_sets:
             tuned_name = study.best_gains.controller
-            raise InputError("--study", f"the study tuned {tuned_name!r}, which the report does not run")
+            raise InputError("--tuned", f"the study tuned {tuned_name!r}, which the report does not run")
         figure_cases = [pipeline.cases[name] for name in dict.fromkeys(f.case for f in pipeline.figures)]
         tuned = run_comparison(
             figure_cases,

@@ -90,7 +90,7 @@ def _read_trials(path: Path, summary: dict[str, Any]) -> dict[str, Any]:
         with path.open(newline="", encoding="utf-8") as stream:
             rows = list(csv.DictReader(stream))
     except (OSError, UnicodeDecodeError, csv.Error) as error:
-        raise InputError("--study", f"{path}: cannot read ({error})") from None
+        raise InputError("--tuned", f"{path}: cannot read ({error})") from None
     if not rows:
         return {}
     header = list(rows[0])
@@ -104,7 +104,7 @@ def _read_trials(path: Path, summary: dict[str, Any]) -> dict[str, Any]:
             key=lambda c: int(c.removeprefix("values_")),
         )
     if not value_columns:
-        raise InputError("--study", f"{path}: no 'value' or 'values_<i>' column (columns: {', '.join(header)})")
+        raise InputError("--tuned", f"{path}: no 'value' or 'values_<i>' column (columns: {', '.join(header)})")
     complete = [row for row in rows if row.get("state", "COMPLETE").upper() == "COMPLETE"]
     numbers, values = [], []
     parameter_columns = [c for c in header if c.startswith(("params_", "param."))]
@@ -138,39 +138,39 @@ def _best_gains(folder: Path, summary: dict[str, Any]) -> GainSet | None:
     candidates = [folder / Path(named).name] if isinstance(named, str) else sorted(folder.glob("*.toml"))
     for path in candidates:
         if not path.is_file():
-            raise InputError("--study", f"best gain file {path} not found")
+            raise InputError("--tuned", f"best gain file {path} not found")
         controller = load_toml(path).get("controller")
         if isinstance(controller, str):
             return load_gain_set(controller, str(path))
     return None
 
 
-def load_study(value: str | Path) -> TuningStudy:
+def read_tuning_folder(value: str | Path) -> TuningStudy:
     """A study folder, or its ``summary.json`` / ``trials.csv`` file."""
     path = Path(value)
     if not path.exists():
-        raise InputError("--study", f"{value} not found (a `rafnn tune` output folder, or its summary.json)")
+        raise InputError("--tuned", f"{value} not found (a `rafnn tune` output folder, or its summary.json)")
     if path.is_dir() and not (path / SUMMARY_FILE).is_file() and not (path / TRIALS_FILE).is_file():
         # `rafnn tune --out DIR` writes DIR/<controller>/: take the one controller folder
         studies = sorted(child for child in path.iterdir() if (child / SUMMARY_FILE).is_file())
         if len(studies) > 1:
             names = ", ".join(str(child) for child in studies)
-            raise InputError("--study", f"{value} holds several studies ({names}): name one")
+            raise InputError("--tuned", f"{value} holds several studies ({names}): name one")
         if studies:
             path = studies[0]
     folder = path if path.is_dir() else path.parent
     summary_path = folder / SUMMARY_FILE if path.is_dir() or path.suffix == ".csv" else path
     trials_path = path if path.suffix == ".csv" else folder / TRIALS_FILE
     if not summary_path.is_file() and not trials_path.is_file():
-        raise InputError("--study", f"{value}: neither {SUMMARY_FILE} nor {TRIALS_FILE} found")
+        raise InputError("--tuned", f"{value}: neither {SUMMARY_FILE} nor {TRIALS_FILE} found")
     summary: dict[str, Any] = {}
     if summary_path.is_file():
         try:
             loaded = json.loads(summary_path.read_text(encoding="utf-8"))
         except (OSError, ValueError) as error:
-            raise InputError("--study", f"{summary_path}: not valid JSON ({error})") from None
+            raise InputError("--tuned", f"{summary_path}: not valid JSON ({error})") from None
         if not isinstance(loaded, dict):
-            raise InputError("--study", f"{summary_path}: must hold a JSON object")
+            raise InputError("--tuned", f"{summary_path}: must hold a JSON object")
         summary = loaded
     trials = _read_trials(trials_path, summary) if trials_path.is_file() else {}
     return TuningStudy(folder=folder, summary=summary, best_gains=_best_gains(folder, summary), **trials)

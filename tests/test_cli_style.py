@@ -1,0 +1,83 @@
+"""One CLI style: the --format vocabulary, stable JSON shapes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import typer
+
+from rafnn_cli.cli import app
+from tests.cli_helpers import assert_one_line_error, invoke
+
+
+@pytest.fixture(scope="module")
+def two_logs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    runs = tmp_path_factory.mktemp("style") / "runs"
+    for case in ("simulation", "payload"):
+        result = invoke("simulate", "--case", case, "--controller", "pid", "--duration", "1.5", "--runs", runs)
+        assert result.exit_code == 0, result.stderr
+    return [runs / "simulation" / "pid.mcap", runs / "payload" / "pid.mcap"]
+
+
+def test_metrics_renders_every_format(two_logs: list[Path]) -> None:
+    markdown = invoke("metrics", *two_logs, "--format", "markdown")
+    assert markdown.exit_code == 0, markdown.stderr
+    lines = markdown.stdout.splitlines()
+    assert lines[0].startswith("| metric | unit | pid.mcap | pid.mcap |") and set(lines[1]) <= {"|", "-"}
+    text = invoke("metrics", *two_logs, "--format", "text")
+    assert text.stdout.splitlines()[0].split()[:2] == ["metric", "unit"] and "|" not in text.stdout
+    csv = invoke("metrics", *two_logs, "--format", "csv")
+    assert csv.stdout.splitlines()[0].startswith("log,") and len(csv.stdout.splitlines()) == 3
+
+
+@pytest.mark.parametrize("count", [1, 2])
+def test_json_is_a_list_whatever_the_count(two_logs: list[Path], count: int) -> None:
+    result = invoke("metrics", *two_logs[:count], "--format", "json")
+    entries = json.loads(result.stdout)
+    assert isinstance(entries, list) and len(entries) == count
+    assert all(set(entry) == {"log", "metadata", "metrics"} for entry in entries)
+
+
+def test_simulate_json_is_a_list_of_runs(tmp_path: Path) -> None:
+    result = invoke("simulate", "--controller", "pid", "--duration", "0.5", "--runs", tmp_path, "--format", "json")
+    (run,) = json.loads(result.stdout)
+    assert run["case"] == "simulation" and run["controller"] == "pid"
+
+
+def test_a_format_a_command_cannot_render_is_a_usage_error(tmp_path: Path) -> None:
+    assert_one_line_error(invoke("simulate", "--runs", tmp_path, "--format", "csv"), "--format", "text, json")
+    assert list(tmp_path.iterdir()) == []
+
+
+COMMANDS = sorted(typer.main.get_command(app).commands)
+
+
+def test_every_command_is_covered() -> None:
+    assert {"simulate", "compare", "metrics", "bench", "tune", "report"} <= set(COMMANDS)
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_a_usage_error_is_one_line(command: str) -> None:
+    assert_one_line_error(invoke(command, "--no-such-option"), "--no-such-option", "no such option")
+
+
+@pytest.mark.parametrize(
+    ("args", "fragments"),
+    [
+        (("metrics",), ("logs", "missing argument")),
+        (("compare", "--tolerance"), ("--tolerance", "requires an argument", "rafnn compare --help")),
+        (("tune", "--trials", "many"), ("--trials", "integer")),
+        (("no-such-command",), ("No such command",)),
+    ],
+)
+def test_usage_errors_name_what_is_wrong(args: tuple[str, ...], fragments: tuple[str, ...]) -> None:
+    assert_one_line_error(invoke(*args), *fragments)
+
+
+def test_help_keeps_the_units() -> None:
+    result = invoke("simulate", "--help")
+    assert result.exit_code == 0
+    assert "Simulated time [s]." in result.stdout and "sample rate [Hz]." in result.stdout
+    assert "[rad]" in invoke("metrics", "--help").stdout
