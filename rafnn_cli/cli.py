@@ -403,9 +403,12 @@ def metrics(
     for path in logs:
         log = read_run_log(path, joint_states_topic=joint_states_topic, reference_topic=reference_topic)
         try:
-            computed = compute_metrics(log.frame, settings, names or None).as_dict()
+            run_metrics = compute_metrics(log.frame, settings, names or None)
         except InputError as error:
             raise InputError(str(path), error.reason) from None
+        if run_metrics.unavailable:  # the settings given do not fit this log
+            raise InputError(str(path), "; ".join(dict.fromkeys(run_metrics.unavailable.values())))
+        computed = run_metrics.as_dict()
         results.append(
             {
                 "log": str(path),

@@ -1,9 +1,18 @@
-"""The error the CLI turns into one line and exit code 2."""
+"""rafnn's own exceptions: one root, and the bad-input error the CLI turns into one line, exit 2.
+
+A metric whose window a run does not reach (a short or diverged run) is not an error: the
+metrics code reports it as unavailable (:attr:`rafnn_cli.analysis.metrics.RunMetrics.unavailable`,
+``None`` values) instead of raising.
+"""
 
 from __future__ import annotations
 
 
-class InputError(Exception):
+class RafnnError(Exception):
+    """The root of every exception rafnn raises on purpose."""
+
+
+class InputError(RafnnError):
     """Bad usage or bad input: a file, key or option that is wrong, and why.
 
     ``str(error)`` is the one line the CLI prints after ``error:``; it names the place

@@ -17,6 +17,7 @@ from rafnn_cli.analysis.metrics import (
     headline,
     metric_spec,
     metric_value,
+    metric_value_or_none,
 )
 from rafnn_cli.errors import InputError
 
@@ -224,10 +225,6 @@ def test_input_errors() -> None:
         metric_value(frame, "ratio.rms_error")
     with pytest.raises(InputError, match="per-joint"):
         metric_value(frame, "rms_error_joints")
-    with pytest.raises(InputError, match="window"):
-        metric_value(frame, "window.rms_error", MetricsSettings(window_start=5.0))
-    with pytest.raises(InputError, match="after window"):
-        metric_value(frame, "ratio.rms_error", MetricsSettings(disturbance_onset=1.5))
     with pytest.raises(InputError, match="effort_1"):
         metric_value(frame.drop("effort_1"), "rms_torque")
     assert metric_value(frame.drop("effort_1"), "rms_error") == 0.0  # tracking needs no torque
@@ -237,6 +234,18 @@ def test_input_errors() -> None:
         metric_value(frame, "torque_high_frequency_fraction", MetricsSettings(cutoff_frequency=600.0))
     with pytest.raises(InputError, match="error_position_j"):
         metric_value(frame.drop("error_position_1"), "rms_error")
+
+
+def test_a_window_the_run_does_not_reach_is_unavailable_not_an_error() -> None:
+    time = sample_times(2.0)
+    frame = make_frame(time, np.zeros(len(time)))
+    assert metric_value(frame, "window.rms_error", MetricsSettings(window_start=5.0)) is None
+    assert metric_value(frame, "ratio.rms_error", MetricsSettings(disturbance_onset=1.5)) is None
+    computed = compute_metrics(frame, MetricsSettings(window_start=5.0, disturbance_onset=1.5))
+    assert "window_start" in computed.unavailable["window"] and "after window" in computed.unavailable["ratio"]
+    assert computed.get("window.rms_error_joints") is None and computed.get("rms_error") == 0.0
+    assert "window.rms_error" not in computed.as_dict() and "rms_error" in computed.as_dict()
+    assert metric_value_or_none(frame, "window.rms_error_joints", MetricsSettings(window_start=5.0)) == [None]
 
 
 @pytest.mark.parametrize(

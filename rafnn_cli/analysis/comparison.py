@@ -24,7 +24,7 @@ import numpy as np
 from rafnn_cli import runner
 from rafnn_cli.analysis.baseline import SCHEMA, BaselineRecord, GateResult, save_baseline
 from rafnn_cli.analysis.claims import ClaimResult, ClaimSettings, check_claims
-from rafnn_cli.analysis.metrics import MetricsSettings, compute_metrics, headline_names
+from rafnn_cli.analysis.metrics import SCOPE_WINDOW, MetricsSettings, compute_metrics, headline_names
 from rafnn_cli.config import Case, GainSet, Perturbation, with_spec
 from rafnn_cli.sim.specs import SensorModel
 
@@ -111,17 +111,13 @@ def _record(outcome: runner.RunOutcome) -> ComparisonRecord:
 
 
 def _metrics_of_frame(frame: Any, settings: MetricsSettings) -> dict[str, float | list[float]]:
-    """Every metric that the frame's time span allows (a short or partial run drops the windows)."""
-    from rafnn_cli.errors import InputError
-
-    try:
-        return compute_metrics(frame, settings).as_dict()
-    except InputError:
-        reduced = dataclasses.replace(settings, disturbance_onset=None)
-        try:
-            return compute_metrics(frame, reduced).as_dict()
-        except InputError:
-            return compute_metrics(frame, dataclasses.replace(reduced, window_start=0.0)).as_dict()
+    """Every metric that the frame's time span allows (a short or partial run drops the windows;
+    one that ends before ``window_start`` has its window metrics over the whole run)."""
+    computed = compute_metrics(frame, settings)
+    if SCOPE_WINDOW in computed.unavailable:
+        reduced = dataclasses.replace(settings, disturbance_onset=None, window_start=0.0)
+        computed = compute_metrics(frame, reduced)
+    return computed.as_dict()
 
 
 def run_comparison(

@@ -225,18 +225,26 @@ class MetricValue:
 
 @dataclass(frozen=True)
 class RunMetrics:
-    """Metrics of one run: ``values[scope][base]`` (scope "" is the whole run)."""
+    """Metrics of one run: ``values[scope][base]`` (scope "" is the whole run).
+
+    ``unavailable[scope]`` says why a scope that was asked for has no values: its window is
+    not within the run (a short or diverged run). That is a result, not an error.
+    """
 
     joint_count: int
     settings: MetricsSettings
     values: Mapping[str, Mapping[str, MetricValue]] = field(default_factory=dict)
+    unavailable: Mapping[str, str] = field(default_factory=dict)
 
-    def get(self, name: str) -> float | list[float]:
-        """The value of the metric ``name`` (a list in joint order for ``*_joints``)."""
+    def get(self, name: str) -> float | list[float] | None:
+        """The value of the metric ``name`` (a list in joint order for ``*_joints``); None when it
+        is unavailable for this run (see :attr:`unavailable`)."""
         spec = metric_spec(name)
+        if spec.scope in self.unavailable:
+            return None
         value = self.values.get(spec.scope, {}).get(spec.base)
         if value is None:
-            raise InputError("metric", f"{name!r} was not computed for this run")
+            raise KeyError(f"{name!r} was not asked for")
         return list(value.joints) if spec.per_joint else value.vector
 
     def as_dict(self) -> dict[str, float | list[float]]:
@@ -289,13 +297,26 @@ def _sample_times(frame: pl.DataFrame) -> np.ndarray:
     return times
 
 
-def _slice(frame: pl.DataFrame, times: np.ndarray, start: float, stop: float | None, label: str) -> pl.DataFrame:
-    """Rows with start ≤ time < stop (stop None: to the end); at least 2 samples."""
+@dataclass(frozen=True)
+class Unavailable:
+    """A window the run does not reach: ``where`` (a setting) and ``why``."""
+
+    where: str
+    why: str
+
+    def __str__(self) -> str:
+        return f"metrics: {self.where}: {self.why}"
+
+
+def _slice(
+    frame: pl.DataFrame, times: np.ndarray, start: float, stop: float | None, label: str
+) -> pl.DataFrame | Unavailable:
+    """Rows with start ≤ time < stop (stop None: to the end), or :class:`Unavailable` under 2 samples."""
     first = int(np.searchsorted(times, start - EDGE_TOLERANCE, side="left"))
     last = len(times) if stop is None else int(np.searchsorted(times, stop - EDGE_TOLERANCE, side="left"))
     if last - first < 2:
-        raise InputError(
-            f"metrics: {label}",
+        return Unavailable(
+            label,
             f"window [{start:g}, {'end' if stop is None else f'{stop:g}'}) holds {max(last - first, 0)} "
             f"sample(s) of a run spanning [{times[0]:g}, {times[-1]:g}] s; it needs at least 2",
         )
@@ -303,29 +324,27 @@ def _slice(frame: pl.DataFrame, times: np.ndarray, start: float, stop: float | N
 
 
 def _disturbance_windows(
-    frame: pl.DataFrame, times: np.ndarray, settings: MetricsSettings
-) -> tuple[pl.DataFrame, pl.DataFrame]:
-    onset = settings.disturbance_onset
-    if onset is None:
-        raise InputError(
-            "metric", "before./after./ratio. metrics need a disturbance onset (MetricsSettings.disturbance_onset)"
-        )
+    frame: pl.DataFrame, times: np.ndarray, onset: float, settings: MetricsSettings
+) -> tuple[pl.DataFrame, pl.DataFrame] | Unavailable:
+    """The before and after windows around ``onset``, or why the run does not hold them."""
     length = settings.comparison_window if settings.comparison_window is not None else onset - times[0]
     if length <= 0:
-        raise InputError("metrics: disturbance_onset", f"onset {onset:g} s is not after the run's start {times[0]:g} s")
+        return Unavailable("disturbance_onset", f"onset {onset:g} s is not after the run's start {times[0]:g} s")
     if onset - length < times[0] - EDGE_TOLERANCE:
-        raise InputError(
-            "metrics: comparison_window",
-            f"before window [{onset - length:g}, {onset:g}) starts before the run ({times[0]:g} s)",
+        return Unavailable(
+            "comparison_window", f"before window [{onset - length:g}, {onset:g}) starts before the run ({times[0]:g} s)"
         )
     period = float(np.median(np.diff(times)))
     if onset + length - period > times[-1] + EDGE_TOLERANCE:
-        raise InputError(
-            "metrics: comparison_window",
-            f"after window [{onset:g}, {onset + length:g}) ends after the run ({times[-1]:g} s)",
+        return Unavailable(
+            "comparison_window", f"after window [{onset:g}, {onset + length:g}) ends after the run ({times[-1]:g} s)"
         )
     before = _slice(frame, times, onset - length, onset, "before window")
+    if isinstance(before, Unavailable):
+        return before
     after = _slice(frame, times, onset, onset + length, "after window")
+    if isinstance(after, Unavailable):
+        return after
     return before, after
 
 
@@ -475,8 +494,9 @@ def compute_metrics(
 
     ``names`` None: every metric that applies (before/after/ratio only with an onset);
     otherwise the named metrics (and their vector/per-joint twins) only. Unknown names,
-    before/after/ratio names without an onset, and frames or windows that cannot hold the
-    metric raise :class:`InputError`.
+    before/after/ratio names without an onset, and frames that cannot hold a metric raise
+    :class:`InputError`; a window the run does not reach is reported in
+    :attr:`RunMetrics.unavailable` (its metrics are None).
     """
     settings = settings if settings is not None else MetricsSettings()
     if names is None:
@@ -497,37 +517,51 @@ def compute_metrics(
     times = _sample_times(frame)
 
     parts: dict[str, pl.DataFrame] = {}
+    unavailable: dict[str, str] = {}
     if SCOPE_RUN in wanted:
         parts[SCOPE_RUN] = frame
     if SCOPE_WINDOW in wanted:
-        parts[SCOPE_WINDOW] = _slice(frame, times, settings.window_start, None, "window_start")
+        window = _slice(frame, times, settings.window_start, None, "window_start")
+        if isinstance(window, Unavailable):
+            unavailable[SCOPE_WINDOW] = str(window)
+        else:
+            parts[SCOPE_WINDOW] = window
     if SCOPE_BEFORE in wanted or SCOPE_AFTER in wanted:
-        parts[SCOPE_BEFORE], parts[SCOPE_AFTER] = _disturbance_windows(frame, times, settings)
+        if settings.disturbance_onset is None:
+            raise InputError(
+                "metric", "before./after./ratio. metrics need a disturbance onset (MetricsSettings.disturbance_onset)"
+            )
+        windows = _disturbance_windows(frame, times, settings.disturbance_onset, settings)
+        if isinstance(windows, Unavailable):
+            unavailable.update({scope: str(windows) for scope in DISTURBANCE_SCOPES if scope in wanted})
+        else:
+            parts[SCOPE_BEFORE], parts[SCOPE_AFTER] = windows
 
     values: dict[str, dict[str, MetricValue]] = {
-        scope: _scope_values(parts[scope], count, wanted[scope], settings) for scope in wanted if scope != SCOPE_RATIO
+        scope: _scope_values(part, count, wanted[scope], settings) for scope, part in parts.items()
     }
-    if SCOPE_RATIO in wanted:
+    if SCOPE_RATIO in wanted and SCOPE_RATIO not in unavailable:
         values[SCOPE_RATIO] = {
             base: _ratio_value(values[SCOPE_AFTER][base], values[SCOPE_BEFORE][base]) for base in wanted[SCOPE_RATIO]
         }
-    return RunMetrics(count, settings, values)
+    return RunMetrics(count, settings, values, unavailable)
 
 
 def headline(frame: pl.DataFrame, settings: MetricsSettings | None = None) -> dict[str, float]:
-    """The few numbers a table shows, by metric name (see :data:`HEADLINE_METRICS`)."""
+    """The few numbers a table shows, by metric name (see :data:`HEADLINE_METRICS`); NaN when unavailable."""
     settings = settings if settings is not None else MetricsSettings()
     names = headline_names(settings)
     result = compute_metrics(frame, settings, names)
-    return {name: _scalar(result.get(name)) for name in names}
+    return {name: math.nan if (value := scalar(result.get(name))) is None else value for name in names}
 
 
-def metric_value(frame: pl.DataFrame, name: str, settings: MetricsSettings | None = None) -> float:
-    """One scalar metric of the run (e.g. for a tuning objective); ``*_joints`` names are refused."""
+def metric_value(frame: pl.DataFrame, name: str, settings: MetricsSettings | None = None) -> float | None:
+    """One scalar metric of the run (e.g. for a tuning objective), None when the run does not reach
+    its window; ``*_joints`` names are refused."""
     spec = metric_spec(name)
     if spec.per_joint:
         raise InputError("metric", f"{name!r} is a per-joint list; metric_value returns one number")
-    return _scalar(compute_metrics(frame, settings, [name]).get(name))
+    return scalar(compute_metrics(frame, settings, [name]).get(name))
 
 
 def metric_value_or_none(
@@ -535,15 +569,15 @@ def metric_value_or_none(
 ) -> float | list[float] | list[None] | None:
     """The metric ``name`` (a list for ``*_joints``), or None (a list of None) when the run does
     not reach the metric's window, e.g. a run that diverged before ``window_start``."""
-    try:
-        return compute_metrics(frame, settings, [name]).get(name)
-    except InputError:
-        if metric_spec(name).per_joint:
-            return [None] * joint_count(frame, need_effort=False)
-        return None
+    computed = compute_metrics(frame, settings, [name])
+    value = computed.get(name)
+    if value is None and metric_spec(name).per_joint:
+        return [None] * computed.joint_count
+    return value
 
 
-def _scalar(value: float | list[float]) -> float:
+def scalar(value: float | list[float] | None) -> float | None:
+    """A joint-vector metric's value (None stays None); a per-joint list is a programming error."""
     if isinstance(value, list):
         raise TypeError("a per-joint metric where a scalar was expected")
     return value

@@ -158,18 +158,19 @@ class Objective:
     def _running_value(self, run: Run, settings: MetricsSettings) -> float | None:
         from rafnn_cli.analysis.metrics import metric_value
 
-        try:
-            value = metric_value(scoring_frame(run), self.request.objective, settings)
-        except InputError:  # the window (or the after-disturbance window) is not reached yet
-            return None
-        return value if math.isfinite(value) else None
+        value = metric_value(scoring_frame(run), self.request.objective, settings)
+        # None: the window (or the after-disturbance window) is not reached yet
+        return value if value is not None and math.isfinite(value) else None
 
     def _score_run(self, run: Run, settings: MetricsSettings) -> tuple[float, float]:
-        from rafnn_cli.analysis.metrics import compute_metrics
+        from rafnn_cli.analysis.metrics import compute_metrics, scalar
 
         names = list(dict.fromkeys([self.request.objective, SMOOTHNESS_METRIC]))
         metrics = compute_metrics(scoring_frame(run), settings, names)
-        return float(metrics.get(self.request.objective)), float(metrics.get(SMOOTHNESS_METRIC))  # type: ignore[arg-type]
+        objective, smoothness = (scalar(metrics.get(name)) for name in (self.request.objective, SMOOTHNESS_METRIC))
+        if objective is None or smoothness is None:  # a completed run that does not reach the window
+            raise ValueError(f"unavailable: {'; '.join(metrics.unavailable.values())}")
+        return objective, smoothness
 
     def constraint(self, score: Score) -> float:
         """≤ 0 when no case's torque total variation is worse than the default gains' on it."""
