@@ -8,6 +8,7 @@ libraries are imported inside the commands so that ``rafnn --help`` stays light.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import math
@@ -21,6 +22,7 @@ from typer._click import exceptions as click_exceptions
 from typer.core import TyperGroup
 
 from rafnn_cli._output import OutputFormat, emit, format_option, plain, table
+from rafnn_cli.config import METRICS_DEFAULTS
 from rafnn_cli.errors import InputError
 
 
@@ -246,6 +248,7 @@ def parse_tolerance(text: str) -> float:
     return value
 
 
+_FROM_LOG = " Default: the log's case, else "
 DEFAULT_CASES = ["simulation", "payload", "disturbance"]
 
 
@@ -379,21 +382,38 @@ def metrics(
     logs: Annotated[list[Path], typer.Argument(help="MCAP logs (this tool's or any with a JointState channel).")],
     joint_states_topic: Annotated[str, typer.Option("--joint-states-topic")] = "/joint_states",
     reference_topic: Annotated[str, typer.Option("--reference-topic")] = "/reference",
-    window_start: Annotated[float, typer.Option("--window-start", help="[s] start of the steady window.")] = 1.0,
-    threshold: Annotated[float, typer.Option("--threshold", help="[rad] convergence threshold.")] = 0.01,
-    cutoff: Annotated[float, typer.Option("--cutoff", help="[Hz] chattering cut-off frequency.")] = 20.0,
-    onset: Annotated[float | None, typer.Option("--onset", help="[s] disturbance onset (before/after).")] = None,
+    window_start: Annotated[
+        float | None,
+        typer.Option(
+            "--window-start", help=f"[s] start of the steady window.{_FROM_LOG}{METRICS_DEFAULTS.window_start:g}."
+        ),
+    ] = None,
+    threshold: Annotated[
+        float | None,
+        typer.Option(
+            "--threshold", help=f"[rad] convergence band.{_FROM_LOG}{METRICS_DEFAULTS.convergence_threshold:g}."
+        ),
+    ] = None,
+    cutoff: Annotated[
+        float | None,
+        typer.Option(
+            "--cutoff", help=f"[Hz] chattering cut-off frequency.{_FROM_LOG}{METRICS_DEFAULTS.cutoff_frequency:g}."
+        ),
+    ] = None,
+    onset: Annotated[
+        float | None, typer.Option("--onset", help="[s] disturbance onset (before/after metrics). Default: the log's.")
+    ] = None,
     names: Annotated[list[str] | None, typer.Option("--metric", help="Only these metrics (repeatable).")] = None,
     output_format: TableFormat = OutputFormat.text,
 ) -> None:
-    """Metrics of any run log, including one this tool did not write."""
+    """Metrics of any run log, including one this tool did not write.
+
+    A rafnn log is measured with its case's settings (stored in the log); an option overrides one.
+    """
     from rafnn_cli.analysis import text as tabulate
-    from rafnn_cli.analysis.metrics import MetricsSettings, compute_metrics, metric_spec
+    from rafnn_cli.analysis.metrics import compute_metrics, metric_spec, settings_for_log
     from rafnn_cli.logs.runlog import read_run_log
 
-    settings = MetricsSettings(
-        window_start=window_start, convergence_threshold=threshold, cutoff_frequency=cutoff, disturbance_onset=onset
-    )
     for name in names or ():
         try:
             metric_spec(name)
@@ -403,6 +423,13 @@ def metrics(
     for path in logs:
         log = read_run_log(path, joint_states_topic=joint_states_topic, reference_topic=reference_topic)
         try:
+            settings = settings_for_log(
+                log.metadata,
+                window_start=window_start,
+                convergence_threshold=threshold,
+                cutoff_frequency=cutoff,
+                disturbance_onset=onset,
+            )
             run_metrics = compute_metrics(log.frame, settings, names or None)
         except InputError as error:
             raise InputError(str(path), error.reason) from None
@@ -413,10 +440,11 @@ def metrics(
             {
                 "log": str(path),
                 "metadata": {k: log.metadata.get(k) for k in ("case", "controller")},
+                "settings": dataclasses.asdict(settings),
                 "metrics": computed,
             }
         )
-    scalar_names = [n for n in results[0]["metrics"] if not n.endswith("_joints")]
+    scalar_names = list(dict.fromkeys(n for r in results for n in r["metrics"] if not n.endswith("_joints")))
 
     def per_log_rows() -> str:  # one row per log, full precision
         rows = [[r["log"], *(repr(float(r["metrics"].get(n, float("nan")))) for n in scalar_names)] for r in results]

@@ -130,6 +130,31 @@ def load_robot(value: str) -> tuple[ArmParameters, tuple[str, ...], dict[str, An
 
 
 @dataclass(frozen=True)
+class MetricsTable:
+    """A case's ``[metrics]`` table. Its defaults are the defaults of rafnn's metrics settings
+    (``MetricsSettings`` and ``rafnn metrics`` take them from here): defined once."""
+
+    window_start: float = 1.0  # [s] steady-state metrics from here on
+    convergence_threshold: float = 0.05  # [rad] ‖e‖ must stay below this to count as converged
+    cutoff_frequency: float = 20.0  # [Hz] torque power above this counts as chattering
+
+
+@dataclass(frozen=True)
+class ClaimsTable:
+    """A case's ``[claims]`` table; its defaults are those of the claim settings."""
+
+    slightly_affected_max_ratio: float = 1.5  # disturbance hurt "slightly": RMS-error ratio ≤ this
+    seriously_affected_min_ratio: float = 3.0  # "seriously": ratio ≥ this
+    reference_case: str | None = None
+
+
+METRICS_DEFAULTS = MetricsTable()
+METRICS_METADATA = "metrics"
+"""Log metadata key of a run's ``[metrics]`` settings and disturbance onset (``rafnn metrics`` reads them)."""
+CLAIMS_DEFAULTS = ClaimsTable()
+
+
+@dataclass(frozen=True)
 class Perturbation:
     """Monte-Carlo ranges: each (low, high), drawn uniformly per sample. Scales multiply."""
 
@@ -275,17 +300,23 @@ def parse_case(document: Mapping[str, Any], source: str, default_name: str = "ca
 
     metrics_table = top.table("metrics")
     metrics: dict[str, float | None] = {
-        "window_start": metrics_table.number("window_start", 1.0, minimum=0.0),
-        "convergence_threshold": metrics_table.number("convergence_threshold", 0.01, positive=True),
-        "cutoff_frequency": metrics_table.number("cutoff_frequency", 20.0, positive=True),
+        "window_start": metrics_table.number("window_start", METRICS_DEFAULTS.window_start, minimum=0.0),
+        "convergence_threshold": metrics_table.number(
+            "convergence_threshold", METRICS_DEFAULTS.convergence_threshold, positive=True
+        ),
+        "cutoff_frequency": metrics_table.number("cutoff_frequency", METRICS_DEFAULTS.cutoff_frequency, positive=True),
     }
     metrics_table.finish()
 
     claims_table = top.table("claims")
     claims: dict[str, Any] = {
-        "slightly_affected_max_ratio": claims_table.number("slightly_affected_max_ratio", 1.5, positive=True),
-        "seriously_affected_min_ratio": claims_table.number("seriously_affected_min_ratio", 3.0, positive=True),
-        "reference_case": claims_table.text("reference_case", "") or None,
+        "slightly_affected_max_ratio": claims_table.number(
+            "slightly_affected_max_ratio", CLAIMS_DEFAULTS.slightly_affected_max_ratio, positive=True
+        ),
+        "seriously_affected_min_ratio": claims_table.number(
+            "seriously_affected_min_ratio", CLAIMS_DEFAULTS.seriously_affected_min_ratio, positive=True
+        ),
+        "reference_case": claims_table.text("reference_case", "") or CLAIMS_DEFAULTS.reference_case,
     }
     claims_table.finish()
 

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from rafnn_cli import controllers
-from rafnn_cli.config import Case, GainSet, gain_file_controller, known_gain_sets, load_gain_set
+from rafnn_cli.config import METRICS_METADATA, Case, GainSet, gain_file_controller, known_gain_sets, load_gain_set
 from rafnn_cli.controllers.base import Controller
 from rafnn_cli.errors import InputError
 from rafnn_cli.sim.loop import run_closed_loop
@@ -151,6 +151,7 @@ def _metadata(request: RunRequest, controller: Controller, config_hash: str, run
         "gains": controller.gains_table(),
         "seed": request.seed,
         "config_hash": config_hash,
+        METRICS_METADATA: {**request.case.metrics, "disturbance_onset": request.case.disturbance_onset},
         "versions": package_versions(),
         "git_commit": git_commit(),
         "status": run.status,

@@ -37,7 +37,7 @@ def test_json_is_a_list_whatever_the_count(two_logs: list[Path], count: int) -> 
     result = invoke("metrics", *two_logs[:count], "--format", "json")
     entries = json.loads(result.stdout)
     assert isinstance(entries, list) and len(entries) == count
-    assert all(set(entry) == {"log", "metadata", "metrics"} for entry in entries)
+    assert all(set(entry) == {"log", "metadata", "settings", "metrics"} for entry in entries)
 
 
 def test_simulate_json_is_a_list_of_runs(tmp_path: Path) -> None:
@@ -81,3 +81,17 @@ def test_help_keeps_the_units() -> None:
     assert result.exit_code == 0
     assert "Simulated time [s]." in result.stdout and "sample rate [Hz]." in result.stdout
     assert "[rad]" in invoke("metrics", "--help").stdout
+
+
+def test_metrics_measures_a_rafnn_log_with_its_case_settings(tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    short = ("--case", "disturbance", "--controller", "pid", "--set", "case.duration=2.0", "--runs", runs)
+    compared = invoke("compare", *short, "--format", "json")
+    assert compared.exit_code == 0, compared.stderr
+    (record,) = json.loads(compared.stdout)["records"]
+    (entry,) = json.loads(invoke("metrics", record["log"], "--format", "json").stdout)
+    assert entry["settings"]["convergence_threshold"] == 0.05 and entry["settings"]["disturbance_onset"] == 0.5
+    assert entry["metrics"]["convergence_time"] == record["metrics"]["convergence_time"]
+    assert entry["metrics"]["ratio.rms_error"] == record["metrics"]["ratio.rms_error"]
+    (given,) = json.loads(invoke("metrics", record["log"], "--threshold", "0.2", "--format", "json").stdout)
+    assert given["settings"]["convergence_threshold"] == 0.2

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from rafnn_cli.analysis.metrics import metric_spec
+from rafnn_cli.config import CLAIMS_DEFAULTS
 from rafnn_cli.errors import InputError
 
 Results = Mapping[tuple[str, str], Mapping[str, float]]
@@ -37,8 +38,8 @@ class ClaimSettings:
                                   over the same metric of that undisturbed case, per controller.
     """
 
-    slightly_affected_max_ratio: float = 1.5
-    seriously_affected_min_ratio: float = 3.0
+    slightly_affected_max_ratio: float = CLAIMS_DEFAULTS.slightly_affected_max_ratio
+    seriously_affected_min_ratio: float = CLAIMS_DEFAULTS.seriously_affected_min_ratio
     subject: str = "rafnn"
     rivals: tuple[str, ...] = ("nn", "pid")
     victim: str = "pid"

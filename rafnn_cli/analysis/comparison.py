@@ -25,7 +25,7 @@ from rafnn_cli import runner
 from rafnn_cli.analysis.baseline import SCHEMA, BaselineRecord, GateResult, save_baseline
 from rafnn_cli.analysis.claims import ClaimResult, ClaimSettings, check_claims
 from rafnn_cli.analysis.metrics import SCOPE_WINDOW, MetricsSettings, compute_metrics, headline_names
-from rafnn_cli.config import Case, GainSet, Perturbation, with_spec
+from rafnn_cli.config import CLAIMS_DEFAULTS, Case, GainSet, Perturbation, with_spec
 from rafnn_cli.sim.specs import SensorModel
 
 Progress = Callable[[str], None]
@@ -34,9 +34,9 @@ Progress = Callable[[str], None]
 def metrics_settings(case: Case) -> MetricsSettings:
     """How the runs of ``case`` are measured (its ``[metrics]`` table and disturbance onset)."""
     return MetricsSettings(
-        window_start=float(case.metrics["window_start"] or 0.0),
-        convergence_threshold=float(case.metrics["convergence_threshold"] or 0.01),
-        cutoff_frequency=float(case.metrics["cutoff_frequency"] or 20.0),
+        window_start=float(case.metrics["window_start"]),
+        convergence_threshold=float(case.metrics["convergence_threshold"]),
+        cutoff_frequency=float(case.metrics["cutoff_frequency"]),
         disturbance_onset=case.disturbance_onset,
     )
 
@@ -47,8 +47,12 @@ def claim_settings(cases: Sequence[Case]) -> ClaimSettings:
     source = disturbed[0] if disturbed else (cases[0] if cases else None)
     ratios = dict(source.claims) if source else {}
     return ClaimSettings(
-        slightly_affected_max_ratio=float(ratios.get("slightly_affected_max_ratio", 1.5)),
-        seriously_affected_min_ratio=float(ratios.get("seriously_affected_min_ratio", 3.0)),
+        slightly_affected_max_ratio=float(
+            ratios.get("slightly_affected_max_ratio", CLAIMS_DEFAULTS.slightly_affected_max_ratio)
+        ),
+        seriously_affected_min_ratio=float(
+            ratios.get("seriously_affected_min_ratio", CLAIMS_DEFAULTS.seriously_affected_min_ratio)
+        ),
         cases=tuple(case.name for case in cases),
         disturbance_case=disturbed[0].name if disturbed else "disturbance",
         disturbance_reference_case=ratios.get("reference_case") if disturbed else None,

@@ -24,6 +24,7 @@ import numpy as np
 import polars as pl
 from scipy.signal import welch
 
+from rafnn_cli.config import METRICS_DEFAULTS, METRICS_METADATA
 from rafnn_cli.errors import InputError
 
 TIME = "time"
@@ -49,7 +50,8 @@ def _check_finite(name: str, value: float) -> None:
 
 @dataclass(frozen=True)
 class MetricsSettings:
-    """How the metrics are computed; every field is validated on construction.
+    """How the metrics are computed; every field is validated on construction. The defaults of
+    the first three are a case's ``[metrics]`` defaults (:class:`rafnn_cli.config.MetricsTable`).
 
     window_start:          [s] the "steady" window is t ≥ window_start.
     convergence_threshold: [rad] |e| (or ‖e‖) must stay below this to count as converged.
@@ -61,9 +63,9 @@ class MetricsSettings:
     welch_segment:         [s] Welch segment length (frequency resolution 1 / welch_segment).
     """
 
-    window_start: float = 1.0
-    convergence_threshold: float = 0.01
-    cutoff_frequency: float = 20.0
+    window_start: float = METRICS_DEFAULTS.window_start
+    convergence_threshold: float = METRICS_DEFAULTS.convergence_threshold
+    cutoff_frequency: float = METRICS_DEFAULTS.cutoff_frequency
     disturbance_onset: float | None = None
     comparison_window: float | None = None
     welch_segment: float = 0.5
@@ -77,6 +79,21 @@ class MetricsSettings:
             _check_finite("disturbance_onset", self.disturbance_onset)
         if self.comparison_window is not None:
             _check_positive("comparison_window", self.comparison_window)
+
+
+def settings_for_log(metadata: Mapping[str, object], **given: float | None) -> MetricsSettings:
+    """The settings to measure a log with: the defaults, then the settings its case was measured
+    with (``metadata["metrics"]`` of a rafnn log), then the ``given`` ones that are not None."""
+    names = ("window_start", "convergence_threshold", "cutoff_frequency", "disturbance_onset")
+    stored = metadata.get(METRICS_METADATA)
+    chosen: dict[str, float] = {}
+    for name, value in stored.items() if isinstance(stored, dict) else ():
+        if name in names and value is not None:
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise InputError(f"metadata {METRICS_METADATA}.{name}", f"expected a number, got {value!r}")
+            chosen[name] = float(value)
+    chosen.update({name: float(value) for name, value in given.items() if value is not None})
+    return MetricsSettings(**chosen)
 
 
 # ---------------------------------------------------------------------------------------------
