@@ -117,14 +117,14 @@ def sampled_only(tmp_path, monkeypatch):
 
 def test_a_controller_without_the_continuous_form_runs_sampled(sampled_only) -> None:
     out = sampled_only / "runs"
-    result = invoke("simulate", "--controller", "sampled-only", "--duration", "0.2", "--out", out)
+    result = invoke("simulate", "--controller", "sampled-only", "--duration", "0.2", "--runs", out)
     assert result.exit_code == 0, result.stderr
 
 
 @pytest.mark.parametrize("command", ["simulate", "compare"])
 def test_rate_continuous_with_a_controller_without_the_form_is_one_line(sampled_only, command: str) -> None:
     out = sampled_only / "runs"
-    where = ("--out", out) if command == "simulate" else ("--runs", out, "--case", "simulation")
+    where = ("--runs", out) if command == "simulate" else ("--runs", out, "--case", "simulation")
     result = invoke(command, "--controller", "pid,sampled-only", "--rate", "continuous", *where)
     assert_one_line_error(result, "--rate", "sampled-only", "continuous form")
     assert files_under(out) == []  # checked before any run, so no log of pid either
@@ -134,7 +134,7 @@ def test_rate_continuous_with_a_controller_without_the_form_is_one_line(sampled_
     ("value", "fragment"), [("fast", "expected a rate in Hz or 'continuous'"), ("-5", "must be > 0")]
 )
 def test_bad_rate_is_one_line(tmp_path, value: str, fragment: str) -> None:
-    assert_one_line_error(invoke("simulate", "--rate", value, "--out", tmp_path), "--rate", fragment)
+    assert_one_line_error(invoke("simulate", "--rate", value, "--runs", tmp_path), "--rate", fragment)
 
 
 def test_case_file_takes_continuous_and_integrator_keys(tmp_path) -> None:
