@@ -8,17 +8,76 @@ libraries are imported inside the commands so that ``rafnn --help`` stays light.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
+import math
 import sys
 from collections.abc import Callable
-from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
 import typer
+from typer._click import exceptions as click_exceptions
+from typer.core import TyperGroup
 
+from rafnn_cli._output import OutputFormat, emit, format_option, plain, table
+from rafnn_cli.config import METRICS_DEFAULTS
 from rafnn_cli.errors import InputError
+
+
+class OneLineUsageError(click_exceptions.UsageError):
+    """A usage error shown as rafnn shows every bad input: one line ``error: <option>: <what>``."""
+
+    def __init__(self, error: click_exceptions.UsageError, command: str = "rafnn") -> None:
+        super().__init__(usage_error_line(error, command), error.ctx)
+
+    def show(self, file: Any = None) -> None:
+        typer.echo(f"error: {self.message}", err=True)
+
+
+def usage_error_line(error: click_exceptions.UsageError, command: str) -> str:
+    """``<option or argument>: <what is wrong>`` from Click's error, pointing at ``--help``."""
+    command = error.ctx.command_path if error.ctx is not None else command
+    see = f" (see '{command} --help')"
+    if isinstance(error, click_exceptions.BadParameter) and error.param is not None:
+        where = error.param.get_error_hint().replace("'", "")
+        if isinstance(error, click_exceptions.MissingParameter):
+            return f"{where}: missing {getattr(error.param, 'param_type_name', 'value')}{see}"
+        return f"{where}: {error.message}"
+    if isinstance(error, click_exceptions.NoSuchOption):
+        maybe = f"; did you mean {', '.join(sorted(error.possibilities))}?" if error.possibilities else ""
+        return f"{error.option_name}: no such option{maybe}{see}"
+    if isinstance(error, click_exceptions.BadOptionUsage):
+        reason = error.message.removeprefix(f"Option '{error.option_name}' ").rstrip(".")
+        return f"{error.option_name}: {reason}{see}"
+    return f"{command}: {error.format_message().rstrip('.')}{see}"
+
+
+class OneLineErrorsGroup(TyperGroup):
+    """Click's usage errors (unknown option, bad value, missing argument) as one line, exit 2."""
+
+    def make_context(self, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return super().make_context(*args, **kwargs)
+        except click_exceptions.NoArgsIsHelpError:
+            raise
+        except click_exceptions.UsageError as error:
+            raise OneLineUsageError(error) from None
+
+    def resolve_command(self, ctx: Any, args: list[str]) -> Any:
+        name, command, rest = super().resolve_command(ctx, args)
+        ctx.meta["rafnn.command"] = f"{ctx.command_path} {name}"  # for errors that carry no context
+        return name, command, rest
+
+    def invoke(self, ctx: Any) -> Any:
+        try:
+            return super().invoke(ctx)
+        except OneLineUsageError:
+            raise
+        except click_exceptions.UsageError as error:
+            raise OneLineUsageError(error, ctx.meta.get("rafnn.command", ctx.command_path)) from None
+
 
 app = typer.Typer(
     name="rafnn",
@@ -26,6 +85,8 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # help as plain text: units like [s] and [rad] are not Rich markup
+    cls=OneLineErrorsGroup,
 )
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -47,11 +108,6 @@ def _main(
     ] = False,
 ) -> None:
     """Reproduce, check and extend the RAFNN robot-control result (Vu et al.): simulate, compare, tune, report."""
-
-
-class TextOrJson(StrEnum):
-    text = "text"
-    json = "json"
 
 
 def fail(message: str, code: int = 2) -> typer.Exit:
@@ -80,10 +136,6 @@ def progress(message: str) -> None:
     typer.echo(message, err=True)
 
 
-def print_json(value: Any) -> None:
-    typer.echo(json.dumps(value, indent=2, allow_nan=False, default=str))
-
-
 CaseOption = Annotated[str, typer.Option("--case", help="Case name (pipelines/<name>.toml) or a case file.")]
 ControllerOption = Annotated[str, typer.Option("--controller", help="rafnn, nn, pid, all, or a comma-separated list.")]
 GainsOption = Annotated[
@@ -102,10 +154,12 @@ RateOption = Annotated[
     str | None,
     typer.Option(
         "--rate",
-        help="Controller sample rate [Hz], or 'continuous' (controller and plant integrated as one ODE). "
+        help="Controller sample rate [Hz]. Or 'continuous': controller and plant integrated as one ODE. "
         "Default: the case's.",
     ),
 ]
+RunsOption = Annotated[Path, typer.Option("--runs", help="Folder of the run logs: RUNS/<case>/<controller>.mcap.")]
+TextOrJson = Annotated[OutputFormat, format_option(OutputFormat.text, OutputFormat.json)]
 
 
 @app.command()
@@ -118,11 +172,9 @@ def simulate(
     rate: RateOption = None,
     seed: SeedOption = 0,
     overrides: SetOption = None,
-    out: Annotated[Path, typer.Option("--out", help="Folder of the logs: OUT/<case>/<controller>.mcap.")] = Path(
-        "runs"
-    ),
+    runs: RunsOption = Path("runs"),
     force: Annotated[bool, typer.Option("--force", help="Re-run even when a matching log exists.")] = False,
-    output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
+    output_format: TextOrJson = OutputFormat.text,
 ) -> None:
     """Run the closed loops of one case and write one MCAP log per controller."""
     from rafnn_cli import runner
@@ -134,17 +186,17 @@ def simulate(
     for gain_set in gain_sets.values():
         runner.build_controller(gain_set)  # validate every gain set before any file is written
     runner.check_time_model([loaded], gain_sets)
-    runner.check_writable(out)
+    runner.check_writable(runs, where="--runs")
     window = float(loaded.metrics["window_start"] or 0.0)
     records = []
     for request in runner.requests_for([loaded], gain_sets, seed):
-        outcome = runner.run_to_log(request, out, reuse=not force)
+        outcome = runner.run_to_log(request, runs, reuse=not force)
         record = _simulate_record(outcome, window)
         records.append(record)
-        if output_format is TextOrJson.text:
+        if output_format is OutputFormat.text:
             typer.echo(_simulate_line(record, window))
-    if output_format is TextOrJson.json:
-        print_json({"case": loaded.name, "runs": records})
+    if output_format is OutputFormat.json:
+        emit(output_format, json=lambda: records)
     diverged = [r for r in records if r["status"] != "completed"]
     if diverged:
         for record in diverged:
@@ -188,11 +240,9 @@ def _simulate_line(record: dict[str, Any], window: float) -> str:
     )
 
 
-class TableFormat(StrEnum):
-    table = "table"
-    json = "json"
-    csv = "csv"
-    markdown = "markdown"
+TableFormat = Annotated[
+    OutputFormat, format_option(OutputFormat.text, OutputFormat.json, OutputFormat.csv, OutputFormat.markdown)
+]
 
 
 def parse_tolerance(text: str) -> float:
@@ -207,6 +257,7 @@ def parse_tolerance(text: str) -> float:
     return value
 
 
+_FROM_LOG = " Default: the log's case, else "
 DEFAULT_CASES = ["simulation", "payload", "disturbance"]
 
 
@@ -221,13 +272,11 @@ def compare(
     rate: RateOption = None,
     seed: SeedOption = 0,
     overrides: SetOption = None,
-    runs: Annotated[Path, typer.Option("--runs", help="Folder of the run logs (made or reused).")] = Path("runs"),
+    runs: RunsOption = Path("runs"),
     out: Annotated[
         Path | None, typer.Option("--out", help="Also write metrics.json and metrics.csv into this folder.")
     ] = None,
-    output_format: Annotated[
-        TableFormat, typer.Option("--format", help="table, json, csv or markdown.")
-    ] = TableFormat.table,
+    output_format: TableFormat = OutputFormat.text,
     require_claims: Annotated[
         bool, typer.Option("--require-claims", help="Exit 1 unless every claim of the paper holds.")
     ] = False,
@@ -285,7 +334,7 @@ def compare(
         runner.build_controller(gain_set)
     runner.check_time_model(loaded, gain_sets)
     reference = gate.parse_baseline(baseline) if baseline is not None else None
-    runner.check_writable(runs)
+    runner.check_writable(runs, where="--runs")
     if out is not None:
         runner.check_writable(out)
 
@@ -327,28 +376,36 @@ def compare(
             where="--save-baseline",
         )
 
-    if output_format is TableFormat.json:
-        print_json(document)
-    elif output_format is TableFormat.csv:
-        typer.echo(tabulate.comparison_csv(comparison), nl=False)
-    else:
+    def readable(table_format: OutputFormat) -> str:
         header, rows = tabulate.table_rows(comparison)
-        as_markdown = output_format is TableFormat.markdown
-        typer.echo(tabulate.markdown(header, rows) if as_markdown else tabulate.aligned(header, rows))
-        typer.echo(f"\n{tabulate.BEST_MARK} best in its case. Claims of the paper:")
-        typer.echo(tabulate.claims_text(comparison.claims, markdown_style=as_markdown))
-        for result in world_results:
-            typer.echo("\n" + tabulate.world_text(result, markdown_style=as_markdown))
+        parts = [
+            table(table_format, header, rows),
+            f"\n{tabulate.BEST_MARK} best in its case. Claims of the paper:",
+            tabulate.claims_text(comparison.claims, markdown_style=table_format is OutputFormat.markdown),
+        ]
+        parts += [
+            "\n" + tabulate.world_text(result, markdown_style=table_format is OutputFormat.markdown)
+            for result in world_results
+        ]
         if robustness:
             header, rows = tabulate.robustness_rows(robustness)
-            typer.echo(f"\nRobustness over {samples} perturbed plants per row (mean [2.5 %, 97.5 %]):")
-            typer.echo(tabulate.markdown(header, rows) if as_markdown else tabulate.aligned(header, rows))
+            parts.append(f"\nRobustness over {samples} perturbed plants per row (mean [2.5 %, 97.5 %]):")
+            parts.append(table(table_format, header, rows))
         if gate_result is not None:
-            typer.echo("\n" + tabulate.gate_text(gate_result))
+            parts.append("\n" + tabulate.gate_text(gate_result))
+        return "\n".join(parts)
+
+    emit(
+        output_format,
+        json=lambda: document,
+        csv=lambda: tabulate.comparison_csv(comparison),
+        text=lambda: readable(OutputFormat.text),
+        markdown=lambda: readable(OutputFormat.markdown),
+    )
 
     failed = False
     if gate_result is not None and not gate_result.passed:
-        if output_format in (TableFormat.json, TableFormat.csv):
+        if output_format in (OutputFormat.json, OutputFormat.csv):
             progress(tabulate.gate_text(gate_result))
         failed = True
     if require_claims and not all(claim.holds is True for claim in comparison.claims):
@@ -364,21 +421,38 @@ def metrics(
     logs: Annotated[list[Path], typer.Argument(help="MCAP logs (this tool's or any with a JointState channel).")],
     joint_states_topic: Annotated[str, typer.Option("--joint-states-topic")] = "/joint_states",
     reference_topic: Annotated[str, typer.Option("--reference-topic")] = "/reference",
-    window_start: Annotated[float, typer.Option("--window-start", help="[s] start of the steady window.")] = 1.0,
-    threshold: Annotated[float, typer.Option("--threshold", help="[rad] convergence threshold.")] = 0.01,
-    cutoff: Annotated[float, typer.Option("--cutoff", help="[Hz] chattering cut-off frequency.")] = 20.0,
-    onset: Annotated[float | None, typer.Option("--onset", help="[s] disturbance onset (before/after).")] = None,
+    window_start: Annotated[
+        float | None,
+        typer.Option(
+            "--window-start", help=f"[s] start of the steady window.{_FROM_LOG}{METRICS_DEFAULTS.window_start:g}."
+        ),
+    ] = None,
+    threshold: Annotated[
+        float | None,
+        typer.Option(
+            "--threshold", help=f"[rad] convergence band.{_FROM_LOG}{METRICS_DEFAULTS.convergence_threshold:g}."
+        ),
+    ] = None,
+    cutoff: Annotated[
+        float | None,
+        typer.Option(
+            "--cutoff", help=f"[Hz] chattering cut-off frequency.{_FROM_LOG}{METRICS_DEFAULTS.cutoff_frequency:g}."
+        ),
+    ] = None,
+    onset: Annotated[
+        float | None, typer.Option("--onset", help="[s] disturbance onset (before/after metrics). Default: the log's.")
+    ] = None,
     names: Annotated[list[str] | None, typer.Option("--metric", help="Only these metrics (repeatable).")] = None,
-    output_format: Annotated[TableFormat, typer.Option("--format", help="table, json or csv.")] = TableFormat.table,
+    output_format: TableFormat = OutputFormat.text,
 ) -> None:
-    """Metrics of any run log, including one this tool did not write."""
+    """Metrics of any run log, including one this tool did not write.
+
+    A rafnn log is measured with its case's settings (stored in the log); an option overrides one.
+    """
     from rafnn_cli.analysis import text as tabulate
-    from rafnn_cli.analysis.metrics import MetricsSettings, compute_metrics, metric_spec
+    from rafnn_cli.analysis.metrics import compute_metrics, metric_spec, settings_for_log
     from rafnn_cli.logs.runlog import read_run_log
 
-    settings = MetricsSettings(
-        window_start=window_start, convergence_threshold=threshold, cutoff_frequency=cutoff, disturbance_onset=onset
-    )
     for name in names or ():
         try:
             metric_spec(name)
@@ -388,46 +462,48 @@ def metrics(
     for path in logs:
         log = read_run_log(path, joint_states_topic=joint_states_topic, reference_topic=reference_topic)
         try:
-            computed = compute_metrics(log.frame, settings, names or None).as_dict()
+            settings = settings_for_log(
+                log.metadata,
+                window_start=window_start,
+                convergence_threshold=threshold,
+                cutoff_frequency=cutoff,
+                disturbance_onset=onset,
+            )
+            run_metrics = compute_metrics(log.frame, settings, names or None)
         except InputError as error:
             raise InputError(str(path), error.reason) from None
+        if run_metrics.unavailable:  # the settings given do not fit this log
+            raise InputError(str(path), "; ".join(dict.fromkeys(run_metrics.unavailable.values())))
+        computed = run_metrics.as_dict()
         results.append(
             {
                 "log": str(path),
                 "metadata": {k: log.metadata.get(k) for k in ("case", "controller")},
+                "settings": dataclasses.asdict(settings),
                 "metrics": computed,
             }
         )
-    if output_format is TableFormat.json:
-        print_json([{**r, "metrics": {k: _plain(v) for k, v in r["metrics"].items()}} for r in results])
-        return
-    scalar_names = [n for n in results[0]["metrics"] if not n.endswith("_joints")]
-    if output_format is TableFormat.csv:
-        import csv
-        import io
+    scalar_names = list(dict.fromkeys(n for r in results for n in r["metrics"] if not n.endswith("_joints")))
 
-        buffer = io.StringIO()
-        writer = csv.writer(buffer, lineterminator="\n")
-        writer.writerow(["log", *scalar_names])
-        for r in results:
-            writer.writerow([r["log"], *(repr(float(r["metrics"].get(n, float("nan")))) for n in scalar_names)])
-        typer.echo(buffer.getvalue(), nl=False)
-        return
-    header = ["metric", "unit", *(Path(r["log"]).name for r in results)]
-    rows = [
-        [name, metric_spec(name).unit, *(tabulate.format_number(r["metrics"].get(name, float("nan"))) for r in results)]
-        for name in scalar_names
-    ]
-    typer.echo(tabulate.aligned(header, rows))
+    def per_log_rows() -> str:  # one row per log, full precision
+        rows = [[r["log"], *(repr(float(r["metrics"].get(n, float("nan")))) for n in scalar_names)] for r in results]
+        return table(OutputFormat.csv, ["log", *scalar_names], rows)
 
+    def per_metric_rows(table_format: OutputFormat) -> str:  # one row per metric, one column per log
+        header = ["metric", "unit", *(Path(r["log"]).name for r in results)]
+        rows = [
+            [name, metric_spec(name).unit, *(tabulate.format_number(r["metrics"].get(name, math.nan)) for r in results)]
+            for name in scalar_names
+        ]
+        return table(table_format, header, rows)
 
-def _plain(value: Any) -> Any:
-    """JSON-safe: NaN and infinities as strings."""
-    if isinstance(value, list):
-        return [_plain(v) for v in value]
-    if isinstance(value, float) and (value != value or value in (float("inf"), float("-inf"))):
-        return str(value)
-    return value
+    emit(
+        output_format,
+        json=lambda: [{**r, "metrics": plain(r["metrics"])} for r in results],
+        csv=per_log_rows,
+        text=lambda: per_metric_rows(OutputFormat.text),
+        markdown=lambda: per_metric_rows(OutputFormat.markdown),
+    )
 
 
 @app.command()
@@ -438,26 +514,39 @@ def bench(
     duration: Annotated[float, typer.Option("--duration", help="Simulated time per run [s].")] = 10.0,
     rate: Annotated[float, typer.Option("--rate", help="Controller sample rate [Hz].")] = 1000.0,
     cold: Annotated[bool, typer.Option("--cold/--no-cold", help="Also time a fresh process.")] = True,
-    output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
+    continuous: Annotated[
+        bool, typer.Option("--continuous/--no-continuous", help="Also time the continuous time model.")
+    ] = True,
+    output_format: TextOrJson = OutputFormat.text,
 ) -> None:
     """Time the compiled closed loop: ms per run (warm median), steps/s, cold-start cost."""
     from rafnn_cli.bench import benchmark
 
-    result = benchmark(controller, repeat=repeat, duration=duration, rate=rate, cold=cold, progress=progress)
-    if output_format is TextOrJson.json:
-        print_json(result)
-        return
-    typer.echo(f"closed loop, {duration:g} s at {rate:g} Hz ({result['steps']} steps), median of {repeat} warm runs")
+    result = benchmark(
+        controller, repeat=repeat, duration=duration, rate=rate, cold=cold, progress=progress, continuous=continuous
+    )
+    emit(output_format, json=lambda: result, text=lambda: _bench_text(result, duration, rate, repeat))
+
+
+def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: int) -> str:
+    lines = [f"closed loop, {duration:g} s at {rate:g} Hz ({result['steps']} steps), median of {repeat} warm runs"]
     for name, row in result["controllers"].items():
-        typer.echo(f"  {name:<6} {row['ms_per_run']:8.2f} ms/run  {row['steps_per_second']:12,.0f} steps/s")
+        lines.append(f"  {name:<6} {row['ms_per_run']:8.2f} ms/run  {row['steps_per_second']:12,.0f} steps/s")
     for name, row in result.get("logs", {}).items():
-        typer.echo(f"  log {name:<6} write {row['write_ms']:7.1f} ms  read {row['read_ms']:7.1f} ms")
+        lines.append(f"  log {name:<6} write {row['write_ms']:7.1f} ms  read {row['read_ms']:7.1f} ms")
+    for name, row in result.get("continuous", {}).items():
+        lines.append(
+            f"  continuous {name:<14} {row['ms_per_run']:9.1f} ms/run  steps {row['steps_accepted']:,} accepted, "
+            f"{row['steps_rejected']:,} rejected, {row['rhs_evaluations']:,} evaluations "
+            f"(DOPRI5, rtol {row['rtol']:g}, median of {row['repeat']})"
+        )
     if "cold_start" in result:
         cold_row = result["cold_start"]
-        typer.echo(
+        lines.append(
             f"  cold start (new process, cached kernels): import {cold_row['import_s']:.2f} s, "
             f"first run {cold_row['first_run_s']:.2f} s"
         )
+    return "\n".join(lines)
 
 
 @app.command()
@@ -500,7 +589,7 @@ def tune(
     rate: RateOption = None,
     overrides: SetOption = None,
     out: Annotated[Path, typer.Option("--out", help="Folder of the outputs: OUT/<controller>/...")] = Path("tune"),
-    output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
+    output_format: TextOrJson = OutputFormat.text,
 ) -> None:
     """Search a controller's gains with Optuna (resumable; many workers may share one study)."""
     from rafnn_cli import runner, tuning
@@ -537,10 +626,10 @@ def tune(
         printer = tuning.ProgressPrinter(request.controller, trials, sys.stderr.write, sys.stderr.isatty())
         result = tuning.tune(request, scorer, printer)
         summaries.append(result.summary)
-        if output_format is TextOrJson.text:
+        if output_format is OutputFormat.text:
             typer.echo(_tune_text(result.summary))
-    if output_format is TextOrJson.json:
-        print_json(summaries[0] if len(summaries) == 1 else {"studies": summaries})
+    if output_format is OutputFormat.json:
+        emit(output_format, json=lambda: summaries)  # always a list, one summary per controller
 
 
 def _tune_text(summary: dict[str, Any]) -> str:
@@ -568,8 +657,8 @@ def report(
     out: Annotated[Path, typer.Option("--out", help="Folder of the report: OUT/index.html, OUT/metrics.json.")] = Path(
         "report"
     ),
-    study: Annotated[
-        str | None, typer.Option("--study", help="A `rafnn tune` output folder (or its summary.json): tuning section.")
+    tuned: Annotated[
+        str | None, typer.Option("--tuned", help="A `rafnn tune` output folder (or its summary.json): tuning section.")
     ] = None,
     runs: Annotated[
         Path | None, typer.Option("--runs", help="Folder of the run logs (default: the pipeline's, runs/).")
@@ -577,7 +666,7 @@ def report(
     gains: GainsOption = None,
     rate: RateOption = None,
     force: Annotated[bool, typer.Option("--force", help="Re-run even when matching logs exist.")] = False,
-    output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
+    output_format: TextOrJson = OutputFormat.text,
 ) -> None:
     """Run what is missing and write a self-contained HTML report reproducing Figs. 6–9."""
     from rafnn_cli.report.build import ReportOptions, build_report
@@ -587,8 +676,8 @@ def report(
         parts.append(f"--pipeline {pipeline}")
     if out != Path("report"):
         parts.append(f"--out {out}")
-    if study:
-        parts.append(f"--study {study}")
+    if tuned:
+        parts.append(f"--tuned {tuned}")
     if runs is not None:
         parts.append(f"--runs {runs}")
     parts += [f"--gains {value}" for value in gains or ()]
@@ -598,38 +687,37 @@ def report(
         rate=rate,
         pipeline=pipeline,
         out=out,
-        study=study,
+        tuned=tuned,
         force=force,
         runs=runs,
         gains=tuple(gains or ()),
         command=" ".join(parts),
     )
     result = build_report(options, progress=progress)
-    if output_format is TextOrJson.json:
-        print_json(
-            {
-                "index": str(result.index),
-                "metrics": str(result.metrics),
-                "bytes": result.size,
-                "seconds": round(result.seconds, 3),
-                "runs": result.runs,
-                "claims": result.claims,
-                "worlds": result.worlds,
-                "rate_study": result.rate_study,
-            }
-        )
-        return
+    summary = {
+        "index": str(result.index),
+        "metrics": str(result.metrics),
+        "bytes": result.size,
+        "seconds": round(result.seconds, 3),
+        "runs": result.runs,
+        "claims": result.claims,
+        "worlds": result.worlds,
+        "rate_study": result.rate_study,
+    }
+    emit(output_format, json=lambda: summary, text=lambda: _report_text(result))
+
+
+def _report_text(result: Any) -> str:
     reused = sum(1 for run in result.runs if run["reused"])
-    typer.echo(
+    lines = [
         f"report: {result.index} ({result.size / 1e6:.2f} MB), {len(result.runs)} runs ({reused} reused), "
         f"{result.seconds:.1f} s"
-    )
-    for claim in result.claims:
-        typer.echo(f"  {claim['status']:<13} {claim['name']}")
+    ]
+    lines += [f"  {claim['status']:<13} {claim['name']}" for claim in result.claims]
     for verdict in result.worlds:
-        typer.echo(f"  world {verdict['world']} against the {verdict['comparators']} comparators:")
-        for claim in verdict["claims"]:
-            typer.echo(f"    {claim['status']:<13} {claim['name']}")
+        lines.append(f"  world {verdict['world']} against the {verdict['comparators']} comparators:")
+        lines += [f"    {claim['status']:<13} {claim['name']}" for claim in verdict["claims"]]
+    return "\n".join(lines)
 
 
 @app.command("sampled-limit")
@@ -642,7 +730,7 @@ def sampled_limit(
     shape: Annotated[
         str | None, typer.Option("--shape", help="Per-joint gain shape, e.g. 100,110,100 (default: uniform).")
     ] = None,
-    output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
+    output_format: TextOrJson = OutputFormat.text,
 ) -> None:
     """The largest total z2 gain a sampled loop tolerates (a designer's number for a gain file)."""
     from rafnn_cli.analysis.sampled_limit import scaled_limit
@@ -668,18 +756,14 @@ def sampled_limit(
         "scale": limit.scale,
         "limit": list(limit.limit),
     }
-    if output_format is TextOrJson.json:
-        print_json(result)
-        return
-    typer.echo(
-        f"{robot} at {rate:g} Hz (T = {limit.control_period:g} s), gain shape {', '.join(f'{v:g}' for v in values)}:"
-    )
-    typer.echo(
+    lines = [
+        f"{robot} at {rate:g} Hz (T = {limit.control_period:g} s), gain shape {', '.join(f'{v:g}' for v in values)}:",
         f"  max over q of lambda_max(G^1/2 M(q)^-1 G^1/2) = {limit.eigenvalue_max:.6g} "
-        f"at q2 = {limit.worst_q2:.4g}, q3 = {limit.worst_q3:.4g} rad"
-    )
-    typer.echo(f"  stable while T lambda_max < 2: largest scale s = {limit.scale:.6g}")
-    typer.echo("  total z2 gain limit per joint [N m s/rad]: " + ", ".join(f"{v:.6g}" for v in limit.limit))
+        f"at q2 = {limit.worst_q2:.4g}, q3 = {limit.worst_q3:.4g} rad",
+        f"  stable while T lambda_max < 2: largest scale s = {limit.scale:.6g}",
+        "  total z2 gain limit per joint [N m s/rad]: " + ", ".join(f"{v:.6g}" for v in limit.limit),
+    ]
+    emit(output_format, json=lambda: result, text=lambda: "\n".join(lines))
 
 
 def main() -> None:
