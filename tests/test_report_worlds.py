@@ -34,12 +34,16 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> dict:
 def test_each_world_has_its_figures_and_its_verdicts(built: dict) -> None:
     page = built["first"].decode("utf-8")
     for world in WORLDS:
-        for figure in ("fig6", "fig6-zoom1", "fig9", "fig9-zoom2"):
+        for figure in ("fig6", "fig6-zoom1", "fig9", "fig9-zoom2", "fig7-simulation", "fig7-disturbance"):
             assert f'data-figure="{world}-{figure}"' in page, (world, figure)
         for comparators in ("matched", "tuned"):
             assert f"{world} against the {comparators} comparators" in page
     # with worlds, the single set of figures from report.controllers is not drawn
-    assert 'data-figure="fig6"' not in page
+    assert 'data-figure="fig6"' not in page and 'data-figure="fig7-simulation"' not in page
+    paper_loop = page[page.index('data-figure="paper-fig7-simulation"') :]
+    assert "continuous (no sampling)" in paper_loop[: paper_loop.index("</svg>")]
+    rig_loop = page[page.index('data-figure="rig-fig7-simulation"') :]
+    assert "1000 Hz" in rig_loop[: rig_loop.index("</svg>")]
     assert "K_p / (lambda K + 1) = 1 / 1 / 1" in page  # the matched PID's gains relative to RAFNN's
     assert len(re.findall(r"<tr><th><a href=\"#world-", page)) == 2 * len(WORLDS)  # summary: world × set
     assert page.count('class="timestamp"') == 1

@@ -672,6 +672,19 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
         else [tracking_section(pipeline, comparison, frames, i) for i in range(len(pipeline.figures))]
     )
     worlds_view = [world_section(pipeline, result) for result in world_results]
+    for view, result in zip(worlds_view, world_results, strict=True):  # Fig. 7: the loop in this world
+        world_cases = {case.name: case for case in result.cases}
+        view["diagrams"] = [
+            {
+                "case": world_cases[name],
+                "svg": render_block_diagram(
+                    environment,
+                    block_labels(world_cases[name], controller_names, f"{result.world.name}-fig7-{name}"),
+                ),
+            }
+            for name in pipeline.diagram_cases
+            if name in world_cases
+        ]
     context = {
         "title": pipeline.title,
         "pipeline": pipeline,
