@@ -1,4 +1,4 @@
-"""One output vocabulary for every command: the ``--format`` enum and the helper that prints.
+"""One output vocabulary for every command: the ``--format`` enum, the helper that prints, progress.
 
 Every command takes ``--format`` with the values it can render, all drawn from one enum:
 ``text`` (aligned, for a terminal), ``json`` (for machines; its shape never depends on how many
@@ -12,9 +12,11 @@ import csv as csv_module
 import io
 import json as json_module
 import math
-from collections.abc import Callable, Sequence
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from enum import StrEnum
-from typing import Any
+from typing import IO, Any
 
 import typer
 
@@ -87,3 +89,65 @@ def table(output_format: OutputFormat, header: Sequence[str], rows: Sequence[Seq
     if output_format is OutputFormat.markdown:
         return tabulate.markdown(header, rows)
     return tabulate.aligned(header, rows)
+
+
+Counter = Callable[[int, str], None]
+"""``update(done, note)``: a counted task's progress (done of its total, a short note)."""
+
+
+class Progress:
+    """Progress on stderr: through Rich on a terminal, plain lines otherwise, nothing when quiet.
+
+    Calling it prints one message; :meth:`counter` follows a counted task (a bar on a terminal,
+    else a line every tenth of the total). stdout stays for the command's result.
+    """
+
+    def __init__(self, quiet: bool = False, stream: IO[str] | None = None) -> None:
+        self.quiet = quiet
+        self.stream = stream if stream is not None else sys.stderr
+        self.terminal = self.stream.isatty()
+
+    def _console(self) -> Any:
+        from rich.console import Console
+
+        return Console(file=self.stream, force_terminal=self.terminal, highlight=False)
+
+    def __call__(self, message: str) -> None:
+        if self.quiet:
+            return
+        if self.terminal:
+            self._console().print(message, style="dim", markup=False)
+        else:
+            self.stream.write(message + "\n")
+            self.stream.flush()
+
+    @contextmanager
+    def counter(self, label: str, total: int) -> Iterator[Counter]:
+        if self.quiet:
+            yield lambda done, note: None
+            return
+        if not self.terminal:
+            every = max(1, total // 10)
+            last = [-1]
+
+            def line(done: int, note: str) -> None:
+                if done // every != last[0] // every or (done >= total > last[0]):
+                    self.stream.write(f"{label}: {done}/{total} {note}\n")
+                    self.stream.flush()
+                last[0] = done
+
+            yield line
+            return
+        from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
+        from rich.progress import Progress as RichProgress
+
+        columns = (
+            TextColumn("{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[note]}"),
+            TimeElapsedColumn(),
+        )
+        with RichProgress(*columns, console=self._console()) as bar:
+            task = bar.add_task(label, total=total, note="")
+            yield lambda done, note: bar.update(task, completed=min(done, total), note=note)

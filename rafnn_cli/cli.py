@@ -2,7 +2,8 @@
 
 Conventions (DESIGN.md): exit 0 on success, 1 when a gate fails or a run diverges, 2 on bad
 usage or input with one line ``error: <where>: <what>`` on stderr and no traceback.
-``--format json`` prints machine-readable output on stdout; progress goes to stderr. Heavy
+Click's usage errors are shown the same way. ``--format`` (one enum, :mod:`rafnn_cli._output`)
+chooses the rendering on stdout; progress goes to stderr (Rich on a terminal; ``--quiet``). Heavy
 libraries are imported inside the commands so that ``rafnn --help`` stays light.
 """
 
@@ -21,7 +22,7 @@ import typer
 from typer._click import exceptions as click_exceptions
 from typer.core import TyperGroup
 
-from rafnn_cli._output import OutputFormat, emit, format_option, plain, table
+from rafnn_cli._output import OutputFormat, Progress, emit, format_option, plain, table
 from rafnn_cli.config import METRICS_DEFAULTS
 from rafnn_cli.errors import InputError
 
@@ -131,8 +132,8 @@ def handles_input_errors(command: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
-def progress(message: str) -> None:
-    """A progress line on stderr."""
+def warn(message: str) -> None:
+    """A line on stderr that ``--quiet`` does not silence (why a command exits 1)."""
     typer.echo(message, err=True)
 
 
@@ -149,6 +150,7 @@ SetOption = Annotated[
     list[str] | None,
     typer.Option("--set", help="Override a case value: section.key=value (TOML value), repeatable."),
 ]
+QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")]
 SeedOption = Annotated[int, typer.Option("--seed", help="Seed of everything random (sensor noise, NN centres).")]
 RunsOption = Annotated[Path, typer.Option("--runs", help="Folder of the run logs: RUNS/<case>/<controller>.mcap.")]
 TextOrJson = Annotated[OutputFormat, format_option(OutputFormat.text, OutputFormat.json)]
@@ -191,7 +193,7 @@ def simulate(
     diverged = [r for r in records if r["status"] != "completed"]
     if diverged:
         for record in diverged:
-            progress(
+            warn(
                 f"diverged: {record['case']}/{record['controller']} at t = {record['failure_time']:.4f} s: "
                 f"{record['failure']}; partial log kept at {record['log']}"
             )
@@ -285,6 +287,7 @@ def compare(
     ] = 0,
     jobs: Annotated[int | None, typer.Option("--jobs", min=1, help="Processes for --samples (default: cores).")] = None,
     force: Annotated[bool, typer.Option("--force", help="Re-run even when a matching log exists.")] = False,
+    quiet: QuietOption = False,
 ) -> None:
     """Metrics of every case x controller, the paper's claims, and a regression gate."""
     from rafnn_cli import runner
@@ -317,6 +320,7 @@ def compare(
     if out is not None:
         runner.check_writable(out)
 
+    progress = Progress(quiet)
     comparison = run_comparison(loaded, gain_sets, seed=seed, out=runs, reuse=not force, progress=progress)
     document = comparison_json(comparison)
     gate_result = None
@@ -367,10 +371,10 @@ def compare(
     failed = False
     if gate_result is not None and not gate_result.passed:
         if output_format in (OutputFormat.json, OutputFormat.csv):
-            progress(tabulate.gate_text(gate_result))
+            warn(tabulate.gate_text(gate_result))
         failed = True
     if require_claims and not all(claim.holds is True for claim in comparison.claims):
-        progress("claims: not every claim of the paper holds (--require-claims)")
+        warn("claims: not every claim of the paper holds (--require-claims)")
         failed = True
     if failed:
         raise typer.Exit(1)
@@ -476,11 +480,12 @@ def bench(
     rate: Annotated[float, typer.Option("--rate", help="Controller sample rate [Hz].")] = 1000.0,
     cold: Annotated[bool, typer.Option("--cold/--no-cold", help="Also time a fresh process.")] = True,
     output_format: TextOrJson = OutputFormat.text,
+    quiet: QuietOption = False,
 ) -> None:
     """Time the compiled closed loop: ms per run (warm median), steps/s, cold-start cost."""
     from rafnn_cli.bench import benchmark
 
-    result = benchmark(controller, repeat=repeat, duration=duration, rate=rate, cold=cold, progress=progress)
+    result = benchmark(controller, repeat=repeat, duration=duration, rate=rate, cold=cold, progress=Progress(quiet))
     emit(output_format, json=lambda: result, text=lambda: _bench_text(result, duration, rate, repeat))
 
 
@@ -539,6 +544,7 @@ def tune(
     overrides: SetOption = None,
     out: Annotated[Path, typer.Option("--out", help="Folder of the outputs: OUT/<controller>/...")] = Path("tune"),
     output_format: TextOrJson = OutputFormat.text,
+    quiet: QuietOption = False,
 ) -> None:
     """Search a controller's gains with Optuna (resumable; many workers may share one study)."""
     from rafnn_cli import runner, tuning
@@ -568,9 +574,10 @@ def tune(
     objectives = [tuning.validate(request) for request in requests]  # every input checked before any write
     runner.check_writable(out)
     summaries = []
+    progress = Progress(quiet)
     for request, scorer in zip(requests, objectives, strict=True):
-        printer = tuning.ProgressPrinter(request.controller, trials, sys.stderr.write, sys.stderr.isatty())
-        result = tuning.tune(request, scorer, printer)
+        with progress.counter(request.controller, trials) as update:
+            result = tuning.tune(request, scorer, tuning.ProgressPrinter(update))
         summaries.append(result.summary)
         if output_format is OutputFormat.text:
             typer.echo(_tune_text(result.summary))
@@ -612,6 +619,7 @@ def report(
     gains: GainsOption = None,
     force: Annotated[bool, typer.Option("--force", help="Re-run even when matching logs exist.")] = False,
     output_format: TextOrJson = OutputFormat.text,
+    quiet: QuietOption = False,
 ) -> None:
     """Run what is missing and write a self-contained HTML report reproducing Figs. 6–9."""
     from rafnn_cli.report.build import ReportOptions, build_report
@@ -635,7 +643,7 @@ def report(
         gains=tuple(gains or ()),
         command=" ".join(parts),
     )
-    result = build_report(options, progress=progress)
+    result = build_report(options, progress=Progress(quiet))
     summary = {
         "index": str(result.index),
         "metrics": str(result.metrics),

@@ -1,13 +1,16 @@
-"""One CLI style: the --format vocabulary, stable JSON shapes."""
+"""One CLI style: the --format vocabulary, stable JSON shapes, one-line usage errors, units in --help,
+progress on stderr (Rich on a terminal, silenced by --quiet), a log measured with its case's settings."""
 
 from __future__ import annotations
 
+import io
 import json
 from pathlib import Path
 
 import pytest
 import typer
 
+from rafnn_cli._output import Progress
 from rafnn_cli.cli import app
 from tests.cli_helpers import assert_one_line_error, invoke
 
@@ -95,3 +98,35 @@ def test_metrics_measures_a_rafnn_log_with_its_case_settings(tmp_path: Path) -> 
     assert entry["metrics"]["ratio.rms_error"] == record["metrics"]["ratio.rms_error"]
     (given,) = json.loads(invoke("metrics", record["log"], "--threshold", "0.2", "--format", "json").stdout)
     assert given["settings"]["convergence_threshold"] == 0.2
+
+
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_progress_lines_off_a_terminal_a_rich_bar_on_one_nothing_when_quiet() -> None:
+    plain = io.StringIO()
+    with Progress(stream=plain).counter("pid", 20) as update:
+        for done in range(21):
+            update(done, "complete")
+    assert plain.getvalue().splitlines() == [f"pid: {n}/20 complete" for n in range(0, 21, 2)]
+    terminal = _Terminal()
+    Progress(stream=terminal)("[1/9] simulation/pid: reused")
+    with Progress(stream=terminal).counter("pid", 4) as update:
+        update(4, "complete")
+    shown = terminal.getvalue()
+    assert "\x1b[" in shown and "[1/9] simulation/pid" in shown and "4/4" in shown
+    quiet = _Terminal()
+    Progress(quiet=True, stream=quiet)("a message")
+    with Progress(quiet=True, stream=quiet).counter("pid", 4) as update:
+        update(4, "complete")
+    assert quiet.getvalue() == ""
+
+
+def test_quiet_silences_progress_but_not_the_result(two_logs: list[Path]) -> None:
+    runs = two_logs[0].parent.parent
+    args = ("compare", "--case", "simulation", "--controller", "pid", "--set", "case.duration=1.5", "--runs", runs)
+    loud, quiet = invoke(*args), invoke(*args, "--quiet")
+    assert "[1/1] simulation/pid: reused" in loud.stderr and quiet.stderr == ""
+    assert quiet.stdout == loud.stdout and "simulation" in quiet.stdout

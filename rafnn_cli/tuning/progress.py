@@ -1,4 +1,4 @@
-"""Progress on stderr: a bar on a terminal, one line per N trials otherwise."""
+"""A study's progress as (complete trials, a note) for a counter the caller displays."""
 
 from __future__ import annotations
 
@@ -10,14 +10,10 @@ if TYPE_CHECKING:
 
 
 class ProgressPrinter:
-    """Progress on stderr: a bar redrawn in place on a terminal, else a line every ``every`` trials."""
+    """Called with the study after each trial; tells ``update(done, note)`` when a trial completed."""
 
-    def __init__(self, label: str, target: int, write: Callable[[str], None], terminal: bool) -> None:
-        self.label = label
-        self.target = target
-        self.write = write
-        self.terminal = terminal
-        self.every = max(1, target // 10)
+    def __init__(self, update: Callable[[int, str], None]) -> None:
+        self.update = update
         self._last = -1
 
     def __call__(self, study: optuna.Study) -> None:
@@ -28,12 +24,5 @@ class ProgressPrinter:
         if done == self._last:
             return
         others = states.count(TrialState.PRUNED) + states.count(TrialState.FAIL)
-        if self.terminal:
-            filled = round(30 * min(done, self.target) / self.target)
-            bar = "#" * filled + "-" * (30 - filled)
-            self.write(f"\r{self.label} [{bar}] {done}/{self.target} complete, {others} pruned/failed")
-            if done >= self.target:
-                self.write("\n")
-        elif done // self.every != self._last // self.every or done >= self.target:
-            self.write(f"{self.label}: {done}/{self.target} complete, {others} pruned/failed\n")
+        self.update(done, f"complete, {others} pruned/failed")
         self._last = done
