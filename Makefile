@@ -32,9 +32,10 @@ tune: setup
 test: setup            ## the test suite (skips, with a reason, what needs a server or browser)
 	$(BIN)/python -m pytest
 
-lint: setup
+lint: setup            ## ruff (style), import-linter (the layers in pyproject.toml), mypy (types)
 	$(BIN)/ruff check rafnn_cli tests
 	$(BIN)/ruff format --check rafnn_cli tests
+	$(BIN)/lint-imports
 
 bench: setup           ## numbers, not a timed test
 	$(BIN)/rafnn bench

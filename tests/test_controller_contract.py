@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import ast
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -93,19 +90,3 @@ def test_gains_table_round_trips(name: str) -> None:
     np.testing.assert_array_equal(a.gains, b.gains)
     np.testing.assert_array_equal(a.layout, b.layout)
     np.testing.assert_array_equal(a.initial_state, b.initial_state)
-
-
-def test_controllers_never_import_the_arm() -> None:
-    """Controllers see what a real controller sees: nothing of the true model."""
-    folder = Path(controllers.__file__).parent
-    for source in folder.glob("*.py"):
-        tree = ast.parse(source.read_text())
-        for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom):
-                imported = [node.module or ""] + [f"{node.module}.{a.name}" for a in node.names]
-            elif isinstance(node, ast.Import):
-                imported = [a.name for a in node.names]
-            else:
-                continue
-            assert not any(name.startswith("rafnn_cli.sim.arm") for name in imported), source
-            assert not any(name.startswith(("rafnn_cli.sim.loop", "rafnn_cli.config")) for name in imported), source

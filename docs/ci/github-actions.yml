@@ -30,6 +30,9 @@ jobs:
       - name: Set up (.venv from requirements.lock)
         run: make setup PYTHON=python
 
+      - name: Lint (ruff, import layers, types)
+        run: make lint
+
       - name: Regression gate (rafnn compare --baseline)
         id: gate
         run: |
