@@ -36,6 +36,7 @@ lint: setup            ## ruff (style), import-linter (the layers in pyproject.t
 	$(BIN)/ruff check rafnn_cli tests
 	$(BIN)/ruff format --check rafnn_cli tests
 	$(BIN)/lint-imports
+	$(BIN)/mypy
 
 bench: setup           ## numbers, not a timed test
 	$(BIN)/rafnn bench

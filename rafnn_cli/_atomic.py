@@ -9,6 +9,7 @@ leaving an existing target untouched. An ``OSError`` becomes an :class:`InputErr
 
 from __future__ import annotations
 
+import functools
 import os
 import secrets
 from collections.abc import Callable, Mapping
@@ -36,6 +37,10 @@ def _fsync_directory(directory: Path) -> None:
 
 def _failure(where: str, path: Path, error: OSError) -> InputError:
     return InputError(where, f"cannot write {path} ({error.strerror or error})")
+
+
+def _write_bytes(stream: IO[bytes], content: bytes) -> None:
+    stream.write(content)
 
 
 def _write_temporary(path: Path, write: Callable[[IO[bytes]], object], where: str) -> Path:
@@ -85,7 +90,9 @@ def write_files(folder: Path, files: Mapping[str, bytes], *, where: str) -> None
     try:
         for name, content in files.items():
             target = folder / name
-            temporaries.append((_write_temporary(target, lambda s, c=content: s.write(c), where), target))
+            temporaries.append(
+                (_write_temporary(target, functools.partial(_write_bytes, content=content), where), target)
+            )
         for temporary, target in temporaries:
             os.replace(temporary, target)
     except OSError as error:

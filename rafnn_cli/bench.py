@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import statistics
 import subprocess
@@ -69,7 +70,7 @@ def benchmark(
         controller_object = runner.build_controller(gain_sets[name])
         progress(f"bench: compiling / warming {name}")
         runs[name] = runner.execute(request, controller_object)  # warm-up (compiles or loads the cache)
-        ms = _median_ms(lambda r=request, c=controller_object: runner.execute(r, c), repeat)
+        ms = _median_ms(functools.partial(runner.execute, request, controller_object), repeat)
         result["controllers"][name] = {
             "ms_per_run": round(ms, 3),
             "steps_per_second": round(steps / (ms / 1e3)),
@@ -97,7 +98,7 @@ def _log_timings(runs: dict[str, Any], repeat: int) -> dict[str, dict[str, float
         for name, run in runs.items():
             path = Path(folder) / f"{name}.mcap"
             metadata = {"case": "bench", "controller": name}
-            write_ms = _median_ms(lambda p=path, r=run, m=metadata: write_run_log(p, r, m), repeat)
-            read_ms = _median_ms(lambda p=path: read_run_log(p), repeat)
+            write_ms = _median_ms(functools.partial(write_run_log, path, run, metadata), repeat)
+            read_ms = _median_ms(functools.partial(read_run_log, path), repeat)
             timings[name] = {"write_ms": round(write_ms, 2), "read_ms": round(read_ms, 2), "bytes": path.stat().st_size}
     return timings

@@ -13,10 +13,9 @@ import dataclasses
 import functools
 import json
 import math
-import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, Any, ParamSpec, TypeVar
 
 import typer
 from typer._click import exceptions as click_exceptions
@@ -90,7 +89,8 @@ app = typer.Typer(
     cls=OneLineErrorsGroup,
 )
 
-F = TypeVar("F", bound=Callable[..., Any])
+P = ParamSpec("P")
+R = TypeVar("R")
 
 
 def _print_version(value: bool) -> None:
@@ -116,11 +116,11 @@ def fail(message: str, code: int = 2) -> typer.Exit:
     return typer.Exit(code)
 
 
-def handles_input_errors(command: F) -> F:
+def handles_input_errors(command: Callable[P, R]) -> Callable[P, R]:
     """Turn :class:`InputError` (and an interrupt) into one line on stderr and an exit code."""
 
     @functools.wraps(command)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
+    def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
         try:
             return command(*args, **kwargs)
         except InputError as error:
@@ -129,7 +129,7 @@ def handles_input_errors(command: F) -> F:
             typer.echo("interrupted: finished work is kept", err=True)
             raise typer.Exit(130) from None
 
-    return wrapper  # type: ignore[return-value]
+    return wrapper
 
 
 def warn(message: str) -> None:
@@ -423,7 +423,7 @@ def metrics(
             metric_spec(name)
         except InputError as error:
             raise InputError("--metric", error.reason) from None
-    results = []
+    results: list[dict[str, Any]] = []
     for path in logs:
         log = read_run_log(path, joint_states_topic=joint_states_topic, reference_topic=reference_topic)
         try:
@@ -672,4 +672,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    main()

@@ -14,12 +14,12 @@ import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, overload
 
 from rafnn_cli._resources import resource_dir
 from rafnn_cli._toml import TableReader, load_toml
 from rafnn_cli.errors import InputError
-from rafnn_cli.sim.specs import ArmParameters, Disturbance, SensorModel, SimulationSpec, SineReference
+from rafnn_cli.sim.specs import ArmParameters, Disturbance, SensorModel, SimulationSpec, SineReference, triple
 
 N_JOINTS = 3
 
@@ -122,7 +122,9 @@ def load_robot(value: str) -> tuple[ArmParameters, tuple[str, ...], dict[str, An
     left = dead.vector("left", N_JOINTS, 0.0, maximum=0.0)
     dead.finish()
     top.finish()
-    arm = ArmParameters(masses, lengths, gravity, viscous, coulomb, right, left)  # type: ignore[arg-type]
+    arm = ArmParameters(
+        triple(masses), triple(lengths), gravity, triple(viscous), triple(coulomb), triple(right), triple(left)
+    )
     return arm, joint_names, document
 
 
@@ -176,7 +178,7 @@ class Case:
     source: str
     spec: SimulationSpec
     payload: tuple[float, ...]
-    metrics: Mapping[str, float | None]
+    metrics: Mapping[str, float]
     claims: Mapping[str, Any]
     perturbation: Perturbation
     document: Mapping[str, Any] = field(repr=False)
@@ -204,6 +206,10 @@ def known_cases() -> list[str]:
     return names
 
 
+@overload
+def _range(reader: TableReader, key: str, default: tuple[float, float]) -> tuple[float, float]: ...
+@overload
+def _range(reader: TableReader, key: str, default: None) -> tuple[float, float] | None: ...
 def _range(reader: TableReader, key: str, default: tuple[float, float] | None) -> tuple[float, float] | None:
     if not reader.has(key):
         reader.optional_number(key)  # marks the key as known
@@ -277,7 +283,7 @@ def parse_case(document: Mapping[str, Any], source: str, default_name: str = "ca
     payload = payload_table.vector("mass", N_JOINTS, 0.0, minimum=0.0)
     payload_table.finish()
 
-    disturbances = []
+    disturbances: list[Disturbance] = []
     for item in top.tables("disturbance"):
         disturbances.append(
             Disturbance(
@@ -299,7 +305,7 @@ def parse_case(document: Mapping[str, Any], source: str, default_name: str = "ca
     sensor_table.finish()
 
     metrics_table = top.table("metrics")
-    metrics: dict[str, float | None] = {
+    metrics: dict[str, float] = {
         "window_start": metrics_table.number("window_start", METRICS_DEFAULTS.window_start, minimum=0.0),
         "convergence_threshold": metrics_table.number(
             "convergence_threshold", METRICS_DEFAULTS.convergence_threshold, positive=True
@@ -322,11 +328,11 @@ def parse_case(document: Mapping[str, Any], source: str, default_name: str = "ca
 
     spread = top.table("perturbation")
     perturbation = Perturbation(
-        mass_scale=_range(spread, "mass_scale", (1.0, 1.0)),  # type: ignore[arg-type]
+        mass_scale=_range(spread, "mass_scale", (1.0, 1.0)),
         payload=_range(spread, "payload", None),
-        viscous_scale=_range(spread, "viscous_scale", (1.0, 1.0)),  # type: ignore[arg-type]
-        coulomb_scale=_range(spread, "coulomb_scale", (1.0, 1.0)),  # type: ignore[arg-type]
-        deadzone_scale=_range(spread, "deadzone_scale", (1.0, 1.0)),  # type: ignore[arg-type]
+        viscous_scale=_range(spread, "viscous_scale", (1.0, 1.0)),
+        coulomb_scale=_range(spread, "coulomb_scale", (1.0, 1.0)),
+        deadzone_scale=_range(spread, "deadzone_scale", (1.0, 1.0)),
         position_noise=_range(spread, "position_noise", None),
     )
     spread.finish()
@@ -339,7 +345,7 @@ def parse_case(document: Mapping[str, Any], source: str, default_name: str = "ca
             raise InputError(f"{source}: case.robot", error.reason) from None
         raise
     spec = SimulationSpec(
-        arm=arm.with_payload(payload),  # type: ignore[arg-type]
+        arm=arm.with_payload(payload),
         reference=sine,
         duration=duration,
         control_rate=control_rate,

@@ -26,7 +26,7 @@ from rafnn_cli.analysis.baseline import SCHEMA, BaselineRecord, GateResult, save
 from rafnn_cli.analysis.claims import ClaimResult, ClaimSettings, check_claims
 from rafnn_cli.analysis.metrics import SCOPE_WINDOW, MetricsSettings, compute_metrics, headline_names
 from rafnn_cli.config import CLAIMS_DEFAULTS, Case, GainSet, Perturbation, with_spec
-from rafnn_cli.sim.specs import SensorModel
+from rafnn_cli.sim.specs import SensorModel, triple
 
 Progress = Callable[[str], None]
 
@@ -109,9 +109,25 @@ def _record(outcome: runner.RunOutcome) -> ComparisonRecord:
         reused=outcome.reused,
         config_hash=outcome.config_hash,
         metrics=computed,
-        headline={name: float(computed.get(name, math.nan)) for name in names},  # type: ignore[arg-type]
+        headline=headline_values(computed, names),
         frame=log.frame,
     )
+
+
+def headline_values(computed: Mapping[str, float | list[float]], names: Sequence[str]) -> dict[str, float]:
+    """The scalar metrics ``names`` of ``computed`` (NaN for one the run does not have)."""
+    values = {}
+    for name in names:
+        value = computed.get(name, math.nan)
+        if isinstance(value, list):
+            raise TypeError(f"{name!r} is a per-joint list, not a headline number")
+        values[name] = float(value)
+    return values
+
+
+def scalar_names(computed: Mapping[str, float | list[float]]) -> list[str]:
+    """The names of the joint-vector (not per-joint) metrics in ``computed``."""
+    return [name for name, value in computed.items() if not isinstance(value, list)]
 
 
 def _metrics_of_frame(frame: Any, settings: MetricsSettings) -> dict[str, float | list[float]]:
@@ -142,8 +158,8 @@ def run_comparison(
             state = "reused" if outcome.reused else f"{outcome.status} in {outcome.seconds:.2f} s"
             progress(f"[{index}/{len(requests)}] {request.case.name}/{request.controller_name}: {state}")
         records.append(_record(outcome))
-    results = {(r.case, r.controller): {**r.metrics} for r in records}
-    claims = check_claims(results, claim_settings(cases))  # type: ignore[arg-type]
+    results = {(r.case, r.controller): headline_values(r.metrics, scalar_names(r.metrics)) for r in records}
+    claims = check_claims(results, claim_settings(cases))
     columns: list[str] = []
     for case in cases:
         for name in headline_names(metrics_settings(case)):
@@ -278,11 +294,11 @@ def perturbed_case(case: Case, perturbation: Perturbation, rng: np.random.Genera
     )
     new_arm = dataclasses.replace(
         arm,
-        masses=tuple(float(m) for m in masses),
-        viscous_friction=tuple(v * viscous for v in arm.viscous_friction),
-        coulomb_friction=tuple(c * coulomb for c in arm.coulomb_friction),
-        deadzone_right=tuple(d * dead for d in arm.deadzone_right),
-        deadzone_left=tuple(d * dead for d in arm.deadzone_left),
+        masses=triple(masses),
+        viscous_friction=triple(v * viscous for v in arm.viscous_friction),
+        coulomb_friction=triple(c * coulomb for c in arm.coulomb_friction),
+        deadzone_right=triple(d * dead for d in arm.deadzone_right),
+        deadzone_left=triple(d * dead for d in arm.deadzone_left),
     )
     sensor = case.spec.sensor
     if perturbation.position_noise is not None:
@@ -303,7 +319,7 @@ def _robustness_sample(job: tuple[Case, GainSet, int, int]) -> tuple[str, str, d
     if not run.completed:
         return case.name, gain_set.controller, {name: math.nan for name in names}, True
     values = _metrics_of_frame(run_frame(run), settings)
-    return case.name, gain_set.controller, {n: float(values.get(n, math.nan)) for n in names}, False  # type: ignore[arg-type]
+    return case.name, gain_set.controller, headline_values(values, names), False
 
 
 def _spread(values: Sequence[float]) -> SampleSpread:

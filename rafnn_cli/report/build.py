@@ -299,7 +299,7 @@ def rate_section(pipeline: ReportPipeline, results: Sequence[RateResult]) -> dic
     }
 
 
-def _spearman(x: Sequence[float], y: Sequence[float]) -> float:
+def _spearman(x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray) -> float:
     from scipy.stats import spearmanr
 
     x_values, y_values = np.asarray(x, dtype=float), np.asarray(y, dtype=float)

@@ -19,8 +19,12 @@ import re
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.typing import RcKeyType
 
 CONTROLLER_COLOURS: Mapping[str, str] = {
     "rafnn": "#0072B2",  # blue (Okabe–Ito palette: distinguishable with colour-blindness)
@@ -37,7 +41,7 @@ DEFAULT_BUCKETS = 400
 """Min–max buckets per drawn line: about one per screen pixel of a third of the page width."""
 FIGURE_WIDTH = 12.8  # [in] 921.6 pt of viewBox, shown at the page width (~1250 px)
 
-STYLE: Mapping[str, object] = {
+STYLE: Mapping[RcKeyType, object] = {
     "svg.fonttype": "none",
     "font.family": "DejaVu Sans",
     "font.size": 9.0,
@@ -168,7 +172,8 @@ class RatePoint:
 def _style(figure_id: str) -> Iterator[None]:
     import matplotlib
 
-    with matplotlib.rc_context({**STYLE, "svg.hashsalt": f"rafnn-{figure_id}"}):
+    rc: dict[RcKeyType, object] = {**STYLE, "svg.hashsalt": f"rafnn-{figure_id}"}
+    with matplotlib.rc_context(rc):
         yield
 
 

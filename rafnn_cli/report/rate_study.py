@@ -14,6 +14,7 @@ import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -44,21 +45,21 @@ class RateResult:
 def _summary(run, window_start: float) -> tuple[float, float, float]:  # run: simulate.Run
     """(RMS ‖e‖, peak ‖τ‖, peak |τ_d|) over t ≥ ``window_start``, or the whole run when it ended
     (diverged) before the window; the first two by the metrics code, like every other number."""
-    from rafnn_cli.analysis.metrics import MetricsSettings, metric_value_or_none
+    from rafnn_cli.analysis.metrics import MetricsSettings, metric_value
     from rafnn_cli.logs.channels import run_frame
 
     frame = run_frame(run)
     settings = MetricsSettings(window_start=window_start)
-    rms = metric_value_or_none(frame, "window.rms_error", settings)
-    peak = metric_value_or_none(frame, "window.peak_torque", settings)
+    rms = metric_value(frame, "window.rms_error", settings)
+    peak = metric_value(frame, "window.peak_torque", settings)
     if rms is None or peak is None:  # the run stopped before the window
-        rms = metric_value_or_none(frame, "rms_error", settings)
-        peak = metric_value_or_none(frame, "peak_torque", settings)
+        rms = metric_value(frame, "rms_error", settings)
+        peak = metric_value(frame, "peak_torque", settings)
     steady = run.time >= window_start - 1e-9
     desired = np.abs(run.desired[steady] if steady.sum() >= 2 else run.desired)
     finite = desired[np.isfinite(desired)]
     peak_desired = float(finite.max()) if finite.size else math.nan
-    return float(rms), float(peak), peak_desired  # type: ignore[arg-type]
+    return (math.nan if rms is None else rms), (math.nan if peak is None else peak), peak_desired
 
 
 def _cache_file(cache: Path, gain_set: GainSet, rate: float) -> Path:
@@ -70,7 +71,7 @@ def _read_cache(path: Path, digest: str) -> RateResult | None:
         document = json.loads(path.read_text(encoding="utf-8"))
         if document.get("format") != CACHE_FORMAT or document.get("config_hash") != digest:
             return None
-        values = {key: (math.nan if value is None else value) for key, value in document["result"].items()}
+        values: dict[str, Any] = {k: (math.nan if v is None else v) for k, v in document["result"].items()}
         values["failure"] = document["result"]["failure"]
         values["failure_time"] = document["result"]["failure_time"]
         return RateResult(**values)

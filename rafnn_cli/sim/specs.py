@@ -7,6 +7,7 @@ No numba here: loading a case file imports this module, not the compiled kernels
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,23 +27,32 @@ STATUS_TEXT = {
 }
 
 
+Triple = tuple[float, float, float]
+"""One value per link of the 3-link arm."""
+
+
+def triple(values: Iterable[float]) -> Triple:
+    """``values`` (exactly three) as a :data:`Triple` of floats."""
+    first, second, third = values
+    return float(first), float(second), float(third)
+
+
 @dataclass(frozen=True)
 class ArmParameters:
     """Physical parameters of the planar 3-link arm (SI units, joint order 1..3)."""
 
-    masses: tuple[float, float, float]
-    lengths: tuple[float, float, float]
+    masses: Triple
+    lengths: Triple
     gravity: float
-    viscous_friction: tuple[float, float, float]
-    coulomb_friction: tuple[float, float, float]
-    deadzone_right: tuple[float, float, float]
-    deadzone_left: tuple[float, float, float]
+    viscous_friction: Triple
+    coulomb_friction: Triple
+    deadzone_right: Triple
+    deadzone_left: Triple
 
-    def with_payload(self, payload: tuple[float, float, float]) -> ArmParameters:
+    def with_payload(self, payload: Iterable[float]) -> ArmParameters:
         """The same arm with ``payload[i]`` kg added to the point mass of link i."""
-        masses = tuple(m + p for m, p in zip(self.masses, payload, strict=True))
         return ArmParameters(
-            masses=masses,  # type: ignore[arg-type]
+            masses=triple(m + p for m, p in zip(self.masses, payload, strict=True)),
             lengths=self.lengths,
             gravity=self.gravity,
             viscous_friction=self.viscous_friction,

@@ -8,7 +8,7 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 from rafnn_cli.config import Case, load_case
 from rafnn_cli.errors import InputError
@@ -27,6 +27,7 @@ STEPS_PER_CASE = 100_000  # intermediate step of case i, segment k: i * STEPS_PE
 SEGMENT_SECONDS = 1.0
 SIMULATION_SEED = 0  # every trial runs with the seed `rafnn simulate` uses by default
 SMOOTHNESS_METRIC = "window.torque_total_variation"
+Direction = Literal["minimize", "maximize"]
 
 
 @dataclass(frozen=True)
@@ -90,11 +91,11 @@ class Objective:
             raise InputError(
                 "--objective", f"with --multi-objective the second objective is already {SMOOTHNESS_METRIC}"
             )
-        self.direction = "minimize" if spec.lower_is_better else "maximize"
+        self.direction: Direction = "minimize" if spec.lower_is_better else "maximize"
         self.default = self.score_gains(self.space.default_params, trial=None)
 
     @property
-    def directions(self) -> list[str]:
+    def directions(self) -> list[Direction]:
         return [self.direction, "minimize"] if self.request.multi_objective else [self.direction]
 
     @property
