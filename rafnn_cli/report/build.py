@@ -1,7 +1,7 @@
 """``rafnn report``: the pipeline's runs → one self-contained HTML page and its metrics.json.
 
 :func:`build_report` loads the pipeline (``pipelines/paper.toml`` by default), makes or reuses
-every case × controller log through :func:`rafnn_cli.comparison.run_comparison`, runs (or
+every case × controller log through :func:`rafnn_cli.analysis.comparison.run_comparison`, runs (or
 reads from its cache) the sample-rate study, optionally reads a tuning study, renders every
 figure (:mod:`rafnn_cli.report.figures`, :mod:`rafnn_cli.report.blockdiagram`) and the page
 (``templates/report.html.j2``) in memory, and only then writes ``metrics.json`` and

@@ -6,7 +6,7 @@ The pieces, in the order a tuning run uses them:
   storage, study), validated before anything is written.
 * :class:`Objective`: a trial's gains → closed-loop runs of every case, in memory, through the
   same ``simulate`` and ``metrics`` functions as ``rafnn simulate`` / ``compare`` (no files).
-  The run goes in 1-s segments (:func:`rafnn_cli.simulate.run_in_segments`); the running
+  The run goes in 1-s segments (:func:`rafnn_cli.sim.loop.run_in_segments`); the running
   objective is reported after each, and a median pruner may stop the trial. A diverged run is
   recorded as PRUNED (FAIL with ``--multi-objective``) with its reason in user attributes.
 * Storage (:class:`StorageSpec`): an Optuna journal file under ``--out`` (no server), an SQLite

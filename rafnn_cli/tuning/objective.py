@@ -60,7 +60,7 @@ SCORED_PREFIXES = ("error_position_", "effort_")  # the columns the tracking and
 
 
 def scoring_frame(run: Run) -> pl.DataFrame:
-    """The run's frame (:func:`rafnn_cli.frames.run_columns`) with only the columns metrics read."""
+    """The run's frame (:func:`rafnn_cli.logs.channels.run_columns`) with only the columns metrics read."""
     import numpy as np
     import polars as pl
 
