@@ -2,7 +2,8 @@
 
 Conventions (DESIGN.md): exit 0 on success, 1 when a gate fails or a run diverges, 2 on bad
 usage or input with one line ``error: <where>: <what>`` on stderr and no traceback.
-``--format json`` prints machine-readable output on stdout; progress goes to stderr. Heavy
+Click's usage errors are shown the same way. ``--format`` (one enum, :mod:`rafnn_cli._output`)
+chooses the rendering on stdout; progress goes to stderr (Rich on a terminal; ``--quiet``). Heavy
 libraries are imported inside the commands so that ``rafnn --help`` stays light.
 """
 
@@ -12,16 +13,15 @@ import dataclasses
 import functools
 import json
 import math
-import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, Any, ParamSpec, TypeVar
 
 import typer
 from typer._click import exceptions as click_exceptions
 from typer.core import TyperGroup
 
-from rafnn_cli._output import OutputFormat, emit, format_option, plain, table
+from rafnn_cli._output import OutputFormat, Progress, emit, format_option, plain, table
 from rafnn_cli.config import METRICS_DEFAULTS
 from rafnn_cli.errors import InputError
 
@@ -89,7 +89,8 @@ app = typer.Typer(
     cls=OneLineErrorsGroup,
 )
 
-F = TypeVar("F", bound=Callable[..., Any])
+P = ParamSpec("P")
+R = TypeVar("R")
 
 
 def _print_version(value: bool) -> None:
@@ -115,11 +116,11 @@ def fail(message: str, code: int = 2) -> typer.Exit:
     return typer.Exit(code)
 
 
-def handles_input_errors(command: F) -> F:
+def handles_input_errors(command: Callable[P, R]) -> Callable[P, R]:
     """Turn :class:`InputError` (and an interrupt) into one line on stderr and an exit code."""
 
     @functools.wraps(command)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
+    def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
         try:
             return command(*args, **kwargs)
         except InputError as error:
@@ -128,11 +129,11 @@ def handles_input_errors(command: F) -> F:
             typer.echo("interrupted: finished work is kept", err=True)
             raise typer.Exit(130) from None
 
-    return wrapper  # type: ignore[return-value]
+    return wrapper
 
 
-def progress(message: str) -> None:
-    """A progress line on stderr."""
+def warn(message: str) -> None:
+    """A line on stderr that ``--quiet`` does not silence (why a command exits 1)."""
     typer.echo(message, err=True)
 
 
@@ -149,6 +150,7 @@ SetOption = Annotated[
     list[str] | None,
     typer.Option("--set", help="Override a case value: section.key=value (TOML value), repeatable."),
 ]
+QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")]
 SeedOption = Annotated[int, typer.Option("--seed", help="Seed of everything random (sensor noise, NN centres).")]
 RunsOption = Annotated[Path, typer.Option("--runs", help="Folder of the run logs: RUNS/<case>/<controller>.mcap.")]
 TextOrJson = Annotated[OutputFormat, format_option(OutputFormat.text, OutputFormat.json)]
@@ -200,7 +202,7 @@ def simulate(
     diverged = [r for r in records if r["status"] != "completed"]
     if diverged:
         for record in diverged:
-            progress(
+            warn(
                 f"diverged: {record['case']}/{record['controller']} at t = {record['failure_time']:.4f} s: "
                 f"{record['failure']}; partial log kept at {record['log']}"
             )
@@ -295,6 +297,7 @@ def compare(
     ] = 0,
     jobs: Annotated[int | None, typer.Option("--jobs", min=1, help="Processes for --samples (default: cores).")] = None,
     force: Annotated[bool, typer.Option("--force", help="Re-run even when a matching log exists.")] = False,
+    quiet: QuietOption = False,
 ) -> None:
     """Metrics of every case x controller, the paper's claims, and a regression gate."""
     from rafnn_cli import runner
@@ -328,6 +331,7 @@ def compare(
     if out is not None:
         runner.check_writable(out)
 
+    progress = Progress(quiet)
     comparison = run_comparison(loaded, gain_sets, seed=seed, out=runs, reuse=not force, progress=progress)
     document = comparison_json(comparison)
     gate_result = None
@@ -378,10 +382,10 @@ def compare(
     failed = False
     if gate_result is not None and not gate_result.passed:
         if output_format in (OutputFormat.json, OutputFormat.csv):
-            progress(tabulate.gate_text(gate_result))
+            warn(tabulate.gate_text(gate_result))
         failed = True
     if require_claims and not all(claim.holds is True for claim in comparison.claims):
-        progress("claims: not every claim of the paper holds (--require-claims)")
+        warn("claims: not every claim of the paper holds (--require-claims)")
         failed = True
     if failed:
         raise typer.Exit(1)
@@ -430,7 +434,7 @@ def metrics(
             metric_spec(name)
         except InputError as error:
             raise InputError("--metric", error.reason) from None
-    results = []
+    results: list[dict[str, Any]] = []
     for path in logs:
         log = read_run_log(path, joint_states_topic=joint_states_topic, reference_topic=reference_topic)
         try:
@@ -490,12 +494,19 @@ def bench(
         bool, typer.Option("--continuous/--no-continuous", help="Also time the continuous time model.")
     ] = True,
     output_format: TextOrJson = OutputFormat.text,
+    quiet: QuietOption = False,
 ) -> None:
     """Time the compiled closed loop: ms per run (warm median), steps/s, cold-start cost."""
     from rafnn_cli.bench import benchmark
 
     result = benchmark(
-        controller, repeat=repeat, duration=duration, rate=rate, cold=cold, progress=progress, continuous=continuous
+        controller,
+        repeat=repeat,
+        duration=duration,
+        rate=rate,
+        cold=cold,
+        progress=Progress(quiet),
+        continuous=continuous,
     )
     emit(output_format, json=lambda: result, text=lambda: _bench_text(result, duration, rate, repeat))
 
@@ -562,6 +573,7 @@ def tune(
     overrides: SetOption = None,
     out: Annotated[Path, typer.Option("--out", help="Folder of the outputs: OUT/<controller>/...")] = Path("tune"),
     output_format: TextOrJson = OutputFormat.text,
+    quiet: QuietOption = False,
 ) -> None:
     """Search a controller's gains with Optuna (resumable; many workers may share one study)."""
     from rafnn_cli import runner, tuning
@@ -594,9 +606,10 @@ def tune(
     objectives = [tuning.validate(request) for request in requests]  # every input checked before any write
     runner.check_writable(out)
     summaries = []
+    progress = Progress(quiet)
     for request, scorer in zip(requests, objectives, strict=True):
-        printer = tuning.ProgressPrinter(request.controller, trials, sys.stderr.write, sys.stderr.isatty())
-        result = tuning.tune(request, scorer, printer)
+        with progress.counter(request.controller, trials) as update:
+            result = tuning.tune(request, scorer, tuning.ProgressPrinter(update))
         summaries.append(result.summary)
         if output_format is OutputFormat.text:
             typer.echo(_tune_text(result.summary))
@@ -639,6 +652,7 @@ def report(
     rate: RateOption = None,
     force: Annotated[bool, typer.Option("--force", help="Re-run even when matching logs exist.")] = False,
     output_format: TextOrJson = OutputFormat.text,
+    quiet: QuietOption = False,
 ) -> None:
     """Run what is missing and write a self-contained HTML report reproducing Figs. 6–9."""
     from rafnn_cli.report.build import ReportOptions, build_report
@@ -665,7 +679,7 @@ def report(
         gains=tuple(gains or ()),
         command=" ".join(parts),
     )
-    result = build_report(options, progress=progress)
+    result = build_report(options, progress=Progress(quiet))
     summary = {
         "index": str(result.index),
         "metrics": str(result.metrics),
@@ -694,4 +708,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    main()
