@@ -104,7 +104,7 @@ def test_round_trip_gives_the_arrays_written(log_path: Path, run: loop.Run, use_
     np.testing.assert_array_equal(log.frame["time"].to_numpy(), (nanoseconds - nanoseconds[0]) / 1e9)
     np.testing.assert_allclose(log.frame["time"].to_numpy(), run.time, rtol=0, atol=1e-12)
     assert log.joint_names == ("joint1", "joint2", "joint3")
-    assert log.topics == ("/adaptation", "/control", "/disturbance", "/joint_states", "/reference", "/tracking_error")
+    assert log.topics == ("/adaptation", "/control", "/disturbance", "/joint_states", "/reference")
 
 
 def test_metadata_round_trips_with_types(log_path: Path, run: loop.Run) -> None:
@@ -179,14 +179,7 @@ def test_file_has_summary_schemas_and_message_counts(log_path: Path, run: loop.R
         summary = reader.get_summary()
         assert summary is not None and summary.statistics is not None
         topics = {channel.topic: channel for channel in summary.channels.values()}
-        assert set(topics) == {
-            "/joint_states",
-            "/reference",
-            "/tracking_error",
-            "/control",
-            "/disturbance",
-            "/adaptation",
-        }
+        assert set(topics) == {"/joint_states", "/reference", "/control", "/disturbance", "/adaptation"}
         for channel in topics.values():
             schema = summary.schemas[channel.schema_id]
             assert channel.message_encoding == "json"
@@ -196,37 +189,51 @@ def test_file_has_summary_schemas_and_message_counts(log_path: Path, run: loop.R
         assert summary.schemas[topics["/joint_states"].schema_id].name == "sensor_msgs/msg/JointState"
         messages = list(reader.iter_messages(log_time_order=True))
         metadata = [record.name for record in reader.iter_metadata()]
-    assert len(messages) == 6 * len(run.time) == summary.statistics.message_count
+    assert len(messages) == 5 * len(run.time) == summary.statistics.message_count
     assert metadata == ["rafnn.run"]
-    _schema, channel, message = messages[6]  # sample 1, first channel
+    _schema, channel, message = messages[5]  # sample 1, first channel
     assert channel.topic == "/joint_states"
-    assert message.log_time == message.publish_time == 1_000_000
+    epoch = 1_735_689_600  # 2025-01-01T00:00:00Z, the default start epoch [s]
+    assert message.log_time == message.publish_time == epoch * 1_000_000_000 + 1_000_000
     joint_state = orjson.loads(message.data)
-    assert joint_state["header"] == {"stamp": {"sec": 0, "nanosec": 1_000_000}, "frame_id": ""}
+    assert joint_state["header"] == {"stamp": {"sec": epoch, "nsec": 1_000_000}, "frame_id": ""}
     assert joint_state["name"] == ["joint1", "joint2", "joint3"]
     assert joint_state["position"] == run.position[1].tolist()
     assert joint_state["effort"] == run.applied[1].tolist()
 
 
-def test_bulk_layout_equals_the_mcap_writer(run: loop.Run) -> None:
-    contents = runlog.run_log_contents(run, METADATA)
+def test_stream_layout_equals_the_mcap_writer() -> None:
+    channels = [
+        mcap_bulk.ChannelDefinition("/a", "A", b'{"type": "object"}'),
+        mcap_bulk.ChannelDefinition("/b", "B", b"{}"),
+    ]
+    rng = np.random.default_rng(0)
+    messages = [(1 + k % 2, k, 1_000 * k + 7, orjson.dumps({"x": rng.normal(size=3).tolist()})) for k in range(2_000)]
     chunk_size = 20_000  # several chunks
+
     ours = io.BytesIO()
-    runlog.encode_mcap(ours, contents, chunk_size=chunk_size)
+    stream = mcap_bulk.McapStream(ours, channels, library="test", chunk_size=chunk_size)
+    for channel_id, sequence, time, payload in messages[:1_000]:
+        stream.add_message(channel_id, sequence, time, payload)
+    stream.add_attachment("part", "application/octet-stream", b"\x00" * 100, log_time=5)
+    for channel_id, sequence, time, payload in messages[1_000:]:
+        stream.add_message(channel_id, sequence, time, payload)
+    stream.add_metadata("meta", {"k": "v"})
+    stream.finish()
 
     reference = io.BytesIO()
-    writer = Writer(reference, chunk_size=chunk_size, compression=CompressionType.LZ4, enable_data_crcs=True)
-    writer.start(profile="", library=contents.library)
-    ids = []
-    for topic in contents.topics:
-        schema_id = writer.register_schema(topic.schema_name, "jsonschema", topic.schema)
-        ids.append(writer.register_channel(topic.topic, "json", schema_id))
-    for sample, time in enumerate(contents.log_time):
-        for channel_id, topic in zip(ids, contents.topics, strict=True):
-            writer.add_message(channel_id, time, topic.payloads[sample], time, sample)
-    writer.flush()
-    writer.add_metadata(contents.metadata_name, contents.metadata)
-    writer.add_attachment(0, 0, contents.attachment_name, contents.attachment_media_type, contents.attachment)
+    writer = Writer(reference, chunk_size=chunk_size, compression=CompressionType.ZSTD, enable_data_crcs=True)
+    writer.start(profile="", library="test")
+    ids = [
+        writer.register_channel(c.topic, "json", writer.register_schema(c.schema_name, "jsonschema", c.schema))
+        for c in channels
+    ]
+    for channel_id, sequence, time, payload in messages[:1_000]:
+        writer.add_message(ids[channel_id - 1], time, payload, time, sequence)
+    writer.add_attachment(0, 5, "part", "application/octet-stream", b"\x00" * 100)
+    for channel_id, sequence, time, payload in messages[1_000:]:
+        writer.add_message(ids[channel_id - 1], time, payload, time, sequence)
+    writer.add_metadata("meta", {"k": "v"})
     writer.finish()
 
     assert ours.getvalue() == reference.getvalue()
@@ -357,7 +364,7 @@ def test_empty_file(tmp_path: Path) -> None:
 def test_truncated_file(log_path: Path, cut: int) -> None:
     log_path.write_bytes(log_path.read_bytes()[:-cut])
 
-    with pytest.raises(InputError, match=r"run\.mcap: truncated or damaged MCAP file") as error:
+    with pytest.raises(InputError, match=r"run\.mcap: truncated MCAP file .*`mcap recover") as error:
         runlog.read_run_log(log_path)
     assert "\n" not in str(error.value)
 
@@ -384,7 +391,7 @@ def test_a_write_that_fails_midway_leaves_nothing(
     def fail(*_args: Any, **_kwargs: Any) -> None:
         raise RuntimeError("disk on fire")
 
-    monkeypatch.setattr(mcap_bulk._McapLayout, "metadata", fail)  # after the chunks were written
+    monkeypatch.setattr(mcap_bulk.McapStream, "add_metadata", fail)  # after the chunks were written
     target = tmp_path / "out" / "run.mcap"
 
     with pytest.raises(RuntimeError, match="disk on fire"):
@@ -394,7 +401,7 @@ def test_a_write_that_fails_midway_leaves_nothing(
 
 def test_a_failed_write_keeps_the_previous_log(log_path: Path, run: loop.Run, monkeypatch: pytest.MonkeyPatch) -> None:
     before = log_path.read_bytes()
-    monkeypatch.setattr(runlog, "encode_mcap", lambda *_: (_ for _ in ()).throw(RuntimeError("boom")))
+    monkeypatch.setattr(runlog._RunLogEncoder, "write", lambda *_: (_ for _ in ()).throw(RuntimeError("boom")))
 
     with pytest.raises(RuntimeError):
         runlog.write_run_log(log_path, run, METADATA)

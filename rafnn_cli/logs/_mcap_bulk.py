@@ -1,10 +1,11 @@
-"""MCAP files of JSON messages, laid out in bulk: a drop-in for ``mcap.writer.Writer`` that is fast.
+"""MCAP files written as a stream, fast: a drop-in for ``mcap.writer.Writer`` with bounded memory.
 
-mcap.writer.Writer spends ~4 µs of Python per message (a record object, many small writes):
-60 000 messages take ~300 ms. :func:`encode_mcap` lays out the same records in bulk — one
-``struct.pack`` per message, message indexes from numpy — and uses ``mcap.records`` for every
-other record. The test suite checks that its bytes equal ``mcap.writer.Writer``'s for the same
-contents. It knows nothing of rafnn's runs: :class:`LogContents` is plain topics and payloads.
+mcap.writer.Writer spends ~4 µs of Python per message (a record object, many small writes).
+:class:`McapStream` lays out the same records with one ``struct.pack`` per message and message
+indexes from numpy, and uses ``mcap.records`` for every other record. Only the chunk being
+filled (~``chunk_size`` bytes) and the summary's indexes are held in memory, so a file of any
+length is written in bounded memory. The test suite checks that its bytes equal
+``mcap.writer.Writer``'s for the same calls. It knows nothing of rafnn's runs.
 """
 
 from __future__ import annotations
@@ -13,10 +14,11 @@ import struct
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import IO, TYPE_CHECKING
+from typing import IO
 
 import lz4.frame
 import numpy as np
+import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import (
@@ -36,89 +38,114 @@ from mcap.records import (
     SummaryOffset,
 )
 
-if TYPE_CHECKING:
-    pass
-
 CHUNK_SIZE = 4 * 1024 * 1024  # [bytes] uncompressed, before a chunk is closed
 MESSAGE_ENCODING = "json"
 SCHEMA_ENCODING = "jsonschema"
+COMPRESSIONS = ("zstd", "lz4", "")
+
+MAGIC = b"\x89MCAP0\r\n"
+_MESSAGE_HEADER = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish time
+_MESSAGE_FIELDS_SIZE = 2 + 4 + 8 + 8
+_MESSAGE_INDEX_HEADER = struct.Struct("<BQHI")  # opcode, record length, channel, records length
 
 
 @dataclass(frozen=True)
-class TopicContents:
-    """One channel to write: topic, schema (name, JSON Schema bytes) and one payload per sample."""
+class ChannelDefinition:
+    """One channel to write: topic, its schema (name, encoding, bytes) and message encoding."""
 
     topic: str
     schema_name: str
     schema: bytes
-    payloads: list[bytes]
-
-
-@dataclass(frozen=True)
-class LogContents:
-    """Everything one file holds, before it is laid out as MCAP bytes.
-
-    ``log_time`` [ns] per sample (every topic has one message per sample), ``topics`` in channel
-    id order, one metadata record (``metadata_name``: ``metadata``) and one attachment
-    (``attachment_name``, ``attachment_media_type``: ``attachment``).
-    """
-
-    log_time: list[int]
-    topics: tuple[TopicContents, ...]
-    metadata_name: str
-    metadata: dict[str, str]
-    attachment_name: str
-    attachment_media_type: str
-    attachment: bytes
-    library: str
-
-
-#
-# mcap.writer.Writer spends ~4 µs of Python per message (a record object, many small writes):
-# 60 000 messages take ~300 ms. encode_mcap lays out the same records in bulk — one struct.pack
-# per message, message indexes from numpy — and uses mcap.records for every other record. The
-# test suite checks that its bytes equal mcap.writer.Writer's for the same contents.
-
-_MAGIC = b"\x89MCAP0\r\n"
-_MESSAGE_HEADER = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish time
-_MESSAGE_FIELDS_SIZE = 2 + 4 + 8 + 8
-_MESSAGE_INDEX_HEADER = struct.Struct("<BQHI")  # opcode, record length, channel, records length
-_CHUNK_COMPRESSION = "lz4"
+    schema_encoding: str = SCHEMA_ENCODING
+    message_encoding: str = MESSAGE_ENCODING
 
 
 class _OpenChunk:
-    """The records of the chunk being filled, and its message index (channel → times, offsets)."""
+    """The records of the chunk being filled (copied into one buffer, so the caller's payload
+    objects are freed at once), and its message index (channel → times, offsets)."""
 
     def __init__(self, prefix: bytes = b"") -> None:
-        self.parts: list[bytes] = [prefix] if prefix else []
-        self.size = len(prefix)
+        self.buffer = bytearray(prefix)
         self.index: dict[int, tuple[list[int], list[int]]] = {}
         self.message_count = 0
+        self.start_time = 2**64
+        self.end_time = 0
+
+    @property
+    def size(self) -> int:
+        return len(self.buffer)
 
     def add_message(self, channel_id: int, sequence: int, time: int, payload: bytes) -> None:
         times, offsets = self.index.setdefault(channel_id, ([], []))
         times.append(time)
-        offsets.append(self.size)
-        self.parts.append(
-            _MESSAGE_HEADER.pack(Opcode.MESSAGE, _MESSAGE_FIELDS_SIZE + len(payload), channel_id, sequence, time, time)
+        offsets.append(len(self.buffer))
+        self.buffer += _MESSAGE_HEADER.pack(
+            Opcode.MESSAGE, _MESSAGE_FIELDS_SIZE + len(payload), channel_id, sequence, time, time
         )
-        self.parts.append(payload)
-        self.size += _MESSAGE_HEADER.size + len(payload)
+        self.buffer += payload
         self.message_count += 1
+        if time < self.start_time:
+            self.start_time = time
+        if time > self.end_time:
+            self.end_time = time
 
 
-class _McapLayout:
-    """Writes the records of one MCAP file in order, keeping offsets, indexes and CRCs."""
+def compress(data: bytes, compression: str) -> bytes:
+    """A chunk's records compressed as MCAP names it (``zstd``, ``lz4`` or ``""`` for none)."""
+    if compression == "zstd":
+        return zstandard.compress(data)
+    if compression == "lz4":
+        return lz4.frame.compress(data)
+    return data
 
-    def __init__(self, stream: IO[bytes]) -> None:
+
+class McapStream:
+    """Writes one MCAP file record by record: chunked messages, attachments, metadata, summary.
+
+    Call :meth:`add_message` in log-time order (any channel), :meth:`add_attachment` and
+    :meth:`add_metadata` at any point (they go between chunks), then :meth:`finish` once.
+    Channel ids are 1..n in the order given, each with its own schema (same id).
+    """
+
+    def __init__(
+        self,
+        stream: IO[bytes],
+        channels: Sequence[ChannelDefinition],
+        *,
+        library: str,
+        profile: str = "",
+        compression: str = "zstd",
+        chunk_size: int = CHUNK_SIZE,
+    ) -> None:
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"unknown MCAP compression {compression!r}")
         self._stream = stream
+        self._compression = compression
+        self._chunk_size = chunk_size
         self._offset = 0
         self._data_crc = 0
         self.chunk_indexes: list[ChunkIndex] = []
         self.attachment_indexes: list[AttachmentIndex] = []
         self.metadata_indexes: list[MetadataIndex] = []
+        self.schemas = [
+            Schema(id=i, name=c.schema_name, encoding=c.schema_encoding, data=c.schema)
+            for i, c in enumerate(channels, 1)
+        ]
+        self.channels = [
+            Channel(id=i, topic=c.topic, message_encoding=c.message_encoding, schema_id=i, metadata={})
+            for i, c in enumerate(channels, 1)
+        ]
+        self._message_counts = dict.fromkeys(range(1, len(self.channels) + 1), 0)
+        self._start_time = 2**64
+        self._end_time = 0
+        self._emit(MAGIC)
+        self._emit_record(Header(profile=profile, library=library))
+        # schemas and channels open the first chunk (as mcap.writer.Writer places them)
+        self._chunk = _OpenChunk(
+            b"".join(record_bytes(r) for pair in zip(self.schemas, self.channels, strict=True) for r in pair)
+        )
 
-    def emit(self, data: bytes) -> int:
+    def _emit(self, data: bytes) -> int:
         """Append ``data`` to the data section; returns its offset."""
         start = self._offset
         self._stream.write(data)
@@ -126,18 +153,30 @@ class _McapLayout:
         self._offset += len(data)
         return start
 
-    def emit_record(self, record: McapRecord) -> tuple[int, int]:
-        """Append one record; returns (offset, length)."""
+    def _emit_record(self, record: McapRecord) -> tuple[int, int]:
         data = record_bytes(record)
-        return self.emit(data), len(data)
+        return self._emit(data), len(data)
 
-    def chunk(self, chunk: _OpenChunk) -> None:
-        data = b"".join(chunk.parts)
-        compressed = lz4.frame.compress(data)
-        times = [time for channel_times, _ in chunk.index.values() for time in channel_times]
-        start_time, end_time = min(times), max(times)
-        record = Chunk(_CHUNK_COMPRESSION, compressed, end_time, start_time, zlib.crc32(data), len(data))
-        chunk_offset, chunk_length = self.emit_record(record)
+    def add_message(self, channel_id: int, sequence: int, time: int, payload: bytes) -> None:
+        """One message (``log_time`` = ``publish_time`` = ``time`` [ns])."""
+        chunk = self._chunk
+        chunk.add_message(channel_id, sequence, time, payload)
+        self._message_counts[channel_id] += 1
+        if chunk.size > self._chunk_size:
+            self._close_chunk()
+
+    def _close_chunk(self) -> None:
+        chunk = self._chunk
+        self._chunk = _OpenChunk()
+        if not chunk.message_count:
+            return
+        self._start_time = min(self._start_time, chunk.start_time)
+        self._end_time = max(self._end_time, chunk.end_time)
+        data = bytes(chunk.buffer)
+        compressed = compress(data, self._compression)
+        start_time, end_time = chunk.start_time, chunk.end_time
+        record = Chunk(self._compression, compressed, end_time, start_time, zlib.crc32(data), len(data))
+        chunk_offset, chunk_length = self._emit_record(record)
         index_offsets: dict[int, int] = {}
         index_parts: list[bytes] = []
         index_length = 0
@@ -149,12 +188,12 @@ class _McapLayout:
             index_offsets[channel_id] = self._offset + index_length
             index_parts.append(index_record)
             index_length += len(index_record)
-        self.emit(b"".join(index_parts))
+        self._emit(b"".join(index_parts))
         self.chunk_indexes.append(
             ChunkIndex(
                 chunk_length=chunk_length,
                 chunk_start_offset=chunk_offset,
-                compression=_CHUNK_COMPRESSION,
+                compression=self._compression,
                 compressed_size=len(compressed),
                 message_end_time=end_time,
                 message_index_length=index_length,
@@ -164,41 +203,42 @@ class _McapLayout:
             )
         )
 
-    def metadata(self, name: str, values: dict[str, str]) -> None:
-        offset, length = self.emit_record(Metadata(name=name, metadata=values))
+    def add_metadata(self, name: str, values: dict[str, str]) -> None:
+        offset, length = self._emit_record(Metadata(name=name, metadata=values))
         self.metadata_indexes.append(MetadataIndex(offset=offset, length=length, name=name))
 
-    def attachment(self, name: str, media_type: str, data: bytes) -> None:
-        offset, length = self.emit_record(
-            Attachment(create_time=0, log_time=0, name=name, media_type=media_type, data=data)
+    def add_attachment(self, name: str, media_type: str, data: bytes, *, log_time: int = 0) -> None:
+        offset, length = self._emit_record(
+            Attachment(create_time=0, log_time=log_time, name=name, media_type=media_type, data=data)
         )
         self.attachment_indexes.append(
             AttachmentIndex(
                 offset=offset,
                 length=length,
                 create_time=0,
-                log_time=0,
+                log_time=log_time,
                 data_size=len(data),
                 name=name,
                 media_type=media_type,
             )
         )
 
-    def finish(self, schemas: Sequence[Schema], channels: Sequence[Channel], statistics: Statistics) -> None:
-        """Data end, the summary (schemas, channels, statistics, indexes, offsets), footer, magic."""
-        self.emit_record(DataEnd(self._data_crc))
+    def finish(self) -> None:
+        """Last chunk, data end, the summary (schemas, channels, statistics, indexes), footer."""
+        self._close_chunk()
+        self._emit_record(DataEnd(self._data_crc))
         summary_start = self._offset
         groups: list[tuple[int, Sequence[McapRecord]]] = [
-            (Opcode.SCHEMA, schemas),
-            (Opcode.CHANNEL, channels),
-            (Opcode.STATISTICS, [statistics]),
+            (Opcode.SCHEMA, self.schemas),
+            (Opcode.CHANNEL, self.channels),
+            (Opcode.STATISTICS, [self._statistics()]),
             (Opcode.CHUNK_INDEX, self.chunk_indexes),
             (Opcode.ATTACHMENT_INDEX, self.attachment_indexes),
             (Opcode.METADATA_INDEX, self.metadata_indexes),
         ]
         summary = bytearray()
         offsets: list[SummaryOffset] = []
-        for opcode, records in groups:
+        for opcode, records in groups:  # every group, even empty, as mcap.writer.Writer does
             group = b"".join(record_bytes(record) for record in records)
             offsets.append(
                 SummaryOffset(group_opcode=opcode, group_start=summary_start + len(summary), group_length=len(group))
@@ -210,7 +250,22 @@ class _McapLayout:
         summary_crc = zlib.crc32(footer_fields, zlib.crc32(summary))
         self._stream.write(bytes(summary))
         self._stream.write(record_bytes(Footer(summary_start, summary_offset_start, summary_crc)))
-        self._stream.write(_MAGIC)
+        self._stream.write(MAGIC)
+
+    def _statistics(self) -> Statistics:
+        counts = {cid: n for cid, n in self._message_counts.items() if n}
+        total = sum(counts.values())
+        return Statistics(
+            attachment_count=len(self.attachment_indexes),
+            channel_count=len(self.channels),
+            channel_message_counts=counts,
+            chunk_count=len(self.chunk_indexes),
+            message_count=total,
+            message_end_time=self._end_time if total else 0,
+            message_start_time=self._start_time if total else 0,
+            metadata_count=len(self.metadata_indexes),
+            schema_count=len(self.schemas),
+        )
 
 
 def record_bytes(record: McapRecord) -> bytes:
@@ -218,53 +273,3 @@ def record_bytes(record: McapRecord) -> bytes:
     builder = RecordBuilder()
     record.write(builder)
     return builder.end()
-
-
-def encode_mcap(stream: IO[bytes], contents: LogContents, chunk_size: int = CHUNK_SIZE) -> None:
-    """Lay ``contents`` out as one MCAP file on ``stream``: LZ4 chunks of ~``chunk_size`` bytes.
-
-    Messages are written sample by sample (all topics of sample k, then k + 1), so the file is in
-    log-time order; schemas and channels open the first chunk and are repeated in the summary.
-    The metadata record and the columnar attachment follow the chunks.
-    """
-    schemas = [
-        Schema(id=i, name=t.schema_name, encoding=SCHEMA_ENCODING, data=t.schema)
-        for i, t in enumerate(contents.topics, 1)
-    ]
-    channels = [
-        Channel(id=i, topic=t.topic, message_encoding=MESSAGE_ENCODING, schema_id=i, metadata={})
-        for i, t in enumerate(contents.topics, 1)
-    ]
-    layout = _McapLayout(stream)
-    layout.emit(_MAGIC)
-    layout.emit_record(Header(profile="", library=contents.library))
-    chunk = _OpenChunk(b"".join(record_bytes(r) for pair in zip(schemas, channels, strict=True) for r in pair))
-    streams = [(channel.id, topic.payloads) for channel, topic in zip(channels, contents.topics, strict=True)]
-    for sequence, time in enumerate(contents.log_time):
-        for channel_id, payloads in streams:
-            chunk.add_message(channel_id, sequence, time, payloads[sequence])
-            if chunk.size > chunk_size:
-                layout.chunk(chunk)
-                chunk = _OpenChunk()
-    if chunk.message_count:
-        layout.chunk(chunk)
-    layout.metadata(contents.metadata_name, contents.metadata)
-    layout.attachment(contents.attachment_name, contents.attachment_media_type, contents.attachment)
-    layout.finish(schemas, channels, _statistics(contents, schemas, channels, len(layout.chunk_indexes)))
-
-
-def _statistics(
-    contents: LogContents, schemas: Sequence[Schema], channels: Sequence[Channel], chunk_count: int
-) -> Statistics:
-    samples = len(contents.log_time)
-    return Statistics(
-        attachment_count=1,
-        channel_count=len(channels),
-        channel_message_counts={channel.id: samples for channel in channels} if samples else {},
-        chunk_count=chunk_count,
-        message_count=samples * len(channels),
-        message_end_time=max(contents.log_time, default=0),
-        message_start_time=min(contents.log_time, default=0),
-        metadata_count=1,
-        schema_count=len(schemas),
-    )

@@ -28,6 +28,8 @@ TRACKING_ERROR_TOPIC = "/tracking_error"
 CONTROL_TOPIC = "/control"
 DISTURBANCE_TOPIC = "/disturbance"
 ADAPTATION_TOPIC = "/adaptation"
+TF_TOPIC = "/tf"
+ROBOT_DESCRIPTION_TOPIC = "/robot_description"
 ADAPTATION_PREFIX = "adaptation."
 
 
@@ -97,6 +99,9 @@ DISTURBANCE = ChannelSpec(
     (FieldSpec("torque", "disturbance", "N m", "external torque"),),
 )
 ARRAY_CHANNELS = (JOINT_STATES, REFERENCE, TRACKING_ERROR, CONTROL, DISTURBANCE)
+# What a rafnn log writes: /tracking_error is q_d - q of two channels that are written, so the
+# reader computes it (bit for bit the same subtraction) instead of storing it twice.
+WRITTEN_CHANNELS = (JOINT_STATES, REFERENCE, CONTROL, DISTURBANCE)
 
 
 def channel_arrays(run: Run) -> dict[str, tuple[np.ndarray, ...]]:

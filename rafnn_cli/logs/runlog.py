@@ -2,13 +2,16 @@
 
 A run log is an MCAP file of JSON messages with JSON-Schema schemas (Foxglove can plot
 ``/joint_states.position[0]``), one message per channel and control sample, ``log_time`` =
-``publish_time`` = simulated time [ns]. ``docs/log-schema.md`` describes every channel, field,
-unit, the metadata record ``rafnn.run`` and the frame's columns.
+``publish_time`` = start epoch + simulated time [ns], zstd chunks. ``docs/log-schema.md``
+describes every channel, field, unit, the metadata record ``rafnn.run`` and the frame's columns.
 
-The messages are the record. Next to them the writer stores the frame they decode into as an
-Arrow IPC attachment (:data:`FRAME_ATTACHMENT`), so reading a log of this tool back is a few
-milliseconds instead of decoding 60 000 JSON messages; it is built by the same code from the
-same values as the messages and used only when it agrees with the summary's message counts.
+The messages are the record. Next to them the writer stores the frame they decode into as
+zstd Arrow IPC attachments (:data:`FRAME_PART_PREFIX`, one per ~65 000 rows), so reading a log
+of this tool back is a few milliseconds instead of decoding ~50 000 JSON messages; they are
+built by the same code from the same values as the messages and used only when they agree with
+the summary's message counts. Writing streams: a run given in pieces is written in bounded
+memory (:func:`write_run_log_stream`). Every read verifies the whole file first
+(:mod:`rafnn_cli.logs.integrity`: chunk, attachment, data and summary CRCs).
 
 Any log with a ``/joint_states`` channel in the ROS ``sensor_msgs/JointState`` shape (JSON
 encoded) reads into the same frame: the reference topic is configurable and aligned to the
@@ -19,29 +22,27 @@ Polars is imported only by the functions that build frames, so ``read_log_metada
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import io
 import struct
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 import orjson
-from mcap.exceptions import InvalidMagic, McapError
+from mcap.exceptions import McapError
 from mcap.reader import McapReader, make_reader
-from mcap.records import (
-    Channel,
-)
-from mcap.summary import Summary
+from mcap.records import Channel
 from mcap.writer import LIBRARY_IDENTIFIER
 
 from rafnn_cli import provenance
 from rafnn_cli._atomic import write_atomically
 from rafnn_cli.errors import InputError
-from rafnn_cli.logs._mcap_bulk import MESSAGE_ENCODING, LogContents, TopicContents, encode_mcap
+from rafnn_cli.logs._mcap_bulk import MESSAGE_ENCODING, ChannelDefinition, McapStream
 from rafnn_cli.logs.channels import (  # the channel model is the frame's: one definition of both
     ADAPTATION_PREFIX,
     ADAPTATION_TOPIC,
@@ -50,22 +51,37 @@ from rafnn_cli.logs.channels import (  # the channel model is the frame's: one d
     JOINT_STATES_TOPIC,
     REFERENCE,
     REFERENCE_TOPIC,
+    ROBOT_DESCRIPTION_TOPIC,
+    TF_TOPIC,
+    WRITTEN_CHANNELS,
     ChannelSpec,
     channel_arrays,
     joint_columns,
 )
+from rafnn_cli.logs.integrity import LogScan, scan_log, verify_log
+from rafnn_cli.logs.robot_model import FRAME_TRANSFORMS_SCHEMA, STRING_SCHEMA, ArmModel, frame_transforms, urdf
 
 if TYPE_CHECKING:
     import polars as pl
 
     from rafnn_cli.sim.specs import Run
 
-LOG_FORMAT = "rafnn.runlog/1"
+__all__ = ["ArmModel", "verify_log"]
+
+LOG_FORMAT = "rafnn.runlog/2"
 METADATA_NAME = "rafnn.run"
 JSON_KEYS = "json_keys"  # metadata key listing the keys whose values are JSON-encoded
-FRAME_ATTACHMENT = "rafnn.frame.arrow"
+FRAME_PART_PREFIX = "rafnn.frame/"  # + 00000.arrow, 00001.arrow, ... in row order
 FRAME_MEDIA_TYPE = "application/vnd.apache.arrow.file"
+FRAME_PART_ROWS = 65_536  # rows per columnar attachment (bounds the writer's memory)
+PIECE_SAMPLES = 2_048  # samples per piece when a whole run in memory is written
+URDF_ATTACHMENT = "robot.urdf"
+URDF_MEDIA_TYPE = "application/xml"
+TF_RATE = 100.0  # [Hz] /tf is written at about this rate (Foxglove's 3D panel needs no more)
 NANOSECONDS = 1_000_000_000
+# 2025-01-01T00:00:00Z [ns]: a fixed default start epoch keeps the bytes deterministic, and
+# Foxglove shows a real date instead of 1970-01-01
+DEFAULT_START_EPOCH_NS = 1_735_689_600 * NANOSECONDS
 _TIME_KEY = "_log_time"  # the frame's int64 join key before it becomes `time` [s]
 
 
@@ -99,21 +115,85 @@ class ChannelColumns:
 # Writing
 
 
-def write_run_log(path: Path, run: Run, metadata: Mapping[str, Any]) -> Path:
+def write_run_log(
+    path: Path,
+    run: Run,
+    metadata: Mapping[str, Any],
+    *,
+    arm: ArmModel | None = None,
+    start_epoch_ns: int = DEFAULT_START_EPOCH_NS,
+    compression: str = "zstd",
+) -> Path:
     """Write ``run`` to the MCAP log ``path``, atomically; returns ``path``.
 
-    ``metadata`` (case, controller, gains, seed, config hash, ...) goes into the ``rafnn.run``
-    record together with package versions and git commit (unless given) and the run's
-    status, failure, failure time, joint and adaptation names. Non-string values are stored
-    JSON-encoded. The same run and metadata give a byte-identical file. Parent directories are
-    created; an unwritable location raises :class:`InputError`. Non-finite values are written
-    as JSON ``null`` and read back as NaN.
+    The same as :func:`write_run_log_stream` over the run cut in pieces of
+    :data:`PIECE_SAMPLES` samples (so the payloads of the whole run are never held at once).
     """
+    return write_run_log_stream(
+        path, run_pieces(run), metadata, arm=arm, start_epoch_ns=start_epoch_ns, compression=compression
+    )
+
+
+def write_run_log_stream(
+    path: Path,
+    pieces: Iterable[Run],
+    metadata: Mapping[str, Any],
+    *,
+    arm: ArmModel | None = None,
+    start_epoch_ns: int = DEFAULT_START_EPOCH_NS,
+    compression: str = "zstd",
+    tf_rate: float = TF_RATE,
+) -> Path:
+    """Write a run given as consecutive, non-overlapping pieces to the MCAP log ``path``.
+
+    ``pieces`` are :class:`Run` objects holding samples k0..k1 of one run each (the loop's
+    chunks, or slices of a whole run), in order; they are consumed one at a time and only the
+    open MCAP chunk (~4 MiB) and the open columnar part (:data:`FRAME_PART_ROWS` rows) are held,
+    so memory does not grow with the run. The last piece's status, failure and failure time are
+    the run's. ``metadata`` (case, controller, gains, seed, config hash, ...) goes into the
+    ``rafnn.run`` record together with package versions and git commit (unless given) and the
+    run's status, joint and adaptation names and sample count; non-string values are stored
+    JSON-encoded. ``arm`` adds ``/tf`` (at ~``tf_rate`` Hz), ``/robot_description`` and the URDF
+    attachment. ``log_time`` = ``start_epoch_ns`` + simulated time [ns].
+
+    Atomic (temporary file, fsync, rename); the same pieces and metadata give a byte-identical
+    file. Parent directories are created; an unwritable location raises :class:`InputError`.
+    Non-finite values are written as JSON ``null`` and read back as NaN.
+    """
+    if JSON_KEYS in metadata:
+        raise ValueError(f"metadata key {JSON_KEYS!r} is reserved")
     path = Path(path)
+    encoder = _RunLogEncoder(metadata, arm, int(start_epoch_ns), compression, tf_rate)
     with _garbage_collection_paused():
-        contents = run_log_contents(run, metadata)
-        write_atomically(path, lambda stream: encode_mcap(stream, contents), where=str(path))
+        write_atomically(path, lambda stream: encoder.write(stream, pieces), where=str(path))
     return path
+
+
+def run_pieces(run: Run, samples: int = PIECE_SAMPLES) -> Iterator[Run]:
+    """``run`` as consecutive pieces of at most ``samples`` samples (views, no copies)."""
+    total = len(run.time)
+    for start in range(0, max(total, 1), samples):
+        yield _slice_run(run, slice(start, min(start + samples, total)))
+
+
+def _slice_run(run: Run, window: slice) -> Run:
+    arrays = {
+        name: getattr(run, name)[window]
+        for name in (
+            "time",
+            "position",
+            "velocity",
+            "ref_position",
+            "ref_velocity",
+            "ref_acceleration",
+            "desired",
+            "commanded",
+            "applied",
+            "disturbance",
+            "adaptation",
+        )
+    }
+    return dataclasses.replace(run, **arrays)
 
 
 @contextmanager
@@ -131,46 +211,182 @@ def _garbage_collection_paused() -> Iterator[None]:
             gc.enable()
 
 
-def run_log_contents(run: Run, metadata: Mapping[str, Any]) -> LogContents:
-    """The channels, messages, metadata record and columnar copy of ``run``'s log."""
-    channels = run_channel_columns(run)
-    base = channels[JOINT_STATES_TOPIC]
-    frame = assemble_frame(base, [columns for topic, columns in channels.items() if topic != JOINT_STATES_TOPIC])
-    payloads = _run_payloads(run, base.log_time)
-    schemas = {spec.topic: (spec.schema_name, channel_schema(spec)) for spec in ARRAY_CHANNELS}
-    schemas[ADAPTATION_TOPIC] = (ADAPTATION_SCHEMA_NAME, adaptation_schema(run.adaptation_names))
-    topics = tuple(
-        TopicContents(topic, schemas[topic][0], orjson.dumps(schemas[topic][1]), messages)
-        for topic, messages in payloads.items()
-    )
-    library = f"rafnn {provenance.package_versions()['rafnn']}; {LIBRARY_IDENTIFIER}"
-    return LogContents(
-        log_time=base.log_time.tolist(),
-        topics=topics,
-        metadata_name=METADATA_NAME,
-        metadata=run_metadata_record(run, metadata),
-        attachment_name=FRAME_ATTACHMENT,
-        attachment_media_type=FRAME_MEDIA_TYPE,
-        attachment=_frame_to_ipc(frame),
-        library=library,
-    )
+class _RunLogEncoder:
+    """Lays out one run log from its pieces: messages, columnar parts, URDF, metadata, summary."""
+
+    def __init__(
+        self, metadata: Mapping[str, Any], arm: ArmModel | None, start_epoch_ns: int, compression: str, tf_rate: float
+    ) -> None:
+        self.metadata = metadata
+        self.arm = arm
+        self.start_epoch_ns = start_epoch_ns
+        self.compression = compression
+        self.tf_rate = tf_rate
+
+    def write(self, stream: IO[bytes], pieces: Iterable[Run]) -> None:
+        iterator = iter(pieces)
+        first = next(iterator, None)
+        if first is None:
+            raise ValueError("a run log needs at least one piece of the run")
+        joint_names, adaptation_names = tuple(first.joint_names), tuple(first.adaptation_names)
+        channels = run_channels(adaptation_names, with_arm=self.arm is not None)
+        ids = {channel.topic: channel_id for channel_id, channel in enumerate(channels, 1)}
+        library = f"rafnn {provenance.package_versions()['rafnn']}; {LIBRARY_IDENTIFIER}"
+        mcap = McapStream(stream, channels, library=library, compression=self.compression)
+        tf_every = _tf_decimation(first.time, self.tf_rate)
+        parts = _FramePartWriter(mcap, self.compression)
+        samples = 0
+        last = first
+        piece: Run | None = first
+        while piece is not None:
+            if tuple(piece.joint_names) != joint_names or tuple(piece.adaptation_names) != adaptation_names:
+                raise ValueError("the pieces of one run must have the same joint and adaptation names")
+            if samples == 0 and self.arm is not None and len(piece.time):
+                self._write_robot_description(mcap, ids, int(self.start_epoch_ns + nanoseconds(piece.time[:1])[0]))
+            self._write_piece(mcap, ids, piece, samples, tf_every)
+            parts.add(piece_frame_columns(piece, self.start_epoch_ns))
+            samples += len(piece.time)
+            last = piece
+            piece = next(iterator, None)
+        parts.close()
+        mcap.add_metadata(
+            METADATA_NAME,
+            _metadata_record(
+                self.metadata,
+                status=last.status,
+                failure=last.failure,
+                failure_time=last.failure_time,
+                joint_names=joint_names,
+                adaptation_names=adaptation_names,
+                samples=samples,
+                start_epoch_ns=self.start_epoch_ns,
+            ),
+        )
+        mcap.finish()
+
+    def _write_robot_description(self, mcap: McapStream, ids: Mapping[str, int], time: int) -> None:
+        assert self.arm is not None
+        description = urdf(self.arm)
+        mcap.add_message(ids[ROBOT_DESCRIPTION_TOPIC], 0, time, orjson.dumps({"data": description}))
+        mcap.add_attachment(URDF_ATTACHMENT, URDF_MEDIA_TYPE, description.encode(), log_time=time)
+
+    def _write_piece(
+        self, mcap: McapStream, ids: Mapping[str, int], piece: Run, first_sample: int, tf_every: int
+    ) -> None:
+        log_time = self.start_epoch_ns + nanoseconds(piece.time)
+        payloads = [(ids[topic], messages) for topic, messages in piece_payloads(piece, log_time).items()]
+        tf: dict[int, bytes] = {}
+        if self.arm is not None:
+            tf = _tf_payloads(self.arm, piece, log_time, first_sample, tf_every)
+        tf_id = ids.get(TF_TOPIC, 0)
+        add = mcap.add_message
+        for index, time in enumerate(log_time.tolist()):
+            sequence = first_sample + index
+            for channel_id, messages in payloads:
+                add(channel_id, sequence, time, messages[index])
+            if index in tf:
+                add(tf_id, sequence, time, tf[index])
 
 
-def run_metadata_record(run: Run, metadata: Mapping[str, Any]) -> dict[str, str]:
-    """The ``rafnn.run`` metadata record (map<string, string>) for ``run`` and the caller's keys."""
-    if JSON_KEYS in metadata:
-        raise ValueError(f"metadata key {JSON_KEYS!r} is reserved")
+class _FramePartWriter:
+    """Collects the columnar copy's rows and writes a zstd Arrow IPC attachment per part."""
+
+    def __init__(self, mcap: McapStream, compression: str) -> None:
+        self.mcap = mcap
+        self.compression = "zstd" if compression == "zstd" else "uncompressed"
+        self.pending: list[dict[str, np.ndarray]] = []
+        self.rows = 0
+        self.count = 0
+
+    def add(self, columns: dict[str, np.ndarray]) -> None:
+        """Queue a piece's rows; every full part of :data:`FRAME_PART_ROWS` rows is written now
+        (so the parts do not depend on how the run was cut into pieces)."""
+        rows = len(columns[_TIME_KEY])
+        if not rows:
+            return
+        self.pending.append(columns)
+        self.rows += rows
+        while self.rows >= FRAME_PART_ROWS:
+            self._flush(FRAME_PART_ROWS)
+
+    def close(self) -> None:
+        if self.rows:
+            self._flush(self.rows)
+
+    def _flush(self, rows: int) -> None:
+        import polars as pl
+
+        joined = {name: np.concatenate([part[name] for part in self.pending]) for name in self.pending[0]}
+        columns = {name: values[:rows] for name, values in joined.items()}
+        rest = {name: values[rows:] for name, values in joined.items()}
+        self.rows -= rows
+        self.pending = [rest] if self.rows else []
+        buffer = io.BytesIO()
+        pl.DataFrame(columns).write_ipc(buffer, compression=self.compression)
+        name = f"{FRAME_PART_PREFIX}{self.count:05d}.arrow"
+        self.mcap.add_attachment(name, FRAME_MEDIA_TYPE, buffer.getvalue(), log_time=int(columns[_TIME_KEY][0]))
+        self.count += 1
+
+
+def _tf_decimation(time: np.ndarray, tf_rate: float) -> int:
+    """Every how many samples ``/tf`` is written (~``tf_rate`` Hz; every sample below that rate)."""
+    if len(time) < 2 or tf_rate <= 0:
+        return 1
+    period = float(time[1] - time[0])
+    return max(1, round(1.0 / (tf_rate * period))) if period > 0 else 1
+
+
+def _tf_payloads(arm: ArmModel, piece: Run, log_time: np.ndarray, first_sample: int, every: int) -> dict[int, bytes]:
+    offset = (-first_sample) % every
+    positions = np.asarray(piece.position, dtype=np.float64)
+    seconds, nanos = np.divmod(log_time, NANOSECONDS)
+    return {
+        index: orjson.dumps(frame_transforms(arm, int(seconds[index]), int(nanos[index]), positions[index].tolist()))
+        for index in range(offset, len(log_time), every)
+    }
+
+
+def run_channels(adaptation_names: Sequence[str], *, with_arm: bool) -> list[ChannelDefinition]:
+    """The channels of a run log, in channel-id order."""
+    channels = [
+        ChannelDefinition(spec.topic, spec.schema_name, orjson.dumps(channel_schema(spec))) for spec in WRITTEN_CHANNELS
+    ]
+    if adaptation_names:
+        channels.append(
+            ChannelDefinition(
+                ADAPTATION_TOPIC, ADAPTATION_SCHEMA_NAME, orjson.dumps(adaptation_schema(adaptation_names))
+            )
+        )
+    if with_arm:
+        channels.append(ChannelDefinition(TF_TOPIC, "foxglove.FrameTransforms", orjson.dumps(FRAME_TRANSFORMS_SCHEMA)))
+        channels.append(ChannelDefinition(ROBOT_DESCRIPTION_TOPIC, "std_msgs/msg/String", orjson.dumps(STRING_SCHEMA)))
+    return channels
+
+
+def _metadata_record(
+    metadata: Mapping[str, Any],
+    *,
+    status: str,
+    failure: str | None,
+    failure_time: float | None,
+    joint_names: Sequence[str],
+    adaptation_names: Sequence[str],
+    samples: int,
+    start_epoch_ns: int,
+) -> dict[str, str]:
+    """The ``rafnn.run`` metadata record (map<string, string>) for the run and the caller's keys."""
     values: dict[str, Any] = dict(metadata)
     values.setdefault("versions", provenance.package_versions())
     values.setdefault("git_commit", provenance.git_commit())
     values.update(
         log_format=LOG_FORMAT,
-        status=run.status,
-        failure=run.failure,
-        failure_time=run.failure_time,
-        joint_names=list(run.joint_names),
-        adaptation_names=list(run.adaptation_names),
-        samples=len(run.time),
+        status=status,
+        failure=failure,
+        failure_time=failure_time,
+        joint_names=list(joint_names),
+        adaptation_names=list(adaptation_names),
+        samples=samples,
+        start_epoch_ns=start_epoch_ns,
     )
     return encode_metadata(values)
 
@@ -201,24 +417,21 @@ def decode_metadata(record: Mapping[str, str]) -> dict[str, Any]:
     }
 
 
-def run_channel_columns(run: Run) -> dict[str, ChannelColumns]:
-    """The run as the reader will decode it from the messages: topic → times and columns.
+def piece_frame_columns(piece: Run, start_epoch_ns: int) -> dict[str, np.ndarray]:
+    """The columnar copy's columns for ``piece``: ``_log_time`` [ns] and the stored columns.
 
-    Non-finite values become NaN (JSON has no NaN: they are written as null, read as NaN).
+    The values the reader decodes from the messages (non-finite → NaN); derived columns (the
+    tracking error) are left out, the reader computes them as it does for the messages.
     """
-    log_time = nanoseconds(run.time)
-    arrays = channel_arrays(run)
-    channels: dict[str, ChannelColumns] = {}
-    for spec in ARRAY_CHANNELS:
-        columns: dict[str, np.ndarray] = {}
+    columns: dict[str, np.ndarray] = {_TIME_KEY: start_epoch_ns + nanoseconds(piece.time)}
+    arrays = channel_arrays(piece)
+    for spec in WRITTEN_CHANNELS:
         for field, values in zip(spec.fields, arrays[spec.topic], strict=True):
             columns.update(joint_columns(field.column, _as_json_values(values)))
-        channels[spec.topic] = ChannelColumns(log_time, columns)
-    if run.adaptation_names:
-        adaptation = _as_json_values(run.adaptation)
-        columns = {ADAPTATION_PREFIX + name: adaptation[:, i] for i, name in enumerate(run.adaptation_names)}
-        channels[ADAPTATION_TOPIC] = ChannelColumns(log_time, columns)
-    return channels
+    if piece.adaptation_names:
+        adaptation = _as_json_values(piece.adaptation)
+        columns.update({ADAPTATION_PREFIX + name: adaptation[:, i] for i, name in enumerate(piece.adaptation_names)})
+    return columns
 
 
 def nanoseconds(time: np.ndarray) -> np.ndarray:
@@ -231,37 +444,37 @@ def _as_json_values(values: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(array), array, np.nan)
 
 
-def _run_payloads(run: Run, log_time: np.ndarray) -> dict[str, list[bytes]]:
+def piece_payloads(piece: Run, log_time: np.ndarray) -> dict[str, list[bytes]]:
     """Topic → the JSON payload of each sample's message (topics in channel order)."""
-    payloads = {JOINT_STATES_TOPIC: _joint_state_payloads(run, log_time)}
-    arrays = channel_arrays(run)
-    for spec in ARRAY_CHANNELS[1:]:
+    payloads = {JOINT_STATES_TOPIC: _joint_state_payloads(piece, log_time)}
+    arrays = channel_arrays(piece)
+    for spec in WRITTEN_CHANNELS[1:]:
         names = [field.name for field in spec.fields]
         rows = zip(*(np.asarray(a, dtype=np.float64).tolist() for a in arrays[spec.topic]), strict=True)
         payloads[spec.topic] = [orjson.dumps(dict(zip(names, row, strict=True))) for row in rows]
-    if run.adaptation_names:
-        names = list(run.adaptation_names)
+    if piece.adaptation_names:
+        names = list(piece.adaptation_names)
         payloads[ADAPTATION_TOPIC] = [
-            orjson.dumps(dict(zip(names, row, strict=True))) for row in np.asarray(run.adaptation).tolist()
+            orjson.dumps(dict(zip(names, row, strict=True))) for row in np.asarray(piece.adaptation).tolist()
         ]
     return payloads
 
 
-def _joint_state_payloads(run: Run, log_time: np.ndarray) -> list[bytes]:
-    names = list(run.joint_names)
+def _joint_state_payloads(piece: Run, log_time: np.ndarray) -> list[bytes]:
+    names = list(piece.joint_names)
     seconds, nanos = np.divmod(log_time, NANOSECONDS)
     rows = zip(
         seconds.tolist(),
         nanos.tolist(),
-        np.asarray(run.position, dtype=np.float64).tolist(),
-        np.asarray(run.velocity, dtype=np.float64).tolist(),
-        np.asarray(run.applied, dtype=np.float64).tolist(),
+        np.asarray(piece.position, dtype=np.float64).tolist(),
+        np.asarray(piece.velocity, dtype=np.float64).tolist(),
+        np.asarray(piece.applied, dtype=np.float64).tolist(),
         strict=True,
     )
     return [
         orjson.dumps(
             {
-                "header": {"stamp": {"sec": sec, "nanosec": nsec}, "frame_id": ""},
+                "header": {"stamp": {"sec": sec, "nsec": nsec}, "frame_id": ""},
                 "name": names,
                 "position": position,
                 "velocity": velocity,
@@ -303,32 +516,32 @@ _HEADER_SCHEMA = {
     "properties": {
         "stamp": {
             "type": "object",
-            "properties": {"sec": {"type": "integer"}, "nanosec": {"type": "integer"}},
-            "description": "simulated time",
+            "title": "time",
+            "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
+            "description": "log time (start epoch + simulated time), Foxglove's time shape",
         },
         "frame_id": {"type": "string"},
     },
 }
 
 
-def _frame_to_ipc(frame: pl.DataFrame) -> bytes:
-    buffer = io.BytesIO()
-    frame.write_ipc(buffer, compression="uncompressed")
-    return buffer.getvalue()
-
-
 # ----------------------------------------------------------------------------------------------
 # Reading
+
+
+def is_frame_part(name: str) -> bool:
+    """Whether an attachment is one part of the columnar copy."""
+    return name.startswith(FRAME_PART_PREFIX)
 
 
 def read_log_metadata(path: Path) -> dict[str, Any]:
     """The decoded ``rafnn.run`` record of the log at ``path`` (empty if it has none).
 
-    Reads only the summary and the metadata record, not the messages.
+    The file is verified end to end first (:func:`verify_log`); a damaged log raises
+    :class:`InputError`. Messages are not decoded.
     """
     path = Path(path)
-    with _open_log(path) as (reader, _summary):
-        return _read_metadata(path, reader)
+    return _metadata_of(path, scan_log(path))
 
 
 def read_run_log(
@@ -340,94 +553,81 @@ def read_run_log(
 ) -> RunLog:
     """Read the log at ``path`` into a :class:`RunLog` (one frame row per joint-state message).
 
-    Columns (j = 1..n): ``time`` [s] from the first joint state; ``position_j``,
-    ``velocity_j``, ``effort_j``; ``ref_position_j``, ``ref_velocity_j``,
-    ``ref_acceleration_j``; ``error_position_j``, ``error_velocity_j`` (from
-    ``/tracking_error``, else computed from the reference); ``control_desired_j``,
-    ``control_commanded_j``, ``control_applied_j``; ``disturbance_j``; ``adaptation.<name>``.
-    Columns of absent channels or fields are absent. Other channels are aligned to the joint
-    states by time (the latest at or before each row). ``use_columnar=False`` decodes the
-    messages even when the log carries the columnar copy. Problems raise :class:`InputError`.
+    The file is verified first (every CRC, the summary; :func:`verify_log`). Columns (j =
+    1..n): ``time`` [s] from the first joint state; ``position_j``, ``velocity_j``,
+    ``effort_j``; ``ref_position_j``, ``ref_velocity_j``, ``ref_acceleration_j``;
+    ``error_position_j``, ``error_velocity_j`` (from ``/tracking_error``, else computed from the
+    reference); ``control_desired_j``, ``control_commanded_j``, ``control_applied_j``;
+    ``disturbance_j``; ``adaptation.<name>``. Columns of absent channels or fields are absent.
+    Other channels are aligned to the joint states by time (the latest at or before each row).
+    ``use_columnar=False`` decodes the messages even when the log carries the columnar copy.
+    Problems raise :class:`InputError`.
     """
     path = Path(path)
-    with _open_log(path) as (reader, summary), _garbage_collection_paused():
-        metadata = _read_metadata(path, reader)
-        channels = _channels(path, reader, summary)
-        topics = tuple(sorted({channel.topic for channel in channels.values()}))
-        if joint_states_topic not in topics:
-            listed = ", ".join(topics) or "none"
-            raise InputError(str(path), f"no {joint_states_topic!r} channel (topics: {listed})")
-        frame = None
-        if use_columnar and (joint_states_topic, reference_topic) == (JOINT_STATES_TOPIC, REFERENCE_TOPIC):
-            frame = _read_columnar_frame(reader, summary, channels)
-        if frame is None:
-            frame, names = _read_message_frame(path, reader, channels, joint_states_topic, reference_topic)
-        else:
+    default_topics = (joint_states_topic, reference_topic) == (JOINT_STATES_TOPIC, REFERENCE_TOPIC)
+    keep = is_frame_part if use_columnar and default_topics else (lambda _name: False)
+    scan = scan_log(path, keep_attachment=keep)
+    metadata = _metadata_of(path, scan)
+    with _garbage_collection_paused():
+        frame = _read_columnar_frame(scan) if scan.attachments else None
+        if frame is not None:
+            topics = tuple(sorted({channel.topic for channel in scan.channels.values()}))
             names = tuple(metadata.get("joint_names", ()))
+        else:
+            with _open_reader(path) as reader:
+                channels = scan.channels if scan.has_summary else _scanned_channels(reader)
+                topics = tuple(sorted({channel.topic for channel in channels.values()}))
+                if joint_states_topic not in topics:
+                    listed = ", ".join(topics) or "none"
+                    raise InputError(str(path), f"no {joint_states_topic!r} channel (topics: {listed})")
+                frame, names = _read_message_frame(path, reader, channels, joint_states_topic, reference_topic)
     joint_names = names or _default_joint_names(frame)
     return RunLog(path=path, frame=frame, metadata=metadata, joint_names=joint_names, topics=topics)
 
 
 @contextmanager
-def _open_log(path: Path) -> Iterator[tuple[McapReader, Summary | None]]:
+def _open_reader(path: Path) -> Iterator[McapReader]:
+    """mcap's reader on a file :func:`scan_log` has verified."""
     try:
         stream = path.open("rb")
-    except FileNotFoundError as error:
-        raise InputError(str(path), "no such file") from error
     except OSError as error:
         raise InputError(str(path), f"cannot open: {error.strerror or error}") from error
     with stream:
         try:
-            reader = make_reader(stream, validate_crcs=True)
-        except (InvalidMagic, McapError, struct.error, EOFError) as error:
-            raise InputError(str(path), "not an MCAP file") from error
-        try:
-            summary = reader.get_summary()
-        except (McapError, struct.error, EOFError, OSError, ValueError) as error:
-            raise InputError(str(path), "truncated or damaged MCAP file (no valid footer)") from error
-        try:
-            yield reader, summary
+            yield make_reader(stream, validate_crcs=True)
         except (McapError, struct.error, EOFError, RuntimeError) as error:
             raise InputError(str(path), f"cannot read the MCAP data: {error}") from error
 
 
-def _read_metadata(path: Path, reader: McapReader) -> dict[str, Any]:
-    try:
-        records = [record for record in reader.iter_metadata() if record.name == METADATA_NAME]
-    except (McapError, struct.error, EOFError, ValueError) as error:
-        raise InputError(str(path), f"damaged MCAP metadata: {error}") from error
+def _metadata_of(path: Path, scan: LogScan) -> dict[str, Any]:
+    records = [values for name, values in scan.metadata if name == METADATA_NAME]
     if not records:
         return {}
     try:
-        return decode_metadata(records[-1].metadata)
+        return decode_metadata(records[-1])
     except orjson.JSONDecodeError as error:
         raise InputError(str(path), f"metadata {METADATA_NAME!r} holds invalid JSON: {error}") from error
 
 
-def _channels(path: Path, reader: McapReader, summary: Summary | None) -> dict[int, Channel]:
-    if summary is not None:
-        return dict(summary.channels)
+def _scanned_channels(reader: McapReader) -> dict[int, Channel]:
     # A log without a summary section (valid, e.g. written by a streaming recorder): scan it.
     return {channel.id: channel for _schema, channel, _message in reader.iter_messages(log_time_order=False)}
 
 
-def _read_columnar_frame(
-    reader: McapReader, summary: Summary | None, channels: Mapping[int, Channel]
-) -> pl.DataFrame | None:
-    """The attached frame, if the log has one that agrees with its messages' counts and times."""
-    if summary is None or summary.statistics is None:
-        return None
-    if not any(index.name == FRAME_ATTACHMENT for index in summary.attachment_indexes):
+def _read_columnar_frame(scan: LogScan) -> pl.DataFrame | None:
+    """The frame from the columnar parts, if they agree with the summary's joint-state count."""
+    if scan.statistics is None:
         return None
     import polars as pl
 
-    attachment = next(a for a in reader.iter_attachments() if a.name == FRAME_ATTACHMENT)
-    frame = pl.read_ipc(io.BytesIO(attachment.data))
-    joint_state_ids = [cid for cid, channel in channels.items() if channel.topic == JOINT_STATES_TOPIC]
-    expected_rows = sum(summary.statistics.channel_message_counts.get(cid, 0) for cid in joint_state_ids)
-    if expected_rows == 0 or frame.height != expected_rows or "time" not in frame.columns:
+    parts = [pl.read_ipc(io.BytesIO(attachment.data)) for attachment in scan.attachments]
+    frame = pl.concat(parts, how="vertical") if len(parts) > 1 else parts[0]
+    joint_state_ids = [cid for cid, channel in scan.channels.items() if channel.topic == JOINT_STATES_TOPIC]
+    expected_rows = sum(scan.statistics.channel_message_counts.get(cid, 0) for cid in joint_state_ids)
+    if expected_rows == 0 or frame.height != expected_rows or _TIME_KEY not in frame.columns:
         return None
-    return frame
+    log_time = frame[_TIME_KEY].to_numpy()
+    return _finish_frame(frame, log_time)
 
 
 def _read_message_frame(
@@ -590,10 +790,17 @@ def assemble_frame(base: ChannelColumns, others: Sequence[ChannelColumns]) -> pl
         else:
             right = pl.DataFrame({_TIME_KEY: channel.log_time, **channel.columns})
             frame = frame.join_asof(right, on=_TIME_KEY, strategy="backward")
+    return _finish_frame(frame, base.log_time)
+
+
+def _finish_frame(frame: pl.DataFrame, log_time: np.ndarray) -> pl.DataFrame:
+    """Add the derived error columns, order the columns, and turn ``_log_time`` into ``time``."""
+    import polars as pl
+
     frame = _with_tracking_error(frame)
     # numpy's division is correctly rounded (1_000_000 ns -> 0.001 exactly as a literal would be)
-    start = base.log_time[0] if len(base.log_time) else 0
-    time = pl.Series("time", (base.log_time - start) / NANOSECONDS, dtype=pl.Float64)
+    start = log_time[0] if len(log_time) else 0
+    time = pl.Series("time", (log_time - start) / NANOSECONDS, dtype=pl.Float64)
     return frame.select(*_ordered_columns(frame.columns)).insert_column(0, time)
 
 
