@@ -75,7 +75,7 @@ def benchmark(
             "steps_per_second": round(steps / (ms / 1e3)),
             "status": runs[name].status,
         }
-    result["logs"] = _log_timings(runs, repeat=max(3, repeat // 3))
+    result["logs"] = _log_timings(runs, case.spec, repeat=max(3, repeat // 3))
     if cold:
         progress("bench: timing a fresh process (kernels from the on-disk cache)")
         script = _COLD_SCRIPT.format(duration=duration, rate=rate, names=names)
@@ -89,15 +89,18 @@ def benchmark(
     return result
 
 
-def _log_timings(runs: dict[str, Any], repeat: int) -> dict[str, dict[str, float]]:
+def _log_timings(runs: dict[str, Any], spec: Any, repeat: int) -> dict[str, dict[str, float]]:
+    """Per run: the log's size, the time to write it (with /tf and URDF) and to read it into a frame."""
+    from rafnn_cli.logs.robot_model import arm_model
     from rafnn_cli.logs.runlog import read_run_log, write_run_log
 
+    arm = arm_model(spec, "paper-3link")
     timings = {}
     with tempfile.TemporaryDirectory() as folder:
         for name, run in runs.items():
             path = Path(folder) / f"{name}.mcap"
             metadata = {"case": "bench", "controller": name}
-            write_ms = _median_ms(lambda p=path, r=run, m=metadata: write_run_log(p, r, m), repeat)
+            write_ms = _median_ms(lambda p=path, r=run, m=metadata: write_run_log(p, r, m, arm=arm), repeat)
             read_ms = _median_ms(lambda p=path: read_run_log(p), repeat)
             timings[name] = {"write_ms": round(write_ms, 2), "read_ms": round(read_ms, 2), "bytes": path.stat().st_size}
     return timings

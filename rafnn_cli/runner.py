@@ -166,6 +166,7 @@ def run_to_log(
     reuse: bool = True,
 ) -> RunOutcome:
     """Make (or reuse) the log of ``request`` under ``out``."""
+    from rafnn_cli.logs.robot_model import arm_model
     from rafnn_cli.logs.runlog import read_log_metadata, write_run_log
     from rafnn_cli.provenance import config_hash as hash_of
 
@@ -196,7 +197,8 @@ def run_to_log(
                 )
     run = execute(request, controller)
     target = path if run.completed else partial
-    write_run_log(target, run, _metadata(request, controller, digest, run))
+    robot = str(request.case.document.get("case", {}).get("robot", "paper-3link"))
+    write_run_log(target, run, _metadata(request, controller, digest, run), arm=arm_model(request.case.spec, robot))
     stale = partial if run.completed else path
     if stale.exists():
         os.remove(stale)

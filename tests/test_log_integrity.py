@@ -83,7 +83,7 @@ def _damage_inside(path: Path, where: str) -> None:
 
 EXPECTED = {
     "chunk": r"damaged MCAP file: chunk 1 \(byte \d+\) (fails its CRC check|does not decompress)",
-    "attachment": r"damaged MCAP file: attachment 'rafnn\.frame/00000\.arrow' \(byte \d+\) fails its CRC check",
+    "attachment": r"damaged MCAP file: attachment 'rafnn\.frame/00000\.cols' \(byte \d+\) fails its CRC check",
     "metadata": r"damaged MCAP file: the data section fails its CRC check",
     "summary": r"damaged MCAP file: the summary fails its CRC check",
 }
@@ -93,7 +93,7 @@ def test_a_good_log_passes(tmp_path: Path, run: loop.Run) -> None:
     scan = verify_log(_write(tmp_path, run))
 
     assert scan.chunk_count >= 1 and scan.has_summary
-    assert [name for name in scan.attachment_names if runlog.is_frame_part(name)] == ["rafnn.frame/00000.arrow"]
+    assert [name for name in scan.attachment_names if runlog.is_frame_part(name)] == ["rafnn.frame/00000.cols"]
 
 
 @pytest.mark.parametrize("compression", ["zstd", ""])
@@ -168,7 +168,7 @@ def test_columnar_parts_split_over_many_attachments_read_back_identically(
 
     scan = verify_log(path)
     assert [n for n in scan.attachment_names if runlog.is_frame_part(n)] == [
-        f"rafnn.frame/{k:05d}.arrow" for k in range(4)
+        f"rafnn.frame/{k:05d}.cols" for k in range(4)
     ]
     columnar = runlog.read_run_log(path).frame
     assert_frame_equal(columnar, runlog.read_run_log(path, use_columnar=False).frame, check_exact=True)

@@ -212,9 +212,10 @@ def test_stream_layout_equals_the_mcap_writer() -> None:
     chunk_size = 20_000  # several chunks
 
     ours = io.BytesIO()
-    stream = mcap_bulk.McapStream(ours, channels, library="test", chunk_size=chunk_size)
-    for channel_id, sequence, time, payload in messages[:1_000]:
-        stream.add_message(channel_id, sequence, time, payload)
+    # the mcap writer compresses at zstd's default level 3; one bulk call, then single messages
+    stream = mcap_bulk.McapStream(ours, channels, library="test", chunk_size=chunk_size, compression_level=3)
+    columns = [np.array(column) for column in list(zip(*messages[:1_000], strict=True))[:3]]
+    stream.add_messages(*columns, [payload for *_, payload in messages[:1_000]])
     stream.add_attachment("part", "application/octet-stream", b"\x00" * 100, log_time=5)
     for channel_id, sequence, time, payload in messages[1_000:]:
         stream.add_message(channel_id, sequence, time, payload)
@@ -328,11 +329,11 @@ def test_velocity_of_the_wrong_length_is_an_input_error(tmp_path: Path) -> None:
         runlog.read_run_log(path, reference_topic="/desired")
 
 
-def test_a_non_json_channel_that_is_read_is_an_input_error(tmp_path: Path) -> None:
+def test_a_cdr_channel_of_another_type_that_is_read_is_an_input_error(tmp_path: Path) -> None:
     path = tmp_path / "robot.mcap"
     _write_foreign_log(path, [_joint_state([0.0, 0.0])], [0], {})
 
-    with pytest.raises(InputError, match=r"'/camera' has message encoding 'cdr'"):
+    with pytest.raises(InputError, match=r"'/camera' is CDR of type 'Image'; only sensor_msgs/msg/JointState or"):
         runlog.read_run_log(path, joint_states_topic="/joint_states", reference_topic="/camera")
 
 

@@ -62,11 +62,11 @@ class ChannelDefinition:
 
 class _OpenChunk:
     """The records of the chunk being filled (copied into one buffer, so the caller's payload
-    objects are freed at once), and its message index (channel → times, offsets)."""
+    objects are freed at once), and its message index (channel → time and offset arrays)."""
 
     def __init__(self, prefix: bytes = b"") -> None:
         self.buffer = bytearray(prefix)
-        self.index: dict[int, tuple[list[int], list[int]]] = {}
+        self.index: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
         self.message_count = 0
         self.start_time = 2**64
         self.end_time = 0
@@ -75,25 +75,38 @@ class _OpenChunk:
     def size(self) -> int:
         return len(self.buffer)
 
-    def add_message(self, channel_id: int, sequence: int, time: int, payload: bytes) -> None:
-        times, offsets = self.index.setdefault(channel_id, ([], []))
-        times.append(time)
-        offsets.append(len(self.buffer))
-        self.buffer += _MESSAGE_HEADER.pack(
-            Opcode.MESSAGE, _MESSAGE_FIELDS_SIZE + len(payload), channel_id, sequence, time, time
-        )
-        self.buffer += payload
-        self.message_count += 1
-        if time < self.start_time:
-            self.start_time = time
-        if time > self.end_time:
-            self.end_time = time
+    def add_block(self, records: bytes, channels: np.ndarray, times: np.ndarray, offsets: np.ndarray) -> None:
+        """Append message records laid out by the caller (``offsets`` relative to ``records``)."""
+        offsets = offsets + len(self.buffer)
+        self.buffer += records
+        # message index order: channels in order of their first message, as mcap's Writer keeps them
+        _, first = np.unique(channels, return_index=True)
+        for channel_id in channels[np.sort(first)].tolist():
+            mask = channels == channel_id
+            self.index.setdefault(channel_id, []).append((times[mask], offsets[mask]))
+        self.message_count += len(channels)
+        self.start_time = min(self.start_time, int(times.min()))
+        self.end_time = max(self.end_time, int(times.max()))
+
+    def channel_index(self, channel_id: int) -> tuple[np.ndarray, np.ndarray]:
+        parts = self.index[channel_id]
+        return np.concatenate([t for t, _ in parts]), np.concatenate([o for _, o in parts])
 
 
-def compress(data: bytes, compression: str) -> bytes:
+_HEADER_DTYPE = np.dtype(
+    [("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"), ("log", "<u8"), ("publish", "<u8")]
+)  # packed: 31 bytes, the fixed part of a Message record
+
+
+# zstd level 1, not the library's default 3: on run logs it is both smaller (3.27 vs 3.76 MB
+# for a 10-s RAFNN run's chunks) and ~3x faster (measured with the disturbance case).
+ZSTD_LEVEL = 1
+
+
+def compress(data: bytes, compression: str, level: int = ZSTD_LEVEL) -> bytes:
     """A chunk's records compressed as MCAP names it (``zstd``, ``lz4`` or ``""`` for none)."""
     if compression == "zstd":
-        return zstandard.compress(data)
+        return zstandard.compress(data, level)
     if compression == "lz4":
         return lz4.frame.compress(data)
     return data
@@ -115,12 +128,14 @@ class McapStream:
         library: str,
         profile: str = "",
         compression: str = "zstd",
+        compression_level: int = ZSTD_LEVEL,
         chunk_size: int = CHUNK_SIZE,
     ) -> None:
         if compression not in COMPRESSIONS:
             raise ValueError(f"unknown MCAP compression {compression!r}")
         self._stream = stream
         self._compression = compression
+        self._level = compression_level
         self._chunk_size = chunk_size
         self._offset = 0
         self._data_crc = 0
@@ -159,11 +174,51 @@ class McapStream:
 
     def add_message(self, channel_id: int, sequence: int, time: int, payload: bytes) -> None:
         """One message (``log_time`` = ``publish_time`` = ``time`` [ns])."""
-        chunk = self._chunk
-        chunk.add_message(channel_id, sequence, time, payload)
-        self._message_counts[channel_id] += 1
-        if chunk.size > self._chunk_size:
-            self._close_chunk()
+        self.add_messages(np.array([channel_id]), np.array([sequence]), np.array([time]), [payload])
+
+    def add_messages(
+        self, channels: np.ndarray, sequences: np.ndarray, times: np.ndarray, payloads: Sequence[bytes]
+    ) -> None:
+        """Messages in file order: channel id, sequence, time [ns] (arrays) and payload of each.
+
+        The records are laid out with numpy (one header array, one join); a chunk is closed after
+        the message that takes it past ``chunk_size`` bytes, as ``mcap.writer.Writer`` does.
+        """
+        count = len(payloads)
+        if count == 0:
+            return
+        channels = np.asarray(channels, dtype=np.uint16)
+        times = np.asarray(times, dtype=np.uint64)
+        lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=count)
+        headers = np.empty(count, dtype=_HEADER_DTYPE)
+        headers["opcode"] = Opcode.MESSAGE
+        headers["length"] = _MESSAGE_FIELDS_SIZE + lengths
+        headers["channel"] = channels
+        headers["sequence"] = sequences
+        headers["log"] = times
+        headers["publish"] = times
+        header_bytes = headers.tobytes()
+        record_sizes = _HEADER_DTYPE.itemsize + lengths
+        ends = np.cumsum(record_sizes)  # end of each record, relative to the first
+        for channel_id, n in zip(*np.unique(channels, return_counts=True), strict=True):
+            self._message_counts[int(channel_id)] += int(n)
+        start = 0
+        while start < count:
+            base = int(ends[start - 1]) if start else 0
+            room = self._chunk_size - self._chunk.size  # the chunk closes once its size exceeds this
+            # the first message after which the chunk is larger than chunk_size closes it
+            stop = int(np.searchsorted(ends[start:] - base, room, side="right")) + start + 1
+            stop = min(stop, count)
+            size = _HEADER_DTYPE.itemsize
+            parts: list[bytes] = [b""] * (2 * (stop - start))
+            parts[0::2] = [header_bytes[i : i + size] for i in range(start * size, stop * size, size)]
+            parts[1::2] = payloads[start:stop]
+            records = b"".join(parts)
+            offsets = np.concatenate(([0], ends[start : stop - 1] - base))
+            self._chunk.add_block(records, channels[start:stop], times[start:stop], offsets)
+            if self._chunk.size > self._chunk_size:
+                self._close_chunk()
+            start = stop
 
     def _close_chunk(self) -> None:
         chunk = self._chunk
@@ -173,14 +228,15 @@ class McapStream:
         self._start_time = min(self._start_time, chunk.start_time)
         self._end_time = max(self._end_time, chunk.end_time)
         data = bytes(chunk.buffer)
-        compressed = compress(data, self._compression)
+        compressed = compress(data, self._compression, self._level)
         start_time, end_time = chunk.start_time, chunk.end_time
         record = Chunk(self._compression, compressed, end_time, start_time, zlib.crc32(data), len(data))
         chunk_offset, chunk_length = self._emit_record(record)
         index_offsets: dict[int, int] = {}
         index_parts: list[bytes] = []
         index_length = 0
-        for channel_id, (channel_times, offsets) in chunk.index.items():
+        for channel_id in chunk.index:
+            channel_times, offsets = chunk.channel_index(channel_id)
             body = np.column_stack((channel_times, offsets)).astype("<u8").tobytes()
             index_record = (
                 _MESSAGE_INDEX_HEADER.pack(Opcode.MESSAGE_INDEX, 2 + 4 + len(body), channel_id, len(body)) + body

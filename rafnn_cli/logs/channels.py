@@ -99,9 +99,11 @@ DISTURBANCE = ChannelSpec(
     (FieldSpec("torque", "disturbance", "N m", "external torque"),),
 )
 ARRAY_CHANNELS = (JOINT_STATES, REFERENCE, TRACKING_ERROR, CONTROL, DISTURBANCE)
-# What a rafnn log writes: /tracking_error is q_d - q of two channels that are written, so the
-# reader computes it (bit for bit the same subtraction) instead of storing it twice.
-WRITTEN_CHANNELS = (JOINT_STATES, REFERENCE, CONTROL, DISTURBANCE)
+# What a rafnn log writes. Nothing is stored twice: /tracking_error is q_d - q of two channels
+# that are written, and /control's applied torque is /joint_states' effort, so the reader
+# computes them (bit for bit the same values) instead.
+WRITTEN_CONTROL = ChannelSpec(CONTROL.topic, CONTROL.schema_name, CONTROL.description, CONTROL.fields[:2])
+WRITTEN_CHANNELS = (JOINT_STATES, REFERENCE, WRITTEN_CONTROL, DISTURBANCE)
 
 
 def channel_arrays(run: Run) -> dict[str, tuple[np.ndarray, ...]]:

@@ -22,6 +22,8 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from rafnn_cli.sim.specs import SimulationSpec
+
 BASE_FRAME = "base_link"
 JOINT_AXIS = (0.0, -1.0, 0.0)
 _POINT_INERTIA = 1e-6  # [kg m^2] URDF needs a positive inertia; a point mass has none
@@ -39,6 +41,11 @@ class ArmModel:
     @property
     def link_frames(self) -> tuple[str, ...]:
         return tuple(f"link{j + 1}" for j in range(len(self.lengths)))
+
+
+def arm_model(spec: SimulationSpec, name: str = "arm") -> ArmModel:
+    """The arm a simulation ran (its lengths and masses, payload included) for the log."""
+    return ArmModel(name, tuple(spec.joint_names), tuple(spec.arm.lengths), tuple(spec.arm.masses))
 
 
 def tip_positions(lengths: Sequence[float], q: np.ndarray) -> np.ndarray:

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import gc
-import io
 import struct
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -58,6 +57,8 @@ from rafnn_cli.logs.channels import (  # the channel model is the frame's: one d
     channel_arrays,
     joint_columns,
 )
+from rafnn_cli.logs.columns import MEDIA_TYPE as COLUMNS_MEDIA_TYPE
+from rafnn_cli.logs.columns import ColumnsFormatError, decode_columns, encode_columns
 from rafnn_cli.logs.integrity import LogScan, scan_log, verify_log
 from rafnn_cli.logs.robot_model import FRAME_TRANSFORMS_SCHEMA, STRING_SCHEMA, ArmModel, frame_transforms, urdf
 
@@ -71,8 +72,7 @@ __all__ = ["ArmModel", "verify_log"]
 LOG_FORMAT = "rafnn.runlog/2"
 METADATA_NAME = "rafnn.run"
 JSON_KEYS = "json_keys"  # metadata key listing the keys whose values are JSON-encoded
-FRAME_PART_PREFIX = "rafnn.frame/"  # + 00000.arrow, 00001.arrow, ... in row order
-FRAME_MEDIA_TYPE = "application/vnd.apache.arrow.file"
+FRAME_PART_PREFIX = "rafnn.frame/"  # + 00000.cols, 00001.cols, ... in row order (format: logs/columns.py)
 FRAME_PART_ROWS = 65_536  # rows per columnar attachment (bounds the writer's memory)
 PIECE_SAMPLES = 2_048  # samples per piece when a whole run in memory is written
 URDF_ATTACHMENT = "robot.urdf"
@@ -234,7 +234,7 @@ class _RunLogEncoder:
         library = f"rafnn {provenance.package_versions()['rafnn']}; {LIBRARY_IDENTIFIER}"
         mcap = McapStream(stream, channels, library=library, compression=self.compression)
         tf_every = _tf_decimation(first.time, self.tf_rate)
-        parts = _FramePartWriter(mcap, self.compression)
+        parts = _FramePartWriter(mcap)
         samples = 0
         last = first
         piece: Run | None = first
@@ -273,27 +273,34 @@ class _RunLogEncoder:
     def _write_piece(
         self, mcap: McapStream, ids: Mapping[str, int], piece: Run, first_sample: int, tf_every: int
     ) -> None:
+        """The piece's messages, sample by sample (every channel of sample k, then k + 1)."""
+        samples = len(piece.time)
+        if not samples:
+            return
         log_time = self.start_epoch_ns + nanoseconds(piece.time)
-        payloads = [(ids[topic], messages) for topic, messages in piece_payloads(piece, log_time).items()]
-        tf: dict[int, bytes] = {}
+        per_topic = piece_payloads(piece, log_time)
+        channel_ids = np.array([ids[topic] for topic in per_topic], dtype=np.uint16)
+        payloads = [payload for row in zip(*per_topic.values(), strict=True) for payload in row]
+        channels = np.tile(channel_ids, samples)
+        sample = np.repeat(np.arange(samples), len(channel_ids))
         if self.arm is not None:
-            tf = _tf_payloads(self.arm, piece, log_time, first_sample, tf_every)
-        tf_id = ids.get(TF_TOPIC, 0)
-        add = mcap.add_message
-        for index, time in enumerate(log_time.tolist()):
-            sequence = first_sample + index
-            for channel_id, messages in payloads:
-                add(channel_id, sequence, time, messages[index])
-            if index in tf:
-                add(tf_id, sequence, time, tf[index])
+            tf_samples = np.arange((-first_sample) % tf_every, samples, tf_every)
+            tf = _tf_payloads(self.arm, piece, log_time, tf_samples)
+            # each /tf message follows the other channels of its sample
+            slots = np.concatenate((np.arange(len(payloads)), (tf_samples + 1) * len(channel_ids) - 0.5))
+            order = np.argsort(slots, kind="stable")
+            everything = payloads + tf
+            payloads = [everything[i] for i in order.tolist()]
+            channels = np.concatenate((channels, np.full(len(tf), ids[TF_TOPIC], dtype=np.uint16)))[order]
+            sample = np.concatenate((sample, tf_samples))[order]
+        mcap.add_messages(channels, first_sample + sample, log_time[sample], payloads)
 
 
 class _FramePartWriter:
-    """Collects the columnar copy's rows and writes a zstd Arrow IPC attachment per part."""
+    """Collects the columnar copy's rows and writes an attachment per part (:mod:`.columns`)."""
 
-    def __init__(self, mcap: McapStream, compression: str) -> None:
+    def __init__(self, mcap: McapStream) -> None:
         self.mcap = mcap
-        self.compression = "zstd" if compression == "zstd" else "uncompressed"
         self.pending: list[dict[str, np.ndarray]] = []
         self.rows = 0
         self.count = 0
@@ -314,17 +321,14 @@ class _FramePartWriter:
             self._flush(self.rows)
 
     def _flush(self, rows: int) -> None:
-        import polars as pl
-
         joined = {name: np.concatenate([part[name] for part in self.pending]) for name in self.pending[0]}
         columns = {name: values[:rows] for name, values in joined.items()}
         rest = {name: values[rows:] for name, values in joined.items()}
         self.rows -= rows
         self.pending = [rest] if self.rows else []
-        buffer = io.BytesIO()
-        pl.DataFrame(columns).write_ipc(buffer, compression=self.compression)
-        name = f"{FRAME_PART_PREFIX}{self.count:05d}.arrow"
-        self.mcap.add_attachment(name, FRAME_MEDIA_TYPE, buffer.getvalue(), log_time=int(columns[_TIME_KEY][0]))
+        name = f"{FRAME_PART_PREFIX}{self.count:05d}.cols"
+        data = encode_columns(columns)
+        self.mcap.add_attachment(name, COLUMNS_MEDIA_TYPE, data, log_time=int(columns[_TIME_KEY][0]))
         self.count += 1
 
 
@@ -336,14 +340,13 @@ def _tf_decimation(time: np.ndarray, tf_rate: float) -> int:
     return max(1, round(1.0 / (tf_rate * period))) if period > 0 else 1
 
 
-def _tf_payloads(arm: ArmModel, piece: Run, log_time: np.ndarray, first_sample: int, every: int) -> dict[int, bytes]:
-    offset = (-first_sample) % every
+def _tf_payloads(arm: ArmModel, piece: Run, log_time: np.ndarray, samples: np.ndarray) -> list[bytes]:
     positions = np.asarray(piece.position, dtype=np.float64)
-    seconds, nanos = np.divmod(log_time, NANOSECONDS)
-    return {
-        index: orjson.dumps(frame_transforms(arm, int(seconds[index]), int(nanos[index]), positions[index].tolist()))
-        for index in range(offset, len(log_time), every)
-    }
+    seconds, nanos = np.divmod(log_time[samples], NANOSECONDS)
+    return [
+        orjson.dumps(frame_transforms(arm, sec, nsec, positions[k].tolist()))
+        for sec, nsec, k in zip(seconds.tolist(), nanos.tolist(), samples.tolist(), strict=True)
+    ]
 
 
 def run_channels(adaptation_names: Sequence[str], *, with_arm: bool) -> list[ChannelDefinition]:
@@ -426,7 +429,7 @@ def piece_frame_columns(piece: Run, start_epoch_ns: int) -> dict[str, np.ndarray
     columns: dict[str, np.ndarray] = {_TIME_KEY: start_epoch_ns + nanoseconds(piece.time)}
     arrays = channel_arrays(piece)
     for spec in WRITTEN_CHANNELS:
-        for field, values in zip(spec.fields, arrays[spec.topic], strict=True):
+        for field, values in zip(spec.fields, arrays[spec.topic][: len(spec.fields)], strict=True):
             columns.update(joint_columns(field.column, _as_json_values(values)))
     if piece.adaptation_names:
         adaptation = _as_json_values(piece.adaptation)
@@ -445,44 +448,39 @@ def _as_json_values(values: np.ndarray) -> np.ndarray:
 
 
 def piece_payloads(piece: Run, log_time: np.ndarray) -> dict[str, list[bytes]]:
-    """Topic → the JSON payload of each sample's message (topics in channel order)."""
-    payloads = {JOINT_STATES_TOPIC: _joint_state_payloads(piece, log_time)}
+    """Topic → the JSON payload of each sample's message (topics in channel order).
+
+    Built in bulk: orjson writes each (samples, joints) array at once (the same shortest
+    round-trip numbers, non-finite as ``null``, as it writes Python floats) and the rows are
+    spliced into one template per channel.
+    """
+    seconds, nanos = np.divmod(log_time, NANOSECONDS)
+    names = orjson.dumps(list(piece.joint_names))
+    position, velocity, effort = (_json_rows(a) for a in (piece.position, piece.velocity, piece.applied))
+    joint_states = [
+        b'{"header":{"stamp":{"sec":%d,"nsec":%d},"frame_id":""},"name":%b,"position":[%b],"velocity":[%b],'
+        b'"effort":[%b]}' % (sec, nsec, names, q, qd, tau)
+        for sec, nsec, q, qd, tau in zip(seconds.tolist(), nanos.tolist(), position, velocity, effort, strict=True)
+    ]
+    payloads = {JOINT_STATES_TOPIC: joint_states}
     arrays = channel_arrays(piece)
     for spec in WRITTEN_CHANNELS[1:]:
-        names = [field.name for field in spec.fields]
-        rows = zip(*(np.asarray(a, dtype=np.float64).tolist() for a in arrays[spec.topic]), strict=True)
-        payloads[spec.topic] = [orjson.dumps(dict(zip(names, row, strict=True))) for row in rows]
+        template = ("{" + ",".join(f'"{field.name}":[%b]' for field in spec.fields) + "}").encode()
+        fields = arrays[spec.topic][: len(spec.fields)]
+        payloads[spec.topic] = [template % row for row in zip(*(_json_rows(a) for a in fields), strict=True)]
     if piece.adaptation_names:
-        names = list(piece.adaptation_names)
-        payloads[ADAPTATION_TOPIC] = [
-            orjson.dumps(dict(zip(names, row, strict=True))) for row in np.asarray(piece.adaptation).tolist()
-        ]
+        template = ("{" + ",".join(f"{orjson.dumps(n).decode()}:%b" for n in piece.adaptation_names) + "}").encode()
+        payloads[ADAPTATION_TOPIC] = [template % tuple(row.split(b",")) for row in _json_rows(piece.adaptation)]
     return payloads
 
 
-def _joint_state_payloads(piece: Run, log_time: np.ndarray) -> list[bytes]:
-    names = list(piece.joint_names)
-    seconds, nanos = np.divmod(log_time, NANOSECONDS)
-    rows = zip(
-        seconds.tolist(),
-        nanos.tolist(),
-        np.asarray(piece.position, dtype=np.float64).tolist(),
-        np.asarray(piece.velocity, dtype=np.float64).tolist(),
-        np.asarray(piece.applied, dtype=np.float64).tolist(),
-        strict=True,
-    )
-    return [
-        orjson.dumps(
-            {
-                "header": {"stamp": {"sec": sec, "nsec": nsec}, "frame_id": ""},
-                "name": names,
-                "position": position,
-                "velocity": velocity,
-                "effort": effort,
-            }
-        )
-        for sec, nsec, position, velocity, effort in rows
-    ]
+def _json_rows(values: np.ndarray) -> list[bytes]:
+    """(samples, k) → one ``b"v1,...,vk"`` per sample (JSON numbers, ``null`` if not finite)."""
+    array = np.ascontiguousarray(values, dtype=np.float64)
+    if array.shape[0] == 0:
+        return []
+    text = orjson.dumps(array, option=orjson.OPT_SERIALIZE_NUMPY)
+    return text[2:-2].split(b"],[")
 
 
 def channel_schema(spec: ChannelSpec) -> dict[str, Any]:
@@ -550,6 +548,7 @@ def read_run_log(
     joint_states_topic: str = JOINT_STATES_TOPIC,
     reference_topic: str = REFERENCE_TOPIC,
     use_columnar: bool = True,
+    joints: Sequence[str] | None = None,
 ) -> RunLog:
     """Read the log at ``path`` into a :class:`RunLog` (one frame row per joint-state message).
 
@@ -561,11 +560,14 @@ def read_run_log(
     ``disturbance_j``; ``adaptation.<name>``. Columns of absent channels or fields are absent.
     Other channels are aligned to the joint states by time (the latest at or before each row).
     ``use_columnar=False`` decodes the messages even when the log carries the columnar copy.
-    Problems raise :class:`InputError`.
+    Channels may be JSON or ROS 2 CDR (``sensor_msgs/msg/JointState``, and as the reference also
+    ``control_msgs/msg/JointTrajectoryControllerState``); joints are matched by name between
+    the channels that name them, and ``joints`` chooses and orders them (columns j = 1..n follow
+    it). Problems raise :class:`InputError`.
     """
     path = Path(path)
     default_topics = (joint_states_topic, reference_topic) == (JOINT_STATES_TOPIC, REFERENCE_TOPIC)
-    keep = is_frame_part if use_columnar and default_topics else (lambda _name: False)
+    keep = is_frame_part if use_columnar and default_topics and not joints else (lambda _name: False)
     scan = scan_log(path, keep_attachment=keep)
     metadata = _metadata_of(path, scan)
     with _garbage_collection_paused():
@@ -580,7 +582,7 @@ def read_run_log(
                 if joint_states_topic not in topics:
                     listed = ", ".join(topics) or "none"
                     raise InputError(str(path), f"no {joint_states_topic!r} channel (topics: {listed})")
-                frame, names = _read_message_frame(path, reader, channels, joint_states_topic, reference_topic)
+                frame, names = _read_message_frame(path, reader, channels, joint_states_topic, reference_topic, joints)
     joint_names = names or _default_joint_names(frame)
     return RunLog(path=path, frame=frame, metadata=metadata, joint_names=joint_names, topics=topics)
 
@@ -615,19 +617,26 @@ def _scanned_channels(reader: McapReader) -> dict[int, Channel]:
 
 
 def _read_columnar_frame(scan: LogScan) -> pl.DataFrame | None:
-    """The frame from the columnar parts, if they agree with the summary's joint-state count."""
+    """The frame from the columnar parts, if they agree with the summary's joint-state count.
+
+    Parts in a format this reader does not know (an older log's Arrow copy) are not used: the
+    messages are read instead.
+    """
     if scan.statistics is None:
         return None
     import polars as pl
 
-    parts = [pl.read_ipc(io.BytesIO(attachment.data)) for attachment in scan.attachments]
-    frame = pl.concat(parts, how="vertical") if len(parts) > 1 else parts[0]
+    try:
+        parts = [decode_columns(attachment.data) for attachment in scan.attachments]
+    except ColumnsFormatError:
+        return None
+    columns = {name: np.concatenate([part[name] for part in parts]) for name in parts[0]}
     joint_state_ids = [cid for cid, channel in scan.channels.items() if channel.topic == JOINT_STATES_TOPIC]
     expected_rows = sum(scan.statistics.channel_message_counts.get(cid, 0) for cid in joint_state_ids)
-    if expected_rows == 0 or frame.height != expected_rows or _TIME_KEY not in frame.columns:
+    log_time = columns.get(_TIME_KEY)
+    if expected_rows == 0 or log_time is None or len(log_time) != expected_rows:
         return None
-    log_time = frame[_TIME_KEY].to_numpy()
-    return _finish_frame(frame, log_time)
+    return _finish_frame(pl.DataFrame(columns), log_time)
 
 
 def _read_message_frame(
@@ -636,21 +645,22 @@ def _read_message_frame(
     channels: Mapping[int, Channel],
     joint_states_topic: str,
     reference_topic: str,
+    joints: Sequence[str] | None = None,
 ) -> tuple[pl.DataFrame, tuple[str, ...]]:
     specs = {joint_states_topic: JOINT_STATES, reference_topic: REFERENCE}
     for spec in ARRAY_CHANNELS[2:]:
         specs.setdefault(spec.topic, spec)
     wanted = [topic for topic in [*specs, ADAPTATION_TOPIC] if any(c.topic == topic for c in channels.values())]
-    for channel in channels.values():
-        if channel.topic in wanted and channel.message_encoding != MESSAGE_ENCODING:
-            raise InputError(
-                str(path),
-                f"channel {channel.topic!r} has message encoding {channel.message_encoding!r}; only JSON is read",
-            )
-    raw = _collect_messages(reader, wanted)
+    raw = _collect_messages(path, reader, channels, wanted)
     if not raw[joint_states_topic][0]:
         raise InputError(str(path), f"channel {joint_states_topic!r} has no messages")
-    base, names = _decode_joint_states(path, joint_states_topic, raw[joint_states_topic])
+    base_messages = raw[joint_states_topic][1]
+    names_wanted = list(joints) if joints else list(base_messages[0].get("name") or [])
+    base, names = _decode_joint_states(
+        path,
+        joint_states_topic,
+        (raw[joint_states_topic][0], _select_joints(path, joint_states_topic, base_messages, names_wanted)),
+    )
     n_joints = sum(1 for column in base.columns if column.startswith("position_"))
     others: list[ChannelColumns] = []
     for topic in wanted:
@@ -659,18 +669,109 @@ def _read_message_frame(
         if topic == ADAPTATION_TOPIC:
             others.append(_decode_adaptation(path, topic, raw[topic]))
         else:
-            others.append(_decode_array_channel(path, topic, specs[topic], raw[topic], n_joints))
+            times, messages = raw[topic]
+            selected = _select_joints(path, topic, messages, names_wanted)
+            others.append(_decode_array_channel(path, topic, specs[topic], (times, selected), n_joints))
     return assemble_frame(base, others), names
 
 
-def _collect_messages(reader: McapReader, topics: Sequence[str]) -> dict[str, tuple[list[int], list[bytes]]]:
-    """Topic → (log times, payloads), in file order."""
-    collected: dict[str, tuple[list[int], list[bytes]]] = {topic: ([], []) for topic in topics}
-    for _schema, channel, message in reader.iter_messages(topics=list(topics), log_time_order=False):
-        times, payloads = collected[channel.topic]
-        times.append(message.log_time)
-        payloads.append(message.data)
+_PER_JOINT_FIELDS = ("position", "velocity", "effort", "acceleration")
+
+
+def _select_joints(
+    path: Path, topic: str, messages: list[dict[str, Any]], wanted: Sequence[str]
+) -> list[dict[str, Any]]:
+    """Messages with their per-joint arrays in the order of ``wanted`` (matched by ``name``).
+
+    A message without names is kept as it is (its arrays are in joint order, as rafnn's own
+    channels are). A wanted joint a named message lacks is an :class:`InputError`.
+    """
+    if not wanted:
+        return messages
+    wanted = list(wanted)
+    selected = []
+    for message in messages:
+        names = message.get("name") or []
+        if not names or names == wanted:
+            selected.append(message)
+            continue
+        index = {name: i for i, name in enumerate(names)}
+        missing = [name for name in wanted if name not in index]
+        if missing:
+            raise InputError(
+                str(path), f"channel {topic!r}: no joint {missing[0]!r} (its joints: {', '.join(map(str, names))})"
+            )
+        order = [index[name] for name in wanted]
+        reordered = dict(message, name=wanted)
+        for field in _PER_JOINT_FIELDS:
+            values = message.get(field)
+            if isinstance(values, list) and len(values) == len(names):
+                reordered[field] = [values[i] for i in order]
+        selected.append(reordered)
+    return selected
+
+
+def _collect_messages(
+    path: Path, reader: McapReader, channels: Mapping[int, Channel], topics: Sequence[str]
+) -> dict[str, tuple[list[int], list[dict[str, Any]]]]:
+    """Topic → (log times, messages as dicts), in file order: JSON decoded as is, CDR (ROS 2)
+    JointState and JointTrajectoryControllerState as JointState-shaped dicts."""
+    encodings = {channel.topic: channel.message_encoding for channel in channels.values()}
+    for topic in topics:
+        if encodings[topic] not in (MESSAGE_ENCODING, "cdr"):
+            raise InputError(
+                str(path),
+                f"channel {topic!r} has message encoding {encodings[topic]!r}; only JSON and ROS 2 CDR are read",
+            )
+    times: dict[str, list[int]] = {topic: [] for topic in topics}
+    payloads: dict[str, list[Any]] = {topic: [] for topic in topics}
+    cdr = _CdrDecoder(path)
+    for schema, channel, message in reader.iter_messages(topics=list(topics), log_time_order=False):
+        times[channel.topic].append(message.log_time)
+        if channel.message_encoding == "cdr":
+            payloads[channel.topic].append(cdr.decode(channel.topic, schema, message.data))
+        else:
+            payloads[channel.topic].append(message.data)
+    collected = {}
+    for topic in topics:
+        messages = payloads[topic]
+        if encodings[topic] == MESSAGE_ENCODING:
+            messages = _decode_payloads(path, topic, messages)
+        collected[topic] = (times[topic], messages)
     return collected
+
+
+class _CdrDecoder:
+    """ROS 2 CDR payloads → JointState-shaped dicts (see :mod:`rafnn_cli.logs.ros2`)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.decoders: dict[int, Any] = {}
+
+    def decode(self, topic: str, schema: Any, data: bytes) -> dict[str, Any]:
+        from rafnn_cli.logs import ros2
+
+        name = schema.name if schema is not None else ""
+        if schema is None or schema.encoding != "ros2msg" or name not in ros2.READ_TYPES:
+            readable = " or ".join(ros2.READ_TYPES)
+            raise InputError(
+                str(self.path), f"channel {topic!r} is CDR of type {name or 'unknown'!r}; only {readable} is read"
+            )
+        decoder = self.decoders.get(schema.id)
+        if decoder is None:
+            from mcap_ros2.decoder import DecoderFactory
+
+            decoder = DecoderFactory().decoder_for("cdr", schema)
+            if decoder is None:  # pragma: no cover (the factory handles every ros2msg schema)
+                raise InputError(str(self.path), f"channel {topic!r}: cannot decode its CDR schema {name!r}")
+            self.decoders[schema.id] = decoder
+        try:
+            message = decoder(data)
+        except Exception as error:  # a malformed payload: whatever the CDR library raises
+            raise InputError(str(self.path), f"channel {topic!r}: a CDR message does not decode ({error})") from None
+        converted = ros2.as_joint_state(name, message)
+        assert converted is not None
+        return converted
 
 
 def _decode_payloads(path: Path, topic: str, payloads: list[bytes]) -> list[Any]:
@@ -684,9 +785,9 @@ def _decode_payloads(path: Path, topic: str, payloads: list[bytes]) -> list[Any]
 
 
 def _decode_joint_states(
-    path: Path, topic: str, raw: tuple[list[int], list[bytes]]
+    path: Path, topic: str, raw: tuple[list[int], list[dict[str, Any]]]
 ) -> tuple[ChannelColumns, tuple[str, ...]]:
-    messages = _decode_payloads(path, topic, raw[1])
+    messages = raw[1]
     position = _field_array(path, topic, messages, "position", None)
     if position is None:
         raise InputError(str(path), f"channel {topic!r}: messages have no 'position' array")
@@ -712,9 +813,9 @@ def _joint_names(path: Path, topic: str, messages: list[dict[str, Any]], n_joint
 
 
 def _decode_array_channel(
-    path: Path, topic: str, spec: ChannelSpec, raw: tuple[list[int], list[bytes]], n_joints: int
+    path: Path, topic: str, spec: ChannelSpec, raw: tuple[list[int], list[dict[str, Any]]], n_joints: int
 ) -> ChannelColumns:
-    messages = _decode_payloads(path, topic, raw[1])
+    messages = raw[1]
     columns: dict[str, np.ndarray] = {}
     for field in spec.fields:
         values = _field_array(path, topic, messages, field.name, n_joints)
@@ -723,8 +824,8 @@ def _decode_array_channel(
     return ChannelColumns(np.asarray(raw[0], dtype=np.int64), columns)
 
 
-def _decode_adaptation(path: Path, topic: str, raw: tuple[list[int], list[bytes]]) -> ChannelColumns:
-    messages = _decode_payloads(path, topic, raw[1])
+def _decode_adaptation(path: Path, topic: str, raw: tuple[list[int], list[dict[str, Any]]]) -> ChannelColumns:
+    messages = raw[1]
     names = list(messages[0])
     if any(list(message) != names for message in messages):
         raise InputError(str(path), f"channel {topic!r}: the fields change between messages")
@@ -797,7 +898,7 @@ def _finish_frame(frame: pl.DataFrame, log_time: np.ndarray) -> pl.DataFrame:
     """Add the derived error columns, order the columns, and turn ``_log_time`` into ``time``."""
     import polars as pl
 
-    frame = _with_tracking_error(frame)
+    frame = _with_applied_torque(_with_tracking_error(frame))
     # numpy's division is correctly rounded (1_000_000 ns -> 0.001 exactly as a literal would be)
     start = log_time[0] if len(log_time) else 0
     time = pl.Series("time", (log_time - start) / NANOSECONDS, dtype=pl.Float64)
@@ -823,6 +924,16 @@ def _with_tracking_error(frame: pl.DataFrame) -> pl.DataFrame:
                 additions.append((pl.col(reference) - pl.col(f"{quantity}_{j}")).alias(error))
             j += 1
     return frame.with_columns(additions) if additions else frame
+
+
+def _with_applied_torque(frame: pl.DataFrame) -> pl.DataFrame:
+    """``control_applied_j`` = ``effort_j`` (the torque at the joint) when ``/control`` lacks it."""
+    import polars as pl
+
+    if "control_desired_1" not in frame.columns or "control_applied_1" in frame.columns:
+        return frame
+    n_joints = sum(1 for column in frame.columns if column.startswith("effort_"))
+    return frame.with_columns(pl.col(f"effort_{j}").alias(f"control_applied_{j}") for j in range(1, n_joints + 1))
 
 
 _COLUMN_ORDER = (
