@@ -327,6 +327,9 @@ def metrics(
     logs: Annotated[list[Path], typer.Argument(help="MCAP logs (this tool's or any with a JointState channel).")],
     joint_states_topic: Annotated[str, typer.Option("--joint-states-topic")] = "/joint_states",
     reference_topic: Annotated[str, typer.Option("--reference-topic")] = "/reference",
+    joints: Annotated[
+        str | None, typer.Option("--joints", help="Joint names to use, in this order (matched by name), e.g. a,b,c.")
+    ] = None,
     window_start: Annotated[float, typer.Option("--window-start", help="[s] start of the steady window.")] = 1.0,
     threshold: Annotated[float, typer.Option("--threshold", help="[rad] convergence threshold.")] = 0.01,
     cutoff: Annotated[float, typer.Option("--cutoff", help="[Hz] chattering cut-off frequency.")] = 20.0,
@@ -347,9 +350,14 @@ def metrics(
             metric_spec(name)
         except InputError as error:
             raise InputError("--metric", error.reason) from None
+    joint_list = [name.strip() for name in joints.split(",") if name.strip()] if joints is not None else None
+    if joint_list is not None and (not joint_list or len(set(joint_list)) != len(joint_list)):
+        raise InputError("--joints", f"{joints!r}: give distinct joint names separated by commas")
     results = []
     for path in logs:
-        log = read_run_log(path, joint_states_topic=joint_states_topic, reference_topic=reference_topic)
+        log = read_run_log(
+            path, joint_states_topic=joint_states_topic, reference_topic=reference_topic, joints=joint_list
+        )
         try:
             computed = compute_metrics(log.frame, settings, names or None).as_dict()
         except InputError as error:
@@ -580,6 +588,60 @@ def report(
     )
     for claim in result.claims:
         typer.echo(f"  {claim['status']:<13} {claim['name']}")
+
+
+@app.command()
+@handles_input_errors
+def plot(
+    log: Annotated[Path, typer.Argument(help="An MCAP run log (this tool's or any with a JointState channel).")],
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Output file, .svg or .png. Default: LOG with .svg.")
+    ] = None,
+) -> None:
+    """Draw one run as the report does: q with q_d, the tracking error e and the torque τ, per joint."""
+    from rafnn_cli.report.run_plot import plot_log
+
+    target = out or log.with_suffix(".svg")
+    plot_log(log, target)
+    typer.echo(f"plot: {target}")
+
+
+class ExportFormat(StrEnum):
+    csv = "csv"
+    parquet = "parquet"
+
+
+@app.command()
+@handles_input_errors
+def export(
+    log: Annotated[Path, typer.Argument(help="An MCAP run log.")],
+    urdf: Annotated[Path | None, typer.Option("--urdf", help="Write the arm's URDF (stored in the log) here.")] = None,
+    ros2: Annotated[
+        Path | None, typer.Option("--ros2", help="Write a ROS 2 (CDR, ros2 profile) MCAP copy here.")
+    ] = None,
+    table_format: Annotated[
+        ExportFormat | None, typer.Option("--format", help="Time series as csv or parquet (with --out).")
+    ] = None,
+    out: Annotated[Path | None, typer.Option("--out", help="Where --format writes the time series.")] = None,
+) -> None:
+    """Export what a log holds: the URDF, a ROS 2 copy, the time series (one row per sample)."""
+    from rafnn_cli.logs import export as exporting
+
+    if (table_format is None) != (out is None):
+        raise InputError("--format" if table_format is None else "--out", "--format and --out go together")
+    if urdf is None and ros2 is None and out is None:
+        raise InputError(
+            "export", "nothing to export: give --urdf FILE, --ros2 FILE or --format csv|parquet --out FILE"
+        )
+    if urdf is not None:
+        exporting.export_urdf(log, urdf)
+        typer.echo(f"export: {urdf}")
+    if ros2 is not None:
+        exporting.export_ros2(log, ros2)
+        typer.echo(f"export: {ros2}")
+    if table_format is not None and out is not None:
+        exporting.export_table(log, out, table_format.value)
+        typer.echo(f"export: {out}")
 
 
 def main() -> None:

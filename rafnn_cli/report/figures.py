@@ -314,6 +314,28 @@ def tracking_figure(
     return render(figure_id, _draw_tracking, traces, rows, window, markers, buckets, height_per_row)
 
 
+def tracking_figure_png(
+    figure_id: str,
+    traces: Sequence[ControllerTrace],
+    *,
+    rows: Sequence[str] = ("position", "error", "torque"),
+    buckets: int = DEFAULT_BUCKETS,
+    height_per_row: float = 2.3,
+    dpi: int = 110,
+) -> bytes:
+    """:func:`tracking_figure` as PNG bytes (the same drawing and style)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    if not traces:
+        raise ValueError("tracking_figure_png needs at least one trace")
+    with _style(figure_id):
+        figure = _draw_tracking(traces, rows, None, (), buckets, height_per_row)
+        buffer = io.BytesIO()
+        figure.set_dpi(dpi)
+        FigureCanvasAgg(figure).print_png(buffer, metadata={"Software": None})
+    return buffer.getvalue()
+
+
 def _draw_deadzone(traces: Sequence[DeadZoneTrace], buckets: int):
     joints = traces[0].right.shape[1]
     figure = _new_figure(1.9 * len(traces) + 0.5)

@@ -1,0 +1,145 @@
+"""A run log's contents in other shapes: the URDF, the time series as CSV or Parquet, a ROS 2 copy.
+
+Every export reads (and so verifies) the log first and writes its output atomically; a log
+without what is asked for is an :class:`InputError` naming it.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+
+from rafnn_cli._atomic import write_atomically, write_bytes
+from rafnn_cli.errors import InputError
+from rafnn_cli.logs import ros2
+from rafnn_cli.logs.integrity import scan_log
+from rafnn_cli.logs.robot_model import ArmModel, frame_transforms
+from rafnn_cli.logs.runlog import (
+    DEFAULT_START_EPOCH_NS,
+    METADATA_NAME,
+    NANOSECONDS,
+    TF_RATE,
+    URDF_ATTACHMENT,
+    URDF_MEDIA_TYPE,
+    RunLog,
+    read_run_log,
+)
+
+TABLE_FORMATS = ("csv", "parquet")
+
+
+def log_attachment(path: Path, name: str) -> bytes | None:
+    """The data of the (last) attachment called ``name`` in the verified log, or None."""
+    found = scan_log(path, keep_attachment=lambda candidate: candidate == name).attachments
+    return found[-1].data if found else None
+
+
+def export_urdf(log: Path, out: Path) -> None:
+    """Write the log's URDF attachment (the arm the run simulated) to ``out``."""
+    data = log_attachment(log, URDF_ATTACHMENT)
+    if data is None:
+        raise InputError(str(log), f"has no {URDF_ATTACHMENT!r} attachment (it was written without a robot model)")
+    write_bytes(out, data, where="--urdf")
+
+
+def export_table(log: Path, out: Path, table_format: str) -> None:
+    """Write the log's frame (one row per joint-state sample) as CSV or Parquet."""
+    if table_format not in TABLE_FORMATS:
+        raise InputError("--format", f"{table_format!r} is not one of {', '.join(TABLE_FORMATS)}")
+    frame = read_run_log(log).frame
+    buffer = io.BytesIO()
+    if table_format == "csv":
+        frame.write_csv(buffer, float_precision=None)
+    else:
+        frame.write_parquet(buffer, compression="zstd", statistics=False)
+    write_bytes(out, buffer.getvalue(), where="--out")
+
+
+def export_ros2(log: Path, out: Path) -> None:
+    """Write a ROS 2 (``ros2`` profile, CDR) copy of the log: ``/joint_states`` and
+    ``/reference`` as ``sensor_msgs/msg/JointState``, ``/tf`` as ``tf2_msgs/msg/TFMessage``,
+    ``/robot_description`` as ``std_msgs/msg/String``; the URDF attachment and the ``rafnn.run``
+    record are copied. Times are the log's (start epoch + simulated time)."""
+    run_log = read_run_log(log)
+    scan = scan_log(log, keep_attachment=lambda name: name == URDF_ATTACHMENT)
+    records = [values for name, values in scan.metadata if name == METADATA_NAME]
+    urdf_text = scan.attachments[-1].data.decode() if scan.attachments else None
+    write_atomically(out, lambda stream: _write_ros2(stream, run_log, records, urdf_text), where="--ros2")
+
+
+def _stack(run_log: RunLog, prefix: str) -> np.ndarray | None:
+    columns = [f"{prefix}_{j + 1}" for j in range(len(run_log.joint_names))]
+    if not all(column in run_log.frame.columns for column in columns):
+        return None
+    return run_log.frame.select(columns).to_numpy()
+
+
+def _write_ros2(stream, run_log: RunLog, records: list[dict[str, str]], urdf_text: str | None) -> None:
+    from mcap_ros2.writer import Writer
+
+    writer = Writer(stream)
+    schemas = {name: writer.register_msgdef(name, text) for name, text in ros2.MESSAGE_DEFINITIONS.items()}
+    names = list(run_log.joint_names)
+    start = int(run_log.metadata.get("start_epoch_ns", DEFAULT_START_EPOCH_NS))
+    times = start + np.rint(run_log.frame["time"].to_numpy() * NANOSECONDS).astype(np.int64)
+    fields = {prefix: _stack(run_log, prefix) for prefix in ("position", "velocity", "effort")}
+    reference = {prefix: _stack(run_log, f"ref_{prefix}") for prefix in ("position", "velocity")}
+    if urdf_text is not None:
+        writer.write_message("/robot_description", schemas[ros2.STRING], {"data": urdf_text}, int(times[0]))
+    model = _model(run_log, urdf_text)
+    every = max(1, round(1.0 / (TF_RATE * float(np.median(np.diff(times))) / NANOSECONDS))) if len(times) > 1 else 1
+    for k, time in enumerate(times.tolist()):
+        stamp = {"stamp": ros2.ros_time(time), "frame_id": ""}
+        message = {"header": stamp, "name": names}
+        message.update({f: (values[k].tolist() if values is not None else []) for f, values in fields.items()})
+        writer.write_message("/joint_states", schemas[ros2.JOINT_STATE], message, time, sequence=k)
+        if reference["position"] is not None:
+            desired = {
+                "header": stamp,
+                "name": names,
+                "position": reference["position"][k].tolist(),
+                "velocity": reference["velocity"][k].tolist() if reference["velocity"] is not None else [],
+                "effort": [],
+            }
+            writer.write_message("/reference", schemas[ros2.JOINT_STATE], desired, time, sequence=k)
+        if model is not None and fields["position"] is not None and k % every == 0:
+            tf = frame_transforms(model, *divmod(time, NANOSECONDS), fields["position"][k].tolist())
+            writer.write_message("/tf", schemas[ros2.TF_MESSAGE], _tf_message(tf), time, sequence=k)
+    if urdf_text is not None:
+        writer.add_attachment(0, int(times[0]), URDF_ATTACHMENT, URDF_MEDIA_TYPE, urdf_text.encode())
+    for record in records:
+        writer.add_metadata(METADATA_NAME, record)
+    writer.finish()
+
+
+def _model(run_log: RunLog, urdf_text: str | None) -> ArmModel | None:
+    """The arm's lengths from the URDF the log carries (its joint origins and last mass offset)."""
+    if urdf_text is None:
+        return None
+    import xml.etree.ElementTree as ElementTree
+
+    robot = ElementTree.fromstring(urdf_text)
+    offsets = [float(j.find("origin").get("xyz").split()[2]) for j in robot.iter("joint")]  # type: ignore[union-attr]
+    last = float(robot.findall("link")[-1].find("inertial/origin").get("xyz").split()[2])  # type: ignore[union-attr]
+    lengths = tuple(-z for z in [*offsets[1:], last])
+    masses = tuple(float(link.find("inertial/mass").get("value")) for link in robot.findall("link")[1:])  # type: ignore[union-attr]
+    return ArmModel(robot.get("name", "arm"), tuple(run_log.joint_names), lengths, masses)
+
+
+def _tf_message(message: dict) -> dict:
+    transforms = []
+    for transform in message["transforms"]:
+        stamp = transform["timestamp"]
+        transforms.append(
+            {
+                "header": {
+                    "stamp": {"sec": stamp["sec"], "nanosec": stamp["nsec"]},
+                    "frame_id": transform["parent_frame_id"],
+                },
+                "child_frame_id": transform["child_frame_id"],
+                "transform": {"translation": transform["translation"], "rotation": transform["rotation"]},
+            }
+        )
+    return {"transforms": transforms}
