@@ -74,17 +74,21 @@ def metrics_section() -> list[str]:
 
 def log_section() -> list[str]:
     from rafnn_cli.logs import runlog
+    from rafnn_cli.logs.channels import WRITTEN_CHANNELS
 
     lines = [
         "## Run log schema (MCAP)",
         "",
-        "JSON messages with JSON-Schema schemas; `log_time` = `publish_time` = simulated time [ns];",
-        f"metadata record `{runlog.METADATA_NAME}`. Per-joint arrays in joint order 1..n; frame column",
-        "`<prefix>_<j>` with j = 1..n.",
+        "JSON messages with JSON-Schema schemas, zstd chunks; `log_time` = `publish_time` = start epoch",
+        "(default 2025-01-01T00:00:00Z) + simulated time [ns]; metadata record",
+        f"`{runlog.METADATA_NAME}`; `/tf` (`foxglove.FrameTransforms`), `/robot_description` and the URDF",
+        "attachment when the arm is known. Per-joint arrays in joint order 1..n; frame column `<prefix>_<j>`",
+        "with j = 1..n. Written channels (the frame's error columns are q_d − q and q̇_d − q̇ of these;",
+        "`control_applied_j` is `effort_j`):",
         "",
     ]
     rows = []
-    for channel in runlog.ARRAY_CHANNELS:
+    for channel in WRITTEN_CHANNELS:
         for spec in channel.fields:
             rows.append([f"`{channel.topic}`", f"`{spec.name}`", spec.unit, spec.description, f"`{spec.column}_j`"])
     rows.append(

@@ -162,3 +162,28 @@ def test_plot_of_a_damaged_log_is_one_line(log: Path, tmp_path: Path) -> None:
 
     assert_one_line_error(invoke("plot", log, "--out", tmp_path / "x.svg"), "truncated MCAP file")
     assert not (tmp_path / "x.svg").exists()
+
+
+def test_the_foxglove_layout_names_topics_and_fields_a_rafnn_log_has(log: Path) -> None:
+    import json
+    import re
+
+    layout = json.loads((ROBOT_TOML.parents[2] / "docs" / "foxglove-layout.json").read_text())
+    with log.open("rb") as stream:
+        summary = make_reader(stream).get_summary()
+    properties = {
+        channel.topic: orjson.loads(summary.schemas[channel.schema_id].data)["properties"]
+        for channel in summary.channels.values()
+    }
+    paths = [p["value"] for panel in layout["configById"].values() for p in panel.get("paths", [])]
+    assert len(paths) >= 12
+    script = next(iter(layout["userNodes"].values()))["sourceCode"]
+    for value in paths:
+        topic, field = re.fullmatch(r"(/[\w/]+)\.(\w+)(?:\[\d\])?", value).groups()
+        if topic == "/studio_script/tracking_error":
+            assert 'output = "/studio_script/tracking_error"' in script
+            continue
+        assert field in properties[topic], value
+    layers = layout["configById"]["3D!arm"]["layers"].values()
+    urdf_layer = next(layer for layer in layers if layer["layerId"] == "foxglove.Urdf")
+    assert urdf_layer["topic"] in properties
