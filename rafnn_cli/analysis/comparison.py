@@ -24,8 +24,8 @@ import numpy as np
 from rafnn_cli import runner
 from rafnn_cli.analysis.baseline import SCHEMA, BaselineRecord, GateResult, save_baseline
 from rafnn_cli.analysis.claims import ClaimResult, ClaimSettings, check_claims
-from rafnn_cli.analysis.metrics import MetricsSettings, compute_metrics, headline_names
-from rafnn_cli.config import Case, GainSet, Perturbation, with_spec
+from rafnn_cli.analysis.metrics import SCOPE_WINDOW, MetricsSettings, compute_metrics, headline_names
+from rafnn_cli.config import CLAIMS_DEFAULTS, Case, GainSet, Perturbation, with_spec
 from rafnn_cli.sim.specs import SensorModel
 
 Progress = Callable[[str], None]
@@ -34,9 +34,9 @@ Progress = Callable[[str], None]
 def metrics_settings(case: Case) -> MetricsSettings:
     """How the runs of ``case`` are measured (its ``[metrics]`` table and disturbance onset)."""
     return MetricsSettings(
-        window_start=float(case.metrics["window_start"] or 0.0),
-        convergence_threshold=float(case.metrics["convergence_threshold"] or 0.01),
-        cutoff_frequency=float(case.metrics["cutoff_frequency"] or 20.0),
+        window_start=float(case.metrics["window_start"]),
+        convergence_threshold=float(case.metrics["convergence_threshold"]),
+        cutoff_frequency=float(case.metrics["cutoff_frequency"]),
         disturbance_onset=case.disturbance_onset,
     )
 
@@ -47,8 +47,12 @@ def claim_settings(cases: Sequence[Case]) -> ClaimSettings:
     source = disturbed[0] if disturbed else (cases[0] if cases else None)
     ratios = dict(source.claims) if source else {}
     return ClaimSettings(
-        slightly_affected_max_ratio=float(ratios.get("slightly_affected_max_ratio", 1.5)),
-        seriously_affected_min_ratio=float(ratios.get("seriously_affected_min_ratio", 3.0)),
+        slightly_affected_max_ratio=float(
+            ratios.get("slightly_affected_max_ratio", CLAIMS_DEFAULTS.slightly_affected_max_ratio)
+        ),
+        seriously_affected_min_ratio=float(
+            ratios.get("seriously_affected_min_ratio", CLAIMS_DEFAULTS.seriously_affected_min_ratio)
+        ),
         cases=tuple(case.name for case in cases),
         disturbance_case=disturbed[0].name if disturbed else "disturbance",
         disturbance_reference_case=ratios.get("reference_case") if disturbed else None,
@@ -111,17 +115,13 @@ def _record(outcome: runner.RunOutcome) -> ComparisonRecord:
 
 
 def _metrics_of_frame(frame: Any, settings: MetricsSettings) -> dict[str, float | list[float]]:
-    """Every metric that the frame's time span allows (a short or partial run drops the windows)."""
-    from rafnn_cli.errors import InputError
-
-    try:
-        return compute_metrics(frame, settings).as_dict()
-    except InputError:
-        reduced = dataclasses.replace(settings, disturbance_onset=None)
-        try:
-            return compute_metrics(frame, reduced).as_dict()
-        except InputError:
-            return compute_metrics(frame, dataclasses.replace(reduced, window_start=0.0)).as_dict()
+    """Every metric that the frame's time span allows (a short or partial run drops the windows;
+    one that ends before ``window_start`` has its window metrics over the whole run)."""
+    computed = compute_metrics(frame, settings)
+    if SCOPE_WINDOW in computed.unavailable:
+        reduced = dataclasses.replace(settings, disturbance_onset=None, window_start=0.0)
+        computed = compute_metrics(frame, reduced)
+    return computed.as_dict()
 
 
 def run_comparison(
