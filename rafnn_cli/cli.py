@@ -498,7 +498,10 @@ def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: in
     for name, row in result["controllers"].items():
         lines.append(f"  {name:<6} {row['ms_per_run']:8.2f} ms/run  {row['steps_per_second']:12,.0f} steps/s")
     for name, row in result.get("logs", {}).items():
-        lines.append(f"  log {name:<6} write {row['write_ms']:7.1f} ms  read {row['read_ms']:7.1f} ms")
+        lines.append(
+            f"  log {name:<6} {row['bytes'] / 1e6:5.2f} MB  write {row['write_ms']:7.1f} ms"
+            f"  read {row['read_ms']:7.1f} ms"
+        )
     if "cold_start" in result:
         cold_row = result["cold_start"]
         lines.append(

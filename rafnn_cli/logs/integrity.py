@@ -164,26 +164,11 @@ def _scan_records(stream: IO[bytes], scan: LogScan, keep_attachment: Callable[[s
             scan.metadata.append(_read_metadata(body))
         elif opcode == Opcode.MESSAGE:
             scan.message_count_outside_chunks += 1
-        elif opcode not in _DATA_OPCODES:
-            raise _Damaged(f"unknown record opcode 0x{opcode:02x} at byte {offset}")
+        # other opcodes (user-defined 0x80+, future ones) are skipped, as MCAP readers must;
+        # their bytes are covered by the data section's CRC
         offset += _RECORD_HEADER.size + length
     scan.chunk_count = len(chunk_offsets)
     _scan_summary(stream, offset, scan, chunk_offsets)
-
-
-_DATA_OPCODES = frozenset(
-    {
-        Opcode.HEADER,
-        Opcode.SCHEMA,
-        Opcode.CHANNEL,
-        Opcode.MESSAGE,
-        Opcode.CHUNK,
-        Opcode.MESSAGE_INDEX,
-        Opcode.ATTACHMENT,
-        Opcode.METADATA,
-        Opcode.DATA_END,
-    }
-)
 
 
 def _string(body: bytes, at: int) -> tuple[str, int]:

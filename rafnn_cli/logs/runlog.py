@@ -6,7 +6,7 @@ A run log is an MCAP file of JSON messages with JSON-Schema schemas (Foxglove ca
 describes every channel, field, unit, the metadata record ``rafnn.run`` and the frame's columns.
 
 The messages are the record. Next to them the writer stores the frame they decode into as
-zstd Arrow IPC attachments (:data:`FRAME_PART_PREFIX`, one per ~65 000 rows), so reading a log
+byte-shuffled zstd column attachments (:data:`FRAME_PART_PREFIX`, one per 16 384 rows), so reading a log
 of this tool back is a few milliseconds instead of decoding ~50 000 JSON messages; they are
 built by the same code from the same values as the messages and used only when they agree with
 the summary's message counts. Writing streams: a run given in pieces is written in bounded
@@ -73,7 +73,7 @@ LOG_FORMAT = "rafnn.runlog/2"
 METADATA_NAME = "rafnn.run"
 JSON_KEYS = "json_keys"  # metadata key listing the keys whose values are JSON-encoded
 FRAME_PART_PREFIX = "rafnn.frame/"  # + 00000.cols, 00001.cols, ... in row order (format: logs/columns.py)
-FRAME_PART_ROWS = 65_536  # rows per columnar attachment (bounds the writer's memory)
+FRAME_PART_ROWS = 16_384  # rows per columnar attachment (bounds the writer's memory: ~6 MB of values)
 PIECE_SAMPLES = 2_048  # samples per piece when a whole run in memory is written
 URDF_ATTACHMENT = "robot.urdf"
 URDF_MEDIA_TYPE = "application/xml"
@@ -260,6 +260,7 @@ class _RunLogEncoder:
                 adaptation_names=adaptation_names,
                 samples=samples,
                 start_epoch_ns=self.start_epoch_ns,
+                integration=getattr(last, "integration", None),
             ),
         )
         mcap.finish()
@@ -376,6 +377,7 @@ def _metadata_record(
     adaptation_names: Sequence[str],
     samples: int,
     start_epoch_ns: int,
+    integration: Mapping[str, Any] | None = None,
 ) -> dict[str, str]:
     """The ``rafnn.run`` metadata record (map<string, string>) for the run and the caller's keys."""
     values: dict[str, Any] = dict(metadata)
@@ -391,6 +393,8 @@ def _metadata_record(
         samples=samples,
         start_epoch_ns=start_epoch_ns,
     )
+    if integration:  # how the loop integrated the run (time model, method, step counts)
+        values["integration"] = dict(integration)
     return encode_metadata(values)
 
 
