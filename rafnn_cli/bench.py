@@ -78,7 +78,7 @@ def benchmark(
             "steps_per_second": round(steps / (ms / 1e3)),
             "status": runs[name].status,
         }
-    result["logs"] = _log_timings(runs, repeat=max(3, repeat // 3))
+    result["logs"] = _log_timings(runs, case.spec, repeat=max(3, repeat // 3))
     if continuous:
         result["continuous"] = _continuous_timings(names, duration, max(1, min(repeat, 3)), progress)
     if cold:
@@ -127,15 +127,18 @@ def _continuous_timings(
     return timings
 
 
-def _log_timings(runs: dict[str, Any], repeat: int) -> dict[str, dict[str, float]]:
+def _log_timings(runs: dict[str, Any], spec: Any, repeat: int) -> dict[str, dict[str, float]]:
+    """Per run: the log's size, the time to write it (with /tf and URDF) and to read it into a frame."""
+    from rafnn_cli.logs.robot_model import arm_model
     from rafnn_cli.logs.runlog import read_run_log, write_run_log
 
+    arm = arm_model(spec, "paper-3link")
     timings = {}
     with tempfile.TemporaryDirectory() as folder:
         for name, run in runs.items():
             path = Path(folder) / f"{name}.mcap"
             metadata = {"case": "bench", "controller": name}
-            write_ms = _median_ms(functools.partial(write_run_log, path, run, metadata), repeat)
+            write_ms = _median_ms(functools.partial(write_run_log, path, run, metadata, arm=arm), repeat)
             read_ms = _median_ms(functools.partial(read_run_log, path), repeat)
             timings[name] = {"write_ms": round(write_ms, 2), "read_ms": round(read_ms, 2), "bytes": path.stat().st_size}
     return timings

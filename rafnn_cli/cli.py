@@ -14,6 +14,7 @@ import functools
 import json
 import math
 from collections.abc import Callable
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any, ParamSpec, TypeVar
 
@@ -397,6 +398,9 @@ def metrics(
     logs: Annotated[list[Path], typer.Argument(help="MCAP logs (this tool's or any with a JointState channel).")],
     joint_states_topic: Annotated[str, typer.Option("--joint-states-topic")] = "/joint_states",
     reference_topic: Annotated[str, typer.Option("--reference-topic")] = "/reference",
+    joints: Annotated[
+        str | None, typer.Option("--joints", help="Joint names to use, in this order (matched by name), e.g. a,b,c.")
+    ] = None,
     window_start: Annotated[
         float | None,
         typer.Option(
@@ -434,9 +438,14 @@ def metrics(
             metric_spec(name)
         except InputError as error:
             raise InputError("--metric", error.reason) from None
+    joint_list = [name.strip() for name in joints.split(",") if name.strip()] if joints is not None else None
+    if joint_list is not None and (not joint_list or len(set(joint_list)) != len(joint_list)):
+        raise InputError("--joints", f"{joints!r}: give distinct joint names separated by commas")
     results: list[dict[str, Any]] = []
     for path in logs:
-        log = read_run_log(path, joint_states_topic=joint_states_topic, reference_topic=reference_topic)
+        log = read_run_log(
+            path, joint_states_topic=joint_states_topic, reference_topic=reference_topic, joints=joint_list
+        )
         try:
             settings = settings_for_log(
                 log.metadata,
@@ -516,7 +525,10 @@ def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: in
     for name, row in result["controllers"].items():
         lines.append(f"  {name:<6} {row['ms_per_run']:8.2f} ms/run  {row['steps_per_second']:12,.0f} steps/s")
     for name, row in result.get("logs", {}).items():
-        lines.append(f"  log {name:<6} write {row['write_ms']:7.1f} ms  read {row['read_ms']:7.1f} ms")
+        lines.append(
+            f"  log {name:<6} {row['bytes'] / 1e6:5.2f} MB  write {row['write_ms']:7.1f} ms"
+            f"  read {row['read_ms']:7.1f} ms"
+        )
     for name, row in result.get("continuous", {}).items():
         lines.append(
             f"  continuous {name:<14} {row['ms_per_run']:9.1f} ms/run  steps {row['steps_accepted']:,} accepted, "
@@ -700,6 +712,60 @@ def _report_text(result: Any) -> str:
     ]
     lines += [f"  {claim['status']:<13} {claim['name']}" for claim in result.claims]
     return "\n".join(lines)
+
+
+@app.command()
+@handles_input_errors
+def plot(
+    log: Annotated[Path, typer.Argument(help="An MCAP run log (this tool's or any with a JointState channel).")],
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Output file, .svg or .png. Default: LOG with .svg.")
+    ] = None,
+) -> None:
+    """Draw one run as the report does: q with q_d, the tracking error e and the torque τ, per joint."""
+    from rafnn_cli.report.run_plot import plot_log
+
+    target = out or log.with_suffix(".svg")
+    plot_log(log, target)
+    typer.echo(f"plot: {target}")
+
+
+class ExportFormat(StrEnum):
+    csv = "csv"
+    parquet = "parquet"
+
+
+@app.command()
+@handles_input_errors
+def export(
+    log: Annotated[Path, typer.Argument(help="An MCAP run log.")],
+    urdf: Annotated[Path | None, typer.Option("--urdf", help="Write the arm's URDF (stored in the log) here.")] = None,
+    ros2: Annotated[
+        Path | None, typer.Option("--ros2", help="Write a ROS 2 (CDR, ros2 profile) MCAP copy here.")
+    ] = None,
+    table_format: Annotated[
+        ExportFormat | None, typer.Option("--format", help="Time series as csv or parquet (with --out).")
+    ] = None,
+    out: Annotated[Path | None, typer.Option("--out", help="Where --format writes the time series.")] = None,
+) -> None:
+    """Export what a log holds: the URDF, a ROS 2 copy, the time series (one row per sample)."""
+    from rafnn_cli.logs import export as exporting
+
+    if (table_format is None) != (out is None):
+        raise InputError("--format" if table_format is None else "--out", "--format and --out go together")
+    if urdf is None and ros2 is None and out is None:
+        raise InputError(
+            "export", "nothing to export: give --urdf FILE, --ros2 FILE or --format csv|parquet --out FILE"
+        )
+    if urdf is not None:
+        exporting.export_urdf(log, urdf)
+        typer.echo(f"export: {urdf}")
+    if ros2 is not None:
+        exporting.export_ros2(log, ros2)
+        typer.echo(f"export: {ros2}")
+    if table_format is not None and out is not None:
+        exporting.export_table(log, out, table_format.value)
+        typer.echo(f"export: {out}")
 
 
 def main() -> None:
