@@ -9,6 +9,7 @@ found by name or taken as a path, and every error names the file, the key and th
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -18,6 +19,7 @@ from typing import Any, overload
 
 from rafnn_cli._resources import resource_dir
 from rafnn_cli._toml import TableReader, load_toml
+from rafnn_cli.case_tables import ClaimsTable, MetricsTable
 from rafnn_cli.errors import InputError
 from rafnn_cli.sim.specs import ArmParameters, Disturbance, SensorModel, SimulationSpec, SineReference, triple
 
@@ -129,31 +131,6 @@ def load_robot(value: str) -> tuple[ArmParameters, tuple[str, ...], dict[str, An
 
 
 # --------------------------------------------------------------------------- case
-
-
-@dataclass(frozen=True)
-class MetricsTable:
-    """A case's ``[metrics]`` table. Its defaults are the defaults of rafnn's metrics settings
-    (``MetricsSettings`` and ``rafnn metrics`` take them from here): defined once."""
-
-    window_start: float = 1.0  # [s] steady-state metrics from here on
-    convergence_threshold: float = 0.05  # [rad] ‖e‖ must stay below this to count as converged
-    cutoff_frequency: float = 20.0  # [Hz] torque power above this counts as chattering
-
-
-@dataclass(frozen=True)
-class ClaimsTable:
-    """A case's ``[claims]`` table; its defaults are those of the claim settings."""
-
-    slightly_affected_max_ratio: float = 1.5  # disturbance hurt "slightly": RMS-error ratio ≤ this
-    seriously_affected_min_ratio: float = 3.0  # "seriously": ratio ≥ this
-    reference_case: str | None = None
-
-
-METRICS_DEFAULTS = MetricsTable()
-METRICS_METADATA = "metrics"
-"""Log metadata key of a run's ``[metrics]`` settings and disturbance onset (``rafnn metrics`` reads them)."""
-CLAIMS_DEFAULTS = ClaimsTable()
 
 
 @dataclass(frozen=True)
@@ -304,27 +281,9 @@ def parse_case(document: Mapping[str, Any], source: str, default_name: str = "ca
     )
     sensor_table.finish()
 
-    metrics_table = top.table("metrics")
-    metrics: dict[str, float] = {
-        "window_start": metrics_table.number("window_start", METRICS_DEFAULTS.window_start, minimum=0.0),
-        "convergence_threshold": metrics_table.number(
-            "convergence_threshold", METRICS_DEFAULTS.convergence_threshold, positive=True
-        ),
-        "cutoff_frequency": metrics_table.number("cutoff_frequency", METRICS_DEFAULTS.cutoff_frequency, positive=True),
-    }
-    metrics_table.finish()
-
-    claims_table = top.table("claims")
-    claims: dict[str, Any] = {
-        "slightly_affected_max_ratio": claims_table.number(
-            "slightly_affected_max_ratio", CLAIMS_DEFAULTS.slightly_affected_max_ratio, positive=True
-        ),
-        "seriously_affected_min_ratio": claims_table.number(
-            "seriously_affected_min_ratio", CLAIMS_DEFAULTS.seriously_affected_min_ratio, positive=True
-        ),
-        "reference_case": claims_table.text("reference_case", "") or CLAIMS_DEFAULTS.reference_case,
-    }
-    claims_table.finish()
+    metrics: dict[str, float] = dataclasses.asdict(top.model("metrics", MetricsTable))
+    claims: dict[str, Any] = dataclasses.asdict(top.model("claims", ClaimsTable))
+    claims["reference_case"] = claims["reference_case"] or None
 
     spread = top.table("perturbation")
     perturbation = Perturbation(

@@ -18,7 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from rafnn_cli import controllers
-from rafnn_cli.config import METRICS_METADATA, Case, GainSet, gain_file_controller, known_gain_sets, load_gain_set
+from rafnn_cli.case_tables import METRICS_METADATA
+from rafnn_cli.config import Case, GainSet, gain_file_controller, known_gain_sets, load_gain_set
 from rafnn_cli.controllers.base import Controller
 from rafnn_cli.errors import InputError
 from rafnn_cli.sim.loop import run_closed_loop

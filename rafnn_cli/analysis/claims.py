@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from rafnn_cli.analysis.metrics import metric_spec
-from rafnn_cli.config import CLAIMS_DEFAULTS
+from rafnn_cli.case_tables import CLAIMS_DEFAULTS
 from rafnn_cli.errors import InputError
 
 Results = Mapping[tuple[str, str], Mapping[str, float]]

@@ -25,7 +25,8 @@ from rafnn_cli import runner
 from rafnn_cli.analysis.baseline import SCHEMA, BaselineRecord, GateResult, save_baseline
 from rafnn_cli.analysis.claims import ClaimResult, ClaimSettings, check_claims
 from rafnn_cli.analysis.metrics import SCOPE_WINDOW, MetricsSettings, compute_metrics, headline_names
-from rafnn_cli.config import CLAIMS_DEFAULTS, Case, GainSet, Perturbation, with_spec
+from rafnn_cli.case_tables import CLAIMS_DEFAULTS
+from rafnn_cli.config import Case, GainSet, Perturbation, with_spec
 from rafnn_cli.sim.specs import SensorModel, triple
 
 Progress = Callable[[str], None]

@@ -24,7 +24,7 @@ import numpy as np
 import polars as pl
 from scipy.signal import welch
 
-from rafnn_cli.config import METRICS_DEFAULTS, METRICS_METADATA
+from rafnn_cli.case_tables import METRICS_DEFAULTS, METRICS_METADATA
 from rafnn_cli.errors import InputError
 
 TIME = "time"
@@ -51,7 +51,7 @@ def _check_finite(name: str, value: float) -> None:
 @dataclass(frozen=True)
 class MetricsSettings:
     """How the metrics are computed; every field is validated on construction. The defaults of
-    the first three are a case's ``[metrics]`` defaults (:class:`rafnn_cli.config.MetricsTable`).
+    the first three are a case's ``[metrics]`` defaults (:class:`rafnn_cli.case_tables.MetricsTable`).
 
     window_start:          [s] the "steady" window is t ≥ window_start.
     convergence_threshold: [rad] |e| (or ‖e‖) must stay below this to count as converged.

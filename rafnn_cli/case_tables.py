@@ -1,0 +1,42 @@
+"""The case file's tables that say how its runs are judged, each declared once.
+
+A table is a frozen dataclass whose fields carry their type, default and range together
+(``Annotated[float, Meta(gt=0)]``); :meth:`rafnn_cli._toml.TableReader.model` validates a TOML
+table against it (msgspec) with the usual one-line errors. The defaults here are the defaults of
+rafnn's metrics and claim settings (``MetricsSettings``, ``ClaimSettings``, ``rafnn metrics``).
+Light on purpose (no numpy): the CLI's help text reads the defaults.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated
+
+from msgspec import Meta
+
+NonNegative = Annotated[float, Meta(ge=0)]
+Positive = Annotated[float, Meta(gt=0)]
+
+
+@dataclass(frozen=True)
+class MetricsTable:
+    """A case's ``[metrics]`` table."""
+
+    window_start: NonNegative = 1.0  # [s] steady-state metrics from here on
+    convergence_threshold: Positive = 0.05  # [rad] ‖e‖ must stay below this to count as converged
+    cutoff_frequency: Positive = 20.0  # [Hz] torque power above this counts as chattering
+
+
+@dataclass(frozen=True)
+class ClaimsTable:
+    """A case's ``[claims]`` table."""
+
+    slightly_affected_max_ratio: Positive = 1.5  # disturbance hurt "slightly": RMS-error ratio ≤ this
+    seriously_affected_min_ratio: Positive = 3.0  # "seriously": ratio ≥ this
+    reference_case: str | None = None  # none or "": the ratio within the disturbance run; a case: against it
+
+
+METRICS_DEFAULTS = MetricsTable()
+CLAIMS_DEFAULTS = ClaimsTable()
+METRICS_METADATA = "metrics"
+"""Log metadata key of a run's ``[metrics]`` settings and disturbance onset (``rafnn metrics`` reads them)."""
