@@ -46,8 +46,10 @@ def benchmark(
     rate: float,
     cold: bool,
     progress: Callable[[str], None],
+    continuous: bool = True,
 ) -> dict[str, Any]:
-    """Per controller: ms per run (median of ``repeat`` warm runs) and steps/s; log I/O; cold start."""
+    """Per controller: ms per run (median of ``repeat`` warm runs) and steps/s; log I/O; cold start;
+    with ``continuous``, the same runs in the continuous time model (and RAFNN's ``paper`` set)."""
     from rafnn_cli import runner
     from rafnn_cli.config import load_case
 
@@ -76,7 +78,9 @@ def benchmark(
             "steps_per_second": round(steps / (ms / 1e3)),
             "status": runs[name].status,
         }
-    result["logs"] = _log_timings(runs, repeat=max(3, repeat // 3))
+    result["logs"] = _log_timings(runs, case.spec, repeat=max(3, repeat // 3))
+    if continuous:
+        result["continuous"] = _continuous_timings(names, duration, max(1, min(repeat, 3)), progress)
     if cold:
         progress("bench: timing a fresh process (kernels from the on-disk cache)")
         script = _COLD_SCRIPT.format(duration=duration, rate=rate, names=names)
@@ -90,15 +94,51 @@ def benchmark(
     return result
 
 
-def _log_timings(runs: dict[str, Any], repeat: int) -> dict[str, dict[str, float]]:
+def _continuous_timings(
+    names: list[str], duration: float, repeat: int, progress: Callable[[str], None]
+) -> dict[str, dict[str, Any]]:
+    """ms per continuous run (median of ``repeat`` warm runs) with the integrator's step counts."""
+    from rafnn_cli import runner
+    from rafnn_cli.config import known_gain_sets, load_case, load_gain_set
+
+    case = load_case("simulation", duration=duration, control_rate="continuous")
+    chosen = [(name, "default") for name in names]
+    if "rafnn" in names and "paper" in known_gain_sets("rafnn"):
+        chosen.insert(0, ("rafnn", "paper"))
+    timings = {}
+    for name, gain_name in chosen:
+        gain_set = load_gain_set(name, gain_name)
+        request = runner.RunRequest(case, gain_set, 0)
+        controller_object = runner.build_controller(gain_set)
+        progress(f"bench: continuous {name}/{gain_name}")
+        run = runner.execute(request, controller_object)  # warm-up
+        ms = _median_ms(functools.partial(runner.execute, request, controller_object), repeat)
+        info = run.integration
+        timings[f"{name}/{gain_name}"] = {
+            "ms_per_run": round(ms, 3),
+            "steps_accepted": info["steps_accepted"],
+            "steps_rejected": info["steps_rejected"],
+            "rhs_evaluations": info["rhs_evaluations"],
+            "rtol": info["rtol"],
+            "atol": info["atol"],
+            "repeat": repeat,
+            "status": run.status,
+        }
+    return timings
+
+
+def _log_timings(runs: dict[str, Any], spec: Any, repeat: int) -> dict[str, dict[str, float]]:
+    """Per run: the log's size, the time to write it (with /tf and URDF) and to read it into a frame."""
+    from rafnn_cli.logs.robot_model import arm_model
     from rafnn_cli.logs.runlog import read_run_log, write_run_log
 
+    arm = arm_model(spec, "paper-3link")
     timings = {}
     with tempfile.TemporaryDirectory() as folder:
         for name, run in runs.items():
             path = Path(folder) / f"{name}.mcap"
             metadata = {"case": "bench", "controller": name}
-            write_ms = _median_ms(functools.partial(write_run_log, path, run, metadata), repeat)
+            write_ms = _median_ms(functools.partial(write_run_log, path, run, metadata, arm=arm), repeat)
             read_ms = _median_ms(functools.partial(read_run_log, path), repeat)
             timings[name] = {"write_ms": round(write_ms, 2), "read_ms": round(read_ms, 2), "bytes": path.stat().st_size}
     return timings
