@@ -226,6 +226,75 @@ def load_case(
     return parse_case(document, source, default_name=path.stem)
 
 
+def _reference(top: TableReader) -> SineReference:
+    """The ``[reference]`` table: q_d(t), a sine per joint."""
+    reference = top.table("reference", required=True)
+    reference.text("kind", "sine", choices=["sine"])
+    sine = SineReference(
+        amplitude=reference.vector("amplitude", N_JOINTS),
+        frequency=reference.vector("frequency", N_JOINTS, minimum=0.0),
+        phase=reference.vector("phase", N_JOINTS, 0.0),
+        offset=reference.vector("offset", N_JOINTS, 0.0),
+    )
+    reference.finish()
+    return sine
+
+
+def _disturbances(top: TableReader) -> tuple[Disturbance, ...]:
+    """The ``[[disturbance]]`` tables: injected torques, in file order."""
+    disturbances: list[Disturbance] = []
+    for item in top.tables("disturbance"):
+        disturbances.append(
+            Disturbance(
+                name=item.text("name", f"disturbance{len(disturbances) + 1}"),
+                amplitude=item.vector("amplitude", N_JOINTS),
+                angular_frequency=item.number("angular_frequency", minimum=0.0),
+                phase=item.number("phase", 0.0),
+                onset=item.number("onset", 0.0, minimum=0.0),
+            )
+        )
+        item.finish()
+    return tuple(disturbances)
+
+
+def _sensor(top: TableReader) -> SensorModel:
+    """The ``[sensor]`` table: measurement noise and encoder quantisation (all off by default)."""
+    sensor_table = top.table("sensor")
+    sensor = SensorModel(
+        position_noise=sensor_table.number("position_noise", 0.0, minimum=0.0),
+        velocity_noise=sensor_table.number("velocity_noise", 0.0, minimum=0.0),
+        encoder_resolution=sensor_table.number("encoder_resolution", 0.0, minimum=0.0),
+    )
+    sensor_table.finish()
+    return sensor
+
+
+def _perturbation(top: TableReader) -> Perturbation:
+    """The ``[perturbation]`` table: Monte-Carlo ranges of ``rafnn compare --samples``."""
+    spread = top.table("perturbation")
+    perturbation = Perturbation(
+        mass_scale=_range(spread, "mass_scale", (1.0, 1.0)),
+        payload=_range(spread, "payload", None),
+        viscous_scale=_range(spread, "viscous_scale", (1.0, 1.0)),
+        coulomb_scale=_range(spread, "coulomb_scale", (1.0, 1.0)),
+        deadzone_scale=_range(spread, "deadzone_scale", (1.0, 1.0)),
+        position_noise=_range(spread, "position_noise", None),
+    )
+    spread.finish()
+    return perturbation
+
+
+def _robot(robot_name: str, source: str) -> tuple[ArmParameters, tuple[str, ...]]:
+    """The arm and joint names of ``case.robot``; an unknown robot names the case file."""
+    try:
+        arm, joint_names, _ = load_robot(robot_name)
+    except InputError as error:
+        if error.where == "case.robot":
+            raise InputError(f"{source}: case.robot", error.reason) from None
+        raise
+    return arm, joint_names
+
+
 def parse_case(document: Mapping[str, Any], source: str, default_name: str = "case") -> Case:
     """Validate a parsed case document."""
     top = TableReader(document, source)
@@ -245,68 +314,23 @@ def parse_case(document: Mapping[str, Any], source: str, default_name: str = "ca
     head.finish()
     tolerances = _tolerances(top)
 
-    reference = top.table("reference", required=True)
-    reference.text("kind", "sine", choices=["sine"])
-    sine = SineReference(
-        amplitude=reference.vector("amplitude", N_JOINTS),
-        frequency=reference.vector("frequency", N_JOINTS, minimum=0.0),
-        phase=reference.vector("phase", N_JOINTS, 0.0),
-        offset=reference.vector("offset", N_JOINTS, 0.0),
-    )
-    reference.finish()
-
+    sine = _reference(top)
     initial = top.table("initial_state")
     initial_position = initial.vector("position", N_JOINTS, 0.0)
     initial_velocity = initial.vector("velocity", N_JOINTS, 0.0)
     initial.finish()
-
     payload_table = top.table("payload")
     payload = payload_table.vector("mass", N_JOINTS, 0.0, minimum=0.0)
     payload_table.finish()
-
-    disturbances: list[Disturbance] = []
-    for item in top.tables("disturbance"):
-        disturbances.append(
-            Disturbance(
-                name=item.text("name", f"disturbance{len(disturbances) + 1}"),
-                amplitude=item.vector("amplitude", N_JOINTS),
-                angular_frequency=item.number("angular_frequency", minimum=0.0),
-                phase=item.number("phase", 0.0),
-                onset=item.number("onset", 0.0, minimum=0.0),
-            )
-        )
-        item.finish()
-
-    sensor_table = top.table("sensor")
-    sensor = SensorModel(
-        position_noise=sensor_table.number("position_noise", 0.0, minimum=0.0),
-        velocity_noise=sensor_table.number("velocity_noise", 0.0, minimum=0.0),
-        encoder_resolution=sensor_table.number("encoder_resolution", 0.0, minimum=0.0),
-    )
-    sensor_table.finish()
-
+    disturbances = _disturbances(top)
+    sensor = _sensor(top)
     metrics: dict[str, float] = dataclasses.asdict(top.model("metrics", MetricsTable))
     claims: dict[str, Any] = dataclasses.asdict(top.model("claims", ClaimsTable))
     claims["reference_case"] = claims["reference_case"] or None
-
-    spread = top.table("perturbation")
-    perturbation = Perturbation(
-        mass_scale=_range(spread, "mass_scale", (1.0, 1.0)),
-        payload=_range(spread, "payload", None),
-        viscous_scale=_range(spread, "viscous_scale", (1.0, 1.0)),
-        coulomb_scale=_range(spread, "coulomb_scale", (1.0, 1.0)),
-        deadzone_scale=_range(spread, "deadzone_scale", (1.0, 1.0)),
-        position_noise=_range(spread, "position_noise", None),
-    )
-    spread.finish()
+    perturbation = _perturbation(top)
     top.finish()
 
-    try:
-        arm, joint_names, _ = load_robot(robot_name)
-    except InputError as error:
-        if error.where == "case.robot":
-            raise InputError(f"{source}: case.robot", error.reason) from None
-        raise
+    arm, joint_names = _robot(robot_name, source)
     spec = SimulationSpec(
         arm=arm.with_payload(payload),
         reference=sine,
@@ -316,7 +340,7 @@ def parse_case(document: Mapping[str, Any], source: str, default_name: str = "ca
         torque_limit=torque_limit,
         initial_position=initial_position,
         initial_velocity=initial_velocity,
-        disturbances=tuple(disturbances),
+        disturbances=disturbances,
         sensor=sensor,
         max_position_error=math.inf if max_error is None else max_error,
         max_desired_torque=math.inf if max_torque is None else max_torque,
