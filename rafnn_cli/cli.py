@@ -16,7 +16,7 @@ import math
 from collections.abc import Callable
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated, Any, ParamSpec, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, ParamSpec, TypeVar
 
 import typer
 from typer._click import exceptions as click_exceptions
@@ -25,6 +25,10 @@ from typer.core import TyperGroup
 from rafnn_cli._output import OutputFormat, Progress, emit, format_option, plain, table
 from rafnn_cli.case_tables import METRICS_DEFAULTS
 from rafnn_cli.errors import InputError
+
+if TYPE_CHECKING:
+    from rafnn_cli.analysis.baseline import GateResult
+    from rafnn_cli.analysis.comparison import Comparison, RobustnessRecord
 
 
 class OneLineUsageError(click_exceptions.UsageError):
@@ -302,7 +306,6 @@ def compare(
 ) -> None:
     """Metrics of every case x controller, the paper's claims, and a regression gate."""
     from rafnn_cli import runner
-    from rafnn_cli._atomic import write_files, write_text
     from rafnn_cli.analysis import baseline as gate
     from rafnn_cli.analysis import text as tabulate
     from rafnn_cli.analysis.comparison import (
@@ -346,39 +349,69 @@ def compare(
         robustness = run_robustness(loaded, gain_sets, samples=samples, seed=seed, jobs=jobs, progress=progress)
         document["robustness"] = robustness_json(robustness)
 
-    if out is not None:
-        metrics_json = json.dumps(document, indent=2, allow_nan=False) + "\n"
-        metrics_csv = tabulate.comparison_csv(comparison)
-        write_files(out, {"metrics.json": metrics_json.encode(), "metrics.csv": metrics_csv.encode()}, where="--out")
-    if save_baseline is not None:
-        write_text(
-            save_baseline,
-            json.dumps(gate.save_baseline(comparison.baseline_records()), indent=2, allow_nan=False) + "\n",
-            where="--save-baseline",
-        )
-
-    def readable(table_format: OutputFormat) -> str:
-        header, rows = tabulate.table_rows(comparison)
-        parts = [
-            table(table_format, header, rows),
-            f"\n{tabulate.BEST_MARK} best in its case. Claims of the paper:",
-            tabulate.claims_text(comparison.claims, markdown_style=table_format is OutputFormat.markdown),
-        ]
-        if robustness:
-            header, rows = tabulate.robustness_rows(robustness)
-            parts.append(f"\nRobustness over {samples} perturbed plants per row (mean [2.5 %, 97.5 %]):")
-            parts.append(table(table_format, header, rows))
-        if gate_result is not None:
-            parts.append("\n" + tabulate.gate_text(gate_result))
-        return "\n".join(parts)
-
+    _write_compare_files(document, comparison, out, save_baseline)
     emit(
         output_format,
         json=lambda: document,
         csv=lambda: tabulate.comparison_csv(comparison),
-        text=lambda: readable(OutputFormat.text),
-        markdown=lambda: readable(OutputFormat.markdown),
+        text=lambda: _compare_text(OutputFormat.text, comparison, robustness, samples, gate_result),
+        markdown=lambda: _compare_text(OutputFormat.markdown, comparison, robustness, samples, gate_result),
     )
+    if _compare_failed(comparison, gate_result, require_claims, output_format):
+        raise typer.Exit(1)
+
+
+def _write_compare_files(
+    document: dict[str, Any], comparison: Comparison, out: Path | None, baseline: Path | None
+) -> None:
+    """``--out``: metrics.json and metrics.csv; ``--save-baseline``: the baseline file."""
+    from rafnn_cli._atomic import write_files, write_text
+    from rafnn_cli.analysis import baseline as gate
+    from rafnn_cli.analysis import text as tabulate
+
+    if out is not None:
+        metrics_json = json.dumps(document, indent=2, allow_nan=False) + "\n"
+        metrics_csv = tabulate.comparison_csv(comparison)
+        write_files(out, {"metrics.json": metrics_json.encode(), "metrics.csv": metrics_csv.encode()}, where="--out")
+    if baseline is not None:
+        write_text(
+            baseline,
+            json.dumps(gate.save_baseline(comparison.baseline_records()), indent=2, allow_nan=False) + "\n",
+            where="--save-baseline",
+        )
+
+
+def _compare_text(
+    table_format: OutputFormat,
+    comparison: Comparison,
+    robustness: list[RobustnessRecord],
+    samples: int,
+    gate_result: GateResult | None,
+) -> str:
+    """The metrics table, the claims, the robustness table and the gate, as text or Markdown."""
+    from rafnn_cli.analysis import text as tabulate
+
+    header, rows = tabulate.table_rows(comparison)
+    parts = [
+        table(table_format, header, rows),
+        f"\n{tabulate.BEST_MARK} best in its case. Claims of the paper:",
+        tabulate.claims_text(comparison.claims, markdown_style=table_format is OutputFormat.markdown),
+    ]
+    if robustness:
+        header, rows = tabulate.robustness_rows(robustness)
+        parts.append(f"\nRobustness over {samples} perturbed plants per row (mean [2.5 %, 97.5 %]):")
+        parts.append(table(table_format, header, rows))
+    if gate_result is not None:
+        parts.append("\n" + tabulate.gate_text(gate_result))
+    return "\n".join(parts)
+
+
+def _compare_failed(
+    comparison: Comparison, gate_result: GateResult | None, require_claims: bool, output_format: OutputFormat
+) -> bool:
+    """Whether compare exits 1 (a gate regression, or a claim that fails under --require-claims),
+    saying why on stderr (the text and Markdown renderings already show the gate)."""
+    from rafnn_cli.analysis import text as tabulate
 
     failed = False
     if gate_result is not None and not gate_result.passed:
@@ -388,8 +421,7 @@ def compare(
     if require_claims and not all(claim.holds is True for claim in comparison.claims):
         warn("claims: not every claim of the paper holds (--require-claims)")
         failed = True
-    if failed:
-        raise typer.Exit(1)
+    return failed
 
 
 @app.command()
