@@ -461,7 +461,6 @@ def metrics(
 
     A rafnn log is measured with its case's settings (stored in the log); an option overrides one.
     """
-    from rafnn_cli.analysis import text as tabulate
     from rafnn_cli.analysis.metrics import compute_metrics, metric_spec, settings_for_log
     from rafnn_cli.logs.runlog import read_run_log
 
@@ -500,27 +499,37 @@ def metrics(
                 "metrics": computed,
             }
         )
-    scalar_names = list(dict.fromkeys(n for r in results for n in r["metrics"] if not n.endswith("_joints")))
-
-    def per_log_rows() -> str:  # one row per log, full precision
-        rows = [[r["log"], *(repr(float(r["metrics"].get(n, float("nan")))) for n in scalar_names)] for r in results]
-        return table(OutputFormat.csv, ["log", *scalar_names], rows)
-
-    def per_metric_rows(table_format: OutputFormat) -> str:  # one row per metric, one column per log
-        header = ["metric", "unit", *(Path(r["log"]).name for r in results)]
-        rows = [
-            [name, metric_spec(name).unit, *(tabulate.format_number(r["metrics"].get(name, math.nan)) for r in results)]
-            for name in scalar_names
-        ]
-        return table(table_format, header, rows)
-
     emit(
         output_format,
         json=lambda: [{**r, "metrics": plain(r["metrics"])} for r in results],
-        csv=per_log_rows,
-        text=lambda: per_metric_rows(OutputFormat.text),
-        markdown=lambda: per_metric_rows(OutputFormat.markdown),
+        csv=lambda: _metrics_per_log(results),
+        text=lambda: _metrics_per_metric(OutputFormat.text, results),
+        markdown=lambda: _metrics_per_metric(OutputFormat.markdown, results),
     )
+
+
+def _scalar_names(results: list[dict[str, Any]]) -> list[str]:
+    return list(dict.fromkeys(n for r in results for n in r["metrics"] if not n.endswith("_joints")))
+
+
+def _metrics_per_log(results: list[dict[str, Any]]) -> str:
+    """CSV, one row per log, full precision."""
+    names = _scalar_names(results)
+    rows = [[r["log"], *(repr(float(r["metrics"].get(n, math.nan))) for n in names)] for r in results]
+    return table(OutputFormat.csv, ["log", *names], rows)
+
+
+def _metrics_per_metric(table_format: OutputFormat, results: list[dict[str, Any]]) -> str:
+    """Text or Markdown, one row per metric, one column per log."""
+    from rafnn_cli.analysis import text as tabulate
+    from rafnn_cli.analysis.metrics import metric_spec
+
+    header = ["metric", "unit", *(Path(r["log"]).name for r in results)]
+    rows = [
+        [name, metric_spec(name).unit, *(tabulate.format_number(r["metrics"].get(name, math.nan)) for r in results)]
+        for name in _scalar_names(results)
+    ]
+    return table(table_format, header, rows)
 
 
 @app.command()
