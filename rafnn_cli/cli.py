@@ -16,15 +16,19 @@ import math
 from collections.abc import Callable
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated, Any, ParamSpec, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, ParamSpec, TypeVar
 
 import typer
 from typer._click import exceptions as click_exceptions
 from typer.core import TyperGroup
 
 from rafnn_cli._output import OutputFormat, Progress, emit, format_option, plain, table
-from rafnn_cli.config import METRICS_DEFAULTS
+from rafnn_cli.case_tables import METRICS_DEFAULTS
 from rafnn_cli.errors import InputError
+
+if TYPE_CHECKING:
+    from rafnn_cli.analysis.baseline import GateResult
+    from rafnn_cli.analysis.comparison import Comparison, RobustnessRecord
 
 
 class OneLineUsageError(click_exceptions.UsageError):
@@ -302,7 +306,6 @@ def compare(
 ) -> None:
     """Metrics of every case x controller, the paper's claims, and a regression gate."""
     from rafnn_cli import runner
-    from rafnn_cli._atomic import write_files, write_text
     from rafnn_cli.analysis import baseline as gate
     from rafnn_cli.analysis import text as tabulate
     from rafnn_cli.analysis.comparison import (
@@ -346,39 +349,69 @@ def compare(
         robustness = run_robustness(loaded, gain_sets, samples=samples, seed=seed, jobs=jobs, progress=progress)
         document["robustness"] = robustness_json(robustness)
 
-    if out is not None:
-        metrics_json = json.dumps(document, indent=2, allow_nan=False) + "\n"
-        metrics_csv = tabulate.comparison_csv(comparison)
-        write_files(out, {"metrics.json": metrics_json.encode(), "metrics.csv": metrics_csv.encode()}, where="--out")
-    if save_baseline is not None:
-        write_text(
-            save_baseline,
-            json.dumps(gate.save_baseline(comparison.baseline_records()), indent=2, allow_nan=False) + "\n",
-            where="--save-baseline",
-        )
-
-    def readable(table_format: OutputFormat) -> str:
-        header, rows = tabulate.table_rows(comparison)
-        parts = [
-            table(table_format, header, rows),
-            f"\n{tabulate.BEST_MARK} best in its case. Claims of the paper:",
-            tabulate.claims_text(comparison.claims, markdown_style=table_format is OutputFormat.markdown),
-        ]
-        if robustness:
-            header, rows = tabulate.robustness_rows(robustness)
-            parts.append(f"\nRobustness over {samples} perturbed plants per row (mean [2.5 %, 97.5 %]):")
-            parts.append(table(table_format, header, rows))
-        if gate_result is not None:
-            parts.append("\n" + tabulate.gate_text(gate_result))
-        return "\n".join(parts)
-
+    _write_compare_files(document, comparison, out, save_baseline)
     emit(
         output_format,
         json=lambda: document,
         csv=lambda: tabulate.comparison_csv(comparison),
-        text=lambda: readable(OutputFormat.text),
-        markdown=lambda: readable(OutputFormat.markdown),
+        text=lambda: _compare_text(OutputFormat.text, comparison, robustness, samples, gate_result),
+        markdown=lambda: _compare_text(OutputFormat.markdown, comparison, robustness, samples, gate_result),
     )
+    if _compare_failed(comparison, gate_result, require_claims, output_format):
+        raise typer.Exit(1)
+
+
+def _write_compare_files(
+    document: dict[str, Any], comparison: Comparison, out: Path | None, baseline: Path | None
+) -> None:
+    """``--out``: metrics.json and metrics.csv; ``--save-baseline``: the baseline file."""
+    from rafnn_cli._atomic import write_files, write_text
+    from rafnn_cli.analysis import baseline as gate
+    from rafnn_cli.analysis import text as tabulate
+
+    if out is not None:
+        metrics_json = json.dumps(document, indent=2, allow_nan=False) + "\n"
+        metrics_csv = tabulate.comparison_csv(comparison)
+        write_files(out, {"metrics.json": metrics_json.encode(), "metrics.csv": metrics_csv.encode()}, where="--out")
+    if baseline is not None:
+        write_text(
+            baseline,
+            json.dumps(gate.save_baseline(comparison.baseline_records()), indent=2, allow_nan=False) + "\n",
+            where="--save-baseline",
+        )
+
+
+def _compare_text(
+    table_format: OutputFormat,
+    comparison: Comparison,
+    robustness: list[RobustnessRecord],
+    samples: int,
+    gate_result: GateResult | None,
+) -> str:
+    """The metrics table, the claims, the robustness table and the gate, as text or Markdown."""
+    from rafnn_cli.analysis import text as tabulate
+
+    header, rows = tabulate.table_rows(comparison)
+    parts = [
+        table(table_format, header, rows),
+        f"\n{tabulate.BEST_MARK} best in its case. Claims of the paper:",
+        tabulate.claims_text(comparison.claims, markdown_style=table_format is OutputFormat.markdown),
+    ]
+    if robustness:
+        header, rows = tabulate.robustness_rows(robustness)
+        parts.append(f"\nRobustness over {samples} perturbed plants per row (mean [2.5 %, 97.5 %]):")
+        parts.append(table(table_format, header, rows))
+    if gate_result is not None:
+        parts.append("\n" + tabulate.gate_text(gate_result))
+    return "\n".join(parts)
+
+
+def _compare_failed(
+    comparison: Comparison, gate_result: GateResult | None, require_claims: bool, output_format: OutputFormat
+) -> bool:
+    """Whether compare exits 1 (a gate regression, or a claim that fails under --require-claims),
+    saying why on stderr (the text and Markdown renderings already show the gate)."""
+    from rafnn_cli.analysis import text as tabulate
 
     failed = False
     if gate_result is not None and not gate_result.passed:
@@ -388,8 +421,7 @@ def compare(
     if require_claims and not all(claim.holds is True for claim in comparison.claims):
         warn("claims: not every claim of the paper holds (--require-claims)")
         failed = True
-    if failed:
-        raise typer.Exit(1)
+    return failed
 
 
 @app.command()
@@ -429,7 +461,6 @@ def metrics(
 
     A rafnn log is measured with its case's settings (stored in the log); an option overrides one.
     """
-    from rafnn_cli.analysis import text as tabulate
     from rafnn_cli.analysis.metrics import compute_metrics, metric_spec, settings_for_log
     from rafnn_cli.logs.runlog import read_run_log
 
@@ -468,27 +499,37 @@ def metrics(
                 "metrics": computed,
             }
         )
-    scalar_names = list(dict.fromkeys(n for r in results for n in r["metrics"] if not n.endswith("_joints")))
-
-    def per_log_rows() -> str:  # one row per log, full precision
-        rows = [[r["log"], *(repr(float(r["metrics"].get(n, float("nan")))) for n in scalar_names)] for r in results]
-        return table(OutputFormat.csv, ["log", *scalar_names], rows)
-
-    def per_metric_rows(table_format: OutputFormat) -> str:  # one row per metric, one column per log
-        header = ["metric", "unit", *(Path(r["log"]).name for r in results)]
-        rows = [
-            [name, metric_spec(name).unit, *(tabulate.format_number(r["metrics"].get(name, math.nan)) for r in results)]
-            for name in scalar_names
-        ]
-        return table(table_format, header, rows)
-
     emit(
         output_format,
         json=lambda: [{**r, "metrics": plain(r["metrics"])} for r in results],
-        csv=per_log_rows,
-        text=lambda: per_metric_rows(OutputFormat.text),
-        markdown=lambda: per_metric_rows(OutputFormat.markdown),
+        csv=lambda: _metrics_per_log(results),
+        text=lambda: _metrics_per_metric(OutputFormat.text, results),
+        markdown=lambda: _metrics_per_metric(OutputFormat.markdown, results),
     )
+
+
+def _scalar_names(results: list[dict[str, Any]]) -> list[str]:
+    return list(dict.fromkeys(n for r in results for n in r["metrics"] if not n.endswith("_joints")))
+
+
+def _metrics_per_log(results: list[dict[str, Any]]) -> str:
+    """CSV, one row per log, full precision."""
+    names = _scalar_names(results)
+    rows = [[r["log"], *(repr(float(r["metrics"].get(n, math.nan))) for n in names)] for r in results]
+    return table(OutputFormat.csv, ["log", *names], rows)
+
+
+def _metrics_per_metric(table_format: OutputFormat, results: list[dict[str, Any]]) -> str:
+    """Text or Markdown, one row per metric, one column per log."""
+    from rafnn_cli.analysis import text as tabulate
+    from rafnn_cli.analysis.metrics import metric_spec
+
+    header = ["metric", "unit", *(Path(r["log"]).name for r in results)]
+    rows = [
+        [name, metric_spec(name).unit, *(tabulate.format_number(r["metrics"].get(name, math.nan)) for r in results)]
+        for name in _scalar_names(results)
+    ]
+    return table(table_format, header, rows)
 
 
 @app.command()
