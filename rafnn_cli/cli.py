@@ -2,7 +2,8 @@
 
 Conventions (DESIGN.md): exit 0 on success, 1 when a gate fails or a run diverges, 2 on bad
 usage or input with one line ``error: <where>: <what>`` on stderr and no traceback.
-``--format json`` prints machine-readable output on stdout; progress goes to stderr. Heavy
+Click's usage errors are shown the same way. ``--format`` (one enum, :mod:`rafnn_cli._output`)
+chooses the rendering on stdout; progress goes to stderr (Rich on a terminal; ``--quiet``). Heavy
 libraries are imported inside the commands so that ``rafnn --help`` stays light.
 """
 
@@ -12,18 +13,23 @@ import dataclasses
 import functools
 import json
 import math
-import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from enum import StrEnum
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, ParamSpec, TypeVar
 
 import typer
 from typer._click import exceptions as click_exceptions
 from typer.core import TyperGroup
 
-from rafnn_cli._output import OutputFormat, emit, format_option, plain, table
-from rafnn_cli.config import METRICS_DEFAULTS
+from rafnn_cli._output import OutputFormat, Progress, emit, format_option, plain, table
+from rafnn_cli.case_tables import METRICS_DEFAULTS
 from rafnn_cli.errors import InputError
+
+if TYPE_CHECKING:
+    from rafnn_cli.analysis.baseline import GateResult
+    from rafnn_cli.analysis.comparison import Comparison, RobustnessRecord
+    from rafnn_cli.analysis.worlds import WorldComparison
 
 
 class OneLineUsageError(click_exceptions.UsageError):
@@ -89,7 +95,8 @@ app = typer.Typer(
     cls=OneLineErrorsGroup,
 )
 
-F = TypeVar("F", bound=Callable[..., Any])
+P = ParamSpec("P")
+R = TypeVar("R")
 
 
 def _print_version(value: bool) -> None:
@@ -115,11 +122,11 @@ def fail(message: str, code: int = 2) -> typer.Exit:
     return typer.Exit(code)
 
 
-def handles_input_errors(command: F) -> F:
+def handles_input_errors(command: Callable[P, R]) -> Callable[P, R]:
     """Turn :class:`InputError` (and an interrupt) into one line on stderr and an exit code."""
 
     @functools.wraps(command)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
+    def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
         try:
             return command(*args, **kwargs)
         except InputError as error:
@@ -128,11 +135,11 @@ def handles_input_errors(command: F) -> F:
             typer.echo("interrupted: finished work is kept", err=True)
             raise typer.Exit(130) from None
 
-    return wrapper  # type: ignore[return-value]
+    return wrapper
 
 
-def progress(message: str) -> None:
-    """A progress line on stderr."""
+def warn(message: str) -> None:
+    """A line on stderr that ``--quiet`` does not silence (why a command exits 1)."""
     typer.echo(message, err=True)
 
 
@@ -149,17 +156,18 @@ SetOption = Annotated[
     list[str] | None,
     typer.Option("--set", help="Override a case value: section.key=value (TOML value), repeatable."),
 ]
+QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")]
 SeedOption = Annotated[int, typer.Option("--seed", help="Seed of everything random (sensor noise, NN centres).")]
+RunsOption = Annotated[Path, typer.Option("--runs", help="Folder of the run logs: RUNS/<case>/<controller>.mcap.")]
+TextOrJson = Annotated[OutputFormat, format_option(OutputFormat.text, OutputFormat.json)]
 RateOption = Annotated[
     str | None,
     typer.Option(
         "--rate",
-        help="Controller sample rate [Hz]. Or 'continuous': controller and plant integrated as one ODE. "
+        help="Controller sample rate [Hz], or 'continuous' (controller and plant integrated as one ODE). "
         "Default: the case's.",
     ),
 ]
-RunsOption = Annotated[Path, typer.Option("--runs", help="Folder of the run logs: RUNS/<case>/<controller>.mcap.")]
-TextOrJson = Annotated[OutputFormat, format_option(OutputFormat.text, OutputFormat.json)]
 
 
 @app.command()
@@ -200,7 +208,7 @@ def simulate(
     diverged = [r for r in records if r["status"] != "completed"]
     if diverged:
         for record in diverged:
-            progress(
+            warn(
                 f"diverged: {record['case']}/{record['controller']} at t = {record['failure_time']:.4f} s: "
                 f"{record['failure']}; partial log kept at {record['log']}"
             )
@@ -302,10 +310,10 @@ def compare(
             help="World name (data/worlds) or file, repeatable; 'all' (default): every shipped world; 'none'.",
         ),
     ] = None,
+    quiet: QuietOption = False,
 ) -> None:
     """Metrics of every case x controller, the paper's claims (in each world), and a regression gate."""
     from rafnn_cli import runner
-    from rafnn_cli._atomic import write_files, write_text
     from rafnn_cli.analysis import baseline as gate
     from rafnn_cli.analysis import text as tabulate
     from rafnn_cli.analysis.comparison import (
@@ -338,6 +346,7 @@ def compare(
     if out is not None:
         runner.check_writable(out)
 
+    progress = Progress(quiet)
     comparison = run_comparison(loaded, gain_sets, seed=seed, out=runs, reuse=not force, progress=progress)
     document = comparison_json(comparison)
     gate_result = None
@@ -365,54 +374,87 @@ def compare(
         robustness = run_robustness(loaded, gain_sets, samples=samples, seed=seed, jobs=jobs, progress=progress)
         document["robustness"] = robustness_json(robustness)
 
-    if out is not None:
-        metrics_json = json.dumps(document, indent=2, allow_nan=False) + "\n"
-        metrics_csv = tabulate.comparison_csv(comparison)
-        write_files(out, {"metrics.json": metrics_json.encode(), "metrics.csv": metrics_csv.encode()}, where="--out")
-    if save_baseline is not None:
-        write_text(
-            save_baseline,
-            json.dumps(gate.save_baseline(comparison.baseline_records()), indent=2, allow_nan=False) + "\n",
-            where="--save-baseline",
-        )
-
-    def readable(table_format: OutputFormat) -> str:
-        header, rows = tabulate.table_rows(comparison)
-        parts = [
-            table(table_format, header, rows),
-            f"\n{tabulate.BEST_MARK} best in its case. Claims of the paper:",
-            tabulate.claims_text(comparison.claims, markdown_style=table_format is OutputFormat.markdown),
-        ]
-        parts += [
-            "\n" + tabulate.world_text(result, markdown_style=table_format is OutputFormat.markdown)
-            for result in world_results
-        ]
-        if robustness:
-            header, rows = tabulate.robustness_rows(robustness)
-            parts.append(f"\nRobustness over {samples} perturbed plants per row (mean [2.5 %, 97.5 %]):")
-            parts.append(table(table_format, header, rows))
-        if gate_result is not None:
-            parts.append("\n" + tabulate.gate_text(gate_result))
-        return "\n".join(parts)
-
+    _write_compare_files(document, comparison, out, save_baseline)
     emit(
         output_format,
         json=lambda: document,
         csv=lambda: tabulate.comparison_csv(comparison),
-        text=lambda: readable(OutputFormat.text),
-        markdown=lambda: readable(OutputFormat.markdown),
+        text=lambda: _compare_text(OutputFormat.text, comparison, robustness, samples, gate_result, world_results),
+        markdown=lambda: _compare_text(
+            OutputFormat.markdown, comparison, robustness, samples, gate_result, world_results
+        ),
     )
+    if _compare_failed(comparison, gate_result, require_claims, output_format):
+        raise typer.Exit(1)
+
+
+def _write_compare_files(
+    document: dict[str, Any], comparison: Comparison, out: Path | None, baseline: Path | None
+) -> None:
+    """``--out``: metrics.json and metrics.csv; ``--save-baseline``: the baseline file."""
+    from rafnn_cli._atomic import write_files, write_text
+    from rafnn_cli.analysis import baseline as gate
+    from rafnn_cli.analysis import text as tabulate
+
+    if out is not None:
+        metrics_json = json.dumps(document, indent=2, allow_nan=False) + "\n"
+        metrics_csv = tabulate.comparison_csv(comparison)
+        write_files(out, {"metrics.json": metrics_json.encode(), "metrics.csv": metrics_csv.encode()}, where="--out")
+    if baseline is not None:
+        write_text(
+            baseline,
+            json.dumps(gate.save_baseline(comparison.baseline_records()), indent=2, allow_nan=False) + "\n",
+            where="--save-baseline",
+        )
+
+
+def _compare_text(
+    table_format: OutputFormat,
+    comparison: Comparison,
+    robustness: list[RobustnessRecord],
+    samples: int,
+    gate_result: GateResult | None,
+    world_results: Sequence[WorldComparison] = (),
+) -> str:
+    """The metrics table, the claims, each world's runs and verdicts, the robustness table and the
+    gate, as text or Markdown."""
+    from rafnn_cli.analysis import text as tabulate
+
+    header, rows = tabulate.table_rows(comparison)
+    parts = [
+        table(table_format, header, rows),
+        f"\n{tabulate.BEST_MARK} best in its case. Claims of the paper:",
+        tabulate.claims_text(comparison.claims, markdown_style=table_format is OutputFormat.markdown),
+    ]
+    parts += [
+        "\n" + tabulate.world_text(result, markdown_style=table_format is OutputFormat.markdown)
+        for result in world_results
+    ]
+    if robustness:
+        header, rows = tabulate.robustness_rows(robustness)
+        parts.append(f"\nRobustness over {samples} perturbed plants per row (mean [2.5 %, 97.5 %]):")
+        parts.append(table(table_format, header, rows))
+    if gate_result is not None:
+        parts.append("\n" + tabulate.gate_text(gate_result))
+    return "\n".join(parts)
+
+
+def _compare_failed(
+    comparison: Comparison, gate_result: GateResult | None, require_claims: bool, output_format: OutputFormat
+) -> bool:
+    """Whether compare exits 1 (a gate regression, or a claim that fails under --require-claims),
+    saying why on stderr (the text and Markdown renderings already show the gate)."""
+    from rafnn_cli.analysis import text as tabulate
 
     failed = False
     if gate_result is not None and not gate_result.passed:
         if output_format in (OutputFormat.json, OutputFormat.csv):
-            progress(tabulate.gate_text(gate_result))
+            warn(tabulate.gate_text(gate_result))
         failed = True
     if require_claims and not all(claim.holds is True for claim in comparison.claims):
-        progress("claims: not every claim of the paper holds (--require-claims)")
+        warn("claims: not every claim of the paper holds (--require-claims)")
         failed = True
-    if failed:
-        raise typer.Exit(1)
+    return failed
 
 
 @app.command()
@@ -421,6 +463,9 @@ def metrics(
     logs: Annotated[list[Path], typer.Argument(help="MCAP logs (this tool's or any with a JointState channel).")],
     joint_states_topic: Annotated[str, typer.Option("--joint-states-topic")] = "/joint_states",
     reference_topic: Annotated[str, typer.Option("--reference-topic")] = "/reference",
+    joints: Annotated[
+        str | None, typer.Option("--joints", help="Joint names to use, in this order (matched by name), e.g. a,b,c.")
+    ] = None,
     window_start: Annotated[
         float | None,
         typer.Option(
@@ -449,7 +494,6 @@ def metrics(
 
     A rafnn log is measured with its case's settings (stored in the log); an option overrides one.
     """
-    from rafnn_cli.analysis import text as tabulate
     from rafnn_cli.analysis.metrics import compute_metrics, metric_spec, settings_for_log
     from rafnn_cli.logs.runlog import read_run_log
 
@@ -458,9 +502,14 @@ def metrics(
             metric_spec(name)
         except InputError as error:
             raise InputError("--metric", error.reason) from None
-    results = []
+    joint_list = [name.strip() for name in joints.split(",") if name.strip()] if joints is not None else None
+    if joint_list is not None and (not joint_list or len(set(joint_list)) != len(joint_list)):
+        raise InputError("--joints", f"{joints!r}: give distinct joint names separated by commas")
+    results: list[dict[str, Any]] = []
     for path in logs:
-        log = read_run_log(path, joint_states_topic=joint_states_topic, reference_topic=reference_topic)
+        log = read_run_log(
+            path, joint_states_topic=joint_states_topic, reference_topic=reference_topic, joints=joint_list
+        )
         try:
             settings = settings_for_log(
                 log.metadata,
@@ -483,27 +532,37 @@ def metrics(
                 "metrics": computed,
             }
         )
-    scalar_names = list(dict.fromkeys(n for r in results for n in r["metrics"] if not n.endswith("_joints")))
-
-    def per_log_rows() -> str:  # one row per log, full precision
-        rows = [[r["log"], *(repr(float(r["metrics"].get(n, float("nan")))) for n in scalar_names)] for r in results]
-        return table(OutputFormat.csv, ["log", *scalar_names], rows)
-
-    def per_metric_rows(table_format: OutputFormat) -> str:  # one row per metric, one column per log
-        header = ["metric", "unit", *(Path(r["log"]).name for r in results)]
-        rows = [
-            [name, metric_spec(name).unit, *(tabulate.format_number(r["metrics"].get(name, math.nan)) for r in results)]
-            for name in scalar_names
-        ]
-        return table(table_format, header, rows)
-
     emit(
         output_format,
         json=lambda: [{**r, "metrics": plain(r["metrics"])} for r in results],
-        csv=per_log_rows,
-        text=lambda: per_metric_rows(OutputFormat.text),
-        markdown=lambda: per_metric_rows(OutputFormat.markdown),
+        csv=lambda: _metrics_per_log(results),
+        text=lambda: _metrics_per_metric(OutputFormat.text, results),
+        markdown=lambda: _metrics_per_metric(OutputFormat.markdown, results),
     )
+
+
+def _scalar_names(results: list[dict[str, Any]]) -> list[str]:
+    return list(dict.fromkeys(n for r in results for n in r["metrics"] if not n.endswith("_joints")))
+
+
+def _metrics_per_log(results: list[dict[str, Any]]) -> str:
+    """CSV, one row per log, full precision."""
+    names = _scalar_names(results)
+    rows = [[r["log"], *(repr(float(r["metrics"].get(n, math.nan))) for n in names)] for r in results]
+    return table(OutputFormat.csv, ["log", *names], rows)
+
+
+def _metrics_per_metric(table_format: OutputFormat, results: list[dict[str, Any]]) -> str:
+    """Text or Markdown, one row per metric, one column per log."""
+    from rafnn_cli.analysis import text as tabulate
+    from rafnn_cli.analysis.metrics import metric_spec
+
+    header = ["metric", "unit", *(Path(r["log"]).name for r in results)]
+    rows = [
+        [name, metric_spec(name).unit, *(tabulate.format_number(r["metrics"].get(name, math.nan)) for r in results)]
+        for name in _scalar_names(results)
+    ]
+    return table(table_format, header, rows)
 
 
 @app.command()
@@ -518,12 +577,19 @@ def bench(
         bool, typer.Option("--continuous/--no-continuous", help="Also time the continuous time model.")
     ] = True,
     output_format: TextOrJson = OutputFormat.text,
+    quiet: QuietOption = False,
 ) -> None:
     """Time the compiled closed loop: ms per run (warm median), steps/s, cold-start cost."""
     from rafnn_cli.bench import benchmark
 
     result = benchmark(
-        controller, repeat=repeat, duration=duration, rate=rate, cold=cold, progress=progress, continuous=continuous
+        controller,
+        repeat=repeat,
+        duration=duration,
+        rate=rate,
+        cold=cold,
+        progress=Progress(quiet),
+        continuous=continuous,
     )
     emit(output_format, json=lambda: result, text=lambda: _bench_text(result, duration, rate, repeat))
 
@@ -533,7 +599,10 @@ def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: in
     for name, row in result["controllers"].items():
         lines.append(f"  {name:<6} {row['ms_per_run']:8.2f} ms/run  {row['steps_per_second']:12,.0f} steps/s")
     for name, row in result.get("logs", {}).items():
-        lines.append(f"  log {name:<6} write {row['write_ms']:7.1f} ms  read {row['read_ms']:7.1f} ms")
+        lines.append(
+            f"  log {name:<6} {row['bytes'] / 1e6:5.2f} MB  write {row['write_ms']:7.1f} ms"
+            f"  read {row['read_ms']:7.1f} ms"
+        )
     for name, row in result.get("continuous", {}).items():
         lines.append(
             f"  continuous {name:<14} {row['ms_per_run']:9.1f} ms/run  steps {row['steps_accepted']:,} accepted, "
@@ -590,6 +659,7 @@ def tune(
     overrides: SetOption = None,
     out: Annotated[Path, typer.Option("--out", help="Folder of the outputs: OUT/<controller>/...")] = Path("tune"),
     output_format: TextOrJson = OutputFormat.text,
+    quiet: QuietOption = False,
 ) -> None:
     """Search a controller's gains with Optuna (resumable; many workers may share one study)."""
     from rafnn_cli import runner, tuning
@@ -622,9 +692,10 @@ def tune(
     objectives = [tuning.validate(request) for request in requests]  # every input checked before any write
     runner.check_writable(out)
     summaries = []
+    progress = Progress(quiet)
     for request, scorer in zip(requests, objectives, strict=True):
-        printer = tuning.ProgressPrinter(request.controller, trials, sys.stderr.write, sys.stderr.isatty())
-        result = tuning.tune(request, scorer, printer)
+        with progress.counter(request.controller, trials) as update:
+            result = tuning.tune(request, scorer, tuning.ProgressPrinter(update))
         summaries.append(result.summary)
         if output_format is OutputFormat.text:
             typer.echo(_tune_text(result.summary))
@@ -667,6 +738,7 @@ def report(
     rate: RateOption = None,
     force: Annotated[bool, typer.Option("--force", help="Re-run even when matching logs exist.")] = False,
     output_format: TextOrJson = OutputFormat.text,
+    quiet: QuietOption = False,
 ) -> None:
     """Run what is missing and write a self-contained HTML report reproducing Figs. 6–9."""
     from rafnn_cli.report.build import ReportOptions, build_report
@@ -693,7 +765,7 @@ def report(
         gains=tuple(gains or ()),
         command=" ".join(parts),
     )
-    result = build_report(options, progress=progress)
+    result = build_report(options, progress=Progress(quiet))
     summary = {
         "index": str(result.index),
         "metrics": str(result.metrics),
@@ -766,10 +838,64 @@ def sampled_limit(
     emit(output_format, json=lambda: result, text=lambda: "\n".join(lines))
 
 
+@app.command()
+@handles_input_errors
+def plot(
+    log: Annotated[Path, typer.Argument(help="An MCAP run log (this tool's or any with a JointState channel).")],
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Output file, .svg or .png. Default: LOG with .svg.")
+    ] = None,
+) -> None:
+    """Draw one run as the report does: q with q_d, the tracking error e and the torque τ, per joint."""
+    from rafnn_cli.report.run_plot import plot_log
+
+    target = out or log.with_suffix(".svg")
+    plot_log(log, target)
+    typer.echo(f"plot: {target}")
+
+
+class ExportFormat(StrEnum):
+    csv = "csv"
+    parquet = "parquet"
+
+
+@app.command()
+@handles_input_errors
+def export(
+    log: Annotated[Path, typer.Argument(help="An MCAP run log.")],
+    urdf: Annotated[Path | None, typer.Option("--urdf", help="Write the arm's URDF (stored in the log) here.")] = None,
+    ros2: Annotated[
+        Path | None, typer.Option("--ros2", help="Write a ROS 2 (CDR, ros2 profile) MCAP copy here.")
+    ] = None,
+    table_format: Annotated[
+        ExportFormat | None, typer.Option("--format", help="Time series as csv or parquet (with --out).")
+    ] = None,
+    out: Annotated[Path | None, typer.Option("--out", help="Where --format writes the time series.")] = None,
+) -> None:
+    """Export what a log holds: the URDF, a ROS 2 copy, the time series (one row per sample)."""
+    from rafnn_cli.logs import export as exporting
+
+    if (table_format is None) != (out is None):
+        raise InputError("--format" if table_format is None else "--out", "--format and --out go together")
+    if urdf is None and ros2 is None and out is None:
+        raise InputError(
+            "export", "nothing to export: give --urdf FILE, --ros2 FILE or --format csv|parquet --out FILE"
+        )
+    if urdf is not None:
+        exporting.export_urdf(log, urdf)
+        typer.echo(f"export: {urdf}")
+    if ros2 is not None:
+        exporting.export_ros2(log, ros2)
+        typer.echo(f"export: {ros2}")
+    if table_format is not None and out is not None:
+        exporting.export_table(log, out, table_format.value)
+        typer.echo(f"export: {out}")
+
+
 def main() -> None:
     """Console-script entry point."""
     app(prog_name="rafnn")
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    main()

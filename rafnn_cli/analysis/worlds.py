@@ -261,7 +261,7 @@ def run_world(
         for gain_set in rivals.values():
             if all((g.controller, g.name) != (gain_set.controller, gain_set.name) for g in runs):
                 runs.append(gain_set)
-    records = []
+    records: list[Any] = []
     total = len(cases) * len(runs)
     for gain_set in runs:
         for case in cases:
@@ -275,7 +275,7 @@ def run_world(
                 )
             records.append(_record(outcome))
     results = {(r.case, r.controller, r.gain_set): {**r.metrics} for r in records}
-    verdicts = verdicts_from_results(world, results, cases)  # type: ignore[arg-type]
+    verdicts = verdicts_from_results(world, results, cases)
     columns: list[str] = []
     for case in cases:
         for name in headline_names(metrics_settings(case)):

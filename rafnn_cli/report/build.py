@@ -1,7 +1,7 @@
 """``rafnn report``: the pipeline's runs → one self-contained HTML page and its metrics.json.
 
 :func:`build_report` loads the pipeline (``pipelines/paper.toml`` by default), makes or reuses
-every case × controller log through :func:`rafnn_cli.comparison.run_comparison`, runs (or
+every case × controller log through :func:`rafnn_cli.analysis.comparison.run_comparison`, runs (or
 reads from its cache) the sample-rate study, optionally reads a tuning study, renders every
 figure (:mod:`rafnn_cli.report.figures`, :mod:`rafnn_cli.report.blockdiagram`) and the page
 (``templates/report.html.j2``) in memory, and only then writes ``metrics.json`` and
@@ -404,7 +404,7 @@ def rate_section(pipeline: ReportPipeline, results: Sequence[RateResult]) -> dic
     }
 
 
-def _spearman(x: Sequence[float], y: Sequence[float]) -> float:
+def _spearman(x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray) -> float:
     from scipy.stats import spearmanr
 
     x_values, y_values = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
@@ -612,12 +612,12 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
         cases, pipeline.gain_sets, seed=pipeline.seed, out=runs, reuse=not options.force, progress=progress
     )
     frames = {(r.case, r.controller): r.frame for r in comparison.records}  # read once, by run_comparison
-    figure_cases = list(dict.fromkeys(f.case for f in pipeline.figures))
+    world_case_names = list(dict.fromkeys(f.case for f in pipeline.figures))
     world_overrides = [f"case.duration={pipeline.duration!r}"] if pipeline.duration is not None else []
     world_results = [
         run_world(
             world,
-            figure_cases,
+            world_case_names,
             seed=pipeline.seed,
             out=runs / "worlds",
             overrides=world_overrides,

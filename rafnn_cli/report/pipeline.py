@@ -239,7 +239,7 @@ def _rate_study(head: TableReader, duration: float | None, cases: Mapping[str, C
         case=loaded[case_name],
         controller=controller,
         gain_sets=gain_sets,
-        rates=tuple(CONTINUOUS if r == "continuous" else float(r) for r in raw_rates),  # type: ignore[arg-type]
+        rates=tuple(CONTINUOUS if r == "continuous" else float(r) for r in raw_rates),
         duration=study_duration,
         continuous_duration=continuous_duration,
     )

@@ -15,6 +15,7 @@ import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -48,23 +49,23 @@ def _summary(run, settings) -> tuple[float, float, float, float, float]:  # run:
     """(RMS ‖e‖, peak ‖τ‖, peak |τ_d|, TV(τ), t_conv) over t ≥ the window start, or the whole run
     when it ended (diverged) before the window; all but |τ_d| by the metrics code, like every
     other number. TV is NaN for a run that did not reach the window, t_conv for one that diverged."""
-    from rafnn_cli.analysis.metrics import metric_value_or_none
+    from rafnn_cli.analysis.metrics import metric_value
     from rafnn_cli.logs.channels import run_frame
 
     frame = run_frame(run)
     window_start = settings.window_start
-    variation = metric_value_or_none(frame, "window.torque_total_variation", settings)
-    converged = metric_value_or_none(frame, "convergence_time", settings) if run.completed else None
-    rms = metric_value_or_none(frame, "window.rms_error", settings)
-    peak = metric_value_or_none(frame, "window.peak_torque", settings)
+    variation = metric_value(frame, "window.torque_total_variation", settings)
+    converged = metric_value(frame, "convergence_time", settings) if run.completed else None
+    rms = metric_value(frame, "window.rms_error", settings)
+    peak = metric_value(frame, "window.peak_torque", settings)
     if rms is None or peak is None:  # the run stopped before the window
-        rms = metric_value_or_none(frame, "rms_error", settings)
-        peak = metric_value_or_none(frame, "peak_torque", settings)
+        rms = metric_value(frame, "rms_error", settings)
+        peak = metric_value(frame, "peak_torque", settings)
     steady = run.time >= window_start - 1e-9
     desired = np.abs(run.desired[steady] if steady.sum() >= 2 else run.desired)
     finite = desired[np.isfinite(desired)]
     peak_desired = float(finite.max()) if finite.size else math.nan
-    return float(rms), float(peak), peak_desired, _or_nan(variation), _or_nan(converged)  # type: ignore[arg-type]
+    return _or_nan(rms), _or_nan(peak), peak_desired, _or_nan(variation), _or_nan(converged)
 
 
 def _or_nan(value: object) -> float:
@@ -85,7 +86,7 @@ def _read_cache(path: Path, digest: str) -> RateResult | None:
         document = json.loads(path.read_text(encoding="utf-8"))
         if document.get("format") != CACHE_FORMAT or document.get("config_hash") != digest:
             return None
-        values = {key: (math.nan if value is None else value) for key, value in document["result"].items()}
+        values: dict[str, Any] = {k: (math.nan if v is None else v) for k, v in document["result"].items()}
         values["failure"] = document["result"]["failure"]
         values["failure_time"] = document["result"]["failure_time"]
         values["rate"] = math.inf if values["rate"] == "continuous" else float(values["rate"])
