@@ -429,7 +429,11 @@ def tune(
     controller: ControllerOption = "rafnn",
     cases: Annotated[
         list[str] | None,
-        typer.Option("--case", help="Case name or file; repeatable (the objective averages them). Default: payload."),
+        typer.Option(
+            "--case",
+            help="Case name or file; repeatable (the objective averages them). "
+            "Default: payload; with --controller all: simulation, payload, disturbance.",
+        ),
     ] = None,
     space: Annotated[
         list[str] | None,
@@ -460,6 +464,22 @@ def tune(
     multi_objective: Annotated[
         bool, typer.Option("--multi-objective", help="Pareto front of the objective and torque total variation.")
     ] = False,
+    prune: Annotated[
+        bool,
+        typer.Option(
+            "--prune/--no-prune",
+            help="Stop trials whose running objective (after half the run) is worse than the median. "
+            "Default off: every trial then costs one full simulation per case, for every controller.",
+        ),
+    ] = False,
+    torque_limit: Annotated[
+        str | None,
+        typer.Option(
+            "--torque-limit",
+            help="own: no rougher than the controller's defaults; shared: the same limit for every "
+            "controller (per case, the roughest default). Default: own; with several controllers: shared.",
+        ),
+    ] = None,
     overrides: SetOption = None,
     out: Annotated[Path, typer.Option("--out", help="Folder of the outputs: OUT/<controller>/...")] = Path("tune"),
     output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
@@ -470,21 +490,27 @@ def tune(
 
     tuning.check_budget(trials, jobs, timeout)
     names = runner.resolve_controllers(controller)
+    several = len(names) > 1
+    mode = tuning.check_torque_limit(torque_limit or ("shared" if several else "own"))
+    chosen_cases = tuple(cases or (tuning.ALL_CASES if several else ["payload"]))
+    limits = tuning.shared_torque_limits(chosen_cases, tuple(overrides or ())) if mode == "shared" else ()
     chosen_spaces = {space_controller(value): value for value in space or ()}
     requests = [
         tuning.TuneRequest(
             controller=name,
             space=chosen_spaces.get(name, name),
-            cases=tuple(cases or ["payload"]),
+            cases=chosen_cases,
             overrides=tuple(overrides or ()),
+            torque_limits=limits,
             objective=objective,
             multi_objective=multi_objective,
+            prune=prune,
             trials=trials,
             timeout=timeout,
             seed=seed,
             jobs=jobs,
             storage=storage,
-            study=(f"{study}-{name}" if study and len(names) > 1 else study),
+            study=(f"{study}-{name}" if study and several else study),
             out=out,
         )
         for name in names
@@ -498,6 +524,10 @@ def tune(
         summaries.append(result.summary)
         if output_format is TextOrJson.text:
             typer.echo(_tune_text(result.summary))
+    if several:
+        combined = tuning.write_combined_summary(out, summaries)
+        if output_format is TextOrJson.text:
+            typer.echo(tuning.combined_text(combined))
     if output_format is TextOrJson.json:
         print_json(summaries[0] if len(summaries) == 1 else {"studies": summaries})
 

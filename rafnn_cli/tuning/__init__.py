@@ -25,15 +25,25 @@ reproducibility guarantees.
 """
 
 from rafnn_cli.tuning.objective import Diverged, Objective, Score, check_default_score, scoring_frame
-from rafnn_cli.tuning.outputs import TuneResult, best_trial, gain_toml, trials_frame, write_outputs
+from rafnn_cli.tuning.outputs import (
+    TuneResult,
+    best_trial,
+    combined_summary,
+    combined_text,
+    gain_toml,
+    trials_frame,
+    write_combined_summary,
+    write_outputs,
+)
 from rafnn_cli.tuning.progress import ProgressPrinter
-from rafnn_cli.tuning.request import TuneRequest, check_budget, job_seed
-from rafnn_cli.tuning.run import tune, validate
+from rafnn_cli.tuning.request import ALL_CASES, TuneRequest, check_budget, check_torque_limit, job_seed
+from rafnn_cli.tuning.run import shared_torque_limits, tune, validate
 from rafnn_cli.tuning.storage import ReservationLock, StorageSpec, open_storage
 from rafnn_cli.tuning.study import load_study
 from rafnn_cli.tuning.worker import Worker, WorkerReport, run_worker
 
 __all__ = [
+    "ALL_CASES",
     "Diverged",
     "Objective",
     "ProgressPrinter",
@@ -47,14 +57,19 @@ __all__ = [
     "best_trial",
     "check_budget",
     "check_default_score",
+    "check_torque_limit",
+    "combined_summary",
+    "combined_text",
     "gain_toml",
     "job_seed",
     "load_study",
     "open_storage",
     "run_worker",
     "scoring_frame",
+    "shared_torque_limits",
     "trials_frame",
     "tune",
     "validate",
+    "write_combined_summary",
     "write_outputs",
 ]

@@ -24,7 +24,8 @@ if TYPE_CHECKING:
 
 CONSTRAINT_NAME = "torque_smoothness"  # ≤ 0: torque total variation no worse than the defaults
 STEPS_PER_CASE = 100_000  # intermediate step of case i, segment k: i * STEPS_PER_CASE + k
-SEGMENT_SECONDS = 1.0
+SEGMENTS_PER_CASE = 4  # a pruned trial's run advances in quarters of the case's duration
+PRUNE_AFTER = 0.5  # the pruner judges the running objective from this fraction of the run on (after the transient)
 SIMULATION_SEED = 0  # every trial runs with the seed `rafnn simulate` uses by default
 SMOOTHNESS_METRIC = "window.torque_total_variation"
 
@@ -59,17 +60,20 @@ SCORED_PREFIXES = ("error_position_", "effort_")  # the columns the tracking and
 
 
 def scoring_frame(run: Run) -> pl.DataFrame:
-    """The run's frame (:func:`rafnn_cli.frames.run_columns`) with only the columns metrics read."""
-    import numpy as np
+    """The run's frame (:func:`rafnn_cli.logs.channels.run_columns`) with only the columns metrics read.
+
+    Only those channel fields are copied out of the run (not every column, then filtered).
+    """
     import polars as pl
 
-    from rafnn_cli.logs.channels import run_columns
+    from rafnn_cli.logs.channels import ARRAY_CHANNELS, channel_arrays, joint_columns
 
-    columns = {
-        name: np.ascontiguousarray(values)
-        for name, values in run_columns(run).items()
-        if name == "time" or name.startswith(SCORED_PREFIXES)
-    }
+    columns = {"time": run.time}
+    arrays = channel_arrays(run)
+    for channel in ARRAY_CHANNELS:
+        for field, values in zip(channel.fields, arrays[channel.topic], strict=True):
+            if f"{field.column}_".startswith(SCORED_PREFIXES):
+                columns.update(joint_columns(field.column, values))
     return pl.DataFrame(columns)
 
 
@@ -91,7 +95,18 @@ class Objective:
                 "--objective", f"with --multi-objective the second objective is already {SMOOTHNESS_METRIC}"
             )
         self.direction = "minimize" if spec.lower_is_better else "maximize"
+        from rafnn_cli.controllers import controller_class
+
+        self._controller_class = controller_class(self.space.controller)  # looked up once, not per trial
+        self.prune_after = PRUNE_AFTER
         self.default = self.score_gains(self.space.default_params, trial=None)
+        self.torque_limits = dict(self.default.tv_per_case)  # "own": no rougher than the defaults
+        if request.torque_limits:
+            given = dict(request.torque_limits)
+            missing = [case.name for case in self.cases if case.name not in given]
+            if missing:
+                raise InputError("--torque-limit", f"no shared torque limit for case {missing[0]!r}")
+            self.torque_limits = {case.name: float(given[case.name]) for case in self.cases}
 
     @property
     def directions(self) -> list[str]:
@@ -99,7 +114,8 @@ class Objective:
 
     @property
     def prunes(self) -> bool:
-        return not self.request.multi_objective  # Optuna reports intermediate values for one objective only
+        # Optuna reports intermediate values for one objective only
+        return self.request.prune and not self.request.multi_objective
 
     def fingerprint(self) -> str:
         """A hash of what defines the objective: metric, cases (their whole specs), seed, segments."""
@@ -107,17 +123,18 @@ class Objective:
             "objective": self.request.objective,
             "multi_objective": self.request.multi_objective,
             "constraint": None if self.request.multi_objective else SMOOTHNESS_METRIC,
+            "torque_limits": sorted(self.request.torque_limits) or "own",
+            "prune_after": self.prune_after,
             "cases": [[case.name, dataclasses.asdict(case.spec), dict(case.metrics)] for case in self.cases],
             "simulation_seed": SIMULATION_SEED,
-            "segment": SEGMENT_SECONDS,
+            "segments": SEGMENTS_PER_CASE,
         }
         return hashlib.sha256(json.dumps(document, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
     def score_gains(self, params: Mapping[str, float], trial: optuna.Trial | None) -> Score:
         """Run every case with these gains; report intermediate values to ``trial`` (may prune)."""
-        from rafnn_cli.runner import build_controller
-
-        controller = build_controller(self.space.gain_set(params))
+        gain_set = self.space.gain_set(params)
+        controller = self._controller_class.from_gains(gain_set.table, gain_set.source)
         values: dict[str, float] = {}
         variations: dict[str, float] = {}
         for index, (case, settings) in enumerate(zip(self.cases, self.settings, strict=True)):
@@ -140,11 +157,15 @@ class Objective:
         from rafnn_cli.sim.loop import run_in_segments
 
         run = None
-        for step, partial in enumerate(run_in_segments(case.spec, kernel, SIMULATION_SEED, SEGMENT_SECONDS)):
+        judged = trial is not None and self.prunes
+        segments = SEGMENTS_PER_CASE if judged else 1  # unjudged runs (the defaults) go in one piece
+        segment = case.spec.duration / segments
+        for step, partial in enumerate(run_in_segments(case.spec, kernel, SIMULATION_SEED, segment)):
             run = partial
             if not partial.completed:
                 raise Diverged(case.name, partial.failure or "diverged", partial.failure_time)
-            if trial is not None and self.prunes:
+            if judged and self.prune_after <= (step + 1) / segments < 1.0:
+                assert trial is not None
                 value = self._running_value(partial, settings)
                 if value is not None:
                     trial.report(value, step_offset + step)
@@ -172,11 +193,9 @@ class Objective:
         return float(metrics.get(self.request.objective)), float(metrics.get(SMOOTHNESS_METRIC))  # type: ignore[arg-type]
 
     def constraint(self, score: Score) -> float:
-        """≤ 0 when no case's torque total variation is worse than the default gains' on it."""
+        """≤ 0 when no case's torque total variation exceeds its limit (the defaults', or shared)."""
         return max(
-            score.tv_per_case[name] / self.default.tv_per_case[name] - 1.0
-            if self.default.tv_per_case[name] > 0
-            else 0.0
+            score.tv_per_case[name] / self.torque_limits[name] - 1.0 if self.torque_limits[name] > 0 else 0.0
             for name in score.tv_per_case
         )
 

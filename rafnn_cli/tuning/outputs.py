@@ -143,7 +143,8 @@ def write_outputs(
         "cases": [case.name for case in objective.cases],
         "objective": request.objective,
         "direction": objective.directions,
-        "constraint": None if request.multi_objective else f"{SMOOTHNESS_METRIC} <= the default's, on every case",
+        "constraint": None if request.multi_objective else _constraint_text(request),
+        "torque_limits": None if request.multi_objective else dict(objective.torque_limits),
         "trials_requested": request.trials,
         "counts": {
             "complete": states.count(TrialState.COMPLETE),
@@ -182,6 +183,67 @@ def write_outputs(
     text = json.dumps(summary, indent=2, allow_nan=False, default=str) + "\n"
     write_text(files["summary"], text, where="--out")
     return TuneResult(summary, files)
+
+
+def _constraint_text(request: TuneRequest) -> str:
+    if request.torque_limits:
+        return f"{SMOOTHNESS_METRIC} <= the shared limit (the roughest shipped default), on every case"
+    return f"{SMOOTHNESS_METRIC} <= the default's, on every case"
+
+
+COMBINED_KEYS = ("trials_requested", "cases", "objective", "seed", "torque_limits")
+
+
+def combined_summary(summaries: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """One document for ``--controller all``: the shared budget and each controller's result."""
+    first = summaries[0]
+    shared = {key: first[key] for key in COMBINED_KEYS}
+    unequal = [key for key in COMBINED_KEYS if any(s[key] != first[key] for s in summaries)]
+    if unequal:  # a programming error, never a user's: the requests are built alike
+        raise AssertionError(f"controllers tuned with different {unequal}")
+    rows = {
+        s["controller"]: {
+            "study": s["study"],
+            "complete": s["counts"]["complete"],
+            "run_now": s["counts"]["run_now"],
+            "pruned": s["counts"]["pruned"],
+            "diverged": s["counts"]["diverged"],
+            "default_objective": s["default"]["objective"],
+            "default_per_case": s["default"]["per_case"],
+            "best_objective": s["best"]["objective"],
+            "best_trial": s["best"]["trial"],
+            "best_torque_total_variation": s["best"]["torque_total_variation"],
+            "improvement": s["best"]["improvement"],
+            "best_gains": s["files"]["best_gains"],
+            "wall_time_s": s["wall_time_s"],
+        }
+        for s in summaries
+    }
+    return {"equal_budget": shared, "controllers": rows}
+
+
+def write_combined_summary(out: Path, summaries: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """``OUT/summary.json``: :func:`combined_summary`, written atomically."""
+    document = combined_summary(summaries)
+    write_text(out / "summary.json", json.dumps(document, indent=2, allow_nan=False) + "\n", where="--out")
+    return document
+
+
+def combined_text(document: Mapping[str, Any]) -> str:
+    budget = document["equal_budget"]
+    lines = [
+        f"equal budget: {budget['trials_requested']} complete trials each, cases {', '.join(budget['cases'])}, "
+        f"seed {budget['seed']}, objective {budget['objective']}",
+        f"  {'controller':<10} {'default':>10} {'best':>10} {'change':>8} {'trial':>6} {'TV':>10}",
+    ]
+    for name, row in document["controllers"].items():
+        change = "" if row["improvement"] is None else f"{100 * row['improvement']:+.1f} %"
+        tv = row["best_torque_total_variation"]
+        lines.append(
+            f"  {name:<10} {row['default_objective']:>10.5g} {row['best_objective']:>10.5g} {change:>8} "
+            f"{row['best_trial'] if row['best_trial'] is not None else '-':>6} {'-' if tv is None else f'{tv:.4g}':>10}"
+        )
+    return "\n".join(lines)
 
 
 def _improvement(default: float, best: float) -> float | None:

@@ -13,6 +13,7 @@ if TYPE_CHECKING:
     pass
 
 DEFAULT_OBJECTIVE = "window.rms_error"
+ALL_CASES = ("simulation", "payload", "disturbance")  # --controller all: the multi-case objective
 
 
 @dataclass(frozen=True)
@@ -25,6 +26,7 @@ class TuneRequest:
     overrides: tuple[str, ...] = ()
     objective: str = DEFAULT_OBJECTIVE
     multi_objective: bool = False
+    prune: bool = False  # a median pruner judges the running objective after the transient (--prune)
     trials: int = 200
     timeout: float | None = None
     seed: int = 0
@@ -32,6 +34,10 @@ class TuneRequest:
     storage: str | None = None
     study: str | None = None
     out: Path = Path("tune")
+    # The torque constraint's limit per case, window.torque_total_variation [N m/s]: empty = each
+    # case's limit is this controller's default gains' value ("own"); else (case, limit) pairs,
+    # the same for every controller of a fair comparison ("shared", see :func:`shared_limits`).
+    torque_limits: tuple[tuple[str, float], ...] = ()
 
     @property
     def study_name(self) -> str:
@@ -40,6 +46,15 @@ class TuneRequest:
     @property
     def out_dir(self) -> Path:
         return self.out / self.controller
+
+
+TORQUE_LIMIT_MODES = ("own", "shared")
+
+
+def check_torque_limit(mode: str) -> str:
+    if mode not in TORQUE_LIMIT_MODES:
+        raise InputError("--torque-limit", f"unknown mode {mode!r} (choose from {', '.join(TORQUE_LIMIT_MODES)})")
+    return mode
 
 
 def check_budget(trials: int, jobs: int, timeout: float | None) -> None:

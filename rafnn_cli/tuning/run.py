@@ -12,7 +12,7 @@ from rafnn_cli.tuning.objective import Objective, check_default_score
 from rafnn_cli.tuning.outputs import TuneResult, write_outputs
 from rafnn_cli.tuning.request import TuneRequest, check_budget
 from rafnn_cli.tuning.space import load_search_space
-from rafnn_cli.tuning.storage import ReservationLock, StorageSpec, open_storage
+from rafnn_cli.tuning.storage import ReservationLock, StorageSpec, commit_storage, open_storage
 from rafnn_cli.tuning.study import _quiet_optuna, check_existing_study, load_study, prepare_study
 from rafnn_cli.tuning.worker import (
     STOP,
@@ -42,6 +42,21 @@ def validate(request: TuneRequest) -> Objective:
     objective = Objective(request, space, cases)
     check_default_score(objective)
     return objective
+
+
+SHARED_LIMIT_CONTROLLERS = ("rafnn", "nn", "pid")
+
+
+def shared_torque_limits(cases: tuple[str, ...], overrides: tuple[str, ...]) -> tuple[tuple[str, float], ...]:
+    """The torque limit every controller of a fair comparison gets, per case: the largest
+    ``window.torque_total_variation`` of the shipped controllers' default gains on it (so each
+    default is feasible, and no controller's limit is set by who chose its gains)."""
+    limits: dict[str, float] = {}
+    for name in SHARED_LIMIT_CONTROLLERS:
+        objective = validate(TuneRequest(controller=name, space=name, cases=cases, overrides=overrides))
+        for case, value in objective.default.tv_per_case.items():
+            limits[case] = max(limits.get(case, 0.0), value)
+    return tuple(limits.items())
 
 
 def tune(request: TuneRequest, objective: Objective, on_progress: ProgressHook | None = None) -> TuneResult:
@@ -116,10 +131,12 @@ def _run_jobs(
                 for trial, (state, values) in zip(batch, results, strict=True):
                     study.tell(trial, values, state=state)
                     report.count(state.name.lower())
+                commit_storage(study._storage)
                 if on_progress is not None:
                     on_progress(study)
     finally:
         lock.close()
+        commit_storage(study._storage, force=True)
     return [report]
 
 
@@ -147,7 +164,9 @@ def _evaluate_reserved(trial_id: int) -> tuple[Any, list[float] | None]:
     import optuna
 
     study = _EVALUATOR["study"]
-    return run_trial(optuna.trial.Trial(study, trial_id), _EVALUATOR["objective"])
+    result = run_trial(optuna.trial.Trial(study, trial_id), _EVALUATOR["objective"])
+    commit_storage(study._storage)
+    return result
 
 
 def _complete_count(study: optuna.Study) -> int:

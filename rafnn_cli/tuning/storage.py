@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import hashlib
+import os
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -90,16 +91,68 @@ class _FlockJournalLock:
         self._handle = None
 
 
+SYNC_INTERVAL = 1.0  # [s] a journal's records are fsync'd at most this often while trials run, and at the end
+
+
+def _trial_batched_backend(path: str, lock: _FlockJournalLock) -> Any:
+    """A journal file whose appends are written at once but ``fsync``'d at trial boundaries, at
+    most once per :data:`SYNC_INTERVAL`.
+
+    Optuna's :class:`JournalFileBackend` fsyncs every record (~25 per trial: parameters, user
+    attributes, intermediate values, state): a third of a study's time, and several ms each when
+    the disk is shared. Here every record is still written to the file (``write`` + ``flush``,
+    under the journal's lock, whole lines) before the call returns, so every process reads it
+    back at once and a killed process (SIGKILL) loses nothing: the kernel holds the written
+    pages. Only the ``fsync`` — what protects against a crash of the machine itself — is
+    batched, by :func:`commit_storage`: a power cut may lose the last second of trials (the
+    journal stays a valid prefix: a torn last line is ignored when read).
+    """
+    import json
+
+    from optuna.storages.journal import JournalFileBackend
+    from optuna.storages.journal._file import get_lock_file
+
+    class TrialBatchedJournalBackend(JournalFileBackend):
+        unsynced = False
+        synced_at = 0.0
+
+        def append_logs(self, logs: list[dict[str, Any]]) -> None:
+            with get_lock_file(self._lock):
+                text = "\n".join(json.dumps(log, separators=(",", ":")) for log in logs) + "\n"
+                with open(self._file_path, "ab") as handle:
+                    handle.write(text.encode("utf-8"))
+                    handle.flush()
+            self.unsynced = True
+
+        def sync(self, force: bool) -> None:
+            now = time.monotonic()
+            if self.unsynced and (force or now - self.synced_at >= SYNC_INTERVAL):
+                with open(self._file_path, "rb") as handle:
+                    os.fsync(handle.fileno())
+                self.unsynced = False
+                self.synced_at = now
+
+    return TrialBatchedJournalBackend(path, lock_obj=lock)  # type: ignore[arg-type]
+
+
+def commit_storage(storage: Any, force: bool = False) -> None:
+    """Make the storage's records durable: a journal's batched ``fsync`` (due after
+    :data:`SYNC_INTERVAL`, or now with ``force``); RDB storages commit every call themselves."""
+    backend = getattr(storage, "_backend", None)
+    sync = getattr(backend, "sync", None)
+    if callable(sync):
+        sync(force)
+
+
 def open_storage(spec: StorageSpec) -> optuna.storages.BaseStorage:
     """Open (create) the storage; an unreachable database is an :class:`InputError`, fast."""
     import optuna
-    from optuna.storages.journal import JournalFileBackend
 
     if spec.kind == "journal":
         path = Path(spec.url)
         path.parent.mkdir(parents=True, exist_ok=True)
         lock = _FlockJournalLock(path.with_name(path.name + ".write.lock"))
-        return optuna.storages.JournalStorage(JournalFileBackend(str(path), lock_obj=lock))  # type: ignore[arg-type]
+        return optuna.storages.JournalStorage(_trial_batched_backend(str(path), lock))
     engine_kwargs: dict[str, Any] = {}
     if spec.kind == "postgresql":
         engine_kwargs = {"connect_args": {"connect_timeout": 5}, "pool_pre_ping": True}

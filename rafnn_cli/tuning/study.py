@@ -15,9 +15,8 @@ if TYPE_CHECKING:
     import optuna
 
 
-PRUNER_WARMUP_STEPS = 2
 PRUNER_STARTUP_TRIALS = 10
-TPE_STARTUP_TRIALS = 20
+CMA_SIGMA0 = 0.1  # CMA-ES's first step: a tenth of each range (ranges are mapped to [0, 1], log ones in log)
 ATTR_SPACE = "rafnn.space_fingerprint"
 ATTR_OBJECTIVE = "rafnn.objective_fingerprint"
 
@@ -66,18 +65,50 @@ def make_sampler(objective: Objective, seed: int) -> optuna.samplers.BaseSampler
 
     if objective.request.multi_objective:
         return optuna.samplers.NSGAIISampler(seed=seed, population_size=20)
-    return optuna.samplers.TPESampler(
-        seed=seed,
-        n_startup_trials=TPE_STARTUP_TRIALS,
-        multivariate=True,
-        constant_liar=True,
-    )
+    return constrained_cma_sampler(objective.space.default_params, seed)
+
+
+def constrained_cma_sampler(start: dict[str, float], seed: int) -> optuna.samplers.BaseSampler:
+    """CMA-ES started at the defaults (``x0``), step ``CMA_SIGMA0`` of each range, that ranks
+    infeasible trials after every feasible one (by their violation), as Deb's rule does.
+
+    Optuna's CMA-ES ignores constraints; it reads the COMPLETE trials through ``_get_trials``
+    (optuna 5.1), which is where the ranking goes. The trials themselves keep their true values.
+    """
+    import copy
+
+    import optuna
+    from optuna.trial import TrialState
+
+    class ConstrainedCmaEsSampler(optuna.samplers.CmaEsSampler):
+        def _get_trials(self, study: optuna.Study) -> list[optuna.trial.FrozenTrial]:
+            complete = [t for t in study._get_trials(deepcopy=False, use_cache=True) if t.state == TrialState.COMPLETE]
+            feasible = [t.value for t in complete if _violation(t) == 0.0 and t.value is not None]
+            worst = max(feasible, default=0.0) if study.direction.name == "MINIMIZE" else min(feasible, default=0.0)
+            sign = 1.0 if study.direction.name == "MINIMIZE" else -1.0
+            ranked = []
+            for trial in complete:
+                violation = _violation(trial)
+                if violation > 0.0:
+                    trial = copy.copy(trial)  # shallow: only the value CMA-ES reads changes
+                    trial.value = worst + sign * (abs(worst) + 1.0) * (1.0 + violation)
+                ranked.append(trial)
+            return ranked
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)  # x0 / sigma0 are deprecated for optuna 6
+        return ConstrainedCmaEsSampler(x0=dict(start), sigma0=CMA_SIGMA0, seed=seed, n_startup_trials=0)
+
+
+def _violation(trial: optuna.trial.FrozenTrial) -> float:
+    return max(0.0, *trial.constraints.values()) if trial.constraints else 0.0
 
 
 def make_pruner() -> optuna.pruners.BasePruner:
     import optuna
 
-    return optuna.pruners.MedianPruner(n_startup_trials=PRUNER_STARTUP_TRIALS, n_warmup_steps=PRUNER_WARMUP_STEPS)
+    # Reports start after the transient (objective.PRUNE_AFTER), so no warm-up steps are needed.
+    return optuna.pruners.MedianPruner(n_startup_trials=PRUNER_STARTUP_TRIALS, n_warmup_steps=0)
 
 
 def load_study(storage: Any, request: TuneRequest, objective: Objective, seed: int) -> optuna.Study:
@@ -87,7 +118,7 @@ def load_study(storage: Any, request: TuneRequest, objective: Objective, seed: i
         storage=storage,
         study_name=request.study_name,
         sampler=make_sampler(objective, seed),
-        pruner=make_pruner(),
+        pruner=make_pruner() if objective.prunes else optuna.pruners.NopPruner(),
         directions=objective.directions,
         load_if_exists=True,
     )

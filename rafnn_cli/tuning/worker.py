@@ -16,7 +16,13 @@ from rafnn_cli.errors import InputError
 from rafnn_cli.tuning.objective import CONSTRAINT_NAME, Diverged, Objective, Score
 from rafnn_cli.tuning.request import TuneRequest, job_seed
 from rafnn_cli.tuning.space import SearchSpace
-from rafnn_cli.tuning.storage import HEARTBEAT_INTERVAL, ReservationLock, StorageSpec, open_storage
+from rafnn_cli.tuning.storage import (
+    HEARTBEAT_INTERVAL,
+    ReservationLock,
+    StorageSpec,
+    commit_storage,
+    open_storage,
+)
 from rafnn_cli.tuning.study import _quiet_optuna, enqueue_defaults, load_study
 
 if TYPE_CHECKING:
@@ -247,6 +253,7 @@ def evaluate_trial(study: optuna.Study, trial: optuna.Trial, objective: Objectiv
         study.tell(trial, state=TrialState.FAIL)
         raise
     study.tell(trial, values, state=state)
+    commit_storage(study._storage)  # fsync'd at trial boundaries, at most once a second
     return state.name.lower()
 
 
@@ -294,4 +301,5 @@ def run_worker(
                 on_trial(study)
     finally:
         lock.close()
+        commit_storage(study._storage, force=True)
     return report

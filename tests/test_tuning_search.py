@@ -1,0 +1,88 @@
+"""rafnn tune: the equal-budget run of every controller, the multi-case objective, the torque
+limits, and a search that improves on the defaults in a test-sized budget (seeded)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import optuna
+import pytest
+from optuna.trial import TrialState
+from typer.testing import CliRunner
+
+from rafnn_cli.cli import app
+from rafnn_cli.tuning import StorageSpec, TuneRequest, open_storage, shared_torque_limits, validate
+
+QUICK = ("case.duration=2",)  # 2-s runs: the metrics window is [1, 2) s
+runner = CliRunner()
+
+
+def complete_count(out: Path, study: str) -> int:
+    loaded = optuna.load_study(study_name=study, storage=open_storage(StorageSpec.parse(None, out)))
+    return len(loaded.get_trials(states=(TrialState.COMPLETE,)))
+
+
+def test_controller_all_gives_every_controller_the_same_budget(tmp_path: Path) -> None:
+    result = runner.invoke(
+        app, ["tune", "--controller", "all", "--trials", "5", "--set", QUICK[0], "--out", str(tmp_path)]
+    )
+    assert result.exit_code == 0, result.output
+    combined = json.loads((tmp_path / "summary.json").read_text())
+    budget = combined["equal_budget"]
+    assert budget["cases"] == ["simulation", "payload", "disturbance"]  # all three by default
+    assert budget["trials_requested"] == 5
+    limits = budget["torque_limits"]
+    assert set(limits) == {"simulation", "payload", "disturbance"}
+    for name in ("rafnn", "nn", "pid"):
+        study = f"{name}-simulation+payload+disturbance"
+        assert complete_count(tmp_path, study) == 5
+        assert (tmp_path / name / "best.toml").is_file()
+        own = json.loads((tmp_path / name / "summary.json").read_text())
+        assert own["torque_limits"] == limits  # the same constraint for every controller
+        assert combined["controllers"][name]["complete"] == 5
+
+
+def test_multi_case_objective_is_the_mean_of_the_single_case_runs() -> None:
+    cases = ("simulation", "payload", "disturbance")
+    together = validate(TuneRequest(controller="pid", space="pid", cases=cases, overrides=QUICK))
+    params = {"K_p": 1.7, "K_i": 0.6, "K_d": 1.3}
+    score = together.score_gains(params, trial=None)
+    alone = [
+        validate(TuneRequest(controller="pid", space="pid", cases=(case,), overrides=QUICK)).score_gains(params, None)
+        for case in cases
+    ]
+    assert score.objective == pytest.approx(sum(s.objective for s in alone) / 3, rel=1e-12)
+    assert score.torque_total_variation == pytest.approx(sum(s.torque_total_variation for s in alone) / 3, rel=1e-12)
+    assert [score.per_case[case] for case in cases] == [s.objective for s in alone]
+
+
+def test_shared_torque_limit_is_the_roughest_default_on_each_case() -> None:
+    limits = dict(shared_torque_limits(("payload",), QUICK))
+    defaults = [
+        validate(TuneRequest(controller=name, space=name, cases=("payload",), overrides=QUICK)).default
+        for name in ("rafnn", "nn", "pid")
+    ]
+    assert limits["payload"] == max(d.tv_per_case["payload"] for d in defaults)
+    shared = validate(
+        TuneRequest(controller="pid", space="pid", cases=("payload",), overrides=QUICK, torque_limits=tuple(limits.items()))
+    )
+    assert shared.constraint(shared.default) <= 0.0  # every default is feasible under the shared limit
+
+
+def test_search_improves_on_the_defaults_in_a_small_seeded_study(tmp_path: Path) -> None:
+    """CMA-ES started at the defaults finds a clearly better feasible point in 30 trials, the same
+    one twice (seeded, deterministic)."""
+
+    def best(out: Path) -> dict[str, object]:
+        result = runner.invoke(
+            app,
+            ["tune", "--controller", "rafnn", "--trials", "30", "--seed", "3", "--set", QUICK[0], "--out", str(out)],
+            catch_exceptions=False,
+        )
+        assert result.exit_code == 0, result.output
+        return json.loads((out / "rafnn" / "summary.json").read_text())["best"]
+
+    first, second = best(tmp_path / "a"), best(tmp_path / "b")
+    assert first == second
+    assert first["trial"] != 0 and first["improvement"] <= -0.10
