@@ -64,24 +64,26 @@ def test_shared_torque_limit_is_the_roughest_default_on_each_case() -> None:
         for name in ("rafnn", "nn", "pid")
     ]
     assert limits["payload"] == max(d.tv_per_case["payload"] for d in defaults)
-    shared = validate(
-        TuneRequest(controller="pid", space="pid", cases=("payload",), overrides=QUICK, torque_limits=tuple(limits.items()))
+    request = TuneRequest(
+        controller="pid", space="pid", cases=("payload",), overrides=QUICK, torque_limits=tuple(limits.items())
     )
+    shared = validate(request)
     assert shared.constraint(shared.default) <= 0.0  # every default is feasible under the shared limit
 
 
 def test_search_improves_on_the_defaults_in_a_small_seeded_study(tmp_path: Path) -> None:
     """CMA-ES started at the defaults finds a clearly better feasible point in 30 trials, the same
-    one twice (seeded, deterministic)."""
+    one twice (seeded, deterministic). TPE over the whole space (the previous sampler) finds
+    nothing better than trial 0 in this budget."""
 
     def best(out: Path) -> dict[str, object]:
         result = runner.invoke(
             app,
-            ["tune", "--controller", "rafnn", "--trials", "30", "--seed", "3", "--set", QUICK[0], "--out", str(out)],
+            ["tune", "--controller", "pid", "--trials", "30", "--seed", "3", "--set", QUICK[0], "--out", str(out)],
             catch_exceptions=False,
         )
         assert result.exit_code == 0, result.output
-        return json.loads((out / "rafnn" / "summary.json").read_text())["best"]
+        return json.loads((out / "pid" / "summary.json").read_text())["best"]
 
     first, second = best(tmp_path / "a"), best(tmp_path / "b")
     assert first == second

@@ -16,7 +16,7 @@ if TYPE_CHECKING:
 
 
 PRUNER_STARTUP_TRIALS = 10
-CMA_SIGMA0 = 0.1  # CMA-ES's first step: a tenth of each range (ranges are mapped to [0, 1], log ones in log)
+CMA_SIGMA0 = 0.25  # CMA-ES's first step: a quarter of each range (ranges are mapped to [0, 1], log ones in log)
 ATTR_SPACE = "rafnn.space_fingerprint"
 ATTR_OBJECTIVE = "rafnn.objective_fingerprint"
 
@@ -26,6 +26,8 @@ def _quiet_optuna() -> None:
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    # The CMA-ES sampler reads the constraint through its ranking (constrained_cma_sampler)
+    warnings.filterwarnings("ignore", message="Constraints have been set, but CmaEsSampler")
 
 
 def check_existing_study(
