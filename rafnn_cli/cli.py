@@ -285,6 +285,10 @@ def compare(
     ] = 0,
     jobs: Annotated[int | None, typer.Option("--jobs", min=1, help="Processes for --samples (default: cores).")] = None,
     force: Annotated[bool, typer.Option("--force", help="Re-run even when a matching log exists.")] = False,
+    tuned: Annotated[
+        Path | None,
+        typer.Option("--tuned", help="A `rafnn tune --controller all` folder: run each controller's best.toml."),
+    ] = None,
 ) -> None:
     """Metrics of every case x controller, the paper's claims, and a regression gate."""
     from rafnn_cli import runner
@@ -309,6 +313,12 @@ def compare(
             raise InputError("--metric", error.reason) from None
     loaded = [load_case(name, overrides or ()) for name in (cases or DEFAULT_CASES)]
     names = runner.resolve_controllers(controller)
+    tuned_folder = None
+    if tuned is not None:
+        from rafnn_cli.tuning.tuned import read_tuned_folder
+
+        tuned_folder = read_tuned_folder(tuned)
+        gains = [*(gains or ()), *(str(p) for c, p in tuned_folder.gain_files.items() if c in names)]
     gain_sets = runner.resolve_gain_sets(names, gains or ())
     for gain_set in gain_sets.values():
         runner.build_controller(gain_set)
@@ -319,6 +329,8 @@ def compare(
 
     comparison = run_comparison(loaded, gain_sets, seed=seed, out=runs, reuse=not force, progress=progress)
     document = comparison_json(comparison)
+    if tuned_folder is not None:  # the equal budget the tuned gains came from
+        document["tuned"] = {"folder": str(tuned_folder.folder), "equal_budget": tuned_folder.budget}
     gate_result = None
     if reference is not None:
         gate_result = gate.compare_to_baseline(
@@ -344,6 +356,7 @@ def compare(
     def readable(table_format: OutputFormat) -> str:
         header, rows = tabulate.table_rows(comparison)
         parts = [
+            *([_tuned_header(tuned_folder.budget)] if tuned_folder is not None else []),
             table(table_format, header, rows),
             f"\n{tabulate.BEST_MARK} best in its case. Claims of the paper:",
             tabulate.claims_text(comparison.claims, markdown_style=table_format is OutputFormat.markdown),
@@ -497,6 +510,13 @@ def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: in
             f"first run {cold_row['first_run_s']:.2f} s"
         )
     return "\n".join(lines)
+
+
+def _tuned_header(budget: dict[str, Any]) -> str:
+    return (
+        f"Tuned gains, equal budget: {budget['trials_requested']} complete trials each on "
+        f"{', '.join(budget['cases'])}, seed {budget['seed']}, the same torque limit.\n"
+    )
 
 
 @app.command()

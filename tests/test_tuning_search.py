@@ -88,3 +88,43 @@ def test_search_improves_on_the_defaults_in_a_small_seeded_study(tmp_path: Path)
     first, second = best(tmp_path / "a"), best(tmp_path / "b")
     assert first == second
     assert first["trial"] != 0 and first["improvement"] <= -0.10
+
+
+@pytest.fixture(scope="module")
+def tuned_all(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("tuned-all")
+    result = runner.invoke(app, ["tune", "--controller", "all", "--trials", "4", "--set", QUICK[0], "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def test_compare_tuned_runs_each_controllers_best_gains(tuned_all: Path, tmp_path: Path) -> None:
+    result = runner.invoke(
+        app,
+        ["compare", "--tuned", str(tuned_all), "--set", QUICK[0], "--runs", str(tmp_path / "runs"), "--format", "json"],
+    )
+    assert result.exit_code == 0, result.output
+    document = json.loads(result.stdout)
+    assert document["tuned"]["equal_budget"]["trials_requested"] == 4
+    records = document["records"]
+    assert {r["controller"] for r in records} == {"rafnn", "nn", "pid"}
+    assert {r["gain_set"] for r in records} == {"best"}  # OUT/<controller>/best.toml, not "default"
+
+
+def test_compare_tuned_refuses_a_folder_without_the_combined_summary(tmp_path: Path) -> None:
+    result = runner.invoke(app, ["compare", "--tuned", str(tmp_path), "--runs", str(tmp_path / "runs")])
+    assert result.exit_code == 2
+    assert "--tuned" in (result.stderr or result.output) and "summary.json" in (result.stderr or result.output)
+
+
+def test_report_shows_the_equal_budget_section(tuned_all: Path, tmp_path: Path) -> None:
+    from tests.report_helpers import write_quick_pipeline
+
+    pipeline = write_quick_pipeline(tmp_path / "p")
+    out = tmp_path / "report"
+    result = runner.invoke(app, ["report", "--pipeline", str(pipeline), "--out", str(out), "--tuned", str(tuned_all)])
+    assert result.exit_code == 0, result.output
+    page = (out / "index.html").read_text()
+    assert 'id="equal-budget"' in page and "the same number of complete trials (4)" in page
+    for label in ("RAFNN tuned", "NN tuned", "PID tuned"):
+        assert label in page

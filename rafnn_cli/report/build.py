@@ -357,6 +357,26 @@ def tuning_section(
     }
 
 
+def _equal_budget(
+    folder: str, pipeline: ReportPipeline, comparison: Comparison, runs: Path, force: bool, progress: Any
+) -> dict[str, Any]:
+    """The fair comparison (report/equal_budget.py) of a ``rafnn tune --controller all`` folder."""
+    from rafnn_cli.analysis.metrics import headline_names
+    from rafnn_cli.report.equal_budget import equal_budget_section, run_equal_budget
+
+    tuned, tuned_comparison = run_equal_budget(
+        folder, list(pipeline.cases.values()), list(pipeline.gain_sets), pipeline.seed, runs, not force, progress
+    )
+    return equal_budget_section(
+        tuned,
+        tuned_comparison,
+        comparison,
+        claims_section,
+        metrics_table,
+        lambda case: list(headline_names(_case_settings(case))),
+    )
+
+
 def claims_section(comparison: Comparison) -> list[dict[str, Any]]:
     claims = []
     for claim in comparison.claims:
@@ -482,7 +502,10 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
     pipeline = load_pipeline(options.pipeline)
     if options.gains:
         pipeline = replace(pipeline, gain_sets=runner.override_gain_sets(pipeline.gain_sets, options.gains))
-    study = read_tuning_folder(options.tuned) if options.tuned else None
+    from rafnn_cli.report.equal_budget import is_equal_budget_folder
+
+    equal_budget_folder = options.tuned if options.tuned and is_equal_budget_folder(options.tuned) else None
+    study = read_tuning_folder(options.tuned) if options.tuned and equal_budget_folder is None else None
     runs = options.runs if options.runs is not None else pipeline.runs
     runner.check_writable(options.out)
     runner.check_writable(runs, where="--runs")
@@ -520,6 +543,10 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
             progress=progress,
         )
 
+    equal_budget = None
+    if equal_budget_folder is not None:
+        equal_budget = _equal_budget(equal_budget_folder, pipeline, comparison, runs, options.force, progress)
+
     if progress:
         progress("rendering the report")
     environment = template_environment()
@@ -555,6 +582,7 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
         "adaptation": adaptation_section(pipeline, frames),
         "rates": rate_section(pipeline, rates),
         "tuning": tuning_section(study, pipeline, comparison, tuned) if study is not None else None,
+        "equal_budget": equal_budget,
         "reading": reading_of_the_paper(),
         "versions": package_versions(),
         "git_commit": git_commit() or "not a git checkout",
