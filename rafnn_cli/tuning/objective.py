@@ -99,7 +99,10 @@ class Objective:
 
         self._controller_class = controller_class(self.space.controller)  # looked up once, not per trial
         self.prune_after = PRUNE_AFTER
-        self.default = self.score_gains(self.space.default_params, trial=None)
+        try:
+            self.default = self.score_gains(self.space.default_params, trial=None)
+        except ValueError as error:  # e.g. a case too short for its metrics window
+            raise InputError("--case", f"the default gains cannot be scored: {error}") from None
         self.torque_limits = dict(self.default.tv_per_case)  # "own": no rougher than the defaults
         if request.torque_limits:
             given = dict(request.torque_limits)
