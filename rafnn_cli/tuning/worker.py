@@ -102,13 +102,19 @@ def _abandoned(trial: optuna.trial.FrozenTrial, me: Worker) -> str | None:
     return None
 
 
-def reap_abandoned(study: optuna.Study, space: SearchSpace, me: Worker) -> None:
-    """Fail the RUNNING trials of dead workers; re-enqueue the defaults if they were one."""
+def reap_abandoned(
+    study: optuna.Study, running: list[optuna.trial.FrozenTrial], space: SearchSpace, me: Worker
+) -> tuple[set[int], bool]:
+    """Fail the ``running`` trials of dead workers; re-enqueue the defaults if they were one.
+
+    Returns the numbers of the trials failed, and whether the defaults were enqueued again.
+    """
     import optuna
     from optuna.trial import TrialState
 
-    optuna.storages.fail_stale_trials(study)
-    for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+    reaped: set[int] = set()
+    enqueued = False
+    for trial in running:
         reason = _abandoned(trial, me)
         if reason is None:
             continue
@@ -119,16 +125,14 @@ def reap_abandoned(study: optuna.Study, space: SearchSpace, me: Worker) -> None:
             storage.set_trial_state_values(trial._trial_id, state=TrialState.FAIL)
         except optuna.exceptions.UpdateFinishedTrialError:
             continue
+        reaped.add(trial.number)
         if trial.user_attrs.get("defaults"):
             enqueue_defaults(study, space)
+            enqueued = True
+    return reaped, enqueued
 
 
-def _defaults_lost(study: optuna.Study) -> bool:
-    """No trial holds (or will hold) the defaults: they were failed as stale by a heartbeat."""
-    from optuna.trial import TrialState
-
-    keep = (TrialState.COMPLETE, TrialState.RUNNING, TrialState.WAITING, TrialState.PRUNED)
-    return not any(t.user_attrs.get("defaults") for t in study.get_trials(deepcopy=False, states=keep))
+DEFAULTS_KEPT_STATES = ("COMPLETE", "RUNNING", "WAITING", "PRUNED")
 
 
 STOP = "stop"
@@ -137,14 +141,19 @@ WAIT = "wait"
 
 def reserve_trial(study: optuna.Study, target: int, space: SearchSpace, me: Worker) -> optuna.Trial | str:
     """Under the reservation lock: a new trial, or STOP (target reached), or WAIT (in flight may do)."""
+    import optuna
     from optuna.trial import TrialState
 
-    reap_abandoned(study, space, me)
-    if _defaults_lost(study):
+    optuna.storages.fail_stale_trials(study)  # RDB heartbeats; a no-op for files
+    trials = study.get_trials(deepcopy=False)  # one read of the study serves everything below
+    reaped, enqueued = reap_abandoned(study, [t for t in trials if t.state == TrialState.RUNNING], space, me)
+    defaults_kept = any(
+        t.user_attrs.get("defaults") and t.state.name in DEFAULTS_KEPT_STATES and t.number not in reaped for t in trials
+    )
+    if not (defaults_kept or enqueued):  # failed as stale by a heartbeat: the defaults again
         enqueue_defaults(study, space)
-    states = [t.state for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.RUNNING))]
-    complete = states.count(TrialState.COMPLETE)
-    running = states.count(TrialState.RUNNING)
+    complete = sum(1 for t in trials if t.state == TrialState.COMPLETE)
+    running = sum(1 for t in trials if t.state == TrialState.RUNNING and t.number not in reaped)
     if complete >= target:
         return STOP
     if complete + running >= target:
