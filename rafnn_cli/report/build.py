@@ -1,7 +1,7 @@
 """``rafnn report``: the pipeline's runs → one self-contained HTML page and its metrics.json.
 
 :func:`build_report` loads the pipeline (``pipelines/paper.toml`` by default), makes or reuses
-every case × controller log through :func:`rafnn_cli.comparison.run_comparison`, runs (or
+every case × controller log through :func:`rafnn_cli.analysis.comparison.run_comparison`, runs (or
 reads from its cache) the sample-rate study, optionally reads a tuning study, renders every
 figure (:mod:`rafnn_cli.report.figures`, :mod:`rafnn_cli.report.blockdiagram`) and the page
 (``templates/report.html.j2``) in memory, and only then writes ``metrics.json`` and
@@ -69,6 +69,7 @@ class ReportOptions:
     force: bool = False
     runs: Path | None = None  # None: the pipeline's
     gains: tuple[str, ...] = ()  # --gains: gain-set names or files replacing the pipeline's
+    rate: float | str | None = None  # --rate: the cases' control rate [Hz] or "continuous"
     command: str = "rafnn report"
 
 
@@ -299,7 +300,7 @@ def rate_section(pipeline: ReportPipeline, results: Sequence[RateResult]) -> dic
     }
 
 
-def _spearman(x: Sequence[float], y: Sequence[float]) -> float:
+def _spearman(x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray) -> float:
     from scipy.stats import spearmanr
 
     x_values, y_values = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
@@ -499,9 +500,10 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
     from rafnn_cli.report.tuning_folder import read_tuning_folder
 
     started = time.perf_counter()
-    pipeline = load_pipeline(options.pipeline)
+    pipeline = load_pipeline(options.pipeline, control_rate=options.rate)
     if options.gains:
         pipeline = replace(pipeline, gain_sets=runner.override_gain_sets(pipeline.gain_sets, options.gains))
+    runner.check_time_model(list(pipeline.cases.values()), pipeline.gain_sets)
     from rafnn_cli.report.equal_budget import is_equal_budget_folder
 
     equal_budget_folder = options.tuned if options.tuned and is_equal_budget_folder(options.tuned) else None

@@ -8,7 +8,7 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 from rafnn_cli.config import Case, load_case
 from rafnn_cli.errors import InputError
@@ -28,6 +28,7 @@ SEGMENTS_PER_CASE = 4  # a pruned trial's run advances in quarters of the case's
 PRUNE_AFTER = 0.5  # the pruner judges the running objective from this fraction of the run on (after the transient)
 SIMULATION_SEED = 0  # every trial runs with the seed `rafnn simulate` uses by default
 SMOOTHNESS_METRIC = "window.torque_total_variation"
+Direction = Literal["minimize", "maximize"]
 
 
 @dataclass(frozen=True)
@@ -94,7 +95,7 @@ class Objective:
             raise InputError(
                 "--objective", f"with --multi-objective the second objective is already {SMOOTHNESS_METRIC}"
             )
-        self.direction = "minimize" if spec.lower_is_better else "maximize"
+        self.direction: Direction = "minimize" if spec.lower_is_better else "maximize"
         from rafnn_cli.controllers import controller_class
 
         self._controller_class = controller_class(self.space.controller)  # looked up once, not per trial
@@ -112,7 +113,7 @@ class Objective:
             self.torque_limits = {case.name: float(given[case.name]) for case in self.cases}
 
     @property
-    def directions(self) -> list[str]:
+    def directions(self) -> list[Direction]:
         return [self.direction, "minimize"] if self.request.multi_objective else [self.direction]
 
     @property
