@@ -329,7 +329,7 @@ def compare(
     names = runner.resolve_controllers(controller)
     tuned_folder = None
     if tuned is not None:
-        from rafnn_cli.tuning.tuned import read_tuned_folder
+        from rafnn_cli.report.tuned_folder import read_tuned_folder
 
         tuned_folder = read_tuned_folder(tuned)
         gains = [*(gains or ()), *(str(p) for c, p in tuned_folder.gain_files.items() if c in names)]

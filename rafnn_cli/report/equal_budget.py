@@ -15,7 +15,7 @@ from typing import Any
 
 from rafnn_cli.analysis.comparison import Comparison, run_comparison
 from rafnn_cli.report import figures
-from rafnn_cli.tuning.tuned import TunedFolder, read_tuned_folder
+from rafnn_cli.report.tuned_folder import TunedFolder, read_tuned_folder
 
 
 def is_equal_budget_folder(folder: str | Path) -> bool:

@@ -50,8 +50,3 @@ def read_tuned_folder(folder: Path) -> TunedFolder:
             raise InputError(WHERE, f"{path} is missing (the summary lists {name!r})")
         files[name] = path
     return TunedFolder(folder, dict(document["equal_budget"]), files, dict(controllers))
-
-
-def tuned_gain_arguments(folder: Path) -> list[str]:
-    """The ``--gains`` values that run the tuned gain sets of ``folder``."""
-    return [str(path) for path in read_tuned_folder(folder).gain_files.values()]
