@@ -100,21 +100,25 @@ def _continuous_timings(
     from rafnn_cli import runner
     from rafnn_cli.config import known_gain_sets, load_case, load_gain_set
 
-    case = load_case("simulation", duration=duration, control_rate="continuous")
-    chosen = [(name, "default") for name in names]
-    if "rafnn" in names and "paper" in known_gain_sets("rafnn"):
-        chosen.insert(0, ("rafnn", "paper"))
+    cases = {
+        method: load_case("simulation", [f"integrator.method={method}"], duration=duration, control_rate="continuous")
+        for method in ("dopri5", "rosenbrock23")
+    }
+    chosen = [(name, "default", "dopri5") for name in names]
+    if "rafnn" in names and "paper" in known_gain_sets("rafnn"):  # the stiff one: both methods
+        chosen[:0] = [("rafnn", "paper", "dopri5"), ("rafnn", "paper", "rosenbrock23")]
     timings = {}
-    for name, gain_name in chosen:
+    for name, gain_name, method in chosen:
         gain_set = load_gain_set(name, gain_name)
-        request = runner.RunRequest(case, gain_set, 0)
+        request = runner.RunRequest(cases[method], gain_set, 0)
         controller_object = runner.build_controller(gain_set)
-        progress(f"bench: continuous {name}/{gain_name}")
+        progress(f"bench: continuous {name}/{gain_name} ({method})")
         run = runner.execute(request, controller_object)  # warm-up
         ms = _median_ms(lambda r=request, c=controller_object: runner.execute(r, c), repeat)
         info = run.integration
-        timings[f"{name}/{gain_name}"] = {
+        timings[f"{name}/{gain_name}" + ("" if method == "dopri5" else f" {method}")] = {
             "ms_per_run": round(ms, 3),
+            "method": method,
             "steps_accepted": info["steps_accepted"],
             "steps_rejected": info["steps_rejected"],
             "rhs_evaluations": info["rhs_evaluations"],

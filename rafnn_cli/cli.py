@@ -508,9 +508,9 @@ def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: in
         lines.append(f"  log {name:<6} write {row['write_ms']:7.1f} ms  read {row['read_ms']:7.1f} ms")
     for name, row in result.get("continuous", {}).items():
         lines.append(
-            f"  continuous {name:<14} {row['ms_per_run']:9.1f} ms/run  steps {row['steps_accepted']:,} accepted, "
+            f"  continuous {name:<26} {row['ms_per_run']:9.1f} ms/run  steps {row['steps_accepted']:,} accepted, "
             f"{row['steps_rejected']:,} rejected, {row['rhs_evaluations']:,} evaluations "
-            f"(DOPRI5, rtol {row['rtol']:g}, median of {row['repeat']})"
+            f"({row['method']}, rtol {row['rtol']:g}, median of {row['repeat']})"
         )
     if "cold_start" in result:
         cold_row = result["cold_start"]

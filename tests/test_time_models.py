@@ -30,16 +30,24 @@ def _kernel(name: str, gains: str = "default"):
 
 
 @pytest.mark.parametrize(
-    ("controller", "gains"), [("rafnn", "default"), ("rafnn", "paper"), ("nn", "default"), ("pid", "default")]
+    ("controller", "gains", "method"),
+    [
+        ("rafnn", "default", "dopri5"),
+        ("rafnn", "paper", "dopri5"),
+        ("nn", "default", "dopri5"),
+        ("pid", "default", "dopri5"),
+        ("rafnn", "paper", "rosenbrock23"),
+    ],
 )
-def test_continuous_agrees_with_the_sampled_loop_at_100_khz(controller: str, gains: str) -> None:
+def test_continuous_agrees_with_the_sampled_loop_at_100_khz(controller: str, gains: str, method: str) -> None:
     """2 s of the disturbance case (the d_e onset at 0.5 s included), window [1, 2] s: a 100-kHz
     hold is close to continuous time, so the two models agree within 2 % on RMS error and 5 % on
     torque total variation (measured: < 0.03 % on both). 2 s keeps the 100-kHz run affordable."""
     gain_set = load_gain_set(controller, gains)
     values = {}
     for rate in ("continuous", 100_000.0):
-        run = execute(RunRequest(load_case("disturbance", duration=2.0, control_rate=rate), gain_set, 0))
+        case = load_case("disturbance", [f"integrator.method={method}"], duration=2.0, control_rate=rate)
+        run = execute(RunRequest(case, gain_set, 0))
         assert run.completed, run.failure
         frame = run_frame(run)
         values[rate] = (
@@ -61,7 +69,8 @@ def test_continuous_run_says_how_it_was_integrated() -> None:
     np.testing.assert_allclose(np.diff(run.time), 1e-3)
 
 
-def test_energy_is_conserved_in_continuous_mode(paper_arm: arm.ArmParameters) -> None:
+@pytest.mark.parametrize("method", ["dopri5", "rosenbrock23"])
+def test_energy_is_conserved_in_continuous_mode(paper_arm: arm.ArmParameters, method: str) -> None:
     """No torque (a PID with zero gains), no friction, no disturbance: KE + PE stays constant."""
     frictionless = dataclasses.replace(paper_arm, viscous_friction=(0.0,) * 3, coulomb_friction=(0.0,) * 3)
     spec = dataclasses.replace(
@@ -71,6 +80,7 @@ def test_energy_is_conserved_in_continuous_mode(paper_arm: arm.ArmParameters) ->
         disturbances=(),
         initial_position=(0.3, 0.2, -0.1),
         max_position_error=math.inf,
+        tolerances=Tolerances(method=method),
     )
     zero = dataclasses.replace(
         load_gain_set("pid"),
@@ -87,7 +97,9 @@ def test_energy_is_conserved_in_continuous_mode(paper_arm: arm.ArmParameters) ->
         ]
     )
     assert np.ptp(run.position[:, 0]) > 0.3  # it swings
-    assert np.max(np.abs(energy - energy[0])) / energy[0] < 1e-10  # measured 2e-14 at the default tolerances
+    # measured at the default tolerances: 2e-14 (dopri5, steps capped at 1 ms), 4e-8 (rosenbrock23, 2nd order)
+    bound = 1e-10 if method == "dopri5" else 1e-6
+    assert np.max(np.abs(energy - energy[0])) / energy[0] < bound
 
 
 def test_continuous_chattering_costs_steps_not_accuracy() -> None:

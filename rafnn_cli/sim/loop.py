@@ -463,6 +463,144 @@ def _bounds_status(t, y, dy, base, reference, max_position_error, max_desired_to
     return 0
 
 
+@njit(cache=True, error_model="numpy")
+def _dopri_attempt(
+    rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, k, y_new, stage, reference,
+    disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
+):  # fmt: skip  # pragma: no cover - compiled
+    """One Dormand-Prince 5(4) step from (t, y) with k[0] = f(t, y) (first same as last).
+
+    Writes the stages k[1..6] (k[6] = f(t_next, y_new)) and y_new; returns (scaled RMS error
+    estimate, controller status, evaluations).
+    """
+    size = y.shape[0]
+    k1, k2, k3, k4, k5, k6, k7 = k[0], k[1], k[2], k[3], k[4], k[5], k[6]
+    for i in range(size):
+        stage[i] = y[i] + step * _A21 * k1[i]
+    fault = _rhs(rate, gains, layout, cstate, n_int, plant, t + _C2 * step, stage, k2, reference,
+                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    for i in range(size):
+        stage[i] = y[i] + step * (_A31 * k1[i] + _A32 * k2[i])
+    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + _C3 * step, stage, k3, reference,
+                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    for i in range(size):
+        stage[i] = y[i] + step * (_A41 * k1[i] + _A42 * k2[i] + _A43 * k3[i])
+    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + _C4 * step, stage, k4, reference,
+                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    for i in range(size):
+        stage[i] = y[i] + step * (_A51 * k1[i] + _A52 * k2[i] + _A53 * k3[i] + _A54 * k4[i])
+    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + _C5 * step, stage, k5, reference,
+                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    for i in range(size):
+        stage[i] = y[i] + step * (_A61 * k1[i] + _A62 * k2[i] + _A63 * k3[i] + _A64 * k4[i] + _A65 * k5[i])
+    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t_next, stage, k6, reference,
+                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    for i in range(size):
+        y_new[i] = y[i] + step * (_A71 * k1[i] + _A73 * k3[i] + _A74 * k4[i] + _A75 * k5[i] + _A76 * k6[i])
+    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t_next, y_new, k7, reference,
+                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    total = 0.0
+    for i in range(size):
+        estimate = step * (_E1 * k1[i] + _E3 * k3[i] + _E4 * k4[i] + _E5 * k5[i] + _E6 * k6[i] + _E7 * k7[i])
+        scale = atol + rtol * max(abs(y[i]), abs(y_new[i]))
+        total += (estimate / scale) ** 2
+    return math.sqrt(total / size), fault, 6
+
+
+_ROS_D = 1.0 / (2.0 + math.sqrt(2.0))  # Shampine & Reichelt's Rosenbrock 2(3) W-method (MATLAB ode23s)
+_ROS_E32 = 6.0 + math.sqrt(2.0)
+METHOD_DOPRI5, METHOD_ROSENBROCK23 = 0, 1
+METHODS = {"dopri5": METHOD_DOPRI5, "rosenbrock23": METHOD_ROSENBROCK23}
+
+
+@njit(cache=True, error_model="numpy")
+def _solve_plant_block(w, rhs, out, size):  # pragma: no cover - compiled
+    """out = W^-1 rhs where W is the identity but for its leading 6 x 6 block ``w`` (Gaussian
+    elimination with partial pivoting on a copy)."""
+    m = 6
+    a = w.copy()
+    b = np.empty(m)
+    for i in range(m):
+        b[i] = rhs[i]
+    for col in range(m):
+        pivot = col
+        for r in range(col + 1, m):
+            if abs(a[r, col]) > abs(a[pivot, col]):
+                pivot = r
+        if pivot != col:
+            for c in range(m):
+                a[col, c], a[pivot, c] = a[pivot, c], a[col, c]
+            b[col], b[pivot] = b[pivot], b[col]
+        for r in range(col + 1, m):
+            factor = a[r, col] / a[col, col]
+            for c in range(col, m):
+                a[r, c] -= factor * a[col, c]
+            b[r] -= factor * b[col]
+    for r in range(m - 1, -1, -1):
+        total = b[r]
+        for c in range(r + 1, m):
+            total -= a[r, c] * out[c]
+        out[r] = total / a[r, r]
+    for i in range(m, size):
+        out[i] = rhs[i]
+
+
+@njit(cache=True, error_model="numpy")
+def _rosenbrock_attempt(
+    rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, f0, y_new, f_new, work, reference,
+    disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
+):  # fmt: skip  # pragma: no cover - compiled
+    """One step of the Rosenbrock 2(3) W-method with the plant block of the Jacobian.
+
+    W = I - h d J, J the 6 x 6 block d(qd, qdd)/d(q, qd) by forward differences (the controller's
+    states enter explicitly: a W-method keeps its order with any J). Writes y_new and f_new =
+    f(t_next, y_new); returns (scaled RMS error, controller status, evaluations).
+    """
+    size = y.shape[0]
+    k1, k2, k3, f1, tmp, dfdt = work[0], work[1], work[2], work[3], work[4], work[5]
+    jac_w = np.empty((6, 6))
+    fault = 0
+    for col in range(6):
+        delta = 1.0e-7 * max(abs(y[col]), 1.0)
+        for i in range(size):
+            tmp[i] = y[i]
+        tmp[col] += delta
+        fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t, tmp, f1, reference, disturbance_table,
+                      noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+        for r in range(6):
+            jac_w[r, col] = -step * _ROS_D * (f1[r] - f0[r]) / delta
+    for r in range(6):
+        jac_w[r, r] += 1.0
+    delta_t = 1.0e-7 * max(abs(t), 1.0)
+    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + delta_t, y, f1, reference, disturbance_table,
+                  noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    for i in range(size):
+        dfdt[i] = (f1[i] - f0[i]) / delta_t
+        tmp[i] = f0[i] + step * _ROS_D * dfdt[i]
+    _solve_plant_block(jac_w, tmp, k1, size)
+    for i in range(size):
+        tmp[i] = y[i] + 0.5 * step * k1[i]
+    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + 0.5 * step, tmp, f1, reference,
+                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    for i in range(size):
+        tmp[i] = f1[i] - k1[i]
+    _solve_plant_block(jac_w, tmp, k2, size)
+    for i in range(size):
+        k2[i] += k1[i]
+        y_new[i] = y[i] + step * k2[i]
+    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t_next, y_new, f_new, reference,
+                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    for i in range(size):
+        tmp[i] = f_new[i] - _ROS_E32 * (k2[i] - f1[i]) - 2.0 * (k1[i] - f0[i]) + step * _ROS_D * dfdt[i]
+    _solve_plant_block(jac_w, tmp, k3, size)
+    total = 0.0
+    for i in range(size):
+        estimate = step / 6.0 * (k1[i] - 2.0 * k2[i] + k3[i])
+        scale = atol + rtol * max(abs(y[i]), abs(y_new[i]))
+        total += (estimate / scale) ** 2
+    return math.sqrt(total / size), fault, 9
+
+
 _CONTINUOUS_SIGNATURE = types.UniTuple(types.int64, 2)(
     RATE_FUNCTION_TYPE,  # controller rate
     PROJECT_FUNCTION_TYPE,  # controller project
@@ -484,6 +622,7 @@ _CONTINUOUS_SIGNATURE = types.UniTuple(types.int64, 2)(
     _F,  # rtol
     _F,  # atol
     _F,  # max step
+    _I,  # method (METHOD_DOPRI5, METHOD_ROSENBROCK23)
     _F,  # max position error
     _F,  # max desired torque
     _M,  # out position
@@ -518,6 +657,7 @@ def continuous_chunk(
     rtol,
     atol,
     max_step,
+    method,
     max_position_error,
     max_desired_torque,
     out_position,
@@ -538,8 +678,10 @@ def continuous_chunk(
     base = 2 * n + n_int  # the torque integrals: in the error norm too, so their means meet the tolerance
     with_noise = noise.shape[0] > 0
     stages = np.empty((7, size))
-    k1, k2, k3, k4, k5, k6, k7 = stages[0], stages[1], stages[2], stages[3], stages[4], stages[5], stages[6]
-    stage = np.empty(size)
+    k1, k7 = stages[0], stages[6]  # f at the step's start and end (first same as last)
+    work = np.empty((6, size))  # the Rosenbrock stages, or the Dormand-Prince stage argument
+    exponent = _EXPONENT if method == METHOD_DOPRI5 else 1.0 / 3.0
+    pi_beta = _PI_BETA if method == METHOD_DOPRI5 else 0.0
     y_new = np.empty(size)
     scratch = np.empty(9 * n + n_int)
     adaptation = np.empty(out_adaptation.shape[1])
@@ -582,49 +724,29 @@ def continuous_chunk(
             if step < 1e-14 * max(1.0, abs(t)) * 1e2:
                 status = STATUS_STEP_TOO_SMALL
                 break
-            for i in range(size):
-                stage[i] = y[i] + step * _A21 * k1[i]
-            f2 = _rhs(rate, gains, layout, cstate, n_int, plant, t + _C2 * step, stage, k2, reference,
-                      disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
-            for i in range(size):
-                stage[i] = y[i] + step * (_A31 * k1[i] + _A32 * k2[i])
-            f3 = _rhs(rate, gains, layout, cstate, n_int, plant, t + _C3 * step, stage, k3, reference,
-                      disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
-            for i in range(size):
-                stage[i] = y[i] + step * (_A41 * k1[i] + _A42 * k2[i] + _A43 * k3[i])
-            f4 = _rhs(rate, gains, layout, cstate, n_int, plant, t + _C4 * step, stage, k4, reference,
-                      disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
-            for i in range(size):
-                stage[i] = y[i] + step * (_A51 * k1[i] + _A52 * k2[i] + _A53 * k3[i] + _A54 * k4[i])
-            f5 = _rhs(rate, gains, layout, cstate, n_int, plant, t + _C5 * step, stage, k5, reference,
-                      disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
-            for i in range(size):
-                stage[i] = y[i] + step * (_A61 * k1[i] + _A62 * k2[i] + _A63 * k3[i] + _A64 * k4[i] + _A65 * k5[i])
             t_next = t_end if last else t + step
-            f6 = _rhs(rate, gains, layout, cstate, n_int, plant, t_next, stage, k6, reference,
-                      disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
-            for i in range(size):
-                y_new[i] = y[i] + step * (_A71 * k1[i] + _A73 * k3[i] + _A74 * k4[i] + _A75 * k5[i] + _A76 * k6[i])
-            f7 = _rhs(rate, gains, layout, cstate, n_int, plant, t_next, y_new, k7, reference,
-                      disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
-            evaluations += 6
-            if f2 != 0 or f3 != 0 or f4 != 0 or f5 != 0 or f6 != 0 or f7 != 0:
+            if method == METHOD_ROSENBROCK23:
+                error, fault, used = _rosenbrock_attempt(
+                    rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, k1, y_new, k7, work, reference,
+                    disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
+                )  # fmt: skip
+            else:
+                error, fault, used = _dopri_attempt(
+                    rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, stages, y_new, work[0], reference,
+                    disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
+                )  # fmt: skip
+            evaluations += used
+            if fault != 0:
                 status = 4
                 break
-            total = 0.0
-            for i in range(size):
-                estimate = step * (_E1 * k1[i] + _E3 * k3[i] + _E4 * k4[i] + _E5 * k5[i] + _E6 * k6[i] + _E7 * k7[i])
-                scale = atol + rtol * max(abs(y[i]), abs(y_new[i]))
-                total += (estimate / scale) ** 2
-            error = math.sqrt(total / size)
             if not math.isfinite(error):
                 rejected += 1
                 rejected_last = True
                 h = step * _FAC_MIN
                 continue
-            factor_11 = error**_EXPONENT
+            factor_11 = error**exponent
             if error <= 1.0:
-                factor = factor_11 / error_old**_PI_BETA
+                factor = factor_11 / error_old**pi_beta
                 factor = max(1.0 / _FAC_MAX, min(1.0 / _FAC_MIN, factor / _SAFETY))
                 h_new = step / factor
                 if rejected_last:
@@ -715,6 +837,12 @@ class _NoiseStreams:
 
 
 CONTROL_PERIODS_PER_CALL = 1 << 16  # bounds the noise drawn at once in a sampled run
+
+
+_METHOD_TEXT = {
+    "dopri5": "Dormand-Prince 5(4), PI step-size control",
+    "rosenbrock23": "Rosenbrock 2(3) W-method (ode23s), plant-block Jacobian by differences",
+}
 
 
 class _Engine:
@@ -825,6 +953,7 @@ class _Engine:
                 float(tolerances.rtol),
                 float(tolerances.atol),
                 float(tolerances.max_step),
+                METHODS[tolerances.method],
                 float(spec.max_position_error),
                 float(spec.max_desired_torque),
                 *outputs,
@@ -869,7 +998,7 @@ class _Engine:
             carry = self.carry
             return {
                 "time_model": "continuous",
-                "method": "Dormand-Prince 5(4), PI step-size control",
+                "method": _METHOD_TEXT[spec.tolerances.method],
                 "rtol": spec.tolerances.rtol,
                 "atol": spec.tolerances.atol,
                 "max_step": spec.tolerances.max_step,

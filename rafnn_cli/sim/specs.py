@@ -41,6 +41,7 @@ class Tolerances:
     atol: float = 1.0e-8
     max_step: float = 1.0e-3
     initial_step: float = 1.0e-5
+    method: str = "dopri5"  # or "rosenbrock23" (a W-method, linearly implicit in the plant's state)
 
 
 @dataclass(frozen=True)
