@@ -242,12 +242,17 @@ def test_100_khz_run_is_logged_at_1_khz_in_bounded_memory() -> None:
 # --------------------------------------------------------------------------- chunks
 
 
-@pytest.mark.parametrize("rate", [2000.0, "continuous"])
-def test_chunks_are_the_run_whatever_their_size(rate) -> None:
+@pytest.mark.parametrize(
+    ("rate", "method"), [(2000.0, "dopri5"), ("continuous", "dopri5"), ("continuous", "rosenbrock23")]
+)
+def test_chunks_are_the_run_whatever_their_size(rate, method: str) -> None:
     """Non-cumulative chunks; concatenated they are the whole run, bit for bit, for any chunk size
-    (with sensor noise on, drawn per chunk)."""
+    (with sensor noise on, drawn per chunk; the integrator's state, its Jacobian included, carries over)."""
     case = load_case(
-        "disturbance", ["sensor.position_noise=1e-4", "sensor.velocity_noise=1e-3"], duration=0.4, control_rate=rate
+        "disturbance",
+        ["sensor.position_noise=1e-4", "sensor.velocity_noise=1e-3", f"integrator.method={method}"],
+        duration=0.4,
+        control_rate=rate,
     )
     whole = loop.run_closed_loop(case.spec, _kernel("rafnn"), seed=3)
     for size in (1, 7, 150):

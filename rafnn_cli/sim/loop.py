@@ -386,7 +386,10 @@ _EXPONENT = 0.2 - 0.75 * _PI_BETA
 # integrator carry (float64): current time, proposed step, previous error, last step rejected,
 # accepted steps, rejected steps, right-hand-side evaluations, smallest accepted step
 K_TIME, K_STEP, K_ERROR_OLD, K_REJECTED_LAST, K_ACCEPTED, K_REJECTED, K_EVALUATIONS, K_MIN_STEP = range(8)
-CARRY_SIZE = 8
+K_JACOBIAN_AGE = 8  # Rosenbrock: accepted steps since the plant-block Jacobian was formed (-1: none yet)
+K_JACOBIAN = 9  # Rosenbrock: that Jacobian, 6 x 6 row-major
+CARRY_SIZE = K_JACOBIAN + 36
+JACOBIAN_REUSE = 8  # Rosenbrock: a Jacobian serves this many accepted steps unless a step is rejected
 STATUS_STEP_TOO_SMALL = 5
 
 N_TORQUE_INTEGRALS = 4  # desired, commanded, applied, disturbance: each n entries at the end of y
@@ -549,28 +552,34 @@ def _solve_plant_block(w, rhs, out, size):  # pragma: no cover - compiled
 def _rosenbrock_attempt(
     rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, f0, y_new, f_new, work, reference,
     disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
+    jacobian, refresh,
 ):  # fmt: skip  # pragma: no cover - compiled
     """One step of the Rosenbrock 2(3) W-method with the plant block of the Jacobian.
 
-    W = I - h d J, J the 6 x 6 block d(qd, qdd)/d(q, qd) by forward differences (the controller's
-    states enter explicitly: a W-method keeps its order with any J). Writes y_new and f_new =
-    f(t_next, y_new); returns (scaled RMS error, controller status, evaluations).
+    W = I - h d J, J the 6 x 6 block d(qd, qdd)/d(q, qd), by forward differences into
+    ``jacobian`` (6 x 6) when ``refresh``, else the one given (the controller's states enter
+    explicitly, and J may be an old one: a W-method keeps its order with any J). Writes y_new
+    and f_new = f(t_next, y_new); returns (scaled RMS error, controller status, evaluations).
     """
     size = y.shape[0]
     k1, k2, k3, f1, tmp, dfdt = work[0], work[1], work[2], work[3], work[4], work[5]
-    jac_w = np.empty((6, 6))
     fault = 0
-    for col in range(6):
-        delta = 1.0e-7 * max(abs(y[col]), 1.0)
-        for i in range(size):
-            tmp[i] = y[i]
-        tmp[col] += delta
-        fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t, tmp, f1, reference, disturbance_table,
-                      noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
-        for r in range(6):
-            jac_w[r, col] = -step * _ROS_D * (f1[r] - f0[r]) / delta
+    used = 3
+    if refresh:
+        used += 6
+        for col in range(6):
+            delta = 1.0e-7 * max(abs(y[col]), 1.0)
+            for i in range(size):
+                tmp[i] = y[i]
+            tmp[col] += delta
+            fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t, tmp, f1, reference, disturbance_table,
+                          noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+            for r in range(6):
+                jacobian[r, col] = (f1[r] - f0[r]) / delta
+    jac_w = np.empty((6, 6))
     for r in range(6):
-        jac_w[r, r] += 1.0
+        for c in range(6):
+            jac_w[r, c] = (1.0 if r == c else 0.0) - step * _ROS_D * jacobian[r, c]
     delta_t = 1.0e-7 * max(abs(t), 1.0)
     fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + delta_t, y, f1, reference, disturbance_table,
                   noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
@@ -598,7 +607,7 @@ def _rosenbrock_attempt(
         estimate = step / 6.0 * (k1[i] - 2.0 * k2[i] + k3[i])
         scale = atol + rtol * max(abs(y[i]), abs(y_new[i]))
         total += (estimate / scale) ** 2
-    return math.sqrt(total / size), fault, 9
+    return math.sqrt(total / size), fault, used + 1
 
 
 _CONTINUOUS_SIGNATURE = types.UniTuple(types.int64, 2)(
@@ -693,6 +702,11 @@ def continuous_chunk(
     rejected = carry[K_REJECTED]
     evaluations = carry[K_EVALUATIONS]
     min_step = carry[K_MIN_STEP]
+    jacobian_age = carry[K_JACOBIAN_AGE]
+    jacobian = np.empty((6, 6))
+    for r in range(6):
+        for c in range(6):
+            jacobian[r, c] = carry[K_JACOBIAN + 6 * r + c]
     status = 0
     recorded = 0
     for sample in range(n_log):
@@ -726,10 +740,13 @@ def continuous_chunk(
                 break
             t_next = t_end if last else t + step
             if method == METHOD_ROSENBROCK23:
+                refresh = jacobian_age < 0 or jacobian_age >= JACOBIAN_REUSE or rejected_last
                 error, fault, used = _rosenbrock_attempt(
                     rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, k1, y_new, k7, work, reference,
                     disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
+                    jacobian, refresh,
                 )  # fmt: skip
+                jacobian_age = 0 if refresh else jacobian_age
             else:
                 error, fault, used = _dopri_attempt(
                     rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, stages, y_new, work[0], reference,
@@ -754,6 +771,7 @@ def continuous_chunk(
                 error_old = max(error, 1.0e-4)
                 rejected_last = False
                 accepted += 1
+                jacobian_age += 1
                 min_step = min(min_step, step)
                 t = t_next
                 for i in range(size):
@@ -799,6 +817,10 @@ def continuous_chunk(
     carry[K_REJECTED] = rejected
     carry[K_EVALUATIONS] = evaluations
     carry[K_MIN_STEP] = min_step
+    carry[K_JACOBIAN_AGE] = jacobian_age
+    for r in range(6):
+        for c in range(6):
+            carry[K_JACOBIAN + 6 * r + c] = jacobian[r, c]
     return status, recorded
 
 
@@ -876,6 +898,7 @@ class _Engine:
             self.carry[K_STEP] = min(spec.tolerances.max_step, spec.tolerances.initial_step)
             self.carry[K_ERROR_OLD] = 1.0e-4
             self.carry[K_MIN_STEP] = math.inf
+            self.carry[K_JACOBIAN_AGE] = -1.0
         else:
             self.q, self.qd = q0.copy(), qd0.copy()
             self.decimation = spec.log_decimation
