@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import statistics
 import subprocess
@@ -71,13 +72,13 @@ def benchmark(
         controller_object = runner.build_controller(gain_sets[name])
         progress(f"bench: compiling / warming {name}")
         runs[name] = runner.execute(request, controller_object)  # warm-up (compiles or loads the cache)
-        ms = _median_ms(lambda r=request, c=controller_object: runner.execute(r, c), repeat)
+        ms = _median_ms(functools.partial(runner.execute, request, controller_object), repeat)
         result["controllers"][name] = {
             "ms_per_run": round(ms, 3),
             "steps_per_second": round(steps / (ms / 1e3)),
             "status": runs[name].status,
         }
-    result["logs"] = _log_timings(runs, repeat=max(3, repeat // 3))
+    result["logs"] = _log_timings(runs, case.spec, repeat=max(3, repeat // 3))
     if continuous:
         result["continuous"] = _continuous_timings(names, duration, max(1, min(repeat, 3)), progress)
     if cold:
@@ -114,7 +115,7 @@ def _continuous_timings(
         controller_object = runner.build_controller(gain_set)
         progress(f"bench: continuous {name}/{gain_name} ({method})")
         run = runner.execute(request, controller_object)  # warm-up
-        ms = _median_ms(lambda r=request, c=controller_object: runner.execute(r, c), repeat)
+        ms = _median_ms(functools.partial(runner.execute, request, controller_object), repeat)
         info = run.integration
         timings[f"{name}/{gain_name}" + ("" if method == "dopri5" else f" {method}")] = {
             "ms_per_run": round(ms, 3),
@@ -130,15 +131,18 @@ def _continuous_timings(
     return timings
 
 
-def _log_timings(runs: dict[str, Any], repeat: int) -> dict[str, dict[str, float]]:
+def _log_timings(runs: dict[str, Any], spec: Any, repeat: int) -> dict[str, dict[str, float]]:
+    """Per run: the log's size, the time to write it (with /tf and URDF) and to read it into a frame."""
+    from rafnn_cli.logs.robot_model import arm_model
     from rafnn_cli.logs.runlog import read_run_log, write_run_log
 
+    arm = arm_model(spec, "paper-3link")
     timings = {}
     with tempfile.TemporaryDirectory() as folder:
         for name, run in runs.items():
             path = Path(folder) / f"{name}.mcap"
             metadata = {"case": "bench", "controller": name}
-            write_ms = _median_ms(lambda p=path, r=run, m=metadata: write_run_log(p, r, m), repeat)
-            read_ms = _median_ms(lambda p=path: read_run_log(p), repeat)
+            write_ms = _median_ms(functools.partial(write_run_log, path, run, metadata, arm=arm), repeat)
+            read_ms = _median_ms(functools.partial(read_run_log, path), repeat)
             timings[name] = {"write_ms": round(write_ms, 2), "read_ms": round(read_ms, 2), "bytes": path.stat().st_size}
     return timings

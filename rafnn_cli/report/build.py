@@ -1,7 +1,7 @@
 """``rafnn report``: the pipeline's runs → one self-contained HTML page and its metrics.json.
 
 :func:`build_report` loads the pipeline (``pipelines/paper.toml`` by default), makes or reuses
-every case × controller log through :func:`rafnn_cli.comparison.run_comparison`, runs (or
+every case × controller log through :func:`rafnn_cli.analysis.comparison.run_comparison`, runs (or
 reads from its cache) the sample-rate study, optionally reads a tuning study, renders every
 figure (:mod:`rafnn_cli.report.figures`, :mod:`rafnn_cli.report.blockdiagram`) and the page
 (``templates/report.html.j2``) in memory, and only then writes ``metrics.json`` and
@@ -300,7 +300,7 @@ def rate_section(pipeline: ReportPipeline, results: Sequence[RateResult]) -> dic
     }
 
 
-def _spearman(x: Sequence[float], y: Sequence[float]) -> float:
+def _spearman(x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray) -> float:
     from scipy.stats import spearmanr
 
     x_values, y_values = np.asarray(x, dtype=float), np.asarray(y, dtype=float)

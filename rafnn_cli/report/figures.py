@@ -19,8 +19,12 @@ import re
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.typing import RcKeyType
 
 CONTROLLER_COLOURS: Mapping[str, str] = {
     "rafnn": "#0072B2",  # blue (Okabe–Ito palette: distinguishable with colour-blindness)
@@ -37,7 +41,7 @@ DEFAULT_BUCKETS = 400
 """Min–max buckets per drawn line: about one per screen pixel of a third of the page width."""
 FIGURE_WIDTH = 12.8  # [in] 921.6 pt of viewBox, shown at the page width (~1250 px)
 
-STYLE: Mapping[str, object] = {
+STYLE: Mapping[RcKeyType, object] = {
     "svg.fonttype": "none",
     "font.family": "DejaVu Sans",
     "font.size": 9.0,
@@ -168,7 +172,8 @@ class RatePoint:
 def _style(figure_id: str) -> Iterator[None]:
     import matplotlib
 
-    with matplotlib.rc_context({**STYLE, "svg.hashsalt": f"rafnn-{figure_id}"}):
+    rc: dict[RcKeyType, object] = {**STYLE, "svg.hashsalt": f"rafnn-{figure_id}"}
+    with matplotlib.rc_context(rc):
         yield
 
 
@@ -312,6 +317,28 @@ def tracking_figure(
     if not traces:
         raise ValueError("tracking_figure needs at least one trace")
     return render(figure_id, _draw_tracking, traces, rows, window, markers, buckets, height_per_row)
+
+
+def tracking_figure_png(
+    figure_id: str,
+    traces: Sequence[ControllerTrace],
+    *,
+    rows: Sequence[str] = ("position", "error", "torque"),
+    buckets: int = DEFAULT_BUCKETS,
+    height_per_row: float = 2.3,
+    dpi: int = 110,
+) -> bytes:
+    """:func:`tracking_figure` as PNG bytes (the same drawing and style)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    if not traces:
+        raise ValueError("tracking_figure_png needs at least one trace")
+    with _style(figure_id):
+        figure = _draw_tracking(traces, rows, None, (), buckets, height_per_row)
+        buffer = io.BytesIO()
+        figure.set_dpi(dpi)
+        FigureCanvasAgg(figure).print_png(buffer, metadata={"Software": None})
+    return buffer.getvalue()
 
 
 def _draw_deadzone(traces: Sequence[DeadZoneTrace], buckets: int):
