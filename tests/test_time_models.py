@@ -286,3 +286,33 @@ def test_sensor_noise_streams_do_not_depend_on_the_draw_size() -> None:
     np.testing.assert_array_equal(one, pieces)
     # the position stream is default_rng(seed), as before the log rate existed
     np.testing.assert_array_equal(one[:, :3], np.random.default_rng(5).normal(0.0, 1e-3, (1000, 3)))
+
+
+_NO_JIT_SCRIPT = """
+import json, sys
+from rafnn_cli.config import load_case, load_gain_set
+from rafnn_cli.runner import RunRequest, execute
+out = {}
+for method in ("dopri5", "rosenbrock23"):
+    case = load_case("disturbance", [f"integrator.method={method}"], duration=0.05, control_rate="continuous")
+    for name in ("rafnn", "nn", "pid"):
+        out[f"{method}/{name}"] = execute(RunRequest(case, load_gain_set(name), 0)).position.tolist()
+json.dump(out, sys.stdout)
+"""
+
+
+def test_continuous_kernels_run_without_the_jit() -> None:
+    """NUMBA_DISABLE_JIT=1: the continuous loop runs as plain Python and gives the same states."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    done = subprocess.run([sys.executable, "-c", _NO_JIT_SCRIPT], env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    for key, position in json.loads(done.stdout).items():
+        method, name = key.split("/")
+        case = load_case("disturbance", [f"integrator.method={method}"], duration=0.05, control_rate="continuous")
+        compiled = execute(RunRequest(case, load_gain_set(name), 0)).position
+        np.testing.assert_allclose(np.array(position), compiled, rtol=1e-6, atol=1e-9)
