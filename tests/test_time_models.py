@@ -30,16 +30,24 @@ def _kernel(name: str, gains: str = "default"):
 
 
 @pytest.mark.parametrize(
-    ("controller", "gains"), [("rafnn", "default"), ("rafnn", "paper"), ("nn", "default"), ("pid", "default")]
+    ("controller", "gains", "method"),
+    [
+        ("rafnn", "default", "dopri5"),
+        ("rafnn", "paper", "dopri5"),
+        ("nn", "default", "dopri5"),
+        ("pid", "default", "dopri5"),
+        ("rafnn", "paper", "rosenbrock23"),
+    ],
 )
-def test_continuous_agrees_with_the_sampled_loop_at_100_khz(controller: str, gains: str) -> None:
+def test_continuous_agrees_with_the_sampled_loop_at_100_khz(controller: str, gains: str, method: str) -> None:
     """2 s of the disturbance case (the d_e onset at 0.5 s included), window [1, 2] s: a 100-kHz
     hold is close to continuous time, so the two models agree within 2 % on RMS error and 5 % on
     torque total variation (measured: < 0.03 % on both). 2 s keeps the 100-kHz run affordable."""
     gain_set = load_gain_set(controller, gains)
     values = {}
     for rate in ("continuous", 100_000.0):
-        run = execute(RunRequest(load_case("disturbance", duration=2.0, control_rate=rate), gain_set, 0))
+        case = load_case("disturbance", [f"integrator.method={method}"], duration=2.0, control_rate=rate)
+        run = execute(RunRequest(case, gain_set, 0))
         assert run.completed, run.failure
         frame = run_frame(run)
         values[rate] = (
@@ -61,7 +69,8 @@ def test_continuous_run_says_how_it_was_integrated() -> None:
     np.testing.assert_allclose(np.diff(run.time), 1e-3)
 
 
-def test_energy_is_conserved_in_continuous_mode(paper_arm: arm.ArmParameters) -> None:
+@pytest.mark.parametrize("method", ["dopri5", "rosenbrock23"])
+def test_energy_is_conserved_in_continuous_mode(paper_arm: arm.ArmParameters, method: str) -> None:
     """No torque (a PID with zero gains), no friction, no disturbance: KE + PE stays constant."""
     frictionless = dataclasses.replace(paper_arm, viscous_friction=(0.0,) * 3, coulomb_friction=(0.0,) * 3)
     spec = dataclasses.replace(
@@ -71,6 +80,7 @@ def test_energy_is_conserved_in_continuous_mode(paper_arm: arm.ArmParameters) ->
         disturbances=(),
         initial_position=(0.3, 0.2, -0.1),
         max_position_error=math.inf,
+        tolerances=Tolerances(method=method),
     )
     zero = dataclasses.replace(
         load_gain_set("pid"),
@@ -87,7 +97,9 @@ def test_energy_is_conserved_in_continuous_mode(paper_arm: arm.ArmParameters) ->
         ]
     )
     assert np.ptp(run.position[:, 0]) > 0.3  # it swings
-    assert np.max(np.abs(energy - energy[0])) / energy[0] < 1e-10  # measured 2e-14 at the default tolerances
+    # measured at the default tolerances: 2e-14 (dopri5, steps capped at 1 ms), 4e-8 (rosenbrock23, 2nd order)
+    bound = 1e-10 if method == "dopri5" else 1e-6
+    assert np.max(np.abs(energy - energy[0])) / energy[0] < bound
 
 
 def test_continuous_chattering_costs_steps_not_accuracy() -> None:
@@ -230,12 +242,17 @@ def test_100_khz_run_is_logged_at_1_khz_in_bounded_memory() -> None:
 # --------------------------------------------------------------------------- chunks
 
 
-@pytest.mark.parametrize("rate", [2000.0, "continuous"])
-def test_chunks_are_the_run_whatever_their_size(rate) -> None:
+@pytest.mark.parametrize(
+    ("rate", "method"), [(2000.0, "dopri5"), ("continuous", "dopri5"), ("continuous", "rosenbrock23")]
+)
+def test_chunks_are_the_run_whatever_their_size(rate, method: str) -> None:
     """Non-cumulative chunks; concatenated they are the whole run, bit for bit, for any chunk size
-    (with sensor noise on, drawn per chunk)."""
+    (with sensor noise on, drawn per chunk; the integrator's state, its Jacobian included, carries over)."""
     case = load_case(
-        "disturbance", ["sensor.position_noise=1e-4", "sensor.velocity_noise=1e-3"], duration=0.4, control_rate=rate
+        "disturbance",
+        ["sensor.position_noise=1e-4", "sensor.velocity_noise=1e-3", f"integrator.method={method}"],
+        duration=0.4,
+        control_rate=rate,
     )
     whole = loop.run_closed_loop(case.spec, _kernel("rafnn"), seed=3)
     for size in (1, 7, 150):
@@ -269,3 +286,33 @@ def test_sensor_noise_streams_do_not_depend_on_the_draw_size() -> None:
     np.testing.assert_array_equal(one, pieces)
     # the position stream is default_rng(seed), as before the log rate existed
     np.testing.assert_array_equal(one[:, :3], np.random.default_rng(5).normal(0.0, 1e-3, (1000, 3)))
+
+
+_NO_JIT_SCRIPT = """
+import json, sys
+from rafnn_cli.config import load_case, load_gain_set
+from rafnn_cli.runner import RunRequest, execute
+out = {}
+for method in ("dopri5", "rosenbrock23"):
+    case = load_case("disturbance", [f"integrator.method={method}"], duration=0.05, control_rate="continuous")
+    for name in ("rafnn", "nn", "pid"):
+        out[f"{method}/{name}"] = execute(RunRequest(case, load_gain_set(name), 0)).position.tolist()
+json.dump(out, sys.stdout)
+"""
+
+
+def test_continuous_kernels_run_without_the_jit() -> None:
+    """NUMBA_DISABLE_JIT=1: the continuous loop runs as plain Python and gives the same states."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    done = subprocess.run([sys.executable, "-c", _NO_JIT_SCRIPT], env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    for key, position in json.loads(done.stdout).items():
+        method, name = key.split("/")
+        case = load_case("disturbance", [f"integrator.method={method}"], duration=0.05, control_rate="continuous")
+        compiled = execute(RunRequest(case, load_gain_set(name), 0)).position
+        np.testing.assert_allclose(np.array(position), compiled, rtol=1e-6, atol=1e-9)
