@@ -316,3 +316,14 @@ def test_continuous_kernels_run_without_the_jit() -> None:
         case = load_case("disturbance", [f"integrator.method={method}"], duration=0.05, control_rate="continuous")
         compiled = execute(RunRequest(case, load_gain_set(name), 0)).position
         np.testing.assert_allclose(np.array(position), compiled, rtol=1e-6, atol=1e-9)
+
+
+def test_a_long_continuous_run_keeps_stepping_late_in_the_run() -> None:
+    """Past t ≈ 32 s the clock's rounding of t + step left remainders before a log instant that
+    were below the smallest step allowed there, and every continuous run stopped ("step too small").
+    A 40-s PID run (the cheapest controller) must complete."""
+    case = load_case("simulation", duration=40.0, control_rate="continuous")
+    gain_set = load_gain_set("pid", "default")
+    run = execute(RunRequest(case, gain_set, 0), build_controller(gain_set))
+    assert run.completed, run.failure
+    assert run.time[-1] == pytest.approx(40.0 - 1e-3)

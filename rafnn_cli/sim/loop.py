@@ -732,10 +732,14 @@ def continuous_chunk(
         while status == 0 and t < t_end:
             last = False
             step = min(h, max_step)
-            if t + step >= t_end - 1e-12 * log_period:
+            # the smallest step the clock can still resolve at this t (a few hundred ulps); a step that
+            # would leave less than two of them before the log instant is stretched to reach it, so
+            # rounding of t + step never leaves a remainder too small to take (late in long runs)
+            smallest = 1e-12 * max(1.0, abs(t))
+            if t + step >= t_end - max(1e-12 * log_period, 2.0 * smallest):
                 step = t_end - t
                 last = True
-            if step < 1e-14 * max(1.0, abs(t)) * 1e2:
+            if step < smallest:
                 status = STATUS_STEP_TOO_SMALL
                 break
             t_next = t_end if last else t + step
