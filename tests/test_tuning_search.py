@@ -73,21 +73,21 @@ def test_shared_torque_limit_is_the_roughest_default_on_each_case() -> None:
 
 def test_search_improves_on_the_defaults_in_a_small_seeded_study(tmp_path: Path) -> None:
     """CMA-ES started at the defaults finds a clearly better feasible point in 30 trials, the same
-    one twice (seeded, deterministic). TPE over the whole space (the previous sampler) finds
-    nothing better than trial 0 in this budget."""
+    one twice (seeded, deterministic): >= 30 % lower error, the issue's goal. The previous search
+    (TPE over the whole space, 20 random start-up trials, median pruner) gets -19.7 % here."""
 
     def best(out: Path) -> dict[str, object]:
         result = runner.invoke(
             app,
-            ["tune", "--controller", "pid", "--trials", "30", "--seed", "3", "--set", QUICK[0], "--out", str(out)],
+            ["tune", "--controller", "nn", "--trials", "30", "--seed", "0", "--set", QUICK[0], "--out", str(out)],
             catch_exceptions=False,
         )
         assert result.exit_code == 0, result.output
-        return json.loads((out / "pid" / "summary.json").read_text())["best"]
+        return json.loads((out / "nn" / "summary.json").read_text())["best"]
 
     first, second = best(tmp_path / "a"), best(tmp_path / "b")
     assert first == second
-    assert first["trial"] != 0 and first["improvement"] <= -0.10
+    assert first["trial"] != 0 and first["improvement"] <= -0.30
 
 
 @pytest.fixture(scope="module")
