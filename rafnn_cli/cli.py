@@ -13,18 +13,23 @@ import dataclasses
 import functools
 import json
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated, Any, ParamSpec, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, ParamSpec, TypeVar
 
 import typer
 from typer._click import exceptions as click_exceptions
 from typer.core import TyperGroup
 
 from rafnn_cli._output import OutputFormat, Progress, emit, format_option, plain, table
-from rafnn_cli.config import METRICS_DEFAULTS
+from rafnn_cli.case_tables import METRICS_DEFAULTS
 from rafnn_cli.errors import InputError
+
+if TYPE_CHECKING:
+    from rafnn_cli.analysis.baseline import GateResult
+    from rafnn_cli.analysis.comparison import Comparison, RobustnessRecord
+    from rafnn_cli.analysis.worlds import WorldComparison
 
 
 class OneLineUsageError(click_exceptions.UsageError):
@@ -298,15 +303,21 @@ def compare(
     ] = 0,
     jobs: Annotated[int | None, typer.Option("--jobs", min=1, help="Processes for --samples (default: cores).")] = None,
     force: Annotated[bool, typer.Option("--force", help="Re-run even when a matching log exists.")] = False,
+    worlds: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--world",
+            help="World name (data/worlds) or file, repeatable; 'all' (default): every shipped world; 'none'.",
+        ),
+    ] = None,
     tuned: Annotated[
         Path | None,
         typer.Option("--tuned", help="A `rafnn tune --controller all` folder: run each controller's best.toml."),
     ] = None,
     quiet: QuietOption = False,
 ) -> None:
-    """Metrics of every case x controller, the paper's claims, and a regression gate."""
+    """Metrics of every case x controller, the paper's claims (in each world), and a regression gate."""
     from rafnn_cli import runner
-    from rafnn_cli._atomic import write_files, write_text
     from rafnn_cli.analysis import baseline as gate
     from rafnn_cli.analysis import text as tabulate
     from rafnn_cli.analysis.comparison import (
@@ -317,6 +328,7 @@ def compare(
         run_robustness,
     )
     from rafnn_cli.analysis.metrics import metric_spec
+    from rafnn_cli.analysis.worlds import load_worlds, run_world, world_json
     from rafnn_cli.config import load_case
 
     tolerance_value = parse_tolerance(tolerance)
@@ -325,7 +337,9 @@ def compare(
             metric_spec(name)
         except InputError as error:
             raise InputError("--metric", error.reason) from None
-    loaded = [load_case(name, overrides or (), control_rate=rate) for name in (cases or DEFAULT_CASES)]
+    case_names = cases or DEFAULT_CASES
+    loaded = [load_case(name, overrides or (), control_rate=rate) for name in case_names]
+    chosen_worlds = load_worlds(worlds or ["all"])
     names = runner.resolve_controllers(controller)
     tuned_folder = None
     if tuned is not None:
@@ -353,45 +367,101 @@ def compare(
             comparison.baseline_records(), reference, tolerance_value, list(gate_metrics) if gate_metrics else None
         )
         document["gate"] = gate_json(gate_result)
+    world_results = [
+        run_world(
+            world,
+            case_names,
+            seed=seed,
+            out=runs / "worlds",
+            overrides=overrides or (),
+            reuse=not force,
+            progress=progress,
+        )
+        for world in chosen_worlds
+    ]
+    if world_results:
+        document["worlds"] = [world_json(result) for result in world_results]
     robustness = []
     if samples > 0:
         robustness = run_robustness(loaded, gain_sets, samples=samples, seed=seed, jobs=jobs, progress=progress)
         document["robustness"] = robustness_json(robustness)
 
-    if out is not None:
-        metrics_json = json.dumps(document, indent=2, allow_nan=False) + "\n"
-        metrics_csv = tabulate.comparison_csv(comparison)
-        write_files(out, {"metrics.json": metrics_json.encode(), "metrics.csv": metrics_csv.encode()}, where="--out")
-    if save_baseline is not None:
-        write_text(
-            save_baseline,
-            json.dumps(gate.save_baseline(comparison.baseline_records()), indent=2, allow_nan=False) + "\n",
-            where="--save-baseline",
-        )
-
-    def readable(table_format: OutputFormat) -> str:
-        header, rows = tabulate.table_rows(comparison)
-        parts = [
-            *([_tuned_header(tuned_folder.budget)] if tuned_folder is not None else []),
-            table(table_format, header, rows),
-            f"\n{tabulate.BEST_MARK} best in its case. Claims of the paper:",
-            tabulate.claims_text(comparison.claims, markdown_style=table_format is OutputFormat.markdown),
-        ]
-        if robustness:
-            header, rows = tabulate.robustness_rows(robustness)
-            parts.append(f"\nRobustness over {samples} perturbed plants per row (mean [2.5 %, 97.5 %]):")
-            parts.append(table(table_format, header, rows))
-        if gate_result is not None:
-            parts.append("\n" + tabulate.gate_text(gate_result))
-        return "\n".join(parts)
-
+    _write_compare_files(document, comparison, out, save_baseline)
+    preface = _tuned_header(tuned_folder.budget) if tuned_folder is not None else None
     emit(
         output_format,
         json=lambda: document,
         csv=lambda: tabulate.comparison_csv(comparison),
-        text=lambda: readable(OutputFormat.text),
-        markdown=lambda: readable(OutputFormat.markdown),
+        text=lambda: _compare_text(
+            OutputFormat.text, comparison, robustness, samples, gate_result, preface, world_results
+        ),
+        markdown=lambda: _compare_text(
+            OutputFormat.markdown, comparison, robustness, samples, gate_result, preface, world_results
+        ),
     )
+    if _compare_failed(comparison, gate_result, require_claims, output_format):
+        raise typer.Exit(1)
+
+
+def _write_compare_files(
+    document: dict[str, Any], comparison: Comparison, out: Path | None, baseline: Path | None
+) -> None:
+    """``--out``: metrics.json and metrics.csv; ``--save-baseline``: the baseline file."""
+    from rafnn_cli._atomic import write_files, write_text
+    from rafnn_cli.analysis import baseline as gate
+    from rafnn_cli.analysis import text as tabulate
+
+    if out is not None:
+        metrics_json = json.dumps(document, indent=2, allow_nan=False) + "\n"
+        metrics_csv = tabulate.comparison_csv(comparison)
+        write_files(out, {"metrics.json": metrics_json.encode(), "metrics.csv": metrics_csv.encode()}, where="--out")
+    if baseline is not None:
+        write_text(
+            baseline,
+            json.dumps(gate.save_baseline(comparison.baseline_records()), indent=2, allow_nan=False) + "\n",
+            where="--save-baseline",
+        )
+
+
+def _compare_text(
+    table_format: OutputFormat,
+    comparison: Comparison,
+    robustness: list[RobustnessRecord],
+    samples: int,
+    gate_result: GateResult | None,
+    preface: str | None = None,
+    world_results: Sequence[WorldComparison] = (),
+) -> str:
+    """The metrics table, the claims, each world's runs and verdicts, the robustness table and the
+    gate, as text or Markdown (after ``preface``, e.g. what a tuned folder's budget was)."""
+    from rafnn_cli.analysis import text as tabulate
+
+    header, rows = tabulate.table_rows(comparison)
+    parts = [
+        *([preface] if preface is not None else []),
+        table(table_format, header, rows),
+        f"\n{tabulate.BEST_MARK} best in its case. Claims of the paper:",
+        tabulate.claims_text(comparison.claims, markdown_style=table_format is OutputFormat.markdown),
+    ]
+    parts += [
+        "\n" + tabulate.world_text(result, markdown_style=table_format is OutputFormat.markdown)
+        for result in world_results
+    ]
+    if robustness:
+        header, rows = tabulate.robustness_rows(robustness)
+        parts.append(f"\nRobustness over {samples} perturbed plants per row (mean [2.5 %, 97.5 %]):")
+        parts.append(table(table_format, header, rows))
+    if gate_result is not None:
+        parts.append("\n" + tabulate.gate_text(gate_result))
+    return "\n".join(parts)
+
+
+def _compare_failed(
+    comparison: Comparison, gate_result: GateResult | None, require_claims: bool, output_format: OutputFormat
+) -> bool:
+    """Whether compare exits 1 (a gate regression, or a claim that fails under --require-claims),
+    saying why on stderr (the text and Markdown renderings already show the gate)."""
+    from rafnn_cli.analysis import text as tabulate
 
     failed = False
     if gate_result is not None and not gate_result.passed:
@@ -401,8 +471,7 @@ def compare(
     if require_claims and not all(claim.holds is True for claim in comparison.claims):
         warn("claims: not every claim of the paper holds (--require-claims)")
         failed = True
-    if failed:
-        raise typer.Exit(1)
+    return failed
 
 
 @app.command()
@@ -442,7 +511,6 @@ def metrics(
 
     A rafnn log is measured with its case's settings (stored in the log); an option overrides one.
     """
-    from rafnn_cli.analysis import text as tabulate
     from rafnn_cli.analysis.metrics import compute_metrics, metric_spec, settings_for_log
     from rafnn_cli.logs.runlog import read_run_log
 
@@ -481,27 +549,37 @@ def metrics(
                 "metrics": computed,
             }
         )
-    scalar_names = list(dict.fromkeys(n for r in results for n in r["metrics"] if not n.endswith("_joints")))
-
-    def per_log_rows() -> str:  # one row per log, full precision
-        rows = [[r["log"], *(repr(float(r["metrics"].get(n, float("nan")))) for n in scalar_names)] for r in results]
-        return table(OutputFormat.csv, ["log", *scalar_names], rows)
-
-    def per_metric_rows(table_format: OutputFormat) -> str:  # one row per metric, one column per log
-        header = ["metric", "unit", *(Path(r["log"]).name for r in results)]
-        rows = [
-            [name, metric_spec(name).unit, *(tabulate.format_number(r["metrics"].get(name, math.nan)) for r in results)]
-            for name in scalar_names
-        ]
-        return table(table_format, header, rows)
-
     emit(
         output_format,
         json=lambda: [{**r, "metrics": plain(r["metrics"])} for r in results],
-        csv=per_log_rows,
-        text=lambda: per_metric_rows(OutputFormat.text),
-        markdown=lambda: per_metric_rows(OutputFormat.markdown),
+        csv=lambda: _metrics_per_log(results),
+        text=lambda: _metrics_per_metric(OutputFormat.text, results),
+        markdown=lambda: _metrics_per_metric(OutputFormat.markdown, results),
     )
+
+
+def _scalar_names(results: list[dict[str, Any]]) -> list[str]:
+    return list(dict.fromkeys(n for r in results for n in r["metrics"] if not n.endswith("_joints")))
+
+
+def _metrics_per_log(results: list[dict[str, Any]]) -> str:
+    """CSV, one row per log, full precision."""
+    names = _scalar_names(results)
+    rows = [[r["log"], *(repr(float(r["metrics"].get(n, math.nan))) for n in names)] for r in results]
+    return table(OutputFormat.csv, ["log", *names], rows)
+
+
+def _metrics_per_metric(table_format: OutputFormat, results: list[dict[str, Any]]) -> str:
+    """Text or Markdown, one row per metric, one column per log."""
+    from rafnn_cli.analysis import text as tabulate
+    from rafnn_cli.analysis.metrics import metric_spec
+
+    header = ["metric", "unit", *(Path(r["log"]).name for r in results)]
+    rows = [
+        [name, metric_spec(name).unit, *(tabulate.format_number(r["metrics"].get(name, math.nan)) for r in results)]
+        for name in _scalar_names(results)
+    ]
+    return table(table_format, header, rows)
 
 
 @app.command()
@@ -544,9 +622,9 @@ def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: in
         )
     for name, row in result.get("continuous", {}).items():
         lines.append(
-            f"  continuous {name:<14} {row['ms_per_run']:9.1f} ms/run  steps {row['steps_accepted']:,} accepted, "
+            f"  continuous {name:<26} {row['ms_per_run']:9.1f} ms/run  steps {row['steps_accepted']:,} accepted, "
             f"{row['steps_rejected']:,} rejected, {row['rhs_evaluations']:,} evaluations "
-            f"(DOPRI5, rtol {row['rtol']:g}, median of {row['repeat']})"
+            f"({row['method']}, rtol {row['rtol']:g}, median of {row['repeat']})"
         )
     if "cold_start" in result:
         cold_row = result["cold_start"]
@@ -749,6 +827,7 @@ def report(
         "seconds": round(result.seconds, 3),
         "runs": result.runs,
         "claims": result.claims,
+        "worlds": result.worlds,
         "rate_study": result.rate_study,
     }
     emit(output_format, json=lambda: summary, text=lambda: _report_text(result))
@@ -761,7 +840,56 @@ def _report_text(result: Any) -> str:
         f"{result.seconds:.1f} s"
     ]
     lines += [f"  {claim['status']:<13} {claim['name']}" for claim in result.claims]
+    for verdict in result.worlds:
+        lines.append(f"  world {verdict['world']} against the {verdict['comparators']} comparators:")
+        lines += [f"    {claim['status']:<13} {claim['name']}" for claim in verdict["claims"]]
     return "\n".join(lines)
+
+
+@app.command("sampled-limit")
+@handles_input_errors
+def sampled_limit(
+    robot: Annotated[str, typer.Option("--robot", help="Robot name (data/robots) or file: the nominal model.")] = (
+        "paper-3link"
+    ),
+    rate: Annotated[float, typer.Option("--rate", help="Controller sample rate [Hz] (zero-order hold).")] = 1000.0,
+    shape: Annotated[
+        str | None, typer.Option("--shape", help="Per-joint gain shape, e.g. 100,110,100 (default: uniform).")
+    ] = None,
+    output_format: TextOrJson = OutputFormat.text,
+) -> None:
+    """The largest total z2 gain a sampled loop tolerates (a designer's number for a gain file)."""
+    from rafnn_cli.analysis.sampled_limit import scaled_limit
+    from rafnn_cli.config import load_robot
+
+    if not rate > 0:
+        raise InputError("--rate", f"must be > 0 (got {rate:g})")
+    try:
+        values = [1.0, 1.0, 1.0] if shape is None else [float(v) for v in shape.split(",")]
+    except ValueError:
+        raise InputError("--shape", f"must be 3 comma-separated numbers (got {shape!r})") from None
+    if len(values) != 3 or not all(v > 0 for v in values):
+        raise InputError("--shape", f"must be 3 numbers > 0 (got {shape!r})")
+    arm, _, _ = load_robot(robot)
+    limit = scaled_limit(arm, 1.0 / rate, values)
+    result = {
+        "robot": robot,
+        "rate": rate,
+        "control_period": limit.control_period,
+        "shape": list(limit.shape),
+        "eigenvalue_max": limit.eigenvalue_max,
+        "worst_q": [0.0, limit.worst_q2, limit.worst_q3],
+        "scale": limit.scale,
+        "limit": list(limit.limit),
+    }
+    lines = [
+        f"{robot} at {rate:g} Hz (T = {limit.control_period:g} s), gain shape {', '.join(f'{v:g}' for v in values)}:",
+        f"  max over q of lambda_max(G^1/2 M(q)^-1 G^1/2) = {limit.eigenvalue_max:.6g} "
+        f"at q2 = {limit.worst_q2:.4g}, q3 = {limit.worst_q3:.4g} rad",
+        f"  stable while T lambda_max < 2: largest scale s = {limit.scale:.6g}",
+        "  total z2 gain limit per joint [N m s/rad]: " + ", ".join(f"{v:.6g}" for v in limit.limit),
+    ]
+    emit(output_format, json=lambda: result, text=lambda: "\n".join(lines))
 
 
 @app.command()
