@@ -473,8 +473,6 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
     """Run what is missing, render the page in memory, then write it (see the module docstring)."""
     from rafnn_cli import runner
     from rafnn_cli.analysis.comparison import run_comparison
-    from rafnn_cli.provenance import git_commit, package_versions
-    from rafnn_cli.report.blockdiagram import block_labels, render_block_diagram
     from rafnn_cli.report.pipeline import load_pipeline
     from rafnn_cli.report.rate_study import run_rate_study
     from rafnn_cli.report.tuning_folder import read_tuning_folder
@@ -495,7 +493,6 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
     comparison = run_comparison(
         cases, pipeline.gain_sets, seed=pipeline.seed, out=runs, reuse=not options.force, progress=progress
     )
-    frames = {(r.case, r.controller): r.frame for r in comparison.records}  # read once, by run_comparison
     rates = (
         run_rate_study(
             pipeline.rate_study,
@@ -507,23 +504,52 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
         if pipeline.rate_study is not None
         else []
     )
-    tuned = None
-    if study is not None and study.best_gains is not None:
-        if study.best_gains.controller not in pipeline.gain_sets:
-            tuned_name = study.best_gains.controller
-            raise InputError("--tuned", f"the study tuned {tuned_name!r}, which the report does not run")
-        figure_cases = [pipeline.cases[name] for name in dict.fromkeys(f.case for f in pipeline.figures)]
-        tuned = run_comparison(
-            figure_cases,
-            {study.best_gains.controller: study.best_gains},
-            seed=pipeline.seed,
-            out=runs / "tuned" / study.folder.name,
-            reuse=not options.force,
-            progress=progress,
-        )
+    tuned = _run_tuned(study, pipeline, runs, options.force, progress) if study is not None else None
 
     if progress:
         progress("rendering the report")
+    context = page_context(pipeline, comparison, rates, study, tuned, options.command)
+    page = render_page(context).encode("utf-8")
+    metrics_text = json.dumps(metrics_document(pipeline, comparison, rates, tuned), indent=2, allow_nan=False) + "\n"
+    write_files(options.out, {METRICS_FILE: metrics_text.encode("utf-8"), INDEX_FILE: page}, where="--out")
+    return _report_result(options, len(page), time.perf_counter() - started, comparison, rates, tuned)
+
+
+def _run_tuned(
+    study: TuningStudy, pipeline: ReportPipeline, runs: Path, force: bool, progress: Progress | None
+) -> Comparison | None:
+    """The study's best gains on the figure cases (None when the study holds no best gains)."""
+    from rafnn_cli.analysis.comparison import run_comparison
+
+    if study.best_gains is None:
+        return None
+    if study.best_gains.controller not in pipeline.gain_sets:
+        tuned_name = study.best_gains.controller
+        raise InputError("--tuned", f"the study tuned {tuned_name!r}, which the report does not run")
+    figure_cases = [pipeline.cases[name] for name in dict.fromkeys(f.case for f in pipeline.figures)]
+    return run_comparison(
+        figure_cases,
+        {study.best_gains.controller: study.best_gains},
+        seed=pipeline.seed,
+        out=runs / "tuned" / study.folder.name,
+        reuse=not force,
+        progress=progress,
+    )
+
+
+def page_context(
+    pipeline: ReportPipeline,
+    comparison: Comparison,
+    rates: list[RateResult],
+    study: TuningStudy | None,
+    tuned: Comparison | None,
+    command: str,
+) -> dict[str, Any]:
+    """Everything ``report.html.j2`` shows: sections, figures, diagrams, provenance."""
+    from rafnn_cli.provenance import git_commit, package_versions
+    from rafnn_cli.report.blockdiagram import block_labels, render_block_diagram
+
+    frames = {(r.case, r.controller): r.frame for r in comparison.records}  # read once, by run_comparison
     environment = template_environment()
     controller_names = [figures.controller_label(name) for name in pipeline.gain_sets]
     diagrams = [
@@ -536,7 +562,7 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
         for name in pipeline.diagram_cases
     ]
     sections = [tracking_section(pipeline, comparison, frames, i) for i in range(len(pipeline.figures))]
-    context = {
+    return {
         "title": pipeline.title,
         "pipeline": pipeline,
         "controllers": [
@@ -562,19 +588,27 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
         "git_commit": git_commit() or "not a git checkout",
         "runs_table": _runs_table([comparison] + ([tuned] if tuned is not None else [])),
         "rate_hashes": [(r.gain_set, f"{r.rate:g} Hz", r.config_hash) for r in rates],
-        "command": options.command,
+        "command": command,
         "generated": generated_at(),
         "timestamp_class": TIMESTAMP_CLASS,
     }
-    page = render_page(context).encode("utf-8")
-    metrics_text = json.dumps(metrics_document(pipeline, comparison, rates, tuned), indent=2, allow_nan=False) + "\n"
-    write_files(options.out, {METRICS_FILE: metrics_text.encode("utf-8"), INDEX_FILE: page}, where="--out")
+
+
+def _report_result(
+    options: ReportOptions,
+    size: int,
+    seconds: float,
+    comparison: Comparison,
+    rates: list[RateResult],
+    tuned: Comparison | None,
+) -> ReportResult:
+    """What ``rafnn report`` prints: where the page is, and every run, claim and rate-study row."""
     return ReportResult(
         out=options.out,
         index=options.out / INDEX_FILE,
         metrics=options.out / METRICS_FILE,
-        size=len(page),
-        seconds=time.perf_counter() - started,
+        size=size,
+        seconds=seconds,
         runs=[
             {
                 "case": r.case,
