@@ -302,6 +302,10 @@ def compare(
     ] = 0,
     jobs: Annotated[int | None, typer.Option("--jobs", min=1, help="Processes for --samples (default: cores).")] = None,
     force: Annotated[bool, typer.Option("--force", help="Re-run even when a matching log exists.")] = False,
+    tuned: Annotated[
+        Path | None,
+        typer.Option("--tuned", help="A `rafnn tune --controller all` folder: run each controller's best.toml."),
+    ] = None,
     quiet: QuietOption = False,
 ) -> None:
     """Metrics of every case x controller, the paper's claims, and a regression gate."""
@@ -326,6 +330,12 @@ def compare(
             raise InputError("--metric", error.reason) from None
     loaded = [load_case(name, overrides or (), control_rate=rate) for name in (cases or DEFAULT_CASES)]
     names = runner.resolve_controllers(controller)
+    tuned_folder = None
+    if tuned is not None:
+        from rafnn_cli.report.tuned_folder import read_tuned_folder
+
+        tuned_folder = read_tuned_folder(tuned)
+        gains = [*(gains or ()), *(str(p) for c, p in tuned_folder.gain_files.items() if c in names)]
     gain_sets = runner.resolve_gain_sets(names, gains or ())
     for gain_set in gain_sets.values():
         runner.build_controller(gain_set)
@@ -338,6 +348,8 @@ def compare(
     progress = Progress(quiet)
     comparison = run_comparison(loaded, gain_sets, seed=seed, out=runs, reuse=not force, progress=progress)
     document = comparison_json(comparison)
+    if tuned_folder is not None:  # the equal budget the tuned gains came from
+        document["tuned"] = {"folder": str(tuned_folder.folder), "equal_budget": tuned_folder.budget}
     gate_result = None
     if reference is not None:
         gate_result = gate.compare_to_baseline(
@@ -350,12 +362,13 @@ def compare(
         document["robustness"] = robustness_json(robustness)
 
     _write_compare_files(document, comparison, out, save_baseline)
+    preface = _tuned_header(tuned_folder.budget) if tuned_folder is not None else None
     emit(
         output_format,
         json=lambda: document,
         csv=lambda: tabulate.comparison_csv(comparison),
-        text=lambda: _compare_text(OutputFormat.text, comparison, robustness, samples, gate_result),
-        markdown=lambda: _compare_text(OutputFormat.markdown, comparison, robustness, samples, gate_result),
+        text=lambda: _compare_text(OutputFormat.text, comparison, robustness, samples, gate_result, preface),
+        markdown=lambda: _compare_text(OutputFormat.markdown, comparison, robustness, samples, gate_result, preface),
     )
     if _compare_failed(comparison, gate_result, require_claims, output_format):
         raise typer.Exit(1)
@@ -387,12 +400,15 @@ def _compare_text(
     robustness: list[RobustnessRecord],
     samples: int,
     gate_result: GateResult | None,
+    preface: str | None = None,
 ) -> str:
-    """The metrics table, the claims, the robustness table and the gate, as text or Markdown."""
+    """The metrics table, the claims, the robustness table and the gate, as text or Markdown
+    (after ``preface``, e.g. what a tuned folder's budget was)."""
     from rafnn_cli.analysis import text as tabulate
 
     header, rows = tabulate.table_rows(comparison)
     parts = [
+        *([preface] if preface is not None else []),
         table(table_format, header, rows),
         f"\n{tabulate.BEST_MARK} best in its case. Claims of the paper:",
         tabulate.claims_text(comparison.claims, markdown_style=table_format is OutputFormat.markdown),
@@ -585,13 +601,24 @@ def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: in
     return "\n".join(lines)
 
 
+def _tuned_header(budget: dict[str, Any]) -> str:
+    return (
+        f"Tuned gains, equal budget: {budget['trials_requested']} complete trials each on "
+        f"{', '.join(budget['cases'])}, seed {budget['seed']}, the same torque limit.\n"
+    )
+
+
 @app.command()
 @handles_input_errors
 def tune(
     controller: ControllerOption = "rafnn",
     cases: Annotated[
         list[str] | None,
-        typer.Option("--case", help="Case name or file; repeatable (the objective averages them). Default: payload."),
+        typer.Option(
+            "--case",
+            help="Case name or file; repeatable (the objective averages them). "
+            "Default: payload; with --controller all: simulation, payload, disturbance.",
+        ),
     ] = None,
     space: Annotated[
         list[str] | None,
@@ -622,6 +649,22 @@ def tune(
     multi_objective: Annotated[
         bool, typer.Option("--multi-objective", help="Pareto front of the objective and torque total variation.")
     ] = False,
+    prune: Annotated[
+        bool,
+        typer.Option(
+            "--prune/--no-prune",
+            help="Stop trials whose running objective (after half the run) is worse than the median. "
+            "Default off: every trial then costs one full simulation per case, for every controller.",
+        ),
+    ] = False,
+    torque_limit: Annotated[
+        str | None,
+        typer.Option(
+            "--torque-limit",
+            help="own: no rougher than the controller's defaults; shared: the same limit for every "
+            "controller (per case, the roughest default). Default: own; with several controllers: shared.",
+        ),
+    ] = None,
     rate: RateOption = None,
     overrides: SetOption = None,
     out: Annotated[Path, typer.Option("--out", help="Folder of the outputs: OUT/<controller>/...")] = Path("tune"),
@@ -637,21 +680,27 @@ def tune(
     if rate is not None:  # --rate is the case key case.control_rate, applied as the last override
         overrides = [*(overrides or ()), f"case.control_rate={parse_rate_option(rate)}"]
     names = runner.resolve_controllers(controller)
+    several = len(names) > 1
+    mode = tuning.check_torque_limit(torque_limit or ("shared" if several else "own"))
+    chosen_cases = tuple(cases or (tuning.ALL_CASES if several else ["payload"]))
+    limits = tuning.shared_torque_limits(chosen_cases, tuple(overrides or ())) if mode == "shared" else ()
     chosen_spaces = {space_controller(value): value for value in space or ()}
     requests = [
         tuning.TuneRequest(
             controller=name,
             space=chosen_spaces.get(name, name),
-            cases=tuple(cases or ["payload"]),
+            cases=chosen_cases,
             overrides=tuple(overrides or ()),
+            torque_limits=limits,
             objective=objective,
             multi_objective=multi_objective,
+            prune=prune,
             trials=trials,
             timeout=timeout,
             seed=seed,
             jobs=jobs,
             storage=storage,
-            study=(f"{study}-{name}" if study and len(names) > 1 else study),
+            study=(f"{study}-{name}" if study and several else study),
             out=out,
         )
         for name in names
@@ -666,6 +715,10 @@ def tune(
         summaries.append(result.summary)
         if output_format is OutputFormat.text:
             typer.echo(_tune_text(result.summary))
+    if several:
+        combined = tuning.write_combined_summary(out, summaries)  # OUT/summary.json
+        if output_format is OutputFormat.text:
+            typer.echo(tuning.combined_text(combined))
     if output_format is OutputFormat.json:
         emit(output_format, json=lambda: summaries)  # always a list, one summary per controller
 
