@@ -535,7 +535,7 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
 
     if progress:
         progress("rendering the report")
-    context = page_context(pipeline, comparison, rates, study, tuned, options.command)
+    context = page_context(pipeline, comparison, rates, study, tuned, options.command, equal_budget)
     page = render_page(context).encode("utf-8")
     metrics_text = json.dumps(metrics_document(pipeline, comparison, rates, tuned), indent=2, allow_nan=False) + "\n"
     write_files(options.out, {METRICS_FILE: metrics_text.encode("utf-8"), INDEX_FILE: page}, where="--out")
@@ -571,8 +571,10 @@ def page_context(
     study: TuningStudy | None,
     tuned: Comparison | None,
     command: str,
+    equal_budget: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Everything ``report.html.j2`` shows: sections, figures, diagrams, provenance."""
+    """Everything ``report.html.j2`` shows: sections, figures, diagrams, provenance; ``equal_budget``
+    is the section of a ``rafnn tune --controller all`` folder (None: none)."""
     from rafnn_cli.provenance import git_commit, package_versions
     from rafnn_cli.report.blockdiagram import block_labels, render_block_diagram
 
