@@ -13,7 +13,7 @@ import dataclasses
 import functools
 import json
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from enum import StrEnum
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, ParamSpec, TypeVar
@@ -29,6 +29,7 @@ from rafnn_cli.errors import InputError
 if TYPE_CHECKING:
     from rafnn_cli.analysis.baseline import GateResult
     from rafnn_cli.analysis.comparison import Comparison, RobustnessRecord
+    from rafnn_cli.analysis.worlds import WorldComparison
 
 
 class OneLineUsageError(click_exceptions.UsageError):
@@ -302,13 +303,20 @@ def compare(
     ] = 0,
     jobs: Annotated[int | None, typer.Option("--jobs", min=1, help="Processes for --samples (default: cores).")] = None,
     force: Annotated[bool, typer.Option("--force", help="Re-run even when a matching log exists.")] = False,
+    worlds: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--world",
+            help="World name (data/worlds) or file, repeatable; 'all' (default): every shipped world; 'none'.",
+        ),
+    ] = None,
     tuned: Annotated[
         Path | None,
         typer.Option("--tuned", help="A `rafnn tune --controller all` folder: run each controller's best.toml."),
     ] = None,
     quiet: QuietOption = False,
 ) -> None:
-    """Metrics of every case x controller, the paper's claims, and a regression gate."""
+    """Metrics of every case x controller, the paper's claims (in each world), and a regression gate."""
     from rafnn_cli import runner
     from rafnn_cli.analysis import baseline as gate
     from rafnn_cli.analysis import text as tabulate
@@ -320,6 +328,7 @@ def compare(
         run_robustness,
     )
     from rafnn_cli.analysis.metrics import metric_spec
+    from rafnn_cli.analysis.worlds import load_worlds, run_world, world_json
     from rafnn_cli.config import load_case
 
     tolerance_value = parse_tolerance(tolerance)
@@ -328,7 +337,9 @@ def compare(
             metric_spec(name)
         except InputError as error:
             raise InputError("--metric", error.reason) from None
-    loaded = [load_case(name, overrides or (), control_rate=rate) for name in (cases or DEFAULT_CASES)]
+    case_names = cases or DEFAULT_CASES
+    loaded = [load_case(name, overrides or (), control_rate=rate) for name in case_names]
+    chosen_worlds = load_worlds(worlds or ["all"])
     names = runner.resolve_controllers(controller)
     tuned_folder = None
     if tuned is not None:
@@ -356,6 +367,20 @@ def compare(
             comparison.baseline_records(), reference, tolerance_value, list(gate_metrics) if gate_metrics else None
         )
         document["gate"] = gate_json(gate_result)
+    world_results = [
+        run_world(
+            world,
+            case_names,
+            seed=seed,
+            out=runs / "worlds",
+            overrides=overrides or (),
+            reuse=not force,
+            progress=progress,
+        )
+        for world in chosen_worlds
+    ]
+    if world_results:
+        document["worlds"] = [world_json(result) for result in world_results]
     robustness = []
     if samples > 0:
         robustness = run_robustness(loaded, gain_sets, samples=samples, seed=seed, jobs=jobs, progress=progress)
@@ -367,8 +392,12 @@ def compare(
         output_format,
         json=lambda: document,
         csv=lambda: tabulate.comparison_csv(comparison),
-        text=lambda: _compare_text(OutputFormat.text, comparison, robustness, samples, gate_result, preface),
-        markdown=lambda: _compare_text(OutputFormat.markdown, comparison, robustness, samples, gate_result, preface),
+        text=lambda: _compare_text(
+            OutputFormat.text, comparison, robustness, samples, gate_result, preface, world_results
+        ),
+        markdown=lambda: _compare_text(
+            OutputFormat.markdown, comparison, robustness, samples, gate_result, preface, world_results
+        ),
     )
     if _compare_failed(comparison, gate_result, require_claims, output_format):
         raise typer.Exit(1)
@@ -401,9 +430,10 @@ def _compare_text(
     samples: int,
     gate_result: GateResult | None,
     preface: str | None = None,
+    world_results: Sequence[WorldComparison] = (),
 ) -> str:
-    """The metrics table, the claims, the robustness table and the gate, as text or Markdown
-    (after ``preface``, e.g. what a tuned folder's budget was)."""
+    """The metrics table, the claims, each world's runs and verdicts, the robustness table and the
+    gate, as text or Markdown (after ``preface``, e.g. what a tuned folder's budget was)."""
     from rafnn_cli.analysis import text as tabulate
 
     header, rows = tabulate.table_rows(comparison)
@@ -412,6 +442,10 @@ def _compare_text(
         table(table_format, header, rows),
         f"\n{tabulate.BEST_MARK} best in its case. Claims of the paper:",
         tabulate.claims_text(comparison.claims, markdown_style=table_format is OutputFormat.markdown),
+    ]
+    parts += [
+        "\n" + tabulate.world_text(result, markdown_style=table_format is OutputFormat.markdown)
+        for result in world_results
     ]
     if robustness:
         header, rows = tabulate.robustness_rows(robustness)
@@ -588,9 +622,9 @@ def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: in
         )
     for name, row in result.get("continuous", {}).items():
         lines.append(
-            f"  continuous {name:<14} {row['ms_per_run']:9.1f} ms/run  steps {row['steps_accepted']:,} accepted, "
+            f"  continuous {name:<26} {row['ms_per_run']:9.1f} ms/run  steps {row['steps_accepted']:,} accepted, "
             f"{row['steps_rejected']:,} rejected, {row['rhs_evaluations']:,} evaluations "
-            f"(DOPRI5, rtol {row['rtol']:g}, median of {row['repeat']})"
+            f"({row['method']}, rtol {row['rtol']:g}, median of {row['repeat']})"
         )
     if "cold_start" in result:
         cold_row = result["cold_start"]
@@ -793,6 +827,7 @@ def report(
         "seconds": round(result.seconds, 3),
         "runs": result.runs,
         "claims": result.claims,
+        "worlds": result.worlds,
         "rate_study": result.rate_study,
     }
     emit(output_format, json=lambda: summary, text=lambda: _report_text(result))
@@ -805,7 +840,56 @@ def _report_text(result: Any) -> str:
         f"{result.seconds:.1f} s"
     ]
     lines += [f"  {claim['status']:<13} {claim['name']}" for claim in result.claims]
+    for verdict in result.worlds:
+        lines.append(f"  world {verdict['world']} against the {verdict['comparators']} comparators:")
+        lines += [f"    {claim['status']:<13} {claim['name']}" for claim in verdict["claims"]]
     return "\n".join(lines)
+
+
+@app.command("sampled-limit")
+@handles_input_errors
+def sampled_limit(
+    robot: Annotated[str, typer.Option("--robot", help="Robot name (data/robots) or file: the nominal model.")] = (
+        "paper-3link"
+    ),
+    rate: Annotated[float, typer.Option("--rate", help="Controller sample rate [Hz] (zero-order hold).")] = 1000.0,
+    shape: Annotated[
+        str | None, typer.Option("--shape", help="Per-joint gain shape, e.g. 100,110,100 (default: uniform).")
+    ] = None,
+    output_format: TextOrJson = OutputFormat.text,
+) -> None:
+    """The largest total z2 gain a sampled loop tolerates (a designer's number for a gain file)."""
+    from rafnn_cli.analysis.sampled_limit import scaled_limit
+    from rafnn_cli.config import load_robot
+
+    if not rate > 0:
+        raise InputError("--rate", f"must be > 0 (got {rate:g})")
+    try:
+        values = [1.0, 1.0, 1.0] if shape is None else [float(v) for v in shape.split(",")]
+    except ValueError:
+        raise InputError("--shape", f"must be 3 comma-separated numbers (got {shape!r})") from None
+    if len(values) != 3 or not all(v > 0 for v in values):
+        raise InputError("--shape", f"must be 3 numbers > 0 (got {shape!r})")
+    arm, _, _ = load_robot(robot)
+    limit = scaled_limit(arm, 1.0 / rate, values)
+    result = {
+        "robot": robot,
+        "rate": rate,
+        "control_period": limit.control_period,
+        "shape": list(limit.shape),
+        "eigenvalue_max": limit.eigenvalue_max,
+        "worst_q": [0.0, limit.worst_q2, limit.worst_q3],
+        "scale": limit.scale,
+        "limit": list(limit.limit),
+    }
+    lines = [
+        f"{robot} at {rate:g} Hz (T = {limit.control_period:g} s), gain shape {', '.join(f'{v:g}' for v in values)}:",
+        f"  max over q of lambda_max(G^1/2 M(q)^-1 G^1/2) = {limit.eigenvalue_max:.6g} "
+        f"at q2 = {limit.worst_q2:.4g}, q3 = {limit.worst_q3:.4g} rad",
+        f"  stable while T lambda_max < 2: largest scale s = {limit.scale:.6g}",
+        "  total z2 gain limit per joint [N m s/rad]: " + ", ".join(f"{v:.6g}" for v in limit.limit),
+    ]
+    emit(output_format, json=lambda: result, text=lambda: "\n".join(lines))
 
 
 @app.command()
