@@ -1,0 +1,94 @@
+"""A second derivation of the paper's arm that shares no code with ``rafnn_cli/sim/arm.py``.
+
+Lagrange's equations by sympy from the geometry alone: point masses m1, m2, m3 at the link tips,
+link lengths l1, l2, l3, relative joint angles measured from the downward vertical (q = 0 hangs
+straight down), gravity g pointing down. Nothing here is copied from the paper's printed
+matrices or from arm.py: M is the Hessian of the kinetic energy in q̇, G the gradient of the
+potential, and C q̇ what is left of d/dt ∂T/∂q̇ − ∂T/∂q once M q̈ is taken out.
+
+The numbers are the paper's (section 4.1), typed here from the paper, not read from the robot
+file: a wrong value in ``data/robots/paper-3link.toml`` shows as a mismatch too.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import sympy as sp
+
+PAPER_MASSES = (5.4, 4.4, 2.0)  # [kg] m1, m2, m3 (section 4.1)
+PAPER_LENGTHS = (0.52, 0.42, 0.26)  # [m] l1, l2, l3 (printed in mm)
+PAPER_GRAVITY = 9.8  # [m/s^2] "g = 9.8" (section 4.1)
+PAPER_VISCOUS = 5.0  # [N m s/rad] F = 5 q̇ + 0.3 sign(q̇)
+PAPER_COULOMB = 0.3  # [N m]
+
+
+class ArmReference:
+    """M(q), C(q, q̇) q̇, G(q) and friction of the point-mass arm, lambdified from sympy."""
+
+    def __init__(
+        self,
+        masses: tuple[float, float, float] = PAPER_MASSES,
+        lengths: tuple[float, float, float] = PAPER_LENGTHS,
+        gravity: float = PAPER_GRAVITY,
+        viscous: float = PAPER_VISCOUS,
+        coulomb: float = PAPER_COULOMB,
+    ) -> None:
+        self.viscous = viscous
+        self.coulomb = coulomb
+        q = sp.symbols("q1:4")
+        qd = sp.symbols("qd1:4")
+        # tip positions: x to the side, y up; angles add along the chain
+        x, y = sp.Integer(0), sp.Integer(0)
+        kinetic, potential = sp.Integer(0), sp.Integer(0)
+        absolute = sp.Integer(0)
+        for i in range(3):
+            absolute = absolute + q[i]
+            x = x + lengths[i] * sp.sin(absolute)
+            y = y - lengths[i] * sp.cos(absolute)
+            vx = sum(sp.diff(x, q[j]) * qd[j] for j in range(3))
+            vy = sum(sp.diff(y, q[j]) * qd[j] for j in range(3))
+            kinetic += sp.Rational(1, 2) * masses[i] * (vx**2 + vy**2)
+            potential += masses[i] * gravity * y
+        mass = sp.Matrix(3, 3, lambda r, c: sp.diff(kinetic, qd[r], qd[c]))
+        momentum = [sp.diff(kinetic, qd[k]) for k in range(3)]
+        # d/dt ∂T/∂q̇_k with q̈ = 0, minus ∂T/∂q_k: the velocity terms C q̇ of Lagrange's equations
+        velocity_terms = [
+            sum(sp.diff(momentum[k], q[j]) * qd[j] for j in range(3)) - sp.diff(kinetic, q[k]) for k in range(3)
+        ]
+        gravity_terms = [sp.diff(potential, q[k]) for k in range(3)]
+        self._mass = sp.lambdify([q], mass, "numpy")
+        self._velocity = sp.lambdify([q, qd], velocity_terms, "numpy")
+        self._gravity = sp.lambdify([q], gravity_terms, "numpy")
+        self._kinetic = sp.lambdify([q, qd], kinetic, "numpy")
+        self._potential = sp.lambdify([q], potential - potential.subs(dict.fromkeys(q, 0)), "numpy")
+
+    def mass(self, q: np.ndarray) -> np.ndarray:
+        return np.array(self._mass(q), dtype=float)
+
+    def coriolis_times_velocity(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        return np.array(self._velocity(q, qd), dtype=float)
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        return np.array(self._gravity(q), dtype=float)
+
+    def friction(self, qd: np.ndarray) -> np.ndarray:
+        """5 q̇ + 0.3 sign(q̇), sign(0) = 0 (the reading of "Coulomb friction at rest")."""
+        return np.array([self.viscous * w + self.coulomb * (1.0 if w > 0 else -1.0 if w < 0 else 0.0) for w in qd])
+
+    def kinetic_energy(self, q: np.ndarray, qd: np.ndarray) -> float:
+        return float(self._kinetic(q, qd))
+
+    def potential_energy(self, q: np.ndarray) -> float:
+        return float(self._potential(q))
+
+    def acceleration(self, q: np.ndarray, qd: np.ndarray, net_torque: np.ndarray) -> np.ndarray:
+        """q̈ of M q̈ + C q̇ + G + F = net_torque (applied minus external)."""
+        rhs = net_torque - self.coriolis_times_velocity(q, qd) - self.gravity(q) - self.friction(qd)
+        return np.linalg.solve(self.mass(q), rhs)
+
+
+@functools.cache
+def paper_reference() -> ArmReference:
+    return ArmReference()
