@@ -1,0 +1,221 @@
+"""Mutation testing of rafnn's numerics and analysis with cosmic-ray (``make mutate``).
+
+    python tests/mutation/mutate.py                     # every mutant (hours: see docs/testing.md)
+    python tests/mutation/mutate.py --sample 40 --seed 1 --fail-under 80   # what CI runs
+
+The checkout's files (tracked and untracked-but-not-ignored) are copied to a scratch directory,
+because cosmic-ray mutates the source in place; the tests there import that copy (``python -m
+pytest`` puts the working directory first on ``sys.path``, ahead of the editable install). Per
+group of tests/mutation/config.toml: ``cosmic-ray init``, every mutant whose operator is not kept
+(or, with ``--sample``, not drawn) marked skipped, ``cosmic-ray exec``. The sample is drawn
+uniformly over all groups' kept mutants with ``random.Random(seed)``, in a fixed order (module,
+line, column, operator, occurrence), so the same code and seed give the same sample.
+
+Printed: per module, mutants run / killed / survived, the score (killed + timed out over all
+that ran; incompetent mutants, which do not even import, are left out) and each survivor with its
+line and whether tests/mutation/accepted.toml lists it as equivalent (with the reason).
+Exit 1 when the score is below ``--fail-under``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from cosmic_ray.work_db import WorkDB, use_db
+from cosmic_ray.work_item import TestOutcome, WorkerOutcome, WorkResult
+
+ROOT = Path(__file__).resolve().parents[2]
+HERE = Path(__file__).resolve().parent
+
+
+@dataclass(frozen=True)
+class Outcome:
+    group: str
+    module: str
+    line: int
+    operator: str
+    occurrence: int
+    outcome: str  # "killed", "survived", "timeout", "incompetent"
+    text: str  # the mutated source line, stripped
+
+
+def copy_checkout(target: Path) -> None:
+    listed = subprocess.run(
+        ["git", "ls-files", "-co", "--exclude-standard", "-z"], cwd=ROOT, capture_output=True, check=True
+    ).stdout.split(b"\0")
+    for raw in listed:
+        if not raw:
+            continue
+        source = ROOT / raw.decode()
+        if source.is_file():
+            destination = target / raw.decode()
+            destination.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(source, destination)
+
+
+def cosmic_ray_config(group: dict, timeout: float) -> str:
+    tests = " ".join(group["tests"])
+    modules = ", ".join(f'"{module}"' for module in group["modules"])
+    return (
+        "[cosmic-ray]\n"
+        f"module-path = [{modules}]\n"
+        f"timeout = {timeout}\n"
+        "excluded-modules = []\n"
+        f'test-command = "{sys.executable} -m pytest -x -q -p no:cacheprovider {tests}"\n'
+        "[cosmic-ray.distributor]\n"
+        'name = "local"\n'
+    )
+
+
+def sort_key(item) -> tuple:
+    mutation = item.mutations[0]
+    return (str(mutation.module_path), mutation.start_pos, mutation.operator_name, mutation.occurrence)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sample", type=int, default=None, help="run this many mutants, drawn with --seed")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--group", action="append", help="only these groups (repeatable)")
+    parser.add_argument("--fail-under", type=float, default=0.0, help="exit 1 if the score [%%] is below this")
+    parser.add_argument("--keep", type=Path, default=None, help="work in this directory and keep it")
+    args = parser.parse_args(argv)
+
+    config = tomllib.loads((HERE / "config.toml").read_text())
+    accepted = tomllib.loads((HERE / "accepted.toml").read_text()).get("accepted", [])
+    kept = re.compile("|".join(f"(?:{pattern})" for pattern in config["run"]["operators"]))
+    groups = [g for g in config["group"] if not args.group or g["name"] in args.group]
+
+    work = args.keep or Path(tempfile.mkdtemp(prefix="rafnn-mutate-"))
+    work.mkdir(parents=True, exist_ok=True)
+    copy_checkout(work)
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1", "NUMBA_CACHE_DIR": str(work / ".numba-cache")}
+    cosmic_ray = [sys.executable, "-m", "cosmic_ray.cli"]
+
+    # init every group, then draw the sample over all of them
+    candidates: list[tuple[str, object]] = []
+    for group in groups:
+        (work / f"{group['name']}.toml").write_text(cosmic_ray_config(group, config["run"]["timeout"]))
+        session = work / f"{group['name']}.sqlite"
+        session.unlink(missing_ok=True)
+        subprocess.run([*cosmic_ray, "init", f"{group['name']}.toml", session.name], cwd=work, env=env, check=True)
+        with use_db(str(session), WorkDB.Mode.open) as db:
+            items = sorted(db.pending_work_items, key=sort_key)
+            for item in items:
+                if kept.fullmatch(item.mutations[0].operator_name) or kept.match(item.mutations[0].operator_name):
+                    candidates.append((group["name"], item))
+                else:
+                    db.set_result(item.job_id, WorkResult(output="operator not kept", worker_outcome=WorkerOutcome.SKIPPED))
+    chosen = candidates
+    if args.sample is not None and args.sample < len(candidates):
+        chosen = random.Random(args.seed).sample(candidates, args.sample)
+    chosen_ids = {item.job_id for _, item in chosen}
+    print(f"mutants: {len(candidates)} kept by the operator set, {len(chosen)} to run", flush=True)
+
+    outcomes: list[Outcome] = []
+    for group in groups:
+        session = work / f"{group['name']}.sqlite"
+        if not any(name == group["name"] for name, _ in chosen):
+            continue
+        # the unmutated code must pass the group's tests, or every mutant would count as killed
+        clean = subprocess.run(
+            [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *group["tests"]],
+            cwd=work,
+            env=env,
+            capture_output=True,
+            text=True,
+        )
+        if clean.returncode != 0:
+            print(f"group {group['name']}: the tests fail on the unmutated code:\n{clean.stdout[-3000:]}")
+            return 2
+        with use_db(str(session), WorkDB.Mode.open) as db:
+            for item in list(db.pending_work_items):
+                if item.job_id not in chosen_ids:
+                    db.set_result(item.job_id, WorkResult(output="not drawn", worker_outcome=WorkerOutcome.SKIPPED))
+        subprocess.run([*cosmic_ray, "exec", f"{group['name']}.toml", session.name], cwd=work, env=env, check=True)
+        with use_db(str(session), WorkDB.Mode.open) as db:
+            for item, result in db.completed_work_items:
+                if item.job_id not in chosen_ids:
+                    continue
+                mutation = item.mutations[0]
+                if result.worker_outcome == WorkerOutcome.ABNORMAL or (result.output or "").startswith("timeout"):
+                    outcome = "timeout"
+                elif result.test_outcome == TestOutcome.SURVIVED:
+                    outcome = "survived"
+                elif result.test_outcome == TestOutcome.INCOMPETENT:
+                    outcome = "incompetent"
+                else:
+                    outcome = "killed"
+                lines = (work / mutation.module_path).read_text().splitlines()
+                text = lines[mutation.start_pos[0] - 1].strip()
+                outcomes.append(
+                    Outcome(
+                        group["name"],
+                        str(mutation.module_path),
+                        mutation.start_pos[0],
+                        mutation.operator_name,
+                        mutation.occurrence,
+                        outcome,
+                        text,
+                    )
+                )
+    return report(outcomes, accepted, args.fail_under)
+
+
+def accepted_reason(outcome: Outcome, accepted: list[dict]) -> str | None:
+    for entry in accepted:
+        if (
+            entry["module"] == outcome.module
+            and entry["line"] == outcome.text
+            and re.fullmatch(entry.get("operator", ".*"), outcome.operator)
+        ):
+            return entry["reason"]
+    return None
+
+
+def report(outcomes: list[Outcome], accepted: list[dict], fail_under: float) -> int:
+    modules = sorted({o.module for o in outcomes})
+    print(f"\n{'module':40} {'ran':>5} {'killed':>7} {'timeout':>8} {'survived':>9} {'accepted':>9} {'score':>7}")
+    total_detected = total_scored = total_accepted = 0
+    for module in modules:
+        mine = [o for o in outcomes if o.module == module and o.outcome != "incompetent"]
+        killed = sum(o.outcome == "killed" for o in mine)
+        timeout = sum(o.outcome == "timeout" for o in mine)
+        survived = [o for o in mine if o.outcome == "survived"]
+        accepted_count = sum(accepted_reason(o, accepted) is not None for o in survived)
+        scored = len(mine) - accepted_count
+        score = 100.0 * (killed + timeout) / scored if scored else 100.0
+        total_detected += killed + timeout
+        total_scored += scored
+        total_accepted += accepted_count
+        print(
+            f"{module:40} {len(mine):5d} {killed:7d} {timeout:8d} {len(survived):9d} {accepted_count:9d} {score:6.1f}%"
+        )
+    score = 100.0 * total_detected / total_scored if total_scored else 100.0
+    incompetent = sum(o.outcome == "incompetent" for o in outcomes)
+    print(
+        f"\nscore: {score:.1f} % of {total_scored} mutants killed (equivalent survivors accepted: {total_accepted}; "
+        f"incompetent, not counted: {incompetent})"
+    )
+    survivors = sorted((o for o in outcomes if o.outcome == "survived"), key=lambda o: (o.module, o.line))
+    if survivors:
+        print("\nsurvivors:")
+    for o in survivors:
+        reason = accepted_reason(o, accepted)
+        mark = f"  [accepted: {reason}]" if reason else ""
+        print(f"  {o.module}:{o.line} {o.operator} #{o.occurrence}: {o.text}{mark}")
+    return 1 if score < fail_under else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
