@@ -1,0 +1,113 @@
+"""Each claim verdict on constructed results where it must hold and where it must fail, ties included.
+
+Claims 1 and 2 are strict ("faster", "smoother": the subject's number must be below each rival's on
+every case); a tie is not a win. Claim 3's bounds are inclusive ("ratio ≤ slightly", "ratio ≥
+seriously"): a ratio exactly at a bound meets it. NaN convergence means "never converges".
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from rafnn_cli.analysis.claims import ClaimSettings, convergence_claim, disturbance_claim, smoothness_claim
+
+CASES = ("simulation", "payload", "disturbance")
+SETTINGS = ClaimSettings()  # subject rafnn, rivals nn and pid, victim pid, slightly ≤ 1.5, seriously ≥ 3
+
+
+def results(metric: str, subject: float, nn: float, pid: float, case_of_change: str = "payload") -> dict:
+    """rafnn 1.0 / nn 2.0 / pid 3.0 on every case except ``case_of_change``, which gets the given values."""
+    table = {}
+    for case in CASES:
+        values = (subject, nn, pid) if case == case_of_change else (1.0, 2.0, 3.0)
+        for controller, value in zip(("rafnn", "nn", "pid"), values, strict=True):
+            table[(case, controller)] = {metric: value}
+    return table
+
+
+@pytest.mark.parametrize(
+    ("claim", "metric"),
+    [(convergence_claim, "convergence_time"), (smoothness_claim, "window.torque_total_variation")],
+)
+@pytest.mark.parametrize(
+    ("subject", "nn", "pid", "holds"),
+    [
+        (1.0, 2.0, 3.0, True),  # below both
+        (2.0, 2.0, 3.0, False),  # tie with nn: not faster / smoother
+        (3.0, 4.0, 3.0, False),  # tie with pid
+        (2.0 - 1e-12, 2.0, 3.0, True),  # below by a hair still counts
+        (2.5, 2.0, 3.0, False),  # between the rivals
+        (4.0, 2.0, 3.0, False),  # above both
+    ],
+)
+def test_beats_every_rival_on_every_case(
+    claim, metric: str, subject: float, nn: float, pid: float, holds: bool
+) -> None:
+    result = claim(results(metric, subject, nn, pid), SETTINGS)
+    assert result.holds is holds, result.detail
+    if not holds:
+        assert "payload" in result.detail
+
+
+@pytest.mark.parametrize(
+    ("subject", "nn", "pid", "holds"),
+    [
+        (math.nan, 2.0, 3.0, False),  # the subject never converges
+        (1.0, math.nan, 3.0, True),  # a rival that never converges is slower than any number
+        (1.0, math.nan, math.nan, True),
+        (math.nan, math.nan, 3.0, False),  # both never: not faster
+    ],
+)
+def test_never_converging(subject: float, nn: float, pid: float, holds: bool) -> None:
+    result = convergence_claim(results("convergence_time", subject, nn, pid), SETTINGS)
+    assert result.holds is holds, result.detail
+
+
+def test_a_failure_on_the_first_or_last_case_is_found() -> None:
+    for case in (CASES[0], CASES[-1]):
+        result = smoothness_claim(results("window.torque_total_variation", 5.0, 2.0, 3.0, case), SETTINGS)
+        assert result.holds is False
+        assert case in result.detail
+
+
+def ratios(rafnn: float, pid: float) -> dict:
+    return {("disturbance", "rafnn"): {"ratio.rms_error": rafnn}, ("disturbance", "pid"): {"ratio.rms_error": pid}}
+
+
+@pytest.mark.parametrize(
+    ("rafnn", "pid", "holds"),
+    [
+        (1.5, 3.0, True),  # both exactly at their bounds: met (≤, ≥)
+        (1.5 + 1e-12, 3.0, False),  # the subject just above 'slightly'
+        (1.5, 3.0 - 1e-12, False),  # the victim just below 'seriously'
+        (0.5, 10.0, True),
+        (2.0, 10.0, False),
+        (1.0, 2.0, False),
+        (math.inf, 10.0, False),
+        (1.0, math.inf, True),
+    ],
+)
+def test_disturbance_bounds_are_inclusive(rafnn: float, pid: float, holds: bool) -> None:
+    result = disturbance_claim(ratios(rafnn, pid), SETTINGS)
+    assert result.holds is holds, result.detail
+
+
+def test_disturbance_against_the_undisturbed_case_divides_the_right_way() -> None:
+    """ratio = window.rms_error on the disturbance case / the same on the simulation case: rafnn
+    0.012 / 0.01 = 1.2 (≤ 1.5), pid 0.05 / 0.01 = 5 (≥ 3): holds. Inverted (0.01 / 0.012 = 0.83 and
+    0.2) it would fail on pid."""
+    settings = ClaimSettings(disturbance_reference_case="simulation")
+    table = {
+        ("disturbance", "rafnn"): {"window.rms_error": 0.012},
+        ("simulation", "rafnn"): {"window.rms_error": 0.01},
+        ("disturbance", "pid"): {"window.rms_error": 0.05},
+        ("simulation", "pid"): {"window.rms_error": 0.01},
+    }
+    result = disturbance_claim(table, settings)
+    assert result.holds is True, result.detail
+    assert result.evidence[0].values["rafnn"] == pytest.approx(1.2)
+    assert result.evidence[0].values["pid"] == pytest.approx(5.0)
+    table[("simulation", "rafnn")] = {"window.rms_error": 0.0}
+    assert disturbance_claim(table, settings).holds is False  # 0.012 / 0 = inf: not slightly affected
