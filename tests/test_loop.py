@@ -1,0 +1,110 @@
+"""The closed loop's own steps, with a probe controller whose output is known in advance.
+
+The probe commands a fixed torque per joint (its gains) and logs what it was given: the time and
+the measured q, q̇. So the loop's order of operations can be checked without any control law:
+u is clipped to the actuator limit *then* passed through the dead zone (τ = D(sat(u)), module
+docstring step 4), the plant is driven by that τ, the controller sees the quantised measurement
+of the state at t_k = k / rate.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from numba import njit
+
+from rafnn_cli.config import load_case
+from rafnn_cli.controllers.base import STEP_SIGNATURE, ControllerKernel
+from rafnn_cli.sim import arm, loop
+from rafnn_cli.sim.specs import SensorModel
+
+
+@njit(STEP_SIGNATURE, cache=True)
+def probe_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation):
+    for j in range(3):
+        out_desired[j] = gains[j]
+        out_commanded[j] = gains[j]
+        out_adaptation[j] = q[j]
+        out_adaptation[3 + j] = qd[j]
+    out_adaptation[6] = t
+    return 0
+
+
+def probe(commanded: tuple[float, float, float]) -> ControllerKernel:
+    return ControllerKernel(
+        step=probe_step,
+        gains=np.array(commanded, dtype=np.float64),
+        layout=np.zeros(1, dtype=np.int64),
+        initial_state=np.zeros(1),
+        adaptation_names=("q1", "q2", "q3", "qd1", "qd2", "qd3", "t"),
+    )
+
+
+def spec(duration: float = 0.02, **changes):
+    base = load_case("simulation", duration=duration).spec
+    return dataclasses.replace(base, **changes)
+
+
+def test_torque_limit_acts_before_the_dead_zone() -> None:
+    """u = 500 / −500 / 305 N m, limit 300, dead zone ±10: τ = D(sat(u)) = 290 / −290 / 290.
+    The other order, sat(D(u)), gives 300 / −300 / 295."""
+    case = spec(torque_limit=(300.0, 300.0, 300.0))
+    run = loop.run_closed_loop(case, probe((500.0, -500.0, 305.0)))
+    assert run.completed
+    np.testing.assert_array_equal(run.commanded[0], [500.0, -500.0, 305.0])
+    np.testing.assert_array_equal(run.applied, np.tile([290.0, -290.0, 290.0], (len(run.time), 1)))
+
+
+@pytest.mark.parametrize(("command", "expected"), [(10.0, 0.0), (-10.0, 0.0), (9.0, 0.0), (25.0, 15.0), (-25.0, -15.0)])
+def test_the_dead_zone_inside_the_limit(command: float, expected: float) -> None:
+    run = loop.run_closed_loop(spec(torque_limit=(300.0, 300.0, 300.0)), probe((command, command, command)))
+    np.testing.assert_array_equal(run.applied[:, 0], expected)
+
+
+def test_the_plant_is_driven_by_the_applied_torque_over_each_period() -> None:
+    """The loop's trajectory equals rk4_period driven by τ = D(sat(u)) from the recorded state."""
+    case = spec(duration=0.05, torque_limit=(300.0, 300.0, 300.0), plant_substeps=2)
+    run = loop.run_closed_loop(case, probe((500.0, -40.0, 12.0)))
+    plant = arm.plant_vector(case.arm)
+    table = loop.disturbance_table(case.disturbances, 3)
+    q, qd = np.zeros(3), np.zeros(3)
+    for k in range(len(run.time)):
+        np.testing.assert_array_equal(run.position[k], q)
+        np.testing.assert_array_equal(run.velocity[k], qd)
+        loop.rk4_period(q, qd, np.array([290.0, -30.0, 2.0]), k * 1e-3, 1e-3, 2, plant, table)
+    assert abs(run.position[-1, 0]) > 1e-4  # it moved
+
+
+def test_the_controller_sees_the_quantised_state_at_t_k() -> None:
+    resolution = 1e-3
+    case = spec(duration=0.05, sensor=SensorModel(encoder_resolution=resolution))
+    run = loop.run_closed_loop(case, probe((60.0, -40.0, 30.0)))
+    seen_q, seen_qd, seen_t = run.adaptation[:, :3], run.adaptation[:, 3:6], run.adaptation[:, 6]
+    np.testing.assert_array_equal(seen_t, np.arange(len(run.time)) * 1e-3)
+    np.testing.assert_allclose(seen_q, resolution * np.floor(run.position / resolution + 0.5), rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(seen_qd, run.velocity)  # velocities are not quantised
+    assert np.any(seen_q != run.position)
+
+
+def test_segments_carry_the_time_and_state_across() -> None:
+    """Each segment starts at its own sample index: the probe's t continues, the run equals one run."""
+    case = spec(duration=0.05)
+    whole = loop.run_closed_loop(case, probe((60.0, -40.0, 30.0)))
+    *_, last = loop.run_in_segments(case, probe((60.0, -40.0, 30.0)), segment=0.007)
+    np.testing.assert_array_equal(last.adaptation, whole.adaptation)
+    np.testing.assert_array_equal(last.position, whole.position)
+
+
+def test_bounds_stop_the_run_at_the_sample_that_breaks_them() -> None:
+    torque_bound = loop.run_closed_loop(spec(max_desired_torque=100.0), probe((100.0, 0.0, 101.0)))
+    assert torque_bound.status == "diverged" and len(torque_bound.time) == 1
+    assert torque_bound.failure == "the controller's desired torque exceeded the case's max_desired_torque"
+    at_bound = loop.run_closed_loop(spec(max_desired_torque=100.0), probe((100.0, -100.0, 0.0)))
+    assert at_bound.completed  # |τ_d| = bound is allowed
+    lost = loop.run_closed_loop(spec(duration=1.0, max_position_error=0.2), probe((0.0, 0.0, 0.0)))
+    # with zero torque the arm hangs while q_d = 0.5 sin(2πt) leaves: |e| first exceeds 0.2 rad
+    # when 0.5 |sin(2πt)| > 0.2 + (the small sag), i.e. shortly after t = asin(0.4)/(2π) = 65.5 ms
+    assert lost.status == "diverged" and 0.06 < lost.failure_time < 0.08
+    assert np.all(np.abs(lost.ref_position[:-1] - lost.position[:-1]) <= 0.2)
