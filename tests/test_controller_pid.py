@@ -1,0 +1,70 @@
+"""PID per joint, stepped by hand: the law, the output clamp, the integral clamp and the anti-windup."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rafnn_cli.controllers.base import ControllerSession
+from rafnn_cli.controllers.pid import PidController
+
+DT = 1e-3
+
+
+def session(kp=(10.0, 20.0, 30.0), ki=(100.0, 200.0, 300.0), kd=(1.0, 2.0, 3.0), limit=50.0, integral_limit=0.02):
+    table = {
+        "controller": "pid",
+        "proportional": list(kp),
+        "integral": list(ki),
+        "derivative": list(kd),
+        "output_limit": limit,
+        "integral_limit": integral_limit,
+    }
+    controller = PidController.from_gains(table, "test")
+    return ControllerSession(controller.kernel(3, DT, 0), 3, DT)
+
+
+def step(s: ControllerSession, error: float, rate_error: float = 0.0, t: float = 0.0):
+    q = np.array([0.1, -0.2, 0.3])
+    tau, u, integral = s.step(t, q, np.zeros(3), q + error, np.full(3, rate_error), np.zeros(3))
+    return tau, u, integral
+
+
+def test_one_step_by_hand() -> None:
+    """e = 0.01, ė = 0.5: the integral is updated first (0.01 · 1 ms = 1e-5), then
+    τ_j = Kp e + Ki 1e-5 + Kd 0.5 = 0.1 + 0.001 + 0.5 = 0.601 (joint 1), 1.202, 1.803."""
+    tau, u, integral = step(session(), 0.01, 0.5)
+    np.testing.assert_allclose(integral, 1e-5, rtol=1e-12)
+    np.testing.assert_allclose(tau, [0.601, 1.202, 1.803], rtol=1e-12)
+    np.testing.assert_array_equal(u, tau)  # no dead-zone compensation
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_integral_is_clamped_both_ways(sign: float) -> None:
+    """A constant 0.005-rad error (output far below the limit) integrates to the 0.02 clamp in 4 s."""
+    s = session(ki=(1.0, 1.0, 1.0))
+    for k in range(5000):
+        _, _, integral = step(s, sign * 0.005, t=k * DT)
+    np.testing.assert_allclose(integral, sign * 0.02, rtol=1e-12)
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_output_is_clamped_and_the_integral_holds_while_saturated(sign: float) -> None:
+    """e = 10 rad: Kp e = 100..300 > 50: τ = ±50, and the integral does not wind up; when the
+    error reverses it integrates again at once."""
+    s = session()
+    for k in range(100):
+        tau, _, integral = step(s, sign * 10.0, t=k * DT)
+        np.testing.assert_array_equal(tau, sign * 50.0)
+        np.testing.assert_array_equal(integral, 0.0)
+    _, _, integral = step(s, -sign * 0.001)
+    np.testing.assert_allclose(integral, -sign * 1e-6, rtol=1e-12)
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_saturated_by_the_derivative_term_against_the_error_still_integrates(sign: float) -> None:
+    """τ saturates (Kd ė large) while e has the other sign: integrating e reduces the output, so it
+    is allowed."""
+    s = session()
+    _, _, integral = step(s, -sign * 0.001, rate_error=sign * 100.0)
+    np.testing.assert_allclose(integral, -sign * 1e-6, rtol=1e-12)
