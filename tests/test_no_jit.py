@@ -1,4 +1,13 @@
-"""One code path: with NUMBA_DISABLE_JIT=1 the kernels run as plain Python and give the same run."""
+"""Compiled and interpreted kernels agree: with NUMBA_DISABLE_JIT=1 the same source runs as plain Python.
+
+What this is: a check of the *compilation*, not of the physics. It fails when numba changes the
+numbers beyond rounding (fastmath flags that are not value-safe, integer or typing semantics that
+differ from Python's, a kernel that only works compiled) and it keeps ``NUMBA_DISABLE_JIT=1`` usable
+for debugging and for mutation testing (tests/mutation). It cannot catch a bug in the shared source
+— both sides run it. The independent checks are elsewhere: test_arm_reference.py (the arm against a
+sympy Lagrangian), test_integrator.py (RK4 against DOP853), test_closed_loop_reference.py (a whole
+run against a plain-Python loop), test_metrics_reference.py.
+"""
 
 from __future__ import annotations
 
@@ -24,7 +33,7 @@ json.dump(out, sys.stdout)
 """
 
 
-def test_pure_python_kernels_give_the_same_run() -> None:
+def test_compiled_and_interpreted_kernels_give_the_same_run() -> None:
     env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
     completed = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, timeout=300)
     assert completed.returncode == 0, completed.stderr

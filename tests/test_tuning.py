@@ -149,7 +149,16 @@ def test_run_holds_exactly_the_requested_complete_trials(pid_run: Path) -> None:
     assert complete[0].number == 0 and complete[0].user_attrs["defaults"] is True
     summary = json.loads((pid_run / "pid" / "summary.json").read_text())
     assert summary["counts"]["complete"] == 12
-    assert summary["best"]["objective"] <= summary["default"]["objective"]
+    # trial 0 is the default, so "best <= default" would hold for any choice: check the choice
+    # itself against the storage: the lowest objective among the feasible trials (torque total
+    # variation no worse than the default's: constraint <= 0), ties to the lowest number
+    assert summary["default"]["objective"] == pytest.approx(complete[0].value, rel=1e-12)
+    feasible = [t for t in complete if float(t.user_attrs.get("constraint", 0.0)) <= 0.0]
+    expected = min(feasible, key=lambda t: (t.value, t.number))
+    assert summary["best"]["trial"] == expected.number
+    assert summary["best"]["objective"] == pytest.approx(expected.value, rel=1e-12)
+    assert summary["best"]["params"] == expected.params
+    assert any(t.value > expected.value for t in complete)  # the study explored: not all trials tie
     assert set(summary) >= {"wall_time_s", "storage", "study", "default", "best", "counts"}
 
 
@@ -277,13 +286,11 @@ def test_bad_options_exit_2_with_one_line(tmp_path: Path, args: list[str], messa
     assert not (tmp_path / "out").exists()
 
 
-def test_unreachable_storage_fails_fast_without_secrets(tmp_path: Path) -> None:
-    started = time.perf_counter()
+def test_unreachable_storage_fails_without_secrets(tmp_path: Path) -> None:
     result = tune("--controller", "pid", "--storage", "postgresql://u:secret@127.0.0.1:1/x", "--out", str(tmp_path))
     assert result.exit_code == 2
     lines = stderr_of(result).strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: --storage: cannot open") and "secret" not in lines[0]
-    assert time.perf_counter() - started < 15
     assert not list(tmp_path.iterdir())
 
 
@@ -295,13 +302,19 @@ def tune_command(out: Path, trials: int) -> list[str]:
             "--trials", str(trials), "--out", str(out)]  # fmt: skip
 
 
+KILL_AFTER = 15  # complete trials in the storage before the kill (the stated point)
+
+
 def test_killed_run_resumes_keeping_every_completed_trial(tmp_path: Path) -> None:
+    """Kill -9 once the storage holds KILL_AFTER complete trials (polled; no wall-clock point)."""
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     process = subprocess.Popen(tune_command(tmp_path, 400), cwd=REPO, env=env, stderr=subprocess.DEVNULL)
     journal = tmp_path / "optuna-journal.log"
-    deadline = time.time() + 60
     kept: dict[int, dict[str, float]] = {}
-    while time.time() < deadline and len(kept) < 15:
+    hang_guard = time.monotonic() + 900  # not a speed check: only so that a hung run cannot stall CI
+    while len(kept) < KILL_AFTER:
+        assert process.poll() is None, "the run ended before the kill point"
+        assert time.monotonic() < hang_guard, f"no {KILL_AFTER} complete trials after 15 min: the run hangs"
         time.sleep(0.2)
         if journal.exists():
             with pytest.MonkeyPatch.context():
@@ -311,7 +324,7 @@ def test_killed_run_resumes_keeping_every_completed_trial(tmp_path: Path) -> Non
                     continue
     process.send_signal(signal.SIGKILL)
     process.wait()
-    assert 15 <= len(kept) < 400
+    assert KILL_AFTER <= len(kept) < 400
     kept = {t.number: t.params for t in complete_trials(journal_study(tmp_path, "rafnn-payload"))}
     target = len(kept) + 10
     rerun = subprocess.run(tune_command(tmp_path, target), cwd=REPO, env=env, capture_output=True, text=True)

@@ -115,7 +115,9 @@ def main(argv: list[str] | None = None) -> int:
                 if kept.fullmatch(item.mutations[0].operator_name) or kept.match(item.mutations[0].operator_name):
                     candidates.append((group["name"], item))
                 else:
-                    db.set_result(item.job_id, WorkResult(output="operator not kept", worker_outcome=WorkerOutcome.SKIPPED))
+                    db.set_result(
+                        item.job_id, WorkResult(output="operator not kept", worker_outcome=WorkerOutcome.SKIPPED)
+                    )
     chosen = candidates
     if args.sample is not None and args.sample < len(candidates):
         chosen = random.Random(args.seed).sample(candidates, args.sample)
