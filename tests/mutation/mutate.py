@@ -20,14 +20,17 @@ Exit 1 when the score is below ``--fail-under``.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import random
 import re
+import shlex
 import shutil
 import subprocess
 import sys
 import tempfile
 import tomllib
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -63,15 +66,20 @@ def copy_checkout(target: Path) -> None:
             shutil.copy2(source, destination)
 
 
+def pytest_arguments(group: dict) -> list[str]:
+    select = ["-k", group["select"]] if group.get("select") else []
+    return ["-x", "-q", "-p", "no:cacheprovider", *select, *group["tests"]]
+
+
 def cosmic_ray_config(group: dict, timeout: float) -> str:
-    tests = " ".join(group["tests"])
+    command = shlex.join([sys.executable, "-m", "pytest", *pytest_arguments(group)])
     modules = ", ".join(f'"{module}"' for module in group["modules"])
     return (
         "[cosmic-ray]\n"
         f"module-path = [{modules}]\n"
         f"timeout = {timeout}\n"
         "excluded-modules = []\n"
-        f'test-command = "{sys.executable} -m pytest -x -q -p no:cacheprovider {tests}"\n'
+        f"test-command = {json.dumps(command)}\n"
         "[cosmic-ray.distributor]\n"
         'name = "local"\n'
     )
@@ -88,6 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--group", action="append", help="only these groups (repeatable)")
     parser.add_argument("--fail-under", type=float, default=0.0, help="exit 1 if the score [%%] is below this")
+    parser.add_argument("--jobs", type=int, default=1, help="groups run at once (each in its own copy)")
     parser.add_argument("--keep", type=Path, default=None, help="work in this directory and keep it")
     args = parser.parse_args(argv)
 
@@ -98,21 +107,28 @@ def main(argv: list[str] | None = None) -> int:
 
     work = args.keep or Path(tempfile.mkdtemp(prefix="rafnn-mutate-"))
     work.mkdir(parents=True, exist_ok=True)
-    copy_checkout(work)
-    env = {**os.environ, "NUMBA_DISABLE_JIT": "1", "NUMBA_CACHE_DIR": str(work / ".numba-cache")}
     cosmic_ray = [sys.executable, "-m", "cosmic_ray.cli"]
 
-    # init every group, then draw the sample over all of them
+    def environment(directory: Path) -> dict[str, str]:
+        return {**os.environ, "NUMBA_DISABLE_JIT": "1", "NUMBA_CACHE_DIR": str(directory / ".numba-cache")}
+
+    # each group in its own copy (groups may run at once: a mutant on disk must not leak into
+    # another group's tests); init every group, then draw the sample over all of them
     candidates: list[tuple[str, object]] = []
     for group in groups:
-        (work / f"{group['name']}.toml").write_text(cosmic_ray_config(group, config["run"]["timeout"]))
-        session = work / f"{group['name']}.sqlite"
-        session.unlink(missing_ok=True)
-        subprocess.run([*cosmic_ray, "init", f"{group['name']}.toml", session.name], cwd=work, env=env, check=True)
-        with use_db(str(session), WorkDB.Mode.open) as db:
-            items = sorted(db.pending_work_items, key=sort_key)
-            for item in items:
-                if kept.fullmatch(item.mutations[0].operator_name) or kept.match(item.mutations[0].operator_name):
+        directory = work / group["name"]
+        shutil.rmtree(directory, ignore_errors=True)
+        copy_checkout(directory)
+        (directory / "cosmic-ray.toml").write_text(cosmic_ray_config(group, config["run"]["timeout"]))
+        subprocess.run(
+            [*cosmic_ray, "init", "cosmic-ray.toml", "session.sqlite"],
+            cwd=directory,
+            env=environment(directory),
+            check=True,
+        )
+        with use_db(str(directory / "session.sqlite"), WorkDB.Mode.open) as db:
+            for item in sorted(db.pending_work_items, key=sort_key):
+                if kept.match(item.mutations[0].operator_name):
                     candidates.append((group["name"], item))
                 else:
                     db.set_result(
@@ -124,27 +140,26 @@ def main(argv: list[str] | None = None) -> int:
     chosen_ids = {item.job_id for _, item in chosen}
     print(f"mutants: {len(candidates)} kept by the operator set, {len(chosen)} to run", flush=True)
 
-    outcomes: list[Outcome] = []
-    for group in groups:
-        session = work / f"{group['name']}.sqlite"
-        if not any(name == group["name"] for name, _ in chosen):
-            continue
+    def run_group(group: dict) -> list[Outcome] | str:
+        directory = work / group["name"]
+        env = environment(directory)
+        session = directory / "session.sqlite"
         # the unmutated code must pass the group's tests, or every mutant would count as killed
         clean = subprocess.run(
-            [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *group["tests"]],
-            cwd=work,
+            [sys.executable, "-m", "pytest", *pytest_arguments(group)],
+            cwd=directory,
             env=env,
             capture_output=True,
             text=True,
         )
         if clean.returncode != 0:
-            print(f"group {group['name']}: the tests fail on the unmutated code:\n{clean.stdout[-3000:]}")
-            return 2
+            return f"group {group['name']}: the tests fail on the unmutated code:\n{clean.stdout[-3000:]}"
         with use_db(str(session), WorkDB.Mode.open) as db:
             for item in list(db.pending_work_items):
                 if item.job_id not in chosen_ids:
                     db.set_result(item.job_id, WorkResult(output="not drawn", worker_outcome=WorkerOutcome.SKIPPED))
-        subprocess.run([*cosmic_ray, "exec", f"{group['name']}.toml", session.name], cwd=work, env=env, check=True)
+        subprocess.run([*cosmic_ray, "exec", "cosmic-ray.toml", session.name], cwd=directory, env=env, check=True)
+        outcomes = []
         with use_db(str(session), WorkDB.Mode.open) as db:
             for item, result in db.completed_work_items:
                 if item.job_id not in chosen_ids:
@@ -158,8 +173,7 @@ def main(argv: list[str] | None = None) -> int:
                     outcome = "incompetent"
                 else:
                     outcome = "killed"
-                lines = (work / mutation.module_path).read_text().splitlines()
-                text = lines[mutation.start_pos[0] - 1].strip()
+                lines = (directory / mutation.module_path).read_text().splitlines()
                 outcomes.append(
                     Outcome(
                         group["name"],
@@ -168,9 +182,20 @@ def main(argv: list[str] | None = None) -> int:
                         mutation.operator_name,
                         mutation.occurrence,
                         outcome,
-                        text,
+                        lines[mutation.start_pos[0] - 1].strip(),
                     )
                 )
+        print(f"group {group['name']}: {len(outcomes)} mutants done", flush=True)
+        return outcomes
+
+    todo = [g for g in groups if any(name == g["name"] for name, _ in chosen)]
+    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+        results = list(pool.map(run_group, todo))
+    failures = [r for r in results if isinstance(r, str)]
+    if failures:
+        print("\n".join(failures))
+        return 2
+    outcomes = [o for r in results for o in r]
     return report(outcomes, accepted, args.fail_under)
 
 
