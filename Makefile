@@ -6,7 +6,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.rafnn-installed
 
-.PHONY: setup report simulate compare tune test lint bench wheel clean
+.PHONY: setup report simulate compare tune test lint bench wheel mutate mutate-sample clean
 
 setup: $(STAMP)
 
@@ -35,6 +35,12 @@ test: setup            ## the test suite (skips, with a reason, what needs a ser
 lint: setup
 	$(BIN)/ruff check rafnn_cli tests
 	$(BIN)/ruff format --check rafnn_cli tests
+
+mutate: setup          ## every mutant of the numerics and analysis (hours: docs/testing.md)
+	$(BIN)/python tests/mutation/mutate.py --jobs 2
+
+mutate-sample: setup   ## the fixed, seeded sample CI runs (a few minutes)
+	$(BIN)/python tests/mutation/mutate.py --sample 30 --seed 20261216 --jobs 2 --fail-under 75
 
 bench: setup           ## numbers, not a timed test
 	$(BIN)/rafnn bench

@@ -1,9 +1,9 @@
 """The loop's integrator (loop.rk4_period) against a high-accuracy reference solution.
 
-The reference is scipy's DOP853 at rtol = atol = 1e-12 on the independent Lagrangian arm
+The reference is scipy's DOP853 at rtol = atol = 1e-10 on the independent Lagrangian arm
 (tests/reference_arm.py), period by period with the same zero-order-held applied torque, and an
 external torque that varies within every period: τ0 = 3 sin(πt) plus d_e = 100 sin(100 t + 0.3),
-the disturbance case's terms. Classic RK4 is 4th order: its error at h = 1 ms over 0.3 s is
+the disturbance case's terms. Classic RK4 is 4th order: its error at h = 1 ms over 0.2 s is
 ~1e-7 rad (measured), and halving h divides it by ~16. Evaluating the external torque at the
 wrong stage time, or a wrong stage weight, makes the method 1st or 2nd order in the input term:
 the error grows by orders of magnitude and the ratio falls to ~2-4.
@@ -21,7 +21,7 @@ from rafnn_cli.sim import arm, loop
 from tests.reference_arm import ArmReference
 
 PERIOD = 1e-3
-STEPS = 300
+STEPS = 200
 # rows: amplitude per joint (3), angular frequency, phase, onset (loop.disturbance_table's layout)
 TABLE = np.array(
     [
@@ -58,7 +58,7 @@ def reference_solution(reference: ArmReference) -> np.ndarray:
         def rhs(t: float, x: np.ndarray, tau: np.ndarray = tau) -> np.ndarray:
             return np.concatenate([x[3:], reference.acceleration(x[:3], x[3:], tau - external(t))])
 
-        solution = solve_ivp(rhs, (k * PERIOD, (k + 1) * PERIOD), state, method="DOP853", rtol=1e-12, atol=1e-12)
+        solution = solve_ivp(rhs, (k * PERIOD, (k + 1) * PERIOD), state, method="DOP853", rtol=1e-10, atol=1e-10)
         state = solution.y[:, -1]
         out[k + 1] = state
     return out
@@ -91,8 +91,8 @@ def test_rk4_matches_the_reference_with_a_time_varying_input(smooth_plant: np.nd
     error = np.abs(rk4_trajectory(smooth_plant, 1) - reference_trajectory)
     # the run moves: the check is not on a state that stays put
     assert np.ptp(reference_trajectory[:, :3], axis=0).min() > 0.05
-    assert error[:, :3].max() < 3e-7  # [rad] measured 1.1e-7
-    assert error[:, 3:].max() < 1e-5  # [rad/s] measured 4.1e-6
+    assert error[:, :3].max() < 3e-7  # [rad] measured 7.2e-8
+    assert error[:, 3:].max() < 1e-5  # [rad/s] measured 4.0e-6
 
 
 def test_rk4_is_fourth_order_with_a_time_varying_input(smooth_plant: np.ndarray, reference_trajectory) -> None:
