@@ -152,6 +152,14 @@ SetOption = Annotated[
 SeedOption = Annotated[int, typer.Option("--seed", help="Seed of everything random (sensor noise, NN centres).")]
 RunsOption = Annotated[Path, typer.Option("--runs", help="Folder of the run logs: RUNS/<case>/<controller>.mcap.")]
 TextOrJson = Annotated[OutputFormat, format_option(OutputFormat.text, OutputFormat.json)]
+RateOption = Annotated[
+    str | None,
+    typer.Option(
+        "--rate",
+        help="Controller sample rate [Hz], or 'continuous' (controller and plant integrated as one ODE). "
+        "Default: the case's.",
+    ),
+]
 
 
 @app.command()
@@ -161,7 +169,7 @@ def simulate(
     controller: ControllerOption = "all",
     gains: GainsOption = None,
     duration: Annotated[float | None, typer.Option("--duration", help="Simulated time [s].")] = None,
-    rate: Annotated[float | None, typer.Option("--rate", help="Controller sample rate [Hz].")] = None,
+    rate: RateOption = None,
     seed: SeedOption = 0,
     overrides: SetOption = None,
     runs: RunsOption = Path("runs"),
@@ -177,6 +185,7 @@ def simulate(
     gain_sets = runner.resolve_gain_sets(names, gains or ())
     for gain_set in gain_sets.values():
         runner.build_controller(gain_set)  # validate every gain set before any file is written
+    runner.check_time_model([loaded], gain_sets)
     runner.check_writable(runs, where="--runs")
     window = float(loaded.metrics["window_start"] or 0.0)
     records = []
@@ -260,6 +269,7 @@ def compare(
     ] = None,
     controller: ControllerOption = "all",
     gains: GainsOption = None,
+    rate: RateOption = None,
     seed: SeedOption = 0,
     overrides: SetOption = None,
     runs: RunsOption = Path("runs"),
@@ -307,11 +317,12 @@ def compare(
             metric_spec(name)
         except InputError as error:
             raise InputError("--metric", error.reason) from None
-    loaded = [load_case(name, overrides or ()) for name in (cases or DEFAULT_CASES)]
+    loaded = [load_case(name, overrides or (), control_rate=rate) for name in (cases or DEFAULT_CASES)]
     names = runner.resolve_controllers(controller)
     gain_sets = runner.resolve_gain_sets(names, gains or ())
     for gain_set in gain_sets.values():
         runner.build_controller(gain_set)
+    runner.check_time_model(loaded, gain_sets)
     reference = gate.parse_baseline(baseline) if baseline is not None else None
     runner.check_writable(runs, where="--runs")
     if out is not None:
@@ -475,12 +486,17 @@ def bench(
     duration: Annotated[float, typer.Option("--duration", help="Simulated time per run [s].")] = 10.0,
     rate: Annotated[float, typer.Option("--rate", help="Controller sample rate [Hz].")] = 1000.0,
     cold: Annotated[bool, typer.Option("--cold/--no-cold", help="Also time a fresh process.")] = True,
+    continuous: Annotated[
+        bool, typer.Option("--continuous/--no-continuous", help="Also time the continuous time model.")
+    ] = True,
     output_format: TextOrJson = OutputFormat.text,
 ) -> None:
     """Time the compiled closed loop: ms per run (warm median), steps/s, cold-start cost."""
     from rafnn_cli.bench import benchmark
 
-    result = benchmark(controller, repeat=repeat, duration=duration, rate=rate, cold=cold, progress=progress)
+    result = benchmark(
+        controller, repeat=repeat, duration=duration, rate=rate, cold=cold, progress=progress, continuous=continuous
+    )
     emit(output_format, json=lambda: result, text=lambda: _bench_text(result, duration, rate, repeat))
 
 
@@ -490,6 +506,12 @@ def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: in
         lines.append(f"  {name:<6} {row['ms_per_run']:8.2f} ms/run  {row['steps_per_second']:12,.0f} steps/s")
     for name, row in result.get("logs", {}).items():
         lines.append(f"  log {name:<6} write {row['write_ms']:7.1f} ms  read {row['read_ms']:7.1f} ms")
+    for name, row in result.get("continuous", {}).items():
+        lines.append(
+            f"  continuous {name:<14} {row['ms_per_run']:9.1f} ms/run  steps {row['steps_accepted']:,} accepted, "
+            f"{row['steps_rejected']:,} rejected, {row['rhs_evaluations']:,} evaluations "
+            f"(DOPRI5, rtol {row['rtol']:g}, median of {row['repeat']})"
+        )
     if "cold_start" in result:
         cold_row = result["cold_start"]
         lines.append(
@@ -536,15 +558,19 @@ def tune(
     multi_objective: Annotated[
         bool, typer.Option("--multi-objective", help="Pareto front of the objective and torque total variation.")
     ] = False,
+    rate: RateOption = None,
     overrides: SetOption = None,
     out: Annotated[Path, typer.Option("--out", help="Folder of the outputs: OUT/<controller>/...")] = Path("tune"),
     output_format: TextOrJson = OutputFormat.text,
 ) -> None:
     """Search a controller's gains with Optuna (resumable; many workers may share one study)."""
     from rafnn_cli import runner, tuning
+    from rafnn_cli.config import parse_rate_option
     from rafnn_cli.tuning.space import space_controller
 
     tuning.check_budget(trials, jobs, timeout)
+    if rate is not None:  # --rate is the case key case.control_rate, applied as the last override
+        overrides = [*(overrides or ()), f"case.control_rate={parse_rate_option(rate)}"]
     names = runner.resolve_controllers(controller)
     chosen_spaces = {space_controller(value): value for value in space or ()}
     requests = [
@@ -610,6 +636,7 @@ def report(
         Path | None, typer.Option("--runs", help="Folder of the run logs (default: the pipeline's, runs/).")
     ] = None,
     gains: GainsOption = None,
+    rate: RateOption = None,
     force: Annotated[bool, typer.Option("--force", help="Re-run even when matching logs exist.")] = False,
     output_format: TextOrJson = OutputFormat.text,
 ) -> None:
@@ -626,7 +653,10 @@ def report(
     if runs is not None:
         parts.append(f"--runs {runs}")
     parts += [f"--gains {value}" for value in gains or ()]
+    if rate is not None:
+        parts.append(f"--rate {rate}")
     options = ReportOptions(
+        rate=rate,
         pipeline=pipeline,
         out=out,
         tuned=tuned,

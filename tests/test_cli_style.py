@@ -79,7 +79,7 @@ def test_usage_errors_name_what_is_wrong(args: tuple[str, ...], fragments: tuple
 def test_help_keeps_the_units() -> None:
     result = invoke("simulate", "--help")
     assert result.exit_code == 0
-    assert "Simulated time [s]." in result.stdout and "sample rate [Hz]." in result.stdout
+    assert "Simulated time [s]." in result.stdout and "sample rate [Hz]" in result.stdout
     assert "[rad]" in invoke("metrics", "--help").stdout
 
 
