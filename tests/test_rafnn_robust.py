@@ -42,9 +42,9 @@ def run(case: str, duration: float, robust: tuple[tuple[str, float], ...] = ()):
     """(run, final controller state, layout) of the default gains with ``robust`` changed."""
     ctrl = kernel(**dict(robust))
     spec = load_case(case, duration=duration).spec
-    buffers = loop._LoopBuffers(spec, ctrl, 0)
-    buffers.advance(spec.n_steps)
-    return buffers.result(), buffers.state.copy(), ctrl.layout
+    engine = loop._Engine(spec, ctrl, 0)  # the loop's own driver, for the controller's final state
+    result = engine.advance(spec.n_samples)
+    return result, engine.state.copy(), ctrl.layout
 
 
 def logged(result, name: str) -> np.ndarray:
@@ -143,3 +143,40 @@ def test_weight_leakage_acts_when_switched_on() -> None:
         at = ctrl.layout[rafnn.L_S_WEIGHTS]
         steps.append(session.state[at : at + 15].copy())
     np.testing.assert_allclose(steps[0] - steps[1], -1e-3 * 60.0 * 0.5 * 2.0, rtol=1e-12)
+
+
+# ---------------------------------------------------------------- the paper gain set (continuous time)
+
+PAPER = DEFAULT.with_name("paper.toml")
+
+
+@functools.cache
+def paper_run(width_min: float):
+    with PAPER.open("rb") as handle:
+        table = tomllib.load(handle)
+    table["robust"]["width_min"] = width_min
+    ctrl = RafnnController.from_gains(table, "paper.toml").kernel(3, 0.0, 0)
+    return loop.run_closed_loop(load_case("simulation", duration=3.0, control_rate="continuous").spec, ctrl)
+
+
+def test_paper_gain_set_is_the_literal_law_with_only_the_width_floor() -> None:
+    with PAPER.open("rb") as handle:
+        robust = tomllib.load(handle)["robust"]
+    assert robust == {
+        "sliding_gain_max": 0.0,
+        "width_min": 1.0,
+        "centre_bound": 0.0,
+        "weight_leakage": 0.0,
+        "boundary_min": 0.0,
+    }
+    run = paper_run(1.0)
+    assert run.completed, run.failure
+    assert logged(run, "sliding_gain")[0] == pytest.approx(29.7, abs=0.05)  # no projection
+    assert logged(run, "sliding_gain").max() > 50.0  # and it adapts unbounded (measured ~107 in 3 s)
+
+
+def test_paper_width_floor_binds_in_continuous_time() -> None:
+    """In continuous time the literal law narrows widths to ~0.39 within 3 s (measured); the floor holds them at 1."""
+    assert logged(paper_run(1.0), "width_min").min() == pytest.approx(1.0, abs=1e-12)
+    assert logged(paper_run(1.0), "width_min").min() >= 1.0
+    assert logged(paper_run(0.0), "width_min").min() < 0.9
