@@ -97,10 +97,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--group", action="append", help="only these groups (repeatable)")
     parser.add_argument("--fail-under", type=float, default=0.0, help="exit 1 if the score [%%] is below this")
     parser.add_argument("--jobs", type=int, default=1, help="groups run at once (each in its own copy)")
+    parser.add_argument("--report-only", type=Path, default=None, help="report a --keep directory's results so far")
     parser.add_argument("--keep", type=Path, default=None, help="work in this directory and keep it")
     args = parser.parse_args(argv)
 
     config = tomllib.loads((HERE / "config.toml").read_text())
+    if args.report_only is not None:  # what a (possibly unfinished) --keep directory holds so far
+        accepted_only = tomllib.loads((HERE / "accepted.toml").read_text()).get("accepted", [])
+        found = [
+            o
+            for g in config["group"]
+            if (args.report_only / g["name"] / "session.sqlite").exists()
+            for o in read_outcomes(g["name"], args.report_only / g["name"])
+        ]
+        return report(found, accepted_only, args.fail_under)
     accepted = tomllib.loads((HERE / "accepted.toml").read_text()).get("accepted", [])
     kept = re.compile("|".join(f"(?:{pattern})" for pattern in config["run"]["operators"]))
     groups = [g for g in config["group"] if not args.group or g["name"] in args.group]
@@ -159,32 +169,7 @@ def main(argv: list[str] | None = None) -> int:
                 if item.job_id not in chosen_ids:
                     db.set_result(item.job_id, WorkResult(output="not drawn", worker_outcome=WorkerOutcome.SKIPPED))
         subprocess.run([*cosmic_ray, "exec", "cosmic-ray.toml", session.name], cwd=directory, env=env, check=True)
-        outcomes = []
-        with use_db(str(session), WorkDB.Mode.open) as db:
-            for item, result in db.completed_work_items:
-                if item.job_id not in chosen_ids:
-                    continue
-                mutation = item.mutations[0]
-                if result.worker_outcome == WorkerOutcome.ABNORMAL or (result.output or "").startswith("timeout"):
-                    outcome = "timeout"
-                elif result.test_outcome == TestOutcome.SURVIVED:
-                    outcome = "survived"
-                elif result.test_outcome == TestOutcome.INCOMPETENT:
-                    outcome = "incompetent"
-                else:
-                    outcome = "killed"
-                lines = (directory / mutation.module_path).read_text().splitlines()
-                outcomes.append(
-                    Outcome(
-                        group["name"],
-                        str(mutation.module_path),
-                        mutation.start_pos[0],
-                        mutation.operator_name,
-                        mutation.occurrence,
-                        outcome,
-                        lines[mutation.start_pos[0] - 1].strip(),
-                    )
-                )
+        outcomes = read_outcomes(group["name"], directory, chosen_ids)
         print(f"group {group['name']}: {len(outcomes)} mutants done", flush=True)
         return outcomes
 
@@ -199,11 +184,44 @@ def main(argv: list[str] | None = None) -> int:
     return report(outcomes, accepted, args.fail_under)
 
 
+def read_outcomes(name: str, directory: Path, chosen_ids: set[str] | None = None) -> list[Outcome]:
+    """The finished mutants of one group's session (all that ran, when ``chosen_ids`` is None)."""
+    outcomes = []
+    with use_db(str(directory / "session.sqlite"), WorkDB.Mode.open) as db:
+        for item, result in db.completed_work_items:
+            if result.worker_outcome == WorkerOutcome.SKIPPED:
+                continue
+            if chosen_ids is not None and item.job_id not in chosen_ids:
+                continue
+            mutation = item.mutations[0]
+            if result.worker_outcome == WorkerOutcome.ABNORMAL or (result.output or "").startswith("timeout"):
+                outcome = "timeout"
+            elif result.test_outcome == TestOutcome.SURVIVED:
+                outcome = "survived"
+            elif result.test_outcome == TestOutcome.INCOMPETENT:
+                outcome = "incompetent"
+            else:
+                outcome = "killed"
+            lines = (directory / mutation.module_path).read_text().splitlines()
+            outcomes.append(
+                Outcome(
+                    name,
+                    str(mutation.module_path),
+                    mutation.start_pos[0],
+                    mutation.operator_name,
+                    mutation.occurrence,
+                    outcome,
+                    lines[mutation.start_pos[0] - 1].strip(),
+                )
+            )
+    return outcomes
+
+
 def accepted_reason(outcome: Outcome, accepted: list[dict]) -> str | None:
     for entry in accepted:
         if (
-            entry["module"] == outcome.module
-            and entry["line"] == outcome.text
+            re.fullmatch(entry.get("module", ".*"), outcome.module)
+            and (entry["line"] == outcome.text if "line" in entry else re.match(entry["pattern"], outcome.text))
             and re.fullmatch(entry.get("operator", ".*"), outcome.operator)
         ):
             return entry["reason"]
