@@ -35,7 +35,7 @@ def test_one_step_equals_the_law() -> None:
     session = ControllerSession(kernel, 3, dt)
     q, qd = np.array([0.1, -0.2, 0.05]), np.array([0.3, 0.1, -0.4])
     q_ref, qd_ref, qdd_ref = np.array([0.12, -0.1, 0.0]), np.array([0.5, 0.0, -0.2]), np.array([1.0, -2.0, 0.5])
-    tau_d, u, _ = session.step(0.0, q, qd, q_ref, qd_ref, qdd_ref)
+    tau_d, u, logged = session.step(0.0, q, qd, q_ref, qd_ref, qdd_ref)
 
     lam1 = np.array(g.lambda1)
     z1 = q_ref - q
@@ -52,6 +52,11 @@ def test_one_step_equals_the_law() -> None:
     w_next = w + dt * g.rate * (np.outer(activation, z2) - g.leakage * w)
     at = kernel.layout[nn.L_S_WEIGHTS]
     np.testing.assert_allclose(session.state[at : at + 12].reshape(4, 3), w_next, rtol=1e-12)
+    # what it logs: |W| (before the update), |W^T S|, sum S
+    names = kernel.adaptation_names
+    assert logged[names.index("weight_norm")] == pytest.approx(np.linalg.norm(w), rel=1e-12)
+    assert logged[names.index("network_output_norm")] == pytest.approx(np.linalg.norm(w.T @ activation), rel=1e-12)
+    assert logged[names.index("activation_sum")] == pytest.approx(activation.sum(), rel=1e-12)
 
 
 def test_centres_come_from_the_seed() -> None:

@@ -220,6 +220,10 @@ def test_gains_table_round_trips() -> None:
         ("adaptation", "centre_rate", [50.0, -1.0, 50.0], "adaptation.centre_rate[1]"),
         ("fnn", "input_scale", [1.0] * 6, "fnn.input_scale"),
         ("fnn", "inputs", "both", "fnn.inputs"),
+        ("deadzone", "leakage", -0.2, "deadzone.leakage"),
+        ("deadzone", "rate", -1.0, "deadzone.rate"),
+        ("robust", "width_min", -1.0, "robust.width_min"),
+        ("robust", "sliding_gain_max", -1.0, "robust.sliding_gain_max"),
     ],
 )
 def test_bad_gains_name_the_key(section: str | None, key: str, value: object, named: str) -> None:
