@@ -68,3 +68,10 @@ def test_saturated_by_the_derivative_term_against_the_error_still_integrates(sig
     s = session()
     _, _, integral = step(s, -sign * 0.001, rate_error=sign * 100.0)
     np.testing.assert_allclose(integral, -sign * 1e-6, rtol=1e-12)
+
+
+def test_logged_integral_names_and_values() -> None:
+    s = session()
+    assert s.kernel.adaptation_names == ("integral_1", "integral_2", "integral_3")
+    _, _, integral = step(s, 0.01)
+    np.testing.assert_allclose(integral, 1e-5, rtol=1e-12)
