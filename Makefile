@@ -32,9 +32,11 @@ tune: setup
 test: setup            ## the test suite (skips, with a reason, what needs a server or browser)
 	$(BIN)/python -m pytest
 
-lint: setup
+lint: setup            ## ruff (style), import-linter (the layers in pyproject.toml), mypy (types)
 	$(BIN)/ruff check rafnn_cli tests
 	$(BIN)/ruff format --check rafnn_cli tests
+	$(BIN)/lint-imports
+	$(BIN)/mypy
 
 mutate: setup          ## every mutant of the numerics and analysis (hours: docs/testing.md)
 	$(BIN)/python tests/mutation/mutate.py --jobs 2

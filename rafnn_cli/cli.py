@@ -2,7 +2,8 @@
 
 Conventions (DESIGN.md): exit 0 on success, 1 when a gate fails or a run diverges, 2 on bad
 usage or input with one line ``error: <where>: <what>`` on stderr and no traceback.
-``--format json`` prints machine-readable output on stdout; progress goes to stderr. Heavy
+Click's usage errors are shown the same way. ``--format`` (one enum, :mod:`rafnn_cli._output`)
+chooses the rendering on stdout; progress goes to stderr (Rich on a terminal; ``--quiet``). Heavy
 libraries are imported inside the commands so that ``rafnn --help`` stays light.
 """
 
@@ -12,18 +13,23 @@ import dataclasses
 import functools
 import json
 import math
-import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from enum import StrEnum
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, ParamSpec, TypeVar
 
 import typer
 from typer._click import exceptions as click_exceptions
 from typer.core import TyperGroup
 
-from rafnn_cli._output import OutputFormat, emit, format_option, plain, table
-from rafnn_cli.config import METRICS_DEFAULTS
+from rafnn_cli._output import OutputFormat, Progress, emit, format_option, plain, table
+from rafnn_cli.case_tables import METRICS_DEFAULTS
 from rafnn_cli.errors import InputError
+
+if TYPE_CHECKING:
+    from rafnn_cli.analysis.baseline import GateResult
+    from rafnn_cli.analysis.comparison import Comparison, RobustnessRecord
+    from rafnn_cli.analysis.worlds import WorldComparison
 
 
 class OneLineUsageError(click_exceptions.UsageError):
@@ -89,7 +95,8 @@ app = typer.Typer(
     cls=OneLineErrorsGroup,
 )
 
-F = TypeVar("F", bound=Callable[..., Any])
+P = ParamSpec("P")
+R = TypeVar("R")
 
 
 def _print_version(value: bool) -> None:
@@ -115,11 +122,11 @@ def fail(message: str, code: int = 2) -> typer.Exit:
     return typer.Exit(code)
 
 
-def handles_input_errors(command: F) -> F:
+def handles_input_errors(command: Callable[P, R]) -> Callable[P, R]:
     """Turn :class:`InputError` (and an interrupt) into one line on stderr and an exit code."""
 
     @functools.wraps(command)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
+    def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
         try:
             return command(*args, **kwargs)
         except InputError as error:
@@ -128,11 +135,11 @@ def handles_input_errors(command: F) -> F:
             typer.echo("interrupted: finished work is kept", err=True)
             raise typer.Exit(130) from None
 
-    return wrapper  # type: ignore[return-value]
+    return wrapper
 
 
-def progress(message: str) -> None:
-    """A progress line on stderr."""
+def warn(message: str) -> None:
+    """A line on stderr that ``--quiet`` does not silence (why a command exits 1)."""
     typer.echo(message, err=True)
 
 
@@ -149,6 +156,7 @@ SetOption = Annotated[
     list[str] | None,
     typer.Option("--set", help="Override a case value: section.key=value (TOML value), repeatable."),
 ]
+QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")]
 SeedOption = Annotated[int, typer.Option("--seed", help="Seed of everything random (sensor noise, NN centres).")]
 RunsOption = Annotated[Path, typer.Option("--runs", help="Folder of the run logs: RUNS/<case>/<controller>.mcap.")]
 TextOrJson = Annotated[OutputFormat, format_option(OutputFormat.text, OutputFormat.json)]
@@ -200,7 +208,7 @@ def simulate(
     diverged = [r for r in records if r["status"] != "completed"]
     if diverged:
         for record in diverged:
-            progress(
+            warn(
                 f"diverged: {record['case']}/{record['controller']} at t = {record['failure_time']:.4f} s: "
                 f"{record['failure']}; partial log kept at {record['log']}"
             )
@@ -295,10 +303,21 @@ def compare(
     ] = 0,
     jobs: Annotated[int | None, typer.Option("--jobs", min=1, help="Processes for --samples (default: cores).")] = None,
     force: Annotated[bool, typer.Option("--force", help="Re-run even when a matching log exists.")] = False,
+    worlds: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--world",
+            help="World name (data/worlds) or file, repeatable; 'all' (default): every shipped world; 'none'.",
+        ),
+    ] = None,
+    tuned: Annotated[
+        Path | None,
+        typer.Option("--tuned", help="A `rafnn tune --controller all` folder: run each controller's best.toml."),
+    ] = None,
+    quiet: QuietOption = False,
 ) -> None:
-    """Metrics of every case x controller, the paper's claims, and a regression gate."""
+    """Metrics of every case x controller, the paper's claims (in each world), and a regression gate."""
     from rafnn_cli import runner
-    from rafnn_cli._atomic import write_files, write_text
     from rafnn_cli.analysis import baseline as gate
     from rafnn_cli.analysis import text as tabulate
     from rafnn_cli.analysis.comparison import (
@@ -309,6 +328,7 @@ def compare(
         run_robustness,
     )
     from rafnn_cli.analysis.metrics import metric_spec
+    from rafnn_cli.analysis.worlds import load_worlds, run_world, world_json
     from rafnn_cli.config import load_case
 
     tolerance_value = parse_tolerance(tolerance)
@@ -317,8 +337,16 @@ def compare(
             metric_spec(name)
         except InputError as error:
             raise InputError("--metric", error.reason) from None
-    loaded = [load_case(name, overrides or (), control_rate=rate) for name in (cases or DEFAULT_CASES)]
+    case_names = cases or DEFAULT_CASES
+    loaded = [load_case(name, overrides or (), control_rate=rate) for name in case_names]
+    chosen_worlds = load_worlds(worlds or ["all"])
     names = runner.resolve_controllers(controller)
+    tuned_folder = None
+    if tuned is not None:
+        from rafnn_cli.report.tuned_folder import read_tuned_folder
+
+        tuned_folder = read_tuned_folder(tuned)
+        gains = [*(gains or ()), *(str(p) for c, p in tuned_folder.gain_files.items() if c in names)]
     gain_sets = runner.resolve_gain_sets(names, gains or ())
     for gain_set in gain_sets.values():
         runner.build_controller(gain_set)
@@ -328,63 +356,122 @@ def compare(
     if out is not None:
         runner.check_writable(out)
 
+    progress = Progress(quiet)
     comparison = run_comparison(loaded, gain_sets, seed=seed, out=runs, reuse=not force, progress=progress)
     document = comparison_json(comparison)
+    if tuned_folder is not None:  # the equal budget the tuned gains came from
+        document["tuned"] = {"folder": str(tuned_folder.folder), "equal_budget": tuned_folder.budget}
     gate_result = None
     if reference is not None:
         gate_result = gate.compare_to_baseline(
             comparison.baseline_records(), reference, tolerance_value, list(gate_metrics) if gate_metrics else None
         )
         document["gate"] = gate_json(gate_result)
+    world_results = [
+        run_world(
+            world,
+            case_names,
+            seed=seed,
+            out=runs / "worlds",
+            overrides=overrides or (),
+            reuse=not force,
+            progress=progress,
+        )
+        for world in chosen_worlds
+    ]
+    if world_results:
+        document["worlds"] = [world_json(result) for result in world_results]
     robustness = []
     if samples > 0:
         robustness = run_robustness(loaded, gain_sets, samples=samples, seed=seed, jobs=jobs, progress=progress)
         document["robustness"] = robustness_json(robustness)
 
-    if out is not None:
-        metrics_json = json.dumps(document, indent=2, allow_nan=False) + "\n"
-        metrics_csv = tabulate.comparison_csv(comparison)
-        write_files(out, {"metrics.json": metrics_json.encode(), "metrics.csv": metrics_csv.encode()}, where="--out")
-    if save_baseline is not None:
-        write_text(
-            save_baseline,
-            json.dumps(gate.save_baseline(comparison.baseline_records()), indent=2, allow_nan=False) + "\n",
-            where="--save-baseline",
-        )
-
-    def readable(table_format: OutputFormat) -> str:
-        header, rows = tabulate.table_rows(comparison)
-        parts = [
-            table(table_format, header, rows),
-            f"\n{tabulate.BEST_MARK} best in its case. Claims of the paper:",
-            tabulate.claims_text(comparison.claims, markdown_style=table_format is OutputFormat.markdown),
-        ]
-        if robustness:
-            header, rows = tabulate.robustness_rows(robustness)
-            parts.append(f"\nRobustness over {samples} perturbed plants per row (mean [2.5 %, 97.5 %]):")
-            parts.append(table(table_format, header, rows))
-        if gate_result is not None:
-            parts.append("\n" + tabulate.gate_text(gate_result))
-        return "\n".join(parts)
-
+    _write_compare_files(document, comparison, out, save_baseline)
+    preface = _tuned_header(tuned_folder.budget) if tuned_folder is not None else None
     emit(
         output_format,
         json=lambda: document,
         csv=lambda: tabulate.comparison_csv(comparison),
-        text=lambda: readable(OutputFormat.text),
-        markdown=lambda: readable(OutputFormat.markdown),
+        text=lambda: _compare_text(
+            OutputFormat.text, comparison, robustness, samples, gate_result, preface, world_results
+        ),
+        markdown=lambda: _compare_text(
+            OutputFormat.markdown, comparison, robustness, samples, gate_result, preface, world_results
+        ),
     )
+    if _compare_failed(comparison, gate_result, require_claims, output_format):
+        raise typer.Exit(1)
+
+
+def _write_compare_files(
+    document: dict[str, Any], comparison: Comparison, out: Path | None, baseline: Path | None
+) -> None:
+    """``--out``: metrics.json and metrics.csv; ``--save-baseline``: the baseline file."""
+    from rafnn_cli._atomic import write_files, write_text
+    from rafnn_cli.analysis import baseline as gate
+    from rafnn_cli.analysis import text as tabulate
+
+    if out is not None:
+        metrics_json = json.dumps(document, indent=2, allow_nan=False) + "\n"
+        metrics_csv = tabulate.comparison_csv(comparison)
+        write_files(out, {"metrics.json": metrics_json.encode(), "metrics.csv": metrics_csv.encode()}, where="--out")
+    if baseline is not None:
+        write_text(
+            baseline,
+            json.dumps(gate.save_baseline(comparison.baseline_records()), indent=2, allow_nan=False) + "\n",
+            where="--save-baseline",
+        )
+
+
+def _compare_text(
+    table_format: OutputFormat,
+    comparison: Comparison,
+    robustness: list[RobustnessRecord],
+    samples: int,
+    gate_result: GateResult | None,
+    preface: str | None = None,
+    world_results: Sequence[WorldComparison] = (),
+) -> str:
+    """The metrics table, the claims, each world's runs and verdicts, the robustness table and the
+    gate, as text or Markdown (after ``preface``, e.g. what a tuned folder's budget was)."""
+    from rafnn_cli.analysis import text as tabulate
+
+    header, rows = tabulate.table_rows(comparison)
+    parts = [
+        *([preface] if preface is not None else []),
+        table(table_format, header, rows),
+        f"\n{tabulate.BEST_MARK} best in its case. Claims of the paper:",
+        tabulate.claims_text(comparison.claims, markdown_style=table_format is OutputFormat.markdown),
+    ]
+    parts += [
+        "\n" + tabulate.world_text(result, markdown_style=table_format is OutputFormat.markdown)
+        for result in world_results
+    ]
+    if robustness:
+        header, rows = tabulate.robustness_rows(robustness)
+        parts.append(f"\nRobustness over {samples} perturbed plants per row (mean [2.5 %, 97.5 %]):")
+        parts.append(table(table_format, header, rows))
+    if gate_result is not None:
+        parts.append("\n" + tabulate.gate_text(gate_result))
+    return "\n".join(parts)
+
+
+def _compare_failed(
+    comparison: Comparison, gate_result: GateResult | None, require_claims: bool, output_format: OutputFormat
+) -> bool:
+    """Whether compare exits 1 (a gate regression, or a claim that fails under --require-claims),
+    saying why on stderr (the text and Markdown renderings already show the gate)."""
+    from rafnn_cli.analysis import text as tabulate
 
     failed = False
     if gate_result is not None and not gate_result.passed:
         if output_format in (OutputFormat.json, OutputFormat.csv):
-            progress(tabulate.gate_text(gate_result))
+            warn(tabulate.gate_text(gate_result))
         failed = True
     if require_claims and not all(claim.holds is True for claim in comparison.claims):
-        progress("claims: not every claim of the paper holds (--require-claims)")
+        warn("claims: not every claim of the paper holds (--require-claims)")
         failed = True
-    if failed:
-        raise typer.Exit(1)
+    return failed
 
 
 @app.command()
@@ -393,6 +480,9 @@ def metrics(
     logs: Annotated[list[Path], typer.Argument(help="MCAP logs (this tool's or any with a JointState channel).")],
     joint_states_topic: Annotated[str, typer.Option("--joint-states-topic")] = "/joint_states",
     reference_topic: Annotated[str, typer.Option("--reference-topic")] = "/reference",
+    joints: Annotated[
+        str | None, typer.Option("--joints", help="Joint names to use, in this order (matched by name), e.g. a,b,c.")
+    ] = None,
     window_start: Annotated[
         float | None,
         typer.Option(
@@ -421,7 +511,6 @@ def metrics(
 
     A rafnn log is measured with its case's settings (stored in the log); an option overrides one.
     """
-    from rafnn_cli.analysis import text as tabulate
     from rafnn_cli.analysis.metrics import compute_metrics, metric_spec, settings_for_log
     from rafnn_cli.logs.runlog import read_run_log
 
@@ -430,9 +519,14 @@ def metrics(
             metric_spec(name)
         except InputError as error:
             raise InputError("--metric", error.reason) from None
-    results = []
+    joint_list = [name.strip() for name in joints.split(",") if name.strip()] if joints is not None else None
+    if joint_list is not None and (not joint_list or len(set(joint_list)) != len(joint_list)):
+        raise InputError("--joints", f"{joints!r}: give distinct joint names separated by commas")
+    results: list[dict[str, Any]] = []
     for path in logs:
-        log = read_run_log(path, joint_states_topic=joint_states_topic, reference_topic=reference_topic)
+        log = read_run_log(
+            path, joint_states_topic=joint_states_topic, reference_topic=reference_topic, joints=joint_list
+        )
         try:
             settings = settings_for_log(
                 log.metadata,
@@ -455,27 +549,37 @@ def metrics(
                 "metrics": computed,
             }
         )
-    scalar_names = list(dict.fromkeys(n for r in results for n in r["metrics"] if not n.endswith("_joints")))
-
-    def per_log_rows() -> str:  # one row per log, full precision
-        rows = [[r["log"], *(repr(float(r["metrics"].get(n, float("nan")))) for n in scalar_names)] for r in results]
-        return table(OutputFormat.csv, ["log", *scalar_names], rows)
-
-    def per_metric_rows(table_format: OutputFormat) -> str:  # one row per metric, one column per log
-        header = ["metric", "unit", *(Path(r["log"]).name for r in results)]
-        rows = [
-            [name, metric_spec(name).unit, *(tabulate.format_number(r["metrics"].get(name, math.nan)) for r in results)]
-            for name in scalar_names
-        ]
-        return table(table_format, header, rows)
-
     emit(
         output_format,
         json=lambda: [{**r, "metrics": plain(r["metrics"])} for r in results],
-        csv=per_log_rows,
-        text=lambda: per_metric_rows(OutputFormat.text),
-        markdown=lambda: per_metric_rows(OutputFormat.markdown),
+        csv=lambda: _metrics_per_log(results),
+        text=lambda: _metrics_per_metric(OutputFormat.text, results),
+        markdown=lambda: _metrics_per_metric(OutputFormat.markdown, results),
     )
+
+
+def _scalar_names(results: list[dict[str, Any]]) -> list[str]:
+    return list(dict.fromkeys(n for r in results for n in r["metrics"] if not n.endswith("_joints")))
+
+
+def _metrics_per_log(results: list[dict[str, Any]]) -> str:
+    """CSV, one row per log, full precision."""
+    names = _scalar_names(results)
+    rows = [[r["log"], *(repr(float(r["metrics"].get(n, math.nan))) for n in names)] for r in results]
+    return table(OutputFormat.csv, ["log", *names], rows)
+
+
+def _metrics_per_metric(table_format: OutputFormat, results: list[dict[str, Any]]) -> str:
+    """Text or Markdown, one row per metric, one column per log."""
+    from rafnn_cli.analysis import text as tabulate
+    from rafnn_cli.analysis.metrics import metric_spec
+
+    header = ["metric", "unit", *(Path(r["log"]).name for r in results)]
+    rows = [
+        [name, metric_spec(name).unit, *(tabulate.format_number(r["metrics"].get(name, math.nan)) for r in results)]
+        for name in _scalar_names(results)
+    ]
+    return table(table_format, header, rows)
 
 
 @app.command()
@@ -490,12 +594,19 @@ def bench(
         bool, typer.Option("--continuous/--no-continuous", help="Also time the continuous time model.")
     ] = True,
     output_format: TextOrJson = OutputFormat.text,
+    quiet: QuietOption = False,
 ) -> None:
     """Time the compiled closed loop: ms per run (warm median), steps/s, cold-start cost."""
     from rafnn_cli.bench import benchmark
 
     result = benchmark(
-        controller, repeat=repeat, duration=duration, rate=rate, cold=cold, progress=progress, continuous=continuous
+        controller,
+        repeat=repeat,
+        duration=duration,
+        rate=rate,
+        cold=cold,
+        progress=Progress(quiet),
+        continuous=continuous,
     )
     emit(output_format, json=lambda: result, text=lambda: _bench_text(result, duration, rate, repeat))
 
@@ -505,12 +616,15 @@ def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: in
     for name, row in result["controllers"].items():
         lines.append(f"  {name:<6} {row['ms_per_run']:8.2f} ms/run  {row['steps_per_second']:12,.0f} steps/s")
     for name, row in result.get("logs", {}).items():
-        lines.append(f"  log {name:<6} write {row['write_ms']:7.1f} ms  read {row['read_ms']:7.1f} ms")
+        lines.append(
+            f"  log {name:<6} {row['bytes'] / 1e6:5.2f} MB  write {row['write_ms']:7.1f} ms"
+            f"  read {row['read_ms']:7.1f} ms"
+        )
     for name, row in result.get("continuous", {}).items():
         lines.append(
-            f"  continuous {name:<14} {row['ms_per_run']:9.1f} ms/run  steps {row['steps_accepted']:,} accepted, "
+            f"  continuous {name:<26} {row['ms_per_run']:9.1f} ms/run  steps {row['steps_accepted']:,} accepted, "
             f"{row['steps_rejected']:,} rejected, {row['rhs_evaluations']:,} evaluations "
-            f"(DOPRI5, rtol {row['rtol']:g}, median of {row['repeat']})"
+            f"({row['method']}, rtol {row['rtol']:g}, median of {row['repeat']})"
         )
     if "cold_start" in result:
         cold_row = result["cold_start"]
@@ -521,13 +635,24 @@ def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: in
     return "\n".join(lines)
 
 
+def _tuned_header(budget: dict[str, Any]) -> str:
+    return (
+        f"Tuned gains, equal budget: {budget['trials_requested']} complete trials each on "
+        f"{', '.join(budget['cases'])}, seed {budget['seed']}, the same torque limit.\n"
+    )
+
+
 @app.command()
 @handles_input_errors
 def tune(
     controller: ControllerOption = "rafnn",
     cases: Annotated[
         list[str] | None,
-        typer.Option("--case", help="Case name or file; repeatable (the objective averages them). Default: payload."),
+        typer.Option(
+            "--case",
+            help="Case name or file; repeatable (the objective averages them). "
+            "Default: payload; with --controller all: simulation, payload, disturbance.",
+        ),
     ] = None,
     space: Annotated[
         list[str] | None,
@@ -558,10 +683,27 @@ def tune(
     multi_objective: Annotated[
         bool, typer.Option("--multi-objective", help="Pareto front of the objective and torque total variation.")
     ] = False,
+    prune: Annotated[
+        bool,
+        typer.Option(
+            "--prune/--no-prune",
+            help="Stop trials whose running objective (after half the run) is worse than the median. "
+            "Default off: every trial then costs one full simulation per case, for every controller.",
+        ),
+    ] = False,
+    torque_limit: Annotated[
+        str | None,
+        typer.Option(
+            "--torque-limit",
+            help="own: no rougher than the controller's defaults; shared: the same limit for every "
+            "controller (per case, the roughest default). Default: own; with several controllers: shared.",
+        ),
+    ] = None,
     rate: RateOption = None,
     overrides: SetOption = None,
     out: Annotated[Path, typer.Option("--out", help="Folder of the outputs: OUT/<controller>/...")] = Path("tune"),
     output_format: TextOrJson = OutputFormat.text,
+    quiet: QuietOption = False,
 ) -> None:
     """Search a controller's gains with Optuna (resumable; many workers may share one study)."""
     from rafnn_cli import runner, tuning
@@ -572,21 +714,27 @@ def tune(
     if rate is not None:  # --rate is the case key case.control_rate, applied as the last override
         overrides = [*(overrides or ()), f"case.control_rate={parse_rate_option(rate)}"]
     names = runner.resolve_controllers(controller)
+    several = len(names) > 1
+    mode = tuning.check_torque_limit(torque_limit or ("shared" if several else "own"))
+    chosen_cases = tuple(cases or (tuning.ALL_CASES if several else ["payload"]))
+    limits = tuning.shared_torque_limits(chosen_cases, tuple(overrides or ())) if mode == "shared" else ()
     chosen_spaces = {space_controller(value): value for value in space or ()}
     requests = [
         tuning.TuneRequest(
             controller=name,
             space=chosen_spaces.get(name, name),
-            cases=tuple(cases or ["payload"]),
+            cases=chosen_cases,
             overrides=tuple(overrides or ()),
+            torque_limits=limits,
             objective=objective,
             multi_objective=multi_objective,
+            prune=prune,
             trials=trials,
             timeout=timeout,
             seed=seed,
             jobs=jobs,
             storage=storage,
-            study=(f"{study}-{name}" if study and len(names) > 1 else study),
+            study=(f"{study}-{name}" if study and several else study),
             out=out,
         )
         for name in names
@@ -594,12 +742,17 @@ def tune(
     objectives = [tuning.validate(request) for request in requests]  # every input checked before any write
     runner.check_writable(out)
     summaries = []
+    progress = Progress(quiet)
     for request, scorer in zip(requests, objectives, strict=True):
-        printer = tuning.ProgressPrinter(request.controller, trials, sys.stderr.write, sys.stderr.isatty())
-        result = tuning.tune(request, scorer, printer)
+        with progress.counter(request.controller, trials) as update:
+            result = tuning.tune(request, scorer, tuning.ProgressPrinter(update))
         summaries.append(result.summary)
         if output_format is OutputFormat.text:
             typer.echo(_tune_text(result.summary))
+    if several:
+        combined = tuning.write_combined_summary(out, summaries)  # OUT/summary.json
+        if output_format is OutputFormat.text:
+            typer.echo(tuning.combined_text(combined))
     if output_format is OutputFormat.json:
         emit(output_format, json=lambda: summaries)  # always a list, one summary per controller
 
@@ -639,6 +792,7 @@ def report(
     rate: RateOption = None,
     force: Annotated[bool, typer.Option("--force", help="Re-run even when matching logs exist.")] = False,
     output_format: TextOrJson = OutputFormat.text,
+    quiet: QuietOption = False,
 ) -> None:
     """Run what is missing and write a self-contained HTML report reproducing Figs. 6–9."""
     from rafnn_cli.report.build import ReportOptions, build_report
@@ -665,7 +819,7 @@ def report(
         gains=tuple(gains or ()),
         command=" ".join(parts),
     )
-    result = build_report(options, progress=progress)
+    result = build_report(options, progress=Progress(quiet))
     summary = {
         "index": str(result.index),
         "metrics": str(result.metrics),
@@ -673,6 +827,7 @@ def report(
         "seconds": round(result.seconds, 3),
         "runs": result.runs,
         "claims": result.claims,
+        "worlds": result.worlds,
         "rate_study": result.rate_study,
     }
     emit(output_format, json=lambda: summary, text=lambda: _report_text(result))
@@ -685,7 +840,110 @@ def _report_text(result: Any) -> str:
         f"{result.seconds:.1f} s"
     ]
     lines += [f"  {claim['status']:<13} {claim['name']}" for claim in result.claims]
+    for verdict in result.worlds:
+        lines.append(f"  world {verdict['world']} against the {verdict['comparators']} comparators:")
+        lines += [f"    {claim['status']:<13} {claim['name']}" for claim in verdict["claims"]]
     return "\n".join(lines)
+
+
+@app.command("sampled-limit")
+@handles_input_errors
+def sampled_limit(
+    robot: Annotated[str, typer.Option("--robot", help="Robot name (data/robots) or file: the nominal model.")] = (
+        "paper-3link"
+    ),
+    rate: Annotated[float, typer.Option("--rate", help="Controller sample rate [Hz] (zero-order hold).")] = 1000.0,
+    shape: Annotated[
+        str | None, typer.Option("--shape", help="Per-joint gain shape, e.g. 100,110,100 (default: uniform).")
+    ] = None,
+    output_format: TextOrJson = OutputFormat.text,
+) -> None:
+    """The largest total z2 gain a sampled loop tolerates (a designer's number for a gain file)."""
+    from rafnn_cli.analysis.sampled_limit import scaled_limit
+    from rafnn_cli.config import load_robot
+
+    if not rate > 0:
+        raise InputError("--rate", f"must be > 0 (got {rate:g})")
+    try:
+        values = [1.0, 1.0, 1.0] if shape is None else [float(v) for v in shape.split(",")]
+    except ValueError:
+        raise InputError("--shape", f"must be 3 comma-separated numbers (got {shape!r})") from None
+    if len(values) != 3 or not all(v > 0 for v in values):
+        raise InputError("--shape", f"must be 3 numbers > 0 (got {shape!r})")
+    arm, _, _ = load_robot(robot)
+    limit = scaled_limit(arm, 1.0 / rate, values)
+    result = {
+        "robot": robot,
+        "rate": rate,
+        "control_period": limit.control_period,
+        "shape": list(limit.shape),
+        "eigenvalue_max": limit.eigenvalue_max,
+        "worst_q": [0.0, limit.worst_q2, limit.worst_q3],
+        "scale": limit.scale,
+        "limit": list(limit.limit),
+    }
+    lines = [
+        f"{robot} at {rate:g} Hz (T = {limit.control_period:g} s), gain shape {', '.join(f'{v:g}' for v in values)}:",
+        f"  max over q of lambda_max(G^1/2 M(q)^-1 G^1/2) = {limit.eigenvalue_max:.6g} "
+        f"at q2 = {limit.worst_q2:.4g}, q3 = {limit.worst_q3:.4g} rad",
+        f"  stable while T lambda_max < 2: largest scale s = {limit.scale:.6g}",
+        "  total z2 gain limit per joint [N m s/rad]: " + ", ".join(f"{v:.6g}" for v in limit.limit),
+    ]
+    emit(output_format, json=lambda: result, text=lambda: "\n".join(lines))
+
+
+@app.command()
+@handles_input_errors
+def plot(
+    log: Annotated[Path, typer.Argument(help="An MCAP run log (this tool's or any with a JointState channel).")],
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Output file, .svg or .png. Default: LOG with .svg.")
+    ] = None,
+) -> None:
+    """Draw one run as the report does: q with q_d, the tracking error e and the torque τ, per joint."""
+    from rafnn_cli.report.run_plot import plot_log
+
+    target = out or log.with_suffix(".svg")
+    plot_log(log, target)
+    typer.echo(f"plot: {target}")
+
+
+class ExportFormat(StrEnum):
+    csv = "csv"
+    parquet = "parquet"
+
+
+@app.command()
+@handles_input_errors
+def export(
+    log: Annotated[Path, typer.Argument(help="An MCAP run log.")],
+    urdf: Annotated[Path | None, typer.Option("--urdf", help="Write the arm's URDF (stored in the log) here.")] = None,
+    ros2: Annotated[
+        Path | None, typer.Option("--ros2", help="Write a ROS 2 (CDR, ros2 profile) MCAP copy here.")
+    ] = None,
+    table_format: Annotated[
+        ExportFormat | None, typer.Option("--format", help="Time series as csv or parquet (with --out).")
+    ] = None,
+    out: Annotated[Path | None, typer.Option("--out", help="Where --format writes the time series.")] = None,
+) -> None:
+    """Export what a log holds: the URDF, a ROS 2 copy, the time series (one row per sample)."""
+    from rafnn_cli.logs import export as exporting
+
+    if (table_format is None) != (out is None):
+        raise InputError("--format" if table_format is None else "--out", "--format and --out go together")
+    if urdf is None and ros2 is None and out is None:
+        raise InputError(
+            "export", "nothing to export: give --urdf FILE, --ros2 FILE or --format csv|parquet --out FILE"
+        )
+    if urdf is not None:
+        exporting.export_urdf(log, urdf)
+        typer.echo(f"export: {urdf}")
+    if ros2 is not None:
+        exporting.export_ros2(log, ros2)
+        typer.echo(f"export: {ros2}")
+    if table_format is not None and out is not None:
+        exporting.export_table(log, out, table_format.value)
+        typer.echo(f"export: {out}")
 
 
 def main() -> None:
@@ -694,4 +952,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    main()

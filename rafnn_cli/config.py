@@ -9,15 +9,17 @@ found by name or taken as a path, and every error names the file, the key and th
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, overload
 
 from rafnn_cli._resources import resource_dir
 from rafnn_cli._toml import TableReader, load_toml
+from rafnn_cli.case_tables import ClaimsTable, MetricsTable
 from rafnn_cli.errors import InputError
 from rafnn_cli.sim.specs import (
     CONTINUOUS,
@@ -27,6 +29,7 @@ from rafnn_cli.sim.specs import (
     SimulationSpec,
     SineReference,
     Tolerances,
+    triple,
 )
 
 N_JOINTS = 3
@@ -130,36 +133,13 @@ def load_robot(value: str) -> tuple[ArmParameters, tuple[str, ...], dict[str, An
     left = dead.vector("left", N_JOINTS, 0.0, maximum=0.0)
     dead.finish()
     top.finish()
-    arm = ArmParameters(masses, lengths, gravity, viscous, coulomb, right, left)  # type: ignore[arg-type]
+    arm = ArmParameters(
+        triple(masses), triple(lengths), gravity, triple(viscous), triple(coulomb), triple(right), triple(left)
+    )
     return arm, joint_names, document
 
 
 # --------------------------------------------------------------------------- case
-
-
-@dataclass(frozen=True)
-class MetricsTable:
-    """A case's ``[metrics]`` table. Its defaults are the defaults of rafnn's metrics settings
-    (``MetricsSettings`` and ``rafnn metrics`` take them from here): defined once."""
-
-    window_start: float = 1.0  # [s] steady-state metrics from here on
-    convergence_threshold: float = 0.05  # [rad] ‖e‖ must stay below this to count as converged
-    cutoff_frequency: float = 20.0  # [Hz] torque power above this counts as chattering
-
-
-@dataclass(frozen=True)
-class ClaimsTable:
-    """A case's ``[claims]`` table; its defaults are those of the claim settings."""
-
-    slightly_affected_max_ratio: float = 1.5  # disturbance hurt "slightly": RMS-error ratio ≤ this
-    seriously_affected_min_ratio: float = 3.0  # "seriously": ratio ≥ this
-    reference_case: str | None = None
-
-
-METRICS_DEFAULTS = MetricsTable()
-METRICS_METADATA = "metrics"
-"""Log metadata key of a run's ``[metrics]`` settings and disturbance onset (``rafnn metrics`` reads them)."""
-CLAIMS_DEFAULTS = ClaimsTable()
 
 
 @dataclass(frozen=True)
@@ -184,7 +164,7 @@ class Case:
     source: str
     spec: SimulationSpec
     payload: tuple[float, ...]
-    metrics: Mapping[str, float | None]
+    metrics: Mapping[str, float]
     claims: Mapping[str, Any]
     perturbation: Perturbation
     document: Mapping[str, Any] = field(repr=False)
@@ -212,6 +192,10 @@ def known_cases() -> list[str]:
     return names
 
 
+@overload
+def _range(reader: TableReader, key: str, default: tuple[float, float]) -> tuple[float, float]: ...
+@overload
+def _range(reader: TableReader, key: str, default: None) -> tuple[float, float] | None: ...
 def _range(reader: TableReader, key: str, default: tuple[float, float] | None) -> tuple[float, float] | None:
     if not reader.has(key):
         reader.optional_number(key)  # marks the key as known
@@ -242,6 +226,75 @@ def load_case(
     return parse_case(document, source, default_name=path.stem)
 
 
+def _reference(top: TableReader) -> SineReference:
+    """The ``[reference]`` table: q_d(t), a sine per joint."""
+    reference = top.table("reference", required=True)
+    reference.text("kind", "sine", choices=["sine"])
+    sine = SineReference(
+        amplitude=reference.vector("amplitude", N_JOINTS),
+        frequency=reference.vector("frequency", N_JOINTS, minimum=0.0),
+        phase=reference.vector("phase", N_JOINTS, 0.0),
+        offset=reference.vector("offset", N_JOINTS, 0.0),
+    )
+    reference.finish()
+    return sine
+
+
+def _disturbances(top: TableReader) -> tuple[Disturbance, ...]:
+    """The ``[[disturbance]]`` tables: injected torques, in file order."""
+    disturbances: list[Disturbance] = []
+    for item in top.tables("disturbance"):
+        disturbances.append(
+            Disturbance(
+                name=item.text("name", f"disturbance{len(disturbances) + 1}"),
+                amplitude=item.vector("amplitude", N_JOINTS),
+                angular_frequency=item.number("angular_frequency", minimum=0.0),
+                phase=item.number("phase", 0.0),
+                onset=item.number("onset", 0.0, minimum=0.0),
+            )
+        )
+        item.finish()
+    return tuple(disturbances)
+
+
+def _sensor(top: TableReader) -> SensorModel:
+    """The ``[sensor]`` table: measurement noise and encoder quantisation (all off by default)."""
+    sensor_table = top.table("sensor")
+    sensor = SensorModel(
+        position_noise=sensor_table.number("position_noise", 0.0, minimum=0.0),
+        velocity_noise=sensor_table.number("velocity_noise", 0.0, minimum=0.0),
+        encoder_resolution=sensor_table.number("encoder_resolution", 0.0, minimum=0.0),
+    )
+    sensor_table.finish()
+    return sensor
+
+
+def _perturbation(top: TableReader) -> Perturbation:
+    """The ``[perturbation]`` table: Monte-Carlo ranges of ``rafnn compare --samples``."""
+    spread = top.table("perturbation")
+    perturbation = Perturbation(
+        mass_scale=_range(spread, "mass_scale", (1.0, 1.0)),
+        payload=_range(spread, "payload", None),
+        viscous_scale=_range(spread, "viscous_scale", (1.0, 1.0)),
+        coulomb_scale=_range(spread, "coulomb_scale", (1.0, 1.0)),
+        deadzone_scale=_range(spread, "deadzone_scale", (1.0, 1.0)),
+        position_noise=_range(spread, "position_noise", None),
+    )
+    spread.finish()
+    return perturbation
+
+
+def _robot(robot_name: str, source: str) -> tuple[ArmParameters, tuple[str, ...]]:
+    """The arm and joint names of ``case.robot``; an unknown robot names the case file."""
+    try:
+        arm, joint_names, _ = load_robot(robot_name)
+    except InputError as error:
+        if error.where == "case.robot":
+            raise InputError(f"{source}: case.robot", error.reason) from None
+        raise
+    return arm, joint_names
+
+
 def parse_case(document: Mapping[str, Any], source: str, default_name: str = "case") -> Case:
     """Validate a parsed case document."""
     top = TableReader(document, source)
@@ -261,88 +314,25 @@ def parse_case(document: Mapping[str, Any], source: str, default_name: str = "ca
     head.finish()
     tolerances = _tolerances(top)
 
-    reference = top.table("reference", required=True)
-    reference.text("kind", "sine", choices=["sine"])
-    sine = SineReference(
-        amplitude=reference.vector("amplitude", N_JOINTS),
-        frequency=reference.vector("frequency", N_JOINTS, minimum=0.0),
-        phase=reference.vector("phase", N_JOINTS, 0.0),
-        offset=reference.vector("offset", N_JOINTS, 0.0),
-    )
-    reference.finish()
-
+    sine = _reference(top)
     initial = top.table("initial_state")
     initial_position = initial.vector("position", N_JOINTS, 0.0)
     initial_velocity = initial.vector("velocity", N_JOINTS, 0.0)
     initial.finish()
-
     payload_table = top.table("payload")
     payload = payload_table.vector("mass", N_JOINTS, 0.0, minimum=0.0)
     payload_table.finish()
-
-    disturbances = []
-    for item in top.tables("disturbance"):
-        disturbances.append(
-            Disturbance(
-                name=item.text("name", f"disturbance{len(disturbances) + 1}"),
-                amplitude=item.vector("amplitude", N_JOINTS),
-                angular_frequency=item.number("angular_frequency", minimum=0.0),
-                phase=item.number("phase", 0.0),
-                onset=item.number("onset", 0.0, minimum=0.0),
-            )
-        )
-        item.finish()
-
-    sensor_table = top.table("sensor")
-    sensor = SensorModel(
-        position_noise=sensor_table.number("position_noise", 0.0, minimum=0.0),
-        velocity_noise=sensor_table.number("velocity_noise", 0.0, minimum=0.0),
-        encoder_resolution=sensor_table.number("encoder_resolution", 0.0, minimum=0.0),
-    )
-    sensor_table.finish()
-
-    metrics_table = top.table("metrics")
-    metrics: dict[str, float | None] = {
-        "window_start": metrics_table.number("window_start", METRICS_DEFAULTS.window_start, minimum=0.0),
-        "convergence_threshold": metrics_table.number(
-            "convergence_threshold", METRICS_DEFAULTS.convergence_threshold, positive=True
-        ),
-        "cutoff_frequency": metrics_table.number("cutoff_frequency", METRICS_DEFAULTS.cutoff_frequency, positive=True),
-    }
-    metrics_table.finish()
-
-    claims_table = top.table("claims")
-    claims: dict[str, Any] = {
-        "slightly_affected_max_ratio": claims_table.number(
-            "slightly_affected_max_ratio", CLAIMS_DEFAULTS.slightly_affected_max_ratio, positive=True
-        ),
-        "seriously_affected_min_ratio": claims_table.number(
-            "seriously_affected_min_ratio", CLAIMS_DEFAULTS.seriously_affected_min_ratio, positive=True
-        ),
-        "reference_case": claims_table.text("reference_case", "") or CLAIMS_DEFAULTS.reference_case,
-    }
-    claims_table.finish()
-
-    spread = top.table("perturbation")
-    perturbation = Perturbation(
-        mass_scale=_range(spread, "mass_scale", (1.0, 1.0)),  # type: ignore[arg-type]
-        payload=_range(spread, "payload", None),
-        viscous_scale=_range(spread, "viscous_scale", (1.0, 1.0)),  # type: ignore[arg-type]
-        coulomb_scale=_range(spread, "coulomb_scale", (1.0, 1.0)),  # type: ignore[arg-type]
-        deadzone_scale=_range(spread, "deadzone_scale", (1.0, 1.0)),  # type: ignore[arg-type]
-        position_noise=_range(spread, "position_noise", None),
-    )
-    spread.finish()
+    disturbances = _disturbances(top)
+    sensor = _sensor(top)
+    metrics: dict[str, float] = dataclasses.asdict(top.model("metrics", MetricsTable))
+    claims: dict[str, Any] = dataclasses.asdict(top.model("claims", ClaimsTable))
+    claims["reference_case"] = claims["reference_case"] or None
+    perturbation = _perturbation(top)
     top.finish()
 
-    try:
-        arm, joint_names, _ = load_robot(robot_name)
-    except InputError as error:
-        if error.where == "case.robot":
-            raise InputError(f"{source}: case.robot", error.reason) from None
-        raise
+    arm, joint_names = _robot(robot_name, source)
     spec = SimulationSpec(
-        arm=arm.with_payload(payload),  # type: ignore[arg-type]
+        arm=arm.with_payload(payload),
         reference=sine,
         duration=duration,
         control_rate=control_rate,
@@ -350,7 +340,7 @@ def parse_case(document: Mapping[str, Any], source: str, default_name: str = "ca
         torque_limit=torque_limit,
         initial_position=initial_position,
         initial_velocity=initial_velocity,
-        disturbances=tuple(disturbances),
+        disturbances=disturbances,
         sensor=sensor,
         max_position_error=math.inf if max_error is None else max_error,
         max_desired_torque=math.inf if max_torque is None else max_torque,
@@ -431,6 +421,7 @@ def _tolerances(top: TableReader) -> Tolerances:
         rtol=table.number("rtol", default.rtol, positive=True, maximum=0.1),
         atol=table.number("atol", default.atol, positive=True),
         max_step=table.number("max_step", default.max_step, positive=True),
+        method=table.text("method", default.method, choices=["dopri5", "rosenbrock23"]),
     )
     table.finish()
     return tolerances

@@ -18,7 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from rafnn_cli import controllers
-from rafnn_cli.config import METRICS_METADATA, Case, GainSet, gain_file_controller, known_gain_sets, load_gain_set
+from rafnn_cli.case_tables import METRICS_METADATA
+from rafnn_cli.config import Case, GainSet, gain_file_controller, known_gain_sets, load_gain_set
 from rafnn_cli.controllers.base import Controller, ControllerKernel
 from rafnn_cli.errors import InputError
 from rafnn_cli.sim.loop import run_closed_loop
@@ -185,6 +186,7 @@ def run_to_log(
     reuse: bool = True,
 ) -> RunOutcome:
     """Make (or reuse) the log of ``request`` under ``out``."""
+    from rafnn_cli.logs.robot_model import arm_model
     from rafnn_cli.logs.runlog import read_log_metadata, write_run_log
     from rafnn_cli.provenance import config_hash as hash_of
 
@@ -215,7 +217,8 @@ def run_to_log(
                 )
     run = execute(request, controller)
     target = path if run.completed else partial
-    write_run_log(target, run, _metadata(request, controller, digest, run))
+    robot = str(request.case.document.get("case", {}).get("robot", "paper-3link"))
+    write_run_log(target, run, _metadata(request, controller, digest, run), arm=arm_model(request.case.spec, robot))
     stale = partial if run.completed else path
     if stale.exists():
         os.remove(stale)
