@@ -117,3 +117,12 @@ def test_every_joint_of_a_list_is_compared() -> None:
     assert [r.metric for r in result.regressions] == ["rms_error_joints[3]"]
     result = compare_to_baseline([record({"rms_error_joints": [1.0, 1.0]})], base, 0.25)
     assert [m.reason for m in result.missing] == ["3 joints in the baseline, 2 now"]
+
+
+def test_non_finite_values_are_saved_with_their_sign() -> None:
+    from rafnn_cli.analysis.baseline import records_from_document, save_baseline
+
+    document = save_baseline([record({"window.rms_error": math.inf, "convergence_time": -math.inf})])
+    assert document["records"][0]["metrics"] == {"window.rms_error": "inf", "convergence_time": "-inf"}
+    [back] = records_from_document(document, "test")
+    assert back.metrics == {"window.rms_error": math.inf, "convergence_time": -math.inf}
