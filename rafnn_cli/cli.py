@@ -147,12 +147,11 @@ def simulate(
 
 
 def _simulate_record(outcome: Any, window: float) -> dict[str, Any]:
-    from rafnn_cli.analysis.metrics import MetricsSettings, metric_value_or_none
-    from rafnn_cli.logs.channels import run_frame
+    from rafnn_cli.analysis.metrics import MetricsSettings, metric_value_or_none, run_metrics_frame
     from rafnn_cli.logs.runlog import read_run_log
 
     # reused: the numbers come from the log, as for compare
-    frame = run_frame(outcome.run) if outcome.run is not None else read_run_log(outcome.path).frame
+    frame = run_metrics_frame(outcome.run) if outcome.run is not None else read_run_log(outcome.path).frame
     rms = metric_value_or_none(frame, "window.rms_error_joints", MetricsSettings(window_start=window))
     return {
         "case": outcome.request.case.name,
@@ -268,7 +267,13 @@ def compare(
     if out is not None:
         runner.check_writable(out)
 
-    comparison = run_comparison(loaded, gain_sets, seed=seed, out=runs, reuse=not force, progress=progress)
+    # every metric where the output holds them (metrics.json, a baseline, the whole gate); else the
+    # headline set (the table and the claims) and the gated metrics only
+    whole = output_format is TableFormat.json or out is not None or save_baseline is not None
+    wanted = None if whole or (reference is not None and not gate_metrics) else list(gate_metrics or ())
+    comparison = run_comparison(
+        loaded, gain_sets, seed=seed, out=runs, reuse=not force, progress=progress, metric_names=wanted
+    )
     document = comparison_json(comparison)
     gate_result = None
     if reference is not None:

@@ -24,7 +24,7 @@ import numpy as np
 from rafnn_cli import runner
 from rafnn_cli.analysis.baseline import SCHEMA, BaselineRecord, GateResult, save_baseline
 from rafnn_cli.analysis.claims import ClaimResult, ClaimSettings, check_claims
-from rafnn_cli.analysis.metrics import MetricsSettings, compute_metrics, headline_names
+from rafnn_cli.analysis.metrics import MetricsSettings, compute_available, headline_names
 from rafnn_cli.config import Case, GainSet, Perturbation, with_spec
 from rafnn_cli.sim.specs import SensorModel
 
@@ -84,16 +84,17 @@ class Comparison:
         return [BaselineRecord(r.case, r.controller, str(r.log), r.metrics) for r in self.records]
 
 
-def _record(outcome: runner.RunOutcome) -> ComparisonRecord:
+def _record(outcome: runner.RunOutcome, metric_names: Sequence[str] | None) -> ComparisonRecord:
     from rafnn_cli.logs.runlog import read_run_log
 
     log = read_run_log(outcome.path)
     settings = metrics_settings(outcome.request.case)
+    names = headline_names(settings)
+    wanted = None if metric_names is None else [*names, *metric_names]
     if not outcome.request.case.spec.n_steps or log.frame.height < 2:
         computed: dict[str, float | list[float]] = {}
     else:
-        computed = _metrics_of_frame(log.frame, settings)
-    names = headline_names(settings)
+        computed = compute_available(log.frame, settings, wanted)
     return ComparisonRecord(
         case=outcome.request.case.name,
         controller=outcome.request.controller_name,
@@ -110,20 +111,6 @@ def _record(outcome: runner.RunOutcome) -> ComparisonRecord:
     )
 
 
-def _metrics_of_frame(frame: Any, settings: MetricsSettings) -> dict[str, float | list[float]]:
-    """Every metric that the frame's time span allows (a short or partial run drops the windows)."""
-    from rafnn_cli.errors import InputError
-
-    try:
-        return compute_metrics(frame, settings).as_dict()
-    except InputError:
-        reduced = dataclasses.replace(settings, disturbance_onset=None)
-        try:
-            return compute_metrics(frame, reduced).as_dict()
-        except InputError:
-            return compute_metrics(frame, dataclasses.replace(reduced, window_start=0.0)).as_dict()
-
-
 def run_comparison(
     cases: Sequence[Case],
     gain_sets: Mapping[str, GainSet],
@@ -132,8 +119,13 @@ def run_comparison(
     out: Path,
     reuse: bool = True,
     progress: Progress | None = None,
+    metric_names: Sequence[str] | None = None,
 ) -> Comparison:
-    """Every case × controller: make or reuse its log under ``out``, measure it, check the claims."""
+    """Every case × controller: make or reuse its log under ``out``, measure it, check the claims.
+
+    ``metric_names`` None: every metric (what ``metrics.json`` and a baseline hold); otherwise
+    only these and each case's headline set (the table's columns and the claims' metrics).
+    """
     records = []
     requests = runner.requests_for(cases, gain_sets, seed)
     for index, request in enumerate(requests, 1):
@@ -141,7 +133,7 @@ def run_comparison(
         if progress:
             state = "reused" if outcome.reused else f"{outcome.status} in {outcome.seconds:.2f} s"
             progress(f"[{index}/{len(requests)}] {request.case.name}/{request.controller_name}: {state}")
-        records.append(_record(outcome))
+        records.append(_record(outcome, metric_names))
     results = {(r.case, r.controller): {**r.metrics} for r in records}
     claims = check_claims(results, claim_settings(cases))  # type: ignore[arg-type]
     columns: list[str] = []
@@ -292,7 +284,7 @@ def perturbed_case(case: Case, perturbation: Perturbation, rng: np.random.Genera
 
 def _robustness_sample(job: tuple[Case, GainSet, int, int]) -> tuple[str, str, dict[str, float], bool]:
     """One perturbed run in a worker process: (case, controller, headline, diverged)."""
-    from rafnn_cli.logs.channels import run_frame
+    from rafnn_cli.analysis.metrics import run_metrics_frame
 
     case, gain_set, sample_seed, run_seed = job
     rng = np.random.default_rng(sample_seed)
@@ -302,7 +294,7 @@ def _robustness_sample(job: tuple[Case, GainSet, int, int]) -> tuple[str, str, d
     names = headline_names(settings)
     if not run.completed:
         return case.name, gain_set.controller, {name: math.nan for name in names}, True
-    values = _metrics_of_frame(run_frame(run), settings)
+    values = compute_available(run_metrics_frame(run), settings, names)
     return case.name, gain_set.controller, {n: float(values.get(n, math.nan)) for n in names}, False  # type: ignore[arg-type]
 
 

@@ -19,12 +19,15 @@ import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
+from typing import TYPE_CHECKING
 
 import numpy as np
 import polars as pl
-from scipy.signal import welch
 
 from rafnn_cli.errors import InputError
+
+if TYPE_CHECKING:
+    from rafnn_cli.sim.specs import Run
 
 TIME = "time"
 ERROR_PREFIX = "error_position_"
@@ -404,6 +407,8 @@ def _high_frequency_fraction(part: pl.DataFrame, count: int, settings: MetricsSe
         )
     torques = part.select(pl.col(f"{EFFORT_PREFIX}{j}").cast(pl.Float64) for j in range(1, count + 1)).to_numpy()
     segment = max(8, min(len(torques), round(settings.welch_segment * rate)))
+    from scipy.signal import welch  # 0.8 s to import: only where the spectrum is asked for
+
     frequencies, density = welch(
         torques - torques.mean(axis=0), fs=rate, window="hann", nperseg=segment, detrend=False, axis=0
     )
@@ -512,6 +517,46 @@ def compute_metrics(
             base: _ratio_value(values[SCOPE_AFTER][base], values[SCOPE_BEFORE][base]) for base in wanted[SCOPE_RATIO]
         }
     return RunMetrics(count, settings, values)
+
+
+def run_metrics_frame(run: Run) -> pl.DataFrame:
+    """The lean frame of an in-memory run: only ``time``, ``error_position_j`` and ``effort_j``.
+
+    The same values as those columns of :func:`rafnn_cli.logs.channels.run_frame` (e = q_d − q,
+    effort = the applied torque τ), without building the other columns the metrics never read.
+    """
+    columns: dict[str, np.ndarray] = {TIME: run.time}
+    error = run.tracking_error
+    for j in range(error.shape[1]):
+        columns[f"{ERROR_PREFIX}{j + 1}"] = np.ascontiguousarray(error[:, j])
+    for j in range(run.applied.shape[1]):
+        columns[f"{EFFORT_PREFIX}{j + 1}"] = np.ascontiguousarray(run.applied[:, j])
+    return pl.DataFrame(columns)
+
+
+def compute_available(
+    frame: pl.DataFrame, settings: MetricsSettings, names: Iterable[str] | None = None
+) -> dict[str, float | list[float]]:
+    """The metrics ``names`` (None: all) that the frame's time span allows, by name.
+
+    A run too short (or stopped too early) for a window drops that window's metrics: first the
+    before/after/ratio ones, then the window's, which are then taken over the whole run
+    (``window_start`` 0). For every name it returns, the value equals the one the same fallback
+    gives with ``names`` None (tests/test_metrics_lean.py checks each metric, tolerance 0).
+    """
+    import dataclasses
+
+    wanted = None if names is None else list(dict.fromkeys(names))
+    try:
+        return compute_metrics(frame, settings, wanted).as_dict()
+    except InputError:
+        reduced = dataclasses.replace(settings, disturbance_onset=None)
+        if wanted is not None:
+            wanted = [name for name in wanted if metric_spec(name).scope not in DISTURBANCE_SCOPES]
+        try:
+            return compute_metrics(frame, reduced, wanted).as_dict()
+        except InputError:
+            return compute_metrics(frame, dataclasses.replace(reduced, window_start=0.0), wanted).as_dict()
 
 
 def headline(frame: pl.DataFrame, settings: MetricsSettings | None = None) -> dict[str, float]:

@@ -44,16 +44,12 @@ class RateResult:
 def _summary(run, window_start: float) -> tuple[float, float, float]:  # run: simulate.Run
     """(RMS ‖e‖, peak ‖τ‖, peak |τ_d|) over t ≥ ``window_start``, or the whole run when it ended
     (diverged) before the window; the first two by the metrics code, like every other number."""
-    from rafnn_cli.analysis.metrics import MetricsSettings, metric_value_or_none
-    from rafnn_cli.logs.channels import run_frame
+    from rafnn_cli.analysis.metrics import MetricsSettings, compute_available, run_metrics_frame
 
-    frame = run_frame(run)
-    settings = MetricsSettings(window_start=window_start)
-    rms = metric_value_or_none(frame, "window.rms_error", settings)
-    peak = metric_value_or_none(frame, "window.peak_torque", settings)
-    if rms is None or peak is None:  # the run stopped before the window
-        rms = metric_value_or_none(frame, "rms_error", settings)
-        peak = metric_value_or_none(frame, "peak_torque", settings)
+    values = compute_available(
+        run_metrics_frame(run), MetricsSettings(window_start=window_start), ["window.rms_error", "window.peak_torque"]
+    )
+    rms, peak = values["window.rms_error"], values["window.peak_torque"]  # whole run if it stopped before the window
     steady = run.time >= window_start - 1e-9
     desired = np.abs(run.desired[steady] if steady.sum() >= 2 else run.desired)
     finite = desired[np.isfinite(desired)]

@@ -55,22 +55,11 @@ def _metrics_settings(case: Case) -> MetricsSettings:
     return metrics_settings(case)
 
 
-SCORED_PREFIXES = ("error_position_", "effort_")  # the columns the tracking and torque metrics read
-
-
 def scoring_frame(run: Run) -> pl.DataFrame:
-    """The run's frame (:func:`rafnn_cli.frames.run_columns`) with only the columns metrics read."""
-    import numpy as np
-    import polars as pl
+    """The run's lean frame: only the columns the metrics read (time, error_position_j, effort_j)."""
+    from rafnn_cli.analysis.metrics import run_metrics_frame
 
-    from rafnn_cli.logs.channels import run_columns
-
-    columns = {
-        name: np.ascontiguousarray(values)
-        for name, values in run_columns(run).items()
-        if name == "time" or name.startswith(SCORED_PREFIXES)
-    }
-    return pl.DataFrame(columns)
+    return run_metrics_frame(run)
 
 
 class Objective:
