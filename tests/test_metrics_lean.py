@@ -63,3 +63,18 @@ def test_headline_set_at_once_equals_the_full_path(run_and_settings) -> None:  #
     assert set(names) - set(lean) == set(names) - set(full)
     for name, value in lean.items():
         assert _same(value, full[name]), name
+
+
+@pytest.mark.parametrize(("samples", "segment"), [(9000, 500), (9001, 501), (100, 8), (37, 37)])
+def test_welch_density_equals_scipys_welch(samples: int, segment: int) -> None:
+    import numpy as np
+    from scipy.signal import welch
+
+    from rafnn_cli.analysis.metrics import welch_density
+
+    signals = np.random.default_rng(samples).normal(size=(samples, 3))
+    signals -= signals.mean(axis=0)
+    expected_frequencies, expected = welch(signals, fs=1000.0, window="hann", nperseg=segment, detrend=False, axis=0)
+    frequencies, density = welch_density(signals, 1000.0, segment)
+    np.testing.assert_array_equal(frequencies, expected_frequencies)
+    np.testing.assert_allclose(density, expected, rtol=1e-12, atol=0)

@@ -10,7 +10,7 @@ docs/metrics.md): the scope says over which samples it is computed (none: the wh
 ``ratio.``: after / before), the suffix ``_joints`` gives the per-joint list (joint order 1..n)
 instead of the value of the joint vector (Euclidean norm per sample, ‖e(t)‖, ‖τ(t)‖).
 
-Aggregations are polars expressions; the spectrum (Welch) is scipy's.
+Aggregations are polars expressions; the spectrum is Welch's (:func:`welch_density`, numpy).
 """
 
 from __future__ import annotations
@@ -407,17 +407,36 @@ def _high_frequency_fraction(part: pl.DataFrame, count: int, settings: MetricsSe
         )
     torques = part.select(pl.col(f"{EFFORT_PREFIX}{j}").cast(pl.Float64) for j in range(1, count + 1)).to_numpy()
     segment = max(8, min(len(torques), round(settings.welch_segment * rate)))
-    from scipy.signal import welch  # 0.8 s to import: only where the spectrum is asked for
-
-    frequencies, density = welch(
-        torques - torques.mean(axis=0), fs=rate, window="hann", nperseg=segment, detrend=False, axis=0
-    )
+    frequencies, density = welch_density(torques - torques.mean(axis=0), rate, segment)
     high = density[frequencies > settings.cutoff_frequency].sum(axis=0)
     total = density.sum(axis=0)
     return MetricValue(
         _fraction(float(high.sum()), float(total.sum())),
         tuple(_fraction(float(h), float(p)) for h, p in zip(high, total, strict=True)),
     )
+
+
+def welch_density(signals: np.ndarray, rate: float, segment: int) -> tuple[np.ndarray, np.ndarray]:
+    """Welch's one-sided PSD of each column of ``signals`` (samples, k): (frequencies, (bins, k)).
+
+    The same steps as ``scipy.signal.welch(x, fs=rate, window="hann", nperseg=segment,
+    detrend=False, axis=0)`` (periodic Hann window, 50 % overlap, density scaling, mean over
+    segments) in numpy, so that a command does not import ``scipy.signal`` (0.8 s) for it;
+    tests/test_metrics_lean.py checks it against scipy (relative 1e-12).
+    """
+    overlap = segment // 2
+    step = segment - overlap
+    extended = np.linspace(-np.pi, np.pi, segment + 1)  # scipy's general_cosine, periodic
+    window = (np.zeros(segment + 1) + 0.5 * np.cos(0 * extended) + 0.5 * np.cos(extended))[:-1]
+    count = (signals.shape[0] - overlap) // step
+    frames = np.lib.stride_tricks.sliding_window_view(signals.T, segment, axis=-1)[:, : count * step : step]
+    spectra = np.fft.rfft(window * frames, n=segment)  # (k, segments, bins)
+    power = (np.conjugate(spectra) * spectra).real * (1.0 / (rate * (window * window).sum()))
+    if segment % 2:
+        power[..., 1:] *= 2
+    else:
+        power[..., 1:-1] *= 2  # the Nyquist bin is unpaired
+    return np.fft.rfftfreq(segment, 1 / rate), power.mean(axis=1).T
 
 
 def _convergence(row: dict[str, float | int | None], key: str) -> float:
