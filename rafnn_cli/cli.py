@@ -233,7 +233,7 @@ def compare(
     samples: Annotated[
         int, typer.Option("--samples", min=0, help="Monte-Carlo samples per case x controller (0: off).")
     ] = 0,
-    jobs: Annotated[int | None, typer.Option("--jobs", min=1, help="Processes for --samples (default: cores).")] = None,
+    jobs: Annotated[int | None, typer.Option("--jobs", min=1, help="Threads for --samples (default: cores).")] = None,
     force: Annotated[bool, typer.Option("--force", help="Re-run even when a matching log exists.")] = False,
 ) -> None:
     """Metrics of every case x controller, the paper's claims, and a regression gate."""

@@ -11,11 +11,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -282,22 +279,6 @@ def perturbed_case(case: Case, perturbation: Perturbation, rng: np.random.Genera
     return with_spec(case, arm=new_arm, sensor=sensor)
 
 
-def _robustness_sample(job: tuple[Case, GainSet, int, int]) -> tuple[str, str, dict[str, float], bool]:
-    """One perturbed run in a worker process: (case, controller, headline, diverged)."""
-    from rafnn_cli.analysis.metrics import run_metrics_frame
-
-    case, gain_set, sample_seed, run_seed = job
-    rng = np.random.default_rng(sample_seed)
-    sample = perturbed_case(case, case.perturbation, rng)
-    run = runner.execute(runner.RunRequest(sample, gain_set, run_seed))
-    settings = metrics_settings(case)
-    names = headline_names(settings)
-    if not run.completed:
-        return case.name, gain_set.controller, {name: math.nan for name in names}, True
-    values = compute_available(run_metrics_frame(run), settings, names)
-    return case.name, gain_set.controller, {n: float(values.get(n, math.nan)) for n in names}, False  # type: ignore[arg-type]
-
-
 def _spread(values: Sequence[float]) -> SampleSpread:
     finite = np.asarray([v for v in values if math.isfinite(v)])
     if finite.size == 0:
@@ -315,39 +296,37 @@ def run_robustness(
     jobs: int | None = None,
     progress: Progress | None = None,
 ) -> list[RobustnessRecord]:
-    """``samples`` perturbed runs per case × controller, in parallel over ``jobs`` processes.
+    """``samples`` perturbed runs per case × controller, in compiled batches over ``jobs`` threads.
 
     Sample i of a case draws its plant from ``SeedSequence(seed).spawn`` child i (the same
-    plants for every controller: a paired comparison), so the result is deterministic for a
-    seed whatever the number of jobs.
+    plants for every controller: a paired comparison) and runs with seed ``seed + i``, so the
+    result is deterministic for a seed whatever the number of jobs. The headline metrics come
+    from :func:`rafnn_cli.analysis.batch_metrics.batch_headline` (no logs, no frames).
     """
+    from rafnn_cli.analysis.batch_metrics import batch_headline
+    from rafnn_cli.sim.batch import BatchConfig
+
     children = np.random.SeedSequence(seed).spawn(samples)
     plant_seeds = [int(child.generate_state(1)[0]) for child in children]
-    work = [
-        (case, gain_sets[name], plant_seeds[i], seed + i)
-        for case in cases
-        for name in gain_sets
-        for i in range(samples)
-    ]
-    workers = max(1, min(jobs or os.cpu_count() or 1, len(work)))
-    collected: dict[tuple[str, str], list[tuple[dict[str, float], bool]]] = {}
-    if workers == 1:
-        results = map(_robustness_sample, work)
-        for done, result in enumerate(results, 1):
-            collected.setdefault(result[:2], []).append(result[2:])
-            if progress and done % max(1, len(work) // 10) == 0:
-                progress(f"robustness: {done}/{len(work)} runs")
-    else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            for done, result in enumerate(pool.map(_robustness_sample, work, chunksize=max(1, samples // 4)), 1):
-                collected.setdefault(result[:2], []).append(result[2:])
-                if progress and done % max(1, len(work) // 10) == 0:
-                    progress(f"robustness: {done}/{len(work)} runs")
     records = []
     for case in cases:
-        for name in gain_sets:
-            entries = collected[(case.name, name)]
-            names = headline_names(metrics_settings(case))
-            spreads = {metric: _spread([values[metric] for values, _ in entries]) for metric in names}
-            records.append(RobustnessRecord(case.name, name, len(entries), sum(d for _, d in entries), spreads))
+        plants = [perturbed_case(case, case.perturbation, np.random.default_rng(s)) for s in plant_seeds]
+        settings = metrics_settings(case)
+        names = headline_names(settings)
+        for name, gain_set in gain_sets.items():
+            controller = runner.build_controller(gain_set)
+            configs = [
+                BatchConfig(
+                    plant.spec,
+                    controller.kernel(len(plant.spec.joint_names), plant.spec.control_period, seed + i),
+                    seed + i,
+                )
+                for i, plant in enumerate(plants)
+            ]
+            runs = batch_headline(configs, [settings] * len(configs), jobs=jobs)
+            if progress:
+                progress(f"robustness: {case.name}/{name}: {len(runs)} runs")
+            spreads = {metric: _spread([run.metrics[metric] for run in runs]) for metric in names}
+            diverged = sum(run.status != "completed" for run in runs)
+            records.append(RobustnessRecord(case.name, name, len(runs), diverged, spreads))
     return records

@@ -399,13 +399,19 @@ def _fraction(high: float, total: float) -> float:
 def _high_frequency_fraction(part: pl.DataFrame, count: int, settings: MetricsSettings) -> MetricValue:
     """Welch PSD of each mean-removed joint torque; fraction of the summed bins above the cut-off."""
     times = part.get_column(TIME).to_numpy()
+    torques = part.select(pl.col(f"{EFFORT_PREFIX}{j}").cast(pl.Float64) for j in range(1, count + 1)).to_numpy()
+    return high_frequency_fraction(times, torques, settings)
+
+
+def high_frequency_fraction(times: np.ndarray, torques: np.ndarray, settings: MetricsSettings) -> MetricValue:
+    """``torque_high_frequency_fraction`` of the samples at ``times`` (s,) of ``torques`` (s, n)."""
     rate = 1.0 / float(np.median(np.diff(times)))
     if settings.cutoff_frequency >= rate / 2:
         raise InputError(
             "metrics: cutoff_frequency",
             f"{settings.cutoff_frequency:g} Hz is not below the Nyquist frequency {rate / 2:g} Hz of the log",
         )
-    torques = part.select(pl.col(f"{EFFORT_PREFIX}{j}").cast(pl.Float64) for j in range(1, count + 1)).to_numpy()
+    torques = np.ascontiguousarray(torques, dtype=np.float64)  # one memory order: the same sums
     segment = max(8, min(len(torques), round(settings.welch_segment * rate)))
     frequencies, density = welch_density(torques - torques.mean(axis=0), rate, segment)
     high = density[frequencies > settings.cutoff_frequency].sum(axis=0)

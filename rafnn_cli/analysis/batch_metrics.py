@@ -1,0 +1,134 @@
+"""Headline metrics of many in-memory runs at once (:mod:`rafnn_cli.sim.batch`), without frames.
+
+:func:`batch_headline` gives, per configuration, the same headline numbers as
+:func:`rafnn_cli.analysis.metrics.compute_available` on the run's lean frame (the windows and
+the short-run fallback are chosen by the same rules; the spectrum is the same function on the
+same samples); the sums are the kernel's, so the numbers agree to rounding (relative 1e-12,
+tests/test_batch.py). A run that did not complete gives NaN for every metric, as ``compare
+--samples`` has always counted it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from rafnn_cli.analysis.metrics import (
+    EDGE_TOLERANCE,
+    HEADLINE_DISTURBANCE_METRIC,
+    MetricsSettings,
+    headline_names,
+    high_frequency_fraction,
+)
+from rafnn_cli.sim.batch import BatchConfig, Windows, simulate_batch
+from rafnn_cli.sim.specs import STATUS_COMPLETED
+
+_FROM_SUMMARY = {
+    "window.rms_error": "rms_error",
+    "window.max_error": "max_error",
+    "convergence_time": "convergence_time",
+    "window.rms_torque": "rms_torque",
+    "window.peak_torque": "peak_torque",
+    "window.torque_total_variation": "torque_total_variation",
+}
+SPECTRUM_METRIC = "window.torque_high_frequency_fraction"
+
+
+@dataclass(frozen=True)
+class BatchRun:
+    """One configuration's outcome: status text, failure time [s], headline metrics, peak |τ_d|."""
+
+    status: str
+    failure: str | None
+    failure_time: float | None
+    metrics: dict[str, float]
+    peak_desired_torque: float
+
+
+def _index(times: np.ndarray, edge: float) -> int:
+    return int(np.searchsorted(times, edge - EDGE_TOLERANCE, side="left"))
+
+
+def windows_for(settings: MetricsSettings, times: np.ndarray) -> tuple[Windows, MetricsSettings, bool]:
+    """The index windows of ``settings`` over a complete run's ``times``; the settings actually
+    used (the fallback of :func:`compute_available`) and whether the disturbance windows hold."""
+    import dataclasses
+
+    used = settings
+    before = after = (0, 0)
+    disturbed = False
+    onset = settings.disturbance_onset
+    if onset is not None:
+        length = settings.comparison_window if settings.comparison_window is not None else onset - times[0]
+        period = float(np.median(np.diff(times)))
+        fits = (
+            length > 0
+            and onset - length >= times[0] - EDGE_TOLERANCE
+            and onset + length - period <= times[-1] + EDGE_TOLERANCE
+        )
+        before = (_index(times, onset - length), _index(times, onset))
+        after = (_index(times, onset), _index(times, onset + length))
+        disturbed = fits and before[1] - before[0] >= 2 and after[1] - after[0] >= 2
+        if not disturbed:
+            before = after = (0, 0)
+            used = dataclasses.replace(used, disturbance_onset=None)
+    first = _index(times, settings.window_start)
+    if len(times) - first < 2:
+        first, disturbed, before, after = 0, False, (0, 0), (0, 0)
+        used = dataclasses.replace(used, disturbance_onset=None, window_start=0.0)
+    return Windows(first, before, after, settings.convergence_threshold), used, disturbed
+
+
+def _ratio(after: float, before: float) -> float:
+    if math.isnan(after) or math.isnan(before):
+        return math.nan
+    if before == 0:
+        return 1.0 if after == 0 else math.inf
+    return after / before
+
+
+def batch_headline(
+    configs: Sequence[BatchConfig], settings: Sequence[MetricsSettings], *, jobs: int | None = None
+) -> list[BatchRun]:
+    """Simulate every configuration (in ``jobs`` threads) and measure it with its ``settings``."""
+    plans = []
+    for config, setting in zip(configs, settings, strict=True):
+        times = np.arange(config.spec.n_steps) * config.spec.control_period
+        plans.append((times, *windows_for(setting, times)))
+    result = simulate_batch(configs, [plan[1] for plan in plans], jobs=jobs)
+    runs = []
+    for index, setting in enumerate(settings):
+        names = headline_names(setting)
+        times, windows, used, disturbed = plans[index]
+        summary = dict(zip(_summary_names(), result.summary[index], strict=True))
+        completed = int(result.status[index]) == STATUS_COMPLETED
+        failure_time = None if completed else float(times[int(result.recorded[index]) - 1])
+        if not completed:
+            metrics = {name: math.nan for name in names}
+        else:
+            values = {name: float(summary[key]) for name, key in _FROM_SUMMARY.items()}
+            torque = result.steady_torque[index]
+            assert torque is not None
+            values[SPECTRUM_METRIC] = high_frequency_fraction(times[windows.window_first :], torque, used).vector
+            if disturbed:
+                values[HEADLINE_DISTURBANCE_METRIC] = _ratio(summary["rms_error_after"], summary["rms_error_before"])
+            metrics = {name: values.get(name, math.nan) for name in names}
+        runs.append(
+            BatchRun(
+                "completed" if completed else "diverged",
+                result.failure(index),
+                failure_time,
+                metrics,
+                float(summary["peak_desired_torque"]),
+            )
+        )
+    return runs
+
+
+def _summary_names() -> tuple[str, ...]:
+    from rafnn_cli.sim.batch import SUMMARY_NAMES
+
+    return SUMMARY_NAMES

@@ -1,0 +1,388 @@
+"""Many closed-loop runs in compiled calls across the cores: headline numbers, no logs.
+
+:func:`simulate_batch` takes B configurations (a spec, a controller kernel and a seed each: a
+perturbed plant, a gain set of one controller, a seed) and returns, per configuration, the
+run's status and a few summary numbers. Configurations that share a step function, gain and
+state sizes, step count and period form a group; a group is cut into chunks, and each chunk is
+one call of :func:`_chunk_kernel`, compiled with ``nogil``, so the chunks run in threads on
+every core at once without process start-up (``jobs`` threads).
+
+Per configuration the kernel calls :func:`rafnn_cli.sim.loop.closed_loop` with exactly the
+arguments the single-run path (:func:`rafnn_cli.sim.loop.run_closed_loop`) passes, so the
+simulated arrays are identical; it then reduces them (the error norm ‖e‖ and torque norm ‖τ‖
+per sample) over the windows the caller gives into:
+
+- ``rms_error``, ``max_error``, ``rms_torque``, ``peak_torque``, ``torque_total_variation``
+  over the steady window (index ``window_first`` to the end), ``rms_desired_peak`` the peak of
+  |τ_d| over the joints in it;
+- ``convergence_time`` over the whole run, with ``threshold``;
+- ``rms_error_before`` / ``rms_error_after`` over two more index windows (a disturbance's).
+
+These follow the formulas of :mod:`rafnn_cli.analysis.metrics` (which turns them into named
+metrics and adds the spectrum); summation order differs from polars', so they agree with the
+frame path to rounding (tests/test_batch.py: relative 1e-12). The applied torques of the
+steady window are returned for the spectrum. This module is pure numerics.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, types
+
+from rafnn_cli.controllers.base import STEP_FUNCTION_TYPE, ControllerKernel
+from rafnn_cli.sim import arm
+from rafnn_cli.sim.loop import closed_loop, disturbance_table, measurement_noise
+from rafnn_cli.sim.specs import STATUS_COMPLETED, STATUS_TEXT, SimulationSpec
+
+SUMMARY_NAMES = (
+    "rms_error",
+    "max_error",
+    "convergence_time",
+    "rms_torque",
+    "peak_torque",
+    "torque_total_variation",
+    "peak_desired_torque",
+    "rms_error_before",
+    "rms_error_after",
+)
+"""The columns of :attr:`BatchResult.summary`, in order."""
+_S = {name: index for index, name in enumerate(SUMMARY_NAMES)}
+CHUNK = 4
+"""Configurations per compiled call (inputs of a chunk are stacked; ~0.6 MB each at 10 k steps)."""
+
+
+@dataclass(frozen=True)
+class BatchConfig:
+    """One run of a batch: what :func:`rafnn_cli.sim.loop.run_closed_loop` takes."""
+
+    spec: SimulationSpec
+    controller: ControllerKernel
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class Windows:
+    """Sample-index windows [first, last) of the reductions, and the convergence threshold [rad]."""
+
+    window_first: int
+    before: tuple[int, int] = (0, 0)
+    after: tuple[int, int] = (0, 0)
+    threshold: float = 0.01
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """Per configuration: status code (0 completed), samples recorded, failure text, the summary
+    numbers (:data:`SUMMARY_NAMES`; NaN when the run did not complete) and the applied torques
+    of the steady window (samples, joints), None when the run did not complete."""
+
+    status: np.ndarray
+    recorded: np.ndarray
+    summary: np.ndarray
+    steady_torque: list[np.ndarray | None]
+
+    def failure(self, index: int) -> str | None:
+        code = int(self.status[index])
+        return None if code == STATUS_COMPLETED else STATUS_TEXT[code]
+
+
+_V = types.float64[::1]
+_M = types.float64[:, ::1]
+_T = types.float64[:, :, ::1]
+_CHUNK_SIGNATURE = types.void(
+    STEP_FUNCTION_TYPE,
+    _M,  # gains (C, G)
+    types.int64[::1],  # layout (shared)
+    _M,  # states (C, S), mutated
+    _M,  # plants (C, P)
+    _M,  # initial q (C, n)
+    _M,  # initial qd (C, n)
+    _T,  # reference position (steps, n) per chunk row: (C, steps, n)
+    _T,  # reference velocity
+    _T,  # reference acceleration
+    _T,  # disturbance tables (C, rows, n + 3)
+    types.int64[::1],  # disturbance rows used (C,)
+    _T,  # noise (C, steps, 2n)
+    _V,  # encoder resolution (C,)
+    _M,  # torque limit (C, n)
+    types.float64,  # period
+    types.int64,  # substeps
+    _V,  # max position error (C,)
+    _V,  # max desired torque (C,)
+    types.int64,  # adaptation values per sample
+    types.int64[::1],  # windows: window_first, before_first, before_last, after_first, after_last
+    types.float64,  # convergence threshold
+    _V,  # time (steps,)
+    types.int64[::1],  # out status (C,)
+    types.int64[::1],  # out recorded (C,)
+    _M,  # out summary (C, len(SUMMARY_NAMES))
+    _T,  # out applied (C, steps, n)
+)
+
+
+@njit(cache=True, error_model="numpy")
+def _rms_of_norm(values, first, last):  # pragma: no cover - compiled
+    total = 0.0
+    for k in range(first, last):
+        square = 0.0
+        for j in range(values.shape[1]):
+            square += values[k, j] * values[k, j]
+        total += square
+    return math.sqrt(total / (last - first))
+
+
+@njit(_CHUNK_SIGNATURE, cache=True, nogil=True, error_model="numpy")
+def _chunk_kernel(
+    step,
+    gains,
+    layout,
+    states,
+    plants,
+    q0,
+    qd0,
+    ref_position,
+    ref_velocity,
+    ref_acceleration,
+    tables,
+    table_rows,
+    noise,
+    encoder_resolution,
+    torque_limit,
+    period,
+    substeps,
+    max_position_error,
+    max_desired_torque,
+    n_adaptation,
+    windows,
+    threshold,
+    time,
+    out_status,
+    out_recorded,
+    out_summary,
+    out_applied,
+):  # pragma: no cover - compiled; exercised through simulate_batch
+    n_configs = gains.shape[0]
+    n_steps, n = ref_position.shape[1], ref_position.shape[2]
+    position = np.empty((n_steps, n))
+    velocity = np.empty((n_steps, n))
+    desired = np.empty((n_steps, n))
+    commanded = np.empty((n_steps, n))
+    disturbance = np.empty((n_steps, n))
+    adaptation = np.empty((n_steps, n_adaptation))
+    error = np.empty((n_steps, n))
+    first = windows[0]
+    for c in range(n_configs):
+        q = q0[c].copy()
+        qd = qd0[c].copy()
+        applied = out_applied[c]
+        status, recorded = closed_loop(
+            step,
+            gains[c],
+            layout,
+            states[c],
+            plants[c],
+            q,
+            qd,
+            0,
+            ref_position[c],
+            ref_velocity[c],
+            ref_acceleration[c],
+            tables[c, : table_rows[c]],
+            noise[c],
+            encoder_resolution[c],
+            torque_limit[c],
+            period,
+            substeps,
+            max_position_error[c],
+            max_desired_torque[c],
+            position,
+            velocity,
+            desired,
+            commanded,
+            applied,
+            disturbance,
+            adaptation,
+        )
+        out_status[c] = status
+        out_recorded[c] = recorded
+        summary = out_summary[c]
+        summary[:] = np.nan
+        if status != 0:
+            continue
+        for k in range(n_steps):
+            for j in range(n):
+                error[k, j] = ref_position[c, k, j] - position[k, j]
+        # steady window [first, end): formulas of analysis/metrics.py
+        summary[0] = _rms_of_norm(error, first, n_steps)
+        summary[3] = _rms_of_norm(applied, first, n_steps)
+        peak_error = -np.inf
+        peak_torque = -np.inf
+        peak_desired = -np.inf
+        variation = 0.0
+        for k in range(first, n_steps):
+            square_e = 0.0
+            square_t = 0.0
+            square_step = 0.0
+            for j in range(n):
+                square_e += error[k, j] * error[k, j]
+                square_t += applied[k, j] * applied[k, j]
+                if k > first:
+                    change = applied[k, j] - applied[k - 1, j]
+                    square_step += change * change
+                if math.isfinite(desired[k, j]):
+                    peak_desired = max(peak_desired, abs(desired[k, j]))
+            peak_error = max(peak_error, math.sqrt(square_e))
+            peak_torque = max(peak_torque, math.sqrt(square_t))
+            variation += math.sqrt(square_step)
+        summary[1] = peak_error
+        summary[4] = peak_torque
+        summary[5] = variation / (time[n_steps - 1] - time[first])
+        summary[6] = peak_desired if peak_desired > -np.inf else np.nan
+        # convergence over the whole run: after the last sample with ‖e‖ >= threshold
+        last_above = -1
+        for k in range(n_steps):
+            square_e = 0.0
+            for j in range(n):
+                square_e += error[k, j] * error[k, j]
+            if math.sqrt(square_e) >= threshold:
+                last_above = k
+        if last_above < 0:
+            summary[2] = 0.0
+        elif last_above == n_steps - 1:
+            summary[2] = np.nan
+        else:
+            here = 0.0
+            there = 0.0
+            for j in range(n):
+                here += error[last_above, j] * error[last_above, j]
+                there += error[last_above + 1, j] * error[last_above + 1, j]
+            here = math.sqrt(here)
+            there = math.sqrt(there)
+            t0 = time[last_above]
+            crossing = t0 + (here - threshold) / (here - there) * (time[last_above + 1] - t0)
+            summary[2] = crossing - time[0]
+        if windows[2] - windows[1] >= 2:
+            summary[7] = _rms_of_norm(error, windows[1], windows[2])
+        if windows[4] - windows[3] >= 2:
+            summary[8] = _rms_of_norm(error, windows[3], windows[4])
+
+
+def _group_key(config: BatchConfig) -> tuple:
+    kernel, spec = config.controller, config.spec
+    return (
+        id(kernel.step),
+        kernel.layout.tobytes(),
+        kernel.gains.shape,
+        kernel.initial_state.shape,
+        len(kernel.adaptation_names),
+        spec.n_steps,
+        spec.control_period,
+        spec.plant_substeps,
+        len(spec.joint_names),
+    )
+
+
+def _run_chunk(
+    configs: Sequence[BatchConfig], references: dict, windows: Windows
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Stack the chunk's inputs (as :class:`rafnn_cli.sim.loop._LoopBuffers` builds them) and run it."""
+    first = configs[0]
+    spec0, kernel0 = first.spec, first.controller
+    n, n_steps = len(spec0.joint_names), spec0.n_steps
+    size = len(configs)
+    time = np.arange(n_steps) * spec0.control_period
+    refs = []
+    for config in configs:
+        key = (config.spec.reference, n_steps, config.spec.control_period)
+        if key not in references:
+            references[key] = [np.ascontiguousarray(a) for a in config.spec.reference.sample(time)]
+        refs.append(references[key])
+    tables = [disturbance_table(c.spec.disturbances, n) for c in configs]
+    rows = max(1, max(t.shape[0] for t in tables))
+    stacked_tables = np.zeros((size, rows, n + 3))
+    for index, table in enumerate(tables):
+        stacked_tables[index, : table.shape[0]] = table
+    status = np.zeros(size, dtype=np.int64)
+    recorded = np.zeros(size, dtype=np.int64)
+    summary = np.empty((size, len(SUMMARY_NAMES)))
+    applied = np.empty((size, n_steps, n))
+    _chunk_kernel(
+        kernel0.step,
+        np.stack([c.controller.gains for c in configs]),
+        kernel0.layout,
+        np.stack([c.controller.initial_state for c in configs]),
+        np.stack([arm.plant_vector(c.spec.arm) for c in configs]),
+        np.array([c.spec.initial_position for c in configs], dtype=np.float64).reshape(size, n),
+        np.array([c.spec.initial_velocity for c in configs], dtype=np.float64).reshape(size, n),
+        np.stack([r[0] for r in refs]),
+        np.stack([r[1] for r in refs]),
+        np.stack([r[2] for r in refs]),
+        stacked_tables,
+        np.array([t.shape[0] for t in tables], dtype=np.int64),
+        np.stack([measurement_noise(c.spec.sensor, n_steps, n, c.seed) for c in configs]),
+        np.array([c.spec.sensor.encoder_resolution for c in configs], dtype=np.float64),
+        np.array([c.spec.torque_limit for c in configs], dtype=np.float64).reshape(size, n),
+        float(spec0.control_period),
+        int(spec0.plant_substeps),
+        np.array([c.spec.max_position_error for c in configs], dtype=np.float64),
+        np.array([c.spec.max_desired_torque for c in configs], dtype=np.float64),
+        len(kernel0.adaptation_names),
+        np.array([windows.window_first, *windows.before, *windows.after], dtype=np.int64),
+        float(windows.threshold),
+        time,
+        status,
+        recorded,
+        summary,
+        applied,
+    )
+    return status, recorded, summary, applied
+
+
+def simulate_batch(
+    configs: Sequence[BatchConfig], windows: Sequence[Windows] | Windows, *, jobs: int | None = None
+) -> BatchResult:
+    """Run every configuration (``windows`` per configuration or one for all) in ``jobs`` threads.
+
+    Deterministic: each configuration's numbers depend on it alone, not on the chunking or the
+    number of threads.
+    """
+    count = len(configs)
+    per_config = [windows] * count if isinstance(windows, Windows) else list(windows)
+    if len(per_config) != count:
+        raise ValueError("one Windows per configuration (or one for all)")
+    groups: dict[tuple, list[int]] = {}
+    for index, config in enumerate(configs):
+        groups.setdefault((_group_key(config), per_config[index]), []).append(index)
+    chunks = [members[i : i + CHUNK] for members in groups.values() for i in range(0, len(members), CHUNK)]
+    status = np.zeros(count, dtype=np.int64)
+    recorded = np.zeros(count, dtype=np.int64)
+    summary = np.full((count, len(SUMMARY_NAMES)), np.nan)
+    steady: list[np.ndarray | None] = [None] * count
+    references: dict = {}
+
+    def work(members: list[int]) -> None:
+        chunk_status, chunk_recorded, chunk_summary, applied = _run_chunk(
+            [configs[i] for i in members], references, per_config[members[0]]
+        )
+        first = per_config[members[0]].window_first
+        for row, index in enumerate(members):
+            status[index], recorded[index] = chunk_status[row], chunk_recorded[row]
+            summary[index] = chunk_summary[row]
+            if chunk_status[row] == STATUS_COMPLETED:
+                steady[index] = applied[row, first:]
+
+    workers = max(1, min(jobs or os.cpu_count() or 1, len(chunks)))
+    if workers == 1:
+        for chunk in chunks:
+            work(chunk)
+    else:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            for future in [pool.submit(work, chunk) for chunk in chunks]:
+                future.result()
+    return BatchResult(status, recorded, summary, steady)

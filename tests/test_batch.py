@@ -1,0 +1,90 @@
+"""The batch entry point gives the same runs and metrics as one run per configuration.
+
+Runs: the status and the number of samples equal those of
+:func:`rafnn_cli.sim.loop.run_closed_loop` (the kernel call is the same, so the arrays are
+too). Metrics: each headline metric equals :func:`compute_available` on the run's lean frame to
+relative 1e-12 (the kernel sums in another order than polars); the spectrum, the same function
+on the same samples, exactly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rafnn_cli import runner
+from rafnn_cli.analysis.batch_metrics import SPECTRUM_METRIC, batch_headline
+from rafnn_cli.analysis.comparison import metrics_settings, perturbed_case
+from rafnn_cli.analysis.metrics import compute_available, headline_names, run_metrics_frame
+from rafnn_cli.config import load_case, load_gain_set, with_spec
+from rafnn_cli.sim.batch import BatchConfig
+from rafnn_cli.sim.loop import run_closed_loop
+
+RELATIVE = 1e-12
+
+
+def _configs() -> tuple[list[BatchConfig], list]:  # type: ignore[type-arg]
+    """Perturbed plants (with sensor noise), seeds and two gain sets of one controller, a short
+    case (the window fallback) and a run that diverges, over three controllers and two cases."""
+    configs, settings = [], []
+    disturbance = load_case("disturbance", duration=3.0)
+    short = load_case("simulation", duration=0.7)
+    for controller in ("rafnn", "nn", "pid"):
+        built = runner.build_controller(load_gain_set(controller))
+        for sample in range(3):
+            case = perturbed_case(disturbance, disturbance.perturbation, np.random.default_rng(sample))
+            spec = case.spec
+            configs.append(BatchConfig(spec, built.kernel(3, spec.control_period, sample), sample))
+            settings.append(metrics_settings(case))
+        configs.append(BatchConfig(short.spec, built.kernel(3, short.spec.control_period, 7), 7))
+        settings.append(metrics_settings(short))
+    literal = runner.build_controller(load_gain_set("rafnn", "paper-literal"))
+    for bound in (0.05, 10.0):  # a tight error bound makes the run diverge early
+        case = with_spec(disturbance, max_position_error=bound)
+        configs.append(BatchConfig(case.spec, literal.kernel(3, case.spec.control_period, 0), 0))
+        settings.append(metrics_settings(case))
+    return configs, settings
+
+
+@pytest.fixture(scope="module")
+def batch():  # type: ignore[no-untyped-def]
+    configs, settings = _configs()
+    return configs, settings, batch_headline(configs, settings, jobs=2)
+
+
+def test_batch_runs_match_single_runs(batch) -> None:  # type: ignore[no-untyped-def]
+    configs, settings, runs = batch
+    statuses = set()
+    for config, setting, got in zip(configs, settings, runs, strict=True):
+        run = run_closed_loop(config.spec, config.controller, config.seed)
+        statuses.add(run.status)
+        assert (got.status, got.failure, got.failure_time) == (run.status, run.failure, run.failure_time)
+        names = headline_names(setting)
+        assert list(got.metrics) == list(names)
+        if not run.completed:
+            assert all(math.isnan(value) for value in got.metrics.values())
+            continue
+        expected = compute_available(run_metrics_frame(run), setting, names)
+        for name in names:
+            want = float(expected.get(name, math.nan))  # type: ignore[arg-type]
+            value = got.metrics[name]
+            if math.isnan(want):
+                assert math.isnan(value), name
+            elif name == SPECTRUM_METRIC:
+                assert value == want, name
+            else:
+                assert value == pytest.approx(want, rel=RELATIVE, abs=0), name
+    assert statuses == {"completed", "diverged"}
+
+
+def test_batch_does_not_depend_on_threads_or_order(batch) -> None:  # type: ignore[no-untyped-def]
+    configs, settings, runs = batch
+    order = list(range(len(configs)))[::-1]
+    again = batch_headline([configs[i] for i in order], [settings[i] for i in order], jobs=1)
+    for position, index in enumerate(order):
+        a, b = again[position], runs[index]
+        assert (a.status, a.failure, a.failure_time) == (b.status, b.failure, b.failure_time)
+        values = [[*run.metrics.values(), run.peak_desired_torque] for run in (a, b)]
+        assert np.array_equal(values[0], values[1], equal_nan=True)
