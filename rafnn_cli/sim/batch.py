@@ -103,9 +103,10 @@ _CHUNK_SIGNATURE = types.void(
     _M,  # plants (C, P)
     _M,  # initial q (C, n)
     _M,  # initial qd (C, n)
-    _T,  # reference position (steps, n) per chunk row: (C, steps, n)
-    _T,  # reference velocity
-    _T,  # reference acceleration
+    _T,  # reference positions (R, steps, n): the chunk's distinct references
+    _T,  # reference velocities
+    _T,  # reference accelerations
+    types.int64[::1],  # reference of each configuration (C,)
     _T,  # disturbance tables (C, rows, n + 3)
     types.int64[::1],  # disturbance rows used (C,)
     _T,  # noise (C, steps, 2n)
@@ -149,6 +150,7 @@ def _chunk_kernel(
     ref_position,
     ref_velocity,
     ref_acceleration,
+    ref_index,
     tables,
     table_rows,
     noise,
@@ -181,6 +183,7 @@ def _chunk_kernel(
         q = q0[c].copy()
         qd = qd0[c].copy()
         applied = out_applied[c]
+        r = ref_index[c]
         status, recorded = closed_loop(
             step,
             gains[c],
@@ -190,9 +193,9 @@ def _chunk_kernel(
             q,
             qd,
             0,
-            ref_position[c],
-            ref_velocity[c],
-            ref_acceleration[c],
+            ref_position[r],
+            ref_velocity[r],
+            ref_acceleration[r],
             tables[c, : table_rows[c]],
             noise[c],
             encoder_resolution[c],
@@ -217,7 +220,7 @@ def _chunk_kernel(
             continue
         for k in range(n_steps):
             for j in range(n):
-                error[k, j] = ref_position[c, k, j] - position[k, j]
+                error[k, j] = ref_position[r, k, j] - position[k, j]
         # steady window [first, end): formulas of analysis/metrics.py
         summary[0] = _rms_of_norm(error, first, n_steps)
         summary[3] = _rms_of_norm(applied, first, n_steps)
@@ -297,12 +300,17 @@ def _run_chunk(
     n, n_steps = len(spec0.joint_names), spec0.n_steps
     size = len(configs)
     time = np.arange(n_steps) * spec0.control_period
-    refs = []
-    for config in configs:
+    distinct: dict = {}
+    ref_index = np.empty(size, dtype=np.int64)
+    for row, config in enumerate(configs):
         key = (config.spec.reference, n_steps, config.spec.control_period)
         if key not in references:
             references[key] = [np.ascontiguousarray(a) for a in config.spec.reference.sample(time)]
-        refs.append(references[key])
+        ref_index[row] = distinct.setdefault(key, len(distinct))
+    refs = [references[key] for key in distinct]
+    noise = np.empty((size, n_steps, 2 * n))
+    for row, config in enumerate(configs):
+        noise[row] = measurement_noise(config.spec.sensor, n_steps, n, config.seed)
     tables = [disturbance_table(c.spec.disturbances, n) for c in configs]
     rows = max(1, max(t.shape[0] for t in tables))
     stacked_tables = np.zeros((size, rows, n + 3))
@@ -323,9 +331,10 @@ def _run_chunk(
         np.stack([r[0] for r in refs]),
         np.stack([r[1] for r in refs]),
         np.stack([r[2] for r in refs]),
+        ref_index,
         stacked_tables,
         np.array([t.shape[0] for t in tables], dtype=np.int64),
-        np.stack([measurement_noise(c.spec.sensor, n_steps, n, c.seed) for c in configs]),
+        noise,
         np.array([c.spec.sensor.encoder_resolution for c in configs], dtype=np.float64),
         np.array([c.spec.torque_limit for c in configs], dtype=np.float64).reshape(size, n),
         float(spec0.control_period),
