@@ -2,11 +2,14 @@
 
 Built-in controllers are listed in :data:`BUILTIN`; third-party packages add their own under
 the ``rafnn.controllers`` entry-point group (``name = "package.module:Class"``). Classes are
-imported only when asked for, so ``rafnn --help`` stays light.
+imported only when asked for, so ``rafnn --help`` stays light. The installed entry points are
+scanned once per process (3 ms a scan; a tuning run builds a controller per trial):
+the scan is cached (``_scan.cache_clear()`` forgets it).
 """
 
 from __future__ import annotations
 
+import functools
 import importlib
 from importlib.metadata import entry_points
 
@@ -21,11 +24,16 @@ BUILTIN: dict[str, str] = {
 
 
 def available() -> dict[str, str]:
-    """Every controller name with the ``module:Class`` that implements it."""
+    """Every controller name with the ``module:Class`` that implements it (a fresh dict)."""
+    return dict(_scan())
+
+
+@functools.cache
+def _scan() -> tuple[tuple[str, str], ...]:
     found = dict(BUILTIN)
     for entry in entry_points(group="rafnn.controllers"):
         found.setdefault(entry.name, entry.value)
-    return found
+    return tuple(found.items())
 
 
 def controller_class(name: str) -> type[Controller]:
@@ -34,7 +42,12 @@ def controller_class(name: str) -> type[Controller]:
     if name not in registry:
         raise InputError("--controller", f"unknown controller {name!r} (choose from {', '.join(registry)})")
     module_name, _, class_name = registry[name].partition(":")
-    cls = getattr(importlib.import_module(module_name), class_name)
+    cls = _load(module_name, class_name)
     if not (isinstance(cls, type) and issubclass(cls, Controller)):
         raise InputError("--controller", f"{registry[name]} is not a rafnn Controller")
     return cls
+
+
+@functools.cache
+def _load(module_name: str, class_name: str) -> object:
+    return getattr(importlib.import_module(module_name), class_name)

@@ -1,0 +1,28 @@
+"""The plug-in registry scans the installed entry points once per process, and still finds them."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import pytest
+
+from rafnn_cli import controllers
+
+
+def test_entry_points_are_scanned_once_and_plugins_found(monkeypatch: pytest.MonkeyPatch) -> None:
+    scans = []
+
+    def fake_entry_points(group: str) -> list[SimpleNamespace]:
+        scans.append(group)
+        return [SimpleNamespace(name="pid2", value="rafnn_cli.controllers.pid:PidController")]
+
+    monkeypatch.setattr(controllers, "entry_points", fake_entry_points)
+    controllers._scan.cache_clear()
+    try:
+        assert controllers.controller_class("pid2") is controllers.controller_class("pid")
+        for name in ("rafnn", "nn", "pid", "pid2"):
+            controllers.controller_class(name)
+        assert set(controllers.available()) == {"rafnn", "nn", "pid", "pid2"}
+        assert scans == ["rafnn.controllers"]
+    finally:
+        controllers._scan.cache_clear()
