@@ -541,6 +541,9 @@ def report(
     gains: GainsOption = None,
     force: Annotated[bool, typer.Option("--force", help="Re-run even when matching logs exist.")] = False,
     output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
+    jobs: Annotated[
+        int | None, typer.Option("--jobs", min=1, help="Processes drawing the figures (default: cores; same bytes).")
+    ] = None,
 ) -> None:
     """Run what is missing and write a self-contained HTML report reproducing Figs. 6–9."""
     from rafnn_cli.report.build import ReportOptions, build_report
@@ -563,6 +566,7 @@ def report(
         runs=runs,
         gains=tuple(gains or ()),
         command=" ".join(parts),
+        jobs=jobs,
     )
     result = build_report(options, progress=progress)
     if output_format is TextOrJson.json:

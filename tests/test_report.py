@@ -169,7 +169,8 @@ def test_the_block_diagram_carries_the_case_values(built: dict) -> None:
 
 
 def test_two_renders_differ_only_in_the_timestamp_line(built: dict) -> None:
-    result = invoke("report", "--pipeline", built["pipeline"], "--out", built["out"], "--format", "json")
+    # the first drew its figures in forked processes (the default), this one in-process
+    result = invoke("report", "--pipeline", built["pipeline"], "--out", built["out"], "--format", "json", "--jobs", "1")
     assert result.exit_code == 0, result.stderr
     assert all(run["reused"] for run in json.loads(result.stdout)["runs"])
     second = (built["out"] / "index.html").read_bytes()
@@ -191,7 +192,7 @@ def test_a_failure_while_rendering_leaves_the_old_report_intact(built: dict, mon
         return original(*args, **kwargs)
 
     monkeypatch.setattr(figures, "tracking_figure", failing)
-    result = invoke("report", "--pipeline", built["pipeline"], "--out", out)
+    result = invoke("report", "--pipeline", built["pipeline"], "--out", out, "--jobs", "1")  # counted here
     assert result.exit_code != 0 and calls["count"] == 3
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # same files, same bytes, no temp file
 

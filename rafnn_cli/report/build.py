@@ -70,6 +70,7 @@ class ReportOptions:
     runs: Path | None = None  # None: the pipeline's
     gains: tuple[str, ...] = ()  # --gains: gain-set names or files replacing the pipeline's
     command: str = "rafnn report"
+    jobs: int | None = None  # processes drawing the figures (None: the cores; 1: this process)
 
 
 @dataclass(frozen=True)
@@ -84,6 +85,64 @@ class ReportResult:
     runs: list[dict[str, Any]]
     claims: list[dict[str, Any]]
     rate_study: list[dict[str, Any]] = field(default_factory=list)
+
+
+# --------------------------------------------------------------------------------------------- figures
+
+Draw = Callable[..., str]
+"""``draw(name, *args, **kwargs)``: the SVG of ``figures.<name>(*args, **kwargs)`` (or its placeholder)."""
+
+
+def draw_now(name: str, *args: Any, **kwargs: Any) -> str:
+    """Draw ``figures.<name>(*args, **kwargs)`` here and now."""
+    return getattr(figures, name)(*args, **kwargs)
+
+
+def _draw_job(job: tuple[str, tuple[Any, ...], dict[str, Any]]) -> str:
+    name, args, kwargs = job
+    return draw_now(name, *args, **kwargs)
+
+
+class FigureQueue:
+    """The page's figures, drawn after the page is rendered, over ``jobs`` processes.
+
+    :meth:`add` has the :data:`Draw` shape and returns a placeholder (an HTML comment) for the
+    page; :meth:`fill` draws every figure and puts its SVG in the placeholder's place. Each
+    figure's bytes depend only on its arguments (a fixed hash salt per figure), not on the
+    process that draws it. Processes are forked (no start-up: matplotlib is already loaded);
+    where the platform cannot fork, or for one job, the figures are drawn in this process.
+    """
+
+    def __init__(self, jobs: int | None = None) -> None:
+        self.jobs = jobs
+        self.pending: list[tuple[str, tuple[Any, ...], dict[str, Any]]] = []
+
+    def add(self, name: str, *args: Any, **kwargs: Any) -> str:
+        self.pending.append((name, args, kwargs))
+        return f"<!--rafnn-figure-{len(self.pending) - 1}-->"
+
+    def draw_all(self) -> list[str]:
+        import multiprocessing
+
+        workers = min(self.jobs or os.cpu_count() or 1, len(self.pending))
+        if workers <= 1 or "fork" not in multiprocessing.get_all_start_methods():
+            return [_draw_job(job) for job in self.pending]
+        from concurrent.futures import ProcessPoolExecutor
+
+        # the biggest figures (the full tracking ones) first, so the processes finish together
+        order = sorted(range(len(self.pending)), key=lambda i: self.pending[i][0] != "tracking_figure")
+        context = multiprocessing.get_context("fork")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+            drawn = list(pool.map(_draw_job, [self.pending[i] for i in order]))
+        result = [""] * len(self.pending)
+        for index, svg in zip(order, drawn, strict=True):
+            result[index] = svg
+        return result
+
+    def fill(self, page: str) -> str:
+        """``page`` with every placeholder replaced by its figure."""
+        drawn = self.draw_all()
+        return re.sub(r"<!--rafnn-figure-(\d+)-->", lambda match: drawn[int(match.group(1))], page)
 
 
 # --------------------------------------------------------------------------------------------- files
@@ -169,7 +228,11 @@ def _case_settings(case: Case):  # -> MetricsSettings
 
 
 def tracking_section(
-    pipeline: ReportPipeline, comparison: Comparison, frames: Mapping[tuple[str, str], pl.DataFrame], index: int
+    pipeline: ReportPipeline,
+    comparison: Comparison,
+    frames: Mapping[tuple[str, str], pl.DataFrame],
+    index: int,
+    draw: Draw | None = None,
 ) -> dict[str, Any]:
     """One tracking figure (6, 8 or 9): the full run, its zooms and the case's metrics table."""
     from rafnn_cli.analysis.metrics import headline_names
@@ -181,12 +244,19 @@ def tracking_section(
     onset = case.disturbance_onset
     markers = [(onset, f"d_e starts ({onset:g} s)")] if onset is not None else []
     figure_id = f"fig{spec.number}"
-    main = figures.tracking_figure(figure_id, traces, markers=markers)
+    draw = draw or draw_now
+    main = draw("tracking_figure", figure_id, traces, markers=markers)
     zooms = [
         {
             "window": zoom,
-            "svg": figures.tracking_figure(
-                f"{figure_id}-zoom{i + 1}", traces, rows=ZOOM_ROWS, window=zoom, markers=markers, height_per_row=2.1
+            "svg": draw(
+                "tracking_figure",
+                f"{figure_id}-zoom{i + 1}",
+                traces,
+                rows=ZOOM_ROWS,
+                window=zoom,
+                markers=markers,
+                height_per_row=2.1,
             ),
         }
         for i, zoom in enumerate(spec.zooms)
@@ -218,7 +288,7 @@ def tracking_section(
 
 
 def adaptation_section(
-    pipeline: ReportPipeline, frames: Mapping[tuple[str, str], pl.DataFrame]
+    pipeline: ReportPipeline, frames: Mapping[tuple[str, str], pl.DataFrame], draw: Draw | None = None
 ) -> dict[str, Any] | None:
     """The dead-zone estimates against the true dead zone, and the adaptation signals."""
     controller = pipeline.adaptation_controller
@@ -261,15 +331,18 @@ def adaptation_section(
                 "true_left": [format_number(v) for v in trace.true_left],
             }
         )
+    draw = draw or draw_now
     return {
         "controller": figures.controller_label(controller),
-        "deadzone_svg": figures.deadzone_figure("deadzone", dead_traces) if dead_traces else None,
-        "signals_svg": figures.signals_figure("adaptation", signal_traces, panels) if panels else None,
+        "deadzone_svg": draw("deadzone_figure", "deadzone", dead_traces) if dead_traces else None,
+        "signals_svg": draw("signals_figure", "adaptation", signal_traces, panels) if panels else None,
         "final": final,
     }
 
 
-def rate_section(pipeline: ReportPipeline, results: Sequence[RateResult]) -> dict[str, Any] | None:
+def rate_section(
+    pipeline: ReportPipeline, results: Sequence[RateResult], draw: Draw | None = None
+) -> dict[str, Any] | None:
     study = pipeline.rate_study
     if study is None or not results:
         return None
@@ -290,7 +363,7 @@ def rate_section(pipeline: ReportPipeline, results: Sequence[RateResult]) -> dic
         for r in results
     ]
     return {
-        "svg": figures.rate_study_figure("rates", points, study.duration),
+        "svg": (draw or draw_now)("rate_study_figure", "rates", points, study.duration),
         "rows": rows,
         "case": study.case,
         "controller": figures.controller_label(study.controller),
@@ -310,12 +383,18 @@ def _spearman(x: Sequence[float], y: Sequence[float]) -> float:
 
 
 def tuning_section(
-    study: TuningStudy, pipeline: ReportPipeline, comparison: Comparison, tuned: Comparison | None
+    study: TuningStudy,
+    pipeline: ReportPipeline,
+    comparison: Comparison,
+    tuned: Comparison | None,
+    draw: Draw | None = None,
 ) -> dict[str, Any]:
+    draw = draw or draw_now
     values = np.asarray(study.values, dtype=float)
     history = pareto = importance = None
     if values.size:
-        history = figures.history_figure(
+        history = draw(
+            "history_figure",
             "tuning-history",
             np.asarray(study.numbers),
             values[:, 0],
@@ -323,11 +402,11 @@ def tuning_section(
             objective=study.objectives[0],
         )
         if values.shape[1] >= 2:
-            pareto = figures.pareto_figure("tuning-pareto", values[:, :2], study.objectives[:2], study.minimise[:2])
+            pareto = draw("pareto_figure", "tuning-pareto", values[:, :2], study.objectives[:2], study.minimise[:2])
         if study.parameters and len(values) >= 5:
             names = sorted(study.parameters)
             scores = [_spearman(study.parameters[name], values[:, 0]) for name in names]
-            importance = figures.importance_figure("tuning-importance", names, scores)
+            importance = draw("importance_figure", "tuning-importance", names, scores)
     comparisons = []
     if tuned is not None:
         from rafnn_cli.analysis.metrics import headline_names
@@ -533,7 +612,8 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
         }
         for name in pipeline.diagram_cases
     ]
-    sections = [tracking_section(pipeline, comparison, frames, i) for i in range(len(pipeline.figures))]
+    queue = FigureQueue(options.jobs)
+    sections = [tracking_section(pipeline, comparison, frames, i, queue.add) for i in range(len(pipeline.figures))]
     context = {
         "title": pipeline.title,
         "pipeline": pipeline,
@@ -552,9 +632,9 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
         "after_diagram": [s for s in sections if s["number"] >= pipeline.diagram_number],
         "diagram_number": pipeline.diagram_number,
         "diagrams": diagrams,
-        "adaptation": adaptation_section(pipeline, frames),
-        "rates": rate_section(pipeline, rates),
-        "tuning": tuning_section(study, pipeline, comparison, tuned) if study is not None else None,
+        "adaptation": adaptation_section(pipeline, frames, queue.add),
+        "rates": rate_section(pipeline, rates, queue.add),
+        "tuning": tuning_section(study, pipeline, comparison, tuned, queue.add) if study is not None else None,
         "reading": reading_of_the_paper(),
         "versions": package_versions(),
         "git_commit": git_commit() or "not a git checkout",
@@ -564,7 +644,9 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
         "generated": generated_at(),
         "timestamp_class": TIMESTAMP_CLASS,
     }
-    page = render_page(context).encode("utf-8")
+    if progress:
+        progress(f"drawing {len(queue.pending)} figures")
+    page = queue.fill(render_page(context)).encode("utf-8")
     metrics_text = json.dumps(metrics_document(pipeline, comparison, rates, tuned), indent=2, allow_nan=False) + "\n"
     write_files(options.out, {METRICS_FILE: metrics_text.encode("utf-8"), INDEX_FILE: page}, where="--out")
     return ReportResult(
