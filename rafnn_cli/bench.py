@@ -1,4 +1,11 @@
-"""`rafnn bench`: how fast the compiled loop and the logs are, as numbers (not a timed test)."""
+"""`rafnn bench`: how fast the compiled loop and every stage around it are, as numbers (not a timed test).
+
+Kernel: ms per warm run and steps/s per controller. Pipeline (``pipeline``): what a command
+pays around the kernel, per stage: start-up (a fresh ``rafnn --version`` and a fresh import of
+what ``compare`` loads), simulate (Python set-up + kernel of one run), write and read of its
+log, metrics of its frame (the headline set on the lean frame, and every metric on the log's
+frame), one tracking figure, and the batch entry point's sims/s. Medians of warm repeats.
+"""
 
 from __future__ import annotations
 
@@ -45,6 +52,7 @@ def benchmark(
     rate: float,
     cold: bool,
     progress: Callable[[str], None],
+    pipeline: bool = True,
 ) -> dict[str, Any]:
     """Per controller: ms per run (median of ``repeat`` warm runs) and steps/s; log I/O; cold start."""
     from rafnn_cli import runner
@@ -76,6 +84,9 @@ def benchmark(
             "status": runs[name].status,
         }
     result["logs"] = _log_timings(runs, repeat=max(3, repeat // 3))
+    if pipeline:
+        progress("bench: pipeline stages (start-up, metrics, figure, batch)")
+        result["pipeline"] = _pipeline_timings(case, gain_sets, runs, repeat=max(1, repeat // 3))
     if cold:
         progress("bench: timing a fresh process (kernels from the on-disk cache)")
         script = _COLD_SCRIPT.format(duration=duration, rate=rate, names=names)
@@ -101,3 +112,65 @@ def _log_timings(runs: dict[str, Any], repeat: int) -> dict[str, dict[str, float
             read_ms = _median_ms(lambda p=path: read_run_log(p), repeat)
             timings[name] = {"write_ms": round(write_ms, 2), "read_ms": round(read_ms, 2), "bytes": path.stat().st_size}
     return timings
+
+
+_FRESH_IMPORT = "import rafnn_cli.analysis.comparison, rafnn_cli.logs.runlog, rafnn_cli.cli"
+BATCH_SIZE = 32
+
+
+def _fresh_process_s(arguments: list[str], repeat: int) -> float:
+    timings = []
+    for _ in range(repeat):
+        started = time.perf_counter()
+        subprocess.run([sys.executable, *arguments], capture_output=True, check=False, timeout=600)
+        timings.append(time.perf_counter() - started)
+    return statistics.median(timings)
+
+
+def _pipeline_timings(case: Any, gain_sets: dict[str, Any], runs: dict[str, Any], repeat: int) -> dict[str, Any]:
+    """Start-up, metrics, one figure and the batch's throughput (see the module docstring)."""
+    import numpy as np
+
+    from rafnn_cli import runner
+    from rafnn_cli.analysis.batch_metrics import batch_headline
+    from rafnn_cli.analysis.comparison import metrics_settings, perturbed_case
+    from rafnn_cli.analysis.metrics import compute_available, headline_names, run_metrics_frame
+    from rafnn_cli.logs.runlog import read_run_log, write_run_log
+    from rafnn_cli.report import figures
+    from rafnn_cli.sim.batch import BatchConfig
+
+    version = ["-c", "from rafnn_cli.cli import main; main()", "--version"]
+    stages: dict[str, Any] = {
+        "startup_version_s": round(_fresh_process_s(version, repeat), 3),
+        "startup_compare_imports_s": round(_fresh_process_s(["-c", _FRESH_IMPORT], repeat), 3),
+        "per_run": {},
+    }
+    settings = metrics_settings(case)
+    names = headline_names(settings)
+    with tempfile.TemporaryDirectory() as folder:
+        for name, run in runs.items():
+            path = write_run_log(Path(folder) / f"{name}.mcap", run, {"case": "bench", "controller": name})
+            frame = read_run_log(path).frame
+            stages["per_run"][name] = {
+                "metrics_headline_lean_ms": round(
+                    _median_ms(lambda r=run: compute_available(run_metrics_frame(r), settings, names), repeat), 2
+                ),
+                "metrics_all_from_log_ms": round(_median_ms(lambda f=frame: compute_available(f, settings), repeat), 2),
+            }
+    traces = [
+        figures.ControllerTrace(n, n, r.time, r.ref_position, r.position, r.tracking_error, r.applied)
+        for n, r in runs.items()
+    ]
+    figures.tracking_figure("bench", traces)  # warm: matplotlib loaded, fonts cached
+    stages["figure_tracking_ms"] = round(_median_ms(lambda: figures.tracking_figure("bench", traces), repeat), 1)
+    first = next(iter(gain_sets))
+    controller = runner.build_controller(gain_sets[first])
+    plants = [perturbed_case(case, case.perturbation, np.random.default_rng(i)) for i in range(BATCH_SIZE)]
+    configs = [
+        BatchConfig(p.spec, controller.kernel(len(p.spec.joint_names), p.spec.control_period, i), i)
+        for i, p in enumerate(plants)
+    ]
+    batch_headline(configs[:2], [settings] * 2)  # warm-up
+    seconds = _median_ms(lambda: batch_headline(configs, [settings] * BATCH_SIZE), 1) / 1e3
+    stages["batch"] = {"controller": first, "size": BATCH_SIZE, "sims_per_second": round(BATCH_SIZE / seconds, 1)}
+    return stages

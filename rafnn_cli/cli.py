@@ -406,12 +406,17 @@ def bench(
     duration: Annotated[float, typer.Option("--duration", help="Simulated time per run [s].")] = 10.0,
     rate: Annotated[float, typer.Option("--rate", help="Controller sample rate [Hz].")] = 1000.0,
     cold: Annotated[bool, typer.Option("--cold/--no-cold", help="Also time a fresh process.")] = True,
+    pipeline: Annotated[
+        bool, typer.Option("--pipeline/--no-pipeline", help="Also time start-up, metrics, a figure, the batch.")
+    ] = True,
     output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
 ) -> None:
     """Time the compiled closed loop: ms per run (warm median), steps/s, cold-start cost."""
     from rafnn_cli.bench import benchmark
 
-    result = benchmark(controller, repeat=repeat, duration=duration, rate=rate, cold=cold, progress=progress)
+    result = benchmark(
+        controller, repeat=repeat, duration=duration, rate=rate, cold=cold, progress=progress, pipeline=pipeline
+    )
     if output_format is TextOrJson.json:
         print_json(result)
         return
@@ -420,6 +425,23 @@ def bench(
         typer.echo(f"  {name:<6} {row['ms_per_run']:8.2f} ms/run  {row['steps_per_second']:12,.0f} steps/s")
     for name, row in result.get("logs", {}).items():
         typer.echo(f"  log {name:<6} write {row['write_ms']:7.1f} ms  read {row['read_ms']:7.1f} ms")
+    if "pipeline" in result:
+        stages = result["pipeline"]
+        typer.echo(
+            f"  start-up: rafnn --version {stages['startup_version_s']:.2f} s, "
+            f"compare's imports {stages['startup_compare_imports_s']:.2f} s (fresh processes)"
+        )
+        for name, row in stages["per_run"].items():
+            typer.echo(
+                f"  metrics {name:<6} headline (lean) {row['metrics_headline_lean_ms']:6.1f} ms  "
+                f"all (log frame) {row['metrics_all_from_log_ms']:6.1f} ms"
+            )
+        typer.echo(f"  figure: one tracking figure {stages['figure_tracking_ms']:.0f} ms")
+        batch = stages["batch"]
+        typer.echo(
+            f"  batch: {batch['sims_per_second']:.0f} {batch['controller']} sims/s "
+            f"(B = {batch['size']}, headline metrics, no logs)"
+        )
     if "cold_start" in result:
         cold_row = result["cold_start"]
         typer.echo(

@@ -1,0 +1,36 @@
+"""`rafnn bench` reports every pipeline stage beside the kernel's numbers (values are not asserted)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+from tests.cli_helpers import invoke
+
+
+def test_bench_json_has_every_stage() -> None:
+    result = invoke(
+        "bench", "--controller", "pid", "--repeat", "1", "--duration", "0.3", "--no-cold", "--format", "json"
+    )
+    assert result.exit_code == 0, result.stderr
+    document = json.loads(result.stdout)
+    stages = document["pipeline"]
+    numbers = [
+        document["controllers"]["pid"]["ms_per_run"],
+        document["logs"]["pid"]["write_ms"],
+        document["logs"]["pid"]["read_ms"],
+        stages["startup_version_s"],
+        stages["startup_compare_imports_s"],
+        stages["per_run"]["pid"]["metrics_headline_lean_ms"],
+        stages["per_run"]["pid"]["metrics_all_from_log_ms"],
+        stages["figure_tracking_ms"],
+        stages["batch"]["sims_per_second"],
+    ]
+    assert all(isinstance(value, int | float) and math.isfinite(value) and value > 0 for value in numbers)
+
+
+def test_bench_text_names_the_stages() -> None:
+    result = invoke("bench", "--controller", "pid", "--repeat", "1", "--duration", "0.3", "--no-cold")
+    assert result.exit_code == 0, result.stderr
+    for word in ("ms/run", "write", "read", "start-up", "metrics", "figure", "batch"):
+        assert word in result.stdout, word
