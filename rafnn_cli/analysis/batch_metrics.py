@@ -23,7 +23,7 @@ from rafnn_cli.analysis.metrics import (
     headline_names,
     high_frequency_fraction,
 )
-from rafnn_cli.sim.batch import BatchConfig, Windows, simulate_batch
+from rafnn_cli.sim.batch import SUMMARY_NAMES, BatchConfig, Windows, simulate_batch
 from rafnn_cli.sim.specs import STATUS_COMPLETED
 
 _FROM_SUMMARY = {
@@ -39,13 +39,19 @@ SPECTRUM_METRIC = "window.torque_high_frequency_fraction"
 
 @dataclass(frozen=True)
 class BatchRun:
-    """One configuration's outcome: status text, failure time [s], headline metrics, peak |τ_d|."""
+    """One configuration's outcome: status text, failure time [s], headline metrics (NaN for a
+    run that did not complete), and the kernel's summary numbers (:data:`SUMMARY_NAMES`, over the
+    samples it recorded, a stopped run's too; the steady window as the metrics' fallback)."""
 
     status: str
     failure: str | None
     failure_time: float | None
     metrics: dict[str, float]
-    peak_desired_torque: float
+    summary: dict[str, float]
+
+    @property
+    def peak_desired_torque(self) -> float:
+        return self.summary["peak_desired_torque"]
 
 
 def _index(times: np.ndarray, edge: float) -> int:
@@ -91,9 +97,14 @@ def _ratio(after: float, before: float) -> float:
 
 
 def batch_headline(
-    configs: Sequence[BatchConfig], settings: Sequence[MetricsSettings], *, jobs: int | None = None
+    configs: Sequence[BatchConfig],
+    settings: Sequence[MetricsSettings],
+    *,
+    jobs: int | None = None,
+    headline: bool = True,
 ) -> list[BatchRun]:
-    """Simulate every configuration (in ``jobs`` threads) and measure it with its ``settings``."""
+    """Simulate every configuration (in ``jobs`` threads) and measure it with its ``settings``
+    (``headline`` False: the summary numbers only, no spectrum)."""
     plans = []
     for config, setting in zip(configs, settings, strict=True):
         times = np.arange(config.spec.n_steps) * config.spec.control_period
@@ -103,10 +114,12 @@ def batch_headline(
     for index, setting in enumerate(settings):
         names = headline_names(setting)
         times, windows, used, disturbed = plans[index]
-        summary = dict(zip(_summary_names(), result.summary[index], strict=True))
+        summary = dict(zip(SUMMARY_NAMES, result.summary[index], strict=True))
         completed = int(result.status[index]) == STATUS_COMPLETED
         failure_time = None if completed else float(times[int(result.recorded[index]) - 1])
-        if not completed:
+        if not headline:
+            metrics = {}
+        elif not completed:
             metrics = {name: math.nan for name in names}
         else:
             values = {name: float(summary[key]) for name, key in _FROM_SUMMARY.items()}
@@ -122,13 +135,7 @@ def batch_headline(
                 result.failure(index),
                 failure_time,
                 metrics,
-                float(summary["peak_desired_torque"]),
+                {key: float(value) for key, value in summary.items()},
             )
         )
     return runs
-
-
-def _summary_names() -> tuple[str, ...]:
-    from rafnn_cli.sim.batch import SUMMARY_NAMES
-
-    return SUMMARY_NAMES

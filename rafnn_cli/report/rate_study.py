@@ -15,8 +15,6 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numpy as np
-
 from rafnn_cli import runner
 from rafnn_cli._atomic import write_text
 from rafnn_cli.config import GainSet, with_spec
@@ -39,22 +37,6 @@ class RateResult:
     peak_torque: float  # max ‖τ‖ applied [N m]
     peak_desired_torque: float  # max |τ_d| over the joints [N m]
     config_hash: str
-
-
-def _summary(run, window_start: float) -> tuple[float, float, float]:  # run: simulate.Run
-    """(RMS ‖e‖, peak ‖τ‖, peak |τ_d|) over t ≥ ``window_start``, or the whole run when it ended
-    (diverged) before the window; the first two by the metrics code, like every other number."""
-    from rafnn_cli.analysis.metrics import MetricsSettings, compute_available, run_metrics_frame
-
-    values = compute_available(
-        run_metrics_frame(run), MetricsSettings(window_start=window_start), ["window.rms_error", "window.peak_torque"]
-    )
-    rms, peak = values["window.rms_error"], values["window.peak_torque"]  # whole run if it stopped before the window
-    steady = run.time >= window_start - 1e-9
-    desired = np.abs(run.desired[steady] if steady.sum() >= 2 else run.desired)
-    finite = desired[np.isfinite(desired)]
-    peak_desired = float(finite.max()) if finite.size else math.nan
-    return float(rms), float(peak), peak_desired  # type: ignore[arg-type]
 
 
 def _cache_file(cache: Path, gain_set: GainSet, rate: float) -> Path:
@@ -90,12 +72,23 @@ def run_rate_study(
     cache: Path | None,
     reuse: bool = True,
     progress: Callable[[str], None] | None = None,
+    jobs: int | None = None,
 ) -> list[RateResult]:
-    """Every gain set × rate of ``study``, in that order (cached under ``cache`` when given)."""
-    from rafnn_cli.provenance import config_hash
+    """Every gain set × rate of ``study``, in that order (cached under ``cache`` when given).
 
-    window_start = float(study.case.metrics["window_start"] or 0.0)
-    results = []
+    The runs not in the cache are made in one batch (:mod:`rafnn_cli.sim.batch`, over ``jobs``
+    threads). Their numbers are the batch kernel's summary over t ≥ the case's window start (the
+    whole run when it stopped before): RMS ‖e‖, peak ‖τ‖ and peak finite |τ_d|, the formulas
+    of the metrics code (tests/test_rate_study.py holds them to it).
+    """
+    from rafnn_cli.analysis.batch_metrics import batch_headline
+    from rafnn_cli.analysis.metrics import MetricsSettings
+    from rafnn_cli.provenance import config_hash
+    from rafnn_cli.sim.batch import BatchConfig
+
+    settings = MetricsSettings(window_start=float(study.case.metrics["window_start"] or 0.0))
+    results: list[RateResult | None] = []
+    missing = []  # (position, gain set, rate, request, digest, config)
     for gain_set in study.gain_sets:
         controller = runner.build_controller(gain_set)
         for rate in study.rates:
@@ -104,27 +97,29 @@ def run_rate_study(
             digest = config_hash(request.configuration(controller))
             path = _cache_file(cache, gain_set, rate) if cache is not None else None
             cached = _read_cache(path, digest) if (path is not None and reuse) else None
-            if cached is not None:
-                results.append(cached)
-                continue
-            run = runner.execute(request, controller)
-            rms, peak, peak_desired = _summary(run, window_start)
-            result = RateResult(
-                gain_set=gain_set.name,
-                rate=rate,
-                duration=study.duration,
-                status=run.status,
-                failure=run.failure,
-                failure_time=run.failure_time,
-                rms_error=rms,
-                peak_torque=peak,
-                peak_desired_torque=peak_desired,
-                config_hash=digest,
-            )
-            if path is not None:
-                _write_cache(path, result)
-            if progress:
-                state = run.status if run.completed else f"diverged at {run.failure_time:.3g} s"
-                progress(f"rate study: {study.controller} {gain_set.name} at {rate:g} Hz: {state}")
-            results.append(result)
-    return results
+            results.append(cached)
+            if cached is None:
+                spec = case.spec
+                kernel = controller.kernel(len(spec.joint_names), spec.control_period, seed)
+                missing.append((len(results) - 1, gain_set, rate, digest, path, BatchConfig(spec, kernel, seed)))
+    runs = batch_headline([m[-1] for m in missing], [settings] * len(missing), jobs=jobs, headline=False)
+    for (position, gain_set, rate, digest, path, _), run in zip(missing, runs, strict=True):
+        result = RateResult(
+            gain_set=gain_set.name,
+            rate=rate,
+            duration=study.duration,
+            status=run.status,
+            failure=run.failure,
+            failure_time=run.failure_time,
+            rms_error=run.summary["rms_error"],
+            peak_torque=run.summary["peak_torque"],
+            peak_desired_torque=run.summary["peak_desired_torque"],
+            config_hash=digest,
+        )
+        if path is not None:
+            _write_cache(path, result)
+        if progress:
+            state = run.status if run.status == "completed" else f"diverged at {run.failure_time:.3g} s"
+            progress(f"rate study: {study.controller} {gain_set.name} at {rate:g} Hz: {state}")
+        results[position] = result
+    return [result for result in results if result is not None]

@@ -13,8 +13,8 @@ simulated arrays are identical; it then reduces them (the error norm ‖e‖ and
 per sample) over the windows the caller gives into:
 
 - ``rms_error``, ``max_error``, ``rms_torque``, ``peak_torque``, ``torque_total_variation``
-  over the steady window (index ``window_first`` to the end), ``rms_desired_peak`` the peak of
-  |τ_d| over the joints in it;
+  over the steady window (index ``window_first`` to the last recorded sample; the whole run
+  when that holds < 2 samples), ``peak_desired_torque`` the peak of finite |τ_d| in it;
 - ``convergence_time`` over the whole run, with ``threshold``;
 - ``rms_error_before`` / ``rms_error_after`` over two more index windows (a disturbance's).
 
@@ -78,9 +78,9 @@ class Windows:
 
 @dataclass(frozen=True)
 class BatchResult:
-    """Per configuration: status code (0 completed), samples recorded, failure text, the summary
-    numbers (:data:`SUMMARY_NAMES`; NaN when the run did not complete) and the applied torques
-    of the steady window (samples, joints), None when the run did not complete."""
+    """Per configuration: status code (0 completed), samples recorded, the summary numbers
+    (:data:`SUMMARY_NAMES`, over the samples recorded: a stopped run's too) and the applied
+    torques of the steady window (samples, joints), None when the run did not complete."""
 
     status: np.ndarray
     recorded: np.ndarray
@@ -138,6 +138,81 @@ def _rms_of_norm(values, first, last):  # pragma: no cover - compiled
     return math.sqrt(total / (last - first))
 
 
+@njit(cache=True, error_model="numpy")
+def _summarise(
+    ref_position, position, applied, desired, end, windows, threshold, time, summary
+):  # pragma: no cover - compiled
+    """The summary numbers over the first ``end`` samples (a stopped run: what it recorded).
+
+    Like polars' aggregations, maxima skip NaN (NaN when every value is NaN) and sums carry it.
+    The steady window is [windows[0], end), or the whole [0, end) when that holds < 2 samples.
+    """
+    n = position.shape[1]
+    summary[:] = np.nan
+    if end < 2:
+        return
+    error = np.empty((end, n))
+    for k in range(end):
+        for j in range(n):
+            error[k, j] = ref_position[k, j] - position[k, j]
+    first = windows[0] if end - windows[0] >= 2 else 0
+    summary[0] = _rms_of_norm(error, first, end)
+    summary[3] = _rms_of_norm(applied, first, end)
+    peak_error = np.nan
+    peak_torque = np.nan
+    peak_desired = np.nan
+    variation = 0.0
+    for k in range(first, end):
+        square_e = 0.0
+        square_t = 0.0
+        square_step = 0.0
+        for j in range(n):
+            square_e += error[k, j] * error[k, j]
+            square_t += applied[k, j] * applied[k, j]
+            if k > first:
+                change = applied[k, j] - applied[k - 1, j]
+                square_step += change * change
+            size = abs(desired[k, j])
+            if math.isfinite(size) and not size <= peak_desired:
+                peak_desired = size
+        norm_e = math.sqrt(square_e)
+        norm_t = math.sqrt(square_t)
+        if not math.isnan(norm_e) and not norm_e <= peak_error:
+            peak_error = norm_e
+        if not math.isnan(norm_t) and not norm_t <= peak_torque:
+            peak_torque = norm_t
+        variation += math.sqrt(square_step)
+    summary[1] = peak_error
+    summary[4] = peak_torque
+    summary[5] = variation / (time[end - 1] - time[first])
+    summary[6] = peak_desired
+    # convergence over the whole run: after the last sample with ‖e‖ >= threshold
+    last_above = -1
+    for k in range(end):
+        square_e = 0.0
+        for j in range(n):
+            square_e += error[k, j] * error[k, j]
+        if math.sqrt(square_e) >= threshold:
+            last_above = k
+    if last_above < 0:
+        summary[2] = 0.0
+    elif last_above < end - 1:
+        here = 0.0
+        there = 0.0
+        for j in range(n):
+            here += error[last_above, j] * error[last_above, j]
+            there += error[last_above + 1, j] * error[last_above + 1, j]
+        here = math.sqrt(here)
+        there = math.sqrt(there)
+        t0 = time[last_above]
+        crossing = t0 + (here - threshold) / (here - there) * (time[last_above + 1] - t0)
+        summary[2] = crossing - time[0]
+    if windows[2] - windows[1] >= 2 and windows[2] <= end:
+        summary[7] = _rms_of_norm(error, windows[1], windows[2])
+    if windows[4] - windows[3] >= 2 and windows[4] <= end:
+        summary[8] = _rms_of_norm(error, windows[3], windows[4])
+
+
 @njit(_CHUNK_SIGNATURE, cache=True, nogil=True, error_model="numpy")
 def _chunk_kernel(
     step,
@@ -177,8 +252,6 @@ def _chunk_kernel(
     commanded = np.empty((n_steps, n))
     disturbance = np.empty((n_steps, n))
     adaptation = np.empty((n_steps, n_adaptation))
-    error = np.empty((n_steps, n))
-    first = windows[0]
     for c in range(n_configs):
         q = q0[c].copy()
         qd = qd0[c].copy()
@@ -214,66 +287,7 @@ def _chunk_kernel(
         )
         out_status[c] = status
         out_recorded[c] = recorded
-        summary = out_summary[c]
-        summary[:] = np.nan
-        if status != 0:
-            continue
-        for k in range(n_steps):
-            for j in range(n):
-                error[k, j] = ref_position[r, k, j] - position[k, j]
-        # steady window [first, end): formulas of analysis/metrics.py
-        summary[0] = _rms_of_norm(error, first, n_steps)
-        summary[3] = _rms_of_norm(applied, first, n_steps)
-        peak_error = -np.inf
-        peak_torque = -np.inf
-        peak_desired = -np.inf
-        variation = 0.0
-        for k in range(first, n_steps):
-            square_e = 0.0
-            square_t = 0.0
-            square_step = 0.0
-            for j in range(n):
-                square_e += error[k, j] * error[k, j]
-                square_t += applied[k, j] * applied[k, j]
-                if k > first:
-                    change = applied[k, j] - applied[k - 1, j]
-                    square_step += change * change
-                if math.isfinite(desired[k, j]):
-                    peak_desired = max(peak_desired, abs(desired[k, j]))
-            peak_error = max(peak_error, math.sqrt(square_e))
-            peak_torque = max(peak_torque, math.sqrt(square_t))
-            variation += math.sqrt(square_step)
-        summary[1] = peak_error
-        summary[4] = peak_torque
-        summary[5] = variation / (time[n_steps - 1] - time[first])
-        summary[6] = peak_desired if peak_desired > -np.inf else np.nan
-        # convergence over the whole run: after the last sample with ‖e‖ >= threshold
-        last_above = -1
-        for k in range(n_steps):
-            square_e = 0.0
-            for j in range(n):
-                square_e += error[k, j] * error[k, j]
-            if math.sqrt(square_e) >= threshold:
-                last_above = k
-        if last_above < 0:
-            summary[2] = 0.0
-        elif last_above == n_steps - 1:
-            summary[2] = np.nan
-        else:
-            here = 0.0
-            there = 0.0
-            for j in range(n):
-                here += error[last_above, j] * error[last_above, j]
-                there += error[last_above + 1, j] * error[last_above + 1, j]
-            here = math.sqrt(here)
-            there = math.sqrt(there)
-            t0 = time[last_above]
-            crossing = t0 + (here - threshold) / (here - there) * (time[last_above + 1] - t0)
-            summary[2] = crossing - time[0]
-        if windows[2] - windows[1] >= 2:
-            summary[7] = _rms_of_norm(error, windows[1], windows[2])
-        if windows[4] - windows[3] >= 2:
-            summary[8] = _rms_of_norm(error, windows[3], windows[4])
+        _summarise(ref_position[r], position, applied, desired, recorded, windows, threshold, time, out_summary[c])
 
 
 def _group_key(config: BatchConfig) -> tuple:
