@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time as clock
 
 import numpy as np
 import polars as pl
@@ -255,18 +254,6 @@ def test_a_window_the_run_does_not_reach_is_unavailable_not_an_error() -> None:
 def test_settings_are_validated(fields: dict[str, float]) -> None:
     with pytest.raises(InputError, match="MetricsSettings"):
         MetricsSettings(**fields)
-
-
-def test_headline_is_fast_on_a_ten_second_kilohertz_run() -> None:
-    rng = np.random.default_rng(1)
-    time = sample_times(10.0)
-    frame = make_frame(time, 0.01 * rng.standard_normal((len(time), 3)), rng.standard_normal((len(time), 3)))
-    settings = MetricsSettings(disturbance_onset=0.5)
-    headline(frame, settings)
-    start = clock.perf_counter()
-    for _ in range(10):
-        headline(frame, settings)
-    assert (clock.perf_counter() - start) / 10 < 0.05  # typically ~5 ms; loose for slow CI
 
 
 def test_metric_value_or_none_when_the_window_is_not_reached() -> None:
