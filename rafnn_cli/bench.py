@@ -115,6 +115,27 @@ def _log_timings(runs: dict[str, Any], repeat: int) -> dict[str, dict[str, float
 
 
 _FRESH_IMPORT = "import rafnn_cli.analysis.comparison, rafnn_cli.logs.runlog, rafnn_cli.cli"
+_FIGURE_SCRIPT = """
+import json, statistics, time
+from rafnn_cli import runner
+from rafnn_cli.config import load_case
+from rafnn_cli.report import figures
+case = load_case({case!r}, duration={duration!r}, control_rate={rate!r})
+names = {names!r}
+gain_sets = runner.resolve_gain_sets(names, ())
+runs = {{n: runner.execute(runner.RunRequest(case, gain_sets[n], 0)) for n in names}}
+traces = [
+    figures.ControllerTrace(n, n, r.time, r.ref_position, r.position, r.tracking_error, r.applied)
+    for n, r in runs.items()
+]
+figures.tracking_figure("bench", traces)  # warm: matplotlib loaded, fonts cached
+timings = []
+for _ in range({repeat!r}):
+    started = time.perf_counter()
+    figures.tracking_figure("bench", traces)
+    timings.append(time.perf_counter() - started)
+print(json.dumps(1e3 * statistics.median(timings)))
+"""
 BATCH_SIZE = 32
 
 
@@ -136,7 +157,6 @@ def _pipeline_timings(case: Any, gain_sets: dict[str, Any], runs: dict[str, Any]
     from rafnn_cli.analysis.comparison import metrics_settings, perturbed_case
     from rafnn_cli.analysis.metrics import compute_available, headline_names, run_metrics_frame
     from rafnn_cli.logs.runlog import read_run_log, write_run_log
-    from rafnn_cli.report import figures
     from rafnn_cli.sim.batch import BatchConfig
 
     version = ["-c", "from rafnn_cli.cli import main; main()", "--version"]
@@ -157,12 +177,7 @@ def _pipeline_timings(case: Any, gain_sets: dict[str, Any], runs: dict[str, Any]
                 ),
                 "metrics_all_from_log_ms": round(_median_ms(lambda f=frame: compute_available(f, settings), repeat), 2),
             }
-    traces = [
-        figures.ControllerTrace(n, n, r.time, r.ref_position, r.position, r.tracking_error, r.applied)
-        for n, r in runs.items()
-    ]
-    figures.tracking_figure("bench", traces)  # warm: matplotlib loaded, fonts cached
-    stages["figure_tracking_ms"] = round(_median_ms(lambda: figures.tracking_figure("bench", traces), repeat), 1)
+    stages["figure_tracking_ms"] = _figure_ms(case, list(runs), repeat)
     first = next(iter(gain_sets))
     controller = runner.build_controller(gain_sets[first])
     plants = [perturbed_case(case, case.perturbation, np.random.default_rng(i)) for i in range(BATCH_SIZE)]
@@ -174,3 +189,13 @@ def _pipeline_timings(case: Any, gain_sets: dict[str, Any], runs: dict[str, Any]
     seconds = _median_ms(lambda: batch_headline(configs, [settings] * BATCH_SIZE), 1) / 1e3
     stages["batch"] = {"controller": first, "size": BATCH_SIZE, "sims_per_second": round(BATCH_SIZE / seconds, 1)}
     return stages
+
+
+def _figure_ms(case: Any, names: list[str], repeat: int) -> float | None:
+    """ms to draw one tracking figure of ``names`` (warm), in a fresh process: the figures are the
+    report's, a stage after this one (None when that process fails)."""
+    script = _FIGURE_SCRIPT.format(
+        case=case.name, duration=case.spec.duration, rate=case.spec.control_rate, names=names, repeat=repeat
+    )
+    completed = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=False, timeout=600)
+    return round(float(completed.stdout.strip()), 1) if completed.returncode == 0 else None

@@ -511,7 +511,8 @@ def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: in
                 f"  metrics {name:<6} headline (lean) {row['metrics_headline_lean_ms']:6.1f} ms  "
                 f"all (log frame) {row['metrics_all_from_log_ms']:6.1f} ms"
             )
-        lines.append(f"  figure: one tracking figure {stages['figure_tracking_ms']:.0f} ms")
+        figure_ms = stages["figure_tracking_ms"]
+        lines.append(f"  figure: one tracking figure {'failed' if figure_ms is None else f'{figure_ms:.0f} ms'}")
         batch = stages["batch"]
         lines.append(
             f"  batch: {batch['sims_per_second']:.0f} {batch['controller']} sims/s "
