@@ -5,7 +5,8 @@
 the short-run fallback are chosen by the same rules; the spectrum is the same function on the
 same samples); the sums are the kernel's, so the numbers agree to rounding (relative 1e-12,
 tests/test_batch.py). A run that did not complete gives NaN for every metric, as ``compare
---samples`` has always counted it.
+--samples`` has always counted it. A configuration in the continuous time model goes through the
+single-run path (the batch kernel is the sampled loop's).
 """
 
 from __future__ import annotations
@@ -105,25 +106,32 @@ def batch_headline(
 ) -> list[BatchRun]:
     """Simulate every configuration (in ``jobs`` threads) and measure it with its ``settings``
     (``headline`` False: the summary numbers only, no spectrum)."""
-    plans = []
-    for config, setting in zip(configs, settings, strict=True):
-        times = np.arange(config.spec.n_steps) * config.spec.control_period
-        plans.append((times, *windows_for(setting, times)))
-    result = simulate_batch(configs, [plan[1] for plan in plans], jobs=jobs)
+    sampled = [i for i, config in enumerate(configs) if not config.spec.continuous]
+    plans = {}
+    for index in sampled:
+        times = configs[index].spec.sample_times(0, configs[index].spec.n_samples)
+        plans[index] = (times, *windows_for(settings[index], times))
+    result = simulate_batch([configs[i] for i in sampled], [plans[i][1] for i in sampled], jobs=jobs)
+    row_of = {index: row for row, index in enumerate(sampled)}
     runs = []
     for index, setting in enumerate(settings):
+        if index not in row_of:  # the continuous time model: the single-run path
+            runs.append(_single(configs[index], setting, headline))
+            continue
+        row = row_of[index]
         names = headline_names(setting)
         times, windows, used, disturbed = plans[index]
-        summary = dict(zip(SUMMARY_NAMES, result.summary[index], strict=True))
-        completed = int(result.status[index]) == STATUS_COMPLETED
-        failure_time = None if completed else float(times[int(result.recorded[index]) - 1])
+        summary = dict(zip(SUMMARY_NAMES, result.summary[row], strict=True))
+        completed = int(result.status[row]) == STATUS_COMPLETED
+        period = configs[index].spec.control_period
+        failure_time = None if completed else float(int(result.last_period[row]) * period)
         if not headline:
             metrics = {}
         elif not completed:
             metrics = {name: math.nan for name in names}
         else:
             values = {name: float(summary[key]) for name, key in _FROM_SUMMARY.items()}
-            torque = result.steady_torque[index]
+            torque = result.steady_torque[row]
             assert torque is not None
             values[SPECTRUM_METRIC] = high_frequency_fraction(times[windows.window_first :], torque, used).vector
             if disturbed:
@@ -132,10 +140,24 @@ def batch_headline(
         runs.append(
             BatchRun(
                 "completed" if completed else "diverged",
-                result.failure(index),
+                result.failure(row),
                 failure_time,
                 metrics,
                 {key: float(value) for key, value in summary.items()},
             )
         )
     return runs
+
+
+def _single(config: BatchConfig, settings: MetricsSettings, headline: bool) -> BatchRun:
+    """One configuration through :func:`run_closed_loop` and the lean frame (no summary numbers)."""
+    from rafnn_cli.analysis.metrics import compute_available, run_metrics_frame
+    from rafnn_cli.sim.loop import run_closed_loop
+
+    run = run_closed_loop(config.spec, config.controller, config.seed)
+    names = headline_names(settings)
+    metrics: dict[str, float] = {}
+    if headline:
+        values = compute_available(run_metrics_frame(run), settings, names) if run.completed else {}
+        metrics = {name: float(values.get(name, math.nan)) for name in names}  # type: ignore[arg-type]
+    return BatchRun(run.status, run.failure, run.failure_time, metrics, dict.fromkeys(SUMMARY_NAMES, math.nan))

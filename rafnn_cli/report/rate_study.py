@@ -14,6 +14,7 @@ import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 from rafnn_cli import runner
 from rafnn_cli._atomic import write_text
@@ -48,7 +49,7 @@ def _read_cache(path: Path, digest: str) -> RateResult | None:
         document = json.loads(path.read_text(encoding="utf-8"))
         if document.get("format") != CACHE_FORMAT or document.get("config_hash") != digest:
             return None
-        values = {key: (math.nan if value is None else value) for key, value in document["result"].items()}
+        values: dict[str, Any] = {k: (math.nan if v is None else v) for k, v in document["result"].items()}
         values["failure"] = document["result"]["failure"]
         values["failure_time"] = document["result"]["failure_time"]
         return RateResult(**values)

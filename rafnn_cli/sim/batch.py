@@ -7,10 +7,11 @@ state sizes, step count and period form a group; a group is cut into chunks, and
 one call of :func:`_chunk_kernel`, compiled with ``nogil``, so the chunks run in threads on
 every core at once without process start-up (``jobs`` threads).
 
-Per configuration the kernel calls :func:`rafnn_cli.sim.loop.closed_loop` with exactly the
-arguments the single-run path (:func:`rafnn_cli.sim.loop.run_closed_loop`) passes, so the
-simulated arrays are identical; it then reduces them (the error norm ‖e‖ and torque norm ‖τ‖
-per sample) over the windows the caller gives into:
+Per configuration the kernel calls :func:`rafnn_cli.sim.loop.sampled_chunk` with the arguments
+the single-run path (:func:`rafnn_cli.sim.loop.run_closed_loop`) passes (the whole run in one
+call: the loop's numbers do not depend on its chunking), so the logged arrays are identical; it
+then reduces them (the error norm ‖e‖, with the reference at the log instants, and the torque norm
+‖τ‖ per log sample) over the windows the caller gives into:
 
 - ``rms_error``, ``max_error``, ``rms_torque``, ``peak_torque``, ``torque_total_variation``
   over the steady window (index ``window_first`` to the last recorded sample; the whole run
@@ -37,7 +38,7 @@ from numba import njit, types
 
 from rafnn_cli.controllers.base import STEP_FUNCTION_TYPE, ControllerKernel
 from rafnn_cli.sim import arm
-from rafnn_cli.sim.loop import closed_loop, disturbance_table, measurement_noise
+from rafnn_cli.sim.loop import _NoiseStreams, disturbance_table, sampled_chunk, sine_at, sine_table
 from rafnn_cli.sim.specs import STATUS_COMPLETED, STATUS_TEXT, SimulationSpec
 
 SUMMARY_NAMES = (
@@ -59,7 +60,8 @@ CHUNK = 4
 
 @dataclass(frozen=True)
 class BatchConfig:
-    """One run of a batch: what :func:`rafnn_cli.sim.loop.run_closed_loop` takes."""
+    """One run of a batch: what :func:`rafnn_cli.sim.loop.run_closed_loop` takes (sampled time
+    model only: a continuous spec is for the single-run path)."""
 
     spec: SimulationSpec
     controller: ControllerKernel
@@ -84,6 +86,7 @@ class BatchResult:
 
     status: np.ndarray
     recorded: np.ndarray
+    last_period: np.ndarray  # index of the last control period run (a failure's time: × period)
     summary: np.ndarray
     steady_torque: list[np.ndarray | None]
 
@@ -103,13 +106,13 @@ _CHUNK_SIGNATURE = types.void(
     _M,  # plants (C, P)
     _M,  # initial q (C, n)
     _M,  # initial qd (C, n)
-    _T,  # reference positions (R, steps, n): the chunk's distinct references
-    _T,  # reference velocities
-    _T,  # reference accelerations
-    types.int64[::1],  # reference of each configuration (C,)
+    _T,  # sine reference tables (C, n, 4)
+    types.int64,  # log samples
+    types.int64,  # control periods per log sample
     _T,  # disturbance tables (C, rows, n + 3)
     types.int64[::1],  # disturbance rows used (C,)
-    _T,  # noise (C, steps, 2n)
+    _T,  # noise (C, periods, 2n)
+    types.int64[::1],  # noise rows used (C,): 0 for a noiseless sensor
     _V,  # encoder resolution (C,)
     _M,  # torque limit (C, n)
     types.float64,  # period
@@ -119,11 +122,12 @@ _CHUNK_SIGNATURE = types.void(
     types.int64,  # adaptation values per sample
     types.int64[::1],  # windows: window_first, before_first, before_last, after_first, after_last
     types.float64,  # convergence threshold
-    _V,  # time (steps,)
+    _V,  # log sample times (samples,)
     types.int64[::1],  # out status (C,)
     types.int64[::1],  # out recorded (C,)
+    types.int64[::1],  # out last control period (C,)
     _M,  # out summary (C, len(SUMMARY_NAMES))
-    _T,  # out applied (C, steps, n)
+    _T,  # out applied (C, samples, n)
 )
 
 
@@ -222,13 +226,13 @@ def _chunk_kernel(
     plants,
     q0,
     qd0,
-    ref_position,
-    ref_velocity,
-    ref_acceleration,
-    ref_index,
+    references,
+    n_log,
+    decimation,
     tables,
     table_rows,
     noise,
+    noise_rows,
     encoder_resolution,
     torque_limit,
     period,
@@ -241,23 +245,24 @@ def _chunk_kernel(
     time,
     out_status,
     out_recorded,
+    out_last,
     out_summary,
     out_applied,
 ):  # pragma: no cover - compiled; exercised through simulate_batch
     n_configs = gains.shape[0]
-    n_steps, n = ref_position.shape[1], ref_position.shape[2]
-    position = np.empty((n_steps, n))
-    velocity = np.empty((n_steps, n))
-    desired = np.empty((n_steps, n))
-    commanded = np.empty((n_steps, n))
-    disturbance = np.empty((n_steps, n))
-    adaptation = np.empty((n_steps, n_adaptation))
+    n = q0.shape[1]
+    position = np.empty((n_log, n))
+    velocity = np.empty((n_log, n))
+    desired = np.empty((n_log, n))
+    commanded = np.empty((n_log, n))
+    disturbance = np.empty((n_log, n))
+    adaptation = np.empty((n_log, n_adaptation))
+    reference = np.empty((n_log, n))
     for c in range(n_configs):
         q = q0[c].copy()
         qd = qd0[c].copy()
         applied = out_applied[c]
-        r = ref_index[c]
-        status, recorded = closed_loop(
+        status, recorded, last = sampled_chunk(
             step,
             gains[c],
             layout,
@@ -266,11 +271,11 @@ def _chunk_kernel(
             q,
             qd,
             0,
-            ref_position[r],
-            ref_velocity[r],
-            ref_acceleration[r],
+            n_log,
+            decimation,
+            references[c],
             tables[c, : table_rows[c]],
-            noise[c],
+            noise[c, : noise_rows[c]],
             encoder_resolution[c],
             torque_limit[c],
             period,
@@ -287,7 +292,11 @@ def _chunk_kernel(
         )
         out_status[c] = status
         out_recorded[c] = recorded
-        _summarise(ref_position[r], position, applied, desired, recorded, windows, threshold, time, out_summary[c])
+        out_last[c] = last
+        for k in range(recorded):  # the reference at the log instants, as Run.ref_position
+            for j in range(n):
+                reference[k, j] = sine_at(time[k], references[c], j)[0]
+        _summarise(reference, position, applied, desired, recorded, windows, threshold, time, out_summary[c])
 
 
 def _group_key(config: BatchConfig) -> tuple:
@@ -298,42 +307,35 @@ def _group_key(config: BatchConfig) -> tuple:
         kernel.gains.shape,
         kernel.initial_state.shape,
         len(kernel.adaptation_names),
-        spec.n_steps,
+        spec.n_samples,
+        spec.log_decimation,
         spec.control_period,
         spec.plant_substeps,
         len(spec.joint_names),
     )
 
 
-def _run_chunk(
-    configs: Sequence[BatchConfig], references: dict, windows: Windows
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Stack the chunk's inputs (as :class:`rafnn_cli.sim.loop._LoopBuffers` builds them) and run it."""
+def _run_chunk(configs: Sequence[BatchConfig], windows: Windows) -> tuple[np.ndarray, ...]:
+    """Stack the chunk's inputs (as the loop's ``_Engine`` builds them) and run it."""
     first = configs[0]
     spec0, kernel0 = first.spec, first.controller
-    n, n_steps = len(spec0.joint_names), spec0.n_steps
+    n, n_log, decimation = len(spec0.joint_names), spec0.n_samples, spec0.log_decimation
     size = len(configs)
-    time = np.arange(n_steps) * spec0.control_period
-    distinct: dict = {}
-    ref_index = np.empty(size, dtype=np.int64)
-    for row, config in enumerate(configs):
-        key = (config.spec.reference, n_steps, config.spec.control_period)
-        if key not in references:
-            references[key] = [np.ascontiguousarray(a) for a in config.spec.reference.sample(time)]
-        ref_index[row] = distinct.setdefault(key, len(distinct))
-    refs = [references[key] for key in distinct]
-    noise = np.empty((size, n_steps, 2 * n))
-    for row, config in enumerate(configs):
-        noise[row] = measurement_noise(config.spec.sensor, n_steps, n, config.seed)
     tables = [disturbance_table(c.spec.disturbances, n) for c in configs]
-    rows = max(1, max(t.shape[0] for t in tables))
-    stacked_tables = np.zeros((size, rows, n + 3))
-    for index, table in enumerate(tables):
-        stacked_tables[index, : table.shape[0]] = table
+    stacked_tables = np.zeros((size, max(1, max(t.shape[0] for t in tables)), n + 3))
+    for row, table in enumerate(tables):
+        stacked_tables[row, : table.shape[0]] = table
+    streams = [_NoiseStreams(c.spec.sensor, n, c.seed) for c in configs]
+    periods = n_log * decimation
+    noise = np.empty((size, periods if any(s.on for s in streams) else 0, 2 * n))
+    for row, stream in enumerate(streams):
+        if stream.on:
+            noise[row] = stream.draw(periods)  # the whole run's draw, in stream order
     status = np.zeros(size, dtype=np.int64)
     recorded = np.zeros(size, dtype=np.int64)
+    last = np.zeros(size, dtype=np.int64)
     summary = np.empty((size, len(SUMMARY_NAMES)))
-    applied = np.empty((size, n_steps, n))
+    applied = np.empty((size, n_log, n))
     _chunk_kernel(
         kernel0.step,
         np.stack([c.controller.gains for c in configs]),
@@ -342,13 +344,13 @@ def _run_chunk(
         np.stack([arm.plant_vector(c.spec.arm) for c in configs]),
         np.array([c.spec.initial_position for c in configs], dtype=np.float64).reshape(size, n),
         np.array([c.spec.initial_velocity for c in configs], dtype=np.float64).reshape(size, n),
-        np.stack([r[0] for r in refs]),
-        np.stack([r[1] for r in refs]),
-        np.stack([r[2] for r in refs]),
-        ref_index,
+        np.stack([sine_table(c.spec.reference) for c in configs]),
+        n_log,
+        decimation,
         stacked_tables,
         np.array([t.shape[0] for t in tables], dtype=np.int64),
         noise,
+        np.array([periods if s.on else 0 for s in streams], dtype=np.int64),
         np.array([c.spec.sensor.encoder_resolution for c in configs], dtype=np.float64),
         np.array([c.spec.torque_limit for c in configs], dtype=np.float64).reshape(size, n),
         float(spec0.control_period),
@@ -358,13 +360,14 @@ def _run_chunk(
         len(kernel0.adaptation_names),
         np.array([windows.window_first, *windows.before, *windows.after], dtype=np.int64),
         float(windows.threshold),
-        time,
+        np.ascontiguousarray(spec0.sample_times(0, n_log)),
         status,
         recorded,
+        last,
         summary,
         applied,
     )
-    return status, recorded, summary, applied
+    return status, recorded, last, summary, applied
 
 
 def simulate_batch(
@@ -376,6 +379,8 @@ def simulate_batch(
     number of threads.
     """
     count = len(configs)
+    if any(config.spec.continuous for config in configs):
+        raise ValueError("the batch runs the sampled time model only")
     per_config = [windows] * count if isinstance(windows, Windows) else list(windows)
     if len(per_config) != count:
         raise ValueError("one Windows per configuration (or one for all)")
@@ -385,17 +390,17 @@ def simulate_batch(
     chunks = [members[i : i + CHUNK] for members in groups.values() for i in range(0, len(members), CHUNK)]
     status = np.zeros(count, dtype=np.int64)
     recorded = np.zeros(count, dtype=np.int64)
+    last = np.zeros(count, dtype=np.int64)
     summary = np.full((count, len(SUMMARY_NAMES)), np.nan)
     steady: list[np.ndarray | None] = [None] * count
-    references: dict = {}
 
     def work(members: list[int]) -> None:
-        chunk_status, chunk_recorded, chunk_summary, applied = _run_chunk(
-            [configs[i] for i in members], references, per_config[members[0]]
+        chunk_status, chunk_recorded, chunk_last, chunk_summary, applied = _run_chunk(
+            [configs[i] for i in members], per_config[members[0]]
         )
         first = per_config[members[0]].window_first
         for row, index in enumerate(members):
-            status[index], recorded[index] = chunk_status[row], chunk_recorded[row]
+            status[index], recorded[index], last[index] = chunk_status[row], chunk_recorded[row], chunk_last[row]
             summary[index] = chunk_summary[row]
             if chunk_status[row] == STATUS_COMPLETED:
                 steady[index] = applied[row, first:]
@@ -408,4 +413,4 @@ def simulate_batch(
         with ThreadPoolExecutor(max_workers=workers) as pool:
             for future in [pool.submit(work, chunk) for chunk in chunks]:
                 future.result()
-    return BatchResult(status, recorded, summary, steady)
+    return BatchResult(status, recorded, last, summary, steady)
