@@ -196,7 +196,7 @@ def _pipeline_timings(case: Any, gain_sets: dict[str, Any], runs: dict[str, Any]
     from rafnn_cli import runner
     from rafnn_cli.analysis.batch_metrics import batch_headline
     from rafnn_cli.analysis.comparison import metrics_settings, perturbed_case
-    from rafnn_cli.analysis.metrics import compute_available, headline_names, run_metrics_frame
+    from rafnn_cli.analysis.metrics import compute_available, headline_names
     from rafnn_cli.logs.runlog import read_run_log, write_run_log
     from rafnn_cli.sim.batch import BatchConfig
 
@@ -212,11 +212,11 @@ def _pipeline_timings(case: Any, gain_sets: dict[str, Any], runs: dict[str, Any]
         for name, run in runs.items():
             path = write_run_log(Path(folder) / f"{name}.mcap", run, {"case": "bench", "controller": name})
             frame = read_run_log(path).frame
+            lean = functools.partial(_lean_headline, run, settings, names)
+            full = functools.partial(compute_available, frame, settings)
             stages["per_run"][name] = {
-                "metrics_headline_lean_ms": round(
-                    _median_ms(lambda r=run: compute_available(run_metrics_frame(r), settings, names), repeat), 2
-                ),
-                "metrics_all_from_log_ms": round(_median_ms(lambda f=frame: compute_available(f, settings), repeat), 2),
+                "metrics_headline_lean_ms": round(_median_ms(lean, repeat), 2),
+                "metrics_all_from_log_ms": round(_median_ms(full, repeat), 2),
             }
     stages["figure_tracking_ms"] = _figure_ms(case, list(runs), repeat)
     first = next(iter(gain_sets))
@@ -230,6 +230,12 @@ def _pipeline_timings(case: Any, gain_sets: dict[str, Any], runs: dict[str, Any]
     seconds = _median_ms(lambda: batch_headline(configs, [settings] * BATCH_SIZE), 1) / 1e3
     stages["batch"] = {"controller": first, "size": BATCH_SIZE, "sims_per_second": round(BATCH_SIZE / seconds, 1)}
     return stages
+
+
+def _lean_headline(run: Any, settings: Any, names: Any) -> Any:
+    from rafnn_cli.analysis.metrics import compute_available, run_metrics_frame
+
+    return compute_available(run_metrics_frame(run), settings, names)
 
 
 def _figure_ms(case: Any, names: list[str], repeat: int) -> float | None:
