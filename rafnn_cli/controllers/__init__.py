@@ -4,7 +4,7 @@ Built-in controllers are listed in :data:`BUILTIN`; third-party packages add the
 the ``rafnn.controllers`` entry-point group (``name = "package.module:Class"``). Classes are
 imported only when asked for, so ``rafnn --help`` stays light. The installed entry points are
 scanned once per process (3 ms a scan; a tuning run builds a controller per trial):
-the scan is cached (``_scan.cache_clear()`` forgets it).
+the scan is cached (``_entry_points.cache_clear()`` forgets it).
 """
 
 from __future__ import annotations
@@ -25,15 +25,15 @@ BUILTIN: dict[str, str] = {
 
 def available() -> dict[str, str]:
     """Every controller name with the ``module:Class`` that implements it (a fresh dict)."""
-    return dict(_scan())
+    found = dict(BUILTIN)
+    for name, value in _entry_points():
+        found.setdefault(name, value)
+    return found
 
 
 @functools.cache
-def _scan() -> tuple[tuple[str, str], ...]:
-    found = dict(BUILTIN)
-    for entry in entry_points(group="rafnn.controllers"):
-        found.setdefault(entry.name, entry.value)
-    return tuple(found.items())
+def _entry_points() -> tuple[tuple[str, str], ...]:
+    return tuple((entry.name, entry.value) for entry in entry_points(group="rafnn.controllers"))
 
 
 def controller_class(name: str) -> type[Controller]:
