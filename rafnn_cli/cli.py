@@ -16,15 +16,19 @@ import math
 from collections.abc import Callable
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated, Any, ParamSpec, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, ParamSpec, TypeVar
 
 import typer
 from typer._click import exceptions as click_exceptions
 from typer.core import TyperGroup
 
 from rafnn_cli._output import OutputFormat, Progress, emit, format_option, plain, table
-from rafnn_cli.config import METRICS_DEFAULTS
+from rafnn_cli.case_tables import METRICS_DEFAULTS
 from rafnn_cli.errors import InputError
+
+if TYPE_CHECKING:
+    from rafnn_cli.analysis.baseline import GateResult
+    from rafnn_cli.analysis.comparison import Comparison, RobustnessRecord
 
 
 class OneLineUsageError(click_exceptions.UsageError):
@@ -297,11 +301,14 @@ def compare(
     ] = 0,
     jobs: Annotated[int | None, typer.Option("--jobs", min=1, help="Threads for --samples (default: cores).")] = None,
     force: Annotated[bool, typer.Option("--force", help="Re-run even when a matching log exists.")] = False,
+    tuned: Annotated[
+        Path | None,
+        typer.Option("--tuned", help="A `rafnn tune --controller all` folder: run each controller's best.toml."),
+    ] = None,
     quiet: QuietOption = False,
 ) -> None:
     """Metrics of every case x controller, the paper's claims, and a regression gate."""
     from rafnn_cli import runner
-    from rafnn_cli._atomic import write_files, write_text
     from rafnn_cli.analysis import baseline as gate
     from rafnn_cli.analysis import text as tabulate
     from rafnn_cli.analysis.comparison import (
@@ -322,6 +329,12 @@ def compare(
             raise InputError("--metric", error.reason) from None
     loaded = [load_case(name, overrides or (), control_rate=rate) for name in (cases or DEFAULT_CASES)]
     names = runner.resolve_controllers(controller)
+    tuned_folder = None
+    if tuned is not None:
+        from rafnn_cli.report.tuned_folder import read_tuned_folder
+
+        tuned_folder = read_tuned_folder(tuned)
+        gains = [*(gains or ()), *(str(p) for c, p in tuned_folder.gain_files.items() if c in names)]
     gain_sets = runner.resolve_gain_sets(names, gains or ())
     for gain_set in gain_sets.values():
         runner.build_controller(gain_set)
@@ -340,6 +353,8 @@ def compare(
         loaded, gain_sets, seed=seed, out=runs, reuse=not force, progress=progress, metric_names=wanted
     )
     document = comparison_json(comparison)
+    if tuned_folder is not None:  # the equal budget the tuned gains came from
+        document["tuned"] = {"folder": str(tuned_folder.folder), "equal_budget": tuned_folder.budget}
     gate_result = None
     if reference is not None:
         gate_result = gate.compare_to_baseline(
@@ -351,39 +366,73 @@ def compare(
         robustness = run_robustness(loaded, gain_sets, samples=samples, seed=seed, jobs=jobs, progress=progress)
         document["robustness"] = robustness_json(robustness)
 
-    if out is not None:
-        metrics_json = json.dumps(document, indent=2, allow_nan=False) + "\n"
-        metrics_csv = tabulate.comparison_csv(comparison)
-        write_files(out, {"metrics.json": metrics_json.encode(), "metrics.csv": metrics_csv.encode()}, where="--out")
-    if save_baseline is not None:
-        write_text(
-            save_baseline,
-            json.dumps(gate.save_baseline(comparison.baseline_records()), indent=2, allow_nan=False) + "\n",
-            where="--save-baseline",
-        )
-
-    def readable(table_format: OutputFormat) -> str:
-        header, rows = tabulate.table_rows(comparison)
-        parts = [
-            table(table_format, header, rows),
-            f"\n{tabulate.BEST_MARK} best in its case. Claims of the paper:",
-            tabulate.claims_text(comparison.claims, markdown_style=table_format is OutputFormat.markdown),
-        ]
-        if robustness:
-            header, rows = tabulate.robustness_rows(robustness)
-            parts.append(f"\nRobustness over {samples} perturbed plants per row (mean [2.5 %, 97.5 %]):")
-            parts.append(table(table_format, header, rows))
-        if gate_result is not None:
-            parts.append("\n" + tabulate.gate_text(gate_result))
-        return "\n".join(parts)
-
+    _write_compare_files(document, comparison, out, save_baseline)
+    preface = _tuned_header(tuned_folder.budget) if tuned_folder is not None else None
     emit(
         output_format,
         json=lambda: document,
         csv=lambda: tabulate.comparison_csv(comparison),
-        text=lambda: readable(OutputFormat.text),
-        markdown=lambda: readable(OutputFormat.markdown),
+        text=lambda: _compare_text(OutputFormat.text, comparison, robustness, samples, gate_result, preface),
+        markdown=lambda: _compare_text(OutputFormat.markdown, comparison, robustness, samples, gate_result, preface),
     )
+    if _compare_failed(comparison, gate_result, require_claims, output_format):
+        raise typer.Exit(1)
+
+
+def _write_compare_files(
+    document: dict[str, Any], comparison: Comparison, out: Path | None, baseline: Path | None
+) -> None:
+    """``--out``: metrics.json and metrics.csv; ``--save-baseline``: the baseline file."""
+    from rafnn_cli._atomic import write_files, write_text
+    from rafnn_cli.analysis import baseline as gate
+    from rafnn_cli.analysis import text as tabulate
+
+    if out is not None:
+        metrics_json = json.dumps(document, indent=2, allow_nan=False) + "\n"
+        metrics_csv = tabulate.comparison_csv(comparison)
+        write_files(out, {"metrics.json": metrics_json.encode(), "metrics.csv": metrics_csv.encode()}, where="--out")
+    if baseline is not None:
+        write_text(
+            baseline,
+            json.dumps(gate.save_baseline(comparison.baseline_records()), indent=2, allow_nan=False) + "\n",
+            where="--save-baseline",
+        )
+
+
+def _compare_text(
+    table_format: OutputFormat,
+    comparison: Comparison,
+    robustness: list[RobustnessRecord],
+    samples: int,
+    gate_result: GateResult | None,
+    preface: str | None = None,
+) -> str:
+    """The metrics table, the claims, the robustness table and the gate, as text or Markdown
+    (after ``preface``, e.g. what a tuned folder's budget was)."""
+    from rafnn_cli.analysis import text as tabulate
+
+    header, rows = tabulate.table_rows(comparison)
+    parts = [
+        *([preface] if preface is not None else []),
+        table(table_format, header, rows),
+        f"\n{tabulate.BEST_MARK} best in its case. Claims of the paper:",
+        tabulate.claims_text(comparison.claims, markdown_style=table_format is OutputFormat.markdown),
+    ]
+    if robustness:
+        header, rows = tabulate.robustness_rows(robustness)
+        parts.append(f"\nRobustness over {samples} perturbed plants per row (mean [2.5 %, 97.5 %]):")
+        parts.append(table(table_format, header, rows))
+    if gate_result is not None:
+        parts.append("\n" + tabulate.gate_text(gate_result))
+    return "\n".join(parts)
+
+
+def _compare_failed(
+    comparison: Comparison, gate_result: GateResult | None, require_claims: bool, output_format: OutputFormat
+) -> bool:
+    """Whether compare exits 1 (a gate regression, or a claim that fails under --require-claims),
+    saying why on stderr (the text and Markdown renderings already show the gate)."""
+    from rafnn_cli.analysis import text as tabulate
 
     failed = False
     if gate_result is not None and not gate_result.passed:
@@ -393,8 +442,7 @@ def compare(
     if require_claims and not all(claim.holds is True for claim in comparison.claims):
         warn("claims: not every claim of the paper holds (--require-claims)")
         failed = True
-    if failed:
-        raise typer.Exit(1)
+    return failed
 
 
 @app.command()
@@ -434,7 +482,6 @@ def metrics(
 
     A rafnn log is measured with its case's settings (stored in the log); an option overrides one.
     """
-    from rafnn_cli.analysis import text as tabulate
     from rafnn_cli.analysis.metrics import compute_metrics, metric_spec, settings_for_log
     from rafnn_cli.logs.runlog import read_run_log
 
@@ -473,27 +520,37 @@ def metrics(
                 "metrics": computed,
             }
         )
-    scalar_names = list(dict.fromkeys(n for r in results for n in r["metrics"] if not n.endswith("_joints")))
-
-    def per_log_rows() -> str:  # one row per log, full precision
-        rows = [[r["log"], *(repr(float(r["metrics"].get(n, float("nan")))) for n in scalar_names)] for r in results]
-        return table(OutputFormat.csv, ["log", *scalar_names], rows)
-
-    def per_metric_rows(table_format: OutputFormat) -> str:  # one row per metric, one column per log
-        header = ["metric", "unit", *(Path(r["log"]).name for r in results)]
-        rows = [
-            [name, metric_spec(name).unit, *(tabulate.format_number(r["metrics"].get(name, math.nan)) for r in results)]
-            for name in scalar_names
-        ]
-        return table(table_format, header, rows)
-
     emit(
         output_format,
         json=lambda: [{**r, "metrics": plain(r["metrics"])} for r in results],
-        csv=per_log_rows,
-        text=lambda: per_metric_rows(OutputFormat.text),
-        markdown=lambda: per_metric_rows(OutputFormat.markdown),
+        csv=lambda: _metrics_per_log(results),
+        text=lambda: _metrics_per_metric(OutputFormat.text, results),
+        markdown=lambda: _metrics_per_metric(OutputFormat.markdown, results),
     )
+
+
+def _scalar_names(results: list[dict[str, Any]]) -> list[str]:
+    return list(dict.fromkeys(n for r in results for n in r["metrics"] if not n.endswith("_joints")))
+
+
+def _metrics_per_log(results: list[dict[str, Any]]) -> str:
+    """CSV, one row per log, full precision."""
+    names = _scalar_names(results)
+    rows = [[r["log"], *(repr(float(r["metrics"].get(n, math.nan))) for n in names)] for r in results]
+    return table(OutputFormat.csv, ["log", *names], rows)
+
+
+def _metrics_per_metric(table_format: OutputFormat, results: list[dict[str, Any]]) -> str:
+    """Text or Markdown, one row per metric, one column per log."""
+    from rafnn_cli.analysis import text as tabulate
+    from rafnn_cli.analysis.metrics import metric_spec
+
+    header = ["metric", "unit", *(Path(r["log"]).name for r in results)]
+    rows = [
+        [name, metric_spec(name).unit, *(tabulate.format_number(r["metrics"].get(name, math.nan)) for r in results)]
+        for name in _scalar_names(results)
+    ]
+    return table(table_format, header, rows)
 
 
 @app.command()
@@ -571,13 +628,24 @@ def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: in
     return "\n".join(lines)
 
 
+def _tuned_header(budget: dict[str, Any]) -> str:
+    return (
+        f"Tuned gains, equal budget: {budget['trials_requested']} complete trials each on "
+        f"{', '.join(budget['cases'])}, seed {budget['seed']}, the same torque limit.\n"
+    )
+
+
 @app.command()
 @handles_input_errors
 def tune(
     controller: ControllerOption = "rafnn",
     cases: Annotated[
         list[str] | None,
-        typer.Option("--case", help="Case name or file; repeatable (the objective averages them). Default: payload."),
+        typer.Option(
+            "--case",
+            help="Case name or file; repeatable (the objective averages them). "
+            "Default: payload; with --controller all: simulation, payload, disturbance.",
+        ),
     ] = None,
     space: Annotated[
         list[str] | None,
@@ -608,6 +676,22 @@ def tune(
     multi_objective: Annotated[
         bool, typer.Option("--multi-objective", help="Pareto front of the objective and torque total variation.")
     ] = False,
+    prune: Annotated[
+        bool,
+        typer.Option(
+            "--prune/--no-prune",
+            help="Stop trials whose running objective (after half the run) is worse than the median. "
+            "Default off: every trial then costs one full simulation per case, for every controller.",
+        ),
+    ] = False,
+    torque_limit: Annotated[
+        str | None,
+        typer.Option(
+            "--torque-limit",
+            help="own: no rougher than the controller's defaults; shared: the same limit for every "
+            "controller (per case, the roughest default). Default: own; with several controllers: shared.",
+        ),
+    ] = None,
     rate: RateOption = None,
     overrides: SetOption = None,
     out: Annotated[Path, typer.Option("--out", help="Folder of the outputs: OUT/<controller>/...")] = Path("tune"),
@@ -623,21 +707,27 @@ def tune(
     if rate is not None:  # --rate is the case key case.control_rate, applied as the last override
         overrides = [*(overrides or ()), f"case.control_rate={parse_rate_option(rate)}"]
     names = runner.resolve_controllers(controller)
+    several = len(names) > 1
+    mode = tuning.check_torque_limit(torque_limit or ("shared" if several else "own"))
+    chosen_cases = tuple(cases or (tuning.ALL_CASES if several else ["payload"]))
+    limits = tuning.shared_torque_limits(chosen_cases, tuple(overrides or ())) if mode == "shared" else ()
     chosen_spaces = {space_controller(value): value for value in space or ()}
     requests = [
         tuning.TuneRequest(
             controller=name,
             space=chosen_spaces.get(name, name),
-            cases=tuple(cases or ["payload"]),
+            cases=chosen_cases,
             overrides=tuple(overrides or ()),
+            torque_limits=limits,
             objective=objective,
             multi_objective=multi_objective,
+            prune=prune,
             trials=trials,
             timeout=timeout,
             seed=seed,
             jobs=jobs,
             storage=storage,
-            study=(f"{study}-{name}" if study and len(names) > 1 else study),
+            study=(f"{study}-{name}" if study and several else study),
             out=out,
         )
         for name in names
@@ -652,6 +742,10 @@ def tune(
         summaries.append(result.summary)
         if output_format is OutputFormat.text:
             typer.echo(_tune_text(result.summary))
+    if several:
+        combined = tuning.write_combined_summary(out, summaries)  # OUT/summary.json
+        if output_format is OutputFormat.text:
+            typer.echo(tuning.combined_text(combined))
     if output_format is OutputFormat.json:
         emit(output_format, json=lambda: summaries)  # always a list, one summary per controller
 
