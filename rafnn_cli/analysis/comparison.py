@@ -86,7 +86,7 @@ class Comparison:
         return [BaselineRecord(r.case, r.controller, str(r.log), r.metrics) for r in self.records]
 
 
-def _record(outcome: runner.RunOutcome, metric_names: Sequence[str] | None) -> ComparisonRecord:
+def _record(outcome: runner.RunOutcome, metric_names: Sequence[str] | None = None) -> ComparisonRecord:
     from rafnn_cli.logs.runlog import read_run_log
 
     log = read_run_log(outcome.path)

@@ -8,14 +8,17 @@ so a typo fails before anything runs, as an :class:`InputError` naming file, key
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 from rafnn_cli._resources import resource_dir
 from rafnn_cli._toml import TableReader, load_toml
+from rafnn_cli.analysis.worlds import World, load_world
 from rafnn_cli.config import Case, GainSet, load_case, load_gain_set
 from rafnn_cli.errors import InputError
+from rafnn_cli.sim.specs import CONTINUOUS
 
 DEFAULT_PIPELINE = "paper"
 
@@ -36,8 +39,15 @@ class RateStudy:
     case: Case  # at its own rate; the study replaces the rate (and the duration)
     controller: str
     gain_sets: tuple[GainSet, ...]
-    rates: tuple[float, ...]  # [Hz]
+    rates: tuple[float, ...]  # [Hz]; CONTINUOUS (inf) for the continuous time model
     duration: float  # [s]
+    continuous_duration: float | None = None  # [s] of the continuous row (None: ``duration``)
+
+    def duration_at(self, rate: float) -> float:
+        """[s] the study's duration at ``rate`` (the continuous row may be shorter: it costs more)."""
+        if math.isinf(rate) and self.continuous_duration is not None:
+            return self.continuous_duration
+        return self.duration
 
 
 @dataclass(frozen=True)
@@ -56,6 +66,8 @@ class ReportPipeline:
     diagram_cases: tuple[str, ...]
     adaptation_controller: str | None
     rate_study: RateStudy | None
+    worlds: tuple[World, ...] = ()  # each drawn with its own Figs. 6-9 and claims verdicts
+    duration: float | None = None  # [s] the [report] duration override, if any
 
 
 def pipeline_path(value: str) -> Path:
@@ -169,6 +181,15 @@ def load_pipeline(value: str = DEFAULT_PIPELINE, control_rate: float | str | Non
     adaptation.finish()
 
     rate_study = _rate_study(head, duration, cases)
+    world_names = _raw(head, "worlds", [])
+    if not (isinstance(world_names, list) and all(isinstance(n, str) for n in world_names)):
+        raise head.error("worlds", f"must be a list of world names (got {world_names!r})")
+    worlds = []
+    for name in world_names:
+        try:
+            worlds.append(load_world(name))
+        except InputError as error:
+            raise head.error("worlds", f"{error.where}: {error.reason}") from None
     head.finish()
     top.finish()
     return ReportPipeline(
@@ -184,6 +205,8 @@ def load_pipeline(value: str = DEFAULT_PIPELINE, control_rate: float | str | Non
         diagram_cases=tuple(diagram_cases_raw),
         adaptation_controller=adaptation_controller,
         rate_study=rate_study,
+        worlds=tuple(worlds),
+        duration=duration,
     )
 
 
@@ -201,14 +224,22 @@ def _rate_study(head: TableReader, duration: float | None, cases: Mapping[str, C
         raise study.error("gain_sets", f"must be a non-empty list of gain-set names (got {names!r})")
     gain_sets = tuple(_gain_set(study, "gain_sets", controller, name) for name in names)
     raw_rates = _raw(study, "rates", [1000.0, 2000.0, 5000.0, 10000.0])
-    if not (isinstance(raw_rates, list) and raw_rates and all(isinstance(r, int | float) and r > 0 for r in raw_rates)):
-        raise study.error("rates", f"must be a non-empty list of rates > 0 in Hz (got {raw_rates!r})")
+
+    def valid(rate: object) -> bool:
+        return rate == "continuous" or (isinstance(rate, int | float) and not isinstance(rate, bool) and rate > 0)
+
+    if not (isinstance(raw_rates, list) and raw_rates and all(valid(r) for r in raw_rates)):
+        raise study.error("rates", f'must be a non-empty list of rates > 0 in Hz or "continuous" (got {raw_rates!r})')
     study_duration = study.number("duration", duration if duration is not None else 10.0, positive=True)
+    continuous_duration = study.optional_number("continuous_duration", positive=True)
+    if duration is not None and continuous_duration is not None:
+        continuous_duration = min(continuous_duration, duration)
     study.finish()
     return RateStudy(
         case=loaded[case_name],
         controller=controller,
         gain_sets=gain_sets,
-        rates=tuple(float(r) for r in raw_rates),
+        rates=tuple(CONTINUOUS if r == "continuous" else float(r) for r in raw_rates),
         duration=study_duration,
+        continuous_duration=continuous_duration,
     )
