@@ -1,4 +1,11 @@
-"""`rafnn bench`: how fast the compiled loop and the logs are, as numbers (not a timed test)."""
+"""`rafnn bench`: how fast the compiled loop and every stage around it are, as numbers (not a timed test).
+
+Kernel: ms per warm run and steps/s per controller. Pipeline (``pipeline``): what a command
+pays around the kernel, per stage: start-up (a fresh ``rafnn --version`` and a fresh import of
+what ``compare`` loads), simulate (Python set-up + kernel of one run), write and read of its
+log, metrics of its frame (the headline set on the lean frame, and every metric on the log's
+frame), one tracking figure, and the batch entry point's sims/s. Medians of warm repeats.
+"""
 
 from __future__ import annotations
 
@@ -47,6 +54,7 @@ def benchmark(
     cold: bool,
     progress: Callable[[str], None],
     continuous: bool = True,
+    pipeline: bool = True,
 ) -> dict[str, Any]:
     """Per controller: ms per run (median of ``repeat`` warm runs) and steps/s; log I/O; cold start;
     with ``continuous``, the same runs in the continuous time model (and RAFNN's ``paper`` set)."""
@@ -81,6 +89,9 @@ def benchmark(
     result["logs"] = _log_timings(runs, case.spec, repeat=max(3, repeat // 3))
     if continuous:
         result["continuous"] = _continuous_timings(names, duration, max(1, min(repeat, 3)), progress)
+    if pipeline:
+        progress("bench: pipeline stages (start-up, metrics, figure, batch)")
+        result["pipeline"] = _pipeline_timings(case, gain_sets, runs, repeat=max(1, repeat // 3))
     if cold:
         progress("bench: timing a fresh process (kernels from the on-disk cache)")
         script = _COLD_SCRIPT.format(duration=duration, rate=rate, names=names)
@@ -146,3 +157,96 @@ def _log_timings(runs: dict[str, Any], spec: Any, repeat: int) -> dict[str, dict
             read_ms = _median_ms(functools.partial(read_run_log, path), repeat)
             timings[name] = {"write_ms": round(write_ms, 2), "read_ms": round(read_ms, 2), "bytes": path.stat().st_size}
     return timings
+
+
+_FRESH_IMPORT = "import rafnn_cli.analysis.comparison, rafnn_cli.logs.runlog, rafnn_cli.cli"
+_FIGURE_SCRIPT = """
+import json, statistics, time
+from rafnn_cli import runner
+from rafnn_cli.config import load_case
+from rafnn_cli.report import figures
+case = load_case({case!r}, duration={duration!r}, control_rate={rate!r})
+names = {names!r}
+gain_sets = runner.resolve_gain_sets(names, ())
+runs = {{n: runner.execute(runner.RunRequest(case, gain_sets[n], 0)) for n in names}}
+traces = [
+    figures.ControllerTrace(n, n, r.time, r.ref_position, r.position, r.tracking_error, r.applied)
+    for n, r in runs.items()
+]
+figures.tracking_figure("bench", traces)  # warm: matplotlib loaded, fonts cached
+timings = []
+for _ in range({repeat!r}):
+    started = time.perf_counter()
+    figures.tracking_figure("bench", traces)
+    timings.append(time.perf_counter() - started)
+print(json.dumps(1e3 * statistics.median(timings)))
+"""
+BATCH_SIZE = 32
+
+
+def _fresh_process_s(arguments: list[str], repeat: int) -> float:
+    timings = []
+    for _ in range(repeat):
+        started = time.perf_counter()
+        subprocess.run([sys.executable, *arguments], capture_output=True, check=False, timeout=600)
+        timings.append(time.perf_counter() - started)
+    return statistics.median(timings)
+
+
+def _pipeline_timings(case: Any, gain_sets: dict[str, Any], runs: dict[str, Any], repeat: int) -> dict[str, Any]:
+    """Start-up, metrics, one figure and the batch's throughput (see the module docstring)."""
+    import numpy as np
+
+    from rafnn_cli import runner
+    from rafnn_cli.analysis.batch_metrics import batch_headline
+    from rafnn_cli.analysis.comparison import metrics_settings, perturbed_case
+    from rafnn_cli.analysis.metrics import compute_available, headline_names
+    from rafnn_cli.logs.runlog import read_run_log, write_run_log
+    from rafnn_cli.sim.batch import BatchConfig
+
+    version = ["-c", "from rafnn_cli.cli import main; main()", "--version"]
+    stages: dict[str, Any] = {
+        "startup_version_s": round(_fresh_process_s(version, repeat), 3),
+        "startup_compare_imports_s": round(_fresh_process_s(["-c", _FRESH_IMPORT], repeat), 3),
+        "per_run": {},
+    }
+    settings = metrics_settings(case)
+    names = headline_names(settings)
+    with tempfile.TemporaryDirectory() as folder:
+        for name, run in runs.items():
+            path = write_run_log(Path(folder) / f"{name}.mcap", run, {"case": "bench", "controller": name})
+            frame = read_run_log(path).frame
+            lean = functools.partial(_lean_headline, run, settings, names)
+            full = functools.partial(compute_available, frame, settings)
+            stages["per_run"][name] = {
+                "metrics_headline_lean_ms": round(_median_ms(lean, repeat), 2),
+                "metrics_all_from_log_ms": round(_median_ms(full, repeat), 2),
+            }
+    stages["figure_tracking_ms"] = _figure_ms(case, list(runs), repeat)
+    first = next(iter(gain_sets))
+    controller = runner.build_controller(gain_sets[first])
+    plants = [perturbed_case(case, case.perturbation, np.random.default_rng(i)) for i in range(BATCH_SIZE)]
+    configs = [
+        BatchConfig(p.spec, controller.kernel(len(p.spec.joint_names), p.spec.control_period, i), i)
+        for i, p in enumerate(plants)
+    ]
+    batch_headline(configs[:2], [settings] * 2)  # warm-up
+    seconds = _median_ms(lambda: batch_headline(configs, [settings] * BATCH_SIZE), 1) / 1e3
+    stages["batch"] = {"controller": first, "size": BATCH_SIZE, "sims_per_second": round(BATCH_SIZE / seconds, 1)}
+    return stages
+
+
+def _lean_headline(run: Any, settings: Any, names: Any) -> Any:
+    from rafnn_cli.analysis.metrics import compute_available, run_metrics_frame
+
+    return compute_available(run_metrics_frame(run), settings, names)
+
+
+def _figure_ms(case: Any, names: list[str], repeat: int) -> float | None:
+    """ms to draw one tracking figure of ``names`` (warm), in a fresh process: the figures are the
+    report's, a stage after this one (None when that process fails)."""
+    script = _FIGURE_SCRIPT.format(
+        case=case.name, duration=case.spec.duration, rate=case.spec.control_rate, names=names, repeat=repeat
+    )
+    completed = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=False, timeout=600)
+    return round(float(completed.stdout.strip()), 1) if completed.returncode == 0 else None

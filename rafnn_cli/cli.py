@@ -216,12 +216,11 @@ def simulate(
 
 
 def _simulate_record(outcome: Any, window: float) -> dict[str, Any]:
-    from rafnn_cli.analysis.metrics import MetricsSettings, metric_value_or_none
-    from rafnn_cli.logs.channels import run_frame
+    from rafnn_cli.analysis.metrics import MetricsSettings, metric_value_or_none, run_metrics_frame
     from rafnn_cli.logs.runlog import read_run_log
 
     # reused: the numbers come from the log, as for compare
-    frame = run_frame(outcome.run) if outcome.run is not None else read_run_log(outcome.path).frame
+    frame = run_metrics_frame(outcome.run) if outcome.run is not None else read_run_log(outcome.path).frame
     rms = metric_value_or_none(frame, "window.rms_error_joints", MetricsSettings(window_start=window))
     return {
         "case": outcome.request.case.name,
@@ -301,7 +300,7 @@ def compare(
     samples: Annotated[
         int, typer.Option("--samples", min=0, help="Monte-Carlo samples per case x controller (0: off).")
     ] = 0,
-    jobs: Annotated[int | None, typer.Option("--jobs", min=1, help="Processes for --samples (default: cores).")] = None,
+    jobs: Annotated[int | None, typer.Option("--jobs", min=1, help="Threads for --samples (default: cores).")] = None,
     force: Annotated[bool, typer.Option("--force", help="Re-run even when a matching log exists.")] = False,
     worlds: Annotated[
         list[str] | None,
@@ -356,8 +355,14 @@ def compare(
     if out is not None:
         runner.check_writable(out)
 
+    # every metric where the output holds them (metrics.json, a baseline, the whole gate); else the
+    # headline set (the table and the claims) and the gated metrics only
+    whole = output_format is OutputFormat.json or out is not None or save_baseline is not None
+    wanted = None if whole or (reference is not None and not gate_metrics) else list(gate_metrics or ())
     progress = Progress(quiet)
-    comparison = run_comparison(loaded, gain_sets, seed=seed, out=runs, reuse=not force, progress=progress)
+    comparison = run_comparison(
+        loaded, gain_sets, seed=seed, out=runs, reuse=not force, progress=progress, metric_names=wanted
+    )
     document = comparison_json(comparison)
     if tuned_folder is not None:  # the equal budget the tuned gains came from
         document["tuned"] = {"folder": str(tuned_folder.folder), "equal_budget": tuned_folder.budget}
@@ -593,6 +598,9 @@ def bench(
     continuous: Annotated[
         bool, typer.Option("--continuous/--no-continuous", help="Also time the continuous time model.")
     ] = True,
+    pipeline: Annotated[
+        bool, typer.Option("--pipeline/--no-pipeline", help="Also time start-up, metrics, a figure, the batch.")
+    ] = True,
     output_format: TextOrJson = OutputFormat.text,
     quiet: QuietOption = False,
 ) -> None:
@@ -607,6 +615,7 @@ def bench(
         cold=cold,
         progress=Progress(quiet),
         continuous=continuous,
+        pipeline=pipeline,
     )
     emit(output_format, json=lambda: result, text=lambda: _bench_text(result, duration, rate, repeat))
 
@@ -625,6 +634,24 @@ def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: in
             f"  continuous {name:<26} {row['ms_per_run']:9.1f} ms/run  steps {row['steps_accepted']:,} accepted, "
             f"{row['steps_rejected']:,} rejected, {row['rhs_evaluations']:,} evaluations "
             f"({row['method']}, rtol {row['rtol']:g}, median of {row['repeat']})"
+        )
+    if "pipeline" in result:
+        stages = result["pipeline"]
+        lines.append(
+            f"  start-up: rafnn --version {stages['startup_version_s']:.2f} s, "
+            f"compare's imports {stages['startup_compare_imports_s']:.2f} s (fresh processes)"
+        )
+        for name, row in stages["per_run"].items():
+            lines.append(
+                f"  metrics {name:<6} headline (lean) {row['metrics_headline_lean_ms']:6.1f} ms  "
+                f"all (log frame) {row['metrics_all_from_log_ms']:6.1f} ms"
+            )
+        figure_ms = stages["figure_tracking_ms"]
+        lines.append(f"  figure: one tracking figure {'failed' if figure_ms is None else f'{figure_ms:.0f} ms'}")
+        batch = stages["batch"]
+        lines.append(
+            f"  batch: {batch['sims_per_second']:.0f} {batch['controller']} sims/s "
+            f"(B = {batch['size']}, headline metrics, no logs)"
         )
     if "cold_start" in result:
         cold_row = result["cold_start"]
@@ -793,6 +820,9 @@ def report(
     force: Annotated[bool, typer.Option("--force", help="Re-run even when matching logs exist.")] = False,
     output_format: TextOrJson = OutputFormat.text,
     quiet: QuietOption = False,
+    jobs: Annotated[
+        int | None, typer.Option("--jobs", min=1, help="Processes drawing the figures (default: cores; same bytes).")
+    ] = None,
 ) -> None:
     """Run what is missing and write a self-contained HTML report reproducing Figs. 6–9."""
     from rafnn_cli.report.build import ReportOptions, build_report
@@ -818,6 +848,7 @@ def report(
         runs=runs,
         gains=tuple(gains or ()),
         command=" ".join(parts),
+        jobs=jobs,
     )
     result = build_report(options, progress=Progress(quiet))
     summary = {

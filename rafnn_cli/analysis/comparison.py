@@ -11,11 +11,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +21,7 @@ import numpy as np
 from rafnn_cli import runner
 from rafnn_cli.analysis.baseline import SCHEMA, BaselineRecord, GateResult, save_baseline
 from rafnn_cli.analysis.claims import ClaimResult, ClaimSettings, check_claims
-from rafnn_cli.analysis.metrics import SCOPE_WINDOW, MetricsSettings, compute_metrics, headline_names
+from rafnn_cli.analysis.metrics import MetricsSettings, compute_available, headline_names
 from rafnn_cli.case_tables import CLAIMS_DEFAULTS
 from rafnn_cli.config import Case, GainSet, Perturbation, with_spec
 from rafnn_cli.sim.specs import SensorModel, triple
@@ -89,16 +86,17 @@ class Comparison:
         return [BaselineRecord(r.case, r.controller, str(r.log), r.metrics) for r in self.records]
 
 
-def _record(outcome: runner.RunOutcome) -> ComparisonRecord:
+def _record(outcome: runner.RunOutcome, metric_names: Sequence[str] | None = None) -> ComparisonRecord:
     from rafnn_cli.logs.runlog import read_run_log
 
     log = read_run_log(outcome.path)
     settings = metrics_settings(outcome.request.case)
+    names = headline_names(settings)
+    wanted = None if metric_names is None else [*names, *metric_names]
     if not outcome.request.case.spec.n_steps or log.frame.height < 2:
         computed: dict[str, float | list[float]] = {}
     else:
-        computed = _metrics_of_frame(log.frame, settings)
-    names = headline_names(settings)
+        computed = compute_available(log.frame, settings, wanted)
     return ComparisonRecord(
         case=outcome.request.case.name,
         controller=outcome.request.controller_name,
@@ -131,16 +129,6 @@ def scalar_names(computed: Mapping[str, float | list[float]]) -> list[str]:
     return [name for name, value in computed.items() if not isinstance(value, list)]
 
 
-def _metrics_of_frame(frame: Any, settings: MetricsSettings) -> dict[str, float | list[float]]:
-    """Every metric that the frame's time span allows (a short or partial run drops the windows;
-    one that ends before ``window_start`` has its window metrics over the whole run)."""
-    computed = compute_metrics(frame, settings)
-    if SCOPE_WINDOW in computed.unavailable:
-        reduced = dataclasses.replace(settings, disturbance_onset=None, window_start=0.0)
-        computed = compute_metrics(frame, reduced)
-    return computed.as_dict()
-
-
 def run_comparison(
     cases: Sequence[Case],
     gain_sets: Mapping[str, GainSet],
@@ -149,8 +137,13 @@ def run_comparison(
     out: Path,
     reuse: bool = True,
     progress: Progress | None = None,
+    metric_names: Sequence[str] | None = None,
 ) -> Comparison:
-    """Every case × controller: make or reuse its log under ``out``, measure it, check the claims."""
+    """Every case × controller: make or reuse its log under ``out``, measure it, check the claims.
+
+    ``metric_names`` None: every metric (what ``metrics.json`` and a baseline hold); otherwise
+    only these and each case's headline set (the table's columns and the claims' metrics).
+    """
     records = []
     requests = runner.requests_for(cases, gain_sets, seed)
     for index, request in enumerate(requests, 1):
@@ -158,7 +151,7 @@ def run_comparison(
         if progress:
             state = "reused" if outcome.reused else f"{outcome.status} in {outcome.seconds:.2f} s"
             progress(f"[{index}/{len(requests)}] {request.case.name}/{request.controller_name}: {state}")
-        records.append(_record(outcome))
+        records.append(_record(outcome, metric_names))
     results = {(r.case, r.controller): headline_values(r.metrics, scalar_names(r.metrics)) for r in records}
     claims = check_claims(results, claim_settings(cases))
     columns: list[str] = []
@@ -307,22 +300,6 @@ def perturbed_case(case: Case, perturbation: Perturbation, rng: np.random.Genera
     return with_spec(case, arm=new_arm, sensor=sensor)
 
 
-def _robustness_sample(job: tuple[Case, GainSet, int, int]) -> tuple[str, str, dict[str, float], bool]:
-    """One perturbed run in a worker process: (case, controller, headline, diverged)."""
-    from rafnn_cli.logs.channels import run_frame
-
-    case, gain_set, sample_seed, run_seed = job
-    rng = np.random.default_rng(sample_seed)
-    sample = perturbed_case(case, case.perturbation, rng)
-    run = runner.execute(runner.RunRequest(sample, gain_set, run_seed))
-    settings = metrics_settings(case)
-    names = headline_names(settings)
-    if not run.completed:
-        return case.name, gain_set.controller, {name: math.nan for name in names}, True
-    values = _metrics_of_frame(run_frame(run), settings)
-    return case.name, gain_set.controller, headline_values(values, names), False
-
-
 def _spread(values: Sequence[float]) -> SampleSpread:
     finite = np.asarray([v for v in values if math.isfinite(v)])
     if finite.size == 0:
@@ -340,39 +317,37 @@ def run_robustness(
     jobs: int | None = None,
     progress: Progress | None = None,
 ) -> list[RobustnessRecord]:
-    """``samples`` perturbed runs per case × controller, in parallel over ``jobs`` processes.
+    """``samples`` perturbed runs per case × controller, in compiled batches over ``jobs`` threads.
 
     Sample i of a case draws its plant from ``SeedSequence(seed).spawn`` child i (the same
-    plants for every controller: a paired comparison), so the result is deterministic for a
-    seed whatever the number of jobs.
+    plants for every controller: a paired comparison) and runs with seed ``seed + i``, so the
+    result is deterministic for a seed whatever the number of jobs. The headline metrics come
+    from :func:`rafnn_cli.analysis.batch_metrics.batch_headline` (no logs, no frames).
     """
+    from rafnn_cli.analysis.batch_metrics import batch_headline
+    from rafnn_cli.sim.batch import BatchConfig
+
     children = np.random.SeedSequence(seed).spawn(samples)
     plant_seeds = [int(child.generate_state(1)[0]) for child in children]
-    work = [
-        (case, gain_sets[name], plant_seeds[i], seed + i)
-        for case in cases
-        for name in gain_sets
-        for i in range(samples)
-    ]
-    workers = max(1, min(jobs or os.cpu_count() or 1, len(work)))
-    collected: dict[tuple[str, str], list[tuple[dict[str, float], bool]]] = {}
-    if workers == 1:
-        results = map(_robustness_sample, work)
-        for done, result in enumerate(results, 1):
-            collected.setdefault(result[:2], []).append(result[2:])
-            if progress and done % max(1, len(work) // 10) == 0:
-                progress(f"robustness: {done}/{len(work)} runs")
-    else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            for done, result in enumerate(pool.map(_robustness_sample, work, chunksize=max(1, samples // 4)), 1):
-                collected.setdefault(result[:2], []).append(result[2:])
-                if progress and done % max(1, len(work) // 10) == 0:
-                    progress(f"robustness: {done}/{len(work)} runs")
     records = []
     for case in cases:
-        for name in gain_sets:
-            entries = collected[(case.name, name)]
-            names = headline_names(metrics_settings(case))
-            spreads = {metric: _spread([values[metric] for values, _ in entries]) for metric in names}
-            records.append(RobustnessRecord(case.name, name, len(entries), sum(d for _, d in entries), spreads))
+        plants = [perturbed_case(case, case.perturbation, np.random.default_rng(s)) for s in plant_seeds]
+        settings = metrics_settings(case)
+        names = headline_names(settings)
+        for name, gain_set in gain_sets.items():
+            controller = runner.build_controller(gain_set)
+            configs = [
+                BatchConfig(
+                    plant.spec,
+                    controller.kernel(len(plant.spec.joint_names), plant.spec.control_period, seed + i),
+                    seed + i,
+                )
+                for i, plant in enumerate(plants)
+            ]
+            runs = batch_headline(configs, [settings] * len(configs), jobs=jobs)
+            if progress:
+                progress(f"robustness: {case.name}/{name}: {len(runs)} runs")
+            spreads = {metric: _spread([run.metrics[metric] for run in runs]) for metric in names}
+            diverged = sum(run.status != "completed" for run in runs)
+            records.append(RobustnessRecord(case.name, name, len(runs), diverged, spreads))
     return records

@@ -10,7 +10,7 @@ docs/metrics.md): the scope says over which samples it is computed (none: the wh
 ``ratio.``: after / before), the suffix ``_joints`` gives the per-joint list (joint order 1..n)
 instead of the value of the joint vector (Euclidean norm per sample, ‖e(t)‖, ‖τ(t)‖).
 
-Aggregations are polars expressions; the spectrum (Welch) is scipy's.
+Aggregations are polars expressions; the spectrum is Welch's (:func:`welch_density`, numpy).
 """
 
 from __future__ import annotations
@@ -19,13 +19,16 @@ import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
+from typing import TYPE_CHECKING
 
 import numpy as np
 import polars as pl
-from scipy.signal import welch
 
 from rafnn_cli.case_tables import METRICS_DEFAULTS, METRICS_METADATA
 from rafnn_cli.errors import InputError
+
+if TYPE_CHECKING:
+    from rafnn_cli.sim.specs import Run
 
 TIME = "time"
 ERROR_PREFIX = "error_position_"
@@ -432,23 +435,50 @@ def _fraction(high: float, total: float) -> float:
 def _high_frequency_fraction(part: pl.DataFrame, count: int, settings: MetricsSettings) -> MetricValue:
     """Welch PSD of each mean-removed joint torque; fraction of the summed bins above the cut-off."""
     times = part.get_column(TIME).to_numpy()
+    torques = part.select(pl.col(f"{EFFORT_PREFIX}{j}").cast(pl.Float64) for j in range(1, count + 1)).to_numpy()
+    return high_frequency_fraction(times, torques, settings)
+
+
+def high_frequency_fraction(times: np.ndarray, torques: np.ndarray, settings: MetricsSettings) -> MetricValue:
+    """``torque_high_frequency_fraction`` of the samples at ``times`` (s,) of ``torques`` (s, n)."""
     rate = 1.0 / float(np.median(np.diff(times)))
     if settings.cutoff_frequency >= rate / 2:
         raise InputError(
             "metrics: cutoff_frequency",
             f"{settings.cutoff_frequency:g} Hz is not below the Nyquist frequency {rate / 2:g} Hz of the log",
         )
-    torques = part.select(pl.col(f"{EFFORT_PREFIX}{j}").cast(pl.Float64) for j in range(1, count + 1)).to_numpy()
+    torques = np.ascontiguousarray(torques, dtype=np.float64)  # one memory order: the same sums
     segment = max(8, min(len(torques), round(settings.welch_segment * rate)))
-    frequencies, density = welch(
-        torques - torques.mean(axis=0), fs=rate, window="hann", nperseg=segment, detrend=False, axis=0
-    )
+    frequencies, density = welch_density(torques - torques.mean(axis=0), rate, segment)
     high = density[frequencies > settings.cutoff_frequency].sum(axis=0)
     total = density.sum(axis=0)
     return MetricValue(
         _fraction(float(high.sum()), float(total.sum())),
         tuple(_fraction(float(h), float(p)) for h, p in zip(high, total, strict=True)),
     )
+
+
+def welch_density(signals: np.ndarray, rate: float, segment: int) -> tuple[np.ndarray, np.ndarray]:
+    """Welch's one-sided PSD of each column of ``signals`` (samples, k): (frequencies, (bins, k)).
+
+    The same steps as ``scipy.signal.welch(x, fs=rate, window="hann", nperseg=segment,
+    detrend=False, axis=0)`` (periodic Hann window, 50 % overlap, density scaling, mean over
+    segments) in numpy, so that a command does not import ``scipy.signal`` (0.8 s) for it;
+    tests/test_metrics_lean.py checks it against scipy (relative 1e-12).
+    """
+    overlap = segment // 2
+    step = segment - overlap
+    extended = np.linspace(-np.pi, np.pi, segment + 1)  # scipy's general_cosine, periodic
+    window = (np.zeros(segment + 1) + 0.5 * np.cos(0 * extended) + 0.5 * np.cos(extended))[:-1]
+    count = (signals.shape[0] - overlap) // step
+    frames = np.lib.stride_tricks.sliding_window_view(signals.T, segment, axis=-1)[:, : count * step : step]
+    spectra = np.fft.rfft(window * frames, n=segment)  # (k, segments, bins)
+    power = (np.conjugate(spectra) * spectra).real * (1.0 / (rate * (window * window).sum()))
+    if segment % 2:
+        power[..., 1:] *= 2
+    else:
+        power[..., 1:-1] *= 2  # the Nyquist bin is unpaired
+    return np.fft.rfftfreq(segment, 1 / rate), power.mean(axis=1).T
 
 
 def _convergence(row: dict[str, float | int | None], key: str) -> float:
@@ -555,13 +585,61 @@ def compute_metrics(
             parts[SCOPE_BEFORE], parts[SCOPE_AFTER] = windows
 
     values: dict[str, dict[str, MetricValue]] = {
-        scope: _scope_values(part, count, wanted[scope], settings) for scope, part in parts.items()
+        scope: _scope_values(part, count, wanted[scope], settings)
+        for scope, part in parts.items()
+        if scope in wanted  # "before.x" alone slices both disturbance windows
     }
     if SCOPE_RATIO in wanted and SCOPE_RATIO not in unavailable:
         values[SCOPE_RATIO] = {
             base: _ratio_value(values[SCOPE_AFTER][base], values[SCOPE_BEFORE][base]) for base in wanted[SCOPE_RATIO]
         }
     return RunMetrics(count, settings, values, unavailable)
+
+
+def run_metrics_frame(run: Run) -> pl.DataFrame:
+    """The lean frame of an in-memory run: only ``time``, ``error_position_j`` and ``effort_j``.
+
+    The same values as those columns of :func:`rafnn_cli.logs.channels.run_frame` (e = q_d − q,
+    effort = the applied torque τ), without building the other columns the metrics never read.
+    """
+    columns: dict[str, np.ndarray] = {TIME: run.time}
+    error = run.tracking_error
+    for j in range(error.shape[1]):
+        columns[f"{ERROR_PREFIX}{j + 1}"] = np.ascontiguousarray(error[:, j])
+    for j in range(run.applied.shape[1]):
+        columns[f"{EFFORT_PREFIX}{j + 1}"] = np.ascontiguousarray(run.applied[:, j])
+    return pl.DataFrame(columns)
+
+
+def compute_available(
+    frame: pl.DataFrame, settings: MetricsSettings, names: Iterable[str] | None = None
+) -> dict[str, float | list[float]]:
+    """The metrics ``names`` (None: all) that the frame's time span allows, by name.
+
+    Without a disturbance onset, before/after/ratio names are left out. A window the run does
+    not reach is left out (:attr:`RunMetrics.unavailable`); a run that ends
+    before ``window_start`` has its window metrics over the whole run instead, and no
+    before/after/ratio ones. For every name it returns, the value equals the one the same rule
+    gives with ``names`` None (tests/test_metrics_lean.py checks each metric, tolerance 0).
+    """
+    import dataclasses
+
+    wanted = None if names is None else list(dict.fromkeys(names))
+    if wanted is not None and settings.disturbance_onset is None:  # as with names None: none of these
+        wanted = [name for name in wanted if metric_spec(name).scope not in DISTURBANCE_SCOPES]
+    if wanted is None or any(metric_spec(name).scope == SCOPE_WINDOW for name in wanted):
+        computed = compute_metrics(frame, settings, wanted)
+        if SCOPE_WINDOW not in computed.unavailable:
+            return computed.as_dict()
+    else:  # is the window reached? (it decides the rule, though no window metric is asked for)
+        joint_count(frame, need_effort=False)
+        window = _slice(frame, _sample_times(frame), settings.window_start, None, "window_start")
+        if not isinstance(window, Unavailable):
+            return compute_metrics(frame, settings, wanted).as_dict()
+    reduced = dataclasses.replace(settings, disturbance_onset=None, window_start=0.0)
+    if wanted is not None:
+        wanted = [name for name in wanted if metric_spec(name).scope not in DISTURBANCE_SCOPES]
+    return compute_metrics(frame, reduced, wanted).as_dict()
 
 
 def headline(frame: pl.DataFrame, settings: MetricsSettings | None = None) -> dict[str, float]:
