@@ -5,12 +5,20 @@ through here. The temporary file sits next to the target (same file system, so t
 atomic), is created with the usual ``0666 & ~umask`` permissions, and is removed on any error,
 leaving an existing target untouched. An ``OSError`` becomes an :class:`InputError` naming
 ``where`` (the option or file the user can fix).
+
+A writer killed by ``kill -9`` cannot remove its temporary file. The next write into the same
+folder sweeps such leftovers: only names of this module's pattern (``.<name>.<pid>.<8 hex>.tmp``),
+only when unmodified for :data:`STALE_AFTER` seconds, and only when no process of that pid runs
+on this machine. Nothing else is ever removed.
 """
 
 from __future__ import annotations
 
+import errno
 import os
+import re
 import secrets
+import time
 from collections.abc import Callable, Mapping
 from contextlib import suppress
 from pathlib import Path
@@ -18,9 +26,53 @@ from typing import IO
 
 from rafnn_cli.errors import InputError
 
+STALE_AFTER = 3600.0  # [s] a temporary file unmodified this long, of a process that is gone, is swept
+_TEMPORARY_NAME = re.compile(r"^\..+\.(?P<pid>\d+)\.[0-9a-f]{8}\.tmp$")
+
+
+def _process_running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # e.g. PermissionError: it exists, under another user
+        return True
+    return True
+
+
+def sweep_stale_temporaries(folder: Path, *, now: float | None = None) -> list[Path]:
+    """Remove the stale temporary files of killed writers in ``folder`` (see the module docstring).
+
+    Returns what was removed. Errors (a file vanishing, no permission) leave the file alone.
+    """
+    removed: list[Path] = []
+    now = time.time() if now is None else now
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return removed
+    for entry in entries:
+        match = _TEMPORARY_NAME.match(entry.name)
+        if match is None or int(match["pid"]) == os.getpid():
+            continue
+        try:
+            if (
+                not entry.is_file(follow_symlinks=False)
+                or now - entry.stat(follow_symlinks=False).st_mtime < STALE_AFTER
+            ):
+                continue
+            if _process_running(int(match["pid"])):
+                continue
+            os.unlink(entry.path)
+        except OSError:
+            continue
+        removed.append(Path(entry.path))
+    return removed
+
 
 def _temporary_next_to(path: Path) -> tuple[Path, int]:
     path.parent.mkdir(parents=True, exist_ok=True)
+    sweep_stale_temporaries(path.parent)
     temporary = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
     return temporary, os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
 
@@ -34,11 +86,14 @@ def _fsync_directory(directory: Path) -> None:
             os.close(descriptor)
 
 
+_NO_HARD_LINKS = {errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EMLINK, errno.ENOSYS}
+
+
 def _failure(where: str, path: Path, error: OSError) -> InputError:
     return InputError(where, f"cannot write {path} ({error.strerror or error})")
 
 
-def _write_temporary(path: Path, write: Callable[[IO[bytes]], object], where: str) -> Path:
+def write_temporary(path: Path, write: Callable[[IO[bytes]], object], where: str) -> Path:
     """The complete, fsynced temporary file for ``path`` (the caller renames or removes it)."""
     try:
         temporary, descriptor = _temporary_next_to(path)
@@ -60,7 +115,7 @@ def _write_temporary(path: Path, write: Callable[[IO[bytes]], object], where: st
 
 def write_atomically(path: Path, write: Callable[[IO[bytes]], object], *, where: str | None = None) -> None:
     """Write ``path`` through ``write(stream)``; see the module docstring."""
-    temporary = _write_temporary(path, write, where or str(path))
+    temporary = write_temporary(path, write, where or str(path))
     try:
         os.replace(temporary, path)
     except OSError as error:
@@ -68,6 +123,42 @@ def write_atomically(path: Path, write: Callable[[IO[bytes]], object], *, where:
             os.unlink(temporary)
         raise _failure(where or str(path), path, error) from None
     _fsync_directory(path.parent)
+
+
+def link_into_place(temporary: Path, target: Path, *, where: str) -> bool:
+    """Give the complete ``temporary`` also the name ``target``, unless ``target`` exists.
+
+    True when ``target`` now holds ``temporary``'s content; False when a file of that name already
+    existed (it is left untouched: the caller looks at it). The caller removes ``temporary``.
+    Publishing is atomic: a hard link, which fails rather than replaces. On a file system without
+    hard links the name is checked, then the file renamed (two writers racing for one name could
+    both pass the check; the second then replaces the first's file).
+    """
+    try:
+        os.link(temporary, target)
+    except FileExistsError:
+        return False
+    except OSError as error:
+        if error.errno not in _NO_HARD_LINKS:
+            raise _failure(where, target, error) from None
+        if target.exists():
+            return False
+        try:
+            os.rename(temporary, target)
+        except OSError as rename_error:
+            raise _failure(where, target, rename_error) from None
+    _fsync_directory(target.parent)
+    return True
+
+
+def write_new(path: Path, write: Callable[[IO[bytes]], object], *, where: str) -> bool:
+    """Write ``path`` through ``write(stream)`` only if no file has that name; False if one had."""
+    temporary = write_temporary(path, write, where)
+    try:
+        return link_into_place(temporary, path, where=where)
+    finally:
+        with suppress(FileNotFoundError):
+            os.unlink(temporary)
 
 
 def write_bytes(path: Path, data: bytes, *, where: str | None = None) -> None:
@@ -85,7 +176,7 @@ def write_files(folder: Path, files: Mapping[str, bytes], *, where: str) -> None
     try:
         for name, content in files.items():
             target = folder / name
-            temporaries.append((_write_temporary(target, lambda s, c=content: s.write(c), where), target))
+            temporaries.append((write_temporary(target, lambda s, c=content: s.write(c), where), target))
         for temporary, target in temporaries:
             os.replace(temporary, target)
     except OSError as error:

@@ -31,6 +31,8 @@ def load_toml(path: Path) -> dict[str, Any]:
         raise InputError(str(path), f"cannot read ({error.strerror})") from None
     except tomllib.TOMLDecodeError as error:
         raise InputError(str(path), f"malformed TOML ({error})") from None
+    except UnicodeDecodeError as error:
+        raise InputError(str(path), f"not UTF-8 text (byte {error.start}: {error.reason})") from None
 
 
 def _is_number(value: Any) -> bool:

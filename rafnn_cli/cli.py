@@ -80,6 +80,11 @@ def progress(message: str) -> None:
     typer.echo(message, err=True)
 
 
+def warning(message: str) -> None:
+    """A warning line on stderr (the command goes on)."""
+    typer.echo(f"warning: {message}", err=True)
+
+
 def print_json(value: Any) -> None:
     typer.echo(json.dumps(value, indent=2, allow_nan=False, default=str))
 
@@ -110,13 +115,18 @@ def simulate(
     rate: Annotated[float | None, typer.Option("--rate", help="Controller sample rate [Hz].")] = None,
     seed: SeedOption = 0,
     overrides: SetOption = None,
-    out: Annotated[Path, typer.Option("--out", help="Folder of the logs: OUT/<case>/<controller>.mcap.")] = Path(
-        "runs"
-    ),
-    force: Annotated[bool, typer.Option("--force", help="Re-run even when a matching log exists.")] = False,
+    runs: Annotated[
+        Path,
+        typer.Option(
+            "--runs", "--out", help="The run store: RUNS/<case>/<controller>/<hash16>.mcap (--out: the old name)."
+        ),
+    ] = Path("runs"),
+    force: Annotated[
+        bool, typer.Option("--force", help="Re-run and replace the log of this same configuration.")
+    ] = False,
     output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
 ) -> None:
-    """Run the closed loops of one case and write one MCAP log per controller."""
+    """Run the closed loops of one case and store one MCAP log per controller and configuration."""
     from rafnn_cli import runner
     from rafnn_cli.config import load_case
 
@@ -125,11 +135,11 @@ def simulate(
     gain_sets = runner.resolve_gain_sets(names, gains or ())
     for gain_set in gain_sets.values():
         runner.build_controller(gain_set)  # validate every gain set before any file is written
-    runner.check_writable(out)
+    runner.check_writable(runs, "--runs")
     window = float(loaded.metrics["window_start"] or 0.0)
     records = []
     for request in runner.requests_for([loaded], gain_sets, seed):
-        outcome = runner.run_to_log(request, out, reuse=not force)
+        outcome = runner.run_to_log(request, runs, reuse=not force, warn=warning)
         record = _simulate_record(outcome, window)
         records.append(record)
         if output_format is TextOrJson.text:
@@ -235,11 +245,25 @@ def compare(
         int, typer.Option("--samples", min=0, help="Monte-Carlo samples per case x controller (0: off).")
     ] = 0,
     jobs: Annotated[int | None, typer.Option("--jobs", min=1, help="Processes for --samples (default: cores).")] = None,
-    force: Annotated[bool, typer.Option("--force", help="Re-run even when a matching log exists.")] = False,
+    allow_missing: Annotated[
+        bool,
+        typer.Option(
+            "--allow-missing",
+            help="Gate: pass although the baseline and this comparison do not cover the same case x controller x "
+            "metric set (what is missing is still listed).",
+        ),
+    ] = False,
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force",
+            help="Re-run, replacing the logs of these same configurations; let --save-baseline replace a file.",
+        ),
+    ] = False,
 ) -> None:
     """Metrics of every case x controller, the paper's claims, and a regression gate."""
     from rafnn_cli import runner
-    from rafnn_cli._atomic import write_files, write_text
+    from rafnn_cli._atomic import write_files
     from rafnn_cli.analysis import baseline as gate
     from rafnn_cli.analysis import text as tabulate
     from rafnn_cli.analysis.comparison import (
@@ -264,7 +288,9 @@ def compare(
     for gain_set in gain_sets.values():
         runner.build_controller(gain_set)
     reference = gate.parse_baseline(baseline) if baseline is not None else None
-    runner.check_writable(runs)
+    if save_baseline is not None:
+        gate.check_baseline_target(save_baseline, replace=force)
+    runner.check_writable(runs, "--runs")
     if out is not None:
         runner.check_writable(out)
 
@@ -273,7 +299,11 @@ def compare(
     gate_result = None
     if reference is not None:
         gate_result = gate.compare_to_baseline(
-            comparison.baseline_records(), reference, tolerance_value, list(gate_metrics) if gate_metrics else None
+            comparison.baseline_records(),
+            reference,
+            tolerance_value,
+            list(gate_metrics) if gate_metrics else None,
+            allow_missing=allow_missing,
         )
         document["gate"] = gate_json(gate_result)
     robustness = []
@@ -286,11 +316,7 @@ def compare(
         metrics_csv = tabulate.comparison_csv(comparison)
         write_files(out, {"metrics.json": metrics_json.encode(), "metrics.csv": metrics_csv.encode()}, where="--out")
     if save_baseline is not None:
-        write_text(
-            save_baseline,
-            json.dumps(gate.save_baseline(comparison.baseline_records()), indent=2, allow_nan=False) + "\n",
-            where="--save-baseline",
-        )
+        gate.write_baseline(save_baseline, comparison.baseline_records(), replace=force)
 
     if output_format is TableFormat.json:
         print_json(document)
@@ -516,6 +542,100 @@ def _tune_text(summary: dict[str, Any]) -> str:
             f"  best gains -> {summary['files']['best_gains']}",
         ]
     )
+
+
+@app.command("runs")
+@handles_input_errors
+def runs_command(
+    runs: Annotated[Path, typer.Option("--runs", help="The run store to look at.")] = Path("runs"),
+    cases: Annotated[list[str] | None, typer.Option("--case", help="Only this case (repeatable).")] = None,
+    controllers: Annotated[
+        list[str] | None, typer.Option("--controller", help="Only this controller (repeatable).")
+    ] = None,
+    hashes: Annotated[
+        list[str] | None, typer.Option("--hash", help="Only logs whose configuration hash starts so (>= 8 hex).")
+    ] = None,
+    not_latest: Annotated[
+        bool, typer.Option("--not-latest", help="Only logs that are not the latest of their case x controller.")
+    ] = False,
+    damaged: Annotated[bool, typer.Option("--damaged", help="Only logs that fail verification.")] = False,
+    verify: Annotated[bool, typer.Option("--verify", help="Check every CRC (slower), not just the metadata.")] = False,
+    prune: Annotated[
+        bool,
+        typer.Option("--prune", help="Delete the logs selected by the options above (a dry run without --yes)."),
+    ] = False,
+    yes: Annotated[bool, typer.Option("--yes", help="With --prune: really delete.")] = False,
+    output_format: Annotated[TextOrJson, typer.Option("--format", help="text or json.")] = TextOrJson.text,
+) -> None:
+    """List the run store's logs, or (--prune) delete exactly the ones selected."""
+    from rafnn_cli.logs import store
+
+    selection = store.PruneSelection(
+        hashes=tuple(hashes or ()),
+        cases=tuple(cases or ()),
+        controllers=tuple(controllers or ()),
+        not_latest=not_latest,
+        damaged=damaged,
+    )
+    if prune:
+        selection.check()
+    elif yes:
+        raise InputError("--yes", "only means something with --prune")
+    if runs.exists() and not runs.is_dir():
+        raise InputError("--runs", f"{runs} is not a folder")
+    logs = store.list_logs(runs, verify=verify or damaged)
+    chosen = store.select_for_pruning(logs, selection) if prune else [log for log in logs if selection.selects(log)]
+    removed = store.prune(chosen) if prune and yes else []
+    if output_format is TextOrJson.json:
+        document: dict[str, Any] = {"runs": str(runs), "logs": [_stored_log_json(log) for log in chosen]}
+        if prune:
+            document["pruned"] = [str(path) for path in removed]
+            document["dry_run"] = not yes
+        print_json(document)
+        return
+    if not chosen:
+        typer.echo(f"{runs}: no logs" + (" selected" if prune or selection != store.PruneSelection() else ""))
+        return
+    from rafnn_cli.analysis import text as tabulate
+
+    header = ["case", "controller", "gain set", "seed", "status", "hash", "MB", "latest", "log"]
+    rows = [
+        [
+            log.case,
+            log.controller,
+            str(log.metadata.get("gain_set", "?")),
+            str(log.metadata.get("seed", "?")),
+            log.status,
+            (log.config_hash or "?")[: store.HASH_DIGITS],
+            f"{log.size / 1e6:.2f}",
+            "*" if log.latest else "",
+            str(log.path),
+        ]
+        for log in chosen
+    ]
+    typer.echo(tabulate.aligned(header, rows))
+    for log in chosen:
+        if log.damage:
+            progress(f"damaged: {log.path}: {log.damage}")
+    if prune and yes:
+        typer.echo(f"pruned {len(removed)} log(s), {sum(log.size for log in chosen) / 1e6:.2f} MB")
+    elif prune:
+        typer.echo(f"dry run: these {len(chosen)} log(s) would be deleted; add --yes to delete them")
+
+
+def _stored_log_json(log: Any) -> dict[str, Any]:
+    return {
+        "log": str(log.path),
+        "case": log.case,
+        "controller": log.controller,
+        "gain_set": log.metadata.get("gain_set"),
+        "seed": log.metadata.get("seed"),
+        "status": log.status,
+        "config_hash": log.config_hash,
+        "bytes": log.size,
+        "latest": log.latest,
+        "damage": log.damage,
+    }
 
 
 @app.command()

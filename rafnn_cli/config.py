@@ -16,6 +16,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from rafnn_cli._names import checked_name
 from rafnn_cli._resources import resource_dir
 from rafnn_cli._toml import TableReader, load_toml
 from rafnn_cli.errors import InputError
@@ -215,7 +216,7 @@ def parse_case(document: Mapping[str, Any], source: str, default_name: str = "ca
     """Validate a parsed case document."""
     top = TableReader(document, source)
     head = top.table("case", required=True)
-    name = head.text("name", default_name)
+    name = checked_name(head.text("name", default_name), head.where("name"), "case name")  # a folder of the store
     title = head.text("title", name)
     description = head.text("description", "")
     robot_name = head.text("robot", "paper-3link")

@@ -1,18 +1,17 @@
 """From configuration to runs and logs: what ``simulate``, ``compare`` and ``report`` share.
 
 A :class:`RunRequest` is one case × controller × gain set × seed. :func:`execute` runs it in
-memory (what tuning uses); :func:`run_to_log` also writes its MCAP log, or reuses an existing
-log whose configuration hash matches. A diverged run's log is kept under a name that says it
-is partial (``<controller>.partial.mcap``).
+memory (what tuning uses); :func:`run_to_log` also writes its MCAP log into the run store
+(``logs/store.py``: ``<runs>/<case>/<controller>/<hash16>.mcap``), or reuses the verified log
+of the same configuration hash. A diverged run's log is kept like any other, under its own hash.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import os
 import tempfile
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -85,11 +84,13 @@ class RunRequest:
         return self.gain_set.controller
 
     def configuration(self, controller: Controller) -> dict[str, Any]:
-        """Everything that determines the run's numbers (hashed to decide reuse)."""
+        """Everything that determines the run's numbers and its log's bytes (hashed: the log's identity)."""
         from rafnn_cli import __version__
+        from rafnn_cli.logs.runlog import LOG_FORMAT
 
         return {
             "rafnn": __version__,
+            "log_format": LOG_FORMAT,
             "case": self.case.name,
             "spec": dataclasses.asdict(self.case.spec),
             "controller": self.controller_name,
@@ -106,23 +107,18 @@ def execute(request: RunRequest, controller: Controller | None = None) -> Run:
     return run_closed_loop(spec, kernel, seed=request.seed)
 
 
-def log_path(out: Path, case: str, controller: str, *, partial: bool = False) -> Path:
-    """``out/<case>/<controller>.mcap`` (``.partial.mcap`` for a diverged run)."""
-    return out / case / f"{controller}{'.partial' if partial else ''}.mcap"
-
-
-def check_writable(out: Path) -> None:
+def check_writable(out: Path, option: str = "--out") -> None:
     """Fail early, as bad input, when ``out`` cannot hold files; creates nothing that stays."""
     probe_dir = out
-    while not probe_dir.exists():
+    while not probe_dir.exists() and probe_dir != probe_dir.parent:
         probe_dir = probe_dir.parent
     if not probe_dir.is_dir():
-        raise InputError("--out", f"{out} is not a directory ({probe_dir} is a file)")
+        raise InputError(option, f"{out} is not a directory ({probe_dir} is a file)")
     try:
         with tempfile.TemporaryFile(dir=probe_dir):
             pass
     except OSError as error:
-        raise InputError("--out", f"{out} is not writable ({error.strerror})") from None
+        raise InputError(option, f"{out} is not writable ({error.strerror})") from None
 
 
 @dataclass(frozen=True)
@@ -161,47 +157,48 @@ def _metadata(request: RunRequest, controller: Controller, config_hash: str, run
 
 def run_to_log(
     request: RunRequest,
-    out: Path,
+    runs: Path,
     *,
     reuse: bool = True,
+    warn: Callable[[str], None] | None = None,
 ) -> RunOutcome:
-    """Make (or reuse) the log of ``request`` under ``out``."""
-    from rafnn_cli.logs.runlog import read_log_metadata, write_run_log
+    """Make (or reuse) the log of ``request`` in the run store at ``runs``.
+
+    ``reuse`` False runs again and replaces the log of this same configuration (never another's).
+    Damaged logs met on the way are reported through ``warn`` and kept.
+    """
+    from rafnn_cli.logs import store
+    from rafnn_cli.logs.runlog import encode_run_log
     from rafnn_cli.provenance import config_hash as hash_of
 
     controller = build_controller(request.gain_set)
     digest = hash_of(request.configuration(controller))
-    path = log_path(out, request.case.name, request.controller_name)
+    case, name = request.case.name, request.controller_name
     started = time.perf_counter()
-    partial = log_path(out, request.case.name, request.controller_name, partial=True)
     if reuse:
-        for candidate in (path, partial):  # a diverged run's partial log is reused too
-            if not candidate.is_file():
-                continue
-            try:
-                existing = read_log_metadata(candidate)
-            except InputError:
-                continue
-            if existing.get("config_hash") == digest:
-                return RunOutcome(
-                    request,
-                    candidate,
-                    digest,
-                    True,
-                    None,
-                    str(existing.get("status", "completed")),
-                    existing.get("failure"),
-                    existing.get("failure_time"),
-                    0.0,
-                )
+        found = store.find_log(runs, case, name, digest, warn)
+        if found is not None:
+            path, existing = found
+            store.mark_latest(runs, case, name, path, existing)
+            return RunOutcome(
+                request,
+                path,
+                digest,
+                True,
+                None,
+                str(existing.get("status", "completed")),
+                existing.get("failure"),
+                existing.get("failure_time"),
+                0.0,
+            )
     run = execute(request, controller)
-    target = path if run.completed else partial
-    write_run_log(target, run, _metadata(request, controller, digest, run))
-    stale = partial if run.completed else path
-    if stale.exists():
-        os.remove(stale)
+    metadata = _metadata(request, controller, digest, run)
+    path = store.publish_log(  # the streaming writer replaces encode_run_log here (issue 9, item 2)
+        runs, case, name, digest, lambda stream: encode_run_log(stream, run, metadata), replace=not reuse, warn=warn
+    )
+    store.mark_latest(runs, case, name, path, {**metadata, "status": run.status})
     return RunOutcome(
-        request, target, digest, False, run, run.status, run.failure, run.failure_time, time.perf_counter() - started
+        request, path, digest, False, run, run.status, run.failure, run.failure_time, time.perf_counter() - started
     )
 
 

@@ -21,13 +21,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rafnn_cli._atomic import write_text
+from rafnn_cli._atomic import write_new, write_text
 from rafnn_cli.analysis.metrics import metric_spec
 from rafnn_cli.errors import InputError
 
 SCHEMA = "rafnn.metrics/1"
 ABSOLUTE_FLOOR = 1e-12
 """Changes smaller than this in absolute value are no change (guards baselines that are 0)."""
+TOLERANCE_ROUNDING = 1e-9
+"""A relative change within this of the tolerance is at the tolerance, and passes: ``1.05`` against
+``1.0`` at 5 % computes as 0.050000000000000044 in floating point, which is 5 %, not more."""
 
 MetricValues = Mapping[str, float | Sequence[float]]
 _NON_FINITE = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}
@@ -82,9 +85,21 @@ def save_baseline(records: Iterable[BaselineRecord]) -> dict[str, Any]:
     return {"schema": SCHEMA, "records": encoded}
 
 
-def write_baseline(path: Path, records: Iterable[BaselineRecord]) -> None:
-    """Write the baseline document to ``path`` atomically (temporary file, then rename)."""
-    write_text(path, json.dumps(save_baseline(records), indent=2, allow_nan=False) + "\n")
+def check_baseline_target(path: Path, *, replace: bool) -> None:
+    """Refuse, before anything runs, to write a baseline over a folder, or over a file unless ``replace``."""
+    if path.is_dir():
+        raise InputError("--save-baseline", f"{path} is a folder")
+    if path.exists() and not replace:
+        raise InputError("--save-baseline", f"{path} exists; pass --force to replace it")
+
+
+def write_baseline(path: Path, records: Iterable[BaselineRecord], *, replace: bool = False) -> None:
+    """Write the baseline document to ``path`` atomically; an existing file only when ``replace``."""
+    text = json.dumps(save_baseline(records), indent=2, allow_nan=False) + "\n"
+    if replace:
+        write_text(path, text, where="--save-baseline")
+    elif not write_new(path, lambda stream: stream.write(text.encode("utf-8")), where="--save-baseline"):
+        raise InputError("--save-baseline", f"{path} exists; pass --force to replace it")
 
 
 def _decode_number(value: Any, where: str, source: str) -> float:
@@ -195,12 +210,14 @@ class GateResult:
     tolerance: float
     compared: int  # number of scalar values compared
     regressions: list[Regression] = field(default_factory=list)
-    missing: list[Missing] = field(default_factory=list)
+    missing: list[Missing] = field(default_factory=list)  # not covered by both sides
     new_records: list[tuple[str, str]] = field(default_factory=list)  # in current, not in baseline
+    allow_missing: bool = False
 
     @property
     def passed(self) -> bool:
-        return not self.regressions and not self.missing
+        """No regression, something compared, and (unless allowed) both sides cover the same set."""
+        return not self.regressions and self.compared > 0 and (self.allow_missing or not self.missing)
 
 
 def relative_change(baseline: float, current: float, lower_is_better: bool = True) -> float:
@@ -223,7 +240,9 @@ def relative_change(baseline: float, current: float, lower_is_better: bool = Tru
 
 
 def _is_worse(change: float, tolerance: float, lower_is_better: bool) -> bool:
-    return change > tolerance if lower_is_better else change < -tolerance
+    """Worse by more than ``tolerance`` (a change at the tolerance, to rounding, is not)."""
+    limit = tolerance + TOLERANCE_ROUNDING * max(1.0, tolerance)
+    return change > limit if lower_is_better else change < -limit
 
 
 def _pairs(name: str, baseline: Any, current: Any) -> list[tuple[str, float, float]] | str:
@@ -242,12 +261,16 @@ def compare_to_baseline(
     baseline: Sequence[BaselineRecord],
     tolerance: float = 0.05,
     metrics: Sequence[str] | None = None,
+    *,
+    allow_missing: bool = False,
 ) -> GateResult:
     """Every regression of ``current`` against ``baseline`` beyond ``tolerance`` (a fraction).
 
-    ``metrics`` None compares every metric each baseline record holds; otherwise only these
-    (unknown names are an :class:`InputError`). A baseline record or metric absent from
-    ``current`` is listed in ``missing``, as is a requested metric absent from the baseline.
+    The compared set is every case × controller of either side and, per record, ``metrics`` or
+    (None) every metric of either side. Whatever one side lacks is listed in ``missing``: a
+    baseline record or metric with no current value, a current record or metric the baseline does
+    not cover. The gate fails on a regression, on anything missing (unless ``allow_missing``) and
+    when nothing at all was compared. Unknown metric names are an :class:`InputError`.
     """
     if not (isinstance(tolerance, int | float) and math.isfinite(tolerance) and tolerance >= 0):
         raise InputError("tolerance", f"must be a finite fraction ≥ 0 (0.05 = 5 %), got {tolerance!r}")
@@ -263,7 +286,8 @@ def compare_to_baseline(
         if new is None:
             missing.append(Missing(old.case, old.controller, None, "no current run for this baseline record"))
             continue
-        for name in metrics if metrics is not None else list(old.metrics):
+        names = metrics if metrics is not None else list(dict.fromkeys([*old.metrics, *new.metrics]))
+        for name in names:
             if name not in old.metrics:
                 missing.append(Missing(old.case, old.controller, name, "not in the baseline"))
                 continue
@@ -282,4 +306,5 @@ def compare_to_baseline(
                     regressions.append(Regression(old.case, old.controller, label, before, after, change))
     known = {record.key for record in baseline}
     new_records = [record.key for record in current if record.key not in known]
-    return GateResult(float(tolerance), compared, regressions, missing, new_records)
+    missing += [Missing(case, controller, None, "not in the baseline") for case, controller in new_records]
+    return GateResult(float(tolerance), compared, regressions, missing, new_records, allow_missing)

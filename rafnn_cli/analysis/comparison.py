@@ -26,6 +26,7 @@ from rafnn_cli.analysis.baseline import SCHEMA, BaselineRecord, GateResult, save
 from rafnn_cli.analysis.claims import ClaimResult, ClaimSettings, check_claims
 from rafnn_cli.analysis.metrics import MetricsSettings, compute_metrics, headline_names
 from rafnn_cli.config import Case, GainSet, Perturbation, with_spec
+from rafnn_cli.errors import InputError
 from rafnn_cli.sim.specs import SensorModel
 
 Progress = Callable[[str], None]
@@ -88,6 +89,9 @@ def _record(outcome: runner.RunOutcome) -> ComparisonRecord:
     from rafnn_cli.logs.runlog import read_run_log
 
     log = read_run_log(outcome.path)
+    held = log.metadata.get("config_hash")
+    if held != outcome.config_hash:  # the store found it by this hash: anything else is a bug or a race
+        raise InputError(str(outcome.path), f"holds configuration {held!r}, not {outcome.config_hash!r}")
     settings = metrics_settings(outcome.request.case)
     if not outcome.request.case.spec.n_steps or log.frame.height < 2:
         computed: dict[str, float | list[float]] = {}
@@ -103,7 +107,7 @@ def _record(outcome: runner.RunOutcome) -> ComparisonRecord:
         failure=log.metadata.get("failure", outcome.failure),
         failure_time=log.metadata.get("failure_time", outcome.failure_time),
         reused=outcome.reused,
-        config_hash=outcome.config_hash,
+        config_hash=held,  # the hash of the file read, which the figures and tables name
         metrics=computed,
         headline={name: float(computed.get(name, math.nan)) for name in names},  # type: ignore[arg-type]
         frame=log.frame,
@@ -112,8 +116,6 @@ def _record(outcome: runner.RunOutcome) -> ComparisonRecord:
 
 def _metrics_of_frame(frame: Any, settings: MetricsSettings) -> dict[str, float | list[float]]:
     """Every metric that the frame's time span allows (a short or partial run drops the windows)."""
-    from rafnn_cli.errors import InputError
-
     try:
         return compute_metrics(frame, settings).as_dict()
     except InputError:
@@ -133,11 +135,12 @@ def run_comparison(
     reuse: bool = True,
     progress: Progress | None = None,
 ) -> Comparison:
-    """Every case × controller: make or reuse its log under ``out``, measure it, check the claims."""
+    """Every case × controller: make or reuse its log in the run store ``out``, measure it, check the claims."""
     records = []
     requests = runner.requests_for(cases, gain_sets, seed)
+    warn = (lambda message: progress(f"warning: {message}")) if progress else None
     for index, request in enumerate(requests, 1):
-        outcome = runner.run_to_log(request, out, reuse=reuse)
+        outcome = runner.run_to_log(request, out, reuse=reuse, warn=warn)
         if progress:
             state = "reused" if outcome.reused else f"{outcome.status} in {outcome.seconds:.2f} s"
             progress(f"[{index}/{len(requests)}] {request.case.name}/{request.controller_name}: {state}")
@@ -186,6 +189,7 @@ def gate_json(result: GateResult) -> dict[str, Any]:
     """The regression gate's outcome as JSON (non-finite numbers as strings)."""
     return {
         "passed": result.passed,
+        "allow_missing": result.allow_missing,
         "tolerance": result.tolerance,
         "compared": result.compared,
         "regressions": [

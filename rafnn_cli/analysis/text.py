@@ -115,9 +115,20 @@ def claims_text(claims: Sequence[ClaimResult], *, markdown_style: bool = False) 
 
 
 def gate_text(result: GateResult) -> str:
-    if result.passed:
+    if result.passed and not result.missing:
         return f"gate: passed ({result.compared} values within {result.tolerance:.1%} of the baseline)"
-    lines = [f"gate: FAILED ({len(result.regressions)} regressions, {len(result.missing)} missing)"]
+    if result.passed:
+        lines = [
+            f"gate: passed ({result.compared} values within {result.tolerance:.1%} of the baseline; "
+            f"{len(result.missing)} not covered, allowed by --allow-missing)"
+        ]
+    elif result.compared == 0 and not result.regressions:
+        lines = [
+            "gate: FAILED (nothing compared: the baseline covers none of this comparison; "
+            f"{len(result.missing)} missing)"
+        ]
+    else:
+        lines = [f"gate: FAILED ({len(result.regressions)} regressions, {len(result.missing)} missing)"]
     for r in result.regressions:
         lines.append(
             f"  regression: {r.case}/{r.controller} {r.metric}: {format_number(r.baseline)} -> "

@@ -26,7 +26,7 @@ from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 import orjson
@@ -110,10 +110,14 @@ def write_run_log(path: Path, run: Run, metadata: Mapping[str, Any]) -> Path:
     as JSON ``null`` and read back as NaN.
     """
     path = Path(path)
-    with _garbage_collection_paused():
-        contents = run_log_contents(run, metadata)
-        write_atomically(path, lambda stream: encode_mcap(stream, contents), where=str(path))
+    write_atomically(path, lambda stream: encode_run_log(stream, run, metadata), where=str(path))
     return path
+
+
+def encode_run_log(stream: IO[bytes], run: Run, metadata: Mapping[str, Any]) -> None:
+    """Write the MCAP bytes of ``run``'s log to ``stream`` (see :func:`write_run_log`)."""
+    with _garbage_collection_paused():
+        encode_mcap(stream, run_log_contents(run, metadata))
 
 
 @contextmanager

@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from rafnn_cli._atomic import write_files
+from rafnn_cli._names import checked_name
 from rafnn_cli._resources import resource_dir
 from rafnn_cli.analysis.text import column_title, format_number
 from rafnn_cli.errors import InputError
@@ -485,7 +486,7 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
     study = load_study(options.study) if options.study else None
     runs = options.runs if options.runs is not None else pipeline.runs
     runner.check_writable(options.out)
-    runner.check_writable(runs)
+    runner.check_writable(runs, "--runs")
     for gain_set in pipeline.gain_sets.values():
         runner.build_controller(gain_set)  # every gain table valid before anything runs
 
@@ -515,7 +516,7 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
             figure_cases,
             {study.best_gains.controller: study.best_gains},
             seed=pipeline.seed,
-            out=runs / "tuned" / study.folder.name,
+            out=runs / "tuned" / checked_name(study.folder.resolve().name, "--study", "study folder name"),
             reuse=not options.force,
             progress=progress,
         )

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 from rafnn_cli.config import load_case
 from rafnn_cli.errors import InputError
+from rafnn_cli.runner import check_writable
 from rafnn_cli.tuning.objective import Objective, check_default_score
 from rafnn_cli.tuning.outputs import TuneResult, write_outputs
 from rafnn_cli.tuning.request import TuneRequest, check_budget
@@ -39,6 +40,9 @@ def validate(request: TuneRequest) -> Objective:
             "--space", f"{space.source} is a search space for {space.controller!r}, not {request.controller!r}"
         )
     cases = tuple(load_case(name, request.overrides) for name in request.cases)
+    spec = StorageSpec.parse(request.storage, request.out)
+    if request.storage is not None and spec.lock_path is not None:  # a file storage: its folder must be writable
+        check_writable(spec.lock_path.parent, "--storage")
     objective = Objective(request, space, cases)
     check_default_score(objective)
     return objective

@@ -97,14 +97,14 @@ def open_storage(spec: StorageSpec) -> optuna.storages.BaseStorage:
 
     if spec.kind == "journal":
         path = Path(spec.url)
-        path.parent.mkdir(parents=True, exist_ok=True)
+        _make_folder(path.parent)
         lock = _FlockJournalLock(path.with_name(path.name + ".write.lock"))
         return optuna.storages.JournalStorage(JournalFileBackend(str(path), lock_obj=lock))  # type: ignore[arg-type]
     engine_kwargs: dict[str, Any] = {}
     if spec.kind == "postgresql":
         engine_kwargs = {"connect_args": {"connect_timeout": 5}, "pool_pre_ping": True}
     else:
-        Path(spec.url.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
+        _make_folder(Path(spec.url.removeprefix("sqlite:///")).parent)
     from sqlalchemy.exc import IntegrityError, ProgrammingError
 
     for attempt in range(STORAGE_ATTEMPTS):
@@ -124,6 +124,13 @@ def open_storage(spec: StorageSpec) -> optuna.storages.BaseStorage:
             first = reason[0] if reason else type(error).__name__
             raise InputError("--storage", f"cannot open {spec.shown}: {first}") from None
     raise AssertionError("unreachable")
+
+
+def _make_folder(folder: Path) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise InputError("--storage", f"cannot create the folder {folder} ({error.strerror or error})") from None
 
 
 class ReservationLock:
