@@ -175,14 +175,16 @@ def run_to_log(
     digest = hash_of(request.configuration(controller))
     case, name = request.case.name, request.controller_name
     started = time.perf_counter()
+    passed_over: tuple[Path, ...] = ()
     if reuse:
         found = store.find_log(runs, case, name, digest, warn)
-        if found is not None:
-            path, existing = found
-            store.mark_latest(runs, case, name, path, existing)
+        passed_over = found.passed_over
+        if found.path is not None:
+            existing = found.metadata
+            store.mark_latest(runs, case, name, found.path, existing)
             return RunOutcome(
                 request,
-                path,
+                found.path,
                 digest,
                 True,
                 None,
@@ -194,7 +196,14 @@ def run_to_log(
     run = execute(request, controller)
     metadata = _metadata(request, controller, digest, run)
     path = store.publish_log(  # the streaming writer replaces encode_run_log here (issue 9, item 2)
-        runs, case, name, digest, lambda stream: encode_run_log(stream, run, metadata), replace=not reuse, warn=warn
+        runs,
+        case,
+        name,
+        digest,
+        lambda stream: encode_run_log(stream, run, metadata),
+        replace=not reuse,
+        warn=warn,
+        passed_over=passed_over,
     )
     store.mark_latest(runs, case, name, path, {**metadata, "status": run.status})
     return RunOutcome(

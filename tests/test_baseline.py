@@ -86,7 +86,10 @@ def test_missing_records_and_metrics_fail() -> None:
         ("rms_error_joints", "not in the current metrics"),
     }
     result = compare_to_baseline([baseline[0], BaselineRecord("payload", "nn", None, {})], baseline)
-    assert [(item.controller, item.metric) for item in result.missing] == [("pid", None)]
+    assert [(item.case, item.controller, item.metric, item.reason) for item in result.missing] == [
+        ("simulation", "pid", None, "no current run for this baseline record"),
+        ("payload", "nn", None, "not in the baseline"),
+    ]
     assert result.new_records == [("payload", "nn")]
 
 
@@ -161,3 +164,62 @@ def test_missing_baseline_file_is_an_input_error(tmp_path: Path) -> None:
 def test_tolerance_is_validated() -> None:
     with pytest.raises(InputError, match="tolerance"):
         compare_to_baseline(records(), records(), tolerance=-0.1)
+
+
+def test_a_baseline_that_does_not_cover_the_comparison_fails_unless_allowed() -> None:
+    current = records()
+    empty = compare_to_baseline(current, [])
+    assert not empty.passed and empty.compared == 0
+    assert [(m.case, m.controller) for m in empty.missing] == [("simulation", "rafnn"), ("simulation", "pid")]
+    assert not compare_to_baseline(current, [], allow_missing=True).passed  # nothing compared never passes
+    partial = compare_to_baseline(current, records()[:1])  # one record of two
+    assert not partial.passed and [(m.controller, m.reason) for m in partial.missing] == [
+        ("pid", "not in the baseline")
+    ]
+    assert compare_to_baseline(current, records()[:1], allow_missing=True).passed
+    fewer_metrics = [
+        BaselineRecord(r.case, r.controller, r.log, {"window.rms_error": r.metrics["window.rms_error"]})
+        for r in records()
+    ]
+    uncovered = compare_to_baseline(current, fewer_metrics)
+    assert not uncovered.passed
+    assert {(m.controller, m.metric, m.reason) for m in uncovered.missing} == {
+        ("rafnn", "convergence_time", "not in the baseline"),
+        ("rafnn", "rms_error_joints", "not in the baseline"),
+        ("pid", "convergence_time", "not in the baseline"),
+    }
+    assert compare_to_baseline(current, fewer_metrics, allow_missing=True).passed
+
+
+@pytest.mark.parametrize(
+    ("baseline", "tolerance", "at", "over"),
+    [
+        (1.0, 0.05, 1.05, 1.0500001),
+        (0.1, 0.05, 0.105, 0.10500001),
+        (0.002, 0.1, 0.0022, 0.0022001),
+        (3.0, 0.0, 3.0, 3.0000001),
+    ],
+)
+def test_a_value_exactly_at_the_tolerance_passes_and_just_over_fails(
+    baseline: float, tolerance: float, at: float, over: float
+) -> None:
+    def gate(value: float):
+        return compare_to_baseline(
+            [BaselineRecord("simulation", "pid", None, {"window.rms_error": value})],
+            [BaselineRecord("simulation", "pid", None, {"window.rms_error": baseline})],
+            tolerance=tolerance,
+        )
+
+    assert gate(at).passed, relative_change(baseline, at)
+    assert not gate(over).passed
+
+
+def test_save_baseline_never_replaces_a_file_without_replace(tmp_path: Path) -> None:
+    path = tmp_path / "paper.json"
+    path.write_text("committed\n")
+    with pytest.raises(InputError, match="exists; pass --force"):
+        write_baseline(path, records())
+    assert path.read_text() == "committed\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["paper.json"]
+    write_baseline(path, records(), replace=True)
+    assert [record.key for record in parse_baseline(path)] == [record.key for record in records()]

@@ -15,8 +15,8 @@ def test_simulate_writes_one_log_per_controller(tmp_path: Path) -> None:
     out = tmp_path / "runs"
     result = invoke("simulate", "--controller", "pid", "--duration", "1.5", "--out", out)
     assert result.exit_code == 0, result.stderr
-    log = out / "simulation" / "pid.mcap"
-    assert log.is_file()
+    (log,) = (out / "simulation" / "pid").glob("*.mcap")
+    assert log.name == read_run_log(log).metadata["config_hash"][:16] + ".mcap"
     line = result.stdout.strip().splitlines()[0]
     assert "pid" in line and "RMS error" in line and str(log) in line
     frame = read_run_log(log).frame
@@ -58,9 +58,9 @@ def test_diverged_run_keeps_a_partial_log(tmp_path: Path) -> None:
         "case.max_position_error=0.3",
     )
     assert result.exit_code == 1
-    partial = out / "simulation" / "pid.partial.mcap"
-    assert partial.is_file() and not (out / "simulation" / "pid.mcap").exists()
+    (partial,) = (out / "simulation" / "pid").glob("*.mcap")
     assert "diverged" in result.stderr and "tracking error" in result.stderr and "t = " in result.stderr
+    assert f"partial log kept at {partial}" in result.stderr
     log = read_run_log(partial)
     assert log.metadata["status"] == "diverged"
     assert 0 < log.frame["time"].max() < 3.0
@@ -117,7 +117,7 @@ def test_unwritable_out(tmp_path: Path) -> None:
     blocker = tmp_path / "a-file"
     blocker.write_text("not a folder")
     result = invoke("simulate", "--controller", "pid", "--duration", "0.5", "--out", blocker / "runs")
-    assert_one_line_error(result, "--out", "not a directory")
+    assert_one_line_error(result, "--runs", "not a directory")
     assert blocker.read_text() == "not a folder"
     assert files_under(tmp_path) == [blocker]
 

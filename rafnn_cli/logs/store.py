@@ -99,20 +99,29 @@ def _describe(path: Path, digest: str) -> tuple[dict[str, Any] | None, str | Non
     return metadata, None
 
 
-def find_log(
-    root: Path, case: str, controller: str, digest: str, warn: Warn | None = None
-) -> tuple[Path, dict[str, Any]] | None:
-    """The verified log of configuration ``digest`` and its metadata, or None when there is none.
+@dataclass(frozen=True)
+class Lookup:
+    """What :func:`find_log` found: the verified log (or None) and the damaged files it passed."""
+
+    path: Path | None
+    metadata: dict[str, Any]
+    passed_over: tuple[Path, ...]
+
+
+def find_log(root: Path, case: str, controller: str, digest: str, warn: Warn | None = None) -> Lookup:
+    """The verified log of configuration ``digest`` and its metadata (path None when there is none).
 
     Every damaged file met on the way is reported through ``warn`` and left as it is.
     """
+    passed_over = []
     for path in _existing(log_folder(root, case, controller), digest):
         metadata, problem = _describe(path, digest)
         if metadata is not None:
-            return path, metadata
+            return Lookup(path, metadata, tuple(passed_over))
         if warn:
             warn(f"{path}: {problem}; not reused, kept as it is")
-    return None
+        passed_over.append(path)
+    return Lookup(None, {}, tuple(passed_over))
 
 
 def publish_log(
@@ -124,13 +133,15 @@ def publish_log(
     *,
     replace: bool = False,
     warn: Warn | None = None,
+    passed_over: Sequence[Path] = (),
 ) -> Path:
     """Write the log of configuration ``digest`` through ``write(stream)``; returns where it is.
 
     The file is complete before it gets its name. A name taken by a verified log of the same
     configuration: that log is kept and returned (``replace``: replaced by this one, which is the
     same configuration). A name taken by a damaged file or another configuration: reported,
-    kept, and the next name ``<hash16>-<n>.mcap`` is tried.
+    kept, and the next name ``<hash16>-<n>.mcap`` is tried. ``passed_over``: names a lookup
+    already found damaged (not verified or reported again).
     """
     folder = log_folder(root, case, controller)
     temporary = write_temporary(folder / f"{digest[:HASH_DIGITS]}.mcap", write, where="--runs")
@@ -139,6 +150,8 @@ def publish_log(
             path = folder / name
             if link_into_place(temporary, path, where="--runs"):
                 return path
+            if path in passed_over:
+                continue
             metadata, problem = _describe(path, digest)
             if metadata is not None:
                 if replace:

@@ -28,7 +28,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from rafnn_cli._atomic import write_files
-from rafnn_cli._names import checked_name
 from rafnn_cli._resources import resource_dir
 from rafnn_cli.analysis.text import column_title, format_number
 from rafnn_cli.errors import InputError
@@ -516,7 +515,7 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
             figure_cases,
             {study.best_gains.controller: study.best_gains},
             seed=pipeline.seed,
-            out=runs / "tuned" / checked_name(study.folder.resolve().name, "--study", "study folder name"),
+            out=runs,  # the store keys logs by configuration: tuned gains never meet the defaults' logs
             reuse=not options.force,
             progress=progress,
         )

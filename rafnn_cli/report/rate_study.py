@@ -61,8 +61,9 @@ def _summary(run, window_start: float) -> tuple[float, float, float]:  # run: si
     return float(rms), float(peak), peak_desired  # type: ignore[arg-type]
 
 
-def _cache_file(cache: Path, gain_set: GainSet, rate: float) -> Path:
-    return cache / f"{gain_set.name}-{rate:g}hz.json"
+def _cache_file(cache: Path, gain_set: GainSet, rate: float, digest: str) -> Path:
+    """One file per configuration: another duration or gain file never replaces a cached result."""
+    return cache / f"{gain_set.name}-{rate:g}hz-{digest[:16]}.json"
 
 
 def _read_cache(path: Path, digest: str) -> RateResult | None:
@@ -106,7 +107,7 @@ def run_rate_study(
             case = with_spec(study.case, control_rate=rate, duration=study.duration)
             request = runner.RunRequest(case, gain_set, seed)
             digest = config_hash(request.configuration(controller))
-            path = _cache_file(cache, gain_set, rate) if cache is not None else None
+            path = _cache_file(cache, gain_set, rate, digest) if cache is not None else None
             cached = _read_cache(path, digest) if (path is not None and reuse) else None
             if cached is not None:
                 results.append(cached)

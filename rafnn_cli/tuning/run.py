@@ -6,6 +6,7 @@ import contextlib
 import time
 from typing import TYPE_CHECKING, Any
 
+from rafnn_cli._names import checked_name
 from rafnn_cli.config import load_case
 from rafnn_cli.errors import InputError
 from rafnn_cli.runner import check_writable
@@ -34,6 +35,8 @@ if TYPE_CHECKING:
 def validate(request: TuneRequest) -> Objective:
     """Everything that can be checked before a study or a file is touched."""
     check_budget(request.trials, request.jobs, request.timeout)
+    if request.study is not None:
+        checked_name(request.study, "--study", "study name")
     space = load_search_space(request.space)
     if space.controller != request.controller:
         raise InputError(
