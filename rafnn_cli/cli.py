@@ -559,7 +559,6 @@ def runs_command(
         bool, typer.Option("--not-latest", help="Only logs that are not the latest of their case x controller.")
     ] = False,
     damaged: Annotated[bool, typer.Option("--damaged", help="Only logs that fail verification.")] = False,
-    verify: Annotated[bool, typer.Option("--verify", help="Check every CRC (slower), not just the metadata.")] = False,
     prune: Annotated[
         bool,
         typer.Option("--prune", help="Delete the logs selected by the options above (a dry run without --yes)."),
@@ -583,7 +582,7 @@ def runs_command(
         raise InputError("--yes", "only means something with --prune")
     if runs.exists() and not runs.is_dir():
         raise InputError("--runs", f"{runs} is not a folder")
-    logs = store.list_logs(runs, verify=verify or damaged)
+    logs = store.list_logs(runs)
     chosen = store.select_for_pruning(logs, selection) if prune else [log for log in logs if selection.selects(log)]
     removed = store.prune(chosen) if prune and yes else []
     if output_format is TextOrJson.json:

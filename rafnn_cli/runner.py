@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, TYPE_CHECKING, Any
 
 from rafnn_cli import controllers
 from rafnn_cli.config import Case, GainSet, gain_file_controller, known_gain_sets, load_gain_set
@@ -22,6 +22,9 @@ from rafnn_cli.controllers.base import Controller
 from rafnn_cli.errors import InputError
 from rafnn_cli.sim.loop import run_closed_loop
 from rafnn_cli.sim.specs import Run
+
+if TYPE_CHECKING:
+    from rafnn_cli.logs.robot_model import ArmModel
 
 CONTROLLER_ORDER = ("rafnn", "nn", "pid")
 
@@ -168,7 +171,7 @@ def run_to_log(
     Damaged logs met on the way are reported through ``warn`` and kept.
     """
     from rafnn_cli.logs import store
-    from rafnn_cli.logs.runlog import encode_run_log
+    from rafnn_cli.logs.runlog import encode_run_log_stream, run_pieces
     from rafnn_cli.provenance import config_hash as hash_of
 
     controller = build_controller(request.gain_set)
@@ -195,12 +198,19 @@ def run_to_log(
             )
     run = execute(request, controller)
     metadata = _metadata(request, controller, digest, run)
-    path = store.publish_log(  # the streaming writer replaces encode_run_log here (issue 9, item 2)
+    arm = arm_model(request.case)
+
+    def write(stream: IO[bytes]) -> None:
+        # The log is streamed piece by piece (bounded payload memory); the run itself is whole
+        # here because `run` goes back to the caller. A loop that yields pieces plugs in here.
+        encode_run_log_stream(stream, run_pieces(run), metadata, arm=arm)
+
+    path = store.publish_log(
         runs,
         case,
         name,
         digest,
-        lambda stream: encode_run_log(stream, run, metadata),
+        write,
         replace=not reuse,
         warn=warn,
         passed_over=passed_over,
@@ -209,6 +219,15 @@ def run_to_log(
     return RunOutcome(
         request, path, digest, False, run, run.status, run.failure, run.failure_time, time.perf_counter() - started
     )
+
+
+def arm_model(case: Case) -> ArmModel:
+    """What a log needs of the robot for Foxglove's 3D panel (``/tf`` and the URDF)."""
+    from rafnn_cli.logs.robot_model import ArmModel
+
+    robot = str(case.document.get("case", {}).get("robot", "paper-3link"))
+    arm = case.spec.arm
+    return ArmModel(Path(robot).stem, tuple(case.spec.joint_names), tuple(arm.lengths), tuple(arm.masses))
 
 
 def requests_for(cases: Sequence[Case], gain_sets: Mapping[str, GainSet], seed: int) -> list[RunRequest]:

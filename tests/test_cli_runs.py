@@ -97,7 +97,7 @@ def test_two_concurrent_runs_of_one_configuration_leave_one_whole_log(tmp_path: 
     (log,) = runs.rglob("*.mcap")
     assert {json.loads(stdout)["runs"][0]["log"] for stdout, _ in outputs} == {str(log)}
     assert [p for p in log.parent.iterdir() if p.name.endswith(".tmp")] == []
-    check = invoke("runs", "--runs", runs, "--verify", "--damaged")
+    check = invoke("runs", "--runs", runs, "--damaged")
     assert check.exit_code == 0 and "no logs" in check.stdout  # it verifies: not torn
 
 
@@ -124,7 +124,7 @@ def test_a_flipped_byte_makes_simulate_run_again_beside_the_damaged_log(tmp_path
     (record,) = json.loads(again.stdout)["runs"]
     assert not record["reused"] and record["log"] != str(log) and log.read_bytes() == bytes(data)
     assert f"warning: {log}: damaged" in again.stderr
-    listed = json.loads(invoke("runs", "--runs", runs, "--verify", "--format", "json").stdout)["logs"]
+    listed = json.loads(invoke("runs", "--runs", runs, "--format", "json").stdout)["logs"]
     assert sorted((entry["log"], entry["status"]) for entry in listed) == sorted(
         [(str(log), "damaged"), (record["log"], "completed")]
     )

@@ -39,15 +39,12 @@ Warn = Callable[[str], None]
 
 
 def verify_log(path: Path) -> dict[str, Any]:
-    """The ``rafnn.run`` metadata of ``path`` after checking its CRCs and summary; else InputError.
+    """The ``rafnn.run`` metadata of ``path`` after checking it end to end (every CRC, the summary).
 
-    The seam to the logs layer's verifier: ``rafnn_cli.logs.verify`` when present, else the
-    store's own check of chunk, data-section, attachment and summary CRCs.
+    A damaged or truncated file raises :class:`InputError` naming it and what is damaged.
     """
-    from rafnn_cli.logs import _verify_crcs
-    from rafnn_cli.logs.runlog import read_log_metadata
+    from rafnn_cli.logs.runlog import read_log_metadata  # verifies the whole file first
 
-    _verify_crcs.check(path)
     return read_log_metadata(path)
 
 
@@ -198,14 +195,8 @@ def latest_name(folder: Path) -> str | None:
 # --------------------------------------------------------------------------------------------- listing
 
 
-def list_logs(root: Path, *, verify: bool = False) -> list[StoredLog]:
-    """Every ``*.mcap`` under ``root`` (any depth), sorted by path.
-
-    Without ``verify`` only the metadata record is read (a file whose metadata cannot be read is
-    damaged); with it every CRC is checked too.
-    """
-    from rafnn_cli.logs.runlog import read_log_metadata
-
+def list_logs(root: Path) -> list[StoredLog]:
+    """Every ``*.mcap`` under ``root`` (any depth), sorted by path, each verified (``damage`` says why not)."""
     if not root.is_dir():
         return []
     entries = []
@@ -219,7 +210,7 @@ def list_logs(root: Path, *, verify: bool = False) -> list[StoredLog]:
         damage = None
         metadata: dict[str, Any] = {}
         try:
-            metadata = verify_log(path) if verify else read_log_metadata(path)
+            metadata = verify_log(path)
         except InputError as error:
             damage = error.reason
         stat = path.stat()
