@@ -95,6 +95,7 @@ class RunRequest:
             "rafnn": __version__,
             "log_format": LOG_FORMAT,
             "case": self.case.name,
+            "robot": robot_name(self.case),  # named in the log's URDF
             "spec": dataclasses.asdict(self.case.spec),
             "controller": self.controller_name,
             "gains": controller.gains_table(),
@@ -225,9 +226,13 @@ def arm_model(case: Case) -> ArmModel:
     """What a log needs of the robot for Foxglove's 3D panel (``/tf`` and the URDF)."""
     from rafnn_cli.logs.robot_model import ArmModel
 
-    robot = str(case.document.get("case", {}).get("robot", "paper-3link"))
     arm = case.spec.arm
-    return ArmModel(Path(robot).stem, tuple(case.spec.joint_names), tuple(arm.lengths), tuple(arm.masses))
+    return ArmModel(robot_name(case), tuple(case.spec.joint_names), tuple(arm.lengths), tuple(arm.masses))
+
+
+def robot_name(case: Case) -> str:
+    """The robot file's name (``paper-3link``) of ``case``."""
+    return Path(str(case.document.get("case", {}).get("robot", "paper-3link"))).stem
 
 
 def requests_for(cases: Sequence[Case], gain_sets: Mapping[str, GainSet], seed: int) -> list[RunRequest]:
