@@ -76,6 +76,9 @@ def benchmark(
             "status": runs[name].status,
         }
     result["logs"] = _log_timings(runs, repeat=max(3, repeat // 3))
+    result["store"] = _store_timings(
+        [runner.RunRequest(case, gain_sets[name], 0) for name in names], max(3, repeat // 3)
+    )
     if cold:
         progress("bench: timing a fresh process (kernels from the on-disk cache)")
         script = _COLD_SCRIPT.format(duration=duration, rate=rate, names=names)
@@ -100,4 +103,18 @@ def _log_timings(runs: dict[str, Any], repeat: int) -> dict[str, dict[str, float
             write_ms = _median_ms(lambda p=path, r=run, m=metadata: write_run_log(p, r, m), repeat)
             read_ms = _median_ms(lambda p=path: read_run_log(p), repeat)
             timings[name] = {"write_ms": round(write_ms, 2), "read_ms": round(read_ms, 2), "bytes": path.stat().st_size}
+    return timings
+
+
+def _store_timings(requests: list[Any], repeat: int) -> dict[str, dict[str, float]]:
+    """Through the run store: a run made and published (``--force``), and a reuse (lookup + verify)."""
+    from rafnn_cli import runner
+
+    timings = {}
+    with tempfile.TemporaryDirectory() as folder:
+        store = Path(folder)
+        for request in requests:
+            made_ms = _median_ms(lambda r=request: runner.run_to_log(r, store, reuse=False), repeat)
+            reuse_ms = _median_ms(lambda r=request: runner.run_to_log(r, store), repeat)
+            timings[request.controller_name] = {"run_and_store_ms": round(made_ms, 2), "reuse_ms": round(reuse_ms, 2)}
     return timings

@@ -441,6 +441,11 @@ def bench(
         typer.echo(f"  {name:<6} {row['ms_per_run']:8.2f} ms/run  {row['steps_per_second']:12,.0f} steps/s")
     for name, row in result.get("logs", {}).items():
         typer.echo(f"  log {name:<6} write {row['write_ms']:7.1f} ms  read {row['read_ms']:7.1f} ms")
+    for name, row in result.get("store", {}).items():
+        typer.echo(
+            f"  store {name:<6} run + store {row['run_and_store_ms']:7.1f} ms  "
+            f"reuse (verified) {row['reuse_ms']:7.1f} ms"
+        )
     if "cold_start" in result:
         cold_row = result["cold_start"]
         typer.echo(
