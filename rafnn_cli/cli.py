@@ -136,9 +136,11 @@ def simulate(
     for gain_set in gain_sets.values():
         runner.build_controller(gain_set)  # validate every gain set before any file is written
     runner.check_writable(runs, "--runs")
+    requests = runner.requests_for([loaded], gain_sets, seed)
+    runner.check_resources(requests, runs)
     window = float(loaded.metrics["window_start"] or 0.0)
     records = []
-    for request in runner.requests_for([loaded], gain_sets, seed):
+    for request in requests:
         outcome = runner.run_to_log(request, runs, reuse=not force, warn=warning)
         record = _simulate_record(outcome, window)
         records.append(record)

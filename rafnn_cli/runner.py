@@ -27,6 +27,9 @@ if TYPE_CHECKING:
     from rafnn_cli.logs.robot_model import ArmModel
 
 CONTROLLER_ORDER = ("rafnn", "nn", "pid")
+MEMORY_PER_SAMPLE = 1200  # [bytes] peak RSS grows ~1.1 kB per 1-kHz sample while a run is held (measured, RAFNN)
+LOG_BYTES_PER_SAMPLE = 1000  # [bytes] a log's size per sample, rounded up (measured: 713 B for RAFNN)
+MEMORY_LIMIT = 4 * 2**30  # [bytes] a run that would hold more is refused before it starts
 
 
 def resolve_controllers(value: str) -> list[str]:
@@ -123,6 +126,35 @@ def check_writable(out: Path, option: str = "--out") -> None:
             pass
     except OSError as error:
         raise InputError(option, f"{out} is not writable ({error.strerror})") from None
+
+
+def check_resources(requests: Sequence[RunRequest], runs: Path) -> None:
+    """Refuse, before anything runs, a run that would not fit :data:`MEMORY_LIMIT` or logs the disk.
+
+    Estimates from measured sizes per sample; logs that already exist are counted too (an upper bound).
+    """
+    import shutil
+
+    total = 0
+    for request in requests:
+        spec = request.case.spec
+        samples = spec.n_steps + 1
+        need = samples * MEMORY_PER_SAMPLE
+        if need > MEMORY_LIMIT:
+            raise InputError(
+                "--duration/--rate",
+                f"{request.case.name}: {spec.duration:g} s at {spec.control_rate:g} Hz is {samples:.3g} samples, "
+                f"~{need / 1e9:.1f} GB of memory while the run is held (limit {MEMORY_LIMIT / 2**30:g} GiB)",
+            )
+        total += samples * LOG_BYTES_PER_SAMPLE
+    existing = runs
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    free = shutil.disk_usage(existing).free
+    if total > free:
+        raise InputError(
+            "--runs", f"the logs would take up to {total / 1e9:.2f} GB; {existing} has {free / 1e9:.2f} GB free"
+        )
 
 
 @dataclass(frozen=True)

@@ -150,3 +150,20 @@ def test_save_baseline_refuses_an_existing_file_without_force(small_store: Path,
     assert invoke(*args, "--save-baseline", committed, "--force").exit_code == 0
     assert json.loads(committed.read_text())["schema"] == "rafnn.metrics/1"
     assert files_under(tmp_path) == [committed]
+
+
+def test_a_run_that_would_not_fit_memory_is_refused_with_the_number(tmp_path: Path) -> None:
+    result = invoke("simulate", "--controller", "pid", "--rate", "1e7", "--duration", "1", "--runs", tmp_path / "runs")
+    assert_one_line_error(result, "--duration/--rate", "1e+07 samples", "12.0 GB", "limit 4 GiB")
+    assert files_under(tmp_path) == []
+
+
+def test_logs_that_would_not_fit_the_disk_are_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import shutil
+    from collections import namedtuple
+
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda _path: usage(10**9, 10**9 - 10**6, 10**6))
+    result = invoke("simulate", "--controller", "all", "--duration", "2", "--runs", tmp_path / "runs")
+    assert_one_line_error(result, "--runs", "up to 0.01 GB", "0.00 GB free")
+    assert files_under(tmp_path) == []

@@ -138,6 +138,7 @@ def run_comparison(
     """Every case × controller: make or reuse its log in the run store ``out``, measure it, check the claims."""
     records = []
     requests = runner.requests_for(cases, gain_sets, seed)
+    runner.check_resources(requests, out)
     warn = (lambda message: progress(f"warning: {message}")) if progress else None
     for index, request in enumerate(requests, 1):
         outcome = runner.run_to_log(request, out, reuse=reuse, warn=warn)
