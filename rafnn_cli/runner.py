@@ -17,8 +17,8 @@ from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
 from rafnn_cli import controllers
-from rafnn_cli.config import Case, GainSet, gain_file_controller, known_gain_sets, load_gain_set
-from rafnn_cli.controllers.base import Controller
+from rafnn_cli.config import METRICS_METADATA, Case, GainSet, gain_file_controller, known_gain_sets, load_gain_set
+from rafnn_cli.controllers.base import Controller, ControllerKernel
 from rafnn_cli.errors import InputError
 from rafnn_cli.sim.loop import run_closed_loop
 from rafnn_cli.sim.specs import Run
@@ -106,26 +106,43 @@ class RunRequest:
         }
 
 
+def controller_kernel(request: RunRequest, controller: Controller) -> ControllerKernel:
+    """The controller packed for ``request``'s case; a continuous case needs its continuous form."""
+    spec = request.case.spec
+    kernel = controller.kernel(len(spec.joint_names), spec.control_period, request.seed)
+    if spec.continuous and not kernel.continuous:
+        raise InputError(
+            "--rate", f"continuous: controller {request.controller_name!r} has no continuous form (give a rate in Hz)"
+        )
+    return kernel
+
+
+def check_time_model(cases: Sequence[Case], gain_sets: Mapping[str, GainSet]) -> None:
+    """Fail as bad input, before any run, when a continuous case meets a controller without that form."""
+    for case in cases:
+        if case.spec.continuous:
+            for gain_set in gain_sets.values():
+                controller_kernel(RunRequest(case, gain_set), build_controller(gain_set))
+
+
 def execute(request: RunRequest, controller: Controller | None = None) -> Run:
     """Run ``request`` in memory (no files)."""
     controller = controller or build_controller(request.gain_set)
-    spec = request.case.spec
-    kernel = controller.kernel(len(spec.joint_names), spec.control_period, request.seed)
-    return run_closed_loop(spec, kernel, seed=request.seed)
+    return run_closed_loop(request.case.spec, controller_kernel(request, controller), seed=request.seed)
 
 
-def check_writable(out: Path, option: str = "--out") -> None:
-    """Fail early, as bad input, when ``out`` cannot hold files; creates nothing that stays."""
+def check_writable(out: Path, where: str = "--out") -> None:
+    """Fail early, as bad input naming option ``where``, when ``out`` cannot hold files; creates nothing."""
     probe_dir = out
     while not probe_dir.exists() and probe_dir != probe_dir.parent:
         probe_dir = probe_dir.parent
     if not probe_dir.is_dir():
-        raise InputError(option, f"{out} is not a directory ({probe_dir} is a file)")
+        raise InputError(where, f"{out} is not a directory ({probe_dir} is a file)")
     try:
         with tempfile.TemporaryFile(dir=probe_dir):
             pass
     except OSError as error:
-        raise InputError(option, f"{out} is not writable ({error.strerror})") from None
+        raise InputError(where, f"{out} is not writable ({error.strerror})") from None
 
 
 def check_resources(requests: Sequence[RunRequest], runs: Path) -> None:
@@ -138,12 +155,13 @@ def check_resources(requests: Sequence[RunRequest], runs: Path) -> None:
     total = 0
     for request in requests:
         spec = request.case.spec
-        samples = spec.n_steps + 1
+        samples = spec.n_samples + 1
         need = samples * MEMORY_PER_SAMPLE
         if need > MEMORY_LIMIT:
             raise InputError(
-                "--duration/--rate",
-                f"{request.case.name}: {spec.duration:g} s at {spec.control_rate:g} Hz is {samples:.3g} samples, "
+                "--duration",
+                f"{request.case.name}: {spec.duration:g} s logged at {spec.effective_log_rate:g} Hz is "
+                f"{samples:.3g} samples, "
                 f"~{need / 1e9:.1f} GB of memory while the run is held (limit {MEMORY_LIMIT / 2**30:g} GiB)",
             )
         total += samples * LOG_BYTES_PER_SAMPLE
@@ -183,11 +201,13 @@ def _metadata(request: RunRequest, controller: Controller, config_hash: str, run
         "gains": controller.gains_table(),
         "seed": request.seed,
         "config_hash": config_hash,
+        METRICS_METADATA: {**request.case.metrics, "disturbance_onset": request.case.disturbance_onset},
         "versions": package_versions(),
         "git_commit": git_commit(),
         "status": run.status,
         "failure": run.failure,
         "failure_time": run.failure_time,
+        "integration": run.integration,
     }
 
 
