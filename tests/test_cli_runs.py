@@ -40,7 +40,7 @@ def test_the_readme_tour_keeps_every_finished_log(tmp_path: Path) -> None:
         "--duration", "30", "--runs", runs, "--format", "json",
     )  # fmt: skip
     assert step.exit_code == 1, step.stderr  # the literal law diverges
-    (diverged,) = json.loads(step.stdout)["runs"]
+    (diverged,) = json.loads(step.stdout)
     assert diverged["status"] == "diverged" and Path(diverged["log"]).is_file()
     logs = assert_kept(logs, runs)
     assert len(logs) == 4
@@ -83,7 +83,7 @@ def test_two_concurrent_runs_with_different_gains_both_keep_their_logs(tmp_path:
     processes = [_simulate(runs, "--gains", gains) for gains in files]
     outputs = [process.communicate(timeout=120) for process in processes]
     assert [process.returncode for process in processes] == [0, 0], outputs
-    logs = [Path(json.loads(stdout)["runs"][0]["log"]) for stdout, _ in outputs]
+    logs = [Path(json.loads(stdout)[0]["log"]) for stdout, _ in outputs]
     assert logs[0] != logs[1] and all(log.is_file() for log in logs)
     assert sorted(runs.rglob("*.mcap")) == sorted(logs)
     assert [read_log_metadata(log)["gains"]["proportional"] for log in logs] == [[5000.0] * 3, [6000.0] * 3]
@@ -95,16 +95,16 @@ def test_two_concurrent_runs_of_one_configuration_leave_one_whole_log(tmp_path: 
     outputs = [process.communicate(timeout=120) for process in processes]
     assert [process.returncode for process in processes] == [0, 0], outputs
     (log,) = runs.rglob("*.mcap")
-    assert {json.loads(stdout)["runs"][0]["log"] for stdout, _ in outputs} == {str(log)}
+    assert {json.loads(stdout)[0]["log"] for stdout, _ in outputs} == {str(log)}
     assert [p for p in log.parent.iterdir() if p.name.endswith(".tmp")] == []
     check = invoke("runs", "--runs", runs, "--damaged")
     assert check.exit_code == 0 and "no logs" in check.stdout  # it verifies: not torn
 
 
 def test_the_stop_hook_sequence_keeps_both_seeds(tmp_path: Path) -> None:
-    first = invoke("simulate", "--case", "simulation", "--controller", "pid", "--duration", "1", "--out", tmp_path)
+    first = invoke("simulate", "--case", "simulation", "--controller", "pid", "--duration", "1", "--runs", tmp_path)
     second = invoke(
-        "simulate", "--case", "simulation", "--controller", "pid", "--duration", "1", "--seed", "9", "--out", tmp_path
+        "simulate", "--case", "simulation", "--controller", "pid", "--duration", "1", "--seed", "9", "--runs", tmp_path
     )
     assert first.exit_code == second.exit_code == 0
     assert len(list(tmp_path.rglob("*.mcap"))) == 2
@@ -115,13 +115,13 @@ def test_a_flipped_byte_makes_simulate_run_again_beside_the_damaged_log(tmp_path
     made = json.loads(
         invoke("simulate", "--controller", "pid", "--duration", "1", "--runs", runs, "--format", "json").stdout
     )
-    log = Path(made["runs"][0]["log"])
+    log = Path(made[0]["log"])
     data = bytearray(log.read_bytes())
     data[len(data) // 3] ^= 0x01
     log.write_bytes(bytes(data))
     again = invoke("simulate", "--controller", "pid", "--duration", "1", "--runs", runs, "--format", "json")
     assert again.exit_code == 0, again.stderr
-    (record,) = json.loads(again.stdout)["runs"]
+    (record,) = json.loads(again.stdout)
     assert not record["reused"] and record["log"] != str(log) and log.read_bytes() == bytes(data)
     assert f"warning: {log}: damaged" in again.stderr
     listed = json.loads(invoke("runs", "--runs", runs, "--format", "json").stdout)["logs"]

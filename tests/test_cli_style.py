@@ -18,14 +18,17 @@ def two_logs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     for case in ("simulation", "payload"):
         result = invoke("simulate", "--case", case, "--controller", "pid", "--duration", "1.5", "--runs", runs)
         assert result.exit_code == 0, result.stderr
-    return [runs / "simulation" / "pid.mcap", runs / "payload" / "pid.mcap"]
+    return [next((runs / case / "pid").glob("*.mcap")) for case in ("simulation", "payload")]
 
 
 def test_metrics_renders_every_format(two_logs: list[Path]) -> None:
     markdown = invoke("metrics", *two_logs, "--format", "markdown")
     assert markdown.exit_code == 0, markdown.stderr
     lines = markdown.stdout.splitlines()
-    assert lines[0].startswith("| metric | unit | pid.mcap | pid.mcap |") and set(lines[1]) <= {"|", "-"}
+    assert lines[0].startswith(f"| metric | unit | {two_logs[0].name} | {two_logs[1].name} |") and set(lines[1]) <= {
+        "|",
+        "-",
+    }
     text = invoke("metrics", *two_logs, "--format", "text")
     assert text.stdout.splitlines()[0].split()[:2] == ["metric", "unit"] and "|" not in text.stdout
     csv = invoke("metrics", *two_logs, "--format", "csv")
