@@ -215,6 +215,10 @@ def tracking_section(
         "onset": onset,
         "table": metrics_table(rows, columns),
         "diverged": statuses,
+        # the hash each drawn log holds (read from the file, as compare's records are)
+        "sources": [
+            {"controller": figures.controller_label(r.controller), "config_hash": r.config_hash} for r in records
+        ],
     }
 
 
