@@ -15,6 +15,7 @@ on this machine. Nothing else is ever removed.
 from __future__ import annotations
 
 import errno
+import functools
 import os
 import re
 import secrets
@@ -91,6 +92,10 @@ _NO_HARD_LINKS = {errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EMLINK, er
 
 def _failure(where: str, path: Path, error: OSError) -> InputError:
     return InputError(where, f"cannot write {path} ({error.strerror or error})")
+
+
+def _write_bytes(stream: IO[bytes], content: bytes) -> None:
+    stream.write(content)
 
 
 def write_temporary(path: Path, write: Callable[[IO[bytes]], object], where: str) -> Path:
@@ -176,7 +181,9 @@ def write_files(folder: Path, files: Mapping[str, bytes], *, where: str) -> None
     try:
         for name, content in files.items():
             target = folder / name
-            temporaries.append((write_temporary(target, lambda s, c=content: s.write(c), where), target))
+            temporaries.append(
+                (write_temporary(target, functools.partial(_write_bytes, content=content), where), target)
+            )
         for temporary, target in temporaries:
             os.replace(temporary, target)
     except OSError as error:

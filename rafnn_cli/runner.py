@@ -14,17 +14,15 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, TYPE_CHECKING, Any
+from typing import IO, Any
 
 from rafnn_cli import controllers
-from rafnn_cli.config import METRICS_METADATA, Case, GainSet, gain_file_controller, known_gain_sets, load_gain_set
+from rafnn_cli.case_tables import METRICS_METADATA
+from rafnn_cli.config import Case, GainSet, gain_file_controller, known_gain_sets, load_gain_set
 from rafnn_cli.controllers.base import Controller, ControllerKernel
 from rafnn_cli.errors import InputError
 from rafnn_cli.sim.loop import run_closed_loop
 from rafnn_cli.sim.specs import Run
-
-if TYPE_CHECKING:
-    from rafnn_cli.logs.robot_model import ArmModel
 
 CONTROLLER_ORDER = ("rafnn", "nn", "pid")
 MEMORY_PER_SAMPLE = 1200  # [bytes] peak RSS grows ~1.1 kB per 1-kHz sample while a run is held (measured, RAFNN)
@@ -224,6 +222,7 @@ def run_to_log(
     Damaged logs met on the way are reported through ``warn`` and kept.
     """
     from rafnn_cli.logs import store
+    from rafnn_cli.logs.robot_model import arm_model
     from rafnn_cli.logs.runlog import encode_run_log_stream, run_pieces
     from rafnn_cli.provenance import config_hash as hash_of
 
@@ -251,7 +250,7 @@ def run_to_log(
             )
     run = execute(request, controller)
     metadata = _metadata(request, controller, digest, run)
-    arm = arm_model(request.case)
+    arm = arm_model(request.case.spec, robot_name(request.case))
 
     def write(stream: IO[bytes]) -> None:
         # The log is streamed piece by piece (bounded payload memory); the run itself is whole
@@ -272,14 +271,6 @@ def run_to_log(
     return RunOutcome(
         request, path, digest, False, run, run.status, run.failure, run.failure_time, time.perf_counter() - started
     )
-
-
-def arm_model(case: Case) -> ArmModel:
-    """What a log needs of the robot for Foxglove's 3D panel (``/tf`` and the URDF)."""
-    from rafnn_cli.logs.robot_model import ArmModel
-
-    arm = case.spec.arm
-    return ArmModel(robot_name(case), tuple(case.spec.joint_names), tuple(arm.lengths), tuple(arm.masses))
 
 
 def robot_name(case: Case) -> str:

@@ -110,7 +110,7 @@ def find_log(root: Path, case: str, controller: str, digest: str, warn: Warn | N
 
     Every damaged file met on the way is reported through ``warn`` and left as it is.
     """
-    passed_over = []
+    passed_over: list[Path] = []
     for path in _existing(log_folder(root, case, controller), digest):
         metadata, problem = _describe(path, digest)
         if metadata is not None:
