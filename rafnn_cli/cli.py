@@ -471,7 +471,12 @@ def _compare_failed(
 @app.command()
 @handles_input_errors
 def metrics(
-    logs: Annotated[list[Path], typer.Argument(help="MCAP logs (this tool's or any with a JointState channel).")],
+    logs: Annotated[
+        list[Path],
+        typer.Argument(
+            help="MCAP logs (this tool's or any with a JointState channel), or RUNS/<case>/<controller> (its latest)."
+        ),
+    ],
     joint_states_topic: Annotated[str, typer.Option("--joint-states-topic")] = "/joint_states",
     reference_topic: Annotated[str, typer.Option("--reference-topic")] = "/reference",
     joints: Annotated[
@@ -507,6 +512,7 @@ def metrics(
     """
     from rafnn_cli.analysis.metrics import compute_metrics, metric_spec, settings_for_log
     from rafnn_cli.logs.runlog import read_run_log
+    from rafnn_cli.logs.store import log_argument
 
     for name in names or ():
         try:
@@ -517,7 +523,7 @@ def metrics(
     if joint_list is not None and (not joint_list or len(set(joint_list)) != len(joint_list)):
         raise InputError("--joints", f"{joints!r}: give distinct joint names separated by commas")
     results: list[dict[str, Any]] = []
-    for path in logs:
+    for path in map(log_argument, logs):
         log = read_run_log(
             path, joint_states_topic=joint_states_topic, reference_topic=reference_topic, joints=joint_list
         )
@@ -943,14 +949,18 @@ def _report_text(result: Any) -> str:
 @app.command()
 @handles_input_errors
 def plot(
-    log: Annotated[Path, typer.Argument(help="An MCAP run log (this tool's or any with a JointState channel).")],
+    log: Annotated[
+        Path, typer.Argument(help="An MCAP run log (any with a JointState channel), or RUNS/<case>/<controller>.")
+    ],
     out: Annotated[
         Path | None, typer.Option("--out", help="Output file, .svg or .png. Default: LOG with .svg.")
     ] = None,
 ) -> None:
     """Draw one run as the report does: q with q_d, the tracking error e and the torque τ, per joint."""
+    from rafnn_cli.logs.store import log_argument
     from rafnn_cli.report.run_plot import plot_log
 
+    log = log_argument(log)
     target = out or log.with_suffix(".svg")
     plot_log(log, target)
     typer.echo(f"plot: {target}")
@@ -964,7 +974,7 @@ class ExportFormat(StrEnum):
 @app.command()
 @handles_input_errors
 def export(
-    log: Annotated[Path, typer.Argument(help="An MCAP run log.")],
+    log: Annotated[Path, typer.Argument(help="An MCAP run log, or RUNS/<case>/<controller> (its latest log).")],
     urdf: Annotated[Path | None, typer.Option("--urdf", help="Write the arm's URDF (stored in the log) here.")] = None,
     ros2: Annotated[
         Path | None, typer.Option("--ros2", help="Write a ROS 2 (CDR, ros2 profile) MCAP copy here.")
@@ -976,6 +986,9 @@ def export(
 ) -> None:
     """Export what a log holds: the URDF, a ROS 2 copy, the time series (one row per sample)."""
     from rafnn_cli.logs import export as exporting
+    from rafnn_cli.logs.store import log_argument
+
+    log = log_argument(log)
 
     if (table_format is None) != (out is None):
         raise InputError("--format" if table_format is None else "--out", "--format and --out go together")

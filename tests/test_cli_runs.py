@@ -164,3 +164,20 @@ def test_runs_lists_and_prunes_only_what_it_is_told(tmp_path: Path) -> None:
     )
     assert gone["pruned"] == [nn["log"]]
     assert [p.name for p in runs.rglob("*.mcap")] == [Path(e["log"]).name for e in entries if e["seed"] == 1]
+
+
+def test_a_store_folder_stands_for_its_latest_log(tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    for seed in ("0", "1"):
+        assert (
+            invoke("simulate", "--controller", "pid", "--duration", "1.5", "--runs", runs, "--seed", seed).exit_code
+            == 0
+        )
+    latest = json.loads(invoke("runs", "--runs", runs, "--format", "json").stdout)["logs"]
+    (chosen,) = [entry["log"] for entry in latest if entry["latest"]]
+    by_folder = invoke("metrics", runs / "simulation" / "pid", "--format", "json")
+    by_file = invoke("metrics", chosen, "--format", "json")
+    assert by_folder.exit_code == 0, by_folder.stderr
+    assert json.loads(by_folder.stdout)[0]["metrics"] == json.loads(by_file.stdout)[0]["metrics"]
+    assert json.loads(by_folder.stdout)[0]["log"] == chosen
+    assert_one_line_error(invoke("metrics", runs / "simulation", "--format", "json"), "latest.json")
