@@ -128,7 +128,7 @@ def test_progress_lines_off_a_terminal_a_rich_bar_on_one_nothing_when_quiet() ->
 
 
 def test_quiet_silences_progress_but_not_the_result(two_logs: list[Path]) -> None:
-    runs = two_logs[0].parent.parent
+    runs = two_logs[0].parent.parent.parent  # RUNS/<case>/<controller>/<hash16>.mcap
     args = ("compare", "--case", "simulation", "--controller", "pid", "--set", "case.duration=1.5", "--runs", runs)
     loud, quiet = invoke(*args), invoke(*args, "--quiet")
     assert "[1/1] simulation/pid: reused" in loud.stderr and quiet.stderr == ""
