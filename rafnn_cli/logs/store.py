@@ -81,7 +81,12 @@ def _names(digest: str) -> Iterable[str]:
 
 
 def _existing(folder: Path, digest: str) -> list[Path]:
-    return [folder / name for name in _names(digest) if (folder / name).exists()]
+    """The names of :func:`_names` that ``folder`` holds, in that order (one directory read)."""
+    try:
+        present = set(os.listdir(folder))
+    except (FileNotFoundError, NotADirectoryError):
+        return []
+    return [folder / name for name in _names(digest) if name in present]
 
 
 def _describe(path: Path, digest: str) -> tuple[dict[str, Any] | None, str | None]:
@@ -190,6 +195,18 @@ def latest_name(folder: Path) -> str | None:
         return None
     name = pointer.get("log") if isinstance(pointer, dict) else None
     return name if isinstance(name, str) else None
+
+
+def log_argument(path: Path) -> Path:
+    """A log given on the command line: a file as it is, a store folder ``RUNS/<case>/<controller>`` as its latest."""
+    if not path.is_dir():
+        return path
+    name = latest_name(path)
+    if name is None:
+        raise InputError(
+            str(path), f"a folder without {LATEST_FILE}: give a log file, or a RUNS/<case>/<controller> folder"
+        )
+    return path / name
 
 
 # --------------------------------------------------------------------------------------------- listing
