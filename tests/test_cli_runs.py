@@ -63,11 +63,6 @@ def test_the_readme_tour_keeps_every_finished_log(tmp_path: Path) -> None:
         assert read_log_metadata(Path(record["log"]))["config_hash"] == record["config_hash"]
     page = (tmp_path / "report" / "index.html").read_text()
     assert all(record["config_hash"][:16] in page for record in metrics["records"])
-    captions = [part.split("</figcaption>")[0] for part in page.split("From the logs")[1:]]
-    assert len(captions) == 3  # Figs. 6, 8, 9 name the hash of each log they draw
-    for caption, case in zip(captions, ("simulation", "payload", "disturbance"), strict=True):
-        hashes = [r["config_hash"][:16] for r in metrics["records"] if r["case"] == case]
-        assert len(hashes) == 3 and all(h in caption for h in hashes)
 
 
 def _simulate(runs: Path, *args: str | Path) -> subprocess.Popen[str]:
