@@ -87,6 +87,9 @@ def benchmark(
             "status": runs[name].status,
         }
     result["logs"] = _log_timings(runs, case.spec, repeat=max(3, repeat // 3))
+    result["store"] = _store_timings(
+        [runner.RunRequest(case, gain_sets[name], 0) for name in names], max(3, repeat // 3)
+    )
     if continuous:
         result["continuous"] = _continuous_timings(names, duration, max(1, min(repeat, 3)), progress)
     if pipeline:
@@ -250,3 +253,17 @@ def _figure_ms(case: Any, names: list[str], repeat: int) -> float | None:
     )
     completed = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=False, timeout=600)
     return round(float(completed.stdout.strip()), 1) if completed.returncode == 0 else None
+
+
+def _store_timings(requests: list[Any], repeat: int) -> dict[str, dict[str, float]]:
+    """Through the run store: a run made and published (``--force``), and a reuse (lookup + verify)."""
+    from rafnn_cli import runner
+
+    timings = {}
+    with tempfile.TemporaryDirectory() as folder:
+        store = Path(folder)
+        for request in requests:
+            made_ms = _median_ms(functools.partial(runner.run_to_log, request, store, reuse=False), repeat)
+            reuse_ms = _median_ms(functools.partial(runner.run_to_log, request, store), repeat)
+            timings[request.controller_name] = {"run_and_store_ms": round(made_ms, 2), "reuse_ms": round(reuse_ms, 2)}
+    return timings

@@ -143,6 +143,11 @@ def warn(message: str) -> None:
     typer.echo(message, err=True)
 
 
+def warning(message: str) -> None:
+    """A ``warning:`` line on stderr that ``--quiet`` does not silence (the command goes on)."""
+    warn(f"warning: {message}")
+
+
 CaseOption = Annotated[str, typer.Option("--case", help="Case name (pipelines/<name>.toml) or a case file.")]
 ControllerOption = Annotated[str, typer.Option("--controller", help="rafnn, nn, pid, all, or a comma-separated list.")]
 GainsOption = Annotated[
@@ -158,7 +163,10 @@ SetOption = Annotated[
 ]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")]
 SeedOption = Annotated[int, typer.Option("--seed", help="Seed of everything random (sensor noise, NN centres).")]
-RunsOption = Annotated[Path, typer.Option("--runs", help="Folder of the run logs: RUNS/<case>/<controller>.mcap.")]
+RunsOption = Annotated[
+    Path,
+    typer.Option("--runs", help="The run store: RUNS/<case>/<controller>/<hash16>.mcap, one log per configuration."),
+]
 TextOrJson = Annotated[OutputFormat, format_option(OutputFormat.text, OutputFormat.json)]
 RateOption = Annotated[
     str | None,
@@ -181,10 +189,12 @@ def simulate(
     seed: SeedOption = 0,
     overrides: SetOption = None,
     runs: RunsOption = Path("runs"),
-    force: Annotated[bool, typer.Option("--force", help="Re-run even when a matching log exists.")] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Re-run and replace the log of this same configuration.")
+    ] = False,
     output_format: TextOrJson = OutputFormat.text,
 ) -> None:
-    """Run the closed loops of one case and write one MCAP log per controller."""
+    """Run the closed loops of one case and store one MCAP log per controller and configuration."""
     from rafnn_cli import runner
     from rafnn_cli.config import load_case
 
@@ -195,10 +205,12 @@ def simulate(
         runner.build_controller(gain_set)  # validate every gain set before any file is written
     runner.check_time_model([loaded], gain_sets)
     runner.check_writable(runs, where="--runs")
+    requests = runner.requests_for([loaded], gain_sets, seed)
+    runner.check_resources(requests, runs)
     window = float(loaded.metrics["window_start"] or 0.0)
     records = []
-    for request in runner.requests_for([loaded], gain_sets, seed):
-        outcome = runner.run_to_log(request, runs, reuse=not force)
+    for request in requests:
+        outcome = runner.run_to_log(request, runs, reuse=not force, warn=warning)
         record = _simulate_record(outcome, window)
         records.append(record)
         if output_format is OutputFormat.text:
@@ -301,7 +313,21 @@ def compare(
         int, typer.Option("--samples", min=0, help="Monte-Carlo samples per case x controller (0: off).")
     ] = 0,
     jobs: Annotated[int | None, typer.Option("--jobs", min=1, help="Threads for --samples (default: cores).")] = None,
-    force: Annotated[bool, typer.Option("--force", help="Re-run even when a matching log exists.")] = False,
+    allow_missing: Annotated[
+        bool,
+        typer.Option(
+            "--allow-missing",
+            help="Gate: pass although the baseline and this comparison do not cover the same case x controller x "
+            "metric set (what is missing is still listed).",
+        ),
+    ] = False,
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force",
+            help="Re-run, replacing the logs of these same configurations; let --save-baseline replace a file.",
+        ),
+    ] = False,
     worlds: Annotated[
         list[str] | None,
         typer.Option(
@@ -351,6 +377,8 @@ def compare(
         runner.build_controller(gain_set)
     runner.check_time_model(loaded, gain_sets)
     reference = gate.parse_baseline(baseline) if baseline is not None else None
+    if save_baseline is not None:
+        gate.check_baseline_target(save_baseline, replace=force)
     runner.check_writable(runs, where="--runs")
     if out is not None:
         runner.check_writable(out)
@@ -369,7 +397,11 @@ def compare(
     gate_result = None
     if reference is not None:
         gate_result = gate.compare_to_baseline(
-            comparison.baseline_records(), reference, tolerance_value, list(gate_metrics) if gate_metrics else None
+            comparison.baseline_records(),
+            reference,
+            tolerance_value,
+            list(gate_metrics) if gate_metrics else None,
+            allow_missing=allow_missing,
         )
         document["gate"] = gate_json(gate_result)
     world_results = [
@@ -391,7 +423,7 @@ def compare(
         robustness = run_robustness(loaded, gain_sets, samples=samples, seed=seed, jobs=jobs, progress=progress)
         document["robustness"] = robustness_json(robustness)
 
-    _write_compare_files(document, comparison, out, save_baseline)
+    _write_compare_files(document, comparison, out, save_baseline, replace=force)
     preface = _tuned_header(tuned_folder.budget) if tuned_folder is not None else None
     emit(
         output_format,
@@ -409,10 +441,10 @@ def compare(
 
 
 def _write_compare_files(
-    document: dict[str, Any], comparison: Comparison, out: Path | None, baseline: Path | None
+    document: dict[str, Any], comparison: Comparison, out: Path | None, baseline: Path | None, *, replace: bool
 ) -> None:
-    """``--out``: metrics.json and metrics.csv; ``--save-baseline``: the baseline file."""
-    from rafnn_cli._atomic import write_files, write_text
+    """``--out``: metrics.json and metrics.csv; ``--save-baseline``: the baseline file (replaced with ``replace``)."""
+    from rafnn_cli._atomic import write_files
     from rafnn_cli.analysis import baseline as gate
     from rafnn_cli.analysis import text as tabulate
 
@@ -421,11 +453,7 @@ def _write_compare_files(
         metrics_csv = tabulate.comparison_csv(comparison)
         write_files(out, {"metrics.json": metrics_json.encode(), "metrics.csv": metrics_csv.encode()}, where="--out")
     if baseline is not None:
-        write_text(
-            baseline,
-            json.dumps(gate.save_baseline(comparison.baseline_records()), indent=2, allow_nan=False) + "\n",
-            where="--save-baseline",
-        )
+        gate.write_baseline(baseline, comparison.baseline_records(), replace=replace)
 
 
 def _compare_text(
@@ -482,7 +510,12 @@ def _compare_failed(
 @app.command()
 @handles_input_errors
 def metrics(
-    logs: Annotated[list[Path], typer.Argument(help="MCAP logs (this tool's or any with a JointState channel).")],
+    logs: Annotated[
+        list[Path],
+        typer.Argument(
+            help="MCAP logs (this tool's or any with a JointState channel), or RUNS/<case>/<controller> (its latest)."
+        ),
+    ],
     joint_states_topic: Annotated[str, typer.Option("--joint-states-topic")] = "/joint_states",
     reference_topic: Annotated[str, typer.Option("--reference-topic")] = "/reference",
     joints: Annotated[
@@ -518,6 +551,7 @@ def metrics(
     """
     from rafnn_cli.analysis.metrics import compute_metrics, metric_spec, settings_for_log
     from rafnn_cli.logs.runlog import read_run_log
+    from rafnn_cli.logs.store import log_argument
 
     for name in names or ():
         try:
@@ -528,7 +562,7 @@ def metrics(
     if joint_list is not None and (not joint_list or len(set(joint_list)) != len(joint_list)):
         raise InputError("--joints", f"{joints!r}: give distinct joint names separated by commas")
     results: list[dict[str, Any]] = []
-    for path in logs:
+    for path in map(log_argument, logs):
         log = read_run_log(
             path, joint_states_topic=joint_states_topic, reference_topic=reference_topic, joints=joint_list
         )
@@ -628,6 +662,11 @@ def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: in
         lines.append(
             f"  log {name:<6} {row['bytes'] / 1e6:5.2f} MB  write {row['write_ms']:7.1f} ms"
             f"  read {row['read_ms']:7.1f} ms"
+        )
+    for name, row in result.get("store", {}).items():
+        lines.append(
+            f"  store {name:<6} run + store {row['run_and_store_ms']:7.1f} ms  "
+            f"reuse (verified) {row['reuse_ms']:7.1f} ms"
         )
     for name, row in result.get("continuous", {}).items():
         lines.append(
@@ -800,6 +839,105 @@ def _tune_text(summary: dict[str, Any]) -> str:
     )
 
 
+@app.command("runs")
+@handles_input_errors
+def runs_command(
+    runs: RunsOption = Path("runs"),
+    cases: Annotated[list[str] | None, typer.Option("--case", help="Only this case (repeatable).")] = None,
+    controllers: Annotated[
+        list[str] | None, typer.Option("--controller", help="Only this controller (repeatable).")
+    ] = None,
+    hashes: Annotated[
+        list[str] | None, typer.Option("--hash", help="Only logs whose configuration hash starts so (>= 8 hex).")
+    ] = None,
+    not_latest: Annotated[
+        bool, typer.Option("--not-latest", help="Only logs that are not the latest of their case x controller.")
+    ] = False,
+    damaged: Annotated[bool, typer.Option("--damaged", help="Only logs that fail verification.")] = False,
+    prune: Annotated[
+        bool,
+        typer.Option("--prune", help="Delete the logs selected by the options above (a dry run without --yes)."),
+    ] = False,
+    yes: Annotated[bool, typer.Option("--yes", help="With --prune: really delete.")] = False,
+    output_format: TextOrJson = OutputFormat.text,
+) -> None:
+    """List the run store's logs, or (--prune) delete exactly the ones selected."""
+    from rafnn_cli.logs import store
+
+    selection = store.PruneSelection(
+        hashes=tuple(hashes or ()),
+        cases=tuple(cases or ()),
+        controllers=tuple(controllers or ()),
+        not_latest=not_latest,
+        damaged=damaged,
+    )
+    if prune:
+        selection.check()
+    elif yes:
+        raise InputError("--yes", "only means something with --prune")
+    if runs.exists() and not runs.is_dir():
+        raise InputError("--runs", f"{runs} is not a folder")
+    logs = store.list_logs(runs)
+    chosen = store.select_for_pruning(logs, selection) if prune else [log for log in logs if selection.selects(log)]
+    removed = store.prune(chosen) if prune and yes else []
+    for log in chosen:
+        if log.damage:
+            warning(f"{log.path}: damaged: {log.damage}")
+    emit(
+        output_format,
+        json=lambda: {
+            "runs": str(runs),
+            "logs": [_stored_log_json(log) for log in chosen],
+            "pruned": [str(path) for path in removed],
+            "dry_run": prune and not yes,
+        },
+        text=lambda: _runs_text(runs, chosen, removed, prune=prune, yes=yes),
+    )
+
+
+def _runs_text(runs: Path, chosen: list[Any], removed: list[Path], *, prune: bool, yes: bool) -> str:
+    from rafnn_cli.logs.store import HASH_DIGITS
+
+    if not chosen:
+        return f"{runs}: no logs selected"
+    header = ["case", "controller", "gain set", "seed", "status", "hash", "MB", "latest", "log"]
+    rows = [
+        [
+            log.case,
+            log.controller,
+            str(log.metadata.get("gain_set", "?")),
+            str(log.metadata.get("seed", "?")),
+            log.status,
+            (log.config_hash or "?")[:HASH_DIGITS],
+            f"{log.size / 1e6:.2f}",
+            "*" if log.latest else "",
+            str(log.path),
+        ]
+        for log in chosen
+    ]
+    lines = [table(OutputFormat.text, header, rows)]
+    if prune and yes:
+        lines.append(f"pruned {len(removed)} log(s), {sum(log.size for log in chosen) / 1e6:.2f} MB")
+    elif prune:
+        lines.append(f"dry run: these {len(chosen)} log(s) would be deleted; add --yes to delete them")
+    return "\n".join(lines)
+
+
+def _stored_log_json(log: Any) -> dict[str, Any]:
+    return {
+        "log": str(log.path),
+        "case": log.case,
+        "controller": log.controller,
+        "gain_set": log.metadata.get("gain_set"),
+        "seed": log.metadata.get("seed"),
+        "status": log.status,
+        "config_hash": log.config_hash,
+        "bytes": log.size,
+        "latest": log.latest,
+        "damage": log.damage,
+    }
+
+
 @app.command()
 @handles_input_errors
 def report(
@@ -926,14 +1064,18 @@ def sampled_limit(
 @app.command()
 @handles_input_errors
 def plot(
-    log: Annotated[Path, typer.Argument(help="An MCAP run log (this tool's or any with a JointState channel).")],
+    log: Annotated[
+        Path, typer.Argument(help="An MCAP run log (any with a JointState channel), or RUNS/<case>/<controller>.")
+    ],
     out: Annotated[
         Path | None, typer.Option("--out", help="Output file, .svg or .png. Default: LOG with .svg.")
     ] = None,
 ) -> None:
     """Draw one run as the report does: q with q_d, the tracking error e and the torque τ, per joint."""
+    from rafnn_cli.logs.store import log_argument
     from rafnn_cli.report.run_plot import plot_log
 
+    log = log_argument(log)
     target = out or log.with_suffix(".svg")
     plot_log(log, target)
     typer.echo(f"plot: {target}")
@@ -947,7 +1089,7 @@ class ExportFormat(StrEnum):
 @app.command()
 @handles_input_errors
 def export(
-    log: Annotated[Path, typer.Argument(help="An MCAP run log.")],
+    log: Annotated[Path, typer.Argument(help="An MCAP run log, or RUNS/<case>/<controller> (its latest log).")],
     urdf: Annotated[Path | None, typer.Option("--urdf", help="Write the arm's URDF (stored in the log) here.")] = None,
     ros2: Annotated[
         Path | None, typer.Option("--ros2", help="Write a ROS 2 (CDR, ros2 profile) MCAP copy here.")
@@ -959,6 +1101,9 @@ def export(
 ) -> None:
     """Export what a log holds: the URDF, a ROS 2 copy, the time series (one row per sample)."""
     from rafnn_cli.logs import export as exporting
+    from rafnn_cli.logs.store import log_argument
+
+    log = log_argument(log)
 
     if (table_format is None) != (out is None):
         raise InputError("--format" if table_format is None else "--out", "--format and --out go together")

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, overload
 
+from rafnn_cli._names import checked_name
 from rafnn_cli._resources import resource_dir
 from rafnn_cli._toml import TableReader, load_toml
 from rafnn_cli.case_tables import ClaimsTable, MetricsTable
@@ -299,7 +300,7 @@ def parse_case(document: Mapping[str, Any], source: str, default_name: str = "ca
     """Validate a parsed case document."""
     top = TableReader(document, source)
     head = top.table("case", required=True)
-    name = head.text("name", default_name)
+    name = checked_name(head.text("name", default_name), head.where("name"), "case name")  # a folder of the store
     title = head.text("title", name)
     description = head.text("description", "")
     robot_name = head.text("robot", "paper-3link")

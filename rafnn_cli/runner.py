@@ -1,21 +1,20 @@
 """From configuration to runs and logs: what ``simulate``, ``compare`` and ``report`` share.
 
 A :class:`RunRequest` is one case × controller × gain set × seed. :func:`execute` runs it in
-memory (what tuning uses); :func:`run_to_log` also writes its MCAP log, or reuses an existing
-log whose configuration hash matches. A diverged run's log is kept under a name that says it
-is partial (``<controller>.partial.mcap``).
+memory (what tuning uses); :func:`run_to_log` also writes its MCAP log into the run store
+(``logs/store.py``: ``<runs>/<case>/<controller>/<hash16>.mcap``), or reuses the verified log
+of the same configuration hash. A diverged run's log is kept like any other, under its own hash.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import os
 import tempfile
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from rafnn_cli import controllers
 from rafnn_cli.case_tables import METRICS_METADATA
@@ -26,6 +25,9 @@ from rafnn_cli.sim.loop import run_closed_loop
 from rafnn_cli.sim.specs import Run
 
 CONTROLLER_ORDER = ("rafnn", "nn", "pid")
+MEMORY_PER_SAMPLE = 1200  # [bytes] peak RSS grows ~1.1 kB per 1-kHz sample while a run is held (measured, RAFNN)
+LOG_BYTES_PER_SAMPLE = 1000  # [bytes] a log's size per sample, rounded up (measured: 713 B for RAFNN)
+MEMORY_LIMIT = 4 * 2**30  # [bytes] a run that would hold more is refused before it starts
 
 
 def resolve_controllers(value: str) -> list[str]:
@@ -86,12 +88,15 @@ class RunRequest:
         return self.gain_set.controller
 
     def configuration(self, controller: Controller) -> dict[str, Any]:
-        """Everything that determines the run's numbers (hashed to decide reuse)."""
+        """Everything that determines the run's numbers and its log's bytes (hashed: the log's identity)."""
         from rafnn_cli import __version__
+        from rafnn_cli.logs.runlog import LOG_FORMAT
 
         return {
             "rafnn": __version__,
+            "log_format": LOG_FORMAT,
             "case": self.case.name,
+            "robot": robot_name(self.case),  # named in the log's URDF
             "spec": dataclasses.asdict(self.case.spec),
             "controller": self.controller_name,
             "gains": controller.gains_table(),
@@ -124,15 +129,10 @@ def execute(request: RunRequest, controller: Controller | None = None) -> Run:
     return run_closed_loop(request.case.spec, controller_kernel(request, controller), seed=request.seed)
 
 
-def log_path(out: Path, case: str, controller: str, *, partial: bool = False) -> Path:
-    """``out/<case>/<controller>.mcap`` (``.partial.mcap`` for a diverged run)."""
-    return out / case / f"{controller}{'.partial' if partial else ''}.mcap"
-
-
 def check_writable(out: Path, where: str = "--out") -> None:
     """Fail early, as bad input naming option ``where``, when ``out`` cannot hold files; creates nothing."""
     probe_dir = out
-    while not probe_dir.exists():
+    while not probe_dir.exists() and probe_dir != probe_dir.parent:
         probe_dir = probe_dir.parent
     if not probe_dir.is_dir():
         raise InputError(where, f"{out} is not a directory ({probe_dir} is a file)")
@@ -141,6 +141,36 @@ def check_writable(out: Path, where: str = "--out") -> None:
             pass
     except OSError as error:
         raise InputError(where, f"{out} is not writable ({error.strerror})") from None
+
+
+def check_resources(requests: Sequence[RunRequest], runs: Path) -> None:
+    """Refuse, before anything runs, a run that would not fit :data:`MEMORY_LIMIT` or logs the disk.
+
+    Estimates from measured sizes per sample; logs that already exist are counted too (an upper bound).
+    """
+    import shutil
+
+    total = 0
+    for request in requests:
+        spec = request.case.spec
+        samples = spec.n_samples + 1
+        need = samples * MEMORY_PER_SAMPLE
+        if need > MEMORY_LIMIT:
+            raise InputError(
+                "--duration",
+                f"{request.case.name}: {spec.duration:g} s logged at {spec.effective_log_rate:g} Hz is "
+                f"{samples:.3g} samples, "
+                f"~{need / 1e9:.1f} GB of memory while the run is held (limit {MEMORY_LIMIT / 2**30:g} GiB)",
+            )
+        total += samples * LOG_BYTES_PER_SAMPLE
+    existing = runs
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    free = shutil.disk_usage(existing).free
+    if total > free:
+        raise InputError(
+            "--runs", f"the logs would take up to {total / 1e9:.2f} GB; {existing} has {free / 1e9:.2f} GB free"
+        )
 
 
 @dataclass(frozen=True)
@@ -181,50 +211,71 @@ def _metadata(request: RunRequest, controller: Controller, config_hash: str, run
 
 def run_to_log(
     request: RunRequest,
-    out: Path,
+    runs: Path,
     *,
     reuse: bool = True,
+    warn: Callable[[str], None] | None = None,
 ) -> RunOutcome:
-    """Make (or reuse) the log of ``request`` under ``out``."""
+    """Make (or reuse) the log of ``request`` in the run store at ``runs``.
+
+    ``reuse`` False runs again and replaces the log of this same configuration (never another's).
+    Damaged logs met on the way are reported through ``warn`` and kept.
+    """
+    from rafnn_cli.logs import store
     from rafnn_cli.logs.robot_model import arm_model
-    from rafnn_cli.logs.runlog import read_log_metadata, write_run_log
+    from rafnn_cli.logs.runlog import encode_run_log_stream, run_pieces
     from rafnn_cli.provenance import config_hash as hash_of
 
     controller = build_controller(request.gain_set)
     digest = hash_of(request.configuration(controller))
-    path = log_path(out, request.case.name, request.controller_name)
+    case, name = request.case.name, request.controller_name
     started = time.perf_counter()
-    partial = log_path(out, request.case.name, request.controller_name, partial=True)
+    passed_over: tuple[Path, ...] = ()
     if reuse:
-        for candidate in (path, partial):  # a diverged run's partial log is reused too
-            if not candidate.is_file():
-                continue
-            try:
-                existing = read_log_metadata(candidate)
-            except InputError:
-                continue
-            if existing.get("config_hash") == digest:
-                return RunOutcome(
-                    request,
-                    candidate,
-                    digest,
-                    True,
-                    None,
-                    str(existing.get("status", "completed")),
-                    existing.get("failure"),
-                    existing.get("failure_time"),
-                    0.0,
-                )
+        found = store.find_log(runs, case, name, digest, warn)
+        passed_over = found.passed_over
+        if found.path is not None:
+            existing = found.metadata
+            store.mark_latest(runs, case, name, found.path, existing)
+            return RunOutcome(
+                request,
+                found.path,
+                digest,
+                True,
+                None,
+                str(existing.get("status", "completed")),
+                existing.get("failure"),
+                existing.get("failure_time"),
+                0.0,
+            )
     run = execute(request, controller)
-    target = path if run.completed else partial
-    robot = str(request.case.document.get("case", {}).get("robot", "paper-3link"))
-    write_run_log(target, run, _metadata(request, controller, digest, run), arm=arm_model(request.case.spec, robot))
-    stale = partial if run.completed else path
-    if stale.exists():
-        os.remove(stale)
-    return RunOutcome(
-        request, target, digest, False, run, run.status, run.failure, run.failure_time, time.perf_counter() - started
+    metadata = _metadata(request, controller, digest, run)
+    arm = arm_model(request.case.spec, robot_name(request.case))
+
+    def write(stream: IO[bytes]) -> None:
+        # The log is streamed piece by piece (bounded payload memory); the run itself is whole
+        # here because `run` goes back to the caller. A loop that yields pieces plugs in here.
+        encode_run_log_stream(stream, run_pieces(run), metadata, arm=arm)
+
+    path = store.publish_log(
+        runs,
+        case,
+        name,
+        digest,
+        write,
+        replace=not reuse,
+        warn=warn,
+        passed_over=passed_over,
     )
+    store.mark_latest(runs, case, name, path, {**metadata, "status": run.status})
+    return RunOutcome(
+        request, path, digest, False, run, run.status, run.failure, run.failure_time, time.perf_counter() - started
+    )
+
+
+def robot_name(case: Case) -> str:
+    """The robot file's name (``paper-3link``) of ``case``."""
+    return Path(str(case.document.get("case", {}).get("robot", "paper-3link"))).stem
 
 
 def requests_for(cases: Sequence[Case], gain_sets: Mapping[str, GainSet], seed: int) -> list[RunRequest]:

@@ -15,8 +15,8 @@ def test_simulate_writes_one_log_per_controller(tmp_path: Path) -> None:
     out = tmp_path / "runs"
     result = invoke("simulate", "--controller", "pid", "--duration", "1.5", "--runs", out)
     assert result.exit_code == 0, result.stderr
-    log = out / "simulation" / "pid.mcap"
-    assert log.is_file()
+    (log,) = (out / "simulation" / "pid").glob("*.mcap")
+    assert log.name == read_run_log(log).metadata["config_hash"][:16] + ".mcap"
     line = result.stdout.strip().splitlines()[0]
     assert "pid" in line and "RMS error" in line and str(log) in line
     frame = read_run_log(log).frame
@@ -58,9 +58,9 @@ def test_diverged_run_keeps_a_partial_log(tmp_path: Path) -> None:
         "case.max_position_error=0.3",
     )
     assert result.exit_code == 1
-    partial = out / "simulation" / "pid.partial.mcap"
-    assert partial.is_file() and not (out / "simulation" / "pid.mcap").exists()
+    (partial,) = (out / "simulation" / "pid").glob("*.mcap")
     assert "diverged" in result.stderr and "tracking error" in result.stderr and "t = " in result.stderr
+    assert f"partial log kept at {partial}" in result.stderr
     log = read_run_log(partial)
     assert log.metadata["status"] == "diverged"
     assert 0 < log.frame["time"].max() < 3.0

@@ -21,14 +21,17 @@ def two_logs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     for case in ("simulation", "payload"):
         result = invoke("simulate", "--case", case, "--controller", "pid", "--duration", "1.5", "--runs", runs)
         assert result.exit_code == 0, result.stderr
-    return [runs / "simulation" / "pid.mcap", runs / "payload" / "pid.mcap"]
+    return [next((runs / case / "pid").glob("*.mcap")) for case in ("simulation", "payload")]
 
 
 def test_metrics_renders_every_format(two_logs: list[Path]) -> None:
     markdown = invoke("metrics", *two_logs, "--format", "markdown")
     assert markdown.exit_code == 0, markdown.stderr
     lines = markdown.stdout.splitlines()
-    assert lines[0].startswith("| metric | unit | pid.mcap | pid.mcap |") and set(lines[1]) <= {"|", "-"}
+    assert lines[0].startswith(f"| metric | unit | {two_logs[0].name} | {two_logs[1].name} |") and set(lines[1]) <= {
+        "|",
+        "-",
+    }
     text = invoke("metrics", *two_logs, "--format", "text")
     assert text.stdout.splitlines()[0].split()[:2] == ["metric", "unit"] and "|" not in text.stdout
     csv = invoke("metrics", *two_logs, "--format", "csv")
@@ -125,7 +128,7 @@ def test_progress_lines_off_a_terminal_a_rich_bar_on_one_nothing_when_quiet() ->
 
 
 def test_quiet_silences_progress_but_not_the_result(two_logs: list[Path]) -> None:
-    runs = two_logs[0].parent.parent
+    runs = two_logs[0].parent.parent.parent  # RUNS/<case>/<controller>/<hash16>.mcap
     args = ("compare", "--case", "simulation", "--controller", "pid", "--set", "case.duration=1.5", "--runs", runs)
     loud, quiet = invoke(*args), invoke(*args, "--quiet")
     assert "[1/1] simulation/pid: reused" in loud.stderr and quiet.stderr == ""

@@ -24,6 +24,7 @@ from rafnn_cli.analysis.claims import ClaimResult, ClaimSettings, check_claims
 from rafnn_cli.analysis.metrics import MetricsSettings, compute_available, headline_names
 from rafnn_cli.case_tables import CLAIMS_DEFAULTS
 from rafnn_cli.config import Case, GainSet, Perturbation, with_spec
+from rafnn_cli.errors import InputError
 from rafnn_cli.sim.specs import SensorModel, triple
 
 Progress = Callable[[str], None]
@@ -90,6 +91,9 @@ def _record(outcome: runner.RunOutcome, metric_names: Sequence[str] | None = Non
     from rafnn_cli.logs.runlog import read_run_log
 
     log = read_run_log(outcome.path)
+    held = log.metadata.get("config_hash")
+    if held != outcome.config_hash:  # the store found it by this hash: anything else is a bug or a race
+        raise InputError(str(outcome.path), f"holds configuration {held!r}, not {outcome.config_hash!r}")
     settings = metrics_settings(outcome.request.case)
     names = headline_names(settings)
     wanted = None if metric_names is None else [*names, *metric_names]
@@ -106,7 +110,7 @@ def _record(outcome: runner.RunOutcome, metric_names: Sequence[str] | None = Non
         failure=log.metadata.get("failure", outcome.failure),
         failure_time=log.metadata.get("failure_time", outcome.failure_time),
         reused=outcome.reused,
-        config_hash=outcome.config_hash,
+        config_hash=held,  # the hash of the file read, which the figures and tables name
         metrics=computed,
         headline=headline_values(computed, names),
         frame=log.frame,
@@ -139,15 +143,17 @@ def run_comparison(
     progress: Progress | None = None,
     metric_names: Sequence[str] | None = None,
 ) -> Comparison:
-    """Every case × controller: make or reuse its log under ``out``, measure it, check the claims.
+    """Every case × controller: make or reuse its log in the run store ``out``, measure it, check the claims.
 
     ``metric_names`` None: every metric (what ``metrics.json`` and a baseline hold); otherwise
     only these and each case's headline set (the table's columns and the claims' metrics).
     """
     records = []
     requests = runner.requests_for(cases, gain_sets, seed)
+    runner.check_resources(requests, out)
+    warn = (lambda message: progress(f"warning: {message}")) if progress else None
     for index, request in enumerate(requests, 1):
-        outcome = runner.run_to_log(request, out, reuse=reuse)
+        outcome = runner.run_to_log(request, out, reuse=reuse, warn=warn)
         if progress:
             state = "reused" if outcome.reused else f"{outcome.status} in {outcome.seconds:.2f} s"
             progress(f"[{index}/{len(requests)}] {request.case.name}/{request.controller_name}: {state}")
@@ -196,6 +202,7 @@ def gate_json(result: GateResult) -> dict[str, Any]:
     """The regression gate's outcome as JSON (non-finite numbers as strings)."""
     return {
         "passed": result.passed,
+        "allow_missing": result.allow_missing,
         "tolerance": result.tolerance,
         "compared": result.compared,
         "regressions": [

@@ -163,10 +163,32 @@ def write_run_log_stream(
     if JSON_KEYS in metadata:
         raise ValueError(f"metadata key {JSON_KEYS!r} is reserved")
     path = Path(path)
+    write_atomically(
+        path,
+        lambda stream: encode_run_log_stream(
+            stream, pieces, metadata, arm=arm, start_epoch_ns=start_epoch_ns, compression=compression, tf_rate=tf_rate
+        ),
+        where=str(path),
+    )
+    return path
+
+
+def encode_run_log_stream(
+    stream: IO[bytes],
+    pieces: Iterable[Run],
+    metadata: Mapping[str, Any],
+    *,
+    arm: ArmModel | None = None,
+    start_epoch_ns: int = DEFAULT_START_EPOCH_NS,
+    compression: str = "zstd",
+    tf_rate: float = TF_RATE,
+) -> None:
+    """The bytes of :func:`write_run_log_stream` written to ``stream`` (the run store publishes them)."""
+    if JSON_KEYS in metadata:
+        raise ValueError(f"metadata key {JSON_KEYS!r} is reserved")
     encoder = _RunLogEncoder(metadata, arm, int(start_epoch_ns), compression, tf_rate)
     with _garbage_collection_paused():
-        write_atomically(path, lambda stream: encoder.write(stream, pieces), where=str(path))
-    return path
+        encoder.write(stream, pieces)
 
 
 def run_pieces(run: Run, samples: int = PIECE_SAMPLES) -> Iterator[Run]:

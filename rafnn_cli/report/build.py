@@ -287,6 +287,10 @@ def tracking_section(
         "onset": onset,
         "table": metrics_table(rows, columns),
         "diverged": statuses,
+        # the hash each drawn log holds (read from the file, as compare's records are)
+        "sources": [
+            {"controller": figures.controller_label(r.controller), "config_hash": r.config_hash} for r in records
+        ],
     }
 
 
@@ -779,7 +783,7 @@ def _run_tuned(
         figure_cases,
         {study.best_gains.controller: study.best_gains},
         seed=pipeline.seed,
-        out=runs / "tuned" / study.folder.name,
+        out=runs,  # the store keys logs by configuration: tuned gains never meet the defaults' logs
         reuse=not force,
         progress=progress,
     )

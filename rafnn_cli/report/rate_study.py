@@ -77,8 +77,9 @@ def rate_label(rate: float) -> str:
     return "continuous" if math.isinf(rate) else f"{rate:g}hz"
 
 
-def _cache_file(cache: Path, gain_set: GainSet, rate: float) -> Path:
-    return cache / f"{gain_set.name}-{rate_label(rate)}.json"
+def _cache_file(cache: Path, gain_set: GainSet, rate: float, digest: str) -> Path:
+    """One file per configuration: another duration or gain file never replaces a cached result."""
+    return cache / f"{gain_set.name}-{rate_label(rate)}-{digest[:16]}.json"
 
 
 def _read_cache(path: Path, digest: str) -> RateResult | None:
@@ -126,7 +127,7 @@ def run_rate_study(
             case = with_spec(study.case, control_rate=rate, duration=duration)
             request = runner.RunRequest(case, gain_set, seed)
             digest = config_hash(request.configuration(controller))
-            path = _cache_file(cache, gain_set, rate) if cache is not None else None
+            path = _cache_file(cache, gain_set, rate, digest) if cache is not None else None
             cached = _read_cache(path, digest) if (path is not None and reuse) else None
             if cached is not None:
                 results.append(cached)

@@ -6,8 +6,10 @@ import contextlib
 import time
 from typing import TYPE_CHECKING, Any
 
+from rafnn_cli._names import checked_name
 from rafnn_cli.config import load_case
 from rafnn_cli.errors import InputError
+from rafnn_cli.runner import check_writable
 from rafnn_cli.tuning.objective import Objective, check_default_score
 from rafnn_cli.tuning.outputs import TuneResult, write_outputs
 from rafnn_cli.tuning.request import TuneRequest, check_budget
@@ -33,12 +35,17 @@ if TYPE_CHECKING:
 def validate(request: TuneRequest) -> Objective:
     """Everything that can be checked before a study or a file is touched."""
     check_budget(request.trials, request.jobs, request.timeout)
+    if request.study is not None:
+        checked_name(request.study, "--study", "study name")
     space = load_search_space(request.space)
     if space.controller != request.controller:
         raise InputError(
             "--space", f"{space.source} is a search space for {space.controller!r}, not {request.controller!r}"
         )
     cases = tuple(load_case(name, request.overrides) for name in request.cases)
+    spec = StorageSpec.parse(request.storage, request.out)
+    if request.storage is not None and spec.lock_path is not None:  # a file storage: its folder must be writable
+        check_writable(spec.lock_path.parent, "--storage")
     objective = Objective(request, space, cases)
     check_default_score(objective)
     return objective
