@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, overload
@@ -40,17 +40,20 @@ def _looks_like_path(value: str) -> bool:
     return value.endswith(".toml") or "/" in value or "\\" in value
 
 
-def _named_file(value: str, folder: Path, what: str, option: str) -> Path:
-    """``value`` as a path if it looks like one, else ``folder/<value>.toml``."""
+def _named_file(value: str, folder: Path, what: str, option: str, known: Callable[[], list[str]] | None = None) -> Path:
+    """``value`` as a path if it looks like one, else ``folder/<value>.toml`` — one of ``known()``
+    when given (a folder may hold files of another kind: pipelines/ holds the report pipeline)."""
     if _looks_like_path(value):
         path = Path(value)
         if not path.is_file():
             raise InputError(option, f"{what} file {value!r} not found")
         return path
     path = folder / f"{value}.toml"
-    if not path.is_file():
-        known = sorted(p.stem for p in folder.glob("*.toml")) if folder.is_dir() else []
-        raise InputError(option, f"unknown {what} {value!r} (known: {', '.join(known) or 'none'})")
+    names = known() if known is not None else None
+    if not path.is_file() or (names is not None and value not in names):
+        if names is None:
+            names = sorted(p.stem for p in folder.glob("*.toml")) if folder.is_dir() else []
+        raise InputError(option, f"unknown {what} {value!r} (known: {', '.join(names) or 'none'})")
     return path
 
 
@@ -178,7 +181,7 @@ class Case:
 
 
 def case_path(value: str) -> Path:
-    return _named_file(value, resource_dir("pipelines"), "case", "--case")
+    return _named_file(value, resource_dir("pipelines"), "case", "--case", known_cases)
 
 
 def known_cases() -> list[str]:

@@ -113,3 +113,10 @@ def test_gain_sets_by_name_and_file(tmp_path: Path) -> None:
     other = write(tmp_path, 'controller = "nn"\n', "g.toml")
     with pytest.raises(InputError, match="for 'nn', not 'pid'"):
         load_gain_set("pid", other)
+
+
+def test_a_pipeline_is_not_a_case() -> None:
+    """pipelines/ holds the report pipeline beside the cases: `--case paper` is refused, and the
+    list of known cases does not offer it."""
+    with pytest.raises(InputError, match=r"unknown case 'paper' \(known: disturbance, payload, simulation\)"):
+        load_case("paper")
