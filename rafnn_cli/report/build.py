@@ -230,6 +230,31 @@ def _case_settings(case: Case):  # -> MetricsSettings
     return metrics_settings(case)
 
 
+def _tracking_figures(
+    draw: Draw, figure_id: str, traces: Sequence[figures.ControllerTrace], zooms: Sequence[Any], onset: float | None
+) -> tuple[str, list[dict[str, Any]]]:
+    """A tracking figure (6, 8 or 9) and its zooms, with the disturbance onset marked: the SVG of
+    the whole run and one ``{"window", "svg"}`` per zoom window."""
+    markers = [(onset, f"d_e starts ({onset:g} s)")] if onset is not None else []
+    main = draw("tracking_figure", figure_id, traces, markers=markers)
+    views = [
+        {
+            "window": zoom,
+            "svg": draw(
+                "tracking_figure",
+                f"{figure_id}-zoom{i + 1}",
+                traces,
+                rows=ZOOM_ROWS,
+                window=zoom,
+                markers=markers,
+                height_per_row=2.1,
+            ),
+        }
+        for i, zoom in enumerate(zooms)
+    ]
+    return main, views
+
+
 def tracking_section(
     pipeline: ReportPipeline,
     comparison: Comparison,
@@ -245,25 +270,8 @@ def tracking_section(
     records = [r for r in comparison.records if r.case == spec.case]
     traces = [controller_trace(r.controller, frames[(r.case, r.controller)], r.failure_time) for r in records]
     onset = case.disturbance_onset
-    markers = [(onset, f"d_e starts ({onset:g} s)")] if onset is not None else []
     figure_id = f"fig{spec.number}"
-    draw = draw or draw_now
-    main = draw("tracking_figure", figure_id, traces, markers=markers)
-    zooms = [
-        {
-            "window": zoom,
-            "svg": draw(
-                "tracking_figure",
-                f"{figure_id}-zoom{i + 1}",
-                traces,
-                rows=ZOOM_ROWS,
-                window=zoom,
-                markers=markers,
-                height_per_row=2.1,
-            ),
-        }
-        for i, zoom in enumerate(spec.zooms)
-    ]
+    main, zooms = _tracking_figures(draw or draw_now, figure_id, traces, spec.zooms, onset)
     columns = list(headline_names(_case_settings(case)))
     rows = [(figures.controller_label(r.controller), r.headline) for r in records]
     statuses = [
@@ -332,23 +340,8 @@ def world_section(pipeline: ReportPipeline, result: WorldComparison, draw: Draw 
         records = [r for r in result.records if r.case == spec.case]
         traces = [_world_trace(r, *styles[(r.controller, r.gain_set)]) for r in records]
         onset = case.disturbance_onset
-        markers = [(onset, f"d_e starts ({onset:g} s)")] if onset is not None else []
         figure_id = f"{world.name}-fig{spec.number}"
-        zooms = [
-            {
-                "window": zoom,
-                "svg": draw(
-                    "tracking_figure",
-                    f"{figure_id}-zoom{i + 1}",
-                    traces,
-                    rows=ZOOM_ROWS,
-                    window=zoom,
-                    markers=markers,
-                    height_per_row=2.1,
-                ),
-            }
-            for i, zoom in enumerate(spec.zooms)
-        ]
+        main, zooms = _tracking_figures(draw, figure_id, traces, spec.zooms, onset)
         rows = [(styles[(r.controller, r.gain_set)][0], r.headline) for r in records]
         sections.append(
             {
@@ -356,7 +349,7 @@ def world_section(pipeline: ReportPipeline, result: WorldComparison, draw: Draw 
                 "number": spec.number,
                 "case": case,
                 "title": re.sub(r"\s*\(Fig\. ?\d+\)\s*$", "", case.title),
-                "svg": draw("tracking_figure", figure_id, traces, markers=markers),
+                "svg": main,
                 "zooms": zooms,
                 "onset": onset,
                 "table": metrics_table(rows, list(headline_names(_case_settings(case)))),
