@@ -206,11 +206,11 @@ def simulate(
     runner.check_time_model([loaded], gain_sets)
     runner.check_writable(runs, where="--runs")
     requests = runner.requests_for([loaded], gain_sets, seed)
-    runner.check_resources(requests, runs)
+    runner.check_resources(requests, runs, runner.STREAMED_MEMORY_PER_SAMPLE)
     window = float(loaded.metrics["window_start"] or 0.0)
     records = []
     for request in requests:
-        outcome = runner.run_to_log(request, runs, reuse=not force, warn=warning)
+        outcome = runner.run_to_log(request, runs, reuse=not force, warn=warning, frame_columns=SUMMARY_COLUMNS)
         record = _simulate_record(outcome, window)
         records.append(record)
         if output_format is OutputFormat.text:
@@ -227,12 +227,15 @@ def simulate(
         raise typer.Exit(1)
 
 
+SUMMARY_COLUMNS = ("error_position_",)  # what simulate's summary line measures (the RMS error)
+
+
 def _simulate_record(outcome: Any, window: float) -> dict[str, Any]:
-    from rafnn_cli.analysis.metrics import MetricsSettings, metric_value_or_none, run_metrics_frame
+    from rafnn_cli.analysis.metrics import MetricsSettings, metric_value_or_none
     from rafnn_cli.logs.runlog import read_run_log
 
-    # reused: the numbers come from the log, as for compare
-    frame = run_metrics_frame(outcome.run) if outcome.run is not None else read_run_log(outcome.path).frame
+    # the numbers are the log's: the columns kept while it was written, or (reused) read from it
+    frame = outcome.frame if outcome.frame is not None else read_run_log(outcome.path).frame
     rms = metric_value_or_none(frame, "window.rms_error_joints", MetricsSettings(window_start=window))
     return {
         "case": outcome.request.case.name,

@@ -1,9 +1,10 @@
 """From configuration to runs and logs: what ``simulate``, ``compare`` and ``report`` share.
 
 A :class:`RunRequest` is one case × controller × gain set × seed. :func:`execute` runs it in
-memory (what tuning uses); :func:`run_to_log` also writes its MCAP log into the run store
-(``logs/store.py``: ``<runs>/<case>/<controller>/<hash16>.mcap``), or reuses the verified log
-of the same configuration hash. A diverged run's log is kept like any other, under its own hash.
+memory (what tuning uses); :func:`run_to_log` streams it from the loop into its MCAP log in the
+run store (``logs/store.py``: ``<runs>/<case>/<controller>/<hash16>.mcap``) in bounded memory,
+or reuses the verified log of the same configuration hash. A diverged run's log is kept like
+any other, under its own hash.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 from rafnn_cli import controllers
 from rafnn_cli.case_tables import METRICS_METADATA
@@ -24,8 +25,16 @@ from rafnn_cli.errors import InputError
 from rafnn_cli.sim.loop import run_closed_loop
 from rafnn_cli.sim.specs import Run
 
+if TYPE_CHECKING:
+    import polars as pl
+
+    from rafnn_cli.logs.runlog import FrameTap
+
 CONTROLLER_ORDER = ("rafnn", "nn", "pid")
-MEMORY_PER_SAMPLE = 1200  # [bytes] peak RSS grows ~1.1 kB per 1-kHz sample while a run is held (measured, RAFNN)
+MEMORY_PER_SAMPLE = 1200  # [bytes] peak RSS per sample when a run's whole frame is read back (compare, report)
+# [bytes] peak RSS per sample of `simulate` (the run streamed into its log, the summary's 4 columns
+# kept): 1000 s of payload/RAFNN at 1 kHz peaked at 321 MB, 225 MB of it a 0.05-s run's (76 B/sample)
+STREAMED_MEMORY_PER_SAMPLE = 100
 LOG_BYTES_PER_SAMPLE = 1000  # [bytes] a log's size per sample, rounded up (measured: 713 B for RAFNN)
 MEMORY_LIMIT = 4 * 2**30  # [bytes] a run that would hold more is refused before it starts
 
@@ -143,10 +152,12 @@ def check_writable(out: Path, where: str = "--out") -> None:
         raise InputError(where, f"{out} is not writable ({error.strerror})") from None
 
 
-def check_resources(requests: Sequence[RunRequest], runs: Path) -> None:
+def check_resources(requests: Sequence[RunRequest], runs: Path, memory_per_sample: int = MEMORY_PER_SAMPLE) -> None:
     """Refuse, before anything runs, a run that would not fit :data:`MEMORY_LIMIT` or logs the disk.
 
-    Estimates from measured sizes per sample; logs that already exist are counted too (an upper bound).
+    Estimates from measured sizes per sample (``memory_per_sample``: what the caller holds per
+    sample; :data:`STREAMED_MEMORY_PER_SAMPLE` for ``simulate``); logs that already exist are
+    counted too (an upper bound).
     """
     import shutil
 
@@ -154,13 +165,13 @@ def check_resources(requests: Sequence[RunRequest], runs: Path) -> None:
     for request in requests:
         spec = request.case.spec
         samples = spec.n_samples + 1
-        need = samples * MEMORY_PER_SAMPLE
+        need = samples * memory_per_sample
         if need > MEMORY_LIMIT:
             raise InputError(
                 "--duration",
                 f"{request.case.name}: {spec.duration:g} s logged at {spec.effective_log_rate:g} Hz is "
                 f"{samples:.3g} samples, "
-                f"~{need / 1e9:.1f} GB of memory while the run is held (limit {MEMORY_LIMIT / 2**30:g} GiB)",
+                f"~{need / 1e9:.1f} GB of memory (limit {MEMORY_LIMIT / 2**30:g} GiB)",
             )
         total += samples * LOG_BYTES_PER_SAMPLE
     existing = runs
@@ -175,20 +186,26 @@ def check_resources(requests: Sequence[RunRequest], runs: Path) -> None:
 
 @dataclass(frozen=True)
 class RunOutcome:
-    """What became of a request: its log, whether it was reused, and the run if made now."""
+    """What became of a request: its log, whether it was reused, and the frame columns asked for.
+
+    ``frame``: when the run was made now and ``run_to_log`` was given ``frame_columns``, ``time``
+    and those columns of the log's frame (the values ``read_run_log`` gives), else None.
+    """
 
     request: RunRequest
     path: Path
     config_hash: str
     reused: bool
-    run: Run | None
+    frame: pl.DataFrame | None
     status: str
     failure: str | None
     failure_time: float | None
     seconds: float
 
 
-def _metadata(request: RunRequest, controller: Controller, config_hash: str, run: Run) -> dict[str, Any]:
+def _metadata(request: RunRequest, controller: Controller, config_hash: str) -> dict[str, Any]:
+    """The caller's part of the log's ``rafnn.run`` record (the writer adds the run's status,
+    failure and integration from its last piece)."""
     from rafnn_cli.provenance import git_commit, package_versions
 
     return {
@@ -202,10 +219,6 @@ def _metadata(request: RunRequest, controller: Controller, config_hash: str, run
         METRICS_METADATA: {**request.case.metrics, "disturbance_onset": request.case.disturbance_onset},
         "versions": package_versions(),
         "git_commit": git_commit(),
-        "status": run.status,
-        "failure": run.failure,
-        "failure_time": run.failure_time,
-        "integration": run.integration,
     }
 
 
@@ -215,15 +228,17 @@ def run_to_log(
     *,
     reuse: bool = True,
     warn: Callable[[str], None] | None = None,
+    frame_columns: Sequence[str] = (),
 ) -> RunOutcome:
     """Make (or reuse) the log of ``request`` in the run store at ``runs``.
 
-    ``reuse`` False runs again and replaces the log of this same configuration (never another's).
-    Damaged logs met on the way are reported through ``warn`` and kept.
+    The run is streamed from the loop into the log chunk by chunk (:data:`STREAM_SAMPLES`
+    samples at a time), so memory does not grow with the run; ``frame_columns`` (frame column
+    prefixes, e.g. ``effort_``) are kept for :attr:`RunOutcome.frame`. ``reuse`` False runs again
+    and replaces the log of this same configuration (never another's). Damaged logs met on the
+    way are reported through ``warn`` and kept.
     """
     from rafnn_cli.logs import store
-    from rafnn_cli.logs.robot_model import arm_model
-    from rafnn_cli.logs.runlog import encode_run_log_stream, run_pieces
     from rafnn_cli.provenance import config_hash as hash_of
 
     controller = build_controller(request.gain_set)
@@ -237,40 +252,49 @@ def run_to_log(
         if found.path is not None:
             existing = found.metadata
             store.mark_latest(runs, case, name, found.path, existing)
+            status = str(existing.get("status", "completed"))
             return RunOutcome(
                 request,
                 found.path,
                 digest,
                 True,
                 None,
-                str(existing.get("status", "completed")),
+                status,
                 existing.get("failure"),
                 existing.get("failure_time"),
                 0.0,
             )
-    run = execute(request, controller)
-    metadata = _metadata(request, controller, digest, run)
+    metadata = _metadata(request, controller, digest)
+    tap, write = _streamed_log(request, controller, metadata, frame_columns)
+    path = store.publish_log(runs, case, name, digest, write, replace=not reuse, warn=warn, passed_over=passed_over)
+    last = tap.last
+    assert last is not None  # the writer consumed the run
+    store.mark_latest(runs, case, name, path, {**metadata, "status": last.status})
+    frame = tap.frame() if frame_columns else None
+    seconds = time.perf_counter() - started
+    return RunOutcome(request, path, digest, False, frame, last.status, last.failure, last.failure_time, seconds)
+
+
+STREAM_SAMPLES = 2_048  # [log samples] per chunk the loop hands to the log writer
+
+
+def _streamed_log(
+    request: RunRequest, controller: Controller, metadata: Mapping[str, Any], frame_columns: Sequence[str]
+) -> tuple[FrameTap, Callable[[IO[bytes]], None]]:
+    """The writer of ``request``'s log (it runs the loop as it writes) and the tap on its pieces."""
+    from rafnn_cli.logs.robot_model import arm_model
+    from rafnn_cli.logs.runlog import FrameTap, encode_run_log_stream
+    from rafnn_cli.sim.loop import iter_run_chunks
+
+    kernel = controller_kernel(request, controller)
     arm = arm_model(request.case.spec, robot_name(request.case))
+    tap = FrameTap(frame_columns, rows=request.case.spec.n_samples + 1)
 
     def write(stream: IO[bytes]) -> None:
-        # The log is streamed piece by piece (bounded payload memory); the run itself is whole
-        # here because `run` goes back to the caller. A loop that yields pieces plugs in here.
-        encode_run_log_stream(stream, run_pieces(run), metadata, arm=arm)
+        chunks = iter_run_chunks(request.case.spec, kernel, request.seed, chunk_samples=STREAM_SAMPLES)
+        encode_run_log_stream(stream, tap.pieces(chunks), metadata, arm=arm)
 
-    path = store.publish_log(
-        runs,
-        case,
-        name,
-        digest,
-        write,
-        replace=not reuse,
-        warn=warn,
-        passed_over=passed_over,
-    )
-    store.mark_latest(runs, case, name, path, {**metadata, "status": run.status})
-    return RunOutcome(
-        request, path, digest, False, run, run.status, run.failure, run.failure_time, time.perf_counter() - started
-    )
+    return tap, write
 
 
 def robot_name(case: Case) -> str:

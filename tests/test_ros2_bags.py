@@ -195,3 +195,79 @@ def test_export_ros2_writes_a_cdr_copy_that_reads_back(tmp_path: Path) -> None:
     original = runlog.read_run_log(log).frame
     for column in ("position_1", "velocity_3", "effort_2", "ref_position_2", "ref_velocity_1", "error_position_3"):
         np.testing.assert_array_equal(frame[column].to_numpy(), original[column].to_numpy(), err_msg=column)
+
+
+def test_export_ros2_holds_every_channel_and_a_ros2_reader_decodes_the_same_values(tmp_path: Path) -> None:
+    """Every channel rafnn writes is in the ROS 2 copy (the types docs/log-schema.md names), and
+    mcap-ros2-support's decoder gives back the log's values, sample by sample."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from rafnn_cli.logs.export import ROS2_TOPICS
+
+    log = _small_pid_log(tmp_path)
+    copy = tmp_path / "ros2.mcap"
+    assert invoke("export", log, "--ros2", copy).exit_code == 0
+    original = runlog.read_run_log(log)
+    frame, names = original.frame, list(original.joint_names)
+    decoded: dict[str, list] = {}
+    types: dict[str, str] = {}
+    with copy.open("rb") as stream:
+        for schema, channel, _message, ros in make_reader(
+            stream, decoder_factories=[DecoderFactory()]
+        ).iter_decoded_messages():
+            decoded.setdefault(channel.topic, []).append(ros)
+            types[channel.topic] = schema.name
+    assert types == {topic: kind for topic, (kind, _what) in ROS2_TOPICS.items()}
+
+    def stacked(prefix: str) -> np.ndarray:
+        return frame.select(f"{prefix}_{j + 1}" for j in range(len(names))).to_numpy()
+
+    def joint_field(topic: str, field: str) -> np.ndarray:
+        assert all(list(m.name) == names for m in decoded[topic])
+        return np.array([list(getattr(m, field)) for m in decoded[topic]])
+
+    for topic, field, prefix in [
+        ("/joint_states", "position", "position"),
+        ("/joint_states", "velocity", "velocity"),
+        ("/joint_states", "effort", "effort"),
+        ("/reference", "position", "ref_position"),
+        ("/reference", "velocity", "ref_velocity"),
+        ("/control/desired", "effort", "control_desired"),
+        ("/control/commanded", "effort", "control_commanded"),
+        ("/disturbance", "effort", "disturbance"),
+    ]:
+        np.testing.assert_array_equal(joint_field(topic, field), stacked(prefix), err_msg=f"{topic} {field}")
+    acceleration = decoded["/reference/acceleration"]
+    assert acceleration[0].layout.dim[0].label == ",".join(names)
+    np.testing.assert_array_equal(np.array([list(m.data) for m in acceleration]), stacked("ref_acceleration"))
+    adaptation_names = [c.removeprefix("adaptation.") for c in frame.columns if c.startswith("adaptation.")]
+    assert adaptation_names and decoded["/adaptation"][0].layout.dim[0].label == ",".join(adaptation_names)
+    np.testing.assert_array_equal(
+        np.array([list(m.data) for m in decoded["/adaptation"]]),
+        frame.select(f"adaptation.{n}" for n in adaptation_names).to_numpy(),
+    )
+    stamps = [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in decoded["/disturbance"]]
+    start = original.metadata["start_epoch_ns"]
+    np.testing.assert_array_equal(np.array(stamps) - start, np.rint(frame["time"].to_numpy() * 1e9))
+    assert len(decoded["/tf"]) >= 3 and decoded["/robot_description"][0].data.startswith("<?xml")
+    # and rafnn still reads the copy (its CDR /disturbance and /adaptation are listed, not read)
+    again = runlog.read_run_log(copy)
+    assert {"/adaptation", "/disturbance", "/control/desired"} <= set(again.topics)
+    np.testing.assert_array_equal(again.frame["position_2"].to_numpy(), frame["position_2"].to_numpy())
+
+
+def _small_pid_log(tmp_path: Path) -> Path:
+    from rafnn_cli.controllers.pid import PidController
+    from rafnn_cli.sim import arm, loop
+    from tests.test_log_integrity import PID_GAINS
+
+    plant = arm.ArmParameters(
+        (5.4, 4.4, 2.0), (0.52, 0.42, 0.26), 9.8, (5, 5, 5), (0.3, 0.3, 0.3), (10, 10, 10), (-10, -10, -10)
+    )
+    spec = loop.SimulationSpec(
+        arm=plant, reference=loop.SineReference((0.5,) * 3, (1.0,) * 3), duration=0.3, control_rate=1000.0
+    )
+    run = loop.run_closed_loop(spec, PidController.from_gains(PID_GAINS, "test").kernel(3, 1e-3, 0))
+    model = runlog.ArmModel("paper-3link", spec.joint_names, plant.lengths, plant.masses)
+    return runlog.write_run_log(tmp_path / "run.mcap", run, {"case": "unit"}, arm=model)

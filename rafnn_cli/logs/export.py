@@ -14,6 +14,7 @@ import numpy as np
 from rafnn_cli._atomic import write_atomically, write_bytes
 from rafnn_cli.errors import InputError
 from rafnn_cli.logs import ros2
+from rafnn_cli.logs.channels import ADAPTATION_PREFIX
 from rafnn_cli.logs.integrity import scan_log
 from rafnn_cli.logs.robot_model import ArmModel, frame_transforms
 from rafnn_cli.logs.runlog import (
@@ -58,10 +59,9 @@ def export_table(log: Path, out: Path, table_format: str) -> None:
 
 
 def export_ros2(log: Path, out: Path) -> None:
-    """Write a ROS 2 (``ros2`` profile, CDR) copy of the log: ``/joint_states`` and
-    ``/reference`` as ``sensor_msgs/msg/JointState``, ``/tf`` as ``tf2_msgs/msg/TFMessage``,
-    ``/robot_description`` as ``std_msgs/msg/String``; the URDF attachment and the ``rafnn.run``
-    record are copied. Times are the log's (start epoch + simulated time)."""
+    """Write a ROS 2 (``ros2`` profile, CDR) copy of every channel of the log (topics and types:
+    :data:`ROS2_TOPICS`); the URDF attachment and the ``rafnn.run`` record are copied. Times
+    are the log's (start epoch + simulated time)."""
     run_log = read_run_log(log)
     scan = scan_log(log, keep_attachment=lambda name: name == URDF_ATTACHMENT)
     records = [values for name, values in scan.metadata if name == METADATA_NAME]
@@ -69,11 +69,37 @@ def export_ros2(log: Path, out: Path) -> None:
     write_atomically(out, lambda stream: _write_ros2(stream, run_log, records, urdf_text), where="--ros2")
 
 
+# topic in the ROS 2 copy → (message type, what it holds); the JSON log's channel in brackets
+ROS2_TOPICS = {
+    "/joint_states": (ros2.JOINT_STATE, "q, q̇, τ [/joint_states]"),
+    "/reference": (ros2.JOINT_STATE, "position q_d, velocity q̇_d [/reference]"),
+    "/reference/acceleration": (ros2.FLOAT64_MULTI_ARRAY, "q̈_d per joint, label: the joint names [/reference]"),
+    "/control/desired": (ros2.JOINT_STATE, "effort τ_d [/control desired]"),
+    "/control/commanded": (ros2.JOINT_STATE, "effort u [/control commanded]"),
+    "/disturbance": (ros2.JOINT_STATE, "effort: the external torque [/disturbance]"),
+    "/adaptation": (ros2.FLOAT64_MULTI_ARRAY, "one value per name, label: the names [/adaptation]"),
+    "/tf": (ros2.TF_MESSAGE, "the links' transforms [/tf]"),
+    "/robot_description": (ros2.STRING, "the URDF [/robot_description]"),
+}
+_EFFORT_TOPICS = {
+    "/control/desired": "control_desired",
+    "/control/commanded": "control_commanded",
+    "/disturbance": "disturbance",
+}
+
+
 def _stack(run_log: RunLog, prefix: str) -> np.ndarray | None:
     columns = [f"{prefix}_{j + 1}" for j in range(len(run_log.joint_names))]
     if not all(column in run_log.frame.columns for column in columns):
         return None
     return run_log.frame.select(columns).to_numpy()
+
+
+def _adaptation(run_log: RunLog) -> tuple[list[str], np.ndarray | None]:
+    columns = [c for c in run_log.frame.columns if c.startswith(ADAPTATION_PREFIX)]
+    if not columns:
+        return [], None
+    return [c[len(ADAPTATION_PREFIX) :] for c in columns], run_log.frame.select(columns).to_numpy()
 
 
 def _write_ros2(stream, run_log: RunLog, records: list[dict[str, str]], urdf_text: str | None) -> None:
@@ -85,25 +111,40 @@ def _write_ros2(stream, run_log: RunLog, records: list[dict[str, str]], urdf_tex
     start = int(run_log.metadata.get("start_epoch_ns", DEFAULT_START_EPOCH_NS))
     times = start + np.rint(run_log.frame["time"].to_numpy() * NANOSECONDS).astype(np.int64)
     fields = {prefix: _stack(run_log, prefix) for prefix in ("position", "velocity", "effort")}
-    reference = {prefix: _stack(run_log, f"ref_{prefix}") for prefix in ("position", "velocity")}
+    reference = {prefix: _stack(run_log, f"ref_{prefix}") for prefix in ("position", "velocity", "acceleration")}
+    efforts = {topic: _stack(run_log, prefix) for topic, prefix in _EFFORT_TOPICS.items()}
+    adaptation_names, adaptation = _adaptation(run_log)
     if urdf_text is not None:
         writer.write_message("/robot_description", schemas[ros2.STRING], {"data": urdf_text}, int(times[0]))
     model = _model(run_log, urdf_text)
     every = max(1, round(1.0 / (TF_RATE * float(np.median(np.diff(times))) / NANOSECONDS))) if len(times) > 1 else 1
+
+    def rows(values: np.ndarray | None, k: int) -> list[float]:
+        return values[k].tolist() if values is not None else []
+
+    def joint_state(time: int, position: list[float], velocity: list[float], effort: list[float]) -> dict:
+        header = {"stamp": ros2.ros_time(time), "frame_id": ""}
+        return {"header": header, "name": names, "position": position, "velocity": velocity, "effort": effort}
+
     for k, time in enumerate(times.tolist()):
-        stamp = {"stamp": ros2.ros_time(time), "frame_id": ""}
-        message = {"header": stamp, "name": names}
-        message.update({f: (values[k].tolist() if values is not None else []) for f, values in fields.items()})
+        message = joint_state(time, *(rows(fields[f], k) for f in ("position", "velocity", "effort")))
         writer.write_message("/joint_states", schemas[ros2.JOINT_STATE], message, time, sequence=k)
         if reference["position"] is not None:
-            desired = {
-                "header": stamp,
-                "name": names,
-                "position": reference["position"][k].tolist(),
-                "velocity": reference["velocity"][k].tolist() if reference["velocity"] is not None else [],
-                "effort": [],
-            }
+            desired = joint_state(time, rows(reference["position"], k), rows(reference["velocity"], k), [])
             writer.write_message("/reference", schemas[ros2.JOINT_STATE], desired, time, sequence=k)
+        if reference["acceleration"] is not None:
+            acceleration = ros2.labelled_array(names, rows(reference["acceleration"], k))
+            writer.write_message(
+                "/reference/acceleration", schemas[ros2.FLOAT64_MULTI_ARRAY], acceleration, time, sequence=k
+            )
+        for topic, values in efforts.items():
+            if values is not None:
+                writer.write_message(
+                    topic, schemas[ros2.JOINT_STATE], joint_state(time, [], [], rows(values, k)), time, sequence=k
+                )
+        if adaptation is not None:
+            internals = ros2.labelled_array(adaptation_names, rows(adaptation, k))
+            writer.write_message("/adaptation", schemas[ros2.FLOAT64_MULTI_ARRAY], internals, time, sequence=k)
         if model is not None and fields["position"] is not None and k % every == 0:
             sec, nsec = divmod(int(time), NANOSECONDS)
             tf = frame_transforms(model, sec, nsec, fields["position"][k].tolist())

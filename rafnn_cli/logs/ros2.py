@@ -4,8 +4,9 @@ Reading (``rafnn metrics`` on a ``ros2 bag`` MCAP): ``sensor_msgs/msg/JointState
 joints, or a second topic as the reference) and ``control_msgs/msg/JointTrajectoryControllerState``
 (ros2_control's trajectory controller: its ``reference``, or ``desired`` before Humble, is the
 reference) become the same JointState-shaped dicts the JSON reader decodes, so both encodings
-share one path. Writing (``rafnn export --ros2``): JointState, ``tf2_msgs/msg/TFMessage`` and
-``std_msgs/msg/String`` definitions for mcap-ros2-support's writer.
+share one path. Writing (``rafnn export --ros2``): JointState, ``tf2_msgs/msg/TFMessage``,
+``std_msgs/msg/Float64MultiArray`` and ``std_msgs/msg/String`` definitions for
+mcap-ros2-support's writer.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ JOINT_STATE = "sensor_msgs/msg/JointState"
 TRAJECTORY_CONTROLLER_STATE = "control_msgs/msg/JointTrajectoryControllerState"
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 STRING = "std_msgs/msg/String"
+FLOAT64_MULTI_ARRAY = "std_msgs/msg/Float64MultiArray"
 READ_TYPES = (JOINT_STATE, TRAJECTORY_CONTROLLER_STATE)
 
 _SEPARATOR = "\n" + "=" * 80 + "\n"
@@ -43,7 +45,23 @@ MESSAGE_DEFINITIONS = {
         ]
     ),
     STRING: "string data",
+    FLOAT64_MULTI_ARRAY: _SEPARATOR.join(
+        [
+            "std_msgs/MultiArrayLayout layout\nfloat64[] data",
+            "MSG: std_msgs/MultiArrayLayout\nstd_msgs/MultiArrayDimension[] dim\nuint32 data_offset",
+            "MSG: std_msgs/MultiArrayDimension\nstring label\nuint32 size\nuint32 stride",
+        ]
+    ),
 }
+
+
+def labelled_array(labels: list[str], values: list[float]) -> dict[str, Any]:
+    """A ``std_msgs/msg/Float64MultiArray`` of one dimension whose label names its entries
+    (``"w_norm,m_norm,..."``: MultiArrayDimension has one label per dimension)."""
+    return {
+        "layout": {"dim": [{"label": ",".join(labels), "size": len(values), "stride": len(values)}], "data_offset": 0},
+        "data": values,
+    }
 
 
 def ros_time(log_time: int) -> dict[str, int]:

@@ -218,6 +218,70 @@ def _slice_run(run: Run, window: slice) -> Run:
     return dataclasses.replace(run, **arrays)
 
 
+class FrameTap:
+    """Passes a run's pieces through to the writer and keeps some columns of the frame the log reads into.
+
+    ``prefixes`` name frame columns (``error_position_``: every joint's); derived ones (the
+    tracking error) are computed from the stored values as the reader computes them.
+    :meth:`frame` is then ``time`` and those columns, the same values (bit for bit) as
+    ``read_run_log`` gives for the written log, without reading it back or holding the whole
+    run: only these columns, in arrays of ``rows`` rows (the run's sample count, if known; they
+    grow when it is exceeded). :attr:`last` is the last piece (the run's status, failure,
+    integration).
+    """
+
+    def __init__(self, prefixes: Sequence[str], rows: int = 0, start_epoch_ns: int = DEFAULT_START_EPOCH_NS) -> None:
+        self.prefixes = tuple(prefixes)
+        self.capacity = max(0, int(rows))
+        self.start_epoch_ns = int(start_epoch_ns)
+        self.columns: dict[str, np.ndarray] = {}
+        self.filled = 0
+        self.first_log_time: int | None = None
+        self.last: Run | None = None
+
+    def pieces(self, pieces: Iterable[Run]) -> Iterator[Run]:
+        for piece in pieces:
+            self.last = piece
+            if self.prefixes and len(piece.time):
+                self._keep(piece)
+            yield piece
+
+    def _keep(self, piece: Run) -> None:
+        import polars as pl
+
+        stored = pl.DataFrame(piece_frame_columns(piece, self.start_epoch_ns))
+        derived = _with_applied_torque(_with_tracking_error(stored))
+        log_time = stored.get_column(_TIME_KEY).to_numpy()
+        if self.first_log_time is None:
+            self.first_log_time = int(log_time[0])
+        kept = {"time": (log_time - self.first_log_time) / NANOSECONDS}  # as the reader computes it
+        kept.update({c: derived.get_column(c).to_numpy() for c in derived.columns if c.startswith(self.prefixes)})
+        rows = len(log_time)
+        if self.filled + rows > self.capacity or not self.columns:
+            self.capacity = max(self.capacity, 2 * self.capacity if self.columns else 0, self.filled + rows)
+            self.columns = {name: _grown(self.columns.get(name), self.filled, self.capacity) for name in kept}
+        for name, values in kept.items():
+            self.columns[name][self.filled : self.filled + rows] = values
+        self.filled += rows
+
+    def frame(self) -> pl.DataFrame:
+        """``time`` [s] and the kept columns of every piece, in row order (contiguous)."""
+        import polars as pl
+
+        if not self.columns:
+            return pl.DataFrame({"time": np.empty(0)})
+        columns = {name: values[: self.filled] for name, values in self.columns.items()}
+        self.columns = {}
+        return pl.DataFrame(columns).select("time", *_ordered_columns(list(columns)))
+
+
+def _grown(values: np.ndarray | None, filled: int, capacity: int) -> np.ndarray:
+    grown = np.empty(capacity)
+    if values is not None:
+        grown[:filled] = values[:filled]
+    return grown
+
+
 @contextmanager
 def _garbage_collection_paused() -> Iterator[None]:
     """Pause the cyclic garbage collector while building ~10^5 acyclic objects (halves the time).
@@ -676,7 +740,17 @@ def _read_message_frame(
     specs = {joint_states_topic: JOINT_STATES, reference_topic: REFERENCE}
     for spec in ARRAY_CHANNELS[2:]:
         specs.setdefault(spec.topic, spec)
-    wanted = [topic for topic in [*specs, ADAPTATION_TOPIC] if any(c.topic == topic for c in channels.values())]
+    # the optional channels (/tracking_error, /control, /disturbance, /adaptation) are read when
+    # JSON (rafnn's own); their CDR forms (`rafnn export --ros2`) are other types, listed only
+    required = (joint_states_topic, reference_topic)
+    wanted = [
+        topic
+        for topic in [*specs, ADAPTATION_TOPIC]
+        if any(
+            c.topic == topic and (topic in required or c.message_encoding == MESSAGE_ENCODING)
+            for c in channels.values()
+        )
+    ]
     raw = _collect_messages(path, reader, channels, wanted)
     if not raw[joint_states_topic][0]:
         raise InputError(str(path), f"channel {joint_states_topic!r} has no messages")
