@@ -6,7 +6,13 @@ after the imports (what the writing added is the difference). Sources:
 - ``synthetic`` (default): pieces of a run made from formulas, one at a time, so only the log
   writer's memory is measured (the loop's own buffers are not involved);
 - ``sim``: the disturbance case under RAFNN, streamed from the loop (``iter_run_chunks`` when the
-  loop has it, else the slices of ``run_in_segments``, whose buffers hold the whole run).
+  loop has it, else the slices of ``run_in_segments``, whose buffers hold the whole run);
+- ``cli``: the real path end to end, ``rafnn simulate --case payload --controller rafnn`` (run,
+  log, summary) in a child process, whose peak RSS is reported (``--rate 100000`` for a
+  100-kHz sampled run, which still writes a 1-kHz log).
+
+  python benchmarks/memory.py --source cli --duration 1000
+  python benchmarks/memory.py --source cli --duration 10 --rate 100000
 
 Compare with ``/usr/bin/time -v .venv/bin/python benchmarks/memory.py`` ("Maximum resident set
 size"). Numbers taken on a loaded machine are noisy; the peak RSS is not.
@@ -91,12 +97,44 @@ def _new_samples(cumulative: Run, done: int) -> Run:
     return dataclasses.replace(cumulative, **{name: getattr(cumulative, name)[done:] for name in fields})
 
 
+def cli_peak(duration: float, rate: float) -> dict[str, object]:
+    """``rafnn simulate`` of payload/RAFNN in a child process: its peak RSS, the log's size."""
+    import subprocess
+
+    with tempfile.TemporaryDirectory() as folder:
+        command = [sys.executable, "-m", "rafnn_cli.cli", "simulate", "--case", "payload", "--controller", "rafnn"]
+        command += ["--duration", f"{duration:g}", "--rate", f"{rate:g}", "--runs", folder, "--format", "json"]
+        started = time.perf_counter()
+        completed = subprocess.run(command, capture_output=True, text=True, check=False)
+        seconds = time.perf_counter() - started
+        if completed.returncode != 0:
+            raise SystemExit(f"rafnn simulate failed ({completed.returncode}): {completed.stderr.strip()}")
+        (record,) = json.loads(completed.stdout)
+        size = Path(record["log"]).stat().st_size
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024  # Linux: KiB
+    return {
+        "source": "cli",
+        "duration_s": duration,
+        "control_rate_hz": rate,
+        "log_samples": round(duration * 1000.0),
+        "log_bytes": size,
+        "wall_s": round(seconds, 1),
+        "status": record["status"],
+        "peak_rss_mb": round(peak, 1),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=1000.0, help="[s] simulated time")
     parser.add_argument("--rate", type=float, default=1000.0, help="[Hz] control rate")
-    parser.add_argument("--source", choices=("synthetic", "sim"), default="synthetic")
+    parser.add_argument("--source", choices=("synthetic", "sim", "cli"), default="synthetic")
     args = parser.parse_args(argv)
+    if args.source == "cli":
+        result = cli_peak(args.duration, args.rate)
+        json.dump(result, sys.stdout)
+        sys.stdout.write("\n")
+        return 0
     baseline = _peak_rss_mb()
     arm = ArmModel("paper-3link", ("joint1", "joint2", "joint3"), (0.52, 0.42, 0.26), (5.4, 4.4, 2.0))
     if args.source == "sim":

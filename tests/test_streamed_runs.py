@@ -1,0 +1,78 @@
+"""run_to_log streams the loop into the log (no whole run in memory) and keeps, on the way, frame
+columns equal to those the written log reads back into; a diverged run the same."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rafnn_cli import runner
+from rafnn_cli.config import load_case
+from rafnn_cli.logs import runlog
+
+
+def _request(case: str, controller: str, duration: float, gains: tuple[str, ...] = ()) -> runner.RunRequest:
+    (gain_set,) = runner.resolve_gain_sets([controller], gains).values()
+    return runner.RunRequest(load_case(case, duration=duration), gain_set, 0)
+
+
+def _root_rows(array: np.ndarray) -> int:
+    while array.base is not None and isinstance(array.base, np.ndarray):
+        array = array.base
+    return array.shape[0]
+
+
+def test_the_log_is_written_from_pieces_that_are_not_windows_of_a_whole_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    seen: list[tuple[int, int]] = []
+    encode = runlog.encode_run_log_stream
+
+    def recording(stream, pieces, metadata, **options):
+        def watched():
+            for piece in pieces:
+                seen.append((len(piece.time), _root_rows(piece.position)))
+                yield piece
+
+        return encode(stream, watched(), metadata, **options)
+
+    monkeypatch.setattr(runlog, "encode_run_log_stream", recording)
+    request = _request("simulation", "pid", 5.0)  # 5000 samples: three pieces
+    outcome = runner.run_to_log(request, tmp_path)
+    assert sum(rows for rows, _ in seen) == request.case.spec.n_samples == 5000
+    assert len(seen) > 1
+    # every piece's arrays are its own (at most a chunk), never a view into the whole run's
+    assert max(root for _, root in seen) <= runner.STREAM_SAMPLES
+    assert runlog.read_log_metadata(outcome.path)["samples"] == 5000
+
+
+@pytest.mark.parametrize(
+    ("case", "controller", "duration", "gains", "status"),
+    [
+        ("payload", "rafnn", 5.0, (), "completed"),
+        ("disturbance", "rafnn", 30.0, ("paper-literal",), "diverged"),
+    ],
+)
+def test_the_kept_columns_equal_the_logs_frame_bit_for_bit(
+    tmp_path: Path, case: str, controller: str, duration: float, gains: tuple[str, ...], status: str
+) -> None:
+    request = _request(case, controller, duration, gains)
+    outcome = runner.run_to_log(request, tmp_path, frame_columns=("error_position_", "effort_"))
+    assert outcome.status == status and outcome.frame is not None
+    read = runlog.read_run_log(outcome.path).frame
+    expected = ["time", *(f"effort_{j}" for j in (1, 2, 3)), *(f"error_position_{j}" for j in (1, 2, 3))]
+    assert outcome.frame.columns == expected
+    for column in expected:
+        np.testing.assert_array_equal(outcome.frame[column].to_numpy(), read[column].to_numpy(), err_msg=column)
+    # and the messages (not only the columnar copy) hold the same numbers
+    decoded = runlog.read_run_log(outcome.path, use_columnar=False).frame
+    np.testing.assert_array_equal(outcome.frame["error_position_2"].to_numpy(), decoded["error_position_2"].to_numpy())
+    reused = runner.run_to_log(request, tmp_path, frame_columns=("error_position_",))
+    assert reused.reused and reused.frame is None and reused.status == status
+
+
+def test_no_columns_asked_none_kept(tmp_path: Path) -> None:
+    outcome = runner.run_to_log(_request("simulation", "pid", 0.5), tmp_path)
+    assert outcome.frame is None and outcome.status == "completed"
