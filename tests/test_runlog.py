@@ -202,7 +202,15 @@ def test_file_has_summary_schemas_and_message_counts(log_path: Path, run: loop.R
     assert joint_state["effort"] == run.applied[1].tolist()
 
 
-def test_stream_layout_equals_the_mcap_writer() -> None:
+def _slowly(data: bytes) -> bytes:
+    import time
+
+    time.sleep(0.2)  # the chunks closed after it are compressed first; it must still come first
+    return data
+
+
+@pytest.mark.parametrize("attachment_on_a_worker", [False, True])
+def test_stream_layout_equals_the_mcap_writer(attachment_on_a_worker: bool) -> None:
     channels = [
         mcap_bulk.ChannelDefinition("/a", "A", b'{"type": "object"}'),
         mcap_bulk.ChannelDefinition("/b", "B", b"{}"),
@@ -216,7 +224,8 @@ def test_stream_layout_equals_the_mcap_writer() -> None:
     stream = mcap_bulk.McapStream(ours, channels, library="test", chunk_size=chunk_size, compression_level=3)
     columns = [np.array(column) for column in list(zip(*messages[:1_000], strict=True))[:3]]
     stream.add_messages(*columns, [payload for *_, payload in messages[:1_000]])
-    stream.add_attachment("part", "application/octet-stream", b"\x00" * 100, log_time=5)
+    attachment = stream.submit(_slowly, b"\x00" * 100) if attachment_on_a_worker else b"\x00" * 100
+    stream.add_attachment("part", "application/octet-stream", attachment, log_time=5)
     for channel_id, sequence, time, payload in messages[1_000:]:
         stream.add_message(channel_id, sequence, time, payload)
     stream.add_metadata("meta", {"k": "v"})
@@ -441,3 +450,16 @@ def test_a_log_without_samples_is_an_input_error_on_both_paths(tmp_path: Path, r
 
 
 _ARRAY_FIELDS = [f for f in dataclasses.fields(loop.Run) if f.type == "np.ndarray"]
+
+
+def test_a_writer_that_fails_midway_leaves_no_compression_thread_and_no_file(tmp_path: Path, run: loop.Run) -> None:
+    import threading
+
+    def failing():
+        yield from runlog.run_pieces(run, 100)
+        raise RuntimeError("the loop failed")
+
+    with pytest.raises(RuntimeError, match="the loop failed"):
+        runlog.write_run_log_stream(tmp_path / "run.mcap", failing(), METADATA)
+    assert not [t for t in threading.enumerate() if t.name.startswith("mcap-compress")]
+    assert list(tmp_path.iterdir()) == []

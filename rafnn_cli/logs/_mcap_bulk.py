@@ -6,13 +6,20 @@ indexes from numpy, and uses ``mcap.records`` for every other record. Only the c
 filled (~``chunk_size`` bytes) and the summary's indexes are held in memory, so a file of any
 length is written in bounded memory. The test suite checks that its bytes equal
 ``mcap.writer.Writer``'s for the same calls. It knows nothing of rafnn's runs.
+
+Compression runs on worker threads (zstd and zlib's CRC release the GIL, so the caller builds
+the next messages meanwhile): a closed chunk (or an attachment whose data is still being made,
+:meth:`McapStream.submit`) waits in a queue, and records leave the queue strictly in the order
+they were added, so the bytes are those of a serial writer. At most :data:`PENDING` records wait.
 """
 
 from __future__ import annotations
 
 import struct
 import zlib
-from collections.abc import Sequence
+from collections import deque
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import IO
 
@@ -39,6 +46,8 @@ from mcap.records import (
 )
 
 CHUNK_SIZE = 4 * 1024 * 1024  # [bytes] uncompressed, before a chunk is closed
+WORKERS = 2  # compression threads (the machine this was measured on has 2 cores)
+PENDING = 4  # records waiting for their compression at most (bounds the memory held)
 MESSAGE_ENCODING = "json"
 SCHEMA_ENCODING = "jsonschema"
 COMPRESSIONS = ("zstd", "lz4", "")
@@ -153,6 +162,8 @@ class McapStream:
         self._message_counts = dict.fromkeys(range(1, len(self.channels) + 1), 0)
         self._start_time = 2**64
         self._end_time = 0
+        self._workers: ThreadPoolExecutor | None = None
+        self._queue: deque[tuple[Future, Callable[[object], None]]] = deque()
         self._emit(MAGIC)
         self._emit_record(Header(profile=profile, library=library))
         # schemas and channels open the first chunk (as mcap.writer.Writer places them)
@@ -220,6 +231,33 @@ class McapStream:
                 self._close_chunk()
             start = stop
 
+    def submit(self, function: Callable[..., object], *arguments: object) -> Future:
+        """Run ``function(*arguments)`` on a compression thread (e.g. an attachment's encoding)."""
+        if self._workers is None:
+            self._workers = ThreadPoolExecutor(max_workers=WORKERS, thread_name_prefix="mcap-compress")
+        return self._workers.submit(function, *arguments)
+
+    def _enqueue(self, future: Future, emit: Callable[[object], None]) -> None:
+        """``emit(result)`` once ``future`` is done and every record queued before it is out."""
+        self._queue.append((future, emit))
+        while self._queue and (self._queue[0][0].done() or len(self._queue) > PENDING):
+            self._emit_next()
+
+    def _emit_next(self) -> None:
+        future, emit = self._queue.popleft()
+        emit(future.result())
+
+    def _drain(self) -> None:
+        while self._queue:
+            self._emit_next()
+
+    def close(self) -> None:
+        """Stop the compression threads (after :meth:`finish`, or when writing failed)."""
+        if self._workers is not None:
+            self._workers.shutdown(wait=True, cancel_futures=True)
+            self._workers = None
+        self._queue.clear()
+
     def _close_chunk(self) -> None:
         chunk = self._chunk
         self._chunk = _OpenChunk()
@@ -227,10 +265,16 @@ class McapStream:
             return
         self._start_time = min(self._start_time, chunk.start_time)
         self._end_time = max(self._end_time, chunk.end_time)
-        data = bytes(chunk.buffer)
-        compressed = compress(data, self._compression, self._level)
+        data = chunk.buffer  # no longer written to: compressed as it is, without a copy
+        chunk.buffer = bytearray()
+        size = len(data)
+        compressed = self.submit(_compressed_with_crc, data, self._compression, self._level)
+        del data  # the worker holds it until it is compressed
+        self._enqueue(compressed, lambda done: self._emit_chunk(chunk, size, *done))
+
+    def _emit_chunk(self, chunk: _OpenChunk, size: int, compressed: bytes, crc: int) -> None:
         start_time, end_time = chunk.start_time, chunk.end_time
-        record = Chunk(self._compression, compressed, end_time, start_time, zlib.crc32(data), len(data))
+        record = Chunk(self._compression, compressed, end_time, start_time, crc, size)
         chunk_offset, chunk_length = self._emit_record(record)
         index_offsets: dict[int, int] = {}
         index_parts: list[bytes] = []
@@ -255,15 +299,24 @@ class McapStream:
                 message_index_length=index_length,
                 message_index_offsets=index_offsets,
                 message_start_time=start_time,
-                uncompressed_size=len(data),
+                uncompressed_size=size,
             )
         )
 
     def add_metadata(self, name: str, values: dict[str, str]) -> None:
+        self._drain()  # records leave in the order they were added
         offset, length = self._emit_record(Metadata(name=name, metadata=values))
         self.metadata_indexes.append(MetadataIndex(offset=offset, length=length, name=name))
 
-    def add_attachment(self, name: str, media_type: str, data: bytes, *, log_time: int = 0) -> None:
+    def add_attachment(self, name: str, media_type: str, data: bytes | Future, *, log_time: int = 0) -> None:
+        """An attachment; ``data`` may be a :meth:`submit` future (written once it is done, in order)."""
+        if isinstance(data, Future):
+            self._enqueue(data, lambda done: self._emit_attachment(name, media_type, done, log_time))
+            return
+        self._drain()
+        self._emit_attachment(name, media_type, data, log_time)
+
+    def _emit_attachment(self, name: str, media_type: str, data: bytes, log_time: int) -> None:
         offset, length = self._emit_record(
             Attachment(create_time=0, log_time=log_time, name=name, media_type=media_type, data=data)
         )
@@ -282,6 +335,8 @@ class McapStream:
     def finish(self) -> None:
         """Last chunk, data end, the summary (schemas, channels, statistics, indexes), footer."""
         self._close_chunk()
+        self._drain()
+        self.close()
         self._emit_record(DataEnd(self._data_crc))
         summary_start = self._offset
         groups: list[tuple[int, Sequence[McapRecord]]] = [
@@ -322,6 +377,11 @@ class McapStream:
             metadata_count=len(self.metadata_indexes),
             schema_count=len(self.schemas),
         )
+
+
+def _compressed_with_crc(data: bytes, compression: str, level: int) -> tuple[bytes, int]:
+    """A chunk's records compressed, and their CRC (both release the GIL: a worker's job)."""
+    return compress(data, compression, level), zlib.crc32(data)
 
 
 def record_bytes(record: McapRecord) -> bytes:

@@ -314,11 +314,17 @@ class _RunLogEncoder:
         first = next(iterator, None)
         if first is None:
             raise ValueError("a run log needs at least one piece of the run")
-        joint_names, adaptation_names = tuple(first.joint_names), tuple(first.adaptation_names)
-        channels = run_channels(adaptation_names, with_arm=self.arm is not None)
-        ids = {channel.topic: channel_id for channel_id, channel in enumerate(channels, 1)}
+        channels = run_channels(tuple(first.adaptation_names), with_arm=self.arm is not None)
         library = f"rafnn {provenance.package_versions()['rafnn']}; {LIBRARY_IDENTIFIER}"
         mcap = McapStream(stream, channels, library=library, compression=self.compression)
+        try:
+            self._write(mcap, first, iterator)
+        finally:
+            mcap.close()
+
+    def _write(self, mcap: McapStream, first: Run, iterator: Iterator[Run]) -> None:
+        joint_names, adaptation_names = tuple(first.joint_names), tuple(first.adaptation_names)
+        ids = {channel.topic: channel_id for channel_id, channel in enumerate(mcap.channels, 1)}
         tf_every = _tf_decimation(first.time, self.tf_rate)
         parts = _FramePartWriter(mcap)
         samples = 0
@@ -414,7 +420,7 @@ class _FramePartWriter:
         self.rows -= rows
         self.pending = [rest] if self.rows else []
         name = f"{FRAME_PART_PREFIX}{self.count:05d}.cols"
-        data = encode_columns(columns)
+        data = self.mcap.submit(encode_columns, columns)  # compressed on a worker thread, written in order
         self.mcap.add_attachment(name, COLUMNS_MEDIA_TYPE, data, log_time=int(columns[_TIME_KEY][0]))
         self.count += 1
 
@@ -560,7 +566,13 @@ def piece_payloads(piece: Run, log_time: np.ndarray) -> dict[str, list[bytes]]:
         payloads[spec.topic] = [template % row for row in zip(*(_json_rows(a) for a in fields), strict=True)]
     if piece.adaptation_names:
         template = ("{" + ",".join(f"{orjson.dumps(n).decode()}:%b" for n in piece.adaptation_names) + "}").encode()
-        payloads[ADAPTATION_TOPIC] = [template % tuple(row.split(b",")) for row in _json_rows(piece.adaptation)]
+        values = np.asarray(piece.adaptation, dtype=np.float64)
+        # one value list per name (orjson writes a column's numbers as it writes a row's)
+        per_name = [
+            orjson.dumps(values[:, i].copy(), option=orjson.OPT_SERIALIZE_NUMPY)[1:-1].split(b",")
+            for i in range(values.shape[1] if len(values) else 0)
+        ]
+        payloads[ADAPTATION_TOPIC] = [template % row for row in zip(*per_name, strict=True)]
     return payloads
 
 
