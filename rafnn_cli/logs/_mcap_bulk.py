@@ -21,7 +21,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import IO
+from typing import IO, Any
 
 import lz4.frame
 import numpy as np
@@ -163,7 +163,7 @@ class McapStream:
         self._start_time = 2**64
         self._end_time = 0
         self._workers: ThreadPoolExecutor | None = None
-        self._queue: deque[tuple[Future, Callable[[object], None]]] = deque()
+        self._queue: deque[tuple[Future, Callable[[Any], None]]] = deque()
         self._emit(MAGIC)
         self._emit_record(Header(profile=profile, library=library))
         # schemas and channels open the first chunk (as mcap.writer.Writer places them)
@@ -237,7 +237,7 @@ class McapStream:
             self._workers = ThreadPoolExecutor(max_workers=WORKERS, thread_name_prefix="mcap-compress")
         return self._workers.submit(function, *arguments)
 
-    def _enqueue(self, future: Future, emit: Callable[[object], None]) -> None:
+    def _enqueue(self, future: Future, emit: Callable[[Any], None]) -> None:
         """``emit(result)`` once ``future`` is done and every record queued before it is out."""
         self._queue.append((future, emit))
         while self._queue and (self._queue[0][0].done() or len(self._queue) > PENDING):
