@@ -1,0 +1,490 @@
+"""The continuous time model: the plant and the controller's state integrated as one ODE.
+
+:func:`continuous_chunk` runs log periods of the joined ODE y = [q, qd, controller state,
+torque integrals]; the controller's ``rate`` gives d(state)/dt and the torques at every stage,
+its ``project`` applies the law's constraints after every accepted step. Steppers, selected by
+``method``: Dormand-Prince 5(4) with PI step-size control (Hairer, Norsett & Wanner, *Solving
+ODEs I*, II.4 and IV.2), and Shampine & Reichelt's Rosenbrock 2(3) W-method (MATLAB's ode23s)
+linearly implicit in the plant block. The loop around them (runs, chunks, logs) is
+:mod:`rafnn_cli.sim.loop`'s. Pure numerics.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, types
+
+from rafnn_cli.controllers.base import PROJECT_FUNCTION_TYPE, RATE_FUNCTION_TYPE
+from rafnn_cli.sim import arm
+from rafnn_cli.sim.signals import external_torque, sine_at
+
+_V = types.float64[::1]
+_M = types.float64[:, ::1]
+_I = types.int64
+_F = types.float64
+
+# Dormand-Prince 5(4) (Hairer, Norsett & Wanner, Table II.5.2); the 5th-order solution advances.
+_C2, _C3, _C4, _C5 = 1.0 / 5.0, 3.0 / 10.0, 4.0 / 5.0, 8.0 / 9.0
+_A21 = 1.0 / 5.0
+_A31, _A32 = 3.0 / 40.0, 9.0 / 40.0
+_A41, _A42, _A43 = 44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0
+_A51, _A52, _A53, _A54 = 19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0
+_A61, _A62, _A63, _A64, _A65 = 9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0
+_A71, _A73, _A74, _A75, _A76 = 35.0 / 384.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0
+_E1, _E3, _E4, _E5, _E6, _E7 = (
+    71.0 / 57600.0,
+    -71.0 / 16695.0,
+    71.0 / 1920.0,
+    -17253.0 / 339200.0,
+    22.0 / 525.0,
+    -1.0 / 40.0,
+)
+# PI step-size control (Hairer's DOPRI5): safety, bounds on the step ratio, beta of the PI term.
+_SAFETY, _FAC_MIN, _FAC_MAX, _PI_BETA = 0.9, 0.2, 10.0, 0.04
+_EXPONENT = 0.2 - 0.75 * _PI_BETA
+
+# integrator carry (float64): current time, proposed step, previous error, last step rejected,
+# accepted steps, rejected steps, right-hand-side evaluations, smallest accepted step
+K_TIME, K_STEP, K_ERROR_OLD, K_REJECTED_LAST, K_ACCEPTED, K_REJECTED, K_EVALUATIONS, K_MIN_STEP = range(8)
+K_JACOBIAN_AGE = 8  # Rosenbrock: accepted steps since the plant-block Jacobian was formed (-1: none yet)
+K_JACOBIAN = 9  # Rosenbrock: that Jacobian, 6 x 6 row-major
+CARRY_SIZE = K_JACOBIAN + 36
+JACOBIAN_REUSE = 8  # Rosenbrock: a Jacobian serves this many accepted steps unless a step is rejected
+STATUS_STEP_TOO_SMALL = 5
+
+N_TORQUE_INTEGRALS = 4  # desired, commanded, applied, disturbance: each n entries at the end of y
+
+
+@njit(cache=True, error_model="numpy")
+def _rhs(
+    rate, gains, layout, cstate, n_int, plant, t, y, dy, reference, disturbance_table,
+    noise, noise_row, encoder_resolution, torque_limit, scratch, adaptation,
+):  # fmt: skip  # pragma: no cover - compiled
+    """dy/dt of the joined ODE: y = [q (n), qd (n), controller state (n_int), torque integrals (4 n)].
+
+    ``scratch`` (9 n + n_int): measured q, qd, reference (3 n), tau_d, u, tau, rate buffer.
+    Returns the controller's status.
+    """
+    n = 3
+    q_meas = scratch[0:n]
+    qd_meas = scratch[n : 2 * n]
+    q_ref = scratch[2 * n : 3 * n]
+    qd_ref = scratch[3 * n : 4 * n]
+    qdd_ref = scratch[4 * n : 5 * n]
+    desired = scratch[5 * n : 6 * n]
+    commanded = scratch[6 * n : 7 * n]
+    applied = scratch[7 * n : 8 * n]
+    rates = scratch[9 * n : 9 * n + n_int]
+    for j in range(n):
+        q_ref[j], qd_ref[j], qdd_ref[j] = sine_at(t, reference, j)
+        q_meas[j] = y[j]
+        qd_meas[j] = y[n + j]
+        if noise_row >= 0:
+            q_meas[j] += noise[noise_row, j]
+            qd_meas[j] += noise[noise_row, n + j]
+        if encoder_resolution > 0.0:
+            q_meas[j] = encoder_resolution * math.floor(q_meas[j] / encoder_resolution + 0.5)
+    for i in range(n_int):
+        cstate[i] = y[2 * n + i]
+    fault = rate(
+        t, q_meas, qd_meas, q_ref, qd_ref, qdd_ref, gains, layout, cstate, rates, desired, commanded, adaptation
+    )
+    for i in range(n_int):
+        dy[2 * n + i] = rates[i]
+    for j in range(n):
+        u = min(max(commanded[j], -torque_limit[j]), torque_limit[j])
+        applied[j] = arm.dead_zone(u, plant[arm.P_DEADZONE_RIGHT + j], plant[arm.P_DEADZONE_LEFT + j])
+    e1, e2, e3 = external_torque(t, disturbance_table)
+    a1, a2, a3 = arm.acceleration(
+        y[0], y[1], y[2], y[3], y[4], y[5], applied[0] - e1, applied[1] - e2, applied[2] - e3, plant
+    )
+    dy[0], dy[1], dy[2] = y[3], y[4], y[5]
+    dy[3], dy[4], dy[5] = a1, a2, a3
+    base = 2 * n + n_int
+    for j in range(n):
+        dy[base + j] = desired[j]
+        dy[base + n + j] = commanded[j]
+        dy[base + 2 * n + j] = applied[j]
+    dy[base + 3 * n], dy[base + 3 * n + 1], dy[base + 3 * n + 2] = e1, e2, e3
+    return fault
+
+
+@njit(cache=True, error_model="numpy")
+def _bounds_status(t, y, dy, base, reference, max_position_error, max_desired_torque):  # pragma: no cover
+    """The run's status at (t, y) with dy = f(t, y): 1 non-finite, 3 demand too high, 2 error too large, else 0."""
+    n = 3
+    for j in range(n):
+        finite = math.isfinite(y[j]) and math.isfinite(y[n + j])
+        if not (finite and math.isfinite(dy[base + j]) and math.isfinite(dy[base + n + j])):
+            return 1
+    for j in range(n):
+        if abs(dy[base + j]) > max_desired_torque:
+            return 3
+    for j in range(n):
+        if abs(sine_at(t, reference, j)[0] - y[j]) > max_position_error:
+            return 2
+    return 0
+
+
+@njit(cache=True, error_model="numpy")
+def _dopri_attempt(
+    rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, k, y_new, stage, reference,
+    disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
+):  # fmt: skip  # pragma: no cover - compiled
+    """One Dormand-Prince 5(4) step from (t, y) with k[0] = f(t, y) (first same as last).
+
+    Writes the stages k[1..6] (k[6] = f(t_next, y_new)) and y_new; returns (scaled RMS error
+    estimate, controller status, evaluations).
+    """
+    size = y.shape[0]
+    k1, k2, k3, k4, k5, k6, k7 = k[0], k[1], k[2], k[3], k[4], k[5], k[6]
+    for i in range(size):
+        stage[i] = y[i] + step * _A21 * k1[i]
+    fault = _rhs(rate, gains, layout, cstate, n_int, plant, t + _C2 * step, stage, k2, reference,
+                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    for i in range(size):
+        stage[i] = y[i] + step * (_A31 * k1[i] + _A32 * k2[i])
+    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + _C3 * step, stage, k3, reference,
+                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    for i in range(size):
+        stage[i] = y[i] + step * (_A41 * k1[i] + _A42 * k2[i] + _A43 * k3[i])
+    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + _C4 * step, stage, k4, reference,
+                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    for i in range(size):
+        stage[i] = y[i] + step * (_A51 * k1[i] + _A52 * k2[i] + _A53 * k3[i] + _A54 * k4[i])
+    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + _C5 * step, stage, k5, reference,
+                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    for i in range(size):
+        stage[i] = y[i] + step * (_A61 * k1[i] + _A62 * k2[i] + _A63 * k3[i] + _A64 * k4[i] + _A65 * k5[i])
+    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t_next, stage, k6, reference,
+                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    for i in range(size):
+        y_new[i] = y[i] + step * (_A71 * k1[i] + _A73 * k3[i] + _A74 * k4[i] + _A75 * k5[i] + _A76 * k6[i])
+    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t_next, y_new, k7, reference,
+                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    total = 0.0
+    for i in range(size):
+        estimate = step * (_E1 * k1[i] + _E3 * k3[i] + _E4 * k4[i] + _E5 * k5[i] + _E6 * k6[i] + _E7 * k7[i])
+        scale = atol + rtol * max(abs(y[i]), abs(y_new[i]))
+        total += (estimate / scale) ** 2
+    return math.sqrt(total / size), fault, 6
+
+
+_ROS_D = 1.0 / (2.0 + math.sqrt(2.0))  # Shampine & Reichelt's Rosenbrock 2(3) W-method (MATLAB ode23s)
+_ROS_E32 = 6.0 + math.sqrt(2.0)
+METHOD_DOPRI5, METHOD_ROSENBROCK23 = 0, 1
+METHODS = {"dopri5": METHOD_DOPRI5, "rosenbrock23": METHOD_ROSENBROCK23}
+
+
+@njit(cache=True, error_model="numpy")
+def _solve_plant_block(w, rhs, out, size):  # pragma: no cover - compiled
+    """out = W^-1 rhs where W is the identity but for its leading 6 x 6 block ``w`` (Gaussian
+    elimination with partial pivoting on a copy)."""
+    m = 6
+    a = w.copy()
+    b = np.empty(m)
+    for i in range(m):
+        b[i] = rhs[i]
+    for col in range(m):
+        pivot = col
+        for r in range(col + 1, m):
+            if abs(a[r, col]) > abs(a[pivot, col]):
+                pivot = r
+        if pivot != col:
+            for c in range(m):
+                a[col, c], a[pivot, c] = a[pivot, c], a[col, c]
+            b[col], b[pivot] = b[pivot], b[col]
+        for r in range(col + 1, m):
+            factor = a[r, col] / a[col, col]
+            for c in range(col, m):
+                a[r, c] -= factor * a[col, c]
+            b[r] -= factor * b[col]
+    for r in range(m - 1, -1, -1):
+        total = b[r]
+        for c in range(r + 1, m):
+            total -= a[r, c] * out[c]
+        out[r] = total / a[r, r]
+    for i in range(m, size):
+        out[i] = rhs[i]
+
+
+@njit(cache=True, error_model="numpy")
+def _rosenbrock_attempt(
+    rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, f0, y_new, f_new, work, reference,
+    disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
+    jacobian, refresh,
+):  # fmt: skip  # pragma: no cover - compiled
+    """One step of the Rosenbrock 2(3) W-method with the plant block of the Jacobian.
+
+    W = I - h d J, J the 6 x 6 block d(qd, qdd)/d(q, qd), by forward differences into
+    ``jacobian`` (6 x 6) when ``refresh``, else the one given (the controller's states enter
+    explicitly, and J may be an old one: a W-method keeps its order with any J). Writes y_new
+    and f_new = f(t_next, y_new); returns (scaled RMS error, controller status, evaluations).
+    """
+    size = y.shape[0]
+    k1, k2, k3, f1, tmp, dfdt = work[0], work[1], work[2], work[3], work[4], work[5]
+    fault = 0
+    used = 3
+    if refresh:
+        used += 6
+        for col in range(6):
+            delta = 1.0e-7 * max(abs(y[col]), 1.0)
+            for i in range(size):
+                tmp[i] = y[i]
+            tmp[col] += delta
+            fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t, tmp, f1, reference, disturbance_table,
+                          noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+            for r in range(6):
+                jacobian[r, col] = (f1[r] - f0[r]) / delta
+    jac_w = np.empty((6, 6))
+    for r in range(6):
+        for c in range(6):
+            jac_w[r, c] = (1.0 if r == c else 0.0) - step * _ROS_D * jacobian[r, c]
+    delta_t = 1.0e-7 * max(abs(t), 1.0)
+    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + delta_t, y, f1, reference, disturbance_table,
+                  noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    for i in range(size):
+        dfdt[i] = (f1[i] - f0[i]) / delta_t
+        tmp[i] = f0[i] + step * _ROS_D * dfdt[i]
+    _solve_plant_block(jac_w, tmp, k1, size)
+    for i in range(size):
+        tmp[i] = y[i] + 0.5 * step * k1[i]
+    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + 0.5 * step, tmp, f1, reference,
+                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    for i in range(size):
+        tmp[i] = f1[i] - k1[i]
+    _solve_plant_block(jac_w, tmp, k2, size)
+    for i in range(size):
+        k2[i] += k1[i]
+        y_new[i] = y[i] + step * k2[i]
+    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t_next, y_new, f_new, reference,
+                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    for i in range(size):
+        tmp[i] = f_new[i] - _ROS_E32 * (k2[i] - f1[i]) - 2.0 * (k1[i] - f0[i]) + step * _ROS_D * dfdt[i]
+    _solve_plant_block(jac_w, tmp, k3, size)
+    total = 0.0
+    for i in range(size):
+        estimate = step / 6.0 * (k1[i] - 2.0 * k2[i] + k3[i])
+        scale = atol + rtol * max(abs(y[i]), abs(y_new[i]))
+        total += (estimate / scale) ** 2
+    return math.sqrt(total / size), fault, used + 1
+
+
+_CONTINUOUS_SIGNATURE = types.UniTuple(types.int64, 2)(
+    RATE_FUNCTION_TYPE,  # controller rate
+    PROJECT_FUNCTION_TYPE,  # controller project
+    _V,  # controller gains
+    types.int64[::1],  # controller layout
+    _V,  # controller state with scratch (its integrated part mirrors y)
+    _I,  # length of the integrated part
+    _V,  # plant parameters
+    _V,  # y (mutated): q, qd, controller state, torque integrals
+    _V,  # integrator carry (mutated, see K_*)
+    _I,  # index of the first log sample
+    _I,  # log samples to run
+    _F,  # log period
+    _M,  # sine reference table
+    _M,  # disturbance table
+    _M,  # measurement noise, one row per log sample of this chunk, or (0, 2n)
+    _F,  # encoder resolution
+    _V,  # torque limit
+    _F,  # rtol
+    _F,  # atol
+    _F,  # max step
+    _I,  # method (METHOD_DOPRI5, METHOD_ROSENBROCK23)
+    _F,  # max position error
+    _F,  # max desired torque
+    _M,  # out position
+    _M,  # out velocity
+    _M,  # out desired (period mean)
+    _M,  # out commanded
+    _M,  # out applied
+    _M,  # out disturbance
+    _M,  # out adaptation (at the log instant)
+)
+
+
+@njit(_CONTINUOUS_SIGNATURE, cache=True, error_model="numpy")
+def continuous_chunk(
+    rate,
+    project,
+    gains,
+    layout,
+    cstate,
+    n_int,
+    plant,
+    y,
+    carry,
+    start_sample,
+    n_log,
+    log_period,
+    reference,
+    disturbance_table,
+    noise,
+    encoder_resolution,
+    torque_limit,
+    rtol,
+    atol,
+    max_step,
+    method,
+    max_position_error,
+    max_desired_torque,
+    out_position,
+    out_velocity,
+    out_desired,
+    out_commanded,
+    out_applied,
+    out_disturbance,
+    out_adaptation,
+):  # pragma: no cover - compiled; exercised through run_closed_loop
+    """``n_log`` log periods of the joined ODE from log sample ``start_sample``.
+
+    Steps end exactly on log instants. Returns (status, log samples recorded); the time of a
+    failure is ``carry[K_TIME]``.
+    """
+    n = 3
+    size = y.shape[0]
+    base = 2 * n + n_int  # the torque integrals: in the error norm too, so their means meet the tolerance
+    with_noise = noise.shape[0] > 0
+    stages = np.empty((7, size))
+    k1, k7 = stages[0], stages[6]  # f at the step's start and end (first same as last)
+    work = np.empty((6, size))  # the Rosenbrock stages, or the Dormand-Prince stage argument
+    exponent = _EXPONENT if method == METHOD_DOPRI5 else 1.0 / 3.0
+    pi_beta = _PI_BETA if method == METHOD_DOPRI5 else 0.0
+    y_new = np.empty(size)
+    scratch = np.empty(9 * n + n_int)
+    adaptation = np.empty(out_adaptation.shape[1])
+    t = carry[K_TIME]
+    h = carry[K_STEP]
+    error_old = carry[K_ERROR_OLD]
+    rejected_last = carry[K_REJECTED_LAST] != 0.0
+    accepted = carry[K_ACCEPTED]
+    rejected = carry[K_REJECTED]
+    evaluations = carry[K_EVALUATIONS]
+    min_step = carry[K_MIN_STEP]
+    jacobian_age = carry[K_JACOBIAN_AGE]
+    jacobian = np.empty((6, 6))
+    for r in range(6):
+        for c in range(6):
+            jacobian[r, c] = carry[K_JACOBIAN + 6 * r + c]
+    status = 0
+    recorded = 0
+    for sample in range(n_log):
+        index = start_sample + sample
+        t = index * log_period
+        t_end = (index + 1) * log_period
+        row = sample if with_noise else -1
+        for j in range(n):
+            out_position[sample, j] = y[j]
+            out_velocity[sample, j] = y[n + j]
+        for i in range(base, size):
+            y[i] = 0.0
+        for i in range(n_int):
+            cstate[i] = y[2 * n + i]
+        # the log instant's evaluation: the adaptation values at t_L, and the first stage
+        fault = _rhs(rate, gains, layout, cstate, n_int, plant, t, y, k1, reference, disturbance_table,
+                     noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+        evaluations += 1
+        for i in range(adaptation.shape[0]):
+            out_adaptation[sample, i] = adaptation[i]
+        recorded = sample + 1
+        status = 4 if fault != 0 else _bounds_status(t, y, k1, base, reference, max_position_error, max_desired_torque)
+        while status == 0 and t < t_end:
+            last = False
+            step = min(h, max_step)
+            # the smallest step the clock can still resolve at this t (a few hundred ulps); a step that
+            # would leave less than two of them before the log instant is stretched to reach it, so
+            # rounding of t + step never leaves a remainder too small to take (late in long runs)
+            smallest = 1e-12 * max(1.0, abs(t))
+            if t + step >= t_end - max(1e-12 * log_period, 2.0 * smallest):
+                step = t_end - t
+                last = True
+            if step < smallest:
+                status = STATUS_STEP_TOO_SMALL
+                break
+            t_next = t_end if last else t + step
+            if method == METHOD_ROSENBROCK23:
+                refresh = jacobian_age < 0 or jacobian_age >= JACOBIAN_REUSE or rejected_last
+                error, fault, used = _rosenbrock_attempt(
+                    rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, k1, y_new, k7, work, reference,
+                    disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
+                    jacobian, refresh,
+                )  # fmt: skip
+                jacobian_age = 0 if refresh else jacobian_age
+            else:
+                error, fault, used = _dopri_attempt(
+                    rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, stages, y_new, work[0], reference,
+                    disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
+                )  # fmt: skip
+            evaluations += used
+            if fault != 0:
+                status = 4
+                break
+            if not math.isfinite(error):
+                rejected += 1
+                rejected_last = True
+                h = step * _FAC_MIN
+                continue
+            factor_11 = error**exponent
+            if error <= 1.0:
+                factor = factor_11 / error_old**pi_beta
+                factor = max(1.0 / _FAC_MAX, min(1.0 / _FAC_MIN, factor / _SAFETY))
+                h_new = step / factor
+                if rejected_last:
+                    h_new = min(h_new, step)
+                error_old = max(error, 1.0e-4)
+                rejected_last = False
+                accepted += 1
+                jacobian_age += 1
+                min_step = min(min_step, step)
+                t = t_next
+                for i in range(size):
+                    y[i] = y_new[i]
+                    k1[i] = k7[i]  # first same as last
+                for i in range(n_int):
+                    cstate[i] = y[2 * n + i]
+                if project(gains, layout, cstate) != 0:
+                    for i in range(n_int):
+                        y[2 * n + i] = cstate[i]
+                    fault = _rhs(rate, gains, layout, cstate, n_int, plant, t, y, k1, reference,
+                                 disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
+                                 adaptation)  # fmt: skip
+                    evaluations += 1
+                    if fault != 0:
+                        status = 4
+                h = h_new if not last else max(h_new, h)
+                if status == 0:
+                    status = _bounds_status(t, y, k1, base, reference, max_position_error, max_desired_torque)
+            else:
+                h = step / min(1.0 / _FAC_MIN, factor_11 / _SAFETY)
+                rejected += 1
+                rejected_last = True
+        span = t - index * log_period
+        for j in range(n):
+            if span > 0.0:
+                out_desired[sample, j] = y[base + j] / span
+                out_commanded[sample, j] = y[base + n + j] / span
+                out_applied[sample, j] = y[base + 2 * n + j] / span
+                out_disturbance[sample, j] = y[base + 3 * n + j] / span
+            else:  # failed at the log instant: the values there
+                out_desired[sample, j] = k1[base + j]
+                out_commanded[sample, j] = k1[base + n + j]
+                out_applied[sample, j] = k1[base + 2 * n + j]
+                out_disturbance[sample, j] = k1[base + 3 * n + j]
+        if status != 0:
+            break
+    carry[K_TIME] = t
+    carry[K_STEP] = h
+    carry[K_ERROR_OLD] = error_old
+    carry[K_REJECTED_LAST] = 1.0 if rejected_last else 0.0
+    carry[K_ACCEPTED] = accepted
+    carry[K_REJECTED] = rejected
+    carry[K_EVALUATIONS] = evaluations
+    carry[K_MIN_STEP] = min_step
+    carry[K_JACOBIAN_AGE] = jacobian_age
+    for r in range(6):
+        for c in range(6):
+            carry[K_JACOBIAN + 6 * r + c] = jacobian[r, c]
+    return status, recorded
