@@ -16,6 +16,7 @@ they were added, so the bytes are those of a serial writer. At most :data:`PENDI
 from __future__ import annotations
 
 import struct
+import threading
 import zlib
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -46,8 +47,8 @@ from mcap.records import (
 )
 
 CHUNK_SIZE = 4 * 1024 * 1024  # [bytes] uncompressed, before a chunk is closed
-WORKERS = 2  # compression threads (the machine this was measured on has 2 cores)
-PENDING = 4  # records waiting for their compression at most (bounds the memory held)
+WORKERS = 1  # compression thread beside the caller (2 cores: one builds messages, one compresses)
+PENDING = 2  # records waiting for their compression at most (bounds the memory held)
 MESSAGE_ENCODING = "json"
 SCHEMA_ENCODING = "jsonschema"
 COMPRESSIONS = ("zstd", "lz4", "")
@@ -112,10 +113,21 @@ _HEADER_DTYPE = np.dtype(
 ZSTD_LEVEL = 1
 
 
+_COMPRESSORS = threading.local()  # one zstd context per thread and level, reused (not one per chunk)
+
+
+def zstd_compressor(level: int) -> zstandard.ZstdCompressor:
+    """This thread's compressor at ``level`` (the same bytes as ``zstandard.compress(data, level)``)."""
+    cache = _COMPRESSORS.__dict__.setdefault("by_level", {})
+    if level not in cache:
+        cache[level] = zstandard.ZstdCompressor(level=level)
+    return cache[level]
+
+
 def compress(data: bytes, compression: str, level: int = ZSTD_LEVEL) -> bytes:
     """A chunk's records compressed as MCAP names it (``zstd``, ``lz4`` or ``""`` for none)."""
     if compression == "zstd":
-        return zstandard.compress(data, level)
+        return zstd_compressor(level).compress(data)
     if compression == "lz4":
         return lz4.frame.compress(data)
     return data
