@@ -33,8 +33,8 @@ if TYPE_CHECKING:
 CONTROLLER_ORDER = ("rafnn", "nn", "pid")
 MEMORY_PER_SAMPLE = 1200  # [bytes] peak RSS per sample when a run's whole frame is read back (compare, report)
 # [bytes] peak RSS per sample of `simulate` (the run streamed into its log, the summary's 4 columns
-# kept): 1000 s of payload/RAFNN at 1 kHz peaked at 321 MB, 225 MB of it a 0.05-s run's (76 B/sample)
-STREAMED_MEMORY_PER_SAMPLE = 100
+# kept): 1000 s of payload/RAFNN at 1 kHz peaked at 328 MB, 225 MB of it a 0.05-s run's (103 B/sample)
+STREAMED_MEMORY_PER_SAMPLE = 128
 LOG_BYTES_PER_SAMPLE = 1000  # [bytes] a log's size per sample, rounded up (measured: 713 B for RAFNN)
 MEMORY_LIMIT = 4 * 2**30  # [bytes] a run that would hold more is refused before it starts
 

@@ -153,9 +153,9 @@ def test_save_baseline_refuses_an_existing_file_without_force(small_store: Path,
 
 
 def test_a_run_that_would_not_fit_memory_is_refused_with_the_number(tmp_path: Path) -> None:
-    # simulate streams the run into its log: ~100 B per sample, so 45 000 s (4.5e7 samples) do not fit
+    # simulate streams the run into its log: ~128 B per sample, so 45 000 s (4.5e7 samples) do not fit
     result = invoke("simulate", "--controller", "pid", "--duration", "45000", "--runs", tmp_path / "runs")
-    assert_one_line_error(result, "--duration", "45000 s logged at 1000 Hz", "4.5e+07 samples", "4.5 GB", "limit 4 GiB")
+    assert_one_line_error(result, "--duration", "45000 s logged at 1000 Hz", "4.5e+07 samples", "5.8 GB", "limit 4 GiB")
     assert files_under(tmp_path) == []
 
 

@@ -7,7 +7,7 @@ filled (~``chunk_size`` bytes) and the summary's indexes are held in memory, so 
 length is written in bounded memory. The test suite checks that its bytes equal
 ``mcap.writer.Writer``'s for the same calls. It knows nothing of rafnn's runs.
 
-Compression runs on worker threads (zstd and zlib's CRC release the GIL, so the caller builds
+Compression runs on a worker thread (zstd and zlib's CRC release the GIL, so the caller builds
 the next messages meanwhile): a closed chunk (or an attachment whose data is still being made,
 :meth:`McapStream.submit`) waits in a queue, and records leave the queue strictly in the order
 they were added, so the bytes are those of a serial writer. At most :data:`PENDING` records wait.
