@@ -44,7 +44,7 @@ def encode_columns(columns: dict[str, np.ndarray], level: int = 3) -> bytes:
         planes[index] = array.view(np.uint8).reshape(rows, 8).T
         header.append([name, dtype])
     head = orjson.dumps({"format": FORMAT, "rows": rows, "columns": header})
-    return _LENGTH.pack(len(head)) + head + zstandard.ZstdCompressor(level=level).compress(planes)
+    return _LENGTH.pack(len(head)) + head + zstandard.ZstdCompressor(level=level).compress(planes.data)
 
 
 def decode_columns(data: bytes) -> dict[str, np.ndarray]:
