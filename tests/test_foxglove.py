@@ -187,3 +187,20 @@ def test_the_foxglove_layout_names_topics_and_fields_a_rafnn_log_has(log: Path) 
     layers = layout["configById"]["3D!arm"]["layers"].values()
     urdf_layer = next(layer for layer in layers if layer["layerId"] == "foxglove.Urdf")
     assert urdf_layer["topic"] in properties
+
+
+def test_tf_payloads_in_bulk_are_the_dicts_json_byte_for_byte() -> None:
+    import math
+
+    import orjson
+
+    from rafnn_cli.logs.robot_model import ArmModel, frame_transforms, frame_transforms_json
+
+    model = ArmModel("arm", ("a", "b", "c"), (0.52, 0.42, 0.26), (5.4, 4.4, 2.0))
+    rng = np.random.default_rng(3)
+    poses = [[0.0, -0.0, 1e-300], [math.nan, 1.0, -2.5], *rng.normal(scale=3.0, size=(50, 3)).tolist()]
+    stamps = [(1_735_689_600 + k, 10_000_000 * k) for k in range(len(poses))]
+    bulk = frame_transforms_json(model, stamps, poses)
+    singly = [orjson.dumps(frame_transforms(model, s, n, q)) for (s, n), q in zip(stamps, poses, strict=True)]
+    assert bulk == singly
+    assert frame_transforms_json(model, [], []) == []

@@ -80,6 +80,44 @@ def frame_transforms(model: ArmModel, sec: int, nsec: int, q: Sequence[float]) -
     return {"transforms": transforms}
 
 
+def frame_transforms_json(
+    model: ArmModel, stamps: Sequence[tuple[int, int]], poses: Sequence[Sequence[float]]
+) -> list[bytes]:
+    """``orjson.dumps(frame_transforms(model, sec, nsec, q))`` for many poses, byte for byte,
+    without building the dicts: one template per arm, the rotations' numbers written by one
+    ``orjson.dumps`` (the same shortest round-trip numbers it writes inside the dicts)."""
+    import orjson
+
+    if not poses:
+        return []
+    parts = []
+    parent, offset = BASE_FRAME, 0.0
+    for frame, length in zip(model.link_frames, model.lengths, strict=True):
+        fixed = orjson.dumps({"parent_frame_id": parent, "child_frame_id": frame})[1:-1]
+        translation = orjson.dumps({"x": 0.0, "y": 0.0, "z": -offset})
+        parts.append(
+            b'{"timestamp":{"sec":%%d,"nsec":%%d},%b,"translation":%b,"rotation":{"x":0.0,"y":%%b,"z":0.0,"w":%%b}}'
+            % (fixed, translation)
+        )
+        parent, offset = frame, length
+    template = b'{"transforms":[' + b",".join(parts) + b"]}"
+    rotations = []
+    for q in poses:
+        for angle in q:
+            half = 0.5 * angle
+            rotations += (-math.sin(half), math.cos(half))
+    numbers = orjson.dumps(rotations)[1:-1].split(b",")
+    per_pose = 2 * len(model.lengths)
+    messages = []
+    for index, (sec, nsec) in enumerate(stamps):
+        values = numbers[index * per_pose : (index + 1) * per_pose]
+        fields: list[object] = []
+        for j in range(len(model.lengths)):
+            fields += (sec, nsec, values[2 * j], values[2 * j + 1])
+        messages.append(template % tuple(fields))
+    return messages
+
+
 def urdf(model: ArmModel) -> str:
     """The URDF of the arm (see the module docstring for the frames)."""
     lines = ['<?xml version="1.0"?>', f"<robot name={quoteattr(model.name)}>", f'  <link name="{BASE_FRAME}"/>']

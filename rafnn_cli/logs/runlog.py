@@ -60,7 +60,7 @@ from rafnn_cli.logs.channels import (  # the channel model is the frame's: one d
 from rafnn_cli.logs.columns import MEDIA_TYPE as COLUMNS_MEDIA_TYPE
 from rafnn_cli.logs.columns import ColumnsFormatError, decode_columns, encode_columns
 from rafnn_cli.logs.integrity import LogScan, scan_log, verify_log
-from rafnn_cli.logs.robot_model import FRAME_TRANSFORMS_SCHEMA, STRING_SCHEMA, ArmModel, frame_transforms, urdf
+from rafnn_cli.logs.robot_model import FRAME_TRANSFORMS_SCHEMA, STRING_SCHEMA, ArmModel, frame_transforms_json, urdf
 
 if TYPE_CHECKING:
     import polars as pl
@@ -434,12 +434,9 @@ def _tf_decimation(time: np.ndarray, tf_rate: float) -> int:
 
 
 def _tf_payloads(arm: ArmModel, piece: Run, log_time: np.ndarray, samples: np.ndarray) -> list[bytes]:
-    positions = np.asarray(piece.position, dtype=np.float64)
+    positions = np.asarray(piece.position, dtype=np.float64)[samples].tolist()
     seconds, nanos = np.divmod(log_time[samples], NANOSECONDS)
-    return [
-        orjson.dumps(frame_transforms(arm, sec, nsec, positions[k].tolist()))
-        for sec, nsec, k in zip(seconds.tolist(), nanos.tolist(), samples.tolist(), strict=True)
-    ]
+    return frame_transforms_json(arm, list(zip(seconds.tolist(), nanos.tolist(), strict=True)), positions)
 
 
 def run_channels(adaptation_names: Sequence[str], *, with_arm: bool) -> list[ChannelDefinition]:
