@@ -8,19 +8,14 @@ configuration file is an error instead of a silently ignored value.
 from __future__ import annotations
 
 import math
-import re
 import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import Any
 
 from rafnn_cli.errors import InputError
 
-if TYPE_CHECKING:
-    from _typeshed import DataclassInstance
-
 _MISSING: Any = object()
-Model = TypeVar("Model", bound="DataclassInstance")
 
 
 def load_toml(path: Path) -> dict[str, Any]:
@@ -188,52 +183,8 @@ class TableReader:
             raise self.error(key, "must be an array of tables ([[...]])")
         return [TableReader(item, self.source, f"{self.prefix}{key}[{i}].") for i, item in enumerate(value)]
 
-    def model(self, key: str, declaration: type[Model]) -> Model:
-        """The sub-table ``key`` validated against a dataclass ``declaration`` whose fields carry
-        type, default and range (msgspec ``Meta``): an absent table gives the defaults; unknown
-        keys, wrong types, values out of range and non-finite numbers are one-line errors."""
-        import dataclasses
-
-        import msgspec
-
-        table = self.table(key)
-        known = {field.name for field in dataclasses.fields(declaration)}
-        unknown = sorted(set(table.data) - known)
-        if unknown:
-            raise table.error(unknown[0], "unknown key")
-        for name, value in table.data.items():
-            if _is_number(value) and not math.isfinite(value):
-                raise table.error(name, f"must be a finite number (got {value})")
-        try:
-            return msgspec.convert(dict(table.data), declaration)
-        except msgspec.ValidationError as error:
-            name, reason = _validation_reason(str(error), table.data)
-            raise table.error(name, reason) from None
-
     def finish(self) -> None:
         """Reject keys that were never read (typos, keys of another controller)."""
         unknown = sorted(set(self.data) - self._read)
         if unknown:
             raise self.error(unknown[0], "unknown key")
-
-
-_AT = re.compile(r"^(?P<what>.*) - at `\$\.(?P<key>[^`]+)`$")
-_BOUND = re.compile(r"^Expected `float` (?P<op>>=|>|<=|<) (?P<bound>\S+)$")
-
-
-def _validation_reason(message: str, data: Mapping[str, Any]) -> tuple[str, str]:
-    """msgspec's ``Expected `float` > 0.0 - at `$.key``` → (``key``, ``must be > 0 (got -1)``)."""
-    match = _AT.match(message)
-    if match is None:
-        return "", message
-    key, what = match["key"], match["what"]
-    value = data.get(key.split("[")[0])
-    bound = _BOUND.match(what)
-    if bound is not None:
-        got = f"{value:g}" if _is_number(value) else repr(value)
-        return key, f"must be {bound['op']} {float(bound['bound']):g} (got {got})"
-    if what.startswith("Expected `float`"):
-        return key, f"must be a number (got {value!r})"
-    if what.startswith("Expected `str"):
-        return key, f"must be a string (got {value!r})"
-    return key, what

@@ -1,25 +1,19 @@
 """The case file's tables that say how its runs are judged, each declared once.
 
-A table is a frozen dataclass whose fields carry their type, default and range together
-(``Annotated[float, Meta(gt=0)]``); :meth:`rafnn_cli._toml.TableReader.model` validates a TOML
+A table is a :class:`~rafnn_cli._tables.Table` whose fields carry their type, default and
+range together (``Positive = 0.05``); :func:`rafnn_cli._tables.read_table` validates a TOML
 table against it (msgspec) with the usual one-line errors. The defaults here are the defaults of
 rafnn's metrics and claim settings (``MetricsSettings``, ``ClaimSettings``, ``rafnn metrics``).
-Light on purpose (no numpy): the CLI's help text reads the defaults.
+Light on purpose (no numpy): the CLI's help text reads the defaults. The case file's other
+tables are declared beside the code that builds the simulation from them (``config.CaseFile``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Annotated
-
-from msgspec import Meta
-
-NonNegative = Annotated[float, Meta(ge=0)]
-Positive = Annotated[float, Meta(gt=0)]
+from rafnn_cli._tables import NonNegative, Positive, Table
 
 
-@dataclass(frozen=True)
-class MetricsTable:
+class MetricsTable(Table, frozen=True, kw_only=True):
     """A case's ``[metrics]`` table."""
 
     window_start: NonNegative = 1.0  # [s] steady-state metrics from here on
@@ -27,8 +21,7 @@ class MetricsTable:
     cutoff_frequency: Positive = 20.0  # [Hz] torque power above this counts as chattering
 
 
-@dataclass(frozen=True)
-class ClaimsTable:
+class ClaimsTable(Table, frozen=True, kw_only=True):
     """A case's ``[claims]`` table."""
 
     slightly_affected_max_ratio: Positive = 1.5  # disturbance hurt "slightly": RMS-error ratio ≤ this

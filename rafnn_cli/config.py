@@ -9,17 +9,21 @@ found by name or taken as a path, and every error names the file, the key and th
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import tomllib
+import typing
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, overload
+from typing import Annotated, Any, Literal
+
+import msgspec
+from msgspec import Meta
 
 from rafnn_cli._names import checked_name
 from rafnn_cli._resources import resource_dir
-from rafnn_cli._toml import TableReader, load_toml
+from rafnn_cli._tables import Entries, NonNegative, NonPositive, Positive, Table, as_plain, read_table
+from rafnn_cli._toml import load_toml
 from rafnn_cli.case_tables import ClaimsTable, MetricsTable
 from rafnn_cli.errors import InputError
 from rafnn_cli.sim.specs import (
@@ -111,6 +115,143 @@ def _deep_copy(value: Any) -> Any:
     return value
 
 
+# --------------------------------------------------------------------------- declarations
+# Every table a case or robot file may hold, each field once with its type, default and range
+# (rafnn_cli._tables); the defaults of the simulation's parts are the spec dataclasses' own.
+
+JointVector = Annotated[tuple[float, ...], Entries(N_JOINTS)]
+"""One number per joint (a single number is every joint's)."""
+JointNonNegative = Annotated[tuple[NonNegative, ...], Entries(N_JOINTS)]
+JointPositive = Annotated[tuple[Positive, ...], Entries(N_JOINTS)]
+Range = Annotated[tuple[NonNegative, NonNegative], Entries(2)]
+"""A Monte-Carlo range (low, high)."""
+ZEROS: tuple[float, ...] = (0.0,) * N_JOINTS
+Method = Literal["dopri5", "rosenbrock23"]
+_TOLERANCES = Tolerances()
+_SENSOR = SensorModel()
+
+
+class RobotTable(Table, frozen=True, kw_only=True):
+    """A robot file's ``[robot]`` table: point masses at the link tips, planar links."""
+
+    masses: JointPositive  # [kg]
+    lengths: JointPositive  # [m]
+    gravity: NonNegative  # [m/s^2]
+    name: str = ""
+    description: str = ""
+    joint_names: Annotated[tuple[str, ...], Meta(min_length=N_JOINTS, max_length=N_JOINTS)] = (
+        "joint1",
+        "joint2",
+        "joint3",
+    )
+
+
+class FrictionTable(Table, frozen=True, kw_only=True):
+    viscous: JointNonNegative = ZEROS  # [N m s/rad]
+    coulomb: JointNonNegative = ZEROS  # [N m]
+
+
+class DeadZoneTable(Table, frozen=True, kw_only=True):
+    right: JointNonNegative = ZEROS  # d_r [N m]
+    left: Annotated[tuple[NonPositive, ...], Entries(N_JOINTS)] = ZEROS  # d_l [N m]
+
+
+class RobotFile(Table, frozen=True, kw_only=True):
+    """``data/robots/<name>.toml``."""
+
+    robot: RobotTable
+    friction: FrictionTable = msgspec.field(default_factory=FrictionTable)
+    dead_zone: DeadZoneTable = msgspec.field(default_factory=DeadZoneTable)
+
+
+class CaseTable(Table, frozen=True, kw_only=True):
+    """A case file's ``[case]`` table: what is simulated, for how long, at which rates."""
+
+    name: str | None = None  # None: the file's name
+    title: str | None = None  # None: the name
+    description: str = ""
+    robot: str = "paper-3link"  # data/robots/<robot>.toml or a path
+    duration: Positive = 10.0  # [s]
+    control_rate: Positive | Literal["continuous"] = 1000.0  # [Hz]
+    log_rate: Positive = SimulationSpec.log_rate  # [Hz]
+    plant_substeps: Annotated[int, Meta(ge=1, le=1000)] = SimulationSpec.plant_substeps
+    torque_limit: JointPositive = SimulationSpec.torque_limit  # [N m]; inf: none
+    max_position_error: Positive | None = None  # [rad]; None: no bound
+    max_desired_torque: Positive | None = None  # [N m]; None: no bound
+
+
+class IntegratorTable(Table, frozen=True, kw_only=True):
+    """``[integrator]``: the continuous time model's ODE solver."""
+
+    method: Method = typing.cast(Method, _TOLERANCES.method)
+    rtol: Annotated[float, Meta(gt=0, le=0.1)] = _TOLERANCES.rtol
+    atol: Positive = _TOLERANCES.atol
+    max_step: Positive = _TOLERANCES.max_step  # [s]
+
+
+class ReferenceTable(Table, frozen=True, kw_only=True):
+    """``[reference]``: q_d(t), a sine per joint (:class:`SineReference`)."""
+
+    kind: Literal["sine"] = "sine"
+    amplitude: JointVector  # [rad]
+    frequency: JointNonNegative  # [Hz]
+    phase: JointVector = SineReference.phase  # [rad]
+    offset: JointVector = SineReference.offset  # [rad]
+
+
+class InitialStateTable(Table, frozen=True, kw_only=True):
+    position: JointVector = SimulationSpec.initial_position  # [rad]
+    velocity: JointVector = SimulationSpec.initial_velocity  # [rad/s]
+
+
+class PayloadTable(Table, frozen=True, kw_only=True):
+    mass: JointNonNegative = ZEROS  # [kg] added to each link's point mass
+
+
+class DisturbanceTable(Table, frozen=True, kw_only=True):
+    """One ``[[disturbance]]``: amplitude_j sin(angular_frequency t + phase) from ``onset``."""
+
+    name: str | None = None  # None: disturbance<i>
+    amplitude: JointVector  # [N m]
+    angular_frequency: NonNegative  # [rad/s]
+    phase: float = Disturbance.phase  # [rad]
+    onset: NonNegative = Disturbance.onset  # [s]
+
+
+class SensorTable(Table, frozen=True, kw_only=True):
+    """``[sensor]``: measurement noise and encoder quantisation (all off by default)."""
+
+    position_noise: NonNegative = _SENSOR.position_noise  # [rad] std
+    velocity_noise: NonNegative = _SENSOR.velocity_noise  # [rad/s] std
+    encoder_resolution: NonNegative = _SENSOR.encoder_resolution  # [rad per count]
+
+
+class Perturbation(Table, frozen=True, kw_only=True):
+    """``[perturbation]``: Monte-Carlo ranges, each (low, high) drawn uniformly per sample. Scales multiply."""
+
+    mass_scale: Range = (1.0, 1.0)
+    payload: Range | None = None  # [kg] per link, replaces the case's payload
+    viscous_scale: Range = (1.0, 1.0)
+    coulomb_scale: Range = (1.0, 1.0)
+    deadzone_scale: Range = (1.0, 1.0)
+    position_noise: Range | None = None  # [rad] std, replaces the case's
+
+
+class CaseFile(Table, frozen=True, kw_only=True):
+    """A case file (``pipelines/<name>.toml``): every table it may hold."""
+
+    case: CaseTable
+    reference: ReferenceTable
+    integrator: IntegratorTable = msgspec.field(default_factory=IntegratorTable)
+    initial_state: InitialStateTable = msgspec.field(default_factory=InitialStateTable)
+    payload: PayloadTable = msgspec.field(default_factory=PayloadTable)
+    disturbance: tuple[DisturbanceTable, ...] = ()
+    sensor: SensorTable = msgspec.field(default_factory=SensorTable)
+    metrics: MetricsTable = msgspec.field(default_factory=MetricsTable)
+    claims: ClaimsTable = msgspec.field(default_factory=ClaimsTable)
+    perturbation: Perturbation = msgspec.field(default_factory=Perturbation)
+
+
 # --------------------------------------------------------------------------- robot
 
 
@@ -118,44 +259,21 @@ def load_robot(value: str) -> tuple[ArmParameters, tuple[str, ...], dict[str, An
     """A robot file by name (``data/robots``) or path → (parameters, joint names, raw table)."""
     path = _named_file(value, resource_dir("data") / "robots", "robot", "case.robot")
     document = load_toml(path)
-    source = _display(path)
-    top = TableReader(document, source)
-    robot = top.table("robot", required=True)
-    robot.text("name", "")
-    robot.text("description", "")
-    joint_names = robot.names("joint_names", N_JOINTS, ["joint1", "joint2", "joint3"])
-    masses = robot.vector("masses", N_JOINTS, positive=True)
-    lengths = robot.vector("lengths", N_JOINTS, positive=True)
-    gravity = robot.number("gravity", minimum=0.0)
-    robot.finish()
-    friction = top.table("friction")
-    viscous = friction.vector("viscous", N_JOINTS, 0.0, minimum=0.0)
-    coulomb = friction.vector("coulomb", N_JOINTS, 0.0, minimum=0.0)
-    friction.finish()
-    dead = top.table("dead_zone")
-    right = dead.vector("right", N_JOINTS, 0.0, minimum=0.0)
-    left = dead.vector("left", N_JOINTS, 0.0, maximum=0.0)
-    dead.finish()
-    top.finish()
+    robot_file = read_table(document, RobotFile, _display(path))
+    robot, friction, dead = robot_file.robot, robot_file.friction, robot_file.dead_zone
     arm = ArmParameters(
-        triple(masses), triple(lengths), gravity, triple(viscous), triple(coulomb), triple(right), triple(left)
+        triple(robot.masses),
+        triple(robot.lengths),
+        robot.gravity,
+        triple(friction.viscous),
+        triple(friction.coulomb),
+        triple(dead.right),
+        triple(dead.left),
     )
-    return arm, joint_names, document
+    return arm, robot.joint_names, document
 
 
 # --------------------------------------------------------------------------- case
-
-
-@dataclass(frozen=True)
-class Perturbation:
-    """Monte-Carlo ranges: each (low, high), drawn uniformly per sample. Scales multiply."""
-
-    mass_scale: tuple[float, float] = (1.0, 1.0)
-    payload: tuple[float, float] | None = None  # [kg] per link, replaces the case's payload
-    viscous_scale: tuple[float, float] = (1.0, 1.0)
-    coulomb_scale: tuple[float, float] = (1.0, 1.0)
-    deadzone_scale: tuple[float, float] = (1.0, 1.0)
-    position_noise: tuple[float, float] | None = None  # [rad] std, replaces the case's
 
 
 @dataclass(frozen=True)
@@ -196,20 +314,6 @@ def known_cases() -> list[str]:
     return names
 
 
-@overload
-def _range(reader: TableReader, key: str, default: tuple[float, float]) -> tuple[float, float]: ...
-@overload
-def _range(reader: TableReader, key: str, default: None) -> tuple[float, float] | None: ...
-def _range(reader: TableReader, key: str, default: tuple[float, float] | None) -> tuple[float, float] | None:
-    if not reader.has(key):
-        reader.optional_number(key)  # marks the key as known
-        return default
-    low, high = reader.vector(key, 2, minimum=0.0)
-    if high < low:
-        raise reader.error(key, f"range is inverted ({low:g} > {high:g})")
-    return (low, high)
-
-
 def load_case(
     value: str,
     overrides: Sequence[str] = (),
@@ -230,62 +334,12 @@ def load_case(
     return parse_case(document, source, default_name=path.stem)
 
 
-def _reference(top: TableReader) -> SineReference:
-    """The ``[reference]`` table: q_d(t), a sine per joint."""
-    reference = top.table("reference", required=True)
-    reference.text("kind", "sine", choices=["sine"])
-    sine = SineReference(
-        amplitude=reference.vector("amplitude", N_JOINTS),
-        frequency=reference.vector("frequency", N_JOINTS, minimum=0.0),
-        phase=reference.vector("phase", N_JOINTS, 0.0),
-        offset=reference.vector("offset", N_JOINTS, 0.0),
-    )
-    reference.finish()
-    return sine
-
-
-def _disturbances(top: TableReader) -> tuple[Disturbance, ...]:
-    """The ``[[disturbance]]`` tables: injected torques, in file order."""
-    disturbances: list[Disturbance] = []
-    for item in top.tables("disturbance"):
-        disturbances.append(
-            Disturbance(
-                name=item.text("name", f"disturbance{len(disturbances) + 1}"),
-                amplitude=item.vector("amplitude", N_JOINTS),
-                angular_frequency=item.number("angular_frequency", minimum=0.0),
-                phase=item.number("phase", 0.0),
-                onset=item.number("onset", 0.0, minimum=0.0),
-            )
-        )
-        item.finish()
-    return tuple(disturbances)
-
-
-def _sensor(top: TableReader) -> SensorModel:
-    """The ``[sensor]`` table: measurement noise and encoder quantisation (all off by default)."""
-    sensor_table = top.table("sensor")
-    sensor = SensorModel(
-        position_noise=sensor_table.number("position_noise", 0.0, minimum=0.0),
-        velocity_noise=sensor_table.number("velocity_noise", 0.0, minimum=0.0),
-        encoder_resolution=sensor_table.number("encoder_resolution", 0.0, minimum=0.0),
-    )
-    sensor_table.finish()
-    return sensor
-
-
-def _perturbation(top: TableReader) -> Perturbation:
-    """The ``[perturbation]`` table: Monte-Carlo ranges of ``rafnn compare --samples``."""
-    spread = top.table("perturbation")
-    perturbation = Perturbation(
-        mass_scale=_range(spread, "mass_scale", (1.0, 1.0)),
-        payload=_range(spread, "payload", None),
-        viscous_scale=_range(spread, "viscous_scale", (1.0, 1.0)),
-        coulomb_scale=_range(spread, "coulomb_scale", (1.0, 1.0)),
-        deadzone_scale=_range(spread, "deadzone_scale", (1.0, 1.0)),
-        position_noise=_range(spread, "position_noise", None),
-    )
-    spread.finish()
-    return perturbation
+def _check_ranges(perturbation: Perturbation, source: str) -> None:
+    """Each Monte-Carlo range has low <= high."""
+    for name in perturbation.__struct_fields__:
+        bounds = getattr(perturbation, name)
+        if bounds is not None and bounds[1] < bounds[0]:
+            raise InputError(f"{source}: perturbation.{name}", f"range is inverted ({bounds[0]:g} > {bounds[1]:g})")
 
 
 def _robot(robot_name: str, source: str) -> tuple[ArmParameters, tuple[str, ...]]:
@@ -299,69 +353,63 @@ def _robot(robot_name: str, source: str) -> tuple[ArmParameters, tuple[str, ...]
     return arm, joint_names
 
 
-def parse_case(document: Mapping[str, Any], source: str, default_name: str = "case") -> Case:
-    """Validate a parsed case document."""
-    top = TableReader(document, source)
-    head = top.table("case", required=True)
-    name = checked_name(head.text("name", default_name), head.where("name"), "case name")  # a folder of the store
-    title = head.text("title", name)
-    description = head.text("description", "")
-    robot_name = head.text("robot", "paper-3link")
-    duration = head.number("duration", 10.0, positive=True)
-    substeps = head.integer("plant_substeps", 1, minimum=1, maximum=1000)
-    torque_limit = (
-        head.vector("torque_limit", N_JOINTS, positive=True) if head.has("torque_limit") else (math.inf,) * N_JOINTS
-    )
-    max_error = head.optional_number("max_position_error", positive=True)
-    max_torque = head.optional_number("max_desired_torque", positive=True)
-    control_rate, log_rate = _time_model_rates(head, duration)
-    head.finish()
-    tolerances = _tolerances(top)
-
-    sine = _reference(top)
-    initial = top.table("initial_state")
-    initial_position = initial.vector("position", N_JOINTS, 0.0)
-    initial_velocity = initial.vector("velocity", N_JOINTS, 0.0)
-    initial.finish()
-    payload_table = top.table("payload")
-    payload = payload_table.vector("mass", N_JOINTS, 0.0, minimum=0.0)
-    payload_table.finish()
-    disturbances = _disturbances(top)
-    sensor = _sensor(top)
-    metrics: dict[str, float] = dataclasses.asdict(top.model("metrics", MetricsTable))
-    claims: dict[str, Any] = dataclasses.asdict(top.model("claims", ClaimsTable))
-    claims["reference_case"] = claims["reference_case"] or None
-    perturbation = _perturbation(top)
-    top.finish()
-
-    arm, joint_names = _robot(robot_name, source)
-    spec = SimulationSpec(
-        arm=arm.with_payload(payload),
-        reference=sine,
-        duration=duration,
+def _spec(case_file: CaseFile, source: str) -> SimulationSpec:
+    """The simulation a validated case file describes (its robot loaded, with the payload on)."""
+    head = case_file.case
+    control_rate, log_rate = _time_model_rates(head, source)
+    arm, joint_names = _robot(head.robot, source)
+    reference, initial, tolerances = case_file.reference, case_file.initial_state, case_file.integrator
+    return SimulationSpec(
+        arm=arm.with_payload(case_file.payload.mass),
+        reference=SineReference(reference.amplitude, reference.frequency, reference.phase, reference.offset),
+        duration=head.duration,
         control_rate=control_rate,
-        plant_substeps=substeps,
-        torque_limit=torque_limit,
-        initial_position=initial_position,
-        initial_velocity=initial_velocity,
-        disturbances=disturbances,
-        sensor=sensor,
-        max_position_error=math.inf if max_error is None else max_error,
-        max_desired_torque=math.inf if max_torque is None else max_torque,
+        plant_substeps=head.plant_substeps,
+        torque_limit=head.torque_limit,
+        initial_position=initial.position,
+        initial_velocity=initial.velocity,
+        disturbances=tuple(
+            Disturbance(
+                item.name or f"disturbance{index + 1}", item.amplitude, item.angular_frequency, item.phase, item.onset
+            )
+            for index, item in enumerate(case_file.disturbance)
+        ),
+        sensor=SensorModel(**as_plain(case_file.sensor)),
+        max_position_error=math.inf if head.max_position_error is None else head.max_position_error,
+        max_desired_torque=math.inf if head.max_desired_torque is None else head.max_desired_torque,
         joint_names=joint_names,
         log_rate=log_rate,
-        tolerances=tolerances,
+        tolerances=Tolerances(
+            rtol=tolerances.rtol, atol=tolerances.atol, max_step=tolerances.max_step, method=tolerances.method
+        ),
     )
+
+
+def _case_name(head: CaseTable, source: str, default_name: str) -> str:
+    """The case's name, which names a folder of the run store."""
+    return checked_name(default_name if head.name is None else head.name, f"{source}: case.name", "case name")
+
+
+def parse_case(document: Mapping[str, Any], source: str, default_name: str = "case") -> Case:
+    """Validate a parsed case document."""
+    if isinstance(document.get("case"), Mapping):  # the name first, before any other table is read
+        _case_name(read_table(document["case"], CaseTable, source, "case."), source, default_name)
+    case_file = read_table(document, CaseFile, source)
+    head = case_file.case
+    name = _case_name(head, source, default_name)
+    _check_ranges(case_file.perturbation, source)
+    claims: dict[str, Any] = as_plain(case_file.claims)
+    claims["reference_case"] = claims["reference_case"] or None
     return Case(
         name=name,
-        title=title,
-        description=description,
+        title=name if head.title is None else head.title,
+        description=head.description,
         source=source,
-        spec=spec,
-        payload=payload,
-        metrics=metrics,
+        spec=_spec(case_file, source),
+        payload=case_file.payload.mass,
+        metrics=as_plain(case_file.metrics),
         claims=claims,
-        perturbation=perturbation,
+        perturbation=case_file.perturbation,
         document=document,
     )
 
@@ -391,44 +439,34 @@ def parse_rate_option(value: float | str) -> float | str:
     return value
 
 
-def _time_model_rates(head: TableReader, duration: float) -> tuple[float, float]:
-    """(control rate or CONTINUOUS, log rate) from the [case] table, checked against ``duration``."""
-    log_rate = head.number("log_rate", 1000.0, positive=True)
-    if head.has("control_rate") and isinstance(head.data["control_rate"], str):
-        head.text("control_rate", choices=["continuous"])
+def _time_model_rates(head: CaseTable, source: str) -> tuple[float, float]:
+    """(control rate or CONTINUOUS, log rate) from the [case] table, checked against its duration."""
+    duration, log_rate = head.duration, head.log_rate
+    if head.control_rate == "continuous":
         control_rate = CONTINUOUS
         samples = duration * log_rate
     else:
-        control_rate = head.number("control_rate", 1000.0, positive=True)
+        control_rate = head.control_rate
         samples = duration * control_rate
         if control_rate > log_rate:
             ratio = control_rate / log_rate
             if abs(ratio - round(ratio)) > 1e-9 * ratio:
-                raise head.error(
-                    "log_rate", f"control_rate / log_rate must be a whole number (got {control_rate:g} / {log_rate:g})"
+                raise InputError(
+                    f"{source}: case.log_rate",
+                    f"control_rate / log_rate must be a whole number (got {control_rate:g} / {log_rate:g})",
                 )
             if round(samples) % round(ratio):
-                raise head.error("duration", f"{duration:g} s is not a whole number of log periods ({log_rate:g} Hz)")
+                raise InputError(
+                    f"{source}: case.duration", f"{duration:g} s is not a whole number of log periods ({log_rate:g} Hz)"
+                )
     rate = "continuous" if control_rate == CONTINUOUS else f"{control_rate:g} Hz"
     if samples < 2:
-        raise head.error("duration", f"{duration:g} s at {rate} is fewer than 2 control or log periods")
+        raise InputError(f"{source}: case.duration", f"{duration:g} s at {rate} is fewer than 2 control or log periods")
     if samples > 5e7:
-        raise head.error("duration", f"{duration:g} s at {rate} is more than 5e7 control or log periods")
+        raise InputError(
+            f"{source}: case.duration", f"{duration:g} s at {rate} is more than 5e7 control or log periods"
+        )
     return control_rate, log_rate
-
-
-def _tolerances(top: TableReader) -> Tolerances:
-    """The continuous integrator's [integrator] table (defaults: :class:`Tolerances`)."""
-    table = top.table("integrator")
-    default = Tolerances()
-    tolerances = Tolerances(
-        rtol=table.number("rtol", default.rtol, positive=True, maximum=0.1),
-        atol=table.number("atol", default.atol, positive=True),
-        max_step=table.number("max_step", default.max_step, positive=True),
-        method=table.text("method", default.method, choices=["dopri5", "rosenbrock23"]),
-    )
-    table.finish()
-    return tolerances
 
 
 # --------------------------------------------------------------------------- gain sets

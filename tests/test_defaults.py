@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import dataclasses
 import tomllib
 from pathlib import Path
 
 import pytest
+from msgspec.structs import asdict
 
 from rafnn_cli._resources import resource_dir
 from rafnn_cli.analysis.claims import ClaimSettings
@@ -22,15 +22,13 @@ def test_a_case_without_metrics_or_claims_tables_is_measured_with_the_code_defau
     del document["metrics"], document["claims"]
     case = parse_case(document, "bare.toml")
     assert metrics_settings(case) == MetricsSettings()
-    assert dict(case.metrics) == dataclasses.asdict(METRICS_DEFAULTS)
-    assert dict(case.claims) == dataclasses.asdict(CLAIMS_DEFAULTS)
+    assert dict(case.metrics) == asdict(METRICS_DEFAULTS)
+    assert dict(case.claims) == asdict(CLAIMS_DEFAULTS)
 
 
 def test_the_settings_defaults_are_the_table_defaults() -> None:
     code = MetricsSettings()
-    assert {name: getattr(code, name) for name in dataclasses.asdict(METRICS_DEFAULTS)} == dataclasses.asdict(
-        METRICS_DEFAULTS
-    )
+    assert {name: getattr(code, name) for name in asdict(METRICS_DEFAULTS)} == asdict(METRICS_DEFAULTS)
     claims = ClaimSettings()
     assert claims.slightly_affected_max_ratio == CLAIMS_DEFAULTS.slightly_affected_max_ratio
     assert claims.seriously_affected_min_ratio == CLAIMS_DEFAULTS.seriously_affected_min_ratio

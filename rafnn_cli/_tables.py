@@ -1,0 +1,314 @@
+"""Declared TOML tables: one declaration per table gives its validation, defaults and messages.
+
+A table is a frozen :class:`Table` (a msgspec ``Struct`` that rejects unknown keys) whose fields
+carry their type, default and range together::
+
+    class SensorTable(Table):
+        position_noise: NonNegative = 0.0
+
+:func:`read_table` validates a parsed TOML document (or one of its tables) against a
+declaration and turns every failure into one :class:`~rafnn_cli.errors.InputError` whose
+``where`` is ``file: dotted.key`` and whose reason is a short sentence: ``unknown key``,
+``missing``, ``must be > 0 (got -1)``, ``must be a number (got 'x')``, ``must have 3 entries
+(got 2)``. Every number anywhere in the table must be finite. A vector field marked
+:class:`Entries` takes a single number for all its entries (``torque_limit = 300.0``) and has a
+fixed count, or one that another field of its table gives (``centres``: one per ``rules``).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Annotated, Any, Literal, TypeVar
+
+import msgspec
+from msgspec import Meta
+
+from rafnn_cli.errors import InputError
+
+T = TypeVar("T")
+
+NonNegative = Annotated[float, Meta(ge=0)]
+Positive = Annotated[float, Meta(gt=0)]
+NonPositive = Annotated[float, Meta(le=0)]
+
+
+class Table(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """Base of every declared table: unknown keys are errors. A declaration says
+    ``class X(Table, frozen=True, kw_only=True)``: msgspec passes both on, but mypy sees only
+    what a class says itself (and keyword-only fields keep the file's order)."""
+
+
+@dataclass(frozen=True)
+class Entries:
+    """The number of entries of a vector field: ``count``, or the value of the sibling field
+    ``per`` (mapped through ``counts`` when given, e.g. an input mode → its input count)."""
+
+    count: int = 0
+    per: str = ""
+    counts: Mapping[str, int] | None = None
+
+    def resolve(self, siblings: Mapping[str, Any]) -> int | None:
+        """The count, given the table's values; None when the field it depends on is not valid
+        (that field's own error is then reported)."""
+        if not self.per:
+            return self.count
+        value = siblings.get(self.per)
+        if self.counts is not None:
+            return self.counts.get(value) if isinstance(value, str) else None
+        return value if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else None
+
+
+def read_table(data: Mapping[str, Any], model: type[T], source: str, prefix: str = "") -> T:
+    """``data`` validated against the declaration ``model``; ``source`` names the file and
+    ``prefix`` (``"report."``) the table's place in it, for messages."""
+    _reject_non_finite(data, source, prefix)
+    prepared = _broadcast(data, model)
+    try:
+        value = msgspec.convert(prepared, model)
+    except msgspec.ValidationError as error:
+        key, reason = _reason(str(error), prepared, model)
+        raise InputError(f"{source}: {prefix}{key}", reason) from None
+    _check_entries(value, model, source, prefix)
+    return value
+
+
+def as_plain(value: Any) -> Any:
+    """A declared table as plain TOML-like data (tables → dicts, tuples → lists)."""
+    return msgspec.to_builtins(value)
+
+
+# ------------------------------------------------------------------------------- the type walk
+
+
+def _strip(annotation: Any) -> tuple[Any, tuple[Any, ...]]:
+    """(the type without ``Annotated``, its metadata)."""
+    if typing.get_origin(annotation) is Annotated:
+        inner, *metadata = typing.get_args(annotation)
+        stripped, more = _strip(inner)
+        return stripped, (*metadata, *more)
+    return annotation, ()
+
+
+def _entries(annotation: Any) -> Entries | None:
+    """The :class:`Entries` of a (possibly optional) vector field."""
+    kind, metadata = _strip(annotation)
+    if not metadata and _non_none(kind) is not kind:
+        kind, metadata = _strip(_non_none(kind))
+    return next((m for m in metadata if isinstance(m, Entries)), None)
+
+
+def _fields(model: Any) -> dict[str, Any]:
+    return typing.get_type_hints(model, include_extras=True)
+
+
+def _is_table(annotation: Any) -> bool:
+    return isinstance(annotation, type) and issubclass(annotation, msgspec.Struct)
+
+
+def _item_type(annotation: Any) -> Any:
+    """The element type of a ``list[X]``, ``tuple[X, ...]`` or ``dict[str, X]`` (else None)."""
+    origin = typing.get_origin(annotation)
+    args = typing.get_args(annotation)
+    if origin in (list, tuple) and args:
+        return args[0]
+    if origin is dict and len(args) == 2:
+        return args[1]
+    return None
+
+
+def _non_none(annotation: Any) -> Any:
+    """``X`` of ``X | None``."""
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        rest = [a for a in typing.get_args(annotation) if a is not type(None)]
+        if len(rest) == 1:
+            return rest[0]
+    return annotation
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _broadcast(data: Any, annotation: Any) -> Any:
+    """``data`` with every single number given to a vector field repeated to its count."""
+    kind = _non_none(_strip(annotation)[0])
+    if _is_table(kind) and isinstance(data, Mapping):
+        fields = _fields(kind)
+        out = {}
+        for name, value in data.items():
+            field = fields.get(name)
+            if field is None:
+                out[name] = value
+                continue
+            entries = _entries(field)
+            if entries is not None and _is_number(value):
+                value = [value] * (entries.resolve(data) or 1)
+            out[name] = _broadcast(value, field)
+        return out
+    item = _item_type(kind)
+    if item is not None and isinstance(data, list):
+        return [_broadcast(v, item) for v in data]
+    if item is not None and isinstance(data, Mapping):
+        return {k: _broadcast(v, item) for k, v in data.items()}
+    return data
+
+
+def _reject_non_finite(data: Any, source: str, where: str) -> None:
+    if isinstance(data, Mapping):
+        for key, value in data.items():
+            _reject_non_finite(value, source, f"{where}{key}." if isinstance(value, Mapping) else f"{where}{key}")
+    elif isinstance(data, list):
+        base = where.removesuffix(".")
+        for index, value in enumerate(data):
+            inner = f"{base}[{index}]"
+            _reject_non_finite(value, source, f"{inner}." if isinstance(value, Mapping) else inner)
+    elif isinstance(data, float) and not math.isfinite(data):
+        raise InputError(f"{source}: {where}", f"must be a finite number (got {data})")
+
+
+def _check_entries(value: Any, annotation: Any, source: str, where: str) -> None:
+    """Every :class:`Entries` vector has its count (from the validated values)."""
+    kind = _non_none(_strip(annotation)[0])
+    if _is_table(kind) and isinstance(value, msgspec.Struct):
+        fields = _fields(kind)
+        values = {name: getattr(value, name) for name in fields}
+        for name, field in fields.items():
+            entries = _entries(field)
+            count = entries.resolve(values) if entries is not None else None
+            if count is not None and values[name] is not None and len(values[name]) != count:
+                raise InputError(f"{source}: {where}{name}", f"must have {count} entries (got {len(values[name])})")
+            _check_entries(values[name], field, source, f"{where}{name}.")
+        return
+    item = _item_type(kind)
+    if item is not None and isinstance(value, list | tuple):
+        base = where.removesuffix(".")
+        for index, entry in enumerate(value):
+            _check_entries(entry, item, source, f"{base}[{index}].")
+    elif item is not None and isinstance(value, Mapping):
+        for key, entry in value.items():
+            _check_entries(entry, item, source, f"{where}{key}.")
+
+
+# ------------------------------------------------------------------------------- messages
+
+_AT = re.compile(r"^(?P<what>.*?)(?: - at `\$(?P<path>[^`]*)`)?$")
+_PART = re.compile(r"\.(?P<key>[^.\[]+)|\[(?P<index>\d+|\.\.\.)\]")
+_BOUND = re.compile(r"^Expected `(?P<type>float|int)` (?P<op>>=|>|<=|<) (?P<bound>\S+)$")
+_LENGTH = re.compile(r"^Expected `(?:array|str)` of length (?P<op>>=|<=)? ?(?P<bound>\d+)(?:, got (?P<got>\d+))?$")
+_FIELD = re.compile(r"^Object (?P<what>missing required|contains unknown) field `(?P<name>[^`]+)`$")
+_NAMES = {
+    "float": "a number",
+    "int": "an integer",
+    "str": "a string",
+    "bool": "true or false",
+    "object": "a table",
+}
+
+
+def _reason(message: str, data: Mapping[str, Any], model: Any) -> tuple[str, str]:
+    """msgspec's ``Expected `float` > 0.0 - at `$.case.duration``` → (``case.duration``,
+    ``must be > 0 (got -1)``), with the offending value looked up in ``data``."""
+    match = _AT.match(message)
+    assert match is not None
+    what, path = match["what"], match["path"] or ""
+    parts: list[str | int] = []
+    annotation, value = model, data
+    for part in _PART.finditer(path):
+        key = part["key"] if part["key"] is not None else part["index"]
+        if key == "...":  # a dict's key: msgspec does not say which, so find the bad entry
+            key = _bad_key(value, _item_type(_non_none(_strip(annotation)[0])))
+        elif part["index"] is not None:
+            key = int(key)
+        annotation, value = _step(annotation, value, key)
+        parts.append(key)
+    field = _FIELD.match(what)
+    if field is not None:
+        parts.append(field["name"])
+        return _dotted(parts), "missing" if field["what"] == "missing required" else "unknown key"
+    return _dotted(parts), _what(what, value, annotation)
+
+
+def _step(annotation: Any, value: Any, key: str | int) -> tuple[Any, Any]:
+    kind = _non_none(_strip(annotation)[0])
+    inner = _fields(kind).get(str(key)) if _is_table(kind) else _item_type(kind)
+    try:
+        return inner, value[key]
+    except (KeyError, IndexError, TypeError):
+        return inner, None
+
+
+def _bad_key(value: Any, item: Any) -> str:
+    for key, entry in value.items() if isinstance(value, Mapping) else ():
+        try:
+            msgspec.convert(entry, item)
+        except msgspec.ValidationError:
+            return str(key)
+    return "..."
+
+
+def _dotted(parts: list[str | int]) -> str:
+    return "".join(f"[{p}]" if isinstance(p, int) else (f".{p}" if i else p) for i, p in enumerate(parts))
+
+
+def _exact_length(annotation: Any) -> int | None:
+    """N of a field declared with ``Meta(min_length=N, max_length=N)``."""
+    for meta in _strip(annotation)[1]:
+        if isinstance(meta, Meta) and meta.min_length is not None and meta.min_length == meta.max_length:
+            return meta.min_length
+    return None
+
+
+def _describe(annotation: Any) -> str:
+    """``a number or continuous`` for ``Positive | Literal["continuous"]``."""
+    kind = _non_none(_strip(annotation)[0])
+    if typing.get_origin(kind) in (typing.Union, types.UnionType):
+        return " or ".join(_describe(member) for member in typing.get_args(kind) if member is not type(None))
+    if typing.get_origin(kind) is Literal:
+        choices = ", ".join(map(str, typing.get_args(kind)))
+        return f"one of {choices}" if len(typing.get_args(kind)) > 1 else choices
+    return _NAMES.get(getattr(kind, "__name__", ""), str(kind))
+
+
+def _got(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:g}"
+    return repr(value)
+
+
+def _what(what: str, value: Any, annotation: Any) -> str:
+    kind, _ = _strip(annotation)
+    entries = _entries(annotation)
+    bound = _BOUND.match(what)
+    if bound is not None:
+        limit = f"{float(bound['bound']):g}" if bound["type"] == "float" else bound["bound"]
+        return f"must be {bound['op']} {limit} (got {_got(value)})"
+    length = _LENGTH.match(what)
+    if length is not None:
+        got = len(value) if isinstance(value, list | tuple | str) else 0
+        if length["op"] is None or _exact_length(annotation) is not None:
+            return f"must have {length['bound']} entries (got {got})"
+        least = "at least" if length["op"] == ">=" else "at most"
+        return f"must have {least} {length['bound']} entries (got {got})"
+    if what.startswith("Invalid enum value") or re.match(r"^Expected `[^`]* \| [^`]*`, got", what):
+        return f"must be {_describe(kind)} (got {value!r})"
+    expected = re.match(r"^Expected `(?P<type>[^`]+)`", what)
+    if expected is not None:
+        name = expected["type"]
+        if name == "array":
+            if entries is not None:
+                return f"must be a number or a list of numbers (got {value!r})"
+            item = _non_none(_strip(_item_type(_non_none(kind)))[0])
+            if _is_table(item):
+                return "must be an array of tables ([[...]])"
+            return f"must be a list (got {value!r})"
+        if name == "object":
+            return "must be a table"
+        base = name.removesuffix(" | null")
+        if base in _NAMES:
+            return f"must be {_NAMES[base]} (got {value!r})"
+    return what
