@@ -79,7 +79,15 @@ def read_table(data: Mapping[str, Any], model: type[T], source: str, prefix: str
 
 def as_plain(value: Any) -> Any:
     """A declared table as plain TOML-like data (tables → dicts, tuples → lists)."""
-    return msgspec.to_builtins(value)
+    return _lists(msgspec.to_builtins(value))
+
+
+def _lists(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {key: _lists(entry) for key, entry in value.items()}
+    if isinstance(value, list | tuple):
+        return [_lists(entry) for entry in value]
+    return value
 
 
 # ------------------------------------------------------------------------------- the type walk
@@ -263,14 +271,17 @@ def _exact_length(annotation: Any) -> int | None:
     return None
 
 
-def _describe(annotation: Any) -> str:
-    """``a number or continuous`` for ``Positive | Literal["continuous"]``."""
+def _describe(annotation: Any, only_choices: bool = False) -> str:
+    """``a number or one of continuous`` for ``Positive | Literal["continuous"]`` (``one of
+    continuous`` with ``only_choices``)."""
     kind = _non_none(_strip(annotation)[0])
     if typing.get_origin(kind) in (typing.Union, types.UnionType):
-        return " or ".join(_describe(member) for member in typing.get_args(kind) if member is not type(None))
+        members = [m for m in typing.get_args(kind) if m is not type(None)]
+        if only_choices:
+            members = [m for m in members if typing.get_origin(_strip(m)[0]) is Literal]
+        return " or ".join(_describe(member) for member in members)
     if typing.get_origin(kind) is Literal:
-        choices = ", ".join(map(str, typing.get_args(kind)))
-        return f"one of {choices}" if len(typing.get_args(kind)) > 1 else choices
+        return f"one of {', '.join(map(str, typing.get_args(kind)))}"
     return _NAMES.get(getattr(kind, "__name__", ""), str(kind))
 
 
@@ -294,7 +305,9 @@ def _what(what: str, value: Any, annotation: Any) -> str:
             return f"must have {length['bound']} entries (got {got})"
         least = "at least" if length["op"] == ">=" else "at most"
         return f"must have {least} {length['bound']} entries (got {got})"
-    if what.startswith("Invalid enum value") or re.match(r"^Expected `[^`]* \| [^`]*`, got", what):
+    if what.startswith("Invalid enum value"):  # a string, not one of the choices
+        return f"must be {_describe(kind, only_choices=True)} (got {value!r})"
+    if re.match(r"^Expected `[^`]* \| [^`]*`, got", what):
         return f"must be {_describe(kind)} (got {value!r})"
     expected = re.match(r"^Expected `(?P<type>[^`]+)`", what)
     if expected is not None:

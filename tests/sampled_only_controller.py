@@ -8,33 +8,27 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import Any
-
 import numpy as np
 from numba import njit
 
+from rafnn_cli._tables import Positive, Table
 from rafnn_cli.controllers.base import STEP_SIGNATURE, Controller, ControllerKernel
 from rafnn_cli.controllers.pid import pid_step
+
+
+class SampledOnlyGains(Table, frozen=True, kw_only=True):
+    gain: Positive  # K_p; K_d = 0.1 K_p
 
 
 class SampledOnlyController(Controller):
     name = "sampled-only"
     label = "sampled only"
     summary = "test plug-in: a PD law with a sampled form only"
+    gains_model = SampledOnlyGains
 
-    def __init__(self, gain: float) -> None:
-        self.gain = gain
-
-    @classmethod
-    def from_gains(cls, table: Mapping[str, Any], source: str) -> SampledOnlyController:
-        reader = cls.gain_reader(table, source)
-        gain = reader.number("gain", positive=True)
-        reader.finish()
-        return cls(gain)
-
-    def gains_table(self) -> dict[str, Any]:
-        return {"controller": self.name, "gain": self.gain}
+    def __init__(self, gains: SampledOnlyGains) -> None:
+        self.gains = gains
+        self.gain = gains.gain
 
     def kernel(self, n_joints: int, control_period: float, seed: int) -> ControllerKernel:
         ones = np.ones(n_joints)

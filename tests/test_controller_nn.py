@@ -37,19 +37,19 @@ def test_one_step_equals_the_law() -> None:
     q_ref, qd_ref, qdd_ref = np.array([0.12, -0.1, 0.0]), np.array([0.5, 0.0, -0.2]), np.array([1.0, -2.0, 0.5])
     tau_d, u, logged = session.step(0.0, q, qd, q_ref, qd_ref, qdd_ref)
 
-    lam1 = np.array(g.lambda1)
+    lam1 = np.array(g.backstepping.lambda1)
     z1 = q_ref - q
     alpha1 = qd_ref + lam1 * z1
     z2 = alpha1 - qd
     alpha1_dot = qdd_ref + lam1 * (qd_ref - qd)
-    z = np.concatenate([q, qd, alpha1, alpha1_dot]) / np.array(g.input_scale)
+    z = np.concatenate([q, qd, alpha1, alpha1_dot]) / np.array(g.network.input_scale)
     centres = ctrl.centres(3, 7)
-    activation = np.exp(-((z - centres) ** 2).sum(axis=1) / g.width**2)
+    activation = np.exp(-((z - centres) ** 2).sum(axis=1) / g.network.width**2)
     w = np.full((4, 3), 0.5)
-    expected = w.T @ activation + np.array(g.lambda2) * z2 + z1
+    expected = w.T @ activation + np.array(g.backstepping.lambda2) * z2 + z1
     np.testing.assert_allclose(tau_d, expected, rtol=1e-12)
     np.testing.assert_array_equal(u, tau_d)  # no dead-zone compensation
-    w_next = w + dt * g.rate * (np.outer(activation, z2) - g.leakage * w)
+    w_next = w + dt * g.adaptation.rate * (np.outer(activation, z2) - g.adaptation.leakage * w)
     at = kernel.layout[nn.L_S_WEIGHTS]
     np.testing.assert_allclose(session.state[at : at + 12].reshape(4, 3), w_next, rtol=1e-12)
     # what it logs: |W| (before the update), |W^T S|, sum S
@@ -65,8 +65,8 @@ def test_centres_come_from_the_seed() -> None:
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
     centres = ctrl.centres(3, 1)
-    assert centres.shape == (ctrl.gains.nodes, 12)
-    assert np.abs(centres).max() <= ctrl.gains.centre_spread
+    assert centres.shape == (ctrl.gains.network.nodes, 12)
+    assert np.abs(centres).max() <= ctrl.gains.network.centre_spread
 
 
 # Tracking bounds and 60-s runs of every default controller: tests/test_closed_loop.py.

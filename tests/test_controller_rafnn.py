@@ -107,40 +107,44 @@ def test_one_step_equals_the_euler_formulas() -> None:
     tau_d, u, adaptation = session.step(t, q, qd, q_ref, qd_ref, qdd_ref)
 
     # independent numpy evaluation of (9)-(12), (24)-(27), (34), (37), (47)-(49), (51)
-    lam1, lam2 = np.array(g.lambda1), np.array(g.lambda2)
+    lam1, lam2 = np.array(g.backstepping.lambda1), np.array(g.backstepping.lambda2)
     z1 = q_ref - q
     z2 = qd_ref + lam1 * z1 - qd
-    s = np.concatenate([z1, z2]) / np.array(g.input_scale)
+    s = np.concatenate([z1, z2]) / np.array(g.fnn.input_scale)
     p, n_rules = 6, 2
-    m = np.tile(g.centres, (p, 1))
-    b = np.tile(g.widths, (p, 1))
+    m = np.tile(g.fnn.centres, (p, 1))
+    b = np.tile(g.fnn.widths, (p, 1))
     w = np.full((n_rules, 3), 0.3)
     delta = np.exp(-(((s[:, None] - m) / b) ** 2).sum(axis=0))
     upsilon = delta * 2 * (s[:, None] - m) / b**2
     gamma = delta * 2 * (s[:, None] - m) ** 2 / b**3
     omega0 = np.array([1.0, np.linalg.norm(m), np.linalg.norm(b), np.linalg.norm(w)])
-    beta = np.array(g.beta_initial)
+    beta = np.array(g.adaptation.beta_initial)
     gain = beta @ omega0
     nz2 = np.linalg.norm(z2)
-    zeta = g.zeta_initial * math.exp(-g.zeta_decay * t)
+    zeta = g.adaptation.zeta_initial * math.exp(-g.adaptation.zeta_decay * t)
     tau_expected = (
-        w.T @ delta + lam2 * z2 + z1 + z2 * gain**2 / (nz2 * gain + g.sliding_initial) + z2 * 0.2 / (nz2 + zeta)
+        w.T @ delta
+        + lam2 * z2
+        + z1
+        + z2 * gain**2 / (nz2 * gain + g.adaptation.sliding_initial)
+        + z2 * 0.2 / (nz2 + zeta)
     )
     np.testing.assert_allclose(tau_d, tau_expected, rtol=1e-12)
-    d_r, d_l = np.array(g.deadzone_right_initial), np.array(g.deadzone_left_initial)
+    d_r, d_l = np.array(g.deadzone.right_initial), np.array(g.deadzone.left_initial)
     eta = (tau_expected >= 0).astype(float)
     np.testing.assert_allclose(u, tau_expected + eta * d_r + (1 - eta) * d_l, rtol=1e-12)
 
     joint_of_input = np.arange(p) % 3
-    k_m = np.array(g.centre_rate)[joint_of_input][:, None]
-    k_b = np.array(g.width_rate)[joint_of_input][:, None]
+    k_m = np.array(g.adaptation.centre_rate)[joint_of_input][:, None]
+    k_b = np.array(g.adaptation.width_rate)[joint_of_input][:, None]
     regressor = delta - (upsilon * m).sum(axis=0) - (gamma * b).sum(axis=0)
-    w_next = w + dt * np.array(g.weight_rate)[:, None] * np.outer(regressor, z2)
+    w_next = w + dt * np.array(g.adaptation.weight_rate)[:, None] * np.outer(regressor, z2)
     m_next = m + dt * k_m * upsilon * (w @ z2)
     b_next = b + dt * k_b * gamma * (w @ z2)
-    beta_next = beta + dt * np.array(g.beta_rate) * nz2 * omega0
-    d_r_next = d_r + dt * g.deadzone_rate * (eta * z2 - g.deadzone_leakage * d_r * nz2)
-    d_l_next = d_l + dt * g.deadzone_rate * ((1 - eta) * z2 - g.deadzone_leakage * d_l * nz2)
+    beta_next = beta + dt * np.array(g.adaptation.beta_rate) * nz2 * omega0
+    d_r_next = d_r + dt * g.deadzone.rate * (eta * z2 - g.deadzone.leakage * d_r * nz2)
+    d_l_next = d_l + dt * g.deadzone.rate * ((1 - eta) * z2 - g.deadzone.leakage * d_l * nz2)
 
     lay, st = kernel.layout, session.state
 
@@ -153,8 +157,8 @@ def test_one_step_equals_the_euler_formulas() -> None:
     np.testing.assert_allclose(block(rafnn.L_S_WIDTHS, 12).reshape(2, 6).T, b_next, rtol=1e-12)
     np.testing.assert_allclose(block(rafnn.L_S_BETA, 4), beta_next, rtol=1e-12)
     s_next, alpha_next = block(rafnn.L_S_SCALARS, 2)
-    assert s_next == pytest.approx(g.sliding_initial * (1 - dt * g.sliding_decay), rel=1e-14)
-    assert alpha_next == pytest.approx(0.2 + dt * g.alpha_rate * nz2**2 / (nz2 + zeta), rel=1e-14)
+    assert s_next == pytest.approx(g.adaptation.sliding_initial * (1 - dt * g.adaptation.sliding_decay), rel=1e-14)
+    assert alpha_next == pytest.approx(0.2 + dt * g.adaptation.alpha_rate * nz2**2 / (nz2 + zeta), rel=1e-14)
     np.testing.assert_allclose(block(rafnn.L_S_DEADZONE_RIGHT, 3), d_r_next, rtol=1e-12)
     np.testing.assert_allclose(block(rafnn.L_S_DEADZONE_LEFT, 3), d_l_next, rtol=1e-12)
     names = kernel.adaptation_names

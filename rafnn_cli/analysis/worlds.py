@@ -159,22 +159,27 @@ def relative_gains(subject: GainSet, comparator: GainSet) -> dict[str, float | l
     NN: Γ / k_W (k_W averaged over the rules), K_NN / K and λ_NN / λ (per joint).
     """
     from rafnn_cli import runner
+    from rafnn_cli.controllers.nn import NnGains
+    from rafnn_cli.controllers.pid import PidGains
+    from rafnn_cli.controllers.rafnn import RafnnGains
 
-    rafnn = runner.build_controller(subject).gains  # type: ignore[attr-defined]
-    rival = runner.build_controller(comparator).gains  # type: ignore[attr-defined]
-    linear_position = [lam * k + 1.0 for lam, k in zip(rafnn.lambda1, rafnn.lambda2, strict=True)]
-    if comparator.controller == "pid":
+    rafnn: RafnnGains = runner.build_controller(subject).gains
+    rival = runner.build_controller(comparator).gains
+    lambda1, lambda2 = rafnn.backstepping.lambda1, rafnn.backstepping.lambda2
+    linear_position = [lam * k + 1.0 for lam, k in zip(lambda1, lambda2, strict=True)]
+    if isinstance(rival, PidGains):
         return {
             "K_p / (lambda K + 1)": _ratios(rival.proportional, linear_position),
-            "K_d / K": _ratios(rival.derivative, rafnn.lambda2),
+            "K_d / K": _ratios(rival.derivative, lambda2),
             "K_i": list(rival.integral),
         }
-    if comparator.controller == "nn":
-        k_w = sum(rafnn.weight_rate) / len(rafnn.weight_rate)
+    if isinstance(rival, NnGains):
+        weight_rate = rafnn.adaptation.weight_rate
+        k_w = sum(weight_rate) / len(weight_rate)
         return {
-            "Gamma / k_W": rival.rate / k_w if k_w else math.inf,
-            "K / K": _ratios(rival.lambda2, rafnn.lambda2),
-            "lambda / lambda": _ratios(rival.lambda1, rafnn.lambda1),
+            "Gamma / k_W": rival.adaptation.rate / k_w if k_w else math.inf,
+            "K / K": _ratios(rival.backstepping.lambda2, lambda2),
+            "lambda / lambda": _ratios(rival.backstepping.lambda1, lambda1),
         }
     raise InputError("world.comparators", f"no gain comparison for controller {comparator.controller!r}")
 

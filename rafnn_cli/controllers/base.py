@@ -45,12 +45,13 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Annotated, Any, ClassVar, Self
 
 import numpy as np
 from numba import njit, types
 
-from rafnn_cli._toml import TableReader
+from rafnn_cli._tables import Entries, NonNegative, Positive, Table, as_plain, read_table
+from rafnn_cli.errors import InputError
 
 _VECTOR = types.float64[::1]
 STEP_SIGNATURE = types.int64(
@@ -131,37 +132,62 @@ class ControllerKernel:
         return self.rate is not None
 
 
+N_JOINTS = 3
+"""Gain tables are per joint of the paper's 3-link arm."""
+JointVector = Annotated[tuple[float, ...], Entries(N_JOINTS)]
+JointPositive = Annotated[tuple[Positive, ...], Entries(N_JOINTS)]
+JointNonNegative = Annotated[tuple[NonNegative, ...], Entries(N_JOINTS)]
+
+
+class BacksteppingGains(Table, frozen=True, kw_only=True):
+    """``[backstepping]`` of the adaptive controllers: the errors (9)-(12) and the linear part of (37)."""
+
+    lambda1: JointPositive  # lambda1 of (10), per joint [1/s]
+    lambda2: JointPositive  # lambda2 = K of (37), per joint [N m s/rad]
+
+
+class GainFileHead(Table, frozen=True, kw_only=True):
+    """The keys every gain file has besides its controller's tables."""
+
+    controller: str  # the controller's name (``--controller``)
+    description: str = ""
+
+
+HEAD_KEYS = tuple(GainFileHead.__struct_fields__)
+
+
 class Controller(ABC):
     """Base class of controller plug-ins.
 
-    Subclasses set ``name`` (what ``--controller`` takes), ``label`` (for tables and legends)
-    and ``summary``, build themselves from a validated gain table, and pack into a kernel.
+    Subclasses set ``name`` (what ``--controller`` takes), ``label`` (for tables and legends),
+    ``summary`` and ``gains_model``: the declaration of the gain file's tables (besides
+    :class:`GainFileHead`'s keys), whose validated value the controller is built from and
+    packs into a kernel.
     """
 
     name: ClassVar[str]
     label: ClassVar[str]
     summary: ClassVar[str]
+    gains_model: ClassVar[type[Table]]
+
+    def __init__(self, gains: Any) -> None:
+        self.gains = gains
 
     @classmethod
-    def gain_reader(cls, table: Mapping[str, Any], source: str) -> TableReader:
-        """A reader of a gain table that has already checked the keys every gain file has:
-        ``controller`` (must be this controller's name) and an optional ``description``."""
-        reader = TableReader(table, source)
-        reader.text("controller", choices=[cls.name])
-        reader.text("description", "")
-        return reader
+    def from_gains(cls, table: Mapping[str, Any], source: str) -> Self:
+        """Validate ``table`` (the gain file's contents) against ``gains_model`` and build the controller.
 
-    @classmethod
-    @abstractmethod
-    def from_gains(cls, table: Mapping[str, Any], source: str) -> Controller:
-        """Validate ``table`` (the gain file's contents) and build the controller.
-
-        Raise :class:`rafnn_cli.errors.InputError` naming ``source``, the key and the reason.
+        Raises :class:`rafnn_cli.errors.InputError` naming ``source``, the key and the reason.
         """
+        head = read_table({key: table[key] for key in HEAD_KEYS if key in table}, GainFileHead, source)
+        if head.controller != cls.name:
+            raise InputError(f"{source}: controller", f"must be {cls.name} (got {head.controller!r})")
+        gains = {key: value for key, value in table.items() if key not in HEAD_KEYS}
+        return cls(read_table(gains, cls.gains_model, source))
 
-    @abstractmethod
     def gains_table(self) -> dict[str, Any]:
-        """The gains as a plain table (what a gain file holds), for logs and exports."""
+        """The gains as a plain table (what a gain file holds, without its description), for logs and exports."""
+        return {"controller": self.name, **as_plain(self.gains)}
 
     @abstractmethod
     def kernel(self, n_joints: int, control_period: float, seed: int) -> ControllerKernel:

@@ -19,23 +19,23 @@ to :meth:`NnController.kernel`; node count, spread, width, Gamma and sigma are g
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Annotated
 
 import numpy as np
+from msgspec import Meta
 from numba import njit
 
+from rafnn_cli._tables import Entries, NonNegative, Positive, Table
 from rafnn_cli.controllers.base import (
     FAST,
+    N_JOINTS,
     RATE_SIGNATURE,
     STEP_SIGNATURE,
+    BacksteppingGains,
     Controller,
     ControllerKernel,
     no_projection,
 )
-
-N_JOINTS = 3
 
 # layout (int64)
 L_JOINTS, L_NODES, L_G_LAMBDA1, L_G_LAMBDA2, L_G_SCALE, L_G_SCALARS, L_S_WEIGHTS, L_S_CENTRES, L_S_INPUT = range(9)
@@ -184,19 +184,29 @@ def nn_rate(
     return 0
 
 
-@dataclass(frozen=True)
-class NnGains:
+class NetworkGains(Table, frozen=True, kw_only=True):
+    """``[network]``: the RBF network."""
+
+    nodes: Annotated[int, Meta(ge=1, le=4096)]  # L, number of RBF nodes
+    input_scale: Annotated[tuple[Positive, ...], Entries(4 * N_JOINTS)]  # Z_i = raw_i / input_scale_i, (4 n,)
+    centre_spread: NonNegative  # centres uniform in [-spread, spread]^(4 n) (scaled units), from the seed
+    width: Positive  # RBF width (scaled units)
+    initial_weight: float = 0.0  # W(0) entries [N m]
+
+
+class NnAdaptationGains(Table, frozen=True, kw_only=True):
+    """``[adaptation]``: W_dot = Gamma (S(Z) z2^T - sigma W)."""
+
+    rate: NonNegative  # Gamma
+    leakage: NonNegative  # sigma
+
+
+class NnGains(Table, frozen=True, kw_only=True):
     """A validated NN gain set; ``data/gains/nn/default.toml`` documents each key."""
 
-    lambda1: tuple[float, ...]  # lambda1 of (10), per joint [1/s] (RAFNN's)
-    lambda2: tuple[float, ...]  # K, per joint [N m s/rad] (RAFNN's)
-    nodes: int  # L, number of RBF nodes
-    input_scale: tuple[float, ...]  # Z_i = raw_i / input_scale_i, (4 n,)
-    centre_spread: float  # centres uniform in [-spread, spread]^(4 n) (scaled units), from the seed
-    width: float  # RBF width (scaled units)
-    rate: float  # Gamma
-    leakage: float  # sigma
-    initial_weight: float  # W(0) entries [N m]
+    backstepping: BacksteppingGains  # RAFNN's lambda1 and K, for a fair comparison
+    network: NetworkGains
+    adaptation: NnAdaptationGains
 
 
 class NnController(Controller):
@@ -204,59 +214,25 @@ class NnController(Controller):
     label = "NN"
     summary = "RBF-NN adaptive backstepping with sigma-modification (reconstruction standing in for ref. [26])"
 
+    gains_model = NnGains
+
     def __init__(self, gains: NnGains) -> None:
         self.gains = gains
 
-    @classmethod
-    def from_gains(cls, table: Mapping[str, Any], source: str) -> NnController:
-        reader = cls.gain_reader(table, source)
-        back = reader.table("backstepping", required=True)
-        lambda1 = back.vector("lambda1", N_JOINTS, positive=True)
-        lambda2 = back.vector("lambda2", N_JOINTS, positive=True)
-        back.finish()
-        network = reader.table("network", required=True)
-        nodes = network.integer("nodes", minimum=1, maximum=4096)
-        input_scale = network.vector("input_scale", 4 * N_JOINTS, positive=True)
-        centre_spread = network.number("centre_spread", minimum=0.0)
-        width = network.number("width", positive=True)
-        initial_weight = network.number("initial_weight", 0.0)
-        network.finish()
-        adaptation = reader.table("adaptation", required=True)
-        rate = adaptation.number("rate", minimum=0.0)
-        leakage = adaptation.number("leakage", minimum=0.0)
-        adaptation.finish()
-        reader.finish()
-        return cls(NnGains(lambda1, lambda2, nodes, input_scale, centre_spread, width, rate, leakage, initial_weight))
-
-    def gains_table(self) -> dict[str, Any]:
-        g = asdict(self.gains)
-        return {
-            "controller": self.name,
-            "backstepping": {"lambda1": list(g["lambda1"]), "lambda2": list(g["lambda2"])},
-            "network": {
-                "nodes": g["nodes"],
-                "input_scale": list(g["input_scale"]),
-                "centre_spread": g["centre_spread"],
-                "width": g["width"],
-                "initial_weight": g["initial_weight"],
-            },
-            "adaptation": {"rate": g["rate"], "leakage": g["leakage"]},
-        }
-
     def centres(self, n_joints: int, seed: int) -> np.ndarray:
         """The node centres (L, 4 n) drawn from ``seed`` (scaled units)."""
-        g = self.gains
+        g = self.gains.network
         rng = np.random.default_rng(seed)
         return rng.uniform(-g.centre_spread, g.centre_spread, (g.nodes, 4 * n_joints))
 
     def kernel(self, n_joints: int, control_period: float, seed: int) -> ControllerKernel:
-        g = self.gains
+        g, back, rates = self.gains.network, self.gains.backstepping, self.gains.adaptation
         if n_joints != N_JOINTS:
             raise ValueError(f"NN gains are for {N_JOINTS} joints, not {n_joints}")
         n, n_nodes, m = n_joints, g.nodes, 4 * n_joints
-        gains = np.concatenate([g.lambda1, g.lambda2, g.input_scale, [1.0 / g.width**2, g.rate, g.leakage]]).astype(
-            np.float64
-        )
+        gains = np.concatenate(
+            [back.lambda1, back.lambda2, g.input_scale, [1.0 / g.width**2, rates.rate, rates.leakage]]
+        ).astype(np.float64)
         blocks = [
             np.full(n_nodes * n, g.initial_weight),
             self.centres(n, seed).ravel(),

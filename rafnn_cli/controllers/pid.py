@@ -10,22 +10,19 @@ clamped to ``integral_limit`` [rad s]. There is no dead-zone compensation: u = t
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import asdict, dataclass
-from typing import Any
-
 import numpy as np
 from numba import njit
 
+from rafnn_cli._tables import Table
 from rafnn_cli.controllers.base import (
     PROJECT_SIGNATURE,
     RATE_SIGNATURE,
     STEP_SIGNATURE,
     Controller,
     ControllerKernel,
+    JointNonNegative,
+    JointPositive,
 )
-
-N = 3  # joints: gains are per joint for the paper's 3-link arm
 
 
 @njit(cache=True, error_model="numpy")
@@ -104,13 +101,14 @@ def pid_project(gains, layout, state):  # pragma: no cover - compiled
     return pid_clamp(gains, state)
 
 
-@dataclass(frozen=True)
-class PidGains:
-    proportional: tuple[float, ...]  # K_p [N m/rad]
-    integral: tuple[float, ...]  # K_i [N m/(rad s)]
-    derivative: tuple[float, ...]  # K_d [N m s/rad]
-    output_limit: tuple[float, ...]  # [N m]
-    integral_limit: tuple[float, ...]  # [rad s]
+class PidGains(Table, frozen=True, kw_only=True):
+    """A PID gain set (one table: the gain file's top level), per joint."""
+
+    proportional: JointNonNegative  # K_p [N m/rad]
+    integral: JointNonNegative  # K_i [N m/(rad s)]
+    derivative: JointNonNegative  # K_d [N m s/rad]
+    output_limit: JointPositive  # [N m]
+    integral_limit: JointPositive  # [rad s]
 
 
 class PidController(Controller):
@@ -118,24 +116,10 @@ class PidController(Controller):
     label = "PID"
     summary = "PID per joint with conditional-integration anti-windup (gains chosen by rafnn)"
 
+    gains_model = PidGains
+
     def __init__(self, gains: PidGains) -> None:
         self.gains = gains
-
-    @classmethod
-    def from_gains(cls, table: Mapping[str, Any], source: str) -> PidController:
-        reader = cls.gain_reader(table, source)
-        gains = PidGains(
-            proportional=reader.vector("proportional", N, minimum=0.0),
-            integral=reader.vector("integral", N, minimum=0.0),
-            derivative=reader.vector("derivative", N, minimum=0.0),
-            output_limit=reader.vector("output_limit", N, positive=True),
-            integral_limit=reader.vector("integral_limit", N, positive=True),
-        )
-        reader.finish()
-        return cls(gains)
-
-    def gains_table(self) -> dict[str, Any]:
-        return {"controller": self.name, **{k: list(v) for k, v in asdict(self.gains).items()}}
 
     def kernel(self, n_joints: int, control_period: float, seed: int) -> ControllerKernel:
         g = self.gains

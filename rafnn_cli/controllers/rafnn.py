@@ -47,23 +47,25 @@ the bounds after each Euler step (sampled) or after each accepted integration st
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Annotated, Literal
 
 import numpy as np
+from msgspec import Meta
 from numba import njit
 
+from rafnn_cli._tables import Entries, NonNegative, Positive, Table
 from rafnn_cli.controllers.base import (
     FAST,
+    N_JOINTS,
     PROJECT_SIGNATURE,
     RATE_SIGNATURE,
     STEP_SIGNATURE,
+    BacksteppingGains,
     Controller,
     ControllerKernel,
+    JointNonNegative,
+    JointVector,
 )
-
-N_JOINTS = 3  # gains are per joint for the paper's 3-link arm
 
 INPUTS_ERRORS = 0  # s = [z1, z2] / scale: 2 n inputs
 INPUTS_MODEL = 1  # s = [q, qd, alpha1, alpha1_dot] / scale: 4 n inputs, the arguments of y
@@ -518,46 +520,75 @@ def rafnn_project(gains, layout, state):  # pragma: no cover - compiled
     return changed
 
 
-@dataclass(frozen=True)
-class RafnnGains:
-    """A validated RAFNN gain set; see ``data/gains/rafnn/default.toml`` for each key's source."""
+ZEROS: tuple[float, ...] = (0.0,) * N_JOINTS
+INPUT_COUNTS = {mode: per_joint * N_JOINTS for mode, per_joint in INPUTS_PER_JOINT.items()}  # p per input mode
 
-    lambda1: tuple[float, ...]  # lambda1 of (10), per joint [1/s]
-    lambda2: tuple[float, ...]  # lambda2 = K of (37), per joint [N m s/rad]
-    inputs: str  # "errors" (s = [z1, z2]) or "model" (s = [q, qd, alpha1, alpha1_dot])
-    input_scale: tuple[float, ...]  # s_i = raw_i / input_scale_i, (p,)
-    centres: tuple[float, ...]  # initial m_ik = centres[k] for every input i (scaled units), (N,)
-    widths: tuple[float, ...]  # initial b_ik = widths[k] (scaled units), (N,)
-    initial_weight: float  # W(0) entries [N m]
-    weight_rate: tuple[float, ...]  # k_W per rule, (N,)
-    centre_rate: tuple[float, ...]  # k_m per joint, applied to that joint's inputs
-    width_rate: tuple[float, ...]  # k_b per joint, applied to that joint's inputs
-    beta_rate: tuple[float, ...]  # k_beta, (4,)
-    beta_initial: tuple[float, ...]  # beta(0), (4,)
-    sliding_initial: float  # S(0)
-    sliding_decay: float  # k_S [1/s]
-    alpha_initial: float  # alpha(0)
-    alpha_rate: float  # k_alpha
-    zeta_initial: float  # zeta(0)
-    zeta_decay: float  # k_zeta [1/s]: zeta(t) = zeta(0) exp(-k_zeta t)
-    deadzone_rate: float  # k_D
-    deadzone_leakage: float  # alpha_D
-    deadzone_right_initial: tuple[float, ...]  # d_r(0) per joint [N m]
-    deadzone_left_initial: tuple[float, ...]  # d_l(0) per joint [N m]
-    sliding_gain_max: float  # robust: bound on beta^T Omega0 (0 = off)
-    width_min: float  # robust: floor on every b_ik (0 = off)
-    centre_bound: float  # robust: |m_ik| <= centre_bound (0 = off)
-    weight_leakage: float  # robust: sigma in W_dot = k_W (... - sigma W) (0 = off)
-    boundary_min: float  # robust: floor on S and zeta in (47)-(48) (0 = off)
-    z2_gain_max: tuple[float, ...] = (0.0, 0.0, 0.0)  # robust: per-joint cap on K + the (47)-(48) gain (0 = off)
+
+class FnnGains(Table, frozen=True, kw_only=True):
+    """``[fnn]``: the four-layer FNN (24)-(27) and its initial membership functions."""
+
+    inputs: Literal["errors", "model"]  # s = [z1, z2] or [q, qd, alpha1, alpha1_dot]
+    rules: Annotated[int, Meta(ge=1, le=64)]  # N rules (= membership functions per input)
+    # s_i = raw_i / input_scale_i, (p,): p = 2 n (errors) or 4 n (model)
+    input_scale: Annotated[tuple[Positive, ...], Entries(per="inputs", counts=INPUT_COUNTS)]
+    centres: Annotated[tuple[float, ...], Entries(per="rules")]  # initial m_ik = centres[k] (scaled units), (N,)
+    widths: Annotated[tuple[Positive, ...], Entries(per="rules")]  # initial b_ik = widths[k] (scaled units), (N,)
+    initial_weight: float = 0.0  # W(0) entries [N m]
+
+
+class AdaptationGains(Table, frozen=True, kw_only=True):
+    """``[adaptation]``: the update laws (51) and the switching terms (46)-(49)."""
+
+    weight_rate: Annotated[tuple[NonNegative, ...], Entries(per="rules")]  # k_W per rule, (N,)
+    centre_rate: JointNonNegative  # k_m per joint, applied to that joint's inputs
+    width_rate: JointNonNegative  # k_b per joint, applied to that joint's inputs
+    beta_rate: Annotated[tuple[NonNegative, ...], Entries(4)]  # k_beta
+    beta_initial: Annotated[tuple[NonNegative, ...], Entries(4)]  # beta(0)
+    sliding_initial: Positive  # S(0)
+    sliding_decay: NonNegative  # k_S [1/s]
+    alpha_initial: NonNegative = 0.0  # alpha(0)
+    alpha_rate: NonNegative  # k_alpha
+    zeta_initial: Positive  # zeta(0)
+    zeta_decay: NonNegative  # k_zeta [1/s]: zeta(t) = zeta(0) exp(-k_zeta t)
+
+
+class DeadzoneGains(Table, frozen=True, kw_only=True):
+    """``[deadzone]``: the dead-zone compensator (34) and its estimates' law (51)."""
+
+    rate: NonNegative  # k_D
+    leakage: NonNegative  # alpha_D
+    right_initial: JointVector = ZEROS  # d_r(0) per joint [N m]
+    left_initial: JointVector = ZEROS  # d_l(0) per joint [N m]
+
+
+class RobustGains(Table, frozen=True, kw_only=True):
+    """``[robust]``: the robust-adaptive modifications, each 0 = off (docs/controllers.md)."""
+
+    sliding_gain_max: NonNegative  # bound on beta^T Omega0
+    width_min: NonNegative  # floor on every b_ik
+    centre_bound: NonNegative  # |m_ik| <= centre_bound
+    weight_leakage: NonNegative  # sigma in W_dot = k_W (... - sigma W)
+    boundary_min: NonNegative  # floor on S and zeta in (47)-(48)
+    z2_gain_max: JointNonNegative = ZEROS  # per-joint cap on K + the (47)-(48) gain
+
+
+class RafnnGains(Table, frozen=True, kw_only=True):
+    """A validated RAFNN gain set, one table per part of the law; ``data/gains/rafnn/default.toml``
+    gives each key's source."""
+
+    backstepping: BacksteppingGains
+    fnn: FnnGains
+    adaptation: AdaptationGains
+    deadzone: DeadzoneGains
+    robust: RobustGains
 
     @property
     def n_inputs(self) -> int:
-        return len(self.input_scale)
+        return len(self.fnn.input_scale)
 
     @property
     def n_rules(self) -> int:
-        return len(self.centres)
+        return len(self.fnn.centres)
 
 
 ADAPTATION_NAMES_FIXED = (
@@ -571,107 +602,6 @@ ADAPTATION_NAMES_FIXED = (
     "zeta",  # zeta(t) (after any boundary floor)
     "fnn_output_norm",  # |y_hat|
 )
-
-
-def _read_gains(table: Mapping[str, Any], source: str) -> RafnnGains:
-    reader = RafnnController.gain_reader(table, source)
-    n = N_JOINTS
-
-    back = reader.table("backstepping", required=True)
-    lambda1 = back.vector("lambda1", n, positive=True)
-    lambda2 = back.vector("lambda2", n, positive=True)
-    back.finish()
-
-    fnn = reader.table("fnn", required=True)
-    inputs = fnn.text("inputs", choices=list(INPUT_MODES))
-    n_rules = fnn.integer("rules", minimum=1, maximum=64)
-    input_scale = fnn.vector("input_scale", INPUTS_PER_JOINT[inputs] * n, positive=True)
-    centres = fnn.vector("centres", n_rules)
-    widths = fnn.vector("widths", n_rules, positive=True)
-    initial_weight = fnn.number("initial_weight", 0.0)
-    fnn.finish()
-
-    rates = reader.table("adaptation", required=True)
-    weight_rate = rates.vector("weight_rate", n_rules, minimum=0.0)
-    centre_rate = rates.vector("centre_rate", n, minimum=0.0)
-    width_rate = rates.vector("width_rate", n, minimum=0.0)
-    beta_rate = rates.vector("beta_rate", 4, minimum=0.0)
-    beta_initial = rates.vector("beta_initial", 4, minimum=0.0)
-    sliding_initial = rates.number("sliding_initial", positive=True)
-    sliding_decay = rates.number("sliding_decay", minimum=0.0)
-    alpha_initial = rates.number("alpha_initial", 0.0, minimum=0.0)
-    alpha_rate = rates.number("alpha_rate", minimum=0.0)
-    zeta_initial = rates.number("zeta_initial", positive=True)
-    zeta_decay = rates.number("zeta_decay", minimum=0.0)
-    rates.finish()
-
-    deadzone = reader.table("deadzone", required=True)
-    deadzone_rate = deadzone.number("rate", minimum=0.0)
-    deadzone_leakage = deadzone.number("leakage", minimum=0.0)
-    deadzone_right_initial = deadzone.vector("right_initial", n, 0.0)
-    deadzone_left_initial = deadzone.vector("left_initial", n, 0.0)
-    deadzone.finish()
-
-    robust = reader.table("robust", required=True)
-    sliding_gain_max = robust.number("sliding_gain_max", minimum=0.0)
-    width_min = robust.number("width_min", minimum=0.0)
-    centre_bound = robust.number("centre_bound", minimum=0.0)
-    weight_leakage = robust.number("weight_leakage", minimum=0.0)
-    boundary_min = robust.number("boundary_min", minimum=0.0)
-    z2_gain_max = robust.vector("z2_gain_max", n, 0.0, minimum=0.0)
-    robust.finish()
-    reader.finish()
-    return RafnnGains(
-        lambda1=lambda1,
-        lambda2=lambda2,
-        inputs=inputs,
-        input_scale=input_scale,
-        centres=centres,
-        widths=widths,
-        initial_weight=initial_weight,
-        weight_rate=weight_rate,
-        centre_rate=centre_rate,
-        width_rate=width_rate,
-        beta_rate=beta_rate,
-        beta_initial=beta_initial,
-        sliding_initial=sliding_initial,
-        sliding_decay=sliding_decay,
-        alpha_initial=alpha_initial,
-        alpha_rate=alpha_rate,
-        zeta_initial=zeta_initial,
-        zeta_decay=zeta_decay,
-        deadzone_rate=deadzone_rate,
-        deadzone_leakage=deadzone_leakage,
-        deadzone_right_initial=deadzone_right_initial,
-        deadzone_left_initial=deadzone_left_initial,
-        sliding_gain_max=sliding_gain_max,
-        width_min=width_min,
-        centre_bound=centre_bound,
-        weight_leakage=weight_leakage,
-        boundary_min=boundary_min,
-        z2_gain_max=z2_gain_max,
-    )
-
-
-_SECTIONS = {
-    "backstepping": ("lambda1", "lambda2"),
-    "fnn": ("inputs", "rules", "input_scale", "centres", "widths", "initial_weight"),
-    "adaptation": (
-        "weight_rate",
-        "centre_rate",
-        "width_rate",
-        "beta_rate",
-        "beta_initial",
-        "sliding_initial",
-        "sliding_decay",
-        "alpha_initial",
-        "alpha_rate",
-        "zeta_initial",
-        "zeta_decay",
-    ),
-    "deadzone": ("deadzone_rate", "deadzone_leakage", "deadzone_right_initial", "deadzone_left_initial"),
-    "robust": ("sliding_gain_max", "width_min", "centre_bound", "weight_leakage", "boundary_min", "z2_gain_max"),
-}
 
 
 def _pack(blocks: list[np.ndarray]) -> tuple[np.ndarray, list[int]]:
@@ -689,21 +619,10 @@ class RafnnController(Controller):
     label = "RAFNN"
     summary = "the paper's robust adaptive FNN backstepping controller with dead-zone compensation (eqs. 9-51)"
 
+    gains_model = RafnnGains
+
     def __init__(self, gains: RafnnGains) -> None:
         self.gains = gains
-
-    @classmethod
-    def from_gains(cls, table: Mapping[str, Any], source: str) -> RafnnController:
-        return cls(_read_gains(table, source))
-
-    def gains_table(self) -> dict[str, Any]:
-        values = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self.gains).items()}
-        values["rules"] = self.gains.n_rules
-        out: dict[str, Any] = {"controller": self.name}
-        for section, keys in _SECTIONS.items():
-            prefix = "deadzone_" if section == "deadzone" else ""
-            out[section] = {key.removeprefix(prefix): values[key] for key in keys}
-        return out
 
     def adaptation_names(self, n_joints: int) -> tuple[str, ...]:
         return (
@@ -715,48 +634,49 @@ class RafnnController(Controller):
     def kernel(self, n_joints: int, control_period: float, seed: int) -> ControllerKernel:
         """Pack for the loop; RAFNN's initial state is deterministic (``seed`` is unused)."""
         g = self.gains
+        back, fnn, rates, dead, robust = g.backstepping, g.fnn, g.adaptation, g.deadzone, g.robust
         if n_joints != N_JOINTS:
             raise ValueError(f"RAFNN gains are for {N_JOINTS} joints, not {n_joints}")
         n, p, n_rules = n_joints, g.n_inputs, g.n_rules
         input_joint = np.arange(p) % n  # input i = (group, joint i mod n)
         scalars = np.zeros(N_SCALAR_GAINS)
-        scalars[G_SLIDING_DECAY] = g.sliding_decay
-        scalars[G_ALPHA_RATE] = g.alpha_rate
-        scalars[G_ZETA_INITIAL] = g.zeta_initial
-        scalars[G_ZETA_DECAY] = g.zeta_decay
-        scalars[G_DEADZONE_RATE] = g.deadzone_rate
-        scalars[G_DEADZONE_LEAKAGE] = g.deadzone_leakage
-        scalars[G_SLIDING_GAIN_MAX] = g.sliding_gain_max
-        scalars[G_WIDTH_MIN] = g.width_min
-        scalars[G_CENTRE_BOUND] = g.centre_bound
-        scalars[G_WEIGHT_LEAKAGE] = g.weight_leakage
-        scalars[G_BOUNDARY_MIN] = g.boundary_min
-        scalars[G_Z2_GAIN_MAX : G_Z2_GAIN_MAX + N_JOINTS] = g.z2_gain_max
+        scalars[G_SLIDING_DECAY] = rates.sliding_decay
+        scalars[G_ALPHA_RATE] = rates.alpha_rate
+        scalars[G_ZETA_INITIAL] = rates.zeta_initial
+        scalars[G_ZETA_DECAY] = rates.zeta_decay
+        scalars[G_DEADZONE_RATE] = dead.rate
+        scalars[G_DEADZONE_LEAKAGE] = dead.leakage
+        scalars[G_SLIDING_GAIN_MAX] = robust.sliding_gain_max
+        scalars[G_WIDTH_MIN] = robust.width_min
+        scalars[G_CENTRE_BOUND] = robust.centre_bound
+        scalars[G_WEIGHT_LEAKAGE] = robust.weight_leakage
+        scalars[G_BOUNDARY_MIN] = robust.boundary_min
+        scalars[G_Z2_GAIN_MAX : G_Z2_GAIN_MAX + N_JOINTS] = robust.z2_gain_max
         gains, gain_offsets = _pack(
             [
-                np.asarray(g.lambda1),
-                np.asarray(g.lambda2),
-                np.asarray(g.input_scale),
-                np.asarray(g.weight_rate),
-                np.asarray(g.centre_rate)[input_joint],
-                np.asarray(g.width_rate)[input_joint],
-                np.asarray(g.beta_rate),
+                np.asarray(back.lambda1),
+                np.asarray(back.lambda2),
+                np.asarray(fnn.input_scale),
+                np.asarray(rates.weight_rate),
+                np.asarray(rates.centre_rate)[input_joint],
+                np.asarray(rates.width_rate)[input_joint],
+                np.asarray(rates.beta_rate),
                 scalars,
             ]
         )
         n_integrated = n_rules * n + 2 * n_rules * p + 4 + N_SCALAR_STATE + 2 * n  # W, m, b, beta, S, alpha, D_hat
         scalar_state = np.zeros(N_SCALAR_STATE)
-        scalar_state[STATE_S] = g.sliding_initial
-        scalar_state[STATE_ALPHA] = g.alpha_initial
+        scalar_state[STATE_S] = rates.sliding_initial
+        scalar_state[STATE_ALPHA] = rates.alpha_initial
         state, state_offsets = _pack(
             [
-                np.full((n_rules, n), g.initial_weight),
-                np.repeat(np.asarray(g.centres), p),  # m, rule-major: rule k's p entries together
-                np.repeat(np.asarray(g.widths), p),
-                np.asarray(g.beta_initial),
+                np.full((n_rules, n), fnn.initial_weight),
+                np.repeat(np.asarray(fnn.centres), p),  # m, rule-major: rule k's p entries together
+                np.repeat(np.asarray(fnn.widths), p),
+                np.asarray(rates.beta_initial),
                 scalar_state,
-                np.asarray(g.deadzone_right_initial),
-                np.asarray(g.deadzone_left_initial),
+                np.asarray(dead.right_initial),
+                np.asarray(dead.left_initial),
                 np.zeros(p),  # scratch: s
                 np.zeros(n_rules),  # scratch: delta
                 np.zeros(n_rules * p),  # scratch: scaled offsets d_ik, rule-major
@@ -766,7 +686,7 @@ class RafnnController(Controller):
                 np.zeros(4 * n),  # scratch: z1, z2, alpha1, alpha1_dot
             ]
         )
-        layout = np.array([n, p, n_rules, INPUT_MODES[g.inputs], *gain_offsets, *state_offsets], dtype=np.int64)
+        layout = np.array([n, p, n_rules, INPUT_MODES[fnn.inputs], *gain_offsets, *state_offsets], dtype=np.int64)
         assert layout.size == LAYOUT_SIZE and state_offsets[7] == n_integrated  # scratch after the integrated part
         return ControllerKernel(
             step=rafnn_step,
