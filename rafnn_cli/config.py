@@ -521,3 +521,29 @@ def gain_file_controller(value: str) -> str | None:
     if not isinstance(named, str):
         raise InputError(f"{_display(path)}: controller", "missing (a gain file names its controller)")
     return named
+
+
+# --------------------------------------------------------------------------- the reading of the paper
+
+READING_FILE = "reading-of-the-paper.toml"
+
+
+class ReadingEntry(Table, frozen=True, kw_only=True):
+    """One ``[[reading]]`` of ``data/reading-of-the-paper.toml``: how rafnn reads one point of the paper."""
+
+    topic: str
+    kind: Literal["correction", "interpretation", "modification", "choice", "finding"]
+    paper: str = ""  # what the paper says (or does not)
+    reading: str  # what rafnn does
+    reason: str
+    where: str  # where it lives in the configuration or the code
+
+
+class ReadingFile(Table, frozen=True, kw_only=True):
+    reading: tuple[ReadingEntry, ...] = ()
+
+
+def reading_of_the_paper() -> tuple[ReadingEntry, ...]:
+    """``data/reading-of-the-paper.toml``, validated: every interpretation and modification, in file order."""
+    path = resource_dir("data") / READING_FILE
+    return read_table(load_toml(path), ReadingFile, f"data/{READING_FILE}").reading

@@ -18,15 +18,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import msgspec
+
 from rafnn_cli._resources import resource_dir
-from rafnn_cli._toml import TableReader, load_toml
+from rafnn_cli._tables import Table, read_table
+from rafnn_cli._toml import load_toml
 from rafnn_cli.analysis.claims import ClaimResult, check_claims
 from rafnn_cli.config import Case, GainSet, load_case, load_gain_set
 from rafnn_cli.errors import InputError
 
 Progress = Callable[[str], None]
-SUBJECT = "rafnn"
-RIVALS = ("nn", "pid")
 
 
 @dataclass(frozen=True)
@@ -70,7 +71,43 @@ def world_path(value: str) -> Path:
     return path
 
 
-def _gain_set(reader: TableReader, key: str, controller: str, name: str) -> GainSet:
+class ComparatorSet(Table, frozen=True, kw_only=True):
+    """One ``[world.comparators.<set>]``: a gain set per rival controller."""
+
+    nn: str
+    pid: str
+
+
+class SubjectTable(Table, frozen=True, kw_only=True):
+    """``[world.subject]``: the controller the paper's claims are about, and its gain set."""
+
+    rafnn: str
+
+
+class WorldTable(Table, frozen=True, kw_only=True):
+    """``[world]``."""
+
+    name: str | None = None  # None: the file's name
+    title: str | None = None  # None: the name
+    description: str = ""
+    time: dict[str, Any] = msgspec.field(
+        default_factory=dict
+    )  # set into every case's [case] table (parse_case validates them)
+    subject: SubjectTable
+    comparators: dict[str, ComparatorSet]  # set name → its gain sets
+
+
+class WorldFile(Table, frozen=True, kw_only=True):
+    """A world file (``data/worlds/<name>.toml``)."""
+
+    world: WorldTable
+
+
+SUBJECT = next(iter(SubjectTable.__struct_fields__))
+RIVALS = ComparatorSet.__struct_fields__
+
+
+def _gain_set(where: str, controller: str, name: str) -> GainSet:
     from rafnn_cli import controllers, runner
 
     try:
@@ -78,7 +115,7 @@ def _gain_set(reader: TableReader, key: str, controller: str, name: str) -> Gain
         gain_set = load_gain_set(controller, name)
         runner.build_controller(gain_set)
     except InputError as error:
-        raise reader.error(key, error.reason) from None
+        raise InputError(where, error.reason) from None
     return gain_set
 
 
@@ -86,31 +123,21 @@ def load_world(value: str) -> World:
     """A world by name (``data/worlds/<name>.toml``) or path; every gain set it names is validated."""
     path = world_path(value)
     source = f"data/worlds/{path.name}" if path.parent == worlds_folder() else str(path)
-    top = TableReader(load_toml(path), source)
-    head = top.table("world", required=True)
-    name = head.text("name", path.stem)
-    title = head.text("title", name)
-    description = head.text("description", "")
-    time_table = head.table("time")
-    time = dict(time_table.data)
-    for key in time:
-        time_table._get(key, None)  # any [case] key; parse_case validates them
-    time_table.finish()
-    subject_table = head.table("subject", required=True)
-    subject = _gain_set(subject_table, SUBJECT, SUBJECT, subject_table.text(SUBJECT))
-    subject_table.finish()
-    comparators_table = head.table("comparators", required=True)
-    comparators: dict[str, dict[str, GainSet]] = {}
-    for set_name in list(comparators_table.data):
-        item = comparators_table.table(set_name, required=True)
-        comparators[set_name] = {rival: _gain_set(item, rival, rival, item.text(rival)) for rival in RIVALS}
-        item.finish()
-    comparators_table.finish()
+    head = read_table(load_toml(path), WorldFile, source).world
+    where = f"{source}: world."
+    subject = _gain_set(f"{where}subject.{SUBJECT}", SUBJECT, head.subject.rafnn)
+    comparators = {
+        set_name: {
+            rival: _gain_set(f"{where}comparators.{set_name}.{rival}", rival, getattr(gain_sets, rival))
+            for rival in RIVALS
+        }
+        for set_name, gain_sets in head.comparators.items()
+    }
     if not comparators:
-        raise head.error("comparators", "names no comparator set")
-    head.finish()
-    top.finish()
-    return World(name, title, description, source, time, subject, comparators)
+        raise InputError(f"{where}comparators", "names no comparator set")
+    name = path.stem if head.name is None else head.name
+    title = name if head.title is None else head.title
+    return World(name, title, head.description, source, head.time, subject, comparators)
 
 
 def load_worlds(values: Sequence[str]) -> list[World]:

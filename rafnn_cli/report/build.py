@@ -50,7 +50,6 @@ METRICS_FILE = "metrics.json"
 SIZE_LIMIT = 5_000_000  # [bytes] the page must stay below this
 TIMESTAMP_CLASS = "timestamp"
 """The class of the page's only varying line (``<p class="timestamp">``)."""
-READING_FILE = "reading-of-the-paper.toml"
 ADAPTATION_PANELS = (
     ("adaptation.weight_norm", "FNN weights ‖W‖"),
     ("adaptation.sliding_gain", "sliding gain β̂ᵀΩ0 [N m]"),
@@ -594,17 +593,10 @@ def _claims_view(claim_results: Sequence[Any]) -> list[dict[str, Any]]:
 
 def reading_of_the_paper() -> list[dict[str, str]]:
     """``data/reading-of-the-paper.toml``: every interpretation and modification, with reasons."""
-    from rafnn_cli._toml import TableReader, load_toml
+    from rafnn_cli._tables import as_plain
+    from rafnn_cli.config import reading_of_the_paper as entries
 
-    path = resource_dir("data") / READING_FILE
-    top = TableReader(load_toml(path), f"data/{READING_FILE}")
-    items = []
-    for entry in top.tables("reading"):
-        item = {key: entry.text(key) for key in ("topic", "kind", "paper", "reading", "reason", "where")}
-        entry.finish()
-        items.append(item)
-    top.finish()
-    return items
+    return [as_plain(entry) for entry in entries()]
 
 
 # --------------------------------------------------------------------------------------------- page

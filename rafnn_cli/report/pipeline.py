@@ -12,9 +12,14 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated, Literal
+
+import msgspec
+from msgspec import Meta
 
 from rafnn_cli._resources import resource_dir
-from rafnn_cli._toml import TableReader, load_toml
+from rafnn_cli._tables import Entries, NonNegative, Positive, Table, read_table
+from rafnn_cli._toml import load_toml
 from rafnn_cli.analysis.worlds import World, load_world
 from rafnn_cli.config import Case, GainSet, load_case, load_gain_set
 from rafnn_cli.errors import InputError
@@ -85,45 +90,93 @@ def pipeline_path(value: str) -> Path:
     return path
 
 
-def _window(reader: TableReader, key: str, index: int, value: object) -> tuple[float, float]:
-    where = f"{key}[{index}]"
-    if not (isinstance(value, list) and len(value) == 2 and all(isinstance(v, int | float) for v in value)):
-        raise reader.error(where, f"must be [start, stop] in seconds (got {value!r})")
-    start, stop = float(value[0]), float(value[1])
-    if not 0.0 <= start < stop:
-        raise reader.error(where, f"must satisfy 0 <= start < stop (got [{start:g}, {stop:g}])")
-    return (start, stop)
+# --------------------------------------------------------------------------- declarations
+
+Window = Annotated[tuple[NonNegative, NonNegative], Entries(2)]
+"""A zoom window [start, stop] in seconds."""
+Rate = Positive | Literal["continuous"]
 
 
-def _raw(reader: TableReader, key: str, default: object) -> object:
-    """A value of any type (TableReader has no list-of-anything getter); marks the key as read."""
-    return reader._get(key, default)
+class FigureTable(Table, frozen=True, kw_only=True):
+    """One ``[[report.figure]]``: a case and its zoom windows."""
+
+    number: Annotated[int, Meta(ge=1)]
+    case: str
+    zooms: tuple[Window, ...] = ()
+
+
+class BlockDiagramTable(Table, frozen=True, kw_only=True):
+    """``[report.block_diagram]``: the simulated loop (Fig. 7) and the cases it lists."""
+
+    number: Annotated[int, Meta(ge=1)] = 7
+    cases: tuple[str, ...] | None = None  # None: the figures' cases
+
+
+class AdaptationTable(Table, frozen=True, kw_only=True):
+    """``[report.adaptation]``: whose dead-zone estimates and adaptation signals are drawn."""
+
+    controller: str | None = None  # None: rafnn when the report runs it; "": none
+
+
+class RateStudyTable(Table, frozen=True, kw_only=True):
+    """``[report.rate_study]``: one controller's gain sets on one case at several rates."""
+
+    case: str = "simulation"
+    controller: str = "rafnn"
+    gain_sets: Annotated[tuple[str, ...], Meta(min_length=1)] = ("default",)
+    rates: Annotated[tuple[Rate, ...], Meta(min_length=1)] = (1000.0, 2000.0, 5000.0, 10000.0)  # [Hz]
+    duration: Positive | None = None  # [s]; None: the report's duration, else 10
+    continuous_duration: Positive | None = None  # [s] of the continuous row; None: ``duration``
+
+
+class ReportTable(Table, frozen=True, kw_only=True):
+    """``[report]``."""
+
+    title: str = "RAFNN vs NN vs PID"
+    seed: Annotated[int, Meta(ge=0)] = 0
+    runs: str = "runs"
+    duration: Positive | None = None  # [s] overrides every case's
+    worlds: tuple[str, ...] = ()
+    controllers: dict[str, str]  # controller → gain set, in legend order
+    figure: tuple[FigureTable, ...] = ()
+    block_diagram: BlockDiagramTable = msgspec.field(default_factory=BlockDiagramTable)
+    adaptation: AdaptationTable = msgspec.field(default_factory=AdaptationTable)
+    rate_study: RateStudyTable | None = None
+
+
+class PipelineFile(Table, frozen=True, kw_only=True):
+    """A report pipeline (``pipelines/<name>.toml``)."""
+
+    report: ReportTable
+
+
+# --------------------------------------------------------------------------- loading
 
 
 def _case(
-    reader: TableReader,
-    key: str,
+    where: str,
     name: str,
     duration: float | None,
     loaded: dict[str, Case],
     control_rate: float | str | None = None,
 ) -> None:
+    """Load the case ``name`` into ``loaded`` (once); its error is reported at ``where``."""
     if name in loaded:
         return
     try:
         loaded[name] = load_case(name, duration=duration, control_rate=control_rate)
     except InputError as error:
-        raise reader.error(key, error.reason) from None
+        raise InputError(where, error.reason) from None
 
 
-def _gain_set(reader: TableReader, key: str, controller: str, name: str) -> GainSet:
+def _gain_set(where: str, controller: str, name: str) -> GainSet:
     from rafnn_cli import controllers
 
     try:
         controllers.controller_class(controller)
         return load_gain_set(controller, name)
     except InputError as error:
-        raise reader.error(key, error.reason) from None
+        raise InputError(where, error.reason) from None
 
 
 def load_pipeline(value: str = DEFAULT_PIPELINE, control_rate: float | str | None = None) -> ReportPipeline:
@@ -132,114 +185,91 @@ def load_pipeline(value: str = DEFAULT_PIPELINE, control_rate: float | str | Non
     path = pipeline_path(value)
     source = str(path) if "/" in value or value.endswith(".toml") else f"pipelines/{path.name}"
     document = load_toml(path)
-    top = TableReader(document, source)
     if "report" not in document:
-        raise top.error("report", "missing: a report pipeline has a [report] table (a [case] file is not one)")
-    head = top.table("report", required=True)
-    title = head.text("title", "RAFNN vs NN vs PID")
-    seed = head.integer("seed", 0, minimum=0)
-    runs = Path(head.text("runs", "runs"))
-    duration = head.optional_number("duration", positive=True)
-
-    controller_table = head.table("controllers", required=True)
-    gain_sets: dict[str, GainSet] = {}
-    for controller in list(controller_table.data):
-        gain_name = controller_table.text(controller)
-        gain_sets[controller] = _gain_set(controller_table, controller, controller, gain_name)
-    controller_table.finish()
+        raise InputError(
+            f"{source}: report", "missing: a report pipeline has a [report] table (a [case] file is not one)"
+        )
+    head = read_table(document, PipelineFile, source).report
+    where = f"{source}: report."
+    gain_sets = {
+        controller: _gain_set(f"{where}controllers.{controller}", controller, name)
+        for controller, name in head.controllers.items()
+    }
     if not gain_sets:
-        raise head.error("controllers", "names no controller")
-
+        raise InputError(f"{where}controllers", "names no controller")
     cases: dict[str, Case] = {}
-    figures = []
-    for item in head.tables("figure"):
-        number = item.integer("number", minimum=1)
-        case_name = item.text("case")
-        _case(item, "case", case_name, duration, cases, control_rate)
-        raw_zooms = _raw(item, "zooms", [])
-        if not isinstance(raw_zooms, list):
-            raise item.error("zooms", "must be a list of [start, stop] windows")
-        zooms = tuple(_window(item, "zooms", i, zoom) for i, zoom in enumerate(raw_zooms))
-        item.finish()
-        figures.append(TrackingFigure(number, case_name, zooms))
-    if not figures:
-        raise head.error("figure", "no [[report.figure]]: the report needs at least one tracking figure")
-
-    diagram = head.table("block_diagram")
-    diagram_number = diagram.integer("number", 7, minimum=1)
-    diagram_cases_raw = _raw(diagram, "cases", [f.case for f in figures])
-    if not (isinstance(diagram_cases_raw, list) and all(isinstance(c, str) for c in diagram_cases_raw)):
-        raise diagram.error("cases", f"must be a list of case names (got {diagram_cases_raw!r})")
-    for name in diagram_cases_raw:
-        _case(diagram, "cases", name, duration, cases, control_rate)
-    diagram.finish()
-
-    adaptation = head.table("adaptation")
-    adaptation_controller = adaptation.text("controller", "rafnn" if "rafnn" in gain_sets else "") or None
-    if adaptation_controller is not None and adaptation_controller not in gain_sets:
-        raise adaptation.error("controller", f"{adaptation_controller!r} is not in report.controllers")
-    adaptation.finish()
-
-    rate_study = _rate_study(head, duration, cases)
-    world_names = _raw(head, "worlds", [])
-    if not (isinstance(world_names, list) and all(isinstance(n, str) for n in world_names)):
-        raise head.error("worlds", f"must be a list of world names (got {world_names!r})")
-    worlds = []
-    for name in world_names:
-        try:
-            worlds.append(load_world(name))
-        except InputError as error:
-            raise head.error("worlds", f"{error.where}: {error.reason}") from None
-    head.finish()
-    top.finish()
+    figures = _figures(head, where, cases, control_rate)
+    diagram_cases = head.block_diagram.cases if head.block_diagram.cases is not None else tuple(f.case for f in figures)
+    for name in diagram_cases:
+        _case(f"{where}block_diagram.cases", name, head.duration, cases, control_rate)
     return ReportPipeline(
         name=path.stem,
         source=source,
-        title=title,
-        seed=seed,
-        runs=runs,
+        title=head.title,
+        seed=head.seed,
+        runs=Path(head.runs),
         cases=cases,
         gain_sets=gain_sets,
-        figures=tuple(figures),
-        diagram_number=diagram_number,
-        diagram_cases=tuple(diagram_cases_raw),
-        adaptation_controller=adaptation_controller,
-        rate_study=rate_study,
-        worlds=tuple(worlds),
-        duration=duration,
+        figures=figures,
+        diagram_number=head.block_diagram.number,
+        diagram_cases=diagram_cases,
+        adaptation_controller=_adaptation_controller(head.adaptation, gain_sets, where),
+        rate_study=None if head.rate_study is None else _rate_study(head.rate_study, head.duration, where),
+        worlds=_worlds(head.worlds, where),
+        duration=head.duration,
     )
 
 
-def _rate_study(head: TableReader, duration: float | None, cases: Mapping[str, Case]) -> RateStudy | None:
-    if not head.has("rate_study"):
-        head.table("rate_study")
-        return None
-    study = head.table("rate_study")
-    case_name = study.text("case", "simulation")
+def _figures(
+    head: ReportTable, where: str, cases: dict[str, Case], control_rate: float | str | None
+) -> tuple[TrackingFigure, ...]:
+    """The ``[[report.figure]]`` tables, each case loaded into ``cases``."""
+    figures = []
+    for index, item in enumerate(head.figure):
+        at = f"{where}figure[{index}]."
+        _case(f"{at}case", item.case, head.duration, cases, control_rate)
+        for number, (start, stop) in enumerate(item.zooms):
+            if not start < stop:
+                raise InputError(f"{at}zooms[{number}]", f"must satisfy 0 <= start < stop (got [{start:g}, {stop:g}])")
+        figures.append(TrackingFigure(item.number, item.case, item.zooms))
+    if not figures:
+        raise InputError(f"{where}figure", "no [[report.figure]]: the report needs at least one tracking figure")
+    return tuple(figures)
+
+
+def _adaptation_controller(table: AdaptationTable, gain_sets: Mapping[str, GainSet], where: str) -> str | None:
+    controller = table.controller
+    if controller is None:
+        controller = "rafnn" if "rafnn" in gain_sets else ""
+    if controller and controller not in gain_sets:
+        raise InputError(f"{where}adaptation.controller", f"{controller!r} is not in report.controllers")
+    return controller or None
+
+
+def _worlds(names: tuple[str, ...], where: str) -> tuple[World, ...]:
+    worlds = []
+    for name in names:
+        try:
+            worlds.append(load_world(name))
+        except InputError as error:
+            raise InputError(f"{where}worlds", f"{error.where}: {error.reason}") from None
+    return tuple(worlds)
+
+
+def _rate_study(study: RateStudyTable, duration: float | None, where: str) -> RateStudy:
+    at = f"{where}rate_study."
     loaded: dict[str, Case] = {}
-    _case(study, "case", case_name, None, loaded)
-    controller = study.text("controller", "rafnn")
-    names = _raw(study, "gain_sets", ["default"])
-    if not (isinstance(names, list) and names and all(isinstance(n, str) for n in names)):
-        raise study.error("gain_sets", f"must be a non-empty list of gain-set names (got {names!r})")
-    gain_sets = tuple(_gain_set(study, "gain_sets", controller, name) for name in names)
-    raw_rates = _raw(study, "rates", [1000.0, 2000.0, 5000.0, 10000.0])
-
-    def valid(rate: object) -> bool:
-        return rate == "continuous" or (isinstance(rate, int | float) and not isinstance(rate, bool) and rate > 0)
-
-    if not (isinstance(raw_rates, list) and raw_rates and all(valid(r) for r in raw_rates)):
-        raise study.error("rates", f'must be a non-empty list of rates > 0 in Hz or "continuous" (got {raw_rates!r})')
-    study_duration = study.number("duration", duration if duration is not None else 10.0, positive=True)
-    continuous_duration = study.optional_number("continuous_duration", positive=True)
+    _case(f"{at}case", study.case, None, loaded)
+    gain_sets = tuple(_gain_set(f"{at}gain_sets", study.controller, name) for name in study.gain_sets)
+    continuous_duration = study.continuous_duration
     if duration is not None and continuous_duration is not None:
         continuous_duration = min(continuous_duration, duration)
-    study.finish()
+    study_duration = study.duration if study.duration is not None else duration if duration is not None else 10.0
     return RateStudy(
-        case=loaded[case_name],
-        controller=controller,
+        case=loaded[study.case],
+        controller=study.controller,
         gain_sets=gain_sets,
-        rates=tuple(CONTINUOUS if r == "continuous" else float(r) for r in raw_rates),
+        rates=tuple(CONTINUOUS if r == "continuous" else float(r) for r in study.rates),
         duration=study_duration,
         continuous_duration=continuous_duration,
     )
