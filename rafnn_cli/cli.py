@@ -549,45 +549,20 @@ def metrics(
 
     A rafnn log is measured with its case's settings (stored in the log); an option overrides one.
     """
-    from rafnn_cli.analysis.metrics import compute_metrics, metric_spec, settings_for_log
-    from rafnn_cli.logs.runlog import read_run_log
     from rafnn_cli.logs.store import log_argument
 
-    for name in names or ():
-        try:
-            metric_spec(name)
-        except InputError as error:
-            raise InputError("--metric", error.reason) from None
-    joint_list = [name.strip() for name in joints.split(",") if name.strip()] if joints is not None else None
-    if joint_list is not None and (not joint_list or len(set(joint_list)) != len(joint_list)):
-        raise InputError("--joints", f"{joints!r}: give distinct joint names separated by commas")
-    results: list[dict[str, Any]] = []
-    for path in map(log_argument, logs):
-        log = read_run_log(
-            path, joint_states_topic=joint_states_topic, reference_topic=reference_topic, joints=joint_list
-        )
-        try:
-            settings = settings_for_log(
-                log.metadata,
-                window_start=window_start,
-                convergence_threshold=threshold,
-                cutoff_frequency=cutoff,
-                disturbance_onset=onset,
-            )
-            run_metrics = compute_metrics(log.frame, settings, names or None)
-        except InputError as error:
-            raise InputError(str(path), error.reason) from None
-        if run_metrics.unavailable:  # the settings given do not fit this log
-            raise InputError(str(path), "; ".join(dict.fromkeys(run_metrics.unavailable.values())))
-        computed = run_metrics.as_dict()
-        results.append(
-            {
-                "log": str(path),
-                "metadata": {k: log.metadata.get(k) for k in ("case", "controller")},
-                "settings": dataclasses.asdict(settings),
-                "metrics": computed,
-            }
-        )
+    _check_metric_names(names or ())
+    joint_list = _joint_list(joints)
+    overrides = {
+        "window_start": window_start,
+        "convergence_threshold": threshold,
+        "cutoff_frequency": cutoff,
+        "disturbance_onset": onset,
+    }
+    results = [
+        _measure_log(path, joint_states_topic, reference_topic, joint_list, overrides, names or None)
+        for path in map(log_argument, logs)
+    ]
     emit(
         output_format,
         json=lambda: [{**r, "metrics": plain(r["metrics"])} for r in results],
@@ -595,6 +570,54 @@ def metrics(
         text=lambda: _metrics_per_metric(OutputFormat.text, results),
         markdown=lambda: _metrics_per_metric(OutputFormat.markdown, results),
     )
+
+
+def _check_metric_names(names: Sequence[str]) -> None:
+    from rafnn_cli.analysis.metrics import metric_spec
+
+    for name in names:
+        try:
+            metric_spec(name)
+        except InputError as error:
+            raise InputError("--metric", error.reason) from None
+
+
+def _joint_list(joints: str | None) -> list[str] | None:
+    """``--joints a,b,c`` → the names (None: the log's own order)."""
+    if joints is None:
+        return None
+    joint_list = [name.strip() for name in joints.split(",") if name.strip()]
+    if not joint_list or len(set(joint_list)) != len(joint_list):
+        raise InputError("--joints", f"{joints!r}: give distinct joint names separated by commas")
+    return joint_list
+
+
+def _measure_log(
+    path: Path,
+    joint_states_topic: str,
+    reference_topic: str,
+    joints: list[str] | None,
+    overrides: dict[str, float | None],
+    names: list[str] | None,
+) -> dict[str, Any]:
+    """One log's metrics with its own settings (``overrides`` replace those that are not None)."""
+    from rafnn_cli.analysis.metrics import compute_metrics, settings_for_log
+    from rafnn_cli.logs.runlog import read_run_log
+
+    log = read_run_log(path, joint_states_topic=joint_states_topic, reference_topic=reference_topic, joints=joints)
+    try:
+        settings = settings_for_log(log.metadata, **overrides)
+        run_metrics = compute_metrics(log.frame, settings, names)
+    except InputError as error:
+        raise InputError(str(path), error.reason) from None
+    if run_metrics.unavailable:  # the settings given do not fit this log
+        raise InputError(str(path), "; ".join(dict.fromkeys(run_metrics.unavailable.values())))
+    return {
+        "log": str(path),
+        "metadata": {k: log.metadata.get(k) for k in ("case", "controller")},
+        "settings": dataclasses.asdict(settings),
+        "metrics": run_metrics.as_dict(),
+    }
 
 
 def _scalar_names(results: list[dict[str, Any]]) -> list[str]:

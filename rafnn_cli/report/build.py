@@ -37,10 +37,10 @@ if TYPE_CHECKING:
     import jinja2
     import polars as pl
 
-    from rafnn_cli.analysis.comparison import Comparison
-    from rafnn_cli.analysis.worlds import WorldComparison
+    from rafnn_cli.analysis.comparison import Comparison, ComparisonRecord
+    from rafnn_cli.analysis.worlds import World, WorldComparison
     from rafnn_cli.config import Case
-    from rafnn_cli.report.pipeline import ReportPipeline
+    from rafnn_cli.report.pipeline import ReportPipeline, TrackingFigure
     from rafnn_cli.report.rate_study import RateResult
     from rafnn_cli.report.tuning_folder import TuningStudy
 
@@ -311,16 +311,37 @@ def _world_trace(record: Any, label: str, linestyle: Any) -> figures.ControllerT
     )
 
 
+Style = tuple[str, Any]
+"""A run's legend label and line style."""
+
+
 def world_section(pipeline: ReportPipeline, result: WorldComparison, draw: Draw = draw_now) -> dict[str, Any]:
     """One world: its definition, Figs. 6, 8, 9 with RAFNN's runs and every comparator set's,
     each figure's metrics table, and the verdict per comparator set (with relative gains)."""
-    from rafnn_cli.analysis.metrics import headline_names
-    from rafnn_cli.analysis.worlds import relative_gains_text
-
     world = result.world
-    styles: dict[tuple[str, str], tuple[str, Any]] = {
-        ("rafnn", world.subject.name): (f"RAFNN {world.subject.name}", "-")
+    styles = _world_styles(world)
+    cases = {case.name: case for case in result.cases}
+    sections = [
+        _world_figure(world.name, spec, cases[spec.case], result.records, styles, draw)
+        for spec in pipeline.figures
+        if spec.case in cases
+    ]
+    return {
+        "name": world.name,
+        "id": f"world-{world.name}",
+        "title": world.title,
+        "description": world.description,
+        "source": world.source,
+        "time_model": world.time_model,
+        "subject": world.subject.name,
+        "figures": sections,
+        "verdicts": _world_verdicts(result),
     }
+
+
+def _world_styles(world: World) -> dict[tuple[str, str], Style]:
+    """(controller, gain set) → its legend label and line style: RAFNN solid, one style per comparator set."""
+    styles: dict[tuple[str, str], Style] = {("rafnn", world.subject.name): (f"RAFNN {world.subject.name}", "-")}
     for index, (set_name, rivals) in enumerate(world.comparators.items()):
         for rival, gain_set in rivals.items():
             styles.setdefault(
@@ -330,42 +351,54 @@ def world_section(pipeline: ReportPipeline, result: WorldComparison, draw: Draw 
                     WORLD_LINESTYLES[(index + 1) % len(WORLD_LINESTYLES)],
                 ),
             )
-    cases = {case.name: case for case in result.cases}
-    sections = []
-    for spec in pipeline.figures:
-        case = cases.get(spec.case)
-        if case is None:
-            continue
-        records = [r for r in result.records if r.case == spec.case]
-        traces = [_world_trace(r, *styles[(r.controller, r.gain_set)]) for r in records]
-        onset = case.disturbance_onset
-        figure_id = f"{world.name}-fig{spec.number}"
-        main, zooms = _tracking_figures(draw, figure_id, traces, spec.zooms, onset)
-        rows = [(styles[(r.controller, r.gain_set)][0], r.headline) for r in records]
-        sections.append(
+    return styles
+
+
+def _world_figure(
+    world_name: str,
+    spec: TrackingFigure,
+    case: Case,
+    all_records: Sequence[ComparisonRecord],
+    styles: Mapping[tuple[str, str], Style],
+    draw: Draw,
+) -> dict[str, Any]:
+    """One tracking figure of a world (the runs of its case), its zooms, metrics table and failures."""
+    from rafnn_cli.analysis.metrics import headline_names
+
+    records = [r for r in all_records if r.case == spec.case]
+    traces = [_world_trace(r, *styles[(r.controller, r.gain_set)]) for r in records]
+    onset = case.disturbance_onset
+    figure_id = f"{world_name}-fig{spec.number}"
+    main, zooms = _tracking_figures(draw, figure_id, traces, spec.zooms, onset)
+    rows = [(styles[(r.controller, r.gain_set)][0], r.headline) for r in records]
+    return {
+        "id": figure_id,
+        "number": spec.number,
+        "case": case,
+        "title": re.sub(r"\s*\(Fig\. ?\d+\)\s*$", "", case.title),
+        "svg": main,
+        "zooms": zooms,
+        "onset": onset,
+        "table": metrics_table(rows, list(headline_names(_case_settings(case)))),
+        "diverged": [
             {
-                "id": figure_id,
-                "number": spec.number,
-                "case": case,
-                "title": re.sub(r"\s*\(Fig\. ?\d+\)\s*$", "", case.title),
-                "svg": main,
-                "zooms": zooms,
-                "onset": onset,
-                "table": metrics_table(rows, list(headline_names(_case_settings(case)))),
-                "diverged": [
-                    {
-                        "controller": styles[(r.controller, r.gain_set)][0],
-                        "gain_set": r.gain_set,
-                        "status": r.status,
-                        "failure": r.failure,
-                        "failure_time": r.failure_time,
-                    }
-                    for r in records
-                    if r.status != "completed"
-                ],
+                "controller": styles[(r.controller, r.gain_set)][0],
+                "gain_set": r.gain_set,
+                "status": r.status,
+                "failure": r.failure,
+                "failure_time": r.failure_time,
             }
-        )
-    verdicts = [
+            for r in records
+            if r.status != "completed"
+        ],
+    }
+
+
+def _world_verdicts(result: WorldComparison) -> list[dict[str, Any]]:
+    """The claims per comparator set, with the comparators' gains relative to RAFNN's."""
+    from rafnn_cli.analysis.worlds import relative_gains_text
+
+    return [
         {
             "comparator_set": verdict.comparator_set,
             "gain_sets": verdict.gain_sets,
@@ -378,17 +411,6 @@ def world_section(pipeline: ReportPipeline, result: WorldComparison, draw: Draw 
         }
         for verdict in result.verdicts
     ]
-    return {
-        "name": world.name,
-        "id": f"world-{world.name}",
-        "title": world.title,
-        "description": world.description,
-        "source": world.source,
-        "time_model": world.time_model,
-        "subject": world.subject.name,
-        "figures": sections,
-        "verdicts": verdicts,
-    }
 
 
 def adaptation_section(
@@ -788,20 +810,11 @@ def page_context(
     """Everything ``report.html.j2`` shows: sections, figures (through ``draw``), diagrams, worlds,
     provenance."""
     from rafnn_cli.provenance import git_commit, package_versions
-    from rafnn_cli.report.blockdiagram import block_labels, render_block_diagram
 
     frames = {(r.case, r.controller): r.frame for r in comparison.records}  # read once, by run_comparison
     environment = template_environment()
     controller_names = [figures.controller_label(name) for name in pipeline.gain_sets]
-    diagrams = [
-        {
-            "case": pipeline.cases[name],
-            "svg": render_block_diagram(
-                environment, block_labels(pipeline.cases[name], controller_names, f"fig7-{name}")
-            ),
-        }
-        for name in pipeline.diagram_cases
-    ]
+    diagrams = _block_diagrams(environment, pipeline.cases, pipeline.diagram_cases, controller_names, "fig7")
     # with worlds, each world's figures replace the single set drawn from report.controllers
     sections = (
         []
@@ -811,30 +824,12 @@ def page_context(
     worlds_view = [world_section(pipeline, result, draw) for result in world_results]
     for view, result in zip(worlds_view, world_results, strict=True):  # Fig. 7: the loop in this world
         world_cases = {case.name: case for case in result.cases}
-        view["diagrams"] = [
-            {
-                "case": world_cases[name],
-                "svg": render_block_diagram(
-                    environment,
-                    block_labels(world_cases[name], controller_names, f"{result.world.name}-fig7-{name}"),
-                ),
-            }
-            for name in pipeline.diagram_cases
-            if name in world_cases
-        ]
+        prefix = f"{result.world.name}-fig7"
+        view["diagrams"] = _block_diagrams(environment, world_cases, pipeline.diagram_cases, controller_names, prefix)
     return {
         "title": pipeline.title,
         "pipeline": pipeline,
-        "controllers": [
-            {
-                "name": name,
-                "label": figures.controller_label(name),
-                "gain_set": gain_set.name,
-                "description": str(gain_set.table.get("description", "")),
-                "colour": figures.controller_colour(name),
-            }
-            for name, gain_set in pipeline.gain_sets.items()
-        ],
+        "controllers": _controllers_view(pipeline),
         "claims": claims_section(comparison),
         "worlds": worlds_view,
         "before_diagram": [s for s in sections if s["number"] < pipeline.diagram_number],
@@ -848,19 +843,7 @@ def page_context(
         "reading": reading_of_the_paper(),
         "versions": package_versions(),
         "git_commit": git_commit() or "not a git checkout",
-        "runs_table": _runs_table([comparison] + ([tuned] if tuned is not None else []))
-        + [
-            {
-                "case": f"{result.world.name}: {r.case}",
-                "controller": r.controller,
-                "gain_set": r.gain_set,
-                "status": r.status,
-                "config_hash": r.config_hash,
-                "log": str(r.log),
-            }
-            for result in world_results
-            for r in result.records
-        ],
+        "runs_table": _all_runs_table(comparison, tuned, world_results),
         "rate_hashes": [
             (r.gain_set, "continuous" if math.isinf(r.rate) else f"{r.rate:g} Hz", r.config_hash) for r in rates
         ],
@@ -868,6 +851,60 @@ def page_context(
         "generated": generated_at(),
         "timestamp_class": TIMESTAMP_CLASS,
     }
+
+
+def _block_diagrams(
+    environment: jinja2.Environment,
+    cases: Mapping[str, Case],
+    names: Sequence[str],
+    controller_names: list[str],
+    id_prefix: str,
+) -> list[dict[str, Any]]:
+    """Fig. 7, the simulated loop, for each of ``names`` among ``cases`` (ids ``<id_prefix>-<case>``)."""
+    from rafnn_cli.report.blockdiagram import block_labels, render_block_diagram
+
+    return [
+        {
+            "case": cases[name],
+            "svg": render_block_diagram(
+                environment, block_labels(cases[name], controller_names, f"{id_prefix}-{name}")
+            ),
+        }
+        for name in names
+        if name in cases
+    ]
+
+
+def _controllers_view(pipeline: ReportPipeline) -> list[dict[str, str]]:
+    """The report's controllers, in legend order, with their gain sets."""
+    return [
+        {
+            "name": name,
+            "label": figures.controller_label(name),
+            "gain_set": gain_set.name,
+            "description": str(gain_set.table.get("description", "")),
+            "colour": figures.controller_colour(name),
+        }
+        for name, gain_set in pipeline.gain_sets.items()
+    ]
+
+
+def _all_runs_table(
+    comparison: Comparison, tuned: Comparison | None, world_results: Sequence[WorldComparison]
+) -> list[dict[str, Any]]:
+    """Every run the page shows (the comparison's, the tuned ones', each world's), with its hash and log."""
+    return _runs_table([comparison] + ([tuned] if tuned is not None else [])) + [
+        {
+            "case": f"{result.world.name}: {r.case}",
+            "controller": r.controller,
+            "gain_set": r.gain_set,
+            "status": r.status,
+            "config_hash": r.config_hash,
+            "log": str(r.log),
+        }
+        for result in world_results
+        for r in result.records
+    ]
 
 
 def _report_result(
