@@ -45,19 +45,22 @@ class Table(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
 @dataclass(frozen=True)
 class Entries:
-    """The number of entries of a vector field: ``count``, or the value of the sibling field
-    ``per`` (mapped through ``counts`` when given, e.g. an input mode → its input count)."""
+    """The number of entries of a vector field: ``count``, or the value of the field ``per``
+    (mapped through ``counts`` when given, e.g. an input mode → its input count). ``per`` names
+    a field of the same table, or with a dot one of another table (``fnn.rules``: from the top)."""
 
     count: int = 0
     per: str = ""
     counts: Mapping[str, int] | None = None
 
-    def resolve(self, siblings: Mapping[str, Any]) -> int | None:
-        """The count, given the table's values; None when the field it depends on is not valid
-        (that field's own error is then reported)."""
+    def resolve(self, siblings: Any, root: Any) -> int | None:
+        """The count, given the table's values and the whole document's (mappings or tables);
+        None when the field it depends on is not valid (that field's own error is reported)."""
         if not self.per:
             return self.count
-        value = siblings.get(self.per)
+        value: Any = root if "." in self.per else siblings
+        for part in self.per.split("."):
+            value = value.get(part) if isinstance(value, Mapping) else getattr(value, part, None)
         if self.counts is not None:
             return self.counts.get(value) if isinstance(value, str) else None
         return value if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else None
@@ -67,13 +70,13 @@ def read_table(data: Mapping[str, Any], model: type[T], source: str, prefix: str
     """``data`` validated against the declaration ``model``; ``source`` names the file and
     ``prefix`` (``"report."``) the table's place in it, for messages."""
     _reject_non_finite(data, source, prefix)
-    prepared = _broadcast(data, model)
+    prepared = _broadcast(data, model, data)
     try:
         value = msgspec.convert(prepared, model)
     except msgspec.ValidationError as error:
         key, reason = _reason(str(error), prepared, model)
         raise InputError(f"{source}: {prefix}{key}", reason) from None
-    _check_entries(value, model, source, prefix)
+    _check_entries(value, model, source, prefix, value)
     return value
 
 
@@ -142,7 +145,7 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool)
 
 
-def _broadcast(data: Any, annotation: Any) -> Any:
+def _broadcast(data: Any, annotation: Any, root: Any) -> Any:
     """``data`` with every single number given to a vector field repeated to its count."""
     kind = _non_none(_strip(annotation)[0])
     if _is_table(kind) and isinstance(data, Mapping):
@@ -155,14 +158,14 @@ def _broadcast(data: Any, annotation: Any) -> Any:
                 continue
             entries = _entries(field)
             if entries is not None and _is_number(value):
-                value = [value] * (entries.resolve(data) or 1)
-            out[name] = _broadcast(value, field)
+                value = [value] * (entries.resolve(data, root) or 1)
+            out[name] = _broadcast(value, field, root)
         return out
     item = _item_type(kind)
     if item is not None and isinstance(data, list):
-        return [_broadcast(v, item) for v in data]
+        return [_broadcast(v, item, root) for v in data]
     if item is not None and isinstance(data, Mapping):
-        return {k: _broadcast(v, item) for k, v in data.items()}
+        return {k: _broadcast(v, item, root) for k, v in data.items()}
     return data
 
 
@@ -179,7 +182,7 @@ def _reject_non_finite(data: Any, source: str, where: str) -> None:
         raise InputError(f"{source}: {where}", f"must be a finite number (got {data})")
 
 
-def _check_entries(value: Any, annotation: Any, source: str, where: str) -> None:
+def _check_entries(value: Any, annotation: Any, source: str, where: str, root: Any) -> None:
     """Every :class:`Entries` vector has its count (from the validated values)."""
     kind = _non_none(_strip(annotation)[0])
     if _is_table(kind) and isinstance(value, msgspec.Struct):
@@ -187,19 +190,19 @@ def _check_entries(value: Any, annotation: Any, source: str, where: str) -> None
         values = {name: getattr(value, name) for name in fields}
         for name, field in fields.items():
             entries = _entries(field)
-            count = entries.resolve(values) if entries is not None else None
+            count = entries.resolve(values, root) if entries is not None else None
             if count is not None and values[name] is not None and len(values[name]) != count:
                 raise InputError(f"{source}: {where}{name}", f"must have {count} entries (got {len(values[name])})")
-            _check_entries(values[name], field, source, f"{where}{name}.")
+            _check_entries(values[name], field, source, f"{where}{name}.", root)
         return
     item = _item_type(kind)
     if item is not None and isinstance(value, list | tuple):
         base = where.removesuffix(".")
         for index, entry in enumerate(value):
-            _check_entries(entry, item, source, f"{base}[{index}].")
+            _check_entries(entry, item, source, f"{base}[{index}].", root)
     elif item is not None and isinstance(value, Mapping):
         for key, entry in value.items():
-            _check_entries(entry, item, source, f"{where}{key}.")
+            _check_entries(entry, item, source, f"{where}{key}.", root)
 
 
 # ------------------------------------------------------------------------------- messages
@@ -303,6 +306,8 @@ def _what(what: str, value: Any, annotation: Any) -> str:
         got = len(value) if isinstance(value, list | tuple | str) else 0
         if length["op"] is None or _exact_length(annotation) is not None:
             return f"must have {length['bound']} entries (got {got})"
+        if length["op"] == ">=" and length["bound"] == "1":
+            return "must not be empty"
         least = "at least" if length["op"] == ">=" else "at most"
         return f"must have {least} {length['bound']} entries (got {got})"
     if what.startswith("Invalid enum value"):  # a string, not one of the choices

@@ -539,7 +539,7 @@ class FnnGains(Table, frozen=True, kw_only=True):
 class AdaptationGains(Table, frozen=True, kw_only=True):
     """``[adaptation]``: the update laws (51) and the switching terms (46)-(49)."""
 
-    weight_rate: Annotated[tuple[NonNegative, ...], Entries(per="rules")]  # k_W per rule, (N,)
+    weight_rate: Annotated[tuple[NonNegative, ...], Entries(per="fnn.rules")]  # k_W per rule, (N,)
     centre_rate: JointNonNegative  # k_m per joint, applied to that joint's inputs
     width_rate: JointNonNegative  # k_b per joint, applied to that joint's inputs
     beta_rate: Annotated[tuple[NonNegative, ...], Entries(4)]  # k_beta
