@@ -1,5 +1,7 @@
-"""Checked reading of TOML tables: every error names the file, the key and the reason.
+"""Checked reading of TOML files: every error names the file, the key and the reason.
 
+:func:`load_toml` parses a file. Configuration tables are declared (:mod:`rafnn_cli._tables`);
+the hand-written :class:`TableReader` is left to the search-space reader (``tuning/space.py``).
 A :class:`TableReader` wraps one (sub)table of a parsed TOML document. Its typed getters
 validate as they read; :meth:`TableReader.finish` rejects keys nobody read, so a typo in a
 configuration file is an error instead of a silently ignored value.
@@ -55,9 +57,6 @@ class TableReader:
     def error(self, key: str, reason: str) -> InputError:
         return InputError(self.where(key), reason)
 
-    def has(self, key: str) -> bool:
-        return key in self.data
-
     def _get(self, key: str, default: Any) -> Any:
         self._read.add(key)
         if key in self.data:
@@ -100,61 +99,6 @@ class TableReader:
         self._check_range(key, value, minimum, maximum, positive)
         return value
 
-    def optional_number(
-        self, key: str, *, minimum: float | None = None, maximum: float | None = None, positive: bool = False
-    ) -> float | None:
-        """A finite float, or None when the key is absent."""
-        if key not in self.data:
-            self._read.add(key)
-            return None
-        return self.number(key, minimum=minimum, maximum=maximum, positive=positive)
-
-    def integer(
-        self, key: str, default: Any = _MISSING, *, minimum: int | None = None, maximum: int | None = None
-    ) -> int:
-        value = self._get(key, default)
-        if not isinstance(value, int) or isinstance(value, bool):
-            raise self.error(key, f"must be an integer (got {value!r})")
-        if minimum is not None and value < minimum:
-            raise self.error(key, f"must be >= {minimum} (got {value})")
-        if maximum is not None and value > maximum:
-            raise self.error(key, f"must be <= {maximum} (got {value})")
-        return value
-
-    def vector(
-        self,
-        key: str,
-        length: int,
-        default: Any = _MISSING,
-        *,
-        minimum: float | None = None,
-        maximum: float | None = None,
-        positive: bool = False,
-    ) -> tuple[float, ...]:
-        """``length`` floats; a single number is broadcast to every entry."""
-        value = self._get(key, default)
-        if _is_number(value):
-            value = [value] * length
-        if not isinstance(value, Sequence) or isinstance(value, str):
-            raise self.error(key, f"must be a number or a list of {length} numbers (got {value!r})")
-        if len(value) != length:
-            raise self.error(key, f"must have {length} entries (got {len(value)})")
-        out = []
-        for index, item in enumerate(value):
-            if not _is_number(item):
-                raise self.error(f"{key}[{index}]", f"must be a number (got {item!r})")
-            item = float(item)
-            self._check_range(f"{key}[{index}]", item, minimum, maximum, positive)
-            out.append(item)
-        return tuple(out)
-
-    def names(self, key: str, length: int, default: Any = _MISSING) -> tuple[str, ...]:
-        """``length`` strings."""
-        value = self._get(key, default)
-        if not (isinstance(value, list) and len(value) == length and all(isinstance(v, str) for v in value)):
-            raise self.error(key, f"must be a list of {length} strings (got {value!r})")
-        return tuple(value)
-
     def flag(self, key: str, default: Any = _MISSING) -> bool:
         value = self._get(key, default)
         if not isinstance(value, bool):
@@ -175,13 +119,6 @@ class TableReader:
         if not isinstance(value, Mapping):
             raise self.error(key, "must be a table")
         return TableReader(value, self.source, f"{self.prefix}{key}.")
-
-    def tables(self, key: str) -> list[TableReader]:
-        """An array of tables (``[[key]]``); empty when absent."""
-        value = self._get(key, [])
-        if not isinstance(value, list) or not all(isinstance(item, Mapping) for item in value):
-            raise self.error(key, "must be an array of tables ([[...]])")
-        return [TableReader(item, self.source, f"{self.prefix}{key}[{i}].") for i, item in enumerate(value)]
 
     def finish(self) -> None:
         """Reject keys that were never read (typos, keys of another controller)."""

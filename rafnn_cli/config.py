@@ -3,8 +3,10 @@
 A *case* (``pipelines/<name>.toml``) says what is simulated: robot, reference, duration,
 control rate, integration, actuator limit, disturbances, payload, sensor model, divergence
 bounds, and how its runs are judged (metrics window, claim thresholds, Monte-Carlo ranges).
-A *gain set* (``data/gains/<controller>/<name>.toml``) holds one controller's gains. Both are
-found by name or taken as a path, and every error names the file, the key and the reason.
+A *gain set* (``data/gains/<controller>/<name>.toml``) holds one controller's gains (declared by
+the controller: ``Controller.gains_model``). Both are found by name or taken as a path. Every
+table a case or robot file may hold is declared once below (``CaseFile``, ``RobotFile``), and
+every error names the file, the key and the reason.
 """
 
 from __future__ import annotations
