@@ -17,6 +17,7 @@ fixed count, or one that another field of its table gives (``centres``: one per 
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 import types
@@ -43,7 +44,7 @@ class Table(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     what a class says itself (and keyword-only fields keep the file's order)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Entries:
     """The number of entries of a vector field: ``count``, or the value of the field ``per``
     (mapped through ``counts`` when given, e.g. an input mode → its input count). ``per`` names
@@ -70,13 +71,14 @@ def read_table(data: Mapping[str, Any], model: type[T], source: str, prefix: str
     """``data`` validated against the declaration ``model``; ``source`` names the file and
     ``prefix`` (``"report."``) the table's place in it, for messages."""
     _reject_non_finite(data, source, prefix)
-    prepared = _broadcast(data, model, data)
+    plan = _plan(model)
+    prepared = _broadcast(data, plan, data)
     try:
         value = msgspec.convert(prepared, model)
     except msgspec.ValidationError as error:
         key, reason = _reason(str(error), prepared, model)
         raise InputError(f"{source}: {prefix}{key}", reason) from None
-    _check_entries(value, model, source, prefix, value)
+    _check_entries(value, plan, source, prefix, value)
     return value
 
 
@@ -113,7 +115,9 @@ def _entries(annotation: Any) -> Entries | None:
     return next((m for m in metadata if isinstance(m, Entries)), None)
 
 
+@functools.cache
 def _fields(model: Any) -> dict[str, Any]:
+    """A declaration's field types (cached: a tuning study builds a controller per trial)."""
     return typing.get_type_hints(model, include_extras=True)
 
 
@@ -145,27 +149,57 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool)
 
 
-def _broadcast(data: Any, annotation: Any, root: Any) -> Any:
-    """``data`` with every single number given to a vector field repeated to its count."""
+@dataclass(frozen=True)
+class _Plan:
+    """Where a declaration has work beyond msgspec's: a table's fields with an :class:`Entries`
+    count or work inside (``fields``), or the entries of a list or dict (``items``)."""
+
+    fields: tuple[tuple[str, Entries | None, _Plan | None], ...] = ()
+    items: _Plan | None = None
+
+
+_PLANS: dict[Any, _Plan | None] = {}
+
+
+def _plan(annotation: Any) -> _Plan | None:
+    """The work a declaration needs (None: none), computed once per type."""
+    if annotation not in _PLANS:
+        _PLANS[annotation] = _new_plan(annotation)
+    return _PLANS[annotation]
+
+
+def _new_plan(annotation: Any) -> _Plan | None:
     kind = _non_none(_strip(annotation)[0])
-    if _is_table(kind) and isinstance(data, Mapping):
-        fields = _fields(kind)
-        out = {}
-        for name, value in data.items():
-            field = fields.get(name)
-            if field is None:
-                out[name] = value
+    if _is_table(kind):
+        fields = []
+        for name, field in _fields(kind).items():
+            entries, inner = _entries(field), _plan(field)
+            if entries is not None or inner is not None:
+                fields.append((name, entries, inner))
+        return _Plan(fields=tuple(fields)) if fields else None
+    item = _item_type(kind)
+    inner = _plan(item) if item is not None else None
+    return _Plan(items=inner) if inner is not None else None
+
+
+def _broadcast(data: Any, plan: _Plan | None, root: Any) -> Any:
+    """``data`` with every single number given to a vector field repeated to its count."""
+    if plan is None:
+        return data
+    if plan.fields and isinstance(data, Mapping):
+        out = dict(data)
+        for name, entries, inner in plan.fields:
+            if name not in out:
                 continue
-            entries = _entries(field)
+            value = out[name]
             if entries is not None and _is_number(value):
                 value = [value] * (entries.resolve(data, root) or 1)
-            out[name] = _broadcast(value, field, root)
+            out[name] = _broadcast(value, inner, root)
         return out
-    item = _item_type(kind)
-    if item is not None and isinstance(data, list):
-        return [_broadcast(v, item, root) for v in data]
-    if item is not None and isinstance(data, Mapping):
-        return {k: _broadcast(v, item, root) for k, v in data.items()}
+    if plan.items is not None and isinstance(data, list):
+        return [_broadcast(v, plan.items, root) for v in data]
+    if plan.items is not None and isinstance(data, Mapping):
+        return {k: _broadcast(v, plan.items, root) for k, v in data.items()}
     return data
 
 
@@ -182,27 +216,24 @@ def _reject_non_finite(data: Any, source: str, where: str) -> None:
         raise InputError(f"{source}: {where}", f"must be a finite number (got {data})")
 
 
-def _check_entries(value: Any, annotation: Any, source: str, where: str, root: Any) -> None:
+def _check_entries(value: Any, plan: _Plan | None, source: str, where: str, root: Any) -> None:
     """Every :class:`Entries` vector has its count (from the validated values)."""
-    kind = _non_none(_strip(annotation)[0])
-    if _is_table(kind) and isinstance(value, msgspec.Struct):
-        fields = _fields(kind)
-        values = {name: getattr(value, name) for name in fields}
-        for name, field in fields.items():
-            entries = _entries(field)
-            count = entries.resolve(values, root) if entries is not None else None
-            if count is not None and values[name] is not None and len(values[name]) != count:
-                raise InputError(f"{source}: {where}{name}", f"must have {count} entries (got {len(values[name])})")
-            _check_entries(values[name], field, source, f"{where}{name}.", root)
+    if plan is None:
         return
-    item = _item_type(kind)
-    if item is not None and isinstance(value, list | tuple):
+    if plan.fields and isinstance(value, msgspec.Struct):
+        for name, entries, inner in plan.fields:
+            entry = getattr(value, name)
+            count = entries.resolve(value, root) if entries is not None else None
+            if count is not None and entry is not None and len(entry) != count:
+                raise InputError(f"{source}: {where}{name}", f"must have {count} entries (got {len(entry)})")
+            _check_entries(entry, inner, source, f"{where}{name}.", root)
+    elif plan.items is not None and isinstance(value, list | tuple):
         base = where.removesuffix(".")
         for index, entry in enumerate(value):
-            _check_entries(entry, item, source, f"{base}[{index}].", root)
-    elif item is not None and isinstance(value, Mapping):
+            _check_entries(entry, plan.items, source, f"{base}[{index}].", root)
+    elif plan.items is not None and isinstance(value, Mapping):
         for key, entry in value.items():
-            _check_entries(entry, item, source, f"{where}{key}.", root)
+            _check_entries(entry, plan.items, source, f"{where}{key}.", root)
 
 
 # ------------------------------------------------------------------------------- messages
