@@ -70,9 +70,9 @@ class Entries:
 def read_table(data: Mapping[str, Any], model: type[T], source: str, prefix: str = "") -> T:
     """``data`` validated against the declaration ``model``; ``source`` names the file and
     ``prefix`` (``"report."``) the table's place in it, for messages."""
-    _reject_non_finite(data, source, prefix)
     plan = _plan(model)
     prepared = _broadcast(data, plan, data)
+    _reject_non_finite(prepared, source, prefix)  # a single nan given to a vector is its entry [0]
     try:
         value = msgspec.convert(prepared, model)
     except msgspec.ValidationError as error:
@@ -241,7 +241,7 @@ def _check_entries(value: Any, plan: _Plan | None, source: str, where: str, root
 _AT = re.compile(r"^(?P<what>.*?)(?: - at `\$(?P<path>[^`]*)`)?$")
 _PART = re.compile(r"\.(?P<key>[^.\[]+)|\[(?P<index>\d+|\.\.\.)\]")
 _BOUND = re.compile(r"^Expected `(?P<type>float|int)` (?P<op>>=|>|<=|<) (?P<bound>\S+)$")
-_LENGTH = re.compile(r"^Expected `(?:array|str)` of length (?P<op>>=|<=)? ?(?P<bound>\d+)(?:, got (?P<got>\d+))?$")
+_LENGTH = re.compile(r"^Expected `(?:array|str)` of length (?P<op>>=|<=)? ?(?P<bound>\d+)(?:, got \d+)?$")
 _FIELD = re.compile(r"^Object (?P<what>missing required|contains unknown) field `(?P<name>[^`]+)`$")
 _NAMES = {
     "float": "a number",
