@@ -350,7 +350,8 @@ def _what(what: str, value: Any, annotation: Any) -> str:
         name = expected["type"]
         if name == "array":
             if entries is not None:
-                return f"must be a number or a list of numbers (got {value!r})"
+                count = f"{entries.count} " if not entries.per else ""
+                return f"must be a number or a list of {count}numbers (got {value!r})"
             item = _non_none(_strip(_item_type(_non_none(kind)))[0])
             if _is_table(item):
                 return "must be an array of tables ([[...]])"

@@ -138,7 +138,7 @@ def test_a_case_with_only_its_required_tables_has_the_specs_defaults() -> None:
         ("robot", "gravity", None, "robot.gravity: missing"),
         ("robot", "joint_names", ["a", "b"], "robot.joint_names: must have 3 entries (got 2)"),
         ("dead_zone", "left", 1.0, "dead_zone.left[0]: must be <= 0 (got 1)"),
-        ("friction", "viscous", "5", "friction.viscous: must be a number or a list of numbers (got '5')"),
+        ("friction", "viscous", "5", "friction.viscous: must be a number or a list of 3 numbers (got '5')"),
         ("friction", "stiction", 0.1, "friction.stiction: unknown key"),
     ],
 )
