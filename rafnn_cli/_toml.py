@@ -1,5 +1,7 @@
-"""Checked reading of TOML tables: every error names the file, the key and the reason.
+"""Checked reading of TOML files: every error names the file, the key and the reason.
 
+:func:`load_toml` parses a file. Configuration tables are declared (:mod:`rafnn_cli._tables`);
+the hand-written :class:`TableReader` is left to the search-space reader (``tuning/space.py``).
 A :class:`TableReader` wraps one (sub)table of a parsed TOML document. Its typed getters
 validate as they read; :meth:`TableReader.finish` rejects keys nobody read, so a typo in a
 configuration file is an error instead of a silently ignored value.
@@ -8,19 +10,14 @@ configuration file is an error instead of a silently ignored value.
 from __future__ import annotations
 
 import math
-import re
 import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import Any
 
 from rafnn_cli.errors import InputError
 
-if TYPE_CHECKING:
-    from _typeshed import DataclassInstance
-
 _MISSING: Any = object()
-Model = TypeVar("Model", bound="DataclassInstance")
 
 
 def load_toml(path: Path) -> dict[str, Any]:
@@ -59,9 +56,6 @@ class TableReader:
 
     def error(self, key: str, reason: str) -> InputError:
         return InputError(self.where(key), reason)
-
-    def has(self, key: str) -> bool:
-        return key in self.data
 
     def _get(self, key: str, default: Any) -> Any:
         self._read.add(key)
@@ -105,61 +99,6 @@ class TableReader:
         self._check_range(key, value, minimum, maximum, positive)
         return value
 
-    def optional_number(
-        self, key: str, *, minimum: float | None = None, maximum: float | None = None, positive: bool = False
-    ) -> float | None:
-        """A finite float, or None when the key is absent."""
-        if key not in self.data:
-            self._read.add(key)
-            return None
-        return self.number(key, minimum=minimum, maximum=maximum, positive=positive)
-
-    def integer(
-        self, key: str, default: Any = _MISSING, *, minimum: int | None = None, maximum: int | None = None
-    ) -> int:
-        value = self._get(key, default)
-        if not isinstance(value, int) or isinstance(value, bool):
-            raise self.error(key, f"must be an integer (got {value!r})")
-        if minimum is not None and value < minimum:
-            raise self.error(key, f"must be >= {minimum} (got {value})")
-        if maximum is not None and value > maximum:
-            raise self.error(key, f"must be <= {maximum} (got {value})")
-        return value
-
-    def vector(
-        self,
-        key: str,
-        length: int,
-        default: Any = _MISSING,
-        *,
-        minimum: float | None = None,
-        maximum: float | None = None,
-        positive: bool = False,
-    ) -> tuple[float, ...]:
-        """``length`` floats; a single number is broadcast to every entry."""
-        value = self._get(key, default)
-        if _is_number(value):
-            value = [value] * length
-        if not isinstance(value, Sequence) or isinstance(value, str):
-            raise self.error(key, f"must be a number or a list of {length} numbers (got {value!r})")
-        if len(value) != length:
-            raise self.error(key, f"must have {length} entries (got {len(value)})")
-        out = []
-        for index, item in enumerate(value):
-            if not _is_number(item):
-                raise self.error(f"{key}[{index}]", f"must be a number (got {item!r})")
-            item = float(item)
-            self._check_range(f"{key}[{index}]", item, minimum, maximum, positive)
-            out.append(item)
-        return tuple(out)
-
-    def names(self, key: str, length: int, default: Any = _MISSING) -> tuple[str, ...]:
-        """``length`` strings."""
-        value = self._get(key, default)
-        if not (isinstance(value, list) and len(value) == length and all(isinstance(v, str) for v in value)):
-            raise self.error(key, f"must be a list of {length} strings (got {value!r})")
-        return tuple(value)
-
     def flag(self, key: str, default: Any = _MISSING) -> bool:
         value = self._get(key, default)
         if not isinstance(value, bool):
@@ -181,59 +120,8 @@ class TableReader:
             raise self.error(key, "must be a table")
         return TableReader(value, self.source, f"{self.prefix}{key}.")
 
-    def tables(self, key: str) -> list[TableReader]:
-        """An array of tables (``[[key]]``); empty when absent."""
-        value = self._get(key, [])
-        if not isinstance(value, list) or not all(isinstance(item, Mapping) for item in value):
-            raise self.error(key, "must be an array of tables ([[...]])")
-        return [TableReader(item, self.source, f"{self.prefix}{key}[{i}].") for i, item in enumerate(value)]
-
-    def model(self, key: str, declaration: type[Model]) -> Model:
-        """The sub-table ``key`` validated against a dataclass ``declaration`` whose fields carry
-        type, default and range (msgspec ``Meta``): an absent table gives the defaults; unknown
-        keys, wrong types, values out of range and non-finite numbers are one-line errors."""
-        import dataclasses
-
-        import msgspec
-
-        table = self.table(key)
-        known = {field.name for field in dataclasses.fields(declaration)}
-        unknown = sorted(set(table.data) - known)
-        if unknown:
-            raise table.error(unknown[0], "unknown key")
-        for name, value in table.data.items():
-            if _is_number(value) and not math.isfinite(value):
-                raise table.error(name, f"must be a finite number (got {value})")
-        try:
-            return msgspec.convert(dict(table.data), declaration)
-        except msgspec.ValidationError as error:
-            name, reason = _validation_reason(str(error), table.data)
-            raise table.error(name, reason) from None
-
     def finish(self) -> None:
         """Reject keys that were never read (typos, keys of another controller)."""
         unknown = sorted(set(self.data) - self._read)
         if unknown:
             raise self.error(unknown[0], "unknown key")
-
-
-_AT = re.compile(r"^(?P<what>.*) - at `\$\.(?P<key>[^`]+)`$")
-_BOUND = re.compile(r"^Expected `float` (?P<op>>=|>|<=|<) (?P<bound>\S+)$")
-
-
-def _validation_reason(message: str, data: Mapping[str, Any]) -> tuple[str, str]:
-    """msgspec's ``Expected `float` > 0.0 - at `$.key``` → (``key``, ``must be > 0 (got -1)``)."""
-    match = _AT.match(message)
-    if match is None:
-        return "", message
-    key, what = match["key"], match["what"]
-    value = data.get(key.split("[")[0])
-    bound = _BOUND.match(what)
-    if bound is not None:
-        got = f"{value:g}" if _is_number(value) else repr(value)
-        return key, f"must be {bound['op']} {float(bound['bound']):g} (got {got})"
-    if what.startswith("Expected `float`"):
-        return key, f"must be a number (got {value!r})"
-    if what.startswith("Expected `str"):
-        return key, f"must be a string (got {value!r})"
-    return key, what
