@@ -27,6 +27,7 @@ from rafnn_cli.case_tables import METRICS_DEFAULTS
 from rafnn_cli.errors import InputError
 
 if TYPE_CHECKING:
+    from rafnn_cli._workers import Workers
     from rafnn_cli.analysis.baseline import GateResult
     from rafnn_cli.analysis.comparison import Comparison, RobustnessRecord
     from rafnn_cli.analysis.worlds import WorldComparison
@@ -312,7 +313,12 @@ def compare(
     samples: Annotated[
         int, typer.Option("--samples", min=0, help="Monte-Carlo samples per case x controller (0: off).")
     ] = 0,
-    jobs: Annotated[int | None, typer.Option("--jobs", min=1, help="Threads for --samples (default: cores).")] = None,
+    jobs: Annotated[
+        int | None,
+        typer.Option(
+            "--jobs", min=1, help="Processes making the runs, threads for --samples (default: cores; same numbers)."
+        ),
+    ] = None,
     allow_missing: Annotated[
         bool,
         typer.Option(
@@ -342,21 +348,83 @@ def compare(
     quiet: QuietOption = False,
 ) -> None:
     """Metrics of every case x controller, the paper's claims (in each world), and a regression gate."""
-    from rafnn_cli import runner
-    from rafnn_cli.analysis import baseline as gate
+    from rafnn_cli._workers import Workers
     from rafnn_cli.analysis import text as tabulate
-    from rafnn_cli.analysis.comparison import (
-        comparison_json,
-        gate_json,
-        robustness_json,
-        run_comparison,
-        run_robustness,
-    )
-    from rafnn_cli.analysis.metrics import metric_spec
-    from rafnn_cli.analysis.worlds import load_worlds, run_world, world_json
-    from rafnn_cli.config import load_case
 
     tolerance_value = parse_tolerance(tolerance)
+    inputs = _compare_inputs(cases, controller, gains, rate, overrides, tuned, baseline, gate_metrics, worlds)
+    if save_baseline is not None:
+        from rafnn_cli.analysis import baseline as gate
+
+        gate.check_baseline_target(save_baseline, replace=force)
+    _check_compare_targets(runs, out)
+    # every metric where the output holds them (metrics.json, a baseline, the whole gate); else the
+    # headline set (the table and the claims) and the gated metrics only
+    whole = output_format is OutputFormat.json or out is not None or save_baseline is not None
+    wanted = None if whole or (inputs.reference is not None and not gate_metrics) else list(gate_metrics or ())
+    progress = Progress(quiet)
+    with Workers(jobs) as workers:
+        comparison, world_results = _compare_runs(
+            inputs, seed=seed, runs=runs, reuse=not force, metric_names=wanted, workers=workers, progress=progress
+        )
+    gate_result = _compare_gate(inputs, comparison, tolerance_value, gate_metrics, allow_missing)
+    robustness = []
+    if samples > 0:
+        from rafnn_cli.analysis.comparison import run_robustness
+
+        robustness = run_robustness(
+            inputs.cases, inputs.gain_sets, samples=samples, seed=seed, jobs=jobs, progress=progress
+        )
+    document = _compare_document(comparison, inputs, gate_result, world_results, robustness)
+
+    _write_compare_files(document, comparison, out, save_baseline, replace=force)
+    preface = _tuned_header(inputs.tuned_folder.budget) if inputs.tuned_folder is not None else None
+    emit(
+        output_format,
+        json=lambda: document,
+        csv=lambda: tabulate.comparison_csv(comparison),
+        text=lambda: _compare_text(
+            OutputFormat.text, comparison, robustness, samples, gate_result, preface, world_results
+        ),
+        markdown=lambda: _compare_text(
+            OutputFormat.markdown, comparison, robustness, samples, gate_result, preface, world_results
+        ),
+    )
+    if _compare_failed(comparison, gate_result, require_claims, output_format):
+        raise typer.Exit(1)
+
+
+@dataclasses.dataclass(frozen=True)
+class _CompareInputs:
+    """What ``compare`` was asked for, loaded and checked before anything runs."""
+
+    case_names: list[str]
+    cases: list[Any]  # config.Case
+    gain_sets: dict[str, Any]  # controller → config.GainSet
+    worlds: list[Any]  # analysis.worlds.World
+    overrides: tuple[str, ...]
+    tuned_folder: Any  # report.tuned_folder.TunedFolder | None
+    reference: Any  # the --baseline records, or None
+
+
+def _compare_inputs(
+    cases: list[str] | None,
+    controller: str,
+    gains: list[str] | None,
+    rate: str | None,
+    overrides: list[str] | None,
+    tuned: Path | None,
+    baseline: Path | None,
+    gate_metrics: list[str] | None,
+    worlds: list[str] | None,
+) -> _CompareInputs:
+    """Every case, world, gain set (with a tuned folder's), gated metric and baseline loaded and checked."""
+    from rafnn_cli import runner
+    from rafnn_cli.analysis import baseline as gate
+    from rafnn_cli.analysis.metrics import metric_spec
+    from rafnn_cli.analysis.worlds import load_worlds
+    from rafnn_cli.config import load_case
+
     for name in gate_metrics or ():
         try:
             metric_spec(name)
@@ -377,67 +445,92 @@ def compare(
         runner.build_controller(gain_set)
     runner.check_time_model(loaded, gain_sets)
     reference = gate.parse_baseline(baseline) if baseline is not None else None
-    if save_baseline is not None:
-        gate.check_baseline_target(save_baseline, replace=force)
+    return _CompareInputs(
+        list(case_names), loaded, gain_sets, chosen_worlds, tuple(overrides or ()), tuned_folder, reference
+    )
+
+
+def _check_compare_targets(runs: Path, out: Path | None) -> None:
+    from rafnn_cli import runner
+
     runner.check_writable(runs, where="--runs")
     if out is not None:
         runner.check_writable(out)
 
-    # every metric where the output holds them (metrics.json, a baseline, the whole gate); else the
-    # headline set (the table and the claims) and the gated metrics only
-    whole = output_format is OutputFormat.json or out is not None or save_baseline is not None
-    wanted = None if whole or (reference is not None and not gate_metrics) else list(gate_metrics or ())
-    progress = Progress(quiet)
-    comparison = run_comparison(
-        loaded, gain_sets, seed=seed, out=runs, reuse=not force, progress=progress, metric_names=wanted
+
+def _compare_runs(
+    inputs: _CompareInputs,
+    *,
+    seed: int,
+    runs: Path,
+    reuse: bool,
+    metric_names: list[str] | None,
+    workers: Workers,
+    progress: Progress,
+) -> tuple[Comparison, list[WorldComparison]]:
+    """The comparison and each world's: every log handed to ``workers`` first, then each read and
+    measured here in order (a world's runs are made while the comparison's logs are read)."""
+    from rafnn_cli.analysis.comparison import comparison_requests, finish_comparison, start_runs
+    from rafnn_cli.analysis.worlds import finish_world, world_requests
+
+    requests = comparison_requests(inputs.cases, inputs.gain_sets, seed=seed, out=runs)
+    pending = start_runs(requests, runs, reuse=reuse, workers=workers)
+    world_pending = []
+    for world in inputs.worlds:
+        world_cases, world_runs, roots = world_requests(
+            world, inputs.case_names, seed=seed, out=runs / "worlds", overrides=inputs.overrides
+        )
+        world_pending.append((world, world_cases, start_runs(world_runs, roots, reuse=reuse, workers=workers)))
+    comparison = finish_comparison(
+        inputs.cases, pending, progress=progress, metric_names=metric_names, keep_frames=False
     )
+    world_results = [finish_world(world, cases, made, progress) for world, cases, made in world_pending]
+    return comparison, world_results
+
+
+def _compare_gate(
+    inputs: _CompareInputs,
+    comparison: Comparison,
+    tolerance: float,
+    gate_metrics: list[str] | None,
+    allow_missing: bool,
+) -> GateResult | None:
+    """The regression gate against ``--baseline`` (None without one)."""
+    if inputs.reference is None:
+        return None
+    from rafnn_cli.analysis import baseline as gate
+
+    return gate.compare_to_baseline(
+        comparison.baseline_records(),
+        inputs.reference,
+        tolerance,
+        list(gate_metrics) if gate_metrics else None,
+        allow_missing=allow_missing,
+    )
+
+
+def _compare_document(
+    comparison: Comparison,
+    inputs: _CompareInputs,
+    gate_result: GateResult | None,
+    world_results: list[WorldComparison],
+    robustness: list[RobustnessRecord],
+) -> dict[str, Any]:
+    """``compare --format json`` (and ``--out``'s metrics.json): schema ``rafnn.metrics/1`` and more."""
+    from rafnn_cli.analysis.comparison import comparison_json, gate_json, robustness_json
+    from rafnn_cli.analysis.worlds import world_json
+
     document = comparison_json(comparison)
-    if tuned_folder is not None:  # the equal budget the tuned gains came from
-        document["tuned"] = {"folder": str(tuned_folder.folder), "equal_budget": tuned_folder.budget}
-    gate_result = None
-    if reference is not None:
-        gate_result = gate.compare_to_baseline(
-            comparison.baseline_records(),
-            reference,
-            tolerance_value,
-            list(gate_metrics) if gate_metrics else None,
-            allow_missing=allow_missing,
-        )
+    if inputs.tuned_folder is not None:  # the equal budget the tuned gains came from
+        folder = inputs.tuned_folder
+        document["tuned"] = {"folder": str(folder.folder), "equal_budget": folder.budget}
+    if gate_result is not None:
         document["gate"] = gate_json(gate_result)
-    world_results = [
-        run_world(
-            world,
-            case_names,
-            seed=seed,
-            out=runs / "worlds",
-            overrides=overrides or (),
-            reuse=not force,
-            progress=progress,
-        )
-        for world in chosen_worlds
-    ]
     if world_results:
         document["worlds"] = [world_json(result) for result in world_results]
-    robustness = []
-    if samples > 0:
-        robustness = run_robustness(loaded, gain_sets, samples=samples, seed=seed, jobs=jobs, progress=progress)
+    if robustness:
         document["robustness"] = robustness_json(robustness)
-
-    _write_compare_files(document, comparison, out, save_baseline, replace=force)
-    preface = _tuned_header(tuned_folder.budget) if tuned_folder is not None else None
-    emit(
-        output_format,
-        json=lambda: document,
-        csv=lambda: tabulate.comparison_csv(comparison),
-        text=lambda: _compare_text(
-            OutputFormat.text, comparison, robustness, samples, gate_result, preface, world_results
-        ),
-        markdown=lambda: _compare_text(
-            OutputFormat.markdown, comparison, robustness, samples, gate_result, preface, world_results
-        ),
-    )
-    if _compare_failed(comparison, gate_result, require_claims, output_format):
-        raise typer.Exit(1)
+    return document
 
 
 def _write_compare_files(

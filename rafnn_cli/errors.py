@@ -23,3 +23,6 @@ class InputError(RafnnError):
         super().__init__(f"{where}: {reason}")
         self.where = where
         self.reason = reason
+
+    def __reduce__(self) -> tuple[type[InputError], tuple[str, str]]:  # raised in a worker process
+        return (type(self), (self.where, self.reason))

@@ -196,6 +196,7 @@ def test_a_failure_while_rendering_leaves_the_old_report_intact(built: dict, mon
         return original(*args, **kwargs)
 
     monkeypatch.setattr(figures, "tracking_figure", failing)
+    shutil.rmtree(built["folder"] / "runs" / "figures")  # kept figures would not be drawn again
     result = invoke("report", "--pipeline", built["pipeline"], "--out", out, "--jobs", "1")  # counted here
     assert result.exit_code != 0 and calls["count"] == 3
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # same files, same bytes, no temp file

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from rafnn_cli import runner
+from rafnn_cli._workers import Workers
 from rafnn_cli.analysis.baseline import SCHEMA, BaselineRecord, GateResult, save_baseline
 from rafnn_cli.analysis.claims import ClaimResult, ClaimSettings, check_claims
 from rafnn_cli.analysis.metrics import MetricsSettings, compute_available, headline_names
@@ -133,6 +135,100 @@ def scalar_names(computed: Mapping[str, float | list[float]]) -> list[str]:
     return [name for name, value in computed.items() if not isinstance(value, list)]
 
 
+@dataclass(frozen=True)
+class MadeLog:
+    """What a worker made of one request: the outcome (without the in-memory run) and the warnings
+    it met (damaged logs passed over), for the parent to show."""
+
+    outcome: runner.RunOutcome
+    warnings: tuple[str, ...]
+
+
+def make_log(request: runner.RunRequest, out: Path, reuse: bool) -> MadeLog:
+    """Make (or find) the log of ``request`` in the run store ``out`` (a worker job: no polars)."""
+    warnings: list[str] = []
+    outcome = runner.run_to_log(request, out, reuse=reuse, warn=warnings.append)
+    return MadeLog(dataclasses.replace(outcome, run=None), tuple(warnings))
+
+
+@dataclass
+class PendingRuns:
+    """Logs being made or found by the workers, in request order; :meth:`records` measures them here."""
+
+    requests: list[runner.RunRequest]
+    futures: list[Future[MadeLog]]
+
+    def records(
+        self,
+        *,
+        progress: Progress | None = None,
+        describe: Callable[[int, runner.RunRequest], str] | None = None,
+        metric_names: Sequence[str] | None = None,
+        keep_frames: bool = True,
+    ) -> list[ComparisonRecord]:
+        """Each log read back (verified) and measured, in order; progress names each run as it arrives."""
+        label = describe or (lambda index, request: f"[{index}/{len(self.requests)}] {_run_name(request)}")
+        records = []
+        for index, (request, future) in enumerate(zip(self.requests, self.futures, strict=True), 1):
+            made = future.result()
+            if progress:
+                for message in made.warnings:
+                    progress(f"warning: {message}")
+                outcome = made.outcome
+                state = "reused" if outcome.reused else f"{outcome.status} in {outcome.seconds:.2f} s"
+                progress(f"{label(index, request)}: {state}")
+            record = _record(made.outcome, metric_names)
+            records.append(record if keep_frames else dataclasses.replace(record, frame=None))
+        return records
+
+
+def _run_name(request: runner.RunRequest) -> str:
+    return f"{request.case.name}/{request.controller_name}"
+
+
+def start_runs(
+    requests: Sequence[runner.RunRequest], out: Path | Sequence[Path], *, reuse: bool, workers: Workers
+) -> PendingRuns:
+    """Hand every request to ``workers`` (``out``: the run store, or one per request)."""
+    roots = [out] * len(requests) if isinstance(out, Path) else list(out)
+    futures = [workers.submit(make_log, request, root, reuse) for request, root in zip(requests, roots, strict=True)]
+    return PendingRuns(list(requests), futures)
+
+
+def comparison_requests(
+    cases: Sequence[Case], gain_sets: Mapping[str, GainSet], *, seed: int, out: Path
+) -> list[runner.RunRequest]:
+    """Every case × controller, after checking that the run store ``out`` has room for their logs."""
+    requests = runner.requests_for(cases, gain_sets, seed)
+    runner.check_resources(requests, out)
+    return requests
+
+
+def finish_comparison(
+    cases: Sequence[Case],
+    pending: PendingRuns,
+    *,
+    progress: Progress | None = None,
+    metric_names: Sequence[str] | None = None,
+    keep_frames: bool = True,
+) -> Comparison:
+    """The comparison of ``cases`` from the logs of :func:`start_runs`: metrics, claims, columns."""
+    records = pending.records(progress=progress, metric_names=metric_names, keep_frames=keep_frames)
+    results = {(r.case, r.controller): headline_values(r.metrics, scalar_names(r.metrics)) for r in records}
+    claims = check_claims(results, claim_settings(cases))
+    return Comparison(records, claims, {case.name: case for case in cases}, headline_columns(cases))
+
+
+def headline_columns(cases: Sequence[Case]) -> tuple[str, ...]:
+    """The table's columns: each case's headline metrics, first appearance first."""
+    columns: list[str] = []
+    for case in cases:
+        for name in headline_names(metrics_settings(case)):
+            if name not in columns:
+                columns.append(name)
+    return tuple(columns)
+
+
 def run_comparison(
     cases: Sequence[Case],
     gain_sets: Mapping[str, GainSet],
@@ -142,30 +238,19 @@ def run_comparison(
     reuse: bool = True,
     progress: Progress | None = None,
     metric_names: Sequence[str] | None = None,
+    workers: Workers | None = None,
+    keep_frames: bool = True,
 ) -> Comparison:
     """Every case × controller: make or reuse its log in the run store ``out``, measure it, check the claims.
 
     ``metric_names`` None: every metric (what ``metrics.json`` and a baseline hold); otherwise
     only these and each case's headline set (the table's columns and the claims' metrics).
+    The logs are made by ``workers`` (None: one after the other, here); every log is read back
+    and measured in this process. ``keep_frames`` False drops each record's frame once measured.
     """
-    records = []
-    requests = runner.requests_for(cases, gain_sets, seed)
-    runner.check_resources(requests, out)
-    warn = (lambda message: progress(f"warning: {message}")) if progress else None
-    for index, request in enumerate(requests, 1):
-        outcome = runner.run_to_log(request, out, reuse=reuse, warn=warn)
-        if progress:
-            state = "reused" if outcome.reused else f"{outcome.status} in {outcome.seconds:.2f} s"
-            progress(f"[{index}/{len(requests)}] {request.case.name}/{request.controller_name}: {state}")
-        records.append(_record(outcome, metric_names))
-    results = {(r.case, r.controller): headline_values(r.metrics, scalar_names(r.metrics)) for r in records}
-    claims = check_claims(results, claim_settings(cases))
-    columns: list[str] = []
-    for case in cases:
-        for name in headline_names(metrics_settings(case)):
-            if name not in columns:
-                columns.append(name)
-    return Comparison(records, claims, {case.name: case for case in cases}, tuple(columns))
+    requests = comparison_requests(cases, gain_sets, seed=seed, out=out)
+    pending = start_runs(requests, out, reuse=reuse, workers=workers or Workers(1))
+    return finish_comparison(cases, pending, progress=progress, metric_names=metric_names, keep_frames=keep_frames)
 
 
 def comparison_json(comparison: Comparison) -> dict[str, Any]:

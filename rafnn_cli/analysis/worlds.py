@@ -16,13 +16,18 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rafnn_cli._resources import resource_dir
 from rafnn_cli._toml import TableReader, load_toml
 from rafnn_cli.analysis.claims import ClaimResult, check_claims
 from rafnn_cli.config import Case, GainSet, load_case, load_gain_set
 from rafnn_cli.errors import InputError
+
+if TYPE_CHECKING:
+    from rafnn_cli._workers import Workers
+    from rafnn_cli.analysis.comparison import PendingRuns
+    from rafnn_cli.runner import RunRequest
 
 Progress = Callable[[str], None]
 SUBJECT = "rafnn"
@@ -239,6 +244,42 @@ def verdicts_from_results(
     return verdicts
 
 
+def world_requests(
+    world: World, case_names: Sequence[str], *, seed: int, out: Path, overrides: Sequence[str] = ()
+) -> tuple[list[Case], list[RunRequest], list[Path]]:
+    """``world``'s cases, and every case × (RAFNN's set, each comparator set's NN and PID) as a
+    request with the run store it goes to (``out/<world>/<gain set>``)."""
+    from rafnn_cli import runner
+
+    cases = world_cases(world, case_names, overrides)
+    runs: list[GainSet] = [world.subject]
+    for rivals in world.comparators.values():
+        for gain_set in rivals.values():
+            if all((g.controller, g.name) != (gain_set.controller, gain_set.name) for g in runs):
+                runs.append(gain_set)
+    requests = [runner.RunRequest(case, gain_set, seed) for gain_set in runs for case in cases]
+    roots = [out / world.name / request.gain_set.name for request in requests]
+    return cases, requests, roots
+
+
+def finish_world(
+    world: World, cases: Sequence[Case], pending: PendingRuns, progress: Progress | None = None
+) -> WorldComparison:
+    """The world's comparison from its runs (``comparison.PendingRuns`` of :func:`world_requests`)."""
+    from rafnn_cli.analysis.comparison import headline_columns
+
+    total = len(pending.requests)
+
+    def describe(index: int, request: RunRequest) -> str:
+        gain_set = request.gain_set
+        return f"[{world.name} {index}/{total}] {request.case.name}/{gain_set.controller} {gain_set.name}"
+
+    records = pending.records(progress=progress, describe=describe)
+    results = {(r.case, r.controller, r.gain_set): {**r.metrics} for r in records}
+    verdicts = verdicts_from_results(world, results, cases)
+    return WorldComparison(world, list(cases), records, verdicts, headline_columns(cases))
+
+
 def run_world(
     world: World,
     case_names: Sequence[str],
@@ -248,40 +289,16 @@ def run_world(
     overrides: Sequence[str] = (),
     reuse: bool = True,
     progress: Progress | None = None,
+    workers: Workers | None = None,  # None: one run after the other, here
 ) -> WorldComparison:
     """Every case × (RAFNN's set, each comparator set's NN and PID) of ``world``, logs under
     ``out/<world>/<gain set>/<case>/<controller>.mcap``; then the verdict per comparator set."""
-    from rafnn_cli import runner
-    from rafnn_cli.analysis.comparison import _record, metrics_settings
-    from rafnn_cli.analysis.metrics import headline_names
+    from rafnn_cli._workers import Workers
+    from rafnn_cli.analysis.comparison import start_runs
 
-    cases = world_cases(world, case_names, overrides)
-    runs: list[GainSet] = [world.subject]
-    for rivals in world.comparators.values():
-        for gain_set in rivals.values():
-            if all((g.controller, g.name) != (gain_set.controller, gain_set.name) for g in runs):
-                runs.append(gain_set)
-    records: list[Any] = []
-    total = len(cases) * len(runs)
-    for gain_set in runs:
-        for case in cases:
-            request = runner.RunRequest(case, gain_set, seed)
-            outcome = runner.run_to_log(request, out / world.name / gain_set.name, reuse=reuse)
-            if progress:
-                state = "reused" if outcome.reused else f"{outcome.status} in {outcome.seconds:.2f} s"
-                progress(
-                    f"[{world.name} {len(records) + 1}/{total}] {case.name}/{gain_set.controller} {gain_set.name}: "
-                    f"{state}"
-                )
-            records.append(_record(outcome))
-    results = {(r.case, r.controller, r.gain_set): {**r.metrics} for r in records}
-    verdicts = verdicts_from_results(world, results, cases)
-    columns: list[str] = []
-    for case in cases:
-        for name in headline_names(metrics_settings(case)):
-            if name not in columns:
-                columns.append(name)
-    return WorldComparison(world, cases, records, verdicts, tuple(columns))
+    cases, requests, roots = world_requests(world, case_names, seed=seed, out=out, overrides=overrides)
+    pending = start_runs(requests, roots, reuse=reuse, workers=workers or Workers(1))
+    return finish_world(world, cases, pending, progress)
 
 
 def world_json(result: WorldComparison) -> dict[str, Any]:

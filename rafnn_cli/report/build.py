@@ -29,6 +29,7 @@ import numpy as np
 
 from rafnn_cli._atomic import write_files
 from rafnn_cli._resources import resource_dir
+from rafnn_cli._workers import Workers
 from rafnn_cli.analysis.text import column_title, format_number
 from rafnn_cli.errors import InputError
 from rafnn_cli.report import figures
@@ -107,40 +108,44 @@ def _draw_job(job: tuple[str, tuple[Any, ...], dict[str, Any]]) -> str:
 
 
 class FigureQueue:
-    """The page's figures, drawn after the page is rendered, over ``jobs`` processes.
+    """The page's figures, drawn after the page is rendered, by ``workers``; kept in ``cache``.
 
     :meth:`add` has the :data:`Draw` shape and returns a placeholder (an HTML comment) for the
-    page; :meth:`fill` draws every figure and puts its SVG in the placeholder's place. Each
-    figure's bytes depend only on its arguments (a fixed hash salt per figure), not on the
-    process that draws it. Processes are forked (no start-up: matplotlib is already loaded);
-    where the platform cannot fork, or for one job, the figures are drawn in this process.
+    page; :meth:`fill` puts each figure's SVG in its placeholder's place. A figure found in
+    ``cache`` under the hash of what it draws (:mod:`rafnn_cli.report.figure_cache`) is not drawn
+    again; the others are drawn by the worker processes (forked: matplotlib needs no start-up)
+    and kept. Each figure's bytes depend only on its arguments (a fixed hash salt per figure),
+    not on the process that draws it nor on whether it came from the cache.
     """
 
-    def __init__(self, jobs: int | None = None) -> None:
-        self.jobs = jobs
+    def __init__(self, workers: Workers | None = None, cache: Path | None = None) -> None:
+        self.workers = workers or Workers(1)
+        self.cache = cache
         self.pending: list[tuple[str, tuple[Any, ...], dict[str, Any]]] = []
+        self.drawn = 0  # figures drawn (not found in the cache) by the last fill
 
     def add(self, name: str, *args: Any, **kwargs: Any) -> str:
         self.pending.append((name, args, kwargs))
         return f"<!--rafnn-figure-{len(self.pending) - 1}-->"
 
     def draw_all(self) -> list[str]:
-        import multiprocessing
+        """Every pending figure's SVG, in the order added."""
+        from rafnn_cli.report import figure_cache
 
-        workers = min(self.jobs or os.cpu_count() or 1, len(self.pending))
-        if workers <= 1 or "fork" not in multiprocessing.get_all_start_methods():
-            return [_draw_job(job) for job in self.pending]
-        from concurrent.futures import ProcessPoolExecutor
-
+        cache = self.cache
+        keys = [figure_cache.figure_key(*job) if cache is not None else "" for job in self.pending]
+        result = [figure_cache.read_figure(cache, key) if cache is not None else None for key in keys]
+        missing = [index for index, svg in enumerate(result) if svg is None]
         # the biggest figures (the full tracking ones) first, so the processes finish together
-        order = sorted(range(len(self.pending)), key=lambda i: self.pending[i][0] != "tracking_figure")
-        context = multiprocessing.get_context("fork")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-            drawn = list(pool.map(_draw_job, [self.pending[i] for i in order]))
-        result = [""] * len(self.pending)
-        for index, svg in zip(order, drawn, strict=True):
+        missing.sort(key=lambda i: self.pending[i][0] != "tracking_figure")
+        futures = [(index, self.workers.submit(_draw_job, self.pending[index])) for index in missing]
+        for index, future in futures:
+            svg = future.result()
+            if cache is not None:
+                figure_cache.write_figure(cache, keys[index], svg)
             result[index] = svg
-        return result
+        self.drawn = len(missing)
+        return [svg or "" for svg in result]
 
     def fill(self, page: str) -> str:
         """``page`` with every placeholder replaced by its figure."""
@@ -686,17 +691,70 @@ def metrics_document(
     return document
 
 
+FIGURES_FOLDER = "figures"
+"""Under the run store: the drawn figures, by the hash of what they draw (``figure_cache``)."""
+
+
+@dataclass(frozen=True)
+class _ReportInputs:
+    """The pipeline and study a report is made of, loaded and checked before anything runs."""
+
+    pipeline: ReportPipeline
+    study: TuningStudy | None  # --tuned: a tuning study folder
+    equal_budget_folder: str | None  # --tuned: a `rafnn tune --controller all` folder
+    runs: Path  # the run store
+
+
+@dataclass(frozen=True)
+class _ReportRuns:
+    """Everything the page shows that comes from runs."""
+
+    comparison: Comparison
+    world_results: list[WorldComparison]
+    rates: list[RateResult]
+    tuned: Comparison | None
+    equal_budget: dict[str, Any] | None
+
+
 def build_report(options: ReportOptions, progress: Progress | None = None) -> ReportResult:
     """Run what is missing, render the page in memory, then write it (see the module docstring)."""
+    started = time.perf_counter()
+    inputs = _report_inputs(options)
+    with Workers(options.jobs) as workers:
+        made = _report_runs(inputs, options.force, workers, progress)
+        if progress:
+            progress("rendering the report")
+        cache = None if options.force else inputs.runs / FIGURES_FOLDER
+        queue = FigureQueue(workers, cache)
+        context = page_context(
+            inputs.pipeline,
+            made.comparison,
+            made.rates,
+            inputs.study,
+            made.tuned,
+            made.world_results,
+            made.equal_budget,
+            options.command,
+            queue.add,
+        )
+        page = queue.fill(render_page(context)).encode("utf-8")
+    if progress:
+        progress(f"{len(queue.pending)} figures, {queue.drawn} drawn, {len(queue.pending) - queue.drawn} kept")
+    document = metrics_document(inputs.pipeline, made.comparison, made.rates, made.tuned, made.world_results)
+    metrics_text = json.dumps(document, indent=2, allow_nan=False) + "\n"
+    write_files(options.out, {METRICS_FILE: metrics_text.encode("utf-8"), INDEX_FILE: page}, where="--out")
+    seconds = time.perf_counter() - started
+    return _report_result(options, len(page), seconds, made.comparison, made.rates, made.tuned, made.world_results)
+
+
+def _report_inputs(options: ReportOptions) -> _ReportInputs:
+    """The pipeline (with ``--gains``/``--rate``), the ``--tuned`` folder, every gain table and
+    target folder checked."""
     from rafnn_cli import runner
-    from rafnn_cli.analysis.comparison import run_comparison
-    from rafnn_cli.analysis.worlds import run_world
     from rafnn_cli.report.equal_budget import is_equal_budget_folder
     from rafnn_cli.report.pipeline import load_pipeline
-    from rafnn_cli.report.rate_study import run_rate_study
     from rafnn_cli.report.tuning_folder import read_tuning_folder
 
-    started = time.perf_counter()
     pipeline = load_pipeline(options.pipeline, control_rate=options.rate)
     if options.gains:
         pipeline = replace(pipeline, gain_sets=runner.override_gain_sets(pipeline.gain_sets, options.gains))
@@ -708,60 +766,55 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
     runner.check_writable(runs, where="--runs")
     for gain_set in pipeline.gain_sets.values():
         runner.build_controller(gain_set)  # every gain table valid before anything runs
+    return _ReportInputs(pipeline, study, equal_budget_folder, runs)
 
-    cases = list(pipeline.cases.values())
-    comparison = run_comparison(
-        cases, pipeline.gain_sets, seed=pipeline.seed, out=runs, reuse=not options.force, progress=progress
-    )
-    world_case_names = list(dict.fromkeys(f.case for f in pipeline.figures))
-    world_overrides = [f"case.duration={pipeline.duration!r}"] if pipeline.duration is not None else []
-    world_results = [
-        run_world(
-            world,
-            world_case_names,
-            seed=pipeline.seed,
-            out=runs / "worlds",
-            overrides=world_overrides,
-            reuse=not options.force,
-            progress=progress,
-        )
-        for world in pipeline.worlds
-    ]
-    rates = (
-        run_rate_study(
-            pipeline.rate_study,
-            seed=pipeline.seed,
-            cache=runs / "rate-study",
-            reuse=not options.force,
-            progress=progress,
+
+def _report_runs(inputs: _ReportInputs, force: bool, workers: Workers, progress: Progress | None) -> _ReportRuns:
+    """Every run of the report handed to ``workers`` first (the sample-rate study, whose
+    continuous rows are the longest, then the comparison's and each world's logs); then each
+    log read and measured here, in order, while the workers make the next ones."""
+    from rafnn_cli.analysis.comparison import comparison_requests, finish_comparison, start_runs
+    from rafnn_cli.analysis.worlds import finish_world, world_requests
+    from rafnn_cli.report.rate_study import start_rate_study
+
+    pipeline, runs, reuse = inputs.pipeline, inputs.runs, not force
+    rate_study = (
+        start_rate_study(
+            pipeline.rate_study, seed=pipeline.seed, cache=runs / "rate-study", reuse=reuse, workers=workers
         )
         if pipeline.rate_study is not None
-        else []
+        else None
     )
-    tuned = _run_tuned(study, pipeline, runs, options.force, progress) if study is not None else None
-    equal_budget = None
-    if equal_budget_folder is not None:
-        equal_budget = _equal_budget(equal_budget_folder, pipeline, comparison, runs, options.force, progress)
+    cases = list(pipeline.cases.values())
+    requests = comparison_requests(cases, pipeline.gain_sets, seed=pipeline.seed, out=runs)
+    pending = start_runs(requests, runs, reuse=reuse, workers=workers)
+    world_case_names = list(dict.fromkeys(f.case for f in pipeline.figures))
+    world_overrides = [f"case.duration={pipeline.duration!r}"] if pipeline.duration is not None else []
+    world_pending = []
+    for world in pipeline.worlds:
+        world_cases, world_runs, roots = world_requests(
+            world, world_case_names, seed=pipeline.seed, out=runs / "worlds", overrides=world_overrides
+        )
+        world_pending.append((world, world_cases, start_runs(world_runs, roots, reuse=reuse, workers=workers)))
 
-    if progress:
-        progress("rendering the report")
-    queue = FigureQueue(options.jobs)
-    context = page_context(
-        pipeline, comparison, rates, study, tuned, world_results, equal_budget, options.command, queue.add
-    )
-    if progress:
-        progress(f"drawing {len(queue.pending)} figures")
-    page = queue.fill(render_page(context)).encode("utf-8")
-    metrics_text = (
-        json.dumps(metrics_document(pipeline, comparison, rates, tuned, world_results), indent=2, allow_nan=False)
-        + "\n"
-    )
-    write_files(options.out, {METRICS_FILE: metrics_text.encode("utf-8"), INDEX_FILE: page}, where="--out")
-    return _report_result(options, len(page), time.perf_counter() - started, comparison, rates, tuned, world_results)
+    comparison = finish_comparison(cases, pending, progress=progress)
+    world_results = [finish_world(world, cases, made, progress) for world, cases, made in world_pending]
+    rates = rate_study.results(progress) if rate_study is not None else []
+    study = inputs.study
+    tuned = _run_tuned(study, pipeline, runs, force, progress, workers) if study is not None else None
+    equal_budget = None
+    if inputs.equal_budget_folder is not None:
+        equal_budget = _equal_budget(inputs.equal_budget_folder, pipeline, comparison, runs, force, progress)
+    return _ReportRuns(comparison, world_results, rates, tuned, equal_budget)
 
 
 def _run_tuned(
-    study: TuningStudy, pipeline: ReportPipeline, runs: Path, force: bool, progress: Progress | None
+    study: TuningStudy,
+    pipeline: ReportPipeline,
+    runs: Path,
+    force: bool,
+    progress: Progress | None,
+    workers: Workers | None = None,
 ) -> Comparison | None:
     """The study's best gains on the figure cases (None when the study holds no best gains)."""
     from rafnn_cli.analysis.comparison import run_comparison
@@ -779,6 +832,7 @@ def _run_tuned(
         out=runs,  # the store keys logs by configuration: tuned gains never meet the defaults' logs
         reuse=not force,
         progress=progress,
+        workers=workers,
     )
 
 

@@ -13,6 +13,7 @@ import dataclasses
 import json
 import math
 from collections.abc import Callable
+from concurrent.futures import Future
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -21,6 +22,7 @@ import numpy as np
 
 from rafnn_cli import runner
 from rafnn_cli._atomic import write_text
+from rafnn_cli._workers import Workers
 from rafnn_cli.config import GainSet, with_spec
 from rafnn_cli.report.pipeline import RateStudy
 
@@ -106,20 +108,74 @@ def _write_cache(path: Path, result: RateResult) -> None:
     write_text(path, text + "\n", where="--runs")
 
 
-def run_rate_study(
-    study: RateStudy,
-    *,
-    seed: int,
-    cache: Path | None,
-    reuse: bool = True,
-    progress: Callable[[str], None] | None = None,
-) -> list[RateResult]:
-    """Every gain set × rate of ``study``, in that order (cached under ``cache`` when given)."""
-    from rafnn_cli.analysis.comparison import metrics_settings
+def _execute(request: runner.RunRequest):  # -> Run; a worker job (no polars)
+    return runner.execute(request)
+
+
+@dataclass(frozen=True)
+class _RateEntry:
+    """One gain set at one rate: its request and hash, its cache file, and its cached result or run."""
+
+    request: runner.RunRequest
+    rate: float
+    duration: float
+    digest: str
+    path: Path | None
+    made: RateResult | Future[Any]
+
+
+@dataclass
+class PendingRates:
+    """The study's runs: each cached result, or the run a worker is making; :meth:`results` measures."""
+
+    study: RateStudy
+    entries: list[_RateEntry]
+
+    def results(self, progress: Callable[[str], None] | None = None) -> list[RateResult]:
+        """Every gain set × rate, in that order; each new result written to the cache."""
+        from rafnn_cli.analysis.comparison import metrics_settings
+
+        settings = dataclasses.replace(metrics_settings(self.study.case), disturbance_onset=None)
+        results = []
+        for entry in self.entries:
+            if isinstance(entry.made, RateResult):
+                results.append(entry.made)
+                continue
+            run = entry.made.result()
+            rms, peak, peak_desired, variation, converged = _summary(run, settings)
+            result = RateResult(
+                gain_set=entry.request.gain_set.name,
+                rate=entry.rate,
+                duration=entry.duration,
+                status=run.status,
+                failure=run.failure,
+                failure_time=run.failure_time,
+                rms_error=rms,
+                peak_torque=peak,
+                peak_desired_torque=peak_desired,
+                torque_total_variation=variation,
+                convergence_time=converged,
+                config_hash=entry.digest,
+            )
+            if entry.path is not None:
+                _write_cache(entry.path, result)
+            if progress:
+                state = run.status if run.completed else f"diverged at {run.failure_time:.3g} s"
+                label = rate_label(entry.rate)
+                progress(f"rate study: {self.study.controller} {entry.request.gain_set.name} at {label}: {state}")
+            results.append(result)
+        return results
+
+
+def start_rate_study(
+    study: RateStudy, *, seed: int, cache: Path | None, reuse: bool = True, workers: Workers | None = None
+) -> PendingRates:
+    """Every gain set × rate of ``study``: read from ``cache`` when there, else handed to ``workers``
+    (None: run here, one after the other, when the results are asked for)."""
     from rafnn_cli.provenance import config_hash
 
-    settings = dataclasses.replace(metrics_settings(study.case), disturbance_onset=None)
-    results = []
+    workers = workers or Workers(1)
+    planned = []
     for gain_set in study.gain_sets:
         controller = runner.build_controller(gain_set)
         for rate in study.rates:
@@ -129,29 +185,24 @@ def run_rate_study(
             digest = config_hash(request.configuration(controller))
             path = _cache_file(cache, gain_set, rate, digest) if cache is not None else None
             cached = _read_cache(path, digest) if (path is not None and reuse) else None
-            if cached is not None:
-                results.append(cached)
-                continue
-            run = runner.execute(request, controller)
-            rms, peak, peak_desired, variation, converged = _summary(run, settings)
-            result = RateResult(
-                gain_set=gain_set.name,
-                rate=rate,
-                duration=duration,
-                status=run.status,
-                failure=run.failure,
-                failure_time=run.failure_time,
-                rms_error=rms,
-                peak_torque=peak,
-                peak_desired_torque=peak_desired,
-                torque_total_variation=variation,
-                convergence_time=converged,
-                config_hash=digest,
-            )
-            if path is not None:
-                _write_cache(path, result)
-            if progress:
-                state = run.status if run.completed else f"diverged at {run.failure_time:.3g} s"
-                progress(f"rate study: {study.controller} {gain_set.name} at {rate_label(rate)}: {state}")
-            results.append(result)
-    return results
+            planned.append((request, rate, duration, digest, path, cached))
+    # the continuous runs (the longest) are handed out first, so the workers finish together
+    made: dict[int, RateResult | Future[Any]] = {}
+    for index in sorted(range(len(planned)), key=lambda i: not math.isinf(planned[i][1])):
+        cached = planned[index][5]
+        made[index] = cached if cached is not None else workers.submit(_execute, planned[index][0])
+    entries = [_RateEntry(*plan[:5], made[index]) for index, plan in enumerate(planned)]
+    return PendingRates(study, entries)
+
+
+def run_rate_study(
+    study: RateStudy,
+    *,
+    seed: int,
+    cache: Path | None,
+    reuse: bool = True,
+    progress: Callable[[str], None] | None = None,
+    workers: Workers | None = None,
+) -> list[RateResult]:
+    """Every gain set × rate of ``study``, in that order (cached under ``cache`` when given)."""
+    return start_rate_study(study, seed=seed, cache=cache, reuse=reuse, workers=workers).results(progress)

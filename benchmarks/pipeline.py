@@ -1,0 +1,80 @@
+"""Wall time of the commands users wait for: ``compare`` and ``report``, fresh and reused.
+
+    .venv/bin/python benchmarks/pipeline.py [--repeat 3] [--only compare|report] [--tree DIR ...]
+
+Each command runs in a fresh process (``rafnn`` through this interpreter), warm numba caches:
+*fresh* into an empty run store (every log made), then *reused* on that store (every log
+verified and read again; the report's figures kept from the fresh run). ``compare`` is
+``rafnn compare --world none`` (9 runs); ``report`` is ``rafnn report`` (the default pipeline:
+39 logs, the sample-rate study, 23 figures). ``--tree DIR`` (repeatable) times the rafnn_cli of
+another source tree too (e.g. ``git archive`` of an older commit unpacked in /tmp), interleaved
+run by run with this one, so both see the same machine load: on a shared machine, compare only
+side by side. Prints one line per measurement and the medians; a first fresh compare per tree
+warms the numba cache and is not counted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent.parent
+COMMANDS = {
+    "compare": ["compare", "--world", "none", "--quiet"],
+    "report": ["report", "--quiet"],
+}
+
+
+def _run(tree: Path, command: str, store: Path, out: Path) -> float:
+    arguments = [*COMMANDS[command], "--runs", str(store)]
+    if command == "report":
+        arguments += ["--out", str(out)]
+    environment = {**os.environ, "PYTHONPATH": str(tree)}
+    started = time.perf_counter()
+    subprocess.run(
+        [sys.executable, "-c", "from rafnn_cli.cli import main; main()", *arguments],
+        check=True,
+        cwd=tree,
+        env=environment,
+        stdout=subprocess.DEVNULL,
+    )
+    return time.perf_counter() - started
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--only", choices=sorted(COMMANDS), action="append")
+    parser.add_argument("--tree", type=Path, action="append", default=[], help="another source tree to time")
+    args = parser.parse_args()
+    trees = [HERE, *(tree.resolve() for tree in args.tree)]
+    commands = args.only or list(COMMANDS)
+    times: dict[tuple[str, str, str], list[float]] = {}
+    with tempfile.TemporaryDirectory(prefix="rafnn-pipeline-") as scratch:
+        for tree in trees:  # warm-up: the kernels into numba's cache
+            _run(tree, "compare", Path(scratch) / "warm", Path(scratch) / "out")
+            shutil.rmtree(Path(scratch) / "warm")
+        for command in commands:
+            for repeat in range(args.repeat):
+                for index, tree in enumerate(trees):
+                    store, out = Path(scratch) / f"runs-{index}", Path(scratch) / f"out-{index}"
+                    for mode in ("fresh", "reused"):
+                        if mode == "fresh":
+                            shutil.rmtree(store, ignore_errors=True)
+                        seconds = _run(tree, command, store, out)
+                        times.setdefault((command, mode, str(tree)), []).append(seconds)
+                        print(f"{command} {mode} [{tree}] #{repeat + 1}: {seconds:.2f} s", flush=True)
+    print("\nmedians:")
+    for (command, mode, tree), values in times.items():
+        print(f"  {command:8s} {mode:7s} {statistics.median(values):6.2f} s  [{tree}] (n={len(values)})")
+
+
+if __name__ == "__main__":
+    main()
