@@ -9,14 +9,16 @@ verified and read again; the report's figures kept from the fresh run). ``compar
 39 logs, the sample-rate study, 23 figures). ``--tree DIR`` (repeatable) times the rafnn_cli of
 another source tree too (e.g. ``git archive`` of an older commit unpacked in /tmp), interleaved
 run by run with this one, so both see the same machine load: on a shared machine, compare only
-side by side. Prints one line per measurement and the medians; a first fresh compare per tree
-warms the numba cache and is not counted.
+side by side. Prints wall and CPU time (user + system, the command's worker processes included:
+parallel work shows in the wall time only) per measurement, and the medians; a first fresh
+compare per tree warms the numba cache and is not counted.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -32,12 +34,17 @@ COMMANDS = {
 }
 
 
-def _run(tree: Path, command: str, store: Path, out: Path) -> float:
+def _cpu_seconds() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)  # the command and its worker processes
+    return usage.ru_utime + usage.ru_stime
+
+
+def _run(tree: Path, command: str, store: Path, out: Path) -> tuple[float, float]:
     arguments = [*COMMANDS[command], "--runs", str(store)]
     if command == "report":
         arguments += ["--out", str(out)]
     environment = {**os.environ, "PYTHONPATH": str(tree)}
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), _cpu_seconds()
     subprocess.run(
         [sys.executable, "-c", "from rafnn_cli.cli import main; main()", *arguments],
         check=True,
@@ -45,7 +52,7 @@ def _run(tree: Path, command: str, store: Path, out: Path) -> float:
         env=environment,
         stdout=subprocess.DEVNULL,
     )
-    return time.perf_counter() - started
+    return time.perf_counter() - started, _cpu_seconds() - cpu
 
 
 def main() -> None:
@@ -56,7 +63,7 @@ def main() -> None:
     args = parser.parse_args()
     trees = [HERE, *(tree.resolve() for tree in args.tree)]
     commands = args.only or list(COMMANDS)
-    times: dict[tuple[str, str, str], list[float]] = {}
+    times: dict[tuple[str, str, str], list[tuple[float, float]]] = {}
     with tempfile.TemporaryDirectory(prefix="rafnn-pipeline-") as scratch:
         for tree in trees:  # warm-up: the kernels into numba's cache
             _run(tree, "compare", Path(scratch) / "warm", Path(scratch) / "out")
@@ -68,12 +75,16 @@ def main() -> None:
                     for mode in ("fresh", "reused"):
                         if mode == "fresh":
                             shutil.rmtree(store, ignore_errors=True)
-                        seconds = _run(tree, command, store, out)
-                        times.setdefault((command, mode, str(tree)), []).append(seconds)
-                        print(f"{command} {mode} [{tree}] #{repeat + 1}: {seconds:.2f} s", flush=True)
+                        wall, cpu = _run(tree, command, store, out)
+                        times.setdefault((command, mode, str(tree)), []).append((wall, cpu))
+                        print(
+                            f"{command} {mode} [{tree}] #{repeat + 1}: {wall:.2f} s wall, {cpu:.2f} s CPU", flush=True
+                        )
     print("\nmedians:")
     for (command, mode, tree), values in times.items():
-        print(f"  {command:8s} {mode:7s} {statistics.median(values):6.2f} s  [{tree}] (n={len(values)})")
+        wall = statistics.median(value[0] for value in values)
+        cpu = statistics.median(value[1] for value in values)
+        print(f"  {command:8s} {mode:7s} {wall:6.2f} s wall {cpu:6.2f} s CPU  [{tree}] (n={len(values)})")
 
 
 if __name__ == "__main__":

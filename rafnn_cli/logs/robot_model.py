@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
@@ -82,6 +81,8 @@ def frame_transforms(model: ArmModel, sec: int, nsec: int, q: Sequence[float]) -
 
 def urdf(model: ArmModel) -> str:
     """The URDF of the arm (see the module docstring for the frames)."""
+    from xml.sax.saxutils import quoteattr  # here: it imports urllib, http and ssl (~40 ms)
+
     lines = ['<?xml version="1.0"?>', f"<robot name={quoteattr(model.name)}>", f'  <link name="{BASE_FRAME}"/>']
     parent, offset = BASE_FRAME, 0.0
     for frame, joint, length, mass in zip(
