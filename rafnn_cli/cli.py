@@ -1052,7 +1052,10 @@ def report(
     output_format: TextOrJson = OutputFormat.text,
     quiet: QuietOption = False,
     jobs: Annotated[
-        int | None, typer.Option("--jobs", min=1, help="Processes drawing the figures (default: cores; same bytes).")
+        int | None,
+        typer.Option(
+            "--jobs", min=1, help="Processes making the runs and drawing the figures (default: cores; same bytes)."
+        ),
     ] = None,
 ) -> None:
     """Run what is missing and write a self-contained HTML report reproducing Figs. 6–9."""

@@ -191,8 +191,23 @@ def start_runs(
 ) -> PendingRuns:
     """Hand every request to ``workers`` (``out``: the run store, or one per request)."""
     roots = [out] * len(requests) if isinstance(out, Path) else list(out)
-    futures = [workers.submit(make_log, request, root, reuse) for request, root in zip(requests, roots, strict=True)]
+    here = Workers(1)  # a log that is there is only verified and read: not worth a worker
+    futures = [
+        (here if reuse and _stored(request, root) else workers).submit(make_log, request, root, reuse)
+        for request, root in zip(requests, roots, strict=True)
+    ]
     return PendingRuns(list(requests), futures)
+
+
+def _stored(request: runner.RunRequest, root: Path) -> bool:
+    """Whether the store at ``root`` has a file named for ``request``'s configuration (a hint for
+    where to make it: :func:`make_log` still verifies the file and runs when it does not)."""
+    from rafnn_cli.logs.store import HASH_DIGITS, log_folder
+    from rafnn_cli.provenance import config_hash
+
+    digest = config_hash(request.configuration(runner.build_controller(request.gain_set)))
+    folder = log_folder(root, request.case.name, request.controller_name)
+    return (folder / f"{digest[:HASH_DIGITS]}.mcap").is_file()
 
 
 def comparison_requests(
