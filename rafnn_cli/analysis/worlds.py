@@ -275,7 +275,9 @@ def finish_world(
         return f"[{world.name} {index}/{total}] {request.case.name}/{gain_set.controller} {gain_set.name}"
 
     records = pending.records(progress=progress, describe=describe)
-    results = {(r.case, r.controller, r.gain_set): {**r.metrics} for r in records}
+    results: dict[tuple[str, str, str], Mapping[str, Any]] = {
+        (r.case, r.controller, r.gain_set): {**r.metrics} for r in records
+    }
     verdicts = verdicts_from_results(world, results, cases)
     return WorldComparison(world, list(cases), records, verdicts, headline_columns(cases))
 
