@@ -192,9 +192,16 @@ def start_runs(
     """Hand every request to ``workers`` (``out``: the run store, or one per request)."""
     roots = [out] * len(requests) if isinstance(out, Path) else list(out)
     here = Workers(1)  # a log that is there is only verified and read: not worth a worker
+    chosen = [
+        here if reuse and _stored(request, root) else workers for request, root in zip(requests, roots, strict=True)
+    ]
+    if workers.parallel and workers in chosen:
+        from rafnn_cli.provenance import git_commit, package_versions
+
+        git_commit(), package_versions()  # asked once here (cached), not once per worker
     futures = [
-        (here if reuse and _stored(request, root) else workers).submit(make_log, request, root, reuse)
-        for request, root in zip(requests, roots, strict=True)
+        where.submit(make_log, request, root, reuse)
+        for where, request, root in zip(chosen, requests, roots, strict=True)
     ]
     return PendingRuns(list(requests), futures)
 
