@@ -174,6 +174,7 @@ def test_the_block_diagram_carries_the_case_values(built: dict) -> None:
 
 def test_two_renders_differ_only_in_the_timestamp_line(built: dict) -> None:
     # the first drew its figures in forked processes (the default), this one in-process
+    shutil.rmtree(built["folder"] / "runs" / "figures")  # drawn again, not read from the cache
     result = invoke("report", "--pipeline", built["pipeline"], "--out", built["out"], "--format", "json", "--jobs", "1")
     assert result.exit_code == 0, result.stderr
     assert all(run["reused"] for run in json.loads(result.stdout)["runs"])
