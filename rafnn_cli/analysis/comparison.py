@@ -148,7 +148,7 @@ def make_log(request: runner.RunRequest, out: Path, reuse: bool) -> MadeLog:
     """Make (or find) the log of ``request`` in the run store ``out`` (a worker job: no polars)."""
     warnings: list[str] = []
     outcome = runner.run_to_log(request, out, reuse=reuse, warn=warnings.append)
-    return MadeLog(dataclasses.replace(outcome, run=None), tuple(warnings))
+    return MadeLog(outcome, tuple(warnings))  # no frame kept (none asked): small to send back
 
 
 @dataclass
