@@ -100,7 +100,7 @@ def frame_transforms_json(
         )
         parent, offset = frame, length
     template = b'{"transforms":[' + b",".join(parts) + b"]}"
-    rotations = []
+    rotations: list[float] = []
     for q in poses:
         for angle in q:
             half = 0.5 * angle
