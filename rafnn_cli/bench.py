@@ -115,25 +115,30 @@ def _continuous_timings(
     from rafnn_cli import runner
     from rafnn_cli.config import known_gain_sets, load_case, load_gain_set
 
+    # the case file's integrator (ros34pw2 at rtol 1e-3) for every controller; for the stiff paper
+    # set also rosenbrock23 at that tolerance and dopri5 at the 1e-6 it needs (docs/controllers.md)
+    variants = {"": [], " rosenbrock23": ["integrator.method=rosenbrock23"]}
+    variants[" dopri5"] = ["integrator.method=dopri5", "integrator.rtol=1e-6"]
     cases = {
-        method: load_case("simulation", [f"integrator.method={method}"], duration=duration, control_rate="continuous")
-        for method in ("dopri5", "rosenbrock23")
+        key: load_case("simulation", overrides, duration=duration, control_rate="continuous")
+        for key, overrides in variants.items()
     }
-    chosen = [(name, "default", "dopri5") for name in names]
-    if "rafnn" in names and "paper" in known_gain_sets("rafnn"):  # the stiff one: both methods
-        chosen[:0] = [("rafnn", "paper", "dopri5"), ("rafnn", "paper", "rosenbrock23")]
+    chosen = [(name, "default", "") for name in names]
+    if "rafnn" in names and "paper" in known_gain_sets("rafnn"):  # the stiff one: every method
+        chosen[:0] = [("rafnn", "paper", key) for key in variants]
     timings = {}
-    for name, gain_name, method in chosen:
+    for name, gain_name, variant in chosen:
         gain_set = load_gain_set(name, gain_name)
-        request = runner.RunRequest(cases[method], gain_set, 0)
+        case = cases[variant]
+        request = runner.RunRequest(case, gain_set, 0)
         controller_object = runner.build_controller(gain_set)
-        progress(f"bench: continuous {name}/{gain_name} ({method})")
+        progress(f"bench: continuous {name}/{gain_name} ({case.spec.tolerances.method})")
         run = runner.execute(request, controller_object)  # warm-up
         ms = _median_ms(functools.partial(runner.execute, request, controller_object), repeat)
         info = run.integration
-        timings[f"{name}/{gain_name}" + ("" if method == "dopri5" else f" {method}")] = {
+        timings[f"{name}/{gain_name}{variant}"] = {
             "ms_per_run": round(ms, 3),
-            "method": method,
+            "method": case.spec.tolerances.method,
             "steps_accepted": info["steps_accepted"],
             "steps_rejected": info["steps_rejected"],
             "rhs_evaluations": info["rhs_evaluations"],

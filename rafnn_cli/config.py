@@ -425,7 +425,7 @@ def _tolerances(top: TableReader) -> Tolerances:
         rtol=table.number("rtol", default.rtol, positive=True, maximum=0.1),
         atol=table.number("atol", default.atol, positive=True),
         max_step=table.number("max_step", default.max_step, positive=True),
-        method=table.text("method", default.method, choices=["dopri5", "rosenbrock23"]),
+        method=table.text("method", default.method, choices=["dopri5", "rosenbrock23", "ros34pw2"]),
     )
     table.finish()
     return tolerances

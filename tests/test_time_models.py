@@ -32,21 +32,24 @@ def _kernel(name: str, gains: str = "default"):
 @pytest.mark.parametrize(
     ("controller", "gains", "method"),
     [
-        ("rafnn", "default", "dopri5"),
+        ("rafnn", "default", "ros34pw2"),
+        ("rafnn", "paper", "ros34pw2"),
+        ("nn", "default", "ros34pw2"),
+        ("pid", "default", "ros34pw2"),
         ("rafnn", "paper", "dopri5"),
-        ("nn", "default", "dopri5"),
-        ("pid", "default", "dopri5"),
         ("rafnn", "paper", "rosenbrock23"),
     ],
 )
 def test_continuous_agrees_with_the_sampled_loop_at_100_khz(controller: str, gains: str, method: str) -> None:
     """2 s of the disturbance case (the d_e onset at 0.5 s included), window [1, 2] s: a 100-kHz
     hold is close to continuous time, so the two models agree within 2 % on RMS error and 5 % on
-    torque total variation (measured: < 0.03 % on both). 2 s keeps the 100-kHz run affordable."""
+    torque total variation (measured: < 0.03 % on both). 2 s keeps the 100-kHz run affordable.
+    The case file's tolerance (rtol 1e-3, chosen for ros34pw2) for the W-methods; dopri5 at 1e-6."""
     gain_set = load_gain_set(controller, gains)
     values = {}
+    tolerance = ["integrator.rtol=1e-6"] if method == "dopri5" else []
     for rate in ("continuous", 100_000.0):
-        case = load_case("disturbance", [f"integrator.method={method}"], duration=2.0, control_rate=rate)
+        case = load_case("disturbance", [f"integrator.method={method}", *tolerance], duration=2.0, control_rate=rate)
         run = execute(RunRequest(case, gain_set, 0))
         assert run.completed, run.failure
         frame = run_frame(run)
@@ -62,14 +65,14 @@ def test_continuous_agrees_with_the_sampled_loop_at_100_khz(controller: str, gai
 def test_continuous_run_says_how_it_was_integrated() -> None:
     run = execute(RunRequest(load_case("simulation", duration=0.5, control_rate="continuous"), load_gain_set("pid"), 0))
     info = run.integration
-    assert info["time_model"] == "continuous" and info["method"].startswith("Dormand-Prince")
+    assert info["time_model"] == "continuous" and info["method"].startswith("Rosenbrock W-method ROS34PW2")
     assert info["steps_accepted"] >= 500  # steps end on every log instant (1 kHz)
-    assert info["steps_rejected"] >= 0 and info["rhs_evaluations"] >= 6 * info["steps_accepted"]
+    assert info["steps_rejected"] >= 0 and info["rhs_evaluations"] >= 4 * info["steps_accepted"]
     assert len(run.time) == 500
     np.testing.assert_allclose(np.diff(run.time), 1e-3)
 
 
-@pytest.mark.parametrize("method", ["dopri5", "rosenbrock23"])
+@pytest.mark.parametrize("method", ["dopri5", "rosenbrock23", "ros34pw2"])
 def test_energy_is_conserved_in_continuous_mode(paper_arm: arm.ArmParameters, method: str) -> None:
     """No torque (a PID with zero gains), no friction, no disturbance: KE + PE stays constant."""
     frictionless = dataclasses.replace(paper_arm, viscous_friction=(0.0,) * 3, coulomb_friction=(0.0,) * 3)
@@ -80,7 +83,7 @@ def test_energy_is_conserved_in_continuous_mode(paper_arm: arm.ArmParameters, me
         disturbances=(),
         initial_position=(0.3, 0.2, -0.1),
         max_position_error=math.inf,
-        tolerances=Tolerances(method=method),
+        tolerances=Tolerances(method=method, rtol=1e-6),
     )
     zero = dataclasses.replace(
         load_gain_set("pid"),
@@ -103,12 +106,14 @@ def test_energy_is_conserved_in_continuous_mode(paper_arm: arm.ArmParameters, me
 
 
 def test_continuous_chattering_costs_steps_not_accuracy() -> None:
-    """Tightening the tolerance changes the result by less than the tolerance's scale."""
+    """Tightening the tolerance changes the result by less than the tolerance's scale (a tenth of
+    rtol x the largest |q|; measured at the case's rtol 1e-3 with ros34pw2: 1.4e-5 rad, a quarter of it)."""
     case = load_case("simulation", duration=1.0, control_rate="continuous")
     tight = config.with_spec(case, tolerances=Tolerances(rtol=1e-9, atol=1e-11))
     a = loop.run_closed_loop(case.spec, _kernel("rafnn"))
     b = loop.run_closed_loop(tight.spec, _kernel("rafnn"))
-    assert np.max(np.abs(a.position - b.position)) < 1e-5
+    scale = case.spec.tolerances.rtol * np.max(np.abs(b.position))
+    assert np.max(np.abs(a.position - b.position)) < 0.1 * scale
     assert b.integration["steps_accepted"] > a.integration["steps_accepted"]
 
 
@@ -243,7 +248,8 @@ def test_100_khz_run_is_logged_at_1_khz_in_bounded_memory() -> None:
 
 
 @pytest.mark.parametrize(
-    ("rate", "method"), [(2000.0, "dopri5"), ("continuous", "dopri5"), ("continuous", "rosenbrock23")]
+    ("rate", "method"),
+    [(2000.0, "dopri5"), ("continuous", "dopri5"), ("continuous", "rosenbrock23"), ("continuous", "ros34pw2")],
 )
 def test_chunks_are_the_run_whatever_their_size(rate, method: str) -> None:
     """Non-cumulative chunks; concatenated they are the whole run, bit for bit, for any chunk size
@@ -293,7 +299,7 @@ import json, sys
 from rafnn_cli.config import load_case, load_gain_set
 from rafnn_cli.runner import RunRequest, execute
 out = {}
-for method in ("dopri5", "rosenbrock23"):
+for method in ("dopri5", "rosenbrock23", "ros34pw2"):
     case = load_case("disturbance", [f"integrator.method={method}"], duration=0.05, control_rate="continuous")
     for name in ("rafnn", "nn", "pid"):
         out[f"{method}/{name}"] = execute(RunRequest(case, load_gain_set(name), 0)).position.tolist()

@@ -19,6 +19,7 @@ from numba import njit, types
 from rafnn_cli.controllers.base import PROJECT_FUNCTION_TYPE, RATE_FUNCTION_TYPE
 from rafnn_cli.sim import arm
 from rafnn_cli.sim.signals import external_torque, sine_at
+from rafnn_cli.sim.specs import STATUS_STEP_TOO_SMALL
 
 _V = types.float64[::1]
 _M = types.float64[:, ::1]
@@ -44,15 +45,6 @@ _E1, _E3, _E4, _E5, _E6, _E7 = (
 # PI step-size control (Hairer's DOPRI5): safety, bounds on the step ratio, beta of the PI term.
 _SAFETY, _FAC_MIN, _FAC_MAX, _PI_BETA = 0.9, 0.2, 10.0, 0.04
 _EXPONENT = 0.2 - 0.75 * _PI_BETA
-
-# integrator carry (float64): current time, proposed step, previous error, last step rejected,
-# accepted steps, rejected steps, right-hand-side evaluations, smallest accepted step
-K_TIME, K_STEP, K_ERROR_OLD, K_REJECTED_LAST, K_ACCEPTED, K_REJECTED, K_EVALUATIONS, K_MIN_STEP = range(8)
-K_JACOBIAN_AGE = 8  # Rosenbrock: accepted steps since the plant-block Jacobian was formed (-1: none yet)
-K_JACOBIAN = 9  # Rosenbrock: that Jacobian, 6 x 6 row-major
-CARRY_SIZE = K_JACOBIAN + 36
-JACOBIAN_REUSE = 8  # Rosenbrock: a Jacobian serves this many accepted steps unless a step is rejected
-STATUS_STEP_TOO_SMALL = 5
 
 N_TORQUE_INTEGRALS = 4  # desired, commanded, applied, disturbance: each n entries at the end of y
 
@@ -174,8 +166,33 @@ def _dopri_attempt(
 
 _ROS_D = 1.0 / (2.0 + math.sqrt(2.0))  # Shampine & Reichelt's Rosenbrock 2(3) W-method (MATLAB ode23s)
 _ROS_E32 = 6.0 + math.sqrt(2.0)
-METHOD_DOPRI5, METHOD_ROSENBROCK23 = 0, 1
-METHODS = {"dopri5": METHOD_DOPRI5, "rosenbrock23": METHOD_ROSENBROCK23}
+METHOD_DOPRI5, METHOD_ROSENBROCK23, METHOD_ROS34PW2 = 0, 1, 2
+METHODS = {"dopri5": METHOD_DOPRI5, "rosenbrock23": METHOD_ROSENBROCK23, "ros34pw2": METHOD_ROS34PW2}
+METHOD_ORDER = {"dopri5": 5, "rosenbrock23": 2, "ros34pw2": 3}  # the order of the solution that advances
+
+# ROS34PW2 (Rang & Angermann, BIT 45 (2005) 761-787): a 4-stage Rosenbrock W-method of order 3
+# (embedded order 2), stiffly accurate, L-stable, its order kept with any approximation of the
+# Jacobian. Stages k_i = h f(t + c_i h, y + sum_j a_ij k_j) + h J sum_{j<=i} g_ij k_j (Hairer &
+# Wanner II, IV.7); coefficients as PETSc's TSROSWRA34PW2 (src/ts/impls/rosw/rosw.c).
+_W_GAMMA = 4.3586652150845900e-01
+_W_A21 = 8.7173304301691801e-01
+_W_A31, _W_A32 = 8.4457060015369423e-01, -1.1299064236484185e-01
+_W_A43 = 1.0  # a41 = a42 = 0: stage 4 starts from y + k3
+_W_G21 = -8.7173304301691801e-01
+_W_G31, _W_G32 = -9.0338057013044082e-01, 5.4180672388095326e-02
+_W_G41, _W_G42, _W_G43 = 2.4212380706095346e-01, -1.2232505839045147e00, 5.4526025533510214e-01
+_W_B1, _W_B2, _W_B3, _W_B4 = 2.4212380706095346e-01, -1.2232505839045147e00, 1.5452602553351020e00, _W_GAMMA
+_W_BHAT1, _W_BHAT2, _W_BHAT3, _W_BHAT4 = (
+    3.7810903145819369e-01,
+    -9.6042292212423178e-02,
+    5.0000000000000000e-01,
+    2.1793326075422950e-01,
+)
+_W_C2, _W_C3 = _W_A21, _W_A31 + _W_A32  # c4 = 1
+_W_GS1 = _W_GAMMA  # gamma_i = sum_j g_ij (j <= i): the weights of h^2 df/dt in stage i
+_W_GS2 = _W_G21 + _W_GAMMA
+_W_GS3 = _W_G31 + _W_G32 + _W_GAMMA
+_W_GS4 = _W_G41 + _W_G42 + _W_G43 + _W_GAMMA
 
 
 @njit(cache=True, error_model="numpy")
@@ -211,6 +228,28 @@ def _solve_plant_block(w, rhs, out, size):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
+def _plant_jacobian(
+    rate, gains, layout, cstate, n_int, plant, t, y, f0, tmp, f1, reference, disturbance_table, noise, row,
+    encoder_resolution, torque_limit, scratch, adaptation, jacobian,
+):  # fmt: skip  # pragma: no cover - compiled
+    """``jacobian`` (6 x 6) = d(qd, qdd)/d(q, qd) at (t, y) by forward differences (f0 = f(t, y)),
+    the controller's feedback through the measured state included; 6 evaluations. Returns the
+    controller's status."""
+    size = y.shape[0]
+    fault = 0
+    for col in range(6):
+        delta = 1.0e-7 * max(abs(y[col]), 1.0)
+        for i in range(size):
+            tmp[i] = y[i]
+        tmp[col] += delta
+        fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t, tmp, f1, reference, disturbance_table,
+                      noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+        for r in range(6):
+            jacobian[r, col] = (f1[r] - f0[r]) / delta
+    return fault
+
+
+@njit(cache=True, error_model="numpy")
 def _rosenbrock_attempt(
     rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, f0, y_new, f_new, work, reference,
     disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
@@ -229,15 +268,9 @@ def _rosenbrock_attempt(
     used = 3
     if refresh:
         used += 6
-        for col in range(6):
-            delta = 1.0e-7 * max(abs(y[col]), 1.0)
-            for i in range(size):
-                tmp[i] = y[i]
-            tmp[col] += delta
-            fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t, tmp, f1, reference, disturbance_table,
-                          noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
-            for r in range(6):
-                jacobian[r, col] = (f1[r] - f0[r]) / delta
+        fault |= _plant_jacobian(rate, gains, layout, cstate, n_int, plant, t, y, f0, tmp, f1, reference,
+                                 disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
+                                 adaptation, jacobian)  # fmt: skip
     jac_w = np.empty((6, 6))
     for r in range(6):
         for c in range(6):
@@ -272,6 +305,219 @@ def _rosenbrock_attempt(
     return math.sqrt(total / size), fault, used + 1
 
 
+@njit(cache=True, error_model="numpy")
+def _w_stage(jac_w, jacobian, step, g_sum, rhs, out, size):  # pragma: no cover - compiled
+    """out = (I - h gamma J)^-1 (rhs + h J g_sum), J acting on the plant block only (its first 6
+    entries): the linear solve of one ROS34PW2 stage. ``rhs`` is overwritten."""
+    for r in range(6):
+        total = 0.0
+        for c in range(6):
+            total += jacobian[r, c] * g_sum[c]
+        rhs[r] += step * total
+    _solve_plant_block(jac_w, rhs, out, size)
+
+
+@njit(cache=True, error_model="numpy")
+def _ros34pw2_attempt(
+    rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, f0, y_new, f_new, work, reference,
+    disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
+    jacobian, jacobian_t, refresh,
+):  # fmt: skip  # pragma: no cover - compiled
+    """One step of ROS34PW2 from (t, y) with f0 = f(t, y), linearly implicit in the plant block.
+
+    J is the plant block d(qd, qdd)/d(q, qd) with its column d(qd, qdd)/dt (``jacobian_t``), t
+    being a state of the autonomous form; both formed by differences when ``refresh``, else the
+    ones given: a W-method keeps its order with any J, so the controller's states enter
+    explicitly. The t column is not optional in practice: through z2 = qd_d(t) + ... - qd the
+    sliding term's stiff gain multiplies the reference, and without it the steps were 10x more
+    (measured). Writes y_new and f_new =
+    f(t_next, y_new); returns (scaled RMS error of the embedded 2nd-order solution, controller
+    status, evaluations).
+    """
+    size = y.shape[0]
+    k1, k2, k3, k4, arg, g_sum, tmp = work[0], work[1], work[2], work[3], work[4], work[5], work[6]
+    f1 = work[7]
+    fault = 0
+    used = 3
+    if refresh:
+        used += 7
+        fault |= _plant_jacobian(rate, gains, layout, cstate, n_int, plant, t, y, f0, tmp, f1, reference,
+                                 disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
+                                 adaptation, jacobian)  # fmt: skip
+        delta_t = 1.0e-7 * max(abs(t), 1.0)
+        fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + delta_t, y, f1, reference, disturbance_table,
+                      noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+        for r in range(6):
+            jacobian_t[r] = (f1[r] - f0[r]) / delta_t
+    jac_w = np.empty((6, 6))
+    for r in range(6):
+        for c in range(6):
+            jac_w[r, c] = (1.0 if r == c else 0.0) - step * _W_GAMMA * jacobian[r, c]
+    h2 = step * step
+    # stage 1: f(t, y) is known (first same as last)
+    for i in range(size):
+        tmp[i] = step * f0[i]
+    for r in range(6):
+        tmp[r] += h2 * _W_GS1 * jacobian_t[r]
+    _solve_plant_block(jac_w, tmp, k1, size)
+    # stage 2
+    for i in range(size):
+        arg[i] = y[i] + _W_A21 * k1[i]
+    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + _W_C2 * step, arg, f1, reference,
+                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    for i in range(size):
+        tmp[i] = step * f1[i]
+    for i in range(6):
+        g_sum[i] = _W_G21 * k1[i]
+        tmp[i] += h2 * _W_GS2 * jacobian_t[i]
+    _w_stage(jac_w, jacobian, step, g_sum, tmp, k2, size)
+    # stage 3
+    for i in range(size):
+        arg[i] = y[i] + _W_A31 * k1[i] + _W_A32 * k2[i]
+    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + _W_C3 * step, arg, f1, reference,
+                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    for i in range(size):
+        tmp[i] = step * f1[i]
+    for i in range(6):
+        g_sum[i] = _W_G31 * k1[i] + _W_G32 * k2[i]
+        tmp[i] += h2 * _W_GS3 * jacobian_t[i]
+    _w_stage(jac_w, jacobian, step, g_sum, tmp, k3, size)
+    # stage 4 (c4 = 1)
+    for i in range(size):
+        arg[i] = y[i] + _W_A43 * k3[i]
+    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t_next, arg, f1, reference,
+                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    for i in range(size):
+        tmp[i] = step * f1[i]
+    for i in range(6):
+        g_sum[i] = _W_G41 * k1[i] + _W_G42 * k2[i] + _W_G43 * k3[i]
+        tmp[i] += h2 * _W_GS4 * jacobian_t[i]
+    _w_stage(jac_w, jacobian, step, g_sum, tmp, k4, size)
+    total = 0.0
+    for i in range(size):
+        y_new[i] = y[i] + _W_B1 * k1[i] + _W_B2 * k2[i] + _W_B3 * k3[i] + _W_B4 * k4[i]
+        estimate = (
+            (_W_B1 - _W_BHAT1) * k1[i]
+            + (_W_B2 - _W_BHAT2) * k2[i]
+            + (_W_B3 - _W_BHAT3) * k3[i]
+            + (_W_B4 - _W_BHAT4) * k4[i]
+        )
+        scale = atol + rtol * max(abs(y[i]), abs(y_new[i]))
+        total += (estimate / scale) ** 2
+    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t_next, y_new, f_new, reference,
+                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    return math.sqrt(total / size), fault, used + 1
+
+
+# --------------------------------------------------------------------------- the carry between chunks
+
+# integrator carry (float64): current time, proposed step, previous error, last step rejected,
+# accepted steps, rejected steps, right-hand-side evaluations, smallest accepted step
+K_TIME, K_STEP, K_ERROR_OLD, K_REJECTED_LAST, K_ACCEPTED, K_REJECTED, K_EVALUATIONS, K_MIN_STEP = range(8)
+K_JACOBIAN_AGE = 8  # Rosenbrock: accepted steps since the plant-block Jacobian was formed (-1: none yet)
+K_JACOBIAN = 9  # Rosenbrock: that Jacobian, 6 x 6 row-major
+K_JACOBIAN_T = K_JACOBIAN + 36  # ROS34PW2: its time column d(qd, qdd)/dt, 6 entries
+CARRY_SIZE = K_JACOBIAN_T + 6
+JACOBIAN_REUSE = 8  # Rosenbrock: a Jacobian serves this many accepted steps unless a step is rejected
+
+
+def initial_carry(first_step: float) -> np.ndarray:
+    """The carry of a run that has not started: t = 0, first step ``first_step``, no Jacobian."""
+    carry = np.zeros(CARRY_SIZE)
+    carry[K_STEP] = first_step
+    carry[K_ERROR_OLD] = 1.0e-4
+    carry[K_MIN_STEP] = math.inf
+    carry[K_JACOBIAN_AGE] = -1.0
+    return carry
+
+
+def step_counts(carry: np.ndarray) -> dict[str, int | float | None]:
+    """The carry's counts as the run's metadata: steps accepted and rejected, evaluations, smallest step."""
+    return {
+        "steps_accepted": int(carry[K_ACCEPTED]),
+        "steps_rejected": int(carry[K_REJECTED]),
+        "rhs_evaluations": int(carry[K_EVALUATIONS]),
+        "smallest_step": float(carry[K_MIN_STEP]) if math.isfinite(carry[K_MIN_STEP]) else None,
+    }
+
+
+# --------------------------------------------------------------------------- one log period at a time
+
+
+@njit(cache=True, error_model="numpy")
+def _step_to_try(t, h, max_step, t_end, log_period):  # pragma: no cover - compiled
+    """(step, last, too small): the proposed step capped at ``max_step``, stretched to end on the
+    log instant ``t_end`` when it would leave less than two resolvable steps before it (a few
+    hundred ulps of t: rounding of t + step never leaves a remainder too small to take, late in
+    long runs); ``too small`` when even that is below what the clock resolves at t."""
+    step = min(h, max_step)
+    smallest = 1e-12 * max(1.0, abs(t))
+    last = False
+    if t + step >= t_end - max(1e-12 * log_period, 2.0 * smallest):
+        step = t_end - t
+        last = True
+    return step, last, step < smallest
+
+
+@njit(cache=True, error_model="numpy")
+def _attempt(
+    method, rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, stages, y_new, work, reference,
+    disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
+    jacobian, jacobian_t, refresh,
+):  # fmt: skip  # pragma: no cover - compiled
+    """One step of ``method`` from (t, y), f(t, y) in stages[0]; f(t_next, y_new) goes to stages[6].
+    Returns (scaled RMS error estimate, controller status, evaluations)."""
+    if method == METHOD_ROSENBROCK23:
+        return _rosenbrock_attempt(
+            rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, stages[0], y_new, stages[6], work,
+            reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol,
+            rtol, jacobian, refresh,
+        )  # fmt: skip
+    if method == METHOD_ROS34PW2:
+        return _ros34pw2_attempt(
+            rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, stages[0], y_new, stages[6], work,
+            reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol,
+            rtol, jacobian, jacobian_t, refresh,
+        )  # fmt: skip
+    return _dopri_attempt(
+        rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, stages, y_new, work[0], reference,
+        disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
+    )  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def _accepted_step(step, error, error_old, rejected_last, exponent, pi_beta):  # pragma: no cover - compiled
+    """The next step after an accepted one with scaled error ``error`` <= 1: PI control (Hairer,
+    Norsett & Wanner IV.2; pi_beta = 0 is the plain controller), never growing right after a
+    rejection."""
+    factor = error**exponent / error_old**pi_beta
+    factor = max(1.0 / _FAC_MAX, min(1.0 / _FAC_MIN, factor / _SAFETY))
+    h_new = step / factor
+    if rejected_last:
+        h_new = min(h_new, step)
+    return h_new
+
+
+@njit(cache=True, error_model="numpy")
+def _record_means(
+    sample, span, y, f_at_start, base, out_desired, out_commanded, out_applied, out_disturbance
+):  # fmt: skip  # pragma: no cover - compiled
+    """The log sample's torques: the integrals carried in y over the ``span`` run, or the values at
+    the log instant (``f_at_start``) when the run failed there."""
+    n = 3
+    for j in range(n):
+        if span > 0.0:
+            out_desired[sample, j] = y[base + j] / span
+            out_commanded[sample, j] = y[base + n + j] / span
+            out_applied[sample, j] = y[base + 2 * n + j] / span
+            out_disturbance[sample, j] = y[base + 3 * n + j] / span
+        else:
+            out_desired[sample, j] = f_at_start[base + j]
+            out_commanded[sample, j] = f_at_start[base + n + j]
+            out_applied[sample, j] = f_at_start[base + 2 * n + j]
+            out_disturbance[sample, j] = f_at_start[base + 3 * n + j]
+
+
 _CONTINUOUS_SIGNATURE = types.UniTuple(types.int64, 2)(
     RATE_FUNCTION_TYPE,  # controller rate
     PROJECT_FUNCTION_TYPE,  # controller project
@@ -293,7 +539,7 @@ _CONTINUOUS_SIGNATURE = types.UniTuple(types.int64, 2)(
     _F,  # rtol
     _F,  # atol
     _F,  # max step
-    _I,  # method (METHOD_DOPRI5, METHOD_ROSENBROCK23)
+    _I,  # method (METHOD_DOPRI5, METHOD_ROSENBROCK23, METHOD_ROS34PW2)
     _F,  # max position error
     _F,  # max desired torque
     _M,  # out position
@@ -341,8 +587,10 @@ def continuous_chunk(
 ):  # pragma: no cover - compiled; exercised through run_closed_loop
     """``n_log`` log periods of the joined ODE from log sample ``start_sample``.
 
-    Steps end exactly on log instants. Returns (status, log samples recorded); the time of a
-    failure is ``carry[K_TIME]``.
+    Per log period: record the state at the log instant and restart the torque integrals,
+    evaluate f there (the adaptation values, the first stage), then step to the next log instant
+    (try, accept or reject, project, check the bounds), then record the period's torque means.
+    Returns (status, log samples recorded); the time of a failure is ``carry[K_TIME]``.
     """
     n = 3
     size = y.shape[0]
@@ -350,7 +598,7 @@ def continuous_chunk(
     with_noise = noise.shape[0] > 0
     stages = np.empty((7, size))
     k1, k7 = stages[0], stages[6]  # f at the step's start and end (first same as last)
-    work = np.empty((6, size))  # the Rosenbrock stages, or the Dormand-Prince stage argument
+    work = np.empty((8, size))  # the Rosenbrock stages, or the Dormand-Prince stage argument
     exponent = _EXPONENT if method == METHOD_DOPRI5 else 1.0 / 3.0
     pi_beta = _PI_BETA if method == METHOD_DOPRI5 else 0.0
     y_new = np.empty(size)
@@ -365,10 +613,8 @@ def continuous_chunk(
     evaluations = carry[K_EVALUATIONS]
     min_step = carry[K_MIN_STEP]
     jacobian_age = carry[K_JACOBIAN_AGE]
-    jacobian = np.empty((6, 6))
-    for r in range(6):
-        for c in range(6):
-            jacobian[r, c] = carry[K_JACOBIAN + 6 * r + c]
+    jacobian = carry[K_JACOBIAN : K_JACOBIAN + 36].copy().reshape((6, 6))
+    jacobian_t = carry[K_JACOBIAN_T : K_JACOBIAN_T + 6].copy()
     status = 0
     recorded = 0
     for sample in range(n_log):
@@ -392,32 +638,19 @@ def continuous_chunk(
         recorded = sample + 1
         status = 4 if fault != 0 else _bounds_status(t, y, k1, base, reference, max_position_error, max_desired_torque)
         while status == 0 and t < t_end:
-            last = False
-            step = min(h, max_step)
-            # the smallest step the clock can still resolve at this t (a few hundred ulps); a step that
-            # would leave less than two of them before the log instant is stretched to reach it, so
-            # rounding of t + step never leaves a remainder too small to take (late in long runs)
-            smallest = 1e-12 * max(1.0, abs(t))
-            if t + step >= t_end - max(1e-12 * log_period, 2.0 * smallest):
-                step = t_end - t
-                last = True
-            if step < smallest:
+            step, last, too_small = _step_to_try(t, h, max_step, t_end, log_period)
+            if too_small:
                 status = STATUS_STEP_TOO_SMALL
                 break
             t_next = t_end if last else t + step
-            if method == METHOD_ROSENBROCK23:
-                refresh = jacobian_age < 0 or jacobian_age >= JACOBIAN_REUSE or rejected_last
-                error, fault, used = _rosenbrock_attempt(
-                    rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, k1, y_new, k7, work, reference,
-                    disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
-                    jacobian, refresh,
-                )  # fmt: skip
-                jacobian_age = 0 if refresh else jacobian_age
-            else:
-                error, fault, used = _dopri_attempt(
-                    rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, stages, y_new, work[0], reference,
-                    disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
-                )  # fmt: skip
+            refresh = jacobian_age < 0 or jacobian_age >= JACOBIAN_REUSE or rejected_last
+            error, fault, used = _attempt(
+                method, rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, stages, y_new, work, reference,
+                disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
+                jacobian, jacobian_t, refresh,
+            )  # fmt: skip
+            if method != METHOD_DOPRI5 and refresh:
+                jacobian_age = 0
             evaluations += used
             if fault != 0:
                 status = 4
@@ -427,52 +660,38 @@ def continuous_chunk(
                 rejected_last = True
                 h = step * _FAC_MIN
                 continue
-            factor_11 = error**exponent
-            if error <= 1.0:
-                factor = factor_11 / error_old**pi_beta
-                factor = max(1.0 / _FAC_MAX, min(1.0 / _FAC_MIN, factor / _SAFETY))
-                h_new = step / factor
-                if rejected_last:
-                    h_new = min(h_new, step)
-                error_old = max(error, 1.0e-4)
-                rejected_last = False
-                accepted += 1
-                jacobian_age += 1
-                min_step = min(min_step, step)
-                t = t_next
-                for i in range(size):
-                    y[i] = y_new[i]
-                    k1[i] = k7[i]  # first same as last
-                for i in range(n_int):
-                    cstate[i] = y[2 * n + i]
-                if project(gains, layout, cstate) != 0:
-                    for i in range(n_int):
-                        y[2 * n + i] = cstate[i]
-                    fault = _rhs(rate, gains, layout, cstate, n_int, plant, t, y, k1, reference,
-                                 disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
-                                 adaptation)  # fmt: skip
-                    evaluations += 1
-                    if fault != 0:
-                        status = 4
-                h = h_new if not last else max(h_new, h)
-                if status == 0:
-                    status = _bounds_status(t, y, k1, base, reference, max_position_error, max_desired_torque)
-            else:
-                h = step / min(1.0 / _FAC_MIN, factor_11 / _SAFETY)
+            if error > 1.0:
+                h = step / min(1.0 / _FAC_MIN, error**exponent / _SAFETY)
                 rejected += 1
                 rejected_last = True
-        span = t - index * log_period
-        for j in range(n):
-            if span > 0.0:
-                out_desired[sample, j] = y[base + j] / span
-                out_commanded[sample, j] = y[base + n + j] / span
-                out_applied[sample, j] = y[base + 2 * n + j] / span
-                out_disturbance[sample, j] = y[base + 3 * n + j] / span
-            else:  # failed at the log instant: the values there
-                out_desired[sample, j] = k1[base + j]
-                out_commanded[sample, j] = k1[base + n + j]
-                out_applied[sample, j] = k1[base + 2 * n + j]
-                out_disturbance[sample, j] = k1[base + 3 * n + j]
+                continue
+            h_new = _accepted_step(step, error, error_old, rejected_last, exponent, pi_beta)
+            error_old = max(error, 1.0e-4)
+            rejected_last = False
+            accepted += 1
+            jacobian_age += 1
+            min_step = min(min_step, step)
+            t = t_next
+            for i in range(size):
+                y[i] = y_new[i]
+                k1[i] = k7[i]  # first same as last
+            for i in range(n_int):
+                cstate[i] = y[2 * n + i]
+            if project(gains, layout, cstate) != 0:
+                for i in range(n_int):
+                    y[2 * n + i] = cstate[i]
+                fault = _rhs(rate, gains, layout, cstate, n_int, plant, t, y, k1, reference,
+                             disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
+                             adaptation)  # fmt: skip
+                evaluations += 1
+                if fault != 0:
+                    status = 4
+            h = h_new if not last else max(h_new, h)
+            if status == 0:
+                status = _bounds_status(t, y, k1, base, reference, max_position_error, max_desired_torque)
+        _record_means(
+            sample, t - index * log_period, y, k1, base, out_desired, out_commanded, out_applied, out_disturbance
+        )
         if status != 0:
             break
     carry[K_TIME] = t
@@ -484,7 +703,6 @@ def continuous_chunk(
     carry[K_EVALUATIONS] = evaluations
     carry[K_MIN_STEP] = min_step
     carry[K_JACOBIAN_AGE] = jacobian_age
-    for r in range(6):
-        for c in range(6):
-            carry[K_JACOBIAN + 6 * r + c] = jacobian[r, c]
+    carry[K_JACOBIAN : K_JACOBIAN + 36] = jacobian.ravel()
+    carry[K_JACOBIAN_T : K_JACOBIAN_T + 6] = jacobian_t
     return status, recorded

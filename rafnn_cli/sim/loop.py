@@ -50,18 +50,12 @@ from rafnn_cli.controllers.base import STEP_FUNCTION_TYPE, ControllerKernel
 from rafnn_cli.errors import InputError
 from rafnn_cli.sim import arm
 from rafnn_cli.sim.continuous import (
-    CARRY_SIZE,
-    K_ACCEPTED,
-    K_ERROR_OLD,
-    K_EVALUATIONS,
-    K_JACOBIAN_AGE,
-    K_MIN_STEP,
-    K_REJECTED,
-    K_STEP,
     K_TIME,
     METHODS,
     N_TORQUE_INTEGRALS,
     continuous_chunk,
+    initial_carry,
+    step_counts,
 )
 from rafnn_cli.sim.signals import (
     disturbance_table,
@@ -319,6 +313,7 @@ CONTROL_PERIODS_PER_CALL = 1 << 16  # bounds the noise drawn at once in a sample
 _METHOD_TEXT = {
     "dopri5": "Dormand-Prince 5(4), PI step-size control",
     "rosenbrock23": "Rosenbrock 2(3) W-method (ode23s), plant-block Jacobian by differences",
+    "ros34pw2": "Rosenbrock W-method ROS34PW2, order 3(2), plant-block Jacobian by differences",
 }
 
 
@@ -349,11 +344,7 @@ class _Engine:
             self.y = np.zeros(2 * n_joints + n_int + N_TORQUE_INTEGRALS * n_joints)
             self.y[:n_joints], self.y[n_joints : 2 * n_joints] = q0, qd0
             self.y[2 * n_joints : 2 * n_joints + n_int] = self.state[:n_int]
-            self.carry = np.zeros(CARRY_SIZE)
-            self.carry[K_STEP] = min(spec.tolerances.max_step, spec.tolerances.initial_step)
-            self.carry[K_ERROR_OLD] = 1.0e-4
-            self.carry[K_MIN_STEP] = math.inf
-            self.carry[K_JACOBIAN_AGE] = -1.0
+            self.carry = initial_carry(min(spec.tolerances.max_step, spec.tolerances.initial_step))
         else:
             self.q, self.qd = q0.copy(), qd0.copy()
             self.decimation = spec.log_decimation
@@ -473,17 +464,13 @@ class _Engine:
         """How the run was integrated, with its step counts so far (for the run's metadata)."""
         spec = self.spec
         if spec.continuous:
-            carry = self.carry
             return {
                 "time_model": "continuous",
                 "method": _METHOD_TEXT[spec.tolerances.method],
                 "rtol": spec.tolerances.rtol,
                 "atol": spec.tolerances.atol,
                 "max_step": spec.tolerances.max_step,
-                "steps_accepted": int(carry[K_ACCEPTED]),
-                "steps_rejected": int(carry[K_REJECTED]),
-                "rhs_evaluations": int(carry[K_EVALUATIONS]),
-                "smallest_step": float(carry[K_MIN_STEP]) if math.isfinite(carry[K_MIN_STEP]) else None,
+                **step_counts(self.carry),
                 "log_rate": spec.log_rate,
             }
         return {

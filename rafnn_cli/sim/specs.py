@@ -38,11 +38,11 @@ class Tolerances:
     """The continuous integrator's error control: per-component |error| <= atol + rtol |y|,
     no step longer than ``max_step`` [s]; ``initial_step`` [s] is its first try."""
 
-    rtol: float = 1.0e-6
+    rtol: float = 1.0e-3
     atol: float = 1.0e-8
     max_step: float = 1.0e-3
     initial_step: float = 1.0e-5
-    method: str = "dopri5"  # or "rosenbrock23" (a W-method, linearly implicit in the plant's state)
+    method: str = "ros34pw2"  # a W-method, linearly implicit in the plant's state; or "rosenbrock23", "dopri5"
 
 
 Triple = tuple[float, float, float]
