@@ -33,10 +33,14 @@ def _table(controller: str, name: str) -> dict:
         return tomllib.load(handle)
 
 
-@pytest.mark.parametrize("rafnn_set", ["paper", "rig-1khz", "default", "paper-literal"])
-def test_matched_comparators_are_derived_from_rafnns_own_gains(rafnn_set: str) -> None:
+@pytest.mark.parametrize(
+    ("rafnn_set", "nn_set"),
+    [("paper", "matched"), ("rig-1khz", "matched-1khz"), ("default", "matched"), ("paper-literal", "matched")],
+)
+def test_matched_comparators_are_derived_from_rafnns_own_gains(rafnn_set: str, nn_set: str) -> None:
     """pid/matched: K_p = λK + 1, K_d = K, K_i = 0; nn/matched: Γ = k_W, λ and K RAFNN's — for every
-    RAFNN set the worlds use (they share λ, K and k_W); fails if a file drifts from RAFNN's gains."""
+    RAFNN set the worlds use (they share λ and K; rig-1khz's k_W is 90, its NN matched-1khz);
+    fails if a file drifts from RAFNN's gains."""
     rafnn = _table("rafnn", rafnn_set)
     lam, k = rafnn["backstepping"]["lambda1"], rafnn["backstepping"]["lambda2"]
     k_w = rafnn["adaptation"]["weight_rate"]
@@ -44,7 +48,7 @@ def test_matched_comparators_are_derived_from_rafnns_own_gains(rafnn_set: str) -
     assert pid["proportional"] == [a * b + 1.0 for a, b in zip(lam, k, strict=True)]
     assert pid["derivative"] == k
     assert pid["integral"] == [0.0, 0.0, 0.0]
-    nn = _table("nn", "matched")
+    nn = _table("nn", nn_set)
     assert len(set(k_w)) == 1 and nn["adaptation"]["rate"] == k_w[0]
     assert nn["backstepping"] == {"lambda1": lam, "lambda2": k}
     # everything else as the tuned NN (only the learning rate is matched)
@@ -52,7 +56,9 @@ def test_matched_comparators_are_derived_from_rafnns_own_gains(rafnn_set: str) -
     assert nn["network"] == tuned["network"]
     assert nn["adaptation"]["leakage"] == tuned["adaptation"]["leakage"]
     ratios = {
-        rival: relative_gains(load_gain_set("rafnn", rafnn_set), load_gain_set(rival, "matched"))
+        rival: relative_gains(
+            load_gain_set("rafnn", rafnn_set), load_gain_set(rival, nn_set if rival == "nn" else "matched")
+        )
         for rival in ("pid", "nn")
     }
     assert ratios["pid"] == {"K_p / (lambda K + 1)": [1.0] * 3, "K_d / K": [1.0] * 3, "K_i": [0.0] * 3}
@@ -64,7 +70,7 @@ def test_relative_gains_of_the_tuned_comparators() -> None:
     pid = relative_gains(subject, load_gain_set("pid", "default"))
     assert pid["K_p / (lambda K + 1)"] == pytest.approx([6000 / 601, 4500 / 661, 1800 / 601])
     assert pid["K_d / K"] == pytest.approx([3.0, 200 / 110, 0.8])
-    assert relative_gains(subject, load_gain_set("nn", "default"))["Gamma / k_W"] == pytest.approx(1000 / 60)
+    assert relative_gains(subject, load_gain_set("nn", "default"))["Gamma / k_W"] == pytest.approx(1000 / 90)
 
 
 def _rig() -> World:
@@ -120,7 +126,7 @@ def test_world_json_shape_one_verdict_per_world() -> None:
     assert document["subject"] == {"controller": "rafnn", "gain_set": "rig-1khz"}
     assert set(document["verdict"]) == {"matched", "tuned"}
     matched = document["verdict"]["matched"]
-    assert matched["gain_sets"] == {"rafnn": "rig-1khz", "nn": "matched", "pid": "matched"}
+    assert matched["gain_sets"] == {"rafnn": "rig-1khz", "nn": "matched-1khz", "pid": "matched"}
     assert matched["holds"] == 3
     assert [c["name"] for c in matched["claims"]] == ["faster_convergence", "smoother_torque", "disturbance_rejection"]
     assert matched["relative_gains"]["pid"]["K_d / K"] == [1.0, 1.0, 1.0]
