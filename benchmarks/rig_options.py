@@ -5,8 +5,8 @@
 Each option is the base gain file with the listed keys replaced (``lambda2=[80.0, 88.0, 80.0]``;
 a key is replaced wherever its line starts with ``KEY =``). Per option and case (10 s, 1 kHz):
 the window RMS error and torque total variation (t >= 1 s, joint vector: the metrics of
-``rafnn compare``), the RMS error over [1, 3] s and [3, 10] s, and joint 3's torque variation over the first 0.3 s against
-[0.3, 0.6] s (the start-up oscillation). ``default`` and ``pid/default`` are printed first: the
+``rafnn compare``), the RMS error over [1, 3] s and [3, 10] s, and joint 3's torque variation
+over the first 0.3 s against [0.3, 0.6] s (the start-up oscillation). ``default`` and ``pid/default`` are printed first: the
 goal is RMS <= default's on every case with TV <= 2 x PID's. Deterministic; no timing.
 """
 
@@ -75,7 +75,8 @@ def main() -> None:
         for option in args.option:
             name, _, assignments = option.partition(":")
             sets.append((name, load_gain_set("rafnn", _variant(base, assignments, Path(folder), name))))
-        print(f"{'set':28s} {'case':12s} {'RMS e':>9s} {'[1,3)':>9s} {'[3,10)':>9s} {'TV':>9s} {'TV3 0-.3':>9s} {'TV3 .3-.6':>9s}")
+        columns = ("RMS e", "[1,3)", "[3,10)", "TV", "TV3 0-.3", "TV3 .3-.6")
+        print(f"{'set':28s} {'case':12s} " + " ".join(f"{c:>9s}" for c in columns))
         for name, gain_set in sets:
             for case_name in CASES:
                 case = load_case(case_name, duration=args.duration)

@@ -13,6 +13,7 @@ property (order kept with an old Jacobian) too.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 
 import numpy as np
@@ -66,7 +67,7 @@ def reference_state() -> np.ndarray:
 def test_observed_order_is_the_methods_order(reference_state, method: str, steps: tuple[float, ...]) -> None:
     """Measured: rosenbrock23 1.98 / 1.99, ros34pw2 3.02 / 3.01, dopri5 4.9."""
     errors = [np.max(np.abs(_end_state(method, h) - reference_state)) for h in steps]
-    orders = [math.log2(a / b) for a, b in zip(errors, errors[1:], strict=False)]
+    orders = [math.log2(a / b) for a, b in itertools.pairwise(errors)]
     expected = continuous.METHOD_ORDER[method]
     assert all(expected - 0.3 < p < expected + 0.6 for p in orders), (errors, orders)
 
