@@ -6,8 +6,9 @@ Each option is the base gain file with the listed keys replaced (``lambda2=[80.0
 a key is replaced wherever its line starts with ``KEY =``). Per option and case (10 s, 1 kHz):
 the window RMS error and torque total variation (t >= 1 s, joint vector: the metrics of
 ``rafnn compare``), the RMS error over [1, 3] s and [3, 10] s, and joint 3's torque variation
-over the first 0.3 s against [0.3, 0.6] s (the start-up oscillation). ``default`` and ``pid/default`` are printed first: the
-goal is RMS <= default's on every case with TV <= 2 x PID's. Deterministic; no timing.
+over the first 0.3 s against [0.3, 0.6] s (the start-up oscillation). ``default`` and
+``pid/default`` are printed first: the goal is RMS <= default's on every case with TV <= 2 x
+PID's. Deterministic; no timing.
 """
 
 from __future__ import annotations
