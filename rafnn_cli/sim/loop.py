@@ -72,6 +72,8 @@ from rafnn_cli.sim.specs import (
     SensorModel,
     SimulationSpec,
 )
+from rafnn_cli.sim.specs import Disturbance as Disturbance  # re-exported: callers use loop.Disturbance
+from rafnn_cli.sim.specs import SineReference as SineReference  # re-exported: callers use loop.SineReference
 
 # --------------------------------------------------------------------------- sampled
 
