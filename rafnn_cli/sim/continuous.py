@@ -518,6 +518,61 @@ def _record_means(
             out_disturbance[sample, j] = f_at_start[base + 3 * n + j]
 
 
+@njit(cache=True, error_model="numpy")
+def _begin_log_period(
+    rate, gains, layout, cstate, n_int, plant, t, y, f_at_start, reference, disturbance_table, noise, row,
+    encoder_resolution, torque_limit, scratch, adaptation, sample, out_position, out_velocity, out_adaptation,
+    max_position_error, max_desired_torque,
+):  # fmt: skip  # pragma: no cover - compiled
+    """At the log instant t: record q and qd, restart the torque integrals, evaluate f there into
+    ``f_at_start`` (the first stage; the adaptation values at t_L, recorded). Returns the run's status
+    (4: the controller's fault); one evaluation."""
+    n = 3
+    base = 2 * n + n_int
+    for j in range(n):
+        out_position[sample, j] = y[j]
+        out_velocity[sample, j] = y[n + j]
+    for i in range(base, y.shape[0]):
+        y[i] = 0.0
+    for i in range(n_int):
+        cstate[i] = y[2 * n + i]
+    fault = _rhs(rate, gains, layout, cstate, n_int, plant, t, y, f_at_start, reference, disturbance_table,
+                 noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    for i in range(adaptation.shape[0]):
+        out_adaptation[sample, i] = adaptation[i]
+    if fault != 0:
+        return 4
+    return _bounds_status(t, y, f_at_start, base, reference, max_position_error, max_desired_torque)
+
+
+@njit(cache=True, error_model="numpy")
+def _take_step(
+    rate, project, gains, layout, cstate, n_int, plant, t, y, y_new, f_at_start, f_new, reference,
+    disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, max_position_error,
+    max_desired_torque,
+):  # fmt: skip  # pragma: no cover - compiled
+    """Accept y_new at t: y = y_new, f_at_start = f_new (first same as last), then the controller's
+    ``project``; when it changed the state, f is evaluated again there. Returns (status after the
+    bounds check, evaluations)."""
+    n = 3
+    base = 2 * n + n_int
+    for i in range(y.shape[0]):
+        y[i] = y_new[i]
+        f_at_start[i] = f_new[i]
+    for i in range(n_int):
+        cstate[i] = y[2 * n + i]
+    used = 0
+    if project(gains, layout, cstate) != 0:
+        for i in range(n_int):
+            y[2 * n + i] = cstate[i]
+        fault = _rhs(rate, gains, layout, cstate, n_int, plant, t, y, f_at_start, reference, disturbance_table,
+                     noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+        used = 1
+        if fault != 0:
+            return 4, used
+    return _bounds_status(t, y, f_at_start, base, reference, max_position_error, max_desired_torque), used
+
+
 _CONTINUOUS_SIGNATURE = types.UniTuple(types.int64, 2)(
     RATE_FUNCTION_TYPE,  # controller rate
     PROJECT_FUNCTION_TYPE,  # controller project
@@ -622,21 +677,13 @@ def continuous_chunk(
         t = index * log_period
         t_end = (index + 1) * log_period
         row = sample if with_noise else -1
-        for j in range(n):
-            out_position[sample, j] = y[j]
-            out_velocity[sample, j] = y[n + j]
-        for i in range(base, size):
-            y[i] = 0.0
-        for i in range(n_int):
-            cstate[i] = y[2 * n + i]
-        # the log instant's evaluation: the adaptation values at t_L, and the first stage
-        fault = _rhs(rate, gains, layout, cstate, n_int, plant, t, y, k1, reference, disturbance_table,
-                     noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+        status = _begin_log_period(
+            rate, gains, layout, cstate, n_int, plant, t, y, k1, reference, disturbance_table, noise, row,
+            encoder_resolution, torque_limit, scratch, adaptation, sample, out_position, out_velocity, out_adaptation,
+            max_position_error, max_desired_torque,
+        )  # fmt: skip
         evaluations += 1
-        for i in range(adaptation.shape[0]):
-            out_adaptation[sample, i] = adaptation[i]
         recorded = sample + 1
-        status = 4 if fault != 0 else _bounds_status(t, y, k1, base, reference, max_position_error, max_desired_torque)
         while status == 0 and t < t_end:
             step, last, too_small = _step_to_try(t, h, max_step, t_end, log_period)
             if too_small:
@@ -672,23 +719,13 @@ def continuous_chunk(
             jacobian_age += 1
             min_step = min(min_step, step)
             t = t_next
-            for i in range(size):
-                y[i] = y_new[i]
-                k1[i] = k7[i]  # first same as last
-            for i in range(n_int):
-                cstate[i] = y[2 * n + i]
-            if project(gains, layout, cstate) != 0:
-                for i in range(n_int):
-                    y[2 * n + i] = cstate[i]
-                fault = _rhs(rate, gains, layout, cstate, n_int, plant, t, y, k1, reference,
-                             disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
-                             adaptation)  # fmt: skip
-                evaluations += 1
-                if fault != 0:
-                    status = 4
+            status, used = _take_step(
+                rate, project, gains, layout, cstate, n_int, plant, t, y, y_new, k1, k7, reference, disturbance_table,
+                noise, row, encoder_resolution, torque_limit, scratch, adaptation, max_position_error,
+                max_desired_torque,
+            )  # fmt: skip
+            evaluations += used
             h = h_new if not last else max(h_new, h)
-            if status == 0:
-                status = _bounds_status(t, y, k1, base, reference, max_position_error, max_desired_torque)
         _record_means(
             sample, t - index * log_period, y, k1, base, out_desired, out_commanded, out_applied, out_disturbance
         )
