@@ -29,6 +29,7 @@ import numpy as np
 
 from rafnn_cli._atomic import write_files
 from rafnn_cli._resources import resource_dir
+from rafnn_cli._workers import Workers
 from rafnn_cli.analysis.text import column_title, format_number
 from rafnn_cli.errors import InputError
 from rafnn_cli.report import figures
@@ -37,10 +38,10 @@ if TYPE_CHECKING:
     import jinja2
     import polars as pl
 
-    from rafnn_cli.analysis.comparison import Comparison
-    from rafnn_cli.analysis.worlds import WorldComparison
+    from rafnn_cli.analysis.comparison import Comparison, ComparisonRecord
+    from rafnn_cli.analysis.worlds import World, WorldComparison
     from rafnn_cli.config import Case
-    from rafnn_cli.report.pipeline import ReportPipeline
+    from rafnn_cli.report.pipeline import ReportPipeline, TrackingFigure
     from rafnn_cli.report.rate_study import RateResult
     from rafnn_cli.report.tuning_folder import TuningStudy
 
@@ -50,7 +51,6 @@ METRICS_FILE = "metrics.json"
 SIZE_LIMIT = 5_000_000  # [bytes] the page must stay below this
 TIMESTAMP_CLASS = "timestamp"
 """The class of the page's only varying line (``<p class="timestamp">``)."""
-READING_FILE = "reading-of-the-paper.toml"
 ADAPTATION_PANELS = (
     ("adaptation.weight_norm", "FNN weights ‖W‖"),
     ("adaptation.sliding_gain", "sliding gain β̂ᵀΩ0 [N m]"),
@@ -107,40 +107,44 @@ def _draw_job(job: tuple[str, tuple[Any, ...], dict[str, Any]]) -> str:
 
 
 class FigureQueue:
-    """The page's figures, drawn after the page is rendered, over ``jobs`` processes.
+    """The page's figures, drawn after the page is rendered, by ``workers``; kept in ``cache``.
 
     :meth:`add` has the :data:`Draw` shape and returns a placeholder (an HTML comment) for the
-    page; :meth:`fill` draws every figure and puts its SVG in the placeholder's place. Each
-    figure's bytes depend only on its arguments (a fixed hash salt per figure), not on the
-    process that draws it. Processes are forked (no start-up: matplotlib is already loaded);
-    where the platform cannot fork, or for one job, the figures are drawn in this process.
+    page; :meth:`fill` puts each figure's SVG in its placeholder's place. A figure found in
+    ``cache`` under the hash of what it draws (:mod:`rafnn_cli.report.figure_cache`) is not drawn
+    again; the others are drawn by the worker processes (forked: matplotlib needs no start-up)
+    and kept. Each figure's bytes depend only on its arguments (a fixed hash salt per figure),
+    not on the process that draws it nor on whether it came from the cache.
     """
 
-    def __init__(self, jobs: int | None = None) -> None:
-        self.jobs = jobs
+    def __init__(self, workers: Workers | None = None, cache: Path | None = None) -> None:
+        self.workers = workers or Workers(1)
+        self.cache = cache
         self.pending: list[tuple[str, tuple[Any, ...], dict[str, Any]]] = []
+        self.drawn = 0  # figures drawn (not found in the cache) by the last fill
 
     def add(self, name: str, *args: Any, **kwargs: Any) -> str:
         self.pending.append((name, args, kwargs))
         return f"<!--rafnn-figure-{len(self.pending) - 1}-->"
 
     def draw_all(self) -> list[str]:
-        import multiprocessing
+        """Every pending figure's SVG, in the order added."""
+        from rafnn_cli.report import figure_cache
 
-        workers = min(self.jobs or os.cpu_count() or 1, len(self.pending))
-        if workers <= 1 or "fork" not in multiprocessing.get_all_start_methods():
-            return [_draw_job(job) for job in self.pending]
-        from concurrent.futures import ProcessPoolExecutor
-
+        cache = self.cache
+        keys = [figure_cache.figure_key(*job) if cache is not None else "" for job in self.pending]
+        result = [figure_cache.read_figure(cache, key) if cache is not None else None for key in keys]
+        missing = [index for index, svg in enumerate(result) if svg is None]
         # the biggest figures (the full tracking ones) first, so the processes finish together
-        order = sorted(range(len(self.pending)), key=lambda i: self.pending[i][0] != "tracking_figure")
-        context = multiprocessing.get_context("fork")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-            drawn = list(pool.map(_draw_job, [self.pending[i] for i in order]))
-        result = [""] * len(self.pending)
-        for index, svg in zip(order, drawn, strict=True):
+        missing.sort(key=lambda i: self.pending[i][0] != "tracking_figure")
+        futures = [(index, self.workers.submit(_draw_job, self.pending[index])) for index in missing]
+        for index, future in futures:
+            svg = future.result()
+            if cache is not None:
+                figure_cache.write_figure(cache, keys[index], svg)
             result[index] = svg
-        return result
+        self.drawn = len(missing)
+        return [svg or "" for svg in result]
 
     def fill(self, page: str) -> str:
         """``page`` with every placeholder replaced by its figure."""
@@ -312,16 +316,37 @@ def _world_trace(record: Any, label: str, linestyle: Any) -> figures.ControllerT
     )
 
 
+Style = tuple[str, Any]
+"""A run's legend label and line style."""
+
+
 def world_section(pipeline: ReportPipeline, result: WorldComparison, draw: Draw = draw_now) -> dict[str, Any]:
     """One world: its definition, Figs. 6, 8, 9 with RAFNN's runs and every comparator set's,
     each figure's metrics table, and the verdict per comparator set (with relative gains)."""
-    from rafnn_cli.analysis.metrics import headline_names
-    from rafnn_cli.analysis.worlds import relative_gains_text
-
     world = result.world
-    styles: dict[tuple[str, str], tuple[str, Any]] = {
-        ("rafnn", world.subject.name): (f"RAFNN {world.subject.name}", "-")
+    styles = _world_styles(world)
+    cases = {case.name: case for case in result.cases}
+    sections = [
+        _world_figure(world.name, spec, cases[spec.case], result.records, styles, draw)
+        for spec in pipeline.figures
+        if spec.case in cases
+    ]
+    return {
+        "name": world.name,
+        "id": f"world-{world.name}",
+        "title": world.title,
+        "description": world.description,
+        "source": world.source,
+        "time_model": world.time_model,
+        "subject": world.subject.name,
+        "figures": sections,
+        "verdicts": _world_verdicts(result),
     }
+
+
+def _world_styles(world: World) -> dict[tuple[str, str], Style]:
+    """(controller, gain set) → its legend label and line style: RAFNN solid, one style per comparator set."""
+    styles: dict[tuple[str, str], Style] = {("rafnn", world.subject.name): (f"RAFNN {world.subject.name}", "-")}
     for index, (set_name, rivals) in enumerate(world.comparators.items()):
         for rival, gain_set in rivals.items():
             styles.setdefault(
@@ -331,42 +356,54 @@ def world_section(pipeline: ReportPipeline, result: WorldComparison, draw: Draw 
                     WORLD_LINESTYLES[(index + 1) % len(WORLD_LINESTYLES)],
                 ),
             )
-    cases = {case.name: case for case in result.cases}
-    sections = []
-    for spec in pipeline.figures:
-        case = cases.get(spec.case)
-        if case is None:
-            continue
-        records = [r for r in result.records if r.case == spec.case]
-        traces = [_world_trace(r, *styles[(r.controller, r.gain_set)]) for r in records]
-        onset = case.disturbance_onset
-        figure_id = f"{world.name}-fig{spec.number}"
-        main, zooms = _tracking_figures(draw, figure_id, traces, spec.zooms, onset)
-        rows = [(styles[(r.controller, r.gain_set)][0], r.headline) for r in records]
-        sections.append(
+    return styles
+
+
+def _world_figure(
+    world_name: str,
+    spec: TrackingFigure,
+    case: Case,
+    all_records: Sequence[ComparisonRecord],
+    styles: Mapping[tuple[str, str], Style],
+    draw: Draw,
+) -> dict[str, Any]:
+    """One tracking figure of a world (the runs of its case), its zooms, metrics table and failures."""
+    from rafnn_cli.analysis.metrics import headline_names
+
+    records = [r for r in all_records if r.case == spec.case]
+    traces = [_world_trace(r, *styles[(r.controller, r.gain_set)]) for r in records]
+    onset = case.disturbance_onset
+    figure_id = f"{world_name}-fig{spec.number}"
+    main, zooms = _tracking_figures(draw, figure_id, traces, spec.zooms, onset)
+    rows = [(styles[(r.controller, r.gain_set)][0], r.headline) for r in records]
+    return {
+        "id": figure_id,
+        "number": spec.number,
+        "case": case,
+        "title": re.sub(r"\s*\(Fig\. ?\d+\)\s*$", "", case.title),
+        "svg": main,
+        "zooms": zooms,
+        "onset": onset,
+        "table": metrics_table(rows, list(headline_names(_case_settings(case)))),
+        "diverged": [
             {
-                "id": figure_id,
-                "number": spec.number,
-                "case": case,
-                "title": re.sub(r"\s*\(Fig\. ?\d+\)\s*$", "", case.title),
-                "svg": main,
-                "zooms": zooms,
-                "onset": onset,
-                "table": metrics_table(rows, list(headline_names(_case_settings(case)))),
-                "diverged": [
-                    {
-                        "controller": styles[(r.controller, r.gain_set)][0],
-                        "gain_set": r.gain_set,
-                        "status": r.status,
-                        "failure": r.failure,
-                        "failure_time": r.failure_time,
-                    }
-                    for r in records
-                    if r.status != "completed"
-                ],
+                "controller": styles[(r.controller, r.gain_set)][0],
+                "gain_set": r.gain_set,
+                "status": r.status,
+                "failure": r.failure,
+                "failure_time": r.failure_time,
             }
-        )
-    verdicts = [
+            for r in records
+            if r.status != "completed"
+        ],
+    }
+
+
+def _world_verdicts(result: WorldComparison) -> list[dict[str, Any]]:
+    """The claims per comparator set, with the comparators' gains relative to RAFNN's."""
+    from rafnn_cli.analysis.worlds import relative_gains_text
+
+    return [
         {
             "comparator_set": verdict.comparator_set,
             "gain_sets": verdict.gain_sets,
@@ -379,17 +416,6 @@ def world_section(pipeline: ReportPipeline, result: WorldComparison, draw: Draw 
         }
         for verdict in result.verdicts
     ]
-    return {
-        "name": world.name,
-        "id": f"world-{world.name}",
-        "title": world.title,
-        "description": world.description,
-        "source": world.source,
-        "time_model": world.time_model,
-        "subject": world.subject.name,
-        "figures": sections,
-        "verdicts": verdicts,
-    }
 
 
 def adaptation_section(
@@ -594,17 +620,10 @@ def _claims_view(claim_results: Sequence[Any]) -> list[dict[str, Any]]:
 
 def reading_of_the_paper() -> list[dict[str, str]]:
     """``data/reading-of-the-paper.toml``: every interpretation and modification, with reasons."""
-    from rafnn_cli._toml import TableReader, load_toml
+    from rafnn_cli._tables import as_plain
+    from rafnn_cli.config import reading_of_the_paper as entries
 
-    path = resource_dir("data") / READING_FILE
-    top = TableReader(load_toml(path), f"data/{READING_FILE}")
-    items = []
-    for entry in top.tables("reading"):
-        item = {key: entry.text(key) for key in ("topic", "kind", "paper", "reading", "reason", "where")}
-        entry.finish()
-        items.append(item)
-    top.finish()
-    return items
+    return [as_plain(entry) for entry in entries()]
 
 
 # --------------------------------------------------------------------------------------------- page
@@ -686,17 +705,70 @@ def metrics_document(
     return document
 
 
+FIGURES_FOLDER = "figures"
+"""Under the run store: the drawn figures, by the hash of what they draw (``figure_cache``)."""
+
+
+@dataclass(frozen=True)
+class _ReportInputs:
+    """The pipeline and study a report is made of, loaded and checked before anything runs."""
+
+    pipeline: ReportPipeline
+    study: TuningStudy | None  # --tuned: a tuning study folder
+    equal_budget_folder: str | None  # --tuned: a `rafnn tune --controller all` folder
+    runs: Path  # the run store
+
+
+@dataclass(frozen=True)
+class _ReportRuns:
+    """Everything the page shows that comes from runs."""
+
+    comparison: Comparison
+    world_results: list[WorldComparison]
+    rates: list[RateResult]
+    tuned: Comparison | None
+    equal_budget: dict[str, Any] | None
+
+
 def build_report(options: ReportOptions, progress: Progress | None = None) -> ReportResult:
     """Run what is missing, render the page in memory, then write it (see the module docstring)."""
+    started = time.perf_counter()
+    inputs = _report_inputs(options)
+    with Workers(options.jobs) as workers:
+        made = _report_runs(inputs, options.force, workers, progress)
+        if progress:
+            progress("rendering the report")
+        cache = None if options.force else inputs.runs / FIGURES_FOLDER
+        queue = FigureQueue(workers, cache)
+        context = page_context(
+            inputs.pipeline,
+            made.comparison,
+            made.rates,
+            inputs.study,
+            made.tuned,
+            made.world_results,
+            made.equal_budget,
+            options.command,
+            queue.add,
+        )
+        page = queue.fill(render_page(context)).encode("utf-8")
+    if progress:
+        progress(f"{len(queue.pending)} figures, {queue.drawn} drawn, {len(queue.pending) - queue.drawn} kept")
+    document = metrics_document(inputs.pipeline, made.comparison, made.rates, made.tuned, made.world_results)
+    metrics_text = json.dumps(document, indent=2, allow_nan=False) + "\n"
+    write_files(options.out, {METRICS_FILE: metrics_text.encode("utf-8"), INDEX_FILE: page}, where="--out")
+    seconds = time.perf_counter() - started
+    return _report_result(options, len(page), seconds, made.comparison, made.rates, made.tuned, made.world_results)
+
+
+def _report_inputs(options: ReportOptions) -> _ReportInputs:
+    """The pipeline (with ``--gains``/``--rate``), the ``--tuned`` folder, every gain table and
+    target folder checked."""
     from rafnn_cli import runner
-    from rafnn_cli.analysis.comparison import run_comparison
-    from rafnn_cli.analysis.worlds import run_world
     from rafnn_cli.report.equal_budget import is_equal_budget_folder
     from rafnn_cli.report.pipeline import load_pipeline
-    from rafnn_cli.report.rate_study import run_rate_study
     from rafnn_cli.report.tuning_folder import read_tuning_folder
 
-    started = time.perf_counter()
     pipeline = load_pipeline(options.pipeline, control_rate=options.rate)
     if options.gains:
         pipeline = replace(pipeline, gain_sets=runner.override_gain_sets(pipeline.gain_sets, options.gains))
@@ -708,60 +780,55 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
     runner.check_writable(runs, where="--runs")
     for gain_set in pipeline.gain_sets.values():
         runner.build_controller(gain_set)  # every gain table valid before anything runs
+    return _ReportInputs(pipeline, study, equal_budget_folder, runs)
 
-    cases = list(pipeline.cases.values())
-    comparison = run_comparison(
-        cases, pipeline.gain_sets, seed=pipeline.seed, out=runs, reuse=not options.force, progress=progress
-    )
-    world_case_names = list(dict.fromkeys(f.case for f in pipeline.figures))
-    world_overrides = [f"case.duration={pipeline.duration!r}"] if pipeline.duration is not None else []
-    world_results = [
-        run_world(
-            world,
-            world_case_names,
-            seed=pipeline.seed,
-            out=runs / "worlds",
-            overrides=world_overrides,
-            reuse=not options.force,
-            progress=progress,
-        )
-        for world in pipeline.worlds
-    ]
-    rates = (
-        run_rate_study(
-            pipeline.rate_study,
-            seed=pipeline.seed,
-            cache=runs / "rate-study",
-            reuse=not options.force,
-            progress=progress,
+
+def _report_runs(inputs: _ReportInputs, force: bool, workers: Workers, progress: Progress | None) -> _ReportRuns:
+    """Every run of the report handed to ``workers`` first (the sample-rate study, whose
+    continuous rows are the longest, then the comparison's and each world's logs); then each
+    log read and measured here, in order, while the workers make the next ones."""
+    from rafnn_cli.analysis.comparison import comparison_requests, finish_comparison, start_runs
+    from rafnn_cli.analysis.worlds import finish_world, world_requests
+    from rafnn_cli.report.rate_study import start_rate_study
+
+    pipeline, runs, reuse = inputs.pipeline, inputs.runs, not force
+    rate_study = (
+        start_rate_study(
+            pipeline.rate_study, seed=pipeline.seed, cache=runs / "rate-study", reuse=reuse, workers=workers
         )
         if pipeline.rate_study is not None
-        else []
+        else None
     )
-    tuned = _run_tuned(study, pipeline, runs, options.force, progress) if study is not None else None
-    equal_budget = None
-    if equal_budget_folder is not None:
-        equal_budget = _equal_budget(equal_budget_folder, pipeline, comparison, runs, options.force, progress)
+    cases = list(pipeline.cases.values())
+    requests = comparison_requests(cases, pipeline.gain_sets, seed=pipeline.seed, out=runs)
+    pending = start_runs(requests, runs, reuse=reuse, workers=workers)
+    world_case_names = list(dict.fromkeys(f.case for f in pipeline.figures))
+    world_overrides = [f"case.duration={pipeline.duration!r}"] if pipeline.duration is not None else []
+    world_pending = []
+    for world in pipeline.worlds:
+        world_cases, world_runs, roots = world_requests(
+            world, world_case_names, seed=pipeline.seed, out=runs / "worlds", overrides=world_overrides
+        )
+        world_pending.append((world, world_cases, start_runs(world_runs, roots, reuse=reuse, workers=workers)))
 
-    if progress:
-        progress("rendering the report")
-    queue = FigureQueue(options.jobs)
-    context = page_context(
-        pipeline, comparison, rates, study, tuned, world_results, equal_budget, options.command, queue.add
-    )
-    if progress:
-        progress(f"drawing {len(queue.pending)} figures")
-    page = queue.fill(render_page(context)).encode("utf-8")
-    metrics_text = (
-        json.dumps(metrics_document(pipeline, comparison, rates, tuned, world_results), indent=2, allow_nan=False)
-        + "\n"
-    )
-    write_files(options.out, {METRICS_FILE: metrics_text.encode("utf-8"), INDEX_FILE: page}, where="--out")
-    return _report_result(options, len(page), time.perf_counter() - started, comparison, rates, tuned, world_results)
+    comparison = finish_comparison(cases, pending, progress=progress)
+    world_results = [finish_world(world, cases, made, progress) for world, cases, made in world_pending]
+    rates = rate_study.results(progress) if rate_study is not None else []
+    study = inputs.study
+    tuned = _run_tuned(study, pipeline, runs, force, progress, workers) if study is not None else None
+    equal_budget = None
+    if inputs.equal_budget_folder is not None:
+        equal_budget = _equal_budget(inputs.equal_budget_folder, pipeline, comparison, runs, force, progress)
+    return _ReportRuns(comparison, world_results, rates, tuned, equal_budget)
 
 
 def _run_tuned(
-    study: TuningStudy, pipeline: ReportPipeline, runs: Path, force: bool, progress: Progress | None
+    study: TuningStudy,
+    pipeline: ReportPipeline,
+    runs: Path,
+    force: bool,
+    progress: Progress | None,
+    workers: Workers | None = None,
 ) -> Comparison | None:
     """The study's best gains on the figure cases (None when the study holds no best gains)."""
     from rafnn_cli.analysis.comparison import run_comparison
@@ -779,6 +846,7 @@ def _run_tuned(
         out=runs,  # the store keys logs by configuration: tuned gains never meet the defaults' logs
         reuse=not force,
         progress=progress,
+        workers=workers,
     )
 
 
@@ -796,20 +864,11 @@ def page_context(
     """Everything ``report.html.j2`` shows: sections, figures (through ``draw``), diagrams, worlds,
     provenance."""
     from rafnn_cli.provenance import git_commit, package_versions
-    from rafnn_cli.report.blockdiagram import block_labels, render_block_diagram
 
     frames = {(r.case, r.controller): r.frame for r in comparison.records}  # read once, by run_comparison
     environment = template_environment()
     controller_names = [figures.controller_label(name) for name in pipeline.gain_sets]
-    diagrams = [
-        {
-            "case": pipeline.cases[name],
-            "svg": render_block_diagram(
-                environment, block_labels(pipeline.cases[name], controller_names, f"fig7-{name}")
-            ),
-        }
-        for name in pipeline.diagram_cases
-    ]
+    diagrams = _block_diagrams(environment, pipeline.cases, pipeline.diagram_cases, controller_names, "fig7")
     # with worlds, each world's figures replace the single set drawn from report.controllers
     sections = (
         []
@@ -819,30 +878,12 @@ def page_context(
     worlds_view = [world_section(pipeline, result, draw) for result in world_results]
     for view, result in zip(worlds_view, world_results, strict=True):  # Fig. 7: the loop in this world
         world_cases = {case.name: case for case in result.cases}
-        view["diagrams"] = [
-            {
-                "case": world_cases[name],
-                "svg": render_block_diagram(
-                    environment,
-                    block_labels(world_cases[name], controller_names, f"{result.world.name}-fig7-{name}"),
-                ),
-            }
-            for name in pipeline.diagram_cases
-            if name in world_cases
-        ]
+        prefix = f"{result.world.name}-fig7"
+        view["diagrams"] = _block_diagrams(environment, world_cases, pipeline.diagram_cases, controller_names, prefix)
     return {
         "title": pipeline.title,
         "pipeline": pipeline,
-        "controllers": [
-            {
-                "name": name,
-                "label": figures.controller_label(name),
-                "gain_set": gain_set.name,
-                "description": str(gain_set.table.get("description", "")),
-                "colour": figures.controller_colour(name),
-            }
-            for name, gain_set in pipeline.gain_sets.items()
-        ],
+        "controllers": _controllers_view(pipeline),
         "claims": claims_section(comparison),
         "worlds": worlds_view,
         "before_diagram": [s for s in sections if s["number"] < pipeline.diagram_number],
@@ -856,19 +897,7 @@ def page_context(
         "reading": reading_of_the_paper(),
         "versions": package_versions(),
         "git_commit": git_commit() or "not a git checkout",
-        "runs_table": _runs_table([comparison] + ([tuned] if tuned is not None else []))
-        + [
-            {
-                "case": f"{result.world.name}: {r.case}",
-                "controller": r.controller,
-                "gain_set": r.gain_set,
-                "status": r.status,
-                "config_hash": r.config_hash,
-                "log": str(r.log),
-            }
-            for result in world_results
-            for r in result.records
-        ],
+        "runs_table": _all_runs_table(comparison, tuned, world_results),
         "rate_hashes": [
             (r.gain_set, "continuous" if math.isinf(r.rate) else f"{r.rate:g} Hz", r.config_hash) for r in rates
         ],
@@ -876,6 +905,60 @@ def page_context(
         "generated": generated_at(),
         "timestamp_class": TIMESTAMP_CLASS,
     }
+
+
+def _block_diagrams(
+    environment: jinja2.Environment,
+    cases: Mapping[str, Case],
+    names: Sequence[str],
+    controller_names: list[str],
+    id_prefix: str,
+) -> list[dict[str, Any]]:
+    """Fig. 7, the simulated loop, for each of ``names`` among ``cases`` (ids ``<id_prefix>-<case>``)."""
+    from rafnn_cli.report.blockdiagram import block_labels, render_block_diagram
+
+    return [
+        {
+            "case": cases[name],
+            "svg": render_block_diagram(
+                environment, block_labels(cases[name], controller_names, f"{id_prefix}-{name}")
+            ),
+        }
+        for name in names
+        if name in cases
+    ]
+
+
+def _controllers_view(pipeline: ReportPipeline) -> list[dict[str, str]]:
+    """The report's controllers, in legend order, with their gain sets."""
+    return [
+        {
+            "name": name,
+            "label": figures.controller_label(name),
+            "gain_set": gain_set.name,
+            "description": str(gain_set.table.get("description", "")),
+            "colour": figures.controller_colour(name),
+        }
+        for name, gain_set in pipeline.gain_sets.items()
+    ]
+
+
+def _all_runs_table(
+    comparison: Comparison, tuned: Comparison | None, world_results: Sequence[WorldComparison]
+) -> list[dict[str, Any]]:
+    """Every run the page shows (the comparison's, the tuned ones', each world's), with its hash and log."""
+    return _runs_table([comparison] + ([tuned] if tuned is not None else [])) + [
+        {
+            "case": f"{result.world.name}: {r.case}",
+            "controller": r.controller,
+            "gain_set": r.gain_set,
+            "status": r.status,
+            "config_hash": r.config_hash,
+            "log": str(r.log),
+        }
+        for result in world_results
+        for r in result.records
+    ]
 
 
 def _report_result(
