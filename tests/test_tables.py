@@ -75,7 +75,7 @@ def _write(tmp_path: Path, name: str, document: dict[str, Any]) -> Path:
     [
         ("sensor.position_noise=-1", "sensor.position_noise: must be >= 0 (got -1)"),
         ("integrator.rtol=0.5", "integrator.rtol: must be <= 0.1 (got 0.5)"),
-        ("integrator.method='rk4'", "integrator.method: must be one of dopri5, rosenbrock23 (got 'rk4')"),
+        ("integrator.method='rk4'", "integrator.method: must be one of ros34pw2, rosenbrock23, dopri5 (got 'rk4')"),
         ("case.torque_limit=[300, 300]", "case.torque_limit: must have 3 entries (got 2)"),
         ("case.torque_limit=-1", "case.torque_limit[0]: must be > 0 (got -1)"),
         ("case.plant_substeps=2.5", "case.plant_substeps: must be an integer (got 2.5)"),
