@@ -416,6 +416,8 @@ def compare(
         )
         for world in chosen_worlds
     ]
+    if tuned_folder is not None:  # the tuned trio in each world, its verdict beside the world's own
+        world_results = _with_equal_budget(tuned_folder, world_results, case_names, seed, runs, overrides, force, progress)
     if world_results:
         document["worlds"] = [world_json(result) for result in world_results]
     robustness = []
@@ -701,10 +703,45 @@ def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: in
     return "\n".join(lines)
 
 
+def _with_equal_budget(
+    tuned_folder: Any,
+    world_results: list[WorldComparison],
+    case_names: Sequence[str],
+    seed: int,
+    runs: Path,
+    overrides: Sequence[str] | None,
+    force: bool,
+    progress: Any,
+) -> list[WorldComparison]:
+    """Each world with a third verdict: the ``--tuned`` folder's three controllers in its time model."""
+    from rafnn_cli.analysis.worlds import run_equal_budget, with_equal_budget
+    from rafnn_cli.config import load_gain_set
+
+    gain_sets = {name: load_gain_set(name, str(path)) for name, path in tuned_folder.gain_files.items()}
+    joined = []
+    for result in world_results:
+        records, verdict = run_equal_budget(
+            result.world,
+            gain_sets,
+            case_names,
+            seed=seed,
+            out=runs / "worlds",
+            overrides=overrides or (),
+            reuse=not force,
+            progress=progress,
+        )
+        joined.append(with_equal_budget(result, records, verdict))
+    return joined
+
+
 def _tuned_header(budget: dict[str, Any]) -> str:
+    from rafnn_cli.analysis.worlds import EQUAL_BUDGET
+
+    tuned_in = budget.get("time_model", "a time model the summary does not record")
     return (
         f"Tuned gains, equal budget: {budget['trials_requested']} complete trials each on "
-        f"{', '.join(budget['cases'])}, seed {budget['seed']}, the same torque limit.\n"
+        f"{', '.join(budget['cases'])}, seed {budget['seed']}, the same torque limit, tuned in {tuned_in}; "
+        f"each world's verdict {EQUAL_BUDGET!r} runs these three in that world's time model.\n"
     )
 
 

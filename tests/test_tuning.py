@@ -178,7 +178,8 @@ def test_trials_table_and_no_temporary_files(pid_run: Path) -> None:
 
     frame = pl.read_csv(pid_run / "pid" / "trials.csv")
     assert frame.filter(pl.col("state") == "COMPLETE").height == 12
-    assert {"param.K_p", "param.K_i", "param.K_d", "objective", "constraint", "worker"} <= set(frame.columns)
+    params = {f"param.{gain}{joint}" for gain in ("K_p", "K_i", "K_d") for joint in (1, 2, 3)}  # per joint
+    assert params | {"objective", "constraint", "worker"} <= set(frame.columns)
     assert pl.read_parquet(pid_run / "pid" / "trials.parquet").height == frame.height
     assert not list(pid_run.rglob("*.tmp"))
 
@@ -220,11 +221,16 @@ def test_same_seed_gives_the_same_trials(tmp_path: Path) -> None:
     assert best[0] == best[1]
 
 
-def test_same_seed_and_jobs_give_the_same_trials_in_parallel(tmp_path: Path) -> None:
-    """--jobs 2: this process samples, two processes evaluate, results are told in trial order."""
+@pytest.mark.parametrize(
+    "extra",
+    [[], ["--objective", "window.iae"]],
+    ids=["batch", "processes"],  # window.iae is not a batch summary: two worker processes evaluate
+)
+def test_same_seed_and_jobs_give_the_same_trials_in_parallel(tmp_path: Path, extra: list[str]) -> None:
+    """--jobs 2: this process samples, the batch (or two processes) evaluates, results are told in trial order."""
 
     def trials(out: Path) -> list[tuple[int, str, dict[str, float], tuple[float, ...] | None]]:
-        result = tune("--controller", "pid", "--trials", "12", "--seed", "4", "--jobs", "2", "--out", str(out))
+        result = tune("--controller", "pid", "--trials", "12", "--seed", "4", "--jobs", "2", "--out", str(out), *extra)
         assert result.exit_code == 0, stderr_of(result)
         study = journal_study(out, "pid-payload")
         return [

@@ -46,7 +46,7 @@ def test_controller_all_gives_every_controller_the_same_budget(tmp_path: Path) -
 def test_multi_case_objective_is_the_mean_of_the_single_case_runs() -> None:
     cases = ("simulation", "payload", "disturbance")
     together = validate(TuneRequest(controller="pid", space="pid", cases=cases, overrides=QUICK))
-    params = {"K_p": 1.7, "K_i": 0.6, "K_d": 1.3}
+    params = {f"{gain}{joint}": value for gain, value in (("K_p", 1.7), ("K_i", 0.6), ("K_d", 1.3)) for joint in (1, 2, 3)}
     score = together.score_gains(params, trial=None)
     alone = [
         validate(TuneRequest(controller="pid", space="pid", cases=(case,), overrides=QUICK)).score_gains(params, None)
@@ -118,9 +118,10 @@ def test_compare_tuned_refuses_a_folder_without_the_combined_summary(tmp_path: P
 
 
 def test_report_shows_the_equal_budget_section(tuned_all: Path, tmp_path: Path) -> None:
-    from tests.report_helpers import write_quick_pipeline
+    from tests.report_helpers import QUICK_PIPELINE, write_quick_pipeline
 
-    pipeline = write_quick_pipeline(tmp_path / "p")
+    with_world = QUICK_PIPELINE.replace("duration = 1.5\n", 'duration = 1.5\nworlds = ["rig"]\n', 1)
+    pipeline = write_quick_pipeline(tmp_path / "p", with_world)
     out = tmp_path / "report"
     result = runner.invoke(app, ["report", "--pipeline", str(pipeline), "--out", str(out), "--tuned", str(tuned_all)])
     assert result.exit_code == 0, result.output
@@ -128,3 +129,41 @@ def test_report_shows_the_equal_budget_section(tuned_all: Path, tmp_path: Path) 
     assert 'id="equal-budget"' in page and "the same number of complete trials (4)" in page
     for label in ("RAFNN tuned", "NN tuned", "PID tuned"):
         assert label in page
+    # the world's own verdicts and, beside them, the tuned trio's in that world's time model
+    section = page[page.index('id="equal-budget"') :]
+    section = section[: section.index("</section>")]
+    rows = [row for row in section.split("<tr>") if row.startswith("<th>rig</th>")]
+    assert [row.split("</td><td>")[1].split(",")[0].split(" (")[0] for row in rows] == ["matched", "tuned", "equal budget"]
+    assert "all three tuned by rafnn tune), tuned in 1000 Hz" in rows[2] and "RAFNN best, NN best, PID best" in rows[2]
+
+
+def test_compare_tuned_puts_the_trio_verdict_beside_each_worlds_own(tuned_all: Path, tmp_path: Path) -> None:
+    """Every world gets a third verdict, "equal budget": the three tuned gain files run in that
+    world's time model, judged on those runs (not on the world's RAFNN gain set)."""
+    from rafnn_cli.analysis.worlds import EQUAL_BUDGET, known_worlds
+
+    result = runner.invoke(
+        app,
+        ["compare", "--tuned", str(tuned_all), "--set", QUICK[0], "--runs", str(tmp_path / "runs"), "--format", "json"],
+    )
+    assert result.exit_code == 0, result.output
+    document = json.loads(result.stdout)
+    assert document["tuned"]["equal_budget"]["time_model"] == "1000 Hz"  # where the trio was tuned
+    assert [w["name"] for w in document["worlds"]] == known_worlds()
+    for world in document["worlds"]:
+        assert list(world["verdict"]) == [*world["comparators"], EQUAL_BUDGET]
+        trio = world["verdict"][EQUAL_BUDGET]
+        assert trio["gain_sets"] == {"rafnn": "best", "nn": "best", "pid": "best"}
+        tuned_runs = {(r["case"], r["controller"]): r for r in world["records"] if r["gain_set"] == "best"}
+        assert len(tuned_runs) == 9  # 3 cases x 3 controllers, in this world's time model
+        subject = world["subject"]["gain_set"]
+        subject_runs = {r["case"]: r for r in world["records"] if r["controller"] == "rafnn" and r["gain_set"] == subject}
+        convergence = next(c for c in trio["claims"] if c["evidence"] and c["evidence"][0]["metric"] == "convergence_time")
+        for evidence in convergence["evidence"]:  # judged on the tuned runs
+            for controller in ("rafnn", "nn", "pid"):
+                shown = tuned_runs[(evidence["case"], controller)]["headline"]["convergence_time"]
+                assert evidence["values"][controller] == shown
+            assert tuned_runs[(evidence["case"], "rafnn")]["config_hash"] != subject_runs[evidence["case"]]["config_hash"]
+    text = runner.invoke(app, ["compare", "--tuned", str(tuned_all), "--set", QUICK[0], "--runs", str(tmp_path / "runs")])
+    assert text.exit_code == 0, text.output
+    assert f"against the {EQUAL_BUDGET} comparators (rafnn best, nn best, pid best)" in text.stdout

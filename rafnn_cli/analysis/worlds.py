@@ -331,3 +331,61 @@ def world_json(result: WorldComparison) -> dict[str, Any]:
             for verdict in result.verdicts
         },
     }
+
+
+# --------------------------------------------------------------------------- the equal-budget trio in a world
+
+EQUAL_BUDGET = "equal budget"
+"""The comparator set of :func:`run_equal_budget`: RAFNN, NN and PID all tuned by ``rafnn tune
+--controller all`` (one budget, one limit), so no controller is favoured by who chose its gains."""
+
+
+def run_equal_budget(
+    world: World,
+    gain_sets: Mapping[str, GainSet],
+    case_names: Sequence[str],
+    *,
+    seed: int,
+    out: Path,
+    overrides: Sequence[str] = (),
+    reuse: bool = True,
+    progress: Progress | None = None,
+) -> tuple[list[Any], WorldVerdict]:
+    """The tuned trio (``gain_sets``: rafnn, nn and pid) run in ``world``'s time model, and the
+    claims judged on them: the world's third verdict, beside its comparator sets' (where RAFNN
+    runs the world's own gain set). Logs under ``out/<world>/equal-budget/<case>/<controller>.mcap``
+    (the store keys them by configuration). Returns the records and the verdict."""
+    from rafnn_cli import runner
+    from rafnn_cli.analysis.comparison import _record, claim_settings
+
+    missing = [name for name in (SUBJECT, *RIVALS) if name not in gain_sets]
+    if missing:
+        raise InputError("--tuned", f"no tuned gains for {', '.join(missing)} (the equal budget needs all three)")
+    cases = world_cases(world, case_names, overrides)
+    records: list[Any] = []
+    total = len(cases) * (1 + len(RIVALS))
+    for controller in (SUBJECT, *RIVALS):
+        for case in cases:
+            request = runner.RunRequest(case, gain_sets[controller], seed)
+            outcome = runner.run_to_log(request, out / world.name / "equal-budget", reuse=reuse)
+            if progress:
+                state = "reused" if outcome.reused else f"{outcome.status} in {outcome.seconds:.2f} s"
+                progress(f"[{world.name} equal budget {len(records) + 1}/{total}] {case.name}/{controller}: {state}")
+            records.append(_record(outcome))
+    per_controller = {(r.case, r.controller): {**r.metrics} for r in records}
+    verdict = WorldVerdict(
+        comparator_set=EQUAL_BUDGET,
+        gain_sets={controller: gain_sets[controller].name for controller in (SUBJECT, *RIVALS)},
+        relative_gains={rival: relative_gains(gain_sets[SUBJECT], gain_sets[rival]) for rival in RIVALS},
+        claims=check_claims(per_controller, claim_settings(cases)),
+    )
+    return records, verdict
+
+
+def with_equal_budget(result: WorldComparison, records: Sequence[Any], verdict: WorldVerdict) -> WorldComparison:
+    """``result`` with the tuned trio's runs and verdict after its own (for ``compare --tuned``)."""
+    import dataclasses
+
+    return dataclasses.replace(
+        result, records=[*result.records, *records], verdicts=[*result.verdicts, verdict]
+    )

@@ -545,14 +545,33 @@ def tuning_section(
 
 
 def _equal_budget(
-    folder: str, pipeline: ReportPipeline, comparison: Comparison, runs: Path, force: bool, progress: Any
+    folder: str,
+    pipeline: ReportPipeline,
+    comparison: Comparison,
+    runs: Path,
+    force: bool,
+    progress: Any,
+    world_results: Sequence[WorldComparison] = (),
+    world_case_names: Sequence[str] = (),
+    world_overrides: Sequence[str] = (),
 ) -> dict[str, Any]:
-    """The fair comparison (report/equal_budget.py) of a ``rafnn tune --controller all`` folder."""
+    """The fair comparison (report/equal_budget.py) of a ``rafnn tune --controller all`` folder,
+    with the tuned trio's verdict in each world beside the world's own."""
     from rafnn_cli.analysis.metrics import headline_names
-    from rafnn_cli.report.equal_budget import equal_budget_section, run_equal_budget
+    from rafnn_cli.report.equal_budget import equal_budget_section, run_equal_budget, run_world_verdicts, world_rows
 
     tuned, tuned_comparison = run_equal_budget(
         folder, list(pipeline.cases.values()), list(pipeline.gain_sets), pipeline.seed, runs, not force, progress
+    )
+    trio = run_world_verdicts(
+        tuned,
+        world_results,
+        world_case_names,
+        seed=pipeline.seed,
+        runs=runs,
+        overrides=world_overrides,
+        reuse=not force,
+        progress=progress,
     )
     return equal_budget_section(
         tuned,
@@ -561,6 +580,7 @@ def _equal_budget(
         claims_section,
         metrics_table,
         lambda case: list(headline_names(_case_settings(case))),
+        world_rows(tuned, world_results, trio),
     )
 
 
@@ -741,7 +761,17 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
     tuned = _run_tuned(study, pipeline, runs, options.force, progress) if study is not None else None
     equal_budget = None
     if equal_budget_folder is not None:
-        equal_budget = _equal_budget(equal_budget_folder, pipeline, comparison, runs, options.force, progress)
+        equal_budget = _equal_budget(
+            equal_budget_folder,
+            pipeline,
+            comparison,
+            runs,
+            options.force,
+            progress,
+            world_results,
+            world_case_names,
+            world_overrides,
+        )
 
     if progress:
         progress("rendering the report")

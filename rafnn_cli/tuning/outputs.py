@@ -111,6 +111,7 @@ def write_outputs(
     reports: Sequence[WorkerReport],
     seconds: float,
     complete_before: int,
+    cpu_seconds: float | None = None,
 ) -> TuneResult:
     from optuna.trial import TrialState
 
@@ -157,8 +158,11 @@ def write_outputs(
             "run_now": sum(r.trials for r in reports),
         },
         "wall_time_s": round(seconds, 3),
+        "cpu_time_s": None if cpu_seconds is None else round(cpu_seconds, 3),
+        "time_model": time_model(objective),
         "seed": request.seed,
         "jobs": request.jobs,
+        "evaluation": evaluation(request, objective),
         "workers": [r.worker for r in reports],
         "default": {
             "objective": _finite(default.objective),
@@ -191,7 +195,30 @@ def _constraint_text(request: TuneRequest) -> str:
     return f"{SMOOTHNESS_METRIC} <= the default's, on every case"
 
 
-COMBINED_KEYS = ("trials_requested", "cases", "objective", "seed", "torque_limits")
+def evaluation(request: TuneRequest, objective: Objective) -> str:
+    """How this run's trials were simulated: in this process one at a time (``--jobs 1``), in
+    batches through sim/batch.py, or in ``--jobs`` worker processes (and why not the batch)."""
+    from rafnn_cli.tuning.batch import batch_unsupported
+
+    if request.jobs == 1:
+        return "this process, one trial at a time"
+    why_not = batch_unsupported(objective)
+    if why_not is None:
+        return f"batches of {request.jobs} trials in {request.jobs} threads (sim/batch.py)"
+    return f"{request.jobs} worker processes ({why_not})"
+
+
+def time_model(objective: Objective) -> str:
+    """The cases' time model, as ``--rate`` names it: "continuous" or "<rate> Hz" (each case's own
+    when they differ, joined)."""
+    models = []
+    for case in objective.cases:
+        spec = case.spec
+        models.append("continuous" if spec.continuous else f"{spec.control_rate:g} Hz")
+    return " / ".join(dict.fromkeys(models))
+
+
+COMBINED_KEYS = ("trials_requested", "cases", "objective", "seed", "torque_limits", "time_model")
 
 
 def combined_summary(summaries: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
@@ -216,6 +243,7 @@ def combined_summary(summaries: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
             "improvement": s["best"]["improvement"],
             "best_gains": s["files"]["best_gains"],
             "wall_time_s": s["wall_time_s"],
+            "cpu_time_s": s["cpu_time_s"],
         }
         for s in summaries
     }

@@ -72,6 +72,7 @@ def tune(request: TuneRequest, objective: Objective, on_progress: ProgressHook |
 
     _quiet_optuna()
     started = time.time()
+    cpu_started = _cpu_seconds()
     deadline = started + request.timeout if request.timeout else None
     spec = StorageSpec.parse(request.storage, request.out)
     storage = open_storage(spec)
@@ -92,7 +93,16 @@ def tune(request: TuneRequest, objective: Objective, on_progress: ProgressHook |
     if errors:
         raise InputError("tune", errors[0].removeprefix("error: "))
     study = optuna.load_study(study_name=request.study_name, storage=storage)
-    return write_outputs(request, objective, study, spec, reports, time.time() - started, before)
+    seconds, cpu_seconds = time.time() - started, _cpu_seconds() - cpu_started
+    return write_outputs(request, objective, study, spec, reports, seconds, before, cpu_seconds)
+
+
+def _cpu_seconds() -> float:
+    """User + system CPU time of this process and of its finished children (``--jobs`` workers)."""
+    import resource
+
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
 def _run_jobs(
@@ -111,6 +121,10 @@ def _run_jobs(
 
     from optuna.trial import TrialState
 
+    from rafnn_cli.tuning.batch import batch_unsupported
+
+    if batch_unsupported(objective) is None:
+        return _run_batched(request, objective, deadline, study, on_progress)
     me = Worker.here(0, request.seed)
     spec = StorageSpec.parse(request.storage, request.out)
     lock = ReservationLock(spec, request.study_name)
@@ -141,6 +155,54 @@ def _run_jobs(
                 commit_storage(study._storage)
                 if on_progress is not None:
                     on_progress(study)
+    finally:
+        lock.close()
+        commit_storage(study._storage, force=True)
+    return [report]
+
+
+def _run_batched(
+    request: TuneRequest,
+    objective: Objective,
+    deadline: float | None,
+    study: optuna.Study,
+    on_progress: ProgressHook | None,
+) -> list[WorkerReport]:
+    """``--jobs N`` through the batch entry point (:mod:`rafnn_cli.tuning.batch`): the same
+    reservation of N trials at a time as the worker processes, their runs simulated together in
+    N threads in this process, then recorded and told in trial order."""
+    from optuna.trial import TrialState
+
+    from rafnn_cli.tuning.batch import score_batch
+
+    me = Worker.here(0, request.seed)
+    spec = StorageSpec.parse(request.storage, request.out)
+    lock = ReservationLock(spec, request.study_name)
+    report = WorkerReport(me.ident)
+    try:
+        while deadline is None or time.time() < deadline:
+            with lock.held():
+                batch = reserve_batch(study, request.trials, objective, me, request.jobs)
+            if batch == STOP:
+                break
+            if batch == WAIT:
+                time.sleep(WAIT_SECONDS)
+                continue
+            assert not isinstance(batch, str)
+            try:
+                scores = score_batch(objective, [objective.suggest(trial) for trial in batch], request.jobs)
+                results = [run_trial(trial, objective, score) for trial, score in zip(batch, scores, strict=True)]
+            except BaseException:
+                for trial in batch:
+                    with contextlib.suppress(Exception):
+                        study.tell(trial, state=TrialState.FAIL)
+                raise
+            for trial, (state, values) in zip(batch, results, strict=True):
+                study.tell(trial, values, state=state)
+                report.count(state.name.lower())
+            commit_storage(study._storage)
+            if on_progress is not None:
+                on_progress(study)
     finally:
         lock.close()
         commit_storage(study._storage, force=True)

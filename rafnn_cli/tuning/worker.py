@@ -209,9 +209,13 @@ class _Heartbeat:
             self._thread.join()
 
 
-def run_trial(trial: optuna.Trial, objective: Objective) -> tuple[Any, list[float] | None]:
+def run_trial(
+    trial: optuna.Trial, objective: Objective, scored: Score | Exception | None = None
+) -> tuple[Any, list[float] | None]:
     """Run one trial (its parameters suggested, or already fixed in the storage) without telling it.
 
+    ``scored``: the trial's score (or the Diverged / ValueError of its run) already computed by
+    the batch (:mod:`rafnn_cli.tuning.batch`); recorded exactly as a score computed here.
     Returns (state, values) for ``study.tell``; the outcome and any failure reason are recorded
     as the trial's user attributes.
     """
@@ -224,7 +228,9 @@ def run_trial(trial: optuna.Trial, objective: Objective) -> tuple[Any, list[floa
     try:
         with _Heartbeat(trial.study._storage, trial._trial_id):
             params = objective.suggest(trial)
-            score = objective.score_gains(params, trial)
+            if isinstance(scored, Exception):
+                raise scored
+            score = scored if scored is not None else objective.score_gains(params, trial)
         _record_score(trial, score, objective)
         values = [score.objective, score.torque_total_variation][: len(objective.directions)]
         if not all(math.isfinite(v) for v in values):
