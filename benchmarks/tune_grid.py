@@ -46,9 +46,13 @@ def main() -> None:
     given = dict(item.split("=", 1) for item in args.ranges)
     axes = {}
     for parameter in space.parameters:
-        low, high = (float(v) for v in given.pop(parameter.name).split(":")) if parameter.name in given else (
-            parameter.low,
-            parameter.high,
+        low, high = (
+            (float(v) for v in given.pop(parameter.name).split(":"))
+            if parameter.name in given
+            else (
+                parameter.low,
+                parameter.high,
+            )
         )
         make = np.geomspace if parameter.log else np.linspace
         axes[parameter.name] = make(low, high, args.points)

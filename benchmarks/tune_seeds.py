@@ -2,12 +2,16 @@
 
     .venv/bin/python benchmarks/tune_seeds.py                       # rafnn, nn, pid x seeds 0-9, payload
     .venv/bin/python benchmarks/tune_seeds.py --torque-limit shared --seeds 0-4 --controllers pid
+    .venv/bin/python benchmarks/tune_seeds.py --controllers rafnn --seeds 0 --timeout 900 \
+        --set 'case.control_rate="continuous"'                     # a study stopped after 900 s
 
 Each study is a fresh `rafnn tune --controller C --case CASE --trials N --seed S` (the same code,
 in this process, into a temporary folder). Prints one Markdown row per study, then the spread per
 controller: the worst, median and best change of the objective (window.rms_error) from the
 default gains to the best feasible trial, and how many seeds reached the goal (>= 30 % lower).
 Wall times are measured, on whatever else the machine is doing: say how loaded it was.
+``--timeout S`` stops each study after S seconds (``rafnn tune --timeout``): its row then holds
+fewer than ``--trials`` complete trials (the "complete" column) and is not a full study.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ def main() -> None:
     parser.add_argument("--case", default="payload")
     parser.add_argument("--torque-limit", choices=("own", "shared"), default="own")
     parser.add_argument("--set", dest="overrides", action="append", default=[])
+    parser.add_argument("--timeout", type=float, default=None, help="stop each study after this [s]")
     args = parser.parse_args()
 
     from rafnn_cli import tuning
@@ -47,10 +52,11 @@ def main() -> None:
     limits = tuning.shared_torque_limits(cases, overrides) if args.torque_limit == "shared" else ()
     print(
         f"# tune seed spread: case {args.case}, {args.trials} trials, torque limit {args.torque_limit}, "
-        f"load average at start {os.getloadavg()[0]:.1f}"
+        f"overrides {list(overrides) or 'none'}, load average at start {os.getloadavg()[0]:.1f}",
+        flush=True,
     )
-    print("| controller | seed | default | best | change | best trial | trials run | study [s] |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| controller | seed | default | best | change | best trial | complete | trials run | study [s] |")
+    print("|---|---|---|---|---|---|---|---|---|")
     changes: dict[str, list[float]] = {}
     times: dict[str, list[float]] = {}
     for controller in args.controllers.split(","):
@@ -64,6 +70,7 @@ def main() -> None:
                     torque_limits=limits,
                     trials=args.trials,
                     seed=seed,
+                    timeout=args.timeout,
                     out=Path(folder),
                 )
                 objective = tuning.validate(request)
@@ -76,7 +83,8 @@ def main() -> None:
             times.setdefault(controller, []).append(seconds)
             print(
                 f"| {controller} | {seed} | {default['objective']:.5f} | {best['objective']:.5f} | "
-                f"{100 * change:+.1f} % | {best['trial']} | {summary['counts']['run_now']} | {seconds:.1f} |",
+                f"{100 * change:+.1f} % | {best['trial']} | {summary['counts']['complete']} | "
+                f"{summary['counts']['run_now']} | {seconds:.1f} |",
                 flush=True,
             )
     print()

@@ -417,7 +417,9 @@ def compare(
         for world in chosen_worlds
     ]
     if tuned_folder is not None:  # the tuned trio in each world, its verdict beside the world's own
-        world_results = _with_equal_budget(tuned_folder, world_results, case_names, seed, runs, overrides, force, progress)
+        world_results = _with_equal_budget(
+            tuned_folder, world_results, case_names, seed, runs, overrides, force, progress
+        )
     if world_results:
         document["worlds"] = [world_json(result) for result in world_results]
     robustness = []

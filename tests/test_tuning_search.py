@@ -46,7 +46,9 @@ def test_controller_all_gives_every_controller_the_same_budget(tmp_path: Path) -
 def test_multi_case_objective_is_the_mean_of_the_single_case_runs() -> None:
     cases = ("simulation", "payload", "disturbance")
     together = validate(TuneRequest(controller="pid", space="pid", cases=cases, overrides=QUICK))
-    params = {f"{gain}{joint}": value for gain, value in (("K_p", 1.7), ("K_i", 0.6), ("K_d", 1.3)) for joint in (1, 2, 3)}
+    params = {
+        f"{gain}{joint}": value for gain, value in (("K_p", 1.7), ("K_i", 0.6), ("K_d", 1.3)) for joint in (1, 2, 3)
+    }
     score = together.score_gains(params, trial=None)
     alone = [
         validate(TuneRequest(controller="pid", space="pid", cases=(case,), overrides=QUICK)).score_gains(params, None)
@@ -133,7 +135,11 @@ def test_report_shows_the_equal_budget_section(tuned_all: Path, tmp_path: Path) 
     section = page[page.index('id="equal-budget"') :]
     section = section[: section.index("</section>")]
     rows = [row for row in section.split("<tr>") if row.startswith("<th>rig</th>")]
-    assert [row.split("</td><td>")[1].split(",")[0].split(" (")[0] for row in rows] == ["matched", "tuned", "equal budget"]
+    assert [row.split("</td><td>")[1].split(",")[0].split(" (")[0] for row in rows] == [
+        "matched",
+        "tuned",
+        "equal budget",
+    ]
     assert "all three tuned by rafnn tune), tuned in 1000 Hz" in rows[2] and "RAFNN best, NN best, PID best" in rows[2]
 
 
@@ -157,13 +163,36 @@ def test_compare_tuned_puts_the_trio_verdict_beside_each_worlds_own(tuned_all: P
         tuned_runs = {(r["case"], r["controller"]): r for r in world["records"] if r["gain_set"] == "best"}
         assert len(tuned_runs) == 9  # 3 cases x 3 controllers, in this world's time model
         subject = world["subject"]["gain_set"]
-        subject_runs = {r["case"]: r for r in world["records"] if r["controller"] == "rafnn" and r["gain_set"] == subject}
-        convergence = next(c for c in trio["claims"] if c["evidence"] and c["evidence"][0]["metric"] == "convergence_time")
+        subject_runs = {
+            r["case"]: r for r in world["records"] if r["controller"] == "rafnn" and r["gain_set"] == subject
+        }
+        convergence = next(
+            c for c in trio["claims"] if c["evidence"] and c["evidence"][0]["metric"] == "convergence_time"
+        )
         for evidence in convergence["evidence"]:  # judged on the tuned runs
             for controller in ("rafnn", "nn", "pid"):
                 shown = tuned_runs[(evidence["case"], controller)]["headline"]["convergence_time"]
                 assert evidence["values"][controller] == shown
-            assert tuned_runs[(evidence["case"], "rafnn")]["config_hash"] != subject_runs[evidence["case"]]["config_hash"]
-    text = runner.invoke(app, ["compare", "--tuned", str(tuned_all), "--set", QUICK[0], "--runs", str(tmp_path / "runs")])
+            assert (
+                tuned_runs[(evidence["case"], "rafnn")]["config_hash"] != subject_runs[evidence["case"]]["config_hash"]
+            )
+    text = runner.invoke(
+        app, ["compare", "--tuned", str(tuned_all), "--set", QUICK[0], "--runs", str(tmp_path / "runs")]
+    )
     assert text.exit_code == 0, text.output
     assert f"against the {EQUAL_BUDGET} comparators (rafnn best, nn best, pid best)" in text.stdout
+
+
+def test_pid_search_per_joint_improves_on_the_defaults_in_a_small_seeded_study(tmp_path: Path) -> None:
+    """PID's shipped space has one factor per joint and gain: 100 trials on the 10-s payload case
+    find >= 30 % lower error. With one factor per gain for all joints (``pid-factors``, the old
+    space) the same budget finds -6 %: the joints nearest the 1-kHz derivative limit box joint 1 in."""
+    result = runner.invoke(
+        app,
+        ["tune", "--controller", "pid", "--trials", "100", "--seed", "0", "--out", str(tmp_path), "--format", "json"],
+        catch_exceptions=False,
+    )
+    assert result.exit_code == 0, result.output
+    (summary,) = json.loads(result.stdout)
+    assert summary["space"].endswith("pid.toml") and len(summary["best"]["params"]) == 9
+    assert summary["best"]["improvement"] <= -0.30

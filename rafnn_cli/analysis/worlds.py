@@ -386,6 +386,4 @@ def with_equal_budget(result: WorldComparison, records: Sequence[Any], verdict: 
     """``result`` with the tuned trio's runs and verdict after its own (for ``compare --tuned``)."""
     import dataclasses
 
-    return dataclasses.replace(
-        result, records=[*result.records, *records], verdicts=[*result.verdicts, verdict]
-    )
+    return dataclasses.replace(result, records=[*result.records, *records], verdicts=[*result.verdicts, verdict])
