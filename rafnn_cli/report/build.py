@@ -571,14 +571,33 @@ def tuning_section(
 
 
 def _equal_budget(
-    folder: str, pipeline: ReportPipeline, comparison: Comparison, runs: Path, force: bool, progress: Any
+    folder: str,
+    pipeline: ReportPipeline,
+    comparison: Comparison,
+    runs: Path,
+    force: bool,
+    progress: Any,
+    world_results: Sequence[WorldComparison] = (),
+    world_case_names: Sequence[str] = (),
+    world_overrides: Sequence[str] = (),
 ) -> dict[str, Any]:
-    """The fair comparison (report/equal_budget.py) of a ``rafnn tune --controller all`` folder."""
+    """The fair comparison (report/equal_budget.py) of a ``rafnn tune --controller all`` folder,
+    with the tuned trio's verdict in each world beside the world's own."""
     from rafnn_cli.analysis.metrics import headline_names
-    from rafnn_cli.report.equal_budget import equal_budget_section, run_equal_budget
+    from rafnn_cli.report.equal_budget import equal_budget_section, run_equal_budget, run_world_verdicts, world_rows
 
     tuned, tuned_comparison = run_equal_budget(
         folder, list(pipeline.cases.values()), list(pipeline.gain_sets), pipeline.seed, runs, not force, progress
+    )
+    trio = run_world_verdicts(
+        tuned,
+        world_results,
+        world_case_names,
+        seed=pipeline.seed,
+        runs=runs,
+        overrides=world_overrides,
+        reuse=not force,
+        progress=progress,
     )
     return equal_budget_section(
         tuned,
@@ -587,6 +606,7 @@ def _equal_budget(
         claims_section,
         metrics_table,
         lambda case: list(headline_names(_case_settings(case))),
+        world_rows(tuned, world_results, trio),
     )
 
 
@@ -818,7 +838,17 @@ def _report_runs(inputs: _ReportInputs, force: bool, workers: Workers, progress:
     tuned = _run_tuned(study, pipeline, runs, force, progress, workers) if study is not None else None
     equal_budget = None
     if inputs.equal_budget_folder is not None:
-        equal_budget = _equal_budget(inputs.equal_budget_folder, pipeline, comparison, runs, force, progress)
+        equal_budget = _equal_budget(
+            inputs.equal_budget_folder,
+            pipeline,
+            comparison,
+            runs,
+            force,
+            progress,
+            world_results,
+            world_case_names,
+            world_overrides,
+        )
     return _ReportRuns(comparison, world_results, rates, tuned, equal_budget)
 
 
