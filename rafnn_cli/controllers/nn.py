@@ -47,7 +47,7 @@ G_INV_WIDTH2, G_RATE, G_LEAKAGE = range(3)
 ADAPTATION_NAMES = ("weight_norm", "network_output_norm", "activation_sum")
 
 
-@njit(cache=True, error_model="numpy", fastmath=FAST)
+@njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
 def rbf_activations_at(
     values: np.ndarray, m: int, n_nodes: int, z_at: int, centres_at: int, out_at: int, inv_width2: float
 ) -> float:
@@ -68,7 +68,7 @@ def rbf_activations_at(
     return total
 
 
-@njit(cache=True, error_model="numpy", fastmath=FAST)
+@njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
 def nn_law(
     scale,
     q,

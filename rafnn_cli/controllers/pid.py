@@ -28,7 +28,7 @@ from rafnn_cli.controllers.base import (
 N = 3  # joints: gains are per joint for the paper's 3-link arm
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def pid_law(scale, q, qd, q_ref, qd_ref, gains, state, out_rate, rate_at):  # pragma: no cover - compiled
     """The integrator's law: ``out_rate[rate_at + j]`` = scale * e_j, or 0 while the output is
     saturated and the error pushes further (conditional integration). ``scale`` = dt gives the
@@ -47,7 +47,7 @@ def pid_law(scale, q, qd, q_ref, qd_ref, gains, state, out_rate, rate_at):  # pr
         out_rate[rate_at + j] = 0.0 if (saturated_up or saturated_down) else error * scale
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def pid_clamp(gains, state):  # pragma: no cover - compiled
     """The integral clamped to +-integral_limit; returns 1 when a value changed."""
     n = gains.shape[0] // 5
@@ -61,7 +61,7 @@ def pid_clamp(gains, state):  # pragma: no cover - compiled
     return changed
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def pid_output(q, qd, q_ref, qd_ref, gains, state, out_desired, out_commanded, out_adaptation):  # pragma: no cover
     """tau = sat(K_p e + K_i int(e) + K_d (qd_d - qd)) from the integral in ``state``; u = tau."""
     n = q.shape[0]

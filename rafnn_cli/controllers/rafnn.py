@@ -124,7 +124,7 @@ STATE_S, STATE_ALPHA = 0, 1
 N_SCALAR_STATE = 2
 
 
-@njit(cache=True, error_model="numpy", fastmath=FAST)
+@njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
 def fnn_forward_at(
     values: np.ndarray,
     p: int,
@@ -231,13 +231,13 @@ def deadzone_compensation(tau_d: float, right: float, left: float) -> tuple[floa
     return tau_d + eta * right + (1.0 - eta) * left, eta
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def bounded_centre(centre: float, bound: float) -> float:
     """robust: |m_ik| <= bound (bound 0 = off)."""
     return min(max(centre, -bound), bound) if bound > 0.0 else centre
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def floored_width(width: float, floor: float) -> float:
     """robust: b_ik >= floor (floor 0 = off)."""
     return max(width, floor) if floor > 0.0 else width
@@ -442,7 +442,7 @@ def rafnn_law(
     out_adaptation[8] = math.sqrt(y_hat_norm2)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def bound_fnn_parameters(gains, layout, state) -> int:  # pragma: no cover - compiled
     """robust: the centre bound and the width floor on every m_ik, b_ik; 1 when a value changed."""
     g_scalars = layout[L_G_SCALARS]
