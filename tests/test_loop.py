@@ -108,3 +108,27 @@ def test_bounds_stop_the_run_at_the_sample_that_breaks_them() -> None:
     # when 0.5 |sin(2πt)| > 0.2 + (the small sag), i.e. shortly after t = asin(0.4)/(2π) = 65.5 ms
     assert lost.status == "diverged" and 0.06 < lost.failure_time < 0.08
     assert np.all(np.abs(lost.ref_position[:-1] - lost.position[:-1]) <= 0.2)
+
+
+@pytest.mark.parametrize("name", ["rafnn", "nn", "pid"])
+def test_a_built_in_controller_called_directly_equals_its_first_class_call(name: str) -> None:
+    """The built-in controllers' own copies of the loop (a direct call of their step) give the
+    arrays of the loop that calls through the function pointer (what a plug-in gets), to the bit,
+    with noise, encoder, a disturbance, log decimation and a run that stops."""
+    from rafnn_cli import runner
+    from rafnn_cli.config import load_gain_set
+
+    noisy = ["sensor.position_noise=0.001", "sensor.velocity_noise=0.01", "sensor.encoder_resolution=0.0001"]
+    cases = [
+        load_case("disturbance", [*noisy, "case.log_rate=500.0"], duration=1.0, control_rate=2000.0),
+        load_case("simulation", ["case.max_position_error=0.05"], duration=0.5),
+    ]
+    controller = runner.build_controller(load_gain_set(name))
+    for case in cases:
+        kernel = controller.kernel(3, case.spec.control_period, 1)
+        direct = loop.run_closed_loop(case.spec, kernel, seed=1)
+        pointer = loop.run_closed_loop(case.spec, kernel, seed=1, direct=False)
+        for field in (*loop.OUTPUTS, "time"):
+            np.testing.assert_array_equal(getattr(direct, field), getattr(pointer, field), err_msg=field)
+        assert (direct.status, direct.failure_time) == (pointer.status, pointer.failure_time)
+    assert loop.chunk_kernel(controller.kernel(3, 1e-3, 0).step)[1] == ()  # it is a direct copy

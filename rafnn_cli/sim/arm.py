@@ -47,7 +47,7 @@ def plant_vector(arm: ArmParameters) -> np.ndarray:
     return vector
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def _mass_entries(c2: float, c3: float, c23: float, p: np.ndarray) -> tuple[float, float, float, float, float, float]:
     """(M11, M12, M13, M22, M23, M33) of section 4.1 from cos q2, cos q3, cos(q2 + q3)."""
     m1, m2, m3 = p[P_MASS], p[P_MASS + 1], p[P_MASS + 2]
@@ -69,7 +69,7 @@ def _mass_entries(c2: float, c3: float, c23: float, p: np.ndarray) -> tuple[floa
     return m11, m12, m13, m22, m23_entry, m33
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def _mass_partial_entries(
     s2: float, s3: float, s23: float, p: np.ndarray
 ) -> tuple[float, float, float, float, float, float, float, float]:
@@ -95,7 +95,7 @@ def _mass_partial_entries(
     )
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def _gravity_entries(s1: float, s12: float, s123: float, p: np.ndarray) -> tuple[float, float, float]:
     """(G1, G2, G3) as printed, from sin q1, sin(q1 + q2), sin(q1 + q2 + q3)."""
     m1, m2, m3 = p[P_MASS], p[P_MASS + 1], p[P_MASS + 2]
@@ -106,7 +106,7 @@ def _gravity_entries(s1: float, s12: float, s123: float, p: np.ndarray) -> tuple
     return (m1 + m2 + m3) * g * l1 * s1 + g2, g2, g3
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def _coriolis_entries(
     partials: tuple[float, float, float, float, float, float, float, float], w1: float, w2: float, w3: float
 ) -> tuple[float, float, float]:
@@ -176,7 +176,7 @@ def gravity_vector(q: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
     out[0], out[1], out[2] = _gravity_entries(math.sin(q[0]), math.sin(q[0] + q[1]), math.sin(q[0] + q[1] + q[2]), p)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def _friction(velocity: float, p: np.ndarray, j: int) -> float:
     """F_j(qd) = viscous_j qd_j + coulomb_j sign(qd_j) [N m] (paper: 5 qd + 0.3 sign(qd))."""
     return p[P_VISCOUS + j] * velocity + p[P_COULOMB + j] * np.sign(velocity)
@@ -189,7 +189,7 @@ def friction_vector(qd: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
         out[j] = _friction(qd[j], p, j)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def dead_zone(u: float, right: float, left: float) -> float:
     """Eqs. (7)-(8): tau = u - sat_D(u); zero inside [left, right], shifted outside."""
     if u > right:
@@ -219,7 +219,7 @@ def potential_energy(q: np.ndarray, p: np.ndarray) -> float:
     return g * (m1 * h1 + m2 * h2 + m3 * h3)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def _solve_symmetric3(
     m11: float, m12: float, m13: float, m22: float, m23: float, m33: float, r1: float, r2: float, r3: float
 ) -> tuple[float, float, float]:
@@ -243,7 +243,7 @@ def _solve_symmetric3(
     )
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def acceleration(
     q1: float,
     q2: float,

@@ -7,11 +7,12 @@ state sizes, step count and period form a group; a group is cut into chunks, and
 one call of :func:`_chunk_kernel`, compiled with ``nogil``, so the chunks run in threads on
 every core at once without process start-up (``jobs`` threads).
 
-Per configuration the kernel calls :func:`rafnn_cli.sim.loop.sampled_chunk` with the arguments
-the single-run path (:func:`rafnn_cli.sim.loop.run_closed_loop`) passes (the whole run in one
-call: the loop's numbers do not depend on its chunking), so the logged arrays are identical; it
-then reduces them (the error norm ‖e‖, with the reference at the log instants, and the torque norm
-‖τ‖ per log sample) over the windows the caller gives into:
+Per configuration the kernel runs the sampled loop's body (:func:`rafnn_cli.sim.sampled._run_periods`,
+inlined) with the arguments the single-run path (:func:`rafnn_cli.sim.loop.run_closed_loop`) passes
+(the whole run in one call: the loop's numbers do not depend on its chunking), so the logged arrays
+are identical; a built-in controller's step is called directly, a plug-in's through its function
+pointer. It then reduces them (the error norm ‖e‖, with the reference at the log instants, and the
+torque norm ‖τ‖ per log sample) over the windows the caller gives into:
 
 - ``rms_error``, ``max_error``, ``rms_torque``, ``peak_torque``, ``torque_total_variation``
   over the steady window (index ``window_first`` to the last recorded sample; the whole run
@@ -37,8 +38,13 @@ import numpy as np
 from numba import njit, types
 
 from rafnn_cli.controllers.base import STEP_FUNCTION_TYPE, ControllerKernel
+from rafnn_cli.controllers.nn import nn_step
+from rafnn_cli.controllers.pid import pid_step
+from rafnn_cli.controllers.rafnn import rafnn_step
 from rafnn_cli.sim import arm
-from rafnn_cli.sim.loop import _NoiseStreams, disturbance_table, sampled_chunk, sine_at, sine_table
+from rafnn_cli.sim.loop import _NoiseStreams
+from rafnn_cli.sim.sampled import O_APPLIED, O_DESIRED, O_POSITION, O_REF_POSITION, OUTPUTS, _run_periods
+from rafnn_cli.sim.signals import disturbance_table, sine_table
 from rafnn_cli.sim.specs import STATUS_COMPLETED, STATUS_TEXT, SimulationSpec
 
 SUMMARY_NAMES = (
@@ -54,6 +60,20 @@ SUMMARY_NAMES = (
 )
 """The columns of :attr:`BatchResult.summary`, in order."""
 _S = {name: index for index, name in enumerate(SUMMARY_NAMES)}
+(
+    _S_RMS_ERROR,
+    _S_MAX_ERROR,
+    _S_CONVERGENCE,
+    _S_RMS_TORQUE,
+    _S_PEAK_TORQUE,
+    _S_TOTAL_VARIATION,
+    _S_PEAK_DESIRED,
+    _S_RMS_BEFORE,
+    _S_RMS_AFTER,
+) = range(len(SUMMARY_NAMES))
+DIRECT = True
+"""Built-in controllers run in their own copy of the batch kernel, which calls their step
+directly (False: every controller through the first-class function pointer, as a plug-in)."""
 CHUNK = 4
 """Configurations per compiled call (inputs of a chunk are stacked; ~0.6 MB each at 10 k steps)."""
 
@@ -98,8 +118,7 @@ class BatchResult:
 _V = types.float64[::1]
 _M = types.float64[:, ::1]
 _T = types.float64[:, :, ::1]
-_CHUNK_SIGNATURE = types.void(
-    STEP_FUNCTION_TYPE,
+_CHUNK_ARGUMENTS = (
     _M,  # gains (C, G)
     types.int64[::1],  # layout (shared)
     _M,  # states (C, S), mutated
@@ -131,6 +150,15 @@ _CHUNK_SIGNATURE = types.void(
 )
 
 
+@njit(inline="always", cache=True, error_model="numpy")
+def _norm(values, k):  # pragma: no cover - compiled
+    """The Euclidean norm of row ``k`` of ``values``."""
+    square = 0.0
+    for j in range(values.shape[1]):
+        square += values[k, j] * values[k, j]
+    return math.sqrt(square)
+
+
 @njit(cache=True, error_model="numpy")
 def _rms_of_norm(values, first, last):  # pragma: no cover - compiled
     total = 0.0
@@ -140,6 +168,57 @@ def _rms_of_norm(values, first, last):  # pragma: no cover - compiled
             square += values[k, j] * values[k, j]
         total += square
     return math.sqrt(total / (last - first))
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _larger(peak, value):  # pragma: no cover - compiled
+    """The running maximum that skips NaN (polars' max): NaN only while every value is NaN."""
+    return value if not math.isnan(value) and not value <= peak else peak
+
+
+@njit(cache=True, error_model="numpy")
+def _steady_peaks(error, applied, desired, first, end, time, summary):  # pragma: no cover - compiled
+    """max ‖e‖, peak ‖τ‖, the total variation of τ per second and the peak finite |τ_d| over [first, end)."""
+    n = error.shape[1]
+    peak_error = np.nan
+    peak_torque = np.nan
+    peak_desired = np.nan
+    variation = 0.0
+    for k in range(first, end):
+        square_step = 0.0
+        for j in range(n):
+            if k > first:
+                change = applied[k, j] - applied[k - 1, j]
+                square_step += change * change
+            size = abs(desired[k, j])
+            if math.isfinite(size) and not size <= peak_desired:
+                peak_desired = size
+        peak_error = _larger(peak_error, _norm(error, k))
+        peak_torque = _larger(peak_torque, _norm(applied, k))
+        variation += math.sqrt(square_step)
+    summary[_S_MAX_ERROR] = peak_error
+    summary[_S_PEAK_TORQUE] = peak_torque
+    summary[_S_TOTAL_VARIATION] = variation / (time[end - 1] - time[first])
+    summary[_S_PEAK_DESIRED] = peak_desired
+
+
+@njit(cache=True, error_model="numpy")
+def _convergence_time(error, end, threshold, time):  # pragma: no cover - compiled
+    """The time after which ‖e‖ stays below ``threshold`` (linear interpolation of the crossing);
+    0 when it never reaches it, NaN when the last sample is still above."""
+    last_above = -1
+    for k in range(end):
+        if _norm(error, k) >= threshold:
+            last_above = k
+    if last_above < 0:
+        return 0.0
+    if last_above == end - 1:
+        return np.nan
+    here = _norm(error, last_above)
+    there = _norm(error, last_above + 1)
+    t0 = time[last_above]
+    crossing = t0 + (here - threshold) / (here - there) * (time[last_above + 1] - t0)
+    return crossing - time[0]
 
 
 @njit(cache=True, error_model="numpy")
@@ -160,143 +239,103 @@ def _summarise(
         for j in range(n):
             error[k, j] = ref_position[k, j] - position[k, j]
     first = windows[0] if end - windows[0] >= 2 else 0
-    summary[0] = _rms_of_norm(error, first, end)
-    summary[3] = _rms_of_norm(applied, first, end)
-    peak_error = np.nan
-    peak_torque = np.nan
-    peak_desired = np.nan
-    variation = 0.0
-    for k in range(first, end):
-        square_e = 0.0
-        square_t = 0.0
-        square_step = 0.0
-        for j in range(n):
-            square_e += error[k, j] * error[k, j]
-            square_t += applied[k, j] * applied[k, j]
-            if k > first:
-                change = applied[k, j] - applied[k - 1, j]
-                square_step += change * change
-            size = abs(desired[k, j])
-            if math.isfinite(size) and not size <= peak_desired:
-                peak_desired = size
-        norm_e = math.sqrt(square_e)
-        norm_t = math.sqrt(square_t)
-        if not math.isnan(norm_e) and not norm_e <= peak_error:
-            peak_error = norm_e
-        if not math.isnan(norm_t) and not norm_t <= peak_torque:
-            peak_torque = norm_t
-        variation += math.sqrt(square_step)
-    summary[1] = peak_error
-    summary[4] = peak_torque
-    summary[5] = variation / (time[end - 1] - time[first])
-    summary[6] = peak_desired
-    # convergence over the whole run: after the last sample with ‖e‖ >= threshold
-    last_above = -1
-    for k in range(end):
-        square_e = 0.0
-        for j in range(n):
-            square_e += error[k, j] * error[k, j]
-        if math.sqrt(square_e) >= threshold:
-            last_above = k
-    if last_above < 0:
-        summary[2] = 0.0
-    elif last_above < end - 1:
-        here = 0.0
-        there = 0.0
-        for j in range(n):
-            here += error[last_above, j] * error[last_above, j]
-            there += error[last_above + 1, j] * error[last_above + 1, j]
-        here = math.sqrt(here)
-        there = math.sqrt(there)
-        t0 = time[last_above]
-        crossing = t0 + (here - threshold) / (here - there) * (time[last_above + 1] - t0)
-        summary[2] = crossing - time[0]
+    summary[_S_RMS_ERROR] = _rms_of_norm(error, first, end)
+    summary[_S_RMS_TORQUE] = _rms_of_norm(applied, first, end)
+    _steady_peaks(error, applied, desired, first, end, time, summary)
+    summary[_S_CONVERGENCE] = _convergence_time(error, end, threshold, time)
     if windows[2] - windows[1] >= 2 and windows[2] <= end:
-        summary[7] = _rms_of_norm(error, windows[1], windows[2])
+        summary[_S_RMS_BEFORE] = _rms_of_norm(error, windows[1], windows[2])
     if windows[4] - windows[3] >= 2 and windows[4] <= end:
-        summary[8] = _rms_of_norm(error, windows[3], windows[4])
+        summary[_S_RMS_AFTER] = _rms_of_norm(error, windows[3], windows[4])
 
 
-@njit(_CHUNK_SIGNATURE, cache=True, nogil=True, error_model="numpy")
-def _chunk_kernel(
-    step,
-    gains,
-    layout,
-    states,
-    plants,
-    q0,
-    qd0,
-    references,
-    n_log,
-    decimation,
-    tables,
-    table_rows,
-    noise,
-    noise_rows,
-    encoder_resolution,
-    torque_limit,
-    period,
-    substeps,
-    max_position_error,
-    max_desired_torque,
-    n_adaptation,
-    windows,
-    threshold,
-    time,
-    out_status,
-    out_recorded,
-    out_last,
-    out_summary,
-    out_applied,
-):  # pragma: no cover - compiled; exercised through simulate_batch
+@njit(inline="always", cache=True, error_model="numpy")
+def _run_configurations(
+    step, gains, layout, states, plants, q0, qd0, references, n_log, decimation, tables, table_rows, noise,
+    noise_rows, encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque,
+    n_adaptation, windows, threshold, time, out_status, out_recorded, out_last, out_summary, out_applied,
+):  # fmt: skip  # pragma: no cover - compiled; exercised through simulate_batch
+    """Each configuration c of the chunk through the sampled loop (the single-run path's call:
+    the whole run at once, from period 0), then its summary; ``step`` as in the loop."""
     n_configs = gains.shape[0]
     n = q0.shape[1]
-    position = np.empty((n_log, n))
-    velocity = np.empty((n_log, n))
-    desired = np.empty((n_log, n))
-    commanded = np.empty((n_log, n))
-    disturbance = np.empty((n_log, n))
+    scratch = [np.empty((n_log, n)) for _ in range(len(OUTPUTS) - 1)]
     adaptation = np.empty((n_log, n_adaptation))
-    reference = np.empty((n_log, n))
     for c in range(n_configs):
         q = q0[c].copy()
         qd = qd0[c].copy()
-        applied = out_applied[c]
-        status, recorded, last = sampled_chunk(
-            step,
-            gains[c],
-            layout,
-            states[c],
-            plants[c],
-            q,
-            qd,
-            0,
-            n_log,
-            decimation,
-            references[c],
-            tables[c, : table_rows[c]],
-            noise[c, : noise_rows[c]],
-            encoder_resolution[c],
-            torque_limit[c],
-            period,
-            substeps,
-            max_position_error[c],
-            max_desired_torque[c],
-            position,
-            velocity,
-            desired,
-            commanded,
-            applied,
-            disturbance,
-            adaptation,
-        )
+        out = (
+            scratch[0], scratch[1], scratch[2], scratch[3], scratch[4], scratch[5], scratch[6],
+            out_applied[c], scratch[8], adaptation,
+        )  # fmt: skip
+        status, recorded, last = _run_periods(
+            step, gains[c], layout, states[c], plants[c], q, qd, 0, n_log, decimation, references[c],
+            tables[c, : table_rows[c]], noise[c, : noise_rows[c]], encoder_resolution[c], torque_limit[c], period,
+            substeps, max_position_error[c], max_desired_torque[c], out,
+        )  # fmt: skip
         out_status[c] = status
         out_recorded[c] = recorded
         out_last[c] = last
-        for k in range(recorded):  # the reference at the log instants, as Run.ref_position
-            for j in range(n):
-                reference[k, j] = sine_at(time[k], references[c], j)[0]
-        _summarise(reference, position, applied, desired, recorded, windows, threshold, time, out_summary[c])
+        _summarise(
+            out[O_REF_POSITION], out[O_POSITION], out[O_APPLIED], out[O_DESIRED], recorded, windows, threshold, time,
+            out_summary[c],
+        )  # fmt: skip
+
+
+@njit(types.void(STEP_FUNCTION_TYPE, *_CHUNK_ARGUMENTS), cache=True, nogil=True, error_model="numpy")
+def _chunk_kernel(
+    step, gains, layout, states, plants, q0, qd0, references, n_log, decimation, tables, table_rows, noise,
+    noise_rows, encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque,
+    n_adaptation, windows, threshold, time, out_status, out_recorded, out_last, out_summary, out_applied,
+):  # fmt: skip  # pragma: no cover - compiled
+    """:func:`_run_configurations` for any controller (``step`` a first-class function)."""
+    _run_configurations(
+        step, gains, layout, states, plants, q0, qd0, references, n_log, decimation, tables, table_rows, noise,
+        noise_rows, encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque,
+        n_adaptation, windows, threshold, time, out_status, out_recorded, out_last, out_summary, out_applied,
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _pid_chunk_kernel(
+    gains, layout, states, plants, q0, qd0, references, n_log, decimation, tables, table_rows, noise,
+    noise_rows, encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque,
+    n_adaptation, windows, threshold, time, out_status, out_recorded, out_last, out_summary, out_applied,
+):  # fmt: skip  # pragma: no cover - compiled
+    _run_configurations(
+        pid_step, gains, layout, states, plants, q0, qd0, references, n_log, decimation, tables, table_rows, noise,
+        noise_rows, encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque,
+        n_adaptation, windows, threshold, time, out_status, out_recorded, out_last, out_summary, out_applied,
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _rafnn_chunk_kernel(
+    gains, layout, states, plants, q0, qd0, references, n_log, decimation, tables, table_rows, noise,
+    noise_rows, encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque,
+    n_adaptation, windows, threshold, time, out_status, out_recorded, out_last, out_summary, out_applied,
+):  # fmt: skip  # pragma: no cover - compiled
+    _run_configurations(
+        rafnn_step, gains, layout, states, plants, q0, qd0, references, n_log, decimation, tables, table_rows,
+        noise, noise_rows, encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque,
+        n_adaptation, windows, threshold, time, out_status, out_recorded, out_last, out_summary, out_applied,
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _nn_chunk_kernel(
+    gains, layout, states, plants, q0, qd0, references, n_log, decimation, tables, table_rows, noise,
+    noise_rows, encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque,
+    n_adaptation, windows, threshold, time, out_status, out_recorded, out_last, out_summary, out_applied,
+):  # fmt: skip  # pragma: no cover - compiled
+    _run_configurations(
+        nn_step, gains, layout, states, plants, q0, qd0, references, n_log, decimation, tables, table_rows, noise,
+        noise_rows, encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque,
+        n_adaptation, windows, threshold, time, out_status, out_recorded, out_last, out_summary, out_applied,
+    )  # fmt: skip
+
+
+_DIRECT = {id(pid_step): _pid_chunk_kernel, id(rafnn_step): _rafnn_chunk_kernel, id(nn_step): _nn_chunk_kernel}
 
 
 def _group_key(config: BatchConfig) -> tuple:
@@ -336,8 +375,10 @@ def _run_chunk(configs: Sequence[BatchConfig], windows: Windows) -> tuple[np.nda
     last = np.zeros(size, dtype=np.int64)
     summary = np.empty((size, len(SUMMARY_NAMES)))
     applied = np.empty((size, n_log, n))
-    _chunk_kernel(
-        kernel0.step,
+    direct = _DIRECT.get(id(kernel0.step)) if DIRECT else None
+    kernel, leading = (direct, ()) if direct is not None else (_chunk_kernel, (kernel0.step,))
+    kernel(
+        *leading,
         np.stack([c.controller.gains for c in configs]),
         kernel0.layout,
         np.stack([c.controller.initial_state for c in configs]),

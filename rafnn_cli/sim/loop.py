@@ -1,15 +1,8 @@
 """The closed loop in two time models, logged at a rate of its own.
 
-*Sampled* (a rig): :func:`sampled_chunk` runs the controller's ``step`` every control period
-with a zero-order hold on its output. Per control period ``k`` (``t_k = k / rate``):
-
-1. the sensor model measures the true state (q, qd) at ``t_k`` (additive Gaussian noise drawn
-   from the seed, then encoder quantisation of the position);
-2. the controller computes tau_d and u from the measurement and the reference at ``t_k``;
-3. u is clipped to the actuator's torque limit and passed through the dead zone (7)-(8):
-   tau = D(sat(u)), held constant over the period;
-4. the plant (1) is integrated over the period with ``substeps`` classic RK4 steps, the
-   external torques (tau0, d_e) evaluated at each RK4 stage time.
+*Sampled* (a rig): the controller's ``step`` every control period with a zero-order hold on its
+output, the plant integrated by RK4 over each period (``sim/sampled.py`` holds the kernel and
+its steps; built-in controllers get their own compiled copy, which calls their step directly).
 
 *Continuous* (the paper's simulation): :func:`continuous_chunk` integrates the plant and the
 controller's state as one ODE, no hold: the controller's ``rate`` gives d(state)/dt and the
@@ -39,6 +32,7 @@ drawn in order, the integrator's state carries over). This module is pure numeri
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterator
 from typing import Any
@@ -49,319 +43,31 @@ from numba import njit, types
 from rafnn_cli.controllers.base import (
     PROJECT_FUNCTION_TYPE,
     RATE_FUNCTION_TYPE,
-    STEP_FUNCTION_TYPE,
     ControllerKernel,
 )
 from rafnn_cli.errors import InputError
 from rafnn_cli.sim import arm
+from rafnn_cli.sim.sampled import OUTPUTS, chunk_kernel
+from rafnn_cli.sim.sampled import rk4_period as rk4_period
+from rafnn_cli.sim.sampled import sampled_chunk as sampled_chunk
+from rafnn_cli.sim.signals import disturbance_table as disturbance_table
+from rafnn_cli.sim.signals import external_torque, sine_at, sine_table
+from rafnn_cli.sim.signals import external_torque_mean as external_torque_mean
+from rafnn_cli.sim.signals import sample_sine_reference as sample_sine_reference
 from rafnn_cli.sim.specs import (
     STATUS_COMPLETED,
     STATUS_TEXT,
-    Disturbance,
     Run,
     SensorModel,
     SimulationSpec,
-    SineReference,
 )
 
-# --------------------------------------------------------------------------- reference
-
-
-@njit(cache=True, error_model="numpy")
-def sine_at(t: float, table: np.ndarray, j: int) -> tuple[float, float, float]:
-    """Joint j of the sine reference at ``t``: offset + A sin(omega t + phase) and its two derivatives.
-
-    ``table`` rows per joint: amplitude, angular frequency, phase, offset (:func:`sine_table`).
-    """
-    amplitude, omega = table[j, 0], table[j, 1]
-    angle = omega * t + table[j, 2]
-    sine = amplitude * math.sin(angle)
-    return table[j, 3] + sine, amplitude * omega * math.cos(angle), -omega * omega * sine
-
-
-@njit(cache=True, error_model="numpy")
-def _sample_sines(time, table, position, velocity, acceleration):  # pragma: no cover
-    for k in range(time.shape[0]):
-        for j in range(table.shape[0]):
-            position[k, j], velocity[k, j], acceleration[k, j] = sine_at(time[k], table, j)
-
-
-def sine_table(reference: SineReference) -> np.ndarray:
-    """Pack a sine reference into the kernels' (joints, 4) table."""
-    return np.ascontiguousarray(
-        np.column_stack(
-            [
-                np.asarray(reference.amplitude, dtype=np.float64),
-                2.0 * np.pi * np.asarray(reference.frequency, dtype=np.float64),
-                np.asarray(reference.phase, dtype=np.float64),
-                np.asarray(reference.offset, dtype=np.float64),
-            ]
-        )
-    )
-
-
-def sample_sine_reference(reference: SineReference, time: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Position, velocity and acceleration at ``time`` (n,), each (n, joints)."""
-    n_samples, n_joints = len(time), len(reference.amplitude)
-    position, velocity, acceleration = (np.empty((n_samples, n_joints)) for _ in range(3))
-    _sample_sines(np.ascontiguousarray(time, dtype=np.float64), sine_table(reference), position, velocity, acceleration)
-    return position, velocity, acceleration
-
-
-# --------------------------------------------------------------------------- external torques
-
-
-@njit(cache=True, error_model="numpy")
-def external_torque(t: float, table: np.ndarray) -> tuple[float, float, float]:
-    """The sum of the disturbance terms active at ``t`` on the 3 joints [N m], as scalars.
-
-    ``table`` rows: amplitude per joint (3), angular frequency, phase, onset (see
-    :func:`disturbance_table`).
-    """
-    e1 = e2 = e3 = 0.0
-    for row in range(table.shape[0]):
-        if t >= table[row, 5]:
-            wave = math.sin(table[row, 3] * t + table[row, 4])
-            e1 += table[row, 0] * wave
-            e2 += table[row, 1] * wave
-            e3 += table[row, 2] * wave
-    return e1, e2, e3
-
-
-@njit(cache=True, error_model="numpy")
-def external_torque_mean(a: float, b: float, table: np.ndarray) -> tuple[float, float, float]:
-    """The exact mean of :func:`external_torque` over [a, b] (its value at ``a`` when b <= a)."""
-    if b <= a:
-        return external_torque(a, table)
-    e1 = e2 = e3 = 0.0
-    for row in range(table.shape[0]):
-        start = max(a, table[row, 5])
-        if start >= b:
-            continue
-        omega, phase = table[row, 3], table[row, 4]
-        if omega == 0.0:
-            integral = math.sin(phase) * (b - start)
-        else:
-            integral = (math.cos(omega * start + phase) - math.cos(omega * b + phase)) / omega
-        e1 += table[row, 0] * integral
-        e2 += table[row, 1] * integral
-        e3 += table[row, 2] * integral
-    span = b - a
-    return e1 / span, e2 / span, e3 / span
-
-
-def disturbance_table(disturbances: tuple[Disturbance, ...], n_joints: int) -> np.ndarray:
-    """Pack disturbance terms into the kernel's (terms, n + 3) table."""
-    table = np.zeros((len(disturbances), n_joints + 3))
-    for row, term in enumerate(disturbances):
-        table[row, :n_joints] = term.amplitude
-        table[row, n_joints] = term.angular_frequency
-        table[row, n_joints + 1] = term.phase
-        table[row, n_joints + 2] = term.onset
-    return table
-
-
-# --------------------------------------------------------------------------- sampled
-
-
-@njit(cache=True, error_model="numpy")
-def rk4_period(
-    q: np.ndarray,
-    qd: np.ndarray,
-    applied: np.ndarray,
-    t0: float,
-    period: float,
-    substeps: int,
-    plant: np.ndarray,
-    table: np.ndarray,
-) -> None:
-    """Advance (q, qd) of the 3-joint arm in place over ``period`` at constant applied torque.
-
-    ``substeps`` classic RK4 steps; the external torque is evaluated at each step's start,
-    middle and end (the RK4 stage times). The stages run in scalars so that the state stays
-    in registers.
-    """
-    h = period / substeps
-    half = 0.5 * h
-    q1, q2, q3 = q[0], q[1], q[2]
-    w1, w2, w3 = qd[0], qd[1], qd[2]
-    u1, u2, u3 = applied[0], applied[1], applied[2]
-    for sub in range(substeps):
-        t = t0 + sub * h
-        e1, e2, e3 = external_torque(t, table)
-        f1, f2, f3 = u1 - e1, u2 - e2, u3 - e3
-        a1, a2, a3 = arm.acceleration(q1, q2, q3, w1, w2, w3, f1, f2, f3, plant)
-        e1, e2, e3 = external_torque(t + half, table)
-        f1, f2, f3 = u1 - e1, u2 - e2, u3 - e3
-        b1, b2, b3 = arm.acceleration(
-            q1 + half * w1, q2 + half * w2, q3 + half * w3, w1 + half * a1, w2 + half * a2, w3 + half * a3,
-            f1, f2, f3, plant,
-        )  # fmt: skip
-        v1, v2, v3 = w1 + half * a1, w2 + half * a2, w3 + half * a3  # stage-2 velocity = dq/dt slope
-        c1, c2, c3 = arm.acceleration(
-            q1 + half * v1, q2 + half * v2, q3 + half * v3, w1 + half * b1, w2 + half * b2, w3 + half * b3,
-            f1, f2, f3, plant,
-        )  # fmt: skip
-        x1, x2, x3 = w1 + half * b1, w2 + half * b2, w3 + half * b3  # stage-3 velocity
-        e1, e2, e3 = external_torque(t + h, table)
-        f1, f2, f3 = u1 - e1, u2 - e2, u3 - e3
-        y1, y2, y3 = w1 + h * c1, w2 + h * c2, w3 + h * c3  # stage-4 velocity
-        d1, d2, d3 = arm.acceleration(q1 + h * x1, q2 + h * x2, q3 + h * x3, y1, y2, y3, f1, f2, f3, plant)
-        sixth = h / 6.0
-        q1 += sixth * (w1 + 2.0 * v1 + 2.0 * x1 + y1)
-        q2 += sixth * (w2 + 2.0 * v2 + 2.0 * x2 + y2)
-        q3 += sixth * (w3 + 2.0 * v3 + 2.0 * x3 + y3)
-        w1 += sixth * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
-        w2 += sixth * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
-        w3 += sixth * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
-    q[0], q[1], q[2] = q1, q2, q3
-    qd[0], qd[1], qd[2] = w1, w2, w3
-
+# --------------------------------------------------------------------------- continuous
 
 _V = types.float64[::1]
 _M = types.float64[:, ::1]
 _I = types.int64
 _F = types.float64
-_SAMPLED_SIGNATURE = types.UniTuple(types.int64, 3)(
-    STEP_FUNCTION_TYPE,  # controller step
-    _V,  # controller gains
-    types.int64[::1],  # controller layout
-    _V,  # controller state (mutated)
-    _V,  # plant parameters
-    _V,  # joint position, in: initial, out: final (mutated)
-    _V,  # joint velocity, in: initial, out: final (mutated)
-    _I,  # index of the first control period (t = index * period)
-    _I,  # log samples to run
-    _I,  # control periods per log sample
-    _M,  # sine reference table (n, 4)
-    _M,  # disturbance table (terms, n + 3): amplitude..., omega, phase, onset
-    _M,  # measurement noise (periods, 2n), or (0, 2n) when off
-    _F,  # encoder resolution
-    _V,  # torque limit (n,)
-    _F,  # control period
-    _I,  # plant substeps
-    _F,  # max position error
-    _F,  # max desired torque
-    _M,  # out position (log samples, n)
-    _M,  # out velocity
-    _M,  # out desired (period mean)
-    _M,  # out commanded (period mean)
-    _M,  # out applied (period mean)
-    _M,  # out disturbance (period mean)
-    _M,  # out adaptation (at the log instant)
-)
-
-
-@njit(_SAMPLED_SIGNATURE, cache=True, error_model="numpy")
-def sampled_chunk(
-    step,
-    gains,
-    layout,
-    state,
-    plant,
-    q,
-    qd,
-    start_index,
-    n_log,
-    decimation,
-    reference,
-    disturbance_table,
-    noise,
-    encoder_resolution,
-    torque_limit,
-    period,
-    substeps,
-    max_position_error,
-    max_desired_torque,
-    out_position,
-    out_velocity,
-    out_desired,
-    out_commanded,
-    out_applied,
-    out_disturbance,
-    out_adaptation,
-):  # pragma: no cover - compiled; exercised through run_closed_loop
-    """``n_log`` log samples of ``decimation`` control periods each, from period ``start_index``.
-
-    (q, qd) and the controller state end as the final state. Returns (status, log samples
-    recorded, index of the last control period run).
-    """
-    n = q.shape[0]
-    with_noise = noise.shape[0] > 0
-    q_meas = np.empty(n)
-    qd_meas = np.empty(n)
-    desired = np.empty(n)
-    commanded = np.empty(n)
-    applied = np.empty(n)
-    adaptation = np.empty(out_adaptation.shape[1])
-    q_ref = np.empty(n)
-    qd_ref = np.empty(n)
-    qdd_ref = np.empty(n)
-    index = start_index
-    for sample in range(n_log):
-        for j in range(n):
-            out_position[sample, j] = q[j]
-            out_velocity[sample, j] = qd[j]
-        for sub in range(decimation):
-            local = sample * decimation + sub
-            index = start_index + local
-            t = index * period
-            for j in range(n):
-                q_ref[j], qd_ref[j], qdd_ref[j] = sine_at(t, reference, j)
-                q_meas[j] = q[j]
-                qd_meas[j] = qd[j]
-                if with_noise:
-                    q_meas[j] += noise[local, j]
-                    qd_meas[j] += noise[local, n + j]
-                if encoder_resolution > 0.0:
-                    q_meas[j] = encoder_resolution * math.floor(q_meas[j] / encoder_resolution + 0.5)
-            fault = step(
-                t, period, q_meas, qd_meas, q_ref, qd_ref, qdd_ref, gains, layout, state, desired, commanded, adaptation
-            )
-            status = 0
-            for j in range(n):
-                u = min(max(commanded[j], -torque_limit[j]), torque_limit[j])
-                applied[j] = arm.dead_zone(u, plant[arm.P_DEADZONE_RIGHT + j], plant[arm.P_DEADZONE_LEFT + j])
-                if sub == 0:  # sums of the held values over the log period
-                    out_desired[sample, j] = desired[j]
-                    out_commanded[sample, j] = commanded[j]
-                    out_applied[sample, j] = applied[j]
-                else:
-                    out_desired[sample, j] += desired[j]
-                    out_commanded[sample, j] += commanded[j]
-                    out_applied[sample, j] += applied[j]
-                if not (math.isfinite(desired[j]) and math.isfinite(commanded[j])):
-                    status = 1
-                elif abs(desired[j]) > max_desired_torque and status == 0:
-                    status = 3
-                if abs(q_ref[j] - q[j]) > max_position_error and status == 0:
-                    status = 2
-            if sub == 0:
-                for i in range(adaptation.shape[0]):
-                    out_adaptation[sample, i] = adaptation[i]
-            if fault != 0:
-                status = 4
-            if status == 0:
-                rk4_period(q, qd, applied, t, period, substeps, plant, disturbance_table)
-                for j in range(n):
-                    if not (math.isfinite(q[j]) and math.isfinite(qd[j])):
-                        status = 1
-            if status != 0 or sub == decimation - 1:
-                periods = sub + 1
-                begin = (start_index + sample * decimation) * period
-                e1, e2, e3 = external_torque_mean(begin, (index + 1) * period, disturbance_table)
-                out_disturbance[sample, 0], out_disturbance[sample, 1], out_disturbance[sample, 2] = e1, e2, e3
-                if periods > 1:
-                    for j in range(n):
-                        out_desired[sample, j] /= periods
-                        out_commanded[sample, j] /= periods
-                        out_applied[sample, j] /= periods
-            if status != 0:
-                return status, sample + 1, index
-    return 0, n_log, index
-
-
-# --------------------------------------------------------------------------- continuous
 
 # Dormand-Prince 5(4) (Hairer, Norsett & Wanner, Table II.5.2); the 5th-order solution advances.
 _C2, _C3, _C4, _C5 = 1.0 / 5.0, 3.0 / 10.0, 4.0 / 5.0, 8.0 / 9.0
@@ -874,7 +580,7 @@ _METHOD_TEXT = {
 class _Engine:
     """One run's state between chunks: the plant, the controller, the noise streams, the status."""
 
-    def __init__(self, spec: SimulationSpec, controller: ControllerKernel, seed: int) -> None:
+    def __init__(self, spec: SimulationSpec, controller: ControllerKernel, seed: int, direct: bool = True) -> None:
         n_joints = len(spec.joint_names)
         if spec.continuous and not controller.continuous:
             raise InputError("--rate", "continuous: this controller has no continuous form")
@@ -907,6 +613,7 @@ class _Engine:
             self.q, self.qd = q0.copy(), qd0.copy()
             self.decimation = spec.log_decimation
             self.last_index = -1
+            self.sampled_kernel, self.sampled_leading = chunk_kernel(controller.step, direct)
 
     @property
     def finished(self) -> bool:
@@ -916,36 +623,26 @@ class _Engine:
         """The next ``samples`` log samples (fewer at the end or on failure) as a Run of their own."""
         begin = self.done
         count = max(0, min(samples, self.n_samples - begin))
-        n, width = self.n_joints, len(self.controller.adaptation_names)
-        outputs = [np.empty((count, n)) for _ in range(6)]
-        adaptation = np.empty((count, width))
+        outputs = _output_arrays(count, self.n_joints, len(self.controller.adaptation_names))
         recorded = 0
         if count and self.status == STATUS_COMPLETED:
             per_call = count if self.spec.continuous else max(1, CONTROL_PERIODS_PER_CALL // self.decimation)
             while recorded < count and self.status == STATUS_COMPLETED:
                 size = min(per_call, count - recorded)
                 window = slice(recorded, recorded + size)
-                status, got = self._call(begin + recorded, size, [a[window] for a in outputs], adaptation[window])
+                status, got = self._call(begin + recorded, size, tuple(a[window] for a in outputs))
                 recorded += got
                 self.status = status
         self.done = begin + recorded
-        keep = slice(0, recorded)
         time = self.spec.sample_times(begin, recorded)
-        reference = sample_sine_reference(self.spec.reference, time)
+        kept = dict(zip(OUTPUTS, (a[:recorded] for a in outputs), strict=True))
+        if self.spec.continuous:  # the sampled loop records the reference at the log instants itself
+            position, velocity, acceleration = sample_sine_reference(self.spec.reference, time)
+            kept.update(ref_position=position, ref_velocity=velocity, ref_acceleration=acceleration)
         failed = self.status != STATUS_COMPLETED
-        position, velocity, desired, commanded, applied, disturbance = (a[keep] for a in outputs)
         return Run(
             time=time,
-            position=position,
-            velocity=velocity,
-            ref_position=reference[0],
-            ref_velocity=reference[1],
-            ref_acceleration=reference[2],
-            desired=desired,
-            commanded=commanded,
-            applied=applied,
-            disturbance=disturbance,
-            adaptation=adaptation[keep],
+            **kept,
             adaptation_names=self.controller.adaptation_names,
             joint_names=self.spec.joint_names,
             status="diverged" if failed else "completed",
@@ -954,10 +651,11 @@ class _Engine:
             integration=self.integration(),
         )
 
-    def _call(self, first: int, size: int, outputs: list[np.ndarray], adaptation: np.ndarray) -> tuple[int, int]:
+    def _call(self, first: int, size: int, outputs: tuple[np.ndarray, ...]) -> tuple[int, int]:
         spec = self.spec
         kernel = self.controller
         if spec.continuous:
+            position, velocity, _, _, _, desired, commanded, applied, disturbance, adaptation = outputs
             tolerances = spec.tolerances
             status, got = continuous_chunk(
                 kernel.rate,
@@ -983,15 +681,20 @@ class _Engine:
                 METHODS[tolerances.method],
                 float(spec.max_position_error),
                 float(spec.max_desired_torque),
-                *outputs,
+                position,
+                velocity,
+                desired,
+                commanded,
+                applied,
+                disturbance,
                 adaptation,
             )
             if status != STATUS_COMPLETED:
                 self.failure_time = float(self.carry[K_TIME])
             return status, got
         decimation = self.decimation
-        status, got, last_index = sampled_chunk(
-            kernel.step,
+        status, got, last_index = self.sampled_kernel(
+            *self.sampled_leading,
             kernel.gains,
             kernel.layout,
             self.state,
@@ -1010,8 +713,7 @@ class _Engine:
             int(spec.plant_substeps),
             float(spec.max_position_error),
             float(spec.max_desired_torque),
-            *outputs,
-            adaptation,
+            outputs,
         )
         self.last_index = last_index
         if status != STATUS_COMPLETED:
@@ -1064,58 +766,47 @@ def iter_run_chunks(
             return
 
 
+def _output_arrays(count: int, n_joints: int, width: int) -> list[np.ndarray]:
+    """The loop's outputs (:data:`~rafnn_cli.sim.sampled.OUTPUTS`) for ``count`` log samples, in one
+    allocation: (count, n) each, the adaptation (count, width), C-contiguous and not yet written."""
+    widths = [n_joints] * (len(OUTPUTS) - 1) + [width]
+    block = np.empty(count * sum(widths))
+    arrays, at = [], 0
+    for columns in widths:
+        arrays.append(block[at : at + count * columns].reshape(count, columns))
+        at += count * columns
+    return arrays
+
+
 class _Accumulator:
     """A whole run's arrays, filled chunk by chunk (log-rate sized)."""
 
-    FIELDS = (
-        "position",
-        "velocity",
-        "ref_position",
-        "ref_velocity",
-        "ref_acceleration",
-        "desired",
-        "commanded",
-        "applied",
-        "disturbance",
-    )
+    FIELDS = ("time", *OUTPUTS)
 
     def __init__(self, spec: SimulationSpec, controller: ControllerKernel) -> None:
-        total, n = spec.n_samples, len(spec.joint_names)
-        self.time = np.empty(total)
-        self.arrays = {name: np.empty((total, n)) for name in self.FIELDS}
-        self.adaptation = np.empty((total, len(controller.adaptation_names)))
+        total = spec.n_samples
+        outputs = _output_arrays(total, len(spec.joint_names), len(controller.adaptation_names))
+        self.arrays = dict(zip(OUTPUTS, outputs, strict=True))
+        self.arrays["time"] = np.empty(total)
         self.filled = 0
 
     def add(self, chunk: Run) -> Run:
         """Append ``chunk``; return the run so far (views, valid until the next ``add``)."""
         window = slice(self.filled, self.filled + len(chunk.time))
-        self.time[window] = chunk.time
         for name in self.FIELDS:
             self.arrays[name][window] = getattr(chunk, name)
-        self.adaptation[window] = chunk.adaptation
         self.filled = window.stop
         keep = slice(0, self.filled)
-        return Run(
-            time=self.time[keep],
-            **{name: array[keep] for name, array in self.arrays.items()},
-            adaptation=self.adaptation[keep],
-            adaptation_names=chunk.adaptation_names,
-            joint_names=chunk.joint_names,
-            status=chunk.status,
-            failure=chunk.failure,
-            failure_time=chunk.failure_time,
-            integration=chunk.integration,
-        )
+        return dataclasses.replace(chunk, **{name: array[keep] for name, array in self.arrays.items()})
 
 
-def run_closed_loop(spec: SimulationSpec, controller: ControllerKernel, seed: int = 0) -> Run:
-    """Simulate ``spec`` under ``controller``; deterministic for a given ``seed``."""
-    accumulator = _Accumulator(spec, controller)
-    run = None
-    for chunk in iter_run_chunks(spec, controller, seed, chunk_samples=max(1, spec.n_samples)):
-        run = accumulator.add(chunk)
-    assert run is not None
-    return run
+def run_closed_loop(spec: SimulationSpec, controller: ControllerKernel, seed: int = 0, *, direct: bool = True) -> Run:
+    """Simulate ``spec`` under ``controller``; deterministic for a given ``seed``.
+
+    The run is one chunk: the loop writes the Run's own arrays. ``direct`` False runs a
+    built-in controller through the first-class loop, as a plug-in would be (same numbers).
+    """
+    return _Engine(spec, controller, seed, direct).advance(spec.n_samples)
 
 
 def run_in_segments(
