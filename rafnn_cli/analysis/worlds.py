@@ -16,17 +16,23 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+import msgspec
 
 from rafnn_cli._resources import resource_dir
-from rafnn_cli._toml import TableReader, load_toml
+from rafnn_cli._tables import Table, read_table
+from rafnn_cli._toml import load_toml
 from rafnn_cli.analysis.claims import ClaimResult, check_claims
 from rafnn_cli.config import Case, GainSet, load_case, load_gain_set
 from rafnn_cli.errors import InputError
 
+if TYPE_CHECKING:
+    from rafnn_cli._workers import Workers
+    from rafnn_cli.analysis.comparison import PendingRuns
+    from rafnn_cli.runner import RunRequest
+
 Progress = Callable[[str], None]
-SUBJECT = "rafnn"
-RIVALS = ("nn", "pid")
 
 
 @dataclass(frozen=True)
@@ -70,7 +76,43 @@ def world_path(value: str) -> Path:
     return path
 
 
-def _gain_set(reader: TableReader, key: str, controller: str, name: str) -> GainSet:
+class ComparatorSet(Table, frozen=True, kw_only=True):
+    """One ``[world.comparators.<set>]``: a gain set per rival controller."""
+
+    nn: str
+    pid: str
+
+
+class SubjectTable(Table, frozen=True, kw_only=True):
+    """``[world.subject]``: the controller the paper's claims are about, and its gain set."""
+
+    rafnn: str
+
+
+class WorldTable(Table, frozen=True, kw_only=True):
+    """``[world]``."""
+
+    name: str | None = None  # None: the file's name
+    title: str | None = None  # None: the name
+    description: str = ""
+    time: dict[str, Any] = msgspec.field(
+        default_factory=dict
+    )  # set into every case's [case] table (parse_case validates them)
+    subject: SubjectTable
+    comparators: dict[str, ComparatorSet]  # set name → its gain sets
+
+
+class WorldFile(Table, frozen=True, kw_only=True):
+    """A world file (``data/worlds/<name>.toml``)."""
+
+    world: WorldTable
+
+
+SUBJECT = next(iter(SubjectTable.__struct_fields__))
+RIVALS = ComparatorSet.__struct_fields__
+
+
+def _gain_set(where: str, controller: str, name: str) -> GainSet:
     from rafnn_cli import controllers, runner
 
     try:
@@ -78,7 +120,7 @@ def _gain_set(reader: TableReader, key: str, controller: str, name: str) -> Gain
         gain_set = load_gain_set(controller, name)
         runner.build_controller(gain_set)
     except InputError as error:
-        raise reader.error(key, error.reason) from None
+        raise InputError(where, error.reason) from None
     return gain_set
 
 
@@ -86,31 +128,21 @@ def load_world(value: str) -> World:
     """A world by name (``data/worlds/<name>.toml``) or path; every gain set it names is validated."""
     path = world_path(value)
     source = f"data/worlds/{path.name}" if path.parent == worlds_folder() else str(path)
-    top = TableReader(load_toml(path), source)
-    head = top.table("world", required=True)
-    name = head.text("name", path.stem)
-    title = head.text("title", name)
-    description = head.text("description", "")
-    time_table = head.table("time")
-    time = dict(time_table.data)
-    for key in time:
-        time_table._get(key, None)  # any [case] key; parse_case validates them
-    time_table.finish()
-    subject_table = head.table("subject", required=True)
-    subject = _gain_set(subject_table, SUBJECT, SUBJECT, subject_table.text(SUBJECT))
-    subject_table.finish()
-    comparators_table = head.table("comparators", required=True)
-    comparators: dict[str, dict[str, GainSet]] = {}
-    for set_name in list(comparators_table.data):
-        item = comparators_table.table(set_name, required=True)
-        comparators[set_name] = {rival: _gain_set(item, rival, rival, item.text(rival)) for rival in RIVALS}
-        item.finish()
-    comparators_table.finish()
+    head = read_table(load_toml(path), WorldFile, source).world
+    where = f"{source}: world."
+    subject = _gain_set(f"{where}subject.{SUBJECT}", SUBJECT, head.subject.rafnn)
+    comparators = {
+        set_name: {
+            rival: _gain_set(f"{where}comparators.{set_name}.{rival}", rival, getattr(gain_sets, rival))
+            for rival in RIVALS
+        }
+        for set_name, gain_sets in head.comparators.items()
+    }
     if not comparators:
-        raise head.error("comparators", "names no comparator set")
-    head.finish()
-    top.finish()
-    return World(name, title, description, source, time, subject, comparators)
+        raise InputError(f"{where}comparators", "names no comparator set")
+    name = path.stem if head.name is None else head.name
+    title = name if head.title is None else head.title
+    return World(name, title, head.description, source, head.time, subject, comparators)
 
 
 def load_worlds(values: Sequence[str]) -> list[World]:
@@ -159,22 +191,27 @@ def relative_gains(subject: GainSet, comparator: GainSet) -> dict[str, float | l
     NN: Γ / k_W (k_W averaged over the rules), K_NN / K and λ_NN / λ (per joint).
     """
     from rafnn_cli import runner
+    from rafnn_cli.controllers.nn import NnGains
+    from rafnn_cli.controllers.pid import PidGains
+    from rafnn_cli.controllers.rafnn import RafnnGains
 
-    rafnn = runner.build_controller(subject).gains  # type: ignore[attr-defined]
-    rival = runner.build_controller(comparator).gains  # type: ignore[attr-defined]
-    linear_position = [lam * k + 1.0 for lam, k in zip(rafnn.lambda1, rafnn.lambda2, strict=True)]
-    if comparator.controller == "pid":
+    rafnn: RafnnGains = runner.build_controller(subject).gains
+    rival = runner.build_controller(comparator).gains
+    lambda1, lambda2 = rafnn.backstepping.lambda1, rafnn.backstepping.lambda2
+    linear_position = [lam * k + 1.0 for lam, k in zip(lambda1, lambda2, strict=True)]
+    if isinstance(rival, PidGains):
         return {
             "K_p / (lambda K + 1)": _ratios(rival.proportional, linear_position),
-            "K_d / K": _ratios(rival.derivative, rafnn.lambda2),
+            "K_d / K": _ratios(rival.derivative, lambda2),
             "K_i": list(rival.integral),
         }
-    if comparator.controller == "nn":
-        k_w = sum(rafnn.weight_rate) / len(rafnn.weight_rate)
+    if isinstance(rival, NnGains):
+        weight_rate = rafnn.adaptation.weight_rate
+        k_w = sum(weight_rate) / len(weight_rate)
         return {
-            "Gamma / k_W": rival.rate / k_w if k_w else math.inf,
-            "K / K": _ratios(rival.lambda2, rafnn.lambda2),
-            "lambda / lambda": _ratios(rival.lambda1, rafnn.lambda1),
+            "Gamma / k_W": rival.adaptation.rate / k_w if k_w else math.inf,
+            "K / K": _ratios(rival.backstepping.lambda2, lambda2),
+            "lambda / lambda": _ratios(rival.backstepping.lambda1, lambda1),
         }
     raise InputError("world.comparators", f"no gain comparison for controller {comparator.controller!r}")
 
@@ -239,6 +276,44 @@ def verdicts_from_results(
     return verdicts
 
 
+def world_requests(
+    world: World, case_names: Sequence[str], *, seed: int, out: Path, overrides: Sequence[str] = ()
+) -> tuple[list[Case], list[RunRequest], list[Path]]:
+    """``world``'s cases, and every case × (RAFNN's set, each comparator set's NN and PID) as a
+    request with the run store it goes to (``out/<world>/<gain set>``)."""
+    from rafnn_cli import runner
+
+    cases = world_cases(world, case_names, overrides)
+    runs: list[GainSet] = [world.subject]
+    for rivals in world.comparators.values():
+        for gain_set in rivals.values():
+            if all((g.controller, g.name) != (gain_set.controller, gain_set.name) for g in runs):
+                runs.append(gain_set)
+    requests = [runner.RunRequest(case, gain_set, seed) for gain_set in runs for case in cases]
+    roots = [out / world.name / request.gain_set.name for request in requests]
+    return cases, requests, roots
+
+
+def finish_world(
+    world: World, cases: Sequence[Case], pending: PendingRuns, progress: Progress | None = None
+) -> WorldComparison:
+    """The world's comparison from its runs (``comparison.PendingRuns`` of :func:`world_requests`)."""
+    from rafnn_cli.analysis.comparison import headline_columns
+
+    total = len(pending.requests)
+
+    def describe(index: int, request: RunRequest) -> str:
+        gain_set = request.gain_set
+        return f"[{world.name} {index}/{total}] {request.case.name}/{gain_set.controller} {gain_set.name}"
+
+    records = pending.records(progress=progress, describe=describe)
+    results: dict[tuple[str, str, str], Mapping[str, Any]] = {
+        (r.case, r.controller, r.gain_set): {**r.metrics} for r in records
+    }
+    verdicts = verdicts_from_results(world, results, cases)
+    return WorldComparison(world, list(cases), records, verdicts, headline_columns(cases))
+
+
 def run_world(
     world: World,
     case_names: Sequence[str],
@@ -248,40 +323,16 @@ def run_world(
     overrides: Sequence[str] = (),
     reuse: bool = True,
     progress: Progress | None = None,
+    workers: Workers | None = None,  # None: one run after the other, here
 ) -> WorldComparison:
     """Every case × (RAFNN's set, each comparator set's NN and PID) of ``world``, logs under
     ``out/<world>/<gain set>/<case>/<controller>.mcap``; then the verdict per comparator set."""
-    from rafnn_cli import runner
-    from rafnn_cli.analysis.comparison import _record, metrics_settings
-    from rafnn_cli.analysis.metrics import headline_names
+    from rafnn_cli._workers import Workers
+    from rafnn_cli.analysis.comparison import start_runs
 
-    cases = world_cases(world, case_names, overrides)
-    runs: list[GainSet] = [world.subject]
-    for rivals in world.comparators.values():
-        for gain_set in rivals.values():
-            if all((g.controller, g.name) != (gain_set.controller, gain_set.name) for g in runs):
-                runs.append(gain_set)
-    records: list[Any] = []
-    total = len(cases) * len(runs)
-    for gain_set in runs:
-        for case in cases:
-            request = runner.RunRequest(case, gain_set, seed)
-            outcome = runner.run_to_log(request, out / world.name / gain_set.name, reuse=reuse)
-            if progress:
-                state = "reused" if outcome.reused else f"{outcome.status} in {outcome.seconds:.2f} s"
-                progress(
-                    f"[{world.name} {len(records) + 1}/{total}] {case.name}/{gain_set.controller} {gain_set.name}: "
-                    f"{state}"
-                )
-            records.append(_record(outcome))
-    results = {(r.case, r.controller, r.gain_set): {**r.metrics} for r in records}
-    verdicts = verdicts_from_results(world, results, cases)
-    columns: list[str] = []
-    for case in cases:
-        for name in headline_names(metrics_settings(case)):
-            if name not in columns:
-                columns.append(name)
-    return WorldComparison(world, cases, records, verdicts, tuple(columns))
+    cases, requests, roots = world_requests(world, case_names, seed=seed, out=out, overrides=overrides)
+    pending = start_runs(requests, roots, reuse=reuse, workers=workers or Workers(1))
+    return finish_world(world, cases, pending, progress)
 
 
 def world_json(result: WorldComparison) -> dict[str, Any]:
