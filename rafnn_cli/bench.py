@@ -1,7 +1,8 @@
 """`rafnn bench`: how fast the compiled loop and every stage around it are, as numbers (not a timed test).
 
-Kernel: ms per warm run and steps/s per controller. Pipeline (``pipeline``): what a command
-pays around the kernel, per stage: start-up (a fresh ``rafnn --version`` and a fresh import of
+Kernel: ms per warm run and steps/s per controller, split into the compiled loop alone and the
+run's Python set-up around it (packing, output arrays, the Run). Pipeline (``pipeline``): what a
+command pays around the kernel, per stage: start-up (a fresh ``rafnn --version`` and a fresh import of
 what ``compare`` loads), simulate (Python set-up + kernel of one run), write and read of its
 log, metrics of its frame (the headline set on the lean frame, and every metric on the log's
 frame), one tracking figure, and the batch entry point's sims/s. Medians of warm repeats.
@@ -60,6 +61,7 @@ def benchmark(
     with ``continuous``, the same runs in the continuous time model (and RAFNN's ``paper`` set)."""
     from rafnn_cli import runner
     from rafnn_cli.config import load_case
+    from rafnn_cli.sim.loop import loop_seconds
 
     case = load_case("simulation", duration=duration, control_rate=rate)
     names = runner.resolve_controllers(controller)
@@ -81,8 +83,12 @@ def benchmark(
         progress(f"bench: compiling / warming {name}")
         runs[name] = runner.execute(request, controller_object)  # warm-up (compiles or loads the cache)
         ms = _median_ms(functools.partial(runner.execute, request, controller_object), repeat)
+        kernel = runner.controller_kernel(request, controller_object)
+        loop_ms = 1e3 * statistics.median(loop_seconds(case.spec, kernel) for _ in range(repeat))
         result["controllers"][name] = {
             "ms_per_run": round(ms, 3),
+            "loop_ms": round(loop_ms, 3),  # the compiled loop alone (outputs already written once)
+            "setup_ms": round(ms - loop_ms, 3),  # the rest of a run: packing, outputs, the Run
             "steps_per_second": round(steps / (ms / 1e3)),
             "status": runs[name].status,
         }

@@ -773,7 +773,10 @@ def bench(
 def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: int) -> str:
     lines = [f"closed loop, {duration:g} s at {rate:g} Hz ({result['steps']} steps), median of {repeat} warm runs"]
     for name, row in result["controllers"].items():
-        lines.append(f"  {name:<6} {row['ms_per_run']:8.2f} ms/run  {row['steps_per_second']:12,.0f} steps/s")
+        lines.append(
+            f"  {name:<6} {row['ms_per_run']:8.2f} ms/run  {row['steps_per_second']:12,.0f} steps/s"
+            f"  (loop {row['loop_ms']:.2f} ms + set-up {row['setup_ms']:.2f} ms)"
+        )
     for name, row in result.get("logs", {}).items():
         lines.append(
             f"  log {name:<6} {row['bytes'] / 1e6:5.2f} MB  write {row['write_ms']:7.1f} ms"

@@ -17,6 +17,7 @@ def test_bench_json_has_every_stage() -> None:
     stages = document["pipeline"]
     numbers = [
         document["controllers"]["pid"]["ms_per_run"],
+        document["controllers"]["pid"]["loop_ms"],
         document["logs"]["pid"]["write_ms"],
         document["logs"]["pid"]["read_ms"],
         stages["startup_version_s"],

@@ -357,3 +357,24 @@ def run_in_segments(
     per_segment = max(1, round(segment * spec.effective_log_rate))
     for chunk in iter_run_chunks(spec, controller, seed, chunk_samples=per_segment):
         yield accumulator.add(chunk)
+
+
+def loop_seconds(spec: SimulationSpec, controller: ControllerKernel, seed: int = 0) -> float:
+    """Seconds one run of ``spec`` spends in the compiled loop alone, its outputs allocated and
+    written beforehand: what :func:`run_closed_loop` adds around it is the run's Python set-up
+    (packing, allocation and first touch of the outputs, the Run). For ``rafnn bench``."""
+    import time
+
+    engine = _Engine(spec, controller, seed)
+    count = spec.n_samples
+    outputs = _output_arrays(count, engine.n_joints, len(controller.adaptation_names))
+    for array in outputs:
+        array.fill(0.0)
+    per_call = count if spec.continuous else max(1, CONTROL_PERIODS_PER_CALL // engine.decimation)
+    started = time.perf_counter()
+    recorded = 0
+    while recorded < count and engine.status == STATUS_COMPLETED:
+        size = min(per_call, count - recorded)
+        engine.status, got = engine._call(recorded, size, tuple(a[recorded : recorded + size] for a in outputs))
+        recorded += got
+    return time.perf_counter() - started
