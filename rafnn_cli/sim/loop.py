@@ -332,7 +332,8 @@ class _Accumulator:
             self.arrays[name][window] = getattr(chunk, name)
         self.filled = window.stop
         keep = slice(0, self.filled)
-        return dataclasses.replace(chunk, **{name: array[keep] for name, array in self.arrays.items()})
+        kept: dict[str, Any] = {name: array[keep] for name, array in self.arrays.items()}
+        return dataclasses.replace(chunk, **kept)
 
 
 def run_closed_loop(spec: SimulationSpec, controller: ControllerKernel, seed: int = 0, *, direct: bool = True) -> Run:
