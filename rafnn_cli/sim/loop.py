@@ -68,6 +68,8 @@ from rafnn_cli.sim.specs import (
     SensorModel,
     SimulationSpec,
 )
+from rafnn_cli.sim.specs import Disturbance as Disturbance
+from rafnn_cli.sim.specs import SineReference as SineReference
 
 # --------------------------------------------------------------------------- runs
 
