@@ -207,11 +207,11 @@ def simulate(
     runner.check_time_model([loaded], gain_sets)
     runner.check_writable(runs, where="--runs")
     requests = runner.requests_for([loaded], gain_sets, seed)
-    runner.check_resources(requests, runs)
+    runner.check_resources(requests, runs, runner.STREAMED_MEMORY_PER_SAMPLE)
     window = float(loaded.metrics["window_start"] or 0.0)
     records = []
     for request in requests:
-        outcome = runner.run_to_log(request, runs, reuse=not force, warn=warning)
+        outcome = runner.run_to_log(request, runs, reuse=not force, warn=warning, frame_columns=SUMMARY_COLUMNS)
         record = _simulate_record(outcome, window)
         records.append(record)
         if output_format is OutputFormat.text:
@@ -228,12 +228,15 @@ def simulate(
         raise typer.Exit(1)
 
 
+SUMMARY_COLUMNS = ("error_position_",)  # what simulate's summary line measures (the RMS error)
+
+
 def _simulate_record(outcome: Any, window: float) -> dict[str, Any]:
-    from rafnn_cli.analysis.metrics import MetricsSettings, metric_value_or_none, run_metrics_frame
+    from rafnn_cli.analysis.metrics import MetricsSettings, metric_value_or_none
     from rafnn_cli.logs.runlog import read_run_log
 
-    # reused: the numbers come from the log, as for compare
-    frame = run_metrics_frame(outcome.run) if outcome.run is not None else read_run_log(outcome.path).frame
+    # the numbers are the log's: the columns kept while it was written, or (reused) read from it
+    frame = outcome.frame if outcome.frame is not None else read_run_log(outcome.path).frame
     rms = metric_value_or_none(frame, "window.rms_error_joints", MetricsSettings(window_start=window))
     return {
         "case": outcome.request.case.name,
@@ -366,6 +369,10 @@ def compare(
     with Workers(jobs) as workers:
         comparison, world_results = _compare_runs(
             inputs, seed=seed, runs=runs, reuse=not force, metric_names=wanted, workers=workers, progress=progress
+        )
+    if inputs.tuned_folder is not None:  # the tuned trio in each world, its verdict beside the world's own
+        world_results = _with_equal_budget(
+            inputs.tuned_folder, world_results, inputs.case_names, seed, runs, inputs.overrides, force, progress
         )
     gate_result = _compare_gate(inputs, comparison, tolerance_value, gate_metrics, allow_missing)
     robustness = []
@@ -820,10 +827,45 @@ def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: in
     return "\n".join(lines)
 
 
+def _with_equal_budget(
+    tuned_folder: Any,
+    world_results: list[WorldComparison],
+    case_names: Sequence[str],
+    seed: int,
+    runs: Path,
+    overrides: Sequence[str] | None,
+    force: bool,
+    progress: Any,
+) -> list[WorldComparison]:
+    """Each world with a third verdict: the ``--tuned`` folder's three controllers in its time model."""
+    from rafnn_cli.analysis.worlds import run_equal_budget, with_equal_budget
+    from rafnn_cli.config import load_gain_set
+
+    gain_sets = {name: load_gain_set(name, str(path)) for name, path in tuned_folder.gain_files.items()}
+    joined = []
+    for result in world_results:
+        records, verdict = run_equal_budget(
+            result.world,
+            gain_sets,
+            case_names,
+            seed=seed,
+            out=runs / "worlds",
+            overrides=overrides or (),
+            reuse=not force,
+            progress=progress,
+        )
+        joined.append(with_equal_budget(result, records, verdict))
+    return joined
+
+
 def _tuned_header(budget: dict[str, Any]) -> str:
+    from rafnn_cli.analysis.worlds import EQUAL_BUDGET
+
+    tuned_in = budget.get("time_model", "a time model the summary does not record")
     return (
         f"Tuned gains, equal budget: {budget['trials_requested']} complete trials each on "
-        f"{', '.join(budget['cases'])}, seed {budget['seed']}, the same torque limit.\n"
+        f"{', '.join(budget['cases'])}, seed {budget['seed']}, the same torque limit, tuned in {tuned_in}; "
+        f"each world's verdict {EQUAL_BUDGET!r} runs these three in that world's time model.\n"
     )
 
 

@@ -128,7 +128,7 @@ JointPositive = Annotated[tuple[Positive, ...], Entries(N_JOINTS)]
 Range = Annotated[tuple[NonNegative, NonNegative], Entries(2)]
 """A Monte-Carlo range (low, high)."""
 ZEROS: tuple[float, ...] = (0.0,) * N_JOINTS
-Method = Literal["dopri5", "rosenbrock23"]
+Method = Literal["ros34pw2", "rosenbrock23", "dopri5"]
 _TOLERANCES = Tolerances()
 _SENSOR = SensorModel()
 
