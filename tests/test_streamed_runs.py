@@ -11,6 +11,7 @@ import pytest
 from rafnn_cli import runner
 from rafnn_cli.config import load_case
 from rafnn_cli.logs import runlog
+from rafnn_cli.sim.specs import Run
 
 
 def _request(case: str, controller: str, duration: float, gains: tuple[str, ...] = ()) -> runner.RunRequest:
@@ -18,22 +19,27 @@ def _request(case: str, controller: str, duration: float, gains: tuple[str, ...]
     return runner.RunRequest(load_case(case, duration=duration), gain_set, 0)
 
 
-def _root_rows(array: np.ndarray) -> int:
+def _root_samples(piece: Run) -> float:
+    """How many samples the allocation behind a piece's position holds (the loop writes a chunk's
+    outputs into one block: its size over the bytes one sample takes in all the piece's arrays)."""
+    array = piece.position
     while array.base is not None and isinstance(array.base, np.ndarray):
         array = array.base
-    return array.shape[0]
+    outputs = [value for value in vars(piece).values() if isinstance(value, np.ndarray) and value.ndim == 2]
+    bytes_per_sample = sum(value.nbytes / len(value) for value in outputs if len(value))
+    return array.nbytes / bytes_per_sample
 
 
 def test_the_log_is_written_from_pieces_that_are_not_windows_of_a_whole_run(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    seen: list[tuple[int, int]] = []
+    seen: list[tuple[int, float]] = []
     encode = runlog.encode_run_log_stream
 
     def recording(stream, pieces, metadata, **options):
         def watched():
             for piece in pieces:
-                seen.append((len(piece.time), _root_rows(piece.position)))
+                seen.append((len(piece.time), _root_samples(piece)))
                 yield piece
 
         return encode(stream, watched(), metadata, **options)
