@@ -1,0 +1,281 @@
+"""The continuous time model against an independent plain-Python integrator.
+
+The reference shares no code with rafnn_cli: the Dormand-Prince 5(4) tableau is scipy's
+(``scipy.integrate.RK45``), the step-size control is Hairer's DOPRI5 (Hairer, Norsett & Wanner,
+*Solving ODEs I*, II.4: the error norm, the PI controller with safety 0.9, step ratio in
+[0.2, 10], beta 0.04, after a rejection no growth) with the rules of the loop's docstring (steps
+end on log instants, the controller's constraints applied after every accepted step, sensor noise
+one draw per log period, the torques logged as their mean over each log period), the PID law
+from pid.py's docstring (continuous integral, conditional integration, integral and output
+clamps), the actuator (torque limit, then the dead zone), the external torques from the case's
+terms, and the arm from the sympy Lagrangian (tests/reference_arm.py).
+
+Two settings: tolerances so loose that every log period is one step (the state is then one
+Dormand-Prince step per period: every tableau entry, every stage time and every term of the
+right-hand side shows at rounding level), and the default tolerances, where steps are rejected
+and the step sequence (the counts the run reports) must be the reference's. Short runs (0.1 s):
+they also run with the kernels interpreted (``make mutate``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import RK45, solve_ivp
+
+from rafnn_cli.config import load_case, load_gain_set, with_spec
+from rafnn_cli.runner import RunRequest, execute
+from rafnn_cli.sim.specs import SensorModel, Tolerances
+from tests.reference_arm import ArmReference, paper_reference
+
+KP, KI, KD = np.array([6000.0, 4500.0, 1800.0]), np.array([24000.0, 18000.0, 6000.0]), np.array([300.0, 200.0, 80.0])
+OUTPUT_LIMIT = 300.0  # data/gains/pid/default.toml
+INTEGRAL_LIMIT = 2e-3  # small, so that the clamp binds within the run (the default 1 rad s never does)
+DURATION, LOG_PERIOD, SEED = 0.1, 1e-3, 4
+SENSOR = SensorModel(position_noise=2e-4, velocity_noise=5e-3)
+
+
+class ReferenceLoop:
+    """The joined ODE y = [q, q̇, ∫e, ∫τ_d, ∫u, ∫τ, ∫d] of the PID loop, in plain Python."""
+
+    def __init__(self, spec, arm: ArmReference) -> None:
+        self.spec = spec
+        self.arm = arm
+        n_samples = round(spec.duration / LOG_PERIOD)
+        self.noise_q = np.random.default_rng(SEED).normal(0.0, spec.sensor.position_noise, (n_samples, 3))
+        self.noise_qd = np.random.default_rng([SEED, 1]).normal(0.0, spec.sensor.velocity_noise, (n_samples, 3))
+
+    def external(self, t: float) -> np.ndarray:
+        total = np.zeros(3)
+        for term in self.spec.disturbances:
+            if t >= term.onset:
+                total += np.array(term.amplitude) * math.sin(term.angular_frequency * t + term.phase)
+        return total
+
+    def rhs(self, t: float, y: np.ndarray, row: int) -> np.ndarray:
+        reference = self.spec.reference
+        omega = 2.0 * np.pi * np.array(reference.frequency)
+        q_ref = np.array(reference.offset) + np.array(reference.amplitude) * np.sin(omega * t)
+        qd_ref = np.array(reference.amplitude) * omega * np.cos(omega * t)
+        q, qd, integral = y[0:3], y[3:6], y[6:9]
+        q_meas, qd_meas = q + self.noise_q[row], qd + self.noise_qd[row]
+        error, error_rate = q_ref - q_meas, qd_ref - qd_meas
+        unclipped = KP * error + KI * integral + KD * error_rate
+        held = ((unclipped >= OUTPUT_LIMIT) & (error > 0)) | ((unclipped <= -OUTPUT_LIMIT) & (error < 0))
+        integral_rate = np.where(held, 0.0, error)
+        desired = np.clip(unclipped, -OUTPUT_LIMIT, OUTPUT_LIMIT)
+        limited = np.clip(desired, -np.array(self.spec.torque_limit), np.array(self.spec.torque_limit))
+        right, left = np.array(self.spec.arm.deadzone_right), np.array(self.spec.arm.deadzone_left)
+        applied = np.where(limited >= right, limited - right, np.where(limited <= left, limited - left, 0.0))
+        external = self.external(t)
+        acceleration = self.arm.acceleration(q, qd, applied - external)
+        return np.concatenate([qd, acceleration, integral_rate, desired, desired, applied, external])
+
+    def run(self, tolerances: Tolerances) -> dict:
+        """DOPRI5 with Hairer's step control, steps ending on the log instants."""
+        a, b, c, e = RK45.A, RK45.B, RK45.C, RK45.E
+        rtol, atol = tolerances.rtol, tolerances.atol
+        y = np.zeros(21)
+        y[0:3], y[3:6] = self.spec.initial_position, self.spec.initial_velocity
+        h = min(tolerances.max_step, tolerances.initial_step)
+        error_old, rejected_last = 1e-4, False
+        accepted = rejected = evaluations = 0
+        smallest_step = math.inf
+        positions, means = [], []
+        n_samples = round(self.spec.duration / LOG_PERIOD)
+        t = 0.0
+        for sample in range(n_samples):
+            t, t_end = sample * LOG_PERIOD, (sample + 1) * LOG_PERIOD
+            positions.append(y[0:3].copy())
+            y[9:] = 0.0  # the torque integrals restart at each log instant
+            f0 = self.rhs(t, y, sample)
+            evaluations += 1
+            while t < t_end:
+                step = min(h, tolerances.max_step)
+                last = t + step >= t_end - max(1e-12 * LOG_PERIOD, 2e-12 * max(1.0, abs(t)))
+                if last:
+                    step = t_end - t
+                stages = np.empty((7, 21))
+                stages[0] = f0
+                for i in range(1, 6):
+                    stages[i] = self.rhs(t + c[i] * step, y + step * (a[i, :i] @ stages[:i]), sample)
+                y_new = y + step * (b @ stages[:6])
+                t_next = t_end if last else t + step
+                stages[6] = self.rhs(t_next, y_new, sample)
+                evaluations += 6
+                scale = atol + rtol * np.maximum(np.abs(y), np.abs(y_new))
+                error = float(np.sqrt(np.mean((step * (e @ stages) / scale) ** 2)))
+                factor_11 = error ** (0.2 - 0.75 * 0.04)
+                if error <= 1.0:
+                    factor = max(0.1, min(5.0, factor_11 / error_old**0.04 / 0.9))
+                    h_new = min(step / factor, step) if rejected_last else step / factor
+                    error_old, rejected_last = max(error, 1e-4), False
+                    accepted += 1
+                    smallest_step = min(smallest_step, step)
+                    t, y, f0 = t_next, y_new, stages[6]
+                    clamped = np.clip(y[6:9], -INTEGRAL_LIMIT, INTEGRAL_LIMIT)
+                    if np.any(clamped != y[6:9]):  # the constraint moved the state: f there again
+                        y = y.copy()
+                        y[6:9] = clamped
+                        f0 = self.rhs(t, y, sample)
+                        evaluations += 1
+                    h = max(h_new, h) if last else h_new
+                else:
+                    h = step / min(5.0, factor_11 / 0.9)
+                    rejected += 1
+                    rejected_last = True
+            means.append(y[9:] / LOG_PERIOD)
+        means = np.array(means)
+        return {
+            "position": np.array(positions),
+            "desired": means[:, 0:3],
+            "commanded": means[:, 3:6],
+            "applied": means[:, 6:9],
+            "disturbance": means[:, 9:12],
+            "steps_accepted": accepted,
+            "steps_rejected": rejected,
+            "rhs_evaluations": evaluations,
+            "smallest_step": smallest_step,
+        }
+
+
+def _case(tolerances: Tolerances):
+    case = load_case("disturbance", duration=DURATION, control_rate="continuous")
+    disturbances = tuple(
+        dataclasses.replace(term, onset=0.0372) if term.onset > 0 else term for term in case.spec.disturbances
+    )
+    return with_spec(
+        case,
+        disturbances=disturbances,
+        sensor=SENSOR,
+        tolerances=tolerances,
+        initial_position=(0.05, -0.04, 0.03),
+        initial_velocity=(0.2, -0.3, 0.5),
+    )
+
+
+def _gains():
+    gain_set = load_gain_set("pid")
+    return dataclasses.replace(gain_set, table={**gain_set.table, "integral_limit": INTEGRAL_LIMIT})
+
+
+# one step per log period (error far below 1); the default tolerances (steps rejected and resized)
+SETTINGS = {
+    "one_step_per_period": Tolerances(rtol=1e3, atol=1e3, max_step=LOG_PERIOD, initial_step=LOG_PERIOD),
+    "adaptive": Tolerances(),
+}
+
+
+@pytest.mark.parametrize("setting", SETTINGS)
+def test_dopri5_run_equals_the_independent_reference(setting: str) -> None:
+    tolerances = SETTINGS[setting]
+    case = _case(tolerances)
+    run = execute(RunRequest(case, _gains(), SEED))
+    assert run.completed, run.failure
+    expected = ReferenceLoop(case.spec, paper_reference()).run(tolerances)
+    assert np.max(np.abs(expected["position"])) > 0.01  # it moves
+    # one step per period: rounding only; adaptive: 1e-11 rad differences where a step crosses the
+    # d_e onset or a clamp switches (the two arms differ in the last bits), times the PID's gains
+    position_atol, torque_rtol = (1e-11, 1e-9) if setting == "one_step_per_period" else (1e-9, 1e-6)
+    np.testing.assert_allclose(run.position, expected["position"], rtol=0, atol=position_atol)
+    for name in ("desired", "commanded", "applied", "disturbance"):
+        np.testing.assert_allclose(getattr(run, name), expected[name], rtol=torque_rtol, atol=1e-8, err_msg=name)
+    # the integral clamp binds (the projection acts), and the disturbance starts within the run
+    assert np.max(np.abs(run.adaptation)) == pytest.approx(INTEGRAL_LIMIT, rel=1e-12)
+    info = run.integration
+    for key in ("steps_accepted", "steps_rejected", "rhs_evaluations"):
+        assert info[key] == expected[key], key
+    assert info["smallest_step"] == pytest.approx(expected["smallest_step"], rel=1e-9)
+    if setting == "one_step_per_period":
+        assert info["steps_accepted"] == len(run.time) and info["steps_rejected"] == 0
+    else:
+        assert info["steps_rejected"] > 0 and info["steps_accepted"] > 2 * len(run.time)
+
+
+# --------------------------------------------------------------------------- Rosenbrock 2(3)
+
+STIFF_VISCOUS = 1e4  # [N m s/rad]: the arm's velocity modes decay at ~1e5 /s, stiff for an explicit method
+
+
+def _stiff_case(tolerances: Tolerances):
+    """PID off (zero gains), no dead zone, no Coulomb friction, strong viscous friction: a smooth,
+    stiff plant decaying from an initial velocity under the external torques."""
+    case = load_case("disturbance", duration=0.05, control_rate="continuous")
+    arm = dataclasses.replace(
+        case.spec.arm,
+        viscous_friction=(STIFF_VISCOUS,) * 3,
+        coulomb_friction=(0.0,) * 3,
+        deadzone_right=(0.0,) * 3,
+        deadzone_left=(0.0,) * 3,
+    )
+    return with_spec(
+        case, arm=arm, tolerances=tolerances, initial_velocity=(3.0, -2.0, 4.0), max_position_error=math.inf
+    )
+
+
+def _zero_pid():
+    gain_set = load_gain_set("pid")
+    zero = {"proportional": 0.0, "integral": 0.0, "derivative": 0.0}
+    return dataclasses.replace(gain_set, table={**gain_set.table, **zero})
+
+
+def _stiff_reference(spec) -> np.ndarray:
+    """LSODA at rtol 1e-10 on the sympy arm (5e-13 rad from Radau at 1e-12): the positions at the log instants."""
+    arm = ArmReference(viscous=STIFF_VISCOUS, coulomb=0.0)
+    loop = ReferenceLoop(dataclasses.replace(spec, sensor=SensorModel()), arm)
+    times = np.arange(round(spec.duration / LOG_PERIOD)) * LOG_PERIOD
+
+    def rhs(t: float, x: np.ndarray) -> np.ndarray:
+        external = loop.external(t)
+        return np.concatenate([x[3:], arm.acceleration(x[:3], x[3:], -external)])
+
+    x0 = np.concatenate([spec.initial_position, spec.initial_velocity])
+    solution = solve_ivp(rhs, (0.0, times[-1]), x0, method="LSODA", t_eval=times, rtol=1e-10, atol=1e-13)
+    return solution.y[:3].T
+
+
+def test_rosenbrock23_is_accurate_and_takes_long_steps_on_a_stiff_plant() -> None:
+    """The W-method's reason to exist: on a stiff plant it meets the tolerance with a few steps per
+    log period (measured: 141 accepted in 50 periods; DOPRI5 needs 2961 on the same run, its
+    stability, not its accuracy, limiting the step), and its positions are those of a
+    high-accuracy solution to the tolerance's scale (measured: 6e-7 rad)."""
+    tolerances = Tolerances(rtol=1e-4, atol=1e-6, method="rosenbrock23")
+    case = _stiff_case(tolerances)
+    run = execute(RunRequest(case, _zero_pid(), 0))
+    assert run.completed, run.failure
+    expected = _stiff_reference(case.spec)
+    assert np.ptp(run.position) > 1e-3  # it moves
+    np.testing.assert_allclose(run.position, expected, rtol=0, atol=5e-6)
+    info = run.integration
+    assert info["steps_accepted"] <= 4 * len(run.time), info
+
+
+def test_rosenbrock23_is_second_order() -> None:
+    """One step per log period (loose tolerances): halving the period divides the error against
+    the reference by ~4 (a 2nd-order method; a wrong stage weight or stage time makes it 1st)."""
+    errors = []
+    for period in (2e-3, 1e-3):
+        tolerances = Tolerances(rtol=1e3, atol=1e3, max_step=period, initial_step=period, method="rosenbrock23")
+        case = _stiff_case(tolerances)
+        case = with_spec(
+            case,
+            log_rate=1.0 / period,
+            arm=dataclasses.replace(case.spec.arm, viscous_friction=(5.0,) * 3),
+            duration=0.04,
+        )
+        run = execute(RunRequest(case, _zero_pid(), 0))
+        assert run.completed and run.integration["steps_accepted"] == len(run.time)
+        arm = ArmReference(coulomb=0.0)
+        loop = ReferenceLoop(dataclasses.replace(case.spec, sensor=SensorModel()), arm)
+
+        def rhs(t: float, x: np.ndarray, loop=loop, arm=arm) -> np.ndarray:
+            return np.concatenate([x[3:], arm.acceleration(x[:3], x[3:], -loop.external(t))])
+
+        x0 = np.concatenate([case.spec.initial_position, case.spec.initial_velocity])
+        solution = solve_ivp(rhs, (0.0, run.time[-1]), x0, method="DOP853", t_eval=run.time, rtol=1e-12, atol=1e-14)
+        errors.append(np.max(np.abs(run.position - solution.y[:3].T)))
+    ratio = errors[0] / errors[1]
+    assert 3.0 < ratio < 5.5, (errors, ratio)
