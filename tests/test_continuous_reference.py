@@ -27,8 +27,9 @@ import pytest
 from scipy.integrate import RK45, solve_ivp
 
 from rafnn_cli.config import load_case, load_gain_set, with_spec
-from rafnn_cli.runner import RunRequest, execute
-from rafnn_cli.sim.specs import SensorModel, Tolerances
+from rafnn_cli.runner import RunRequest, build_controller, execute
+from rafnn_cli.sim import loop
+from rafnn_cli.sim.specs import STATUS_STEP_TOO_SMALL, STATUS_TEXT, SensorModel, Tolerances
 from tests.reference_arm import ArmReference, paper_reference
 
 KP, KI, KD = np.array([6000.0, 4500.0, 1800.0]), np.array([24000.0, 18000.0, 6000.0]), np.array([300.0, 200.0, 80.0])
@@ -195,6 +196,35 @@ def test_dopri5_run_equals_the_independent_reference(setting: str) -> None:
         assert info["steps_rejected"] > 0 and info["steps_accepted"] > 2 * len(run.time)
 
 
+@pytest.mark.parametrize("method", ["dopri5", "rosenbrock23"])
+def test_chunks_carry_the_integrator(method: str) -> None:
+    """The run in chunks of 7 log samples is the whole run bit for bit: the step, the PI
+    controller's previous error, the counts and the
+    Rosenbrock Jacobian and its age carry over (sensor noise on: its rows are drawn per chunk)."""
+    case = _case(dataclasses.replace(Tolerances(), method=method))
+    kernel = build_controller(_gains()).kernel(3, 0.0, 0)
+    whole = loop.run_closed_loop(case.spec, kernel, seed=SEED)
+    chunks = list(loop.iter_run_chunks(case.spec, build_controller(_gains()).kernel(3, 0.0, 0), SEED, 7))
+    for name in ("position", "velocity", "desired", "applied", "disturbance", "adaptation"):
+        np.testing.assert_array_equal(np.concatenate([getattr(c, name) for c in chunks]), getattr(whole, name))
+    assert chunks[-1].integration == whole.integration
+    assert whole.integration["steps_rejected"] > 0
+
+
+def test_a_step_below_the_clock_resolution_ends_the_run() -> None:
+    """A tolerance the integrator cannot meet across the PID's switch (conditional integration)
+    shrinks the step below what the clock resolves: the run stops there, says why and when, and
+    keeps the log sample it was in (measured: at t = 0.9 ms, after ~25 rejections)."""
+    case = _case(Tolerances(rtol=1e-13, atol=1e-16))
+    run = execute(RunRequest(case, _gains(), SEED))
+    assert run.status == "diverged"
+    assert run.failure == STATUS_TEXT[STATUS_STEP_TOO_SMALL]
+    assert 0.0 < run.failure_time < LOG_PERIOD and len(run.time) == 1
+    assert run.integration["steps_rejected"] > 10 and run.integration["smallest_step"] < 1e-11
+    np.testing.assert_array_equal(run.position[0], case.spec.initial_position)
+    assert np.all(np.isfinite(run.desired)) and np.all(np.abs(run.desired) <= OUTPUT_LIMIT)
+
+
 # --------------------------------------------------------------------------- Rosenbrock 2(3)
 
 STIFF_VISCOUS = 1e4  # [N m s/rad]: the arm's velocity modes decay at ~1e5 /s, stiff for an explicit method
@@ -225,11 +255,11 @@ def _zero_pid():
 def _stiff_reference(spec) -> np.ndarray:
     """LSODA at rtol 1e-10 on the sympy arm (5e-13 rad from Radau at 1e-12): the positions at the log instants."""
     arm = ArmReference(viscous=STIFF_VISCOUS, coulomb=0.0)
-    loop = ReferenceLoop(dataclasses.replace(spec, sensor=SensorModel()), arm)
+    plain = ReferenceLoop(dataclasses.replace(spec, sensor=SensorModel()), arm)
     times = np.arange(round(spec.duration / LOG_PERIOD)) * LOG_PERIOD
 
     def rhs(t: float, x: np.ndarray) -> np.ndarray:
-        external = loop.external(t)
+        external = plain.external(t)
         return np.concatenate([x[3:], arm.acceleration(x[:3], x[3:], -external)])
 
     x0 = np.concatenate([spec.initial_position, spec.initial_velocity])
@@ -269,10 +299,10 @@ def test_rosenbrock23_is_second_order() -> None:
         run = execute(RunRequest(case, _zero_pid(), 0))
         assert run.completed and run.integration["steps_accepted"] == len(run.time)
         arm = ArmReference(coulomb=0.0)
-        loop = ReferenceLoop(dataclasses.replace(case.spec, sensor=SensorModel()), arm)
+        plain = ReferenceLoop(dataclasses.replace(case.spec, sensor=SensorModel()), arm)
 
-        def rhs(t: float, x: np.ndarray, loop=loop, arm=arm) -> np.ndarray:
-            return np.concatenate([x[3:], arm.acceleration(x[:3], x[3:], -loop.external(t))])
+        def rhs(t: float, x: np.ndarray, plain=plain, arm=arm) -> np.ndarray:
+            return np.concatenate([x[3:], arm.acceleration(x[:3], x[3:], -plain.external(t))])
 
         x0 = np.concatenate([case.spec.initial_position, case.spec.initial_velocity])
         solution = solve_ivp(rhs, (0.0, run.time[-1]), x0, method="DOP853", t_eval=run.time, rtol=1e-12, atol=1e-14)

@@ -20,6 +20,8 @@ Exit 1 when the score is below ``--fail-under``.
 from __future__ import annotations
 
 import argparse
+import ast
+import functools
 import json
 import os
 import random
@@ -29,6 +31,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
 import tomllib
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -66,6 +69,47 @@ def copy_checkout(target: Path) -> None:
             shutil.copy2(source, destination)
 
 
+@functools.cache
+def top_level_spans(module: str) -> tuple[tuple[int, int, str], ...]:
+    """(first line, last line, name) of each top-level statement of ``module`` (a path under ROOT):
+    a def's or class's name, an assignment's first target, else ``<module>``."""
+    spans = []
+    for node in ast.parse((ROOT / module).read_text()).body:
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            name = node.name
+        elif isinstance(node, (ast.Assign, ast.AnnAssign)):
+            target = node.targets[0] if isinstance(node, ast.Assign) else node.target
+            if isinstance(target, ast.Tuple) and target.elts:
+                target = target.elts[0]
+            name = target.id if isinstance(target, ast.Name) else "<module>"
+        else:
+            name = "<module>"
+        first = min([node.lineno, *(d.lineno for d in getattr(node, "decorator_list", []))])
+        spans.append((first, node.end_lineno or node.lineno, name))
+    return tuple(spans)
+
+
+def enclosing_name(module: str, line: int) -> str:
+    """The top-level def, class or assigned name that holds ``line`` of ``module``."""
+    for first, last, name in top_level_spans(module):
+        if first <= line <= last:
+            return name
+    return "<module>"
+
+
+def owning_group(groups: list[dict], module: str, line: int) -> str | None:
+    """The first group (in config order) whose modules hold ``module`` and whose ``functions``
+    (regular expressions on the enclosing top-level name; none = all) match: that group's tests
+    are the ones run on a mutant at ``line``."""
+    name = enclosing_name(module, line)
+    for group in groups:
+        if module in group["modules"] and (
+            "functions" not in group or any(re.fullmatch(pattern, name) for pattern in group["functions"])
+        ):
+            return group["name"]
+    return None
+
+
 def pytest_arguments(group: dict) -> list[str]:
     select = ["-k", group["select"]] if group.get("select") else []
     return ["-x", "-q", "-p", "no:cacheprovider", *select, *group["tests"]]
@@ -99,6 +143,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=1, help="groups run at once (each in its own copy)")
     parser.add_argument("--report-only", type=Path, default=None, help="report a --keep directory's results so far")
     parser.add_argument("--keep", type=Path, default=None, help="work in this directory and keep it")
+    parser.add_argument(
+        "--survivors-of",
+        type=Path,
+        default=None,
+        help="run only the mutants that survived in this --keep directory (the same code: after adding tests)",
+    )
     args = parser.parse_args(argv)
 
     config = tomllib.loads((HERE / "config.toml").read_text())
@@ -125,11 +175,12 @@ def main(argv: list[str] | None = None) -> int:
     # each group in its own copy (groups may run at once: a mutant on disk must not leak into
     # another group's tests); init every group, then draw the sample over all of them
     candidates: list[tuple[str, object]] = []
+    orphans = 0
     for group in groups:
         directory = work / group["name"]
         shutil.rmtree(directory, ignore_errors=True)
         copy_checkout(directory)
-        (directory / "cosmic-ray.toml").write_text(cosmic_ray_config(group, config["run"]["timeout"]))
+        (directory / "cosmic-ray.toml").write_text(cosmic_ray_config(group, config["run"]["timeout_minimum"]))
         subprocess.run(
             [*cosmic_ray, "init", "cosmic-ray.toml", "session.sqlite"],
             cwd=directory,
@@ -138,23 +189,48 @@ def main(argv: list[str] | None = None) -> int:
         )
         with use_db(str(directory / "session.sqlite"), WorkDB.Mode.open) as db:
             for item in sorted(db.pending_work_items, key=sort_key):
-                if kept.match(item.mutations[0].operator_name):
-                    candidates.append((group["name"], item))
-                else:
+                mutation = item.mutations[0]
+                owner = owning_group(config["group"], str(mutation.module_path), mutation.start_pos[0])
+                if not kept.match(mutation.operator_name):
                     db.set_result(
                         item.job_id, WorkResult(output="operator not kept", worker_outcome=WorkerOutcome.SKIPPED)
                     )
+                elif owner != group["name"]:  # another group's tests run on it (or none: reported)
+                    orphans += owner is None
+                    db.set_result(
+                        item.job_id, WorkResult(output=f"run by group {owner}", worker_outcome=WorkerOutcome.SKIPPED)
+                    )
+                else:
+                    candidates.append((group["name"], item))
+    owned = {g["name"]: sum(name == g["name"] for name, _ in candidates) for g in groups}
     chosen = candidates
-    if args.sample is not None and args.sample < len(candidates):
+    if args.survivors_of is not None:
+        survived = {
+            (o.module, o.operator, o.occurrence)
+            for session in sorted(args.survivors_of.glob("*/session.sqlite"))
+            for o in read_outcomes(session.parent.name, session.parent)
+            if o.outcome == "survived"
+        }
+        chosen = [
+            (name, item)
+            for name, item in candidates
+            if (str(item.mutations[0].module_path), item.mutations[0].operator_name, item.mutations[0].occurrence)
+            in survived
+        ]
+    elif args.sample is not None and args.sample < len(candidates):
         chosen = random.Random(args.seed).sample(candidates, args.sample)
     chosen_ids = {item.job_id for _, item in chosen}
     print(f"mutants: {len(candidates)} kept by the operator set, {len(chosen)} to run", flush=True)
+    if orphans:
+        print(f"error: {orphans} mutants are in no group's functions (tests/mutation/config.toml)")
+        return 2
 
     def run_group(group: dict) -> list[Outcome] | str:
         directory = work / group["name"]
         env = environment(directory)
         session = directory / "session.sqlite"
         # the unmutated code must pass the group's tests, or every mutant would count as killed
+        started = time.monotonic()
         clean = subprocess.run(
             [sys.executable, "-m", "pytest", *pytest_arguments(group)],
             cwd=directory,
@@ -162,15 +238,28 @@ def main(argv: list[str] | None = None) -> int:
             capture_output=True,
             text=True,
         )
+        clean_seconds = time.monotonic() - started
         if clean.returncode != 0:
             return f"group {group['name']}: the tests fail on the unmutated code:\n{clean.stdout[-3000:]}"
+        # a mutant that makes the tests run far longer than the clean run counts as timed out (killed)
+        run = config["run"]
+        timeout = max(run["timeout_minimum"], run["timeout_factor"] * clean_seconds)
+        (directory / "cosmic-ray.toml").write_text(cosmic_ray_config(group, timeout))
         with use_db(str(session), WorkDB.Mode.open) as db:
             for item in list(db.pending_work_items):
                 if item.job_id not in chosen_ids:
                     db.set_result(item.job_id, WorkResult(output="not drawn", worker_outcome=WorkerOutcome.SKIPPED))
+        started = time.monotonic()
         subprocess.run([*cosmic_ray, "exec", "cosmic-ray.toml", session.name], cwd=directory, env=env, check=True)
+        elapsed = time.monotonic() - started
         outcomes = read_outcomes(group["name"], directory, chosen_ids)
-        print(f"group {group['name']}: {len(outcomes)} mutants done", flush=True)
+        each = elapsed / len(outcomes) if outcomes else 0.0
+        print(
+            f"group {group['name']}: {len(outcomes)} mutants done in {elapsed:.0f} s ({each:.1f} s each; "
+            f"clean run {clean_seconds:.1f} s, timeout {timeout:.0f} s; "
+            f"{owned[group['name']]} mutants of this group in all)",
+            flush=True,
+        )
         return outcomes
 
     todo = [g for g in groups if any(name == g["name"] for name, _ in chosen)]

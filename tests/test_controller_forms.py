@@ -1,0 +1,160 @@
+"""Each controller's continuous form (``rate``, ``project``) against its sampled form (``step``).
+
+The sampled step is documented as one forward-Euler step of the same law, so from the same state
+and measurement, with a tiny period dt, (state after the step − state before) / dt is the rate of
+the continuous form, and the outputs are the same to O(dt). A law whose two forms drift apart
+would make the continuous and sampled runs of one gain set different controllers. The
+``project`` of the continuous form applies the law's constraints after an accepted step and
+says whether it moved the state (the integrator re-evaluates the right-hand side then): checked
+inside and outside the constraints, with the sliding-gain bound recomputed here from the state.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from rafnn_cli.config import load_gain_set
+from rafnn_cli.controllers import rafnn
+from rafnn_cli.runner import build_controller
+
+DT = 1e-7
+FORMS = [("pid", "default"), ("nn", "default"), ("rafnn", "default"), ("rafnn", "paper")]
+
+
+def _inputs(t: float) -> tuple[np.ndarray, ...]:
+    """The arm lagging a sine reference, different on every joint."""
+    phase = np.array([0.0, 0.7, 1.9])
+    q_ref = 0.5 * np.sin(2 * np.pi * t + phase)
+    qd_ref = np.pi * np.cos(2 * np.pi * t + phase)
+    qdd_ref = -2 * np.pi**2 * np.sin(2 * np.pi * t + phase)
+    q = 0.9 * q_ref - np.array([0.02, -0.03, 0.01])
+    qd = 0.8 * qd_ref + np.array([0.1, 0.0, -0.2])
+    return q, qd, q_ref, qd_ref, qdd_ref
+
+
+def _driven(name: str, gains: str):
+    """A kernel and a state after 300 sampled 1-ms steps (every adapted value has moved), inside
+    the constraints (the sampled step projects beta before it uses it, the continuous form after
+    each step: from a state that satisfies them, the two agree)."""
+    kernel = build_controller(load_gain_set(name, gains)).kernel(3, 1e-3, 0)
+    state = kernel.initial_state.copy()
+    outputs = [np.empty(3), np.empty(3), np.empty(len(kernel.adaptation_names))]
+    for k in range(300):
+        kernel.step(k * 1e-3, 1e-3, *_inputs(k * 1e-3), kernel.gains, kernel.layout, state, *outputs)
+    kernel.project(kernel.gains, kernel.layout, state)
+    return kernel, state
+
+
+@pytest.mark.parametrize(("name", "gains"), FORMS)
+def test_the_sampled_step_is_an_euler_step_of_the_rate(name: str, gains: str) -> None:
+    kernel, state = _driven(name, gains)
+    t = 0.3
+    n_int = kernel.n_integrated
+    rate_state = state.copy()
+    rates = np.zeros(n_int)
+    rate_out = [np.empty(3), np.empty(3), np.empty(len(kernel.adaptation_names))]
+    assert kernel.rate(t, *_inputs(t), kernel.gains, kernel.layout, rate_state, rates, *rate_out) == 0
+    step_state = state.copy()
+    step_out = [np.empty(3), np.empty(3), np.empty(len(kernel.adaptation_names))]
+    kernel.step(t, DT, *_inputs(t), kernel.gains, kernel.layout, step_state, *step_out)
+    increment = (step_state[:n_int] - state[:n_int]) / DT
+    assert np.max(np.abs(rates)) > 0.0
+    # the difference of two nearby states: rounding of state / DT, relative to the largest entry
+    np.testing.assert_allclose(increment, rates, rtol=1e-5, atol=1e-8 * max(1.0, np.max(np.abs(state[:n_int]))))
+    for rate_value, step_value, what in zip(rate_out, step_out, ("desired", "commanded", "adaptation"), strict=True):
+        np.testing.assert_allclose(step_value, rate_value, rtol=1e-4, atol=1e-9, err_msg=what)
+    # the rate leaves the integrated state alone (the integrator owns it)
+    np.testing.assert_array_equal(rate_state[:n_int], state[:n_int])
+
+
+@pytest.mark.parametrize(("name", "gains"), FORMS)
+def test_project_inside_the_constraints_changes_nothing(name: str, gains: str) -> None:
+    kernel, state = _driven(name, gains)
+    if name == "rafnn":  # strictly inside the sliding-gain bound: on it, rounding may shrink beta by an ulp again
+        x_beta = kernel.layout[rafnn.L_S_BETA]
+        state[x_beta : x_beta + 4] *= 0.9
+    again, projected = state.copy(), state.copy()
+    assert kernel.project(kernel.gains, kernel.layout, again) == 0
+    np.testing.assert_array_equal(again, projected)
+
+
+def _sliding_gain(kernel, state: np.ndarray) -> float:
+    """beta^T Omega0 with Omega0 = (1, ||m||, ||b||, ||W||) (the bound of (51))."""
+    layout = kernel.layout
+    size = layout[rafnn.L_INPUTS] * layout[rafnn.L_RULES]
+    weights = layout[rafnn.L_RULES] * layout[rafnn.L_JOINTS]
+    centres = state[layout[rafnn.L_S_CENTRES] :][:size]
+    widths = state[layout[rafnn.L_S_WIDTHS] :][:size]
+    w = state[layout[rafnn.L_S_WEIGHTS] :][:weights]
+    beta = state[layout[rafnn.L_S_BETA] :][:4]
+    return float(beta @ [1.0, np.linalg.norm(centres), np.linalg.norm(widths), np.linalg.norm(w)])
+
+
+def test_rafnn_project_enforces_the_robust_constraints_and_says_so() -> None:
+    """default.toml: a centre beyond its bound (either sign), a width under its floor and a
+    sliding gain above its maximum are each put back, and project returns 1."""
+    kernel, state = _driven("rafnn", "default")
+    scalars = kernel.layout[rafnn.L_G_SCALARS]
+    bound = kernel.gains[scalars + rafnn.G_CENTRE_BOUND]
+    floor = kernel.gains[scalars + rafnn.G_WIDTH_MIN]
+    gain_max = kernel.gains[scalars + rafnn.G_SLIDING_GAIN_MAX]
+    assert bound > 0 and floor > 0 and gain_max > 0
+    x_centres, x_widths = kernel.layout[rafnn.L_S_CENTRES], kernel.layout[rafnn.L_S_WIDTHS]
+    x_beta = kernel.layout[rafnn.L_S_BETA]
+    for change in ("centre+", "centre-", "width", "beta"):
+        moved = state.copy()
+        if change == "centre+":
+            moved[x_centres + 1] = 3.0 * bound
+        elif change == "centre-":
+            moved[x_centres + 2] = -3.0 * bound
+        elif change == "width":
+            moved[x_widths + 3] = 0.5 * floor
+        else:
+            moved[x_beta : x_beta + 4] *= 2.0 * gain_max / _sliding_gain(kernel, moved)
+        assert kernel.project(kernel.gains, kernel.layout, moved) == 1, change
+        if change == "centre+":
+            assert moved[x_centres + 1] == bound
+        elif change == "centre-":
+            assert moved[x_centres + 2] == -bound
+        elif change == "width":
+            assert moved[x_widths + 3] == floor
+        assert _sliding_gain(kernel, moved) <= gain_max * (1 + 1e-12), change
+        if change == "beta":
+            assert math.isclose(_sliding_gain(kernel, moved), gain_max, rel_tol=1e-12)
+
+
+def test_rafnn_constraint_helpers() -> None:
+    """|m| <= bound for either sign (bound 0: off), b >= floor for any floor > 0 (0: off),
+    beta's shrink factor only when the gain is above a positive maximum."""
+    assert rafnn.bounded_centre(3.0, 2.0) == 2.0 and rafnn.bounded_centre(-3.0, 2.0) == -2.0
+    assert rafnn.bounded_centre(1.5, 2.0) == 1.5 and rafnn.bounded_centre(-7.0, 0.0) == -7.0
+    assert rafnn.floored_width(0.1, 0.5) == 0.5 and rafnn.floored_width(0.1, 2.0) == 2.0
+    assert rafnn.floored_width(0.7, 0.5) == 0.7 and rafnn.floored_width(0.1, 0.0) == 0.1
+    assert rafnn.beta_shrink(8.0, 2.0) == 0.25 and rafnn.beta_shrink(1.0, 2.0) == 1.0
+    assert rafnn.beta_shrink(8.0, 0.0) == 1.0
+
+
+def test_nn_gains_are_for_three_joints() -> None:
+    controller = build_controller(load_gain_set("nn"))
+    for joints in (2, 4):
+        with pytest.raises(ValueError, match="3 joints"):
+            controller.kernel(joints, 1e-3, 0)
+
+
+def test_rafnn_centre_bound_alone_is_enforced() -> None:
+    """A gain set with the centre bound on and the width floor off (width_min = 0) still bounds
+    the centres (and leaves a narrow width alone)."""
+    gain_set = load_gain_set("rafnn")
+    table = {**gain_set.table, "robust": {**gain_set.table["robust"], "width_min": 0.0}}
+    kernel = build_controller(dataclasses.replace(gain_set, table=table)).kernel(3, 1e-3, 0)
+    state = kernel.initial_state.copy()
+    x_centres, x_widths = kernel.layout[rafnn.L_S_CENTRES], kernel.layout[rafnn.L_S_WIDTHS]
+    bound = kernel.gains[kernel.layout[rafnn.L_G_SCALARS] + rafnn.G_CENTRE_BOUND]
+    state[x_centres] = -2.0 * bound
+    state[x_widths] = 1e-3
+    assert kernel.project(kernel.gains, kernel.layout, state) == 1
+    assert state[x_centres] == -bound and state[x_widths] == 1e-3
