@@ -16,7 +16,7 @@ from rafnn_cli.controllers.pid import PidController
 from rafnn_cli.errors import InputError
 from rafnn_cli.logs import runlog
 from rafnn_cli.logs.integrity import verify_log
-from rafnn_cli.sim import arm, loop
+from rafnn_cli.sim import arm, loop, specs
 from tests.cli_helpers import assert_one_line_error, invoke
 
 PID_GAINS = {
@@ -36,7 +36,7 @@ def run() -> loop.Run:
     )
     spec = loop.SimulationSpec(
         arm=plant,
-        reference=loop.SineReference((0.5,) * 3, (1.0,) * 3),
+        reference=specs.SineReference((0.5,) * 3, (1.0,) * 3),
         duration=1.5,
         control_rate=1000.0,
         torque_limit=(300.0,) * 3,

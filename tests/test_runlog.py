@@ -20,7 +20,7 @@ from rafnn_cli.controllers.pid import PidController
 from rafnn_cli.errors import InputError
 from rafnn_cli.logs import _mcap_bulk as mcap_bulk
 from rafnn_cli.logs import runlog
-from rafnn_cli.sim import arm, loop
+from rafnn_cli.sim import arm, loop, specs
 
 PID_GAINS = {
     "controller": "pid",
@@ -47,11 +47,11 @@ def _spec(duration: float = 0.5) -> loop.SimulationSpec:
     )
     return loop.SimulationSpec(
         arm=plant,
-        reference=loop.SineReference((0.5,) * 3, (1.0,) * 3),
+        reference=specs.SineReference((0.5,) * 3, (1.0,) * 3),
         duration=duration,
         control_rate=1000.0,
         torque_limit=(300.0,) * 3,
-        disturbances=(loop.Disturbance("tau0", (3.0, 3.0, 3.0), np.pi),),
+        disturbances=(specs.Disturbance("tau0", (3.0, 3.0, 3.0), np.pi),),
         max_position_error=3.0,
         max_desired_torque=1e4,
     )
