@@ -265,6 +265,8 @@ class _RunLogEncoder:
                 raise ValueError("the pieces of one run must have the same joint and adaptation names")
             if samples == 0 and self.arm is not None and len(piece.time):
                 self._write_robot_description(mcap, ids, int(self.start_epoch_ns + nanoseconds(piece.time[:1])[0]))
+            if samples < 2 <= samples + len(piece.time):  # the period from the run's first two samples
+                tf_every = _tf_decimation(np.concatenate((last.time[:samples], piece.time))[:2], self.tf_rate)
             self._write_piece(mcap, ids, piece, samples, tf_every)
             parts.add(piece_frame_columns(piece, self.start_epoch_ns))
             samples += len(piece.time)
