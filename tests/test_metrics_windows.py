@@ -1,0 +1,62 @@
+"""The metrics' windows at the edges of a run: what a short run reports, and why.
+
+A window the run does not reach is not an error but a result that says where and why (the count
+of samples it holds, the onset before the run's start); a run that ends before ``window_start``
+has its window metrics over the whole run (``compute_available``), worked out here by hand.
+"""
+
+from __future__ import annotations
+
+import math
+
+import polars as pl
+
+from rafnn_cli.analysis.metrics import METRICS, MetricsSettings, compute_available, compute_metrics
+
+ERRORS = [0.1, -0.3, 0.2, 0.4, -0.1, 0.05, 0.3]  # joint 1; joints 2, 3 are half and a third of it
+
+
+def frame(start: float = 0.0, dt: float = 0.1) -> pl.DataFrame:
+    times = [round(start + k * dt, 10) for k in range(len(ERRORS))]
+    columns: dict[str, list[float]] = {"time": times}
+    for j, scale in enumerate((1.0, 0.5, 1.0 / 3.0)):
+        columns[f"error_position_{j + 1}"] = [scale * e for e in ERRORS]
+        columns[f"effort_{j + 1}"] = [10.0 * (j + 1) * e for e in ERRORS]
+    return pl.DataFrame(columns)
+
+
+def test_a_run_ending_before_the_window_has_its_window_metrics_over_the_whole_run() -> None:
+    """0.6-s run, window_start 1 s: window.rms_error is the RMS of all samples (the vector norm per sample)."""
+    values = compute_available(frame(), MetricsSettings(window_start=1.0), ["window.rms_error", "rms_error"])
+    norm2 = [e * e * (1.0 + 0.25 + 1.0 / 9.0) for e in ERRORS]
+    expected = math.sqrt(sum(norm2) / len(norm2))
+    assert math.isclose(values["window.rms_error"], expected, rel_tol=1e-12)
+    assert math.isclose(values["rms_error"], expected, rel_tol=1e-12)
+
+
+def test_a_window_with_one_sample_says_how_many_it_holds() -> None:
+    """window_start 0.6 s on a run ending at 0.6 s: one sample, unavailable, and the reason counts it."""
+    metrics = compute_metrics(frame(), MetricsSettings(window_start=0.6), ["window.rms_error"])
+    assert metrics.get("window.rms_error") is None
+    why = metrics.unavailable["window"]
+    assert "window_start" in why and "holds 1 sample(s)" in why and "[0, 0.6] s" in why
+    none = compute_metrics(frame(), MetricsSettings(window_start=5.0), ["window.rms_error"])
+    assert "holds 0 sample(s)" in none.unavailable["window"]
+
+
+def test_an_onset_before_the_run_start_is_unavailable_with_the_reason() -> None:
+    """A run from t = 1 s with the onset at 0.5 s (before its first sample): no before/after windows."""
+    settings = MetricsSettings(window_start=0.0, disturbance_onset=0.5)
+    metrics = compute_metrics(frame(start=1.0), settings, ["before.rms_error", "after.rms_error"])
+    assert metrics.get("before.rms_error") is None and metrics.get("after.rms_error") is None
+    assert "disturbance_onset" in metrics.unavailable["before"]
+    assert "is not after the run's start 1 s" in metrics.unavailable["after"]
+
+
+def test_the_ratio_metrics_are_unitless() -> None:
+    """The registry: every ratio metric has unit 1 and a ratio formula; no other scope does."""
+    for name, spec in METRICS.items():
+        if name.startswith("ratio."):
+            assert spec.unit == "1" and "after." in spec.formula, name
+        else:
+            assert not spec.formula.startswith("after."), name
