@@ -89,7 +89,7 @@ def tiny_table() -> dict:
         widths=[1.0, 1.5],
         initial_weight=0.3,
     )
-    table["adaptation"].update(weight_rate=[60.0, 30.0], alpha_initial=0.2)
+    table["adaptation"].update(weight_rate=[60.0, 30.0], alpha_initial=0.2, sliding_initial=1.7)  # S(0) != 1
     table["deadzone"].update(right_initial=[1.0, 2.0, 3.0], left_initial=[-1.0, -2.0, -3.0])
     for key in table["robust"]:
         table["robust"][key] = 0.0
@@ -160,6 +160,34 @@ def test_one_step_equals_the_euler_formulas() -> None:
     names = kernel.adaptation_names
     assert adaptation[names.index("sliding_gain")] == pytest.approx(gain, rel=1e-14)
     assert adaptation[names.index("deadzone_right_3")] == 3.0  # the estimate used in this step
+    # the logged values are those of this step's state (before the update)
+    logged = dict(zip(names, adaptation, strict=True))
+    assert logged["weight_norm"] == pytest.approx(np.linalg.norm(w), rel=1e-14)
+    assert logged["centre_norm"] == pytest.approx(np.linalg.norm(m), rel=1e-14)
+    assert logged["width_norm"] == pytest.approx(np.linalg.norm(b), rel=1e-14)
+    assert logged["width_min"] == pytest.approx(b.min(), rel=1e-14)
+    assert logged["S"] == pytest.approx(g.sliding_initial, rel=1e-14)
+    assert logged["alpha"] == pytest.approx(0.2, rel=1e-14) and logged["zeta"] == pytest.approx(zeta, rel=1e-14)
+    assert logged["fnn_output_norm"] == pytest.approx(np.linalg.norm(w.T @ delta), rel=1e-12)
+
+
+def test_zero_adaptation_rates_switch_adaptation_off() -> None:
+    """Every adaptation rate may be 0 (that part of the law does not learn): the gain set loads and
+    a step leaves W, m, b and beta where they were."""
+    table = tiny_table()
+    for key in ("weight_rate", "centre_rate", "width_rate", "beta_rate"):
+        table["adaptation"][key] = [0.0] * len(table["adaptation"][key])
+    kernel = RafnnController.from_gains(table, "frozen").kernel(3, 1e-3, 0)
+    session = ControllerSession(kernel, 3, 1e-3)
+    before = session.state.copy()
+    session.step(0.1, np.array([0.1, -0.2, 0.05]), np.zeros(3), np.zeros(3), np.ones(3), np.zeros(3))
+    lay = kernel.layout
+    for block in (rafnn.L_S_WEIGHTS, rafnn.L_S_CENTRES, rafnn.L_S_WIDTHS):
+        size = lay[block + 1] - lay[block]
+        np.testing.assert_array_equal(
+            session.state[lay[block] : lay[block] + size], before[lay[block] : lay[block] + size]
+        )
+    np.testing.assert_array_equal(session.state[lay[rafnn.L_S_BETA] :][:4], before[lay[rafnn.L_S_BETA] :][:4])
 
 
 def test_robust_projection_bounds_sliding_gain_and_widths() -> None:
