@@ -188,20 +188,19 @@ def main(argv: list[str] | None = None) -> int:
             check=True,
         )
         with use_db(str(directory / "session.sqlite"), WorkDB.Mode.open) as db:
+            skipped: dict[str, list[str]] = {}  # why -> job ids, written in one transaction each
             for item in sorted(db.pending_work_items, key=sort_key):
                 mutation = item.mutations[0]
                 owner = owning_group(config["group"], str(mutation.module_path), mutation.start_pos[0])
                 if not kept.match(mutation.operator_name):
-                    db.set_result(
-                        item.job_id, WorkResult(output="operator not kept", worker_outcome=WorkerOutcome.SKIPPED)
-                    )
+                    skipped.setdefault("operator not kept", []).append(item.job_id)
                 elif owner != group["name"]:  # another group's tests run on it (or none: reported)
                     orphans += owner is None
-                    db.set_result(
-                        item.job_id, WorkResult(output=f"run by group {owner}", worker_outcome=WorkerOutcome.SKIPPED)
-                    )
+                    skipped.setdefault(f"run by group {owner}", []).append(item.job_id)
                 else:
                     candidates.append((group["name"], item))
+            for why, job_ids in skipped.items():
+                db.set_multiple_results(job_ids, WorkResult(output=why, worker_outcome=WorkerOutcome.SKIPPED))
     owned = {g["name"]: sum(name == g["name"] for name, _ in candidates) for g in groups}
     chosen = candidates
     if args.survivors_of is not None:
@@ -246,9 +245,8 @@ def main(argv: list[str] | None = None) -> int:
         timeout = max(run["timeout_minimum"], run["timeout_factor"] * clean_seconds)
         (directory / "cosmic-ray.toml").write_text(cosmic_ray_config(group, timeout))
         with use_db(str(session), WorkDB.Mode.open) as db:
-            for item in list(db.pending_work_items):
-                if item.job_id not in chosen_ids:
-                    db.set_result(item.job_id, WorkResult(output="not drawn", worker_outcome=WorkerOutcome.SKIPPED))
+            not_drawn = [item.job_id for item in db.pending_work_items if item.job_id not in chosen_ids]
+            db.set_multiple_results(not_drawn, WorkResult(output="not drawn", worker_outcome=WorkerOutcome.SKIPPED))
         started = time.monotonic()
         subprocess.run([*cosmic_ray, "exec", "cosmic-ray.toml", session.name], cwd=directory, env=env, check=True)
         elapsed = time.monotonic() - started
