@@ -176,7 +176,8 @@ def main(argv: list[str] | None = None) -> int:
     # another group's tests); init every group, then draw the sample over all of them
     candidates: list[tuple[str, object]] = []
     orphans = 0
-    for group in groups:
+
+    def init_group(group: dict) -> None:
         directory = work / group["name"]
         shutil.rmtree(directory, ignore_errors=True)
         copy_checkout(directory)
@@ -187,6 +188,11 @@ def main(argv: list[str] | None = None) -> int:
             env=environment(directory),
             check=True,
         )
+
+    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+        list(pool.map(init_group, groups))
+    for group in groups:
+        directory = work / group["name"]
         with use_db(str(directory / "session.sqlite"), WorkDB.Mode.open) as db:
             skipped: dict[str, list[str]] = {}  # why -> job ids, written in one transaction each
             for item in sorted(db.pending_work_items, key=sort_key):
