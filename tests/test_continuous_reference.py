@@ -29,7 +29,15 @@ from scipy.integrate import RK45, solve_ivp
 from rafnn_cli.config import load_case, load_gain_set, with_spec
 from rafnn_cli.runner import RunRequest, build_controller, execute
 from rafnn_cli.sim import loop
-from rafnn_cli.sim.specs import STATUS_STEP_TOO_SMALL, STATUS_TEXT, SensorModel, Tolerances
+from rafnn_cli.sim.specs import (
+    STATUS_NON_FINITE,
+    STATUS_STEP_TOO_SMALL,
+    STATUS_TEXT,
+    STATUS_TORQUE_BOUND,
+    STATUS_TRACKING_LOST,
+    SensorModel,
+    Tolerances,
+)
 from tests.reference_arm import ArmReference, paper_reference
 
 KP, KI, KD = np.array([6000.0, 4500.0, 1800.0]), np.array([24000.0, 18000.0, 6000.0]), np.array([300.0, 200.0, 80.0])
@@ -88,13 +96,15 @@ class ReferenceLoop:
         positions, means = [], []
         n_samples = round(self.spec.duration / LOG_PERIOD)
         t = 0.0
+        failure = None
         for sample in range(n_samples):
             t, t_end = sample * LOG_PERIOD, (sample + 1) * LOG_PERIOD
             positions.append(y[0:3].copy())
             y[9:] = 0.0  # the torque integrals restart at each log instant
             f0 = self.rhs(t, y, sample)
             evaluations += 1
-            while t < t_end:
+            failure = self.bounds(t, y, f0)
+            while t < t_end and failure is None:
                 step = min(h, tolerances.max_step)
                 last = t + step >= t_end - max(1e-12 * LOG_PERIOD, 2e-12 * max(1.0, abs(t)))
                 if last:
@@ -124,11 +134,15 @@ class ReferenceLoop:
                         f0 = self.rhs(t, y, sample)
                         evaluations += 1
                     h = max(h_new, h) if last else h_new
+                    failure = self.bounds(t, y, f0)
                 else:
                     h = step / min(5.0, factor_11 / 0.9)
                     rejected += 1
                     rejected_last = True
-            means.append(y[9:] / LOG_PERIOD)
+            span = t - sample * LOG_PERIOD
+            means.append(y[9:] / span if span > 0 else f0[9:])
+            if failure is not None:
+                break
         means = np.array(means)
         return {
             "position": np.array(positions),
@@ -140,7 +154,23 @@ class ReferenceLoop:
             "steps_rejected": rejected,
             "rhs_evaluations": evaluations,
             "smallest_step": smallest_step,
+            "failure": failure,
+            "failure_time": t if failure is not None else None,
         }
+
+    def bounds(self, t: float, y: np.ndarray, f: np.ndarray) -> str | None:
+        """Why the run stops at (t, y), f = f(t, y) (the loop's docstring), or None."""
+        if not (np.all(np.isfinite(y[0:6])) and np.all(np.isfinite(f[9:15]))):
+            return STATUS_TEXT[STATUS_NON_FINITE]
+        if np.any(np.abs(f[9:12]) > self.spec.max_desired_torque):
+            return STATUS_TEXT[STATUS_TORQUE_BOUND]
+        reference = self.spec.reference
+        q_ref = np.array(reference.offset) + np.array(reference.amplitude) * np.sin(
+            2.0 * np.pi * np.array(reference.frequency) * t
+        )
+        if np.any(np.abs(q_ref - y[0:3]) > self.spec.max_position_error):
+            return STATUS_TEXT[STATUS_TRACKING_LOST]
+        return None
 
 
 def _case(tolerances: Tolerances):
@@ -209,6 +239,28 @@ def test_chunks_carry_the_integrator(method: str) -> None:
         np.testing.assert_array_equal(np.concatenate([getattr(c, name) for c in chunks]), getattr(whole, name))
     assert chunks[-1].integration == whole.integration
     assert whole.integration["steps_rejected"] > 0
+
+
+@pytest.mark.parametrize(
+    ("bound", "value"),
+    [("max_desired_torque", 250.0), ("max_position_error", 0.0502), ("max_position_error", 0.1)],
+    ids=["torque-at-start", "tracking-4ms", "tracking-40ms"],
+)
+def test_a_bound_crossed_ends_the_run_where_the_reference_says(bound: str, value: float) -> None:
+    """The desired torque above the case's bound (here at t = 0: the PID saturates at once, and the
+    last sample holds the values at that instant), or the tracking error above its bound (crossed
+    within the run): the run stops at the end of the step where the reference first sees it, says
+    which, and its last log sample holds the means over the part of its period that was run."""
+    case = with_spec(_case(Tolerances()), **{bound: value})
+    run = execute(RunRequest(case, _gains(), SEED))
+    expected = ReferenceLoop(case.spec, paper_reference()).run(Tolerances())
+    assert run.status == "diverged" and expected["failure"] is not None
+    assert run.failure == expected["failure"]
+    assert run.failure_time == pytest.approx(expected["failure_time"], rel=1e-12, abs=1e-15)
+    assert len(run.time) == len(expected["position"])
+    np.testing.assert_allclose(run.position, expected["position"], rtol=0, atol=1e-9)
+    for name in ("desired", "applied", "disturbance"):
+        np.testing.assert_allclose(getattr(run, name), expected[name], rtol=1e-6, atol=1e-8, err_msg=name)
 
 
 def test_a_step_below_the_clock_resolution_ends_the_run() -> None:
