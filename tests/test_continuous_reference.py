@@ -45,6 +45,8 @@ OUTPUT_LIMIT = 300.0  # data/gains/pid/default.toml
 INTEGRAL_LIMIT = 2e-3  # small, so that the clamp binds within the run (the default 1 rad s never does)
 DURATION, LOG_PERIOD, SEED = 0.1, 1e-3, 4
 SENSOR = SensorModel(position_noise=2e-4, velocity_noise=5e-3)
+# every tolerance spelled out, so a change of the defaults does not change what is tested
+DOPRI5 = Tolerances(rtol=1e-6, atol=1e-8, max_step=1e-3, initial_step=1e-5, method="dopri5")
 
 
 class ReferenceLoop:
@@ -195,8 +197,10 @@ def _gains():
 
 # one step per log period (error far below 1); the default tolerances (steps rejected and resized)
 SETTINGS = {
-    "one_step_per_period": Tolerances(rtol=1e3, atol=1e3, max_step=LOG_PERIOD, initial_step=LOG_PERIOD),
-    "adaptive": Tolerances(),
+    "one_step_per_period": dataclasses.replace(
+        DOPRI5, rtol=1e3, atol=1e3, max_step=LOG_PERIOD, initial_step=LOG_PERIOD
+    ),
+    "adaptive": DOPRI5,
 }
 
 
@@ -231,7 +235,7 @@ def test_chunks_carry_the_integrator(method: str) -> None:
     """The run in chunks of 7 log samples is the whole run bit for bit: the step, the PI
     controller's previous error, the counts and the
     Rosenbrock Jacobian and its age carry over (sensor noise on: its rows are drawn per chunk)."""
-    case = _case(dataclasses.replace(Tolerances(), method=method))
+    case = _case(dataclasses.replace(DOPRI5, method=method))
     kernel = build_controller(_gains()).kernel(3, 0.0, 0)
     whole = loop.run_closed_loop(case.spec, kernel, seed=SEED)
     chunks = list(loop.iter_run_chunks(case.spec, build_controller(_gains()).kernel(3, 0.0, 0), SEED, 7))
@@ -251,9 +255,9 @@ def test_a_bound_crossed_ends_the_run_where_the_reference_says(bound: str, value
     last sample holds the values at that instant), or the tracking error above its bound (crossed
     within the run): the run stops at the end of the step where the reference first sees it, says
     which, and its last log sample holds the means over the part of its period that was run."""
-    case = with_spec(_case(Tolerances()), **{bound: value})
+    case = with_spec(_case(DOPRI5), **{bound: value})
     run = execute(RunRequest(case, _gains(), SEED))
-    expected = ReferenceLoop(case.spec, paper_reference()).run(Tolerances())
+    expected = ReferenceLoop(case.spec, paper_reference()).run(DOPRI5)
     assert run.status == "diverged" and expected["failure"] is not None
     assert run.failure == expected["failure"]
     # the end of a step; 1e-9 s apart at 40 ms where the step sequences differ in the last bits after the d_e onset
@@ -268,7 +272,7 @@ def test_a_step_below_the_clock_resolution_ends_the_run() -> None:
     """A tolerance the integrator cannot meet across the PID's switch (conditional integration)
     shrinks the step below what the clock resolves: the run stops there, says why and when, and
     keeps the log sample it was in (measured: at t = 0.9 ms, after ~25 rejections)."""
-    case = _case(Tolerances(rtol=1e-13, atol=1e-16))
+    case = _case(dataclasses.replace(DOPRI5, rtol=1e-13, atol=1e-16))
     run = execute(RunRequest(case, _gains(), SEED))
     assert run.status == "diverged"
     assert run.failure == STATUS_TEXT[STATUS_STEP_TOO_SMALL]
@@ -325,7 +329,7 @@ def test_rosenbrock23_is_accurate_and_takes_long_steps_on_a_stiff_plant() -> Non
     log period (measured: 141 accepted in 50 periods; DOPRI5 needs 2961 on the same run, its
     stability, not its accuracy, limiting the step), and its positions are those of a
     high-accuracy solution to the tolerance's scale (measured: 6e-7 rad)."""
-    tolerances = Tolerances(rtol=1e-4, atol=1e-6, method="rosenbrock23")
+    tolerances = dataclasses.replace(DOPRI5, rtol=1e-4, atol=1e-6, method="rosenbrock23")
     case = _stiff_case(tolerances)
     run = execute(RunRequest(case, _zero_pid(), 0))
     assert run.completed, run.failure
@@ -341,7 +345,9 @@ def test_rosenbrock23_is_second_order() -> None:
     the reference by ~4 (a 2nd-order method; a wrong stage weight or stage time makes it 1st)."""
     errors = []
     for period in (2e-3, 1e-3):
-        tolerances = Tolerances(rtol=1e3, atol=1e3, max_step=period, initial_step=period, method="rosenbrock23")
+        tolerances = dataclasses.replace(
+            DOPRI5, rtol=1e3, atol=1e3, max_step=period, initial_step=period, method="rosenbrock23"
+        )
         case = _stiff_case(tolerances)
         case = with_spec(
             case,
