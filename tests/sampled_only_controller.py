@@ -4,17 +4,20 @@
   check that ``--rate continuous`` refuses it.
 * :func:`ramp_kernel`: a kernel whose torque is a known function of time, for hand-checking
   the log's period means.
+* :func:`failing_continuous_kernel`: a continuous form that reports a fault, or commands an
+  infinite torque, from a given time on (how the continuous loop stops).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 from numba import njit
 
-from rafnn_cli.controllers.base import STEP_SIGNATURE, Controller, ControllerKernel
+from rafnn_cli.controllers.base import RATE_SIGNATURE, STEP_SIGNATURE, Controller, ControllerKernel, no_projection
 from rafnn_cli.controllers.pid import pid_step
 
 
@@ -66,4 +69,30 @@ def ramp_kernel(slope: float, offset: float) -> ControllerKernel:
         layout=np.zeros(1, dtype=np.int64),
         initial_state=np.zeros(1),
         adaptation_names=("time",),
+    )
+
+
+@njit(RATE_SIGNATURE, cache=True)
+def _failing_rate(
+    t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation
+):
+    """tau_d = 20 (q_ref - q); u = tau_d, or +inf from t >= gains[1]; a fault from t >= gains[0]."""
+    for j in range(q.shape[0]):
+        out_desired[j] = 20.0 * (q_ref[j] - q[j])
+        out_commanded[j] = math.inf if t >= gains[1] else out_desired[j]
+    out_adaptation[0] = t
+    return 1 if t >= gains[0] else 0
+
+
+def failing_continuous_kernel(fault_at: float = math.inf, infinite_command_at: float = math.inf) -> ControllerKernel:
+    """A continuous form (no integrated state) that fails at the given times (inf: never)."""
+    return ControllerKernel(
+        step=_ramp_step,
+        gains=np.array([fault_at, infinite_command_at]),
+        layout=np.zeros(1, dtype=np.int64),
+        initial_state=np.zeros(1),
+        adaptation_names=("time",),
+        rate=_failing_rate,
+        project=no_projection,
+        n_integrated=0,
     )

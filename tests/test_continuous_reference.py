@@ -30,6 +30,7 @@ from rafnn_cli.config import load_case, load_gain_set, with_spec
 from rafnn_cli.runner import RunRequest, build_controller, execute
 from rafnn_cli.sim import loop
 from rafnn_cli.sim.specs import (
+    STATUS_CONTROLLER_FAULT,
     STATUS_NON_FINITE,
     STATUS_STEP_TOO_SMALL,
     STATUS_TEXT,
@@ -39,6 +40,7 @@ from rafnn_cli.sim.specs import (
     Tolerances,
 )
 from tests.reference_arm import ArmReference, paper_reference
+from tests.sampled_only_controller import failing_continuous_kernel
 
 KP, KI, KD = np.array([6000.0, 4500.0, 1800.0]), np.array([24000.0, 18000.0, 6000.0]), np.array([300.0, 200.0, 80.0])
 OUTPUT_LIMIT = 300.0  # data/gains/pid/default.toml
@@ -266,6 +268,23 @@ def test_a_bound_crossed_ends_the_run_where_the_reference_says(bound: str, value
     np.testing.assert_allclose(run.position, expected["position"], rtol=0, atol=1e-9)
     for name in ("desired", "applied", "disturbance"):
         np.testing.assert_allclose(getattr(run, name), expected[name], rtol=1e-6, atol=1e-8, err_msg=name)
+
+
+def test_a_controller_fault_ends_the_continuous_run() -> None:
+    """A controller that reports a fault from t = 10.5 ms: the run stops in the step whose stages
+    reach it (its failure time is that step's start), says why, and keeps the log samples it began."""
+    run = loop.run_closed_loop(_case(DOPRI5).spec, failing_continuous_kernel(fault_at=0.0105), seed=SEED)
+    assert run.status == "diverged" and run.failure == STATUS_TEXT[STATUS_CONTROLLER_FAULT]
+    assert 0.0105 - DOPRI5.max_step <= run.failure_time < 0.0105 and len(run.time) == 11
+    assert np.all(np.isfinite(run.position)) and np.all(np.isfinite(run.desired))
+
+
+def test_an_infinite_command_with_a_finite_desired_torque_is_non_finite() -> None:
+    """u = +inf while tau_d stays finite (the applied torque is clipped, so the plant stays finite):
+    the run stops at once, non-finite, with the one log sample."""
+    run = loop.run_closed_loop(_case(DOPRI5).spec, failing_continuous_kernel(infinite_command_at=0.0), seed=SEED)
+    assert run.status == "diverged" and run.failure == STATUS_TEXT[STATUS_NON_FINITE]
+    assert run.failure_time == 0.0 and len(run.time) == 1 and np.all(np.isfinite(run.desired))
 
 
 def test_a_step_below_the_clock_resolution_ends_the_run() -> None:
