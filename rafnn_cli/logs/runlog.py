@@ -60,7 +60,7 @@ from rafnn_cli.logs.channels import (  # the channel model is the frame's: one d
 from rafnn_cli.logs.columns import MEDIA_TYPE as COLUMNS_MEDIA_TYPE
 from rafnn_cli.logs.columns import ColumnsFormatError, decode_columns, encode_columns
 from rafnn_cli.logs.integrity import LogScan, scan_log, verify_log
-from rafnn_cli.logs.robot_model import FRAME_TRANSFORMS_SCHEMA, STRING_SCHEMA, ArmModel, frame_transforms, urdf
+from rafnn_cli.logs.robot_model import FRAME_TRANSFORMS_SCHEMA, STRING_SCHEMA, ArmModel, frame_transforms_json, urdf
 
 if TYPE_CHECKING:
     import polars as pl
@@ -218,6 +218,70 @@ def _slice_run(run: Run, window: slice) -> Run:
     return dataclasses.replace(run, **arrays)
 
 
+class FrameTap:
+    """Passes a run's pieces through to the writer and keeps some columns of the frame the log reads into.
+
+    ``prefixes`` name frame columns (``error_position_``: every joint's); derived ones (the
+    tracking error) are computed from the stored values as the reader computes them.
+    :meth:`frame` is then ``time`` and those columns, the same values (bit for bit) as
+    ``read_run_log`` gives for the written log, without reading it back or holding the whole
+    run: only these columns, in arrays of ``rows`` rows (the run's sample count, if known; they
+    grow when it is exceeded). :attr:`last` is the last piece (the run's status, failure,
+    integration).
+    """
+
+    def __init__(self, prefixes: Sequence[str], rows: int = 0, start_epoch_ns: int = DEFAULT_START_EPOCH_NS) -> None:
+        self.prefixes = tuple(prefixes)
+        self.capacity = max(0, int(rows))
+        self.start_epoch_ns = int(start_epoch_ns)
+        self.columns: dict[str, np.ndarray] = {}
+        self.filled = 0
+        self.first_log_time: int | None = None
+        self.last: Run | None = None
+
+    def pieces(self, pieces: Iterable[Run]) -> Iterator[Run]:
+        for piece in pieces:
+            self.last = piece
+            if self.prefixes and len(piece.time):
+                self._keep(piece)
+            yield piece
+
+    def _keep(self, piece: Run) -> None:
+        import polars as pl
+
+        stored = pl.DataFrame(piece_frame_columns(piece, self.start_epoch_ns))
+        derived = _with_applied_torque(_with_tracking_error(stored))
+        log_time = stored.get_column(_TIME_KEY).to_numpy()
+        if self.first_log_time is None:
+            self.first_log_time = int(log_time[0])
+        kept = {"time": (log_time - self.first_log_time) / NANOSECONDS}  # as the reader computes it
+        kept.update({c: derived.get_column(c).to_numpy() for c in derived.columns if c.startswith(self.prefixes)})
+        rows = len(log_time)
+        if self.filled + rows > self.capacity or not self.columns:
+            self.capacity = max(self.capacity, 2 * self.capacity if self.columns else 0, self.filled + rows)
+            self.columns = {name: _grown(self.columns.get(name), self.filled, self.capacity) for name in kept}
+        for name, values in kept.items():
+            self.columns[name][self.filled : self.filled + rows] = values
+        self.filled += rows
+
+    def frame(self) -> pl.DataFrame:
+        """``time`` [s] and the kept columns of every piece, in row order (contiguous)."""
+        import polars as pl
+
+        if not self.columns:
+            return pl.DataFrame({"time": np.empty(0)})
+        columns = {name: values[: self.filled] for name, values in self.columns.items()}
+        self.columns = {}
+        return pl.DataFrame(columns).select("time", *_ordered_columns(list(columns)))
+
+
+def _grown(values: np.ndarray | None, filled: int, capacity: int) -> np.ndarray:
+    grown = np.empty(capacity)
+    if values is not None:
+        grown[:filled] = values[:filled]
+    return grown
+
+
 @contextmanager
 def _garbage_collection_paused() -> Iterator[None]:
     """Pause the cyclic garbage collector while building ~10^5 acyclic objects (halves the time).
@@ -250,11 +314,17 @@ class _RunLogEncoder:
         first = next(iterator, None)
         if first is None:
             raise ValueError("a run log needs at least one piece of the run")
-        joint_names, adaptation_names = tuple(first.joint_names), tuple(first.adaptation_names)
-        channels = run_channels(adaptation_names, with_arm=self.arm is not None)
-        ids = {channel.topic: channel_id for channel_id, channel in enumerate(channels, 1)}
+        channels = run_channels(tuple(first.adaptation_names), with_arm=self.arm is not None)
         library = f"rafnn {provenance.package_versions()['rafnn']}; {LIBRARY_IDENTIFIER}"
         mcap = McapStream(stream, channels, library=library, compression=self.compression)
+        try:
+            self._write(mcap, first, iterator)
+        finally:
+            mcap.close()
+
+    def _write(self, mcap: McapStream, first: Run, iterator: Iterator[Run]) -> None:
+        joint_names, adaptation_names = tuple(first.joint_names), tuple(first.adaptation_names)
+        ids = {channel.topic: channel_id for channel_id, channel in enumerate(mcap.channels, 1)}
         tf_every = _tf_decimation(first.time, self.tf_rate)
         parts = _FramePartWriter(mcap)
         samples = 0
@@ -352,7 +422,7 @@ class _FramePartWriter:
         self.rows -= rows
         self.pending = [rest] if self.rows else []
         name = f"{FRAME_PART_PREFIX}{self.count:05d}.cols"
-        data = encode_columns(columns)
+        data = self.mcap.submit(encode_columns, columns)  # compressed on a worker thread, written in order
         self.mcap.add_attachment(name, COLUMNS_MEDIA_TYPE, data, log_time=int(columns[_TIME_KEY][0]))
         self.count += 1
 
@@ -366,12 +436,9 @@ def _tf_decimation(time: np.ndarray, tf_rate: float) -> int:
 
 
 def _tf_payloads(arm: ArmModel, piece: Run, log_time: np.ndarray, samples: np.ndarray) -> list[bytes]:
-    positions = np.asarray(piece.position, dtype=np.float64)
+    positions = np.asarray(piece.position, dtype=np.float64)[samples].tolist()
     seconds, nanos = np.divmod(log_time[samples], NANOSECONDS)
-    return [
-        orjson.dumps(frame_transforms(arm, sec, nsec, positions[k].tolist()))
-        for sec, nsec, k in zip(seconds.tolist(), nanos.tolist(), samples.tolist(), strict=True)
-    ]
+    return frame_transforms_json(arm, list(zip(seconds.tolist(), nanos.tolist(), strict=True)), positions)
 
 
 def run_channels(adaptation_names: Sequence[str], *, with_arm: bool) -> list[ChannelDefinition]:
@@ -498,7 +565,13 @@ def piece_payloads(piece: Run, log_time: np.ndarray) -> dict[str, list[bytes]]:
         payloads[spec.topic] = [template % row for row in zip(*(_json_rows(a) for a in fields), strict=True)]
     if piece.adaptation_names:
         template = ("{" + ",".join(f"{orjson.dumps(n).decode()}:%b" for n in piece.adaptation_names) + "}").encode()
-        payloads[ADAPTATION_TOPIC] = [template % tuple(row.split(b",")) for row in _json_rows(piece.adaptation)]
+        values = np.asarray(piece.adaptation, dtype=np.float64)
+        # one value list per name (orjson writes a column's numbers as it writes a row's)
+        per_name = [
+            orjson.dumps(values[:, i].copy(), option=orjson.OPT_SERIALIZE_NUMPY)[1:-1].split(b",")
+            for i in range(values.shape[1] if len(values) else 0)
+        ]
+        payloads[ADAPTATION_TOPIC] = [template % row for row in zip(*per_name, strict=True)]
     return payloads
 
 
@@ -678,7 +751,17 @@ def _read_message_frame(
     specs = {joint_states_topic: JOINT_STATES, reference_topic: REFERENCE}
     for spec in ARRAY_CHANNELS[2:]:
         specs.setdefault(spec.topic, spec)
-    wanted = [topic for topic in [*specs, ADAPTATION_TOPIC] if any(c.topic == topic for c in channels.values())]
+    # the optional channels (/tracking_error, /control, /disturbance, /adaptation) are read when
+    # JSON (rafnn's own); their CDR forms (`rafnn export --ros2`) are other types, listed only
+    required = (joint_states_topic, reference_topic)
+    wanted = [
+        topic
+        for topic in [*specs, ADAPTATION_TOPIC]
+        if any(
+            c.topic == topic and (topic in required or c.message_encoding == MESSAGE_ENCODING)
+            for c in channels.values()
+        )
+    ]
     raw = _collect_messages(path, reader, channels, wanted)
     if not raw[joint_states_topic][0]:
         raise InputError(str(path), f"channel {joint_states_topic!r} has no messages")
