@@ -123,6 +123,46 @@ def test_bad_space_exits_2_naming_file_and_key(tmp_path: Path, body: str, messag
     assert not out.exists()  # no storage, no files
 
 
+@pytest.mark.parametrize(
+    ("body", "where", "reason"),
+    [
+        (PID_FACTOR.format(low=0.5, high=2.0) + "step = 0.1\n", "parameters.K_p.step", "unknown key"),
+        ('[parameters.K_p]\nkey = "proportional"\nscale = true\nhigh = 2.0\n', "parameters.K_p.low", "missing"),
+        (PID_FACTOR.format(low='"small"', high=2.0), "parameters.K_p.low", "must be a number (got 'small')"),
+        (PID_FACTOR.replace("log = true", 'log = "yes"').format(low=0.5, high=2.0), "parameters.K_p.log", None),
+        ('base = "nonesuch"\n' + PID_FACTOR.format(low=0.5, high=2.0), "base", None),
+        ("", "parameters", "missing"),
+    ],
+)
+def test_a_space_file_is_read_against_its_declaration(
+    tmp_path: Path, body: str, where: str, reason: str | None
+) -> None:
+    """Every key of a search-space file is declared once (type, default): the message names the
+    file and the exact key, and says what is wrong."""
+    space = write_space(tmp_path / "bad.toml", body)
+    with pytest.raises(InputError) as caught:
+        load_search_space(str(space))
+    assert caught.value.where == f"{space}: {where}" or caught.value.where.endswith(f"bad.toml: {where}")
+    if reason is not None:
+        assert caught.value.reason == reason
+
+
+def test_an_empty_parameters_table_is_refused(tmp_path: Path) -> None:
+    space = write_space(tmp_path / "bad.toml", "[parameters]\n")
+    with pytest.raises(InputError, match=r"bad\.toml: parameters: no parameters"):
+        load_search_space(str(space))
+
+
+def test_a_space_keeps_its_parameters_in_file_order(tmp_path: Path) -> None:
+    body = "".join(
+        f'[parameters.{name}]\nkey = "{key}"\nscale = true\nlow = 0.5\nhigh = 2.0\n'
+        for name, key in (("z", "proportional"), ("a", "derivative"), ("m", "integral"))
+    )
+    space = load_search_space(str(write_space(tmp_path / "s.toml", body)))
+    assert [p.name for p in space.parameters] == ["z", "a", "m"]
+    assert [p.log for p in space.parameters] == [False] * 3  # the declared default
+
+
 def test_range_ends_are_checked_by_the_controller(tmp_path: Path) -> None:
     space = write_space(
         tmp_path / "s.toml", '[parameters.rate]\nkey = "adaptation.rate"\nlow = -5.0\nhigh = 500.0\n', "nn"

@@ -40,7 +40,8 @@ from pathlib import Path
 from typing import Any
 
 from rafnn_cli._resources import resource_dir
-from rafnn_cli._toml import TableReader, load_toml
+from rafnn_cli._tables import Table, read_table
+from rafnn_cli._toml import load_toml
 from rafnn_cli.config import GainSet, _display, _looks_like_path, load_gain_set
 from rafnn_cli.errors import InputError
 
@@ -124,84 +125,94 @@ def space_controller(value: str) -> str:
     return named
 
 
+class ParameterTable(Table, frozen=True, kw_only=True):
+    """One ``[parameters.<name>]``: the gain it sets (a dotted key, ``key[i]`` for entry i) and its range."""
+
+    key: str
+    scale: bool = False  # the sampled value multiplies the base value
+    low: float
+    high: float
+    log: bool = False
+
+
+class SearchSpaceFile(Table, frozen=True, kw_only=True):
+    """A search-space file: its controller, the gain set it is centred on and its parameters."""
+
+    controller: str
+    description: str = ""
+    base: str = "default"
+    parameters: dict[str, ParameterTable]  # in file order
+
+
 def load_search_space(value: str) -> SearchSpace:
     """Load and validate a search space (see the module docstring for the rules)."""
     from rafnn_cli.runner import build_controller
 
     path = search_space_path(value)
     source = _display(path)
-    top = TableReader(load_toml(path), source)
-    controller = top.text("controller")
-    top.text("description", "")
-    base_name = top.text("base", "default")
+    declared = read_table(load_toml(path), SearchSpaceFile, source)
     try:
-        base = load_gain_set(controller, base_name)
+        base = load_gain_set(declared.controller, declared.base)
     except InputError as error:
-        raise top.error("base", error.reason) from None
+        raise InputError(f"{source}: base", error.reason) from None
     build_controller(base)
-    table = top.table("parameters", required=True)
-    names = list(table.data)
-    if not names:
-        raise top.error("parameters", "no parameters (add a [parameters.<name>] table)")
-    parameters = tuple(_read_parameter(table.table(name), name, base) for name in names)
-    table.finish()
-    top.finish()
-    space = SearchSpace(controller, source, base, parameters)
+    if not declared.parameters:
+        raise InputError(f"{source}: parameters", "no parameters (add a [parameters.<name>] table)")
+    parameters = tuple(
+        _parameter(table, name, base, f"{source}: parameters.{name}.") for name, table in declared.parameters.items()
+    )
+    space = SearchSpace(declared.controller, source, base, parameters)
     _check_range_ends(space)
     return space
 
 
-def _read_parameter(reader: TableReader, name: str, base: GainSet) -> Parameter:
-    key = reader.text("key")
+def _parameter(table: ParameterTable, name: str, base: GainSet, where: str) -> Parameter:
+    """The validated parameter ``name``; ``where`` (``file: parameters.<name>.``) prefixes its keys in messages."""
+    key, low, high = table.key, table.low, table.high
     match = _KEY_PATTERN.match(key)
     if match is None:
-        raise reader.error("key", f"{key!r} is not a dotted key (like adaptation.weight_rate or proportional[0])")
+        raise InputError(f"{where}key", f"{key!r} is not a dotted key (like adaptation.weight_rate or proportional[0])")
     path = tuple(match["path"].split("."))
     index = None if match["index"] is None else int(match["index"])
-    scale = reader.flag("scale", False)
-    log = reader.flag("log", False)
-    low = reader.number("low")
-    high = reader.number("high")
-    reader.finish()
     if not low < high:
-        raise reader.error("high", f"the range [{low:g}, {high:g}] is empty or inverted (need low < high)")
-    if log and low <= 0:
-        raise reader.error("low", f"a log range needs low > 0 (got {low:g})")
-    base_value = _base_value(reader, key, path, index, base)
-    default = 1.0 if scale else _unscaled_default(reader, base_value)
-    if scale and _all_zero(base_value):
-        raise reader.error("scale", f"the base value of {key} is 0, which no factor moves (use scale = false)")
+        raise InputError(f"{where}high", f"the range [{low:g}, {high:g}] is empty or inverted (need low < high)")
+    if table.log and low <= 0:
+        raise InputError(f"{where}low", f"a log range needs low > 0 (got {low:g})")
+    base_value = _base_value(where, key, path, index, base)
+    default = 1.0 if table.scale else _unscaled_default(where, base_value)
+    if table.scale and _all_zero(base_value):
+        raise InputError(f"{where}scale", f"the base value of {key} is 0, which no factor moves (use scale = false)")
     if not low <= default <= high:
-        raise reader.error(
-            "low", f"the range [{low:g}, {high:g}] does not hold the default value {default:g} (the base gains)"
+        raise InputError(
+            f"{where}low", f"the range [{low:g}, {high:g}] does not hold the default value {default:g} (the base gains)"
         )
-    return Parameter(name, key, path, index, scale, low, high, log, default)
+    return Parameter(name, key, path, index, table.scale, low, high, table.log, default)
 
 
-def _base_value(reader: TableReader, key: str, path: tuple[str, ...], index: int | None, base: GainSet) -> Any:
+def _base_value(where: str, key: str, path: tuple[str, ...], index: int | None, base: GainSet) -> Any:
     """The number or list of numbers at ``path`` (entry ``index``) in the base gain table."""
     node: Any = base.table
     for depth, part in enumerate(path):
         if not isinstance(node, Mapping) or part not in node:
-            where = ".".join(path[: depth + 1])
-            raise reader.error("key", f"{key!r}: {where!r} is not a key of the gain set {base.source}")
+            within = ".".join(path[: depth + 1])
+            raise InputError(f"{where}key", f"{key!r}: {within!r} is not a key of the gain set {base.source}")
         node = node[part]
     if index is not None:
         if not isinstance(node, list):
-            raise reader.error("key", f"{key!r}: {'.'.join(path)} is not a list in {base.source}")
+            raise InputError(f"{where}key", f"{key!r}: {'.'.join(path)} is not a list in {base.source}")
         if index >= len(node):
-            raise reader.error("key", f"{key!r}: index {index} is past the {len(node)} entries in {base.source}")
+            raise InputError(f"{where}key", f"{key!r}: index {index} is past the {len(node)} entries in {base.source}")
         node = node[index]
     if _is_number(node) or (isinstance(node, list) and node and all(_is_number(v) for v in node)):
         return node
-    raise reader.error("key", f"{key!r} is not a number or a list of numbers in {base.source}")
+    raise InputError(f"{where}key", f"{key!r} is not a number or a list of numbers in {base.source}")
 
 
-def _unscaled_default(reader: TableReader, base_value: Any) -> float:
+def _unscaled_default(where: str, base_value: Any) -> float:
     if isinstance(base_value, list):
         if len(set(base_value)) != 1:
-            raise reader.error(
-                "key", "the base entries differ, so one value cannot reproduce them: use scale = true or key[i]"
+            raise InputError(
+                f"{where}key", "the base entries differ, so one value cannot reproduce them: use scale = true or key[i]"
             )
         return float(base_value[0])
     return float(base_value)
