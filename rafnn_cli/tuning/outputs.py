@@ -19,6 +19,7 @@ from rafnn_cli.tuning.worker import WorkerReport
 if TYPE_CHECKING:
     import optuna
     import polars as pl
+    from optuna.trial import FrozenTrial
 
 
 @dataclass
@@ -113,8 +114,7 @@ def write_outputs(
     complete_before: int,
     cpu_seconds: float | None = None,
 ) -> TuneResult:
-    from optuna.trial import TrialState
-
+    """Write best.toml, trials.csv/.parquet and summary.json of the study into ``--out`` (each atomically)."""
     out = request.out_dir
     space = objective.space
     best = best_trial(study, objective)
@@ -128,13 +128,7 @@ def write_outputs(
     frame = trials_frame(study, space, request.multi_objective)
     write_atomically(files["trials_csv"], frame.write_csv, where="--out")
     write_atomically(files["trials_parquet"], frame.write_parquet, where="--out")
-    header = _gain_file_header(request, study, best)
-    best_table = dict(space.gain_table(best_params))
-    if best is not None:
-        best_table["description"] = f"tuned by rafnn tune (study {request.study_name!r}, trial {best.number})"
-    write_text(files["best_gains"], gain_toml(best_table, header), where="--out")
-    states = [t.state for t in study.get_trials(deepcopy=False)]
-    diverged = sum(1 for t in study.get_trials(deepcopy=False) if t.user_attrs.get("outcome") == "diverged")
+    _write_best_gains(files["best_gains"], request, study, best, dict(space.gain_table(best_params)))
     default = objective.default
     summary: dict[str, Any] = {
         "controller": request.controller,
@@ -147,16 +141,7 @@ def write_outputs(
         "constraint": None if request.multi_objective else _constraint_text(request),
         "torque_limits": None if request.multi_objective else dict(objective.torque_limits),
         "trials_requested": request.trials,
-        "counts": {
-            "complete": states.count(TrialState.COMPLETE),
-            "pruned": states.count(TrialState.PRUNED),
-            "failed": states.count(TrialState.FAIL),
-            "running": states.count(TrialState.RUNNING),
-            "waiting": states.count(TrialState.WAITING),
-            "diverged": diverged,
-            "complete_before_this_run": complete_before,
-            "run_now": sum(r.trials for r in reports),
-        },
+        "counts": _trial_counts(study, reports, complete_before),
         "wall_time_s": round(seconds, 3),
         "cpu_time_s": None if cpu_seconds is None else round(cpu_seconds, 3),
         "time_model": time_model(objective),
@@ -170,13 +155,7 @@ def write_outputs(
             "per_case": {k: _finite(v) for k, v in default.per_case.items()},
             "params": space.default_params,
         },
-        "best": {
-            "trial": best.number if best is not None else None,
-            "objective": _finite(best.values[0]) if best is not None else _finite(default.objective),
-            "torque_total_variation": _finite(best.user_attrs.get("torque_total_variation")) if best else None,
-            "params": best_params,
-            "improvement": _improvement(default.objective, best.values[0] if best else default.objective),
-        },
+        "best": _best_entry(best, best_params, default.objective),
         "files": {name: str(path) for name, path in files.items()},
     }
     if request.multi_objective:
@@ -187,6 +166,45 @@ def write_outputs(
     text = json.dumps(summary, indent=2, allow_nan=False, default=str) + "\n"
     write_text(files["summary"], text, where="--out")
     return TuneResult(summary, files)
+
+
+def _write_best_gains(
+    path: Path, request: TuneRequest, study: optuna.Study, best: FrozenTrial | None, table: dict[str, Any]
+) -> None:
+    """best.toml: the best trial's gain table (the defaults when no trial completed), headed by where it came from."""
+    header = _gain_file_header(request, study, best)
+    if best is not None:
+        table["description"] = f"tuned by rafnn tune (study {request.study_name!r}, trial {best.number})"
+    write_text(path, gain_toml(table, header), where="--out")
+
+
+def _trial_counts(study: optuna.Study, reports: Sequence[WorkerReport], complete_before: int) -> dict[str, int]:
+    """How many trials of the study are in each state, diverged ones, and how many this run made."""
+    from optuna.trial import TrialState
+
+    trials = study.get_trials(deepcopy=False)
+    states = [t.state for t in trials]
+    return {
+        "complete": states.count(TrialState.COMPLETE),
+        "pruned": states.count(TrialState.PRUNED),
+        "failed": states.count(TrialState.FAIL),
+        "running": states.count(TrialState.RUNNING),
+        "waiting": states.count(TrialState.WAITING),
+        "diverged": sum(1 for t in trials if t.user_attrs.get("outcome") == "diverged"),
+        "complete_before_this_run": complete_before,
+        "run_now": sum(r.trials for r in reports),
+    }
+
+
+def _best_entry(best: FrozenTrial | None, best_params: dict[str, float], default_objective: float) -> dict[str, Any]:
+    """The summary's ``best``: the best trial, its score and gains, and its change from the default."""
+    return {
+        "trial": best.number if best is not None else None,
+        "objective": _finite(best.values[0]) if best is not None else _finite(default_objective),
+        "torque_total_variation": _finite(best.user_attrs.get("torque_total_variation")) if best else None,
+        "params": best_params,
+        "improvement": _improvement(default_objective, best.values[0] if best else default_objective),
+    }
 
 
 def _constraint_text(request: TuneRequest) -> str:
