@@ -179,46 +179,55 @@ class _Engine:
         )
 
     def _call(self, first: int, size: int, outputs: tuple[np.ndarray, ...]) -> tuple[int, int]:
+        """Run log samples ``first`` .. ``first + size - 1`` into ``outputs``: (status, samples written)."""
+        if self.spec.continuous:
+            return self._call_continuous(first, size, outputs)
+        return self._call_sampled(first, size, outputs)
+
+    def _call_continuous(self, first: int, size: int, outputs: tuple[np.ndarray, ...]) -> tuple[int, int]:
         spec = self.spec
         kernel = self.controller
-        if spec.continuous:
-            position, velocity, _, _, _, desired, commanded, applied, disturbance, adaptation = outputs
-            tolerances = spec.tolerances
-            status, got = continuous_chunk(
-                kernel.rate,
-                kernel.project,
-                kernel.gains,
-                kernel.layout,
-                self.state,
-                int(kernel.n_integrated),
-                self.plant,
-                self.y,
-                self.carry,
-                first,
-                size,
-                float(spec.log_period),
-                self.reference,
-                self.table,
-                self.noise.draw(size),
-                float(spec.sensor.encoder_resolution),
-                self.torque_limit,
-                float(tolerances.rtol),
-                float(tolerances.atol),
-                float(tolerances.max_step),
-                METHODS[tolerances.method],
-                float(spec.max_position_error),
-                float(spec.max_desired_torque),
-                position,
-                velocity,
-                desired,
-                commanded,
-                applied,
-                disturbance,
-                adaptation,
-            )
-            if status != STATUS_COMPLETED:
-                self.failure_time = float(self.carry[K_TIME])
-            return status, got
+        position, velocity, _, _, _, desired, commanded, applied, disturbance, adaptation = outputs
+        tolerances = spec.tolerances
+        status, got = continuous_chunk(
+            kernel.rate,
+            kernel.project,
+            kernel.gains,
+            kernel.layout,
+            self.state,
+            int(kernel.n_integrated),
+            self.plant,
+            self.y,
+            self.carry,
+            first,
+            size,
+            float(spec.log_period),
+            self.reference,
+            self.table,
+            self.noise.draw(size),
+            float(spec.sensor.encoder_resolution),
+            self.torque_limit,
+            float(tolerances.rtol),
+            float(tolerances.atol),
+            float(tolerances.max_step),
+            METHODS[tolerances.method],
+            float(spec.max_position_error),
+            float(spec.max_desired_torque),
+            position,
+            velocity,
+            desired,
+            commanded,
+            applied,
+            disturbance,
+            adaptation,
+        )
+        if status != STATUS_COMPLETED:
+            self.failure_time = float(self.carry[K_TIME])
+        return status, got
+
+    def _call_sampled(self, first: int, size: int, outputs: tuple[np.ndarray, ...]) -> tuple[int, int]:
+        spec = self.spec
+        kernel = self.controller
         decimation = self.decimation
         status, got, last_index = self.sampled_kernel(
             *self.sampled_leading,
