@@ -22,7 +22,6 @@ from rafnn_cli.case_tables import METRICS_METADATA
 from rafnn_cli.config import Case, GainSet, gain_file_controller, known_gain_sets, load_gain_set
 from rafnn_cli.controllers.base import Controller, ControllerKernel
 from rafnn_cli.errors import InputError
-from rafnn_cli.sim.loop import run_closed_loop
 from rafnn_cli.sim.specs import Run
 
 if TYPE_CHECKING:
@@ -134,6 +133,8 @@ def check_time_model(cases: Sequence[Case], gain_sets: Mapping[str, GainSet]) ->
 
 def execute(request: RunRequest, controller: Controller | None = None) -> Run:
     """Run ``request`` in memory (no files)."""
+    from rafnn_cli.sim.loop import run_closed_loop  # numba: only when a run is made (not to reuse a log)
+
     controller = controller or build_controller(request.gain_set)
     return run_closed_loop(request.case.spec, controller_kernel(request, controller), seed=request.seed)
 

@@ -12,8 +12,8 @@ import numpy as np
 from numba import njit
 
 from rafnn_cli._tables import Positive, Table
+from rafnn_cli.controllers._pid_kernels import pid_step
 from rafnn_cli.controllers.base import STEP_SIGNATURE, Controller, ControllerKernel
-from rafnn_cli.controllers.pid import pid_step
 
 
 class SampledOnlyGains(Table, frozen=True, kw_only=True):

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from rafnn_cli.config import load_case
+from rafnn_cli.controllers import _rafnn_kernels as rafnn_kernels
 from rafnn_cli.controllers import rafnn
 from rafnn_cli.controllers.base import ControllerSession
 from rafnn_cli.controllers.rafnn import RafnnController
@@ -39,7 +40,7 @@ def test_upsilon_and_gamma_match_finite_differences() -> None:
     centres = rng.uniform(-1, 1, (p, n_rules))
     widths = rng.uniform(0.5, 1.5, (p, n_rules))
     rules, d_centres, d_widths = np.empty(n_rules), np.empty((p, n_rules)), np.empty((p, n_rules))
-    rafnn.fnn_layer(s, centres, widths, rules, d_centres, d_widths)
+    rafnn_kernels.fnn_layer(s, centres, widths, rules, d_centres, d_widths)
     expected_rules = np.exp(-(((s[:, None] - centres) / widths) ** 2).sum(axis=0))
     np.testing.assert_allclose(rules, expected_rules, rtol=1e-14)
 
@@ -52,10 +53,10 @@ def test_upsilon_and_gamma_match_finite_differences() -> None:
                 plus[i, k] += h
                 minus[i, k] -= h
                 args = (plus, widths) if which is centres else (centres, plus)
-                rafnn.fnn_layer(s, *args, *scratch)
+                rafnn_kernels.fnn_layer(s, *args, *scratch)
                 up = scratch[0].copy()
                 args = (minus, widths) if which is centres else (centres, minus)
-                rafnn.fnn_layer(s, *args, *scratch)
+                rafnn_kernels.fnn_layer(s, *args, *scratch)
                 numeric = (up - scratch[0]) / (2 * h)
                 # only rule k depends on the (i, k) parameter: Upsilon, Gamma are block-sparse
                 expected = np.zeros(n_rules)
@@ -71,7 +72,7 @@ def test_upsilon_and_gamma_match_finite_differences() -> None:
     [(5.0, 5.0 + 2.5, 1.0), (0.0, 2.5, 1.0), (-5.0, -5.0 - 4.0, 0.0), (-1e-12, -1e-12 - 4.0, 0.0)],
 )
 def test_deadzone_compensator(tau_d: float, expected_u: float, expected_eta: float) -> None:
-    u, eta = rafnn.deadzone_compensation(tau_d, 2.5, -4.0)
+    u, eta = rafnn_kernels.deadzone_compensation(tau_d, 2.5, -4.0)
     assert eta == expected_eta
     assert u == pytest.approx(expected_u, abs=1e-15)
 

@@ -4,9 +4,9 @@ A controller is two things:
 
 * a Python class (:class:`Controller`) that validates its gain table and packs it into flat
   arrays, and
-* a numba kernel ``step`` compiled with :data:`STEP_SIGNATURE`, which the closed loop calls once
-  per control period through a first-class function pointer, so one compiled loop serves every
-  controller and stays in numba's on-disk cache.
+* a numba kernel ``step`` compiled with ``STEP_SIGNATURE`` (:mod:`rafnn_cli.controllers.signatures`),
+  which the closed loop calls once per control period through a first-class function pointer,
+  so one compiled loop serves every controller and stays in numba's on-disk cache.
 
 A controller sees only what a real one would: time, the measured joint positions and
 velocities, the reference, and its own gains and state. ``controllers/`` never imports
@@ -38,6 +38,10 @@ does, without changing ``state[:n_integrated]``. ``project`` applies the law's c
 state after every accepted integration step, and returns 1 when it changed a value (0 when not).
 Both forms call one function that holds the law (``<name>_law`` with a ``scale``: dt gives the
 Euler increment of ``step``, 1 the derivative), so the two cannot drift apart.
+
+This module imports no numba, so loading a plug-in and reading or hashing its gains stays light:
+the signatures are in :mod:`rafnn_cli.controllers.signatures` (also readable from here, loaded
+on first use) and each controller imports its kernels inside :meth:`Controller.kernel`.
 """
 
 from __future__ import annotations
@@ -48,54 +52,9 @@ from dataclasses import dataclass
 from typing import Annotated, Any, ClassVar, Self
 
 import numpy as np
-from numba import njit, types
 
 from rafnn_cli._tables import Entries, NonNegative, Positive, Table, as_plain, read_table
 from rafnn_cli.errors import InputError
-
-_VECTOR = types.float64[::1]
-STEP_SIGNATURE = types.int64(
-    types.float64,  # t
-    types.float64,  # dt
-    _VECTOR,  # q
-    _VECTOR,  # qd
-    _VECTOR,  # q_ref
-    _VECTOR,  # qd_ref
-    _VECTOR,  # qdd_ref
-    _VECTOR,  # gains
-    types.int64[::1],  # layout
-    _VECTOR,  # state
-    _VECTOR,  # out_desired
-    _VECTOR,  # out_commanded
-    _VECTOR,  # out_adaptation
-)
-STEP_FUNCTION_TYPE = types.FunctionType(STEP_SIGNATURE)
-
-RATE_SIGNATURE = types.int64(
-    types.float64,  # t
-    _VECTOR,  # q
-    _VECTOR,  # qd
-    _VECTOR,  # q_ref
-    _VECTOR,  # qd_ref
-    _VECTOR,  # qdd_ref
-    _VECTOR,  # gains
-    types.int64[::1],  # layout
-    _VECTOR,  # state (read only in its integrated part; scratch may be written)
-    _VECTOR,  # out_rate (n_integrated,)
-    _VECTOR,  # out_desired
-    _VECTOR,  # out_commanded
-    _VECTOR,  # out_adaptation
-)
-RATE_FUNCTION_TYPE = types.FunctionType(RATE_SIGNATURE)
-PROJECT_SIGNATURE = types.int64(_VECTOR, types.int64[::1], _VECTOR)  # gains, layout, state
-PROJECT_FUNCTION_TYPE = types.FunctionType(PROJECT_SIGNATURE)
-
-
-@njit(PROJECT_SIGNATURE, cache=True)
-def no_projection(gains, layout, state):  # pragma: no cover - compiled
-    """The ``project`` of a law without constraints."""
-    return 0
-
 
 FAST = {"nsz", "arcp", "contract", "reassoc"}
 """Value-safe fastmath flags for step kernels: reassociation, reciprocals and FMA contraction.
@@ -272,3 +231,25 @@ class ControllerSession:
         if status != 0:
             raise RuntimeError(f"controller rate returned fault code {status}")
         return out_rate, self.desired.copy(), self.commanded.copy(), self.adaptation.copy()
+
+
+_SIGNATURE_NAMES = frozenset(
+    {
+        "STEP_SIGNATURE",
+        "STEP_FUNCTION_TYPE",
+        "RATE_SIGNATURE",
+        "RATE_FUNCTION_TYPE",
+        "PROJECT_SIGNATURE",
+        "PROJECT_FUNCTION_TYPE",
+        "no_projection",
+    }
+)
+
+
+def __getattr__(name: str) -> Any:
+    """The numba signatures, for plug-ins that import them from here: numba loads on first use."""
+    if name in _SIGNATURE_NAMES:
+        from rafnn_cli.controllers import signatures
+
+        return getattr(signatures, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -21,7 +21,8 @@ Control law (37) without the unknown analysis terms in D~, sliding term (47), ad
     tau_alpha = z2 alpha / (|z2| + zeta),  zeta(t) = zeta0 exp(-k_zeta t)
     u_j = tau_d,j + eta_j d_r,j + (1 - eta_j) d_l,j,   eta_j = 1 if tau_d,j >= 0 else 0
 
-Update laws (51); :func:`rafnn_law` evaluates them (every rate at the current estimates), the
+Update laws (51); ``rafnn_law`` (in :mod:`rafnn_cli.controllers._rafnn_kernels`, with the
+other compiled kernels) evaluates them (every rate at the current estimates), the
 sampled step integrates them by forward Euler at the control period, the continuous form hands
 them to the loop's ODE solver::
 
@@ -41,25 +42,19 @@ a floor on the widths, a bound on the centres, sigma-leakage of W, a floor on th
 layers S and zeta, and a per-joint cap on the total z2 gain K_j + (47)-(48)'s gain (the sampled
 loop's stability limit, ``rafnn sampled-limit``). The beta projection acts before beta is used;
 the bounds after each Euler step (sampled) or after each accepted integration step (continuous,
-:func:`rafnn_project`, which also projects beta there).
+``rafnn_project``, which also projects beta there).
 """
 
 from __future__ import annotations
 
-import math
 from typing import Annotated, Literal
 
 import numpy as np
 from msgspec import Meta
-from numba import njit
 
 from rafnn_cli._tables import Entries, NonNegative, Positive, Table
 from rafnn_cli.controllers.base import (
-    FAST,
     N_JOINTS,
-    PROJECT_SIGNATURE,
-    RATE_SIGNATURE,
-    STEP_SIGNATURE,
     BacksteppingGains,
     Controller,
     ControllerKernel,
@@ -124,400 +119,6 @@ N_SCALAR_GAINS = 11 + N_JOINTS
 # scalar state, in order after L_S_SCALARS
 STATE_S, STATE_ALPHA = 0, 1
 N_SCALAR_STATE = 2
-
-
-@njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
-def fnn_forward_at(
-    values: np.ndarray,
-    p: int,
-    n_rules: int,
-    s_at: int,
-    centres_at: int,
-    widths_at: int,
-    rules_at: int,
-    offsets_at: int,
-    inverse_widths_at: int,
-    regressors_at: int,
-) -> tuple[float, float, float]:
-    """Rule strengths (24)-(25) and the regressor of the W law (51), in one pass over m and b.
-
-    Works in place on ``values`` (the controller state) at the given offsets, so the step
-    creates no array views: inputs s (p,) at ``s_at``; centres m and widths b stored rule by
-    rule (entry (i, k) at ``k * p + i``: a rule's p entries are contiguous). Writes, per entry, the scaled offset
-    d_ik = (s_i - m_ik) / b_ik and 1 / b_ik, and per rule::
-
-        delta_k     = exp(-sum_i d_ik^2)                                   (one exp per rule)
-        regressor_k = delta_k - (Upsilon^T m)_k - (Gamma^T b)_k = delta_k (1 - 2 sum_i d_ik (m_ik / b_ik + d_ik))
-
-    using the sparse derivatives (rule k depends only on m_ik, b_ik)::
-
-        d delta_k / d m_ik = 2 delta_k d_ik / b_ik          (:func:`upsilon_entry`)
-        d delta_k / d b_ik = 2 delta_k d_ik^2 / b_ik         (:func:`gamma_entry`)
-
-    Returns (|m|^2, |b|^2, min b) for Omega0.
-    """
-    centre_norm2 = 0.0
-    width_norm2 = 0.0
-    width_min = math.inf
-    for k in range(n_rules):
-        exponent = 0.0
-        correction = 0.0
-        for i in range(p):
-            entry = k * p + i
-            centre = values[centres_at + entry]
-            width = values[widths_at + entry]
-            inverse_width = 1.0 / width
-            offset = (values[s_at + i] - centre) * inverse_width
-            exponent += offset * offset
-            correction += offset * (centre * inverse_width + offset)
-            values[offsets_at + entry] = offset
-            values[inverse_widths_at + entry] = inverse_width
-            centre_norm2 += centre * centre
-            width_norm2 += width * width
-            width_min = min(width_min, width)
-        rule = math.exp(-exponent)
-        values[rules_at + k] = rule
-        values[regressors_at + k] = rule * (1.0 - 2.0 * correction)
-    return centre_norm2, width_norm2, width_min
-
-
-@njit(cache=True, error_model="numpy", fastmath=FAST)
-def upsilon_entry(rule: float, offset: float, inverse_width: float) -> float:
-    """d delta_k / d m_ik = 2 delta_k (s_i - m_ik) / b_ik^2 from d_ik and 1 / b_ik (Upsilon of (42))."""
-    return 2.0 * rule * offset * inverse_width
-
-
-@njit(cache=True, error_model="numpy", fastmath=FAST)
-def gamma_entry(rule: float, offset: float, inverse_width: float) -> float:
-    """d delta_k / d b_ik = 2 delta_k (s_i - m_ik)^2 / b_ik^3 (Gamma of (42))."""
-    return 2.0 * rule * offset * offset * inverse_width
-
-
-@njit(cache=True, error_model="numpy")
-def fnn_layer(
-    s: np.ndarray,
-    centres: np.ndarray,
-    widths: np.ndarray,
-    out_rules: np.ndarray,
-    out_d_centres: np.ndarray,
-    out_d_widths: np.ndarray,
-) -> None:
-    """The step's FNN pass on separate arrays (for tests and inspection).
-
-    ``s`` (p,), ``centres`` and ``widths`` (p, N); writes ``out_rules`` (N,) = delta and
-    ``out_d_centres``, ``out_d_widths`` (p, N) = the non-zero entries of Upsilon and Gamma,
-    through the same :func:`fnn_forward_at`, :func:`upsilon_entry` and :func:`gamma_entry`
-    as the step.
-    """
-    p, n_rules = centres.shape
-    size = p * n_rules
-    values = np.empty(p + 4 * size + 2 * n_rules)
-    values[:p] = s
-    values[p : p + size] = centres.T.ravel()  # rule-major, as in the state
-    values[p + size : p + 2 * size] = widths.T.ravel()
-    offsets_at, inverse_at, rules_at = p + 2 * size, p + 3 * size, p + 4 * size
-    fnn_forward_at(values, p, n_rules, 0, p, p + size, rules_at, offsets_at, inverse_at, rules_at + n_rules)
-    for i in range(p):
-        for k in range(n_rules):
-            entry = k * p + i
-            rule, offset, inverse = values[rules_at + k], values[offsets_at + entry], values[inverse_at + entry]
-            out_d_centres[i, k] = upsilon_entry(rule, offset, inverse)
-            out_d_widths[i, k] = gamma_entry(rule, offset, inverse)
-    out_rules[:] = values[rules_at : rules_at + n_rules]
-
-
-@njit(cache=True, error_model="numpy")
-def deadzone_compensation(tau_d: float, right: float, left: float) -> tuple[float, float]:
-    """Eq. (34) for one joint: (u, eta) with u = tau_d + eta d_r + (1 - eta) d_l, eta = [tau_d >= 0]."""
-    eta = 1.0 if tau_d >= 0.0 else 0.0
-    return tau_d + eta * right + (1.0 - eta) * left, eta
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def bounded_centre(centre: float, bound: float) -> float:
-    """robust: |m_ik| <= bound (bound 0 = off)."""
-    return min(max(centre, -bound), bound) if bound > 0.0 else centre
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def floored_width(width: float, floor: float) -> float:
-    """robust: b_ik >= floor (floor 0 = off)."""
-    return max(width, floor) if floor > 0.0 else width
-
-
-@njit(cache=True, error_model="numpy")
-def beta_shrink(sliding_gain: float, gain_max: float) -> float:
-    """robust: the factor that projects beta onto {beta^T Omega0 <= gain_max} (1 when inside or off)."""
-    return gain_max / sliding_gain if gain_max > 0.0 and sliding_gain > gain_max else 1.0
-
-
-@njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
-def rafnn_law(
-    euler,
-    scale,
-    t,
-    q,
-    qd,
-    q_ref,
-    qd_ref,
-    qdd_ref,
-    gains,
-    layout,
-    state,
-    out_rate,
-    rate_at,
-    out_desired,
-    out_commanded,
-    out_adaptation,
-):  # pragma: no cover - compiled
-    """The law at the current state: tau_d (37), u (34), the logged values, and the rates of
-    (51) for every integrated state entry i (W, m, b, beta, S, alpha, d_r, d_l: the state's
-    first blocks), each evaluated at the current estimates.
-
-    Continuous form (``euler`` False, ``scale`` 1): ``out_rate[rate_at + i]`` = d state_i / dt;
-    the state is not changed. Sampled form (``euler`` True, ``scale`` dt, ``out_rate`` the state
-    itself, ``rate_at`` 0): state_i + dt * rate_i, written in place after the last read of
-    state_i, beta from its projected value; the step then applies the bounds. ``euler`` is a
-    constant at both call sites (the law is inlined), so the sampled step compiles to the same
-    arithmetic, FMA contractions included, as when it held the law itself.
-    """
-    # Offsets, not array views: a view per block costs more than the arithmetic of the step.
-    n = layout[L_JOINTS]
-    p = layout[L_INPUTS]
-    n_rules = layout[L_RULES]
-    g_lambda1 = layout[L_G_LAMBDA1]
-    g_lambda2 = layout[L_G_LAMBDA2]
-    g_scale = layout[L_G_SCALE]
-    g_weight_rate = layout[L_G_WEIGHT_RATE]
-    g_centre_rate = layout[L_G_CENTRE_RATE]
-    g_width_rate = layout[L_G_WIDTH_RATE]
-    g_beta_rate = layout[L_G_BETA_RATE]
-    g_scalars = layout[L_G_SCALARS]
-    x_weights = layout[L_S_WEIGHTS]  # W (N, n) row-major
-    x_centres = layout[L_S_CENTRES]  # m, rule-major (entry k * p + i)
-    x_widths = layout[L_S_WIDTHS]  # b, rule-major
-    x_beta = layout[L_S_BETA]
-    x_scalars = layout[L_S_SCALARS]
-    x_right = layout[L_S_DEADZONE_RIGHT]
-    x_left = layout[L_S_DEADZONE_LEFT]
-    x_s = layout[L_S_INPUT]  # scratch: s (p,)
-    x_rules = layout[L_S_RULES]  # scratch: delta (N,)
-    x_offsets = layout[L_S_OFFSETS]  # scratch: d_ik = (s_i - m_ik) / b_ik, rule-major
-    x_inverse_widths = layout[L_S_INVERSE_WIDTHS]  # scratch: 1 / b_ik, rule-major
-    x_regressors = layout[L_S_REGRESSORS]  # scratch: delta - Upsilon^T m - Gamma^T b (N,)
-    x_wz2 = layout[L_S_WEIGHTED_Z2]  # scratch: W z2 (N,)
-    x_z1 = layout[L_S_ERRORS]  # scratch: z1, z2, alpha1, alpha1_dot (n each)
-    x_z2 = x_z1 + n
-    r = rate_at - x_weights  # out_rate index of state entry i: r + i
-
-    # (9)-(12): z1 = q_d - q, alpha1 = qd_d + lambda1 z1, z2 = alpha1 - qd, alpha1_dot
-    model_inputs = layout[L_MODE] == INPUTS_MODEL
-    z2_norm2 = 0.0
-    for j in range(n):
-        lambda1 = gains[g_lambda1 + j]
-        z1 = q_ref[j] - q[j]
-        alpha1 = qd_ref[j] + lambda1 * z1
-        z2 = alpha1 - qd[j]
-        alpha1_dot = qdd_ref[j] + lambda1 * (qd_ref[j] - qd[j])
-        state[x_z1 + j] = z1
-        state[x_z2 + j] = z2
-        z2_norm2 += z2 * z2
-        if model_inputs:  # s = [q, qd, alpha1, alpha1_dot] / scale
-            state[x_s + j] = q[j] / gains[g_scale + j]
-            state[x_s + n + j] = qd[j] / gains[g_scale + n + j]
-            state[x_s + 2 * n + j] = alpha1 / gains[g_scale + 2 * n + j]
-            state[x_s + 3 * n + j] = alpha1_dot / gains[g_scale + 3 * n + j]
-        else:  # s = [z1, z2] / scale
-            state[x_s + j] = z1 / gains[g_scale + j]
-            state[x_s + n + j] = z2 / gains[g_scale + n + j]
-    z2_norm = math.sqrt(z2_norm2)
-
-    # (24)-(25), with the regressor of the W law that Upsilon, Gamma of (41)-(42) give
-    centre_norm2, width_norm2, width_min = fnn_forward_at(
-        state, p, n_rules, x_s, x_centres, x_widths, x_rules, x_offsets, x_inverse_widths, x_regressors
-    )
-
-    weight_norm2 = 0.0
-    for k in range(n_rules):
-        acc = 0.0
-        for j in range(n):
-            w = state[x_weights + k * n + j]
-            acc += w * state[x_z2 + j]
-            weight_norm2 += w * w
-        state[x_wz2 + k] = acc  # (W z2)_k
-    # Omega0 = [1, |m|, |b|, |W|] (44), Frobenius norms; sliding gain beta^T Omega0
-    centre_norm = math.sqrt(centre_norm2)
-    width_norm = math.sqrt(width_norm2)
-    weight_norm = math.sqrt(weight_norm2)
-    beta0 = state[x_beta]
-    beta1 = state[x_beta + 1]
-    beta2 = state[x_beta + 2]
-    beta3 = state[x_beta + 3]
-    sliding_gain = beta0 + beta1 * centre_norm + beta2 * width_norm + beta3 * weight_norm
-    gain_max = gains[g_scalars + G_SLIDING_GAIN_MAX]
-    shrink = beta_shrink(sliding_gain, gain_max)
-    if shrink != 1.0:
-        # robust: projection of beta onto {beta^T Omega0 <= gain_max} (by scaling), before use
-        beta0 *= shrink
-        beta1 *= shrink
-        beta2 *= shrink
-        beta3 *= shrink
-        sliding_gain = gain_max
-
-    boundary_min = gains[g_scalars + G_BOUNDARY_MIN]
-    sliding_s = max(state[x_scalars + STATE_S], boundary_min)
-    zeta = max(gains[g_scalars + G_ZETA_INITIAL] * math.exp(-gains[g_scalars + G_ZETA_DECAY] * t), boundary_min)
-    alpha = state[x_scalars + STATE_ALPHA]
-    smc_factor = sliding_gain * sliding_gain / (z2_norm * sliding_gain + sliding_s)  # (47)
-    alpha_factor = alpha / (z2_norm + zeta)  # (48)
-
-    rate_d = gains[g_scalars + G_DEADZONE_RATE]
-    leak_d = gains[g_scalars + G_DEADZONE_LEAKAGE] * z2_norm
-    y_hat_norm2 = 0.0
-    for j in range(n):
-        z2 = state[x_z2 + j]
-        y_hat = 0.0
-        for k in range(n_rules):
-            y_hat += state[x_weights + k * n + j] * state[x_rules + k]  # (27)
-        y_hat_norm2 += y_hat * y_hat
-        lambda2 = gains[g_lambda2 + j]
-        switching = smc_factor + alpha_factor  # the gain (47)-(48) put on z2
-        z2_gain_max = gains[g_scalars + G_Z2_GAIN_MAX + j]
-        if z2_gain_max > 0.0:  # robust: K + switching gain <= the sampled loop's cap
-            switching = min(switching, max(z2_gain_max - lambda2, 0.0))
-        tau_d = y_hat + lambda2 * z2 + state[x_z1 + j] + z2 * switching  # (37)
-        right = state[x_right + j]
-        left = state[x_left + j]
-        u, eta = deadzone_compensation(tau_d, right, left)  # (34)
-        out_desired[j] = tau_d
-        out_commanded[j] = u
-        out_adaptation[9 + j] = right  # the estimates used in this step
-        out_adaptation[9 + n + j] = left
-        step_right = scale * rate_d * (eta * z2 - leak_d * right)  # (51), D_hat
-        step_left = scale * rate_d * ((1.0 - eta) * z2 - leak_d * left)
-        out_rate[r + x_right + j] = right + step_right if euler else step_right
-        out_rate[r + x_left + j] = left + step_left if euler else step_left
-
-    # (51) FNN parameters
-    sigma = gains[g_scalars + G_WEIGHT_LEAKAGE]
-    for k in range(n_rules):
-        regressor = state[x_regressors + k]  # delta_k - (Upsilon^T m)_k - (Gamma^T b)_k
-        rate = scale * gains[g_weight_rate + k]
-        for j in range(n):
-            at = x_weights + k * n + j
-            step_weight = rate * (regressor * state[x_z2 + j] - sigma * state[at])
-            out_rate[r + at] = state[at] + step_weight if euler else step_weight
-    for k in range(n_rules):
-        rule = state[x_rules + k]
-        weighted = state[x_wz2 + k]
-        for i in range(p):
-            entry = k * p + i
-            offset, inverse = state[x_offsets + entry], state[x_inverse_widths + entry]
-            centre_step = scale * gains[g_centre_rate + i] * upsilon_entry(rule, offset, inverse) * weighted
-            width_step = scale * gains[g_width_rate + i] * gamma_entry(rule, offset, inverse) * weighted
-            centre_at, width_at = x_centres + entry, x_widths + entry
-            out_rate[r + centre_at] = state[centre_at] + centre_step if euler else centre_step
-            out_rate[r + width_at] = state[width_at] + width_step if euler else width_step
-    beta_steps = (
-        scale * gains[g_beta_rate] * z2_norm,
-        scale * gains[g_beta_rate + 1] * z2_norm * centre_norm,
-        scale * gains[g_beta_rate + 2] * z2_norm * width_norm,
-        scale * gains[g_beta_rate + 3] * z2_norm * weight_norm,
-    )
-    beta_used = (beta0, beta1, beta2, beta3)
-    for i in range(4):
-        out_rate[r + x_beta + i] = beta_used[i] + beta_steps[i] if euler else beta_steps[i]
-    sliding = state[x_scalars + STATE_S]
-    sliding_step = scale * gains[g_scalars + G_SLIDING_DECAY] * sliding  # (46): S_dot = -k_S S
-    alpha_step = scale * gains[g_scalars + G_ALPHA_RATE] * z2_norm2 / (z2_norm + zeta)  # (49)
-    out_rate[r + x_scalars + STATE_S] = sliding - sliding_step if euler else -sliding_step
-    out_rate[r + x_scalars + STATE_ALPHA] = alpha + alpha_step if euler else alpha_step
-
-    out_adaptation[0] = weight_norm
-    out_adaptation[1] = centre_norm
-    out_adaptation[2] = width_norm
-    out_adaptation[3] = width_min
-    out_adaptation[4] = sliding_gain
-    out_adaptation[5] = sliding_s
-    out_adaptation[6] = alpha
-    out_adaptation[7] = zeta
-    out_adaptation[8] = math.sqrt(y_hat_norm2)
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def bound_fnn_parameters(gains, layout, state) -> int:  # pragma: no cover - compiled
-    """robust: the centre bound and the width floor on every m_ik, b_ik; 1 when a value changed."""
-    g_scalars = layout[L_G_SCALARS]
-    centre_bound = gains[g_scalars + G_CENTRE_BOUND]
-    width_floor = gains[g_scalars + G_WIDTH_MIN]
-    changed = 0
-    if centre_bound > 0.0 or width_floor > 0.0:
-        size = layout[L_INPUTS] * layout[L_RULES]
-        x_centres = layout[L_S_CENTRES]
-        x_widths = layout[L_S_WIDTHS]
-        for entry in range(size):
-            centre = bounded_centre(state[x_centres + entry], centre_bound)
-            width = floored_width(state[x_widths + entry], width_floor)
-            if centre != state[x_centres + entry] or width != state[x_widths + entry]:
-                changed = 1
-            state[x_centres + entry] = centre
-            state[x_widths + entry] = width
-    return changed
-
-
-@njit(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
-def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation):
-    """Sampled form: the law with scale dt, one forward-Euler step of (51) from the projected
-    beta, then the centre bound and width floor."""
-    rafnn_law(
-        True, dt, t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, state, 0,
-        out_desired, out_commanded, out_adaptation,
-    )  # fmt: skip
-    bound_fnn_parameters(gains, layout, state)
-    return 0
-
-
-@njit(RATE_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
-def rafnn_rate(
-    t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation
-):
-    """Continuous form: the rates of (51) and the outputs at the current state."""
-    rafnn_law(
-        False, 1.0, t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, 0,
-        out_desired, out_commanded, out_adaptation,
-    )  # fmt: skip
-    return 0
-
-
-@njit(PROJECT_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
-def rafnn_project(gains, layout, state):  # pragma: no cover - compiled
-    """Continuous form's constraints after an accepted step: centre bound, width floor, then
-    the projection of beta onto {beta^T Omega0 <= sliding_gain_max} from the new norms."""
-    changed = bound_fnn_parameters(gains, layout, state)
-    gain_max = gains[layout[L_G_SCALARS] + G_SLIDING_GAIN_MAX]
-    if gain_max > 0.0:
-        size = layout[L_INPUTS] * layout[L_RULES]
-        centre_norm2 = 0.0
-        width_norm2 = 0.0
-        for entry in range(size):
-            centre_norm2 += state[layout[L_S_CENTRES] + entry] ** 2
-            width_norm2 += state[layout[L_S_WIDTHS] + entry] ** 2
-        weight_norm2 = 0.0
-        for i in range(layout[L_RULES] * layout[L_JOINTS]):
-            weight_norm2 += state[layout[L_S_WEIGHTS] + i] ** 2
-        x_beta = layout[L_S_BETA]
-        sliding_gain = (
-            state[x_beta]
-            + state[x_beta + 1] * math.sqrt(centre_norm2)
-            + state[x_beta + 2] * math.sqrt(width_norm2)
-            + state[x_beta + 3] * math.sqrt(weight_norm2)
-        )
-        shrink = beta_shrink(sliding_gain, gain_max)
-        if shrink != 1.0:
-            for i in range(4):
-                state[x_beta + i] *= shrink
-            changed = 1
-    return changed
 
 
 ZEROS: tuple[float, ...] = (0.0,) * N_JOINTS
@@ -633,6 +234,8 @@ class RafnnController(Controller):
 
     def kernel(self, n_joints: int, control_period: float, seed: int) -> ControllerKernel:
         """Pack for the loop; RAFNN's initial state is deterministic (``seed`` is unused)."""
+        from rafnn_cli.controllers import _rafnn_kernels as kernels  # numba: only when a run is packed
+
         g = self.gains
         back, fnn, rates, dead, robust = g.backstepping, g.fnn, g.adaptation, g.deadzone, g.robust
         if n_joints != N_JOINTS:
@@ -689,12 +292,12 @@ class RafnnController(Controller):
         layout = np.array([n, p, n_rules, INPUT_MODES[fnn.inputs], *gain_offsets, *state_offsets], dtype=np.int64)
         assert layout.size == LAYOUT_SIZE and state_offsets[7] == n_integrated  # scratch after the integrated part
         return ControllerKernel(
-            step=rafnn_step,
+            step=kernels.rafnn_step,
             gains=gains,
             layout=layout,
             initial_state=state,
             adaptation_names=self.adaptation_names(n),
-            rate=rafnn_rate,
-            project=rafnn_project,
+            rate=kernels.rafnn_rate,
+            project=kernels.rafnn_project,
             n_integrated=n_integrated,
         )

@@ -37,10 +37,11 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, types
 
-from rafnn_cli.controllers.base import STEP_FUNCTION_TYPE, ControllerKernel
-from rafnn_cli.controllers.nn import nn_step
-from rafnn_cli.controllers.pid import pid_step
-from rafnn_cli.controllers.rafnn import rafnn_step
+from rafnn_cli.controllers._nn_kernels import nn_step
+from rafnn_cli.controllers._pid_kernels import pid_step
+from rafnn_cli.controllers._rafnn_kernels import rafnn_step
+from rafnn_cli.controllers.base import ControllerKernel
+from rafnn_cli.controllers.signatures import STEP_FUNCTION_TYPE
 from rafnn_cli.sim import arm
 from rafnn_cli.sim.loop import _NoiseStreams
 from rafnn_cli.sim.sampled import O_APPLIED, O_DESIRED, O_POSITION, O_REF_POSITION, OUTPUTS, _run_periods

@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit, types
 
-from rafnn_cli.controllers.base import PROJECT_FUNCTION_TYPE, RATE_FUNCTION_TYPE
+from rafnn_cli.controllers.signatures import PROJECT_FUNCTION_TYPE, RATE_FUNCTION_TYPE
 from rafnn_cli.sim import arm
 from rafnn_cli.sim.signals import external_torque, sine_at
 from rafnn_cli.sim.specs import STATUS_STEP_TOO_SMALL

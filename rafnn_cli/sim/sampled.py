@@ -29,10 +29,10 @@ from typing import Any
 import numpy as np
 from numba import njit, types
 
-from rafnn_cli.controllers.base import STEP_FUNCTION_TYPE
-from rafnn_cli.controllers.nn import nn_step
-from rafnn_cli.controllers.pid import pid_step
-from rafnn_cli.controllers.rafnn import rafnn_step
+from rafnn_cli.controllers._nn_kernels import nn_step
+from rafnn_cli.controllers._pid_kernels import pid_step
+from rafnn_cli.controllers._rafnn_kernels import rafnn_step
+from rafnn_cli.controllers.signatures import STEP_FUNCTION_TYPE
 from rafnn_cli.sim import arm
 from rafnn_cli.sim.signals import external_torque, external_torque_mean_reusing, reference_into
 

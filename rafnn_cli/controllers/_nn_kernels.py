@@ -1,0 +1,169 @@
+"""NN's compiled kernels (numba): the law and its sampled and continuous forms.
+
+The controller class and its gain tables live in :mod:`rafnn_cli.controllers.nn` (the
+equations are in its docstring); its ``kernel()`` imports this module, so reading and hashing
+gains never imports numba.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from rafnn_cli.controllers.base import FAST
+from rafnn_cli.controllers.nn import (
+    G_INV_WIDTH2,
+    G_LEAKAGE,
+    G_RATE,
+    L_G_LAMBDA1,
+    L_G_LAMBDA2,
+    L_G_SCALARS,
+    L_G_SCALE,
+    L_JOINTS,
+    L_NODES,
+    L_S_ACTIVATION,
+    L_S_CENTRES,
+    L_S_INCREMENTS,
+    L_S_INPUT,
+    L_S_WEIGHTS,
+)
+from rafnn_cli.controllers.signatures import RATE_SIGNATURE, STEP_SIGNATURE
+
+
+@njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
+def rbf_activations_at(
+    values: np.ndarray, m: int, n_nodes: int, z_at: int, centres_at: int, out_at: int, inv_width2: float
+) -> float:
+    """S_l(Z) = exp(-|Z - c_l|^2 / width^2) for every node into ``values[out_at:]``; returns sum S.
+
+    Z (m,) at ``z_at``; centres (L, m) row-major at ``centres_at``.
+    """
+    total = 0.0
+    for node in range(n_nodes):
+        distance2 = 0.0
+        row = centres_at + node * m
+        for i in range(m):
+            offset = values[z_at + i] - values[row + i]
+            distance2 += offset * offset
+        activation = math.exp(-distance2 * inv_width2)
+        values[out_at + node] = activation
+        total += activation
+    return total
+
+
+@njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
+def nn_law(
+    scale,
+    q,
+    qd,
+    q_ref,
+    qd_ref,
+    qdd_ref,
+    gains,
+    layout,
+    state,
+    out_rate,
+    rate_at,
+    out_desired,
+    out_commanded,
+    out_adaptation,
+):  # pragma: no cover - compiled
+    """The NN law at the current state: tau_d, u, the adaptation values, and the W law's
+    ``scale`` * W_dot into ``out_rate[rate_at:]`` (entry (l, j) at ``l * n + j``). ``scale`` = dt
+    gives the sampled step's Euler increment, 1 the derivative of the continuous form."""
+    n = layout[L_JOINTS]
+    n_nodes = layout[L_NODES]
+    m = 4 * n
+    g_lambda1 = layout[L_G_LAMBDA1]
+    g_lambda2 = layout[L_G_LAMBDA2]
+    g_scale = layout[L_G_SCALE]
+    g_scalars = layout[L_G_SCALARS]
+    x_weights = layout[L_S_WEIGHTS]  # W (L, n) row-major
+    x_centres = layout[L_S_CENTRES]  # c (L, m) row-major (fixed)
+    x_z = layout[L_S_INPUT]  # scratch: Z (m,), then z2 (n,) after it
+    x_act = layout[L_S_ACTIVATION]  # scratch: S(Z) (L,)
+    x_z2 = x_z + m
+    for j in range(n):
+        lambda1 = gains[g_lambda1 + j]
+        z1 = q_ref[j] - q[j]
+        alpha1 = qd_ref[j] + lambda1 * z1
+        alpha1_dot = qdd_ref[j] + lambda1 * (qd_ref[j] - qd[j])
+        state[x_z2 + j] = alpha1 - qd[j]
+        state[x_z + j] = q[j] / gains[g_scale + j]
+        state[x_z + n + j] = qd[j] / gains[g_scale + n + j]
+        state[x_z + 2 * n + j] = alpha1 / gains[g_scale + 2 * n + j]
+        state[x_z + 3 * n + j] = alpha1_dot / gains[g_scale + 3 * n + j]
+        out_desired[j] = gains[g_lambda2 + j] * state[x_z2 + j] + z1  # K z2 + z1; W^T S added below
+    activation_sum = rbf_activations_at(state, m, n_nodes, x_z, x_centres, x_act, gains[g_scalars + G_INV_WIDTH2])
+    rate = scale * gains[g_scalars + G_RATE]
+    sigma = gains[g_scalars + G_LEAKAGE]
+    output_norm2 = 0.0
+    weight_norm2 = 0.0
+    for j in range(n):
+        output = 0.0
+        for node in range(n_nodes):
+            output += state[x_weights + node * n + j] * state[x_act + node]
+        output_norm2 += output * output
+        out_desired[j] += output
+        out_commanded[j] = out_desired[j]
+        z2 = state[x_z2 + j]
+        for node in range(n_nodes):
+            weight = state[x_weights + node * n + j]
+            weight_norm2 += weight * weight
+            out_rate[rate_at + node * n + j] = rate * (state[x_act + node] * z2 - sigma * weight)
+    out_adaptation[0] = math.sqrt(weight_norm2)
+    out_adaptation[1] = math.sqrt(output_norm2)
+    out_adaptation[2] = activation_sum
+
+
+@njit(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
+def nn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation):
+    """Sampled form: the law with scale dt, then W += its increments (forward Euler)."""
+    x_weights = layout[L_S_WEIGHTS]
+    x_increments = layout[L_S_INCREMENTS]
+    size = layout[L_NODES] * layout[L_JOINTS]
+    nn_law(
+        dt,
+        q,
+        qd,
+        q_ref,
+        qd_ref,
+        qdd_ref,
+        gains,
+        layout,
+        state,
+        state,
+        x_increments,
+        out_desired,
+        out_commanded,
+        out_adaptation,
+    )
+    for i in range(size):
+        state[x_weights + i] = state[x_weights + i] + state[x_increments + i]
+    return 0
+
+
+@njit(RATE_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
+def nn_rate(
+    t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation
+):
+    """Continuous form: W_dot (the integrated state is W) and the outputs."""
+    nn_law(
+        1.0,
+        q,
+        qd,
+        q_ref,
+        qd_ref,
+        qdd_ref,
+        gains,
+        layout,
+        state,
+        out_rate,
+        0,
+        out_desired,
+        out_commanded,
+        out_adaptation,
+    )
+    return 0
