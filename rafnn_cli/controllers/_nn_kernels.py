@@ -54,6 +54,30 @@ def rbf_activations_at(
 
 
 @njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
+def nn_inputs(q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired):  # pragma: no cover - compiled
+    """Backstepping errors (9)-(12) and the scaled network input Z into the state's scratch;
+    ``out_desired`` gets K z2 + z1 (the network's W^T S is added after)."""
+    n = layout[L_JOINTS]
+    m = 4 * n
+    g_lambda1 = layout[L_G_LAMBDA1]
+    g_lambda2 = layout[L_G_LAMBDA2]
+    g_scale = layout[L_G_SCALE]
+    x_z = layout[L_S_INPUT]  # scratch: Z (m,), then z2 (n,) after it
+    x_z2 = x_z + m
+    for j in range(n):
+        lambda1 = gains[g_lambda1 + j]
+        z1 = q_ref[j] - q[j]
+        alpha1 = qd_ref[j] + lambda1 * z1
+        alpha1_dot = qdd_ref[j] + lambda1 * (qd_ref[j] - qd[j])
+        state[x_z2 + j] = alpha1 - qd[j]
+        state[x_z + j] = q[j] / gains[g_scale + j]
+        state[x_z + n + j] = qd[j] / gains[g_scale + n + j]
+        state[x_z + 2 * n + j] = alpha1 / gains[g_scale + 2 * n + j]
+        state[x_z + 3 * n + j] = alpha1_dot / gains[g_scale + 3 * n + j]
+        out_desired[j] = gains[g_lambda2 + j] * state[x_z2 + j] + z1  # K z2 + z1; W^T S added below
+
+
+@njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
 def nn_law(
     scale,
     q,
@@ -76,26 +100,13 @@ def nn_law(
     n = layout[L_JOINTS]
     n_nodes = layout[L_NODES]
     m = 4 * n
-    g_lambda1 = layout[L_G_LAMBDA1]
-    g_lambda2 = layout[L_G_LAMBDA2]
-    g_scale = layout[L_G_SCALE]
     g_scalars = layout[L_G_SCALARS]
     x_weights = layout[L_S_WEIGHTS]  # W (L, n) row-major
     x_centres = layout[L_S_CENTRES]  # c (L, m) row-major (fixed)
     x_z = layout[L_S_INPUT]  # scratch: Z (m,), then z2 (n,) after it
     x_act = layout[L_S_ACTIVATION]  # scratch: S(Z) (L,)
     x_z2 = x_z + m
-    for j in range(n):
-        lambda1 = gains[g_lambda1 + j]
-        z1 = q_ref[j] - q[j]
-        alpha1 = qd_ref[j] + lambda1 * z1
-        alpha1_dot = qdd_ref[j] + lambda1 * (qd_ref[j] - qd[j])
-        state[x_z2 + j] = alpha1 - qd[j]
-        state[x_z + j] = q[j] / gains[g_scale + j]
-        state[x_z + n + j] = qd[j] / gains[g_scale + n + j]
-        state[x_z + 2 * n + j] = alpha1 / gains[g_scale + 2 * n + j]
-        state[x_z + 3 * n + j] = alpha1_dot / gains[g_scale + 3 * n + j]
-        out_desired[j] = gains[g_lambda2 + j] * state[x_z2 + j] + z1  # K z2 + z1; W^T S added below
+    nn_inputs(q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired)
     activation_sum = rbf_activations_at(state, m, n_nodes, x_z, x_centres, x_act, gains[g_scalars + G_INV_WIDTH2])
     rate = scale * gains[g_scalars + G_RATE]
     sigma = gains[g_scalars + G_LEAKAGE]

@@ -232,16 +232,11 @@ class RafnnController(Controller):
             *(f"deadzone_left_{j + 1}" for j in range(n_joints)),
         )
 
-    def kernel(self, n_joints: int, control_period: float, seed: int) -> ControllerKernel:
-        """Pack for the loop; RAFNN's initial state is deterministic (``seed`` is unused)."""
-        from rafnn_cli.controllers import _rafnn_kernels as kernels  # numba: only when a run is packed
-
+    def packed_gains(self) -> tuple[np.ndarray, list[int]]:
+        """The gains vector (lambda1, lambda2, input scales, rates, the scalar gains) and each block's offset."""
         g = self.gains
         back, fnn, rates, dead, robust = g.backstepping, g.fnn, g.adaptation, g.deadzone, g.robust
-        if n_joints != N_JOINTS:
-            raise ValueError(f"RAFNN gains are for {N_JOINTS} joints, not {n_joints}")
-        n, p, n_rules = n_joints, g.n_inputs, g.n_rules
-        input_joint = np.arange(p) % n  # input i = (group, joint i mod n)
+        input_joint = np.arange(g.n_inputs) % N_JOINTS  # input i = (group, joint i mod n)
         scalars = np.zeros(N_SCALAR_GAINS)
         scalars[G_SLIDING_DECAY] = rates.sliding_decay
         scalars[G_ALPHA_RATE] = rates.alpha_rate
@@ -255,7 +250,7 @@ class RafnnController(Controller):
         scalars[G_WEIGHT_LEAKAGE] = robust.weight_leakage
         scalars[G_BOUNDARY_MIN] = robust.boundary_min
         scalars[G_Z2_GAIN_MAX : G_Z2_GAIN_MAX + N_JOINTS] = robust.z2_gain_max
-        gains, gain_offsets = _pack(
+        return _pack(
             [
                 np.asarray(back.lambda1),
                 np.asarray(back.lambda2),
@@ -267,11 +262,17 @@ class RafnnController(Controller):
                 scalars,
             ]
         )
-        n_integrated = n_rules * n + 2 * n_rules * p + 4 + N_SCALAR_STATE + 2 * n  # W, m, b, beta, S, alpha, D_hat
+
+    def initial_state(self) -> tuple[np.ndarray, list[int]]:
+        """The state vector (the integrated estimates W, m, b, beta, S, alpha, D_hat, then the
+        step's scratch) and each block's offset."""
+        g = self.gains
+        fnn, rates, dead = g.fnn, g.adaptation, g.deadzone
+        n, p, n_rules = N_JOINTS, g.n_inputs, g.n_rules
         scalar_state = np.zeros(N_SCALAR_STATE)
         scalar_state[STATE_S] = rates.sliding_initial
         scalar_state[STATE_ALPHA] = rates.alpha_initial
-        state, state_offsets = _pack(
+        return _pack(
             [
                 np.full((n_rules, n), fnn.initial_weight),
                 np.repeat(np.asarray(fnn.centres), p),  # m, rule-major: rule k's p entries together
@@ -289,7 +290,19 @@ class RafnnController(Controller):
                 np.zeros(4 * n),  # scratch: z1, z2, alpha1, alpha1_dot
             ]
         )
-        layout = np.array([n, p, n_rules, INPUT_MODES[fnn.inputs], *gain_offsets, *state_offsets], dtype=np.int64)
+
+    def kernel(self, n_joints: int, control_period: float, seed: int) -> ControllerKernel:
+        """Pack for the loop; RAFNN's initial state is deterministic (``seed`` is unused)."""
+        from rafnn_cli.controllers import _rafnn_kernels as kernels  # numba: only when a run is packed
+
+        g = self.gains
+        if n_joints != N_JOINTS:
+            raise ValueError(f"RAFNN gains are for {N_JOINTS} joints, not {n_joints}")
+        n, p, n_rules = n_joints, g.n_inputs, g.n_rules
+        gains, gain_offsets = self.packed_gains()
+        state, state_offsets = self.initial_state()
+        n_integrated = n_rules * n + 2 * n_rules * p + 4 + N_SCALAR_STATE + 2 * n  # W, m, b, beta, S, alpha, D_hat
+        layout = np.array([n, p, n_rules, INPUT_MODES[g.fnn.inputs], *gain_offsets, *state_offsets], dtype=np.int64)
         assert layout.size == LAYOUT_SIZE and state_offsets[7] == n_integrated  # scratch after the integrated part
         return ControllerKernel(
             step=kernels.rafnn_step,
