@@ -186,65 +186,15 @@ def beta_shrink(sliding_gain: float, gain_max: float) -> float:
 
 
 @njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
-def rafnn_law(
-    euler,
-    scale,
-    t,
-    q,
-    qd,
-    q_ref,
-    qd_ref,
-    qdd_ref,
-    gains,
-    layout,
-    state,
-    out_rate,
-    rate_at,
-    out_desired,
-    out_commanded,
-    out_adaptation,
-):  # pragma: no cover - compiled
-    """The law at the current state: tau_d (37), u (34), the logged values, and the rates of
-    (51) for every integrated state entry i (W, m, b, beta, S, alpha, d_r, d_l: the state's
-    first blocks), each evaluated at the current estimates.
-
-    Continuous form (``euler`` False, ``scale`` 1): ``out_rate[rate_at + i]`` = d state_i / dt;
-    the state is not changed. Sampled form (``euler`` True, ``scale`` dt, ``out_rate`` the state
-    itself, ``rate_at`` 0): state_i + dt * rate_i, written in place after the last read of
-    state_i, beta from its projected value; the step then applies the bounds. ``euler`` is a
-    constant at both call sites (the law is inlined), so the sampled step compiles to the same
-    arithmetic, FMA contractions included, as when it held the law itself.
-    """
-    # Offsets, not array views: a view per block costs more than the arithmetic of the step.
+def backstepping_errors(q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state) -> float:  # pragma: no cover
+    """(9)-(12): z1 = q_d - q, alpha1 = qd_d + lambda1 z1, z2 = alpha1 - qd, alpha1_dot; writes z1,
+    z2 and the FNN inputs s into the state's scratch and returns |z2|^2."""
     n = layout[L_JOINTS]
-    p = layout[L_INPUTS]
-    n_rules = layout[L_RULES]
     g_lambda1 = layout[L_G_LAMBDA1]
-    g_lambda2 = layout[L_G_LAMBDA2]
     g_scale = layout[L_G_SCALE]
-    g_weight_rate = layout[L_G_WEIGHT_RATE]
-    g_centre_rate = layout[L_G_CENTRE_RATE]
-    g_width_rate = layout[L_G_WIDTH_RATE]
-    g_beta_rate = layout[L_G_BETA_RATE]
-    g_scalars = layout[L_G_SCALARS]
-    x_weights = layout[L_S_WEIGHTS]  # W (N, n) row-major
-    x_centres = layout[L_S_CENTRES]  # m, rule-major (entry k * p + i)
-    x_widths = layout[L_S_WIDTHS]  # b, rule-major
-    x_beta = layout[L_S_BETA]
-    x_scalars = layout[L_S_SCALARS]
-    x_right = layout[L_S_DEADZONE_RIGHT]
-    x_left = layout[L_S_DEADZONE_LEFT]
     x_s = layout[L_S_INPUT]  # scratch: s (p,)
-    x_rules = layout[L_S_RULES]  # scratch: delta (N,)
-    x_offsets = layout[L_S_OFFSETS]  # scratch: d_ik = (s_i - m_ik) / b_ik, rule-major
-    x_inverse_widths = layout[L_S_INVERSE_WIDTHS]  # scratch: 1 / b_ik, rule-major
-    x_regressors = layout[L_S_REGRESSORS]  # scratch: delta - Upsilon^T m - Gamma^T b (N,)
-    x_wz2 = layout[L_S_WEIGHTED_Z2]  # scratch: W z2 (N,)
     x_z1 = layout[L_S_ERRORS]  # scratch: z1, z2, alpha1, alpha1_dot (n each)
     x_z2 = x_z1 + n
-    r = rate_at - x_weights  # out_rate index of state entry i: r + i
-
-    # (9)-(12): z1 = q_d - q, alpha1 = qd_d + lambda1 z1, z2 = alpha1 - qd, alpha1_dot
     model_inputs = layout[L_MODE] == INPUTS_MODEL
     z2_norm2 = 0.0
     for j in range(n):
@@ -264,47 +214,55 @@ def rafnn_law(
         else:  # s = [z1, z2] / scale
             state[x_s + j] = z1 / gains[g_scale + j]
             state[x_s + n + j] = z2 / gains[g_scale + n + j]
-    z2_norm = math.sqrt(z2_norm2)
+    return z2_norm2
 
-    # (24)-(25), with the regressor of the W law that Upsilon, Gamma of (41)-(42) give
-    centre_norm2, width_norm2, width_min = fnn_forward_at(
-        state, p, n_rules, x_s, x_centres, x_widths, x_rules, x_offsets, x_inverse_widths, x_regressors
-    )
 
+@njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
+def weighted_errors(layout, state) -> float:  # pragma: no cover - compiled
+    """(W z2)_k for every rule into the state's scratch; returns |W|^2 (Frobenius)."""
+    n = layout[L_JOINTS]
+    x_weights = layout[L_S_WEIGHTS]  # W (N, n) row-major
+    x_z2 = layout[L_S_ERRORS] + n
+    x_wz2 = layout[L_S_WEIGHTED_Z2]
     weight_norm2 = 0.0
-    for k in range(n_rules):
+    for k in range(layout[L_RULES]):
         acc = 0.0
         for j in range(n):
             w = state[x_weights + k * n + j]
             acc += w * state[x_z2 + j]
             weight_norm2 += w * w
         state[x_wz2 + k] = acc  # (W z2)_k
-    # Omega0 = [1, |m|, |b|, |W|] (44), Frobenius norms; sliding gain beta^T Omega0
-    centre_norm = math.sqrt(centre_norm2)
-    width_norm = math.sqrt(width_norm2)
-    weight_norm = math.sqrt(weight_norm2)
-    beta0 = state[x_beta]
-    beta1 = state[x_beta + 1]
-    beta2 = state[x_beta + 2]
-    beta3 = state[x_beta + 3]
-    sliding_gain = beta0 + beta1 * centre_norm + beta2 * width_norm + beta3 * weight_norm
-    gain_max = gains[g_scalars + G_SLIDING_GAIN_MAX]
-    shrink = beta_shrink(sliding_gain, gain_max)
-    if shrink != 1.0:
-        # robust: projection of beta onto {beta^T Omega0 <= gain_max} (by scaling), before use
-        beta0 *= shrink
-        beta1 *= shrink
-        beta2 *= shrink
-        beta3 *= shrink
-        sliding_gain = gain_max
+    return weight_norm2
 
-    boundary_min = gains[g_scalars + G_BOUNDARY_MIN]
-    sliding_s = max(state[x_scalars + STATE_S], boundary_min)
-    zeta = max(gains[g_scalars + G_ZETA_INITIAL] * math.exp(-gains[g_scalars + G_ZETA_DECAY] * t), boundary_min)
-    alpha = state[x_scalars + STATE_ALPHA]
-    smc_factor = sliding_gain * sliding_gain / (z2_norm * sliding_gain + sliding_s)  # (47)
-    alpha_factor = alpha / (z2_norm + zeta)  # (48)
 
+@njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
+def torques_and_deadzone_steps(
+    euler,
+    scale,
+    gains,
+    layout,
+    state,
+    smc_factor,
+    alpha_factor,
+    z2_norm,
+    out_rate,
+    r,
+    out_desired,
+    out_commanded,
+    out_adaptation,
+) -> float:  # pragma: no cover - compiled
+    """tau_d (37) with the capped switching gain (47)-(48), u (34), the dead-zone estimates used
+    (logged) and their step of (51) into ``out_rate[r + i]``; returns |y_hat|^2."""  # fmt: skip
+    n = layout[L_JOINTS]
+    n_rules = layout[L_RULES]
+    g_lambda2 = layout[L_G_LAMBDA2]
+    g_scalars = layout[L_G_SCALARS]
+    x_weights = layout[L_S_WEIGHTS]
+    x_right = layout[L_S_DEADZONE_RIGHT]
+    x_left = layout[L_S_DEADZONE_LEFT]
+    x_rules = layout[L_S_RULES]
+    x_z1 = layout[L_S_ERRORS]
+    x_z2 = x_z1 + n
     rate_d = gains[g_scalars + G_DEADZONE_RATE]
     leak_d = gains[g_scalars + G_DEADZONE_LEAKAGE] * z2_norm
     y_hat_norm2 = 0.0
@@ -331,9 +289,28 @@ def rafnn_law(
         step_left = scale * rate_d * ((1.0 - eta) * z2 - leak_d * left)
         out_rate[r + x_right + j] = right + step_right if euler else step_right
         out_rate[r + x_left + j] = left + step_left if euler else step_left
+    return y_hat_norm2
 
-    # (51) FNN parameters
-    sigma = gains[g_scalars + G_WEIGHT_LEAKAGE]
+
+@njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
+def fnn_parameter_steps(euler, scale, gains, layout, state, out_rate, r):  # pragma: no cover - compiled
+    """(51) for W (with the robust leakage), m and b into ``out_rate[r + i]``."""
+    n = layout[L_JOINTS]
+    p = layout[L_INPUTS]
+    n_rules = layout[L_RULES]
+    g_weight_rate = layout[L_G_WEIGHT_RATE]
+    g_centre_rate = layout[L_G_CENTRE_RATE]
+    g_width_rate = layout[L_G_WIDTH_RATE]
+    x_weights = layout[L_S_WEIGHTS]
+    x_centres = layout[L_S_CENTRES]
+    x_widths = layout[L_S_WIDTHS]
+    x_rules = layout[L_S_RULES]
+    x_offsets = layout[L_S_OFFSETS]
+    x_inverse_widths = layout[L_S_INVERSE_WIDTHS]
+    x_regressors = layout[L_S_REGRESSORS]
+    x_wz2 = layout[L_S_WEIGHTED_Z2]
+    x_z2 = layout[L_S_ERRORS] + n
+    sigma = gains[layout[L_G_SCALARS] + G_WEIGHT_LEAKAGE]
     for k in range(n_rules):
         regressor = state[x_regressors + k]  # delta_k - (Upsilon^T m)_k - (Gamma^T b)_k
         rate = scale * gains[g_weight_rate + k]
@@ -352,6 +329,85 @@ def rafnn_law(
             centre_at, width_at = x_centres + entry, x_widths + entry
             out_rate[r + centre_at] = state[centre_at] + centre_step if euler else centre_step
             out_rate[r + width_at] = state[width_at] + width_step if euler else width_step
+
+
+@njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
+def rafnn_law(
+    euler,
+    scale,
+    t,
+    q,
+    qd,
+    q_ref,
+    qd_ref,
+    qdd_ref,
+    gains,
+    layout,
+    state,
+    out_rate,
+    rate_at,
+    out_desired,
+    out_commanded,
+    out_adaptation,
+):  # pragma: no cover - compiled
+    """The law at the current state: tau_d (37), u (34), the logged values, and the rates of
+    (51) for every integrated state entry i (W, m, b, beta, S, alpha, d_r, d_l: the state's
+    first blocks), each evaluated at the current estimates.
+
+    Continuous form (``euler`` False, ``scale`` 1): ``out_rate[rate_at + i]`` = d state_i / dt;
+    the state is not changed. Sampled form (``euler`` True, ``scale`` dt, ``out_rate`` the state
+    itself, ``rate_at`` 0): state_i + dt * rate_i, written in place after the last read of
+    state_i, beta from its projected value; the step then applies the bounds. ``euler`` is a
+    constant at both call sites (the law and its pieces are inlined), so the sampled step
+    compiles to the same arithmetic, FMA contractions included, as when it held the law itself.
+    """
+    # Offsets, not array views: a view per block costs more than the arithmetic of the step.
+    g_beta_rate = layout[L_G_BETA_RATE]
+    g_scalars = layout[L_G_SCALARS]
+    x_beta = layout[L_S_BETA]
+    x_scalars = layout[L_S_SCALARS]
+    r = rate_at - layout[L_S_WEIGHTS]  # out_rate index of state entry i: r + i
+
+    z2_norm2 = backstepping_errors(q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state)  # (9)-(12)
+    z2_norm = math.sqrt(z2_norm2)
+    # (24)-(25), with the regressor of the W law that Upsilon, Gamma of (41)-(42) give
+    centre_norm2, width_norm2, width_min = fnn_forward_at(
+        state, layout[L_INPUTS], layout[L_RULES], layout[L_S_INPUT], layout[L_S_CENTRES], layout[L_S_WIDTHS],
+        layout[L_S_RULES], layout[L_S_OFFSETS], layout[L_S_INVERSE_WIDTHS], layout[L_S_REGRESSORS],
+    )  # fmt: skip
+    weight_norm2 = weighted_errors(layout, state)
+
+    # Omega0 = [1, |m|, |b|, |W|] (44), Frobenius norms; sliding gain beta^T Omega0
+    centre_norm = math.sqrt(centre_norm2)
+    width_norm = math.sqrt(width_norm2)
+    weight_norm = math.sqrt(weight_norm2)
+    beta0 = state[x_beta]
+    beta1 = state[x_beta + 1]
+    beta2 = state[x_beta + 2]
+    beta3 = state[x_beta + 3]
+    sliding_gain = beta0 + beta1 * centre_norm + beta2 * width_norm + beta3 * weight_norm
+    gain_max = gains[g_scalars + G_SLIDING_GAIN_MAX]
+    shrink = beta_shrink(sliding_gain, gain_max)
+    if shrink != 1.0:
+        # robust: projection of beta onto {beta^T Omega0 <= gain_max} (by scaling), before use
+        beta0 *= shrink
+        beta1 *= shrink
+        beta2 *= shrink
+        beta3 *= shrink
+        sliding_gain = gain_max
+
+    boundary_min = gains[g_scalars + G_BOUNDARY_MIN]
+    sliding_s = max(state[x_scalars + STATE_S], boundary_min)
+    zeta = max(gains[g_scalars + G_ZETA_INITIAL] * math.exp(-gains[g_scalars + G_ZETA_DECAY] * t), boundary_min)
+    alpha = state[x_scalars + STATE_ALPHA]
+    smc_factor = sliding_gain * sliding_gain / (z2_norm * sliding_gain + sliding_s)  # (47)
+    alpha_factor = alpha / (z2_norm + zeta)  # (48)
+    y_hat_norm2 = torques_and_deadzone_steps(
+        euler, scale, gains, layout, state, smc_factor, alpha_factor, z2_norm, out_rate, r,
+        out_desired, out_commanded, out_adaptation,
+    )  # fmt: skip
+
+    fnn_parameter_steps(euler, scale, gains, layout, state, out_rate, r)  # (51) W, m, b
     beta_steps = (
         scale * gains[g_beta_rate] * z2_norm,
         scale * gains[g_beta_rate + 1] * z2_norm * centre_norm,
