@@ -16,8 +16,8 @@ import numpy as np
 from numba import njit
 
 from rafnn_cli._tables import Positive, Table
+from rafnn_cli.controllers._pid_kernels import pid_step
 from rafnn_cli.controllers.base import RATE_SIGNATURE, STEP_SIGNATURE, Controller, ControllerKernel, no_projection
-from rafnn_cli.controllers.pid import pid_step
 
 
 class SampledOnlyGains(Table, frozen=True, kw_only=True):

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from rafnn_cli.config import load_gain_set
+from rafnn_cli.controllers import _rafnn_kernels as rafnn_kernels
 from rafnn_cli.controllers import rafnn
 from rafnn_cli.runner import build_controller
 
@@ -130,12 +131,12 @@ def test_rafnn_project_enforces_the_robust_constraints_and_says_so() -> None:
 def test_rafnn_constraint_helpers() -> None:
     """|m| <= bound for either sign (bound 0: off), b >= floor for any floor > 0 (0: off),
     beta's shrink factor only when the gain is above a positive maximum."""
-    assert rafnn.bounded_centre(3.0, 2.0) == 2.0 and rafnn.bounded_centre(-3.0, 2.0) == -2.0
-    assert rafnn.bounded_centre(1.5, 2.0) == 1.5 and rafnn.bounded_centre(-7.0, 0.0) == -7.0
-    assert rafnn.floored_width(0.1, 0.5) == 0.5 and rafnn.floored_width(0.1, 2.0) == 2.0
-    assert rafnn.floored_width(0.7, 0.5) == 0.7 and rafnn.floored_width(0.1, 0.0) == 0.1
-    assert rafnn.beta_shrink(8.0, 2.0) == 0.25 and rafnn.beta_shrink(1.0, 2.0) == 1.0
-    assert rafnn.beta_shrink(8.0, 0.0) == 1.0
+    assert rafnn_kernels.bounded_centre(3.0, 2.0) == 2.0 and rafnn_kernels.bounded_centre(-3.0, 2.0) == -2.0
+    assert rafnn_kernels.bounded_centre(1.5, 2.0) == 1.5 and rafnn_kernels.bounded_centre(-7.0, 0.0) == -7.0
+    assert rafnn_kernels.floored_width(0.1, 0.5) == 0.5 and rafnn_kernels.floored_width(0.1, 2.0) == 2.0
+    assert rafnn_kernels.floored_width(0.7, 0.5) == 0.7 and rafnn_kernels.floored_width(0.1, 0.0) == 0.1
+    assert rafnn_kernels.beta_shrink(8.0, 2.0) == 0.25 and rafnn_kernels.beta_shrink(1.0, 2.0) == 1.0
+    assert rafnn_kernels.beta_shrink(8.0, 0.0) == 1.0
 
 
 def test_nn_gains_are_for_three_joints() -> None:
