@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import time
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from rafnn_cli._names import checked_name
@@ -119,8 +120,6 @@ def _run_jobs(
     from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_context
 
-    from optuna.trial import TrialState
-
     from rafnn_cli.tuning.batch import batch_unsupported
 
     if batch_unsupported(objective) is None:
@@ -142,19 +141,11 @@ def _run_jobs(
                     time.sleep(WAIT_SECONDS)
                     continue
                 assert not isinstance(batch, str)
-                try:
-                    results = list(pool.map(_evaluate_reserved, [trial._trial_id for trial in batch]))
-                except BaseException:
-                    for trial in batch:
-                        with contextlib.suppress(Exception):
-                            study.tell(trial, state=TrialState.FAIL)
-                    raise
-                for trial, (state, values) in zip(batch, results, strict=True):
-                    study.tell(trial, values, state=state)
-                    report.count(state.name.lower())
-                commit_storage(study._storage)
-                if on_progress is not None:
-                    on_progress(study)
+
+                def evaluate(batch: list[Any] = batch) -> list[tuple[Any, Any]]:
+                    return list(pool.map(_evaluate_reserved, [trial._trial_id for trial in batch]))
+
+                _tell_batch(study, batch, evaluate, report, on_progress)
     finally:
         lock.close()
         commit_storage(study._storage, force=True)
@@ -171,7 +162,6 @@ def _run_batched(
     """``--jobs N`` through the batch entry point (:mod:`rafnn_cli.tuning.batch`): the same
     reservation of N trials at a time as the worker processes, their runs simulated together in
     N threads in this process, then recorded and told in trial order."""
-    from optuna.trial import TrialState
 
     from rafnn_cli.tuning.batch import score_batch
 
@@ -189,24 +179,42 @@ def _run_batched(
                 time.sleep(WAIT_SECONDS)
                 continue
             assert not isinstance(batch, str)
-            try:
+
+            def evaluate(batch: list[Any] = batch) -> list[tuple[Any, Any]]:
                 scores = score_batch(objective, [objective.suggest(trial) for trial in batch], request.jobs)
-                results = [run_trial(trial, objective, score) for trial, score in zip(batch, scores, strict=True)]
-            except BaseException:
-                for trial in batch:
-                    with contextlib.suppress(Exception):
-                        study.tell(trial, state=TrialState.FAIL)
-                raise
-            for trial, (state, values) in zip(batch, results, strict=True):
-                study.tell(trial, values, state=state)
-                report.count(state.name.lower())
-            commit_storage(study._storage)
-            if on_progress is not None:
-                on_progress(study)
+                return [run_trial(trial, objective, score) for trial, score in zip(batch, scores, strict=True)]
+
+            _tell_batch(study, batch, evaluate, report, on_progress)
     finally:
         lock.close()
         commit_storage(study._storage, force=True)
     return [report]
+
+
+def _tell_batch(
+    study: optuna.Study,
+    batch: list[Any],
+    evaluate: Callable[[], list[tuple[Any, Any]]],
+    report: WorkerReport,
+    on_progress: ProgressHook | None,
+) -> None:
+    """Evaluate a reserved batch and tell its results in trial order, then commit the storage
+    once; if the evaluation fails, every trial of the batch is told FAIL before the error goes on."""
+    from optuna.trial import TrialState
+
+    try:
+        results = evaluate()
+    except BaseException:
+        for trial in batch:
+            with contextlib.suppress(Exception):
+                study.tell(trial, state=TrialState.FAIL)
+        raise
+    for trial, (state, values) in zip(batch, results, strict=True):
+        study.tell(trial, values, state=state)
+        report.count(state.name.lower())
+    commit_storage(study._storage)
+    if on_progress is not None:
+        on_progress(study)
 
 
 _EVALUATOR: dict[str, Any] = {}
