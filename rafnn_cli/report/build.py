@@ -267,28 +267,43 @@ def tracking_section(
     draw: Draw | None = None,
 ) -> dict[str, Any]:
     """One tracking figure (6, 8 or 9): the full run, its zooms and the case's metrics table."""
-    from rafnn_cli.analysis.metrics import headline_names
 
     spec = pipeline.figures[index]
     case = pipeline.cases[spec.case]
     records = [r for r in comparison.records if r.case == spec.case]
     traces = [controller_trace(r.controller, frames[(r.case, r.controller)], r.failure_time) for r in records]
-    onset = case.disturbance_onset
-    figure_id = f"fig{spec.number}"
-    main, zooms = _tracking_figures(draw or draw_now, figure_id, traces, spec.zooms, onset)
-    columns = list(headline_names(_case_settings(case)))
-    rows = [(figures.controller_label(r.controller), r.headline) for r in records]
-    statuses = [
-        {
-            "controller": figures.controller_label(r.controller),
-            "gain_set": r.gain_set,
-            "status": r.status,
-            "failure": r.failure,
-            "failure_time": r.failure_time,
-        }
-        for r in records
-        if r.status != "completed"
+    entry = _tracking_entry(
+        f"fig{spec.number}",
+        spec,
+        case,
+        records,
+        traces,
+        lambda r: figures.controller_label(r.controller),
+        draw or draw_now,
+    )
+    # the hash each drawn log holds (read from the file, as compare's records are)
+    entry["sources"] = [
+        {"controller": figures.controller_label(r.controller), "config_hash": r.config_hash} for r in records
     ]
+    return entry
+
+
+def _tracking_entry(
+    figure_id: str,
+    spec: TrackingFigure,
+    case: Case,
+    records: Sequence[ComparisonRecord],
+    traces: Sequence[figures.ControllerTrace],
+    label: Callable[[ComparisonRecord], str],
+    draw: Draw,
+) -> dict[str, Any]:
+    """A tracking figure's page entry: the figure and its zooms, the case's metrics table (a row
+    per record, named by ``label``) and the records that did not complete."""
+    from rafnn_cli.analysis.metrics import headline_names
+
+    onset = case.disturbance_onset
+    main, zooms = _tracking_figures(draw, figure_id, traces, spec.zooms, onset)
+    rows = [(label(r), r.headline) for r in records]
     return {
         "id": figure_id,
         "number": spec.number,
@@ -297,11 +312,17 @@ def tracking_section(
         "svg": main,
         "zooms": zooms,
         "onset": onset,
-        "table": metrics_table(rows, columns),
-        "diverged": statuses,
-        # the hash each drawn log holds (read from the file, as compare's records are)
-        "sources": [
-            {"controller": figures.controller_label(r.controller), "config_hash": r.config_hash} for r in records
+        "table": metrics_table(rows, list(headline_names(_case_settings(case)))),
+        "diverged": [
+            {
+                "controller": label(r),
+                "gain_set": r.gain_set,
+                "status": r.status,
+                "failure": r.failure,
+                "failure_time": r.failure_time,
+            }
+            for r in records
+            if r.status != "completed"
         ],
     }
 
@@ -368,35 +389,18 @@ def _world_figure(
     draw: Draw,
 ) -> dict[str, Any]:
     """One tracking figure of a world (the runs of its case), its zooms, metrics table and failures."""
-    from rafnn_cli.analysis.metrics import headline_names
 
     records = [r for r in all_records if r.case == spec.case]
     traces = [_world_trace(r, *styles[(r.controller, r.gain_set)]) for r in records]
-    onset = case.disturbance_onset
-    figure_id = f"{world_name}-fig{spec.number}"
-    main, zooms = _tracking_figures(draw, figure_id, traces, spec.zooms, onset)
-    rows = [(styles[(r.controller, r.gain_set)][0], r.headline) for r in records]
-    return {
-        "id": figure_id,
-        "number": spec.number,
-        "case": case,
-        "title": re.sub(r"\s*\(Fig\. ?\d+\)\s*$", "", case.title),
-        "svg": main,
-        "zooms": zooms,
-        "onset": onset,
-        "table": metrics_table(rows, list(headline_names(_case_settings(case)))),
-        "diverged": [
-            {
-                "controller": styles[(r.controller, r.gain_set)][0],
-                "gain_set": r.gain_set,
-                "status": r.status,
-                "failure": r.failure,
-                "failure_time": r.failure_time,
-            }
-            for r in records
-            if r.status != "completed"
-        ],
-    }
+    return _tracking_entry(
+        f"{world_name}-fig{spec.number}",
+        spec,
+        case,
+        records,
+        traces,
+        lambda r: styles[(r.controller, r.gain_set)][0],
+        draw,
+    )
 
 
 def _world_verdicts(result: WorldComparison) -> list[dict[str, Any]]:
