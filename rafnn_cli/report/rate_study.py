@@ -4,12 +4,15 @@ It answers "how does the literal paper law behave at 1, 2, 5, 10 kHz, and the de
 with a few numbers per run: steady RMS error, peak applied and desired torque, and whether
 (and when) the run diverged. The runs are made in memory, like tuning's (a 30 s run at 10 kHz
 would be a ~270 MB log); each result is cached as a small JSON file keyed by the hash of the
-run's full configuration, so a warm report does not repeat them.
+run's full configuration, so a warm report does not repeat them. A cached file is
+``{"format", "config_hash", "sha256", "result"}``; it is used only when it parses, names the run's
+hash and its result matches its sha256 (of the result's canonical JSON); anything else is run again.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 from collections.abc import Callable
@@ -26,7 +29,7 @@ from rafnn_cli._workers import Workers
 from rafnn_cli.config import GainSet, with_spec
 from rafnn_cli.report.pipeline import RateStudy
 
-CACHE_FORMAT = "rafnn.rate-study/2"
+CACHE_FORMAT = "rafnn.rate-study/3"
 
 
 @dataclass(frozen=True)
@@ -84,11 +87,19 @@ def _cache_file(cache: Path, gain_set: GainSet, rate: float, digest: str) -> Pat
     return cache / f"{gain_set.name}-{rate_label(rate)}-{digest[:16]}.json"
 
 
+def _result_sha256(result: dict[str, Any]) -> str:
+    """The sha256 of a cached result's canonical JSON (sorted keys, no spaces)."""
+    canonical = json.dumps(result, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
+
+
 def _read_cache(path: Path, digest: str) -> RateResult | None:
     try:
         document = json.loads(path.read_text(encoding="utf-8"))
         if document.get("format") != CACHE_FORMAT or document.get("config_hash") != digest:
             return None
+        if document.get("sha256") != _result_sha256(document["result"]):
+            return None  # edited or damaged: run again
         values: dict[str, Any] = {k: (math.nan if v is None else v) for k, v in document["result"].items()}
         values["failure"] = document["result"]["failure"]
         values["failure_time"] = document["result"]["failure_time"]
@@ -104,7 +115,13 @@ def _write_cache(path: Path, result: RateResult) -> None:
         for key, value in asdict(result).items()
     }
     values["rate"] = "continuous" if math.isinf(result.rate) else result.rate
-    text = json.dumps({"format": CACHE_FORMAT, "config_hash": result.config_hash, "result": values}, indent=1)
+    document = {
+        "format": CACHE_FORMAT,
+        "config_hash": result.config_hash,
+        "sha256": _result_sha256(values),
+        "result": values,
+    }
+    text = json.dumps(document, indent=1)
     write_text(path, text + "\n", where="--runs")
 
 
