@@ -154,3 +154,18 @@ def test_stale_temporaries_of_killed_writers_are_swept_and_nothing_else(tmp_path
     remaining = {p.name for p in tmp_path.iterdir()}
     assert remaining == {*names.values(), "report.json"} - {names["stale"]}
     assert sweep_stale_temporaries(tmp_path) == []
+
+
+def test_latest_is_rewritten_only_when_it_would_change(tmp_path: Path) -> None:
+    """Reusing the latest log again leaves ``latest.json`` as it is (no write, no fsync); pointing
+    it at another log, or repairing a damaged pointer, writes it."""
+    first = runner.run_to_log(request(seed=0), tmp_path)
+    pointer = first.path.parent / store.LATEST_FILE
+    inode = pointer.stat().st_ino
+    assert runner.run_to_log(request(seed=0), tmp_path).reused
+    assert pointer.stat().st_ino == inode  # an atomic rewrite would have a new inode
+    second = runner.run_to_log(request(seed=1), tmp_path)
+    assert pointer.stat().st_ino != inode and store.latest_name(first.path.parent) == second.path.name
+    pointer.write_text("{damaged", encoding="utf-8")
+    assert runner.run_to_log(request(seed=1), tmp_path).reused
+    assert store.latest_name(first.path.parent) == second.path.name

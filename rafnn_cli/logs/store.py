@@ -184,7 +184,14 @@ def mark_latest(root: Path, case: str, controller: str, path: Path, metadata: di
         "gain_set": metadata.get("gain_set"),
         "seed": metadata.get("seed"),
     }
-    write_text(folder / LATEST_FILE, json.dumps(pointer, indent=1, sort_keys=True) + "\n", where="--runs")
+    text = json.dumps(pointer, indent=1, sort_keys=True) + "\n"
+    target = folder / LATEST_FILE
+    try:
+        if target.read_text(encoding="utf-8") == text:
+            return  # already points there: a reused log costs no write (and no fsync)
+    except (OSError, UnicodeDecodeError):
+        pass  # none yet, or unreadable: write it
+    write_text(target, text, where="--runs")
 
 
 def latest_name(folder: Path) -> str | None:
