@@ -27,7 +27,7 @@ from rafnn_cli.sim.specs import Run
 if TYPE_CHECKING:
     import polars as pl
 
-    from rafnn_cli.logs.runlog import FrameTap
+    from rafnn_cli.logs.runlog import FrameTap, RunLog
 
 CONTROLLER_ORDER = ("rafnn", "nn", "pid")
 MEMORY_PER_SAMPLE = 1200  # [bytes] peak RSS per sample when a run's whole frame is read back (compare, report)
@@ -274,6 +274,33 @@ def run_to_log(
     frame = tap.frame() if frame_columns else None
     seconds = time.perf_counter() - started
     return RunOutcome(request, path, digest, False, frame, last.status, last.failure, last.failure_time, seconds)
+
+
+def read_stored_log(request: RunRequest, runs: Path) -> tuple[RunOutcome, RunLog] | None:
+    """The log of ``request`` under its first name in the run store, verified and read in one
+    pass — what :func:`run_to_log`'s reuse followed by ``read_run_log`` does with two — or None
+    when that file is missing, does not verify or holds another configuration (then
+    :func:`run_to_log` decides: it reports a damaged file, looks beside it and makes the run)."""
+    from rafnn_cli.logs import store
+    from rafnn_cli.logs.runlog import read_run_log
+    from rafnn_cli.provenance import config_hash as hash_of
+
+    digest = hash_of(request.configuration(build_controller(request.gain_set)))
+    case, name = request.case.name, request.controller_name
+    path = store.log_folder(runs, case, name) / f"{digest[: store.HASH_DIGITS]}.mcap"
+    if not path.is_file():
+        return None
+    try:
+        log = read_run_log(path)  # verifies the whole file first
+    except InputError:
+        return None
+    metadata = log.metadata
+    if metadata.get("config_hash") != digest:
+        return None
+    store.mark_latest(runs, case, name, path, metadata)
+    status = str(metadata.get("status", "completed"))
+    failure, failure_time = metadata.get("failure"), metadata.get("failure_time")
+    return RunOutcome(request, path, digest, True, None, status, failure, failure_time, 0.0), log
 
 
 STREAM_SAMPLES = 2_048  # [log samples] per chunk the loop hands to the log writer

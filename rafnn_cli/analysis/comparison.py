@@ -89,10 +89,11 @@ class Comparison:
         return [BaselineRecord(r.case, r.controller, str(r.log), r.metrics) for r in self.records]
 
 
-def _record(outcome: runner.RunOutcome, metric_names: Sequence[str] | None = None) -> ComparisonRecord:
+def _record(outcome: runner.RunOutcome, metric_names: Sequence[str] | None = None, log: Any = None) -> ComparisonRecord:
+    """The record of ``outcome``'s log: read back (verified) here, or ``log`` when it was just read."""
     from rafnn_cli.logs.runlog import read_run_log
 
-    log = read_run_log(outcome.path)
+    log = log if log is not None else read_run_log(outcome.path)
     held = log.metadata.get("config_hash")
     if held != outcome.config_hash:  # the store found it by this hash: anything else is a bug or a race
         raise InputError(str(outcome.path), f"holds configuration {held!r}, not {outcome.config_hash!r}")
@@ -142,6 +143,7 @@ class MadeLog:
 
     outcome: runner.RunOutcome
     warnings: tuple[str, ...]
+    log: Any = field(default=None, repr=False, compare=False)  # the RunLog when read here already
 
 
 def make_log(request: runner.RunRequest, out: Path, reuse: bool) -> MadeLog:
@@ -149,6 +151,16 @@ def make_log(request: runner.RunRequest, out: Path, reuse: bool) -> MadeLog:
     warnings: list[str] = []
     outcome = runner.run_to_log(request, out, reuse=reuse, warn=warnings.append)
     return MadeLog(outcome, tuple(warnings))  # no frame kept (none asked): small to send back
+
+
+def reuse_or_make_log(request: runner.RunRequest, out: Path) -> MadeLog:
+    """The stored log of ``request`` verified and read once, here (polars: never a worker job);
+    when its file is missing or does not verify, :func:`make_log` (which reports and runs)."""
+    found = runner.read_stored_log(request, out)
+    if found is None:
+        return make_log(request, out, True)
+    outcome, log = found
+    return MadeLog(outcome, (), log)
 
 
 @dataclass
@@ -177,7 +189,7 @@ class PendingRuns:
                 outcome = made.outcome
                 state = "reused" if outcome.reused else f"{outcome.status} in {outcome.seconds:.2f} s"
                 progress(f"{label(index, request)}: {state}")
-            record = _record(made.outcome, metric_names)
+            record = _record(made.outcome, metric_names, made.log)
             records.append(record if keep_frames else dataclasses.replace(record, frame=None))
         return records
 
@@ -200,7 +212,7 @@ def start_runs(
 
         git_commit(), package_versions()  # asked once here (cached), not once per worker
     futures = [
-        where.submit(make_log, request, root, reuse)
+        here.submit(reuse_or_make_log, request, root) if where is here else where.submit(make_log, request, root, reuse)
         for where, request, root in zip(chosen, requests, roots, strict=True)
     ]
     return PendingRuns(list(requests), futures)
