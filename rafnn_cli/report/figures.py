@@ -231,6 +231,19 @@ def render(figure_id: str, draw, *args, **kwargs) -> str:
 
 # --------------------------------------------------------------------------------------------- plots
 
+
+def _column_grid(figure, rows: int, columns: int):  # -> 2-D array of matplotlib Axes
+    """``figure.subplots(rows, columns, sharex=True)`` as it is drawn here, without sharing: every
+    axes gets its x limits set by the caller, so only the hidden tick labels of the upper rows are
+    left to do. The same SVG bytes; sharing made each axis measure its siblings' tick labels at
+    every layout step (about a tenth of a figure's time)."""
+    axes = figure.subplots(rows, columns, squeeze=False)
+    for row in axes[:-1]:
+        for ax in row:
+            ax.tick_params(labelbottom=False)
+    return axes
+
+
 _ROWS = {
     "position": ("q_j [rad]", "position q and desired q_d"),
     "error": ("e_j = q_d − q [rad]", "tracking error"),
@@ -248,7 +261,7 @@ def _draw_tracking(
 ):
     joints = traces[0].error.shape[1]
     figure = _new_figure(height_per_row * len(rows) + 0.5)
-    axes = figure.subplots(len(rows), joints, sharex=True, squeeze=False)
+    axes = _column_grid(figure, len(rows), joints)
     handles: dict[str, object] = {}
     for column in range(joints):
         for row_index, row in enumerate(rows):
@@ -350,7 +363,7 @@ def tracking_figure_png(
 def _draw_deadzone(traces: Sequence[DeadZoneTrace], buckets: int):
     joints = traces[0].right.shape[1]
     figure = _new_figure(1.9 * len(traces) + 0.5)
-    axes = figure.subplots(len(traces), joints, sharex=True, squeeze=False)
+    axes = _column_grid(figure, len(traces), joints)
     colour = CONTROLLER_COLOURS["rafnn"]
     handles: dict[str, object] = {}
     for row, trace in enumerate(traces):
@@ -377,11 +390,12 @@ def _draw_deadzone(traces: Sequence[DeadZoneTrace], buckets: int):
                 ax.set_title(f"joint {column + 1}")
             if row == len(traces) - 1:
                 ax.set_xlabel("time t [s]")
-            ax.set_xlim(trace.time[0], trace.time[-1])
             low = min(trace.true_left[column], float(np.nanmin(trace.left[:, column])))
             high = max(trace.true_right[column], float(np.nanmax(trace.right[:, column])))
             pad = 0.12 * (high - low or 1.0)
             ax.set_ylim(low - pad, high + pad)
+    for ax in axes.flat:  # one time axis for every row (the last case's, as when the axes were shared)
+        ax.set_xlim(traces[-1].time[0], traces[-1].time[-1])
     figure.legend(list(handles.values()), list(handles), loc="outside upper center", ncol=len(handles))
     return figure
 
