@@ -276,16 +276,23 @@ def run_to_log(
     return RunOutcome(request, path, digest, False, frame, last.status, last.failure, last.failure_time, seconds)
 
 
-def read_stored_log(request: RunRequest, runs: Path) -> tuple[RunOutcome, RunLog] | None:
+def config_digest(request: RunRequest) -> str:
+    """The configuration hash of ``request`` (its log's identity in the run store)."""
+    from rafnn_cli.provenance import config_hash
+
+    return config_hash(request.configuration(build_controller(request.gain_set)))
+
+
+def read_stored_log(request: RunRequest, runs: Path, digest: str | None = None) -> tuple[RunOutcome, RunLog] | None:
     """The log of ``request`` under its first name in the run store, verified and read in one
     pass — what :func:`run_to_log`'s reuse followed by ``read_run_log`` does with two — or None
     when that file is missing, does not verify or holds another configuration (then
-    :func:`run_to_log` decides: it reports a damaged file, looks beside it and makes the run)."""
+    :func:`run_to_log` decides: it reports a damaged file, looks beside it and makes the run).
+    ``digest``: the request's configuration hash when the caller has it (None: computed here)."""
     from rafnn_cli.logs import store
     from rafnn_cli.logs.runlog import read_run_log
-    from rafnn_cli.provenance import config_hash as hash_of
 
-    digest = hash_of(request.configuration(build_controller(request.gain_set)))
+    digest = digest if digest is not None else config_digest(request)
     case, name = request.case.name, request.controller_name
     path = store.log_folder(runs, case, name) / f"{digest[: store.HASH_DIGITS]}.mcap"
     if not path.is_file():

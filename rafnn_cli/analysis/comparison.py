@@ -153,10 +153,11 @@ def make_log(request: runner.RunRequest, out: Path, reuse: bool) -> MadeLog:
     return MadeLog(outcome, tuple(warnings))  # no frame kept (none asked): small to send back
 
 
-def reuse_or_make_log(request: runner.RunRequest, out: Path) -> MadeLog:
-    """The stored log of ``request`` verified and read once, here (polars: never a worker job);
-    when its file is missing or does not verify, :func:`make_log` (which reports and runs)."""
-    found = runner.read_stored_log(request, out)
+def reuse_or_make_log(request: runner.RunRequest, out: Path, digest: str | None = None) -> MadeLog:
+    """The stored log of ``request`` (configuration hash ``digest``, None: computed) verified and
+    read once, here (polars: never a worker job); when its file is missing or does not verify,
+    :func:`make_log` (which reports and runs)."""
+    found = runner.read_stored_log(request, out, digest)
     if found is None:
         return make_log(request, out, True)
     outcome, log = found
@@ -204,29 +205,28 @@ def start_runs(
     """Hand every request to ``workers`` (``out``: the run store, or one per request)."""
     roots = [out] * len(requests) if isinstance(out, Path) else list(out)
     here = Workers(1)  # a log that is there is only verified and read: not worth a worker
-    chosen = [
-        here if reuse and _stored(request, root) else workers for request, root in zip(requests, roots, strict=True)
-    ]
-    if workers.parallel and workers in chosen:
+    stored = [_stored(request, root) if reuse else None for request, root in zip(requests, roots, strict=True)]
+    if workers.parallel and None in stored:
         from rafnn_cli.provenance import git_commit, package_versions
 
         git_commit(), package_versions()  # asked once here (cached), not once per worker
     futures = [
-        here.submit(reuse_or_make_log, request, root) if where is here else where.submit(make_log, request, root, reuse)
-        for where, request, root in zip(chosen, requests, roots, strict=True)
+        here.submit(reuse_or_make_log, request, root, digest)
+        if digest is not None
+        else workers.submit(make_log, request, root, reuse)
+        for request, root, digest in zip(requests, roots, stored, strict=True)
     ]
     return PendingRuns(list(requests), futures)
 
 
-def _stored(request: runner.RunRequest, root: Path) -> bool:
-    """Whether the store at ``root`` has a file named for ``request``'s configuration (a hint for
-    where to make it: :func:`make_log` still verifies the file and runs when it does not)."""
+def _stored(request: runner.RunRequest, root: Path) -> str | None:
+    """The configuration hash of ``request`` when the store at ``root`` has a file named for it
+    (a hint for where to make it: the file is still verified, and run again when it does not)."""
     from rafnn_cli.logs.store import HASH_DIGITS, log_folder
-    from rafnn_cli.provenance import config_hash
 
-    digest = config_hash(request.configuration(runner.build_controller(request.gain_set)))
+    digest = runner.config_digest(request)
     folder = log_folder(root, request.case.name, request.controller_name)
-    return (folder / f"{digest[:HASH_DIGITS]}.mcap").is_file()
+    return digest if (folder / f"{digest[:HASH_DIGITS]}.mcap").is_file() else None
 
 
 def comparison_requests(
