@@ -103,7 +103,7 @@ def _record(outcome: runner.RunOutcome, metric_names: Sequence[str] | None = Non
     if not outcome.request.case.spec.n_steps or log.frame.height < 2:
         computed: dict[str, float | list[float]] = {}
     else:
-        computed = compute_available(log.frame, settings, wanted)
+        computed = _measured(outcome.path, log.frame, settings, wanted)
     return ComparisonRecord(
         case=outcome.request.case.name,
         controller=outcome.request.controller_name,
@@ -118,6 +118,24 @@ def _record(outcome: runner.RunOutcome, metric_names: Sequence[str] | None = Non
         headline=headline_values(computed, names),
         frame=log.frame,
     )
+
+
+def _measured(
+    path: Path, frame: Any, settings: MetricsSettings, wanted: Sequence[str] | None
+) -> dict[str, float | list[float]]:
+    """The metrics ``wanted`` of the stored log ``path`` (its ``frame``): kept from an earlier
+    measurement of the same bytes, settings and names (``analysis/metric_cache.py``, under the
+    store's root), or measured now and kept."""
+    from rafnn_cli.analysis import metric_cache
+
+    cache = path.parents[2] / metric_cache.FOLDER  # the store's root: <root>/<case>/<controller>/<log>
+    key = metric_cache.metrics_key(metric_cache.file_sha256(path), settings, wanted)
+    kept = metric_cache.read_metrics(cache, key)
+    if kept is not None:
+        return kept
+    computed = compute_available(frame, settings, wanted)
+    metric_cache.write_metrics(cache, key, computed)
+    return computed
 
 
 def headline_values(computed: Mapping[str, float | list[float]], names: Sequence[str]) -> dict[str, float]:
