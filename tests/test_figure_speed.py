@@ -25,8 +25,9 @@ def _deadzone(title: str, duration: float) -> figures.DeadZoneTrace:
 
 
 @pytest.fixture
-def shared_axes(monkeypatch: pytest.MonkeyPatch):
-    """Draw with ``figure.subplots(..., sharex=True)``, the plain way the grids were drawn before."""
+def plain(monkeypatch: pytest.MonkeyPatch):
+    """Draw the plain way the figures were drawn before: ``figure.subplots(..., sharex=True)`` and
+    every line measured by the layout."""
 
     def draw(function, *args, **kwargs) -> str:
         with monkeypatch.context() as patch:
@@ -35,19 +36,39 @@ def shared_axes(monkeypatch: pytest.MonkeyPatch):
                 "_column_grid",
                 lambda figure, rows, columns: figure.subplots(rows, columns, sharex=True, squeeze=False),
             )
+            patch.setattr(figures, "_clipped_lines_out_of_layout", lambda figure: None)
             return function(*args, **kwargs)
 
     return draw
 
 
-def test_tracking_figures_are_the_same_bytes_as_with_shared_axes(shared_axes) -> None:
+def test_tracking_figures_are_the_same_bytes_as_drawn_plainly(plain) -> None:
     traces = [_trace("rafnn", 0.1), _trace("pid", 0.2), _trace("nn", 0.3, duration=1.5)]
     markers = [(1.0, "d_e starts (1 s)")]
     for kwargs in ({}, {"rows": ("error", "torque"), "window": (0.5, 1.2), "height_per_row": 2.1}):
         fast = figures.tracking_figure("t", traces, markers=markers, **kwargs)
-        assert fast == shared_axes(figures.tracking_figure, "t", traces, markers=markers, **kwargs)
+        assert fast == plain(figures.tracking_figure, "t", traces, markers=markers, **kwargs)
 
 
-def test_the_deadzone_figure_is_the_same_bytes_as_with_shared_axes(shared_axes) -> None:
+def test_the_deadzone_figure_is_the_same_bytes_as_drawn_plainly(plain) -> None:
     traces = [_deadzone("simulation", 10.0), _deadzone("payload", 6.0)]  # different durations: one time axis
-    assert figures.deadzone_figure("dz", traces) == shared_axes(figures.deadzone_figure, "dz", traces)
+    assert figures.deadzone_figure("dz", traces) == plain(figures.deadzone_figure, "dz", traces)
+
+
+def test_the_other_figures_are_the_same_bytes_as_drawn_plainly(plain) -> None:
+    time = np.linspace(0.0, 3.0, 3001)
+    signals = [
+        figures.SignalTrace(name, time, {"a": np.exp(-time) + k, "b": np.sin(time) + 2}) for k, name in enumerate("xy")
+    ]
+    points = [figures.RatePoint("default", rate, 1e-3 * rate**-0.5, 50.0, None) for rate in (1e3, 2e3, 5e3)]
+    points.append(figures.RatePoint("paper", 1e3, 0.2, 900.0, 0.4))
+    numbers, values = np.arange(30), np.abs(np.sin(np.arange(30.0))) + 0.1
+    calls = [
+        (figures.signals_figure, ("s", signals, [("a", "A"), ("b", "B")]), {"log_scale": ["a"]}),
+        (figures.rate_study_figure, ("r", points, 10.0), {}),
+        (figures.history_figure, ("h", numbers, values), {"minimise": True, "objective": "rms"}),
+        (figures.pareto_figure, ("p", np.column_stack([values, values[::-1]]), ["a", "b"], [True, True]), {}),
+        (figures.importance_figure, ("i", ["k_p", "k_d"], [0.3, 0.8]), {}),
+    ]
+    for function, args, kwargs in calls:
+        assert function(*args, **kwargs) == plain(function, *args, **kwargs), function.__name__

@@ -222,10 +222,21 @@ def svg_text(figure, figure_id: str) -> str:  # figure: matplotlib.figure.Figure
     return text.strip() + "\n"
 
 
+def _clipped_lines_out_of_layout(figure) -> None:  # figure: matplotlib.figure.Figure
+    """Leave the data lines out of the layout's measurements: a line clipped to its axes never
+    reaches past them, so the layout is the same; measuring hundreds of points per line at every
+    layout step is about a twelfth of a figure's time."""
+    for ax in figure.axes:
+        for line in ax.lines:
+            if line.get_clip_on():
+                line.set_in_layout(False)
+
+
 def render(figure_id: str, draw, *args, **kwargs) -> str:
     """Build a figure with ``draw(figure, *args, **kwargs)`` under the report style → SVG text."""
     with _style(figure_id):
         figure = draw(*args, **kwargs)
+        _clipped_lines_out_of_layout(figure)
         return svg_text(figure, figure_id)
 
 
@@ -354,6 +365,7 @@ def tracking_figure_png(
         raise ValueError("tracking_figure_png needs at least one trace")
     with _style(figure_id):
         figure = _draw_tracking(traces, rows, None, (), buckets, height_per_row)
+        _clipped_lines_out_of_layout(figure)
         buffer = io.BytesIO()
         figure.set_dpi(dpi)
         FigureCanvasAgg(figure).print_png(buffer, metadata={"Software": None})
