@@ -20,6 +20,7 @@ import os
 import re
 import time
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
@@ -107,44 +108,48 @@ def _draw_job(job: tuple[str, tuple[Any, ...], dict[str, Any]]) -> str:
 
 
 class FigureQueue:
-    """The page's figures, drawn after the page is rendered, by ``workers``; kept in ``cache``.
+    """The page's figures, handed to ``workers`` as the page is built; kept in ``cache``.
 
     :meth:`add` has the :data:`Draw` shape and returns a placeholder (an HTML comment) for the
     page; :meth:`fill` puts each figure's SVG in its placeholder's place. A figure found in
     ``cache`` under the hash of what it draws (:mod:`rafnn_cli.report.figure_cache`) is not drawn
-    again; the others are drawn by the worker processes (forked: matplotlib needs no start-up)
-    and kept. Each figure's bytes depend only on its arguments (a fixed hash salt per figure),
-    not on the process that draws it nor on whether it came from the cache.
+    again; the others are handed to the worker processes when added (forked: matplotlib needs no
+    start-up), so they are drawn while the rest of the page is built and rendered, and kept. Each
+    figure's bytes depend only on its arguments (a fixed hash salt per figure), not on the process
+    that draws it nor on whether it came from the cache.
     """
 
     def __init__(self, workers: Workers | None = None, cache: Path | None = None) -> None:
         self.workers = workers or Workers(1)
         self.cache = cache
         self.pending: list[tuple[str, tuple[Any, ...], dict[str, Any]]] = []
+        self._made: list[tuple[str, str | None, Future[str] | None]] = []  # key, kept SVG, drawing
         self.drawn = 0  # figures drawn (not found in the cache) by the last fill
 
     def add(self, name: str, *args: Any, **kwargs: Any) -> str:
-        self.pending.append((name, args, kwargs))
+        from rafnn_cli.report import figure_cache
+
+        job = (name, args, kwargs)
+        self.pending.append(job)
+        key = figure_cache.figure_key(*job) if self.cache is not None else ""
+        kept = figure_cache.read_figure(self.cache, key) if self.cache is not None else None
+        self._made.append((key, kept, None if kept is not None else self.workers.submit(_draw_job, job)))
         return f"<!--rafnn-figure-{len(self.pending) - 1}-->"
 
     def draw_all(self) -> list[str]:
-        """Every pending figure's SVG, in the order added."""
+        """Every added figure's SVG, in the order added (each drawn one kept in the cache)."""
         from rafnn_cli.report import figure_cache
 
-        cache = self.cache
-        keys = [figure_cache.figure_key(*job) if cache is not None else "" for job in self.pending]
-        result = [figure_cache.read_figure(cache, key) if cache is not None else None for key in keys]
-        missing = [index for index, svg in enumerate(result) if svg is None]
-        # the biggest figures (the full tracking ones) first, so the processes finish together
-        missing.sort(key=lambda i: self.pending[i][0] != "tracking_figure")
-        futures = [(index, self.workers.submit(_draw_job, self.pending[index])) for index in missing]
-        for index, future in futures:
-            svg = future.result()
-            if cache is not None:
-                figure_cache.write_figure(cache, keys[index], svg)
-            result[index] = svg
-        self.drawn = len(missing)
-        return [svg or "" for svg in result]
+        result = []
+        self.drawn = 0
+        for key, kept, drawing in self._made:
+            if drawing is not None:
+                kept = drawing.result()
+                if self.cache is not None:
+                    figure_cache.write_figure(self.cache, key, kept)
+                self.drawn += 1
+            result.append(kept or "")
+        return result
 
     def fill(self, page: str) -> str:
         """``page`` with every placeholder replaced by its figure."""
