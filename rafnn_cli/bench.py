@@ -5,7 +5,9 @@ run's Python set-up around it (packing, output arrays, the Run). Pipeline (``pip
 command pays around the kernel, per stage: start-up (a fresh ``rafnn --version`` and a fresh import of
 what ``compare`` loads), simulate (Python set-up + kernel of one run), write and read of its
 log, metrics of its frame (the headline set on the lean frame, and every metric on the log's
-frame), one tracking figure, and the batch entry point's sims/s. Medians of warm repeats.
+frame), one tracking figure, and the batch entry point's sims/s. Store (``store``): a run made
+and published, a reuse (lookup and verify), a reuse as compare and report make it (verified and
+read in one pass) and a log's headline metrics from the metrics cache. Medians of warm repeats.
 """
 
 from __future__ import annotations
@@ -267,8 +269,12 @@ def _figure_ms(case: Any, names: list[str], repeat: int) -> float | None:
 
 
 def _store_timings(requests: list[Any], repeat: int) -> dict[str, dict[str, float]]:
-    """Through the run store: a run made and published (``--force``), and a reuse (lookup + verify)."""
+    """Through the run store: a run made and published (``--force``); a reuse (lookup + verify);
+    a reuse as ``compare`` and ``report`` make it (verified and read into its frame in one pass);
+    and the log's metrics taken from the metrics cache (the file hashed, the kept file verified)."""
     from rafnn_cli import runner
+    from rafnn_cli.analysis.comparison import log_metrics, metrics_settings
+    from rafnn_cli.analysis.metrics import headline_names
 
     timings = {}
     with tempfile.TemporaryDirectory() as folder:
@@ -276,5 +282,18 @@ def _store_timings(requests: list[Any], repeat: int) -> dict[str, dict[str, floa
         for request in requests:
             made_ms = _median_ms(functools.partial(runner.run_to_log, request, store, reuse=False), repeat)
             reuse_ms = _median_ms(functools.partial(runner.run_to_log, request, store), repeat)
-            timings[request.controller_name] = {"run_and_store_ms": round(made_ms, 2), "reuse_ms": round(reuse_ms, 2)}
+            found = runner.read_stored_log(request, store)
+            assert found is not None  # just made
+            read_ms = _median_ms(functools.partial(runner.read_stored_log, request, store), repeat)
+            outcome, log = found
+            settings = metrics_settings(request.case)
+            names = list(headline_names(settings))
+            log_metrics(outcome.path, log.frame, settings, names)  # measured once and kept
+            kept_ms = _median_ms(functools.partial(log_metrics, outcome.path, log.frame, settings, names), repeat)
+            timings[request.controller_name] = {
+                "run_and_store_ms": round(made_ms, 2),
+                "reuse_ms": round(reuse_ms, 2),
+                "reuse_and_read_ms": round(read_ms, 2),
+                "metrics_kept_ms": round(kept_ms, 2),
+            }
     return timings

@@ -792,7 +792,8 @@ def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: in
     for name, row in result.get("store", {}).items():
         lines.append(
             f"  store {name:<6} run + store {row['run_and_store_ms']:7.1f} ms  "
-            f"reuse (verified) {row['reuse_ms']:7.1f} ms"
+            f"reuse (verified) {row['reuse_ms']:7.1f} ms  reuse + read (one pass) {row['reuse_and_read_ms']:7.1f} ms  "
+            f"kept metrics {row['metrics_kept_ms']:5.1f} ms"
         )
     for name, row in result.get("continuous", {}).items():
         lines.append(

@@ -25,6 +25,8 @@ def test_bench_json_has_every_stage() -> None:
         stages["per_run"]["pid"]["metrics_headline_lean_ms"],
         stages["per_run"]["pid"]["metrics_all_from_log_ms"],
         stages["figure_tracking_ms"],
+        document["store"]["pid"]["reuse_and_read_ms"],
+        document["store"]["pid"]["metrics_kept_ms"],
         stages["batch"]["sims_per_second"],
     ]
     assert all(isinstance(value, int | float) and math.isfinite(value) and value > 0 for value in numbers)
@@ -33,5 +35,5 @@ def test_bench_json_has_every_stage() -> None:
 def test_bench_text_names_the_stages() -> None:
     result = invoke("bench", "--controller", "pid", "--repeat", "1", "--duration", "0.3", "--no-cold")
     assert result.exit_code == 0, result.stderr
-    for word in ("ms/run", "write", "read", "start-up", "metrics", "figure", "batch"):
+    for word in ("ms/run", "write", "read", "start-up", "metrics", "figure", "batch", "one pass", "kept metrics"):
         assert word in result.stdout, word

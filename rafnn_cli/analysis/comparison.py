@@ -103,7 +103,7 @@ def _record(outcome: runner.RunOutcome, metric_names: Sequence[str] | None = Non
     if not outcome.request.case.spec.n_steps or log.frame.height < 2:
         computed: dict[str, float | list[float]] = {}
     else:
-        computed = _measured(outcome.path, log.frame, settings, wanted)
+        computed = log_metrics(outcome.path, log.frame, settings, wanted)
     return ComparisonRecord(
         case=outcome.request.case.name,
         controller=outcome.request.controller_name,
@@ -120,7 +120,7 @@ def _record(outcome: runner.RunOutcome, metric_names: Sequence[str] | None = Non
     )
 
 
-def _measured(
+def log_metrics(
     path: Path, frame: Any, settings: MetricsSettings, wanted: Sequence[str] | None
 ) -> dict[str, float | list[float]]:
     """The metrics ``wanted`` of the stored log ``path`` (its ``frame``): kept from an earlier
