@@ -352,6 +352,8 @@ def compare(
 ) -> None:
     """Metrics of every case x controller, the paper's claims (in each world), and a regression gate."""
     from rafnn_cli._workers import Workers
+
+    _end_without_teardown()
     from rafnn_cli.analysis import text as tabulate
 
     tolerance_value = parse_tolerance(tolerance)
@@ -1130,6 +1132,8 @@ def report(
     """Run what is missing and write a self-contained HTML report reproducing Figs. 6–9."""
     from rafnn_cli.report.build import ReportOptions, build_report
 
+    _end_without_teardown()
+
     parts = ["rafnn report"]
     if pipeline != "paper":
         parts.append(f"--pipeline {pipeline}")
@@ -1287,9 +1291,37 @@ def export(
         typer.echo(f"export: {out}")
 
 
+_ENDS_WITHOUT_TEARDOWN: list[bool] = [False]
+"""Set by a command whose process may end without the interpreter's teardown (see :func:`main`)."""
+
+
+def _end_without_teardown() -> None:
+    """Let this process end, once the command returns, without the interpreter's teardown: every
+    file the command wrote is closed (atomic writes) and its worker processes have ended."""
+    _ENDS_WITHOUT_TEARDOWN[0] = True
+
+
 def main() -> None:
-    """Console-script entry point."""
-    app(prog_name="rafnn")
+    """Console-script entry point.
+
+    After ``compare`` and ``report`` (which say so through :func:`_end_without_teardown`), stdout
+    and stderr are flushed and the process ends with ``os._exit``: the interpreter's teardown
+    (every module's objects freed one by one; numpy's and polars' thread pools joined) cost
+    0.2-0.5 s of a command that takes 1-2 s (measured under load: 0.6-1.3 s after the command
+    returned). An exception other than an exit still goes the usual way (its traceback)."""
+    import contextlib
+    import os
+    import sys
+
+    try:
+        app(prog_name="rafnn")
+    except SystemExit as ending:
+        if not _ENDS_WITHOUT_TEARDOWN[0] or not isinstance(ending.code, int | None):
+            raise
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, ValueError):  # a closed pipe: nothing more to say
+                stream.flush()
+        os._exit(ending.code or 0)
 
 
 if __name__ == "__main__":  # pragma: no cover
