@@ -20,6 +20,14 @@ def request(seed: int = 0, controller: str = "pid") -> runner.RunRequest:
     return runner.RunRequest(case, gain_set, seed)
 
 
+def _numbers(metrics: dict) -> dict:
+    """Metrics as exact text (NaN equal to NaN): kept values are new float objects, and a NaN
+    equals another only when it is the same object."""
+    return {
+        k: [float.hex(float(x)) for x in v] if isinstance(v, list) else float.hex(float(v)) for k, v in metrics.items()
+    }
+
+
 @pytest.fixture
 def scans(monkeypatch: pytest.MonkeyPatch) -> list[Path]:
     """Every file :func:`integrity.scan_log` verifies, in order."""
@@ -68,8 +76,8 @@ def test_a_reused_comparison_reads_each_log_once_with_the_same_numbers(tmp_path:
     reused = run_comparison([case], gain_sets, seed=0, out=tmp_path)
     assert sorted(scans) == sorted(r.log for r in fresh.records)  # each once
     assert all(r.reused for r in reused.records)
-    assert [(r.log, r.metrics, r.status, r.config_hash) for r in reused.records] == [
-        (r.log, r.metrics, r.status, r.config_hash) for r in fresh.records
+    assert [(r.log, _numbers(r.metrics), r.status, r.config_hash) for r in reused.records] == [
+        (r.log, _numbers(r.metrics), r.status, r.config_hash) for r in fresh.records
     ]
 
 
@@ -83,5 +91,5 @@ def test_a_damaged_log_met_by_a_comparison_is_reported_kept_and_made_again(tmp_p
     messages: list[str] = []
     again = run_comparison([case], gain_sets, seed=0, out=tmp_path, progress=messages.append).records[0]
     assert not again.reused and again.log == first.log.with_name(f"{first.config_hash[:16]}-1.mcap")
-    assert again.metrics == first.metrics and first.log.read_bytes() == bytes(data)
+    assert _numbers(again.metrics) == _numbers(first.metrics) and first.log.read_bytes() == bytes(data)
     assert any("warning" in m and str(first.log) in m for m in messages)
