@@ -1,13 +1,14 @@
 """MCAP files written as a stream, fast: a drop-in for ``mcap.writer.Writer`` with bounded memory.
 
 mcap.writer.Writer spends ~4 µs of Python per message (a record object, many small writes).
-:class:`McapStream` lays out the same records with one ``struct.pack`` per message and message
-indexes from numpy, and uses ``mcap.records`` for every other record. Only the chunk being
+:class:`McapStream` lays out the same records with numpy (the message headers of many messages
+as one array; :meth:`McapStream.add_message_records` takes records a caller laid out itself) and
+message indexes from numpy, and uses ``mcap.records`` for every other record. Only the chunk being
 filled (~``chunk_size`` bytes) and the summary's indexes are held in memory, so a file of any
 length is written in bounded memory. The test suite checks that its bytes equal
 ``mcap.writer.Writer``'s for the same calls. It knows nothing of rafnn's runs.
 
-Compression runs on a worker thread (zstd and zlib's CRC release the GIL, so the caller builds
+Compression runs on a worker thread (zstd releases the GIL, so the caller builds
 the next messages meanwhile): a closed chunk (or an attachment whose data is still being made,
 :meth:`McapStream.submit`) waits in a queue, and records leave the queue strictly in the order
 they were added, so the bytes are those of a serial writer. At most :data:`PENDING` records wait.
@@ -17,7 +18,6 @@ from __future__ import annotations
 
 import struct
 import threading
-import zlib
 from collections import deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -27,13 +27,12 @@ from typing import IO, Any
 import lz4.frame
 import numpy as np
 import zstandard
+from isal.isal_zlib import crc32  # zlib's CRC-32 (MCAP's), ~15x faster (carry-less multiply)
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import (
-    Attachment,
     AttachmentIndex,
     Channel,
-    Chunk,
     ChunkIndex,
     DataEnd,
     Footer,
@@ -47,6 +46,7 @@ from mcap.records import (
 )
 
 CHUNK_SIZE = 4 * 1024 * 1024  # [bytes] uncompressed, before a chunk is closed
+_CHUNK_SLACK = 64 * 1024  # [bytes] a chunk's buffer beyond CHUNK_SIZE (it grows for a larger last message)
 WORKERS = 1  # compression thread beside the caller (2 cores: one builds messages, one compresses)
 PENDING = 2  # records waiting for their compression at most (bounds the memory held)
 MESSAGE_ENCODING = "json"
@@ -54,7 +54,6 @@ SCHEMA_ENCODING = "jsonschema"
 COMPRESSIONS = ("zstd", "lz4", "")
 
 MAGIC = b"\x89MCAP0\r\n"
-_MESSAGE_HEADER = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish time
 _MESSAGE_FIELDS_SIZE = 2 + 4 + 8 + 8
 _MESSAGE_INDEX_HEADER = struct.Struct("<BQHI")  # opcode, record length, channel, records length
 
@@ -72,23 +71,35 @@ class ChannelDefinition:
 
 class _OpenChunk:
     """The records of the chunk being filled (copied into one buffer, so the caller's payload
-    objects are freed at once), and its message index (channel → time and offset arrays)."""
+    objects are freed at once), and its message index (channel → time and offset arrays).
 
-    def __init__(self, prefix: bytes = b"") -> None:
-        self.buffer = bytearray(prefix)
+    The buffer is allocated once at ``capacity`` bytes (a chunk's size, so records are copied in
+    once, without the re-allocations of a growing ``bytearray``) and grows only past it.
+    """
+
+    def __init__(self, prefix: bytes = b"", capacity: int = 0) -> None:
+        self.buffer = np.empty(max(capacity, len(prefix)), dtype=np.uint8)
+        self.size = len(prefix)
+        self.buffer[: self.size] = np.frombuffer(prefix, dtype=np.uint8)
         self.index: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
         self.message_count = 0
         self.start_time = 2**64
         self.end_time = 0
 
-    @property
-    def size(self) -> int:
-        return len(self.buffer)
+    def records(self) -> memoryview:
+        """The chunk's records (a view of the buffer)."""
+        return memoryview(self.buffer)[: self.size]
 
     def add_block(self, records: bytes, channels: np.ndarray, times: np.ndarray, offsets: np.ndarray) -> None:
         """Append message records laid out by the caller (``offsets`` relative to ``records``)."""
-        offsets = offsets + len(self.buffer)
-        self.buffer += records
+        offsets = offsets + self.size
+        end = self.size + len(records)
+        if end > len(self.buffer):
+            grown = np.empty(max(end, 2 * len(self.buffer)), dtype=np.uint8)
+            grown[: self.size] = self.buffer[: self.size]
+            self.buffer = grown
+        self.buffer[self.size : end] = np.frombuffer(records, dtype=np.uint8)
+        self.size = end
         # message index order: channels in order of their first message, as mcap's Writer keeps them
         _, first = np.unique(channels, return_index=True)
         for channel_id in channels[np.sort(first)].tolist():
@@ -107,6 +118,8 @@ _HEADER_DTYPE = np.dtype(
     [("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"), ("log", "<u8"), ("publish", "<u8")]
 )  # packed: 31 bytes, the fixed part of a Message record
 
+
+_HEADER_VOID = np.dtype((np.void, _HEADER_DTYPE.itemsize))  # a header as one bytes object
 
 # zstd level 1, not the library's default 3: on run logs it is both smaller (3.27 vs 3.76 MB
 # for a 10-s RAFNN run's chunks) and ~3x faster (measured with the disturbance case).
@@ -130,7 +143,7 @@ def compress(data: bytes, compression: str, level: int = ZSTD_LEVEL) -> bytes:
         return zstd_compressor(level).compress(data)
     if compression == "lz4":
         return lz4.frame.compress(data)
-    return data
+    return bytes(data)
 
 
 class McapStream:
@@ -179,17 +192,31 @@ class McapStream:
         self._emit(MAGIC)
         self._emit_record(Header(profile=profile, library=library))
         # schemas and channels open the first chunk (as mcap.writer.Writer places them)
+        self._chunk_capacity = chunk_size + _CHUNK_SLACK  # a chunk closes after the message that passes chunk_size
         self._chunk = _OpenChunk(
-            b"".join(record_bytes(r) for pair in zip(self.schemas, self.channels, strict=True) for r in pair)
+            b"".join(record_bytes(r) for pair in zip(self.schemas, self.channels, strict=True) for r in pair),
+            self._chunk_capacity,
         )
 
     def _emit(self, data: bytes) -> int:
         """Append ``data`` to the data section; returns its offset."""
         start = self._offset
         self._stream.write(data)
-        self._data_crc = zlib.crc32(data, self._data_crc)
+        self._data_crc = crc32(data, self._data_crc)
         self._offset += len(data)
         return start
+
+    def _emit_large_record(self, opcode: int, fields: bytes, data: bytes, *, with_crc: bool = False) -> tuple[int, int]:
+        """A record of ``fields`` then ``data`` (u64-length-prefixed), and with ``with_crc`` the
+        CRC of both (an attachment's), as ``mcap.records`` lays them out, without copying ``data``
+        into it (a chunk's or an attachment's megabytes); returns its offset and length."""
+        head = fields + struct.pack("<Q", len(data))
+        length = len(head) + len(data) + 4 * with_crc
+        offset = self._emit(struct.pack("<BQ", opcode, length) + head)
+        self._emit(data)
+        if with_crc:
+            self._emit(struct.pack("<I", crc32(data, crc32(head))))
+        return offset, 9 + length
 
     def _emit_record(self, record: McapRecord) -> tuple[int, int]:
         data = record_bytes(record)
@@ -210,21 +237,28 @@ class McapStream:
         count = len(payloads)
         if count == 0:
             return
+        lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=count)
+        parts: list[bytes] = [b""] * (2 * count)
+        parts[0::2] = message_headers(channels, sequences, times, lengths)
+        parts[1::2] = payloads
+        self.add_message_records(b"".join(parts), channels, times, MESSAGE_HEADER_SIZE + lengths)
+
+    def add_message_records(
+        self, records: bytes, channels: np.ndarray, times: np.ndarray, record_sizes: np.ndarray
+    ) -> None:
+        """Message records laid out by the caller (each :func:`message_headers`' header, then its
+        payload), in file order, with each record's channel id, time [ns] and size [bytes]."""
+        count = len(record_sizes)
+        if count == 0:
+            return
         channels = np.asarray(channels, dtype=np.uint16)
         times = np.asarray(times, dtype=np.uint64)
-        lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=count)
-        headers = np.empty(count, dtype=_HEADER_DTYPE)
-        headers["opcode"] = Opcode.MESSAGE
-        headers["length"] = _MESSAGE_FIELDS_SIZE + lengths
-        headers["channel"] = channels
-        headers["sequence"] = sequences
-        headers["log"] = times
-        headers["publish"] = times
-        header_bytes = headers.tobytes()
-        record_sizes = _HEADER_DTYPE.itemsize + lengths
         ends = np.cumsum(record_sizes)  # end of each record, relative to the first
+        if int(ends[-1]) != len(records):
+            raise ValueError(f"records of {len(records)} bytes, sizes sum to {int(ends[-1])}")
         for channel_id, n in zip(*np.unique(channels, return_counts=True), strict=True):
             self._message_counts[int(channel_id)] += int(n)
+        view = memoryview(records)
         start = 0
         while start < count:
             base = int(ends[start - 1]) if start else 0
@@ -232,13 +266,8 @@ class McapStream:
             # the first message after which the chunk is larger than chunk_size closes it
             stop = int(np.searchsorted(ends[start:] - base, room, side="right")) + start + 1
             stop = min(stop, count)
-            size = _HEADER_DTYPE.itemsize
-            parts: list[bytes] = [b""] * (2 * (stop - start))
-            parts[0::2] = [header_bytes[i : i + size] for i in range(start * size, stop * size, size)]
-            parts[1::2] = payloads[start:stop]
-            records = b"".join(parts)
             offsets = np.concatenate(([0], ends[start : stop - 1] - base))
-            self._chunk.add_block(records, channels[start:stop], times[start:stop], offsets)
+            self._chunk.add_block(view[base : int(ends[stop - 1])], channels[start:stop], times[start:stop], offsets)
             if self._chunk.size > self._chunk_size:
                 self._close_chunk()
             start = stop
@@ -272,13 +301,13 @@ class McapStream:
 
     def _close_chunk(self) -> None:
         chunk = self._chunk
-        self._chunk = _OpenChunk()
         if not chunk.message_count:
             return
+        self._chunk = _OpenChunk(capacity=self._chunk_capacity)
         self._start_time = min(self._start_time, chunk.start_time)
         self._end_time = max(self._end_time, chunk.end_time)
-        data = chunk.buffer  # no longer written to: compressed as it is, without a copy
-        chunk.buffer = bytearray()
+        data = chunk.records()  # no longer written to: compressed as it is, without a copy
+        chunk.buffer = np.empty(0, dtype=np.uint8)
         size = len(data)
         compressed = self.submit(_compressed_with_crc, data, self._compression, self._level)
         del data  # the worker holds it until it is compressed
@@ -286,8 +315,11 @@ class McapStream:
 
     def _emit_chunk(self, chunk: _OpenChunk, size: int, compressed: bytes, crc: int) -> None:
         start_time, end_time = chunk.start_time, chunk.end_time
-        record = Chunk(self._compression, compressed, end_time, start_time, crc, size)
-        chunk_offset, chunk_length = self._emit_record(record)
+        chunk_offset, chunk_length = self._emit_large_record(
+            Opcode.CHUNK,
+            struct.pack("<QQQI", start_time, end_time, size, crc) + _prefixed(self._compression),
+            compressed,
+        )
         index_offsets: dict[int, int] = {}
         index_parts: list[bytes] = []
         index_length = 0
@@ -329,9 +361,8 @@ class McapStream:
         self._emit_attachment(name, media_type, data, log_time)
 
     def _emit_attachment(self, name: str, media_type: str, data: bytes, log_time: int) -> None:
-        offset, length = self._emit_record(
-            Attachment(create_time=0, log_time=log_time, name=name, media_type=media_type, data=data)
-        )
+        fields = struct.pack("<QQ", log_time, 0) + _prefixed(name) + _prefixed(media_type)  # 0: create time
+        offset, length = self._emit_large_record(Opcode.ATTACHMENT, fields, data, with_crc=True)
         self.attachment_indexes.append(
             AttachmentIndex(
                 offset=offset,
@@ -370,7 +401,7 @@ class McapStream:
         summary_offset_start = summary_start + len(summary)
         summary += b"".join(record_bytes(offset) for offset in offsets)
         footer_fields = struct.pack("<BQQQ", Opcode.FOOTER, 8 + 8 + 4, summary_start, summary_offset_start)
-        summary_crc = zlib.crc32(footer_fields, zlib.crc32(summary))
+        summary_crc = crc32(footer_fields, crc32(summary))
         self._stream.write(bytes(summary))
         self._stream.write(record_bytes(Footer(summary_start, summary_offset_start, summary_crc)))
         self._stream.write(MAGIC)
@@ -391,9 +422,33 @@ class McapStream:
         )
 
 
+MESSAGE_HEADER_SIZE = _HEADER_DTYPE.itemsize
+
+
+def message_headers(
+    channels: np.ndarray, sequences: np.ndarray, times: np.ndarray, payload_sizes: np.ndarray
+) -> list[bytes]:
+    """The fixed part of each Message record (opcode, length, channel, sequence, log and publish
+    time = ``times`` [ns]) for payloads of ``payload_sizes`` bytes, one bytes object each."""
+    headers = np.empty(len(payload_sizes), dtype=_HEADER_DTYPE)
+    headers["opcode"] = Opcode.MESSAGE
+    headers["length"] = _MESSAGE_FIELDS_SIZE + np.asarray(payload_sizes, dtype=np.int64)
+    headers["channel"] = channels
+    headers["sequence"] = sequences
+    headers["log"] = times
+    headers["publish"] = times
+    return headers.view(_HEADER_VOID).tolist()
+
+
 def _compressed_with_crc(data: bytes, compression: str, level: int) -> tuple[bytes, int]:
-    """A chunk's records compressed, and their CRC (both release the GIL: a worker's job)."""
-    return compress(data, compression, level), zlib.crc32(data)
+    """A chunk's records compressed, and their CRC (a worker's job: zstd releases the GIL)."""
+    return compress(data, compression, level), crc32(data)
+
+
+def _prefixed(text: str) -> bytes:
+    """An MCAP string: u32 length, then UTF-8."""
+    encoded = text.encode()
+    return struct.pack("<I", len(encoded)) + encoded
 
 
 def record_bytes(record: McapRecord) -> bytes:

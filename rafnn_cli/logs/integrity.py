@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import io
 import struct
-import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,7 +26,7 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, ChunkIndex, Schema, Statistics
 
 from rafnn_cli.errors import InputError
-from rafnn_cli.logs._mcap_bulk import MAGIC
+from rafnn_cli.logs._mcap_bulk import MAGIC, crc32
 
 _RECORD_HEADER = struct.Struct("<BQ")
 _CHUNK_FIXED = struct.Struct("<QQQI")  # start time, end time, uncompressed size, uncompressed crc
@@ -131,7 +130,7 @@ def _read_exactly(stream: IO[bytes], length: int, what: str) -> bytes:
 
 def _scan_records(stream: IO[bytes], scan: LogScan, keep_attachment: Callable[[str], bool]) -> None:
     offset = len(MAGIC)
-    data_crc = zlib.crc32(MAGIC)
+    data_crc = crc32(MAGIC)
     chunk_offsets: list[int] = []
     while True:
         header = stream.read(_RECORD_HEADER.size)
@@ -152,9 +151,9 @@ def _scan_records(stream: IO[bytes], scan: LogScan, keep_attachment: Callable[[s
             offset += _RECORD_HEADER.size + length
             break
         if opcode == Opcode.FOOTER:  # a file without a data end record (allowed): no summary to check
-            _check_footer(stream, body, offset, offset, zlib.crc32(header), scan)
+            _check_footer(stream, body, offset, offset, crc32(header), scan)
             return
-        data_crc = zlib.crc32(body, zlib.crc32(header, data_crc))
+        data_crc = crc32(body, crc32(header, data_crc))
         if opcode == Opcode.CHUNK:
             _check_chunk(body, offset, len(chunk_offsets) + 1)
             chunk_offsets.append(offset)
@@ -200,7 +199,7 @@ def _check_chunk(body: bytes, offset: int, number: int) -> None:
         raise _Damaged(f"{where} does not decompress ({compression}: {error})") from None
     if len(data) != uncompressed_size:
         raise _Damaged(f"{where} decompresses to {len(data)} bytes, not the {uncompressed_size} it records")
-    if uncompressed_crc and zlib.crc32(data) != uncompressed_crc:
+    if uncompressed_crc and crc32(data) != uncompressed_crc:
         raise _Damaged(f"{where} fails its CRC check")
 
 
@@ -213,7 +212,7 @@ def _check_attachment(body: bytes, offset: int, scan: LogScan, keep: Callable[[s
     if end + 4 != len(body):
         raise _Damaged(f"attachment {name!r} (byte {offset}) has a wrong length")
     (stored_crc,) = _U32.unpack_from(body, end)
-    if stored_crc and zlib.crc32(memoryview(body)[:end]) != stored_crc:
+    if stored_crc and crc32(memoryview(body)[:end]) != stored_crc:
         raise _Damaged(f"attachment {name!r} (byte {offset}) fails its CRC check")
     scan.attachment_names.append(name)
     if keep(name):
@@ -248,9 +247,9 @@ def _scan_summary(stream: IO[bytes], summary_start: int, scan: LogScan, chunk_of
             raise _Truncated(f"cut off inside the summary at byte {offset}; the data section is complete")
         body = _read_exactly(stream, length, "the summary")
         if opcode == Opcode.FOOTER:
-            _check_footer(stream, body, offset, summary_start, zlib.crc32(header, summary_crc), scan)
+            _check_footer(stream, body, offset, summary_start, crc32(header, summary_crc), scan)
             break
-        summary_crc = zlib.crc32(body, zlib.crc32(header, summary_crc))
+        summary_crc = crc32(body, crc32(header, summary_crc))
         record_stream = ReadDataStream(io.BytesIO(body))
         if opcode == Opcode.CHANNEL:
             channel = Channel.read(record_stream)
@@ -274,7 +273,7 @@ def _check_footer(
     stored_start, _offset_start, stored_crc = _FOOTER.unpack(body)
     if stored_start not in (0, summary_start) or (stored_start == 0 and footer_offset != summary_start):
         raise _Damaged("the footer does not point at the summary")
-    if stored_crc and zlib.crc32(body[:16], crc_so_far) != stored_crc:
+    if stored_crc and crc32(body[:16], crc_so_far) != stored_crc:
         raise _Damaged("the summary fails its CRC check")
     tail = stream.read(len(MAGIC) + 1)
     if len(tail) < len(MAGIC):

@@ -18,10 +18,14 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from rafnn_cli.sim.specs import SimulationSpec
+
+if TYPE_CHECKING:
+    from rafnn_cli.logs._record_layout import MessageTemplate, Streams
 
 BASE_FRAME = "base_link"
 JOINT_AXIS = (0.0, -1.0, 0.0)
@@ -79,42 +83,48 @@ def frame_transforms(model: ArmModel, sec: int, nsec: int, q: Sequence[float]) -
     return {"transforms": transforms}
 
 
+def frame_transforms_template(
+    model: ArmModel, channel_id: int, streams: Streams, stamps: np.ndarray, poses: np.ndarray
+) -> MessageTemplate:
+    """The ``foxglove.FrameTransforms`` messages of ``poses`` (poses, joints) at ``stamps`` (poses,
+    2: sec, nsec), as :func:`frame_transforms` writes them (``orjson.dumps``), as a message
+    template whose numbers go to ``streams``: the rotations' sines and cosines are ``math``'s,
+    as there."""
+    import orjson
+
+    from rafnn_cli.logs._record_layout import MessageTemplate
+
+    links = len(model.lengths)
+    halves = (0.5 * np.asarray(poses, dtype=np.float64)).ravel().tolist()
+    sines = np.fromiter(map(math.sin, halves), dtype=np.float64, count=len(halves))
+    cosines = np.fromiter(map(math.cos, halves), dtype=np.float64, count=len(halves))
+    stamp = streams.integers(np.tile(np.asarray(stamps, dtype=np.int64).reshape(-1, 2), links))  # per link
+    rotation = streams.numbers(np.stack((-sines, cosines), axis=-1))  # y = -sin(q/2), w = cos(q/2)
+    template = MessageTemplate(channel_id).text(b'{"transforms":[')
+    parent, offset = BASE_FRAME, 0.0
+    for index, (frame, length) in enumerate(zip(model.link_frames, model.lengths, strict=True)):
+        fixed = orjson.dumps({"parent_frame_id": parent, "child_frame_id": frame})[1:-1]
+        translation = orjson.dumps({"x": 0.0, "y": 0.0, "z": -offset})
+        template.text((b"," if index else b"") + b'{"timestamp":{"sec":').number(stamp).text(b',"nsec":')
+        template.number(stamp).text(b"}," + fixed + b',"translation":' + translation)
+        template.text(b',"rotation":{"x":0.0,"y":').number(rotation).text(b',"z":0.0,"w":').number(rotation)
+        template.text(b"}}")
+        parent, offset = frame, length
+    return template.text(b"]}")
+
+
 def frame_transforms_json(
     model: ArmModel, stamps: Sequence[tuple[int, int]], poses: Sequence[Sequence[float]]
 ) -> list[bytes]:
     """``orjson.dumps(frame_transforms(model, sec, nsec, q))`` for many poses, byte for byte,
-    without building the dicts: one template per arm, the rotations' numbers written by one
-    ``orjson.dumps`` (the same shortest round-trip numbers it writes inside the dicts)."""
-    import orjson
+    laid out as the log writer lays them out (:func:`frame_transforms_template`)."""
+    from rafnn_cli.logs._record_layout import Streams, lay_out
 
-    if not poses:
+    if not len(poses):
         return []
-    parts = []
-    parent, offset = BASE_FRAME, 0.0
-    for frame, length in zip(model.link_frames, model.lengths, strict=True):
-        fixed = orjson.dumps({"parent_frame_id": parent, "child_frame_id": frame})[1:-1]
-        translation = orjson.dumps({"x": 0.0, "y": 0.0, "z": -offset})
-        parts.append(
-            b'{"timestamp":{"sec":%%d,"nsec":%%d},%b,"translation":%b,"rotation":{"x":0.0,"y":%%b,"z":0.0,"w":%%b}}'
-            % (fixed, translation)
-        )
-        parent, offset = frame, length
-    template = b'{"transforms":[' + b",".join(parts) + b"]}"
-    rotations: list[float] = []
-    for q in poses:
-        for angle in q:
-            half = 0.5 * angle
-            rotations += (-math.sin(half), math.cos(half))
-    numbers = orjson.dumps(rotations)[1:-1].split(b",")
-    per_pose = 2 * len(model.lengths)
-    messages = []
-    for index, (sec, nsec) in enumerate(stamps):
-        values = numbers[index * per_pose : (index + 1) * per_pose]
-        fields: list[object] = []
-        for j in range(len(model.lengths)):
-            fields += (sec, nsec, values[2 * j], values[2 * j + 1])
-        messages.append(template % tuple(fields))
-    return messages
+    streams = Streams()
+    template = frame_transforms_template(model, 1, streams, np.asarray(stamps), np.asarray(poses))
+    return lay_out([template], streams, np.zeros(len(poses), dtype=np.int64), 0).payloads()
 
 
 def urdf(model: ArmModel) -> str:

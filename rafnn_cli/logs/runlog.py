@@ -41,7 +41,11 @@ from mcap.writer import LIBRARY_IDENTIFIER
 from rafnn_cli import provenance
 from rafnn_cli._atomic import write_atomically
 from rafnn_cli.errors import InputError
-from rafnn_cli.logs._mcap_bulk import MESSAGE_ENCODING, ChannelDefinition, McapStream
+from rafnn_cli.logs._mcap_bulk import (
+    MESSAGE_ENCODING,
+    ChannelDefinition,
+    McapStream,
+)
 from rafnn_cli.logs.channels import (  # the channel model is the frame's: one definition of both
     ADAPTATION_PREFIX,
     ADAPTATION_TOPIC,
@@ -60,11 +64,12 @@ from rafnn_cli.logs.channels import (  # the channel model is the frame's: one d
 from rafnn_cli.logs.columns import MEDIA_TYPE as COLUMNS_MEDIA_TYPE
 from rafnn_cli.logs.columns import ColumnsFormatError, decode_columns, encode_columns
 from rafnn_cli.logs.integrity import LogScan, scan_log, verify_log
-from rafnn_cli.logs.robot_model import FRAME_TRANSFORMS_SCHEMA, STRING_SCHEMA, ArmModel, frame_transforms_json, urdf
+from rafnn_cli.logs.robot_model import FRAME_TRANSFORMS_SCHEMA, STRING_SCHEMA, ArmModel, frame_transforms_template, urdf
 
 if TYPE_CHECKING:
     import polars as pl
 
+    from rafnn_cli.logs._record_layout import Records
     from rafnn_cli.sim.specs import Run
 
 __all__ = ["ArmModel", "verify_log"]
@@ -368,27 +373,14 @@ class _RunLogEncoder:
     def _write_piece(
         self, mcap: McapStream, ids: Mapping[str, int], piece: Run, first_sample: int, tf_every: int
     ) -> None:
-        """The piece's messages, sample by sample (every channel of sample k, then k + 1)."""
-        samples = len(piece.time)
-        if not samples:
+        """The piece's messages, sample by sample (every channel of sample k, then its /tf message
+        if it has one, then k + 1), laid out in one compiled loop (:mod:`._record_layout`)."""
+        if not len(piece.time):
             return
         log_time = self.start_epoch_ns + nanoseconds(piece.time)
-        per_topic = piece_payloads(piece, log_time)
-        channel_ids = np.array([ids[topic] for topic in per_topic], dtype=np.uint16)
-        payloads = [payload for row in zip(*per_topic.values(), strict=True) for payload in row]
-        channels = np.tile(channel_ids, samples)
-        sample = np.repeat(np.arange(samples), len(channel_ids))
-        if self.arm is not None:
-            tf_samples = np.arange((-first_sample) % tf_every, samples, tf_every)
-            tf = _tf_payloads(self.arm, piece, log_time, tf_samples)
-            # each /tf message follows the other channels of its sample
-            slots = np.concatenate((np.arange(len(payloads)), (tf_samples + 1) * len(channel_ids) - 0.5))
-            order = np.argsort(slots, kind="stable")
-            everything = payloads + tf
-            payloads = [everything[i] for i in order.tolist()]
-            channels = np.concatenate((channels, np.full(len(tf), ids[TF_TOPIC], dtype=np.uint16)))[order]
-            sample = np.concatenate((sample, tf_samples))[order]
-        mcap.add_messages(channels, first_sample + sample, log_time[sample], payloads)
+        records = piece_records(piece, log_time, first_sample, ids, self.arm, tf_every)
+        channel_ids = np.array([ids[topic] for topic in _piece_topics(piece, self.arm)], dtype=np.uint16)
+        mcap.add_message_records(records.data, channel_ids[records.template], log_time[records.sample], records.size)
 
 
 class _FramePartWriter:
@@ -433,12 +425,6 @@ def _tf_decimation(time: np.ndarray, tf_rate: float) -> int:
         return 1
     period = float(time[1] - time[0])
     return max(1, round(1.0 / (tf_rate * period))) if period > 0 else 1
-
-
-def _tf_payloads(arm: ArmModel, piece: Run, log_time: np.ndarray, samples: np.ndarray) -> list[bytes]:
-    positions = np.asarray(piece.position, dtype=np.float64)[samples].tolist()
-    seconds, nanos = np.divmod(log_time[samples], NANOSECONDS)
-    return frame_transforms_json(arm, list(zip(seconds.tolist(), nanos.tolist(), strict=True)), positions)
 
 
 def run_channels(adaptation_names: Sequence[str], *, with_arm: bool) -> list[ChannelDefinition]:
@@ -542,46 +528,83 @@ def _as_json_values(values: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(array), array, np.nan)
 
 
-def piece_payloads(piece: Run, log_time: np.ndarray) -> dict[str, list[bytes]]:
-    """Topic → the JSON payload of each sample's message (topics in channel order).
+def _piece_topics(piece: Run, arm: ArmModel | None) -> list[str]:
+    """The topics of a piece's messages, in the order of a sample's messages."""
+    topics = [spec.topic for spec in WRITTEN_CHANNELS]
+    if piece.adaptation_names:
+        topics.append(ADAPTATION_TOPIC)
+    if arm is not None:
+        topics.append(TF_TOPIC)
+    return topics
 
-    Built in bulk: orjson writes each (samples, joints) array at once (the same shortest
-    round-trip numbers, non-finite as ``null``, as it writes Python floats) and the rows are
-    spliced into one template per channel.
+
+def piece_records(
+    piece: Run,
+    log_time: np.ndarray,
+    first_sample: int,
+    ids: Mapping[str, int],
+    arm: ArmModel | None = None,
+    tf_every: int = 1,
+) -> Records:
+    """The MCAP message records of ``piece`` (samples ``first_sample``… of the run), channel ids
+    ``ids``: a :class:`._record_layout.Records`, records in the order of :func:`_piece_topics`.
+
+    Every (samples, joints) array's numbers are written by one orjson call (the same shortest
+    round-trip numbers, non-finite as ``null``, as it writes Python floats) and spliced into one
+    template per channel; ``/tf`` (with ``arm``) on the run's samples 0, ``tf_every``, ….
     """
-    seconds, nanos = np.divmod(log_time, NANOSECONDS)
-    names = orjson.dumps(list(piece.joint_names))
-    position, velocity, effort = (_json_rows(a) for a in (piece.position, piece.velocity, piece.applied))
-    joint_states = [
-        b'{"header":{"stamp":{"sec":%d,"nsec":%d},"frame_id":""},"name":%b,"position":[%b],"velocity":[%b],'
-        b'"effort":[%b]}' % (sec, nsec, names, q, qd, tau)
-        for sec, nsec, q, qd, tau in zip(seconds.tolist(), nanos.tolist(), position, velocity, effort, strict=True)
+    from rafnn_cli.logs import _record_layout as layout  # numba: not imported by the readers
+
+    streams = layout.Streams()
+    joints = len(piece.joint_names)
+    stamp = streams.integers(np.stack(np.divmod(log_time, NANOSECONDS), axis=-1))
+    joint_state = streams.numbers(np.hstack((piece.position, piece.velocity, piece.applied)))
+    templates = [
+        layout.MessageTemplate(ids[JOINT_STATES_TOPIC])
+        .text(b'{"header":{"stamp":{"sec":')
+        .number(stamp)
+        .text(b',"nsec":')
+        .number(stamp)
+        .text(b'},"frame_id":""},"name":%b,"position":[' % orjson.dumps(list(piece.joint_names)))
+        .numbers(joint_state, joints)
+        .text(b'],"velocity":[')
+        .numbers(joint_state, joints)
+        .text(b'],"effort":[')
+        .numbers(joint_state, joints)
+        .text(b"]}")
     ]
-    payloads = {JOINT_STATES_TOPIC: joint_states}
     arrays = channel_arrays(piece)
     for spec in WRITTEN_CHANNELS[1:]:
-        template = ("{" + ",".join(f'"{field.name}":[%b]' for field in spec.fields) + "}").encode()
-        fields = arrays[spec.topic][: len(spec.fields)]
-        payloads[spec.topic] = [template % row for row in zip(*(_json_rows(a) for a in fields), strict=True)]
+        values = arrays[spec.topic][: len(spec.fields)]
+        stream = streams.numbers(np.hstack(values))
+        template = layout.MessageTemplate(ids[spec.topic])
+        for index, field in enumerate(spec.fields):
+            template.text((b'],"' if index else b'{"') + field.name.encode() + b'":[').numbers(stream, joints)
+        templates.append(template.text(b"]}"))
     if piece.adaptation_names:
-        template = ("{" + ",".join(f"{orjson.dumps(n).decode()}:%b" for n in piece.adaptation_names) + "}").encode()
-        values = np.asarray(piece.adaptation, dtype=np.float64)
-        # one value list per name (orjson writes a column's numbers as it writes a row's)
-        per_name = [
-            orjson.dumps(values[:, i].copy(), option=orjson.OPT_SERIALIZE_NUMPY)[1:-1].split(b",")
-            for i in range(values.shape[1] if len(values) else 0)
-        ]
-        payloads[ADAPTATION_TOPIC] = [template % row for row in zip(*per_name, strict=True)]
+        stream = streams.numbers(piece.adaptation)
+        template = layout.MessageTemplate(ids[ADAPTATION_TOPIC])
+        for index, name in enumerate(piece.adaptation_names):
+            template.text((b"," if index else b"{") + orjson.dumps(name) + b":").number(stream)
+        templates.append(template.text(b"}"))
+    if arm is not None:
+        first_tf = (-first_sample) % tf_every
+        positions = np.asarray(piece.position, dtype=np.float64)[first_tf::tf_every]
+        stamps = np.divmod(log_time[first_tf::tf_every], NANOSECONDS)
+        templates.append(frame_transforms_template(arm, ids[TF_TOPIC], streams, np.stack(stamps, axis=-1), positions))
+        templates[-1].first, templates[-1].every = first_tf, tf_every
+    return layout.lay_out(templates, streams, log_time, first_sample)
+
+
+def piece_payloads(piece: Run, log_time: np.ndarray, arm: ArmModel | None = None) -> dict[str, list[bytes]]:
+    """Topic → the JSON payload of each of ``piece``'s messages (the records' payloads)."""
+    topics = _piece_topics(piece, arm)
+    ids = {topic: index + 1 for index, topic in enumerate(topics)}
+    records = piece_records(piece, log_time, 0, ids, arm, _tf_decimation(piece.time, TF_RATE))
+    payloads: dict[str, list[bytes]] = {topic: [] for topic in topics}
+    for index, payload in zip(records.template.tolist(), records.payloads(), strict=True):
+        payloads[topics[index]].append(payload)
     return payloads
-
-
-def _json_rows(values: np.ndarray) -> list[bytes]:
-    """(samples, k) → one ``b"v1,...,vk"`` per sample (JSON numbers, ``null`` if not finite)."""
-    array = np.ascontiguousarray(values, dtype=np.float64)
-    if array.shape[0] == 0:
-        return []
-    text = orjson.dumps(array, option=orjson.OPT_SERIALIZE_NUMPY)
-    return text[2:-2].split(b"],[")
 
 
 def channel_schema(spec: ChannelSpec) -> dict[str, Any]:
