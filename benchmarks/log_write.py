@@ -5,10 +5,10 @@
 Per controller: the median and min wall time [ms] of ``repeat`` warm writes (with ``/tf`` and the
 URDF, as ``rafnn bench`` writes them), and the median CPU time of the calling thread (building the
 messages) and of all threads (with the compression, which runs on a worker thread). ``--digest``
-instead writes a set of logs
-(every controller; no arm; a start epoch of 0; a diverged run with NaN and infinity; a run streamed
-in pieces of 1000 samples; a 50-Hz log, /tf on every sample) and prints each file's SHA-256, so two
-checkouts can be compared byte for byte:
+instead writes a set of logs (every controller; no arm; a start epoch of 0; a diverged run with NaN
+and infinity; a run streamed in pieces of 1000 samples; one sample; a 50-Hz log, /tf on every
+sample) and prints each file's SHA-256, so two checkouts can be compared byte for byte (run it
+from outside the checkout, so ``PYTHONPATH`` chooses the package):
 
     PYTHONPATH=/path/to/other/checkout .venv/bin/python benchmarks/log_write.py --digest
 
