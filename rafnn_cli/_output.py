@@ -95,48 +95,37 @@ Counter = Callable[[int, str], None]
 """``update(done, note)``: a counted task's progress (done of its total, a short note)."""
 
 
-class Progress:
-    """Progress on stderr: through Rich on a terminal, plain lines otherwise, nothing when quiet.
+def is_terminal(stream: IO[str]) -> bool:
+    """Whether ``stream`` is a terminal (where progress is shown)."""
+    return stream.isatty()
 
-    Calling it prints one message; :meth:`counter` follows a counted task (a bar on a terminal,
-    else a line every tenth of the total). stdout stays for the command's result.
+
+class Progress:
+    """Progress on stderr through Rich, only on a terminal and unless quiet (``--quiet``).
+
+    Calling it prints one message; :meth:`counter` follows a counted task (a bar). Off a
+    terminal (a pipe, a file, CI) nothing is printed, so stderr holds only warnings and errors;
+    stdout stays for the command's result.
     """
 
     def __init__(self, quiet: bool = False, stream: IO[str] | None = None) -> None:
         self.quiet = quiet
         self.stream = stream if stream is not None else sys.stderr
-        self.terminal = self.stream.isatty()
+        self.shown = not quiet and is_terminal(self.stream)
 
     def _console(self) -> Any:
         from rich.console import Console
 
-        return Console(file=self.stream, force_terminal=self.terminal, highlight=False)
+        return Console(file=self.stream, force_terminal=True, highlight=False)
 
     def __call__(self, message: str) -> None:
-        if self.quiet:
-            return
-        if self.terminal:
+        if self.shown:
             self._console().print(message, style="dim", markup=False)
-        else:
-            self.stream.write(message + "\n")
-            self.stream.flush()
 
     @contextmanager
     def counter(self, label: str, total: int) -> Iterator[Counter]:
-        if self.quiet:
+        if not self.shown:
             yield lambda done, note: None
-            return
-        if not self.terminal:
-            every = max(1, total // 10)
-            last = [-1]
-
-            def line(done: int, note: str) -> None:
-                if done // every != last[0] // every or (done >= total > last[0]):
-                    self.stream.write(f"{label}: {done}/{total} {note}\n")
-                    self.stream.flush()
-                last[0] = done
-
-            yield line
             return
         from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
         from rich.progress import Progress as RichProgress

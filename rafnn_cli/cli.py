@@ -194,6 +194,7 @@ def simulate(
         bool, typer.Option("--force", help="Re-run and replace the log of this same configuration.")
     ] = False,
     output_format: TextOrJson = OutputFormat.text,
+    quiet: QuietOption = False,
 ) -> None:
     """Run the closed loops of one case and store one MCAP log per controller and configuration."""
     from rafnn_cli import runner
@@ -210,8 +211,18 @@ def simulate(
     runner.check_resources(requests, runs, runner.STREAMED_MEMORY_PER_SAMPLE)
     window = float(loaded.metrics["window_start"] or 0.0)
     records = []
+    progress = Progress(quiet)
     for request in requests:
-        outcome = runner.run_to_log(request, runs, reuse=not force, warn=warning, frame_columns=SUMMARY_COLUMNS)
+        label = f"{request.case.name}/{request.controller_name}"
+        with progress.counter(label, request.case.spec.n_samples) as update:
+            outcome = runner.run_to_log(
+                request,
+                runs,
+                reuse=not force,
+                warn=warning,
+                frame_columns=SUMMARY_COLUMNS,
+                progress=lambda done, _total: update(done, "samples"),
+            )
         record = _simulate_record(outcome, window)
         records.append(record)
         if output_format is OutputFormat.text:
@@ -644,6 +655,7 @@ def metrics(
     ] = None,
     names: Annotated[list[str] | None, typer.Option("--metric", help="Only these metrics (repeatable).")] = None,
     output_format: TableFormat = OutputFormat.text,
+    quiet: QuietOption = False,
 ) -> None:
     """Metrics of any run log, including one this tool did not write.
 
@@ -659,10 +671,14 @@ def metrics(
         "cutoff_frequency": cutoff,
         "disturbance_onset": onset,
     }
-    results = [
-        _measure_log(path, joint_states_topic, reference_topic, joint_list, overrides, names or None)
-        for path in map(log_argument, logs)
-    ]
+    paths = [log_argument(log) for log in logs]
+    results = []
+    with Progress(quiet).counter("metrics", len(paths)) as update:
+        for done, path in enumerate(paths, 1):
+            results.append(
+                _measure_log(path, joint_states_topic, reference_topic, joint_list, overrides, names or None)
+            )
+            update(done, path.name)
     emit(
         output_format,
         json=lambda: [{**r, "metrics": plain(r["metrics"])} for r in results],
@@ -1021,6 +1037,7 @@ def runs_command(
     ] = False,
     yes: Annotated[bool, typer.Option("--yes", help="With --prune: really delete.")] = False,
     output_format: TextOrJson = OutputFormat.text,
+    quiet: QuietOption = False,
 ) -> None:
     """List the run store's logs, or (--prune) delete exactly the ones selected."""
     from rafnn_cli.logs import store
@@ -1038,6 +1055,7 @@ def runs_command(
         raise InputError("--yes", "only means something with --prune")
     if runs.exists() and not runs.is_dir():
         raise InputError("--runs", f"{runs} is not a folder")
+    Progress(quiet)(f"runs: verifying the logs in {runs}")
     logs = store.list_logs(runs)
     chosen = store.select_for_pruning(logs, selection) if prune else [log for log in logs if selection.selects(log)]
     removed = store.prune(chosen) if prune and yes else []
@@ -1190,6 +1208,7 @@ def sampled_limit(
         str | None, typer.Option("--shape", help="Per-joint gain shape, e.g. 100,110,100 (default: uniform).")
     ] = None,
     output_format: TextOrJson = OutputFormat.text,
+    quiet: QuietOption = False,
 ) -> None:
     """The largest total z2 gain a sampled loop tolerates (a designer's number for a gain file)."""
     from rafnn_cli.analysis.sampled_limit import scaled_limit
@@ -1204,6 +1223,7 @@ def sampled_limit(
     if len(values) != 3 or not all(v > 0 for v in values):
         raise InputError("--shape", f"must be 3 numbers > 0 (got {shape!r})")
     arm, _, _ = load_robot(robot)
+    Progress(quiet)(f"sampled-limit: searching the poses of {robot}")
     limit = scaled_limit(arm, 1.0 / rate, values)
     result = {
         "robot": robot,
@@ -1234,6 +1254,7 @@ def plot(
     out: Annotated[
         Path | None, typer.Option("--out", help="Output file, .svg or .png. Default: LOG with .svg.")
     ] = None,
+    quiet: QuietOption = False,
 ) -> None:
     """Draw one run as the report does: q with q_d, the tracking error e and the torque τ, per joint."""
     from rafnn_cli.logs.store import log_argument
@@ -1241,6 +1262,7 @@ def plot(
 
     log = log_argument(log)
     target = out or log.with_suffix(".svg")
+    Progress(quiet)(f"plot: drawing {log}")
     plot_log(log, target)
     typer.echo(f"plot: {target}")
 
@@ -1262,6 +1284,7 @@ def export(
         ExportFormat | None, typer.Option("--format", help="Time series as csv or parquet (with --out).")
     ] = None,
     out: Annotated[Path | None, typer.Option("--out", help="Where --format writes the time series.")] = None,
+    quiet: QuietOption = False,
 ) -> None:
     """Export what a log holds: the URDF, a ROS 2 copy, the time series (one row per sample)."""
     from rafnn_cli.logs import export as exporting
@@ -1275,13 +1298,16 @@ def export(
         raise InputError(
             "export", "nothing to export: give --urdf FILE, --ros2 FILE or --format csv|parquet --out FILE"
         )
+    progress = Progress(quiet)
     if urdf is not None:
         exporting.export_urdf(log, urdf)
         typer.echo(f"export: {urdf}")
     if ros2 is not None:
+        progress(f"export: writing the ROS 2 copy of {log}")
         exporting.export_ros2(log, ros2)
         typer.echo(f"export: {ros2}")
     if table_format is not None and out is not None:
+        progress(f"export: writing the time series of {log}")
         exporting.export_table(log, out, table_format.value)
         typer.echo(f"export: {out}")
 

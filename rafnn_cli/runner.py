@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import tempfile
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
@@ -223,6 +223,10 @@ def _metadata(request: RunRequest, controller: Controller, config_hash: str) -> 
     }
 
 
+SampleProgress = Callable[[int, int], None]
+"""``progress(done, total)``: log samples of a run written so far, of the run's total."""
+
+
 def run_to_log(
     request: RunRequest,
     runs: Path,
@@ -230,6 +234,7 @@ def run_to_log(
     reuse: bool = True,
     warn: Callable[[str], None] | None = None,
     frame_columns: Sequence[str] = (),
+    progress: SampleProgress | None = None,
 ) -> RunOutcome:
     """Make (or reuse) the log of ``request`` in the run store at ``runs``.
 
@@ -237,7 +242,9 @@ def run_to_log(
     samples at a time), so memory does not grow with the run; ``frame_columns`` (frame column
     prefixes, e.g. ``effort_``) are kept for :attr:`RunOutcome.frame`. ``reuse`` False runs again
     and replaces the log of this same configuration (never another's). Damaged logs met on the
-    way are reported through ``warn`` and kept.
+    way are reported through ``warn`` and kept. ``progress(done, total)`` is called after each
+    chunk is written with the log samples written so far and the run's (a run that diverges
+    stops short of ``total``); not for a reused log.
     """
     from rafnn_cli.logs import store
     from rafnn_cli.provenance import config_hash as hash_of
@@ -266,7 +273,7 @@ def run_to_log(
                 0.0,
             )
     metadata = _metadata(request, controller, digest)
-    tap, write = _streamed_log(request, controller, metadata, frame_columns)
+    tap, write = _streamed_log(request, controller, metadata, frame_columns, progress)
     path = store.publish_log(runs, case, name, digest, write, replace=not reuse, warn=warn, passed_over=passed_over)
     last = tap.last
     assert last is not None  # the writer consumed the run
@@ -280,7 +287,11 @@ STREAM_SAMPLES = 2_048  # [log samples] per chunk the loop hands to the log writ
 
 
 def _streamed_log(
-    request: RunRequest, controller: Controller, metadata: Mapping[str, Any], frame_columns: Sequence[str]
+    request: RunRequest,
+    controller: Controller,
+    metadata: Mapping[str, Any],
+    frame_columns: Sequence[str],
+    progress: SampleProgress | None = None,
 ) -> tuple[FrameTap, Callable[[IO[bytes]], None]]:
     """The writer of ``request``'s log (it runs the loop as it writes) and the tap on its pieces."""
     from rafnn_cli.logs.robot_model import arm_model
@@ -289,13 +300,25 @@ def _streamed_log(
 
     kernel = controller_kernel(request, controller)
     arm = arm_model(request.case.spec, robot_name(request.case))
-    tap = FrameTap(frame_columns, rows=request.case.spec.n_samples + 1)
+    samples = request.case.spec.n_samples
+    tap = FrameTap(frame_columns, rows=samples + 1)
 
     def write(stream: IO[bytes]) -> None:
         chunks = iter_run_chunks(request.case.spec, kernel, request.seed, chunk_samples=STREAM_SAMPLES)
+        if progress is not None:
+            chunks = _counted(chunks, samples, progress)
         encode_run_log_stream(stream, tap.pieces(chunks), metadata, arm=arm)
 
     return tap, write
+
+
+def _counted(chunks: Iterable[Run], total: int, progress: SampleProgress) -> Iterator[Run]:
+    """``chunks`` passed through; ``progress`` after the writer has taken each (samples so far)."""
+    done = 0
+    for chunk in chunks:
+        yield chunk
+        done += len(chunk.time)
+        progress(done, total)
 
 
 def robot_name(case: Case) -> str:

@@ -108,28 +108,63 @@ class _Terminal(io.StringIO):
         return True
 
 
-def test_progress_lines_off_a_terminal_a_rich_bar_on_one_nothing_when_quiet() -> None:
-    plain = io.StringIO()
-    with Progress(stream=plain).counter("pid", 20) as update:
-        for done in range(21):
-            update(done, "complete")
-    assert plain.getvalue().splitlines() == [f"pid: {n}/20 complete" for n in range(0, 21, 2)]
+def test_progress_a_rich_bar_on_a_terminal_nothing_off_one_or_when_quiet() -> None:
     terminal = _Terminal()
     Progress(stream=terminal)("[1/9] simulation/pid: reused")
     with Progress(stream=terminal).counter("pid", 4) as update:
         update(4, "complete")
     shown = terminal.getvalue()
     assert "\x1b[" in shown and "[1/9] simulation/pid" in shown and "4/4" in shown
-    quiet = _Terminal()
-    Progress(quiet=True, stream=quiet)("a message")
-    with Progress(quiet=True, stream=quiet).counter("pid", 4) as update:
-        update(4, "complete")
-    assert quiet.getvalue() == ""
+    for stream, quiet in ((io.StringIO(), False), (_Terminal(), True)):
+        Progress(quiet=quiet, stream=stream)("a message")
+        with Progress(quiet=quiet, stream=stream).counter("pid", 4) as update:
+            update(4, "complete")
+        assert stream.getvalue() == ""
 
 
-def test_quiet_silences_progress_but_not_the_result(two_logs: list[Path]) -> None:
+@pytest.fixture
+def on_a_terminal(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The CLI's stderr taken for a terminal (the test runner's is not one)."""
+    monkeypatch.setattr("rafnn_cli._output.is_terminal", lambda stream: True)
+
+
+def test_quiet_silences_progress_but_not_the_result(two_logs: list[Path], on_a_terminal: None) -> None:
     runs = two_logs[0].parent.parent.parent  # RUNS/<case>/<controller>/<hash16>.mcap
     args = ("compare", "--case", "simulation", "--controller", "pid", "--set", "case.duration=1.5", "--runs", runs)
     loud, quiet = invoke(*args), invoke(*args, "--quiet")
     assert "[1/1] simulation/pid: reused" in loud.stderr and quiet.stderr == ""
     assert quiet.stdout == loud.stdout and "simulation" in quiet.stdout
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_every_command_takes_quiet(command: str) -> None:
+    options = {option for parameter in typer.main.get_command(app).commands[command].params for option in parameter.opts}
+    assert {"--quiet", "-q"} <= options
+
+
+def test_simulate_shows_its_runs_progress_on_a_terminal_only(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    args = ("simulate", "--controller", "pid", "--duration", "2.5", "--force", "--runs", tmp_path)
+    off_a_terminal = invoke(*args)
+    assert off_a_terminal.exit_code == 0 and off_a_terminal.stderr == ""
+    monkeypatch.setattr("rafnn_cli._output.is_terminal", lambda stream: True)
+    loud, quiet, short = invoke(*args), invoke(*args, "--quiet"), invoke(*args, "-q")
+    assert "simulation/pid" in loud.stderr and "2500/2500" in loud.stderr and "samples" in loud.stderr
+    assert quiet.stderr == short.stderr == ""
+    assert quiet.stdout.split("->")[0] == loud.stdout.split("->")[0] == off_a_terminal.stdout.split("->")[0]
+
+
+def test_metrics_export_and_plot_are_silent_off_a_terminal_and_quiet(
+    two_logs: list[Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    commands = [
+        ("metrics", *two_logs),
+        ("export", two_logs[0], "--format", "csv", "--out", tmp_path / "run.csv"),
+        ("plot", two_logs[0], "--out", tmp_path / "run.svg"),
+    ]
+    for args in commands:
+        result = invoke(*args)
+        assert result.exit_code == 0 and result.stderr == "", args
+    monkeypatch.setattr("rafnn_cli._output.is_terminal", lambda stream: True)
+    for args in commands:
+        loud, quiet = invoke(*args), invoke(*args, "-q")
+        assert loud.stderr and quiet.stderr == "" and quiet.stdout == loud.stdout, args

@@ -82,3 +82,18 @@ def test_the_kept_columns_equal_the_logs_frame_bit_for_bit(
 def test_no_columns_asked_none_kept(tmp_path: Path) -> None:
     outcome = runner.run_to_log(_request("simulation", "pid", 0.5), tmp_path)
     assert outcome.frame is None and outcome.status == "completed"
+
+
+def test_progress_is_reported_after_each_chunk_with_the_samples_written_so_far(tmp_path: Path) -> None:
+    request = _request("simulation", "pid", 5.0)
+    calls: list[tuple[int, int]] = []
+    outcome = runner.run_to_log(request, tmp_path, progress=lambda done, total: calls.append((done, total)))
+
+    total = request.case.spec.n_samples
+    done = [d for d, _ in calls]
+    assert {t for _, t in calls} == {total} and done[-1] == total == 5000
+    assert done == sorted(set(done)) and len(done) == -(-total // runner.STREAM_SAMPLES)  # one per chunk
+    assert runlog.read_log_metadata(outcome.path)["samples"] == total
+    calls.clear()
+    runner.run_to_log(request, tmp_path, progress=lambda done, total: calls.append((done, total)))
+    assert calls == []  # reused: nothing run
