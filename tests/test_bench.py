@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 from tests.cli_helpers import invoke
 
@@ -20,6 +21,7 @@ def test_bench_json_has_every_stage() -> None:
         document["controllers"]["pid"]["loop_ms"],
         document["logs"]["pid"]["write_ms"],
         document["logs"]["pid"]["read_ms"],
+        document["logs"]["pid"]["bytes"],
         stages["startup_version_s"],
         stages["startup_compare_imports_s"],
         stages["per_run"]["pid"]["metrics_headline_lean_ms"],
@@ -35,3 +37,5 @@ def test_bench_text_names_the_stages() -> None:
     assert result.exit_code == 0, result.stderr
     for word in ("ms/run", "write", "read", "start-up", "metrics", "figure", "batch"):
         assert word in result.stdout, word
+    (log_line,) = [line for line in result.stdout.splitlines() if line.strip().startswith("log pid")]
+    assert re.search(r"\d\.\d\d MB +write +\d+\.\d ms", log_line), log_line  # the log's size and write time
