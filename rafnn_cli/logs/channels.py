@@ -106,8 +106,19 @@ WRITTEN_CONTROL = ChannelSpec(CONTROL.topic, CONTROL.schema_name, CONTROL.descri
 WRITTEN_CHANNELS = (JOINT_STATES, REFERENCE, WRITTEN_CONTROL, DISTURBANCE)
 
 
-def channel_arrays(run: Run) -> dict[str, tuple[np.ndarray, ...]]:
-    """Topic → the run's (samples, joints) arrays for the channel's fields, in field order."""
+def channel_arrays(run: Run, written: bool = False) -> dict[str, tuple[np.ndarray, ...]]:
+    """Topic → the run's (samples, joints) arrays for the channel's fields, in field order.
+
+    ``written``: only what a log writes (:data:`WRITTEN_CHANNELS`), without the derived tracking
+    error (not computed) and the applied torque twice.
+    """
+    if written:
+        return {
+            JOINT_STATES_TOPIC: (run.position, run.velocity, run.applied),
+            REFERENCE_TOPIC: (run.ref_position, run.ref_velocity, run.ref_acceleration),
+            CONTROL_TOPIC: (run.desired, run.commanded),
+            DISTURBANCE_TOPIC: (run.disturbance,),
+        }
     return {
         JOINT_STATES_TOPIC: (run.position, run.velocity, run.applied),
         REFERENCE_TOPIC: (run.ref_position, run.ref_velocity, run.ref_acceleration),

@@ -508,7 +508,7 @@ def piece_frame_columns(piece: Run, start_epoch_ns: int) -> dict[str, np.ndarray
     tracking error) are left out, the reader computes them as it does for the messages.
     """
     columns: dict[str, np.ndarray] = {_TIME_KEY: start_epoch_ns + nanoseconds(piece.time)}
-    arrays = channel_arrays(piece)
+    arrays = channel_arrays(piece, written=True)
     for spec in WRITTEN_CHANNELS:
         for field, values in zip(spec.fields, arrays[spec.topic][: len(spec.fields)], strict=True):
             columns.update(joint_columns(field.column, _as_json_values(values)))
@@ -573,7 +573,7 @@ def piece_records(
         .numbers(joint_state, joints)
         .text(b"]}")
     ]
-    arrays = channel_arrays(piece)
+    arrays = channel_arrays(piece, written=True)
     for spec in WRITTEN_CHANNELS[1:]:
         values = arrays[spec.topic][: len(spec.fields)]
         stream = streams.numbers(np.hstack(values))
