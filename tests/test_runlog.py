@@ -209,8 +209,8 @@ def _slowly(data: bytes) -> bytes:
     return data
 
 
-@pytest.mark.parametrize("attachment_on_a_worker", [False, True])
-def test_stream_layout_equals_the_mcap_writer(attachment_on_a_worker: bool) -> None:
+@pytest.mark.parametrize(("attachment_on_a_worker", "ended_early"), [(False, False), (True, False), (True, True)])
+def test_stream_layout_equals_the_mcap_writer(attachment_on_a_worker: bool, ended_early: bool) -> None:
     channels = [
         mcap_bulk.ChannelDefinition("/a", "A", b'{"type": "object"}'),
         mcap_bulk.ChannelDefinition("/b", "B", b"{}"),
@@ -228,6 +228,10 @@ def test_stream_layout_equals_the_mcap_writer(attachment_on_a_worker: bool) -> N
     stream.add_attachment("part", "application/octet-stream", attachment, log_time=5)
     for channel_id, sequence, time, payload in messages[1_000:]:
         stream.add_message(channel_id, sequence, time, payload)
+    if ended_early:  # the last chunk compresses from here on; it is still written after the metadata
+        stream.end_messages()
+        with pytest.raises(ValueError, match="end_messages"):
+            stream.add_message(1, 0, 10**9, b"{}")
     stream.add_metadata("meta", {"k": "v"})
     stream.finish()
 

@@ -22,7 +22,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import IO, Any
+from typing import IO, Any, Literal
 
 import lz4.frame
 import numpy as np
@@ -189,6 +189,8 @@ class McapStream:
         self._end_time = 0
         self._workers: ThreadPoolExecutor | None = None
         self._queue: deque[tuple[Future, Callable[[Any], None]]] = deque()
+        # the last chunk once end_messages() started its compression (False: it had no messages)
+        self._last_chunk: tuple[Future, Callable[[Any], None]] | Literal[False] | None = None
         self._emit(MAGIC)
         self._emit_record(Header(profile=profile, library=library))
         # schemas and channels open the first chunk (as mcap.writer.Writer places them)
@@ -248,6 +250,8 @@ class McapStream:
     ) -> None:
         """Message records laid out by the caller (each :func:`message_headers`' header, then its
         payload), in file order, with each record's channel id, time [ns] and size [bytes]."""
+        if self._last_chunk is not None:
+            raise ValueError("no messages after end_messages()")
         count = len(record_sizes)
         if count == 0:
             return
@@ -300,9 +304,15 @@ class McapStream:
         self._queue.clear()
 
     def _close_chunk(self) -> None:
+        compressing = self._compress_chunk()
+        if compressing is not None:
+            self._enqueue(*compressing)
+
+    def _compress_chunk(self) -> tuple[Future, Callable[[Any], None]] | None:
+        """Start compressing the open chunk on the worker (a new chunk opens); its emission."""
         chunk = self._chunk
         if not chunk.message_count:
-            return
+            return None
         self._chunk = _OpenChunk(capacity=self._chunk_capacity)
         self._start_time = min(self._start_time, chunk.start_time)
         self._end_time = max(self._end_time, chunk.end_time)
@@ -311,7 +321,17 @@ class McapStream:
         size = len(data)
         compressed = self.submit(_compressed_with_crc, data, self._compression, self._level)
         del data  # the worker holds it until it is compressed
-        self._enqueue(compressed, lambda done: self._emit_chunk(chunk, size, *done))
+        return compressed, lambda done: self._emit_chunk(chunk, size, *done)
+
+    def end_messages(self) -> None:
+        """No more messages: the open (last) chunk is compressed from now on, on the worker.
+
+        It is still written where :meth:`finish` writes it (after the attachments and metadata
+        added until then), so the bytes are the same; only its compression starts earlier, beside
+        what the caller does meanwhile (e.g. the last attachment's encoding).
+        """
+        if self._last_chunk is None:
+            self._last_chunk = self._compress_chunk() or False
 
     def _emit_chunk(self, chunk: _OpenChunk, size: int, compressed: bytes, crc: int) -> None:
         start_time, end_time = chunk.start_time, chunk.end_time
@@ -377,7 +397,10 @@ class McapStream:
 
     def finish(self) -> None:
         """Last chunk, data end, the summary (schemas, channels, statistics, indexes), footer."""
-        self._close_chunk()
+        if self._last_chunk is None:
+            self._close_chunk()
+        elif self._last_chunk:
+            self._enqueue(*self._last_chunk)
         self._drain()
         self.close()
         self._emit_record(DataEnd(self._data_crc))

@@ -347,6 +347,7 @@ class _RunLogEncoder:
             samples += len(piece.time)
             last = piece
             piece = next(iterator, None)
+        mcap.end_messages()  # the last chunk compresses on the worker while the last part is encoded here
         parts.close()
         mcap.add_metadata(
             METADATA_NAME,
@@ -404,17 +405,20 @@ class _FramePartWriter:
             self._flush(FRAME_PART_ROWS)
 
     def close(self) -> None:
+        """The last part, encoded on the caller's thread (it has nothing else left to do, while
+        the worker compresses the last chunks)."""
         if self.rows:
-            self._flush(self.rows)
+            self._flush(self.rows, here=True)
 
-    def _flush(self, rows: int) -> None:
+    def _flush(self, rows: int, here: bool = False) -> None:
         joined = {name: np.concatenate([part[name] for part in self.pending]) for name in self.pending[0]}
         columns = {name: values[:rows] for name, values in joined.items()}
         rest = {name: values[rows:] for name, values in joined.items()}
         self.rows -= rows
         self.pending = [rest] if self.rows else []
         name = f"{FRAME_PART_PREFIX}{self.count:05d}.cols"
-        data = self.mcap.submit(encode_columns, columns)  # compressed on a worker thread, written in order
+        # compressed on a worker thread (or here), written in order
+        data = encode_columns(columns) if here else self.mcap.submit(encode_columns, columns)
         self.mcap.add_attachment(name, COLUMNS_MEDIA_TYPE, data, log_time=int(columns[_TIME_KEY][0]))
         self.count += 1
 
