@@ -138,7 +138,8 @@ def test_quiet_silences_progress_but_not_the_result(two_logs: list[Path], on_a_t
 
 @pytest.mark.parametrize("command", COMMANDS)
 def test_every_command_takes_quiet(command: str) -> None:
-    options = {option for parameter in typer.main.get_command(app).commands[command].params for option in parameter.opts}
+    parameters = typer.main.get_command(app).commands[command].params
+    options = {option for parameter in parameters for option in parameter.opts}
     assert {"--quiet", "-q"} <= options
 
 

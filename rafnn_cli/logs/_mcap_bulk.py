@@ -22,7 +22,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import IO, Any, Literal
+from typing import IO, Any, Literal, cast
 
 import lz4.frame
 import numpy as np
@@ -45,6 +45,7 @@ from mcap.records import (
     SummaryOffset,
 )
 
+_Bytes = bytes | bytearray | memoryview | np.ndarray  # records: anything with the buffer protocol (uint8)
 CHUNK_SIZE = 4 * 1024 * 1024  # [bytes] uncompressed, before a chunk is closed
 _CHUNK_SLACK = 64 * 1024  # [bytes] a chunk's buffer beyond CHUNK_SIZE (it grows for a larger last message)
 WORKERS = 1  # compression thread beside the caller (2 cores: one builds messages, one compresses)
@@ -88,17 +89,18 @@ class _OpenChunk:
 
     def records(self) -> memoryview:
         """The chunk's records (a view of the buffer)."""
-        return memoryview(self.buffer)[: self.size]
+        return self.buffer.data[: self.size]
 
-    def add_block(self, records: bytes, channels: np.ndarray, times: np.ndarray, offsets: np.ndarray) -> None:
+    def add_block(self, records: _Bytes, channels: np.ndarray, times: np.ndarray, offsets: np.ndarray) -> None:
         """Append message records laid out by the caller (``offsets`` relative to ``records``)."""
         offsets = offsets + self.size
+        records = np.frombuffer(records, dtype=np.uint8)
         end = self.size + len(records)
         if end > len(self.buffer):
             grown = np.empty(max(end, 2 * len(self.buffer)), dtype=np.uint8)
             grown[: self.size] = self.buffer[: self.size]
             self.buffer = grown
-        self.buffer[self.size : end] = np.frombuffer(records, dtype=np.uint8)
+        self.buffer[self.size : end] = records
         self.size = end
         # message index order: channels in order of their first message, as mcap's Writer keeps them
         _, first = np.unique(channels, return_index=True)
@@ -246,7 +248,7 @@ class McapStream:
         self.add_message_records(b"".join(parts), channels, times, MESSAGE_HEADER_SIZE + lengths)
 
     def add_message_records(
-        self, records: bytes, channels: np.ndarray, times: np.ndarray, record_sizes: np.ndarray
+        self, records: _Bytes, channels: np.ndarray, times: np.ndarray, record_sizes: np.ndarray
     ) -> None:
         """Message records laid out by the caller (each :func:`message_headers`' header, then its
         payload), in file order, with each record's channel id, time [ns] and size [bytes]."""
@@ -262,7 +264,7 @@ class McapStream:
             raise ValueError(f"records of {len(records)} bytes, sizes sum to {int(ends[-1])}")
         for channel_id, n in zip(*np.unique(channels, return_counts=True), strict=True):
             self._message_counts[int(channel_id)] += int(n)
-        view = memoryview(records)
+        view = np.frombuffer(records, dtype=np.uint8)
         start = 0
         while start < count:
             base = int(ends[start - 1]) if start else 0
@@ -460,7 +462,7 @@ def message_headers(
     headers["sequence"] = sequences
     headers["log"] = times
     headers["publish"] = times
-    return headers.view(_HEADER_VOID).tolist()
+    return cast(list[bytes], headers.view(_HEADER_VOID).tolist())
 
 
 def _compressed_with_crc(data: bytes, compression: str, level: int) -> tuple[bytes, int]:
