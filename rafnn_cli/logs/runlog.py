@@ -25,7 +25,7 @@ from __future__ import annotations
 import dataclasses
 import gc
 import struct
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -69,7 +69,7 @@ from rafnn_cli.logs.robot_model import FRAME_TRANSFORMS_SCHEMA, STRING_SCHEMA, A
 if TYPE_CHECKING:
     import polars as pl
 
-    from rafnn_cli.logs._record_layout import Records
+    from rafnn_cli.logs._record_layout import MessageTemplate, Records, Streams
     from rafnn_cli.sim.specs import Run
 
 __all__ = ["ArmModel", "verify_log"]
@@ -335,6 +335,7 @@ class _RunLogEncoder:
         samples = 0
         last = first
         piece: Run | None = first
+        add_previous: Callable[[], None] | None = None
         while piece is not None:
             if tuple(piece.joint_names) != joint_names or tuple(piece.adaptation_names) != adaptation_names:
                 raise ValueError("the pieces of one run must have the same joint and adaptation names")
@@ -342,11 +343,16 @@ class _RunLogEncoder:
                 self._write_robot_description(mcap, ids, int(self.start_epoch_ns + nanoseconds(piece.time[:1])[0]))
             if samples < 2 <= samples + len(piece.time):  # the period from the run's first two samples
                 tf_every = _tf_decimation(np.concatenate((last.time[:samples], piece.time))[:2], self.tf_rate)
-            self._write_piece(mcap, ids, piece, samples, tf_every)
+            add_records = self._lay_out_piece(mcap, ids, piece, samples, tf_every)
+            if add_previous is not None:
+                add_previous()  # the previous piece's records, laid out meanwhile
+            add_previous = add_records
             parts.add(piece_frame_columns(piece, self.start_epoch_ns))
             samples += len(piece.time)
             last = piece
             piece = next(iterator, None)
+        if add_previous is not None:
+            add_previous()
         mcap.end_messages()  # the last chunk compresses on the worker while the last part is encoded here
         parts.close()
         mcap.add_metadata(
@@ -371,17 +377,30 @@ class _RunLogEncoder:
         mcap.add_message(ids[ROBOT_DESCRIPTION_TOPIC], 0, time, orjson.dumps({"data": description}))
         mcap.add_attachment(URDF_ATTACHMENT, URDF_MEDIA_TYPE, description.encode(), log_time=time)
 
-    def _write_piece(
+    def _lay_out_piece(
         self, mcap: McapStream, ids: Mapping[str, int], piece: Run, first_sample: int, tf_every: int
-    ) -> None:
-        """The piece's messages, sample by sample (every channel of sample k, then its /tf message
-        if it has one, then k + 1), laid out in one compiled loop (:mod:`._record_layout`)."""
+    ) -> Callable[[], None]:
+        """Start laying out the piece's messages, sample by sample (every channel of sample k, then
+        its /tf message if it has one, then k + 1): its numbers' text here, the compiled loop
+        (:mod:`._record_layout`, which releases the GIL) on the writer's worker thread while the
+        caller goes on with the next piece. The function returned adds the records to the file
+        (called in piece order, so the bytes are a serial writer's)."""
         if not len(piece.time):
-            return
+            return lambda: None
+        from rafnn_cli.logs._record_layout import lay_out
+
         log_time = self.start_epoch_ns + nanoseconds(piece.time)
-        records = piece_records(piece, log_time, first_sample, ids, self.arm, tf_every)
+        templates, streams = piece_templates(piece, log_time, ids, self.arm, first_sample, tf_every)
+        laid_out = mcap.submit(lay_out, templates, streams, log_time, first_sample)
         channel_ids = np.array([ids[topic] for topic in _piece_topics(piece, self.arm)], dtype=np.uint16)
-        mcap.add_message_records(records.data, channel_ids[records.template], log_time[records.sample], records.size)
+
+        def add() -> None:
+            records = laid_out.result()
+            mcap.add_message_records(
+                records.data, channel_ids[records.template], log_time[records.sample], records.size
+            )
+
+        return add
 
 
 class _FramePartWriter:
@@ -551,7 +570,21 @@ def piece_records(
     tf_every: int = 1,
 ) -> Records:
     """The MCAP message records of ``piece`` (samples ``first_sample``… of the run), channel ids
-    ``ids``: a :class:`._record_layout.Records`, records in the order of :func:`_piece_topics`.
+    ``ids``, in the order of :func:`_piece_topics` (:func:`piece_templates` laid out)."""
+    from rafnn_cli.logs._record_layout import lay_out
+
+    return lay_out(*piece_templates(piece, log_time, ids, arm, first_sample, tf_every), log_time, first_sample)
+
+
+def piece_templates(
+    piece: Run,
+    log_time: np.ndarray,
+    ids: Mapping[str, int],
+    arm: ArmModel | None = None,
+    first_sample: int = 0,
+    tf_every: int = 1,
+) -> tuple[list[MessageTemplate], Streams]:
+    """The message templates of ``piece``'s records and their number streams (channel ids ``ids``).
 
     Every (samples, joints) array's numbers are written by one orjson call (the same shortest
     round-trip numbers, non-finite as ``null``, as it writes Python floats) and spliced into one
@@ -597,7 +630,7 @@ def piece_records(
         stamps = np.divmod(log_time[first_tf::tf_every], NANOSECONDS)
         templates.append(frame_transforms_template(arm, ids[TF_TOPIC], streams, np.stack(stamps, axis=-1), positions))
         templates[-1].first, templates[-1].every = first_tf, tf_every
-    return layout.lay_out(templates, streams, log_time, first_sample)
+    return templates, streams
 
 
 def piece_payloads(piece: Run, log_time: np.ndarray, arm: ArmModel | None = None) -> dict[str, list[bytes]]:
