@@ -119,3 +119,26 @@ def test_a_template_that_takes_more_numbers_than_its_stream_has_is_refused() -> 
         layout.lay_out([template], streams, np.array([0]), 0)
     two = layout.MessageTemplate(1).text(b"[").numbers(numbers, 2).text(b"]")
     assert layout.lay_out([two], streams, np.array([5]), 0).payloads() == [b"[1.0,2.0]"]
+
+
+def test_a_layout_that_fails_on_the_worker_fails_the_write_and_leaves_nothing(
+    tmp_path, case_and_run, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import threading
+
+    case, run = case_and_run
+    calls = []
+
+    def failing(*arguments):
+        calls.append(threading.current_thread().name)
+        if len(calls) > 1:
+            raise ValueError("a message template takes more numbers than its stream holds")
+        return real(*arguments)
+
+    real = layout.lay_out
+    monkeypatch.setattr(layout, "lay_out", failing)
+    with pytest.raises(ValueError, match="more numbers"):
+        runlog.write_run_log_stream(tmp_path / "run.mcap", runlog.run_pieces(run, 20), {}, arm=arm_model(case.spec))
+    assert calls[0].startswith("mcap-compress")  # laid out on the writer's worker thread
+    assert not [t for t in threading.enumerate() if t.name.startswith("mcap-compress")]
+    assert list(tmp_path.iterdir()) == []
