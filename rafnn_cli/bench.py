@@ -37,12 +37,13 @@ print(json.dumps({{"import_s": imported - started, "first_run_s": done - importe
 """
 
 
-def _median_ms(action: Callable[[], Any], repeat: int) -> float:
+def _median_ms(action: Callable[[], Any], repeat: int, clock: Callable[[], float] = time.perf_counter) -> float:
+    """Median over ``repeat`` calls of ``action`` [ms] on ``clock`` (wall time, or e.g. thread time)."""
     timings = []
     for _ in range(repeat):
-        started = time.perf_counter()
+        started = clock()
         action()
-        timings.append(time.perf_counter() - started)
+        timings.append(clock() - started)
     return 1e3 * statistics.median(timings)
 
 
@@ -167,9 +168,17 @@ def _log_timings(runs: dict[str, Any], spec: Any, repeat: int) -> dict[str, dict
         for name, run in runs.items():
             path = Path(folder) / f"{name}.mcap"
             metadata = {"case": "bench", "controller": name}
-            write_ms = _median_ms(functools.partial(write_run_log, path, run, metadata, arm=arm), repeat)
+            write = functools.partial(write_run_log, path, run, metadata, arm=arm)
+            write_ms = _median_ms(write, repeat)
+            write_thread_ms = _median_ms(write, repeat, clock=time.thread_time)
             read_ms = _median_ms(functools.partial(read_run_log, path), repeat)
-            timings[name] = {"write_ms": round(write_ms, 2), "read_ms": round(read_ms, 2), "bytes": path.stat().st_size}
+            timings[name] = {
+                "write_ms": round(write_ms, 2),
+                # the caller's thread CPU (the compression runs on a worker): what a loaded machine still shows
+                "write_thread_ms": round(write_thread_ms, 2),
+                "read_ms": round(read_ms, 2),
+                "bytes": path.stat().st_size,
+            }
     return timings
 
 

@@ -803,7 +803,7 @@ def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: in
     for name, row in result.get("logs", {}).items():
         lines.append(
             f"  log {name:<6} {row['bytes'] / 1e6:5.2f} MB  write {row['write_ms']:7.1f} ms"
-            f"  read {row['read_ms']:7.1f} ms"
+            f" (caller's thread {row['write_thread_ms']:.1f} ms)  read {row['read_ms']:7.1f} ms"
         )
     for name, row in result.get("store", {}).items():
         lines.append(

@@ -20,6 +20,7 @@ def test_bench_json_has_every_stage() -> None:
         document["controllers"]["pid"]["ms_per_run"],
         document["controllers"]["pid"]["loop_ms"],
         document["logs"]["pid"]["write_ms"],
+        document["logs"]["pid"]["write_thread_ms"],
         document["logs"]["pid"]["read_ms"],
         document["logs"]["pid"]["bytes"],
         stages["startup_version_s"],
