@@ -441,17 +441,18 @@ def bound_fnn_parameters(gains, layout, state) -> int:  # pragma: no cover - com
     centre_bound = gains[g_scalars + G_CENTRE_BOUND]
     width_floor = gains[g_scalars + G_WIDTH_MIN]
     changed = 0
-    if centre_bound > 0.0 or width_floor > 0.0:
-        size = layout[L_INPUTS] * layout[L_RULES]
-        x_centres = layout[L_S_CENTRES]
-        x_widths = layout[L_S_WIDTHS]
-        for entry in range(size):
-            centre = bounded_centre(state[x_centres + entry], centre_bound)
-            width = floored_width(state[x_widths + entry], width_floor)
-            if centre != state[x_centres + entry] or width != state[x_widths + entry]:
-                changed = 1
-            state[x_centres + entry] = centre
-            state[x_widths + entry] = width
+    # one path (no entries when both are off), not a branch around the loop: a branch would keep
+    # a reference count of the arrays in every step
+    size = layout[L_INPUTS] * layout[L_RULES] if centre_bound > 0.0 or width_floor > 0.0 else 0
+    x_centres = layout[L_S_CENTRES]
+    x_widths = layout[L_S_WIDTHS]
+    for entry in range(size):
+        centre = bounded_centre(state[x_centres + entry], centre_bound)
+        width = floored_width(state[x_widths + entry], width_floor)
+        if centre != state[x_centres + entry] or width != state[x_widths + entry]:
+            changed = 1
+        state[x_centres + entry] = centre
+        state[x_widths + entry] = width
     return changed
 
 

@@ -19,6 +19,14 @@ twice over: :func:`sampled_chunk` calls any controller's step through a first-cl
 pointer (plug-ins), and :func:`chunk_kernel` gives the built-in controllers' own copies, which
 call their step directly. The arm has 3 joints, a compile-time size here. No fastmath: the
 direct and first-class copies, and the batch's (``sim/batch.py``), give the same numbers.
+
+No reference counting per period: numba counts references to an array bound to an inlined
+helper's parameter, and its pruning pass removes the pair only in straight-line code or a
+simple branch. So the inlined steps that take arrays are straight-line or branch on scalars
+only, the stop test takes scalars joint by joint, the held torques are summed in a local
+(3, n) array and written once per log sample, and the disturbance's mean over the log period
+(a loop with branches over the terms) is a call of its own (``tests`` cannot see this; count
+the ``NRT_incref`` calls in the loop's LLVM IR, see the README's loop section).
 """
 
 from __future__ import annotations
@@ -34,7 +42,7 @@ from rafnn_cli.controllers._pid_kernels import pid_step
 from rafnn_cli.controllers._rafnn_kernels import rafnn_step
 from rafnn_cli.controllers.signatures import STEP_FUNCTION_TYPE
 from rafnn_cli.sim import arm
-from rafnn_cli.sim.signals import external_torque, external_torque_mean_reusing, reference_into
+from rafnn_cli.sim.signals import external_torque, external_torque_mean_over, reference_into
 
 N = arm.N_JOINTS
 
@@ -170,17 +178,16 @@ def _actuate(commanded, torque_limit, plant, applied):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _period_status(desired, commanded, q_ref, q, max_position_error, max_desired_torque):
-    """Why the run stops before integrating this period (0: it does not): a non-finite torque (1),
-    the desired torque over its bound (3), the tracking error over its bound (2), per joint in order."""
-    status = 0
-    for j in range(N):
-        if not (math.isfinite(desired[j]) and math.isfinite(commanded[j])):
-            status = 1
-        elif abs(desired[j]) > max_desired_torque and status == 0:
-            status = 3
-        if abs(q_ref[j] - q[j]) > max_position_error and status == 0:
-            status = 2
+def _joint_status(status, desired, commanded, q_ref, q, max_position_error, max_desired_torque):
+    """Why the run stops before integrating this period, after one more joint (0: it does not): a
+    non-finite torque (1), the desired torque over its bound (3), the tracking error over its
+    bound (2), the first joint's reason winning. Scalars in: the loop calls it joint by joint."""
+    if not (math.isfinite(desired) and math.isfinite(commanded)):
+        status = 1
+    elif abs(desired) > max_desired_torque and status == 0:
+        status = 3
+    if abs(q_ref - q) > max_position_error and status == 0:
+        status = 2
     return status
 
 
@@ -199,17 +206,17 @@ def _log_instant(out, sample, q, qd, q_ref, qd_ref, qdd_ref):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _add_held_torques(out, sample, first, desired, commanded, applied):
-    """Sums of the held torques over the log period (the first period's values start them)."""
+def _hold_torques(held, first, desired, commanded, applied):
+    """Sums of the held torques over the log period in ``held`` (3, n): the first period's values start them."""
     for j in range(N):
         if first:
-            out[O_DESIRED][sample, j] = desired[j]
-            out[O_COMMANDED][sample, j] = commanded[j]
-            out[O_APPLIED][sample, j] = applied[j]
+            held[0, j] = desired[j]
+            held[1, j] = commanded[j]
+            held[2, j] = applied[j]
         else:
-            out[O_DESIRED][sample, j] += desired[j]
-            out[O_COMMANDED][sample, j] += commanded[j]
-            out[O_APPLIED][sample, j] += applied[j]
+            held[0, j] += desired[j]
+            held[1, j] += commanded[j]
+            held[2, j] += applied[j]
 
 
 @njit(inline="always", cache=True, error_model="numpy")
@@ -219,15 +226,26 @@ def _log_adaptation(out, sample, adaptation):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _close_log_sample(out, sample, periods, begin, end, table, known_means):
-    """The sums become means over the ``periods`` run; the disturbance's exact mean over [begin, end)."""
-    e1, e2, e3 = external_torque_mean_reusing(begin, end, table, known_means)
-    out[O_DISTURBANCE][sample, 0], out[O_DISTURBANCE][sample, 1], out[O_DISTURBANCE][sample, 2] = e1, e2, e3
-    if periods > 1:
-        for j in range(N):
-            out[O_DESIRED][sample, j] /= periods
-            out[O_COMMANDED][sample, j] /= periods
-            out[O_APPLIED][sample, j] /= periods
+def _log_held_torques(out, sample, held, periods):
+    """The held torques' means over the ``periods`` run into the log sample (written once).
+
+    Straight-line (x / 1 is x, so one period needs no branch): a branch here would keep a
+    reference count of an output array in every period.
+    """
+    for j in range(N):
+        out[O_DESIRED][sample, j] = held[0, j] / periods
+        out[O_COMMANDED][sample, j] = held[1, j] / periods
+        out[O_APPLIED][sample, j] = held[2, j] / periods
+
+
+@njit(cache=True, error_model="numpy")
+def _disturbance_mean(begin, end, table, known_means):  # pragma: no cover - compiled
+    """The disturbance's exact mean over [begin, end) (:func:`external_torque_mean_reusing`).
+
+    A call of its own, not inlined: its loop over the terms, inlined, would keep a reference
+    count of ``table`` and ``known_means`` (two atomic operations each) in every period.
+    """
+    return external_torque_mean_over(begin, end, table, known_means)
 
 
 # --------------------------------------------------------------------------- the loop
@@ -252,6 +270,7 @@ def _run_periods(
     desired = np.empty(N)
     commanded = np.empty(N)
     applied = np.empty(N)
+    held = np.empty((3, N))  # the held torques' sums over the log period
     adaptation = np.empty(out[O_ADAPTATION].shape[1])
     known_means = np.full((table.shape[0], 2), np.nan)  # per disturbance term: a time and its cosine
     known = np.full(4, np.nan)  # the external torque at a time (the last period's end)
@@ -269,8 +288,12 @@ def _run_periods(
                 t, period, q_meas, qd_meas, q_ref, qd_ref, qdd_ref, gains, layout, state, desired, commanded, adaptation
             )
             _actuate(commanded, torque_limit, plant, applied)
-            _add_held_torques(out, sample, sub == 0, desired, commanded, applied)
-            status = _period_status(desired, commanded, q_ref, q, max_position_error, max_desired_torque)
+            _hold_torques(held, sub == 0, desired, commanded, applied)
+            status = 0
+            for j in range(N):
+                status = _joint_status(
+                    status, desired[j], commanded[j], q_ref[j], q[j], max_position_error, max_desired_torque
+                )
             if sub == 0:
                 _log_adaptation(out, sample, adaptation)
             if fault != 0:
@@ -278,7 +301,9 @@ def _run_periods(
             if status == 0:
                 status = advance_plant(q, qd, applied, t, period, substeps, plant, table, known)
             if status != 0 or sub == decimation - 1:
-                _close_log_sample(out, sample, sub + 1, first_index * period, (index + 1) * period, table, known_means)
+                e1, e2, e3 = _disturbance_mean(first_index * period, (index + 1) * period, table, known_means)
+                out[O_DISTURBANCE][sample, 0], out[O_DISTURBANCE][sample, 1], out[O_DISTURBANCE][sample, 2] = e1, e2, e3
+                _log_held_torques(out, sample, held, sub + 1)
             if status != 0:
                 return status, sample + 1, index
     return 0, n_log, index

@@ -137,22 +137,30 @@ def external_torque_mean_reusing(
     """
     if b <= a:
         return external_torque(a, table)
+    return external_torque_mean_over(a, b, table, known)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def external_torque_mean_over(a: float, b: float, table: np.ndarray, known: np.ndarray) -> tuple[float, float, float]:
+    """:func:`external_torque_mean_reusing` over a period of length b - a > 0 (the sampled loop's).
+
+    One exit, every array used on every path: compiled on its own, it keeps no reference count.
+    """
     e1 = e2 = e3 = 0.0
     for row in range(table.shape[0]):
         start = max(a, table[row, 5])
-        if start >= b:
-            continue
-        omega, phase = table[row, 3], table[row, 4]
-        if omega == 0.0:
-            integral = math.sin(phase) * (b - start)
-        else:
-            cos_start = known[row, 1] if start == known[row, 0] else math.cos(omega * start + phase)
-            cos_end = math.cos(omega * b + phase)
-            known[row, 0], known[row, 1] = b, cos_end
-            integral = (cos_start - cos_end) / omega
-        e1 += table[row, 0] * integral
-        e2 += table[row, 1] * integral
-        e3 += table[row, 2] * integral
+        if start < b:
+            omega, phase = table[row, 3], table[row, 4]
+            if omega == 0.0:
+                integral = math.sin(phase) * (b - start)
+            else:
+                cos_start = known[row, 1] if start == known[row, 0] else math.cos(omega * start + phase)
+                cos_end = math.cos(omega * b + phase)
+                known[row, 0], known[row, 1] = b, cos_end
+                integral = (cos_start - cos_end) / omega
+            e1 += table[row, 0] * integral
+            e2 += table[row, 1] * integral
+            e3 += table[row, 2] * integral
     span = b - a
     return e1 / span, e2 / span, e3 / span
 
