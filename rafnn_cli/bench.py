@@ -82,13 +82,20 @@ def benchmark(
         controller_object = runner.build_controller(gain_sets[name])
         progress(f"bench: compiling / warming {name}")
         runs[name] = runner.execute(request, controller_object)  # warm-up (compiles or loads the cache)
-        ms = _median_ms(functools.partial(runner.execute, request, controller_object), repeat)
         kernel = runner.controller_kernel(request, controller_object)
-        loop_ms = 1e3 * statistics.median(loop_seconds(case.spec, kernel) for _ in range(repeat))
+        run_s, loop_s = [], []
+        for _ in range(repeat):  # interleaved, so that both see the same load (a shared machine)
+            started = time.perf_counter()
+            runner.execute(request, controller_object)
+            run_s.append(time.perf_counter() - started)
+            loop_s.append(loop_seconds(case.spec, kernel))
+        ms = 1e3 * statistics.median(run_s)
+        loop_ms = 1e3 * statistics.median(loop_s)
+        setup_ms = 1e3 * statistics.median(r - k for r, k in zip(run_s, loop_s, strict=True))
         result["controllers"][name] = {
             "ms_per_run": round(ms, 3),
             "loop_ms": round(loop_ms, 3),  # the compiled loop alone (outputs already written once)
-            "setup_ms": round(ms - loop_ms, 3),  # the rest of a run: packing, outputs, the Run
+            "setup_ms": round(setup_ms, 3),  # the rest of a run (packing, outputs, the Run): median of pairs
             "steps_per_second": round(steps / (ms / 1e3)),
             "status": runs[name].status,
         }

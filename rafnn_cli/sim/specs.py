@@ -186,10 +186,13 @@ class SimulationSpec:
 
     def sample_times(self, first: int, count: int) -> np.ndarray:
         """The times [s] of log samples ``first`` .. ``first + count - 1`` (the loops' own t)."""
-        index = np.arange(first, first + count, dtype=np.int64)
         if self.continuous:
-            return index * self.log_period
-        return (index * self.log_decimation) * self.control_period
+            return np.arange(first, first + count, dtype=np.int64) * self.log_period
+        decimation = self.log_decimation  # the control period's index k of each sample, then k * period
+        return (
+            np.arange(first * decimation, (first + count) * decimation, decimation, dtype=np.int64)
+            * self.control_period
+        )
 
 
 @dataclass(frozen=True)
