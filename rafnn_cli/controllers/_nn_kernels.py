@@ -110,20 +110,25 @@ def nn_law(
     activation_sum = rbf_activations_at(state, m, n_nodes, x_z, x_centres, x_act, gains[g_scalars + G_INV_WIDTH2])
     rate = scale * gains[g_scalars + G_RATE]
     sigma = gains[g_scalars + G_LEAKAGE]
-    output_norm2 = 0.0
-    weight_norm2 = 0.0
+    # One pass over W in its row-major order (node by node): W^T S accumulates in out_commanded,
+    # |W|^2 and the W law's rates on the way. (Joint by joint, W's column is strided: gathers.)
     for j in range(n):
-        output = 0.0
-        for node in range(n_nodes):
-            output += state[x_weights + node * n + j] * state[x_act + node]
+        out_commanded[j] = 0.0
+    weight_norm2 = 0.0
+    for node in range(n_nodes):
+        activation = state[x_act + node]
+        row = x_weights + node * n
+        for j in range(n):
+            weight = state[row + j]
+            out_commanded[j] += weight * activation
+            weight_norm2 += weight * weight
+            out_rate[rate_at + node * n + j] = rate * (activation * state[x_z2 + j] - sigma * weight)
+    output_norm2 = 0.0
+    for j in range(n):
+        output = out_commanded[j]
         output_norm2 += output * output
         out_desired[j] += output
         out_commanded[j] = out_desired[j]
-        z2 = state[x_z2 + j]
-        for node in range(n_nodes):
-            weight = state[x_weights + node * n + j]
-            weight_norm2 += weight * weight
-            out_rate[rate_at + node * n + j] = rate * (state[x_act + node] * z2 - sigma * weight)
     out_adaptation[0] = math.sqrt(weight_norm2)
     out_adaptation[1] = math.sqrt(output_norm2)
     out_adaptation[2] = activation_sum
