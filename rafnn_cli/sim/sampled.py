@@ -17,10 +17,8 @@ period, the controller's adaptation values of the instant's period.
 The loop is one inlined body, :func:`_run_periods`, made of the named steps above, compiled
 twice over: :func:`sampled_chunk` calls any controller's step through a first-class function
 pointer (plug-ins), and :func:`chunk_kernel` gives the built-in controllers' own copies, which
-call their step directly. The arm has 3 joints, a compile-time size here. The loop has no
-fastmath and the plant only FMA contraction (:func:`advance_plant`, one compiled function every
-copy calls): the direct and first-class copies, and the batch's (``sim/batch.py``), give the
-same numbers.
+call their step directly. The arm has 3 joints, a compile-time size here. No fastmath: the
+direct and first-class copies, and the batch's (``sim/batch.py``), give the same numbers.
 
 No reference counting per period: numba counts references to an array bound to an inlined
 helper's parameter, and its pruning pass removes the pair only in straight-line code or a
@@ -119,17 +117,13 @@ def rk4_hold(q1, q2, q3, w1, w2, w3, u1, u2, u3, t0, period, substeps, plant, ta
     return q1, q2, q3, w1, w2, w3, (known_t, known1, known2, known3)
 
 
-@njit(cache=True, error_model="numpy", fastmath={"contract"})
+@njit(cache=True, error_model="numpy")
 def advance_plant(q, qd, applied, t0, period, substeps, plant, table, known):  # pragma: no cover - compiled
     """Advance (q, qd) of the 3-joint arm in place over ``period`` at constant applied torque
     (:func:`rk4_hold`); ``known`` (4,) carries the external torque at a time from call to call
     (a NaN time: none). Returns 1 when a state became non-finite, else 0.
 
     Compiled once and called by every copy of the loop: the plant is most of the loop's code.
-    FMA contraction (fastmath ``contract``, the only flag: no reordering, no reciprocals) lets
-    the RK4 stages and the arm's M, C, G fuse multiply-adds: 0.3 ms of a 10-s run. It gave up
-    bit-identity with the build before it (numbers move at the rounding level, then as the
-    closed loop amplifies them); the same CPU gives the same bytes every run.
     """
     q[0], q[1], q[2], qd[0], qd[1], qd[2], end = rk4_hold(
         q[0], q[1], q[2], qd[0], qd[1], qd[2], applied[0], applied[1], applied[2],
