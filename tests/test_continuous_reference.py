@@ -287,6 +287,19 @@ def test_an_infinite_command_with_a_finite_desired_torque_is_non_finite() -> Non
     assert run.failure_time == 0.0 and len(run.time) == 1 and np.all(np.isfinite(run.desired))
 
 
+@pytest.mark.parametrize("method", ["dopri5", "ros34pw2"])
+def test_an_infinite_command_inside_a_step_is_non_finite(method: str) -> None:
+    """u = +inf from t = 10.5 ms, inside a log period: every step whose stages reach it is
+    rejected for a non-finite error estimate and the step shrinks towards that instant until the
+    clock cannot resolve it; the run then says non-finite (what made the step shrink), not that the
+    step fell below its minimum, at the step's start just before 10.5 ms."""
+    tolerances = dataclasses.replace(DOPRI5, method=method)
+    run = loop.run_closed_loop(_case(tolerances).spec, failing_continuous_kernel(infinite_command_at=0.0105), seed=SEED)
+    assert run.status == "diverged" and run.failure == STATUS_TEXT[STATUS_NON_FINITE]
+    assert 0.0105 - tolerances.max_step <= run.failure_time < 0.0105 and len(run.time) == 11
+    assert np.all(np.isfinite(run.position)) and np.all(np.isfinite(run.desired))
+
+
 def test_a_step_below_the_clock_resolution_ends_the_run() -> None:
     """A tolerance the integrator cannot meet across the PID's switch (conditional integration)
     shrinks the step below what the clock resolves: the run stops there, says why and when, and

@@ -19,7 +19,7 @@ from numba import njit, types
 from rafnn_cli.controllers.signatures import PROJECT_FUNCTION_TYPE, RATE_FUNCTION_TYPE
 from rafnn_cli.sim import arm
 from rafnn_cli.sim.signals import external_torque, sine_at
-from rafnn_cli.sim.specs import STATUS_STEP_TOO_SMALL
+from rafnn_cli.sim.specs import STATUS_NON_FINITE, STATUS_STEP_TOO_SMALL
 
 _V = types.float64[::1]
 _M = types.float64[:, ::1]
@@ -672,6 +672,10 @@ def continuous_chunk(
     jacobian_t = carry[K_JACOBIAN_T : K_JACOBIAN_T + 6].copy()
     status = 0
     recorded = 0
+    # the last attempt was rejected for a non-finite error estimate: a non-finite value (e.g. an
+    # infinite commanded torque) inside the step, which then shrinks towards it; if the step
+    # becomes too small that way, the run failed because of that value, not the tolerance
+    rejected_non_finite = False
     for sample in range(n_log):
         index = start_sample + sample
         t = index * log_period
@@ -687,7 +691,7 @@ def continuous_chunk(
         while status == 0 and t < t_end:
             step, last, too_small = _step_to_try(t, h, max_step, t_end, log_period)
             if too_small:
-                status = STATUS_STEP_TOO_SMALL
+                status = STATUS_NON_FINITE if rejected_non_finite else STATUS_STEP_TOO_SMALL
                 break
             t_next = t_end if last else t + step
             refresh = jacobian_age < 0 or jacobian_age >= JACOBIAN_REUSE or rejected_last
@@ -702,7 +706,8 @@ def continuous_chunk(
             if fault != 0:
                 status = 4
                 break
-            if not math.isfinite(error):
+            rejected_non_finite = not math.isfinite(error)
+            if rejected_non_finite:
                 rejected += 1
                 rejected_last = True
                 h = step * _FAC_MIN
