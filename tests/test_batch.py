@@ -27,10 +27,12 @@ RELATIVE = 1e-12
 
 def _configs() -> tuple[list[BatchConfig], list]:  # type: ignore[type-arg]
     """Perturbed plants (with sensor noise), seeds and two gain sets of one controller, a short
-    case (the window fallback) and a run that diverges, over three controllers and two cases."""
+    case (the window fallback), one too short for the torque spectrum and a run that diverges,
+    over three controllers and two cases."""
     configs, settings = [], []
     disturbance = load_case("disturbance", duration=3.0)
     short = load_case("simulation", duration=0.7)
+    tiny = load_case("simulation", duration=0.006)  # too few samples for the torque spectrum
     for controller in ("rafnn", "nn", "pid"):
         built = runner.build_controller(load_gain_set(controller))
         for sample in range(3):
@@ -40,6 +42,8 @@ def _configs() -> tuple[list[BatchConfig], list]:  # type: ignore[type-arg]
             settings.append(metrics_settings(case))
         configs.append(BatchConfig(short.spec, built.kernel(3, short.spec.control_period, 7), 7))
         settings.append(metrics_settings(short))
+    configs.append(BatchConfig(tiny.spec, built.kernel(3, tiny.spec.control_period, 0), 0))
+    settings.append(metrics_settings(tiny))
     literal = runner.build_controller(load_gain_set("rafnn", "paper-literal"))
     for bound in (0.05, 10.0):  # a tight error bound makes the run diverge early
         case = with_spec(disturbance, max_position_error=bound)

@@ -60,3 +60,22 @@ def test_the_ratio_metrics_are_unitless() -> None:
             assert spec.unit == "1" and "after." in spec.formula, name
         else:
             assert not spec.formula.startswith("after."), name
+
+
+def test_a_run_too_short_for_the_torque_spectrum_leaves_that_metric_out_and_says_why() -> None:
+    """Seven samples (a run that diverged at once): Welch's segments need at least 8, so the
+    high-frequency fraction is unavailable (in every scope, with the count of samples held) and
+    every other metric is still there, over the whole run as compute_available's rule says."""
+    spectral = {name for name in METRICS if "torque_high_frequency_fraction" in name}
+    values = compute_available(frame(), MetricsSettings(window_start=1.0, cutoff_frequency=1.0))
+    assert not spectral & set(values)
+    assert {"rms_error", "window.rms_error", "torque_total_variation"} <= set(values)
+    metrics = compute_metrics(frame(), MetricsSettings(window_start=0.0, cutoff_frequency=1.0))
+    assert metrics.get("torque_high_frequency_fraction") is None
+    assert metrics.get("window.torque_high_frequency_fraction_joints") is None
+    why = metrics.unavailable["window.torque_high_frequency_fraction"]
+    assert "welch_segment" in why and "holds 7 sample(s)" in why and "at least 8" in why
+    assert metrics.get("window.rms_error") == values["window.rms_error"]
+    eight = pl.concat([frame(), frame(start=0.7)])  # 14 samples: the spectrum is computed
+    longer = compute_available(eight, MetricsSettings(window_start=0.0, cutoff_frequency=1.0))
+    assert 0.0 <= longer["torque_high_frequency_fraction"] <= 1.0

@@ -20,6 +20,7 @@ import numpy as np
 from rafnn_cli.analysis.metrics import (
     EDGE_TOLERANCE,
     HEADLINE_DISTURBANCE_METRIC,
+    WELCH_MIN_SEGMENT,
     MetricsSettings,
     headline_names,
     high_frequency_fraction,
@@ -133,7 +134,8 @@ def batch_headline(
             values = {name: float(summary[key]) for name, key in _FROM_SUMMARY.items()}
             torque = result.steady_torque[row]
             assert torque is not None
-            values[SPECTRUM_METRIC] = high_frequency_fraction(times[windows.window_first :], torque, used).vector
+            if len(torque) >= WELCH_MIN_SEGMENT:  # else unavailable (NaN), as compute_available leaves it out
+                values[SPECTRUM_METRIC] = high_frequency_fraction(times[windows.window_first :], torque, used).vector
             if disturbed:
                 values[HEADLINE_DISTURBANCE_METRIC] = _ratio(summary["rms_error_after"], summary["rms_error_before"])
             metrics = {name: values.get(name, math.nan) for name in names}

@@ -35,6 +35,8 @@ ERROR_PREFIX = "error_position_"
 EFFORT_PREFIX = "effort_"
 JOINTS_SUFFIX = "_joints"
 EDGE_TOLERANCE = 1e-9
+WELCH_MIN_SEGMENT = 8  # samples: the shortest Welch segment; a scope holding fewer has no spectrum
+SPECTRAL_BASE = "torque_high_frequency_fraction"
 """[s] window edges are compared to sample times with this slack (log times are integer ns)."""
 
 # ---------------------------------------------------------------------------------------------
@@ -248,7 +250,10 @@ class RunMetrics:
     """Metrics of one run: ``values[scope][base]`` (scope "" is the whole run).
 
     ``unavailable[scope]`` says why a scope that was asked for has no values: its window is
-    not within the run (a short or diverged run). That is a result, not an error.
+    not within the run (a short or diverged run). ``unavailable["<scope.>base"]`` (the vector
+    metric's name) says why one metric of a scope that has values is missing: the scope holds
+    too few samples for it (the torque spectrum needs :data:`WELCH_MIN_SEGMENT`). Both are
+    results, not errors.
     """
 
     joint_count: int
@@ -260,7 +265,7 @@ class RunMetrics:
         """The value of the metric ``name`` (a list in joint order for ``*_joints``); None when it
         is unavailable for this run (see :attr:`unavailable`)."""
         spec = metric_spec(name)
-        if spec.scope in self.unavailable:
+        if spec.scope in self.unavailable or _metric_name(spec.scope, spec.base, False) in self.unavailable:
             return None
         value = self.values.get(spec.scope, {}).get(spec.base)
         if value is None:
@@ -448,7 +453,7 @@ def high_frequency_fraction(times: np.ndarray, torques: np.ndarray, settings: Me
             f"{settings.cutoff_frequency:g} Hz is not below the Nyquist frequency {rate / 2:g} Hz of the log",
         )
     torques = np.ascontiguousarray(torques, dtype=np.float64)  # one memory order: the same sums
-    segment = max(8, min(len(torques), round(settings.welch_segment * rate)))
+    segment = max(WELCH_MIN_SEGMENT, min(len(torques), round(settings.welch_segment * rate)))
     frequencies, density = welch_density(torques - torques.mean(axis=0), rate, segment)
     high = density[frequencies > settings.cutoff_frequency].sum(axis=0)
     total = density.sum(axis=0)
@@ -508,8 +513,9 @@ def _scope_values(part: pl.DataFrame, count: int, bases: set[str], settings: Met
         elif base == "rms_torque_rate":
             squares = [number(row[f"{base}|{j}|mean_square"]) for j in joints]
             values[base] = MetricValue(math.sqrt(sum(squares)), tuple(math.sqrt(square) for square in squares))
-        elif base == "torque_high_frequency_fraction":
-            values[base] = _high_frequency_fraction(part, count, settings)
+        elif base == SPECTRAL_BASE:
+            if part.height >= WELCH_MIN_SEGMENT:  # else unavailable (compute_metrics says why)
+                values[base] = _high_frequency_fraction(part, count, settings)
         else:
             values[base] = MetricValue(number(row[f"{base}|vector"]), tuple(number(row[f"{base}|{j}"]) for j in joints))
     return values
@@ -589,6 +595,15 @@ def compute_metrics(
         for scope, part in parts.items()
         if scope in wanted  # "before.x" alone slices both disturbance windows
     }
+    for scope, part in parts.items():
+        if SPECTRAL_BASE in wanted.get(scope, ()) and part.height < WELCH_MIN_SEGMENT:
+            unavailable[_metric_name(scope, SPECTRAL_BASE, False)] = str(
+                Unavailable(
+                    "welch_segment",
+                    f"{_SCOPES[scope][0]} holds {part.height} sample(s); the torque spectrum "
+                    f"({SPECTRAL_BASE}) needs at least {WELCH_MIN_SEGMENT}",
+                )
+            )
     if SCOPE_RATIO in wanted and SCOPE_RATIO not in unavailable:
         values[SCOPE_RATIO] = {
             base: _ratio_value(values[SCOPE_AFTER][base], values[SCOPE_BEFORE][base]) for base in wanted[SCOPE_RATIO]
