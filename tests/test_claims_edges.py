@@ -111,3 +111,18 @@ def test_disturbance_against_the_undisturbed_case_divides_the_right_way() -> Non
     assert result.evidence[0].values["pid"] == pytest.approx(5.0)
     table[("simulation", "rafnn")] = {"window.rms_error": 0.0}
     assert disturbance_claim(table, settings).holds is False  # 0.012 / 0 = inf: not slightly affected
+
+
+def test_the_disturbance_claim_says_what_its_ratio_is() -> None:
+    """The statement and the evidence name the ratio: the disturbance metric on the disturbance
+    case, or, with a reference case, the reference metric on the two cases, disturbed over undisturbed."""
+    alone = disturbance_claim(ratios(1.0, 5.0), SETTINGS)
+    assert alone.evidence[0].metric == "ratio.rms_error on disturbance"
+    assert alone.statement.endswith("ratio = ratio.rms_error on disturbance.")
+    settings = ClaimSettings(disturbance_reference_case="simulation")
+    table = {
+        (case, name): {"window.rms_error": 0.01} for case in ("disturbance", "simulation") for name in ("rafnn", "pid")
+    }
+    against = disturbance_claim(table, settings)
+    assert against.evidence[0].metric == "window.rms_error on disturbance / window.rms_error on simulation"
+    assert against.statement.endswith("ratio = window.rms_error on disturbance / window.rms_error on simulation.")

@@ -93,3 +93,18 @@ def test_bad_gains_name_the_key(section: str | None, key: str, value: object, na
 def test_gains_table_round_trips() -> None:
     ctrl = controller()
     assert NnController.from_gains(ctrl.gains_table(), "again").gains == ctrl.gains
+
+
+def test_initial_weight_left_out_starts_from_zero_weights() -> None:
+    """``initial_weight`` is optional: left out, W(0) = 0 (no prior model), the same initial
+    state as ``initial_weight = 0`` written out; a non-zero value shows in the state."""
+    table = load_table()
+    table["network"]["initial_weight"] = 0.0
+    written = NnController.from_gains(table, "zero.toml").kernel(3, 1e-3, 0).initial_state
+    table["network"]["initial_weight"] = 0.5
+    nonzero = NnController.from_gains(table, "half.toml").kernel(3, 1e-3, 0).initial_state
+    del table["network"]["initial_weight"]
+    left_out = NnController.from_gains(table, "bare.toml")
+    assert left_out.gains.network.initial_weight == 0.0
+    np.testing.assert_array_equal(left_out.kernel(3, 1e-3, 0).initial_state, written)
+    assert not np.array_equal(nonzero, written)

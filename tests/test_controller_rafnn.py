@@ -265,3 +265,38 @@ def test_bad_gains_name_the_key(section: str | None, key: str, value: object, na
     with pytest.raises(InputError) as error:
         RafnnController.from_gains(table, "bad.toml")
     assert f"bad.toml: {named}" in str(error.value)
+
+
+def test_optional_initial_values_left_out_start_from_zero() -> None:
+    """``fnn.initial_weight`` and ``adaptation.alpha_initial`` are optional: left out, W(0) = 0 and
+    alpha(0) = 0, the same initial state as zeros written out; a non-zero value shows in the state."""
+    table = load_table("default")
+    table["fnn"]["initial_weight"] = 0.0
+    table["adaptation"]["alpha_initial"] = 0.0
+    written = RafnnController.from_gains(table, "zero.toml").kernel(3, 1e-3, 0).initial_state
+    for section, key in (("fnn", "initial_weight"), ("adaptation", "alpha_initial")):
+        changed = copy.deepcopy(table)
+        changed[section][key] = 0.5
+        assert not np.array_equal(
+            RafnnController.from_gains(changed, "half.toml").kernel(3, 1e-3, 0).initial_state, written
+        )
+    del table["fnn"]["initial_weight"], table["adaptation"]["alpha_initial"]
+    left_out = RafnnController.from_gains(table, "bare.toml")
+    assert (left_out.gains.fnn.initial_weight, left_out.gains.adaptation.alpha_initial) == (0.0, 0.0)
+    np.testing.assert_array_equal(left_out.kernel(3, 1e-3, 0).initial_state, written)
+
+
+@pytest.mark.parametrize("scale", [0.0, -1.0])
+def test_an_input_scale_that_is_not_positive_is_refused(scale: float) -> None:
+    table = load_table("default")
+    table["fnn"]["input_scale"] = [*table["fnn"]["input_scale"][:-1], scale]
+    with pytest.raises(InputError, match=rf"bad.toml: fnn.input_scale\[{len(table['fnn']['input_scale']) - 1}\]"):
+        RafnnController.from_gains(table, "bad.toml")
+
+
+@pytest.mark.parametrize("section", ["deadzone", "fnn", "adaptation", "backstepping"])
+def test_a_gain_table_left_out_is_refused(section: str) -> None:
+    table = load_table("default")
+    del table[section]
+    with pytest.raises(InputError, match=rf"bad.toml: .*{section}"):
+        RafnnController.from_gains(table, "bad.toml")

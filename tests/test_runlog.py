@@ -463,3 +463,27 @@ def test_a_writer_that_fails_midway_leaves_no_compression_thread_and_no_file(tmp
         runlog.write_run_log_stream(tmp_path / "run.mcap", failing(), METADATA)
     assert not [t for t in threading.enumerate() if t.name.startswith("mcap-compress")]
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("topic", ["/a_joint_states", "/robot/joint_states"])
+def test_a_joint_states_topic_the_log_lacks_is_an_input_error_despite_the_columnar_copy(
+    log_path: Path, topic: str
+) -> None:
+    """The columnar copy holds the default channels only: asked for another joint-states topic
+    (one sorting before ``/joint_states``, one after), the reader must look for that channel, and
+    a rafnn log has none."""
+    with pytest.raises(InputError, match=rf"no '{topic}' channel"):
+        runlog.read_run_log(log_path, joint_states_topic=topic)
+
+
+def test_a_reference_topic_the_log_lacks_leaves_the_reference_out(log_path: Path) -> None:
+    """Another reference topic than ``/reference`` (absent here): the frame has no reference columns."""
+    frame = runlog.read_run_log(log_path, reference_topic="/zz_reference").frame
+    assert "position_1" in frame.columns and "ref_position_1" not in frame.columns
+
+
+def test_a_foreign_log_without_joint_names_numbers_them_from_one(tmp_path: Path) -> None:
+    path = tmp_path / "robot.mcap"
+    joint_states = [{**_joint_state([0.1 * k, 0.2 * k, 0.3 * k]), "name": []} for k in range(3)]
+    _write_foreign_log(path, joint_states, [0, 10, 20], {})
+    assert runlog.read_run_log(path, reference_topic="/desired").joint_names == ("joint1", "joint2", "joint3")

@@ -62,3 +62,23 @@ def test_pieces_with_other_joint_names_are_refused(tmp_path: Path, case_and_run,
     with pytest.raises(ValueError, match="same joint and adaptation names"):
         runlog.write_run_log_stream(tmp_path / "run.mcap", [first, dataclasses.replace(second, joint_names=names)], {})
     assert not (tmp_path / "run.mcap").exists()
+
+
+@pytest.mark.parametrize("piece", [1, 100, 1000])
+def test_a_columnar_copy_in_several_parts_holds_every_row(
+    tmp_path: Path, case_and_run, monkeypatch: pytest.MonkeyPatch, piece: int
+) -> None:
+    """A run longer than one columnar part (FRAME_PART_ROWS, 16 384 rows: runs over ~16 s at 1 kHz)
+    is stored as several parts; parts of 64 rows here, so that 250 rows leave a remainder after
+    each full part: the parts read back give the messages' frame, row for row, and there are
+    ceil(250 / 64) of them."""
+    _case, run = case_and_run
+    monkeypatch.setattr(runlog, "FRAME_PART_ROWS", 64)
+    path = runlog.write_run_log_stream(tmp_path / "run.mcap", runlog.run_pieces(run, piece), METADATA)
+    with path.open("rb") as stream:
+        parts = [a for a in make_reader(stream).iter_attachments() if runlog.is_frame_part(a.name)]
+    assert len(parts) == -(-len(run.time) // 64)
+    columnar = runlog.read_run_log(path, use_columnar=True).frame
+    messages = runlog.read_run_log(path, use_columnar=False).frame
+    assert columnar.height == messages.height == len(run.time)
+    assert columnar.equals(messages)

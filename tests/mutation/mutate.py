@@ -37,6 +37,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+import cosmic_ray.plugins
+from cosmic_ray.mutating import use_mutation
 from cosmic_ray.work_db import WorkDB, use_db
 from cosmic_ray.work_item import TestOutcome, WorkerOutcome, WorkResult
 
@@ -134,6 +136,146 @@ def sort_key(item) -> tuple:
     return (str(mutation.module_path), mutation.start_pos, mutation.operator_name, mutation.occurrence)
 
 
+WORKER = HERE / "worker.py"
+# a test file that caches results between its tests (a functools cache): a mutant executed by one
+# of its tests may be observed by any other through the cache, so its tests are selected together
+CACHING = re.compile(r"functools\.cache|lru_cache|@cache\b")
+
+
+@functools.cache
+def statements(module: str) -> tuple[tuple[int, int], ...]:
+    """(first line, last line) of every statement of ``module`` (decorators included)."""
+    spans = []
+    for node in ast.walk(ast.parse((ROOT / module).read_text())):
+        if isinstance(node, ast.stmt):
+            first = min([node.lineno, *(d.lineno for d in getattr(node, "decorator_list", []))])
+            spans.append((first, node.end_lineno or node.lineno))
+    return tuple(spans)
+
+
+def statement_span(module: str, line: int) -> tuple[int, int] | None:
+    """The innermost statement holding ``line`` (None: not inside any statement)."""
+    holding = [span for span in statements(module) if span[0] <= line <= span[1]]
+    return min(holding, key=lambda span: span[1] - span[0]) if holding else None
+
+
+def select_tests(mapped: dict, module: str, line: int) -> list[str]:
+    """The tests to run on a mutant at ``line``: every test that executed its statement on the
+    unmutated code (a test that never reaches the statement runs the same code under the mutant),
+    every user of a fixture whose set-up executed it, all tests when it ran at import (module
+    level, a def's defaults, a decorator), the whole file of a caching test file; files cheapest
+    first, each in its own order. None executes it: the cheapest test (the module must import)."""
+    tests = mapped["tests"]
+    span = statement_span(module, line)
+    by_line = mapped["lines"].get(module, {})
+    contexts = set()
+    if span is not None:
+        for number in range(span[0], span[1] + 1):
+            contexts.update(by_line.get(str(number), ()))
+    if span is None or "" in contexts:
+        chosen = set(tests)
+    else:
+        chosen = {name[5:] for name in contexts if name.startswith("test:")}
+        fixtures = {name[8:] for name in contexts if name.startswith("fixture:")}
+        chosen |= {test for test, info in tests.items() if fixtures.intersection(info["fixtures"])}
+        caching = {tests[test]["file"] for test in chosen} & mapped["caching_files"]
+        chosen |= {test for test, info in tests.items() if info["file"] in caching}
+    if not chosen:
+        chosen = {min(tests, key=lambda test: tests[test]["seconds"])}
+    cost: dict[str, float] = {}
+    for test in chosen:
+        cost[tests[test]["file"]] = cost.get(tests[test]["file"], 0.0) + tests[test]["seconds"]
+    rank = {test: index for index, test in enumerate(tests)}  # the run order of the map run
+    return sorted(chosen, key=lambda test: (cost[tests[test]["file"]], tests[test]["file"], rank[test]))
+
+
+def map_group(group: dict, directory: Path, env: dict[str, str]) -> dict | str:
+    """Run the group's tests once on the unmutated code under coverage (worker.py map): which
+    test executes which line. The unmutated code must pass, or every mutant would count as killed."""
+    out = directory / "test-map.json"
+    done = subprocess.run(
+        [sys.executable, str(WORKER), "map", str(out), *group["modules"], "--", *pytest_arguments(group)],
+        cwd=directory,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    if done.returncode != 0 or not out.exists():
+        return f"group {group['name']}: the tests fail on the unmutated code:\n{(done.stdout + done.stderr)[-3000:]}"
+    mapped = json.loads(out.read_text())
+    mapped["caching_files"] = {
+        info["file"] for info in mapped["tests"].values() if CACHING.search((directory / info["file"]).read_text())
+    }
+    return mapped
+
+
+class TestServer:
+    """worker.py serve in a group's copy: the third-party imports done once, a fork per mutant."""
+
+    def __init__(self, directory: Path, env: dict[str, str], modules: list[str]) -> None:
+        (directory / "server-modules.json").write_text(json.dumps(modules))
+        self.directory = directory
+        self.process = subprocess.Popen(
+            [sys.executable, str(WORKER), "serve", "server-modules.json"],
+            cwd=directory,
+            env=env,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        ready = self.process.stdout.readline()
+        if not ready:
+            raise RuntimeError(f"the mutation test server in {directory} did not start")
+
+    def run(self, tests: list[str], files: list[str], timeout: float) -> dict:
+        request = {"tests": tests, "files": files, "timeout": timeout, "log": str(self.directory / "mutant.log")}
+        self.process.stdin.write(json.dumps(request) + "\n")
+        self.process.stdin.flush()
+        reply = json.loads(self.process.stdout.readline())
+        reply["output"] = (self.directory / "mutant.log").read_text(errors="replace")[-4000:]
+        return reply
+
+    def __enter__(self) -> TestServer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.process.stdin.close()
+        self.process.wait()
+
+
+def forget_bytecode(module_file: Path) -> None:
+    """Remove a module's cached bytecode: a mutant written within the same second as the file it
+    replaces, at the same size, would otherwise look up to date (the pyc records mtime and size)."""
+    for cached in module_file.parent.glob(f"__pycache__/{module_file.stem}.*.pyc"):
+        cached.unlink(missing_ok=True)
+
+
+def run_mutant(item, directory: Path, mapped: dict, server: TestServer, run: dict) -> WorkResult:
+    """Apply one mutant in ``directory``, run its selected tests in a fork of ``server``, restore."""
+    mutation = item.mutations[0]
+    module = str(mutation.module_path)
+    tests = select_tests(mapped, module, mutation.start_pos[0])
+    files = list(dict.fromkeys(mapped["tests"][test]["file"] for test in tests))
+    seconds = sum(mapped["tests"][test]["seconds"] for test in tests)
+    timeout = max(run["timeout_minimum"], run["timeout_factor"] * seconds)
+    operator = cosmic_ray.plugins.get_operator(mutation.operator_name)(**(mutation.operator_args or {}))
+    path = directory / module
+    try:
+        with use_mutation(path, operator, mutation.occurrence) as (_original, mutated):
+            if mutated is None:
+                return WorkResult(worker_outcome=WorkerOutcome.NO_TEST)
+            forget_bytecode(path)
+            reply = server.run(tests, files, timeout)
+    finally:
+        forget_bytecode(path)
+    if reply["timeout"]:
+        return WorkResult(output="timeout", test_outcome=TestOutcome.KILLED, worker_outcome=WorkerOutcome.NORMAL)
+    if reply["status"] in (3, 4, 5):  # pytest's internal error, usage error, no tests: the tool, not the mutant
+        raise RuntimeError(f"{module}:{mutation.start_pos[0]}: pytest exit {reply['status']}:\n{reply['output']}")
+    outcome = TestOutcome.SURVIVED if reply["status"] == 0 else TestOutcome.KILLED
+    return WorkResult(output=reply["output"], test_outcome=outcome, worker_outcome=WorkerOutcome.NORMAL)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sample", type=int, default=None, help="run this many mutants, drawn with --seed")
@@ -148,6 +290,13 @@ def main(argv: list[str] | None = None) -> int:
         type=Path,
         default=None,
         help="run only the mutants that survived in this --keep directory (the same code: after adding tests)",
+    )
+    parser.add_argument(
+        "--executor",
+        choices=("fork", "cosmic-ray"),
+        default="fork",
+        help="fork: each mutant runs only the tests that execute it, forked from a warm server (default); "
+        "cosmic-ray: `cosmic-ray exec`, every test of the group in a fresh interpreter",
     )
     args = parser.parse_args(argv)
 
@@ -231,6 +380,39 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     def run_group(group: dict) -> list[Outcome] | str:
+        if args.executor == "cosmic-ray":
+            return run_group_cosmic_ray(group)
+        directory = work / group["name"]
+        mine = sorted((item for name, item in chosen if name == group["name"]), key=sort_key)
+        started = time.monotonic()
+        mapped = map_group(group, directory, environment(directory))
+        clean_seconds = time.monotonic() - started
+        if isinstance(mapped, str):
+            return mapped
+        started = time.monotonic()
+        with (
+            TestServer(directory, environment(directory), mapped["modules"]) as server,
+            use_db(str(directory / "session.sqlite"), WorkDB.Mode.open) as db,
+        ):
+            not_drawn = [item.job_id for item in db.pending_work_items if item.job_id not in chosen_ids]
+            db.set_multiple_results(not_drawn, WorkResult(output="not drawn", worker_outcome=WorkerOutcome.SKIPPED))
+            for item in mine:
+                db.set_result(item.job_id, run_mutant(item, directory, mapped, server, config["run"]))
+        elapsed = time.monotonic() - started
+        outcomes = read_outcomes(group["name"], directory, chosen_ids)
+        each = elapsed / len(outcomes) if outcomes else 0.0
+        ran = [len(select_tests(mapped, str(i.mutations[0].module_path), i.mutations[0].start_pos[0])) for i in mine]
+        print(
+            f"group {group['name']}: {len(outcomes)} mutants done in {elapsed:.0f} s ({each:.1f} s each; "
+            f"map run {clean_seconds:.1f} s, {len(mapped['tests'])} tests, "
+            f"{sum(ran) / max(len(ran), 1):.1f} selected per mutant; "
+            f"{owned[group['name']]} mutants of this group in all)",
+            flush=True,
+        )
+        return outcomes
+
+    def run_group_cosmic_ray(group: dict) -> list[Outcome] | str:
+        """The plain way: ``cosmic-ray exec``, a fresh interpreter and all the group's tests per mutant."""
         directory = work / group["name"]
         env = environment(directory)
         session = directory / "session.sqlite"

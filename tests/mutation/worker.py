@@ -1,0 +1,175 @@
+"""The test runner of tests/mutation/mutate.py, started in a group's scratch copy (its cwd).
+
+    python tests/mutation/worker.py map OUT.json MODULE... -- PYTEST-ARGS
+    python tests/mutation/worker.py serve MODULES.json
+
+``map`` runs the group's tests once on the unmutated code under coverage.py, with one coverage
+context per test (its setup, call and teardown) and one per fixture set-up (``fixture:NAME``:
+what a module- or session-scoped fixture computes once serves every test that uses it). OUT.json
+gets, per mutated module, the contexts that executed each line (the empty context: at import,
+i.e. at collection), each test's file, fixtures and duration, and the third-party modules the run
+imported. mutate.py turns that into each mutant's tests: only a test that executes the mutated
+statement can tell the mutant apart, because up to that statement the mutant runs the same code.
+
+``serve`` imports those third-party modules (numpy, scipy, polars, sympy, numba, pytest: the bulk
+of a test run's start-up) once, never rafnn_cli or the tests, then answers one request per line
+on stdin (JSON: the test ids in order, the files holding them, a timeout, a log path) by forking
+a child that runs ``pytest.main`` on exactly those tests and imports the (mutated) checkout
+afresh. The reply (one JSON line): pytest's exit status, whether the timeout struck, the seconds.
+The child writes no bytecode, so a mutant's source is always compiled from the file on disk.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import json
+import os
+import select
+import signal
+import sys
+import time
+from pathlib import Path
+
+CWD = Path.cwd()
+sys.path.insert(0, str(CWD))  # the scratch copy ahead of the editable install (as `python -m pytest`)
+
+
+def _inside_checkout(module: object) -> bool:
+    file = getattr(module, "__file__", None)
+    return file is not None and Path(file).resolve().is_relative_to(CWD)
+
+
+class Selector:
+    """A pytest plugin: keep exactly the requested test ids, in the requested order."""
+
+    def __init__(self, order: list[str]) -> None:
+        self.order = {nodeid: index for index, nodeid in enumerate(order)}
+
+    def pytest_collection_modifyitems(self, config, items) -> None:
+        keep = sorted((item for item in items if item.nodeid in self.order), key=lambda item: self.order[item.nodeid])
+        config.hook.pytest_deselected(items=[item for item in items if item.nodeid not in self.order])
+        if len(keep) != len(self.order):  # a test id that does not resolve: a tool error, not a kill
+            missing = sorted(set(self.order) - {item.nodeid for item in keep})
+            sys.stderr.write(f"mutation worker: {len(missing)} requested tests not collected: {missing[:3]}\n")
+            os._exit(4)
+        items[:] = keep
+
+
+def map_tests(out: Path, modules: list[str], pytest_args: list[str]) -> int:
+    import coverage
+
+    files = [str(CWD / module) for module in modules]
+    cov = coverage.Coverage(data_file=None, include=files, config_file=False)
+    cov.start()
+    import pytest
+
+    class Contexts:
+        def __init__(self) -> None:
+            self.stack = [""]
+            self.tests: dict[str, dict] = {}
+
+        @pytest.hookimpl(hookwrapper=True)
+        def pytest_runtest_protocol(self, item, nextitem):
+            self.stack.append(f"test:{item.nodeid}")
+            cov.switch_context(self.stack[-1])
+            started = time.perf_counter()
+            yield
+            self.tests[item.nodeid] = {
+                "file": str(item.path.relative_to(CWD)),
+                "fixtures": sorted(item.fixturenames),
+                "seconds": time.perf_counter() - started,
+            }
+            self.stack.pop()
+            cov.switch_context(self.stack[-1])
+
+        @pytest.hookimpl(hookwrapper=True)
+        def pytest_fixture_setup(self, fixturedef, request):
+            self.stack.append(f"fixture:{fixturedef.argname}")
+            cov.switch_context(self.stack[-1])
+            yield
+            self.stack.pop()
+            cov.switch_context(self.stack[-1])
+
+    contexts = Contexts()
+    status = int(pytest.main(pytest_args, plugins=[contexts]))
+    cov.stop()
+    data = cov.get_data()
+    lines = {}
+    for module, file in zip(modules, files, strict=True):
+        by_line = data.contexts_by_lineno(file) if file in data.measured_files() else {}
+        lines[module] = {str(line): sorted(names) for line, names in by_line.items()}
+    third_party = sorted(
+        name
+        for name, module in list(sys.modules.items())
+        if module is not None
+        and not _inside_checkout(module)
+        and name.split(".")[0] not in {"rafnn_cli", "tests", "conftest", "coverage", "__main__"}
+        and getattr(module, "__file__", None) is not None
+    )
+    out.write_text(json.dumps({"status": status, "tests": contexts.tests, "lines": lines, "modules": third_party}))
+    return status
+
+
+def serve(modules_file: Path) -> int:
+    for name in json.loads(modules_file.read_text()):
+        with contextlib.suppress(Exception):  # one that does not import alone is left to the tests
+            importlib.import_module(name)
+    leaked = [name for name, module in sys.modules.items() if module is not None and _inside_checkout(module)]
+    if leaked:  # a checkout module imported here would hide every mutant of it
+        sys.stderr.write(f"mutation worker: checkout modules imported by the server: {leaked[:5]}\n")
+        return 2
+    import pytest
+
+    sys.stdout.write(json.dumps({"ready": True}) + "\n")
+    sys.stdout.flush()
+    for request_line in sys.stdin:
+        request = json.loads(request_line)
+        started = time.monotonic()
+        child = os.fork()
+        if child == 0:  # the child: one pytest session on the checkout as it is on disk now
+            os.setpgid(0, 0)
+            log = os.open(request["log"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            null = os.open(os.devnull, os.O_RDONLY)
+            os.dup2(null, 0)
+            os.dup2(log, 1)
+            os.dup2(log, 2)
+            sys.dont_write_bytecode = True
+            try:
+                status = int(
+                    pytest.main(
+                        ["-x", "-q", "-p", "no:cacheprovider", *request["files"]], plugins=[Selector(request["tests"])]
+                    )
+                )
+            except BaseException as error:  # reported as pytest's internal error
+                sys.stderr.write(f"mutation worker: {error!r}\n")
+                status = 3
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(status)
+        pidfd = os.pidfd_open(child)
+        ready, _, _ = select.select([pidfd], [], [], request["timeout"])
+        timed_out = not ready
+        if timed_out:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(child, signal.SIGKILL)
+        _, wait_status = os.waitpid(child, 0)
+        os.close(pidfd)
+        status = os.waitstatus_to_exitcode(wait_status)
+        reply = {"status": status, "timeout": timed_out, "seconds": time.monotonic() - started}
+        sys.stdout.write(json.dumps(reply) + "\n")
+        sys.stdout.flush()
+    return 0
+
+
+def main(argv: list[str]) -> int:
+    if argv[0] == "map":
+        split = argv.index("--")
+        return map_tests(Path(argv[1]), argv[2:split], argv[split + 1 :])
+    if argv[0] == "serve":
+        return serve(Path(argv[1]))
+    raise SystemExit(f"unknown mode {argv[0]!r}")
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
