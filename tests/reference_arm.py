@@ -37,32 +37,9 @@ class ArmReference:
     ) -> None:
         self.viscous = viscous
         self.coulomb = coulomb
-        q = sp.symbols("q1:4")
-        qd = sp.symbols("qd1:4")
-        # tip positions: x to the side, y up; angles add along the chain
-        x, y = sp.Integer(0), sp.Integer(0)
-        kinetic, potential = sp.Integer(0), sp.Integer(0)
-        absolute = sp.Integer(0)
-        for i in range(3):
-            absolute = absolute + q[i]
-            x = x + lengths[i] * sp.sin(absolute)
-            y = y - lengths[i] * sp.cos(absolute)
-            vx = sum(sp.diff(x, q[j]) * qd[j] for j in range(3))
-            vy = sum(sp.diff(y, q[j]) * qd[j] for j in range(3))
-            kinetic += sp.Rational(1, 2) * masses[i] * (vx**2 + vy**2)
-            potential += masses[i] * gravity * y
-        mass = sp.Matrix(3, 3, lambda r, c: sp.diff(kinetic, qd[r], qd[c]))
-        momentum = [sp.diff(kinetic, qd[k]) for k in range(3)]
-        # d/dt ∂T/∂q̇_k with q̈ = 0, minus ∂T/∂q_k: the velocity terms C q̇ of Lagrange's equations
-        velocity_terms = [
-            sum(sp.diff(momentum[k], q[j]) * qd[j] for j in range(3)) - sp.diff(kinetic, q[k]) for k in range(3)
-        ]
-        gravity_terms = [sp.diff(potential, q[k]) for k in range(3)]
-        self._mass = sp.lambdify([q], mass, "numpy")
-        self._velocity = sp.lambdify([q, qd], velocity_terms, "numpy")
-        self._gravity = sp.lambdify([q], gravity_terms, "numpy")
-        self._kinetic = sp.lambdify([q, qd], kinetic, "numpy")
-        self._potential = sp.lambdify([q], potential - potential.subs(dict.fromkeys(q, 0)), "numpy")
+        self._mass, self._velocity, self._gravity, self._kinetic, self._potential = _lambdified(
+            tuple(masses), tuple(lengths), gravity
+        )
 
     def mass(self, q: np.ndarray) -> np.ndarray:
         return np.array(self._mass(q), dtype=float)
@@ -87,6 +64,40 @@ class ArmReference:
         """q̈ of M q̈ + C q̇ + G + F = net_torque (applied minus external)."""
         rhs = net_torque - self.coriolis_times_velocity(q, qd) - self.gravity(q) - self.friction(qd)
         return np.linalg.solve(self.mass(q), rhs)
+
+
+@functools.cache
+def _lambdified(masses: tuple[float, ...], lengths: tuple[float, ...], gravity: float) -> tuple:
+    """M, C q̇, G, T and V lambdified from Lagrange's equations (the derivation depends on the
+    geometry and gravity only; friction is added numerically), derived once per geometry."""
+    q = sp.symbols("q1:4")
+    qd = sp.symbols("qd1:4")
+    # tip positions: x to the side, y up; angles add along the chain
+    x, y = sp.Integer(0), sp.Integer(0)
+    kinetic, potential = sp.Integer(0), sp.Integer(0)
+    absolute = sp.Integer(0)
+    for i in range(3):
+        absolute = absolute + q[i]
+        x = x + lengths[i] * sp.sin(absolute)
+        y = y - lengths[i] * sp.cos(absolute)
+        vx = sum(sp.diff(x, q[j]) * qd[j] for j in range(3))
+        vy = sum(sp.diff(y, q[j]) * qd[j] for j in range(3))
+        kinetic += sp.Rational(1, 2) * masses[i] * (vx**2 + vy**2)
+        potential += masses[i] * gravity * y
+    mass = sp.Matrix(3, 3, lambda r, c: sp.diff(kinetic, qd[r], qd[c]))
+    momentum = [sp.diff(kinetic, qd[k]) for k in range(3)]
+    # d/dt ∂T/∂q̇_k with q̈ = 0, minus ∂T/∂q_k: the velocity terms C q̇ of Lagrange's equations
+    velocity_terms = [
+        sum(sp.diff(momentum[k], q[j]) * qd[j] for j in range(3)) - sp.diff(kinetic, q[k]) for k in range(3)
+    ]
+    gravity_terms = [sp.diff(potential, q[k]) for k in range(3)]
+    return (
+        sp.lambdify([q], mass, "numpy"),
+        sp.lambdify([q, qd], velocity_terms, "numpy"),
+        sp.lambdify([q], gravity_terms, "numpy"),
+        sp.lambdify([q, qd], kinetic, "numpy"),
+        sp.lambdify([q], potential - potential.subs(dict.fromkeys(q, 0)), "numpy"),
+    )
 
 
 @functools.cache

@@ -159,3 +159,22 @@ def test_rafnn_centre_bound_alone_is_enforced() -> None:
     state[x_widths] = 1e-3
     assert kernel.project(kernel.gains, kernel.layout, state) == 1
     assert state[x_centres] == -bound and state[x_widths] == 1e-3
+
+
+@pytest.mark.parametrize(("name", "gains"), FORMS)
+def test_the_session_rate_is_the_kernels_rate(name: str, gains: str) -> None:
+    """``ControllerSession.rate`` (the Python face of the continuous form) returns the kernel's
+    rate and outputs from the session's state, which it leaves as it was."""
+    from rafnn_cli.controllers.base import ControllerSession
+
+    kernel, state = _driven(name, gains)
+    t = 0.3
+    rates = np.zeros(kernel.n_integrated)
+    outputs = [np.empty(3), np.empty(3), np.empty(len(kernel.adaptation_names))]
+    assert kernel.rate(t, *_inputs(t), kernel.gains, kernel.layout, state.copy(), rates, *outputs) == 0
+    session = ControllerSession(kernel, 3, 1e-3)
+    session.state[:] = state
+    got = session.rate(t, *_inputs(t))
+    for value, expected in zip(got, (rates, *outputs), strict=True):
+        np.testing.assert_array_equal(value, expected)
+    np.testing.assert_array_equal(session.state[: kernel.n_integrated], state[: kernel.n_integrated])

@@ -80,12 +80,17 @@ def test_deadzone_compensator(tau_d: float, expected_u: float, expected_eta: flo
 # ---------------------------------------------------------------- one update step by hand
 
 
-def tiny_table() -> dict:
+# the FNN's input scales per input mode: a different scale per group of n inputs, so that an
+# input in the wrong slot or scaled by another group's scale shows
+TINY_SCALES = {"errors": [0.1] * 3 + [1.0] * 3, "model": [0.5] * 3 + [1.0] * 3 + [1.5] * 3 + [4.0] * 3}
+
+
+def tiny_table(inputs: str = "errors") -> dict:
     table = copy.deepcopy(load_table("default"))
     table["fnn"].update(
-        inputs="errors",
+        inputs=inputs,
         rules=2,
-        input_scale=[0.1] * 3 + [1.0] * 3,
+        input_scale=TINY_SCALES[inputs],
         centres=[-0.5, 0.5],
         widths=[1.0, 1.5],
         initial_weight=0.3,
@@ -97,8 +102,9 @@ def tiny_table() -> dict:
     return table
 
 
-def test_one_step_equals_the_euler_formulas() -> None:
-    ctrl = RafnnController.from_gains(tiny_table(), "tiny")
+@pytest.mark.parametrize("inputs", ["errors", "model"])
+def test_one_step_equals_the_euler_formulas(inputs: str) -> None:
+    ctrl = RafnnController.from_gains(tiny_table(inputs), "tiny")
     g = ctrl.gains
     dt, t = 1e-3, 0.25
     kernel = ctrl.kernel(3, dt, 0)
@@ -111,8 +117,11 @@ def test_one_step_equals_the_euler_formulas() -> None:
     lam1, lam2 = np.array(g.backstepping.lambda1), np.array(g.backstepping.lambda2)
     z1 = q_ref - q
     z2 = qd_ref + lam1 * z1 - qd
-    s = np.concatenate([z1, z2]) / np.array(g.fnn.input_scale)
-    p, n_rules = 6, 2
+    alpha1 = qd_ref + lam1 * z1
+    alpha1_dot = qdd_ref + lam1 * (qd_ref - qd)
+    raw = [z1, z2] if inputs == "errors" else [q, qd, alpha1, alpha1_dot]  # (24): s, 2 n or 4 n inputs
+    s = np.concatenate(raw) / np.array(g.fnn.input_scale)
+    p, n_rules = len(s), 2
     m = np.tile(g.fnn.centres, (p, 1))
     b = np.tile(g.fnn.widths, (p, 1))
     w = np.full((n_rules, 3), 0.3)
@@ -154,8 +163,8 @@ def test_one_step_equals_the_euler_formulas() -> None:
 
     np.testing.assert_allclose(block(rafnn.L_S_WEIGHTS, 6).reshape(2, 3), w_next, rtol=1e-12)
     # m and b are stored rule-major (rule k's p entries together): (N, p) → (p, N)
-    np.testing.assert_allclose(block(rafnn.L_S_CENTRES, 12).reshape(2, 6).T, m_next, rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(block(rafnn.L_S_WIDTHS, 12).reshape(2, 6).T, b_next, rtol=1e-12)
+    np.testing.assert_allclose(block(rafnn.L_S_CENTRES, 2 * p).reshape(2, p).T, m_next, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(block(rafnn.L_S_WIDTHS, 2 * p).reshape(2, p).T, b_next, rtol=1e-12)
     np.testing.assert_allclose(block(rafnn.L_S_BETA, 4), beta_next, rtol=1e-12)
     s_next, alpha_next = block(rafnn.L_S_SCALARS, 2)
     assert s_next == pytest.approx(g.adaptation.sliding_initial * (1 - dt * g.adaptation.sliding_decay), rel=1e-14)

@@ -71,14 +71,31 @@ def test_a_columnar_copy_in_several_parts_holds_every_row(
     """A run longer than one columnar part (FRAME_PART_ROWS, 16 384 rows: runs over ~16 s at 1 kHz)
     is stored as several parts; parts of 64 rows here, so that 250 rows leave a remainder after
     each full part: the parts read back give the messages' frame, row for row, and there are
-    ceil(250 / 64) of them."""
+    ceil(250 / 64) of them, named 00000, 00001, … in row order (docs/log-schema.md)."""
     _case, run = case_and_run
     monkeypatch.setattr(runlog, "FRAME_PART_ROWS", 64)
     path = runlog.write_run_log_stream(tmp_path / "run.mcap", runlog.run_pieces(run, piece), METADATA)
     with path.open("rb") as stream:
         parts = [a for a in make_reader(stream).iter_attachments() if runlog.is_frame_part(a.name)]
-    assert len(parts) == -(-len(run.time) // 64)
+    assert [a.name for a in parts] == [f"rafnn.frame/{k:05d}.cols" for k in range(-(-len(run.time) // 64))]
     columnar = runlog.read_run_log(path, use_columnar=True).frame
     messages = runlog.read_run_log(path, use_columnar=False).frame
     assert columnar.height == messages.height == len(run.time)
     assert columnar.equals(messages)
+
+
+def test_a_columnar_copy_that_lacks_a_row_is_not_used(
+    tmp_path: Path, case_and_run, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The reader uses the columnar copy only when its row count equals the /joint_states message
+    count (docs/log-schema.md): a copy one row short (written so by a broken writer) is ignored,
+    and the frame is the messages' frame."""
+    _case, run = case_and_run
+    whole = runlog.read_run_log(runlog.write_run_log(tmp_path / "good.mcap", run, METADATA), use_columnar=False)
+    columns_of = runlog.piece_frame_columns
+    monkeypatch.setattr(
+        runlog, "piece_frame_columns", lambda piece, start: {k: v[:-1] for k, v in columns_of(piece, start).items()}
+    )
+    path = runlog.write_run_log(tmp_path / "short.mcap", run, METADATA)
+    monkeypatch.undo()
+    assert runlog.read_run_log(path).frame.equals(whole.frame)

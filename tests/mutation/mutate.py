@@ -136,7 +136,7 @@ def sort_key(item) -> tuple:
     return (str(mutation.module_path), mutation.start_pos, mutation.operator_name, mutation.occurrence)
 
 
-WORKER = HERE / "worker.py"
+WORKER = "tests/mutation/worker.py"  # run from the group's copy: edits to the checkout during a run do not reach it
 # a test file that caches results between its tests (a functools cache): a mutant executed by one
 # of its tests may be observed by any other through the cache, so its tests are selected together
 CACHING = re.compile(r"functools\.cache|lru_cache|@cache\b")
@@ -194,7 +194,7 @@ def map_group(group: dict, directory: Path, env: dict[str, str]) -> dict | str:
     test executes which line. The unmutated code must pass, or every mutant would count as killed."""
     out = directory / "test-map.json"
     done = subprocess.run(
-        [sys.executable, str(WORKER), "map", str(out), *group["modules"], "--", *pytest_arguments(group)],
+        [sys.executable, WORKER, "map", str(out), *group["modules"], "--", *pytest_arguments(group)],
         cwd=directory,
         env=env,
         capture_output=True,
@@ -212,11 +212,11 @@ def map_group(group: dict, directory: Path, env: dict[str, str]) -> dict | str:
 class TestServer:
     """worker.py serve in a group's copy: the third-party imports done once, a fork per mutant."""
 
-    def __init__(self, directory: Path, env: dict[str, str], modules: list[str]) -> None:
-        (directory / "server-modules.json").write_text(json.dumps(modules))
+    def __init__(self, directory: Path, env: dict[str, str], modules: list[str], warm: list[str]) -> None:
+        (directory / "server-setup.json").write_text(json.dumps({"modules": modules, "warm": warm}))
         self.directory = directory
         self.process = subprocess.Popen(
-            [sys.executable, str(WORKER), "serve", "server-modules.json"],
+            [sys.executable, WORKER, "serve", "server-setup.json"],
             cwd=directory,
             env=env,
             stdin=subprocess.PIPE,
@@ -268,6 +268,12 @@ def run_mutant(item, directory: Path, mapped: dict, server: TestServer, run: dic
             reply = server.run(tests, files, timeout)
     finally:
         forget_bytecode(path)
+    # the cost of this mutant: the fork's whole time and pytest's own session time (collection
+    # and the tests), for docs/testing.md's breakdown
+    session = re.findall(r" in ([0-9.]+)s", reply["output"])
+    with (directory / "timings.jsonl").open("a") as timings:
+        record = {"line": mutation.start_pos[0], "module": module, "selected": len(tests), "seconds": reply["seconds"]}
+        timings.write(json.dumps({**record, "pytest": float(session[-1]) if session else None}) + "\n")
     if reply["timeout"]:
         return WorkResult(output="timeout", test_outcome=TestOutcome.KILLED, worker_outcome=WorkerOutcome.NORMAL)
     if reply["status"] in (3, 4, 5):  # pytest's internal error, usage error, no tests: the tool, not the mutant
@@ -359,18 +365,16 @@ def main(argv: list[str] | None = None) -> int:
     owned = {g["name"]: sum(name == g["name"] for name, _ in candidates) for g in groups}
     chosen = candidates
     if args.survivors_of is not None:
-        survived = {
-            (o.module, o.operator, o.occurrence)
-            for session in sorted(args.survivors_of.glob("*/session.sqlite"))
-            for o in read_outcomes(session.parent.name, session.parent)
-            if o.outcome == "survived"
-        }
-        chosen = [
-            (name, item)
-            for name, item in candidates
-            if (str(item.mutations[0].module_path), item.mutations[0].operator_name, item.mutations[0].occurrence)
-            in survived
-        ]
+        # a mutant is known by its module, operator, source line and rank among the mutants of
+        # that operator on that line (not its occurrence number: the code may have moved)
+        survived = set()
+        for session in sorted(args.survivors_of.glob("*/session.sqlite")):
+            keys = mutant_keys(session)
+            survived |= {keys[item.job_id] for item, outcome in completed(session) if outcome == "survived"}
+        keys = {}
+        for group in groups:
+            keys.update(mutant_keys(work / group["name"] / "session.sqlite"))
+        chosen = [(name, item) for name, item in candidates if keys[item.job_id] in survived]
     elif args.sample is not None and args.sample < len(candidates):
         chosen = random.Random(args.seed).sample(candidates, args.sample)
     chosen_ids = {item.job_id for _, item in chosen}
@@ -391,7 +395,7 @@ def main(argv: list[str] | None = None) -> int:
             return mapped
         started = time.monotonic()
         with (
-            TestServer(directory, environment(directory), mapped["modules"]) as server,
+            TestServer(directory, environment(directory), mapped["modules"], config["run"].get("warm", [])) as server,
             use_db(str(directory / "session.sqlite"), WorkDB.Mode.open) as db,
         ):
             not_drawn = [item.job_id for item in db.pending_work_items if item.job_id not in chosen_ids]
@@ -459,6 +463,42 @@ def main(argv: list[str] | None = None) -> int:
     return report(outcomes, accepted, args.fail_under)
 
 
+def mutant_keys(session: Path) -> dict[str, tuple[str, str, str, int]]:
+    """Each work item of a session's (module, operator, stripped source line, rank among the
+    session's items of that module, operator and line), the source read beside the session."""
+    directory = session.parent
+    with use_db(str(session), WorkDB.Mode.open) as db:
+        items = list(db.work_items)
+    keys, seen = {}, {}
+    for item in sorted(items, key=sort_key):
+        mutation = item.mutations[0]
+        lines = (directory / mutation.module_path).read_text().splitlines()
+        base = (str(mutation.module_path), mutation.operator_name, lines[mutation.start_pos[0] - 1].strip())
+        seen[base] = seen.get(base, -1) + 1
+        keys[item.job_id] = (*base, seen[base])
+    return keys
+
+
+def completed(session: Path) -> list[tuple[object, str]]:
+    """(work item, outcome) of every mutant that ran in a session (skipped ones left out)."""
+    with use_db(str(session), WorkDB.Mode.open) as db:
+        return [
+            (item, outcome_of(result))
+            for item, result in db.completed_work_items
+            if result.worker_outcome != WorkerOutcome.SKIPPED
+        ]
+
+
+def outcome_of(result: WorkResult) -> str:
+    if result.worker_outcome == WorkerOutcome.ABNORMAL or (result.output or "").startswith("timeout"):
+        return "timeout"
+    if result.test_outcome == TestOutcome.SURVIVED:
+        return "survived"
+    if result.test_outcome == TestOutcome.INCOMPETENT:
+        return "incompetent"
+    return "killed"
+
+
 def read_outcomes(name: str, directory: Path, chosen_ids: set[str] | None = None) -> list[Outcome]:
     """The finished mutants of one group's session (all that ran, when ``chosen_ids`` is None)."""
     outcomes = []
@@ -469,14 +509,7 @@ def read_outcomes(name: str, directory: Path, chosen_ids: set[str] | None = None
             if chosen_ids is not None and item.job_id not in chosen_ids:
                 continue
             mutation = item.mutations[0]
-            if result.worker_outcome == WorkerOutcome.ABNORMAL or (result.output or "").startswith("timeout"):
-                outcome = "timeout"
-            elif result.test_outcome == TestOutcome.SURVIVED:
-                outcome = "survived"
-            elif result.test_outcome == TestOutcome.INCOMPETENT:
-                outcome = "incompetent"
-            else:
-                outcome = "killed"
+            outcome = outcome_of(result)
             lines = (directory / mutation.module_path).read_text().splitlines()
             outcomes.append(
                 Outcome(

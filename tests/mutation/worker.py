@@ -1,7 +1,7 @@
 """The test runner of tests/mutation/mutate.py, started in a group's scratch copy (its cwd).
 
     python tests/mutation/worker.py map OUT.json MODULE... -- PYTEST-ARGS
-    python tests/mutation/worker.py serve MODULES.json
+    python tests/mutation/worker.py serve SETUP.json
 
 ``map`` runs the group's tests once on the unmutated code under coverage.py, with one coverage
 context per test (its setup, call and teardown) and one per fixture set-up (``fixture:NAME``:
@@ -12,7 +12,8 @@ imported. mutate.py turns that into each mutant's tests: only a test that execut
 statement can tell the mutant apart, because up to that statement the mutant runs the same code.
 
 ``serve`` imports those third-party modules (numpy, scipy, polars, sympy, numba, pytest: the bulk
-of a test run's start-up) once, never rafnn_cli or the tests, then answers one request per line
+of a test run's start-up) once, and builds the references listed in config.toml's ``warm`` (test
+code that imports nothing of rafnn_cli: the sympy arm), never rafnn_cli itself, then answers one request per line
 on stdin (JSON: the test ids in order, the files holding them, a timeout, a log path) by forking
 a child that runs ``pytest.main`` on exactly those tests and imports the (mutated) checkout
 afresh. The reply (one JSON line): pytest's exit status, whether the timeout struck, the seconds.
@@ -111,11 +112,15 @@ def map_tests(out: Path, modules: list[str], pytest_args: list[str]) -> int:
     return status
 
 
-def serve(modules_file: Path) -> int:
-    for name in json.loads(modules_file.read_text()):
+def serve(setup_file: Path) -> int:
+    setup = json.loads(setup_file.read_text())
+    for name in setup["modules"]:
         with contextlib.suppress(Exception):  # one that does not import alone is left to the tests
             importlib.import_module(name)
-    leaked = [name for name, module in sys.modules.items() if module is not None and _inside_checkout(module)]
+    for target in setup["warm"]:  # "module:function": a reference that shares no code with rafnn_cli
+        module, _, function = target.partition(":")
+        getattr(importlib.import_module(module), function)()
+    leaked = [name for name in sys.modules if name.split(".")[0] == "rafnn_cli"]
     if leaked:  # a checkout module imported here would hide every mutant of it
         sys.stderr.write(f"mutation worker: checkout modules imported by the server: {leaked[:5]}\n")
         return 2
