@@ -344,8 +344,10 @@ def main(argv: list[str] | None = None) -> int:
             check=True,
         )
 
+    started = time.monotonic()
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
         list(pool.map(init_group, groups))
+    print(f"{len(groups)} groups copied and initialised in {time.monotonic() - started:.0f} s", flush=True)
     for group in groups:
         directory = work / group["name"]
         with use_db(str(directory / "session.sqlite"), WorkDB.Mode.open) as db:
@@ -536,6 +538,16 @@ def accepted_reason(outcome: Outcome, accepted: list[dict]) -> str | None:
     return None
 
 
+def wilson_interval(detected: int, scored: int, z: float = 1.959964) -> tuple[float, float]:
+    """The 95 % Wilson score interval [%] of a sampled kill rate (the whole population's score)."""
+    if not scored:
+        return 0.0, 100.0
+    rate = detected / scored
+    centre = (rate + z * z / (2 * scored)) / (1 + z * z / scored)
+    half = z * ((rate * (1 - rate) / scored + z * z / (4 * scored * scored)) ** 0.5) / (1 + z * z / scored)
+    return 100.0 * (centre - half), 100.0 * (centre + half)
+
+
 def report(outcomes: list[Outcome], accepted: list[dict], fail_under: float) -> int:
     modules = sorted({o.module for o in outcomes})
     print(f"\n{'module':40} {'ran':>5} {'killed':>7} {'timeout':>8} {'survived':>9} {'accepted':>9} {'score':>7}")
@@ -556,9 +568,10 @@ def report(outcomes: list[Outcome], accepted: list[dict], fail_under: float) -> 
         )
     score = 100.0 * total_detected / total_scored if total_scored else 100.0
     incompetent = sum(o.outcome == "incompetent" for o in outcomes)
+    low, high = wilson_interval(total_detected, total_scored)
     print(
-        f"\nscore: {score:.1f} % of {total_scored} mutants killed (equivalent survivors accepted: {total_accepted}; "
-        f"incompetent, not counted: {incompetent})"
+        f"\nscore: {score:.1f} % of {total_scored} mutants killed, 95 % interval [{low:.1f}, {high:.1f}] % (Wilson; "
+        f"equivalent survivors accepted: {total_accepted}; incompetent, not counted: {incompetent})"
     )
     survivors = sorted((o for o in outcomes if o.outcome == "survived"), key=lambda o: (o.module, o.line))
     if survivors:
