@@ -164,7 +164,7 @@ def select_tests(mapped: dict, module: str, line: int) -> list[str]:
     unmutated code (a test that never reaches the statement runs the same code under the mutant),
     every user of a fixture whose set-up executed it, all tests when it ran at import (module
     level, a def's defaults, a decorator), the whole file of a caching test file; files cheapest
-    first, each in its own order. None executes it: the cheapest test (the module must import)."""
+    first. None executes it: the cheapest test (the module must import)."""
     tests = mapped["tests"]
     span = statement_span(module, line)
     by_line = mapped["lines"].get(module, {})
@@ -185,8 +185,21 @@ def select_tests(mapped: dict, module: str, line: int) -> list[str]:
     cost: dict[str, float] = {}
     for test in chosen:
         cost[tests[test]["file"]] = cost.get(tests[test]["file"], 0.0) + tests[test]["seconds"]
+    # within a file the cheapest tests first (a killed mutant is found sooner), except that tests
+    # sharing a parametrized module- or session-scoped fixture stay together, in pytest's order
+    # (each such value is set up once); "shared" is absent in a map of an older worker
     rank = {test: index for index, test in enumerate(tests)}  # the run order of the map run
-    return sorted(chosen, key=lambda test: (cost[tests[test]["file"]], tests[test]["file"], rank[test]))
+    together: dict[tuple[str, str], int] = {}
+    for test in tests:
+        together.setdefault((tests[test]["file"], tests[test].get("shared", "")), len(together))
+
+    def order(test: str) -> tuple:
+        info = tests[test]
+        shared = info.get("shared", "")
+        fixed = rank[test] if shared else info["seconds"]
+        return (cost[info["file"]], info["file"], together[info["file"], shared], fixed, rank[test])
+
+    return sorted(chosen, key=order)
 
 
 def map_group(group: dict, directory: Path, env: dict[str, str]) -> dict | str:

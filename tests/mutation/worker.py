@@ -57,6 +57,22 @@ class Selector:
         items[:] = keep
 
 
+def _shared_parameters(item) -> str:
+    """The parameters of ``item``'s fixtures wider than a function (module, class, session): tests
+    with the same ones share those fixtures' values, so mutate.py keeps them together."""
+    callspec = getattr(item, "callspec", None)
+    definitions = item._fixtureinfo.name2fixturedefs  # pytest has no public accessor
+    shared = [
+        f"{name}={callspec.params[name]!r}"
+        for name in item.fixturenames
+        if callspec is not None
+        and name in callspec.params
+        and name in definitions
+        and definitions[name][-1].scope != "function"
+    ]
+    return ",".join(shared)
+
+
 def map_tests(out: Path, modules: list[str], pytest_args: list[str]) -> int:
     import coverage
 
@@ -80,6 +96,7 @@ def map_tests(out: Path, modules: list[str], pytest_args: list[str]) -> int:
                 "file": str(item.path.relative_to(CWD)),
                 "fixtures": sorted(item.fixturenames),
                 "seconds": time.perf_counter() - started,
+                "shared": _shared_parameters(item),
             }
             self.stack.pop()
             cov.switch_context(self.stack[-1])
