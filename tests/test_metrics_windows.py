@@ -60,3 +60,33 @@ def test_the_ratio_metrics_are_unitless() -> None:
             assert spec.unit == "1" and "after." in spec.formula, name
         else:
             assert not spec.formula.startswith("after."), name
+
+
+def test_a_run_ending_before_the_window_has_no_disturbance_metrics_even_when_asked_for_alone() -> None:
+    """A 6-ms run, window_start 1 s, the onset at 3 ms inside the run: the rule (docs/metrics.md,
+    ``compute_available``) gives no before/after/ratio metrics, whichever names are asked for,
+    and the run-scope RMS over all samples."""
+    settings = MetricsSettings(window_start=1.0, disturbance_onset=0.003)
+    norm2 = [e * e * (1.0 + 0.25 + 1.0 / 9.0) for e in ERRORS]
+    for names in (["after.rms_error", "rms_error"], ["ratio.rms_error"], ["before.rms_error", "rms_error"]):
+        values = compute_available(frame(dt=0.001), settings, names)
+        assert not [name for name in values if name.split(".")[0] in ("before", "after", "ratio")], names
+        if "rms_error" in names:
+            assert math.isclose(values["rms_error"], math.sqrt(sum(norm2) / len(norm2)), rel_tol=1e-12)
+
+
+def test_a_window_shorter_than_the_welch_floor_has_the_fraction_of_one_whole_segment() -> None:
+    """A window of 7 samples (fewer than the 8-sample floor of the Welch segment): the
+    high-frequency fraction is Welch's over one segment of all the samples, as scipy's welch
+    gives for nperseg longer than the signal (it was a ValueError from numpy)."""
+    import numpy as np
+    from scipy.signal import welch
+
+    settings = MetricsSettings(window_start=0.0, cutoff_frequency=100.0)
+    values = compute_available(frame(dt=0.001), settings, ["window.torque_high_frequency_fraction_joints"])
+    torques = np.array([[10.0 * (j + 1) * e for j in range(3)] for e in ERRORS])
+    frequencies, density = welch(
+        torques - torques.mean(axis=0), fs=1000.0, window="hann", nperseg=7, detrend=False, axis=0
+    )
+    expected = density[frequencies > 100.0].sum(axis=0) / density.sum(axis=0)
+    np.testing.assert_allclose(values["window.torque_high_frequency_fraction_joints"], expected, rtol=1e-12)

@@ -448,7 +448,7 @@ def high_frequency_fraction(times: np.ndarray, torques: np.ndarray, settings: Me
             f"{settings.cutoff_frequency:g} Hz is not below the Nyquist frequency {rate / 2:g} Hz of the log",
         )
     torques = np.ascontiguousarray(torques, dtype=np.float64)  # one memory order: the same sums
-    segment = max(8, min(len(torques), round(settings.welch_segment * rate)))
+    segment = min(len(torques), max(8, round(settings.welch_segment * rate)))  # at most the whole signal
     frequencies, density = welch_density(torques - torques.mean(axis=0), rate, segment)
     high = density[frequencies > settings.cutoff_frequency].sum(axis=0)
     total = density.sum(axis=0)
