@@ -240,8 +240,9 @@ class TestServer:
         if not ready:
             raise RuntimeError(f"the mutation test server in {directory} did not start")
 
-    def run(self, tests: list[str], files: list[str], timeout: float) -> dict:
-        request = {"tests": tests, "files": files, "timeout": timeout, "log": str(self.directory / "mutant.log")}
+    def run(self, tests: list[str], files: list[str], limits: dict[str, float], timeout: float) -> dict:
+        log = str(self.directory / "mutant.log")
+        request = {"tests": tests, "files": files, "limits": limits, "timeout": timeout, "log": log}
         self.process.stdin.write(json.dumps(request) + "\n")
         self.process.stdin.flush()
         reply = json.loads(self.process.stdout.readline())
@@ -269,8 +270,11 @@ def run_mutant(item, directory: Path, mapped: dict, server: TestServer, run: dic
     module = str(mutation.module_path)
     tests = select_tests(mapped, module, mutation.start_pos[0])
     files = list(dict.fromkeys(mapped["tests"][test]["file"] for test in tests))
-    seconds = sum(mapped["tests"][test]["seconds"] for test in tests)
-    timeout = max(run["timeout_minimum"], run["timeout_factor"] * seconds)
+    # a limit per test (factor x its time in the map run, at least test_timeout_minimum) and one for
+    # the whole selection (factor x their sum, at least timeout_minimum)
+    seconds = {test: mapped["tests"][test]["seconds"] for test in tests}
+    limits = {test: max(run["test_timeout_minimum"], run["timeout_factor"] * value) for test, value in seconds.items()}
+    timeout = max(run["timeout_minimum"], run["timeout_factor"] * sum(seconds.values()))
     operator = cosmic_ray.plugins.get_operator(mutation.operator_name)(**(mutation.operator_args or {}))
     path = directory / module
     try:
@@ -278,7 +282,7 @@ def run_mutant(item, directory: Path, mapped: dict, server: TestServer, run: dic
             if mutated is None:
                 return WorkResult(worker_outcome=WorkerOutcome.NO_TEST)
             forget_bytecode(path)
-            reply = server.run(tests, files, timeout)
+            reply = server.run(tests, files, limits, timeout)
     finally:
         forget_bytecode(path)
     # the cost of this mutant: the fork's whole time and pytest's own session time (collection

@@ -14,7 +14,8 @@ statement can tell the mutant apart, because up to that statement the mutant run
 ``serve`` imports those third-party modules (numpy, scipy, polars, sympy, numba, pytest: the bulk
 of a test run's start-up) once, and builds the references listed in config.toml's ``warm`` (test
 code that imports nothing of rafnn_cli: the sympy arm), never rafnn_cli itself, then answers one request per line
-on stdin (JSON: the test ids in order, the files holding them, a timeout, a log path) by forking
+on stdin (JSON: the test ids in order, the files holding them, a time limit per test and one for
+the whole, a log path) by forking
 a child that runs ``pytest.main`` on exactly those tests and imports the (mutated) checkout
 afresh. The reply (one JSON line): pytest's exit status, whether the timeout struck, the seconds.
 The child writes no bytecode, so a mutant's source is always compiled from the file on disk.
@@ -33,6 +34,7 @@ import time
 from pathlib import Path
 
 CWD = Path.cwd()
+TIMED_OUT = 75  # the child's exit status when a test ran past its limit
 sys.path.insert(0, str(CWD))  # the scratch copy ahead of the editable install (as `python -m pytest`)
 
 
@@ -143,6 +145,20 @@ def serve(setup_file: Path) -> int:
         return 2
     import pytest
 
+    class TestTimer:
+        """A pytest plugin: each test (set-up, call, teardown) gets its own time limit; past it the
+        child ends with TIMED_OUT (a mutant that makes one test crawl is found at that test, not
+        after the whole selection's limit)."""
+
+        def __init__(self, limits: dict[str, float]) -> None:
+            self.limits = limits
+
+        @pytest.hookimpl(hookwrapper=True)
+        def pytest_runtest_protocol(self, item, nextitem):
+            signal.setitimer(signal.ITIMER_REAL, self.limits.get(item.nodeid, 0.0))
+            yield
+            signal.setitimer(signal.ITIMER_REAL, 0.0)
+
     sys.stdout.write(json.dumps({"ready": True}) + "\n")
     sys.stdout.flush()
     for request_line in sys.stdin:
@@ -157,10 +173,12 @@ def serve(setup_file: Path) -> int:
             os.dup2(log, 1)
             os.dup2(log, 2)
             sys.dont_write_bytecode = True
+            signal.signal(signal.SIGALRM, lambda *_: os._exit(TIMED_OUT))
             try:
                 status = int(
                     pytest.main(
-                        ["-x", "-q", "-p", "no:cacheprovider", *request["files"]], plugins=[Selector(request["tests"])]
+                        ["-x", "-q", "-p", "no:cacheprovider", *request["files"]],
+                        plugins=[Selector(request["tests"]), TestTimer(request["limits"])],
                     )
                 )
             except BaseException as error:  # reported as pytest's internal error
@@ -178,6 +196,7 @@ def serve(setup_file: Path) -> int:
         _, wait_status = os.waitpid(child, 0)
         os.close(pidfd)
         status = os.waitstatus_to_exitcode(wait_status)
+        timed_out = timed_out or status == TIMED_OUT
         reply = {"status": status, "timeout": timed_out, "seconds": time.monotonic() - started}
         sys.stdout.write(json.dumps(reply) + "\n")
         sys.stdout.flush()
