@@ -89,3 +89,28 @@ def test_wilson_interval_of_the_documented_sample() -> None:
     low, high = mutate.wilson_interval(102, 114)  # docs/testing.md: 89.5 %, [82.5, 93.9]
     assert (round(low, 1), round(high, 1)) == (82.5, 93.9)
     assert mutate.wilson_interval(0, 0) == (0.0, 100.0)
+
+
+def test_the_configuration_covers_the_numerics() -> None:
+    """Every module a group names exists; every ``functions`` pattern matches a top-level name of
+    its modules (a moved function would leave its group empty); every module of sim/ and
+    controllers/ is mutated by a group or listed in ``[run.not_mutated]`` with a reason."""
+    import tomllib
+
+    root = _PATH.parents[2]
+    config = tomllib.loads((_PATH.parent / "config.toml").read_text())
+    mutated = {module for group in config["group"] for module in group["modules"]}
+    assert all((root / module).is_file() for module in mutated), sorted(mutated)
+    for group in config["group"]:
+        names = {name for module in group["modules"] for _, _, name in mutate.top_level_spans(module)}
+        for pattern in group.get("functions", []):
+            assert any(__import__("re").fullmatch(pattern, name) for name in names), (group["name"], pattern)
+    numerics = {
+        str(path.relative_to(root))
+        for folder in ("rafnn_cli/sim", "rafnn_cli/controllers")
+        for path in (root / folder).glob("*.py")
+        if path.name != "__init__.py"
+    }
+    left_out = config["run"].get("not_mutated", {})
+    assert all(reason for reason in left_out.values())
+    assert numerics - mutated - set(left_out) == set()
