@@ -33,3 +33,21 @@ def test_the_period_mean_is_the_integral_across_the_onset() -> None:
     expected = (np.trapezoid(first, np.append(before, 0.3), axis=0) + np.trapezoid(second, after, axis=0)) / (b - a)
     np.testing.assert_allclose(external_torque_mean(a, b, TABLE), expected, rtol=1e-6)
     np.testing.assert_allclose(external_torque_mean(a, a, TABLE), by_hand(a), rtol=1e-14)
+
+
+def test_the_sine_reference_and_its_derivatives_by_hand() -> None:
+    """q_d = offset + A sin(ω t + φ), q̇_d = A ω cos(ω t + φ), q̈_d = −A ω² sin(ω t + φ), per joint
+    (distinct amplitude, frequency, phase and offset on each joint; joints 2 and 3 share an angle,
+    so the shared-sine shortcut is used too), from ``sine_at`` and ``reference_into`` alike."""
+    from rafnn_cli.sim.signals import reference_into, sine_at
+
+    table = np.array([[0.5, 2.0, 0.3, 0.1], [0.8, 3.0, -0.4, 0.0], [1.2, 3.0, -0.4, -0.2]])
+    for t in (0.0, 0.37, 2.5):
+        position, velocity, acceleration = np.empty(3), np.empty(3), np.empty(3)
+        reference_into(t, table, position, velocity, acceleration)
+        for j, (amplitude, omega, phase, offset) in enumerate(table):
+            angle = omega * t + phase
+            expected = (offset + amplitude * math.sin(angle), amplitude * omega * math.cos(angle),
+                        -amplitude * omega**2 * math.sin(angle))  # fmt: skip
+            np.testing.assert_allclose(sine_at(t, table, j), expected, rtol=1e-14, atol=1e-15)
+            np.testing.assert_allclose((position[j], velocity[j], acceleration[j]), expected, rtol=1e-14, atol=1e-15)
