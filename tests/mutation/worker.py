@@ -48,11 +48,17 @@ class Selector:
 
     def __init__(self, order: list[str]) -> None:
         self.order = {nodeid: index for index, nodeid in enumerate(order)}
+        self.collection_failed = False
+
+    def pytest_collectreport(self, report) -> None:
+        self.collection_failed |= report.failed  # e.g. the mutant breaks a test module's import
 
     def pytest_collection_modifyitems(self, config, items) -> None:
         keep = sorted((item for item in items if item.nodeid in self.order), key=lambda item: self.order[item.nodeid])
         config.hook.pytest_deselected(items=[item for item in items if item.nodeid not in self.order])
-        if len(keep) != len(self.order):  # a test id that does not resolve: a tool error, not a kill
+        # a test id that does not resolve on a collection without errors: a tool error, not a kill
+        # (with a collection error pytest stops with status 2, which counts as killed)
+        if len(keep) != len(self.order) and not self.collection_failed:
             missing = sorted(set(self.order) - {item.nodeid for item in keep})
             sys.stderr.write(f"mutation worker: {len(missing)} requested tests not collected: {missing[:3]}\n")
             os._exit(4)
