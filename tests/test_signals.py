@@ -51,3 +51,30 @@ def test_the_sine_reference_and_its_derivatives_by_hand() -> None:
                         -amplitude * omega**2 * math.sin(angle))  # fmt: skip
             np.testing.assert_allclose(sine_at(t, table, j), expected, rtol=1e-14, atol=1e-15)
             np.testing.assert_allclose((position[j], velocity[j], acceleration[j]), expected, rtol=1e-14, atol=1e-15)
+
+
+def test_the_reusing_mean_equals_the_plain_mean_over_consecutive_periods() -> None:
+    """``external_torque_mean_reusing`` over consecutive 1-ms periods (as the loop calls it, the
+    cosine carried from one period's end to the next's start) equals ``external_torque_mean``; with
+    a constant term (ω = 0: A sin φ from its onset), a zero-length period (the value at a), and the
+    constant term's mean by hand across its onset."""
+    from rafnn_cli.sim.signals import external_torque_mean_reusing
+
+    table = np.vstack([TABLE, [0.5, 1.5, 2.5, 0.0, 0.7, 0.2005]])  # a constant term from t = 0.2005 s
+    known = np.full((table.shape[0], 2), np.nan)
+    for k in range(195, 310):
+        a, b = k * 1e-3, (k + 1) * 1e-3
+        np.testing.assert_allclose(
+            external_torque_mean_reusing(a, b, table, known), external_torque_mean(a, b, table), rtol=1e-12
+        )
+    constant = np.array([0.5, 1.5, 2.5]) * math.sin(0.7) * (0.201 - 0.2005) / 1e-3  # the onset inside [0.2, 0.201]
+    only = table[2:]
+    np.testing.assert_allclose(external_torque_mean(0.2, 0.201, only), constant, rtol=1e-12)
+    np.testing.assert_allclose(
+        external_torque_mean_reusing(0.2, 0.201, only, np.full((1, 2), np.nan)), constant, rtol=1e-12
+    )
+    np.testing.assert_allclose(
+        external_torque_mean_reusing(0.25, 0.25, table, known),
+        by_hand(0.25) + np.array([0.5, 1.5, 2.5]) * math.sin(0.7),
+        rtol=1e-14,
+    )
