@@ -41,8 +41,8 @@ lint: setup            ## ruff (style), import-linter (the layers in pyproject.t
 mutate: setup          ## every mutant of the numerics and analysis (hours: docs/testing.md)
 	$(BIN)/python tests/mutation/mutate.py --jobs 2
 
-mutate-sample: setup   ## the fixed, seeded sample CI runs (a few minutes)
-	$(BIN)/python tests/mutation/mutate.py --sample 30 --seed 20261216 --jobs 2 --fail-under 70
+mutate-sample: setup   ## the fixed, seeded sample CI runs (a few minutes; docs/testing.md)
+	$(BIN)/python tests/mutation/mutate.py --sample 60 --seed 20261216 --jobs 2 --fail-under 80
 
 bench: setup           ## numbers, not a timed test
 	$(BIN)/rafnn bench
