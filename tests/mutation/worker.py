@@ -55,13 +55,19 @@ class Selector:
 
     def pytest_collection_modifyitems(self, config, items) -> None:
         keep = sorted((item for item in items if item.nodeid in self.order), key=lambda item: self.order[item.nodeid])
-        config.hook.pytest_deselected(items=[item for item in items if item.nodeid not in self.order])
-        # a test id that does not resolve on a collection without errors: a tool error, not a kill
-        # (with a collection error pytest stops with status 2, which counts as killed)
+        # requested ids that are not collected although the collection had no error: the mutant
+        # changed the tests' parameters (a constant in an id); then every collected
+        # parametrization of the requested test functions runs, so the tests still decide (with a
+        # collection error pytest stops with status 2, which counts as killed)
         if len(keep) != len(self.order) and not self.collection_failed:
             missing = sorted(set(self.order) - {item.nodeid for item in keep})
             sys.stderr.write(f"mutation worker: {len(missing)} requested tests not collected: {missing[:3]}\n")
-            os._exit(4)
+            functions = {nodeid.split("[")[0] for nodeid in self.order}
+            keep = [item for item in items if item.nodeid.split("[")[0] in functions]
+            config.hook.pytest_deselected(items=[item for item in items if item.nodeid.split("[")[0] not in functions])
+            items[:] = keep
+            return
+        config.hook.pytest_deselected(items=[item for item in items if item.nodeid not in self.order])
         items[:] = keep
 
 
