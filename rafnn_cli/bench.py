@@ -37,12 +37,13 @@ print(json.dumps({{"import_s": imported - started, "first_run_s": done - importe
 """
 
 
-def _median_ms(action: Callable[[], Any], repeat: int) -> float:
+def _median_ms(action: Callable[[], Any], repeat: int, clock: Callable[[], float] = time.perf_counter) -> float:
+    """Median over ``repeat`` calls of ``action`` [ms] on ``clock`` (wall time, or e.g. thread time)."""
     timings = []
     for _ in range(repeat):
-        started = time.perf_counter()
+        started = clock()
         action()
-        timings.append(time.perf_counter() - started)
+        timings.append(clock() - started)
     return 1e3 * statistics.median(timings)
 
 
@@ -82,13 +83,20 @@ def benchmark(
         controller_object = runner.build_controller(gain_sets[name])
         progress(f"bench: compiling / warming {name}")
         runs[name] = runner.execute(request, controller_object)  # warm-up (compiles or loads the cache)
-        ms = _median_ms(functools.partial(runner.execute, request, controller_object), repeat)
         kernel = runner.controller_kernel(request, controller_object)
-        loop_ms = 1e3 * statistics.median(loop_seconds(case.spec, kernel) for _ in range(repeat))
+        run_s, loop_s = [], []
+        for _ in range(repeat):  # interleaved, so that both see the same load (a shared machine)
+            started = time.perf_counter()
+            runner.execute(request, controller_object)
+            run_s.append(time.perf_counter() - started)
+            loop_s.append(loop_seconds(case.spec, kernel))
+        ms = 1e3 * statistics.median(run_s)
+        loop_ms = 1e3 * statistics.median(loop_s)
+        setup_ms = 1e3 * statistics.median(r - k for r, k in zip(run_s, loop_s, strict=True))
         result["controllers"][name] = {
             "ms_per_run": round(ms, 3),
             "loop_ms": round(loop_ms, 3),  # the compiled loop alone (outputs already written once)
-            "setup_ms": round(ms - loop_ms, 3),  # the rest of a run: packing, outputs, the Run
+            "setup_ms": round(setup_ms, 3),  # the rest of a run (packing, outputs, the Run): median of pairs
             "steps_per_second": round(steps / (ms / 1e3)),
             "status": runs[name].status,
         }
@@ -167,9 +175,17 @@ def _log_timings(runs: dict[str, Any], spec: Any, repeat: int) -> dict[str, dict
         for name, run in runs.items():
             path = Path(folder) / f"{name}.mcap"
             metadata = {"case": "bench", "controller": name}
-            write_ms = _median_ms(functools.partial(write_run_log, path, run, metadata, arm=arm), repeat)
+            write = functools.partial(write_run_log, path, run, metadata, arm=arm)
+            write_ms = _median_ms(write, repeat)
+            write_thread_ms = _median_ms(write, repeat, clock=time.thread_time)
             read_ms = _median_ms(functools.partial(read_run_log, path), repeat)
-            timings[name] = {"write_ms": round(write_ms, 2), "read_ms": round(read_ms, 2), "bytes": path.stat().st_size}
+            timings[name] = {
+                "write_ms": round(write_ms, 2),
+                # the caller's thread CPU (the compression runs on a worker): what a loaded machine still shows
+                "write_thread_ms": round(write_thread_ms, 2),
+                "read_ms": round(read_ms, 2),
+                "bytes": path.stat().st_size,
+            }
     return timings
 
 
