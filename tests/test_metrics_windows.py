@@ -75,18 +75,20 @@ def test_a_run_ending_before_the_window_has_no_disturbance_metrics_even_when_ask
             assert math.isclose(values["rms_error"], math.sqrt(sum(norm2) / len(norm2)), rel_tol=1e-12)
 
 
-def test_a_window_shorter_than_the_welch_floor_has_the_fraction_of_one_whole_segment() -> None:
-    """A window of 7 samples (fewer than the 8-sample floor of the Welch segment): the
-    high-frequency fraction is Welch's over one segment of all the samples, as scipy's welch
-    gives for nperseg longer than the signal (it was a ValueError from numpy)."""
-    import numpy as np
-    from scipy.signal import welch
-
-    settings = MetricsSettings(window_start=0.0, cutoff_frequency=100.0)
-    values = compute_available(frame(dt=0.001), settings, ["window.torque_high_frequency_fraction_joints"])
-    torques = np.array([[10.0 * (j + 1) * e for j in range(3)] for e in ERRORS])
-    frequencies, density = welch(
-        torques - torques.mean(axis=0), fs=1000.0, window="hann", nperseg=7, detrend=False, axis=0
-    )
-    expected = density[frequencies > 100.0].sum(axis=0) / density.sum(axis=0)
-    np.testing.assert_allclose(values["window.torque_high_frequency_fraction_joints"], expected, rtol=1e-12)
+def test_a_run_too_short_for_the_torque_spectrum_leaves_that_metric_out_and_says_why() -> None:
+    """Seven samples (a run that diverged at once): Welch's segments need at least 8, so the
+    high-frequency fraction is unavailable (in every scope, with the count of samples held) and
+    every other metric is still there, over the whole run as compute_available's rule says."""
+    spectral = {name for name in METRICS if "torque_high_frequency_fraction" in name}
+    values = compute_available(frame(), MetricsSettings(window_start=1.0, cutoff_frequency=1.0))
+    assert not spectral & set(values)
+    assert {"rms_error", "window.rms_error", "torque_total_variation"} <= set(values)
+    metrics = compute_metrics(frame(), MetricsSettings(window_start=0.0, cutoff_frequency=1.0))
+    assert metrics.get("torque_high_frequency_fraction") is None
+    assert metrics.get("window.torque_high_frequency_fraction_joints") is None
+    why = metrics.unavailable["window.torque_high_frequency_fraction"]
+    assert "welch_segment" in why and "holds 7 sample(s)" in why and "at least 8" in why
+    assert metrics.get("window.rms_error") == values["window.rms_error"]
+    eight = pl.concat([frame(), frame(start=0.7)])  # 14 samples: the spectrum is computed
+    longer = compute_available(eight, MetricsSettings(window_start=0.0, cutoff_frequency=1.0))
+    assert 0.0 <= longer["torque_high_frequency_fraction"] <= 1.0
