@@ -80,12 +80,17 @@ def test_deadzone_compensator(tau_d: float, expected_u: float, expected_eta: flo
 # ---------------------------------------------------------------- one update step by hand
 
 
-def tiny_table() -> dict:
+# the FNN's input scales per input mode: a different scale per group of n inputs, so that an
+# input in the wrong slot or scaled by another group's scale shows
+TINY_SCALES = {"errors": [0.1] * 3 + [1.0] * 3, "model": [0.5] * 3 + [1.0] * 3 + [1.5] * 3 + [4.0] * 3}
+
+
+def tiny_table(inputs: str = "errors") -> dict:
     table = copy.deepcopy(load_table("default"))
     table["fnn"].update(
-        inputs="errors",
+        inputs=inputs,
         rules=2,
-        input_scale=[0.1] * 3 + [1.0] * 3,
+        input_scale=TINY_SCALES[inputs],
         centres=[-0.5, 0.5],
         widths=[1.0, 1.5],
         initial_weight=0.3,
@@ -97,8 +102,9 @@ def tiny_table() -> dict:
     return table
 
 
-def test_one_step_equals_the_euler_formulas() -> None:
-    ctrl = RafnnController.from_gains(tiny_table(), "tiny")
+@pytest.mark.parametrize("inputs", ["errors", "model"])
+def test_one_step_equals_the_euler_formulas(inputs: str) -> None:
+    ctrl = RafnnController.from_gains(tiny_table(inputs), "tiny")
     g = ctrl.gains
     dt, t = 1e-3, 0.25
     kernel = ctrl.kernel(3, dt, 0)
@@ -111,8 +117,11 @@ def test_one_step_equals_the_euler_formulas() -> None:
     lam1, lam2 = np.array(g.backstepping.lambda1), np.array(g.backstepping.lambda2)
     z1 = q_ref - q
     z2 = qd_ref + lam1 * z1 - qd
-    s = np.concatenate([z1, z2]) / np.array(g.fnn.input_scale)
-    p, n_rules = 6, 2
+    alpha1 = qd_ref + lam1 * z1
+    alpha1_dot = qdd_ref + lam1 * (qd_ref - qd)
+    raw = [z1, z2] if inputs == "errors" else [q, qd, alpha1, alpha1_dot]  # (24): s, 2 n or 4 n inputs
+    s = np.concatenate(raw) / np.array(g.fnn.input_scale)
+    p, n_rules = len(s), 2
     m = np.tile(g.fnn.centres, (p, 1))
     b = np.tile(g.fnn.widths, (p, 1))
     w = np.full((n_rules, 3), 0.3)
@@ -154,8 +163,8 @@ def test_one_step_equals_the_euler_formulas() -> None:
 
     np.testing.assert_allclose(block(rafnn.L_S_WEIGHTS, 6).reshape(2, 3), w_next, rtol=1e-12)
     # m and b are stored rule-major (rule k's p entries together): (N, p) → (p, N)
-    np.testing.assert_allclose(block(rafnn.L_S_CENTRES, 12).reshape(2, 6).T, m_next, rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(block(rafnn.L_S_WIDTHS, 12).reshape(2, 6).T, b_next, rtol=1e-12)
+    np.testing.assert_allclose(block(rafnn.L_S_CENTRES, 2 * p).reshape(2, p).T, m_next, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(block(rafnn.L_S_WIDTHS, 2 * p).reshape(2, p).T, b_next, rtol=1e-12)
     np.testing.assert_allclose(block(rafnn.L_S_BETA, 4), beta_next, rtol=1e-12)
     s_next, alpha_next = block(rafnn.L_S_SCALARS, 2)
     assert s_next == pytest.approx(g.adaptation.sliding_initial * (1 - dt * g.adaptation.sliding_decay), rel=1e-14)
@@ -265,3 +274,38 @@ def test_bad_gains_name_the_key(section: str | None, key: str, value: object, na
     with pytest.raises(InputError) as error:
         RafnnController.from_gains(table, "bad.toml")
     assert f"bad.toml: {named}" in str(error.value)
+
+
+def test_optional_initial_values_left_out_start_from_zero() -> None:
+    """``fnn.initial_weight`` and ``adaptation.alpha_initial`` are optional: left out, W(0) = 0 and
+    alpha(0) = 0, the same initial state as zeros written out; a non-zero value shows in the state."""
+    table = load_table("default")
+    table["fnn"]["initial_weight"] = 0.0
+    table["adaptation"]["alpha_initial"] = 0.0
+    written = RafnnController.from_gains(table, "zero.toml").kernel(3, 1e-3, 0).initial_state
+    for section, key in (("fnn", "initial_weight"), ("adaptation", "alpha_initial")):
+        changed = copy.deepcopy(table)
+        changed[section][key] = 0.5
+        assert not np.array_equal(
+            RafnnController.from_gains(changed, "half.toml").kernel(3, 1e-3, 0).initial_state, written
+        )
+    del table["fnn"]["initial_weight"], table["adaptation"]["alpha_initial"]
+    left_out = RafnnController.from_gains(table, "bare.toml")
+    assert (left_out.gains.fnn.initial_weight, left_out.gains.adaptation.alpha_initial) == (0.0, 0.0)
+    np.testing.assert_array_equal(left_out.kernel(3, 1e-3, 0).initial_state, written)
+
+
+@pytest.mark.parametrize("scale", [0.0, -1.0])
+def test_an_input_scale_that_is_not_positive_is_refused(scale: float) -> None:
+    table = load_table("default")
+    table["fnn"]["input_scale"] = [*table["fnn"]["input_scale"][:-1], scale]
+    with pytest.raises(InputError, match=rf"bad.toml: fnn.input_scale\[{len(table['fnn']['input_scale']) - 1}\]"):
+        RafnnController.from_gains(table, "bad.toml")
+
+
+@pytest.mark.parametrize("section", ["deadzone", "fnn", "adaptation", "backstepping"])
+def test_a_gain_table_left_out_is_refused(section: str) -> None:
+    table = load_table("default")
+    del table[section]
+    with pytest.raises(InputError, match=rf"bad.toml: .*{section}"):
+        RafnnController.from_gains(table, "bad.toml")

@@ -62,6 +62,19 @@ def test_the_ratio_metrics_are_unitless() -> None:
             assert not spec.formula.startswith("after."), name
 
 
+def test_a_run_ending_before_the_window_has_no_disturbance_metrics_even_when_asked_for_alone() -> None:
+    """A 6-ms run, window_start 1 s, the onset at 3 ms inside the run: the rule (docs/metrics.md,
+    ``compute_available``) gives no before/after/ratio metrics, whichever names are asked for,
+    and the run-scope RMS over all samples."""
+    settings = MetricsSettings(window_start=1.0, disturbance_onset=0.003)
+    norm2 = [e * e * (1.0 + 0.25 + 1.0 / 9.0) for e in ERRORS]
+    for names in (["after.rms_error", "rms_error"], ["ratio.rms_error"], ["before.rms_error", "rms_error"]):
+        values = compute_available(frame(dt=0.001), settings, names)
+        assert not [name for name in values if name.split(".")[0] in ("before", "after", "ratio")], names
+        if "rms_error" in names:
+            assert math.isclose(values["rms_error"], math.sqrt(sum(norm2) / len(norm2)), rel_tol=1e-12)
+
+
 def test_a_run_too_short_for_the_torque_spectrum_leaves_that_metric_out_and_says_why() -> None:
     """Seven samples (a run that diverged at once): Welch's segments need at least 8, so the
     high-frequency fraction is unavailable (in every scope, with the count of samples held) and

@@ -33,3 +33,48 @@ def test_the_period_mean_is_the_integral_across_the_onset() -> None:
     expected = (np.trapezoid(first, np.append(before, 0.3), axis=0) + np.trapezoid(second, after, axis=0)) / (b - a)
     np.testing.assert_allclose(external_torque_mean(a, b, TABLE), expected, rtol=1e-6)
     np.testing.assert_allclose(external_torque_mean(a, a, TABLE), by_hand(a), rtol=1e-14)
+
+
+def test_the_sine_reference_and_its_derivatives_by_hand() -> None:
+    """q_d = offset + A sin(ω t + φ), q̇_d = A ω cos(ω t + φ), q̈_d = −A ω² sin(ω t + φ), per joint
+    (distinct amplitude, frequency, phase and offset on each joint; joints 2 and 3 share an angle,
+    so the shared-sine shortcut is used too), from ``sine_at`` and ``reference_into`` alike."""
+    from rafnn_cli.sim.signals import reference_into, sine_at
+
+    table = np.array([[0.5, 2.0, 0.3, 0.1], [0.8, 3.0, -0.4, 0.0], [1.2, 3.0, -0.4, -0.2]])
+    for t in (0.0, 0.37, 2.5):
+        position, velocity, acceleration = np.empty(3), np.empty(3), np.empty(3)
+        reference_into(t, table, position, velocity, acceleration)
+        for j, (amplitude, omega, phase, offset) in enumerate(table):
+            angle = omega * t + phase
+            expected = (offset + amplitude * math.sin(angle), amplitude * omega * math.cos(angle),
+                        -amplitude * omega**2 * math.sin(angle))  # fmt: skip
+            np.testing.assert_allclose(sine_at(t, table, j), expected, rtol=1e-14, atol=1e-15)
+            np.testing.assert_allclose((position[j], velocity[j], acceleration[j]), expected, rtol=1e-14, atol=1e-15)
+
+
+def test_the_reusing_mean_equals_the_plain_mean_over_consecutive_periods() -> None:
+    """``external_torque_mean_reusing`` over consecutive 1-ms periods (as the loop calls it, the
+    cosine carried from one period's end to the next's start) equals ``external_torque_mean``; with
+    a constant term (ω = 0: A sin φ from its onset), a zero-length period (the value at a), and the
+    constant term's mean by hand across its onset."""
+    from rafnn_cli.sim.signals import external_torque_mean_reusing
+
+    table = np.vstack([TABLE, [0.5, 1.5, 2.5, 0.0, 0.7, 0.2005]])  # a constant term from t = 0.2005 s
+    known = np.full((table.shape[0], 2), np.nan)
+    for k in range(195, 310):
+        a, b = k * 1e-3, (k + 1) * 1e-3
+        np.testing.assert_allclose(
+            external_torque_mean_reusing(a, b, table, known), external_torque_mean(a, b, table), rtol=1e-12
+        )
+    constant = np.array([0.5, 1.5, 2.5]) * math.sin(0.7) * (0.201 - 0.2005) / 1e-3  # the onset inside [0.2, 0.201]
+    only = table[2:]
+    np.testing.assert_allclose(external_torque_mean(0.2, 0.201, only), constant, rtol=1e-12)
+    np.testing.assert_allclose(
+        external_torque_mean_reusing(0.2, 0.201, only, np.full((1, 2), np.nan)), constant, rtol=1e-12
+    )
+    np.testing.assert_allclose(
+        external_torque_mean_reusing(0.25, 0.25, table, known),
+        by_hand(0.25) + np.array([0.5, 1.5, 2.5]) * math.sin(0.7),
+        rtol=1e-14,
+    )

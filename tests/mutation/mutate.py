@@ -37,6 +37,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+import cosmic_ray.plugins
+from cosmic_ray.mutating import use_mutation
 from cosmic_ray.work_db import WorkDB, use_db
 from cosmic_ray.work_item import TestOutcome, WorkerOutcome, WorkResult
 
@@ -134,6 +136,169 @@ def sort_key(item) -> tuple:
     return (str(mutation.module_path), mutation.start_pos, mutation.operator_name, mutation.occurrence)
 
 
+WORKER = "tests/mutation/worker.py"  # run from the group's copy: edits to the checkout during a run do not reach it
+# a test file that caches results between its tests (a functools cache): a mutant executed by one
+# of its tests may be observed by any other through the cache, so its tests are selected together
+CACHING = re.compile(r"functools\.cache|lru_cache|@cache\b")
+
+
+@functools.cache
+def statements(module: str) -> tuple[tuple[int, int], ...]:
+    """(first line, last line) of every statement of ``module`` (decorators included)."""
+    spans = []
+    for node in ast.walk(ast.parse((ROOT / module).read_text())):
+        if isinstance(node, ast.stmt):
+            first = min([node.lineno, *(d.lineno for d in getattr(node, "decorator_list", []))])
+            spans.append((first, node.end_lineno or node.lineno))
+    return tuple(spans)
+
+
+def statement_span(module: str, line: int) -> tuple[int, int] | None:
+    """The innermost statement holding ``line`` (None: not inside any statement)."""
+    holding = [span for span in statements(module) if span[0] <= line <= span[1]]
+    return min(holding, key=lambda span: span[1] - span[0]) if holding else None
+
+
+def select_tests(mapped: dict, module: str, line: int) -> list[str]:
+    """The tests to run on a mutant at ``line``: every test that executed its statement on the
+    unmutated code (a test that never reaches the statement runs the same code under the mutant),
+    every user of a fixture whose set-up executed it, all tests when it ran at import (module
+    level, a def's defaults, a decorator), the whole file of a caching test file; files cheapest
+    first. None executes it: the cheapest test (the module must import)."""
+    tests = mapped["tests"]
+    span = statement_span(module, line)
+    by_line = mapped["lines"].get(module, {})
+    contexts = set()
+    if span is not None:
+        for number in range(span[0], span[1] + 1):
+            contexts.update(by_line.get(str(number), ()))
+    if span is None or "" in contexts:
+        chosen = set(tests)
+    else:
+        chosen = {name[5:] for name in contexts if name.startswith("test:")}
+        fixtures = {name[8:] for name in contexts if name.startswith("fixture:")}
+        chosen |= {test for test, info in tests.items() if fixtures.intersection(info["fixtures"])}
+        caching = {tests[test]["file"] for test in chosen} & mapped["caching_files"]
+        chosen |= {test for test, info in tests.items() if info["file"] in caching}
+    if not chosen:
+        chosen = {min(tests, key=lambda test: tests[test]["seconds"])}
+    cost: dict[str, float] = {}
+    for test in chosen:
+        cost[tests[test]["file"]] = cost.get(tests[test]["file"], 0.0) + tests[test]["seconds"]
+    # within a file the cheapest tests first (a killed mutant is found sooner), except that tests
+    # sharing a parametrized module- or session-scoped fixture stay together, in pytest's order
+    # (each such value is set up once); "shared" is absent in a map of an older worker
+    rank = {test: index for index, test in enumerate(tests)}  # the run order of the map run
+    together: dict[tuple[str, str], int] = {}
+    for test in tests:
+        together.setdefault((tests[test]["file"], tests[test].get("shared", "")), len(together))
+
+    def order(test: str) -> tuple:
+        info = tests[test]
+        shared = info.get("shared", "")
+        fixed = rank[test] if shared else info["seconds"]
+        return (cost[info["file"]], info["file"], together[info["file"], shared], fixed, rank[test])
+
+    return sorted(chosen, key=order)
+
+
+def map_group(group: dict, directory: Path, env: dict[str, str]) -> dict | str:
+    """Run the group's tests once on the unmutated code under coverage (worker.py map): which
+    test executes which line. The unmutated code must pass, or every mutant would count as killed."""
+    out = directory / "test-map.json"
+    done = subprocess.run(
+        [sys.executable, WORKER, "map", str(out), *group["modules"], "--", *pytest_arguments(group)],
+        cwd=directory,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    if done.returncode != 0 or not out.exists():
+        return f"group {group['name']}: the tests fail on the unmutated code:\n{(done.stdout + done.stderr)[-3000:]}"
+    mapped = json.loads(out.read_text())
+    mapped["caching_files"] = {
+        info["file"] for info in mapped["tests"].values() if CACHING.search((directory / info["file"]).read_text())
+    }
+    return mapped
+
+
+class TestServer:
+    """worker.py serve in a group's copy: the third-party imports done once, a fork per mutant."""
+
+    def __init__(self, directory: Path, env: dict[str, str], modules: list[str], warm: list[str]) -> None:
+        (directory / "server-setup.json").write_text(json.dumps({"modules": modules, "warm": warm}))
+        self.directory = directory
+        self.process = subprocess.Popen(
+            [sys.executable, WORKER, "serve", "server-setup.json"],
+            cwd=directory,
+            env=env,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        ready = self.process.stdout.readline()
+        if not ready:
+            raise RuntimeError(f"the mutation test server in {directory} did not start")
+
+    def run(self, tests: list[str], files: list[str], limits: dict[str, float], timeout: float) -> dict:
+        log = str(self.directory / "mutant.log")
+        request = {"tests": tests, "files": files, "limits": limits, "timeout": timeout, "log": log}
+        self.process.stdin.write(json.dumps(request) + "\n")
+        self.process.stdin.flush()
+        reply = json.loads(self.process.stdout.readline())
+        reply["output"] = (self.directory / "mutant.log").read_text(errors="replace")[-4000:]
+        return reply
+
+    def __enter__(self) -> TestServer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.process.stdin.close()
+        self.process.wait()
+
+
+def forget_bytecode(module_file: Path) -> None:
+    """Remove a module's cached bytecode: a mutant written within the same second as the file it
+    replaces, at the same size, would otherwise look up to date (the pyc records mtime and size)."""
+    for cached in module_file.parent.glob(f"__pycache__/{module_file.stem}.*.pyc"):
+        cached.unlink(missing_ok=True)
+
+
+def run_mutant(item, directory: Path, mapped: dict, server: TestServer, run: dict) -> WorkResult:
+    """Apply one mutant in ``directory``, run its selected tests in a fork of ``server``, restore."""
+    mutation = item.mutations[0]
+    module = str(mutation.module_path)
+    tests = select_tests(mapped, module, mutation.start_pos[0])
+    files = list(dict.fromkeys(mapped["tests"][test]["file"] for test in tests))
+    # a limit per test (factor x its time in the map run, at least test_timeout_minimum) and one for
+    # the whole selection (factor x their sum, at least timeout_minimum)
+    seconds = {test: mapped["tests"][test]["seconds"] for test in tests}
+    limits = {test: max(run["test_timeout_minimum"], run["timeout_factor"] * value) for test, value in seconds.items()}
+    timeout = max(run["timeout_minimum"], run["timeout_factor"] * sum(seconds.values()))
+    operator = cosmic_ray.plugins.get_operator(mutation.operator_name)(**(mutation.operator_args or {}))
+    path = directory / module
+    try:
+        with use_mutation(path, operator, mutation.occurrence) as (_original, mutated):
+            if mutated is None:
+                return WorkResult(worker_outcome=WorkerOutcome.NO_TEST)
+            forget_bytecode(path)
+            reply = server.run(tests, files, limits, timeout)
+    finally:
+        forget_bytecode(path)
+    # the cost of this mutant: the fork's whole time and pytest's own session time (collection
+    # and the tests), for docs/testing.md's breakdown
+    session = re.findall(r" in ([0-9.]+)s", reply["output"])
+    with (directory / "timings.jsonl").open("a") as timings:
+        record = {"line": mutation.start_pos[0], "module": module, "selected": len(tests), "seconds": reply["seconds"]}
+        timings.write(json.dumps({**record, "pytest": float(session[-1]) if session else None}) + "\n")
+    if reply["timeout"]:
+        return WorkResult(output="timeout", test_outcome=TestOutcome.KILLED, worker_outcome=WorkerOutcome.NORMAL)
+    if reply["status"] in (3, 4, 5):  # pytest's internal error, usage error, no tests: the tool, not the mutant
+        raise RuntimeError(f"{module}:{mutation.start_pos[0]}: pytest exit {reply['status']}:\n{reply['output']}")
+    outcome = TestOutcome.SURVIVED if reply["status"] == 0 else TestOutcome.KILLED
+    return WorkResult(output=reply["output"], test_outcome=outcome, worker_outcome=WorkerOutcome.NORMAL)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sample", type=int, default=None, help="run this many mutants, drawn with --seed")
@@ -148,6 +313,13 @@ def main(argv: list[str] | None = None) -> int:
         type=Path,
         default=None,
         help="run only the mutants that survived in this --keep directory (the same code: after adding tests)",
+    )
+    parser.add_argument(
+        "--executor",
+        choices=("fork", "cosmic-ray"),
+        default="fork",
+        help="fork: each mutant runs only the tests that execute it, forked from a warm server (default); "
+        "cosmic-ray: `cosmic-ray exec`, every test of the group in a fresh interpreter",
     )
     args = parser.parse_args(argv)
 
@@ -189,8 +361,10 @@ def main(argv: list[str] | None = None) -> int:
             check=True,
         )
 
+    started = time.monotonic()
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
         list(pool.map(init_group, groups))
+    print(f"{len(groups)} groups copied and initialised in {time.monotonic() - started:.0f} s", flush=True)
     for group in groups:
         directory = work / group["name"]
         with use_db(str(directory / "session.sqlite"), WorkDB.Mode.open) as db:
@@ -210,18 +384,16 @@ def main(argv: list[str] | None = None) -> int:
     owned = {g["name"]: sum(name == g["name"] for name, _ in candidates) for g in groups}
     chosen = candidates
     if args.survivors_of is not None:
-        survived = {
-            (o.module, o.operator, o.occurrence)
-            for session in sorted(args.survivors_of.glob("*/session.sqlite"))
-            for o in read_outcomes(session.parent.name, session.parent)
-            if o.outcome == "survived"
-        }
-        chosen = [
-            (name, item)
-            for name, item in candidates
-            if (str(item.mutations[0].module_path), item.mutations[0].operator_name, item.mutations[0].occurrence)
-            in survived
-        ]
+        # a mutant is known by its module, operator, source line and rank among the mutants of
+        # that operator on that line (not its occurrence number: the code may have moved)
+        survived = set()
+        for session in sorted(args.survivors_of.glob("*/session.sqlite")):
+            keys = mutant_keys(session)
+            survived |= {keys[item.job_id] for item, outcome in completed(session) if outcome == "survived"}
+        keys = {}
+        for group in groups:
+            keys.update(mutant_keys(work / group["name"] / "session.sqlite"))
+        chosen = [(name, item) for name, item in candidates if keys[item.job_id] in survived]
     elif args.sample is not None and args.sample < len(candidates):
         chosen = random.Random(args.seed).sample(candidates, args.sample)
     chosen_ids = {item.job_id for _, item in chosen}
@@ -231,6 +403,39 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     def run_group(group: dict) -> list[Outcome] | str:
+        if args.executor == "cosmic-ray":
+            return run_group_cosmic_ray(group)
+        directory = work / group["name"]
+        mine = sorted((item for name, item in chosen if name == group["name"]), key=sort_key)
+        started = time.monotonic()
+        mapped = map_group(group, directory, environment(directory))
+        clean_seconds = time.monotonic() - started
+        if isinstance(mapped, str):
+            return mapped
+        started = time.monotonic()
+        with (
+            TestServer(directory, environment(directory), mapped["modules"], config["run"].get("warm", [])) as server,
+            use_db(str(directory / "session.sqlite"), WorkDB.Mode.open) as db,
+        ):
+            not_drawn = [item.job_id for item in db.pending_work_items if item.job_id not in chosen_ids]
+            db.set_multiple_results(not_drawn, WorkResult(output="not drawn", worker_outcome=WorkerOutcome.SKIPPED))
+            for item in mine:
+                db.set_result(item.job_id, run_mutant(item, directory, mapped, server, config["run"]))
+        elapsed = time.monotonic() - started
+        outcomes = read_outcomes(group["name"], directory, chosen_ids)
+        each = elapsed / len(outcomes) if outcomes else 0.0
+        ran = [len(select_tests(mapped, str(i.mutations[0].module_path), i.mutations[0].start_pos[0])) for i in mine]
+        print(
+            f"group {group['name']}: {len(outcomes)} mutants done in {elapsed:.0f} s ({each:.1f} s each; "
+            f"map run {clean_seconds:.1f} s, {len(mapped['tests'])} tests, "
+            f"{sum(ran) / max(len(ran), 1):.1f} selected per mutant; "
+            f"{owned[group['name']]} mutants of this group in all)",
+            flush=True,
+        )
+        return outcomes
+
+    def run_group_cosmic_ray(group: dict) -> list[Outcome] | str:
+        """The plain way: ``cosmic-ray exec``, a fresh interpreter and all the group's tests per mutant."""
         directory = work / group["name"]
         env = environment(directory)
         session = directory / "session.sqlite"
@@ -277,6 +482,42 @@ def main(argv: list[str] | None = None) -> int:
     return report(outcomes, accepted, args.fail_under)
 
 
+def mutant_keys(session: Path) -> dict[str, tuple[str, str, str, int]]:
+    """Each work item of a session's (module, operator, stripped source line, rank among the
+    session's items of that module, operator and line), the source read beside the session."""
+    directory = session.parent
+    with use_db(str(session), WorkDB.Mode.open) as db:
+        items = list(db.work_items)
+    keys, seen = {}, {}
+    for item in sorted(items, key=sort_key):
+        mutation = item.mutations[0]
+        lines = (directory / mutation.module_path).read_text().splitlines()
+        base = (str(mutation.module_path), mutation.operator_name, lines[mutation.start_pos[0] - 1].strip())
+        seen[base] = seen.get(base, -1) + 1
+        keys[item.job_id] = (*base, seen[base])
+    return keys
+
+
+def completed(session: Path) -> list[tuple[object, str]]:
+    """(work item, outcome) of every mutant that ran in a session (skipped ones left out)."""
+    with use_db(str(session), WorkDB.Mode.open) as db:
+        return [
+            (item, outcome_of(result))
+            for item, result in db.completed_work_items
+            if result.worker_outcome != WorkerOutcome.SKIPPED
+        ]
+
+
+def outcome_of(result: WorkResult) -> str:
+    if result.worker_outcome == WorkerOutcome.ABNORMAL or (result.output or "").startswith("timeout"):
+        return "timeout"
+    if result.test_outcome == TestOutcome.SURVIVED:
+        return "survived"
+    if result.test_outcome == TestOutcome.INCOMPETENT:
+        return "incompetent"
+    return "killed"
+
+
 def read_outcomes(name: str, directory: Path, chosen_ids: set[str] | None = None) -> list[Outcome]:
     """The finished mutants of one group's session (all that ran, when ``chosen_ids`` is None)."""
     outcomes = []
@@ -287,14 +528,7 @@ def read_outcomes(name: str, directory: Path, chosen_ids: set[str] | None = None
             if chosen_ids is not None and item.job_id not in chosen_ids:
                 continue
             mutation = item.mutations[0]
-            if result.worker_outcome == WorkerOutcome.ABNORMAL or (result.output or "").startswith("timeout"):
-                outcome = "timeout"
-            elif result.test_outcome == TestOutcome.SURVIVED:
-                outcome = "survived"
-            elif result.test_outcome == TestOutcome.INCOMPETENT:
-                outcome = "incompetent"
-            else:
-                outcome = "killed"
+            outcome = outcome_of(result)
             lines = (directory / mutation.module_path).read_text().splitlines()
             outcomes.append(
                 Outcome(
@@ -321,6 +555,16 @@ def accepted_reason(outcome: Outcome, accepted: list[dict]) -> str | None:
     return None
 
 
+def wilson_interval(detected: int, scored: int, z: float = 1.959964) -> tuple[float, float]:
+    """The 95 % Wilson score interval [%] of a sampled kill rate (the whole population's score)."""
+    if not scored:
+        return 0.0, 100.0
+    rate = detected / scored
+    centre = (rate + z * z / (2 * scored)) / (1 + z * z / scored)
+    half = z * ((rate * (1 - rate) / scored + z * z / (4 * scored * scored)) ** 0.5) / (1 + z * z / scored)
+    return 100.0 * (centre - half), 100.0 * (centre + half)
+
+
 def report(outcomes: list[Outcome], accepted: list[dict], fail_under: float) -> int:
     modules = sorted({o.module for o in outcomes})
     print(f"\n{'module':40} {'ran':>5} {'killed':>7} {'timeout':>8} {'survived':>9} {'accepted':>9} {'score':>7}")
@@ -341,9 +585,10 @@ def report(outcomes: list[Outcome], accepted: list[dict], fail_under: float) -> 
         )
     score = 100.0 * total_detected / total_scored if total_scored else 100.0
     incompetent = sum(o.outcome == "incompetent" for o in outcomes)
+    low, high = wilson_interval(total_detected, total_scored)
     print(
-        f"\nscore: {score:.1f} % of {total_scored} mutants killed (equivalent survivors accepted: {total_accepted}; "
-        f"incompetent, not counted: {incompetent})"
+        f"\nscore: {score:.1f} % of {total_scored} mutants killed, 95 % interval [{low:.1f}, {high:.1f}] % (Wilson; "
+        f"equivalent survivors accepted: {total_accepted}; incompetent, not counted: {incompetent})"
     )
     survivors = sorted((o for o in outcomes if o.outcome == "survived"), key=lambda o: (o.module, o.line))
     if survivors:
