@@ -89,10 +89,11 @@ class Comparison:
         return [BaselineRecord(r.case, r.controller, str(r.log), r.metrics) for r in self.records]
 
 
-def _record(outcome: runner.RunOutcome, metric_names: Sequence[str] | None = None) -> ComparisonRecord:
+def _record(outcome: runner.RunOutcome, metric_names: Sequence[str] | None = None, log: Any = None) -> ComparisonRecord:
+    """The record of ``outcome``'s log: read back (verified) here, or ``log`` when it was just read."""
     from rafnn_cli.logs.runlog import read_run_log
 
-    log = read_run_log(outcome.path)
+    log = log if log is not None else read_run_log(outcome.path)
     held = log.metadata.get("config_hash")
     if held != outcome.config_hash:  # the store found it by this hash: anything else is a bug or a race
         raise InputError(str(outcome.path), f"holds configuration {held!r}, not {outcome.config_hash!r}")
@@ -102,7 +103,7 @@ def _record(outcome: runner.RunOutcome, metric_names: Sequence[str] | None = Non
     if not outcome.request.case.spec.n_steps or log.frame.height < 2:
         computed: dict[str, float | list[float]] = {}
     else:
-        computed = compute_available(log.frame, settings, wanted)
+        computed = log_metrics(outcome.path, log.frame, settings, wanted)
     return ComparisonRecord(
         case=outcome.request.case.name,
         controller=outcome.request.controller_name,
@@ -117,6 +118,24 @@ def _record(outcome: runner.RunOutcome, metric_names: Sequence[str] | None = Non
         headline=headline_values(computed, names),
         frame=log.frame,
     )
+
+
+def log_metrics(
+    path: Path, frame: Any, settings: MetricsSettings, wanted: Sequence[str] | None
+) -> dict[str, float | list[float]]:
+    """The metrics ``wanted`` of the stored log ``path`` (its ``frame``): kept from an earlier
+    measurement of the same bytes, settings and names (``analysis/metric_cache.py``, under the
+    store's root), or measured now and kept."""
+    from rafnn_cli.analysis import metric_cache
+
+    cache = path.parents[2] / metric_cache.FOLDER  # the store's root: <root>/<case>/<controller>/<log>
+    key = metric_cache.metrics_key(metric_cache.file_sha256(path), settings, wanted)
+    kept = metric_cache.read_metrics(cache, key)
+    if kept is not None:
+        return kept
+    computed = compute_available(frame, settings, wanted)
+    metric_cache.write_metrics(cache, key, computed)
+    return computed
 
 
 def headline_values(computed: Mapping[str, float | list[float]], names: Sequence[str]) -> dict[str, float]:
@@ -142,6 +161,7 @@ class MadeLog:
 
     outcome: runner.RunOutcome
     warnings: tuple[str, ...]
+    log: Any = field(default=None, repr=False, compare=False)  # the RunLog when read here already
 
 
 def make_log(request: runner.RunRequest, out: Path, reuse: bool) -> MadeLog:
@@ -149,6 +169,17 @@ def make_log(request: runner.RunRequest, out: Path, reuse: bool) -> MadeLog:
     warnings: list[str] = []
     outcome = runner.run_to_log(request, out, reuse=reuse, warn=warnings.append)
     return MadeLog(outcome, tuple(warnings))  # no frame kept (none asked): small to send back
+
+
+def reuse_or_make_log(request: runner.RunRequest, out: Path, digest: str | None = None) -> MadeLog:
+    """The stored log of ``request`` (configuration hash ``digest``, None: computed) verified and
+    read once, here (polars: never a worker job); when its file is missing or does not verify,
+    :func:`make_log` (which reports and runs)."""
+    found = runner.read_stored_log(request, out, digest)
+    if found is None:
+        return make_log(request, out, True)
+    outcome, log = found
+    return MadeLog(outcome, (), log)
 
 
 @dataclass
@@ -177,7 +208,7 @@ class PendingRuns:
                 outcome = made.outcome
                 state = "reused" if outcome.reused else f"{outcome.status} in {outcome.seconds:.2f} s"
                 progress(f"{label(index, request)}: {state}")
-            record = _record(made.outcome, metric_names)
+            record = _record(made.outcome, metric_names, made.log)
             records.append(record if keep_frames else dataclasses.replace(record, frame=None))
         return records
 
@@ -192,29 +223,28 @@ def start_runs(
     """Hand every request to ``workers`` (``out``: the run store, or one per request)."""
     roots = [out] * len(requests) if isinstance(out, Path) else list(out)
     here = Workers(1)  # a log that is there is only verified and read: not worth a worker
-    chosen = [
-        here if reuse and _stored(request, root) else workers for request, root in zip(requests, roots, strict=True)
-    ]
-    if workers.parallel and workers in chosen:
+    stored = [_stored(request, root) if reuse else None for request, root in zip(requests, roots, strict=True)]
+    if workers.parallel and None in stored:
         from rafnn_cli.provenance import git_commit, package_versions
 
         git_commit(), package_versions()  # asked once here (cached), not once per worker
     futures = [
-        where.submit(make_log, request, root, reuse)
-        for where, request, root in zip(chosen, requests, roots, strict=True)
+        here.submit(reuse_or_make_log, request, root, digest)
+        if digest is not None
+        else workers.submit(make_log, request, root, reuse)
+        for request, root, digest in zip(requests, roots, stored, strict=True)
     ]
     return PendingRuns(list(requests), futures)
 
 
-def _stored(request: runner.RunRequest, root: Path) -> bool:
-    """Whether the store at ``root`` has a file named for ``request``'s configuration (a hint for
-    where to make it: :func:`make_log` still verifies the file and runs when it does not)."""
+def _stored(request: runner.RunRequest, root: Path) -> str | None:
+    """The configuration hash of ``request`` when the store at ``root`` has a file named for it
+    (a hint for where to make it: the file is still verified, and run again when it does not)."""
     from rafnn_cli.logs.store import HASH_DIGITS, log_folder
-    from rafnn_cli.provenance import config_hash
 
-    digest = config_hash(request.configuration(runner.build_controller(request.gain_set)))
+    digest = runner.config_digest(request)
     folder = log_folder(root, request.case.name, request.controller_name)
-    return (folder / f"{digest[:HASH_DIGITS]}.mcap").is_file()
+    return digest if (folder / f"{digest[:HASH_DIGITS]}.mcap").is_file() else None
 
 
 def comparison_requests(
