@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
@@ -124,32 +125,14 @@ def _run_jobs(
 
     if batch_unsupported(objective) is None:
         return _run_batched(request, objective, deadline, study, on_progress)
-    me = Worker.here(0, request.seed)
-    spec = StorageSpec.parse(request.storage, request.out)
-    lock = ReservationLock(spec, request.study_name)
-    report = WorkerReport(me.ident)
     context = get_context("spawn")
-    try:
-        pool = ProcessPoolExecutor(request.jobs, mp_context=context, initializer=_start_evaluator, initargs=(request,))
-        with pool:
-            while deadline is None or time.time() < deadline:
-                with lock.held():
-                    batch = reserve_batch(study, request.trials, objective, me, request.jobs)
-                if batch == STOP:
-                    break
-                if batch == WAIT:  # trials of other machines are in flight
-                    time.sleep(WAIT_SECONDS)
-                    continue
-                assert not isinstance(batch, str)
+    pool = ProcessPoolExecutor(request.jobs, mp_context=context, initializer=_start_evaluator, initargs=(request,))
+    with pool:
 
-                def evaluate(batch: list[Any] = batch) -> list[tuple[Any, Any]]:
-                    return list(pool.map(_evaluate_reserved, [trial._trial_id for trial in batch]))
+        def evaluate(batch: list[Any]) -> list[tuple[Any, Any]]:
+            return list(pool.map(_evaluate_reserved, [trial._trial_id for trial in batch]))
 
-                _tell_batch(study, batch, evaluate, report, on_progress)
-    finally:
-        lock.close()
-        commit_storage(study._storage, force=True)
-    return [report]
+        return _reservation_loop(request, objective, deadline, study, on_progress, evaluate)
 
 
 def _run_batched(
@@ -165,6 +148,24 @@ def _run_batched(
 
     from rafnn_cli.tuning.batch import score_batch
 
+    def evaluate(batch: list[Any]) -> list[tuple[Any, Any]]:
+        scores = score_batch(objective, [objective.suggest(trial) for trial in batch], request.jobs)
+        return [run_trial(trial, objective, score) for trial, score in zip(batch, scores, strict=True)]
+
+    return _reservation_loop(request, objective, deadline, study, on_progress, evaluate)
+
+
+def _reservation_loop(
+    request: TuneRequest,
+    objective: Objective,
+    deadline: float | None,
+    study: optuna.Study,
+    on_progress: ProgressHook | None,
+    evaluate: Callable[[list[Any]], list[tuple[Any, Any]]],
+) -> list[WorkerReport]:
+    """This process owns the sampler: under the storage's lock it reserves up to ``--jobs``
+    trials at a time (their parameters fixed), ``evaluate`` runs them, and they are told in trial
+    order; until the budget is spent, the deadline passes or another machine's trials block it."""
     me = Worker.here(0, request.seed)
     spec = StorageSpec.parse(request.storage, request.out)
     lock = ReservationLock(spec, request.study_name)
@@ -175,16 +176,11 @@ def _run_batched(
                 batch = reserve_batch(study, request.trials, objective, me, request.jobs)
             if batch == STOP:
                 break
-            if batch == WAIT:
+            if batch == WAIT:  # trials of other machines are in flight
                 time.sleep(WAIT_SECONDS)
                 continue
             assert not isinstance(batch, str)
-
-            def evaluate(batch: list[Any] = batch) -> list[tuple[Any, Any]]:
-                scores = score_batch(objective, [objective.suggest(trial) for trial in batch], request.jobs)
-                return [run_trial(trial, objective, score) for trial, score in zip(batch, scores, strict=True)]
-
-            _tell_batch(study, batch, evaluate, report, on_progress)
+            _tell_batch(study, batch, functools.partial(evaluate, batch), report, on_progress)
     finally:
         lock.close()
         commit_storage(study._storage, force=True)
