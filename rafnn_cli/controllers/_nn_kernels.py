@@ -12,6 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
+from rafnn_cli.controllers._elementary import exp_strict
 from rafnn_cli.controllers.base import FAST
 from rafnn_cli.controllers.nn import (
     G_INV_WIDTH2,
@@ -38,26 +39,29 @@ def rbf_activations_at(
 ) -> float:
     """S_l(Z) = exp(-|Z - c_l|^2 / width^2) for every node into ``values[out_at:]``; returns sum S.
 
-    Z (m,) at ``z_at``; centres (L, m) row-major at ``centres_at``.
+    Z (m,) at ``z_at``; centres (L, m) row-major at ``centres_at``. The exponents first, then
+    the exponentials in a loop of their own, which vectorises
+    (:func:`~rafnn_cli.controllers._elementary.exp_strict`: inline, IEEE-strict; not libm's).
     """
-    total = 0.0
     for node in range(n_nodes):
         distance2 = 0.0
         row = centres_at + node * m
         for i in range(m):
             offset = values[z_at + i] - values[row + i]
             distance2 += offset * offset
-        activation = math.exp(-distance2 * inv_width2)
+        values[out_at + node] = -distance2 * inv_width2
+    total = 0.0
+    for node in range(n_nodes):
+        activation = exp_strict(values[out_at + node])
         values[out_at + node] = activation
         total += activation
     return total
 
 
 @njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
-def nn_inputs(q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired):  # pragma: no cover - compiled
-    """Backstepping errors (9)-(12) and the scaled network input Z into the state's scratch;
-    ``out_desired`` gets K z2 + z1 (the network's W^T S is added after)."""
-    n = layout[L_JOINTS]
+def nn_inputs(q, qd, q_ref, qd_ref, qdd_ref, gains, layout, n, state, out_desired):  # pragma: no cover - compiled
+    """Backstepping errors (9)-(12) of the ``n`` joints and the scaled network input Z into the
+    state's scratch; ``out_desired`` gets K z2 + z1 (the network's W^T S is added after)."""
     m = 4 * n
     g_lambda1 = layout[L_G_LAMBDA1]
     g_lambda2 = layout[L_G_LAMBDA2]
@@ -87,6 +91,7 @@ def nn_law(
     qdd_ref,
     gains,
     layout,
+    sizes,
     state,
     out_rate,
     rate_at,
@@ -96,9 +101,9 @@ def nn_law(
 ):  # pragma: no cover - compiled
     """The NN law at the current state: tau_d, u, the adaptation values, and the W law's
     ``scale`` * W_dot into ``out_rate[rate_at:]`` (entry (l, j) at ``l * n + j``). ``scale`` = dt
-    gives the sampled step's Euler increment, 1 the derivative of the continuous form."""
-    n = layout[L_JOINTS]
-    n_nodes = layout[L_NODES]
+    gives the sampled step's Euler increment, 1 the derivative of the continuous form.
+    ``sizes`` = (joints, nodes): :func:`layout_sizes`, or constants (:data:`COMPILED_SIZES`)."""
+    n, n_nodes = sizes
     m = 4 * n
     g_scalars = layout[L_G_SCALARS]
     x_weights = layout[L_S_WEIGHTS]  # W (L, n) row-major
@@ -106,7 +111,7 @@ def nn_law(
     x_z = layout[L_S_INPUT]  # scratch: Z (m,), then z2 (n,) after it
     x_act = layout[L_S_ACTIVATION]  # scratch: S(Z) (L,)
     x_z2 = x_z + m
-    nn_inputs(q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired)
+    nn_inputs(q, qd, q_ref, qd_ref, qdd_ref, gains, layout, n, state, out_desired)
     activation_sum = rbf_activations_at(state, m, n_nodes, x_z, x_centres, x_act, gains[g_scalars + G_INV_WIDTH2])
     rate = scale * gains[g_scalars + G_RATE]
     sigma = gains[g_scalars + G_LEAKAGE]
@@ -134,30 +139,53 @@ def nn_law(
     out_adaptation[2] = activation_sum
 
 
-@njit(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
-def nn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation):
-    """Sampled form: the law with scale dt, then W += its increments (forward Euler)."""
+COMPILED_SIZES = (3, 32)
+"""(joints, nodes) of the default gain set: :func:`nn_step_compiled_sizes` is the sampled step
+with these as compile-time constants (loops of known length, unrolled and vectorised)."""
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def layout_sizes(layout) -> tuple[int, int]:  # pragma: no cover - compiled
+    """(joints, nodes) from the packed layout."""
+    return layout[L_JOINTS], layout[L_NODES]
+
+
+@njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
+def _sampled_step(
+    dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, sizes, state, out_desired, out_commanded, out_adaptation
+):  # pragma: no cover - compiled
     x_weights = layout[L_S_WEIGHTS]
     x_increments = layout[L_S_INCREMENTS]
-    size = layout[L_NODES] * layout[L_JOINTS]
     nn_law(
-        dt,
-        q,
-        qd,
-        q_ref,
-        qd_ref,
-        qdd_ref,
-        gains,
-        layout,
-        state,
-        state,
-        x_increments,
-        out_desired,
-        out_commanded,
-        out_adaptation,
-    )
-    for i in range(size):
+        dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, sizes, state, state, x_increments,
+        out_desired, out_commanded, out_adaptation,
+    )  # fmt: skip
+    for i in range(sizes[0] * sizes[1]):
         state[x_weights + i] = state[x_weights + i] + state[x_increments + i]
+
+
+@njit(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
+def nn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation):
+    """Sampled form: the law with scale dt, then W += its increments (forward Euler); any
+    sizes (read from the layout)."""
+    _sampled_step(
+        dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, layout_sizes(layout), state,
+        out_desired, out_commanded, out_adaptation,
+    )  # fmt: skip
+    return 0
+
+
+@njit(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
+def nn_step_compiled_sizes(
+    t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation
+):  # pragma: no cover - compiled
+    """:func:`nn_step` with the sizes :data:`COMPILED_SIZES` as constants, for a layout of these
+    sizes only (:meth:`NnController.kernel` picks it only then; other sizes would index out of
+    the arrays). No check here: a branch before the law keeps reference counts in every step."""
+    _sampled_step(
+        dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, COMPILED_SIZES, state,
+        out_desired, out_commanded, out_adaptation,
+    )  # fmt: skip
     return 0
 
 
@@ -175,6 +203,7 @@ def nn_rate(
         qdd_ref,
         gains,
         layout,
+        layout_sizes(layout),
         state,
         out_rate,
         0,

@@ -103,8 +103,9 @@ class NnController(Controller):
         state_offsets = np.cumsum([0, *(b.size for b in blocks[:-1])])
         layout = np.array([n, n_nodes, 0, n, 2 * n, 2 * n + m, *state_offsets], dtype=np.int64)
         assert layout.size == LAYOUT_SIZE
+        compiled = (n, n_nodes) == kernels.COMPILED_SIZES  # the step compiled for these sizes
         return ControllerKernel(
-            step=kernels.nn_step,
+            step=kernels.nn_step_compiled_sizes if compiled else kernels.nn_step,
             gains=gains,
             layout=layout,
             initial_state=np.concatenate(blocks).astype(np.float64),
