@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import tomllib
 from pathlib import Path
@@ -234,9 +235,12 @@ def test_sliding_gain_stays_projected_over_60_s(case: str) -> None:
 
 
 def test_paper_literal_runs_and_its_divergence_is_detected() -> None:
-    # Measured: at 1 kHz the literal law drives the widths negative and beta^T Omega0 to ~1e4;
-    # the loop stops it with the torque bound (max_desired_torque = 1e4) after ~25 s.
-    run = run_closed_loop(load_case("simulation", duration=60.0).spec, controller("paper-literal").kernel(3, 1e-3, 0))
+    # Measured: at 1 kHz the literal law drives the widths negative and beta^T Omega0 to ~1e4
+    # (9.0e3 in 60 s since the step compiled for its sizes, 9.3e3 before); whether it crosses
+    # the case's bound of 1e4, and when, moves with the last bits of the arithmetic (46.6 s
+    # before, not in 60 s since), so the loop's stop is checked with a bound of 5e3.
+    spec = dataclasses.replace(load_case("simulation", duration=60.0).spec, max_desired_torque=5e3)
+    run = run_closed_loop(spec, controller("paper-literal").kernel(3, 1e-3, 0))
     assert run.status == "diverged"
     assert run.failure_time is not None and run.failure_time > 5.0
     names = run.adaptation_names

@@ -14,9 +14,10 @@ import numpy as np
 from numba import njit
 
 from rafnn_cli.config import load_case
-from rafnn_cli.controllers import _elementary, _nn_kernels
+from rafnn_cli.controllers import _elementary, _nn_kernels, _rafnn_kernels
 from rafnn_cli.controllers.base import ControllerSession
 from rafnn_cli.controllers.nn import NnController
+from rafnn_cli.controllers.rafnn import RafnnController
 from rafnn_cli.runner import build_controller, resolve_gain_sets
 
 
@@ -84,8 +85,11 @@ def _session_outputs(kernel, steps: int = 200) -> list[np.ndarray]:
 
 
 def test_default_gain_sets_get_the_steps_compiled_for_their_sizes() -> None:
-    gain_sets = resolve_gain_sets(["nn"], ())
+    gain_sets = resolve_gain_sets(["rafnn", "nn"], ())
+    rafnn_kernel = build_controller(gain_sets["rafnn"]).kernel(3, 1e-3, 0)
     nn_kernel = build_controller(gain_sets["nn"]).kernel(3, 1e-3, 0)
+    assert rafnn_kernel.step is _rafnn_kernels.rafnn_step_compiled_sizes
+    assert tuple(rafnn_kernel.layout[:3]) == _rafnn_kernels.COMPILED_SIZES
     assert nn_kernel.step is _nn_kernels.nn_step_compiled_sizes
     assert (nn_kernel.layout[0], nn_kernel.layout[1]) == _nn_kernels.COMPILED_SIZES
 
@@ -93,6 +97,13 @@ def test_default_gain_sets_get_the_steps_compiled_for_their_sizes() -> None:
 def test_other_sizes_get_the_step_that_reads_them() -> None:
     import copy
 
+    from tests.test_controller_rafnn import load_table
+
+    table = copy.deepcopy(load_table("default"))
+    table["fnn"]["inputs"] = "errors"  # s = [z1, z2] / scale: 6 inputs
+    table["fnn"]["input_scale"] = table["fnn"]["input_scale"][:6]
+    rafnn_kernel = RafnnController.from_gains(table, "x.toml").kernel(3, 1e-3, 0)
+    assert rafnn_kernel.step is _rafnn_kernels.rafnn_step
     nn_table = copy.deepcopy(build_controller(resolve_gain_sets(["nn"], ())["nn"]).gains_table())
     nn_table["network"]["nodes"] = 16
     assert NnController.from_gains(nn_table, "x.toml").kernel(3, 1e-3, 0).step is _nn_kernels.nn_step
@@ -102,8 +113,8 @@ def test_compiled_sizes_step_agrees_with_the_generic_step() -> None:
     """Same law: the two copies differ only in the order of fastmath-reassociated sums (rtol 1e-9
     over 200 steps of random inputs)."""
     case = load_case("simulation", duration=0.01)
-    gain_sets = resolve_gain_sets(["nn"], ())
-    for name, generic in (("nn", _nn_kernels.nn_step),):
+    gain_sets = resolve_gain_sets(["rafnn", "nn"], ())
+    for name, generic in (("rafnn", _rafnn_kernels.rafnn_step), ("nn", _nn_kernels.nn_step)):
         kernel = build_controller(gain_sets[name]).kernel(3, case.spec.control_period, 0)
         fast = _session_outputs(kernel)
         slow = _session_outputs(dataclasses.replace(kernel, step=generic))

@@ -186,10 +186,10 @@ def beta_shrink(sliding_gain: float, gain_max: float) -> float:
 
 
 @njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
-def backstepping_errors(q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state) -> float:  # pragma: no cover
+def backstepping_errors(q, qd, q_ref, qd_ref, qdd_ref, gains, layout, sizes, state) -> float:  # pragma: no cover
     """(9)-(12): z1 = q_d - q, alpha1 = qd_d + lambda1 z1, z2 = alpha1 - qd, alpha1_dot; writes z1,
     z2 and the FNN inputs s into the state's scratch and returns |z2|^2."""
-    n = layout[L_JOINTS]
+    n = sizes[0]
     g_lambda1 = layout[L_G_LAMBDA1]
     g_scale = layout[L_G_SCALE]
     x_s = layout[L_S_INPUT]  # scratch: s (p,)
@@ -218,14 +218,14 @@ def backstepping_errors(q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state) -> 
 
 
 @njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
-def weighted_errors(layout, state) -> float:  # pragma: no cover - compiled
+def weighted_errors(layout, sizes, state) -> float:  # pragma: no cover - compiled
     """(W z2)_k for every rule into the state's scratch; returns |W|^2 (Frobenius)."""
-    n = layout[L_JOINTS]
+    n = sizes[0]
     x_weights = layout[L_S_WEIGHTS]  # W (N, n) row-major
     x_z2 = layout[L_S_ERRORS] + n
     x_wz2 = layout[L_S_WEIGHTED_Z2]
     weight_norm2 = 0.0
-    for k in range(layout[L_RULES]):
+    for k in range(sizes[2]):
         acc = 0.0
         for j in range(n):
             w = state[x_weights + k * n + j]
@@ -241,6 +241,7 @@ def torques_and_deadzone_steps(
     scale,
     gains,
     layout,
+    sizes,
     state,
     smc_factor,
     alpha_factor,
@@ -253,8 +254,7 @@ def torques_and_deadzone_steps(
 ) -> float:  # pragma: no cover - compiled
     """tau_d (37) with the capped switching gain (47)-(48), u (34), the dead-zone estimates used
     (logged) and their step of (51) into ``out_rate[r + i]``; returns |y_hat|^2."""  # fmt: skip
-    n = layout[L_JOINTS]
-    n_rules = layout[L_RULES]
+    n, _, n_rules = sizes
     g_lambda2 = layout[L_G_LAMBDA2]
     g_scalars = layout[L_G_SCALARS]
     x_weights = layout[L_S_WEIGHTS]
@@ -293,11 +293,9 @@ def torques_and_deadzone_steps(
 
 
 @njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
-def fnn_parameter_steps(euler, scale, gains, layout, state, out_rate, r):  # pragma: no cover - compiled
+def fnn_parameter_steps(euler, scale, gains, layout, sizes, state, out_rate, r):  # pragma: no cover - compiled
     """(51) for W (with the robust leakage), m and b into ``out_rate[r + i]``."""
-    n = layout[L_JOINTS]
-    p = layout[L_INPUTS]
-    n_rules = layout[L_RULES]
+    n, p, n_rules = sizes
     g_weight_rate = layout[L_G_WEIGHT_RATE]
     g_centre_rate = layout[L_G_CENTRE_RATE]
     g_width_rate = layout[L_G_WIDTH_RATE]
@@ -343,6 +341,7 @@ def rafnn_law(
     qdd_ref,
     gains,
     layout,
+    sizes,
     state,
     out_rate,
     rate_at,
@@ -360,6 +359,8 @@ def rafnn_law(
     state_i, beta from its projected value; the step then applies the bounds. ``euler`` is a
     constant at both call sites (the law and its pieces are inlined), so the sampled step
     compiles to the same arithmetic, FMA contractions included, as when it held the law itself.
+    ``sizes`` = (joints, FNN inputs, rules): :func:`layout_sizes`, or constants (the sampled
+    step's compile-time copy for the default sizes, :data:`COMPILED_SIZES`).
     """
     # Offsets, not array views: a view per block costs more than the arithmetic of the step.
     g_beta_rate = layout[L_G_BETA_RATE]
@@ -368,14 +369,14 @@ def rafnn_law(
     x_scalars = layout[L_S_SCALARS]
     r = rate_at - layout[L_S_WEIGHTS]  # out_rate index of state entry i: r + i
 
-    z2_norm2 = backstepping_errors(q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state)  # (9)-(12)
+    z2_norm2 = backstepping_errors(q, qd, q_ref, qd_ref, qdd_ref, gains, layout, sizes, state)  # (9)-(12)
     z2_norm = math.sqrt(z2_norm2)
     # (24)-(25), with the regressor of the W law that Upsilon, Gamma of (41)-(42) give
     centre_norm2, width_norm2, width_min = fnn_forward_at(
-        state, layout[L_INPUTS], layout[L_RULES], layout[L_S_INPUT], layout[L_S_CENTRES], layout[L_S_WIDTHS],
+        state, sizes[1], sizes[2], layout[L_S_INPUT], layout[L_S_CENTRES], layout[L_S_WIDTHS],
         layout[L_S_RULES], layout[L_S_OFFSETS], layout[L_S_INVERSE_WIDTHS], layout[L_S_REGRESSORS],
     )  # fmt: skip
-    weight_norm2 = weighted_errors(layout, state)
+    weight_norm2 = weighted_errors(layout, sizes, state)
 
     # Omega0 = [1, |m|, |b|, |W|] (44), Frobenius norms; sliding gain beta^T Omega0
     centre_norm = math.sqrt(centre_norm2)
@@ -403,11 +404,11 @@ def rafnn_law(
     smc_factor = sliding_gain * sliding_gain / (z2_norm * sliding_gain + sliding_s)  # (47)
     alpha_factor = alpha / (z2_norm + zeta)  # (48)
     y_hat_norm2 = torques_and_deadzone_steps(
-        euler, scale, gains, layout, state, smc_factor, alpha_factor, z2_norm, out_rate, r,
+        euler, scale, gains, layout, sizes, state, smc_factor, alpha_factor, z2_norm, out_rate, r,
         out_desired, out_commanded, out_adaptation,
     )  # fmt: skip
 
-    fnn_parameter_steps(euler, scale, gains, layout, state, out_rate, r)  # (51) W, m, b
+    fnn_parameter_steps(euler, scale, gains, layout, sizes, state, out_rate, r)  # (51) W, m, b
     beta_steps = (
         scale * gains[g_beta_rate] * z2_norm,
         scale * gains[g_beta_rate + 1] * z2_norm * centre_norm,
@@ -435,7 +436,7 @@ def rafnn_law(
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def bound_fnn_parameters(gains, layout, state) -> int:  # pragma: no cover - compiled
+def bound_fnn_parameters(gains, layout, sizes, state) -> int:  # pragma: no cover - compiled
     """robust: the centre bound and the width floor on every m_ik, b_ik; 1 when a value changed."""
     g_scalars = layout[L_G_SCALARS]
     centre_bound = gains[g_scalars + G_CENTRE_BOUND]
@@ -443,7 +444,7 @@ def bound_fnn_parameters(gains, layout, state) -> int:  # pragma: no cover - com
     changed = 0
     # one path (no entries when both are off), not a branch around the loop: a branch would keep
     # a reference count of the arrays in every step
-    size = layout[L_INPUTS] * layout[L_RULES] if centre_bound > 0.0 or width_floor > 0.0 else 0
+    size = sizes[1] * sizes[2] if centre_bound > 0.0 or width_floor > 0.0 else 0
     x_centres = layout[L_S_CENTRES]
     x_widths = layout[L_S_WIDTHS]
     for entry in range(size):
@@ -456,15 +457,52 @@ def bound_fnn_parameters(gains, layout, state) -> int:  # pragma: no cover - com
     return changed
 
 
+COMPILED_SIZES = (3, 12, 5)
+"""(joints, FNN inputs, rules) of the default gain set (3 joints, ``inputs = "model"``, 5 rules):
+:func:`rafnn_step_compiled_sizes` is the sampled step with these as compile-time constants
+(loops of known length, unrolled and vectorised)."""
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def layout_sizes(layout) -> tuple[int, int, int]:  # pragma: no cover - compiled
+    """(joints, FNN inputs, rules) from the packed layout."""
+    return layout[L_JOINTS], layout[L_INPUTS], layout[L_RULES]
+
+
+@njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
+def _sampled_step(
+    t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, sizes, state, out_desired, out_commanded, out_adaptation
+):  # fmt: skip  # pragma: no cover - compiled
+    rafnn_law(
+        True, dt, t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, sizes, state, state, 0,
+        out_desired, out_commanded, out_adaptation,
+    )  # fmt: skip
+    bound_fnn_parameters(gains, layout, sizes, state)
+
+
 @njit(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
 def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation):
     """Sampled form: the law with scale dt, one forward-Euler step of (51) from the projected
-    beta, then the centre bound and width floor."""
-    rafnn_law(
-        True, dt, t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, state, 0,
+    beta, then the centre bound and width floor; any sizes (read from the layout)."""
+    _sampled_step(
+        t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, layout_sizes(layout), state,
         out_desired, out_commanded, out_adaptation,
     )  # fmt: skip
-    bound_fnn_parameters(gains, layout, state)
+    return 0
+
+
+@njit(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
+def rafnn_step_compiled_sizes(
+    t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation
+):  # pragma: no cover - compiled
+    """:func:`rafnn_step` with the sizes :data:`COMPILED_SIZES` as constants, for a layout of
+    these sizes only (:meth:`RafnnController.kernel` picks it only then; other sizes would index
+    out of the arrays). No check here: a branch before the law keeps reference counts of the
+    arrays in every step (29 atomic operations)."""
+    _sampled_step(
+        t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, COMPILED_SIZES, state,
+        out_desired, out_commanded, out_adaptation,
+    )  # fmt: skip
     return 0
 
 
@@ -474,7 +512,7 @@ def rafnn_rate(
 ):
     """Continuous form: the rates of (51) and the outputs at the current state."""
     rafnn_law(
-        False, 1.0, t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, 0,
+        False, 1.0, t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, layout_sizes(layout), state, out_rate, 0,
         out_desired, out_commanded, out_adaptation,
     )  # fmt: skip
     return 0
@@ -484,7 +522,7 @@ def rafnn_rate(
 def rafnn_project(gains, layout, state):  # pragma: no cover - compiled
     """Continuous form's constraints after an accepted step: centre bound, width floor, then
     the projection of beta onto {beta^T Omega0 <= sliding_gain_max} from the new norms."""
-    changed = bound_fnn_parameters(gains, layout, state)
+    changed = bound_fnn_parameters(gains, layout, layout_sizes(layout), state)
     gain_max = gains[layout[L_G_SCALARS] + G_SLIDING_GAIN_MAX]
     if gain_max > 0.0:
         size = layout[L_INPUTS] * layout[L_RULES]

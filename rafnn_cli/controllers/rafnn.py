@@ -304,8 +304,9 @@ class RafnnController(Controller):
         n_integrated = n_rules * n + 2 * n_rules * p + 4 + N_SCALAR_STATE + 2 * n  # W, m, b, beta, S, alpha, D_hat
         layout = np.array([n, p, n_rules, INPUT_MODES[g.fnn.inputs], *gain_offsets, *state_offsets], dtype=np.int64)
         assert layout.size == LAYOUT_SIZE and state_offsets[7] == n_integrated  # scratch after the integrated part
+        compiled = (n, p, n_rules) == kernels.COMPILED_SIZES  # the step compiled for these sizes
         return ControllerKernel(
-            step=kernels.rafnn_step,
+            step=kernels.rafnn_step_compiled_sizes if compiled else kernels.rafnn_step,
             gains=gains,
             layout=layout,
             initial_state=state,

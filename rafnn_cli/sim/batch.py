@@ -39,7 +39,7 @@ from numba import njit, types
 
 from rafnn_cli.controllers._nn_kernels import nn_step_compiled_sizes
 from rafnn_cli.controllers._pid_kernels import pid_step
-from rafnn_cli.controllers._rafnn_kernels import rafnn_step
+from rafnn_cli.controllers._rafnn_kernels import rafnn_step_compiled_sizes
 from rafnn_cli.controllers.base import ControllerKernel
 from rafnn_cli.controllers.signatures import STEP_FUNCTION_TYPE
 from rafnn_cli.sim import arm
@@ -317,7 +317,7 @@ def _rafnn_chunk_kernel(
     n_adaptation, windows, threshold, time, out_status, out_recorded, out_last, out_summary, out_applied,
 ):  # fmt: skip  # pragma: no cover - compiled
     _run_configurations(
-        rafnn_step, gains, layout, states, plants, q0, qd0, references, n_log, decimation, tables,
+        rafnn_step_compiled_sizes, gains, layout, states, plants, q0, qd0, references, n_log, decimation, tables,
         table_rows, noise, noise_rows, encoder_resolution, torque_limit, period, substeps, max_position_error,
         max_desired_torque, n_adaptation, windows, threshold, time, out_status, out_recorded, out_last, out_summary,
         out_applied,
@@ -340,7 +340,7 @@ def _nn_chunk_kernel(
 
 _DIRECT = {
     id(pid_step): _pid_chunk_kernel,
-    id(rafnn_step): _rafnn_chunk_kernel,
+    id(rafnn_step_compiled_sizes): _rafnn_chunk_kernel,
     id(nn_step_compiled_sizes): _nn_chunk_kernel,
 }
 

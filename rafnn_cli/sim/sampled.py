@@ -39,7 +39,7 @@ from numba import njit, types
 
 from rafnn_cli.controllers._nn_kernels import nn_step_compiled_sizes
 from rafnn_cli.controllers._pid_kernels import pid_step
-from rafnn_cli.controllers._rafnn_kernels import rafnn_step
+from rafnn_cli.controllers._rafnn_kernels import rafnn_step_compiled_sizes
 from rafnn_cli.controllers.signatures import STEP_FUNCTION_TYPE
 from rafnn_cli.sim import arm
 from rafnn_cli.sim.signals import external_torque, external_torque_mean_over, reference_into
@@ -367,7 +367,7 @@ def _rafnn_chunk(
     encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque, out,
 ):  # fmt: skip  # pragma: no cover - compiled
     return _run_periods(
-        rafnn_step, gains, layout, state, plant, q, qd, start_index, n_log, decimation, reference,
+        rafnn_step_compiled_sizes, gains, layout, state, plant, q, qd, start_index, n_log, decimation, reference,
         table, noise, encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque, out,
     )  # fmt: skip
 
@@ -383,7 +383,7 @@ def _nn_chunk(
     )  # fmt: skip
 
 
-_DIRECT = {id(pid_step): _pid_chunk, id(rafnn_step): _rafnn_chunk, id(nn_step_compiled_sizes): _nn_chunk}
+_DIRECT = {id(pid_step): _pid_chunk, id(rafnn_step_compiled_sizes): _rafnn_chunk, id(nn_step_compiled_sizes): _nn_chunk}
 
 
 def chunk_kernel(step: Any, direct: bool = True) -> tuple[Any, tuple[Any, ...]]:
