@@ -131,4 +131,5 @@ def test_a_built_in_controller_called_directly_equals_its_first_class_call(name:
         for field in (*loop.OUTPUTS, "time"):
             np.testing.assert_array_equal(getattr(direct, field), getattr(pointer, field), err_msg=field)
         assert (direct.status, direct.failure_time) == (pointer.status, pointer.failure_time)
-    assert loop.chunk_kernel(controller.kernel(3, 1e-3, 0).step)[1] == ()  # it is a direct copy
+    if name == "pid":  # the IEEE-strict step has a direct copy; fastmath steps go through the pointer
+        assert loop.chunk_kernel(controller.kernel(3, 1e-3, 0).step)[1] == ()

@@ -10,9 +10,10 @@ every core at once without process start-up (``jobs`` threads).
 Per configuration the kernel runs the sampled loop's body (:func:`rafnn_cli.sim.sampled._run_periods`,
 inlined) with the arguments the single-run path (:func:`rafnn_cli.sim.loop.run_closed_loop`) passes
 (the whole run in one call: the loop's numbers do not depend on its chunking), so the logged arrays
-are identical; a built-in controller's step is called directly, a plug-in's through its function
-pointer. It then reduces them (the error norm ‖e‖, with the reference at the log instants, and the
-torque norm ‖τ‖ per log sample) over the windows the caller gives into:
+are identical; PID's step is called directly, every other step (RAFNN's and NN's use fastmath,
+see ``sim/sampled.py`` for why those must not be called directly) through its function pointer.
+It then reduces them (the error norm ‖e‖, with the reference at the log instants, and the torque
+norm ‖τ‖ per log sample) over the windows the caller gives into:
 
 - ``rms_error``, ``max_error``, ``rms_torque``, ``peak_torque``, ``torque_total_variation``
   over the steady window (index ``window_first`` to the last recorded sample; the whole run
@@ -37,9 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, types
 
-from rafnn_cli.controllers._nn_kernels import nn_step
 from rafnn_cli.controllers._pid_kernels import pid_step
-from rafnn_cli.controllers._rafnn_kernels import rafnn_step
 from rafnn_cli.controllers.base import ControllerKernel
 from rafnn_cli.controllers.signatures import STEP_FUNCTION_TYPE
 from rafnn_cli.sim import arm
@@ -73,8 +72,8 @@ _S = {name: index for index, name in enumerate(SUMMARY_NAMES)}
     _S_RMS_AFTER,
 ) = range(len(SUMMARY_NAMES))
 DIRECT = True
-"""Built-in controllers run in their own copy of the batch kernel, which calls their step
-directly (False: every controller through the first-class function pointer, as a plug-in)."""
+"""PID (the IEEE-strict built-in step) runs in its own copy of the batch kernel, which calls its
+step directly (False: every controller through the first-class function pointer, as a plug-in)."""
 CHUNK = 4
 """Configurations per compiled call (inputs of a chunk are stacked; ~0.6 MB each at 10 k steps)."""
 
@@ -310,33 +309,7 @@ def _pid_chunk_kernel(
     )  # fmt: skip
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _rafnn_chunk_kernel(
-    gains, layout, states, plants, q0, qd0, references, n_log, decimation, tables, table_rows, noise,
-    noise_rows, encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque,
-    n_adaptation, windows, threshold, time, out_status, out_recorded, out_last, out_summary, out_applied,
-):  # fmt: skip  # pragma: no cover - compiled
-    _run_configurations(
-        rafnn_step, gains, layout, states, plants, q0, qd0, references, n_log, decimation, tables, table_rows,
-        noise, noise_rows, encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque,
-        n_adaptation, windows, threshold, time, out_status, out_recorded, out_last, out_summary, out_applied,
-    )  # fmt: skip
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _nn_chunk_kernel(
-    gains, layout, states, plants, q0, qd0, references, n_log, decimation, tables, table_rows, noise,
-    noise_rows, encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque,
-    n_adaptation, windows, threshold, time, out_status, out_recorded, out_last, out_summary, out_applied,
-):  # fmt: skip  # pragma: no cover - compiled
-    _run_configurations(
-        nn_step, gains, layout, states, plants, q0, qd0, references, n_log, decimation, tables, table_rows, noise,
-        noise_rows, encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque,
-        n_adaptation, windows, threshold, time, out_status, out_recorded, out_last, out_summary, out_applied,
-    )  # fmt: skip
-
-
-_DIRECT = {id(pid_step): _pid_chunk_kernel, id(rafnn_step): _rafnn_chunk_kernel, id(nn_step): _nn_chunk_kernel}
+_DIRECT = {id(pid_step): _pid_chunk_kernel}  # IEEE-strict steps only (see sim/sampled.py)
 
 
 def _group_key(config: BatchConfig) -> tuple:

@@ -2,7 +2,8 @@
 
 *Sampled* (a rig): the controller's ``step`` every control period with a zero-order hold on its
 output, the plant integrated by RK4 over each period (``sim/sampled.py`` holds the kernel and
-its steps; built-in controllers get their own compiled copy, which calls their step directly).
+its steps; PID gets its own compiled copy, which calls its step directly; fastmath steps go
+through the function pointer, see its docstring).
 
 *Continuous* (the paper's simulation): :func:`rafnn_cli.sim.continuous.continuous_chunk`
 integrates the plant and the controller's state as one ODE, no hold: the controller's ``rate`` gives d(state)/dt and the

@@ -15,10 +15,23 @@ log instant, the means of the held torques and the exact mean of the disturbance
 period, the controller's adaptation values of the instant's period.
 
 The loop is one inlined body, :func:`_run_periods`, made of the named steps above, compiled
-twice over: :func:`sampled_chunk` calls any controller's step through a first-class function
-pointer (plug-ins), and :func:`chunk_kernel` gives the built-in controllers' own copies, which
-call their step directly. The arm has 3 joints, a compile-time size here. No fastmath: the
-direct and first-class copies, and the batch's (``sim/batch.py``), give the same numbers.
+twice over: :func:`sampled_chunk` calls a controller's step through a first-class function
+pointer (plug-ins, RAFNN and NN), and :func:`chunk_kernel` gives PID its own copy, which calls
+its step directly. The arm has 3 joints, a compile-time size here. No fastmath: the direct and
+first-class copies, and the batch's (``sim/batch.py``), give the same numbers.
+
+**Only an IEEE-strict step (no fastmath) may be called directly.** numba links a callee that
+is not numba-inlined into its caller's module as a ``linkonce_odr`` copy, and LLVM optimises
+that copy again with the caller; the caller's machine code then calls the callee by its mangled
+name, which the JIT resolves to a same-named definition already loaded in the process (the
+callee's own compiled or cached code) if there is one, else to the caller's copy. The name
+carries a per-process compile counter, so which of the two runs depends on which processes
+wrote the caller's and the callee's cache entries. Without fastmath flags the second
+optimisation cannot change a value, so either copy gives the same bits; with RAFNN's and NN's
+``FAST`` flags it can, and did: a cold ``compare`` with two workers cached a loop and a step
+from different processes, and every later run of RAFNN gave other numbers (README, "Known
+problem", fixed). Through the function pointer the loop always runs the step's own code.
+``tests/test_kernel_determinism.py`` checks the rule and the behaviour.
 
 No reference counting per period: numba counts references to an array bound to an inlined
 helper's parameter, and its pruning pass removes the pair only in straight-line code or a
@@ -37,9 +50,7 @@ from typing import Any
 import numpy as np
 from numba import njit, types
 
-from rafnn_cli.controllers._nn_kernels import nn_step
 from rafnn_cli.controllers._pid_kernels import pid_step
-from rafnn_cli.controllers._rafnn_kernels import rafnn_step
 from rafnn_cli.controllers.signatures import STEP_FUNCTION_TYPE
 from rafnn_cli.sim import arm
 from rafnn_cli.sim.signals import external_torque, external_torque_mean_over, reference_into
@@ -361,37 +372,15 @@ def _pid_chunk(
     )  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy")
-def _rafnn_chunk(
-    gains, layout, state, plant, q, qd, start_index, n_log, decimation, reference, table, noise,
-    encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque, out,
-):  # fmt: skip  # pragma: no cover - compiled
-    return _run_periods(
-        rafnn_step, gains, layout, state, plant, q, qd, start_index, n_log, decimation, reference, table, noise,
-        encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque, out,
-    )  # fmt: skip
-
-
-@njit(cache=True, error_model="numpy")
-def _nn_chunk(
-    gains, layout, state, plant, q, qd, start_index, n_log, decimation, reference, table, noise,
-    encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque, out,
-):  # fmt: skip  # pragma: no cover - compiled
-    return _run_periods(
-        nn_step, gains, layout, state, plant, q, qd, start_index, n_log, decimation, reference, table, noise,
-        encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque, out,
-    )  # fmt: skip
-
-
-_DIRECT = {id(pid_step): _pid_chunk, id(rafnn_step): _rafnn_chunk, id(nn_step): _nn_chunk}
+_DIRECT = {id(pid_step): _pid_chunk}  # IEEE-strict steps only: see the module docstring
 
 
 def chunk_kernel(step: Any, direct: bool = True) -> tuple[Any, tuple[Any, ...]]:
     """The compiled loop for a controller's ``step`` and the leading arguments it takes.
 
-    A built-in controller's step has its own copy of the loop, which calls it directly (no
-    function pointer); any other step (a plug-in) goes through :func:`sampled_chunk`, as does
-    every step with ``direct`` False. Call as ``kernel(*leading, gains, layout, ...)``.
+    PID's step (IEEE-strict) has its own copy of the loop, which calls it directly (no function
+    pointer); any other step (RAFNN's, NN's, a plug-in's) goes through :func:`sampled_chunk`, as
+    does every step with ``direct`` False. Call as ``kernel(*leading, gains, layout, ...)``.
     """
     kernel = _DIRECT.get(id(step)) if direct else None
     return (kernel, ()) if kernel is not None else (sampled_chunk, (step,))
