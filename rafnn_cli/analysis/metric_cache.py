@@ -23,7 +23,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from rafnn_cli._atomic import write_text
+from rafnn_cli._kept_json import KeptJson, compact_json_sha256
 from rafnn_cli.analysis.metrics import MetricsSettings
 
 CACHE_FORMAT = "rafnn.metrics-cache/1"
@@ -88,8 +88,7 @@ def _decode(value: Any) -> float | list[float]:
     raise ValueError(f"unknown kind {kind!r}")
 
 
-def _payload_text(pairs: list[list[Any]]) -> str:
-    return json.dumps(pairs, separators=(",", ":"))
+_KEPT = KeptJson(CACHE_FORMAT, key_field="key", body_field="metrics", body_type=list, digest=compact_json_sha256)
 
 
 def cache_file(cache: Path, key: str) -> Path:
@@ -98,15 +97,12 @@ def cache_file(cache: Path, key: str) -> Path:
 
 def read_metrics(cache: Path, key: str) -> Metrics | None:
     """The metrics kept under ``key``, or None when there are none or the file does not verify."""
+    pairs = _KEPT.read(cache_file(cache, key), key)
+    if pairs is None:
+        return None
     try:
-        document = json.loads(cache_file(cache, key).read_text(encoding="utf-8"))
-        pairs = document["metrics"]
-        if document.get("format") != CACHE_FORMAT or document.get("key") != key or not isinstance(pairs, list):
-            return None
-        if hashlib.sha256(_payload_text(pairs).encode("utf-8")).hexdigest() != document.get("sha256"):
-            return None
         return {str(name): _decode(value) for name, value in pairs}
-    except (OSError, ValueError, KeyError, TypeError):
+    except (ValueError, TypeError):
         return None
 
 
@@ -116,7 +112,4 @@ def write_metrics(cache: Path, key: str, computed: Metrics) -> None:
     pairs = [[name, _encode(value)] for name, value in computed.items()]
     if any(encoded is None for _, encoded in pairs):
         return
-    payload = _payload_text(pairs)
-    sha = hashlib.sha256(payload.encode("utf-8")).hexdigest()
-    text = json.dumps({"format": CACHE_FORMAT, "key": key, "sha256": sha, "metrics": pairs})
-    write_text(cache_file(cache, key), text + "\n", where="--runs")
+    _KEPT.write(cache_file(cache, key), key, pairs)

@@ -18,7 +18,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
-import json
 import math
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -26,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from rafnn_cli._atomic import write_text
+from rafnn_cli._kept_json import KeptJson, text_sha256
 
 CACHE_FORMAT = "rafnn.figure/1"
 
@@ -95,26 +94,19 @@ def figure_key(name: str, args: tuple[Any, ...], kwargs: dict[str, Any]) -> str:
     return digest.hexdigest()
 
 
+_KEPT = KeptJson(CACHE_FORMAT, key_field="key", body_field="svg", body_type=str, digest=text_sha256, ensure_ascii=False)
+
+
 def cache_file(cache: Path, key: str) -> Path:
     return cache / f"{key}.json"
 
 
 def read_figure(cache: Path, key: str) -> str | None:
     """The SVG kept under ``key``, or None when there is none or the file does not verify."""
-    try:
-        document = json.loads(cache_file(cache, key).read_text(encoding="utf-8"))
-        svg = document["svg"]
-        if document.get("format") != CACHE_FORMAT or document.get("key") != key or not isinstance(svg, str):
-            return None
-        if hashlib.sha256(svg.encode("utf-8")).hexdigest() != document.get("sha256"):
-            return None
-        return svg
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
+    svg: str | None = _KEPT.read(cache_file(cache, key), key)
+    return svg
 
 
 def write_figure(cache: Path, key: str, svg: str) -> None:
     """Keep ``svg`` under ``key`` (written to a temporary name, then renamed)."""
-    sha = hashlib.sha256(svg.encode("utf-8")).hexdigest()
-    text = json.dumps({"format": CACHE_FORMAT, "key": key, "sha256": sha, "svg": svg}, ensure_ascii=False)
-    write_text(cache_file(cache, key), text + "\n", where="--runs")
+    _KEPT.write(cache_file(cache, key), key, svg)

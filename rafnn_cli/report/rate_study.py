@@ -12,8 +12,6 @@ hash and its result matches its sha256 (of the result's canonical JSON); anythin
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import math
 from collections.abc import Callable
 from concurrent.futures import Future
@@ -24,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from rafnn_cli import runner
-from rafnn_cli._atomic import write_text
+from rafnn_cli._kept_json import KeptJson, canonical_json_sha256
 from rafnn_cli._workers import Workers
 from rafnn_cli.config import GainSet, with_spec
 from rafnn_cli.report.pipeline import RateStudy
@@ -87,25 +85,22 @@ def _cache_file(cache: Path, gain_set: GainSet, rate: float, digest: str) -> Pat
     return cache / f"{gain_set.name}-{rate_label(rate)}-{digest[:16]}.json"
 
 
-def _result_sha256(result: dict[str, Any]) -> str:
-    """The sha256 of a cached result's canonical JSON (sorted keys, no spaces)."""
-    canonical = json.dumps(result, sort_keys=True, separators=(",", ":"), allow_nan=False)
-    return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
+_KEPT = KeptJson(
+    CACHE_FORMAT, key_field="config_hash", body_field="result", body_type=dict, digest=canonical_json_sha256, indent=1
+)
 
 
 def _read_cache(path: Path, digest: str) -> RateResult | None:
+    kept = _KEPT.read(path, digest)  # None when edited or damaged: run again
+    if kept is None:
+        return None
     try:
-        document = json.loads(path.read_text(encoding="utf-8"))
-        if document.get("format") != CACHE_FORMAT or document.get("config_hash") != digest:
-            return None
-        if document.get("sha256") != _result_sha256(document["result"]):
-            return None  # edited or damaged: run again
-        values: dict[str, Any] = {k: (math.nan if v is None else v) for k, v in document["result"].items()}
-        values["failure"] = document["result"]["failure"]
-        values["failure_time"] = document["result"]["failure_time"]
+        values: dict[str, Any] = {k: (math.nan if v is None else v) for k, v in kept.items()}
+        values["failure"] = kept["failure"]
+        values["failure_time"] = kept["failure_time"]
         values["rate"] = math.inf if values["rate"] == "continuous" else float(values["rate"])
         return RateResult(**values)
-    except (OSError, ValueError, KeyError, TypeError):
+    except (ValueError, KeyError, TypeError):
         return None
 
 
@@ -115,14 +110,7 @@ def _write_cache(path: Path, result: RateResult) -> None:
         for key, value in asdict(result).items()
     }
     values["rate"] = "continuous" if math.isinf(result.rate) else result.rate
-    document = {
-        "format": CACHE_FORMAT,
-        "config_hash": result.config_hash,
-        "sha256": _result_sha256(values),
-        "result": values,
-    }
-    text = json.dumps(document, indent=1)
-    write_text(path, text + "\n", where="--runs")
+    _KEPT.write(path, result.config_hash, values)
 
 
 def _execute(request: runner.RunRequest):  # -> Run; a worker job (no polars)
