@@ -2,7 +2,8 @@
 
     .venv/bin/python benchmarks/loop_refcounts.py [pid rafnn nn]
 
-Compiles the built-in controllers' copies of the sampled loop in a fresh, temporary numba cache
+Compiles the sampled loops the built-in controllers run (PID's own copy; RAFNN's and NN's steps go
+through the first-class loop, ``sampled_chunk``) in a fresh, temporary numba cache
 (inspection is off for cached code; ~1 min of CPU) and prints, per compiled function, its NRT
 calls per basic block. A loop without reference counting per period has them in two blocks only:
 the entry (one incref per array argument) and the exit; any other block is in the loop body.
@@ -24,7 +25,7 @@ from rafnn_cli.config import load_case
 from rafnn_cli.sim import sampled
 from rafnn_cli.sim.loop import run_closed_loop
 
-_CHUNKS = {"pid": sampled._pid_chunk, "rafnn": sampled._rafnn_chunk, "nn": sampled._nn_chunk}
+_CHUNKS = {"pid": sampled._pid_chunk, "rafnn": sampled.sampled_chunk, "nn": sampled.sampled_chunk}
 _CALL = re.compile(r"call void @NRT_(incref|decref)")
 
 

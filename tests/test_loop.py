@@ -112,9 +112,10 @@ def test_bounds_stop_the_run_at_the_sample_that_breaks_them() -> None:
 
 @pytest.mark.parametrize("name", ["rafnn", "nn", "pid"])
 def test_a_built_in_controller_called_directly_equals_its_first_class_call(name: str) -> None:
-    """The built-in controllers' own copies of the loop (a direct call of their step) give the
-    arrays of the loop that calls through the function pointer (what a plug-in gets), to the bit,
-    with noise, encoder, a disturbance, log decimation and a run that stops."""
+    """PID's own copy of the loop (a direct call of its step) gives the arrays of the loop that
+    calls through the function pointer (what a plug-in gets), to the bit, with noise, encoder, a
+    disturbance, log decimation and a run that stops; RAFNN and NN (fastmath steps, which no loop
+    may call by name: tests/test_kernel_determinism.py) run the first-class loop both ways."""
     from rafnn_cli import runner
     from rafnn_cli.config import load_gain_set
 
