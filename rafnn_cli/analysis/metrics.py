@@ -617,12 +617,16 @@ def run_metrics_frame(run: Run) -> pl.DataFrame:
     The same values as those columns of :func:`rafnn_cli.logs.channels.run_frame` (e = q_d − q,
     effort = the applied torque τ), without building the other columns the metrics never read.
     """
-    columns: dict[str, np.ndarray] = {TIME: run.time}
-    error = run.tracking_error
+    return metrics_frame(run.time, run.tracking_error, run.applied)
+
+
+def metrics_frame(time: np.ndarray, error: np.ndarray, applied: np.ndarray) -> pl.DataFrame:
+    """The lean frame of ``time`` [s], the errors e = q_d − q and the applied torques τ (samples, joints)."""
+    columns: dict[str, np.ndarray] = {TIME: time}
     for j in range(error.shape[1]):
         columns[f"{ERROR_PREFIX}{j + 1}"] = np.ascontiguousarray(error[:, j])
-    for j in range(run.applied.shape[1]):
-        columns[f"{EFFORT_PREFIX}{j + 1}"] = np.ascontiguousarray(run.applied[:, j])
+    for j in range(applied.shape[1]):
+        columns[f"{EFFORT_PREFIX}{j + 1}"] = np.ascontiguousarray(applied[:, j])
     return pl.DataFrame(columns)
 
 

@@ -50,15 +50,48 @@ class RateResult:
     config_hash: str
 
 
-def _summary(run, settings) -> tuple[float, float, float, float, float]:  # run: Run, settings: MetricsSettings
+@dataclass(frozen=True)
+class StudyRun:
+    """What the study measures of one run, reduced in the worker that made it (numpy only, no
+    polars): the lean metrics frame's arrays and the peak desired torque, a fifth of the run's
+    bytes to send back (a 60-s run's full record is ~20 MB to pickle, send and unpickle)."""
+
+    time: np.ndarray  # [s]
+    error: np.ndarray  # q_d − q (samples, joints) [rad], as the run's tracking_error
+    applied: np.ndarray  # τ (samples, joints) [N m]
+    peak_desired_torque: float  # max finite |τ_d| over t ≥ the window start (the whole run when shorter) [N m]
+    status: str
+    failure: str | None
+    failure_time: float | None  # [s]
+
+    @property
+    def completed(self) -> bool:
+        return self.status == "completed"
+
+
+def study_run(run, window_start: float) -> StudyRun:  # run: Run
+    """``run`` reduced to what :func:`_summary` reads."""
+    steady = run.time >= window_start - 1e-9
+    desired = np.abs(run.desired[steady] if steady.sum() >= 2 else run.desired)
+    finite = desired[np.isfinite(desired)]
+    return StudyRun(
+        time=run.time,
+        error=run.tracking_error,
+        applied=run.applied,
+        peak_desired_torque=float(finite.max()) if finite.size else math.nan,
+        status=run.status,
+        failure=run.failure,
+        failure_time=run.failure_time,
+    )
+
+
+def _summary(run: StudyRun, settings) -> tuple[float, float, float, float, float]:  # settings: MetricsSettings
     """(RMS ‖e‖, peak ‖τ‖, peak |τ_d|, TV(τ), t_conv) over t ≥ the window start, or the whole run
     when it ended (diverged) before the window; all but |τ_d| by the metrics code, like every
     other number. TV is NaN for a run that did not reach the window, t_conv for one that diverged."""
-    from rafnn_cli.analysis.metrics import metric_value
-    from rafnn_cli.logs.channels import run_frame
+    from rafnn_cli.analysis.metrics import metric_value, metrics_frame
 
-    frame = run_frame(run)
-    window_start = settings.window_start
+    frame = metrics_frame(run.time, run.error, run.applied)
     variation = metric_value(frame, "window.torque_total_variation", settings)
     converged = metric_value(frame, "convergence_time", settings) if run.completed else None
     rms = metric_value(frame, "window.rms_error", settings)
@@ -66,11 +99,7 @@ def _summary(run, settings) -> tuple[float, float, float, float, float]:  # run:
     if rms is None or peak is None:  # the run stopped before the window
         rms = metric_value(frame, "rms_error", settings)
         peak = metric_value(frame, "peak_torque", settings)
-    steady = run.time >= window_start - 1e-9
-    desired = np.abs(run.desired[steady] if steady.sum() >= 2 else run.desired)
-    finite = desired[np.isfinite(desired)]
-    peak_desired = float(finite.max()) if finite.size else math.nan
-    return _or_nan(rms), _or_nan(peak), peak_desired, _or_nan(variation), _or_nan(converged)
+    return _or_nan(rms), _or_nan(peak), run.peak_desired_torque, _or_nan(variation), _or_nan(converged)
 
 
 def _or_nan(value: object) -> float:
@@ -125,8 +154,8 @@ def _write_cache(path: Path, result: RateResult) -> None:
     write_text(path, text + "\n", where="--runs")
 
 
-def _execute(request: runner.RunRequest):  # -> Run; a worker job (no polars)
-    return runner.execute(request)
+def _execute(request: runner.RunRequest, window_start: float) -> StudyRun:  # a worker job (no polars)
+    return study_run(runner.execute(request), window_start)
 
 
 @dataclass(frozen=True)
@@ -138,7 +167,7 @@ class _RateEntry:
     duration: float
     digest: str
     path: Path | None
-    made: RateResult | Future[Any]
+    made: RateResult | Future[StudyRun]
 
 
 @dataclass
@@ -150,9 +179,7 @@ class PendingRates:
 
     def results(self, progress: Callable[[str], None] | None = None) -> list[RateResult]:
         """Every gain set × rate, in that order; each new result written to the cache."""
-        from rafnn_cli.analysis.comparison import metrics_settings
-
-        settings = dataclasses.replace(metrics_settings(self.study.case), disturbance_onset=None)
+        settings = study_settings(self.study)
         results = []
         for entry in self.entries:
             if isinstance(entry.made, RateResult):
@@ -184,6 +211,13 @@ class PendingRates:
         return results
 
 
+def study_settings(study: RateStudy):  # -> MetricsSettings
+    """The metrics settings of the study's runs: its case's, without a disturbance onset."""
+    from rafnn_cli.analysis.comparison import metrics_settings
+
+    return dataclasses.replace(metrics_settings(study.case), disturbance_onset=None)
+
+
 def start_rate_study(
     study: RateStudy, *, seed: int, cache: Path | None, reuse: bool = True, workers: Workers | None = None
 ) -> PendingRates:
@@ -192,6 +226,7 @@ def start_rate_study(
     from rafnn_cli.provenance import config_hash
 
     workers = workers or Workers(1)
+    window_start = study_settings(study).window_start
     planned = []
     for gain_set in study.gain_sets:
         controller = runner.build_controller(gain_set)
@@ -204,10 +239,10 @@ def start_rate_study(
             cached = _read_cache(path, digest) if (path is not None and reuse) else None
             planned.append((request, rate, duration, digest, path, cached))
     # the continuous runs (the longest) are handed out first, so the workers finish together
-    made: dict[int, RateResult | Future[Any]] = {}
+    made: dict[int, RateResult | Future[StudyRun]] = {}
     for index in sorted(range(len(planned)), key=lambda i: not math.isinf(planned[i][1])):
         cached = planned[index][5]
-        made[index] = cached if cached is not None else workers.submit(_execute, planned[index][0])
+        made[index] = cached if cached is not None else workers.submit(_execute, planned[index][0], window_start)
     entries = [_RateEntry(*plan[:5], made[index]) for index, plan in enumerate(planned)]
     return PendingRates(study, entries)
 
