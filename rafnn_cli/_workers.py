@@ -10,10 +10,20 @@ a polars operation after its parent has used polars waits forever (measured). Jo
 simulate, write logs, verify files and draw figures; frames are built and measured in the
 parent. With one job, or where the platform cannot fork, every job runs in this process when
 its result is first asked for (as a plain loop would) — the same results, the same bytes.
+
+Right before the fork, the objects the parent holds (its ~10^5 imported modules, functions and
+classes) are moved to the cyclic garbage collector's permanent generation (``gc.freeze``, as
+the ``gc`` documentation advises for a process that forks without exec): a full collection in
+a worker would otherwise walk them all and write to each one's header, copying every page of
+the parent's heap into the worker (measured under load: 5 such collections per worker in a
+fresh ``rafnn report``, ~0.5 s of CPU each worker). They were live and stay live: nothing is
+leaked that would have been freed — a cycle among them that became garbage later is kept for
+the rest of the (short-lived) command.
 """
 
 from __future__ import annotations
 
+import gc
 import multiprocessing
 import os
 import sys
@@ -66,6 +76,7 @@ class Workers:
         if self._pool is None:
             for stream in (sys.stdout, sys.stderr):  # a child would flush its copy of what is buffered
                 stream.flush()
+            gc.freeze()  # see the module docstring: the workers' collections leave the parent's objects alone
             self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("fork"))
         return self._pool.submit(function, *args)
 
