@@ -67,6 +67,20 @@ def test_the_queue_draws_only_what_is_not_kept(tmp_path: Path) -> None:
     assert second != first
 
 
+def test_the_same_figure_added_twice_is_drawn_once(tmp_path: Path) -> None:
+    """The report hands out a section's figures when its runs are measured, then builds the page,
+    which adds them again: one drawing, one placeholder, the figure in both places."""
+    for cache in (None, tmp_path):  # None: --force (nothing read or kept)
+        queue = FigureQueue(cache=cache)
+        early = queue.add("tracking_figure", "fig6", [_trace()])
+        page = queue.add("tracking_figure", "fig6", [_trace()]) + queue.add("tracking_figure", "fig8", [_trace(0.5)])
+        assert page.startswith(early)
+        filled = queue.fill(early + page)
+        assert queue.drawn == 2 and len(queue.pending) == 2
+        first, again, other = filled.split("</svg>")[:3]
+        assert first == again.lstrip() and other != first
+
+
 @pytest.fixture(scope="module")
 def twice(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
     folder = tmp_path_factory.mktemp("kept")

@@ -117,6 +117,10 @@ class FigureQueue:
     start-up), so they are drawn while the rest of the page is built and rendered, and kept. Each
     figure's bytes depend only on its arguments (a fixed hash salt per figure), not on the process
     that draws it nor on whether it came from the cache.
+
+    The same call added twice is one figure with one placeholder: the report adds each section's
+    figures as soon as its runs are measured (while the workers still run the others), and again
+    when it builds the page, which then finds them already drawing.
     """
 
     def __init__(self, workers: Workers | None = None, cache: Path | None = None) -> None:
@@ -124,17 +128,21 @@ class FigureQueue:
         self.cache = cache
         self.pending: list[tuple[str, tuple[Any, ...], dict[str, Any]]] = []
         self._made: list[tuple[str, str | None, Future[str] | None]] = []  # key, kept SVG, drawing
+        self._placeholders: dict[str, str] = {}  # key → the placeholder of the figure added first
         self.drawn = 0  # figures drawn (not found in the cache) by the last fill
 
     def add(self, name: str, *args: Any, **kwargs: Any) -> str:
         from rafnn_cli.report import figure_cache
 
         job = (name, args, kwargs)
+        key = figure_cache.figure_key(*job)
+        if key in self._placeholders:
+            return self._placeholders[key]
         self.pending.append(job)
-        key = figure_cache.figure_key(*job) if self.cache is not None else ""
         kept = figure_cache.read_figure(self.cache, key) if self.cache is not None else None
         self._made.append((key, kept, None if kept is not None else self.workers.submit(_draw_job, job)))
-        return f"<!--rafnn-figure-{len(self.pending) - 1}-->"
+        placeholder = self._placeholders[key] = f"<!--rafnn-figure-{len(self.pending) - 1}-->"
+        return placeholder
 
     def draw_all(self) -> list[str]:
         """Every added figure's SVG, in the order added (each drawn one kept in the cache)."""
@@ -764,11 +772,10 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
     started = time.perf_counter()
     inputs = _report_inputs(options)
     with Workers(options.jobs) as workers:
-        made = _report_runs(inputs, options.force, workers, progress)
+        queue = FigureQueue(workers, None if options.force else inputs.runs / FIGURES_FOLDER)
+        made = _report_runs(inputs, options.force, workers, progress, queue.add)
         if progress:
             progress("rendering the report")
-        cache = None if options.force else inputs.runs / FIGURES_FOLDER
-        queue = FigureQueue(workers, cache)
         context = page_context(
             inputs.pipeline,
             made.comparison,
@@ -812,10 +819,15 @@ def _report_inputs(options: ReportOptions) -> _ReportInputs:
     return _ReportInputs(pipeline, study, equal_budget_folder, runs)
 
 
-def _report_runs(inputs: _ReportInputs, force: bool, workers: Workers, progress: Progress | None) -> _ReportRuns:
+def _report_runs(
+    inputs: _ReportInputs, force: bool, workers: Workers, progress: Progress | None, draw: Draw | None = None
+) -> _ReportRuns:
     """Every run of the report handed to ``workers`` first (the sample-rate study, whose
     continuous rows are the longest, then the comparison's and each world's logs); then each
-    log read and measured here, in order, while the workers make the next ones."""
+    log read and measured here, in order, while the workers make the next ones. With ``draw``
+    (a :class:`FigureQueue`'s ``add``), each section's figures are handed out as soon as its runs
+    are measured, so the workers draw them while this process reads the rest (the page, built
+    later, adds the same figures again and finds them drawing)."""
     from rafnn_cli.analysis.comparison import comparison_requests, finish_comparison, start_runs
     from rafnn_cli.analysis.worlds import finish_world, world_requests
     from rafnn_cli.report.rate_study import start_rate_study
@@ -841,8 +853,16 @@ def _report_runs(inputs: _ReportInputs, force: bool, workers: Workers, progress:
         world_pending.append((world, world_cases, start_runs(world_runs, roots, reuse=reuse, workers=workers)))
 
     comparison = finish_comparison(cases, pending, progress=progress)
-    world_results = [finish_world(world, cases, made, progress) for world, cases, made in world_pending]
+    if draw is not None:
+        _prefetch_figures(pipeline, comparison, draw, worlds=bool(world_pending))
+    world_results = []
+    for world, world_cases, made in world_pending:
+        world_results.append(finish_world(world, world_cases, made, progress))
+        if draw is not None:
+            world_section(pipeline, world_results[-1], draw)
     rates = rate_study.results(progress) if rate_study is not None else []
+    if draw is not None:
+        rate_section(pipeline, rates, draw)
     study = inputs.study
     tuned = _run_tuned(study, pipeline, runs, force, progress, workers) if study is not None else None
     equal_budget = None
@@ -859,6 +879,15 @@ def _report_runs(inputs: _ReportInputs, force: bool, workers: Workers, progress:
             world_overrides,
         )
     return _ReportRuns(comparison, world_results, rates, tuned, equal_budget)
+
+
+def _prefetch_figures(pipeline: ReportPipeline, comparison: Comparison, draw: Draw, worlds: bool) -> None:
+    """Hand out the figures drawn from ``comparison``'s runs, as :func:`page_context` will ask for them."""
+    frames = {(r.case, r.controller): r.frame for r in comparison.records}
+    if not worlds:  # with worlds, each world's figures replace the single set drawn from report.controllers
+        for index in range(len(pipeline.figures)):
+            tracking_section(pipeline, comparison, frames, index, draw)
+    adaptation_section(pipeline, frames, draw)
 
 
 def _run_tuned(
