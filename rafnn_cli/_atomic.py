@@ -10,6 +10,13 @@ A writer killed by ``kill -9`` cannot remove its temporary file. The next write 
 folder sweeps such leftovers: only names of this module's pattern (``.<name>.<pid>.<8 hex>.tmp``),
 only when unmodified for :data:`STALE_AFTER` seconds, and only when no process of that pid runs
 on this machine. Nothing else is ever removed.
+
+``durable=False`` (the caches of :mod:`rafnn_cli._kept_json`, which verify themselves when read)
+leaves out the two fsyncs, file and folder (~7 ms a file on this machine under load, ~0.5 s of a
+fresh report's 76 cache files): the rename is still atomic, so no process ever sees a half-written
+file; only a power loss could leave a torn or empty one, which its checksum rejects on the next
+read, and the value is computed again. Everything a user keeps (logs, reports, baselines, tuning
+outputs) stays durable.
 """
 
 from __future__ import annotations
@@ -98,8 +105,8 @@ def _write_bytes(stream: IO[bytes], content: bytes) -> None:
     stream.write(content)
 
 
-def write_temporary(path: Path, write: Callable[[IO[bytes]], object], where: str) -> Path:
-    """The complete, fsynced temporary file for ``path`` (the caller renames or removes it)."""
+def write_temporary(path: Path, write: Callable[[IO[bytes]], object], where: str, *, durable: bool = True) -> Path:
+    """The complete (with ``durable``, fsynced) temporary file for ``path`` (the caller renames or removes it)."""
     try:
         temporary, descriptor = _temporary_next_to(path)
     except OSError as error:
@@ -108,7 +115,8 @@ def write_temporary(path: Path, write: Callable[[IO[bytes]], object], where: str
         with os.fdopen(descriptor, "wb") as stream:
             write(stream)
             stream.flush()
-            os.fsync(stream.fileno())
+            if durable:
+                os.fsync(stream.fileno())
     except BaseException as error:
         with suppress(FileNotFoundError):
             os.unlink(temporary)
@@ -118,16 +126,19 @@ def write_temporary(path: Path, write: Callable[[IO[bytes]], object], where: str
     return temporary
 
 
-def write_atomically(path: Path, write: Callable[[IO[bytes]], object], *, where: str | None = None) -> None:
+def write_atomically(
+    path: Path, write: Callable[[IO[bytes]], object], *, where: str | None = None, durable: bool = True
+) -> None:
     """Write ``path`` through ``write(stream)``; see the module docstring."""
-    temporary = write_temporary(path, write, where or str(path))
+    temporary = write_temporary(path, write, where or str(path), durable=durable)
     try:
         os.replace(temporary, path)
     except OSError as error:
         with suppress(FileNotFoundError):
             os.unlink(temporary)
         raise _failure(where or str(path), path, error) from None
-    _fsync_directory(path.parent)
+    if durable:
+        _fsync_directory(path.parent)
 
 
 def link_into_place(temporary: Path, target: Path, *, where: str) -> bool:
@@ -166,12 +177,12 @@ def write_new(path: Path, write: Callable[[IO[bytes]], object], *, where: str) -
             os.unlink(temporary)
 
 
-def write_bytes(path: Path, data: bytes, *, where: str | None = None) -> None:
-    write_atomically(path, lambda stream: stream.write(data), where=where)
+def write_bytes(path: Path, data: bytes, *, where: str | None = None, durable: bool = True) -> None:
+    write_atomically(path, lambda stream: stream.write(data), where=where, durable=durable)
 
 
-def write_text(path: Path, text: str, *, where: str | None = None) -> None:
-    write_bytes(path, text.encode("utf-8"), where=where)
+def write_text(path: Path, text: str, *, where: str | None = None, durable: bool = True) -> None:
+    write_bytes(path, text.encode("utf-8"), where=where, durable=durable)
 
 
 def write_files(folder: Path, files: Mapping[str, bytes], *, where: str) -> None:

@@ -4,7 +4,8 @@ The metrics, figure and rate-study caches each keep one JSON document per key. A
 used only when it parses, names this cache's format and the key asked for, its body has the
 expected type and the body's sha256 (computed by the cache's own digest) matches; anything else
 reads as "not kept", so the caller computes the value again and writes it back. Writes go
-through :mod:`rafnn_cli._atomic` (temporary name, fsync, rename). Nothing here deletes a file.
+through :mod:`rafnn_cli._atomic` (temporary name, rename), not fsynced: a document torn by a power
+loss does not verify, so it is computed again like a missing one. Nothing here deletes a file.
 """
 
 from __future__ import annotations
@@ -62,4 +63,4 @@ class KeptJson:
         """Keep ``body`` under ``key`` in ``path`` (atomically; ``where`` names it in an error)."""
         document = {"format": self.format, self.key_field: key, "sha256": self.digest(body), self.body_field: body}
         text = json.dumps(document, indent=self.indent, ensure_ascii=self.ensure_ascii)
-        write_text(path, text + "\n", where=where)
+        write_text(path, text + "\n", where=where, durable=False)  # a torn file does not verify

@@ -73,3 +73,20 @@ def test_indent_and_ascii_follow_the_cache_kind(tmp_path: Path) -> None:
     text = path.read_text(encoding="utf-8")
     assert "µ" in text and "\n " in text
     assert wide.read(path, "h") == "<svg>µ</svg>"
+
+
+def test_cache_documents_are_not_fsynced_but_user_files_are(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A cache document is renamed into place without fsync (a torn one does not verify: it is
+    computed again); a file a user keeps is fsynced, file and folder."""
+    import os
+
+    from rafnn_cli import _atomic
+
+    synced: list[int] = []
+    real = os.fsync
+    monkeypatch.setattr(os, "fsync", lambda descriptor: (synced.append(descriptor), real(descriptor))[1])
+    KEPT.write(tmp_path / "kept.json", "k1", [1, 2])
+    assert synced == [] and KEPT.read(tmp_path / "kept.json", "k1") == [1, 2]
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]  # nothing half-written left
+    _atomic.write_text(tmp_path / "report.json", "{}\n")
+    assert len(synced) == 2  # the file, then its folder
