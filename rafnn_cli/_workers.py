@@ -69,6 +69,11 @@ class Workers:
         """Whether jobs run in other processes (more than one job and a platform that forks)."""
         return self.jobs > 1 and "fork" in multiprocessing.get_all_start_methods()
 
+    @property
+    def started(self) -> bool:
+        """Whether a job went to the worker processes (the pool is open)."""
+        return self._pool is not None
+
     def submit(self, function: Callable[..., Result], *args: Any) -> Future[Result]:
         """``function(*args)`` in a worker (or here and now); its result or exception through the future."""
         if not self.parallel:

@@ -825,9 +825,10 @@ def _report_runs(
     """Every run of the report handed to ``workers`` first (the sample-rate study, whose
     continuous rows are the longest, then the comparison's and each world's logs); then each
     log read and measured here, in order, while the workers make the next ones. With ``draw``
-    (a :class:`FigureQueue`'s ``add``), each section's figures are handed out as soon as its runs
-    are measured, so the workers draw them while this process reads the rest (the page, built
-    later, adds the same figures again and finds them drawing)."""
+    (a :class:`FigureQueue`'s ``add``) and runs being made by the workers, each section's figures
+    are handed out as soon as its runs are measured, so the workers draw them while this process
+    reads the rest (the page, built later, adds the same figures again and finds them drawing;
+    when every log was reused there is nothing to overlap, and the figures are most likely kept)."""
     from rafnn_cli.analysis.comparison import comparison_requests, finish_comparison, start_runs
     from rafnn_cli.analysis.worlds import finish_world, world_requests
     from rafnn_cli.report.rate_study import start_rate_study
@@ -853,6 +854,8 @@ def _report_runs(
         world_pending.append((world, world_cases, start_runs(world_runs, roots, reuse=reuse, workers=workers)))
 
     comparison = finish_comparison(cases, pending, progress=progress)
+    if not workers.started:
+        draw = None
     if draw is not None:
         _prefetch_figures(pipeline, comparison, draw, worlds=bool(world_pending))
     world_results = []
