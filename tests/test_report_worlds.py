@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import json
 import re
+from pathlib import Path
 
 import pytest
 
+from rafnn_cli.report.build import ReportOptions, build_report
 from tests.cli_helpers import invoke
 from tests.report_helpers import QUICK_PIPELINE, write_quick_pipeline
 
@@ -29,6 +31,20 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> dict:
         "first": (out / "index.html").read_bytes(),
         "summary": json.loads(result.stdout),
     }
+
+
+def test_figures_handed_out_early_are_the_pages_own(tmp_path: Path) -> None:
+    """A fresh report hands each section's figures to the workers as soon as its runs are
+    measured; the page then asks for the very same figures: each is drawn once, none extra."""
+    listed = ", ".join(f'"{name}"' for name in WORLDS)
+    text = QUICK_PIPELINE.replace("duration = 1.5\n", f"duration = 1.5\nworlds = [{listed}]\n", 1)
+    pipeline = write_quick_pipeline(tmp_path, text)
+    said: list[str] = []
+    options = ReportOptions(pipeline=str(pipeline), out=tmp_path / "out", jobs=2)
+    build_report(options, progress=said.append)
+    drawn = (tmp_path / "out" / "index.html").read_text(encoding="utf-8").count('<svg class="plot"')
+    assert drawn > 10
+    assert f"{drawn} figures, {drawn} drawn, 0 kept" in said
 
 
 def test_each_world_has_its_figures_and_its_verdicts(built: dict) -> None:
