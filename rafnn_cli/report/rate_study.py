@@ -12,8 +12,6 @@ hash and its result matches its sha256 (of the result's canonical JSON); anythin
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import math
 from collections.abc import Callable
 from concurrent.futures import Future
@@ -24,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from rafnn_cli import runner
-from rafnn_cli._atomic import write_text
+from rafnn_cli._kept_json import KeptJson, canonical_json_sha256
 from rafnn_cli._workers import Workers
 from rafnn_cli.config import GainSet, with_spec
 from rafnn_cli.report.pipeline import RateStudy
@@ -50,15 +48,48 @@ class RateResult:
     config_hash: str
 
 
-def _summary(run, settings) -> tuple[float, float, float, float, float]:  # run: Run, settings: MetricsSettings
+@dataclass(frozen=True)
+class StudyRun:
+    """What the study measures of one run, reduced in the worker that made it (numpy only, no
+    polars): the lean metrics frame's arrays and the peak desired torque, a fifth of the run's
+    bytes to send back (a 60-s run's full record is ~20 MB to pickle, send and unpickle)."""
+
+    time: np.ndarray  # [s]
+    error: np.ndarray  # q_d − q (samples, joints) [rad], as the run's tracking_error
+    applied: np.ndarray  # τ (samples, joints) [N m]
+    peak_desired_torque: float  # max finite |τ_d| over t ≥ the window start (the whole run when shorter) [N m]
+    status: str
+    failure: str | None
+    failure_time: float | None  # [s]
+
+    @property
+    def completed(self) -> bool:
+        return self.status == "completed"
+
+
+def study_run(run, window_start: float) -> StudyRun:  # run: Run
+    """``run`` reduced to what :func:`_summary` reads."""
+    steady = run.time >= window_start - 1e-9
+    desired = np.abs(run.desired[steady] if steady.sum() >= 2 else run.desired)
+    finite = desired[np.isfinite(desired)]
+    return StudyRun(
+        time=run.time,
+        error=run.tracking_error,
+        applied=run.applied,
+        peak_desired_torque=float(finite.max()) if finite.size else math.nan,
+        status=run.status,
+        failure=run.failure,
+        failure_time=run.failure_time,
+    )
+
+
+def _summary(run: StudyRun, settings) -> tuple[float, float, float, float, float]:  # settings: MetricsSettings
     """(RMS ‖e‖, peak ‖τ‖, peak |τ_d|, TV(τ), t_conv) over t ≥ the window start, or the whole run
     when it ended (diverged) before the window; all but |τ_d| by the metrics code, like every
     other number. TV is NaN for a run that did not reach the window, t_conv for one that diverged."""
-    from rafnn_cli.analysis.metrics import metric_value
-    from rafnn_cli.logs.channels import run_frame
+    from rafnn_cli.analysis.metrics import metric_value, metrics_frame
 
-    frame = run_frame(run)
-    window_start = settings.window_start
+    frame = metrics_frame(run.time, run.error, run.applied)
     variation = metric_value(frame, "window.torque_total_variation", settings)
     converged = metric_value(frame, "convergence_time", settings) if run.completed else None
     rms = metric_value(frame, "window.rms_error", settings)
@@ -66,11 +97,7 @@ def _summary(run, settings) -> tuple[float, float, float, float, float]:  # run:
     if rms is None or peak is None:  # the run stopped before the window
         rms = metric_value(frame, "rms_error", settings)
         peak = metric_value(frame, "peak_torque", settings)
-    steady = run.time >= window_start - 1e-9
-    desired = np.abs(run.desired[steady] if steady.sum() >= 2 else run.desired)
-    finite = desired[np.isfinite(desired)]
-    peak_desired = float(finite.max()) if finite.size else math.nan
-    return _or_nan(rms), _or_nan(peak), peak_desired, _or_nan(variation), _or_nan(converged)
+    return _or_nan(rms), _or_nan(peak), run.peak_desired_torque, _or_nan(variation), _or_nan(converged)
 
 
 def _or_nan(value: object) -> float:
@@ -87,25 +114,22 @@ def _cache_file(cache: Path, gain_set: GainSet, rate: float, digest: str) -> Pat
     return cache / f"{gain_set.name}-{rate_label(rate)}-{digest[:16]}.json"
 
 
-def _result_sha256(result: dict[str, Any]) -> str:
-    """The sha256 of a cached result's canonical JSON (sorted keys, no spaces)."""
-    canonical = json.dumps(result, sort_keys=True, separators=(",", ":"), allow_nan=False)
-    return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
+_KEPT = KeptJson(
+    CACHE_FORMAT, key_field="config_hash", body_field="result", body_type=dict, digest=canonical_json_sha256, indent=1
+)
 
 
 def _read_cache(path: Path, digest: str) -> RateResult | None:
+    kept = _KEPT.read(path, digest)  # None when edited or damaged: run again
+    if kept is None:
+        return None
     try:
-        document = json.loads(path.read_text(encoding="utf-8"))
-        if document.get("format") != CACHE_FORMAT or document.get("config_hash") != digest:
-            return None
-        if document.get("sha256") != _result_sha256(document["result"]):
-            return None  # edited or damaged: run again
-        values: dict[str, Any] = {k: (math.nan if v is None else v) for k, v in document["result"].items()}
-        values["failure"] = document["result"]["failure"]
-        values["failure_time"] = document["result"]["failure_time"]
+        values: dict[str, Any] = {k: (math.nan if v is None else v) for k, v in kept.items()}
+        values["failure"] = kept["failure"]
+        values["failure_time"] = kept["failure_time"]
         values["rate"] = math.inf if values["rate"] == "continuous" else float(values["rate"])
         return RateResult(**values)
-    except (OSError, ValueError, KeyError, TypeError):
+    except (ValueError, KeyError, TypeError):
         return None
 
 
@@ -115,18 +139,11 @@ def _write_cache(path: Path, result: RateResult) -> None:
         for key, value in asdict(result).items()
     }
     values["rate"] = "continuous" if math.isinf(result.rate) else result.rate
-    document = {
-        "format": CACHE_FORMAT,
-        "config_hash": result.config_hash,
-        "sha256": _result_sha256(values),
-        "result": values,
-    }
-    text = json.dumps(document, indent=1)
-    write_text(path, text + "\n", where="--runs")
+    _KEPT.write(path, result.config_hash, values)
 
 
-def _execute(request: runner.RunRequest):  # -> Run; a worker job (no polars)
-    return runner.execute(request)
+def _execute(request: runner.RunRequest, window_start: float) -> StudyRun:  # a worker job (no polars)
+    return study_run(runner.execute(request), window_start)
 
 
 @dataclass(frozen=True)
@@ -138,7 +155,7 @@ class _RateEntry:
     duration: float
     digest: str
     path: Path | None
-    made: RateResult | Future[Any]
+    made: RateResult | Future[StudyRun]
 
 
 @dataclass
@@ -150,9 +167,7 @@ class PendingRates:
 
     def results(self, progress: Callable[[str], None] | None = None) -> list[RateResult]:
         """Every gain set × rate, in that order; each new result written to the cache."""
-        from rafnn_cli.analysis.comparison import metrics_settings
-
-        settings = dataclasses.replace(metrics_settings(self.study.case), disturbance_onset=None)
+        settings = study_settings(self.study)
         results = []
         for entry in self.entries:
             if isinstance(entry.made, RateResult):
@@ -184,6 +199,13 @@ class PendingRates:
         return results
 
 
+def study_settings(study: RateStudy):  # -> MetricsSettings
+    """The metrics settings of the study's runs: its case's, without a disturbance onset."""
+    from rafnn_cli.analysis.comparison import metrics_settings
+
+    return dataclasses.replace(metrics_settings(study.case), disturbance_onset=None)
+
+
 def start_rate_study(
     study: RateStudy, *, seed: int, cache: Path | None, reuse: bool = True, workers: Workers | None = None
 ) -> PendingRates:
@@ -192,6 +214,7 @@ def start_rate_study(
     from rafnn_cli.provenance import config_hash
 
     workers = workers or Workers(1)
+    window_start = study_settings(study).window_start
     planned = []
     for gain_set in study.gain_sets:
         controller = runner.build_controller(gain_set)
@@ -204,10 +227,10 @@ def start_rate_study(
             cached = _read_cache(path, digest) if (path is not None and reuse) else None
             planned.append((request, rate, duration, digest, path, cached))
     # the continuous runs (the longest) are handed out first, so the workers finish together
-    made: dict[int, RateResult | Future[Any]] = {}
+    made: dict[int, RateResult | Future[StudyRun]] = {}
     for index in sorted(range(len(planned)), key=lambda i: not math.isinf(planned[i][1])):
         cached = planned[index][5]
-        made[index] = cached if cached is not None else workers.submit(_execute, planned[index][0])
+        made[index] = cached if cached is not None else workers.submit(_execute, planned[index][0], window_start)
     entries = [_RateEntry(*plan[:5], made[index]) for index, plan in enumerate(planned)]
     return PendingRates(study, entries)
 
