@@ -175,7 +175,9 @@ def test_numbers_do_not_depend_on_who_cached_the_step(tmp_path: Path) -> None:
     cache = tmp_path / "numba"
     fresh = _probe(cache, "inspect")
     calls_left, inspected = fresh.pop("fastmath calls left"), fresh.pop("kernels inspected")
-    for pattern in ("*.rafnn_step-*", "*.nn_step-*"):
+    # the default gain sets run the steps compiled for their sizes, other sizes the plain ones
+    steps = ("rafnn_step", "nn_step", "rafnn_step_compiled_sizes", "nn_step_compiled_sizes")
+    for pattern in (f"*.{step}-*" for step in steps):
         entries = list(cache.rglob(pattern))
         assert entries, pattern
         for entry in entries:
