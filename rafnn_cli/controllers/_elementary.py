@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 
-from llvmlite import ir
+from llvmlite import ir  # type: ignore[import-untyped]
 from numba import config as numba_config
 from numba import njit, types
 from numba.extending import intrinsic
@@ -27,11 +27,11 @@ from numba.extending import intrinsic
 
 
 @intrinsic
-def _power_of_two_bits(typingctx, exponent):  # type: ignore[no-untyped-def]
+def _power_of_two_bits(typingctx, exponent):
     """2.0 ** exponent for an int64 exponent in [-1022, 1023] (a normal float), from its bits."""
     signature = types.float64(types.int64)
 
-    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
+    def codegen(context, builder, sig, args):
         biased = builder.add(args[0], ir.Constant(ir.IntType(64), 1023))
         bits = builder.shl(biased, ir.Constant(ir.IntType(64), 52))
         return builder.bitcast(bits, ir.DoubleType())
