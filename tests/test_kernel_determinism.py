@@ -35,11 +35,14 @@ from rafnn_cli import _kernel_cache
 
 PACKAGE = Path(rafnn_cli.__file__).parent
 
-# fastmath kernels another kernel may name: two to three multiplications each, which LLVM inlines
-# into every caller (checked on the compiled IR below); numba-inlining them changes RAFNN's bits
+# fastmath kernels another kernel may name: a few multiplications, a select or one division each,
+# which LLVM inlines into every caller (checked on the compiled IR below); numba-inlining them
+# changes RAFNN's bits
 ALLOWED_BY_NAME = {
     "rafnn_cli.controllers._rafnn_kernels.upsilon_entry",
     "rafnn_cli.controllers._rafnn_kernels.gamma_entry",
+    "rafnn_cli.controllers._rafnn_kernels.deadzone_compensation",
+    "rafnn_cli.controllers._rafnn_kernels.beta_shrink",
 }
 
 
@@ -98,6 +101,22 @@ def test_no_kernel_names_a_fastmath_kernel() -> None:
     assert not violations, "a kernel calls a fastmath kernel by name (use the function pointer): " + "; ".join(
         violations
     )
+
+
+def test_a_callee_of_a_fastmath_kernel_sets_its_own_fastmath() -> None:
+    """numba compiles a callee that sets no ``fastmath`` with the flags of whichever caller
+    compiles it first (``inherit_if_not_set("fastmath")``), and the cache keeps that copy for
+    every later process (its key ignores the flags): so a kernel a fastmath kernel calls by name
+    must say its own flags (FAST, or False for an IEEE-strict one like ``exp_strict``)."""
+    violations = []
+    for name, dispatcher in _dispatchers().items():
+        if not dispatcher.targetoptions.get("fastmath"):
+            continue
+        for callee in _named_by_name(dispatcher):
+            options = callee.targetoptions
+            if "fastmath" not in options and options.get("inline") != "always":
+                violations.append(f"{name} calls {_qualified(callee)}")
+    assert not violations, "a fastmath kernel's callee inherits its flags: " + "; ".join(violations)
 
 
 _PROBE = r"""

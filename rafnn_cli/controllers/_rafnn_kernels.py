@@ -160,7 +160,7 @@ def fnn_layer(
     out_rules[:] = values[rules_at : rules_at + n_rules]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FAST)
 def deadzone_compensation(tau_d: float, right: float, left: float) -> tuple[float, float]:
     """Eq. (34) for one joint: (u, eta) with u = tau_d + eta d_r + (1 - eta) d_l, eta = [tau_d >= 0]."""
     eta = 1.0 if tau_d >= 0.0 else 0.0
@@ -179,7 +179,7 @@ def floored_width(width: float, floor: float) -> float:
     return max(width, floor) if floor > 0.0 else width
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FAST)
 def beta_shrink(sliding_gain: float, gain_max: float) -> float:
     """robust: the factor that projects beta onto {beta^T Omega0 <= gain_max} (1 when inside or off)."""
     return gain_max / sliding_gain if gain_max > 0.0 and sliding_gain > gain_max else 1.0
