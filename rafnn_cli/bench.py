@@ -1,7 +1,10 @@
 """`rafnn bench`: how fast the compiled loop and every stage around it are, as numbers (not a timed test).
 
-Kernel: ms per warm run and steps/s per controller, split into the compiled loop alone and the
-run's Python set-up around it (packing, output arrays, the Run). Pipeline (``pipeline``): what a
+Kernel: ms per warm run and steps/s per controller, split two ways: the compiled loop alone
+(its outputs written once beforehand) and the rest of a run (``setup_ms``: a run's time less
+that loop's, so it also holds what writing into fresh output memory costs the loop); and, timed
+inside one real run, its compiled calls (``loop_in_run_ms``, fresh outputs) and its Python work
+(``python_ms``: packing the controller, the engine, the arrays, the Run). Pipeline (``pipeline``): what a
 command pays around the kernel, per stage: start-up (a fresh ``rafnn --version`` and a fresh import of
 what ``compare`` loads), simulate (Python set-up + kernel of one run), write and read of its
 log, metrics of its frame (the headline set on the lean frame, and every metric on the log's
@@ -64,7 +67,7 @@ def benchmark(
     with ``continuous``, the same runs in the continuous time model (and RAFNN's ``paper`` set)."""
     from rafnn_cli import runner
     from rafnn_cli.config import load_case
-    from rafnn_cli.sim.loop import loop_seconds
+    from rafnn_cli.sim.loop import loop_seconds, run_split_seconds
 
     case = load_case("simulation", duration=duration, control_rate=rate)
     names = runner.resolve_controllers(controller)
@@ -86,12 +89,18 @@ def benchmark(
         progress(f"bench: compiling / warming {name}")
         runs[name] = runner.execute(request, controller_object)  # warm-up (compiles or loads the cache)
         kernel = runner.controller_kernel(request, controller_object)
-        run_s, loop_s = [], []
-        for _ in range(repeat):  # interleaved, so that both see the same load (a shared machine)
+        run_s, loop_s, python_s, in_run_s = [], [], [], []
+        for _ in range(repeat):  # interleaved, so that all see the same load (a shared machine)
             started = time.perf_counter()
             runner.execute(request, controller_object)
             run_s.append(time.perf_counter() - started)
             loop_s.append(loop_seconds(case.spec, kernel))
+            started = time.perf_counter()
+            packed = runner.controller_kernel(request, controller_object)
+            packing = time.perf_counter() - started
+            whole, compiled = run_split_seconds(case.spec, packed)
+            python_s.append(packing + whole - compiled)
+            in_run_s.append(compiled)
         ms = 1e3 * statistics.median(run_s)
         loop_ms = 1e3 * statistics.median(loop_s)
         setup_ms = 1e3 * statistics.median(r - k for r, k in zip(run_s, loop_s, strict=True))
@@ -99,6 +108,8 @@ def benchmark(
             "ms_per_run": round(ms, 3),
             "loop_ms": round(loop_ms, 3),  # the compiled loop alone (outputs already written once)
             "setup_ms": round(setup_ms, 3),  # the rest of a run (packing, outputs, the Run): median of pairs
+            "loop_in_run_ms": round(1e3 * statistics.median(in_run_s), 3),  # the compiled calls of a real run
+            "python_ms": round(1e3 * statistics.median(python_s), 3),  # a real run's Python work, timed directly
             "steps_per_second": round(steps / (ms / 1e3)),
             "status": runs[name].status,
         }

@@ -800,7 +800,8 @@ def _bench_text(result: dict[str, Any], duration: float, rate: float, repeat: in
     for name, row in result["controllers"].items():
         lines.append(
             f"  {name:<6} {row['ms_per_run']:8.2f} ms/run  {row['steps_per_second']:12,.0f} steps/s"
-            f"  (loop {row['loop_ms']:.2f} ms + set-up {row['setup_ms']:.2f} ms)"
+            f"  (loop {row['loop_ms']:.2f} ms + set-up {row['setup_ms']:.2f} ms;"
+            f" in a run: compiled {row['loop_in_run_ms']:.2f} ms + Python {row['python_ms']:.2f} ms)"
         )
     for name, row in result.get("logs", {}).items():
         lines.append(

@@ -19,6 +19,8 @@ def test_bench_json_has_every_stage() -> None:
     numbers = [
         document["controllers"]["pid"]["ms_per_run"],
         document["controllers"]["pid"]["loop_ms"],
+        document["controllers"]["pid"]["loop_in_run_ms"],
+        document["controllers"]["pid"]["python_ms"],
         document["logs"]["pid"]["write_ms"],
         document["logs"]["pid"]["write_thread_ms"],
         document["logs"]["pid"]["read_ms"],

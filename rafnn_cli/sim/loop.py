@@ -358,6 +358,29 @@ def run_in_segments(
         yield accumulator.add(chunk)
 
 
+def run_split_seconds(spec: SimulationSpec, controller: ControllerKernel, seed: int = 0) -> tuple[float, float]:
+    """One run made as :func:`run_closed_loop` makes it (fresh outputs, the Run built), timed:
+    (the whole run, of which inside the compiled calls) in seconds. The difference is the run's
+    Python work (the engine, its arrays, the Run); the compiled calls include what writing into
+    fresh, never-touched output memory costs the loop. For ``rafnn bench``."""
+    import time
+
+    started = time.perf_counter()
+    engine = _Engine(spec, controller, seed)
+    call, compiled = engine._call, [0.0]
+
+    def timed(first: int, size: int, outputs: tuple[np.ndarray, ...]) -> tuple[int, int]:
+        entered = time.perf_counter()
+        try:
+            return call(first, size, outputs)
+        finally:
+            compiled[0] += time.perf_counter() - entered
+
+    engine._call = timed  # type: ignore[method-assign]  # this engine only
+    engine.advance(spec.n_samples)
+    return time.perf_counter() - started, compiled[0]
+
+
 def loop_seconds(spec: SimulationSpec, controller: ControllerKernel, seed: int = 0) -> float:
     """Seconds one run of ``spec`` spends in the compiled loop alone, its outputs allocated and
     written beforehand: what :func:`run_closed_loop` adds around it is the run's Python set-up
