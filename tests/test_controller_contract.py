@@ -90,3 +90,31 @@ def test_gains_table_round_trips(name: str) -> None:
     np.testing.assert_array_equal(a.gains, b.gains)
     np.testing.assert_array_equal(a.layout, b.layout)
     np.testing.assert_array_equal(a.initial_state, b.initial_state)
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("other", [*NAMES, "aaa", "zzz"])
+def test_a_gain_file_for_another_controller_is_refused(name: str, other: str) -> None:
+    """A gain file is read only by the controller it names: every other name (sorting before or
+    after this one's) is an input error naming the key."""
+    from rafnn_cli.errors import InputError
+
+    controller = make(name)
+    table = {**controller.gains_table(), "controller": other}
+    if other == name:
+        assert type(controller).from_gains(table, "gains.toml").gains_table() == controller.gains_table()
+        return
+    with pytest.raises(InputError, match=rf"must be {name} \(got '{other}'\)") as error:
+        type(controller).from_gains(table, "gains.toml")
+    assert error.value.where == "gains.toml: controller"
+
+
+def test_the_numba_signatures_are_served_from_base_for_plug_ins() -> None:
+    """``from rafnn_cli.controllers.base import STEP_SIGNATURE`` (what a plug-in writes) gives the
+    signatures module's objects; a name that is not one of them is still an AttributeError."""
+    from rafnn_cli.controllers import base, signatures
+
+    for name in ("STEP_SIGNATURE", "RATE_SIGNATURE", "RATE_FUNCTION_TYPE", "PROJECT_SIGNATURE", "no_projection"):
+        assert getattr(base, name) is getattr(signatures, name)
+    with pytest.raises(AttributeError, match=r"module 'rafnn_cli.controllers.base' has no attribute 'no_such_name'"):
+        base.no_such_name  # noqa: B018

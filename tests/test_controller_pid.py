@@ -75,3 +75,41 @@ def test_logged_integral_names_and_values() -> None:
     assert s.kernel.adaptation_names == ("integral_1", "integral_2", "integral_3")
     _, _, integral = step(s, 0.01)
     np.testing.assert_allclose(integral, 1e-5, rtol=1e-12)
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_an_output_exactly_at_the_limit_holds_the_integral(sign: float) -> None:
+    """K_p e = ±50 = ±output_limit exactly (K_i = K_d = 0, e = 5, 2.5, 2 rad): the output is at
+    its bound and the error pushes further, so the integral holds (saturated is "at or beyond")."""
+    s = session(kp=(10.0, 20.0, 25.0), ki=(0.0, 0.0, 0.0), kd=(0.0, 0.0, 0.0), limit=50.0)
+    error = sign * np.array([5.0, 2.5, 2.0])
+    tau, _, integral = s.step(0.0, np.zeros(3), np.zeros(3), error, np.zeros(3), np.zeros(3))
+    np.testing.assert_array_equal(tau, sign * 50.0)
+    np.testing.assert_array_equal(integral, 0.0)
+    # just inside the bound it integrates: e dt
+    tau, _, integral = s.step(DT, np.zeros(3), np.zeros(3), 0.5 * error, np.zeros(3), np.zeros(3))
+    np.testing.assert_array_equal(tau, sign * 25.0)
+    np.testing.assert_allclose(integral, 0.5 * error * DT, rtol=1e-12)
+
+
+def test_project_clamps_the_integral_and_says_whether_it_changed() -> None:
+    """The continuous form's project: 0 when every integral is inside ±integral_limit (state
+    untouched), 1 when one was clamped (the integrator then evaluates f again)."""
+    kernel = PidController.from_gains(
+        {
+            "controller": "pid",
+            "proportional": [1.0, 1.0, 1.0],
+            "integral": [1.0, 1.0, 1.0],
+            "derivative": [0.0, 0.0, 0.0],
+            "output_limit": 10.0,
+            "integral_limit": 0.02,
+        },
+        "test",
+    ).kernel(3, DT, 0)
+    state = kernel.initial_state.copy()
+    state[:3] = [0.01, -0.02, 0.0]
+    assert kernel.project(kernel.gains, kernel.layout, state) == 0
+    np.testing.assert_array_equal(state[:3], [0.01, -0.02, 0.0])
+    state[:3] = [0.01, -0.5, 0.03]
+    assert kernel.project(kernel.gains, kernel.layout, state) == 1
+    np.testing.assert_array_equal(state[:3], [0.01, -0.02, 0.02])

@@ -132,3 +132,30 @@ def test_a_built_in_controller_called_directly_equals_its_first_class_call(name:
             np.testing.assert_array_equal(getattr(direct, field), getattr(pointer, field), err_msg=field)
         assert (direct.status, direct.failure_time) == (pointer.status, pointer.failure_time)
     assert loop.chunk_kernel(controller.kernel(3, 1e-3, 0).step)[1] == ()  # it is a direct copy
+
+
+@pytest.mark.parametrize("fails", [False, True])
+def test_loop_seconds_runs_every_sample_once_and_stops_at_a_failure(
+    monkeypatch: pytest.MonkeyPatch, fails: bool
+) -> None:
+    """``rafnn bench``'s loop time: the engine is called on consecutive windows from sample 0 to
+    the run's end (its samples written once each), and not again after the run fails."""
+    calls: list[tuple[int, int, int]] = []
+    original = loop._Engine._call
+
+    def spy(engine, first, size, outputs):
+        status, got = original(engine, first, size, outputs)
+        calls.append((first, size, got))
+        return status, got
+
+    monkeypatch.setattr(loop._Engine, "_call", spy)
+    monkeypatch.setattr(loop, "CONTROL_PERIODS_PER_CALL", 16)  # 50 samples in windows of 16
+    case = spec(duration=0.05, max_desired_torque=100.0)
+    commanded = (0.0, 0.0, 101.0) if fails else (10.0, 0.0, 0.0)
+    seconds = loop.loop_seconds(case, probe(commanded))
+    assert seconds >= 0.0
+    if fails:  # |τ_d| = 101 > 100 at the first sample: one call, one sample written
+        assert calls == [(0, 16, 1)]
+    else:
+        assert [(first, size) for first, size, _ in calls] == [(0, 16), (16, 16), (32, 16), (48, 2)]
+        assert all(got == size for _, size, got in calls)

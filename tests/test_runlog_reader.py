@@ -1,0 +1,424 @@
+"""The log reader on foreign and damaged files: every rejection path, joint order, a log without
+a summary, and when the columnar copy is used (and when it must not be).
+
+Each file here is built with mcap's own writer, so the expectations (the error, the columns,
+the values) come from what the file holds, not from rafnn's writer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import orjson
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, IndexType, Writer
+from polars.testing import assert_frame_equal
+
+from rafnn_cli.controllers.pid import PidController
+from rafnn_cli.errors import InputError
+from rafnn_cli.logs import ros2, runlog
+from rafnn_cli.logs.columns import encode_columns
+from rafnn_cli.logs.robot_model import arm_model
+from rafnn_cli.sim import arm, loop, specs
+
+PID_GAINS = {
+    "controller": "pid",
+    "proportional": [200, 150, 60],
+    "integral": [40, 30, 10],
+    "derivative": [15, 10, 4],
+    "output_limit": 300,
+    "integral_limit": 1.0,
+}
+METADATA = {"case": "unit", "controller": "pid", "seed": 0, "versions": {"numpy": "x"}, "git_commit": "abc"}
+
+
+def _joint_state(position: Any, names: Any = ("a", "b"), **fields: Any) -> dict[str, Any]:
+    return {"name": list(names), "position": position, **fields}
+
+
+def _write(
+    path: Path,
+    channels: dict[str, tuple[str, str, bytes, list[tuple[int, bytes]]]],
+    *,
+    summary: bool = True,
+    attachments: tuple[tuple[str, bytes], ...] = (),
+) -> Path:
+    """topic -> (message encoding, schema name, schema data, [(log time, payload)]), written in this order."""
+    with path.open("wb") as stream:
+        if summary:
+            writer = Writer(stream, compression=CompressionType.NONE)
+        else:
+            writer = Writer(
+                stream,
+                compression=CompressionType.NONE,
+                index_types=IndexType.NONE,
+                repeat_channels=False,
+                repeat_schemas=False,
+                use_chunking=False,
+                use_statistics=False,
+                use_summary_offsets=False,
+            )
+        writer.start()
+        for topic, (encoding, schema_name, schema_data, messages) in channels.items():
+            schema_encoding = "ros2msg" if encoding == "cdr" else "jsonschema"
+            schema = writer.register_schema(schema_name, schema_encoding, schema_data)
+            channel = writer.register_channel(topic, encoding, schema)
+            for time, payload in messages:
+                writer.add_message(channel, time, payload, time)
+        for name, data in attachments:
+            writer.add_attachment(0, 0, name, "application/octet-stream", data)
+        writer.finish()
+    return path
+
+
+def _json_channel(messages: list[Any], times: list[int] | None = None) -> tuple[str, str, bytes, list]:
+    times = times if times is not None else [k * 1_000_000 for k in range(len(messages))]
+    payloads = [m if isinstance(m, bytes) else orjson.dumps(m) for m in messages]
+    return ("json", "JointState", b"{}", list(zip(times, payloads, strict=True)))
+
+
+def _read(path: Path, **options: Any) -> runlog.RunLog:
+    return runlog.read_run_log(path, **options)
+
+
+# ---------------------------------------------------------------------------------------------- rejections
+
+_GOOD = [_joint_state([0.0, 1.0]), _joint_state([0.5, 1.5])]
+
+
+@pytest.mark.parametrize(
+    ("channels", "message"),
+    [
+        ({"/joint_states": _json_channel([])}, r"channel '/joint_states' has no messages"),
+        (
+            {"/joint_states": ("protobuf", "JointState", b"", [(0, b"\x00")])},
+            r"'/joint_states' has message encoding 'protobuf'; only JSON and ROS 2 CDR are read",
+        ),
+        (
+            {"/joint_states": _json_channel([b'{"position": [1.0', b"{}"])},
+            r"'/joint_states': a message is not valid JSON",
+        ),
+        ({"/joint_states": _json_channel([[1.0, 2.0]])}, r"'/joint_states': a message is not a JSON object"),
+        ({"/joint_states": _json_channel([{"name": ["a"], "velocity": [1.0]}])}, r"messages have no 'position' array"),
+        (
+            {"/joint_states": _json_channel([_joint_state([0.0, 1.0]), _joint_state([0.0, 1.0], names=[])])},
+            r"joint names change between messages",
+        ),
+        (
+            {"/joint_states": _json_channel([_joint_state([0.0, 1.0]), _joint_state([0.0, 1.0], names=["a", "c"])])},
+            r"channel '/joint_states': no joint 'b' \(its joints: a, c\)",
+        ),
+        (
+            {"/joint_states": _json_channel([_joint_state([0.0, 1.0]), _joint_state(2.0)])},
+            r"field 'position' is not an array in every message",
+        ),
+        (
+            {"/joint_states": _json_channel([_joint_state([0.0, 1.0], velocity=[0.0, "x"])])},
+            r"field 'velocity' holds values that are not numbers",
+        ),
+        (
+            {"/joint_states": _json_channel([_joint_state([0.0, 1.0], names=["a", "b", "c"])])},
+            r"inconsistent array lengths \(3 names, 2 positions\)",
+        ),
+        (
+            {"/joint_states": _json_channel(_GOOD), "/adaptation": _json_channel([{"w": 1.0, "s": 2.0}, {"w": 1.0}])},
+            r"'/adaptation': the fields change between messages",
+        ),
+        (  # a later message whose field names sort after the first's, and one whose sort before
+            {"/joint_states": _json_channel(_GOOD), "/adaptation": _json_channel([{"m": 1.0}, {"z": 1.0}])},
+            r"'/adaptation': the fields change between messages",
+        ),
+        (
+            {"/joint_states": _json_channel(_GOOD), "/adaptation": _json_channel([{"m": 1.0}, {"a": 1.0}])},
+            r"'/adaptation': the fields change between messages",
+        ),
+        (
+            {"/joint_states": _json_channel(_GOOD), "/adaptation": _json_channel([{"m": 1.0}, {"m": "x"}])},
+            r"'/adaptation': values are not numbers",
+        ),
+        (
+            {"/joint_states": _json_channel(_GOOD), "/reference": _json_channel([{"position": [1.0]}])},
+            r"'/reference': inconsistent array lengths in 'position' \(1 values; expected 2\)",
+        ),
+    ],
+    ids=[
+        "no-messages",
+        "protobuf",
+        "invalid-json",
+        "json-array",
+        "no-position",
+        "names-dropped",
+        "names-changed",
+        "position-not-array",
+        "velocity-not-numbers",
+        "more-names",
+        "adaptation-field-dropped",
+        "adaptation-field-greater",
+        "adaptation-field-lesser",
+        "adaptation-not-numbers",
+        "reference-too-short",
+    ],
+)
+def test_a_damaged_or_foreign_log_is_an_input_error_that_says_what(
+    tmp_path: Path, channels: dict, message: str
+) -> None:
+    path = _write(tmp_path / "robot.mcap", channels)
+    with pytest.raises(InputError, match=message) as error:
+        _read(path)
+    assert "robot.mcap" in str(error.value) and "\n" not in str(error.value)
+
+
+def test_a_cdr_joint_state_that_does_not_decode_is_an_input_error(tmp_path: Path) -> None:
+    definition = ros2.MESSAGE_DEFINITIONS[ros2.JOINT_STATE].encode()
+    channels = {"/joint_states": ("cdr", ros2.JOINT_STATE, definition, [(0, b"\x00\x01")])}
+    path = _write(tmp_path / "robot.mcap", channels)
+    with pytest.raises(InputError, match=r"'/joint_states': a CDR message does not decode"):
+        _read(path)
+
+
+def test_metadata_that_is_not_json_is_an_input_error(tmp_path: Path) -> None:
+    path = tmp_path / "robot.mcap"
+    with path.open("wb") as stream:
+        writer = Writer(stream, compression=CompressionType.NONE)
+        writer.start()
+        channel = writer.register_channel("/joint_states", "json", writer.register_schema("J", "jsonschema", b"{}"))
+        writer.add_message(channel, 0, orjson.dumps(_joint_state([0.0, 1.0])), 0)
+        writer.add_metadata(runlog.METADATA_NAME, {runlog.JSON_KEYS: '["gains"]', "gains": "{not json"})
+        writer.finish()
+    with pytest.raises(InputError, match=r"metadata 'rafnn.run' holds invalid JSON"):
+        runlog.read_log_metadata(path)
+
+
+# ---------------------------------------------------------------------------------------------- joint order
+
+
+def test_messages_that_name_the_joints_in_another_order_are_read_in_the_first_ones_order(tmp_path: Path) -> None:
+    """Each message's arrays follow its own names; the frame's joints are the first message's."""
+    messages = [
+        _joint_state([1.0, 2.0], names=["a", "b"], velocity=[10.0, 20.0]),
+        _joint_state([4.0, 3.0], names=["b", "a"], velocity=[40.0, 30.0]),
+        _joint_state([5.0, 6.0], names=["a", "b"], velocity=[50.0, 60.0]),
+    ]
+    log = _read(_write(tmp_path / "robot.mcap", {"/joint_states": _json_channel(messages)}))
+    assert log.joint_names == ("a", "b")
+    np.testing.assert_array_equal(log.frame["position_1"].to_numpy(), [1.0, 3.0, 5.0])
+    np.testing.assert_array_equal(log.frame["position_2"].to_numpy(), [2.0, 4.0, 6.0])
+    np.testing.assert_array_equal(log.frame["velocity_1"].to_numpy(), [10.0, 30.0, 50.0])
+
+    chosen = _read(tmp_path / "robot.mcap", joints=["b", "a"])
+    assert chosen.joint_names == ("b", "a")
+    np.testing.assert_array_equal(chosen.frame["position_1"].to_numpy(), [2.0, 4.0, 6.0])
+
+
+# ---------------------------------------------------------------------------------------------- summary, columnar copy
+
+
+@pytest.fixture(scope="module")
+def pid_spec() -> loop.SimulationSpec:
+    plant = arm.ArmParameters(
+        (5.4, 4.4, 2.0), (0.52, 0.42, 0.26), 9.8, (5, 5, 5), (0.3, 0.3, 0.3), (10, 10, 10), (-10, -10, -10)
+    )
+    return loop.SimulationSpec(
+        arm=plant,
+        reference=specs.SineReference((0.5,) * 3, (1.0,) * 3),
+        duration=0.05,
+        control_rate=1000.0,
+        torque_limit=(300.0,) * 3,
+        max_position_error=3.0,
+        max_desired_torque=1e4,
+    )
+
+
+@pytest.fixture(scope="module")
+def pid_run(pid_spec: loop.SimulationSpec) -> loop.Run:
+    return loop.run_closed_loop(pid_spec, PidController.from_gains(PID_GAINS, "test").kernel(3, 1e-3, 0))
+
+
+def _copy_without_summary(source: Path, target: Path) -> Path:
+    """The same records (messages, attachments, metadata), no summary section, no statistics."""
+    with source.open("rb") as stream:
+        reader = make_reader(stream)
+        messages = list(reader.iter_messages(log_time_order=False))
+        attachments = list(reader.iter_attachments())
+        metadata = list(reader.iter_metadata())
+    with target.open("wb") as stream:
+        writer = Writer(
+            stream,
+            compression=CompressionType.NONE,
+            index_types=IndexType.NONE,
+            repeat_channels=False,
+            repeat_schemas=False,
+            use_chunking=False,
+            use_statistics=False,
+            use_summary_offsets=False,
+        )
+        writer.start()
+        schema_ids: dict[int, int] = {}
+        channel_ids: dict[int, int] = {}
+        for schema, channel, message in messages:
+            if channel.id not in channel_ids:
+                if schema.id not in schema_ids:
+                    schema_ids[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+                channel_ids[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schema_ids[schema.id], channel.metadata
+                )
+            writer.add_message(channel_ids[channel.id], message.log_time, message.data, message.publish_time)
+        for attachment in attachments:
+            writer.add_attachment(
+                attachment.create_time, attachment.log_time, attachment.name, attachment.media_type, attachment.data
+            )
+        for record in metadata:
+            writer.add_metadata(record.name, record.metadata)
+        writer.finish()
+    return target
+
+
+def test_a_log_without_summary_or_statistics_reads_from_its_messages(tmp_path: Path, pid_run: loop.Run) -> None:
+    """A streaming recorder's file: no summary, so no message counts to check the columnar copy
+    against; the messages are read, the same frame as the complete log's."""
+    whole = runlog.write_run_log(tmp_path / "whole.mcap", pid_run, METADATA)
+    bare = _copy_without_summary(whole, tmp_path / "bare.mcap")
+    with bare.open("rb") as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary is None or summary.statistics is None
+    assert_frame_equal(_read(bare).frame, _read(whole, use_columnar=False).frame)
+
+
+def test_a_rafnn_log_is_read_from_its_columnar_copy_without_decoding_messages(
+    tmp_path: Path, pid_run: loop.Run, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = runlog.write_run_log(tmp_path / "run.mcap", pid_run, METADATA)
+    expected = _read(path, use_columnar=False).frame
+
+    def no_messages(*_args: Any, **_kwargs: Any) -> None:
+        raise AssertionError("the messages were decoded")
+
+    monkeypatch.setattr(runlog, "_collect_messages", no_messages)
+    assert_frame_equal(_read(path).frame, expected)
+
+
+def test_a_columnar_part_without_joint_state_messages_is_not_used(tmp_path: Path) -> None:
+    """A /joint_states channel with no messages (so no count in the statistics) and a columnar
+    part of one row: the part does not agree with the count, the messages are read (none)."""
+    part = encode_columns({"_log_time": np.array([0], dtype=np.int64), "position_1": np.array([1.0])})
+    channels = {"/joint_states": _json_channel([]), "/other": _json_channel([{"x": 1}])}
+    path = _write(tmp_path / "robot.mcap", channels, attachments=((f"{runlog.FRAME_PART_PREFIX}00000.cols", part),))
+    with pytest.raises(InputError, match=r"channel '/joint_states' has no messages"):
+        _read(path)
+
+
+# ---------------------------------------------------------------------------------------------- FrameTap
+
+
+def _pieces(run: loop.Run, sizes: list[int]) -> list[loop.Run]:
+    pieces, start = [], 0
+    for size in sizes:
+        pieces.append(runlog._slice_run(run, slice(start, start + size)))
+        start += size
+    assert start == len(run.time)
+    return pieces
+
+
+@pytest.mark.parametrize("rows", [0, 1, 7, 50, 200])
+def test_the_frame_tap_keeps_the_readers_columns_whatever_its_starting_rows(
+    tmp_path: Path, pid_run: loop.Run, rows: int
+) -> None:
+    """The tap's frame is the frame the reader gives for the written log (time from the first
+    sample, the derived tracking error), whether its arrays start too small (they grow), exact or
+    too large, with pieces of uneven sizes."""
+    sizes = [1, 3, 20, 2, 24]  # 50 samples
+    tap = runlog.FrameTap(("error_position_", "position_"), rows=rows)
+    path = runlog.write_run_log_stream(tmp_path / "run.mcap", tap.pieces(_pieces(pid_run, sizes)), METADATA)
+    read = _read(path, use_columnar=False).frame
+    got = tap.frame()
+    assert got.columns == [
+        "time",
+        "position_1",
+        "position_2",
+        "position_3",
+        *[f"error_position_{j}" for j in (1, 2, 3)],
+    ]
+    assert_frame_equal(got, read.select(got.columns))
+    np.testing.assert_allclose(got["time"].to_numpy(), pid_run.time - pid_run.time[0], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(got["error_position_2"].to_numpy(), pid_run.tracking_error[:, 1])
+
+
+def test_the_frame_tap_grows_its_arrays_by_doubling(pid_run: loop.Run) -> None:
+    """50 one-sample pieces into a tap sized for 1 row: the capacity doubles (1, 2, 4, ... 64), so
+    the rows are copied O(log n) times, not once per piece."""
+    tap = runlog.FrameTap(("position_",), rows=1)
+    capacities = []
+    for _piece in tap.pieces(_pieces(pid_run, [1] * len(pid_run.time))):
+        capacities.append(tap.capacity)
+    assert sorted(set(capacities)) == [1, 2, 4, 8, 16, 32, 64]
+    np.testing.assert_array_equal(tap.frame()["position_3"].to_numpy(), pid_run.position[:, 2])
+
+
+# ---------------------------------------------------------------------------------------------- writer, /tf
+
+
+def test_pieces_with_equal_names_in_new_objects_are_one_run(tmp_path: Path, pid_run: loop.Run) -> None:
+    """The names are compared by value: pieces that carry equal (not identical) name tuples, as
+    chunks built one by one do, are written like the whole run."""
+    pieces = [
+        dataclasses.replace(
+            piece,
+            joint_names=tuple(list(piece.joint_names)),
+            adaptation_names=tuple(name + "" for name in list(piece.adaptation_names)),
+        )
+        for piece in _pieces(pid_run, [10, 40])
+    ]
+    assert pieces[1].joint_names is not pieces[0].joint_names
+    assert pieces[1].adaptation_names is not pieces[0].adaptation_names
+    streamed = runlog.write_run_log_stream(tmp_path / "pieces.mcap", pieces, METADATA)
+    whole = runlog.write_run_log(tmp_path / "whole.mcap", pid_run, METADATA)
+    assert streamed.read_bytes() == whole.read_bytes()
+
+
+def test_the_written_control_channel_holds_the_desired_and_commanded_torque_only(
+    tmp_path: Path, pid_run: loop.Run
+) -> None:
+    """/control's applied torque is /joint_states' effort: it is not stored twice."""
+    path = runlog.write_run_log(tmp_path / "run.mcap", pid_run, METADATA)
+    with path.open("rb") as stream:
+        (_schema, _channel, message), *_ = make_reader(stream).iter_messages(topics=["/control"])
+    fields = set(orjson.loads(message.data)) - {"header"}
+    assert fields == {"desired", "commanded"}
+
+
+def _tf_messages(path: Path) -> int:
+    with path.open("rb") as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary is not None and summary.statistics is not None
+    counts = {summary.channels[i].topic: n for i, n in summary.statistics.channel_message_counts.items()}
+    return counts["/tf"]
+
+
+@pytest.mark.parametrize(("rate", "every"), [(1000.0, 10), (2040.0, 20), (5060.0, 51)])
+def test_tf_is_written_at_100_hz_by_default(
+    tmp_path: Path, pid_spec: loop.SimulationSpec, pid_run: loop.Run, rate: float, every: int
+) -> None:
+    """Logs at other rates than 1 kHz: /tf every round(rate / 100 Hz)-th sample (2040 Hz: 20.4 -> 20,
+    5060 Hz: 50.6 -> 51; a rate of 99 or 101 Hz would round one of them the other way)."""
+    samples = len(pid_run.time)
+    run = dataclasses.replace(pid_run, time=np.arange(samples) / rate)
+    path = runlog.write_run_log(tmp_path / "run.mcap", run, METADATA, arm=arm_model(pid_spec))
+    assert _tf_messages(path) == -(-samples // every)
+
+
+@pytest.mark.parametrize(
+    ("samples", "tf_rate", "expected"), [(50, 0.5, 1), (50, 0.0, 50), (2, 100.0, 1), (1, 100.0, 1)]
+)
+def test_tf_at_a_slow_rate_a_zero_rate_and_in_a_short_log(
+    tmp_path: Path, pid_spec: loop.SimulationSpec, pid_run: loop.Run, samples: int, tf_rate: float, expected: int
+) -> None:
+    """0.5 Hz on a 50-ms log at 1 kHz: /tf at the first sample only (every 2000th); a rate of 0
+    (no decimation asked): every sample; two samples 1 ms apart at 100 Hz: the first only; one
+    sample: that one."""
+    run = runlog._slice_run(pid_run, slice(0, samples))
+    path = runlog.write_run_log_stream(tmp_path / "run.mcap", [run], METADATA, arm=arm_model(pid_spec), tf_rate=tf_rate)
+    assert _tf_messages(path) == expected
