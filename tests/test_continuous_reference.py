@@ -400,3 +400,45 @@ def test_rosenbrock23_is_second_order() -> None:
         errors.append(np.max(np.abs(run.position - solution.y[:3].T)))
     ratio = errors[0] / errors[1]
     assert 3.0 < ratio < 5.5, (errors, ratio)
+
+
+@pytest.mark.parametrize(("method", "low", "high"), [("rosenbrock23", 3.0, 5.5), ("ros34pw2", 6.0, 11.0)])
+def test_the_rosenbrock_methods_keep_their_order_with_a_fast_time_varying_torque(
+    method: str, low: float, high: float
+) -> None:
+    """The W-methods' ∂f/∂t terms (f depends on t through the external torque): a 60 N m torque
+    at 50 rad/s drives the arm (PID off), one step per log period; halving the period divides the
+    error of (q, q̇) against DOP853 on the sympy arm by ~2^p (p = 2, 3). A wrong γ_i weight of
+    the time column drops the order (planted: ROS34PW2's γ_2 and γ_4 weights); the free-arm
+    order test (autonomous, ∂f/∂t = 0) cannot show it. Leaving the time column out altogether keeps
+    the order (a W-method's is kept with any Jacobian): that costs steps on stiff runs instead."""
+    errors = []
+    for period in (2e-3, 1e-3):
+        tolerances = dataclasses.replace(
+            DOPRI5, rtol=1e3, atol=1e3, max_step=period, initial_step=period, method=method
+        )
+        case = _stiff_case(tolerances)
+        fast = loop.Disturbance("fast", (60.0, -40.0, 20.0), 50.0, 0.3)
+        case = with_spec(
+            case,
+            log_rate=1.0 / period,
+            arm=dataclasses.replace(case.spec.arm, viscous_friction=(5.0,) * 3),
+            duration=0.04,
+            disturbances=(fast,),
+            initial_velocity=(0.0, 0.0, 0.0),
+        )
+        run = execute(RunRequest(case, _zero_pid(), 0))
+        assert run.completed and run.integration["steps_accepted"] == len(run.time)
+        arm = ArmReference(coulomb=0.0)
+        plain = ReferenceLoop(dataclasses.replace(case.spec, sensor=SensorModel()), arm)
+
+        def rhs(t: float, x: np.ndarray, plain=plain, arm=arm) -> np.ndarray:
+            return np.concatenate([x[3:], arm.acceleration(x[:3], x[3:], -plain.external(t))])
+
+        x0 = np.concatenate([case.spec.initial_position, case.spec.initial_velocity])
+        solution = solve_ivp(rhs, (0.0, run.time[-1]), x0, method="DOP853", t_eval=run.time, rtol=1e-12, atol=1e-14)
+        assert np.ptp(solution.y[:3]) > 1e-3  # it moves
+        state = np.hstack([run.position, run.velocity])
+        errors.append(np.max(np.abs(state - solution.y.T)))
+    ratio = errors[0] / errors[1]
+    assert low < ratio < high, (errors, ratio)

@@ -10,6 +10,7 @@ of the state at t_k = k / rate.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -159,3 +160,40 @@ def test_loop_seconds_runs_every_sample_once_and_stops_at_a_failure(
     else:
         assert [(first, size) for first, size, _ in calls] == [(0, 16), (16, 16), (32, 16), (48, 2)]
         assert all(got == size for _, size, got in calls)
+
+
+@pytest.mark.parametrize("bound", [0.1, 0.2, 0.3])
+def test_a_failure_inside_a_log_period_records_that_periods_means_so_far(bound: float) -> None:
+    """Logging at 100 Hz (10 control periods per sample), a run that loses tracking: the last
+    sample holds the means over the periods run before the failure. The torques and the
+    external torque are constant here (the probe's command; an ω = 0 term at phase π/2), so
+    every mean is that constant, the partial one too."""
+    from rafnn_cli.sim.specs import STATUS_TEXT, STATUS_TRACKING_LOST, Disturbance
+
+    constant = Disturbance("tau0", (2.0, -1.0, 0.5), 0.0, math.pi / 2)
+    case = spec(duration=1.0, max_position_error=bound, log_rate=100.0, disturbances=(constant,))
+    run = loop.run_closed_loop(case, probe((10.0, -5.0, 2.0)))
+    assert run.failure == STATUS_TEXT[STATUS_TRACKING_LOST]
+    failed_period = round(run.failure_time / case.control_period)
+    assert failed_period % 10 != 9, "the failure must fall inside a log period"
+    assert len(run.time) == failed_period // 10 + 1
+    for name in ("desired", "commanded", "applied"):
+        values = getattr(run, name)
+        np.testing.assert_allclose(values, np.broadcast_to(values[0], values.shape), rtol=1e-12, err_msg=name)
+    np.testing.assert_array_equal(run.desired[-1], run.commanded[-1])
+    np.testing.assert_allclose(run.desired[-1], [10.0, -5.0, 2.0], rtol=1e-12)
+    np.testing.assert_allclose(run.disturbance, np.broadcast_to([2.0, -1.0, 0.5], run.disturbance.shape), rtol=1e-12)
+
+
+def test_a_plant_state_that_becomes_non_finite_ends_the_run_there() -> None:
+    """Two external torques of 1e308 N m from t = 30.5 ms add to inf: the plant's state becomes
+    non-finite in the period holding the onset (30 .. 31 ms), and the run stops there as
+    non-finite, not later on a bound the NaN state no longer trips."""
+    from rafnn_cli.sim.specs import STATUS_NON_FINITE, STATUS_TEXT, Disturbance
+
+    huge = Disturbance("huge", (1e308, 1e308, 1e308), 0.0, math.pi / 2, onset=0.0305)
+    case = spec(duration=0.1, disturbances=(huge, dataclasses.replace(huge, name="again")))
+    run = loop.run_closed_loop(case, probe((0.0, 0.0, 0.0)))
+    assert run.failure == STATUS_TEXT[STATUS_NON_FINITE]
+    assert run.failure_time == pytest.approx(0.030, abs=1e-12)
+    assert len(run.time) == 31 and np.all(np.isfinite(run.position))

@@ -92,3 +92,26 @@ def test_a_run_too_short_for_the_torque_spectrum_leaves_that_metric_out_and_says
     eight = pl.concat([frame(), frame(start=0.7)])  # 14 samples: the spectrum is computed
     longer = compute_available(eight, MetricsSettings(window_start=0.0, cutoff_frequency=1.0))
     assert 0.0 <= longer["torque_high_frequency_fraction"] <= 1.0
+
+
+def test_a_comparison_window_longer_than_the_time_before_the_onset_names_both_windows_edges() -> None:
+    """Onset 0.3 s, L = 0.5 s on a run 0..0.6 s: the before window [-0.2, 0.3) starts before the run;
+    L = 0.2 s: both fit; onset 0.4 s, L = 0.35 s: the after window [0.4, 0.75) ends after it."""
+    names = ["before.rms_error", "after.rms_error"]
+    long = compute_metrics(frame(), MetricsSettings(disturbance_onset=0.3, comparison_window=0.5), names)
+    assert long.get("before.rms_error") is None
+    assert long.unavailable["before"].endswith(
+        "comparison_window: before window [-0.2, 0.3) starts before the run (0 s)"
+    )
+    fits = compute_metrics(frame(), MetricsSettings(disturbance_onset=0.3, comparison_window=0.2), names)
+    assert fits.get("before.rms_error") is not None and fits.get("after.rms_error") is not None
+    late = compute_metrics(frame(), MetricsSettings(disturbance_onset=0.4, comparison_window=0.35), names)
+    assert late.unavailable["after"].endswith("comparison_window: after window [0.4, 0.75) ends after the run (0.6 s)")
+
+
+def test_only_the_vector_metrics_say_how_the_joints_are_combined() -> None:
+    """The registry's formula text: a vector metric (no ``_joints`` suffix) says which norm over
+    the joints it uses; a per-joint metric has no such clause."""
+    for name, spec in METRICS.items():
+        assert ("the vector value uses" in spec.formula) == (not spec.per_joint), name
+        assert spec.per_joint == name.endswith("_joints"), name

@@ -398,16 +398,29 @@ def _tf_messages(path: Path) -> int:
     return counts["/tf"]
 
 
+@pytest.fixture(scope="module")
+def long_run(pid_spec: loop.SimulationSpec) -> loop.Run:
+    """101 samples: enough for /tf decimations of 20 and 21, or 50 and 51, to differ in count."""
+    spec = dataclasses.replace(pid_spec, duration=0.101)
+    return loop.run_closed_loop(spec, PidController.from_gains(PID_GAINS, "test").kernel(3, 1e-3, 0))
+
+
 @pytest.mark.parametrize(("rate", "every"), [(1000.0, 10), (2040.0, 20), (5060.0, 51)])
 def test_tf_is_written_at_100_hz_by_default(
-    tmp_path: Path, pid_spec: loop.SimulationSpec, pid_run: loop.Run, rate: float, every: int
+    tmp_path: Path, pid_spec: loop.SimulationSpec, long_run: loop.Run, rate: float, every: int
 ) -> None:
-    """Logs at other rates than 1 kHz: /tf every round(rate / 100 Hz)-th sample (2040 Hz: 20.4 -> 20,
+    """Logs at other rates than 1 kHz: /tf on every round(rate / 100 Hz)-th sample (2040 Hz: 20.4 -> 20,
     5060 Hz: 50.6 -> 51; a rate of 99 or 101 Hz would round one of them the other way)."""
-    samples = len(pid_run.time)
-    run = dataclasses.replace(pid_run, time=np.arange(samples) / rate)
+    samples = len(long_run.time)
+    assert samples == 101
+    run = dataclasses.replace(long_run, time=np.arange(samples) / rate)
     path = runlog.write_run_log(tmp_path / "run.mcap", run, METADATA, arm=arm_model(pid_spec))
     assert _tf_messages(path) == -(-samples // every)
+    with path.open("rb") as stream:
+        times = [message.log_time for _s, _c, message in make_reader(stream).iter_messages(topics=["/tf"])]
+    first = runlog.DEFAULT_START_EPOCH_NS
+    expected = [first + round(k * every / rate * 1e9) for k in range(len(times))]
+    np.testing.assert_allclose(times, expected, rtol=0, atol=2)
 
 
 @pytest.mark.parametrize(
