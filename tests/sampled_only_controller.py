@@ -4,6 +4,7 @@
   check that ``--rate continuous`` refuses it.
 * :func:`ramp_kernel`: a kernel whose torque is a known function of time, for hand-checking
   the log's period means.
+* :func:`counting_continuous_kernel`: a continuous form that counts its own evaluations.
 * :func:`failing_continuous_kernel`: a continuous form that reports a fault, or commands an
   infinite torque, from a given time on (how the continuous loop stops).
 """
@@ -88,6 +89,33 @@ def failing_continuous_kernel(fault_at: float = math.inf, infinite_command_at: f
         initial_state=np.zeros(1),
         adaptation_names=("time",),
         rate=_failing_rate,
+        project=no_projection,
+        n_integrated=0,
+    )
+
+
+@njit(RATE_SIGNATURE, cache=True)
+def _counting_rate(
+    t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation
+):
+    """tau_d = u = 20 (q_ref - q); counts its own calls in state[0] (not integrated) and logs the count."""
+    for j in range(q.shape[0]):
+        out_desired[j] = 20.0 * (q_ref[j] - q[j])
+        out_commanded[j] = out_desired[j]
+    state[0] += 1.0
+    out_adaptation[0] = state[0]
+    return 0
+
+
+def counting_continuous_kernel() -> ControllerKernel:
+    """A continuous form that counts how often the integrator evaluates it (its adaptation value)."""
+    return ControllerKernel(
+        step=_ramp_step,
+        gains=np.array([0.0, 0.0]),
+        layout=np.zeros(1, dtype=np.int64),
+        initial_state=np.zeros(1),
+        adaptation_names=("evaluations",),
+        rate=_counting_rate,
         project=no_projection,
         n_integrated=0,
     )

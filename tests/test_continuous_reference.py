@@ -442,3 +442,24 @@ def test_the_rosenbrock_methods_keep_their_order_with_a_fast_time_varying_torque
         errors.append(np.max(np.abs(state - solution.y.T)))
     ratio = errors[0] / errors[1]
     assert low < ratio < high, (errors, ratio)
+
+
+@pytest.mark.parametrize("method", ["dopri5", "rosenbrock23", "ros34pw2"])
+@pytest.mark.parametrize("setting", ["one_step_per_period", "adaptive"])
+def test_the_reported_evaluations_are_the_right_hand_sides_evaluated(method: str, setting: str) -> None:
+    """``rhs_evaluations`` (the run's integration info) counts every evaluation of f: checked per
+    log period against a controller that counts its own calls (the Rosenbrock methods refresh
+    their Jacobian by differences every few steps, so the per-period counts vary)."""
+    from tests.sampled_only_controller import counting_continuous_kernel
+
+    tolerances = dataclasses.replace(SETTINGS[setting], method=method)
+    spec = with_spec(_case(tolerances), duration=0.03, sensor=SensorModel()).spec
+    chunks = list(loop.iter_run_chunks(spec, counting_continuous_kernel(), 0, 1))
+    assert all(chunk.completed for chunk in chunks)
+    # calls up to and including the evaluation at each log instant k; period k's own (that one
+    # and its steps') are then counted[k + 1] - counted[k]
+    counted = np.diff([chunk.adaptation[0, 0] for chunk in chunks])
+    reported = np.diff([chunk.integration["rhs_evaluations"] for chunk in chunks])  # period k: [k - 1]
+    assert len(counted) > 20
+    np.testing.assert_array_equal(reported[:-1], counted[1:])
+    assert len(set(counted[1:])) > 1 or method == "dopri5"  # Jacobian refreshes (and resized steps) show

@@ -265,7 +265,7 @@ def _rosenbrock_attempt(
     size = y.shape[0]
     k1, k2, k3, f1, tmp, dfdt = work[0], work[1], work[2], work[3], work[4], work[5]
     fault = 0
-    used = 3
+    used = 2  # f(t + delta_t, y) for df/dt and f at stage 2; f_new is the + 1 at the end
     if refresh:
         used += 6
         fault |= _plant_jacobian(rate, gains, layout, cstate, n_int, plant, t, y, f0, tmp, f1, reference,
