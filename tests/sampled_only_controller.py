@@ -4,7 +4,8 @@
   check that ``--rate continuous`` refuses it.
 * :func:`ramp_kernel`: a kernel whose torque is a known function of time, for hand-checking
   the log's period means.
-* :func:`counting_continuous_kernel`: a continuous form that counts its own evaluations.
+* :func:`counting_continuous_kernel`: a continuous form that counts its own evaluations;
+  :func:`reference_integrating_kernel`: one that integrates the reference acceleration.
 * :func:`failing_continuous_kernel`: a continuous form that reports a fault, or commands an
   infinite torque, from a given time on (how the continuous loop stops).
 """
@@ -118,4 +119,34 @@ def counting_continuous_kernel() -> ControllerKernel:
         rate=_counting_rate,
         project=no_projection,
         n_integrated=0,
+    )
+
+
+@njit(RATE_SIGNATURE, cache=True)
+def _reference_integrating_rate(
+    t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation
+):
+    """d z_j/dt = qdd_ref of the next joint (j + 1 mod 3): each rate is written before the next
+    input is read, so a rate buffer that shares memory with an input would show."""
+    for j in range(q.shape[0]):
+        out_desired[j] = 20.0 * (q_ref[j] - q[j])
+        out_commanded[j] = out_desired[j]
+    for j in range(3):
+        out_rate[j] = qdd_ref[(j + 1) % 3]
+    for j in range(3):
+        out_adaptation[j] = state[j]
+    return 0
+
+
+def reference_integrating_kernel() -> ControllerKernel:
+    """Three integrated states z_j, z_j' = the reference acceleration of joint j + 1 (mod 3), from 0."""
+    return ControllerKernel(
+        step=_ramp_step,
+        gains=np.array([0.0, 0.0]),
+        layout=np.zeros(1, dtype=np.int64),
+        initial_state=np.zeros(3),
+        adaptation_names=("z1", "z2", "z3"),
+        rate=_reference_integrating_rate,
+        project=no_projection,
+        n_integrated=3,
     )

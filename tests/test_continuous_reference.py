@@ -463,3 +463,26 @@ def test_the_reported_evaluations_are_the_right_hand_sides_evaluated(method: str
     assert len(counted) > 20
     np.testing.assert_array_equal(reported[:-1], counted[1:])
     assert len(set(counted[1:])) > 1 or method == "dopri5"  # Jacobian refreshes (and resized steps) show
+    if setting == "one_step_per_period" and method != "dopri5":
+        # one accepted step per period, none rejected: the Jacobian is formed by differences at
+        # the first step and then every JACOBIAN_REUSE (8) accepted steps, its periods the costly ones
+        refreshed = [k for k, count in enumerate(counted) if count > min(counted)]
+        assert refreshed == list(range(0, len(counted), 8)), counted
+
+
+def test_a_controllers_rates_do_not_overwrite_its_inputs() -> None:
+    """A controller whose integrated states are z_j' = q̈_d of joint j + 1 (mod 3), written in
+    turn while it reads its inputs: z_j(t) = q̇_d,j+1(t) - q̇_d,j+1(0) from the sine reference's
+    own derivative, at the tolerance (a rate buffer overlapping the reference's would feed back)."""
+    from tests.sampled_only_controller import reference_integrating_kernel
+
+    tolerances = dataclasses.replace(DOPRI5, rtol=1e-9, atol=1e-11)  # _rhs (every method's f)
+    reference = loop.SineReference((0.5, 0.3, 0.2), (1.0, 2.0, 3.0), (0.0, 0.5, 1.0))  # a different one per joint
+    spec = with_spec(_case(tolerances), duration=0.05, sensor=SensorModel(), reference=reference).spec
+    run = loop.run_closed_loop(spec, reference_integrating_kernel(), 0)
+    assert run.completed, run.failure
+    omega = 2.0 * np.pi * np.array(reference.frequency)
+    velocity = np.array(reference.amplitude) * omega * np.cos(np.outer(run.time, omega) + np.array(reference.phase))
+    expected = np.roll(velocity - velocity[0], -1, axis=1)
+    assert np.ptp(expected) > 0.1
+    np.testing.assert_allclose(run.adaptation, expected, rtol=0, atol=1e-7)
