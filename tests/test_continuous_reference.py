@@ -486,3 +486,20 @@ def test_a_controllers_rates_do_not_overwrite_its_inputs() -> None:
     expected = np.roll(velocity - velocity[0], -1, axis=1)
     assert np.ptp(expected) > 0.1
     np.testing.assert_allclose(run.adaptation, expected, rtol=0, atol=1e-7)
+
+
+def test_ros34pw2_takes_long_steps_when_a_stiff_gain_multiplies_the_reference() -> None:
+    """τ = K_d (q̇_d(t) − q̇) with K_d = 1e5 N m s/rad: the loop is stiff and its forcing depends on
+    t through the reference, which the Jacobian's time column carries into the W-method. With it
+    ROS34PW2 meets rtol 1e-3 in a few steps per log period (measured: 345 accepted in 50); without
+    it (the column left at 0) it needed 2294 — the bound is 10 per period."""
+    pid = load_gain_set("pid")
+    stiff = {"proportional": 0.0, "integral": 0.0, "derivative": 1e5, "output_limit": 1e9}
+    gains = dataclasses.replace(pid, table={**pid.table, **stiff})
+    tolerances = dataclasses.replace(DOPRI5, method="ros34pw2", rtol=1e-3, atol=1e-8)
+    case = with_spec(
+        _case(tolerances), duration=0.05, sensor=SensorModel(), max_desired_torque=1e12, max_position_error=math.inf
+    )
+    run = execute(RunRequest(case, gains, 0))
+    assert run.completed, run.failure
+    assert run.integration["steps_accepted"] <= 10 * len(run.time), run.integration
