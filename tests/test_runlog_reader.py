@@ -435,3 +435,18 @@ def test_tf_at_a_slow_rate_a_zero_rate_and_in_a_short_log(
     run = runlog._slice_run(pid_run, slice(0, samples))
     path = runlog.write_run_log_stream(tmp_path / "run.mcap", [run], METADATA, arm=arm_model(pid_spec), tf_rate=tf_rate)
     assert _tf_messages(path) == expected
+
+
+def test_the_joints_follow_the_first_row_of_an_unsorted_log(tmp_path: Path) -> None:
+    """The frame is sorted by time, and its joints are in the order of its first row: the
+    earliest message, not the first one in the file."""
+    messages = [
+        _joint_state([20.0, 21.0], names=["b", "a"]),  # first in the file, t = 20 ns
+        _joint_state([1.0, 2.0], names=["a", "b"]),  # the earliest, t = 10 ns
+        _joint_state([31.0, 30.0], names=["b", "a"]),
+    ]
+    channels = {"/joint_states": _json_channel(messages, times=[20, 10, 30])}
+    log = _read(_write(tmp_path / "robot.mcap", channels))
+    assert log.joint_names == ("a", "b")
+    np.testing.assert_array_equal(log.frame["position_1"].to_numpy(), [1.0, 21.0, 30.0])
+    np.testing.assert_array_equal(log.frame["position_2"].to_numpy(), [2.0, 20.0, 31.0])

@@ -825,8 +825,10 @@ def _read_message_frame(
     raw = _collect_messages(path, reader, channels, wanted)
     if not raw[joint_states_topic][0]:
         raise InputError(str(path), f"channel {joint_states_topic!r} has no messages")
-    base_messages = raw[joint_states_topic][1]
-    names_wanted = list(joints) if joints else list(base_messages[0].get("name") or [])
+    base_times, base_messages = raw[joint_states_topic]
+    # the frame's joints: those asked for, else the first row's (the earliest message; file order among equal times)
+    first_row = base_messages[int(np.argmin(base_times))]
+    names_wanted = list(joints) if joints else list(first_row.get("name") or [])
     base, names = _decode_joint_states(
         path,
         joint_states_topic,
