@@ -127,7 +127,11 @@ def _reference_integrating_rate(
     t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation
 ):
     """d z_j/dt = qdd_ref of the next joint (j + 1 mod 3): each rate is written before the next
-    input is read, so a rate buffer that shares memory with an input would show."""
+    input is read, so a rate buffer that shares memory with an input would show. A fault when an
+    array it is given does not have its documented length (3 joints, 3 states, 3 logged values)."""
+    for values in (q, qd, q_ref, qd_ref, qdd_ref, out_rate, out_desired, out_commanded, out_adaptation):
+        if values.shape[0] != 3:
+            return 1
     for j in range(q.shape[0]):
         out_desired[j] = 20.0 * (q_ref[j] - q[j])
         out_commanded[j] = out_desired[j]

@@ -503,3 +503,32 @@ def test_ros34pw2_takes_long_steps_when_a_stiff_gain_multiplies_the_reference() 
     run = execute(RunRequest(case, gains, 0))
     assert run.completed, run.failure
     assert run.integration["steps_accepted"] <= 10 * len(run.time), run.integration
+
+
+def test_a_controller_fault_at_the_first_instant_ends_the_run_there() -> None:
+    """A fault from t = 0: the first evaluation (at the first log instant) reports it; the run
+    stops at t = 0 as a controller fault with that one sample."""
+    run = loop.run_closed_loop(_case(DOPRI5).spec, failing_continuous_kernel(fault_at=0.0), seed=SEED)
+    assert run.failure == STATUS_TEXT[STATUS_CONTROLLER_FAULT]
+    assert run.failure_time == 0.0 and len(run.time) == 1
+
+
+@pytest.mark.parametrize("matrix", ["random", "cyclic", "reversed"])
+def test_the_plant_block_solve_is_a_linear_solve(matrix: str) -> None:
+    """The W-methods' linear solve: W is the identity but for its leading 6 x 6 block; the result
+    equals numpy's solve for a general block and for blocks that need row swaps (a cyclic shift: each
+    column's only non-zero is one row below the diagonal; the reversed identity)."""
+    from rafnn_cli.sim import continuous
+
+    rng = np.random.default_rng(5)
+    block = {
+        "random": rng.normal(size=(6, 6)) + 3.0 * np.eye(6),
+        "cyclic": np.roll(np.diag(rng.uniform(1.0, 2.0, 6)), 1, axis=0),
+        "reversed": np.fliplr(np.diag(rng.uniform(1.0, 2.0, 6))),
+    }[matrix]
+    size = 10
+    rhs = rng.normal(size=size)
+    out = np.full(size, np.nan)
+    continuous._solve_plant_block(block.copy(), rhs.copy(), out, size)
+    np.testing.assert_allclose(out[:6], np.linalg.solve(block, rhs[:6]), rtol=1e-12, atol=1e-14)
+    np.testing.assert_array_equal(out[6:], rhs[6:])
