@@ -193,3 +193,24 @@ def test_acceleration_matches_a_dense_solve(plant: np.ndarray, rng: np.random.Ge
         expected = np.linalg.solve(mass, tau - coriolis - gravity - friction)
         arm.forward_dynamics(q, qd, tau, np.zeros(3), plant, qdd)
         np.testing.assert_allclose(qdd, expected, rtol=1e-10, atol=1e-9)
+
+
+def test_each_joint_has_its_own_friction(paper_arm: arm.ArmParameters, rng: np.random.Generator) -> None:
+    """Friction per joint (viscous 2, 5, 9 N m s/rad; Coulomb 0.1, 0.4, 0.8 N m): the accelerations
+    equal the dense solve with F_j = v_j q̇_j + c_j sign(q̇_j) written out here, so a joint that
+    reads another joint's coefficients shows (the paper's arm has the same ones on every joint)."""
+    viscous, coulomb = np.array([2.0, 5.0, 9.0]), np.array([0.1, 0.4, 0.8])
+    distinct = dataclasses.replace(paper_arm, viscous_friction=tuple(viscous), coulomb_friction=tuple(coulomb))
+    plant = arm.plant_vector(distinct)
+    mass, coriolis, gravity, qdd = np.empty((3, 3)), np.empty(3), np.empty(3), np.empty(3)
+    for q in random_poses(rng, 20):
+        qd = rng.normal(0, 3, 3)
+        tau = rng.normal(0, 50, 3)
+        arm.mass_matrix(q, plant, mass)
+        arm.coriolis_vector(q, qd, plant, coriolis)
+        arm.gravity_vector(q, plant, gravity)
+        friction = viscous * qd + coulomb * np.sign(qd)
+        arm.forward_dynamics(q, qd, tau, np.zeros(3), plant, qdd)
+        np.testing.assert_allclose(
+            qdd, np.linalg.solve(mass, tau - coriolis - gravity - friction), rtol=1e-10, atol=1e-9
+        )
