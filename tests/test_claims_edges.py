@@ -111,6 +111,9 @@ def test_disturbance_against_the_undisturbed_case_divides_the_right_way() -> Non
     assert result.evidence[0].values["pid"] == pytest.approx(5.0)
     table[("simulation", "rafnn")] = {"window.rms_error": 0.0}
     assert disturbance_claim(table, settings).holds is False  # 0.012 / 0 = inf: not slightly affected
+    table[("disturbance", "rafnn")] = {"window.rms_error": 0.0}  # 0 / 0: unaffected, ratio 1
+    both_zero = disturbance_claim(table, settings)
+    assert both_zero.evidence[0].values["rafnn"] == 1.0 and both_zero.holds is True
 
 
 def test_the_disturbance_claim_says_what_its_ratio_is() -> None:

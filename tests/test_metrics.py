@@ -266,3 +266,13 @@ def test_metric_value_or_none_when_the_window_is_not_reached() -> None:
     assert metric_value_or_none(frame, "window.rms_error", late) is None
     early = MetricsSettings(window_start=0.0)
     assert metric_value_or_none(frame, "window.rms_error_joints", early) == pytest.approx([0.1, 0.2])
+
+
+def test_high_frequency_fraction_of_a_constant_torque_is_zero() -> None:
+    """A constant torque has no power once its mean is removed: the fraction above the cutoff is 0
+    (not 0 / 0), for each joint and the vector."""
+    time = sample_times(4.0)
+    frame = make_frame(time, np.zeros((len(time), 2)), np.column_stack([np.full(len(time), 7.0), np.zeros(len(time))]))
+    result = compute_metrics(frame, RUN_ONLY)
+    assert result.get("torque_high_frequency_fraction_joints") == [0.0, 0.0]
+    assert result.get("torque_high_frequency_fraction") == 0.0
