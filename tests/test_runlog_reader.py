@@ -112,6 +112,10 @@ _GOOD = [_joint_state([0.0, 1.0]), _joint_state([0.5, 1.5])]
             {"/joint_states": _json_channel([_joint_state([0.0, 1.0]), _joint_state([0.0, 1.0], names=["a", "c"])])},
             r"channel '/joint_states': no joint 'b' \(its joints: a, c\)",
         ),
+        (  # two joints missing: the first is named
+            {"/joint_states": _json_channel([_joint_state([0.0, 1.0]), _joint_state([0.0, 1.0], names=["c", "d"])])},
+            r"channel '/joint_states': no joint 'a' \(its joints: c, d\)",
+        ),
         (
             {"/joint_states": _json_channel([_joint_state([0.0, 1.0]), _joint_state(2.0)])},
             r"field 'position' is not an array in every message",
@@ -153,6 +157,7 @@ _GOOD = [_joint_state([0.0, 1.0]), _joint_state([0.5, 1.5])]
         "no-position",
         "names-dropped",
         "names-changed",
+        "two-missing",
         "position-not-array",
         "velocity-not-numbers",
         "more-names",
@@ -450,3 +455,63 @@ def test_the_joints_follow_the_first_row_of_an_unsorted_log(tmp_path: Path) -> N
     assert log.joint_names == ("a", "b")
     np.testing.assert_array_equal(log.frame["position_1"].to_numpy(), [1.0, 21.0, 30.0])
     np.testing.assert_array_equal(log.frame["position_2"].to_numpy(), [2.0, 20.0, 31.0])
+
+
+@pytest.mark.parametrize("names", [("integral_1", "integral_2", "zz"), ("a", "b", "c"), ("integral_1",)])
+def test_pieces_with_other_adaptation_names_are_refused(tmp_path: Path, pid_run: loop.Run, names: tuple) -> None:
+    """Names that sort after, before, or a shorter list: one run's pieces log the same adaptation."""
+    first, second = _pieces(pid_run, [10, 40])
+    with pytest.raises(ValueError, match="same joint and adaptation names"):
+        runlog.write_run_log_stream(
+            tmp_path / "run.mcap", [first, dataclasses.replace(second, adaptation_names=names)], {}
+        )
+    assert not (tmp_path / "run.mcap").exists()
+
+
+def test_the_robot_description_is_stamped_with_the_first_sample(
+    tmp_path: Path, pid_spec: loop.SimulationSpec, pid_run: loop.Run
+) -> None:
+    """A run whose first sample is at t = 0.25 s (a later piece of a longer run, or a shifted
+    clock): the URDF message and attachment carry the start epoch + 0.25 s, as the joint states."""
+    shifted = dataclasses.replace(pid_run, time=pid_run.time + 0.25)
+    path = runlog.write_run_log(tmp_path / "run.mcap", shifted, METADATA, arm=arm_model(pid_spec))
+    expected = runlog.DEFAULT_START_EPOCH_NS + 250_000_000
+    with path.open("rb") as stream:
+        reader = make_reader(stream)
+        (_s, _c, description), *_ = reader.iter_messages(topics=["/robot_description"])
+        (_s, _c, joint_state), *_ = reader.iter_messages(topics=["/joint_states"])
+        (urdf,) = [a for a in reader.iter_attachments() if a.name == runlog.URDF_ATTACHMENT]
+    assert description.log_time == urdf.log_time == joint_state.log_time == expected
+
+
+def test_a_long_rafnn_log_is_read_from_its_columnar_copy(
+    tmp_path: Path, pid_spec: loop.SimulationSpec, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """300 rows (row counts beyond CPython's cached small integers): the columnar copy agrees with
+    the statistics' count and is used, no message decoded."""
+    spec = dataclasses.replace(pid_spec, duration=0.3)
+    run = loop.run_closed_loop(spec, PidController.from_gains(PID_GAINS, "test").kernel(3, 1e-3, 0))
+    path = runlog.write_run_log(tmp_path / "run.mcap", run, METADATA)
+    expected = _read(path, use_columnar=False).frame
+
+    def no_messages(*_args: Any, **_kwargs: Any) -> None:
+        raise AssertionError("the messages were decoded")
+
+    monkeypatch.setattr(runlog, "_collect_messages", no_messages)
+    frame = _read(path).frame
+    assert frame.height == 300
+    assert_frame_equal(frame, expected)
+
+
+def test_a_cdr_channel_whose_schema_is_not_ros2msg_is_an_input_error(tmp_path: Path) -> None:
+    """A CDR channel with a JSON schema (its encoding sorts before "ros2msg"): refused, named."""
+    path = tmp_path / "robot.mcap"
+    with path.open("wb") as stream:
+        writer = Writer(stream, compression=CompressionType.NONE)
+        writer.start()
+        schema = writer.register_schema(ros2.JOINT_STATE, "jsonschema", b"{}")
+        channel = writer.register_channel("/joint_states", "cdr", schema)
+        writer.add_message(channel, 0, b"\x00\x01\x00\x00", 0)
+        writer.finish()
+    with pytest.raises(InputError, match=r"'/joint_states' is CDR of type 'sensor_msgs/msg/JointState'; only"):
+        _read(path)
