@@ -113,9 +113,10 @@ def test_bounds_stop_the_run_at_the_sample_that_breaks_them() -> None:
 
 @pytest.mark.parametrize("name", ["rafnn", "nn", "pid"])
 def test_a_built_in_controller_called_directly_equals_its_first_class_call(name: str) -> None:
-    """The built-in controllers' own copies of the loop (a direct call of their step) give the
-    arrays of the loop that calls through the function pointer (what a plug-in gets), to the bit,
-    with noise, encoder, a disturbance, log decimation and a run that stops."""
+    """PID's own copy of the loop (a direct call of its step) gives the arrays of the loop that
+    calls through the function pointer (what a plug-in gets), to the bit, with noise, encoder, a
+    disturbance, log decimation and a run that stops; RAFNN and NN (fastmath steps, which no loop
+    may call by name: tests/test_kernel_determinism.py) run the first-class loop both ways."""
     from rafnn_cli import runner
     from rafnn_cli.config import load_gain_set
 
@@ -132,7 +133,8 @@ def test_a_built_in_controller_called_directly_equals_its_first_class_call(name:
         for field in (*loop.OUTPUTS, "time"):
             np.testing.assert_array_equal(getattr(direct, field), getattr(pointer, field), err_msg=field)
         assert (direct.status, direct.failure_time) == (pointer.status, pointer.failure_time)
-    assert loop.chunk_kernel(controller.kernel(3, 1e-3, 0).step)[1] == ()  # it is a direct copy
+    if name == "pid":  # the IEEE-strict step has a direct copy; fastmath steps go through the pointer
+        assert loop.chunk_kernel(controller.kernel(3, 1e-3, 0).step)[1] == ()
 
 
 @pytest.mark.parametrize("fails", [False, True])
