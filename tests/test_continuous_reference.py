@@ -400,3 +400,135 @@ def test_rosenbrock23_is_second_order() -> None:
         errors.append(np.max(np.abs(run.position - solution.y[:3].T)))
     ratio = errors[0] / errors[1]
     assert 3.0 < ratio < 5.5, (errors, ratio)
+
+
+@pytest.mark.parametrize(("method", "low", "high"), [("rosenbrock23", 3.0, 5.5), ("ros34pw2", 6.0, 11.0)])
+def test_the_rosenbrock_methods_keep_their_order_with_a_fast_time_varying_torque(
+    method: str, low: float, high: float
+) -> None:
+    """The W-methods' ∂f/∂t terms (f depends on t through the external torque): a 60 N m torque
+    at 50 rad/s drives the arm (PID off), one step per log period; halving the period divides the
+    error of (q, q̇) against DOP853 on the sympy arm by ~2^p (p = 2, 3). A wrong γ_i weight of
+    the time column drops the order (planted: ROS34PW2's γ_2 and γ_4 weights); the free-arm
+    order test (autonomous, ∂f/∂t = 0) cannot show it. Leaving the time column out altogether keeps
+    the order (a W-method's is kept with any Jacobian): that costs steps on stiff runs instead."""
+    errors = []
+    for period in (2e-3, 1e-3):
+        tolerances = dataclasses.replace(
+            DOPRI5, rtol=1e3, atol=1e3, max_step=period, initial_step=period, method=method
+        )
+        case = _stiff_case(tolerances)
+        fast = loop.Disturbance("fast", (60.0, -40.0, 20.0), 50.0, 0.3)
+        case = with_spec(
+            case,
+            log_rate=1.0 / period,
+            arm=dataclasses.replace(case.spec.arm, viscous_friction=(5.0,) * 3),
+            duration=0.04,
+            disturbances=(fast,),
+            initial_velocity=(0.0, 0.0, 0.0),
+        )
+        run = execute(RunRequest(case, _zero_pid(), 0))
+        assert run.completed and run.integration["steps_accepted"] == len(run.time)
+        arm = ArmReference(coulomb=0.0)
+        plain = ReferenceLoop(dataclasses.replace(case.spec, sensor=SensorModel()), arm)
+
+        def rhs(t: float, x: np.ndarray, plain=plain, arm=arm) -> np.ndarray:
+            return np.concatenate([x[3:], arm.acceleration(x[:3], x[3:], -plain.external(t))])
+
+        x0 = np.concatenate([case.spec.initial_position, case.spec.initial_velocity])
+        solution = solve_ivp(rhs, (0.0, run.time[-1]), x0, method="DOP853", t_eval=run.time, rtol=1e-12, atol=1e-14)
+        assert np.ptp(solution.y[:3]) > 1e-3  # it moves
+        state = np.hstack([run.position, run.velocity])
+        errors.append(np.max(np.abs(state - solution.y.T)))
+    ratio = errors[0] / errors[1]
+    assert low < ratio < high, (errors, ratio)
+
+
+@pytest.mark.parametrize("method", ["dopri5", "rosenbrock23", "ros34pw2"])
+@pytest.mark.parametrize("setting", ["one_step_per_period", "adaptive"])
+def test_the_reported_evaluations_are_the_right_hand_sides_evaluated(method: str, setting: str) -> None:
+    """``rhs_evaluations`` (the run's integration info) counts every evaluation of f: checked per
+    log period against a controller that counts its own calls (the Rosenbrock methods refresh
+    their Jacobian by differences every few steps, so the per-period counts vary)."""
+    from tests.sampled_only_controller import counting_continuous_kernel
+
+    tolerances = dataclasses.replace(SETTINGS[setting], method=method)
+    spec = with_spec(_case(tolerances), duration=0.03, sensor=SensorModel()).spec
+    chunks = list(loop.iter_run_chunks(spec, counting_continuous_kernel(), 0, 1))
+    assert all(chunk.completed for chunk in chunks)
+    # calls up to and including the evaluation at each log instant k; period k's own (that one
+    # and its steps') are then counted[k + 1] - counted[k]
+    counted = np.diff([chunk.adaptation[0, 0] for chunk in chunks])
+    reported = np.diff([chunk.integration["rhs_evaluations"] for chunk in chunks])  # period k: [k - 1]
+    assert len(counted) > 20
+    np.testing.assert_array_equal(reported[:-1], counted[1:])
+    assert len(set(counted[1:])) > 1 or method == "dopri5"  # Jacobian refreshes (and resized steps) show
+    if setting == "one_step_per_period" and method != "dopri5":
+        # one accepted step per period, none rejected: the Jacobian is formed by differences at
+        # the first step and then every JACOBIAN_REUSE (8) accepted steps, its periods the costly ones
+        refreshed = [k for k, count in enumerate(counted) if count > min(counted)]
+        assert refreshed == list(range(0, len(counted), 8)), counted
+
+
+def test_a_controllers_rates_do_not_overwrite_its_inputs() -> None:
+    """A controller whose integrated states are z_j' = q̈_d of joint j + 1 (mod 3), written in
+    turn while it reads its inputs: z_j(t) = q̇_d,j+1(t) - q̇_d,j+1(0) from the sine reference's
+    own derivative, at the tolerance (a rate buffer overlapping the reference's would feed back)."""
+    from tests.sampled_only_controller import reference_integrating_kernel
+
+    tolerances = dataclasses.replace(DOPRI5, rtol=1e-9, atol=1e-11)  # _rhs (every method's f)
+    reference = loop.SineReference((0.5, 0.3, 0.2), (1.0, 2.0, 3.0), (0.0, 0.5, 1.0))  # a different one per joint
+    spec = with_spec(_case(tolerances), duration=0.05, sensor=SensorModel(), reference=reference).spec
+    run = loop.run_closed_loop(spec, reference_integrating_kernel(), 0)
+    assert run.completed, run.failure
+    omega = 2.0 * np.pi * np.array(reference.frequency)
+    velocity = np.array(reference.amplitude) * omega * np.cos(np.outer(run.time, omega) + np.array(reference.phase))
+    expected = np.roll(velocity - velocity[0], -1, axis=1)
+    assert np.ptp(expected) > 0.1
+    np.testing.assert_allclose(run.adaptation, expected, rtol=0, atol=1e-7)
+
+
+def test_ros34pw2_takes_long_steps_when_a_stiff_gain_multiplies_the_reference() -> None:
+    """τ = K_d (q̇_d(t) − q̇) with K_d = 1e5 N m s/rad: the loop is stiff and its forcing depends on
+    t through the reference, which the Jacobian's time column carries into the W-method. With it
+    ROS34PW2 meets rtol 1e-3 in a few steps per log period (measured: 345 accepted in 50); without
+    it (the column left at 0) it needed 2294 — the bound is 10 per period."""
+    pid = load_gain_set("pid")
+    stiff = {"proportional": 0.0, "integral": 0.0, "derivative": 1e5, "output_limit": 1e9}
+    gains = dataclasses.replace(pid, table={**pid.table, **stiff})
+    tolerances = dataclasses.replace(DOPRI5, method="ros34pw2", rtol=1e-3, atol=1e-8)
+    case = with_spec(
+        _case(tolerances), duration=0.05, sensor=SensorModel(), max_desired_torque=1e12, max_position_error=math.inf
+    )
+    run = execute(RunRequest(case, gains, 0))
+    assert run.completed, run.failure
+    assert run.integration["steps_accepted"] <= 10 * len(run.time), run.integration
+
+
+def test_a_controller_fault_at_the_first_instant_ends_the_run_there() -> None:
+    """A fault from t = 0: the first evaluation (at the first log instant) reports it; the run
+    stops at t = 0 as a controller fault with that one sample."""
+    run = loop.run_closed_loop(_case(DOPRI5).spec, failing_continuous_kernel(fault_at=0.0), seed=SEED)
+    assert run.failure == STATUS_TEXT[STATUS_CONTROLLER_FAULT]
+    assert run.failure_time == 0.0 and len(run.time) == 1
+
+
+@pytest.mark.parametrize("matrix", ["random", "cyclic", "reversed"])
+def test_the_plant_block_solve_is_a_linear_solve(matrix: str) -> None:
+    """The W-methods' linear solve: W is the identity but for its leading 6 x 6 block; the result
+    equals numpy's solve for a general block and for blocks that need row swaps (a cyclic shift: each
+    column's only non-zero is one row below the diagonal; the reversed identity)."""
+    from rafnn_cli.sim import continuous
+
+    rng = np.random.default_rng(5)
+    block = {
+        "random": rng.normal(size=(6, 6)) + 3.0 * np.eye(6),
+        "cyclic": np.roll(np.diag(rng.uniform(1.0, 2.0, 6)), 1, axis=0),
+        "reversed": np.fliplr(np.diag(rng.uniform(1.0, 2.0, 6))),
+    }[matrix]
+    size = 10
+    rhs = rng.normal(size=size)
+    out = np.full(size, np.nan)
+    continuous._solve_plant_block(block.copy(), rhs.copy(), out, size)
+    np.testing.assert_allclose(out[:6], np.linalg.solve(block, rhs[:6]), rtol=1e-12, atol=1e-14)
+    np.testing.assert_array_equal(out[6:], rhs[6:])

@@ -10,6 +10,7 @@ of the state at t_k = k / rate.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -134,3 +135,67 @@ def test_a_built_in_controller_called_directly_equals_its_first_class_call(name:
         assert (direct.status, direct.failure_time) == (pointer.status, pointer.failure_time)
     if name == "pid":  # the IEEE-strict step has a direct copy; fastmath steps go through the pointer
         assert loop.chunk_kernel(controller.kernel(3, 1e-3, 0).step)[1] == ()
+
+
+@pytest.mark.parametrize("fails", [False, True])
+def test_loop_seconds_runs_every_sample_once_and_stops_at_a_failure(
+    monkeypatch: pytest.MonkeyPatch, fails: bool
+) -> None:
+    """``rafnn bench``'s loop time: the engine is called on consecutive windows from sample 0 to
+    the run's end (its samples written once each), and not again after the run fails."""
+    calls: list[tuple[int, int, int]] = []
+    original = loop._Engine._call
+
+    def spy(engine, first, size, outputs):
+        status, got = original(engine, first, size, outputs)
+        calls.append((first, size, got))
+        return status, got
+
+    monkeypatch.setattr(loop._Engine, "_call", spy)
+    monkeypatch.setattr(loop, "CONTROL_PERIODS_PER_CALL", 16)  # 50 samples in windows of 16
+    case = spec(duration=0.05, max_desired_torque=100.0)
+    commanded = (0.0, 0.0, 101.0) if fails else (10.0, 0.0, 0.0)
+    seconds = loop.loop_seconds(case, probe(commanded))
+    assert seconds >= 0.0
+    if fails:  # |τ_d| = 101 > 100 at the first sample: one call, one sample written
+        assert calls == [(0, 16, 1)]
+    else:
+        assert [(first, size) for first, size, _ in calls] == [(0, 16), (16, 16), (32, 16), (48, 2)]
+        assert all(got == size for _, size, got in calls)
+
+
+@pytest.mark.parametrize("bound", [0.1, 0.2, 0.3])
+def test_a_failure_inside_a_log_period_records_that_periods_means_so_far(bound: float) -> None:
+    """Logging at 100 Hz (10 control periods per sample), a run that loses tracking: the last
+    sample holds the means over the periods run before the failure. The torques and the
+    external torque are constant here (the probe's command; an ω = 0 term at phase π/2), so
+    every mean is that constant, the partial one too."""
+    from rafnn_cli.sim.specs import STATUS_TEXT, STATUS_TRACKING_LOST, Disturbance
+
+    constant = Disturbance("tau0", (2.0, -1.0, 0.5), 0.0, math.pi / 2)
+    case = spec(duration=1.0, max_position_error=bound, log_rate=100.0, disturbances=(constant,))
+    run = loop.run_closed_loop(case, probe((10.0, -5.0, 2.0)))
+    assert run.failure == STATUS_TEXT[STATUS_TRACKING_LOST]
+    failed_period = round(run.failure_time / case.control_period)
+    assert failed_period % 10 != 9, "the failure must fall inside a log period"
+    assert len(run.time) == failed_period // 10 + 1
+    for name in ("desired", "commanded", "applied"):
+        values = getattr(run, name)
+        np.testing.assert_allclose(values, np.broadcast_to(values[0], values.shape), rtol=1e-12, err_msg=name)
+    np.testing.assert_array_equal(run.desired[-1], run.commanded[-1])
+    np.testing.assert_allclose(run.desired[-1], [10.0, -5.0, 2.0], rtol=1e-12)
+    np.testing.assert_allclose(run.disturbance, np.broadcast_to([2.0, -1.0, 0.5], run.disturbance.shape), rtol=1e-12)
+
+
+def test_a_plant_state_that_becomes_non_finite_ends_the_run_there() -> None:
+    """Two external torques of 1e308 N m from t = 30.5 ms add to inf: the plant's state becomes
+    non-finite in the period holding the onset (30 .. 31 ms), and the run stops there as
+    non-finite, not later on a bound the NaN state no longer trips."""
+    from rafnn_cli.sim.specs import STATUS_NON_FINITE, STATUS_TEXT, Disturbance
+
+    huge = Disturbance("huge", (1e308, 1e308, 1e308), 0.0, math.pi / 2, onset=0.0305)
+    case = spec(duration=0.1, disturbances=(huge, dataclasses.replace(huge, name="again")))
+    run = loop.run_closed_loop(case, probe((0.0, 0.0, 0.0)))
+    assert run.failure == STATUS_TEXT[STATUS_NON_FINITE]
+    assert run.failure_time == pytest.approx(0.030, abs=1e-12)
+    assert len(run.time) == 31 and np.all(np.isfinite(run.position))
