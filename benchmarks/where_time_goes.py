@@ -2,11 +2,13 @@
 
     .venv/bin/python benchmarks/where_time_goes.py [--repeat 3] [--only tune|compare|report|samples]
 
-Each command runs in a fresh process (warm numba caches; a first fresh ``compare`` warms them and
-is not counted) with the simulation's compiled calls timed on their thread's CPU clock in every
-process the command uses (its forked workers inherit the timing; the batch's threads time
-themselves): ``_Engine._call`` of ``sim/loop.py`` (every sampled and continuous run) and
-``_run_chunk`` of ``sim/batch.py`` (the batch entry point, stacking and the compiled call).
+Each command runs in a fresh process (warm numba caches; a first ``compare`` and a first
+``--samples`` run warm them and are not counted) with the simulation's compiled calls timed on
+their thread's CPU clock in every process the command uses (its forked workers inherit the
+timing; the batch's threads time themselves): ``_Engine._call`` of ``sim/loop.py`` (every sampled
+and continuous run) and
+``_run_chunk`` of ``sim/batch.py`` (the batch entry point, stacking and the compiled call),
+patched when the command imports them (a command that never simulates loads no more than usual).
 Prints, per command, the median wall time, the median CPU time of all its processes (user +
 system) and the simulation's share of that CPU. Rows:
 
@@ -35,7 +37,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent.parent
 
 _BOOTSTRAP = r"""
-import json, os, sys, time
+import importlib.abc, importlib.util, json, os, sys, time
 LOG = os.environ["RAFNN_SIMULATION_LOG"]
 
 def record(seconds):
@@ -51,9 +53,30 @@ def timed(function):
             record(time.thread_time() - started)
     return wrapper
 
-from rafnn_cli.sim import batch, loop
-loop._Engine._call = timed(loop._Engine._call)
-batch._run_chunk = timed(batch._run_chunk)
+PATCHES = {
+    "rafnn_cli.sim.loop": lambda module: setattr(module._Engine, "_call", timed(module._Engine._call)),
+    "rafnn_cli.sim.batch": lambda module: setattr(module, "_run_chunk", timed(module._run_chunk)),
+}
+
+class Patcher(importlib.abc.MetaPathFinder):
+    # times the simulation once its module is imported, so a command that never simulates
+    # imports nothing more than it would (numba stays unloaded for a reused report)
+    def find_spec(self, name, path, target=None):
+        if name not in PATCHES:
+            return None
+        sys.meta_path.remove(self)
+        try:
+            spec = importlib.util.find_spec(name)
+        finally:
+            sys.meta_path.insert(0, self)
+        execute = spec.loader.exec_module
+        def exec_module(module):
+            execute(module)
+            PATCHES[name](module)
+        spec.loader.exec_module = exec_module
+        return spec
+
+sys.meta_path.insert(0, Patcher())
 from rafnn_cli.cli import main
 main()
 """
@@ -102,6 +125,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="rafnn-time-") as folder:
         scratch, log = Path(folder), Path(folder) / "simulation.jsonl"
         _run(_command("compare", scratch), log)  # warm-up: the kernels into numba's cache
+        _run(["compare", "--world", "none", "--samples", "2", "--runs", str(scratch / "warm"), "-q"], log)  # batch
         for repeat in range(args.repeat):
             for name in names:
                 for part in ("tune", "runs", "out"):
