@@ -5,10 +5,10 @@
 Each command runs in a fresh process (warm numba caches; a first ``compare`` and a first
 ``--samples`` run warm them and are not counted) with the simulation's compiled calls timed on
 their thread's CPU clock in every process the command uses (its forked workers inherit the
-timing; the batch's threads time themselves): ``_Engine._call`` of ``sim/loop.py`` (every sampled
-and continuous run) and
-``_run_chunk`` of ``sim/batch.py`` (the batch entry point, stacking and the compiled call),
-patched when the command imports them (a command that never simulates loads no more than usual).
+timing; the batch's threads time themselves): ``_Engine._call`` of ``sim/loop.py`` (every
+sampled and continuous run) and ``_run_chunk`` of ``sim/batch.py`` (the batch entry point,
+stacking and the compiled call), patched when the command imports them (a command that never
+simulates loads no more than usual).
 Prints, per command, the median wall time, the median CPU time of all its processes (user +
 system) and the simulation's share of that CPU. Rows:
 
