@@ -9,20 +9,15 @@ on the same samples, exactly.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
 from rafnn_cli import runner
-from rafnn_cli.analysis.batch_metrics import SPECTRUM_METRIC, batch_headline
+from rafnn_cli.analysis.batch_metrics import batch_headline
 from rafnn_cli.analysis.comparison import metrics_settings, perturbed_case
-from rafnn_cli.analysis.metrics import compute_available, headline_names, run_metrics_frame
 from rafnn_cli.config import load_case, load_gain_set, with_spec
 from rafnn_cli.sim.batch import BatchConfig
-from rafnn_cli.sim.loop import run_closed_loop
-
-RELATIVE = 1e-12
+from tests.batch_checks import assert_batch_matches_single_runs
 
 
 def _configs() -> tuple[list[BatchConfig], list]:  # type: ignore[type-arg]
@@ -60,26 +55,7 @@ def batch():  # type: ignore[no-untyped-def]
 
 def test_batch_runs_match_single_runs(batch) -> None:  # type: ignore[no-untyped-def]
     configs, settings, runs = batch
-    statuses = set()
-    for config, setting, got in zip(configs, settings, runs, strict=True):
-        run = run_closed_loop(config.spec, config.controller, config.seed)
-        statuses.add(run.status)
-        assert (got.status, got.failure, got.failure_time) == (run.status, run.failure, run.failure_time)
-        names = headline_names(setting)
-        assert list(got.metrics) == list(names)
-        if not run.completed:
-            assert all(math.isnan(value) for value in got.metrics.values())
-            continue
-        expected = compute_available(run_metrics_frame(run), setting, names)
-        for name in names:
-            want = float(expected.get(name, math.nan))  # type: ignore[arg-type]
-            value = got.metrics[name]
-            if math.isnan(want):
-                assert math.isnan(value), name
-            elif name == SPECTRUM_METRIC:
-                assert value == want, name
-            else:
-                assert value == pytest.approx(want, rel=RELATIVE, abs=0), name
+    statuses = assert_batch_matches_single_runs(configs, settings, runs)
     assert statuses == {"completed", "diverged"}
 
 

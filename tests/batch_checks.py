@@ -1,0 +1,50 @@
+"""The check both batch test files make: every batch run equals its single run, metric by metric.
+
+Runs: the status, failure and failure time equal those of
+:func:`rafnn_cli.sim.loop.run_closed_loop` (the kernel call is the same). Metrics: each headline
+metric equals :func:`compute_available` on the single run's lean frame to relative
+:data:`RELATIVE` (the kernel sums in another order than polars); the spectrum, the same function
+on the same samples, exactly; a diverged run has every metric NaN.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import pytest
+
+from rafnn_cli.analysis.batch_metrics import SPECTRUM_METRIC
+from rafnn_cli.analysis.metrics import compute_available, headline_names, run_metrics_frame
+from rafnn_cli.sim.batch import BatchConfig
+from rafnn_cli.sim.loop import run_closed_loop
+
+RELATIVE = 1e-12
+
+
+def assert_batch_matches_single_runs(
+    configs: Sequence[BatchConfig], settings: Sequence[Any], runs: Sequence[Any]
+) -> set[str]:
+    """Assert the check above for every configuration; returns the statuses the single runs ended with."""
+    statuses = set()
+    for config, setting, got in zip(configs, settings, runs, strict=True):
+        run = run_closed_loop(config.spec, config.controller, config.seed)
+        statuses.add(run.status)
+        assert (got.status, got.failure, got.failure_time) == (run.status, run.failure, run.failure_time)
+        names = headline_names(setting)
+        assert list(got.metrics) == list(names)
+        if not run.completed:
+            assert all(math.isnan(value) for value in got.metrics.values())
+            continue
+        expected = compute_available(run_metrics_frame(run), setting, names)
+        for name in names:
+            want = float(expected.get(name, math.nan))  # type: ignore[arg-type]
+            value = got.metrics[name]
+            if math.isnan(want):
+                assert math.isnan(value), name
+            elif name == SPECTRUM_METRIC:
+                assert value == want, name
+            else:
+                assert value == pytest.approx(want, rel=RELATIVE, abs=0), name
+    return statuses
