@@ -372,6 +372,19 @@ def test_rosenbrock23_is_accurate_and_takes_long_steps_on_a_stiff_plant() -> Non
     assert info["steps_accepted"] <= 4 * len(run.time), info
 
 
+def _driven_arm_reference(spec, times: np.ndarray):  # type: ignore[no-untyped-def]
+    """The arm with its controller's torque zero (PID off), driven only by the case's external
+    torques: DOP853 at rtol 1e-12 on the sympy arm (no Coulomb friction), sampled at ``times``."""
+    arm = ArmReference(coulomb=0.0)
+    plain = ReferenceLoop(dataclasses.replace(spec, sensor=SensorModel()), arm)
+
+    def rhs(t: float, x: np.ndarray) -> np.ndarray:
+        return np.concatenate([x[3:], arm.acceleration(x[:3], x[3:], -plain.external(t))])
+
+    x0 = np.concatenate([spec.initial_position, spec.initial_velocity])
+    return solve_ivp(rhs, (0.0, times[-1]), x0, method="DOP853", t_eval=times, rtol=1e-12, atol=1e-14)
+
+
 def test_rosenbrock23_is_second_order() -> None:
     """One step per log period (loose tolerances): halving the period divides the error against
     the reference by ~4 (a 2nd-order method; a wrong stage weight or stage time makes it 1st)."""
@@ -389,14 +402,7 @@ def test_rosenbrock23_is_second_order() -> None:
         )
         run = execute(RunRequest(case, _zero_pid(), 0))
         assert run.completed and run.integration["steps_accepted"] == len(run.time)
-        arm = ArmReference(coulomb=0.0)
-        plain = ReferenceLoop(dataclasses.replace(case.spec, sensor=SensorModel()), arm)
-
-        def rhs(t: float, x: np.ndarray, plain=plain, arm=arm) -> np.ndarray:
-            return np.concatenate([x[3:], arm.acceleration(x[:3], x[3:], -plain.external(t))])
-
-        x0 = np.concatenate([case.spec.initial_position, case.spec.initial_velocity])
-        solution = solve_ivp(rhs, (0.0, run.time[-1]), x0, method="DOP853", t_eval=run.time, rtol=1e-12, atol=1e-14)
+        solution = _driven_arm_reference(case.spec, run.time)
         errors.append(np.max(np.abs(run.position - solution.y[:3].T)))
     ratio = errors[0] / errors[1]
     assert 3.0 < ratio < 5.5, (errors, ratio)
@@ -429,14 +435,7 @@ def test_the_rosenbrock_methods_keep_their_order_with_a_fast_time_varying_torque
         )
         run = execute(RunRequest(case, _zero_pid(), 0))
         assert run.completed and run.integration["steps_accepted"] == len(run.time)
-        arm = ArmReference(coulomb=0.0)
-        plain = ReferenceLoop(dataclasses.replace(case.spec, sensor=SensorModel()), arm)
-
-        def rhs(t: float, x: np.ndarray, plain=plain, arm=arm) -> np.ndarray:
-            return np.concatenate([x[3:], arm.acceleration(x[:3], x[3:], -plain.external(t))])
-
-        x0 = np.concatenate([case.spec.initial_position, case.spec.initial_velocity])
-        solution = solve_ivp(rhs, (0.0, run.time[-1]), x0, method="DOP853", t_eval=run.time, rtol=1e-12, atol=1e-14)
+        solution = _driven_arm_reference(case.spec, run.time)
         assert np.ptp(solution.y[:3]) > 1e-3  # it moves
         state = np.hstack([run.position, run.velocity])
         errors.append(np.max(np.abs(state - solution.y.T)))

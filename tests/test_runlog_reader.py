@@ -40,6 +40,20 @@ def _joint_state(position: Any, names: Any = ("a", "b"), **fields: Any) -> dict[
     return {"name": list(names), "position": position, **fields}
 
 
+def _bare_writer(stream) -> Writer:  # type: ignore[no-untyped-def]
+    """An mcap writer with no summary section, statistics, indexes, chunks or repeated records."""
+    return Writer(
+        stream,
+        compression=CompressionType.NONE,
+        index_types=IndexType.NONE,
+        repeat_channels=False,
+        repeat_schemas=False,
+        use_chunking=False,
+        use_statistics=False,
+        use_summary_offsets=False,
+    )
+
+
 def _write(
     path: Path,
     channels: dict[str, tuple[str, str, bytes, list[tuple[int, bytes]]]],
@@ -49,19 +63,7 @@ def _write(
 ) -> Path:
     """topic -> (message encoding, schema name, schema data, [(log time, payload)]), written in this order."""
     with path.open("wb") as stream:
-        if summary:
-            writer = Writer(stream, compression=CompressionType.NONE)
-        else:
-            writer = Writer(
-                stream,
-                compression=CompressionType.NONE,
-                index_types=IndexType.NONE,
-                repeat_channels=False,
-                repeat_schemas=False,
-                use_chunking=False,
-                use_statistics=False,
-                use_summary_offsets=False,
-            )
+        writer = Writer(stream, compression=CompressionType.NONE) if summary else _bare_writer(stream)
         writer.start()
         for topic, (encoding, schema_name, schema_data, messages) in channels.items():
             schema_encoding = "ros2msg" if encoding == "cdr" else "jsonschema"
@@ -251,16 +253,7 @@ def _copy_without_summary(source: Path, target: Path) -> Path:
         attachments = list(reader.iter_attachments())
         metadata = list(reader.iter_metadata())
     with target.open("wb") as stream:
-        writer = Writer(
-            stream,
-            compression=CompressionType.NONE,
-            index_types=IndexType.NONE,
-            repeat_channels=False,
-            repeat_schemas=False,
-            use_chunking=False,
-            use_statistics=False,
-            use_summary_offsets=False,
-        )
+        writer = _bare_writer(stream)
         writer.start()
         schema_ids: dict[int, int] = {}
         channel_ids: dict[int, int] = {}
