@@ -39,6 +39,31 @@ def test_tolerance_at_the_limit_lower_is_better(current: float, passed: bool) ->
         assert regression.relative_change > 0.25
 
 
+EPSILON = 2.0**-52  # sys.float_info.epsilon: the ulp of 1.0 (and of 1.25, 1.5)
+
+
+@pytest.mark.parametrize(("ulps", "passed"), [(16, True), (17, False)])
+def test_the_tolerance_rounding_slack_is_sixteen_ulps(ulps: int, passed: bool) -> None:
+    """A change of 25 % + k ε (exact: 1.25 + k ε − 1.0) against a 25 % tolerance: up to 16 ε is the
+    rounding of the tolerance and passes (16 ε × max(1, tolerance)), 17 ε fails; in both directions."""
+    current = 1.25 + ulps * EPSILON
+    assert relative_change(1.0, current) == 0.25 + ulps * EPSILON
+    result = compare_to_baseline([record({"window.rms_error": current})], [record({"window.rms_error": 1.0})], 0.25)
+    assert result.passed is passed
+
+
+@pytest.mark.parametrize(("ulps", "passed"), [(16, True), (17, False)])
+def test_the_tolerance_rounding_slack_when_higher_is_better(
+    monkeypatch: pytest.MonkeyPatch, ulps: int, passed: bool
+) -> None:
+    """−50 % − k ε (0.5 − k ε against 1.0, exact) at a 50 % tolerance: 16 ε passes, 17 ε fails."""
+    higher_is_better(monkeypatch, "window.rms_error")
+    current = 0.5 - ulps * EPSILON
+    assert relative_change(1.0, current, lower_is_better=False) == -0.5 - ulps * EPSILON
+    result = compare_to_baseline([record({"window.rms_error": current})], [record({"window.rms_error": 1.0})], 0.5)
+    assert result.passed is passed
+
+
 def test_tolerance_zero_flags_any_worsening_beyond_the_floor() -> None:
     base = [record({"window.rms_error": 1.0})]
     assert compare_to_baseline([record({"window.rms_error": 1.0})], base, 0.0).passed
@@ -117,6 +142,9 @@ def test_every_joint_of_a_list_is_compared() -> None:
     assert [r.metric for r in result.regressions] == ["rms_error_joints[3]"]
     result = compare_to_baseline([record({"rms_error_joints": [1.0, 1.0]})], base, 0.25)
     assert [m.reason for m in result.missing] == ["3 joints in the baseline, 2 now"]
+    result = compare_to_baseline([record({"rms_error_joints": [1.0, 1.0, 1.0, 1.0]})], base, 0.25)
+    assert [m.reason for m in result.missing] == ["3 joints in the baseline, 4 now"]
+    assert result.compared == 0
 
 
 def test_non_finite_values_are_saved_with_their_sign() -> None:
