@@ -229,7 +229,7 @@ def test_input_errors() -> None:
     assert metric_value(frame.drop("effort_1"), "rms_error") == 0.0  # tracking needs no torque
     with pytest.raises(InputError, match="increasing"):
         metric_value(frame.reverse(), "rms_error")
-    with pytest.raises(InputError, match="Nyquist"):
+    with pytest.raises(InputError, match=r"600 Hz is not below the Nyquist frequency 500 Hz of the log"):
         metric_value(frame, "torque_high_frequency_fraction", MetricsSettings(cutoff_frequency=600.0))
     with pytest.raises(InputError, match="error_position_j"):
         metric_value(frame.drop("error_position_1"), "rms_error")

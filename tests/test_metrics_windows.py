@@ -10,8 +10,17 @@ from __future__ import annotations
 import math
 
 import polars as pl
+import pytest
 
-from rafnn_cli.analysis.metrics import METRICS, MetricsSettings, compute_available, compute_metrics
+from rafnn_cli.analysis.metrics import (
+    EDGE_TOLERANCE,
+    METRICS,
+    MetricsSettings,
+    compute_available,
+    compute_metrics,
+    settings_for_log,
+)
+from rafnn_cli.errors import InputError
 
 ERRORS = [0.1, -0.3, 0.2, 0.4, -0.1, 0.05, 0.3]  # joint 1; joints 2, 3 are half and a third of it
 
@@ -115,3 +124,42 @@ def test_only_the_vector_metrics_say_how_the_joints_are_combined() -> None:
     for name, spec in METRICS.items():
         assert ("the vector value uses" in spec.formula) == (not spec.per_joint), name
         assert spec.per_joint == name.endswith("_joints"), name
+
+
+def test_an_after_window_ending_at_the_edge_tolerance_past_the_last_sample_fits() -> None:
+    """Samples every 0.125 s (exact) to 1.625 s, onset 1 s: the after window's last sample is at
+    onset + L − period. At exactly the last sample + EDGE_TOLERANCE it fits (the edge is inclusive,
+    as the before window's is); one ulp of the end (ε) later it ends after the run."""
+    run = pl.concat([frame(dt=0.125), frame(start=0.875, dt=0.125)])  # 14 samples, 0 to 1.625 s
+    edge = 1.625 + EDGE_TOLERANCE
+    length = edge + 0.125 - 1.0  # exact: onset + length − period == edge in floating point
+    assert 1.0 + length - 0.125 == edge
+    names = ["after.rms_error"]
+    fits = compute_metrics(run, MetricsSettings(disturbance_onset=1.0, comparison_window=length), names)
+    assert fits.get("after.rms_error") is not None, fits.unavailable
+    beyond = MetricsSettings(disturbance_onset=1.0, comparison_window=length + 2.0**-52)
+    assert "ends after the run (1.625 s)" in compute_metrics(run, beyond, names).unavailable["after"]
+
+
+def test_the_stored_metrics_settings_of_a_log_are_used_and_a_null_one_is_skipped() -> None:
+    """A log's ``metrics`` metadata (the settings its case was measured with): its numbers are
+    used, a null one is as if absent, keys that are not settings are ignored; given values win."""
+    stored = {"metrics": {"window_start": 2.5, "convergence_threshold": 0.02, "disturbance_onset": None, "x": "y"}}
+    settings = settings_for_log(stored)
+    assert (settings.window_start, settings.convergence_threshold) == (2.5, 0.02)
+    assert settings.disturbance_onset is None and settings.cutoff_frequency == MetricsSettings().cutoff_frequency
+    assert settings_for_log(stored, window_start=1.0, disturbance_onset=None).window_start == 1.0
+    assert settings_for_log({"metrics": "not a table"}) == MetricsSettings()
+    with pytest.raises(InputError, match=r"metadata metrics.window_start: expected a number, got 'soon'"):
+        settings_for_log({"metrics": {"window_start": "soon"}})
+
+
+def test_tracking_metrics_of_a_log_without_torques_need_no_effort_columns() -> None:
+    """A log with no effort columns (a recorder that logs no torques): the run-scope tracking
+    metrics are computed (the window is checked without asking for torques); a torque metric
+    is an error naming the missing column."""
+    bare = frame().drop([f"effort_{j}" for j in (1, 2, 3)])
+    values = compute_available(bare, MetricsSettings(window_start=0.2), ["rms_error", "max_error"])
+    assert values == compute_available(frame(), MetricsSettings(window_start=0.2), ["rms_error", "max_error"])
+    with pytest.raises(InputError, match="effort_1"):
+        compute_available(bare, MetricsSettings(window_start=0.2), ["rms_torque"])
