@@ -200,6 +200,31 @@ def test_metadata_that_is_not_json_is_an_input_error(tmp_path: Path) -> None:
         runlog.read_log_metadata(path)
 
 
+def _with_metadata(path: Path, records: list[tuple[str, dict[str, str]]]) -> Path:
+    with path.open("wb") as stream:
+        writer = Writer(stream, compression=CompressionType.NONE)
+        writer.start()
+        channel = writer.register_channel("/joint_states", "json", writer.register_schema("J", "jsonschema", b"{}"))
+        for time in (0, 1_000_000):
+            writer.add_message(channel, time, orjson.dumps(_joint_state([0.0, 1.0])), time)
+        for name, record in records:
+            writer.add_metadata(name, record)
+        writer.finish()
+    return path
+
+
+def test_only_the_rafnn_metadata_record_is_read(tmp_path: Path) -> None:
+    """A log with another tool's metadata record after rafnn's (names read from the file, not
+    the interned constant): the rafnn.run record is decoded; a log with only another record has
+    no rafnn metadata."""
+    ours = {runlog.JSON_KEYS: '["seed"]', "seed": "7", "case": "unit"}
+    path = _with_metadata(tmp_path / "both.mcap", [(runlog.METADATA_NAME, ours), ("recorder", {"host": "rig"})])
+    assert runlog.read_log_metadata(path) == {"seed": 7, "case": "unit"}
+    assert _read(path).metadata == {"seed": 7, "case": "unit"}
+    other = _with_metadata(tmp_path / "other.mcap", [("recorder", {"host": "rig"})])
+    assert runlog.read_log_metadata(other) == {}
+
+
 # ---------------------------------------------------------------------------------------------- joint order
 
 
@@ -286,11 +311,15 @@ def test_a_log_without_summary_or_statistics_reads_from_its_messages(tmp_path: P
     assert_frame_equal(_read(bare).frame, _read(whole, use_columnar=False).frame)
 
 
+@pytest.mark.parametrize("samples", [1, 2, 50])
 def test_a_rafnn_log_is_read_from_its_columnar_copy_without_decoding_messages(
-    tmp_path: Path, pid_run: loop.Run, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, pid_run: loop.Run, monkeypatch: pytest.MonkeyPatch, samples: int
 ) -> None:
-    path = runlog.write_run_log(tmp_path / "run.mcap", pid_run, METADATA)
+    """Whatever its length (one sample: a run that failed at once), the columnar copy is used."""
+    run = runlog._slice_run(pid_run, slice(0, samples))
+    path = runlog.write_run_log(tmp_path / "run.mcap", run, METADATA)
     expected = _read(path, use_columnar=False).frame
+    assert expected.height == samples
 
     def no_messages(*_args: Any, **_kwargs: Any) -> None:
         raise AssertionError("the messages were decoded")
@@ -475,6 +504,7 @@ def test_the_robot_description_is_stamped_with_the_first_sample(
         (_s, _c, joint_state), *_ = reader.iter_messages(topics=["/joint_states"])
         (urdf,) = [a for a in reader.iter_attachments() if a.name == runlog.URDF_ATTACHMENT]
     assert description.log_time == urdf.log_time == joint_state.log_time == expected
+    assert description.sequence == joint_state.sequence == 0  # each channel's messages are numbered from 0
 
 
 def test_a_long_rafnn_log_is_read_from_its_columnar_copy(
