@@ -225,6 +225,37 @@ def test_only_the_rafnn_metadata_record_is_read(tmp_path: Path) -> None:
     assert runlog.read_log_metadata(other) == {}
 
 
+# ---------------------------------------------------------------------------------------------- chosen topics
+
+_REFERENCE = [
+    {"name": ["a", "b"], "position": [0.5, 0.25], "velocity": [1.0, 2.0], "acceleration": [0.0, 0.0]},
+    {"name": ["a", "b"], "position": [0.75, 0.5], "velocity": [1.0, 2.0], "acceleration": [0.0, 0.0]},
+]
+
+
+@pytest.mark.parametrize("chosen", ["joint_states_topic", "reference_topic"])
+def test_a_channel_chosen_by_a_topic_named_adaptation_is_read_as_chosen(tmp_path: Path, chosen: str) -> None:
+    """A recorder's /adaptation topic (rafnn's name for its adaptation channel) chosen as the joint
+    states or the reference (``--joint-states-topic`` / ``--reference-topic``, a string given at
+    run time): it is read as the channel chosen, the same frame as the same messages on another
+    topic, and not read a second time as adaptation values."""
+    topic = "".join(["/adapt", "ation"])  # as the command line gives it: not the interned constant
+    if chosen == "joint_states_topic":
+        channels = {topic: _json_channel(_GOOD)}
+        control = {"/js": _json_channel(_GOOD)}
+        other = "/js"
+    else:
+        channels = {"/joint_states": _json_channel(_GOOD), topic: _json_channel(_REFERENCE)}
+        control = {"/joint_states": _json_channel(_GOOD), "/ref2": _json_channel(_REFERENCE)}
+        other = "/ref2"
+    log = _read(_write(tmp_path / "chosen.mcap", channels), **{chosen: topic})
+    expected = _read(_write(tmp_path / "control.mcap", control), **{chosen: other})
+    assert_frame_equal(log.frame, expected.frame)
+    assert not [c for c in log.frame.columns if c.startswith("adaptation.")]
+    if chosen == "reference_topic":
+        np.testing.assert_array_equal(log.frame["ref_position_2"].to_numpy(), [0.25, 0.5])
+
+
 # ---------------------------------------------------------------------------------------------- joint order
 
 

@@ -816,7 +816,7 @@ def _read_message_frame(
     required = (joint_states_topic, reference_topic)
     wanted = [
         topic
-        for topic in [*specs, ADAPTATION_TOPIC]
+        for topic in dict.fromkeys([*specs, ADAPTATION_TOPIC])  # a topic chosen as /adaptation: read as chosen
         if any(
             c.topic == topic and (topic in required or c.message_encoding == MESSAGE_ENCODING)
             for c in channels.values()
@@ -839,12 +839,12 @@ def _read_message_frame(
     for topic in wanted:
         if topic == joint_states_topic or not raw[topic][0]:
             continue
-        if topic == ADAPTATION_TOPIC:
-            others.append(_decode_adaptation(path, topic, raw[topic]))
-        else:
+        if topic in specs:
             times, messages = raw[topic]
             selected = _select_joints(path, topic, messages, names_wanted)
             others.append(_decode_array_channel(path, topic, specs[topic], (times, selected), n_joints))
+        else:  # rafnn's /adaptation
+            others.append(_decode_adaptation(path, topic, raw[topic]))
     return assemble_frame(base, others), names
 
 
