@@ -146,19 +146,23 @@ def test_nn_gains_are_for_three_joints() -> None:
             controller.kernel(joints, 1e-3, 0)
 
 
-def test_rafnn_centre_bound_alone_is_enforced() -> None:
-    """A gain set with the centre bound on and the width floor off (width_min = 0) still bounds
-    the centres (and leaves a narrow width alone)."""
+@pytest.mark.parametrize(("centre_bound", "width_min"), [(3.0, 0.0), (0.5, 0.0), (0.0, 1.0), (0.0, 0.25)])
+def test_rafnn_centre_bound_or_width_floor_alone_is_enforced(centre_bound: float, width_min: float) -> None:
+    """A gain set with only the centre bound on (width_min = 0; a bound under 1 too) still bounds
+    the centres and leaves a narrow width alone; with only the width floor on (centre_bound = 0)
+    it floors the widths and leaves a far centre alone."""
     gain_set = load_gain_set("rafnn")
-    table = {**gain_set.table, "robust": {**gain_set.table["robust"], "width_min": 0.0}}
-    kernel = build_controller(dataclasses.replace(gain_set, table=table)).kernel(3, 1e-3, 0)
+    robust = {**gain_set.table["robust"], "centre_bound": centre_bound, "width_min": width_min}
+    kernel = build_controller(dataclasses.replace(gain_set, table={**gain_set.table, "robust": robust})).kernel(
+        3, 1e-3, 0
+    )
     state = kernel.initial_state.copy()
     x_centres, x_widths = kernel.layout[rafnn.L_S_CENTRES], kernel.layout[rafnn.L_S_WIDTHS]
-    bound = kernel.gains[kernel.layout[rafnn.L_G_SCALARS] + rafnn.G_CENTRE_BOUND]
-    state[x_centres] = -2.0 * bound
+    state[x_centres] = -7.0
     state[x_widths] = 1e-3
     assert kernel.project(kernel.gains, kernel.layout, state) == 1
-    assert state[x_centres] == -bound and state[x_widths] == 1e-3
+    assert state[x_centres] == (-centre_bound if centre_bound > 0 else -7.0)
+    assert state[x_widths] == (width_min if width_min > 0 else 1e-3)
 
 
 @pytest.mark.parametrize(("name", "gains"), FORMS)

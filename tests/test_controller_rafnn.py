@@ -105,7 +105,10 @@ def tiny_table(inputs: str = "errors") -> dict:
 
 @pytest.mark.parametrize("inputs", ["errors", "model"])
 def test_one_step_equals_the_euler_formulas(inputs: str) -> None:
-    ctrl = RafnnController.from_gains(tiny_table(inputs), "tiny")
+    table = tiny_table(inputs)
+    # distinct per-term rates and initial values: a term's update with another term's constant shows
+    table["adaptation"].update(beta_rate=[0.001, 0.002, 0.004, 0.008], beta_initial=[1.0, 0.5, 0.25, 0.125])
+    ctrl = RafnnController.from_gains(table, "tiny")
     g = ctrl.gains
     dt, t = 1e-3, 0.25
     kernel = ctrl.kernel(3, dt, 0)
