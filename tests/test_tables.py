@@ -203,6 +203,7 @@ def test_a_single_number_is_every_entry_of_a_vector_whose_count_another_key_give
     ("controller", "change", "message"),
     [
         (NnController, ("network", "nodes", 0), "network.nodes: must be >= 1 (got 0)"),
+        (NnController, ("network", "nodes", 4097), "network.nodes: must be <= 4096 (got 4097)"),
         (NnController, ("network", "input_scale", [1.0] * 11), "network.input_scale: must have 12 entries (got 11)"),
         (NnController, ("backstepping", "lambda1", [6.0, 0.0, 6.0]), "backstepping.lambda1[1]: must be > 0 (got 0)"),
         (PidController, (None, "output_limit", 0.0), "output_limit[0]: must be > 0 (got 0)"),
@@ -221,6 +222,13 @@ def test_a_bad_nn_or_pid_gain_names_the_key(controller: Any, change: tuple[Any, 
     with pytest.raises(InputError) as error:
         controller.from_gains(document, "g.toml")
     assert _message(error) == f"g.toml: {message}"
+
+
+def test_the_nn_node_count_may_be_its_bound() -> None:
+    """4096 nodes, the largest the gain table allows, is accepted (the bound is inclusive)."""
+    document = _shipped("data", "gains", "nn", "default.toml")
+    document["network"]["nodes"] = 4096
+    assert NnController.from_gains(document, "g.toml").gains.network.nodes == 4096
 
 
 # --------------------------------------------------------------------------------------------- worlds
