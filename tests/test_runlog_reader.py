@@ -359,10 +359,12 @@ def test_a_rafnn_log_is_read_from_its_columnar_copy_without_decoding_messages(
     assert_frame_equal(_read(path).frame, expected)
 
 
-def test_a_columnar_part_without_joint_state_messages_is_not_used(tmp_path: Path) -> None:
+@pytest.mark.parametrize("rows", [1, 0])
+def test_a_columnar_part_without_joint_state_messages_is_not_used(tmp_path: Path, rows: int) -> None:
     """A /joint_states channel with no messages (so no count in the statistics) and a columnar
-    part of one row: the part does not agree with the count, the messages are read (none)."""
-    part = encode_columns({"_log_time": np.array([0], dtype=np.int64), "position_1": np.array([1.0])})
+    part of one row (it does not agree with the count) or of none (it agrees, but a log of no
+    rows is no frame): the messages are read (none)."""
+    part = encode_columns({"_log_time": np.zeros(rows, dtype=np.int64), "position_1": np.ones(rows)})
     channels = {"/joint_states": _json_channel([]), "/other": _json_channel([{"x": 1}])}
     path = _write(tmp_path / "robot.mcap", channels, attachments=((f"{runlog.FRAME_PART_PREFIX}00000.cols", part),))
     with pytest.raises(InputError, match=r"channel '/joint_states' has no messages"):
