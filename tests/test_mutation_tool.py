@@ -114,3 +114,40 @@ def test_the_configuration_covers_the_numerics() -> None:
     left_out = config["run"].get("not_mutated", {})
     assert all(reason for reason in left_out.values())
     assert numerics - mutated - set(left_out) == set()
+
+
+def test_a_test_limit_counts_its_cpu_time_and_its_fixtures_set_up() -> None:
+    """The limit is factor x (the test's CPU time + the longest set-up of each fixture it uses),
+    floored: a selected test may be the first to set up a module fixture whose map-run cost was
+    booked to a test left out, and must not time out for paying it."""
+    mapped = _map({})
+    mapped["tests"]["tests/a.py::slow"]["cpu_seconds"] = 2.0
+    mapped["tests"]["tests/b.py::other"]["cpu_seconds"] = 0.25
+    mapped["fixture_cpu"] = {"run": 5.0, "unused": 100.0}
+    run = {"timeout_factor": 4.0, "test_cpu_minimum": 3.0}
+    limits = mutate.test_limits(mapped, ["tests/a.py::slow", "tests/b.py::other", "tests/a.py::quick"], run)
+    assert limits == {"tests/a.py::slow": 28.0, "tests/b.py::other": 21.0, "tests/a.py::quick": 3.0}
+    del mapped["fixture_cpu"]  # a map written before CPU times: its wall times
+    del mapped["tests"]["tests/a.py::slow"]["cpu_seconds"]
+    assert mutate.test_limits(mapped, ["tests/a.py::slow"], run) == {"tests/a.py::slow": 12.0}
+
+
+def test_the_server_limits_each_test_by_cpu_time_and_the_selection_by_wall_time(tmp_path: Path) -> None:
+    """worker.py serve on a scratch copy: a test that spins past its CPU limit ends with TIMED_OUT
+    (the limit, not the wall-time guard, struck); a test that sleeps past that many seconds while
+    spending no CPU is not stopped by it (the machine's load cannot time a mutant out); and the
+    wall-time guard still ends a selection that hangs."""
+    (tmp_path / "tests" / "mutation").mkdir(parents=True)
+    (tmp_path / "tests" / "mutation" / "worker.py").write_text((_PATH.parent / "worker.py").read_text())
+    (tmp_path / "tests" / "test_probe.py").write_text(
+        "import time\n\n\ndef test_spins():\n    while True:\n        pass\n\n\n"
+        "def test_sleeps():\n    time.sleep(1.5)\n"
+    )
+    spins, sleeps = "tests/test_probe.py::test_spins", "tests/test_probe.py::test_sleeps"
+    with mutate.TestServer(tmp_path, dict(__import__("os").environ), [], []) as server:
+        spun = server.run([spins], ["tests/test_probe.py"], {spins: 0.5}, 60.0)
+        slept = server.run([sleeps], ["tests/test_probe.py"], {sleeps: 0.5}, 60.0)
+        hung = server.run([sleeps], ["tests/test_probe.py"], {sleeps: 30.0}, 0.5)
+    assert (spun["timeout"], spun["status"]) == (True, 75)  # worker.TIMED_OUT: the test's own limit
+    assert (slept["timeout"], slept["status"]) == (False, 0), slept["output"]
+    assert hung["timeout"] is True and hung["status"] != 75  # killed by the server's guard

@@ -264,17 +264,34 @@ def forget_bytecode(module_file: Path) -> None:
         cached.unlink(missing_ok=True)
 
 
+def test_limits(mapped: dict, tests: list[str], run: dict) -> dict[str, float]:
+    """Each selected test's limit in seconds of CPU time (worker.py's TestTimer): timeout_factor x
+    (its CPU time in the map run + the longest set-up of each fixture it uses, which it may be the
+    first to pay for in a selection where the map run's first user is left out), at least
+    test_cpu_minimum. CPU time, unlike wall time, does not grow with the machine's load, so the
+    floor can be small: a crawling mutant costs seconds, not the 15 s of a wall-time floor. A map
+    written before CPU times were recorded falls back on its wall times."""
+    fixture_cpu = mapped.get("fixture_cpu", {})
+    limits = {}
+    for test in tests:
+        info = mapped["tests"][test]
+        own = info.get("cpu_seconds", info["seconds"])
+        set_up = sum(fixture_cpu.get(name, 0.0) for name in info["fixtures"])
+        limits[test] = max(run["test_cpu_minimum"], run["timeout_factor"] * (own + set_up))
+    return limits
+
+
 def run_mutant(item, directory: Path, mapped: dict, server: TestServer, run: dict) -> WorkResult:
     """Apply one mutant in ``directory``, run its selected tests in a fork of ``server``, restore."""
     mutation = item.mutations[0]
     module = str(mutation.module_path)
     tests = select_tests(mapped, module, mutation.start_pos[0])
     files = list(dict.fromkeys(mapped["tests"][test]["file"] for test in tests))
-    # a limit per test (factor x its time in the map run, at least test_timeout_minimum) and one for
-    # the whole selection (factor x their sum, at least timeout_minimum)
-    seconds = {test: mapped["tests"][test]["seconds"] for test in tests}
-    limits = {test: max(run["test_timeout_minimum"], run["timeout_factor"] * value) for test, value in seconds.items()}
-    timeout = max(run["timeout_minimum"], run["timeout_factor"] * sum(seconds.values()))
+    limits = test_limits(mapped, tests, run)
+    # and one for the whole selection in wall time (a hang that spends no CPU): factor x the tests'
+    # time in the map run, at least timeout_minimum
+    wall = sum(mapped["tests"][test]["seconds"] for test in tests)
+    timeout = max(run["timeout_minimum"], run["timeout_factor"] * wall)
     operator = cosmic_ray.plugins.get_operator(mutation.operator_name)(**(mutation.operator_args or {}))
     path = directory / module
     try:

@@ -7,15 +7,16 @@
 context per test (its setup, call and teardown) and one per fixture set-up (``fixture:NAME``:
 what a module- or session-scoped fixture computes once serves every test that uses it). OUT.json
 gets, per mutated module, the contexts that executed each line (the empty context: at import,
-i.e. at collection), each test's file, fixtures and duration, and the third-party modules the run
-imported. mutate.py turns that into each mutant's tests: only a test that executes the mutated
-statement can tell the mutant apart, because up to that statement the mutant runs the same code.
+i.e. at collection), each test's file, fixtures, duration and CPU time, each fixture's longest
+set-up in CPU time, and the third-party modules the run imported. mutate.py turns that into each
+mutant's tests: only a test that executes the mutated statement can tell the mutant apart,
+because up to that statement the mutant runs the same code.
 
 ``serve`` imports those third-party modules (numpy, scipy, polars, sympy, numba, pytest: the bulk
 of a test run's start-up) once, and builds the references listed in config.toml's ``warm`` (test
 code that imports nothing of rafnn_cli: the sympy arm), never rafnn_cli itself, then answers one request per line
-on stdin (JSON: the test ids in order, the files holding them, a time limit per test and one for
-the whole, a log path) by forking
+on stdin (JSON: the test ids in order, the files holding them, a limit per test in seconds of
+CPU and one in wall time for the whole, a log path) by forking
 a child that runs ``pytest.main`` on exactly those tests and imports the (mutated) checkout
 afresh. The reply (one JSON line): pytest's exit status, whether the timeout struck, the seconds.
 The child writes no bytecode, so a mutant's source is always compiled from the file on disk.
@@ -99,17 +100,19 @@ def map_tests(out: Path, modules: list[str], pytest_args: list[str]) -> int:
         def __init__(self) -> None:
             self.stack = [""]
             self.tests: dict[str, dict] = {}
+            self.fixture_cpu: dict[str, float] = {}  # the longest set-up of each fixture [s of CPU]
 
         @pytest.hookimpl(hookwrapper=True)
         def pytest_runtest_protocol(self, item, nextitem):
             self.stack.append(f"test:{item.nodeid}")
             cov.switch_context(self.stack[-1])
-            started = time.perf_counter()
+            started, started_cpu = time.perf_counter(), time.process_time()
             yield
             self.tests[item.nodeid] = {
                 "file": str(item.path.relative_to(CWD)),
                 "fixtures": sorted(item.fixturenames),
                 "seconds": time.perf_counter() - started,
+                "cpu_seconds": time.process_time() - started_cpu,
                 "shared": _shared_parameters(item),
             }
             self.stack.pop()
@@ -119,7 +122,10 @@ def map_tests(out: Path, modules: list[str], pytest_args: list[str]) -> int:
         def pytest_fixture_setup(self, fixturedef, request):
             self.stack.append(f"fixture:{fixturedef.argname}")
             cov.switch_context(self.stack[-1])
+            started_cpu = time.process_time()
             yield
+            spent = time.process_time() - started_cpu
+            self.fixture_cpu[fixturedef.argname] = max(spent, self.fixture_cpu.get(fixturedef.argname, 0.0))
             self.stack.pop()
             cov.switch_context(self.stack[-1])
 
@@ -139,7 +145,8 @@ def map_tests(out: Path, modules: list[str], pytest_args: list[str]) -> int:
         and name.split(".")[0] not in {"rafnn_cli", "tests", "conftest", "coverage", "__main__"}
         and getattr(module, "__file__", None) is not None
     )
-    out.write_text(json.dumps({"status": status, "tests": contexts.tests, "lines": lines, "modules": third_party}))
+    record = {"status": status, "tests": contexts.tests, "fixture_cpu": contexts.fixture_cpu}
+    out.write_text(json.dumps({**record, "lines": lines, "modules": third_party}))
     return status
 
 
@@ -158,18 +165,19 @@ def serve(setup_file: Path) -> int:
     import pytest
 
     class TestTimer:
-        """A pytest plugin: each test (set-up, call, teardown) gets its own time limit; past it the
-        child ends with TIMED_OUT (a mutant that makes one test crawl is found at that test, not
-        after the whole selection's limit)."""
+        """A pytest plugin: each test (set-up, call, teardown) gets its own limit in seconds of the
+        child's CPU time (ITIMER_PROF: what other processes do to the machine does not move it);
+        past it the child ends with TIMED_OUT (a mutant that makes one test crawl is found at that
+        test, not after the whole selection's limit in wall time)."""
 
         def __init__(self, limits: dict[str, float]) -> None:
             self.limits = limits
 
         @pytest.hookimpl(hookwrapper=True)
         def pytest_runtest_protocol(self, item, nextitem):
-            signal.setitimer(signal.ITIMER_REAL, self.limits.get(item.nodeid, 0.0))
+            signal.setitimer(signal.ITIMER_PROF, self.limits.get(item.nodeid, 0.0))
             yield
-            signal.setitimer(signal.ITIMER_REAL, 0.0)
+            signal.setitimer(signal.ITIMER_PROF, 0.0)
 
     sys.stdout.write(json.dumps({"ready": True}) + "\n")
     sys.stdout.flush()
@@ -185,7 +193,7 @@ def serve(setup_file: Path) -> int:
             os.dup2(log, 1)
             os.dup2(log, 2)
             sys.dont_write_bytecode = True
-            signal.signal(signal.SIGALRM, lambda *_: os._exit(TIMED_OUT))
+            signal.signal(signal.SIGPROF, lambda *_: os._exit(TIMED_OUT))
             try:
                 status = int(
                     pytest.main(
