@@ -135,3 +135,12 @@ def test_a_continuous_run_records_the_reference_at_its_log_instants() -> None:
         np.testing.assert_allclose(run.ref_position[:, j], reference.offset[j] + amplitude * np.sin(angle), atol=1e-14)
         np.testing.assert_allclose(run.ref_velocity[:, j], amplitude * omega * np.cos(angle), atol=1e-13)
         np.testing.assert_allclose(run.ref_acceleration[:, j], -amplitude * omega**2 * np.sin(angle), atol=1e-12)
+
+
+@pytest.mark.parametrize("chunk", [0, -1])
+def test_chunks_of_no_sample_are_refused(chunk: int) -> None:
+    """A chunk of 0 samples would never advance the run: iter_run_chunks refuses it at the first
+    chunk asked for, instead of yielding empty chunks without end."""
+    chunks = loop.iter_run_chunks(spec(duration=0.01), probe((1.0, 2.0, 3.0)), 0, chunk)
+    with pytest.raises(ValueError, match="chunk_samples must be >= 1"):
+        next(chunks)
