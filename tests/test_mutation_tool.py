@@ -151,3 +151,66 @@ def test_the_server_limits_each_test_by_cpu_time_and_the_selection_by_wall_time(
     assert (spun["timeout"], spun["status"]) == (True, 75)  # worker.TIMED_OUT: the test's own limit
     assert (slept["timeout"], slept["status"]) == (False, 0), slept["output"]
     assert hung["timeout"] is True and hung["status"] != 75  # killed by the server's guard
+
+
+def test_the_stratified_score_weights_each_group_by_its_scored_mutants() -> None:
+    """Two groups run whole: the score is the pooled rate of the whole population, with no
+    uncertainty. A sampled group adds some even when its sample had every mutant killed."""
+    a, b = mutate.Stratum("a", 10, 10, 9, 0), mutate.Stratum("b", 30, 30, 27, 2)
+    score, low, high = mutate.stratified_score([a, b])
+    assert score == pytest.approx(100.0 * 36 / 38) and low == pytest.approx(score) and high == pytest.approx(score)
+    sampled = mutate.Stratum("c", 100, 10, 10, 0)  # 10 of 100 ran, all killed
+    score, low, high = mutate.stratified_score([a, b, sampled])
+    assert score == pytest.approx(100.0 * (36 + 100) / (38 + 100))
+    assert low < score - 1.0 and score < high <= 100.0  # the sample's 10 of 100 are not the 100
+    weighted = mutate.stratified_score([mutate.Stratum("d", 200, 20, 10, 0), a])  # 50 % over 200 weighs 20x
+    assert weighted[0] == pytest.approx(100.0 * (100 + 9) / 210)
+
+
+def _session(path: Path, outcomes: dict[tuple[str, int], str]) -> None:
+    """A cosmic-ray session of baseline.py's mutants: {(operator, line): outcome or 'not drawn'}."""
+    from cosmic_ray.work_db import WorkDB, use_db
+    from cosmic_ray.work_item import MutationSpec, TestOutcome, WorkerOutcome, WorkItem, WorkResult
+
+    path.mkdir(parents=True)
+    (path / "rafnn_cli" / "analysis").mkdir(parents=True)
+    (path / MODULE).write_text((_PATH.parents[2] / MODULE).read_text())
+    with use_db(str(path / "session.sqlite"), WorkDB.Mode.create) as db:
+        for index, ((operator, line), outcome) in enumerate(outcomes.items()):
+            spec = MutationSpec(MODULE, operator, 0, (line, 0), (line, 1))
+            db.add_work_item(WorkItem(job_id=f"job{index}", mutations=[spec]))
+            if outcome == "pending":
+                continue
+            if outcome == "not drawn":
+                result = WorkResult(output="not drawn", worker_outcome=WorkerOutcome.SKIPPED)
+            elif outcome == "operator not kept":
+                result = WorkResult(output=outcome, worker_outcome=WorkerOutcome.SKIPPED)
+            else:
+                test = TestOutcome.SURVIVED if outcome == "survived" else TestOutcome.KILLED
+                result = WorkResult(output=outcome, test_outcome=test, worker_outcome=WorkerOutcome.NORMAL)
+            db.set_result(f"job{index}", result)
+
+
+def test_combined_runs_take_each_mutants_latest_outcome_and_the_newest_runs_mutants(tmp_path: Path) -> None:
+    """A whole run, then a re-run of its survivors: the re-run's outcomes replace the first run's,
+    the mutants not re-run keep theirs, and a group counts as run whole. Mutants another group owns
+    or whose operator is not kept are not the group's; one not drawn or still pending is."""
+    lines = sorted({line for line, end in mutate.statements(MODULE) if line == end})[:4]
+    first = {("core/NumberReplacer", lines[0]): "killed", ("core/NumberReplacer", lines[1]): "survived"}
+    first |= {("core/AddNot", lines[2]): "survived", ("core/AddNot", lines[3]): "operator not kept"}
+    _session(tmp_path / "whole" / "analysis", first)
+    again = {
+        key: ("killed" if key[1] == lines[1] else "not drawn") for key in first if first[key] != "operator not kept"
+    }
+    again[("core/AddNot", lines[3])] = "operator not kept"
+    _session(tmp_path / "again" / "analysis", again)
+    config = {"group": [{"name": "analysis"}, {"name": "metrics"}]}
+    outcomes, owned = mutate.combined_outcomes([tmp_path / "whole", tmp_path / "again"], config)
+    assert owned == {"analysis": 3}
+    assert sorted((o.line, o.outcome) for o in outcomes) == [
+        (lines[0], "killed"),
+        (lines[1], "killed"),
+        (lines[2], "survived"),
+    ]
+    outcomes, owned = mutate.combined_outcomes([tmp_path / "again"], config)  # the re-run alone: a sample
+    assert owned == {"analysis": 3} and [(o.line, o.outcome) for o in outcomes] == [(lines[1], "killed")]

@@ -326,6 +326,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--report-only", type=Path, default=None, help="report a --keep directory's results so far")
     parser.add_argument("--keep", type=Path, default=None, help="work in this directory and keep it")
     parser.add_argument(
+        "--combine",
+        type=Path,
+        nargs="+",
+        default=None,
+        help="report --keep directories together, a later one's outcome of a mutant replacing an earlier "
+        "one's (a --survivors-of re-run after the whole): each group run whole or sampled, one score",
+    )
+    parser.add_argument(
         "--survivors-of",
         type=Path,
         default=None,
@@ -341,6 +349,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     config = tomllib.loads((HERE / "config.toml").read_text())
+    if args.combine is not None:
+        accepted_only = tomllib.loads((HERE / "accepted.toml").read_text()).get("accepted", [])
+        return report_combined(*combined_outcomes(args.combine, config), accepted_only, args.fail_under)
     if args.report_only is not None:  # what a (possibly unfinished) --keep directory holds so far
         accepted_only = tomllib.loads((HERE / "accepted.toml").read_text()).get("accepted", [])
         found = [
@@ -607,6 +618,11 @@ def report(outcomes: list[Outcome], accepted: list[dict], fail_under: float) -> 
         f"\nscore: {score:.1f} % of {total_scored} mutants killed, 95 % interval [{low:.1f}, {high:.1f}] % (Wilson; "
         f"equivalent survivors accepted: {total_accepted}; incompetent, not counted: {incompetent})"
     )
+    print_survivors(outcomes, accepted)
+    return 1 if score < fail_under else 0
+
+
+def print_survivors(outcomes: list[Outcome], accepted: list[dict]) -> None:
     survivors = sorted((o for o in outcomes if o.outcome == "survived"), key=lambda o: (o.module, o.line))
     if survivors:
         print("\nsurvivors:")
@@ -614,6 +630,105 @@ def report(outcomes: list[Outcome], accepted: list[dict], fail_under: float) -> 
         reason = accepted_reason(o, accepted)
         mark = f"  [accepted: {reason}]" if reason else ""
         print(f"  {o.module}:{o.line} {o.operator} #{o.occurrence}: {o.text}{mark}")
+
+
+@dataclass(frozen=True)
+class Stratum:
+    """One group's mutants in a combined report: how many it owns (at the newest run of it), how
+    many of them ran (incompetent ones left out), were detected, and survived but are accepted."""
+
+    group: str
+    owned: int
+    ran: int
+    detected: int
+    accepted: int
+
+
+def stratified_score(strata: list[Stratum], z: float = 1.959964) -> tuple[float, float, float]:
+    """The whole population's score [%] and its 95 % interval from groups run whole or sampled.
+
+    Each group's kill rate (detected / scored, scored = ran − accepted) is weighted by its scored
+    mutants in the population, owned × scored / ran. A group run whole adds no variance; a sampled
+    one adds (1 − ran / owned) p (1 − p) / (scored + 4) with Agresti–Coull's p = (detected + 2) /
+    (scored + 4), so that a small sample with every mutant killed does not claim none."""
+    weights, rates, variances = [], [], []
+    for stratum in strata:
+        scored = stratum.ran - stratum.accepted
+        if scored <= 0:
+            continue
+        weights.append(stratum.owned * scored / stratum.ran)
+        rates.append(stratum.detected / scored)
+        sampled = 1.0 - stratum.ran / stratum.owned
+        adjusted = (stratum.detected + 2) / (scored + 4)
+        variances.append(sampled * adjusted * (1.0 - adjusted) / (scored + 4))
+    total = sum(weights)
+    if not total:
+        return 100.0, 0.0, 100.0
+    score = sum(w * r for w, r in zip(weights, rates, strict=True)) / total
+    half = z * sum((w / total) ** 2 * v for w, v in zip(weights, variances, strict=True)) ** 0.5
+    return 100.0 * score, 100.0 * max(0.0, score - half), 100.0 * min(1.0, score + half)
+
+
+def combined_outcomes(directories: list[Path], config: dict) -> tuple[list[Outcome], dict[str, int]]:
+    """The mutants of several --keep directories, in order: a group's mutants are those of the last
+    directory that has the group (its code), each with the outcome of the last directory where it
+    ran (matched by module, operator, source line and rank, as --survivors-of matches them)."""
+    latest: dict[tuple, Outcome] = {}
+    owned: dict[str, set[tuple]] = {}
+    for directory in directories:
+        for group in config["group"]:
+            session = directory / group["name"] / "session.sqlite"
+            if not session.exists():
+                continue
+            keys = mutant_keys(session)
+            with use_db(str(session), WorkDB.Mode.open) as db:
+                results = {item.job_id: result for item, result in db.completed_work_items}
+            candidates = set()
+            for job_id, key in keys.items():
+                result = results.get(job_id)
+                if result is None or result.worker_outcome != WorkerOutcome.SKIPPED or result.output == "not drawn":
+                    candidates.add(key)
+            owned[group["name"]] = candidates
+            for item, outcome in completed(session):
+                mutation = item.mutations[0]
+                module, operator, text, _ = keys[item.job_id]
+                latest[keys[item.job_id]] = Outcome(
+                    group["name"], module, mutation.start_pos[0], operator, mutation.occurrence, outcome, text
+                )
+    outcomes = [latest[key] for name in owned for key in sorted(owned[name], key=str) if key in latest]
+    return outcomes, {name: len(keys) for name, keys in owned.items()}
+
+
+def report_combined(outcomes: list[Outcome], owned: dict[str, int], accepted: list[dict], fail_under: float) -> int:
+    """A table per group (owned, ran, whole or sampled) and the stratified score of the whole."""
+    print(
+        f"\n{'group':12} {'mutants':>8} {'ran':>6} {'killed':>7} {'timeout':>8} {'survived':>9} "
+        f"{'accepted':>9} {'score':>7}  run"
+    )
+    strata = []
+    for name, count in owned.items():
+        mine = [o for o in outcomes if o.group == name and o.outcome != "incompetent"]
+        killed = sum(o.outcome == "killed" for o in mine)
+        timeout = sum(o.outcome == "timeout" for o in mine)
+        survived = [o for o in mine if o.outcome == "survived"]
+        accepted_count = sum(accepted_reason(o, accepted) is not None for o in survived)
+        scored = len(mine) - accepted_count
+        score = 100.0 * (killed + timeout) / scored if scored else 100.0
+        how = "whole" if len(mine) == count else f"sampled ({100.0 * len(mine) / count:.0f} %)"
+        print(
+            f"{name:12} {count:8d} {len(mine):6d} {killed:7d} {timeout:8d} {len(survived):9d} "
+            f"{accepted_count:9d} {score:6.1f}%  {how}"
+        )
+        if mine:
+            strata.append(Stratum(name, count, len(mine), killed + timeout, accepted_count))
+    score, low, high = stratified_score(strata)
+    whole = sum(s.ran == s.owned for s in strata)
+    print(
+        f"\nscore: {score:.1f} % of the {sum(s.owned for s in strata)} mutants of {len(strata)} groups "
+        f"({whole} run whole, the others sampled), 95 % interval [{low:.1f}, {high:.1f}] % "
+        f"(stratified; equivalent survivors accepted: {sum(s.accepted for s in strata)})"
+    )
+    print_survivors(outcomes, accepted)
     return 1 if score < fail_under else 0
 
 
