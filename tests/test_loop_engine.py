@@ -144,3 +144,56 @@ def test_chunks_of_no_sample_are_refused(chunk: int) -> None:
     chunks = loop.iter_run_chunks(spec(duration=0.01), probe((1.0, 2.0, 3.0)), 0, chunk)
     with pytest.raises(ValueError, match="chunk_samples must be >= 1"):
         next(chunks)
+
+
+class _Clock:
+    """A stand-in for time.perf_counter that only moves when told (no wall time is read)."""
+
+    def __init__(self, now: float) -> None:
+        self.now = now
+
+    def __call__(self) -> float:
+        return self.now
+
+
+@pytest.mark.parametrize("periods_per_call", [16, 35])
+def test_the_bench_timers_add_up_what_the_clock_says(monkeypatch: pytest.MonkeyPatch, periods_per_call: int) -> None:
+    """rafnn bench's timers, on a clock that moves 1 s while the engine is set up and 0.25 s in
+    each kernel call: run_split_seconds gives (the whole run, the calls' part), loop_seconds the
+    calls alone. A timing of the bookkeeping, not of the machine: no real time is read."""
+    import time
+
+    clock = _Clock(10.0)
+    monkeypatch.setattr(time, "perf_counter", clock)
+    setup, call = loop._Engine.__init__, loop._Engine._call
+
+    def slow_setup(engine, *args, **kwargs):
+        setup(engine, *args, **kwargs)
+        clock.now += 1.0
+
+    def slow_call(engine, first, size, outputs):
+        clock.now += 0.25
+        return call(engine, first, size, outputs)
+
+    monkeypatch.setattr(loop._Engine, "__init__", slow_setup)
+    monkeypatch.setattr(loop._Engine, "_call", slow_call)
+    monkeypatch.setattr(loop, "CONTROL_PERIODS_PER_CALL", periods_per_call)
+    case, controller = _noisy_case(), probe((20.0, -10.0, 5.0))
+    calls = math.ceil(20 / max(1, periods_per_call // 10))  # 20 log samples, 10 periods each
+    assert loop.run_split_seconds(case, controller) == (1.0 + 0.25 * calls, 0.25 * calls)
+    assert loop.loop_seconds(case, controller) == 0.25 * calls
+    # 300 samples (more than CPython's cached small ints) in one call: the loop ends when the
+    # samples written reach the count by value, not by identity
+    monkeypatch.setattr(loop, "CONTROL_PERIODS_PER_CALL", 1 << 16)
+    assert loop.loop_seconds(spec(duration=0.3), controller) == 0.25
+
+
+def test_a_run_made_without_a_seed_is_the_seed_0_run() -> None:
+    """The entry points' default seed is 0: with the sensor noise on, another seed gives the probe
+    (which logs what it measures) other measurements."""
+    case, controller = _noisy_case(), probe((20.0, -10.0, 5.0))
+    seeded = loop.run_closed_loop(case, controller, seed=0)
+    assert not np.array_equal(seeded.adaptation, loop.run_closed_loop(case, controller, seed=1).adaptation)
+    *_, segmented = loop.run_in_segments(case, controller, segment=0.05)
+    _assert_same_run([segmented], seeded)
+    _assert_same_run(list(loop.iter_run_chunks(case, controller, chunk_samples=6)), seeded)
