@@ -12,6 +12,7 @@ sample more or less in a window, or the other side of ``>=``, changes the number
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 
 import numpy as np
@@ -234,3 +235,45 @@ def test_sensor_noise_with_several_control_periods_per_log_sample() -> None:
     _, (single,), result = _single_and_batch([case], seed=4)
     assert single.completed and result.status[0] == 0
     np.testing.assert_array_equal(result.steady_torque[0], single.applied)
+
+
+def _tiny_pid_configs(count: int) -> list[BatchConfig]:
+    spec = load_case("simulation", duration=0.002).spec  # 2 samples: the least a case may have
+    kernel = runner.build_controller(load_gain_set("pid")).kernel(3, spec.control_period, 0)
+    return [BatchConfig(spec, kernel, 0)] * count
+
+
+@pytest.mark.parametrize("given", [2, 4])
+def test_one_windows_per_configuration_or_one_for_all(given: int) -> None:
+    configs = _tiny_pid_configs(3)
+    with pytest.raises(ValueError, match="one Windows per configuration"):
+        batch.simulate_batch(configs, [Windows(0)] * given, jobs=1)
+
+
+def test_a_batch_of_more_runs_than_small_integers() -> None:
+    """257 configurations with 257 windows: the count is compared by value (257 is past
+    CPython's cache of small ints, so two equal counts are different objects)."""
+    result = batch.simulate_batch(_tiny_pid_configs(257), [Windows(0)] * 257, jobs=1)
+    assert list(result.recorded) == [2] * 257
+
+
+def test_the_kernel_measures_on_the_runs_own_sample_times(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """The times the summary is computed on are the single run's (spec.sample_times(0, n)), bit
+    for bit: shifted by a sample they would change the total variation and the convergence
+    time only by rounding, which the comparisons to the frame path (rel 1e-12) cannot see."""
+    direct = batch._DIRECT[id(batch.pid_step)]
+    parameters = inspect.signature(getattr(direct, "py_func", direct))
+    seen = []
+
+    def spy(*arguments):  # type: ignore[no-untyped-def]
+        seen.append(parameters.bind(*arguments).arguments["time"].copy())
+        return direct(*arguments)
+
+    monkeypatch.setitem(batch._DIRECT, id(batch.pid_step), spy)
+    config = _tiny_pid_configs(1)[0]
+    config = dataclasses.replace(config, spec=with_spec(load_case("simulation", duration=0.02), log_rate=500.0).spec)
+    batch.simulate_batch([config], Windows(0), jobs=1)
+    (times,) = seen
+    single = run_closed_loop(config.spec, config.controller, config.seed)
+    assert len(times) == 10 and times[0] == 0.0
+    np.testing.assert_array_equal(times, single.time)
