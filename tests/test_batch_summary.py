@@ -277,3 +277,20 @@ def test_the_kernel_measures_on_the_runs_own_sample_times(monkeypatch) -> None: 
     single = run_closed_loop(config.spec, config.controller, config.seed)
     assert len(times) == 10 and times[0] == 0.0
     np.testing.assert_array_equal(times, single.time)
+
+
+def test_an_empty_batch() -> None:
+    """No configuration (batch_headline's call when every one is in the continuous time model)."""
+    for jobs in (None, 1, 2):
+        result = batch.simulate_batch([], [], jobs=jobs)
+        assert result.summary.shape == (0, len(SUMMARY_NAMES)) and result.steady_torque == []
+
+
+def test_the_steady_torques_of_completed_runs_only() -> None:
+    """A run that stopped (the tracking bound crossed) returns no steady torques; one that completed, its own."""
+    case = load_case("simulation", duration=0.02)
+    cases = [case, with_spec(case, max_position_error=1e-6)]
+    _, singles, result = _single_and_batch(cases)
+    assert [s.status for s in singles] == ["completed", "diverged"] and list(result.status) == [0, 2]
+    np.testing.assert_array_equal(result.steady_torque[0], singles[0].applied)
+    assert result.steady_torque[1] is None
