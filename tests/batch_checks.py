@@ -1,7 +1,9 @@
 """The check both batch test files make: every batch run equals its single run, metric by metric.
 
 Runs: the status, failure and failure time equal those of
-:func:`rafnn_cli.sim.loop.run_closed_loop` (the kernel call is the same). Metrics: each headline
+:func:`rafnn_cli.sim.loop.run_closed_loop` (the kernel call is the same); a completed run's peak
+finite |τ_d| over the steady window equals the single run's exactly (a maximum: no rounding; RAFNN's
+u differs from its τ_d, so a peak taken over u shows). Metrics: each headline
 metric equals :func:`compute_available` on the single run's lean frame to relative
 :data:`RELATIVE` (the kernel sums in another order than polars); the spectrum, the same function
 on the same samples, exactly; a diverged run has every metric NaN.
@@ -13,9 +15,10 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 import pytest
 
-from rafnn_cli.analysis.batch_metrics import SPECTRUM_METRIC
+from rafnn_cli.analysis.batch_metrics import SPECTRUM_METRIC, windows_for
 from rafnn_cli.analysis.metrics import compute_available, headline_names, run_metrics_frame
 from rafnn_cli.sim.batch import BatchConfig
 from rafnn_cli.sim.loop import run_closed_loop
@@ -37,6 +40,9 @@ def assert_batch_matches_single_runs(
         if not run.completed:
             assert all(math.isnan(value) for value in got.metrics.values())
             continue
+        first = windows_for(setting, run.time)[0].window_first
+        desired = np.abs(run.desired[first:])
+        assert got.peak_desired_torque == np.max(desired[np.isfinite(desired)])
         expected = compute_available(run_metrics_frame(run), setting, names)
         for name in names:
             want = float(expected.get(name, math.nan))  # type: ignore[arg-type]

@@ -137,3 +137,14 @@ def test_the_summary_numbers_by_hand() -> None:
             assert summary["convergence_time"] == pytest.approx(expected, rel=1e-12, abs=1e-15), row
     assert [math.isnan(_converged(error, run.time, t)) for t in thresholds] == [False, False, True]
     assert _converged(error, run.time, thresholds[0]) == 0.0 < _converged(error, run.time, thresholds[1])
+
+
+@pytest.mark.parametrize("start", [0.0, 5.0])
+def test_the_convergence_time_counts_from_the_first_sample(start: float) -> None:
+    """The kernel's convergence time is measured from the first sample's time (as the metrics'
+    is), not from t = 0: ‖e‖ = 0.5, 0.3, 0.1, 0.05 at 10-ms steps crosses 0.2 half-way between
+    the second and third samples, 15 ms after the first, wherever the run's clock starts (every
+    run rafnn makes starts at t = 0, where a wrong sign of that offset cannot show)."""
+    error = np.array([[0.5, 0.0, 0.0], [0.0, 0.3, 0.0], [0.0, 0.0, 0.1], [0.05, 0.0, 0.0]])
+    time = start + 0.01 * np.arange(4.0)
+    assert batch._convergence_time(error, 4, 0.2, time) == pytest.approx(0.015, rel=1e-9)
