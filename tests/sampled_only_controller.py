@@ -6,6 +6,7 @@
   the log's period means.
 * :func:`counting_continuous_kernel`: a continuous form that counts its own evaluations;
   :func:`reference_integrating_kernel`: one that integrates the reference acceleration.
+* :func:`measuring_continuous_kernel`: one that logs the measured position it is given.
 * :func:`failing_continuous_kernel`: a continuous form that reports a fault, or commands an
   infinite torque, from a given time on (how the continuous loop stops).
 """
@@ -153,4 +154,30 @@ def reference_integrating_kernel() -> ControllerKernel:
         rate=_reference_integrating_rate,
         project=no_projection,
         n_integrated=3,
+    )
+
+
+@njit(RATE_SIGNATURE, cache=True)
+def _measuring_rate(
+    t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation
+):
+    """tau_d = u = 20 (q_ref - q); logs the measured q it is given."""
+    for j in range(q.shape[0]):
+        out_desired[j] = 20.0 * (q_ref[j] - q[j])
+        out_commanded[j] = out_desired[j]
+        out_adaptation[j] = q[j]
+    return 0
+
+
+def measuring_continuous_kernel() -> ControllerKernel:
+    """A continuous form (no integrated state) whose adaptation values are the measured positions."""
+    return ControllerKernel(
+        step=_ramp_step,
+        gains=np.array([0.0, 0.0]),
+        layout=np.zeros(1, dtype=np.int64),
+        initial_state=np.zeros(1),
+        adaptation_names=("q1_measured", "q2_measured", "q3_measured"),
+        rate=_measuring_rate,
+        project=no_projection,
+        n_integrated=0,
     )

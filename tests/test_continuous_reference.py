@@ -28,7 +28,7 @@ from scipy.integrate import RK45, solve_ivp
 
 from rafnn_cli.config import load_case, load_gain_set, with_spec
 from rafnn_cli.runner import RunRequest, build_controller, execute
-from rafnn_cli.sim import loop
+from rafnn_cli.sim import continuous, loop
 from rafnn_cli.sim.specs import (
     STATUS_CONTROLLER_FAULT,
     STATUS_NON_FINITE,
@@ -292,12 +292,18 @@ def test_an_infinite_command_inside_a_step_is_non_finite(method: str) -> None:
     """u = +inf from t = 10.5 ms, inside a log period: every step whose stages reach it is
     rejected for a non-finite error estimate and the step shrinks towards that instant until the
     clock cannot resolve it; the run then says non-finite (what made the step shrink), not that the
-    step fell below its minimum, at the step's start just before 10.5 ms."""
+    step fell below its minimum, at the step's start just before 10.5 ms. Each of those rejections
+    counts once: DOPRI5's evaluations are one per log instant and 6 per attempt (this plug-in
+    has no projection), so they fix accepted + rejected."""
     tolerances = dataclasses.replace(DOPRI5, method=method)
     run = loop.run_closed_loop(_case(tolerances).spec, failing_continuous_kernel(infinite_command_at=0.0105), seed=SEED)
     assert run.status == "diverged" and run.failure == STATUS_TEXT[STATUS_NON_FINITE]
     assert 0.0105 - tolerances.max_step <= run.failure_time < 0.0105 and len(run.time) == 11
     assert np.all(np.isfinite(run.position)) and np.all(np.isfinite(run.desired))
+    info = run.integration
+    assert info["steps_rejected"] > 10  # the step shrank through the non-finite estimates
+    if method == "dopri5":
+        assert info["rhs_evaluations"] == len(run.time) + 6 * (info["steps_accepted"] + info["steps_rejected"])
 
 
 def test_a_step_below_the_clock_resolution_ends_the_run() -> None:
@@ -441,6 +447,7 @@ def test_the_rosenbrock_methods_keep_their_order_with_a_fast_time_varying_torque
         errors.append(np.max(np.abs(state - solution.y.T)))
     ratio = errors[0] / errors[1]
     assert low < ratio < high, (errors, ratio)
+    assert round(math.log2(ratio)) == continuous.METHOD_ORDER[method]  # the order the module declares
 
 
 @pytest.mark.parametrize("method", ["dopri5", "rosenbrock23", "ros34pw2"])
@@ -512,20 +519,36 @@ def test_a_controller_fault_at_the_first_instant_ends_the_run_there() -> None:
     assert run.failure_time == 0.0 and len(run.time) == 1
 
 
+def test_the_controller_measures_the_position_through_the_encoder() -> None:
+    """With an encoder of 1 mrad (no noise) the controller is given q rounded to the nearest
+    multiple of the resolution: the measuring plug-in logs what it was given at each log instant,
+    which must be resolution × floor(q / resolution + 0.5) of the logged position, bit for bit."""
+    from tests.sampled_only_controller import measuring_continuous_kernel
+
+    resolution = 1e-3
+    case = _case(SETTINGS["one_step_per_period"])
+    spec = with_spec(case, duration=0.02, sensor=SensorModel(encoder_resolution=resolution)).spec
+    run = loop.run_closed_loop(spec, measuring_continuous_kernel(), 0)
+    assert run.completed, run.failure
+    expected = resolution * np.floor(run.position / resolution + 0.5)
+    np.testing.assert_array_equal(run.adaptation, expected)
+    assert np.any(run.adaptation != run.position) and np.ptp(expected) >= 10 * resolution  # rounded, and it moves
+
+
+@pytest.mark.parametrize("size", [6, 10])
 @pytest.mark.parametrize("matrix", ["random", "cyclic", "reversed"])
-def test_the_plant_block_solve_is_a_linear_solve(matrix: str) -> None:
+def test_the_plant_block_solve_is_a_linear_solve(matrix: str, size: int) -> None:
     """The W-methods' linear solve: W is the identity but for its leading 6 x 6 block; the result
     equals numpy's solve for a general block and for blocks that need row swaps (a cyclic shift: each
-    column's only non-zero is one row below the diagonal; the reversed identity)."""
-    from rafnn_cli.sim import continuous
-
+    column's only non-zero is one row below the diagonal; the reversed identity). Also for the block
+    alone (size 6): the back substitution must stop at row 0 (one row more, r = -1, writes the last
+    entry, which for a longer vector the identity part overwrites afterwards)."""
     rng = np.random.default_rng(5)
     block = {
         "random": rng.normal(size=(6, 6)) + 3.0 * np.eye(6),
         "cyclic": np.roll(np.diag(rng.uniform(1.0, 2.0, 6)), 1, axis=0),
         "reversed": np.fliplr(np.diag(rng.uniform(1.0, 2.0, 6))),
     }[matrix]
-    size = 10
     rhs = rng.normal(size=size)
     out = np.full(size, np.nan)
     continuous._solve_plant_block(block.copy(), rhs.copy(), out, size)
