@@ -266,7 +266,7 @@ def test_a_bound_crossed_ends_the_run_where_the_reference_says(bound: str, value
     assert run.failure_time == pytest.approx(expected["failure_time"], rel=1e-6, abs=1e-15)
     assert len(run.time) == len(expected["position"])
     np.testing.assert_allclose(run.position, expected["position"], rtol=0, atol=1e-9)
-    for name in ("desired", "applied", "disturbance"):
+    for name in ("desired", "commanded", "applied", "disturbance"):  # at t = 0: the values there, per joint
         np.testing.assert_allclose(getattr(run, name), expected[name], rtol=1e-6, atol=1e-8, err_msg=name)
 
 
@@ -414,16 +414,20 @@ def test_rosenbrock23_is_second_order() -> None:
     assert 3.0 < ratio < 5.5, (errors, ratio)
 
 
-@pytest.mark.parametrize(("method", "low", "high"), [("rosenbrock23", 3.0, 5.5), ("ros34pw2", 6.0, 11.0)])
+@pytest.mark.parametrize(
+    ("method", "low", "high", "ceiling"), [("rosenbrock23", 3.0, 5.5, 1.2e-3), ("ros34pw2", 6.0, 11.0, 2.5e-5)]
+)
 def test_the_rosenbrock_methods_keep_their_order_with_a_fast_time_varying_torque(
-    method: str, low: float, high: float
+    method: str, low: float, high: float, ceiling: float
 ) -> None:
     """The W-methods' ∂f/∂t terms (f depends on t through the external torque): a 60 N m torque
     at 50 rad/s drives the arm (PID off), one step per log period; halving the period divides the
     error of (q, q̇) against DOP853 on the sympy arm by ~2^p (p = 2, 3). A wrong γ_i weight of
     the time column drops the order (planted: ROS34PW2's γ_2 and γ_4 weights); the free-arm
     order test (autonomous, ∂f/∂t = 0) cannot show it. Leaving the time column out altogether keeps
-    the order (a W-method's is kept with any Jacobian): that costs steps on stiff runs instead."""
+    the order (a W-method's is kept with any Jacobian): that costs steps on stiff runs instead, and
+    accuracy: the error at the 1-ms period stays under ``ceiling`` (measured: rosenbrock23 9.6e-4,
+    1.5e-3 with its ∂f/∂t by differences wrong, ``(f1 - f0) - δt``; ros34pw2 2.0e-5)."""
     errors = []
     for period in (2e-3, 1e-3):
         tolerances = dataclasses.replace(
@@ -447,6 +451,7 @@ def test_the_rosenbrock_methods_keep_their_order_with_a_fast_time_varying_torque
         errors.append(np.max(np.abs(state - solution.y.T)))
     ratio = errors[0] / errors[1]
     assert low < ratio < high, (errors, ratio)
+    assert errors[1] < ceiling, errors
     assert round(math.log2(ratio)) == continuous.METHOD_ORDER[method]  # the order the module declares
 
 
