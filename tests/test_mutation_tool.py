@@ -5,7 +5,8 @@ On a hand-made coverage map: a statement executed by one test selects that test;
 while a fixture was set up selects every user of the fixture; one executed at import (the empty
 context: module level, a def's defaults) or outside any statement selects every test; a test
 file that caches between its tests is selected whole; a statement no test executes still runs
-the cheapest test (the module must import). And the Wilson interval the score is printed with.
+the cheapest test (the module must import). And the Wilson interval the score is printed with,
+and how an accepted survivor is matched.
 """
 
 from __future__ import annotations
@@ -89,6 +90,18 @@ def test_wilson_interval_of_the_documented_sample() -> None:
     low, high = mutate.wilson_interval(102, 114)  # docs/testing.md: 89.5 %, [82.5, 93.9]
     assert (round(low, 1), round(high, 1)) == (82.5, 93.9)
     assert mutate.wilson_interval(0, 0) == (0.0, 100.0)
+
+
+def test_an_accepted_entry_with_a_function_matches_that_function_only() -> None:
+    """The same line text in two functions: an entry naming one accepts only its mutant."""
+    entry = {"module": MODULE, "line": "x = 1", "operator": "core/NumberReplacer", "function": "_one", "reason": "r"}
+
+    def outcome(function: str):  # type: ignore[no-untyped-def]
+        return mutate.Outcome("g", MODULE, 3, "core/NumberReplacer", 0, "survived", "x = 1", function)
+
+    assert mutate.accepted_reason(outcome("_one"), [entry]) == "r"
+    assert mutate.accepted_reason(outcome("_other"), [entry]) is None
+    assert mutate.accepted_reason(outcome("_other"), [{**entry, "function": ".*"}]) == "r"
 
 
 def test_the_configuration_covers_the_numerics() -> None:

@@ -55,6 +55,7 @@ class Outcome:
     occurrence: int
     outcome: str  # "killed", "survived", "timeout", "incompetent"
     text: str  # the mutated source line, stripped
+    function: str = ""  # the top-level def, class or assigned name holding it (cosmic-ray's definition_name)
 
 
 def copy_checkout(target: Path) -> None:
@@ -539,6 +540,7 @@ def read_outcomes(name: str, directory: Path, chosen_ids: set[str] | None = None
                     mutation.occurrence,
                     outcome,
                     lines[mutation.start_pos[0] - 1].strip(),
+                    mutation.definition_name or "",
                 )
             )
     return outcomes
@@ -550,6 +552,7 @@ def accepted_reason(outcome: Outcome, accepted: list[dict]) -> str | None:
             re.fullmatch(entry.get("module", ".*"), outcome.module)
             and (entry["line"] == outcome.text if "line" in entry else re.match(entry["pattern"], outcome.text))
             and re.fullmatch(entry.get("operator", ".*"), outcome.operator)
+            and re.fullmatch(entry.get("function", ".*"), outcome.function)
         ):
             return entry["reason"]
     return None
