@@ -137,12 +137,41 @@ def test_a_built_in_controller_called_directly_equals_its_first_class_call(name:
         assert loop.chunk_kernel(controller.kernel(3, 1e-3, 0).step)[1] == ()
 
 
-@pytest.mark.parametrize("fails", [False, True])
+def test_run_closed_loop_defaults_to_seed_0_and_the_direct_pid_loop(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without a seed a noisy run is seed 0's (the probe logs the measured q it was given), and
+    PID goes through its own copy of the loop that calls its step directly unless asked not to."""
+    from rafnn_cli import runner
+    from rafnn_cli.config import load_gain_set
+
+    noisy = spec(sensor=SensorModel(position_noise=1e-3, velocity_noise=1e-2))
+    default, zero = (
+        loop.run_closed_loop(noisy, probe((1.0, 2.0, 3.0))),
+        loop.run_closed_loop(noisy, probe((1.0, 2.0, 3.0)), 0),
+    )
+    np.testing.assert_array_equal(default.adaptation, zero.adaptation)
+    assert np.any(default.adaptation[:, :3] != default.position)  # the noise is on
+    asked: list[bool] = []
+    original = loop.chunk_kernel
+
+    def spy(step, direct=True):  # type: ignore[no-untyped-def]
+        asked.append(direct)
+        return original(step, direct)
+
+    monkeypatch.setattr(loop, "chunk_kernel", spy)
+    pid = runner.build_controller(load_gain_set("pid")).kernel(3, noisy.control_period, 0)
+    loop.run_closed_loop(noisy, pid)
+    loop.run_closed_loop(noisy, pid, direct=False)
+    assert asked == [True, False]
+
+
+@pytest.mark.parametrize(("fails", "log_rate"), [(False, 1000.0), (True, 1000.0), (False, 50.0)])
 def test_loop_seconds_runs_every_sample_once_and_stops_at_a_failure(
-    monkeypatch: pytest.MonkeyPatch, fails: bool
+    monkeypatch: pytest.MonkeyPatch, fails: bool, log_rate: float
 ) -> None:
     """``rafnn bench``'s loop time: the engine is called on consecutive windows from sample 0 to
-    the run's end (its samples written once each), and not again after the run fails."""
+    the run's end (its samples written once each), and not again after the run fails. A log
+    sample of more control periods than a call may run (20 at 50 Hz, with 16 per call) is one
+    sample per call."""
     calls: list[tuple[int, int, int]] = []
     original = loop._Engine._call
 
@@ -153,11 +182,13 @@ def test_loop_seconds_runs_every_sample_once_and_stops_at_a_failure(
 
     monkeypatch.setattr(loop._Engine, "_call", spy)
     monkeypatch.setattr(loop, "CONTROL_PERIODS_PER_CALL", 16)  # 50 samples in windows of 16
-    case = spec(duration=0.05, max_desired_torque=100.0)
+    case = spec(duration=0.05 if log_rate == 1000.0 else 0.1, max_desired_torque=100.0, log_rate=log_rate)
     commanded = (0.0, 0.0, 101.0) if fails else (10.0, 0.0, 0.0)
     seconds = loop.loop_seconds(case, probe(commanded))
     assert seconds >= 0.0
-    if fails:  # |τ_d| = 101 > 100 at the first sample: one call, one sample written
+    if log_rate == 50.0:  # 5 samples of 20 periods each
+        assert calls == [(k, 1, 1) for k in range(5)]
+    elif fails:  # |τ_d| = 101 > 100 at the first sample: one call, one sample written
         assert calls == [(0, 16, 1)]
     else:
         assert [(first, size) for first, size, _ in calls] == [(0, 16), (16, 16), (32, 16), (48, 2)]
