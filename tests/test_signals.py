@@ -53,6 +53,25 @@ def test_the_sine_reference_and_its_derivatives_by_hand() -> None:
             np.testing.assert_allclose((position[j], velocity[j], acceleration[j]), expected, rtol=1e-14, atol=1e-15)
 
 
+def test_the_sampled_reference_at_many_times_by_hand() -> None:
+    """``sample_sine_reference`` (the continuous runs' logged reference, ``SineReference.sample``):
+    every joint at every time, the formulas above; two references of the same shape one after
+    the other (so a result left unwritten cannot pass as the memory of the last one)."""
+    from rafnn_cli.sim.signals import sample_sine_reference
+    from rafnn_cli.sim.specs import SineReference
+
+    time = np.linspace(0.0, 2.0, 41)
+    for sign in (1.0, -1.0):
+        reference = SineReference((0.5, 0.8 * sign, 1.2), (0.3, 0.5, 0.5), (0.3, -0.4, -0.4), (0.1, 0.0, -0.2 * sign))
+        position, velocity, acceleration = sample_sine_reference(reference, time)
+        omega = 2.0 * np.pi * np.array(reference.frequency)
+        angle = np.outer(time, omega) + np.array(reference.phase)
+        amplitude = np.array(reference.amplitude)
+        np.testing.assert_allclose(position, reference.offset + amplitude * np.sin(angle), rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(velocity, amplitude * omega * np.cos(angle), rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(acceleration, -amplitude * omega**2 * np.sin(angle), rtol=1e-14, atol=1e-14)
+
+
 def test_the_reusing_mean_equals_the_plain_mean_over_consecutive_periods() -> None:
     """``external_torque_mean_reusing`` over consecutive 1-ms periods (as the loop calls it, the
     cosine carried from one period's end to the next's start) equals ``external_torque_mean``; with
