@@ -6,7 +6,8 @@
   the log's period means.
 * :func:`counting_continuous_kernel`: a continuous form that counts its own evaluations;
   :func:`reference_integrating_kernel`: one that integrates the reference acceleration.
-* :func:`measuring_continuous_kernel`: one that logs the measured position it is given.
+* :func:`measuring_continuous_kernel`: one that logs the measured position it is given;
+  :func:`quadratic_rate_kernel`: one whose integrated state has the rate c t² (no torque).
 * :func:`failing_continuous_kernel`: a continuous form that reports a fault, or commands an
   infinite torque, from a given time on (how the continuous loop stops).
 """
@@ -180,4 +181,32 @@ def measuring_continuous_kernel() -> ControllerKernel:
         rate=_measuring_rate,
         project=no_projection,
         n_integrated=0,
+    )
+
+
+@njit(RATE_SIGNATURE, cache=True)
+def _quadratic_rate(
+    t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation
+):
+    """tau_d = u = 0; z' = gains[0] t^2; logs z."""
+    for j in range(q.shape[0]):
+        out_desired[j] = 0.0
+        out_commanded[j] = 0.0
+    out_rate[0] = gains[0] * t * t
+    out_adaptation[0] = state[0]
+    return 0
+
+
+def quadratic_rate_kernel(c: float) -> ControllerKernel:
+    """One integrated state z, z' = c t^2 from z = 0, and no torque: an error the integrator's
+    estimate makes known (a rate of t alone, outside the plant block)."""
+    return ControllerKernel(
+        step=_ramp_step,
+        gains=np.array([c, 0.0]),
+        layout=np.zeros(1, dtype=np.int64),
+        initial_state=np.zeros(1),
+        adaptation_names=("z",),
+        rate=_quadratic_rate,
+        project=no_projection,
+        n_integrated=1,
     )

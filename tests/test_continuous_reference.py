@@ -481,6 +481,52 @@ def test_the_reported_evaluations_are_the_right_hand_sides_evaluated(method: str
         assert refreshed == list(range(0, len(counted), 8)), counted
 
 
+def _w_method_step_counts(c: float, atol: float, size: int, n_log: int, exponent: float) -> tuple[int, int]:
+    """Accepted and rejected steps of the W-methods' step-size control (the loop's docstring: the
+    plain controller, no PI term; steps end on the log instants) when the scaled RMS error of a step
+    h is c h³ / (12 atol √size), first try one log period."""
+    t, h, accepted, rejected, rejected_last = 0.0, LOG_PERIOD, 0, 0, False
+    for index in range(n_log):
+        t, t_end = index * LOG_PERIOD, (index + 1) * LOG_PERIOD
+        while t < t_end:
+            step, last = min(h, LOG_PERIOD), False
+            if t + step >= t_end - max(1e-12 * LOG_PERIOD, 2e-12 * max(1.0, t)):
+                step, last = t_end - t, True
+            error = c * step**3 / 12.0 / atol / math.sqrt(size)
+            if error > 1.0:  # shrink by (error / 0.9^3)^exponent, at most 5 times
+                h, rejected, rejected_last = step / min(5.0, error**exponent / 0.9), rejected + 1, True
+                continue
+            h_new = step / max(0.1, min(5.0, error**exponent / 0.9))
+            h_new = min(h_new, step) if rejected_last else h_new
+            accepted, rejected_last, t = accepted + 1, False, t_end if last else t + step
+            h = max(h_new, h) if last else h_new
+    return accepted, rejected
+
+
+def test_the_w_method_step_control_on_an_error_it_knows() -> None:
+    """rosenbrock23's step-size control against a plain-Python replica, on an error the method
+    makes known: a controller state with z' = c t² (no torque; outside the plant block, so W is the
+    identity there) has the embedded estimate h/6 (f(t) − 2 f(t + h/2) + f(t + h)) = c h³/12 for
+    every t, and with c = 4.77e9 it dominates the scaled RMS error over the 19 components (the
+    free arm's share is ~1e-6 of it; rtol ~0, so every scale is atol). The counts of accepted and
+    rejected steps over 3 log periods are then the replica's with the exponent 1/3 (153, 3); with
+    1/2 they would be (147, 6) (the W-methods' exponent had no test until now)."""
+    from tests.sampled_only_controller import quadratic_rate_kernel
+
+    c, atol = 4.77e9, 1e-6
+    tolerances = Tolerances(rtol=1e-300, atol=atol, max_step=LOG_PERIOD, initial_step=LOG_PERIOD, method="rosenbrock23")
+    case = load_case("simulation", duration=3 * LOG_PERIOD, control_rate="continuous")
+    arm = dataclasses.replace(case.spec.arm, coulomb_friction=(0.0,) * 3)
+    spec = with_spec(
+        case, tolerances=tolerances, sensor=SensorModel(), disturbances=(), max_position_error=math.inf, arm=arm
+    ).spec
+    run = loop.run_closed_loop(spec, quadratic_rate_kernel(c), 0)
+    assert run.completed, run.failure
+    counts = (run.integration["steps_accepted"], run.integration["steps_rejected"])
+    assert counts == _w_method_step_counts(c, atol, 6 + 1 + 12, 3, 1.0 / 3.0) == (153, 3)
+    assert _w_method_step_counts(c, atol, 19, 3, 0.5) != counts  # the exponent shows
+
+
 def test_a_controllers_rates_do_not_overwrite_its_inputs() -> None:
     """A controller whose integrated states are z_j' = q̈_d of joint j + 1 (mod 3), written in
     turn while it reads its inputs: z_j(t) = q̇_d,j+1(t) - q̇_d,j+1(0) from the sine reference's
