@@ -99,3 +99,38 @@ def test_rk4_is_fourth_order_with_a_time_varying_input(smooth_plant: np.ndarray,
     coarse = np.abs(rk4_trajectory(smooth_plant, 1) - reference_trajectory).max()
     fine = np.abs(rk4_trajectory(smooth_plant, 2) - reference_trajectory).max()
     assert 10.0 < coarse / fine < 24.0  # 2^4 = 16 for a 4th-order method
+
+
+@pytest.mark.parametrize("substeps", [1, 4])
+def test_a_period_starting_at_the_carried_time_reuses_the_carried_torque(substeps: int) -> None:
+    """``advance_plant``'s ``known`` = (t, e1, e2, e3): the external torque already known at t.
+    A period starting at that t takes it for its first stage instead of evaluating the torque
+    again: carrying the true values gives the uncached numbers bit for bit, carrying a different
+    value (here 50 N m on joint 1 where the table says 3 sin(π t) + …) changes them, and a
+    carried time the period does not start at is ignored. Afterwards ``known`` holds the period's
+    end and the torque there."""
+    from rafnn_cli.config import load_case
+    from rafnn_cli.sim import sampled
+    from rafnn_cli.sim.signals import external_torque
+
+    plant = arm.plant_vector(load_case("simulation").spec.arm)
+    t0, applied = 0.25, applied_torque(3)
+    at_start = external_torque(t0, TABLE)
+
+    def advance(known: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        q, qd = Q0.copy(), QD0.copy()
+        status = sampled.advance_plant(q, qd, applied, t0, PERIOD, substeps, plant, TABLE, known)
+        assert status == 0
+        return q, qd, known
+
+    fresh = advance(np.full(4, np.nan))
+    true = advance(np.array([t0, *at_start]))
+    poisoned = advance(np.array([t0, 50.0, *at_start[1:]]))
+    elsewhere = advance(np.array([t0 - PERIOD, 50.0, 50.0, 50.0]))
+    for state in (0, 1):
+        np.testing.assert_array_equal(true[state], fresh[state])
+        np.testing.assert_array_equal(elsewhere[state], fresh[state])
+    assert np.any(poisoned[1] != fresh[1])
+    end = fresh[2][0]
+    assert end == pytest.approx(t0 + PERIOD, rel=1e-15)
+    np.testing.assert_array_equal(fresh[2][1:], external_torque(end, TABLE))
