@@ -200,6 +200,62 @@ def test_metadata_that_is_not_json_is_an_input_error(tmp_path: Path) -> None:
         runlog.read_log_metadata(path)
 
 
+def _with_metadata(path: Path, records: list[tuple[str, dict[str, str]]]) -> Path:
+    with path.open("wb") as stream:
+        writer = Writer(stream, compression=CompressionType.NONE)
+        writer.start()
+        channel = writer.register_channel("/joint_states", "json", writer.register_schema("J", "jsonschema", b"{}"))
+        for time in (0, 1_000_000):
+            writer.add_message(channel, time, orjson.dumps(_joint_state([0.0, 1.0])), time)
+        for name, record in records:
+            writer.add_metadata(name, record)
+        writer.finish()
+    return path
+
+
+def test_only_the_rafnn_metadata_record_is_read(tmp_path: Path) -> None:
+    """A log with another tool's metadata record after rafnn's (names read from the file, not
+    the interned constant): the rafnn.run record is decoded; a log with only another record has
+    no rafnn metadata."""
+    ours = {runlog.JSON_KEYS: '["seed"]', "seed": "7", "case": "unit"}
+    path = _with_metadata(tmp_path / "both.mcap", [(runlog.METADATA_NAME, ours), ("recorder", {"host": "rig"})])
+    assert runlog.read_log_metadata(path) == {"seed": 7, "case": "unit"}
+    assert _read(path).metadata == {"seed": 7, "case": "unit"}
+    other = _with_metadata(tmp_path / "other.mcap", [("recorder", {"host": "rig"})])
+    assert runlog.read_log_metadata(other) == {}
+
+
+# ---------------------------------------------------------------------------------------------- chosen topics
+
+_REFERENCE = [
+    {"name": ["a", "b"], "position": [0.5, 0.25], "velocity": [1.0, 2.0], "acceleration": [0.0, 0.0]},
+    {"name": ["a", "b"], "position": [0.75, 0.5], "velocity": [1.0, 2.0], "acceleration": [0.0, 0.0]},
+]
+
+
+@pytest.mark.parametrize("chosen", ["joint_states_topic", "reference_topic"])
+def test_a_channel_chosen_by_a_topic_named_adaptation_is_read_as_chosen(tmp_path: Path, chosen: str) -> None:
+    """A recorder's /adaptation topic (rafnn's name for its adaptation channel) chosen as the joint
+    states or the reference (``--joint-states-topic`` / ``--reference-topic``, a string given at
+    run time): it is read as the channel chosen, the same frame as the same messages on another
+    topic, and not read a second time as adaptation values."""
+    topic = "".join(["/adapt", "ation"])  # as the command line gives it: not the interned constant
+    if chosen == "joint_states_topic":
+        channels = {topic: _json_channel(_GOOD)}
+        control = {"/js": _json_channel(_GOOD)}
+        other = "/js"
+    else:
+        channels = {"/joint_states": _json_channel(_GOOD), topic: _json_channel(_REFERENCE)}
+        control = {"/joint_states": _json_channel(_GOOD), "/ref2": _json_channel(_REFERENCE)}
+        other = "/ref2"
+    log = _read(_write(tmp_path / "chosen.mcap", channels), **{chosen: topic})
+    expected = _read(_write(tmp_path / "control.mcap", control), **{chosen: other})
+    assert_frame_equal(log.frame, expected.frame)
+    assert not [c for c in log.frame.columns if c.startswith("adaptation.")]
+    if chosen == "reference_topic":
+        np.testing.assert_array_equal(log.frame["ref_position_2"].to_numpy(), [0.25, 0.5])
+
+
 # ---------------------------------------------------------------------------------------------- joint order
 
 
@@ -286,11 +342,15 @@ def test_a_log_without_summary_or_statistics_reads_from_its_messages(tmp_path: P
     assert_frame_equal(_read(bare).frame, _read(whole, use_columnar=False).frame)
 
 
+@pytest.mark.parametrize("samples", [1, 2, 50])
 def test_a_rafnn_log_is_read_from_its_columnar_copy_without_decoding_messages(
-    tmp_path: Path, pid_run: loop.Run, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, pid_run: loop.Run, monkeypatch: pytest.MonkeyPatch, samples: int
 ) -> None:
-    path = runlog.write_run_log(tmp_path / "run.mcap", pid_run, METADATA)
+    """Whatever its length (one sample: a run that failed at once), the columnar copy is used."""
+    run = runlog._slice_run(pid_run, slice(0, samples))
+    path = runlog.write_run_log(tmp_path / "run.mcap", run, METADATA)
     expected = _read(path, use_columnar=False).frame
+    assert expected.height == samples
 
     def no_messages(*_args: Any, **_kwargs: Any) -> None:
         raise AssertionError("the messages were decoded")
@@ -299,10 +359,12 @@ def test_a_rafnn_log_is_read_from_its_columnar_copy_without_decoding_messages(
     assert_frame_equal(_read(path).frame, expected)
 
 
-def test_a_columnar_part_without_joint_state_messages_is_not_used(tmp_path: Path) -> None:
+@pytest.mark.parametrize("rows", [1, 0])
+def test_a_columnar_part_without_joint_state_messages_is_not_used(tmp_path: Path, rows: int) -> None:
     """A /joint_states channel with no messages (so no count in the statistics) and a columnar
-    part of one row: the part does not agree with the count, the messages are read (none)."""
-    part = encode_columns({"_log_time": np.array([0], dtype=np.int64), "position_1": np.array([1.0])})
+    part of one row (it does not agree with the count) or of none (it agrees, but a log of no
+    rows is no frame): the messages are read (none)."""
+    part = encode_columns({"_log_time": np.zeros(rows, dtype=np.int64), "position_1": np.ones(rows)})
     channels = {"/joint_states": _json_channel([]), "/other": _json_channel([{"x": 1}])}
     path = _write(tmp_path / "robot.mcap", channels, attachments=((f"{runlog.FRAME_PART_PREFIX}00000.cols", part),))
     with pytest.raises(InputError, match=r"channel '/joint_states' has no messages"):
@@ -475,6 +537,7 @@ def test_the_robot_description_is_stamped_with_the_first_sample(
         (_s, _c, joint_state), *_ = reader.iter_messages(topics=["/joint_states"])
         (urdf,) = [a for a in reader.iter_attachments() if a.name == runlog.URDF_ATTACHMENT]
     assert description.log_time == urdf.log_time == joint_state.log_time == expected
+    assert description.sequence == joint_state.sequence == 0  # each channel's messages are numbered from 0
 
 
 def test_a_long_rafnn_log_is_read_from_its_columnar_copy(
