@@ -156,7 +156,7 @@ class _Clock:
         return self.now
 
 
-@pytest.mark.parametrize("periods_per_call", [16, 35])
+@pytest.mark.parametrize("periods_per_call", [16, 35, 7])
 def test_the_bench_timers_add_up_what_the_clock_says(monkeypatch: pytest.MonkeyPatch, periods_per_call: int) -> None:
     """rafnn bench's timers, on a clock that moves 1 s while the engine is set up and 0.25 s in
     each kernel call: run_split_seconds gives (the whole run, the calls' part), loop_seconds the
@@ -179,7 +179,7 @@ def test_the_bench_timers_add_up_what_the_clock_says(monkeypatch: pytest.MonkeyP
     monkeypatch.setattr(loop._Engine, "_call", slow_call)
     monkeypatch.setattr(loop, "CONTROL_PERIODS_PER_CALL", periods_per_call)
     case, controller = _noisy_case(), probe((20.0, -10.0, 5.0))
-    calls = math.ceil(20 / max(1, periods_per_call // 10))  # 20 log samples, 10 periods each
+    calls = math.ceil(20 / max(1, periods_per_call // 10))  # 20 log samples of 10 periods: 20, 7, 20 calls
     assert loop.run_split_seconds(case, controller) == (1.0 + 0.25 * calls, 0.25 * calls)
     assert loop.loop_seconds(case, controller) == 0.25 * calls
     # 300 samples (more than CPython's cached small ints) in one call: the loop ends when the

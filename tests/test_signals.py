@@ -78,3 +78,26 @@ def test_the_reusing_mean_equals_the_plain_mean_over_consecutive_periods() -> No
         by_hand(0.25) + np.array([0.5, 1.5, 2.5]) * math.sin(0.7),
         rtol=1e-14,
     )
+
+
+def test_a_period_of_no_length_or_reversed_gives_the_value_at_its_start() -> None:
+    """b <= a, as the docstrings say: the value at a, for b equal to a (another float object of the
+    same value, as a computed end would be) and for b before a; both means."""
+    from rafnn_cli.sim.signals import external_torque_mean_reusing
+
+    for a, b in ((0.25, float(np.float64(0.25))), (0.4, 0.25)):
+        np.testing.assert_allclose(external_torque_mean(a, b, TABLE), by_hand(a), rtol=1e-14)
+        known = np.full((TABLE.shape[0], 2), np.nan)
+        np.testing.assert_allclose(external_torque_mean_reusing(a, b, TABLE, known), by_hand(a), rtol=1e-14)
+
+
+def test_the_period_mean_of_a_term_with_a_negative_frequency_is_its_integral() -> None:
+    """sin(ω t + φ) with ω < 0 is a sine like any other: its mean over [a, b] is the integral,
+    not the ω = 0 term's A sin φ."""
+    table = np.array([[1.0, 2.0, 4.0, -7.0, 0.5, 0.0]])
+    a, b = 0.1, 0.35
+    grid = np.linspace(a, b, 200_001)
+    values = np.array([external_torque(t, table) for t in grid])
+    np.testing.assert_allclose(
+        external_torque_mean(a, b, table), np.trapezoid(values, grid, axis=0) / (b - a), rtol=1e-8
+    )
