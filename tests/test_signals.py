@@ -93,11 +93,26 @@ def test_a_period_of_no_length_or_reversed_gives_the_value_at_its_start() -> Non
 
 def test_the_period_mean_of_a_term_with_a_negative_frequency_is_its_integral() -> None:
     """sin(ω t + φ) with ω < 0 is a sine like any other: its mean over [a, b] is the integral,
-    not the ω = 0 term's A sin φ."""
+    not the ω = 0 term's A sin φ (both means)."""
+    from rafnn_cli.sim.signals import external_torque_mean_reusing
+
     table = np.array([[1.0, 2.0, 4.0, -7.0, 0.5, 0.0]])
     a, b = 0.1, 0.35
     grid = np.linspace(a, b, 200_001)
     values = np.array([external_torque(t, table) for t in grid])
-    np.testing.assert_allclose(
-        external_torque_mean(a, b, table), np.trapezoid(values, grid, axis=0) / (b - a), rtol=1e-8
-    )
+    expected = np.trapezoid(values, grid, axis=0) / (b - a)
+    np.testing.assert_allclose(external_torque_mean(a, b, table), expected, rtol=1e-8)
+    known = np.full((1, 2), np.nan)
+    np.testing.assert_allclose(external_torque_mean_reusing(a, b, table, known), expected, rtol=1e-8)
+
+
+def test_a_period_that_does_not_start_where_the_last_ended_computes_its_own_cosine() -> None:
+    """The reusing mean carries a term's cosine only to a period starting exactly at the last one's
+    end; after a gap, or going back, it equals the plain mean."""
+    from rafnn_cli.sim.signals import external_torque_mean_reusing
+
+    known = np.full((TABLE.shape[0], 2), np.nan)
+    for a, b in ((0.5, 0.501), (0.501, 0.502), (0.6, 0.601), (0.4, 0.401), (0.401, 0.402), (0.39, 0.391)):
+        np.testing.assert_allclose(
+            external_torque_mean_reusing(a, b, TABLE, known), external_torque_mean(a, b, TABLE), rtol=1e-12
+        )
