@@ -6,6 +6,8 @@
   the log's period means.
 * :func:`counting_continuous_kernel`: a continuous form that counts its own evaluations;
   :func:`reference_integrating_kernel`: one that integrates the reference acceleration.
+* :func:`measuring_continuous_kernel`: one that logs the measured position it is given;
+  :func:`quadratic_rate_kernel`: one whose integrated state has the rate c t² (no torque).
 * :func:`failing_continuous_kernel`: a continuous form that reports a fault, or commands an
   infinite torque, from a given time on (how the continuous loop stops).
 """
@@ -153,4 +155,58 @@ def reference_integrating_kernel() -> ControllerKernel:
         rate=_reference_integrating_rate,
         project=no_projection,
         n_integrated=3,
+    )
+
+
+@njit(RATE_SIGNATURE, cache=True)
+def _measuring_rate(
+    t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation
+):
+    """tau_d = u = 20 (q_ref - q); logs the measured q it is given."""
+    for j in range(q.shape[0]):
+        out_desired[j] = 20.0 * (q_ref[j] - q[j])
+        out_commanded[j] = out_desired[j]
+        out_adaptation[j] = q[j]
+    return 0
+
+
+def measuring_continuous_kernel() -> ControllerKernel:
+    """A continuous form (no integrated state) whose adaptation values are the measured positions."""
+    return ControllerKernel(
+        step=_ramp_step,
+        gains=np.array([0.0, 0.0]),
+        layout=np.zeros(1, dtype=np.int64),
+        initial_state=np.zeros(1),
+        adaptation_names=("q1_measured", "q2_measured", "q3_measured"),
+        rate=_measuring_rate,
+        project=no_projection,
+        n_integrated=0,
+    )
+
+
+@njit(RATE_SIGNATURE, cache=True)
+def _quadratic_rate(
+    t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation
+):
+    """tau_d = u = 0; z' = gains[0] t^2; logs z."""
+    for j in range(q.shape[0]):
+        out_desired[j] = 0.0
+        out_commanded[j] = 0.0
+    out_rate[0] = gains[0] * t * t
+    out_adaptation[0] = state[0]
+    return 0
+
+
+def quadratic_rate_kernel(c: float) -> ControllerKernel:
+    """One integrated state z, z' = c t^2 from z = 0, and no torque: an error the integrator's
+    estimate makes known (a rate of t alone, outside the plant block)."""
+    return ControllerKernel(
+        step=_ramp_step,
+        gains=np.array([c, 0.0]),
+        layout=np.zeros(1, dtype=np.int64),
+        initial_state=np.zeros(1),
+        adaptation_names=("z",),
+        rate=_quadratic_rate,
+        project=no_projection,
+        n_integrated=1,
     )

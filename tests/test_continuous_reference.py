@@ -28,7 +28,7 @@ from scipy.integrate import RK45, solve_ivp
 
 from rafnn_cli.config import load_case, load_gain_set, with_spec
 from rafnn_cli.runner import RunRequest, build_controller, execute
-from rafnn_cli.sim import loop
+from rafnn_cli.sim import continuous, loop
 from rafnn_cli.sim.specs import (
     STATUS_CONTROLLER_FAULT,
     STATUS_NON_FINITE,
@@ -266,7 +266,7 @@ def test_a_bound_crossed_ends_the_run_where_the_reference_says(bound: str, value
     assert run.failure_time == pytest.approx(expected["failure_time"], rel=1e-6, abs=1e-15)
     assert len(run.time) == len(expected["position"])
     np.testing.assert_allclose(run.position, expected["position"], rtol=0, atol=1e-9)
-    for name in ("desired", "applied", "disturbance"):
+    for name in ("desired", "commanded", "applied", "disturbance"):  # at t = 0: the values there, per joint
         np.testing.assert_allclose(getattr(run, name), expected[name], rtol=1e-6, atol=1e-8, err_msg=name)
 
 
@@ -292,12 +292,18 @@ def test_an_infinite_command_inside_a_step_is_non_finite(method: str) -> None:
     """u = +inf from t = 10.5 ms, inside a log period: every step whose stages reach it is
     rejected for a non-finite error estimate and the step shrinks towards that instant until the
     clock cannot resolve it; the run then says non-finite (what made the step shrink), not that the
-    step fell below its minimum, at the step's start just before 10.5 ms."""
+    step fell below its minimum, at the step's start just before 10.5 ms. Each of those rejections
+    counts once: DOPRI5's evaluations are one per log instant and 6 per attempt (this plug-in
+    has no projection), so they fix accepted + rejected."""
     tolerances = dataclasses.replace(DOPRI5, method=method)
     run = loop.run_closed_loop(_case(tolerances).spec, failing_continuous_kernel(infinite_command_at=0.0105), seed=SEED)
     assert run.status == "diverged" and run.failure == STATUS_TEXT[STATUS_NON_FINITE]
     assert 0.0105 - tolerances.max_step <= run.failure_time < 0.0105 and len(run.time) == 11
     assert np.all(np.isfinite(run.position)) and np.all(np.isfinite(run.desired))
+    info = run.integration
+    assert info["steps_rejected"] > 10  # the step shrank through the non-finite estimates
+    if method == "dopri5":
+        assert info["rhs_evaluations"] == len(run.time) + 6 * (info["steps_accepted"] + info["steps_rejected"])
 
 
 def test_a_step_below_the_clock_resolution_ends_the_run() -> None:
@@ -408,16 +414,20 @@ def test_rosenbrock23_is_second_order() -> None:
     assert 3.0 < ratio < 5.5, (errors, ratio)
 
 
-@pytest.mark.parametrize(("method", "low", "high"), [("rosenbrock23", 3.0, 5.5), ("ros34pw2", 6.0, 11.0)])
+@pytest.mark.parametrize(
+    ("method", "low", "high", "ceiling"), [("rosenbrock23", 3.0, 5.5, 1.2e-3), ("ros34pw2", 6.0, 11.0, 2.5e-5)]
+)
 def test_the_rosenbrock_methods_keep_their_order_with_a_fast_time_varying_torque(
-    method: str, low: float, high: float
+    method: str, low: float, high: float, ceiling: float
 ) -> None:
     """The W-methods' ∂f/∂t terms (f depends on t through the external torque): a 60 N m torque
     at 50 rad/s drives the arm (PID off), one step per log period; halving the period divides the
     error of (q, q̇) against DOP853 on the sympy arm by ~2^p (p = 2, 3). A wrong γ_i weight of
     the time column drops the order (planted: ROS34PW2's γ_2 and γ_4 weights); the free-arm
     order test (autonomous, ∂f/∂t = 0) cannot show it. Leaving the time column out altogether keeps
-    the order (a W-method's is kept with any Jacobian): that costs steps on stiff runs instead."""
+    the order (a W-method's is kept with any Jacobian): that costs steps on stiff runs instead, and
+    accuracy: the error at the 1-ms period stays under ``ceiling`` (measured: rosenbrock23 9.6e-4,
+    1.5e-3 with its ∂f/∂t by differences wrong, ``(f1 - f0) - δt``; ros34pw2 2.0e-5)."""
     errors = []
     for period in (2e-3, 1e-3):
         tolerances = dataclasses.replace(
@@ -441,6 +451,8 @@ def test_the_rosenbrock_methods_keep_their_order_with_a_fast_time_varying_torque
         errors.append(np.max(np.abs(state - solution.y.T)))
     ratio = errors[0] / errors[1]
     assert low < ratio < high, (errors, ratio)
+    assert errors[1] < ceiling, errors
+    assert round(math.log2(ratio)) == continuous.METHOD_ORDER[method]  # the order the module declares
 
 
 @pytest.mark.parametrize("method", ["dopri5", "rosenbrock23", "ros34pw2"])
@@ -467,6 +479,52 @@ def test_the_reported_evaluations_are_the_right_hand_sides_evaluated(method: str
         # the first step and then every JACOBIAN_REUSE (8) accepted steps, its periods the costly ones
         refreshed = [k for k, count in enumerate(counted) if count > min(counted)]
         assert refreshed == list(range(0, len(counted), 8)), counted
+
+
+def _w_method_step_counts(c: float, atol: float, size: int, n_log: int, exponent: float) -> tuple[int, int]:
+    """Accepted and rejected steps of the W-methods' step-size control (the loop's docstring: the
+    plain controller, no PI term; steps end on the log instants) when the scaled RMS error of a step
+    h is c h³ / (12 atol √size), first try one log period."""
+    t, h, accepted, rejected, rejected_last = 0.0, LOG_PERIOD, 0, 0, False
+    for index in range(n_log):
+        t, t_end = index * LOG_PERIOD, (index + 1) * LOG_PERIOD
+        while t < t_end:
+            step, last = min(h, LOG_PERIOD), False
+            if t + step >= t_end - max(1e-12 * LOG_PERIOD, 2e-12 * max(1.0, t)):
+                step, last = t_end - t, True
+            error = c * step**3 / 12.0 / atol / math.sqrt(size)
+            if error > 1.0:  # shrink by (error / 0.9^3)^exponent, at most 5 times
+                h, rejected, rejected_last = step / min(5.0, error**exponent / 0.9), rejected + 1, True
+                continue
+            h_new = step / max(0.1, min(5.0, error**exponent / 0.9))
+            h_new = min(h_new, step) if rejected_last else h_new
+            accepted, rejected_last, t = accepted + 1, False, t_end if last else t + step
+            h = max(h_new, h) if last else h_new
+    return accepted, rejected
+
+
+def test_the_w_method_step_control_on_an_error_it_knows() -> None:
+    """rosenbrock23's step-size control against a plain-Python replica, on an error the method
+    makes known: a controller state with z' = c t² (no torque; outside the plant block, so W is the
+    identity there) has the embedded estimate h/6 (f(t) − 2 f(t + h/2) + f(t + h)) = c h³/12 for
+    every t, and with c = 4.77e9 it dominates the scaled RMS error over the 19 components (the
+    free arm's share is ~1e-6 of it; rtol ~0, so every scale is atol). The counts of accepted and
+    rejected steps over 3 log periods are then the replica's with the exponent 1/3 (153, 3); with
+    1/2 they would be (147, 6) (the W-methods' exponent had no test until now)."""
+    from tests.sampled_only_controller import quadratic_rate_kernel
+
+    c, atol = 4.77e9, 1e-6
+    tolerances = Tolerances(rtol=1e-300, atol=atol, max_step=LOG_PERIOD, initial_step=LOG_PERIOD, method="rosenbrock23")
+    case = load_case("simulation", duration=3 * LOG_PERIOD, control_rate="continuous")
+    arm = dataclasses.replace(case.spec.arm, coulomb_friction=(0.0,) * 3)
+    spec = with_spec(
+        case, tolerances=tolerances, sensor=SensorModel(), disturbances=(), max_position_error=math.inf, arm=arm
+    ).spec
+    run = loop.run_closed_loop(spec, quadratic_rate_kernel(c), 0)
+    assert run.completed, run.failure
+    counts = (run.integration["steps_accepted"], run.integration["steps_rejected"])
+    assert counts == _w_method_step_counts(c, atol, 6 + 1 + 12, 3, 1.0 / 3.0) == (153, 3)
+    assert _w_method_step_counts(c, atol, 19, 3, 0.5) != counts  # the exponent shows
 
 
 def test_a_controllers_rates_do_not_overwrite_its_inputs() -> None:
@@ -512,20 +570,36 @@ def test_a_controller_fault_at_the_first_instant_ends_the_run_there() -> None:
     assert run.failure_time == 0.0 and len(run.time) == 1
 
 
+def test_the_controller_measures_the_position_through_the_encoder() -> None:
+    """With an encoder of 1 mrad (no noise) the controller is given q rounded to the nearest
+    multiple of the resolution: the measuring plug-in logs what it was given at each log instant,
+    which must be resolution × floor(q / resolution + 0.5) of the logged position, bit for bit."""
+    from tests.sampled_only_controller import measuring_continuous_kernel
+
+    resolution = 1e-3
+    case = _case(SETTINGS["one_step_per_period"])
+    spec = with_spec(case, duration=0.02, sensor=SensorModel(encoder_resolution=resolution)).spec
+    run = loop.run_closed_loop(spec, measuring_continuous_kernel(), 0)
+    assert run.completed, run.failure
+    expected = resolution * np.floor(run.position / resolution + 0.5)
+    np.testing.assert_array_equal(run.adaptation, expected)
+    assert np.any(run.adaptation != run.position) and np.ptp(expected) >= 10 * resolution  # rounded, and it moves
+
+
+@pytest.mark.parametrize("size", [6, 10])
 @pytest.mark.parametrize("matrix", ["random", "cyclic", "reversed"])
-def test_the_plant_block_solve_is_a_linear_solve(matrix: str) -> None:
+def test_the_plant_block_solve_is_a_linear_solve(matrix: str, size: int) -> None:
     """The W-methods' linear solve: W is the identity but for its leading 6 x 6 block; the result
     equals numpy's solve for a general block and for blocks that need row swaps (a cyclic shift: each
-    column's only non-zero is one row below the diagonal; the reversed identity)."""
-    from rafnn_cli.sim import continuous
-
+    column's only non-zero is one row below the diagonal; the reversed identity). Also for the block
+    alone (size 6): the back substitution must stop at row 0 (one row more, r = -1, writes the last
+    entry, which for a longer vector the identity part overwrites afterwards)."""
     rng = np.random.default_rng(5)
     block = {
         "random": rng.normal(size=(6, 6)) + 3.0 * np.eye(6),
         "cyclic": np.roll(np.diag(rng.uniform(1.0, 2.0, 6)), 1, axis=0),
         "reversed": np.fliplr(np.diag(rng.uniform(1.0, 2.0, 6))),
     }[matrix]
-    size = 10
     rhs = rng.normal(size=size)
     out = np.full(size, np.nan)
     continuous._solve_plant_block(block.copy(), rhs.copy(), out, size)

@@ -53,6 +53,25 @@ def test_the_sine_reference_and_its_derivatives_by_hand() -> None:
             np.testing.assert_allclose((position[j], velocity[j], acceleration[j]), expected, rtol=1e-14, atol=1e-15)
 
 
+def test_the_sampled_reference_at_many_times_by_hand() -> None:
+    """``sample_sine_reference`` (the continuous runs' logged reference, ``SineReference.sample``):
+    every joint at every time, the formulas above; two references of the same shape one after
+    the other (so a result left unwritten cannot pass as the memory of the last one)."""
+    from rafnn_cli.sim.signals import sample_sine_reference
+    from rafnn_cli.sim.specs import SineReference
+
+    time = np.linspace(0.0, 2.0, 41)
+    for sign in (1.0, -1.0):
+        reference = SineReference((0.5, 0.8 * sign, 1.2), (0.3, 0.5, 0.5), (0.3, -0.4, -0.4), (0.1, 0.0, -0.2 * sign))
+        position, velocity, acceleration = sample_sine_reference(reference, time)
+        omega = 2.0 * np.pi * np.array(reference.frequency)
+        angle = np.outer(time, omega) + np.array(reference.phase)
+        amplitude = np.array(reference.amplitude)
+        np.testing.assert_allclose(position, reference.offset + amplitude * np.sin(angle), rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(velocity, amplitude * omega * np.cos(angle), rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(acceleration, -amplitude * omega**2 * np.sin(angle), rtol=1e-14, atol=1e-14)
+
+
 def test_the_reusing_mean_equals_the_plain_mean_over_consecutive_periods() -> None:
     """``external_torque_mean_reusing`` over consecutive 1-ms periods (as the loop calls it, the
     cosine carried from one period's end to the next's start) equals ``external_torque_mean``; with
@@ -78,3 +97,41 @@ def test_the_reusing_mean_equals_the_plain_mean_over_consecutive_periods() -> No
         by_hand(0.25) + np.array([0.5, 1.5, 2.5]) * math.sin(0.7),
         rtol=1e-14,
     )
+
+
+def test_a_period_of_no_length_or_reversed_gives_the_value_at_its_start() -> None:
+    """b <= a, as the docstrings say: the value at a, for b equal to a (another float object of the
+    same value, as a computed end would be) and for b before a; both means."""
+    from rafnn_cli.sim.signals import external_torque_mean_reusing
+
+    for a, b in ((0.25, float(np.float64(0.25))), (0.4, 0.25)):
+        np.testing.assert_allclose(external_torque_mean(a, b, TABLE), by_hand(a), rtol=1e-14)
+        known = np.full((TABLE.shape[0], 2), np.nan)
+        np.testing.assert_allclose(external_torque_mean_reusing(a, b, TABLE, known), by_hand(a), rtol=1e-14)
+
+
+def test_the_period_mean_of_a_term_with_a_negative_frequency_is_its_integral() -> None:
+    """sin(ω t + φ) with ω < 0 is a sine like any other: its mean over [a, b] is the integral,
+    not the ω = 0 term's A sin φ (both means)."""
+    from rafnn_cli.sim.signals import external_torque_mean_reusing
+
+    table = np.array([[1.0, 2.0, 4.0, -7.0, 0.5, 0.0]])
+    a, b = 0.1, 0.35
+    grid = np.linspace(a, b, 200_001)
+    values = np.array([external_torque(t, table) for t in grid])
+    expected = np.trapezoid(values, grid, axis=0) / (b - a)
+    np.testing.assert_allclose(external_torque_mean(a, b, table), expected, rtol=1e-8)
+    known = np.full((1, 2), np.nan)
+    np.testing.assert_allclose(external_torque_mean_reusing(a, b, table, known), expected, rtol=1e-8)
+
+
+def test_a_period_that_does_not_start_where_the_last_ended_computes_its_own_cosine() -> None:
+    """The reusing mean carries a term's cosine only to a period starting exactly at the last one's
+    end; after a gap, or going back, it equals the plain mean."""
+    from rafnn_cli.sim.signals import external_torque_mean_reusing
+
+    known = np.full((TABLE.shape[0], 2), np.nan)
+    for a, b in ((0.5, 0.501), (0.501, 0.502), (0.6, 0.601), (0.4, 0.401), (0.401, 0.402), (0.39, 0.391)):
+        np.testing.assert_allclose(
+            external_torque_mean_reusing(a, b, TABLE, known), external_torque_mean(a, b, TABLE), rtol=1e-12
+        )
