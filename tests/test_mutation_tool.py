@@ -227,3 +227,20 @@ def test_combined_runs_take_each_mutants_latest_outcome_and_the_newest_runs_muta
     ]
     outcomes, owned = mutate.combined_outcomes([tmp_path / "again"], config)  # the re-run alone: a sample
     assert owned == {"analysis": 3} and [(o.line, o.outcome) for o in outcomes] == [(lines[1], "killed")]
+
+
+def test_a_whole_run_reports_an_exact_score_and_names_the_groups_that_did_not_run(capsys) -> None:
+    """Every mutant of a group run: the score has no sampling interval, and a group that did not
+    run is named as left out of it, not counted as 100 %."""
+    outcomes = [mutate.Outcome("analysis", MODULE, 10 + k, "core/AddNot", 0, "killed", "x") for k in range(3)]
+    outcomes.append(mutate.Outcome("analysis", MODULE, 20, "core/AddNot", 0, "survived", "y"))
+    status = mutate.report(outcomes, [], 80.0, {"analysis": 4, "metrics": 7})
+    printed = capsys.readouterr().out
+    assert status == 1  # 75 % < 80 %
+    assert (
+        "score: 75.0 % (3 of 4 scored mutants killed), every mutant of the 1 groups run: no sampling interval"
+        in printed
+    )
+    assert "not run, so not in the score: metrics" in printed
+    assert mutate.report(outcomes, [], 70.0, {"analysis": 8}) == 0
+    assert "sampled (50 %)" in capsys.readouterr().out

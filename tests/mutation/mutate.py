@@ -352,7 +352,8 @@ def main(argv: list[str] | None = None) -> int:
     config = tomllib.loads((HERE / "config.toml").read_text())
     if args.combine is not None:
         accepted_only = tomllib.loads((HERE / "accepted.toml").read_text()).get("accepted", [])
-        return report_combined(*combined_outcomes(args.combine, config), accepted_only, args.fail_under)
+        outcomes, owned = combined_outcomes(args.combine, config)
+        return report(outcomes, accepted_only, args.fail_under, owned)
     if args.report_only is not None:  # what a (possibly unfinished) --keep directory holds so far
         accepted_only = tomllib.loads((HERE / "accepted.toml").read_text()).get("accepted", [])
         found = [
@@ -508,7 +509,7 @@ def main(argv: list[str] | None = None) -> int:
         print("\n".join(failures))
         return 2
     outcomes = [o for r in results for o in r]
-    return report(outcomes, accepted, args.fail_under)
+    return report(outcomes, accepted, args.fail_under, {name: owned[name] for name in owned if owned[name]})
 
 
 def mutant_keys(session: Path) -> dict[str, tuple[str, str, str, int]]:
@@ -596,33 +597,87 @@ def wilson_interval(detected: int, scored: int, z: float = 1.959964) -> tuple[fl
     return 100.0 * (centre - half), 100.0 * (centre + half)
 
 
-def report(outcomes: list[Outcome], accepted: list[dict], fail_under: float) -> int:
-    modules = sorted({o.module for o in outcomes})
-    print(f"\n{'module':40} {'ran':>5} {'killed':>7} {'timeout':>8} {'survived':>9} {'accepted':>9} {'score':>7}")
-    total_detected = total_scored = total_accepted = 0
-    for module in modules:
-        mine = [o for o in outcomes if o.module == module and o.outcome != "incompetent"]
-        killed = sum(o.outcome == "killed" for o in mine)
-        timeout = sum(o.outcome == "timeout" for o in mine)
-        survived = [o for o in mine if o.outcome == "survived"]
-        accepted_count = sum(accepted_reason(o, accepted) is not None for o in survived)
-        scored = len(mine) - accepted_count
-        score = 100.0 * (killed + timeout) / scored if scored else 100.0
-        total_detected += killed + timeout
-        total_scored += scored
-        total_accepted += accepted_count
-        print(
-            f"{module:40} {len(mine):5d} {killed:7d} {timeout:8d} {len(survived):9d} {accepted_count:9d} {score:6.1f}%"
-        )
-    score = 100.0 * total_detected / total_scored if total_scored else 100.0
-    incompetent = sum(o.outcome == "incompetent" for o in outcomes)
-    low, high = wilson_interval(total_detected, total_scored)
-    print(
-        f"\nscore: {score:.1f} % of {total_scored} mutants killed, 95 % interval [{low:.1f}, {high:.1f}] % (Wilson; "
-        f"equivalent survivors accepted: {total_accepted}; incompetent, not counted: {incompetent})"
+def tally(outcomes: list[Outcome], accepted: list[dict]) -> tuple[int, int, int, int, int]:
+    """(ran, killed, timed out, survived, survivors accepted) of some mutants; incompetent ones
+    (that do not import) are not counted as run."""
+    ran = [o for o in outcomes if o.outcome != "incompetent"]
+    survived = [o for o in ran if o.outcome == "survived"]
+    return (
+        len(ran),
+        sum(o.outcome == "killed" for o in ran),
+        sum(o.outcome == "timeout" for o in ran),
+        len(survived),
+        sum(accepted_reason(o, accepted) is not None for o in survived),
     )
+
+
+def _rate(killed: int, timeout: int, scored: int) -> float:
+    return 100.0 * (killed + timeout) / scored if scored else 100.0
+
+
+def report(
+    outcomes: list[Outcome], accepted: list[dict], fail_under: float, owned: dict[str, int] | None = None
+) -> int:
+    """The table per module, then the score: with ``owned`` (each group's mutants in all), a table
+    per group, run whole or sampled, and the stratified score of the whole (exact when every group
+    ran whole); without, the pooled score of what ran with its Wilson interval (a sample's)."""
+    print(f"\n{'module':40} {'ran':>5} {'killed':>7} {'timeout':>8} {'survived':>9} {'accepted':>9} {'score':>7}")
+    for module in sorted({o.module for o in outcomes}):
+        ran, killed, timeout, survived, accepted_count = tally([o for o in outcomes if o.module == module], accepted)
+        score = _rate(killed, timeout, ran - accepted_count)
+        print(f"{module:40} {ran:5d} {killed:7d} {timeout:8d} {survived:9d} {accepted_count:9d} {score:6.1f}%")
+    incompetent = sum(o.outcome == "incompetent" for o in outcomes)
+    if owned is None:
+        ran, killed, timeout, _, accepted_count = tally(outcomes, accepted)
+        score = _rate(killed, timeout, ran - accepted_count)
+        low, high = wilson_interval(killed + timeout, ran - accepted_count)
+        print(
+            f"\nscore: {score:.1f} % of {ran - accepted_count} mutants killed, 95 % interval [{low:.1f}, {high:.1f}] % "
+            f"(Wilson; equivalent survivors accepted: {accepted_count}; incompetent, not counted: {incompetent})"
+        )
+    else:
+        score = report_groups(outcomes, owned, accepted, incompetent)
     print_survivors(outcomes, accepted)
     return 1 if score < fail_under else 0
+
+
+def report_groups(outcomes: list[Outcome], owned: dict[str, int], accepted: list[dict], incompetent: int) -> float:
+    """A table per group (its mutants in all, how many ran: whole or sampled) and the stratified
+    score of the whole population, which it returns."""
+    print(
+        f"\n{'group':12} {'mutants':>8} {'ran':>6} {'killed':>7} {'timeout':>8} {'survived':>9} "
+        f"{'accepted':>9} {'score':>7}  run"
+    )
+    strata = []
+    for name, count in owned.items():
+        ran, killed, timeout, survived, accepted_count = tally([o for o in outcomes if o.group == name], accepted)
+        how = "whole" if ran == count else f"sampled ({100.0 * ran / count:.0f} %)" if ran else "not run"
+        score = f"{_rate(killed, timeout, ran - accepted_count):6.1f}%" if ran else "      —"
+        print(
+            f"{name:12} {count:8d} {ran:6d} {killed:7d} {timeout:8d} {survived:9d} {accepted_count:9d} {score}  {how}"
+        )
+        if ran:
+            strata.append(Stratum(name, count, ran, killed + timeout, accepted_count))
+    score, low, high = stratified_score(strata)
+    population = sum(s.owned for s in strata)
+    accepted_total = sum(s.accepted for s in strata)
+    whole = sum(s.ran == s.owned for s in strata)
+    left_out = f"; not run, so not in the score: {', '.join(n for n in owned if n not in {s.group for s in strata})}"
+    left_out = left_out if len(strata) < len(owned) else ""
+    if strata and whole == len(strata):
+        detected, scored = sum(s.detected for s in strata), sum(s.ran - s.accepted for s in strata)
+        print(
+            f"\nscore: {score:.1f} % ({detected} of {scored} scored mutants killed), every mutant of the "
+            f"{len(strata)} groups run: no sampling interval (equivalent survivors accepted: {accepted_total}; "
+            f"incompetent, not counted: {incompetent}{left_out})"
+        )
+    else:
+        print(
+            f"\nscore: {score:.1f} % of the {population} mutants of {len(strata)} groups ({whole} run whole, the "
+            f"others sampled), 95 % interval [{low:.1f}, {high:.1f}] % (stratified by group; equivalent survivors "
+            f"accepted: {accepted_total}; incompetent, not counted: {incompetent}{left_out})"
+        )
+    return score
 
 
 def print_survivors(outcomes: list[Outcome], accepted: list[dict]) -> None:
@@ -707,39 +762,6 @@ def combined_outcomes(directories: list[Path], config: dict) -> tuple[list[Outco
                 )
     outcomes = [latest[key] for name in owned for key in sorted(owned[name], key=str) if key in latest]
     return outcomes, {name: len(keys) for name, keys in owned.items()}
-
-
-def report_combined(outcomes: list[Outcome], owned: dict[str, int], accepted: list[dict], fail_under: float) -> int:
-    """A table per group (owned, ran, whole or sampled) and the stratified score of the whole."""
-    print(
-        f"\n{'group':12} {'mutants':>8} {'ran':>6} {'killed':>7} {'timeout':>8} {'survived':>9} "
-        f"{'accepted':>9} {'score':>7}  run"
-    )
-    strata = []
-    for name, count in owned.items():
-        mine = [o for o in outcomes if o.group == name and o.outcome != "incompetent"]
-        killed = sum(o.outcome == "killed" for o in mine)
-        timeout = sum(o.outcome == "timeout" for o in mine)
-        survived = [o for o in mine if o.outcome == "survived"]
-        accepted_count = sum(accepted_reason(o, accepted) is not None for o in survived)
-        scored = len(mine) - accepted_count
-        score = 100.0 * (killed + timeout) / scored if scored else 100.0
-        how = "whole" if len(mine) == count else f"sampled ({100.0 * len(mine) / count:.0f} %)"
-        print(
-            f"{name:12} {count:8d} {len(mine):6d} {killed:7d} {timeout:8d} {len(survived):9d} "
-            f"{accepted_count:9d} {score:6.1f}%  {how}"
-        )
-        if mine:
-            strata.append(Stratum(name, count, len(mine), killed + timeout, accepted_count))
-    score, low, high = stratified_score(strata)
-    whole = sum(s.ran == s.owned for s in strata)
-    print(
-        f"\nscore: {score:.1f} % of the {sum(s.owned for s in strata)} mutants of {len(strata)} groups "
-        f"({whole} run whole, the others sampled), 95 % interval [{low:.1f}, {high:.1f}] % "
-        f"(stratified; equivalent survivors accepted: {sum(s.accepted for s in strata)})"
-    )
-    print_survivors(outcomes, accepted)
-    return 1 if score < fail_under else 0
 
 
 if __name__ == "__main__":
