@@ -113,3 +113,30 @@ def test_project_clamps_the_integral_and_says_whether_it_changed() -> None:
     state[:3] = [0.01, -0.5, 0.03]
     assert kernel.project(kernel.gains, kernel.layout, state) == 1
     np.testing.assert_array_equal(state[:3], [0.01, -0.02, 0.02])
+
+
+def test_project_says_it_changed_for_a_clamp_from_below_alone() -> None:
+    """One integral below −integral_limit and none above: still 1 (a change either way)."""
+    kernel = session(integral_limit=0.02).kernel
+    state = kernel.initial_state.copy()
+    state[:3] = [-0.5, 0.0, 0.01]
+    assert kernel.project(kernel.gains, kernel.layout, state) == 1
+    np.testing.assert_array_equal(state[:3], [-0.02, 0.0, 0.01])
+
+
+def test_the_integrators_law_decides_saturation_per_joint_with_that_joints_gains() -> None:
+    """pid_law (the rate of the integral) with very different gains per joint, so that only a
+    joint's own K_i decides whether K_p e + K_i ∫e crosses ±limit: joints 1 and 3 saturate upwards
+    through their K_i term (rate 0), joint 2 does not (rate e); and a negative error smaller than
+    1 rad with the output below −limit holds the integral too."""
+    from rafnn_cli.controllers._pid_kernels import pid_law
+
+    kernel = session(
+        kp=(1.0, 2.0, 3.0), ki=(100.0, 0.001, 50.0), kd=(0.0, 0.0, 0.0), limit=10.0, integral_limit=1.0
+    ).kernel
+    zeros = np.zeros(3)
+    rate = np.full(3, np.nan)
+    pid_law(1.0, zeros, zeros, np.full(3, 0.5), zeros, kernel.gains, np.full(3, 0.2), rate, 0)
+    np.testing.assert_array_equal(rate, [0.0, 0.5, 0.0])  # K_p e + K_i ∫e = 20.5, 1.0002, 11.5 against 10
+    pid_law(1.0, zeros, zeros, np.full(3, -0.5), zeros, kernel.gains, np.full(3, -0.2), rate, 0)
+    np.testing.assert_array_equal(rate, [0.0, -0.5, 0.0])
