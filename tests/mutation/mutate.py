@@ -289,10 +289,10 @@ def run_mutant(item, directory: Path, mapped: dict, server: TestServer, run: dic
     tests = select_tests(mapped, module, mutation.start_pos[0])
     files = list(dict.fromkeys(mapped["tests"][test]["file"] for test in tests))
     limits = test_limits(mapped, tests, run)
-    # and one for the whole selection in wall time (a hang that spends no CPU): factor x the tests'
-    # time in the map run, at least timeout_minimum
+    # and one for the whole selection in wall time (a hang that spends no CPU): hang_factor x the
+    # tests' time in the map run, at least hang_minimum
     wall = sum(mapped["tests"][test]["seconds"] for test in tests)
-    timeout = max(run["timeout_minimum"], run["timeout_factor"] * wall)
+    timeout = max(run["hang_minimum"], run["hang_factor"] * wall)
     operator = cosmic_ray.plugins.get_operator(mutation.operator_name)(**(mutation.operator_args or {}))
     path = directory / module
     try:
