@@ -244,3 +244,13 @@ def test_a_whole_run_reports_an_exact_score_and_names_the_groups_that_did_not_ru
     assert "not run, so not in the score: metrics" in printed
     assert mutate.report(outcomes, [], 70.0, {"analysis": 8}) == 0
     assert "sampled (50 %)" in capsys.readouterr().out
+
+
+def test_a_re_run_takes_the_survivors_and_with_and_timeouts_the_timed_out_too(tmp_path: Path) -> None:
+    lines = sorted({line for line, end in mutate.statements(MODULE) if line == end})[:3]
+    outcomes = {("core/AddNot", lines[0]): "survived", ("core/AddNot", lines[1]): "timeout"}
+    outcomes[("core/AddNot", lines[2])] = "killed"
+    _session(tmp_path / "run" / "analysis", outcomes)
+    survived = mutate.keys_with_outcome(tmp_path / "run", {"survived"})
+    both = mutate.keys_with_outcome(tmp_path / "run", {"survived", "timeout"})
+    assert len(survived) == 1 and len(both) == 2 and survived < both

@@ -341,6 +341,11 @@ def main(argv: list[str] | None = None) -> int:
         help="run only the mutants that survived in this --keep directory (the same code: after adding tests)",
     )
     parser.add_argument(
+        "--and-timeouts",
+        action="store_true",
+        help="with --survivors-of: the mutants that timed out there too (a load-struck limit re-judged)",
+    )
+    parser.add_argument(
         "--executor",
         choices=("fork", "cosmic-ray"),
         default="fork",
@@ -416,10 +421,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.survivors_of is not None:
         # a mutant is known by its module, operator, source line and rank among the mutants of
         # that operator on that line (not its occurrence number: the code may have moved)
-        survived = set()
-        for session in sorted(args.survivors_of.glob("*/session.sqlite")):
-            keys = mutant_keys(session)
-            survived |= {keys[item.job_id] for item, outcome in completed(session) if outcome == "survived"}
+        again = {"survived", "timeout"} if args.and_timeouts else {"survived"}
+        survived = keys_with_outcome(args.survivors_of, again)
         keys = {}
         for group in groups:
             keys.update(mutant_keys(work / group["name"] / "session.sqlite"))
@@ -526,6 +529,16 @@ def mutant_keys(session: Path) -> dict[str, tuple[str, str, str, int]]:
         seen[base] = seen.get(base, -1) + 1
         keys[item.job_id] = (*base, seen[base])
     return keys
+
+
+def keys_with_outcome(directory: Path, outcomes: set[str]) -> set[tuple[str, str, str, int]]:
+    """The keys (see :func:`mutant_keys`) of a --keep directory's mutants whose outcome is one of
+    ``outcomes``: what --survivors-of runs again ("survived", and "timeout" with --and-timeouts)."""
+    found = set()
+    for session in sorted(directory.glob("*/session.sqlite")):
+        keys = mutant_keys(session)
+        found |= {keys[item.job_id] for item, outcome in completed(session) if outcome in outcomes}
+    return found
 
 
 def completed(session: Path) -> list[tuple[object, str]]:
