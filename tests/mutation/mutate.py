@@ -341,9 +341,10 @@ def main(argv: list[str] | None = None) -> int:
         help="run only the mutants that survived in this --keep directory (the same code: after adding tests)",
     )
     parser.add_argument(
-        "--and-timeouts",
-        action="store_true",
-        help="with --survivors-of: the mutants that timed out there too (a load-struck limit re-judged)",
+        "--outcomes",
+        default="survived",
+        help="with --survivors-of: the outcomes there to run again, comma-separated (default survived; "
+        "survived,timeout or timeout: a limit struck on a loaded machine judged again)",
     )
     parser.add_argument(
         "--executor",
@@ -421,7 +422,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.survivors_of is not None:
         # a mutant is known by its module, operator, source line and rank among the mutants of
         # that operator on that line (not its occurrence number: the code may have moved)
-        again = {"survived", "timeout"} if args.and_timeouts else {"survived"}
+        again = set(args.outcomes.split(","))
+        if not again <= {"survived", "timeout"}:
+            parser.error(f"--outcomes: {args.outcomes!r}: only survived and timeout can be run again")
         survived = keys_with_outcome(args.survivors_of, again)
         keys = {}
         for group in groups:
@@ -533,7 +536,7 @@ def mutant_keys(session: Path) -> dict[str, tuple[str, str, str, int]]:
 
 def keys_with_outcome(directory: Path, outcomes: set[str]) -> set[tuple[str, str, str, int]]:
     """The keys (see :func:`mutant_keys`) of a --keep directory's mutants whose outcome is one of
-    ``outcomes``: what --survivors-of runs again ("survived", and "timeout" with --and-timeouts)."""
+    ``outcomes``: what --survivors-of runs again (--outcomes: "survived", "timeout" or both)."""
     found = set()
     for session in sorted(directory.glob("*/session.sqlite")):
         keys = mutant_keys(session)
