@@ -71,6 +71,21 @@ def ramp_kernel(slope: float, offset: float) -> ControllerKernel:
     )
 
 
+def _continuous_plugin(rate, names: tuple[str, ...], gains=(0.0, 0.0), n_integrated: int = 0) -> ControllerKernel:
+    """A test plug-in with a continuous form: ``rate`` (RATE_SIGNATURE), the ramp as its sampled
+    step (never run in continuous time), ``n_integrated`` integrated states from 0, no projection."""
+    return ControllerKernel(
+        step=_ramp_step,
+        gains=np.array(gains, dtype=np.float64),
+        layout=np.zeros(1, dtype=np.int64),
+        initial_state=np.zeros(max(1, n_integrated)),
+        adaptation_names=names,
+        rate=rate,
+        project=no_projection,
+        n_integrated=n_integrated,
+    )
+
+
 @njit(RATE_SIGNATURE, cache=True)
 def _failing_rate(
     t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation
@@ -85,16 +100,7 @@ def _failing_rate(
 
 def failing_continuous_kernel(fault_at: float = math.inf, infinite_command_at: float = math.inf) -> ControllerKernel:
     """A continuous form (no integrated state) that fails at the given times (inf: never)."""
-    return ControllerKernel(
-        step=_ramp_step,
-        gains=np.array([fault_at, infinite_command_at]),
-        layout=np.zeros(1, dtype=np.int64),
-        initial_state=np.zeros(1),
-        adaptation_names=("time",),
-        rate=_failing_rate,
-        project=no_projection,
-        n_integrated=0,
-    )
+    return _continuous_plugin(_failing_rate, ("time",), gains=(fault_at, infinite_command_at))
 
 
 @njit(RATE_SIGNATURE, cache=True)
@@ -112,16 +118,7 @@ def _counting_rate(
 
 def counting_continuous_kernel() -> ControllerKernel:
     """A continuous form that counts how often the integrator evaluates it (its adaptation value)."""
-    return ControllerKernel(
-        step=_ramp_step,
-        gains=np.array([0.0, 0.0]),
-        layout=np.zeros(1, dtype=np.int64),
-        initial_state=np.zeros(1),
-        adaptation_names=("evaluations",),
-        rate=_counting_rate,
-        project=no_projection,
-        n_integrated=0,
-    )
+    return _continuous_plugin(_counting_rate, ("evaluations",))
 
 
 @njit(RATE_SIGNATURE, cache=True)
@@ -146,16 +143,7 @@ def _reference_integrating_rate(
 
 def reference_integrating_kernel() -> ControllerKernel:
     """Three integrated states z_j, z_j' = the reference acceleration of joint j + 1 (mod 3), from 0."""
-    return ControllerKernel(
-        step=_ramp_step,
-        gains=np.array([0.0, 0.0]),
-        layout=np.zeros(1, dtype=np.int64),
-        initial_state=np.zeros(3),
-        adaptation_names=("z1", "z2", "z3"),
-        rate=_reference_integrating_rate,
-        project=no_projection,
-        n_integrated=3,
-    )
+    return _continuous_plugin(_reference_integrating_rate, ("z1", "z2", "z3"), n_integrated=3)
 
 
 @njit(RATE_SIGNATURE, cache=True)
@@ -172,16 +160,7 @@ def _measuring_rate(
 
 def measuring_continuous_kernel() -> ControllerKernel:
     """A continuous form (no integrated state) whose adaptation values are the measured positions."""
-    return ControllerKernel(
-        step=_ramp_step,
-        gains=np.array([0.0, 0.0]),
-        layout=np.zeros(1, dtype=np.int64),
-        initial_state=np.zeros(1),
-        adaptation_names=("q1_measured", "q2_measured", "q3_measured"),
-        rate=_measuring_rate,
-        project=no_projection,
-        n_integrated=0,
-    )
+    return _continuous_plugin(_measuring_rate, ("q1_measured", "q2_measured", "q3_measured"))
 
 
 @njit(RATE_SIGNATURE, cache=True)
@@ -200,13 +179,4 @@ def _quadratic_rate(
 def quadratic_rate_kernel(c: float) -> ControllerKernel:
     """One integrated state z, z' = c t^2 from z = 0, and no torque: an error the integrator's
     estimate makes known (a rate of t alone, outside the plant block)."""
-    return ControllerKernel(
-        step=_ramp_step,
-        gains=np.array([c, 0.0]),
-        layout=np.zeros(1, dtype=np.int64),
-        initial_state=np.zeros(1),
-        adaptation_names=("z",),
-        rate=_quadratic_rate,
-        project=no_projection,
-        n_integrated=1,
-    )
+    return _continuous_plugin(_quadratic_rate, ("z",), gains=(c, 0.0), n_integrated=1)
