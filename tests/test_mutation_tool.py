@@ -138,11 +138,11 @@ def test_a_test_limit_counts_its_cpu_time_and_its_fixtures_set_up() -> None:
     mapped["tests"]["tests/b.py::other"]["cpu_seconds"] = 0.25
     mapped["fixture_cpu"] = {"run": 5.0, "unused": 100.0}
     run = {"timeout_factor": 4.0, "test_cpu_minimum": 3.0}
-    limits = mutate.test_limits(mapped, ["tests/a.py::slow", "tests/b.py::other", "tests/a.py::quick"], run)
+    limits = mutate.per_test_limits(mapped, ["tests/a.py::slow", "tests/b.py::other", "tests/a.py::quick"], run)
     assert limits == {"tests/a.py::slow": 28.0, "tests/b.py::other": 21.0, "tests/a.py::quick": 3.0}
     del mapped["fixture_cpu"]  # a map written before CPU times: its wall times
     del mapped["tests"]["tests/a.py::slow"]["cpu_seconds"]
-    assert mutate.test_limits(mapped, ["tests/a.py::slow"], run) == {"tests/a.py::slow": 12.0}
+    assert mutate.per_test_limits(mapped, ["tests/a.py::slow"], run) == {"tests/a.py::slow": 12.0}
 
 
 def test_the_server_limits_each_test_by_cpu_time_and_the_selection_by_wall_time(tmp_path: Path) -> None:

@@ -265,13 +265,13 @@ def forget_bytecode(module_file: Path) -> None:
         cached.unlink(missing_ok=True)
 
 
-def test_limits(mapped: dict, tests: list[str], run: dict) -> dict[str, float]:
+def per_test_limits(mapped: dict, tests: list[str], run: dict) -> dict[str, float]:
     """Each selected test's limit in seconds of CPU time (worker.py's TestTimer): timeout_factor x
     (its CPU time in the map run + the longest set-up of each fixture it uses, which it may be the
     first to pay for in a selection where the map run's first user is left out), at least
-    test_cpu_minimum. CPU time, unlike wall time, does not grow with the machine's load, so the
-    floor can be small: a crawling mutant costs seconds, not the 15 s of a wall-time floor. A map
-    written before CPU times were recorded falls back on its wall times."""
+    test_cpu_minimum. CPU time, unlike wall time, does not grow with the machine's load: a
+    survivor's slow test beside other work is not taken for a crawling mutant. A map written
+    before CPU times were recorded falls back on its wall times."""
     fixture_cpu = mapped.get("fixture_cpu", {})
     limits = {}
     for test in tests:
@@ -288,7 +288,7 @@ def run_mutant(item, directory: Path, mapped: dict, server: TestServer, run: dic
     module = str(mutation.module_path)
     tests = select_tests(mapped, module, mutation.start_pos[0])
     files = list(dict.fromkeys(mapped["tests"][test]["file"] for test in tests))
-    limits = test_limits(mapped, tests, run)
+    limits = per_test_limits(mapped, tests, run)
     # and one for the whole selection in wall time (a hang that spends no CPU): hang_factor x the
     # tests' time in the map run, at least hang_minimum
     wall = sum(mapped["tests"][test]["seconds"] for test in tests)
