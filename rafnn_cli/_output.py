@@ -140,3 +140,13 @@ class Progress:
         with RichProgress(*columns, console=self._console()) as bar:
             task = bar.add_task(label, total=total, note="")
             yield lambda done, note: bar.update(task, completed=min(done, total), note=note)
+
+
+def warn(message: str) -> None:
+    """A line on stderr that ``--quiet`` does not silence (why a command exits 1)."""
+    typer.echo(message, err=True)
+
+
+def warning(message: str) -> None:
+    """A ``warning:`` line on stderr that ``--quiet`` does not silence (the command goes on)."""
+    warn(f"warning: {message}")

@@ -324,3 +324,55 @@ def _store_timings(requests: list[Any], repeat: int) -> dict[str, dict[str, floa
                 "metrics_kept_ms": round(kept_ms, 2),
             }
     return timings
+
+
+def bench_text(result: dict[str, Any], duration: float, rate: float, repeat: int) -> str:
+    lines = [f"closed loop, {duration:g} s at {rate:g} Hz ({result['steps']} steps), median of {repeat} warm runs"]
+    for name, row in result["controllers"].items():
+        lines.append(
+            f"  {name:<6} {row['ms_per_run']:8.2f} ms/run  {row['steps_per_second']:12,.0f} steps/s"
+            f"  (loop {row['loop_ms']:.2f} ms + set-up {row['setup_ms']:.2f} ms;"
+            f" in a run: compiled {row['loop_in_run_ms']:.2f} ms + Python {row['python_ms']:.2f} ms)"
+        )
+    for name, row in result.get("logs", {}).items():
+        lines.append(
+            f"  log {name:<6} {row['bytes'] / 1e6:5.2f} MB  write {row['write_ms']:7.1f} ms"
+            f" (caller's thread {row['write_thread_ms']:.1f} ms)  read {row['read_ms']:7.1f} ms"
+        )
+    for name, row in result.get("store", {}).items():
+        lines.append(
+            f"  store {name:<6} run + store {row['run_and_store_ms']:7.1f} ms  "
+            f"reuse (verified) {row['reuse_ms']:7.1f} ms  reuse + read (one pass) {row['reuse_and_read_ms']:7.1f} ms  "
+            f"kept metrics {row['metrics_kept_ms']:5.1f} ms"
+        )
+    for name, row in result.get("continuous", {}).items():
+        lines.append(
+            f"  continuous {name:<26} {row['ms_per_run']:9.1f} ms/run  steps {row['steps_accepted']:,} accepted, "
+            f"{row['steps_rejected']:,} rejected, {row['rhs_evaluations']:,} evaluations "
+            f"({row['method']}, rtol {row['rtol']:g}, median of {row['repeat']})"
+        )
+    if "pipeline" in result:
+        stages = result["pipeline"]
+        lines.append(
+            f"  start-up: rafnn --version {stages['startup_version_s']:.2f} s, "
+            f"compare's imports {stages['startup_compare_imports_s']:.2f} s (fresh processes)"
+        )
+        for name, row in stages["per_run"].items():
+            lines.append(
+                f"  metrics {name:<6} headline (lean) {row['metrics_headline_lean_ms']:6.1f} ms  "
+                f"all (log frame) {row['metrics_all_from_log_ms']:6.1f} ms"
+            )
+        figure_ms = stages["figure_tracking_ms"]
+        lines.append(f"  figure: one tracking figure {'failed' if figure_ms is None else f'{figure_ms:.0f} ms'}")
+        batch = stages["batch"]
+        lines.append(
+            f"  batch: {batch['sims_per_second']:.0f} {batch['controller']} sims/s "
+            f"(B = {batch['size']}, headline metrics, no logs)"
+        )
+    if "cold_start" in result:
+        cold_row = result["cold_start"]
+        lines.append(
+            f"  cold start (new process, cached kernels): import {cold_row['import_s']:.2f} s, "
+            f"first run {cold_row['first_run_s']:.2f} s"
+        )
+    return "\n".join(lines)

@@ -1088,3 +1088,16 @@ def _report_result(
             for r in rates
         ],
     )
+
+
+def report_text(result: Any) -> str:
+    reused = sum(1 for run in result.runs if run["reused"])
+    lines = [
+        f"report: {result.index} ({result.size / 1e6:.2f} MB), {len(result.runs)} runs ({reused} reused), "
+        f"{result.seconds:.1f} s"
+    ]
+    lines += [f"  {claim['status']:<13} {claim['name']}" for claim in result.claims]
+    for verdict in result.worlds:
+        lines.append(f"  world {verdict['world']} against the {verdict['comparators']} comparators:")
+        lines += [f"    {claim['status']:<13} {claim['name']}" for claim in verdict["claims"]]
+    return "\n".join(lines)

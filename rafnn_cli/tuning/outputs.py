@@ -346,3 +346,19 @@ def _toml_value(value: Any) -> str:
     if isinstance(value, list | tuple):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def summary_text(summary: dict[str, Any]) -> str:
+    counts, default, best = summary["counts"], summary["default"], summary["best"]
+    change = "" if best["improvement"] is None else f" ({100 * best['improvement']:+.1f} %)"
+    return "\n".join(
+        [
+            f"{summary['controller']}: study {summary['study']!r} on {summary['storage']}, "
+            f"{summary['wall_time_s']:.1f} s",
+            f"  trials: {counts['complete']} complete, {counts['pruned']} pruned, {counts['failed']} failed "
+            f"({counts['diverged']} diverged); {counts['run_now']} run now",
+            f"  {summary['objective']}: default {default['objective']:.6g}, best {best['objective']:.6g}{change}"
+            f" (trial {best['trial']})",
+            f"  best gains -> {summary['files']['best_gains']}",
+        ]
+    )
