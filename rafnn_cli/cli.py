@@ -127,7 +127,11 @@ def simulate(
     output_format: TextOrJson = OutputFormat.text,
     quiet: QuietOption = False,
 ) -> None:
-    """Run the closed loops of one case and store one MCAP log per controller and configuration."""
+    """Run one case's closed loops, log each run.
+
+    One MCAP log per controller and configuration in the run store (--runs); the log of a
+    configuration already run is reused (--force runs it again).
+    """
     from rafnn_cli.commands.simulate import simulate as run_simulate
 
     run_simulate(
@@ -219,7 +223,11 @@ def compare(
     ] = None,
     quiet: QuietOption = False,
 ) -> None:
-    """Metrics of every case x controller, the paper's claims (in each world), and a regression gate."""
+    """Compare the controllers: metrics and claims.
+
+    Metrics of every case x controller, the paper's claims (in each world), the robustness table
+    (--samples) and a regression gate (--baseline).
+    """
     _end_without_teardown()
     from rafnn_cli.commands.compare import compare as run_compare
 
@@ -287,9 +295,10 @@ def metrics(
     output_format: TableFormat = OutputFormat.text,
     quiet: QuietOption = False,
 ) -> None:
-    """Metrics of any run log, including one this tool did not write.
+    """Metrics of any run log, rafnn's or another's.
 
-    A rafnn log is measured with its case's settings (stored in the log); an option overrides one.
+    Any MCAP log with a JointState channel, including one this tool did not write. A rafnn log
+    is measured with its case's settings (stored in the log); an option overrides one.
     """
     from rafnn_cli.commands.metrics import metrics as measure_logs
 
@@ -325,7 +334,11 @@ def bench(
     output_format: TextOrJson = OutputFormat.text,
     quiet: QuietOption = False,
 ) -> None:
-    """Time the compiled closed loop: ms per run (warm median), steps/s, cold-start cost."""
+    """Time the compiled closed loop.
+
+    ms per run (warm median) and steps/s; also a cold start, the continuous time model and the
+    pipeline's stages (each can be turned off).
+    """
     from rafnn_cli.bench import bench_text, benchmark
 
     result = benchmark(
@@ -404,7 +417,10 @@ def tune(
     output_format: TextOrJson = OutputFormat.text,
     quiet: QuietOption = False,
 ) -> None:
-    """Search a controller's gains with Optuna (resumable; many workers may share one study)."""
+    """Search a controller's gains with Optuna.
+
+    Resumable; many workers, on one machine or many, may share one study (--storage).
+    """
     from rafnn_cli.commands.tune import tune as run_tune
 
     run_tune(
@@ -452,7 +468,10 @@ def runs_command(
     output_format: TextOrJson = OutputFormat.text,
     quiet: QuietOption = False,
 ) -> None:
-    """List the run store's logs, or (--prune) delete exactly the ones selected."""
+    """List the run store's logs, or prune some.
+
+    --prune deletes exactly the logs the other options select (a dry run without --yes).
+    """
     from rafnn_cli.commands.runs import runs as list_runs
 
     list_runs(
@@ -496,7 +515,10 @@ def report(
         ),
     ] = None,
 ) -> None:
-    """Run what is missing and write a self-contained HTML report reproducing Figs. 6–9."""
+    """Run what is missing, write the HTML report.
+
+    A self-contained HTML report reproducing Figs. 6–9 of the paper, with its metrics.json.
+    """
     from rafnn_cli.report.build import ReportOptions, build_report, report_text
 
     _end_without_teardown()
@@ -551,7 +573,11 @@ def sampled_limit(
     output_format: TextOrJson = OutputFormat.text,
     quiet: QuietOption = False,
 ) -> None:
-    """The largest total z2 gain a sampled loop tolerates (a designer's number for a gain file)."""
+    """Largest z2 gain a sampled loop tolerates.
+
+    The largest total z2 gain a sampled loop of the robot tolerates at the rate (a designer's
+    number for a gain file).
+    """
     from rafnn_cli.commands.sampled_limit import sampled_limit as find_limit
 
     find_limit(
@@ -574,7 +600,10 @@ def plot(
     ] = None,
     quiet: QuietOption = False,
 ) -> None:
-    """Draw one run as the report does: q with q_d, the tracking error e and the torque τ, per joint."""
+    """Draw one run as the report does.
+
+    q with q_d, the tracking error e and the torque τ, per joint, as SVG or PNG.
+    """
     from rafnn_cli.logs.store import log_argument
     from rafnn_cli.report.run_plot import plot_log
 
@@ -604,7 +633,11 @@ def export(
     out: Annotated[Path | None, typer.Option("--out", help="Where --format writes the time series.")] = None,
     quiet: QuietOption = False,
 ) -> None:
-    """Export what a log holds: the URDF, a ROS 2 copy, the time series (one row per sample)."""
+    """Export a log: URDF, ROS 2 copy, time series.
+
+    What a log holds: the arm's URDF, a ROS 2 (CDR) copy, the time series (one row per sample)
+    as CSV or Parquet.
+    """
     from rafnn_cli.logs import export as exporting
     from rafnn_cli.logs.store import log_argument
 

@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import io
 import json
+import re
 from pathlib import Path
 
 import pytest
 import typer
+from typer.testing import CliRunner
 
 from rafnn_cli._output import Progress
 from rafnn_cli.cli import app
@@ -87,6 +89,30 @@ def test_help_keeps_the_units() -> None:
     assert result.exit_code == 0
     assert "Simulated time [s]." in result.stdout and "sample rate [Hz]" in result.stdout
     assert "[rad]" in invoke("metrics", "--help").stdout
+
+
+SUMMARY_LIMIT = 45  # Click's default cut of a command's summary (with "..."); less on a narrow terminal
+
+
+def test_help_lists_every_command_summary_whole() -> None:
+    """Each command's (and sub-command's) first docstring line is its summary in its group's
+    ``--help``; Click cuts a longer one with "...", so every first line fits within the limit."""
+    pending: list[tuple[tuple[str, ...], typer.core.TyperGroup]] = [((), typer.main.get_command(app))]
+    listed = 0
+    while pending:
+        path, group = pending.pop()
+        shown = CliRunner().invoke(app, [*path, "--help"], env={"COLUMNS": "80"}).stdout
+        listing = shown.split("\nCommands:\n", 1)[1]  # the usage line above ends in "[ARGS]..."
+        assert "..." not in listing and "…" not in listing, listing
+        for name, command in group.commands.items():
+            summary = (command.help or "").splitlines()[0]
+            assert 0 < len(summary) <= SUMMARY_LIMIT, (name, len(summary), summary)
+            assert command.get_short_help_str(SUMMARY_LIMIT) == summary, name  # e.g. no "Figs." inside
+            assert re.search(rf"^  {re.escape(name)} +{re.escape(summary)}$", listing, re.MULTILINE), listing
+            if isinstance(command, typer.core.TyperGroup):
+                pending.append(((*path, name), command))
+            listed += 1
+    assert listed >= len(COMMANDS)
 
 
 def test_metrics_measures_a_rafnn_log_with_its_case_settings(tmp_path: Path) -> None:
