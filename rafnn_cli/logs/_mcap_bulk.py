@@ -346,8 +346,7 @@ class McapStream:
         index_parts: list[bytes] = []
         index_length = 0
         for channel_id in chunk.index:
-            channel_times, offsets = chunk.channel_index(channel_id)
-            body = np.column_stack((channel_times, offsets)).astype("<u8").tobytes()
+            body = message_index_entries(*chunk.channel_index(channel_id))
             index_record = (
                 _MESSAGE_INDEX_HEADER.pack(Opcode.MESSAGE_INDEX, 2 + 4 + len(body), channel_id, len(body)) + body
             )
@@ -463,6 +462,18 @@ def message_headers(
     headers["log"] = times
     headers["publish"] = times
     return cast(list[bytes], headers.view(_HEADER_VOID).tolist())
+
+
+def message_index_entries(times: np.ndarray, offsets: np.ndarray) -> bytes:
+    """A Message Index record's entries: (log time [ns], offset) pairs as little-endian u64.
+
+    Filled column by column into a uint64 array: times past 2**53 ns (any epoch since 1970)
+    stay exact, where stacking uint64 times with int64 offsets would promote both to float64.
+    """
+    entries = np.empty((len(times), 2), dtype="<u8")
+    entries[:, 0] = times
+    entries[:, 1] = offsets
+    return entries.tobytes()
 
 
 def _compressed_with_crc(data: bytes, compression: str, level: int) -> tuple[bytes, int]:

@@ -2,12 +2,16 @@
 
 :func:`scan_log` walks the file record by record with bounded memory and checks everything the
 format lets a reader check: the magic at both ends, every chunk's CRC (after decompressing it),
-every attachment's CRC, the data section's CRC, the summary's CRC, and that the summary's chunk
-indexes point at the chunks found. On the way it keeps the metadata records, the attachments
-the caller asks for, and the summary's channels and statistics, so a reader needs no second
-pass for them. Any damage is an :class:`InputError` naming the file and what is damaged; a file
-cut off before its footer says that ``mcap recover`` can salvage its intact chunks. A CRC field
-of 0 means "not computed" (the MCAP specification) and is not checked.
+every attachment's CRC, the data section's CRC, the summary's CRC; and that the indexes say what
+the messages are: every message index entry gives its message's offset, channel and exact log
+time, and every message of an indexed chunk has one (:mod:`._chunk_messages`); every chunk's
+message start and end time are its messages' first and last; the summary's chunk indexes point
+at the chunks found, their message indexes and time ranges; the statistics count the messages
+found, per channel, with their first and last log time. On the way it keeps the metadata
+records, the attachments the caller asks for, and the summary's channels and statistics, so a
+reader needs no second pass for them. Any damage is an :class:`InputError` naming the file and
+what is damaged; a file cut off before its footer says that ``mcap recover`` can salvage its
+intact chunks. A CRC field of 0 means "not computed" (the MCAP specification) and is not checked.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, ChunkIndex, Schema, Statistics
 
 from rafnn_cli.errors import InputError
+from rafnn_cli.logs._chunk_messages import ChunkMessages, IndexDisagreement, MessageSpan, add_span, message_fields
 from rafnn_cli.logs._mcap_bulk import MAGIC, crc32
 
 _RECORD_HEADER = struct.Struct("<BQ")
@@ -49,7 +54,8 @@ class LogScan:
 
     ``metadata``: (name, map) of every metadata record in file order; ``attachments``: those the
     caller kept, in file order; ``channels``/``schemas``/``statistics`` from the summary (empty /
-    None when the file has no summary section).
+    None when the file has no summary section); ``channel_messages``: channel id → the count and
+    first and last log time of its messages, as found in the data section.
     """
 
     size: int
@@ -61,6 +67,7 @@ class LogScan:
     channels: dict[int, Channel] = field(default_factory=dict)
     schemas: dict[int, Schema] = field(default_factory=dict)
     statistics: Statistics | None = None
+    channel_messages: dict[int, MessageSpan] = field(default_factory=dict)
     has_summary: bool = False
     cut_off: bool = False  # the file does not end with the MCAP magic
 
@@ -132,6 +139,8 @@ def _scan_records(stream: IO[bytes], scan: LogScan, keep_attachment: Callable[[s
     offset = len(MAGIC)
     data_crc = crc32(MAGIC)
     chunk_offsets: list[int] = []
+    chunks: dict[int, ChunkMessages] = {}  # by offset: each chunk's time range and message indexes
+    open_chunk: ChunkMessages | None = None  # the last chunk, while its message indexes follow it
     while True:
         header = stream.read(_RECORD_HEADER.size)
         if len(header) == 0:
@@ -144,6 +153,16 @@ def _scan_records(stream: IO[bytes], scan: LogScan, keep_attachment: Callable[[s
                 raise _Damaged(f"the record at byte {offset} claims {length} bytes, past the end of the file")
             raise _Truncated(f"cut off inside a record at byte {offset}, after {len(chunk_offsets)} chunks")
         body = _read_exactly(stream, length, f"the record at byte {offset}")
+        if opcode == Opcode.MESSAGE_INDEX:
+            if open_chunk is None:
+                raise _Damaged(f"the message index at byte {offset} follows no chunk")
+            try:
+                open_chunk.add_index(body, offset, _RECORD_HEADER.size + length)
+            except IndexDisagreement as error:
+                raise _Damaged(str(error)) from None
+        elif open_chunk is not None:
+            _close_chunk(open_chunk, scan)
+            open_chunk = None
         if opcode == Opcode.DATA_END:
             (stored_crc,) = _U32.unpack_from(body)
             if stored_crc and stored_crc != data_crc:
@@ -155,7 +174,7 @@ def _scan_records(stream: IO[bytes], scan: LogScan, keep_attachment: Callable[[s
             return
         data_crc = crc32(body, crc32(header, data_crc))
         if opcode == Opcode.CHUNK:
-            _check_chunk(body, offset, len(chunk_offsets) + 1)
+            open_chunk = chunks[offset] = _check_chunk(body, offset, len(chunk_offsets) + 1)
             chunk_offsets.append(offset)
         elif opcode == Opcode.ATTACHMENT:
             _check_attachment(body, offset, scan, keep_attachment)
@@ -163,11 +182,24 @@ def _scan_records(stream: IO[bytes], scan: LogScan, keep_attachment: Callable[[s
             scan.metadata.append(_read_metadata(body))
         elif opcode == Opcode.MESSAGE:
             scan.message_count_outside_chunks += 1
+            channel, log_time = message_fields(body)
+            add_span(scan.channel_messages, channel, 1, log_time, log_time)
         # other opcodes (user-defined 0x80+, future ones) are skipped, as MCAP readers must;
         # their bytes are covered by the data section's CRC
         offset += _RECORD_HEADER.size + length
     scan.chunk_count = len(chunk_offsets)
-    _scan_summary(stream, offset, scan, chunk_offsets)
+    _scan_summary(stream, offset, scan, chunks)
+
+
+def _close_chunk(chunk: ChunkMessages, scan: LogScan) -> None:
+    """Check a chunk's messages against its indexes (all of them read) and count them in."""
+    try:
+        spans = chunk.check()
+    except IndexDisagreement as error:
+        raise _Damaged(str(error)) from None
+    chunk.records = b""  # only its time range and index offsets are kept, for the summary's check
+    for channel, span in spans.items():
+        add_span(scan.channel_messages, channel, span.count, span.first_log_time, span.last_log_time)
 
 
 def _string(body: bytes, at: int) -> tuple[str, int]:
@@ -178,8 +210,9 @@ def _string(body: bytes, at: int) -> tuple[str, int]:
     return body[at + 4 : end].decode("utf-8"), end
 
 
-def _check_chunk(body: bytes, offset: int, number: int) -> None:
-    _start, _end, uncompressed_size, uncompressed_crc = _CHUNK_FIXED.unpack_from(body)
+def _check_chunk(body: bytes, offset: int, number: int) -> ChunkMessages:
+    """The chunk's records, decompressed and CRC-checked, to be checked against its indexes."""
+    start_time, end_time, uncompressed_size, uncompressed_crc = _CHUNK_FIXED.unpack_from(body)
     compression, at = _string(body, _CHUNK_FIXED.size)
     (records_length,) = _U64.unpack_from(body, at)
     records = body[at + 8 : at + 8 + records_length]
@@ -201,6 +234,7 @@ def _check_chunk(body: bytes, offset: int, number: int) -> None:
         raise _Damaged(f"{where} decompresses to {len(data)} bytes, not the {uncompressed_size} it records")
     if uncompressed_crc and crc32(data) != uncompressed_crc:
         raise _Damaged(f"{where} fails its CRC check")
+    return ChunkMessages(where, bytes(data), start_time, end_time)
 
 
 def _check_attachment(body: bytes, offset: int, scan: LogScan, keep: Callable[[str], bool]) -> None:
@@ -232,7 +266,7 @@ def _read_metadata(body: bytes) -> tuple[str, dict[str, str]]:
     return name, values
 
 
-def _scan_summary(stream: IO[bytes], summary_start: int, scan: LogScan, chunk_offsets: list[int]) -> None:
+def _scan_summary(stream: IO[bytes], summary_start: int, scan: LogScan, chunks: dict[int, ChunkMessages]) -> None:
     summary_crc = 0
     offset = summary_start
     indexed_chunks: list[int] = []
@@ -260,11 +294,58 @@ def _scan_summary(stream: IO[bytes], summary_start: int, scan: LogScan, chunk_of
         elif opcode == Opcode.STATISTICS:
             scan.statistics = Statistics.read(record_stream)
         elif opcode == Opcode.CHUNK_INDEX:
-            indexed_chunks.append(ChunkIndex.read(record_stream).chunk_start_offset)
+            index = ChunkIndex.read(record_stream)
+            _check_chunk_index(index, chunks)
+            indexed_chunks.append(index.chunk_start_offset)
         offset += _RECORD_HEADER.size + length
     scan.has_summary = offset > summary_start
-    if indexed_chunks and sorted(indexed_chunks) != chunk_offsets:
+    if indexed_chunks and sorted(indexed_chunks) != sorted(chunks):
         raise _Damaged("the summary's chunk index does not match the chunks in the file")
+    if scan.statistics is not None:
+        _check_statistics(scan.statistics, scan)
+
+
+def _check_chunk_index(index: ChunkIndex, chunks: dict[int, ChunkMessages]) -> None:
+    """A summary's chunk index against the chunk it points at (what an indexed reader trusts)."""
+    chunk = chunks.get(index.chunk_start_offset)
+    if chunk is None:
+        raise _Damaged("the summary's chunk index does not match the chunks in the file")
+    if (index.message_start_time, index.message_end_time) != (chunk.start_time, chunk.end_time):
+        raise _Damaged(
+            f"the summary's index of {chunk.where} gives message times {index.message_start_time}.."
+            f"{index.message_end_time}, the chunk's messages are logged at {chunk.start_time}..{chunk.end_time}"
+        )
+    if index.message_index_offsets != chunk.index_offsets or index.message_index_length != chunk.index_length:
+        raise _Damaged(f"the summary's index of {chunk.where} does not point at the chunk's message indexes")
+
+
+def _check_statistics(statistics: Statistics, scan: LogScan) -> None:
+    """The summary's statistics against the messages, chunks, attachments and metadata found."""
+    spans = scan.channel_messages
+    total = sum(span.count for span in spans.values())
+    counted = {channel: span.count for channel, span in sorted(spans.items())}
+    recorded = {channel: count for channel, count in sorted(statistics.channel_message_counts.items()) if count}
+    if statistics.message_count != total or recorded != counted:
+        raise _Damaged(
+            f"the statistics count {statistics.message_count} messages (per channel {recorded}), "
+            f"the file holds {total} ({counted})"
+        )
+    if total:
+        first = min(span.first_log_time for span in spans.values())
+        last = max(span.last_log_time for span in spans.values())
+        if (statistics.message_start_time, statistics.message_end_time) != (first, last):
+            raise _Damaged(
+                f"the statistics give message times {statistics.message_start_time}..{statistics.message_end_time}, "
+                f"the messages are logged at {first}..{last}"
+            )
+    found = {
+        "chunk": (statistics.chunk_count, scan.chunk_count),
+        "attachment": (statistics.attachment_count, len(scan.attachment_names)),
+        "metadata": (statistics.metadata_count, len(scan.metadata)),
+    }
+    for what, (stated, counted_records) in found.items():
+        if stated != counted_records:
+            raise _Damaged(f"the statistics count {stated} {what} records, the file holds {counted_records}")
 
 
 def _check_footer(
