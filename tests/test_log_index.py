@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from mcap.records import Message, MessageIndex
 from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, IndexType, Writer
 
 from rafnn_cli import runner
 from rafnn_cli.config import load_case
@@ -201,3 +202,35 @@ def test_an_old_log_with_a_float_rounded_index_is_damaged_kept_and_made_again_be
     assert fresh.path.read_bytes() == afresh.path.read_bytes()
     again = runner.run_to_log(request(), tmp_path, warn=warnings.append)
     assert again.reused and again.path == fresh.path
+
+
+@pytest.mark.parametrize(
+    "layout",
+    [
+        {},  # chunked, every index (mcap's defaults)
+        {"index_types": IndexType.ALL & ~IndexType.MESSAGE},  # chunks without message indexes
+        {"use_chunking": False, "index_types": IndexType.NONE},  # messages outside chunks
+        {"chunk_size": 200},  # a chunk every few messages
+    ],
+    ids=["indexed", "no message index", "no chunks", "small chunks"],
+)
+def test_another_writers_log_verifies_and_its_messages_are_counted(tmp_path: Path, layout: dict[str, Any]) -> None:
+    """mcap's own writer, channels interleaved out of log-time order: the verifying reader accepts
+    each layout and counts every channel's messages, first and last log time, from the messages."""
+    path = tmp_path / "other.mcap"
+    times = {"/a": [DEFAULT_START_EPOCH_NS + 7, DEFAULT_START_EPOCH_NS + 1, 2**63 + 5], "/b": [3, 2**60 + 1]}
+    with path.open("wb") as stream:
+        writer = Writer(stream, compression=CompressionType.ZSTD, **layout)
+        writer.start()
+        schema = writer.register_schema("s", "jsonschema", b"{}")
+        ids = {topic: writer.register_channel(topic, "json", schema) for topic in times}
+        for index in range(3):
+            for topic, logged in times.items():
+                if index < len(logged):
+                    writer.add_message(ids[topic], logged[index], b"{}", logged[index], sequence=index)
+        writer.finish()
+    scan = verify_log(path)
+    counted = {
+        scan.channels[c].topic: (s.count, s.first_log_time, s.last_log_time) for c, s in scan.channel_messages.items()
+    }
+    assert counted == {topic: (len(logged), min(logged), max(logged)) for topic, logged in times.items()}

@@ -113,7 +113,7 @@ def test_foxglove_reads_the_log_as_the_project_does(
 ) -> None:
     summaries, stderr, _code = node_read
     path = logs[name]
-    assert str(path) in summaries, stderr  # the Node reader refused it: its line names why
+    assert str(path) in summaries, [line for line in stderr.splitlines() if str(path) in line]  # why refused
     summary = summaries[str(path)]
     scan = scan_log(path)
     project = {
