@@ -25,6 +25,7 @@ from mcap.opcode import Opcode
 _RECORD_HEADER = struct.Struct("<BQ")  # opcode, record length
 _MESSAGE_FIELDS = struct.Struct("<HIQQ")  # channel, sequence, log time, publish time
 _INDEX_HEADER = struct.Struct("<HI")  # channel, entries length [bytes]
+_ENTRY_SIZE = 16  # a message index entry: log time, offset (u64 each)
 # the head of a Message record, packed (23 bytes): gathered at every index entry's offset at once
 _MESSAGE_HEAD = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"), ("log", "<u8")])
 _HEAD_BYTES = np.arange(_MESSAGE_HEAD.itemsize)
@@ -83,7 +84,7 @@ class ChunkMessages:
         """One Message Index record's ``body`` (after opcode and length), at ``offset`` in the file."""
         channel, entries_length = _INDEX_HEADER.unpack_from(body)
         entries = body[_INDEX_HEADER.size : _INDEX_HEADER.size + entries_length]
-        if len(entries) != entries_length or entries_length % 16:
+        if len(entries) != entries_length or entries_length % _ENTRY_SIZE:
             raise IndexDisagreement(f"the message index of channel {channel} after {self.where} has a wrong length")
         if channel in self.index_offsets:
             raise IndexDisagreement(f"{self.where} has two message indexes of channel {channel}")
@@ -129,6 +130,9 @@ class ChunkMessages:
             bad = int(starts[np.argmax(opcodes != Opcode.MESSAGE)])
             raise IndexDisagreement(f"{self.where}: a message index entry points at offset {bad}, not at a message")
         lengths = heads["length"]
+        if np.any(lengths > size):
+            bad = int(starts[np.argmax(lengths > size)])
+            raise IndexDisagreement(f"{self.where}: the message at offset {bad} claims more bytes than its chunk")
         message_channels = heads["channel"].astype(np.int64)
         log_times = heads["log"]
         wrong_channel = message_channels != channels
@@ -151,7 +155,7 @@ class ChunkMessages:
         if np.any(sorted_starts[1:] == sorted_starts[:-1]):
             bad = int(sorted_starts[1:][np.argmax(sorted_starts[1:] == sorted_starts[:-1])])
             raise IndexDisagreement(f"{self.where}: the message at offset {bad} is indexed twice")
-        ends = sorted_starts + 9 + lengths[order].astype(np.int64)
+        ends = sorted_starts + _RECORD_HEADER.size + lengths[order].astype(np.int64)
         overlapping = ends[:-1] > sorted_starts[1:]
         if np.any(overlapping) or (len(ends) and int(ends[-1]) > size):
             raise IndexDisagreement(f"{self.where}: a message index entry points inside another record")
