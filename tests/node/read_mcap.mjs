@@ -41,7 +41,8 @@ async function readIndexed(path, decompressHandlers) {
     const byChannel = new Map();
     let previous;
     for await (const message of reader.readMessages()) {
-      check(previous === undefined || message.logTime >= previous, `messages out of log-time order at ${message.logTime}`);
+      const inOrder = previous === undefined || message.logTime >= previous;
+      check(inOrder, `messages out of log-time order at ${message.logTime}`);
       previous = message.logTime;
       tally(byChannel, message.channelId, message.logTime);
     }
@@ -90,7 +91,10 @@ async function summarise(path, decompressHandlers) {
       `channel ${channel.topic}: ${indexed.count} messages through the index, ${sequential.count} in the file`,
     );
     const statistics = reader.statistics?.channelMessageCounts.get(id) ?? 0n;
-    check(statistics === BigInt(indexed.count), `channel ${channel.topic}: statistics count ${statistics}, read ${indexed.count}`);
+    check(
+      statistics === BigInt(indexed.count),
+      `channel ${channel.topic}: statistics count ${statistics}, read ${indexed.count}`,
+    );
     if (indexed.count === 0) continue;
     const previous = topics[channel.topic];
     check(previous === undefined, `topic ${channel.topic} on more than one channel`);
@@ -105,15 +109,19 @@ async function summarise(path, decompressHandlers) {
     if (first === undefined || indexed.first < first) first = indexed.first;
     if (last === undefined || indexed.last > last) last = indexed.last;
   }
-  for (const id of streamed.byChannel.keys()) check(reader.channelsById.has(id), `messages on channel ${id}, which the summary lacks`);
+  for (const id of streamed.byChannel.keys()) {
+    check(reader.channelsById.has(id), `messages on channel ${id}, which the summary lacks`);
+  }
   const statistics = reader.statistics;
   check(statistics !== undefined, "no statistics record");
   check(statistics.messageCount === BigInt(total), `statistics: ${statistics.messageCount} messages, read ${total}`);
   if (total > 0) {
-    check(statistics.messageStartTime === first, `statistics: message start time ${statistics.messageStartTime}, first message ${first}`);
-    check(statistics.messageEndTime === last, `statistics: message end time ${statistics.messageEndTime}, last message ${last}`);
+    const { messageStartTime, messageEndTime } = statistics;
+    check(messageStartTime === first, `statistics: message start time ${messageStartTime}, first message ${first}`);
+    check(messageEndTime === last, `statistics: message end time ${messageEndTime}, last message ${last}`);
   }
-  check(reader.chunkIndexes.length === streamed.chunks.length, `${reader.chunkIndexes.length} chunk indexes, ${streamed.chunks.length} chunks`);
+  const chunkCount = streamed.chunks.length;
+  check(reader.chunkIndexes.length === chunkCount, `${reader.chunkIndexes.length} chunk indexes, ${chunkCount} chunks`);
   const indexes = [...reader.chunkIndexes].sort((a, b) => (a.chunkStartOffset < b.chunkStartOffset ? -1 : 1));
   streamed.chunks.forEach((chunk, i) => {
     const index = indexes[i];
@@ -123,7 +131,8 @@ async function summarise(path, decompressHandlers) {
     );
     check(
       index.messageStartTime === chunk.first && index.messageEndTime === chunk.last,
-      `chunk index ${i + 1}: message times ${index.messageStartTime}..${index.messageEndTime}, ${chunk.first}..${chunk.last} in the chunk`,
+      `chunk index ${i + 1}: message times ${index.messageStartTime}..${index.messageEndTime}, ` +
+        `${chunk.first}..${chunk.last} in the chunk`,
     );
   });
   return {
