@@ -37,7 +37,7 @@ class ArmReference:
     ) -> None:
         self.viscous = viscous
         self.coulomb = coulomb
-        self._mass, self._velocity, self._gravity, self._kinetic, self._potential = _lambdified(
+        self._mass, self._velocity, self._gravity, self._kinetic, self._potential, self._kinetic_gradient = _lambdified(
             tuple(masses), tuple(lengths), gravity
         )
 
@@ -57,6 +57,11 @@ class ArmReference:
     def kinetic_energy(self, q: np.ndarray, qd: np.ndarray) -> float:
         return float(self._kinetic(q, qd))
 
+    def kinetic_energy_gradient(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """∂T/∂q at (q, q̇): with the momentum p = M(q) q̇, Lagrange's equations read
+        dp/dt = ∂T/∂q − G − F + net torque."""
+        return np.array(self._kinetic_gradient(q, qd), dtype=float)
+
     def potential_energy(self, q: np.ndarray) -> float:
         return float(self._potential(q))
 
@@ -68,7 +73,7 @@ class ArmReference:
 
 @functools.cache
 def _lambdified(masses: tuple[float, ...], lengths: tuple[float, ...], gravity: float) -> tuple:
-    """M, C q̇, G, T and V lambdified from Lagrange's equations (the derivation depends on the
+    """M, C q̇, G, T, V and ∂T/∂q lambdified from Lagrange's equations (the derivation depends on the
     geometry and gravity only; friction is added numerically), derived once per geometry."""
     q = sp.symbols("q1:4")
     qd = sp.symbols("qd1:4")
@@ -97,6 +102,7 @@ def _lambdified(masses: tuple[float, ...], lengths: tuple[float, ...], gravity: 
         sp.lambdify([q], gravity_terms, "numpy"),
         sp.lambdify([q, qd], kinetic, "numpy"),
         sp.lambdify([q], potential - potential.subs(dict.fromkeys(q, 0)), "numpy"),
+        sp.lambdify([q, qd], [sp.diff(kinetic, q[k]) for k in range(3)], "numpy"),
     )
 
 

@@ -605,3 +605,20 @@ def test_the_plant_block_solve_is_a_linear_solve(matrix: str, size: int) -> None
     continuous._solve_plant_block(block.copy(), rhs.copy(), out, size)
     np.testing.assert_allclose(out[:6], np.linalg.solve(block, rhs[:6]), rtol=1e-12, atol=1e-14)
     np.testing.assert_array_equal(out[6:], rhs[6:])
+
+
+def test_the_w_solve_couples_the_torque_integrals_to_the_plant() -> None:
+    """The W-methods' solve with the torque integrals' rows: W = I − hγ J, J's columns the plant's
+    6 states and its rows the plant's and the last 4 n entries' (the integrals), the controller's
+    entries in between the identity's. The result equals numpy's solve of the full W."""
+    rng = np.random.default_rng(7)
+    size, h_gamma = 6 + 5 + 3 * continuous.N_TORQUE_INTEGRALS, 2.5e-4
+    jacobian = rng.normal(size=(continuous.JACOBIAN_ROWS, 6)) * 1e3
+    full = np.zeros((size, size))
+    full[:6, :6] = jacobian[:6]
+    full[size - 3 * continuous.N_TORQUE_INTEGRALS :, :6] = jacobian[6:]
+    w = np.eye(size) - h_gamma * full
+    rhs = rng.normal(size=size)
+    out = np.full(size, np.nan)
+    continuous._solve_w(w[:6, :6].copy(), jacobian, h_gamma, rhs.copy(), out, size)
+    np.testing.assert_allclose(out, np.linalg.solve(w, rhs), rtol=1e-12, atol=1e-14)

@@ -47,6 +47,14 @@ _SAFETY, _FAC_MIN, _FAC_MAX, _PI_BETA = 0.9, 0.2, 10.0, 0.04
 _EXPONENT = 0.2 - 0.75 * _PI_BETA
 
 N_TORQUE_INTEGRALS = 4  # desired, commanded, applied, disturbance: each n entries at the end of y
+# The W-methods' Jacobian: the columns are the plant states (q, qd); the rows are the plant's
+# (qd, qdd) and the torque integrals' (the last 4 n entries of y). The integrals' rows make the
+# integrals take the same linearly implicit stages as the plant, so a period's logged mean torque is
+# the torque the step applied to the plant (without them the plant felt the stiff feedback's
+# implicit correction and the integrals did not: the log broke the equation of motion).
+_PLANT_ROWS = 6
+_INTEGRAL_ROWS = 3 * N_TORQUE_INTEGRALS
+JACOBIAN_ROWS = _PLANT_ROWS + _INTEGRAL_ROWS
 
 
 @njit(cache=True, error_model="numpy")
@@ -228,13 +236,28 @@ def _solve_plant_block(w, rhs, out, size):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
+def _solve_w(w, jacobian, h_gamma, rhs, out, size):  # pragma: no cover - compiled
+    """out = W^-1 rhs for W = I - h gamma J, J the W-methods' Jacobian (``JACOBIAN_ROWS`` x 6: its
+    columns the plant states, its rows the plant's and the torque integrals', the last rows of y);
+    ``w`` its plant block I - h gamma J_pp. W is block lower triangular: the plant block is solved,
+    then each integral row is its right-hand side plus h gamma (J_ip out_p)."""
+    _solve_plant_block(w, rhs, out, size)
+    first = size - _INTEGRAL_ROWS
+    for r in range(_INTEGRAL_ROWS):
+        total = 0.0
+        for c in range(_PLANT_ROWS):
+            total += jacobian[_PLANT_ROWS + r, c] * out[c]
+        out[first + r] += h_gamma * total
+
+
+@njit(cache=True, error_model="numpy")
 def _plant_jacobian(
     rate, gains, layout, cstate, n_int, plant, t, y, f0, tmp, f1, reference, disturbance_table, noise, row,
     encoder_resolution, torque_limit, scratch, adaptation, jacobian,
 ):  # fmt: skip  # pragma: no cover - compiled
-    """``jacobian`` (6 x 6) = d(qd, qdd)/d(q, qd) at (t, y) by forward differences (f0 = f(t, y)),
-    the controller's feedback through the measured state included; 6 evaluations. Returns the
-    controller's status."""
+    """``jacobian`` (``JACOBIAN_ROWS`` x 6) = d(qd, qdd, torque integrals' rates)/d(q, qd) at (t, y)
+    by forward differences (f0 = f(t, y)), the controller's feedback through the measured state
+    included; 6 evaluations. Returns the controller's status."""
     size = y.shape[0]
     fault = 0
     for col in range(6):
@@ -244,8 +267,11 @@ def _plant_jacobian(
         tmp[col] += delta
         fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t, tmp, f1, reference, disturbance_table,
                       noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
-        for r in range(6):
+        for r in range(_PLANT_ROWS):
             jacobian[r, col] = (f1[r] - f0[r]) / delta
+        first = size - _INTEGRAL_ROWS
+        for r in range(_INTEGRAL_ROWS):
+            jacobian[_PLANT_ROWS + r, col] = (f1[first + r] - f0[first + r]) / delta
     return fault
 
 
@@ -257,9 +283,9 @@ def _rosenbrock_attempt(
 ):  # fmt: skip  # pragma: no cover - compiled
     """One step of the Rosenbrock 2(3) W-method with the plant block of the Jacobian.
 
-    W = I - h d J, J the 6 x 6 block d(qd, qdd)/d(q, qd), by forward differences into
-    ``jacobian`` (6 x 6) when ``refresh``, else the one given (the controller's states enter
-    explicitly, and J may be an old one: a W-method keeps its order with any J). Writes y_new
+    W = I - h d J, J = d(qd, qdd, torque integrals' rates)/d(q, qd), by forward differences into
+    ``jacobian`` (``JACOBIAN_ROWS`` x 6) when ``refresh``, else the one given (the controller's
+    states enter explicitly, and J may be an old one: a W-method keeps its order with any J). Writes y_new
     and f_new = f(t_next, y_new); returns (scaled RMS error, controller status, evaluations).
     """
     size = y.shape[0]
@@ -281,14 +307,14 @@ def _rosenbrock_attempt(
     for i in range(size):
         dfdt[i] = (f1[i] - f0[i]) / delta_t
         tmp[i] = f0[i] + step * _ROS_D * dfdt[i]
-    _solve_plant_block(jac_w, tmp, k1, size)
+    _solve_w(jac_w, jacobian, step * _ROS_D, tmp, k1, size)
     for i in range(size):
         tmp[i] = y[i] + 0.5 * step * k1[i]
     fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + 0.5 * step, tmp, f1, reference,
                   disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
     for i in range(size):
         tmp[i] = f1[i] - k1[i]
-    _solve_plant_block(jac_w, tmp, k2, size)
+    _solve_w(jac_w, jacobian, step * _ROS_D, tmp, k2, size)
     for i in range(size):
         k2[i] += k1[i]
         y_new[i] = y[i] + step * k2[i]
@@ -296,7 +322,7 @@ def _rosenbrock_attempt(
                   disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
     for i in range(size):
         tmp[i] = f_new[i] - _ROS_E32 * (k2[i] - f1[i]) - 2.0 * (k1[i] - f0[i]) + step * _ROS_D * dfdt[i]
-    _solve_plant_block(jac_w, tmp, k3, size)
+    _solve_w(jac_w, jacobian, step * _ROS_D, tmp, k3, size)
     total = 0.0
     for i in range(size):
         estimate = step / 6.0 * (k1[i] - 2.0 * k2[i] + k3[i])
@@ -307,14 +333,24 @@ def _rosenbrock_attempt(
 
 @njit(cache=True, error_model="numpy")
 def _w_stage(jac_w, jacobian, step, g_sum, rhs, out, size):  # pragma: no cover - compiled
-    """out = (I - h gamma J)^-1 (rhs + h J g_sum), J acting on the plant block only (its first 6
-    entries): the linear solve of one ROS34PW2 stage. ``rhs`` is overwritten."""
-    for r in range(6):
+    """out = (I - h gamma J)^-1 (rhs + h J g_sum), J acting on the plant states (the first 6
+    entries of ``g_sum``) into the plant's and the torque integrals' rows: the linear solve of one
+    ROS34PW2 stage. ``rhs`` is overwritten."""
+    first = size - _INTEGRAL_ROWS
+    for r in range(JACOBIAN_ROWS):
         total = 0.0
-        for c in range(6):
+        for c in range(_PLANT_ROWS):
             total += jacobian[r, c] * g_sum[c]
-        rhs[r] += step * total
-    _solve_plant_block(jac_w, rhs, out, size)
+        rhs[r if r < _PLANT_ROWS else first + r - _PLANT_ROWS] += step * total
+    _solve_w(jac_w, jacobian, step * _W_GAMMA, rhs, out, size)
+
+
+@njit(cache=True, error_model="numpy")
+def _add_time_column(rhs, jacobian_t, weight, size):  # pragma: no cover - compiled
+    """rhs += weight d(...)/dt on the rows of the Jacobian (the plant's and the torque integrals')."""
+    first = size - _INTEGRAL_ROWS
+    for r in range(JACOBIAN_ROWS):
+        rhs[r if r < _PLANT_ROWS else first + r - _PLANT_ROWS] += weight * jacobian_t[r]
 
 
 @njit(cache=True, error_model="numpy")
@@ -325,7 +361,7 @@ def _ros34pw2_attempt(
 ):  # fmt: skip  # pragma: no cover - compiled
     """One step of ROS34PW2 from (t, y) with f0 = f(t, y), linearly implicit in the plant block.
 
-    J is the plant block d(qd, qdd)/d(q, qd) with its column d(qd, qdd)/dt (``jacobian_t``), t
+    J is d(qd, qdd, torque integrals' rates)/d(q, qd) with its column d(...)/dt (``jacobian_t``), t
     being a state of the autonomous form; both formed by differences when ``refresh``, else the
     ones given: a W-method keeps its order with any J, so the controller's states enter
     explicitly. The t column is not optional in practice: through z2 = qd_d(t) + ... - qd the
@@ -347,8 +383,10 @@ def _ros34pw2_attempt(
         delta_t = 1.0e-7 * max(abs(t), 1.0)
         fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + delta_t, y, f1, reference, disturbance_table,
                       noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
-        for r in range(6):
-            jacobian_t[r] = (f1[r] - f0[r]) / delta_t
+        first = size - _INTEGRAL_ROWS
+        for r in range(JACOBIAN_ROWS):
+            i = r if r < _PLANT_ROWS else first + r - _PLANT_ROWS
+            jacobian_t[r] = (f1[i] - f0[i]) / delta_t
     jac_w = np.empty((6, 6))
     for r in range(6):
         for c in range(6):
@@ -357,9 +395,8 @@ def _ros34pw2_attempt(
     # stage 1: f(t, y) is known (first same as last)
     for i in range(size):
         tmp[i] = step * f0[i]
-    for r in range(6):
-        tmp[r] += h2 * _W_GS1 * jacobian_t[r]
-    _solve_plant_block(jac_w, tmp, k1, size)
+    _add_time_column(tmp, jacobian_t, h2 * _W_GS1, size)
+    _solve_w(jac_w, jacobian, step * _W_GAMMA, tmp, k1, size)
     # stage 2
     for i in range(size):
         arg[i] = y[i] + _W_A21 * k1[i]
@@ -369,7 +406,7 @@ def _ros34pw2_attempt(
         tmp[i] = step * f1[i]
     for i in range(6):
         g_sum[i] = _W_G21 * k1[i]
-        tmp[i] += h2 * _W_GS2 * jacobian_t[i]
+    _add_time_column(tmp, jacobian_t, h2 * _W_GS2, size)
     _w_stage(jac_w, jacobian, step, g_sum, tmp, k2, size)
     # stage 3
     for i in range(size):
@@ -380,7 +417,7 @@ def _ros34pw2_attempt(
         tmp[i] = step * f1[i]
     for i in range(6):
         g_sum[i] = _W_G31 * k1[i] + _W_G32 * k2[i]
-        tmp[i] += h2 * _W_GS3 * jacobian_t[i]
+    _add_time_column(tmp, jacobian_t, h2 * _W_GS3, size)
     _w_stage(jac_w, jacobian, step, g_sum, tmp, k3, size)
     # stage 4 (c4 = 1)
     for i in range(size):
@@ -391,7 +428,7 @@ def _ros34pw2_attempt(
         tmp[i] = step * f1[i]
     for i in range(6):
         g_sum[i] = _W_G41 * k1[i] + _W_G42 * k2[i] + _W_G43 * k3[i]
-        tmp[i] += h2 * _W_GS4 * jacobian_t[i]
+    _add_time_column(tmp, jacobian_t, h2 * _W_GS4, size)
     _w_stage(jac_w, jacobian, step, g_sum, tmp, k4, size)
     total = 0.0
     for i in range(size):
@@ -415,9 +452,9 @@ def _ros34pw2_attempt(
 # accepted steps, rejected steps, right-hand-side evaluations, smallest accepted step
 K_TIME, K_STEP, K_ERROR_OLD, K_REJECTED_LAST, K_ACCEPTED, K_REJECTED, K_EVALUATIONS, K_MIN_STEP = range(8)
 K_JACOBIAN_AGE = 8  # Rosenbrock: accepted steps since the plant-block Jacobian was formed (-1: none yet)
-K_JACOBIAN = 9  # Rosenbrock: that Jacobian, 6 x 6 row-major
-K_JACOBIAN_T = K_JACOBIAN + 36  # ROS34PW2: its time column d(qd, qdd)/dt, 6 entries
-CARRY_SIZE = K_JACOBIAN_T + 6
+K_JACOBIAN = 9  # Rosenbrock: that Jacobian, JACOBIAN_ROWS x 6 row-major
+K_JACOBIAN_T = K_JACOBIAN + 6 * JACOBIAN_ROWS  # ROS34PW2: its time column, JACOBIAN_ROWS entries
+CARRY_SIZE = K_JACOBIAN_T + JACOBIAN_ROWS
 JACOBIAN_REUSE = 8  # Rosenbrock: a Jacobian serves this many accepted steps unless a step is rejected
 
 
@@ -668,8 +705,8 @@ def continuous_chunk(
     evaluations = carry[K_EVALUATIONS]
     min_step = carry[K_MIN_STEP]
     jacobian_age = carry[K_JACOBIAN_AGE]
-    jacobian = carry[K_JACOBIAN : K_JACOBIAN + 36].copy().reshape((6, 6))
-    jacobian_t = carry[K_JACOBIAN_T : K_JACOBIAN_T + 6].copy()
+    jacobian = carry[K_JACOBIAN:K_JACOBIAN_T].copy().reshape((JACOBIAN_ROWS, 6))
+    jacobian_t = carry[K_JACOBIAN_T:CARRY_SIZE].copy()
     status = 0
     recorded = 0
     # the last attempt was rejected for a non-finite error estimate: a non-finite value (e.g. an
@@ -745,6 +782,6 @@ def continuous_chunk(
     carry[K_EVALUATIONS] = evaluations
     carry[K_MIN_STEP] = min_step
     carry[K_JACOBIAN_AGE] = jacobian_age
-    carry[K_JACOBIAN : K_JACOBIAN + 36] = jacobian.ravel()
-    carry[K_JACOBIAN_T : K_JACOBIAN_T + 6] = jacobian_t
+    carry[K_JACOBIAN:K_JACOBIAN_T] = jacobian.ravel()
+    carry[K_JACOBIAN_T:CARRY_SIZE] = jacobian_t
     return status, recorded
