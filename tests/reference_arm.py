@@ -62,6 +62,27 @@ class ArmReference:
         dp/dt = ∂T/∂q − G − F + net torque."""
         return np.array(self._kinetic_gradient(q, qd), dtype=float)
 
+    def unexplained_torque(
+        self, time: np.ndarray, q: np.ndarray, qd: np.ndarray, torque: np.ndarray, external: np.ndarray
+    ) -> np.ndarray:
+        """What the torques leave unexplained of the motion over each period [t_k, t_k+1) [N m],
+        (samples − 1, 3): (p_k+1 − p_k) / h − (g_k + g_k+1) / 2 − (τ̄_k − d̄_k), with the momentum
+        p = M(q) q̇ and g = ∂T/∂q − G − F at the instants t_k, τ̄_k and d̄_k the applied and the
+        external torque's means over the period (tests/test_equation_of_motion.py derives it)."""
+        momentum = np.array([self.mass(q[k]) @ qd[k] for k in range(len(time))])
+        state_terms = np.array(
+            [
+                self.kinetic_energy_gradient(q[k], qd[k]) - self.gravity(q[k]) - self.friction(qd[k])
+                for k in range(len(time))
+            ]
+        )
+        period = np.diff(time)[:, None]
+        return (
+            np.diff(momentum, axis=0) / period
+            - 0.5 * (state_terms[1:] + state_terms[:-1])
+            - (torque[:-1] - external[:-1])
+        )
+
     def potential_energy(self, q: np.ndarray) -> float:
         return float(self._potential(q))
 

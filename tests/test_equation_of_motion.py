@@ -78,21 +78,12 @@ def _columns(frame: pl.DataFrame, prefix: str) -> np.ndarray:
 def equation_of_motion_residual(frame: pl.DataFrame, plant: ArmReference) -> np.ndarray:
     """r_k (samples − 1, joints) [N m] of a log's frame (module docstring): what the logged torques
     leave unexplained of the logged motion over each log period."""
-    time = frame["time"].to_numpy()
-    q, qd = _columns(frame, "position"), _columns(frame, "velocity")
-    effort, disturbance = _columns(frame, "effort"), _columns(frame, "disturbance")
-    momentum = np.array([plant.mass(q[k]) @ qd[k] for k in range(len(time))])
-    state_terms = np.array(
-        [
-            plant.kinetic_energy_gradient(q[k], qd[k]) - plant.gravity(q[k]) - plant.friction(qd[k])
-            for k in range(len(time))
-        ]
-    )
-    period = np.diff(time)[:, None]
-    return (
-        np.diff(momentum, axis=0) / period
-        - 0.5 * (state_terms[1:] + state_terms[:-1])
-        - (effort[:-1] - disturbance[:-1])
+    return plant.unexplained_torque(
+        frame["time"].to_numpy(),
+        _columns(frame, "position"),
+        _columns(frame, "velocity"),
+        _columns(frame, "effort"),
+        _columns(frame, "disturbance"),
     )
 
 
