@@ -25,10 +25,11 @@ instant (chattering, a 100-rad/s disturbance: several N m apart from the mean), 
 over another window (off by a period or half of one), or whose plant were another (the payload
 left out) leaves O(1) N m (the checks at the end show the residual sees each of these).
 
-The continuous time model's W-methods integrate the torque means as extra ODE states; before
-their Jacobian had the integrals' rows, the plant took the linearly implicit correction of the
-stiff feedback and the integrals did not, and the paper's RAFNN left up to 0.5 % of the RMS
-torque unexplained within 3 s (growing with the run: 0.95 N m RMS on joint 3 over 10 s, 1.4 N m in the last second).
+The continuous time model's W-methods integrate the torque means as extra ODE states. Planted:
+the integrals' rows left out of their Jacobian (the plant alone linearly implicit: the plant takes
+the stiff feedback's implicit correction, the integrals do not), the paper's RAFNN leaves 0.44 %
+of joint 3's RMS torque unexplained within 3 s and fails here (0.95 N m RMS on joint 3 over 10 s,
+growing with the run to 1.4 N m in the last second).
 """
 
 from __future__ import annotations
@@ -49,8 +50,9 @@ from tests.reference_arm import ArmReference
 DURATION = 3.0  # [s]: the disturbance (from 0.5 s) and its transient included; the measured run time ~1 s each
 # RMS residual per joint below this fraction of the joint's RMS torque. Measured (3 s): the sampled
 # logs <= 0.16 % (the d_e onset's period, see docs/log-schema.md), the continuous ones <= 0.14 %
-# (the trapezoid in the first period, where q̇ rises from rest); before the fix the paper's RAFNN
-# continuous disturbance log 0.47 % on joint 3.
+# (the trapezoid in the first period, where q̇ rises from rest); with the integrals' rows left out of
+# the W-methods' Jacobian the paper's RAFNN continuous disturbance log 0.44 % on joint 3 (0.11 % / 0.08 %
+# on joints 1 / 2).
 RELATIVE_TOLERANCE = 0.25e-2
 JOINTS = (1, 2, 3)
 # (controller, gain set) per time model: the paper's world runs RAFNN's literal law in continuous

@@ -50,8 +50,8 @@ N_TORQUE_INTEGRALS = 4  # desired, commanded, applied, disturbance: each n entri
 # The W-methods' Jacobian: the columns are the plant states (q, qd); the rows are the plant's
 # (qd, qdd) and the torque integrals' (the last 4 n entries of y). The integrals' rows make the
 # integrals take the same linearly implicit stages as the plant, so a period's logged mean torque is
-# the torque the step applied to the plant (without them the plant felt the stiff feedback's
-# implicit correction and the integrals did not: the log broke the equation of motion).
+# the torque the step applied to the plant (without them the plant feels the stiff feedback's
+# implicit correction and the integrals do not: the log breaks the equation of motion).
 _PLANT_ROWS = 6
 _INTEGRAL_ROWS = 3 * N_TORQUE_INTEGRALS
 JACOBIAN_ROWS = _PLANT_ROWS + _INTEGRAL_ROWS
