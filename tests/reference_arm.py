@@ -37,7 +37,7 @@ class ArmReference:
     ) -> None:
         self.viscous = viscous
         self.coulomb = coulomb
-        self._mass, self._velocity, self._gravity, self._kinetic, self._potential = _lambdified(
+        self._mass, self._velocity, self._gravity, self._kinetic, self._potential, self._kinetic_gradient = _lambdified(
             tuple(masses), tuple(lengths), gravity
         )
 
@@ -57,6 +57,32 @@ class ArmReference:
     def kinetic_energy(self, q: np.ndarray, qd: np.ndarray) -> float:
         return float(self._kinetic(q, qd))
 
+    def kinetic_energy_gradient(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """∂T/∂q at (q, q̇): with the momentum p = M(q) q̇, Lagrange's equations read
+        dp/dt = ∂T/∂q − G − F + net torque."""
+        return np.array(self._kinetic_gradient(q, qd), dtype=float)
+
+    def unexplained_torque(
+        self, time: np.ndarray, q: np.ndarray, qd: np.ndarray, torque: np.ndarray, external: np.ndarray
+    ) -> np.ndarray:
+        """What the torques leave unexplained of the motion over each period [t_k, t_k+1) [N m],
+        (samples − 1, 3): (p_k+1 − p_k) / h − (g_k + g_k+1) / 2 − (τ̄_k − d̄_k), with the momentum
+        p = M(q) q̇ and g = ∂T/∂q − G − F at the instants t_k, τ̄_k and d̄_k the applied and the
+        external torque's means over the period (tests/test_equation_of_motion.py derives it)."""
+        momentum = np.array([self.mass(q[k]) @ qd[k] for k in range(len(time))])
+        state_terms = np.array(
+            [
+                self.kinetic_energy_gradient(q[k], qd[k]) - self.gravity(q[k]) - self.friction(qd[k])
+                for k in range(len(time))
+            ]
+        )
+        period = np.diff(time)[:, None]
+        return (
+            np.diff(momentum, axis=0) / period
+            - 0.5 * (state_terms[1:] + state_terms[:-1])
+            - (torque[:-1] - external[:-1])
+        )
+
     def potential_energy(self, q: np.ndarray) -> float:
         return float(self._potential(q))
 
@@ -68,7 +94,7 @@ class ArmReference:
 
 @functools.cache
 def _lambdified(masses: tuple[float, ...], lengths: tuple[float, ...], gravity: float) -> tuple:
-    """M, C q̇, G, T and V lambdified from Lagrange's equations (the derivation depends on the
+    """M, C q̇, G, T, V and ∂T/∂q lambdified from Lagrange's equations (the derivation depends on the
     geometry and gravity only; friction is added numerically), derived once per geometry."""
     q = sp.symbols("q1:4")
     qd = sp.symbols("qd1:4")
@@ -97,6 +123,7 @@ def _lambdified(masses: tuple[float, ...], lengths: tuple[float, ...], gravity: 
         sp.lambdify([q], gravity_terms, "numpy"),
         sp.lambdify([q, qd], kinetic, "numpy"),
         sp.lambdify([q], potential - potential.subs(dict.fromkeys(q, 0)), "numpy"),
+        sp.lambdify([q, qd], [sp.diff(kinetic, q[k]) for k in range(3)], "numpy"),
     )
 
 
