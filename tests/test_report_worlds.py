@@ -50,15 +50,20 @@ def test_figures_handed_out_early_are_the_pages_own(tmp_path: Path) -> None:
 def test_each_world_has_its_figures_and_its_verdicts(built: dict) -> None:
     page = built["first"].decode("utf-8")
     for world in WORLDS:
-        for figure in ("fig6", "fig6-zoom1", "fig9", "fig9-zoom2", "fig7-simulation", "fig7-disturbance"):
-            assert f'data-figure="{world}-{figure}"' in page, (world, figure)
-        for comparators in ("matched", "tuned"):
+        for comparators in ("matched", "tuned"):  # one figure per world and comparator set
+            for figure in ("fig6", "fig6-{c}-zoom1", "fig9", "fig9-{c}-zoom2"):
+                name = figure.format(c=comparators) if "{c}" in figure else f"{figure}-{comparators}"
+                assert f'data-figure="{world}-{name}"' in page, (world, name)
             assert f"{world} against the {comparators} comparators" in page
+        assert page.count(f'data-figure="{world}-fig7"') == 1  # one loop diagram per world
     # with worlds, the single set of figures from report.controllers is not drawn
     assert 'data-figure="fig6"' not in page and 'data-figure="fig7-simulation"' not in page
-    paper_loop = page[page.index('data-figure="paper-fig7-simulation"') :]
-    assert "continuous (no sampling)" in paper_loop[: paper_loop.index("</svg>")]
-    rig_loop = page[page.index('data-figure="rig-fig7-simulation"') :]
+    paper_loop = page[page.index('data-figure="paper-fig7"') :]
+    paper_loop = paper_loop[: paper_loop.index("</svg>")]
+    assert "continuous (no sampling)" in paper_loop
+    assert "ROS34PW2" in paper_loop and "DOPRI5" not in paper_loop  # the integrator the runs used
+    assert "d_e = 100 sin(100 t) N m, t ≥ 0.5 s (disturbance)" in paper_loop
+    rig_loop = page[page.index('data-figure="rig-fig7"') :]
     assert "1000 Hz" in rig_loop[: rig_loop.index("</svg>")]
     assert "K_p / (lambda K + 1) = 1 / 1 / 1" in page  # the matched PID's gains relative to RAFNN's
     assert len(re.findall(r"<tr><th><a href=\"#world-", page)) == 2 * len(WORLDS)  # summary: world × set

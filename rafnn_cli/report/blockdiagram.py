@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from rafnn_cli.config import Case
 
 DISPLAY_NAMES = {"tau0": "τ0", "d_e": "d_e"}
+METHOD_NAMES = {"ros34pw2": "ROS34PW2", "rosenbrock23": "Rosenbrock 2(3)", "dopri5": "DOPRI5"}
+"""The continuous integrator's display name, from the case's ``[integrator] method``."""
 
 
 def _numbers(values: Sequence[float], unit: str = "") -> str:
@@ -88,10 +90,11 @@ def block_labels(case: Case, controllers: Sequence[str], diagram_id: str) -> Blo
     if spec.continuous:  # one ODE: no sample-and-hold, an error-controlled step
         tolerances = spec.tolerances
         sample_rate, hold = "continuous (no sampling)", "u not held: one ODE"
-        integration = f"DOPRI5, rtol {tolerances.rtol:g}, atol {tolerances.atol:g}"
+        method = METHOD_NAMES.get(tolerances.method, tolerances.method)
+        integration = f"{method}, rtol {tolerances.rtol:g}, atol {tolerances.atol:g}"
     else:
         step = 1.0 / (spec.control_rate * spec.plant_substeps)
-        sample_rate = f"{spec.control_rate:g} Hz (T = {_period(spec.control_rate)})"
+        sample_rate = f"sampled at {spec.control_rate:g} Hz (T = {_period(spec.control_rate)})"
         hold = f"u held for T = {_period(spec.control_rate)}"
         integration = f"RK4, h = {_period(1.0 / step)}"
     return BlockLabels(
@@ -111,6 +114,29 @@ def block_labels(case: Case, controllers: Sequence[str], diagram_id: str) -> Blo
         injected_disturbance=_disturbance_text(case, injected=True),
         sensor_noise=noise,
         quantisation=quantisation,
+    )
+
+
+def world_block_labels(cases: Sequence[Case], controllers: Sequence[str], diagram_id: str) -> BlockLabels:
+    """One diagram for the loop of several cases of one world (same time model and robot): the
+    first case's labels, with each other case's payload and injected disturbance named by case."""
+    if not cases:
+        raise ValueError("world_block_labels needs at least one case")
+    labels = block_labels(cases[0], controllers, diagram_id)
+    base = cases[0].spec.arm
+    masses = f"m = {_numbers(base.masses, 'kg')}" if not any(cases[0].payload) else labels.masses
+    masses += "".join(f"; + {_numbers(c.payload, 'kg')} ({c.name})" for c in cases[1:] if any(c.payload))
+    injected = [
+        f"{_disturbance_text(c, injected=True)} ({c.name})"
+        for c in cases
+        if any(item.onset > 0.0 for item in c.spec.disturbances)
+    ]
+    names = ", ".join(c.name for c in cases)
+    return replace(
+        labels,
+        case_title=f"{names}",
+        masses=masses,
+        injected_disturbance="; ".join(injected) if injected else labels.injected_disturbance,
     )
 
 

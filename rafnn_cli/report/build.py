@@ -185,12 +185,25 @@ def _json_number(value: Any) -> Any:
     return value
 
 
+REPORT_COLUMNS: Mapping[str, tuple[str, str]] = {
+    "ratio.rms_error": (
+        "RMS e after / before d_e",
+        "each run's own RMS error after the disturbance onset over its RMS error before it: how much the"
+        " run changes, not who is affected least (claim 3 compares the error at the disturbance's frequency"
+        " across controllers); not ranked",
+    ),
+}
+"""Columns the report names for what they hold (label, what it is); they are not marked best."""
+
+
 def column_heading(name: str) -> dict[str, str]:
     """A metric column: its name, unit and formula (for the tooltip)."""
     from rafnn_cli.analysis.metrics import metric_spec
 
     spec = metric_spec(name)
-    return {"name": name, "label": column_title(name), "title": f"{name} ({spec.window}): {spec.formula}"}
+    label, meaning = REPORT_COLUMNS.get(name, (column_title(name), ""))
+    title = f"{name} ({spec.window}): {spec.formula}" + (f" — {meaning}" if meaning else "")
+    return {"name": name, "label": label, "title": title}
 
 
 def metrics_table(rows: Sequence[tuple[str, Mapping[str, float]]], columns: Sequence[str]) -> dict[str, Any]:
@@ -200,7 +213,7 @@ def metrics_table(rows: Sequence[tuple[str, Mapping[str, float]]], columns: Sequ
     best: dict[str, float] = {}
     for name in columns:
         finite = [float(values[name]) for _, values in rows if name in values and math.isfinite(values[name])]
-        if len(finite) >= 2:
+        if len(finite) >= 2 and name not in REPORT_COLUMNS:
             best[name] = min(finite) if metric_spec(name).lower_is_better else max(finite)
     body = []
     for label, values in rows:
@@ -247,13 +260,29 @@ def _case_settings(case: Case):  # -> MetricsSettings
     return metrics_settings(case)
 
 
+def figure_title(number: int, case: Case, where: str) -> str:
+    """What a tracking figure is: the paper's simulation (Fig. 6) reproduced, or the simulated
+    counterpart of one of its experiments (Figs. 8, 9), in ``where`` (a world and comparator set)."""
+    name = re.sub(r"\s*\(Fig\. ?\d+\)\s*$", "", case.title)
+    what = f"Fig. {number} ({name}) simulated" if number == 6 else f"Simulated counterpart of Fig. {number} ({name})"
+    return f"{what}{' — ' + where if where else ''}"
+
+
 def _tracking_figures(
-    draw: Draw, figure_id: str, traces: Sequence[figures.ControllerTrace], zooms: Sequence[Any], onset: float | None
+    draw: Draw,
+    figure_id: str,
+    traces: Sequence[figures.ControllerTrace],
+    zooms: Sequence[Any],
+    case: Case,
+    title: str,
+    short_title: str,
 ) -> tuple[str, list[dict[str, Any]]]:
-    """A tracking figure (6, 8 or 9) and its zooms, with the disturbance onset marked: the SVG of
-    the whole run and one ``{"window", "svg"}`` per zoom window."""
-    markers = [(onset, f"d_e starts ({onset:g} s)")] if onset is not None else []
-    main = draw("tracking_figure", figure_id, traces, markers=markers)
+    """A tracking figure (6, 8 or 9) and its start-up views, with the disturbance onset marked:
+    the SVG of the whole run (``figures.paper_figure``) and one ``{"window", "svg"}`` per zoom."""
+    onset = case.disturbance_onset
+    markers = [(onset, f"d_e starts at {onset:g} s")] if onset is not None else []
+    steady_start = float(case.metrics.get("window_start") or 1.0)
+    main = draw("paper_figure", figure_id, traces, title=title, markers=markers, steady_start=steady_start)
     views = [
         {
             "window": zoom,
@@ -261,10 +290,11 @@ def _tracking_figures(
                 "tracking_figure",
                 f"{figure_id}-zoom{i + 1}",
                 traces,
-                rows=ZOOM_ROWS,
+                rows=("position", *ZOOM_ROWS) if i == 0 else ZOOM_ROWS,
                 window=zoom,
                 markers=markers,
-                height_per_row=2.1,
+                height_per_row=2.0,
+                title=f"{short_title}: {zoom[0]:g}–{zoom[1]:g} s, full scale",
             ),
         }
         for i, zoom in enumerate(zooms)
@@ -290,7 +320,7 @@ def tracking_section(
         spec,
         case,
         records,
-        traces,
+        [("", "", "", traces)],
         lambda r: figures.controller_label(r.controller),
         draw or draw_now,
     )
@@ -306,25 +336,31 @@ def _tracking_entry(
     spec: TrackingFigure,
     case: Case,
     records: Sequence[ComparisonRecord],
-    traces: Sequence[figures.ControllerTrace],
+    views: Sequence[tuple[str, str, str, Sequence[figures.ControllerTrace]]],
     label: Callable[[ComparisonRecord], str],
     draw: Draw,
 ) -> dict[str, Any]:
-    """A tracking figure's page entry: the figure and its zooms, the case's metrics table (a row
-    per record, named by ``label``) and the records that did not complete."""
+    """A tracking figure's page entry: per view (id suffix, what it shows, the same in brief, its
+    traces) the figure
+    and its start-up zooms, the case's metrics table (a row per record, named by ``label``) and
+    the records that did not complete."""
     from rafnn_cli.analysis.metrics import headline_names
 
-    onset = case.disturbance_onset
-    main, zooms = _tracking_figures(draw, figure_id, traces, spec.zooms, onset)
+    drawn = []
+    for suffix, where, brief, traces in views:
+        title = figure_title(spec.number, case, where)
+        short = f"Fig. {spec.number}{' (' + brief + ')' if brief else ''}"
+        main, zooms = _tracking_figures(draw, figure_id + suffix, traces, spec.zooms, case, title, short)
+        drawn.append({"id": figure_id + suffix, "where": where, "title": title, "svg": main, "zooms": zooms})
     rows = [(label(r), r.headline) for r in records]
     return {
         "id": figure_id,
         "number": spec.number,
         "case": case,
         "title": re.sub(r"\s*\(Fig\. ?\d+\)\s*$", "", case.title),
-        "svg": main,
-        "zooms": zooms,
-        "onset": onset,
+        "views": drawn,
+        "onset": case.disturbance_onset,
+        "steady_start": float(case.metrics.get("window_start") or 1.0),
         "table": metrics_table(rows, list(headline_names(_case_settings(case)))),
         "diverged": [
             {
@@ -340,28 +376,18 @@ def _tracking_entry(
     }
 
 
-WORLD_LINESTYLES = ("-", (0, (5, 2)), (0, (1, 1.5)))
-"""Per comparator set in a world's figures: the first set dashed, the second solid, … (RAFNN solid)."""
-
-
-def _world_trace(record: Any, label: str, linestyle: Any) -> figures.ControllerTrace:
-    return replace(
-        controller_trace(record.controller, record.frame, record.failure_time), label=label, linestyle=linestyle
-    )
-
-
-Style = tuple[str, Any]
-"""A run's legend label and line style."""
+def _world_trace(record: Any, label: str) -> figures.ControllerTrace:
+    return replace(controller_trace(record.controller, record.frame, record.failure_time), label=label)
 
 
 def world_section(pipeline: ReportPipeline, result: WorldComparison, draw: Draw = draw_now) -> dict[str, Any]:
     """One world: its definition, Figs. 6, 8, 9 with RAFNN's runs and every comparator set's,
     each figure's metrics table, and the verdict per comparator set (with relative gains)."""
     world = result.world
-    styles = _world_styles(world)
+    labels = _world_labels(world)
     cases = {case.name: case for case in result.cases}
     sections = [
-        _world_figure(world.name, spec, cases[spec.case], result.records, styles, draw)
+        _world_figure(world, spec, cases[spec.case], result.records, labels, draw)
         for spec in pipeline.figures
         if spec.case in cases
     ]
@@ -378,40 +404,44 @@ def world_section(pipeline: ReportPipeline, result: WorldComparison, draw: Draw 
     }
 
 
-def _world_styles(world: World) -> dict[tuple[str, str], Style]:
-    """(controller, gain set) → its legend label and line style: RAFNN solid, one style per comparator set."""
-    styles: dict[tuple[str, str], Style] = {("rafnn", world.subject.name): (f"RAFNN {world.subject.name}", "-")}
-    for index, (set_name, rivals) in enumerate(world.comparators.items()):
+def _world_labels(world: World) -> dict[tuple[str, str], str]:
+    """(controller, gain set) → its legend label (``RAFNN paper``, ``NN matched`` …)."""
+    labels: dict[tuple[str, str], str] = {("rafnn", world.subject.name): f"RAFNN {world.subject.name}"}
+    for set_name, rivals in world.comparators.items():
         for rival, gain_set in rivals.items():
-            styles.setdefault(
-                (rival, gain_set.name),
-                (
-                    f"{figures.controller_label(rival)} {set_name}",
-                    WORLD_LINESTYLES[(index + 1) % len(WORLD_LINESTYLES)],
-                ),
-            )
-    return styles
+            labels.setdefault((rival, gain_set.name), f"{figures.controller_label(rival)} {set_name}")
+    return labels
 
 
 def _world_figure(
-    world_name: str,
+    world: World,
     spec: TrackingFigure,
     case: Case,
     all_records: Sequence[ComparisonRecord],
-    styles: Mapping[tuple[str, str], Style],
+    labels: Mapping[tuple[str, str], str],
     draw: Draw,
 ) -> dict[str, Any]:
-    """One tracking figure of a world (the runs of its case), its zooms, metrics table and failures."""
-
+    """One tracking figure of a world (the runs of its case): one view per comparator set (RAFNN
+    and that set's rivals, each controller in its own colour), the metrics table and failures."""
     records = [r for r in all_records if r.case == spec.case]
-    traces = [_world_trace(r, *styles[(r.controller, r.gain_set)]) for r in records]
+    by_run = {(r.controller, r.gain_set): r for r in records}
+    subject = by_run.get(("rafnn", world.subject.name))
+    views = []
+    for set_name, rivals in world.comparators.items():
+        chosen = ([subject] if subject is not None else []) + [
+            by_run[(rival, gain_set.name)] for rival, gain_set in rivals.items() if (rival, gain_set.name) in by_run
+        ]
+        traces = [_world_trace(r, labels[(r.controller, r.gain_set)]) for r in chosen]
+        if traces:
+            where = f"world {world.name}, RAFNN {world.subject.name} against the {set_name} comparators"
+            views.append((f"-{set_name}", where, f"{world.name}, {set_name} comparators", traces))
     return _tracking_entry(
-        f"{world_name}-fig{spec.number}",
+        f"{world.name}-fig{spec.number}",
         spec,
         case,
         records,
-        traces,
-        lambda r: styles[(r.controller, r.gain_set)][0],
+        views,
+        lambda r: labels[(r.controller, r.gain_set)],
         draw,
     )
 
@@ -947,10 +977,8 @@ def page_context(
         else [tracking_section(pipeline, comparison, frames, i, draw) for i in range(len(pipeline.figures))]
     )
     worlds_view = [world_section(pipeline, result, draw) for result in world_results]
-    for view, result in zip(worlds_view, world_results, strict=True):  # Fig. 7: the loop in this world
-        world_cases = {case.name: case for case in result.cases}
-        prefix = f"{result.world.name}-fig7"
-        view["diagrams"] = _block_diagrams(environment, world_cases, pipeline.diagram_cases, controller_names, prefix)
+    for view, result in zip(worlds_view, world_results, strict=True):  # Fig. 7: one loop per world
+        view["diagrams"] = _world_block_diagram(environment, result, pipeline.diagram_cases)
     return {
         "title": pipeline.title,
         "pipeline": pipeline,
@@ -998,6 +1026,25 @@ def _block_diagrams(
         for name in names
         if name in cases
     ]
+
+
+def _world_block_diagram(
+    environment: jinja2.Environment, result: WorldComparison, names: Sequence[str]
+) -> list[dict[str, Any]]:
+    """Fig. 7 of a world: one diagram of the loop its runs go through, every case of ``names`` in it."""
+    from rafnn_cli.report.blockdiagram import render_block_diagram, world_block_labels
+
+    world = result.world
+    cases = [case for name in names for case in result.cases if case.name == name]
+    if not cases:
+        return []
+    pairs = {(rival, g.name): None for rivals in world.comparators.values() for rival, g in rivals.items()}
+    controllers = [f"RAFNN {world.subject.name}"] + [
+        f"{figures.controller_label(rival)} {name}" for rival, name in pairs
+    ]
+    labels = world_block_labels(cases, ["RAFNN", "NN", "PID"], f"{world.name}-fig7")
+    svg = render_block_diagram(environment, labels)
+    return [{"cases": [case.name for case in cases], "controllers": controllers, "svg": svg}]
 
 
 def _controllers_view(pipeline: ReportPipeline) -> list[dict[str, str]]:

@@ -40,6 +40,10 @@ CASE_LINESTYLES = ("-", "--", ":", "-.")
 DEFAULT_BUCKETS = 400
 """Min–max buckets per drawn line: about one per screen pixel of a third of the page width."""
 FIGURE_WIDTH = 12.8  # [in] 921.6 pt of viewBox, shown at the page width (~1250 px)
+GID_PREFIX = "rafnn-"
+"""Ids kept in the SVG: ``rafnn-<figure>-title``, ``-legend``, ``-axes<k>`` (each axes' data
+region), so a browser can check that a legend stays off the data."""
+ONSET_COLOUR = "#555555"
 
 STYLE: Mapping[RcKeyType, object] = {
     "svg.fonttype": "none",
@@ -201,7 +205,10 @@ def _drop_unreferenced_ids(text: str) -> str:
     """Remove the ids nothing points at (matplotlib's ``figure_1``, ``axes_1`` … would repeat
     across the figures of one page); the referenced ones are salted per figure, so unique."""
     referenced = set(_REFERENCE.findall(text))
-    return _ID.sub(lambda match: match.group(0) if match.group(1) in referenced else "", text)
+    return _ID.sub(
+        lambda match: match.group(0) if match.group(1) in referenced or match.group(1).startswith(GID_PREFIX) else "",
+        text,
+    )
 
 
 def svg_text(figure, figure_id: str) -> str:  # figure: matplotlib.figure.Figure
@@ -262,6 +269,45 @@ _ROWS = {
 }
 
 
+def _trace_zorder(trace: ControllerTrace, index: int) -> float:
+    """RAFNN above every comparator (never hidden); the others in legend order below it."""
+    return 6.0 if trace.controller == "rafnn" else 4.0 - 0.1 * index
+
+
+def _trace_style(trace: ControllerTrace, index: int) -> dict[str, object]:
+    """Colour, style and width of a trace: RAFNN thin on top, the comparators wider beneath it,
+    so a comparator's line shows on both sides of RAFNN's where they overlap."""
+    rafnn = trace.controller == "rafnn"
+    return {
+        "color": controller_colour(trace.controller, index),
+        "linestyle": trace.linestyle,
+        "linewidth": 1.0 if rafnn else 1.7,
+        "alpha": 1.0 if rafnn else 0.85,
+        "zorder": _trace_zorder(trace, index),
+    }
+
+
+def _onset_lines(ax, markers: Sequence[tuple[float, str]], window: tuple[float, float] | None, handles: dict) -> None:
+    """A dotted vertical line per marker inside ``window``; its text goes to the legend (not onto the data)."""
+    for when, text in markers:
+        if window is None or window[0] <= when <= window[1]:
+            line = ax.axvline(when, color=ONSET_COLOUR, linewidth=1.0, linestyle=(0, (1, 1.5)), zorder=2)
+            handles.setdefault(text, line)
+
+
+def _finish(figure, figure_id: str, title: str, handles: Mapping[str, object], columns: int | None = None) -> None:
+    """Title, the legend below the axes (never over the data) and the ids of the parts a browser checks."""
+    if title:
+        figure.suptitle(title, fontsize=11.0, fontweight="bold", gid=f"{GID_PREFIX}{figure_id}-title")
+    if handles:
+        legend = figure.legend(
+            list(handles.values()), list(handles), loc="outside lower center", ncol=columns or len(handles)
+        )
+        legend.set_gid(f"{GID_PREFIX}{figure_id}-legend")
+    for index, ax in enumerate(figure.axes):
+        ax.patch.set_gid(f"{GID_PREFIX}{figure_id}-axes{index}")
+
+
 def _draw_tracking(
     traces: Sequence[ControllerTrace],
     rows: Sequence[str],
@@ -269,9 +315,11 @@ def _draw_tracking(
     markers: Sequence[tuple[float, str]],
     buckets: int,
     height_per_row: float,
+    figure_id: str = "",
+    title: str = "",
 ):
     joints = traces[0].error.shape[1]
-    figure = _new_figure(height_per_row * len(rows) + 0.5)
+    figure = _new_figure(height_per_row * len(rows) + (0.8 if title else 0.5))
     axes = _column_grid(figure, len(rows), joints)
     handles: dict[str, object] = {}
     for column in range(joints):
@@ -281,7 +329,7 @@ def _draw_tracking(
                 first = traces[0]
                 part = crop(first.time, window)
                 t, y = minmax_decimate(first.time[part], first.reference[part, column], buckets)
-                (line,) = ax.plot(t, y, color=REFERENCE_COLOUR, linestyle=(0, (4, 2)), linewidth=1.3, zorder=5)
+                (line,) = ax.plot(t, y, color=REFERENCE_COLOUR, linestyle=(0, (4, 2)), linewidth=1.3, zorder=7)
                 handles.setdefault("desired q_d", line)
             for index, trace in enumerate(traces):
                 values = {"position": trace.position, "error": trace.error, "torque": trace.torque}[row]
@@ -289,30 +337,11 @@ def _draw_tracking(
                 if part.stop - part.start < 1:
                     continue
                 t, y = minmax_decimate(trace.time[part], values[part, column], buckets)
-                (line,) = ax.plot(
-                    t,
-                    y,
-                    color=controller_colour(trace.controller, index),
-                    linestyle=trace.linestyle,
-                    label=trace.label,
-                    zorder=4 - 0.1 * index,
-                )
+                (line,) = ax.plot(t, y, label=trace.label, **_trace_style(trace, index))
                 handles.setdefault(trace.label, line)
                 if trace.failure_time is not None and (window is None or window[0] <= trace.failure_time <= window[1]):
                     ax.plot([trace.failure_time], [y[-1]], marker="x", color=line.get_color(), markersize=7)
-            for when, text in markers:
-                if window is None or window[0] <= when <= window[1]:
-                    ax.axvline(when, color="#888888", linewidth=0.8, linestyle=":")
-                    if row_index == 0:
-                        ax.annotate(
-                            text,
-                            (when, 1.0),
-                            xycoords=("data", "axes fraction"),
-                            xytext=(3, -10),
-                            textcoords="offset points",
-                            fontsize=8,
-                            color="#555555",
-                        )
+            _onset_lines(ax, markers, window, handles)
             if row == "error":
                 ax.axhline(0.0, color="#999999", linewidth=0.5)
             if column == 0:
@@ -325,7 +354,7 @@ def _draw_tracking(
                 ax.set_xlim(*window)
             else:
                 ax.set_xlim(traces[0].time[0], max(trace.time[-1] for trace in traces))
-    figure.legend(list(handles.values()), list(handles), loc="outside upper center", ncol=len(handles))
+    _finish(figure, figure_id, title, handles)
     return figure
 
 
@@ -338,15 +367,138 @@ def tracking_figure(
     markers: Sequence[tuple[float, str]] = (),
     buckets: int = DEFAULT_BUCKETS,
     height_per_row: float = 2.3,
+    title: str = "",
 ) -> str:
     """Rows = quantity (q with q_d, e, τ), columns = joints, every controller on shared axes.
 
     ``window`` (start, stop) [s] zooms in; ``markers`` are (time, label) vertical lines (e.g.
-    the disturbance onset). A diverged run ends with an ×.
+    the disturbance onset), named in the legend. A diverged run ends with an ×. RAFNN is drawn
+    above the comparators.
     """
     if not traces:
         raise ValueError("tracking_figure needs at least one trace")
-    return render(figure_id, _draw_tracking, traces, rows, window, markers, buckets, height_per_row)
+    return render(figure_id, _draw_tracking, traces, rows, window, markers, buckets, height_per_row, figure_id, title)
+
+
+def _steady_limit(arrays: Sequence[np.ndarray], margin: float = 1.15) -> float:
+    """``margin`` × the largest finite |value| of ``arrays`` (1 when there is none)."""
+    peaks = [float(np.nanmax(np.abs(a))) for a in arrays if a.size and np.isfinite(a).any()]
+    peaks = [p for p in peaks if math.isfinite(p)]
+    return margin * max(peaks) if peaks and max(peaks) > 0 else 1.0
+
+
+def _range_limits(arrays: Sequence[np.ndarray], margin: float = 0.08) -> tuple[float, float]:
+    """The finite range of ``arrays`` padded by ``margin`` of its span on each side."""
+    finite = [a[np.isfinite(a)] for a in arrays]
+    finite = [a for a in finite if a.size]
+    if not finite:
+        return -1.0, 1.0
+    low, high = min(float(a.min()) for a in finite), max(float(a.max()) for a in finite)
+    pad = margin * (high - low or max(abs(high), 1.0))
+    return low - pad, high + pad
+
+
+def error_norm(error: np.ndarray) -> np.ndarray:
+    """‖e‖ per sample of (samples, joints) errors [rad]."""
+    return np.sqrt(np.sum(np.square(error), axis=1))
+
+
+def _draw_paper(
+    traces: Sequence[ControllerTrace],
+    title: str,
+    markers: Sequence[tuple[float, str]],
+    steady_start: float,
+    torque_window: tuple[float, float],
+    buckets: int,
+    figure_id: str,
+):
+    joints = traces[0].error.shape[1]
+    figure = _new_figure(8.4)
+    grid = figure.add_gridspec(3, joints, height_ratios=(1.15, 1.0, 1.0))
+    norm_ax = figure.add_subplot(grid[0, :])
+    error_axes = [figure.add_subplot(grid[1, j]) for j in range(joints)]
+    torque_axes = [figure.add_subplot(grid[2, j]) for j in range(joints)]
+    handles: dict[str, object] = {}
+    end = max(trace.time[-1] for trace in traces)
+    start = traces[0].time[0]
+    steady = [crop(trace.time, (steady_start, math.inf)) for trace in traces]
+    for index, trace in enumerate(traces):
+        style = _trace_style(trace, index)
+        t, y = minmax_decimate(trace.time, error_norm(trace.error), buckets * 2)
+        positive = np.where(y > 0, y, np.nan)  # log scale: an exact zero is not drawn
+        (line,) = norm_ax.plot(t, positive, label=trace.label, **style)
+        handles.setdefault(trace.label, line)
+        if trace.failure_time is not None:
+            norm_ax.plot([trace.failure_time], [y[-1]], marker="x", color=line.get_color(), markersize=7)
+    norm_ax.set_yscale("log")
+    floors = [
+        np.percentile(error_norm(trace.error[part]), 1.0)
+        for trace, part in zip(traces, steady, strict=True)
+        if part.stop - part.start > 0
+    ]
+    floors = [f for f in floors if f > 0 and math.isfinite(f)]
+    if floors:  # the log axis from a little below the steady error's floor (a zero crossing is no news)
+        norm_ax.set_ylim(bottom=0.5 * min(floors))
+    norm_ax.set_xlim(start, end)
+    norm_ax.set_ylabel("‖e‖ [rad] (log)")
+    norm_ax.set_xlabel("time t [s]")
+    norm_ax.set_title("tracking-error norm ‖e‖ = ‖q_d − q‖, whole run (log scale)")
+    _onset_lines(norm_ax, markers, None, handles)
+    shown = [crop(trace.time, torque_window) for trace in traces]
+    for column in range(joints):
+        ax = error_axes[column]
+        for index, trace in enumerate(traces):
+            t, y = minmax_decimate(trace.time, trace.error[:, column], buckets)
+            ax.plot(t, y, **_trace_style(trace, index))
+        ax.axhline(0.0, color="#999999", linewidth=0.5)
+        _onset_lines(ax, markers, None, handles)
+        limit = _steady_limit([trace.error[part, column] for trace, part in zip(traces, steady, strict=True)])
+        ax.set_ylim(-limit, limit)
+        ax.set_xlim(start, end)
+        ax.set_title(f"joint {column + 1}: error e_{column + 1}, scale of t ≥ {steady_start:g} s")
+        ax.set_xlabel("time t [s]")
+        ax = torque_axes[column]
+        for index, trace in enumerate(traces):
+            part = shown[index]
+            if part.stop - part.start < 1:
+                continue
+            t, y = minmax_decimate(trace.time[part], trace.torque[part, column], buckets)
+            ax.plot(t, y, **_trace_style(trace, index))
+        _onset_lines(ax, markers, torque_window, handles)
+        ax.set_ylim(*_range_limits([trace.torque[part, column] for trace, part in zip(traces, shown, strict=True)]))
+        ax.set_xlim(*torque_window)
+        ax.set_title(f"joint {column + 1}: applied τ_{column + 1}, {torque_window[0]:.3g}–{torque_window[1]:.3g} s")
+        ax.set_xlabel("time t [s]")
+        if column == 0:
+            error_axes[0].set_ylabel("e_j = q_d − q [rad]")
+            torque_axes[0].set_ylabel("τ_j [N m] (steady state)")
+    _finish(figure, figure_id, title, handles)
+    return figure
+
+
+def paper_figure(
+    figure_id: str,
+    traces: Sequence[ControllerTrace],
+    *,
+    title: str,
+    markers: Sequence[tuple[float, str]] = (),
+    steady_start: float = 1.0,
+    torque_window: tuple[float, float] | None = None,
+    buckets: int = DEFAULT_BUCKETS,
+) -> str:
+    """One of the paper's tracking figures as a reader can judge it, for a few controllers.
+
+    Rows: ‖e‖ over the whole run on a log scale (one panel); each joint's error e_j, its axis
+    scaled to t ≥ ``steady_start`` (the start-up leaves the axes: it has its own figure); each
+    joint's applied torque over ``torque_window`` (default: the last second), scaled to it, where
+    chattering shows. RAFNN is drawn above the others; ``markers`` (the disturbance onset) are
+    dotted lines named in the legend, which sits above the axes.
+    """
+    if not traces:
+        raise ValueError("paper_figure needs at least one trace")
+    end = max(trace.time[-1] for trace in traces)
+    window = torque_window if torque_window is not None else (max(traces[0].time[0], end - 1.0), end)
+    return render(figure_id, _draw_paper, traces, title, markers, steady_start, window, buckets, figure_id)
 
 
 def tracking_figure_png(
