@@ -685,6 +685,13 @@ def _claims_view(claim_results: Sequence[Any]) -> list[dict[str, Any]]:
     return claims
 
 
+def _parameters(pipeline: ReportPipeline) -> dict[str, Any] | None:
+    """The parameters side by side (``report/parameters.py``), when the pipeline asks for them."""
+    from rafnn_cli.report.parameters import parameter_tables
+
+    return parameter_tables(pipeline.parameter_sets) if pipeline.parameter_sets else None
+
+
 def reading_of_the_paper() -> list[dict[str, str]]:
     """``data/reading-of-the-paper.toml``: every interpretation and modification, with reasons."""
     from rafnn_cli._tables import as_plain
@@ -994,6 +1001,7 @@ def page_context(
         "tuning": tuning_section(study, pipeline, comparison, tuned, draw) if study is not None else None,
         "equal_budget": equal_budget,
         "reading": reading_of_the_paper(),
+        "parameters": _parameters(pipeline),
         "versions": package_versions(),
         "git_commit": git_commit() or "not a git checkout",
         "runs_table": _all_runs_table(comparison, tuned, world_results),

@@ -73,6 +73,7 @@ class ReportPipeline:
     rate_study: RateStudy | None
     worlds: tuple[World, ...] = ()  # each drawn with its own Figs. 6-9 and claims verdicts
     duration: float | None = None  # [s] the [report] duration override, if any
+    parameter_sets: tuple[GainSet, ...] = ()  # RAFNN gain sets of the parameters table (none: no table)
 
 
 def pipeline_path(value: str) -> Path:
@@ -129,6 +130,12 @@ class RateStudyTable(Table, frozen=True, kw_only=True):
     continuous_duration: Positive | None = None  # [s] of the continuous row; None: ``duration``
 
 
+class ParametersTable(Table, frozen=True, kw_only=True):
+    """``[report.parameters]``: the RAFNN gain sets whose values stand beside the paper's."""
+
+    gain_sets: Annotated[tuple[str, ...], Meta(min_length=1)]
+
+
 class ReportTable(Table, frozen=True, kw_only=True):
     """``[report]``."""
 
@@ -142,6 +149,7 @@ class ReportTable(Table, frozen=True, kw_only=True):
     block_diagram: BlockDiagramTable = msgspec.field(default_factory=BlockDiagramTable)
     adaptation: AdaptationTable = msgspec.field(default_factory=AdaptationTable)
     rate_study: RateStudyTable | None = None
+    parameters: ParametersTable | None = None
 
 
 class PipelineFile(Table, frozen=True, kw_only=True):
@@ -217,6 +225,10 @@ def load_pipeline(value: str = DEFAULT_PIPELINE, control_rate: float | str | Non
         rate_study=None if head.rate_study is None else _rate_study(head.rate_study, head.duration, where),
         worlds=_worlds(head.worlds, where),
         duration=head.duration,
+        parameter_sets=tuple(
+            _gain_set(f"{where}parameters.gain_sets", "rafnn", name)
+            for name in (head.parameters.gain_sets if head.parameters is not None else ())
+        ),
     )
 
 
