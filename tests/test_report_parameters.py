@@ -54,6 +54,6 @@ def test_stated_and_unstated_values_and_the_plant(tables: dict) -> None:
 
 
 def test_a_key_that_is_not_there_is_named() -> None:
-    with pytest.raises(InputError, match="no value at 'adaptation.nothing'"):
+    with pytest.raises(InputError, match=r"no value at .adaptation\.nothing."):
         parameters.lookup({"adaptation": {}}, "adaptation.nothing", "data/paper-values.toml")
     assert parameters.lookup({"a": [{"b": 3}]}, "a.0.b", "here") == 3
