@@ -45,3 +45,21 @@ def write_quick_pipeline(folder: Path, text: str = QUICK_PIPELINE) -> Path:
     path = folder / "quick.toml"
     path.write_text(text.replace("{runs}", str(folder / "runs")), encoding="utf-8")
     return path
+
+
+WORLDS_PIPELINE_TAIL = """
+[report.proof]
+case = "simulation"
+duration = 60.0
+
+[report.parameters]
+gain_sets = ["paper-literal", "paper", "default", "rig-1khz"]
+"""
+
+
+def worlds_pipeline(worlds: tuple[str, ...] = ("paper", "rig")) -> str:
+    """The quick pipeline in ``worlds``, with the proof section (its long run 4 x the 1.5 s) and
+    the parameters table."""
+    listed = ", ".join(f'"{name}"' for name in worlds)
+    text = QUICK_PIPELINE.replace("duration = 1.5\n", f"duration = 1.5\nworlds = [{listed}]\n", 1)
+    return text + WORLDS_PIPELINE_TAIL

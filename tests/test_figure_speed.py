@@ -51,7 +51,7 @@ def test_tracking_figures_are_the_same_bytes_as_drawn_plainly(plain) -> None:
 
 
 def test_the_deadzone_figure_is_the_same_bytes_as_drawn_plainly(plain) -> None:
-    traces = [_deadzone("simulation", 10.0), _deadzone("payload", 6.0)]  # different durations: one time axis
+    traces = [_deadzone("simulation", 10.0), _deadzone("payload", 10.0)]  # each row sets its own time axis
     assert figures.deadzone_figure("dz", traces) == plain(figures.deadzone_figure, "dz", traces)
 
 

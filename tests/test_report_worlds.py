@@ -11,7 +11,7 @@ import pytest
 
 from rafnn_cli.report.build import ReportOptions, build_report
 from tests.cli_helpers import invoke
-from tests.report_helpers import QUICK_PIPELINE, write_quick_pipeline
+from tests.report_helpers import worlds_pipeline, write_quick_pipeline
 
 WORLDS = ("paper", "rig")
 
@@ -19,9 +19,7 @@ WORLDS = ("paper", "rig")
 @pytest.fixture(scope="module")
 def built(tmp_path_factory: pytest.TempPathFactory) -> dict:
     folder = tmp_path_factory.mktemp("report-worlds")
-    listed = ", ".join(f'"{name}"' for name in WORLDS)
-    text = QUICK_PIPELINE.replace("duration = 1.5\n", f"duration = 1.5\nworlds = [{listed}]\n", 1)
-    pipeline = write_quick_pipeline(folder, text)
+    pipeline = write_quick_pipeline(folder, worlds_pipeline(WORLDS))
     out = folder / "out"
     result = invoke("report", "--pipeline", pipeline, "--out", out, "--format", "json")
     assert result.exit_code == 0, result.stderr
@@ -36,9 +34,7 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> dict:
 def test_figures_handed_out_early_are_the_pages_own(tmp_path: Path) -> None:
     """A fresh report hands each section's figures to the workers as soon as its runs are
     measured; the page then asks for the very same figures: each is drawn once, none extra."""
-    listed = ", ".join(f'"{name}"' for name in WORLDS)
-    text = QUICK_PIPELINE.replace("duration = 1.5\n", f"duration = 1.5\nworlds = [{listed}]\n", 1)
-    pipeline = write_quick_pipeline(tmp_path, text)
+    pipeline = write_quick_pipeline(tmp_path, worlds_pipeline(WORLDS))
     said: list[str] = []
     options = ReportOptions(pipeline=str(pipeline), out=tmp_path / "out", jobs=2)
     build_report(options, progress=said.append)
@@ -63,6 +59,12 @@ def test_each_world_has_its_figures_and_its_verdicts(built: dict) -> None:
     assert "continuous (no sampling)" in paper_loop
     assert "ROS34PW2" in paper_loop and "DOPRI5" not in paper_loop  # the integrator the runs used
     assert "d_e = 100 sin(100 t) N m, t ≥ 0.5 s (disturbance)" in paper_loop
+    for world in WORLDS:  # the proof's quantities, per world: the figures' run and the long run
+        for figure in ("proof-short", "proof-long", "deadzone"):
+            assert f'data-figure="{world}-{figure}"' in page, (world, figure)
+    assert "0–6 s (long run)" in page  # 4 x the pipeline's 1.5 s
+    assert "1/α_D = 5 N m" in page
+    assert 'id="parameters"' in page and "rig-1khz" in page
     rig_loop = page[page.index('data-figure="rig-fig7"') :]
     assert "1000 Hz" in rig_loop[: rig_loop.index("</svg>")]
     assert "K_p / (lambda K + 1) = 1 / 1 / 1" in page  # the matched PID's gains relative to RAFNN's

@@ -518,6 +518,115 @@ def adaptation_section(
     }
 
 
+def _proof_trace(frame: pl.DataFrame, lambda1: np.ndarray, case: Case) -> figures.ProofTrace:
+    from rafnn_cli.report.proof import lyapunov_v1, rising_share
+
+    joints = _joint_count(frame)
+    time_values = frame.get_column("time").to_numpy()
+    lyapunov = lyapunov_v1(
+        time_values,
+        _stack(frame, "position_", joints),
+        _stack(frame, "error_position_", joints),
+        _stack(frame, "error_velocity_", joints),
+        lambda1,
+        case.spec.arm,
+    )
+    share_time, share = rising_share(lyapunov, max(0.5, float(time_values[-1] - time_values[0]) / 60))
+    from rafnn_cli.report.proof import ADAPTATION_PANELS as panels
+
+    signals = {key: frame.get_column(key).to_numpy() for key, _ in panels if key in frame.columns}
+    return figures.ProofTrace(time_values, signals, lyapunov.value, share_time, share, lyapunov.rising_fraction)
+
+
+def proof_section(
+    pipeline: ReportPipeline,
+    world_results: Sequence[WorldComparison],
+    long_runs: Mapping[str, Any],
+    draw: Draw | None = None,
+) -> list[dict[str, Any]]:
+    """Per world: RAFNN's adaptive estimates and V1 over the figures' run and the long run, and
+    its dead-zone estimates against the truth with the 1/α_D bound of law (51)."""
+    from rafnn_cli import runner
+    from rafnn_cli.report.proof import ADAPTATION_PANELS, deadzone_bound
+
+    proof = pipeline.proof
+    if proof is None:
+        return []
+    draw = draw or draw_now
+    sections = []
+    for result in world_results:
+        world = result.world
+        short = next(
+            (
+                r
+                for r in result.records
+                if r.case == proof.case and (r.controller, r.gain_set) == ("rafnn", world.subject.name)
+            ),
+            None,
+        )
+        long = long_runs.get(world.name)
+        if short is None or short.frame is None:
+            continue
+        gains = runner.build_controller(world.subject).gains
+        lambda1 = np.asarray(gains.backstepping.lambda1, dtype=float)
+        leakage = float(gains.deadzone.leakage)
+        case = next(c for c in result.cases if c.name == proof.case)
+        runs = [("figures' run", short)] + ([("long run", long)] if long is not None and long.frame is not None else [])
+        views, dead = [], []
+        for name, record in runs:
+            trace = _proof_trace(record.frame, lambda1, case)
+            span = f"0–{trace.time[-1]:.3g} s"
+            figure_id = f"{world.name}-proof-{'long' if name == 'long run' else 'short'}"
+            title = f"World {world.name}: RAFNN {world.subject.name} on the {case.name} case, {span} ({name})"
+            views.append(
+                {
+                    "id": figure_id,
+                    "title": title,
+                    "rising_fraction": trace.rising_fraction,
+                    "status": record.status,
+                    "svg": draw("proof_figure", figure_id, trace, ADAPTATION_PANELS, title=title),
+                }
+            )
+            joints = _joint_count(record.frame)
+            dead.append(
+                figures.DeadZoneTrace(
+                    title=f"{name}, {span}",
+                    time=trace.time,
+                    right=_stack(record.frame, "adaptation.deadzone_right_", joints),
+                    left=_stack(record.frame, "adaptation.deadzone_left_", joints),
+                    true_right=case.spec.arm.deadzone_right,
+                    true_left=case.spec.arm.deadzone_left,
+                    bound=deadzone_bound(leakage),
+                )
+            )
+        dead_title = (
+            f"World {world.name}: RAFNN {world.subject.name}'s dead-zone estimates against the truth ({case.name})"
+        )
+        final = [
+            {
+                "run": trace.title,
+                "right": [format_number(v) for v in trace.right[-1]],
+                "left": [format_number(v) for v in trace.left[-1]],
+            }
+            for trace in dead
+        ]
+        sections.append(
+            {
+                "world": world.name,
+                "id": f"proof-{world.name}",
+                "subject": world.subject.name,
+                "case": case.name,
+                "views": views,
+                "leakage": leakage,
+                "bound": deadzone_bound(leakage),
+                "true_right": [format_number(v) for v in case.spec.arm.deadzone_right],
+                "final": final,
+                "deadzone_svg": draw("deadzone_figure", f"{world.name}-deadzone", dead, title=dead_title),
+            }
+        )
+    return sections
+
+
 def rate_section(
     pipeline: ReportPipeline, results: Sequence[RateResult], draw: Draw | None = None
 ) -> dict[str, Any] | None:
@@ -802,6 +911,7 @@ class _ReportRuns:
     rates: list[RateResult]
     tuned: Comparison | None
     equal_budget: dict[str, Any] | None
+    long_runs: dict[str, Any] = field(default_factory=dict)  # world → its RAFNN record of the long run
 
 
 def build_report(options: ReportOptions, progress: Progress | None = None) -> ReportResult:
@@ -823,6 +933,7 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
             made.equal_budget,
             options.command,
             queue.add,
+            made.long_runs,
         )
         page = queue.fill(render_page(context)).encode("utf-8")
     if progress:
@@ -889,6 +1000,7 @@ def _report_runs(
             world, world_case_names, seed=pipeline.seed, out=runs / "worlds", overrides=world_overrides
         )
         world_pending.append((world, world_cases, start_runs(world_runs, roots, reuse=reuse, workers=workers)))
+    long_pending = _start_long_runs(pipeline, runs, world_overrides, reuse, workers)
 
     comparison = finish_comparison(cases, pending, progress=progress)
     if not workers.started:
@@ -900,6 +1012,9 @@ def _report_runs(
         world_results.append(finish_world(world, world_cases, made, progress))
         if draw is not None:
             world_section(pipeline, world_results[-1], draw)
+    long_runs = {name: made.records(progress=progress)[0] for name, made in long_pending.items()}
+    if draw is not None:
+        proof_section(pipeline, world_results, long_runs, draw)
     rates = rate_study.results(progress) if rate_study is not None else []
     if draw is not None:
         rate_section(pipeline, rates, draw)
@@ -918,16 +1033,37 @@ def _report_runs(
             world_case_names,
             world_overrides,
         )
-    return _ReportRuns(comparison, world_results, rates, tuned, equal_budget)
+    return _ReportRuns(comparison, world_results, rates, tuned, equal_budget, long_runs)
+
+
+def _start_long_runs(
+    pipeline: ReportPipeline, runs: Path, overrides: Sequence[str], reuse: bool, workers: Workers
+) -> dict[str, Any]:
+    """Each world's RAFNN on the ``[report.proof]`` case for its long duration (world → pending run),
+    in the world's run store."""
+    from rafnn_cli import runner
+    from rafnn_cli.analysis.comparison import start_runs
+    from rafnn_cli.analysis.worlds import world_cases
+
+    proof = pipeline.proof
+    if proof is None:
+        return {}
+    pending = {}
+    for world in pipeline.worlds:
+        (case,) = world_cases(world, [proof.case], [*overrides, f"case.duration={proof.duration!r}"])
+        request = runner.RunRequest(case, world.subject, pipeline.seed)
+        root = runs / "worlds" / world.name / world.subject.name
+        pending[world.name] = start_runs([request], [root], reuse=reuse, workers=workers)
+    return pending
 
 
 def _prefetch_figures(pipeline: ReportPipeline, comparison: Comparison, draw: Draw, worlds: bool) -> None:
     """Hand out the figures drawn from ``comparison``'s runs, as :func:`page_context` will ask for them."""
     frames = {(r.case, r.controller): r.frame for r in comparison.records}
-    if not worlds:  # with worlds, each world's figures replace the single set drawn from report.controllers
+    if not worlds:  # with worlds, each world's figures and proof section replace those of report.controllers
         for index in range(len(pipeline.figures)):
             tracking_section(pipeline, comparison, frames, index, draw)
-    adaptation_section(pipeline, frames, draw)
+        adaptation_section(pipeline, frames, draw)
 
 
 def _run_tuned(
@@ -968,12 +1104,14 @@ def page_context(
     equal_budget: dict[str, Any] | None,
     command: str,
     draw: Draw = draw_now,
+    long_runs: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Everything ``report.html.j2`` shows: sections, figures (through ``draw``), diagrams, worlds,
     provenance."""
     from rafnn_cli.provenance import git_commit, package_versions
 
     frames = {(r.case, r.controller): r.frame for r in comparison.records}  # read once, by run_comparison
+    long_runs = long_runs or {}
     environment = template_environment()
     controller_names = [figures.controller_label(name) for name in pipeline.gain_sets]
     diagrams = _block_diagrams(environment, pipeline.cases, pipeline.diagram_cases, controller_names, "fig7")
@@ -996,7 +1134,8 @@ def page_context(
         "after_diagram": [s for s in sections if s["number"] >= pipeline.diagram_number],
         "diagram_number": pipeline.diagram_number,
         "diagrams": diagrams,
-        "adaptation": adaptation_section(pipeline, frames, draw),
+        "adaptation": None if world_results else adaptation_section(pipeline, frames, draw),
+        "proof": proof_section(pipeline, world_results, long_runs, draw),
         "rates": rate_section(pipeline, rates, draw),
         "tuning": tuning_section(study, pipeline, comparison, tuned, draw) if study is not None else None,
         "equal_budget": equal_budget,

@@ -148,6 +148,7 @@ class DeadZoneTrace:
     left: np.ndarray  # d̂_l (samples, joints) [N m]
     true_right: tuple[float, ...]  # d_r per joint [N m]
     true_left: tuple[float, ...]  # d_l per joint [N m]
+    bound: float = math.inf  # [N m] |D̂| where the estimates' law rests (1/α_D), drawn when finite
 
 
 @dataclass(frozen=True)
@@ -524,9 +525,9 @@ def tracking_figure_png(
     return buffer.getvalue()
 
 
-def _draw_deadzone(traces: Sequence[DeadZoneTrace], buckets: int):
+def _draw_deadzone(traces: Sequence[DeadZoneTrace], buckets: int, figure_id: str = "", title: str = ""):
     joints = traces[0].right.shape[1]
-    figure = _new_figure(1.9 * len(traces) + 0.5)
+    figure = _new_figure(1.9 * len(traces) + (0.9 if title else 0.5))
     axes = _column_grid(figure, len(traces), joints)
     colour = CONTROLLER_COLOURS["rafnn"]
     handles: dict[str, object] = {}
@@ -548,6 +549,16 @@ def _draw_deadzone(traces: Sequence[DeadZoneTrace], buckets: int):
                 )
                 handles.setdefault(f"RAFNN estimate d̂_{name[0]} ({name})", estimate)
                 handles.setdefault(f"true d_{name[0]} ({name})", true)
+            if math.isfinite(trace.bound):
+                for sign in (1.0, -1.0):
+                    (rest,) = ax.plot(
+                        [trace.time[0], trace.time[-1]],
+                        [sign * trace.bound, sign * trace.bound],
+                        color="#CC79A7",
+                        linestyle="-.",
+                        linewidth=1.0,
+                    )
+                handles.setdefault(f"±1/α_D = ±{trace.bound:g} N m (where law (51) rests)", rest)
             if column == 0:
                 ax.set_ylabel(f"{trace.title}\nd [N m]")
             if row == 0:
@@ -558,17 +569,80 @@ def _draw_deadzone(traces: Sequence[DeadZoneTrace], buckets: int):
             high = max(trace.true_right[column], float(np.nanmax(trace.right[:, column])))
             pad = 0.12 * (high - low or 1.0)
             ax.set_ylim(low - pad, high + pad)
-    for ax in axes.flat:  # one time axis for every row (the last case's, as when the axes were shared)
-        ax.set_xlim(traces[-1].time[0], traces[-1].time[-1])
-    figure.legend(list(handles.values()), list(handles), loc="outside upper center", ncol=len(handles))
+            ax.set_xlim(trace.time[0], trace.time[-1])
+    _finish(figure, figure_id, title, handles, columns=3)
     return figure
 
 
-def deadzone_figure(figure_id: str, traces: Sequence[DeadZoneTrace], *, buckets: int = DEFAULT_BUCKETS) -> str:
-    """Rows = cases, columns = joints: d̂_r, d̂_l over time against the true d_r, d_l."""
+def deadzone_figure(
+    figure_id: str, traces: Sequence[DeadZoneTrace], *, buckets: int = DEFAULT_BUCKETS, title: str = ""
+) -> str:
+    """Rows = runs, columns = joints: d̂_r, d̂_l over time against the true d_r, d_l (and ±1/α_D,
+    where the estimates' law rests, when the trace has it); each row on its own time axis."""
     if not traces:
         raise ValueError("deadzone_figure needs at least one trace")
-    return render(figure_id, _draw_deadzone, traces, buckets)
+    return render(figure_id, _draw_deadzone, traces, buckets, figure_id, title)
+
+
+@dataclass(frozen=True)
+class ProofTrace:
+    """What the stability argument is about along one RAFNN run (see ``report/proof.py``)."""
+
+    time: np.ndarray  # [s]
+    signals: Mapping[str, np.ndarray]  # /adaptation field → (samples,)
+    lyapunov: np.ndarray  # V1 per sample
+    share_time: np.ndarray  # [s] bin centres
+    share_rising: np.ndarray  # share of each bin where dV1/dt > 0
+    rising_fraction: float  # over the whole run
+
+
+def _draw_proof(trace: ProofTrace, panels: Sequence[tuple[str, str]], title: str, buckets: int, figure_id: str):
+    figure = _new_figure(7.6)
+    grid = figure.add_gridspec(3, 4)
+    colour = CONTROLLER_COLOURS["rafnn"]
+    start, end = float(trace.time[0]), float(trace.time[-1])
+    for index, (name, label) in enumerate(panels[:8]):
+        ax = figure.add_subplot(grid[index // 4, index % 4])
+        values = trace.signals.get(name)
+        if values is not None:
+            t, y = minmax_decimate(trace.time, values, buckets)
+            ax.plot(t, y, color=colour)
+            finite = values[np.isfinite(values)]
+            if finite.size and np.ptp(finite) <= 1e-9 * max(1.0, abs(float(finite[0]))):
+                ax.annotate("constant", (0.5, 0.5), xycoords="axes fraction", ha="center", color="#555555")
+        ax.set_title(label)
+        ax.set_xlim(start, end)
+        ax.tick_params(labelbottom=index >= 4)
+        if index >= 4:
+            ax.set_xlabel("time t [s]")
+    ax = figure.add_subplot(grid[2, :3])
+    t, y = minmax_decimate(trace.time, trace.lyapunov, buckets * 2)
+    ax.plot(t, np.where(y > 0, y, np.nan), color=colour)
+    ax.set_yscale("log")
+    ax.set_xlim(start, end)
+    ax.set_title("V1 = ½ z1ᵀz1 + ½ z2ᵀ M(q) z2 (true M of the plant), log scale")
+    ax.set_xlabel("time t [s]")
+    ax = figure.add_subplot(grid[2, 3])
+    ax.step(trace.share_time, trace.share_rising, where="mid", color="#D55E00")
+    ax.set_ylim(0.0, 1.0)
+    ax.set_xlim(start, end)
+    ax.set_title(f"share of time dV1/dt > 0 (all: {trace.rising_fraction:.0%})")
+    ax.set_xlabel("time t [s]")
+    _finish(figure, figure_id, title, {})
+    return figure
+
+
+def proof_figure(
+    figure_id: str,
+    trace: ProofTrace,
+    panels: Sequence[tuple[str, str]],
+    *,
+    title: str,
+    buckets: int = DEFAULT_BUCKETS,
+) -> str:
+    """Eight adaptation signals (``panels``: field, what it is), V1 on a log scale and the share
+    of each stretch of time in which V1 rises: one RAFNN run."""
+    return render(figure_id, _draw_proof, trace, panels, title, buckets, figure_id)
 
 
 def _draw_signals(traces: Sequence[SignalTrace], panels: Sequence[tuple[str, str]], buckets: int, log_scale: set[str]):

@@ -74,6 +74,7 @@ class ReportPipeline:
     worlds: tuple[World, ...] = ()  # each drawn with its own Figs. 6-9 and claims verdicts
     duration: float | None = None  # [s] the [report] duration override, if any
     parameter_sets: tuple[GainSet, ...] = ()  # RAFNN gain sets of the parameters table (none: no table)
+    proof: ProofStudy | None = None  # the stability argument's quantities, per world
 
 
 def pipeline_path(value: str) -> Path:
@@ -130,6 +131,22 @@ class RateStudyTable(Table, frozen=True, kw_only=True):
     continuous_duration: Positive | None = None  # [s] of the continuous row; None: ``duration``
 
 
+class ProofTable(Table, frozen=True, kw_only=True):
+    """``[report.proof]``: the stability argument's quantities per world, on one case, over the
+    figures' run and over a long run of ``duration`` seconds."""
+
+    case: str = "simulation"
+    duration: Positive = 60.0  # [s]
+
+
+@dataclass(frozen=True)
+class ProofStudy:
+    """The case (by name) and the long run's duration of ``[report.proof]``."""
+
+    case: str
+    duration: float  # [s]
+
+
 class ParametersTable(Table, frozen=True, kw_only=True):
     """``[report.parameters]``: the RAFNN gain sets whose values stand beside the paper's."""
 
@@ -150,6 +167,7 @@ class ReportTable(Table, frozen=True, kw_only=True):
     adaptation: AdaptationTable = msgspec.field(default_factory=AdaptationTable)
     rate_study: RateStudyTable | None = None
     parameters: ParametersTable | None = None
+    proof: ProofTable | None = None
 
 
 class PipelineFile(Table, frozen=True, kw_only=True):
@@ -225,6 +243,7 @@ def load_pipeline(value: str = DEFAULT_PIPELINE, control_rate: float | str | Non
         rate_study=None if head.rate_study is None else _rate_study(head.rate_study, head.duration, where),
         worlds=_worlds(head.worlds, where),
         duration=head.duration,
+        proof=_proof(head, where),
         parameter_sets=tuple(
             _gain_set(f"{where}parameters.gain_sets", "rafnn", name)
             for name in (head.parameters.gain_sets if head.parameters is not None else ())
@@ -247,6 +266,19 @@ def _figures(
     if not figures:
         raise InputError(f"{where}figure", "no [[report.figure]]: the report needs at least one tracking figure")
     return tuple(figures)
+
+
+def _proof(head: ReportTable, where: str) -> ProofStudy | None:
+    """``[report.proof]``: its case must be one of the figures' (the worlds run those)."""
+    if head.proof is None:
+        return None
+    names = [f.case for f in head.figure]
+    if head.proof.case not in names:
+        raise InputError(f"{where}proof.case", f"{head.proof.case!r} is not a figure's case ({', '.join(names)})")
+    if not head.worlds:
+        raise InputError(f"{where}proof", "needs worlds (report.worlds): it is drawn per world")
+    duration = head.proof.duration if head.duration is None else min(head.proof.duration, 4 * head.duration)
+    return ProofStudy(head.proof.case, duration)
 
 
 def _adaptation_controller(table: AdaptationTable, gain_sets: Mapping[str, GainSet], where: str) -> str | None:

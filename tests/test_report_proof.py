@@ -1,0 +1,43 @@
+"""The stability argument's quantities: V1 with the plant's M, where it rises, the D̂ bound."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rafnn_cli.config import load_case
+from rafnn_cli.report import proof
+from tests.reference_arm import paper_reference
+
+
+def test_v1_is_half_z1_squared_plus_half_z2_m_z2_with_the_plants_inertia() -> None:
+    arm = load_case("simulation").spec.arm
+    rng = np.random.default_rng(3)
+    position = rng.uniform(-1.0, 1.0, (5, 3))
+    error = rng.uniform(-0.2, 0.2, (5, 3))
+    error_velocity = rng.uniform(-1.0, 1.0, (5, 3))
+    lambda1 = np.array([6.0, 5.0, 4.0])
+    trace = proof.lyapunov_v1(np.arange(5) * 0.1, position, error, error_velocity, lambda1, arm)
+    reference = paper_reference()  # M(q) from sympy's Lagrange equations, not the arm's own code
+    for k in range(5):
+        z2 = error_velocity[k] + lambda1 * error[k]  # z2 = α1 − q̇ = ė + λ1 z1
+        expected = 0.5 * error[k] @ error[k] + 0.5 * z2 @ reference.mass(position[k]) @ z2
+        assert math.isclose(trace.value[k], expected, rel_tol=1e-12)
+    assert trace.rising[0] == False  # noqa: E712 (no derivative at the first sample)
+    assert list(trace.rising[1:]) == list(np.diff(trace.value) > 0)
+
+
+def test_the_share_of_time_v1_rises_per_bin() -> None:
+    time = np.arange(8) * 0.25
+    value = np.array([4.0, 3.0, 3.5, 2.0, 2.5, 3.0, 1.0, 0.5])
+    trace = proof.LyapunovTrace(time, value, np.diff(value, prepend=value[:1]) > 0)
+    centres, share = proof.rising_share(trace, 1.0)
+    assert list(centres) == [0.5, 1.5]
+    assert list(share) == [0.25, 0.5]  # rises at samples 2 | 4, 5
+    assert trace.rising_fraction == 3 / 8
+
+
+def test_the_deadzone_law_rests_at_one_over_its_leakage() -> None:
+    assert proof.deadzone_bound(0.2) == 5.0
+    assert proof.deadzone_bound(0.0) == math.inf
