@@ -18,7 +18,7 @@ import pytest
 
 from tests.chromium import FIGURE_CHECK, Browser, find_chromium
 from tests.cli_helpers import invoke
-from tests.report_helpers import write_quick_pipeline
+from tests.report_helpers import worlds_pipeline, write_quick_pipeline
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -64,3 +64,59 @@ def test_every_figure_draws_offline_without_console_errors(chromium: str, tmp_pa
     width, height = _png_size(visit.screenshot)
     assert width == 1300 and height > 3000
     assert len(visit.screenshot) > 200_000  # not a blank page
+
+
+LAYOUT_CHECK = """(() => {
+  const overlap = (a, b) => a.left < b.right - 0.5 && b.left < a.right - 0.5
+    && a.top < b.bottom - 0.5 && b.top < a.bottom - 0.5;
+  return [...document.querySelectorAll('figure svg.plot')].map(svg => {
+    const id = svg.dataset.figure;
+    const title = svg.querySelector(`[id="rafnn-${id}-title"]`);
+    const legend = svg.querySelector(`[id="rafnn-${id}-legend"]`);
+    const axes = [...svg.querySelectorAll(`[id^="rafnn-${id}-axes"]`)].map(a => a.getBoundingClientRect());
+    const box = legend ? legend.getBoundingClientRect() : null;
+    const texts = [...svg.querySelectorAll('text')].map(t => t.textContent.trim()).filter(t => t);
+    return {
+      id, axes: axes.length, title: title ? title.textContent.trim() : '',
+      legend: box ? {top: box.top, bottom: box.bottom, left: box.left, right: box.right} : null,
+      covered: box ? axes.filter(a => overlap(a, box)).length : 0,
+      labels: texts.filter(t => t.includes('[') || t.includes('time')).length,
+      caption: (svg.closest('figure').querySelector('figcaption') || {textContent: ''}).textContent.trim(),
+    };
+  });
+})()"""
+
+
+def test_every_world_figure_is_titled_labelled_and_its_legend_off_the_data(chromium: str, tmp_path: Path) -> None:
+    """The report with both worlds: every figure there, with a title, axis labels and a caption,
+    and its legend outside every axes' data region (the SVG's ids: rafnn-<figure>-legend, -axes<k>)."""
+    pipeline = write_quick_pipeline(tmp_path, worlds_pipeline())
+    out = tmp_path / "report"
+    result = invoke("report", "--pipeline", pipeline, "--out", out)
+    assert result.exit_code == 0, result.stderr
+    with Browser(chromium, window=(1400, 900)) as browser:
+        visit = browser.visit((out / "index.html").resolve().as_uri(), LAYOUT_CHECK)
+    (out / "screenshot-worlds.png").write_bytes(visit.screenshot)
+    assert visit.console_errors == []
+    shown = {figure["id"]: figure for figure in visit.result}
+    expected = [
+        f"{world}-{name}"
+        for world in ("paper", "rig")
+        for name in (
+            *(f"fig{n}-{c}" for n in (6, 9) for c in ("matched", "tuned")),
+            *(f"fig{n}-{c}-zoom1" for n in (6, 9) for c in ("matched", "tuned")),
+            "proof-short",
+            "proof-long",
+            "deadzone",
+        )
+    ]
+    assert [name for name in expected if name not in shown] == []
+    for name in expected:
+        figure = shown[name]
+        assert figure["title"], f"{name}: no title"
+        assert figure["caption"], f"{name}: no caption"
+        assert figure["axes"] >= 3 and figure["labels"] >= 2, figure
+        assert figure["covered"] == 0, f"{name}: the legend covers {figure['covered']} axes"
+    for name in expected:
+        if "proof" not in name:  # the proof figures need no legend: one run each
+            assert shown[name]["legend"] is not None, f"{name}: no legend"

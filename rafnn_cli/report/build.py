@@ -294,6 +294,7 @@ def _tracking_figures(
                 window=zoom,
                 markers=markers,
                 height_per_row=2.0,
+                buckets=figures.PANEL_BUCKETS,
                 title=f"{short_title}: {zoom[0]:g}–{zoom[1]:g} s, full scale",
             ),
         }
@@ -627,6 +628,85 @@ def proof_section(
     return sections
 
 
+def ablation_section(
+    pipeline: ReportPipeline,
+    world_results: Sequence[WorldComparison],
+    ablation: Mapping[str, Sequence[tuple[Any, Any]]],
+    draw: Draw | None = None,
+) -> list[dict[str, Any]]:
+    """Per world: RAFNN's own run against its three dead-zone variants (figure and joint table)."""
+    from rafnn_cli.report.ablation import joint_summary
+
+    study = pipeline.ablation
+    if study is None:
+        return []
+    draw = draw or draw_now
+    sections = []
+    for result in world_results:
+        world = result.world
+        made = ablation.get(world.name)
+        base = next(
+            (
+                r
+                for r in result.records
+                if r.case == study.case and (r.controller, r.gain_set) == ("rafnn", world.subject.name)
+            ),
+            None,
+        )
+        if not made or base is None or base.frame is None:
+            continue
+        case = next(c for c in result.cases if c.name == study.case)
+        runs = [(f"RAFNN {world.subject.name} (the world's own, k_D = 10, α_D = 0.2)", "rafnn", base)] + [
+            (f"RAFNN {variant.label}", variant.key, record) for variant, record in made
+        ]
+        traces = [
+            replace(controller_trace(controller, record.frame, record.failure_time), label=label)
+            for label, controller, record in runs
+            if record.frame is not None
+        ]
+        joint = study.joint - 1
+        window_start = float(case.metrics.get("window_start") or 1.0)
+        rows = []
+        for (label, _, record), trace in zip(runs, traces, strict=True):
+            frame = record.frame
+            summary = joint_summary(
+                trace.time,
+                trace.error[:, joint],
+                frame.get_column(f"control_desired_{study.joint}").to_numpy(),
+                trace.torque[:, joint],
+                window_start,
+                float(case.spec.arm.deadzone_right[joint]),
+            )
+            rows.append(
+                {
+                    "label": label,
+                    "status": record.status,
+                    "rms_error": format_number(record.headline.get("window.rms_error", math.nan)),
+                    "joint_rms": format_number(summary["rms"]),
+                    "joint_peak": format_number(summary["peak"]),
+                    "joint_tv": format_number(summary["tv"]),
+                    "inside": f"{summary['inside']:.0%}",
+                    "right": format_number(float(frame.get_column(f"adaptation.deadzone_right_{study.joint}")[-1])),
+                    "left": format_number(float(frame.get_column(f"adaptation.deadzone_left_{study.joint}")[-1])),
+                }
+            )
+        figure_id = f"{world.name}-ablation"
+        title = f"World {world.name}: RAFNN {world.subject.name} and its dead-zone variants, {case.name} case"
+        sections.append(
+            {
+                "world": world.name,
+                "id": f"ablation-{world.name}",
+                "subject": world.subject.name,
+                "case": case.name,
+                "joint": study.joint,
+                "window_start": window_start,
+                "rows": rows,
+                "svg": draw("paper_figure", figure_id, traces, title=title, steady_start=window_start),
+            }
+        )
+    return sections
+
+
 def rate_section(
     pipeline: ReportPipeline, results: Sequence[RateResult], draw: Draw | None = None
 ) -> dict[str, Any] | None:
@@ -912,6 +992,7 @@ class _ReportRuns:
     tuned: Comparison | None
     equal_budget: dict[str, Any] | None
     long_runs: dict[str, Any] = field(default_factory=dict)  # world → its RAFNN record of the long run
+    ablation: dict[str, list[tuple[Any, Any]]] = field(default_factory=dict)  # world → (variant, record)
 
 
 def build_report(options: ReportOptions, progress: Progress | None = None) -> ReportResult:
@@ -934,6 +1015,7 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
             options.command,
             queue.add,
             made.long_runs,
+            made.ablation,
         )
         page = queue.fill(render_page(context)).encode("utf-8")
     if progress:
@@ -1001,6 +1083,7 @@ def _report_runs(
         )
         world_pending.append((world, world_cases, start_runs(world_runs, roots, reuse=reuse, workers=workers)))
     long_pending = _start_long_runs(pipeline, runs, world_overrides, reuse, workers)
+    ablation_pending = _start_ablation(pipeline, runs, world_overrides, reuse, workers)
 
     comparison = finish_comparison(cases, pending, progress=progress)
     if not workers.started:
@@ -1015,6 +1098,12 @@ def _report_runs(
     long_runs = {name: made.records(progress=progress)[0] for name, made in long_pending.items()}
     if draw is not None:
         proof_section(pipeline, world_results, long_runs, draw)
+    ablation = {
+        name: list(zip(variants, made.records(progress=progress), strict=True))
+        for name, (variants, made) in ablation_pending.items()
+    }
+    if draw is not None:
+        ablation_section(pipeline, world_results, ablation, draw)
     rates = rate_study.results(progress) if rate_study is not None else []
     if draw is not None:
         rate_section(pipeline, rates, draw)
@@ -1033,7 +1122,29 @@ def _report_runs(
             world_case_names,
             world_overrides,
         )
-    return _ReportRuns(comparison, world_results, rates, tuned, equal_budget, long_runs)
+    return _ReportRuns(comparison, world_results, rates, tuned, equal_budget, long_runs, ablation)
+
+
+def _start_ablation(
+    pipeline: ReportPipeline, runs: Path, overrides: Sequence[str], reuse: bool, workers: Workers
+) -> dict[str, Any]:
+    """Each world's dead-zone ablation runs (world → (variants, pending runs)), in its run store."""
+    from rafnn_cli import runner
+    from rafnn_cli.analysis.comparison import start_runs
+    from rafnn_cli.analysis.worlds import world_cases
+    from rafnn_cli.report.ablation import ablation_variants
+
+    study = pipeline.ablation
+    if study is None:
+        return {}
+    pending = {}
+    for world in pipeline.worlds:
+        (case,) = world_cases(world, [study.case], overrides)
+        variants = ablation_variants(world.subject, case, study.leakage)
+        requests = [runner.RunRequest(case, v.gain_set, pipeline.seed) for v in variants]
+        roots = [runs / "worlds" / world.name / v.gain_set.name for v in variants]
+        pending[world.name] = (variants, start_runs(requests, roots, reuse=reuse, workers=workers))
+    return pending
 
 
 def _start_long_runs(
@@ -1105,6 +1216,7 @@ def page_context(
     command: str,
     draw: Draw = draw_now,
     long_runs: Mapping[str, Any] | None = None,
+    ablation: Mapping[str, Sequence[tuple[Any, Any]]] | None = None,
 ) -> dict[str, Any]:
     """Everything ``report.html.j2`` shows: sections, figures (through ``draw``), diagrams, worlds,
     provenance."""
@@ -1136,6 +1248,7 @@ def page_context(
         "diagrams": diagrams,
         "adaptation": None if world_results else adaptation_section(pipeline, frames, draw),
         "proof": proof_section(pipeline, world_results, long_runs, draw),
+        "ablation": ablation_section(pipeline, world_results, ablation or {}, draw),
         "rates": rate_section(pipeline, rates, draw),
         "tuning": tuning_section(study, pipeline, comparison, tuned, draw) if study is not None else None,
         "equal_budget": equal_budget,

@@ -39,6 +39,9 @@ GAIN_SET_COLOURS: Mapping[str, str] = {"default": CONTROLLER_COLOURS["rafnn"], "
 CASE_LINESTYLES = ("-", "--", ":", "-.")
 DEFAULT_BUCKETS = 400
 """Min–max buckets per drawn line: about one per screen pixel of a third of the page width."""
+PANEL_BUCKETS = 250
+"""Per line of a joint's panel in the figures drawn per comparator set (two points per bucket,
+more than one per pixel of a third of the page); twice as many across the page's width."""
 FIGURE_WIDTH = 12.8  # [in] 921.6 pt of viewBox, shown at the page width (~1250 px)
 GID_PREFIX = "rafnn-"
 """Ids kept in the SVG: ``rafnn-<figure>-title``, ``-legend``, ``-axes<k>`` (each axes' data
@@ -425,7 +428,7 @@ def _draw_paper(
     steady = [crop(trace.time, (steady_start, math.inf)) for trace in traces]
     for index, trace in enumerate(traces):
         style = _trace_style(trace, index)
-        t, y = minmax_decimate(trace.time, error_norm(trace.error), buckets * 2)
+        t, y = minmax_decimate(trace.time, error_norm(trace.error), buckets * 2)  # a panel of full width
         positive = np.where(y > 0, y, np.nan)  # log scale: an exact zero is not drawn
         (line,) = norm_ax.plot(t, positive, label=trace.label, **style)
         handles.setdefault(trace.label, line)
@@ -485,7 +488,7 @@ def paper_figure(
     markers: Sequence[tuple[float, str]] = (),
     steady_start: float = 1.0,
     torque_window: tuple[float, float] | None = None,
-    buckets: int = DEFAULT_BUCKETS,
+    buckets: int = PANEL_BUCKETS,
 ) -> str:
     """One of the paper's tracking figures as a reader can judge it, for a few controllers.
 

@@ -75,6 +75,7 @@ class ReportPipeline:
     duration: float | None = None  # [s] the [report] duration override, if any
     parameter_sets: tuple[GainSet, ...] = ()  # RAFNN gain sets of the parameters table (none: no table)
     proof: ProofStudy | None = None  # the stability argument's quantities, per world
+    ablation: DeadzoneAblation | None = None  # the dead-zone compensation ablation, per world
 
 
 def pipeline_path(value: str) -> Path:
@@ -147,6 +148,24 @@ class ProofStudy:
     duration: float  # [s]
 
 
+class AblationTable(Table, frozen=True, kw_only=True):
+    """``[report.deadzone_ablation]``: per world, RAFNN with the dead-zone compensation off, with
+    D̂ fixed at the plant's dead zone, and with another leakage α_D, on one case."""
+
+    case: str = "simulation"
+    joint: Annotated[int, Meta(ge=1)] = 3  # the joint shown (1-based)
+    leakage: Positive = 0.1  # α_D of the third variant: law (51) rests at 1/α_D
+
+
+@dataclass(frozen=True)
+class DeadzoneAblation:
+    """``[report.deadzone_ablation]``, validated."""
+
+    case: str
+    joint: int  # 1-based
+    leakage: float
+
+
 class ParametersTable(Table, frozen=True, kw_only=True):
     """``[report.parameters]``: the RAFNN gain sets whose values stand beside the paper's."""
 
@@ -168,6 +187,7 @@ class ReportTable(Table, frozen=True, kw_only=True):
     rate_study: RateStudyTable | None = None
     parameters: ParametersTable | None = None
     proof: ProofTable | None = None
+    deadzone_ablation: AblationTable | None = None
 
 
 class PipelineFile(Table, frozen=True, kw_only=True):
@@ -244,6 +264,7 @@ def load_pipeline(value: str = DEFAULT_PIPELINE, control_rate: float | str | Non
         worlds=_worlds(head.worlds, where),
         duration=head.duration,
         proof=_proof(head, where),
+        ablation=_ablation(head, where),
         parameter_sets=tuple(
             _gain_set(f"{where}parameters.gain_sets", "rafnn", name)
             for name in (head.parameters.gain_sets if head.parameters is not None else ())
@@ -279,6 +300,22 @@ def _proof(head: ReportTable, where: str) -> ProofStudy | None:
         raise InputError(f"{where}proof", "needs worlds (report.worlds): it is drawn per world")
     duration = head.proof.duration if head.duration is None else min(head.proof.duration, 4 * head.duration)
     return ProofStudy(head.proof.case, duration)
+
+
+def _ablation(head: ReportTable, where: str) -> DeadzoneAblation | None:
+    table = head.deadzone_ablation
+    if table is None:
+        return None
+    names = [f.case for f in head.figure]
+    if table.case not in names:
+        raise InputError(
+            f"{where}deadzone_ablation.case", f"{table.case!r} is not a figure's case ({', '.join(names)})"
+        )
+    if not head.worlds:
+        raise InputError(f"{where}deadzone_ablation", "needs worlds (report.worlds): it is run per world")
+    if table.joint > 3:
+        raise InputError(f"{where}deadzone_ablation.joint", f"the arm has 3 joints, got {table.joint}")
+    return DeadzoneAblation(table.case, table.joint, table.leakage)
 
 
 def _adaptation_controller(table: AdaptationTable, gain_sets: Mapping[str, GainSet], where: str) -> str | None:
