@@ -52,14 +52,19 @@ WORLDS_PIPELINE_TAIL = """
 case = "simulation"
 duration = 60.0
 
+[report.deadzone_ablation]
+case = "simulation"
+joint = 3
+leakage = 0.1
+
 [report.parameters]
 gain_sets = ["paper-literal", "paper", "default", "rig-1khz"]
 """
 
 
 def worlds_pipeline(worlds: tuple[str, ...] = ("paper", "rig")) -> str:
-    """The quick pipeline in ``worlds``, with the proof section (its long run 4 x the 1.5 s) and
-    the parameters table."""
+    """The quick pipeline in ``worlds``, with the proof section (its long run 4 x the 1.5 s), the
+    dead-zone ablation and the parameters table."""
     listed = ", ".join(f'"{name}"' for name in worlds)
     text = QUICK_PIPELINE.replace("duration = 1.5\n", f"duration = 1.5\nworlds = [{listed}]\n", 1)
     return text + WORLDS_PIPELINE_TAIL

@@ -108,6 +108,7 @@ def test_every_world_figure_is_titled_labelled_and_its_legend_off_the_data(chrom
             "proof-short",
             "proof-long",
             "deadzone",
+            "ablation",
         )
     ]
     assert [name for name in expected if name not in shown] == []

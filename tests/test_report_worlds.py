@@ -60,10 +60,11 @@ def test_each_world_has_its_figures_and_its_verdicts(built: dict) -> None:
     assert "ROS34PW2" in paper_loop and "DOPRI5" not in paper_loop  # the integrator the runs used
     assert "d_e = 100 sin(100 t) N m, t ≥ 0.5 s (disturbance)" in paper_loop
     for world in WORLDS:  # the proof's quantities, per world: the figures' run and the long run
-        for figure in ("proof-short", "proof-long", "deadzone"):
+        for figure in ("proof-short", "proof-long", "deadzone", "ablation"):
             assert f'data-figure="{world}-{figure}"' in page, (world, figure)
     assert "0–6 s (long run)" in page  # 4 x the pipeline's 1.5 s
     assert "1/α_D = 5 N m" in page
+    assert "RAFNN D̂ fixed at the true dead zone (k_D = 0)" in page and "RAFNN α_D = 0.1 (rests at 10 N m)" in page
     assert 'id="parameters"' in page and "rig-1khz" in page
     rig_loop = page[page.index('data-figure="rig-fig7"') :]
     assert "1000 Hz" in rig_loop[: rig_loop.index("</svg>")]
