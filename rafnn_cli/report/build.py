@@ -714,8 +714,20 @@ def rate_section(
     if study is None or not results:
         return None
     points = [
-        figures.RatePoint(r.gain_set, r.rate, r.rms_error, r.peak_desired_torque, r.failure_time) for r in results
+        figures.RatePoint(
+            r.gain_set,
+            r.rate,
+            r.rms_error,
+            r.peak_desired_torque,
+            r.failure_time,
+            r.torque_total_variation,
+            r.convergence_time,
+        )
+        for r in results
     ]
+    durations = sorted({r.duration for r in results})
+    span = " and ".join(f"{d:g}" for d in durations)
+    title = f"{figures.controller_label(study.controller)} on the {study.case.name} case: runs of {span} s at each rate"
     rows = [
         {
             "gain_set": r.gain_set,
@@ -733,13 +745,44 @@ def rate_section(
         for r in results
     ]
     return {
-        "svg": (draw or draw_now)("rate_study_figure", "rates", points, study.duration),
+        "svg": (draw or draw_now)("rate_study_figure", "rates", points, study.duration, title=title),
+        "equal_windows": len(durations) == 1,
+        "smooth": _smooth_rates(results),
         "rows": rows,
         "case": study.case,
         "controller": figures.controller_label(study.controller),
         "duration": study.duration,
         "window_start": float(study.case.metrics["window_start"] or 0.0),
     }
+
+
+SMOOTH_FACTOR = 2.0
+"""A sampled run is "smooth" when its torque variation is within this factor of the same gain
+set's continuous-time run (the time model the paper's smooth figures point to)."""
+
+
+def _smooth_rates(results: Sequence[RateResult]) -> list[dict[str, str]]:
+    """Per gain set with a continuous row: the lowest sample rate whose run completed with a torque
+    variation within :data:`SMOOTH_FACTOR` of the continuous run's (or none of the rates)."""
+    rows = []
+    for gain_set in dict.fromkeys(r.gain_set for r in results):
+        mine = sorted((r for r in results if r.gain_set == gain_set), key=lambda r: r.rate)
+        continuous = next((r for r in mine if math.isinf(r.rate)), None)
+        if continuous is None or not math.isfinite(continuous.torque_total_variation):
+            continue
+        limit = SMOOTH_FACTOR * continuous.torque_total_variation
+        smooth = [
+            r for r in mine if math.isfinite(r.rate) and r.status == "completed" and r.torque_total_variation <= limit
+        ]
+        fastest = max((r.rate for r in mine if math.isfinite(r.rate)), default=math.nan)
+        rows.append(
+            {
+                "gain_set": gain_set,
+                "continuous_tv": format_number(continuous.torque_total_variation),
+                "smooth_at": f"{smooth[0].rate / 1000:g} kHz" if smooth else f"none up to {fastest / 1000:g} kHz",
+            }
+        )
+    return rows
 
 
 def _spearman(x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray) -> float:
@@ -1250,6 +1293,7 @@ def page_context(
         "proof": proof_section(pipeline, world_results, long_runs, draw),
         "ablation": ablation_section(pipeline, world_results, ablation or {}, draw),
         "rates": rate_section(pipeline, rates, draw),
+        "smooth_factor": SMOOTH_FACTOR,
         "tuning": tuning_section(study, pipeline, comparison, tuned, draw) if study is not None else None,
         "equal_budget": equal_budget,
         "reading": reading_of_the_paper(),

@@ -172,6 +172,8 @@ class RatePoint:
     rms_error: float  # [rad]
     peak_torque: float  # [N m]
     failure_time: float | None  # [s], None if the run completed
+    total_variation: float = math.nan  # TV(τ) [N m/s]
+    convergence_time: float = math.nan  # [s] (NaN: never converged)
 
 
 # --------------------------------------------------------------------------------------------- SVG
@@ -682,12 +684,21 @@ def signals_figure(
     return render(figure_id, _draw_signals, traces, panels, buckets, set(log_scale))
 
 
-def _draw_rates(points: Sequence[RatePoint], duration: float):
-    figure = _new_figure(3.2, width=FIGURE_WIDTH * 0.8)
-    axes = figure.subplots(1, 2, squeeze=False)[0]
+RATE_PANELS = (
+    ("rms_error", "RMS tracking error ‖e‖ [rad]"),
+    ("peak_torque", "peak desired torque |τ_d| [N m]"),
+    ("total_variation", "torque total variation TV(τ) [N m/s]"),
+    ("convergence_time", "convergence time t_conv [s] (none: never)"),
+)
+
+
+def _draw_rates(points: Sequence[RatePoint], duration: float, figure_id: str = "", title: str = ""):
+    figure = _new_figure(6.4)
+    axes = figure.subplots(2, 2, squeeze=False).ravel()
     gain_sets = list(dict.fromkeys(point.gain_set for point in points))
     finite = sorted({p.rate / 1000 for p in points if math.isfinite(p.rate)}) or [1.0]
     continuous_at = 2.0 * finite[-1]  # the continuous time model, drawn right of the fastest rate
+    handles: dict[str, object] = {}
 
     def position(rate: float) -> float:
         return continuous_at if math.isinf(rate) else rate / 1000
@@ -695,42 +706,42 @@ def _draw_rates(points: Sequence[RatePoint], duration: float):
     for index, gain_set in enumerate(gain_sets):
         mine = sorted((p for p in points if p.gain_set == gain_set), key=lambda p: p.rate)
         colour = gain_set_colour(gain_set, index)
-        for ax, attribute in zip(axes, ("rms_error", "peak_torque"), strict=True):
+        for ax, (attribute, _) in zip(axes, RATE_PANELS, strict=True):
             rates = np.array([position(p.rate) for p in mine])
-            values = np.array([getattr(p, attribute) for p in mine])
-            ax.plot(rates, values, color=colour, marker="o", label=f"RAFNN {gain_set}")
+            values = np.array([getattr(p, attribute) for p in mine], dtype=float)
+            (line,) = ax.plot(rates, values, color=colour, marker="o", label=f"RAFNN {gain_set}")
+            handles.setdefault(f"RAFNN {gain_set}", line)
             for point, value in zip(mine, values, strict=True):
                 if point.failure_time is not None and math.isfinite(value):
-                    ax.plot([position(point.rate)], [value], marker="X", markersize=10, color="#CC3311", zorder=6)
-                    ax.annotate(
-                        f"diverged at {point.failure_time:.3g} s",
-                        (position(point.rate), value),
-                        xytext=(6, 4),
-                        textcoords="offset points",
-                        fontsize=8,
+                    (cross,) = ax.plot(
+                        [position(point.rate)],
+                        [value],
+                        marker="X",
+                        markersize=10,
                         color="#CC3311",
+                        zorder=6,
+                        linestyle="none",
                     )
-    titles = (
-        f"RMS tracking error ‖e‖, t ≥ window start, runs of {duration:g} s [rad]",
-        "peak desired torque |τ_d|, t ≥ window start [N m]",
-    )
-    for ax, title in zip(axes, titles, strict=True):
+                    handles.setdefault("diverged (time in the table)", cross)
+    for ax, (attribute, label) in zip(axes, RATE_PANELS, strict=True):
         ax.set_xscale("log")
-        ax.set_yscale("log")
+        if attribute != "convergence_time":
+            ax.set_yscale("log")
         ticks = finite + ([continuous_at] if any(math.isinf(p.rate) for p in points) else [])
         ax.set_xticks(ticks, labels=[f"{t:g}" for t in finite] + (["cont."] if len(ticks) > len(finite) else []))
         ax.minorticks_off()
         ax.set_xlabel("controller sample rate [kHz]")
-        ax.set_title(title)
-    axes[0].legend(loc="best")
+        ax.set_title(label)
+    _finish(figure, figure_id, title, handles)
     return figure
 
 
-def rate_study_figure(figure_id: str, points: Sequence[RatePoint], duration: float) -> str:
-    """RMS error and peak torque against the sample rate, one line per gain set; × = diverged."""
+def rate_study_figure(figure_id: str, points: Sequence[RatePoint], duration: float, *, title: str = "") -> str:
+    """RMS error, peak desired torque, torque variation and convergence time against the sample
+    rate (continuous time right of the fastest), one line per gain set; × = diverged."""
     if not points:
         raise ValueError("rate_study_figure needs points")
-    return render(figure_id, _draw_rates, points, duration)
+    return render(figure_id, _draw_rates, points, duration, figure_id, title)
 
 
 def _draw_history(numbers: np.ndarray, values: np.ndarray, minimise: bool, objective: str):
