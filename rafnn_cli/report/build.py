@@ -635,6 +635,7 @@ def ablation_section(
     draw: Draw | None = None,
 ) -> list[dict[str, Any]]:
     """Per world: RAFNN's own run against its three dead-zone variants (figure and joint table)."""
+    from rafnn_cli import runner
     from rafnn_cli.report.ablation import joint_summary
 
     study = pipeline.ablation
@@ -656,7 +657,9 @@ def ablation_section(
         if not made or base is None or base.frame is None:
             continue
         case = next(c for c in result.cases if c.name == study.case)
-        runs = [(f"RAFNN {world.subject.name} (the world's own, k_D = 10, α_D = 0.2)", "rafnn", base)] + [
+        own = runner.build_controller(world.subject).gains.deadzone
+        own_label = f"RAFNN {world.subject.name} (the world's own, k_D = {own.rate:g}, α_D = {own.leakage:g})"
+        runs = [(own_label, "rafnn", base)] + [
             (f"RAFNN {variant.label}", variant.key, record) for variant, record in made
         ]
         traces = [
