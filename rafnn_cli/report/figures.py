@@ -725,7 +725,8 @@ def _draw_rates(points: Sequence[RatePoint], duration: float, figure_id: str = "
                     handles.setdefault("diverged (time in the table)", cross)
     for ax, (attribute, label) in zip(axes, RATE_PANELS, strict=True):
         ax.set_xscale("log")
-        if attribute != "convergence_time":
+        positive = [getattr(p, attribute) for p in points if math.isfinite(getattr(p, attribute))]
+        if attribute != "convergence_time" and positive and min(positive) > 0:
             ax.set_yscale("log")
         ticks = finite + ([continuous_at] if any(math.isinf(p.rate) for p in points) else [])
         ax.set_xticks(ticks, labels=[f"{t:g}" for t in finite] + (["cont."] if len(ticks) > len(finite) else []))
