@@ -185,12 +185,25 @@ def _json_number(value: Any) -> Any:
     return value
 
 
+REPORT_COLUMNS: Mapping[str, tuple[str, str]] = {
+    "ratio.rms_error": (
+        "RMS e after / before d_e",
+        "each run's own RMS error after the disturbance onset over its RMS error before it: how much the"
+        " run changes, not who is affected least (claim 3 compares the error at the disturbance's frequency"
+        " across controllers); not ranked",
+    ),
+}
+"""Columns the report names for what they hold (label, what it is); they are not marked best."""
+
+
 def column_heading(name: str) -> dict[str, str]:
     """A metric column: its name, unit and formula (for the tooltip)."""
     from rafnn_cli.analysis.metrics import metric_spec
 
     spec = metric_spec(name)
-    return {"name": name, "label": column_title(name), "title": f"{name} ({spec.window}): {spec.formula}"}
+    label, meaning = REPORT_COLUMNS.get(name, (column_title(name), ""))
+    title = f"{name} ({spec.window}): {spec.formula}" + (f" — {meaning}" if meaning else "")
+    return {"name": name, "label": label, "title": title}
 
 
 def metrics_table(rows: Sequence[tuple[str, Mapping[str, float]]], columns: Sequence[str]) -> dict[str, Any]:
@@ -200,7 +213,7 @@ def metrics_table(rows: Sequence[tuple[str, Mapping[str, float]]], columns: Sequ
     best: dict[str, float] = {}
     for name in columns:
         finite = [float(values[name]) for _, values in rows if name in values and math.isfinite(values[name])]
-        if len(finite) >= 2:
+        if len(finite) >= 2 and name not in REPORT_COLUMNS:
             best[name] = min(finite) if metric_spec(name).lower_is_better else max(finite)
     body = []
     for label, values in rows:
@@ -247,13 +260,29 @@ def _case_settings(case: Case):  # -> MetricsSettings
     return metrics_settings(case)
 
 
+def figure_title(number: int, case: Case, where: str) -> str:
+    """What a tracking figure is: the paper's simulation (Fig. 6) reproduced, or the simulated
+    counterpart of one of its experiments (Figs. 8, 9), in ``where`` (a world and comparator set)."""
+    name = re.sub(r"\s*\(Fig\. ?\d+\)\s*$", "", case.title)
+    what = f"Fig. {number} ({name}) simulated" if number == 6 else f"Simulated counterpart of Fig. {number} ({name})"
+    return f"{what}{' — ' + where if where else ''}"
+
+
 def _tracking_figures(
-    draw: Draw, figure_id: str, traces: Sequence[figures.ControllerTrace], zooms: Sequence[Any], onset: float | None
+    draw: Draw,
+    figure_id: str,
+    traces: Sequence[figures.ControllerTrace],
+    zooms: Sequence[Any],
+    case: Case,
+    title: str,
+    short_title: str,
 ) -> tuple[str, list[dict[str, Any]]]:
-    """A tracking figure (6, 8 or 9) and its zooms, with the disturbance onset marked: the SVG of
-    the whole run and one ``{"window", "svg"}`` per zoom window."""
-    markers = [(onset, f"d_e starts ({onset:g} s)")] if onset is not None else []
-    main = draw("tracking_figure", figure_id, traces, markers=markers)
+    """A tracking figure (6, 8 or 9) and its start-up views, with the disturbance onset marked:
+    the SVG of the whole run (``figures.paper_figure``) and one ``{"window", "svg"}`` per zoom."""
+    onset = case.disturbance_onset
+    markers = [(onset, f"d_e starts at {onset:g} s")] if onset is not None else []
+    steady_start = float(case.metrics.get("window_start") or 1.0)
+    main = draw("paper_figure", figure_id, traces, title=title, markers=markers, steady_start=steady_start)
     views = [
         {
             "window": zoom,
@@ -261,10 +290,12 @@ def _tracking_figures(
                 "tracking_figure",
                 f"{figure_id}-zoom{i + 1}",
                 traces,
-                rows=ZOOM_ROWS,
+                rows=("position", *ZOOM_ROWS) if i == 0 else ZOOM_ROWS,
                 window=zoom,
                 markers=markers,
-                height_per_row=2.1,
+                height_per_row=2.0,
+                buckets=figures.PANEL_BUCKETS,
+                title=f"{short_title}: {zoom[0]:g}–{zoom[1]:g} s, full scale",
             ),
         }
         for i, zoom in enumerate(zooms)
@@ -290,7 +321,7 @@ def tracking_section(
         spec,
         case,
         records,
-        traces,
+        [("", "", "", traces)],
         lambda r: figures.controller_label(r.controller),
         draw or draw_now,
     )
@@ -306,25 +337,31 @@ def _tracking_entry(
     spec: TrackingFigure,
     case: Case,
     records: Sequence[ComparisonRecord],
-    traces: Sequence[figures.ControllerTrace],
+    views: Sequence[tuple[str, str, str, Sequence[figures.ControllerTrace]]],
     label: Callable[[ComparisonRecord], str],
     draw: Draw,
 ) -> dict[str, Any]:
-    """A tracking figure's page entry: the figure and its zooms, the case's metrics table (a row
-    per record, named by ``label``) and the records that did not complete."""
+    """A tracking figure's page entry: per view (id suffix, what it shows, the same in brief, its
+    traces) the figure
+    and its start-up zooms, the case's metrics table (a row per record, named by ``label``) and
+    the records that did not complete."""
     from rafnn_cli.analysis.metrics import headline_names
 
-    onset = case.disturbance_onset
-    main, zooms = _tracking_figures(draw, figure_id, traces, spec.zooms, onset)
+    drawn = []
+    for suffix, where, brief, traces in views:
+        title = figure_title(spec.number, case, where)
+        short = f"Fig. {spec.number}{' (' + brief + ')' if brief else ''}"
+        main, zooms = _tracking_figures(draw, figure_id + suffix, traces, spec.zooms, case, title, short)
+        drawn.append({"id": figure_id + suffix, "where": where, "title": title, "svg": main, "zooms": zooms})
     rows = [(label(r), r.headline) for r in records]
     return {
         "id": figure_id,
         "number": spec.number,
         "case": case,
         "title": re.sub(r"\s*\(Fig\. ?\d+\)\s*$", "", case.title),
-        "svg": main,
-        "zooms": zooms,
-        "onset": onset,
+        "views": drawn,
+        "onset": case.disturbance_onset,
+        "steady_start": float(case.metrics.get("window_start") or 1.0),
         "table": metrics_table(rows, list(headline_names(_case_settings(case)))),
         "diverged": [
             {
@@ -340,28 +377,18 @@ def _tracking_entry(
     }
 
 
-WORLD_LINESTYLES = ("-", (0, (5, 2)), (0, (1, 1.5)))
-"""Per comparator set in a world's figures: the first set dashed, the second solid, … (RAFNN solid)."""
-
-
-def _world_trace(record: Any, label: str, linestyle: Any) -> figures.ControllerTrace:
-    return replace(
-        controller_trace(record.controller, record.frame, record.failure_time), label=label, linestyle=linestyle
-    )
-
-
-Style = tuple[str, Any]
-"""A run's legend label and line style."""
+def _world_trace(record: Any, label: str) -> figures.ControllerTrace:
+    return replace(controller_trace(record.controller, record.frame, record.failure_time), label=label)
 
 
 def world_section(pipeline: ReportPipeline, result: WorldComparison, draw: Draw = draw_now) -> dict[str, Any]:
     """One world: its definition, Figs. 6, 8, 9 with RAFNN's runs and every comparator set's,
     each figure's metrics table, and the verdict per comparator set (with relative gains)."""
     world = result.world
-    styles = _world_styles(world)
+    labels = _world_labels(world)
     cases = {case.name: case for case in result.cases}
     sections = [
-        _world_figure(world.name, spec, cases[spec.case], result.records, styles, draw)
+        _world_figure(world, spec, cases[spec.case], result.records, labels, draw)
         for spec in pipeline.figures
         if spec.case in cases
     ]
@@ -378,40 +405,44 @@ def world_section(pipeline: ReportPipeline, result: WorldComparison, draw: Draw 
     }
 
 
-def _world_styles(world: World) -> dict[tuple[str, str], Style]:
-    """(controller, gain set) → its legend label and line style: RAFNN solid, one style per comparator set."""
-    styles: dict[tuple[str, str], Style] = {("rafnn", world.subject.name): (f"RAFNN {world.subject.name}", "-")}
-    for index, (set_name, rivals) in enumerate(world.comparators.items()):
+def _world_labels(world: World) -> dict[tuple[str, str], str]:
+    """(controller, gain set) → its legend label (``RAFNN paper``, ``NN matched`` …)."""
+    labels: dict[tuple[str, str], str] = {("rafnn", world.subject.name): f"RAFNN {world.subject.name}"}
+    for set_name, rivals in world.comparators.items():
         for rival, gain_set in rivals.items():
-            styles.setdefault(
-                (rival, gain_set.name),
-                (
-                    f"{figures.controller_label(rival)} {set_name}",
-                    WORLD_LINESTYLES[(index + 1) % len(WORLD_LINESTYLES)],
-                ),
-            )
-    return styles
+            labels.setdefault((rival, gain_set.name), f"{figures.controller_label(rival)} {set_name}")
+    return labels
 
 
 def _world_figure(
-    world_name: str,
+    world: World,
     spec: TrackingFigure,
     case: Case,
     all_records: Sequence[ComparisonRecord],
-    styles: Mapping[tuple[str, str], Style],
+    labels: Mapping[tuple[str, str], str],
     draw: Draw,
 ) -> dict[str, Any]:
-    """One tracking figure of a world (the runs of its case), its zooms, metrics table and failures."""
-
+    """One tracking figure of a world (the runs of its case): one view per comparator set (RAFNN
+    and that set's rivals, each controller in its own colour), the metrics table and failures."""
     records = [r for r in all_records if r.case == spec.case]
-    traces = [_world_trace(r, *styles[(r.controller, r.gain_set)]) for r in records]
+    by_run = {(r.controller, r.gain_set): r for r in records}
+    subject = by_run.get(("rafnn", world.subject.name))
+    views = []
+    for set_name, rivals in world.comparators.items():
+        chosen = ([subject] if subject is not None else []) + [
+            by_run[(rival, gain_set.name)] for rival, gain_set in rivals.items() if (rival, gain_set.name) in by_run
+        ]
+        traces = [_world_trace(r, labels[(r.controller, r.gain_set)]) for r in chosen]
+        if traces:
+            where = f"world {world.name}, RAFNN {world.subject.name} against the {set_name} comparators"
+            views.append((f"-{set_name}", where, f"{world.name}, {set_name} comparators", traces))
     return _tracking_entry(
-        f"{world_name}-fig{spec.number}",
+        f"{world.name}-fig{spec.number}",
         spec,
         case,
         records,
-        traces,
-        lambda r: styles[(r.controller, r.gain_set)][0],
+        views,
+        lambda r: labels[(r.controller, r.gain_set)],
         draw,
     )
 
@@ -488,6 +519,197 @@ def adaptation_section(
     }
 
 
+def _proof_trace(frame: pl.DataFrame, lambda1: np.ndarray, case: Case) -> figures.ProofTrace:
+    from rafnn_cli.report.proof import lyapunov_v1, rising_share
+
+    joints = _joint_count(frame)
+    time_values = frame.get_column("time").to_numpy()
+    lyapunov = lyapunov_v1(
+        time_values,
+        _stack(frame, "position_", joints),
+        _stack(frame, "error_position_", joints),
+        _stack(frame, "error_velocity_", joints),
+        lambda1,
+        case.spec.arm,
+    )
+    share_time, share = rising_share(lyapunov, max(0.5, float(time_values[-1] - time_values[0]) / 60))
+    from rafnn_cli.report.proof import ADAPTATION_PANELS as panels
+
+    signals = {key: frame.get_column(key).to_numpy() for key, _ in panels if key in frame.columns}
+    return figures.ProofTrace(time_values, signals, lyapunov.value, share_time, share, lyapunov.rising_fraction)
+
+
+def proof_section(
+    pipeline: ReportPipeline,
+    world_results: Sequence[WorldComparison],
+    long_runs: Mapping[str, Any],
+    draw: Draw | None = None,
+) -> list[dict[str, Any]]:
+    """Per world: RAFNN's adaptive estimates and V1 over the figures' run and the long run, and
+    its dead-zone estimates against the truth with the 1/α_D bound of law (51)."""
+    from rafnn_cli import runner
+    from rafnn_cli.report.proof import ADAPTATION_PANELS, deadzone_bound
+
+    proof = pipeline.proof
+    if proof is None:
+        return []
+    draw = draw or draw_now
+    sections = []
+    for result in world_results:
+        world = result.world
+        short = next(
+            (
+                r
+                for r in result.records
+                if r.case == proof.case and (r.controller, r.gain_set) == ("rafnn", world.subject.name)
+            ),
+            None,
+        )
+        long = long_runs.get(world.name)
+        if short is None or short.frame is None:
+            continue
+        gains = runner.build_controller(world.subject).gains
+        lambda1 = np.asarray(gains.backstepping.lambda1, dtype=float)
+        leakage = float(gains.deadzone.leakage)
+        case = next(c for c in result.cases if c.name == proof.case)
+        runs = [("figures' run", short)] + ([("long run", long)] if long is not None and long.frame is not None else [])
+        views, dead = [], []
+        for name, record in runs:
+            trace = _proof_trace(record.frame, lambda1, case)
+            span = f"0–{trace.time[-1]:.3g} s"
+            figure_id = f"{world.name}-proof-{'long' if name == 'long run' else 'short'}"
+            title = f"World {world.name}: RAFNN {world.subject.name} on the {case.name} case, {span} ({name})"
+            views.append(
+                {
+                    "id": figure_id,
+                    "title": title,
+                    "rising_fraction": trace.rising_fraction,
+                    "status": record.status,
+                    "svg": draw("proof_figure", figure_id, trace, ADAPTATION_PANELS, title=title),
+                }
+            )
+            joints = _joint_count(record.frame)
+            dead.append(
+                figures.DeadZoneTrace(
+                    title=f"{name}, {span}",
+                    time=trace.time,
+                    right=_stack(record.frame, "adaptation.deadzone_right_", joints),
+                    left=_stack(record.frame, "adaptation.deadzone_left_", joints),
+                    true_right=case.spec.arm.deadzone_right,
+                    true_left=case.spec.arm.deadzone_left,
+                    bound=deadzone_bound(leakage),
+                )
+            )
+        dead_title = (
+            f"World {world.name}: RAFNN {world.subject.name}'s dead-zone estimates against the truth ({case.name})"
+        )
+        final = [
+            {
+                "run": trace.title,
+                "right": [format_number(v) for v in trace.right[-1]],
+                "left": [format_number(v) for v in trace.left[-1]],
+            }
+            for trace in dead
+        ]
+        sections.append(
+            {
+                "world": world.name,
+                "id": f"proof-{world.name}",
+                "subject": world.subject.name,
+                "case": case.name,
+                "views": views,
+                "leakage": leakage,
+                "bound": deadzone_bound(leakage),
+                "true_right": [format_number(v) for v in case.spec.arm.deadzone_right],
+                "final": final,
+                "deadzone_svg": draw("deadzone_figure", f"{world.name}-deadzone", dead, title=dead_title),
+            }
+        )
+    return sections
+
+
+def ablation_section(
+    pipeline: ReportPipeline,
+    world_results: Sequence[WorldComparison],
+    ablation: Mapping[str, Sequence[tuple[Any, Any]]],
+    draw: Draw | None = None,
+) -> list[dict[str, Any]]:
+    """Per world: RAFNN's own run against its three dead-zone variants (figure and joint table)."""
+    from rafnn_cli import runner
+    from rafnn_cli.report.ablation import joint_summary
+
+    study = pipeline.ablation
+    if study is None:
+        return []
+    draw = draw or draw_now
+    sections = []
+    for result in world_results:
+        world = result.world
+        made = ablation.get(world.name)
+        base = next(
+            (
+                r
+                for r in result.records
+                if r.case == study.case and (r.controller, r.gain_set) == ("rafnn", world.subject.name)
+            ),
+            None,
+        )
+        if not made or base is None or base.frame is None:
+            continue
+        case = next(c for c in result.cases if c.name == study.case)
+        own = runner.build_controller(world.subject).gains.deadzone
+        own_label = f"RAFNN {world.subject.name} (the world's own, k_D = {own.rate:g}, α_D = {own.leakage:g})"
+        runs = [(own_label, "rafnn", base)] + [
+            (f"RAFNN {variant.label}", variant.key, record) for variant, record in made
+        ]
+        traces = [
+            replace(controller_trace(controller, record.frame, record.failure_time), label=label)
+            for label, controller, record in runs
+            if record.frame is not None
+        ]
+        joint = study.joint - 1
+        window_start = float(case.metrics.get("window_start") or 1.0)
+        rows = []
+        for (label, _, record), trace in zip(runs, traces, strict=True):
+            frame = record.frame
+            summary = joint_summary(
+                trace.time,
+                trace.error[:, joint],
+                frame.get_column(f"control_desired_{study.joint}").to_numpy(),
+                trace.torque[:, joint],
+                window_start,
+                float(case.spec.arm.deadzone_right[joint]),
+            )
+            rows.append(
+                {
+                    "label": label,
+                    "status": record.status,
+                    "rms_error": format_number(record.headline.get("window.rms_error", math.nan)),
+                    "joint_rms": format_number(summary["rms"]),
+                    "joint_peak": format_number(summary["peak"]),
+                    "joint_tv": format_number(summary["tv"]),
+                    "inside": f"{summary['inside']:.0%}",
+                    "right": format_number(float(frame.get_column(f"adaptation.deadzone_right_{study.joint}")[-1])),
+                    "left": format_number(float(frame.get_column(f"adaptation.deadzone_left_{study.joint}")[-1])),
+                }
+            )
+        figure_id = f"{world.name}-ablation"
+        title = f"World {world.name}: RAFNN {world.subject.name} and its dead-zone variants, {case.name} case"
+        sections.append(
+            {
+                "world": world.name,
+                "id": f"ablation-{world.name}",
+                "subject": world.subject.name,
+                "case": case.name,
+                "joint": study.joint,
+                "window_start": window_start,
+                "rows": rows,
+                "svg": draw("paper_figure", figure_id, traces, title=title, steady_start=window_start),
+            }
+        )
+    return sections
+
+
 def rate_section(
     pipeline: ReportPipeline, results: Sequence[RateResult], draw: Draw | None = None
 ) -> dict[str, Any] | None:
@@ -495,8 +717,20 @@ def rate_section(
     if study is None or not results:
         return None
     points = [
-        figures.RatePoint(r.gain_set, r.rate, r.rms_error, r.peak_desired_torque, r.failure_time) for r in results
+        figures.RatePoint(
+            r.gain_set,
+            r.rate,
+            r.rms_error,
+            r.peak_desired_torque,
+            r.failure_time,
+            r.torque_total_variation,
+            r.convergence_time,
+        )
+        for r in results
     ]
+    durations = sorted({r.duration for r in results})
+    span = " and ".join(f"{d:g}" for d in durations)
+    title = f"{figures.controller_label(study.controller)} on the {study.case.name} case: runs of {span} s at each rate"
     rows = [
         {
             "gain_set": r.gain_set,
@@ -514,13 +748,44 @@ def rate_section(
         for r in results
     ]
     return {
-        "svg": (draw or draw_now)("rate_study_figure", "rates", points, study.duration),
+        "svg": (draw or draw_now)("rate_study_figure", "rates", points, study.duration, title=title),
+        "equal_windows": len(durations) == 1,
+        "smooth": _smooth_rates(results),
         "rows": rows,
         "case": study.case,
         "controller": figures.controller_label(study.controller),
         "duration": study.duration,
         "window_start": float(study.case.metrics["window_start"] or 0.0),
     }
+
+
+SMOOTH_FACTOR = 2.0
+"""A sampled run is "smooth" when its torque variation is within this factor of the same gain
+set's continuous-time run (the time model the paper's smooth figures point to)."""
+
+
+def _smooth_rates(results: Sequence[RateResult]) -> list[dict[str, str]]:
+    """Per gain set with a continuous row: the lowest sample rate whose run completed with a torque
+    variation within :data:`SMOOTH_FACTOR` of the continuous run's (or none of the rates)."""
+    rows = []
+    for gain_set in dict.fromkeys(r.gain_set for r in results):
+        mine = sorted((r for r in results if r.gain_set == gain_set), key=lambda r: r.rate)
+        continuous = next((r for r in mine if math.isinf(r.rate)), None)
+        if continuous is None or not math.isfinite(continuous.torque_total_variation):
+            continue
+        limit = SMOOTH_FACTOR * continuous.torque_total_variation
+        smooth = [
+            r for r in mine if math.isfinite(r.rate) and r.status == "completed" and r.torque_total_variation <= limit
+        ]
+        fastest = max((r.rate for r in mine if math.isfinite(r.rate)), default=math.nan)
+        rows.append(
+            {
+                "gain_set": gain_set,
+                "continuous_tv": format_number(continuous.torque_total_variation),
+                "smooth_at": f"{smooth[0].rate / 1000:g} kHz" if smooth else f"none up to {fastest / 1000:g} kHz",
+            }
+        )
+    return rows
 
 
 def _spearman(x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray) -> float:
@@ -655,6 +920,13 @@ def _claims_view(claim_results: Sequence[Any]) -> list[dict[str, Any]]:
     return claims
 
 
+def _parameters(pipeline: ReportPipeline) -> dict[str, Any] | None:
+    """The parameters side by side (``report/parameters.py``), when the pipeline asks for them."""
+    from rafnn_cli.report.parameters import parameter_tables
+
+    return parameter_tables(pipeline.parameter_sets) if pipeline.parameter_sets else None
+
+
 def reading_of_the_paper() -> list[dict[str, str]]:
     """``data/reading-of-the-paper.toml``: every interpretation and modification, with reasons."""
     from rafnn_cli._tables import as_plain
@@ -765,6 +1037,8 @@ class _ReportRuns:
     rates: list[RateResult]
     tuned: Comparison | None
     equal_budget: dict[str, Any] | None
+    long_runs: dict[str, Any] = field(default_factory=dict)  # world → its RAFNN record of the long run
+    ablation: dict[str, list[tuple[Any, Any]]] = field(default_factory=dict)  # world → (variant, record)
 
 
 def build_report(options: ReportOptions, progress: Progress | None = None) -> ReportResult:
@@ -786,6 +1060,8 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
             made.equal_budget,
             options.command,
             queue.add,
+            made.long_runs,
+            made.ablation,
         )
         page = queue.fill(render_page(context)).encode("utf-8")
     if progress:
@@ -852,6 +1128,8 @@ def _report_runs(
             world, world_case_names, seed=pipeline.seed, out=runs / "worlds", overrides=world_overrides
         )
         world_pending.append((world, world_cases, start_runs(world_runs, roots, reuse=reuse, workers=workers)))
+    long_pending = _start_long_runs(pipeline, runs, world_overrides, reuse, workers)
+    ablation_pending = _start_ablation(pipeline, runs, world_overrides, reuse, workers)
 
     comparison = finish_comparison(cases, pending, progress=progress)
     if not workers.started:
@@ -863,6 +1141,15 @@ def _report_runs(
         world_results.append(finish_world(world, world_cases, made, progress))
         if draw is not None:
             world_section(pipeline, world_results[-1], draw)
+    long_runs = {name: made.records(progress=progress)[0] for name, made in long_pending.items()}
+    if draw is not None:
+        proof_section(pipeline, world_results, long_runs, draw)
+    ablation = {
+        name: list(zip(variants, made.records(progress=progress), strict=True))
+        for name, (variants, made) in ablation_pending.items()
+    }
+    if draw is not None:
+        ablation_section(pipeline, world_results, ablation, draw)
     rates = rate_study.results(progress) if rate_study is not None else []
     if draw is not None:
         rate_section(pipeline, rates, draw)
@@ -881,16 +1168,59 @@ def _report_runs(
             world_case_names,
             world_overrides,
         )
-    return _ReportRuns(comparison, world_results, rates, tuned, equal_budget)
+    return _ReportRuns(comparison, world_results, rates, tuned, equal_budget, long_runs, ablation)
+
+
+def _start_ablation(
+    pipeline: ReportPipeline, runs: Path, overrides: Sequence[str], reuse: bool, workers: Workers
+) -> dict[str, Any]:
+    """Each world's dead-zone ablation runs (world → (variants, pending runs)), in its run store."""
+    from rafnn_cli import runner
+    from rafnn_cli.analysis.comparison import start_runs
+    from rafnn_cli.analysis.worlds import world_cases
+    from rafnn_cli.report.ablation import ablation_variants
+
+    study = pipeline.ablation
+    if study is None:
+        return {}
+    pending = {}
+    for world in pipeline.worlds:
+        (case,) = world_cases(world, [study.case], overrides)
+        variants = ablation_variants(world.subject, case, study.leakage)
+        requests = [runner.RunRequest(case, v.gain_set, pipeline.seed) for v in variants]
+        roots = [runs / "worlds" / world.name / v.gain_set.name for v in variants]
+        pending[world.name] = (variants, start_runs(requests, roots, reuse=reuse, workers=workers))
+    return pending
+
+
+def _start_long_runs(
+    pipeline: ReportPipeline, runs: Path, overrides: Sequence[str], reuse: bool, workers: Workers
+) -> dict[str, Any]:
+    """Each world's RAFNN on the ``[report.proof]`` case for its long duration (world → pending run),
+    in the world's run store."""
+    from rafnn_cli import runner
+    from rafnn_cli.analysis.comparison import start_runs
+    from rafnn_cli.analysis.worlds import world_cases
+
+    proof = pipeline.proof
+    if proof is None:
+        return {}
+    pending = {}
+    for world in pipeline.worlds:
+        (case,) = world_cases(world, [proof.case], [*overrides, f"case.duration={proof.duration!r}"])
+        request = runner.RunRequest(case, world.subject, pipeline.seed)
+        root = runs / "worlds" / world.name / world.subject.name
+        pending[world.name] = start_runs([request], [root], reuse=reuse, workers=workers)
+    return pending
 
 
 def _prefetch_figures(pipeline: ReportPipeline, comparison: Comparison, draw: Draw, worlds: bool) -> None:
     """Hand out the figures drawn from ``comparison``'s runs, as :func:`page_context` will ask for them."""
     frames = {(r.case, r.controller): r.frame for r in comparison.records}
-    if not worlds:  # with worlds, each world's figures replace the single set drawn from report.controllers
+    if not worlds:  # with worlds, each world's figures and proof section replace those of report.controllers
         for index in range(len(pipeline.figures)):
             tracking_section(pipeline, comparison, frames, index, draw)
-    adaptation_section(pipeline, frames, draw)
+        adaptation_section(pipeline, frames, draw)
 
 
 def _run_tuned(
@@ -931,12 +1261,15 @@ def page_context(
     equal_budget: dict[str, Any] | None,
     command: str,
     draw: Draw = draw_now,
+    long_runs: Mapping[str, Any] | None = None,
+    ablation: Mapping[str, Sequence[tuple[Any, Any]]] | None = None,
 ) -> dict[str, Any]:
     """Everything ``report.html.j2`` shows: sections, figures (through ``draw``), diagrams, worlds,
     provenance."""
     from rafnn_cli.provenance import git_commit, package_versions
 
     frames = {(r.case, r.controller): r.frame for r in comparison.records}  # read once, by run_comparison
+    long_runs = long_runs or {}
     environment = template_environment()
     controller_names = [figures.controller_label(name) for name in pipeline.gain_sets]
     diagrams = _block_diagrams(environment, pipeline.cases, pipeline.diagram_cases, controller_names, "fig7")
@@ -947,10 +1280,8 @@ def page_context(
         else [tracking_section(pipeline, comparison, frames, i, draw) for i in range(len(pipeline.figures))]
     )
     worlds_view = [world_section(pipeline, result, draw) for result in world_results]
-    for view, result in zip(worlds_view, world_results, strict=True):  # Fig. 7: the loop in this world
-        world_cases = {case.name: case for case in result.cases}
-        prefix = f"{result.world.name}-fig7"
-        view["diagrams"] = _block_diagrams(environment, world_cases, pipeline.diagram_cases, controller_names, prefix)
+    for view, result in zip(worlds_view, world_results, strict=True):  # Fig. 7: one loop per world
+        view["diagrams"] = _world_block_diagram(environment, result, pipeline.diagram_cases)
     return {
         "title": pipeline.title,
         "pipeline": pipeline,
@@ -961,11 +1292,15 @@ def page_context(
         "after_diagram": [s for s in sections if s["number"] >= pipeline.diagram_number],
         "diagram_number": pipeline.diagram_number,
         "diagrams": diagrams,
-        "adaptation": adaptation_section(pipeline, frames, draw),
+        "adaptation": None if world_results else adaptation_section(pipeline, frames, draw),
+        "proof": proof_section(pipeline, world_results, long_runs, draw),
+        "ablation": ablation_section(pipeline, world_results, ablation or {}, draw),
         "rates": rate_section(pipeline, rates, draw),
+        "smooth_factor": SMOOTH_FACTOR,
         "tuning": tuning_section(study, pipeline, comparison, tuned, draw) if study is not None else None,
         "equal_budget": equal_budget,
         "reading": reading_of_the_paper(),
+        "parameters": _parameters(pipeline),
         "versions": package_versions(),
         "git_commit": git_commit() or "not a git checkout",
         "runs_table": _all_runs_table(comparison, tuned, world_results),
@@ -998,6 +1333,25 @@ def _block_diagrams(
         for name in names
         if name in cases
     ]
+
+
+def _world_block_diagram(
+    environment: jinja2.Environment, result: WorldComparison, names: Sequence[str]
+) -> list[dict[str, Any]]:
+    """Fig. 7 of a world: one diagram of the loop its runs go through, every case of ``names`` in it."""
+    from rafnn_cli.report.blockdiagram import render_block_diagram, world_block_labels
+
+    world = result.world
+    cases = [case for name in names for case in result.cases if case.name == name]
+    if not cases:
+        return []
+    pairs = {(rival, g.name): None for rivals in world.comparators.values() for rival, g in rivals.items()}
+    controllers = [f"RAFNN {world.subject.name}"] + [
+        f"{figures.controller_label(rival)} {name}" for rival, name in pairs
+    ]
+    labels = world_block_labels(cases, ["RAFNN", "NN", "PID"], f"{world.name}-fig7")
+    svg = render_block_diagram(environment, labels)
+    return [{"cases": [case.name for case in cases], "controllers": controllers, "svg": svg}]
 
 
 def _controllers_view(pipeline: ReportPipeline) -> list[dict[str, str]]:

@@ -39,7 +39,14 @@ GAIN_SET_COLOURS: Mapping[str, str] = {"default": CONTROLLER_COLOURS["rafnn"], "
 CASE_LINESTYLES = ("-", "--", ":", "-.")
 DEFAULT_BUCKETS = 400
 """Min–max buckets per drawn line: about one per screen pixel of a third of the page width."""
+PANEL_BUCKETS = 250
+"""Per line of a joint's panel in the figures drawn per comparator set (two points per bucket,
+more than one per pixel of a third of the page); twice as many across the page's width."""
 FIGURE_WIDTH = 12.8  # [in] 921.6 pt of viewBox, shown at the page width (~1250 px)
+GID_PREFIX = "rafnn-"
+"""Ids kept in the SVG: ``rafnn-<figure>-title``, ``-legend``, ``-axes<k>`` (each axes' data
+region), so a browser can check that a legend stays off the data."""
+ONSET_COLOUR = "#555555"
 
 STYLE: Mapping[RcKeyType, object] = {
     "svg.fonttype": "none",
@@ -144,6 +151,7 @@ class DeadZoneTrace:
     left: np.ndarray  # d̂_l (samples, joints) [N m]
     true_right: tuple[float, ...]  # d_r per joint [N m]
     true_left: tuple[float, ...]  # d_l per joint [N m]
+    bound: float = math.inf  # [N m] |D̂| where the estimates' law rests (1/α_D), drawn when finite
 
 
 @dataclass(frozen=True)
@@ -164,6 +172,8 @@ class RatePoint:
     rms_error: float  # [rad]
     peak_torque: float  # [N m]
     failure_time: float | None  # [s], None if the run completed
+    total_variation: float = math.nan  # TV(τ) [N m/s]
+    convergence_time: float = math.nan  # [s] (NaN: never converged)
 
 
 # --------------------------------------------------------------------------------------------- SVG
@@ -201,7 +211,10 @@ def _drop_unreferenced_ids(text: str) -> str:
     """Remove the ids nothing points at (matplotlib's ``figure_1``, ``axes_1`` … would repeat
     across the figures of one page); the referenced ones are salted per figure, so unique."""
     referenced = set(_REFERENCE.findall(text))
-    return _ID.sub(lambda match: match.group(0) if match.group(1) in referenced else "", text)
+    return _ID.sub(
+        lambda match: match.group(0) if match.group(1) in referenced or match.group(1).startswith(GID_PREFIX) else "",
+        text,
+    )
 
 
 def svg_text(figure, figure_id: str) -> str:  # figure: matplotlib.figure.Figure
@@ -262,6 +275,45 @@ _ROWS = {
 }
 
 
+def _trace_zorder(trace: ControllerTrace, index: int) -> float:
+    """RAFNN above every comparator (never hidden); the others in legend order below it."""
+    return 6.0 if trace.controller == "rafnn" else 4.0 - 0.1 * index
+
+
+def _trace_style(trace: ControllerTrace, index: int) -> dict[str, object]:
+    """Colour, style and width of a trace: RAFNN thin on top, the comparators wider beneath it,
+    so a comparator's line shows on both sides of RAFNN's where they overlap."""
+    rafnn = trace.controller == "rafnn"
+    return {
+        "color": controller_colour(trace.controller, index),
+        "linestyle": trace.linestyle,
+        "linewidth": 1.0 if rafnn else 1.7,
+        "alpha": 1.0 if rafnn else 0.85,
+        "zorder": _trace_zorder(trace, index),
+    }
+
+
+def _onset_lines(ax, markers: Sequence[tuple[float, str]], window: tuple[float, float] | None, handles: dict) -> None:
+    """A dotted vertical line per marker inside ``window``; its text goes to the legend (not onto the data)."""
+    for when, text in markers:
+        if window is None or window[0] <= when <= window[1]:
+            line = ax.axvline(when, color=ONSET_COLOUR, linewidth=1.0, linestyle=(0, (1, 1.5)), zorder=2)
+            handles.setdefault(text, line)
+
+
+def _finish(figure, figure_id: str, title: str, handles: Mapping[str, object], columns: int | None = None) -> None:
+    """Title, the legend below the axes (never over the data) and the ids of the parts a browser checks."""
+    if title:
+        figure.suptitle(title, fontsize=11.0, fontweight="bold", gid=f"{GID_PREFIX}{figure_id}-title")
+    if handles:
+        legend = figure.legend(
+            list(handles.values()), list(handles), loc="outside lower center", ncol=columns or len(handles)
+        )
+        legend.set_gid(f"{GID_PREFIX}{figure_id}-legend")
+    for index, ax in enumerate(figure.axes):
+        ax.patch.set_gid(f"{GID_PREFIX}{figure_id}-axes{index}")
+
+
 def _draw_tracking(
     traces: Sequence[ControllerTrace],
     rows: Sequence[str],
@@ -269,9 +321,11 @@ def _draw_tracking(
     markers: Sequence[tuple[float, str]],
     buckets: int,
     height_per_row: float,
+    figure_id: str = "",
+    title: str = "",
 ):
     joints = traces[0].error.shape[1]
-    figure = _new_figure(height_per_row * len(rows) + 0.5)
+    figure = _new_figure(height_per_row * len(rows) + (0.8 if title else 0.5))
     axes = _column_grid(figure, len(rows), joints)
     handles: dict[str, object] = {}
     for column in range(joints):
@@ -281,7 +335,7 @@ def _draw_tracking(
                 first = traces[0]
                 part = crop(first.time, window)
                 t, y = minmax_decimate(first.time[part], first.reference[part, column], buckets)
-                (line,) = ax.plot(t, y, color=REFERENCE_COLOUR, linestyle=(0, (4, 2)), linewidth=1.3, zorder=5)
+                (line,) = ax.plot(t, y, color=REFERENCE_COLOUR, linestyle=(0, (4, 2)), linewidth=1.3, zorder=7)
                 handles.setdefault("desired q_d", line)
             for index, trace in enumerate(traces):
                 values = {"position": trace.position, "error": trace.error, "torque": trace.torque}[row]
@@ -289,30 +343,11 @@ def _draw_tracking(
                 if part.stop - part.start < 1:
                     continue
                 t, y = minmax_decimate(trace.time[part], values[part, column], buckets)
-                (line,) = ax.plot(
-                    t,
-                    y,
-                    color=controller_colour(trace.controller, index),
-                    linestyle=trace.linestyle,
-                    label=trace.label,
-                    zorder=4 - 0.1 * index,
-                )
+                (line,) = ax.plot(t, y, label=trace.label, **_trace_style(trace, index))
                 handles.setdefault(trace.label, line)
                 if trace.failure_time is not None and (window is None or window[0] <= trace.failure_time <= window[1]):
                     ax.plot([trace.failure_time], [y[-1]], marker="x", color=line.get_color(), markersize=7)
-            for when, text in markers:
-                if window is None or window[0] <= when <= window[1]:
-                    ax.axvline(when, color="#888888", linewidth=0.8, linestyle=":")
-                    if row_index == 0:
-                        ax.annotate(
-                            text,
-                            (when, 1.0),
-                            xycoords=("data", "axes fraction"),
-                            xytext=(3, -10),
-                            textcoords="offset points",
-                            fontsize=8,
-                            color="#555555",
-                        )
+            _onset_lines(ax, markers, window, handles)
             if row == "error":
                 ax.axhline(0.0, color="#999999", linewidth=0.5)
             if column == 0:
@@ -325,7 +360,7 @@ def _draw_tracking(
                 ax.set_xlim(*window)
             else:
                 ax.set_xlim(traces[0].time[0], max(trace.time[-1] for trace in traces))
-    figure.legend(list(handles.values()), list(handles), loc="outside upper center", ncol=len(handles))
+    _finish(figure, figure_id, title, handles)
     return figure
 
 
@@ -338,15 +373,138 @@ def tracking_figure(
     markers: Sequence[tuple[float, str]] = (),
     buckets: int = DEFAULT_BUCKETS,
     height_per_row: float = 2.3,
+    title: str = "",
 ) -> str:
     """Rows = quantity (q with q_d, e, τ), columns = joints, every controller on shared axes.
 
     ``window`` (start, stop) [s] zooms in; ``markers`` are (time, label) vertical lines (e.g.
-    the disturbance onset). A diverged run ends with an ×.
+    the disturbance onset), named in the legend. A diverged run ends with an ×. RAFNN is drawn
+    above the comparators.
     """
     if not traces:
         raise ValueError("tracking_figure needs at least one trace")
-    return render(figure_id, _draw_tracking, traces, rows, window, markers, buckets, height_per_row)
+    return render(figure_id, _draw_tracking, traces, rows, window, markers, buckets, height_per_row, figure_id, title)
+
+
+def _steady_limit(arrays: Sequence[np.ndarray], margin: float = 1.15) -> float:
+    """``margin`` × the largest finite |value| of ``arrays`` (1 when there is none)."""
+    peaks = [float(np.nanmax(np.abs(a))) for a in arrays if a.size and np.isfinite(a).any()]
+    peaks = [p for p in peaks if math.isfinite(p)]
+    return margin * max(peaks) if peaks and max(peaks) > 0 else 1.0
+
+
+def _range_limits(arrays: Sequence[np.ndarray], margin: float = 0.08) -> tuple[float, float]:
+    """The finite range of ``arrays`` padded by ``margin`` of its span on each side."""
+    finite = [a[np.isfinite(a)] for a in arrays]
+    finite = [a for a in finite if a.size]
+    if not finite:
+        return -1.0, 1.0
+    low, high = min(float(a.min()) for a in finite), max(float(a.max()) for a in finite)
+    pad = margin * (high - low or max(abs(high), 1.0))
+    return low - pad, high + pad
+
+
+def error_norm(error: np.ndarray) -> np.ndarray:
+    """‖e‖ per sample of (samples, joints) errors [rad]."""
+    return np.sqrt(np.sum(np.square(error), axis=1))
+
+
+def _draw_paper(
+    traces: Sequence[ControllerTrace],
+    title: str,
+    markers: Sequence[tuple[float, str]],
+    steady_start: float,
+    torque_window: tuple[float, float],
+    buckets: int,
+    figure_id: str,
+):
+    joints = traces[0].error.shape[1]
+    figure = _new_figure(8.4)
+    grid = figure.add_gridspec(3, joints, height_ratios=(1.15, 1.0, 1.0))
+    norm_ax = figure.add_subplot(grid[0, :])
+    error_axes = [figure.add_subplot(grid[1, j]) for j in range(joints)]
+    torque_axes = [figure.add_subplot(grid[2, j]) for j in range(joints)]
+    handles: dict[str, object] = {}
+    end = max(trace.time[-1] for trace in traces)
+    start = traces[0].time[0]
+    steady = [crop(trace.time, (steady_start, math.inf)) for trace in traces]
+    for index, trace in enumerate(traces):
+        style = _trace_style(trace, index)
+        t, y = minmax_decimate(trace.time, error_norm(trace.error), buckets * 2)  # a panel of full width
+        positive = np.where(y > 0, y, np.nan)  # log scale: an exact zero is not drawn
+        (line,) = norm_ax.plot(t, positive, label=trace.label, **style)
+        handles.setdefault(trace.label, line)
+        if trace.failure_time is not None:
+            norm_ax.plot([trace.failure_time], [y[-1]], marker="x", color=line.get_color(), markersize=7)
+    norm_ax.set_yscale("log")
+    floors = [
+        np.percentile(error_norm(trace.error[part]), 1.0)
+        for trace, part in zip(traces, steady, strict=True)
+        if part.stop - part.start > 0
+    ]
+    floors = [f for f in floors if f > 0 and math.isfinite(f)]
+    if floors:  # the log axis from a little below the steady error's floor (a zero crossing is no news)
+        norm_ax.set_ylim(bottom=0.5 * min(floors))
+    norm_ax.set_xlim(start, end)
+    norm_ax.set_ylabel("‖e‖ [rad] (log)")
+    norm_ax.set_xlabel("time t [s]")
+    norm_ax.set_title("tracking-error norm ‖e‖ = ‖q_d − q‖, whole run (log scale)")
+    _onset_lines(norm_ax, markers, None, handles)
+    shown = [crop(trace.time, torque_window) for trace in traces]
+    for column in range(joints):
+        ax = error_axes[column]
+        for index, trace in enumerate(traces):
+            t, y = minmax_decimate(trace.time, trace.error[:, column], buckets)
+            ax.plot(t, y, **_trace_style(trace, index))
+        ax.axhline(0.0, color="#999999", linewidth=0.5)
+        _onset_lines(ax, markers, None, handles)
+        limit = _steady_limit([trace.error[part, column] for trace, part in zip(traces, steady, strict=True)])
+        ax.set_ylim(-limit, limit)
+        ax.set_xlim(start, end)
+        ax.set_title(f"joint {column + 1}: error e_{column + 1}, scale of t ≥ {steady_start:g} s")
+        ax.set_xlabel("time t [s]")
+        ax = torque_axes[column]
+        for index, trace in enumerate(traces):
+            part = shown[index]
+            if part.stop - part.start < 1:
+                continue
+            t, y = minmax_decimate(trace.time[part], trace.torque[part, column], buckets)
+            ax.plot(t, y, **_trace_style(trace, index))
+        _onset_lines(ax, markers, torque_window, handles)
+        ax.set_ylim(*_range_limits([trace.torque[part, column] for trace, part in zip(traces, shown, strict=True)]))
+        ax.set_xlim(*torque_window)
+        ax.set_title(f"joint {column + 1}: applied τ_{column + 1}, {torque_window[0]:.3g}–{torque_window[1]:.3g} s")
+        ax.set_xlabel("time t [s]")
+        if column == 0:
+            error_axes[0].set_ylabel("e_j = q_d − q [rad]")
+            torque_axes[0].set_ylabel("τ_j [N m] (steady state)")
+    _finish(figure, figure_id, title, handles)
+    return figure
+
+
+def paper_figure(
+    figure_id: str,
+    traces: Sequence[ControllerTrace],
+    *,
+    title: str,
+    markers: Sequence[tuple[float, str]] = (),
+    steady_start: float = 1.0,
+    torque_window: tuple[float, float] | None = None,
+    buckets: int = PANEL_BUCKETS,
+) -> str:
+    """One of the paper's tracking figures as a reader can judge it, for a few controllers.
+
+    Rows: ‖e‖ over the whole run on a log scale (one panel); each joint's error e_j, its axis
+    scaled to t ≥ ``steady_start`` (the start-up leaves the axes: it has its own figure); each
+    joint's applied torque over ``torque_window`` (default: the last second), scaled to it, where
+    chattering shows. RAFNN is drawn above the others; ``markers`` (the disturbance onset) are
+    dotted lines named in the legend, which sits above the axes.
+    """
+    if not traces:
+        raise ValueError("paper_figure needs at least one trace")
+    end = max(trace.time[-1] for trace in traces)
+    window = torque_window if torque_window is not None else (max(traces[0].time[0], end - 1.0), end)
+    return render(figure_id, _draw_paper, traces, title, markers, steady_start, window, buckets, figure_id)
 
 
 def tracking_figure_png(
@@ -372,9 +530,9 @@ def tracking_figure_png(
     return buffer.getvalue()
 
 
-def _draw_deadzone(traces: Sequence[DeadZoneTrace], buckets: int):
+def _draw_deadzone(traces: Sequence[DeadZoneTrace], buckets: int, figure_id: str = "", title: str = ""):
     joints = traces[0].right.shape[1]
-    figure = _new_figure(1.9 * len(traces) + 0.5)
+    figure = _new_figure(1.9 * len(traces) + (0.9 if title else 0.5))
     axes = _column_grid(figure, len(traces), joints)
     colour = CONTROLLER_COLOURS["rafnn"]
     handles: dict[str, object] = {}
@@ -396,6 +554,16 @@ def _draw_deadzone(traces: Sequence[DeadZoneTrace], buckets: int):
                 )
                 handles.setdefault(f"RAFNN estimate d̂_{name[0]} ({name})", estimate)
                 handles.setdefault(f"true d_{name[0]} ({name})", true)
+            if math.isfinite(trace.bound):
+                for sign in (1.0, -1.0):
+                    (rest,) = ax.plot(
+                        [trace.time[0], trace.time[-1]],
+                        [sign * trace.bound, sign * trace.bound],
+                        color="#CC79A7",
+                        linestyle="-.",
+                        linewidth=1.0,
+                    )
+                handles.setdefault(f"±1/α_D = ±{trace.bound:g} N m (where law (51) rests)", rest)
             if column == 0:
                 ax.set_ylabel(f"{trace.title}\nd [N m]")
             if row == 0:
@@ -406,17 +574,80 @@ def _draw_deadzone(traces: Sequence[DeadZoneTrace], buckets: int):
             high = max(trace.true_right[column], float(np.nanmax(trace.right[:, column])))
             pad = 0.12 * (high - low or 1.0)
             ax.set_ylim(low - pad, high + pad)
-    for ax in axes.flat:  # one time axis for every row (the last case's, as when the axes were shared)
-        ax.set_xlim(traces[-1].time[0], traces[-1].time[-1])
-    figure.legend(list(handles.values()), list(handles), loc="outside upper center", ncol=len(handles))
+            ax.set_xlim(trace.time[0], trace.time[-1])
+    _finish(figure, figure_id, title, handles, columns=3)
     return figure
 
 
-def deadzone_figure(figure_id: str, traces: Sequence[DeadZoneTrace], *, buckets: int = DEFAULT_BUCKETS) -> str:
-    """Rows = cases, columns = joints: d̂_r, d̂_l over time against the true d_r, d_l."""
+def deadzone_figure(
+    figure_id: str, traces: Sequence[DeadZoneTrace], *, buckets: int = DEFAULT_BUCKETS, title: str = ""
+) -> str:
+    """Rows = runs, columns = joints: d̂_r, d̂_l over time against the true d_r, d_l (and ±1/α_D,
+    where the estimates' law rests, when the trace has it); each row on its own time axis."""
     if not traces:
         raise ValueError("deadzone_figure needs at least one trace")
-    return render(figure_id, _draw_deadzone, traces, buckets)
+    return render(figure_id, _draw_deadzone, traces, buckets, figure_id, title)
+
+
+@dataclass(frozen=True)
+class ProofTrace:
+    """What the stability argument is about along one RAFNN run (see ``report/proof.py``)."""
+
+    time: np.ndarray  # [s]
+    signals: Mapping[str, np.ndarray]  # /adaptation field → (samples,)
+    lyapunov: np.ndarray  # V1 per sample
+    share_time: np.ndarray  # [s] bin centres
+    share_rising: np.ndarray  # share of each bin where dV1/dt > 0
+    rising_fraction: float  # over the whole run
+
+
+def _draw_proof(trace: ProofTrace, panels: Sequence[tuple[str, str]], title: str, buckets: int, figure_id: str):
+    figure = _new_figure(7.6)
+    grid = figure.add_gridspec(3, 4)
+    colour = CONTROLLER_COLOURS["rafnn"]
+    start, end = float(trace.time[0]), float(trace.time[-1])
+    for index, (name, label) in enumerate(panels[:8]):
+        ax = figure.add_subplot(grid[index // 4, index % 4])
+        values = trace.signals.get(name)
+        if values is not None:
+            t, y = minmax_decimate(trace.time, values, buckets)
+            ax.plot(t, y, color=colour)
+            finite = values[np.isfinite(values)]
+            if finite.size and np.ptp(finite) <= 1e-9 * max(1.0, abs(float(finite[0]))):
+                ax.annotate("constant", (0.5, 0.5), xycoords="axes fraction", ha="center", color="#555555")
+        ax.set_title(label)
+        ax.set_xlim(start, end)
+        ax.tick_params(labelbottom=index >= 4)
+        if index >= 4:
+            ax.set_xlabel("time t [s]")
+    ax = figure.add_subplot(grid[2, :3])
+    t, y = minmax_decimate(trace.time, trace.lyapunov, buckets * 2)
+    ax.plot(t, np.where(y > 0, y, np.nan), color=colour)
+    ax.set_yscale("log")
+    ax.set_xlim(start, end)
+    ax.set_title("V1 = ½ z1ᵀz1 + ½ z2ᵀ M(q) z2 (true M of the plant), log scale")
+    ax.set_xlabel("time t [s]")
+    ax = figure.add_subplot(grid[2, 3])
+    ax.step(trace.share_time, trace.share_rising, where="mid", color="#D55E00")
+    ax.set_ylim(0.0, 1.0)
+    ax.set_xlim(start, end)
+    ax.set_title(f"share of time dV1/dt > 0 (all: {trace.rising_fraction:.0%})")
+    ax.set_xlabel("time t [s]")
+    _finish(figure, figure_id, title, {})
+    return figure
+
+
+def proof_figure(
+    figure_id: str,
+    trace: ProofTrace,
+    panels: Sequence[tuple[str, str]],
+    *,
+    title: str,
+    buckets: int = DEFAULT_BUCKETS,
+) -> str:
+    """Eight adaptation signals (``panels``: field, what it is), V1 on a log scale and the share
+    of each stretch of time in which V1 rises: one RAFNN run."""
+    return render(figure_id, _draw_proof, trace, panels, title, buckets, figure_id)
 
 
 def _draw_signals(traces: Sequence[SignalTrace], panels: Sequence[tuple[str, str]], buckets: int, log_scale: set[str]):
@@ -453,12 +684,21 @@ def signals_figure(
     return render(figure_id, _draw_signals, traces, panels, buckets, set(log_scale))
 
 
-def _draw_rates(points: Sequence[RatePoint], duration: float):
-    figure = _new_figure(3.2, width=FIGURE_WIDTH * 0.8)
-    axes = figure.subplots(1, 2, squeeze=False)[0]
+RATE_PANELS = (
+    ("rms_error", "RMS tracking error ‖e‖ [rad]"),
+    ("peak_torque", "peak desired torque |τ_d| [N m]"),
+    ("total_variation", "torque total variation TV(τ) [N m/s]"),
+    ("convergence_time", "convergence time t_conv [s] (none: never)"),
+)
+
+
+def _draw_rates(points: Sequence[RatePoint], duration: float, figure_id: str = "", title: str = ""):
+    figure = _new_figure(6.4)
+    axes = figure.subplots(2, 2, squeeze=False).ravel()
     gain_sets = list(dict.fromkeys(point.gain_set for point in points))
     finite = sorted({p.rate / 1000 for p in points if math.isfinite(p.rate)}) or [1.0]
     continuous_at = 2.0 * finite[-1]  # the continuous time model, drawn right of the fastest rate
+    handles: dict[str, object] = {}
 
     def position(rate: float) -> float:
         return continuous_at if math.isinf(rate) else rate / 1000
@@ -466,42 +706,43 @@ def _draw_rates(points: Sequence[RatePoint], duration: float):
     for index, gain_set in enumerate(gain_sets):
         mine = sorted((p for p in points if p.gain_set == gain_set), key=lambda p: p.rate)
         colour = gain_set_colour(gain_set, index)
-        for ax, attribute in zip(axes, ("rms_error", "peak_torque"), strict=True):
+        for ax, (attribute, _) in zip(axes, RATE_PANELS, strict=True):
             rates = np.array([position(p.rate) for p in mine])
-            values = np.array([getattr(p, attribute) for p in mine])
-            ax.plot(rates, values, color=colour, marker="o", label=f"RAFNN {gain_set}")
+            values = np.array([getattr(p, attribute) for p in mine], dtype=float)
+            (line,) = ax.plot(rates, values, color=colour, marker="o", label=f"RAFNN {gain_set}")
+            handles.setdefault(f"RAFNN {gain_set}", line)
             for point, value in zip(mine, values, strict=True):
                 if point.failure_time is not None and math.isfinite(value):
-                    ax.plot([position(point.rate)], [value], marker="X", markersize=10, color="#CC3311", zorder=6)
-                    ax.annotate(
-                        f"diverged at {point.failure_time:.3g} s",
-                        (position(point.rate), value),
-                        xytext=(6, 4),
-                        textcoords="offset points",
-                        fontsize=8,
+                    (cross,) = ax.plot(
+                        [position(point.rate)],
+                        [value],
+                        marker="X",
+                        markersize=10,
                         color="#CC3311",
+                        zorder=6,
+                        linestyle="none",
                     )
-    titles = (
-        f"RMS tracking error ‖e‖, t ≥ window start, runs of {duration:g} s [rad]",
-        "peak desired torque |τ_d|, t ≥ window start [N m]",
-    )
-    for ax, title in zip(axes, titles, strict=True):
+                    handles.setdefault("diverged (time in the table)", cross)
+    for ax, (attribute, label) in zip(axes, RATE_PANELS, strict=True):
         ax.set_xscale("log")
-        ax.set_yscale("log")
+        positive = [getattr(p, attribute) for p in points if math.isfinite(getattr(p, attribute))]
+        if attribute != "convergence_time" and positive and min(positive) > 0:
+            ax.set_yscale("log")
         ticks = finite + ([continuous_at] if any(math.isinf(p.rate) for p in points) else [])
         ax.set_xticks(ticks, labels=[f"{t:g}" for t in finite] + (["cont."] if len(ticks) > len(finite) else []))
         ax.minorticks_off()
         ax.set_xlabel("controller sample rate [kHz]")
-        ax.set_title(title)
-    axes[0].legend(loc="best")
+        ax.set_title(label)
+    _finish(figure, figure_id, title, handles)
     return figure
 
 
-def rate_study_figure(figure_id: str, points: Sequence[RatePoint], duration: float) -> str:
-    """RMS error and peak torque against the sample rate, one line per gain set; × = diverged."""
+def rate_study_figure(figure_id: str, points: Sequence[RatePoint], duration: float, *, title: str = "") -> str:
+    """RMS error, peak desired torque, torque variation and convergence time against the sample
+    rate (continuous time right of the fastest), one line per gain set; × = diverged."""
     if not points:
         raise ValueError("rate_study_figure needs points")
-    return render(figure_id, _draw_rates, points, duration)
+    return render(figure_id, _draw_rates, points, duration, figure_id, title)
 
 
 def _draw_history(numbers: np.ndarray, values: np.ndarray, minimise: bool, objective: str):

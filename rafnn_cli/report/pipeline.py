@@ -73,6 +73,9 @@ class ReportPipeline:
     rate_study: RateStudy | None
     worlds: tuple[World, ...] = ()  # each drawn with its own Figs. 6-9 and claims verdicts
     duration: float | None = None  # [s] the [report] duration override, if any
+    parameter_sets: tuple[GainSet, ...] = ()  # RAFNN gain sets of the parameters table (none: no table)
+    proof: ProofStudy | None = None  # the stability argument's quantities, per world
+    ablation: DeadzoneAblation | None = None  # the dead-zone compensation ablation, per world
 
 
 def pipeline_path(value: str) -> Path:
@@ -129,6 +132,46 @@ class RateStudyTable(Table, frozen=True, kw_only=True):
     continuous_duration: Positive | None = None  # [s] of the continuous row; None: ``duration``
 
 
+class ProofTable(Table, frozen=True, kw_only=True):
+    """``[report.proof]``: the stability argument's quantities per world, on one case, over the
+    figures' run and over a long run of ``duration`` seconds."""
+
+    case: str = "simulation"
+    duration: Positive = 60.0  # [s]
+
+
+@dataclass(frozen=True)
+class ProofStudy:
+    """The case (by name) and the long run's duration of ``[report.proof]``."""
+
+    case: str
+    duration: float  # [s]
+
+
+class AblationTable(Table, frozen=True, kw_only=True):
+    """``[report.deadzone_ablation]``: per world, RAFNN with the dead-zone compensation off, with
+    D̂ fixed at the plant's dead zone, and with another leakage α_D, on one case."""
+
+    case: str = "simulation"
+    joint: Annotated[int, Meta(ge=1)] = 3  # the joint shown (1-based)
+    leakage: Positive = 0.1  # α_D of the third variant: law (51) rests at 1/α_D
+
+
+@dataclass(frozen=True)
+class DeadzoneAblation:
+    """``[report.deadzone_ablation]``, validated."""
+
+    case: str
+    joint: int  # 1-based
+    leakage: float
+
+
+class ParametersTable(Table, frozen=True, kw_only=True):
+    """``[report.parameters]``: the RAFNN gain sets whose values stand beside the paper's."""
+
+    gain_sets: Annotated[tuple[str, ...], Meta(min_length=1)]
+
+
 class ReportTable(Table, frozen=True, kw_only=True):
     """``[report]``."""
 
@@ -142,6 +185,9 @@ class ReportTable(Table, frozen=True, kw_only=True):
     block_diagram: BlockDiagramTable = msgspec.field(default_factory=BlockDiagramTable)
     adaptation: AdaptationTable = msgspec.field(default_factory=AdaptationTable)
     rate_study: RateStudyTable | None = None
+    parameters: ParametersTable | None = None
+    proof: ProofTable | None = None
+    deadzone_ablation: AblationTable | None = None
 
 
 class PipelineFile(Table, frozen=True, kw_only=True):
@@ -217,6 +263,12 @@ def load_pipeline(value: str = DEFAULT_PIPELINE, control_rate: float | str | Non
         rate_study=None if head.rate_study is None else _rate_study(head.rate_study, head.duration, where),
         worlds=_worlds(head.worlds, where),
         duration=head.duration,
+        proof=_proof(head, where),
+        ablation=_ablation(head, where),
+        parameter_sets=tuple(
+            _gain_set(f"{where}parameters.gain_sets", "rafnn", name)
+            for name in (head.parameters.gain_sets if head.parameters is not None else ())
+        ),
     )
 
 
@@ -235,6 +287,35 @@ def _figures(
     if not figures:
         raise InputError(f"{where}figure", "no [[report.figure]]: the report needs at least one tracking figure")
     return tuple(figures)
+
+
+def _proof(head: ReportTable, where: str) -> ProofStudy | None:
+    """``[report.proof]``: its case must be one of the figures' (the worlds run those)."""
+    if head.proof is None:
+        return None
+    names = [f.case for f in head.figure]
+    if head.proof.case not in names:
+        raise InputError(f"{where}proof.case", f"{head.proof.case!r} is not a figure's case ({', '.join(names)})")
+    if not head.worlds:
+        raise InputError(f"{where}proof", "needs worlds (report.worlds): it is drawn per world")
+    duration = head.proof.duration if head.duration is None else min(head.proof.duration, 4 * head.duration)
+    return ProofStudy(head.proof.case, duration)
+
+
+def _ablation(head: ReportTable, where: str) -> DeadzoneAblation | None:
+    table = head.deadzone_ablation
+    if table is None:
+        return None
+    names = [f.case for f in head.figure]
+    if table.case not in names:
+        raise InputError(
+            f"{where}deadzone_ablation.case", f"{table.case!r} is not a figure's case ({', '.join(names)})"
+        )
+    if not head.worlds:
+        raise InputError(f"{where}deadzone_ablation", "needs worlds (report.worlds): it is run per world")
+    if table.joint > 3:
+        raise InputError(f"{where}deadzone_ablation.joint", f"the arm has 3 joints, got {table.joint}")
+    return DeadzoneAblation(table.case, table.joint, table.leakage)
 
 
 def _adaptation_controller(table: AdaptationTable, gain_sets: Mapping[str, GainSet], where: str) -> str | None:
