@@ -6,7 +6,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.rafnn-installed
 
-.PHONY: setup report simulate compare tune test lint bench wheel mutate mutate-sample clean
+.PHONY: setup report simulate compare tune test lint docs docs-tables bench wheel mutate mutate-sample clean
 
 setup: $(STAMP)
 
@@ -38,6 +38,13 @@ lint: setup            ## ruff (style), import-linter (the layers in pyproject.t
 	$(BIN)/lint-imports
 	$(BIN)/mypy
 
+docs: setup           ## the docs site (MkDocs Material, API pages from the docstrings) → site/; warnings are errors
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet
+
+docs-tables: setup    ## regenerate docs/reference.md and the tables of runs in README.md and docs/ (python -m rafnn_cli.docs_tables)
+	$(BIN)/python -m rafnn_cli.reference_doc > docs/reference.md.tmp && mv docs/reference.md.tmp docs/reference.md
+	$(BIN)/python -m rafnn_cli.docs_tables
+
 mutate: setup          ## every mutant of the numerics and analysis (hours: docs/testing.md)
 	$(BIN)/python tests/mutation/mutate.py --jobs 2
 
@@ -51,4 +58,4 @@ wheel: setup
 	$(BIN)/python -m pip wheel --no-deps --no-build-isolation -w dist .
 
 clean:
-	rm -rf runs report tune dist build .pytest_cache
+	rm -rf runs report tune dist build site .pytest_cache
