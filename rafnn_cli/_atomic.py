@@ -12,7 +12,7 @@ only when unmodified for :data:`STALE_AFTER` seconds, and only when no process o
 on this machine. Nothing else is ever removed.
 
 ``durable=False`` (the caches of :mod:`rafnn_cli._kept_json`, which verify themselves when read)
-leaves out the two fsyncs, file and folder (~7 ms a file on this machine under load, ~0.5 s of a
+leaves out the two fsyncs, file and folder (~7 ms a file on a busy 2-core machine, ~0.5 s of a
 fresh report's 76 cache files): the rename is still atomic, so no process ever sees a half-written
 file; only a power loss could leave a torn or empty one, which its checksum rejects on the next
 read, and the value is computed again. Everything a user keeps (logs, reports, baselines, tuning

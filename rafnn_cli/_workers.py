@@ -15,7 +15,7 @@ Right before the fork, the objects the parent holds (its ~10^5 imported modules,
 classes) are moved to the cyclic garbage collector's permanent generation (``gc.freeze``, as
 the ``gc`` documentation advises for a process that forks without exec): a full collection in
 a worker would otherwise walk them all and write to each one's header, copying every page of
-the parent's heap into the worker (measured under load: 5 such collections per worker in a
+the parent's heap into the worker (measured: 5 such collections per worker in a
 fresh ``rafnn report``, ~0.5 s of CPU each worker). They were live and stay live: nothing is
 leaked that would have been freed — a cycle among them that became garbage later is kept for
 the rest of the (short-lived) command.

@@ -1334,8 +1334,8 @@ def main() -> None:
     After ``compare`` and ``report`` (which say so through :func:`_end_without_teardown`), stdout
     and stderr are flushed and the process ends with ``os._exit``: the interpreter's teardown
     (every module's objects freed one by one; numpy's and polars' thread pools joined) cost
-    0.2-0.5 s of a command that takes 1-2 s (measured under load: 0.6-1.3 s after the command
-    returned). An exception other than an exit still goes the usual way (its traceback)."""
+    0.2-0.5 s of a command that takes 1-2 s. An exception other than an exit still goes the usual way
+    (its traceback)."""
     import contextlib
     import os
     import sys

@@ -1,6 +1,6 @@
 """A run's numbers do not depend on which process compiled which kernel into numba's cache.
 
-The bug this guards (README, "Known problem", fixed): numba links a kernel's callee that is not
+The bug this guards (docs/design.md#kernel-determinism): numba links a kernel's callee that is not
 numba-inlined into the caller's module as a ``linkonce_odr`` copy that LLVM optimises again with
 the caller, and the caller's machine code calls it by its mangled name. The JIT resolves that
 name to a same-named definition already loaded in the process (the callee's own code) or else to

@@ -11,7 +11,7 @@ No fastmath, ever (reassociation would undo the reduction's split constant): cal
 compiled with fastmath call :func:`exp_strict` (a compiled function of its own, IEEE-strict
 wherever it is inlined, since LLVM keeps each instruction's flags) rather than inline
 :func:`exp`. A sincos of the same kind for the plant was tried and measured slower than libm's
-(its polynomial's latency, on the RK4 stages' dependency chain: README, "The 1-kHz loop").
+(its polynomial's latency, on the RK4 stages' dependency chain; docs/performance.md#where-the-time-goes).
 """
 
 from __future__ import annotations

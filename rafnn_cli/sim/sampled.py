@@ -29,8 +29,8 @@ carries a per-process compile counter, so which of the two runs depends on which
 wrote the caller's and the callee's cache entries. Without fastmath flags the second
 optimisation cannot change a value, so either copy gives the same bits; with RAFNN's and NN's
 ``FAST`` flags it can, and did: a cold ``compare`` with two workers cached a loop and a step
-from different processes, and every later run of RAFNN gave other numbers (README, "Known
-problem", fixed). Through the function pointer the loop always runs the step's own code.
+from different processes, and every later run of RAFNN gave other numbers
+(docs/design.md#kernel-determinism). Through the function pointer the loop always runs the step's own code.
 ``tests/test_kernel_determinism.py`` checks the rule and the behaviour.
 
 No reference counting per period: numba counts references to an array bound to an inlined
@@ -39,7 +39,7 @@ simple branch. So the inlined steps that take arrays are straight-line or branch
 only, the stop test takes scalars joint by joint, the held torques are summed in a local
 (3, n) array and written once per log sample, and the disturbance's mean over the log period
 (a loop with branches over the terms) is a call of its own (``tests`` cannot see this; count
-the ``NRT_incref`` calls in the loop's LLVM IR, see the README's loop section).
+the ``NRT_incref`` calls in the loop's LLVM IR with ``benchmarks/loop_refcounts.py``).
 """
 
 from __future__ import annotations

@@ -1,0 +1,284 @@
+"""The tables of numbers in README.md and docs/, generated from runs so that none is typed by hand.
+
+A generated table sits between two comments in a Markdown file::
+
+    <!-- generated: verdicts (python -m rafnn_cli.docs_tables) -->
+    ...
+    <!-- end generated -->
+
+``python -m rafnn_cli.docs_tables`` rewrites every such block of :data:`FILES` from fresh runs:
+
+* ``verdicts``: each of the paper's claims, per world and comparator set (``rafnn compare``'s
+  verdicts: every world of ``data/worlds/``, its cases, seed 0, into a temporary run store);
+* ``findings-<world>``: that world's headline metrics per case × controller × gain set, and the
+  deciding numbers of each verdict;
+* ``performance``: a dated ``rafnn bench`` result, read from :data:`BENCH_RECORD`.
+
+``--record-bench`` runs ``rafnn bench --format json`` first and stores its result there with the
+date and the machine. ``--check`` rewrites nothing and exits 1 naming each stale file.
+``make docs-tables`` regenerates these tables and ``docs/reference.md``; tests compare the
+committed text with :func:`render_files` (``tests/test_docs_tables.py``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import math
+import os
+import platform
+import re
+import subprocess
+import sys
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from rafnn_cli.analysis.worlds import WorldComparison
+
+ROOT = Path(__file__).resolve().parents[1]
+FILES = ("README.md", "docs/index.md", "docs/findings.md", "docs/performance.md")
+"""The files, relative to the checkout, whose generated blocks this module fills."""
+BENCH_RECORD = Path("benchmarks/results/bench.json")
+"""The dated ``rafnn bench`` result the performance tables are made from (relative to the checkout)."""
+
+BLOCK = re.compile(
+    r"(?P<open><!-- generated: (?P<name>[a-z0-9-]+)[^>]*-->\n)(?P<body>.*?)(?P<close><!-- end generated -->)",
+    re.DOTALL,
+)
+CLAIM_LABELS = {
+    "faster_convergence": "RAFNN converges faster than NN and PID",
+    "smoother_torque": "RAFNN's torque is smoother than NN's and PID's",
+    "disturbance_rejection": "RAFNN is slightly affected by the disturbance, PID seriously",
+}
+FINDINGS_METRICS = (
+    ("window.rms_error", "RMS e [rad]"),
+    ("convergence_time", "t_conv [s]"),
+    ("window.torque_total_variation", "TV(τ) [N m/s]"),
+)
+VERDICT_WORDS = {True: "**holds**", False: "does not hold", None: "not evaluated"}
+
+
+# --------------------------------------------------------------------------- measuring
+
+
+def measure_worlds(runs: Path, jobs: int | None = None) -> list[WorldComparison]:
+    """Every world of ``data/worlds/`` on the claims' cases, seed 0, logs under ``runs``."""
+    from rafnn_cli._workers import Workers
+    from rafnn_cli.analysis.claims import ClaimSettings
+    from rafnn_cli.analysis.comparison import start_runs
+    from rafnn_cli.analysis.worlds import finish_world, load_worlds, world_requests
+
+    cases = list(ClaimSettings().cases)
+    with Workers(jobs) as workers:
+        pending = []
+        for world in load_worlds(["all"]):
+            world_cases, requests, roots = world_requests(world, cases, seed=0, out=runs)
+            pending.append((world, world_cases, start_runs(requests, roots, reuse=True, workers=workers)))
+        return [finish_world(world, world_cases, made) for world, world_cases, made in pending]
+
+
+def record_bench(root: Path) -> Path:
+    """Run ``rafnn bench --format json`` and store it with the date and the machine; the file written."""
+    completed = subprocess.run(
+        [sys.executable, "-m", "rafnn_cli.cli", "bench", "--format", "json", "--quiet"],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=root,
+    )
+    record = {
+        "date": datetime.date.today().isoformat(),
+        "machine": machine_description(),
+        "command": "rafnn bench --format json",
+        "result": json.loads(completed.stdout),
+    }
+    path = root / BENCH_RECORD
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    temporary.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    temporary.replace(path)
+    return path
+
+
+def machine_description() -> str:
+    """The processor's model name, the core count and the system, e.g. ``Intel Xeon …, 2 cores, Linux``."""
+    model = platform.processor() or platform.machine()
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.exists():
+        for line in cpuinfo.read_text(encoding="utf-8", errors="replace").splitlines():
+            if line.startswith("model name"):
+                model = line.partition(":")[2].strip()
+                break
+    return f"{model}, {os.cpu_count()} cores, {platform.system()}"
+
+
+# --------------------------------------------------------------------------- rendering
+
+
+def _number(value: Any, digits: int = 3) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "never"
+    if isinstance(value, float) and math.isinf(value):
+        return "∞"
+    return f"{value:.{digits}g}"
+
+
+def _row(cells: Sequence[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    return [_row(header), "|" + "|".join("---" for _ in header) + "|", *(_row(r) for r in rows)]
+
+
+def verdict_block(worlds: Sequence[WorldComparison]) -> list[str]:
+    """One row per claim, one column per world × comparator set."""
+    columns = [(w, v) for w in worlds for v in w.verdicts]
+    header = ["claim", *(f"{w.world.name}, {v.comparator_set}" for w, v in columns)]
+    names = [claim.name for claim in columns[0][1].claims] if columns else []
+    rows = []
+    for index, name in enumerate(names):
+        cells = [CLAIM_LABELS.get(name, name)]
+        cells += [VERDICT_WORDS[v.claims[index].holds] for _, v in columns]
+        rows.append(cells)
+    return _table(header, rows)
+
+
+def findings_block(result: WorldComparison) -> list[str]:
+    """A world's headline metrics per run, then the deciding numbers of each of its verdicts."""
+    header = ["case", "controller", "gain set", *(label for _, label in FINDINGS_METRICS), "status"]
+    rows = []
+    for record in result.records:
+        metrics = record.metrics
+        values = [_number(metrics.get(name)) for name, _ in FINDINGS_METRICS]
+        rows.append([record.case, record.controller, f"`{record.gain_set}`", *values, record.status])
+    lines = [*_table(header, rows), ""]
+    claim_rows = []
+    for verdict in result.verdicts:
+        for claim in verdict.claims:
+            label = CLAIM_LABELS.get(claim.name, claim.name)
+            claim_rows.append([verdict.comparator_set, label, VERDICT_WORDS[claim.holds], claim.detail])
+    return lines + _table(["comparators", "claim", "verdict", "deciding numbers"], claim_rows)
+
+
+def performance_block(record: Mapping[str, Any]) -> list[str]:
+    """A short table of ``rafnn bench``'s result: a run, its log, the continuous model, start-up."""
+    result = record["result"]
+    names = list(result["controllers"])
+    logs, store = result.get("logs", {}), result.get("store", {})
+    continuous = result.get("continuous", {})
+    pipeline = result.get("pipeline", {})
+
+    def per_controller(value: Any) -> list[str]:
+        return [value(name) for name in names]
+
+    def at(table: Mapping[str, Any], name: str, key: str, scale: float = 1.0) -> str:
+        entry = table.get(name, {})
+        return _number(entry[key] * scale) if isinstance(entry, Mapping) and key in entry else "–"
+
+    duration, rate = _number(result["duration_s"]), _number(result["rate_hz"])
+    per_run = pipeline.get("per_run", {})
+    rows = [
+        [
+            f"one {duration}-s run at {rate} Hz [ms]",
+            *per_controller(lambda n: at(result["controllers"], n, "ms_per_run")),
+        ],
+        ["its compiled loop alone [ms]", *per_controller(lambda n: at(result["controllers"], n, "loop_ms"))],
+        [
+            f"one {duration}-s continuous run, default gains [ms]",
+            *per_controller(lambda n: at(continuous, f"{n}/default", "ms_per_run")),
+        ],
+        ["log write [ms]", *per_controller(lambda n: at(logs, n, "write_ms"))],
+        ["verified read into a frame [ms]", *per_controller(lambda n: at(logs, n, "read_ms"))],
+        ["log size [MB]", *per_controller(lambda n: at(logs, n, "bytes", 1e-6))],
+        ["run and store / verified reuse [ms]", *per_controller(lambda n: _pair(store.get(n, {})))],
+        ["every metric from the log [ms]", *per_controller(lambda n: at(per_run, n, "metrics_all_from_log_ms"))],
+    ]
+    lines = [
+        f"Measured on {record['date']} on {record['machine']}, Python {result['python']}, "
+        f"`{record['command']}` (medians of {result['repeat']} warm runs, `{result['case']}` case):",
+        "",
+        *_table(["", *names], rows),
+        "",
+    ]
+    facts = []
+    if "rafnn/paper" in continuous:
+        facts.append(f"RAFNN's `paper` gains, continuous: {_number(continuous['rafnn/paper']['ms_per_run'])} ms a run")
+    if "startup_version_s" in pipeline:
+        facts.append(f"`rafnn --version` in a fresh process: {_number(pipeline['startup_version_s'])} s")
+    if "figure_tracking_ms" in pipeline and pipeline["figure_tracking_ms"] is not None:
+        facts.append(f"one tracking figure: {_number(pipeline['figure_tracking_ms'])} ms")
+    batch = pipeline.get("batch")
+    if isinstance(batch, Mapping):
+        facts.append(
+            f"batch of {batch['size']} perturbed {batch['controller']} plants: "
+            f"{_number(batch['sims_per_second'])} runs/s"
+        )
+    return lines + [f"- {fact}." for fact in facts]
+
+
+def _pair(entry: Mapping[str, Any]) -> str:
+    if "run_and_store_ms" not in entry:
+        return "–"
+    return f"{_number(entry['run_and_store_ms'])} / {_number(entry['reuse_ms'])}"
+
+
+def render_blocks(worlds: Sequence[WorldComparison], bench: Mapping[str, Any]) -> dict[str, list[str]]:
+    """Every generated block by name."""
+    blocks = {"verdicts": verdict_block(worlds), "performance": performance_block(bench)}
+    for result in worlds:
+        blocks[f"findings-{result.world.name}"] = findings_block(result)
+    return blocks
+
+
+def fill(text: str, blocks: Mapping[str, list[str]], where: str = "text") -> str:
+    """``text`` with the body of each generated block replaced; an unknown block name is an error."""
+
+    def replace(match: re.Match[str]) -> str:
+        name = match["name"]
+        if name not in blocks:
+            raise KeyError(f"{where}: unknown generated block {name!r} (known: {', '.join(sorted(blocks))})")
+        return match["open"] + "\n".join(blocks[name]) + "\n" + match["close"]
+
+    return BLOCK.sub(replace, text)
+
+
+def read_bench(root: Path) -> dict[str, Any]:
+    record: dict[str, Any] = json.loads((root / BENCH_RECORD).read_text(encoding="utf-8"))
+    return record
+
+
+def render_files(root: Path, worlds: Sequence[WorldComparison]) -> dict[Path, str]:
+    """Each file of :data:`FILES` as it should read, with ``worlds`` and the stored bench record."""
+    blocks = render_blocks(worlds, read_bench(root))
+    return {root / name: fill((root / name).read_text(encoding="utf-8"), blocks, name) for name in FILES}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m rafnn_cli.docs_tables", description=__doc__.splitlines()[0])
+    parser.add_argument("--root", type=Path, default=ROOT, help="the checkout (default: this one)")
+    parser.add_argument("--check", action="store_true", help="rewrite nothing; exit 1 naming each stale file")
+    parser.add_argument("--record-bench", action="store_true", help="run rafnn bench first and store its result")
+    parser.add_argument("--jobs", type=int, default=None, help="worker processes for the runs (default: the cores)")
+    args = parser.parse_args(argv)
+    if args.record_bench:
+        print(f"docs-tables: {record_bench(args.root)}", file=sys.stderr)
+    with tempfile.TemporaryDirectory(prefix="rafnn-docs-tables-") as runs:
+        worlds = measure_worlds(Path(runs), args.jobs)
+    stale = []
+    for path, text in render_files(args.root, worlds).items():
+        if path.read_text(encoding="utf-8") != text:
+            stale.append(path)
+            if not args.check:
+                path.write_text(text, encoding="utf-8")
+    for path in stale:
+        print(f"docs-tables: {'stale' if args.check else 'rewrote'} {path.relative_to(args.root)}", file=sys.stderr)
+    return 1 if args.check and stale else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
