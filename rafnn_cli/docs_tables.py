@@ -99,7 +99,7 @@ def record_bench(root: Path) -> Path:
     path = root / BENCH_RECORD
     path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    temporary.write_text(json.dumps(record, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    temporary.write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
     temporary.replace(path)
     return path
 
@@ -120,10 +120,14 @@ def machine_description() -> str:
 
 
 def _number(value: Any, digits: int = 3) -> str:
-    if value is None or (isinstance(value, float) and math.isnan(value)):
+    if value is None:
+        return "–"
+    if isinstance(value, float) and math.isnan(value):
         return "never"
     if isinstance(value, float) and math.isinf(value):
         return "∞"
+    if abs(value) >= 10**digits:
+        return f"{value:.0f}"  # all the integer digits, never an exponent
     return f"{value:.{digits}g}"
 
 
@@ -167,8 +171,11 @@ def findings_block(result: WorldComparison) -> list[str]:
 
 def performance_block(record: Mapping[str, Any]) -> list[str]:
     """A short table of ``rafnn bench``'s result: a run, its log, the continuous model, start-up."""
+    from rafnn_cli.runner import CONTROLLER_ORDER
+
     result = record["result"]
-    names = list(result["controllers"])
+    order = {name: index for index, name in enumerate(CONTROLLER_ORDER)}
+    names = sorted(result["controllers"], key=lambda name: (order.get(name, len(order)), name))
     logs, store = result.get("logs", {}), result.get("store", {})
     continuous = result.get("continuous", {})
     pipeline = result.get("pipeline", {})
@@ -202,7 +209,7 @@ def performance_block(record: Mapping[str, Any]) -> list[str]:
         f"Measured on {record['date']} on {record['machine']}, Python {result['python']}, "
         f"`{record['command']}` (medians of {result['repeat']} warm runs, `{result['case']}` case):",
         "",
-        *_table(["", *names], rows),
+        *_table(["", *(name.upper() for name in names)], rows),
         "",
     ]
     facts = []
