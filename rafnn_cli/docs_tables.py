@@ -248,7 +248,7 @@ def fill(text: str, blocks: Mapping[str, list[str]], where: str = "text") -> str
     def replace(match: re.Match[str]) -> str:
         name = match["name"]
         if name not in blocks:
-            raise KeyError(f"{where}: unknown generated block {name!r} (known: {', '.join(sorted(blocks))})")
+            raise ValueError(f"{where}: unknown generated block {name!r} (known: {', '.join(sorted(blocks))})")
         return match["open"] + "\n".join(blocks[name]) + "\n" + match["close"]
 
     return BLOCK.sub(replace, text)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -53,7 +54,7 @@ def test_fill_replaces_only_the_block_bodies() -> None:
 
 
 def test_an_unknown_block_is_refused_by_name() -> None:
-    with pytest.raises(KeyError, match="page.md: unknown generated block 'nothing'"):
+    with pytest.raises(ValueError, match=re.escape("page.md: unknown generated block 'nothing'")):
         docs_tables.fill("<!-- generated: nothing -->\n<!-- end generated -->", {"verdicts": []}, "page.md")
 
 
