@@ -3,6 +3,10 @@ site_description: Reproduce, check and extend the RAFNN robot-control result
 docs_dir: docs
 site_dir: site
 strict: true
+exclude_docs: |
+  _hooks/
+hooks:
+  - docs/_hooks/rst_roles.py
 
 theme:
   name: material
@@ -15,6 +19,9 @@ theme:
     - scheme: default
       primary: indigo
       accent: indigo
+
+extra_css:
+  - stylesheets/extra.css
 
 markdown_extensions:
   - admonition
@@ -36,7 +43,7 @@ plugins:
             docstring_style: sphinx
             show_source: false
             show_root_heading: true
-            show_root_full_path: false
+            show_root_full_path: true
             members_order: source
             show_signature_annotations: true
             separate_signature: true
