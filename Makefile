@@ -39,7 +39,7 @@ lint: setup            ## ruff (style), import-linter (the layers in pyproject.t
 	$(BIN)/mypy
 
 docs: setup           ## the docs site (MkDocs Material, API pages from the docstrings) → site/; warnings are errors
-	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
 
 docs-tables: setup    ## regenerate docs/reference.md and the tables of runs in README.md and docs/ (python -m rafnn_cli.docs_tables)
 	$(BIN)/python -m rafnn_cli.reference_doc > docs/reference.md.tmp && mv docs/reference.md.tmp docs/reference.md

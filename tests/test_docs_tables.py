@@ -64,3 +64,20 @@ def test_numbers_are_written_as_measured() -> None:
     assert docs_tables._number(None) == "–"
     assert docs_tables._number(10587.3) == "10587"
     assert docs_tables._number(874.26) == "874"
+
+
+def test_the_metrics_page_gives_the_codes_defaults() -> None:
+    """docs/metrics.md's settings table and its API line state MetricsSettings' defaults."""
+    from rafnn_cli.analysis.metrics import MetricsSettings
+
+    text = (ROOT / "docs" / "metrics.md").read_text(encoding="utf-8")
+    defaults = MetricsSettings()
+    api = re.search(r"MetricsSettings\((?P<arguments>[^)]*)\)", text)
+    assert api is not None, "docs/metrics.md: no MetricsSettings(...) line"
+    stated = dict(re.findall(r"(\w+)=([^,\s]+)", api["arguments"]))
+    settings = text[text.index("## Settings") :]
+    settings = settings[: settings.index("\n## ", 1)]
+    rows = dict(re.findall(r"^\| `(\w+)` *\| (\S+) *\|", settings, re.MULTILINE))
+    assert stated.keys() == rows.keys() >= {"window_start", "convergence_threshold", "cutoff_frequency"}
+    for name in stated:
+        assert stated[name] == rows[name] == repr(getattr(defaults, name)), f"docs/metrics.md: {name}"
