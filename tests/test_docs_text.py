@@ -17,6 +17,7 @@ import ast
 import io
 import re
 import tokenize
+import tomllib
 from collections.abc import Iterator
 from functools import cache
 from pathlib import Path
@@ -190,6 +191,21 @@ def test_every_heading_reference_resolves(path: Path) -> None:
         text = "\n".join(chunk for _, chunk in python_prose(text))
     problems = [f"{_relative(path)}: {reference}" for reference in dead_references(text, path)]
     assert not problems, "\n".join(problems)
+
+
+def test_the_readme_says_why_of_every_declared_dependency() -> None:
+    """Each package of pyproject.toml (dependencies and every optional group) is named in bold in
+    the README's "Why these libraries"."""
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]
+    declared = list(project["dependencies"])
+    for group in project["optional-dependencies"].values():
+        declared += group
+    names = {re.split(r"[\[<>=!~ ;]", requirement, maxsplit=1)[0].lower() for requirement in declared}
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    section = readme[readme.index("## Why these libraries") :]
+    section = section[: section.index("\n## ", 1)]
+    explained = {name.lower().split("[")[0] for name in re.findall(r"\*\*([\w.\[\]-]+)\*\*", section)}
+    assert not names - explained, f"README.md, Why these libraries: not explained: {sorted(names - explained)}"
 
 
 # The checker itself, on text made to fail it.
