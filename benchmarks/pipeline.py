@@ -1,6 +1,6 @@
 """Wall time of the commands users wait for: ``compare`` and ``report``, fresh and reused.
 
-    .venv/bin/python benchmarks/pipeline.py [--repeat 3] [--only compare|report] [--tree DIR ...]
+    .venv/bin/python benchmarks/pipeline.py [--repeat 3] [--only compare|report] [--tree DIR ...] [--json FILE]
 
 Each command runs in a fresh process (``rafnn`` through this interpreter), warm numba caches:
 *fresh* into an empty run store (every log made), then *reused* on that store (every log
@@ -11,12 +11,14 @@ another source tree too (e.g. ``git archive`` of an older commit unpacked in /tm
 run by run with this one, so both see the same machine load: on a shared machine, compare only
 side by side. Prints wall and CPU time (user + system, the command's worker processes included:
 parallel work shows in the wall time only) per measurement, and the medians; a first fresh
-compare per tree warms the numba cache and is not counted.
+compare per tree warms the numba cache and is not counted. ``--json FILE`` also writes this
+tree's medians there (``python -m rafnn_cli.docs_tables --record-bench`` stores them).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import shutil
@@ -60,6 +62,7 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--only", choices=sorted(COMMANDS), action="append")
     parser.add_argument("--tree", type=Path, action="append", default=[], help="another source tree to time")
+    parser.add_argument("--json", type=Path, help="write this tree's medians here as JSON")
     args = parser.parse_args()
     trees = [HERE, *(tree.resolve() for tree in args.tree)]
     commands = args.only or list(COMMANDS)
@@ -81,10 +84,16 @@ def main() -> None:
                             f"{command} {mode} [{tree}] #{repeat + 1}: {wall:.2f} s wall, {cpu:.2f} s CPU", flush=True
                         )
     print("\nmedians:")
+    medians: dict[str, dict[str, dict[str, float]]] = {}
     for (command, mode, tree), values in times.items():
         wall = statistics.median(value[0] for value in values)
         cpu = statistics.median(value[1] for value in values)
         print(f"  {command:8s} {mode:7s} {wall:6.2f} s wall {cpu:6.2f} s CPU  [{tree}] (n={len(values)})")
+        if tree == str(HERE):
+            medians.setdefault(command, {})[mode] = {"wall_s": round(wall, 2), "cpu_s": round(cpu, 2)}
+    if args.json is not None:
+        document = {"repeat": args.repeat, "commands": {c: " ".join(["rafnn", *COMMANDS[c]]) for c in medians}}
+        args.json.write_text(json.dumps({**document, "medians": medians}, indent=1) + "\n", encoding="utf-8")
 
 
 if __name__ == "__main__":

@@ -82,7 +82,8 @@ def measure_worlds(runs: Path, jobs: int | None = None) -> list[WorldComparison]
 
 
 def record_bench(root: Path) -> Path:
-    """Run ``rafnn bench --format json`` and store it with the date and the machine; the file written."""
+    """Run ``rafnn bench --format json`` and ``benchmarks/pipeline.py --repeat 1`` (the commands,
+    fresh and reused) and store both with the date and the machine; the file written."""
     completed = subprocess.run(
         [sys.executable, "-m", "rafnn_cli.cli", "bench", "--format", "json", "--quiet"],
         capture_output=True,
@@ -90,11 +91,21 @@ def record_bench(root: Path) -> Path:
         check=True,
         cwd=root,
     )
+    with tempfile.TemporaryDirectory(prefix="rafnn-docs-tables-") as folder:
+        pipeline_json = Path(folder) / "pipeline.json"
+        subprocess.run(
+            [sys.executable, "benchmarks/pipeline.py", "--repeat", "1", "--json", str(pipeline_json)],
+            capture_output=True,
+            check=True,
+            cwd=root,
+        )
+        pipeline = json.loads(pipeline_json.read_text(encoding="utf-8"))
     record = {
         "date": datetime.date.today().isoformat(),
         "machine": machine_description(),
         "command": "rafnn bench --format json",
         "result": json.loads(completed.stdout),
+        "pipeline": pipeline,
     }
     path = root / BENCH_RECORD
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -225,7 +236,25 @@ def performance_block(record: Mapping[str, Any]) -> list[str]:
             f"batch of {batch['size']} perturbed {batch['controller']} plants: "
             f"{_number(batch['sims_per_second'])} runs/s"
         )
-    return lines + [f"- {fact}." for fact in facts]
+    lines += [f"- {fact}." for fact in facts]
+    commands = record.get("pipeline")
+    if isinstance(commands, Mapping):
+        rows = [
+            [f"`{commands['commands'][name]}`", *(_seconds(modes.get(mode)) for mode in ("fresh", "reused"))]
+            for name, modes in commands["medians"].items()
+        ]
+        lines += [
+            "",
+            f"Commands in a fresh process (`benchmarks/pipeline.py --repeat {commands['repeat']}`, "
+            "wall / CPU of the command and its workers):",
+            "",
+            *_table(["command", "fresh store", "every log reused"], rows),
+        ]
+    return lines
+
+
+def _seconds(entry: Mapping[str, float] | None) -> str:
+    return "–" if entry is None else f"{_number(entry['wall_s'])} s / {_number(entry['cpu_s'])} s"
 
 
 def _pair(entry: Mapping[str, Any]) -> str:
