@@ -30,6 +30,7 @@ def test_the_bench_record_says_when_and_where() -> None:
     record = json.loads((ROOT / docs_tables.BENCH_RECORD).read_text(encoding="utf-8"))
     assert record["date"] and record["machine"] and record["command"].startswith("rafnn bench")
     assert set(record["result"]["controllers"]) == {"rafnn", "nn", "pid"}
+    assert set(record["pipeline"]["medians"]) == {"compare", "report"}
 
 
 def test_the_performance_tables_are_current() -> None:
