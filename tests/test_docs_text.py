@@ -1,7 +1,8 @@
 """The project's text speaks of the project as it is, and its references resolve.
 
-Scanned: README.md, every page under docs/, and the docstrings and comments of rafnn_cli/ and
-tests/ (CHANGELOG.md and benchmarks/README.md hold the history and are left out). A test fails on
+Scanned: README.md, every page under docs/, the docstrings and comments of rafnn_cli/ and tests/,
+and the comments of the TOML files in data/, pipelines/ and tests/ (CHANGELOG.md and
+benchmarks/README.md hold the history and are left out). A test fails on
 
 * a temporary-folder path (``/tmp/…``, a ``mktemp`` name);
 * words about how the work was organised: numbered work rounds, who worked in parallel, the
@@ -26,6 +27,8 @@ import markdown
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+PAPER_NOTES = ROOT.parent / "shared" / "paper"
+"""Where the paper and its reading notes (NOTES.md) live: beside the checkout, not in it."""
 THIS_FILE = Path(__file__).resolve()
 
 _ORDINALS = r"(?:first|second|third|fourth|fifth|sixth|seventh|eighth|ninth|tenth|\d+(?:st|nd|rd|th))"
@@ -81,10 +84,28 @@ def python_prose(source: str) -> Iterator[tuple[int, str]]:
                 yield statement.lineno, value.value
 
 
+def toml_files() -> list[Path]:
+    return [path for folder in ("data", "pipelines", "tests") for path in sorted((ROOT / folder).rglob("*.toml"))]
+
+
+def toml_comments(text: str) -> Iterator[tuple[int, str]]:
+    """(line, text) of every comment of a TOML file (from a ``#`` outside a string to the line's end)."""
+    for number, line in enumerate(text.splitlines(), 1):
+        quoted = False
+        for index, character in enumerate(line):
+            if character == '"':
+                quoted = not quoted
+            elif character == "#" and not quoted:
+                yield number, line[index + 1 :]
+                break
+
+
 def prose(path: Path) -> list[tuple[int, str]]:
     text = path.read_text(encoding="utf-8")
     if path.suffix == ".py":
         return list(python_prose(text))
+    if path.suffix == ".toml":
+        return list(toml_comments(text))
     return [(number, line) for number, line in enumerate(text.splitlines(), 1)]
 
 
@@ -133,7 +154,7 @@ def resolve(name: str, source: Path) -> Path | None:
     """The Markdown file a reference names, from the file that holds it."""
     if name == "README":
         return ROOT / "README.md"
-    candidates = [source.parent / name, ROOT / name, ROOT / "docs" / name]
+    candidates = [source.parent / name, ROOT / name, ROOT / "docs" / name, PAPER_NOTES / name]
     return next((path.resolve() for path in candidates if path.is_file()), None)
 
 
@@ -159,6 +180,8 @@ def dead_references(text: str, source: Path) -> list[str]:
         elif match["anchor"] not in headings(path)[1]:
             dead.append(f"reference to a missing heading: {match.group(0)}")
     for match in CITATION.finditer(text):
+        if match["file"] == "NOTES.md" and not PAPER_NOTES.is_dir():
+            continue  # a checkout without the paper's folder beside it cannot check these
         path = resolve(match["file"], source)
         wanted = _normal(" ".join(match["heading"].split()))
         if path is None:
@@ -175,7 +198,7 @@ def _relative(path: Path) -> str:
     return str(path.relative_to(ROOT))
 
 
-SCANNED = markdown_files() + python_files()
+SCANNED = markdown_files() + python_files() + toml_files()
 
 
 @pytest.mark.parametrize("path", SCANNED, ids=_relative)
@@ -187,8 +210,8 @@ def test_text_speaks_of_the_project_as_it_is(path: Path) -> None:
 @pytest.mark.parametrize("path", SCANNED, ids=_relative)
 def test_every_heading_reference_resolves(path: Path) -> None:
     text = path.read_text(encoding="utf-8")
-    if path.suffix == ".py":
-        text = "\n".join(chunk for _, chunk in python_prose(text))
+    if path.suffix in (".py", ".toml"):
+        text = "\n".join(chunk for _, chunk in prose(path))
     problems = [f"{_relative(path)}: {reference}" for reference in dead_references(text, path)]
     assert not problems, "\n".join(problems)
 
