@@ -59,6 +59,7 @@ FINDINGS_METRICS = (
     ("convergence_time", "t_conv [s]"),
     ("window.torque_total_variation", "TV(τ) [N m/s]"),
 )
+SUPERSCRIPTS = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
 VERDICT_WORDS = {True: "**holds**", False: "does not hold", None: "not evaluated"}
 
 
@@ -137,8 +138,9 @@ def _number(value: Any, digits: int = 3) -> str:
         return "never"
     if isinstance(value, float) and math.isinf(value):
         return "∞"
-    if abs(value) >= 10**digits:
-        return f"{value:.0f}"  # all the integer digits, never an exponent
+    if abs(value) >= 10**digits:  # d.dd·10ⁿ: no more digits than measured, no "e+04"
+        mantissa, exponent = f"{value:.{digits - 1}e}".split("e")
+        return f"{mantissa}·10{str(int(exponent)).translate(SUPERSCRIPTS)}"
     return f"{value:.{digits}g}"
 
 
@@ -198,7 +200,7 @@ def performance_block(record: Mapping[str, Any]) -> list[str]:
         entry = table.get(name, {})
         return _number(entry[key] * scale) if isinstance(entry, Mapping) and key in entry else "–"
 
-    duration, rate = _number(result["duration_s"]), _number(result["rate_hz"])
+    duration, rate = f"{result['duration_s']:g}", f"{result['rate_hz']:g}"
     per_run = pipeline.get("per_run", {})
     rows = [
         [
@@ -225,11 +227,13 @@ def performance_block(record: Mapping[str, Any]) -> list[str]:
     ]
     facts = []
     if "rafnn/paper" in continuous:
-        facts.append(f"RAFNN's `paper` gains, continuous: {_number(continuous['rafnn/paper']['ms_per_run'])} ms a run")
+        facts.append(
+            f"RAFNN's `paper` gains, continuous: {_number(continuous['rafnn/paper']['ms_per_run'] / 1e3)} s a run"
+        )
     if "startup_version_s" in pipeline:
         facts.append(f"`rafnn --version` in a fresh process: {_number(pipeline['startup_version_s'])} s")
     if "figure_tracking_ms" in pipeline and pipeline["figure_tracking_ms"] is not None:
-        facts.append(f"one tracking figure: {_number(pipeline['figure_tracking_ms'])} ms")
+        facts.append(f"one tracking figure: {_number(pipeline['figure_tracking_ms'] / 1e3)} s")
     batch = pipeline.get("batch")
     if isinstance(batch, Mapping):
         facts.append(

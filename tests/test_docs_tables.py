@@ -63,8 +63,9 @@ def test_numbers_are_written_as_measured() -> None:
     assert docs_tables._number(0.013847) == "0.0138"
     assert docs_tables._number(float("nan")) == "never"
     assert docs_tables._number(None) == "–"
-    assert docs_tables._number(10587.3) == "10587"
+    assert docs_tables._number(10587.3) == "1.06·10⁴"
     assert docs_tables._number(874.26) == "874"
+    assert docs_tables._number(1000.0) == "1.00·10³"
 
 
 def test_the_metrics_page_gives_the_codes_defaults() -> None:
