@@ -327,6 +327,7 @@ def _store_timings(requests: list[Any], repeat: int) -> dict[str, dict[str, floa
 
 
 def bench_text(result: dict[str, Any], duration: float, rate: float, repeat: int) -> str:
+    """What ``rafnn bench`` prints: a line per controller and per measured stage."""
     lines = [f"closed loop, {duration:g} s at {rate:g} Hz ({result['steps']} steps), median of {repeat} warm runs"]
     for name, row in result["controllers"].items():
         lines.append(

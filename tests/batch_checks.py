@@ -1,4 +1,5 @@
-"""The check both batch test files make: every batch run equals its single run, metric by metric.
+"""The checks both batch test files make: every batch run equals its single run, metric by
+metric, and a batch's runs do not depend on their order or the number of threads.
 
 Runs: the status, failure and failure time equal those of
 :func:`rafnn_cli.sim.loop.run_closed_loop` (the kernel call is the same); a completed run's peak
@@ -18,7 +19,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from rafnn_cli.analysis.batch_metrics import SPECTRUM_METRIC, windows_for
+from rafnn_cli.analysis.batch_metrics import SPECTRUM_METRIC, batch_headline, windows_for
 from rafnn_cli.analysis.metrics import compute_available, headline_names, run_metrics_frame
 from rafnn_cli.sim.batch import BatchConfig
 from rafnn_cli.sim.loop import run_closed_loop
@@ -54,3 +55,20 @@ def assert_batch_matches_single_runs(
             else:
                 assert value == pytest.approx(want, rel=RELATIVE, abs=0), name
     return statuses
+
+
+def headline_batch(configs: Sequence[BatchConfig], settings: Sequence[Any]) -> tuple[Any, Any, list[Any]]:
+    """``configs``, ``settings`` and their batch runs in two threads (a test module's fixture)."""
+    return configs, settings, batch_headline(configs, settings, jobs=2)
+
+
+def assert_order_does_not_matter(configs: Sequence[BatchConfig], settings: Sequence[Any], runs: Sequence[Any]) -> None:
+    """The same batch in reverse order in one thread gives every run's status, failure, metrics and
+    peak torque bit for bit."""
+    order = list(range(len(configs)))[::-1]
+    again = batch_headline([configs[i] for i in order], [settings[i] for i in order], jobs=1)
+    for position, index in enumerate(order):
+        a, b = again[position], runs[index]
+        assert (a.status, a.failure, a.failure_time) == (b.status, b.failure, b.failure_time)
+        values = [[*run.metrics.values(), run.peak_desired_torque] for run in (a, b)]
+        assert np.array_equal(values[0], values[1], equal_nan=True)

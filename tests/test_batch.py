@@ -13,11 +13,10 @@ import numpy as np
 import pytest
 
 from rafnn_cli import runner
-from rafnn_cli.analysis.batch_metrics import batch_headline
 from rafnn_cli.analysis.comparison import metrics_settings, perturbed_case
 from rafnn_cli.config import load_case, load_gain_set, with_spec
 from rafnn_cli.sim.batch import BatchConfig
-from tests.batch_checks import assert_batch_matches_single_runs
+from tests.batch_checks import assert_batch_matches_single_runs, assert_order_does_not_matter, headline_batch
 
 
 def _configs() -> tuple[list[BatchConfig], list]:  # type: ignore[type-arg]
@@ -49,22 +48,12 @@ def _configs() -> tuple[list[BatchConfig], list]:  # type: ignore[type-arg]
 
 @pytest.fixture(scope="module")
 def batch():  # type: ignore[no-untyped-def]
-    configs, settings = _configs()
-    return configs, settings, batch_headline(configs, settings, jobs=2)
+    return headline_batch(*_configs())
 
 
 def test_batch_runs_match_single_runs(batch) -> None:  # type: ignore[no-untyped-def]
-    configs, settings, runs = batch
-    statuses = assert_batch_matches_single_runs(configs, settings, runs)
-    assert statuses == {"completed", "diverged"}
+    assert assert_batch_matches_single_runs(*batch) == {"completed", "diverged"}
 
 
 def test_batch_does_not_depend_on_threads_or_order(batch) -> None:  # type: ignore[no-untyped-def]
-    configs, settings, runs = batch
-    order = list(range(len(configs)))[::-1]
-    again = batch_headline([configs[i] for i in order], [settings[i] for i in order], jobs=1)
-    for position, index in enumerate(order):
-        a, b = again[position], runs[index]
-        assert (a.status, a.failure, a.failure_time) == (b.status, b.failure, b.failure_time)
-        values = [[*run.metrics.values(), run.peak_desired_torque] for run in (a, b)]
-        assert np.array_equal(values[0], values[1], equal_nan=True)
+    assert_order_does_not_matter(*batch)

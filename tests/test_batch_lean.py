@@ -16,13 +16,12 @@ import numpy as np
 import pytest
 
 from rafnn_cli import runner
-from rafnn_cli.analysis.batch_metrics import batch_headline
 from rafnn_cli.analysis.metrics import MetricsSettings
 from rafnn_cli.config import load_case, load_gain_set, with_spec
 from rafnn_cli.sim import batch
 from rafnn_cli.sim.batch import BatchConfig, Windows
 from rafnn_cli.sim.loop import run_closed_loop
-from tests.batch_checks import assert_batch_matches_single_runs
+from tests.batch_checks import assert_batch_matches_single_runs, assert_order_does_not_matter, headline_batch
 
 
 def _onset_at(case, onset: float):  # type: ignore[no-untyped-def]
@@ -66,26 +65,16 @@ def _configs() -> tuple[list[BatchConfig], list[MetricsSettings]]:
 
 @pytest.fixture(scope="module")
 def lean_batch():  # type: ignore[no-untyped-def]
-    configs, settings = _configs()
-    return configs, settings, batch_headline(configs, settings, jobs=2)
+    return headline_batch(*_configs())
 
 
 def test_lean_batch_runs_match_single_runs(lean_batch) -> None:  # type: ignore[no-untyped-def]
-    configs, settings, runs = lean_batch
-    statuses = assert_batch_matches_single_runs(configs, settings, runs)
-    assert statuses == {"completed", "diverged"}
+    assert assert_batch_matches_single_runs(*lean_batch) == {"completed", "diverged"}
 
 
 def test_lean_batch_does_not_depend_on_threads_chunks_or_order(lean_batch, monkeypatch) -> None:  # type: ignore[no-untyped-def]
-    configs, settings, runs = lean_batch
     monkeypatch.setattr(batch, "CHUNK", 1)
-    order = list(range(len(configs)))[::-1]
-    again = batch_headline([configs[i] for i in order], [settings[i] for i in order], jobs=1)
-    for position, index in enumerate(order):
-        a, b = again[position], runs[index]
-        assert (a.status, a.failure, a.failure_time) == (b.status, b.failure, b.failure_time)
-        values = [[*run.metrics.values(), run.peak_desired_torque] for run in (a, b)]
-        assert np.array_equal(values[0], values[1], equal_nan=True)
+    assert_order_does_not_matter(*lean_batch)
 
 
 def _converged(error: np.ndarray, time: np.ndarray, threshold: float) -> float:

@@ -164,19 +164,7 @@ def test_an_unknown_joint_is_one_line(tmp_path: Path) -> None:
 
 
 def test_export_ros2_writes_a_cdr_copy_that_reads_back(tmp_path: Path) -> None:
-    from rafnn_cli.controllers.pid import PidController
-    from rafnn_cli.sim import arm, loop, specs
-    from tests.test_log_integrity import PID_GAINS  # the same small PID run
-
-    plant = arm.ArmParameters(
-        (5.4, 4.4, 2.0), (0.52, 0.42, 0.26), 9.8, (5, 5, 5), (0.3, 0.3, 0.3), (10, 10, 10), (-10, -10, -10)
-    )
-    spec = loop.SimulationSpec(
-        arm=plant, reference=specs.SineReference((0.5,) * 3, (1.0,) * 3), duration=0.3, control_rate=1000.0
-    )
-    run = loop.run_closed_loop(spec, PidController.from_gains(PID_GAINS, "test").kernel(3, 1e-3, 0))
-    model = runlog.ArmModel("paper-3link", spec.joint_names, plant.lengths, plant.masses)
-    log = runlog.write_run_log(tmp_path / "run.mcap", run, {"case": "unit"}, arm=model)
+    log = _small_pid_log(tmp_path)
     copy = tmp_path / "ros2.mcap"
 
     result = invoke("export", log, "--ros2", copy)
@@ -258,9 +246,10 @@ def test_export_ros2_holds_every_channel_and_a_ros2_reader_decodes_the_same_valu
 
 
 def _small_pid_log(tmp_path: Path) -> Path:
+    """``tmp_path``/run.mcap: 0.3 s of the small PID run (with its arm), the tests' source log."""
     from rafnn_cli.controllers.pid import PidController
     from rafnn_cli.sim import arm, loop, specs
-    from tests.test_log_integrity import PID_GAINS
+    from tests.test_log_integrity import PID_GAINS  # the same small PID run
 
     plant = arm.ArmParameters(
         (5.4, 4.4, 2.0), (0.52, 0.42, 0.26), 9.8, (5, 5, 5), (0.3, 0.3, 0.3), (10, 10, 10), (-10, -10, -10)

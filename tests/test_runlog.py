@@ -21,15 +21,8 @@ from rafnn_cli.errors import InputError
 from rafnn_cli.logs import _mcap_bulk as mcap_bulk
 from rafnn_cli.logs import runlog
 from rafnn_cli.sim import arm, loop, specs
+from tests.test_log_integrity import PID_GAINS  # the same small PID run
 
-PID_GAINS = {
-    "controller": "pid",
-    "proportional": [2000, 1500, 600],
-    "integral": [4000, 3000, 1000],
-    "derivative": [150, 100, 40],
-    "output_limit": 300,
-    "integral_limit": 1.0,
-}
 METADATA = {
     "case": "unit",
     "controller": "pid",

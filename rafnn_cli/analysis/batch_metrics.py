@@ -22,6 +22,7 @@ from rafnn_cli.analysis.metrics import (
     HEADLINE_DISTURBANCE_METRIC,
     WELCH_MIN_SEGMENT,
     MetricsSettings,
+    after_before_ratio,
     headline_names,
     high_frequency_fraction,
 )
@@ -90,14 +91,6 @@ def windows_for(settings: MetricsSettings, times: np.ndarray) -> tuple[Windows, 
     return Windows(first, before, after, settings.convergence_threshold), used, disturbed
 
 
-def _ratio(after: float, before: float) -> float:
-    if math.isnan(after) or math.isnan(before):
-        return math.nan
-    if before == 0:
-        return 1.0 if after == 0 else math.inf
-    return after / before
-
-
 def batch_headline(
     configs: Sequence[BatchConfig],
     settings: Sequence[MetricsSettings],
@@ -137,7 +130,9 @@ def batch_headline(
             if len(torque) >= WELCH_MIN_SEGMENT:  # else unavailable (NaN), as compute_available leaves it out
                 values[SPECTRUM_METRIC] = high_frequency_fraction(times[windows.window_first :], torque, used).vector
             if disturbed:
-                values[HEADLINE_DISTURBANCE_METRIC] = _ratio(summary["rms_error_after"], summary["rms_error_before"])
+                values[HEADLINE_DISTURBANCE_METRIC] = after_before_ratio(
+                    summary["rms_error_after"], summary["rms_error_before"]
+                )
             metrics = {name: values.get(name, math.nan) for name in names}
         runs.append(
             BatchRun(

@@ -521,7 +521,8 @@ def _scope_values(part: pl.DataFrame, count: int, bases: set[str], settings: Met
     return values
 
 
-def _ratio(after: float, before: float) -> float:
+def after_before_ratio(after: float, before: float) -> float:
+    """``after / before`` of a disturbance ratio: NaN when either is NaN, 1 for 0 / 0, inf for x / 0."""
     if math.isnan(after) or math.isnan(before):
         return math.nan
     if before == 0:
@@ -531,8 +532,8 @@ def _ratio(after: float, before: float) -> float:
 
 def _ratio_value(after: MetricValue, before: MetricValue) -> MetricValue:
     return MetricValue(
-        _ratio(after.vector, before.vector),
-        tuple(_ratio(a, b) for a, b in zip(after.joints, before.joints, strict=True)),
+        after_before_ratio(after.vector, before.vector),
+        tuple(after_before_ratio(a, b) for a, b in zip(after.joints, before.joints, strict=True)),
     )
 
 

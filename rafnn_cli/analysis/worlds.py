@@ -391,6 +391,8 @@ EQUAL_BUDGET = "equal budget"
 --controller all`` (one budget, one limit), so no controller is favoured by who chose its gains."""
 
 
+# The keywords of run_world (where and how the runs are made), for the world's third verdict: two
+# entry points that callers name option by option, each with its types and defaults stated.
 def run_equal_budget(
     world: World,
     gain_sets: Mapping[str, GainSet],

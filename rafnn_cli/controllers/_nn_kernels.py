@@ -81,6 +81,9 @@ def nn_inputs(q, qd, q_ref, qd_ref, qdd_ref, gains, layout, n, state, out_desire
         out_desired[j] = gains[g_lambda2 + j] * state[x_z2 + j] + z1  # K z2 + z1; W^T S added below
 
 
+# nn_law's parameters are those of rafnn_law (controllers/_rafnn_kernels.py): the calling convention
+# of a law that both the sampled and the continuous form call. The two laws compute different things
+# and a compiled function takes its arrays as parameters, so the list repeats, not the code.
 @njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
 def nn_law(
     scale,
@@ -175,6 +178,9 @@ def nn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desi
     return 0
 
 
+# Each entry point spells out the contract's parameters (STEP_SIGNATURE, RATE_SIGNATURE): numba
+# compiles a kernel for a signature from its own parameter list, so the lists and the calls that
+# pass them on repeat; what the entry points share is the law (_sampled_step, nn_law) they call.
 @njit(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
 def nn_step_compiled_sizes(
     t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation

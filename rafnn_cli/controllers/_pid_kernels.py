@@ -13,19 +13,22 @@ from rafnn_cli.controllers.signatures import PROJECT_SIGNATURE, RATE_SIGNATURE, 
 
 
 @njit(inline="always", cache=True, error_model="numpy")
+def pid_terms(j, q, qd, q_ref, qd_ref, gains, state):  # pragma: no cover - compiled
+    """Joint ``j``'s error e, its unsaturated output K_p e + K_i int(e) + K_d (qd_d - qd) from the
+    integral in ``state``, and its output limit (the gains' blocks: K_p, K_i, K_d, limit, ...)."""
+    n = q.shape[0]
+    error = q_ref[j] - q[j]
+    unclipped = gains[j] * error + gains[n + j] * state[j] + gains[2 * n + j] * (qd_ref[j] - qd[j])
+    return error, unclipped, gains[3 * n + j]
+
+
+@njit(inline="always", cache=True, error_model="numpy")
 def pid_law(scale, q, qd, q_ref, qd_ref, gains, state, out_rate, rate_at):  # pragma: no cover - compiled
     """The integrator's law: ``out_rate[rate_at + j]`` = scale * e_j, or 0 while the output is
     saturated and the error pushes further (conditional integration). ``scale`` = dt gives the
     sampled step's Euler increment, 1 the derivative of the continuous form."""
-    n = q.shape[0]
-    for j in range(n):
-        kp = gains[j]
-        ki = gains[n + j]
-        kd = gains[2 * n + j]
-        limit = gains[3 * n + j]
-        error = q_ref[j] - q[j]
-        error_rate = qd_ref[j] - qd[j]
-        unclipped = kp * error + ki * state[j] + kd * error_rate
+    for j in range(q.shape[0]):
+        error, unclipped, limit = pid_terms(j, q, qd, q_ref, qd_ref, gains, state)
         saturated_up = unclipped >= limit and error > 0.0
         saturated_down = unclipped <= -limit and error < 0.0
         out_rate[rate_at + j] = 0.0 if (saturated_up or saturated_down) else error * scale
@@ -48,14 +51,9 @@ def pid_clamp(gains, state):  # pragma: no cover - compiled
 @njit(inline="always", cache=True, error_model="numpy")
 def pid_output(q, qd, q_ref, qd_ref, gains, state, out_desired, out_commanded, out_adaptation):  # pragma: no cover
     """tau = sat(K_p e + K_i int(e) + K_d (qd_d - qd)) from the integral in ``state``; u = tau."""
-    n = q.shape[0]
-    for j in range(n):
-        kp = gains[j]
-        ki = gains[n + j]
-        kd = gains[2 * n + j]
-        limit = gains[3 * n + j]
-        tau = kp * (q_ref[j] - q[j]) + ki * state[j] + kd * (qd_ref[j] - qd[j])
-        tau = min(max(tau, -limit), limit)
+    for j in range(q.shape[0]):
+        _, unclipped, limit = pid_terms(j, q, qd, q_ref, qd_ref, gains, state)
+        tau = min(max(unclipped, -limit), limit)
         out_desired[j] = tau
         out_commanded[j] = tau
         out_adaptation[j] = state[j]

@@ -329,6 +329,10 @@ def fnn_parameter_steps(euler, scale, gains, layout, sizes, state, out_rate, r):
             out_rate[r + width_at] = state[width_at] + width_step if euler else width_step
 
 
+# rafnn_law's parameters are nn_law's (controllers/_nn_kernels.py) with euler and t ahead: the
+# calling convention of a law that both the sampled and the continuous form call. The two laws
+# compute different things and a compiled function takes its arrays as parameters, so the list
+# repeats, not the code.
 @njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
 def rafnn_law(
     euler,
@@ -491,6 +495,9 @@ def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_d
     return 0
 
 
+# Each entry point spells out the contract's parameters (STEP_SIGNATURE, RATE_SIGNATURE): numba
+# compiles a kernel for a signature from its own parameter list, so the lists and the calls that
+# pass them on repeat; what the entry points share is the law (_sampled_step, rafnn_law) they call.
 @njit(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
 def rafnn_step_compiled_sizes(
     t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation

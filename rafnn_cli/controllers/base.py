@@ -179,15 +179,10 @@ class ControllerSession:
         qdd_ref: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One control period; returns copies of (tau_d, u, adaptation values)."""
-        as_vector = np.ascontiguousarray
         status = self.kernel.step(
             float(t),
             float(self.control_period),
-            as_vector(q, dtype=np.float64),
-            as_vector(qd, dtype=np.float64),
-            as_vector(q_ref, dtype=np.float64),
-            as_vector(qd_ref, dtype=np.float64),
-            as_vector(qdd_ref, dtype=np.float64),
+            *_contiguous(q, qd, q_ref, qd_ref, qdd_ref),
             self.kernel.gains,
             self.kernel.layout,
             self.state,
@@ -199,7 +194,7 @@ class ControllerSession:
             raise RuntimeError(f"controller step returned fault code {status}")
         return self.desired.copy(), self.commanded.copy(), self.adaptation.copy()
 
-    def rate(
+    def rate(  # the inputs of step (the two entry points of the contract take the same measurements)
         self,
         t: float,
         q: np.ndarray,
@@ -211,15 +206,10 @@ class ControllerSession:
         """The continuous form at the current state: copies of (d state/dt, tau_d, u, adaptation)."""
         if not self.kernel.continuous:
             raise RuntimeError("this controller has no continuous form")
-        as_vector = np.ascontiguousarray
         out_rate = np.zeros(self.kernel.n_integrated)
         status = self.kernel.rate(
             float(t),
-            as_vector(q, dtype=np.float64),
-            as_vector(qd, dtype=np.float64),
-            as_vector(q_ref, dtype=np.float64),
-            as_vector(qd_ref, dtype=np.float64),
-            as_vector(qdd_ref, dtype=np.float64),
+            *_contiguous(q, qd, q_ref, qd_ref, qdd_ref),
             self.kernel.gains,
             self.kernel.layout,
             self.state,
@@ -231,6 +221,11 @@ class ControllerSession:
         if status != 0:
             raise RuntimeError(f"controller rate returned fault code {status}")
         return out_rate, self.desired.copy(), self.commanded.copy(), self.adaptation.copy()
+
+
+def _contiguous(*vectors: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The measured and reference vectors as the kernels take them: contiguous float64 arrays."""
+    return tuple(np.ascontiguousarray(vector, dtype=np.float64) for vector in vectors)
 
 
 _SIGNATURE_NAMES = frozenset(

@@ -9,40 +9,29 @@ from __future__ import annotations
 from numba import njit, types
 
 _VECTOR = types.float64[::1]
+_MEASURED = (_VECTOR,) * 5  # q, qd, q_ref, qd_ref, qdd_ref
+_PACKED = (_VECTOR, types.int64[::1])  # gains, layout
+_OUTPUTS = (_VECTOR,) * 3  # out_desired, out_commanded, out_adaptation
 STEP_SIGNATURE = types.int64(
     types.float64,  # t
     types.float64,  # dt
-    _VECTOR,  # q
-    _VECTOR,  # qd
-    _VECTOR,  # q_ref
-    _VECTOR,  # qd_ref
-    _VECTOR,  # qdd_ref
-    _VECTOR,  # gains
-    types.int64[::1],  # layout
+    *_MEASURED,
+    *_PACKED,
     _VECTOR,  # state
-    _VECTOR,  # out_desired
-    _VECTOR,  # out_commanded
-    _VECTOR,  # out_adaptation
+    *_OUTPUTS,
 )
 STEP_FUNCTION_TYPE = types.FunctionType(STEP_SIGNATURE)
 
 RATE_SIGNATURE = types.int64(
     types.float64,  # t
-    _VECTOR,  # q
-    _VECTOR,  # qd
-    _VECTOR,  # q_ref
-    _VECTOR,  # qd_ref
-    _VECTOR,  # qdd_ref
-    _VECTOR,  # gains
-    types.int64[::1],  # layout
+    *_MEASURED,
+    *_PACKED,
     _VECTOR,  # state (read only in its integrated part; scratch may be written)
     _VECTOR,  # out_rate (n_integrated,)
-    _VECTOR,  # out_desired
-    _VECTOR,  # out_commanded
-    _VECTOR,  # out_adaptation
+    *_OUTPUTS,
 )
 RATE_FUNCTION_TYPE = types.FunctionType(RATE_SIGNATURE)
-PROJECT_SIGNATURE = types.int64(_VECTOR, types.int64[::1], _VECTOR)  # gains, layout, state
+PROJECT_SIGNATURE = types.int64(*_PACKED, _VECTOR)  # gains, layout, state
 PROJECT_FUNCTION_TYPE = types.FunctionType(PROJECT_SIGNATURE)
 
 

@@ -65,6 +65,7 @@ from rafnn_cli.logs.columns import MEDIA_TYPE as COLUMNS_MEDIA_TYPE
 from rafnn_cli.logs.columns import ColumnsFormatError, decode_columns, encode_columns
 from rafnn_cli.logs.integrity import LogScan, scan_log, verify_log
 from rafnn_cli.logs.robot_model import FRAME_TRANSFORMS_SCHEMA, STRING_SCHEMA, ArmModel, frame_transforms_template, urdf
+from rafnn_cli.sim.specs import RUN_SAMPLES
 
 if TYPE_CHECKING:
     import polars as pl
@@ -178,6 +179,9 @@ def write_run_log_stream(
     return path
 
 
+# The keywords of write_run_log_stream, which writes these bytes atomically: both are entry points
+# (the run store publishes the bytes itself), so each states the options with their types and
+# defaults where a caller reads them.
 def encode_run_log_stream(
     stream: IO[bytes],
     pieces: Iterable[Run],
@@ -204,22 +208,7 @@ def run_pieces(run: Run, samples: int = PIECE_SAMPLES) -> Iterator[Run]:
 
 
 def _slice_run(run: Run, window: slice) -> Run:
-    arrays = {
-        name: getattr(run, name)[window]
-        for name in (
-            "time",
-            "position",
-            "velocity",
-            "ref_position",
-            "ref_velocity",
-            "ref_acceleration",
-            "desired",
-            "commanded",
-            "applied",
-            "disturbance",
-            "adaptation",
-        )
-    }
+    arrays = {name: getattr(run, name)[window] for name in RUN_SAMPLES}
     return dataclasses.replace(run, **arrays)
 
 

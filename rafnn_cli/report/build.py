@@ -701,18 +701,19 @@ def _svg_fields(value: Any) -> Any:
 
 
 def _runs_table(comparisons: Sequence[Comparison]) -> list[dict[str, Any]]:
-    return [
-        {
-            "case": r.case,
-            "controller": r.controller,
-            "gain_set": r.gain_set,
-            "status": r.status,
-            "config_hash": r.config_hash,
-            "log": str(r.log),
-        }
-        for comparison in comparisons
-        for r in comparison.records
-    ]
+    return [_run_row(r, r.case) for comparison in comparisons for r in comparison.records]
+
+
+def _run_row(record: Any, case: str) -> dict[str, Any]:
+    """One row of the page's table of runs: a comparison's or a world's record (``case`` as shown)."""
+    return {
+        "case": case,
+        "controller": record.controller,
+        "gain_set": record.gain_set,
+        "status": record.status,
+        "config_hash": record.config_hash,
+        "log": str(record.log),
+    }
 
 
 def render_page(context: Mapping[str, Any]) -> str:
@@ -1019,17 +1020,21 @@ def _all_runs_table(
 ) -> list[dict[str, Any]]:
     """Every run the page shows (the comparison's, the tuned ones', each world's), with its hash and log."""
     return _runs_table([comparison] + ([tuned] if tuned is not None else [])) + [
-        {
-            "case": f"{result.world.name}: {r.case}",
-            "controller": r.controller,
-            "gain_set": r.gain_set,
-            "status": r.status,
-            "config_hash": r.config_hash,
-            "log": str(r.log),
-        }
-        for result in world_results
-        for r in result.records
+        _run_row(r, f"{result.world.name}: {r.case}") for result in world_results for r in result.records
     ]
+
+
+def _result_run(record: Any, **where: str) -> dict[str, Any]:
+    """One run as ``rafnn report --format json`` lists it: ``where`` (a world's name) first."""
+    return {
+        **where,
+        "case": record.case,
+        "controller": record.controller,
+        "gain_set": record.gain_set,
+        "status": record.status,
+        "reused": record.reused,
+        "log": str(record.log),
+    }
 
 
 def _report_result(
@@ -1049,30 +1054,11 @@ def _report_result(
         size=size,
         seconds=seconds,
         runs=[
-            {
-                "case": r.case,
-                "controller": r.controller,
-                "gain_set": r.gain_set,
-                "status": r.status,
-                "reused": r.reused,
-                "log": str(r.log),
-            }
+            _result_run(r)
             for comparison_ in [comparison] + ([tuned] if tuned is not None else [])
             for r in comparison_.records
         ]
-        + [
-            {
-                "world": result.world.name,
-                "case": r.case,
-                "controller": r.controller,
-                "gain_set": r.gain_set,
-                "status": r.status,
-                "reused": r.reused,
-                "log": str(r.log),
-            }
-            for result in world_results
-            for r in result.records
-        ],
+        + [_result_run(r, world=result.world.name) for result in world_results for r in result.records],
         claims=[{"name": c.name, "status": c.status, "detail": c.detail} for c in comparison.claims],
         worlds=[
             {
@@ -1091,6 +1077,7 @@ def _report_result(
 
 
 def report_text(result: Any) -> str:
+    """What ``rafnn report`` prints: the page, its runs, and every claim in each world."""
     reused = sum(1 for run in result.runs if run["reused"])
     lines = [
         f"report: {result.index} ({result.size / 1e6:.2f} MB), {len(result.runs)} runs ({reused} reused), "

@@ -54,22 +54,12 @@ from rafnn_cli.controllers._pid_kernels import pid_step
 from rafnn_cli.controllers.signatures import STEP_FUNCTION_TYPE
 from rafnn_cli.sim import arm
 from rafnn_cli.sim.signals import external_torque, external_torque_mean_over, reference_into
+from rafnn_cli.sim.specs import RUN_SAMPLES
 
 N = arm.N_JOINTS
 
-# the loop's outputs, one tuple of (log samples, width) arrays in this order
-OUTPUTS = (
-    "position",
-    "velocity",
-    "ref_position",
-    "ref_velocity",
-    "ref_acceleration",
-    "desired",
-    "commanded",
-    "applied",
-    "disturbance",
-    "adaptation",
-)
+# the loop's outputs, one tuple of (log samples, width) arrays in this order: a Run's arrays after its time
+OUTPUTS = RUN_SAMPLES[1:]
 O_POSITION, O_VELOCITY, O_REF_POSITION, O_REF_VELOCITY, O_REF_ACCELERATION = range(5)
 O_DESIRED, O_COMMANDED, O_APPLIED, O_DISTURBANCE, O_ADAPTATION = range(5, 10)
 

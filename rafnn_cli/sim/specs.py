@@ -240,3 +240,19 @@ class Run:
     @property
     def completed(self) -> bool:
         return self.status == "completed"
+
+
+RUN_SAMPLES = (
+    "time",
+    "position",
+    "velocity",
+    "ref_position",
+    "ref_velocity",
+    "ref_acceleration",
+    "desired",
+    "commanded",
+    "applied",
+    "disturbance",
+    "adaptation",
+)
+"""The per-sample arrays of a :class:`Run`, in its field order: the time, then the loop's outputs."""

@@ -349,6 +349,7 @@ def _toml_value(value: Any) -> str:
 
 
 def summary_text(summary: dict[str, Any]) -> str:
+    """What ``rafnn tune`` prints for one controller: its study, trial counts, objective and best gains."""
     counts, default, best = summary["counts"], summary["default"], summary["best"]
     change = "" if best["improvement"] is None else f" ({100 * best['improvement']:+.1f} %)"
     return "\n".join(

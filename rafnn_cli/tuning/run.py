@@ -135,6 +135,8 @@ def _run_jobs(
         return _reservation_loop(request, objective, deadline, study, on_progress, evaluate)
 
 
+# The parameters of _run_jobs, which hands the same search to this function when the objective
+# runs as a batch; both pass them on to _reservation_loop with their own way of evaluating a batch.
 def _run_batched(
     request: TuneRequest,
     objective: Objective,
