@@ -19,13 +19,24 @@ the parent's heap into the worker (measured under load: 5 such collections per w
 fresh ``rafnn report``, ~0.5 s of CPU each worker). They were live and stay live: nothing is
 leaked that would have been freed — a cycle among them that became garbage later is kept for
 the rest of the (short-lived) command.
+
+**Workers die with their parent.** Each worker asks Linux for the parent-death signal
+(``prctl(PR_SET_PDEATHSIG, SIGKILL)``, :func:`die_with_parent`) as it starts, then checks that
+its parent is still the process that started it (the parent may have died before the request):
+whatever ends the parent — ``kill -9`` or ``kill -TERM`` of its pid alone, a CI runner's
+timeout — the kernel kills every worker at once, instead of leaving them blocked on a queue no
+one reads. What a killed worker was writing is a temporary file, swept by a later write
+(:mod:`rafnn_cli._atomic`). Elsewhere than Linux the workers end when they next find the pool
+gone (the executor's own rule).
 """
 
 from __future__ import annotations
 
+import ctypes
 import gc
 import multiprocessing
 import os
+import signal
 import sys
 from collections.abc import Callable, Iterable
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -37,6 +48,21 @@ Result = TypeVar("Result")
 def worker_count(jobs: int | None) -> int:
     """``jobs``, or the machine's cores when None (at least 1)."""
     return max(1, jobs if jobs is not None else (os.cpu_count() or 1))
+
+
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def die_with_parent(parent: int) -> None:
+    """In a worker process started by process ``parent``: be killed (SIGKILL) when the parent
+    ends, and end now if it already has (a pool's ``initializer``; a no-op off Linux)."""
+    if not sys.platform.startswith("linux"):
+        return
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) != 0:
+        return  # refused (it is not, on Linux): the executor's own rule still ends an idle worker
+    if os.getppid() != parent:  # the parent died before the request: no signal will come
+        os._exit(1)
 
 
 class _Deferred(Future[Result]):
@@ -82,7 +108,12 @@ class Workers:
             for stream in (sys.stdout, sys.stderr):  # a child would flush its copy of what is buffered
                 stream.flush()
             gc.freeze()  # see the module docstring: the workers' collections leave the parent's objects alone
-            self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("fork"))
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.jobs,
+                mp_context=multiprocessing.get_context("fork"),
+                initializer=die_with_parent,
+                initargs=(os.getpid(),),
+            )
         return self._pool.submit(function, *args)
 
     def map(self, function: Callable[[Any], Result], items: Iterable[Any]) -> list[Result]:

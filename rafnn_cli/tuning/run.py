@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import os
 import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
@@ -16,7 +17,7 @@ from rafnn_cli.tuning.objective import Objective, check_default_score
 from rafnn_cli.tuning.outputs import TuneResult, write_outputs
 from rafnn_cli.tuning.request import TuneRequest, check_budget
 from rafnn_cli.tuning.space import load_search_space
-from rafnn_cli.tuning.storage import ReservationLock, StorageSpec, commit_storage, open_storage
+from rafnn_cli.tuning.storage import ReservationLock, StorageSpec, check_journal, commit_storage, open_storage
 from rafnn_cli.tuning.study import _quiet_optuna, check_existing_study, load_study, prepare_study
 from rafnn_cli.tuning.worker import (
     STOP,
@@ -46,6 +47,7 @@ def validate(request: TuneRequest) -> Objective:
         )
     cases = tuple(load_case(name, request.overrides) for name in request.cases)
     spec = StorageSpec.parse(request.storage, request.out)
+    check_journal(spec)  # a journal Optuna cannot read whole: named now, before any lock file is made
     if request.storage is not None and spec.lock_path is not None:  # a file storage: its folder must be writable
         check_writable(spec.lock_path.parent, "--storage")
     objective = Objective(request, space, cases)
@@ -126,7 +128,9 @@ def _run_jobs(
     if batch_unsupported(objective) is None:
         return _run_batched(request, objective, deadline, study, on_progress)
     context = get_context("spawn")
-    pool = ProcessPoolExecutor(request.jobs, mp_context=context, initializer=_start_evaluator, initargs=(request,))
+    pool = ProcessPoolExecutor(
+        request.jobs, mp_context=context, initializer=_start_evaluator, initargs=(request, os.getpid())
+    )
     with pool:
 
         def evaluate(batch: list[Any]) -> list[tuple[Any, Any]]:
@@ -203,6 +207,7 @@ def _tell_batch(
     except BaseException:
         for trial in batch:
             with contextlib.suppress(Exception):
+                trial.set_user_attr("outcome", "interrupted")  # run again by a later trial (RERUN_OUTCOMES)
                 study.tell(trial, state=TrialState.FAIL)
         raise
     for trial, (state, values) in zip(batch, results, strict=True):
@@ -216,10 +221,14 @@ def _tell_batch(
 _EVALUATOR: dict[str, Any] = {}
 
 
-def _start_evaluator(request: TuneRequest) -> None:
-    """Each ``--jobs`` process: the objective and a study handle, once."""
+def _start_evaluator(request: TuneRequest, parent: int) -> None:
+    """Each ``--jobs`` process: killed with its parent (``parent``'s pid), the objective and a
+    study handle, once."""
     import optuna
 
+    from rafnn_cli._workers import die_with_parent
+
+    die_with_parent(parent)
     from rafnn_cli.tuning.study import make_pruner
 
     _quiet_optuna()

@@ -104,8 +104,8 @@ def _trial_batched_backend(path: str, lock: _FlockJournalLock) -> Any:
     under the journal's lock, whole lines) before the call returns, so every process reads it
     back at once and a killed process (SIGKILL) loses nothing: the kernel holds the written
     pages. Only the ``fsync`` — what protects against a crash of the machine itself — is
-    batched, by :func:`commit_storage`: a power cut may lose the last second of trials (the
-    journal stays a valid prefix: a torn last line is ignored when read).
+    batched, by :func:`commit_storage`: a power cut may lose the last second of trials and
+    leave a torn last line, which :func:`check_journal` names before anything appends to it.
     """
     import json
 
@@ -142,6 +142,39 @@ def commit_storage(storage: Any, force: bool = False) -> None:
     sync = getattr(backend, "sync", None)
     if callable(sync):
         sync(force)
+
+
+def check_journal(spec: StorageSpec) -> None:
+    """Refuse, before any file is written or locked, a journal file that Optuna cannot read
+    whole: not UTF-8 JSON records one per line, or a last record cut short (a write that never
+    finished: appending to it would make the journal unreadable). The :class:`InputError` names
+    the file and line, and says where the whole records end."""
+    if spec.kind != "journal":
+        return
+    import json
+
+    path = Path(spec.url)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return
+    except OSError as error:
+        raise InputError(str(path), f"cannot read the tuning journal ({error.strerror or error})") from None
+    offset = 0
+    for number, line in enumerate(data.splitlines(keepends=True), 1):
+        if not line.endswith(b"\n"):
+            raise InputError(
+                str(path),
+                f"line {number}: the journal's last record is cut short (a write that did not finish); "
+                f"the records before it end at byte {offset}: `truncate -s {offset}` a copy to resume from them",
+            )
+        try:
+            record = json.loads(line)
+        except ValueError:
+            record = None
+        if not isinstance(record, dict) or "op_code" not in record:
+            raise InputError(str(path), f"line {number}: not a record of an Optuna journal (a damaged or foreign file)")
+        offset += len(line)
 
 
 def open_storage(spec: StorageSpec) -> optuna.storages.BaseStorage:

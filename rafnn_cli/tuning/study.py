@@ -70,19 +70,67 @@ def make_sampler(objective: Objective, seed: int) -> optuna.samplers.BaseSampler
     return constrained_cma_sampler(objective.space.default_params, seed)
 
 
+RERUN_OUTCOMES = ("abandoned", "interrupted")
+"""Outcomes of a trial that never finished (its worker killed, or Ctrl-C): its parameters are
+run again by a later trial (``rerun_of``), and it does not count in :func:`trial_index`."""
+
+
+def trial_index(study: optuna.Study, number: int) -> int:
+    """Trial ``number``'s place among the trials that count: the earlier trials, less those that
+    never finished (:data:`RERUN_OUTCOMES`). An uninterrupted study and one killed and resumed
+    give the same index to the trials that make up the same sequence."""
+    return sum(
+        1
+        for t in study.get_trials(deepcopy=False)
+        if t.number < number and t.user_attrs.get("outcome") not in RERUN_OUTCOMES
+    )
+
+
+def per_trial_seed(seed: int, index: int) -> int:
+    """The sampler's seed for the trial at ``index`` (:func:`trial_index`) of a study seeded ``seed``."""
+    import numpy as np
+
+    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
+
+
 def constrained_cma_sampler(start: dict[str, float], seed: int) -> optuna.samplers.BaseSampler:
     """CMA-ES started at the defaults (``x0``), step ``CMA_SIGMA0`` of each range, that ranks
-    infeasible trials after every feasible one (by their violation), as Deb's rule does.
+    infeasible trials after every feasible one (by their violation), as Deb's rule does, and
+    that is seeded per trial.
 
     Optuna's CMA-ES ignores constraints; it reads the COMPLETE trials through ``_get_trials``
     (optuna 5.1), which is where the ranking goes. The trials themselves keep their true values.
+
+    Optuna's CMA-ES draws each trial's seed from one random stream that starts again at ``seed``
+    in every process, and adds the trial's number: a study stopped after k trials and resumed
+    would sample other points than one run through. Here the stream is seeded again before each
+    trial from ``seed`` and the trial's :func:`trial_index`, which also stands in for the trial's
+    number, so a resumed study (a killed trial run again) samples exactly what an uninterrupted
+    one does. The optimizer's state itself is kept in the trials (Optuna's own).
     """
     import copy
 
     import optuna
+    from optuna.samplers._lazy_random_state import LazyRandomState
     from optuna.trial import TrialState
 
     class ConstrainedCmaEsSampler(optuna.samplers.CmaEsSampler):
+        def sample_relative(
+            self, study: optuna.Study, trial: optuna.trial.FrozenTrial, search_space: dict[str, Any]
+        ) -> dict[str, Any]:
+            index = trial_index(study, trial.number)
+            self._cma_rng = LazyRandomState(per_trial_seed(seed, index))
+            counted = copy.copy(trial)  # shallow: the number its seed is drawn with
+            counted.number = index
+            return super().sample_relative(study, counted, search_space)
+
+        def sample_independent(
+            self, study: optuna.Study, trial: optuna.trial.FrozenTrial, param_name: str, distribution: Any
+        ) -> Any:
+            index = trial_index(study, trial.number)
+            self._independent_sampler = optuna.samplers.RandomSampler(seed=per_trial_seed(seed, index) ^ 1)
+            return super().sample_independent(study, trial, param_name, distribution)
+
         def _get_trials(self, study: optuna.Study) -> list[optuna.trial.FrozenTrial]:
             complete = [t for t in study._get_trials(deepcopy=False, use_cache=True) if t.state == TrialState.COMPLETE]
             feasible = [t.value for t in complete if _violation(t) == 0.0 and t.value is not None]
