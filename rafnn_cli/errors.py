@@ -26,3 +26,11 @@ class InputError(RafnnError):
 
     def __reduce__(self) -> tuple[type[InputError], tuple[str, str]]:  # raised in a worker process
         return (type(self), (self.where, self.reason))
+
+
+def print_warning(message: str) -> None:
+    """``warning: message`` on stderr: output, not progress, so printed on a terminal or not and
+    whatever ``--quiet`` says (the command goes on)."""
+    import sys
+
+    print(f"warning: {message}", file=sys.stderr, flush=True)

@@ -26,7 +26,7 @@ from rafnn_cli.analysis.claims import ClaimResult, ClaimSettings, check_claims
 from rafnn_cli.analysis.metrics import MetricsSettings, compute_available, headline_names
 from rafnn_cli.case_tables import CLAIMS_DEFAULTS
 from rafnn_cli.config import Case, GainSet, Perturbation, with_spec
-from rafnn_cli.errors import InputError
+from rafnn_cli.errors import InputError, print_warning
 from rafnn_cli.sim.specs import SensorModel, triple
 
 Progress = Callable[[str], None]
@@ -202,9 +202,9 @@ class PendingRuns:
         records = []
         for index, (request, future) in enumerate(zip(self.requests, self.futures, strict=True), 1):
             made = future.result()
+            for message in made.warnings:  # output, not progress: shown off a terminal and when quiet
+                print_warning(message)
             if progress:
-                for message in made.warnings:
-                    progress(f"warning: {message}")
                 outcome = made.outcome
                 state = "reused" if outcome.reused else f"{outcome.status} in {outcome.seconds:.2f} s"
                 progress(f"{label(index, request)}: {state}")

@@ -25,7 +25,7 @@ from rafnn_cli._tables import Table, read_table
 from rafnn_cli._toml import load_toml
 from rafnn_cli.analysis.claims import ClaimResult, check_claims
 from rafnn_cli.config import Case, GainSet, load_case, load_gain_set
-from rafnn_cli.errors import InputError
+from rafnn_cli.errors import InputError, print_warning
 
 if TYPE_CHECKING:
     from rafnn_cli._workers import Workers
@@ -418,7 +418,7 @@ def run_equal_budget(
     for controller in (SUBJECT, *RIVALS):
         for case in cases:
             request = runner.RunRequest(case, gain_sets[controller], seed)
-            outcome = runner.run_to_log(request, out / world.name / "equal-budget", reuse=reuse)
+            outcome = runner.run_to_log(request, out / world.name / "equal-budget", reuse=reuse, warn=print_warning)
             if progress:
                 state = "reused" if outcome.reused else f"{outcome.status} in {outcome.seconds:.2f} s"
                 progress(f"[{world.name} equal budget {len(records) + 1}/{total}] {case.name}/{controller}: {state}")
