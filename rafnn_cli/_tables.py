@@ -36,6 +36,10 @@ T = TypeVar("T")
 NonNegative = Annotated[float, Meta(ge=0)]
 Positive = Annotated[float, Meta(gt=0)]
 NonPositive = Annotated[float, Meta(le=0)]
+SEED_MAX = 2**32 - 1
+"""The largest seed: every seed (``--seed`` of each command, a pipeline's ``seed``) is 0 … 2³²−1,
+what every random stream it feeds takes (NumPy's generators and Optuna's samplers)."""
+Seed = Annotated[int, Meta(ge=0, le=SEED_MAX)]
 
 
 class Table(msgspec.Struct, frozen=True, forbid_unknown_fields=True):

@@ -23,6 +23,7 @@ from typer._click import exceptions as click_exceptions
 from typer.core import TyperGroup
 
 from rafnn_cli._output import OutputFormat, Progress, emit, format_option, plain, table
+from rafnn_cli._tables import SEED_MAX
 from rafnn_cli.case_tables import METRICS_DEFAULTS
 from rafnn_cli.errors import InputError
 
@@ -155,7 +156,9 @@ GainsOption = Annotated[
     list[str] | None,
     typer.Option(
         "--gains",
-        help="Gain set name (data/gains/<controller>/<name>.toml) or a gain file; repeatable. Default: default.",
+        help="Gain set NAME (data/gains/<controller>/NAME.toml) for every controller run (each must have it), "
+        "CONTROLLER=NAME for one controller, or a gain file (for the controller it names); repeatable. "
+        "Default: default.",
     ),
 ]
 SetOption = Annotated[
@@ -163,12 +166,22 @@ SetOption = Annotated[
     typer.Option("--set", help="Override a case value: section.key=value (TOML value), repeatable."),
 ]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")]
-SeedOption = Annotated[int, typer.Option("--seed", help="Seed of everything random (sensor noise, NN centres).")]
+
+
+def seed_option(help: str) -> Any:
+    """The ``--seed`` option of every command: one range, 0 … 2³²−1 (:data:`rafnn_cli._tables.SEED_MAX`)."""
+    return typer.Option("--seed", min=0, max=SEED_MAX, help=f"{help} 0 to 2^32-1.")
+
+
+SeedOption = Annotated[int, seed_option("Seed of everything random (sensor noise, NN centres).")]
 RunsOption = Annotated[
     Path,
     typer.Option("--runs", help="The run store: RUNS/<case>/<controller>/<hash16>.mcap, one log per configuration."),
 ]
 TextOrJson = Annotated[OutputFormat, format_option(OutputFormat.text, OutputFormat.json)]
+ReferenceTopicOption = Annotated[
+    str, typer.Option("--reference-topic", help="The desired trajectory's topic (JointState or controller state).")
+]
 RateOption = Annotated[
     str | None,
     typer.Option(
@@ -280,7 +293,7 @@ TableFormat = Annotated[
 
 
 def parse_tolerance(text: str) -> float:
-    """``5%`` or ``0.05`` → 0.05."""
+    """``5%`` or ``0.05`` → 0.05; a bare number above 1 is refused (``5`` is not 500 %)."""
     raw = text.strip()
     try:
         value = float(raw[:-1]) / 100 if raw.endswith("%") else float(raw)
@@ -288,6 +301,8 @@ def parse_tolerance(text: str) -> float:
         raise InputError("--tolerance", f"expected a fraction or a percentage like 5%, got {text!r}") from None
     if not (value >= 0 and value < float("inf")):
         raise InputError("--tolerance", f"must be >= 0, got {text!r}")
+    if not raw.endswith("%") and value > 1:
+        raise InputError("--tolerance", f"a bare number is a fraction (at most 1): write {raw}% or {value / 100:g}")
     return value
 
 
@@ -317,7 +332,9 @@ def compare(
     baseline: Annotated[
         Path | None, typer.Option("--baseline", help="Gate: exit 1 when a metric is worse than this baseline.")
     ] = None,
-    tolerance: Annotated[str, typer.Option("--tolerance", help="Allowed worsening, e.g. 5% or 0.05.")] = "5%",
+    tolerance: Annotated[
+        str, typer.Option("--tolerance", help="Allowed worsening: a percentage (5%) or a fraction up to 1 (0.05).")
+    ] = "5%",
     gate_metrics: Annotated[
         list[str] | None, typer.Option("--metric", help="Gate only these metrics (repeatable). Default: all.")
     ] = None,
@@ -907,9 +924,7 @@ def tune(
     ] = None,
     trials: Annotated[int, typer.Option("--trials", help="Complete trials the study should hold.")] = 200,
     timeout: Annotated[float | None, typer.Option("--timeout", help="Stop asking for trials after this [s].")] = None,
-    seed: Annotated[
-        int, typer.Option("--seed", help="Sampler seed: the same seed and --jobs give the same trials.")
-    ] = 0,
+    seed: Annotated[int, seed_option("Sampler seed: the same seed and --jobs give the same trials.")] = 0,
     jobs: Annotated[
         int, typer.Option("--jobs", help="Trials evaluated in parallel, one process each, on this machine.")
     ] = 1,
@@ -1260,6 +1275,7 @@ def plot(
     out: Annotated[
         Path | None, typer.Option("--out", help="Output file, .svg or .png. Default: LOG with .svg.")
     ] = None,
+    reference_topic: ReferenceTopicOption = "/reference",
     quiet: QuietOption = False,
 ) -> None:
     """Draw one run as the report does: q with q_d, the tracking error e and the torque τ, per joint."""
@@ -1269,7 +1285,7 @@ def plot(
     log = log_argument(log)
     target = out or log.with_suffix(".svg")
     Progress(quiet)(f"plot: drawing {log}")
-    plot_log(log, target)
+    plot_log(log, target, reference_topic=reference_topic)
     typer.echo(f"plot: {target}")
 
 
@@ -1290,6 +1306,7 @@ def export(
         ExportFormat | None, typer.Option("--format", help="Time series as csv or parquet (with --out).")
     ] = None,
     out: Annotated[Path | None, typer.Option("--out", help="Where --format writes the time series.")] = None,
+    reference_topic: ReferenceTopicOption = "/reference",
     quiet: QuietOption = False,
 ) -> None:
     """Export what a log holds: the URDF, a ROS 2 copy, the time series (one row per sample)."""
@@ -1310,11 +1327,11 @@ def export(
         typer.echo(f"export: {urdf}")
     if ros2 is not None:
         progress(f"export: writing the ROS 2 copy of {log}")
-        exporting.export_ros2(log, ros2)
+        exporting.export_ros2(log, ros2, reference_topic=reference_topic)
         typer.echo(f"export: {ros2}")
     if table_format is not None and out is not None:
         progress(f"export: writing the time series of {log}")
-        exporting.export_table(log, out, table_format.value)
+        exporting.export_table(log, out, table_format.value, reference_topic=reference_topic)
         typer.echo(f"export: {out}")
 
 

@@ -56,24 +56,41 @@ def resolve_gain_sets(controller_names: Sequence[str], gains: Sequence[str]) -> 
 def override_gain_sets(current: Mapping[str, GainSet], gains: Sequence[str]) -> dict[str, GainSet]:
     """``current`` (controller → gain set) with ``--gains`` values applied, in order.
 
-    A gain *file* applies to the controller it names (which must be one of ``current``); a gain-set
-    *name* applies to every controller that has a gain set of that name (``--controller all --gains
-    paper-literal`` changes RAFNN only) and must exist for at least one of them.
+    One rule for every controller, case and time model: a value names the controllers it is for,
+    and each of them must have it. A gain *file* is for the controller it names; ``CONTROLLER=NAME``
+    is gain set NAME for that one controller; a bare gain-set *name* is for every controller in
+    ``current``. Naming a controller that is not in ``current``, or a set one of them does not
+    have, is an :class:`InputError` (nothing falls back to ``default`` silently).
     """
     chosen = dict(current)
     names = list(current)
     for value in gains:
         named = gain_file_controller(value)
-        if named is None:
-            having = [c for c in names if value in known_gain_sets(c)]
-            if not having:
-                load_gain_set(names[0], value)  # the error names the known sets
-            for controller in having:
-                chosen[controller] = load_gain_set(controller, value)
-        elif named not in chosen:
-            raise InputError("--gains", f"{value} is a gain file for {named!r}, which is not being run")
-        else:
+        if named is not None:
+            if named not in chosen:
+                raise InputError("--gains", f"{value} is a gain file for {named!r}, which is not being run")
             chosen[named] = load_gain_set(named, value)
+            continue
+        target, _, set_name = value.partition("=")
+        if set_name:
+            if target not in chosen:
+                raise InputError(
+                    "--gains", f"{value}: controller {target!r} is not being run (run: {', '.join(names)})"
+                )
+            chosen[target] = load_gain_set(target, set_name)
+            continue
+        lacking = [c for c in names if value not in known_gain_sets(c)]
+        if len(lacking) == len(names):
+            load_gain_set(names[0], value)  # the error names the known sets
+        if lacking:
+            having = [c for c in names if c not in lacking]
+            raise InputError(
+                "--gains",
+                f"no gain set {value!r} for {', '.join(lacking)} (a name is for every controller run); "
+                f"give it to one as CONTROLLER={value}, e.g. {having[0]}={value}",
+            )
+        for controller in names:
+            chosen[controller] = load_gain_set(controller, value)
     return chosen
 
 

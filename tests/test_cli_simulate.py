@@ -135,9 +135,17 @@ def test_help_does_not_import_heavy_libraries() -> None:
     assert loaded == ""
 
 
-def test_a_gain_set_name_applies_to_the_controllers_that_have_it(tmp_path: Path) -> None:
+def test_controller_equals_name_applies_a_gain_set_to_that_controller(tmp_path: Path) -> None:
     result = invoke(
-        "simulate", "--gains", "paper-literal", "--duration", "0.5", "--runs", tmp_path / "runs", "--format", "json"
+        "simulate",
+        "--gains",
+        "rafnn=paper-literal",
+        "--duration",
+        "0.5",
+        "--runs",
+        tmp_path / "runs",
+        "--format",
+        "json",
     )
     assert result.exit_code == 0, result.stderr
     gain_sets = {run["controller"]: run["gain_set"] for run in json.loads(result.stdout)}

@@ -21,6 +21,7 @@ from rafnn_cli.logs.runlog import (
     DEFAULT_START_EPOCH_NS,
     METADATA_NAME,
     NANOSECONDS,
+    REFERENCE_TOPIC,
     TF_RATE,
     URDF_ATTACHMENT,
     URDF_MEDIA_TYPE,
@@ -45,11 +46,12 @@ def export_urdf(log: Path, out: Path) -> None:
     write_bytes(out, data, where="--urdf")
 
 
-def export_table(log: Path, out: Path, table_format: str) -> None:
-    """Write the log's frame (one row per joint-state sample) as CSV or Parquet."""
+def export_table(log: Path, out: Path, table_format: str, *, reference_topic: str = REFERENCE_TOPIC) -> None:
+    """Write the log's frame (one row per joint-state sample) as CSV or Parquet; the reference
+    (``ref_*`` columns) is read from ``reference_topic``."""
     if table_format not in TABLE_FORMATS:
         raise InputError("--format", f"{table_format!r} is not one of {', '.join(TABLE_FORMATS)}")
-    frame = read_run_log(log).frame
+    frame = read_run_log(log, reference_topic=reference_topic).frame
     buffer = io.BytesIO()
     if table_format == "csv":
         frame.write_csv(buffer, float_precision=None)
@@ -58,11 +60,12 @@ def export_table(log: Path, out: Path, table_format: str) -> None:
     write_bytes(out, buffer.getvalue(), where="--out")
 
 
-def export_ros2(log: Path, out: Path) -> None:
+def export_ros2(log: Path, out: Path, *, reference_topic: str = REFERENCE_TOPIC) -> None:
     """Write a ROS 2 (``ros2`` profile, CDR) copy of every channel of the log (topics and types:
     :data:`ROS2_TOPICS`); the URDF attachment and the ``rafnn.run`` record are copied. Times
-    are the log's (start epoch + simulated time)."""
-    run_log = read_run_log(log)
+    are the log's (start epoch + simulated time). The reference is read from ``reference_topic``
+    (a foreign log's) and written as ``/reference``."""
+    run_log = read_run_log(log, reference_topic=reference_topic)
     scan = scan_log(log, keep_attachment=lambda name: name == URDF_ATTACHMENT)
     records = [values for name, values in scan.metadata if name == METADATA_NAME]
     urdf_text = scan.attachments[-1].data.decode() if scan.attachments else None

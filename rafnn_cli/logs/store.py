@@ -194,21 +194,47 @@ def mark_latest(root: Path, case: str, controller: str, path: Path, metadata: di
     write_text(target, text, where="--runs")
 
 
-def latest_name(folder: Path) -> str | None:
-    """The file name ``latest.json`` in ``folder`` points at (None: none, or unreadable)."""
+def read_latest(folder: Path) -> str | None:
+    """The file name ``latest.json`` in ``folder`` points at; None when there is no such file.
+
+    A pointer that cannot be read, is not the JSON object :func:`mark_latest` writes, or names
+    anything but a file in ``folder`` itself (``../x.mcap``, an absolute path, a link leading out
+    of the folder) raises :class:`InputError` naming it.
+    """
+    pointer_path = folder / LATEST_FILE
     try:
-        pointer = json.loads((folder / LATEST_FILE).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        text = pointer_path.read_text(encoding="utf-8")
+    except FileNotFoundError:
         return None
+    except (OSError, UnicodeDecodeError) as error:
+        reason = getattr(error, "strerror", None) or str(error)
+        raise InputError(str(pointer_path), f"malformed: cannot be read ({reason})") from None
+    try:
+        pointer = json.loads(text)
+    except ValueError as error:
+        raise InputError(str(pointer_path), f"malformed: not JSON ({error})") from None
     name = pointer.get("log") if isinstance(pointer, dict) else None
-    return name if isinstance(name, str) else None
+    if not isinstance(name, str):
+        raise InputError(str(pointer_path), "malformed: expected a JSON object with a string 'log'")
+    target = folder / name
+    if not name or name in (".", "..") or any(c in name for c in "/\\") or target.resolve().parent != folder.resolve():
+        raise InputError(str(pointer_path), f"'log' may only name a file in its folder, got {name!r}")
+    return name
+
+
+def latest_name(folder: Path) -> str | None:
+    """The file name ``latest.json`` in ``folder`` points at (None: none, malformed, or outside the folder)."""
+    try:
+        return read_latest(folder)
+    except InputError:
+        return None
 
 
 def log_argument(path: Path) -> Path:
     """A log given on the command line: a file as it is, a store folder ``RUNS/<case>/<controller>`` as its latest."""
     if not path.is_dir():
         return path
-    name = latest_name(path)
+    name = read_latest(path)
     if name is None:
         raise InputError(
             str(path), f"a folder without {LATEST_FILE}: give a log file, or a RUNS/<case>/<controller> folder"

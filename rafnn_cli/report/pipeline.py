@@ -18,7 +18,7 @@ import msgspec
 from msgspec import Meta
 
 from rafnn_cli._resources import resource_dir
-from rafnn_cli._tables import Entries, NonNegative, Positive, Table, read_table
+from rafnn_cli._tables import Entries, NonNegative, Positive, Seed, Table, read_table
 from rafnn_cli._toml import load_toml
 from rafnn_cli.analysis.worlds import World, load_world
 from rafnn_cli.config import Case, GainSet, load_case, load_gain_set
@@ -133,7 +133,7 @@ class ReportTable(Table, frozen=True, kw_only=True):
     """``[report]``."""
 
     title: str = "RAFNN vs NN vs PID"
-    seed: Annotated[int, Meta(ge=0)] = 0
+    seed: Seed = 0
     runs: str = "runs"
     duration: Positive | None = None  # [s] overrides every case's
     worlds: tuple[str, ...] = ()

@@ -156,8 +156,8 @@ def check_journal(spec: StorageSpec) -> None:
     path = Path(spec.url)
     try:
         data = path.read_bytes()
-    except FileNotFoundError:
-        return
+    except (FileNotFoundError, NotADirectoryError):
+        return  # a new journal (or a folder that cannot hold one, named by the writability check)
     except OSError as error:
         raise InputError(str(path), f"cannot read the tuning journal ({error.strerror or error})") from None
     offset = 0
