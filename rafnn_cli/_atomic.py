@@ -4,7 +4,8 @@ Every artifact rafnn writes (logs, reports, metrics, baselines, tuning outputs, 
 through here. The temporary file sits next to the target (same file system, so the rename is
 atomic), is created with the usual ``0666 & ~umask`` permissions, and is removed on any error,
 leaving an existing target untouched. An ``OSError`` becomes an :class:`InputError` naming
-``where`` (the option or file the user can fix).
+``where`` (the option or file the user can fix); one for want of permission or on a read-only
+file system is a :class:`NotWritable`.
 
 A writer killed by ``kill -9`` cannot remove its temporary file. The next write into the same
 folder sweeps such leftovers: only names of this module's pattern (``.<name>.<pid>.<8 hex>.tmp``),
@@ -97,8 +98,18 @@ def _fsync_directory(directory: Path) -> None:
 _NO_HARD_LINKS = {errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EMLINK, errno.ENOSYS}
 
 
+_READ_ONLY = {errno.EACCES, errno.EPERM, errno.EROFS}
+
+
+class NotWritable(InputError):
+    """``path`` cannot be written where it would go: no permission, or a read-only file system.
+    A cache or a pointer that is only kept for speed may go without (it catches this); a file the
+    command must write is bad input naming it."""
+
+
 def _failure(where: str, path: Path, error: OSError) -> InputError:
-    return InputError(where, f"cannot write {path} ({error.strerror or error})")
+    kind = NotWritable if error.errno in _READ_ONLY else InputError
+    return kind(where, f"cannot write {path} ({error.strerror or error})")
 
 
 def _write_bytes(stream: IO[bytes], content: bytes) -> None:

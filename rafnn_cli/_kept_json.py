@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from rafnn_cli._atomic import write_text
+from rafnn_cli._atomic import NotWritable, write_text
 
 
 def text_sha256(text: str) -> str:
@@ -60,7 +60,13 @@ class KeptJson:
             return None
 
     def write(self, path: Path, key: str, body: Any, *, where: str = "--runs") -> None:
-        """Keep ``body`` under ``key`` in ``path`` (atomically; ``where`` names it in an error)."""
+        """Keep ``body`` under ``key`` in ``path`` (atomically; ``where`` names it in an error).
+
+        Where ``path`` cannot be written for want of permission (a read-only store), nothing is
+        kept: the value is computed again the next time, as after any miss."""
         document = {"format": self.format, self.key_field: key, "sha256": self.digest(body), self.body_field: body}
         text = json.dumps(document, indent=self.indent, ensure_ascii=self.ensure_ascii)
-        write_text(path, text + "\n", where=where, durable=False)  # a torn file does not verify
+        try:
+            write_text(path, text + "\n", where=where, durable=False)  # a torn file does not verify
+        except NotWritable:
+            return

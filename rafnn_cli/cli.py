@@ -390,7 +390,7 @@ def compare(
         from rafnn_cli.analysis import baseline as gate
 
         gate.check_baseline_target(save_baseline, replace=force)
-    _check_compare_targets(runs, out)
+    _check_compare_targets(out)
     # every metric where the output holds them (metrics.json, a baseline, the whole gate); else the
     # headline set (the table and the claims) and the gated metrics only
     whole = output_format is OutputFormat.json or out is not None or save_baseline is not None
@@ -487,10 +487,11 @@ def _compare_inputs(
     )
 
 
-def _check_compare_targets(runs: Path, out: Path | None) -> None:
+def _check_compare_targets(out: Path | None) -> None:
+    """``--out`` can take files (the run store is checked where a log must go: one whose logs are
+    all reused may be read-only)."""
     from rafnn_cli import runner
 
-    runner.check_writable(runs, where="--runs")
     if out is not None:
         runner.check_writable(out)
 

@@ -224,6 +224,9 @@ def start_runs(
     roots = [out] * len(requests) if isinstance(out, Path) else list(out)
     here = Workers(1)  # a log that is there is only verified and read: not worth a worker
     stored = [_stored(request, root) if reuse else None for request, root in zip(requests, roots, strict=True)]
+    for request, root, digest in zip(requests, roots, stored, strict=True):
+        if digest is None:  # a log to make (a store whose logs are all reused may be read-only)
+            _check_log_folder(request, root)
     if workers.parallel and None in stored:
         from rafnn_cli.provenance import git_commit, package_versions
 
@@ -235,6 +238,17 @@ def start_runs(
         for request, root, digest in zip(requests, roots, stored, strict=True)
     ]
     return PendingRuns(list(requests), futures)
+
+
+def _check_log_folder(request: runner.RunRequest, root: Path) -> None:
+    """Bad input naming the folder, before anything runs, when ``request``'s log cannot be written there."""
+    from rafnn_cli.logs.store import log_folder
+
+    folder = log_folder(root, request.case.name, request.controller_name)
+    try:
+        runner.check_writable(folder, where="--runs")
+    except InputError as error:
+        raise InputError("--runs", f"the log of {_run_name(request)} must be written: {error.reason}") from None
 
 
 def _stored(request: runner.RunRequest, root: Path) -> str | None:

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from rafnn_cli._atomic import link_into_place, write_temporary, write_text
+from rafnn_cli._atomic import NotWritable, link_into_place, write_temporary, write_text
 from rafnn_cli._names import checked_name
 from rafnn_cli.errors import InputError
 
@@ -174,7 +174,8 @@ def _replace(temporary: Path, target: Path) -> None:
 
 
 def mark_latest(root: Path, case: str, controller: str, path: Path, metadata: dict[str, Any]) -> None:
-    """Point ``latest.json`` of ``case × controller`` at ``path`` (last writer wins)."""
+    """Point ``latest.json`` of ``case × controller`` at ``path`` (last writer wins; a folder
+    that cannot be written keeps its pointer: reusing a read-only store's logs writes nothing)."""
     folder = log_folder(root, case, controller)
     pointer = {
         "format": LATEST_FORMAT,
@@ -191,7 +192,10 @@ def mark_latest(root: Path, case: str, controller: str, path: Path, metadata: di
             return  # already points there: a reused log costs no write (and no fsync)
     except (OSError, UnicodeDecodeError):
         pass  # none yet, or unreadable: write it
-    write_text(target, text, where="--runs")
+    try:
+        write_text(target, text, where="--runs")
+    except NotWritable:
+        return  # a read-only store (an archive, a mount) keeps the pointer it has
 
 
 def read_latest(folder: Path) -> str | None:

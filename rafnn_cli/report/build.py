@@ -812,8 +812,7 @@ def _report_inputs(options: ReportOptions) -> _ReportInputs:
     equal_budget_folder = options.tuned if options.tuned and is_equal_budget_folder(options.tuned) else None
     study = read_tuning_folder(options.tuned) if options.tuned and equal_budget_folder is None else None
     runs = options.runs if options.runs is not None else pipeline.runs
-    runner.check_writable(options.out)
-    runner.check_writable(runs, where="--runs")
+    runner.check_writable(options.out)  # the run store: where a log must be written (it may be read-only)
     for gain_set in pipeline.gain_sets.values():
         runner.build_controller(gain_set)  # every gain table valid before anything runs
     return _ReportInputs(pipeline, study, equal_budget_folder, runs)
