@@ -81,7 +81,9 @@ def test_a_reused_comparison_reads_each_log_once_with_the_same_numbers(tmp_path:
     ]
 
 
-def test_a_damaged_log_met_by_a_comparison_is_reported_kept_and_made_again(tmp_path: Path) -> None:
+def test_a_damaged_log_met_by_a_comparison_is_reported_kept_and_made_again(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     case = load_case("simulation", duration=0.2)
     gain_sets = runner.resolve_gain_sets(["pid"], ())
     first = run_comparison([case], gain_sets, seed=0, out=tmp_path).records[0]
@@ -89,7 +91,10 @@ def test_a_damaged_log_met_by_a_comparison_is_reported_kept_and_made_again(tmp_p
     data[len(data) // 2] ^= 0x10
     first.log.write_bytes(bytes(data))
     messages: list[str] = []
+    capsys.readouterr()
     again = run_comparison([case], gain_sets, seed=0, out=tmp_path, progress=messages.append).records[0]
     assert not again.reused and again.log == first.log.with_name(f"{first.config_hash[:16]}-1.mcap")
     assert _numbers(again.metrics) == _numbers(first.metrics) and first.log.read_bytes() == bytes(data)
-    assert any("warning" in m and str(first.log) in m for m in messages)
+    warnings = [line for line in capsys.readouterr().err.splitlines() if line.startswith("warning: ")]
+    assert len(warnings) == 1 and str(first.log) in warnings[0]  # output on stderr, not progress
+    assert not any("warning" in m for m in messages)
