@@ -116,3 +116,20 @@ def test_report_reuses_a_read_only_store(tmp_path: Path) -> None:
         assert second == first.replace(str(tmp_path / "first"), str(tmp_path / "again"))
     finally:
         _restore(runs)
+
+
+def test_a_read_only_store_keeps_its_latest_pointer(tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    longer = [a if a != "case.duration=0.3" else "case.duration=0.4" for a in SHORT]
+    for args in (SHORT, longer):  # latest.json ends pointing at the 0.4-s log
+        made = _rafnn("compare", *args, "--runs", runs)
+        assert made.returncode == 0, made.stderr
+    pointer = runs / "simulation" / "pid" / "latest.json"
+    _make_read_only(runs)
+    try:
+        before = _contents(runs)
+        again = _rafnn("compare", *SHORT, "--runs", runs, read_only=True)  # reuses the 0.3-s log
+        assert again.returncode == 0, again.stderr
+        assert _contents(runs) == before and pointer.is_file()
+    finally:
+        _restore(runs)
