@@ -22,12 +22,12 @@ the rest of the (short-lived) command.
 
 **Workers die with their parent.** Each worker asks Linux for the parent-death signal
 (``prctl(PR_SET_PDEATHSIG, SIGKILL)``, :func:`die_with_parent`) as it starts, then checks that
-its parent is still the process that started it (the parent may have died before the request):
+its parent is still the process that started it (the parent may have died before it asked):
 whatever ends the parent — ``kill -9`` or ``kill -TERM`` of its pid alone, a CI runner's
 timeout — the kernel kills every worker at once, instead of leaving them blocked on a queue no
 one reads. What a killed worker was writing is a temporary file, swept by a later write
-(:mod:`rafnn_cli._atomic`). Elsewhere than Linux the workers end when they next find the pool
-gone (the executor's own rule).
+(:mod:`rafnn_cli._atomic`). Elsewhere than Linux there is no such signal: a worker may outlive a
+parent killed alone (a group kill or Ctrl-C still ends both).
 """
 
 from __future__ import annotations
@@ -60,8 +60,8 @@ def die_with_parent(parent: int) -> None:
         return
     libc = ctypes.CDLL(None, use_errno=True)
     if libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) != 0:
-        return  # refused (it is not, on Linux): the executor's own rule still ends an idle worker
-    if os.getppid() != parent:  # the parent died before the request: no signal will come
+        return  # refused (Linux does not): as off Linux
+    if os.getppid() != parent:  # the parent died before the signal was asked for: none will come
         os._exit(1)
 
 
