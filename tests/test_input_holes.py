@@ -181,7 +181,7 @@ def test_a_bare_tolerance_above_one_is_refused(tmp_path: Path, value: str) -> No
 
 
 def test_a_tolerance_is_a_percentage_or_a_fraction() -> None:
-    from rafnn_cli.cli import parse_tolerance
+    from rafnn_cli.commands.compare import parse_tolerance
 
     assert parse_tolerance("5%") == pytest.approx(0.05)
     assert parse_tolerance("0.05") == 0.05
