@@ -18,11 +18,12 @@ import functools
 from collections.abc import Callable
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated, ParamSpec, TypeVar
+from typing import Annotated, Any, ParamSpec, TypeVar
 
 import typer
 
 from rafnn_cli._output import OutputFormat, Progress, emit, format_option
+from rafnn_cli._tables import SEED_MAX
 from rafnn_cli._usage_errors import OneLineErrorsGroup
 from rafnn_cli.case_tables import METRICS_DEFAULTS
 from rafnn_cli.errors import InputError
@@ -86,7 +87,9 @@ GainsOption = Annotated[
     list[str] | None,
     typer.Option(
         "--gains",
-        help="Gain set name (data/gains/<controller>/<name>.toml) or a gain file; repeatable. Default: default.",
+        help="Gain set NAME (data/gains/<controller>/NAME.toml) for every controller run (each must have it), "
+        "CONTROLLER=NAME for one controller, or a gain file (for the controller it names); repeatable. "
+        "Default: default.",
     ),
 ]
 SetOption = Annotated[
@@ -94,12 +97,22 @@ SetOption = Annotated[
     typer.Option("--set", help="Override a case value: section.key=value (TOML value), repeatable."),
 ]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")]
-SeedOption = Annotated[int, typer.Option("--seed", help="Seed of everything random (sensor noise, NN centres).")]
+
+
+def seed_option(help: str) -> Any:
+    """The ``--seed`` option of every command: one range, 0 … 2³²−1 (:data:`rafnn_cli._tables.SEED_MAX`)."""
+    return typer.Option("--seed", min=0, max=SEED_MAX, help=f"{help} 0 to 2^32-1.")
+
+
+SeedOption = Annotated[int, seed_option("Seed of everything random (sensor noise, NN centres).")]
 RunsOption = Annotated[
     Path,
     typer.Option("--runs", help="The run store: RUNS/<case>/<controller>/<hash16>.mcap, one log per configuration."),
 ]
 TextOrJson = Annotated[OutputFormat, format_option(OutputFormat.text, OutputFormat.json)]
+ReferenceTopicOption = Annotated[
+    str, typer.Option("--reference-topic", help="The desired trajectory's topic (JointState or controller state).")
+]
 RateOption = Annotated[
     str | None,
     typer.Option(
@@ -179,7 +192,9 @@ def compare(
     baseline: Annotated[
         Path | None, typer.Option("--baseline", help="Gate: exit 1 when a metric is worse than this baseline.")
     ] = None,
-    tolerance: Annotated[str, typer.Option("--tolerance", help="Allowed worsening, e.g. 5% or 0.05.")] = "5%",
+    tolerance: Annotated[
+        str, typer.Option("--tolerance", help="Allowed worsening: a percentage (5%) or a fraction up to 1 (0.05).")
+    ] = "5%",
     gate_metrics: Annotated[
         list[str] | None, typer.Option("--metric", help="Gate only these metrics (repeatable). Default: all.")
     ] = None,
@@ -372,9 +387,7 @@ def tune(
     ] = None,
     trials: Annotated[int, typer.Option("--trials", help="Complete trials the study should hold.")] = 200,
     timeout: Annotated[float | None, typer.Option("--timeout", help="Stop asking for trials after this [s].")] = None,
-    seed: Annotated[
-        int, typer.Option("--seed", help="Sampler seed: the same seed and --jobs give the same trials.")
-    ] = 0,
+    seed: Annotated[int, seed_option("Sampler seed: the same seed and --jobs give the same trials.")] = 0,
     jobs: Annotated[
         int, typer.Option("--jobs", help="Trials evaluated in parallel, one process each, on this machine.")
     ] = 1,
@@ -598,6 +611,7 @@ def plot(
     out: Annotated[
         Path | None, typer.Option("--out", help="Output file, .svg or .png. Default: LOG with .svg.")
     ] = None,
+    reference_topic: ReferenceTopicOption = "/reference",
     quiet: QuietOption = False,
 ) -> None:
     """Draw one run as the report does.
@@ -610,7 +624,7 @@ def plot(
     log = log_argument(log)
     target = out or log.with_suffix(".svg")
     Progress(quiet)(f"plot: drawing {log}")
-    plot_log(log, target)
+    plot_log(log, target, reference_topic=reference_topic)
     typer.echo(f"plot: {target}")
 
 
@@ -631,6 +645,7 @@ def export(
         ExportFormat | None, typer.Option("--format", help="Time series as csv or parquet (with --out).")
     ] = None,
     out: Annotated[Path | None, typer.Option("--out", help="Where --format writes the time series.")] = None,
+    reference_topic: ReferenceTopicOption = "/reference",
     quiet: QuietOption = False,
 ) -> None:
     """Export a log: URDF, ROS 2 copy, time series.
@@ -655,11 +670,11 @@ def export(
         typer.echo(f"export: {urdf}")
     if ros2 is not None:
         progress(f"export: writing the ROS 2 copy of {log}")
-        exporting.export_ros2(log, ros2)
+        exporting.export_ros2(log, ros2, reference_topic=reference_topic)
         typer.echo(f"export: {ros2}")
     if table_format is not None and out is not None:
         progress(f"export: writing the time series of {log}")
-        exporting.export_table(log, out, table_format.value)
+        exporting.export_table(log, out, table_format.value, reference_topic=reference_topic)
         typer.echo(f"export: {out}")
 
 

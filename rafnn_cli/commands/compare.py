@@ -57,7 +57,7 @@ def compare(
         from rafnn_cli.analysis import baseline as gate
 
         gate.check_baseline_target(save_baseline, replace=force)
-    _check_compare_targets(runs, out)
+    _check_compare_targets(out)
     # every metric where the output holds them (metrics.json, a baseline, the whole gate); else the
     # headline set (the table and the claims) and the gated metrics only
     whole = output_format is OutputFormat.json or out is not None or save_baseline is not None
@@ -99,7 +99,7 @@ def compare(
 
 
 def parse_tolerance(text: str) -> float:
-    """``5%`` or ``0.05`` → 0.05."""
+    """``5%`` or ``0.05`` → 0.05; a bare number above 1 is refused (``5`` is not 500 %)."""
     raw = text.strip()
     try:
         value = float(raw[:-1]) / 100 if raw.endswith("%") else float(raw)
@@ -107,6 +107,8 @@ def parse_tolerance(text: str) -> float:
         raise InputError("--tolerance", f"expected a fraction or a percentage like 5%, got {text!r}") from None
     if not (value >= 0 and value < float("inf")):
         raise InputError("--tolerance", f"must be >= 0, got {text!r}")
+    if not raw.endswith("%") and value > 1:
+        raise InputError("--tolerance", f"a bare number is a fraction (at most 1): write {raw}% or {value / 100:g}")
     return value
 
 
@@ -166,10 +168,11 @@ def _compare_inputs(
     )
 
 
-def _check_compare_targets(runs: Path, out: Path | None) -> None:
+def _check_compare_targets(out: Path | None) -> None:
+    """``--out`` can take files (the run store is checked where a log must go: one whose logs are
+    all reused may be read-only)."""
     from rafnn_cli import runner
 
-    runner.check_writable(runs, where="--runs")
     if out is not None:
         runner.check_writable(out)
 
