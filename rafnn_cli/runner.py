@@ -307,6 +307,29 @@ def config_digest(request: RunRequest) -> str:
     return config_hash(request.configuration(build_controller(request.gain_set)))
 
 
+def stored_digest(request: RunRequest, runs: Path) -> str | None:
+    """The configuration hash of ``request`` when the store at ``runs`` has a file named for it
+    (a hint for where to make it: the file is still verified, and run again when it does not)."""
+    from rafnn_cli.logs.store import HASH_DIGITS, log_folder
+
+    digest = config_digest(request)
+    folder = log_folder(runs, request.case.name, request.controller_name)
+    return digest if (folder / f"{digest[:HASH_DIGITS]}.mcap").is_file() else None
+
+
+def check_log_folder(request: RunRequest, runs: Path) -> None:
+    """Bad input naming ``--runs``, before anything runs, when ``request``'s log cannot be written there
+    (a store whose logs are all reused may be read-only)."""
+    from rafnn_cli.logs.store import log_folder
+
+    folder = log_folder(runs, request.case.name, request.controller_name)
+    try:
+        check_writable(folder, where="--runs")
+    except InputError as error:
+        name = f"{request.case.name}/{request.controller_name}"
+        raise InputError("--runs", f"the log of {name} must be written: {error.reason}") from None
+
+
 def read_stored_log(request: RunRequest, runs: Path, digest: str | None = None) -> tuple[RunOutcome, RunLog] | None:
     """The log of ``request`` under its first name in the run store, verified and read in one
     pass — what :func:`run_to_log`'s reuse followed by ``read_run_log`` does with two — or None

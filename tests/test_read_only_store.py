@@ -96,9 +96,26 @@ def test_a_log_that_must_be_made_in_a_read_only_store_is_named(read_only_store: 
     assert _contents(runs) == before
 
 
+SIMULATE = ("simulate", "--case", "simulation", "--controller", "pid", "--set", "case.duration=0.3")
+
+
+def test_simulate_reuses_a_read_only_store(read_only_store: tuple[Path, str]) -> None:
+    runs, _ = read_only_store
+    before = _contents(runs)
+    again = _rafnn(*SIMULATE, "--runs", runs, "--format", "json", read_only=True)
+    assert again.returncode == 0, again.stderr
+    assert again.stderr == ""
+    assert _contents(runs) == before
+    forced = _rafnn(*SIMULATE, "--runs", runs, "--force", read_only=True)  # --force makes the run again
+    assert forced.returncode == 2
+    lines = forced.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: --runs: the log of simulation/pid must be written: ")
+    assert _contents(runs) == before
+
+
 def test_report_reuses_a_read_only_store(tmp_path: Path) -> None:
     shipped = (Path(__file__).parents[1] / "pipelines" / "paper.toml").read_text()
-    small = shipped[: shipped.index("[report.rate_study]")]  # no rate study: the report's runs only
+    small = shipped[: shipped.index("[report.proof]")]  # no per-world sections, no rate study: the report's runs only
     small = small.replace("# duration = 2.0 ", "duration = 1.0 ").replace('worlds = ["paper", "rig"]', "worlds = []")
     pipeline = tmp_path / "small.toml"
     pipeline.write_text(small)

@@ -223,10 +223,12 @@ def start_runs(
     """Hand every request to ``workers`` (``out``: the run store, or one per request)."""
     roots = [out] * len(requests) if isinstance(out, Path) else list(out)
     here = Workers(1)  # a log that is there is only verified and read: not worth a worker
-    stored = [_stored(request, root) if reuse else None for request, root in zip(requests, roots, strict=True)]
+    stored = [
+        runner.stored_digest(request, root) if reuse else None for request, root in zip(requests, roots, strict=True)
+    ]
     for request, root, digest in zip(requests, roots, stored, strict=True):
         if digest is None:  # a log to make (a store whose logs are all reused may be read-only)
-            _check_log_folder(request, root)
+            runner.check_log_folder(request, root)
     if workers.parallel and None in stored:
         from rafnn_cli.provenance import git_commit, package_versions
 
@@ -238,27 +240,6 @@ def start_runs(
         for request, root, digest in zip(requests, roots, stored, strict=True)
     ]
     return PendingRuns(list(requests), futures)
-
-
-def _check_log_folder(request: runner.RunRequest, root: Path) -> None:
-    """Bad input naming the folder, before anything runs, when ``request``'s log cannot be written there."""
-    from rafnn_cli.logs.store import log_folder
-
-    folder = log_folder(root, request.case.name, request.controller_name)
-    try:
-        runner.check_writable(folder, where="--runs")
-    except InputError as error:
-        raise InputError("--runs", f"the log of {_run_name(request)} must be written: {error.reason}") from None
-
-
-def _stored(request: runner.RunRequest, root: Path) -> str | None:
-    """The configuration hash of ``request`` when the store at ``root`` has a file named for it
-    (a hint for where to make it: the file is still verified, and run again when it does not)."""
-    from rafnn_cli.logs.store import HASH_DIGITS, log_folder
-
-    digest = runner.config_digest(request)
-    folder = log_folder(root, request.case.name, request.controller_name)
-    return digest if (folder / f"{digest[:HASH_DIGITS]}.mcap").is_file() else None
 
 
 def comparison_requests(

@@ -34,8 +34,10 @@ def simulate(
     for gain_set in gain_sets.values():
         runner.build_controller(gain_set)  # validate every gain set before any file is written
     runner.check_time_model([loaded], gain_sets)
-    runner.check_writable(runs, where="--runs")
     requests = runner.requests_for([loaded], gain_sets, seed)
+    for request in requests:  # a store whose logs are all reused may be read-only
+        if force or runner.stored_digest(request, runs) is None:
+            runner.check_log_folder(request, runs)
     runner.check_resources(requests, runs, runner.STREAMED_MEMORY_PER_SAMPLE)
     window = float(loaded.metrics["window_start"] or 0.0)
     records = []
