@@ -280,9 +280,15 @@ def _figures(
     for index, item in enumerate(head.figure):
         at = f"{where}figure[{index}]."
         _case(f"{at}case", item.case, head.duration, cases, control_rate)
+        run_length = cases[item.case].spec.duration
         for number, (start, stop) in enumerate(item.zooms):
             if not start < stop:
                 raise InputError(f"{at}zooms[{number}]", f"must satisfy 0 <= start < stop (got [{start:g}, {stop:g}])")
+            if stop > run_length:
+                raise InputError(
+                    f"{at}zooms[{number}]",
+                    f"ends at {stop:g} s, after the end of the {run_length:g}-s run of {item.case!r}",
+                )
         figures.append(TrackingFigure(item.number, item.case, item.zooms))
     if not figures:
         raise InputError(f"{where}figure", "no [[report.figure]]: the report needs at least one tracking figure")
