@@ -239,7 +239,9 @@ def test_unknown_gain_set_in_the_pipeline_is_one_line(tmp_path: Path) -> None:
 
 
 def test_a_zoom_past_the_end_of_its_run_is_one_line(tmp_path: Path) -> None:
-    path = write_quick_pipeline(tmp_path, QUICK_PIPELINE.replace("[[0.0, 1.0], [0.4, 0.8]]", "[[0.0, 1.0], [1.2, 1.8]]"))
+    path = write_quick_pipeline(
+        tmp_path, QUICK_PIPELINE.replace("[[0.0, 1.0], [0.4, 0.8]]", "[[0.0, 1.0], [1.2, 1.8]]")
+    )
     result = invoke("report", "--pipeline", path, "--out", tmp_path / "out")
     assert_one_line_error(result, "quick.toml", "report.figure[1].zooms[1]", "after the end of the 1.5-s run")
     assert not (tmp_path / "out").exists()
