@@ -187,6 +187,11 @@ def test_one_step_equals_the_euler_formulas(inputs: str) -> None:
     assert logged["S"] == pytest.approx(g.adaptation.sliding_initial, rel=1e-14)
     assert logged["alpha"] == pytest.approx(0.2, rel=1e-14) and logged["zeta"] == pytest.approx(zeta, rel=1e-14)
     assert logged["fnn_output_norm"] == pytest.approx(np.linalg.norm(w.T @ delta), rel=1e-12)
+    # each beta_i of this step (distinct initial values: an estimate in another's slot shows), and
+    # the dead-zone estimates at their names after them
+    np.testing.assert_array_equal([logged[f"beta_{i + 1}"] for i in range(4)], beta)
+    np.testing.assert_array_equal([logged[f"deadzone_right_{j + 1}"] for j in range(3)], d_r)
+    np.testing.assert_array_equal([logged[f"deadzone_left_{j + 1}"] for j in range(3)], d_l)
 
 
 def test_zero_adaptation_rates_switch_adaptation_off() -> None:
@@ -219,6 +224,63 @@ def test_robust_projection_bounds_sliding_gain_and_widths() -> None:
     _, _, adaptation = session.step(0.2, np.full(3, 0.3), np.full(3, -1.0), np.zeros(3), np.zeros(3), np.zeros(3))
     assert adaptation[names.index("sliding_gain")] <= 2.0 + 1e-12
     assert adaptation[names.index("width_min")] >= 0.9
+
+
+def _logged_beta(names: tuple[str, ...], adaptation: np.ndarray) -> np.ndarray:
+    return np.array([adaptation[names.index(f"beta_{i + 1}")] for i in range(4)])
+
+
+def _omega0(names: tuple[str, ...], adaptation: np.ndarray) -> np.ndarray:
+    """Omega0 = [1, |m|, |b|, |W|] (44) from the logged norms."""
+    return np.array([1.0, *(adaptation[names.index(key)] for key in ("centre_norm", "width_norm", "weight_norm"))])
+
+
+def test_logged_beta_follows_an_independent_integration_of_its_law() -> None:
+    """beta_{k+1} = beta_k + dt k_beta |z2_k| Omega0_k (51), integrated here from the logged norms
+    and the z2 the kernel computed, agrees with each step's logged beta_1..beta_4; each step's
+    beta^T Omega0 is the logged sliding gain."""
+    table = tiny_table()
+    table["adaptation"].update(beta_rate=[0.5, 1.0, 2.0, 4.0], beta_initial=[1.0, 0.5, 0.25, 0.125])
+    kernel = RafnnController.from_gains(table, "beta").kernel(3, 1e-3, 0)
+    session = ControllerSession(kernel, 3, 1e-3)
+    names, dt, rates = kernel.adaptation_names, 1e-3, np.array(table["adaptation"]["beta_rate"])
+    x_z2 = kernel.layout[rafnn.L_S_ERRORS] + 3
+    expected = np.array(table["adaptation"]["beta_initial"])
+    for k in range(20):
+        q = np.array([0.3, -0.2, 0.1]) * math.cos(0.05 * k)
+        _, _, adaptation = session.step(k * dt, q, np.full(3, -0.5), np.zeros(3), np.zeros(3), np.zeros(3))
+        logged = _logged_beta(names, adaptation)
+        np.testing.assert_allclose(logged, expected, rtol=1e-12)
+        omega0 = _omega0(names, adaptation)
+        assert logged @ omega0 == pytest.approx(adaptation[names.index("sliding_gain")], rel=1e-12)
+        z2_norm = np.linalg.norm(session.state[x_z2 : x_z2 + 3])
+        expected = logged + dt * rates * z2_norm * omega0
+    assert not np.allclose(expected, table["adaptation"]["beta_initial"])  # beta moved
+
+
+def test_logged_beta_is_the_projected_value_in_both_forms() -> None:
+    """With the sliding-gain bound active, the logged beta is the projected one (its beta^T Omega0
+    is the bound, not the state's larger value), in the sampled step and the continuous form."""
+    table = tiny_table()
+    table["adaptation"].update(beta_initial=[3.0, 0.5, 0.25, 0.125])  # beta^T Omega0 > 2 at once
+    table["robust"].update(sliding_gain_max=2.0)
+    kernel = RafnnController.from_gains(table, "projected").kernel(3, 1e-3, 0)
+    names = kernel.adaptation_names
+    x_beta = kernel.layout[rafnn.L_S_BETA]
+    inputs = (np.full(3, 0.3), np.full(3, -1.0), np.zeros(3), np.zeros(3), np.zeros(3))
+    state = kernel.initial_state.copy()
+    rate_out = [np.empty(3), np.empty(3), np.empty(len(names))]
+    rates = np.zeros(kernel.n_integrated)
+    assert kernel.rate(0.0, *inputs, kernel.gains, kernel.layout, state, rates, *rate_out) == 0
+    step_out = [np.empty(3), np.empty(3), np.empty(len(names))]
+    kernel.step(0.0, 1e-3, *inputs, kernel.gains, kernel.layout, state, *step_out)
+    raw = kernel.initial_state[x_beta : x_beta + 4]
+    for adaptation in (rate_out[2], step_out[2]):
+        logged = _logged_beta(names, adaptation)
+        omega0 = _omega0(names, adaptation)
+        assert raw @ omega0 > 2.0 + 1e-6  # the unprojected beta is over the bound
+        assert logged @ omega0 == pytest.approx(2.0, rel=1e-12)
+        np.testing.assert_allclose(logged, raw * (logged[0] / raw[0]), rtol=1e-12)  # projection by scaling
 
 
 # ---------------------------------------------------------------- closed loop

@@ -235,6 +235,12 @@ def weighted_errors(layout, sizes, state) -> float:  # pragma: no cover - compil
     return weight_norm2
 
 
+ADAPTATION_BETA_AT = 9
+"""Index in ``out_adaptation`` of beta_1 (beta_1..beta_4 follow): after the nine fixed values."""
+ADAPTATION_DEADZONE_AT = ADAPTATION_BETA_AT + 4
+"""Index in ``out_adaptation`` of the first dead-zone estimate (right per joint, then left)."""
+
+
 @njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
 def torques_and_deadzone_steps(
     euler,
@@ -283,8 +289,8 @@ def torques_and_deadzone_steps(
         u, eta = deadzone_compensation(tau_d, right, left)  # (34)
         out_desired[j] = tau_d
         out_commanded[j] = u
-        out_adaptation[9 + j] = right  # the estimates used in this step
-        out_adaptation[9 + n + j] = left
+        out_adaptation[ADAPTATION_DEADZONE_AT + j] = right  # the estimates used in this step
+        out_adaptation[ADAPTATION_DEADZONE_AT + n + j] = left
         step_right = scale * rate_d * (eta * z2 - leak_d * right)  # (51), D_hat
         step_left = scale * rate_d * ((1.0 - eta) * z2 - leak_d * left)
         out_rate[r + x_right + j] = right + step_right if euler else step_right
@@ -437,6 +443,8 @@ def rafnn_law(
     out_adaptation[6] = alpha
     out_adaptation[7] = zeta
     out_adaptation[8] = math.sqrt(y_hat_norm2)
+    for i in range(4):
+        out_adaptation[ADAPTATION_BETA_AT + i] = beta_used[i]  # beta used in this step (after any projection)
 
 
 @njit(inline="always", cache=True, error_model="numpy")

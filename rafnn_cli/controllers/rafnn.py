@@ -202,6 +202,10 @@ ADAPTATION_NAMES_FIXED = (
     "alpha",  # alpha
     "zeta",  # zeta(t) (after any boundary floor)
     "fnn_output_norm",  # |y_hat|
+    "beta_1",  # beta_1..beta_4 of (51), used in the step (after any projection)
+    "beta_2",
+    "beta_3",
+    "beta_4",
 )
 
 
@@ -304,6 +308,9 @@ class RafnnController(Controller):
         n_integrated = n_rules * n + 2 * n_rules * p + 4 + N_SCALAR_STATE + 2 * n  # W, m, b, beta, S, alpha, D_hat
         layout = np.array([n, p, n_rules, INPUT_MODES[g.fnn.inputs], *gain_offsets, *state_offsets], dtype=np.int64)
         assert layout.size == LAYOUT_SIZE and state_offsets[7] == n_integrated  # scratch after the integrated part
+        # where the kernels write beta_1 and the first dead-zone estimate
+        assert ADAPTATION_NAMES_FIXED.index("beta_1") == kernels.ADAPTATION_BETA_AT
+        assert len(ADAPTATION_NAMES_FIXED) == kernels.ADAPTATION_DEADZONE_AT
         compiled = (n, p, n_rules) == kernels.COMPILED_SIZES  # the step compiled for these sizes
         return ControllerKernel(
             step=kernels.rafnn_step_compiled_sizes if compiled else kernels.rafnn_step,
