@@ -41,3 +41,40 @@ def test_the_share_of_time_v1_rises_per_bin() -> None:
 def test_the_deadzone_law_rests_at_one_over_its_leakage() -> None:
     assert proof.deadzone_bound(0.2) == 5.0
     assert proof.deadzone_bound(0.0) == math.inf
+
+
+def test_every_panel_field_is_a_rafnn_adaptation_name() -> None:
+    from rafnn_cli.config import load_gain_set
+    from rafnn_cli.runner import build_controller
+
+    kernel = build_controller(load_gain_set("rafnn", "default")).kernel(3, 1e-3, 0)
+    names = {f"adaptation.{name}" for name in kernel.adaptation_names}
+    fields = [field for panel_fields, _ in proof.ADAPTATION_PANELS for field in panel_fields]
+    assert set(fields) <= names
+    assert {f"adaptation.beta_{i}" for i in range(1, 5)} <= set(fields)
+
+
+def test_the_beta_panel_draws_each_estimate_labelled_beside_the_sliding_gain() -> None:
+    import matplotlib.pyplot as plt
+
+    from rafnn_cli.report import figures
+
+    time = np.linspace(0.0, 1.0, 11)
+    signals = {
+        field: np.full(11, float(k)) for k, (fields, _) in enumerate(proof.ADAPTATION_PANELS) for field in fields
+    }
+    for i in range(1, 5):
+        signals[f"adaptation.beta_{i}"] = 10.0 * i + time  # distinct lines: a swapped one shows
+    trace = figures.ProofTrace(time, signals, 1.0 + time, time, 0.5 * np.ones(11), 0.5)
+    figure = figures._draw_proof(trace, proof.ADAPTATION_PANELS, "t", 50, "proof-test")
+    try:
+        titles = [ax.get_title() for ax in figure.axes]
+        beta_at = next(k for k, title in enumerate(titles) if title.startswith("β̂ᵢ"))
+        assert titles[beta_at + 1].startswith("β̂ᵀΩ0")  # beside the sliding-gain panel
+        lines = figure.axes[beta_at].get_lines()
+        assert [line.get_label() for line in lines] == ["1", "2", "3", "4"]
+        for i, line in enumerate(lines, start=1):
+            np.testing.assert_allclose(line.get_ydata(), 10.0 * i + time)
+        assert figure.axes[beta_at].get_legend() is not None
+    finally:
+        plt.close(figure)

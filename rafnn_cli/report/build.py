@@ -535,7 +535,8 @@ def _proof_trace(frame: pl.DataFrame, lambda1: np.ndarray, case: Case) -> figure
     share_time, share = rising_share(lyapunov, max(0.5, float(time_values[-1] - time_values[0]) / 60))
     from rafnn_cli.report.proof import ADAPTATION_PANELS as panels
 
-    signals = {key: frame.get_column(key).to_numpy() for key, _ in panels if key in frame.columns}
+    keys = (key for fields, _ in panels for key in fields)
+    signals = {key: frame.get_column(key).to_numpy() for key in keys if key in frame.columns}
     return figures.ProofTrace(time_values, signals, lyapunov.value, share_time, share, lyapunov.rising_fraction)
 
 

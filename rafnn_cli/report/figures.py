@@ -35,6 +35,8 @@ CONTROLLER_LABELS: Mapping[str, str] = {"rafnn": "RAFNN", "nn": "NN", "pid": "PI
 REFERENCE_COLOUR = "#222222"
 EXTRA_COLOURS = ("#CC79A7", "#D55E00", "#56B4E9", "#8C564B", "#7F7F7F")
 """For lines that are not one of the built-in controllers (gain-set variants, tuned gains)."""
+BETA_COLOURS = ("#0072B2", "#E69F00", "#009E73", "#CC79A7")
+"""For the lines of one panel that draws several fields (β̂1..β̂4): one colour each."""
 GAIN_SET_COLOURS: Mapping[str, str] = {"default": CONTROLLER_COLOURS["rafnn"], "paper-literal": "#CC79A7"}
 CASE_LINESTYLES = ("-", "--", ":", "-.")
 DEFAULT_BUCKETS = 400
@@ -601,33 +603,48 @@ class ProofTrace:
     rising_fraction: float  # over the whole run
 
 
-def _draw_proof(trace: ProofTrace, panels: Sequence[tuple[str, str]], title: str, buckets: int, figure_id: str):
+def _draw_proof(
+    trace: ProofTrace, panels: Sequence[tuple[Sequence[str], str]], title: str, buckets: int, figure_id: str
+):
     figure = _new_figure(7.6)
-    grid = figure.add_gridspec(3, 4)
+    columns = max(2, -(-len(panels) // 2))  # the panels in two rows, V1 and its rising share below
+    grid = figure.add_gridspec(3, columns)
     colour = CONTROLLER_COLOURS["rafnn"]
     start, end = float(trace.time[0]), float(trace.time[-1])
-    for index, (name, label) in enumerate(panels[:8]):
-        ax = figure.add_subplot(grid[index // 4, index % 4])
-        values = trace.signals.get(name)
-        if values is not None:
+    for index, (fields, label) in enumerate(panels):
+        ax = figure.add_subplot(grid[index // columns, index % columns])
+        drawn = [(name, trace.signals[name]) for name in fields if name in trace.signals]
+        for line, (name, values) in enumerate(drawn):
             t, y = minmax_decimate(trace.time, values, buckets)
-            ax.plot(t, y, color=colour)
+            # one field: the controller's colour; several: one colour each, named by the field's index
+            many = len(fields) > 1
+            ax.plot(
+                t,
+                y,
+                color=BETA_COLOURS[line % len(BETA_COLOURS)] if many else colour,
+                label=name.rsplit("_", 1)[-1] if many else None,
+            )
+        if len(drawn) == 1:
+            values = drawn[0][1]
             finite = values[np.isfinite(values)]
             if finite.size and np.ptp(finite) <= 1e-9 * max(1.0, abs(float(finite[0]))):
                 ax.annotate("constant", (0.5, 0.5), xycoords="axes fraction", ha="center", color="#555555")
+        if len(drawn) > 1:
+            ax.legend(title="i", fontsize="small", ncols=2)
         ax.set_title(label)
         ax.set_xlim(start, end)
-        ax.tick_params(labelbottom=index >= 4)
-        if index >= 4:
+        lower = index + columns >= len(panels)  # no panel below this one
+        ax.tick_params(labelbottom=lower)
+        if lower:
             ax.set_xlabel("time t [s]")
-    ax = figure.add_subplot(grid[2, :3])
+    ax = figure.add_subplot(grid[2, : columns - 1])
     t, y = minmax_decimate(trace.time, trace.lyapunov, buckets * 2)
     ax.plot(t, np.where(y > 0, y, np.nan), color=colour)
     ax.set_yscale("log")
     ax.set_xlim(start, end)
     ax.set_title("V1 = ½ z1ᵀz1 + ½ z2ᵀ M(q) z2 (true M of the plant), log scale")
     ax.set_xlabel("time t [s]")
-    ax = figure.add_subplot(grid[2, 3])
+    ax = figure.add_subplot(grid[2, columns - 1])
     ax.step(trace.share_time, trace.share_rising, where="mid", color="#D55E00")
     ax.set_ylim(0.0, 1.0)
     ax.set_xlim(start, end)
@@ -640,12 +657,13 @@ def _draw_proof(trace: ProofTrace, panels: Sequence[tuple[str, str]], title: str
 def proof_figure(
     figure_id: str,
     trace: ProofTrace,
-    panels: Sequence[tuple[str, str]],
+    panels: Sequence[tuple[Sequence[str], str]],
     *,
     title: str,
     buckets: int = DEFAULT_BUCKETS,
 ) -> str:
-    """Eight adaptation signals (``panels``: field, what it is), V1 on a log scale and the share
+    """The adaptation signals in two rows (``panels``: the fields of each, what they are; a panel
+    of several fields draws one line each, labelled by the field's index), V1 on a log scale and the share
     of each stretch of time in which V1 rises: one RAFNN run."""
     return render(figure_id, _draw_proof, trace, panels, title, buckets, figure_id)
 

@@ -17,17 +17,18 @@ import numpy as np
 
 from rafnn_cli.sim.specs import ArmParameters
 
-ADAPTATION_PANELS: tuple[tuple[str, str], ...] = (
-    ("adaptation.weight_norm", "‖Ŵ‖ (FNN weights)"),
-    ("adaptation.centre_norm", "‖m̂‖ (centres, scaled)"),
-    ("adaptation.width_norm", "‖b̂‖ (widths, scaled)"),
-    ("adaptation.width_min", "min b̂_ik (scaled)"),
-    ("adaptation.sliding_gain", "β̂ᵀΩ0 [N m] (sliding gain)"),
-    ("adaptation.S", "S (boundary layer of (47))"),
-    ("adaptation.alpha", "α (adaptive gain of (48))"),
-    ("adaptation.zeta", "ζ(t) (boundary layer of (48))"),
+ADAPTATION_PANELS: tuple[tuple[tuple[str, ...], str], ...] = (
+    (("adaptation.weight_norm",), "‖Ŵ‖ (FNN weights)"),
+    (("adaptation.centre_norm",), "‖m̂‖ (centres, scaled)"),
+    (("adaptation.width_norm",), "‖b̂‖ (widths, scaled)"),
+    (("adaptation.width_min",), "min b̂_ik (scaled)"),
+    (("adaptation.S",), "S (boundary layer of (47))"),
+    (tuple(f"adaptation.beta_{i}" for i in range(1, 5)), "β̂ᵢ (sliding-gain estimates of (51))"),
+    (("adaptation.sliding_gain",), "β̂ᵀΩ0 [N m] (sliding gain)"),
+    (("adaptation.alpha",), "α (adaptive gain of (48))"),
+    (("adaptation.zeta",), "ζ(t) (boundary layer of (48))"),
 )
-"""The ``/adaptation`` fields drawn, with what each is (the log holds the norms, not each β̂_i)."""
+"""The panels drawn: the ``/adaptation`` fields of each (one line per field) and what they are."""
 
 
 @dataclass(frozen=True)
