@@ -72,7 +72,7 @@ def test_the_beta_panel_draws_each_estimate_labelled_beside_the_sliding_gain() -
         beta_at = next(k for k, title in enumerate(titles) if title.startswith("β̂ᵢ"))
         assert titles[beta_at + 1].startswith("β̂ᵀΩ0")  # beside the sliding-gain panel
         lines = figure.axes[beta_at].get_lines()
-        assert [line.get_label() for line in lines] == ["1", "2", "3", "4"]
+        assert [line.get_label() for line in lines] == ["β̂1", "β̂2", "β̂3", "β̂4"]
         for i, line in enumerate(lines, start=1):
             np.testing.assert_allclose(line.get_ydata(), 10.0 * i + time)
         assert figure.axes[beta_at].get_legend() is not None

@@ -616,13 +616,13 @@ def _draw_proof(
         drawn = [(name, trace.signals[name]) for name in fields if name in trace.signals]
         for line, (name, values) in enumerate(drawn):
             t, y = minmax_decimate(trace.time, values, buckets)
-            # one field: the controller's colour; several: one colour each, named by the field's index
+            # one field: the controller's colour; several (beta_1..beta_4): one colour each, β̂ and the index
             many = len(fields) > 1
             ax.plot(
                 t,
                 y,
                 color=BETA_COLOURS[line % len(BETA_COLOURS)] if many else colour,
-                label=name.rsplit("_", 1)[-1] if many else None,
+                label=f"β̂{name.rsplit('_', 1)[-1]}" if many else None,
             )
         if len(drawn) == 1:
             values = drawn[0][1]
@@ -630,21 +630,21 @@ def _draw_proof(
             if finite.size and np.ptp(finite) <= 1e-9 * max(1.0, abs(float(finite[0]))):
                 ax.annotate("constant", (0.5, 0.5), xycoords="axes fraction", ha="center", color="#555555")
         if len(drawn) > 1:
-            ax.legend(title="i", fontsize="small", ncols=2)
+            ax.legend(fontsize="small", ncols=2)
         ax.set_title(label)
         ax.set_xlim(start, end)
         lower = index + columns >= len(panels)  # no panel below this one
         ax.tick_params(labelbottom=lower)
         if lower:
             ax.set_xlabel("time t [s]")
-    ax = figure.add_subplot(grid[2, : columns - 1])
+    ax = figure.add_subplot(grid[2, : columns - 2])
     t, y = minmax_decimate(trace.time, trace.lyapunov, buckets * 2)
     ax.plot(t, np.where(y > 0, y, np.nan), color=colour)
     ax.set_yscale("log")
     ax.set_xlim(start, end)
     ax.set_title("V1 = ½ z1ᵀz1 + ½ z2ᵀ M(q) z2 (true M of the plant), log scale")
     ax.set_xlabel("time t [s]")
-    ax = figure.add_subplot(grid[2, columns - 1])
+    ax = figure.add_subplot(grid[2, columns - 2 :])
     ax.step(trace.share_time, trace.share_rising, where="mid", color="#D55E00")
     ax.set_ylim(0.0, 1.0)
     ax.set_xlim(start, end)
