@@ -55,7 +55,7 @@ duration = 60.0
 [report.deadzone_ablation]
 case = "simulation"
 joint = 3
-leakage = 0.1
+leakages = [0.1, 0.5]
 
 [report.parameters]
 gain_sets = ["paper-literal", "paper", "default", "rig-1khz"]

@@ -78,3 +78,20 @@ def test_the_beta_panel_draws_each_estimate_labelled_beside_the_sliding_gain() -
         assert figure.axes[beta_at].get_legend() is not None
     finally:
         plt.close(figure)
+
+
+def test_the_ablation_has_each_leakage_and_the_plants_true_dead_zone() -> None:
+    from rafnn_cli import runner
+    from rafnn_cli.config import load_gain_set
+    from rafnn_cli.report.ablation import ablation_variants
+
+    case = load_case("simulation")
+    variants = ablation_variants(load_gain_set("rafnn", "paper"), case, (0.1, 0.5))
+    assert [v.key for v in variants] == ["kd0", "truth", "alpha0.1", "alpha0.5"]
+    gains = {v.key: runner.build_controller(v.gain_set).gains.deadzone for v in variants}
+    assert gains["kd0"].rate == 0.0 and list(gains["kd0"].right_initial) == [0.0] * 3
+    assert gains["truth"].rate == 0.0
+    assert list(gains["truth"].right_initial) == list(case.spec.arm.deadzone_right)
+    assert list(gains["truth"].left_initial) == list(case.spec.arm.deadzone_left)
+    assert [gains["alpha0.1"].leakage, gains["alpha0.5"].leakage] == [0.1, 0.5]
+    assert gains["alpha0.5"].rate == runner.build_controller(load_gain_set("rafnn", "paper")).gains.deadzone.rate

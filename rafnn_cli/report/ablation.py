@@ -9,6 +9,7 @@ truth, as a rig's calibration would), and another leakage α_D (law (51) rests a
 from __future__ import annotations
 
 import copy
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -33,8 +34,9 @@ def _with(base: GainSet, key: str, label: str, deadzone: dict[str, Any]) -> Vari
     return Variant(key, label, GainSet(base.controller, f"{base.name}-{key}", f"{base.source} ({label})", table))
 
 
-def ablation_variants(base: GainSet, case: Case, leakage: float) -> list[Variant]:
-    """The three variants of ``base`` for ``case``'s plant (its true dead zone for the fixed one)."""
+def ablation_variants(base: GainSet, case: Case, leakages: Sequence[float]) -> list[Variant]:
+    """The variants of ``base`` for ``case``'s plant: compensation off, D̂ fixed at the plant's true
+    dead zone, and one per leakage α_D in ``leakages``."""
     arm = case.spec.arm
     return [
         _with(
@@ -49,7 +51,12 @@ def ablation_variants(base: GainSet, case: Case, leakage: float) -> list[Variant
             "D̂ fixed at the true dead zone (k_D = 0)",
             {"rate": 0.0, "right_initial": list(arm.deadzone_right), "left_initial": list(arm.deadzone_left)},
         ),
-        _with(base, f"alpha{leakage:g}", f"α_D = {leakage:g} (rests at {1.0 / leakage:g} N m)", {"leakage": leakage}),
+        *(
+            _with(
+                base, f"alpha{leakage:g}", f"α_D = {leakage:g} (rests at {1.0 / leakage:g} N m)", {"leakage": leakage}
+            )
+            for leakage in leakages
+        ),
     ]
 
 

@@ -1187,7 +1187,7 @@ def _start_ablation(
     pending = {}
     for world in pipeline.worlds:
         (case,) = world_cases(world, [study.case], overrides)
-        variants = ablation_variants(world.subject, case, study.leakage)
+        variants = ablation_variants(world.subject, case, study.leakages)
         requests = [runner.RunRequest(case, v.gain_set, pipeline.seed) for v in variants]
         roots = [runs / "worlds" / world.name / v.gain_set.name for v in variants]
         pending[world.name] = (variants, start_runs(requests, roots, reuse=reuse, workers=workers))

@@ -150,11 +150,11 @@ class ProofStudy:
 
 class AblationTable(Table, frozen=True, kw_only=True):
     """``[report.deadzone_ablation]``: per world, RAFNN with the dead-zone compensation off, with
-    D̂ fixed at the plant's dead zone, and with another leakage α_D, on one case."""
+    D̂ fixed at the plant's dead zone, and with other leakages α_D, on one case."""
 
     case: str = "simulation"
     joint: Annotated[int, Meta(ge=1)] = 3  # the joint shown (1-based)
-    leakage: Positive = 0.1  # α_D of the third variant: law (51) rests at 1/α_D
+    leakages: tuple[Positive, ...] = (0.1, 0.5)  # α_D of the other variants: law (51) rests at 1/α_D
 
 
 @dataclass(frozen=True)
@@ -163,7 +163,7 @@ class DeadzoneAblation:
 
     case: str
     joint: int  # 1-based
-    leakage: float
+    leakages: tuple[float, ...]
 
 
 class ParametersTable(Table, frozen=True, kw_only=True):
@@ -321,7 +321,7 @@ def _ablation(head: ReportTable, where: str) -> DeadzoneAblation | None:
         raise InputError(f"{where}deadzone_ablation", "needs worlds (report.worlds): it is run per world")
     if table.joint > 3:
         raise InputError(f"{where}deadzone_ablation.joint", f"the arm has 3 joints, got {table.joint}")
-    return DeadzoneAblation(table.case, table.joint, table.leakage)
+    return DeadzoneAblation(table.case, table.joint, tuple(table.leakages))
 
 
 def _adaptation_controller(table: AdaptationTable, gain_sets: Mapping[str, GainSet], where: str) -> str | None:
