@@ -169,3 +169,14 @@ def test_latest_is_rewritten_only_when_it_would_change(tmp_path: Path) -> None:
     pointer.write_text("{damaged", encoding="utf-8")
     assert runner.run_to_log(request(seed=1), tmp_path).reused
     assert store.latest_name(first.path.parent) == second.path.name
+
+
+def test_a_log_of_another_format_is_another_configuration(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A store's logs written in an older format are never reused: the format is in the hash."""
+    from rafnn_cli.config import load_gain_set
+    from rafnn_cli.logs import runlog
+
+    request = runner.RunRequest(load_case("simulation"), load_gain_set("pid", "default"), 0)
+    current = runner.config_digest(request)
+    monkeypatch.setattr(runlog, "LOG_FORMAT", "rafnn.runlog/2")
+    assert runner.config_digest(request) != current
