@@ -635,7 +635,7 @@ def ablation_section(
     ablation: Mapping[str, Sequence[tuple[Any, Any]]],
     draw: Draw | None = None,
 ) -> list[dict[str, Any]]:
-    """Per world: RAFNN's own run against its three dead-zone variants (figure and joint table)."""
+    """Per world: RAFNN's own run against its dead-zone variants (figure and joint table)."""
     from rafnn_cli import runner
     from rafnn_cli.report.ablation import joint_summary
 
