@@ -96,7 +96,7 @@ def test_the_urdf_has_the_robot_tomls_lengths_and_masses(log: Path, tmp_path: Pa
     assert offsets == [0.0, *robot["lengths"][:2]]
     assert [-links[f"link{j}"].inertial.origin.xyz[2] for j in (1, 2, 3)] == robot["lengths"]
     assert [links[f"link{j}"].inertial.mass for j in (1, 2, 3)] == robot["masses"]
-    assert all(joint.axis == [0.0, -1.0, 0.0] and joint.type == "continuous" for joint in model.joints)
+    assert all(joint.axis == [0.0, -1.0, 0.0] and joint.type == "revolute" for joint in model.joints)
     with log.open("rb") as stream:
         description = next(m for _, c, m in make_reader(stream).iter_messages(topics=["/robot_description"]))
     assert orjson.loads(description.data)["data"] == out.read_text()

@@ -9,8 +9,12 @@ link j. Joint j turns about −y, so a positive angle swings the link towards +x
 
 Frame ``link_j`` sits at joint j and is rotated by q_j about −y from its parent (``base_link``
 for j = 1, else ``link_{j-1}``, offset by (0, 0, −l_{j-1})). The URDF carries the same
-lengths, the point masses (at (0, 0, −l_j) in ``link_j``, with a negligible inertia) and simple
-visuals (a rod per link, a sphere per mass).
+lengths, the point masses (at (0, 0, −l_j) in ``link_j``: a point mass is an inertial whose
+rotational inertia about its own origin is zero) and simple visuals (a rod per link, a sphere per
+mass). The joints are ``revolute`` (one angle: a ``continuous`` joint is read as a cos/sin pair
+by Pinocchio), with limits of ±2π that the simulated arm does not have. Read back by Pinocchio
+or :func:`rafnn_cli.robot_files.read_urdf_chain`, the URDF gives ``sim/arm.py``'s M, C q̇ and g
+(``tests/test_chain.py``).
 """
 
 from __future__ import annotations
@@ -29,7 +33,8 @@ if TYPE_CHECKING:
 
 BASE_FRAME = "base_link"
 JOINT_AXIS = (0.0, -1.0, 0.0)
-_POINT_INERTIA = 1e-6  # [kg m^2] URDF needs a positive inertia; a point mass has none
+JOINT_LIMIT = 2.0 * math.pi  # [rad] the URDF's lower/upper (the simulated arm has none)
+UNLIMITED = 1.0e6  # [N m], [rad/s] the URDF's effort and velocity limits (the simulated arm has none)
 
 
 @dataclass(frozen=True)
@@ -136,13 +141,12 @@ def urdf(model: ArmModel) -> str:
     for frame, joint, length, mass in zip(
         model.link_frames, model.joint_names, model.lengths, model.masses, strict=True
     ):
-        inertia = _POINT_INERTIA
         lines += [
             f'  <link name="{frame}">',
             "    <inertial>",
             f'      <origin xyz="0 0 {-length!r}" rpy="0 0 0"/>',
             f'      <mass value="{mass!r}"/>',
-            f'      <inertia ixx="{inertia}" ixy="0" ixz="0" iyy="{inertia}" iyz="0" izz="{inertia}"/>',
+            '      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>',
             "    </inertial>",
             "    <visual>",
             f'      <origin xyz="0 0 {-length / 2!r}" rpy="0 0 0"/>',
@@ -153,11 +157,13 @@ def urdf(model: ArmModel) -> str:
             f'      <geometry><sphere radius="{0.02 + 0.01 * mass ** (1 / 3)!r}"/></geometry>',
             "    </visual>",
             "  </link>",
-            f'  <joint name={quoteattr(joint)} type="continuous">',
+            f'  <joint name={quoteattr(joint)} type="revolute">',
             f'    <parent link="{parent}"/>',
             f'    <child link="{frame}"/>',
             f'    <origin xyz="0 0 {-offset!r}" rpy="0 0 0"/>',
             '    <axis xyz="0 -1 0"/>',
+            f'    <limit lower="{-JOINT_LIMIT!r}" upper="{JOINT_LIMIT!r}"'
+            f' effort="{UNLIMITED!r}" velocity="{UNLIMITED!r}"/>',
             "  </joint>",
         ]
         parent, offset = frame, length

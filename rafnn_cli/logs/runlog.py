@@ -75,7 +75,7 @@ if TYPE_CHECKING:
 
 __all__ = ["ArmModel", "verify_log"]
 
-LOG_FORMAT = "rafnn.runlog/3"  # part of every configuration hash: a new format makes every run anew
+LOG_FORMAT = "rafnn.runlog/4"  # part of every configuration hash: a new format makes every run anew
 METADATA_NAME = "rafnn.run"
 JSON_KEYS = "json_keys"  # metadata key listing the keys whose values are JSON-encoded
 FRAME_PART_PREFIX = "rafnn.frame/"  # + 00000.cols, 00001.cols, ... in row order (format: logs/columns.py)
