@@ -33,8 +33,8 @@ test: setup            ## the test suite (skips, with a reason, what needs a ser
 	$(BIN)/python -m pytest
 
 lint: setup            ## ruff (style), import-linter (the layers in pyproject.toml), mypy (types)
-	$(BIN)/ruff check rafnn_cli tests
-	$(BIN)/ruff format --check rafnn_cli tests
+	$(BIN)/ruff check rafnn_cli tests examples
+	$(BIN)/ruff format --check rafnn_cli tests examples
 	$(BIN)/lint-imports
 	$(BIN)/mypy
 

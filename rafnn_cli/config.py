@@ -485,7 +485,12 @@ class GainSet:
 
 
 def gains_folder(controller: str) -> Path:
-    return resource_dir("data") / "gains" / controller
+    """Where ``controller``'s named gain sets are: rafnn's ``data/gains/<controller>/``, or the
+    folder a plug-in ships (its class's ``gain_sets``)."""
+    from rafnn_cli import controllers
+
+    shipped = controllers.shipped_folder(controller, "gain_sets")
+    return shipped if shipped is not None else resource_dir("data") / "gains" / controller
 
 
 def known_gain_sets(controller: str) -> list[str]:
@@ -505,7 +510,11 @@ def load_gain_set(controller: str, value: str = "default") -> GainSet:
             known = ", ".join(known_gain_sets(controller)) or "none"
             raise InputError("--gains", f"unknown gain set {value!r} for controller {controller} (known: {known})")
     document = load_toml(path)
-    source = _display(path)
+    # a plug-in's own gain set is named by the plug-in, not by where pip put it (logs stay the same bytes)
+    from rafnn_cli.controllers import BUILTIN
+
+    shipped = not _looks_like_path(value) and controller not in BUILTIN
+    source = f"{controller} plug-in: {value}.toml" if shipped else _display(path)
     named = document.get("controller")
     if named != controller:
         raise InputError(f"{source}: controller", f"this gain file is for {named!r}, not {controller!r}")

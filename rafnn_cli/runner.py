@@ -39,8 +39,12 @@ MEMORY_LIMIT = 4 * 2**30  # [bytes] a run that would hold more is refused before
 
 
 def resolve_controllers(value: str) -> list[str]:
-    """``rafnn|nn|pid|all`` or a comma-separated list → controller names (validated)."""
-    names = list(CONTROLLER_ORDER) if value == "all" else [v.strip() for v in value.split(",") if v.strip()]
+    """``rafnn|nn|pid|all`` or a comma-separated list → controller names (validated); ``all`` is
+    the built-ins and every installed plug-in."""
+    if value == "all":
+        names = [*CONTROLLER_ORDER, *controllers.plugins()]
+    else:
+        names = [v.strip() for v in value.split(",") if v.strip()]
     if not names:
         raise InputError("--controller", "no controller named")
     for name in names:

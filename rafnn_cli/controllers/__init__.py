@@ -1,7 +1,8 @@
 """Controller plug-ins, found by name.
 
 Built-in controllers are listed in :data:`BUILTIN`; third-party packages add their own under
-the ``rafnn.controllers`` entry-point group (``name = "package.module:Class"``). Classes are
+the ``rafnn.controllers`` entry-point group (``name = "package.module:Class"``), with the gain
+sets and search spaces they ship (:func:`shipped_folder`). Classes are
 imported only when asked for, so ``rafnn --help`` stays light. The installed entry points are
 scanned once per process (3 ms a scan; a tuning run builds a controller per trial):
 the scan is cached (``_entry_points.cache_clear()`` forgets it).
@@ -12,6 +13,7 @@ from __future__ import annotations
 import functools
 import importlib
 from importlib.metadata import entry_points
+from pathlib import Path
 
 from rafnn_cli.controllers.base import Controller
 from rafnn_cli.errors import InputError
@@ -46,6 +48,20 @@ def controller_class(name: str) -> type[Controller]:
     if not (isinstance(cls, type) and issubclass(cls, Controller)):
         raise InputError("--controller", f"{registry[name]} is not a rafnn Controller")
     return cls
+
+
+def plugins() -> list[str]:
+    """The installed plug-ins' names (not built in), sorted: what ``--controller all`` adds."""
+    return sorted(name for name in available() if name not in BUILTIN)
+
+
+def shipped_folder(name: str, kind: str) -> Path | None:
+    """The folder of ``kind`` (``gain_sets`` or ``search_spaces``) that plug-in ``name`` ships,
+    None for a built-in controller (whose files are rafnn's) or a plug-in that ships none."""
+    if name in BUILTIN or name not in available():
+        return None
+    folder = getattr(controller_class(name), kind, None)
+    return None if folder is None else Path(str(folder))
 
 
 @functools.cache

@@ -121,13 +121,20 @@ class Controller(ABC):
     Subclasses set ``name`` (what ``--controller`` takes), ``label`` (for tables and legends),
     ``summary`` and ``gains_model``: the declaration of the gain file's tables (besides
     :class:`GainFileHead`'s keys), whose validated value the controller is built from and
-    packs into a kernel.
+    packs into a kernel. A plug-in also sets ``gain_sets`` and ``search_spaces``: the folders
+    of the gain sets and search spaces it ships.
     """
 
     name: ClassVar[str]
     label: ClassVar[str]
     summary: ClassVar[str]
     gains_model: ClassVar[type[Table]]
+    gain_sets: ClassVar[Any] = None
+    """The folder of named gain sets (``<name>.toml``, ``default`` among them) a plug-in ships, e.g.
+    ``importlib.resources.files(__package__) / "gains"``; None: rafnn's ``data/gains/<name>/``."""
+    search_spaces: ClassVar[Any] = None
+    """The folder of search spaces (``<name>.toml``, ``rafnn tune --space NAME``; the one named as
+    the controller is its default) a plug-in ships; None: rafnn's ``data/search-spaces/``."""
 
     def __init__(self, gains: Any) -> None:
         self.gains = gains

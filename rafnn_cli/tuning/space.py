@@ -102,18 +102,27 @@ def search_space_folder() -> Path:
     return resource_dir("data") / "search-spaces"
 
 
+def search_space_folders() -> list[Path]:
+    """rafnn's search spaces, then those each installed plug-in ships (in name order)."""
+    from rafnn_cli import controllers
+
+    shipped = (controllers.shipped_folder(name, "search_spaces") for name in controllers.plugins())
+    return [search_space_folder(), *(folder for folder in shipped if folder is not None)]
+
+
 def search_space_path(value: str) -> Path:
-    """A space by controller/name (``data/search-spaces/<value>.toml``) or a path."""
+    """A space by name (``data/search-spaces/<value>.toml``, or a plug-in's own) or a path."""
     if _looks_like_path(value):
         path = Path(value)
         if not path.is_file():
             raise InputError("--space", f"search-space file {value!r} not found")
         return path
-    path = search_space_folder() / f"{value}.toml"
-    if not path.is_file():
-        known = sorted(p.stem for p in search_space_folder().glob("*.toml"))
+    folders = search_space_folders()
+    found = next((folder / f"{value}.toml" for folder in folders if (folder / f"{value}.toml").is_file()), None)
+    if found is None:
+        known = sorted({p.stem for folder in folders for p in folder.glob("*.toml")})
         raise InputError("--space", f"unknown search space {value!r} (known: {', '.join(known) or 'none'})")
-    return path
+    return found
 
 
 def space_controller(value: str) -> str:
@@ -149,7 +158,9 @@ def load_search_space(value: str) -> SearchSpace:
     from rafnn_cli.runner import build_controller
 
     path = search_space_path(value)
-    source = _display(path)
+    shipped = not _looks_like_path(value) and path.parent != search_space_folder()
+    # a plug-in's own space is named by the plug-in, not by where pip put it
+    source = f"{load_toml(path).get('controller')} plug-in: {path.name}" if shipped else _display(path)
     declared = read_table(load_toml(path), SearchSpaceFile, source)
     try:
         base = load_gain_set(declared.controller, declared.base)

@@ -1,0 +1,1 @@
+"""rafnn-pd: an example rafnn controller plug-in (a PD law)."""
