@@ -5,9 +5,11 @@ Runs: the status, failure and failure time equal those of
 :func:`rafnn_cli.sim.loop.run_closed_loop` (the kernel call is the same); a completed run's peak
 finite |τ_d| over the steady window equals the single run's exactly (a maximum: no rounding; RAFNN's
 u differs from its τ_d, so a peak taken over u shows). Metrics: each headline
-metric equals :func:`compute_available` on the single run's lean frame to relative
-:data:`RELATIVE` (the kernel sums in another order than polars); the spectrum, the same function
-on the same samples, exactly; a diverged run has every metric NaN.
+metric equals :func:`compute_available` on the single run's lean frame (with τ* of the
+configuration's plant) to relative :data:`RELATIVE` (the kernel and numpy sum in another order
+than polars: the excess torque variation too); the spectrum, the same function on the same
+samples, exactly; the disturbance's error amplitude, the same fit of the same errors, to
+:data:`RELATIVE`; a diverged run has every metric NaN.
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ from rafnn_cli.sim.batch import BatchConfig
 from rafnn_cli.sim.loop import run_closed_loop
 
 RELATIVE = 1e-12
+EXACT = (SPECTRUM_METRIC,)
+CLAIM_METRICS = ("window.excess_torque_variation", "disturbance.error_amplitude")
 
 
 def assert_batch_matches_single_runs(
@@ -44,13 +48,13 @@ def assert_batch_matches_single_runs(
         first = windows_for(setting, run.time)[0].window_first
         desired = np.abs(run.desired[first:])
         assert got.peak_desired_torque == np.max(desired[np.isfinite(desired)])
-        expected = compute_available(run_metrics_frame(run), setting, names)
+        expected = compute_available(run_metrics_frame(run, config.spec), setting, names)  # with τ* of its plant
         for name in names:
             want = float(expected.get(name, math.nan))  # type: ignore[arg-type]
             value = got.metrics[name]
             if math.isnan(want):
                 assert math.isnan(value), name
-            elif name == SPECTRUM_METRIC:
+            elif name in EXACT:
                 assert value == want, name
             else:
                 assert value == pytest.approx(want, rel=RELATIVE, abs=0), name

@@ -4,7 +4,9 @@ Runs: the status and the number of samples equal those of
 :func:`rafnn_cli.sim.loop.run_closed_loop` (the kernel call is the same, so the arrays are
 too). Metrics: each headline metric equals :func:`compute_available` on the run's lean frame to
 relative 1e-12 (the kernel sums in another order than polars); the spectrum, the same function
-on the same samples, exactly.
+on the same samples, exactly. The claims' metrics (the excess torque variation over τ* of each
+configuration's own perturbed plant, the disturbance's error amplitude) are among them, and are
+numbers for every completed run that has them.
 """
 
 from __future__ import annotations
@@ -16,7 +18,12 @@ from rafnn_cli import runner
 from rafnn_cli.analysis.comparison import metrics_settings, perturbed_case
 from rafnn_cli.config import load_case, load_gain_set, with_spec
 from rafnn_cli.sim.batch import BatchConfig
-from tests.batch_checks import assert_batch_matches_single_runs, assert_order_does_not_matter, headline_batch
+from tests.batch_checks import (
+    CLAIM_METRICS,
+    assert_batch_matches_single_runs,
+    assert_order_does_not_matter,
+    headline_batch,
+)
 
 
 def _configs() -> tuple[list[BatchConfig], list]:  # type: ignore[type-arg]
@@ -57,3 +64,19 @@ def test_batch_runs_match_single_runs(batch) -> None:  # type: ignore[no-untyped
 
 def test_batch_does_not_depend_on_threads_or_order(batch) -> None:  # type: ignore[no-untyped-def]
     assert_order_does_not_matter(*batch)
+
+
+def test_batch_gives_the_claim_metrics_of_each_plant(batch) -> None:  # type: ignore[no-untyped-def]
+    configs, settings, runs = batch
+    excess, amplitude = CLAIM_METRICS
+    disturbed = 0
+    for setting, run in zip(settings, runs, strict=True):
+        if run.status != "completed":
+            continue
+        assert np.isfinite(run.metrics[excess]) and run.metrics[excess] > 0
+        if setting.disturbance_onset is not None:
+            assert np.isfinite(run.metrics[amplitude]) and run.metrics[amplitude] > 0
+            disturbed += 1
+    assert disturbed >= 9  # the perturbed disturbance plants of the three controllers
+    plants = {tuple(config.spec.arm.masses) for config in configs}
+    assert len(plants) >= 4  # τ* is each configuration's own plant's, not the nominal one's

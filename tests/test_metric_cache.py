@@ -11,7 +11,7 @@ import pytest
 from rafnn_cli import runner
 from rafnn_cli.analysis import comparison, metric_cache
 from rafnn_cli.analysis.comparison import run_comparison
-from rafnn_cli.analysis.metrics import compute_available
+from rafnn_cli.analysis.metrics import compute_available, with_ideal_torque
 from rafnn_cli.config import load_case
 from rafnn_cli.logs.runlog import read_run_log
 
@@ -53,10 +53,13 @@ def test_a_reused_log_takes_its_metrics_from_the_cache_bit_for_bit(tmp_path: Pat
     assert measured == ["measured"] and len(list((tmp_path / metric_cache.FOLDER).glob("*.json"))) == 1
     again = _compare(tmp_path)
     assert measured == ["measured"]  # not measured again
-    settings = comparison.metrics_settings(load_case("disturbance", duration=1.2))
-    fresh = compute_available(read_run_log(first.log).frame, settings)
+    case = load_case("disturbance", duration=1.2)
+    fresh = compute_available(
+        with_ideal_torque(read_run_log(first.log).frame, case.spec), comparison.metrics_settings(case)
+    )
     assert _same(again.metrics, fresh) and _same(first.metrics, fresh)
     assert any(isinstance(v, list) for v in fresh.values())  # per-joint lists kept as lists
+    assert "window.excess_torque_variation" in fresh  # τ* of the run's spec reached the frame
 
 
 def test_other_names_settings_or_bytes_are_measured_again(tmp_path: Path, measured: list[str]) -> None:

@@ -194,14 +194,14 @@ def test_constant_torque_has_no_high_frequency_power() -> None:
 
 def test_every_computed_name_is_registered_and_documented() -> None:
     time = sample_times(2.0)
-    frame = make_frame(time, 0.1 * np.sin(time), np.sin(time))
-    flat = compute_metrics(frame, MetricsSettings(disturbance_onset=0.5)).as_dict()
+    frame = make_frame(time, 0.1 * np.sin(time), np.sin(time)).with_columns(ideal_effort_1=pl.col("time").cos())
+    flat = compute_metrics(frame, MetricsSettings(disturbance_onset=0.5, disturbance_frequency=3.0)).as_dict()
     assert set(flat) == set(METRICS)
     for name, spec in METRICS.items():
         assert spec.name == name and spec.unit and spec.window and spec.formula
         assert isinstance(flat[name], list) == spec.per_joint
     without_onset = compute_metrics(frame).as_dict()
-    assert not any(name.startswith(("before.", "after.", "ratio.")) for name in without_onset)
+    assert not any(name.startswith(("before.", "after.", "ratio.", "disturbance.")) for name in without_onset)
 
 
 def test_headline_names() -> None:
@@ -209,6 +209,11 @@ def test_headline_names() -> None:
     frame = make_frame(time, 0.1 * np.sin(time), np.sin(time))
     assert tuple(headline(frame)) == HEADLINE_METRICS
     assert tuple(headline(frame, MetricsSettings(disturbance_onset=0.5))) == (*HEADLINE_METRICS, "ratio.rms_error")
+    assert tuple(headline(frame, MetricsSettings(disturbance_onset=0.5, disturbance_frequency=3.0))) == (
+        *HEADLINE_METRICS,
+        "ratio.rms_error",
+        "disturbance.error_amplitude",
+    )
 
 
 @pytest.mark.parametrize("name", ["rms", "window.rms_torque_rate_joint", "ratio.rms_torque", "steady.rms_error"])

@@ -20,9 +20,19 @@ from rafnn_cli.analysis.metrics import METRICS, MetricsSettings, compute_metrics
 DT = 0.1
 TIMES = [round(k * DT, 10) for k in range(21)]  # 0.0 .. 2.0 s
 SETTINGS = MetricsSettings(
-    window_start=1.0, convergence_threshold=0.1, disturbance_onset=1.2, comparison_window=0.5, cutoff_frequency=2.0
+    window_start=1.0,
+    convergence_threshold=0.1,
+    disturbance_onset=1.2,
+    comparison_window=0.5,
+    cutoff_frequency=2.0,
+    disturbance_frequency=20.0,
 )
 SPECTRAL = "torque_high_frequency_fraction"  # Welch: tested against tones in test_metrics.py
+
+
+def ideal_efforts() -> list[list[float]]:
+    """τ*[k][j]: seeded random torques of their own (so τ − τ* differs from τ at every step)."""
+    return np.random.default_rng(11).normal(0.0, 15.0, (len(TIMES), 3)).tolist()
 
 
 def signals() -> tuple[list[list[float]], list[list[float]]]:
@@ -47,6 +57,7 @@ def frame_of(errors: list[list[float]], efforts: list[list[float]]) -> pl.DataFr
     for j in range(3):
         columns[f"error_position_{j + 1}"] = [row[j] for row in errors]
         columns[f"effort_{j + 1}"] = [row[j] for row in efforts]
+        columns[f"ideal_effort_{j + 1}"] = [row[j] for row in ideal_efforts()]
     return pl.DataFrame(columns)
 
 
@@ -60,6 +71,7 @@ def indices(scope: str) -> list[int]:
         "window": lambda t: t >= SETTINGS.window_start - 1e-9,
         "before": lambda t: onset - length - 1e-9 <= t < onset - 1e-9,
         "after": lambda t: onset - 1e-9 <= t < onset + length - 1e-9,
+        "disturbance": lambda t: t >= onset + 0.5 - 1e-9,
     }[scope]
     return [k for k, t in enumerate(TIMES) if keep(t)]
 
@@ -104,6 +116,28 @@ def torque(base: str, times: list[float], rows: list[list[float]], joint: int | 
     raise AssertionError(base)
 
 
+def amplitude(times: list[float], errors: list[float]) -> float:
+    """sqrt(a² + b²) of the least-squares e ≈ c + a sin ωt + b cos ωt: the normal equations by Cramer's rule."""
+    omega = SETTINGS.disturbance_frequency
+    assert omega is not None
+    rows = [[1.0, math.sin(omega * t), math.cos(omega * t)] for t in times]
+    gram = [[sum(r[i] * r[k] for r in rows) for k in range(3)] for i in range(3)]
+    right = [sum(r[i] * e for r, e in zip(rows, errors, strict=True)) for i in range(3)]
+
+    def det(m: list[list[float]]) -> float:
+        return (
+            m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+        )
+
+    def replaced(column: int) -> list[list[float]]:
+        return [[right[i] if k == column else gram[i][k] for k in range(3)] for i in range(3)]
+
+    a, b = det(replaced(1)) / det(gram), det(replaced(2)) / det(gram)
+    return math.sqrt(a * a + b * b)
+
+
 def ratio(after: float, before: float) -> float:
     """after / before; 1 when both are 0 (docs/metrics.md)."""
     if before == 0:
@@ -121,6 +155,15 @@ def reference_value(name: str, errors: list[list[float]], efforts: list[list[flo
         return ratio(after, before)
     keep = indices(spec.scope)
     times = [TIMES[k] for k in keep]
+    if spec.base == "error_amplitude":
+        joints = [amplitude(times, [errors[k][j] for k in keep]) for j in range(3)]
+        return joints if spec.per_joint else math.sqrt(sum(a * a for a in joints))
+    if spec.base == "excess_torque_variation":
+        ideal = ideal_efforts()
+        rows = [[efforts[k][j] - ideal[k][j] for j in range(3)] for k in keep]
+        if spec.per_joint:
+            return [torque("torque_total_variation", times, rows, j) for j in range(3)]
+        return torque("torque_total_variation", times, rows, None)
     if spec.base in ("rms_torque", "peak_torque", "torque_total_variation", "rms_torque_rate"):
         rows = [efforts[k] for k in keep]
         if spec.per_joint:
@@ -135,10 +178,12 @@ def reference_value(name: str, errors: list[list[float]], efforts: list[list[flo
 
 
 def test_the_windows_hold_the_samples_docs_metrics_md_says() -> None:
-    """Worked by hand: window t ≥ 1.0 is samples 10..20; before [0.7, 1.2) is 7..11, after [1.2, 1.7) 12..16."""
+    """Worked by hand: window t ≥ 1.0 is samples 10..20; before [0.7, 1.2) is 7..11, after [1.2, 1.7) 12..16;
+    the disturbance's fit t ≥ 1.7 is 17..20."""
     assert indices("window") == list(range(10, 21))
     assert indices("before") == list(range(7, 12))
     assert indices("after") == list(range(12, 17))
+    assert indices("disturbance") == list(range(17, 21))  # t ≥ onset + 0.5 s = 1.7 s
 
 
 NAMES = sorted(name for name, spec in METRICS.items() if spec.base != SPECTRAL)
@@ -157,7 +202,7 @@ def test_metric_equals_the_reference(name: str) -> None:
 
 def test_every_scope_and_base_is_covered() -> None:
     covered = {(METRICS[n].scope, METRICS[n].base) for n in NAMES}
-    assert {scope for scope, _ in covered} == {"", "window", "before", "after", "ratio"}
+    assert {scope for scope, _ in covered} == {"", "window", "before", "after", "ratio", "disturbance"}
     assert len(NAMES) == len(METRICS) - 2 * 2  # only the spectral fraction (run, window; vector, joints) left out
 
 

@@ -5,12 +5,17 @@
 the short-run fallback are chosen by the same rules; the spectrum is the same function on the
 same samples); the sums are the kernel's, so the numbers agree to rounding (relative 1e-12,
 tests/test_batch.py). A run that did not complete gives NaN for every metric, as ``compare
---samples`` has always counted it. A configuration in the continuous time model goes through the
-single-run path (the batch kernel is the sampled loop's).
+--samples`` has always counted it. The claims' metrics are numpy on arrays the batch returns:
+the excess torque variation from the steady window's applied torques and τ* of the
+configuration's own plant (:mod:`rafnn_cli.sim.ideal_torque`), the disturbance's error
+amplitude from the tracking error after the onset, by the frame path's own function. A
+configuration in the continuous time model goes through the single-run path (the batch kernel
+is the sampled loop's).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -18,16 +23,22 @@ from dataclasses import dataclass
 import numpy as np
 
 from rafnn_cli.analysis.metrics import (
+    AMPLITUDE_MIN_SAMPLES,
+    DISTURBANCE_SETTLING,
     EDGE_TOLERANCE,
+    EXCESS_METRIC,
+    HEADLINE_AMPLITUDE_METRIC,
     HEADLINE_DISTURBANCE_METRIC,
     WELCH_MIN_SEGMENT,
     MetricsSettings,
     after_before_ratio,
+    error_amplitude,
     headline_names,
     high_frequency_fraction,
 )
 from rafnn_cli.sim.batch import SUMMARY_NAMES, BatchConfig, Windows, simulate_batch
-from rafnn_cli.sim.specs import STATUS_COMPLETED
+from rafnn_cli.sim.ideal_torque import ideal_torque
+from rafnn_cli.sim.specs import STATUS_COMPLETED, SimulationSpec
 
 _FROM_SUMMARY = {
     "window.rms_error": "rms_error",
@@ -85,10 +96,30 @@ def windows_for(settings: MetricsSettings, times: np.ndarray) -> tuple[Windows, 
             before = after = (0, 0)
             used = dataclasses.replace(used, disturbance_onset=None)
     first = _index(times, settings.window_start)
+    error_first = None
     if len(times) - first < 2:
         first, disturbed, before, after = 0, False, (0, 0), (0, 0)
         used = dataclasses.replace(used, disturbance_onset=None, window_start=0.0)
-    return Windows(first, before, after, settings.convergence_threshold), used, disturbed
+    elif onset is not None and settings.amplitude_applies:
+        error_first = _index(times, onset + DISTURBANCE_SETTLING)
+        if len(times) - error_first < AMPLITUDE_MIN_SAMPLES:
+            error_first = None
+    return Windows(first, before, after, settings.convergence_threshold, error_first), used, disturbed
+
+
+@functools.lru_cache(maxsize=64)
+def _ideal_torque(spec: SimulationSpec, first: int, count: int) -> np.ndarray:
+    """τ* of ``spec``'s samples ``first`` .. ``first + count - 1``, kept (read-only) for the other
+    controllers run on the same plant: a population is paired, plant i is every controller's."""
+    ideal = ideal_torque(spec, first, count)
+    ideal.flags.writeable = False
+    return ideal
+
+
+def excess_torque_variation(times: np.ndarray, torque: np.ndarray, ideal: np.ndarray) -> float:
+    """``excess_torque_variation`` (the vector value) of ``torque`` − ``ideal`` (samples, n) at ``times``."""
+    steps = np.diff(torque - ideal, axis=0)
+    return float(np.sqrt((steps * steps).sum(axis=1)).sum() / (times[-1] - times[0]))
 
 
 def batch_headline(
@@ -133,6 +164,14 @@ def batch_headline(
                 values[HEADLINE_DISTURBANCE_METRIC] = after_before_ratio(
                     summary["rms_error_after"], summary["rms_error_before"]
                 )
+            steady_times = times[windows.window_first :]
+            ideal = _ideal_torque(configs[index].spec, windows.window_first, len(steady_times))
+            values[EXCESS_METRIC] = excess_torque_variation(steady_times, torque, ideal)
+            error = result.error[row]
+            if error is not None and setting.disturbance_frequency is not None:
+                values[HEADLINE_AMPLITUDE_METRIC] = error_amplitude(
+                    times[windows.error_first :], error, setting.disturbance_frequency
+                ).vector
             metrics = {name: values.get(name, math.nan) for name in names}
         runs.append(
             BatchRun(
@@ -155,6 +194,6 @@ def _single(config: BatchConfig, settings: MetricsSettings, headline: bool) -> B
     names = headline_names(settings)
     metrics: dict[str, float] = {}
     if headline:
-        values = compute_available(run_metrics_frame(run), settings, names) if run.completed else {}
+        values = compute_available(run_metrics_frame(run, config.spec), settings, names) if run.completed else {}
         metrics = {name: float(values.get(name, math.nan)) for name in names}  # type: ignore[arg-type]
     return BatchRun(run.status, run.failure, run.failure_time, metrics, dict.fromkeys(SUMMARY_NAMES, math.nan))

@@ -23,7 +23,7 @@ from rafnn_cli import runner
 from rafnn_cli._workers import Workers
 from rafnn_cli.analysis.baseline import SCHEMA, BaselineRecord, GateResult, save_baseline
 from rafnn_cli.analysis.claims import ClaimResult, ClaimSettings, check_claims
-from rafnn_cli.analysis.metrics import MetricsSettings, compute_available, headline_names
+from rafnn_cli.analysis.metrics import MetricsSettings, compute_available, headline_names, with_ideal_torque
 from rafnn_cli.case_tables import CLAIMS_DEFAULTS
 from rafnn_cli.config import Case, GainSet, Perturbation, with_spec
 from rafnn_cli.errors import InputError, print_warning
@@ -33,12 +33,16 @@ Progress = Callable[[str], None]
 
 
 def metrics_settings(case: Case) -> MetricsSettings:
-    """How the runs of ``case`` are measured (its ``[metrics]`` table and disturbance onset)."""
+    """How the runs of ``case`` are measured (its ``[metrics]`` table, the injected disturbance's
+    onset and angular frequency)."""
+    onset = case.disturbance_onset
+    injected = [d.angular_frequency for d in case.spec.disturbances if onset is not None and d.onset == onset]
     return MetricsSettings(
         window_start=float(case.metrics["window_start"]),
         convergence_threshold=float(case.metrics["convergence_threshold"]),
         cutoff_frequency=float(case.metrics["cutoff_frequency"]),
-        disturbance_onset=case.disturbance_onset,
+        disturbance_onset=onset,
+        disturbance_frequency=float(injected[0]) if injected and injected[0] > 0 else None,
     )
 
 
@@ -103,7 +107,8 @@ def _record(outcome: runner.RunOutcome, metric_names: Sequence[str] | None = Non
     if not outcome.request.case.spec.n_steps or log.frame.height < 2:
         computed: dict[str, float | list[float]] = {}
     else:
-        computed = log_metrics(outcome.path, log.frame, settings, wanted)
+        frame = with_ideal_torque(log.frame, outcome.request.case.spec)  # the run's true plant
+        computed = log_metrics(outcome.path, frame, settings, wanted)
     return ComparisonRecord(
         case=outcome.request.case.name,
         controller=outcome.request.controller_name,

@@ -1,6 +1,6 @@
 """Metrics of a log kept by the hash of what they depend on, so a reused log is not measured again.
 
-A record's key is the sha256 of the code version (the source of the metrics and of the log
+A record's key is the sha256 of the code version (the source of the metrics, of τ* and of the log
 reader that builds the frame, rafnn's, numpy's and polars' versions), the log file's own sha256
 (its bytes, whatever its name), the :class:`MetricsSettings` and the metric names asked for
 (None: all). The same key means the same frame measured the same way, so the values kept under it
@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import importlib.util
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,6 +32,7 @@ FOLDER = "metrics"
 """Under a run store's root: the kept metrics (beside ``<case>/`` folders and ``figures/``)."""
 
 Metrics = dict[str, float | list[float]]
+IDEAL_TORQUE_SOURCES = ("rafnn_cli.sim.ideal_torque", "rafnn_cli.sim.arm", "rafnn_cli.sim.signals")
 
 
 @functools.cache
@@ -46,6 +48,10 @@ def code_version() -> str:
     sources = hashlib.sha256()
     for module in (metrics, runlog, columns):
         sources.update(Path(str(module.__file__)).read_bytes())
+    for name in IDEAL_TORQUE_SOURCES:  # τ*, which the excess torque variation subtracts (not imported here)
+        spec = importlib.util.find_spec(name)
+        assert spec is not None and spec.origin is not None
+        sources.update(Path(spec.origin).read_bytes())
     versions = f"rafnn {__version__} numpy {numpy.__version__} polars {polars.__version__}"
     return f"{CACHE_FORMAT} {versions} sources {sources.hexdigest()}"
 

@@ -4,11 +4,17 @@ Input: a polars DataFrame with one row per sample, sorted by ``time`` [s], with 
 ``error_position_j`` (q_d − q, rad) and ``effort_j`` (applied joint torque, N m) for the joints
 j = 1..n. Other columns are ignored, so a foreign robot log works as long as it has these.
 
+Two optional inputs serve the claims' metrics: columns ``ideal_effort_j``, τ* (the torque a
+perfect tracker needs on the run's true plant, averaged over each log period as τ is; see
+:func:`with_ideal_torque`), for ``excess_torque_variation``; and the injected disturbance's
+angular frequency (a setting), for ``disturbance.error_amplitude``.
+
 Every metric has a stable name ``[scope.]base[_joints]`` (see :data:`METRICS` and
 docs/metrics.md): the scope says over which samples it is computed (none: the whole run;
 ``window.``: t ≥ window_start; ``before.`` / ``after.``: either side of the disturbance onset;
-``ratio.``: after / before), the suffix ``_joints`` gives the per-joint list (joint order 1..n)
-instead of the value of the joint vector (Euclidean norm per sample, ‖e(t)‖, ‖τ(t)‖).
+``ratio.``: after / before; ``disturbance.``: t ≥ onset + :data:`DISTURBANCE_SETTLING`), the
+suffix ``_joints`` gives the per-joint list (joint order 1..n) instead of the value of the joint
+vector (Euclidean norm per sample, ‖e(t)‖, ‖τ(t)‖).
 
 Aggregations are polars expressions; the spectrum is Welch's (:func:`welch_density`, numpy).
 """
@@ -28,16 +34,24 @@ from rafnn_cli.case_tables import METRICS_DEFAULTS, METRICS_METADATA
 from rafnn_cli.errors import InputError
 
 if TYPE_CHECKING:
-    from rafnn_cli.sim.specs import Run
+    from rafnn_cli.sim.specs import Run, SimulationSpec
 
 TIME = "time"
 ERROR_PREFIX = "error_position_"
 EFFORT_PREFIX = "effort_"
+IDEAL_PREFIX = "ideal_effort_"
+"""Columns ``ideal_effort_j``: τ* [N m], the mean over each log period of the torque a perfect
+tracker needs on the run's true plant (:func:`with_ideal_torque`)."""
 JOINTS_SUFFIX = "_joints"
 EDGE_TOLERANCE = 1e-9
 WELCH_MIN_SEGMENT = 8  # samples: the shortest Welch segment; a scope holding fewer has no spectrum
 SPECTRAL_BASE = "torque_high_frequency_fraction"
 """[s] window edges are compared to sample times with this slack (log times are integer ns)."""
+EXCESS_BASE = "excess_torque_variation"
+AMPLITUDE_BASE = "error_amplitude"
+DISTURBANCE_SETTLING = 0.5
+"""[s] the disturbance's error amplitude is fitted over t ≥ onset + this."""
+AMPLITUDE_MIN_SAMPLES = 3  # the fit's three unknowns (c, a, b)
 
 # ---------------------------------------------------------------------------------------------
 # Settings
@@ -62,6 +76,8 @@ class MetricsSettings:
     convergence_threshold: [rad] |e| (or ‖e‖) must stay below this to count as converged.
     cutoff_frequency:      [Hz] torque power above this counts as high-frequency (chattering).
     disturbance_onset:     [s] when an injected disturbance starts; None: no before/after metrics.
+    disturbance_frequency: [rad/s] the injected disturbance's angular frequency ω; with an onset,
+                           enables ``disturbance.error_amplitude`` (the error's amplitude at ω).
     comparison_window:     [s] length L of the before window [onset − L, onset) and of the after
                            window [onset, onset + L); None: L = onset − (first sample time), i.e.
                            everything before the onset and as long after it.
@@ -74,6 +90,7 @@ class MetricsSettings:
     disturbance_onset: float | None = None
     comparison_window: float | None = None
     welch_segment: float = 0.5
+    disturbance_frequency: float | None = None
 
     def __post_init__(self) -> None:
         _check_finite("window_start", self.window_start)
@@ -84,6 +101,13 @@ class MetricsSettings:
             _check_finite("disturbance_onset", self.disturbance_onset)
         if self.comparison_window is not None:
             _check_positive("comparison_window", self.comparison_window)
+        if self.disturbance_frequency is not None:
+            _check_positive("disturbance_frequency", self.disturbance_frequency)
+
+    @property
+    def amplitude_applies(self) -> bool:
+        """Whether ``disturbance.error_amplitude`` applies: an injected disturbance of known ω."""
+        return self.disturbance_onset is not None and self.disturbance_frequency is not None
 
 
 def settings_for_log(metadata: Mapping[str, object], **given: float | None) -> MetricsSettings:
@@ -121,7 +145,7 @@ class MetricSpec:
 
 @dataclass(frozen=True)
 class _Base:
-    family: str  # "tracking" or "torque"
+    family: str  # "tracking", "torque" or "fit"
     unit: str
     formula: str
 
@@ -149,6 +173,18 @@ _BASES: dict[str, _Base] = {
         "50 % overlap, no per-segment detrend) of the mean-removed τ at fs = 1 / median(Δt); 0 for "
         "a constant τ",
     ),
+    EXCESS_BASE: _Base(
+        "torque",
+        "N m/s",
+        "Σ |Δ(τ − τ*)_k| / (t_last − t_first), τ* the torque a perfect tracker needs on the run's "
+        "true plant (mean over each log period, as τ); unavailable without τ* (a log of unknown plant)",
+    ),
+    AMPLITUDE_BASE: _Base(
+        "fit",
+        "rad",
+        "sqrt(a² + b²) of the least-squares fit e ≈ c + a sin ωt + b cos ωt, ω the injected "
+        "disturbance's angular frequency",
+    ),
 }
 
 TRACKING_BASES: tuple[str, ...] = tuple(name for name, base in _BASES.items() if base.family == "tracking")
@@ -157,6 +193,7 @@ TORQUE_BASES: tuple[str, ...] = tuple(name for name, base in _BASES.items() if b
 _VECTOR_TEXT = {
     "tracking": "; the vector value uses ‖e(t)‖ = sqrt(Σ_j e_j(t)²) for |e|",
     "torque": "; the vector value uses ‖τ(t)‖ (and ‖Δτ‖, Σ_j of the powers for the spectrum)",
+    "fit": "; the vector value uses the Euclidean norm of the joints' amplitudes",
 }
 
 SCOPE_RUN = ""
@@ -164,13 +201,15 @@ SCOPE_WINDOW = "window"
 SCOPE_BEFORE = "before"
 SCOPE_AFTER = "after"
 SCOPE_RATIO = "ratio"
+SCOPE_DISTURBANCE = "disturbance"
 
 _SCOPES: dict[str, tuple[str, tuple[str, ...]]] = {
-    SCOPE_RUN: ("whole run", tuple(_BASES)),
-    SCOPE_WINDOW: ("t ≥ window_start", tuple(_BASES)),
+    SCOPE_RUN: ("whole run", TRACKING_BASES + TORQUE_BASES),
+    SCOPE_WINDOW: ("t ≥ window_start", TRACKING_BASES + TORQUE_BASES),
     SCOPE_BEFORE: ("onset − L ≤ t < onset", TRACKING_BASES),
     SCOPE_AFTER: ("onset ≤ t < onset + L", TRACKING_BASES),
     SCOPE_RATIO: ("after / before", TRACKING_BASES),
+    SCOPE_DISTURBANCE: ("t ≥ onset + 0.5 s", (AMPLITUDE_BASE,)),
 }
 DISTURBANCE_SCOPES = (SCOPE_BEFORE, SCOPE_AFTER, SCOPE_RATIO)
 
@@ -209,9 +248,14 @@ HEADLINE_METRICS: tuple[str, ...] = (
     "window.peak_torque",
     "window.torque_total_variation",
     "window.torque_high_frequency_fraction",
+    "window.excess_torque_variation",
 )
-"""The numbers a table shows; ``ratio.rms_error`` is added when there is a disturbance onset."""
+"""The numbers a table shows; ``ratio.rms_error`` is added when there is a disturbance onset, and
+``disturbance.error_amplitude`` when its angular frequency is known too. ``window.excess_torque_variation``
+is NaN for a run whose τ* is not known (a log of unknown plant)."""
 HEADLINE_DISTURBANCE_METRIC = "ratio.rms_error"
+HEADLINE_AMPLITUDE_METRIC = "disturbance.error_amplitude"
+EXCESS_METRIC = "window.excess_torque_variation"
 
 
 def metric_spec(name: str) -> MetricSpec:
@@ -227,10 +271,13 @@ def metric_spec(name: str) -> MetricSpec:
 
 
 def headline_names(settings: MetricsSettings) -> tuple[str, ...]:
-    """The headline metric names for these settings (the ratio only with an onset)."""
+    """The headline metric names for these settings (the ratio only with an onset, the error's
+    amplitude at the disturbance's frequency only with an onset and that frequency)."""
     if settings.disturbance_onset is None:
         return HEADLINE_METRICS
-    return (*HEADLINE_METRICS, HEADLINE_DISTURBANCE_METRIC)
+    if not settings.amplitude_applies:
+        return (*HEADLINE_METRICS, HEADLINE_DISTURBANCE_METRIC)
+    return (*HEADLINE_METRICS, HEADLINE_DISTURBANCE_METRIC, HEADLINE_AMPLITUDE_METRIC)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -403,9 +450,20 @@ def _tracking_exprs(signals: dict[str, pl.Expr], bases: set[str], threshold: flo
     return exprs
 
 
-def _torque_exprs(torques: list[pl.Expr], bases: set[str]) -> list[pl.Expr]:
+def _variation_exprs(torques: list[pl.Expr], base: str) -> list[pl.Expr]:
+    """Σ ‖Δτ_k‖ / duration (output ``base|vector``) and Σ |Δτ_j,k| / duration per joint (``base|j``)."""
     time = pl.col(TIME)
     duration = time.last() - time.first()
+    steps = [torque.diff().fill_null(0.0) for torque in torques]
+    return [
+        (pl.sum_horizontal([step.pow(2) for step in steps]).sqrt().sum() / duration).alias(f"{base}|vector"),
+        *((step.abs().sum() / duration).alias(f"{base}|{j}") for j, step in enumerate(steps, start=1)),
+    ]
+
+
+def _torque_exprs(torques: list[pl.Expr], bases: set[str], excess: list[pl.Expr] | None = None) -> list[pl.Expr]:
+    """``excess``: the columns τ − τ* (None: τ* unknown, no ``excess_torque_variation``)."""
+    time = pl.col(TIME)
     exprs: list[pl.Expr] = []
     norm = pl.sum_horizontal([torque.pow(2) for torque in torques]).sqrt()
     keyed = {"vector": norm, **{str(j): torque.abs() for j, torque in enumerate(torques, start=1)}}
@@ -415,15 +473,9 @@ def _torque_exprs(torques: list[pl.Expr], bases: set[str]) -> list[pl.Expr]:
         if "peak_torque" in bases:
             exprs.append(magnitude.max().alias(f"peak_torque|{key}"))
     if "torque_total_variation" in bases:
-        steps = [torque.diff().fill_null(0.0) for torque in torques]
-        exprs.append(
-            (pl.sum_horizontal([step.pow(2) for step in steps]).sqrt().sum() / duration).alias(
-                "torque_total_variation|vector"
-            )
-        )
-        exprs += [
-            (step.abs().sum() / duration).alias(f"torque_total_variation|{j}") for j, step in enumerate(steps, start=1)
-        ]
+        exprs += _variation_exprs(torques, "torque_total_variation")
+    if EXCESS_BASE in bases and excess is not None:
+        exprs += _variation_exprs(excess, EXCESS_BASE)
     if "rms_torque_rate" in bases:
         # mean square rate per joint; the vector's RMS rate is sqrt of their sum (same samples)
         exprs += [
@@ -498,9 +550,14 @@ def _scope_values(part: pl.DataFrame, count: int, bases: set[str], settings: Met
     joints = [str(j) for j in range(1, count + 1)]
     errors = [pl.col(f"{ERROR_PREFIX}{j}") for j in joints]
     torques = [pl.col(f"{EFFORT_PREFIX}{j}") for j in joints]
+    excess = (
+        [torque - pl.col(f"{IDEAL_PREFIX}{j}") for j, torque in zip(joints, torques, strict=True)]
+        if has_ideal_torque(part, count)
+        else None
+    )
     signals = {"vector": pl.sum_horizontal([error.pow(2) for error in errors]).sqrt()}
     signals.update({j: error.abs() for j, error in zip(joints, errors, strict=True)})
-    exprs = _tracking_exprs(signals, bases, settings.convergence_threshold) + _torque_exprs(torques, bases)
+    exprs = _tracking_exprs(signals, bases, settings.convergence_threshold) + _torque_exprs(torques, bases, excess)
     row = part.select(exprs).row(0, named=True) if exprs else {}
 
     def number(value: float | int | None) -> float:
@@ -516,9 +573,41 @@ def _scope_values(part: pl.DataFrame, count: int, bases: set[str], settings: Met
         elif base == SPECTRAL_BASE:
             if part.height >= WELCH_MIN_SEGMENT:  # else unavailable (compute_metrics says why)
                 values[base] = _high_frequency_fraction(part, count, settings)
+        elif base == EXCESS_BASE:
+            if excess is not None:  # else unavailable (compute_metrics says why)
+                values[base] = MetricValue(
+                    number(row[f"{base}|vector"]), tuple(number(row[f"{base}|{j}"]) for j in joints)
+                )
+        elif base == AMPLITUDE_BASE:
+            assert settings.disturbance_frequency is not None  # the scope exists only with it
+            times = part.get_column(TIME).cast(pl.Float64).to_numpy()
+            error = part.select(pl.col(f"{ERROR_PREFIX}{j}").cast(pl.Float64) for j in joints).to_numpy()
+            values[base] = error_amplitude(times, error, settings.disturbance_frequency)
         else:
             values[base] = MetricValue(number(row[f"{base}|vector"]), tuple(number(row[f"{base}|{j}"]) for j in joints))
     return values
+
+
+def needs_ideal_torque(key: str) -> bool:
+    """Whether ``key`` of :attr:`RunMetrics.unavailable` is a metric that only τ* makes available."""
+    spec = METRICS.get(key)
+    return spec is not None and spec.base == EXCESS_BASE
+
+
+def has_ideal_torque(frame: pl.DataFrame, count: int) -> bool:
+    """Whether ``frame`` holds τ* (``ideal_effort_1..n``) for its ``count`` joints."""
+    return all(f"{IDEAL_PREFIX}{j}" in frame.columns for j in range(1, count + 1))
+
+
+def error_amplitude(times: np.ndarray, error: np.ndarray, omega: float) -> MetricValue:
+    """``error_amplitude`` of the errors ``error`` (samples, n) at ``times`` (samples,) [s]: per joint
+    sqrt(a² + b²) of the least-squares fit e_j ≈ c + a sin ωt + b cos ωt; the vector value is the
+    joints' amplitudes' Euclidean norm."""
+    angle = omega * np.asarray(times, dtype=np.float64)
+    design = np.column_stack([np.ones_like(angle), np.sin(angle), np.cos(angle)])
+    coefficients = np.linalg.lstsq(design, np.ascontiguousarray(error, dtype=np.float64), rcond=None)[0]
+    amplitudes = np.hypot(coefficients[1], coefficients[2])
+    return MetricValue(float(np.sqrt(np.sum(amplitudes * amplitudes))), tuple(float(a) for a in amplitudes))
 
 
 def after_before_ratio(after: float, before: float) -> float:
@@ -557,6 +646,8 @@ def compute_metrics(
         scopes = [SCOPE_RUN, SCOPE_WINDOW]
         if settings.disturbance_onset is not None:
             scopes += DISTURBANCE_SCOPES
+        if settings.amplitude_applies:
+            scopes.append(SCOPE_DISTURBANCE)
         wanted = {scope: set(_SCOPES[scope][1]) for scope in scopes}
     else:
         wanted = {}
@@ -590,6 +681,25 @@ def compute_metrics(
             unavailable.update({scope: str(windows) for scope in DISTURBANCE_SCOPES if scope in wanted})
         else:
             parts[SCOPE_BEFORE], parts[SCOPE_AFTER] = windows
+    if SCOPE_DISTURBANCE in wanted:
+        onset, omega = settings.disturbance_onset, settings.disturbance_frequency
+        if onset is None or omega is None:
+            raise InputError(
+                "metric",
+                "disturbance. metrics need a disturbance onset and its angular frequency "
+                "(MetricsSettings.disturbance_onset, disturbance_frequency)",
+            )
+        fitted = _slice(frame, times, onset + DISTURBANCE_SETTLING, None, "disturbance_onset")
+        if isinstance(fitted, Unavailable) or fitted.height < AMPLITUDE_MIN_SAMPLES:
+            unavailable[SCOPE_DISTURBANCE] = str(
+                Unavailable(
+                    "disturbance_onset",
+                    f"the fit over t ≥ {onset + DISTURBANCE_SETTLING:g} s needs at least "
+                    f"{AMPLITUDE_MIN_SAMPLES} samples of a run spanning [{times[0]:g}, {times[-1]:g}] s",
+                )
+            )
+        else:
+            parts[SCOPE_DISTURBANCE] = fitted
 
     values: dict[str, dict[str, MetricValue]] = {
         scope: _scope_values(part, count, wanted[scope], settings)
@@ -597,6 +707,14 @@ def compute_metrics(
         if scope in wanted  # "before.x" alone slices both disturbance windows
     }
     for scope, part in parts.items():
+        if EXCESS_BASE in wanted.get(scope, ()) and not has_ideal_torque(part, count):
+            unavailable[_metric_name(scope, EXCESS_BASE, False)] = str(
+                Unavailable(
+                    "ideal torque",
+                    f"the frame has no {IDEAL_PREFIX}j columns: τ*, the torque a perfect tracker "
+                    f"needs, is known only for a run of known plant ({EXCESS_BASE})",
+                )
+            )
         if SPECTRAL_BASE in wanted.get(scope, ()) and part.height < WELCH_MIN_SEGMENT:
             unavailable[_metric_name(scope, SPECTRAL_BASE, False)] = str(
                 Unavailable(
@@ -612,13 +730,37 @@ def compute_metrics(
     return RunMetrics(count, settings, values, unavailable)
 
 
-def run_metrics_frame(run: Run) -> pl.DataFrame:
-    """The lean frame of an in-memory run: only ``time``, ``error_position_j`` and ``effort_j``.
+def run_metrics_frame(run: Run, spec: SimulationSpec | None = None) -> pl.DataFrame:
+    """The lean frame of an in-memory run: only ``time``, ``error_position_j`` and ``effort_j``,
+    and τ* (``ideal_effort_j``) when the run's ``spec`` is given.
 
     The same values as those columns of :func:`rafnn_cli.logs.channels.run_frame` (e = q_d − q,
     effort = the applied torque τ), without building the other columns the metrics never read.
     """
-    return metrics_frame(run.time, run.tracking_error, run.applied)
+    frame = metrics_frame(run.time, run.tracking_error, run.applied)
+    return frame if spec is None else with_ideal_torque(frame, spec)
+
+
+def with_ideal_torque(frame: pl.DataFrame, spec: SimulationSpec) -> pl.DataFrame:
+    """``frame`` (a run of ``spec``, its first samples) with τ* of ``spec`` as ``ideal_effort_j``.
+
+    Row k is the mean of τ* over the log period [t_k, t_k + period) of ``spec``'s sample k, as the
+    logged τ is a mean over it (a stopped run's last sample is a mean over less; its τ* is not).
+    A frame whose times are not ``spec``'s first sample times (to 1 µs) is an :class:`InputError`.
+    """
+    from rafnn_cli.sim.ideal_torque import ideal_torque
+
+    count = frame.height
+    if count > spec.n_samples:
+        raise InputError("frame", f"holds {count} samples; its run has {spec.n_samples}")
+    expected = spec.sample_times(0, count)
+    times = frame.get_column(TIME).cast(pl.Float64).to_numpy()
+    if count and not np.allclose(times, expected, rtol=0.0, atol=1e-6):
+        raise InputError("frame", "its times are not the sample times of the run's spec (τ* would be misaligned)")
+    ideal = ideal_torque(spec, 0, count)
+    return frame.with_columns(
+        pl.Series(f"{IDEAL_PREFIX}{j + 1}", np.ascontiguousarray(ideal[:, j])) for j in range(ideal.shape[1])
+    )
 
 
 def metrics_frame(time: np.ndarray, error: np.ndarray, applied: np.ndarray) -> pl.DataFrame:
@@ -647,6 +789,8 @@ def compute_available(
     wanted = None if names is None else list(dict.fromkeys(names))
     if wanted is not None and settings.disturbance_onset is None:  # as with names None: none of these
         wanted = [name for name in wanted if metric_spec(name).scope not in DISTURBANCE_SCOPES]
+    if wanted is not None and not settings.amplitude_applies:
+        wanted = [name for name in wanted if metric_spec(name).scope != SCOPE_DISTURBANCE]
     if wanted is None or any(metric_spec(name).scope == SCOPE_WINDOW for name in wanted):
         computed = compute_metrics(frame, settings, wanted)
         if SCOPE_WINDOW not in computed.unavailable:
@@ -658,7 +802,7 @@ def compute_available(
             return compute_metrics(frame, settings, wanted).as_dict()
     reduced = dataclasses.replace(settings, disturbance_onset=None, window_start=0.0)
     if wanted is not None:
-        wanted = [name for name in wanted if metric_spec(name).scope not in DISTURBANCE_SCOPES]
+        wanted = [name for name in wanted if metric_spec(name).scope not in (*DISTURBANCE_SCOPES, SCOPE_DISTURBANCE)]
     return compute_metrics(frame, reduced, wanted).as_dict()
 
 

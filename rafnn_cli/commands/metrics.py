@@ -83,7 +83,7 @@ def _measure_log(
     names: list[str] | None,
 ) -> dict[str, Any]:
     """One log's metrics with its own settings (``overrides`` replace those that are not None)."""
-    from rafnn_cli.analysis.metrics import compute_metrics, settings_for_log
+    from rafnn_cli.analysis.metrics import compute_metrics, needs_ideal_torque, settings_for_log
     from rafnn_cli.logs.runlog import read_run_log
 
     log = read_run_log(path, joint_states_topic=joint_states_topic, reference_topic=reference_topic, joints=joints)
@@ -92,8 +92,13 @@ def _measure_log(
         run_metrics = compute_metrics(log.frame, settings, names)
     except InputError as error:
         raise InputError(str(path), error.reason) from None
-    if run_metrics.unavailable:  # the settings given do not fit this log
-        raise InputError(str(path), "; ".join(dict.fromkeys(run_metrics.unavailable.values())))
+    problems = {
+        key: why
+        for key, why in run_metrics.unavailable.items()
+        if names is not None or not needs_ideal_torque(key)  # a log holds no τ*: those are left out unless asked for
+    }
+    if problems:  # the settings given do not fit this log
+        raise InputError(str(path), "; ".join(dict.fromkeys(problems.values())))
     return {
         "log": str(path),
         "metadata": {k: log.metadata.get(k) for k in ("case", "controller")},

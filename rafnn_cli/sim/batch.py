@@ -24,7 +24,9 @@ norm ‖τ‖ per log sample) over the windows the caller gives into:
 These follow the formulas of :mod:`rafnn_cli.analysis.metrics` (which turns them into named
 metrics and adds the spectrum); summation order differs from polars', so they agree with the
 frame path to rounding (tests/test_batch.py: relative 1e-12). The applied torques of the
-steady window are returned for the spectrum. This module is pure numerics.
+steady window are returned for the spectrum and the excess torque variation, and, when a
+:class:`Windows` asks for it, the tracking error e = q_d − q from a given sample on (the
+disturbance's error amplitude). This module is pure numerics.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ import math
 import os
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit, types
@@ -44,7 +46,7 @@ from rafnn_cli.controllers.signatures import STEP_FUNCTION_TYPE
 from rafnn_cli.sim import arm
 from rafnn_cli.sim.loop import _NoiseStreams
 from rafnn_cli.sim.sampled import O_APPLIED, O_DESIRED, O_POSITION, O_REF_POSITION, OUTPUTS, _run_periods
-from rafnn_cli.sim.signals import disturbance_table, sine_table
+from rafnn_cli.sim.signals import disturbance_table, sample_sine_reference, sine_table
 from rafnn_cli.sim.specs import STATUS_COMPLETED, STATUS_TEXT, SimulationSpec
 
 SUMMARY_NAMES = (
@@ -90,25 +92,30 @@ class BatchConfig:
 
 @dataclass(frozen=True)
 class Windows:
-    """Sample-index windows [first, last) of the reductions, and the convergence threshold [rad]."""
+    """Sample-index windows [first, last) of the reductions, and the convergence threshold [rad];
+    ``error_first``: the first sample of the tracking error returned (None: none)."""
 
     window_first: int
     before: tuple[int, int] = (0, 0)
     after: tuple[int, int] = (0, 0)
     threshold: float = 0.01
+    error_first: int | None = None
 
 
 @dataclass(frozen=True)
 class BatchResult:
     """Per configuration: status code (0 completed), samples recorded, the summary numbers
-    (:data:`SUMMARY_NAMES`, over the samples recorded: a stopped run's too) and the applied
-    torques of the steady window (samples, joints), None when the run did not complete."""
+    (:data:`SUMMARY_NAMES`, over the samples recorded: a stopped run's too), the applied
+    torques of the steady window (samples, joints) and the tracking error q_d − q from
+    ``Windows.error_first`` on (samples, joints); None when the run did not complete (the error
+    also when it was not asked for)."""
 
     status: np.ndarray
     recorded: np.ndarray
     last_period: np.ndarray  # index of the last control period run (a failure's time: × period)
     summary: np.ndarray
     steady_torque: list[np.ndarray | None]
+    error: list[np.ndarray | None] = field(default_factory=list)
 
     def failure(self, index: int) -> str | None:
         code = int(self.status[index])
@@ -147,6 +154,7 @@ _CHUNK_ARGUMENTS = (
     types.int64[::1],  # out last control period (C,)
     _M,  # out summary (C, len(SUMMARY_NAMES))
     _T,  # out applied (C, samples, n)
+    _T,  # out position (C, samples, n)
 )
 
 
@@ -254,6 +262,7 @@ def _run_configurations(
     step, gains, layout, states, plants, q0, qd0, references, n_log, decimation, tables, table_rows, noise,
     noise_rows, encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque,
     n_adaptation, windows, threshold, time, out_status, out_recorded, out_last, out_summary, out_applied,
+    out_position,
 ):  # fmt: skip  # pragma: no cover - compiled; exercised through simulate_batch
     """Each configuration c of the chunk through the sampled loop (the single-run path's call:
     the whole run at once, from period 0), then its summary; ``step`` as in the loop."""
@@ -265,7 +274,7 @@ def _run_configurations(
         q = q0[c].copy()
         qd = qd0[c].copy()
         out = (
-            scratch[0], scratch[1], scratch[2], scratch[3], scratch[4], scratch[5], scratch[6],
+            out_position[c], scratch[1], scratch[2], scratch[3], scratch[4], scratch[5], scratch[6],
             out_applied[c], scratch[8], adaptation,
         )  # fmt: skip
         status, recorded, last = _run_periods(
@@ -287,12 +296,14 @@ def _chunk_kernel(
     step, gains, layout, states, plants, q0, qd0, references, n_log, decimation, tables, table_rows, noise,
     noise_rows, encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque,
     n_adaptation, windows, threshold, time, out_status, out_recorded, out_last, out_summary, out_applied,
+    out_position,
 ):  # fmt: skip  # pragma: no cover - compiled
     """:func:`_run_configurations` for any controller (``step`` a first-class function)."""
     _run_configurations(
         step, gains, layout, states, plants, q0, qd0, references, n_log, decimation, tables, table_rows, noise,
         noise_rows, encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque,
         n_adaptation, windows, threshold, time, out_status, out_recorded, out_last, out_summary, out_applied,
+        out_position,
     )  # fmt: skip
 
 
@@ -301,11 +312,13 @@ def _pid_chunk_kernel(
     gains, layout, states, plants, q0, qd0, references, n_log, decimation, tables, table_rows, noise,
     noise_rows, encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque,
     n_adaptation, windows, threshold, time, out_status, out_recorded, out_last, out_summary, out_applied,
+    out_position,
 ):  # fmt: skip  # pragma: no cover - compiled
     _run_configurations(
         pid_step, gains, layout, states, plants, q0, qd0, references, n_log, decimation, tables, table_rows, noise,
         noise_rows, encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque,
         n_adaptation, windows, threshold, time, out_status, out_recorded, out_last, out_summary, out_applied,
+        out_position,
     )  # fmt: skip
 
 
@@ -349,6 +362,7 @@ def _run_chunk(configs: Sequence[BatchConfig], windows: Windows) -> tuple[np.nda
     last = np.zeros(size, dtype=np.int64)
     summary = np.empty((size, len(SUMMARY_NAMES)))
     applied = np.empty((size, n_log, n))
+    position = np.empty((size, n_log, n))
     direct = _DIRECT.get(id(kernel0.step)) if DIRECT else None
     kernel, leading = (direct, ()) if direct is not None else (_chunk_kernel, (kernel0.step,))
     kernel(
@@ -381,8 +395,9 @@ def _run_chunk(configs: Sequence[BatchConfig], windows: Windows) -> tuple[np.nda
         last,
         summary,
         applied,
+        position,
     )
-    return status, recorded, last, summary, applied
+    return status, recorded, last, summary, applied, position
 
 
 def simulate_batch(
@@ -408,17 +423,24 @@ def simulate_batch(
     last = np.zeros(count, dtype=np.int64)
     summary = np.full((count, len(SUMMARY_NAMES)), np.nan)
     steady: list[np.ndarray | None] = [None] * count
+    error: list[np.ndarray | None] = [None] * count
 
     def work(members: list[int]) -> None:
-        chunk_status, chunk_recorded, chunk_last, chunk_summary, applied = _run_chunk(
+        chunk_status, chunk_recorded, chunk_last, chunk_summary, applied, position = _run_chunk(
             [configs[i] for i in members], per_config[members[0]]
         )
         first = per_config[members[0]].window_first
+        error_first = per_config[members[0]].error_first
         for row, index in enumerate(members):
             status[index], recorded[index], last[index] = chunk_status[row], chunk_recorded[row], chunk_last[row]
             summary[index] = chunk_summary[row]
             if chunk_status[row] == STATUS_COMPLETED:
                 steady[index] = applied[row, first:]
+                if error_first is not None:
+                    spec = configs[index].spec
+                    times = spec.sample_times(error_first, spec.n_samples - error_first)
+                    reference = sample_sine_reference(spec.reference, times)[0]  # the loop's q_d at the log instants
+                    error[index] = reference - position[row, error_first:]
 
     workers = max(1, min(jobs or os.cpu_count() or 1, len(chunks)))
     if workers == 1:
@@ -428,4 +450,4 @@ def simulate_batch(
         with ThreadPoolExecutor(max_workers=workers) as pool:
             for future in [pool.submit(work, chunk) for chunk in chunks]:
                 future.result()
-    return BatchResult(status, recorded, last, summary, steady)
+    return BatchResult(status, recorded, last, summary, steady, error)

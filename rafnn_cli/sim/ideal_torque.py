@@ -11,12 +11,12 @@ so τ* adds them. The log holds each torque as its mean over the log period [t_k
 and so does :func:`ideal_torque`:
 
 - the smooth part M q̈_d + C q̇_d + G + viscous q̇_d by Gauss–Legendre quadrature on each period
-  (:data:`GAUSS_NODES` nodes: exact for polynomials of degree 2·nodes − 1, an error of order
-  (ω h)^(2·nodes) for a reference of angular frequency ω and a period h);
+  (:data:`GAUSS_NODES` nodes: exact for polynomials of degree 2·nodes − 1, a relative error of order
+  (ω h)^(2·nodes), ~10⁻¹³ for the 1-Hz reference and 1-ms periods);
 - the Coulomb part coulomb_j · sign(q̇_d,j) exactly: for q̇_d,j = A ω cos(ω t + φ),
   ∫ sign(cos x) dx = atan2(sin x, |cos x|), a triangle wave, so the sign changes inside a
   period cost no accuracy;
-- the external torques exactly (``signals.external_torque_mean``, the loop's own means).
+- the external torques exactly (``signals.external_torque_mean_reusing``, the loop's own means).
 
 The dead zone does not enter: τ* is the torque after it, as the logged τ is. Only the analysis
 calls this; the controllers never see the plant. This module is pure numerics.
@@ -30,36 +30,38 @@ import numpy as np
 from numba import njit
 
 from rafnn_cli.sim import arm
-from rafnn_cli.sim.signals import disturbance_table, external_torque_mean, sine_at, sine_table
+from rafnn_cli.sim.signals import disturbance_table, external_torque_mean_reusing, reference_into, sine_table
 from rafnn_cli.sim.specs import SimulationSpec
 
-GAUSS_NODES = 4
+GAUSS_NODES = 3
 """Gauss–Legendre nodes per log period for the smooth part of τ*."""
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _sign_cos_integral(a: float, b: float, amplitude: float, omega: float, phase: float) -> float:
-    """∫_a^b sign(A ω cos(ω t + φ)) dt, exactly (0 for a joint whose reference is at rest)."""
+def _triangle(t: float, amplitude: float, omega: float, phase: float) -> float:
+    """An antiderivative of sign(A ω cos(ω t + φ)) at ``t``: sign(A ω) atan2(sin x, |cos x|) / ω,
+    x = ω t + φ (a continuous triangle wave); 0 for a joint whose reference is at rest."""
     if amplitude * omega == 0.0:
         return 0.0
-    upper = omega * b + phase
-    lower = omega * a + phase
-    triangle = math.atan2(math.sin(upper), abs(math.cos(upper))) - math.atan2(math.sin(lower), abs(math.cos(lower)))
-    return math.copysign(1.0, amplitude * omega) * triangle / omega
+    angle = omega * t + phase
+    return math.copysign(1.0, amplitude * omega) * math.atan2(math.sin(angle), abs(math.cos(angle))) / omega
 
 
 @njit(cache=True, error_model="numpy")
 def _ideal_means(edges, reference, plant, table, nodes, weights, out):  # pragma: no cover - compiled
     """The mean of τ* over each period [edges[k], edges[k + 1]) into ``out[k]`` (3 joints)."""
+    q, w, v = np.empty(3), np.empty(3), np.empty(3)
+    triangle_at_end = np.empty(3)  # each period's end is the next one's start: evaluated once
+    known = np.full((table.shape[0], 2), np.nan)  # the same for the disturbance terms' cosines
+    for j in range(3):
+        triangle_at_end[j] = _triangle(edges[0], reference[j, 0], reference[j, 1], reference[j, 2])
     for k in range(edges.shape[0] - 1):
         a, b = edges[k], edges[k + 1]
         middle, half = 0.5 * (a + b), 0.5 * (b - a)
         r1 = r2 = r3 = 0.0
         for i in range(nodes.shape[0]):
-            t = middle + half * nodes[i]
-            q1, w1, v1 = sine_at(t, reference, 0)
-            q2, w2, v2 = sine_at(t, reference, 1)
-            q3, w3, v3 = sine_at(t, reference, 2)
+            reference_into(middle + half * nodes[i], reference, q, w, v)
+            q1, q2, q3, w1, w2, w3, v1, v2, v3 = q[0], q[1], q[2], w[0], w[1], w[2], v[0], v[1], v[2]
             s1, c1 = math.sin(q1), math.cos(q1)
             s2, c2 = math.sin(q2), math.cos(q2)
             s3, c3 = math.sin(q3), math.cos(q3)
@@ -76,11 +78,13 @@ def _ideal_means(edges, reference, plant, table, nodes, weights, out):  # pragma
             r2 += weight * (m12 * v1 + m22 * v2 + m23 * v3 + h2 + g2 + plant[arm.P_VISCOUS + 1] * w2)
             r3 += weight * (m13 * v1 + m23 * v2 + m33 * v3 + h3 + g3 + plant[arm.P_VISCOUS + 2] * w3)
         span = b - a
-        e1, e2, e3 = external_torque_mean(a, b, table)
+        e1, e2, e3 = external_torque_mean_reusing(a, b, table, known)
         smooth = (r1 * 0.5, r2 * 0.5, r3 * 0.5)  # the weights sum to 2 on [-1, 1]
         external = (e1, e2, e3)
         for j in range(3):
-            coulomb = _sign_cos_integral(a, b, reference[j, 0], reference[j, 1], reference[j, 2]) / span
+            start = triangle_at_end[j]
+            triangle_at_end[j] = _triangle(b, reference[j, 0], reference[j, 1], reference[j, 2])
+            coulomb = (triangle_at_end[j] - start) / span  # the mean of sign(q̇_d,j) over the period
             out[k, j] = smooth[j] + plant[arm.P_COULOMB + j] * coulomb + external[j]
 
 
