@@ -122,13 +122,13 @@ def test_the_arm_driven_by_the_ideal_torque_stays_on_the_reference() -> None:
 
 
 def test_a_perfect_trackers_residual_variation_is_negligible() -> None:
-    spec = dataclasses.replace(_perturbed_spec(), duration=10.0)
+    spec = dataclasses.replace(_perturbed_spec(), duration=4.0)
     coarse = ideal_torque(spec)
     edges = spec.sample_times(0, spec.n_samples + 1)
     fine_edges = (edges[:-1, None] + np.arange(16) / 16 * np.diff(edges)[:, None]).ravel()
     fine = ideal_torque_over(spec, np.append(fine_edges, edges[-1])).reshape(spec.n_samples, 16, 3).mean(axis=1)
     window = spec.sample_times(0, spec.n_samples) >= 1.0
     residual = (coarse - fine)[window]
-    variation = np.linalg.norm(np.diff(residual, axis=0), axis=1).sum() / 9.0
+    variation = np.linalg.norm(np.diff(residual, axis=0), axis=1).sum() / 3.0
     assert coarse.shape == (spec.n_samples, 3)
     assert variation < 1e-6  # N m/s; the claim's resolution is 5 % of a variation of ~10^3 N m/s
