@@ -493,14 +493,27 @@ def known_gain_sets(controller: str) -> list[str]:
     return sorted(p.stem for p in folder.glob("*.toml")) if folder.is_dir() else []
 
 
+RENAMED_GAIN_SETS: Mapping[tuple[str, str], str] = {
+    ("pid", "matched"): "linear-part",
+    ("nn", "matched"): "linear-part",
+    ("nn", "matched-1khz"): "linear-part-1khz",
+}
+"""(controller, former name) → the gain set's name now: RAFNN's linear part without its adaptive
+terms is an ablation, named for what it is (docs/metrics.md, "The comparator-stiffness sweep")."""
+
+
 def load_gain_set(controller: str, value: str = "default") -> GainSet:
-    """A gain set by name (``data/gains/<controller>/<name>.toml``) or path, for ``controller``."""
+    """A gain set by name (``data/gains/<controller>/<name>.toml``) or path, for ``controller``;
+    a former name (:data:`RENAMED_GAIN_SETS`) is refused naming the new one."""
     if _looks_like_path(value):
         path = Path(value)
         if not path.is_file():
             raise InputError("--gains", f"gain file {value!r} not found")
     else:
         path = gains_folder(controller) / f"{value}.toml"
+        renamed = RENAMED_GAIN_SETS.get((controller, value))
+        if renamed is not None and not path.is_file():
+            raise InputError("--gains", f"gain set {value!r} for controller {controller} is now named {renamed!r}")
         if not path.is_file():
             known = ", ".join(known_gain_sets(controller)) or "none"
             raise InputError("--gains", f"unknown gain set {value!r} for controller {controller} (known: {known})")

@@ -19,7 +19,14 @@ from typing import IO, TYPE_CHECKING, Any
 
 from rafnn_cli import controllers
 from rafnn_cli.case_tables import METRICS_METADATA
-from rafnn_cli.config import Case, GainSet, gain_file_controller, known_gain_sets, load_gain_set
+from rafnn_cli.config import (
+    RENAMED_GAIN_SETS,
+    Case,
+    GainSet,
+    gain_file_controller,
+    known_gain_sets,
+    load_gain_set,
+)
 from rafnn_cli.controllers.base import Controller, ControllerKernel
 from rafnn_cli.errors import InputError
 from rafnn_cli.sim.specs import Run
@@ -81,7 +88,8 @@ def override_gain_sets(current: Mapping[str, GainSet], gains: Sequence[str]) -> 
             continue
         lacking = [c for c in names if value not in known_gain_sets(c)]
         if len(lacking) == len(names):
-            load_gain_set(names[0], value)  # the error names the known sets
+            renamed = [c for c in names if (c, value) in RENAMED_GAIN_SETS]
+            load_gain_set((renamed or names)[0], value)  # the error names the new name or the known sets
         if lacking:
             having = [c for c in names if c not in lacking]
             raise InputError(

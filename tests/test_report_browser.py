@@ -103,8 +103,8 @@ def test_every_world_figure_is_titled_labelled_and_its_legend_off_the_data(chrom
         f"{world}-{name}"
         for world in ("paper", "rig")
         for name in (
-            *(f"fig{n}-{c}" for n in (6, 9) for c in ("matched", "tuned")),
-            *(f"fig{n}-{c}-zoom1" for n in (6, 9) for c in ("matched", "tuned")),
+            *(f"fig{n}-{c}" for n in (6, 9) for c in ("linear-part", "tuned")),
+            *(f"fig{n}-{c}-zoom1" for n in (6, 9) for c in ("linear-part", "tuned")),
             "proof-short",
             "proof-long",
             "deadzone",

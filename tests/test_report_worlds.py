@@ -46,7 +46,7 @@ def test_figures_handed_out_early_are_the_pages_own(tmp_path: Path) -> None:
 def test_each_world_has_its_figures_and_its_verdicts(built: dict) -> None:
     page = built["first"].decode("utf-8")
     for world in WORLDS:
-        for comparators in ("matched", "tuned"):  # one figure per world and comparator set
+        for comparators in ("linear-part", "tuned"):  # one figure per world and comparator set
             for figure in ("fig6", "fig6-{c}-zoom1", "fig9", "fig9-{c}-zoom2"):
                 name = figure.format(c=comparators) if "{c}" in figure else f"{figure}-{comparators}"
                 assert f'data-figure="{world}-{name}"' in page, (world, name)
@@ -68,17 +68,17 @@ def test_each_world_has_its_figures_and_its_verdicts(built: dict) -> None:
     assert 'id="parameters"' in page and "rig-1khz" in page
     rig_loop = page[page.index('data-figure="rig-fig7"') :]
     assert "1000 Hz" in rig_loop[: rig_loop.index("</svg>")]
-    assert "K_p / (lambda K + 1) = 1 / 1 / 1" in page  # the matched PID's gains relative to RAFNN's
+    assert "K_p / (lambda K + 1) = 1 / 1 / 1" in page  # the linear-part PID's gains relative to RAFNN's
     assert len(re.findall(r"<tr><th><a href=\"#world-", page)) == 2 * len(WORLDS)  # summary: world × set
     assert page.count('class="timestamp"') == 1
     metrics = json.loads((built["out"] / "metrics.json").read_text())
     assert [w["name"] for w in metrics["worlds"]] == list(WORLDS)
     for world in metrics["worlds"]:
-        assert set(world["verdict"]) == {"matched", "tuned"}
+        assert set(world["verdict"]) == {"linear-part", "tuned"}
         assert all(len(v["claims"]) == 3 for v in world["verdict"].values())
     summary = built["summary"]
     assert {(w["world"], w["comparators"]) for w in summary["worlds"]} == {
-        (w, c) for w in WORLDS for c in ("matched", "tuned")
+        (w, c) for w in WORLDS for c in ("linear-part", "tuned")
     }
 
 

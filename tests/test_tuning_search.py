@@ -139,7 +139,7 @@ def test_report_shows_the_equal_budget_section(tuned_all: Path, tmp_path: Path) 
     section = section[: section.index("</section>")]
     rows = [row for row in section.split("<tr>") if row.startswith("<th>rig</th>")]
     assert [row.split("</td><td>")[1].split(",")[0].split(" (")[0] for row in rows] == [
-        "matched",
+        "linear-part",
         "tuned",
         "equal budget",
     ]

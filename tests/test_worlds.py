@@ -1,4 +1,4 @@
-"""Worlds: matched comparators derived from RAFNN's gains, verdicts computed from the metrics
+"""Worlds: linear-part comparators derived from RAFNN's gains, verdicts computed from the metrics
 (constructed inputs that must pass and must fail), and the per-world verdict of compare's JSON."""
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from rafnn_cli.analysis.worlds import (
     world_json,
 )
 from rafnn_cli.config import load_case, load_gain_set
-from tests.cli_helpers import assert_one_line_error, invoke
+from tests.cli_helpers import assert_one_line_error, files_under, invoke
 
 GAINS = Path(__file__).resolve().parents[1] / "data" / "gains"
 CASES = ("simulation", "payload", "disturbance")
@@ -35,29 +35,34 @@ def _table(controller: str, name: str) -> dict:
 
 @pytest.mark.parametrize(
     ("rafnn_set", "nn_set"),
-    [("paper", "matched"), ("rig-1khz", "matched-1khz"), ("default", "matched"), ("paper-literal", "matched")],
+    [
+        ("paper", "linear-part"),
+        ("rig-1khz", "linear-part-1khz"),
+        ("default", "linear-part"),
+        ("paper-literal", "linear-part"),
+    ],
 )
-def test_matched_comparators_are_derived_from_rafnns_own_gains(rafnn_set: str, nn_set: str) -> None:
-    """pid/matched: K_p = λK + 1, K_d = K, K_i = 0; nn/matched: Γ = k_W, λ and K RAFNN's — for every
-    RAFNN set the worlds use (they share λ and K; rig-1khz's k_W is 90, its NN matched-1khz);
+def test_linear_part_comparators_are_derived_from_rafnns_own_gains(rafnn_set: str, nn_set: str) -> None:
+    """pid/linear-part: K_p = λK + 1, K_d = K, K_i = 0; nn/linear-part: Γ = k_W, λ and K RAFNN's — for every
+    RAFNN set the worlds use (they share λ and K; rig-1khz's k_W is 90, its NN linear-part-1khz);
     fails if a file drifts from RAFNN's gains."""
     rafnn = _table("rafnn", rafnn_set)
     lam, k = rafnn["backstepping"]["lambda1"], rafnn["backstepping"]["lambda2"]
     k_w = rafnn["adaptation"]["weight_rate"]
-    pid = _table("pid", "matched")
+    pid = _table("pid", "linear-part")
     assert pid["proportional"] == [a * b + 1.0 for a, b in zip(lam, k, strict=True)]
     assert pid["derivative"] == k
     assert pid["integral"] == [0.0, 0.0, 0.0]
     nn = _table("nn", nn_set)
     assert len(set(k_w)) == 1 and nn["adaptation"]["rate"] == k_w[0]
     assert nn["backstepping"] == {"lambda1": lam, "lambda2": k}
-    # everything else as the tuned NN (only the learning rate is matched)
+    # everything else as the tuned NN (only the learning rate is RAFNN.s)
     tuned = _table("nn", "default")
     assert nn["network"] == tuned["network"]
     assert nn["adaptation"]["leakage"] == tuned["adaptation"]["leakage"]
     ratios = {
         rival: relative_gains(
-            load_gain_set("rafnn", rafnn_set), load_gain_set(rival, nn_set if rival == "nn" else "matched")
+            load_gain_set("rafnn", rafnn_set), load_gain_set(rival, nn_set if rival == "nn" else "linear-part")
         )
         for rival in ("pid", "nn")
     }
@@ -102,7 +107,7 @@ def test_verdicts_come_from_the_metrics_constructed_to_hold_and_to_fail() -> Non
     world = _rig()
     cases = [load_case(name) for name in CASES]
     holding = verdicts_from_results(world, _results(GOOD, BAD, pid_ratio=4.0), cases)
-    assert [v.comparator_set for v in holding] == ["matched", "tuned"]
+    assert [v.comparator_set for v in holding] == ["linear-part", "tuned"]
     for verdict in holding:
         assert [c.holds for c in verdict.claims] == [True, True, True], [c.detail for c in verdict.claims]
     failing = verdicts_from_results(world, _results(BAD, GOOD, pid_ratio=1.0), cases)
@@ -124,12 +129,12 @@ def test_world_json_shape_one_verdict_per_world() -> None:
     json.dumps(document, allow_nan=False)
     assert document["name"] == "rig" and document["time"] == {"control_rate": 1000.0}
     assert document["subject"] == {"controller": "rafnn", "gain_set": "rig-1khz"}
-    assert set(document["verdict"]) == {"matched", "tuned"}
-    matched = document["verdict"]["matched"]
-    assert matched["gain_sets"] == {"rafnn": "rig-1khz", "nn": "matched-1khz", "pid": "matched"}
-    assert matched["holds"] == 3
-    assert [c["name"] for c in matched["claims"]] == ["faster_convergence", "smoother_torque", "disturbance_rejection"]
-    assert matched["relative_gains"]["pid"]["K_d / K"] == [1.0, 1.0, 1.0]
+    assert set(document["verdict"]) == {"linear-part", "tuned"}
+    linear = document["verdict"]["linear-part"]
+    assert linear["gain_sets"] == {"rafnn": "rig-1khz", "nn": "linear-part-1khz", "pid": "linear-part"}
+    assert linear["holds"] == 3
+    assert [c["name"] for c in linear["claims"]] == ["faster_convergence", "smoother_torque", "disturbance_rejection"]
+    assert linear["relative_gains"]["pid"]["K_d / K"] == [1.0, 1.0, 1.0]
 
 
 def test_world_time_model_is_set_into_every_case() -> None:
@@ -161,6 +166,34 @@ def test_compare_json_has_one_verdict_per_world_from_its_records(tmp_path: Path)
         assert [c["status"] for c in verdict["claims"]] == [c.status for c in expected], set_name
     text = invoke(*args, "--runs", tmp_path / "runs")
     assert text.exit_code == 0
-    assert "rig world against the matched comparators" in text.stdout
+    assert "rig world against the linear-part comparators" in text.stdout
     assert "K_p / (lambda K + 1) = 1 / 1 / 1" in text.stdout
     assert_one_line_error(invoke("compare", "--world", "nope", "--runs", tmp_path / "r"), "--world", "nope")
+
+
+@pytest.mark.parametrize(
+    ("args", "old", "new"),
+    [
+        (("--controller", "pid", "--gains", "matched"), "matched", "linear-part"),
+        (("--controller", "nn", "--gains", "nn=matched-1khz"), "matched-1khz", "linear-part-1khz"),
+        (("--controller", "rafnn,nn,pid", "--gains", "matched"), "matched", "linear-part"),
+    ],
+)
+def test_the_former_comparator_names_are_refused_naming_the_new_one(
+    tmp_path: Path, args: tuple[str, ...], old: str, new: str
+) -> None:
+    """The ablation of RAFNN's adaptive terms was the gain set ``matched``: asking for it is one
+    line naming ``linear-part``, nothing run."""
+    out = tmp_path / "runs"
+    result = invoke("simulate", "--runs", out, *args)
+    assert_one_line_error(result, "--gains", f"gain set {old!r}", f"is now named {new!r}")
+    assert files_under(out) == []
+
+
+def test_a_world_naming_a_former_comparator_name_is_refused_naming_the_new_one(tmp_path: Path) -> None:
+    world = tmp_path / "old.toml"
+    world.write_text(
+        '[world]\n[world.subject]\nrafnn = "paper"\n[world.comparators.matched]\nnn = "matched"\npid = "linear-part"\n'
+    )
+    result = invoke("compare", "--world", world, "--runs", tmp_path / "runs")
+    assert_one_line_error(result, "world.comparators.matched.nn", "is now named 'linear-part'")

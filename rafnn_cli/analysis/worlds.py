@@ -2,7 +2,7 @@
 
 A world (``data/worlds/<name>.toml``) sets keys of every case's ``[case]`` table (its time model:
 ``control_rate = 1000.0`` or ``"continuous"``), names RAFNN's gain set (the subject) and one or
-more comparator sets (NN and PID gain sets: ``matched`` from RAFNN's own gains, ``tuned``). The
+more comparator sets (NN and PID gain sets: ``linear-part`` from RAFNN's own gains, ``tuned``). The
 definitions were fixed before any numbers were looked at (docs/metrics.md, "Worlds and
 comparator sets"). :func:`run_world` makes or reuses every log of a world and returns its
 verdict: :func:`~rafnn_cli.analysis.claims.check_claims` once per comparator set, with each

@@ -406,7 +406,7 @@ def world_section(pipeline: ReportPipeline, result: WorldComparison, draw: Draw 
 
 
 def _world_labels(world: World) -> dict[tuple[str, str], str]:
-    """(controller, gain set) → its legend label (``RAFNN paper``, ``NN matched`` …)."""
+    """(controller, gain set) → its legend label (``RAFNN paper``, ``NN linear-part`` …)."""
     labels: dict[tuple[str, str], str] = {("rafnn", world.subject.name): f"RAFNN {world.subject.name}"}
     for set_name, rivals in world.comparators.items():
         for rival, gain_set in rivals.items():
