@@ -237,6 +237,12 @@ def compare(
         typer.Option("--tuned", help="A `rafnn tune --controller all` folder: run each controller's best.toml."),
     ] = None,
     quiet: QuietOption = False,
+    sweep: Annotated[
+        bool,
+        typer.Option(
+            "--sweep", help="Also run each world's comparator-stiffness sweep (PID, NN at 1-12 x RAFNN's linear part)."
+        ),
+    ] = False,
 ) -> None:
     """Compare the controllers: metrics and claims.
 
@@ -268,6 +274,7 @@ def compare(
         worlds=worlds,
         tuned=tuned,
         quiet=quiet,
+        sweep=sweep,
     )
 
 

@@ -18,6 +18,7 @@ if TYPE_CHECKING:
     from rafnn_cli._workers import Workers
     from rafnn_cli.analysis.baseline import GateResult
     from rafnn_cli.analysis.comparison import Comparison, RobustnessRecord
+    from rafnn_cli.analysis.sweep import PendingSweep, WorldSweep
     from rafnn_cli.analysis.worlds import WorldComparison
 
 DEFAULT_CASES = ["simulation", "payload", "disturbance"]
@@ -46,6 +47,7 @@ def compare(
     worlds: list[str] | None,
     tuned: Path | None,
     quiet: bool,
+    sweep: bool = False,
 ) -> None:
     """Metrics of every case x controller, the paper's claims (in each world), and a regression gate."""
     from rafnn_cli._workers import Workers
@@ -64,9 +66,11 @@ def compare(
     wanted = None if whole or (inputs.reference is not None and not gate_metrics) else list(gate_metrics or ())
     progress = Progress(quiet)
     with Workers(jobs) as workers:
+        sweeps = _start_sweeps(inputs, seed=seed, runs=runs, reuse=not force, workers=workers) if sweep else []
         comparison, world_results = _compare_runs(
             inputs, seed=seed, runs=runs, reuse=not force, metric_names=wanted, workers=workers, progress=progress
         )
+        swept = [pending.result(progress) for pending in sweeps]
     if inputs.tuned_folder is not None:  # the tuned trio in each world, its verdict beside the world's own
         world_results = _with_equal_budget(
             inputs.tuned_folder, world_results, inputs.case_names, seed, runs, inputs.overrides, force, progress
@@ -80,6 +84,10 @@ def compare(
             inputs.cases, inputs.gain_sets, samples=samples, seed=seed, jobs=jobs, progress=progress
         )
     document = _compare_document(comparison, inputs, gate_result, world_results, robustness)
+    if swept:
+        from rafnn_cli.analysis.sweep import sweep_json
+
+        document["sweep"] = [sweep_json(result) for result in swept]
 
     _write_compare_files(document, comparison, out, save_baseline, replace=force)
     preface = _tuned_header(inputs.tuned_folder.budget) if inputs.tuned_folder is not None else None
@@ -88,10 +96,10 @@ def compare(
         json=lambda: document,
         csv=lambda: tabulate.comparison_csv(comparison),
         text=lambda: _compare_text(
-            OutputFormat.text, comparison, robustness, samples, gate_result, preface, world_results
+            OutputFormat.text, comparison, robustness, samples, gate_result, preface, world_results, swept
         ),
         markdown=lambda: _compare_text(
-            OutputFormat.markdown, comparison, robustness, samples, gate_result, preface, world_results
+            OutputFormat.markdown, comparison, robustness, samples, gate_result, preface, world_results, swept
         ),
     )
     if _compare_failed(comparison, gate_result, require_claims, output_format):
@@ -175,6 +183,28 @@ def _check_compare_targets(out: Path | None) -> None:
 
     if out is not None:
         runner.check_writable(out)
+
+
+def _start_sweeps(
+    inputs: _CompareInputs, *, seed: int, runs: Path, reuse: bool, workers: Workers
+) -> list[PendingSweep]:
+    """Each world's stiffness sweep handed to ``workers`` (kept under ``runs/sweep/<world>``)."""
+    from rafnn_cli.analysis.sweep import start_sweep
+    from rafnn_cli.analysis.worlds import world_cases
+
+    if not inputs.worlds:
+        raise InputError("--sweep", "needs a world (--world): the sweep scales each world's RAFNN set")
+    return [
+        start_sweep(
+            world,
+            world_cases(world, inputs.case_names, inputs.overrides),
+            seed=seed,
+            cache=runs / "sweep" / world.name,
+            reuse=reuse,
+            workers=workers,
+        )
+        for world in inputs.worlds
+    ]
 
 
 def _compare_runs(
@@ -276,6 +306,7 @@ def _compare_text(
     gate_result: GateResult | None,
     preface: str | None = None,
     world_results: Sequence[WorldComparison] = (),
+    sweeps: Sequence[WorldSweep] = (),
 ) -> str:
     """The metrics table, the claims, each world's runs and verdicts, the robustness table and the
     gate, as text or Markdown (after ``preface``, e.g. what a tuned folder's budget was)."""
@@ -292,6 +323,14 @@ def _compare_text(
         "\n" + tabulate.world_text(result, markdown_style=table_format is OutputFormat.markdown)
         for result in world_results
     ]
+    for swept in sweeps:
+        from rafnn_cli.analysis.sweep import sweep_rows
+
+        header, rows = sweep_rows(swept)
+        parts.append(
+            f"\nStiffness sweep, {swept.world} world ({swept.time_model}), nominal plant: claim 1 {swept.statement}"
+        )
+        parts.append(table(table_format, header, rows))
     if robustness:
         header, rows = tabulate.robustness_rows(robustness)
         parts.append(f"\nRobustness over {samples} perturbed plants per row (mean [2.5 %, 97.5 %]):")

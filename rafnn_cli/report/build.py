@@ -40,6 +40,7 @@ if TYPE_CHECKING:
     import polars as pl
 
     from rafnn_cli.analysis.comparison import Comparison, ComparisonRecord
+    from rafnn_cli.analysis.sweep import WorldSweep
     from rafnn_cli.analysis.worlds import World, WorldComparison
     from rafnn_cli.config import Case
     from rafnn_cli.report.pipeline import ReportPipeline, TrackingFigure
@@ -1041,6 +1042,7 @@ class _ReportRuns:
     equal_budget: dict[str, Any] | None
     long_runs: dict[str, Any] = field(default_factory=dict)  # world → its RAFNN record of the long run
     ablation: dict[str, list[tuple[Any, Any]]] = field(default_factory=dict)  # world → (variant, record)
+    sweeps: list[WorldSweep] = field(default_factory=list)  # each world's comparator-stiffness sweep
 
 
 def build_report(options: ReportOptions, progress: Progress | None = None) -> ReportResult:
@@ -1064,11 +1066,16 @@ def build_report(options: ReportOptions, progress: Progress | None = None) -> Re
             queue.add,
             made.long_runs,
             made.ablation,
+            made.sweeps,
         )
         page = queue.fill(render_page(context)).encode("utf-8")
     if progress:
         progress(f"{len(queue.pending)} figures, {queue.drawn} drawn, {len(queue.pending) - queue.drawn} kept")
     document = metrics_document(inputs.pipeline, made.comparison, made.rates, made.tuned, made.world_results)
+    if made.sweeps:
+        from rafnn_cli.analysis.sweep import sweep_json
+
+        document["sweep"] = [sweep_json(sweep) for sweep in made.sweeps]
     metrics_text = json.dumps(document, indent=2, allow_nan=False) + "\n"
     write_files(options.out, {METRICS_FILE: metrics_text.encode("utf-8"), INDEX_FILE: page}, where="--out")
     seconds = time.perf_counter() - started
@@ -1109,6 +1116,7 @@ def _report_runs(
     from rafnn_cli.analysis.comparison import comparison_requests, finish_comparison, start_runs
     from rafnn_cli.analysis.worlds import finish_world, world_requests
     from rafnn_cli.report.rate_study import start_rate_study
+    from rafnn_cli.report.sweep import start_report_sweeps, sweep_sections
 
     pipeline, runs, reuse = inputs.pipeline, inputs.runs, not force
     rate_study = (
@@ -1130,6 +1138,9 @@ def _report_runs(
         )
         world_pending.append((world, world_cases, start_runs(world_runs, roots, reuse=reuse, workers=workers)))
     long_pending = _start_long_runs(pipeline, runs, world_overrides, reuse, workers)
+    sweep_pending = start_report_sweeps(
+        pipeline, pipeline.worlds, world_case_names, world_overrides, runs, reuse=reuse, workers=workers
+    )
     ablation_pending = _start_ablation(pipeline, runs, world_overrides, reuse, workers)
 
     comparison = finish_comparison(cases, pending, progress=progress)
@@ -1151,6 +1162,9 @@ def _report_runs(
     }
     if draw is not None:
         ablation_section(pipeline, world_results, ablation, draw)
+    sweeps = [pending.result(progress) for pending in sweep_pending]
+    if draw is not None:
+        sweep_sections(sweeps, _world_durations(world_results), draw)
     rates = rate_study.results(progress) if rate_study is not None else []
     if draw is not None:
         rate_section(pipeline, rates, draw)
@@ -1169,7 +1183,12 @@ def _report_runs(
             world_case_names,
             world_overrides,
         )
-    return _ReportRuns(comparison, world_results, rates, tuned, equal_budget, long_runs, ablation)
+    return _ReportRuns(comparison, world_results, rates, tuned, equal_budget, long_runs, ablation, sweeps)
+
+
+def _world_durations(world_results: Sequence[WorldComparison]) -> dict[str, float]:
+    """[s] each world's longest case: where a sweep figure draws "never converges"."""
+    return {r.world.name: max((c.spec.duration for c in r.cases), default=10.0) for r in world_results}
 
 
 def _start_ablation(
@@ -1264,10 +1283,12 @@ def page_context(
     draw: Draw = draw_now,
     long_runs: Mapping[str, Any] | None = None,
     ablation: Mapping[str, Sequence[tuple[Any, Any]]] | None = None,
+    sweeps: Sequence[WorldSweep] = (),
 ) -> dict[str, Any]:
     """Everything ``report.html.j2`` shows: sections, figures (through ``draw``), diagrams, worlds,
     provenance."""
     from rafnn_cli.provenance import git_commit, package_versions
+    from rafnn_cli.report.sweep import sweep_sections
 
     frames = {(r.case, r.controller): r.frame for r in comparison.records}  # read once, by run_comparison
     long_runs = long_runs or {}
@@ -1297,6 +1318,7 @@ def page_context(
         "proof": proof_section(pipeline, world_results, long_runs, draw),
         "ablation": ablation_section(pipeline, world_results, ablation or {}, draw),
         "rates": rate_section(pipeline, rates, draw),
+        "sweeps": sweep_sections(sweeps, _world_durations(world_results), draw),
         "smooth_factor": SMOOTH_FACTOR,
         "tuning": tuning_section(study, pipeline, comparison, tuned, draw) if study is not None else None,
         "equal_budget": equal_budget,

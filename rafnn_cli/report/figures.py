@@ -763,6 +763,92 @@ def rate_study_figure(figure_id: str, points: Sequence[RatePoint], duration: flo
     return render(figure_id, _draw_rates, points, duration, figure_id, title)
 
 
+@dataclass(frozen=True)
+class SweepPoint:
+    """One run of the comparator-stiffness sweep: a controller at a factor (RAFNN: its own, 1×) on a case."""
+
+    controller: str
+    factor: float
+    case: str
+    values: tuple[float, ...]  # one per panel (NaN: never converged, or the run stopped)
+    stopped: bool = False  # the run did not complete
+
+
+def _draw_sweep(
+    points: Sequence[SweepPoint],
+    panels: Sequence[str],
+    never_at: float,
+    figure_id: str = "",
+    title: str = "",
+):
+    figure = _new_figure(3.6)
+    axes = figure.subplots(1, len(panels), squeeze=False)[0]
+    cases = list(dict.fromkeys(point.case for point in points))
+    factors = sorted({p.factor for p in points if p.controller != "rafnn"})
+    handles: dict[str, object] = {}
+    for ax, (index, label) in zip(axes, enumerate(panels), strict=True):
+        convergence = index == 0
+        for case_index, case in enumerate(cases):
+            style = CASE_LINESTYLES[case_index % len(CASE_LINESTYLES)]
+            for controller in ("nn", "pid"):
+                mine = sorted(
+                    (p for p in points if (p.controller, p.case) == (controller, case)), key=lambda p: p.factor
+                )
+                if not mine:
+                    continue
+                x = np.array([p.factor for p in mine])
+                y = np.array([p.values[index] for p in mine], dtype=float)
+                if convergence:  # never: drawn on the top edge, hollow
+                    never = np.isnan(y) & ~np.array([p.stopped for p in mine])
+                    y = np.where(never, never_at, y)
+                name = f"{controller_label(controller)}, {case}"
+                (line,) = ax.plot(x, y, color=controller_colour(controller), linestyle=style, marker="o", markersize=3)
+                handles.setdefault(name, line)
+                if convergence and never.any():
+                    ax.plot(
+                        x[never], y[never], linestyle="none", marker="o", markersize=6, markerfacecolor="white",
+                        color=controller_colour(controller), zorder=5,
+                    )  # fmt: skip
+                    if "never converges (top edge)" not in handles:
+                        (proxy,) = ax.plot(
+                            [], [], linestyle="none", marker="o", markersize=6, markerfacecolor="white", color="#555555"
+                        )
+                        handles["never converges (top edge)"] = proxy
+            for point in (p for p in points if (p.controller, p.case) == ("rafnn", case)):
+                value = point.values[index]
+                if convergence and math.isnan(value):
+                    value = never_at
+                (star,) = ax.plot(
+                    [point.factor], [value], linestyle="none", marker="*", markersize=13,
+                    color=controller_colour("rafnn"), markeredgecolor="white", zorder=7,
+                )  # fmt: skip
+                handles.setdefault("RAFNN (its own linear part: 1×)", star)
+        ax.set_xscale("log")
+        ax.set_xticks(factors, labels=[f"{f:g}" for f in factors])
+        ax.minorticks_off()
+        ax.set_xlabel("stiffness k × RAFNN's linear part")
+        values = [p.values[index] for p in points if math.isfinite(p.values[index])]
+        if not convergence and values and min(values) > 0:
+            ax.set_yscale("log")
+        if convergence:
+            ax.set_ylim(0.0, never_at * 1.04)
+            ticks = [t for t in ax.get_yticks() if 0 <= t < never_at * 0.9]
+            ax.set_yticks([*ticks, never_at], labels=[f"{t:g}" for t in ticks] + ["never"])
+        ax.set_title(label)
+    _finish(figure, figure_id, title, handles, columns=4)
+    return figure
+
+
+def sweep_figure(
+    figure_id: str, points: Sequence[SweepPoint], panels: Sequence[str], never_at: float, *, title: str = ""
+) -> str:
+    """Each panel's metric against the stiffness factor k (log x): NN and PID per case, RAFNN a
+    star at 1×; a convergence time of "never" on the panel's top edge (``never_at``, the run's end)."""
+    if not points or not panels:
+        raise ValueError("sweep_figure needs points and panels")
+    return render(figure_id, _draw_sweep, points, panels, never_at, figure_id, title)
+
+
 def _draw_history(numbers: np.ndarray, values: np.ndarray, minimise: bool, objective: str):
     figure = _new_figure(3.2, width=FIGURE_WIDTH * 0.5)
     ax = figure.subplots()

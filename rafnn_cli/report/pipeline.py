@@ -76,6 +76,7 @@ class ReportPipeline:
     parameter_sets: tuple[GainSet, ...] = ()  # RAFNN gain sets of the parameters table (none: no table)
     proof: ProofStudy | None = None  # the stability argument's quantities, per world
     ablation: DeadzoneAblation | None = None  # the dead-zone compensation ablation, per world
+    sweep: StiffnessSweep | None = None  # the comparator-stiffness sweep, per world
 
 
 def pipeline_path(value: str) -> Path:
@@ -166,6 +167,22 @@ class DeadzoneAblation:
     leakages: tuple[float, ...]
 
 
+class SweepTable(Table, frozen=True, kw_only=True):
+    """``[report.sweep]``: per world, PID and NN scaled from RAFNN's linear part by each factor,
+    on the nominal plant of the figures' cases (docs/metrics.md, "The comparator-stiffness sweep")."""
+
+    factors: Annotated[tuple[Positive, ...], Meta(min_length=2)] = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 10.0, 12.0)
+    smoothness: str = "window.torque_total_variation"  # the smoothness measure drawn and tabled
+
+
+@dataclass(frozen=True)
+class StiffnessSweep:
+    """``[report.sweep]``, validated: the factors in increasing order, the smoothness metric."""
+
+    factors: tuple[float, ...]
+    smoothness: str
+
+
 class ParametersTable(Table, frozen=True, kw_only=True):
     """``[report.parameters]``: the RAFNN gain sets whose values stand beside the paper's."""
 
@@ -188,6 +205,7 @@ class ReportTable(Table, frozen=True, kw_only=True):
     parameters: ParametersTable | None = None
     proof: ProofTable | None = None
     deadzone_ablation: AblationTable | None = None
+    sweep: SweepTable | None = None
 
 
 class PipelineFile(Table, frozen=True, kw_only=True):
@@ -265,6 +283,7 @@ def load_pipeline(value: str = DEFAULT_PIPELINE, control_rate: float | str | Non
         duration=head.duration,
         proof=_proof(head, where),
         ablation=_ablation(head, where),
+        sweep=_sweep(head, where),
         parameter_sets=tuple(
             _gain_set(f"{where}parameters.gain_sets", "rafnn", name)
             for name in (head.parameters.gain_sets if head.parameters is not None else ())
@@ -322,6 +341,29 @@ def _ablation(head: ReportTable, where: str) -> DeadzoneAblation | None:
     if table.joint > 3:
         raise InputError(f"{where}deadzone_ablation.joint", f"the arm has 3 joints, got {table.joint}")
     return DeadzoneAblation(table.case, table.joint, tuple(table.leakages))
+
+
+def _sweep(head: ReportTable, where: str) -> StiffnessSweep | None:
+    from rafnn_cli.analysis.metrics import HEADLINE_METRICS
+
+    table = head.sweep
+    if table is None:
+        return None
+    if not head.worlds:
+        raise InputError(f"{where}sweep", "needs worlds (report.worlds): it is run per world")
+    factors = table.factors
+    if any(not math.isfinite(f) for f in factors):
+        raise InputError(f"{where}sweep.factors", "must be finite numbers > 0")
+    if list(factors) != sorted(set(factors)):
+        raise InputError(
+            f"{where}sweep.factors", f"must increase, each once (got {', '.join(f'{f:g}' for f in factors)})"
+        )
+    if table.smoothness not in HEADLINE_METRICS:  # the batch path measures the headline metrics
+        raise InputError(
+            f"{where}sweep.smoothness",
+            f"{table.smoothness!r} is not a headline metric ({', '.join(HEADLINE_METRICS)})",
+        )
+    return StiffnessSweep(tuple(float(f) for f in factors), table.smoothness)
 
 
 def _adaptation_controller(table: AdaptationTable, gain_sets: Mapping[str, GainSet], where: str) -> str | None:
