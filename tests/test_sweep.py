@@ -26,7 +26,7 @@ from rafnn_cli.analysis.worlds import load_world, world_cases
 from rafnn_cli.config import load_gain_set
 from rafnn_cli.report.pipeline import load_pipeline
 from tests.cli_helpers import assert_one_line_error, invoke
-from tests.report_helpers import worlds_pipeline, write_quick_pipeline
+from tests.report_helpers import QUICK_PIPELINE, worlds_pipeline, write_quick_pipeline
 
 NAMES = ("convergence_time", "window.rms_error", "window.torque_total_variation")
 
@@ -180,3 +180,26 @@ def test_compare_sweep_prints_the_table_and_its_json(tmp_path: Path) -> None:
     assert "12×" in text
     result = invoke("compare", "--world", "none", "--sweep", "--runs", tmp_path / "none")
     assert_one_line_error(result, "--sweep", "needs a world")
+
+
+SWEEP_PIPELINE = QUICK_PIPELINE.replace("duration = 1.5\n", 'duration = 1.5\nworlds = ["rig"]\n', 1) + (
+    "\n[report.sweep]\nfactors = [1.0, 4.0]\n"
+)
+
+
+def test_the_report_draws_the_sweep_per_world_and_a_second_report_runs_none_of_it(tmp_path: Path) -> None:
+    pipeline = write_quick_pipeline(tmp_path, SWEEP_PIPELINE)
+    out = tmp_path / "out"
+    assert invoke("report", "--pipeline", pipeline, "--out", out).exit_code == 0
+    page = (out / "index.html").read_text(encoding="utf-8")
+    section = page[page.index('<section id="sweep-rig">') :]
+    section = section[: section.index("</section>")]
+    assert "<svg" in section and 'id="sweep-rig-figure"' in section
+    assert "Claim 1 " in section and "<th>4×</th>" in section
+    (sweep,) = json.loads((out / "metrics.json").read_text(encoding="utf-8"))["sweep"]
+    assert sweep["factors"] == [1.0, 4.0] and len(sweep["runs"]) == 2 * (1 + 2 * 2)  # 2 cases
+    kept = {p: p.stat().st_mtime_ns for p in (tmp_path / "runs" / "sweep" / "rig").iterdir()}
+    assert len(kept) == 10
+    assert invoke("report", "--pipeline", pipeline, "--out", out).exit_code == 0
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "runs" / "sweep" / "rig").iterdir()} == kept
+    assert json.loads((out / "metrics.json").read_text(encoding="utf-8"))["sweep"] == [sweep]

@@ -51,6 +51,8 @@ ERROR_METRIC = "window.rms_error"
 RIVALS = ("nn", "pid")
 SUBJECT = "rafnn"
 CACHE_FORMAT = "rafnn.sweep/1"
+MEASURING_MODULES = ("rafnn_cli.analysis.batch_metrics", "rafnn_cli.analysis.metrics", "rafnn_cli.sim.batch")
+"""The code a sweep run's kept numbers depend on besides the run's configuration (its hash)."""
 BATCH_CHUNK = 8
 """Sampled runs per worker job (one compiled batch call each)."""
 
@@ -196,14 +198,17 @@ class WorldSweep:
 
 @functools.cache
 def code_version() -> str:
-    """What a sweep run's numbers depend on besides its configuration and settings."""
+    """What a sweep run's numbers depend on besides its configuration and settings: the measuring
+    code's sources, read without importing them (the batch kernel compiles when imported)."""
+    from importlib.util import find_spec
+
     from rafnn_cli import __version__
-    from rafnn_cli.analysis import batch_metrics, metrics
-    from rafnn_cli.sim import batch
 
     sources = hashlib.sha256()
-    for module in (batch_metrics, metrics, batch):
-        sources.update(Path(str(module.__file__)).read_bytes())
+    for module in MEASURING_MODULES:
+        spec = find_spec(module)
+        assert spec is not None and spec.origin is not None, module
+        sources.update(Path(spec.origin).read_bytes())
     return f"{CACHE_FORMAT} rafnn {__version__} sources {sources.hexdigest()}"
 
 
