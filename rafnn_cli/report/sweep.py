@@ -110,6 +110,7 @@ def sweep_sections(sweeps: Sequence[WorldSweep], durations: dict[str, float], dr
                 "world": sweep.world,
                 "id": f"sweep-{sweep.world}",
                 "time_model": sweep.time_model,
+                "sampled": sweep.time_model != "continuous",
                 "statement": sweep.statement,
                 "up_to": sweep.up_to,
                 "factors": ", ".join(f"{f:g}" for f in sweep.factors),
