@@ -85,6 +85,7 @@ JOB_STAGES = {
     "_execute": "rate-study runs",
     "make_log": "logs: run, write, publish",
     "_draw_job": "figures",
+    "measure_runs": "stiffness-sweep runs",
 }
 
 
