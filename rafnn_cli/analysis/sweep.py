@@ -44,8 +44,8 @@ INTEGRAL_TIME = 0.25
 """[s] PID_k's integral time K_p / K_i (``pid/default``'s)."""
 CONVERGENCE_RESOLUTION = 0.05
 """[s] a difference of convergence times within this is a tie (docs/metrics.md, claim 1)."""
-SMOOTHNESS_METRIC = "window.torque_total_variation"
-"""The sweep's default smoothness measure (``[report.sweep] smoothness`` chooses another)."""
+SMOOTHNESS_METRIC = "window.excess_torque_variation"
+"""The sweep's smoothness measure, claim 2's (``[report.sweep] smoothness`` chooses another headline metric)."""
 CONVERGENCE_METRIC = "convergence_time"
 ERROR_METRIC = "window.rms_error"
 RIVALS = ("nn", "pid")

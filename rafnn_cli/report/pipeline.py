@@ -172,7 +172,7 @@ class SweepTable(Table, frozen=True, kw_only=True):
     on the nominal plant of the figures' cases (docs/metrics.md, "The comparator-stiffness sweep")."""
 
     factors: Annotated[tuple[Positive, ...], Meta(min_length=2)] = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 10.0, 12.0)
-    smoothness: str = "window.torque_total_variation"  # the smoothness measure drawn and tabled
+    smoothness: str = "window.excess_torque_variation"  # the smoothness measure drawn and tabled (claim 2's)
 
 
 @dataclass(frozen=True)
