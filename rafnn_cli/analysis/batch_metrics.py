@@ -5,8 +5,9 @@
 the short-run fallback are chosen by the same rules; the spectrum is the same function on the
 same samples); the sums are the kernel's, so the numbers agree to rounding (relative 1e-12,
 tests/test_batch.py). A run that did not complete gives NaN for every metric, as ``compare
---samples`` has always counted it. A configuration in the continuous time model goes through the
-single-run path (the batch kernel is the sampled loop's).
+--samples`` has always counted it. Configurations in the continuous time model run in the lanes of
+:func:`rafnn_cli.sim.lockstep.simulate_lockstep` (one member a lane by default: each its single
+run's steps, so its numbers are the single run's, summed as the batch kernel sums them).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from rafnn_cli.analysis.metrics import (
     high_frequency_fraction,
 )
 from rafnn_cli.sim.batch import SUMMARY_NAMES, BatchConfig, Windows, simulate_batch
-from rafnn_cli.sim.specs import STATUS_COMPLETED
+from rafnn_cli.sim.specs import STATUS_COMPLETED, STATUS_TEXT
 
 _FROM_SUMMARY = {
     "window.rms_error": "rms_error",
@@ -100,61 +101,74 @@ def batch_headline(
 ) -> list[BatchRun]:
     """Simulate every configuration (in ``jobs`` threads) and measure it with its ``settings``
     (``headline`` False: the summary numbers only, no spectrum)."""
-    sampled = [i for i, config in enumerate(configs) if not config.spec.continuous]
+    from rafnn_cli.sim.lockstep import simulate_lockstep
+
     plans = {}
-    for index in sampled:
-        times = configs[index].spec.sample_times(0, configs[index].spec.n_samples)
+    for index, config in enumerate(configs):
+        times = config.spec.sample_times(0, config.spec.n_samples)
         plans[index] = (times, *windows_for(settings[index], times))
-    result = simulate_batch([configs[i] for i in sampled], [plans[i][1] for i in sampled], jobs=jobs)
-    row_of = {index: row for row, index in enumerate(sampled)}
-    runs = []
-    for index, setting in enumerate(settings):
-        if index not in row_of:  # the continuous time model: the single-run path
-            runs.append(_single(configs[index], setting, headline))
-            continue
-        row = row_of[index]
-        names = headline_names(setting)
-        times, windows, used, disturbed = plans[index]
-        summary = dict(zip(SUMMARY_NAMES, result.summary[row], strict=True))
-        completed = int(result.status[row]) == STATUS_COMPLETED
-        period = configs[index].spec.control_period
-        failure_time = None if completed else float(int(result.last_period[row]) * period)
-        if not headline:
-            metrics = {}
-        elif not completed:
-            metrics = {name: math.nan for name in names}
-        else:
-            values = {name: float(summary[key]) for name, key in _FROM_SUMMARY.items()}
-            torque = result.steady_torque[row]
-            assert torque is not None
-            if len(torque) >= WELCH_MIN_SEGMENT:  # else unavailable (NaN), as compute_available leaves it out
-                values[SPECTRUM_METRIC] = high_frequency_fraction(times[windows.window_first :], torque, used).vector
-            if disturbed:
-                values[HEADLINE_DISTURBANCE_METRIC] = after_before_ratio(
-                    summary["rms_error_after"], summary["rms_error_before"]
-                )
-            metrics = {name: values.get(name, math.nan) for name in names}
-        runs.append(
-            BatchRun(
-                "completed" if completed else "diverged",
-                result.failure(row),
-                failure_time,
-                metrics,
-                {key: float(value) for key, value in summary.items()},
+    sampled = [i for i, config in enumerate(configs) if not config.spec.continuous]
+    continuous = [i for i, config in enumerate(configs) if config.spec.continuous]
+    outcomes: dict[int, _Outcome] = {}
+    if sampled:
+        result = simulate_batch([configs[i] for i in sampled], [plans[i][1] for i in sampled], jobs=jobs)
+        for row, index in enumerate(sampled):
+            period = configs[index].spec.control_period
+            completed = int(result.status[row]) == STATUS_COMPLETED
+            outcomes[index] = _Outcome(
+                int(result.status[row]),
+                None if completed else float(int(result.last_period[row]) * period),
+                result.summary[row],
+                result.steady_torque[row],
             )
-        )
-    return runs
+    if continuous:  # the continuous time model: its lanes (sim/lockstep.py)
+        lanes = simulate_lockstep([configs[i] for i in continuous], [plans[i][1] for i in continuous], jobs=jobs)
+        for row, index in enumerate(continuous):
+            completed = int(lanes.status[row]) == STATUS_COMPLETED
+            outcomes[index] = _Outcome(
+                int(lanes.status[row]),
+                None if completed else float(lanes.failure_time[row]),
+                lanes.summary[row],
+                lanes.steady_torque[row],
+            )
+    return [_measured(outcomes[index], plans[index], setting, headline) for index, setting in enumerate(settings)]
 
 
-def _single(config: BatchConfig, settings: MetricsSettings, headline: bool) -> BatchRun:
-    """One configuration through :func:`run_closed_loop` and the lean frame (no summary numbers)."""
-    from rafnn_cli.analysis.metrics import compute_available, run_metrics_frame
-    from rafnn_cli.sim.loop import run_closed_loop
+@dataclass(frozen=True)
+class _Outcome:
+    """A configuration's run as the kernels return it: status code, failure time, summary, torques."""
 
-    run = run_closed_loop(config.spec, config.controller, config.seed)
-    names = headline_names(settings)
-    metrics: dict[str, float] = {}
-    if headline:
-        values = compute_available(run_metrics_frame(run), settings, names) if run.completed else {}
-        metrics = {name: float(values.get(name, math.nan)) for name in names}  # type: ignore[arg-type]
-    return BatchRun(run.status, run.failure, run.failure_time, metrics, dict.fromkeys(SUMMARY_NAMES, math.nan))
+    status: int
+    failure_time: float | None
+    summary: np.ndarray
+    steady_torque: np.ndarray | None
+
+
+def _measured(outcome: _Outcome, plan: tuple, setting: MetricsSettings, headline: bool) -> BatchRun:
+    """The run's headline metrics from its summary numbers and steady torques (NaN when it did not complete)."""
+    names = headline_names(setting)
+    times, windows, used, disturbed = plan
+    summary = dict(zip(SUMMARY_NAMES, outcome.summary, strict=True))
+    completed = outcome.status == STATUS_COMPLETED
+    if not headline:
+        metrics = {}
+    elif not completed:
+        metrics = {name: math.nan for name in names}
+    else:
+        values = {name: float(summary[key]) for name, key in _FROM_SUMMARY.items()}
+        torque = outcome.steady_torque
+        assert torque is not None
+        if len(torque) >= WELCH_MIN_SEGMENT:  # else unavailable (NaN), as compute_available leaves it out
+            values[SPECTRUM_METRIC] = high_frequency_fraction(times[windows.window_first :], torque, used).vector
+        if disturbed:
+            values[HEADLINE_DISTURBANCE_METRIC] = after_before_ratio(
+                summary["rms_error_after"], summary["rms_error_before"]
+            )
+        metrics = {name: values.get(name, math.nan) for name in names}
+    return BatchRun(
+        "completed" if completed else "diverged",
+        None if completed else STATUS_TEXT[outcome.status],
+        outcome.failure_time,
+        metrics,
+        {key: float(value) for key, value in summary.items()},
+    )
