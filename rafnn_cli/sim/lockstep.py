@@ -327,7 +327,8 @@ LANE = 1
 """Members per lane of :func:`simulate_lockstep` by default: one, i.e. each member its own steps,
 the lanes in threads. A shared step is the smallest any member needs, and a member's step costs
 the same inside a lane as alone (its rate is its own call), so wider lanes take more evaluations
-per member and more time (``benchmarks/lockstep.py``; docs/performance.md has the numbers)."""
+per member and more time (``benchmarks/lockstep.py``; the numbers are in docs/controllers.md,
+"Populations of continuous runs in lanes")."""
 
 
 @dataclass(frozen=True)
