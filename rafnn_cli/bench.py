@@ -8,7 +8,7 @@ inside one real run, its compiled calls (``loop_in_run_ms``, fresh outputs) and 
 command pays around the kernel, per stage: start-up (a fresh ``rafnn --version`` and a fresh import of
 what ``compare`` loads), simulate (Python set-up + kernel of one run), write and read of its
 log, metrics of its frame (the headline set on the lean frame, and every metric on the log's
-frame), one tracking figure, and the batch entry point's sims/s. Store (``store``): a run made
+frame), one tracking figure, and the batch entry point's sims/s per controller. Store (``store``): a run made
 and published, a reuse (lookup and verify), a reuse as compare and report make it (verified and
 read in one pass) and a log's headline metrics from the metrics cache. Medians of warm repeats.
 """
@@ -266,16 +266,20 @@ def _pipeline_timings(case: Any, gain_sets: dict[str, Any], runs: dict[str, Any]
                 "metrics_all_from_log_ms": round(_median_ms(full, repeat), 2),
             }
     stages["figure_tracking_ms"] = _figure_ms(case, list(runs), repeat)
-    first = next(iter(gain_sets))
-    controller = runner.build_controller(gain_sets[first])
     plants = [perturbed_case(case, case.perturbation, np.random.default_rng(i)) for i in range(BATCH_SIZE)]
-    configs = [
-        BatchConfig(p.spec, controller.kernel(len(p.spec.joint_names), p.spec.control_period, i), i)
-        for i, p in enumerate(plants)
-    ]
-    batch_headline(configs[:2], [settings] * 2)  # warm-up
-    seconds = _median_ms(lambda: batch_headline(configs, [settings] * BATCH_SIZE), 1) / 1e3
-    stages["batch"] = {"controller": first, "size": BATCH_SIZE, "sims_per_second": round(BATCH_SIZE / seconds, 1)}
+    per_controller: dict[str, Any] = {}
+    for name, gain_set in gain_sets.items():
+        controller = runner.build_controller(gain_set)
+        configs = [
+            BatchConfig(p.spec, controller.kernel(len(p.spec.joint_names), p.spec.control_period, i), i)
+            for i, p in enumerate(plants)
+        ]
+        batch_headline(configs[:2], [settings] * 2)  # warm-up
+        seconds = _median_ms(functools.partial(batch_headline, configs, [settings] * BATCH_SIZE), 1) / 1e3
+        per_controller[name] = {"size": BATCH_SIZE, "sims_per_second": round(BATCH_SIZE / seconds, 1)}
+    first = next(iter(gain_sets))
+    stages["batch"] = {"controller": first, **per_controller[first]}
+    stages["batch_per_controller"] = per_controller
     return stages
 
 
@@ -365,11 +369,12 @@ def bench_text(result: dict[str, Any], duration: float, rate: float, repeat: int
             )
         figure_ms = stages["figure_tracking_ms"]
         lines.append(f"  figure: one tracking figure {'failed' if figure_ms is None else f'{figure_ms:.0f} ms'}")
-        batch = stages["batch"]
-        lines.append(
-            f"  batch: {batch['sims_per_second']:.0f} {batch['controller']} sims/s "
-            f"(B = {batch['size']}, headline metrics, no logs)"
-        )
+        per_controller = stages.get("batch_per_controller") or {stages["batch"]["controller"]: stages["batch"]}
+        for name, batch in per_controller.items():
+            lines.append(
+                f"  batch {name:<6} {batch['sims_per_second']:6.0f} sims/s "
+                f"(B = {batch['size']}, headline metrics, no logs)"
+            )
     if "cold_start" in result:
         cold_row = result["cold_start"]
         lines.append(

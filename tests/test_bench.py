@@ -33,6 +33,7 @@ def test_bench_json_has_every_stage() -> None:
         document["store"]["pid"]["reuse_and_read_ms"],
         document["store"]["pid"]["metrics_kept_ms"],
         stages["batch"]["sims_per_second"],
+        stages["batch_per_controller"]["pid"]["sims_per_second"],
     ]
     assert all(isinstance(value, int | float) and math.isfinite(value) and value > 0 for value in numbers)
 
