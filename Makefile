@@ -15,6 +15,7 @@ $(STAMP): requirements.lock pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.lock
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	$(BIN)/python -m rafnn_cli.warm_kernels  # numba's cache filled once, here, not by each worker of a first command
 	touch $(STAMP)
 
 report: setup          ## the main job: the default pipeline → report/index.html

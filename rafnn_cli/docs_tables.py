@@ -15,7 +15,9 @@ A generated table sits between two comments in a Markdown file::
 * ``performance``: a dated ``rafnn bench`` result, read from :data:`BENCH_RECORD`.
 
 ``--record-bench`` runs ``rafnn bench --format json`` first and stores its result there with the
-date and the machine. ``--check`` rewrites nothing and exits 1 naming each stale file.
+date and the machine; ``--record-fresh-clone`` runs ``benchmarks/fresh_clone.py`` (``make report``
+on a fresh clone, step by step) and stores its times there too. ``--check`` rewrites nothing and
+exits 1 naming each stale file.
 ``make docs-tables`` regenerates these tables and ``docs/reference.md``; tests compare the
 committed text with :func:`render_files` (``tests/test_docs_tables.py``).
 """
@@ -110,6 +112,27 @@ def record_bench(root: Path) -> Path:
     }
     path = root / BENCH_RECORD
     path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    temporary.write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
+    temporary.replace(path)
+    return path
+
+
+def record_fresh_clone(root: Path) -> Path:
+    """Run ``benchmarks/fresh_clone.py`` and store its times in :data:`BENCH_RECORD` (``fresh_clone``,
+    with the date); the file written."""
+    with tempfile.TemporaryDirectory(prefix="rafnn-docs-tables-") as folder:
+        times = Path(folder) / "fresh_clone.json"
+        subprocess.run(
+            [sys.executable, "benchmarks/fresh_clone.py", "--json", str(times)],
+            capture_output=True,
+            check=True,
+            cwd=root,
+        )
+        measured = json.loads(times.read_text(encoding="utf-8"))
+    path = root / BENCH_RECORD
+    record = json.loads(path.read_text(encoding="utf-8"))
+    record["fresh_clone"] = {"date": datetime.date.today().isoformat(), "machine": machine_description(), **measured}
     temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     temporary.write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
     temporary.replace(path)
@@ -240,6 +263,13 @@ def performance_block(record: Mapping[str, Any]) -> list[str]:
             f"batch of {batch['size']} perturbed {batch['controller']} plants: "
             f"{_number(batch['sims_per_second'])} runs/s"
         )
+    clone = record.get("fresh_clone")
+    if isinstance(clone, Mapping):
+        facts.append(
+            f"`make report` on a fresh clone ({clone['date']}): {_number(clone['total']['wall_s'])} s, of which "
+            f"the packages {_number(clone['packages']['wall_s'])} s (pip's cache warm), numba's kernels "
+            f"{_number(clone['kernels']['wall_s'])} s and the report {_number(clone['report']['wall_s'])} s"
+        )
     lines += [f"- {fact}." for fact in facts]
     commands = record.get("pipeline")
     if isinstance(commands, Mapping):
@@ -303,10 +333,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--root", type=Path, default=ROOT, help="the checkout (default: this one)")
     parser.add_argument("--check", action="store_true", help="rewrite nothing; exit 1 naming each stale file")
     parser.add_argument("--record-bench", action="store_true", help="run rafnn bench first and store its result")
+    parser.add_argument(
+        "--record-fresh-clone", action="store_true", help="time `make report` on a fresh clone first and store it"
+    )
     parser.add_argument("--jobs", type=int, default=None, help="worker processes for the runs (default: the cores)")
     args = parser.parse_args(argv)
     if args.record_bench:
         print(f"docs-tables: {record_bench(args.root)}", file=sys.stderr)
+    if args.record_fresh_clone:
+        print(f"docs-tables: {record_fresh_clone(args.root)}", file=sys.stderr)
     with tempfile.TemporaryDirectory(prefix="rafnn-docs-tables-") as runs:
         worlds = measure_worlds(Path(runs), args.jobs)
     stale = []

@@ -30,7 +30,7 @@ from rafnn_cli.controllers.nn import (
     L_S_INPUT,
     L_S_WEIGHTS,
 )
-from rafnn_cli.controllers.signatures import RATE_SIGNATURE, STEP_SIGNATURE
+from rafnn_cli.controllers.signatures import RATE_SIGNATURE, STEP_SIGNATURE, njit_on_use
 
 
 @njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
@@ -167,7 +167,7 @@ def _sampled_step(
         state[x_weights + i] = state[x_weights + i] + state[x_increments + i]
 
 
-@njit(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
+@njit_on_use(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
 def nn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation):
     """Sampled form: the law with scale dt, then W += its increments (forward Euler); any
     sizes (read from the layout)."""
@@ -181,7 +181,7 @@ def nn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desi
 # Each entry point spells out the contract's parameters (STEP_SIGNATURE, RATE_SIGNATURE): numba
 # compiles a kernel for a signature from its own parameter list, so the lists and the calls that
 # pass them on repeat; what the entry points share is the law (_sampled_step, nn_law) they call.
-@njit(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
+@njit_on_use(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
 def nn_step_compiled_sizes(
     t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation
 ):  # pragma: no cover - compiled
@@ -195,7 +195,7 @@ def nn_step_compiled_sizes(
     return 0
 
 
-@njit(RATE_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
+@njit_on_use(RATE_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
 def nn_rate(
     t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation
 ):

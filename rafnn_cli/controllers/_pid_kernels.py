@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from numba import njit
 
-from rafnn_cli.controllers.signatures import PROJECT_SIGNATURE, RATE_SIGNATURE, STEP_SIGNATURE
+from rafnn_cli.controllers.signatures import PROJECT_SIGNATURE, RATE_SIGNATURE, STEP_SIGNATURE, njit_on_use
 
 
 @njit(inline="always", cache=True, error_model="numpy")
@@ -59,7 +59,7 @@ def pid_output(q, qd, q_ref, qd_ref, gains, state, out_desired, out_commanded, o
         out_adaptation[j] = state[j]
 
 
-@njit(STEP_SIGNATURE, cache=True, error_model="numpy")
+@njit_on_use(STEP_SIGNATURE, cache=True, error_model="numpy")
 def pid_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation):
     """Sampled form: Euler step of the integral, clamp, then the output from the new integral."""
     n = q.shape[0]
@@ -71,7 +71,7 @@ def pid_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_des
     return 0
 
 
-@njit(RATE_SIGNATURE, cache=True, error_model="numpy")
+@njit_on_use(RATE_SIGNATURE, cache=True, error_model="numpy")
 def pid_rate(
     t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation
 ):
@@ -81,6 +81,6 @@ def pid_rate(
     return 0
 
 
-@njit(PROJECT_SIGNATURE, cache=True, error_model="numpy")
+@njit_on_use(PROJECT_SIGNATURE, cache=True, error_model="numpy")
 def pid_project(gains, layout, state):  # pragma: no cover - compiled
     return pid_clamp(gains, state)

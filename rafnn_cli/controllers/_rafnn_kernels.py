@@ -57,7 +57,7 @@ from rafnn_cli.controllers.rafnn import (
     STATE_ALPHA,
     STATE_S,
 )
-from rafnn_cli.controllers.signatures import PROJECT_SIGNATURE, RATE_SIGNATURE, STEP_SIGNATURE
+from rafnn_cli.controllers.signatures import PROJECT_SIGNATURE, RATE_SIGNATURE, STEP_SIGNATURE, njit_on_use
 
 
 @njit(inline="always", cache=True, error_model="numpy", fastmath=FAST)
@@ -492,7 +492,7 @@ def _sampled_step(
     bound_fnn_parameters(gains, layout, sizes, state)
 
 
-@njit(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
+@njit_on_use(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
 def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation):
     """Sampled form: the law with scale dt, one forward-Euler step of (51) from the projected
     beta, then the centre bound and width floor; any sizes (read from the layout)."""
@@ -506,7 +506,7 @@ def rafnn_step(t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_d
 # Each entry point spells out the contract's parameters (STEP_SIGNATURE, RATE_SIGNATURE): numba
 # compiles a kernel for a signature from its own parameter list, so the lists and the calls that
 # pass them on repeat; what the entry points share is the law (_sampled_step, rafnn_law) they call.
-@njit(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
+@njit_on_use(STEP_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
 def rafnn_step_compiled_sizes(
     t, dt, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_desired, out_commanded, out_adaptation
 ):  # pragma: no cover - compiled
@@ -521,7 +521,7 @@ def rafnn_step_compiled_sizes(
     return 0
 
 
-@njit(RATE_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
+@njit_on_use(RATE_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
 def rafnn_rate(
     t, q, qd, q_ref, qd_ref, qdd_ref, gains, layout, state, out_rate, out_desired, out_commanded, out_adaptation
 ):
@@ -533,7 +533,7 @@ def rafnn_rate(
     return 0
 
 
-@njit(PROJECT_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
+@njit_on_use(PROJECT_SIGNATURE, cache=True, error_model="numpy", fastmath=FAST)
 def rafnn_project(gains, layout, state):  # pragma: no cover - compiled
     """Continuous form's constraints after an accepted step: centre bound, width floor, then
     the projection of beta onto {beta^T Omega0 <= sliding_gain_max} from the new norms."""

@@ -157,6 +157,11 @@ class ControllerSession:
     """Step a controller kernel from Python: for tests and interactive use, not the loop."""
 
     def __init__(self, kernel: ControllerKernel, n_joints: int, control_period: float) -> None:
+        from rafnn_cli.controllers.signatures import ready  # numba: a session steps compiled kernels
+
+        for entry in (kernel.step, kernel.rate, kernel.project):
+            if entry is not None:
+                ready(entry)
         self.kernel = kernel
         self.n_joints = n_joints
         self.control_period = control_period

@@ -40,7 +40,7 @@ from numba import njit, types
 
 from rafnn_cli.controllers._pid_kernels import pid_step
 from rafnn_cli.controllers.base import ControllerKernel
-from rafnn_cli.controllers.signatures import STEP_FUNCTION_TYPE
+from rafnn_cli.controllers.signatures import STEP_FUNCTION_TYPE, njit_on_use, ready
 from rafnn_cli.sim import arm
 from rafnn_cli.sim.loop import _NoiseStreams
 from rafnn_cli.sim.sampled import O_APPLIED, O_DESIRED, O_POSITION, O_REF_POSITION, OUTPUTS, _run_periods
@@ -282,7 +282,7 @@ def _run_configurations(
         )  # fmt: skip
 
 
-@njit(types.void(STEP_FUNCTION_TYPE, *_CHUNK_ARGUMENTS), cache=True, nogil=True, error_model="numpy")
+@njit_on_use(types.void(STEP_FUNCTION_TYPE, *_CHUNK_ARGUMENTS), cache=True, nogil=True, error_model="numpy")
 def _chunk_kernel(
     step, gains, layout, states, plants, q0, qd0, references, n_log, decimation, tables, table_rows, noise,
     noise_rows, encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque,
@@ -349,8 +349,9 @@ def _run_chunk(configs: Sequence[BatchConfig], windows: Windows) -> tuple[np.nda
     last = np.zeros(size, dtype=np.int64)
     summary = np.empty((size, len(SUMMARY_NAMES)))
     applied = np.empty((size, n_log, n))
+    ready(kernel0.step)  # compiled before a loop that calls it (PID's copy types its call against it)
     direct = _DIRECT.get(id(kernel0.step)) if DIRECT else None
-    kernel, leading = (direct, ()) if direct is not None else (_chunk_kernel, (kernel0.step,))
+    kernel, leading = (direct, ()) if direct is not None else (ready(_chunk_kernel), (kernel0.step,))
     kernel(
         *leading,
         np.stack([c.controller.gains for c in configs]),

@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit, types
 
-from rafnn_cli.controllers.signatures import PROJECT_FUNCTION_TYPE, RATE_FUNCTION_TYPE
+from rafnn_cli.controllers.signatures import PROJECT_FUNCTION_TYPE, RATE_FUNCTION_TYPE, njit_on_use
 from rafnn_cli.sim import arm
 from rafnn_cli.sim.signals import external_torque, sine_at
 from rafnn_cli.sim.specs import STATUS_NON_FINITE, STATUS_STEP_TOO_SMALL
@@ -644,7 +644,7 @@ _CONTINUOUS_SIGNATURE = types.UniTuple(types.int64, 2)(
 )
 
 
-@njit(_CONTINUOUS_SIGNATURE, cache=True, error_model="numpy")
+@njit_on_use(_CONTINUOUS_SIGNATURE, cache=True, error_model="numpy")
 def continuous_chunk(
     rate,
     project,

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from rafnn_cli.controllers.base import ControllerKernel
+from rafnn_cli.controllers.signatures import ready
 from rafnn_cli.errors import InputError
 from rafnn_cli.sim import arm
 from rafnn_cli.sim.continuous import (
@@ -132,6 +133,8 @@ class _Engine:
         q0 = np.asarray(spec.initial_position, dtype=np.float64)
         qd0 = np.asarray(spec.initial_velocity, dtype=np.float64)
         if spec.continuous:
+            for kernel in (continuous_chunk, controller.rate, controller.project):
+                ready(kernel)
             n_int = controller.n_integrated
             self.y = np.zeros(2 * n_joints + n_int + N_TORQUE_INTEGRALS * n_joints)
             self.y[:n_joints], self.y[n_joints : 2 * n_joints] = q0, qd0

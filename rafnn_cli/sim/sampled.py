@@ -51,7 +51,7 @@ import numpy as np
 from numba import njit, types
 
 from rafnn_cli.controllers._pid_kernels import pid_step
-from rafnn_cli.controllers.signatures import STEP_FUNCTION_TYPE
+from rafnn_cli.controllers.signatures import STEP_FUNCTION_TYPE, njit_on_use, ready
 from rafnn_cli.sim import arm
 from rafnn_cli.sim.signals import external_torque, external_torque_mean_over, reference_into
 from rafnn_cli.sim.specs import RUN_SAMPLES
@@ -339,7 +339,7 @@ _ARGUMENTS = (
 _RESULT = types.UniTuple(types.int64, 3)
 
 
-@njit(_RESULT(STEP_FUNCTION_TYPE, *_ARGUMENTS), cache=True, error_model="numpy")
+@njit_on_use(_RESULT(STEP_FUNCTION_TYPE, *_ARGUMENTS), cache=True, error_model="numpy")
 def sampled_chunk(
     step, gains, layout, state, plant, q, qd, start_index, n_log, decimation, reference, table, noise,
     encoder_resolution, torque_limit, period, substeps, max_position_error, max_desired_torque, out,
@@ -372,5 +372,6 @@ def chunk_kernel(step: Any, direct: bool = True) -> tuple[Any, tuple[Any, ...]]:
     pointer); any other step (RAFNN's, NN's, a plug-in's) goes through :func:`sampled_chunk`, as
     does every step with ``direct`` False. Call as ``kernel(*leading, gains, layout, ...)``.
     """
+    ready(step)  # compiled before a loop that calls it (PID's copy types its call against it)
     kernel = _DIRECT.get(id(step)) if direct else None
-    return (kernel, ()) if kernel is not None else (sampled_chunk, (step,))
+    return (kernel, ()) if kernel is not None else (ready(sampled_chunk), (step,))
