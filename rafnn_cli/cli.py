@@ -97,6 +97,15 @@ SetOption = Annotated[
     typer.Option("--set", help="Override a case value: section.key=value (TOML value), repeatable."),
 ]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress on stderr.")]
+ShardOption = Annotated[
+    str | None,
+    typer.Option(
+        "--shard",
+        metavar="K/N",
+        help="Make only shard K of N of the runs (by configuration hash) into the run store, and no "
+        "results: copy the shards' stores into one, then run without --shard.",
+    ),
+]
 
 
 def seed_option(help: str) -> Any:
@@ -236,6 +245,7 @@ def compare(
         Path | None,
         typer.Option("--tuned", help="A `rafnn tune --controller all` folder: run each controller's best.toml."),
     ] = None,
+    shard: ShardOption = None,
     quiet: QuietOption = False,
 ) -> None:
     """Compare the controllers: metrics and claims.
@@ -268,6 +278,7 @@ def compare(
         worlds=worlds,
         tuned=tuned,
         quiet=quiet,
+        shard=shard,
     )
 
 
@@ -527,14 +538,17 @@ def report(
             "--jobs", min=1, help="Processes making the runs and drawing the figures (default: cores; same bytes)."
         ),
     ] = None,
+    shard: ShardOption = None,
 ) -> None:
     """Run what is missing, write the HTML report.
 
     A self-contained HTML report reproducing Figs. 6–9 of the paper, with its metrics.json.
     """
-    from rafnn_cli.report.build import ReportOptions, build_report, report_text
+    from rafnn_cli.report.build import ReportOptions, build_report, report_text, run_report_shard
+    from rafnn_cli.runner import parse_shard
 
     _end_without_teardown()
+    share = parse_shard(shard)
 
     parts = ["rafnn report"]
     if pipeline != "paper":
@@ -559,6 +573,10 @@ def report(
         command=" ".join(parts),
         jobs=jobs,
     )
+    if share is not None:
+        tally = run_report_shard(options, share, progress=Progress(quiet))
+        emit(output_format, json=tally.summary, text=tally.text)
+        return
     result = build_report(options, progress=Progress(quiet))
     summary = {
         "index": str(result.index),

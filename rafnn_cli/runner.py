@@ -300,6 +300,69 @@ def run_to_log(
     return RunOutcome(request, path, digest, False, frame, last.status, last.failure, last.failure_time, seconds)
 
 
+@dataclass(frozen=True)
+class Shard:
+    """Shard ``index`` of ``count`` (``--shard k/N``): the runs whose configuration hash, read as
+    a number, is ``index - 1`` modulo ``count``. Every configuration is in exactly one shard,
+    whichever command, machine or order asks; the shards' run stores are content-addressed, so
+    copying them into one folder gives the store one command would have made."""
+
+    index: int
+    count: int
+
+    def owns(self, digest: str) -> bool:
+        """Whether the run of configuration hash ``digest`` (hex) is this shard's."""
+        return int(digest, 16) % self.count == self.index - 1
+
+    def __str__(self) -> str:
+        return f"{self.index}/{self.count}"
+
+
+@dataclass(frozen=True)
+class ShardTally:
+    """What a shard's command did: of the command's ``runs``, ``in_shard`` are this shard's, of
+    which ``reused`` were in its run store ``store`` already (the rest made now)."""
+
+    shard: Shard
+    runs: int
+    in_shard: int
+    reused: int
+    store: Path
+
+    def summary(self) -> dict[str, Any]:
+        """The ``--format json`` document."""
+        return {
+            "shard": str(self.shard),
+            "runs": self.runs,
+            "in_shard": self.in_shard,
+            "made": self.in_shard - self.reused,
+            "reused": self.reused,
+            "store": str(self.store),
+        }
+
+    def text(self) -> str:
+        """One line, and what to do with the store."""
+        return (
+            f"shard {self.shard}: ran {self.in_shard} of {self.runs} runs "
+            f"({self.in_shard - self.reused} made, {self.reused} reused) into {self.store}\n"
+            f"no results from a shard: copy every shard's {self.store} into one folder, then run the "
+            "command there without --shard"
+        )
+
+
+def parse_shard(text: str | None) -> Shard | None:
+    """``k/N`` (1 <= k <= N) → :class:`Shard`; None → None; anything else is an :class:`InputError`."""
+    if text is None:
+        return None
+    index, slash, count = text.strip().partition("/")
+    if not (slash and index.isdigit() and count.isdigit()):
+        raise InputError("--shard", f"{text!r} is not k/N (e.g. 2/4: the second of four shards)")
+    k, n = int(index), int(count)
+    if n < 1 or not 1 <= k <= n:
+        raise InputError("--shard", f"{text!r}: k must be 1 to N and N at least 1")
+    return Shard(k, n)
+
+
 def config_digest(request: RunRequest) -> str:
     """The configuration hash of ``request`` (its log's identity in the run store)."""
     from rafnn_cli.provenance import config_hash

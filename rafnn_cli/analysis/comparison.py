@@ -188,6 +188,11 @@ class PendingRuns:
 
     requests: list[runner.RunRequest]
     futures: list[Future[MadeLog]]
+    elsewhere: int = 0  # requests left to the other shards (``start_runs(shard=...)``)
+
+    def reused(self) -> int:
+        """How many of the logs were reused (waits for every one: a shard's tally)."""
+        return sum(future.result().outcome.reused for future in self.futures)
 
     def records(
         self,
@@ -218,10 +223,21 @@ def _run_name(request: runner.RunRequest) -> str:
 
 
 def start_runs(
-    requests: Sequence[runner.RunRequest], out: Path | Sequence[Path], *, reuse: bool, workers: Workers
+    requests: Sequence[runner.RunRequest],
+    out: Path | Sequence[Path],
+    *,
+    reuse: bool,
+    workers: Workers,
+    shard: runner.Shard | None = None,
 ) -> PendingRuns:
-    """Hand every request to ``workers`` (``out``: the run store, or one per request)."""
+    """Hand every request to ``workers`` (``out``: the run store, or one per request); with
+    ``shard``, only that shard's requests (the others counted in ``elsewhere``)."""
     roots = [out] * len(requests) if isinstance(out, Path) else list(out)
+    total = len(requests)
+    if shard is not None:
+        owned = [shard.owns(runner.config_digest(request)) for request in requests]
+        requests = [request for request, mine in zip(requests, owned, strict=True) if mine]
+        roots = [root for root, mine in zip(roots, owned, strict=True) if mine]
     here = Workers(1)  # a log that is there is only verified and read: not worth a worker
     stored = [
         runner.stored_digest(request, root) if reuse else None for request, root in zip(requests, roots, strict=True)
@@ -239,7 +255,7 @@ def start_runs(
         else workers.submit(make_log, request, root, reuse)
         for request, root, digest in zip(requests, roots, stored, strict=True)
     ]
-    return PendingRuns(list(requests), futures)
+    return PendingRuns(list(requests), futures, total - len(requests))
 
 
 def comparison_requests(

@@ -15,6 +15,7 @@ from rafnn_cli._output import OutputFormat, Progress, emit, table, warn
 from rafnn_cli.errors import InputError
 
 if TYPE_CHECKING:
+    from rafnn_cli import runner
     from rafnn_cli._workers import Workers
     from rafnn_cli.analysis.baseline import GateResult
     from rafnn_cli.analysis.comparison import Comparison, RobustnessRecord
@@ -46,13 +47,24 @@ def compare(
     worlds: list[str] | None,
     tuned: Path | None,
     quiet: bool,
+    shard: str | None = None,
 ) -> None:
     """Metrics of every case x controller, the paper's claims (in each world), and a regression gate."""
+    from rafnn_cli import runner
     from rafnn_cli._workers import Workers
     from rafnn_cli.analysis import text as tabulate
 
+    share = runner.parse_shard(shard)
+    if share is not None:
+        _check_shard_options(out=out, save_baseline=save_baseline, baseline=baseline, require_claims=require_claims,
+                             samples=samples, tuned=tuned)  # fmt: skip
     tolerance_value = parse_tolerance(tolerance)
     inputs = _compare_inputs(cases, controller, gains, rate, overrides, tuned, baseline, gate_metrics, worlds)
+    if share is not None:
+        with Workers(jobs) as workers:
+            tally = _compare_shard(inputs, share, seed=seed, runs=runs, reuse=not force, workers=workers)
+        emit(output_format, json=tally.summary, text=tally.text)
+        return
     if save_baseline is not None:
         from rafnn_cli.analysis import baseline as gate
 
@@ -205,6 +217,37 @@ def _compare_runs(
     )
     world_results = [finish_world(world, cases, made, progress) for world, cases, made in world_pending]
     return comparison, world_results
+
+
+def _check_shard_options(**given: object) -> None:
+    """A shard makes runs only: the options that need every run's results are refused with it."""
+    for name, value in given.items():
+        if value not in (None, False, 0):
+            option = "--" + name.replace("_", "-")
+            raise InputError(
+                "--shard", f"not with {option} (it needs every run: use it without --shard, after merging)"
+            )
+
+
+def _compare_shard(
+    inputs: _CompareInputs, shard: runner.Shard, *, seed: int, runs: Path, reuse: bool, workers: Workers
+) -> runner.ShardTally:
+    """``compare --shard k/N``: that shard's logs of the comparison and of each world, made (or
+    found) in the run store, none measured."""
+    from rafnn_cli import runner
+    from rafnn_cli.analysis.comparison import comparison_requests, start_runs
+    from rafnn_cli.analysis.worlds import world_requests
+
+    requests = comparison_requests(inputs.cases, inputs.gain_sets, seed=seed, out=runs)
+    parts = [start_runs(requests, runs, reuse=reuse, workers=workers, shard=shard)]
+    for world in inputs.worlds:
+        _, world_runs, roots = world_requests(
+            world, inputs.case_names, seed=seed, out=runs / "worlds", overrides=inputs.overrides
+        )
+        parts.append(start_runs(world_runs, roots, reuse=reuse, workers=workers, shard=shard))
+    in_shard = sum(len(part.requests) for part in parts)
+    total = in_shard + sum(part.elsewhere for part in parts)
+    return runner.ShardTally(shard, total, in_shard, sum(part.reused() for part in parts), runs)
 
 
 def _compare_gate(

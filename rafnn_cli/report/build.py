@@ -39,12 +39,13 @@ if TYPE_CHECKING:
     import jinja2
     import polars as pl
 
-    from rafnn_cli.analysis.comparison import Comparison, ComparisonRecord
+    from rafnn_cli.analysis.comparison import Comparison, ComparisonRecord, PendingRuns
     from rafnn_cli.analysis.worlds import World, WorldComparison
     from rafnn_cli.config import Case
     from rafnn_cli.report.pipeline import ReportPipeline, TrackingFigure
-    from rafnn_cli.report.rate_study import RateResult
+    from rafnn_cli.report.rate_study import PendingRates, RateResult
     from rafnn_cli.report.tuning_folder import TuningStudy
+    from rafnn_cli.runner import Shard, ShardTally
 
 Progress = Callable[[str], None]
 INDEX_FILE = "index.html"
@@ -1106,31 +1107,14 @@ def _report_runs(
     are handed out as soon as its runs are measured, so the workers draw them while this process
     reads the rest (the page, built later, adds the same figures again and finds them drawing;
     when every log was reused there is nothing to overlap, and the figures are most likely kept)."""
-    from rafnn_cli.analysis.comparison import comparison_requests, finish_comparison, start_runs
-    from rafnn_cli.analysis.worlds import finish_world, world_requests
-    from rafnn_cli.report.rate_study import start_rate_study
+    from rafnn_cli.analysis.comparison import finish_comparison
+    from rafnn_cli.analysis.worlds import finish_world
 
-    pipeline, runs, reuse = inputs.pipeline, inputs.runs, not force
-    rate_study = (
-        start_rate_study(
-            pipeline.rate_study, seed=pipeline.seed, cache=runs / "rate-study", reuse=reuse, workers=workers
-        )
-        if pipeline.rate_study is not None
-        else None
-    )
-    cases = list(pipeline.cases.values())
-    requests = comparison_requests(cases, pipeline.gain_sets, seed=pipeline.seed, out=runs)
-    pending = start_runs(requests, runs, reuse=reuse, workers=workers)
-    world_case_names = list(dict.fromkeys(f.case for f in pipeline.figures))
-    world_overrides = [f"case.duration={pipeline.duration!r}"] if pipeline.duration is not None else []
-    world_pending = []
-    for world in pipeline.worlds:
-        world_cases, world_runs, roots = world_requests(
-            world, world_case_names, seed=pipeline.seed, out=runs / "worlds", overrides=world_overrides
-        )
-        world_pending.append((world, world_cases, start_runs(world_runs, roots, reuse=reuse, workers=workers)))
-    long_pending = _start_long_runs(pipeline, runs, world_overrides, reuse, workers)
-    ablation_pending = _start_ablation(pipeline, runs, world_overrides, reuse, workers)
+    pipeline, runs = inputs.pipeline, inputs.runs
+    started = _start_report_runs(inputs, force, workers)
+    rate_study, cases, pending = started.rate_study, started.cases, started.pending
+    world_pending, long_pending, ablation_pending = started.worlds, started.long_runs, started.ablation
+    world_case_names, world_overrides = started.world_case_names, started.world_overrides
 
     comparison = finish_comparison(cases, pending, progress=progress)
     if not workers.started:
@@ -1172,8 +1156,99 @@ def _report_runs(
     return _ReportRuns(comparison, world_results, rates, tuned, equal_budget, long_runs, ablation)
 
 
+@dataclass
+class _StartedRuns:
+    """Every run of the report's pipeline handed to the workers (or found), not yet measured."""
+
+    rate_study: PendingRates | None
+    cases: list[Case]
+    pending: PendingRuns  # the comparison's
+    worlds: list[tuple[World, list[Case], PendingRuns]]
+    long_runs: dict[str, Any]
+    ablation: dict[str, Any]
+    world_case_names: list[str]
+    world_overrides: list[str]
+
+    def tally(self, shard: Shard, store: Path) -> ShardTally:
+        """What a shard made of these runs (waits for each one; the rate study's results cached)."""
+        from rafnn_cli import runner
+
+        parts = [self.pending, *(made for _, _, made in self.worlds), *self.long_runs.values()]
+        parts += [made for _, made in self.ablation.values()]
+        in_shard = sum(len(part.requests) for part in parts)
+        total = in_shard + sum(part.elsewhere for part in parts)
+        reused = sum(part.reused() for part in parts)
+        if self.rate_study is not None:
+            self.rate_study.results()  # each new result into the study's cache
+            in_shard += len(self.rate_study.entries)
+            total += len(self.rate_study.entries) + self.rate_study.elsewhere
+            reused += self.rate_study.reused()
+        return runner.ShardTally(shard, total, in_shard, reused, store)
+
+
+def _start_report_runs(
+    inputs: _ReportInputs, force: bool, workers: Workers, shard: Shard | None = None
+) -> _StartedRuns:
+    """Hand every run of the pipeline to ``workers`` (with ``shard``, that shard's only): the
+    sample-rate study's first (its continuous rows are the longest), then the comparison's and
+    each world's logs, the long runs and the ablation."""
+    from rafnn_cli.analysis.comparison import comparison_requests, start_runs
+    from rafnn_cli.analysis.worlds import world_requests
+    from rafnn_cli.report.rate_study import start_rate_study
+
+    pipeline, runs, reuse = inputs.pipeline, inputs.runs, not force
+    rate_study = (
+        start_rate_study(
+            pipeline.rate_study,
+            seed=pipeline.seed,
+            cache=runs / "rate-study",
+            reuse=reuse,
+            workers=workers,
+            shard=shard,
+        )
+        if pipeline.rate_study is not None
+        else None
+    )
+    cases = list(pipeline.cases.values())
+    requests = comparison_requests(cases, pipeline.gain_sets, seed=pipeline.seed, out=runs)
+    pending = start_runs(requests, runs, reuse=reuse, workers=workers, shard=shard)
+    world_case_names = list(dict.fromkeys(f.case for f in pipeline.figures))
+    world_overrides = [f"case.duration={pipeline.duration!r}"] if pipeline.duration is not None else []
+    world_pending = []
+    for world in pipeline.worlds:
+        world_cases, world_runs, roots = world_requests(
+            world, world_case_names, seed=pipeline.seed, out=runs / "worlds", overrides=world_overrides
+        )
+        made = start_runs(world_runs, roots, reuse=reuse, workers=workers, shard=shard)
+        world_pending.append((world, world_cases, made))
+    long_pending = _start_long_runs(pipeline, runs, world_overrides, reuse, workers, shard)
+    ablation_pending = _start_ablation(pipeline, runs, world_overrides, reuse, workers, shard)
+    return _StartedRuns(
+        rate_study, cases, pending, world_pending, long_pending, ablation_pending, world_case_names, world_overrides
+    )
+
+
+def run_report_shard(options: ReportOptions, shard: Shard, progress: Progress | None = None) -> ShardTally:
+    """``report --shard k/N``: make (or find) that shard's share of the pipeline's runs in the run
+    store and write nothing else (no page, no figures: a page needs every run). Returns the
+    :class:`~rafnn_cli.runner.ShardTally`."""
+    if options.tuned:
+        raise InputError("--shard", "not with --tuned (its runs follow from the whole comparison)")
+    inputs = _report_inputs(options)
+    with Workers(options.jobs) as workers:
+        started = _start_report_runs(inputs, options.force, workers, shard)
+        if progress:
+            progress(f"shard {shard}: waiting for its runs")
+        return started.tally(shard, inputs.runs)
+
+
 def _start_ablation(
-    pipeline: ReportPipeline, runs: Path, overrides: Sequence[str], reuse: bool, workers: Workers
+    pipeline: ReportPipeline,
+    runs: Path,
+    overrides: Sequence[str],
+    reuse: bool,
+    workers: Workers,
+    shard: Shard | None = None,
 ) -> dict[str, Any]:
     """Each world's dead-zone ablation runs (world → (variants, pending runs)), in its run store."""
     from rafnn_cli import runner
@@ -1190,12 +1265,17 @@ def _start_ablation(
         variants = ablation_variants(world.subject, case, study.leakages)
         requests = [runner.RunRequest(case, v.gain_set, pipeline.seed) for v in variants]
         roots = [runs / "worlds" / world.name / v.gain_set.name for v in variants]
-        pending[world.name] = (variants, start_runs(requests, roots, reuse=reuse, workers=workers))
+        pending[world.name] = (variants, start_runs(requests, roots, reuse=reuse, workers=workers, shard=shard))
     return pending
 
 
 def _start_long_runs(
-    pipeline: ReportPipeline, runs: Path, overrides: Sequence[str], reuse: bool, workers: Workers
+    pipeline: ReportPipeline,
+    runs: Path,
+    overrides: Sequence[str],
+    reuse: bool,
+    workers: Workers,
+    shard: Shard | None = None,
 ) -> dict[str, Any]:
     """Each world's RAFNN on the ``[report.proof]`` case for its long duration (world → pending run),
     in the world's run store."""
@@ -1211,7 +1291,7 @@ def _start_long_runs(
         (case,) = world_cases(world, [proof.case], [*overrides, f"case.duration={proof.duration!r}"])
         request = runner.RunRequest(case, world.subject, pipeline.seed)
         root = runs / "worlds" / world.name / world.subject.name
-        pending[world.name] = start_runs([request], [root], reuse=reuse, workers=workers)
+        pending[world.name] = start_runs([request], [root], reuse=reuse, workers=workers, shard=shard)
     return pending
 
 

@@ -164,6 +164,11 @@ class PendingRates:
 
     study: RateStudy
     entries: list[_RateEntry]
+    elsewhere: int = 0  # runs left to the other shards (``start_rate_study(shard=...)``)
+
+    def reused(self) -> int:
+        """How many results came from the cache."""
+        return sum(isinstance(entry.made, RateResult) for entry in self.entries)
 
     def results(self, progress: Callable[[str], None] | None = None) -> list[RateResult]:
         """Every gain set × rate, in that order; each new result written to the cache."""
@@ -207,15 +212,23 @@ def study_settings(study: RateStudy):  # -> MetricsSettings
 
 
 def start_rate_study(
-    study: RateStudy, *, seed: int, cache: Path | None, reuse: bool = True, workers: Workers | None = None
+    study: RateStudy,
+    *,
+    seed: int,
+    cache: Path | None,
+    reuse: bool = True,
+    workers: Workers | None = None,
+    shard: runner.Shard | None = None,
 ) -> PendingRates:
     """Every gain set × rate of ``study``: read from ``cache`` when there, else handed to ``workers``
-    (None: run here, one after the other, when the results are asked for)."""
+    (None: run here, one after the other, when the results are asked for); with ``shard``, only
+    that shard's runs."""
     from rafnn_cli.provenance import config_hash
 
     workers = workers or Workers(1)
     window_start = study_settings(study).window_start
     planned = []
+    elsewhere = 0
     for gain_set in study.gain_sets:
         controller = runner.build_controller(gain_set)
         for rate in study.rates:
@@ -223,6 +236,9 @@ def start_rate_study(
             case = with_spec(study.case, control_rate=rate, duration=duration)
             request = runner.RunRequest(case, gain_set, seed)
             digest = config_hash(request.configuration(controller))
+            if shard is not None and not shard.owns(digest):
+                elsewhere += 1
+                continue
             path = _cache_file(cache, gain_set, rate, digest) if cache is not None else None
             cached = _read_cache(path, digest) if (path is not None and reuse) else None
             planned.append((request, rate, duration, digest, path, cached))
@@ -232,7 +248,7 @@ def start_rate_study(
         cached = planned[index][5]
         made[index] = cached if cached is not None else workers.submit(_execute, planned[index][0], window_start)
     entries = [_RateEntry(*plan[:5], made[index]) for index, plan in enumerate(planned)]
-    return PendingRates(study, entries)
+    return PendingRates(study, entries, elsewhere)
 
 
 def run_rate_study(
