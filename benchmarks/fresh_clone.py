@@ -3,8 +3,8 @@
     .venv/bin/python benchmarks/fresh_clone.py [--json FILE] [--keep]
 
 Clones this checkout's HEAD into a temporary folder and runs, there, what `make report` runs
-(one `make` call per step, so each is timed): `make setup` split into the packages (pip, from
-its cache as the machine has it), the kernels (`python -m rafnn_cli.warm_kernels`) and then
+(one call per step, so each is timed): `make setup` split into the packages (pip, from its
+cache as the machine has it, as the Makefile calls it), the kernels (`python -m rafnn_cli.warm_kernels`) and then
 `make report`, with an empty numba cache (``XDG_CACHE_HOME`` pointed at a new folder). Prints
 each step's wall and CPU time and the total; ``--json`` also writes them (what
 ``python -m rafnn_cli.docs_tables --record-fresh-clone`` stores for the README). On a shared
@@ -53,6 +53,7 @@ def measure(folder: Path) -> dict[str, dict[str, float]]:
             "install",
             "--quiet",
             "--disable-pip-version-check",
+            "--no-compile",
             "-r",
             "requirements.lock",
         ],
