@@ -4,8 +4,9 @@
 
 Clones this checkout's HEAD into a temporary folder and runs, there, what `make report` runs
 (one call per step, so each is timed): `make setup` split into the packages (pip, from its
-cache as the machine has it, as the Makefile calls it), the kernels (`python -m rafnn_cli.warm_kernels`) and then
-`make report`, with an empty numba cache (``XDG_CACHE_HOME`` pointed at a new folder). Prints
+cache as the machine has it, called as the Makefile calls it), the kernels
+(`python -m rafnn_cli.warm_kernels`) and then `make report`, with an empty numba cache
+(``XDG_CACHE_HOME`` pointed at a new folder). Prints
 each step's wall and CPU time and the total; ``--json`` also writes them (what
 ``python -m rafnn_cli.docs_tables --record-fresh-clone`` stores for the README). On a shared
 machine compare numbers only side by side.
