@@ -156,6 +156,9 @@ if sys.argv[1] == "inspect":  # compiled here, not loaded: the IR is there to re
             for value in vars(sys.modules[module]).values():
                 if isinstance(value, CPUDispatcher) and value.py_func.__module__ == module:
                     kernels[module + "." + value.py_func.__name__] = value
+    from rafnn_cli.controllers.signatures import ready
+    for dispatcher in kernels.values():  # every kernel with a signature, the runs' or not (other sizes, the batch)
+        ready(dispatcher)
     def mangled(qualified):  # numba's mangled-name prefix of a module-level function
         return "_ZN" + "".join(f"{len(p)}{p}" for p in qualified.split("."))
     fast = {mangled(q): q for q, d in kernels.items() if d.targetoptions.get("fastmath")}
