@@ -420,8 +420,9 @@ def tune(
         str | None,
         typer.Option(
             "--torque-limit",
-            help="own: no rougher than the controller's defaults; shared: the same limit for every "
-            "controller (per case, the roughest default). Default: own; with several controllers: shared.",
+            help="own: no rougher than the controller's defaults; budget: on each case 1.5 × the torque "
+            "variation of the perfect tracker's torque τ*; shared: per case, the roughest shipped default. "
+            "Default: own; with several controllers: budget.",
         ),
     ] = None,
     rate: RateOption = None,

@@ -12,7 +12,10 @@ A generated table sits between two comments in a Markdown file::
   verdicts: every world of ``data/worlds/``, its cases, seed 0, into a temporary run store);
 * ``findings-<world>``: that world's headline metrics per case × controller × gain set, and the
   deciding numbers of each verdict;
-* ``performance``: a dated ``rafnn bench`` result, read from :data:`BENCH_RECORD`.
+* ``performance``: a dated ``rafnn bench`` result, read from :data:`BENCH_RECORD`;
+* ``tuned-<world>`` and ``tuned``: the equal budget tuned per world, read from the results
+  folder :data:`TUNED_RESULTS` that ``python -m rafnn_cli.tuning.worlds`` writes (the budget per
+  case, each controller's tuned numbers over the seeds, the claims per seed).
 
 ``--record-bench`` runs ``rafnn bench --format json`` first and stores its result there with the
 date and the machine. ``--check`` rewrites nothing and exits 1 naming each stale file.
@@ -40,10 +43,18 @@ if TYPE_CHECKING:
     from rafnn_cli.analysis.worlds import WorldComparison
 
 ROOT = Path(__file__).resolve().parents[1]
-FILES = ("README.md", "docs/index.md", "docs/findings.md", "docs/performance.md")
+FILES = ("README.md", "docs/index.md", "docs/findings.md", "docs/performance.md", "docs/tuning.md")
 """The files, relative to the checkout, whose generated blocks this module fills."""
 BENCH_RECORD = Path("benchmarks/results/bench.json")
 """The dated ``rafnn bench`` result the performance tables are made from (relative to the checkout)."""
+TUNED_RESULTS = Path("benchmarks/results/tuned")
+"""The per-world equal-budget results the tuned tables are made from (relative to the checkout)."""
+TUNED_METRICS = (
+    ("window.rms_error", "RMS e [rad]"),
+    ("convergence_time", "t_conv [s]"),
+    ("window.torque_total_variation", "TV(τ) [N m/s]"),
+    ("window.excess_torque_variation", "TV(τ − τ*) [N m/s]"),
+)
 
 BLOCK = re.compile(
     r"(?P<open><!-- generated: (?P<name>[a-z0-9-]+)[^>]*-->\n)(?P<body>.*?)(?P<close><!-- end generated -->)",
@@ -267,12 +278,125 @@ def _pair(entry: Mapping[str, Any]) -> str:
     return f"{_number(entry['run_and_store_ms'])} / {_number(entry['reuse_ms'])}"
 
 
-def render_blocks(worlds: Sequence[WorldComparison], bench: Mapping[str, Any]) -> dict[str, list[str]]:
+def _spread(value: Mapping[str, Any] | None, scale: float = 1.0) -> str:
+    """Median [min–max] (95 % bootstrap interval of the median), as :func:`_number` writes each."""
+    if value is None:
+        return "–"
+    low, high = value["interval"]
+    text = (
+        f"{_number(scale * value['median'])} [{_number(scale * value['min'])}–{_number(scale * value['max'])}] "
+        f"({_number(scale * low)}–{_number(scale * high)})"
+    )
+    return f"{text}, {value['missing']} never" if value.get("missing") else text
+
+
+def _trials(row: Mapping[str, Any]) -> str:
+    completes = [seed["complete"] for seed in row["seeds"].values()]
+    return str(min(completes)) if min(completes) == max(completes) else f"{min(completes)}–{max(completes)}"
+
+
+def tuned_world_block(document: Mapping[str, Any]) -> list[str]:
+    """One world's equal budget: the budget per case, each controller's tuned numbers over the
+    seeds beside its search dimension, the claim metrics of the tuned gains, the claims per seed."""
+    from rafnn_cli.analysis.torque_budget import CaseBudget, grouped
+
+    run = document["run"]
+    seeds = ", ".join(str(seed) for seed in run["seeds"])
+    lines = [
+        f"{document['world']['name']} world, {document['world']['time_model']}: {len(run['seeds'])} seeds "
+        f"({seeds}) × {run['trials']} trials per controller, objective {run['objective']} (`{run['command']}`).",
+        "Each number: median over the seeds [min–max] (95 % bootstrap interval of the median).",
+        "",
+        *_table(
+            ["case", "TV(τ*) [N m/s]", "budget"],
+            [
+                [
+                    row["case"],
+                    grouped(row["ideal_torque_total_variation"]),
+                    CaseBudget(row["case"], row["ideal_torque_total_variation"], row["factor"]).text(),
+                ]
+                for row in document["budget"]
+            ],
+        ),
+        "",
+    ]
+    rows = [
+        [
+            name,
+            f"`{row['start']}`",
+            str(row["search_dimension"]),
+            _trials(row),
+            _spread(row["spread"]["objective"]),
+            _spread(row["spread"]["improvement"], 100.0) + " %",
+        ]
+        for name, row in document["controllers"].items()
+    ]
+    lines += _table(["controller", "start", "search dimension", "trials", "objective", "change [%]"], rows)
+    metric_rows = []
+    for name, row in document["controllers"].items():
+        for case, metrics in row["spread"]["metrics"].items():
+            metric_rows.append([case, name, *(_spread(metrics.get(metric)) for metric, _ in TUNED_METRICS)])
+    lines += ["", *_table(["case", "controller", *(label for _, label in TUNED_METRICS)], metric_rows), ""]
+    counts = document["claim_counts"]
+    claim_rows = [
+        [
+            CLAIM_LABELS.get(name, name),
+            f"{c['holds']} of {len(document['claims'])}",
+            str(c["fails"]),
+            str(c["not evaluated"]),
+        ]
+        for name, c in counts.items()
+    ]
+    return lines + _table(["claim, each seed's tuned gains", "holds", "does not hold", "not evaluated"], claim_rows)
+
+
+def tuned_summary_block(documents: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Per world and controller: the tuned objective over the seeds, its search dimension, and the
+    claims that hold at every seed."""
+    rows = []
+    for document in documents:
+        run = document["run"]
+        for name, row in document["controllers"].items():
+            rows.append(
+                [
+                    f"{document['world']['name']} ({document['world']['time_model']})",
+                    name,
+                    str(row["search_dimension"]),
+                    f"{len(run['seeds'])} × {_trials(row)}",
+                    _spread(row["spread"]["objective"]),
+                ]
+            )
+    lines = _table(["world", "controller", "search dimension", "seeds × trials", "RMS e, tuned [rad]"], rows)
+    for document in documents:
+        held = [
+            f"{name.replace('_', ' ')} {c['holds']} of {len(document['claims'])}"
+            for name, c in document["claim_counts"].items()
+        ]
+        lines.append("")
+        lines.append(f"- {document['world']['name']}: the claims hold at {', '.join(held)} seeds.")
+    return lines
+
+
+def render_blocks(
+    worlds: Sequence[WorldComparison], bench: Mapping[str, Any], tuned: Sequence[Mapping[str, Any]] = ()
+) -> dict[str, list[str]]:
     """Every generated block by name."""
     blocks = {"verdicts": verdict_block(worlds), "performance": performance_block(bench)}
     for result in worlds:
         blocks[f"findings-{result.world.name}"] = findings_block(result)
+    if tuned:
+        blocks["tuned"] = tuned_summary_block(tuned)
+    for document in tuned:
+        blocks[f"tuned-{document['world']['name']}"] = tuned_world_block(document)
     return blocks
+
+
+def read_tuned(root: Path) -> list[dict[str, Any]]:
+    """The committed per-world equal-budget results (none: an empty list)."""
+    from rafnn_cli.analysis.tuned_worlds import is_results_folder, read_results
+
+    folder = root / TUNED_RESULTS
+    return read_results(folder) if is_results_folder(folder) else []
 
 
 def fill(text: str, blocks: Mapping[str, list[str]], where: str = "text") -> str:
@@ -294,7 +418,7 @@ def read_bench(root: Path) -> dict[str, Any]:
 
 def render_files(root: Path, worlds: Sequence[WorldComparison]) -> dict[Path, str]:
     """Each file of :data:`FILES` as it should read, with ``worlds`` and the stored bench record."""
-    blocks = render_blocks(worlds, read_bench(root))
+    blocks = render_blocks(worlds, read_bench(root), read_tuned(root))
     return {root / name: fill((root / name).read_text(encoding="utf-8"), blocks, name) for name in FILES}
 
 

@@ -165,9 +165,14 @@ def _toml_value(value: Any) -> str:
     raise InputError("world.time", f"unsupported value {value!r}")
 
 
+def world_overrides(world: World) -> list[str]:
+    """``world``'s time model as ``--set`` overrides of every case (``case.control_rate=...``)."""
+    return [f"case.{key}={_toml_value(value)}" for key, value in world.time.items()]
+
+
 def world_cases(world: World, names: Sequence[str], overrides: Sequence[str] = ()) -> list[Case]:
     """The cases ``names`` in ``world``'s time model (then the user's ``--set`` overrides)."""
-    time = [f"case.{key}={_toml_value(value)}" for key, value in world.time.items()]
+    time = world_overrides(world)
     cases = []
     for name in names:
         try:

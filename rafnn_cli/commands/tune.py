@@ -40,9 +40,13 @@ def tune(
         overrides = [*(overrides or ()), f"case.control_rate={parse_rate_option(rate)}"]
     names = runner.resolve_controllers(controller)
     several = len(names) > 1
-    mode = tuning.check_torque_limit(torque_limit or ("shared" if several else "own"))
+    mode = tuning.check_torque_limit(torque_limit or ("budget" if several else "own"))
     chosen_cases = tuple(cases or (tuning.ALL_CASES if several else ["payload"]))
-    limits = tuning.shared_torque_limits(chosen_cases, tuple(overrides or ())) if mode == "shared" else ()
+    budgets = tuning.case_budgets(chosen_cases, tuple(overrides or ())) if mode == "budget" else {}
+    if mode == "shared":
+        limits = tuning.shared_torque_limits(chosen_cases, tuple(overrides or ()))
+    else:
+        limits = tuple((name, budget.limit) for name, budget in budgets.items())
     chosen_spaces = {space_controller(value): value for value in space or ()}
     requests = [
         tuning.TuneRequest(
@@ -51,6 +55,7 @@ def tune(
             cases=chosen_cases,
             overrides=tuple(overrides or ()),
             torque_limits=limits,
+            torque_limit_mode=mode,
             objective=objective,
             multi_objective=multi_objective,
             prune=prune,
@@ -75,7 +80,8 @@ def tune(
         if output_format is OutputFormat.text:
             typer.echo(tuning.summary_text(result.summary))
     if several:
-        combined = tuning.write_combined_summary(out, summaries)  # OUT/summary.json
+        budget_rows = [budget.as_json() for budget in budgets.values()]
+        combined = tuning.write_combined_summary(out, summaries, budget_rows)  # OUT/summary.json
         if output_format is OutputFormat.text:
             typer.echo(tuning.combined_text(combined))
     if output_format is OutputFormat.json:

@@ -1028,6 +1028,8 @@ class _ReportInputs:
     study: TuningStudy | None  # --tuned: a tuning study folder
     equal_budget_folder: str | None  # --tuned: a `rafnn tune --controller all` folder
     runs: Path  # the run store
+    tuned_worlds: list[dict[str, Any]] | None = None  # --tuned: the results of python -m rafnn_cli.tuning.worlds
+    tuned_folder: str | None = None  # --tuned as given
 
 
 @dataclass(frozen=True)
@@ -1079,6 +1081,7 @@ def _report_inputs(options: ReportOptions) -> _ReportInputs:
     """The pipeline (with ``--gains``/``--rate``), the ``--tuned`` folder, every gain table and
     target folder checked."""
     from rafnn_cli import runner
+    from rafnn_cli.analysis.tuned_worlds import is_results_folder, read_results
     from rafnn_cli.report.equal_budget import is_equal_budget_folder
     from rafnn_cli.report.pipeline import load_pipeline
     from rafnn_cli.report.tuning_folder import read_tuning_folder
@@ -1087,13 +1090,15 @@ def _report_inputs(options: ReportOptions) -> _ReportInputs:
     if options.gains:
         pipeline = replace(pipeline, gain_sets=runner.override_gain_sets(pipeline.gain_sets, options.gains))
     runner.check_time_model(list(pipeline.cases.values()), pipeline.gain_sets)
+    tuned_worlds = read_results(options.tuned) if options.tuned and is_results_folder(options.tuned) else None
     equal_budget_folder = options.tuned if options.tuned and is_equal_budget_folder(options.tuned) else None
-    study = read_tuning_folder(options.tuned) if options.tuned and equal_budget_folder is None else None
+    known = tuned_worlds is not None or equal_budget_folder is not None
+    study = read_tuning_folder(options.tuned) if options.tuned and not known else None
     runs = options.runs if options.runs is not None else pipeline.runs
     runner.check_writable(options.out)  # the run store: where a log must be written (it may be read-only)
     for gain_set in pipeline.gain_sets.values():
         runner.build_controller(gain_set)  # every gain table valid before anything runs
-    return _ReportInputs(pipeline, study, equal_budget_folder, runs)
+    return _ReportInputs(pipeline, study, equal_budget_folder, runs, tuned_worlds, options.tuned)
 
 
 def _report_runs(
@@ -1157,6 +1162,10 @@ def _report_runs(
     study = inputs.study
     tuned = _run_tuned(study, pipeline, runs, force, progress, workers) if study is not None else None
     equal_budget = None
+    if inputs.tuned_worlds is not None:  # read from the results folder: nothing to run
+        from rafnn_cli.report.equal_budget import world_budget_section
+
+        equal_budget = world_budget_section(inputs.tuned_worlds, str(inputs.tuned_folder))
     if inputs.equal_budget_folder is not None:
         equal_budget = _equal_budget(
             inputs.equal_budget_folder,

@@ -160,3 +160,115 @@ def equal_budget_section(
         "worlds": worlds or [],
         "claim_names": [v["name"] for v in verdicts],
     }
+
+
+# --------------------------------------------------------------------------- the budget tuned per world
+
+WORLD_METRICS = (
+    ("window.rms_error", "RMS e [rad]"),
+    ("convergence_time", "t_conv [s]"),
+    ("window.torque_total_variation", "TV(τ) [N m/s]"),
+    ("window.excess_torque_variation", "TV(τ − τ*) [N m/s]"),
+    ("disturbance.error_amplitude", "e at d_e's frequency [rad]"),
+)
+"""The claim metrics of the tuned gains the page shows per case (those the summary holds)."""
+
+
+def world_budget_section(documents: Sequence[dict[str, Any]], folder: str) -> dict[str, Any]:
+    """The equal-budget section from a results folder of ``python -m rafnn_cli.tuning.worlds``
+    (:mod:`rafnn_cli.analysis.tuned_worlds`): per world the budget per case, each controller's tuned
+    numbers (median over seeds [min–max] (95 % interval of the median)) beside its search
+    dimension, the claim metrics of the tuned gains per case, and the claims' verdicts per seed."""
+    return {"kind": "worlds", "folder": folder, "worlds": [world_budget_view(document) for document in documents]}
+
+
+def world_budget_view(document: dict[str, Any]) -> dict[str, Any]:
+    """One world's part of :func:`world_budget_section`, every number as text."""
+    from rafnn_cli.analysis.seed_spread import SeedSpread, spread_text
+    from rafnn_cli.analysis.torque_budget import CaseBudget, grouped
+
+    def spread(value: dict[str, Any] | None, digits: int = 4, percent: bool = False) -> str:
+        if value is None:
+            return "–"
+        scale = 100.0 if percent else 1.0
+        text = spread_text(
+            SeedSpread(
+                scale * value["median"],
+                scale * value["min"],
+                scale * value["max"],
+                (scale * value["interval"][0], scale * value["interval"][1]),
+                value["seeds"],
+            ),
+            digits,
+        )
+        text = f"{text} %" if percent else text
+        return f"{text}, {value['missing']} never/none" if value.get("missing") else text
+
+    run = document["run"]
+    budgets = [
+        {
+            "case": row["case"],
+            "ideal": grouped(row["ideal_torque_total_variation"]),
+            "limit": grouped(row["limit"]),
+            "text": CaseBudget(row["case"], row["ideal_torque_total_variation"], row["factor"]).text(),
+        }
+        for row in document["budget"]
+    ]
+    controllers: list[dict[str, Any]] = []
+    cases: dict[str, list[dict[str, Any]]] = {}
+    present = {
+        metric
+        for row in document["controllers"].values()
+        for seed in row["seeds"].values()
+        for values in seed["metrics"].values()
+        for metric, value in values.items()
+        if value is not None
+    }
+    columns = [(metric, label) for metric, label in WORLD_METRICS if metric in present]
+    for name, row in document["controllers"].items():
+        completes = [seed["complete"] for seed in row["seeds"].values()]
+        controllers.append(
+            {
+                "controller": figures.controller_label(name),
+                "start": row["start"],
+                "dimension": row["search_dimension"],
+                "seeds": len(row["seeds"]),
+                "trials": f"{min(completes)}"
+                if min(completes) == max(completes)
+                else f"{min(completes)}–{max(completes)}",
+                "objective": spread(row["spread"]["objective"]),
+                "change": spread(row["spread"]["improvement"], 3, percent=True),
+            }
+        )
+        for case, metrics in row["spread"]["metrics"].items():
+            cases.setdefault(case, []).append(
+                {
+                    "controller": figures.controller_label(name),
+                    "cells": [spread(metrics.get(metric)) for metric, _ in columns],
+                }
+            )
+    seeds = len(document["claims"])
+    claims = [
+        {
+            "name": name,
+            "holds": counts["holds"],
+            "fails": counts["fails"],
+            "not_evaluated": counts["not evaluated"],
+            "seeds": seeds,
+        }
+        for name, counts in document["claim_counts"].items()
+    ]
+    return {
+        "name": document["world"]["name"],
+        "time_model": document["world"]["time_model"],
+        "trials": run["trials"],
+        "seeds": ", ".join(str(seed) for seed in run["seeds"]),
+        "seed_count": len(run["seeds"]),
+        "objective": run["objective"],
+        "command": run["command"],
+        "budgets": budgets,
+        "controllers": controllers,
+        "columns": [label for _, label in columns],
+        "cases": [{"case": case, "rows": rows} for case, rows in cases.items()],
+        "claims": claims,
+    }

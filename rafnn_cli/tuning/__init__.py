@@ -38,7 +38,7 @@ from rafnn_cli.tuning.outputs import (
 )
 from rafnn_cli.tuning.progress import ProgressPrinter
 from rafnn_cli.tuning.request import ALL_CASES, TuneRequest, check_budget, check_torque_limit, job_seed
-from rafnn_cli.tuning.run import shared_torque_limits, tune, validate
+from rafnn_cli.tuning.run import case_budgets, shared_torque_limits, tune, validate
 from rafnn_cli.tuning.storage import ReservationLock, StorageSpec, open_storage
 from rafnn_cli.tuning.study import load_study
 from rafnn_cli.tuning.worker import Worker, WorkerReport, run_worker
@@ -56,6 +56,7 @@ __all__ = [
     "Worker",
     "WorkerReport",
     "best_trial",
+    "case_budgets",
     "check_budget",
     "check_default_score",
     "check_torque_limit",

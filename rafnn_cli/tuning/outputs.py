@@ -140,6 +140,7 @@ def write_outputs(
         "direction": objective.directions,
         "constraint": None if request.multi_objective else _constraint_text(request),
         "torque_limits": None if request.multi_objective else dict(objective.torque_limits),
+        "torque_limit_mode": None if request.multi_objective else request.torque_limit_mode,
         "trials_requested": request.trials,
         "counts": _trial_counts(study, reports, complete_before),
         "wall_time_s": round(seconds, 3),
@@ -208,6 +209,8 @@ def _best_entry(best: FrozenTrial | None, best_params: dict[str, float], default
 
 
 def _constraint_text(request: TuneRequest) -> str:
+    if request.torque_limits and request.torque_limit_mode == "budget":
+        return f"{SMOOTHNESS_METRIC} <= the budget 1.5 × TV(τ*) (the perfect tracker's torque), on every case"
     if request.torque_limits:
         return f"{SMOOTHNESS_METRIC} <= the shared limit (the roughest shipped default), on every case"
     return f"{SMOOTHNESS_METRIC} <= the default's, on every case"
@@ -236,19 +239,27 @@ def time_model(objective: Objective) -> str:
     return " / ".join(dict.fromkeys(models))
 
 
-COMBINED_KEYS = ("trials_requested", "cases", "objective", "seed", "torque_limits", "time_model")
+COMBINED_KEYS = ("trials_requested", "cases", "objective", "seed", "torque_limits", "torque_limit_mode", "time_model")
 
 
-def combined_summary(summaries: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """One document for ``--controller all``: the shared budget and each controller's result."""
+def combined_summary(
+    summaries: Sequence[Mapping[str, Any]], budgets: Sequence[Mapping[str, Any]] = ()
+) -> dict[str, Any]:
+    """One document for ``--controller all``: the shared budget and each controller's result;
+    ``budgets`` (:meth:`rafnn_cli.analysis.torque_budget.CaseBudget.as_json`, one per case) says
+    where a ``budget`` limit comes from."""
     first = summaries[0]
     shared = {key: first[key] for key in COMBINED_KEYS}
     unequal = [key for key in COMBINED_KEYS if any(s[key] != first[key] for s in summaries)]
     if unequal:  # a programming error, never a user's: the requests are built alike
         raise AssertionError(f"controllers tuned with different {unequal}")
+    if budgets:
+        shared["torque_budget"] = [dict(budget) for budget in budgets]
     rows = {
         s["controller"]: {
             "study": s["study"],
+            "space": s["space"],
+            "search_dimension": len(s["default"]["params"]),
             "complete": s["counts"]["complete"],
             "run_now": s["counts"]["run_now"],
             "pruned": s["counts"]["pruned"],
@@ -268,11 +279,29 @@ def combined_summary(summaries: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     return {"equal_budget": shared, "controllers": rows}
 
 
-def write_combined_summary(out: Path, summaries: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+def write_combined_summary(
+    out: Path, summaries: Sequence[Mapping[str, Any]], budgets: Sequence[Mapping[str, Any]] = ()
+) -> dict[str, Any]:
     """``OUT/summary.json``: :func:`combined_summary`, written atomically."""
-    document = combined_summary(summaries)
+    document = combined_summary(summaries, budgets)
     write_text(out / "summary.json", json.dumps(document, indent=2, allow_nan=False) + "\n", where="--out")
     return document
+
+
+def budget_lines(budget: Mapping[str, Any]) -> list[str]:
+    """The torque limit of every case with where it comes from (``budget 1.5 × TV(τ*) = 1 234 N m/s
+    on simulation``, or the shared/own limit's number)."""
+    from rafnn_cli.analysis.torque_budget import CaseBudget
+
+    if budget.get("torque_budget"):
+        return [
+            CaseBudget(row["case"], row["ideal_torque_total_variation"], row["factor"]).text()
+            for row in budget["torque_budget"]
+        ]
+    mode = budget.get("torque_limit_mode") or "shared"
+    return [
+        f"limit ({mode}) {value:.6g} N m/s on {case}" for case, value in (budget.get("torque_limits") or {}).items()
+    ]
 
 
 def combined_text(document: Mapping[str, Any]) -> str:
@@ -280,13 +309,15 @@ def combined_text(document: Mapping[str, Any]) -> str:
     lines = [
         f"equal budget: {budget['trials_requested']} complete trials each, cases {', '.join(budget['cases'])}, "
         f"seed {budget['seed']}, objective {budget['objective']}",
-        f"  {'controller':<10} {'default':>10} {'best':>10} {'change':>8} {'trial':>6} {'TV':>10}",
+        *(f"  {line}" for line in budget_lines(budget)),
+        f"  {'controller':<10} {'dim':>4} {'default':>10} {'best':>10} {'change':>8} {'trial':>6} {'TV':>10}",
     ]
     for name, row in document["controllers"].items():
         change = "" if row["improvement"] is None else f"{100 * row['improvement']:+.1f} %"
         tv = row["best_torque_total_variation"]
         lines.append(
-            f"  {name:<10} {row['default_objective']:>10.5g} {row['best_objective']:>10.5g} {change:>8} "
+            f"  {name:<10} {row['search_dimension']:>4} {row['default_objective']:>10.5g} "
+            f"{row['best_objective']:>10.5g} {change:>8} "
             f"{row['best_trial'] if row['best_trial'] is not None else '-':>6} {'-' if tv is None else f'{tv:.4g}':>10}"
         )
     return "\n".join(lines)

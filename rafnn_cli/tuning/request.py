@@ -36,8 +36,12 @@ class TuneRequest:
     out: Path = Path("tune")
     # The torque constraint's limit per case, window.torque_total_variation [N m/s]: empty = each
     # case's limit is this controller's default gains' value ("own"); else (case, limit) pairs,
-    # the same for every controller of a fair comparison ("shared", see :func:`shared_limits`).
+    # the same for every controller of a fair comparison: the roughest shipped default's ("shared",
+    # :func:`rafnn_cli.tuning.run.shared_torque_limits`) or 1.5 × TV(τ*) ("budget",
+    # :mod:`rafnn_cli.analysis.torque_budget`).
     torque_limits: tuple[tuple[str, float], ...] = ()
+    space_base: str | None = None  # the gain set the space is centred on (None: the file's ``base``)
+    torque_limit_mode: str = "own"  # where torque_limits come from: own, shared or budget (TORQUE_LIMIT_MODES)
 
     @property
     def study_name(self) -> str:
@@ -48,7 +52,7 @@ class TuneRequest:
         return self.out / self.controller
 
 
-TORQUE_LIMIT_MODES = ("own", "shared")
+TORQUE_LIMIT_MODES = ("own", "shared", "budget")
 
 
 def check_torque_limit(mode: str) -> str:

@@ -34,13 +34,15 @@ from rafnn_cli.tuning.worker import (
 if TYPE_CHECKING:
     import optuna
 
+    from rafnn_cli.analysis.torque_budget import CaseBudget
+
 
 def validate(request: TuneRequest) -> Objective:
     """Everything that can be checked before a study or a file is touched."""
     check_budget(request.trials, request.jobs, request.timeout)
     if request.study is not None:
         checked_name(request.study, "--study", "study name")
-    space = load_search_space(request.space)
+    space = load_search_space(request.space, request.space_base)
     if space.controller != request.controller:
         raise InputError(
             "--space", f"{space.source} is a search space for {space.controller!r}, not {request.controller!r}"
@@ -68,6 +70,14 @@ def shared_torque_limits(cases: tuple[str, ...], overrides: tuple[str, ...]) -> 
         for case, value in objective.default.tv_per_case.items():
             limits[case] = max(limits.get(case, 0.0), value)
     return tuple(limits.items())
+
+
+def case_budgets(cases: tuple[str, ...], overrides: tuple[str, ...]) -> dict[str, CaseBudget]:
+    """The equal budget per case (``--torque-limit budget``): 1.5 × TV(τ*) on the case's nominal
+    plant (:mod:`rafnn_cli.analysis.torque_budget`), the cases loaded with ``overrides``."""
+    from rafnn_cli.analysis.torque_budget import torque_budgets
+
+    return torque_budgets([load_case(name, overrides) for name in cases])
 
 
 def tune(request: TuneRequest, objective: Objective, on_progress: ProgressHook | None = None) -> TuneResult:

@@ -144,17 +144,20 @@ class SearchSpaceFile(Table, frozen=True, kw_only=True):
     parameters: dict[str, ParameterTable]  # in file order
 
 
-def load_search_space(value: str) -> SearchSpace:
-    """Load and validate a search space (see the module docstring for the rules)."""
+def load_search_space(value: str, base_set: str | None = None) -> SearchSpace:
+    """Load and validate a search space (see the module docstring for the rules); ``base_set``
+    (a gain-set name or file) centres it on another gain set than the file's ``base``."""
     from rafnn_cli.runner import build_controller
 
     path = search_space_path(value)
     source = _display(path)
     declared = read_table(load_toml(path), SearchSpaceFile, source)
     try:
-        base = load_gain_set(declared.controller, declared.base)
+        base = load_gain_set(declared.controller, base_set or declared.base)
     except InputError as error:
         raise InputError(f"{source}: base", error.reason) from None
+    if base_set is not None:
+        source = f"{source} from {base.name}"
     build_controller(base)
     if not declared.parameters:
         raise InputError(f"{source}: parameters", "no parameters (add a [parameters.<name>] table)")
