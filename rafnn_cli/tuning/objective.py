@@ -85,7 +85,7 @@ class Objective:
         from rafnn_cli.analysis.metrics import metric_spec
 
         self.request = request
-        self.space = space or load_search_space(request.space)
+        self.space = space or load_search_space(request.space, request.space_base)
         self.cases = tuple(cases) or tuple(load_case(name, request.overrides) for name in request.cases)
         self.settings = tuple(_metrics_settings(case) for case in self.cases)
         spec = metric_spec(request.objective)
