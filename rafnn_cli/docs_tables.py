@@ -18,8 +18,8 @@ A generated table sits between two comments in a Markdown file::
   case, each controller's tuned numbers over the seeds, the claims per seed).
 
 ``--record-bench`` runs ``rafnn bench --format json`` first and stores its result there with the
-date and the machine. ``--check`` rewrites nothing and exits 1 naming each stale file.
-``make docs-tables`` regenerates these tables and ``docs/reference.md``; tests compare the
+date and the machine. ``--tuned-only`` rewrites only the tuned tables (nothing runs).
+``--check`` rewrites nothing and exits 1 naming each stale file. ``make docs-tables`` regenerates these tables and ``docs/reference.md``; tests compare the
 committed text with :func:`render_files` (``tests/test_docs_tables.py``).
 """
 
@@ -399,11 +399,14 @@ def read_tuned(root: Path) -> list[dict[str, Any]]:
     return read_results(folder) if is_results_folder(folder) else []
 
 
-def fill(text: str, blocks: Mapping[str, list[str]], where: str = "text") -> str:
-    """``text`` with the body of each generated block replaced; an unknown block name is an error."""
+def fill(text: str, blocks: Mapping[str, list[str]], where: str = "text", only: str | None = None) -> str:
+    """``text`` with the body of each generated block replaced; an unknown block name is an error.
+    ``only``: replace only the blocks whose name starts with it (the others are kept as they are)."""
 
     def replace(match: re.Match[str]) -> str:
         name = match["name"]
+        if only is not None and not name.startswith(only):
+            return match[0]
         if name not in blocks:
             raise ValueError(f"{where}: unknown generated block {name!r} (known: {', '.join(sorted(blocks))})")
         return match["open"] + "\n".join(blocks[name]) + "\n" + match["close"]
@@ -416,10 +419,11 @@ def read_bench(root: Path) -> dict[str, Any]:
     return record
 
 
-def render_files(root: Path, worlds: Sequence[WorldComparison]) -> dict[Path, str]:
-    """Each file of :data:`FILES` as it should read, with ``worlds`` and the stored bench record."""
+def render_files(root: Path, worlds: Sequence[WorldComparison], only: str | None = None) -> dict[Path, str]:
+    """Each file of :data:`FILES` as it should read, with ``worlds``, the stored bench record and
+    the tuned results (``only``: the blocks whose name starts with it, see :func:`fill`)."""
     blocks = render_blocks(worlds, read_bench(root), read_tuned(root))
-    return {root / name: fill((root / name).read_text(encoding="utf-8"), blocks, name) for name in FILES}
+    return {root / name: fill((root / name).read_text(encoding="utf-8"), blocks, name, only) for name in FILES}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -428,13 +432,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--check", action="store_true", help="rewrite nothing; exit 1 naming each stale file")
     parser.add_argument("--record-bench", action="store_true", help="run rafnn bench first and store its result")
     parser.add_argument("--jobs", type=int, default=None, help="worker processes for the runs (default: the cores)")
+    parser.add_argument(
+        "--tuned-only", action="store_true", help=f"only the tuned tables, from {TUNED_RESULTS} (nothing runs)"
+    )
     args = parser.parse_args(argv)
     if args.record_bench:
         print(f"docs-tables: {record_bench(args.root)}", file=sys.stderr)
-    with tempfile.TemporaryDirectory(prefix="rafnn-docs-tables-") as runs:
-        worlds = measure_worlds(Path(runs), args.jobs)
+    if args.tuned_only:
+        worlds: list[WorldComparison] = []
+    else:
+        with tempfile.TemporaryDirectory(prefix="rafnn-docs-tables-") as runs:
+            worlds = measure_worlds(Path(runs), args.jobs)
     stale = []
-    for path, text in render_files(args.root, worlds).items():
+    for path, text in render_files(args.root, worlds, only="tuned" if args.tuned_only else None).items():
         if path.read_text(encoding="utf-8") != text:
             stale.append(path)
             if not args.check:

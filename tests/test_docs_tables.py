@@ -24,6 +24,8 @@ def test_every_file_has_its_generated_blocks() -> None:
     assert "verdicts" in found["docs/index.md"]
     assert {"verdicts", "findings-paper", "findings-rig"} <= found["docs/findings.md"]
     assert "performance" in found["docs/performance.md"]
+    assert "tuned" in found["README.md"]
+    assert {"tuned-paper", "tuned-rig"} <= found["docs/tuning.md"]
 
 
 def test_the_bench_record_says_when_and_where() -> None:
@@ -37,6 +39,17 @@ def test_the_performance_tables_are_current() -> None:
     block = "\n".join(docs_tables.performance_block(docs_tables.read_bench(ROOT))) + "\n"
     for name in ("README.md", "docs/performance.md"):
         assert _blocks((ROOT / name).read_text(encoding="utf-8"))["performance"] == block, f"{name}: {STALE}"
+
+
+def test_the_tuned_tables_are_current() -> None:
+    """The README's and docs/tuning.md's tuned results are what the committed per-world results
+    (benchmarks/results/tuned, written by python -m rafnn_cli.tuning.worlds) give."""
+    tuned = docs_tables.read_tuned(ROOT)
+    assert {document["world"]["name"] for document in tuned} == {"paper", "rig"}
+    blocks = docs_tables.render_blocks([], docs_tables.read_bench(ROOT), tuned)
+    for name, block in (("README.md", "tuned"), ("docs/tuning.md", "tuned-paper"), ("docs/tuning.md", "tuned-rig")):
+        body = _blocks((ROOT / name).read_text(encoding="utf-8"))[block]
+        assert body == "\n".join(blocks[block]) + "\n", f"{name} ({block}): {STALE}"
 
 
 @pytest.mark.slow

@@ -101,18 +101,28 @@ def tune_world(
     requests = world_requests(world, budgets, seeds=seeds, trials=trials, jobs=jobs, work=work)
     staging = results / f".{world.name}.partial"
     shutil.rmtree(staging, ignore_errors=True)
-    controllers: dict[str, dict[str, Any]] = {}
-    for controller, per_seed in requests.items():
-        scorer: Objective = validate(per_seed[0])  # the defaults scored once; seeds differ in the sampler only
-        rows: dict[str, Any] = {}
-        for request in per_seed:
-            objective = _with_request(scorer, request)
-            result = tune(request, objective)
+    scorers: dict[str, Objective] = {
+        controller: validate(per_seed[0])  # the defaults scored once; seeds differ in the sampler only
+        for controller, per_seed in requests.items()
+    }
+    controllers: dict[str, dict[str, Any]] = {
+        controller: {
+            "space": scorer.space.source,
+            "start": scorer.space.base.name,
+            "search_dimension": len(scorer.space.parameters),
+            "seeds": {},
+        }
+        for controller, scorer in scorers.items()
+    }
+    for index, seed in enumerate(seeds):  # seed by seed: an interrupted run leaves whole trios to resume
+        for controller, per_seed in requests.items():
+            request = per_seed[index]
+            result = tune(request, _with_request(scorers[controller], request))
             summary = result.summary
-            target = staging / f"seed-{request.seed}" / f"{controller}.toml"
+            target = staging / f"seed-{seed}" / f"{controller}.toml"
             target.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(result.files["best_gains"], target)
-            rows[str(request.seed)] = {
+            controllers[controller]["seeds"][str(seed)] = {
                 "objective": summary["best"]["objective"],
                 "default_objective": summary["default"]["objective"],
                 "improvement": summary["best"]["improvement"],
@@ -121,19 +131,13 @@ def tune_world(
                 "diverged": summary["counts"]["diverged"],
                 "cpu_time_s": summary["cpu_time_s"],
                 "wall_time_s": summary["wall_time_s"],
-                "gains": gain_file(world.name, request.seed, controller),
+                "gains": gain_file(world.name, seed, controller),
                 "metrics": {},
             }
             progress(
-                f"[{world.name}] {controller} seed {request.seed}: {summary['best']['objective']:.5g} "
+                f"[{world.name}] {controller} seed {seed}: {summary['best']['objective']:.5g} "
                 f"({summary['counts']['complete']} trials, {summary['cpu_time_s']:.0f} s CPU)"
             )
-        controllers[controller] = {
-            "space": scorer.space.source,
-            "start": scorer.space.base.name,
-            "search_dimension": len(scorer.space.parameters),
-            "seeds": rows,
-        }
     claims = _evaluate(world, controllers, staging, seeds, work, progress)
     document = world_document(
         {"name": world.name, "time_model": world.time_model, "source": world.source},
