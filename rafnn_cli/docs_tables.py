@@ -19,8 +19,9 @@ A generated table sits between two comments in a Markdown file::
 
 ``--record-bench`` runs ``rafnn bench --format json`` first and stores its result there with the
 date and the machine. ``--tuned-only`` rewrites only the tuned tables (nothing runs).
-``--check`` rewrites nothing and exits 1 naming each stale file. ``make docs-tables`` regenerates these tables and ``docs/reference.md``; tests compare the
-committed text with :func:`render_files` (``tests/test_docs_tables.py``).
+``--check`` rewrites nothing and exits 1 naming each stale file. ``make docs-tables``
+regenerates these tables and ``docs/reference.md``; tests compare the committed text with
+:func:`render_files` (``tests/test_docs_tables.py``).
 """
 
 from __future__ import annotations
