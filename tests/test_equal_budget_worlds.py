@@ -57,6 +57,23 @@ def test_the_tuning_limit_of_a_case_is_its_budget() -> None:
     assert budgets["simulation"].limit == pytest.approx(1.5 * case_budget(case).ideal_variation, rel=1e-12)
 
 
+def test_tune_controller_all_is_held_to_the_budget_and_says_where_it_comes_from(tmp_path: Path) -> None:
+    from rafnn_cli.tuning import case_budgets
+
+    quick = "case.duration=2"
+    result = runner.invoke(
+        app, ["tune", "--controller", "all", "--trials", "2", "--set", quick, "--out", str(tmp_path)]
+    )
+    assert result.exit_code == 0, result.output
+    budgets = case_budgets(("simulation", "payload", "disturbance"), (quick,))
+    for budget in budgets.values():
+        assert budget.text() in result.output  # e.g. "budget 1.5 × TV(τ*) = 1 115 N m/s on simulation"
+    combined = json.loads((tmp_path / "summary.json").read_text(encoding="utf-8"))["equal_budget"]
+    assert combined["torque_limit_mode"] == "budget"
+    assert combined["torque_limits"] == {name: budget.limit for name, budget in budgets.items()}
+    assert [row["limit"] for row in combined["torque_budget"]] == [b.limit for b in budgets.values()]
+
+
 # --------------------------------------------------------------------------- the spread over seeds
 
 
