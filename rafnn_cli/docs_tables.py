@@ -279,14 +279,18 @@ def _pair(entry: Mapping[str, Any]) -> str:
     return f"{_number(entry['run_and_store_ms'])} / {_number(entry['reuse_ms'])}"
 
 
-def _spread(value: Mapping[str, Any] | None, scale: float = 1.0) -> str:
-    """Median [min–max] (95 % bootstrap interval of the median), as :func:`_number` writes each."""
+def _spread(value: Mapping[str, Any] | None, percent: bool = False) -> str:
+    """Median [min, max] CI [95 % bootstrap interval of the median], each as :func:`_number`
+    writes it (``percent``: a relative change, in % with one decimal)."""
     if value is None:
         return "–"
+
+    def number(x: float) -> str:
+        return f"{100 * x:+.1f}" if percent else _number(x)
+
     low, high = value["interval"]
     text = (
-        f"{_number(scale * value['median'])} [{_number(scale * value['min'])}–{_number(scale * value['max'])}] "
-        f"({_number(scale * low)}–{_number(scale * high)})"
+        f"{number(value['median'])} [{number(value['min'])}, {number(value['max'])}] CI [{number(low)}, {number(high)}]"
     )
     return f"{text}, {value['missing']} never" if value.get("missing") else text
 
@@ -306,7 +310,7 @@ def tuned_world_block(document: Mapping[str, Any]) -> list[str]:
     lines = [
         f"{document['world']['name']} world, {document['world']['time_model']}: {len(run['seeds'])} seeds "
         f"({seeds}) × {run['trials']} trials per controller, objective {run['objective']} (`{run['command']}`).",
-        "Each number: median over the seeds [min–max] (95 % bootstrap interval of the median).",
+        "Each number: median over the seeds [min, max] CI [95 % bootstrap interval of the median].",
         "",
         *_table(
             ["case", "TV(τ*) [N m/s]", "budget"],
@@ -328,16 +332,25 @@ def tuned_world_block(document: Mapping[str, Any]) -> list[str]:
             str(row["search_dimension"]),
             _trials(row),
             _spread(row["spread"]["objective"]),
-            _spread(row["spread"]["improvement"], 100.0) + " %",
+            _spread(row["spread"]["improvement"], percent=True),
         ]
         for name, row in document["controllers"].items()
     ]
     lines += _table(["controller", "start", "search dimension", "trials", "objective", "change [%]"], rows)
+    shown = [
+        (metric, label)
+        for metric, label in TUNED_METRICS
+        if any(
+            metrics.get(metric) is not None
+            for row in document["controllers"].values()
+            for metrics in row["spread"]["metrics"].values()
+        )
+    ]
     metric_rows = []
     for name, row in document["controllers"].items():
         for case, metrics in row["spread"]["metrics"].items():
-            metric_rows.append([case, name, *(_spread(metrics.get(metric)) for metric, _ in TUNED_METRICS)])
-    lines += ["", *_table(["case", "controller", *(label for _, label in TUNED_METRICS)], metric_rows), ""]
+            metric_rows.append([case, name, *(_spread(metrics.get(metric)) for metric, _ in shown)])
+    lines += ["", *_table(["case", "controller", *(label for _, label in shown)], metric_rows), ""]
     counts = document["claim_counts"]
     claim_rows = [
         [
@@ -367,7 +380,8 @@ def tuned_summary_block(documents: Sequence[Mapping[str, Any]]) -> list[str]:
                     _spread(row["spread"]["objective"]),
                 ]
             )
-    lines = _table(["world", "controller", "search dimension", "seeds × trials", "RMS e, tuned [rad]"], rows)
+    header = ["world", "controller", "search dimension", "seeds × trials", "objective: mean RMS e over the cases [rad]"]
+    lines = _table(header, rows)
     for document in documents:
         held = [
             f"{name.replace('_', ' ')} {c['holds']} of {len(document['claims'])}"

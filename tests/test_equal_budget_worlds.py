@@ -86,7 +86,7 @@ def test_the_spread_of_five_seeds_is_the_median_and_its_extremes() -> None:
     assert (spread.median, spread.low, spread.high, spread.seeds) == (0.3, 0.1, 0.5, 5)
     assert spread.interval == (0.1, 0.5)
     assert seed_spread([0.3, 0.1, 0.2, 0.5, 0.4]) == spread  # seeded: the same interval again
-    assert spread_text(spread) == "0.3 [0.1–0.5] (95 % 0.1–0.5)"
+    assert spread_text(spread) == "0.3 [0.1, 0.5] CI [0.1, 0.5]"
 
 
 def test_the_interval_of_the_median_of_many_values_is_the_binomial_one() -> None:
@@ -250,7 +250,7 @@ def test_report_tuned_shows_each_worlds_budget_seeds_and_claims(tmp_path: Path) 
     tuned = section[section.index('id="equal-budget-rig-tuned"') :]
     rows = tuned[: tuned.index("</table>")].split("<tr>")[2:]
     assert rows[0].startswith(
-        "<th>RAFNN</th><td>default</td><td>10</td><td>80</td><td>0.03 [0.01–0.05] (95 % 0.01–0.05)"
+        "<th>RAFNN</th><td>default</td><td>10</td><td>80</td><td>0.03 [0.01, 0.05] CI [0.01, 0.05]"
     )
     assert rows[1].startswith("<th>NN</th><td>default</td><td>5</td>")
     assert "<th>faster convergence</th><td>2 of 5 seeds</td><td>3 of 5</td>" in section

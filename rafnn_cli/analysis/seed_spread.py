@@ -61,8 +61,9 @@ def seed_spread(values: Sequence[float], seed: int = BOOTSTRAP_SEED) -> SeedSpre
     return SeedSpread(median, float(finite.min()), float(finite.max()), interval, int(finite.size))
 
 
-def spread_text(spread: SeedSpread | None, digits: int = 4) -> str:
-    """``0.0123 [0.0101–0.0150] (95 % 0.0110–0.0141)``: median, min–max and the bootstrap interval."""
+def spread_text(spread: SeedSpread | None, digits: int = 3) -> str:
+    """``0.0123 [0.0101, 0.015] CI [0.011, 0.0141]``: the median, [min, max] and the 95 % bootstrap
+    interval of the median."""
     if spread is None:
         return "–"
 
@@ -70,4 +71,14 @@ def spread_text(spread: SeedSpread | None, digits: int = 4) -> str:
         return f"{value:.{digits}g}"
 
     low, high = spread.interval
-    return f"{number(spread.median)} [{number(spread.low)}–{number(spread.high)}] (95 % {number(low)}–{number(high)})"
+    return f"{number(spread.median)} [{number(spread.low)}, {number(spread.high)}] CI [{number(low)}, {number(high)}]"
+
+
+def spread_percent(spread: SeedSpread) -> str:
+    """A relative change's spread in %, one decimal: ``-46.3 % [-54.7, -39.1] CI [-54.7, -39.1]``."""
+    low, high = spread.interval
+
+    def number(value: float) -> str:
+        return f"{100 * value:+.1f}"
+
+    return f"{number(spread.median)} % [{number(spread.low)}, {number(spread.high)}] CI [{number(low)}, {number(high)}]"

@@ -177,31 +177,23 @@ WORLD_METRICS = (
 def world_budget_section(documents: Sequence[dict[str, Any]], folder: str) -> dict[str, Any]:
     """The equal-budget section from a results folder of ``python -m rafnn_cli.tuning.worlds``
     (:mod:`rafnn_cli.analysis.tuned_worlds`): per world the budget per case, each controller's tuned
-    numbers (median over seeds [min–max] (95 % interval of the median)) beside its search
+    numbers (median over seeds [min, max] CI [95 % interval of the median]) beside its search
     dimension, the claim metrics of the tuned gains per case, and the claims' verdicts per seed."""
     return {"kind": "worlds", "folder": folder, "worlds": [world_budget_view(document) for document in documents]}
 
 
 def world_budget_view(document: dict[str, Any]) -> dict[str, Any]:
     """One world's part of :func:`world_budget_section`, every number as text."""
-    from rafnn_cli.analysis.seed_spread import SeedSpread, spread_text
+    from rafnn_cli.analysis.seed_spread import SeedSpread, spread_percent, spread_text
     from rafnn_cli.analysis.torque_budget import CaseBudget, grouped
 
-    def spread(value: dict[str, Any] | None, digits: int = 4, percent: bool = False) -> str:
+    def spread(value: dict[str, Any] | None, percent: bool = False) -> str:
         if value is None:
             return "–"
-        scale = 100.0 if percent else 1.0
-        text = spread_text(
-            SeedSpread(
-                scale * value["median"],
-                scale * value["min"],
-                scale * value["max"],
-                (scale * value["interval"][0], scale * value["interval"][1]),
-                value["seeds"],
-            ),
-            digits,
+        numbers = SeedSpread(
+            value["median"], value["min"], value["max"], (value["interval"][0], value["interval"][1]), value["seeds"]
         )
-        text = f"{text} %" if percent else text
+        text = spread_percent(numbers) if percent else spread_text(numbers)
         return f"{text}, {value['missing']} never/none" if value.get("missing") else text
 
     run = document["run"]
@@ -237,7 +229,7 @@ def world_budget_view(document: dict[str, Any]) -> dict[str, Any]:
                 if min(completes) == max(completes)
                 else f"{min(completes)}–{max(completes)}",
                 "objective": spread(row["spread"]["objective"]),
-                "change": spread(row["spread"]["improvement"], 3, percent=True),
+                "change": spread(row["spread"]["improvement"], percent=True),
             }
         )
         for case, metrics in row["spread"]["metrics"].items():
