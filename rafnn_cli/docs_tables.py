@@ -304,6 +304,7 @@ def tuned_world_block(document: Mapping[str, Any]) -> list[str]:
     """One world's equal budget: the budget per case, each controller's tuned numbers over the
     seeds beside its search dimension, the claim metrics of the tuned gains, the claims per seed."""
     from rafnn_cli.analysis.torque_budget import CaseBudget, grouped
+    from rafnn_cli.analysis.tuned_worlds import smaller_run_note
 
     run = document["run"]
     seeds = ", ".join(str(seed) for seed in run["seeds"])
@@ -311,6 +312,7 @@ def tuned_world_block(document: Mapping[str, Any]) -> list[str]:
         f"{document['world']['name']} world, {document['world']['time_model']}: {len(run['seeds'])} seeds "
         f"({seeds}) × {run['trials']} trials per controller, objective {run['objective']} (`{run['command']}`).",
         "Each number: median over the seeds [min, max] CI [95 % bootstrap interval of the median].",
+        *([note] if (note := smaller_run_note(document)) else []),
         "",
         *_table(
             ["case", "TV(τ*) [N m/s]", "budget"],
@@ -366,7 +368,9 @@ def tuned_world_block(document: Mapping[str, Any]) -> list[str]:
 
 def tuned_summary_block(documents: Sequence[Mapping[str, Any]]) -> list[str]:
     """Per world and controller: the tuned objective over the seeds, its search dimension, and the
-    claims that hold at every seed."""
+    number of seeds at which each claim holds."""
+    from rafnn_cli.analysis.tuned_worlds import smaller_run_note
+
     rows = []
     for document in documents:
         run = document["run"]
@@ -389,6 +393,9 @@ def tuned_summary_block(documents: Sequence[Mapping[str, Any]]) -> list[str]:
         ]
         lines.append("")
         lines.append(f"- {document['world']['name']}: the claims hold at {', '.join(held)} seeds.")
+        note = smaller_run_note(document)
+        if note:
+            lines.append(f"  {note}")
     return lines
 
 

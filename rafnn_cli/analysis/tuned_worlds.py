@@ -38,6 +38,21 @@ CLAIM_METRICS = (
 SEED_NUMBERS = ("objective", "improvement")
 """The tuning's own numbers per seed, beside the claim metrics."""
 WHERE = "--tuned"
+SPEC_SEEDS = (0, 1, 2, 3, 4)
+SPEC_TRIALS = 80
+"""The equal budget's seeds and complete trials per study (docs/metrics.md, "The equal budget")."""
+
+
+def smaller_run_note(document: Mapping[str, Any]) -> str | None:
+    """A sentence when a world's results are a smaller run than :data:`SPEC_SEEDS` × :data:`SPEC_TRIALS`
+    (None when they are the full set)."""
+    run = document["run"]
+    if tuple(run["seeds"]) == SPEC_SEEDS and run["trials"] >= SPEC_TRIALS:
+        return None
+    return (
+        f"These results are a smaller run than the equal budget's {len(SPEC_SEEDS)} seeds × {SPEC_TRIALS} trials: "
+        f"`python -m rafnn_cli.tuning.worlds --world {document['world']['name']}` makes the full set."
+    )
 
 
 def gain_file(world: str, seed: int, controller: str) -> str:

@@ -186,6 +186,7 @@ def world_budget_view(document: dict[str, Any]) -> dict[str, Any]:
     """One world's part of :func:`world_budget_section`, every number as text."""
     from rafnn_cli.analysis.seed_spread import SeedSpread, spread_percent, spread_text
     from rafnn_cli.analysis.torque_budget import CaseBudget, grouped
+    from rafnn_cli.analysis.tuned_worlds import smaller_run_note
 
     def spread(value: dict[str, Any] | None, percent: bool = False) -> str:
         if value is None:
@@ -258,6 +259,7 @@ def world_budget_view(document: dict[str, Any]) -> dict[str, Any]:
         "seed_count": len(run["seeds"]),
         "objective": run["objective"],
         "command": run["command"],
+        "note": smaller_run_note(document),
         "budgets": budgets,
         "controllers": controllers,
         "columns": [label for _, label in columns],

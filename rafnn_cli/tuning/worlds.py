@@ -26,6 +26,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from rafnn_cli.analysis.tuned_worlds import SPEC_SEEDS, SPEC_TRIALS
 from rafnn_cli.tuning.request import ALL_CASES, TuneRequest
 
 if TYPE_CHECKING:
@@ -33,8 +34,8 @@ if TYPE_CHECKING:
     from rafnn_cli.analysis.worlds import World
 
 CONTROLLERS = ("rafnn", "nn", "pid")
-SEEDS = (0, 1, 2, 3, 4)
-TRIALS = 80
+SEEDS = SPEC_SEEDS
+TRIALS = SPEC_TRIALS
 RESULTS = Path("benchmarks/results/tuned")
 WORK = Path("tune-worlds")
 EVALUATION_SEED = 0  # the tuned gains run every case with the seed the tuning's trials use
