@@ -152,6 +152,7 @@ def equal_budget_section(
         for name, row in tuned.results.items()
     ]
     return {
+        "kind": "run",  # one `rafnn tune --controller all` folder (the per-world results: "worlds")
         "folder": tuned.folder.name,
         "budget": tuned.budget,
         "results": results,
