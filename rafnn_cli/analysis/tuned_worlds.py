@@ -9,8 +9,9 @@ Layout of a results folder (``benchmarks/results/tuned`` in the checkout)::
 ``summary.json`` (``"format": FORMAT``) holds, per world: its time model, the budget per case
 (:class:`rafnn_cli.analysis.torque_budget.CaseBudget`), the trials asked for and the seeds, and
 per controller its search dimension, start gain set and, per seed, the tuning objective, its
-change from the start set, the trials that completed, and the claim metrics of the tuned gains
-per case; the claims' verdicts of each seed's tuned trio; and the spread over seeds of every
+change from the start set, the trials that completed, the CPU and wall time of the command
+that last wrote it (a resumed study counts only the trials it ran then), and the claim metrics
+of the tuned gains per case; the claims' verdicts of each seed's tuned trio; and the spread over seeds of every
 tuned number (:func:`spreads`, recomputed by the tests from the per-seed values).
 """
 
