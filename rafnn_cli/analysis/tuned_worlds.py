@@ -127,7 +127,8 @@ def world_folders(folder: Path) -> list[Path]:
         return [folder]
     if not folder.is_dir():
         return []
-    return sorted(child for child in folder.iterdir() if _is_world(child))
+    # a world's folder in the making (``.<world>.partial``) is not one yet
+    return sorted(child for child in folder.iterdir() if not child.name.startswith(".") and _is_world(child))
 
 
 def _is_world(folder: Path) -> bool:
