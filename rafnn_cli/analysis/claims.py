@@ -1,9 +1,14 @@
 """The paper's qualitative claims as checks on headline metrics, with the deciding numbers.
 
-Input: ``results[(case, controller)]`` → headline metrics (``metrics.headline``) and a
-:class:`ClaimSettings`. Output: one :class:`ClaimResult` per claim. A claim holds, fails (a
-finding, reported as such), or is not evaluated (data missing), never an exception for missing
-data. The definitions are fixed in advance (docs/metrics.md); they are not tuned to pass.
+On the nominal plant (:func:`check_claims`): ``results[(case, controller)]`` → headline metrics
+(``metrics.headline``) and a :class:`ClaimSettings` give one :class:`ClaimResult` per claim. A
+claim holds, fails (a finding, reported as such), ties (a difference within the claim's
+resolution decides it) or is not evaluated (data missing), never an exception for missing data.
+
+Over a paired population of plants (:func:`check_population_claims`): ``population[(case,
+controller)]`` → one metrics mapping per plant (plant i the same for every controller) give one
+:class:`PopulationClaim` per claim, judged by the statistics of :mod:`rafnn_cli.analysis.paired`.
+The definitions are fixed in advance (docs/metrics.md); they are not tuned to pass.
 """
 
 from __future__ import annotations
@@ -13,7 +18,9 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+from rafnn_cli.analysis import paired
 from rafnn_cli.analysis.metrics import metric_spec
+from rafnn_cli.analysis.paired import PairedComparison, Proportion, Resolution
 from rafnn_cli.case_tables import CLAIMS_DEFAULTS
 from rafnn_cli.errors import InputError
 
@@ -36,6 +43,9 @@ class ClaimSettings:
                                   within the disturbance run). A case name (e.g. "simulation"):
                                   the ratio is instead ``reference_metric`` of the disturbance case
                                   over the same metric of that undisturbed case, per controller.
+    amplitude_metric:             claim 3's paired part: the subject's value below the victim's on
+                                  the disturbance case (None: no paired part).
+    *_resolution:                 the difference within which a pair ties (docs/metrics.md).
     """
 
     slightly_affected_max_ratio: float = CLAIMS_DEFAULTS.slightly_affected_max_ratio
@@ -50,6 +60,10 @@ class ClaimSettings:
     disturbance_metric: str = "ratio.rms_error"
     disturbance_reference_case: str | None = None
     reference_metric: str = "window.rms_error"
+    amplitude_metric: str | None = None
+    convergence_resolution: Resolution = paired.CONVERGENCE_RESOLUTION
+    smoothness_resolution: Resolution = paired.RELATIVE_RESOLUTION
+    amplitude_resolution: Resolution = paired.RELATIVE_RESOLUTION
 
     def __post_init__(self) -> None:
         for name in ("slightly_affected_max_ratio", "seriously_affected_min_ratio"):
@@ -65,6 +79,8 @@ class ClaimSettings:
         for name in ("convergence_metric", "smoothness_metric", "disturbance_metric", "reference_metric"):
             if metric_spec(getattr(self, name)).per_joint:
                 raise InputError(f"ClaimSettings.{name}", "must name a scalar (joint-vector) metric")
+        if self.amplitude_metric is not None and metric_spec(self.amplitude_metric).per_joint:
+            raise InputError("ClaimSettings.amplitude_metric", "must name a scalar (joint-vector) metric")
         if not self.rivals:
             raise InputError("ClaimSettings.rivals", "needs at least one controller")
 
@@ -79,16 +95,20 @@ class Evidence(NamedTuple):
 
 @dataclass(frozen=True)
 class ClaimResult:
-    """One claim: ``holds`` True / False, or None when it could not be evaluated (see ``detail``)."""
+    """One claim: ``holds`` True / False, or None when it ties (``tie``: a difference within the
+    resolution decides it) or could not be evaluated (see ``detail``)."""
 
     name: str
     statement: str
     holds: bool | None
     evidence: list[Evidence] = field(default_factory=list)
     detail: str = ""
+    tie: bool = False
 
     @property
     def status(self) -> str:
+        if self.holds is None and self.tie:
+            return paired.TIE
         return {True: "holds", False: "fails", None: "not evaluated"}[self.holds]
 
 
@@ -102,29 +122,30 @@ def _lookup(results: Results, case: str, controller: str, metric: str) -> float 
     return float(record[metric])
 
 
-def _faster_or_lower(subject: float, rival: float) -> bool:
-    """subject < rival, where NaN means "never" (convergence) and is worse than any number."""
-    if math.isnan(subject):
-        return False
-    return math.isnan(rival) or subject < rival
-
-
-def _verdict(failures: list[str], missing: list[str]) -> tuple[bool | None, str]:
-    """Fails if any evaluated case fails; else not evaluated if anything is missing; else holds."""
-    parts = failures + [f"not evaluated: {reason}" for reason in missing]
+def _verdict(failures: list[str], missing: list[str], ties: Sequence[str] = ()) -> tuple[bool | None, str]:
+    """Fails if any evaluated case fails; else not evaluated if anything is missing; else a tie
+    (None, the ties named) if any pair is within the resolution; else holds."""
+    parts = failures + [f"not evaluated: {reason}" for reason in missing] + [f"tie: {t}" for t in ties]
     if failures:
         return False, "; ".join(parts)
-    if missing:
+    if missing or ties:
         return None, "; ".join(parts)
     return True, ""
 
 
 def _beats_rivals_everywhere(
-    results: Results, settings: ClaimSettings, name: str, statement: str, metric: str, wording: str
+    results: Results,
+    settings: ClaimSettings,
+    name: str,
+    statement: str,
+    metric: str,
+    wording: str,
+    resolution: Resolution,
 ) -> ClaimResult:
     evidence: list[Evidence] = []
     failures: list[str] = []
     missing: list[str] = []
+    ties: list[str] = []
     for case in settings.cases:
         values: dict[str, float] = {}
         for controller in (settings.subject, *settings.rivals):
@@ -138,15 +159,18 @@ def _beats_rivals_everywhere(
         if settings.subject not in values:
             continue
         for rival in settings.rivals:
-            if rival in values and not _faster_or_lower(values[settings.subject], values[rival]):
-                failures.append(
-                    f"{case}: {settings.subject} {metric} = {values[settings.subject]:.6g} is not {wording} "
-                    f"{rival}'s {values[rival]:.6g}"
-                )
-    holds, detail = _verdict(failures, missing)
+            if rival not in values:
+                continue
+            sign = paired.paired_sign(values[settings.subject], values[rival], resolution)
+            pair = f"{settings.subject} {metric} = {values[settings.subject]:.6g}"
+            if sign < 0:
+                failures.append(f"{case}: {pair} is not {wording} {rival}'s {values[rival]:.6g}")
+            elif sign == 0:
+                ties.append(f"{case}: {pair} and {rival}'s {values[rival]:.6g} are within {resolution.text()}")
+    holds, detail = _verdict(failures, missing, ties)
     if holds:
-        detail = f"{settings.subject} has the lower {metric} on every case"
-    return ClaimResult(name, statement, holds, evidence, detail)
+        detail = f"{settings.subject} has the lower {metric} on every case (beyond {resolution.text()})"
+    return ClaimResult(name, statement, holds, evidence, detail, tie=holds is None and bool(ties) and not missing)
 
 
 def convergence_claim(results: Results, settings: ClaimSettings) -> ClaimResult:
@@ -154,10 +178,17 @@ def convergence_claim(results: Results, settings: ClaimSettings) -> ClaimResult:
     rivals = " and ".join(settings.rivals)
     statement = (
         f"On every case ({', '.join(settings.cases)}), {settings.subject} converges faster than {rivals}: "
-        f"lower {settings.convergence_metric} (a run that never converges, NaN, is slower than any that does)."
+        f"lower {settings.convergence_metric} (a run that never converges, NaN, is slower than any that does; "
+        f"a difference within {settings.convergence_resolution.text()} s is a tie)."
     )
     return _beats_rivals_everywhere(
-        results, settings, "faster_convergence", statement, settings.convergence_metric, "below"
+        results,
+        settings,
+        "faster_convergence",
+        statement,
+        settings.convergence_metric,
+        "below",
+        settings.convergence_resolution,
     )
 
 
@@ -166,10 +197,16 @@ def smoothness_claim(results: Results, settings: ClaimSettings) -> ClaimResult:
     rivals = " and ".join(settings.rivals)
     statement = (
         f"On every case ({', '.join(settings.cases)}), {settings.subject}'s torque is smoother than {rivals}'s: "
-        f"lower {settings.smoothness_metric}."
+        f"lower {settings.smoothness_metric} (a difference within {settings.smoothness_resolution.text()} is a tie)."
     )
     return _beats_rivals_everywhere(
-        results, settings, "smoother_torque", statement, settings.smoothness_metric, "below"
+        results,
+        settings,
+        "smoother_torque",
+        statement,
+        settings.smoothness_metric,
+        "below",
+        settings.smoothness_resolution,
     )
 
 
@@ -221,14 +258,39 @@ def disturbance_claim(results: Results, settings: ClaimSettings) -> ClaimResult:
                 failures.append(f"{controller}'s ratio {ratio:.6g} is {wording}")
     values["slightly_affected_max_ratio"] = slight
     values["seriously_affected_min_ratio"] = serious
-    holds, detail = _verdict(failures, missing)
+    evidence = [Evidence(settings.disturbance_case, measure, values)]
+    ties: list[str] = []
+    if settings.amplitude_metric is not None:  # the paired part: the subject's amplitude below the victim's
+        statement = (
+            statement[:-1] + f"; and {settings.subject}'s {settings.amplitude_metric} is below {settings.victim}'s."
+        )
+        metric, case = settings.amplitude_metric, settings.disturbance_case
+        amplitudes: dict[str, float] = {}
+        for controller in (settings.subject, settings.victim):
+            value = _lookup(results, case, controller, metric)
+            if isinstance(value, str):
+                missing.append(value)
+            else:
+                amplitudes[controller] = value
+        if len(amplitudes) == 2:
+            subject, victim = amplitudes[settings.subject], amplitudes[settings.victim]
+            sign = paired.paired_sign(subject, victim, settings.amplitude_resolution)
+            pair = f"{settings.subject} {metric} = {subject:.6g}"
+            if sign < 0:
+                failures.append(f"{pair} is not below {settings.victim}'s {victim:.6g}")
+            elif sign == 0:
+                ties.append(
+                    f"{pair} and {settings.victim}'s {victim:.6g} are within {settings.amplitude_resolution.text()}"
+                )
+        evidence.append(Evidence(case, metric, amplitudes))
+    holds, detail = _verdict(failures, missing, ties)
     if holds:
         detail = (
             f"{settings.subject} ratio {values[settings.subject]:.6g}, {settings.victim} ratio "
             f"{values[settings.victim]:.6g}"
         )
-    evidence = [Evidence(settings.disturbance_case, measure, values)]
-    return ClaimResult("disturbance_rejection", statement, holds, evidence, detail)
+    tie = holds is None and bool(ties) and not missing
+    return ClaimResult("disturbance_rejection", statement, holds, evidence, detail, tie=tie)
 
 
 def check_claims(results: Results, settings: ClaimSettings | None = None) -> list[ClaimResult]:
@@ -244,3 +306,171 @@ def check_claims(results: Results, settings: ClaimSettings | None = None) -> lis
 def claims_hold(claims: Sequence[ClaimResult]) -> bool:
     """True when every claim was evaluated and holds (what a claims gate checks)."""
     return all(claim.holds is True for claim in claims)
+
+
+# --------------------------------------------------------------------------- over a population of plants
+
+Population = Mapping[tuple[str, str], Sequence[Mapping[str, float]]]
+"""(case, controller) → one metrics mapping per plant, plant i the same for every controller. A
+run that stopped early has NaN (or +∞) for every metric: it loses every comparison it is in."""
+
+NOT_EVALUATED = "not evaluated"
+
+
+@dataclass(frozen=True)
+class PopulationClaim:
+    """One claim over the plants: its verdict (holds / fails / tie / not evaluated), the paired
+    comparisons that decide it (per case × rival, Holm-adjusted over the claim), the same with the
+    cases pooled (per rival, stratified by case; shown, not deciding) and claim 3's threshold parts."""
+
+    name: str
+    statement: str
+    verdict: str
+    comparisons: list[PairedComparison] = field(default_factory=list)
+    pooled: list[PairedComparison] = field(default_factory=list)
+    proportions: list[Proportion] = field(default_factory=list)
+    detail: str = ""
+
+
+def _plant_values(population: Population, case: str, controller: str, metric: str) -> list[float] | str:
+    """The metric of every plant (NaN where a stopped run has none), or why it is missing."""
+    runs = population.get((case, controller))
+    if runs is None:
+        return f"no population of {controller} on {case}"
+    if runs and all(metric not in run for run in runs):
+        return f"{controller} on {case} has no {metric}"
+    return [float(run.get(metric, math.nan)) for run in runs]
+
+
+def _paired_claim(
+    population: Population,
+    settings: ClaimSettings,
+    name: str,
+    statement: str,
+    metric: str,
+    resolution: Resolution,
+    seed: int,
+) -> PopulationClaim:
+    comparisons: list[PairedComparison] = []
+    pooled: list[PairedComparison] = []
+    missing: list[str] = []
+    for rival in settings.rivals:
+        pooled_subject: list[float] = []
+        pooled_rival: list[float] = []
+        strata: list[str] = []
+        for case in settings.cases:
+            subject = _plant_values(population, case, settings.subject, metric)
+            other = _plant_values(population, case, rival, metric)
+            if isinstance(subject, str) or isinstance(other, str):
+                missing += [reason for reason in (subject, other) if isinstance(reason, str)]
+                continue
+            if len(subject) != len(other):
+                missing.append(f"{case}: {len(subject)} plants of {settings.subject}, {len(other)} of {rival}")
+                continue
+            label = f"{case}: {settings.subject} vs {rival}"
+            comparisons.append(paired.compare_paired(label, subject, other, resolution, seed=seed))
+            pooled_subject += subject
+            pooled_rival += other
+            strata += [case] * len(subject)
+        if pooled_subject:
+            label = f"pooled: {settings.subject} vs {rival}"
+            pooled.append(
+                paired.compare_paired(label, pooled_subject, pooled_rival, resolution, seed=seed, strata=strata)
+            )
+    if missing:
+        return PopulationClaim(
+            name, statement, NOT_EVALUATED, comparisons, pooled, [], "; ".join(dict.fromkeys(missing))
+        )
+    verdict, adjusted = paired.claim_verdict(comparisons)
+    detail = "; ".join(f"{c.label} {c.text()}" for c in adjusted)
+    return PopulationClaim(name, statement, verdict, adjusted, pooled, [], detail)
+
+
+def _plant_ratios(population: Population, settings: ClaimSettings, controller: str) -> list[float] | str:
+    """Claim 3's ratio per plant (+∞ where a run stopped: it is affected without bound)."""
+    case = settings.disturbance_case
+    if settings.disturbance_reference_case is None:
+        values = _plant_values(population, case, controller, settings.disturbance_metric)
+        return values if isinstance(values, str) else [math.inf if math.isnan(v) else v for v in values]
+    disturbed = _plant_values(population, case, controller, settings.reference_metric)
+    undisturbed = _plant_values(population, settings.disturbance_reference_case, controller, settings.reference_metric)
+    if isinstance(disturbed, str):
+        return disturbed
+    if isinstance(undisturbed, str):
+        return undisturbed
+    if len(disturbed) != len(undisturbed):
+        return f"{controller}: {len(disturbed)} plants on {case}, {len(undisturbed)} on the reference case"
+    ratios = []
+    for after, before in zip(disturbed, undisturbed, strict=True):
+        if math.isnan(after) or math.isnan(before):
+            ratios.append(math.inf)
+        elif before == 0:
+            ratios.append(1.0 if after == 0 else math.inf)
+        else:
+            ratios.append(after / before)
+    return ratios
+
+
+def _population_disturbance_claim(population: Population, settings: ClaimSettings, seed: int) -> PopulationClaim:
+    nominal = disturbance_claim({}, settings)  # the statement only
+    slight, serious = settings.slightly_affected_max_ratio, settings.seriously_affected_min_ratio
+    proportions: list[Proportion] = []
+    comparisons: list[PairedComparison] = []
+    missing: list[str] = []
+    parts = (
+        (settings.subject, lambda ratio: ratio <= slight, f"{settings.subject} ratio ≤ {slight:g}"),
+        (settings.victim, lambda ratio: ratio >= serious, f"{settings.victim} ratio ≥ {serious:g}"),
+    )
+    for controller, within_bound, label in parts:
+        ratios = _plant_ratios(population, settings, controller)
+        if isinstance(ratios, str):
+            missing.append(ratios)
+        else:
+            proportions.append(paired.proportion(label, [within_bound(r) for r in ratios]))
+    if settings.amplitude_metric is not None:
+        case, metric = settings.disturbance_case, settings.amplitude_metric
+        subject = _plant_values(population, case, settings.subject, metric)
+        victim = _plant_values(population, case, settings.victim, metric)
+        if isinstance(subject, str) or isinstance(victim, str):
+            missing += [reason for reason in (subject, victim) if isinstance(reason, str)]
+        elif len(subject) != len(victim):
+            missing.append(f"{case}: {len(subject)} plants of {settings.subject}, {len(victim)} of {settings.victim}")
+        else:
+            label = f"{case}: {settings.subject} vs {settings.victim} {metric}"
+            comparisons.append(paired.compare_paired(label, subject, victim, settings.amplitude_resolution, seed=seed))
+    if missing:
+        detail = "; ".join(dict.fromkeys(missing))
+        return PopulationClaim(nominal.name, nominal.statement, NOT_EVALUATED, comparisons, [], proportions, detail)
+    adjusted = paired.with_holm(comparisons)
+    verdict = paired.combine([p.verdict for p in proportions] + [c.verdict for c in adjusted])
+    detail = "; ".join([f"{p.label}: {p.text()}" for p in proportions] + [f"{c.label} {c.text()}" for c in adjusted])
+    return PopulationClaim(nominal.name, nominal.statement, verdict, adjusted, [], proportions, detail)
+
+
+def check_population_claims(
+    population: Population, settings: ClaimSettings | None = None, *, seed: int
+) -> list[PopulationClaim]:
+    """All three claims over the plants of ``population`` (bootstrap seeded from ``seed``)."""
+    settings = settings if settings is not None else ClaimSettings()
+    statements = {claim.name: claim.statement for claim in check_claims({}, settings)}
+    return [
+        _paired_claim(
+            population,
+            settings,
+            "faster_convergence",
+            statements["faster_convergence"],
+            settings.convergence_metric,
+            settings.convergence_resolution,
+            seed,
+        ),
+        _paired_claim(
+            population,
+            settings,
+            "smoother_torque",
+            statements["smoother_torque"],
+            settings.smoothness_metric,
+            settings.smoothness_resolution,
+            seed,
+        ),
+        _population_disturbance_claim(population, settings, seed),
+    ]
