@@ -202,7 +202,15 @@ def compare(
         Path | None, typer.Option("--save-baseline", help="Write the current metrics as a baseline file.")
     ] = None,
     samples: Annotated[
-        int, typer.Option("--samples", min=0, help="Monte-Carlo samples per case x controller (0: off).")
+        int,
+        typer.Option(
+            "--samples",
+            min=0,
+            help=(
+                "Perturbed plants per case x controller (0: off): the robustness table, and each world's "
+                "claims over these paired plants."
+            ),
+        ),
     ] = 0,
     jobs: Annotated[
         int | None,

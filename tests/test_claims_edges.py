@@ -1,7 +1,8 @@
 """Each claim verdict on constructed results where it must hold and where it must fail, ties included.
 
-Claims 1 and 2 are strict ("faster", "smoother": the subject's number must be below each rival's on
-every case); a tie is not a win. Claim 3's bounds are inclusive ("ratio ≤ slightly", "ratio ≥
+Claims 1 and 2 need the subject's number below each rival's on every case by more than the claim's
+resolution (convergence: 0.05 s; smoothness: a relative 5 %); a difference within it is a tie, not a
+win, and a claim with a tie and no loss ties. Claim 3's bounds are inclusive ("ratio ≤ slightly", "ratio ≥
 seriously"): a ratio exactly at a bound meets it. NaN convergence means "never converges".
 """
 
@@ -32,22 +33,25 @@ def results(metric: str, subject: float, nn: float, pid: float, case_of_change: 
     [(convergence_claim, "convergence_time"), (smoothness_claim, "window.torque_total_variation")],
 )
 @pytest.mark.parametrize(
-    ("subject", "nn", "pid", "holds"),
+    ("subject", "nn", "pid", "status"),
     [
-        (1.0, 2.0, 3.0, True),  # below both
-        (2.0, 2.0, 3.0, False),  # tie with nn: not faster / smoother
-        (3.0, 4.0, 3.0, False),  # tie with pid
-        (2.0 - 1e-12, 2.0, 3.0, True),  # below by a hair still counts
-        (2.5, 2.0, 3.0, False),  # between the rivals
-        (4.0, 2.0, 3.0, False),  # above both
+        (1.0, 2.0, 3.0, "holds"),  # below both
+        (2.0, 2.0, 3.0, "tie"),  # equal to nn: not faster / smoother
+        (3.0, 4.0, 3.0, "tie"),  # equal to pid
+        (2.0 - 1e-12, 2.0, 3.0, "tie"),  # below by a hair: within the resolution
+        (1.97, 2.0, 3.0, "tie"),  # 0.03 s, 1.5 %: within both resolutions
+        (1.9, 2.0, 3.0, "holds"),  # 0.1 s, 5.1 %: beyond both
+        (2.5, 2.0, 3.0, "fails"),  # between the rivals
+        (4.0, 2.0, 3.0, "fails"),  # above both
     ],
 )
 def test_beats_every_rival_on_every_case(
-    claim, metric: str, subject: float, nn: float, pid: float, holds: bool
+    claim, metric: str, subject: float, nn: float, pid: float, status: str
 ) -> None:
     result = claim(results(metric, subject, nn, pid), SETTINGS)
-    assert result.holds is holds, result.detail
-    if not holds:
+    assert result.status == status, result.detail
+    assert result.holds is {"holds": True, "fails": False, "tie": None}[status]
+    if status != "holds":
         assert "payload" in result.detail
 
 

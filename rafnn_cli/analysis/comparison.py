@@ -439,6 +439,12 @@ def perturbed_case(case: Case, perturbation: Perturbation, rng: np.random.Genera
     return with_spec(case, arm=new_arm, sensor=sensor)
 
 
+def plant_seeds(seed: int, size: int) -> list[int]:
+    """The seed of plant i's generator: child i of ``SeedSequence(seed)`` (the same plant i for every
+    controller, gain set and population size ≥ i + 1)."""
+    return [int(child.generate_state(1)[0]) for child in np.random.SeedSequence(seed).spawn(size)]
+
+
 def _spread(values: Sequence[float]) -> SampleSpread:
     finite = np.asarray([v for v in values if math.isfinite(v)])
     if finite.size == 0:
@@ -466,11 +472,9 @@ def run_robustness(
     from rafnn_cli.analysis.batch_metrics import batch_headline
     from rafnn_cli.sim.batch import BatchConfig
 
-    children = np.random.SeedSequence(seed).spawn(samples)
-    plant_seeds = [int(child.generate_state(1)[0]) for child in children]
     records = []
     for case in cases:
-        plants = [perturbed_case(case, case.perturbation, np.random.default_rng(s)) for s in plant_seeds]
+        plants = [perturbed_case(case, case.perturbation, np.random.default_rng(s)) for s in plant_seeds(seed, samples)]
         settings = metrics_settings(case)
         names = headline_names(settings)
         for name, gain_set in gain_sets.items():

@@ -199,12 +199,14 @@ class PairedComparison:
     p_adjusted: float | None = None  # Holm-adjusted over the claim's comparisons (None: not part of one)
 
     def text(self) -> str:
-        """E.g. "holds on 27 of 30 plants (win rate 0.90 [0.74, 0.97], p = 1e-05)"."""
+        """E.g. "holds on 27 of 30 plants (win rate 0.90 [0.74, 0.97], p = 1e-05)"; a tie or a
+        failure names the plants the subject is better on, and the ties and losses."""
+        head = f"holds on {self.wins}" if self.verdict == HOLDS else f"{self.verdict}: better on {self.wins}"
         adjusted = "" if self.p_adjusted is None else f", Holm p = {self.p_adjusted:.2g}"
         return (
-            f"{self.verdict} on {self.wins} of {self.plants} plants ({self.ties} ties; win rate "
-            f"{self.win_rate:.2f} [{self.win_rate_low:.2f}, {self.win_rate_high:.2f}], "
-            f"p = {self.p_value:.2g}{adjusted})"
+            f"{head} of {self.plants} plants (win rate {self.win_rate:.2f} "
+            f"[{self.win_rate_low:.2f}, {self.win_rate_high:.2f}], p = {self.p_value:.2g}{adjusted}; "
+            f"{self.ties} ties, {self.losses} losses)"
         )
 
 
@@ -288,10 +290,8 @@ class Proportion:
     verdict: str
 
     def text(self) -> str:
-        return (
-            f"{self.verdict} on {self.count} of {self.plants} plants "
-            f"(share {self.share:.2f} [{self.low:.2f}, {self.high:.2f}], Wilson)"
-        )
+        head = f"holds on {self.count}" if self.verdict == HOLDS else f"{self.verdict}: met on {self.count}"
+        return f"{head} of {self.plants} plants (share {self.share:.2f} [{self.low:.2f}, {self.high:.2f}], Wilson)"
 
 
 def wilson_interval(count: int, total: int, confidence: float = CONFIDENCE) -> tuple[float, float]:

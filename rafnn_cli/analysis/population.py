@@ -29,7 +29,7 @@ import numpy as np
 
 from rafnn_cli._kept_json import KeptJson, compact_json_sha256
 from rafnn_cli.analysis.claims import PopulationClaim, check_population_claims
-from rafnn_cli.analysis.comparison import claim_settings, metrics_settings, perturbed_case
+from rafnn_cli.analysis.comparison import claim_settings, metrics_settings, perturbed_case, plant_seeds
 from rafnn_cli.analysis.metrics import headline_names
 from rafnn_cli.analysis.paired import Summary, summarize
 from rafnn_cli.config import Case, GainSet
@@ -42,11 +42,6 @@ Progress = Callable[[str], None]
 CACHE_FORMAT = "rafnn.population-cache/1"
 FOLDER = "population"
 DEFAULT_SIZE = 30
-
-
-def plant_seeds(seed: int, size: int) -> list[int]:
-    """The seed of plant i's generator: child i of ``SeedSequence(seed)``."""
-    return [int(child.generate_state(1)[0]) for child in np.random.SeedSequence(seed).spawn(size)]
 
 
 def population_plants(case: Case, size: int, seed: int) -> list[Case]:
@@ -156,6 +151,10 @@ def _decode(body: list[Any], case: str, gain_set: GainSet) -> PlantRuns | None:
     return PlantRuns(case, gain_set.controller, gain_set.name, statuses, metrics)
 
 
+def _kept(runs: PlantRuns) -> PlantRuns:
+    return runs
+
+
 def _run_plant(plant: Case, gain_set: GainSet, seed: int) -> tuple[str, dict[str, float]]:
     """One plant run in a worker (a continuous case: the single-run path of batch_headline)."""
     runs = _measure([plant], gain_set, seed, jobs=1)
@@ -221,7 +220,7 @@ def run_population(
             kept = _KEPT.read(cache / f"{key}.json", key) if cache is not None and key is not None else None
             found = _decode(kept, case.name, gain_set) if kept is not None else None
             if found is not None and len(found.statuses) == size:
-                pending.append((case, gain_set, None, lambda found=found: found))
+                pending.append((case, gain_set, None, functools.partial(_kept, found)))
                 continue
             reused_all = False
             if case.spec.continuous and workers.parallel:

@@ -8,9 +8,10 @@ import math
 from collections.abc import Sequence
 
 from rafnn_cli.analysis.baseline import GateResult
-from rafnn_cli.analysis.claims import ClaimResult
+from rafnn_cli.analysis.claims import ClaimResult, PopulationClaim
 from rafnn_cli.analysis.comparison import Comparison, RobustnessRecord
 from rafnn_cli.analysis.metrics import metric_spec
+from rafnn_cli.analysis.population import WorldPopulation
 from rafnn_cli.analysis.worlds import WorldComparison
 
 SHORT_NAMES = {
@@ -189,4 +190,67 @@ def world_text(result: WorldComparison, *, markdown_style: bool = False) -> str:
         for rival, ratios in verdict.relative_gains.items():
             lines.append(f"  {rival} gains relative to RAFNN's: {relative_gains_text(ratios)}")
         lines.append(claims_text(verdict.claims, markdown_style=markdown_style))
+    if result.population is not None:
+        lines += ["", population_text(result.population, markdown_style=markdown_style)]
+    return "\n".join(lines)
+
+
+def population_rows(population: WorldPopulation) -> tuple[list[str], list[list[str]]]:
+    """Each case × gain set over the plants: per metric the mean [95 % CI of the mean] and the
+    2.5–97.5 % interval over plants."""
+    names: list[str] = []
+    for summaries in population.summaries.values():
+        names += [n for n in summaries if n not in names]
+    header = ["case", "controller", "gain set", "stopped", *(column_title(n) for n in names)]
+    rows = []
+    for run in population.runs:
+        summaries = population.summaries[(run.case, run.controller, run.gain_set)]
+        cells = [run.case, run.controller, run.gain_set, f"{run.stopped}/{len(run.statuses)}"]
+        for name in names:
+            s = summaries.get(name)
+            if s is None or s.count == 0:
+                cells.append("–")
+            else:
+                cells.append(
+                    f"{format_number(s.mean)} [{format_number(s.mean_low)}, {format_number(s.mean_high)}] "
+                    f"({format_number(s.low)}–{format_number(s.high)})"
+                )
+        rows.append(cells)
+    return header, rows
+
+
+def population_claims_text(claims: Sequence[PopulationClaim], *, markdown_style: bool = False) -> str:
+    """Each claim's verdict over the plants, then the numbers that decide it."""
+    lines = []
+    for claim in claims:
+        verdict = claim.verdict.upper()
+        lines.append(f"- **{verdict}** — {claim.name}" if markdown_style else f"[{verdict}] {claim.name}")
+        indent = "  - " if markdown_style else "    "
+        parts = [f"{p.label}: {p.text()}" for p in claim.proportions]
+        parts += [f"{c.label}: {c.text()}" for c in claim.comparisons]
+        parts += [f"{c.label} (stratified by case; shown, not deciding): {c.text()}" for c in claim.pooled]
+        if not parts and claim.detail:
+            parts = [claim.detail]
+        lines += [indent + part for part in parts]
+    return "\n".join(lines)
+
+
+def population_text(population: WorldPopulation, *, markdown_style: bool = False) -> str:
+    """A world's population: the metrics over the plants, then each comparator set's verdicts."""
+    header, rows = population_rows(population)
+    lines = [
+        f"{population.world} world over {population.size} paired plants (seed {population.seed}; "
+        "mean [95 % CI of the mean] (2.5–97.5 % of the plants)):",
+        "",
+        markdown(header, rows) if markdown_style else aligned(header, rows),
+    ]
+    for verdict in population.verdicts:
+        held = sum(1 for claim in verdict.claims if claim.verdict == "holds")
+        chosen = ", ".join(f"{c} {g}" for c, g in verdict.gain_sets.items())
+        lines += [
+            "",
+            f"{population.world} world against the {verdict.comparator_set} comparators ({chosen}), over "
+            f"{population.size} plants: {held} of {len(verdict.claims)} claims hold",
+            population_claims_text(verdict.claims, markdown_style=markdown_style),
+        ]
     return "\n".join(lines)

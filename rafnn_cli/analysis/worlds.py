@@ -247,6 +247,7 @@ class WorldComparison:
     records: list[Any]  # comparison.ComparisonRecord: the subject's, then each comparator set's
     verdicts: list[WorldVerdict]
     headline_columns: tuple[str, ...]
+    population: Any = None  # population.WorldPopulation: the claims over paired plants (None: not run)
 
 
 def verdicts_from_results(
@@ -337,8 +338,10 @@ def run_world(
 
 def world_json(result: WorldComparison) -> dict[str, Any]:
     """One world in ``compare --format json``: its definition, runs and its verdict (one entry per
-    comparator set: the claims and the comparators' gains relative to RAFNN's)."""
+    comparator set: the claims and the comparators' gains relative to RAFNN's), and its population
+    (every plant's numbers, the summaries and the claims over the plants; None without one)."""
     from rafnn_cli.analysis.comparison import _json_number, claim_json
+    from rafnn_cli.analysis.population import population_json
 
     world = result.world
     return {
@@ -381,6 +384,7 @@ def world_json(result: WorldComparison) -> dict[str, Any]:
             }
             for verdict in result.verdicts
         },
+        "population": None if result.population is None else population_json(result.population),
     }
 
 
@@ -433,6 +437,13 @@ def run_equal_budget(
         claims=check_claims(per_controller, claim_settings(cases)),
     )
     return records, verdict
+
+
+def with_population(result: WorldComparison, population: Any) -> WorldComparison:
+    """``result`` with its claims over a paired population of plants (``population.WorldPopulation``)."""
+    import dataclasses
+
+    return dataclasses.replace(result, population=population)
 
 
 def with_equal_budget(result: WorldComparison, records: Sequence[Any], verdict: WorldVerdict) -> WorldComparison:
