@@ -14,7 +14,8 @@ from rafnn_cli._workers import Workers
 from rafnn_cli.analysis import population as pop
 from rafnn_cli.analysis.worlds import load_world, world_cases
 from rafnn_cli.config import load_case
-from tests.cli_helpers import invoke
+from tests.cli_helpers import assert_one_line_error, invoke
+from tests.report_helpers import QUICK_PIPELINE, WORLDS_PIPELINE_TAIL, worlds_pipeline, write_quick_pipeline
 
 CASES = ["simulation", "payload", "disturbance"]
 
@@ -129,3 +130,50 @@ def test_compare_samples_gives_each_world_its_population(tmp_path: Path) -> None
     assert "rig world over 2 paired plants" in text.stdout
     assert "rig world against the matched comparators" in text.stdout
     assert list((tmp_path / "runs" / "worlds" / "population").glob("*.json"))
+
+
+def _rig_pipeline(tmp_path: Path, population: str) -> Path:
+    text = worlds_pipeline(("rig",)).replace(WORLDS_PIPELINE_TAIL, "")
+    text = text[: text.index("[report.rate_study]")]  # no rate study: the population is what is tested
+    return write_quick_pipeline(tmp_path, text + population)
+
+
+@pytest.mark.parametrize(
+    ("table", "fragments"),
+    [
+        ("[report.population]\nsize = 1\n", ("report.population.size", ">= 2")),
+        ("[report.population]\nsize = 30\nplants = 3\n", ("report.population", "plants")),
+    ],
+)
+def test_report_population_table_is_validated(tmp_path: Path, table: str, fragments: tuple[str, ...]) -> None:
+    result = invoke("report", "--pipeline", _rig_pipeline(tmp_path, table), "--out", tmp_path / "out")
+    assert_one_line_error(result, *fragments)
+    assert not (tmp_path / "out").exists()
+
+
+def test_report_population_needs_worlds(tmp_path: Path) -> None:
+    pipeline = write_quick_pipeline(tmp_path, QUICK_PIPELINE + "\n[report.population]\nsize = 3\n")
+    assert_one_line_error(invoke("report", "--pipeline", pipeline, "--out", tmp_path / "out"), "report.population")
+
+
+def test_report_shows_each_worlds_population_and_reuses_it(tmp_path: Path) -> None:
+    pipeline = _rig_pipeline(tmp_path, "[report.population]\nsize = 3\nseed = 2\n")
+    out = tmp_path / "out"
+    result = invoke("report", "--pipeline", pipeline, "--out", out, "--format", "json")
+    assert result.exit_code == 0, result.stderr
+    page = (out / "index.html").read_text(encoding="utf-8")
+    assert "rig over 3 paired plants" in page and "SeedSequence(2)" in page
+    assert "3 plants: " in page  # beside the nominal verdict in the summary table
+    (world,) = json.loads((out / "metrics.json").read_text(encoding="utf-8"))["worlds"]
+    assert world["population"]["size"] == 3 and world["population"]["seed"] == 2
+    summary = json.loads(result.stdout)
+    assert all(verdict["population"]["size"] == 3 for verdict in summary["worlds"])
+    kept = sorted((tmp_path / "runs" / "worlds" / "population").glob("*.json"))
+    assert len(kept) == 2 * 5  # 2 cases x 5 gain sets of the rig world (rafnn, nn and pid x 2)
+    stamps = [path.stat().st_mtime_ns for path in kept]
+    again = invoke("report", "--pipeline", pipeline, "--out", out, "--format", "json")
+    assert again.exit_code == 0, again.stderr
+    assert [path.stat().st_mtime_ns for path in kept] == stamps  # reused, not measured again
+    assert (
+        json.loads((out / "metrics.json").read_text(encoding="utf-8"))["worlds"][0]["population"] == world["population"]
+    )

@@ -40,9 +40,10 @@ if TYPE_CHECKING:
     import polars as pl
 
     from rafnn_cli.analysis.comparison import Comparison, ComparisonRecord
+    from rafnn_cli.analysis.population import WorldPopulation
     from rafnn_cli.analysis.worlds import World, WorldComparison
     from rafnn_cli.config import Case
-    from rafnn_cli.report.pipeline import ReportPipeline, TrackingFigure
+    from rafnn_cli.report.pipeline import PopulationStudy, ReportPipeline, TrackingFigure
     from rafnn_cli.report.rate_study import RateResult
     from rafnn_cli.report.tuning_folder import TuningStudy
 
@@ -392,6 +393,11 @@ def world_section(pipeline: ReportPipeline, result: WorldComparison, draw: Draw 
         for spec in pipeline.figures
         if spec.case in cases
     ]
+    verdicts = _world_verdicts(result)
+    if result.population is not None:  # each comparator set's claim verdicts over the plants, beside the nominal
+        by_set = {v.comparator_set: [claim.verdict for claim in v.claims] for v in result.population.verdicts}
+        for verdict in verdicts:
+            verdict["population"] = by_set.get(verdict["comparator_set"])
     return {
         "name": world.name,
         "id": f"world-{world.name}",
@@ -401,8 +407,35 @@ def world_section(pipeline: ReportPipeline, result: WorldComparison, draw: Draw 
         "time_model": world.time_model,
         "subject": world.subject.name,
         "figures": sections,
-        "verdicts": _world_verdicts(result),
+        "verdicts": verdicts,
+        "population": population_view(result.population) if result.population is not None else None,
     }
+
+
+def population_view(population: WorldPopulation) -> dict[str, Any]:
+    """A world's claims over its paired plants: per comparator set each claim's verdict with the
+    numbers that decide it, and each metric over the plants (mean [95 % CI] and 2.5–97.5 %)."""
+    from rafnn_cli.analysis.text import population_rows
+
+    header, rows = population_rows(population)
+    verdicts = []
+    for verdict in population.verdicts:
+        claims = []
+        for claim in verdict.claims:
+            parts = [f"{p.label}: {p.text()}" for p in claim.proportions]
+            parts += [f"{c.label}: {c.text()}" for c in claim.comparisons]
+            pooled = [f"{c.label}: {c.text()}" for c in claim.pooled]
+            claims.append(
+                {
+                    "name": claim.name,
+                    "verdict": claim.verdict,
+                    "parts": parts or ([claim.detail] if claim.detail else []),
+                    "pooled": pooled,
+                }
+            )
+        held = sum(1 for claim in verdict.claims if claim.verdict == "holds")
+        verdicts.append({"comparator_set": verdict.comparator_set, "held": held, "claims": claims})
+    return {"size": population.size, "seed": population.seed, "header": header, "rows": rows, "verdicts": verdicts}
 
 
 def _world_labels(world: World) -> dict[tuple[str, str], str]:
@@ -1142,6 +1175,8 @@ def _report_runs(
         world_results.append(finish_world(world, world_cases, made, progress))
         if draw is not None:
             world_section(pipeline, world_results[-1], draw)
+    if pipeline.population is not None:
+        world_results = _with_populations(pipeline.population, world_results, runs, workers, progress)
     long_runs = {name: made.records(progress=progress)[0] for name, made in long_pending.items()}
     if draw is not None:
         proof_section(pipeline, world_results, long_runs, draw)
@@ -1170,6 +1205,34 @@ def _report_runs(
             world_overrides,
         )
     return _ReportRuns(comparison, world_results, rates, tuned, equal_budget, long_runs, ablation)
+
+
+def _with_populations(
+    study: PopulationStudy,
+    world_results: Sequence[WorldComparison],
+    runs: Path,
+    workers: Workers,
+    progress: Progress | None,
+) -> list[WorldComparison]:
+    """Each world with its claims over ``study.size`` paired plants (kept under ``runs/worlds/population``)."""
+    from rafnn_cli.analysis.population import run_population
+    from rafnn_cli.analysis.worlds import with_population
+
+    return [
+        with_population(
+            result,
+            run_population(
+                result.world,
+                result.cases,
+                size=study.size,
+                seed=study.seed,
+                store=runs / "worlds",
+                workers=workers,
+                progress=progress,
+            ),
+        )
+        for result in world_results
+    ]
 
 
 def _start_ablation(
@@ -1419,6 +1482,7 @@ def _report_result(
                 "world": result.world.name,
                 "comparators": verdict.comparator_set,
                 "claims": [{"name": c.name, "status": c.status, "detail": c.detail} for c in verdict.claims],
+                **_population_result(result, verdict.comparator_set),
             }
             for result in world_results
             for verdict in result.verdicts
@@ -1428,6 +1492,17 @@ def _report_result(
             for r in rates
         ],
     )
+
+
+def _population_result(result: WorldComparison, comparator_set: str) -> dict[str, Any]:
+    """The comparator set's claim verdicts over the world's plants (nothing without a population)."""
+    if result.population is None:
+        return {}
+    for verdict in result.population.verdicts:
+        if verdict.comparator_set == comparator_set:
+            claims = [{"name": c.name, "status": c.verdict, "detail": c.detail} for c in verdict.claims]
+            return {"population": {"size": result.population.size, "claims": claims}}
+    return {}
 
 
 def report_text(result: Any) -> str:
@@ -1441,4 +1516,8 @@ def report_text(result: Any) -> str:
     for verdict in result.worlds:
         lines.append(f"  world {verdict['world']} against the {verdict['comparators']} comparators:")
         lines += [f"    {claim['status']:<13} {claim['name']}" for claim in verdict["claims"]]
+        if "population" in verdict:
+            population = verdict["population"]
+            lines.append(f"    over {population['size']} paired plants:")
+            lines += [f"      {claim['status']:<13} {claim['name']}" for claim in population["claims"]]
     return "\n".join(lines)

@@ -76,6 +76,7 @@ class ReportPipeline:
     parameter_sets: tuple[GainSet, ...] = ()  # RAFNN gain sets of the parameters table (none: no table)
     proof: ProofStudy | None = None  # the stability argument's quantities, per world
     ablation: DeadzoneAblation | None = None  # the dead-zone compensation ablation, per world
+    population: PopulationStudy | None = None  # the claims over paired plants, per world
 
 
 def pipeline_path(value: str) -> Path:
@@ -172,6 +173,20 @@ class ParametersTable(Table, frozen=True, kw_only=True):
     gain_sets: Annotated[tuple[str, ...], Meta(min_length=1)]
 
 
+class PopulationTable(Table, frozen=True, kw_only=True):
+    """``[report.population]``: each world's claims over this many paired plants (docs/metrics.md,
+    "Verdicts over populations"), drawn with the report's seed unless ``seed`` is given."""
+
+    size: Annotated[int, Meta(ge=2, le=1000)] = 30
+    seed: Seed | None = None
+
+
+@dataclass(frozen=True)
+class PopulationStudy:
+    size: int
+    seed: int
+
+
 class ReportTable(Table, frozen=True, kw_only=True):
     """``[report]``."""
 
@@ -188,6 +203,7 @@ class ReportTable(Table, frozen=True, kw_only=True):
     parameters: ParametersTable | None = None
     proof: ProofTable | None = None
     deadzone_ablation: AblationTable | None = None
+    population: PopulationTable | None = None
 
 
 class PipelineFile(Table, frozen=True, kw_only=True):
@@ -265,6 +281,7 @@ def load_pipeline(value: str = DEFAULT_PIPELINE, control_rate: float | str | Non
         duration=head.duration,
         proof=_proof(head, where),
         ablation=_ablation(head, where),
+        population=_population(head, where),
         parameter_sets=tuple(
             _gain_set(f"{where}parameters.gain_sets", "rafnn", name)
             for name in (head.parameters.gain_sets if head.parameters is not None else ())
@@ -322,6 +339,16 @@ def _ablation(head: ReportTable, where: str) -> DeadzoneAblation | None:
     if table.joint > 3:
         raise InputError(f"{where}deadzone_ablation.joint", f"the arm has 3 joints, got {table.joint}")
     return DeadzoneAblation(table.case, table.joint, tuple(table.leakages))
+
+
+def _population(head: ReportTable, where: str) -> PopulationStudy | None:
+    """``[report.population]``: judged per world, so it needs worlds."""
+    if head.population is None:
+        return None
+    if not head.worlds:
+        raise InputError(f"{where}population", "needs worlds (report.worlds): the claims are judged per world")
+    seed = head.seed if head.population.seed is None else head.population.seed
+    return PopulationStudy(head.population.size, seed)
 
 
 def _adaptation_controller(table: AdaptationTable, gain_sets: Mapping[str, GainSet], where: str) -> str | None:
