@@ -10,8 +10,11 @@ A generated table sits between two comments in a Markdown file::
 
 * ``verdicts``: each of the paper's claims, per world and comparator set (``rafnn compare``'s
   verdicts: every world of ``data/worlds/``, its cases, seed 0, into a temporary run store);
+* ``population-verdicts``: the same claims over :data:`POPULATION_SIZE` paired plants (``rafnn
+  compare --samples 30 --seed 0``), with the win rates, intervals and tests that decide them;
 * ``findings-<world>``: that world's headline metrics per case × controller × gain set, and the
   deciding numbers of each verdict;
+* ``population-<world>``: that world's claims over its plants, every comparison's numbers;
 * ``performance``: a dated ``rafnn bench`` result, read from :data:`BENCH_RECORD`.
 
 ``--record-bench`` runs ``rafnn bench --format json`` first and stores its result there with the
@@ -60,18 +63,22 @@ FINDINGS_METRICS = (
     ("window.torque_total_variation", "TV(τ) [N m/s]"),
 )
 SUPERSCRIPTS = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
-VERDICT_WORDS = {True: "**holds**", False: "does not hold", None: "not evaluated"}
+VERDICT_WORDS = {"holds": "**holds**", "fails": "does not hold", "tie": "tie", "not evaluated": "not evaluated"}
+POPULATION_SIZE = 30
+"""Plants per world and case of the population tables (seed 0), as ``[report.population]``."""
 
 
 # --------------------------------------------------------------------------- measuring
 
 
-def measure_worlds(runs: Path, jobs: int | None = None) -> list[WorldComparison]:
-    """Every world of ``data/worlds/`` on the claims' cases, seed 0, logs under ``runs``."""
+def measure_worlds(runs: Path, jobs: int | None = None, population: int = POPULATION_SIZE) -> list[WorldComparison]:
+    """Every world of ``data/worlds/`` on the claims' cases, seed 0, logs under ``runs``; then
+    each world over ``population`` paired plants (seed 0; 0: none)."""
     from rafnn_cli._workers import Workers
     from rafnn_cli.analysis.claims import ClaimSettings
     from rafnn_cli.analysis.comparison import start_runs
-    from rafnn_cli.analysis.worlds import finish_world, load_worlds, world_requests
+    from rafnn_cli.analysis.population import run_population
+    from rafnn_cli.analysis.worlds import finish_world, load_worlds, with_population, world_requests
 
     cases = list(ClaimSettings().cases)
     with Workers(jobs) as workers:
@@ -79,7 +86,18 @@ def measure_worlds(runs: Path, jobs: int | None = None) -> list[WorldComparison]
         for world in load_worlds(["all"]):
             world_cases, requests, roots = world_requests(world, cases, seed=0, out=runs)
             pending.append((world, world_cases, start_runs(requests, roots, reuse=True, workers=workers)))
-        return [finish_world(world, world_cases, made) for world, world_cases, made in pending]
+        results = [finish_world(world, world_cases, made) for world, world_cases, made in pending]
+        if population:
+            results = [
+                with_population(
+                    result,
+                    run_population(
+                        result.world, result.cases, size=population, seed=0, store=runs, workers=workers, jobs=jobs
+                    ),
+                )
+                for result in results
+            ]
+        return results
 
 
 def record_bench(root: Path) -> Path:
@@ -160,9 +178,56 @@ def verdict_block(worlds: Sequence[WorldComparison]) -> list[str]:
     rows = []
     for index, name in enumerate(names):
         cells = [CLAIM_LABELS.get(name, name)]
-        cells += [VERDICT_WORDS[v.claims[index].holds] for _, v in columns]
+        cells += [VERDICT_WORDS[v.claims[index].status] for _, v in columns]
         rows.append(cells)
     return _table(header, rows)
+
+
+def _short(comparison: Any) -> str:
+    """E.g. "27/30 (0.90 [0.74, 0.97], p = 1e-05)": wins of plants, win rate, interval, Holm p."""
+    p = comparison.p_adjusted if comparison.p_adjusted is not None else comparison.p_value
+    return (
+        f"{comparison.wins}/{comparison.plants} ({comparison.win_rate:.2f} "
+        f"[{comparison.win_rate_low:.2f}, {comparison.win_rate_high:.2f}], p = {p:.2g})"
+    )
+
+
+def population_verdict_block(worlds: Sequence[WorldComparison]) -> list[str]:
+    """One row per claim, one column per world × comparator set: the verdict over the plants and,
+    per rival, the pooled win rate (plants won / plants, interval, p)."""
+    columns = [(w, v) for w in worlds if w.population is not None for v in w.population.verdicts]
+    header = ["claim", *(f"{w.world.name}, {v.comparator_set}" for w, v in columns)]
+    names = [claim.name for claim in columns[0][1].claims] if columns else []
+    rows = []
+    for index, name in enumerate(names):
+        cells = [CLAIM_LABELS.get(name, name)]
+        for _, verdict in columns:
+            claim = verdict.claims[index]
+            shown = [f"{c.label.split(': ', 1)[1].split(' vs ')[1]} {_short(c)}" for c in claim.pooled]
+            shown += [f"{p.label}: {p.count}/{p.plants} [{p.low:.2f}, {p.high:.2f}]" for p in claim.proportions]
+            shown += [f"amplitude {_short(c)}" for c in claim.comparisons if not claim.pooled]
+            cells.append("<br>".join([VERDICT_WORDS[claim.verdict], *shown]))
+        rows.append(cells)
+    return _table(header, rows)
+
+
+def population_block(result: WorldComparison) -> list[str]:
+    """A world's claims over its plants: every comparison that decides a verdict, with its numbers."""
+    population = result.population
+    if population is None:
+        return []
+    rows = []
+    for verdict in population.verdicts:
+        for claim in verdict.claims:
+            label = CLAIM_LABELS.get(claim.name, claim.name)
+            parts = [(p.label, p.text()) for p in claim.proportions] + [(c.label, c.text()) for c in claim.comparisons]
+            for where, text in parts or [("", claim.detail)]:
+                rows.append([verdict.comparator_set, label, VERDICT_WORDS[claim.verdict], where, text])
+    lines = [
+        f"Over {population.size} paired plants (seed {population.seed}; Holm-adjusted over each claim's comparisons):",
+        "",
+    ]
+    return lines + _table(["comparators", "claim", "verdict", "comparison", "numbers"], rows)
 
 
 def findings_block(result: WorldComparison) -> list[str]:
@@ -178,7 +243,7 @@ def findings_block(result: WorldComparison) -> list[str]:
     for verdict in result.verdicts:
         for claim in verdict.claims:
             label = CLAIM_LABELS.get(claim.name, claim.name)
-            claim_rows.append([verdict.comparator_set, label, VERDICT_WORDS[claim.holds], claim.detail])
+            claim_rows.append([verdict.comparator_set, label, VERDICT_WORDS[claim.status], claim.detail])
     return lines + _table(["comparators", "claim", "verdict", "deciding numbers"], claim_rows)
 
 
@@ -269,9 +334,14 @@ def _pair(entry: Mapping[str, Any]) -> str:
 
 def render_blocks(worlds: Sequence[WorldComparison], bench: Mapping[str, Any]) -> dict[str, list[str]]:
     """Every generated block by name."""
-    blocks = {"verdicts": verdict_block(worlds), "performance": performance_block(bench)}
+    blocks = {
+        "verdicts": verdict_block(worlds),
+        "population-verdicts": population_verdict_block(worlds),
+        "performance": performance_block(bench),
+    }
     for result in worlds:
         blocks[f"findings-{result.world.name}"] = findings_block(result)
+        blocks[f"population-{result.world.name}"] = population_block(result)
     return blocks
 
 
@@ -304,11 +374,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--check", action="store_true", help="rewrite nothing; exit 1 naming each stale file")
     parser.add_argument("--record-bench", action="store_true", help="run rafnn bench first and store its result")
     parser.add_argument("--jobs", type=int, default=None, help="worker processes for the runs (default: the cores)")
+    parser.add_argument(
+        "--runs", type=Path, default=None, help="a run store to make or reuse the runs in (default: a temporary one)"
+    )
     args = parser.parse_args(argv)
     if args.record_bench:
         print(f"docs-tables: {record_bench(args.root)}", file=sys.stderr)
-    with tempfile.TemporaryDirectory(prefix="rafnn-docs-tables-") as runs:
-        worlds = measure_worlds(Path(runs), args.jobs)
+    if args.runs is not None:
+        worlds = measure_worlds(args.runs, args.jobs)
+    else:
+        with tempfile.TemporaryDirectory(prefix="rafnn-docs-tables-") as runs:
+            worlds = measure_worlds(Path(runs), args.jobs)
     stale = []
     for path, text in render_files(args.root, worlds).items():
         if path.read_text(encoding="utf-8") != text:

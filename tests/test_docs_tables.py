@@ -20,9 +20,10 @@ def _blocks(text: str) -> dict[str, str]:
 
 def test_every_file_has_its_generated_blocks() -> None:
     found = {name: set(_blocks((ROOT / name).read_text(encoding="utf-8"))) for name in docs_tables.FILES}
-    assert {"verdicts", "performance"} <= found["README.md"]
+    assert {"verdicts", "population-verdicts", "performance"} <= found["README.md"]
     assert "verdicts" in found["docs/index.md"]
-    assert {"verdicts", "findings-paper", "findings-rig"} <= found["docs/findings.md"]
+    assert {"verdicts", "population-verdicts", "findings-paper", "findings-rig"} <= found["docs/findings.md"]
+    assert {"population-paper", "population-rig"} <= found["docs/findings.md"]
     assert "performance" in found["docs/performance.md"]
 
 
