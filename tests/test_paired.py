@@ -211,7 +211,7 @@ def test_nominal_claim_ties_within_resolution() -> None:
         results[(case, "nn")] = {"convergence_time": 1.04, "window.torque_total_variation": 1040.0}
         results[(case, "pid")] = {"convergence_time": 2.00, "window.torque_total_variation": 2000.0}
     faster, smoother = check_claims(results, ClaimSettings())[:2]
-    assert faster.status == "tie" and faster.holds is None and "within |Δ| ≤ 0.05" in faster.detail
+    assert faster.status == "tie" and faster.holds is None and "within ±0.05" in faster.detail
     assert smoother.status == "tie"
     results[("payload", "nn")] = {"convergence_time": 0.90, "window.torque_total_variation": 900.0}
     faster, smoother = check_claims(results, ClaimSettings())[:2]

@@ -80,6 +80,12 @@ def test_every_gain_set_runs_the_same_plants_and_the_result_is_kept(
     assert pop.population_json(again) == pop.population_json(result)
     pop.run_population(world, cases, size=12, seed=4, store=tmp_path, workers=Workers(1))  # other plants
     assert len(calls) == 15
+    # the key names each run's configuration: its seed (sensor noise, NN centres) too, and the metrics asked
+    plants, gain_set, names = pop.population_plants(cases[0], 2, 3), world.subject, ["convergence_time"]
+    key = pop.population_key(plants, gain_set, 3, names)
+    assert key == pop.population_key(pop.population_plants(cases[0], 2, 3), gain_set, 3, names)
+    assert key != pop.population_key(plants, gain_set, 4, names)
+    assert key != pop.population_key(plants, gain_set, 3, [*names, "window.rms_error"])
 
 
 def test_population_json_carries_every_number(monkeypatch: pytest.MonkeyPatch) -> None:

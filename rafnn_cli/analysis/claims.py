@@ -169,7 +169,7 @@ def _beats_rivals_everywhere(
                 ties.append(f"{case}: {pair} and {rival}'s {values[rival]:.6g} are within {resolution.text()}")
     holds, detail = _verdict(failures, missing, ties)
     if holds:
-        detail = f"{settings.subject} has the lower {metric} on every case (beyond {resolution.text()})"
+        detail = f"{settings.subject} has the lower {metric} on every case, each by more than {resolution.text()}"
     return ClaimResult(name, statement, holds, evidence, detail, tie=holds is None and bool(ties) and not missing)
 
 

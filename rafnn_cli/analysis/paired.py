@@ -79,7 +79,7 @@ class Resolution:
             raise ValueError(f"resolution must be a finite number >= 0, not {self.value!r}")
 
     def text(self) -> str:
-        return f"|Δ| ≤ {self.value:g}" if self.kind == "absolute" else f"relative {self.value:.0%}"
+        return f"±{self.value:g}" if self.kind == "absolute" else f"±{self.value:.0%} (relative)"
 
 
 CONVERGENCE_RESOLUTION = Resolution("absolute", 0.05)
