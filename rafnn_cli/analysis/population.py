@@ -100,16 +100,16 @@ def _world_gain_sets(world: World) -> list[GainSet]:
 @functools.cache
 def code_version() -> str:
     """What a plant's metrics depend on besides its configuration: the simulation, controller and
-    metric sources, and the versions of rafnn and numpy."""
-    from rafnn_cli import __version__, controllers, sim
-    from rafnn_cli.analysis import batch_metrics, metrics
+    metric sources (read as files: nothing is imported or compiled here), rafnn's and numpy's versions."""
+    from rafnn_cli import __version__
 
+    package = Path(__file__).resolve().parents[1]
+    files = [package / "analysis" / "metrics.py", package / "analysis" / "batch_metrics.py"]
+    for folder in ("sim", "controllers"):
+        files += sorted((package / folder).glob("*.py"))
     sources = hashlib.sha256()
-    files = [Path(str(metrics.__file__)), Path(str(batch_metrics.__file__))]
-    for package in (sim, controllers):
-        files += sorted(Path(str(package.__file__)).parent.glob("*.py"))
     for path in files:
-        sources.update(path.name.encode() + b"\0" + path.read_bytes())
+        sources.update(f"{path.parent.name}/{path.name}".encode() + b"\0" + path.read_bytes())
     return f"{CACHE_FORMAT} rafnn {__version__} numpy {np.__version__} sources {sources.hexdigest()}"
 
 
