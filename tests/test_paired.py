@@ -101,7 +101,7 @@ def test_comparison_verdicts_hold_fail_tie() -> None:
     better = paired.compare_paired("x", list(rival - 0.3), list(rival), CONVERGENCE_RESOLUTION, seed=1)
     assert better.verdict == paired.HOLDS and better.wins == 30 and better.p_value < 1e-5
     assert better.text().startswith("holds on 30 of 30 plants (win rate 1.00 [1.00, 1.00], p = ")
-    assert better.text().endswith("; 0 ties, 0 losses)")
+    assert better.text().endswith("; ties 0, losses 0)")
     worse = paired.compare_paired("x", list(rival + 0.3), list(rival), CONVERGENCE_RESOLUTION, seed=1)
     assert worse.verdict == paired.FAILS and worse.losses == 30
     within = paired.compare_paired("x", list(rival + 0.04), list(rival), CONVERGENCE_RESOLUTION, seed=1)

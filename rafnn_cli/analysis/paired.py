@@ -206,7 +206,7 @@ class PairedComparison:
         return (
             f"{head} of {self.plants} plants (win rate {self.win_rate:.2f} "
             f"[{self.win_rate_low:.2f}, {self.win_rate_high:.2f}], p = {self.p_value:.2g}{adjusted}; "
-            f"{self.ties} ties, {self.losses} losses)"
+            f"ties {self.ties}, losses {self.losses})"
         )
 
 

@@ -394,10 +394,11 @@ def world_section(pipeline: ReportPipeline, result: WorldComparison, draw: Draw 
         if spec.case in cases
     ]
     verdicts = _world_verdicts(result)
-    if result.population is not None:  # each comparator set's claim verdicts over the plants, beside the nominal
+    by_set = {}  # each comparator set's claim verdicts over the plants, beside the nominal (None: no population)
+    if result.population is not None:
         by_set = {v.comparator_set: [claim.verdict for claim in v.claims] for v in result.population.verdicts}
-        for verdict in verdicts:
-            verdict["population"] = by_set.get(verdict["comparator_set"])
+    for verdict in verdicts:
+        verdict["population"] = by_set.get(verdict["comparator_set"])
     return {
         "name": world.name,
         "id": f"world-{world.name}",
