@@ -15,7 +15,8 @@ CASES = ("simulation", "payload", "disturbance")
 def headline_numbers(convergence: float, variation: float, ratio: float = 1.0, rms: float = 0.01) -> dict[str, float]:
     return {
         "convergence_time": convergence,
-        "window.torque_total_variation": variation,
+        "window.excess_torque_variation": variation,
+        "disturbance.error_amplitude": variation * 1e-5,
         "ratio.rms_error": ratio,
         "window.rms_error": rms,
     }
@@ -61,7 +62,7 @@ def test_never_converging_is_slower_than_converging() -> None:
 
 def test_rougher_torque_fails_the_smoothness_claim() -> None:
     results = paper_like_results()
-    results[("disturbance", "rafnn")]["window.torque_total_variation"] = 600.0
+    results[("disturbance", "rafnn")]["window.excess_torque_variation"] = 600.0
     claim = check_claims(results)[1]
     assert claim.holds is False
     assert "disturbance" in claim.detail

@@ -30,7 +30,7 @@ def results(metric: str, subject: float, nn: float, pid: float, case_of_change: 
 
 @pytest.mark.parametrize(
     ("claim", "metric"),
-    [(convergence_claim, "convergence_time"), (smoothness_claim, "window.torque_total_variation")],
+    [(convergence_claim, "convergence_time"), (smoothness_claim, "window.excess_torque_variation")],
 )
 @pytest.mark.parametrize(
     ("subject", "nn", "pid", "status"),
@@ -71,7 +71,7 @@ def test_never_converging(subject: float, nn: float, pid: float, holds: bool) ->
 
 def test_a_failure_on_the_first_or_last_case_is_found() -> None:
     for case in (CASES[0], CASES[-1]):
-        result = smoothness_claim(results("window.torque_total_variation", 5.0, 2.0, 3.0, case), SETTINGS)
+        result = smoothness_claim(results("window.excess_torque_variation", 5.0, 2.0, 3.0, case), SETTINGS)
         assert result.holds is False
         assert case in result.detail
 

@@ -125,7 +125,7 @@ def _smoothness(offset: float, noise: float = 0.0, plants: int = 30) -> dict:
     rng = np.random.default_rng(11)
     base = {case: list(rng.uniform(500.0, 2000.0, plants)) for case in CASES}
     shift = {case: [v * (1 + offset + noise * rng.normal()) for v in base[case]] for case in CASES}
-    return _population(base, {"nn": shift, "pid": shift}, "window.torque_total_variation")
+    return _population(base, {"nn": shift, "pid": shift}, "window.excess_torque_variation")
 
 
 def test_population_claim_holds_fails_and_ties() -> None:
@@ -144,7 +144,7 @@ def test_population_claim_holds_fails_and_ties() -> None:
 def test_population_claim_one_rival_lost_on_one_case_fails() -> None:
     population = _smoothness(0.30)
     population[("payload", "pid")] = [
-        {"window.torque_total_variation": r[next(iter(r))] * 0.5} for r in population[("payload", "rafnn")]
+        {"window.excess_torque_variation": r[next(iter(r))] * 0.5} for r in population[("payload", "rafnn")]
     ]
     claim = check_population_claims(population, ClaimSettings(), seed=1)[1]
     assert claim.verdict == "fails"
@@ -168,7 +168,7 @@ def test_stopped_run_loses_every_comparison() -> None:
     population = _smoothness(-0.30)  # the rivals are smoother ...
     for case in CASES:  # ... but every rival run stopped (NaN metrics)
         for rival in ("nn", "pid"):
-            population[(case, rival)] = [{"window.torque_total_variation": math.nan}] * 30
+            population[(case, rival)] = [{"window.excess_torque_variation": math.nan}] * 30
     claim = check_population_claims(population, ClaimSettings(), seed=1)[1]
     assert claim.verdict == "holds" and all(c.wins == 30 for c in claim.comparisons)
 
@@ -182,7 +182,7 @@ def _disturbance_population(subject_ratio: float, victim_ratio: float, amplitude
         population[("disturbance", controller)] = [
             {
                 "window.rms_error": float(b * ratio * rng.uniform(0.95, 1.05)),
-                "window.torque_total_variation": amplitude * 1e-3,
+                "disturbance.error_amplitude": amplitude * 1e-3,
             }
             for b in base
         ]
@@ -193,7 +193,7 @@ def test_population_disturbance_claim_parts() -> None:
     settings = ClaimSettings(
         cases=("simulation", "disturbance"),
         disturbance_reference_case="simulation",
-        amplitude_metric="window.torque_total_variation",  # a stand-in amplitude column
+        amplitude_metric="disturbance.error_amplitude",
     )
     holds = check_population_claims(_disturbance_population(1.1, 5.0, 3.0), settings, seed=1)[2]
     assert holds.verdict == "holds", holds.detail
@@ -207,15 +207,15 @@ def test_population_disturbance_claim_parts() -> None:
 def test_nominal_claim_ties_within_resolution() -> None:
     results = {}
     for case in CASES:
-        results[(case, "rafnn")] = {"convergence_time": 1.00, "window.torque_total_variation": 1000.0}
-        results[(case, "nn")] = {"convergence_time": 1.04, "window.torque_total_variation": 1040.0}
-        results[(case, "pid")] = {"convergence_time": 2.00, "window.torque_total_variation": 2000.0}
+        results[(case, "rafnn")] = {"convergence_time": 1.00, "window.excess_torque_variation": 1000.0}
+        results[(case, "nn")] = {"convergence_time": 1.04, "window.excess_torque_variation": 1040.0}
+        results[(case, "pid")] = {"convergence_time": 2.00, "window.excess_torque_variation": 2000.0}
     faster, smoother = check_claims(results, ClaimSettings())[:2]
     assert faster.status == "tie" and faster.holds is None and "within ±0.05" in faster.detail
     assert smoother.status == "tie"
-    results[("payload", "nn")] = {"convergence_time": 0.90, "window.torque_total_variation": 900.0}
+    results[("payload", "nn")] = {"convergence_time": 0.90, "window.excess_torque_variation": 900.0}
     faster, smoother = check_claims(results, ClaimSettings())[:2]
     assert faster.status == "fails" and smoother.status == "fails"
     for case in CASES:
-        results[(case, "nn")] = {"convergence_time": 1.10, "window.torque_total_variation": 1100.0}
+        results[(case, "nn")] = {"convergence_time": 1.10, "window.excess_torque_variation": 1100.0}
     assert [c.status for c in check_claims(results, ClaimSettings())[:2]] == ["holds", "holds"]

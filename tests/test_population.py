@@ -45,7 +45,8 @@ def _fake_measure(calls: list[tuple[str, str, list]]):
             metrics.append(
                 {
                     "convergence_time": factor * mass / 10,
-                    "window.torque_total_variation": factor * mass * 100,
+                    "window.excess_torque_variation": factor * mass * 100,
+                    "disturbance.error_amplitude": factor * mass * 1e-4,
                     "window.rms_error": 0.01 * mass * (1.0 if gain_set.controller != "pid" else 4.0),
                 }
             )

@@ -56,11 +56,11 @@ class ClaimSettings:
     cases: tuple[str, ...] = ("simulation", "payload", "disturbance")
     disturbance_case: str = "disturbance"
     convergence_metric: str = "convergence_time"
-    smoothness_metric: str = "window.torque_total_variation"
+    smoothness_metric: str = "window.excess_torque_variation"
     disturbance_metric: str = "ratio.rms_error"
     disturbance_reference_case: str | None = None
     reference_metric: str = "window.rms_error"
-    amplitude_metric: str | None = None
+    amplitude_metric: str | None = "disturbance.error_amplitude"
     convergence_resolution: Resolution = paired.CONVERGENCE_RESOLUTION
     smoothness_resolution: Resolution = paired.RELATIVE_RESOLUTION
     amplitude_resolution: Resolution = paired.RELATIVE_RESOLUTION
