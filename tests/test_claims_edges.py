@@ -16,6 +16,7 @@ from rafnn_cli.analysis.claims import ClaimSettings, convergence_claim, disturba
 
 CASES = ("simulation", "payload", "disturbance")
 SETTINGS = ClaimSettings()  # subject rafnn, rivals nn and pid, victim pid, slightly ≤ 1.5, seriously ≥ 3
+RATIO_ONLY = ClaimSettings(amplitude_metric=None)  # claim 3's ratio rule alone (no paired amplitude part)
 
 
 def results(metric: str, subject: float, nn: float, pid: float, case_of_change: str = "payload") -> dict:
@@ -94,7 +95,7 @@ def ratios(rafnn: float, pid: float) -> dict:
     ],
 )
 def test_disturbance_bounds_are_inclusive(rafnn: float, pid: float, holds: bool) -> None:
-    result = disturbance_claim(ratios(rafnn, pid), SETTINGS)
+    result = disturbance_claim(ratios(rafnn, pid), RATIO_ONLY)
     assert result.holds is holds, result.detail
 
 
@@ -102,7 +103,7 @@ def test_disturbance_against_the_undisturbed_case_divides_the_right_way() -> Non
     """ratio = window.rms_error on the disturbance case / the same on the simulation case: rafnn
     0.012 / 0.01 = 1.2 (≤ 1.5), pid 0.05 / 0.01 = 5 (≥ 3): holds. Inverted (0.01 / 0.012 = 0.83 and
     0.2) it would fail on pid."""
-    settings = ClaimSettings(disturbance_reference_case="simulation")
+    settings = ClaimSettings(disturbance_reference_case="simulation", amplitude_metric=None)
     table = {
         ("disturbance", "rafnn"): {"window.rms_error": 0.012},
         ("simulation", "rafnn"): {"window.rms_error": 0.01},
@@ -123,13 +124,29 @@ def test_disturbance_against_the_undisturbed_case_divides_the_right_way() -> Non
 def test_the_disturbance_claim_says_what_its_ratio_is() -> None:
     """The statement and the evidence name the ratio: the disturbance metric on the disturbance
     case, or, with a reference case, the reference metric on the two cases, disturbed over undisturbed."""
-    alone = disturbance_claim(ratios(1.0, 5.0), SETTINGS)
+    alone = disturbance_claim(ratios(1.0, 5.0), RATIO_ONLY)
     assert alone.evidence[0].metric == "ratio.rms_error on disturbance"
     assert alone.statement.endswith("ratio = ratio.rms_error on disturbance.")
-    settings = ClaimSettings(disturbance_reference_case="simulation")
+    settings = ClaimSettings(disturbance_reference_case="simulation", amplitude_metric=None)
     table = {
         (case, name): {"window.rms_error": 0.01} for case in ("disturbance", "simulation") for name in ("rafnn", "pid")
     }
     against = disturbance_claim(table, settings)
     assert against.evidence[0].metric == "window.rms_error on disturbance / window.rms_error on simulation"
     assert against.statement.endswith("ratio = window.rms_error on disturbance / window.rms_error on simulation.")
+
+
+@pytest.mark.parametrize(
+    ("rafnn", "pid", "status"),
+    [(0.001, 0.01, "holds"), (0.01, 0.001, "fails"), (0.0100, 0.0104, "tie"), (0.001, math.nan, "not evaluated")],
+)
+def test_the_disturbance_claims_paired_amplitude_part(rafnn: float, pid: float, status: str) -> None:
+    """Claim 3's ratio rule holds here (1.0 and 5.0); its paired part is RAFNN's
+    disturbance.error_amplitude below PID's beyond a relative 5 % (NaN: not measured)."""
+    table = ratios(1.0, 5.0)
+    table[("disturbance", "rafnn")]["disturbance.error_amplitude"] = rafnn
+    if not math.isnan(pid):
+        table[("disturbance", "pid")]["disturbance.error_amplitude"] = pid
+    result = disturbance_claim(table, SETTINGS)
+    assert result.status == status, result.detail
+    assert result.statement.endswith("and rafnn's disturbance.error_amplitude is below pid's.")
