@@ -155,10 +155,23 @@ def _kept(runs: PlantRuns) -> PlantRuns:
     return runs
 
 
-def _run_plant(plant: Case, gain_set: GainSet, seed: int) -> tuple[str, dict[str, float]]:
-    """One plant run in a worker (a continuous case: the single-run path of batch_headline)."""
-    runs = _measure([plant], gain_set, seed, jobs=1)
-    return runs.statuses[0], runs.metrics[0]
+def _simulate_plant(plant: Case, gain_set: GainSet, seed: int) -> Any:
+    """One continuous plant run in a worker: the simulation only (no polars in a forked worker)."""
+    from rafnn_cli import runner
+    from rafnn_cli.sim.loop import run_closed_loop
+
+    request = runner.RunRequest(plant, gain_set, seed)
+    return run_closed_loop(plant.spec, runner.controller_kernel(request, runner.build_controller(gain_set)), seed)
+
+
+def _measure_run(run: Any, plant: Case) -> tuple[str, dict[str, float]]:
+    """A continuous run's headline metrics, here (as the single-run path of ``batch_headline``)."""
+    from rafnn_cli.analysis.metrics import compute_available, run_metrics_frame
+
+    settings = metrics_settings(plant)
+    names = headline_names(settings)
+    values = compute_available(run_metrics_frame(run, plant.spec), settings, names) if run.completed else {}
+    return run.status, {name: float(values.get(name, math.nan)) for name in names}  # type: ignore[arg-type]
 
 
 def _measure(plants: Sequence[Case], gain_set: GainSet, seed: int, *, jobs: int | None) -> PlantRuns:
@@ -186,11 +199,12 @@ def _measure(plants: Sequence[Case], gain_set: GainSet, seed: int, *, jobs: int 
 
 
 def _continuous_runs(plants: Sequence[Case], gain_set: GainSet, seed: int, workers: Workers) -> Callable[[], PlantRuns]:
-    """Hand every continuous plant run to ``workers``; the returned call collects them in order."""
-    futures = [workers.submit(_run_plant, plant, gain_set, seed + i) for i, plant in enumerate(plants)]
+    """Hand every continuous plant run to ``workers``; the returned call collects them in order and
+    measures each here (polars is never used in a worker)."""
+    futures = [workers.submit(_simulate_plant, plant, gain_set, seed + i) for i, plant in enumerate(plants)]
 
     def collect() -> PlantRuns:
-        done = [future.result() for future in futures]
+        done = [_measure_run(future.result(), plant) for future, plant in zip(futures, plants, strict=True)]
         return PlantRuns(plants[0].name, gain_set.controller, gain_set.name, [d[0] for d in done], [d[1] for d in done])
 
     return collect
