@@ -99,8 +99,18 @@ def _results(subject: dict[str, float], rival: dict[str, float], pid_ratio: floa
     return results
 
 
-GOOD = {"convergence_time": 0.5, "window.torque_total_variation": 100.0, "window.rms_error": 0.01}
-BAD = {"convergence_time": 3.0, "window.torque_total_variation": 1e4, "window.rms_error": 0.02}
+GOOD = {
+    "convergence_time": 0.5,
+    "window.excess_torque_variation": 100.0,
+    "window.rms_error": 0.01,
+    "disturbance.error_amplitude": 0.001,
+}
+BAD = {
+    "convergence_time": 3.0,
+    "window.excess_torque_variation": 1e4,
+    "window.rms_error": 0.02,
+    "disturbance.error_amplitude": 0.01,
+}
 
 
 def test_verdicts_come_from_the_metrics_constructed_to_hold_and_to_fail() -> None:

@@ -77,6 +77,7 @@ class ReportPipeline:
     proof: ProofStudy | None = None  # the stability argument's quantities, per world
     ablation: DeadzoneAblation | None = None  # the dead-zone compensation ablation, per world
     sweep: StiffnessSweep | None = None  # the comparator-stiffness sweep, per world
+    population: PopulationStudy | None = None  # the claims over paired plants, per world
 
 
 def pipeline_path(value: str) -> Path:
@@ -189,6 +190,20 @@ class ParametersTable(Table, frozen=True, kw_only=True):
     gain_sets: Annotated[tuple[str, ...], Meta(min_length=1)]
 
 
+class PopulationTable(Table, frozen=True, kw_only=True):
+    """``[report.population]``: each world's claims over this many paired plants (docs/metrics.md,
+    "Verdicts over populations"), drawn with the report's seed unless ``seed`` is given."""
+
+    size: Annotated[int, Meta(ge=2, le=1000)] = 30
+    seed: Seed | None = None
+
+
+@dataclass(frozen=True)
+class PopulationStudy:
+    size: int
+    seed: int
+
+
 class ReportTable(Table, frozen=True, kw_only=True):
     """``[report]``."""
 
@@ -206,6 +221,7 @@ class ReportTable(Table, frozen=True, kw_only=True):
     proof: ProofTable | None = None
     deadzone_ablation: AblationTable | None = None
     sweep: SweepTable | None = None
+    population: PopulationTable | None = None
 
 
 class PipelineFile(Table, frozen=True, kw_only=True):
@@ -284,6 +300,7 @@ def load_pipeline(value: str = DEFAULT_PIPELINE, control_rate: float | str | Non
         proof=_proof(head, where),
         ablation=_ablation(head, where),
         sweep=_sweep(head, where),
+        population=_population(head, where),
         parameter_sets=tuple(
             _gain_set(f"{where}parameters.gain_sets", "rafnn", name)
             for name in (head.parameters.gain_sets if head.parameters is not None else ())
@@ -364,6 +381,16 @@ def _sweep(head: ReportTable, where: str) -> StiffnessSweep | None:
             f"{table.smoothness!r} is not a headline metric ({', '.join(HEADLINE_METRICS)})",
         )
     return StiffnessSweep(tuple(float(f) for f in factors), table.smoothness)
+
+
+def _population(head: ReportTable, where: str) -> PopulationStudy | None:
+    """``[report.population]``: judged per world, so it needs worlds."""
+    if head.population is None:
+        return None
+    if not head.worlds:
+        raise InputError(f"{where}population", "needs worlds (report.worlds): the claims are judged per world")
+    seed = head.seed if head.population.seed is None else head.population.seed
+    return PopulationStudy(head.population.size, seed)
 
 
 def _adaptation_controller(table: AdaptationTable, gain_sets: Mapping[str, GainSet], where: str) -> str | None:
