@@ -224,3 +224,15 @@ def test_a_fixed_joint_joins_its_link_to_the_one_before(tmp_path: Path) -> None:
     np.testing.assert_allclose(model.com[0], [0.0, 0.0, -1.0])
     # each 0.1 about its own centre, plus 1 kg at 0.5 m from the joint body's centre (x and y axes)
     np.testing.assert_allclose(np.diag(model.inertia[0]), [0.7, 0.7, 0.2])
+
+
+def test_forward_dynamics_solves_the_equation_of_motion(paper_urdf: Path) -> None:
+    """q̈ of the Cholesky solve satisfies M q̈ = τ − C q̇ − g to rounding, at random states."""
+    model = read_urdf_chain(paper_urdf, gravity=(0.0, 0.0, -9.8))
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        q, qd, tau = rng.uniform(-np.pi, np.pi, 3), rng.normal(0.0, 3.0, 3), rng.normal(0.0, 50.0, 3)
+        values = _kernels(model, q, qd, tau)
+        np.testing.assert_allclose(
+            values["M"] @ values["qdd"], tau - values["C qd"] - values["g"], rtol=1e-12, atol=1e-9
+        )

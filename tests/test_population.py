@@ -65,12 +65,12 @@ def test_every_gain_set_runs_the_same_plants_and_the_result_is_kept(
     monkeypatch.setattr(pop, "_measure", _fake_measure(calls))
     result = pop.run_population(world, cases, size=12, seed=3, store=tmp_path, workers=Workers(1))
     gain_sets = {name for _, name, _ in calls}
-    assert gain_sets == {"rig-1khz", "matched-1khz", "matched", "default"}
+    assert gain_sets == {"rig-1khz", "linear-part-1khz", "linear-part", "default"}
     for case in CASES:
         plants = [specs for name, _, specs in calls if name == case]
         assert len(plants) == 5 and all(p == plants[0] for p in plants)  # paired
     assert not result.reused
-    assert [v.comparator_set for v in result.verdicts] == ["matched", "tuned"]
+    assert [v.comparator_set for v in result.verdicts] == ["linear-part", "tuned"]
     assert [c.verdict for c in result.verdicts[0].claims][:2] == ["holds", "holds"]
     summary = result.summaries[("simulation", "rafnn", "rig-1khz")]["convergence_time"]
     assert summary.count == 12 and summary.mean_low < summary.mean < summary.mean_high
@@ -102,7 +102,7 @@ def test_population_json_carries_every_number(monkeypatch: pytest.MonkeyPatch) -
     run = document["runs"][0]
     assert run["stopped"] == 1 and run["plants"][0]["convergence_time"] == "nan"
     assert set(run["summary"]["convergence_time"]) == {"mean", "mean_ci", "interval", "count", "stopped"}
-    claim = document["verdict"]["matched"]["claims"][0]
+    claim = document["verdict"]["linear-part"]["claims"][0]
     assert claim["verdict"] in ("holds", "fails", "tie")
     comparison = claim["comparisons"][0]
     assert set(comparison) == {
@@ -110,7 +110,7 @@ def test_population_json_carries_every_number(monkeypatch: pytest.MonkeyPatch) -
         "p_value", "p_holm", "resolution",
     }  # fmt: skip
     assert comparison["resolution"] == {"kind": "absolute", "value": 0.05}
-    assert [p["label"] for p in document["verdict"]["matched"]["claims"][2]["proportions"]] == [
+    assert [p["label"] for p in document["verdict"]["linear-part"]["claims"][2]["proportions"]] == [
         "rafnn ratio ≤ 1.5",
         "pid ratio ≥ 3",
     ]
@@ -128,14 +128,14 @@ def test_compare_samples_gives_each_world_its_population(tmp_path: Path) -> None
     assert {(r["case"], r["gain_set"]) for r in population["runs"]} == {
         (case, name)
         for case in ("simulation", "disturbance")
-        for name in ("rig-1khz", "matched-1khz", "matched", "default")
+        for name in ("rig-1khz", "linear-part-1khz", "linear-part", "default")
     }
     assert all(len(r["plants"]) == 2 for r in population["runs"])
-    assert set(population["verdict"]) == {"matched", "tuned"}
+    assert set(population["verdict"]) == {"linear-part", "tuned"}
     text = invoke(*args[:-2])
     assert text.exit_code == 0, text.stderr
     assert "rig world over 2 paired plants" in text.stdout
-    assert "rig world against the matched comparators" in text.stdout
+    assert "rig world against the linear-part comparators" in text.stdout
     assert list((tmp_path / "runs" / "worlds" / "population").glob("*.json"))
 
 
