@@ -36,7 +36,7 @@ from rafnn_cli.config import Case, GainSet
 
 if TYPE_CHECKING:
     from rafnn_cli._workers import Workers
-    from rafnn_cli.analysis.worlds import World
+    from rafnn_cli.analysis.worlds import World, WorldComparison
 
 Progress = Callable[[str], None]
 CACHE_FORMAT = "rafnn.population-cache/1"
@@ -374,3 +374,34 @@ def verdict_counts(claims: Sequence[PopulationClaim]) -> Mapping[str, int]:
     for claim in claims:
         counts[claim.verdict] = counts.get(claim.verdict, 0) + 1
     return counts
+
+
+def with_populations(
+    world_results: Sequence[WorldComparison],
+    *,
+    size: int,
+    seed: int,
+    runs: Path,
+    workers: Workers,
+    jobs: int | None = None,
+    progress: Progress | None = None,
+) -> list[WorldComparison]:
+    """Each world with its claims over ``size`` paired plants (kept under ``runs/worlds/population``)."""
+    from rafnn_cli.analysis.worlds import with_population
+
+    return [
+        with_population(
+            result,
+            run_population(
+                result.world,
+                result.cases,
+                size=size,
+                seed=seed,
+                store=runs / "worlds",
+                workers=workers,
+                jobs=jobs,
+                progress=progress,
+            ),
+        )
+        for result in world_results
+    ]

@@ -84,7 +84,11 @@ def compare(
         )
         swept = [pending.result(progress) for pending in sweeps]
         if samples > 0:  # each world's claims over a paired population of plants
-            world_results = _with_populations(world_results, samples, seed, runs, jobs, workers, progress)
+            from rafnn_cli.analysis.population import with_populations
+
+            world_results = with_populations(
+                world_results, size=samples, seed=seed, runs=runs, workers=workers, jobs=jobs, progress=progress
+            )
     if inputs.tuned_folder is not None:  # the tuned trio in each world, its verdict beside the world's own
         world_results = _with_equal_budget(
             inputs.tuned_folder, world_results, inputs.case_names, seed, runs, inputs.overrides, force, progress
@@ -401,37 +405,6 @@ def _compare_failed(
         warn("claims: not every claim of the paper holds (--require-claims)")
         failed = True
     return failed
-
-
-def _with_populations(
-    world_results: list[WorldComparison],
-    samples: int,
-    seed: int,
-    runs: Path,
-    jobs: int | None,
-    workers: Workers,
-    progress: Progress,
-) -> list[WorldComparison]:
-    """Each world with its claims over ``samples`` paired plants (kept under ``runs/worlds/population``)."""
-    from rafnn_cli.analysis.population import run_population
-    from rafnn_cli.analysis.worlds import with_population
-
-    return [
-        with_population(
-            result,
-            run_population(
-                result.world,
-                result.cases,
-                size=samples,
-                seed=seed,
-                store=runs / "worlds",
-                workers=workers,
-                jobs=jobs,
-                progress=progress,
-            ),
-        )
-        for result in world_results
-    ]
 
 
 def _with_equal_budget(

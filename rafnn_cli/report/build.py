@@ -44,7 +44,7 @@ if TYPE_CHECKING:
     from rafnn_cli.analysis.sweep import WorldSweep
     from rafnn_cli.analysis.worlds import World, WorldComparison
     from rafnn_cli.config import Case
-    from rafnn_cli.report.pipeline import PopulationStudy, ReportPipeline, TrackingFigure
+    from rafnn_cli.report.pipeline import ReportPipeline, TrackingFigure
     from rafnn_cli.report.rate_study import PendingRates, RateResult
     from rafnn_cli.report.tuning_folder import TuningStudy
     from rafnn_cli.runner import Shard, ShardTally
@@ -1175,7 +1175,16 @@ def _report_runs(
         if draw is not None:
             world_section(pipeline, world_results[-1], draw)
     if pipeline.population is not None:
-        world_results = _with_populations(pipeline.population, world_results, runs, workers, progress)
+        from rafnn_cli.analysis.population import with_populations
+
+        world_results = with_populations(
+            world_results,
+            size=pipeline.population.size,
+            seed=pipeline.population.seed,
+            runs=runs,
+            workers=workers,
+            progress=progress,
+        )
     long_runs = {name: made.records(progress=progress)[0] for name, made in long_pending.items()}
     if draw is not None:
         proof_section(pipeline, world_results, long_runs, draw)
@@ -1318,34 +1327,6 @@ def run_report_shard(options: ReportOptions, shard: Shard, progress: Progress | 
         if progress:
             progress(f"shard {shard}: waiting for its runs")
         return started.tally(shard, inputs.runs)
-
-
-def _with_populations(
-    study: PopulationStudy,
-    world_results: Sequence[WorldComparison],
-    runs: Path,
-    workers: Workers,
-    progress: Progress | None,
-) -> list[WorldComparison]:
-    """Each world with its claims over ``study.size`` paired plants (kept under ``runs/worlds/population``)."""
-    from rafnn_cli.analysis.population import run_population
-    from rafnn_cli.analysis.worlds import with_population
-
-    return [
-        with_population(
-            result,
-            run_population(
-                result.world,
-                result.cases,
-                size=study.size,
-                seed=study.seed,
-                store=runs / "worlds",
-                workers=workers,
-                progress=progress,
-            ),
-        )
-        for result in world_results
-    ]
 
 
 def _start_ablation(
