@@ -27,7 +27,7 @@ from rafnn_cli.analysis.metrics import MetricsSettings, compute_available, headl
 from rafnn_cli.case_tables import CLAIMS_DEFAULTS
 from rafnn_cli.config import Case, GainSet, Perturbation, with_spec
 from rafnn_cli.errors import InputError, print_warning
-from rafnn_cli.sim.specs import SensorModel, triple
+from rafnn_cli.sim.specs import SensorModel, planar_arm, triple
 
 Progress = Callable[[str], None]
 
@@ -435,7 +435,7 @@ def perturbed_case(case: Case, perturbation: Perturbation, rng: np.random.Genera
     def draw(bounds: tuple[float, float]) -> float:
         return float(rng.uniform(bounds[0], bounds[1]))
 
-    arm = case.spec.arm
+    arm = planar_arm(case.spec.arm, "the perturbed population")
     base_masses = np.asarray(arm.masses) - np.asarray(case.payload)
     payload = draw(perturbation.payload) if perturbation.payload is not None else None
     masses = base_masses * draw(perturbation.mass_scale) + (

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from rafnn_cli.sim.specs import SimulationSpec
+from rafnn_cli.sim.specs import SimulationSpec, planar_arm
 
 if TYPE_CHECKING:
     from rafnn_cli.logs._record_layout import MessageTemplate, Streams
@@ -53,7 +53,8 @@ class ArmModel:
 
 def arm_model(spec: SimulationSpec, name: str = "arm") -> ArmModel:
     """The arm a simulation ran (its lengths and masses, payload included) for the log."""
-    return ArmModel(name, tuple(spec.joint_names), tuple(spec.arm.lengths), tuple(spec.arm.masses))
+    planar = planar_arm(spec.arm, "the planar arm's log model")
+    return ArmModel(name, tuple(spec.joint_names), tuple(planar.lengths), tuple(planar.masses))
 
 
 def tip_positions(lengths: Sequence[float], q: np.ndarray) -> np.ndarray:

@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 from rafnn_cli.config import Case
+from rafnn_cli.sim.specs import planar_arm
 
 DISPLAY_NAMES = {"tau0": "τ0", "d_e": "d_e"}
 METHOD_NAMES = {"ros34pw2": "ROS34PW2", "rosenbrock23": "Rosenbrock 2(3)", "dopri5": "DOPRI5"}
@@ -71,7 +72,7 @@ def _disturbance_text(case: Case, injected: bool) -> str:
 def block_labels(case: Case, controllers: Sequence[str], diagram_id: str) -> BlockLabels:
     """The labels of ``case``'s loop; ``controllers`` are the names shown in the controller block."""
     spec = case.spec
-    arm = spec.arm
+    arm = planar_arm(spec.arm, "the block diagram")
     reference = spec.reference
     amplitude = _numbers(reference.amplitude)
     frequency = _numbers(reference.frequency)
@@ -123,7 +124,7 @@ def world_block_labels(cases: Sequence[Case], controllers: Sequence[str], diagra
     if not cases:
         raise ValueError("world_block_labels needs at least one case")
     labels = block_labels(cases[0], controllers, diagram_id)
-    base = cases[0].spec.arm
+    base = planar_arm(cases[0].spec.arm, "the block diagram")
     masses = f"m = {_numbers(base.masses, 'kg')}" if not any(cases[0].payload) else labels.masses
     masses += "".join(f"; + {_numbers(c.payload, 'kg')} ({c.name})" for c in cases[1:] if any(c.payload))
     injected = [

@@ -34,6 +34,7 @@ from rafnn_cli._workers import Workers
 from rafnn_cli.analysis.text import column_title, format_number
 from rafnn_cli.errors import InputError
 from rafnn_cli.report import figures
+from rafnn_cli.sim.specs import planar_arm
 
 if TYPE_CHECKING:
     import jinja2
@@ -566,7 +567,7 @@ def _proof_trace(frame: pl.DataFrame, lambda1: np.ndarray, case: Case) -> figure
         _stack(frame, "error_position_", joints),
         _stack(frame, "error_velocity_", joints),
         lambda1,
-        case.spec.arm,
+        planar_arm(case.spec.arm, "the Lyapunov function V1"),
     )
     share_time, share = rising_share(lyapunov, max(0.5, float(time_values[-1] - time_values[0]) / 60))
     from rafnn_cli.report.proof import ADAPTATION_PANELS as panels

@@ -47,7 +47,7 @@ from rafnn_cli.sim import arm
 from rafnn_cli.sim.loop import _NoiseStreams
 from rafnn_cli.sim.sampled import O_APPLIED, O_DESIRED, O_POSITION, O_REF_POSITION, OUTPUTS, _run_periods
 from rafnn_cli.sim.signals import disturbance_table, sample_sine_reference, sine_table
-from rafnn_cli.sim.specs import STATUS_COMPLETED, STATUS_TEXT, SimulationSpec
+from rafnn_cli.sim.specs import STATUS_COMPLETED, STATUS_TEXT, SimulationSpec, planar_arm
 
 SUMMARY_NAMES = (
     "rms_error",
@@ -371,7 +371,7 @@ def _run_chunk(configs: Sequence[BatchConfig], windows: Windows) -> tuple[np.nda
         np.stack([c.controller.gains for c in configs]),
         kernel0.layout,
         np.stack([c.controller.initial_state for c in configs]),
-        np.stack([arm.plant_vector(c.spec.arm) for c in configs]),
+        np.stack([arm.plant_vector(planar_arm(c.spec.arm, "the batch")) for c in configs]),
         np.array([c.spec.initial_position for c in configs], dtype=np.float64).reshape(size, n),
         np.array([c.spec.initial_velocity for c in configs], dtype=np.float64).reshape(size, n),
         np.stack([sine_table(c.spec.reference) for c in configs]),

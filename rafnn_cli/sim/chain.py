@@ -20,55 +20,10 @@ frame i − 1 (frame 0 is the base).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numba import njit
 
-
-@dataclass(frozen=True)
-class SerialChain:
-    """The arrays of an n-joint revolute chain (see the module docstring for the frames).
-
-    rotation (n, 3, 3), translation (n, 3): joint i's frame in joint i − 1's at q = 0;
-    axis (n, 3): the unit axis in joint i's frame; mass (n,) [kg]; com (n, 3) [m] in joint i's
-    frame; inertia (n, 3, 3) [kg m²] about the centre of mass, in joint i's frame;
-    gravity (3,) [m/s²] in the base frame (e.g. (0, 0, −9.81)).
-    """
-
-    joint_names: tuple[str, ...]
-    rotation: np.ndarray
-    translation: np.ndarray
-    axis: np.ndarray
-    mass: np.ndarray
-    com: np.ndarray
-    inertia: np.ndarray
-    gravity: np.ndarray
-
-    def __post_init__(self) -> None:
-        n = len(self.joint_names)
-        shapes = {
-            "rotation": (n, 3, 3),
-            "translation": (n, 3),
-            "axis": (n, 3),
-            "mass": (n,),
-            "com": (n, 3),
-            "inertia": (n, 3, 3),
-            "gravity": (3,),
-        }
-        for name, shape in shapes.items():
-            value = np.ascontiguousarray(getattr(self, name), dtype=np.float64)
-            if value.shape != shape:
-                raise ValueError(f"SerialChain.{name} has shape {value.shape}, expected {shape}")
-            object.__setattr__(self, name, value)
-
-    @property
-    def n_joints(self) -> int:
-        return len(self.joint_names)
-
-    def arrays(self) -> tuple[np.ndarray, ...]:
-        """The arguments the kernels take, in their order."""
-        return (self.rotation, self.translation, self.axis, self.mass, self.com, self.inertia, self.gravity)
+from rafnn_cli.sim.specs import SerialChain as SerialChain  # re-exported: the chain's arrays
 
 
 @njit(cache=True, inline="always")

@@ -31,7 +31,7 @@ from numba import njit
 
 from rafnn_cli.sim import arm
 from rafnn_cli.sim.signals import disturbance_table, external_torque_mean_reusing, reference_into, sine_table
-from rafnn_cli.sim.specs import SimulationSpec
+from rafnn_cli.sim.specs import SimulationSpec, planar_arm
 
 GAUSS_NODES = 3
 """Gauss–Legendre nodes per log period for the smooth part of τ*."""
@@ -107,7 +107,7 @@ def ideal_torque_over(spec: SimulationSpec, edges: np.ndarray) -> np.ndarray:
     _ideal_means(
         edges,
         sine_table(spec.reference),
-        arm.plant_vector(spec.arm),
+        arm.plant_vector(planar_arm(spec.arm, "the ideal torque")),
         disturbance_table(spec.disturbances, arm.N_JOINTS),
         np.ascontiguousarray(nodes),
         np.ascontiguousarray(weights),

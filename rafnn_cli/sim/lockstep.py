@@ -59,7 +59,7 @@ from rafnn_cli.sim.continuous import (
 )
 from rafnn_cli.sim.loop import _NoiseStreams
 from rafnn_cli.sim.signals import disturbance_table, sample_sine_reference, sine_table
-from rafnn_cli.sim.specs import STATUS_COMPLETED, STATUS_NON_FINITE, STATUS_STEP_TOO_SMALL
+from rafnn_cli.sim.specs import STATUS_COMPLETED, STATUS_NON_FINITE, STATUS_STEP_TOO_SMALL, planar_arm
 
 # per-member counts written by the kernel (float64 columns of ``out_counts``)
 C_ACCEPTED, C_REJECTED, C_EVALUATIONS, C_MIN_STEP, C_FAILURE_TIME, C_LARGEST_ERROR = range(6)
@@ -407,7 +407,7 @@ def simulate_lane(configs: Sequence[BatchConfig]) -> LaneRuns:
         kernel0.layout,
         states,
         n_int,
-        np.stack([arm.plant_vector(c.spec.arm) for c in configs]),
+        np.stack([arm.plant_vector(planar_arm(c.spec.arm, "the lockstep lanes")) for c in configs]),
         ys,
         n_log,
         float(spec0.log_period),

@@ -62,6 +62,7 @@ from rafnn_cli.sim.specs import (
     Run,
     SensorModel,
     SimulationSpec,
+    planar_arm,
 )
 from rafnn_cli.sim.specs import Disturbance as Disturbance  # re-exported: callers use loop.Disturbance
 from rafnn_cli.sim.specs import SineReference as SineReference  # re-exported: callers use loop.SineReference
@@ -125,7 +126,7 @@ class _Engine:
         self.status = STATUS_COMPLETED
         self.failure_time: float | None = None
         self.state = controller.initial_state.copy()
-        self.plant = arm.plant_vector(spec.arm)
+        self.plant = arm.plant_vector(planar_arm(spec.arm, "the sampled and continuous loops"))
         self.reference = sine_table(spec.reference)
         self.table = disturbance_table(spec.disturbances, n_joints)
         self.noise = _NoiseStreams(spec.sensor, n_joints, seed)

@@ -81,6 +81,115 @@ class ArmParameters:
 
 
 @dataclass(frozen=True)
+class SerialChain:
+    """The arrays of an n-joint revolute chain (see the module docstring for the frames).
+
+    rotation (n, 3, 3), translation (n, 3): joint i's frame in joint i − 1's at q = 0;
+    axis (n, 3): the unit axis in joint i's frame; mass (n,) [kg]; com (n, 3) [m] in joint i's
+    frame; inertia (n, 3, 3) [kg m²] about the centre of mass, in joint i's frame;
+    gravity (3,) [m/s²] in the base frame (e.g. (0, 0, −9.81)).
+    """
+
+    joint_names: tuple[str, ...]
+    rotation: np.ndarray
+    translation: np.ndarray
+    axis: np.ndarray
+    mass: np.ndarray
+    com: np.ndarray
+    inertia: np.ndarray
+    gravity: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = len(self.joint_names)
+        shapes = {
+            "rotation": (n, 3, 3),
+            "translation": (n, 3),
+            "axis": (n, 3),
+            "mass": (n,),
+            "com": (n, 3),
+            "inertia": (n, 3, 3),
+            "gravity": (3,),
+        }
+        for name, shape in shapes.items():
+            value = np.ascontiguousarray(getattr(self, name), dtype=np.float64)
+            if value.shape != shape:
+                raise ValueError(f"SerialChain.{name} has shape {value.shape}, expected {shape}")
+            object.__setattr__(self, name, value)
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_names)
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """The arguments the kernels take, in their order."""
+        return (self.rotation, self.translation, self.axis, self.mass, self.com, self.inertia, self.gravity)
+
+    def with_point_mass(self, link: int, mass: float, point: Iterable[float]) -> SerialChain:
+        """The same chain with a point mass of ``mass`` kg fixed to link ``link`` at ``point`` [m]
+        (in joint ``link``'s frame): the link's mass, centre of mass and inertia about it combined
+        by the parallel-axis theorem."""
+        at = np.asarray(tuple(point), dtype=np.float64)
+        masses, coms, inertias = self.mass.copy(), self.com.copy(), self.inertia.copy()
+        old_mass, old_com = masses[link], coms[link]
+        total = old_mass + mass
+        if total > 0.0:
+            com = (old_mass * old_com + mass * at) / total
+            inertia = inertias[link] + _point_inertia(old_mass, old_com - com) + _point_inertia(mass, at - com)
+            masses[link], coms[link], inertias[link] = total, com, inertia
+        return SerialChain(
+            self.joint_names, self.rotation, self.translation, self.axis, masses, coms, inertias, self.gravity
+        )
+
+
+def _point_inertia(mass: float, offset: np.ndarray) -> np.ndarray:
+    """The rotational inertia of a point mass at ``offset`` from the reference point [kg m²]."""
+    return mass * (float(offset @ offset) * np.eye(3) - np.outer(offset, offset))
+
+
+@dataclass(frozen=True)
+class ChainArm:
+    """A robot that is not the paper's arm: a :class:`SerialChain` (from a URDF) with the plant's
+    viscous and Coulomb friction and the actuators' dead zone per joint (SI units, joint order 1..n).
+
+    ``urdf`` is the robot description's path as the robot file resolved it (logged with the run).
+    """
+
+    chain: SerialChain
+    viscous_friction: tuple[float, ...]
+    coulomb_friction: tuple[float, ...]
+    deadzone_right: tuple[float, ...]
+    deadzone_left: tuple[float, ...]
+    urdf: str = ""
+
+    @property
+    def n_joints(self) -> int:
+        return self.chain.n_joints
+
+    def with_point_mass(self, link: int, mass: float, point: Iterable[float]) -> ChainArm:
+        """The same robot carrying ``mass`` kg at ``point`` on link ``link`` (:meth:`SerialChain.with_point_mass`)."""
+        return ChainArm(
+            self.chain.with_point_mass(link, mass, point),
+            self.viscous_friction,
+            self.coulomb_friction,
+            self.deadzone_right,
+            self.deadzone_left,
+            self.urdf,
+        )
+
+
+Arm = ArmParameters | ChainArm
+"""A plant's parameters: the paper's planar arm (its hand-written fast path) or any serial chain."""
+
+
+def planar_arm(arm: Arm, what: str) -> ArmParameters:
+    """``arm`` as the paper's planar arm, for what exists only for it (``what`` names it): a
+    :class:`ValueError` for any other robot."""
+    if not isinstance(arm, ArmParameters):
+        raise ValueError(f"{what} is for the paper's planar arm, not a serial chain ({arm.urdf or 'no URDF'})")
+    return arm
+
+
+@dataclass(frozen=True)
 class SineReference:
     """q_d,j(t) = offset_j + amplitude_j sin(2 pi frequency_j t + phase_j), per joint."""
 
@@ -125,7 +234,7 @@ class SimulationSpec:
     loop records at most once per control period); ``tolerances`` serve the continuous model.
     """
 
-    arm: ArmParameters
+    arm: Arm
     reference: SineReference
     duration: float  # [s]
     control_rate: float  # [Hz], or CONTINUOUS
