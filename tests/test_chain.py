@@ -64,13 +64,14 @@ def _robots() -> dict[str, tuple[str, str | None, tuple[str, ...]]]:
 
 def _kernels(model: chain.SerialChain, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> dict[str, np.ndarray]:
     n = model.n_joints
+    packed = chain.pack(model)
     zero = np.zeros(n)
     mass = np.empty((n, n))
     gravity, bias, qdd = np.empty(n), np.empty(n), np.empty(n)
-    chain.mass_matrix(*model.arrays()[:6], q, mass)
-    chain.inverse_dynamics(*model.arrays(), q, zero, zero, gravity)
-    chain.inverse_dynamics(*model.arrays(), q, qd, zero, bias)
-    chain.forward_dynamics(*model.arrays(), q, qd, tau, qdd)
+    chain.mass_matrix(packed, q, mass)
+    chain.inverse_dynamics(packed, q, zero, zero, gravity)
+    chain.inverse_dynamics(packed, q, qd, zero, bias)
+    assert chain.forward_dynamics(packed, q, qd, tau, qdd) == 0
     return {"M": mass, "g": gravity, "C qd": bias - gravity, "qdd": qdd}
 
 

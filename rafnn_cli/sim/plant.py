@@ -15,7 +15,9 @@ it after the torque limit with :attr:`Plant.deadzone_right` and :attr:`Plant.dea
 
 Two plants: the paper's planar arm (``sim/arm.py``'s hand-written model over its
 ``plant_vector``; its loops also keep a 3-scalar fast path of their own) and any serial chain of
-revolute joints (``sim/chain.py`` over :func:`pack_chain`'s vector). :func:`plant_of` gives the
+revolute joints (``sim/chain.py``'s articulated-body algorithm over :func:`pack_chain`'s vector,
+which ends in the workspace the steps write, so that a call allocates nothing: threads that run
+one chain at once each take their own copy of :attr:`Plant.model`). :func:`plant_of` gives the
 one a :data:`~rafnn_cli.sim.specs.Arm` needs. Pure numerics.
 """
 
@@ -25,7 +27,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit, types
+from numba import types
 
 from rafnn_cli.controllers.signatures import njit_on_use
 from rafnn_cli.sim import arm, chain
@@ -46,7 +48,7 @@ class Plant:
     n_joints: int
     acceleration: Any  # a compiled function of PLANT_SIGNATURE
     inverse: Any  # a compiled function of PLANT_SIGNATURE
-    model: np.ndarray
+    model: np.ndarray  # the chain's also holds the workspace its steps write: one copy per thread
     viscous: np.ndarray  # [N m s/rad] per joint (inside ``acceleration``)
     coulomb: np.ndarray  # [N m] per joint (inside ``acceleration``)
     deadzone_right: np.ndarray  # d_r [N m] per joint (applied by the loops)
@@ -94,58 +96,33 @@ def _paper_arm(parameters: ArmParameters) -> Plant:
 
 
 # --------------------------------------------------------------------------- any serial chain
-# The chain's model vector: n, then per joint rotation (9 n), translation (3 n), axis (3 n),
-# mass (n), com (3 n), inertia (9 n), then gravity (3), viscous (n), coulomb (n) friction.
-
-_CHAIN_WIDTHS = (9, 3, 3, 1, 3, 9)  # per joint: rotation, translation, axis, mass, com, inertia
+# The chain's model vector: viscous (n) and Coulomb (n) friction, then ``chain.pack``'s vector
+# (the chain's constants and the workspace its kernels write: one vector per concurrent caller).
 
 
 def chain_model_size(n_joints: int) -> int:
     """The length of :func:`pack_chain`'s vector for an ``n_joints`` chain."""
-    return 1 + sum(_CHAIN_WIDTHS) * n_joints + 3 + 2 * n_joints
+    return 2 * n_joints + chain.packed_size(n_joints)
 
 
 def pack_chain(serial: SerialChain, viscous: np.ndarray, coulomb: np.ndarray) -> np.ndarray:
     """The chain plant's flat model vector (layout above)."""
     n = serial.n_joints
-    parts = [np.array([float(n)]), *(np.ravel(a) for a in serial.arrays()[:6]), serial.gravity]
-    parts += [np.asarray(viscous, dtype=np.float64).reshape(n), np.asarray(coulomb, dtype=np.float64).reshape(n)]
-    vector = np.ascontiguousarray(np.concatenate(parts), dtype=np.float64)
+    parts = [np.asarray(viscous, dtype=np.float64).reshape(n), np.asarray(coulomb, dtype=np.float64).reshape(n)]
+    vector = np.ascontiguousarray(np.concatenate([*parts, chain.pack(serial)]), dtype=np.float64)
     assert vector.shape[0] == chain_model_size(n)
     return vector
 
 
-@njit(inline="always", cache=True, error_model="numpy")
-def _chain_views(model):  # pragma: no cover - compiled
-    """The chain's arrays as views of its model vector."""
-    n = int(model[0])
-    at = 1
-    rotation = model[at : at + 9 * n].reshape((n, 3, 3))
-    at += 9 * n
-    translation = model[at : at + 3 * n].reshape((n, 3))
-    at += 3 * n
-    axis = model[at : at + 3 * n].reshape((n, 3))
-    at += 3 * n
-    mass = model[at : at + n]
-    at += n
-    com = model[at : at + 3 * n].reshape((n, 3))
-    at += 3 * n
-    inertia = model[at : at + 9 * n].reshape((n, 3, 3))
-    at += 9 * n
-    gravity = model[at : at + 3]
-    at += 3
-    return rotation, translation, axis, mass, com, inertia, gravity, model[at : at + n], model[at + n : at + 2 * n]
-
-
 @njit_on_use(PLANT_SIGNATURE, cache=True, error_model="numpy")
 def chain_acceleration(q, qd, tau, model, out_qdd):  # pragma: no cover - compiled
-    """q̈ of the serial chain with its joint friction (``chain.forward_dynamics``)."""
-    rotation, translation, axis, mass, com, inertia, gravity, viscous, coulomb = _chain_views(model)
+    """q̈ of the serial chain with its joint friction (``chain.forward_dynamics``, the
+    articulated-body algorithm; ``out_qdd`` first holds the net torque τ − F(q̇))."""
     n = q.shape[0]
-    net = np.empty(n)
     for j in range(n):
-        net[j] = tau[j] - viscous[j] * qd[j] - coulomb[j] * np.sign(qd[j])
-    chain.forward_dynamics(rotation, translation, axis, mass, com, inertia, gravity, q, qd, net, out_qdd)
+        out_qdd[j] = tau[j] - model[j] * qd[j] - model[n + j] * np.sign(qd[j])
+    if chain.forward_dynamics(model[2 * n :], q, qd, out_qdd, out_qdd) != 0:
+        return 1
     for j in range(n):
         if not np.isfinite(out_qdd[j]):
             return 1
@@ -155,8 +132,8 @@ def chain_acceleration(q, qd, tau, model, out_qdd):  # pragma: no cover - compil
 @njit_on_use(PLANT_SIGNATURE, cache=True, error_model="numpy")
 def chain_inverse(q, qd, qdd, model, out_tau):  # pragma: no cover - compiled
     """M(q) q̈ + C(q, q̇) q̇ + g(q) of the serial chain (``chain.inverse_dynamics``, no friction)."""
-    rotation, translation, axis, mass, com, inertia, gravity, _, _ = _chain_views(model)
-    chain.inverse_dynamics(rotation, translation, axis, mass, com, inertia, gravity, q, qd, qdd, out_tau)
+    n = q.shape[0]
+    chain.inverse_dynamics(model[2 * n :], q, qd, qdd, out_tau)
     return 0
 
 
