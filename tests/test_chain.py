@@ -17,10 +17,12 @@ import numpy as np
 import pytest
 
 from rafnn_cli.config import load_robot
+from rafnn_cli.controllers.signatures import ready
 from rafnn_cli.errors import InputError
 from rafnn_cli.logs.robot_model import ArmModel, urdf
 from rafnn_cli.robot_files import read_urdf_chain
-from rafnn_cli.sim import arm, chain
+from rafnn_cli.sim import arm, chain, plant
+from rafnn_cli.sim.specs import ChainArm
 
 STATES = 200
 
@@ -89,7 +91,8 @@ def _relative(ours: np.ndarray, theirs: np.ndarray) -> float:
     return float(np.abs(ours - theirs).max() / max(float(np.abs(theirs).max()), 1e-300))
 
 
-def _worst_against_pinocchio(path: Path, tip: str | None, locked: tuple[str, ...], gravity: tuple[float, ...]) -> dict:
+def _both(path: Path, tip: str | None, locked: tuple[str, ...], gravity: tuple[float, ...]):  # type: ignore[no-untyped-def]
+    """Our chain and Pinocchio's model (with its data) of one URDF."""
     _need("pinocchio")
     import pinocchio as pin
 
@@ -100,7 +103,11 @@ def _worst_against_pinocchio(path: Path, tip: str | None, locked: tuple[str, ...
     model.gravity.linear = np.asarray(gravity)
     assert model.nq == model.nv == ours.n_joints
     assert tuple(model.names[1:]) == ours.joint_names
-    data = model.createData()
+    return ours, model, model.createData()
+
+
+def _worst_against_pinocchio(path: Path, tip: str | None, locked: tuple[str, ...], gravity: tuple[float, ...]) -> dict:
+    ours, model, data = _both(path, tip, locked, gravity)
     rng = np.random.default_rng(20261224)
     worst = {"M": 0.0, "g": 0.0, "C qd": 0.0, "qdd": 0.0}
     for _ in range(STATES):
@@ -123,6 +130,43 @@ def test_the_chain_of_an_ecosystem_robot_is_pinocchios_to_1e_9(robot: str) -> No
 
 def test_the_exported_paper_arm_read_by_pinocchio_is_the_chain_to_1e_9(paper_urdf: Path) -> None:
     worst = _worst_against_pinocchio(paper_urdf, None, (), (0.0, 0.0, -9.8))
+
+    assert max(worst.values()) <= 1e-9, worst
+
+
+def _plant_against_pinocchio(path: Path, tip: str | None, locked: tuple[str, ...], gravity: tuple[float, ...]) -> dict:
+    """The worst relative gaps of the chain plant (friction inside) from Pinocchio: its q̈ from
+    pin.aba of the net torque τ − F(q̇), its inverse from pin.rnea. One plant serves every state."""
+    import pinocchio as pin
+
+    serial, model, data = _both(path, tip, locked, gravity)
+    n = serial.n_joints
+    rng = np.random.default_rng(23)
+    viscous, coulomb = rng.uniform(0.5, 5.0, n), rng.uniform(0.2, 3.0, n)
+    robot = plant.plant_of(ChainArm(serial, tuple(viscous), tuple(coulomb), (0.0,) * n, (0.0,) * n))
+    acceleration, inverse = ready(robot.acceleration), ready(robot.inverse)
+    worst = {"qdd": 0.0, "tau": 0.0}
+    out = np.empty(n)
+    for _ in range(STATES):
+        q, qd, tau = rng.uniform(-np.pi, np.pi, n), rng.normal(0.0, 2.0, n), rng.normal(0.0, 20.0, n)
+        assert acceleration(q, qd, tau, robot.model, out) == 0
+        theirs = pin.aba(model, data, q, qd, tau - viscous * qd - coulomb * np.sign(qd))
+        worst["qdd"] = max(worst["qdd"], _relative(out, theirs))
+        assert inverse(q, qd, theirs, robot.model, out) == 0
+        worst["tau"] = max(worst["tau"], _relative(out, pin.rnea(model, data, q, qd, theirs)))
+    return worst
+
+
+@pytest.mark.parametrize("robot", sorted(_robots()))
+def test_the_chain_plant_of_an_ecosystem_robot_is_pinocchios_aba_of_the_net_torque(robot: str) -> None:
+    relative, tip, locked = _robots()[robot]
+    worst = _plant_against_pinocchio(_robots_share() / relative, tip, locked, (0.0, 0.0, -9.81))
+
+    assert max(worst.values()) <= 1e-9, worst
+
+
+def test_the_chain_plant_of_the_exported_paper_arm_is_pinocchios_aba_of_the_net_torque(paper_urdf: Path) -> None:
+    worst = _plant_against_pinocchio(paper_urdf, None, (), (0.0, 0.0, -9.8))
 
     assert max(worst.values()) <= 1e-9, worst
 
@@ -228,7 +272,7 @@ def test_a_fixed_joint_joins_its_link_to_the_one_before(tmp_path: Path) -> None:
 
 
 def test_forward_dynamics_solves_the_equation_of_motion(paper_urdf: Path) -> None:
-    """q̈ of the Cholesky solve satisfies M q̈ = τ − C q̇ − g to rounding, at random states."""
+    """q̈ of the articulated-body algorithm satisfies M q̈ = τ − C q̇ − g to rounding, at random states."""
     model = read_urdf_chain(paper_urdf, gravity=(0.0, 0.0, -9.8))
     rng = np.random.default_rng(11)
     for _ in range(50):

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ from rafnn_cli.config import load_robot
 from rafnn_cli.controllers.signatures import ready
 from rafnn_cli.logs.robot_model import ArmModel, urdf
 from rafnn_cli.robot_files import read_urdf_chain
-from rafnn_cli.sim import arm, plant
+from rafnn_cli.sim import arm, chain, plant
 from rafnn_cli.sim.specs import ArmParameters, ChainArm
 
 
@@ -95,3 +96,29 @@ def test_a_point_mass_payload_moves_the_chain_like_the_paper_arms_tip_mass(
         expected = _call(reference.acceleration, q, qd, tau, reference.model)
         got = _call(heavier.acceleration, q, qd, tau, heavier.model)
         assert np.max(np.abs(got - expected)) <= 1e-11 * max(1.0, np.max(np.abs(expected)))
+
+
+def test_a_chain_plant_call_depends_on_its_arguments_only_not_on_its_workspace(paper_chain: ChainArm) -> None:
+    """The model vector's workspace carries nothing from one call to the next: q̈ and τ at a state
+    after calls at other states are those of a fresh vector, bit for bit."""
+    states = _states(20, seed=5)
+    used = plant.plant_of(paper_chain)
+    for q, qd, tau in states:
+        fresh = plant.plant_of(paper_chain)
+        expected = _call(fresh.acceleration, q, qd, tau, fresh.model)
+        assert np.array_equal(_call(used.acceleration, q, qd, tau, used.model), expected)
+        expected = _call(fresh.inverse, q, qd, tau, fresh.model)
+        assert np.array_equal(_call(used.inverse, q, qd, tau, used.model), expected)
+
+
+def test_a_chain_plant_whose_last_link_has_no_inertia_is_not_positive_definite(paper_chain: ChainArm) -> None:
+    serial = paper_chain.chain
+    mass, inertia = serial.mass.copy(), serial.inertia.copy()
+    mass[2], inertia[2] = 0.0, 0.0
+    empty = replace(serial, mass=mass, inertia=inertia)
+    robot = plant.plant_of(replace(paper_chain, chain=empty))
+    q, qd, tau = _states(1)[0]
+    out = np.empty(3)
+
+    assert _through_pointer(ready(robot.acceleration), q, qd, tau, robot.model, out) == 1
+    assert chain.forward_dynamics(chain.pack(empty), q, qd, tau, out) == 1

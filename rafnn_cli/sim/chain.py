@@ -40,11 +40,11 @@ from rafnn_cli.sim.specs import SerialChain as SerialChain  # re-exported: the c
 
 # The packed vector: n; per joint the constants (E row-major 9, p 3, mass 1, h = mass · com 3,
 # Ī about the joint's origin 6 as 00 01 02 11 12 22); gravity (3, base frame); per joint the
-# workspace (R row-major 9, the velocity-product acceleration c's four non-zero entries 4,
-# articulated inertia Ī 6, H 9, M 6, bias force 6, 1/D 1, u 1).
+# workspace (R row-major 9, the velocity-product acceleration c's four non-zero entries 4, the
+# link's bias force 6 (Newton–Euler: its force), U = I^A S 6, 1/D 1, u 1).
 _CONSTANTS = 22
-_WORKSPACE = 42
-_R, _C, _IA, _H, _M, _PA, _INVERSE_D, _U = 0, 9, 13, 19, 28, 34, 40, 41
+_WORKSPACE = 27
+_R, _C, _PA, _U, _INVERSE_D, _TORQUE = 0, 9, 13, 19, 25, 26
 
 
 def packed_size(n_joints: int) -> int:
@@ -205,17 +205,33 @@ def _rotate_symmetric(r, a00, a01, a02, a11, a12, a22):  # pragma: no cover - co
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _rotate(r, h):  # pragma: no cover - compiled
-    """R H Rᵀ of a 3×3 H (row-major tuples)."""
-    t00 = r[0] * h[0] + r[1] * h[3] + r[2] * h[6]
-    t01 = r[0] * h[1] + r[1] * h[4] + r[2] * h[7]
-    t02 = r[0] * h[2] + r[1] * h[5] + r[2] * h[8]
-    t10 = r[3] * h[0] + r[4] * h[3] + r[5] * h[6]
-    t11 = r[3] * h[1] + r[4] * h[4] + r[5] * h[7]
-    t12 = r[3] * h[2] + r[4] * h[5] + r[5] * h[8]
-    t20 = r[6] * h[0] + r[7] * h[3] + r[8] * h[6]
-    t21 = r[6] * h[1] + r[7] * h[4] + r[8] * h[7]
-    t22 = r[6] * h[2] + r[7] * h[5] + r[8] * h[8]
+def _rotate_planar_symmetric(r, a00, a01, a11):  # pragma: no cover - compiled
+    """R A Rᵀ of a symmetric A whose third row and column are zero, as its upper triangle."""
+    t00, t01 = r[0] * a00 + r[1] * a01, r[0] * a01 + r[1] * a11
+    t10, t11 = r[3] * a00 + r[4] * a01, r[3] * a01 + r[4] * a11
+    t20, t21 = r[6] * a00 + r[7] * a01, r[6] * a01 + r[7] * a11
+    return (
+        t00 * r[0] + t01 * r[1],
+        t00 * r[3] + t01 * r[4],
+        t00 * r[6] + t01 * r[7],
+        t10 * r[3] + t11 * r[4],
+        t10 * r[6] + t11 * r[7],
+        t20 * r[6] + t21 * r[7],
+    )
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _rotate_two_rows(r, h):  # pragma: no cover - compiled
+    """R H Rᵀ of a 3×3 H whose third row is zero (``h``: its first two rows), row-major."""
+    t00 = r[0] * h[0] + r[1] * h[3]
+    t01 = r[0] * h[1] + r[1] * h[4]
+    t02 = r[0] * h[2] + r[1] * h[5]
+    t10 = r[3] * h[0] + r[4] * h[3]
+    t11 = r[3] * h[1] + r[4] * h[4]
+    t12 = r[3] * h[2] + r[4] * h[5]
+    t20 = r[6] * h[0] + r[7] * h[3]
+    t21 = r[6] * h[1] + r[7] * h[4]
+    t22 = r[6] * h[2] + r[7] * h[5]
     return (
         t00 * r[0] + t01 * r[1] + t02 * r[2],
         t00 * r[3] + t01 * r[4] + t02 * r[5],
@@ -230,14 +246,16 @@ def _rotate(r, h):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _add_to_parent(r, p, s, h, m, work, at):  # pragma: no cover - compiled
-    """Adds the child's inertia (Ī = s, H = h, M = m; child axes, child origin) to the parent's
-    articulated inertia at ``work[at:]``, in the parent's axes about its origin: rotated by R, then
-    moved by p (with P = p×: H' = H + P M, Ī' = Ī − H P − (H P)ᵀ − P M P)."""
-    s00, s01, s02, s11, s12, s22 = _rotate_symmetric(r, s[0], s[1], s[2], s[3], s[4], s[5])
+def _to_parent(r, p, s, h, m):  # pragma: no cover - compiled
+    """A child's articulated inertia I^a (its axes, its origin) in the parent's axes about the
+    parent's origin: rotated by R, then moved by p (with P = p×: H' = H + P M,
+    Ī' = Ī − H P − (H P)ᵀ − P M P). I^a S = 0, so Ī's third row and column and H's third row are
+    zero: ``s`` is Ī's 00 01 11, ``h`` H's first two rows, ``m`` M's upper triangle. Returns
+    (Ī', H', M') as 6, 9 and 6 entries."""
+    s00, s01, s02, s11, s12, s22 = _rotate_planar_symmetric(r, s[0], s[1], s[2])
     m00, m01, m02, m11, m12, m22 = _rotate_symmetric(r, m[0], m[1], m[2], m[3], m[4], m[5])
-    h00, h01, h02, h10, h11, h12, h20, h21, h22 = _rotate(r, h)
-    p0, p1, p2 = p[0], p[1], p[2]
+    h00, h01, h02, h10, h11, h12, h20, h21, h22 = _rotate_two_rows(r, h)
+    p0, p1, p2 = p
     # P M (M symmetric)
     a00, a01, a02 = p1 * m02 - p2 * m01, p1 * m12 - p2 * m11, p1 * m22 - p2 * m12
     a10, a11, a12 = p2 * m00 - p0 * m02, p2 * m01 - p0 * m12, p2 * m02 - p0 * m22
@@ -253,30 +271,31 @@ def _add_to_parent(r, p, s, h, m, work, at):  # pragma: no cover - compiled
     c11 = a12 * p0 - a10 * p2
     c12 = a10 * p1 - a11 * p0
     c22 = a20 * p1 - a21 * p0
-    i = at + _IA
-    work[i] += s00 - 2.0 * b00 - c00
-    work[i + 1] += s01 - b01 - b10 - c01
-    work[i + 2] += s02 - b02 - b20 - c02
-    work[i + 3] += s11 - 2.0 * b11 - c11
-    work[i + 4] += s12 - b12 - b21 - c12
-    work[i + 5] += s22 - 2.0 * b22 - c22
-    i = at + _H
-    work[i] += h00 + a00
-    work[i + 1] += h01 + a01
-    work[i + 2] += h02 + a02
-    work[i + 3] += h10 + a10
-    work[i + 4] += h11 + a11
-    work[i + 5] += h12 + a12
-    work[i + 6] += h20 + a20
-    work[i + 7] += h21 + a21
-    work[i + 8] += h22 + a22
-    i = at + _M
-    work[i] += m00
-    work[i + 1] += m01
-    work[i + 2] += m02
-    work[i + 3] += m11
-    work[i + 4] += m12
-    work[i + 5] += m22
+    return (
+        (
+            s00 - 2.0 * b00 - c00,
+            s01 - b01 - b10 - c01,
+            s02 - b02 - b20 - c02,
+            s11 - 2.0 * b11 - c11,
+            s12 - b12 - b21 - c12,
+            s22 - 2.0 * b22 - c22,
+        ),
+        (h00 + a00, h01 + a01, h02 + a02, h10 + a10, h11 + a11, h12 + a12, h20 + a20, h21 + a21, h22 + a22),
+        (m00, m01, m02, m11, m12, m22),
+    )
+
+
+@njit(cache=True, inline="always")
+def _triple(vector, at):  # pragma: no cover - compiled
+    return (vector[at], vector[at + 1], vector[at + 2])
+
+
+@njit(cache=True, inline="always")
+def _stored_rotation(work, w):  # pragma: no cover - compiled
+    return (
+        work[w], work[w + 1], work[w + 2], work[w + 3], work[w + 4],
+        work[w + 5], work[w + 6], work[w + 7], work[w + 8],
+    )  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")
@@ -285,14 +304,14 @@ def forward_dynamics(chain, q, qd, tau, out_qdd):  # pragma: no cover - compiled
     ``chain`` (its workspace written). ``tau`` and ``out_qdd`` may be one array. Returns 0, or 1
     when an articulated inertia about a joint axis is not positive (q̈ not defined)."""
     n = q.shape[0]
-    # outward: joint rotations, velocities, velocity-product accelerations, each link's own
-    # inertia and bias force (its velocity product) as the articulated body's start
+    # outward: joint rotations, velocities, velocity-product accelerations c and each link's
+    # bias force (the velocity product of its momentum)
     w0 = w1 = w2 = v0 = v1 = v2 = 0.0
     for i in range(n):
         w = _workspace(n, i)
         b = 1 + _CONSTANTS * i
         r = _joint_rotation(chain, i, q[i], chain, w)
-        w0, w1, w2, v0, v1, v2 = _into_child(r, chain[b + 9 : b + 12], w0, w1, w2, v0, v1, v2)
+        w0, w1, w2, v0, v1, v2 = _into_child(r, _triple(chain, b + 9), w0, w1, w2, v0, v1, v2)
         w2 += qd[i]
         chain[w + _C] = w1 * qd[i]
         chain[w + _C + 1] = -w0 * qd[i]
@@ -302,84 +321,83 @@ def forward_dynamics(chain, q, qd, tau, out_qdd):  # pragma: no cover - compiled
         bias = _velocity_product(w0, w1, w2, v0, v1, v2, n0, n1, n2, f0, f1, f2)
         for k in range(6):
             chain[w + _PA + k] = bias[k]
-            chain[w + _IA + k] = chain[b + 16 + k]
-            chain[w + _M + k] = 0.0
-        m, h0, h1, h2 = chain[b + 12], chain[b + 13], chain[b + 14], chain[b + 15]
-        chain[w + _M] = chain[w + _M + 3] = chain[w + _M + 5] = m
-        # H = h× (n = h × v)
-        chain[w + _H], chain[w + _H + 1], chain[w + _H + 2] = 0.0, -h2, h1
-        chain[w + _H + 3], chain[w + _H + 4], chain[w + _H + 5] = h2, 0.0, -h0
-        chain[w + _H + 6], chain[w + _H + 7], chain[w + _H + 8] = -h1, h0, 0.0
-    # inward: each joint's articulated inertia and bias force, less what the joint takes, to its parent
+    # inward: each joint's articulated inertia (its link's plus what its child passes on) and bias
+    # force; less what the joint takes, both pass to the parent (one child per link: carried here)
+    zero = 0.0
+    passed_s = (zero, zero, zero, zero, zero, zero)
+    passed_m = passed_s
+    passed_f = passed_s
+    passed_h = (zero, zero, zero, zero, zero, zero, zero, zero, zero)
     for i in range(n - 1, -1, -1):
         w = _workspace(n, i)
-        s = chain[w + _IA : w + _IA + 6]
-        h = chain[w + _H : w + _H + 9]
-        m = chain[w + _M : w + _M + 6]
-        bias = chain[w + _PA : w + _PA + 6]
-        d = s[5]
-        if not d > 0.0:
+        b = 1 + _CONSTANTS * i
+        mass, h0, h1, h2 = chain[b + 12], chain[b + 13], chain[b + 14], chain[b + 15]
+        s = (
+            chain[b + 16] + passed_s[0], chain[b + 17] + passed_s[1], chain[b + 18] + passed_s[2],
+            chain[b + 19] + passed_s[3], chain[b + 20] + passed_s[4], chain[b + 21] + passed_s[5],
+        )  # fmt: skip
+        h = (
+            passed_h[0], passed_h[1] - h2, passed_h[2] + h1,
+            passed_h[3] + h2, passed_h[4], passed_h[5] - h0,
+            passed_h[6] - h1, passed_h[7] + h0, passed_h[8],
+        )  # fmt: skip  # H = h× (n = h × v) plus the child's
+        m = (
+            passed_m[0] + mass, passed_m[1], passed_m[2], passed_m[3] + mass, passed_m[4], passed_m[5] + mass,
+        )  # fmt: skip
+        bias = (
+            chain[w + _PA] + passed_f[0], chain[w + _PA + 1] + passed_f[1], chain[w + _PA + 2] + passed_f[2],
+            chain[w + _PA + 3] + passed_f[3], chain[w + _PA + 4] + passed_f[4], chain[w + _PA + 5] + passed_f[5],
+        )  # fmt: skip
+        # U = I^A S = (Ī[:, 2]; H[2, :]), D = Sᵀ U, u = τ − Sᵀ p^A
+        t0, t1, t2, t3, t4, t5 = s[2], s[4], s[5], h[6], h[7], h[8]
+        if not t2 > 0.0:
             return 1
-        inverse_d = 1.0 / d
+        inverse_d = 1.0 / t2
         u = tau[i] - bias[2]
+        chain[w + _U] = t0
+        chain[w + _U + 1] = t1
+        chain[w + _U + 2] = t2
+        chain[w + _U + 3] = t3
+        chain[w + _U + 4] = t4
+        chain[w + _U + 5] = t5
         chain[w + _INVERSE_D] = inverse_d
-        chain[w + _U] = u
+        chain[w + _TORQUE] = u
         if i == 0:
             break
-        # U = I^A S = (Ī[:, 2]; H[2, :]); I^a = I^A − U Uᵀ / D
-        t0, t1, t2, t3, t4, t5 = s[2], s[4], s[5], h[6], h[7], h[8]
-        k0, k1, k2, k3, k4, k5 = (
-            t0 * inverse_d,
-            t1 * inverse_d,
-            t2 * inverse_d,
-            t3 * inverse_d,
-            t4 * inverse_d,
-            t5 * inverse_d,
-        )
-        ia = (s[0] - t0 * k0, s[1] - t0 * k1, s[2] - t0 * k2, s[3] - t1 * k1, s[4] - t1 * k2, s[5] - t2 * k2)
-        ha = (
-            h[0] - t0 * k3, h[1] - t0 * k4, h[2] - t0 * k5,
-            h[3] - t1 * k3, h[4] - t1 * k4, h[5] - t1 * k5,
-            h[6] - t2 * k3, h[7] - t2 * k4, h[8] - t2 * k5,
-        )  # fmt: skip
+        # I^a = I^A − U Uᵀ / D: I^a S = 0, so Ī^a's third row and column and H^a's third row are zero
+        k0, k1, k3, k4, k5 = t0 * inverse_d, t1 * inverse_d, t3 * inverse_d, t4 * inverse_d, t5 * inverse_d
+        ia = (s[0] - t0 * k0, s[1] - t0 * k1, s[3] - t1 * k1)
+        ha = (h[0] - t0 * k3, h[1] - t0 * k4, h[2] - t0 * k5, h[3] - t1 * k3, h[4] - t1 * k4, h[5] - t1 * k5)
         ma = (m[0] - t3 * k3, m[1] - t3 * k4, m[2] - t3 * k5, m[3] - t4 * k4, m[4] - t4 * k5, m[5] - t5 * k5)
-        # p^a = p^A + I^a c + U u / D (c's angular and linear z are zero)
+        # p^a = p^A + I^a c + U u / D (c's angular and linear z are zero; Sᵀ p^a = τ)
         ca0, ca1, cl0, cl1 = chain[w + _C], chain[w + _C + 1], chain[w + _C + 2], chain[w + _C + 3]
         ud = u * inverse_d
         n0 = bias[0] + ia[0] * ca0 + ia[1] * ca1 + ha[0] * cl0 + ha[1] * cl1 + t0 * ud
-        n1 = bias[1] + ia[1] * ca0 + ia[3] * ca1 + ha[3] * cl0 + ha[4] * cl1 + t1 * ud
-        n2 = bias[2] + ia[2] * ca0 + ia[4] * ca1 + ha[6] * cl0 + ha[7] * cl1 + t2 * ud
+        n1 = bias[1] + ia[1] * ca0 + ia[2] * ca1 + ha[3] * cl0 + ha[4] * cl1 + t1 * ud
+        n2 = tau[i]
         f0 = bias[3] + ha[0] * ca0 + ha[3] * ca1 + ma[0] * cl0 + ma[1] * cl1 + t3 * ud
         f1 = bias[4] + ha[1] * ca0 + ha[4] * ca1 + ma[1] * cl0 + ma[3] * cl1 + t4 * ud
         f2 = bias[5] + ha[2] * ca0 + ha[5] * ca1 + ma[2] * cl0 + ma[4] * cl1 + t5 * ud
-        r = (
-            chain[w], chain[w + 1], chain[w + 2], chain[w + 3], chain[w + 4],
-            chain[w + 5], chain[w + 6], chain[w + 7], chain[w + 8],
-        )  # fmt: skip
-        b = 1 + _CONSTANTS * i
-        p = chain[b + 9 : b + 12]
-        parent = _workspace(n, i - 1)
-        moved = _into_parent(r, p, n0, n1, n2, f0, f1, f2)
-        for k in range(6):
-            chain[parent + _PA + k] += moved[k]
-        _add_to_parent(r, p, ia, ha, ma, chain, parent)
+        r = _stored_rotation(chain, w)
+        p = _triple(chain, b + 9)
+        passed_f = _into_parent(r, p, n0, n1, n2, f0, f1, f2)
+        passed_s, passed_h, passed_m = _to_parent(r, p, ia, ha, ma)
     # outward: accelerations (the base's is −gravity: gravity acts on every link)
     g = 1 + _CONSTANTS * n
     a0, a1, a2, l0, l1, l2 = 0.0, 0.0, 0.0, -chain[g], -chain[g + 1], -chain[g + 2]
     for i in range(n):
         w = _workspace(n, i)
         b = 1 + _CONSTANTS * i
-        r = chain[w : w + 9]
-        a0, a1, a2, l0, l1, l2 = _into_child(r, chain[b + 9 : b + 12], a0, a1, a2, l0, l1, l2)
+        r = _stored_rotation(chain, w)
+        a0, a1, a2, l0, l1, l2 = _into_child(r, _triple(chain, b + 9), a0, a1, a2, l0, l1, l2)
         a0 += chain[w + _C]
         a1 += chain[w + _C + 1]
         l0 += chain[w + _C + 2]
         l1 += chain[w + _C + 3]
-        s = w + _IA
-        h = w + _H
-        along = chain[s + 2] * a0 + chain[s + 4] * a1 + chain[s + 5] * a2
-        along += chain[h + 6] * l0 + chain[h + 7] * l1 + chain[h + 8] * l2
-        qdd = (chain[w + _U] - along) * chain[w + _INVERSE_D]
+        u = w + _U
+        along = chain[u] * a0 + chain[u + 1] * a1 + chain[u + 2] * a2
+        along += chain[u + 3] * l0 + chain[u + 4] * l1 + chain[u + 5] * l2
+        qdd = (chain[w + _TORQUE] - along) * chain[w + _INVERSE_D]
         out_qdd[i] = qdd
         a2 += qdd
     return 0
@@ -397,7 +415,7 @@ def _newton_euler(chain, q, qd, qdd, gravity, out_tau):  # pragma: no cover - co
         w = _workspace(n, i)
         b = 1 + _CONSTANTS * i
         r = _joint_rotation(chain, i, q[i], chain, w)
-        p = chain[b + 9 : b + 12]
+        p = _triple(chain, b + 9)
         w0, w1, w2, v0, v1, v2 = _into_child(r, p, w0, w1, w2, v0, v1, v2)
         a0, a1, a2, l0, l1, l2 = _into_child(r, p, a0, a1, a2, l0, l1, l2)
         w2 += qd[i]
@@ -412,16 +430,18 @@ def _newton_euler(chain, q, qd, qdd, gravity, out_tau):  # pragma: no cover - co
         inertial = _rigid_force(chain, i, a0, a1, a2, l0, l1, l2)
         for k in range(6):
             chain[w + _PA + k] = inertial[k] + bias[k]
+    zero = 0.0
+    passed = (zero, zero, zero, zero, zero, zero)  # the child's force on the link, carried inward
     for i in range(n - 1, -1, -1):
         w = _workspace(n, i)
-        out_tau[i] = chain[w + _PA + 2]
+        f = (
+            chain[w + _PA] + passed[0], chain[w + _PA + 1] + passed[1], chain[w + _PA + 2] + passed[2],
+            chain[w + _PA + 3] + passed[3], chain[w + _PA + 4] + passed[4], chain[w + _PA + 5] + passed[5],
+        )  # fmt: skip
+        out_tau[i] = f[2]
         if i > 0:
-            b = 1 + _CONSTANTS * i
-            f = chain[w + _PA : w + _PA + 6]
-            moved = _into_parent(chain[w : w + 9], chain[b + 9 : b + 12], f[0], f[1], f[2], f[3], f[4], f[5])
-            parent = _workspace(n, i - 1)
-            for k in range(6):
-                chain[parent + _PA + k] += moved[k]
+            r = _stored_rotation(chain, w)
+            passed = _into_parent(r, _triple(chain, 1 + _CONSTANTS * i + 9), f[0], f[1], f[2], f[3], f[4], f[5])
 
 
 @njit(cache=True, error_model="numpy")
