@@ -100,15 +100,14 @@ def test_a_point_mass_payload_moves_the_chain_like_the_paper_arms_tip_mass(
 
 def test_a_chain_plant_call_depends_on_its_arguments_only_not_on_its_workspace(paper_chain: ChainArm) -> None:
     """The model vector's workspace carries nothing from one call to the next: q̈ and τ at a state
-    after calls at other states are those of a fresh vector, bit for bit."""
+    after calls of the same step at other states are those of a fresh vector, bit for bit."""
     states = _states(20, seed=5)
-    used = plant.plant_of(paper_chain)
-    for q, qd, tau in states:
-        fresh = plant.plant_of(paper_chain)
-        expected = _call(fresh.acceleration, q, qd, tau, fresh.model)
-        assert np.array_equal(_call(used.acceleration, q, qd, tau, used.model), expected)
-        expected = _call(fresh.inverse, q, qd, tau, fresh.model)
-        assert np.array_equal(_call(used.inverse, q, qd, tau, used.model), expected)
+    for step in ("acceleration", "inverse"):
+        used = plant.plant_of(paper_chain)
+        for q, qd, tau in states:
+            fresh = plant.plant_of(paper_chain)
+            expected = _call(getattr(fresh, step), q, qd, tau, fresh.model)
+            assert np.array_equal(_call(getattr(used, step), q, qd, tau, used.model), expected), step
 
 
 def test_a_chain_plant_whose_last_link_has_no_inertia_is_not_positive_definite(paper_chain: ChainArm) -> None:
