@@ -306,11 +306,13 @@ def forward_dynamics(chain, q, qd, tau, out_qdd):  # pragma: no cover - compiled
     n = q.shape[0]
     # outward: joint rotations, velocities, velocity-product accelerations c and each link's
     # bias force (the velocity product of its momentum)
+    for i in range(n):  # the rotations first: the sines and cosines do not wait on the recursion
+        _joint_rotation(chain, i, q[i], chain, _workspace(n, i))
     w0 = w1 = w2 = v0 = v1 = v2 = 0.0
     for i in range(n):
         w = _workspace(n, i)
         b = 1 + _CONSTANTS * i
-        r = _joint_rotation(chain, i, q[i], chain, w)
+        r = _stored_rotation(chain, w)
         w0, w1, w2, v0, v1, v2 = _into_child(r, _triple(chain, b + 9), w0, w1, w2, v0, v1, v2)
         w2 += qd[i]
         chain[w + _C] = w1 * qd[i]
@@ -412,9 +414,11 @@ def _newton_euler(chain, q, qd, qdd, gravity, out_tau):  # pragma: no cover - co
     a0, a1, a2 = 0.0, 0.0, 0.0
     l0, l1, l2 = -gravity * chain[g], -gravity * chain[g + 1], -gravity * chain[g + 2]
     for i in range(n):
+        _joint_rotation(chain, i, q[i], chain, _workspace(n, i))
+    for i in range(n):
         w = _workspace(n, i)
         b = 1 + _CONSTANTS * i
-        r = _joint_rotation(chain, i, q[i], chain, w)
+        r = _stored_rotation(chain, w)
         p = _triple(chain, b + 9)
         w0, w1, w2, v0, v1, v2 = _into_child(r, p, w0, w1, w2, v0, v1, v2)
         a0, a1, a2, l0, l1, l2 = _into_child(r, p, a0, a1, a2, l0, l1, l2)
