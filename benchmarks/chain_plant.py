@@ -8,8 +8,8 @@ the UR5 and the Franka Panda of example-robot-data (``pip install -r requirement
 skipped with a line when it is not installed). Every call of the chain plant goes through the
 plant contract's function pointer, as the generic loops call it.
 
-- µs/call: ``--calls`` accelerations at states that change every call (q drifts), in one compiled
-  loop, its time divided by the calls;
+- µs/call: ``--calls`` accelerations at states that change every call (every q drifts), in one
+  compiled loop, its time divided by the calls;
 - hold [ms]: 10 s at 1 kHz of classic RK4, one step per period (4 accelerations), from rest at
   a fixed torque (zero: the arm swings under gravity) and no controller: the plant's share of a
   sampled run.
@@ -25,6 +25,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -49,7 +50,10 @@ ECOSYSTEM = {  # name → (URDF below example-robot-data's robots folder, the ch
 def _calls_fast(calls, q, qd, tau, model):  # pragma: no cover - compiled
     total = 0.0
     for k in range(calls):
-        a1, a2, a3 = arm.acceleration(q[0] + 1e-6 * k, q[1], q[2], qd[0], qd[1], qd[2], tau[0], tau[1], tau[2], model)
+        drift = 1e-6 * k
+        a1, a2, a3 = arm.acceleration(
+            q[0] + drift, q[1] + drift, q[2] + drift, qd[0], qd[1], qd[2], tau[0], tau[1], tau[2], model
+        )
         total += a1 + a2 + a3
     return total
 
@@ -60,7 +64,8 @@ def _calls_plant(function, calls, q, qd, tau, model):  # pragma: no cover - comp
     at = q.copy()
     total = 0.0
     for k in range(calls):
-        at[0] = q[0] + 1e-6 * k
+        for j in range(q.shape[0]):
+            at[j] = q[j] + 1e-6 * k
         function(at, qd, tau, model, out)
         total += out[0]
     return total
@@ -181,17 +186,11 @@ def main() -> None:
         generic = plant.plant_of(robot)
         function = ready(generic.acceleration)
         n = generic.n_joints
-        q, qd = rng.uniform(-1, 1, n), rng.uniform(-1, 1, n)
-        hold_torque = np.zeros(n)  # the hold falls from rest under gravity, its torque fixed at 0
-        tau = rng.uniform(-5, 5, n)
-        row(
-            name,
-            n,
-            _thread_times(lambda: _calls_plant(function, args.calls, q, qd, tau, generic.model), args.repeat),
-            _thread_times(
-                lambda: _hold_plant(function, PERIODS, PERIOD, q, np.zeros(n), hold_torque, generic.model), args.repeat
-            ),
-        )
+        q, qd, tau = rng.uniform(-1, 1, n), rng.uniform(-1, 1, n), rng.uniform(-5, 5, n)
+        calls = partial(_calls_plant, function, args.calls, q, qd, tau, generic.model)
+        # the hold falls from rest under gravity, its torque fixed at zero
+        hold = partial(_hold_plant, function, PERIODS, PERIOD, q, np.zeros(n), np.zeros(n), generic.model)
+        row(name, n, _thread_times(calls, args.repeat), _thread_times(hold, args.repeat))
 
 
 if __name__ == "__main__":
