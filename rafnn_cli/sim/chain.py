@@ -15,7 +15,7 @@ Dynamics Algorithms*, 2008):
   algorithm (ch. 7), O(n) and no matrix to factor;
 - :func:`inverse_dynamics`: τ = M(q) q̈ + C(q, q̇) q̇ + g(q) by the recursive Newton–Euler
   algorithm (ch. 5);
-- :func:`mass_matrix`: M(q) by columns, each the torques of a unit q̈ at rest less gravity's.
+- :func:`mass_matrix`: M(q) by columns, each the torques of a unit q̈ at rest without gravity.
 
 Friction and the dead zone are the plant's, not the chain's. Tested against Pinocchio's ABA,
 RNEA and CRBA and against ``sim/arm.py`` (``tests/test_chain.py``). Pure numerics: arrays in,
