@@ -8,6 +8,7 @@ by :mod:`rafnn_cli.robot_files`.
 
 :func:`pack` turns a chain into one flat vector: what does not depend on q, computed once, then a
 workspace the kernels write (so a call allocates nothing; a vector serves one caller at a time).
+The kernels read nothing past it: a caller may append its own entries (the plant its friction).
 The kernels over it, in spatial (6-D) algebra written out in scalars (Featherstone, *Rigid Body
 Dynamics Algorithms*, 2008):
 

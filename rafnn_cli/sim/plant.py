@@ -96,8 +96,8 @@ def _paper_arm(parameters: ArmParameters) -> Plant:
 
 
 # --------------------------------------------------------------------------- any serial chain
-# The chain's model vector: viscous (n) and Coulomb (n) friction, then ``chain.pack``'s vector
-# (the chain's constants and the workspace its kernels write: one vector per concurrent caller).
+# The chain's model vector: ``chain.pack``'s vector (the chain's constants and the workspace its
+# kernels write: one vector per concurrent caller), then viscous (n) and Coulomb (n) friction, last.
 
 
 def chain_model_size(n_joints: int) -> int:
@@ -109,7 +109,7 @@ def pack_chain(serial: SerialChain, viscous: np.ndarray, coulomb: np.ndarray) ->
     """The chain plant's flat model vector (layout above)."""
     n = serial.n_joints
     parts = [np.asarray(viscous, dtype=np.float64).reshape(n), np.asarray(coulomb, dtype=np.float64).reshape(n)]
-    vector = np.ascontiguousarray(np.concatenate([*parts, chain.pack(serial)]), dtype=np.float64)
+    vector = np.ascontiguousarray(np.concatenate([chain.pack(serial), *parts]), dtype=np.float64)
     assert vector.shape[0] == chain_model_size(n)
     return vector
 
@@ -119,9 +119,10 @@ def chain_acceleration(q, qd, tau, model, out_qdd):  # pragma: no cover - compil
     """q̈ of the serial chain with its joint friction (``chain.forward_dynamics``, the
     articulated-body algorithm; ``out_qdd`` first holds the net torque τ − F(q̇))."""
     n = q.shape[0]
+    viscous = model.shape[0] - 2 * n
     for j in range(n):
-        out_qdd[j] = tau[j] - model[j] * qd[j] - model[n + j] * np.sign(qd[j])
-    if chain.forward_dynamics(model[2 * n :], q, qd, out_qdd, out_qdd) != 0:
+        out_qdd[j] = tau[j] - model[viscous + j] * qd[j] - model[viscous + n + j] * np.sign(qd[j])
+    if chain.forward_dynamics(model, q, qd, out_qdd, out_qdd) != 0:
         return 1
     for j in range(n):
         if not np.isfinite(out_qdd[j]):
@@ -132,8 +133,7 @@ def chain_acceleration(q, qd, tau, model, out_qdd):  # pragma: no cover - compil
 @njit_on_use(PLANT_SIGNATURE, cache=True, error_model="numpy")
 def chain_inverse(q, qd, qdd, model, out_tau):  # pragma: no cover - compiled
     """M(q) q̈ + C(q, q̇) q̇ + g(q) of the serial chain (``chain.inverse_dynamics``, no friction)."""
-    n = q.shape[0]
-    chain.inverse_dynamics(model[2 * n :], q, qd, qdd, out_tau)
+    chain.inverse_dynamics(model, q, qd, qdd, out_tau)
     return 0
 
 
