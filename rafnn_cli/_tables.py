@@ -13,6 +13,11 @@ declaration and turns every failure into one :class:`~rafnn_cli.errors.InputErro
 (got 2)``. Every number anywhere in the table must be finite. A vector field marked
 :class:`Entries` takes a single number for all its entries (``torque_limit = 300.0``) and has a
 fixed count, or one that another field of its table gives (``centres``: one per ``rules``).
+A *joint vector* (``Entries(joints=True)``) is sized by the robot, which a table read before the
+robot is known cannot say: it holds one number (every joint) or a list, and
+:func:`joint_values` sizes it for an n-joint robot (one number → every joint, n numbers → as
+given). A joint vector in groups (``groups``, or per another field: an FNN's inputs are
+``[q, q̇, ...]``, each a group of n) also takes one number per group, or ``groups`` × n.
 """
 
 from __future__ import annotations
@@ -57,6 +62,16 @@ class Entries:
     count: int = 0
     per: str = ""
     counts: Mapping[str, int] | None = None
+    joints: bool = False
+    """A joint vector: ``count`` (or ``per``) gives its number of groups (default 1), each one entry
+    per joint; any length that some robot can take is valid when read (1, the groups, a multiple)."""
+
+    def groups(self, siblings: Any, root: Any) -> int | None:
+        """A joint vector's number of groups (1 unless ``count`` or ``per`` says); None when the
+        field it depends on is not valid."""
+        if not self.per and not self.count:
+            return 1
+        return self.resolve(siblings, root)
 
     def resolve(self, siblings: Any, root: Any) -> int | None:
         """The count, given the table's values and the whole document's (mappings or tables);
@@ -197,7 +212,7 @@ def _broadcast(data: Any, plan: _Plan | None, root: Any) -> Any:
                 continue
             value = out[name]
             if entries is not None and _is_number(value):
-                value = [value] * (entries.resolve(data, root) or 1)
+                value = [value] * (1 if entries.joints else entries.resolve(data, root) or 1)
             out[name] = _broadcast(value, inner, root)
         return out
     if plan.items is not None and isinstance(data, list):
@@ -227,6 +242,9 @@ def _check_entries(value: Any, plan: _Plan | None, source: str, where: str, root
     if plan.fields and isinstance(value, msgspec.Struct):
         for name, entries, inner in plan.fields:
             entry = getattr(value, name)
+            if entries is not None and entries.joints:
+                _check_joint_vector(entry, entries.groups(value, root), f"{source}: {where}{name}")
+                continue
             count = entries.resolve(value, root) if entries is not None else None
             if count is not None and entry is not None and len(entry) != count:
                 raise InputError(f"{source}: {where}{name}", f"must have {count} entries (got {len(entry)})")
@@ -238,6 +256,65 @@ def _check_entries(value: Any, plan: _Plan | None, source: str, where: str, root
     elif plan.items is not None and isinstance(value, Mapping):
         for key, entry in value.items():
             _check_entries(entry, plan.items, source, f"{where}{key}.", root)
+
+
+def _check_joint_vector(entry: Any, groups: int | None, where: str) -> None:
+    """A joint vector holds at least one entry, and one number, one per group or a whole number per group."""
+    if entry is None or groups is None:
+        return
+    if not entry:
+        raise InputError(where, "must not be empty")
+    if len(entry) != 1 and len(entry) % groups:
+        raise InputError(
+            where, f"must have 1 entry, {groups} (one per group) or a multiple of {groups} (got {len(entry)})"
+        )
+
+
+def joint_values(values: Any, n_joints: int, groups: int = 1) -> tuple[float, ...] | None:
+    """A joint vector sized for an ``n_joints`` robot: ``groups`` × ``n_joints`` entries, group-major
+    (one number → every entry; one per group → that group's every joint; ``groups`` × n as given);
+    None when ``values`` has any other length."""
+    values = tuple(values) if isinstance(values, list | tuple) else (values,)
+    if len(values) == 1:
+        return values * (groups * n_joints)
+    if len(values) == groups * n_joints:
+        return values
+    if len(values) == groups:
+        return tuple(value for value in values for _ in range(n_joints))
+    return None
+
+
+def field_entries(model: Any, path: str) -> Entries | None:
+    """The :class:`Entries` of the field at dotted ``path`` in declaration ``model`` (None: not a vector)."""
+    annotation: Any = model
+    for part in path.split("."):
+        kind = _non_none(_strip(annotation)[0])
+        if not _is_table(kind) or part not in _fields(kind):
+            raise KeyError(path)
+        annotation = _fields(kind)[part]
+    return _entries(annotation)
+
+
+def one_per_group(data: Mapping[str, Any], model: Any) -> dict[str, Any]:
+    """``data`` (a plain table valid for ``model``) with every joint vector cut to one number per
+    group (the first joint's): a table that every robot can take, whatever its number of joints."""
+    return _one_per_group(data, _plan(model), data)
+
+
+def _one_per_group(data: Any, plan: _Plan | None, root: Any) -> Any:
+    if plan is None or not isinstance(data, Mapping) or not plan.fields:
+        return data
+    out = dict(data)
+    for name, entries, inner in plan.fields:
+        if name not in out:
+            continue
+        value = out[name]
+        if entries is not None and entries.joints and isinstance(value, list | tuple) and value:
+            groups = entries.groups(data, root) or 1
+            step = max(1, len(value) // groups)
+            value = [value[0]] if len(value) == 1 else list(value[::step][:groups])
+        out[name] = _one_per_group(value, inner, root)
+    return out
 
 
 # ------------------------------------------------------------------------------- messages
@@ -354,7 +431,7 @@ def _what(what: str, value: Any, annotation: Any) -> str:
         name = expected["type"]
         if name == "array":
             if entries is not None:
-                count = f"{entries.count} " if not entries.per else ""
+                count = f"{entries.count} " if not entries.per and not entries.joints else ""
                 return f"must be a number or a list of {count}numbers (got {value!r})"
             item = _non_none(_strip(_item_type(_non_none(kind)))[0])
             if _is_table(item):

@@ -10,16 +10,20 @@ must a plug-in, from its own tests::
 
 Each check takes a controller's name, builds it from its ``default`` gain set (the one it ships),
 and raises :class:`AssertionError` saying what is wrong. They need no pytest: a check is a plain
-function (:func:`check_contract` runs them all).
+function (:func:`check_contract` runs them all). The kernel checks run for every robot size of
+:data:`JOINT_COUNTS`: the paper's 3-link arm with the default gains, and a 7-joint robot with
+the default gains cut to one number per joint vector (what any robot can take).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from rafnn_cli import controllers
+from rafnn_cli._tables import field_entries, one_per_group
 from rafnn_cli.config import load_case, load_gain_set
 from rafnn_cli.controllers.base import Controller, ControllerSession
 from rafnn_cli.errors import InputError
@@ -27,24 +31,33 @@ from rafnn_cli.runner import RunRequest, build_controller, execute
 
 PERIOD = 1e-3  # [s] the control period the checks step at
 JOINTS = 3  # the paper's arm, on which the closed-loop check runs
+JOINT_COUNTS = (JOINTS, 7)  # the robot sizes the kernel checks step: the paper's arm and a 7-joint arm
 
 
-def _build(name: str) -> Controller:
-    return build_controller(load_gain_set(name, "default"))
+def _build(name: str, n_joints: int = JOINTS) -> Controller:
+    """The controller from its default gains; for another robot than the paper's arm, those gains
+    with every joint vector cut to one number per group (the default gains are the arm's)."""
+    gain_set = load_gain_set(name, "default")
+    controller = build_controller(gain_set)
+    if n_joints == JOINTS:
+        return controller
+    table = one_per_group(controller.gains_table(), type(controller).gains_model)
+    return type(controller).from_gains(table, f"{gain_set.source} (one number per joint vector)")
 
 
-def _session(name: str) -> ControllerSession:
-    return ControllerSession(_build(name).kernel(JOINTS, PERIOD, seed=0), JOINTS, PERIOD)
+def _session(name: str, n_joints: int = JOINTS) -> ControllerSession:
+    return ControllerSession(_build(name, n_joints).kernel(n_joints, PERIOD, seed=0), n_joints, PERIOD)
 
 
 def drive(session: ControllerSession, steps: int = 200) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """A fixed input sequence: the arm lagging a sine reference."""
     outputs = []
+    ones = np.ones(session.n_joints)
     for k in range(steps):
         t = k * PERIOD
-        q_ref = 0.5 * np.sin(2 * np.pi * t) * np.ones(JOINTS)
-        qd_ref = np.pi * np.cos(2 * np.pi * t) * np.ones(JOINTS)
-        qdd_ref = -2 * np.pi**2 * np.sin(2 * np.pi * t) * np.ones(JOINTS)
+        q_ref = 0.5 * np.sin(2 * np.pi * t) * ones
+        qd_ref = np.pi * np.cos(2 * np.pi * t) * ones
+        qdd_ref = -2 * np.pi**2 * np.sin(2 * np.pi * t) * ones
         outputs.append(session.step(t, 0.8 * q_ref - 0.05, 0.8 * qd_ref, q_ref, qd_ref, qdd_ref))
     return outputs
 
@@ -66,12 +79,77 @@ def check_has_a_default_gain_set(name: str) -> None:
 
 
 def check_gains_table_round_trips(name: str) -> None:
-    """``from_gains(gains_table())`` packs the same kernel arrays."""
-    controller = _build(name)
-    again = type(controller).from_gains(controller.gains_table(), "round-trip")
-    first, second = controller.kernel(JOINTS, PERIOD, 0), again.kernel(JOINTS, PERIOD, 0)
+    """``from_gains(gains_table())`` packs the same kernel arrays, for every robot size."""
+    for n in JOINT_COUNTS:
+        controller = _build(name, n)
+        again = type(controller).from_gains(controller.gains_table(), "round-trip")
+        first, second = controller.kernel(n, PERIOD, 0), again.kernel(n, PERIOD, 0)
+        for field in ("gains", "layout", "initial_state"):
+            assert np.array_equal(getattr(first, field), getattr(second, field)), (
+                f"{field} differs after a round trip ({n} joints)"
+            )
+
+
+def check_sizes_its_joint_vectors(name: str) -> None:
+    """One number in a joint vector packs as that number on every joint (the kernel for the
+    paper's arm from the cut gains equals the one from the same number written 3 times), and a
+    joint vector whose length fits no robot size is an :class:`InputError` naming the gain file
+    and the key when the kernel is made."""
+    controller = _build(name, JOINT_COUNTS[-1])
+    model = type(controller).gains_model
+    cut = controller.gains_table()
+    vectors = [key for key in _keys(cut) if _is_joint_vector(model, key)]
+    if not vectors:
+        return  # no per-joint gains: nothing is sized by the robot
+    spelled = {**cut}
+    for key in vectors:
+        spelled = _with(spelled, key, [v for v in _at(cut, key) for _ in range(JOINTS)])
+    single = type(controller).from_gains(cut, "cut.toml").kernel(JOINTS, PERIOD, 0)
+    written = type(controller).from_gains(spelled, "spelled.toml").kernel(JOINTS, PERIOD, 0)
     for field in ("gains", "layout", "initial_state"):
-        assert np.array_equal(getattr(first, field), getattr(second, field)), f"{field} differs after a round trip"
+        assert np.array_equal(getattr(single, field), getattr(written, field)), (
+            f"{field} differs between one number and the same number per joint"
+        )
+    n = JOINT_COUNTS[-1]
+    for key in vectors:
+        groups = len(_at(cut, key))
+        wrong = type(controller).from_gains(_with(cut, key, [1.0] * (2 * groups)), "wrong.toml")
+        try:
+            wrong.kernel(n, PERIOD, 0)
+        except InputError as error:
+            assert error.where == f"wrong.toml: {key}", f"the error names {error.where!r}, not wrong.toml: {key}"
+            assert str(n) in error.reason and str(2 * groups) in error.reason, f"both sizes in {error.reason!r}"
+        else:
+            raise AssertionError(f"{key} with {2 * groups} entries was taken for a {n}-joint robot")
+
+
+def _keys(table: dict[str, object], prefix: str = "") -> list[str]:
+    keys: list[str] = []
+    for key, value in table.items():
+        if isinstance(value, dict):
+            keys.extend(_keys(value, f"{prefix}{key}."))
+        else:
+            keys.append(f"{prefix}{key}")
+    return keys
+
+
+def _is_joint_vector(model: type, key: str) -> bool:
+    try:
+        entries = field_entries(model, key)
+    except KeyError:
+        return False
+    return entries is not None and entries.joints
+
+
+def _at(table: dict[str, Any], key: str) -> Any:
+    for part in key.split("."):
+        table = table[part]
+    return table
+
+
+def _with(table: dict[str, Any], key: str, value: Any) -> dict[str, Any]:
+    head, _, rest = key.partition(".")
+    return {**table, head: _with(table[head], rest, value) if rest else value}
 
 
 def check_refuses_another_controllers_gain_file(name: str) -> None:
@@ -87,35 +165,39 @@ def check_refuses_another_controllers_gain_file(name: str) -> None:
 
 
 def check_outputs_are_finite_and_shaped(name: str) -> None:
-    """Every step writes finite τ_d, u (one per joint) and one value per adaptation name (unique names)."""
-    session = _session(name)
-    names = session.kernel.adaptation_names
-    assert len(set(names)) == len(names), f"adaptation names repeat: {names}"
-    for desired, commanded, adaptation in drive(session, 500):
-        assert desired.shape == (JOINTS,) and commanded.shape == (JOINTS,), "τ_d and u have one entry per joint"
-        assert adaptation.shape == (len(names),), "one adaptation value per adaptation name"
-        assert np.all(np.isfinite(desired)) and np.all(np.isfinite(commanded)) and np.all(np.isfinite(adaptation))
+    """Every step writes finite τ_d, u (one per joint) and one value per adaptation name (unique
+    names), for every robot size."""
+    for n in JOINT_COUNTS:
+        session = _session(name, n)
+        names = session.kernel.adaptation_names
+        assert len(set(names)) == len(names), f"adaptation names repeat: {names}"
+        for desired, commanded, adaptation in drive(session, 500):
+            assert desired.shape == (n,) and commanded.shape == (n,), f"τ_d and u have one entry per joint ({n})"
+            assert adaptation.shape == (len(names),), "one adaptation value per adaptation name"
+            assert np.all(np.isfinite(desired)) and np.all(np.isfinite(commanded)) and np.all(np.isfinite(adaptation))
 
 
 def check_reset_restores_the_run(name: str) -> None:
     """After ``reset`` the kernel gives the same outputs again: all it remembers is in ``state``."""
-    session = _session(name)
-    first = drive(session)
-    session.reset()
-    assert np.array_equal(session.state, session.kernel.initial_state)
-    second = drive(session)
-    for step, (a, b) in enumerate(zip(first, second, strict=True)):
-        for label, x, y in zip(("τ_d", "u", "adaptation"), a, b, strict=True):
-            assert np.array_equal(x, y), f"{label} differs at step {step} after a reset (state outside `state`?)"
+    for n in JOINT_COUNTS:
+        session = _session(name, n)
+        first = drive(session)
+        session.reset()
+        assert np.array_equal(session.state, session.kernel.initial_state)
+        second = drive(session)
+        for step, (a, b) in enumerate(zip(first, second, strict=True)):
+            for label, x, y in zip(("τ_d", "u", "adaptation"), a, b, strict=True):
+                assert np.array_equal(x, y), f"{label} differs at step {step} after a reset ({n} joints)"
 
 
 def check_leaves_its_constants_alone(name: str) -> None:
     """The kernel never writes its ``gains`` or ``layout`` (the loop shares them between runs)."""
-    session = _session(name)
-    gains, layout = session.kernel.gains.copy(), session.kernel.layout.copy()
-    drive(session, 100)
-    assert np.array_equal(session.kernel.gains, gains), "the step wrote its gains"
-    assert np.array_equal(session.kernel.layout, layout), "the step wrote its layout"
+    for n in JOINT_COUNTS:
+        session = _session(name, n)
+        gains, layout = session.kernel.gains.copy(), session.kernel.layout.copy()
+        drive(session, 100)
+        assert np.array_equal(session.kernel.gains, gains), f"the step wrote its gains ({n} joints)"
+        assert np.array_equal(session.kernel.layout, layout), f"the step wrote its layout ({n} joints)"
 
 
 def check_runs_the_closed_loop_deterministically(name: str) -> None:
@@ -131,6 +213,7 @@ CONTRACT: tuple[Callable[[str], None], ...] = (
     check_is_registered,
     check_has_a_default_gain_set,
     check_gains_table_round_trips,
+    check_sizes_its_joint_vectors,
     check_refuses_another_controllers_gain_file,
     check_outputs_are_finite_and_shaped,
     check_reset_restores_the_run,

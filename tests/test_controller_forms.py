@@ -20,6 +20,8 @@ import pytest
 from rafnn_cli.config import load_gain_set
 from rafnn_cli.controllers import _rafnn_kernels as rafnn_kernels
 from rafnn_cli.controllers import rafnn
+from rafnn_cli.controllers.rafnn import RafnnController
+from rafnn_cli.errors import InputError
 from rafnn_cli.runner import build_controller
 
 DT = 1e-7
@@ -139,11 +141,37 @@ def test_rafnn_constraint_helpers() -> None:
     assert rafnn_kernels.beta_shrink(8.0, 0.0) == 1.0
 
 
-def test_nn_gains_are_for_three_joints() -> None:
-    controller = build_controller(load_gain_set("nn"))
-    for joints in (2, 4):
-        with pytest.raises(ValueError, match="3 joints"):
+@pytest.mark.parametrize("name", ["pid", "nn", "rafnn"])
+def test_gains_for_three_joints_are_refused_for_another_robot_naming_file_and_key(name: str) -> None:
+    """The default gain sets spell out 3 joints: a kernel for 2 or 7 joints is one input error that
+    names the gain file, the first per-joint key and both sizes."""
+    controller = build_controller(load_gain_set(name))
+    first = {"pid": "proportional", "nn": "backstepping.lambda1", "rafnn": "backstepping.lambda1"}[name]
+    for joints in (2, 7):
+        with pytest.raises(InputError) as caught:
             controller.kernel(joints, 1e-3, 0)
+        assert caught.value.where == f"data/gains/{name}/default.toml: {first}"
+        assert caught.value.reason == f"has 3 entries, the robot has {joints} joints (give 1 or {joints})"
+
+
+def test_rafnn_input_scale_takes_one_per_group_or_groups_times_n() -> None:
+    """The FNN's input scales (q, qd, alpha1, alpha1_dot of every joint): one per group packs as that
+    group's scale on every joint; 4 n as given; any other length names the key and both sizes."""
+    gain_set = load_gain_set("rafnn")
+    table = {**gain_set.table, "backstepping": {"lambda1": 6.0, "lambda2": 100.0}}
+    table["adaptation"] = {**table["adaptation"], "centre_rate": 50.0, "width_rate": 50.0}
+    table["robust"] = {**table["robust"], "z2_gain_max": 0.0}
+    grouped = {**table, "fnn": {**table["fnn"], "input_scale": [0.5, 3.2, 3.2, 20.0]}}
+    kernel = RafnnController.from_gains(grouped, "g.toml").kernel(7, 1e-3, 0)
+    scales = kernel.gains[kernel.layout[rafnn.L_G_SCALE] : kernel.layout[rafnn.L_G_WEIGHT_RATE]]
+    np.testing.assert_array_equal(scales, np.repeat([0.5, 3.2, 3.2, 20.0], 7))
+    wrong = {**table, "fnn": {**table["fnn"], "input_scale": [1.0] * 8}}
+    with pytest.raises(InputError) as caught:
+        RafnnController.from_gains(wrong, "w.toml").kernel(7, 1e-3, 0)
+    assert caught.value.where == "w.toml: fnn.input_scale"
+    assert caught.value.reason == "has 8 entries, the robot has 7 joints (give 1, 4 (one per group) or 28)"
+    with pytest.raises(InputError, match=r"fnn\.input_scale"):  # no robot takes 13 inputs in 4 groups
+        RafnnController.from_gains({**table, "fnn": {**table["fnn"], "input_scale": [1.0] * 13}}, "w.toml")
 
 
 @pytest.mark.parametrize(("centre_bound", "width_min"), [(3.0, 0.0), (0.5, 0.0), (0.0, 1.0), (0.0, 0.25)])

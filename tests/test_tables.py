@@ -177,7 +177,10 @@ def _rafnn(change: dict[str, Any]) -> dict[str, Any]:
         ({"fnn.centres": [-1.0, 0.0, 0.5, 1.0]}, "fnn.centres: must have 5 entries (got 4)"),
         ({"fnn.rules": 4}, "fnn.centres: must have 4 entries (got 5)"),
         ({"fnn.rules": 65}, "fnn.rules: must be <= 64 (got 65)"),
-        ({"fnn.inputs": "errors"}, "fnn.input_scale: must have 6 entries (got 12)"),
+        (
+            {"fnn.inputs": "errors", "fnn.input_scale": [1.0] * 5},
+            "fnn.input_scale: must have 1 entry, 2 (one per group) or a multiple of 2 (got 5)",
+        ),
         ({"adaptation.weight_rate": [60.0] * 4}, "adaptation.weight_rate: must have 5 entries (got 4)"),
         ({"adaptation.beta_initial": [1.0, 1.0, 1.0]}, "adaptation.beta_initial: must have 4 entries (got 3)"),
         ({"adaptation.sliding_initial": 0.0}, "adaptation.sliding_initial: must be > 0 (got 0)"),
@@ -204,10 +207,14 @@ def test_a_single_number_is_every_entry_of_a_vector_whose_count_another_key_give
     [
         (NnController, ("network", "nodes", 0), "network.nodes: must be >= 1 (got 0)"),
         (NnController, ("network", "nodes", 4097), "network.nodes: must be <= 4096 (got 4097)"),
-        (NnController, ("network", "input_scale", [1.0] * 11), "network.input_scale: must have 12 entries (got 11)"),
+        (
+            NnController,
+            ("network", "input_scale", [1.0] * 11),
+            "network.input_scale: must have 1 entry, 4 (one per group) or a multiple of 4 (got 11)",
+        ),
         (NnController, ("backstepping", "lambda1", [6.0, 0.0, 6.0]), "backstepping.lambda1[1]: must be > 0 (got 0)"),
         (PidController, (None, "output_limit", 0.0), "output_limit[0]: must be > 0 (got 0)"),
-        (PidController, (None, "integral", [1.0, 2.0]), "integral: must have 3 entries (got 2)"),
+        (PidController, (None, "integral", []), "integral: must not be empty"),
         (PidController, (None, "derivative", None), "derivative: missing"),
     ],
 )

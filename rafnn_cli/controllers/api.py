@@ -7,7 +7,9 @@ plug-in, and ``examples/rafnn-pd/`` is one that CI installs and runs.
 - :class:`Controller`, :class:`ControllerKernel`, :class:`ControllerSession`: the contract;
 - :class:`Table`, :class:`Entries`, :data:`Positive`, :data:`NonNegative`, :data:`NonPositive`,
   :data:`JointVector`, :data:`JointPositive`, :data:`JointNonNegative`: the gain file's
-  declaration (a field's type, default and range; a bad value names the file and the key);
+  declaration (a field's type, default and range; a bad value names the file and the key). A
+  joint vector holds one number or a list, and :meth:`Controller.joint_vector` sizes it when
+  the kernel is made for an n-joint robot (a wrong length names the file, the key, both sizes);
 - ``STEP_SIGNATURE``, ``RATE_SIGNATURE``, ``PROJECT_SIGNATURE``, ``no_projection``, ``FAST``:
   the kernels' numba signatures and the value-safe fastmath flags (the signatures load numba on
   first use, so importing this module stays light).

@@ -53,7 +53,7 @@ from typing import Annotated, Any, ClassVar, Self
 
 import numpy as np
 
-from rafnn_cli._tables import Entries, NonNegative, Positive, Table, as_plain, read_table
+from rafnn_cli._tables import Entries, NonNegative, Positive, Table, as_plain, field_entries, joint_values, read_table
 from rafnn_cli.errors import InputError
 
 FAST = {"nsz", "arcp", "contract", "reassoc"}
@@ -91,11 +91,12 @@ class ControllerKernel:
         return self.rate is not None
 
 
-N_JOINTS = 3
-"""Gain tables are per joint of the paper's 3-link arm."""
-JointVector = Annotated[tuple[float, ...], Entries(N_JOINTS)]
-JointPositive = Annotated[tuple[Positive, ...], Entries(N_JOINTS)]
-JointNonNegative = Annotated[tuple[NonNegative, ...], Entries(N_JOINTS)]
+PER_JOINT = Entries(joints=True)
+"""A gain file's per-joint vector: one number (every joint) or one per joint of the robot the
+controller is made for (:meth:`Controller.joint_vector` sizes it)."""
+JointVector = Annotated[tuple[float, ...], PER_JOINT]
+JointPositive = Annotated[tuple[Positive, ...], PER_JOINT]
+JointNonNegative = Annotated[tuple[NonNegative, ...], PER_JOINT]
 
 
 class BacksteppingGains(Table, frozen=True, kw_only=True):
@@ -135,9 +136,32 @@ class Controller(ABC):
     search_spaces: ClassVar[Any] = None
     """The folder of search spaces (``<name>.toml``, ``rafnn tune --space NAME``; the one named as
     the controller is its default) a plug-in ships; None: rafnn's ``data/search-spaces/``."""
+    source: str = "the gain set"
+    """Where the gains came from (the gain file, set by :meth:`from_gains`), for messages."""
 
     def __init__(self, gains: Any) -> None:
         self.gains = gains
+
+    def joint_vector(self, key: str, n_joints: int) -> np.ndarray:
+        """The gains' joint vector at dotted ``key`` sized for an ``n_joints`` robot (float64):
+        one number → every joint, n → as given (a vector in groups, as an FNN's inputs: also one
+        per group, or groups × n). Any other length is an :class:`InputError` naming the gain
+        file, the key and both sizes."""
+        table: Any = self.gains
+        *parents, name = key.split(".")
+        for part in parents:
+            table = getattr(table, part)
+        value = getattr(table, name)
+        entries = field_entries(type(self.gains), key)
+        groups = 1 if entries is None else entries.groups(table, self.gains) or 1
+        sized = joint_values(value, n_joints, groups)
+        if sized is None:
+            need = f"1 or {n_joints}" if groups == 1 else f"1, {groups} (one per group) or {groups * n_joints}"
+            raise InputError(
+                f"{self.source}: {key}",
+                f"has {len(value)} entries, the robot has {n_joints} joints (give {need})",
+            )
+        return np.asarray(sized, dtype=np.float64)
 
     @classmethod
     def from_gains(cls, table: Mapping[str, Any], source: str) -> Self:
@@ -149,7 +173,9 @@ class Controller(ABC):
         if head.controller != cls.name:
             raise InputError(f"{source}: controller", f"must be {cls.name} (got {head.controller!r})")
         gains = {key: value for key, value in table.items() if key not in HEAD_KEYS}
-        return cls(read_table(gains, cls.gains_model, source))
+        controller = cls(read_table(gains, cls.gains_model, source))
+        controller.source = source
+        return controller
 
     def gains_table(self) -> dict[str, Any]:
         """The gains as a plain table (what a gain file holds, without its description), for logs and exports."""

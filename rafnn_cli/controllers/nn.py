@@ -25,7 +25,6 @@ from msgspec import Meta
 
 from rafnn_cli._tables import Entries, NonNegative, Positive, Table
 from rafnn_cli.controllers.base import (
-    N_JOINTS,
     BacksteppingGains,
     Controller,
     ControllerKernel,
@@ -45,7 +44,8 @@ class NetworkGains(Table, frozen=True, kw_only=True):
     """``[network]``: the RBF network."""
 
     nodes: Annotated[int, Meta(ge=1, le=4096)]  # L, number of RBF nodes
-    input_scale: Annotated[tuple[Positive, ...], Entries(4 * N_JOINTS)]  # Z_i = raw_i / input_scale_i, (4 n,)
+    # Z_i = raw_i / input_scale_i: one number, one per group (q, qd, alpha1, alpha1_dot) or 4 n
+    input_scale: Annotated[tuple[Positive, ...], Entries(4, joints=True)]
     centre_spread: NonNegative  # centres uniform in [-spread, spread]^(4 n) (scaled units), from the seed
     width: Positive  # RBF width (scaled units)
     initial_weight: float = 0.0  # W(0) entries [N m]
@@ -86,13 +86,12 @@ class NnController(Controller):
         from rafnn_cli.controllers import _nn_kernels as kernels  # numba: only when a run is packed
         from rafnn_cli.controllers.signatures import no_projection
 
-        g, back, rates = self.gains.network, self.gains.backstepping, self.gains.adaptation
-        if n_joints != N_JOINTS:
-            raise ValueError(f"NN gains are for {N_JOINTS} joints, not {n_joints}")
+        g, rates = self.gains.network, self.gains.adaptation
         n, n_nodes, m = n_joints, g.nodes, 4 * n_joints
-        gains = np.concatenate(
-            [back.lambda1, back.lambda2, g.input_scale, [1.0 / g.width**2, rates.rate, rates.leakage]]
-        ).astype(np.float64)
+        sized = [
+            self.joint_vector(key, n) for key in ("backstepping.lambda1", "backstepping.lambda2", "network.input_scale")
+        ]
+        gains = np.concatenate([*sized, [1.0 / g.width**2, rates.rate, rates.leakage]]).astype(np.float64)
         blocks = [
             np.full(n_nodes * n, g.initial_weight),
             self.centres(n, seed).ravel(),

@@ -22,7 +22,7 @@ from rafnn_cli.controllers.base import (
 
 
 class PidGains(Table, frozen=True, kw_only=True):
-    """A PID gain set (one table: the gain file's top level), per joint."""
+    """A PID gain set (one table: the gain file's top level), per joint (one number: every joint)."""
 
     proportional: JointNonNegative  # K_p [N m/rad]
     integral: JointNonNegative  # K_i [N m/(rad s)]
@@ -44,8 +44,8 @@ class PidController(Controller):
     def kernel(self, n_joints: int, control_period: float, seed: int) -> ControllerKernel:
         from rafnn_cli.controllers import _pid_kernels as kernels  # numba: only when a run is packed
 
-        g = self.gains
-        packed = np.concatenate([g.proportional, g.integral, g.derivative, g.output_limit, g.integral_limit])
+        keys = ("proportional", "integral", "derivative", "output_limit", "integral_limit")
+        packed = np.concatenate([self.joint_vector(key, n_joints) for key in keys])
         return ControllerKernel(
             step=kernels.pid_step,
             gains=packed.astype(np.float64),

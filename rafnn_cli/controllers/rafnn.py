@@ -54,7 +54,6 @@ from msgspec import Meta
 
 from rafnn_cli._tables import Entries, NonNegative, Positive, Table
 from rafnn_cli.controllers.base import (
-    N_JOINTS,
     BacksteppingGains,
     Controller,
     ControllerKernel,
@@ -112,17 +111,16 @@ LAYOUT_SIZE = 26
     G_CENTRE_BOUND,  # robust: |m| <= bound (0 = off)
     G_WEIGHT_LEAKAGE,  # robust: sigma of W leakage (0 = off)
     G_BOUNDARY_MIN,  # robust: floor on S and zeta (0 = off)
-    G_Z2_GAIN_MAX,  # robust: per-joint cap on the total z2 gain (3 entries from here; 0 = off)
+    G_Z2_GAIN_MAX,  # robust: per-joint cap on the total z2 gain (n entries from here; 0 = off)
 ) = range(12)
-N_SCALAR_GAINS = 11 + N_JOINTS
+N_FIXED_SCALAR_GAINS = G_Z2_GAIN_MAX  # the scalar gains before the n of the cap
 
 # scalar state, in order after L_S_SCALARS
 STATE_S, STATE_ALPHA = 0, 1
 N_SCALAR_STATE = 2
 
 
-ZEROS: tuple[float, ...] = (0.0,) * N_JOINTS
-INPUT_COUNTS = {mode: per_joint * N_JOINTS for mode, per_joint in INPUTS_PER_JOINT.items()}  # p per input mode
+ZEROS: tuple[float, ...] = (0.0,)  # a joint vector of zeros, for any number of joints
 
 
 class FnnGains(Table, frozen=True, kw_only=True):
@@ -130,8 +128,9 @@ class FnnGains(Table, frozen=True, kw_only=True):
 
     inputs: Literal["errors", "model"]  # s = [z1, z2] or [q, qd, alpha1, alpha1_dot]
     rules: Annotated[int, Meta(ge=1, le=64)]  # N rules (= membership functions per input)
-    # s_i = raw_i / input_scale_i, (p,): p = 2 n (errors) or 4 n (model)
-    input_scale: Annotated[tuple[Positive, ...], Entries(per="inputs", counts=INPUT_COUNTS)]
+    # s_i = raw_i / input_scale_i, (p,): p = 2 n (errors) or 4 n (model); one number, one per
+    # group ([z1, z2] or [q, qd, alpha1, alpha1_dot]) or p
+    input_scale: Annotated[tuple[Positive, ...], Entries(per="inputs", counts=INPUTS_PER_JOINT, joints=True)]
     centres: Annotated[tuple[float, ...], Entries(per="rules")]  # initial m_ik = centres[k] (scaled units), (N,)
     widths: Annotated[tuple[Positive, ...], Entries(per="rules")]  # initial b_ik = widths[k] (scaled units), (N,)
     initial_weight: float = 0.0  # W(0) entries [N m]
@@ -183,9 +182,9 @@ class RafnnGains(Table, frozen=True, kw_only=True):
     deadzone: DeadzoneGains
     robust: RobustGains
 
-    @property
-    def n_inputs(self) -> int:
-        return len(self.fnn.input_scale)
+    def n_inputs(self, n_joints: int) -> int:
+        """p, the FNN's inputs for an ``n_joints`` robot: 2 n or 4 n."""
+        return INPUTS_PER_JOINT[self.fnn.inputs] * n_joints
 
     @property
     def n_rules(self) -> int:
@@ -236,12 +235,13 @@ class RafnnController(Controller):
             *(f"deadzone_left_{j + 1}" for j in range(n_joints)),
         )
 
-    def packed_gains(self) -> tuple[np.ndarray, list[int]]:
-        """The gains vector (lambda1, lambda2, input scales, rates, the scalar gains) and each block's offset."""
+    def packed_gains(self, n_joints: int) -> tuple[np.ndarray, list[int]]:
+        """The gains vector (lambda1, lambda2, input scales, rates, the scalar gains) for an
+        ``n_joints`` robot and each block's offset."""
         g = self.gains
-        back, fnn, rates, dead, robust = g.backstepping, g.fnn, g.adaptation, g.deadzone, g.robust
-        input_joint = np.arange(g.n_inputs) % N_JOINTS  # input i = (group, joint i mod n)
-        scalars = np.zeros(N_SCALAR_GAINS)
+        rates, dead, robust = g.adaptation, g.deadzone, g.robust
+        input_joint = np.arange(g.n_inputs(n_joints)) % n_joints  # input i = (group, joint i mod n)
+        scalars = np.zeros(N_FIXED_SCALAR_GAINS + n_joints)
         scalars[G_SLIDING_DECAY] = rates.sliding_decay
         scalars[G_ALPHA_RATE] = rates.alpha_rate
         scalars[G_ZETA_INITIAL] = rates.zeta_initial
@@ -253,26 +253,26 @@ class RafnnController(Controller):
         scalars[G_CENTRE_BOUND] = robust.centre_bound
         scalars[G_WEIGHT_LEAKAGE] = robust.weight_leakage
         scalars[G_BOUNDARY_MIN] = robust.boundary_min
-        scalars[G_Z2_GAIN_MAX : G_Z2_GAIN_MAX + N_JOINTS] = robust.z2_gain_max
+        scalars[G_Z2_GAIN_MAX : G_Z2_GAIN_MAX + n_joints] = self.joint_vector("robust.z2_gain_max", n_joints)
         return _pack(
             [
-                np.asarray(back.lambda1),
-                np.asarray(back.lambda2),
-                np.asarray(fnn.input_scale),
+                self.joint_vector("backstepping.lambda1", n_joints),
+                self.joint_vector("backstepping.lambda2", n_joints),
+                self.joint_vector("fnn.input_scale", n_joints),
                 np.asarray(rates.weight_rate),
-                np.asarray(rates.centre_rate)[input_joint],
-                np.asarray(rates.width_rate)[input_joint],
+                self.joint_vector("adaptation.centre_rate", n_joints)[input_joint],
+                self.joint_vector("adaptation.width_rate", n_joints)[input_joint],
                 np.asarray(rates.beta_rate),
                 scalars,
             ]
         )
 
-    def initial_state(self) -> tuple[np.ndarray, list[int]]:
+    def initial_state(self, n_joints: int) -> tuple[np.ndarray, list[int]]:
         """The state vector (the integrated estimates W, m, b, beta, S, alpha, D_hat, then the
-        step's scratch) and each block's offset."""
+        step's scratch) for an ``n_joints`` robot and each block's offset."""
         g = self.gains
-        fnn, rates, dead = g.fnn, g.adaptation, g.deadzone
-        n, p, n_rules = N_JOINTS, g.n_inputs, g.n_rules
+        fnn, rates = g.fnn, g.adaptation
+        n, p, n_rules = n_joints, g.n_inputs(n_joints), g.n_rules
         scalar_state = np.zeros(N_SCALAR_STATE)
         scalar_state[STATE_S] = rates.sliding_initial
         scalar_state[STATE_ALPHA] = rates.alpha_initial
@@ -283,8 +283,8 @@ class RafnnController(Controller):
                 np.repeat(np.asarray(fnn.widths), p),
                 np.asarray(rates.beta_initial),
                 scalar_state,
-                np.asarray(dead.right_initial),
-                np.asarray(dead.left_initial),
+                self.joint_vector("deadzone.right_initial", n),
+                self.joint_vector("deadzone.left_initial", n),
                 np.zeros(p),  # scratch: s
                 np.zeros(n_rules),  # scratch: delta
                 np.zeros(n_rules * p),  # scratch: scaled offsets d_ik, rule-major
@@ -300,11 +300,9 @@ class RafnnController(Controller):
         from rafnn_cli.controllers import _rafnn_kernels as kernels  # numba: only when a run is packed
 
         g = self.gains
-        if n_joints != N_JOINTS:
-            raise ValueError(f"RAFNN gains are for {N_JOINTS} joints, not {n_joints}")
-        n, p, n_rules = n_joints, g.n_inputs, g.n_rules
-        gains, gain_offsets = self.packed_gains()
-        state, state_offsets = self.initial_state()
+        n, p, n_rules = n_joints, g.n_inputs(n_joints), g.n_rules
+        gains, gain_offsets = self.packed_gains(n)
+        state, state_offsets = self.initial_state(n)
         n_integrated = n_rules * n + 2 * n_rules * p + 4 + N_SCALAR_STATE + 2 * n  # W, m, b, beta, S, alpha, D_hat
         layout = np.array([n, p, n_rules, INPUT_MODES[g.fnn.inputs], *gain_offsets, *state_offsets], dtype=np.int64)
         assert layout.size == LAYOUT_SIZE and state_offsets[7] == n_integrated  # scratch after the integrated part

@@ -36,10 +36,12 @@ class PdController(Controller):
     def kernel(self, n_joints: int, control_period: float, seed: int) -> ControllerKernel:
         from rafnn_pd._kernel import pd_step  # numba only when a run is built
 
-        g = self.gains
+        # a joint vector holds one number (every joint) or one per joint: sized for this robot here
+        proportional = self.joint_vector("proportional", n_joints)
+        derivative = self.joint_vector("derivative", n_joints)
         return ControllerKernel(
             step=pd_step,
-            gains=np.array([*g.proportional, *g.derivative, g.output_limit]),
+            gains=np.array([*proportional, *derivative, self.gains.output_limit]),
             layout=np.array([n_joints], dtype=np.int64),
             initial_state=np.zeros(1),
             adaptation_names=(),
