@@ -12,7 +12,10 @@ declaration and turns every failure into one :class:`~rafnn_cli.errors.InputErro
 ``missing``, ``must be > 0 (got -1)``, ``must be a number (got 'x')``, ``must have 3 entries
 (got 2)``. Every number anywhere in the table must be finite. A vector field marked
 :class:`Entries` takes a single number for all its entries (``torque_limit = 300.0``) and has a
-fixed count, or one that another field of its table gives (``centres``: one per ``rules``).
+fixed count, or one that another field of its table gives (``centres``: one per ``rules``), or
+one the reader is told (``Entries(per="$joints")``: ``read_table(..., sizes={"joints": 7})``,
+e.g. one per joint of the case's robot); such a field's default of equal entries
+(``(0.0, 0.0, 0.0)``) is that many of its entry.
 """
 
 from __future__ import annotations
@@ -52,17 +55,23 @@ class Table(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 class Entries:
     """The number of entries of a vector field: ``count``, or the value of the field ``per``
     (mapped through ``counts`` when given, e.g. an input mode → its input count). ``per`` names
-    a field of the same table, or with a dot one of another table (``fnn.rules``: from the top)."""
+    a field of the same table, or with a dot one of another table (``fnn.rules``: from the top),
+    or with a ``$`` a size the reader is given (``$joints``: ``read_table``'s ``sizes``);
+    ``what`` says in messages what the entries are (``one per joint``)."""
 
     count: int = 0
     per: str = ""
     counts: Mapping[str, int] | None = None
+    what: str = ""
 
-    def resolve(self, siblings: Any, root: Any) -> int | None:
-        """The count, given the table's values and the whole document's (mappings or tables);
-        None when the field it depends on is not valid (that field's own error is reported)."""
+    def resolve(self, siblings: Any, root: Any, sizes: Mapping[str, int] | None = None) -> int | None:
+        """The count, given the table's values and the whole document's (mappings or tables)
+        and the reader's ``sizes``; None when the field it depends on is not valid (that field's
+        own error is reported) or the size is not given."""
         if not self.per:
             return self.count
+        if self.per.startswith("$"):
+            return (sizes or {}).get(self.per[1:])
         value: Any = root if "." in self.per else siblings
         for part in self.per.split("."):
             value = value.get(part) if isinstance(value, Mapping) else getattr(value, part, None)
@@ -71,18 +80,21 @@ class Entries:
         return value if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else None
 
 
-def read_table(data: Mapping[str, Any], model: type[T], source: str, prefix: str = "") -> T:
+def read_table(
+    data: Mapping[str, Any], model: type[T], source: str, prefix: str = "", sizes: Mapping[str, int] | None = None
+) -> T:
     """``data`` validated against the declaration ``model``; ``source`` names the file and
-    ``prefix`` (``"report."``) the table's place in it, for messages."""
+    ``prefix`` (``"report."``) the table's place in it, for messages; ``sizes`` the counts of
+    ``Entries(per="$name")`` fields."""
     plan = _plan(model)
-    prepared = _broadcast(data, plan, data)
+    prepared = _broadcast(data, plan, data, sizes)
     _reject_non_finite(prepared, source, prefix)  # a single nan given to a vector is its entry [0]
     try:
         value = msgspec.convert(prepared, model)
     except msgspec.ValidationError as error:
         key, reason = _reason(str(error), prepared, model)
         raise InputError(f"{source}: {prefix}{key}", reason) from None
-    _check_entries(value, plan, source, prefix, value)
+    _check_entries(value, plan, source, prefix, value, sizes)
     return value
 
 
@@ -160,6 +172,7 @@ class _Plan:
 
     fields: tuple[tuple[str, Entries | None, _Plan | None], ...] = ()
     items: _Plan | None = None
+    defaults: Mapping[str, Any] | None = None  # a table's fields' defaults (for sized fields' broadcast)
 
 
 _PLANS: dict[Any, _Plan | None] = {}
@@ -180,31 +193,46 @@ def _new_plan(annotation: Any) -> _Plan | None:
             entries, inner = _entries(field), _plan(field)
             if entries is not None or inner is not None:
                 fields.append((name, entries, inner))
-        return _Plan(fields=tuple(fields)) if fields else None
+        defaults = {info.name: info.default for info in msgspec.structs.fields(kind)}
+        return _Plan(fields=tuple(fields), defaults=defaults) if fields else None
     item = _item_type(kind)
     inner = _plan(item) if item is not None else None
     return _Plan(items=inner) if inner is not None else None
 
 
-def _broadcast(data: Any, plan: _Plan | None, root: Any) -> Any:
-    """``data`` with every single number given to a vector field repeated to its count."""
+def _broadcast(data: Any, plan: _Plan | None, root: Any, sizes: Mapping[str, int] | None) -> Any:
+    """``data`` with every single number given to a vector field repeated to its count, and
+    the equal-entries default of a field sized by ``sizes`` given that count."""
     if plan is None:
         return data
     if plan.fields and isinstance(data, Mapping):
         out = dict(data)
         for name, entries, inner in plan.fields:
             if name not in out:
+                default = _sized_default(entries, (plan.defaults or {}).get(name), sizes)
+                if default is not None:
+                    out[name] = default
                 continue
             value = out[name]
             if entries is not None and _is_number(value):
-                value = [value] * (entries.resolve(data, root) or 1)
-            out[name] = _broadcast(value, inner, root)
+                value = [value] * (entries.resolve(data, root, sizes) or 1)
+            out[name] = _broadcast(value, inner, root, sizes)
         return out
     if plan.items is not None and isinstance(data, list):
-        return [_broadcast(v, plan.items, root) for v in data]
+        return [_broadcast(v, plan.items, root, sizes) for v in data]
     if plan.items is not None and isinstance(data, Mapping):
-        return {k: _broadcast(v, plan.items, root) for k, v in data.items()}
+        return {k: _broadcast(v, plan.items, root, sizes) for k, v in data.items()}
     return data
+
+
+def _sized_default(entries: Entries | None, default: Any, sizes: Mapping[str, int] | None) -> list[Any] | None:
+    """A ``$``-sized field's default of equal entries repeated to the given count (else None)."""
+    if entries is None or not entries.per.startswith("$") or not isinstance(default, tuple) or not default:
+        return None
+    count = entries.resolve({}, {}, sizes)
+    if count is None or len(default) == count or any(entry != default[0] for entry in default):
+        return None
+    return [default[0]] * count
 
 
 def _reject_non_finite(data: Any, source: str, where: str) -> None:
@@ -220,24 +248,27 @@ def _reject_non_finite(data: Any, source: str, where: str) -> None:
         raise InputError(f"{source}: {where}", f"must be a finite number (got {data})")
 
 
-def _check_entries(value: Any, plan: _Plan | None, source: str, where: str, root: Any) -> None:
+def _check_entries(
+    value: Any, plan: _Plan | None, source: str, where: str, root: Any, sizes: Mapping[str, int] | None
+) -> None:
     """Every :class:`Entries` vector has its count (from the validated values)."""
     if plan is None:
         return
     if plan.fields and isinstance(value, msgspec.Struct):
         for name, entries, inner in plan.fields:
             entry = getattr(value, name)
-            count = entries.resolve(value, root) if entries is not None else None
+            count = entries.resolve(value, root, sizes) if entries is not None else None
             if count is not None and entry is not None and len(entry) != count:
-                raise InputError(f"{source}: {where}{name}", f"must have {count} entries (got {len(entry)})")
-            _check_entries(entry, inner, source, f"{where}{name}.", root)
+                what = f", {entries.what}" if entries is not None and entries.what else ""
+                raise InputError(f"{source}: {where}{name}", f"must have {count} entries{what} (got {len(entry)})")
+            _check_entries(entry, inner, source, f"{where}{name}.", root, sizes)
     elif plan.items is not None and isinstance(value, list | tuple):
         base = where.removesuffix(".")
         for index, entry in enumerate(value):
-            _check_entries(entry, plan.items, source, f"{base}[{index}].", root)
+            _check_entries(entry, plan.items, source, f"{base}[{index}].", root, sizes)
     elif plan.items is not None and isinstance(value, Mapping):
         for key, entry in value.items():
-            _check_entries(entry, plan.items, source, f"{where}{key}.", root)
+            _check_entries(entry, plan.items, source, f"{where}{key}.", root, sizes)
 
 
 # ------------------------------------------------------------------------------- messages
@@ -355,7 +386,8 @@ def _what(what: str, value: Any, annotation: Any) -> str:
         if name == "array":
             if entries is not None:
                 count = f"{entries.count} " if not entries.per else ""
-                return f"must be a number or a list of {count}numbers (got {value!r})"
+                what = f", {entries.what}" if entries.what else ""
+                return f"must be a number or a list of {count}numbers{what} (got {value!r})"
             item = _non_none(_strip(_item_type(_non_none(kind)))[0])
             if _is_table(item):
                 return "must be an array of tables ([[...]])"

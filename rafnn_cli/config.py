@@ -30,7 +30,9 @@ from rafnn_cli.case_tables import ClaimsTable, MetricsTable
 from rafnn_cli.errors import InputError
 from rafnn_cli.sim.specs import (
     CONTINUOUS,
+    Arm,
     ArmParameters,
+    ChainArm,
     Disturbance,
     SensorModel,
     SimulationSpec,
@@ -39,7 +41,8 @@ from rafnn_cli.sim.specs import (
     triple,
 )
 
-N_JOINTS = 3
+PLANAR_JOINTS = 3
+"""The paper's planar arm's joint count (its robot files' ``masses`` and ``lengths``)."""
 
 
 def _looks_like_path(value: str) -> bool:
@@ -121,31 +124,53 @@ def _deep_copy(value: Any) -> Any:
 # Every table a case or robot file may hold, each field once with its type, default and range
 # (rafnn_cli._tables); the defaults of the simulation's parts are the spec dataclasses' own.
 
-JointVector = Annotated[tuple[float, ...], Entries(N_JOINTS)]
-"""One number per joint (a single number is every joint's)."""
-JointNonNegative = Annotated[tuple[NonNegative, ...], Entries(N_JOINTS)]
-JointPositive = Annotated[tuple[Positive, ...], Entries(N_JOINTS)]
+PER_JOINT = Entries(per="$joints", what="one per joint of the robot")
+"""The count of a joint vector: the robot's joint count n, which the reader is told (``sizes``)."""
+JointVector = Annotated[tuple[float, ...], PER_JOINT]
+"""One number per joint of the case's robot (a single number is every joint's)."""
+JointNonNegative = Annotated[tuple[NonNegative, ...], PER_JOINT]
+JointPositive = Annotated[tuple[Positive, ...], PER_JOINT]
+PlanarPositive = Annotated[tuple[Positive, ...], Entries(PLANAR_JOINTS)]
 Range = Annotated[tuple[NonNegative, NonNegative], Entries(2)]
 """A Monte-Carlo range (low, high)."""
-ZEROS: tuple[float, ...] = (0.0,) * N_JOINTS
+Vector3 = tuple[float, float, float]
+ZEROS: tuple[float, ...] = (0.0,) * PLANAR_JOINTS  # a default: n zeros for an n-joint robot
 Method = Literal["ros34pw2", "rosenbrock23", "dopri5"]
 _TOLERANCES = Tolerances()
 _SENSOR = SensorModel()
 
 
 class RobotTable(Table, frozen=True, kw_only=True):
-    """A robot file's ``[robot]`` table: point masses at the link tips, planar links."""
+    """A robot file's ``[robot]`` table for the paper's kind of arm: point masses at the link
+    tips, planar links (``sim/arm.py``)."""
 
-    masses: JointPositive  # [kg]
-    lengths: JointPositive  # [m]
+    masses: PlanarPositive  # [kg]
+    lengths: PlanarPositive  # [m]
     gravity: NonNegative  # [m/s^2]
     name: str = ""
     description: str = ""
-    joint_names: Annotated[tuple[str, ...], Meta(min_length=N_JOINTS, max_length=N_JOINTS)] = (
+    joint_names: Annotated[tuple[str, ...], Meta(min_length=PLANAR_JOINTS, max_length=PLANAR_JOINTS)] = (
         "joint1",
         "joint2",
         "joint3",
     )
+
+
+STANDARD_GRAVITY: Vector3 = (0.0, 0.0, -9.81)
+"""[m/s^2] in the base frame, z up (REP 103): ``gravity = "standard"``."""
+
+
+class UrdfRobotTable(Table, frozen=True, kw_only=True):
+    """A robot file's ``[robot]`` table for a serial chain read from a URDF
+    (:func:`rafnn_cli.robot_files.read_urdf_chain`): its joints are the URDF's revolute and
+    continuous joints from ``base`` to ``tip``."""
+
+    urdf: str  # a path (relative to the robot file) or package://<package>/... under the installed share/
+    base: str | None = None  # None: the URDF's root link
+    tip: str | None = None  # None: the one leaf the movable joints lead to
+    gravity: Vector3 | Literal["standard"] = "standard"  # [m/s^2] in the base frame
+    name: str = ""
+    description: str = ""
 
 
 class FrictionTable(Table, frozen=True, kw_only=True):
@@ -155,13 +180,22 @@ class FrictionTable(Table, frozen=True, kw_only=True):
 
 class DeadZoneTable(Table, frozen=True, kw_only=True):
     right: JointNonNegative = ZEROS  # d_r [N m]
-    left: Annotated[tuple[NonPositive, ...], Entries(N_JOINTS)] = ZEROS  # d_l [N m]
+    left: Annotated[tuple[NonPositive, ...], PER_JOINT] = ZEROS  # d_l [N m]
 
 
 class RobotFile(Table, frozen=True, kw_only=True):
-    """``data/robots/<name>.toml``."""
+    """``data/robots/<name>.toml`` of the paper's kind of arm."""
 
     robot: RobotTable
+    friction: FrictionTable = msgspec.field(default_factory=FrictionTable)
+    dead_zone: DeadZoneTable = msgspec.field(default_factory=DeadZoneTable)
+
+
+class UrdfRobotFile(Table, frozen=True, kw_only=True):
+    """``data/robots/<name>.toml`` that names a URDF (``[robot] urdf = ...``); ``[friction]``
+    and ``[dead_zone]`` have one entry per joint of its chain."""
+
+    robot: UrdfRobotTable
     friction: FrictionTable = msgspec.field(default_factory=FrictionTable)
     dead_zone: DeadZoneTable = msgspec.field(default_factory=DeadZoneTable)
 
@@ -207,7 +241,13 @@ class InitialStateTable(Table, frozen=True, kw_only=True):
 
 
 class PayloadTable(Table, frozen=True, kw_only=True):
-    mass: JointNonNegative = ZEROS  # [kg] added to each link's point mass
+    """``[payload]``: on the paper's arm, ``mass`` [kg] added to each link's point mass (one or
+    n numbers); on a chain, one point mass ``mass`` [kg] fixed to ``link`` at ``point`` [m] in
+    that link's joint frame (:meth:`ChainArm.with_point_mass`)."""
+
+    mass: JointNonNegative = ZEROS  # [kg]
+    link: str | None = None  # a chain's joint (or the link it moves) carrying the mass; None: the last
+    point: Vector3 = (0.0, 0.0, 0.0)  # [m] in that joint's frame
 
 
 class DisturbanceTable(Table, frozen=True, kw_only=True):
@@ -257,25 +297,60 @@ class CaseFile(Table, frozen=True, kw_only=True):
 # --------------------------------------------------------------------------- robot
 
 
-def load_robot(value: str) -> tuple[ArmParameters, tuple[str, ...], dict[str, Any]]:
-    """A robot file by name (``data/robots``) or path → (parameters, joint names, raw table)."""
+def load_robot(value: str) -> tuple[Arm, tuple[str, ...], dict[str, Any]]:
+    """A robot file by name (``data/robots``) or path → (the arm, joint names, raw table): the
+    paper's planar kind (:class:`ArmParameters`) or, when ``[robot]`` names a URDF, its serial
+    chain (:class:`ChainArm`)."""
     path = _named_file(value, resource_dir("data") / "robots", "robot", "case.robot")
     document = load_toml(path)
-    robot_file = read_table(document, RobotFile, _display(path))
-    robot, friction, dead = robot_file.robot, robot_file.friction, robot_file.dead_zone
+    source = _display(path)
+    robot = document.get("robot")
+    if isinstance(robot, Mapping) and "urdf" in robot:
+        return _chain_robot(document, path, source)
+    robot_file = read_table(document, RobotFile, source, sizes={"joints": PLANAR_JOINTS})
+    planar, friction, dead = robot_file.robot, robot_file.friction, robot_file.dead_zone
     arm = ArmParameters(
-        triple(robot.masses),
-        triple(robot.lengths),
-        robot.gravity,
+        triple(planar.masses),
+        triple(planar.lengths),
+        planar.gravity,
         triple(friction.viscous),
         triple(friction.coulomb),
         triple(dead.right),
         triple(dead.left),
     )
-    return arm, robot.joint_names, document
+    return arm, planar.joint_names, document
+
+
+def _chain_robot(
+    document: Mapping[str, Any], path: Path, source: str
+) -> tuple[ChainArm, tuple[str, ...], dict[str, Any]]:
+    """A robot file naming a URDF: its chain (read offline), then the per-joint tables sized by it."""
+    from rafnn_cli.robot_files import locate_urdf, read_urdf_chain
+
+    head = read_table(document.get("robot", {}), UrdfRobotTable, source, "robot.")
+    located = locate_urdf(head.urdf, path.parent)
+    if located is None:
+        raise InputError(f"{source}: robot.urdf", f"{head.urdf!r} is not there")
+    gravity = STANDARD_GRAVITY if head.gravity == "standard" else head.gravity
+    chain = read_urdf_chain(located, base=head.base, tip=head.tip, gravity=gravity)
+    robot_file = read_table(document, UrdfRobotFile, source, sizes={"joints": chain.n_joints})
+    friction, dead = robot_file.friction, robot_file.dead_zone
+    # a package:// name is the same on every machine (the run's identity); a file, its resolved path
+    name = head.urdf if head.urdf.startswith("package://") else str(located.resolve())
+    arm = ChainArm(chain, friction.viscous, friction.coulomb, dead.right, dead.left, urdf=name)
+    return arm, chain.joint_names, dict(document)
 
 
 # --------------------------------------------------------------------------- case
+
+
+@dataclass(frozen=True)
+class PointMass:
+    """A chain's payload: ``mass`` [kg] at ``point`` [m] in joint ``link``'s frame (0-based)."""
+
+    link: int
+    mass: float
+    point: Vector3
 
 
 @dataclass(frozen=True)
@@ -292,6 +367,13 @@ class Case:
     claims: Mapping[str, Any]
     perturbation: Perturbation
     document: Mapping[str, Any] = field(repr=False)
+    robot: Arm | None = field(default=None, repr=False)  # the robot as its file gives it (no payload)
+    point_mass: PointMass | None = None  # a chain's payload
+
+    @property
+    def unloaded_arm(self) -> Arm:
+        """The robot without the case's payload."""
+        return self.robot if self.robot is not None else self.spec.arm
 
     @property
     def disturbance_onset(self) -> float | None:
@@ -344,7 +426,7 @@ def _check_ranges(perturbation: Perturbation, source: str) -> None:
             raise InputError(f"{source}: perturbation.{name}", f"range is inverted ({bounds[0]:g} > {bounds[1]:g})")
 
 
-def _robot(robot_name: str, source: str) -> tuple[ArmParameters, tuple[str, ...]]:
+def _robot(robot_name: str, source: str) -> tuple[Arm, tuple[str, ...]]:
     """The arm and joint names of ``case.robot``; an unknown robot names the case file."""
     try:
         arm, joint_names, _ = load_robot(robot_name)
@@ -355,14 +437,51 @@ def _robot(robot_name: str, source: str) -> tuple[ArmParameters, tuple[str, ...]
     return arm, joint_names
 
 
-def _spec(case_file: CaseFile, source: str) -> SimulationSpec:
-    """The simulation a validated case file describes (its robot loaded, with the payload on)."""
+def _payload(case_file: CaseFile, document: Mapping[str, Any], arm: Arm, source: str) -> tuple[Arm, PointMass | None]:
+    """The robot carrying the case's ``[payload]``: masses added to the planar arm's point
+    masses, or one point mass on a chain's link."""
+    table = case_file.payload
+    if isinstance(arm, ArmParameters):
+        for key in ("link", "point"):
+            if key in document.get("payload", {}):
+                raise InputError(
+                    f"{source}: payload.{key}", "is for a robot read from a URDF (the planar arm takes masses)"
+                )
+        return arm.with_payload(table.mass), None
+    if isinstance(document.get("payload", {}).get("mass"), list):
+        raise InputError(f"{source}: payload.mass", "a chain's payload is one point mass: give one number [kg]")
+    names = arm.chain.joint_names
+    if table.link is None:
+        link = len(names) - 1
+    else:
+        links = _joint_links(arm)
+        link = next((j for j, name in enumerate(names) if table.link in (name, links.get(name))), -1)
+        if link < 0:
+            known = ", ".join(f"{name} ({links[name]})" if name in links else name for name in names)
+            raise InputError(f"{source}: payload.link", f"{table.link!r} is not a joint of the robot (known: {known})")
+    mass = table.mass[0]
+    if mass == 0.0:
+        return arm, None
+    return arm.with_point_mass(link, mass, table.point), PointMass(link, mass, table.point)
+
+
+def _joint_links(arm: ChainArm) -> dict[str, str]:
+    """Joint name → the link it moves (its URDF child), for the chain's joints."""
+    from rafnn_cli.robot_files import locate_urdf, read_link_tree
+
+    located = locate_urdf(arm.urdf)
+    if located is None:
+        return {}
+    return {joint.name: joint.child for joint in read_link_tree(located).joints}
+
+
+def _spec(case_file: CaseFile, source: str, arm: Arm, joint_names: tuple[str, ...]) -> SimulationSpec:
+    """The simulation a validated case file describes (its robot, with the payload on)."""
     head = case_file.case
     control_rate, log_rate = _time_model_rates(head, source)
-    arm, joint_names = _robot(head.robot, source)
     reference, initial, tolerances = case_file.reference, case_file.initial_state, case_file.integrator
     return SimulationSpec(
-        arm=arm.with_payload(case_file.payload.mass),
+        arm=arm,
         reference=SineReference(reference.amplitude, reference.frequency, reference.phase, reference.offset),
         duration=head.duration,
         control_rate=control_rate,
@@ -394,12 +513,17 @@ def _case_name(head: CaseTable, source: str, default_name: str) -> str:
 
 def parse_case(document: Mapping[str, Any], source: str, default_name: str = "case") -> Case:
     """Validate a parsed case document."""
-    if isinstance(document.get("case"), Mapping):  # the name first, before any other table is read
-        _case_name(read_table(document["case"], CaseTable, source, "case."), source, default_name)
-    case_file = read_table(document, CaseFile, source)
+    if not isinstance(document.get("case"), Mapping):
+        read_table(document, CaseFile, source)  # says what is wrong with the [case] table
+    # the name first, before any other table is read; then the robot, whose n sizes the joint vectors
+    first = read_table(document["case"], CaseTable, source, "case.")
+    _case_name(first, source, default_name)
+    robot, joint_names = _robot(first.robot, source)
+    case_file = read_table(document, CaseFile, source, sizes={"joints": len(joint_names)})
     head = case_file.case
     name = _case_name(head, source, default_name)
     _check_ranges(case_file.perturbation, source)
+    arm, point_mass = _payload(case_file, document, robot, source)
     claims: dict[str, Any] = as_plain(case_file.claims)
     claims["reference_case"] = claims["reference_case"] or None
     return Case(
@@ -407,12 +531,14 @@ def parse_case(document: Mapping[str, Any], source: str, default_name: str = "ca
         title=name if head.title is None else head.title,
         description=head.description,
         source=source,
-        spec=_spec(case_file, source),
+        spec=_spec(case_file, source, arm, joint_names),
         payload=case_file.payload.mass,
         metrics=as_plain(case_file.metrics),
         claims=claims,
         perturbation=case_file.perturbation,
         document=document,
+        robot=robot,
+        point_mass=point_mass,
     )
 
 

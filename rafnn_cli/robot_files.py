@@ -197,6 +197,18 @@ class _Reader:
         return total
 
 
+def locate_urdf(name: str, relative_to: Path | None = None) -> Path | None:
+    """The URDF file ``name`` names, or None when it is not there: a ``package://<package>/...``
+    name under the installed prefixes' ``share/`` folders (e.g. example-robot-data's, offline),
+    else a path (relative paths against the folder ``relative_to``, e.g. the robot file's)."""
+    if name.startswith("package://"):
+        return resolve_mesh(name, Path(relative_to or ".") / "robot.urdf")
+    path = Path(name)
+    if not path.is_absolute() and relative_to is not None:
+        path = relative_to / path
+    return path if path.is_file() else None
+
+
 def resolve_mesh(filename: str, urdf: Path) -> Path | None:
     """The mesh file a URDF names, or None when it is not there."""
     if filename.startswith("package://"):
@@ -316,3 +328,52 @@ def read_urdf_chain(
         inertia=np.array([b.inertia for b in bodies]),
         gravity=np.asarray(gravity, dtype=np.float64),
     )
+
+
+@dataclass(frozen=True)
+class TreeJoint:
+    """One joint of a URDF's link tree: ``child``'s frame is ``parent``'s moved by the origin
+    (``rotation``, ``translation``), then turned (revolute, continuous) or slid (prismatic) along
+    ``axis`` by the joint's value; ``fixed`` and every other kind hold it at the origin."""
+
+    name: str
+    kind: str
+    parent: str
+    child: str
+    rotation: np.ndarray
+    translation: np.ndarray
+    axis: np.ndarray
+
+
+@dataclass(frozen=True)
+class LinkTree:
+    """Every link of a URDF: ``root`` and the ``joints`` (parents before children), for the
+    forward kinematics of every link frame (``/tf``)."""
+
+    name: str
+    root: str
+    joints: tuple[TreeJoint, ...]
+
+    @property
+    def links(self) -> tuple[str, ...]:
+        return (self.root, *(joint.child for joint in self.joints))
+
+
+def read_link_tree(path: str | Path) -> LinkTree:
+    """The link tree of the URDF at ``path`` (bad XML or a tree without one root: InputError)."""
+    reader = _Reader(Path(path))
+    roots = [link for link in reader.links if link not in reader.parent_joint]
+    if len(roots) != 1:
+        raise reader.fail("links", f"a URDF is a tree with one root link, found {len(roots)}")
+    ordered: list[TreeJoint] = []
+    pending = [roots[0]]
+    while pending:  # breadth first: a parent's joint is listed before its children's
+        link = pending.pop(0)
+        for joint in reader.children.get(link, []):
+            ordered.append(
+                TreeJoint(
+                    joint.name, joint.kind, joint.parent, joint.child, joint.rotation, joint.translation, joint.axis
+                )
+            )
+            pending.append(joint.child)
+    return LinkTree(reader.robot_name, roots[0], tuple(ordered))

@@ -76,7 +76,7 @@ def _write(tmp_path: Path, name: str, document: dict[str, Any]) -> Path:
         ("sensor.position_noise=-1", "sensor.position_noise: must be >= 0 (got -1)"),
         ("integrator.rtol=0.5", "integrator.rtol: must be <= 0.1 (got 0.5)"),
         ("integrator.method='rk4'", "integrator.method: must be one of ros34pw2, rosenbrock23, dopri5 (got 'rk4')"),
-        ("case.torque_limit=[300, 300]", "case.torque_limit: must have 3 entries (got 2)"),
+        ("case.torque_limit=[300, 300]", "case.torque_limit: must have 3 entries, one per joint of the robot (got 2)"),
         ("case.torque_limit=-1", "case.torque_limit[0]: must be > 0 (got -1)"),
         ("case.plant_substeps=2.5", "case.plant_substeps: must be an integer (got 2.5)"),
         ("case.control_rate=true", "case.control_rate: must be a number or one of continuous (got True)"),
@@ -102,7 +102,12 @@ def test_a_bad_case_value_names_the_key(override: str, message: str) -> None:
         (1, "onset", -0.5, "disturbance[1].onset: must be >= 0 (got -0.5)"),
         (0, "amplitue", 3.0, "disturbance[0].amplitue: unknown key"),
         (1, "angular_frequency", None, "disturbance[1].angular_frequency: missing"),
-        (0, "amplitude", [1.0, 2.0, 3.0, 4.0], "disturbance[0].amplitude: must have 3 entries (got 4)"),
+        (
+            0,
+            "amplitude",
+            [1.0, 2.0, 3.0, 4.0],
+            "disturbance[0].amplitude: must have 3 entries, one per joint of the robot (got 4)",
+        ),
     ],
 )
 def test_a_bad_disturbance_names_its_index(index: int, key: str, value: object, message: str) -> None:
@@ -138,7 +143,12 @@ def test_a_case_with_only_its_required_tables_has_the_specs_defaults() -> None:
         ("robot", "gravity", None, "robot.gravity: missing"),
         ("robot", "joint_names", ["a", "b"], "robot.joint_names: must have 3 entries (got 2)"),
         ("dead_zone", "left", 1.0, "dead_zone.left[0]: must be <= 0 (got 1)"),
-        ("friction", "viscous", "5", "friction.viscous: must be a number or a list of 3 numbers (got '5')"),
+        (
+            "friction",
+            "viscous",
+            "5",
+            "friction.viscous: must be a number or a list of numbers, one per joint of the robot (got '5')",
+        ),
         ("friction", "stiction", 0.1, "friction.stiction: unknown key"),
     ],
 )

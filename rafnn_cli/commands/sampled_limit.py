@@ -19,7 +19,11 @@ def sampled_limit(*, robot: str, rate: float, shape: str | None, output_format: 
         raise InputError("--shape", f"must be 3 comma-separated numbers (got {shape!r})") from None
     if len(values) != 3 or not all(v > 0 for v in values):
         raise InputError("--shape", f"must be 3 numbers > 0 (got {shape!r})")
+    from rafnn_cli.sim.specs import ArmParameters
+
     arm, _, _ = load_robot(robot)
+    if not isinstance(arm, ArmParameters):
+        raise InputError("--robot", f"{robot}: sampled-limit searches the paper's planar arm's poses, not a URDF chain")
     Progress(quiet)(f"sampled-limit: searching the poses of {robot}")
     limit = scaled_limit(arm, 1.0 / rate, values)
     result = {
