@@ -25,7 +25,7 @@ for name in CONTROLLER_ORDER:
         controller = build_controller(gain_set)
         hashes[f"{name}/{gain_name}"] = config_hash(RunRequest(case, gain_set).configuration(controller))
 loaded_before = "numba" in sys.modules
-controller.kernel(3, 1e-3, 0)  # packing for a run is what loads the kernels
+build_controller(load_gain_set(name)).kernel(3, 1e-3, 0)  # packing for a run (the default: 3 joints) loads the kernels
 print(json.dumps({"hashes": hashes, "numba_before": loaded_before, "numba_after": "numba" in sys.modules}))
 """
 
