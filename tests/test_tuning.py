@@ -3,6 +3,7 @@ reproducibility, and bad input that exits 2 with one line and leaves the storage
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import signal
@@ -21,7 +22,7 @@ from rafnn_cli.config import load_gain_set
 from rafnn_cli.errors import InputError
 from rafnn_cli.runner import build_controller
 from rafnn_cli.tuning import StorageSpec, open_storage
-from rafnn_cli.tuning.space import load_search_space
+from rafnn_cli.tuning.space import load_search_space, robot_gain_set
 
 REPO = Path(__file__).resolve().parents[1]
 QUICK = ["--set", "case.duration=2"]  # 2-s runs: the metrics window is [1, 2) s
@@ -381,3 +382,37 @@ def test_killed_run_resumes_keeping_every_completed_trial(tmp_path: Path) -> Non
     assert len(after) == target
     assert all(after.get(number) == params for number, params in kept.items())
     assert not study.get_trials(states=(TrialState.RUNNING,))
+
+
+def test_a_per_joint_key_is_one_parameter_per_joint_of_the_base() -> None:
+    """``proportional[*]``: K_p1 … K_pn at proportional[0 … n−1], n from the base gain set (the
+    paper's arm: 3; the Panda's rule-derived set: 7), in file order."""
+    paper = load_search_space("pid")
+    assert [p.name for p in paper.parameters] == [f"{g}{j}" for g in ("K_p", "K_i", "K_d") for j in (1, 2, 3)]
+    assert [p.key for p in paper.parameters][:3] == ["proportional[0]", "proportional[1]", "proportional[2]"]
+    panda = load_search_space("pid", "panda")
+    assert [p.name for p in panda.parameters][:7] == [f"K_p{j}" for j in range(1, 8)]
+    assert panda.parameters[6].key == "proportional[6]" and panda.parameters[-1].key == "derivative[6]"
+    point = {**panda.default_params, "K_d7": 2.0}
+    assert panda.gain_table(point)["derivative"][6] == 2.0 * load_gain_set("pid", "panda").table["derivative"][6]
+
+
+def test_a_per_joint_key_needs_a_list_in_the_base(tmp_path: Path) -> None:
+    space = tmp_path / "space.toml"
+    space.write_text(
+        'controller = "pid"\n[parameters.L]\nkey = "integral_limit[*]"\nscale = true\nlow = 0.5\nhigh = 2.0\n'
+    )
+    with pytest.raises(InputError, match=r"parameters\.L\.key: 'integral_limit\[\*\]': integral_limit is not a list"):
+        load_search_space(str(space))
+
+
+def test_a_robots_cases_centre_the_space_on_the_gain_set_named_after_it() -> None:
+    if importlib.util.find_spec("cmeel") is None:  # the Panda's and UR5's cases read their URDFs
+        reason = "example-robot-data is not installed (.ci/run installs it)"
+        if os.environ.get("RAFNN_REQUIRE_SERVICES") == "1":
+            pytest.fail(f"RAFNN_REQUIRE_SERVICES=1: {reason}")
+        pytest.skip(reason)
+    assert robot_gain_set("pid", ("panda-nominal", "panda-payload")) == "panda"
+    assert robot_gain_set("rafnn", ("ur5-nominal",)) == "ur5"
+    assert robot_gain_set("pid", ("simulation", "payload")) is None  # the paper's arm: the space's own base
+    assert robot_gain_set("pid", ("simulation", "panda-nominal")) is None  # two robots: no one set

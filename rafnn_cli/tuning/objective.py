@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any, Literal
 from rafnn_cli.config import Case, load_case
 from rafnn_cli.errors import InputError
 from rafnn_cli.tuning.request import TuneRequest
-from rafnn_cli.tuning.space import SearchSpace, load_search_space
+from rafnn_cli.tuning.space import SearchSpace, load_search_space, robot_gain_set
 
 if TYPE_CHECKING:
     import optuna
@@ -85,7 +85,9 @@ class Objective:
         from rafnn_cli.analysis.metrics import metric_spec
 
         self.request = request
-        self.space = space or load_search_space(request.space, request.space_base)
+        self.space = space or load_search_space(
+            request.space, request.space_base or robot_gain_set(request.controller, request.cases)
+        )
         self.cases = tuple(cases) or tuple(load_case(name, request.overrides) for name in request.cases)
         self.settings = tuple(_metrics_settings(case) for case in self.cases)
         spec = metric_spec(request.objective)

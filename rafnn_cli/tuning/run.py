@@ -16,7 +16,7 @@ from rafnn_cli.runner import check_writable
 from rafnn_cli.tuning.objective import Objective, check_default_score
 from rafnn_cli.tuning.outputs import TuneResult, write_outputs
 from rafnn_cli.tuning.request import TuneRequest, check_budget
-from rafnn_cli.tuning.space import load_search_space
+from rafnn_cli.tuning.space import load_search_space, robot_gain_set
 from rafnn_cli.tuning.storage import ReservationLock, StorageSpec, check_journal, commit_storage, open_storage
 from rafnn_cli.tuning.study import _quiet_optuna, check_existing_study, load_study, prepare_study
 from rafnn_cli.tuning.worker import (
@@ -42,7 +42,7 @@ def validate(request: TuneRequest) -> Objective:
     check_budget(request.trials, request.jobs, request.timeout)
     if request.study is not None:
         checked_name(request.study, "--study", "study name")
-    space = load_search_space(request.space, request.space_base)
+    space = load_search_space(request.space, request.space_base or robot_gain_set(request.controller, request.cases))
     if space.controller != request.controller:
         raise InputError(
             "--space", f"{space.source} is a search space for {space.controller!r}, not {request.controller!r}"

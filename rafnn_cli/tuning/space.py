@@ -22,6 +22,10 @@ How a sampled value ``x`` sets the gain at ``key``:
   needs a base whose entries are all equal (else use ``scale`` or ``[i]``). The default trial has
   x = the base value.
 
+A key ``name[*]`` is one parameter per entry of the base's vector (the base gain set's robot
+decides how many), named ``<name>1``, ``<name>2``, …: ``[parameters.K_p] key = "proportional[*]"``
+is K_p1 … K_pn, each set at ``proportional[i]``.
+
 Every range must hold its default value (so the base gain set is a point of the space, enqueued
 as the first trial), ``low < high``, ``low > 0`` when ``log``. Gains at each range's ends are
 checked by the controller's own validation when the space is loaded, so a sampled gain set is
@@ -34,7 +38,7 @@ import copy
 import hashlib
 import json
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -45,7 +49,8 @@ from rafnn_cli._toml import load_toml
 from rafnn_cli.config import GainSet, _display, _looks_like_path, load_gain_set
 from rafnn_cli.errors import InputError
 
-_KEY_PATTERN = re.compile(r"^(?P<path>[A-Za-z_][\w.]*?)(?:\[(?P<index>\d+)\])?$")
+_KEY_PATTERN = re.compile(r"^(?P<path>[A-Za-z_][\w.]*?)(?:\[(?P<index>\d+|\*)\])?$")
+EVERY_ENTRY = "*"
 
 
 @dataclass(frozen=True)
@@ -173,11 +178,48 @@ def load_search_space(value: str, base_set: str | None = None) -> SearchSpace:
     if not declared.parameters:
         raise InputError(f"{source}: parameters", "no parameters (add a [parameters.<name>] table)")
     parameters = tuple(
-        _parameter(table, name, base, f"{source}: parameters.{name}.") for name, table in declared.parameters.items()
+        parameter
+        for name, table in declared.parameters.items()
+        for parameter in _parameters(table, name, base, f"{source}: parameters.{name}.")
     )
     space = SearchSpace(declared.controller, source, base, parameters)
     _check_range_ends(space)
     return space
+
+
+def _parameters(table: ParameterTable, name: str, base: GainSet, where: str) -> list[Parameter]:
+    """The parameter ``name``, or with ``key[*]`` one per entry of the base's vector."""
+    match = _KEY_PATTERN.match(table.key)
+    if match is None or match["index"] != EVERY_ENTRY:
+        return [_parameter(table, name, base, where)]
+    path = tuple(match["path"].split("."))
+    vector = _base_value(where, table.key, path, None, base)
+    if not isinstance(vector, list):
+        raise InputError(f"{where}key", f"{table.key!r}: {match['path']} is not a list in {base.source}")
+    return [
+        _parameter(
+            ParameterTable(
+                key=f"{match['path']}[{i}]", scale=table.scale, low=table.low, high=table.high, log=table.log
+            ),
+            f"{name}{i + 1}",
+            base,
+            where,
+        )
+        for i in range(len(vector))
+    ]
+
+
+def robot_gain_set(controller: str, cases: Sequence[str]) -> str | None:
+    """The gain set named after the cases' robot (``data/gains/<controller>/<robot>.toml``) when
+    they share one that is not the paper's arm and it has one; None: the space's own ``base``."""
+    from rafnn_cli.config import known_gain_sets, load_case
+    from rafnn_cli.runner import robot_name
+
+    robots = {robot_name(load_case(case)) for case in cases}
+    if len(robots) != 1:
+        return None
+    (robot,) = robots
+    return robot if robot != "paper-3link" and robot in known_gain_sets(controller) else None
 
 
 def _parameter(table: ParameterTable, name: str, base: GainSet, where: str) -> Parameter:
