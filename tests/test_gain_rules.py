@@ -119,12 +119,13 @@ def test_the_rule_pid_holds_the_full_nominal_robot_about_its_posture(robot: str)
     m_inverse = np.linalg.inv(gain_rules.mass_matrix(load_case(gain_rules.nominal_case(robot)).unloaded_arm, q0))
     stiffness = _gravity_stiffness(robot, q0)
     zero, one = np.zeros((n, n)), np.eye(n)
-    # state (∫e, e, ė) of the error e = q0 - q: ë = -M⁻¹ (K_p e + K_i ∫e + K_d ė - ∂g/∂q e)
+    # state (∫e, e, ė) of the error e = q0 - q, with g(q) = g(q0) - ∂g/∂q e (g(q0) held by the
+    # integral): M q̈ + g = τ gives ë = -M⁻¹ ((K_p + ∂g/∂q) e + K_i ∫e + K_d ė)
     system = np.block(
         [
             [zero, one, zero],
             [zero, zero, one],
-            [-m_inverse @ ki, -m_inverse @ (kp - stiffness), -m_inverse @ kd],
+            [-m_inverse @ ki, -m_inverse @ (kp + stiffness), -m_inverse @ kd],
         ]
     )
     assert np.max(np.linalg.eigvals(system).real) < 0.0
