@@ -145,3 +145,10 @@ def test_the_rule_pid_runs_the_paper_arm_to_a_bounded_error() -> None:
     last = np.sqrt(np.mean(error[time >= case.spec.duration - 2.0] ** 2, axis=0))
     assert np.all(last <= first), (first, last)
     assert np.all(np.abs(error[time >= 1.0]) < 0.6)
+
+
+def test_a_robot_without_a_nominal_case_is_one_line_and_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+    assert gain_rules.main(["--robot", "nope"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert err.startswith("error: --robot: 'nope' has no nominal case 'nope-nominal' (robots: ")
