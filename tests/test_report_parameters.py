@@ -35,8 +35,9 @@ def test_each_value_is_read_from_its_gain_file(tables: dict) -> None:
         assert _row(tables, "floor on b̂").values[index] == parameters.format_value(file["robust"]["width_min"])
     assert _row(tables, "k_W").values == ("60 ×5", "60 ×5", "60 ×5", "90 ×5")
     assert _row(tables, "k_W").differs == (False, False, False, True)  # rig-1khz's 1.5 x the paper's
-    # a key the file leaves out shows the model's default (paper.toml has no z2_gain_max)
-    assert _row(tables, "cap on the total z2 gain").values[:3] == ("0 ×3",) * 3
+    # a key the file leaves out shows the model's default (paper.toml has no z2_gain_max): a joint
+    # vector's default is one number, every joint
+    assert _row(tables, "cap on the total z2 gain").values[:3] == ("0",) * 3
     assert _row(tables, "input scales").values[0] == "0.5 ×3, 3.2 ×6, 20 ×3"
 
 
