@@ -51,14 +51,17 @@ from rafnn_cli.sim.continuous import (
     initial_carry,
     step_counts,
 )
+from rafnn_cli.sim.plant import plant_of
 from rafnn_cli.sim.sampled import OUTPUTS, chunk_kernel
 from rafnn_cli.sim.sampled import rk4_period as rk4_period
+from rafnn_cli.sim.sampled_plant import plant_chunk_kernel
 from rafnn_cli.sim.signals import disturbance_table as disturbance_table
 from rafnn_cli.sim.signals import sample_sine_reference as sample_sine_reference
 from rafnn_cli.sim.signals import sine_table
 from rafnn_cli.sim.specs import (
     STATUS_COMPLETED,
     STATUS_TEXT,
+    ArmParameters,
     Run,
     SensorModel,
     SimulationSpec,
@@ -111,11 +114,23 @@ _METHOD_TEXT = {
 }
 
 
+PLANT_PATHS = ("auto", "generic")
+"""How a sampled run reaches its plant: ``auto``, the paper's arm by its 3-scalar fast path
+(``sim/sampled.py``) and any other robot by the generic loop (``sim/sampled_plant.py``, the plant
+contract's ``plant_of``); ``generic``, every robot by the generic loop (tests, benchmarks)."""
+
+
 class _Engine:
     """One run's state between chunks: the plant, the controller, the noise streams, the status."""
 
-    def __init__(self, spec: SimulationSpec, controller: ControllerKernel, seed: int, direct: bool = True) -> None:
+    def __init__(
+        self, spec: SimulationSpec, controller: ControllerKernel, seed: int, direct: bool = True, plant: str = "auto"
+    ) -> None:
         n_joints = len(spec.joint_names)
+        if plant not in PLANT_PATHS:
+            raise ValueError(f"plant must be one of {PLANT_PATHS}, not {plant!r}")
+        if spec.continuous and not isinstance(spec.arm, ArmParameters):
+            raise InputError("--rate", "continuous: the continuous time model is not yet for serial-chain robots")
         if spec.continuous and not controller.continuous:
             raise InputError("--rate", "continuous: this controller has no continuous form")
         self.spec = spec
@@ -126,7 +141,14 @@ class _Engine:
         self.status = STATUS_COMPLETED
         self.failure_time: float | None = None
         self.state = controller.initial_state.copy()
-        self.plant = arm.plant_vector(planar_arm(spec.arm, "the sampled and continuous loops"))
+        self.generic = not spec.continuous and (plant == "generic" or not isinstance(spec.arm, ArmParameters))
+        self.plant_name = "paper-arm"
+        if self.generic:  # the plant contract's model vector and dead zone
+            robot = plant_of(spec.arm)
+            self.plant_name, self.plant_acceleration = robot.name, robot.acceleration
+            self.plant_arrays: tuple[np.ndarray, ...] = (robot.model, robot.deadzone_right, robot.deadzone_left)
+        else:  # the fast path's plant vector (its dead zone inside)
+            self.plant_arrays = (arm.plant_vector(planar_arm(spec.arm, "the sampled and continuous loops")),)
         self.reference = sine_table(spec.reference)
         self.table = disturbance_table(spec.disturbances, n_joints)
         self.noise = _NoiseStreams(spec.sensor, n_joints, seed)
@@ -145,7 +167,11 @@ class _Engine:
             self.q, self.qd = q0.copy(), qd0.copy()
             self.decimation = spec.log_decimation
             self.last_index = -1
-            self.sampled_kernel, self.sampled_leading = chunk_kernel(controller.step, direct)
+            if self.generic:
+                self.sampled_kernel, leading = plant_chunk_kernel(controller.step, direct)
+                self.sampled_leading = (*leading, ready(self.plant_acceleration))
+            else:
+                self.sampled_kernel, self.sampled_leading = chunk_kernel(controller.step, direct)
 
     @property
     def finished(self) -> bool:
@@ -201,7 +227,7 @@ class _Engine:
             kernel.layout,
             self.state,
             int(kernel.n_integrated),
-            self.plant,
+            self.plant_arrays[0],
             self.y,
             self.carry,
             first,
@@ -239,7 +265,7 @@ class _Engine:
             kernel.gains,
             kernel.layout,
             self.state,
-            self.plant,
+            *self.plant_arrays,
             self.q,
             self.qd,
             first * decimation,
@@ -274,7 +300,7 @@ class _Engine:
                 **step_counts(self.carry),
                 "log_rate": spec.log_rate,
             }
-        return {
+        sampled = {
             "time_model": "sampled",
             "method": "zero-order hold, classic RK4 plant",
             "control_rate": spec.control_rate,
@@ -282,6 +308,9 @@ class _Engine:
             "control_periods": int(self.last_index + 1),
             "log_rate": spec.effective_log_rate,
         }
+        if self.generic:  # the fast path's runs say nothing more, as before
+            sampled["plant"] = f"{self.plant_name} (generic loop)"
+        return sampled
 
 
 def iter_run_chunks(
@@ -338,13 +367,16 @@ class _Accumulator:
         return dataclasses.replace(chunk, **kept)
 
 
-def run_closed_loop(spec: SimulationSpec, controller: ControllerKernel, seed: int = 0, *, direct: bool = True) -> Run:
+def run_closed_loop(
+    spec: SimulationSpec, controller: ControllerKernel, seed: int = 0, *, direct: bool = True, plant: str = "auto"
+) -> Run:
     """Simulate ``spec`` under ``controller``; deterministic for a given ``seed``.
 
     The run is one chunk: the loop writes the Run's own arrays. ``direct`` False runs a
     built-in controller through the first-class loop, as a plug-in would be (same numbers).
+    ``plant`` (:data:`PLANT_PATHS`) ``generic`` runs the paper's arm through the generic loop.
     """
-    return _Engine(spec, controller, seed, direct).advance(spec.n_samples)
+    return _Engine(spec, controller, seed, direct, plant).advance(spec.n_samples)
 
 
 def run_in_segments(
@@ -362,7 +394,9 @@ def run_in_segments(
         yield accumulator.add(chunk)
 
 
-def run_split_seconds(spec: SimulationSpec, controller: ControllerKernel, seed: int = 0) -> tuple[float, float]:
+def run_split_seconds(
+    spec: SimulationSpec, controller: ControllerKernel, seed: int = 0, plant: str = "auto"
+) -> tuple[float, float]:
     """One run made as :func:`run_closed_loop` makes it (fresh outputs, the Run built), timed:
     (the whole run, of which inside the compiled calls) in seconds. The difference is the run's
     Python work (the engine, its arrays, the Run); the compiled calls include what writing into
@@ -370,7 +404,7 @@ def run_split_seconds(spec: SimulationSpec, controller: ControllerKernel, seed: 
     import time
 
     started = time.perf_counter()
-    engine = _Engine(spec, controller, seed)
+    engine = _Engine(spec, controller, seed, plant=plant)
     call, compiled = engine._call, [0.0]
 
     def timed(first: int, size: int, outputs: tuple[np.ndarray, ...]) -> tuple[int, int]:
@@ -385,13 +419,13 @@ def run_split_seconds(spec: SimulationSpec, controller: ControllerKernel, seed: 
     return time.perf_counter() - started, compiled[0]
 
 
-def loop_seconds(spec: SimulationSpec, controller: ControllerKernel, seed: int = 0) -> float:
+def loop_seconds(spec: SimulationSpec, controller: ControllerKernel, seed: int = 0, plant: str = "auto") -> float:
     """Seconds one run of ``spec`` spends in the compiled loop alone, its outputs allocated and
     written beforehand: what :func:`run_closed_loop` adds around it is the run's Python set-up
     (packing, allocation and first touch of the outputs, the Run). For ``rafnn bench``."""
     import time
 
-    engine = _Engine(spec, controller, seed)
+    engine = _Engine(spec, controller, seed, plant=plant)
     count = spec.n_samples
     outputs = _output_arrays(count, engine.n_joints, len(controller.adaptation_names))
     for array in outputs:

@@ -157,15 +157,15 @@ def rk4_period(
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _measure(q, qd, noise, row, encoder_resolution, q_meas, qd_meas):
-    """Step 1: the sensor's reading of (q, qd): plus noise row ``row`` (when drawn), then the encoder."""
+def _measure(n, q, qd, noise, row, encoder_resolution, q_meas, qd_meas):
+    """Step 1: the reading of (q, qd) of ``n`` joints: plus noise row ``row`` (when drawn), then the encoder."""
     with_noise = noise.shape[0] > 0
-    for j in range(N):
+    for j in range(n):
         q_meas[j] = q[j]
         qd_meas[j] = qd[j]
         if with_noise:
             q_meas[j] += noise[row, j]
-            qd_meas[j] += noise[row, N + j]
+            qd_meas[j] += noise[row, n + j]
         if encoder_resolution > 0.0:
             q_meas[j] = encoder_resolution * math.floor(q_meas[j] / encoder_resolution + 0.5)
 
@@ -196,9 +196,9 @@ def _joint_status(status, desired, commanded, q_ref, q, max_position_error, max_
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _log_instant(out, sample, q, qd, q_ref, qd_ref, qdd_ref):
-    """The state and the reference at the log instant (the first period of the sample)."""
-    for j in range(N):
+def _log_instant(n, out, sample, q, qd, q_ref, qd_ref, qdd_ref):
+    """The state and the reference of ``n`` joints at the log instant (the first period of the sample)."""
+    for j in range(n):
         out[O_POSITION][sample, j] = q[j]
         out[O_VELOCITY][sample, j] = qd[j]
         out[O_REF_POSITION][sample, j] = q_ref[j]
@@ -207,9 +207,9 @@ def _log_instant(out, sample, q, qd, q_ref, qd_ref, qdd_ref):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _hold_torques(held, first, desired, commanded, applied):
+def _hold_torques(n, held, first, desired, commanded, applied):
     """Sums of the held torques over the log period in ``held`` (3, n): the first period's values start them."""
-    for j in range(N):
+    for j in range(n):
         if first:
             held[0, j] = desired[j]
             held[1, j] = commanded[j]
@@ -227,13 +227,13 @@ def _log_adaptation(out, sample, adaptation):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _log_held_torques(out, sample, held, periods):
+def _log_held_torques(n, out, sample, held, periods):
     """The held torques' means over the ``periods`` run into the log sample (written once).
 
     Straight-line (x / 1 is x, so one period needs no branch): a branch here would keep a
     reference count of an output array in every period.
     """
-    for j in range(N):
+    for j in range(n):
         out[O_DESIRED][sample, j] = held[0, j] / periods
         out[O_COMMANDED][sample, j] = held[1, j] / periods
         out[O_APPLIED][sample, j] = held[2, j] / periods
@@ -283,13 +283,13 @@ def _run_periods(
             t = index * period
             reference_into(t, reference, q_ref, qd_ref, qdd_ref)
             if sub == 0:
-                _log_instant(out, sample, q, qd, q_ref, qd_ref, qdd_ref)
-            _measure(q, qd, noise, index - start_index, encoder_resolution, q_meas, qd_meas)
+                _log_instant(N, out, sample, q, qd, q_ref, qd_ref, qdd_ref)
+            _measure(N, q, qd, noise, index - start_index, encoder_resolution, q_meas, qd_meas)
             fault = step(
                 t, period, q_meas, qd_meas, q_ref, qd_ref, qdd_ref, gains, layout, state, desired, commanded, adaptation
             )
             _actuate(commanded, torque_limit, plant, applied)
-            _hold_torques(held, sub == 0, desired, commanded, applied)
+            _hold_torques(N, held, sub == 0, desired, commanded, applied)
             status = 0
             for j in range(N):
                 status = _joint_status(
@@ -304,7 +304,7 @@ def _run_periods(
             if status != 0 or sub == decimation - 1:
                 e1, e2, e3 = _disturbance_mean(first_index * period, (index + 1) * period, table, known_means)
                 out[O_DISTURBANCE][sample, 0], out[O_DISTURBANCE][sample, 1], out[O_DISTURBANCE][sample, 2] = e1, e2, e3
-                _log_held_torques(out, sample, held, sub + 1)
+                _log_held_torques(N, out, sample, held, sub + 1)
             if status != 0:
                 return status, sample + 1, index
     return 0, n_log, index

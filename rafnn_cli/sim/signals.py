@@ -41,7 +41,7 @@ def reference_into(t: float, table: np.ndarray, position: np.ndarray, velocity: 
     """
     angle_before = math.nan
     sine_of_angle = cosine_of_angle = 0.0
-    for j in range(N_JOINTS):
+    for j in range(position.shape[0]):
         amplitude, omega = table[j, 0], table[j, 1]
         angle = omega * t + table[j, 2]
         if angle != angle_before:
@@ -163,6 +163,47 @@ def external_torque_mean_over(a: float, b: float, table: np.ndarray, known: np.n
             e3 += table[row, 2] * integral
     span = b - a
     return e1 / span, e2 / span, e3 / span
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def external_torque_into(t: float, table: np.ndarray, out: np.ndarray) -> None:
+    """:func:`external_torque` on n joints: the sum of the terms active at ``t`` into ``out`` (n,) [N m].
+
+    ``table`` rows: amplitude per joint (n), angular frequency, phase, onset; the same numbers
+    as :func:`external_torque` for 3 joints (the same sums in the same order).
+    """
+    n = out.shape[0]
+    for j in range(n):
+        out[j] = 0.0
+    for row in range(table.shape[0]):
+        if t >= table[row, n + 2]:
+            wave = math.sin(table[row, n] * t + table[row, n + 1])
+            for j in range(n):
+                out[j] += table[row, j] * wave
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def external_torque_mean_over_into(a: float, b: float, table: np.ndarray, known: np.ndarray, out: np.ndarray) -> None:
+    """:func:`external_torque_mean_over` on n joints, into ``out`` (n,): the same numbers for 3."""
+    n = out.shape[0]
+    for j in range(n):
+        out[j] = 0.0
+    for row in range(table.shape[0]):
+        start = max(a, table[row, n + 2])
+        if start < b:
+            omega, phase = table[row, n], table[row, n + 1]
+            if omega == 0.0:
+                integral = math.sin(phase) * (b - start)
+            else:
+                cos_start = known[row, 1] if start == known[row, 0] else math.cos(omega * start + phase)
+                cos_end = math.cos(omega * b + phase)
+                known[row, 0], known[row, 1] = b, cos_end
+                integral = (cos_start - cos_end) / omega
+            for j in range(n):
+                out[j] += table[row, j] * integral
+    span = b - a
+    for j in range(n):
+        out[j] = out[j] / span
 
 
 def disturbance_table(disturbances: tuple[Disturbance, ...], n_joints: int) -> np.ndarray:
