@@ -293,3 +293,61 @@ def test_the_plant_path_is_checked() -> None:
     with pytest.raises(ValueError, match="plant must be one of"):
         loop.run_closed_loop(spec, _probe((0.0, 0.0, 0.0)), plant="chain")
     loop.run_closed_loop(dataclasses.replace(spec, sensor=SensorModel()), _probe((0.0, 0.0, 0.0)), plant="generic")
+
+
+# --------------------------------------------------------------------------- the batch
+
+
+def _assert_batch_is_single_runs(configs: list, result: object, windows: object, plant: str = "auto") -> set[str]:  # type: ignore[type-arg]
+    """Per configuration: the batch's status, samples, last period and steady torques equal a
+    single run's, its RMS error the run's to rounding."""
+    statuses = set()
+    for index, config in enumerate(configs):
+        run = loop.run_closed_loop(config.spec, config.controller, config.seed, plant=plant)
+        statuses.add(run.status)
+        assert result.failure(index) == run.failure  # type: ignore[attr-defined]
+        assert result.recorded[index] == len(run.time)  # type: ignore[attr-defined]
+        if not run.completed:
+            assert result.last_period[index] * config.spec.control_period == run.failure_time  # type: ignore[attr-defined]
+            continue
+        first = windows.window_first  # type: ignore[attr-defined]
+        np.testing.assert_array_equal(result.steady_torque[index], run.applied[first:])  # type: ignore[attr-defined]
+        error = run.tracking_error[first:]
+        rms = np.sqrt(np.mean(np.sum(error**2, axis=1)))
+        assert result.summary[index, 0] == pytest.approx(rms, rel=1e-12)  # type: ignore[attr-defined]
+    return statuses
+
+
+def test_the_batch_of_chains_equals_single_runs(tmp_path: Path) -> None:
+    from rafnn_cli.sim import batch
+
+    robot = _two_link(tmp_path)
+    noisy = SensorModel(position_noise=1e-3, velocity_noise=1e-2, encoder_resolution=1e-4)
+    push = (Disturbance("push", (3.0, -2.0), 7.0, 0.0, 0.3),)
+    controller = _pid(np.array([400.0, 200.0]), np.array([40.0, 20.0]), np.array([200.0, 100.0]))
+    configs = [
+        batch.BatchConfig(_chain_spec(robot, duration=1.0), controller, 0),
+        batch.BatchConfig(_chain_spec(robot.with_point_mass(1, 0.5, (0.0, 0.0, -0.4)), duration=1.0), controller, 0),
+        batch.BatchConfig(_chain_spec(robot, duration=1.0, sensor=noisy, disturbances=push), controller, 3),
+        batch.BatchConfig(_chain_spec(robot, duration=1.0, sensor=noisy), controller, 4),
+        batch.BatchConfig(_chain_spec(robot, duration=1.0, max_position_error=0.002), controller, 0),
+    ]
+    windows = batch.Windows(500)
+    result = batch.simulate_batch(configs, windows, jobs=2)
+    assert _assert_batch_is_single_runs(configs, result, windows) == {"completed", "diverged"}
+    again = batch.simulate_batch(configs[::-1], windows, jobs=1)
+    np.testing.assert_array_equal(again.summary[::-1], result.summary)
+
+
+def test_the_batch_runs_the_paper_arm_through_the_generic_loop_as_its_fast_path() -> None:
+    from rafnn_cli.sim import batch
+
+    spec = load_case("disturbance", ["sensor.position_noise=0.001"], duration=0.5).spec
+    configs = [batch.BatchConfig(spec, _kernel(name, spec), 2) for name in ("pid", "rafnn")]
+    windows = batch.Windows(200)
+    fast = batch.simulate_batch(configs, windows, jobs=1)
+    generic = batch.simulate_batch(configs, windows, jobs=1, plant="generic")
+    np.testing.assert_array_equal(generic.summary, fast.summary)
+    np.testing.assert_array_equal(generic.status, fast.status)
+    for one, other in zip(generic.steady_torque, fast.steady_torque, strict=True):
+        np.testing.assert_array_equal(one, other)

@@ -8,7 +8,9 @@ one call of :func:`_chunk_kernel`, compiled with ``nogil``, so the chunks run in
 every core at once without process start-up (``jobs`` threads).
 
 Per configuration the kernel runs the sampled loop's body (:func:`rafnn_cli.sim.sampled._run_periods`,
-inlined) with the arguments the single-run path (:func:`rafnn_cli.sim.loop.run_closed_loop`) passes
+inlined; for a serial chain, or any plant with ``plant="generic"``, the generic loop's,
+:func:`rafnn_cli.sim.sampled_plant._run_plant_periods`, with the plant contract's ``acceleration``)
+with the arguments the single-run path (:func:`rafnn_cli.sim.loop.run_closed_loop`) passes
 (the whole run in one call: the loop's numbers do not depend on its chunking), so the logged arrays
 are identical; PID's step is called directly, every other step (RAFNN's and NN's use fastmath,
 see ``sim/sampled.py`` for why those must not be called directly) through its function pointer.
@@ -45,9 +47,11 @@ from rafnn_cli.controllers.base import ControllerKernel
 from rafnn_cli.controllers.signatures import STEP_FUNCTION_TYPE, njit_on_use, ready
 from rafnn_cli.sim import arm
 from rafnn_cli.sim.loop import _NoiseStreams
+from rafnn_cli.sim.plant import PLANT_FUNCTION_TYPE, Plant, plant_of
 from rafnn_cli.sim.sampled import O_APPLIED, O_DESIRED, O_POSITION, O_REF_POSITION, OUTPUTS, _run_periods
+from rafnn_cli.sim.sampled_plant import _run_plant_periods
 from rafnn_cli.sim.signals import disturbance_table, sample_sine_reference, sine_table
-from rafnn_cli.sim.specs import STATUS_COMPLETED, STATUS_TEXT, SimulationSpec, planar_arm
+from rafnn_cli.sim.specs import STATUS_COMPLETED, STATUS_TEXT, ArmParameters, SimulationSpec, planar_arm
 
 SUMMARY_NAMES = (
     "rms_error",
@@ -325,9 +329,102 @@ def _pid_chunk_kernel(
 _DIRECT = {id(pid_step): _pid_chunk_kernel}  # IEEE-strict steps only (see sim/sampled.py)
 
 
-def _group_key(config: BatchConfig) -> tuple:
+# --------------------------------------------------------------------------- any plant (the generic loop)
+
+_PLANT_CHUNK_ARGUMENTS = (
+    PLANT_FUNCTION_TYPE,
+    *_CHUNK_ARGUMENTS[:3],
+    _M,
+    _T,
+    *_CHUNK_ARGUMENTS[4:23],
+    types.int64[:, ::1],
+    *_CHUNK_ARGUMENTS[26:],
+)
+""":data:`_CHUNK_ARGUMENTS` with the plant's ``acceleration`` first, for the plant vectors the
+model vectors (C, P) and the dead zone (C, 2, n) (d_r, d_l per joint), and the status, samples
+recorded and last control period in one (C, 3) output (a call takes at most 30 arguments: above,
+Python passes them as a tuple, which numba cannot inline)."""
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _run_plant_configurations(
+    step, acceleration, gains, layout, states, models, deadzones, q0, qd0, references, n_log,
+    decimation, tables, table_rows, noise, noise_rows, encoder_resolution, torque_limit, period, substeps,
+    max_position_error, max_desired_torque, n_adaptation, windows, threshold, time, out_counts, out_summary,
+    out_applied, out_position,
+):  # fmt: skip  # pragma: no cover - compiled; exercised through simulate_batch
+    """:func:`_run_configurations` through the generic loop (``sim/sampled_plant.py``): one plant
+    function, each configuration's own model vector and dead zone."""
+    n_configs = gains.shape[0]
+    n = q0.shape[1]
+    scratch = [np.empty((n_log, n)) for _ in range(len(OUTPUTS) - 1)]
+    adaptation = np.empty((n_log, n_adaptation))
+    for c in range(n_configs):
+        q = q0[c].copy()
+        qd = qd0[c].copy()
+        out = (
+            out_position[c], scratch[1], scratch[2], scratch[3], scratch[4], scratch[5], scratch[6],
+            out_applied[c], scratch[8], adaptation,
+        )  # fmt: skip
+        status, recorded, last = _run_plant_periods(
+            step, acceleration, gains[c], layout, states[c], models[c], deadzones[c, 0], deadzones[c, 1], q, qd, 0,
+            n_log, decimation, references[c], tables[c, : table_rows[c]], noise[c, : noise_rows[c]],
+            encoder_resolution[c], torque_limit[c], period, substeps, max_position_error[c], max_desired_torque[c], out,
+        )  # fmt: skip
+        out_counts[c, 0] = status
+        out_counts[c, 1] = recorded
+        out_counts[c, 2] = last
+        _summarise(
+            out[O_REF_POSITION], out[O_POSITION], out[O_APPLIED], out[O_DESIRED], recorded, windows, threshold, time,
+            out_summary[c],
+        )  # fmt: skip
+
+
+@njit_on_use(types.void(STEP_FUNCTION_TYPE, *_PLANT_CHUNK_ARGUMENTS), cache=True, nogil=True, error_model="numpy")
+def _plant_chunk_kernel(
+    step, acceleration, gains, layout, states, models, deadzones, q0, qd0, references, n_log,
+    decimation, tables, table_rows, noise, noise_rows, encoder_resolution, torque_limit, period, substeps,
+    max_position_error, max_desired_torque, n_adaptation, windows, threshold, time, out_counts, out_summary,
+    out_applied, out_position,
+):  # fmt: skip  # pragma: no cover - compiled
+    """:func:`_run_plant_configurations` for any controller (``step`` a first-class function)."""
+    _run_plant_configurations(
+        step, acceleration, gains, layout, states, models, deadzones, q0, qd0, references, n_log,
+        decimation, tables, table_rows, noise, noise_rows, encoder_resolution, torque_limit, period, substeps,
+        max_position_error, max_desired_torque, n_adaptation, windows, threshold, time, out_counts, out_summary,
+    out_applied, out_position,
+    )  # fmt: skip
+
+
+@njit_on_use(types.void(*_PLANT_CHUNK_ARGUMENTS), cache=True, nogil=True, error_model="numpy")
+def _pid_plant_chunk_kernel(
+    acceleration, gains, layout, states, models, deadzones, q0, qd0, references, n_log,
+    decimation, tables, table_rows, noise, noise_rows, encoder_resolution, torque_limit, period, substeps,
+    max_position_error, max_desired_torque, n_adaptation, windows, threshold, time, out_counts, out_summary,
+    out_applied, out_position,
+):  # fmt: skip  # pragma: no cover - compiled
+    _run_plant_configurations(
+        pid_step, acceleration, gains, layout, states, models, deadzones, q0, qd0, references,
+        n_log, decimation, tables, table_rows, noise, noise_rows, encoder_resolution, torque_limit, period, substeps,
+        max_position_error, max_desired_torque, n_adaptation, windows, threshold, time, out_counts, out_summary,
+    out_applied, out_position,
+    )  # fmt: skip
+
+
+_DIRECT_PLANT = {id(pid_step): _pid_plant_chunk_kernel}  # IEEE-strict steps only (see sim/sampled.py)
+
+
+def _plant(config: BatchConfig, plant: str) -> Plant | None:
+    """The plant contract's plant of a configuration the generic loop runs (None: the fast path),
+    as ``sim/loop.py``'s ``_Engine`` chooses."""
+    arm_of = config.spec.arm
+    return plant_of(arm_of) if plant == "generic" or not isinstance(arm_of, ArmParameters) else None
+
+
+def _group_key(config: BatchConfig, plant: Plant | None) -> tuple:
     kernel, spec = config.controller, config.spec
     return (
+        None if plant is None else (id(plant.acceleration), plant.model.shape),
         id(kernel.step),
         kernel.layout.tobytes(),
         kernel.gains.shape,
@@ -341,8 +438,11 @@ def _group_key(config: BatchConfig) -> tuple:
     )
 
 
-def _run_chunk(configs: Sequence[BatchConfig], windows: Windows) -> tuple[np.ndarray, ...]:
-    """Stack the chunk's inputs (as the loop's ``_Engine`` builds them) and run it."""
+def _run_chunk(
+    configs: Sequence[BatchConfig], windows: Windows, plants: Sequence[Plant | None]
+) -> tuple[np.ndarray, ...]:
+    """Stack the chunk's inputs (as the loop's ``_Engine`` builds them) and run it: the fast path,
+    or the generic loop when the configurations have ``plants`` (a group has one or the other)."""
     first = configs[0]
     spec0, kernel0 = first.spec, first.controller
     n, n_log, decimation = len(spec0.joint_names), spec0.n_samples, spec0.log_decimation
@@ -364,14 +464,30 @@ def _run_chunk(configs: Sequence[BatchConfig], windows: Windows) -> tuple[np.nda
     applied = np.empty((size, n_log, n))
     position = np.empty((size, n_log, n))
     ready(kernel0.step)  # compiled before a loop that calls it (PID's copy types its call against it)
-    direct = _DIRECT.get(id(kernel0.step)) if DIRECT else None
-    kernel, leading = (direct, ()) if direct is not None else (ready(_chunk_kernel), (kernel0.step,))
+    generic = [plant for plant in plants if plant is not None]
+    counts = np.zeros((size, 3), dtype=np.int64)  # the generic kernel's status, recorded, last
+    if generic:  # each configuration's own model vector (the chain plant writes a workspace in it)
+        kernels, pointer = _DIRECT_PLANT, _plant_chunk_kernel
+        acceleration: tuple[object, ...] = (ready(generic[0].acceleration),)
+        plant_arguments: tuple[np.ndarray, ...] = (
+            np.stack([plant.model for plant in generic]),
+            np.stack([np.stack([plant.deadzone_right, plant.deadzone_left]) for plant in generic]),
+        )
+        outputs: tuple[np.ndarray, ...] = (counts,)
+    else:
+        kernels, pointer = _DIRECT, _chunk_kernel
+        acceleration = ()
+        plant_arguments = (np.stack([arm.plant_vector(planar_arm(c.spec.arm, "the batch")) for c in configs]),)
+        outputs = (status, recorded, last)
+    direct = kernels.get(id(kernel0.step)) if DIRECT else None
+    kernel, leading = (ready(direct), ()) if direct is not None else (ready(pointer), (kernel0.step,))
     kernel(
         *leading,
+        *acceleration,
         np.stack([c.controller.gains for c in configs]),
         kernel0.layout,
         np.stack([c.controller.initial_state for c in configs]),
-        np.stack([arm.plant_vector(planar_arm(c.spec.arm, "the batch")) for c in configs]),
+        *plant_arguments,
         np.array([c.spec.initial_position for c in configs], dtype=np.float64).reshape(size, n),
         np.array([c.spec.initial_velocity for c in configs], dtype=np.float64).reshape(size, n),
         np.stack([sine_table(c.spec.reference) for c in configs]),
@@ -391,23 +507,29 @@ def _run_chunk(configs: Sequence[BatchConfig], windows: Windows) -> tuple[np.nda
         np.array([windows.window_first, *windows.before, *windows.after], dtype=np.int64),
         float(windows.threshold),
         np.ascontiguousarray(spec0.sample_times(0, n_log)),
-        status,
-        recorded,
-        last,
+        *outputs,
         summary,
         applied,
         position,
     )
+    if generic:
+        status, recorded, last = counts[:, 0].copy(), counts[:, 1].copy(), counts[:, 2].copy()
     return status, recorded, last, summary, applied, position
 
 
 def simulate_batch(
-    configs: Sequence[BatchConfig], windows: Sequence[Windows] | Windows, *, jobs: int | None = None
+    configs: Sequence[BatchConfig],
+    windows: Sequence[Windows] | Windows,
+    *,
+    jobs: int | None = None,
+    plant: str = "auto",
 ) -> BatchResult:
     """Run every configuration (``windows`` per configuration or one for all) in ``jobs`` threads.
 
     Deterministic: each configuration's numbers depend on it alone, not on the chunking or the
-    number of threads.
+    number of threads. ``plant`` as :func:`rafnn_cli.sim.loop.run_closed_loop`'s: ``auto`` runs the
+    paper's arm by its fast path and any other robot by the generic loop, ``generic`` every one
+    by the generic loop.
     """
     count = len(configs)
     if any(config.spec.continuous for config in configs):
@@ -415,9 +537,12 @@ def simulate_batch(
     per_config = [windows] * count if isinstance(windows, Windows) else list(windows)
     if len(per_config) != count:
         raise ValueError("one Windows per configuration (or one for all)")
+    if plant not in ("auto", "generic"):
+        raise ValueError(f"plant must be 'auto' or 'generic', not {plant!r}")
+    plants = [_plant(config, plant) for config in configs]
     groups: dict[tuple, list[int]] = {}
     for index, config in enumerate(configs):
-        groups.setdefault((_group_key(config), per_config[index]), []).append(index)
+        groups.setdefault((_group_key(config, plants[index]), per_config[index]), []).append(index)
     chunks = [members[i : i + CHUNK] for members in groups.values() for i in range(0, len(members), CHUNK)]
     status = np.zeros(count, dtype=np.int64)
     recorded = np.zeros(count, dtype=np.int64)
@@ -428,7 +553,7 @@ def simulate_batch(
 
     def work(members: list[int]) -> None:
         chunk_status, chunk_recorded, chunk_last, chunk_summary, applied, position = _run_chunk(
-            [configs[i] for i in members], per_config[members[0]]
+            [configs[i] for i in members], per_config[members[0]], [plants[i] for i in members]
         )
         first = per_config[members[0]].window_first
         error_first = per_config[members[0]].error_first
