@@ -419,22 +419,26 @@ def run_split_seconds(
     return time.perf_counter() - started, compiled[0]
 
 
-def loop_seconds(spec: SimulationSpec, controller: ControllerKernel, seed: int = 0, plant: str = "auto") -> float:
+def loop_seconds(
+    spec: SimulationSpec, controller: ControllerKernel, seed: int = 0, plant: str = "auto", thread_time: bool = False
+) -> float:
     """Seconds one run of ``spec`` spends in the compiled loop alone, its outputs allocated and
     written beforehand: what :func:`run_closed_loop` adds around it is the run's Python set-up
-    (packing, allocation and first touch of the outputs, the Run). For ``rafnn bench``."""
+    (packing, allocation and first touch of the outputs, the Run). For ``rafnn bench``.
+    ``thread_time``: the thread's CPU time instead of the wall clock's (a loaded machine)."""
     import time
 
+    clock = time.thread_time if thread_time else time.perf_counter
     engine = _Engine(spec, controller, seed, plant=plant)
     count = spec.n_samples
     outputs = _output_arrays(count, engine.n_joints, len(controller.adaptation_names))
     for array in outputs:
         array.fill(0.0)
     per_call = count if spec.continuous else max(1, CONTROL_PERIODS_PER_CALL // engine.decimation)
-    started = time.perf_counter()
+    started = clock()
     recorded = 0
     while recorded < count and engine.status == STATUS_COMPLETED:
         size = min(per_call, count - recorded)
         engine.status, got = engine._call(recorded, size, tuple(a[recorded : recorded + size] for a in outputs))
         recorded += got
-    return time.perf_counter() - started
+    return clock() - started
