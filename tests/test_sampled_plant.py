@@ -199,45 +199,22 @@ def _robots_share() -> Path:
     return roots[0]
 
 
-def panda() -> ChainArm:
-    """The Franka Panda of example-robot-data, its 7 arm joints (base to hand), light joint friction."""
-    path = _robots_share() / "panda_description/urdf/panda.urdf"
-    serial = read_urdf_chain(path, tip="panda_hand")
-    n = serial.n_joints
-    return ChainArm(serial, (0.1,) * n, (0.0,) * n, (0.0,) * n, (0.0,) * n, str(path))
+@pytest.mark.parametrize("name", ["pid", "rafnn", "nn"])
+def test_the_panda_tracks_with_its_gain_sets(name: str) -> None:
+    """The shipped ``panda-nominal`` case (7 joints, the chain plant from example-robot-data, its
+    dead zone and friction, a small τ0) under the ``panda`` gain sets the robot's rule derives."""
+    from rafnn_cli import runner
 
-
-PANDA_HOME = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
-
-
-def panda_spec_and_pid(duration: float = 10.0) -> tuple[SimulationSpec, ControllerKernel]:
-    """A 10-s 1-kHz run of the Panda around its home pose under PID from its inertia at home
-    (K_p = M_jj ω², K_d = 2 M_jj ω, K_i = K_p ω / 10, ω = 30 rad/s): the test's and the benchmark's."""
-    robot = panda()
-    n = robot.n_joints
-    model = robot.chain
-    from rafnn_cli.sim import chain
-
-    mass = np.empty((n, n))
-    chain.mass_matrix(*model.arrays()[:6], np.array(PANDA_HOME), mass)
-    inertia = np.diag(mass).copy()
-    omega = 30.0
-    controller = _pid(inertia * omega**2, 2.0 * inertia * omega, inertia * omega**3 / 10.0, limit=87.0)
-    spec = _chain_spec(
-        robot,
-        duration=duration,
-        reference=SineReference((0.2,) * n, (0.5,) * n, (0.0,) * n, PANDA_HOME),
-        initial_position=PANDA_HOME,
-        torque_limit=(87.0,) * n,
-    )
-    return spec, controller
-
-
-def test_the_panda_tracks_under_pid() -> None:
-    spec, controller = panda_spec_and_pid(duration=3.0)
-    run = loop.run_closed_loop(spec, controller)
+    _robots_share()
+    spec = load_case("panda-nominal", duration=3.0).spec
+    kernel = runner.build_controller(load_gain_set(name, "panda")).kernel(7, spec.control_period, 0)
+    run = loop.run_closed_loop(spec, kernel)
     assert run.completed and run.position.shape == (3000, 7)
-    assert _steady_rms(run) < 0.05
+    assert run.integration["plant"] == "serial-chain (generic loop)"
+    motion = run.ref_position[1500:] - run.ref_position[0]
+    # steady RMS of ‖e‖ under 15 % of the reference's motion (0.70 rad: 0.3-rad sines on 7 joints);
+    # PID's worst joint is the light wrist, whose dead zone its derived gains barely overcome
+    assert _steady_rms(run) < 0.15 * float(np.sqrt(np.mean(np.sum(motion**2, axis=1))))
 
 
 # --------------------------------------------------------------------------- stop reasons
