@@ -51,10 +51,8 @@ from rafnn_cli.sim.continuous import (
     initial_carry,
     step_counts,
 )
-from rafnn_cli.sim.plant import plant_of
 from rafnn_cli.sim.sampled import OUTPUTS, chunk_kernel
 from rafnn_cli.sim.sampled import rk4_period as rk4_period
-from rafnn_cli.sim.sampled_plant import plant_chunk_kernel
 from rafnn_cli.sim.signals import disturbance_table as disturbance_table
 from rafnn_cli.sim.signals import sample_sine_reference as sample_sine_reference
 from rafnn_cli.sim.signals import sine_table
@@ -144,6 +142,8 @@ class _Engine:
         self.generic = not spec.continuous and (plant == "generic" or not isinstance(spec.arm, ArmParameters))
         self.plant_name = "paper-arm"
         if self.generic:  # the plant contract's model vector and dead zone
+            from rafnn_cli.sim.plant import plant_of  # here: the paper's arm's runs import no chain code
+
             robot = plant_of(spec.arm)
             self.plant_name, self.plant_acceleration = robot.name, robot.acceleration
             self.plant_arrays: tuple[np.ndarray, ...] = (robot.model, robot.deadzone_right, robot.deadzone_left)
@@ -168,6 +168,8 @@ class _Engine:
             self.decimation = spec.log_decimation
             self.last_index = -1
             if self.generic:
+                from rafnn_cli.sim.sampled_plant import plant_chunk_kernel
+
                 self.sampled_kernel, leading = plant_chunk_kernel(controller.step, direct)
                 self.sampled_leading = (*leading, ready(self.plant_acceleration))
             else:
