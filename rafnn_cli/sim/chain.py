@@ -8,6 +8,7 @@ by :mod:`rafnn_cli.robot_files`.
 
 :func:`pack` turns a chain into one flat vector: what does not depend on q, computed once, then a
 workspace the kernels write (so a call allocates nothing; a vector serves one caller at a time).
+The kernels read nothing past it: a caller may append its own entries (the plant its friction).
 The kernels over it, in spatial (6-D) algebra written out in scalars (Featherstone, *Rigid Body
 Dynamics Algorithms*, 2008):
 
@@ -15,7 +16,7 @@ Dynamics Algorithms*, 2008):
   algorithm (ch. 7), O(n) and no matrix to factor;
 - :func:`inverse_dynamics`: τ = M(q) q̈ + C(q, q̇) q̇ + g(q) by the recursive Newton–Euler
   algorithm (ch. 5);
-- :func:`mass_matrix`: M(q) by columns, each the torques of a unit q̈ at rest less gravity's.
+- :func:`mass_matrix`: M(q) by columns, each the torques of a unit q̈ at rest without gravity.
 
 Friction and the dead zone are the plant's, not the chain's. Tested against Pinocchio's ABA,
 RNEA and CRBA and against ``sim/arm.py`` (``tests/test_chain.py``). Pure numerics: arrays in,
