@@ -351,6 +351,10 @@ def _describe(annotation: Any, only_choices: bool = False) -> str:
         return " or ".join(_describe(member) for member in members)
     if typing.get_origin(kind) is Literal:
         return f"one of {', '.join(map(str, typing.get_args(kind)))}"
+    if typing.get_origin(kind) in (tuple, list):
+        items = typing.get_args(kind)
+        fixed = typing.get_origin(kind) is tuple and Ellipsis not in items
+        return f"a list of {len(items)} numbers" if fixed and all(i is float for i in items) else "a list"
     return _NAMES.get(getattr(kind, "__name__", ""), str(kind))
 
 

@@ -2,9 +2,10 @@
 
 One page with: every choice rafnn makes where the paper is silent or wrong
 (``data/reading-of-the-paper.toml``, also the report's "Reading of the paper" section), every
-metric with its formula, unit and window (the metrics registry), and the log schema (the
-run-log channel specs). ``python -m rafnn_cli.reference_doc > docs/reference.md`` rewrites it;
-a test fails when the committed page differs from what the code says.
+metric with its formula, unit and window (the metrics registry), the robots read from a URDF
+and their cases (``data/robots``, ``pipelines``), and the log schema (the run-log channel
+specs). ``python -m rafnn_cli.reference_doc > docs/reference.md`` rewrites it; a test fails
+when the committed page differs from what the code says.
 """
 
 from __future__ import annotations
@@ -96,8 +97,95 @@ def log_section() -> list[str]:
     return lines + _table(["channel", "field", "unit", "meaning", "frame column"], rows) + [""]
 
 
+def _numbers(values: Any) -> str:
+    return ", ".join(f"{v:g}" for v in values) if isinstance(values, list) else f"{values:g}"
+
+
+def _payload_text(payload: dict[str, Any]) -> str:
+    if not payload.get("mass"):
+        return "none"
+    point = _numbers(payload.get("point", [0.0, 0.0, 0.0]))
+    return f"{payload['mass']:g} kg on {payload.get('link', 'the last link')} at ({point}) m"
+
+
+def robots_section() -> list[str]:
+    """The robot files that name a URDF and the cases that run them, from the files' own tables
+    (read as TOML: the URDFs themselves need not be installed to write this page)."""
+    from rafnn_cli._resources import resource_dir
+    from rafnn_cli._toml import load_toml
+
+    lines = [
+        "## Robots from a URDF",
+        "",
+        "A robot file whose `[robot]` table names a `urdf` is a serial chain read from that URDF: a path",
+        "relative to the robot file, an absolute path, or `package://<package>/...`, found offline under",
+        "the installed prefixes' `share/` folders (example-robot-data's, from `requirements-robots.lock`).",
+        "`base` and `tip` (links) bound the chain; `gravity` is a vector [m/s²] in the base frame or",
+        '`"standard"` (0, 0, −9.81). `[friction]` and `[dead_zone]` have one number (every joint\'s) or one',
+        "per joint of the chain, as do a case's joint vectors for that robot; a chain's `[payload]` is",
+        "one point mass `mass` [kg] on `link` (a joint of the chain, or the link it moves; default the",
+        "last) at `point` [m] in that link's frame.",
+        "",
+        "The shipped robots are example-robot-data 6.0.0's. Their friction and dead zone are rafnn's",
+        "choices, not identified values (the URDFs' `<dynamics>` are simulator placeholders): one rule",
+        "on each joint's effort limit in the URDF, viscous friction 1 % of it per rad/s, Coulomb friction",
+        "1 % of it and a dead zone of ±2 % of it (the paper's arm: 0.3 N m Coulomb and a 10-N m dead",
+        "zone on joints that need up to ~170 N m).",
+        "",
+    ]
+    robots, robot_rows = [], []
+    for path in sorted((resource_dir("data") / "robots").glob("*.toml")):
+        document = load_toml(path)
+        robot = document.get("robot", {})
+        if "urdf" not in robot:
+            continue
+        friction, dead = document.get("friction", {}), document.get("dead_zone", {})
+        robots.append(path.stem)
+        robot_rows.append(
+            [
+                f"`{path.stem}`",
+                f"`{robot['urdf']}`",
+                robot.get("tip") or "the leaf",
+                _numbers(friction.get("viscous", 0.0)),
+                _numbers(friction.get("coulomb", 0.0)),
+                _numbers(dead.get("right", 0.0)),
+                _numbers(dead.get("left", 0.0)),
+            ]
+        )
+    header = ["robot", "URDF", "tip", "viscous [N m s/rad]", "Coulomb [N m]", "d_r [N m]", "d_l [N m]"]
+    lines += [*_table(header, robot_rows), ""]
+    lines += [
+        "Their cases (`pipelines/<robot>-nominal`, `-payload`, `-disturbance`) are the paper's three",
+        "experiments on each: a sine per joint about a working posture away from joint limits and",
+        "singularities, under gravity, starting at rest at the posture; τ0 at 1 % and the injected",
+        "d_e = A sin(100 t) from 0.5 s at 10 % of each effort limit (the paper's 3 and 100 N m on its",
+        "300-N m arm); the payload a point mass at the tool.",
+        "",
+    ]
+    rows = []
+    for path in sorted(resource_dir("pipelines").glob("*.toml")):
+        document = load_toml(path)
+        head = document.get("case", {})
+        if head.get("robot") not in robots:
+            continue
+        reference, payload = document.get("reference", {}), document.get("payload", {})
+        injected = [d for d in document.get("disturbance", []) if d.get("onset", 0.0) > 0.0]
+        rows.append(
+            [
+                f"`{path.stem}`",
+                head["robot"],
+                _numbers(reference.get("offset", 0.0)),
+                f"{_numbers(reference.get('amplitude', 0.0))} rad at {_numbers(reference.get('frequency', 0.0))} Hz",
+                _payload_text(payload),
+                f"{_numbers(injected[0]['amplitude'])} N m from {injected[0]['onset']:g} s" if injected else "none",
+            ]
+        )
+    header = ["case", "robot", "posture (offset) [rad]", "sine", "payload", "injected d_e"]
+    return lines + _table(header, rows) + [""]
+
+
 def render() -> str:
-    return "\n".join([HEADER, *reading_section(), *metrics_section(), *log_section()])
+    return "\n".join([HEADER, *reading_section(), *robots_section(), *metrics_section(), *log_section()])
 
 
 def main() -> None:

@@ -90,10 +90,10 @@ def rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
 
 
 class _Reader:
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, text: str | None = None) -> None:
         self.path = path
         try:
-            root = ElementTree.parse(path).getroot()
+            root = ElementTree.parse(path).getroot() if text is None else ElementTree.fromstring(text)
         except OSError as error:
             raise InputError(str(path), f"cannot read the URDF ({error.strerror or error})") from None
         except ElementTree.ParseError as error:
@@ -359,9 +359,10 @@ class LinkTree:
         return (self.root, *(joint.child for joint in self.joints))
 
 
-def read_link_tree(path: str | Path) -> LinkTree:
-    """The link tree of the URDF at ``path`` (bad XML or a tree without one root: InputError)."""
-    reader = _Reader(Path(path))
+def read_link_tree(path: str | Path, text: str | None = None) -> LinkTree:
+    """The link tree of the URDF at ``path`` (or of its ``text``, ``path`` naming it in errors);
+    bad XML or a tree without one root: InputError."""
+    reader = _Reader(Path(path), text)
     roots = [link for link in reader.links if link not in reader.parent_joint]
     if len(roots) != 1:
         raise reader.fail("links", f"a URDF is a tree with one root link, found {len(roots)}")

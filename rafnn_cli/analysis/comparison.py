@@ -27,7 +27,7 @@ from rafnn_cli.analysis.metrics import MetricsSettings, compute_available, headl
 from rafnn_cli.case_tables import CLAIMS_DEFAULTS
 from rafnn_cli.config import Case, GainSet, Perturbation, with_spec
 from rafnn_cli.errors import InputError, print_warning
-from rafnn_cli.sim.specs import SensorModel, planar_arm, triple
+from rafnn_cli.sim.specs import ArmParameters, ChainArm, SensorModel, triple
 
 Progress = Callable[[str], None]
 
@@ -430,34 +430,64 @@ class RobustnessRecord:
 
 
 def perturbed_case(case: Case, perturbation: Perturbation, rng: np.random.Generator) -> Case:
-    """``case`` with the plant drawn from ``perturbation`` (uniform within each range)."""
+    """``case`` with the plant drawn from ``perturbation`` (uniform within each range): the
+    robot's masses (a chain's link masses and rotational inertias) scaled, the payload kept or
+    drawn, friction and dead zone scaled on every joint."""
 
     def draw(bounds: tuple[float, float]) -> float:
         return float(rng.uniform(bounds[0], bounds[1]))
 
-    arm = planar_arm(case.spec.arm, "the perturbed population")
-    base_masses = np.asarray(arm.masses) - np.asarray(case.payload)
-    payload = draw(perturbation.payload) if perturbation.payload is not None else None
-    masses = base_masses * draw(perturbation.mass_scale) + (
-        payload if payload is not None else np.asarray(case.payload)
-    )
+    payload = draw(perturbation.payload) if perturbation.payload is not None else None  # the draws in this order
+    mass_scale = draw(perturbation.mass_scale)
     viscous, coulomb, dead = (
         draw(perturbation.viscous_scale),
         draw(perturbation.coulomb_scale),
         draw(perturbation.deadzone_scale),
     )
-    new_arm = dataclasses.replace(
-        arm,
-        masses=triple(masses),
-        viscous_friction=triple(v * viscous for v in arm.viscous_friction),
-        coulomb_friction=triple(c * coulomb for c in arm.coulomb_friction),
-        deadzone_right=triple(d * dead for d in arm.deadzone_right),
-        deadzone_left=triple(d * dead for d in arm.deadzone_left),
-    )
+    arm = case.spec.arm
+    if isinstance(arm, ChainArm):
+        new_arm: ArmParameters | ChainArm = _perturbed_chain(case, mass_scale, payload, viscous, coulomb, dead)
+    else:
+        base_masses = np.asarray(arm.masses) - np.asarray(case.payload)
+        masses = base_masses * mass_scale + (payload if payload is not None else np.asarray(case.payload))
+        new_arm = dataclasses.replace(
+            arm,
+            masses=triple(masses),
+            viscous_friction=triple(v * viscous for v in arm.viscous_friction),
+            coulomb_friction=triple(c * coulomb for c in arm.coulomb_friction),
+            deadzone_right=triple(d * dead for d in arm.deadzone_right),
+            deadzone_left=triple(d * dead for d in arm.deadzone_left),
+        )
     sensor = case.spec.sensor
     if perturbation.position_noise is not None:
         sensor = SensorModel(draw(perturbation.position_noise), sensor.velocity_noise, sensor.encoder_resolution)
     return with_spec(case, arm=new_arm, sensor=sensor)
+
+
+def _perturbed_chain(
+    case: Case, mass_scale: float, payload: float | None, viscous: float, coulomb: float, dead: float
+) -> ChainArm:
+    """The case's chain without its payload, each link's mass and inertia about its centre of
+    mass times ``mass_scale``, friction and dead zone scaled; then the payload's point mass (of
+    ``payload`` kg when drawn) back on its link."""
+    robot = case.unloaded_arm
+    assert isinstance(robot, ChainArm)
+    chain = robot.chain
+    scaled = dataclasses.replace(chain, mass=chain.mass * mass_scale, inertia=chain.inertia * mass_scale)
+    arm = ChainArm(
+        scaled,
+        tuple(v * viscous for v in robot.viscous_friction),
+        tuple(c * coulomb for c in robot.coulomb_friction),
+        tuple(d * dead for d in robot.deadzone_right),
+        tuple(d * dead for d in robot.deadzone_left),
+        robot.urdf,
+    )
+    point = case.point_mass
+    mass = payload if payload is not None else (point.mass if point is not None else 0.0)
+    if mass == 0.0:
+        return arm
+    link, at = (point.link, point.point) if point is not None else (chain.n_joints - 1, (0.0, 0.0, 0.0))
+    return arm.with_point_mass(link, mass, at)
 
 
 def plant_seeds(seed: int, size: int) -> list[int]:

@@ -16,7 +16,7 @@ from rafnn_cli.errors import InputError
 from rafnn_cli.logs import ros2
 from rafnn_cli.logs.channels import ADAPTATION_PREFIX
 from rafnn_cli.logs.integrity import scan_log
-from rafnn_cli.logs.robot_model import ArmModel, frame_transforms
+from rafnn_cli.logs.robot_model import BASE_FRAME, ArmModel, RobotModel, chain_model_of_urdf, frame_transforms
 from rafnn_cli.logs.runlog import (
     DEFAULT_START_EPOCH_NS,
     METADATA_NAME,
@@ -159,13 +159,17 @@ def _write_ros2(stream, run_log: RunLog, records: list[dict[str, str]], urdf_tex
     writer.finish()
 
 
-def _model(run_log: RunLog, urdf_text: str | None) -> ArmModel | None:
-    """The arm's lengths from the URDF the log carries (its joint origins and last mass offset)."""
+def _model(run_log: RunLog, urdf_text: str | None) -> RobotModel | None:
+    """The robot of the URDF the log carries: the planar arm's lengths (its joint origins and
+    last mass offset) when it is the planar arm's URDF, else the URDF's link tree."""
     if urdf_text is None:
         return None
     import xml.etree.ElementTree as ElementTree
 
     robot = ElementTree.fromstring(urdf_text)
+    planar_links = [BASE_FRAME, *(f"link{j + 1}" for j in range(len(run_log.joint_names)))]
+    if [link.get("name") for link in robot.findall("link")] != planar_links:
+        return chain_model_of_urdf(robot.get("name", "arm"), run_log.joint_names, urdf_text, "URDF attachment")
 
     def number(element: ElementTree.Element | None, path: str, attribute: str, index: int = 0) -> float:
         found = element.find(path) if element is not None else None

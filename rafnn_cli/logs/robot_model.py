@@ -1,6 +1,12 @@
-"""The arm as Foxglove's 3D panel sees it: a URDF from the robot parameters and ``/tf`` frames.
+"""The arm as Foxglove's 3D panel sees it: the robot's URDF and ``/tf`` frames of its links.
 
-Geometry (``sim/arm.py``, ``data/robots/``): a planar chain of three links in the x-z plane of
+A robot read from a URDF (:class:`ChainModel`) logs that URDF's own text and ``/tf`` for every
+joint of its link tree (fixed ones too, e.g. a hand, and joints off the simulated chain, e.g.
+fingers, at their zero): the transform from each joint's parent link to its child link, the
+joint's origin turned about its axis by the joint's angle, as a robot state publisher gives it.
+
+The paper's planar arm (:class:`ArmModel`) has a URDF written from its parameters. Geometry
+(``sim/arm.py``, ``data/robots/``): a planar chain of three links in the x-z plane of
 ``base_link`` (z up, gravity along −z), joint j at the tip of link j − 1, relative angles
 measured from the downward vertical (q = 0 hangs straight down), a point mass m_j at the tip of
 link j. Joint j turns about −y, so a positive angle swings the link towards +x:
@@ -26,7 +32,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from rafnn_cli.sim.specs import SimulationSpec, planar_arm
+from rafnn_cli.robot_files import LinkTree, locate_urdf, read_link_tree
+from rafnn_cli.sim.specs import ArmParameters, SimulationSpec
 
 if TYPE_CHECKING:
     from rafnn_cli.logs._record_layout import MessageTemplate, Streams
@@ -51,10 +58,100 @@ class ArmModel:
         return tuple(f"link{j + 1}" for j in range(len(self.lengths)))
 
 
-def arm_model(spec: SimulationSpec, name: str = "arm") -> ArmModel:
-    """The arm a simulation ran (its lengths and masses, payload included) for the log."""
-    planar = planar_arm(spec.arm, "the planar arm's log model")
-    return ArmModel(name, tuple(spec.joint_names), tuple(planar.lengths), tuple(planar.masses))
+@dataclass(frozen=True)
+class ChainModel:
+    """A robot read from a URDF: the URDF's text (logged as it is), its link tree and the names
+    of the simulated joints (the log's joint order)."""
+
+    name: str
+    joint_names: tuple[str, ...]
+    urdf_text: str
+    tree: LinkTree
+
+    def __post_init__(self) -> None:
+        tree_joints = {joint.name for joint in self.tree.joints}
+        missing = [name for name in self.joint_names if name not in tree_joints]
+        if missing:
+            raise ValueError(f"joints {', '.join(missing)} are not in the URDF's link tree")
+
+    @property
+    def angle_columns(self) -> np.ndarray:
+        """Per tree joint, the column of its angle among ``joint_names`` (−1: held at zero)."""
+        index = {name: j for j, name in enumerate(self.joint_names)}
+        return np.array(
+            [index.get(joint.name, -1) if joint.kind in TURNING else -1 for joint in self.tree.joints], dtype=np.int64
+        )
+
+
+RobotModel = ArmModel | ChainModel
+"""What a log's robot description and ``/tf`` are written from."""
+TURNING = ("revolute", "continuous")
+
+
+def arm_model(spec: SimulationSpec, name: str = "arm") -> RobotModel:
+    """The arm a simulation ran for the log: the planar arm's lengths and masses (payload
+    included), or a chain's URDF (read from the file the robot file named) and link tree."""
+    if isinstance(spec.arm, ArmParameters):
+        return ArmModel(name, tuple(spec.joint_names), tuple(spec.arm.lengths), tuple(spec.arm.masses))
+    located = locate_urdf(spec.arm.urdf)
+    if located is None:
+        raise ValueError(f"the robot's URDF {spec.arm.urdf!r} is not there")
+    text = located.read_text(encoding="utf-8")
+    return ChainModel(name, tuple(spec.joint_names), text, read_link_tree(located))
+
+
+def chain_model_of_urdf(name: str, joint_names: Sequence[str], urdf_text: str, where: str) -> ChainModel:
+    """A :class:`ChainModel` from a URDF's text (a log's attachment; ``where`` names it in errors)."""
+    return ChainModel(name, tuple(joint_names), urdf_text, read_link_tree(where, text=urdf_text))
+
+
+def _quaternion(rotation: np.ndarray) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of a rotation matrix (w ≥ 0)."""
+    m = rotation
+    trace = float(m[0, 0] + m[1, 1] + m[2, 2])
+    if trace > 0.0:
+        r = math.sqrt(1.0 + trace) * 2.0
+        w, x, y, z = 0.25 * r, (m[2, 1] - m[1, 2]) / r, (m[0, 2] - m[2, 0]) / r, (m[1, 0] - m[0, 1]) / r
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        r = math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2.0
+        w, x, y, z = (m[2, 1] - m[1, 2]) / r, 0.25 * r, (m[0, 1] + m[1, 0]) / r, (m[0, 2] + m[2, 0]) / r
+    elif m[1, 1] > m[2, 2]:
+        r = math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2.0
+        w, x, y, z = (m[0, 2] - m[2, 0]) / r, (m[0, 1] + m[1, 0]) / r, 0.25 * r, (m[1, 2] + m[2, 1]) / r
+    else:
+        r = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2.0
+        w, x, y, z = (m[1, 0] - m[0, 1]) / r, (m[0, 2] + m[2, 0]) / r, (m[1, 2] + m[2, 1]) / r, 0.25 * r
+    sign = -1.0 if w < 0.0 else 1.0
+    return float(sign * x), float(sign * y), float(sign * z), float(sign * w)
+
+
+def chain_rotations(model: ChainModel, poses: np.ndarray) -> np.ndarray:
+    """The rotation (x, y, z, w) of every tree joint's transform at each pose, (poses, joints, 4):
+    the origin's quaternion times the turn about the axis by the joint's angle (``math``'s sine
+    and cosine, elementwise products: the same bytes for one pose or many)."""
+    poses = np.atleast_2d(np.asarray(poses, dtype=np.float64))
+    columns = model.angle_columns
+    angles = np.where(columns >= 0, poses[:, np.maximum(columns, 0)], 0.0)
+    halves = (0.5 * angles).ravel().tolist()
+    sines = np.fromiter(map(math.sin, halves), dtype=np.float64, count=len(halves)).reshape(angles.shape)
+    cosines = np.fromiter(map(math.cos, halves), dtype=np.float64, count=len(halves)).reshape(angles.shape)
+    origin = np.array([_quaternion(joint.rotation) for joint in model.tree.joints]).reshape(-1, 4)
+    axis = np.array([joint.axis for joint in model.tree.joints]).reshape(-1, 3)
+    ox, oy, oz, ow = (origin[None, :, k] for k in range(4))
+    ax, ay, az = (axis[None, :, k] * sines for k in range(3))  # the turn's vector part; its scalar: cosines
+    return np.stack(
+        (
+            ow * ax + cosines * ox + (oy * az - oz * ay),
+            ow * ay + cosines * oy + (oz * ax - ox * az),
+            ow * az + cosines * oz + (ox * ay - oy * ax),
+            ow * cosines - (ox * ax + oy * ay + oz * az),
+        ),
+        axis=-1,
+    )
+
+
+def _vector(values: np.ndarray) -> dict[str, float]:
+    return {"x": float(values[0]), "y": float(values[1]), "z": float(values[2])}
 
 
 def tip_positions(lengths: Sequence[float], q: np.ndarray) -> np.ndarray:
@@ -68,10 +165,24 @@ def tip_positions(lengths: Sequence[float], q: np.ndarray) -> np.ndarray:
     return np.cumsum(steps, axis=1)
 
 
-def frame_transforms(model: ArmModel, sec: int, nsec: int, q: Sequence[float]) -> dict[str, object]:
-    """One ``foxglove.FrameTransforms`` message: ``base_link`` → ``link1`` → … at the pose ``q``."""
+def frame_transforms(model: RobotModel, sec: int, nsec: int, q: Sequence[float]) -> dict[str, object]:
+    """One ``foxglove.FrameTransforms`` message at the pose ``q``: ``base_link`` → ``link1`` → …
+    for the planar arm; every joint's parent → child link for a chain."""
     stamp = {"sec": sec, "nsec": nsec}
-    transforms = []
+    transforms: list[dict[str, object]] = []
+    if isinstance(model, ChainModel):
+        rotations = chain_rotations(model, np.asarray([q], dtype=np.float64))[0].tolist()
+        for joint, rotation in zip(model.tree.joints, rotations, strict=True):
+            transforms.append(
+                {
+                    "timestamp": stamp,
+                    "parent_frame_id": joint.parent,
+                    "child_frame_id": joint.child,
+                    "translation": _vector(joint.translation),
+                    "rotation": {"x": rotation[0], "y": rotation[1], "z": rotation[2], "w": rotation[3]},
+                }
+            )
+        return {"transforms": transforms}
     parent = BASE_FRAME
     offset = 0.0
     for frame, angle, length in zip(model.link_frames, q, model.lengths, strict=True):
@@ -90,7 +201,7 @@ def frame_transforms(model: ArmModel, sec: int, nsec: int, q: Sequence[float]) -
 
 
 def frame_transforms_template(
-    model: ArmModel, channel_id: int, streams: Streams, stamps: np.ndarray, poses: np.ndarray
+    model: RobotModel, channel_id: int, streams: Streams, stamps: np.ndarray, poses: np.ndarray
 ) -> MessageTemplate:
     """The ``foxglove.FrameTransforms`` messages of ``poses`` (poses, joints) at ``stamps`` (poses,
     2: sec, nsec), as :func:`frame_transforms` writes them (``orjson.dumps``), as a message
@@ -99,6 +210,9 @@ def frame_transforms_template(
     import orjson
 
     from rafnn_cli.logs._record_layout import MessageTemplate
+
+    if isinstance(model, ChainModel):
+        return _chain_template(model, channel_id, streams, stamps, poses)
 
     links = len(model.lengths)
     halves = (0.5 * np.asarray(poses, dtype=np.float64)).ravel().tolist()
@@ -119,8 +233,33 @@ def frame_transforms_template(
     return template.text(b"]}")
 
 
+def _chain_template(
+    model: ChainModel, channel_id: int, streams: Streams, stamps: np.ndarray, poses: np.ndarray
+) -> MessageTemplate:
+    """:func:`frame_transforms_template` of a chain: a transform per tree joint, its translation
+    the joint's origin (text), its rotation four numbers of :func:`chain_rotations`."""
+    import orjson
+
+    from rafnn_cli.logs._record_layout import MessageTemplate
+
+    joints = model.tree.joints
+    stamp = streams.integers(np.tile(np.asarray(stamps, dtype=np.int64).reshape(-1, 2), len(joints)))
+    rotation = streams.numbers(
+        chain_rotations(model, np.asarray(poses, dtype=np.float64).reshape(-1, len(model.joint_names)))
+    )
+    template = MessageTemplate(channel_id).text(b'{"transforms":[')
+    for index, joint in enumerate(joints):
+        frames = orjson.dumps({"parent_frame_id": joint.parent, "child_frame_id": joint.child})[1:-1]
+        translation = orjson.dumps(_vector(joint.translation))
+        template.text((b"," if index else b"") + b'{"timestamp":{"sec":').number(stamp).text(b',"nsec":')
+        template.number(stamp).text(b"}," + frames + b',"translation":' + translation)
+        template.text(b',"rotation":{"x":').number(rotation).text(b',"y":').number(rotation)
+        template.text(b',"z":').number(rotation).text(b',"w":').number(rotation).text(b"}}")
+    return template.text(b"]}")
+
+
 def frame_transforms_json(
-    model: ArmModel, stamps: Sequence[tuple[int, int]], poses: Sequence[Sequence[float]]
+    model: RobotModel, stamps: Sequence[tuple[int, int]], poses: Sequence[Sequence[float]]
 ) -> list[bytes]:
     """``orjson.dumps(frame_transforms(model, sec, nsec, q))`` for many poses, byte for byte,
     laid out as the log writer lays them out (:func:`frame_transforms_template`)."""
@@ -133,8 +272,11 @@ def frame_transforms_json(
     return lay_out([template], streams, np.zeros(len(poses), dtype=np.int64), 0).payloads()
 
 
-def urdf(model: ArmModel) -> str:
-    """The URDF of the arm (see the module docstring for the frames)."""
+def urdf(model: RobotModel) -> str:
+    """The URDF of the arm: a chain's own file's text, or the planar arm's (see the module
+    docstring for its frames)."""
+    if isinstance(model, ChainModel):
+        return model.urdf_text
     from xml.sax.saxutils import quoteattr  # here: it imports urllib, http and ssl (~40 ms)
 
     lines = ['<?xml version="1.0"?>', f"<robot name={quoteattr(model.name)}>", f'  <link name="{BASE_FRAME}"/>']

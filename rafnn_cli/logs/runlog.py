@@ -64,7 +64,14 @@ from rafnn_cli.logs.channels import (  # the channel model is the frame's: one d
 from rafnn_cli.logs.columns import MEDIA_TYPE as COLUMNS_MEDIA_TYPE
 from rafnn_cli.logs.columns import ColumnsFormatError, decode_columns, encode_columns
 from rafnn_cli.logs.integrity import LogScan, scan_log, verify_log
-from rafnn_cli.logs.robot_model import FRAME_TRANSFORMS_SCHEMA, STRING_SCHEMA, ArmModel, frame_transforms_template, urdf
+from rafnn_cli.logs.robot_model import (
+    FRAME_TRANSFORMS_SCHEMA,
+    STRING_SCHEMA,
+    ArmModel,
+    RobotModel,
+    frame_transforms_template,
+    urdf,
+)
 from rafnn_cli.sim.specs import RUN_SAMPLES
 
 if TYPE_CHECKING:
@@ -126,7 +133,7 @@ def write_run_log(
     run: Run,
     metadata: Mapping[str, Any],
     *,
-    arm: ArmModel | None = None,
+    arm: RobotModel | None = None,
     start_epoch_ns: int = DEFAULT_START_EPOCH_NS,
     compression: str = "zstd",
 ) -> Path:
@@ -145,7 +152,7 @@ def write_run_log_stream(
     pieces: Iterable[Run],
     metadata: Mapping[str, Any],
     *,
-    arm: ArmModel | None = None,
+    arm: RobotModel | None = None,
     start_epoch_ns: int = DEFAULT_START_EPOCH_NS,
     compression: str = "zstd",
     tf_rate: float = TF_RATE,
@@ -187,7 +194,7 @@ def encode_run_log_stream(
     pieces: Iterable[Run],
     metadata: Mapping[str, Any],
     *,
-    arm: ArmModel | None = None,
+    arm: RobotModel | None = None,
     start_epoch_ns: int = DEFAULT_START_EPOCH_NS,
     compression: str = "zstd",
     tf_rate: float = TF_RATE,
@@ -295,7 +302,7 @@ class _RunLogEncoder:
     """Lays out one run log from its pieces: messages, columnar parts, URDF, metadata, summary."""
 
     def __init__(
-        self, metadata: Mapping[str, Any], arm: ArmModel | None, start_epoch_ns: int, compression: str, tf_rate: float
+        self, metadata: Mapping[str, Any], arm: RobotModel | None, start_epoch_ns: int, compression: str, tf_rate: float
     ) -> None:
         self.metadata = metadata
         self.arm = arm
@@ -540,7 +547,7 @@ def _as_json_values(values: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(array), array, np.nan)
 
 
-def _piece_topics(piece: Run, arm: ArmModel | None) -> list[str]:
+def _piece_topics(piece: Run, arm: RobotModel | None) -> list[str]:
     """The topics of a piece's messages, in the order of a sample's messages."""
     topics = [spec.topic for spec in WRITTEN_CHANNELS]
     if piece.adaptation_names:
@@ -555,7 +562,7 @@ def piece_records(
     log_time: np.ndarray,
     first_sample: int,
     ids: Mapping[str, int],
-    arm: ArmModel | None = None,
+    arm: RobotModel | None = None,
     tf_every: int = 1,
 ) -> Records:
     """The MCAP message records of ``piece`` (samples ``first_sample``… of the run), channel ids
@@ -569,7 +576,7 @@ def piece_templates(
     piece: Run,
     log_time: np.ndarray,
     ids: Mapping[str, int],
-    arm: ArmModel | None = None,
+    arm: RobotModel | None = None,
     first_sample: int = 0,
     tf_every: int = 1,
 ) -> tuple[list[MessageTemplate], Streams]:
@@ -622,7 +629,7 @@ def piece_templates(
     return templates, streams
 
 
-def piece_payloads(piece: Run, log_time: np.ndarray, arm: ArmModel | None = None) -> dict[str, list[bytes]]:
+def piece_payloads(piece: Run, log_time: np.ndarray, arm: RobotModel | None = None) -> dict[str, list[bytes]]:
     """Topic → the JSON payload of each of ``piece``'s messages (the records' payloads)."""
     topics = _piece_topics(piece, arm)
     ids = {topic: index + 1 for index, topic in enumerate(topics)}

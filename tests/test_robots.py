@@ -1,0 +1,339 @@
+"""Robots read from a URDF: robot files, cases sized by the robot, a chain's payload and
+perturbations, and the log's URDF and ``/tf``.
+
+The Panda and UR5 tests need example-robot-data (and the forward-kinematics reference,
+Pinocchio): ``.ci/run`` installs both; without them those tests are skipped with the reason,
+and with ``RAFNN_REQUIRE_SERVICES=1`` (CI) they fail. The others use the paper's arm as a URDF
+(the one ``rafnn export --urdf`` writes), which needs neither.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rafnn_cli.analysis.comparison import perturbed_case
+from rafnn_cli.config import Perturbation, load_case, load_robot, parse_case
+from rafnn_cli.errors import InputError
+from rafnn_cli.logs import runlog
+from rafnn_cli.logs.robot_model import ArmModel, arm_model, urdf
+from rafnn_cli.robot_files import locate_urdf, read_urdf_chain
+from rafnn_cli.sim.specs import ChainArm, Run, SimulationSpec, SineReference
+
+PANDA_URDF = "package://example-robot-data/robots/panda_description/urdf/panda.urdf"
+
+
+def _need(module: str) -> None:
+    try:
+        __import__(module)
+    except ImportError:
+        reason = f"{module} is not installed (.ci/run installs pin and example-robot-data)"
+        if os.environ.get("RAFNN_REQUIRE_SERVICES") == "1":
+            pytest.fail(f"RAFNN_REQUIRE_SERVICES=1: {reason}")
+        pytest.skip(reason)
+
+
+def _need_robots() -> None:
+    _need("cmeel")
+    if locate_urdf(PANDA_URDF) is None:
+        reason = "example-robot-data is not installed (.ci/run installs it)"
+        if os.environ.get("RAFNN_REQUIRE_SERVICES") == "1":
+            pytest.fail(f"RAFNN_REQUIRE_SERVICES=1: {reason}")
+        pytest.skip(reason)
+
+
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+@pytest.fixture
+def paper_chain_file(tmp_path: Path) -> Path:
+    """A robot file naming the paper's arm as a URDF beside it (a relative path)."""
+    parameters, names, _ = load_robot("paper-3link")
+    model = ArmModel("paper-3link", names, tuple(parameters.lengths), tuple(parameters.masses))
+    (tmp_path / "urdf").mkdir()
+    _write(tmp_path / "urdf" / "arm.urdf", urdf(model))
+    return _write(
+        tmp_path / "arm.toml",
+        '[robot]\nurdf = "urdf/arm.urdf"\ngravity = [0.0, 0.0, -9.8]\n'
+        "[friction]\nviscous = [1.0, 2.0, 3.0]\ncoulomb = 0.5\n[dead_zone]\nright = 2.0\nleft = -2.0\n",
+    )
+
+
+def _case_document(robot: str, **tables: dict) -> dict:
+    document: dict = {
+        "case": {"robot": robot, "duration": 1.0},
+        "reference": {"amplitude": 0.1, "frequency": 1.0},
+    }
+    document.update(tables)
+    return document
+
+
+# --------------------------------------------------------------------------- robot files
+
+
+def test_a_robot_file_naming_a_urdf_gives_its_chain(paper_chain_file: Path) -> None:
+    arm, names, _ = load_robot(str(paper_chain_file))
+    assert isinstance(arm, ChainArm)
+    assert names == ("joint1", "joint2", "joint3")
+    expected = read_urdf_chain(paper_chain_file.parent / "urdf" / "arm.urdf", gravity=(0.0, 0.0, -9.8))
+    np.testing.assert_array_equal(arm.chain.mass, expected.mass)
+    np.testing.assert_array_equal(arm.chain.gravity, [0.0, 0.0, -9.8])
+    assert arm.viscous_friction == (1.0, 2.0, 3.0)
+    assert arm.coulomb_friction == (0.5, 0.5, 0.5)
+    assert (arm.deadzone_right, arm.deadzone_left) == ((2.0,) * 3, (-2.0,) * 3)
+    assert arm.urdf == str((paper_chain_file.parent / "urdf" / "arm.urdf").resolve())
+
+
+@pytest.mark.parametrize(
+    ("robot", "message"),
+    [
+        ('urdf = "missing.urdf"', "robot.urdf: 'missing.urdf' is not there"),
+        ('urdf = "package://nowhere/robot.urdf"', "robot.urdf: 'package://nowhere/robot.urdf' is not there"),
+        ('urdf = "urdf/arm.urdf"\nmasses = 1.0', "robot.masses: unknown key"),
+        (
+            'urdf = "urdf/arm.urdf"\ngravity = 9.8',
+            "robot.gravity: must be a list of 3 numbers or one of standard (got 9.8)",
+        ),
+        ('urdf = "urdf/arm.urdf"\ngravity = [0.0, -9.8]', "robot.gravity: must have 3 entries (got 2)"),
+        ('urdf = "urdf/arm.urdf"\ntip = "link9"', "tip: no link named 'link9'"),
+    ],
+)
+def test_a_bad_urdf_robot_file_names_the_key(paper_chain_file: Path, robot: str, message: str) -> None:
+    path = _write(paper_chain_file, f"[robot]\n{robot}\n")
+    with pytest.raises(InputError) as error:
+        load_robot(str(path))
+    assert f"{error.value.where}: {error.value.reason}".endswith(message)
+
+
+def test_a_chain_robot_files_joint_tables_are_sized_by_its_urdf(paper_chain_file: Path) -> None:
+    path = _write(paper_chain_file, '[robot]\nurdf = "urdf/arm.urdf"\n[friction]\nviscous = [1.0, 2.0]\n')
+    with pytest.raises(InputError) as error:
+        load_robot(str(path))
+    assert error.value.where == f"{path}: friction.viscous"
+    assert error.value.reason == "must have 3 entries, one per joint of the robot (got 2)"
+
+
+def test_the_shipped_robots_load_with_their_friction_and_dead_zone() -> None:
+    _need_robots()
+    for name, joints in (("panda", 7), ("ur5", 6)):
+        arm, names, _ = load_robot(name)
+        assert isinstance(arm, ChainArm) and len(names) == joints == arm.n_joints
+        assert len(arm.viscous_friction) == len(arm.deadzone_left) == joints
+        assert all(r > 0 > left for r, left in zip(arm.deadzone_right, arm.deadzone_left, strict=True))
+        assert arm.urdf.startswith("package://example-robot-data/")
+    panda, names, _ = load_robot("panda")
+    assert names[-1] == "panda_joint7"
+    # the hand and fingers (1.7 kg in the URDF) ride on link 7
+    assert panda.chain.mass[-1] > 1.4
+
+
+# --------------------------------------------------------------------------- cases sized by the robot
+
+
+def test_a_cases_joint_vectors_are_sized_by_its_robot(paper_chain_file: Path) -> None:
+    robot = str(paper_chain_file)
+    case = parse_case(_case_document(robot, initial_state={"position": [0.1, 0.2, 0.3]}), "x.toml")
+    assert case.spec.reference.amplitude == (0.1, 0.1, 0.1)
+    assert case.spec.torque_limit == (float("inf"),) * 3  # the default, one per joint
+    assert case.spec.initial_position == (0.1, 0.2, 0.3)
+    with pytest.raises(InputError) as error:
+        parse_case(_case_document(robot, initial_state={"position": [0.1, 0.2]}), "x.toml")
+    assert error.value.where == "x.toml: initial_state.position"
+    assert error.value.reason == "must have 3 entries, one per joint of the robot (got 2)"
+
+
+def test_a_panda_cases_vectors_have_seven_entries() -> None:
+    _need_robots()
+    case = load_case("panda-nominal")
+    assert len(case.spec.joint_names) == 7
+    for vector in (case.spec.torque_limit, case.spec.reference.offset, case.spec.initial_velocity):
+        assert len(vector) == 7
+    assert len(case.spec.disturbances[0].amplitude) == 7
+    with pytest.raises(InputError) as error:
+        load_case("panda-nominal", ["reference.amplitude=[0.1, 0.2, 0.3]"])
+    assert error.value.where == "pipelines/panda-nominal.toml: reference.amplitude"
+    assert error.value.reason == "must have 7 entries, one per joint of the robot (got 3)"
+
+
+# --------------------------------------------------------------------------- payload
+
+
+def test_a_chains_payload_is_a_point_mass_on_its_link(paper_chain_file: Path) -> None:
+    robot = str(paper_chain_file)
+    unloaded = parse_case(_case_document(robot), "x.toml").spec.arm
+    assert isinstance(unloaded, ChainArm)
+    payload = {"mass": 0.5, "link": "link2", "point": [0.0, 0.0, -0.2]}  # link2 is joint2's child
+    case = parse_case(_case_document(robot, payload=payload), "x.toml")
+    expected = unloaded.with_point_mass(1, 0.5, (0.0, 0.0, -0.2))
+    assert isinstance(case.spec.arm, ChainArm)
+    np.testing.assert_array_equal(case.spec.arm.chain.mass, expected.chain.mass)
+    np.testing.assert_array_equal(case.spec.arm.chain.inertia, expected.chain.inertia)
+    assert isinstance(case.unloaded_arm, ChainArm)
+    np.testing.assert_array_equal(case.unloaded_arm.chain.mass, unloaded.chain.mass)
+    by_joint = parse_case(_case_document(robot, payload={**payload, "link": "joint2"}), "x.toml").spec.arm
+    np.testing.assert_array_equal(by_joint.chain.com, expected.chain.com)
+    last = parse_case(_case_document(robot, payload={"mass": 0.5}), "x.toml").spec.arm
+    np.testing.assert_array_equal(last.chain.mass, unloaded.with_point_mass(2, 0.5, (0, 0, 0)).chain.mass)
+
+
+@pytest.mark.parametrize(
+    ("payload", "where", "reason"),
+    [
+        ({"mass": [0.1, 0.2, 0.3]}, "payload.mass", "a chain's payload is one point mass: give one number [kg]"),
+        ({"mass": 1.0, "link": "hand"}, "payload.link", "'hand' is not a joint of the robot (known: joint1 (link1)"),
+        ({"mass": 1.0, "point": [0.0, 1.0]}, "payload.point", "must have 3 entries (got 2)"),
+    ],
+)
+def test_a_bad_chain_payload_names_the_key(paper_chain_file: Path, payload: dict, where: str, reason: str) -> None:
+    with pytest.raises(InputError) as error:
+        parse_case(_case_document(str(paper_chain_file), payload=payload), "x.toml")
+    assert error.value.where == f"x.toml: {where}"
+    assert error.value.reason.startswith(reason)
+
+
+def test_the_planar_arm_refuses_a_payload_link() -> None:
+    with pytest.raises(InputError) as error:
+        parse_case(_case_document("paper-3link", payload={"mass": 0.5, "link": "joint3"}), "x.toml")
+    assert error.value.where == "x.toml: payload.link"
+
+
+# --------------------------------------------------------------------------- perturbations
+
+
+def test_a_perturbed_chain_scales_link_masses_and_inertias_not_the_payload(paper_chain_file: Path) -> None:
+    payload = {"mass": 0.5, "point": [0.0, 0.0, -0.1]}
+    case = parse_case(_case_document(str(paper_chain_file), payload=payload), "x.toml")
+    ranges = Perturbation(mass_scale=(1.2, 1.2), viscous_scale=(0.5, 0.5), deadzone_scale=(2.0, 2.0))
+    drawn = perturbed_case(case, ranges, np.random.default_rng(0)).spec.arm
+    robot = case.unloaded_arm
+    assert isinstance(drawn, ChainArm) and isinstance(robot, ChainArm)
+    scaled = ChainArm(
+        type(robot.chain)(
+            robot.chain.joint_names,
+            robot.chain.rotation,
+            robot.chain.translation,
+            robot.chain.axis,
+            robot.chain.mass * 1.2,
+            robot.chain.com,
+            robot.chain.inertia * 1.2,
+            robot.chain.gravity,
+        ),
+        robot.viscous_friction,
+        robot.coulomb_friction,
+        robot.deadzone_right,
+        robot.deadzone_left,
+    ).with_point_mass(2, 0.5, (0.0, 0.0, -0.1))
+    np.testing.assert_allclose(drawn.chain.mass, scaled.chain.mass, rtol=1e-15)
+    np.testing.assert_allclose(drawn.chain.inertia, scaled.chain.inertia, rtol=1e-15, atol=1e-18)
+    np.testing.assert_allclose(drawn.viscous_friction, np.multiply(robot.viscous_friction, 0.5))
+    np.testing.assert_allclose(drawn.deadzone_left, np.multiply(robot.deadzone_left, 2.0))
+    redrawn = perturbed_case(case, Perturbation(payload=(2.0, 2.0)), np.random.default_rng(0)).spec.arm
+    np.testing.assert_allclose(redrawn.chain.mass[:2], robot.chain.mass[:2])
+    np.testing.assert_allclose(redrawn.chain.mass[2], robot.chain.mass[2] + 2.0)
+
+
+# --------------------------------------------------------------------------- the log
+
+
+def _posed_run(spec: SimulationSpec, positions: np.ndarray) -> Run:
+    samples, joints = positions.shape
+    zeros = np.zeros((samples, joints))
+    return Run(
+        time=np.arange(samples) * 0.01,
+        position=positions,
+        velocity=zeros,
+        ref_position=positions,
+        ref_velocity=zeros,
+        ref_acceleration=zeros,
+        desired=zeros,
+        commanded=zeros,
+        applied=zeros,
+        disturbance=zeros,
+        adaptation=np.zeros((samples, 0)),
+        adaptation_names=(),
+        joint_names=spec.joint_names,
+    )
+
+
+def _world_poses(message: dict) -> dict[str, np.ndarray]:
+    """Each child frame's 4x4 pose in the root, composed from one FrameTransforms message."""
+    poses: dict[str, np.ndarray] = {}
+    for transform in message["transforms"]:
+        t, r = transform["translation"], transform["rotation"]
+        x, y, z, w = r["x"], r["y"], r["z"], r["w"]
+        local = np.eye(4)
+        local[:3, :3] = [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+        local[:3, 3] = [t["x"], t["y"], t["z"]]
+        parent = poses.get(transform["parent_frame_id"], np.eye(4))
+        poses[transform["child_frame_id"]] = parent @ local
+    return poses
+
+
+def test_a_logged_panda_runs_tf_is_pinocchios_forward_kinematics(tmp_path: Path) -> None:
+    _need_robots()
+    _need("pinocchio")
+    import pinocchio as pin
+    from mcap.reader import make_reader
+
+    arm, names, _ = load_robot("panda")
+    zeros = (0.0,) * 7
+    spec = SimulationSpec(arm, SineReference(zeros, zeros), duration=0.05, control_rate=100.0, joint_names=names)
+    rng = np.random.default_rng(7)
+    positions = rng.uniform(-2.0, 2.0, size=(5, 7))
+    model = arm_model(spec, "panda")
+    path = runlog.write_run_log_stream(tmp_path / "run.mcap", [_posed_run(spec, positions)], {}, arm=model, tf_rate=1e9)
+
+    located = locate_urdf(PANDA_URDF)
+    assert located is not None
+    urdf_bytes = located.read_bytes()
+    with path.open("rb") as stream:
+        reader = make_reader(stream)
+        attachments = [a.data for a in reader.iter_attachments() if a.name == runlog.URDF_ATTACHMENT]
+        stream.seek(0)
+        tf = [json.loads(m.data) for _, c, m in make_reader(stream).iter_messages(topics=["/tf"])]
+        stream.seek(0)
+        description = [json.loads(m.data) for _, c, m in make_reader(stream).iter_messages(["/robot_description"])]
+    assert attachments == [urdf_bytes]
+    assert description[0]["data"].encode() == urdf_bytes
+    assert len(tf) == len(positions)
+
+    pinocchio_model = pin.buildModelFromUrdf(str(located))
+    data = pinocchio_model.createData()
+    links = [frame.name for frame in pinocchio_model.frames if frame.type == pin.FrameType.BODY]
+    assert {"panda_hand", "panda_leftfinger", "panda_hand_tcp", "panda_link8"} <= set(links)
+    for q, message in zip(positions, tf, strict=True):
+        full = np.zeros(pinocchio_model.nq)
+        for name, angle in zip(names, q, strict=True):
+            full[pinocchio_model.joints[pinocchio_model.getJointId(name)].idx_q] = angle
+        pin.framesForwardKinematics(pinocchio_model, data, full)
+        poses = _world_poses(message)
+        assert set(poses) == set(links) - {"panda_link0"}  # every link but the root
+        for link in poses:
+            expected = data.oMf[pinocchio_model.getFrameId(link, pin.FrameType.BODY)]
+            np.testing.assert_allclose(poses[link][:3, 3], expected.translation, atol=1e-12)
+            np.testing.assert_allclose(poses[link][:3, :3], expected.rotation, atol=1e-12)
+
+
+def test_the_chain_logs_tf_template_is_the_per_message_writers(paper_chain_file: Path) -> None:
+    from rafnn_cli.logs.robot_model import frame_transforms, frame_transforms_json
+
+    case = parse_case(_case_document(str(paper_chain_file)), "x.toml")
+    model = arm_model(case.spec, "arm")
+    poses = np.random.default_rng(3).normal(size=(4, 3))
+    stamps = [(k, 1000 * k) for k in range(4)]
+    import orjson
+
+    expected = [
+        orjson.dumps(frame_transforms(model, s, n, q.tolist())) for (s, n), q in zip(stamps, poses, strict=True)
+    ]
+    assert frame_transforms_json(model, stamps, poses) == expected
