@@ -193,7 +193,9 @@ def _new_plan(annotation: Any) -> _Plan | None:
             entries, inner = _entries(field), _plan(field)
             if entries is not None or inner is not None:
                 fields.append((name, entries, inner))
-        defaults = {info.name: info.default for info in msgspec.structs.fields(kind)}
+        defaults = {  # a table whose default is its own type's defaults: {} (its sized fields need the count)
+            info.name: {} if _is_table(info.default_factory) else info.default for info in msgspec.structs.fields(kind)
+        }
         return _Plan(fields=tuple(fields), defaults=defaults) if fields else None
     item = _item_type(kind)
     inner = _plan(item) if item is not None else None
@@ -209,7 +211,13 @@ def _broadcast(data: Any, plan: _Plan | None, root: Any, sizes: Mapping[str, int
         out = dict(data)
         for name, entries, inner in plan.fields:
             if name not in out:
-                default = _sized_default(entries, (plan.defaults or {}).get(name), sizes)
+                default = (plan.defaults or {}).get(name)
+                if inner is not None and default == {} and sizes:
+                    filled = _broadcast({}, inner, root, sizes)
+                    if filled:
+                        out[name] = filled
+                    continue
+                default = _sized_default(entries, default, sizes)
                 if default is not None:
                     out[name] = default
                 continue
@@ -225,14 +233,15 @@ def _broadcast(data: Any, plan: _Plan | None, root: Any, sizes: Mapping[str, int
     return data
 
 
-def _sized_default(entries: Entries | None, default: Any, sizes: Mapping[str, int] | None) -> list[Any] | None:
-    """A ``$``-sized field's default of equal entries repeated to the given count (else None)."""
+def _sized_default(entries: Entries | None, default: Any, sizes: Mapping[str, int] | None) -> tuple[Any, ...] | None:
+    """A ``$``-sized field's default of equal entries repeated to the given count (else None); a
+    tuple, which the finite-number check passes by (a default may be inf: no torque limit)."""
     if entries is None or not entries.per.startswith("$") or not isinstance(default, tuple) or not default:
         return None
     count = entries.resolve({}, {}, sizes)
     if count is None or len(default) == count or any(entry != default[0] for entry in default):
         return None
-    return [default[0]] * count
+    return (default[0],) * count
 
 
 def _reject_non_finite(data: Any, source: str, where: str) -> None:

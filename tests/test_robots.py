@@ -136,16 +136,26 @@ def test_the_shipped_robots_load_with_their_friction_and_dead_zone() -> None:
 # --------------------------------------------------------------------------- cases sized by the robot
 
 
-def test_a_cases_joint_vectors_are_sized_by_its_robot(paper_chain_file: Path) -> None:
-    robot = str(paper_chain_file)
-    case = parse_case(_case_document(robot, initial_state={"position": [0.1, 0.2, 0.3]}), "x.toml")
-    assert case.spec.reference.amplitude == (0.1, 0.1, 0.1)
-    assert case.spec.torque_limit == (float("inf"),) * 3  # the default, one per joint
-    assert case.spec.initial_position == (0.1, 0.2, 0.3)
+def test_a_cases_joint_vectors_are_sized_by_its_robot(tmp_path: Path) -> None:
+    two_links = ArmModel("two", ("shoulder", "elbow"), (0.5, 0.4), (2.0, 1.0))
+    _write(tmp_path / "two.urdf", urdf(two_links))
+    robot = str(_write(tmp_path / "two.toml", '[robot]\nurdf = "two.urdf"\n[friction]\nviscous = [1.0, 2.0]\n'))
+    case = parse_case(_case_document(robot, initial_state={"position": [0.1, 0.2]}), "x.toml")
+    assert case.spec.joint_names == ("shoulder", "elbow")
+    assert case.spec.reference.amplitude == (0.1, 0.1)
+    assert case.spec.reference.phase == (0.0, 0.0)  # defaults: one per joint
+    assert case.spec.torque_limit == (float("inf"),) * 2
+    assert case.spec.initial_position == (0.1, 0.2)
+    assert case.spec.initial_velocity == (0.0, 0.0)
+    assert case.spec.arm.deadzone_right == (0.0, 0.0)
     with pytest.raises(InputError) as error:
-        parse_case(_case_document(robot, initial_state={"position": [0.1, 0.2]}), "x.toml")
+        parse_case(_case_document(robot, initial_state={"position": [0.1, 0.2, 0.3]}), "x.toml")
     assert error.value.where == "x.toml: initial_state.position"
-    assert error.value.reason == "must have 3 entries, one per joint of the robot (got 2)"
+    assert error.value.reason == "must have 2 entries, one per joint of the robot (got 3)"
+    disturbance = {"disturbance": [{"amplitude": [1.0, 2.0, 3.0], "angular_frequency": 1.0}]}
+    with pytest.raises(InputError) as error:
+        parse_case(_case_document(robot, **disturbance), "x.toml")
+    assert error.value.where == "x.toml: disturbance[0].amplitude"
 
 
 def test_a_panda_cases_vectors_have_seven_entries() -> None:
