@@ -57,7 +57,9 @@ def paper_chain_file(tmp_path: Path) -> Path:
     parameters, names, _ = load_robot("paper-3link")
     model = ArmModel("paper-3link", names, tuple(parameters.lengths), tuple(parameters.masses))
     (tmp_path / "urdf").mkdir()
-    _write(tmp_path / "urdf" / "arm.urdf", urdf(model))
+    zero = 'ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"'
+    solid = 'ixx="0.01" ixy="0.001" ixz="0" iyy="0.02" iyz="0" izz="0.03"'  # so that scaling inertias shows
+    _write(tmp_path / "urdf" / "arm.urdf", urdf(model).replace(zero, solid))
     return _write(
         tmp_path / "arm.toml",
         '[robot]\nurdf = "urdf/arm.urdf"\ngravity = [0.0, 0.0, -9.8]\n'
@@ -289,49 +291,87 @@ def _world_poses(message: dict) -> dict[str, np.ndarray]:
     return poses
 
 
-def test_a_logged_panda_runs_tf_is_pinocchios_forward_kinematics(tmp_path: Path) -> None:
-    _need_robots()
-    _need("pinocchio")
-    import pinocchio as pin
+def _logged(tmp_path: Path, arm: ChainArm, names: tuple[str, ...], positions: np.ndarray) -> tuple[list, list, list]:
+    """(URDF attachments, /robot_description messages, /tf messages) of a log of ``positions``."""
     from mcap.reader import make_reader
 
-    arm, names, _ = load_robot("panda")
-    zeros = (0.0,) * 7
+    zeros = (0.0,) * len(names)
     spec = SimulationSpec(arm, SineReference(zeros, zeros), duration=0.05, control_rate=100.0, joint_names=names)
-    rng = np.random.default_rng(7)
-    positions = rng.uniform(-2.0, 2.0, size=(5, 7))
-    model = arm_model(spec, "panda")
+    model = arm_model(spec, "robot")
     path = runlog.write_run_log_stream(tmp_path / "run.mcap", [_posed_run(spec, positions)], {}, arm=model, tf_rate=1e9)
-
-    located = locate_urdf(PANDA_URDF)
-    assert located is not None
-    urdf_bytes = located.read_bytes()
     with path.open("rb") as stream:
-        reader = make_reader(stream)
-        attachments = [a.data for a in reader.iter_attachments() if a.name == runlog.URDF_ATTACHMENT]
+        attachments = [a.data for a in make_reader(stream).iter_attachments() if a.name == runlog.URDF_ATTACHMENT]
         stream.seek(0)
-        tf = [json.loads(m.data) for _, c, m in make_reader(stream).iter_messages(topics=["/tf"])]
-        stream.seek(0)
-        description = [json.loads(m.data) for _, c, m in make_reader(stream).iter_messages(["/robot_description"])]
-    assert attachments == [urdf_bytes]
-    assert description[0]["data"].encode() == urdf_bytes
-    assert len(tf) == len(positions)
+        messages: dict[str, list] = {"/tf": [], "/robot_description": []}
+        for _, channel, message in make_reader(stream).iter_messages(topics=list(messages)):
+            messages[channel.topic].append(json.loads(message.data))
+    return attachments, messages["/robot_description"], messages["/tf"]
 
-    pinocchio_model = pin.buildModelFromUrdf(str(located))
-    data = pinocchio_model.createData()
-    links = [frame.name for frame in pinocchio_model.frames if frame.type == pin.FrameType.BODY]
-    assert {"panda_hand", "panda_leftfinger", "panda_hand_tcp", "panda_link8"} <= set(links)
+
+def _check_tf_against_pinocchio(urdf_path: Path, names: tuple[str, ...], positions: np.ndarray, tf: list) -> None:
+    """Every link's pose composed from each /tf message is Pinocchio's forward kinematics of the
+    URDF (joints off the chain at zero)."""
+    import pinocchio as pin
+
+    model = pin.buildModelFromUrdf(str(urdf_path))
+    data = model.createData()
+    links = {frame.name for frame in model.frames if frame.type == pin.FrameType.BODY}
+    assert len(tf) == len(positions)
     for q, message in zip(positions, tf, strict=True):
-        full = np.zeros(pinocchio_model.nq)
+        full = pin.neutral(model)
         for name, angle in zip(names, q, strict=True):
-            full[pinocchio_model.joints[pinocchio_model.getJointId(name)].idx_q] = angle
-        pin.framesForwardKinematics(pinocchio_model, data, full)
+            full[model.joints[model.getJointId(name)].idx_q] = angle
+        pin.framesForwardKinematics(model, data, full)
         poses = _world_poses(message)
-        assert set(poses) == set(links) - {"panda_link0"}  # every link but the root
-        for link in poses:
-            expected = data.oMf[pinocchio_model.getFrameId(link, pin.FrameType.BODY)]
-            np.testing.assert_allclose(poses[link][:3, 3], expected.translation, atol=1e-12)
-            np.testing.assert_allclose(poses[link][:3, :3], expected.rotation, atol=1e-12)
+        root = next(link for link in links if link not in poses)
+        assert set(poses) == links - {root}  # every link but the root
+        for link, pose in poses.items():
+            expected = data.oMf[model.getFrameId(link, pin.FrameType.BODY)]
+            np.testing.assert_allclose(pose[:3, 3], expected.translation, atol=1e-12)
+            np.testing.assert_allclose(pose[:3, :3], expected.rotation, atol=1e-12)
+
+
+@pytest.mark.parametrize("robot", ["panda", "ur5"])
+def test_a_logged_runs_tf_is_pinocchios_forward_kinematics(tmp_path: Path, robot: str) -> None:
+    _need_robots()
+    _need("pinocchio")
+    arm, names, _ = load_robot(robot)
+    assert isinstance(arm, ChainArm)
+    positions = np.random.default_rng(7).uniform(-2.0, 2.0, size=(5, len(names)))
+    attachments, description, tf = _logged(tmp_path, arm, names, positions)
+    located = locate_urdf(arm.urdf)
+    assert located is not None
+    assert attachments == [located.read_bytes()]  # the URDF in the log is the file's
+    assert description[0]["data"].encode() == located.read_bytes()
+    _check_tf_against_pinocchio(located, names, positions, tf)
+    if robot == "panda":  # the fixed hand and the fingers off the chain have frames too
+        assert {"panda_hand", "panda_leftfinger", "panda_hand_tcp", "panda_link8"} <= set(_world_poses(tf[0]))
+
+
+def test_tf_of_a_urdf_with_turned_origins_and_axes_is_pinocchios(tmp_path: Path) -> None:
+    """Random origin rotations and axes (every quaternion component in play)."""
+    _need("pinocchio")
+    rng = np.random.default_rng(11)
+    lines = ['<robot name="random">', '<link name="base"/>']
+    for j in range(4):
+        rpy = " ".join(map(repr, rng.uniform(-3.0, 3.0, 3).tolist()))
+        xyz = " ".join(map(repr, rng.uniform(-0.5, 0.5, 3).tolist()))
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        kind = "fixed" if j == 2 else "revolute"
+        lines += [
+            f'<link name="l{j}"><inertial><mass value="1"/>'
+            '<inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial></link>',
+            f'<joint name="j{j}" type="{kind}"><parent link="{"base" if j == 0 else f"l{j - 1}"}"/>'
+            f'<child link="l{j}"/><origin xyz="{xyz}" rpy="{rpy}"/><axis xyz="{" ".join(map(repr, axis.tolist()))}"/>'
+            '<limit lower="-4" upper="4" effort="1" velocity="1"/></joint>',
+        ]
+    path = _write(tmp_path / "random.urdf", "\n".join([*lines, "</robot>"]))
+    robot = _write(tmp_path / "random.toml", '[robot]\nurdf = "random.urdf"\n')
+    arm, names, _ = load_robot(str(robot))
+    assert isinstance(arm, ChainArm) and names == ("j0", "j1", "j3")
+    positions = rng.uniform(-3.0, 3.0, size=(6, 3))
+    _check_tf_against_pinocchio(path, names, positions, _logged(tmp_path, arm, names, positions)[2])
 
 
 def test_the_chain_logs_tf_template_is_the_per_message_writers(paper_chain_file: Path) -> None:
