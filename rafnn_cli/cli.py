@@ -534,6 +534,14 @@ def report(
     pipeline: Annotated[
         str, typer.Option("--pipeline", help="Report pipeline name (pipelines/<name>.toml) or file.")
     ] = "paper",
+    cases: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--case",
+            help="Instead of a pipeline: a report on these cases (repeatable, one robot), with RAFNN, NN and PID "
+            "at the robot's gain sets.",
+        ),
+    ] = None,
     out: Annotated[Path, typer.Option("--out", help="Folder of the report: OUT/index.html, OUT/metrics.json.")] = Path(
         "report"
     ),
@@ -567,8 +575,11 @@ def report(
     share = parse_shard(shard)
 
     parts = ["rafnn report"]
+    if cases and pipeline != "paper":
+        raise InputError("--case", "a report is on a pipeline or on cases, not both (--pipeline given)")
     if pipeline != "paper":
         parts.append(f"--pipeline {pipeline}")
+    parts += [f"--case {value}" for value in cases or ()]
     if out != Path("report"):
         parts.append(f"--out {out}")
     if tuned:
@@ -588,6 +599,7 @@ def report(
         gains=tuple(gains or ()),
         command=" ".join(parts),
         jobs=jobs,
+        cases=tuple(cases or ()),
     )
     if share is not None:
         tally = run_report_shard(options, share, progress=Progress(quiet))

@@ -78,6 +78,7 @@ class ReportOptions:
     rate: float | str | None = None  # --rate: the cases' control rate [Hz] or "continuous"
     command: str = "rafnn report"
     jobs: int | None = None  # processes drawing the figures (None: the cores; 1: this process)
+    cases: tuple[str, ...] = ()  # --case: a report on these cases instead of the pipeline
 
 
 @dataclass(frozen=True)
@@ -1126,10 +1127,13 @@ def _report_inputs(options: ReportOptions) -> _ReportInputs:
     from rafnn_cli import runner
     from rafnn_cli.analysis.tuned_worlds import is_results_folder, read_results
     from rafnn_cli.report.equal_budget import is_equal_budget_folder
-    from rafnn_cli.report.pipeline import load_pipeline
+    from rafnn_cli.report.pipeline import load_pipeline, pipeline_for_cases
     from rafnn_cli.report.tuning_folder import read_tuning_folder
 
-    pipeline = load_pipeline(options.pipeline, control_rate=options.rate)
+    if options.cases:
+        pipeline = pipeline_for_cases(options.cases, control_rate=options.rate)
+    else:
+        pipeline = load_pipeline(options.pipeline, control_rate=options.rate)
     if options.gains:
         pipeline = replace(pipeline, gain_sets=runner.override_gain_sets(pipeline.gain_sets, options.gains))
     runner.check_time_model(list(pipeline.cases.values()), pipeline.gain_sets)

@@ -21,9 +21,9 @@ from rafnn_cli._resources import resource_dir
 from rafnn_cli._tables import Entries, NonNegative, Positive, Seed, Table, read_table
 from rafnn_cli._toml import load_toml
 from rafnn_cli.analysis.worlds import World, load_world
-from rafnn_cli.config import Case, GainSet, load_case, load_gain_set
+from rafnn_cli.config import Case, GainSet, known_gain_sets, load_case, load_gain_set
 from rafnn_cli.errors import InputError
-from rafnn_cli.sim.specs import CONTINUOUS
+from rafnn_cli.sim.specs import CONTINUOUS, ArmParameters
 
 DEFAULT_PIPELINE = "paper"
 
@@ -305,6 +305,57 @@ def load_pipeline(value: str = DEFAULT_PIPELINE, control_rate: float | str | Non
             _gain_set(f"{where}parameters.gain_sets", "rafnn", name)
             for name in (head.parameters.gain_sets if head.parameters is not None else ())
         ),
+    )
+
+
+CASE_REPORT_CONTROLLERS = ("rafnn", "nn", "pid")
+"""The controllers of a report on given cases (``rafnn report --case``), in legend order."""
+
+
+def pipeline_for_cases(values: tuple[str, ...], control_rate: float | str | None = None) -> ReportPipeline:
+    """The report on the cases ``values`` (names or files, one robot): a tracking figure per
+    case (the first second, and the 0.4 s after an injected disturbance's onset), RAFNN, NN and
+    PID each with the gain set named after the robot (``data/gains/<controller>/<robot>.toml``)
+    where there is one, else ``default``; the block diagram for the paper's planar arm only (it
+    is drawn from its parameters), no worlds and none of the paper's studies."""
+    from rafnn_cli.runner import robot_name
+
+    cases: dict[str, Case] = {}
+    figures: list[TrackingFigure] = []
+    for value in values:
+        case = load_case(value, control_rate=control_rate)
+        if case.name in cases:
+            raise InputError("--case", f"{case.name!r} is named twice")
+        cases[case.name] = case
+        zooms = [(0.0, min(1.0, case.spec.duration))]
+        onset = case.disturbance_onset
+        if onset is not None and onset + 0.4 <= case.spec.duration:
+            zooms.append((max(0.0, onset - 0.1), onset + 0.3))
+        figures.append(TrackingFigure(len(figures) + 1, case.name, tuple(zooms)))
+    if not cases:
+        raise InputError("--case", "names no case")
+    robots = sorted({robot_name(case) for case in cases.values()})
+    if len(robots) > 1:
+        raise InputError("--case", f"the cases run different robots ({', '.join(robots)}): one report per robot")
+    robot = robots[0]
+    gain_sets = {
+        controller: load_gain_set(controller, robot if robot in known_gain_sets(controller) else "default")
+        for controller in CASE_REPORT_CONTROLLERS
+    }
+    planar = [name for name, case in cases.items() if isinstance(case.unloaded_arm, ArmParameters)]
+    return ReportPipeline(
+        name=f"cases-{robot}",
+        source="--case " + " --case ".join(values),
+        title=f"RAFNN vs NN vs PID on {robot}: {', '.join(cases)}",
+        seed=0,
+        runs=Path("runs"),
+        cases=cases,
+        gain_sets=gain_sets,
+        figures=tuple(figures),
+        diagram_number=len(figures) + 1,
+        diagram_cases=tuple(planar),
+        adaptation_controller="rafnn",
+        rate_study=None,
     )
 
 
