@@ -387,3 +387,23 @@ def test_the_chain_logs_tf_template_is_the_per_message_writers(paper_chain_file:
         orjson.dumps(frame_transforms(model, s, n, q.tolist())) for (s, n), q in zip(stamps, poses, strict=True)
     ]
     assert frame_transforms_json(model, stamps, poses) == expected
+
+
+def test_the_ideal_torque_of_the_paper_arm_as_a_chain_is_the_fast_paths(tmp_path: Path) -> None:
+    """τ* through the chain plant's inverse dynamics equals the hand-written arm's, on a case with
+    friction, a payload and both disturbances."""
+    import dataclasses
+
+    from rafnn_cli.sim.ideal_torque import ideal_torque
+
+    case = load_case("disturbance", ["payload.mass=[0.5, 0.2, 0.1]"])
+    planar = case.spec.arm
+    model = ArmModel("arm", case.spec.joint_names, tuple(planar.lengths), tuple(planar.masses))
+    path = _write(tmp_path / "arm.urdf", urdf(model))
+    chain = read_urdf_chain(path, gravity=(0.0, 0.0, -planar.gravity))
+    as_chain = ChainArm(
+        chain, planar.viscous_friction, planar.coulomb_friction, planar.deadzone_right, planar.deadzone_left
+    )
+    fast = ideal_torque(case.spec, 0, 1500)
+    generic = ideal_torque(dataclasses.replace(case.spec, arm=as_chain), 0, 1500)
+    np.testing.assert_allclose(generic, fast, rtol=1e-10, atol=1e-10 * np.abs(fast).max())

@@ -27,11 +27,19 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 
+from rafnn_cli.controllers.signatures import njit_on_use, ready
 from rafnn_cli.sim import arm
-from rafnn_cli.sim.signals import disturbance_table, external_torque_mean_reusing, reference_into, sine_table
-from rafnn_cli.sim.specs import SimulationSpec, planar_arm
+from rafnn_cli.sim.plant import PLANT_FUNCTION_TYPE, plant_of
+from rafnn_cli.sim.signals import (
+    disturbance_table,
+    external_torque_mean_over_into,
+    external_torque_mean_reusing,
+    reference_into,
+    sine_table,
+)
+from rafnn_cli.sim.specs import ArmParameters, SimulationSpec
 
 GAUSS_NODES = 3
 """Gauss–Legendre nodes per log period for the smooth part of τ*."""
@@ -103,12 +111,68 @@ def ideal_torque_over(spec: SimulationSpec, edges: np.ndarray) -> np.ndarray:
     """The mean of τ* of ``spec`` over each period [edges[k], edges[k + 1]): (len(edges) − 1, 3) [N m]."""
     edges = np.ascontiguousarray(edges, dtype=np.float64)
     nodes, weights = np.polynomial.legendre.leggauss(GAUSS_NODES)
+    if not isinstance(spec.arm, ArmParameters):
+        return _plant_ideal_over(spec, edges, nodes, weights)
     out = np.empty((max(0, edges.shape[0] - 1), arm.N_JOINTS))
     _ideal_means(
         edges,
         sine_table(spec.reference),
-        arm.plant_vector(planar_arm(spec.arm, "the ideal torque")),
+        arm.plant_vector(spec.arm),
         disturbance_table(spec.disturbances, arm.N_JOINTS),
+        np.ascontiguousarray(nodes),
+        np.ascontiguousarray(weights),
+        out,
+    )
+    return out
+
+
+_V, _M = types.float64[::1], types.float64[:, ::1]
+
+
+@njit_on_use(types.void(_V, _M, PLANT_FUNCTION_TYPE, _V, _V, _V, _M, _V, _V, _M), cache=True, error_model="numpy")
+def _plant_ideal_means(
+    edges, reference, inverse, model, viscous, coulomb, table, nodes, weights, out
+):  # pragma: no cover - compiled
+    """:func:`_ideal_means` for any plant and n joints: the smooth part from the plant's
+    ``inverse`` (M q̈ + C q̇ + g) plus viscous friction, the Coulomb part and the external torques
+    exactly, as there."""
+    n = out.shape[1]
+    q, w, v, tau = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    smooth, external, triangle_at_end = np.empty(n), np.empty(n), np.empty(n)
+    known = np.full((table.shape[0], 2), np.nan)
+    for j in range(n):
+        triangle_at_end[j] = _triangle(edges[0], reference[j, 0], reference[j, 1], reference[j, 2])
+    for k in range(edges.shape[0] - 1):
+        a, b = edges[k], edges[k + 1]
+        middle, half = 0.5 * (a + b), 0.5 * (b - a)
+        for j in range(n):
+            smooth[j] = 0.0
+        for i in range(nodes.shape[0]):
+            reference_into(middle + half * nodes[i], reference, q, w, v)
+            inverse(q, w, v, model, tau)
+            for j in range(n):
+                smooth[j] += weights[i] * (tau[j] + viscous[j] * w[j])
+        external_torque_mean_over_into(a, b, table, known, external)
+        span = b - a
+        for j in range(n):
+            start = triangle_at_end[j]
+            triangle_at_end[j] = _triangle(b, reference[j, 0], reference[j, 1], reference[j, 2])
+            out[k, j] = smooth[j] * 0.5 + coulomb[j] * (triangle_at_end[j] - start) / span + external[j]
+
+
+def _plant_ideal_over(spec: SimulationSpec, edges: np.ndarray, nodes: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """:func:`ideal_torque_over` of a robot that is not the paper's arm, through its plant's inverse dynamics."""
+    plant = plant_of(spec.arm)
+    n = plant.n_joints
+    out = np.empty((max(0, edges.shape[0] - 1), n))
+    ready(_plant_ideal_means)(
+        edges,
+        sine_table(spec.reference),
+        ready(plant.inverse),
+        plant.model.copy(),  # the plant's workspace may live in its model vector
+        np.ascontiguousarray(plant.viscous),
+        np.ascontiguousarray(plant.coulomb),
+        disturbance_table(spec.disturbances, n),
         np.ascontiguousarray(nodes),
         np.ascontiguousarray(weights),
         out,
