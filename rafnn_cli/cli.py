@@ -89,7 +89,7 @@ GainsOption = Annotated[
         "--gains",
         help="Gain set NAME (data/gains/<controller>/NAME.toml) for every controller run (each must have it), "
         "CONTROLLER=NAME for one controller, or a gain file (for the controller it names); repeatable. "
-        "Default: default.",
+        "Default: the one named after the cases' robot (e.g. panda) where there is one, else default.",
     ),
 ]
 SetOption = Annotated[

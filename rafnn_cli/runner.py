@@ -59,9 +59,26 @@ def resolve_controllers(value: str) -> list[str]:
     return names
 
 
-def resolve_gain_sets(controller_names: Sequence[str], gains: Sequence[str]) -> dict[str, GainSet]:
-    """The gain set of each controller: ``default``, changed by ``gains`` (see :func:`override_gain_sets`)."""
-    return override_gain_sets({c: load_gain_set(c, "default") for c in controller_names}, gains)
+def resolve_gain_sets(
+    controller_names: Sequence[str], gains: Sequence[str], cases: Sequence[Case] = ()
+) -> dict[str, GainSet]:
+    """The gain set of each controller: its default for ``cases`` (:func:`default_gain_set`),
+    changed by ``gains`` (see :func:`override_gain_sets`)."""
+    return override_gain_sets({c: load_gain_set(c, default_gain_set(c, cases)) for c in controller_names}, gains)
+
+
+def default_gain_set(controller: str, cases: Sequence[Case] = ()) -> str:
+    """The gain set a controller runs without ``--gains``: the one named after the cases' robot
+    (``data/gains/<controller>/<robot>.toml``, e.g. ``panda``) when they share one that has such
+    a set, else ``default`` (the paper's arm's)."""
+    from rafnn_cli.config import known_gain_sets
+
+    robots = {robot_name(case) for case in cases}
+    if len(robots) == 1:
+        (robot,) = robots
+        if robot in known_gain_sets(controller):
+            return robot
+    return "default"
 
 
 def override_gain_sets(current: Mapping[str, GainSet], gains: Sequence[str]) -> dict[str, GainSet]:

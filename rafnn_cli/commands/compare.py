@@ -176,7 +176,7 @@ def _compare_inputs(
             raise InputError("--metric", error.reason) from None
     case_names = cases or DEFAULT_CASES
     loaded = [load_case(name, overrides or (), control_rate=rate) for name in case_names]
-    chosen_worlds = load_worlds(worlds or ["all"])
+    chosen_worlds = load_worlds(worlds or [_default_worlds(loaded)])
     names = runner.resolve_controllers(controller)
     tuned_folder = None
     if tuned is not None:
@@ -184,7 +184,7 @@ def _compare_inputs(
 
         tuned_folder = read_tuned_folder(tuned)
         gains = [*(gains or ()), *(str(p) for c, p in tuned_folder.gain_files.items() if c in names)]
-    gain_sets = runner.resolve_gain_sets(names, gains or ())
+    gain_sets = runner.resolve_gain_sets(names, gains or (), loaded)
     for gain_set in gain_sets.values():
         runner.build_controller(gain_set)
     runner.check_time_model(loaded, gain_sets)
@@ -192,6 +192,14 @@ def _compare_inputs(
     return _CompareInputs(
         list(case_names), loaded, gain_sets, chosen_worlds, tuple(overrides or ()), tuned_folder, reference
     )
+
+
+def _default_worlds(cases: list[Any]) -> str:
+    """``all`` (every shipped world) when the cases run the paper's planar arm, else ``none``:
+    the worlds are the paper's arm's (their gain sets are sized for it)."""
+    from rafnn_cli.sim.specs import ArmParameters
+
+    return "all" if all(isinstance(case.unloaded_arm, ArmParameters) for case in cases) else "none"
 
 
 def _check_compare_targets(out: Path | None) -> None:

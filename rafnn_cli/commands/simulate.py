@@ -30,7 +30,7 @@ def simulate(
 
     loaded = load_case(case, overrides or (), duration=duration, control_rate=rate)
     names = runner.resolve_controllers(controller)
-    gain_sets = runner.resolve_gain_sets(names, gains or ())
+    gain_sets = runner.resolve_gain_sets(names, gains or (), [loaded])
     for gain_set in gain_sets.values():
         runner.build_controller(gain_set)  # validate every gain set before any file is written
     runner.check_time_model([loaded], gain_sets)
