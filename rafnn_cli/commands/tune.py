@@ -32,7 +32,7 @@ def tune(
 ) -> None:
     """Search a controller's gains with Optuna (resumable; many workers may share one study)."""
     from rafnn_cli import runner, tuning
-    from rafnn_cli.config import parse_rate_option
+    from rafnn_cli.config import load_case, parse_rate_option
     from rafnn_cli.tuning.space import space_controller
 
     tuning.check_budget(trials, jobs, timeout)
@@ -48,10 +48,13 @@ def tune(
     else:
         limits = tuple((name, budget.limit) for name, budget in budgets.items())
     chosen_spaces = {space_controller(value): value for value in space or ()}
+    loaded = [load_case(name, tuple(overrides or ())) for name in chosen_cases]
+    bases = {name: runner.default_gain_set(name, loaded) for name in names}  # the cases' robot's own sets
     requests = [
         tuning.TuneRequest(
             controller=name,
-            space=chosen_spaces.get(name, name),
+            space=chosen_spaces.get(name, _default_space(name, bases[name])),
+            space_base=None if bases[name] == "default" else bases[name],
             cases=chosen_cases,
             overrides=tuple(overrides or ()),
             torque_limits=limits,
@@ -86,3 +89,10 @@ def tune(
             typer.echo(tuning.combined_text(combined))
     if output_format is OutputFormat.json:
         emit(output_format, json=lambda: summaries)  # always a list, one summary per controller
+
+
+def _default_space(controller: str, base: str) -> str:
+    """The search space of ``controller`` without ``--space``: its own (``data/search-spaces/
+    <controller>.toml``), but for PID on a robot with its own gain set ``pid-factors``, one factor
+    per gain for every joint (``pid``'s per-joint factors are the paper arm's three joints)."""
+    return "pid-factors" if controller == "pid" and base != "default" else controller
