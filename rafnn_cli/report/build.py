@@ -265,11 +265,17 @@ def _case_settings(case: Case):  # -> MetricsSettings
     return metrics_settings(case)
 
 
-def figure_title(number: int, case: Case, where: str) -> str:
+def figure_title(number: int, case: Case, where: str, counterpart: bool = True) -> str:
     """What a tracking figure is: the paper's simulation (Fig. 6) reproduced, or the simulated
-    counterpart of one of its experiments (Figs. 8, 9), in ``where`` (a world and comparator set)."""
+    counterpart of one of its experiments (Figs. 8, 9), in ``where`` (a world and comparator set);
+    without ``counterpart``, a figure of a case report (``rafnn report --case``)."""
     name = re.sub(r"\s*\(Fig\. ?\d+\)\s*$", "", case.title)
-    what = f"Fig. {number} ({name}) simulated" if number == 6 else f"Simulated counterpart of Fig. {number} ({name})"
+    if not counterpart:
+        what = f"Fig. {number} ({name})"
+    elif number == 6:
+        what = f"Fig. {number} ({name}) simulated"
+    else:
+        what = f"Simulated counterpart of Fig. {number} ({name})"
     return f"{what}{' — ' + where if where else ''}"
 
 
@@ -354,7 +360,7 @@ def _tracking_entry(
 
     drawn = []
     for suffix, where, brief, traces in views:
-        title = figure_title(spec.number, case, where)
+        title = figure_title(spec.number, case, where, spec.counterpart)
         short = f"Fig. {spec.number}{' (' + brief + ')' if brief else ''}"
         main, zooms = _tracking_figures(draw, figure_id + suffix, traces, spec.zooms, case, title, short)
         drawn.append({"id": figure_id + suffix, "where": where, "title": title, "svg": main, "zooms": zooms})
@@ -362,6 +368,7 @@ def _tracking_entry(
     return {
         "id": figure_id,
         "number": spec.number,
+        "counterpart": spec.counterpart,
         "case": case,
         "title": re.sub(r"\s*\(Fig\. ?\d+\)\s*$", "", case.title),
         "views": drawn,

@@ -463,7 +463,11 @@ def _draw_paper(
         limit = _steady_limit([trace.error[part, column] for trace, part in zip(traces, steady, strict=True)])
         ax.set_ylim(-limit, limit)
         ax.set_xlim(start, end)
-        ax.set_title(f"joint {column + 1}: error e_{column + 1}, scale of t ≥ {steady_start:g} s")
+        ax.set_title(
+            f"joint {column + 1}: error e_{column + 1}, scale of t ≥ {steady_start:g} s"
+            if joints <= 3
+            else f"e_{column + 1}"
+        )
         ax.set_xlabel("time t [s]")
         ax = torque_axes[column]
         for index, trace in enumerate(traces):
@@ -475,7 +479,11 @@ def _draw_paper(
         _onset_lines(ax, markers, torque_window, handles)
         ax.set_ylim(*_range_limits([trace.torque[part, column] for trace, part in zip(traces, shown, strict=True)]))
         ax.set_xlim(*torque_window)
-        ax.set_title(f"joint {column + 1}: applied τ_{column + 1}, {torque_window[0]:.3g}–{torque_window[1]:.3g} s")
+        ax.set_title(
+            f"joint {column + 1}: applied τ_{column + 1}, {torque_window[0]:.3g}–{torque_window[1]:.3g} s"
+            if joints <= 3
+            else f"τ_{column + 1}, {torque_window[0]:.3g}–{torque_window[1]:.3g} s"
+        )
         ax.set_xlabel("time t [s]")
         if column == 0:
             error_axes[0].set_ylabel("e_j = q_d − q [rad]")

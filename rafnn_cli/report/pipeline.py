@@ -35,6 +35,7 @@ class TrackingFigure:
     number: int
     case: str
     zooms: tuple[tuple[float, float], ...]
+    counterpart: bool = True  # the paper's figure ``number`` reproduced (False: a figure of a case report)
 
 
 @dataclass(frozen=True)
@@ -331,7 +332,7 @@ def pipeline_for_cases(values: tuple[str, ...], control_rate: float | str | None
         onset = case.disturbance_onset
         if onset is not None and onset + 0.4 <= case.spec.duration:
             zooms.append((max(0.0, onset - 0.1), onset + 0.3))
-        figures.append(TrackingFigure(len(figures) + 1, case.name, tuple(zooms)))
+        figures.append(TrackingFigure(len(figures) + 1, case.name, tuple(zooms), counterpart=False))
     if not cases:
         raise InputError("--case", "names no case")
     robots = sorted({robot_name(case) for case in cases.values()})
