@@ -407,3 +407,82 @@ def test_the_ideal_torque_of_the_paper_arm_as_a_chain_is_the_fast_paths(tmp_path
     fast = ideal_torque(case.spec, 0, 1500)
     generic = ideal_torque(dataclasses.replace(case.spec, arm=as_chain), 0, 1500)
     np.testing.assert_allclose(generic, fast, rtol=1e-10, atol=1e-10 * np.abs(fast).max())
+
+
+# --------------------------------------------------------------------------- commands on a robot's cases
+
+
+def test_a_case_report_on_the_panda_runs_its_own_gain_sets_without_a_diagram() -> None:
+    _need_robots()
+    from rafnn_cli.report.pipeline import pipeline_for_cases
+
+    pipeline = pipeline_for_cases(("panda-nominal", "panda-disturbance"))
+    assert {name: g.name for name, g in pipeline.gain_sets.items()} == {"rafnn": "panda", "nn": "panda", "pid": "panda"}
+    assert [(f.number, f.case, f.counterpart) for f in pipeline.figures] == [
+        (1, "panda-nominal", False),
+        (2, "panda-disturbance", False),
+    ]
+    assert pipeline.figures[1].zooms == ((0.0, 1.0), (0.4, 0.8))  # and the injected disturbance's onset
+    assert pipeline.diagram_cases == ()  # drawn from the planar arm's parameters only
+    assert (pipeline.proof, pipeline.ablation, pipeline.sweep, pipeline.rate_study, pipeline.worlds) == (
+        None,
+        None,
+        None,
+        None,
+        (),
+    )
+
+
+def test_a_case_report_on_the_paper_arm_keeps_its_diagram_and_default_gains() -> None:
+    from rafnn_cli.report.pipeline import pipeline_for_cases
+
+    pipeline = pipeline_for_cases(("simulation", "payload"))
+    assert {g.name for g in pipeline.gain_sets.values()} == {"default"}
+    assert pipeline.diagram_cases == ("simulation", "payload")
+    with pytest.raises(InputError, match="named twice"):
+        pipeline_for_cases(("simulation", "simulation"))
+
+
+def test_a_case_report_is_on_one_robot(paper_chain_file: Path, tmp_path: Path) -> None:
+    from rafnn_cli.report.pipeline import pipeline_for_cases
+
+    case_file = tmp_path / "chain-case.toml"
+    case_file.write_text(
+        f'[case]\nrobot = "{paper_chain_file}"\nduration = 1.0\n[reference]\namplitude = 0.1\nfrequency = 1.0\n'
+    )
+    with pytest.raises(InputError) as error:
+        pipeline_for_cases(("simulation", str(case_file)))
+    assert error.value.where == "--case"
+    assert "different robots (arm, paper-3link)" in error.value.reason
+
+
+def test_without_gains_a_robots_cases_run_its_own_gain_sets() -> None:
+    _need_robots()
+    from rafnn_cli import runner
+    from rafnn_cli.commands.compare import _default_worlds
+    from rafnn_cli.commands.tune import _default_space
+
+    panda, paper = load_case("panda-payload"), load_case("payload")
+    assert {c: g.name for c, g in runner.resolve_gain_sets(["pid", "rafnn"], (), [panda]).items()} == {
+        "pid": "panda",
+        "rafnn": "panda",
+    }
+    assert runner.resolve_gain_sets(["pid"], ("pid=default",), [panda])["pid"].name == "default"  # --gains wins
+    assert runner.default_gain_set("nn", [paper]) == "default"
+    assert runner.default_gain_set("nn", [paper, panda]) == "default"  # two robots: no robot's own
+    assert (_default_worlds([panda]), _default_worlds([paper])) == ("none", "all")
+    assert (_default_space("pid", "panda"), _default_space("pid", "default"), _default_space("nn", "panda")) == (
+        "pid-factors",
+        "pid",
+        "nn",
+    )
+
+
+def test_report_refuses_a_pipeline_and_cases_together(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from rafnn_cli.cli import app
+
+    result = CliRunner().invoke(app, ["report", "--pipeline", "other", "--case", "simulation", "--out", str(tmp_path)])
+    assert result.exit_code == 2
+    assert result.output.strip().splitlines()[-1].startswith("error: --case: a report is on a pipeline or on cases")
