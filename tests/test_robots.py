@@ -470,7 +470,11 @@ def test_without_gains_a_robots_cases_run_its_own_gain_sets() -> None:
     assert runner.resolve_gain_sets(["pid"], ("pid=default",), [panda])["pid"].name == "default"  # --gains wins
     assert runner.default_gain_set("nn", [paper]) == "default"
     assert runner.default_gain_set("nn", [paper, panda]) == "default"  # two robots: no robot's own
-    assert (_default_worlds([panda]), _default_worlds([paper])) == ("none", "all")
+    assert (_default_worlds([panda]), _default_worlds([paper]), _default_worlds([paper, panda])) == (
+        "none",
+        "all",
+        "none",
+    )
     assert (_default_space("pid", "panda"), _default_space("pid", "default"), _default_space("nn", "panda")) == (
         "pid-factors",
         "pid",
