@@ -460,7 +460,6 @@ def test_without_gains_a_robots_cases_run_its_own_gain_sets() -> None:
     _need_robots()
     from rafnn_cli import runner
     from rafnn_cli.commands.compare import _default_worlds
-    from rafnn_cli.commands.tune import _default_space
 
     panda, paper = load_case("panda-payload"), load_case("payload")
     assert {c: g.name for c, g in runner.resolve_gain_sets(["pid", "rafnn"], (), [panda]).items()} == {
@@ -474,11 +473,6 @@ def test_without_gains_a_robots_cases_run_its_own_gain_sets() -> None:
         "none",
         "all",
         "none",
-    )
-    assert (_default_space("pid", "panda"), _default_space("pid", "default"), _default_space("nn", "panda")) == (
-        "pid-factors",
-        "pid",
-        "nn",
     )
 
 

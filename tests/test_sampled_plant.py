@@ -199,45 +199,22 @@ def _robots_share() -> Path:
     return roots[0]
 
 
-def panda() -> ChainArm:
-    """The Franka Panda of example-robot-data, its 7 arm joints (base to hand), light joint friction."""
-    path = _robots_share() / "panda_description/urdf/panda.urdf"
-    serial = read_urdf_chain(path, tip="panda_hand")
-    n = serial.n_joints
-    return ChainArm(serial, (0.1,) * n, (0.0,) * n, (0.0,) * n, (0.0,) * n, str(path))
+@pytest.mark.parametrize("name", ["pid", "rafnn", "nn"])
+def test_the_panda_tracks_with_its_gain_sets(name: str) -> None:
+    """The shipped ``panda-nominal`` case (7 joints, the chain plant from example-robot-data, its
+    dead zone and friction, a small τ0) under the ``panda`` gain sets the robot's rule derives."""
+    from rafnn_cli import runner
 
-
-PANDA_HOME = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
-
-
-def panda_spec_and_pid(duration: float = 10.0) -> tuple[SimulationSpec, ControllerKernel]:
-    """A 10-s 1-kHz run of the Panda around its home pose under PID from its inertia at home
-    (K_p = M_jj ω², K_d = 2 M_jj ω, K_i = K_p ω / 10, ω = 30 rad/s): the test's and the benchmark's."""
-    robot = panda()
-    n = robot.n_joints
-    model = robot.chain
-    from rafnn_cli.sim import chain
-
-    mass = np.empty((n, n))
-    chain.mass_matrix(*model.arrays()[:6], np.array(PANDA_HOME), mass)
-    inertia = np.diag(mass).copy()
-    omega = 30.0
-    controller = _pid(inertia * omega**2, 2.0 * inertia * omega, inertia * omega**3 / 10.0, limit=87.0)
-    spec = _chain_spec(
-        robot,
-        duration=duration,
-        reference=SineReference((0.2,) * n, (0.5,) * n, (0.0,) * n, PANDA_HOME),
-        initial_position=PANDA_HOME,
-        torque_limit=(87.0,) * n,
-    )
-    return spec, controller
-
-
-def test_the_panda_tracks_under_pid() -> None:
-    spec, controller = panda_spec_and_pid(duration=3.0)
-    run = loop.run_closed_loop(spec, controller)
+    _robots_share()
+    spec = load_case("panda-nominal", duration=3.0).spec
+    kernel = runner.build_controller(load_gain_set(name, "panda")).kernel(7, spec.control_period, 0)
+    run = loop.run_closed_loop(spec, kernel)
     assert run.completed and run.position.shape == (3000, 7)
-    assert _steady_rms(run) < 0.05
+    assert run.integration["plant"] == "serial-chain (generic loop)"
+    motion = run.ref_position[1500:] - run.ref_position[0]
+    # steady RMS of ‖e‖ under 15 % of the reference's motion (0.70 rad: 0.3-rad sines on 7 joints);
+    # PID's worst joint is the light wrist, whose dead zone its derived gains barely overcome
+    assert _steady_rms(run) < 0.15 * float(np.sqrt(np.mean(np.sum(motion**2, axis=1))))
 
 
 # --------------------------------------------------------------------------- stop reasons
@@ -293,3 +270,61 @@ def test_the_plant_path_is_checked() -> None:
     with pytest.raises(ValueError, match="plant must be one of"):
         loop.run_closed_loop(spec, _probe((0.0, 0.0, 0.0)), plant="chain")
     loop.run_closed_loop(dataclasses.replace(spec, sensor=SensorModel()), _probe((0.0, 0.0, 0.0)), plant="generic")
+
+
+# --------------------------------------------------------------------------- the batch
+
+
+def _assert_batch_is_single_runs(configs: list, result: object, windows: object, plant: str = "auto") -> set[str]:  # type: ignore[type-arg]
+    """Per configuration: the batch's status, samples, last period and steady torques equal a
+    single run's, its RMS error the run's to rounding."""
+    statuses = set()
+    for index, config in enumerate(configs):
+        run = loop.run_closed_loop(config.spec, config.controller, config.seed, plant=plant)
+        statuses.add(run.status)
+        assert result.failure(index) == run.failure  # type: ignore[attr-defined]
+        assert result.recorded[index] == len(run.time)  # type: ignore[attr-defined]
+        if not run.completed:
+            assert result.last_period[index] * config.spec.control_period == run.failure_time  # type: ignore[attr-defined]
+            continue
+        first = windows.window_first  # type: ignore[attr-defined]
+        np.testing.assert_array_equal(result.steady_torque[index], run.applied[first:])  # type: ignore[attr-defined]
+        error = run.tracking_error[first:]
+        rms = np.sqrt(np.mean(np.sum(error**2, axis=1)))
+        assert result.summary[index, 0] == pytest.approx(rms, rel=1e-12)  # type: ignore[attr-defined]
+    return statuses
+
+
+def test_the_batch_of_chains_equals_single_runs(tmp_path: Path) -> None:
+    from rafnn_cli.sim import batch
+
+    robot = _two_link(tmp_path)
+    noisy = SensorModel(position_noise=1e-3, velocity_noise=1e-2, encoder_resolution=1e-4)
+    push = (Disturbance("push", (3.0, -2.0), 7.0, 0.0, 0.3),)
+    controller = _pid(np.array([400.0, 200.0]), np.array([40.0, 20.0]), np.array([200.0, 100.0]))
+    configs = [
+        batch.BatchConfig(_chain_spec(robot, duration=1.0), controller, 0),
+        batch.BatchConfig(_chain_spec(robot.with_point_mass(1, 0.5, (0.0, 0.0, -0.4)), duration=1.0), controller, 0),
+        batch.BatchConfig(_chain_spec(robot, duration=1.0, sensor=noisy, disturbances=push), controller, 3),
+        batch.BatchConfig(_chain_spec(robot, duration=1.0, sensor=noisy), controller, 4),
+        batch.BatchConfig(_chain_spec(robot, duration=1.0, max_position_error=0.002), controller, 0),
+    ]
+    windows = batch.Windows(500)
+    result = batch.simulate_batch(configs, windows, jobs=2)
+    assert _assert_batch_is_single_runs(configs, result, windows) == {"completed", "diverged"}
+    again = batch.simulate_batch(configs[::-1], windows, jobs=1)
+    np.testing.assert_array_equal(again.summary[::-1], result.summary)
+
+
+def test_the_batch_runs_the_paper_arm_through_the_generic_loop_as_its_fast_path() -> None:
+    from rafnn_cli.sim import batch
+
+    spec = load_case("disturbance", ["sensor.position_noise=0.001"], duration=0.5).spec
+    configs = [batch.BatchConfig(spec, _kernel(name, spec), 2) for name in ("pid", "rafnn")]
+    windows = batch.Windows(200)
+    fast = batch.simulate_batch(configs, windows, jobs=1)
+    generic = batch.simulate_batch(configs, windows, jobs=1, plant="generic")
+    np.testing.assert_array_equal(generic.summary, fast.summary)
+    np.testing.assert_array_equal(generic.status, fast.status)
+    for one, other in zip(generic.steady_torque, fast.steady_torque, strict=True):
+        np.testing.assert_array_equal(one, other)
