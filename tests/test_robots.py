@@ -484,3 +484,12 @@ def test_report_refuses_a_pipeline_and_cases_together(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, ["report", "--pipeline", "other", "--case", "simulation", "--out", str(tmp_path)])
     assert result.exit_code == 2
     assert result.output.strip().splitlines()[-1].startswith("error: --case: a report is on a pipeline or on cases")
+
+
+def test_a_chain_spec_is_a_value(paper_chain_file: Path) -> None:
+    """Equal chains are equal and hash alike (the batch caches τ* by spec); another payload is not."""
+    document = _case_document(str(paper_chain_file))
+    first, second = parse_case(document, "x.toml").spec, parse_case(document, "x.toml").spec
+    assert first == second and hash(first) == hash(second)
+    loaded = parse_case(_case_document(str(paper_chain_file), payload={"mass": 0.5}), "x.toml").spec
+    assert loaded != first

@@ -80,7 +80,7 @@ class ArmParameters:
         )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SerialChain:
     """The arrays of an n-joint revolute chain (see the module docstring for the frames).
 
@@ -115,6 +115,18 @@ class SerialChain:
             if value.shape != shape:
                 raise ValueError(f"SerialChain.{name} has shape {value.shape}, expected {shape}")
             object.__setattr__(self, name, value)
+
+    def __eq__(self, other: object) -> bool:
+        """Equal names and equal arrays (a value, as a spec's other parts are)."""
+        if not isinstance(other, SerialChain):
+            return NotImplemented
+        return self.joint_names == other.joint_names and all(
+            np.array_equal(a, b) for a, b in zip(self.arrays(), other.arrays(), strict=True)
+        )
+
+    def __hash__(self) -> int:
+        """From the names and the arrays' bytes (a spec holding the chain is a cache key)."""
+        return hash((self.joint_names, *(a.tobytes() for a in self.arrays())))
 
     @property
     def n_joints(self) -> int:
