@@ -493,3 +493,37 @@ def test_a_chain_spec_is_a_value(paper_chain_file: Path) -> None:
     assert first == second and hash(first) == hash(second)
     loaded = parse_case(_case_document(str(paper_chain_file), payload={"mass": 0.5}), "x.toml").spec
     assert loaded != first
+
+
+@pytest.mark.parametrize(
+    ("edit", "reason"),
+    [
+        (
+            ('type="revolute"', 'type="prismatic"'),
+            "is prismatic; the chain takes revolute, continuous and fixed joints",
+        ),
+        (('type="revolute"', 'type="floating"'), "is floating; the chain takes revolute, continuous and fixed joints"),
+        (("<inertial>", "<inertial_gone>"), "moves with the chain but has no <inertial>"),
+        (("<visual>", '<visual><geometry><mesh filename="missing.stl"/></geometry>'), "'missing.stl' is not there"),
+    ],
+)
+def test_simulate_with_a_bad_urdf_robot_says_one_line(
+    paper_chain_file: Path, tmp_path: Path, edit: tuple[str, str], reason: str
+) -> None:
+    from typer.testing import CliRunner
+
+    from rafnn_cli.cli import app
+
+    urdf_path = paper_chain_file.parent / "urdf" / "arm.urdf"
+    text = urdf_path.read_text()
+    if edit[0] == "<inertial>":
+        text = text.replace("</inertial>", "</inertial_gone>", 1)
+    urdf_path.write_text(text.replace(*edit, 1))
+    case = _write(
+        tmp_path / "case.toml",
+        f'[case]\nrobot = "{paper_chain_file}"\nduration = 0.1\n[reference]\namplitude = 0.1\nfrequency = 1.0\n',
+    )
+    result = CliRunner().invoke(app, ["simulate", "--case", str(case), "--controller", "pid", "--runs", str(tmp_path)])
+    assert result.exit_code == 2
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {urdf_path}") and reason in lines[0]
