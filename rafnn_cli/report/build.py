@@ -78,6 +78,7 @@ class ReportOptions:
     rate: float | str | None = None  # --rate: the cases' control rate [Hz] or "continuous"
     command: str = "rafnn report"
     jobs: int | None = None  # processes drawing the figures (None: the cores; 1: this process)
+    cases: tuple[str, ...] = ()  # --case: a report on these cases instead of the pipeline
 
 
 @dataclass(frozen=True)
@@ -264,11 +265,17 @@ def _case_settings(case: Case):  # -> MetricsSettings
     return metrics_settings(case)
 
 
-def figure_title(number: int, case: Case, where: str) -> str:
+def figure_title(number: int, case: Case, where: str, counterpart: bool = True) -> str:
     """What a tracking figure is: the paper's simulation (Fig. 6) reproduced, or the simulated
-    counterpart of one of its experiments (Figs. 8, 9), in ``where`` (a world and comparator set)."""
+    counterpart of one of its experiments (Figs. 8, 9), in ``where`` (a world and comparator set);
+    without ``counterpart``, a figure of a case report (``rafnn report --case``)."""
     name = re.sub(r"\s*\(Fig\. ?\d+\)\s*$", "", case.title)
-    what = f"Fig. {number} ({name}) simulated" if number == 6 else f"Simulated counterpart of Fig. {number} ({name})"
+    if not counterpart:
+        what = f"Fig. {number} ({name})"
+    elif number == 6:
+        what = f"Fig. {number} ({name}) simulated"
+    else:
+        what = f"Simulated counterpart of Fig. {number} ({name})"
     return f"{what}{' — ' + where if where else ''}"
 
 
@@ -353,7 +360,7 @@ def _tracking_entry(
 
     drawn = []
     for suffix, where, brief, traces in views:
-        title = figure_title(spec.number, case, where)
+        title = figure_title(spec.number, case, where, spec.counterpart)
         short = f"Fig. {spec.number}{' (' + brief + ')' if brief else ''}"
         main, zooms = _tracking_figures(draw, figure_id + suffix, traces, spec.zooms, case, title, short)
         drawn.append({"id": figure_id + suffix, "where": where, "title": title, "svg": main, "zooms": zooms})
@@ -361,6 +368,7 @@ def _tracking_entry(
     return {
         "id": figure_id,
         "number": spec.number,
+        "counterpart": spec.counterpart,
         "case": case,
         "title": re.sub(r"\s*\(Fig\. ?\d+\)\s*$", "", case.title),
         "views": drawn,
@@ -1126,10 +1134,13 @@ def _report_inputs(options: ReportOptions) -> _ReportInputs:
     from rafnn_cli import runner
     from rafnn_cli.analysis.tuned_worlds import is_results_folder, read_results
     from rafnn_cli.report.equal_budget import is_equal_budget_folder
-    from rafnn_cli.report.pipeline import load_pipeline
+    from rafnn_cli.report.pipeline import load_pipeline, pipeline_for_cases
     from rafnn_cli.report.tuning_folder import read_tuning_folder
 
-    pipeline = load_pipeline(options.pipeline, control_rate=options.rate)
+    if options.cases:
+        pipeline = pipeline_for_cases(options.cases, control_rate=options.rate)
+    else:
+        pipeline = load_pipeline(options.pipeline, control_rate=options.rate)
     if options.gains:
         pipeline = replace(pipeline, gain_sets=runner.override_gain_sets(pipeline.gain_sets, options.gains))
     runner.check_time_model(list(pipeline.cases.values()), pipeline.gain_sets)
