@@ -32,6 +32,10 @@ from rafnn_cli.sim.specs import (
     CONTINUOUS,
     ArmParameters,
     Disturbance,
+    MinimumJerkReference,
+    MultisineReference,
+    Reference,
+    SampledReference,
     SensorModel,
     SimulationSpec,
     SineReference,
@@ -191,14 +195,50 @@ class IntegratorTable(Table, frozen=True, kw_only=True):
     max_step: Positive = _TOLERANCES.max_step  # [s]
 
 
-class ReferenceTable(Table, frozen=True, kw_only=True):
-    """``[reference]``: q_d(t), a sine per joint (:class:`SineReference`)."""
+class ReferenceTermTable(Table, frozen=True, kw_only=True):
+    """One ``[[reference.term]]`` of a multisine: a sine per joint (amplitude 0: none on that joint)."""
 
-    kind: Literal["sine"] = "sine"
     amplitude: JointVector  # [rad]
     frequency: JointNonNegative  # [Hz]
+    phase: JointVector = ZEROS  # [rad]
+
+
+ReferenceKind = Literal["sine", "multisine", "minimum-jerk", "file"]
+
+REFERENCE_KEYS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "sine": (("amplitude", "frequency"), ("phase", "offset")),
+    "multisine": (("term",), ("offset",)),
+    "minimum-jerk": (("goal", "duration"), ("start", "start_time", "waypoints")),
+    "file": (("path",), ("topic",)),
+}
+"""Per ``[reference] kind``: the keys it needs and the keys it may have besides ``kind``."""
+
+
+class ReferenceTable(Table, frozen=True, kw_only=True):
+    """``[reference]``: q_d(t), of one ``kind`` (the keys of each: :data:`REFERENCE_KEYS`).
+
+    - ``sine``: offset + amplitude sin(2 pi frequency t + phase) per joint (:class:`SineReference`);
+    - ``multisine``: offset + the sum of the ``[[reference.term]]`` sines (:class:`MultisineReference`);
+    - ``minimum-jerk``: from ``start`` (default: the initial position) through ``waypoints`` to
+      ``goal``, at rest at each, over [start_time, start_time + duration] (:class:`MinimumJerkReference`);
+    - ``file``: the samples of a CSV or MCAP file (``path``, relative to the case file; ``topic``
+      for MCAP), through a cubic spline (:class:`SampledReference`, ``trajectory_files``).
+    """
+
+    kind: ReferenceKind = "sine"
+    # A key its kind needs has a default here only for the declaration: it must be given.
+    amplitude: JointVector = ZEROS  # [rad]
+    frequency: JointNonNegative = ZEROS  # [Hz]
     phase: JointVector = SineReference.phase  # [rad]
     offset: JointVector = SineReference.offset  # [rad]
+    term: tuple[ReferenceTermTable, ...] = ()
+    start: JointVector = ZEROS  # [rad]; not given: the initial position
+    goal: JointVector = ZEROS  # [rad]
+    start_time: NonNegative = 0.0  # [s]
+    duration: Positive = 1.0  # [s]
+    waypoints: tuple[tuple[float, ...], ...] = ()  # [rad] each
+    path: str = ""
+    topic: str = "/joint_states"
 
 
 class InitialStateTable(Table, frozen=True, kw_only=True):
@@ -333,7 +373,7 @@ def load_case(
         document.setdefault("case", {})["duration"] = duration
     if control_rate is not None:
         document.setdefault("case", {})["control_rate"] = parse_rate_option(control_rate)
-    return parse_case(document, source, default_name=path.stem)
+    return parse_case(document, source, default_name=path.stem, folder=path.parent)
 
 
 def _check_ranges(perturbation: Perturbation, source: str) -> None:
@@ -355,15 +395,62 @@ def _robot(robot_name: str, source: str) -> tuple[ArmParameters, tuple[str, ...]
     return arm, joint_names
 
 
-def _spec(case_file: CaseFile, source: str) -> SimulationSpec:
+def _reference(
+    case_file: CaseFile,
+    given: Sequence[str],
+    initial_position: tuple[float, ...],
+    joint_names: tuple[str, ...],
+    source: str,
+    folder: Path | None,
+) -> Reference:
+    """The reference ``[reference]`` describes; ``given`` are the keys the file wrote."""
+    table = case_file.reference
+    needed, optional = REFERENCE_KEYS[table.kind]
+    for key in given:
+        if key != "kind" and key not in needed and key not in optional:
+            raise InputError(
+                f"{source}: reference.{key}",
+                f"not a key of kind {table.kind!r} (its keys: {', '.join(needed + optional)})",
+            )
+    for key in needed:
+        if key not in given:
+            raise InputError(f"{source}: reference.{key}", f"missing (kind {table.kind!r} needs {', '.join(needed)})")
+    n = len(joint_names)
+    if table.kind == "sine":
+        return SineReference(table.amplitude, table.frequency, table.phase, table.offset)
+    if table.kind == "multisine":
+        if not table.term:
+            raise InputError(f"{source}: reference.term", "a multisine needs at least one [[reference.term]]")
+        terms = tuple(
+            tuple((term.amplitude[j], term.frequency[j], term.phase[j]) for term in table.term) for j in range(n)
+        )
+        return MultisineReference(table.offset, terms)
+    if table.kind == "minimum-jerk":
+        for index, point in enumerate(table.waypoints):
+            if len(point) != n or not all(math.isfinite(value) for value in point):
+                raise InputError(
+                    f"{source}: reference.waypoints[{index}]", f"must have {n} finite entries (got {list(point)})"
+                )
+        start = table.start if "start" in given else initial_position
+        return MinimumJerkReference(start, table.goal, table.start_time, table.duration, table.waypoints)
+    from rafnn_cli.trajectory_files import read_trajectory
+
+    path = Path(table.path)
+    if not path.is_absolute() and folder is not None:
+        path = folder / path
+    time, position = read_trajectory(path, joint_names, table.topic)
+    return SampledReference(tuple(time.tolist()), tuple(tuple(column) for column in position.T.tolist()), path.name)
+
+
+def _spec(case_file: CaseFile, source: str, keys: Sequence[str] = (), folder: Path | None = None) -> SimulationSpec:
     """The simulation a validated case file describes (its robot loaded, with the payload on)."""
     head = case_file.case
     control_rate, log_rate = _time_model_rates(head, source)
     arm, joint_names = _robot(head.robot, source)
-    reference, initial, tolerances = case_file.reference, case_file.initial_state, case_file.integrator
+    initial, tolerances = case_file.initial_state, case_file.integrator
     return SimulationSpec(
         arm=arm.with_payload(case_file.payload.mass),
-        reference=SineReference(reference.amplitude, reference.frequency, reference.phase, reference.offset),
+        reference=_reference(case_file, keys, initial.position, joint_names, source, folder),
         duration=head.duration,
         control_rate=control_rate,
         plant_substeps=head.plant_substeps,
@@ -387,13 +474,19 @@ def _spec(case_file: CaseFile, source: str) -> SimulationSpec:
     )
 
 
+def _given_keys(table: Any) -> tuple[str, ...]:
+    return tuple(str(key) for key in table) if isinstance(table, Mapping) else ()
+
+
 def _case_name(head: CaseTable, source: str, default_name: str) -> str:
     """The case's name, which names a folder of the run store."""
     return checked_name(default_name if head.name is None else head.name, f"{source}: case.name", "case name")
 
 
-def parse_case(document: Mapping[str, Any], source: str, default_name: str = "case") -> Case:
-    """Validate a parsed case document."""
+def parse_case(
+    document: Mapping[str, Any], source: str, default_name: str = "case", folder: Path | None = None
+) -> Case:
+    """Validate a parsed case document; ``folder`` (the case file's) resolves a relative trajectory path."""
     if isinstance(document.get("case"), Mapping):  # the name first, before any other table is read
         _case_name(read_table(document["case"], CaseTable, source, "case."), source, default_name)
     case_file = read_table(document, CaseFile, source)
@@ -407,7 +500,7 @@ def parse_case(document: Mapping[str, Any], source: str, default_name: str = "ca
         title=name if head.title is None else head.title,
         description=head.description,
         source=source,
-        spec=_spec(case_file, source),
+        spec=_spec(case_file, source, _given_keys(document.get("reference")), folder),
         payload=case_file.payload.mass,
         metrics=as_plain(case_file.metrics),
         claims=claims,

@@ -118,5 +118,8 @@ def test_gain_sets_by_name_and_file(tmp_path: Path) -> None:
 def test_a_pipeline_is_not_a_case() -> None:
     """pipelines/ holds the report pipeline beside the cases: `--case paper` is refused, and the
     list of known cases does not offer it."""
-    with pytest.raises(InputError, match=r"unknown case 'paper' \(known: disturbance, payload, simulation\)"):
+    with pytest.raises(
+        InputError,
+        match=r"unknown case 'paper' \(known: disturbance, minimum-jerk, multisine, payload, simulation, trajectory\)",
+    ):
         load_case("paper")

@@ -21,7 +21,7 @@ from scipy.integrate import quad
 from rafnn_cli.config import load_case
 from rafnn_cli.sim import arm
 from rafnn_cli.sim.ideal_torque import ideal_torque, ideal_torque_over
-from rafnn_cli.sim.signals import disturbance_table, external_torque, sine_table
+from rafnn_cli.sim.signals import disturbance_table, external_torque, reference_rows
 from rafnn_cli.sim.specs import SimulationSpec
 
 
@@ -61,9 +61,8 @@ def _pointwise(spec: SimulationSpec, t: float) -> np.ndarray:
 
 def _breaks(spec: SimulationSpec, a: float, b: float) -> list[float]:
     """The zeros of q̇_d,j and the onsets inside (a, b): where the integrand jumps."""
-    table = sine_table(spec.reference)
     points = [d.onset for d in spec.disturbances if a < d.onset < b]
-    for amplitude, omega, phase, _ in table:
+    for _, ((amplitude, omega, phase),), _ in reference_rows(spec.reference):
         if amplitude * omega:
             for n in range(int((omega * a + phase) / np.pi) - 2, int((omega * b + phase) / np.pi) + 3):
                 t = ((n + 0.5) * np.pi - phase) / omega

@@ -38,32 +38,34 @@ def test_the_period_mean_is_the_integral_across_the_onset() -> None:
 def test_the_sine_reference_and_its_derivatives_by_hand() -> None:
     """q_d = offset + A sin(ω t + φ), q̇_d = A ω cos(ω t + φ), q̈_d = −A ω² sin(ω t + φ), per joint
     (distinct amplitude, frequency, phase and offset on each joint; joints 2 and 3 share an angle,
-    so the shared-sine shortcut is used too), from ``sine_at`` and ``reference_into`` alike."""
-    from rafnn_cli.sim.signals import reference_into, sine_at
+    so the shared-sine shortcut is used too), from ``reference_at`` and ``reference_into`` alike."""
+    from rafnn_cli.sim.signals import reference_at, reference_into
 
-    table = np.array([[0.5, 2.0, 0.3, 0.1], [0.8, 3.0, -0.4, 0.0], [1.2, 3.0, -0.4, -0.2]])
+    sines = np.array([[0.5, 2.0, 0.3, 0.1], [0.8, 3.0, -0.4, 0.0], [1.2, 3.0, -0.4, -0.2]])
+    # the reference table's layout: offset, 1 term, 0 segments, (amplitude, omega, phase)
+    table = np.column_stack([sines[:, 3], np.ones(3), np.zeros(3), sines[:, :3]])
     for t in (0.0, 0.37, 2.5):
         position, velocity, acceleration = np.empty(3), np.empty(3), np.empty(3)
         reference_into(t, table, position, velocity, acceleration)
-        for j, (amplitude, omega, phase, offset) in enumerate(table):
+        for j, (amplitude, omega, phase, offset) in enumerate(sines):
             angle = omega * t + phase
             expected = (offset + amplitude * math.sin(angle), amplitude * omega * math.cos(angle),
                         -amplitude * omega**2 * math.sin(angle))  # fmt: skip
-            np.testing.assert_allclose(sine_at(t, table, j), expected, rtol=1e-14, atol=1e-15)
+            np.testing.assert_allclose(reference_at(t, table, j), expected, rtol=1e-14, atol=1e-15)
             np.testing.assert_allclose((position[j], velocity[j], acceleration[j]), expected, rtol=1e-14, atol=1e-15)
 
 
 def test_the_sampled_reference_at_many_times_by_hand() -> None:
-    """``sample_sine_reference`` (the continuous runs' logged reference, ``SineReference.sample``):
+    """``sample_reference`` (the continuous runs' logged reference, ``SineReference.sample``):
     every joint at every time, the formulas above; two references of the same shape one after
     the other (so a result left unwritten cannot pass as the memory of the last one)."""
-    from rafnn_cli.sim.signals import sample_sine_reference
+    from rafnn_cli.sim.signals import sample_reference
     from rafnn_cli.sim.specs import SineReference
 
     time = np.linspace(0.0, 2.0, 41)
     for sign in (1.0, -1.0):
         reference = SineReference((0.5, 0.8 * sign, 1.2), (0.3, 0.5, 0.5), (0.3, -0.4, -0.4), (0.1, 0.0, -0.2 * sign))
-        position, velocity, acceleration = sample_sine_reference(reference, time)
+        position, velocity, acceleration = sample_reference(reference, time)
         omega = 2.0 * np.pi * np.array(reference.frequency)
         angle = np.outer(time, omega) + np.array(reference.phase)
         amplitude = np.array(reference.amplitude)

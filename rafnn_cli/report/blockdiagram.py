@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 from rafnn_cli.config import Case
-from rafnn_cli.sim.specs import planar_arm
+from rafnn_cli.sim.specs import MinimumJerkReference, MultisineReference, Reference, SineReference, planar_arm
 
 DISPLAY_NAMES = {"tau0": "τ0", "d_e": "d_e"}
 METHOD_NAMES = {"ros34pw2": "ROS34PW2", "rosenbrock23": "Rosenbrock 2(3)", "dopri5": "DOPRI5"}
@@ -69,14 +69,29 @@ def _disturbance_text(case: Case, injected: bool) -> str:
     return "; ".join(texts) if texts else ("d_e: none" if injected else "τ0: none")
 
 
+def reference_label(reference: Reference) -> str:
+    """The reference block's text: the formula of a sine, or what kind of reference and its numbers."""
+    if isinstance(reference, SineReference):
+        offset = "" if not any(reference.offset) else f"{_numbers(reference.offset)} + "
+        return f"q_d = {offset}{_numbers(reference.amplitude)} sin(2π·{_numbers(reference.frequency)} t) rad"
+    if isinstance(reference, MultisineReference):
+        counts = _numbers([len([t for t in terms if t[0] != 0.0]) for terms in reference.terms])
+        offset = "" if not any(reference.offset) else f"{_numbers(reference.offset)} rad + "
+        return f"q_d = {offset}a sum of {counts} sines per joint"
+    if isinstance(reference, MinimumJerkReference):
+        stops = f" via {len(reference.waypoints)} waypoint{'s' if len(reference.waypoints) != 1 else ''}"
+        end = reference.start_time + reference.duration
+        return (
+            f"q_d: minimum jerk {_numbers(reference.start)} → {_numbers(reference.goal)} rad"
+            f"{stops if reference.waypoints else ''}, t = {reference.start_time:g}–{end:g} s"
+        )
+    return f"q_d: {reference.source or 'a trajectory file'}, {len(reference.time)} samples splined"
+
+
 def block_labels(case: Case, controllers: Sequence[str], diagram_id: str) -> BlockLabels:
     """The labels of ``case``'s loop; ``controllers`` are the names shown in the controller block."""
     spec = case.spec
     arm = planar_arm(spec.arm, "the block diagram")
-    reference = spec.reference
-    amplitude = _numbers(reference.amplitude)
-    frequency = _numbers(reference.frequency)
-    offset = "" if not any(reference.offset) else f"{_numbers(reference.offset)} + "
     payload = _numbers(case.payload, "kg") if any(case.payload) else "none"
     limit = _numbers(spec.torque_limit, "N m") if all(map(math.isfinite, spec.torque_limit)) else "none"
     sensor = spec.sensor
@@ -101,7 +116,7 @@ def block_labels(case: Case, controllers: Sequence[str], diagram_id: str) -> Blo
     return BlockLabels(
         diagram_id=diagram_id,
         case_title=case.title,
-        reference=f"q_d = {offset}{amplitude} sin(2π·{frequency} t) rad",
+        reference=reference_label(spec.reference),
         controllers=" / ".join(controllers),
         sample_rate=sample_rate,
         hold=hold,

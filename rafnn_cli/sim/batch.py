@@ -46,7 +46,7 @@ from rafnn_cli.controllers.signatures import STEP_FUNCTION_TYPE, njit_on_use, re
 from rafnn_cli.sim import arm
 from rafnn_cli.sim.loop import _NoiseStreams
 from rafnn_cli.sim.sampled import O_APPLIED, O_DESIRED, O_POSITION, O_REF_POSITION, OUTPUTS, _run_periods
-from rafnn_cli.sim.signals import disturbance_table, sample_sine_reference, sine_table
+from rafnn_cli.sim.signals import disturbance_table, sample_reference, stacked_reference_tables
 from rafnn_cli.sim.specs import STATUS_COMPLETED, STATUS_TEXT, SimulationSpec, planar_arm
 
 SUMMARY_NAMES = (
@@ -132,7 +132,7 @@ _CHUNK_ARGUMENTS = (
     _M,  # plants (C, P)
     _M,  # initial q (C, n)
     _M,  # initial qd (C, n)
-    _T,  # sine reference tables (C, n, 4)
+    _T,  # reference tables (C, n, width)
     types.int64,  # log samples
     types.int64,  # control periods per log sample
     _T,  # disturbance tables (C, rows, n + 3)
@@ -374,7 +374,7 @@ def _run_chunk(configs: Sequence[BatchConfig], windows: Windows) -> tuple[np.nda
         np.stack([arm.plant_vector(planar_arm(c.spec.arm, "the batch")) for c in configs]),
         np.array([c.spec.initial_position for c in configs], dtype=np.float64).reshape(size, n),
         np.array([c.spec.initial_velocity for c in configs], dtype=np.float64).reshape(size, n),
-        np.stack([sine_table(c.spec.reference) for c in configs]),
+        stacked_reference_tables([c.spec.reference for c in configs]),
         n_log,
         decimation,
         stacked_tables,
@@ -440,7 +440,7 @@ def simulate_batch(
                 if error_first is not None:
                     spec = configs[index].spec
                     times = spec.sample_times(error_first, spec.n_samples - error_first)
-                    reference = sample_sine_reference(spec.reference, times)[0]  # the loop's q_d at the log instants
+                    reference = sample_reference(spec.reference, times)[0]  # the loop's q_d at the log instants
                     error[index] = reference - position[row, error_first:]
 
     workers = max(1, min(jobs or os.cpu_count() or 1, len(chunks)))

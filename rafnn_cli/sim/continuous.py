@@ -18,7 +18,7 @@ from numba import njit, types
 
 from rafnn_cli.controllers.signatures import PROJECT_FUNCTION_TYPE, RATE_FUNCTION_TYPE, njit_on_use
 from rafnn_cli.sim import arm
-from rafnn_cli.sim.signals import external_torque, sine_at
+from rafnn_cli.sim.signals import external_torque, reference_at
 from rafnn_cli.sim.specs import STATUS_NON_FINITE, STATUS_STEP_TOO_SMALL
 
 _V = types.float64[::1]
@@ -78,7 +78,7 @@ def _rhs(
     applied = scratch[7 * n : 8 * n]
     rates = scratch[9 * n : 9 * n + n_int]
     for j in range(n):
-        q_ref[j], qd_ref[j], qdd_ref[j] = sine_at(t, reference, j)
+        q_ref[j], qd_ref[j], qdd_ref[j] = reference_at(t, reference, j)
         q_meas[j] = y[j]
         qd_meas[j] = y[n + j]
         if noise_row >= 0:
@@ -123,7 +123,7 @@ def _bounds_status(t, y, dy, base, reference, max_position_error, max_desired_to
         if abs(dy[base + j]) > max_desired_torque:
             return 3
     for j in range(n):
-        if abs(sine_at(t, reference, j)[0] - y[j]) > max_position_error:
+        if abs(reference_at(t, reference, j)[0] - y[j]) > max_position_error:
             return 2
     return 0
 

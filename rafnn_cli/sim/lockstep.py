@@ -58,7 +58,7 @@ from rafnn_cli.sim.continuous import (
     _take_step,
 )
 from rafnn_cli.sim.loop import _NoiseStreams
-from rafnn_cli.sim.signals import disturbance_table, sample_sine_reference, sine_table
+from rafnn_cli.sim.signals import disturbance_table, sample_reference, stacked_reference_tables
 from rafnn_cli.sim.specs import STATUS_COMPLETED, STATUS_NON_FINITE, STATUS_STEP_TOO_SMALL, planar_arm
 
 # per-member counts written by the kernel (float64 columns of ``out_counts``)
@@ -83,7 +83,7 @@ LANE_SIGNATURE = types.void(
     _M,  # y (L, size), mutated: q, qd, controller state, torque integrals
     _I,  # log samples
     _F,  # log period
-    _T,  # sine reference tables (L, n, 4)
+    _T,  # reference tables (L, n, width)
     _T,  # disturbance tables (L, rows, n + 3)
     _IV,  # disturbance rows used (L,)
     _T,  # noise (L, log samples or 0, 2n)
@@ -411,7 +411,7 @@ def simulate_lane(configs: Sequence[BatchConfig]) -> LaneRuns:
         ys,
         n_log,
         float(spec0.log_period),
-        np.stack([sine_table(c.spec.reference) for c in configs]),
+        stacked_reference_tables([c.spec.reference for c in configs]),
         stacked_tables,
         np.array([t.shape[0] for t in tables], dtype=np.int64),
         noise,
@@ -498,7 +498,7 @@ def simulate_lockstep(
             counts[index] = runs.counts[row]
             if code != STATUS_COMPLETED:
                 failure_time[index] = runs.counts[row, C_FAILURE_TIME]
-            ref_position = np.ascontiguousarray(sample_sine_reference(configs[index].spec.reference, time)[0])
+            ref_position = np.ascontiguousarray(sample_reference(configs[index].spec.reference, time)[0])
             _summarise(
                 ref_position, runs.outputs["position"][row], runs.outputs["applied"][row],
                 runs.outputs["desired"][row], got, limits, float(window.threshold), time, summary[index],

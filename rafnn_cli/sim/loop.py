@@ -54,8 +54,8 @@ from rafnn_cli.sim.continuous import (
 from rafnn_cli.sim.sampled import OUTPUTS, chunk_kernel
 from rafnn_cli.sim.sampled import rk4_period as rk4_period
 from rafnn_cli.sim.signals import disturbance_table as disturbance_table
-from rafnn_cli.sim.signals import sample_sine_reference as sample_sine_reference
-from rafnn_cli.sim.signals import sine_table
+from rafnn_cli.sim.signals import reference_table
+from rafnn_cli.sim.signals import sample_reference as sample_reference
 from rafnn_cli.sim.specs import (
     STATUS_COMPLETED,
     STATUS_TEXT,
@@ -127,7 +127,7 @@ class _Engine:
         self.failure_time: float | None = None
         self.state = controller.initial_state.copy()
         self.plant = arm.plant_vector(planar_arm(spec.arm, "the sampled and continuous loops"))
-        self.reference = sine_table(spec.reference)
+        self.reference = reference_table(spec.reference)
         self.table = disturbance_table(spec.disturbances, n_joints)
         self.noise = _NoiseStreams(spec.sensor, n_joints, seed)
         self.torque_limit = np.asarray(spec.torque_limit, dtype=np.float64)
@@ -169,7 +169,7 @@ class _Engine:
         time = self.spec.sample_times(begin, recorded)
         kept = dict(zip(OUTPUTS, (a[:recorded] for a in outputs), strict=True))
         if self.spec.continuous:  # the sampled loop records the reference at the log instants itself
-            position, velocity, acceleration = sample_sine_reference(self.spec.reference, time)
+            position, velocity, acceleration = sample_reference(self.spec.reference, time)
             kept.update(ref_position=position, ref_velocity=velocity, ref_acceleration=acceleration)
         failed = self.status != STATUS_COMPLETED
         return Run(

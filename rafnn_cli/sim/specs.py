@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -197,12 +197,70 @@ class SineReference:
     frequency: tuple[float, ...]  # [Hz]
     phase: tuple[float, ...] = (0.0, 0.0, 0.0)  # [rad]
     offset: tuple[float, ...] = (0.0, 0.0, 0.0)  # [rad]
+    kind: ClassVar[str] = "sine"
 
     def sample(self, time: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Position, velocity and acceleration at ``time`` (n,), each (n, joints) (compiled: see ``loop``)."""
-        from rafnn_cli.sim.loop import sample_sine_reference
+        """Position, velocity and acceleration at ``time`` (n,), each (n, joints) (compiled: ``signals``)."""
+        return _sample(self, time)
 
-        return sample_sine_reference(self, time)
+
+@dataclass(frozen=True)
+class MultisineReference:
+    """q_d,j(t) = offset_j + sum_i a_ji sin(2 pi f_ji t + phi_ji): per joint its own sine terms
+    ``terms[j]``, each (amplitude [rad], frequency [Hz], phase [rad])."""
+
+    offset: tuple[float, ...]  # [rad]
+    terms: tuple[tuple[tuple[float, float, float], ...], ...]
+    kind: ClassVar[str] = "multisine"
+
+    def sample(self, time: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity and acceleration at ``time`` (n,), each (n, joints)."""
+        return _sample(self, time)
+
+
+@dataclass(frozen=True)
+class MinimumJerkReference:
+    """A point-to-point move at rest at each end: from ``start`` through each of ``waypoints`` (at
+    rest there too) to ``goal``, over [start_time, start_time + duration] split into equal
+    segments, each the minimum-jerk quintic; q_d holds ``start`` before and ``goal`` after."""
+
+    start: tuple[float, ...]  # [rad]
+    goal: tuple[float, ...]  # [rad]
+    start_time: float  # [s]
+    duration: float  # [s]
+    waypoints: tuple[tuple[float, ...], ...] = ()  # [rad] each
+    kind: ClassVar[str] = "minimum-jerk"
+
+    def sample(self, time: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity and acceleration at ``time`` (n,), each (n, joints)."""
+        return _sample(self, time)
+
+
+@dataclass(frozen=True)
+class SampledReference:
+    """A trajectory given by samples (``time`` increasing, from 0; ``position[j]`` joint j's value
+    at each), followed through the cubic spline of each joint's samples (zero velocity at both
+    ends; q_d holds the first sample before and the last after). ``source`` names where the samples
+    were read (a file's name)."""
+
+    time: tuple[float, ...]  # [s]
+    position: tuple[tuple[float, ...], ...]  # [rad] per joint
+    source: str = ""
+    kind: ClassVar[str] = "file"
+
+    def sample(self, time: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity and acceleration at ``time`` (n,), each (n, joints)."""
+        return _sample(self, time)
+
+
+Reference = SineReference | MultisineReference | MinimumJerkReference | SampledReference
+"""q_d(t) of a case, one of the kinds of ``[reference] kind``; each packs into ``signals.reference_table``."""
+
+
+def _sample(reference: Reference, time: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    from rafnn_cli.sim.signals import sample_reference
+
+    return sample_reference(reference, time)
 
 
 @dataclass(frozen=True)
@@ -235,7 +293,7 @@ class SimulationSpec:
     """
 
     arm: Arm
-    reference: SineReference
+    reference: Reference
     duration: float  # [s]
     control_rate: float  # [Hz], or CONTINUOUS
     plant_substeps: int = 1
