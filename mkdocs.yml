@@ -63,6 +63,7 @@ nav:
   - Home: index.md
   - User guide: guide.md
   - Findings: findings.md
+  - Reference trajectories: trajectories.md
   - Metrics and claims: metrics.md
   - Log schema: log-schema.md
   - Controllers: controllers.md

@@ -9,7 +9,8 @@
 - Spline (a file): equal to scipy's clamped ``CubicSpline`` and its derivatives at any time (the
   binary search finds the right one of many segments, knots included), held outside.
 - The reader: CSV and MCAP (JointState, CDR) read back, and each bad file one line, exit 2.
-- The case file: each kind's keys, a key of another kind and a missing one named.
+- The case file: each kind's keys, a key of another kind and a missing one named; the block
+  diagram's label of each kind.
 - Closed loops of every kind in both time models (the shipped cases): completed, the logged q_d is
   the reference's, PID follows it; the batch and lockstep summarise every kind as single runs do.
 - τ* over a non-sine reference: period means equal an independent quadrature (sign changes of
@@ -348,6 +349,11 @@ def test_each_kind_of_reference_from_a_case_file(tmp_path: Path) -> None:
     )
     move = _case(tmp_path, 'kind = "minimum-jerk"\ngoal = [0.1, 0.2, 0.3]\nduration = 2.0\nwaypoints = [[1, 2, 3]]\n')
     assert move.spec.reference == MinimumJerkReference((0.0,) * 3, (0.1, 0.2, 0.3), 0.0, 2.0, ((1.0, 2.0, 3.0),))
+    path = tmp_path / "case.toml"
+    path.write_text(
+        '[case]\n[initial_state]\nposition = [0.2, 0.1, 0.0]\n[reference]\nkind = "minimum-jerk"\ngoal = 1\nduration = 1\n'
+    )
+    assert load_case(str(path)).spec.reference.start == (0.2, 0.1, 0.0)  # start left out: the initial position
     _csv(tmp_path / "t.csv", "time,joint1,joint2,joint3\n0,1,2,3\n1,2,3,4\n")
     read = _case(tmp_path, 'kind = "file"\npath = "t.csv"\n').spec.reference
     assert read == SampledReference((0.0, 1.0), ((1.0, 2.0), (2.0, 3.0), (3.0, 4.0)), "t.csv")
@@ -501,3 +507,15 @@ def test_the_arm_driven_by_tau_star_follows_any_reference(name: str) -> None:
             position, _, _ = spec.reference.sample(np.array([end]))
             worst = max(worst, float(np.max(np.abs(state[:3] - position[0]))))
     assert worst < 1e-4  # at rest (a hold), RK4 steps across sign(q̇) = 0 and chatter by ~2e-5 rad
+
+
+def test_the_block_diagram_names_each_kind_of_reference() -> None:
+    from rafnn_cli.report.blockdiagram import reference_label
+
+    labels = [reference_label(load_case(name).spec.reference) for name in ("simulation", *CASES)]
+    assert labels == [
+        "q_d = 0.5 sin(2π·1 t) rad",
+        "q_d = 0 / 0.2 / -0.1 rad + a sum of 2 sines per joint",
+        "q_d: minimum jerk 0 → 0.2 / 0.3 / -0.2 rad via 1 waypoint, t = 1–7 s",
+        "q_d: wave.csv, 1001 samples splined",
+    ]
