@@ -40,13 +40,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeat", type=int, default=15)
     parser.add_argument("--controller", default="pid")
+    parser.add_argument("--kinds", default="", help="comma-separated kinds to time (default: every kind)")
+    parser.add_argument("--models", default="1000,continuous", help="time models: a rate in Hz, continuous")
     arguments = parser.parse_args()
     print(f"medians of {arguments.repeat} warm runs, 10 s of the simulation case, {arguments.controller}")
-    for model in ("1000", "continuous"):
+    wanted = set(arguments.kinds.split(",")) if arguments.kinds else None
+    for model in arguments.models.split(","):
         case = load_case("simulation", duration=10.0, control_rate=model)
         gain_set = runner.resolve_gain_sets([arguments.controller], ())[arguments.controller]
         controller = runner.build_controller(gain_set)
         for kind, reference in _references().items():
+            if wanted is not None and kind not in wanted:
+                continue
             spec = case.spec if reference is None else replace(case.spec, reference=reference)
             request = runner.RunRequest(replace(case, spec=spec), gain_set, 0)
             kernel = runner.controller_kernel(request, controller)

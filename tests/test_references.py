@@ -519,3 +519,17 @@ def test_the_block_diagram_names_each_kind_of_reference() -> None:
         "q_d: minimum jerk 0 → 0.2 / 0.3 / -0.2 rad via 1 waypoint, t = 1–7 s",
         "q_d: wave.csv, 1001 samples splined",
     ]
+
+
+def test_long_periods_of_tau_star_are_integrated_between_the_segment_ends() -> None:
+    """Over 0.1-s periods of a splined trajectory (a knot every 10 ms, where q_d's third derivative
+    jumps), τ* integrated piece by piece between the knots equals an independent quadrature; over
+    the whole period at once three Gauss nodes would miss by ~1e-3 relative."""
+    spec = _spec_with(load_case("trajectory").spec.reference)
+    knots = np.asarray(spec.reference.time)
+    for a, b in ((2.005, 2.105), (3.333, 3.433)):
+        got = ideal_torque_over(spec, np.array([a, b]))[0]
+        for j in range(3):
+            points = sorted(_sign_changes(spec, a, b, j) + [float(t) for t in knots if a < t < b])
+            value, _ = quad(lambda t, j=j: _pointwise(spec, t)[j], a, b, points=points, epsabs=1e-12, limit=400)
+            assert got[j] == pytest.approx(value / (b - a), rel=1e-5), (a, j)
