@@ -351,7 +351,8 @@ def test_each_kind_of_reference_from_a_case_file(tmp_path: Path) -> None:
     assert move.spec.reference == MinimumJerkReference((0.0,) * 3, (0.1, 0.2, 0.3), 0.0, 2.0, ((1.0, 2.0, 3.0),))
     path = tmp_path / "case.toml"
     path.write_text(
-        '[case]\n[initial_state]\nposition = [0.2, 0.1, 0.0]\n[reference]\nkind = "minimum-jerk"\ngoal = 1\nduration = 1\n'
+        "[case]\n[initial_state]\nposition = [0.2, 0.1, 0.0]\n"
+        '[reference]\nkind = "minimum-jerk"\ngoal = 1\nduration = 1\n'
     )
     assert load_case(str(path)).spec.reference.start == (0.2, 0.1, 0.0)  # start left out: the initial position
     _csv(tmp_path / "t.csv", "time,joint1,joint2,joint3\n0,1,2,3\n1,2,3,4\n")
