@@ -64,7 +64,7 @@ def _checked(path: Path, time: np.ndarray, position: np.ndarray) -> tuple[np.nda
 
 def _read_csv(path: Path, joint_names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
     try:
-        with path.open(newline="", encoding="utf-8") as handle:
+        with path.open(newline="", encoding="utf-8-sig") as handle:  # a byte-order mark is not a column name
             rows = [row for row in csv.reader(handle) if row and any(cell.strip() for cell in row)]
     except (OSError, UnicodeDecodeError, csv.Error) as error:
         raise InputError(str(path), f"cannot read the CSV ({error})") from None

@@ -263,6 +263,8 @@ def test_a_csv_trajectory_reads_back(tmp_path: Path) -> None:
     time, position = read_trajectory(path, JOINTS)
     np.testing.assert_array_equal(time, [0.0, 0.5, 1.0])
     np.testing.assert_array_equal(position, [[1, 2, 3], [4, 5, 6], [7, 8, 9]])
+    spreadsheet = _csv(tmp_path / "s.csv", "\ufefftime,joint1,joint2,joint3\r\n0,1,2,3\r\n1,4,5,6\r\n")  # BOM, CRLF
+    np.testing.assert_array_equal(read_trajectory(spreadsheet, JOINTS)[1], [[1, 2, 3], [4, 5, 6]])
 
 
 def _write_joint_states(path: Path, topic: str, names: list[str], rows: list[list[float]], start: float) -> None:

@@ -109,10 +109,24 @@ def reference_into(t: float, table: np.ndarray, position: np.ndarray, velocity: 
 
     A sine term whose angle omega t + phase equals the one evaluated just before (the paper's
     cases: one sine for every joint) shares its sine and cosine: one evaluation instead of n, the
-    same numbers.
+    same numbers. A table of one term per joint and no segment (a sine reference) takes a
+    straight path without the counts.
     """
     angle_before = math.nan
     sine_of_angle = cosine_of_angle = 0.0
+    if table.shape[1] == R_FIRST + TERM_WIDTH:  # at most one sine per joint, no segment: a sine reference
+        for j in range(position.shape[0]):  # (a joint without its term reads zeros: amplitude 0 adds 0)
+            amplitude, omega = table[j, R_FIRST], table[j, R_FIRST + 1]
+            angle = omega * t + table[j, R_FIRST + 2]
+            if angle != angle_before:
+                sine_of_angle = math.sin(angle)
+                cosine_of_angle = math.cos(angle)
+                angle_before = angle
+            sine = amplitude * sine_of_angle
+            position[j] = table[j, R_OFFSET] + sine
+            velocity[j] = amplitude * omega * cosine_of_angle
+            acceleration[j] = -omega * omega * sine
+        return
     for j in range(position.shape[0]):
         terms, segments = int(table[j, R_TERMS]), int(table[j, R_SEGMENTS])
         p = v = a = 0.0
