@@ -120,7 +120,7 @@ def test_a_pipeline_is_not_a_case() -> None:
     list of known cases does not offer it."""
     with pytest.raises(
         InputError,
-        match=r"unknown case 'paper' \(known: disturbance, panda-disturbance, panda-nominal, panda-payload, payload, "
-        r"simulation, ur5-disturbance, ur5-nominal, ur5-payload\)",
+        match=r"unknown case 'paper' \(known: disturbance, minimum-jerk, multisine, panda-disturbance, panda-nominal, "
+        r"panda-payload, payload, simulation, trajectory, ur5-disturbance, ur5-nominal, ur5-payload\)",
     ):
         load_case("paper")

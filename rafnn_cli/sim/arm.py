@@ -244,6 +244,28 @@ def _solve_symmetric3(
 
 
 @njit(inline="always", cache=True, error_model="numpy")
+def _rigid_terms(
+    q1: float, q2: float, q3: float, w1: float, w2: float, w3: float, p: np.ndarray
+) -> tuple[tuple[float, ...], tuple[float, float, float], tuple[float, float, float]]:
+    """M's entries (11, 12, 13, 22, 23, 33), C(q, qd) qd and G(q) at (q, qd), in scalars.
+
+    The trigonometry is evaluated once and shared by M, dM/dq and G.
+    """
+    s1, c1 = math.sin(q1), math.cos(q1)
+    s2, c2 = math.sin(q2), math.cos(q2)
+    s3, c3 = math.sin(q3), math.cos(q3)
+    s12 = s1 * c2 + c1 * s2
+    c12 = c1 * c2 - s1 * s2
+    s23 = s2 * c3 + c2 * s3
+    c23 = c2 * c3 - s2 * s3
+    s123 = s12 * c3 + c12 * s3
+    mass = _mass_entries(c2, c3, c23, p)
+    coriolis = _coriolis_entries(_mass_partial_entries(s2, s3, s23, p), w1, w2, w3)
+    gravity = _gravity_entries(s1, s12, s123, p)
+    return mass, coriolis, gravity
+
+
+@njit(inline="always", cache=True, error_model="numpy")
 def acceleration(
     q1: float,
     q2: float,
@@ -258,25 +280,27 @@ def acceleration(
 ) -> tuple[float, float, float]:
     """Eq. (1) solved for qdd in scalars: M qdd = torque - C qd - G - F.
 
-    ``torque`` is the net input torque (applied minus external). Trigonometry is evaluated
-    once and shared by M, dM/dq and G. Scalars in, scalars out: the RK4 stages keep
-    everything in registers.
+    ``torque`` is the net input torque (applied minus external). Scalars in, scalars out: the
+    RK4 stages keep everything in registers.
     """
-    s1, c1 = math.sin(q1), math.cos(q1)
-    s2, c2 = math.sin(q2), math.cos(q2)
-    s3, c3 = math.sin(q3), math.cos(q3)
-    s12 = s1 * c2 + c1 * s2
-    c12 = c1 * c2 - s1 * s2
-    s23 = s2 * c3 + c2 * s3
-    c23 = c2 * c3 - s2 * s3
-    s123 = s12 * c3 + c12 * s3
-    m11, m12, m13, m22, m23, m33 = _mass_entries(c2, c3, c23, p)
-    h1, h2, h3 = _coriolis_entries(_mass_partial_entries(s2, s3, s23, p), w1, w2, w3)
-    g1, g2, g3 = _gravity_entries(s1, s12, s123, p)
+    (m11, m12, m13, m22, m23, m33), (h1, h2, h3), (g1, g2, g3) = _rigid_terms(q1, q2, q3, w1, w2, w3, p)
     r1 = torque1 - h1 - g1 - _friction(w1, p, 0)
     r2 = torque2 - h2 - g2 - _friction(w2, p, 1)
     r3 = torque3 - h3 - g3 - _friction(w3, p, 2)
     return _solve_symmetric3(m11, m12, m13, m22, m23, m33, r1, r2, r3)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def rigid_inverse(
+    q1: float, q2: float, q3: float, w1: float, w2: float, w3: float, v1: float, v2: float, v3: float, p: np.ndarray
+) -> tuple[float, float, float]:
+    """M(q) qdd + C(q, qd) qd + G(q) in scalars (no friction): the torque of the motion (q, qd, qdd = v)."""
+    (m11, m12, m13, m22, m23, m33), (h1, h2, h3), (g1, g2, g3) = _rigid_terms(q1, q2, q3, w1, w2, w3, p)
+    return (
+        m11 * v1 + m12 * v2 + m13 * v3 + h1 + g1,
+        m12 * v1 + m22 * v2 + m23 * v3 + h2 + g2,
+        m13 * v1 + m23 * v2 + m33 * v3 + h3 + g3,
+    )
 
 
 @njit(cache=True, error_model="numpy")

@@ -69,15 +69,10 @@ def paper_arm_acceleration(q, qd, tau, model, out_qdd):  # pragma: no cover - co
 
 @njit_on_use(PLANT_SIGNATURE, cache=True, error_model="numpy")
 def paper_arm_inverse(q, qd, qdd, model, out_tau):  # pragma: no cover - compiled
-    """M(q) q̈ + C(q, q̇) q̇ + G(q) of section 4.1 (no friction)."""
-    mass = np.empty((3, 3))
-    arm.mass_matrix(q, model, mass)
-    coriolis = np.empty(3)
-    arm.coriolis_vector(q, qd, model, coriolis)
-    gravity = np.empty(3)
-    arm.gravity_vector(q, model, gravity)
-    for i in range(3):
-        out_tau[i] = mass[i, 0] * qdd[0] + mass[i, 1] * qdd[1] + mass[i, 2] * qdd[2] + coriolis[i] + gravity[i]
+    """M(q) q̈ + C(q, q̇) q̇ + G(q) of section 4.1 (no friction; ``arm.rigid_inverse``)."""
+    out_tau[0], out_tau[1], out_tau[2] = arm.rigid_inverse(
+        q[0], q[1], q[2], qd[0], qd[1], qd[2], qdd[0], qdd[1], qdd[2], model
+    )
     return 0
 
 
