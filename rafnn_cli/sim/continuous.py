@@ -12,13 +12,15 @@ linearly implicit in the plant block. The loop around them (runs, chunks, logs) 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit, types
 
-from rafnn_cli.controllers.signatures import PROJECT_FUNCTION_TYPE, RATE_FUNCTION_TYPE, njit_on_use
+from rafnn_cli.controllers.signatures import PROJECT_FUNCTION_TYPE, RATE_FUNCTION_TYPE, njit_on_use, ready
 from rafnn_cli.sim import arm
-from rafnn_cli.sim.signals import external_torque, sine_at
+from rafnn_cli.sim.plant import PLANT_FUNCTION_TYPE, Plant, paper_arm_acceleration
+from rafnn_cli.sim.signals import external_torque_into, sine_at
 from rafnn_cli.sim.specs import STATUS_NON_FINITE, STATUS_STEP_TOO_SMALL
 
 _V = types.float64[::1]
@@ -47,27 +49,36 @@ _SAFETY, _FAC_MIN, _FAC_MAX, _PI_BETA = 0.9, 0.2, 10.0, 0.04
 _EXPONENT = 0.2 - 0.75 * _PI_BETA
 
 N_TORQUE_INTEGRALS = 4  # desired, commanded, applied, disturbance: each n entries at the end of y
-# The W-methods' Jacobian: the columns are the plant states (q, qd); the rows are the plant's
-# (qd, qdd) and the torque integrals' (the last 4 n entries of y). The integrals' rows make the
-# integrals take the same linearly implicit stages as the plant, so a period's logged mean torque is
-# the torque the step applied to the plant (without them the plant feels the stiff feedback's
-# implicit correction and the integrals do not: the log breaks the equation of motion).
-_PLANT_ROWS = 6
-_INTEGRAL_ROWS = 3 * N_TORQUE_INTEGRALS
-JACOBIAN_ROWS = _PLANT_ROWS + _INTEGRAL_ROWS
+# The W-methods' Jacobian, (2 + N_TORQUE_INTEGRALS) n x 2 n: the columns are the plant states
+# (q, qd); the rows are the plant's (qd, qdd) and the torque integrals' (the last 4 n entries of y).
+# The integrals' rows make the integrals take the same linearly implicit stages as the plant, so a
+# period's logged mean torque is the torque the step applied to the plant (without them the plant
+# feels the stiff feedback's implicit correction and the integrals do not: the log breaks the
+# equation of motion). The kernels read n from the arrays: the Jacobian's columns are 2 n.
+SCRATCH_PER_JOINT = 10  # _rhs's scratch: 10 n + the controller's integrated states
+
+
+def jacobian_rows(n_joints: int) -> int:
+    """Rows of the W-methods' Jacobian of an ``n_joints`` plant (its columns: 2 ``n_joints``)."""
+    return (2 + N_TORQUE_INTEGRALS) * n_joints
 
 
 @njit(cache=True, error_model="numpy")
 def _rhs(
-    rate, gains, layout, cstate, n_int, plant, t, y, dy, reference, disturbance_table,
+    rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, y, dy, reference, disturbance_table,
     noise, noise_row, encoder_resolution, torque_limit, scratch, adaptation,
 ):  # fmt: skip  # pragma: no cover - compiled
     """dy/dt of the joined ODE: y = [q (n), qd (n), controller state (n_int), torque integrals (4 n)].
 
-    ``scratch`` (9 n + n_int): measured q, qd, reference (3 n), tau_d, u, tau, rate buffer.
-    Returns the controller's status.
+    The plant is ``acceleration`` (:data:`~rafnn_cli.sim.plant.PLANT_FUNCTION_TYPE`) over ``model``,
+    or ``None`` for the paper's arm's own step called directly (every kernel here passes
+    ``acceleration`` on: None compiles a copy of its own, with no function pointer); its dead zone
+    ``deadzone`` (2, n): d_r, d_l per joint; n is the torque limit's length.
+    ``scratch`` (:data:`SCRATCH_PER_JOINT` n + n_int): measured q, qd, reference (3 n), tau_d, u,
+    tau, external torque, net torque, rate buffer. A plant that cannot form q̈ (status 1) leaves it
+    NaN unless a value is already not finite. Returns the controller's status.
     """
-    n = 3
+    n = torque_limit.shape[0]
     q_meas = scratch[0:n]
     qd_meas = scratch[n : 2 * n]
     q_ref = scratch[2 * n : 3 * n]
@@ -76,7 +87,9 @@ def _rhs(
     desired = scratch[5 * n : 6 * n]
     commanded = scratch[6 * n : 7 * n]
     applied = scratch[7 * n : 8 * n]
-    rates = scratch[9 * n : 9 * n + n_int]
+    external = scratch[8 * n : 9 * n]
+    net = scratch[9 * n : 10 * n]
+    rates = scratch[10 * n : 10 * n + n_int]
     for j in range(n):
         q_ref[j], qd_ref[j], qdd_ref[j] = sine_at(t, reference, j)
         q_meas[j] = y[j]
@@ -95,26 +108,43 @@ def _rhs(
         dy[2 * n + i] = rates[i]
     for j in range(n):
         u = min(max(commanded[j], -torque_limit[j]), torque_limit[j])
-        applied[j] = arm.dead_zone(u, plant[arm.P_DEADZONE_RIGHT + j], plant[arm.P_DEADZONE_LEFT + j])
-    e1, e2, e3 = external_torque(t, disturbance_table)
-    a1, a2, a3 = arm.acceleration(
-        y[0], y[1], y[2], y[3], y[4], y[5], applied[0] - e1, applied[1] - e2, applied[2] - e3, plant
-    )
-    dy[0], dy[1], dy[2] = y[3], y[4], y[5]
-    dy[3], dy[4], dy[5] = a1, a2, a3
+        applied[j] = arm.dead_zone(u, deadzone[0, j], deadzone[1, j])
+    external_torque_into(t, disturbance_table, external)
+    for j in range(n):
+        net[j] = applied[j] - external[j]
+    q, qd, qdd = y[0:n], y[n : 2 * n], dy[n : 2 * n]
+    if acceleration is None:  # the paper's arm on its fast path: its step called directly (compile-time branch)
+        formed = paper_arm_acceleration(q, qd, net, model, qdd)
+    else:
+        formed = acceleration(q, qd, net, model, qdd)
+    if formed != 0:
+        _mark_not_formed(qdd)
     base = 2 * n + n_int
     for j in range(n):
+        dy[j] = y[n + j]
         dy[base + j] = desired[j]
         dy[base + n + j] = commanded[j]
         dy[base + 2 * n + j] = applied[j]
-    dy[base + 3 * n], dy[base + 3 * n + 1], dy[base + 3 * n + 2] = e1, e2, e3
+        dy[base + 3 * n + j] = external[j]
     return fault
 
 
 @njit(cache=True, error_model="numpy")
+def _mark_not_formed(qdd):  # pragma: no cover - compiled
+    """q̈ that the plant could not form: NaN, unless a value is not finite already (kept as it is)."""
+    for j in range(qdd.shape[0]):
+        if not math.isfinite(qdd[j]):
+            return
+    for j in range(qdd.shape[0]):
+        qdd[j] = math.nan
+
+
+@njit(cache=True, error_model="numpy")
 def _bounds_status(t, y, dy, base, reference, max_position_error, max_desired_torque):  # pragma: no cover
-    """The run's status at (t, y) with dy = f(t, y): 1 non-finite, 3 demand too high, 2 error too large, else 0."""
-    n = 3
+    """The run's status at (t, y) with dy = f(t, y): 1 non-finite, 3 demand too high, 2 error too large, else 0.
+
+    ``base`` is where the torque integrals start: n = (len(y) - base) / N_TORQUE_INTEGRALS."""
+    n = (y.shape[0] - base) // N_TORQUE_INTEGRALS
     for j in range(n):
         finite = math.isfinite(y[j]) and math.isfinite(y[n + j])
         if not (finite and math.isfinite(dy[base + j]) and math.isfinite(dy[base + n + j])):
@@ -130,7 +160,7 @@ def _bounds_status(t, y, dy, base, reference, max_position_error, max_desired_to
 
 @njit(cache=True, error_model="numpy")
 def _dopri_attempt(
-    rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, k, y_new, stage, reference,
+    rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, step, t_next, y, k, y_new, stage, reference,
     disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
 ):  # fmt: skip  # pragma: no cover - compiled
     """One Dormand-Prince 5(4) step from (t, y) with k[0] = f(t, y) (first same as last).
@@ -142,27 +172,31 @@ def _dopri_attempt(
     k1, k2, k3, k4, k5, k6, k7 = k[0], k[1], k[2], k[3], k[4], k[5], k[6]
     for i in range(size):
         stage[i] = y[i] + step * _A21 * k1[i]
-    fault = _rhs(rate, gains, layout, cstate, n_int, plant, t + _C2 * step, stage, k2, reference,
-                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    fault = _rhs(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t + _C2 * step, stage, k2,
+                 reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
+                 adaptation)  # fmt: skip
     for i in range(size):
         stage[i] = y[i] + step * (_A31 * k1[i] + _A32 * k2[i])
-    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + _C3 * step, stage, k3, reference,
-                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    fault |= _rhs(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t + _C3 * step, stage, k3,
+                  reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
+                  adaptation)  # fmt: skip
     for i in range(size):
         stage[i] = y[i] + step * (_A41 * k1[i] + _A42 * k2[i] + _A43 * k3[i])
-    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + _C4 * step, stage, k4, reference,
-                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    fault |= _rhs(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t + _C4 * step, stage, k4,
+                  reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
+                  adaptation)  # fmt: skip
     for i in range(size):
         stage[i] = y[i] + step * (_A51 * k1[i] + _A52 * k2[i] + _A53 * k3[i] + _A54 * k4[i])
-    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + _C5 * step, stage, k5, reference,
-                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    fault |= _rhs(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t + _C5 * step, stage, k5,
+                  reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
+                  adaptation)  # fmt: skip
     for i in range(size):
         stage[i] = y[i] + step * (_A61 * k1[i] + _A62 * k2[i] + _A63 * k3[i] + _A64 * k4[i] + _A65 * k5[i])
-    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t_next, stage, k6, reference,
+    fault |= _rhs(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t_next, stage, k6, reference,
                   disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
     for i in range(size):
         y_new[i] = y[i] + step * (_A71 * k1[i] + _A73 * k3[i] + _A74 * k4[i] + _A75 * k5[i] + _A76 * k6[i])
-    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t_next, y_new, k7, reference,
+    fault |= _rhs(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t_next, y_new, k7, reference,
                   disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
     total = 0.0
     for i in range(size):
@@ -205,9 +239,9 @@ _W_GS4 = _W_G41 + _W_G42 + _W_G43 + _W_GAMMA
 
 @njit(cache=True, error_model="numpy")
 def _solve_plant_block(w, rhs, out, size):  # pragma: no cover - compiled
-    """out = W^-1 rhs where W is the identity but for its leading 6 x 6 block ``w`` (Gaussian
+    """out = W^-1 rhs where W is the identity but for its leading 2 n x 2 n block ``w`` (Gaussian
     elimination with partial pivoting on a copy)."""
-    m = 6
+    m = w.shape[0]
     a = w.copy()
     b = np.empty(m)
     for i in range(m):
@@ -237,54 +271,59 @@ def _solve_plant_block(w, rhs, out, size):  # pragma: no cover - compiled
 
 @njit(cache=True, error_model="numpy")
 def _solve_w(w, jacobian, h_gamma, rhs, out, size):  # pragma: no cover - compiled
-    """out = W^-1 rhs for W = I - h gamma J, J the W-methods' Jacobian (``JACOBIAN_ROWS`` x 6: its
-    columns the plant states, its rows the plant's and the torque integrals', the last rows of y);
-    ``w`` its plant block I - h gamma J_pp. W is block lower triangular: the plant block is solved,
-    then each integral row is its right-hand side plus h gamma (J_ip out_p)."""
+    """out = W^-1 rhs for W = I - h gamma J, J the W-methods' Jacobian (:func:`jacobian_rows` x 2 n:
+    its columns the plant states, its rows the plant's and the torque integrals', the last rows of
+    y); ``w`` its plant block I - h gamma J_pp. W is block lower triangular: the plant block is
+    solved, then each integral row is its right-hand side plus h gamma (J_ip out_p)."""
     _solve_plant_block(w, rhs, out, size)
-    first = size - _INTEGRAL_ROWS
-    for r in range(_INTEGRAL_ROWS):
+    plant_rows = jacobian.shape[1]
+    integral_rows = jacobian.shape[0] - plant_rows
+    first = size - integral_rows
+    for r in range(integral_rows):
         total = 0.0
-        for c in range(_PLANT_ROWS):
-            total += jacobian[_PLANT_ROWS + r, c] * out[c]
+        for c in range(plant_rows):
+            total += jacobian[plant_rows + r, c] * out[c]
         out[first + r] += h_gamma * total
 
 
 @njit(cache=True, error_model="numpy")
 def _plant_jacobian(
-    rate, gains, layout, cstate, n_int, plant, t, y, f0, tmp, f1, reference, disturbance_table, noise, row,
-    encoder_resolution, torque_limit, scratch, adaptation, jacobian,
+    rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, y, f0, tmp, f1, reference,
+    disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, jacobian,
 ):  # fmt: skip  # pragma: no cover - compiled
-    """``jacobian`` (``JACOBIAN_ROWS`` x 6) = d(qd, qdd, torque integrals' rates)/d(q, qd) at (t, y)
-    by forward differences (f0 = f(t, y)), the controller's feedback through the measured state
-    included; 6 evaluations. Returns the controller's status."""
+    """``jacobian`` (:func:`jacobian_rows` x 2 n) = d(qd, qdd, torque integrals' rates)/d(q, qd) at
+    (t, y) by forward differences (f0 = f(t, y)), the controller's feedback through the measured
+    state included; 2 n evaluations. Returns the controller's status."""
     size = y.shape[0]
+    plant_rows = jacobian.shape[1]
+    integral_rows = jacobian.shape[0] - plant_rows
+    first = size - integral_rows
     fault = 0
-    for col in range(6):
+    for col in range(plant_rows):
         delta = 1.0e-7 * max(abs(y[col]), 1.0)
         for i in range(size):
             tmp[i] = y[i]
         tmp[col] += delta
-        fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t, tmp, f1, reference, disturbance_table,
-                      noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
-        for r in range(_PLANT_ROWS):
+        fault |= _rhs(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, tmp, f1, reference,
+                      disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
+                      adaptation)  # fmt: skip
+        for r in range(plant_rows):
             jacobian[r, col] = (f1[r] - f0[r]) / delta
-        first = size - _INTEGRAL_ROWS
-        for r in range(_INTEGRAL_ROWS):
-            jacobian[_PLANT_ROWS + r, col] = (f1[first + r] - f0[first + r]) / delta
+        for r in range(integral_rows):
+            jacobian[plant_rows + r, col] = (f1[first + r] - f0[first + r]) / delta
     return fault
 
 
 @njit(cache=True, error_model="numpy")
 def _rosenbrock_attempt(
-    rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, f0, y_new, f_new, work, reference,
-    disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
+    rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, step, t_next, y, f0, y_new, f_new, work,
+    reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
     jacobian, refresh,
 ):  # fmt: skip  # pragma: no cover - compiled
     """One step of the Rosenbrock 2(3) W-method with the plant block of the Jacobian.
 
     W = I - h d J, J = d(qd, qdd, torque integrals' rates)/d(q, qd), by forward differences into
-    ``jacobian`` (``JACOBIAN_ROWS`` x 6) when ``refresh``, else the one given (the controller's
+    ``jacobian`` (:func:`jacobian_rows` x 2 n) when ``refresh``, else the one given (the controller's
     states enter explicitly, and J may be an old one: a W-method keeps its order with any J). Writes y_new
     and f_new = f(t_next, y_new); returns (scaled RMS error, controller status, evaluations).
     """
@@ -292,25 +331,26 @@ def _rosenbrock_attempt(
     k1, k2, k3, f1, tmp, dfdt = work[0], work[1], work[2], work[3], work[4], work[5]
     fault = 0
     used = 2  # f(t + delta_t, y) for df/dt and f at stage 2; f_new is the + 1 at the end
+    m = jacobian.shape[1]
     if refresh:
-        used += 6
-        fault |= _plant_jacobian(rate, gains, layout, cstate, n_int, plant, t, y, f0, tmp, f1, reference,
-                                 disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
+        used += m
+        fault |= _plant_jacobian(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, y, f0, tmp, f1,
+                                 reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
                                  adaptation, jacobian)  # fmt: skip
-    jac_w = np.empty((6, 6))
-    for r in range(6):
-        for c in range(6):
+    jac_w = np.empty((m, m))
+    for r in range(m):
+        for c in range(m):
             jac_w[r, c] = (1.0 if r == c else 0.0) - step * _ROS_D * jacobian[r, c]
     delta_t = 1.0e-7 * max(abs(t), 1.0)
-    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + delta_t, y, f1, reference, disturbance_table,
-                  noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    fault |= _rhs(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t + delta_t, y, f1, reference,
+                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
     for i in range(size):
         dfdt[i] = (f1[i] - f0[i]) / delta_t
         tmp[i] = f0[i] + step * _ROS_D * dfdt[i]
     _solve_w(jac_w, jacobian, step * _ROS_D, tmp, k1, size)
     for i in range(size):
         tmp[i] = y[i] + 0.5 * step * k1[i]
-    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + 0.5 * step, tmp, f1, reference,
+    fault |= _rhs(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t + 0.5 * step, tmp, f1, reference,
                   disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
     for i in range(size):
         tmp[i] = f1[i] - k1[i]
@@ -318,7 +358,7 @@ def _rosenbrock_attempt(
     for i in range(size):
         k2[i] += k1[i]
         y_new[i] = y[i] + step * k2[i]
-    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t_next, y_new, f_new, reference,
+    fault |= _rhs(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t_next, y_new, f_new, reference,
                   disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
     for i in range(size):
         tmp[i] = f_new[i] - _ROS_E32 * (k2[i] - f1[i]) - 2.0 * (k1[i] - f0[i]) + step * _ROS_D * dfdt[i]
@@ -333,30 +373,33 @@ def _rosenbrock_attempt(
 
 @njit(cache=True, error_model="numpy")
 def _w_stage(jac_w, jacobian, step, g_sum, rhs, out, size):  # pragma: no cover - compiled
-    """out = (I - h gamma J)^-1 (rhs + h J g_sum), J acting on the plant states (the first 6
+    """out = (I - h gamma J)^-1 (rhs + h J g_sum), J acting on the plant states (the first 2 n
     entries of ``g_sum``) into the plant's and the torque integrals' rows: the linear solve of one
     ROS34PW2 stage. ``rhs`` is overwritten."""
-    first = size - _INTEGRAL_ROWS
-    for r in range(JACOBIAN_ROWS):
+    rows, plant_rows = jacobian.shape
+    first = size - (rows - plant_rows)
+    for r in range(rows):
         total = 0.0
-        for c in range(_PLANT_ROWS):
+        for c in range(plant_rows):
             total += jacobian[r, c] * g_sum[c]
-        rhs[r if r < _PLANT_ROWS else first + r - _PLANT_ROWS] += step * total
+        rhs[r if r < plant_rows else first + r - plant_rows] += step * total
     _solve_w(jac_w, jacobian, step * _W_GAMMA, rhs, out, size)
 
 
 @njit(cache=True, error_model="numpy")
-def _add_time_column(rhs, jacobian_t, weight, size):  # pragma: no cover - compiled
-    """rhs += weight d(...)/dt on the rows of the Jacobian (the plant's and the torque integrals')."""
-    first = size - _INTEGRAL_ROWS
-    for r in range(JACOBIAN_ROWS):
-        rhs[r if r < _PLANT_ROWS else first + r - _PLANT_ROWS] += weight * jacobian_t[r]
+def _add_time_column(rhs, jacobian_t, plant_rows, weight, size):  # pragma: no cover - compiled
+    """rhs += weight d(...)/dt on the rows of the Jacobian (the ``plant_rows`` = 2 n plant's, then the
+    torque integrals')."""
+    rows = jacobian_t.shape[0]
+    first = size - (rows - plant_rows)
+    for r in range(rows):
+        rhs[r if r < plant_rows else first + r - plant_rows] += weight * jacobian_t[r]
 
 
 @njit(cache=True, error_model="numpy")
 def _ros34pw2_attempt(
-    rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, f0, y_new, f_new, work, reference,
-    disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
+    rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, step, t_next, y, f0, y_new, f_new, work,
+    reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
     jacobian, jacobian_t, refresh,
 ):  # fmt: skip  # pragma: no cover - compiled
     """One step of ROS34PW2 from (t, y) with f0 = f(t, y), linearly implicit in the plant block.
@@ -375,60 +418,64 @@ def _ros34pw2_attempt(
     f1 = work[7]
     fault = 0
     used = 3
+    m = jacobian.shape[1]
     if refresh:
-        used += 7
-        fault |= _plant_jacobian(rate, gains, layout, cstate, n_int, plant, t, y, f0, tmp, f1, reference,
-                                 disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
+        used += m + 1
+        fault |= _plant_jacobian(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, y, f0, tmp, f1,
+                                 reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
                                  adaptation, jacobian)  # fmt: skip
         delta_t = 1.0e-7 * max(abs(t), 1.0)
-        fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + delta_t, y, f1, reference, disturbance_table,
-                      noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
-        first = size - _INTEGRAL_ROWS
-        for r in range(JACOBIAN_ROWS):
-            i = r if r < _PLANT_ROWS else first + r - _PLANT_ROWS
+        fault |= _rhs(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t + delta_t, y, f1,
+                      reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
+                      adaptation)  # fmt: skip
+        first = size - (jacobian.shape[0] - m)
+        for r in range(jacobian.shape[0]):
+            i = r if r < m else first + r - m
             jacobian_t[r] = (f1[i] - f0[i]) / delta_t
-    jac_w = np.empty((6, 6))
-    for r in range(6):
-        for c in range(6):
+    jac_w = np.empty((m, m))
+    for r in range(m):
+        for c in range(m):
             jac_w[r, c] = (1.0 if r == c else 0.0) - step * _W_GAMMA * jacobian[r, c]
     h2 = step * step
     # stage 1: f(t, y) is known (first same as last)
     for i in range(size):
         tmp[i] = step * f0[i]
-    _add_time_column(tmp, jacobian_t, h2 * _W_GS1, size)
+    _add_time_column(tmp, jacobian_t, m, h2 * _W_GS1, size)
     _solve_w(jac_w, jacobian, step * _W_GAMMA, tmp, k1, size)
     # stage 2
     for i in range(size):
         arg[i] = y[i] + _W_A21 * k1[i]
-    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + _W_C2 * step, arg, f1, reference,
-                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    fault |= _rhs(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t + _W_C2 * step, arg, f1,
+                  reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
+                  adaptation)  # fmt: skip
     for i in range(size):
         tmp[i] = step * f1[i]
-    for i in range(6):
+    for i in range(m):
         g_sum[i] = _W_G21 * k1[i]
-    _add_time_column(tmp, jacobian_t, h2 * _W_GS2, size)
+    _add_time_column(tmp, jacobian_t, m, h2 * _W_GS2, size)
     _w_stage(jac_w, jacobian, step, g_sum, tmp, k2, size)
     # stage 3
     for i in range(size):
         arg[i] = y[i] + _W_A31 * k1[i] + _W_A32 * k2[i]
-    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t + _W_C3 * step, arg, f1, reference,
-                  disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    fault |= _rhs(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t + _W_C3 * step, arg, f1,
+                  reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
+                  adaptation)  # fmt: skip
     for i in range(size):
         tmp[i] = step * f1[i]
-    for i in range(6):
+    for i in range(m):
         g_sum[i] = _W_G31 * k1[i] + _W_G32 * k2[i]
-    _add_time_column(tmp, jacobian_t, h2 * _W_GS3, size)
+    _add_time_column(tmp, jacobian_t, m, h2 * _W_GS3, size)
     _w_stage(jac_w, jacobian, step, g_sum, tmp, k3, size)
     # stage 4 (c4 = 1)
     for i in range(size):
         arg[i] = y[i] + _W_A43 * k3[i]
-    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t_next, arg, f1, reference,
+    fault |= _rhs(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t_next, arg, f1, reference,
                   disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
     for i in range(size):
         tmp[i] = step * f1[i]
-    for i in range(6):
+    for i in range(m):
         g_sum[i] = _W_G41 * k1[i] + _W_G42 * k2[i] + _W_G43 * k3[i]
-    _add_time_column(tmp, jacobian_t, h2 * _W_GS4, size)
+    _add_time_column(tmp, jacobian_t, m, h2 * _W_GS4, size)
     _w_stage(jac_w, jacobian, step, g_sum, tmp, k4, size)
     total = 0.0
     for i in range(size):
@@ -441,7 +488,7 @@ def _ros34pw2_attempt(
         )
         scale = atol + rtol * max(abs(y[i]), abs(y_new[i]))
         total += (estimate / scale) ** 2
-    fault |= _rhs(rate, gains, layout, cstate, n_int, plant, t_next, y_new, f_new, reference,
+    fault |= _rhs(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t_next, y_new, f_new, reference,
                   disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
     return math.sqrt(total / size), fault, used + 1
 
@@ -452,15 +499,21 @@ def _ros34pw2_attempt(
 # accepted steps, rejected steps, right-hand-side evaluations, smallest accepted step
 K_TIME, K_STEP, K_ERROR_OLD, K_REJECTED_LAST, K_ACCEPTED, K_REJECTED, K_EVALUATIONS, K_MIN_STEP = range(8)
 K_JACOBIAN_AGE = 8  # Rosenbrock: accepted steps since the plant-block Jacobian was formed (-1: none yet)
-K_JACOBIAN = 9  # Rosenbrock: that Jacobian, JACOBIAN_ROWS x 6 row-major
-K_JACOBIAN_T = K_JACOBIAN + 6 * JACOBIAN_ROWS  # ROS34PW2: its time column, JACOBIAN_ROWS entries
-CARRY_SIZE = K_JACOBIAN_T + JACOBIAN_ROWS
+K_JACOBIAN = 9  # Rosenbrock: that Jacobian, jacobian_rows(n) x 2 n row-major, then (ROS34PW2) its
+# time column, jacobian_rows(n) entries: carry_size(n) in all
 JACOBIAN_REUSE = 8  # Rosenbrock: a Jacobian serves this many accepted steps unless a step is rejected
 
 
-def initial_carry(first_step: float) -> np.ndarray:
-    """The carry of a run that has not started: t = 0, first step ``first_step``, no Jacobian."""
-    carry = np.zeros(CARRY_SIZE)
+def carry_size(n_joints: int) -> int:
+    """The length of the integrator's carry of an ``n_joints`` plant."""
+    rows = jacobian_rows(n_joints)
+    return K_JACOBIAN + rows * 2 * n_joints + rows
+
+
+def initial_carry(first_step: float, n_joints: int) -> np.ndarray:
+    """The carry of a run of an ``n_joints`` plant that has not started: t = 0, first step
+    ``first_step``, no Jacobian."""
+    carry = np.zeros(carry_size(n_joints))
     carry[K_STEP] = first_step
     carry[K_ERROR_OLD] = 1.0e-4
     carry[K_MIN_STEP] = math.inf
@@ -476,6 +529,18 @@ def step_counts(carry: np.ndarray) -> dict[str, int | float | None]:
         "rhs_evaluations": int(carry[K_EVALUATIONS]),
         "smallest_step": float(carry[K_MIN_STEP]) if math.isfinite(carry[K_MIN_STEP]) else None,
     }
+
+
+def continuous_kernel(plant: Plant, generic: bool = False) -> tuple[Any, tuple[Any, ...]]:
+    """The compiled chunk for ``plant`` and the plant's arguments it takes after the controller's:
+    the paper's arm on its fast path (:func:`continuous_chunk`: model, dead zone) unless
+    ``generic``; any other plant, or the paper's arm with ``generic``, through
+    :func:`plant_continuous_chunk` (acceleration, model, dead zone). The same numbers either way."""
+    deadzone = np.ascontiguousarray(np.stack([plant.deadzone_right, plant.deadzone_left]), dtype=np.float64)
+    ready(plant.acceleration)  # compiled before a loop that calls it (the fast path types its call against it)
+    if plant.acceleration is paper_arm_acceleration and not generic:
+        return ready(continuous_chunk), (plant.model, deadzone)
+    return ready(plant_continuous_chunk), (plant.acceleration, plant.model, deadzone)
 
 
 # --------------------------------------------------------------------------- one log period at a time
@@ -498,27 +563,27 @@ def _step_to_try(t, h, max_step, t_end, log_period):  # pragma: no cover - compi
 
 @njit(cache=True, error_model="numpy")
 def _attempt(
-    method, rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, stages, y_new, work, reference,
-    disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
+    method, rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, step, t_next, y, stages, y_new,
+    work, reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
     jacobian, jacobian_t, refresh,
 ):  # fmt: skip  # pragma: no cover - compiled
     """One step of ``method`` from (t, y), f(t, y) in stages[0]; f(t_next, y_new) goes to stages[6].
     Returns (scaled RMS error estimate, controller status, evaluations)."""
     if method == METHOD_ROSENBROCK23:
         return _rosenbrock_attempt(
-            rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, stages[0], y_new, stages[6], work,
-            reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol,
-            rtol, jacobian, refresh,
+            rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, step, t_next, y, stages[0], y_new,
+            stages[6], work, reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
+            adaptation, atol, rtol, jacobian, refresh,
         )  # fmt: skip
     if method == METHOD_ROS34PW2:
         return _ros34pw2_attempt(
-            rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, stages[0], y_new, stages[6], work,
-            reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol,
-            rtol, jacobian, jacobian_t, refresh,
+            rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, step, t_next, y, stages[0], y_new,
+            stages[6], work, reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
+            adaptation, atol, rtol, jacobian, jacobian_t, refresh,
         )  # fmt: skip
     return _dopri_attempt(
-        rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, stages, y_new, work[0], reference,
-        disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
+        rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, step, t_next, y, stages, y_new, work[0],
+        reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
     )  # fmt: skip
 
 
@@ -541,7 +606,7 @@ def _record_means(
 ):  # fmt: skip  # pragma: no cover - compiled
     """The log sample's torques: the integrals carried in y over the ``span`` run, or the values at
     the log instant (``f_at_start``) when the run failed there."""
-    n = 3
+    n = out_desired.shape[1]
     for j in range(n):
         if span > 0.0:
             out_desired[sample, j] = y[base + j] / span
@@ -557,14 +622,14 @@ def _record_means(
 
 @njit(cache=True, error_model="numpy")
 def _begin_log_period(
-    rate, gains, layout, cstate, n_int, plant, t, y, f_at_start, reference, disturbance_table, noise, row,
-    encoder_resolution, torque_limit, scratch, adaptation, sample, out_position, out_velocity, out_adaptation,
-    max_position_error, max_desired_torque,
+    rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, y, f_at_start, reference, disturbance_table,
+    noise, row, encoder_resolution, torque_limit, scratch, adaptation, sample, out_position, out_velocity,
+    out_adaptation, max_position_error, max_desired_torque,
 ):  # fmt: skip  # pragma: no cover - compiled
     """At the log instant t: record q and qd, restart the torque integrals, evaluate f there into
     ``f_at_start`` (the first stage; the adaptation values at t_L, recorded). Returns the run's status
     (4: the controller's fault); one evaluation."""
-    n = 3
+    n = out_position.shape[1]
     base = 2 * n + n_int
     for j in range(n):
         out_position[sample, j] = y[j]
@@ -573,8 +638,8 @@ def _begin_log_period(
         y[i] = 0.0
     for i in range(n_int):
         cstate[i] = y[2 * n + i]
-    fault = _rhs(rate, gains, layout, cstate, n_int, plant, t, y, f_at_start, reference, disturbance_table,
-                 noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+    fault = _rhs(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, y, f_at_start, reference,
+                 disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
     for i in range(adaptation.shape[0]):
         out_adaptation[sample, i] = adaptation[i]
     if fault != 0:
@@ -584,14 +649,14 @@ def _begin_log_period(
 
 @njit(cache=True, error_model="numpy")
 def _take_step(
-    rate, project, gains, layout, cstate, n_int, plant, t, y, y_new, f_at_start, f_new, reference,
-    disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, max_position_error,
-    max_desired_torque,
+    rate, project, gains, layout, cstate, n_int, acceleration, model, deadzone, t, y, y_new, f_at_start, f_new,
+    reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation,
+    max_position_error, max_desired_torque,
 ):  # fmt: skip  # pragma: no cover - compiled
     """Accept y_new at t: y = y_new, f_at_start = f_new (first same as last), then the controller's
     ``project``; when it changed the state, f is evaluated again there. Returns (status after the
     bounds check, evaluations)."""
-    n = 3
+    n = torque_limit.shape[0]
     base = 2 * n + n_int
     for i in range(y.shape[0]):
         y[i] = y_new[i]
@@ -602,24 +667,20 @@ def _take_step(
     if project(gains, layout, cstate) != 0:
         for i in range(n_int):
             y[2 * n + i] = cstate[i]
-        fault = _rhs(rate, gains, layout, cstate, n_int, plant, t, y, f_at_start, reference, disturbance_table,
-                     noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+        fault = _rhs(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, y, f_at_start, reference,
+                     disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
+                     adaptation)  # fmt: skip
         used = 1
         if fault != 0:
             return 4, used
     return _bounds_status(t, y, f_at_start, base, reference, max_position_error, max_desired_torque), used
 
 
-_CONTINUOUS_SIGNATURE = types.UniTuple(types.int64, 2)(
-    RATE_FUNCTION_TYPE,  # controller rate
-    PROJECT_FUNCTION_TYPE,  # controller project
-    _V,  # controller gains
-    types.int64[::1],  # controller layout
-    _V,  # controller state with scratch (its integrated part mirrors y)
-    _I,  # length of the integrated part
-    _V,  # plant parameters
+_CHUNK_ARGUMENTS = (
+    _V,  # plant model vector
+    _M,  # plant dead zone (2, n): d_r, d_l per joint
     _V,  # y (mutated): q, qd, controller state, torque integrals
-    _V,  # integrator carry (mutated, see K_*)
+    _V,  # integrator carry (mutated, see K_*; carry_size(n))
     _I,  # index of the first log sample
     _I,  # log samples to run
     _F,  # log period
@@ -627,7 +688,7 @@ _CONTINUOUS_SIGNATURE = types.UniTuple(types.int64, 2)(
     _M,  # disturbance table
     _M,  # measurement noise, one row per log sample of this chunk, or (0, 2n)
     _F,  # encoder resolution
-    _V,  # torque limit
+    _V,  # torque limit (n,): n, the plant's joints
     _F,  # rtol
     _F,  # atol
     _F,  # max step
@@ -642,17 +703,64 @@ _CONTINUOUS_SIGNATURE = types.UniTuple(types.int64, 2)(
     _M,  # out disturbance
     _M,  # out adaptation (at the log instant)
 )
+_CONTROLLER_ARGUMENTS = (
+    RATE_FUNCTION_TYPE,  # controller rate
+    PROJECT_FUNCTION_TYPE,  # controller project
+    _V,  # controller gains
+    types.int64[::1],  # controller layout
+    _V,  # controller state with scratch (its integrated part mirrors y)
+    _I,  # length of the integrated part
+)
+_RESULT = types.UniTuple(types.int64, 2)
+_CONTINUOUS_SIGNATURE = _RESULT(*_CONTROLLER_ARGUMENTS, *_CHUNK_ARGUMENTS)
+_PLANT_CONTINUOUS_SIGNATURE = _RESULT(*_CONTROLLER_ARGUMENTS, PLANT_FUNCTION_TYPE, *_CHUNK_ARGUMENTS)
 
 
 @njit_on_use(_CONTINUOUS_SIGNATURE, cache=True, error_model="numpy")
 def continuous_chunk(
+    rate, project, gains, layout, cstate, n_int, model, deadzone, y, carry, start_sample, n_log, log_period,
+    reference, disturbance_table, noise, encoder_resolution, torque_limit, rtol, atol, max_step, method,
+    max_position_error, max_desired_torque, out_position, out_velocity, out_desired, out_commanded, out_applied,
+    out_disturbance, out_adaptation,
+):  # fmt: skip  # pragma: no cover - compiled; exercised through run_closed_loop
+    """:func:`_log_periods` of the paper's arm (``model`` its ``arm.plant_vector``): its plant step
+    called directly, no function pointer (the fast path)."""
+    return _log_periods(
+        rate, project, gains, layout, cstate, n_int, None, model, deadzone, y, carry, start_sample,
+        n_log, log_period, reference, disturbance_table, noise, encoder_resolution, torque_limit, rtol, atol,
+        max_step, method, max_position_error, max_desired_torque, out_position, out_velocity, out_desired,
+        out_commanded, out_applied, out_disturbance, out_adaptation,
+    )  # fmt: skip
+
+
+@njit_on_use(_PLANT_CONTINUOUS_SIGNATURE, cache=True, error_model="numpy")
+def plant_continuous_chunk(
+    rate, project, gains, layout, cstate, n_int, acceleration, model, deadzone, y, carry, start_sample, n_log,
+    log_period, reference, disturbance_table, noise, encoder_resolution, torque_limit, rtol, atol, max_step, method,
+    max_position_error, max_desired_torque, out_position, out_velocity, out_desired, out_commanded, out_applied,
+    out_disturbance, out_adaptation,
+):  # fmt: skip  # pragma: no cover - compiled; exercised through run_closed_loop
+    """:func:`_log_periods` of any plant: ``acceleration`` (``Plant.acceleration``) through a
+    first-class function pointer, over ``model`` (``Plant.model``)."""
+    return _log_periods(
+        rate, project, gains, layout, cstate, n_int, acceleration, model, deadzone, y, carry, start_sample, n_log,
+        log_period, reference, disturbance_table, noise, encoder_resolution, torque_limit, rtol, atol, max_step,
+        method, max_position_error, max_desired_torque, out_position, out_velocity, out_desired, out_commanded,
+        out_applied, out_disturbance, out_adaptation,
+    )  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def _log_periods(
     rate,
     project,
     gains,
     layout,
     cstate,
     n_int,
-    plant,
+    acceleration,
+    model,
+    deadzone,
     y,
     carry,
     start_sample,
@@ -676,15 +784,15 @@ def continuous_chunk(
     out_applied,
     out_disturbance,
     out_adaptation,
-):  # pragma: no cover - compiled; exercised through run_closed_loop
-    """``n_log`` log periods of the joined ODE from log sample ``start_sample``.
+):  # pragma: no cover - compiled
+    """``n_log`` log periods of the joined ODE from log sample ``start_sample``, n the torque limit's length.
 
     Per log period: record the state at the log instant and restart the torque integrals,
     evaluate f there (the adaptation values, the first stage), then step to the next log instant
     (try, accept or reject, project, check the bounds), then record the period's torque means.
     Returns (status, log samples recorded); the time of a failure is ``carry[K_TIME]``.
     """
-    n = 3
+    n = torque_limit.shape[0]
     size = y.shape[0]
     base = 2 * n + n_int  # the torque integrals: in the error norm too, so their means meet the tolerance
     with_noise = noise.shape[0] > 0
@@ -694,7 +802,7 @@ def continuous_chunk(
     exponent = _EXPONENT if method == METHOD_DOPRI5 else 1.0 / 3.0
     pi_beta = _PI_BETA if method == METHOD_DOPRI5 else 0.0
     y_new = np.empty(size)
-    scratch = np.empty(9 * n + n_int)
+    scratch = np.empty(SCRATCH_PER_JOINT * n + n_int)
     adaptation = np.empty(out_adaptation.shape[1])
     t = carry[K_TIME]
     h = carry[K_STEP]
@@ -705,8 +813,10 @@ def continuous_chunk(
     evaluations = carry[K_EVALUATIONS]
     min_step = carry[K_MIN_STEP]
     jacobian_age = carry[K_JACOBIAN_AGE]
-    jacobian = carry[K_JACOBIAN:K_JACOBIAN_T].copy().reshape((JACOBIAN_ROWS, 6))
-    jacobian_t = carry[K_JACOBIAN_T:CARRY_SIZE].copy()
+    rows = (2 + N_TORQUE_INTEGRALS) * n  # jacobian_rows(n)
+    jacobian_end = K_JACOBIAN + rows * 2 * n
+    jacobian = carry[K_JACOBIAN:jacobian_end].copy().reshape((rows, 2 * n))
+    jacobian_t = carry[jacobian_end : jacobian_end + rows].copy()
     status = 0
     recorded = 0
     # the last attempt was rejected for a non-finite error estimate: a non-finite value (e.g. an
@@ -719,9 +829,9 @@ def continuous_chunk(
         t_end = (index + 1) * log_period
         row = sample if with_noise else -1
         status = _begin_log_period(
-            rate, gains, layout, cstate, n_int, plant, t, y, k1, reference, disturbance_table, noise, row,
-            encoder_resolution, torque_limit, scratch, adaptation, sample, out_position, out_velocity, out_adaptation,
-            max_position_error, max_desired_torque,
+            rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, y, k1, reference, disturbance_table,
+            noise, row, encoder_resolution, torque_limit, scratch, adaptation, sample, out_position, out_velocity,
+            out_adaptation, max_position_error, max_desired_torque,
         )  # fmt: skip
         evaluations += 1
         recorded = sample + 1
@@ -733,9 +843,9 @@ def continuous_chunk(
             t_next = t_end if last else t + step
             refresh = jacobian_age < 0 or jacobian_age >= JACOBIAN_REUSE or rejected_last
             error, fault, used = _attempt(
-                method, rate, gains, layout, cstate, n_int, plant, t, step, t_next, y, stages, y_new, work, reference,
-                disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation, atol, rtol,
-                jacobian, jacobian_t, refresh,
+                method, rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, step, t_next, y, stages,
+                y_new, work, reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch,
+                adaptation, atol, rtol, jacobian, jacobian_t, refresh,
             )  # fmt: skip
             if method != METHOD_DOPRI5 and refresh:
                 jacobian_age = 0
@@ -762,9 +872,9 @@ def continuous_chunk(
             min_step = min(min_step, step)
             t = t_next
             status, used = _take_step(
-                rate, project, gains, layout, cstate, n_int, plant, t, y, y_new, k1, k7, reference, disturbance_table,
-                noise, row, encoder_resolution, torque_limit, scratch, adaptation, max_position_error,
-                max_desired_torque,
+                rate, project, gains, layout, cstate, n_int, acceleration, model, deadzone, t, y, y_new, k1, k7,
+                reference, disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation,
+                max_position_error, max_desired_torque,
             )  # fmt: skip
             evaluations += used
             h = h_new if not last else max(h_new, h)
@@ -782,6 +892,6 @@ def continuous_chunk(
     carry[K_EVALUATIONS] = evaluations
     carry[K_MIN_STEP] = min_step
     carry[K_JACOBIAN_AGE] = jacobian_age
-    carry[K_JACOBIAN:K_JACOBIAN_T] = jacobian.ravel()
-    carry[K_JACOBIAN_T:CARRY_SIZE] = jacobian_t
+    carry[K_JACOBIAN:jacobian_end] = jacobian.ravel()
+    carry[jacobian_end : jacobian_end + rows] = jacobian_t
     return status, recorded

@@ -47,10 +47,11 @@ from rafnn_cli.sim.continuous import (
     K_TIME,
     METHODS,
     N_TORQUE_INTEGRALS,
-    continuous_chunk,
+    continuous_kernel,
     initial_carry,
     step_counts,
 )
+from rafnn_cli.sim.plant import plant_of
 from rafnn_cli.sim.sampled import OUTPUTS, chunk_kernel
 from rafnn_cli.sim.sampled import rk4_period as rk4_period
 from rafnn_cli.sim.signals import disturbance_table as disturbance_table
@@ -114,7 +115,9 @@ _METHOD_TEXT = {
 class _Engine:
     """One run's state between chunks: the plant, the controller, the noise streams, the status."""
 
-    def __init__(self, spec: SimulationSpec, controller: ControllerKernel, seed: int, direct: bool = True) -> None:
+    def __init__(
+        self, spec: SimulationSpec, controller: ControllerKernel, seed: int, direct: bool = True, generic: bool = False
+    ) -> None:
         n_joints = len(spec.joint_names)
         if spec.continuous and not controller.continuous:
             raise InputError("--rate", "continuous: this controller has no continuous form")
@@ -126,7 +129,6 @@ class _Engine:
         self.status = STATUS_COMPLETED
         self.failure_time: float | None = None
         self.state = controller.initial_state.copy()
-        self.plant = arm.plant_vector(planar_arm(spec.arm, "the sampled and continuous loops"))
         self.reference = sine_table(spec.reference)
         self.table = disturbance_table(spec.disturbances, n_joints)
         self.noise = _NoiseStreams(spec.sensor, n_joints, seed)
@@ -134,14 +136,16 @@ class _Engine:
         q0 = np.asarray(spec.initial_position, dtype=np.float64)
         qd0 = np.asarray(spec.initial_velocity, dtype=np.float64)
         if spec.continuous:
-            for kernel in (continuous_chunk, controller.rate, controller.project):
+            self.continuous_kernel, self.continuous_plant = continuous_kernel(plant_of(spec.arm), generic)
+            for kernel in (controller.rate, controller.project):
                 ready(kernel)
             n_int = controller.n_integrated
             self.y = np.zeros(2 * n_joints + n_int + N_TORQUE_INTEGRALS * n_joints)
             self.y[:n_joints], self.y[n_joints : 2 * n_joints] = q0, qd0
             self.y[2 * n_joints : 2 * n_joints + n_int] = self.state[:n_int]
-            self.carry = initial_carry(min(spec.tolerances.max_step, spec.tolerances.initial_step))
+            self.carry = initial_carry(min(spec.tolerances.max_step, spec.tolerances.initial_step), n_joints)
         else:
+            self.plant = arm.plant_vector(planar_arm(spec.arm, "the sampled loop"))
             self.q, self.qd = q0.copy(), qd0.copy()
             self.decimation = spec.log_decimation
             self.last_index = -1
@@ -194,14 +198,14 @@ class _Engine:
         kernel = self.controller
         position, velocity, _, _, _, desired, commanded, applied, disturbance, adaptation = outputs
         tolerances = spec.tolerances
-        status, got = continuous_chunk(
+        status, got = self.continuous_kernel(
             kernel.rate,
             kernel.project,
             kernel.gains,
             kernel.layout,
             self.state,
             int(kernel.n_integrated),
-            self.plant,
+            *self.continuous_plant,
             self.y,
             self.carry,
             first,
@@ -338,13 +342,17 @@ class _Accumulator:
         return dataclasses.replace(chunk, **kept)
 
 
-def run_closed_loop(spec: SimulationSpec, controller: ControllerKernel, seed: int = 0, *, direct: bool = True) -> Run:
+def run_closed_loop(
+    spec: SimulationSpec, controller: ControllerKernel, seed: int = 0, *, direct: bool = True, generic: bool = False
+) -> Run:
     """Simulate ``spec`` under ``controller``; deterministic for a given ``seed``.
 
     The run is one chunk: the loop writes the Run's own arrays. ``direct`` False runs a
-    built-in controller through the first-class loop, as a plug-in would be (same numbers).
+    built-in controller through the first-class loop, as a plug-in would be (same numbers);
+    ``generic`` True runs the paper's arm through the continuous model's loop for any plant (its
+    plant step through a function pointer), as a serial chain is run (same numbers).
     """
-    return _Engine(spec, controller, seed, direct).advance(spec.n_samples)
+    return _Engine(spec, controller, seed, direct, generic).advance(spec.n_samples)
 
 
 def run_in_segments(

@@ -104,6 +104,20 @@ def external_torque(t: float, table: np.ndarray) -> tuple[float, float, float]:
 
 
 @njit(inline="always", cache=True, error_model="numpy")
+def external_torque_into(t: float, table: np.ndarray, out: np.ndarray) -> None:
+    """The sum of the disturbance terms active at ``t`` into ``out`` (n,) [N m]: :func:`external_torque`
+    for any n (``table`` (terms, n + 3), see :func:`disturbance_table`), the same numbers for n = 3."""
+    n = out.shape[0]
+    for j in range(n):
+        out[j] = 0.0
+    for row in range(table.shape[0]):
+        if t >= table[row, n + 2]:
+            wave = math.sin(table[row, n] * t + table[row, n + 1])
+            for j in range(n):
+                out[j] += table[row, j] * wave
+
+
+@njit(inline="always", cache=True, error_model="numpy")
 def external_torque_mean(a: float, b: float, table: np.ndarray) -> tuple[float, float, float]:
     """The exact mean of :func:`external_torque` over [a, b] (its value at ``a`` when b <= a)."""
     if b <= a:
