@@ -586,39 +586,45 @@ def test_the_controller_measures_the_position_through_the_encoder() -> None:
     assert np.any(run.adaptation != run.position) and np.ptp(expected) >= 10 * resolution  # rounded, and it moves
 
 
-@pytest.mark.parametrize("size", [6, 10])
+@pytest.mark.parametrize(("block_size", "size"), [(6, 6), (6, 10), (4, 9), (14, 20)])
 @pytest.mark.parametrize("matrix", ["random", "cyclic", "reversed"])
-def test_the_plant_block_solve_is_a_linear_solve(matrix: str, size: int) -> None:
-    """The W-methods' linear solve: W is the identity but for its leading 6 x 6 block; the result
-    equals numpy's solve for a general block and for blocks that need row swaps (a cyclic shift: each
-    column's only non-zero is one row below the diagonal; the reversed identity). Also for the block
-    alone (size 6): the back substitution must stop at row 0 (one row more, r = -1, writes the last
-    entry, which for a longer vector the identity part overwrites afterwards)."""
+def test_the_plant_block_solve_is_a_linear_solve(matrix: str, block_size: int, size: int) -> None:
+    """The W-methods' linear solve: W is the identity but for its leading 2n x 2n block (the
+    paper's arm 6, a 2-joint chain 4, a 7-joint one 14); the result equals numpy's solve for a
+    general block and for blocks that need row swaps (a cyclic shift: each column's only non-zero
+    is one row below the diagonal; the reversed identity). Also for the block alone (size 6): the
+    back substitution must stop at row 0 (one row more, r = -1, writes the last entry, which for a
+    longer vector the identity part overwrites afterwards)."""
     rng = np.random.default_rng(5)
+    m = block_size
     block = {
-        "random": rng.normal(size=(6, 6)) + 3.0 * np.eye(6),
-        "cyclic": np.roll(np.diag(rng.uniform(1.0, 2.0, 6)), 1, axis=0),
-        "reversed": np.fliplr(np.diag(rng.uniform(1.0, 2.0, 6))),
+        "random": rng.normal(size=(m, m)) + 3.0 * np.eye(m),
+        "cyclic": np.roll(np.diag(rng.uniform(1.0, 2.0, m)), 1, axis=0),
+        "reversed": np.fliplr(np.diag(rng.uniform(1.0, 2.0, m))),
     }[matrix]
     rhs = rng.normal(size=size)
     out = np.full(size, np.nan)
     continuous._solve_plant_block(block.copy(), rhs.copy(), out, size)
-    np.testing.assert_allclose(out[:6], np.linalg.solve(block, rhs[:6]), rtol=1e-12, atol=1e-14)
-    np.testing.assert_array_equal(out[6:], rhs[6:])
+    np.testing.assert_allclose(out[:m], np.linalg.solve(block, rhs[:m]), rtol=1e-12, atol=1e-14)
+    np.testing.assert_array_equal(out[m:], rhs[m:])
 
 
-def test_the_w_solve_couples_the_torque_integrals_to_the_plant() -> None:
+@pytest.mark.parametrize("n", [3, 2, 7])
+def test_the_w_solve_couples_the_torque_integrals_to_the_plant(n: int) -> None:
     """The W-methods' solve with the torque integrals' rows: W = I − hγ J, J's columns the plant's
-    6 states and its rows the plant's and the last 4 n entries' (the integrals), the controller's
+    2 n states and its rows the plant's and the last 4 n entries' (the integrals), the controller's
     entries in between the identity's. The result equals numpy's solve of the full W."""
     rng = np.random.default_rng(7)
-    size, h_gamma = 6 + 5 + 3 * continuous.N_TORQUE_INTEGRALS, 2.5e-4
-    jacobian = rng.normal(size=(continuous.JACOBIAN_ROWS, 6)) * 1e3
+    rows, m = continuous.jacobian_rows(n), 2 * n
+    integrals = continuous.N_TORQUE_INTEGRALS * n
+    assert rows == m + integrals
+    size, h_gamma = m + 5 + integrals, 2.5e-4
+    jacobian = rng.normal(size=(rows, m)) * 1e3
     full = np.zeros((size, size))
-    full[:6, :6] = jacobian[:6]
-    full[size - 3 * continuous.N_TORQUE_INTEGRALS :, :6] = jacobian[6:]
+    full[:m, :m] = jacobian[:m]
+    full[size - integrals :, :m] = jacobian[m:]
     w = np.eye(size) - h_gamma * full
     rhs = rng.normal(size=size)
     out = np.full(size, np.nan)
-    continuous._solve_w(w[:6, :6].copy(), jacobian, h_gamma, rhs.copy(), out, size)
+    continuous._solve_w(w[:m, :m].copy(), jacobian, h_gamma, rhs.copy(), out, size)
     np.testing.assert_allclose(out, np.linalg.solve(w, rhs), rtol=1e-12, atol=1e-14)

@@ -32,12 +32,12 @@ import os
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit, types
 
-from rafnn_cli.controllers.signatures import PROJECT_FUNCTION_TYPE, RATE_FUNCTION_TYPE
-from rafnn_cli.sim import arm
+from rafnn_cli.controllers.signatures import PROJECT_FUNCTION_TYPE, RATE_FUNCTION_TYPE, njit_on_use, ready
 from rafnn_cli.sim.batch import SUMMARY_NAMES, BatchConfig, Windows, _summarise
 from rafnn_cli.sim.continuous import (
     _EXPONENT,
@@ -45,10 +45,10 @@ from rafnn_cli.sim.continuous import (
     _PI_BETA,
     _SAFETY,
     JACOBIAN_REUSE,
-    JACOBIAN_ROWS,
     METHOD_DOPRI5,
     METHODS,
     N_TORQUE_INTEGRALS,
+    SCRATCH_PER_JOINT,
     _accepted_step,
     _attempt,
     _bounds_status,
@@ -58,8 +58,9 @@ from rafnn_cli.sim.continuous import (
     _take_step,
 )
 from rafnn_cli.sim.loop import _NoiseStreams
+from rafnn_cli.sim.plant import PLANT_FUNCTION_TYPE, Plant, paper_arm_acceleration, plant_of
 from rafnn_cli.sim.signals import disturbance_table, sample_sine_reference, sine_table
-from rafnn_cli.sim.specs import STATUS_COMPLETED, STATUS_NON_FINITE, STATUS_STEP_TOO_SMALL, planar_arm
+from rafnn_cli.sim.specs import STATUS_COMPLETED, STATUS_NON_FINITE, STATUS_STEP_TOO_SMALL
 
 # per-member counts written by the kernel (float64 columns of ``out_counts``)
 C_ACCEPTED, C_REJECTED, C_EVALUATIONS, C_MIN_STEP, C_FAILURE_TIME, C_LARGEST_ERROR = range(6)
@@ -72,14 +73,17 @@ _T = types.float64[:, :, ::1]
 _I = types.int64
 _F = types.float64
 _IV = types.int64[::1]
-LANE_SIGNATURE = types.void(
+_CONTROLLER_ARGUMENTS = (
     RATE_FUNCTION_TYPE,  # controller rate (one controller and gain layout for the lane)
     PROJECT_FUNCTION_TYPE,  # controller project
     _M,  # gains (L, G)
     _IV,  # layout (shared)
     _M,  # controller states with scratch (L, S), mutated
     _I,  # length of the integrated part
-    _M,  # plant parameters (L, P)
+)
+_LANE_ARGUMENTS = (
+    _M,  # plant model vectors (L, P)
+    _T,  # plant dead zones (L, 2, n): d_r, d_l per joint
     _M,  # y (L, size), mutated: q, qd, controller state, torque integrals
     _I,  # log samples
     _F,  # log period
@@ -108,18 +112,20 @@ LANE_SIGNATURE = types.void(
     _IV,  # out samples recorded (L,)
     _M,  # out counts (L, COUNTS)
 )
+LANE_SIGNATURE = types.void(*_CONTROLLER_ARGUMENTS, *_LANE_ARGUMENTS)
+PLANT_LANE_SIGNATURE = types.void(*_CONTROLLER_ARGUMENTS, PLANT_FUNCTION_TYPE, *_LANE_ARGUMENTS)
 
 
 @njit(cache=True, error_model="numpy")
 def _open_log_period(
-    rate, gains, layout, cstate, n_int, plant, t, y, f_at_start, reference, table, noise, row,
+    rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, y, f_at_start, reference, table, noise, row,
     encoder_resolution, torque_limit, scratch, adaptation, sample, out_position, out_velocity, out_adaptation,
     max_position_error, max_desired_torque, evaluate,
 ):  # fmt: skip  # pragma: no cover - compiled
     """:func:`rafnn_cli.sim.continuous._begin_log_period`, the evaluation of f at the log instant
     only when ``evaluate`` (else ``f_at_start`` and ``adaptation`` already hold f(t, y)'s: the last
     step's, first same as last). Returns (status, evaluations)."""
-    n = 3
+    n = out_position.shape[1]
     base = 2 * n + n_int
     for j in range(n):
         out_position[sample, j] = y[j]
@@ -131,8 +137,8 @@ def _open_log_period(
     if evaluate:
         for i in range(n_int):
             cstate[i] = y[2 * n + i]
-        fault = _rhs(rate, gains, layout, cstate, n_int, plant, t, y, f_at_start, reference, table, noise, row,
-                     encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
+        fault = _rhs(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, y, f_at_start, reference,
+                     table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
         used = 1
     for i in range(adaptation.shape[0]):
         out_adaptation[sample, i] = adaptation[i]
@@ -177,25 +183,60 @@ def _stop(
     out_counts[m, C_FAILURE_TIME] = t
 
 
-@njit(LANE_SIGNATURE, cache=True, nogil=True, error_model="numpy")
+@njit_on_use(LANE_SIGNATURE, cache=True, nogil=True, error_model="numpy")
 def lane_kernel(
-    rate, project, gains, layout, cstates, n_int, plants, ys, n_log, log_period, references, tables, table_rows,
-    noise, noise_rows, encoder_resolution, torque_limit, rtol, atol, max_step, first_step, method,
+    rate, project, gains, layout, cstates, n_int, plants, deadzones, ys, n_log, log_period, references, tables,
+    table_rows, noise, noise_rows, encoder_resolution, torque_limit, rtol, atol, max_step, first_step, method,
     max_position_error, max_desired_torque, out_position, out_velocity, out_desired, out_commanded, out_applied,
     out_disturbance, out_adaptation, out_status, out_recorded, out_counts,
 ):  # fmt: skip  # pragma: no cover - compiled; exercised through simulate_lane
-    """The whole run of every member of the lane (see the module's docstring)."""
-    n = 3
+    """:func:`_lanes` of the paper's arm (``plants`` its ``arm.plant_vector``s): its step called directly."""
+    _lanes(
+        rate, project, gains, layout, cstates, n_int, None, plants, deadzones, ys, n_log, log_period, references,
+        tables, table_rows, noise, noise_rows, encoder_resolution, torque_limit, rtol, atol, max_step, first_step,
+        method, max_position_error, max_desired_torque, out_position, out_velocity, out_desired, out_commanded,
+        out_applied, out_disturbance, out_adaptation, out_status, out_recorded, out_counts,
+    )  # fmt: skip
+
+
+@njit_on_use(PLANT_LANE_SIGNATURE, cache=True, nogil=True, error_model="numpy")
+def plant_lane_kernel(
+    rate, project, gains, layout, cstates, n_int, acceleration, plants, deadzones, ys, n_log, log_period,
+    references, tables, table_rows, noise, noise_rows, encoder_resolution, torque_limit, rtol, atol, max_step,
+    first_step, method, max_position_error, max_desired_torque, out_position, out_velocity, out_desired,
+    out_commanded, out_applied, out_disturbance, out_adaptation, out_status, out_recorded, out_counts,
+):  # fmt: skip  # pragma: no cover - compiled; exercised through simulate_lane
+    """:func:`_lanes` of any plant: ``acceleration`` (``Plant.acceleration``, one for the lane) through a
+    function pointer over each member's ``Plant.model``."""
+    _lanes(
+        rate, project, gains, layout, cstates, n_int, acceleration, plants, deadzones, ys, n_log, log_period,
+        references, tables, table_rows, noise, noise_rows, encoder_resolution, torque_limit, rtol, atol, max_step,
+        first_step, method, max_position_error, max_desired_torque, out_position, out_velocity, out_desired,
+        out_commanded, out_applied, out_disturbance, out_adaptation, out_status, out_recorded, out_counts,
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _lanes(
+    rate, project, gains, layout, cstates, n_int, acceleration, plants, deadzones, ys, n_log, log_period,
+    references, tables, table_rows, noise, noise_rows, encoder_resolution, torque_limit, rtol, atol, max_step,
+    first_step, method, max_position_error, max_desired_torque, out_position, out_velocity, out_desired,
+    out_commanded, out_applied, out_disturbance, out_adaptation, out_status, out_recorded, out_counts,
+):  # fmt: skip  # pragma: no cover - compiled
+    """The whole run of every member of the lane (see the module's docstring); ``acceleration`` None
+    for the paper's arm's own step (see :func:`rafnn_cli.sim.continuous._rhs`), n the torque limits' width."""
+    n = torque_limit.shape[1]
     lanes, size = ys.shape
     base = 2 * n + n_int
     outputs = (out_desired, out_commanded, out_applied, out_disturbance)  # the period means
     stages = np.empty((lanes, 7, size))  # per member: f at the step's start (0) and end (6), the stages
     work = np.empty((lanes, 8, size))
     y_new = np.empty((lanes, size))
-    scratch = np.empty((lanes, 9 * n + n_int))
+    scratch = np.empty((lanes, SCRATCH_PER_JOINT * n + n_int))
     adaptation = np.empty((lanes, out_adaptation.shape[2]))
-    jacobian = np.zeros((lanes, JACOBIAN_ROWS, 6))
-    jacobian_t = np.zeros((lanes, JACOBIAN_ROWS))
+    rows = (2 + N_TORQUE_INTEGRALS) * n  # continuous.jacobian_rows(n)
+    jacobian = np.zeros((lanes, rows, 2 * n))
+    jacobian_t = np.zeros((lanes, rows))
     error = np.zeros(lanes)  # the members' scaled errors of the last attempt
     exponent = _EXPONENT if method == METHOD_DOPRI5 else 1.0 / 3.0
     pi_beta = _PI_BETA if method == METHOD_DOPRI5 else 0.0
@@ -220,10 +261,11 @@ def lane_kernel(
                 continue
             row = sample if noise_rows[m] > 0 else -1
             status, used = _open_log_period(
-                rate, gains[m], layout, cstates[m], n_int, plants[m], t, ys[m], stages[m, 0], references[m],
-                tables[m, : table_rows[m]], noise[m, : noise_rows[m]], row, encoder_resolution[m], torque_limit[m],
-                scratch[m], adaptation[m], sample, out_position[m], out_velocity[m], out_adaptation[m],
-                max_position_error[m], max_desired_torque[m], sample == 0 or noise_rows[m] > 0,
+                rate, gains[m], layout, cstates[m], n_int, acceleration, plants[m], deadzones[m], t, ys[m],
+                stages[m, 0], references[m], tables[m, : table_rows[m]], noise[m, : noise_rows[m]], row,
+                encoder_resolution[m], torque_limit[m], scratch[m], adaptation[m], sample, out_position[m],
+                out_velocity[m], out_adaptation[m], max_position_error[m], max_desired_torque[m],
+                sample == 0 or noise_rows[m] > 0,
             )  # fmt: skip
             out_counts[m, C_EVALUATIONS] += used
             out_recorded[m] = sample + 1
@@ -248,10 +290,10 @@ def lane_kernel(
                     continue
                 row = sample if noise_rows[m] > 0 else -1
                 error[m], fault, used = _attempt(
-                    method, rate, gains[m], layout, cstates[m], n_int, plants[m], t, step, t_next, ys[m], stages[m],
-                    y_new[m], work[m], references[m], tables[m, : table_rows[m]], noise[m, : noise_rows[m]], row,
-                    encoder_resolution[m], torque_limit[m], scratch[m], adaptation[m], atol, rtol, jacobian[m],
-                    jacobian_t[m], refresh,
+                    method, rate, gains[m], layout, cstates[m], n_int, acceleration, plants[m], deadzones[m], t, step,
+                    t_next, ys[m], stages[m], y_new[m], work[m], references[m], tables[m, : table_rows[m]],
+                    noise[m, : noise_rows[m]], row, encoder_resolution[m], torque_limit[m], scratch[m], adaptation[m],
+                    atol, rtol, jacobian[m], jacobian_t[m], refresh,
                 )  # fmt: skip
                 out_counts[m, C_EVALUATIONS] += used
                 if fault != 0:
@@ -301,10 +343,10 @@ def lane_kernel(
                 out_counts[m, C_LARGEST_ERROR] = max(out_counts[m, C_LARGEST_ERROR], error[m])
                 row = sample if noise_rows[m] > 0 else -1
                 status, used = _take_step(
-                    rate, project, gains[m], layout, cstates[m], n_int, plants[m], t, ys[m], y_new[m], stages[m, 0],
-                    stages[m, 6], references[m], tables[m, : table_rows[m]], noise[m, : noise_rows[m]], row,
-                    encoder_resolution[m], torque_limit[m], scratch[m], adaptation[m], max_position_error[m],
-                    max_desired_torque[m],
+                    rate, project, gains[m], layout, cstates[m], n_int, acceleration, plants[m], deadzones[m], t,
+                    ys[m], y_new[m], stages[m, 0], stages[m, 6], references[m], tables[m, : table_rows[m]],
+                    noise[m, : noise_rows[m]], row, encoder_resolution[m], torque_limit[m], scratch[m], adaptation[m],
+                    max_position_error[m], max_desired_torque[m],
                 )  # fmt: skip
                 out_counts[m, C_EVALUATIONS] += used
                 if status != STATUS_COMPLETED:
@@ -361,6 +403,7 @@ def lane_key(config: BatchConfig) -> tuple:
         spec.n_samples,
         spec.log_period,
         len(spec.joint_names),
+        type(spec.arm),  # one plant kind (its compiled step) per lane
         tolerances.rtol,
         tolerances.atol,
         tolerances.max_step,
@@ -369,9 +412,20 @@ def lane_key(config: BatchConfig) -> tuple:
     )
 
 
-def simulate_lane(configs: Sequence[BatchConfig]) -> LaneRuns:
+def lane_kernel_for(plant: Plant, generic: bool = False) -> tuple[Any, tuple[Any, ...]]:
+    """The lane kernel for the members' plant kind and the leading plant arguments it takes: the
+    paper's arm on its fast path (:func:`lane_kernel`) unless ``generic``, any other plant through
+    :func:`plant_lane_kernel` (``acceleration`` first). The same numbers either way."""
+    ready(plant.acceleration)  # compiled before a kernel that calls it
+    if plant.acceleration is paper_arm_acceleration and not generic:
+        return ready(lane_kernel), ()
+    return ready(plant_lane_kernel), (plant.acceleration,)
+
+
+def simulate_lane(configs: Sequence[BatchConfig], generic: bool = False) -> LaneRuns:
     """Run ``configs`` (continuous, one :func:`lane_key`) as one lane: each member's inputs as
-    :func:`rafnn_cli.sim.loop.run_closed_loop` builds them (its noise drawn for the whole run)."""
+    :func:`rafnn_cli.sim.loop.run_closed_loop` builds them (its noise drawn for the whole run);
+    ``generic`` runs the paper's arm through the kernel for any plant (same numbers)."""
     first = configs[0]
     spec0, kernel0 = first.spec, first.controller
     if any(not c.spec.continuous for c in configs) or len({lane_key(c) for c in configs}) != 1:
@@ -400,14 +454,18 @@ def simulate_lane(configs: Sequence[BatchConfig]) -> LaneRuns:
     recorded = np.zeros(size, dtype=np.int64)
     counts = np.zeros((size, COUNTS))
     tolerances = spec0.tolerances
-    lane_kernel(
+    plants = [plant_of(c.spec.arm) for c in configs]
+    kernel, plant_leading = lane_kernel_for(plants[0], generic)
+    kernel(
         kernel0.rate,
         kernel0.project,
         np.stack([c.controller.gains for c in configs]),
         kernel0.layout,
         states,
         n_int,
-        np.stack([arm.plant_vector(planar_arm(c.spec.arm, "the lockstep lanes")) for c in configs]),
+        *plant_leading,
+        np.stack([plant.model for plant in plants]),
+        np.stack([np.stack([plant.deadzone_right, plant.deadzone_left]) for plant in plants]).astype(np.float64),
         ys,
         n_log,
         float(spec0.log_period),
