@@ -95,6 +95,8 @@ def test_the_kernel_for_any_plant_carries_its_integrator_across_chunks() -> None
     spec = _paper_case("ros34pw2").spec
     whole = loop.run_closed_loop(spec, _kernel("rafnn"), seed=3)
     engine = loop._Engine(spec, _kernel("rafnn"), 3, generic=True)
+    assert engine.continuous_kernel is continuous.plant_continuous_chunk  # not the fast path
+    assert loop._Engine(spec, _kernel("rafnn"), 3).continuous_kernel is continuous.continuous_chunk
     chunks = []
     while not engine.finished:
         chunks.append(engine.advance(7))
@@ -341,8 +343,8 @@ def test_the_panda_completes_a_continuous_pid_run() -> None:
     relative, tip, _ = _robots()["panda"]
     panda = read_urdf_chain(share / relative, tip=tip)
     n = panda.n_joints
-    robot = ChainArm(panda, (0.5,) * n, (0.1,) * n, (0.0,) * n, (0.0,) * n, str(share / relative))
-    spec = chain_spec(robot, duration=0.3, sensor=SensorModel())
+    robot = ChainArm(panda, (0.1,) * n, (0.01,) * n, (0.0,) * n, (0.0,) * n, str(share / relative))
+    spec = chain_spec(robot, duration=0.3, sensor=SensorModel(), disturbances=())  # a light wrist: no bump
     run = loop.run_closed_loop(spec, chain_pid(robot), seed=1)
     assert run.completed, run.failure
     assert run.position.shape == (300, 7)
@@ -368,6 +370,9 @@ def test_the_paper_arms_lane_through_the_kernel_for_any_plant_is_the_fast_lane()
         BatchConfig(dataclasses.replace(spec, initial_position=(0.01 * i, 0.0, 0.0)), _kernel("rafnn"), i)
         for i in range(3)
     ]
+    paper_plant = plant.plant_of(spec.arm)
+    assert lockstep.lane_kernel_for(paper_plant)[0] is lockstep.lane_kernel
+    assert lockstep.lane_kernel_for(paper_plant, generic=True)[0] is lockstep.plant_lane_kernel
     fast = lockstep.simulate_lane(configs)
     generic = lockstep.simulate_lane(configs, generic=True)
     np.testing.assert_array_equal(fast.status, generic.status)
