@@ -49,7 +49,7 @@ def _best_ms(run, repeat: int) -> float:  # type: ignore[no-untyped-def]
 def _row(label: str, ms: float, info: dict) -> str:
     evaluations = info["rhs_evaluations"]
     return (
-        f"{label:<34} {ms:9.1f} {info['steps_accepted']:9,d} {info['steps_rejected']:9,d} {evaluations:12,d}"
+        f"{label:<38} {ms:9.1f} {info['steps_accepted']:9,d} {info['steps_rejected']:9,d} {evaluations:12,d}"
         f" {1e3 * ms / evaluations:9.2f}"
     )
 
@@ -92,7 +92,7 @@ def main() -> None:
     args = parser.parse_args()
     print(f"continuous runs of {args.duration:g} s, best of {args.repeat}")
     print(
-        f"{'plant / controller':<34} {'ms/run':>9} {'accepted':>9} {'rejected':>9} {'evaluations':>12} {'µs/eval':>9}"
+        f"{'plant / controller':<38} {'ms/run':>9} {'accepted':>9} {'rejected':>9} {'evaluations':>12} {'µs/eval':>9}"
     )
     case = load_case("simulation", duration=args.duration, control_rate="continuous")
     for name in ("pid", "rafnn", "nn"):

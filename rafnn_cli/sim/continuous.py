@@ -75,8 +75,10 @@ def _rhs(
     ``acceleration`` on: None compiles a copy of its own, with no function pointer); its dead zone
     ``deadzone`` (2, n): d_r, d_l per joint; n is the torque limit's length.
     ``scratch`` (:data:`SCRATCH_PER_JOINT` n + n_int): measured q, qd, reference (3 n), tau_d, u,
-    tau, external torque, net torque, rate buffer. A plant that cannot form q̈ (status 1) leaves it
-    NaN unless a value is already not finite. Returns the controller's status.
+    tau, external torque, rate buffer, net torque. The rate buffer stays where it was before the
+    plant was sized n, at 9 n: RAFNN's fastmath rate vectorises by where its buffers lie, and at
+    another offset it gave the paper's runs other last bits (measured). A plant that cannot form q̈
+    (status 1) leaves it NaN unless a value is already not finite. Returns the controller's status.
     """
     n = torque_limit.shape[0]
     q_meas = scratch[0:n]
@@ -88,8 +90,8 @@ def _rhs(
     commanded = scratch[6 * n : 7 * n]
     applied = scratch[7 * n : 8 * n]
     external = scratch[8 * n : 9 * n]
-    net = scratch[9 * n : 10 * n]
-    rates = scratch[10 * n : 10 * n + n_int]
+    rates = scratch[9 * n : 9 * n + n_int]
+    net = scratch[9 * n + n_int : 10 * n + n_int]
     for j in range(n):
         q_ref[j], qd_ref[j], qdd_ref[j] = sine_at(t, reference, j)
         q_meas[j] = y[j]
