@@ -34,6 +34,7 @@ from rafnn_cli.logs.robot_model import ArmModel, urdf
 from rafnn_cli.robot_files import read_urdf_chain
 from rafnn_cli.sim import continuous, lockstep, loop, plant
 from rafnn_cli.sim.batch import BatchConfig
+from rafnn_cli.sim.signals import disturbance_table, external_torque, external_torque_into
 from rafnn_cli.sim.specs import (
     STATUS_CONTROLLER_FAULT,
     STATUS_NON_FINITE,
@@ -379,3 +380,38 @@ def test_the_paper_arms_lane_through_the_kernel_for_any_plant_is_the_fast_lane()
     np.testing.assert_array_equal(fast.counts, generic.counts)
     for name in FIELDS:
         np.testing.assert_array_equal(fast.outputs[name], generic.outputs[name], err_msg=name)
+
+
+# --------------------------------------------------------------------------- the external torques, n joints
+
+
+@njit(cache=True)
+def _external_into(t, table, n):  # pragma: no cover - compiled
+    out = np.full(n, np.nan)
+    external_torque_into(t, table, out)
+    return out
+
+
+@pytest.mark.parametrize("n", [2, 3, 7])
+def test_external_torque_into_sums_the_active_terms_of_n_joints(n: int) -> None:
+    """Per joint, the sum of amplitude_j sin(ω t + φ) over the terms whose onset has passed; for
+    n = 3 the numbers of the 3-joint ``external_torque``, bit for bit."""
+    terms = (
+        Disturbance("a", tuple(0.5 + j for j in range(n)), 3.0, 0.2, 0.0),
+        Disturbance("b", tuple(-1.5 * j for j in range(n)), 11.0, -0.7, 0.25),
+    )
+    table = disturbance_table(terms, n)
+    for t in (0.0, 0.1, 0.25, 0.3):
+        expected = np.zeros(n)
+        for term in terms:
+            if t >= term.onset:
+                expected += np.array(term.amplitude) * math.sin(term.angular_frequency * t + term.phase)
+        got = _external_into(t, table, n)
+        np.testing.assert_allclose(got, expected, rtol=1e-15, atol=0)
+        if n == 3:
+            np.testing.assert_array_equal(got, np.array(_external_three(t, table)))
+
+
+@njit(cache=True)
+def _external_three(t, table):  # pragma: no cover - compiled
+    return external_torque(t, table)
