@@ -28,7 +28,7 @@ from scipy.integrate import RK45, solve_ivp
 
 from rafnn_cli.config import load_case, load_gain_set, with_spec
 from rafnn_cli.runner import RunRequest, build_controller, execute
-from rafnn_cli.sim import continuous, loop
+from rafnn_cli.sim import continuous, loop, plant
 from rafnn_cli.sim.specs import (
     STATUS_CONTROLLER_FAULT,
     STATUS_NON_FINITE,
@@ -590,7 +590,8 @@ def test_the_controller_measures_the_position_through_the_encoder() -> None:
 @pytest.mark.parametrize("matrix", ["random", "cyclic", "reversed"])
 def test_the_plant_block_solve_is_a_linear_solve(matrix: str, block_size: int, size: int) -> None:
     """The W-methods' linear solve: W is the identity but for its leading 2n x 2n block (the
-    paper's arm 6, a 2-joint chain 4, a 7-joint one 14); the result equals numpy's solve for a
+    paper's arm 6, its size fixed when compiled; a 2-joint chain 4, a 7-joint one 14, the size
+    from the arrays: any plant's step as ``acceleration``); the result equals numpy's solve for a
     general block and for blocks that need row swaps (a cyclic shift: each column's only non-zero
     is one row below the diagonal; the reversed identity). Also for the block alone (size 6): the
     back substitution must stop at row 0 (one row more, r = -1, writes the last entry, which for a
@@ -604,7 +605,7 @@ def test_the_plant_block_solve_is_a_linear_solve(matrix: str, block_size: int, s
     }[matrix]
     rhs = rng.normal(size=size)
     out = np.full(size, np.nan)
-    continuous._solve_plant_block(block.copy(), rhs.copy(), out, size)
+    continuous._solve_plant_block(block.copy(), rhs.copy(), out, size, None if m == 6 else plant.chain_acceleration)
     np.testing.assert_allclose(out[:m], np.linalg.solve(block, rhs[:m]), rtol=1e-12, atol=1e-14)
     np.testing.assert_array_equal(out[m:], rhs[m:])
 
@@ -626,5 +627,7 @@ def test_the_w_solve_couples_the_torque_integrals_to_the_plant(n: int) -> None:
     w = np.eye(size) - h_gamma * full
     rhs = rng.normal(size=size)
     out = np.full(size, np.nan)
-    continuous._solve_w(w[:m, :m].copy(), jacobian, h_gamma, rhs.copy(), out, size)
+    continuous._solve_w(
+        w[:m, :m].copy(), jacobian, h_gamma, rhs.copy(), out, size, None if n == 3 else plant.chain_acceleration
+    )
     np.testing.assert_allclose(out, np.linalg.solve(w, rhs), rtol=1e-12, atol=1e-14)

@@ -63,6 +63,10 @@ def jacobian_rows(n_joints: int) -> int:
     return (2 + N_TORQUE_INTEGRALS) * n_joints
 
 
+_PAPER_PLANT_ROWS = 2 * arm.N_JOINTS  # the paper's arm's Jacobian, constants when its copy is compiled
+_PAPER_JACOBIAN_ROWS = jacobian_rows(arm.N_JOINTS)
+
+
 @njit(cache=True, error_model="numpy")
 def _rhs(
     rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, y, dy, reference, disturbance_table,
@@ -80,7 +84,10 @@ def _rhs(
     another offset it gave the paper's runs other last bits (measured). A plant that cannot form q̈
     (status 1) leaves it NaN unless a value is already not finite. Returns the controller's status.
     """
-    n = torque_limit.shape[0]
+    if acceleration is None:  # noqa: SIM108 - the paper's arm: n a constant (numba prunes an if on None)
+        n = arm.N_JOINTS
+    else:
+        n = torque_limit.shape[0]
     q_meas = scratch[0:n]
     qd_meas = scratch[n : 2 * n]
     q_ref = scratch[2 * n : 3 * n]
@@ -114,13 +121,10 @@ def _rhs(
     external_torque_into(t, disturbance_table, external)
     for j in range(n):
         net[j] = applied[j] - external[j]
-    q, qd, qdd = y[0:n], y[n : 2 * n], dy[n : 2 * n]
-    if acceleration is None:  # the paper's arm on its fast path: its step called directly (compile-time branch)
-        formed = paper_arm_acceleration(q, qd, net, model, qdd)
-    else:
-        formed = acceleration(q, qd, net, model, qdd)
-    if formed != 0:
-        _mark_not_formed(qdd)
+    if acceleration is None:  # the paper's arm on its fast path: its hand-written step inlined, in scalars
+        dy[3], dy[4], dy[5] = arm.acceleration(y[0], y[1], y[2], y[3], y[4], y[5], net[0], net[1], net[2], model)
+    elif acceleration(y[0:n], y[n : 2 * n], net, model, dy[n : 2 * n]) != 0:
+        _mark_not_formed(dy[n : 2 * n])
     base = 2 * n + n_int
     for j in range(n):
         dy[j] = y[n + j]
@@ -240,10 +244,14 @@ _W_GS4 = _W_G41 + _W_G42 + _W_G43 + _W_GAMMA
 
 
 @njit(cache=True, error_model="numpy")
-def _solve_plant_block(w, rhs, out, size):  # pragma: no cover - compiled
+def _solve_plant_block(w, rhs, out, size, acceleration):  # pragma: no cover - compiled
     """out = W^-1 rhs where W is the identity but for its leading 2 n x 2 n block ``w`` (Gaussian
-    elimination with partial pivoting on a copy)."""
-    m = w.shape[0]
+    elimination with partial pivoting on a copy). ``acceleration`` None: the paper's arm's 6 x 6,
+    a size known when compiled (see :func:`_rhs`); else the size is ``w``'s."""
+    if acceleration is None:  # noqa: SIM108 - the paper's arm: a size known when compiled
+        m = _PAPER_PLANT_ROWS
+    else:
+        m = w.shape[0]
     a = w.copy()
     b = np.empty(m)
     for i in range(m):
@@ -272,19 +280,21 @@ def _solve_plant_block(w, rhs, out, size):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _solve_w(w, jacobian, h_gamma, rhs, out, size):  # pragma: no cover - compiled
+def _solve_w(w, jacobian, h_gamma, rhs, out, size, acceleration):  # pragma: no cover - compiled
     """out = W^-1 rhs for W = I - h gamma J, J the W-methods' Jacobian (:func:`jacobian_rows` x 2 n:
     its columns the plant states, its rows the plant's and the torque integrals', the last rows of
     y); ``w`` its plant block I - h gamma J_pp. W is block lower triangular: the plant block is
     solved, then each integral row is its right-hand side plus h gamma (J_ip out_p)."""
-    _solve_plant_block(w, rhs, out, size)
-    plant_rows = jacobian.shape[1]
-    integral_rows = jacobian.shape[0] - plant_rows
-    first = size - integral_rows
-    for r in range(integral_rows):
+    _solve_plant_block(w, rhs, out, size, acceleration)
+    if acceleration is None:  # the paper's arm: sizes known when compiled (its loops unrolled, as before)
+        m, rows = _PAPER_PLANT_ROWS, _PAPER_JACOBIAN_ROWS
+    else:
+        m, rows = jacobian.shape[1], jacobian.shape[0]
+    first = size - (rows - m)
+    for r in range(rows - m):
         total = 0.0
-        for c in range(plant_rows):
-            total += jacobian[plant_rows + r, c] * out[c]
+        for c in range(m):
+            total += jacobian[m + r, c] * out[c]
         out[first + r] += h_gamma * total
 
 
@@ -297,8 +307,11 @@ def _plant_jacobian(
     (t, y) by forward differences (f0 = f(t, y)), the controller's feedback through the measured
     state included; 2 n evaluations. Returns the controller's status."""
     size = y.shape[0]
-    plant_rows = jacobian.shape[1]
-    integral_rows = jacobian.shape[0] - plant_rows
+    if acceleration is None:  # the paper's arm: sizes known when compiled (its loops unrolled, as before)
+        m, rows = _PAPER_PLANT_ROWS, _PAPER_JACOBIAN_ROWS
+    else:
+        m, rows = jacobian.shape[1], jacobian.shape[0]
+    plant_rows, integral_rows = m, rows - m
     first = size - integral_rows
     fault = 0
     for col in range(plant_rows):
@@ -333,7 +346,10 @@ def _rosenbrock_attempt(
     k1, k2, k3, f1, tmp, dfdt = work[0], work[1], work[2], work[3], work[4], work[5]
     fault = 0
     used = 2  # f(t + delta_t, y) for df/dt and f at stage 2; f_new is the + 1 at the end
-    m = jacobian.shape[1]
+    if acceleration is None:  # noqa: SIM108 - the paper's arm: a size known when compiled
+        m = _PAPER_PLANT_ROWS
+    else:
+        m = jacobian.shape[1]
     if refresh:
         used += m
         fault |= _plant_jacobian(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, y, f0, tmp, f1,
@@ -349,14 +365,14 @@ def _rosenbrock_attempt(
     for i in range(size):
         dfdt[i] = (f1[i] - f0[i]) / delta_t
         tmp[i] = f0[i] + step * _ROS_D * dfdt[i]
-    _solve_w(jac_w, jacobian, step * _ROS_D, tmp, k1, size)
+    _solve_w(jac_w, jacobian, step * _ROS_D, tmp, k1, size, acceleration)
     for i in range(size):
         tmp[i] = y[i] + 0.5 * step * k1[i]
     fault |= _rhs(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t + 0.5 * step, tmp, f1, reference,
                   disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
     for i in range(size):
         tmp[i] = f1[i] - k1[i]
-    _solve_w(jac_w, jacobian, step * _ROS_D, tmp, k2, size)
+    _solve_w(jac_w, jacobian, step * _ROS_D, tmp, k2, size, acceleration)
     for i in range(size):
         k2[i] += k1[i]
         y_new[i] = y[i] + step * k2[i]
@@ -364,7 +380,7 @@ def _rosenbrock_attempt(
                   disturbance_table, noise, row, encoder_resolution, torque_limit, scratch, adaptation)  # fmt: skip
     for i in range(size):
         tmp[i] = f_new[i] - _ROS_E32 * (k2[i] - f1[i]) - 2.0 * (k1[i] - f0[i]) + step * _ROS_D * dfdt[i]
-    _solve_w(jac_w, jacobian, step * _ROS_D, tmp, k3, size)
+    _solve_w(jac_w, jacobian, step * _ROS_D, tmp, k3, size, acceleration)
     total = 0.0
     for i in range(size):
         estimate = step / 6.0 * (k1[i] - 2.0 * k2[i] + k3[i])
@@ -374,25 +390,31 @@ def _rosenbrock_attempt(
 
 
 @njit(cache=True, error_model="numpy")
-def _w_stage(jac_w, jacobian, step, g_sum, rhs, out, size):  # pragma: no cover - compiled
+def _w_stage(jac_w, jacobian, step, g_sum, rhs, out, size, acceleration):  # pragma: no cover - compiled
     """out = (I - h gamma J)^-1 (rhs + h J g_sum), J acting on the plant states (the first 2 n
     entries of ``g_sum``) into the plant's and the torque integrals' rows: the linear solve of one
     ROS34PW2 stage. ``rhs`` is overwritten."""
-    rows, plant_rows = jacobian.shape
-    first = size - (rows - plant_rows)
+    if acceleration is None:  # the paper's arm: sizes known when compiled (its loops unrolled, as before)
+        m, rows = _PAPER_PLANT_ROWS, _PAPER_JACOBIAN_ROWS
+    else:
+        m, rows = jacobian.shape[1], jacobian.shape[0]
+    first = size - (rows - m)
     for r in range(rows):
         total = 0.0
-        for c in range(plant_rows):
+        for c in range(m):
             total += jacobian[r, c] * g_sum[c]
-        rhs[r if r < plant_rows else first + r - plant_rows] += step * total
-    _solve_w(jac_w, jacobian, step * _W_GAMMA, rhs, out, size)
+        rhs[r if r < m else first + r - m] += step * total
+    _solve_w(jac_w, jacobian, step * _W_GAMMA, rhs, out, size, acceleration)
 
 
 @njit(cache=True, error_model="numpy")
-def _add_time_column(rhs, jacobian_t, plant_rows, weight, size):  # pragma: no cover - compiled
-    """rhs += weight d(...)/dt on the rows of the Jacobian (the ``plant_rows`` = 2 n plant's, then the
-    torque integrals')."""
-    rows = jacobian_t.shape[0]
+def _add_time_column(rhs, jacobian_t, jacobian, weight, size, acceleration):  # pragma: no cover - compiled
+    """rhs += weight d(...)/dt on the rows of the Jacobian (the 2 n plant's, then the torque
+    integrals'); sizes as :func:`_solve_w`'s."""
+    if acceleration is None:  # the paper's arm: sizes known when compiled
+        plant_rows, rows = _PAPER_PLANT_ROWS, _PAPER_JACOBIAN_ROWS
+    else:
+        plant_rows, rows = jacobian.shape[1], jacobian.shape[0]
     first = size - (rows - plant_rows)
     for r in range(rows):
         rhs[r if r < plant_rows else first + r - plant_rows] += weight * jacobian_t[r]
@@ -420,7 +442,10 @@ def _ros34pw2_attempt(
     f1 = work[7]
     fault = 0
     used = 3
-    m = jacobian.shape[1]
+    if acceleration is None:  # noqa: SIM108 - the paper's arm: a size known when compiled
+        m = _PAPER_PLANT_ROWS
+    else:
+        m = jacobian.shape[1]
     if refresh:
         used += m + 1
         fault |= _plant_jacobian(rate, gains, layout, cstate, n_int, acceleration, model, deadzone, t, y, f0, tmp, f1,
@@ -442,8 +467,8 @@ def _ros34pw2_attempt(
     # stage 1: f(t, y) is known (first same as last)
     for i in range(size):
         tmp[i] = step * f0[i]
-    _add_time_column(tmp, jacobian_t, m, h2 * _W_GS1, size)
-    _solve_w(jac_w, jacobian, step * _W_GAMMA, tmp, k1, size)
+    _add_time_column(tmp, jacobian_t, jacobian, h2 * _W_GS1, size, acceleration)
+    _solve_w(jac_w, jacobian, step * _W_GAMMA, tmp, k1, size, acceleration)
     # stage 2
     for i in range(size):
         arg[i] = y[i] + _W_A21 * k1[i]
@@ -454,8 +479,8 @@ def _ros34pw2_attempt(
         tmp[i] = step * f1[i]
     for i in range(m):
         g_sum[i] = _W_G21 * k1[i]
-    _add_time_column(tmp, jacobian_t, m, h2 * _W_GS2, size)
-    _w_stage(jac_w, jacobian, step, g_sum, tmp, k2, size)
+    _add_time_column(tmp, jacobian_t, jacobian, h2 * _W_GS2, size, acceleration)
+    _w_stage(jac_w, jacobian, step, g_sum, tmp, k2, size, acceleration)
     # stage 3
     for i in range(size):
         arg[i] = y[i] + _W_A31 * k1[i] + _W_A32 * k2[i]
@@ -466,8 +491,8 @@ def _ros34pw2_attempt(
         tmp[i] = step * f1[i]
     for i in range(m):
         g_sum[i] = _W_G31 * k1[i] + _W_G32 * k2[i]
-    _add_time_column(tmp, jacobian_t, m, h2 * _W_GS3, size)
-    _w_stage(jac_w, jacobian, step, g_sum, tmp, k3, size)
+    _add_time_column(tmp, jacobian_t, jacobian, h2 * _W_GS3, size, acceleration)
+    _w_stage(jac_w, jacobian, step, g_sum, tmp, k3, size, acceleration)
     # stage 4 (c4 = 1)
     for i in range(size):
         arg[i] = y[i] + _W_A43 * k3[i]
@@ -477,8 +502,8 @@ def _ros34pw2_attempt(
         tmp[i] = step * f1[i]
     for i in range(m):
         g_sum[i] = _W_G41 * k1[i] + _W_G42 * k2[i] + _W_G43 * k3[i]
-    _add_time_column(tmp, jacobian_t, m, h2 * _W_GS4, size)
-    _w_stage(jac_w, jacobian, step, g_sum, tmp, k4, size)
+    _add_time_column(tmp, jacobian_t, jacobian, h2 * _W_GS4, size, acceleration)
+    _w_stage(jac_w, jacobian, step, g_sum, tmp, k4, size, acceleration)
     total = 0.0
     for i in range(size):
         y_new[i] = y[i] + _W_B1 * k1[i] + _W_B2 * k2[i] + _W_B3 * k3[i] + _W_B4 * k4[i]
