@@ -80,14 +80,13 @@ def _rhs(
     ``deadzone`` (2, n): d_r, d_l per joint; n is the torque limit's length.
     ``scratch`` (:data:`SCRATCH_PER_JOINT` n + n_int): measured q, qd, reference (3 n), tau_d, u,
     tau, external torque, rate buffer, net torque. The rate buffer stays where it was before the
-    plant was sized n, at 9 n: RAFNN's fastmath rate vectorises by where its buffers lie, and at
-    another offset it gave the paper's runs other last bits (measured). A plant that cannot form q̈
-    (status 1) leaves it NaN unless a value is already not finite. Returns the controller's status.
+    plant was sized n, at 9 n, and n is read from the arrays for the paper's arm too: with the
+    buffer at another offset, or n a constant here, RAFNN's fastmath rate gave the paper's runs
+    other last bits (measured; the W-methods' sizes are constants in its copy, and change nothing).
+    A plant that cannot form q̈ (status 1) leaves it NaN unless a value is already not finite.
+    Returns the controller's status.
     """
-    if acceleration is None:  # noqa: SIM108 - the paper's arm: n a constant (numba prunes an if on None)
-        n = arm.N_JOINTS
-    else:
-        n = torque_limit.shape[0]
+    n = torque_limit.shape[0]
     q_meas = scratch[0:n]
     qd_meas = scratch[n : 2 * n]
     q_ref = scratch[2 * n : 3 * n]
@@ -121,10 +120,13 @@ def _rhs(
     external_torque_into(t, disturbance_table, external)
     for j in range(n):
         net[j] = applied[j] - external[j]
-    if acceleration is None:  # the paper's arm on its fast path: its hand-written step inlined, in scalars
-        dy[3], dy[4], dy[5] = arm.acceleration(y[0], y[1], y[2], y[3], y[4], y[5], net[0], net[1], net[2], model)
-    elif acceleration(y[0:n], y[n : 2 * n], net, model, dy[n : 2 * n]) != 0:
-        _mark_not_formed(dy[n : 2 * n])
+    q, qd, qdd = y[0:n], y[n : 2 * n], dy[n : 2 * n]
+    if acceleration is None:  # the paper's arm on its fast path: its step called directly (compile-time branch)
+        formed = paper_arm_acceleration(q, qd, net, model, qdd)
+    else:
+        formed = acceleration(q, qd, net, model, qdd)
+    if formed != 0:
+        _mark_not_formed(qdd)
     base = 2 * n + n_int
     for j in range(n):
         dy[j] = y[n + j]
