@@ -1,7 +1,7 @@
 """The continuous time model per plant: the paper's arm on its fast path and through the kernel for
 any plant, and serial chains (the Franka Panda and the UR5 of example-robot-data, when installed).
 
-    .venv/bin/python benchmarks/continuous_plants.py [--duration 10] [--repeat 3]
+    .venv/bin/python benchmarks/continuous_plants.py [--duration 10] [--repeat 3] [--robots panda,ur5]
 
 Per row: warm ms per run (best of ``--repeat``, after one warm-up run that compiles or loads the
 kernels), accepted / rejected steps and right-hand-side evaluations, µs per evaluation. The paper's
@@ -89,6 +89,7 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--duration", type=float, default=10.0)
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--robots", default=",".join(ROBOTS), help="chains to run, of " + ", ".join(ROBOTS))
     args = parser.parse_args()
     print(f"continuous runs of {args.duration:g} s, best of {args.repeat}")
     print(
@@ -109,7 +110,8 @@ def main() -> None:
     if share is None:
         print("(example-robot-data is not installed: no chain rows)")
         return
-    for robot_name, (relative, tip) in ROBOTS.items():
+    for robot_name in [name for name in args.robots.split(",") if name]:
+        relative, tip = ROBOTS[robot_name]
         serial = read_urdf_chain(share / relative, tip=tip)
         n = serial.n_joints
         robot = ChainArm(serial, (0.1,) * n, (0.01,) * n, (0.0,) * n, (0.0,) * n, str(share / relative))
