@@ -120,13 +120,12 @@ def _rhs(
     external_torque_into(t, disturbance_table, external)
     for j in range(n):
         net[j] = applied[j] - external[j]
-    q, qd, qdd = y[0:n], y[n : 2 * n], dy[n : 2 * n]
-    if acceleration is None:  # the paper's arm on its fast path: its step called directly (compile-time branch)
-        formed = paper_arm_acceleration(q, qd, net, model, qdd)
-    else:
-        formed = acceleration(q, qd, net, model, qdd)
-    if formed != 0:
-        _mark_not_formed(qdd)
+    if acceleration is None:  # the paper's arm on its fast path: its hand-written step inlined, in scalars
+        dy[n], dy[n + 1], dy[n + 2] = arm.acceleration(
+            y[0], y[1], y[2], y[3], y[4], y[5], net[0], net[1], net[2], model
+        )
+    elif acceleration(y[0:n], y[n : 2 * n], net, model, dy[n : 2 * n]) != 0:
+        _mark_not_formed(dy[n : 2 * n])
     base = 2 * n + n_int
     for j in range(n):
         dy[j] = y[n + j]
