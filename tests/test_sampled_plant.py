@@ -20,7 +20,6 @@ from numba import njit
 
 from rafnn_cli.config import load_case, load_gain_set, load_robot
 from rafnn_cli.controllers.base import STEP_SIGNATURE, ControllerKernel
-from rafnn_cli.errors import InputError
 from rafnn_cli.logs.robot_model import ArmModel, urdf
 from rafnn_cli.robot_files import read_urdf_chain
 from rafnn_cli.sim import loop, plant, sampled_plant
@@ -257,12 +256,6 @@ def test_the_generic_loop_stops_and_says_why(tmp_path: Path) -> None:
     singular = loop.run_closed_loop(_chain_spec(_two_link(tmp_path, (2.0, 0.0)), duration=0.1), _probe((1.0, 1.0)))
     assert singular.failure == "a state or torque became non-finite (NaN or inf)"
     assert singular.failure_time == 0.0
-
-
-def test_a_chain_refuses_the_continuous_time_model(tmp_path: Path) -> None:
-    spec = _chain_spec(_two_link(tmp_path), control_rate=math.inf)
-    with pytest.raises(InputError, match="not yet for serial-chain robots"):
-        loop.run_closed_loop(spec, _probe((0.0, 0.0)))
 
 
 def test_the_plant_path_is_checked() -> None:

@@ -47,10 +47,11 @@ from rafnn_cli.sim.continuous import (
     K_TIME,
     METHODS,
     N_TORQUE_INTEGRALS,
-    continuous_chunk,
+    continuous_kernel,
     initial_carry,
     step_counts,
 )
+from rafnn_cli.sim.plant import plant_of
 from rafnn_cli.sim.sampled import OUTPUTS, chunk_kernel
 from rafnn_cli.sim.sampled import rk4_period as rk4_period
 from rafnn_cli.sim.signals import disturbance_table as disturbance_table
@@ -127,8 +128,6 @@ class _Engine:
         n_joints = len(spec.joint_names)
         if plant not in PLANT_PATHS:
             raise ValueError(f"plant must be one of {PLANT_PATHS}, not {plant!r}")
-        if spec.continuous and not isinstance(spec.arm, ArmParameters):
-            raise InputError("--rate", "continuous: the continuous time model is not yet for serial-chain robots")
         if spec.continuous and not controller.continuous:
             raise InputError("--rate", "continuous: this controller has no continuous form")
         self.spec = spec
@@ -139,11 +138,9 @@ class _Engine:
         self.status = STATUS_COMPLETED
         self.failure_time: float | None = None
         self.state = controller.initial_state.copy()
-        self.generic = not spec.continuous and (plant == "generic" or not isinstance(spec.arm, ArmParameters))
+        self.generic = plant == "generic" or not isinstance(spec.arm, ArmParameters)
         self.plant_name = "paper-arm"
-        if self.generic:  # the plant contract's model vector and dead zone
-            from rafnn_cli.sim.plant import plant_of  # here: the paper's arm's runs import no chain code
-
+        if self.generic and not spec.continuous:  # the plant contract's model vector and dead zone
             robot = plant_of(spec.arm)
             self.plant_name, self.plant_acceleration = robot.name, robot.acceleration
             self.plant_arrays: tuple[np.ndarray, ...] = (robot.model, robot.deadzone_right, robot.deadzone_left)
@@ -156,13 +153,14 @@ class _Engine:
         q0 = np.asarray(spec.initial_position, dtype=np.float64)
         qd0 = np.asarray(spec.initial_velocity, dtype=np.float64)
         if spec.continuous:
-            for kernel in (continuous_chunk, controller.rate, controller.project):
+            self.continuous_kernel, self.continuous_plant = continuous_kernel(plant_of(spec.arm), self.generic)
+            for kernel in (controller.rate, controller.project):
                 ready(kernel)
             n_int = controller.n_integrated
             self.y = np.zeros(2 * n_joints + n_int + N_TORQUE_INTEGRALS * n_joints)
             self.y[:n_joints], self.y[n_joints : 2 * n_joints] = q0, qd0
             self.y[2 * n_joints : 2 * n_joints + n_int] = self.state[:n_int]
-            self.carry = initial_carry(min(spec.tolerances.max_step, spec.tolerances.initial_step))
+            self.carry = initial_carry(min(spec.tolerances.max_step, spec.tolerances.initial_step), n_joints)
         else:
             self.q, self.qd = q0.copy(), qd0.copy()
             self.decimation = spec.log_decimation
@@ -222,14 +220,14 @@ class _Engine:
         kernel = self.controller
         position, velocity, _, _, _, desired, commanded, applied, disturbance, adaptation = outputs
         tolerances = spec.tolerances
-        status, got = continuous_chunk(
+        status, got = self.continuous_kernel(
             kernel.rate,
             kernel.project,
             kernel.gains,
             kernel.layout,
             self.state,
             int(kernel.n_integrated),
-            self.plant_arrays[0],
+            *self.continuous_plant,
             self.y,
             self.carry,
             first,
