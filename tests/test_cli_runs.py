@@ -88,7 +88,8 @@ def test_two_concurrent_runs_with_different_gains_both_keep_their_logs(tmp_path:
     logs = [Path(json.loads(stdout)[0]["log"]) for stdout, _ in outputs]
     assert logs[0] != logs[1] and all(log.is_file() for log in logs)
     assert sorted(runs.rglob("*.mcap")) == sorted(logs)
-    assert [read_log_metadata(log)["gains"]["proportional"] for log in logs] == [[5000.0] * 3, [6000.0] * 3]
+    # the log holds the gains as the file gives them: one number, every joint
+    assert [read_log_metadata(log)["gains"]["proportional"] for log in logs] == [[5000.0], [6000.0]]
 
 
 def test_two_concurrent_runs_of_one_configuration_leave_one_whole_log(tmp_path: Path) -> None:
