@@ -90,8 +90,7 @@ def mass_matrix(arm: Arm, q: Sequence[float]) -> np.ndarray:
     else:
         from rafnn_cli.sim import chain
 
-        c = arm.chain
-        chain.mass_matrix(c.rotation, c.translation, c.axis, c.mass, c.com, c.inertia, position, out)
+        chain.mass_matrix(chain.pack(arm.chain), np.ascontiguousarray(position, dtype=np.float64), out)
     return out
 
 

@@ -101,9 +101,7 @@ def _gravity(arm: object, q: np.ndarray) -> np.ndarray:
 
         c = arm.chain  # type: ignore[attr-defined]
         zero = np.zeros(len(q))
-        chain.inverse_dynamics(
-            c.rotation, c.translation, c.axis, c.mass, c.com, c.inertia, c.gravity, position, zero, zero, out
-        )
+        chain.inverse_dynamics(chain.pack(c), np.ascontiguousarray(position, dtype=np.float64), zero, zero, out)
     return out
 
 
