@@ -100,11 +100,11 @@ def main() -> None:
         gain_set = load_gain_set(name, "default")
         request = runner.RunRequest(case, gain_set, 0)
         controller = runner.build_controller(gain_set)
-        for plant in ("auto", "generic"):
+        for loop_path in ("auto", "generic"):
             kernel = runner.controller_kernel(request, controller)
-            run = run_closed_loop(case.spec, kernel, plant=plant)  # warm-up
-            ms = _best_ms(lambda: run_closed_loop(case.spec, kernel, plant=plant), args.repeat)  # noqa: B023
-            path = "any-plant kernel" if plant == "generic" else "fast path"
+            run = run_closed_loop(case.spec, kernel, plant=loop_path)  # warm-up
+            ms = _best_ms(lambda: run_closed_loop(case.spec, kernel, plant=loop_path), args.repeat)  # noqa: B023
+            path = "any-plant kernel" if loop_path == "generic" else "fast path"
             print(_row(f"paper arm / {name} ({path})", ms, run.integration), flush=True)
     share = _robots_share()
     if share is None:
