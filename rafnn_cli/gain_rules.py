@@ -44,7 +44,7 @@ import numpy as np
 from rafnn_cli._atomic import write_text
 from rafnn_cli._resources import resource_dir
 from rafnn_cli._tables import one_per_group
-from rafnn_cli.config import Case, load_case, load_gain_set
+from rafnn_cli.config import Case, known_cases, load_case, load_gain_set
 from rafnn_cli.errors import InputError
 from rafnn_cli.runner import build_controller
 from rafnn_cli.sim.specs import Arm, ArmParameters, SineReference
@@ -76,7 +76,15 @@ class RuleInputs:
 
 
 def nominal_case(robot: str) -> str:
-    return NOMINAL_CASES.get(robot, f"{robot}-nominal")
+    """The name of ``robot``'s nominal case; an :class:`InputError` naming ``--robot`` when there is none."""
+    name = NOMINAL_CASES.get(robot, f"{robot}-nominal")
+    cases = known_cases()
+    if name not in cases:
+        robots = sorted(
+            {*NOMINAL_CASES, *(case.removesuffix("-nominal") for case in cases if case.endswith("-nominal"))}
+        )
+        raise InputError("--robot", f"{robot!r} has no nominal case {name!r} (robots: {', '.join(robots)})")
+    return name
 
 
 def mass_matrix(arm: Arm, q: Sequence[float]) -> np.ndarray:

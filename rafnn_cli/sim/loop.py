@@ -144,8 +144,8 @@ class _Engine:
             robot = plant_of(spec.arm)
             self.plant_name, self.plant_acceleration = robot.name, robot.acceleration
             self.plant_arrays: tuple[np.ndarray, ...] = (robot.model, robot.deadzone_right, robot.deadzone_left)
-        else:  # the fast path's plant vector (its dead zone inside)
-            self.plant_arrays = (arm.plant_vector(planar_arm(spec.arm, "the sampled and continuous loops")),)
+        elif not self.generic:  # the sampled fast path's plant vector (its dead zone inside)
+            self.plant_arrays = (arm.plant_vector(planar_arm(spec.arm, "the sampled loop's fast path")),)
         self.reference = reference_table(spec.reference)
         self.table = disturbance_table(spec.disturbances, n_joints)
         self.noise = _NoiseStreams(spec.sensor, n_joints, seed)
