@@ -370,7 +370,9 @@ def _chain_robot(
     head = read_table(document.get("robot", {}), UrdfRobotTable, source, "robot.")
     located = locate_urdf(head.urdf, path.parent)
     if located is None:
-        raise InputError(f"{source}: robot.urdf", f"{head.urdf!r} is not there")
+        package = head.urdf[len("package://") :].partition("/")[0] if head.urdf.startswith("package://") else ""
+        hint = f" (is {package} installed? pip install -r requirements-robots.lock)" if package else ""
+        raise InputError(f"{source}: robot.urdf", f"{head.urdf!r} is not there{hint}")
     gravity = STANDARD_GRAVITY if head.gravity == "standard" else head.gravity
     chain = read_urdf_chain(located, base=head.base, tip=head.tip, gravity=gravity)
     robot_file = read_table(document, UrdfRobotFile, source, sizes={"joints": chain.n_joints})

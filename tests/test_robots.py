@@ -96,7 +96,11 @@ def test_a_robot_file_naming_a_urdf_gives_its_chain(paper_chain_file: Path) -> N
     ("robot", "message"),
     [
         ('urdf = "missing.urdf"', "robot.urdf: 'missing.urdf' is not there"),
-        ('urdf = "package://nowhere/robot.urdf"', "robot.urdf: 'package://nowhere/robot.urdf' is not there"),
+        (
+            'urdf = "package://nowhere/robot.urdf"',
+            "robot.urdf: 'package://nowhere/robot.urdf' is not there (is nowhere installed? "
+            "pip install -r requirements-robots.lock)",
+        ),
         ('urdf = "urdf/arm.urdf"\nmasses = 1.0', "robot.masses: unknown key"),
         (
             'urdf = "urdf/arm.urdf"\ngravity = 9.8',
