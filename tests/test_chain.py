@@ -9,8 +9,6 @@ these tests are skipped with the reason, and with ``RAFNN_REQUIRE_SERVICES=1`` (
 
 from __future__ import annotations
 
-import os
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -23,29 +21,15 @@ from rafnn_cli.logs.robot_model import ArmModel, urdf
 from rafnn_cli.robot_files import read_urdf_chain
 from rafnn_cli.sim import arm, chain, plant
 from rafnn_cli.sim.specs import ChainArm
+from tests.robot_support import need_module as _need
+from tests.robot_support import robots_share
 
 STATES = 200
 
 
-def _need(module: str) -> None:
-    try:
-        __import__(module)
-    except ImportError:
-        reason = f"{module} is not installed (.ci/run installs pin and example-robot-data)"
-        if os.environ.get("RAFNN_REQUIRE_SERVICES") == "1":
-            pytest.fail(f"RAFNN_REQUIRE_SERVICES=1: {reason}")
-        pytest.skip(reason)
-
-
 def _robots_share() -> Path:
     _need("cmeel")
-    roots = sorted(Path(sys.prefix).glob("lib/python*/site-packages/cmeel.prefix/share/example-robot-data/robots"))
-    if not roots:
-        reason = "example-robot-data is not installed (.ci/run installs it)"
-        if os.environ.get("RAFNN_REQUIRE_SERVICES") == "1":
-            pytest.fail(f"RAFNN_REQUIRE_SERVICES=1: {reason}")
-        pytest.skip(reason)
-    return roots[0]
+    return robots_share()
 
 
 @pytest.fixture(scope="module")

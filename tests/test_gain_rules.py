@@ -7,9 +7,6 @@ reason, and with ``RAFNN_REQUIRE_SERVICES=1`` (CI) they fail.
 
 from __future__ import annotations
 
-import importlib.util
-import os
-
 import numpy as np
 import pytest
 
@@ -17,16 +14,13 @@ from rafnn_cli import gain_rules
 from rafnn_cli.config import GainSet, load_case, load_gain_set
 from rafnn_cli.runner import RunRequest, build_controller, execute
 from rafnn_cli.sim.specs import ArmParameters
+from tests.robot_support import robots_share
 
 ROBOTS = ("panda", "ur5")
 
 
 def _need_robots() -> None:
-    if importlib.util.find_spec("cmeel") is None:
-        reason = "example-robot-data is not installed (.ci/run installs it)"
-        if os.environ.get("RAFNN_REQUIRE_SERVICES") == "1":
-            pytest.fail(f"RAFNN_REQUIRE_SERVICES=1: {reason}")
-        pytest.skip(reason)
+    robots_share()
 
 
 def _inputs(robot: str) -> gain_rules.RuleInputs:

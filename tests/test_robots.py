@@ -10,7 +10,6 @@ and with ``RAFNN_REQUIRE_SERVICES=1`` (CI) they fail. The others use the paper's
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -23,27 +22,15 @@ from rafnn_cli.logs import runlog
 from rafnn_cli.logs.robot_model import ArmModel, arm_model, urdf
 from rafnn_cli.robot_files import locate_urdf, read_urdf_chain
 from rafnn_cli.sim.specs import ChainArm, Run, SimulationSpec, SineReference
+from tests.robot_support import need_module as _need
+from tests.robot_support import robots_share
 
 PANDA_URDF = "package://example-robot-data/robots/panda_description/urdf/panda.urdf"
 
 
-def _need(module: str) -> None:
-    try:
-        __import__(module)
-    except ImportError:
-        reason = f"{module} is not installed (.ci/run installs pin and example-robot-data)"
-        if os.environ.get("RAFNN_REQUIRE_SERVICES") == "1":
-            pytest.fail(f"RAFNN_REQUIRE_SERVICES=1: {reason}")
-        pytest.skip(reason)
-
-
 def _need_robots() -> None:
     _need("cmeel")
-    if locate_urdf(PANDA_URDF) is None:
-        reason = "example-robot-data is not installed (.ci/run installs it)"
-        if os.environ.get("RAFNN_REQUIRE_SERVICES") == "1":
-            pytest.fail(f"RAFNN_REQUIRE_SERVICES=1: {reason}")
-        pytest.skip(reason)
+    robots_share()
 
 
 def _write(path: Path, text: str) -> Path:

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +22,7 @@ from rafnn_cli.logs.robot_model import ArmModel, urdf
 from rafnn_cli.robot_files import read_urdf_chain
 from rafnn_cli.sim import loop, plant, sampled_plant
 from rafnn_cli.sim.specs import ChainArm, Disturbance, Run, SensorModel, SimulationSpec, SineReference
+from tests.robot_support import robots_share
 
 
 def _same_runs(one: Run, other: Run) -> None:
@@ -188,23 +187,13 @@ def test_the_chain_loop_is_driven_by_the_applied_torque_over_each_period(tmp_pat
     assert abs(run.position[-1, 0]) > 1e-4
 
 
-def _robots_share() -> Path:
-    roots = sorted(Path(sys.prefix).glob("lib/python*/site-packages/cmeel.prefix/share/example-robot-data/robots"))
-    if not roots:
-        reason = "example-robot-data is not installed (.ci/run installs it)"
-        if os.environ.get("RAFNN_REQUIRE_SERVICES") == "1":
-            pytest.fail(f"RAFNN_REQUIRE_SERVICES=1: {reason}")
-        pytest.skip(reason)
-    return roots[0]
-
-
 @pytest.mark.parametrize("name", ["pid", "rafnn", "nn"])
 def test_the_panda_tracks_with_its_gain_sets(name: str) -> None:
     """The shipped ``panda-nominal`` case (7 joints, the chain plant from example-robot-data, its
     dead zone and friction, a small τ0) under the ``panda`` gain sets the robot's rule derives."""
     from rafnn_cli import runner
 
-    _robots_share()
+    robots_share()
     spec = load_case("panda-nominal", duration=3.0).spec
     kernel = runner.build_controller(load_gain_set(name, "panda")).kernel(7, spec.control_period, 0)
     run = loop.run_closed_loop(spec, kernel)

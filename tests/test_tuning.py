@@ -3,7 +3,6 @@ reproducibility, and bad input that exits 2 with one line and leaves the storage
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import signal
@@ -23,6 +22,7 @@ from rafnn_cli.errors import InputError
 from rafnn_cli.runner import build_controller
 from rafnn_cli.tuning import StorageSpec, open_storage
 from rafnn_cli.tuning.space import load_search_space, robot_gain_set
+from tests.robot_support import robots_share
 
 REPO = Path(__file__).resolve().parents[1]
 QUICK = ["--set", "case.duration=2"]  # 2-s runs: the metrics window is [1, 2) s
@@ -407,11 +407,7 @@ def test_a_per_joint_key_needs_a_list_in_the_base(tmp_path: Path) -> None:
 
 
 def test_a_robots_cases_centre_the_space_on_the_gain_set_named_after_it() -> None:
-    if importlib.util.find_spec("cmeel") is None:  # the Panda's and UR5's cases read their URDFs
-        reason = "example-robot-data is not installed (.ci/run installs it)"
-        if os.environ.get("RAFNN_REQUIRE_SERVICES") == "1":
-            pytest.fail(f"RAFNN_REQUIRE_SERVICES=1: {reason}")
-        pytest.skip(reason)
+    robots_share()  # the Panda's and UR5's cases read their URDFs
     assert robot_gain_set("pid", ("panda-nominal", "panda-payload")) == "panda"
     assert robot_gain_set("rafnn", ("ur5-nominal",)) == "ur5"
     assert robot_gain_set("pid", ("simulation", "payload")) is None  # the paper's arm: the space's own base
