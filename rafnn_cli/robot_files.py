@@ -1,4 +1,4 @@
-"""A URDF's serial chain of revolute joints as a :class:`~rafnn_cli.sim.chain.SerialChain`.
+"""A URDF's serial chain of revolute joints as a :class:`~rafnn_cli.sim.specs.SerialChain`.
 
 The chain runs from ``base`` (default: the URDF's root link) to ``tip`` (default: the one leaf
 the movable joints lead to; required when the tree branches). On it:
@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from rafnn_cli.errors import InputError
-from rafnn_cli.sim.chain import SerialChain
+from rafnn_cli.sim.specs import SerialChain
 
 MOVABLE = ("revolute", "continuous")
 RIGID = ("fixed",)

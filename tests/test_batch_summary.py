@@ -221,7 +221,7 @@ def test_disturbance_tables_of_no_term_and_of_many_in_one_chunk() -> None:
     many = tuple(dataclasses.replace(term, phase=0.25 * i, onset=0.001 * i) for i in range(7))
     cases = [with_spec(case, disturbances=()), with_spec(case, disturbances=many)]
     configs, singles, result = _single_and_batch(cases)
-    assert batch._group_key(configs[0]) == batch._group_key(configs[1])  # so one chunk holds both
+    assert batch._group_key(configs[0], None) == batch._group_key(configs[1], None)  # so one chunk holds both
     for row, single in enumerate(singles):
         assert single.completed and result.status[row] == 0
         np.testing.assert_array_equal(result.steady_torque[row], single.applied)
