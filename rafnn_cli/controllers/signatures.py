@@ -13,11 +13,19 @@ and continuous kernels and both loops, whatever the command ran. The kernel is t
 from __future__ import annotations
 
 import threading
+import warnings
 from collections.abc import Callable
 from typing import Any
 
 from numba import njit, types
 from numba.core.dispatcher import Dispatcher
+from numba.core.errors import NumbaExperimentalFeatureWarning
+
+# The contract's steps and the plants are first-class functions by design: numba's notice that the
+# feature is experimental, printed at each compile, says nothing a user can act on.
+warnings.filterwarnings(
+    "ignore", message="First-class function type feature is experimental", category=NumbaExperimentalFeatureWarning
+)
 
 _VECTOR = types.float64[::1]
 _MEASURED = (_VECTOR,) * 5  # q, qd, q_ref, qd_ref, qdd_ref
