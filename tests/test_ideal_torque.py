@@ -88,11 +88,10 @@ def test_period_means_equal_an_independent_quadrature() -> None:
     assert crossings >= 3  # the Coulomb steps and the onset were inside some periods
 
 
-def test_the_arm_driven_by_the_ideal_torque_stays_on_the_reference() -> None:
-    spec = _perturbed_spec()
+def worst_deviation_driven_by_ideal_torque(spec: SimulationSpec, h: float, steps: int) -> float:
+    """The largest |q − q_d| [rad], every 40 steps, of the arm driven by τ* alone (RK4, step ``h``)."""
     p = arm.plant_vector(spec.arm)
     table = disturbance_table(spec.disturbances, 3)
-    h, steps = 2.5e-4, 3200  # 0.8 s, through the onset at 0.5 s
     width = 1e-8  # τ*(t) as its mean over [t, t + width]: the side the plant's external torque takes at an onset
     stages = np.arange(2 * steps + 1) * (h / 2)  # every RK4 stage's time, in one call
     edges = np.column_stack([stages, stages + width]).ravel()
@@ -103,8 +102,7 @@ def test_the_arm_driven_by_the_ideal_torque_stays_on_the_reference() -> None:
         arm.forward_dynamics(state[:3], state[3:], ideal[t], np.asarray(external_torque(t, table)), p, qdd)
         return np.concatenate([state[3:], qdd])
 
-    reference_at = spec.reference.sample
-    position, velocity, _ = reference_at(np.array([0.0]))
+    position, velocity, _ = spec.reference.sample(np.array([0.0]))
     state = np.concatenate([position[0], velocity[0]])
     worst = 0.0
     for k in range(steps):
@@ -115,8 +113,13 @@ def test_the_arm_driven_by_the_ideal_torque_stays_on_the_reference() -> None:
         k4 = rate(end, state + h * k3)
         state = state + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         if k % 40 == 39:
-            position, _, _ = reference_at(np.array([end]))
+            position, _, _ = spec.reference.sample(np.array([end]))
             worst = max(worst, float(np.max(np.abs(state[:3] - position[0]))))
+    return worst
+
+
+def test_the_arm_driven_by_the_ideal_torque_stays_on_the_reference() -> None:
+    worst = worst_deviation_driven_by_ideal_torque(_perturbed_spec(), 2.5e-4, 3200)  # 0.8 s, through the onset at 0.5 s
     assert worst < 1e-6  # 0.3 N m of Coulomb friction or 3 N m of τ0 left out moves it by > 1e-3 rad
 
 

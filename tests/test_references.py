@@ -52,6 +52,7 @@ from rafnn_cli.sim.specs import (
 )
 from rafnn_cli.trajectory_files import read_trajectory
 from tests.cli_helpers import assert_one_line_error, invoke
+from tests.test_ideal_torque import worst_deviation_driven_by_ideal_torque
 
 JOINTS = ("joint1", "joint2", "joint3")
 
@@ -483,32 +484,7 @@ def test_period_means_of_tau_star_on_any_reference(reference) -> None:  # type: 
 @pytest.mark.parametrize("name", ["multisine", "minimum-jerk", "trajectory"])
 def test_the_arm_driven_by_tau_star_follows_any_reference(name: str) -> None:
     spec = dataclasses.replace(_spec_with(load_case(name).spec.reference), duration=2.0)
-    p = arm.plant_vector(spec.arm)
-    table = disturbance_table(spec.disturbances, 3)
-    h, steps = 2.5e-4, 6000  # 1.5 s, through the move's start at 1 s
-    width = 1e-8
-    stages = np.arange(2 * steps + 1) * (h / 2)
-    edges = np.column_stack([stages, stages + width]).ravel()
-    ideal = dict(zip(stages.tolist(), ideal_torque_over(spec, edges)[::2], strict=True))
-
-    def rate(t: float, state: np.ndarray) -> np.ndarray:
-        qdd = np.empty(3)
-        arm.forward_dynamics(state[:3], state[3:], ideal[t], np.asarray(external_torque(t, table)), p, qdd)
-        return np.concatenate([state[3:], qdd])
-
-    position, velocity, _ = spec.reference.sample(np.array([0.0]))
-    state = np.concatenate([position[0], velocity[0]])
-    worst = 0.0
-    for k in range(steps):
-        t, middle, end = stages[2 * k], stages[2 * k + 1], stages[2 * k + 2]
-        k1 = rate(t, state)
-        k2 = rate(middle, state + h / 2 * k1)
-        k3 = rate(middle, state + h / 2 * k2)
-        k4 = rate(end, state + h * k3)
-        state = state + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        if k % 40 == 39:
-            position, _, _ = spec.reference.sample(np.array([end]))
-            worst = max(worst, float(np.max(np.abs(state[:3] - position[0]))))
+    worst = worst_deviation_driven_by_ideal_torque(spec, 2.5e-4, 6000)  # 1.5 s, through the move's start at 1 s
     assert worst < 1e-4  # at rest (a hold), RK4 steps across sign(q̇) = 0 and chatter by ~2e-5 rad
 
 
