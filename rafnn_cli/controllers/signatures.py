@@ -22,9 +22,10 @@ from numba.core.dispatcher import Dispatcher
 from numba.core.errors import NumbaExperimentalFeatureWarning
 
 # The contract's steps and the plants are first-class functions by design: numba's notice that the
-# feature is experimental, printed at each compile, says nothing a user can act on.
+# feature is experimental, printed at each compile (its text starts with terminal colour codes), says
+# nothing a user can act on.
 warnings.filterwarnings(
-    "ignore", message="First-class function type feature is experimental", category=NumbaExperimentalFeatureWarning
+    "ignore", message=".*First-class function type feature is experimental", category=NumbaExperimentalFeatureWarning
 )
 
 _VECTOR = types.float64[::1]
