@@ -20,7 +20,7 @@ from numba import njit, types
 from rafnn_cli.controllers.signatures import PROJECT_FUNCTION_TYPE, RATE_FUNCTION_TYPE, njit_on_use, ready
 from rafnn_cli.sim import arm
 from rafnn_cli.sim.plant import PLANT_FUNCTION_TYPE, Plant, paper_arm_acceleration
-from rafnn_cli.sim.signals import external_torque_into, reference_at
+from rafnn_cli.sim.signals import external_torque_into, reference_at, reference_into
 from rafnn_cli.sim.specs import STATUS_NON_FINITE, STATUS_STEP_TOO_SMALL
 
 _V = types.float64[::1]
@@ -80,13 +80,15 @@ def _rhs(
     ``deadzone`` (2, n): d_r, d_l per joint; n is the torque limit's length.
     ``scratch`` (:data:`SCRATCH_PER_JOINT` n + n_int): measured q, qd, reference (3 n), tau_d, u,
     tau, external torque, rate buffer, net torque. The rate buffer stays where it was before the
-    plant was sized n, at 9 n, and n is read from the arrays for the paper's arm too: with the
-    buffer at another offset, or n a constant here, RAFNN's fastmath rate gave the paper's runs
-    other last bits (measured; the W-methods' sizes are constants in its copy, and change nothing).
+    plant was sized n, at 9 n: at another offset, RAFNN's fastmath rate gives the paper's runs
+    other last bits (measured). For the paper's arm n is a constant (its loops unrolled, like the
+    W-methods' sizes in its copy), and the reference comes from ``reference_into`` (one sine and
+    cosine for the joints that share an angle); the runs are the same to the bit as with a run-time
+    n and a sine per joint, ``tests/test_continuous_plants.py``.
     A plant that cannot form q̈ (status 1) leaves it NaN unless a value is already not finite.
     Returns the controller's status.
     """
-    n = torque_limit.shape[0]
+    n = arm.N_JOINTS if acceleration is None else torque_limit.shape[0]
     q_meas = scratch[0:n]
     qd_meas = scratch[n : 2 * n]
     q_ref = scratch[2 * n : 3 * n]
@@ -98,8 +100,8 @@ def _rhs(
     external = scratch[8 * n : 9 * n]
     rates = scratch[9 * n : 9 * n + n_int]
     net = scratch[9 * n + n_int : 10 * n + n_int]
+    reference_into(t, reference, q_ref, qd_ref, qdd_ref)
     for j in range(n):
-        q_ref[j], qd_ref[j], qdd_ref[j] = reference_at(t, reference, j)
         q_meas[j] = y[j]
         qd_meas[j] = y[n + j]
         if noise_row >= 0:

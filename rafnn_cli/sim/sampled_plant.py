@@ -14,8 +14,9 @@ The rules of ``sim/sampled.py``'s docstring hold here too. The controller's step
 first-class function pointer (:func:`sampled_plant_chunk`), except PID's (IEEE-strict), which
 its own copy (:func:`_pid_plant_chunk`) calls directly. No fastmath anywhere. Nothing is
 allocated per period: the loop's arrays, the RK4 stages' among them, are allocated once per
-call, and the RK4 over a period (:func:`advance_any_plant`) and the disturbance's mean over a
-log period are calls of their own, as in the fast path.
+call. The RK4 over a period (:func:`advance_any_plant`) is inlined into the loop (a call of its
+own took its 14 arrays' reference counts every period); the disturbance's mean over a log period
+is a call of its own, as in the fast path.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ from rafnn_cli.sim.signals import external_torque_into, external_torque_mean_ove
 # --------------------------------------------------------------------------- the plant over a period
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def advance_any_plant(
     acceleration, model, q, qd, applied, t0, period, substeps, table, known, a, b, c, d, stage_q, stage_qd, net,
     external,
