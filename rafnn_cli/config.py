@@ -790,6 +790,10 @@ class ReadingEntry(Table, frozen=True, kw_only=True):
     reading: str  # what rafnn does
     reason: str
     where: str  # where it lives in the configuration or the code
+    # what it is about: the controllers' laws and the method (any robot), or the paper's own arm
+    # (its model, its gain sets, its worlds and the findings there): a report on another robot
+    # leaves the latter out
+    scope: Literal["any robot", "the paper's arm"] = "any robot"
 
 
 class ReadingFile(Table, frozen=True, kw_only=True):

@@ -9,6 +9,7 @@ and with ``RAFNN_REQUIRE_SERVICES=1`` (CI) they fail. The others use the paper's
 
 from __future__ import annotations
 
+import html
 import json
 from pathlib import Path
 
@@ -475,6 +476,48 @@ def test_report_refuses_a_pipeline_and_cases_together(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, ["report", "--pipeline", "other", "--case", "simulation", "--out", str(tmp_path)])
     assert result.exit_code == 2
     assert result.output.strip().splitlines()[-1].startswith("error: --case: a report is on a pipeline or on cases")
+
+
+def test_a_whole_report_on_a_chain_says_whose_robot_it_is(paper_chain_file: Path, tmp_path: Path) -> None:
+    """``report --case`` on a robot read from a URDF renders every section: each figure drawn, the
+    loop's note instead of the planar arm's diagram, and of the reading of the paper only what holds
+    for any robot (the paper's arm's model, gain sets and findings left out, and the page says so)."""
+    from typer.testing import CliRunner
+
+    from rafnn_cli.cli import app
+    from rafnn_cli.config import reading_of_the_paper
+
+    case = _write(
+        tmp_path / "chain-case.toml",
+        f'[case]\nrobot = "{paper_chain_file}"\nduration = 0.3\n[reference]\namplitude = 0.1\nfrequency = 1.0\n',
+    )
+    out = tmp_path / "report"
+    arguments = ["report", "--case", str(case), "--out", str(out), "--runs", str(tmp_path / "runs"), "--quiet"]
+    result = CliRunner().invoke(app, [*arguments, "--jobs", "1"])
+    assert result.exit_code == 0, result.output
+    page = (out / "index.html").read_text(encoding="utf-8")
+    assert "Reproduction of" not in page and "on a robot read from a URDF, not the paper's arm" in page
+    assert "this report's robot is a serial chain read from a URDF" in page  # no planar-arm diagram
+    assert page.count("<svg") >= 1 and 'id="fig1"' in page
+    entries = reading_of_the_paper()
+    arm_only = [e.topic for e in entries if e.scope == "the paper's arm"]
+    shared = [e.topic for e in entries if e.scope == "any robot"]
+    assert arm_only and shared
+    reading = page.split('<section id="reading">', 1)[1].split("</section>", 1)[0]
+    assert "This report's robot is not the paper's arm" in reading
+    rows = [html.unescape(row) for row in reading.split("<tbody>", 1)[1].split("<tr><th>")[1:]]
+    assert [row.split("</th>", 1)[0] for row in rows] == shared
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert sorted({record["controller"] for record in metrics["records"]}) == ["nn", "pid", "rafnn"]
+
+
+def test_the_paper_report_keeps_every_reading_of_the_paper() -> None:
+    from rafnn_cli.config import reading_of_the_paper
+    from rafnn_cli.report.build import on_the_paper_arm, reading_of_the_paper as shown
+    from rafnn_cli.report.pipeline import load_pipeline
+
+    assert on_the_paper_arm(load_pipeline())
+    assert [row["topic"] for row in shown(True)] == [entry.topic for entry in reading_of_the_paper()]
 
 
 def test_a_chain_spec_is_a_value(paper_chain_file: Path) -> None:

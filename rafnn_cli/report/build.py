@@ -34,7 +34,7 @@ from rafnn_cli._workers import Workers
 from rafnn_cli.analysis.text import column_title, format_number
 from rafnn_cli.errors import InputError
 from rafnn_cli.report import figures
-from rafnn_cli.sim.specs import planar_arm
+from rafnn_cli.sim.specs import ArmParameters, planar_arm
 
 if TYPE_CHECKING:
     import jinja2
@@ -973,12 +973,18 @@ def _parameters(pipeline: ReportPipeline) -> dict[str, Any] | None:
     return parameter_tables(pipeline.parameter_sets) if pipeline.parameter_sets else None
 
 
-def reading_of_the_paper() -> list[dict[str, str]]:
-    """``data/reading-of-the-paper.toml``: every interpretation and modification, with reasons."""
+def reading_of_the_paper(paper_arm: bool = True) -> list[dict[str, str]]:
+    """``data/reading-of-the-paper.toml``: every interpretation and modification, with reasons;
+    without ``paper_arm`` (a report on another robot), only those about any robot."""
     from rafnn_cli._tables import as_plain
     from rafnn_cli.config import reading_of_the_paper as entries
 
-    return [as_plain(entry) for entry in entries()]
+    return [as_plain(entry) for entry in entries() if paper_arm or entry.scope == "any robot"]
+
+
+def on_the_paper_arm(pipeline: ReportPipeline) -> bool:
+    """Whether every case of ``pipeline`` runs the paper's arm (not a robot read from a URDF)."""
+    return all(isinstance(case.spec.arm, ArmParameters) for case in pipeline.cases.values())
 
 
 # --------------------------------------------------------------------------------------------- page
@@ -1455,6 +1461,7 @@ def page_context(
     environment = template_environment()
     controller_names = [figures.controller_label(name) for name in pipeline.gain_sets]
     diagrams = _block_diagrams(environment, pipeline.cases, pipeline.diagram_cases, controller_names, "fig7")
+    paper_arm = on_the_paper_arm(pipeline)
     # with worlds, each world's figures replace the single set drawn from report.controllers
     sections = (
         []
@@ -1482,7 +1489,8 @@ def page_context(
         "smooth_factor": SMOOTH_FACTOR,
         "tuning": tuning_section(study, pipeline, comparison, tuned, draw) if study is not None else None,
         "equal_budget": equal_budget,
-        "reading": reading_of_the_paper(),
+        "paper_arm": paper_arm,
+        "reading": reading_of_the_paper(paper_arm),
         "parameters": _parameters(pipeline),
         "versions": package_versions(),
         "git_commit": git_commit() or "not a git checkout",
