@@ -75,6 +75,17 @@ def _trials(out: Path) -> tuple[list[tuple[dict[str, float], float]], dict[str, 
     return [(t.params, t.value) for t in complete], study.best_trial.params, best, outcomes
 
 
+def _running_trials(out: Path) -> int:
+    """How many trials the journal in ``out`` leaves running (neither complete nor failed)."""
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    storage = JournalStorage(JournalFileBackend(str(out / "optuna-journal.log")))
+    study = optuna.load_study(study_name="pid-simulation", storage=storage)
+    return len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)))
+
+
 def test_a_study_killed_and_resumed_ends_as_one_run_through(tmp_path: Path) -> None:
     through = _tune(tmp_path / "through")
     _, errors = through.communicate(timeout=300)
@@ -89,13 +100,17 @@ def test_a_study_killed_and_resumed_ends_as_one_run_through(tmp_path: Path) -> N
         time.sleep(0.01)
     os.kill(killed.pid, signal.SIGKILL)
     killed.communicate(timeout=60)
+    # the trial that was running when the signal landed (a trial is a few milliseconds: on a busy
+    # machine the signal may land between two trials, and then none is left running)
+    left_running = _running_trials(resumed)
+    assert left_running <= 1
     again = _tune(resumed)
     _, errors = again.communicate(timeout=300)
     assert again.returncode == 0, errors
 
     expected, resumed_trials = _trials(tmp_path / "through"), _trials(resumed)
     assert len(expected[0]) == TRIALS
-    assert resumed_trials[3].count("abandoned") == 1  # the trial running at the kill, failed on resume
+    assert resumed_trials[3].count("abandoned") == left_running  # the trial running at the kill, failed on resume
     assert resumed_trials[0] == expected[0]  # the same parameters and values, trial by trial (exactly)
     assert resumed_trials[1] == expected[1]  # the same best gains
     assert resumed_trials[2] == expected[2]  # best.toml byte for byte
