@@ -30,8 +30,8 @@ compare: setup
 tune: setup
 	$(BIN)/rafnn tune --controller rafnn --case payload --trials 200
 
-test: setup            ## the test suite (skips, with a reason, what needs a server or browser)
-	$(BIN)/python -m pytest
+test: setup            ## the test suite on every core (skips, with a reason, what needs a server or browser)
+	$(BIN)/python -m pytest -n auto --dist loadfile --no-loadscope-reorder
 
 lint: setup            ## ruff (style), import-linter (the layers in pyproject.toml), mypy (types)
 	$(BIN)/ruff check rafnn_cli tests examples

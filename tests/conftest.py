@@ -23,3 +23,11 @@ def plant(paper_arm: arm.ArmParameters) -> np.ndarray:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20261212)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """The files that hold a ``slow`` test first, each file's tests in their order: ``make test``
+    hands whole files to its workers in this order (``--dist loadfile --no-loadscope-reorder``),
+    so the longest ones do not start last and leave one core idle at the end."""
+    slow_files = {item.path for item in items if item.get_closest_marker("slow") is not None}
+    items.sort(key=lambda item: item.path not in slow_files)  # stable: the order within a file stays

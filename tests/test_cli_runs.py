@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from rafnn_cli.logs.runlog import read_log_metadata
 from tests.cli_helpers import assert_one_line_error, invoke
 
@@ -29,6 +31,7 @@ def assert_kept(before: dict[Path, str], runs: Path) -> dict[Path, str]:
     return now
 
 
+@pytest.mark.slow
 def test_the_readme_tour_keeps_every_finished_log(tmp_path: Path) -> None:
     runs = tmp_path / "runs"
     step = invoke("simulate", "--case", "payload", "--runs", runs)

@@ -81,6 +81,7 @@ def assert_same_run(first: loop.Run, second: loop.Run) -> None:
 # --------------------------------------------------------------------------- the paper's arm, both paths
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", list(continuous.METHODS))
 @pytest.mark.parametrize("controller", list(CONTROLLERS))
 def test_the_paper_arm_through_the_kernel_for_any_plant_is_the_fast_path(controller: str, method: str) -> None:

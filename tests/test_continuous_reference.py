@@ -206,6 +206,7 @@ SETTINGS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("setting", SETTINGS)
 def test_dopri5_run_equals_the_independent_reference(setting: str) -> None:
     tolerances = SETTINGS[setting]

@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ENTRY = "from rafnn_cli.cli import main; main()"
 
 
@@ -17,6 +19,7 @@ def _rafnn(*args: str | Path) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.slow
 def test_compare_output_and_exit_codes_survive_the_quick_ending(tmp_path: Path) -> None:
     common = ("compare", "--world", "none", "--set", "case.duration=0.3", "--runs", tmp_path / "runs", "--quiet")
     done = _rafnn(*common, "--format", "json", "--controller", "pid")

@@ -106,6 +106,7 @@ def _gate(runs: Path, baseline: Path, *extra: str):
     )  # fmt: skip
 
 
+@pytest.mark.slow
 def test_the_gate_fails_on_an_empty_or_partial_baseline(small_store: Path, tmp_path: Path) -> None:
     empty = tmp_path / "empty.json"
     empty.write_text(_baseline([]))

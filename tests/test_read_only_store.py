@@ -113,6 +113,7 @@ def test_simulate_reuses_a_read_only_store(read_only_store: tuple[Path, str]) ->
     assert _contents(runs) == before
 
 
+@pytest.mark.slow
 def test_report_reuses_a_read_only_store(tmp_path: Path) -> None:
     shipped = (Path(__file__).parents[1] / "pipelines" / "paper.toml").read_text()
     small = shipped[: shipped.index("[report.proof]")]  # no per-world sections, no rate study: the report's runs only

@@ -413,6 +413,7 @@ def test_a_closed_loop_follows_every_kind_of_reference(name: str, rate: str) -> 
     assert error.max() < 0.05  # PID follows q_d, not some other trajectory
 
 
+@pytest.mark.slow
 def test_the_batch_and_lockstep_take_every_kind_in_one_call() -> None:
     from rafnn_cli.sim.batch import BatchConfig, Windows, simulate_batch
     from rafnn_cli.sim.lockstep import simulate_lockstep
@@ -500,6 +501,7 @@ def test_the_block_diagram_names_each_kind_of_reference() -> None:
     ]
 
 
+@pytest.mark.slow
 def test_long_periods_of_tau_star_are_integrated_between_the_segment_ends() -> None:
     """Over 0.1-s periods of a splined trajectory (a knot every 10 ms, where q_d's third derivative
     jumps), τ* integrated piece by piece between the knots equals an independent quadrature; over

@@ -43,6 +43,7 @@ def test_figures_handed_out_early_are_the_pages_own(tmp_path: Path) -> None:
     assert f"{drawn} figures, {drawn} drawn, 0 kept" in said
 
 
+@pytest.mark.slow
 def test_each_world_has_its_figures_and_its_verdicts(built: dict) -> None:
     page = built["first"].decode("utf-8")
     for world in WORLDS:

@@ -513,7 +513,8 @@ def test_a_whole_report_on_a_chain_says_whose_robot_it_is(paper_chain_file: Path
 
 def test_the_paper_report_keeps_every_reading_of_the_paper() -> None:
     from rafnn_cli.config import reading_of_the_paper
-    from rafnn_cli.report.build import on_the_paper_arm, reading_of_the_paper as shown
+    from rafnn_cli.report.build import on_the_paper_arm
+    from rafnn_cli.report.build import reading_of_the_paper as shown
     from rafnn_cli.report.pipeline import load_pipeline
 
     assert on_the_paper_arm(load_pipeline())

@@ -331,6 +331,7 @@ def _copy_without_summary(source: Path, target: Path) -> Path:
     return target
 
 
+@pytest.mark.slow
 def test_a_log_without_summary_or_statistics_reads_from_its_messages(tmp_path: Path, pid_run: loop.Run) -> None:
     """A streaming recorder's file: no summary, so no message counts to check the columnar copy
     against; the messages are read, the same frame as the complete log's."""

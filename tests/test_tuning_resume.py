@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import optuna
+import pytest
 
 TRIALS = 7
 KILL_AFTER = 3  # complete trials in the journal when the next one's parameters appear
@@ -86,6 +87,7 @@ def _running_trials(out: Path) -> int:
     return len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)))
 
 
+@pytest.mark.slow
 def test_a_study_killed_and_resumed_ends_as_one_run_through(tmp_path: Path) -> None:
     through = _tune(tmp_path / "through")
     _, errors = through.communicate(timeout=300)

@@ -48,6 +48,7 @@ def test_a_damaged_store_log_is_a_warning_line_off_a_terminal(tmp_path: Path, co
     assert (log.parent / f"{log.stem}-1.mcap").is_file()
 
 
+@pytest.mark.slow
 def test_a_swapped_store_log_is_a_warning_line_off_a_terminal(tmp_path: Path) -> None:
     runs = tmp_path / "runs"
     for controller in ("pid", "nn"):
