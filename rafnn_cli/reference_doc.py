@@ -44,14 +44,16 @@ def reading_section() -> list[str]:
         "## Where the paper is silent or wrong",
         "",
         "Every correction, interpretation, modification and choice, with the reason and where it",
-        "lives in the configuration (`data/reading-of-the-paper.toml`).",
+        "lives in the configuration (`data/reading-of-the-paper.toml`). *About*: any robot (the",
+        "controllers' laws, the time models, the sensors, the claims as numbers), or the paper's arm",
+        "(its model, gain sets, worlds and the findings on it); a report on another robot lists only the first.",
         "",
     ]
     rows = [
-        [e["topic"], e["kind"], e.get("paper", ""), e["reading"], e["reason"], f"`{e['where']}`"]
+        [e["topic"], e["kind"], e["scope"], e.get("paper", ""), e["reading"], e["reason"], f"`{e['where']}`"]
         for e in reading_entries()
     ]
-    return lines + _table(["topic", "kind", "the paper", "rafnn", "why", "where"], rows) + [""]
+    return lines + _table(["topic", "kind", "about", "the paper", "rafnn", "why", "where"], rows) + [""]
 
 
 def metrics_section() -> list[str]:
