@@ -21,12 +21,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 from numba import njit
-from scipy.integrate import quad
+from scipy.integrate import IntegrationWarning, quad
 from scipy.interpolate import CubicSpline
 
 from rafnn_cli import runner
@@ -474,10 +475,15 @@ def test_period_means_of_tau_star_on_any_reference(reference) -> None:  # type: 
                 t for t in (1.0, 3.0, *(d.onset for d in spec.disturbances)) if a < t < b
             ]
             breaks += bool(points)
-            value, _ = quad(lambda t, j=j: _pointwise(spec, t)[j], a, b, points=points or None, epsabs=1e-13,
-                            epsrel=1e-13, limit=200)  # fmt: skip
-            # q̇_d vanishes to second order at a waypoint: within ~1e-8 s of it its sign is rounding
+            # q̇_d vanishes to second order at a waypoint: within ~1e-8 s of it its sign is rounding,
+            # the integrand's Coulomb term flips there at random, and quad says it ran out of subdivisions
+            # (expected: the tolerance below is what that costs)
             near_a_stop = any(a < t < b for t in (1.0, 3.0)) and isinstance(reference, MinimumJerkReference)
+            with warnings.catch_warnings():
+                if near_a_stop:
+                    warnings.simplefilter("ignore", IntegrationWarning)
+                value, _ = quad(lambda t, j=j: _pointwise(spec, t)[j], a, b, points=points or None, epsabs=1e-13,
+                                epsrel=1e-13, limit=200)  # fmt: skip
             assert got[j] == pytest.approx(value / (b - a), rel=1e-10, abs=3e-5 if near_a_stop else 1e-9), (a, j)
     assert breaks >= 3
 
