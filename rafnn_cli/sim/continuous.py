@@ -83,8 +83,9 @@ def _rhs(
     plant was sized n, at 9 n: at another offset, RAFNN's fastmath rate gives the paper's runs
     other last bits (measured). For the paper's arm n is a constant (its loops unrolled, like the
     W-methods' sizes in its copy), and the reference comes from ``reference_into`` (one sine and
-    cosine for the joints that share an angle); the runs are the same to the bit as with a run-time
-    n and a sine per joint, ``tests/test_continuous_plants.py``.
+    cosine for the joints that share an angle); its runs are the same to the bit as the kernel's for
+    any plant (``tests/test_continuous_plants.py``) and as before the plant contract, when n was
+    read from the arrays and each joint had a sine of its own (``benchmarks/README.md``).
     A plant that cannot form q̈ (status 1) leaves it NaN unless a value is already not finite.
     Returns the controller's status.
     """
