@@ -107,9 +107,8 @@ def test_the_kernel_for_any_plant_carries_its_integrator_across_chunks() -> None
     assert chunks[-1].integration == whole.integration
 
 
-STOPS = {
-    "torque bound": ({"max_desired_torque": 250.0}, None, STATUS_TORQUE_BOUND),
-    "tracking lost": ({"max_position_error": 0.0502}, None, STATUS_TRACKING_LOST),
+# the stops every plant reaches the same way: (spec changes, failing controller, status)
+PLANT_INDEPENDENT_STOPS = {
     "step too small": (
         {"tolerances": Tolerances(rtol=1e-13, atol=1e-16, method="dopri5")},
         None,
@@ -117,6 +116,11 @@ STOPS = {
     ),
     "controller fault": ({}, {"fault_at": 0.0105}, STATUS_CONTROLLER_FAULT),
     "non-finite": ({}, {"infinite_command_at": 0.0105}, STATUS_NON_FINITE),
+}
+STOPS = {
+    "torque bound": ({"max_desired_torque": 250.0}, None, STATUS_TORQUE_BOUND),
+    "tracking lost": ({"max_position_error": 0.0502}, None, STATUS_TRACKING_LOST),
+    **PLANT_INDEPENDENT_STOPS,
 }
 
 
@@ -293,13 +297,7 @@ def _constant_kernel(torques: tuple[float, ...]) -> ControllerKernel:
 CHAIN_STOPS = {
     "torque bound": ({"max_desired_torque": 1.0}, None, STATUS_TORQUE_BOUND),
     "tracking lost": ({"max_position_error": 1e-3}, None, STATUS_TRACKING_LOST),
-    "step too small": (
-        {"tolerances": Tolerances(rtol=1e-13, atol=1e-16, method="dopri5")},
-        None,
-        STATUS_STEP_TOO_SMALL,
-    ),
-    "controller fault": ({}, {"fault_at": 0.0105}, STATUS_CONTROLLER_FAULT),
-    "non-finite": ({}, {"infinite_command_at": 0.0105}, STATUS_NON_FINITE),
+    **PLANT_INDEPENDENT_STOPS,
 }
 
 
